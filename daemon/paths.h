@@ -1,0 +1,60 @@
+/* Output naming (Kimodo's stem rule), confinement in the output root, and
+ * all-or-nothing staging: temporaries in the target folder renamed into place at commit. */
+#ifndef KX_PATHS_H
+#define KX_PATHS_H
+
+#include <stddef.h>
+
+#include "formats.h"
+#include "kxp.h"
+
+#define KX_PATH_MAX 4096
+#define KX_TMP_PREFIX ".kxtmp-" /* temporaries; removed at start-up */
+
+/* Checks a stem (relative, no "."/".." or empty components, no control characters,
+ * not absolute, strips one trailing ".npz"/".bvh"/".csv") and returns the cleaned stem and
+ * its basename. bad_path errors name the field "output". */
+int kx_paths_clean_stem(const char *stem, char *clean, size_t clean_cap, char *base,
+                        size_t base_cap, kx_error *err);
+
+/* Relative output path of one file: `n_samples` decides single vs folder naming. */
+int kx_paths_output(const char *clean_stem, const char *base, int n_samples, int sample,
+                    const kx_format_desc *fmt, char *out, size_t cap, kx_error *err);
+
+typedef struct kx_staged_file {
+  char rel[KX_PATH_MAX];  /* final path relative to root */
+  char tmp[KX_PATH_MAX];  /* temporary path relative to root */
+  int committed;
+} kx_staged_file;
+
+typedef struct kx_stage {
+  int root_fd;
+  int overwrite;
+  int fsync;
+  int n_files, cap_files;
+  kx_staged_file *files;
+  int n_dirs, cap_dirs;
+  char (*dirs)[KX_PATH_MAX]; /* folders this stage created, to remove on abort */
+} kx_stage;
+
+void kx_stage_init(kx_stage *st, int root_fd, int overwrite, int do_fsync);
+/* Fails with `exists` when rel exists and overwrite is off, `bad_path` when a folder on the
+ * way is not a folder or resolves outside the root. Called for every file of a request
+ * before anything is written, so a refused request creates nothing. */
+int kx_stage_check(kx_stage *st, const char *rel, kx_error *err);
+/* Creates missing parent folders (confined to the root) and an exclusive temporary file
+ * beside rel; returns its fd (caller writes and closes it) or -1. */
+int kx_stage_open(kx_stage *st, const char *rel, kx_error *err);
+/* Renames every temporary into place (no-replace unless overwrite); on failure undoes
+ * what it placed and removes the rest. */
+int kx_stage_commit(kx_stage *st, kx_error *err);
+/* Removes temporaries and the folders the stage created. */
+void kx_stage_abort(kx_stage *st);
+void kx_stage_free(kx_stage *st);
+
+/* Opens (creating if needed) the output root; returns a directory fd or -1. */
+int kx_paths_open_root(const char *root, kx_error *err);
+/* Removes leftover temporaries (KX_TMP_PREFIX) below the root; returns how many. */
+int kx_paths_remove_temporaries(int root_fd);
+
+#endif

@@ -1,0 +1,30 @@
+pkg_check_modules(CMOCKA REQUIRED IMPORTED_TARGET cmocka)
+
+set(KX_TEST_ENV
+  "KX_TEST_DATA=${CMAKE_SOURCE_DIR}/tests/data"
+  "KX_BIN=${CMAKE_BINARY_DIR}/bin"
+  "KX_SOURCE=${CMAKE_SOURCE_DIR}"
+  "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1"
+  "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+
+# unit/: one cmocka program per module, test_<module>.c
+file(GLOB KX_UNIT_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_*.c)
+foreach(src ${KX_UNIT_TESTS})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE kxcore kxclient PkgConfig::CMOCKA)
+  add_test(NAME unit/${name} COMMAND ${name})
+  set_tests_properties(unit/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
+endforeach()
+
+# integration/: Python (Debian's python3 with numpy) against a live daemon
+find_program(KX_PYTHON3 NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT KX_PYTHON3)
+  find_program(KX_PYTHON3 python3 REQUIRED)
+endif()
+file(GLOB KX_INTEGRATION_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/test_*.py)
+foreach(src ${KX_INTEGRATION_TESTS})
+  get_filename_component(name ${src} NAME_WE)
+  add_test(NAME integration/${name} COMMAND ${KX_PYTHON3} ${src})
+  set_tests_properties(integration/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 900)
+endforeach()
