@@ -39,22 +39,34 @@ set_target_properties(kxproto PROPERTIES POSITION_INDEPENDENT_CODE ON)
 file(GLOB KX_CORE_SRC CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/daemon/motion/*.c
   ${CMAKE_SOURCE_DIR}/daemon/export/*.c)
-add_library(kxcore STATIC ${KX_CORE_SRC} daemon/paths.c daemon/job.c)
+foreach(f daemon/paths.c daemon/job.c)
+  if(EXISTS ${CMAKE_SOURCE_DIR}/${f})
+    list(APPEND KX_CORE_SRC ${CMAKE_SOURCE_DIR}/${f})
+  endif()
+endforeach()
+add_library(kxcore STATIC ${KX_CORE_SRC})
 target_include_directories(kxcore PUBLIC
   ${CMAKE_SOURCE_DIR}/daemon ${CMAKE_SOURCE_DIR}/daemon/motion ${CMAKE_SOURCE_DIR}/daemon/export)
 target_link_libraries(kxcore PUBLIC kxproto PkgConfig::ZLIB PkgConfig::CJSON m)
 
 # the daemon: event loop, connections, worker pool
-add_executable(kimodo-exportd
-  daemon/main.c daemon/server.c daemon/conn.c daemon/pool.c daemon/stats.c)
-target_link_libraries(kimodo-exportd PRIVATE kxcore PkgConfig::LIBUV Threads::Threads)
+file(GLOB KX_DAEMON_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/daemon/*.c)
+list(REMOVE_ITEM KX_DAEMON_SRC ${CMAKE_SOURCE_DIR}/daemon/paths.c ${CMAKE_SOURCE_DIR}/daemon/job.c)
+if(EXISTS ${CMAKE_SOURCE_DIR}/daemon/main.c)
+  add_executable(kimodo-exportd ${KX_DAEMON_SRC})
+  target_link_libraries(kimodo-exportd PRIVATE kxcore PkgConfig::LIBUV Threads::Threads)
+endif()
 
 # client library and CLI
-add_library(kxclient STATIC client/kxclient.c client/npz_read.c)
+file(GLOB KX_CLIENT_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/client/*.c)
+list(REMOVE_ITEM KX_CLIENT_SRC ${CMAKE_SOURCE_DIR}/client/cli.c)
+add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::ZLIB PkgConfig::CJSON)
-add_executable(kimodo-export client/cli.c)
-target_link_libraries(kimodo-export PRIVATE kxclient)
+if(EXISTS ${CMAKE_SOURCE_DIR}/client/cli.c)
+  add_executable(kimodo-export client/cli.c)
+  target_link_libraries(kimodo-export PRIVATE kxclient)
+endif()
 
 if(KX_BUILD_TESTS)
   enable_testing()

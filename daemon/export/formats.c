@@ -1,0 +1,1 @@
+int kx__placeholder_core;
