@@ -1,0 +1,34 @@
+/* Reads numpy .npz files (stored or deflated members, npy format 1.0/2.0/3.0 headers,
+ * zip64 records). Used by the CLI to push Kimodo outputs, and by tests. */
+#ifndef KX_NPZ_READ_H
+#define KX_NPZ_READ_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "kxp.h"
+
+typedef struct kx_npz_array {
+  char name[KX_NAME_MAX]; /* member name without ".npy" */
+  char descr[16];         /* numpy dtype string as in the header: "<f4", "|b1", "<U7", ... */
+  size_t itemsize;
+  int ndim;
+  uint64_t shape[KX_MAX_DIMS];
+  int fortran_order;      /* refused (bad_request) when true */
+  void *data;             /* raw little-endian bytes, C order, malloc'd */
+  size_t nbytes;
+} kx_npz_array;
+
+typedef struct kx_npz {
+  int n;
+  kx_npz_array *arrays;
+} kx_npz;
+
+/* Errors: io_error (cannot read the file), bad_request (not a valid npz/npy; the message
+ * names the member and what is wrong). CRCs are checked. */
+int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err);
+int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err);
+const kx_npz_array *kx_npz_get(const kx_npz *z, const char *name);
+void kx_npz_free(kx_npz *z);
+
+#endif
