@@ -28,7 +28,10 @@ const kx_format_desc *kx_format_find(const char *name);
 const kx_format_desc *kx_format_at(int i); /* NULL past the end */
 int kx_format_count(void);
 
-/* Exporters */
-int kx_export_npz(const kx_motion *m, kx_sink *sink, kx_error *err);
+/* Exporters: one file each under daemon/export/ */
+int kx_export_npz(const kx_motion *m, kx_sink *sink, kx_error *err);       /* npz.c */
+int kx_export_bvh(const kx_motion *m, kx_sink *sink, kx_error *err);       /* bvh.c */
+int kx_export_qpos_csv(const kx_motion *m, kx_sink *sink, kx_error *err);  /* qpos_csv.c */
+int kx_export_amass(const kx_motion *m, kx_sink *sink, kx_error *err);     /* amass.c */
 
 #endif
