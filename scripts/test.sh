@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# Set-up, then the whole suite twice: a normal build (build/) and an ASan+UBSan build
+# with clang (build-asan/).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+scripts/setup.sh build
+ctest --test-dir build --output-on-failure -j2
+
+CC=clang scripts/setup.sh build-asan -DKX_SANITIZE=ON -DCMAKE_C_COMPILER=clang
+ctest --test-dir build-asan --output-on-failure -j2
