@@ -1,0 +1,26 @@
+/* Skeleton lookup over the generated tables (skeleton_tables.c). */
+#include "skeleton.h"
+
+#include <string.h>
+
+extern const kx_skeleton kx_skeleton_somaskel30;
+extern const kx_skeleton kx_skeleton_somaskel77;
+extern const kx_skeleton kx_skeleton_g1skel34;
+extern const kx_skeleton kx_skeleton_smplx22;
+
+const kx_skeleton *kx_skeleton_get(kx_skel_id id) {
+  switch (id) {
+    case KX_SKEL_SOMA30: return &kx_skeleton_somaskel30;
+    case KX_SKEL_SOMA77: return &kx_skeleton_somaskel77;
+    case KX_SKEL_G1SKEL34: return &kx_skeleton_g1skel34;
+    case KX_SKEL_SMPLX22: return &kx_skeleton_smplx22;
+    default: return NULL;
+  }
+}
+
+int kx_skeleton_joint(const kx_skeleton *s, const char *name) {
+  if (!s || !name) return -1;
+  for (int j = 0; j < s->num_joints; j++)
+    if (strcmp(s->joint_names[j], name) == 0) return j;
+  return -1;
+}
