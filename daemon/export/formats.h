@@ -1,5 +1,9 @@
 /* The table of export formats: adding a format is one exporter file and one entry in
- * formats.c. */
+ * formats.c.
+ * Rule: a format whose export_fn is NULL is named by the protocol but not implemented; a
+ * request naming it gets unsupported_format, and it is never a default (whatever its
+ * `defaults` bits say). A format asked for a skeleton outside `skeletons` is
+ * unsupported_format too. */
 #ifndef KX_FORMATS_H
 #define KX_FORMATS_H
 

@@ -1,0 +1,118 @@
+/* .npy headers exactly as numpy 1.24 (np.lib.format._write_array_header) writes them, so
+ * our files are byte-identical to np.savez output:
+ *   dict text "{'descr': ..., 'fortran_order': False, 'shape': (...), }"
+ *   + (ndim > 0) 21 - len(repr(shape[0])) spaces of growth room (GROWTH_AXIS_MAX_DIGITS)
+ *   + padding spaces and '\n' so magic..'\n' is a multiple of 64 — numpy pads a full 64
+ *     when the text already ends on a boundary (padlen = 64 - (len % 64)).
+ * Version 1.0 (u16 length) unless that overflows, then 2.0 (u32). */
+#include <stdio.h>
+#include <string.h>
+
+#include "npy.h"
+
+#define NPY_GROWTH_AXIS_MAX_DIGITS 21
+
+size_t kx_npy_itemsize(const char *descr) {
+  if (descr == NULL)
+    return 0;
+  static const struct {
+    const char *descr;
+    size_t size;
+  } fixed[] = {{"<f4", 4}, {"<f8", 8}, {"<i8", 8}, {"|b1", 1}, {"|u1", 1}};
+  for (size_t i = 0; i < sizeof fixed / sizeof fixed[0]; i++)
+    if (strcmp(descr, fixed[i].descr) == 0)
+      return fixed[i].size;
+  /* "<U<n>": n UTF-32 code units, n >= 1 without leading zeros (numpy's repr) */
+  if (descr[0] != '<' || descr[1] != 'U' || descr[2] < '1' || descr[2] > '9')
+    return 0;
+  size_t n = 0;
+  for (const char *p = descr + 2; *p; p++) {
+    if (*p < '0' || *p > '9' || n > 100000000)
+      return 0;
+    n = n * 10 + (size_t)(*p - '0');
+  }
+  return n * 4;
+}
+
+static int u64_digits(uint64_t v) {
+  int d = 1;
+  while (v >= 10) {
+    v /= 10;
+    d++;
+  }
+  return d;
+}
+
+/* Appends formatted text at *pos; returns -1 when it does not fit. */
+static int put(uint8_t *out, size_t cap, size_t *pos, const char *s, size_t n) {
+  if (n > cap - *pos)
+    return -1;
+  memcpy(out + *pos, s, n);
+  *pos += n;
+  return 0;
+}
+
+static int put_str(uint8_t *out, size_t cap, size_t *pos, const char *s) {
+  return put(out, cap, pos, s, strlen(s));
+}
+
+static int put_u64(uint8_t *out, size_t cap, size_t *pos, uint64_t v) {
+  char buf[24];
+  int n = snprintf(buf, sizeof buf, "%llu", (unsigned long long)v);
+  return put(out, cap, pos, buf, (size_t)n);
+}
+
+size_t kx_npy_header(uint8_t *out, size_t cap, const char *descr, int ndim,
+                     const uint64_t *shape) {
+  if (kx_npy_itemsize(descr) == 0 || ndim < 0 || cap < 12)
+    return 0;
+  /* The dict goes after a v1 prefix (10 bytes); moved by 2 if v2 is needed. */
+  size_t pos = 10;
+  if (put_str(out, cap, &pos, "{'descr': '") < 0 || put_str(out, cap, &pos, descr) < 0 ||
+      put_str(out, cap, &pos, "', 'fortran_order': False, 'shape': (") < 0)
+    return 0;
+  for (int i = 0; i < ndim; i++) {
+    if (i > 0 && put_str(out, cap, &pos, ", ") < 0)
+      return 0;
+    if (put_u64(out, cap, &pos, shape[i]) < 0)
+      return 0;
+  }
+  if (ndim == 1 && put_str(out, cap, &pos, ",") < 0) /* Python's 1-tuple: (5,) */
+    return 0;
+  if (put_str(out, cap, &pos, "), }") < 0)
+    return 0;
+  size_t text = pos - 10;
+  if (ndim > 0)
+    text += (size_t)(NPY_GROWTH_AXIS_MAX_DIGITS - u64_digits(shape[0]));
+
+  size_t prefix = 10;
+  size_t hlen = text + 1; /* with the final '\n' */
+  size_t padlen = KX_NPY_ALIGN - (prefix + hlen) % KX_NPY_ALIGN;
+  if (hlen + padlen > 0xFFFF) {
+    prefix = 12;
+    padlen = KX_NPY_ALIGN - (prefix + hlen) % KX_NPY_ALIGN;
+  }
+  size_t total = prefix + hlen + padlen;
+  if (total > cap || hlen + padlen > 0xFFFFFFFFu)
+    return 0;
+  size_t dict_len = pos - 10;
+  if (prefix == 12)
+    memmove(out + 12, out + 10, dict_len);
+  memset(out + prefix + dict_len, ' ', total - 1 - prefix - dict_len);
+  out[total - 1] = '\n';
+
+  memcpy(out, "\x93NUMPY", 6);
+  uint32_t len = (uint32_t)(hlen + padlen);
+  if (prefix == 10) {
+    out[6] = 1;
+    out[7] = 0;
+    out[8] = (uint8_t)len;
+    out[9] = (uint8_t)(len >> 8);
+  } else {
+    out[6] = 2;
+    out[7] = 0;
+    for (int i = 0; i < 4; i++)
+      out[8 + i] = (uint8_t)(len >> (8 * i));
+  }
+  return total;
+}
