@@ -1,0 +1,117 @@
+/* libkxclient: a blocking KXP1 client (Unix or TCP socket, no event loop).
+ *
+ * Errors are kx_error values: a failure of the transport or of this side (cannot connect,
+ * timeout, connection closed, bad arguments) returns -1 with err set (io_error for the
+ * transport, bad_request for arguments). A reply the daemon sends is a success at this
+ * level even when it says ok=false: the reply carries the daemon's code and message.
+ *
+ * Pipelining: kx_client_send_* only write a request; kx_client_recv_reply reads the next
+ * reply. A caller may send N requests and then read N replies, which come back in order.
+ * Not thread-safe: one client per thread. */
+#ifndef KX_CLIENT_H
+#define KX_CLIENT_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include <cjson/cJSON.h>
+
+#include "kxp.h"
+
+#define KX_CLIENT_DEFAULT_TIMEOUT_MS 60000
+
+typedef struct kx_client kx_client;
+
+/* Connects to a Unix socket path. timeout_ms bounds the connect and every later wait for
+ * the socket (0: wait forever). */
+int kx_client_connect_unix(const char *path, int timeout_ms, kx_client **out, kx_error *err);
+/* Connects to host:port (getaddrinfo; every address is tried in turn). */
+int kx_client_connect_tcp(const char *host, const char *port, int timeout_ms,
+                          kx_client **out, kx_error *err);
+/* "HOST:PORT" or "[V6ADDR]:PORT". */
+int kx_client_connect_tcp_addr(const char *hostport, int timeout_ms, kx_client **out,
+                               kx_error *err);
+void kx_client_close(kx_client *c);
+
+/* Added to every request that does not carry its own token (NULL clears it). */
+int kx_client_set_token(kx_client *c, const char *token, kx_error *err);
+void kx_client_set_timeout(kx_client *c, int timeout_ms);
+int kx_client_fd(const kx_client *c);
+
+/* ---- requests -------------------------------------------------------- */
+
+/* One array of an export, in the caller's memory (C order, little-endian). The data is
+ * written straight from this pointer; nothing is copied. */
+typedef struct kx_client_array {
+  const char *name;
+  const char *dtype;         /* "<f4", "<f8", "|b1" or "|u1" */
+  int ndim;                  /* 1..KX_MAX_DIMS */
+  uint64_t shape[KX_MAX_DIMS];
+  const void *data;          /* itemsize * prod(shape) bytes */
+} kx_client_array;
+
+typedef struct kx_export_opts {
+  const char *skeleton;      /* NULL: not sent */
+  const char *model;         /* NULL: not sent */
+  double fps;                /* <= 0: not sent (the daemon's default, 30) */
+  const char *output;        /* the stem; required */
+  const char *const *formats;
+  int n_formats;             /* < 0 or formats NULL: not sent (defaults); 0: sent empty */
+  int overwrite;
+  int compress;
+  const char *token;         /* NULL: the client's token, if any */
+  const char *id;            /* NULL: not sent */
+  /* Extra keys merged into the header; a key here replaces the one built from the fields
+   * above ("arrays" excepted: it is refused, since it must describe the payload). */
+  const cJSON *extra;
+} kx_export_opts;
+
+/* Builds the export header (the JSON text) and the payload length: arrays are laid out in
+ * the order given, back to back, starting at offset 0. *json is malloc'd. */
+int kx_client_export_header(const kx_client_array *arrays, int n_arrays,
+                            const kx_export_opts *opts, char **json, uint64_t *payload_len,
+                            kx_error *err);
+
+int kx_client_send_export(kx_client *c, const kx_client_array *arrays, int n_arrays,
+                          const kx_export_opts *opts, kx_error *err);
+/* {"op": op, "id": id?, "token": ...?}. */
+int kx_client_send_op(kx_client *c, const char *op, const char *id, kx_error *err);
+/* Sends any header object (the client's token is added when it has none) and a raw
+ * payload; for tests and callers that build their own requests. */
+int kx_client_send_raw(kx_client *c, const cJSON *header, const void *payload,
+                       uint64_t payload_len, kx_error *err);
+
+/* ---- replies --------------------------------------------------------- */
+
+typedef struct kx_reply {
+  int ok;
+  kx_code code;              /* KX_OK when ok; KX_CODE_COUNT for a code this build lacks */
+  char code_name[32];        /* the code as sent ("" when ok) */
+  char *message;             /* "" when ok */
+  char *id;                  /* NULL when the reply has none */
+  int n_paths;
+  char **paths;              /* relative to the daemon's output root, in the order written */
+  long samples;              /* -1 when absent */
+  long frames;               /* -1 when absent */
+  double elapsed_ms;         /* -1 when absent */
+  cJSON *json;               /* the whole reply object, owned by the reply */
+} kx_reply;
+
+/* Reads the next reply. Returns 0 with *r filled (free with kx_reply_free), or -1:
+ * io_error (timeout, closed connection, read error) or bad_frame (not a KXP1 reply). */
+int kx_client_recv_reply(kx_client *c, kx_reply *r, kx_error *err);
+void kx_reply_free(kx_reply *r);
+/* Copies a failed reply's code and message into *err and returns -1; returns 0 when ok. */
+int kx_reply_error(const kx_reply *r, kx_error *err);
+
+/* ---- one-call helpers (send, then receive) ----------------------------- */
+
+int kx_client_export(kx_client *c, const kx_client_array *arrays, int n_arrays,
+                     const kx_export_opts *opts, kx_reply *r, kx_error *err);
+/* These fail (-1) also when the daemon answers ok=false, with its code and message. */
+int kx_client_ping(kx_client *c, char *version, size_t version_cap, kx_error *err);
+/* The stats reply as JSON text (malloc'd, formatted) or as an object (cJSON_Delete it). */
+int kx_client_stats(kx_client *c, char **json_text, kx_error *err);
+int kx_client_stats_json(kx_client *c, cJSON **obj, kx_error *err);
+
+#endif
