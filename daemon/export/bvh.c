@@ -1,0 +1,237 @@
+/* BVH export for SOMA motions on somaskel77, laid out as Kimodo's exporter writes it:
+ * a `Root` wrapper at the origin, `Hips` with six channels carrying the root motion, the
+ * other joints with Z-Y-X rotation channels, OFFSETs from the BVH rest layout, everything in
+ * centimetres. Rotations are re-expressed in the standard T-pose that layout is drawn in.
+ * Numbers go through numfmt (exactly "%.6f") into a large buffer written in blocks. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "formats.h"
+#include "numfmt.h"
+#include "rotation.h"
+
+#define BVH_BUF_CAP (256u << 10)
+#define BVH_DECIMALS 6
+#define BVH_CM 100.0
+
+static const char *const bvh_six_channels =
+    "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation";
+static const char *const bvh_three_channels = "CHANNELS 3 Zrotation Yrotation Xrotation";
+
+typedef struct bvh_out {
+  kx_sink *sink;
+  char *buf;
+  size_t len;
+} bvh_out;
+
+static int out_flush(bvh_out *o, kx_error *err) {
+  if (o->len == 0)
+    return 0;
+  size_t n = o->len;
+  o->len = 0;
+  return kx_sink_write(o->sink, o->buf, n, err);
+}
+
+/* Makes room for n more bytes. */
+static int out_room(bvh_out *o, size_t n, kx_error *err) {
+  return o->len + n > BVH_BUF_CAP ? out_flush(o, err) : 0;
+}
+
+static void out_mem(bvh_out *o, const char *s, size_t n) {
+  memcpy(o->buf + o->len, s, n);
+  o->len += n;
+}
+
+static void out_str(bvh_out *o, const char *s) { out_mem(o, s, strlen(s)); }
+
+static void out_indent(bvh_out *o, int level) {
+  for (int i = 0; i < level; i++)
+    out_mem(o, "  ", 2);
+}
+
+static void out_num(bvh_out *o, double v) {
+  o->len += kx_fmt_fixed(v, BVH_DECIMALS, o->buf + o->len);
+}
+
+/* One line per hierarchy element; a line's longest part is three numbers. */
+#define BVH_LINE_MAX (3 * KX_FMT_MAX + 512)
+
+/* JOINT j and its subtree, children in joint-index order; appends j to order[]. */
+static int write_joint(bvh_out *o, const kx_skeleton *s, int j, int level, int *order,
+                       int *n_order, kx_error *err) {
+  const int *par = s->parents;
+  const double (*b)[3] = s->bvh_neutral_joints;
+  order[(*n_order)++] = j;
+  if (out_room(o, BVH_LINE_MAX * 4, err) < 0)
+    return -1;
+  out_indent(o, level);
+  out_str(o, "JOINT ");
+  out_str(o, s->joint_names[j]);
+  out_str(o, "\n");
+  out_indent(o, level);
+  out_str(o, "{\n");
+  double off[3];
+  if (par[j] < 0) {
+    /* The README fixes Hips at 0 100 0 (Kimodo: b[root]·100, or 1 m up when that is the
+     * origin, which it is for somaskel77); the position channels replace it anyway. */
+    off[0] = 0.0, off[1] = BVH_CM, off[2] = 0.0;
+  } else {
+    for (int k = 0; k < 3; k++)
+      off[k] = (b[j][k] - b[par[j]][k]) * BVH_CM;
+  }
+  out_indent(o, level + 1);
+  out_str(o, "OFFSET");
+  for (int k = 0; k < 3; k++) {
+    out_str(o, " ");
+    out_num(o, off[k]);
+  }
+  out_str(o, "\n");
+  out_indent(o, level + 1);
+  out_str(o, par[j] < 0 ? bvh_six_channels : bvh_three_channels);
+  out_str(o, "\n");
+  for (int c = j + 1; c < s->num_joints; c++)
+    if (par[c] == j && write_joint(o, s, c, level + 1, order, n_order, err) < 0)
+      return -1;
+  if (out_room(o, BVH_LINE_MAX, err) < 0)
+    return -1;
+  out_indent(o, level);
+  out_str(o, "}\n");
+  return 0;
+}
+
+static int write_header(bvh_out *o, const kx_motion *m, int *order, kx_error *err) {
+  const kx_skeleton *s = m->skel;
+  int root = -1;
+  for (int j = 0; j < s->num_joints && root < 0; j++)
+    if (s->parents[j] < 0)
+      root = j;
+  if (root < 0)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s has no root joint", s->name);
+  out_str(o, "HIERARCHY\nROOT Root\n{\n  OFFSET 0 0 0\n  ");
+  out_str(o, bvh_six_channels);
+  out_str(o, "\n");
+  int n_order = 0;
+  if (write_joint(o, s, root, 1, order, &n_order, err) < 0)
+    return -1;
+  if (n_order != s->num_joints)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s is not one tree", s->name);
+  if (out_room(o, BVH_LINE_MAX, err) < 0)
+    return -1;
+  char num[KX_FMT_MAX];
+  kx_fmt_repr(1.0 / m->fps, num); /* Kimodo writes f"{1.0 / fps}", Python's repr */
+  char line[KX_FMT_MAX + 64];
+  int n = snprintf(line, sizeof line, "}\nMOTION\nFrames: %d\nFrame Time: %s\n", m->T, num);
+  out_mem(o, line, (size_t)n);
+  return 0;
+}
+
+/* numpy.unwrap over frames, as Kimodo applies to its Euler channels so curves stay
+ * continuous across the ±180° wrap: corrections accumulate from raw differences. */
+static double unwrap_deg(double raw, double *prev_raw, double *correction, int first) {
+  if (!first) {
+    double dd = raw - *prev_raw;
+    if (fabs(dd) >= 180.0) {
+      double ddmod = (dd + 180.0) - 360.0 * floor((dd + 180.0) / 360.0) - 180.0;
+      if (ddmod == -180.0 && dd > 0)
+        ddmod = 180.0;
+      *correction += ddmod - dd;
+    }
+  }
+  *prev_raw = raw;
+  return raw + *correction;
+}
+
+typedef struct bvh_frame_state {
+  double *gp;      /* [J][9] G' = G·S for the current frame */
+  double *prev;    /* [J][3] last raw Euler angles */
+  double *corr;    /* [J][3] accumulated unwrap corrections */
+} bvh_frame_state;
+
+static int write_value(bvh_out *o, double v, int t, const char *joint, int last,
+                       kx_error *err) {
+  if (!isfinite(v))
+    return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value for joint %s at frame %d",
+                   joint, t);
+  if (out_room(o, KX_FMT_MAX + 1, err) < 0)
+    return -1;
+  out_num(o, v);
+  o->buf[o->len++] = last ? '\n' : ' ';
+  return 0;
+}
+
+static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order,
+                       bvh_frame_state *st, kx_error *err) {
+  const kx_skeleton *s = m->skel;
+  int J = m->J;
+  const float *G = m->global_rot_mats + (size_t)t * J * 9;
+  for (int j = 0; j < J; j++) {
+    double g[9], sm[9];
+    kx_mat3_from_f32(G + (size_t)j * 9, g);
+    kx_mat3_from_f32(s->t_pose_global_offsets[j], sm);
+    kx_mat3_mul(g, sm, st->gp + (size_t)j * 9);
+  }
+  if (out_room(o, 64, err) < 0)
+    return -1;
+  /* the Root wrapper's six channels */
+  out_str(o, "0.000000 0.000000 0.000000 0.000000 0.000000 0.000000 ");
+  for (int k = 0; k < J; k++) {
+    int j = order[k], p = s->parents[j];
+    const char *name = s->joint_names[j];
+    double local[9], zyx[3];
+    if (p < 0)
+      memcpy(local, st->gp + (size_t)j * 9, sizeof local);
+    else
+      kx_mat3_mul_tn(st->gp + (size_t)p * 9, st->gp + (size_t)j * 9, local);
+    if (p < 0)
+      for (int c = 0; c < 3; c++)
+        if (write_value(o, (double)m->root_positions[(size_t)t * 3 + c] * BVH_CM, t, name, 0,
+                        err) < 0)
+          return -1;
+    kx_mat3_to_euler_zyx_deg(local, zyx);
+    for (int c = 0; c < 3; c++) {
+      double v = unwrap_deg(zyx[c], st->prev + j * 3 + c, st->corr + j * 3 + c, t == 0);
+      if (write_value(o, v, t, name, k == J - 1 && c == 2, err) < 0)
+        return -1;
+    }
+  }
+  return 0;
+}
+
+int kx_export_bvh(const kx_motion *m, kx_sink *sink, kx_error *err) {
+  const kx_skeleton *s = m->skel;
+  if (!s || s->id != KX_SKEL_SOMA77 || !s->bvh_neutral_joints || !s->t_pose_global_offsets)
+    return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: bvh is for SOMA skeletons only, not %s",
+                   s ? s->name : "(none)");
+  if (m->J != s->num_joints || m->T < 1 || !m->global_rot_mats || !m->root_positions)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: motion is not a normalised %s motion", s->name);
+  if (!(m->fps > 0.0) || !isfinite(1.0 / m->fps))
+    return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
+
+  int J = m->J, rc = -1;
+  bvh_out o = {.sink = sink, .buf = malloc(BVH_BUF_CAP), .len = 0};
+  int *order = malloc(sizeof(int) * (size_t)J);
+  bvh_frame_state st = {
+      .gp = malloc(sizeof(double) * 9 * (size_t)J),
+      .prev = calloc((size_t)J * 3, sizeof(double)),
+      .corr = calloc((size_t)J * 3, sizeof(double)),
+  };
+  if (!o.buf || !order || !st.gp || !st.prev || !st.corr) {
+    kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
+    goto done;
+  }
+  if (write_header(&o, m, order, err) < 0)
+    goto done;
+  for (int t = 0; t < m->T; t++)
+    if (write_frame(&o, m, t, order, &st, err) < 0)
+      goto done;
+  rc = out_flush(&o, err);
+done:
+  free(o.buf);
+  free(order);
+  free(st.gp);
+  free(st.prev);
+  free(st.corr);
+  return rc;
+}
