@@ -1,1 +1,63 @@
+/* Error values: a protocol code plus a message that names the field. */
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+
 #include "kxp.h"
+
+/* Indexed by kx_code; these are the wire names (PROTOCOL.md, "Error codes"). */
+static const char *const kx_code_names[KX_CODE_COUNT] = {
+    [KX_OK] = "ok",
+    [KX_E_BAD_FRAME] = "bad_frame",
+    [KX_E_TOO_LARGE] = "too_large",
+    [KX_E_BAD_JSON] = "bad_json",
+    [KX_E_BAD_REQUEST] = "bad_request",
+    [KX_E_UNKNOWN_OP] = "unknown_op",
+    [KX_E_UNKNOWN_SKELETON] = "unknown_skeleton",
+    [KX_E_BAD_SHAPE] = "bad_shape",
+    [KX_E_BAD_DTYPE] = "bad_dtype",
+    [KX_E_BAD_VALUES] = "bad_values",
+    [KX_E_UNSUPPORTED_FORMAT] = "unsupported_format",
+    [KX_E_BAD_PATH] = "bad_path",
+    [KX_E_EXISTS] = "exists",
+    [KX_E_IO_ERROR] = "io_error",
+    [KX_E_UNAUTHORIZED] = "unauthorized",
+    [KX_E_BUSY] = "busy",
+    [KX_E_SHUTTING_DOWN] = "shutting_down",
+    [KX_E_INTERNAL] = "internal",
+};
+
+int kx_fail(kx_error *err, kx_code code, const char *fmt, ...) {
+  if (err == NULL)
+    return -1;
+  err->code = code;
+  va_list ap;
+  va_start(ap, fmt);
+  /* vsnprintf truncates and always NUL-terminates; a formatting error leaves "". */
+  if (vsnprintf(err->message, sizeof err->message, fmt, ap) < 0)
+    err->message[0] = '\0';
+  va_end(ap);
+  return -1;
+}
+
+void kx_error_clear(kx_error *err) {
+  if (err == NULL)
+    return;
+  err->code = KX_OK;
+  err->message[0] = '\0';
+}
+
+const char *kx_code_name(kx_code code) {
+  if ((int)code < 0 || code >= KX_CODE_COUNT)
+    return "internal";
+  return kx_code_names[code];
+}
+
+kx_code kx_code_from_name(const char *name) {
+  if (name == NULL)
+    return KX_CODE_COUNT;
+  for (int i = 0; i < KX_CODE_COUNT; i++)
+    if (strcmp(kx_code_names[i], name) == 0)
+      return (kx_code)i;
+  return KX_CODE_COUNT;
+}
