@@ -1,0 +1,565 @@
+/* kimodo-export: push Kimodo NPZ files to kimodo-exportd, ping it, read its stats.
+ * Exit status: 0 success, 1 usage or local error (bad arguments, unreadable file, cannot
+ * connect, timeout), 2 the daemon answered with an error. */
+#include <errno.h>
+#include <getopt.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "kxclient.h"
+#include "npz_read.h"
+
+#define EXIT_LOCAL 1
+#define EXIT_DAEMON 2
+
+/* The dtypes the protocol accepts; other members of a file are skipped with a warning. */
+static const char *const pushable_dtypes[] = {"<f4", "<f8", "|b1", "|u1"};
+
+static const char usage_main[] =
+    "usage: kimodo-export COMMAND [OPTIONS]\n"
+    "\n"
+    "Talks to kimodo-exportd over its KXP1 socket.\n"
+    "\n"
+    "commands:\n"
+    "  push    send Kimodo NPZ files and have the daemon export them\n"
+    "  ping    check that the daemon answers; prints \"ok VERSION\"\n"
+    "  stats   print the daemon's counters as JSON\n"
+    "  help    show this text, or `kimodo-export help COMMAND`\n"
+    "\n"
+    "Run `kimodo-export COMMAND --help` for a command's options.\n"
+    "Exit status: 0 ok, 1 usage or local error (including cannot connect or timeout),\n"
+    "2 the daemon answered with an error (printed as `error: CODE: MESSAGE`).\n";
+
+static const char usage_conn[] =
+    "connection (one is required):\n"
+    "  --socket PATH        the daemon's Unix socket\n"
+    "  --tcp HOST:PORT      the daemon's TCP listener ([ADDR]:PORT for IPv6)\n"
+    "  --token-file FILE    send the token in FILE (trailing whitespace removed)\n"
+    "  --timeout SECONDS    give up when the daemon makes no progress for this long\n"
+    "                       (default 60; 0 waits forever)\n"
+    "  -h, --help           show this text\n";
+
+static const char usage_push[] =
+    "usage: kimodo-export push (--socket PATH | --tcp HOST:PORT)\n"
+    "                          (--skeleton S | --model M) [--fps F] --output STEM\n"
+    "                          [--formats npz,bvh,csv,amass] [--overwrite] [--compress]\n"
+    "                          [--token-file FILE] [--id ID] FILE.npz...\n"
+    "\n"
+    "Reads each FILE.npz (stored or deflated) and sends all of its arrays in one export\n"
+    "request. One file is sent as one sample (shapes [T,...]); several files are stacked\n"
+    "into one batch [B,T,...] in the order given, so they must hold the same arrays with\n"
+    "the same dtypes and shapes. Arrays whose dtype is not one of <f4 <f8 |b1 |u1 (the\n"
+    "protocol's dtypes) are skipped with a warning on stderr; a file left with no array\n"
+    "is an error.\n"
+    "\n"
+    "Prints the paths the daemon wrote, relative to its output root, one per line.\n"
+    "\n"
+    "export options:\n"
+    "  --skeleton S         somaskel30 | somaskel77 | g1skel34 | smplx22\n"
+    "  --model M            a Kimodo model name (e.g. Kimodo-SOMA-RP-v1), instead of --skeleton\n"
+    "  --fps F              frame rate (default: the daemon's, 30)\n"
+    "  -o, --output STEM    output stem, relative to the daemon's output root\n"
+    "  --formats LIST       comma-separated formats (default: the daemon's, as Kimodo's CLI)\n"
+    "  --overwrite          replace existing files\n"
+    "  --compress           deflate the NPZ members\n"
+    "  --id ID              request id (echoed by the daemon)\n"
+    "\n";
+
+static const char usage_ping[] =
+    "usage: kimodo-export ping (--socket PATH | --tcp HOST:PORT) [--token-file FILE]\n"
+    "\n"
+    "Sends a ping and prints \"ok VERSION\".\n"
+    "\n";
+
+static const char usage_stats[] =
+    "usage: kimodo-export stats (--socket PATH | --tcp HOST:PORT) [--token-file FILE]\n"
+    "\n"
+    "Prints the daemon's counters (requests, errors, bytes, files, queue, workers, uptime)\n"
+    "as JSON.\n"
+    "\n";
+
+typedef struct cli_opts {
+  const char *socket_path;
+  const char *tcp;
+  const char *token_file;
+  double timeout_s;
+  const char *skeleton;
+  const char *model;
+  double fps;
+  const char *output;
+  const char *formats;
+  int overwrite;
+  int compress;
+  const char *id;
+} cli_opts;
+
+static void print_error(const kx_error *e) {
+  fprintf(stderr, "error: %s: %s\n", kx_code_name(e->code), e->message);
+}
+
+static int usage_error(const char *cmd, const char *msg) {
+  fprintf(stderr, "kimodo-export %s: %s\nTry `kimodo-export %s --help`.\n", cmd, msg, cmd);
+  return EXIT_LOCAL;
+}
+
+static void print_usage(const char *cmd) {
+  if (strcmp(cmd, "push") == 0)
+    fputs(usage_push, stdout);
+  else if (strcmp(cmd, "ping") == 0)
+    fputs(usage_ping, stdout);
+  else
+    fputs(usage_stats, stdout);
+  fputs(usage_conn, stdout);
+}
+
+/* ---- options ---------------------------------------------------------- */
+
+enum {
+  OPT_SOCKET = 256,
+  OPT_TCP,
+  OPT_TOKEN_FILE,
+  OPT_TIMEOUT,
+  OPT_SKELETON,
+  OPT_MODEL,
+  OPT_FPS,
+  OPT_FORMATS,
+  OPT_OVERWRITE,
+  OPT_COMPRESS,
+  OPT_ID,
+};
+
+static int parse_positive(const char *s, double *out, int allow_zero) {
+  char *end;
+  errno = 0;
+  double v = strtod(s, &end);
+  if (errno != 0 || end == s || *end != '\0' || !isfinite(v) || v < 0 || (!allow_zero && v == 0))
+    return -1;
+  *out = v;
+  return 0;
+}
+
+/* Parses argv (argv[0] is the command). Returns -1 on a usage error (already reported),
+ * 1 when --help was shown, 0 otherwise; *first_file is the index of the first operand. */
+static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *first_file) {
+  static const struct option longopts[] = {
+      {"socket", required_argument, NULL, OPT_SOCKET},
+      {"tcp", required_argument, NULL, OPT_TCP},
+      {"token-file", required_argument, NULL, OPT_TOKEN_FILE},
+      {"timeout", required_argument, NULL, OPT_TIMEOUT},
+      {"skeleton", required_argument, NULL, OPT_SKELETON},
+      {"model", required_argument, NULL, OPT_MODEL},
+      {"fps", required_argument, NULL, OPT_FPS},
+      {"output", required_argument, NULL, 'o'},
+      {"formats", required_argument, NULL, OPT_FORMATS},
+      {"overwrite", no_argument, NULL, OPT_OVERWRITE},
+      {"compress", no_argument, NULL, OPT_COMPRESS},
+      {"id", required_argument, NULL, OPT_ID},
+      {"help", no_argument, NULL, 'h'},
+      {NULL, 0, NULL, 0},
+  };
+  int push = strcmp(cmd, "push") == 0;
+  char msg[512];
+  memset(o, 0, sizeof *o);
+  o->timeout_s = KX_CLIENT_DEFAULT_TIMEOUT_MS / 1000.0;
+  optind = 1;
+  opterr = 0;
+  int ch;
+  while ((ch = getopt_long(argc, argv, ":ho:", longopts, NULL)) != -1) {
+    if (!push && (ch >= OPT_SKELETON || ch == 'o')) {
+      snprintf(msg, sizeof msg, "option '%s' is only for push", argv[optind - 1]);
+      return usage_error(cmd, msg), -1;
+    }
+    switch (ch) {
+    case 'h':
+      print_usage(cmd);
+      return 1;
+    case OPT_SOCKET: o->socket_path = optarg; break;
+    case OPT_TCP: o->tcp = optarg; break;
+    case OPT_TOKEN_FILE: o->token_file = optarg; break;
+    case OPT_TIMEOUT:
+      if (parse_positive(optarg, &o->timeout_s, 1) < 0 || o->timeout_s > 86400)
+        return usage_error(cmd, "--timeout: expected seconds between 0 and 86400"), -1;
+      break;
+    case OPT_SKELETON: o->skeleton = optarg; break;
+    case OPT_MODEL: o->model = optarg; break;
+    case OPT_FPS:
+      if (parse_positive(optarg, &o->fps, 0) < 0)
+        return usage_error(cmd, "--fps: expected a positive number"), -1;
+      break;
+    case 'o': o->output = optarg; break;
+    case OPT_FORMATS: o->formats = optarg; break;
+    case OPT_OVERWRITE: o->overwrite = 1; break;
+    case OPT_COMPRESS: o->compress = 1; break;
+    case OPT_ID: o->id = optarg; break;
+    case ':':
+      snprintf(msg, sizeof msg, "option '%s' needs a value", argv[optind - 1]);
+      return usage_error(cmd, msg), -1;
+    default:
+      snprintf(msg, sizeof msg, "unknown option '%s'", argv[optind - 1]);
+      return usage_error(cmd, msg), -1;
+    }
+  }
+  *first_file = optind;
+  if ((o->socket_path != NULL) == (o->tcp != NULL))
+    return usage_error(cmd, "give exactly one of --socket PATH or --tcp HOST:PORT"), -1;
+  if (push) {
+    if (o->skeleton == NULL && o->model == NULL)
+      return usage_error(cmd, "give --skeleton S or --model M"), -1;
+    if (o->output == NULL)
+      return usage_error(cmd, "--output STEM is required"), -1;
+    if (optind >= argc)
+      return usage_error(cmd, "no FILE.npz given"), -1;
+  } else if (optind < argc) {
+    snprintf(msg, sizeof msg, "unexpected argument '%s'", argv[optind]);
+    return usage_error(cmd, msg), -1;
+  }
+  return 0;
+}
+
+/* Reads the token, dropping trailing whitespace (files usually end in a newline). */
+static int read_token(const char *path, char *tok, size_t cap, kx_error *err) {
+  FILE *f = fopen(path, "rb");
+  if (f == NULL)
+    return kx_fail(err, KX_E_IO_ERROR, "--token-file %s: %s", path, strerror(errno));
+  size_t n = fread(tok, 1, cap, f);
+  int rerr = ferror(f);
+  fclose(f);
+  if (rerr)
+    return kx_fail(err, KX_E_IO_ERROR, "--token-file %s: read error", path);
+  if (n == cap)
+    return kx_fail(err, KX_E_BAD_REQUEST, "--token-file %s: longer than %zu bytes", path, cap - 1);
+  while (n > 0 && strchr(" \t\r\n", tok[n - 1]) != NULL)
+    n--;
+  tok[n] = '\0';
+  if (n == 0)
+    return kx_fail(err, KX_E_BAD_REQUEST, "--token-file %s: the file is empty", path);
+  if (memchr(tok, '\0', n) != NULL)
+    return kx_fail(err, KX_E_BAD_REQUEST, "--token-file %s: holds a NUL byte", path);
+  return 0;
+}
+
+static int connect_to(const cli_opts *o, kx_client **c, kx_error *err) {
+  int tmo = (int)(o->timeout_s * 1000);
+  int rc = o->socket_path != NULL ? kx_client_connect_unix(o->socket_path, tmo, c, err)
+                                  : kx_client_connect_tcp_addr(o->tcp, tmo, c, err);
+  if (rc < 0)
+    return -1;
+  if (o->token_file != NULL) {
+    char tok[KX_TOKEN_MAX];
+    if (read_token(o->token_file, tok, sizeof tok, err) < 0 ||
+        kx_client_set_token(*c, tok, err) < 0) {
+      kx_client_close(*c);
+      *c = NULL;
+      return -1;
+    }
+  }
+  return 0;
+}
+
+/* ---- push ------------------------------------------------------------- */
+
+static int pushable(const char *descr) {
+  for (size_t i = 0; i < sizeof pushable_dtypes / sizeof *pushable_dtypes; i++)
+    if (strcmp(descr, pushable_dtypes[i]) == 0)
+      return 1;
+  return 0;
+}
+
+static void shape_str(const kx_npz_array *a, char *buf, size_t cap) {
+  size_t n = (size_t)snprintf(buf, cap, "[");
+  for (int d = 0; d < a->ndim && n < cap; d++)
+    n += (size_t)snprintf(buf + n, cap - n, "%s%llu", d ? "," : "", (unsigned long long)a->shape[d]);
+  if (n < cap)
+    snprintf(buf + n, cap - n, "]");
+}
+
+static int same_layout(const kx_npz_array *a, const kx_npz_array *b) {
+  if (strcmp(a->descr, b->descr) != 0 || a->ndim != b->ndim)
+    return 0;
+  for (int d = 0; d < a->ndim; d++)
+    if (a->shape[d] != b->shape[d])
+      return 0;
+  return 1;
+}
+
+/* The arrays to send, built from the files: unbatched views for one file, stacked copies
+ * for several. `owned` holds the stacked buffers. */
+typedef struct push_set {
+  int n;
+  kx_client_array arrays[KX_MAX_ARRAYS];
+  void *owned[KX_MAX_ARRAYS];
+} push_set;
+
+static void push_set_free(push_set *s) {
+  for (int i = 0; i < s->n; i++)
+    free(s->owned[i]);
+  s->n = 0;
+}
+
+/* Checks that file f matches file 0 on every pushed array (and holds no extra one). */
+static int check_same(const kx_npz *z0, const char *path0, const kx_npz *zf, const char *pathf,
+                      kx_error *err) {
+  int n0 = 0, nf = 0;
+  for (int i = 0; i < z0->n; i++)
+    n0 += pushable(z0->arrays[i].descr);
+  for (int i = 0; i < zf->n; i++)
+    nf += pushable(zf->arrays[i].descr);
+  for (int i = 0; i < z0->n; i++) {
+    const kx_npz_array *a = &z0->arrays[i];
+    if (!pushable(a->descr))
+      continue;
+    const kx_npz_array *b = kx_npz_get(zf, a->name);
+    if (b == NULL || !pushable(b->descr))
+      return kx_fail(err, KX_E_BAD_REQUEST, "%s: no array %s, which %s has; files of a batch "
+                     "must hold the same arrays", pathf, a->name, path0);
+    if (!same_layout(a, b)) {
+      char sa[128], sb[128];
+      shape_str(a, sa, sizeof sa);
+      shape_str(b, sb, sizeof sb);
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: %s is %s %s but %s %s in %s; files of a "
+                     "batch must match", pathf, a->name, b->descr, sb, a->descr, sa, path0);
+    }
+  }
+  if (nf != n0)
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: holds %d arrays to push, %s holds %d; files of "
+                   "a batch must hold the same arrays", pathf, nf, path0, n0);
+  return 0;
+}
+
+static int build_push_set(kx_npz *z, char **paths, int n_files, push_set *s, kx_error *err) {
+  memset(s, 0, sizeof *s);
+  for (int i = 0; i < z[0].n; i++) {
+    const kx_npz_array *a = &z[0].arrays[i];
+    if (!pushable(a->descr)) {
+      fprintf(stderr, "warning: %s: skipping %s (dtype %s; the daemon takes <f4 <f8 |b1 |u1)\n",
+              paths[0], a->name, a->descr);
+      continue;
+    }
+    if (s->n == KX_MAX_ARRAYS) {
+      push_set_free(s);
+      return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d arrays", paths[0], KX_MAX_ARRAYS);
+    }
+    if (n_files > 1 && a->ndim + 1 > KX_MAX_DIMS) {
+      push_set_free(s);
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: %s has %d dimensions, too many to batch",
+                     paths[0], a->name, a->ndim);
+    }
+    kx_client_array *ca = &s->arrays[s->n];
+    ca->name = a->name;
+    ca->dtype = a->descr;
+    if (n_files == 1) {
+      ca->ndim = a->ndim;
+      memcpy(ca->shape, a->shape, sizeof a->shape[0] * (size_t)a->ndim);
+      ca->data = a->data;
+    } else {
+      /* A batch is the files' bytes back to back: [B, ...shape]. */
+      ca->ndim = a->ndim + 1;
+      ca->shape[0] = (uint64_t)n_files;
+      memcpy(ca->shape + 1, a->shape, sizeof a->shape[0] * (size_t)a->ndim);
+      uint8_t *buf = malloc(a->nbytes * (size_t)n_files + 1);
+      if (buf == NULL) {
+        push_set_free(s);
+        return kx_fail(err, KX_E_INTERNAL, "out of memory stacking %s", a->name);
+      }
+      for (int f = 0; f < n_files; f++)
+        memcpy(buf + a->nbytes * (size_t)f, kx_npz_get(&z[f], a->name)->data, a->nbytes);
+      s->owned[s->n] = buf;
+      ca->data = buf;
+    }
+    s->n++;
+  }
+  if (s->n == 0)
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: no array with a dtype the daemon takes", paths[0]);
+  return 0;
+}
+
+/* Splits "npz,bvh" in place into list (at most cap entries). */
+static int split_formats(char *s, const char **list, int cap, kx_error *err) {
+  int n = 0;
+  if (s[0] == '\0')
+    return 0; /* sent as an empty list; the daemon says what it thinks of that */
+  for (char *tok = s;; n++) {
+    char *comma = strchr(tok, ',');
+    if (comma != NULL)
+      *comma = '\0';
+    if (tok[0] == '\0')
+      return kx_fail(err, KX_E_BAD_REQUEST, "--formats: empty entry in the list");
+    if (n == cap)
+      return kx_fail(err, KX_E_BAD_REQUEST, "--formats: more than %d entries", cap);
+    list[n] = tok;
+    if (comma == NULL)
+      return n + 1;
+    tok = comma + 1;
+  }
+}
+
+static int cmd_push(int argc, char **argv) {
+  cli_opts o;
+  int first;
+  int prc = parse_args("push", argc, argv, &o, &first);
+  if (prc != 0)
+    return prc > 0 ? 0 : EXIT_LOCAL;
+
+  kx_error err;
+  kx_error_clear(&err);
+  int n_files = argc - first;
+  char **paths = argv + first;
+  const char *formats[KX_MAX_FORMATS * 2];
+  char *fmt_buf = NULL;
+  int n_formats = -1;
+  if (o.formats != NULL) {
+    fmt_buf = strdup(o.formats);
+    if (fmt_buf == NULL || (n_formats = split_formats(fmt_buf, formats,
+                                                      (int)(sizeof formats / sizeof *formats),
+                                                      &err)) < 0) {
+      free(fmt_buf);
+      print_error(&err);
+      return EXIT_LOCAL;
+    }
+  }
+
+  int rc = EXIT_LOCAL;
+  kx_npz *z = calloc((size_t)n_files, sizeof *z);
+  push_set set = {0};
+  kx_client *c = NULL;
+  if (z == NULL) {
+    kx_fail(&err, KX_E_INTERNAL, "out of memory");
+    goto out;
+  }
+  for (int f = 0; f < n_files; f++) {
+    if (kx_npz_read_file(paths[f], &z[f], &err) < 0) {
+      /* the reader names the member; make sure the file is named too */
+      if (strstr(err.message, paths[f]) == NULL) {
+        kx_error e2 = err;
+        kx_fail(&err, e2.code, "%s: %.300s", paths[f], e2.message);
+      }
+      goto out;
+    }
+    if (f > 0 && check_same(&z[0], paths[0], &z[f], paths[f], &err) < 0)
+      goto out;
+  }
+  if (build_push_set(z, paths, n_files, &set, &err) < 0)
+    goto out;
+  if (connect_to(&o, &c, &err) < 0)
+    goto out;
+
+  kx_export_opts eo = {
+      .skeleton = o.skeleton,
+      .model = o.model,
+      .fps = o.fps,
+      .output = o.output,
+      .formats = n_formats >= 0 ? formats : NULL,
+      .n_formats = n_formats,
+      .overwrite = o.overwrite,
+      .compress = o.compress,
+      .id = o.id,
+  };
+  kx_reply r;
+  if (kx_client_export(c, set.arrays, set.n, &eo, &r, &err) < 0)
+    goto out;
+  if (r.ok) {
+    for (int i = 0; i < r.n_paths; i++)
+      printf("%s\n", r.paths[i]);
+    rc = fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
+  } else {
+    fprintf(stderr, "error: %s: %s\n", r.code_name, r.message);
+    rc = EXIT_DAEMON;
+  }
+  kx_reply_free(&r);
+  kx_error_clear(&err);
+out:
+  if (err.code != KX_OK)
+    print_error(&err);
+  kx_client_close(c);
+  push_set_free(&set);
+  for (int f = 0; z != NULL && f < n_files; f++)
+    kx_npz_free(&z[f]);
+  free(z);
+  free(fmt_buf);
+  return rc;
+}
+
+/* ---- ping and stats --------------------------------------------------- */
+
+/* A failed ping/stats is the daemon's error (exit 2) unless the transport failed. */
+static int op_exit(const kx_error *err) {
+  print_error(err);
+  return err->code == KX_E_IO_ERROR || err->code == KX_E_BAD_FRAME ? EXIT_LOCAL : EXIT_DAEMON;
+}
+
+static int cmd_ping(int argc, char **argv) {
+  cli_opts o;
+  int first;
+  int prc = parse_args("ping", argc, argv, &o, &first);
+  if (prc != 0)
+    return prc > 0 ? 0 : EXIT_LOCAL;
+  kx_error err;
+  kx_client *c;
+  if (connect_to(&o, &c, &err) < 0) {
+    print_error(&err);
+    return EXIT_LOCAL;
+  }
+  char version[128];
+  int rc = kx_client_ping(c, version, sizeof version, &err);
+  kx_client_close(c);
+  if (rc < 0)
+    return op_exit(&err);
+  printf("ok %s\n", version);
+  return 0;
+}
+
+static int cmd_stats(int argc, char **argv) {
+  cli_opts o;
+  int first;
+  int prc = parse_args("stats", argc, argv, &o, &first);
+  if (prc != 0)
+    return prc > 0 ? 0 : EXIT_LOCAL;
+  kx_error err;
+  kx_client *c;
+  if (connect_to(&o, &c, &err) < 0) {
+    print_error(&err);
+    return EXIT_LOCAL;
+  }
+  char *text;
+  int rc = kx_client_stats(c, &text, &err);
+  kx_client_close(c);
+  if (rc < 0)
+    return op_exit(&err);
+  printf("%s\n", text);
+  free(text);
+  return 0;
+}
+
+int main(int argc, char **argv) {
+  if (argc < 2) {
+    fputs(usage_main, stderr);
+    return EXIT_LOCAL;
+  }
+  const char *cmd = argv[1];
+  if (strcmp(cmd, "-h") == 0 || strcmp(cmd, "--help") == 0) {
+    fputs(usage_main, stdout);
+    return 0;
+  }
+  if (strcmp(cmd, "--version") == 0) {
+    printf("kimodo-export %s\n", KXP_VERSION);
+    return 0;
+  }
+  if (strcmp(cmd, "help") == 0) {
+    if (argc > 2 && (strcmp(argv[2], "push") == 0 || strcmp(argv[2], "ping") == 0 ||
+                     strcmp(argv[2], "stats") == 0))
+      print_usage(argv[2]);
+    else
+      fputs(usage_main, stdout);
+    return 0;
+  }
+  if (strcmp(cmd, "push") == 0)
+    return cmd_push(argc - 1, argv + 1);
+  if (strcmp(cmd, "ping") == 0)
+    return cmd_ping(argc - 1, argv + 1);
+  if (strcmp(cmd, "stats") == 0)
+    return cmd_stats(argc - 1, argv + 1);
+  fprintf(stderr, "kimodo-export: unknown command '%s'\n\n%s", cmd, usage_main);
+  return EXIT_LOCAL;
+}
