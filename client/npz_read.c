@@ -395,7 +395,7 @@ static int read_member(const uint8_t *buf, size_t len, const zip_member *m, kx_n
     return bad(err, "npz member '%s': encrypted members are not supported", m->name);
   if (m->method != 0 && m->method != 8)
     return bad(err, "npz member '%s': unsupported compression method", m->name);
-  size_t start;
+  size_t start = 0;
   if (locate_data(buf, len, m, &start, err) < 0)
     return -1;
   const uint8_t *src = buf + start;
@@ -459,7 +459,7 @@ static int check_unique(const kx_npz *z, kx_error *err) {
 
 int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err) {
   memset(out, 0, sizeof *out);
-  zip_dir d;
+  zip_dir d = {0};
   if (buf == NULL)
     return kx_fail(err, KX_E_BAD_REQUEST, "npz: no data");
   if (find_dir(buf, len, &d, err) < 0)
