@@ -1,0 +1,243 @@
+/* G1 MuJoCo qpos CSV (Kimodo's MujocoQposConverter.to_qpos + save_csv), one row per frame:
+ *   root position K·p_root, root quaternion w x y z of K·G_pelvis·Kᵀ, 29 hinge angles in the
+ *   MJCF joint order (skeleton hinges table), K = kimodo_to_mujoco.
+ *
+ * Frames. Kimodo's G1 joint frames are MuJoCo's body frames in Kimodo axes: FK of
+ * rest_pose_local_rots (= K^T Q K per body) gives MuJoCo's qpos = 0 pose, so a local rotation
+ * the robot can reach is L = Qk·R(θ, a_k), Qk = Kᵀ Q K the body quaternion, a_k = Kᵀ u the MJCF
+ * axis u in Kimodo axes. Hence L' = F·L with F = Qkᵀ = (Kᵀ Q K)ᵀ is the hinge rotation alone.
+ *
+ * Angle rules (per hinge, L = local rotation of its Kimodo joint):
+ *   kimodo (default, what Kimodo writes): ax = atan2(L'21, L'22), ay = atan2(L'02, L'00),
+ *     az = atan2(L'10, L'11); angle = (ax, ay, az)·a with a = F·a_k normalised. Where the
+ *     body quaternion tilts the axis (hip roll, shoulder pitch) a is not the axis the hinge
+ *     turns about, so these angles come out a few percent short.
+ *   exact (opts.g1_projection_exact): q = quaternion of L' with q_w >= 0;
+ *     angle = 2·atan2(q_xyz·a_k, q_w), the twist of L' about the hinge's own axis, i.e. the
+ *     θ whose R(θ, a_k) is closest to L' (it maximises |<q, q(θ)>|); in (-π, π].
+ *   Angles are not clamped to the joint ranges (Kimodo does not either).
+ *
+ * Root quaternion sign: Kimodo's matrix_to_quaternion keeps the candidate of the largest
+ * magnitude component positive (so w >= 0 unless the pelvis is turned far enough that x, y
+ * or z dominates, e.g. heading near 180°); we pick the same candidate from the same matrix
+ * expressions, then normalise (inputs are only orthonormal to 1e-3).
+ *
+ * Numbers are rounded to float32 (Kimodo's tensors are float32) and printed with up to 9
+ * significant digits, enough for strtof to give the same float back. */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "formats.h"
+#include "qpos_csv.h"
+#include "rotation.h"
+
+#define KX_G1_HINGES 29
+
+typedef struct hinge_prep {
+  int joint;       /* kimodo joint index */
+  double F[9];     /* (Kᵀ Q K)ᵀ */
+  double ak[3];    /* hinge axis in Kimodo axes, in the body's own frame */
+  double af[3];    /* F·ak normalised: Kimodo's projection weights */
+} hinge_prep;
+
+static void vec_normalise(double v[3]) {
+  double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+  if (n > 0.0)
+    for (int i = 0; i < 3; i++)
+      v[i] /= n;
+}
+
+static int prepare(const kx_motion *m, double K[9], hinge_prep hp[KX_G1_HINGES],
+                   kx_error *err) {
+  const kx_skeleton *s = m->skel;
+  if (s == NULL || s->id != KX_SKEL_G1SKEL34 || s->hinges == NULL || s->kimodo_to_mujoco == NULL)
+    return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
+                   "formats: csv (G1 MuJoCo qpos) needs skeleton g1skel34, not %s",
+                   s ? s->name : "(none)");
+  if (s->num_hinges != KX_G1_HINGES)
+    return kx_fail(err, KX_E_INTERNAL, "csv: g1skel34 table has %d hinges, expected %d",
+                   s->num_hinges, KX_G1_HINGES);
+  for (int r = 0; r < 3; r++)
+    for (int c = 0; c < 3; c++)
+      K[r * 3 + c] = s->kimodo_to_mujoco[r][c];
+  for (int i = 0; i < KX_G1_HINGES; i++) {
+    const kx_g1_hinge *h = &s->hinges[i];
+    if (h->kimodo_index <= 0 || h->kimodo_index >= m->J)
+      return kx_fail(err, KX_E_INTERNAL, "csv: hinge %s maps to joint %d of %d",
+                     h->mujoco_joint, h->kimodo_index, m->J);
+    hp[i].joint = h->kimodo_index;
+    double Q[9], KtQ[9], Qk[9];
+    kx_quat_to_mat3(h->body_quat_wxyz, Q); /* normalises, as MuJoCo and scipy do */
+    kx_mat3_mul_tn(K, Q, KtQ);
+    kx_mat3_mul(KtQ, K, Qk);
+    kx_mat3_transpose(Qk, hp[i].F);
+    /* Kᵀ u: MuJoCo x -> Kimodo z, y -> x, z -> y */
+    double Kt[9];
+    kx_mat3_transpose(K, Kt);
+    kx_mat3_vec(Kt, h->axis_mujoco, hp[i].ak);
+    vec_normalise(hp[i].ak);
+    kx_mat3_vec(hp[i].F, hp[i].ak, hp[i].af);
+    vec_normalise(hp[i].af);
+  }
+  return 0;
+}
+
+/* Kimodo's candidate choice: the largest of 1+tr, 1+m00-m11-m22, ... picks which component
+ * is computed from the diagonal (and is therefore positive). */
+static void root_quat_kimodo(const double m[9], double q[4]) {
+  const double m00 = m[0], m01 = m[1], m02 = m[2];
+  const double m10 = m[3], m11 = m[4], m12 = m[5];
+  const double m20 = m[6], m21 = m[7], m22 = m[8];
+  const double d[4] = {1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22,
+                       1.0 - m00 - m11 + m22};
+  int k = 0;
+  for (int i = 1; i < 4; i++)
+    if (d[i] > d[k])
+      k = i;
+  double c[4];
+  switch (k) {
+  case 0: c[0] = d[0]; c[1] = m21 - m12; c[2] = m02 - m20; c[3] = m10 - m01; break;
+  case 1: c[0] = m21 - m12; c[1] = d[1]; c[2] = m10 + m01; c[3] = m02 + m20; break;
+  case 2: c[0] = m02 - m20; c[1] = m10 + m01; c[2] = d[2]; c[3] = m12 + m21; break;
+  default: c[0] = m10 - m01; c[1] = m20 + m02; c[2] = m21 + m12; c[3] = d[3]; break;
+  }
+  double n = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]);
+  for (int i = 0; i < 4; i++)
+    q[i] = n > 0.0 ? c[i] / n : (i == 0);
+}
+
+static double angle_kimodo(const hinge_prep *h, const double Lp[9]) {
+  /* a has exact zeros for untilted axes; skip those atan2s (0·finite adds nothing) */
+  double a = 0.0;
+  if (h->af[0] != 0.0) a += atan2(Lp[7], Lp[8]) * h->af[0];
+  if (h->af[1] != 0.0) a += atan2(Lp[2], Lp[0]) * h->af[1];
+  if (h->af[2] != 0.0) a += atan2(Lp[3], Lp[4]) * h->af[2];
+  return a;
+}
+
+static double angle_exact(const hinge_prep *h, const double Lp[9]) {
+  double q[4];
+  kx_mat3_to_quat(Lp, q); /* w >= 0, so the angle lies in [-π, π] */
+  return 2.0 * atan2(q[1] * h->ak[0] + q[2] * h->ak[1] + q[3] * h->ak[2], q[0]);
+}
+
+static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_prep *hp,
+                      double row[KX_QPOS_COLUMNS]) {
+  const int J = m->J;
+  double p[3] = {m->root_positions[t * 3], m->root_positions[t * 3 + 1],
+                 m->root_positions[t * 3 + 2]};
+  kx_mat3_vec(K, p, row);
+  double G[9], KG[9], R[9];
+  kx_mat3_from_f32(m->global_rot_mats + (size_t)t * J * 9, G);
+  kx_mat3_mul(K, G, KG);
+  kx_mat3_mul_nt(KG, K, R);
+  root_quat_kimodo(R, row + 3);
+  for (int i = 0; i < KX_G1_HINGES; i++) {
+    double L[9], Lp[9];
+    kx_mat3_from_f32(m->local_rot_mats + ((size_t)t * J + hp[i].joint) * 9, L);
+    kx_mat3_mul(hp[i].F, L, Lp);
+    row[7 + i] = m->opts.g1_projection_exact ? angle_exact(&hp[i], Lp) : angle_kimodo(&hp[i], Lp);
+  }
+}
+
+static const double kx_p10[16] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                  1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
+
+/* 9 significant digits: n = round(|v|·10^(8-e)) with 10^e <= |v| < 10^(e+1). The scaling
+ * is one double rounding (10^k exact for k <= 15), far below the 10^-8 relative spacing of
+ * 9-digit decimals, which is itself below half a float32 ulp (2^-25), so strtof recovers v
+ * even when the last digit is off by one. Outside [1e-7, 1e9) printf does it. */
+size_t kx_qpos_fmt_f32(float v, char out[KX_QPOS_F32_MAX]) {
+  double a = fabs((double)v);
+  if (a == 0.0) {
+    if (signbit(v)) {
+      memcpy(out, "-0", 3);
+      return 2;
+    }
+    memcpy(out, "0", 2);
+    return 1;
+  }
+  if (!(a >= 1e-7 && a < 1e9))
+    return (size_t)snprintf(out, KX_QPOS_F32_MAX, "%.9g", (double)v);
+  int e = 8;
+  while (e > -7 && a < (e >= 0 ? kx_p10[e] : 1.0 / kx_p10[-e]))
+    e--;
+  uint64_t n = (uint64_t)(a * kx_p10[8 - e] + 0.5);
+  if (n < 100000000u && e > -7) { /* |v| just under a decimal power: one more digit */
+    e--;
+    n = (uint64_t)(a * kx_p10[8 - e] + 0.5);
+  }
+  if (n >= 1000000000u) { /* rounded up to the next power of ten */
+    n = (n + 5) / 10;
+    e++;
+  }
+  char d[9];
+  for (int i = 8; i >= 0; i--) {
+    d[i] = (char)('0' + n % 10);
+    n /= 10;
+  }
+  int nd = 9;
+  while (nd > 1 && d[nd - 1] == '0')
+    nd--;
+  char *p = out;
+  if (v < 0)
+    *p++ = '-';
+  if (e >= 0) {
+    for (int i = 0; i <= e; i++)
+      *p++ = i < nd ? d[i] : '0';
+    if (nd > e + 1) {
+      *p++ = '.';
+      for (int i = e + 1; i < nd; i++)
+        *p++ = d[i];
+    }
+  } else {
+    *p++ = '0';
+    *p++ = '.';
+    for (int i = 0; i < -e - 1; i++)
+      *p++ = '0';
+    for (int i = 0; i < nd; i++)
+      *p++ = d[i];
+  }
+  *p = '\0';
+  return (size_t)(p - out);
+}
+
+static int write_header(const kx_motion *m, kx_sink *sink, kx_error *err) {
+  static const char root[] = "root_x,root_y,root_z,root_qw,root_qx,root_qy,root_qz";
+  if (kx_sink_write(sink, root, sizeof root - 1, err) != 0)
+    return -1;
+  for (int i = 0; i < KX_G1_HINGES; i++) {
+    const char *name = m->skel->hinges[i].mujoco_joint;
+    if (kx_sink_write(sink, ",", 1, err) != 0 || kx_sink_write(sink, name, strlen(name), err) != 0)
+      return -1;
+  }
+  return kx_sink_write(sink, "\n", 1, err);
+}
+
+int kx_export_qpos_csv(const kx_motion *m, kx_sink *sink, kx_error *err) {
+  double K[9];
+  hinge_prep hp[KX_G1_HINGES];
+  if (prepare(m, K, hp, err) != 0)
+    return -1;
+  if (m->opts.csv_header && write_header(m, sink, err) != 0)
+    return -1;
+  /* rows go out in chunks: one sink call per ~16 KiB */
+  char buf[16384];
+  size_t len = 0;
+  for (int t = 0; t < m->T; t++) {
+    double row[KX_QPOS_COLUMNS];
+    frame_row(m, t, K, hp, row);
+    for (int c = 0; c < KX_QPOS_COLUMNS; c++) {
+      len += kx_qpos_fmt_f32((float)row[c], buf + len);
+      buf[len++] = c + 1 < KX_QPOS_COLUMNS ? ',' : '\n';
+    }
+    if (len > sizeof buf - KX_QPOS_COLUMNS * KX_QPOS_F32_MAX || t + 1 == m->T) {
+      if (kx_sink_write(sink, buf, len, err) != 0)
+        return -1;
+      len = 0;
+    }
+  }
+  return 0;
+}
