@@ -32,7 +32,7 @@ find_package(Threads REQUIRED)
 file(GLOB KX_PROTO_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/*.c)
 add_library(kxproto STATIC ${KX_PROTO_SRC})
 target_include_directories(kxproto PUBLIC ${CMAKE_SOURCE_DIR}/proto)
-target_link_libraries(kxproto PUBLIC PkgConfig::CJSON)
+target_link_libraries(kxproto PUBLIC PkgConfig::CJSON m) # request.c uses floor()
 set_target_properties(kxproto PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # core: skeleton math, normalisation, exporters, paths, the job (no sockets)
