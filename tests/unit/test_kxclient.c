@@ -1,0 +1,489 @@
+/* libkxclient: the export header it builds, the bytes it sends, how it reads replies
+ * (pipelined, closed connection, timeout) and its connect errors. The "daemon" here is a
+ * plain Unix socket in the test, so these run without kimodo-exportd. */
+#include <errno.h>
+#include <netinet/in.h>
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include <cmocka.h>
+
+#include "kxclient.h"
+
+static const char *const fmts[] = {"npz", "bvh"};
+
+/* ---- header building --------------------------------------------------- */
+
+static void check_array(const cJSON *arrays, const char *name, const char *dtype,
+                        const int *shape, int ndim, double offset) {
+  const cJSON *a = cJSON_GetObjectItemCaseSensitive(arrays, name);
+  assert_non_null(a);
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(a, "dtype")->valuestring, dtype);
+  const cJSON *sh = cJSON_GetObjectItemCaseSensitive(a, "shape");
+  assert_true(cJSON_IsArray(sh));
+  assert_int_equal(cJSON_GetArraySize(sh), ndim);
+  for (int d = 0; d < ndim; d++)
+    assert_int_equal((int)cJSON_GetArrayItem(sh, d)->valuedouble, shape[d]);
+  assert_true(cJSON_GetObjectItemCaseSensitive(a, "offset")->valuedouble == offset);
+}
+
+static void test_export_header_fields_and_offsets(void **state) {
+  (void)state;
+  /* Only the layout matters for the header; the data pointer is never read here. */
+  static uint8_t dummy[1];
+  kx_client_array arr[3] = {
+      {.name = "posed_joints", .dtype = "<f4", .ndim = 4, .shape = {2, 150, 30, 3}, .data = dummy},
+      {.name = "global_rot_mats", .dtype = "<f4", .ndim = 5, .shape = {2, 150, 30, 3, 3},
+       .data = dummy},
+      {.name = "foot_contacts", .dtype = "|b1", .ndim = 3, .shape = {2, 150, 4}, .data = dummy},
+  };
+  kx_export_opts o = {.skeleton = "somaskel30", .fps = 30, .output = "runs/walk",
+                      .formats = fmts, .n_formats = 2, .overwrite = 1, .compress = 0,
+                      .token = "s3cret", .id = "gen-42"};
+  char *json;
+  uint64_t plen;
+  kx_error err;
+  assert_int_equal(kx_client_export_header(arr, 3, &o, &json, &plen, &err), 0);
+  uint64_t pj = 2 * 150 * 30 * 3 * 4, gr = 2 * 150 * 30 * 9 * 4, fc = 2 * 150 * 4;
+  assert_true(plen == pj + gr + fc);
+
+  cJSON *h = cJSON_Parse(json);
+  assert_non_null(h);
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "op")->valuestring, "export");
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "id")->valuestring, "gen-42");
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "skeleton")->valuestring, "somaskel30");
+  assert_null(cJSON_GetObjectItemCaseSensitive(h, "model"));
+  assert_true(cJSON_GetObjectItemCaseSensitive(h, "fps")->valuedouble == 30);
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "output")->valuestring, "runs/walk");
+  const cJSON *f = cJSON_GetObjectItemCaseSensitive(h, "formats");
+  assert_int_equal(cJSON_GetArraySize(f), 2);
+  assert_string_equal(cJSON_GetArrayItem(f, 0)->valuestring, "npz");
+  assert_string_equal(cJSON_GetArrayItem(f, 1)->valuestring, "bvh");
+  assert_true(cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(h, "overwrite")));
+  assert_true(cJSON_IsFalse(cJSON_GetObjectItemCaseSensitive(h, "compress")));
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "token")->valuestring, "s3cret");
+  const cJSON *arrays = cJSON_GetObjectItemCaseSensitive(h, "arrays");
+  assert_int_equal(cJSON_GetArraySize(arrays), 3);
+  check_array(arrays, "posed_joints", "<f4", (int[]){2, 150, 30, 3}, 4, 0);
+  check_array(arrays, "global_rot_mats", "<f4", (int[]){2, 150, 30, 3, 3}, 5, (double)pj);
+  check_array(arrays, "foot_contacts", "|b1", (int[]){2, 150, 4}, 3, (double)(pj + gr));
+
+  /* The header the client builds is one the protocol's own parser accepts as is. */
+  kx_request *req = calloc(1, sizeof *req);
+  assert_non_null(req);
+  int rc = kx_request_parse(json, strlen(json), plen, req, &err);
+  if (rc != 0)
+    fail_msg("kx_request_parse refused the client's header: %s: %s", kx_code_name(err.code),
+             err.message);
+  assert_int_equal(req->op, KX_OP_EXPORT);
+  assert_int_equal(req->skeleton, KX_SKEL_SOMA30);
+  assert_int_equal(req->B, 2);
+  assert_int_equal(req->T, 150);
+  assert_int_equal(req->n_arrays, 3);
+  assert_true(kx_request_array(req, "foot_contacts")->offset == pj + gr);
+  free(req);
+  cJSON_Delete(h);
+  free(json);
+}
+
+static void test_export_header_omits_unset_fields(void **state) {
+  (void)state;
+  static float data[10 * 34 * 9];
+  kx_client_array arr = {.name = "local_rot_mats", .dtype = "<f4", .ndim = 4,
+                         .shape = {10, 34, 3, 3}, .data = data};
+  kx_export_opts o = {.model = "Kimodo-G1-SEED-v1", .output = "g1", .n_formats = -1};
+  char *json;
+  uint64_t plen;
+  kx_error err;
+  assert_int_equal(kx_client_export_header(&arr, 1, &o, &json, &plen, &err), 0);
+  assert_true(plen == sizeof data);
+  cJSON *h = cJSON_Parse(json);
+  assert_non_null(h);
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "model")->valuestring,
+                      "Kimodo-G1-SEED-v1");
+  assert_null(cJSON_GetObjectItemCaseSensitive(h, "skeleton"));
+  assert_null(cJSON_GetObjectItemCaseSensitive(h, "fps"));
+  assert_null(cJSON_GetObjectItemCaseSensitive(h, "formats"));
+  assert_null(cJSON_GetObjectItemCaseSensitive(h, "token"));
+  assert_null(cJSON_GetObjectItemCaseSensitive(h, "id"));
+  cJSON_Delete(h);
+  free(json);
+
+  /* n_formats 0 with a list pointer: an explicit empty list (which the daemon refuses). */
+  o.formats = fmts;
+  o.n_formats = 0;
+  assert_int_equal(kx_client_export_header(&arr, 1, &o, &json, &plen, &err), 0);
+  h = cJSON_Parse(json);
+  const cJSON *f = cJSON_GetObjectItemCaseSensitive(h, "formats");
+  assert_true(cJSON_IsArray(f));
+  assert_int_equal(cJSON_GetArraySize(f), 0);
+  cJSON_Delete(h);
+  free(json);
+}
+
+static void test_export_header_extra_options(void **state) {
+  (void)state;
+  static float data[3 * 22 * 9];
+  kx_client_array arr = {.name = "local_rot_mats", .dtype = "<f4", .ndim = 4,
+                         .shape = {3, 22, 3, 3}, .data = data};
+  cJSON *extra = cJSON_Parse("{\"fps\": 60, \"amass_z_up\": false, \"betas\": [0.5, 1]}");
+  assert_non_null(extra);
+  kx_export_opts o = {.skeleton = "smplx22", .fps = 30, .output = "s", .n_formats = -1,
+                      .extra = extra};
+  char *json;
+  uint64_t plen;
+  kx_error err;
+  assert_int_equal(kx_client_export_header(&arr, 1, &o, &json, &plen, &err), 0);
+  cJSON *h = cJSON_Parse(json);
+  /* An extra key replaces the built one and appears once. */
+  int n_fps = 0;
+  for (const cJSON *it = h->child; it; it = it->next)
+    n_fps += strcmp(it->string, "fps") == 0;
+  assert_int_equal(n_fps, 1);
+  assert_true(cJSON_GetObjectItemCaseSensitive(h, "fps")->valuedouble == 60);
+  assert_true(cJSON_IsFalse(cJSON_GetObjectItemCaseSensitive(h, "amass_z_up")));
+  assert_int_equal(cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(h, "betas")), 2);
+  cJSON_Delete(h);
+  free(json);
+  cJSON_Delete(extra);
+
+  /* "arrays" cannot come from extra: it would no longer describe the payload. */
+  extra = cJSON_Parse("{\"arrays\": {}}");
+  o.extra = extra;
+  assert_int_equal(kx_client_export_header(&arr, 1, &o, &json, &plen, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_non_null(strstr(err.message, "arrays"));
+  cJSON_Delete(extra);
+}
+
+static void test_export_header_refuses_bad_arrays(void **state) {
+  (void)state;
+  static float data[4];
+  kx_export_opts o = {.skeleton = "somaskel30", .output = "x", .n_formats = -1};
+  char *json;
+  uint64_t plen;
+  kx_error err;
+
+  kx_client_array bad_dtype = {.name = "posed_joints", .dtype = "float32", .ndim = 1,
+                               .shape = {4}, .data = data};
+  assert_int_equal(kx_client_export_header(&bad_dtype, 1, &o, &json, &plen, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_DTYPE);
+  assert_non_null(strstr(err.message, "posed_joints"));
+
+  kx_client_array dup[2] = {
+      {.name = "a", .dtype = "<f4", .ndim = 1, .shape = {2}, .data = data},
+      {.name = "a", .dtype = "<f4", .ndim = 1, .shape = {2}, .data = data + 2},
+  };
+  assert_int_equal(kx_client_export_header(dup, 2, &o, &json, &plen, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_non_null(strstr(err.message, "twice"));
+
+  kx_client_array nodims = {.name = "a", .dtype = "<f4", .ndim = 0, .data = data};
+  assert_int_equal(kx_client_export_header(&nodims, 1, &o, &json, &plen, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_SHAPE);
+
+  kx_export_opts no_out = {.skeleton = "somaskel30", .n_formats = -1};
+  assert_int_equal(kx_client_export_header(dup, 1, &no_out, &json, &plen, &err), -1);
+  assert_non_null(strstr(err.message, "output"));
+}
+
+/* ---- a fake daemon on a Unix socket ------------------------------------ */
+
+typedef struct fake {
+  char dir[64];
+  char path[96];
+  int lfd;
+} fake;
+
+static int fake_setup(void **state) {
+  fake *f = calloc(1, sizeof *f);
+  if (f == NULL)
+    return -1;
+  snprintf(f->dir, sizeof f->dir, "/tmp/kxclient-test-XXXXXX");
+  if (mkdtemp(f->dir) == NULL)
+    return -1;
+  snprintf(f->path, sizeof f->path, "%s/sock", f->dir);
+  struct sockaddr_un sa = {.sun_family = AF_UNIX};
+  snprintf(sa.sun_path, sizeof sa.sun_path, "%s", f->path);
+  f->lfd = socket(AF_UNIX, SOCK_STREAM, 0);
+  if (f->lfd < 0 || bind(f->lfd, (struct sockaddr *)&sa, sizeof sa) < 0 || listen(f->lfd, 4) < 0)
+    return -1;
+  *state = f;
+  return 0;
+}
+
+static int fake_teardown(void **state) {
+  fake *f = *state;
+  close(f->lfd);
+  unlink(f->path);
+  rmdir(f->dir);
+  free(f);
+  return 0;
+}
+
+/* Reads one whole frame from fd with the proto decoder. */
+static void read_frame(int fd, kx_frame *out) {
+  kx_decoder d;
+  kx_decoder_init(&d, 1 << 20, 1 << 24);
+  uint8_t buf[4096];
+  for (;;) {
+    ssize_t n = read(fd, buf, 1000); /* odd splits on purpose */
+    assert_true(n > 0);
+    size_t off = 0;
+    while (off < (size_t)n) {
+      size_t used;
+      kx_error err;
+      int rc = kx_decoder_feed(&d, buf + off, (size_t)n - off, &used, &err);
+      assert_true(rc >= 0);
+      off += used;
+      if (rc == 1) {
+        kx_decoder_take(&d, out);
+        return;
+      }
+    }
+  }
+}
+
+static void write_reply(int fd, const char *json) {
+  uint8_t *buf;
+  size_t len;
+  assert_int_equal(kx_reply_frame(json, strlen(json), &buf, &len), 0);
+  assert_true(write(fd, buf, len) == (ssize_t)len);
+  free(buf);
+}
+
+static void test_send_export_bytes_and_pipelined_replies(void **state) {
+  fake *f = *state;
+  kx_client *c;
+  kx_error err;
+  assert_int_equal(kx_client_connect_unix(f->path, 5000, &c, &err), 0);
+  int sfd = accept(f->lfd, NULL, NULL);
+  assert_true(sfd >= 0);
+  assert_int_equal(kx_client_set_token(c, "tok", &err), 0);
+
+  enum { T = 10, J = 30 };
+  static float pj[T * J * 3], rm[T * J * 9];
+  static uint8_t fc[T * 4];
+  for (size_t i = 0; i < sizeof pj / sizeof *pj; i++)
+    pj[i] = (float)i * 0.5f;
+  for (size_t i = 0; i < sizeof rm / sizeof *rm; i++)
+    rm[i] = (float)(i % 9 == 0 || i % 9 == 4 || i % 9 == 8);
+  for (size_t i = 0; i < sizeof fc; i++)
+    fc[i] = (uint8_t)(i & 1);
+  kx_client_array arr[3] = {
+      {.name = "posed_joints", .dtype = "<f4", .ndim = 3, .shape = {T, J, 3}, .data = pj},
+      {.name = "global_rot_mats", .dtype = "<f4", .ndim = 4, .shape = {T, J, 3, 3}, .data = rm},
+      {.name = "foot_contacts", .dtype = "|b1", .ndim = 2, .shape = {T, 4}, .data = fc},
+  };
+  kx_export_opts o = {.skeleton = "somaskel30", .output = "a", .n_formats = -1, .id = "one"};
+  /* Two requests before any reply: pipelining. */
+  assert_int_equal(kx_client_send_export(c, arr, 3, &o, &err), 0);
+  kx_frame fr;
+  read_frame(sfd, &fr);
+  assert_true(fr.payload_len == sizeof pj + sizeof rm + sizeof fc);
+  assert_memory_equal(fr.payload, pj, sizeof pj);
+  assert_memory_equal(fr.payload + sizeof pj, rm, sizeof rm);
+  assert_memory_equal(fr.payload + sizeof pj + sizeof rm, fc, sizeof fc);
+  cJSON *h = cJSON_Parse(fr.header);
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "token")->valuestring, "tok");
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "id")->valuestring, "one");
+  cJSON_Delete(h);
+  kx_frame_free(&fr);
+
+  assert_int_equal(kx_client_send_op(c, "ping", "two", &err), 0);
+  read_frame(sfd, &fr);
+  assert_true(fr.payload_len == 0);
+  h = cJSON_Parse(fr.header);
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "op")->valuestring, "ping");
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "token")->valuestring, "tok");
+  cJSON_Delete(h);
+  kx_frame_free(&fr);
+
+  /* Both replies in one write: the client must keep the second one's bytes. */
+  const char *r1 = "{\"id\":\"one\",\"ok\":true,\"paths\":[\"a.npz\",\"a.bvh\"],\"samples\":1,"
+                   "\"frames\":10,\"elapsed_ms\":1.5}";
+  const char *r2 = "{\"id\":\"two\",\"ok\":false,\"error\":{\"code\":\"bad_shape\","
+                   "\"message\":\"posed_joints: expected [T,30,3]\"}}";
+  uint8_t *b1, *b2;
+  size_t l1, l2;
+  assert_int_equal(kx_reply_frame(r1, strlen(r1), &b1, &l1), 0);
+  assert_int_equal(kx_reply_frame(r2, strlen(r2), &b2, &l2), 0);
+  uint8_t *both = malloc(l1 + l2);
+  memcpy(both, b1, l1);
+  memcpy(both + l1, b2, l2);
+  assert_true(write(sfd, both, l1 + l2) == (ssize_t)(l1 + l2));
+  free(both);
+  free(b1);
+  free(b2);
+
+  kx_reply r;
+  assert_int_equal(kx_client_recv_reply(c, &r, &err), 0);
+  assert_true(r.ok);
+  assert_string_equal(r.id, "one");
+  assert_int_equal(r.n_paths, 2);
+  assert_string_equal(r.paths[0], "a.npz");
+  assert_string_equal(r.paths[1], "a.bvh");
+  assert_int_equal(r.samples, 1);
+  assert_int_equal(r.frames, 10);
+  assert_true(r.elapsed_ms == 1.5);
+  assert_int_equal(r.code, KX_OK);
+  assert_int_equal(kx_reply_error(&r, &err), 0);
+  kx_reply_free(&r);
+
+  assert_int_equal(kx_client_recv_reply(c, &r, &err), 0);
+  assert_false(r.ok);
+  assert_string_equal(r.id, "two");
+  assert_int_equal(r.code, KX_E_BAD_SHAPE);
+  assert_string_equal(r.code_name, "bad_shape");
+  assert_string_equal(r.message, "posed_joints: expected [T,30,3]");
+  assert_int_equal(r.n_paths, 0);
+  assert_int_equal(kx_reply_error(&r, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_SHAPE);
+  kx_reply_free(&r);
+
+  /* The daemon closes: a clear io_error, not a hang or a crash. */
+  close(sfd);
+  assert_int_equal(kx_client_recv_reply(c, &r, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "closed"));
+  kx_client_close(c);
+}
+
+static void test_ping_stats_helpers(void **state) {
+  fake *f = *state;
+  kx_client *c;
+  kx_error err;
+  assert_int_equal(kx_client_connect_unix(f->path, 5000, &c, &err), 0);
+  int sfd = accept(f->lfd, NULL, NULL);
+  assert_true(sfd >= 0);
+
+  /* The replies are queued before the requests go out; the client reads them in order. */
+  write_reply(sfd, "{\"ok\":true,\"version\":\"9.9.9\"}");
+  write_reply(sfd, "{\"ok\":true,\"requests\":3,\"errors\":1}");
+  write_reply(sfd, "{\"ok\":false,\"error\":{\"code\":\"unauthorized\",\"message\":\"token: wrong\"}}");
+  write_reply(sfd, "{\"ok\":false,\"error\":{\"code\":\"from_the_future\",\"message\":\"m\"}}");
+  char version[32];
+  assert_int_equal(kx_client_ping(c, version, sizeof version, &err), 0);
+  assert_string_equal(version, "9.9.9");
+  cJSON *st;
+  assert_int_equal(kx_client_stats_json(c, &st, &err), 0);
+  assert_true(cJSON_GetObjectItemCaseSensitive(st, "requests")->valuedouble == 3);
+  cJSON_Delete(st);
+  char *text;
+  assert_int_equal(kx_client_stats(c, &text, &err), -1);
+  assert_int_equal(err.code, KX_E_UNAUTHORIZED);
+  assert_string_equal(err.message, "token: wrong");
+  /* A code this build does not know keeps its name in the message. */
+  assert_int_equal(kx_client_ping(c, version, sizeof version, &err), -1);
+  assert_non_null(strstr(err.message, "from_the_future"));
+
+  kx_frame fr;
+  read_frame(sfd, &fr);
+  assert_non_null(strstr(fr.header, "\"ping\""));
+  kx_frame_free(&fr);
+  close(sfd);
+  kx_client_close(c);
+}
+
+static void test_recv_timeout_and_bad_reply(void **state) {
+  fake *f = *state;
+  kx_client *c;
+  kx_error err;
+  assert_int_equal(kx_client_connect_unix(f->path, 100, &c, &err), 0);
+  int sfd = accept(f->lfd, NULL, NULL);
+  assert_true(sfd >= 0);
+  kx_reply r;
+  /* Nothing is ever sent: the read gives up with io_error. */
+  assert_int_equal(kx_client_recv_reply(c, &r, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "no reply within 100 ms"));
+
+  /* Bytes that are not KXP1. */
+  assert_true(write(sfd, "HTTP/1.1 400 Bad\r\n\r\n", 20) == 20);
+  assert_int_equal(kx_client_recv_reply(c, &r, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_FRAME);
+  assert_non_null(strstr(err.message, "magic"));
+  close(sfd);
+  kx_client_close(c);
+}
+
+/* ---- connect errors --------------------------------------------------- */
+
+static void test_connect_missing_socket(void **state) {
+  (void)state;
+  kx_client *c = (kx_client *)&c; /* must be reset to NULL */
+  kx_error err;
+  const char *path = "/tmp/kxclient-test-no-such-dir/kimodo.sock";
+  assert_int_equal(kx_client_connect_unix(path, 1000, &c, &err), -1);
+  assert_null(c);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, path));
+  assert_non_null(strstr(err.message, "No such file"));
+
+  /* A path too long for sun_path is refused before any syscall. */
+  char longp[200];
+  memset(longp, 'a', sizeof longp - 1);
+  longp[sizeof longp - 1] = '\0';
+  assert_int_equal(kx_client_connect_unix(longp, 1000, &c, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+}
+
+static void test_connect_refused_unix_and_tcp(void **state) {
+  fake *f = *state;
+  kx_client *c;
+  kx_error err;
+  /* A socket file with no listener behind it: refused. */
+  char stale[96];
+  snprintf(stale, sizeof stale, "%s/stale", f->dir);
+  int s = socket(AF_UNIX, SOCK_STREAM, 0);
+  struct sockaddr_un sa = {.sun_family = AF_UNIX};
+  snprintf(sa.sun_path, sizeof sa.sun_path, "%s", stale);
+  assert_int_equal(bind(s, (struct sockaddr *)&sa, sizeof sa), 0);
+  close(s);
+  assert_int_equal(kx_client_connect_unix(stale, 1000, &c, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "refused"));
+  unlink(stale);
+
+  /* A TCP port that was free a moment ago (bound without listen, so nobody accepts). */
+  int t = socket(AF_INET, SOCK_STREAM, 0);
+  struct sockaddr_in in = {.sin_family = AF_INET, .sin_addr.s_addr = htonl(INADDR_LOOPBACK)};
+  assert_int_equal(bind(t, (struct sockaddr *)&in, sizeof in), 0);
+  socklen_t len = sizeof in;
+  assert_int_equal(getsockname(t, (struct sockaddr *)&in, &len), 0);
+  char addr[64];
+  snprintf(addr, sizeof addr, "127.0.0.1:%d", ntohs(in.sin_port));
+  assert_int_equal(kx_client_connect_tcp_addr(addr, 1000, &c, &err), -1);
+  close(t);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, addr));
+  assert_non_null(strstr(err.message, "refused"));
+
+  assert_int_equal(kx_client_connect_tcp_addr("no-port-here", 1000, &c, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+}
+
+int main(void) {
+  const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_export_header_fields_and_offsets),
+      cmocka_unit_test(test_export_header_omits_unset_fields),
+      cmocka_unit_test(test_export_header_extra_options),
+      cmocka_unit_test(test_export_header_refuses_bad_arrays),
+      cmocka_unit_test_setup_teardown(test_send_export_bytes_and_pipelined_replies, fake_setup,
+                                      fake_teardown),
+      cmocka_unit_test_setup_teardown(test_ping_stats_helpers, fake_setup, fake_teardown),
+      cmocka_unit_test_setup_teardown(test_recv_timeout_and_bad_reply, fake_setup, fake_teardown),
+      cmocka_unit_test(test_connect_missing_socket),
+      cmocka_unit_test_setup_teardown(test_connect_refused_unix_and_tcp, fake_setup,
+                                      fake_teardown),
+  };
+  return cmocka_run_group_tests(tests, NULL, NULL);
+}
