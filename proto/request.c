@@ -326,7 +326,7 @@ static int valid_array_name(const char *s) {
   return 1;
 }
 
-static int parse_desc(const cJSON *e, uint64_t payload_len, kx_array_desc *a, kx_error *err) {
+static int parse_desc(const cJSON *e, kx_array_desc *a, kx_error *err) {
   static const char *const keys[] = {"dtype", "shape", "offset"};
   const char *nm = a->name;
   if (!cJSON_IsObject(e))
@@ -351,6 +351,13 @@ static int parse_desc(const cJSON *e, uint64_t payload_len, kx_array_desc *a, kx
   if (!found)
     return kx_fail(err, KX_E_BAD_DTYPE, "%s: unknown dtype \"%s\" (<f4, <f8, |b1, |u1)", nm,
                    q(dt->valuestring).s);
+  const struct known_array *k = known_find(nm);
+  if (k != NULL && k->kind == KIND_FLOAT && a->dtype != KX_DT_F4 && a->dtype != KX_DT_F8)
+    return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype \"%s\" not allowed (<f4 or <f8)", nm,
+                   kx_dtype_name(a->dtype));
+  if (k != NULL && k->kind == KIND_BOOL && a->dtype != KX_DT_B1 && a->dtype != KX_DT_U1)
+    return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype \"%s\" not allowed (|b1 or |u1)", nm,
+                   kx_dtype_name(a->dtype));
 
   const cJSON *sh = cJSON_GetObjectItemCaseSensitive(e, "shape");
   if (sh == NULL)
@@ -393,21 +400,10 @@ static int parse_desc(const cJSON *e, uint64_t payload_len, kx_array_desc *a, kx
         return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large (byte size overflows)", nm);
   }
   a->nbytes = nb;
-
-  uint64_t end;
-  if (__builtin_add_overflow(a->offset, nb, &end))
-    return kx_fail(err, KX_E_BAD_REQUEST,
-                   "%s: %" PRIu64 " bytes at offset %" PRIu64 " outside payload of %" PRIu64
-                   " bytes", nm, nb, a->offset, payload_len);
-  if (end > payload_len)
-    return kx_fail(err, KX_E_BAD_REQUEST,
-                   "%s: bytes [%" PRIu64 ", %" PRIu64 ") outside payload of %" PRIu64 " bytes",
-                   nm, a->offset, end, payload_len);
   return 0;
 }
 
-static int parse_arrays(const cJSON *root, uint64_t payload_len, kx_request *req,
-                        kx_error *err) {
+static int parse_arrays(const cJSON *root, kx_request *req, kx_error *err) {
   const cJSON *arr = cJSON_GetObjectItemCaseSensitive(root, "arrays");
   if (arr == NULL)
     return kx_fail(err, KX_E_BAD_REQUEST, "arrays: required");
@@ -428,11 +424,31 @@ static int parse_arrays(const cJSON *root, uint64_t payload_len, kx_request *req
     kx_array_desc *a = &req->arrays[req->n_arrays];
     memset(a, 0, sizeof *a);
     strcpy(a->name, name);
-    if (parse_desc(e, payload_len, a, err) < 0)
+    if (parse_desc(e, a, err) < 0)
       return -1;
     req->n_arrays++;
   }
-  /* Pairwise overlap of non-empty byte ranges (n <= 32). */
+  return 0;
+}
+
+/* Every array inside the payload, no two sharing a byte. Checked after the shapes, so a
+ * wrong shape is reported as such rather than as the overlap it causes. */
+static int check_layout(const kx_request *req, uint64_t payload_len, kx_error *err) {
+  for (int i = 0; i < req->n_arrays; i++) {
+    const kx_array_desc *a = &req->arrays[i];
+    uint64_t end;
+    if (__builtin_add_overflow(a->offset, a->nbytes, &end))
+      return kx_fail(err, KX_E_BAD_REQUEST,
+                     "%s: %" PRIu64 " bytes at offset %" PRIu64 " outside payload of %" PRIu64
+                     " bytes",
+                     a->name, a->nbytes, a->offset, payload_len);
+    if (end > payload_len)
+      return kx_fail(err, KX_E_BAD_REQUEST,
+                     "%s: bytes [%" PRIu64 ", %" PRIu64 ") outside payload of %" PRIu64
+                     " bytes",
+                     a->name, a->offset, end, payload_len);
+  }
+  /* Pairwise overlap of non-empty byte ranges (n <= 32); all ends fit, checked above. */
   for (int i = 0; i < req->n_arrays; i++)
     for (int j = i + 1; j < req->n_arrays; j++) {
       const kx_array_desc *a = &req->arrays[i], *b = &req->arrays[j];
@@ -511,12 +527,6 @@ static int check_shapes(kx_request *req, int have_skel, kx_error *err) {
     const struct known_array *k = known_find(a->name);
     if (k == NULL)
       continue;
-    if (k->kind == KIND_FLOAT && a->dtype != KX_DT_F4 && a->dtype != KX_DT_F8)
-      return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype \"%s\" not allowed (<f4 or <f8)",
-                     a->name, kx_dtype_name(a->dtype));
-    if (k->kind == KIND_BOOL && a->dtype != KX_DT_B1 && a->dtype != KX_DT_U1)
-      return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype \"%s\" not allowed (|b1 or |u1)",
-                     a->name, kx_dtype_name(a->dtype));
     if (!structure_matches(a, k, batched)) {
       if (structure_matches(a, k, !batched)) {
         char got[160], rs[160];
@@ -653,13 +663,15 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
   if (parse_betas(root, req, err) < 0)
     return -1;
 
-  if (parse_arrays(root, payload_len, req, err) < 0)
+  if (parse_arrays(root, req, err) < 0)
     return -1;
   if (kx_request_array(req, "local_rot_mats") == NULL &&
       kx_request_array(req, "global_rot_mats") == NULL)
     return kx_fail(err, KX_E_BAD_REQUEST,
                    "arrays: local_rot_mats or global_rot_mats is required");
-  return check_shapes(req, have_skel, err);
+  if (check_shapes(req, have_skel, err) < 0)
+    return -1;
+  return check_layout(req, payload_len, err);
 }
 
 /* ---- entry point ------------------------------------------------------ */
