@@ -1,0 +1,463 @@
+/* One connection; see conn.h. Every complete frame gets a slot in a FIFO at once; the
+ * slot is filled immediately (ping, stats, errors) or when its job comes back from the
+ * pool, and replies leave from the head of the FIFO only, so pipelined requests are
+ * answered in order however the workers finish. */
+#include "conn.h"
+
+#include <cjson/cJSON.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "config.h"
+#include "job.h"
+#include "pool.h"
+#include "server.h"
+#include "stats.h"
+
+struct kx_slot {
+  kx_slot *next;
+  kx_conn *conn;
+  int done;
+  int close_after; /* the connection closes once this reply is written */
+  uint8_t *buf;    /* the reply frame */
+  size_t len;
+  uv_write_t wreq;
+  uint64_t t0;     /* uv_hrtime() when the frame was complete */
+  /* export only */
+  kx_pool_job job;
+  kx_frame frame;
+  kx_request req;
+  kx_job_result res;
+  kx_error err;
+  int rc;
+};
+
+static void conn_flush(kx_conn *c);
+static void conn_update(kx_conn *c);
+
+/* ---- lifetime ---------------------------------------------------------- */
+
+static void slot_free(kx_slot *s) {
+  kx_frame_free(&s->frame);
+  kx_job_result_free(&s->res);
+  free(s->buf);
+  free(s);
+}
+
+static void conn_unref(kx_conn *c) {
+  if (--c->refs > 0)
+    return;
+  kx_server *srv = c->srv;
+  while (c->head != NULL) {
+    kx_slot *s = c->head;
+    c->head = s->next;
+    slot_free(s);
+  }
+  kx_decoder_reset(&c->dec);
+  free(c->rbuf);
+  free(c);
+  kx_server_conn_freed(srv);
+}
+
+static void on_close(uv_handle_t *h) { conn_unref(h->data); }
+
+void kx_conn_close(kx_conn *c) {
+  if (c->closing)
+    return;
+  c->closing = 1;
+  c->reading = 0; /* uv_close stops reading */
+  kx_server_conn_closing(c->srv, c);
+  uv_close(&c->u.handle, on_close);
+}
+
+static int conn_idle(const kx_conn *c) {
+  return c->n_slots == 0 && c->writes == 0 && !kx_decoder_partial(&c->dec) &&
+         c->roff == c->rlen;
+}
+
+/* ---- replies ----------------------------------------------------------- */
+
+static kx_slot *slot_new(kx_conn *c) {
+  kx_slot *s = calloc(1, sizeof *s);
+  if (s == NULL)
+    return NULL;
+  s->conn = c;
+  s->t0 = uv_hrtime();
+  if (c->tail != NULL)
+    c->tail->next = s;
+  else
+    c->head = s;
+  c->tail = s;
+  c->n_slots++;
+  return s;
+}
+
+/* The slot's reply is ready (buf/len set, or NULL when encoding ran out of memory). */
+static void slot_ready(kx_slot *s) {
+  s->done = 1;
+  s->conn->reply_bytes += s->len;
+}
+
+static void slot_set_error(kx_slot *s, const char *id, const kx_error *err) {
+  atomic_fetch_add(&s->conn->srv->stats.errors, 1);
+  if (kx_reply_error_frame(id, err, &s->buf, &s->len) < 0) {
+    s->buf = NULL;
+    s->len = 0;
+  }
+  slot_ready(s);
+}
+
+/* Takes ownership of a malloc'd JSON text. */
+static void slot_set_json(kx_slot *s, char *json) {
+  if (json == NULL || kx_reply_frame(json, strlen(json), &s->buf, &s->len) < 0) {
+    s->buf = NULL;
+    s->len = 0;
+    s->close_after = 1; /* out of memory: a missing reply would break the order */
+  }
+  free(json);
+  slot_ready(s);
+}
+
+static const char *slot_id(const kx_slot *s) { return s->req.has_id ? s->req.id : NULL; }
+
+static void on_write(uv_write_t *w, int status) {
+  kx_slot *s = w->data;
+  kx_conn *c = s->conn;
+  c->writes--;
+  c->reply_bytes -= s->len;
+  if (status == 0)
+    kx_stats_add(&c->srv->stats.bytes_out, s->len);
+  int close_now = status < 0 || s->close_after;
+  slot_free(s);
+  if (close_now) {
+    kx_conn_close(c);
+    return;
+  }
+  conn_update(c);
+}
+
+/* Hands every finished reply at the head of the FIFO to libuv. */
+static void conn_flush(kx_conn *c) {
+  while (!c->closing && c->head != NULL && c->head->done) {
+    kx_slot *s = c->head;
+    c->head = s->next;
+    if (c->head == NULL)
+      c->tail = NULL;
+    c->n_slots--;
+    s->next = NULL;
+    if (s->buf == NULL) { /* could not encode a reply: the client cannot be answered */
+      slot_free(s);
+      kx_conn_close(c);
+      return;
+    }
+    if (s->close_after)
+      c->fatal = 1;
+    s->wreq.data = s;
+    uv_buf_t b = uv_buf_init((char *)s->buf, (unsigned)s->len);
+    int rc = uv_write(&s->wreq, &c->u.stream, &b, 1, on_write);
+    if (rc < 0) {
+      c->reply_bytes -= s->len;
+      slot_free(s);
+      kx_conn_close(c);
+      return;
+    }
+    c->writes++;
+  }
+}
+
+/* ---- requests ---------------------------------------------------------- */
+
+/* Constant-time over the whole buffer, so the time does not tell how much matched. */
+static int token_equal(const char *given, const char *expected) {
+  char a[KX_TOKEN_MAX], b[KX_TOKEN_MAX];
+  strncpy(a, given, sizeof a); /* zero-pads */
+  strncpy(b, expected, sizeof b);
+  unsigned char d = 0;
+  for (size_t i = 0; i < sizeof a; i++)
+    d |= (unsigned char)(a[i] ^ b[i]);
+  return d == 0;
+}
+
+static void job_work(kx_pool_job *j) {
+  kx_slot *s = (kx_slot *)((char *)j - offsetof(kx_slot, job));
+  const kx_server *srv = s->conn->srv; /* root_fd and cfg do not change after start */
+  kx_job_config jc = {.root_fd = srv->root_fd, .fsync = srv->cfg->fsync};
+  kx_error_clear(&s->err);
+  s->rc = kx_job_export(&jc, &s->req, s->frame.payload, &s->res, &s->err);
+  kx_frame_free(&s->frame); /* free the payload here, not on the loop thread */
+}
+
+static char *export_reply_json(const kx_slot *s) {
+  cJSON *o = cJSON_CreateObject();
+  if (o == NULL)
+    return NULL;
+  if (s->req.has_id)
+    cJSON_AddStringToObject(o, "id", s->req.id);
+  cJSON_AddBoolToObject(o, "ok", 1);
+  cJSON *paths = cJSON_AddArrayToObject(o, "paths");
+  for (int i = 0; paths != NULL && i < s->res.n_paths; i++)
+    cJSON_AddItemToArray(paths, cJSON_CreateString(s->res.paths[i]));
+  cJSON_AddNumberToObject(o, "samples", s->res.samples);
+  cJSON_AddNumberToObject(o, "frames", s->res.frames);
+  cJSON_AddNumberToObject(o, "elapsed_ms", (double)(uv_hrtime() - s->t0) / 1e6);
+  char *txt = cJSON_PrintUnformatted(o);
+  cJSON_Delete(o);
+  return txt;
+}
+
+static void job_done(kx_pool_job *j) {
+  kx_slot *s = (kx_slot *)((char *)j - offsetof(kx_slot, job));
+  kx_conn *c = s->conn;
+  if (s->rc == 0)
+    kx_stats_add(&c->srv->stats.files_written, (uint64_t)s->res.n_paths);
+  if (c->closing) {
+    s->done = 1; /* result dropped; freed with the connection */
+  } else {
+    if (s->rc == 0)
+      slot_set_json(s, export_reply_json(s));
+    else
+      slot_set_error(s, slot_id(s), &s->err);
+    kx_job_result_free(&s->res);
+    conn_flush(c);
+    conn_update(c);
+  }
+  conn_unref(c);
+}
+
+/* A complete frame: parse it here (cheap) and answer or queue it. */
+static void handle_frame(kx_conn *c, kx_frame *f) {
+  kx_server *srv = c->srv;
+  kx_stats_add(&srv->stats.requests, 1);
+  int had_pending = c->n_slots > 0;
+  kx_slot *s = slot_new(c);
+  if (s == NULL) {
+    kx_frame_free(f);
+    kx_conn_close(c);
+    return;
+  }
+  s->frame = *f;
+  memset(f, 0, sizeof *f);
+  kx_error err;
+  kx_error_clear(&err);
+
+  int owed = !srv->shutting_down || had_pending || c->partial_at_shutdown;
+  c->partial_at_shutdown = 0; /* only the frame that was on its way is owed an answer */
+  if (kx_request_parse(s->frame.header, s->frame.header_len, s->frame.payload_len, &s->req,
+                       &err) < 0)
+    goto error;
+  if (!owed) {
+    kx_fail(&err, KX_E_SHUTTING_DOWN, "the daemon is shutting down");
+    s->close_after = 1;
+    goto error;
+  }
+  switch (s->req.op) {
+  case KX_OP_PING: {
+    cJSON *o = cJSON_CreateObject();
+    if (o != NULL) {
+      if (s->req.has_id)
+        cJSON_AddStringToObject(o, "id", s->req.id);
+      cJSON_AddBoolToObject(o, "ok", 1);
+      cJSON_AddStringToObject(o, "version", KXP_VERSION);
+    }
+    char *txt = o != NULL ? cJSON_PrintUnformatted(o) : NULL;
+    cJSON_Delete(o);
+    kx_frame_free(&s->frame);
+    slot_set_json(s, txt);
+    return;
+  }
+  case KX_OP_STATS:
+    kx_frame_free(&s->frame);
+    slot_set_json(s, kx_stats_reply_json(&srv->stats, slot_id(s), kx_pool_queue_depth(&srv->pool),
+                                         kx_pool_busy(&srv->pool), uv_hrtime()));
+    return;
+  case KX_OP_EXPORT:
+    if (srv->cfg->has_token &&
+        (!s->req.has_token || !token_equal(s->req.token, srv->cfg->token))) {
+      kx_fail(&err, KX_E_UNAUTHORIZED,
+              s->req.has_token ? "token: wrong token" : "token: required by this daemon");
+      goto error;
+    }
+    free(s->frame.header); /* parsed; the job needs only the payload */
+    s->frame.header = NULL;
+    s->job.work = job_work;
+    s->job.done = job_done;
+    c->refs++;
+    kx_pool_submit(&srv->pool, &s->job);
+    return;
+  }
+  kx_fail(&err, KX_E_INTERNAL, "op: unhandled");
+error:
+  kx_frame_free(&s->frame);
+  slot_set_error(s, slot_id(s), &err);
+}
+
+/* ---- reading ----------------------------------------------------------- */
+
+static int conn_paused(const kx_conn *c) {
+  return c->n_slots >= c->srv->cfg->max_outstanding ||
+         c->reply_bytes > c->srv->cfg->max_reply_bytes;
+}
+
+/* Feeds buffered bytes to the decoder, one frame at a time, until they are used up or
+ * the connection must pause (the rest waits in rbuf). */
+static void process_input(kx_conn *c) {
+  c->processing = 1;
+  while (c->roff < c->rlen && !c->closing && !c->fatal && !conn_paused(c)) {
+    size_t used = 0;
+    kx_error err;
+    kx_error_clear(&err);
+    int rc = kx_decoder_feed(&c->dec, c->rbuf + c->roff, c->rlen - c->roff, &used, &err);
+    c->roff += used;
+    if (rc == 1) {
+      kx_frame f;
+      kx_decoder_take(&c->dec, &f);
+      handle_frame(c, &f);
+    } else if (rc < 0) {
+      /* the stream is out of step: answer without an id, then close */
+      c->fatal = 1;
+      kx_slot *s = slot_new(c);
+      if (s == NULL) {
+        kx_conn_close(c);
+        break;
+      }
+      s->close_after = 1;
+      kx_stats_add(&c->srv->stats.requests, 1);
+      slot_set_error(s, NULL, &err);
+    }
+  }
+  if (c->roff == c->rlen || c->fatal)
+    c->roff = c->rlen = 0;
+  c->processing = 0;
+  conn_flush(c);
+}
+
+static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
+  (void)suggested;
+  kx_conn *c = h->data;
+  uint8_t *p = NULL;
+  size_t n = kx_decoder_direct(&c->dec, &p);
+  if (n > 0) {
+    /* the payload is read straight into its final buffer */
+    if (n > (size_t)1 << 30)
+      n = (size_t)1 << 30;
+    *buf = uv_buf_init((char *)p, (unsigned)n);
+  } else {
+    *buf = uv_buf_init((char *)c->rbuf, KX_READ_BUFFER);
+  }
+}
+
+static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
+  kx_conn *c = st->data;
+  if (nread < 0) {
+    if (nread == UV_EOF) {
+      /* a client may half-close after its last request and still read the replies */
+      c->eof = 1;
+      uv_read_stop(st);
+      c->reading = 0;
+      conn_update(c);
+    } else {
+      kx_conn_close(c);
+    }
+    return;
+  }
+  if (nread == 0)
+    return;
+  kx_stats_add(&c->srv->stats.bytes_in, (uint64_t)nread);
+  if ((uint8_t *)buf->base != c->rbuf) {
+    if (kx_decoder_advance(&c->dec, (size_t)nread)) {
+      kx_frame f;
+      kx_decoder_take(&c->dec, &f);
+      handle_frame(c, &f);
+      conn_flush(c);
+    }
+  } else {
+    c->roff = 0;
+    c->rlen = (size_t)nread;
+    process_input(c);
+  }
+  conn_update(c);
+}
+
+/* Re-evaluates reading, pausing and closing after anything changed. */
+static void conn_update(kx_conn *c) {
+  if (c->closing || c->processing)
+    return;
+  if (!c->fatal && !conn_paused(c) && c->roff < c->rlen) {
+    process_input(c); /* bytes kept back while paused */
+    if (c->closing)
+      return;
+  }
+  int want = !c->fatal && !c->eof && c->counted && !conn_paused(c) && c->roff == c->rlen;
+  if (want && !c->reading) {
+    if (uv_read_start(&c->u.stream, on_alloc, on_read) == 0)
+      c->reading = 1;
+  } else if (!want && c->reading) {
+    uv_read_stop(&c->u.stream);
+    c->reading = 0;
+  }
+  /* nothing more will be read and everything is answered */
+  if ((c->eof || c->fatal) && c->n_slots == 0 && c->writes == 0 && c->roff == c->rlen) {
+    kx_conn_close(c);
+    return;
+  }
+  if (c->srv->shutting_down && !c->partial_at_shutdown && conn_idle(c))
+    kx_conn_close(c);
+}
+
+void kx_conn_shutdown(kx_conn *c) {
+  if (c->closing)
+    return;
+  c->partial_at_shutdown = kx_decoder_partial(&c->dec) || c->roff < c->rlen;
+  conn_update(c);
+}
+
+int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy) {
+  kx_conn *c = calloc(1, sizeof *c);
+  if (c == NULL)
+    return UV_ENOMEM;
+  c->srv = srv;
+  c->refs = 1;
+  int rc = listener->type == UV_TCP ? uv_tcp_init(srv->loop, &c->u.tcp)
+                                    : uv_pipe_init(srv->loop, &c->u.pipe, 0);
+  if (rc != 0) {
+    free(c);
+    return rc;
+  }
+  c->u.handle.data = c;
+  srv->n_alive++;
+  /* on the server's list before any close, which unlinks it */
+  c->next = srv->conns;
+  if (srv->conns != NULL)
+    srv->conns->prev = c;
+  srv->conns = c;
+  kx_decoder_init(&c->dec, srv->cfg->max_header, srv->cfg->max_payload);
+  c->rbuf = malloc(KX_READ_BUFFER);
+  if (c->rbuf == NULL) {
+    kx_conn_close(c);
+    return UV_ENOMEM;
+  }
+  if ((rc = uv_accept(listener, &c->u.stream)) != 0) {
+    kx_conn_close(c);
+    return rc;
+  }
+  if (listener->type == UV_TCP)
+    uv_tcp_nodelay(&c->u.tcp, 1); /* small replies should not wait for Nagle */
+  if (busy) {
+    kx_slot *s = slot_new(c);
+    if (s == NULL) {
+      kx_conn_close(c);
+      return UV_ENOMEM;
+    }
+    kx_error err;
+    kx_fail(&err, KX_E_BUSY, "too many connections (limit %d)", srv->cfg->max_connections);
+    s->close_after = 1;
+    slot_set_error(s, NULL, &err);
+    conn_flush(c);
+    return 0;
+  }
+  c->counted = 1;
+  srv->n_served++;
+  atomic_fetch_add(&srv->stats.connections, 1);
+  conn_update(c);
+  return 0;
+}

@@ -1,0 +1,50 @@
+/* One client connection (Unix pipe or TCP): the KXP1 decoder fed from the socket,
+ * requests parsed on the loop thread, exports handed to the pool, replies sent strictly
+ * in request order, and backpressure (reading stops while too much is outstanding). */
+#ifndef KX_CONN_H
+#define KX_CONN_H
+
+#include <stdint.h>
+#include <uv.h>
+
+#include "kxp.h"
+
+typedef struct kx_server kx_server;
+typedef struct kx_slot kx_slot;
+typedef struct kx_conn kx_conn;
+
+struct kx_conn {
+  kx_server *srv;
+  union {
+    uv_handle_t handle;
+    uv_stream_t stream;
+    uv_pipe_t pipe;
+    uv_tcp_t tcp;
+  } u;
+  kx_conn *prev, *next; /* the server's list */
+  kx_decoder dec;
+  uint8_t *rbuf;        /* KX_READ_BUFFER bytes for everything but payloads */
+  size_t roff, rlen;    /* unprocessed bytes left in rbuf while paused */
+  kx_slot *head, *tail; /* replies not yet handed to uv_write, in request order */
+  int n_slots;
+  int writes;           /* uv_write requests in flight */
+  uint64_t reply_bytes; /* reply bytes done or in flight, not yet written */
+  int refs;             /* 1 for the handle + 1 per job in the pool */
+  int reading;
+  int processing;       /* inside process_input (no re-entry) */
+  int closing;          /* uv_close called */
+  int fatal;            /* frame error or last reply queued: read no more */
+  int eof;              /* the peer closed its side */
+  int counted;          /* counts against max_connections (not a `busy` reject) */
+  int partial_at_shutdown;
+};
+
+/* Accepts a pending connection of listener (pipe or tcp, per its type). With busy set
+ * it is answered `busy` and closed. Returns 0 or a libuv error. */
+int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy);
+/* The server is shutting down: close now if idle, else once idle. */
+void kx_conn_shutdown(kx_conn *c);
+/* Close now; jobs in flight finish, their results are dropped. */
+void kx_conn_close(kx_conn *c);
+
+#endif

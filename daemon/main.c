@@ -1,0 +1,337 @@
+/* kimodo-exportd: flags, start-up, signals and shutdown. */
+#include <errno.h>
+#include <getopt.h>
+#include <inttypes.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+#include <uv.h>
+
+#include "config.h"
+#include "kxp.h"
+#include "paths.h"
+#include "pool.h"
+#include "server.h"
+
+#define LOG(...) (fprintf(stderr, "kimodo-exportd: " __VA_ARGS__), fputc('\n', stderr))
+
+static void usage(FILE *out) {
+  fprintf(out,
+          "usage: kimodo-exportd [options]\n"
+          "Receives motion batches over the KXP1 protocol and writes Kimodo NPZ, BVH,\n"
+          "G1 MuJoCo CSV and AMASS NPZ files below an output root.\n"
+          "\n"
+          "  --root DIR             output root, created if missing (default %s)\n"
+          "  --unix PATH            Unix socket to listen on; empty to disable\n"
+          "                         (default %s)\n"
+          "  --unix-mode MODE       permissions of the Unix socket, octal (default %04o)\n"
+          "  --tcp HOST:PORT        also listen on TCP; HOST an IPv4 or [IPv6] literal or a\n"
+          "                         name such as localhost; PORT 0 picks a free port\n"
+          "                         (default: no TCP)\n"
+          "  --workers N            export worker threads (default: online CPUs, %d here)\n"
+          "  --max-header BYTES     largest JSON header accepted (default %u = 1 MiB)\n"
+          "  --max-payload BYTES    largest payload accepted; suffixes K M G (KiB, MiB, GiB)\n"
+          "                         (default %" PRIu64 " = 1 GiB); a payload is held in\n"
+          "                         memory until its request is done\n"
+          "  --max-outstanding N    requests in flight per connection before reading from\n"
+          "                         it pauses (default %d)\n"
+          "  --max-connections N    open connections; more are answered busy (default %d)\n"
+          "  --token-file FILE      require this token (the file's first line) on exports\n"
+          "                         (default: no token)\n"
+          "  --fsync                fsync files and folders around each commit (default off)\n"
+          "  --grace SECONDS        on SIGINT/SIGTERM, how long busy connections may finish\n"
+          "                         before they are closed (default %g)\n"
+          "  --help                 this text\n"
+          "  --version              print the version\n",
+          KX_DEFAULT_ROOT, KX_DEFAULT_UNIX, KX_DEFAULT_UNIX_MODE, kx_pool_default_workers(),
+          KX_DEFAULT_MAX_HEADER, KX_DEFAULT_MAX_PAYLOAD, KX_DEFAULT_MAX_OUTSTANDING,
+          KX_DEFAULT_MAX_CONNECTIONS, KX_DEFAULT_GRACE_S);
+}
+
+/* Non-negative integer with an optional K/M/G (binary) suffix. */
+static int parse_size(const char *s, uint64_t max, uint64_t *out) {
+  char *end;
+  errno = 0;
+  if (*s == '-' || *s == '\0')
+    return -1;
+  uint64_t v = strtoull(s, &end, 10);
+  if (errno != 0 || end == s)
+    return -1;
+  unsigned shift = 0;
+  if (*end == 'K' || *end == 'k')
+    shift = 10;
+  else if (*end == 'M' || *end == 'm')
+    shift = 20;
+  else if (*end == 'G' || *end == 'g')
+    shift = 30;
+  if (shift != 0)
+    end++;
+  if (*end != '\0' || (shift != 0 && v > (UINT64_MAX >> shift)))
+    return -1;
+  v <<= shift;
+  if (v > max)
+    return -1;
+  *out = v;
+  return 0;
+}
+
+static int parse_int(const char *s, int lo, int hi, int *out) {
+  uint64_t v;
+  if (parse_size(s, (uint64_t)hi, &v) < 0 || v < (uint64_t)lo)
+    return -1;
+  *out = (int)v;
+  return 0;
+}
+
+static int read_token(const char *path, kx_config *cfg) {
+  FILE *f = fopen(path, "r");
+  if (f == NULL) {
+    LOG("--token-file %s: %s", path, strerror(errno));
+    return -1;
+  }
+  char line[KX_TOKEN_MAX + 2];
+  if (fgets(line, sizeof line, f) == NULL)
+    line[0] = '\0';
+  fclose(f);
+  size_t n = strlen(line);
+  while (n > 0 && (line[n - 1] == '\n' || line[n - 1] == '\r' || line[n - 1] == ' ' ||
+                   line[n - 1] == '\t'))
+    line[--n] = '\0';
+  if (n == 0) {
+    LOG("--token-file %s: the file holds no token", path);
+    return -1;
+  }
+  if (n >= KX_TOKEN_MAX) {
+    LOG("--token-file %s: token longer than %d bytes", path, KX_TOKEN_MAX - 1);
+    return -1;
+  }
+  memcpy(cfg->token, line, n + 1);
+  cfg->has_token = 1;
+  return 0;
+}
+
+enum {
+  OPT_ROOT = 256, OPT_UNIX, OPT_UNIX_MODE, OPT_TCP, OPT_WORKERS, OPT_MAX_HEADER,
+  OPT_MAX_PAYLOAD, OPT_MAX_OUTSTANDING, OPT_MAX_CONNECTIONS, OPT_TOKEN_FILE, OPT_FSYNC,
+  OPT_GRACE, OPT_HELP, OPT_VERSION
+};
+
+/* Returns 0 to run, 1 to exit 0 (help, version), -1 on a bad flag. */
+static int parse_flags(int argc, char **argv, kx_config *cfg) {
+  static const struct option opts[] = {
+      {"root", required_argument, NULL, OPT_ROOT},
+      {"unix", required_argument, NULL, OPT_UNIX},
+      {"unix-mode", required_argument, NULL, OPT_UNIX_MODE},
+      {"tcp", required_argument, NULL, OPT_TCP},
+      {"workers", required_argument, NULL, OPT_WORKERS},
+      {"max-header", required_argument, NULL, OPT_MAX_HEADER},
+      {"max-payload", required_argument, NULL, OPT_MAX_PAYLOAD},
+      {"max-outstanding", required_argument, NULL, OPT_MAX_OUTSTANDING},
+      {"max-connections", required_argument, NULL, OPT_MAX_CONNECTIONS},
+      {"token-file", required_argument, NULL, OPT_TOKEN_FILE},
+      {"fsync", no_argument, NULL, OPT_FSYNC},
+      {"grace", required_argument, NULL, OPT_GRACE},
+      {"help", no_argument, NULL, OPT_HELP},
+      {"version", no_argument, NULL, OPT_VERSION},
+      {NULL, 0, NULL, 0}};
+  memset(cfg, 0, sizeof *cfg);
+  cfg->root = KX_DEFAULT_ROOT;
+  cfg->unix_path = KX_DEFAULT_UNIX;
+  cfg->unix_mode = KX_DEFAULT_UNIX_MODE;
+  cfg->workers = kx_pool_default_workers();
+  cfg->max_header = KX_DEFAULT_MAX_HEADER;
+  cfg->max_payload = KX_DEFAULT_MAX_PAYLOAD;
+  cfg->max_outstanding = KX_DEFAULT_MAX_OUTSTANDING;
+  cfg->max_connections = KX_DEFAULT_MAX_CONNECTIONS;
+  cfg->max_reply_bytes = KX_DEFAULT_MAX_REPLY_BYTES;
+  cfg->grace_s = KX_DEFAULT_GRACE_S;
+
+  opterr = 0;
+  int c;
+  uint64_t v;
+  char *end;
+  while ((c = getopt_long(argc, argv, "", opts, NULL)) != -1) {
+    switch (c) {
+    case OPT_ROOT:
+      if (*optarg == '\0') {
+        LOG("--root: empty");
+        return -1;
+      }
+      cfg->root = optarg;
+      break;
+    case OPT_UNIX:
+      cfg->unix_path = *optarg != '\0' ? optarg : NULL;
+      break;
+    case OPT_UNIX_MODE: {
+      long m = strtol(optarg, &end, 8);
+      if (*optarg == '\0' || *end != '\0' || m < 0 || m > 0777) {
+        LOG("--unix-mode %s: expected octal permissions such as 0660", optarg);
+        return -1;
+      }
+      cfg->unix_mode = (int)m;
+      break;
+    }
+    case OPT_TCP:
+      cfg->tcp = optarg;
+      break;
+    case OPT_WORKERS:
+      if (parse_int(optarg, 1, 1024, &cfg->workers) < 0) {
+        LOG("--workers %s: expected a number from 1 to 1024", optarg);
+        return -1;
+      }
+      break;
+    case OPT_MAX_HEADER:
+      if (parse_size(optarg, UINT32_MAX - 1, &v) < 0 || v < 2) {
+        LOG("--max-header %s: expected bytes, at least 2, below 4 GiB", optarg);
+        return -1;
+      }
+      cfg->max_header = (uint32_t)v;
+      break;
+    case OPT_MAX_PAYLOAD:
+      if (parse_size(optarg, (uint64_t)SIZE_MAX >> 1, &v) < 0) {
+        LOG("--max-payload %s: expected bytes (suffix K, M or G allowed)", optarg);
+        return -1;
+      }
+      cfg->max_payload = v;
+      break;
+    case OPT_MAX_OUTSTANDING:
+      if (parse_int(optarg, 1, 1 << 20, &cfg->max_outstanding) < 0) {
+        LOG("--max-outstanding %s: expected a number, at least 1", optarg);
+        return -1;
+      }
+      break;
+    case OPT_MAX_CONNECTIONS:
+      if (parse_int(optarg, 1, 1 << 20, &cfg->max_connections) < 0) {
+        LOG("--max-connections %s: expected a number, at least 1", optarg);
+        return -1;
+      }
+      break;
+    case OPT_TOKEN_FILE:
+      if (read_token(optarg, cfg) < 0)
+        return -1;
+      break;
+    case OPT_FSYNC:
+      cfg->fsync = 1;
+      break;
+    case OPT_GRACE:
+      cfg->grace_s = strtod(optarg, &end);
+      if (*optarg == '\0' || *end != '\0' || !(cfg->grace_s >= 0 && cfg->grace_s <= 86400)) {
+        LOG("--grace %s: expected seconds from 0 to 86400", optarg);
+        return -1;
+      }
+      break;
+    case OPT_HELP:
+      usage(stdout);
+      return 1;
+    case OPT_VERSION:
+      printf("kimodo-exportd %s (protocol KXP1)\n", KXP_VERSION);
+      return 1;
+    default:
+      if (optopt != 0 && optopt < 256)
+        LOG("unknown option -%c (try --help)", optopt);
+      else if (optopt >= OPT_ROOT)
+        LOG("option %s needs a value (try --help)", argv[optind - 1]);
+      else
+        LOG("unknown option %s (try --help)", argv[optind - 1]);
+      return -1;
+    }
+  }
+  if (optind < argc) {
+    LOG("unexpected argument %s (try --help)", argv[optind]);
+    return -1;
+  }
+  if (cfg->unix_path == NULL && cfg->tcp == NULL) {
+    LOG("nothing to listen on: give --unix PATH or --tcp HOST:PORT");
+    return -1;
+  }
+  return 0;
+}
+
+typedef struct daemon_state {
+  kx_server srv;
+  uv_signal_t sigint, sigterm;
+  int signals;
+} daemon_state;
+
+static void on_signal(uv_signal_t *h, int signum) {
+  daemon_state *d = h->data;
+  if (d->srv.shutting_down) {
+    LOG("%s again while shutting down: still waiting for connections to finish",
+        strsignal(signum));
+    return;
+  }
+  LOG("%s: shutting down (no new connections; waiting for requests in flight)",
+      strsignal(signum));
+  kx_server_shutdown(&d->srv);
+}
+
+static void close_signals(daemon_state *d) {
+  if (!d->signals)
+    return;
+  d->signals = 0;
+  uv_close((uv_handle_t *)&d->sigint, NULL);
+  uv_close((uv_handle_t *)&d->sigterm, NULL);
+}
+
+static void on_stopped(kx_server *s) {
+  daemon_state *d = (daemon_state *)((char *)s - offsetof(daemon_state, srv));
+  close_signals(d);
+}
+
+int main(int argc, char **argv) {
+  kx_config cfg;
+  int rc = parse_flags(argc, argv, &cfg);
+  if (rc != 0)
+    return rc > 0 ? 0 : 2;
+  signal(SIGPIPE, SIG_IGN); /* a vanished client is a write error, not a death */
+
+  kx_error err;
+  kx_error_clear(&err);
+  int root_fd = kx_paths_open_root(cfg.root, &err);
+  if (root_fd < 0) {
+    LOG("--root %s: %s", cfg.root, err.message);
+    return 1;
+  }
+  int n_tmp = kx_paths_remove_temporaries(root_fd);
+  if (n_tmp > 0)
+    LOG("removed %d leftover temporary file(s) below %s", n_tmp, cfg.root);
+
+  uv_loop_t loop;
+  if ((rc = uv_loop_init(&loop)) != 0) {
+    LOG("uv_loop_init: %s", uv_strerror(rc));
+    close(root_fd);
+    return 1;
+  }
+  daemon_state *d = calloc(1, sizeof *d);
+  if (d == NULL) {
+    LOG("out of memory");
+    return 1;
+  }
+  uv_signal_init(&loop, &d->sigint);
+  uv_signal_init(&loop, &d->sigterm);
+  d->sigint.data = d->sigterm.data = d;
+  d->signals = 1;
+  uv_signal_start(&d->sigint, on_signal, SIGINT);
+  uv_signal_start(&d->sigterm, on_signal, SIGTERM);
+
+  int status = 0;
+  if (kx_server_start(&d->srv, &loop, &cfg, root_fd, &err) < 0) {
+    LOG("%s", err.message);
+    close_signals(d);
+    status = 1;
+  } else {
+    d->srv.on_stopped = on_stopped;
+    LOG("kimodo-exportd %s ready", KXP_VERSION);
+  }
+  uv_run(&loop, UV_RUN_DEFAULT);
+  if (status == 0)
+    LOG("stopped");
+  rc = uv_loop_close(&loop);
+  if (rc != 0)
+    LOG("uv_loop_close: %s", uv_strerror(rc)); /* a handle left open: a bug */
+  free(d);
+  close(root_fd);
+  return status;
+}

@@ -1,0 +1,144 @@
+/* Worker pool; see pool.h. libuv's own threadpool (uv_queue_work) is shared with its fs
+ * and DNS work and sized by an environment variable, so the daemon keeps its own: a
+ * mutex-protected FIFO, a condition variable for idle workers, and a uv_async to wake
+ * the loop for completions (uv_async_send coalesces, so the loop drains a list). */
+#include "pool.h"
+
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+int kx_pool_default_workers(void) {
+  long n = sysconf(_SC_NPROCESSORS_ONLN);
+  return n < 1 ? 1 : (int)n;
+}
+
+static void worker_main(void *arg) {
+  kx_pool *p = arg;
+  uv_mutex_lock(&p->mu);
+  for (;;) {
+    while (p->todo_head == NULL && !p->stopping)
+      uv_cond_wait(&p->cv, &p->mu);
+    kx_pool_job *job = p->todo_head;
+    if (job == NULL)
+      break; /* stopping and nothing left: drained */
+    p->todo_head = job->next;
+    if (p->todo_head == NULL)
+      p->todo_tail = NULL;
+    atomic_fetch_sub(&p->queue_depth, 1);
+    atomic_fetch_add(&p->busy, 1);
+    uv_mutex_unlock(&p->mu);
+
+    job->work(job);
+
+    uv_mutex_lock(&p->mu);
+    atomic_fetch_sub(&p->busy, 1);
+    job->next = NULL;
+    if (p->done_tail != NULL)
+      p->done_tail->next = job;
+    else
+      p->done_head = job;
+    p->done_tail = job;
+    /* under mu so that close() cannot uv_close the handle between push and send */
+    uv_async_send(&p->async);
+  }
+  uv_mutex_unlock(&p->mu);
+}
+
+static void drain_done(kx_pool *p) {
+  uv_mutex_lock(&p->mu);
+  kx_pool_job *job = p->done_head;
+  p->done_head = p->done_tail = NULL;
+  uv_mutex_unlock(&p->mu);
+  while (job != NULL) {
+    kx_pool_job *next = job->next;
+    p->pending--;
+    job->done(job); /* may free job, may submit more, may close the pool */
+    job = next;
+  }
+}
+
+static void on_async(uv_async_t *h) { drain_done(h->data); }
+
+int kx_pool_init(kx_pool *p, uv_loop_t *loop, int n) {
+  memset(p, 0, sizeof *p);
+  if (n <= 0)
+    n = kx_pool_default_workers();
+  p->loop = loop;
+  atomic_init(&p->queue_depth, 0);
+  atomic_init(&p->busy, 0);
+  int rc = uv_mutex_init(&p->mu);
+  if (rc != 0)
+    return rc;
+  if ((rc = uv_cond_init(&p->cv)) != 0)
+    goto fail_mu;
+  if ((rc = uv_async_init(loop, &p->async, on_async)) != 0)
+    goto fail_cv;
+  p->async.data = p;
+  p->threads = calloc((size_t)n, sizeof *p->threads);
+  if (p->threads == NULL) {
+    rc = UV_ENOMEM;
+    goto fail_async;
+  }
+  for (; p->n_threads < n; p->n_threads++)
+    if ((rc = uv_thread_create(&p->threads[p->n_threads], worker_main, p)) != 0)
+      break;
+  if (rc == 0)
+    return 0;
+  /* stop the threads that did start; the caller runs the loop to close the handle */
+  kx_pool_close(p, NULL);
+  return rc;
+fail_async:
+  uv_close((uv_handle_t *)&p->async, NULL);
+fail_cv:
+  uv_cond_destroy(&p->cv);
+fail_mu:
+  uv_mutex_destroy(&p->mu);
+  p->closed = 1;
+  return rc;
+}
+
+void kx_pool_submit(kx_pool *p, kx_pool_job *job) {
+  job->next = NULL;
+  p->pending++;
+  uv_mutex_lock(&p->mu);
+  if (p->todo_tail != NULL)
+    p->todo_tail->next = job;
+  else
+    p->todo_head = job;
+  p->todo_tail = job;
+  atomic_fetch_add(&p->queue_depth, 1);
+  uv_cond_signal(&p->cv);
+  uv_mutex_unlock(&p->mu);
+}
+
+size_t kx_pool_queue_depth(kx_pool *p) { return atomic_load(&p->queue_depth); }
+size_t kx_pool_busy(kx_pool *p) { return atomic_load(&p->busy); }
+
+static void on_async_closed(uv_handle_t *h) {
+  kx_pool *p = h->data;
+  uv_cond_destroy(&p->cv);
+  uv_mutex_destroy(&p->mu);
+  if (p->on_closed != NULL)
+    p->on_closed(p);
+}
+
+void kx_pool_close(kx_pool *p, void (*on_closed)(kx_pool *)) {
+  if (p->closed)
+    return;
+  p->closed = 1;
+  p->on_closed = on_closed;
+  uv_mutex_lock(&p->mu);
+  p->stopping = 1;
+  uv_cond_broadcast(&p->cv);
+  uv_mutex_unlock(&p->mu);
+  for (int i = 0; i < p->n_threads; i++)
+    uv_thread_join(&p->threads[i]);
+  free(p->threads);
+  p->threads = NULL;
+  p->n_threads = 0;
+  /* completions the workers queued while we joined; their async wake-up would come
+   * after the handle is closed, so deliver them now */
+  drain_done(p);
+  uv_close((uv_handle_t *)&p->async, on_async_closed);
+}

@@ -1,0 +1,53 @@
+/* A fixed pool of worker threads. Jobs are submitted from the loop thread, run on a
+ * worker, and their completion callback runs back on the loop thread (a completed-job
+ * queue drained from a uv_async). Jobs are intrusive: embed a kx_pool_job in your own
+ * struct and recover it with container_of-style arithmetic. */
+#ifndef KX_POOL_H
+#define KX_POOL_H
+
+#include <stdatomic.h>
+#include <stddef.h>
+#include <uv.h>
+
+typedef struct kx_pool_job kx_pool_job;
+typedef void (*kx_pool_fn)(kx_pool_job *job);
+
+struct kx_pool_job {
+  kx_pool_fn work; /* on a worker thread */
+  kx_pool_fn done; /* on the loop thread, exactly once, after work returned */
+  kx_pool_job *next;
+};
+
+typedef struct kx_pool {
+  uv_loop_t *loop;
+  uv_async_t async;
+  uv_mutex_t mu;
+  uv_cond_t cv;
+  uv_thread_t *threads;
+  int n_threads;
+  kx_pool_job *todo_head, *todo_tail; /* under mu */
+  kx_pool_job *done_head, *done_tail; /* under mu */
+  int stopping;                       /* under mu */
+  int closed;
+  size_t pending;                     /* loop thread: submitted, done not yet called */
+  atomic_size_t queue_depth;          /* waiting for a worker */
+  atomic_size_t busy;                 /* workers running a job */
+  void (*on_closed)(struct kx_pool *);
+} kx_pool;
+
+/* Worker count from the machine: online CPUs, at least 1. */
+int kx_pool_default_workers(void);
+/* Starts n workers (n <= 0: kx_pool_default_workers()). Returns 0 or a libuv error. */
+int kx_pool_init(kx_pool *p, uv_loop_t *loop, int n);
+/* Loop thread only; not after kx_pool_close. */
+void kx_pool_submit(kx_pool *p, kx_pool_job *job);
+size_t kx_pool_queue_depth(kx_pool *p);
+size_t kx_pool_busy(kx_pool *p);
+static inline size_t kx_pool_pending(const kx_pool *p) { return p->pending; }
+/* Loop thread: lets the workers finish every queued job, joins them, delivers the
+ * remaining completions, then closes the async handle; on_closed (may be NULL) runs when
+ * the handle is closed, after which the pool's memory may be freed. Safe to call from a
+ * done callback. */
+void kx_pool_close(kx_pool *p, void (*on_closed)(kx_pool *));
+
+#endif

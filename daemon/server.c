@@ -1,0 +1,316 @@
+/* Listeners, the connection set and shutdown; see server.h. */
+#include "server.h"
+
+#include <errno.h>
+#include <netdb.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+#include "conn.h"
+
+#define LOG(...) (fprintf(stderr, "kimodo-exportd: " __VA_ARGS__), fputc('\n', stderr))
+
+static void maybe_stopped(kx_server *s);
+static void on_listener_closed(uv_handle_t *h);
+
+/* ---- accepting --------------------------------------------------------- */
+
+static void on_connection(uv_stream_t *listener, int status) {
+  kx_server *s = listener->data;
+  if (status < 0) {
+    LOG("accept: %s", uv_strerror(status));
+    return;
+  }
+  int busy = s->n_served >= s->cfg->max_connections;
+  int rc = kx_conn_accept(s, listener, busy);
+  if (rc < 0)
+    LOG("accept: %s", uv_strerror(rc));
+  else if (busy)
+    LOG("connection refused: %d connections open (--max-connections)", s->n_served);
+}
+
+/* ---- Unix socket ------------------------------------------------------- */
+
+/* A socket file left by a daemon that died is removed; one that answers belongs to a live
+ * daemon, and anything that is not a socket is not ours to delete. */
+static int unix_clear_stale(const char *path, kx_error *err) {
+  struct stat st;
+  if (lstat(path, &st) < 0)
+    return errno == ENOENT ? 0
+                           : kx_fail(err, KX_E_IO_ERROR, "--unix %s: %s", path, strerror(errno));
+  if (!S_ISSOCK(st.st_mode))
+    return kx_fail(err, KX_E_IO_ERROR, "--unix %s: exists and is not a socket", path);
+  struct sockaddr_un sa = {.sun_family = AF_UNIX};
+  if (strlen(path) >= sizeof sa.sun_path)
+    return kx_fail(err, KX_E_BAD_PATH, "--unix %s: path too long", path);
+  strcpy(sa.sun_path, path);
+  int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  if (fd < 0)
+    return kx_fail(err, KX_E_IO_ERROR, "socket: %s", strerror(errno));
+  int rc = connect(fd, (struct sockaddr *)&sa, sizeof sa);
+  int e = errno;
+  close(fd);
+  if (rc == 0)
+    return kx_fail(err, KX_E_IO_ERROR,
+                   "--unix %s: another daemon is listening on this socket; not starting", path);
+  if (e != ECONNREFUSED)
+    return kx_fail(err, KX_E_IO_ERROR, "--unix %s: cannot tell whether it is in use: %s", path,
+                   strerror(e));
+  if (unlink(path) < 0 && errno != ENOENT)
+    return kx_fail(err, KX_E_IO_ERROR, "--unix %s: cannot remove the stale socket: %s", path,
+                   strerror(errno));
+  LOG("removed stale socket %s", path);
+  return 0;
+}
+
+static int listen_unix(kx_server *s, const char *path, kx_error *err) {
+  if (unix_clear_stale(path, err) < 0)
+    return -1;
+  int rc = uv_pipe_init(s->loop, &s->unix_listener, 0);
+  if (rc != 0)
+    return kx_fail(err, KX_E_INTERNAL, "uv_pipe_init: %s", uv_strerror(rc));
+  s->unix_listener.data = s;
+  s->unix_init = 1;
+  s->listeners_open++;
+  if ((rc = uv_pipe_bind(&s->unix_listener, path)) != 0)
+    return kx_fail(err, KX_E_IO_ERROR, "--unix %s: bind: %s", path, uv_strerror(rc));
+  s->unix_bound = 1;
+  if (chmod(path, (mode_t)s->cfg->unix_mode) < 0)
+    return kx_fail(err, KX_E_IO_ERROR, "--unix %s: chmod %o: %s", path, s->cfg->unix_mode,
+                   strerror(errno));
+  if ((rc = uv_listen((uv_stream_t *)&s->unix_listener, 128, on_connection)) != 0)
+    return kx_fail(err, KX_E_IO_ERROR, "--unix %s: listen: %s", path, uv_strerror(rc));
+  LOG("listening on unix:%s", path);
+  return 0;
+}
+
+/* ---- TCP --------------------------------------------------------------- */
+
+/* "HOST:PORT", "[v6]:PORT". */
+static int split_host_port(const char *spec, char *host, size_t cap, char *port, size_t pcap,
+                           kx_error *err) {
+  const char *colon;
+  const char *h = spec;
+  size_t hlen;
+  if (spec[0] == '[') {
+    const char *close = strchr(spec, ']');
+    if (close == NULL || close[1] != ':')
+      return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: expected [ADDRESS]:PORT", spec);
+    h = spec + 1;
+    hlen = (size_t)(close - h);
+    colon = close + 1;
+  } else {
+    colon = strrchr(spec, ':');
+    if (colon == NULL)
+      return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: expected HOST:PORT", spec);
+    hlen = (size_t)(colon - spec);
+    if (memchr(spec, ':', hlen) != NULL)
+      return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: write IPv6 addresses as [ADDRESS]:PORT",
+                     spec);
+  }
+  const char *p = colon + 1;
+  char *end;
+  long v = strtol(p, &end, 10);
+  if (hlen == 0 || hlen >= cap || *p == '\0' || *end != '\0' || v < 0 || v > 65535 ||
+      strlen(p) >= pcap)
+    return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: expected HOST:PORT with PORT 0-65535",
+                   spec);
+  memcpy(host, h, hlen);
+  host[hlen] = '\0';
+  strcpy(port, p);
+  return 0;
+}
+
+static void log_tcp(uv_tcp_t *t) {
+  struct sockaddr_storage ss;
+  int len = sizeof ss;
+  char addr[INET6_ADDRSTRLEN + 8] = "?";
+  int port = 0;
+  if (uv_tcp_getsockname(t, (struct sockaddr *)&ss, &len) == 0) {
+    if (ss.ss_family == AF_INET6) {
+      struct sockaddr_in6 *a = (struct sockaddr_in6 *)&ss;
+      uv_ip6_name(a, addr, sizeof addr);
+      port = ntohs(a->sin6_port);
+      LOG("listening on tcp:[%s]:%d", addr, port);
+      return;
+    }
+    struct sockaddr_in *a = (struct sockaddr_in *)&ss;
+    uv_ip4_name(a, addr, sizeof addr);
+    port = ntohs(a->sin_port);
+  }
+  LOG("listening on tcp:%s:%d", addr, port);
+}
+
+/* Binds every address the host resolves to ("localhost": 127.0.0.1 and ::1); an address
+ * family the machine lacks is skipped as long as one address binds. Port 0 binds only the
+ * first address, so there is one port to report. */
+static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
+  char host[256], port[16];
+  if (split_host_port(spec, host, sizeof host, port, sizeof port, err) < 0)
+    return -1;
+  struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM,
+                           .ai_flags = AI_PASSIVE | AI_NUMERICSERV};
+  struct addrinfo *res = NULL;
+  int gai = getaddrinfo(host, port, &hints, &res);
+  if (gai != 0)
+    return kx_fail(err, KX_E_IO_ERROR, "--tcp %s: %s", spec, gai_strerror(gai));
+  int ok = 0, last = 0;
+  for (struct addrinfo *ai = res; ai != NULL && s->n_tcp < KX_MAX_TCP_LISTENERS;
+       ai = ai->ai_next) {
+    uv_tcp_t *t = &s->tcp[s->n_tcp];
+    int rc = uv_tcp_init(s->loop, t);
+    if (rc != 0) {
+      last = rc;
+      break;
+    }
+    t->data = s;
+    s->n_tcp++;
+    s->listeners_open++;
+    /* IPV6ONLY so that [::] and 0.0.0.0 can both be bound */
+    unsigned flags = ai->ai_family == AF_INET6 ? UV_TCP_IPV6ONLY : 0;
+    if ((rc = uv_tcp_bind(t, ai->ai_addr, flags)) == 0 &&
+        (rc = uv_listen((uv_stream_t *)t, 128, on_connection)) == 0) {
+      ok++;
+      log_tcp(t);
+      if (strcmp(port, "0") == 0)
+        break;
+      continue;
+    }
+    last = rc;
+    uv_close((uv_handle_t *)t, on_listener_closed);
+    if (rc == UV_EADDRINUSE || rc == UV_EACCES) {
+      ok = 0; /* someone else has the port: do not half-start */
+      break;
+    }
+  }
+  freeaddrinfo(res);
+  if (ok == 0)
+    return kx_fail(err, KX_E_IO_ERROR, "--tcp %s: bind: %s", spec,
+                   last != 0 ? uv_strerror(last) : "no usable address");
+  return 0;
+}
+
+/* ---- life cycle -------------------------------------------------------- */
+
+int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, int root_fd,
+                    kx_error *err) {
+  memset(s, 0, sizeof *s);
+  s->loop = loop;
+  s->cfg = cfg;
+  s->root_fd = root_fd;
+  kx_stats_init(&s->stats, uv_hrtime());
+  int rc = kx_pool_init(&s->pool, loop, cfg->workers);
+  if (rc != 0) {
+    s->stopped = 1;
+    return kx_fail(err, KX_E_INTERNAL, "worker pool: %s", uv_strerror(rc));
+  }
+  s->pool_started = 1;
+  if ((cfg->unix_path != NULL && listen_unix(s, cfg->unix_path, err) < 0) ||
+      (cfg->tcp != NULL && listen_tcp(s, cfg->tcp, err) < 0)) {
+    kx_server_shutdown(s);
+    return -1;
+  }
+  LOG("%d workers, output root %s", s->pool.n_threads, cfg->root);
+  return 0;
+}
+
+static void on_listener_closed(uv_handle_t *h) {
+  kx_server *s = h->data;
+  s->listeners_open--;
+  maybe_stopped(s);
+}
+
+static void on_grace_closed(uv_handle_t *h) {
+  kx_server *s = h->data;
+  s->grace_init = 0;
+  maybe_stopped(s);
+}
+
+static void on_pool_closed(kx_pool *p) {
+  kx_server *s = (kx_server *)((char *)p - offsetof(kx_server, pool));
+  s->pool_started = 0;
+  maybe_stopped(s);
+}
+
+/* Everything is closed once the listeners and connections are gone and no job is left:
+ * then the pool and the grace timer close, and on_stopped runs after both. */
+static void maybe_stopped(kx_server *s) {
+  if (!s->shutting_down || s->listeners_open > 0 || s->n_alive > 0 ||
+      kx_pool_pending(&s->pool) > 0)
+    return;
+  if (!s->stopped) {
+    s->stopped = 1;
+    if (s->grace_init && !uv_is_closing((uv_handle_t *)&s->grace))
+      uv_close((uv_handle_t *)&s->grace, on_grace_closed);
+    if (s->pool_started)
+      kx_pool_close(&s->pool, on_pool_closed);
+  }
+  if (s->pool_started || s->grace_init)
+    return;
+  if (s->on_stopped != NULL) {
+    void (*cb)(kx_server *) = s->on_stopped;
+    s->on_stopped = NULL;
+    cb(s);
+  }
+}
+
+static void on_grace(uv_timer_t *t) {
+  kx_server *s = t->data;
+  int n = 0;
+  while (s->conns != NULL) { /* close unlinks */
+    kx_conn_close(s->conns);
+    n++;
+  }
+  if (n > 0)
+    LOG("grace period over: closed %d connection(s)", n);
+}
+
+void kx_server_shutdown(kx_server *s) {
+  if (s->shutting_down)
+    return;
+  s->shutting_down = 1;
+  if (s->unix_bound) {
+    unlink(s->cfg->unix_path);
+    s->unix_bound = 0;
+  }
+  if (s->unix_init)
+    uv_close((uv_handle_t *)&s->unix_listener, on_listener_closed);
+  s->unix_init = 0;
+  for (int i = 0; i < s->n_tcp; i++)
+    if (!uv_is_closing((uv_handle_t *)&s->tcp[i]))
+      uv_close((uv_handle_t *)&s->tcp[i], on_listener_closed);
+  if (s->conns != NULL && uv_timer_init(s->loop, &s->grace) == 0) {
+    s->grace.data = s;
+    s->grace_init = 1;
+    uv_timer_start(&s->grace, on_grace, (uint64_t)(s->cfg->grace_s * 1000.0), 0);
+  }
+  for (kx_conn *c = s->conns, *next; c != NULL; c = next) {
+    next = c->next; /* kx_conn_shutdown may close (and unlink) c */
+    kx_conn_shutdown(c);
+  }
+  maybe_stopped(s);
+}
+
+void kx_server_conn_closing(kx_server *s, kx_conn *c) {
+  if (c->prev != NULL)
+    c->prev->next = c->next;
+  else
+    s->conns = c->next;
+  if (c->next != NULL)
+    c->next->prev = c->prev;
+  c->prev = c->next = NULL;
+  if (c->counted) {
+    s->n_served--;
+    atomic_fetch_sub(&s->stats.connections, 1);
+  }
+}
+
+void kx_server_conn_freed(kx_server *s) {
+  s->n_alive--;
+  maybe_stopped(s);
+}

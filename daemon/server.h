@@ -1,0 +1,56 @@
+/* Listeners (Unix socket, TCP), the connection set, the worker pool and the counters of
+ * one daemon, and its orderly shutdown. Runs on the loop thread. */
+#ifndef KX_SERVER_H
+#define KX_SERVER_H
+
+#include <uv.h>
+
+#include "config.h"
+#include "kxp.h"
+#include "pool.h"
+#include "stats.h"
+
+#define KX_MAX_TCP_LISTENERS 4
+
+typedef struct kx_conn kx_conn;
+
+typedef struct kx_server {
+  uv_loop_t *loop;
+  const kx_config *cfg;
+  int root_fd;
+  kx_pool pool;
+  int pool_started;
+  kx_stats stats;
+
+  uv_pipe_t unix_listener;
+  int unix_init;           /* unix_listener is a live handle */
+  int unix_bound;          /* the socket file is ours to unlink */
+  uv_tcp_t tcp[KX_MAX_TCP_LISTENERS];
+  int n_tcp;               /* tcp[0..n_tcp) initialised (failed binds already closing) */
+  int listeners_open;      /* listener handles not yet closed */
+
+  kx_conn *conns;          /* connections whose handle is open (list via prev/next) */
+  int n_served;            /* of those, the ones counted against max_connections */
+  int n_alive;             /* connection structs not yet freed (jobs may hold them) */
+
+  int shutting_down;
+  int stopped;             /* the pool closing, nothing left to do */
+  uv_timer_t grace;
+  int grace_init;
+  void (*on_stopped)(struct kx_server *); /* everything closed but the caller's handles */
+} kx_server;
+
+/* Starts the pool and binds the listeners of cfg. On failure returns -1 with *err set;
+ * the caller still runs the loop so the handles opened so far close, then exits. */
+int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, int root_fd,
+                    kx_error *err);
+/* Stop accepting (listeners closed, the Unix socket file removed), close each connection
+ * once it has nothing pending, force the rest closed after cfg->grace_s, then close the
+ * pool and call on_stopped. Idempotent. */
+void kx_server_shutdown(kx_server *s);
+
+/* For conn.c. */
+void kx_server_conn_closing(kx_server *s, kx_conn *c); /* handle is being closed */
+void kx_server_conn_freed(kx_server *s);               /* struct freed, jobs done */
+
+#endif

@@ -1,0 +1,30 @@
+/* Daemon counters: updated from the loop thread and the workers (C11 atomics), read for
+ * the `stats` reply. */
+#ifndef KX_STATS_H
+#define KX_STATS_H
+
+#include <stdatomic.h>
+#include <stdint.h>
+
+typedef struct kx_stats {
+  atomic_uint_fast64_t requests;      /* complete frames received */
+  atomic_uint_fast64_t errors;        /* error replies sent */
+  atomic_uint_fast64_t bytes_in;      /* socket bytes read */
+  atomic_uint_fast64_t bytes_out;     /* socket bytes written */
+  atomic_uint_fast64_t files_written; /* files committed */
+  atomic_int connections;             /* open connections */
+  uint64_t start_ns;                  /* uv_hrtime() at start */
+} kx_stats;
+
+void kx_stats_init(kx_stats *s, uint64_t now_ns);
+static inline void kx_stats_add(atomic_uint_fast64_t *c, uint64_t n) {
+  atomic_fetch_add_explicit(c, n, memory_order_relaxed);
+}
+double kx_stats_uptime_s(const kx_stats *s, uint64_t now_ns);
+
+/* The `stats` reply object, {"id"?, "ok": true, counters...}, as malloc'd JSON text
+ * (NULL when out of memory). queue_depth and workers_busy come from the pool. */
+char *kx_stats_reply_json(const kx_stats *s, const char *id, uint64_t queue_depth,
+                          uint64_t workers_busy, uint64_t now_ns);
+
+#endif
