@@ -1,0 +1,232 @@
+/* Sinks: file sink buffering and direct writes land every byte in order; short writes and
+ * EINTR are retried; errors are io_error naming the file; the memory sink grows. */
+#include <errno.h>
+#include <fcntl.h>
+#include <pthread.h>
+#include <setjmp.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <sys/time.h>
+#include <unistd.h>
+
+#include <cmocka.h>
+
+#include "sink.h"
+
+static void fill(uint8_t *p, size_t n, uint32_t seed) {
+  for (size_t i = 0; i < n; i++) {
+    seed = seed * 1103515245u + 12345u;
+    p[i] = (uint8_t)(seed >> 16);
+  }
+}
+
+static uint8_t *slurp(const char *path, size_t *len) {
+  FILE *f = fopen(path, "rb");
+  assert_non_null(f);
+  fseek(f, 0, SEEK_END);
+  long n = ftell(f);
+  fseek(f, 0, SEEK_SET);
+  uint8_t *buf = malloc((size_t)n + 1);
+  assert_non_null(buf);
+  assert_int_equal(fread(buf, 1, (size_t)n, f), (size_t)n);
+  fclose(f);
+  *len = (size_t)n;
+  return buf;
+}
+
+/* Small writes (buffered), one larger than the buffer (direct) and writes that straddle a
+ * full buffer must come out in order. */
+static void test_file_sink_mixed_writes(void **state) {
+  (void)state;
+  char path[] = "/tmp/kx-test-sink-XXXXXX";
+  int fd = mkstemp(path);
+  assert_true(fd >= 0);
+  size_t total = 5u << 20;
+  uint8_t *src = malloc(total);
+  assert_non_null(src);
+  fill(src, total, 7);
+
+  kx_file_sink fs;
+  kx_error err;
+  assert_int_equal(kx_file_sink_init(&fs, fd, path, &err), 0);
+  assert_true(fs.cap >= (1u << 20));
+  size_t sizes[] = {1, 30, 128, 4096, 3u << 20, 17, (1u << 20) - 5, 100, 999999, 0, 64};
+  size_t off = 0;
+  for (size_t i = 0; i < sizeof sizes / sizeof sizes[0] && off < total; i++) {
+    size_t n = sizes[i] < total - off ? sizes[i] : total - off;
+    assert_int_equal(kx_sink_write(&fs.base, src + off, n, &err), 0);
+    off += n;
+    assert_int_equal(fs.base.bytes, off);
+  }
+  assert_int_equal(kx_file_sink_flush(&fs, &err), 0);
+  kx_file_sink_release(&fs);
+  close(fd);
+
+  size_t len;
+  uint8_t *got = slurp(path, &len);
+  assert_int_equal(len, off);
+  assert_memory_equal(got, src, off);
+  free(got);
+  free(src);
+  unlink(path);
+}
+
+static void test_file_sink_bad_fd_names_file(void **state) {
+  (void)state;
+  kx_file_sink fs;
+  kx_error err;
+  kx_error_clear(&err);
+  assert_int_equal(kx_file_sink_init(&fs, -1, "runs/walk.npz.tmp", &err), 0);
+  uint8_t big[1u << 16];
+  memset(big, 1, sizeof big);
+  /* buffered: the error shows at flush */
+  assert_int_equal(kx_sink_write(&fs.base, big, 10, &err), 0);
+  assert_int_equal(kx_file_sink_flush(&fs, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "runs/walk.npz.tmp"));
+  assert_non_null(strstr(err.message, strerror(EBADF)));
+  kx_file_sink_release(&fs);
+}
+
+/* /dev/full fails every write with ENOSPC: the message must say so plainly. */
+static void test_file_sink_enospc_reads_clearly(void **state) {
+  (void)state;
+  int fd = open("/dev/full", O_WRONLY);
+  if (fd < 0)
+    skip();
+  kx_file_sink fs;
+  kx_error err;
+  assert_int_equal(kx_file_sink_init(&fs, fd, "out/motion.npz", &err), 0);
+  size_t n = 2u << 20; /* larger than the buffer: written directly */
+  uint8_t *buf = calloc(1, n);
+  assert_non_null(buf);
+  assert_int_equal(kx_sink_write(&fs.base, buf, n, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "out/motion.npz"));
+  assert_non_null(strstr(err.message, "No space left on device"));
+  kx_file_sink_release(&fs);
+  free(buf);
+  close(fd);
+}
+
+/* A pipe read slowly while a timer signal without SA_RESTART interrupts the writer: write(2)
+ * returns short counts and EINTR, and the sink must still deliver every byte in order. */
+typedef struct drain {
+  int fd;
+  uint8_t *got;
+  size_t len, cap;
+} drain;
+
+static void *drain_main(void *arg) {
+  drain *d = arg;
+  sigset_t set;
+  sigemptyset(&set);
+  sigaddset(&set, SIGALRM);
+  pthread_sigmask(SIG_BLOCK, &set, NULL); /* the signals go to the writer */
+  for (;;) {
+    ssize_t n = read(d->fd, d->got + d->len, d->cap - d->len < 4096 ? d->cap - d->len : 4096);
+    if (n < 0 && errno == EINTR)
+      continue;
+    if (n <= 0)
+      break;
+    d->len += (size_t)n;
+    if ((d->len / 4096) % 16 == 0)
+      usleep(50);
+  }
+  return NULL;
+}
+
+static volatile sig_atomic_t alarms;
+static void on_alarm(int sig) {
+  (void)sig;
+  alarms++;
+}
+
+static void test_file_sink_short_writes_and_eintr(void **state) {
+  (void)state;
+  int p[2];
+  assert_int_equal(pipe(p), 0);
+  size_t total = 6u << 20;
+  uint8_t *src = malloc(total);
+  assert_non_null(src);
+  fill(src, total, 99);
+  drain d = {.fd = p[0], .got = malloc(total + 1), .len = 0, .cap = total + 1};
+  assert_non_null(d.got);
+
+  struct sigaction sa, old;
+  memset(&sa, 0, sizeof sa);
+  sa.sa_handler = on_alarm; /* no SA_RESTART: blocked writes return early */
+  sigemptyset(&sa.sa_mask);
+  assert_int_equal(sigaction(SIGALRM, &sa, &old), 0);
+  pthread_t th;
+  assert_int_equal(pthread_create(&th, NULL, drain_main, &d), 0);
+  struct itimerval it = {{0, 500}, {0, 500}};
+  setitimer(ITIMER_REAL, &it, NULL);
+
+  kx_file_sink fs;
+  kx_error err;
+  assert_int_equal(kx_file_sink_init(&fs, p[1], "pipe", &err), 0);
+  assert_int_equal(kx_sink_write(&fs.base, src, 3u << 20, &err), 0);      /* direct */
+  for (size_t off = 3u << 20; off < total; off += 1000) {                  /* buffered */
+    size_t n = total - off < 1000 ? total - off : 1000;
+    assert_int_equal(kx_sink_write(&fs.base, src + off, n, &err), 0);
+  }
+  assert_int_equal(kx_file_sink_flush(&fs, &err), 0);
+  struct itimerval off = {{0, 0}, {0, 0}};
+  setitimer(ITIMER_REAL, &off, NULL);
+  kx_file_sink_release(&fs);
+  close(p[1]);
+  pthread_join(th, NULL);
+  sigaction(SIGALRM, &old, NULL);
+  close(p[0]);
+
+  assert_int_equal(d.len, total);
+  assert_memory_equal(d.got, src, total);
+  free(d.got);
+  free(src);
+}
+
+static void test_mem_sink_grows(void **state) {
+  (void)state;
+  kx_mem_sink ms;
+  kx_error err;
+  kx_mem_sink_init(&ms);
+  uint8_t chunk[777];
+  size_t total = 0;
+  for (int i = 0; i < 3000; i++) {
+    fill(chunk, sizeof chunk, (uint32_t)i);
+    size_t n = (size_t)(i % 7) * 111;
+    assert_int_equal(kx_sink_write(&ms.base, chunk, n, &err), 0);
+    total += n;
+  }
+  assert_int_equal(ms.len, total);
+  assert_int_equal(ms.base.bytes, total);
+  assert_true(ms.cap >= ms.len);
+  /* content check */
+  size_t off = 0;
+  for (int i = 0; i < 3000; i++) {
+    fill(chunk, sizeof chunk, (uint32_t)i);
+    size_t n = (size_t)(i % 7) * 111;
+    assert_memory_equal(ms.data + off, chunk, n);
+    off += n;
+  }
+  kx_mem_sink_release(&ms);
+  assert_null(ms.data);
+}
+
+int main(void) {
+  const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_file_sink_mixed_writes),
+      cmocka_unit_test(test_file_sink_bad_fd_names_file),
+      cmocka_unit_test(test_file_sink_enospc_reads_clearly),
+      cmocka_unit_test(test_file_sink_short_writes_and_eintr),
+      cmocka_unit_test(test_mem_sink_grows),
+  };
+  return cmocka_run_group_tests(tests, NULL, NULL);
+}
