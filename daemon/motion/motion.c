@@ -1,0 +1,462 @@
+/* One sample of an export request → a validated kx_motion on the export skeleton.
+ *
+ * Rules (Kimodo's, see the kimodo README "Conventions" and PROTOCOL.md):
+ *   G[j] = G[parent] L[j], root G = L; L[j] = G[parent]ᵀ G[j].
+ *   FK: p[j] = p[parent] + G[parent] (n[j] - n[parent]), root at root_positions.
+ *   root_positions: given, else posed_joints[:, 0], else neutral_joints[0].
+ *   SOMA 30 → 77: relaxed-hands local rotations, the 30 local rotations copied into their
+ *   slots, global and posed recomputed on the 77 hierarchy.
+ * Values are validated before anything is derived: all floats finite (and representable
+ * as float32 when sent as <f8), rotations within KX_ROTATION_TOLERANCE, booleans 0/1.
+ * Large but finite positions are accepted: the protocol names no bound, and a client with
+ * a kilometre-scale scene should not be refused by a guess of ours.
+ * Payload arrays may be unaligned, so every value is read with memcpy. */
+#include "motion.h"
+
+#include <float.h>
+#include <inttypes.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "rotation.h"
+
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+#error "motion.c reads little-endian payloads with memcpy; add byte swapping for this host"
+#endif
+
+/* Per-frame scratch in double lives on the stack; every Kimodo skeleton is far below. */
+#define KX_MOTION_MAX_JOINTS 128
+
+enum { KIND_ROT, KIND_JOINT_POS, KIND_FRAME_VEC, KIND_BOOL_FRAME, KIND_EXTRA };
+
+static const struct known {
+  const char *name;
+  int kind;
+  int width; /* trailing values per frame (per joint for joint arrays) */
+} kx_known_arrays[] = {
+    {"posed_joints", KIND_JOINT_POS, 3},   {"global_rot_mats", KIND_ROT, 9},
+    {"local_rot_mats", KIND_ROT, 9},       {"foot_contacts", KIND_BOOL_FRAME, 4},
+    {"smooth_root_pos", KIND_FRAME_VEC, 3}, {"root_positions", KIND_FRAME_VEC, 3},
+    {"global_root_heading", KIND_FRAME_VEC, 2},
+};
+#define KX_N_KNOWN_ARRAYS ((int)(sizeof kx_known_arrays / sizeof kx_known_arrays[0]))
+
+/* One array's slice for the sample being normalised. */
+typedef struct src {
+  const kx_array_desc *d;
+  const struct known *k; /* NULL for pass-through arrays */
+  const uint8_t *base;
+  size_t count;          /* values in the slice */
+  int ndim;              /* per-sample shape (leading B removed) */
+  const uint64_t *shape;
+} src;
+
+static const struct known *known_find(const char *name) {
+  for (int i = 0; i < KX_N_KNOWN_ARRAYS; i++)
+    if (strcmp(kx_known_arrays[i].name, name) == 0) return &kx_known_arrays[i];
+  return NULL;
+}
+
+static double value_at(const src *s, size_t i) {
+  const uint8_t *p = s->base + i * kx_dtype_size(s->d->dtype);
+  switch (s->d->dtype) {
+    case KX_DT_F4: {
+      float f;
+      memcpy(&f, p, sizeof f);
+      return f;
+    }
+    case KX_DT_F8: {
+      double v;
+      memcpy(&v, p, sizeof v);
+      return v;
+    }
+    default: return *p;
+  }
+}
+
+static int is_float(kx_dtype dt) { return dt == KX_DT_F4 || dt == KX_DT_F8; }
+
+static int slice(const kx_request *req, const uint8_t *payload, const kx_array_desc *d,
+                 int sample, const kx_skeleton *in, src *s, kx_error *err) {
+  int lead = req->batched ? 1 : 0;
+  s->d = d;
+  s->k = known_find(d->name);
+  if (d->ndim < lead || d->ndim > KX_MAX_DIMS || (lead && d->shape[0] != req->B))
+    return kx_fail(err, KX_E_BAD_SHAPE, "%s: leading dimension must be B=%" PRIu32, d->name,
+                   req->B);
+  size_t item = kx_dtype_size(d->dtype);
+  if (item == 0) return kx_fail(err, KX_E_BAD_DTYPE, "%s: unsupported dtype", d->name);
+  uint64_t count = 1;
+  for (int i = lead; i < d->ndim; i++) {
+    if (d->shape[i] != 0 && count > UINT64_MAX / d->shape[i])
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
+    count *= d->shape[i];
+  }
+  uint64_t rows = lead ? req->B : 1;
+  if ((count != 0 && rows > UINT64_MAX / count) || count * rows > UINT64_MAX / item ||
+      count * rows * item != d->nbytes || count > SIZE_MAX / item)
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: byte size does not match dtype and shape",
+                   d->name);
+  s->count = (size_t)count;
+  s->ndim = d->ndim - lead;
+  s->shape = d->shape + lead;
+  s->base = payload + d->offset + (uint64_t)sample * count * item;
+
+  if (s->k) { /* the parser checked these; the indexing below relies on them, so recheck */
+    int jointed = s->k->kind == KIND_ROT || s->k->kind == KIND_JOINT_POS;
+    uint64_t want = (uint64_t)req->T * (jointed ? (uint64_t)in->num_joints : 1) * s->k->width;
+    if (s->ndim < 2 || s->shape[0] != req->T || count != want)
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape does not match T=%" PRIu32 " and %d joints",
+                     d->name, req->T, in->num_joints);
+    if (s->k->kind == KIND_BOOL_FRAME ? is_float(d->dtype) : !is_float(d->dtype))
+      return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype %s not allowed", d->name,
+                     kx_dtype_name(d->dtype));
+  }
+  return 0;
+}
+
+/* "name[sample s, frame f, joint j (Name)]" and the like, for value i of the slice. */
+static void locate(char *buf, size_t cap, const src *s, int sample, const kx_skeleton *in,
+                   uint64_t T, size_t i) {
+  int n = snprintf(buf, cap, "%s[sample %d", s->d->name, sample);
+  if (n < 0 || (size_t)n >= cap) return;
+  size_t len = (size_t)n;
+  if (s->k) {
+    int jointed = s->k->kind == KIND_ROT || s->k->kind == KIND_JOINT_POS;
+    size_t per_frame = (jointed ? (size_t)in->num_joints : 1) * (size_t)s->k->width;
+    size_t f = i / per_frame, r = i % per_frame;
+    if (jointed) {
+      size_t j = r / (size_t)s->k->width;
+      snprintf(buf + len, cap - len, ", frame %zu, joint %zu (%s)]", f, j, in->joint_names[j]);
+    } else {
+      snprintf(buf + len, cap - len, ", frame %zu, index %zu]", f, r);
+    }
+    return;
+  }
+  /* pass-through: its first axis is a frame when it has T entries, the rest an index */
+  size_t idx[KX_MAX_DIMS], rem = i;
+  for (int a = s->ndim - 1; a >= 0; a--) {
+    size_t dim = (size_t)s->shape[a];
+    idx[a] = dim ? rem % dim : 0;
+    rem = dim ? rem / dim : 0;
+  }
+  int a0 = 0;
+  if (s->ndim >= 1 && s->shape[0] == T) {
+    n = snprintf(buf + len, cap - len, ", frame %zu", idx[0]);
+    if (n < 0 || (size_t)n >= cap - len) return;
+    len += (size_t)n;
+    a0 = 1;
+  }
+  for (int a = a0; a < s->ndim; a++) {
+    n = snprintf(buf + len, cap - len, a == a0 ? ", index (%zu" : ", %zu", idx[a]);
+    if (n < 0 || (size_t)n >= cap - len) return;
+    len += (size_t)n;
+  }
+  snprintf(buf + len, cap - len, a0 < s->ndim ? ")]" : "]");
+}
+
+static int validate(const src *s, int sample, const kx_skeleton *in, uint64_t T,
+                    kx_error *err) {
+  char where[256];
+  if (!is_float(s->d->dtype)) {
+    for (size_t i = 0; i < s->count; i++) {
+      uint8_t b = s->base[i];
+      if (b > 1) {
+        locate(where, sizeof where, s, sample, in, T, i);
+        return kx_fail(err, KX_E_BAD_VALUES, "%s: %u is not a boolean (0 or 1)", where, b);
+      }
+    }
+    return 0;
+  }
+  int f8 = s->d->dtype == KX_DT_F8;
+  for (size_t i = 0; i < s->count; i++) {
+    double v = value_at(s, i);
+    if (!isfinite(v)) {
+      locate(where, sizeof where, s, sample, in, T, i);
+      return kx_fail(err, KX_E_BAD_VALUES, "%s: value %g is not finite", where, v);
+    }
+    if (f8 && fabs(v) > FLT_MAX) {
+      locate(where, sizeof where, s, sample, in, T, i);
+      return kx_fail(err, KX_E_BAD_VALUES, "%s: value %g overflows float32", where, v);
+    }
+  }
+  if (s->k && s->k->kind == KIND_ROT) {
+    for (size_t m = 0; m < s->count / 9; m++) {
+      double r[9], eo, ed;
+      for (int c = 0; c < 9; c++) r[c] = value_at(s, m * 9 + (size_t)c);
+      kx_mat3_rotation_error(r, &eo, &ed);
+      if (eo > KX_ROTATION_TOLERANCE || ed > KX_ROTATION_TOLERANCE) {
+        locate(where, sizeof where, s, sample, in, T, m * 9);
+        return kx_fail(err, KX_E_BAD_VALUES,
+                       "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)", where, eo,
+                       kx_mat3_det(r));
+      }
+    }
+  }
+  return 0;
+}
+
+static void to_f32(const src *s, float *out) {
+  for (size_t i = 0; i < s->count; i++) out[i] = (float)value_at(s, i);
+}
+
+static void *alloc_array(size_t n, size_t item) {
+  if (n != 0 && item > SIZE_MAX / n) return NULL;
+  size_t bytes = n * item;
+  return malloc(bytes ? bytes : 1);
+}
+
+/* ---- hierarchy helpers ------------------------------------------------ */
+
+void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local,
+                                 float *global) {
+  const int J = s->num_joints;
+  double g[KX_MOTION_MAX_JOINTS][9];
+  if (J > KX_MOTION_MAX_JOINTS) abort(); /* tables are generated; cannot happen */
+  for (int t = 0; t < T; t++) {
+    const float *l = local + (size_t)t * J * 9;
+    float *o = global + (size_t)t * J * 9;
+    for (int j = 0; j < J; j++) {
+      double lj[9];
+      kx_mat3_from_f32(l + (size_t)j * 9, lj);
+      int p = s->parents[j];
+      if (p < 0)
+        memcpy(g[j], lj, sizeof lj);
+      else
+        kx_mat3_mul(g[p], lj, g[j]);
+      kx_mat3_to_f32(g[j], o + (size_t)j * 9);
+    }
+  }
+}
+
+void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *global,
+                                 float *local) {
+  const int J = s->num_joints;
+  for (int t = 0; t < T; t++) {
+    const float *g = global + (size_t)t * J * 9;
+    float *o = local + (size_t)t * J * 9;
+    for (int j = 0; j < J; j++) {
+      double gj[9], gp[9], lj[9];
+      kx_mat3_from_f32(g + (size_t)j * 9, gj);
+      int p = s->parents[j];
+      if (p < 0) {
+        memcpy(lj, gj, sizeof lj);
+      } else {
+        kx_mat3_from_f32(g + (size_t)p * 9, gp);
+        kx_mat3_mul_tn(gp, gj, lj);
+      }
+      kx_mat3_to_f32(lj, o + (size_t)j * 9);
+    }
+  }
+}
+
+void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float *root,
+                  float *posed) {
+  const int J = s->num_joints;
+  double p[KX_MOTION_MAX_JOINTS][3];
+  if (J > KX_MOTION_MAX_JOINTS) abort();
+  for (int t = 0; t < T; t++) {
+    const float *g = global + (size_t)t * J * 9;
+    float *o = posed + (size_t)t * J * 3;
+    for (int j = 0; j < J; j++) {
+      int par = s->parents[j];
+      if (par < 0) {
+        for (int c = 0; c < 3; c++)
+          p[j][c] = root ? (double)root[(size_t)t * 3 + c] : s->neutral_joints[j][c];
+      } else {
+        double gp[9], off[3], d[3];
+        kx_mat3_from_f32(g + (size_t)par * 9, gp);
+        for (int c = 0; c < 3; c++) off[c] = s->neutral_joints[j][c] - s->neutral_joints[par][c];
+        kx_mat3_vec(gp, off, d);
+        for (int c = 0; c < 3; c++) p[j][c] = p[par][c] + d[c];
+      }
+      for (int c = 0; c < 3; c++) o[(size_t)j * 3 + c] = (float)p[j][c];
+    }
+  }
+}
+
+/* ---- normalisation ------------------------------------------------------ */
+
+void kx_motion_free(kx_motion *m) {
+  if (!m) return;
+  free(m->local_rot_mats);
+  free(m->global_rot_mats);
+  free(m->posed_joints);
+  free(m->root_positions);
+  free(m->foot_contacts);
+  free(m->smooth_root_pos);
+  free(m->global_root_heading);
+  for (int i = 0; i < m->n_extras; i++) free(m->extras[i].data);
+  free(m->extras);
+  memset(m, 0, sizeof *m);
+}
+
+static const src *find_src(const src *srcs, int n, const char *name) {
+  for (int i = 0; i < n; i++)
+    if (strcmp(srcs[i].d->name, name) == 0) return &srcs[i];
+  return NULL;
+}
+
+static float *f32_copy(const src *s) {
+  float *out = alloc_array(s->count, sizeof(float));
+  if (out) to_f32(s, out);
+  return out;
+}
+
+static int copy_extras(kx_motion *m, const src *srcs, int n, kx_error *err) {
+  int n_extras = 0;
+  for (int i = 0; i < n; i++) n_extras += srcs[i].k == NULL;
+  if (n_extras == 0) return 0;
+  m->extras = calloc((size_t)n_extras, sizeof *m->extras);
+  if (!m->extras) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  for (int i = 0; i < n; i++) {
+    const src *s = &srcs[i];
+    if (s->k) continue;
+    kx_extra_array *e = &m->extras[m->n_extras];
+    snprintf(e->name, sizeof e->name, "%s", s->d->name);
+    e->dtype = s->d->dtype == KX_DT_F8 ? KX_DT_F4 : s->d->dtype;
+    e->ndim = s->ndim;
+    for (int a = 0; a < s->ndim; a++) e->shape[a] = s->shape[a];
+    size_t item = kx_dtype_size(e->dtype);
+    e->data = alloc_array(s->count, item);
+    if (!e->data) return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
+    e->nbytes = s->count * item;
+    m->n_extras++;
+    if (is_float(s->d->dtype))
+      to_f32(s, e->data);
+    else
+      memcpy(e->data, s->base, s->count);
+  }
+  return 0;
+}
+
+static int normalise(const kx_request *req, const kx_skeleton *in, const src *srcs, int n,
+                     kx_motion *m, kx_error *err) {
+  const int T = (int)req->T, Jin = in->num_joints;
+  const src *s_local = find_src(srcs, n, "local_rot_mats");
+  const src *s_global = find_src(srcs, n, "global_rot_mats");
+  const src *s_posed = find_src(srcs, n, "posed_joints");
+  const src *s_root = find_src(srcs, n, "root_positions");
+  const src *s_fc = find_src(srcs, n, "foot_contacts");
+  const src *s_smooth = find_src(srcs, n, "smooth_root_pos");
+  const src *s_head = find_src(srcs, n, "global_root_heading");
+  if (!s_local && !s_global)
+    return kx_fail(err, KX_E_BAD_REQUEST, "arrays: local_rot_mats or global_rot_mats is required");
+  const size_t rot_n = (size_t)T * Jin * 9;
+  float *local = NULL, *global = NULL;
+
+  /* on the input skeleton */
+  local = s_local ? f32_copy(s_local) : alloc_array(rot_n, sizeof(float));
+  global = s_global ? f32_copy(s_global) : alloc_array(rot_n, sizeof(float));
+  if (!local || !global) goto oom;
+  if (!s_local) kx_motion_local_from_global(in, T, global, local);
+  if (!s_global) kx_motion_global_from_local(in, T, local, global);
+
+  m->root_positions = alloc_array((size_t)T * 3, sizeof(float));
+  if (!m->root_positions) goto oom;
+  for (int t = 0; t < T; t++)
+    for (int c = 0; c < 3; c++) {
+      float v;
+      if (s_root)
+        v = (float)value_at(s_root, (size_t)t * 3 + c);
+      else if (s_posed)
+        v = (float)value_at(s_posed, (size_t)t * Jin * 3 + c);
+      else
+        v = (float)in->neutral_joints[0][c];
+      m->root_positions[(size_t)t * 3 + c] = v;
+    }
+
+  if (in->id == KX_SKEL_SOMA30) {
+    const kx_skeleton *s77 = kx_skeleton_get(KX_SKEL_SOMA77);
+    const int J = s77->num_joints;
+    m->skel = s77;
+    m->local_rot_mats = alloc_array((size_t)T * J * 9, sizeof(float));
+    m->global_rot_mats = alloc_array((size_t)T * J * 9, sizeof(float));
+    m->posed_joints = alloc_array((size_t)T * J * 3, sizeof(float));
+    if (!m->local_rot_mats || !m->global_rot_mats || !m->posed_joints) goto oom;
+    for (int t = 0; t < T; t++) {
+      float *l77 = m->local_rot_mats + (size_t)t * J * 9;
+      memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
+      for (int j = 0; j < Jin; j++)
+        memcpy(l77 + (size_t)in->index_in_somaskel77[j] * 9, local + ((size_t)t * Jin + j) * 9,
+               9 * sizeof(float));
+    }
+    kx_motion_global_from_local(s77, T, m->local_rot_mats, m->global_rot_mats);
+    kx_motion_fk(s77, T, m->global_rot_mats, m->root_positions, m->posed_joints);
+    free(local);
+    free(global);
+  } else {
+    m->skel = in;
+    m->local_rot_mats = local;
+    m->global_rot_mats = global;
+    local = global = NULL;
+    if (s_posed) {
+      m->posed_joints = f32_copy(s_posed);
+      if (!m->posed_joints) goto oom;
+    } else {
+      m->posed_joints = alloc_array((size_t)T * Jin * 3, sizeof(float));
+      if (!m->posed_joints) goto oom;
+      kx_motion_fk(in, T, m->global_rot_mats, m->root_positions, m->posed_joints);
+    }
+  }
+  m->J = m->skel->num_joints;
+
+  if (s_fc) {
+    m->foot_contacts = alloc_array(s_fc->count, 1);
+    if (!m->foot_contacts) goto oom;
+    memcpy(m->foot_contacts, s_fc->base, s_fc->count); /* validated 0/1 */
+  }
+  if (s_smooth && !(m->smooth_root_pos = f32_copy(s_smooth))) goto oom;
+  if (s_head && !(m->global_root_heading = f32_copy(s_head))) goto oom;
+  return copy_extras(m, srcs, n, err);
+
+oom:
+  free(local);
+  free(global);
+  return kx_fail(err, KX_E_INTERNAL, "out of memory normalising sample %d", m->sample);
+}
+
+int kx_motion_from_request(const kx_request *req, const uint8_t *payload, int sample,
+                           kx_motion *out, kx_error *err) {
+  if (!out) return kx_fail(err, KX_E_INTERNAL, "motion: no output");
+  memset(out, 0, sizeof *out);
+  if (!req || req->op != KX_OP_EXPORT)
+    return kx_fail(err, KX_E_INTERNAL, "motion: not an export request");
+  if (sample < 0 || (uint32_t)sample >= req->B)
+    return kx_fail(err, KX_E_INTERNAL, "motion: sample %d out of range (B=%" PRIu32 ")", sample,
+                   req->B);
+  const kx_skeleton *in = kx_skeleton_get(req->skeleton);
+  if (!in) return kx_fail(err, KX_E_UNKNOWN_SKELETON, "skeleton: unknown skeleton");
+  if (req->J != (uint32_t)in->num_joints)
+    return kx_fail(err, KX_E_BAD_SHAPE, "arrays: %" PRIu32 " joints, %s has %d", req->J,
+                   in->name, in->num_joints);
+  if (req->T < 1 || req->T > INT32_MAX)
+    return kx_fail(err, KX_E_BAD_SHAPE, "arrays: T must be at least 1");
+  if (req->n_arrays < 0 || req->n_arrays > KX_MAX_ARRAYS || (req->n_arrays > 0 && !payload))
+    return kx_fail(err, KX_E_INTERNAL, "motion: bad array table");
+
+  src srcs[KX_MAX_ARRAYS];
+  int n = req->n_arrays;
+  for (int i = 0; i < n; i++)
+    if (slice(req, payload, &req->arrays[i], sample, in, &srcs[i], err) != 0) return -1;
+  for (int i = 0; i < n; i++)
+    if (validate(&srcs[i], sample, in, req->T, err) != 0) return -1;
+
+  out->input_skeleton = req->skeleton;
+  out->sample = sample;
+  out->T = (int)req->T;
+  out->fps = req->fps;
+  out->opts.compress = req->compress;
+  out->opts.g1_projection_exact = req->g1_projection_exact;
+  out->opts.csv_header = req->csv_header;
+  out->opts.amass_z_up = req->amass_z_up;
+  out->opts.n_betas = req->n_betas;
+  out->opts.betas = req->n_betas > 0 ? req->betas : NULL;
+  if (normalise(req, in, srcs, n, out, err) != 0) {
+    kx_motion_free(out);
+    return -1;
+  }
+  return 0;
+}

@@ -1,0 +1,702 @@
+/* kx_motion: validation (messages name array, sample, frame, joint), local/global
+ * derivation, FK, SOMA 30 -> 77 against the numpy reference, batch slicing, f8 input. */
+#include <math.h>
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cJSON.h>
+#include <cmocka.h>
+
+#include "motion.h"
+#include "rotation.h"
+
+/* ---- request builder ---------------------------------------------------- */
+
+typedef struct builder {
+  kx_request req;
+  uint8_t *payload;
+  size_t len;
+} builder;
+
+static void b_init(builder *b, kx_skel_id skel, int batched, uint32_t B, uint32_t T) {
+  memset(b, 0, sizeof *b);
+  b->req.op = KX_OP_EXPORT;
+  b->req.skeleton = skel;
+  b->req.fps = 30;
+  b->req.batched = batched;
+  b->req.B = B;
+  b->req.T = T;
+  b->req.J = (uint32_t)kx_skeleton_get(skel)->num_joints;
+  b->req.amass_z_up = 1;
+  /* one byte of padding first, so no array is aligned: the reader must memcpy */
+  b->payload = calloc(1, 1);
+  b->len = 1;
+}
+
+/* Appends an array; data is in the given dtype already. Returns the payload copy. */
+static void *b_add(builder *b, const char *name, kx_dtype dt, int ndim, const uint64_t *shape,
+                   const void *data) {
+  kx_array_desc *a = &b->req.arrays[b->req.n_arrays++];
+  snprintf(a->name, sizeof a->name, "%s", name);
+  a->dtype = dt;
+  a->ndim = ndim;
+  uint64_t n = 1;
+  for (int i = 0; i < ndim; i++) n *= (a->shape[i] = shape[i]);
+  a->nbytes = n * kx_dtype_size(dt);
+  a->offset = b->len;
+  b->payload = realloc(b->payload, b->len + a->nbytes + 3);
+  assert_non_null(b->payload);
+  memcpy(b->payload + b->len, data, a->nbytes);
+  b->len += a->nbytes + 3; /* odd gaps keep the next array unaligned too */
+  return b->payload + a->offset;
+}
+
+static void b_free(builder *b) { free(b->payload); }
+
+/* float32 values at an unaligned payload position */
+static void put_f32(void *base, size_t i, float v) { memcpy((uint8_t *)base + i * 4, &v, 4); }
+
+/* ---- helpers -------------------------------------------------------------- */
+
+static uint64_t rng = 0x243f6a8885a308d3ull;
+static double rnd(void) {
+  rng ^= rng << 13;
+  rng ^= rng >> 7;
+  rng ^= rng << 17;
+  return (double)(rng >> 11) / 9007199254740992.0;
+}
+
+static void random_rot_f32(float out[9]) {
+  double aa[3] = {rnd() * 2 - 1, rnd() * 2 - 1, rnd() * 2 - 1}, m[9];
+  for (int i = 0; i < 3; i++) aa[i] *= 1.5;
+  kx_axis_angle_to_mat3(aa, m);
+  kx_mat3_to_f32(m, out);
+}
+
+static float *random_rots(size_t n) {
+  float *r = malloc(n * 9 * sizeof(float));
+  assert_non_null(r);
+  for (size_t i = 0; i < n; i++) random_rot_f32(r + i * 9);
+  return r;
+}
+
+static double max_diff_f32(const float *a, const float *b, size_t n) {
+  double w = 0;
+  for (size_t i = 0; i < n; i++) w = fmax(w, fabs((double)a[i] - (double)b[i]));
+  return w;
+}
+
+static const char *data_dir(void) {
+  const char *d = getenv("KX_TEST_DATA");
+  return d ? d : "tests/data";
+}
+
+static void *read_file(const char *rel, size_t *len) {
+  char path[1024];
+  snprintf(path, sizeof path, "%s/%s", data_dir(), rel);
+  FILE *f = fopen(path, "rb");
+  if (!f) fail_msg("cannot open %s (set KX_TEST_DATA)", path);
+  fseek(f, 0, SEEK_END);
+  long n = ftell(f);
+  fseek(f, 0, SEEK_SET);
+  char *buf = malloc((size_t)n + 1);
+  assert_non_null(buf);
+  assert_int_equal(fread(buf, 1, (size_t)n, f), (size_t)n);
+  buf[n] = 0;
+  fclose(f);
+  *len = (size_t)n;
+  return buf;
+}
+
+/* ---- hierarchy helpers ------------------------------------------------- */
+
+static void test_global_local_round_trip(void **state) {
+  (void)state;
+  for (kx_skel_id id = 0; id < KX_SKEL_COUNT; id++) {
+    const kx_skeleton *s = kx_skeleton_get(id);
+    const int T = 3, J = s->num_joints;
+    float *local = random_rots((size_t)T * J);
+    float *global = malloc((size_t)T * J * 9 * sizeof(float));
+    float *back = malloc((size_t)T * J * 9 * sizeof(float));
+    kx_motion_global_from_local(s, T, local, global);
+    /* definition, checked joint by joint in double */
+    for (int t = 0; t < T; t++)
+      for (int j = 0; j < J; j++) {
+        double gp[9], l[9], ref[9], got[9];
+        kx_mat3_from_f32(local + ((size_t)t * J + j) * 9, l);
+        kx_mat3_from_f32(global + ((size_t)t * J + j) * 9, got);
+        if (s->parents[j] < 0) {
+          memcpy(ref, l, sizeof ref);
+        } else {
+          kx_mat3_from_f32(global + ((size_t)t * J + s->parents[j]) * 9, gp);
+          kx_mat3_mul(gp, l, ref);
+        }
+        for (int c = 0; c < 9; c++) assert_true(fabs(ref[c] - got[c]) < 2e-6);
+      }
+    kx_motion_local_from_global(s, T, global, back);
+    double d = max_diff_f32(local, back, (size_t)T * J * 9);
+    assert_true(d < 1e-5);
+    /* root: G = L exactly */
+    assert_memory_equal(global, local, 9 * sizeof(float));
+    free(local);
+    free(global);
+    free(back);
+  }
+}
+
+static void test_fk(void **state) {
+  (void)state;
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
+  const int J = s->num_joints, T = 2;
+  float *g = calloc((size_t)T * J * 9, sizeof(float));
+  float *p = malloc((size_t)T * J * 3 * sizeof(float));
+  float root[6] = {1, 2, 3, -0.5f, 0.25f, 0};
+  for (int t = 0; t < T; t++)
+    for (int j = 0; j < J; j++)
+      for (int c = 0; c < 3; c++) g[((size_t)t * J + j) * 9 + c * 4] = 1;
+  /* frame 1: the whole body rotated 90 degrees about y */
+  double ry[9] = {0, 0, 1, 0, 1, 0, -1, 0, 0};
+  for (int j = 0; j < J; j++) kx_mat3_to_f32(ry, g + ((size_t)J + j) * 9);
+  kx_motion_fk(s, T, g, root, p);
+  for (int j = 0; j < J; j++) {
+    for (int c = 0; c < 3; c++) {
+      double want = root[c] + s->neutral_joints[j][c] - s->neutral_joints[0][c];
+      assert_true(fabs(p[(size_t)j * 3 + c] - want) < 1e-6);
+    }
+    double off[3], d[3];
+    for (int c = 0; c < 3; c++) off[c] = s->neutral_joints[j][c] - s->neutral_joints[0][c];
+    kx_mat3_vec(ry, off, d);
+    for (int c = 0; c < 3; c++) assert_true(fabs(p[((size_t)J + j) * 3 + c] - (root[3 + c] + d[c])) < 1e-6);
+  }
+  /* root NULL: the neutral root */
+  const kx_skeleton *sx = kx_skeleton_get(KX_SKEL_SMPLX22);
+  float *g2 = calloc((size_t)22 * 9, sizeof(float));
+  float p2[22 * 3];
+  for (int j = 0; j < 22; j++)
+    for (int c = 0; c < 3; c++) g2[(size_t)j * 9 + c * 4] = 1;
+  kx_motion_fk(sx, 1, g2, NULL, p2);
+  for (int j = 0; j < 22; j++)
+    for (int c = 0; c < 3; c++) assert_true(fabs(p2[j * 3 + c] - sx->neutral_joints[j][c]) < 1e-6);
+  free(g);
+  free(p);
+  free(g2);
+}
+
+/* ---- against the numpy reference (tests/data/reference) ------------------ */
+
+static void check_reference_example(const char *name, const cJSON *ex) {
+  const char *skel = cJSON_GetObjectItem(ex, "skeleton")->valuestring;
+  kx_skel_id id = KX_SKEL_COUNT;
+  for (kx_skel_id i = 0; i < KX_SKEL_COUNT; i++)
+    if (strcmp(kx_skeleton_get(i)->name, skel) == 0) id = i;
+  assert_true(id != KX_SKEL_COUNT);
+  const cJSON *in = cJSON_GetObjectItem(ex, "input");
+  const cJSON *exp = cJSON_GetObjectItem(ex, "expected");
+  const cJSON *first = cJSON_GetObjectItem(cJSON_GetObjectItem(in, "global_rot_mats"), "shape");
+  uint32_t T = (uint32_t)cJSON_GetArrayItem(first, 0)->valueint;
+  builder b;
+  b_init(&b, id, 0, 1, T);
+  const cJSON *it;
+  cJSON_ArrayForEach(it, in) {
+    size_t len;
+    char rel[512];
+    snprintf(rel, sizeof rel, "reference/%s", cJSON_GetObjectItem(it, "file")->valuestring);
+    void *data = read_file(rel, &len);
+    const cJSON *shape = cJSON_GetObjectItem(it, "shape");
+    uint64_t sh[KX_MAX_DIMS];
+    int nd = cJSON_GetArraySize(shape);
+    for (int i = 0; i < nd; i++) sh[i] = (uint64_t)cJSON_GetArrayItem(shape, i)->valueint;
+    int is_bool = strcmp(cJSON_GetObjectItem(it, "dtype")->valuestring, "|u1") == 0;
+    b_add(&b, it->string, is_bool ? KX_DT_B1 : KX_DT_F4, nd, sh, data);
+    free(data);
+  }
+  kx_motion m;
+  kx_error err = {0};
+  int rc = kx_motion_from_request(&b.req, b.payload, 0, &m, &err);
+  if (rc != 0) fail_msg("%s: %s", name, err.message);
+  assert_int_equal(m.T, (int)T);
+  assert_int_equal(m.input_skeleton, id);
+  assert_int_equal(m.skel->id, id == KX_SKEL_SOMA30 ? KX_SKEL_SOMA77 : id);
+  assert_int_equal(m.J, m.skel->num_joints);
+  assert_null(m.smooth_root_pos);
+  assert_null(m.global_root_heading);
+  assert_int_equal(m.n_extras, 0);
+  cJSON_ArrayForEach(it, exp) {
+    size_t len;
+    char rel[512];
+    snprintf(rel, sizeof rel, "reference/%s", cJSON_GetObjectItem(it, "file")->valuestring);
+    void *want = read_file(rel, &len);
+    const char *k = it->string;
+    if (strcmp(k, "foot_contacts") == 0) {
+      assert_non_null(m.foot_contacts);
+      assert_int_equal(len, (size_t)T * 4);
+      assert_memory_equal(m.foot_contacts, want, len);
+    } else {
+      const float *got = strcmp(k, "local_rot_mats") == 0    ? m.local_rot_mats
+                         : strcmp(k, "global_rot_mats") == 0 ? m.global_rot_mats
+                         : strcmp(k, "posed_joints") == 0    ? m.posed_joints
+                         : strcmp(k, "root_positions") == 0  ? m.root_positions
+                                                             : NULL;
+      if (!got) fail_msg("%s: unexpected reference array %s", name, k);
+      size_t per = strstr(k, "rot_mats") ? 9 : 3;
+      size_t n = strcmp(k, "root_positions") == 0 ? (size_t)T * 3 : (size_t)T * m.J * per;
+      assert_int_equal(len, n * 4);
+      double d = max_diff_f32(got, want, n);
+      /* float32 rounding of differently ordered sums; a wrong rule is off by >> 1e-3 */
+      const double tol = 2e-6;
+      if (!(d <= tol)) fail_msg("%s: %s differs from the reference by %g", name, k, d);
+    }
+    free(want);
+  }
+  if (id == KX_SKEL_SOMA30) {
+    /* hands not driven by the 30-joint motion keep the relaxed local rotations */
+    const kx_skeleton *s77 = m.skel;
+    int thumb2 = kx_skeleton_joint(s77, "LeftHandThumb2");
+    for (int t = 0; t < (int)T; t++)
+      assert_memory_equal(m.local_rot_mats + ((size_t)t * 77 + thumb2) * 9,
+                          s77->relaxed_hands_local[thumb2], 9 * sizeof(float));
+  } else {
+    /* posed_joints on the export skeleton pass through bit for bit */
+    size_t len;
+    char rel[512];
+    const cJSON *pj = cJSON_GetObjectItem(in, "posed_joints");
+    assert_non_null(pj);
+    snprintf(rel, sizeof rel, "reference/%s", cJSON_GetObjectItem(pj, "file")->valuestring);
+    void *given = read_file(rel, &len);
+    assert_int_equal(len, (size_t)T * m.J * 3 * 4);
+    assert_memory_equal(m.posed_joints, given, len);
+    free(given);
+  }
+  kx_motion_free(&m);
+  b_free(&b);
+}
+
+static void test_reference_examples(void **state) {
+  (void)state;
+  size_t len;
+  char *text = read_file("reference/motion_reference.json", &len);
+  cJSON *j = cJSON_Parse(text);
+  free(text);
+  assert_non_null(j);
+  const cJSON *exs = cJSON_GetObjectItem(j, "examples");
+  assert_true(cJSON_GetArraySize(exs) >= 2);
+  const cJSON *ex;
+  int soma = 0;
+  cJSON_ArrayForEach(ex, exs) {
+    check_reference_example(ex->string, ex);
+    soma += strcmp(cJSON_GetObjectItem(ex, "skeleton")->valuestring, "somaskel30") == 0;
+  }
+  assert_true(soma >= 1);
+  cJSON_Delete(j);
+}
+
+/* ---- validation ----------------------------------------------------------- */
+
+/* A one-sample SOMA30 request: global_rot_mats (random), posed_joints, foot_contacts. */
+static float *g_soma_rots;
+static void soma_request(builder *b, uint32_t B, uint32_t T, void **g, void **p, void **fc) {
+  const int J = 30;
+  b_init(b, KX_SKEL_SOMA30, B > 1, B, T);
+  size_t n = (size_t)B * T * J;
+  float *rots = random_rots(n);
+  float *pos = calloc(n * 3, sizeof(float));
+  uint8_t *contacts = calloc((size_t)B * T * 4, 1);
+  for (size_t i = 0; i < n * 3; i++) pos[i] = (float)(rnd() - 0.5);
+  for (size_t i = 0; i < (size_t)B * T * 4; i++) contacts[i] = rnd() < 0.5;
+  uint64_t sg[6], sp[5], sf[4];
+  int o = 0;
+  if (B > 1) {
+    sg[0] = sp[0] = sf[0] = B;
+    o = 1;
+  }
+  sg[o] = sp[o] = sf[o] = T;
+  sg[o + 1] = sp[o + 1] = J;
+  sg[o + 2] = sg[o + 3] = sp[o + 2] = 3;
+  sf[o + 1] = 4;
+  void *gg = b_add(b, "global_rot_mats", KX_DT_F4, o + 4, sg, rots);
+  void *pp = b_add(b, "posed_joints", KX_DT_F4, o + 3, sp, pos);
+  void *ff = b_add(b, "foot_contacts", KX_DT_B1, o + 2, sf, contacts);
+  if (g) *g = gg;
+  if (p) *p = pp;
+  if (fc) *fc = ff;
+  free(g_soma_rots);
+  g_soma_rots = rots;
+  free(pos);
+  free(contacts);
+}
+
+static void expect_error(builder *b, int sample, kx_code code, const char *message) {
+  kx_motion m;
+  kx_error err = {0};
+  memset(&m, 0x5a, sizeof m);
+  int rc = kx_motion_from_request(&b->req, b->payload, sample, &m, &err);
+  assert_int_equal(rc, -1);
+  if (strcmp(err.message, message) != 0) fail_msg("got \"%s\", want \"%s\"", err.message, message);
+  assert_int_equal(err.code, code);
+  /* nothing left allocated: the motion is zeroed */
+  assert_null(m.local_rot_mats);
+  assert_null(m.extras);
+  kx_motion_free(&m);
+}
+
+static void test_validation_nan_posed(void **state) {
+  (void)state;
+  builder b;
+  void *p;
+  soma_request(&b, 1, 5, NULL, &p, NULL);
+  put_f32(p, (3 * 30 + 2) * 3 + 1, NAN); /* frame 3, joint 2 (Spine2), y */
+  expect_error(&b, 0, KX_E_BAD_VALUES, "posed_joints[sample 0, frame 3, joint 2 (Spine2)]: value nan is not finite");
+  put_f32(p, (3 * 30 + 2) * 3 + 1, 0.0f);
+  put_f32(p, (4 * 30 + 29) * 3, -INFINITY);
+  expect_error(&b, 0, KX_E_BAD_VALUES,
+               "posed_joints[sample 0, frame 4, joint 29 (RightToeBase)]: value -inf is not finite");
+  b_free(&b);
+}
+
+static void test_validation_scaled_rotation(void **state) {
+  (void)state;
+  builder b;
+  void *g;
+  soma_request(&b, 2, 20, &g, NULL, NULL);
+  /* sample 1, frame 17, joint 11 (LeftArm): 1.01 R */
+  size_t m = ((size_t)1 * 20 * 30 + 17 * 30 + 11) * 9;
+  double r[9];
+  for (int c = 0; c < 9; c++) {
+    r[c] = 1.01 * (double)g_soma_rots[m + c];
+    put_f32(g, m + c, (float)r[c]);
+  }
+  /* sample 0 is fine */
+  kx_motion mo;
+  kx_error err = {0};
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &mo, &err), 0);
+  kx_motion_free(&mo);
+  char want[256];
+  double eo, ed, rf[9];
+  for (int c = 0; c < 9; c++) { /* the message reports the float32 values it read */
+    float f;
+    memcpy(&f, (uint8_t *)g + (m + c) * 4, 4);
+    rf[c] = f;
+  }
+  kx_mat3_rotation_error(rf, &eo, &ed);
+  assert_true(fabs(eo - 0.0201) < 1e-5);
+  snprintf(want, sizeof want,
+           "global_rot_mats[sample 1, frame 17, joint 11 (LeftArm)]: not a rotation "
+           "(|R\u1d40R\u2212I| = %.3g, det = %.6g)",
+           eo, kx_mat3_det(rf));
+  assert_non_null(strstr(want, "= 0.0201, det = 1.0303"));
+  expect_error(&b, 1, KX_E_BAD_VALUES, want);
+  b_free(&b);
+}
+
+static void test_validation_reflection(void **state) {
+  (void)state;
+  builder b;
+  void *g;
+  soma_request(&b, 1, 4, &g, NULL, NULL);
+  size_t m = (size_t)(2 * 30 + 4) * 9; /* frame 2, joint 4 (Neck1) */
+  for (int c = 0; c < 9; c++) put_f32(g, m + c, -g_soma_rots[m + c]);
+  kx_motion mo;
+  kx_error err = {0};
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &mo, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_VALUES);
+  assert_non_null(strstr(err.message, "global_rot_mats[sample 0, frame 2, joint 4 (Neck1)]: not a rotation"));
+  assert_non_null(strstr(err.message, "det = -1)"));
+  b_free(&b);
+}
+
+static void test_validation_bool(void **state) {
+  (void)state;
+  builder b;
+  void *fc;
+  soma_request(&b, 3, 6, NULL, NULL, &fc);
+  ((uint8_t *)fc)[(2 * 6 + 5) * 4 + 3] = 2; /* sample 2, frame 5, contact 3 */
+  expect_error(&b, 2, KX_E_BAD_VALUES, "foot_contacts[sample 2, frame 5, index 3]: 2 is not a boolean (0 or 1)");
+  kx_motion mo;
+  kx_error err = {0};
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 1, &mo, &err), 0);
+  kx_motion_free(&mo);
+  /* an extra boolean array too */
+  uint8_t flags[3 * 6 * 2] = {0};
+  flags[(1 * 6 + 4) * 2 + 1] = 255;
+  uint64_t sh[3] = {3, 6, 2};
+  b_add(&b, "flags", KX_DT_U1, 3, sh, flags);
+  ((uint8_t *)b.payload + b.req.arrays[2].offset)[(2 * 6 + 5) * 4 + 3] = 1;
+  expect_error(&b, 1, KX_E_BAD_VALUES, "flags[sample 1, frame 4, index (1)]: 255 is not a boolean (0 or 1)");
+  b_free(&b);
+}
+
+static void test_validation_extras_and_f8(void **state) {
+  (void)state;
+  builder b;
+  soma_request(&b, 1, 3, NULL, NULL, NULL);
+  float ex[3 * 2 * 2] = {0};
+  ex[(2 * 2 + 1) * 2 + 0] = INFINITY;
+  uint64_t sh[3] = {3, 2, 2};
+  b_add(&b, "extra_vals", KX_DT_F4, 3, sh, ex);
+  expect_error(&b, 0, KX_E_BAD_VALUES, "extra_vals[sample 0, frame 2, index (1, 0)]: value inf is not finite");
+  b_free(&b);
+
+  /* an extra not shaped by T, and a scalar */
+  soma_request(&b, 1, 3, NULL, NULL, NULL);
+  double v[5] = {1, 2, 3, NAN, 5};
+  uint64_t s5[1] = {5};
+  b_add(&b, "weights", KX_DT_F8, 1, s5, v);
+  expect_error(&b, 0, KX_E_BAD_VALUES, "weights[sample 0, index (3)]: value nan is not finite");
+  b_free(&b);
+
+  /* f8 beyond float32 */
+  soma_request(&b, 1, 3, NULL, NULL, NULL);
+  double root[9] = {0, 1, 0, 0, 1e300, 0, 0, 1, 0};
+  uint64_t sr[2] = {3, 3};
+  b_add(&b, "root_positions", KX_DT_F8, 2, sr, root);
+  expect_error(&b, 0, KX_E_BAD_VALUES, "root_positions[sample 0, frame 1, index 1]: value 1e+300 overflows float32");
+  b_free(&b);
+}
+
+/* ---- normalisation rules --------------------------------------------------- */
+
+static void test_batched_slicing_and_extras(void **state) {
+  (void)state;
+  const uint32_t B = 3, T = 4;
+  const int J = 22;
+  builder b;
+  b_init(&b, KX_SKEL_SMPLX22, 1, B, T);
+  size_t n = (size_t)B * T * J;
+  float *local = random_rots(n);
+  float root[3 * 4 * 3], smooth[3 * 4 * 3], head[3 * 4 * 2];
+  for (size_t i = 0; i < sizeof root / sizeof root[0]; i++) root[i] = (float)i, smooth[i] = -(float)i;
+  for (size_t i = 0; i < sizeof head / sizeof head[0]; i++) head[i] = 0.5f * (float)i;
+  double extra[3 * 4 * 2];
+  for (size_t i = 0; i < sizeof extra / sizeof extra[0]; i++) extra[i] = 0.1 * (double)i;
+  uint8_t ub[3 * 5];
+  for (int i = 0; i < 15; i++) ub[i] = (uint8_t)(i & 1);
+  uint64_t sl[5] = {B, T, (uint64_t)J, 3, 3}, s3[3] = {B, T, 3}, s2[3] = {B, T, 2}, su[2] = {B, 5};
+  b_add(&b, "local_rot_mats", KX_DT_F4, 5, sl, local);
+  b_add(&b, "root_positions", KX_DT_F4, 3, s3, root);
+  b_add(&b, "smooth_root_pos", KX_DT_F4, 3, s3, smooth);
+  b_add(&b, "global_root_heading", KX_DT_F4, 3, s2, head);
+  b_add(&b, "my_f8", KX_DT_F8, 3, s2, extra);
+  b_add(&b, "my_flags", KX_DT_U1, 2, su, ub);
+  b.req.compress = 1;
+  b.req.csv_header = 1;
+  b.req.n_betas = 2;
+  b.req.betas[0] = 0.5f;
+  b.req.fps = 24;
+  for (int s = 0; s < (int)B; s++) {
+    kx_motion m;
+    kx_error err = {0};
+    assert_int_equal(kx_motion_from_request(&b.req, b.payload, s, &m, &err), 0);
+    assert_int_equal(m.sample, s);
+    assert_int_equal(m.T, (int)T);
+    assert_int_equal(m.J, J);
+    assert_true(m.fps == 24);
+    assert_ptr_equal(m.skel, kx_skeleton_get(KX_SKEL_SMPLX22));
+    assert_memory_equal(m.local_rot_mats, local + (size_t)s * T * J * 9, (size_t)T * J * 9 * 4);
+    assert_memory_equal(m.root_positions, root + s * T * 3, T * 3 * 4);
+    assert_memory_equal(m.smooth_root_pos, smooth + s * T * 3, T * 3 * 4);
+    assert_memory_equal(m.global_root_heading, head + s * T * 2, T * 2 * 4);
+    assert_null(m.foot_contacts);
+    /* global derived, posed by FK from the given root */
+    float *g = malloc((size_t)T * J * 9 * 4), *p = malloc((size_t)T * J * 3 * 4);
+    kx_motion_global_from_local(m.skel, (int)T, m.local_rot_mats, g);
+    kx_motion_fk(m.skel, (int)T, g, m.root_positions, p);
+    assert_memory_equal(m.global_rot_mats, g, (size_t)T * J * 9 * 4);
+    assert_memory_equal(m.posed_joints, p, (size_t)T * J * 3 * 4);
+    assert_true(m.posed_joints[0] == root[s * T * 3]);
+    free(g);
+    free(p);
+    /* extras: leading B removed, f8 -> f4, u1 kept */
+    assert_int_equal(m.n_extras, 2);
+    assert_string_equal(m.extras[0].name, "my_f8");
+    assert_int_equal(m.extras[0].dtype, KX_DT_F4);
+    assert_int_equal(m.extras[0].ndim, 2);
+    assert_true(m.extras[0].shape[0] == T && m.extras[0].shape[1] == 2);
+    assert_int_equal(m.extras[0].nbytes, T * 2 * 4);
+    for (uint32_t i = 0; i < T * 2; i++)
+      assert_true(((float *)m.extras[0].data)[i] == (float)extra[s * T * 2 + i]);
+    assert_string_equal(m.extras[1].name, "my_flags");
+    assert_int_equal(m.extras[1].dtype, KX_DT_U1);
+    assert_int_equal(m.extras[1].ndim, 1);
+    assert_true(m.extras[1].shape[0] == 5 && m.extras[1].nbytes == 5);
+    assert_memory_equal(m.extras[1].data, ub + s * 5, 5);
+    /* options */
+    assert_int_equal(m.opts.compress, 1);
+    assert_int_equal(m.opts.csv_header, 1);
+    assert_int_equal(m.opts.amass_z_up, 1);
+    assert_int_equal(m.opts.g1_projection_exact, 0);
+    assert_int_equal(m.opts.n_betas, 2);
+    assert_ptr_equal(m.opts.betas, b.req.betas);
+    kx_motion_free(&m);
+    assert_null(m.local_rot_mats);
+  }
+  /* out of range sample */
+  kx_motion m;
+  kx_error err = {0};
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 3, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_INTERNAL);
+  free(local);
+  b_free(&b);
+}
+
+static void test_f8_input_and_defaults(void **state) {
+  (void)state;
+  const uint32_t T = 3;
+  const int J = 22;
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SMPLX22);
+  float *g32 = random_rots((size_t)T * J);
+  double *g64 = malloc((size_t)T * J * 9 * sizeof(double));
+  for (size_t i = 0; i < (size_t)T * J * 9; i++) g64[i] = (double)g32[i] + 1e-9; /* not float-exact */
+  uint64_t sg[4] = {T, (uint64_t)J, 3, 3};
+  builder b;
+  b_init(&b, KX_SKEL_SMPLX22, 0, 1, T);
+  b_add(&b, "global_rot_mats", KX_DT_F8, 4, sg, g64);
+  kx_motion m;
+  kx_error err = {0};
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), 0);
+  for (size_t i = 0; i < (size_t)T * J * 9; i++) assert_true(m.global_rot_mats[i] == (float)g64[i]);
+  /* no root, no posed: the neutral pelvis (not the origin for SMPL-X) */
+  for (uint32_t t = 0; t < T; t++)
+    for (int c = 0; c < 3; c++) {
+      assert_true(m.root_positions[t * 3 + c] == (float)s->neutral_joints[0][c]);
+      assert_true(m.posed_joints[(size_t)t * J * 3 + c] == (float)s->neutral_joints[0][c]);
+    }
+  assert_true(s->neutral_joints[0][1] != 0.0);
+  /* local derived: L[j] = G[parent]ᵀ G[j] */
+  float *l = malloc((size_t)T * J * 9 * 4);
+  kx_motion_local_from_global(s, (int)T, m.global_rot_mats, l);
+  assert_memory_equal(m.local_rot_mats, l, (size_t)T * J * 9 * 4);
+  free(l);
+  kx_motion_free(&m);
+  b_free(&b);
+
+  /* posed given, root not: root = posed[:, 0]; posed passes through on the export skeleton */
+  float *pos = malloc((size_t)T * J * 3 * 4);
+  for (size_t i = 0; i < (size_t)T * J * 3; i++) pos[i] = (float)(rnd() * 3);
+  uint64_t sp[3] = {T, (uint64_t)J, 3};
+  b_init(&b, KX_SKEL_SMPLX22, 0, 1, T);
+  b_add(&b, "global_rot_mats", KX_DT_F4, 4, sg, g32);
+  b_add(&b, "posed_joints", KX_DT_F4, 3, sp, pos);
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), 0);
+  assert_memory_equal(m.posed_joints, pos, (size_t)T * J * 3 * 4);
+  for (uint32_t t = 0; t < T; t++) assert_memory_equal(m.root_positions + t * 3, pos + (size_t)t * J * 3, 12);
+  kx_motion_free(&m);
+  b_free(&b);
+
+  /* both local and global given: both kept as given, even if they disagree */
+  float *loc = random_rots((size_t)T * J);
+  b_init(&b, KX_SKEL_SMPLX22, 0, 1, T);
+  b_add(&b, "global_rot_mats", KX_DT_F4, 4, sg, g32);
+  b_add(&b, "local_rot_mats", KX_DT_F4, 4, sg, loc);
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), 0);
+  assert_memory_equal(m.global_rot_mats, g32, (size_t)T * J * 9 * 4);
+  assert_memory_equal(m.local_rot_mats, loc, (size_t)T * J * 9 * 4);
+  kx_motion_free(&m);
+  b_free(&b);
+  free(loc);
+  free(pos);
+  free(g32);
+  free(g64);
+}
+
+static void test_soma30_given_root_and_local(void **state) {
+  (void)state;
+  /* local_rot_mats input on 30 joints + explicit root: slots filled, root kept */
+  const uint32_t T = 2;
+  float *loc = random_rots((size_t)T * 30);
+  float root[6] = {0.1f, 0.9f, -0.2f, 0.3f, 1.0f, 0.4f};
+  uint64_t sl[4] = {T, 30, 3, 3}, sr[2] = {T, 3};
+  builder b;
+  b_init(&b, KX_SKEL_SOMA30, 0, 1, T);
+  b_add(&b, "local_rot_mats", KX_DT_F4, 4, sl, loc);
+  b_add(&b, "root_positions", KX_DT_F4, 2, sr, root);
+  kx_motion m;
+  kx_error err = {0};
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), 0);
+  const kx_skeleton *s30 = kx_skeleton_get(KX_SKEL_SOMA30), *s77 = m.skel;
+  assert_int_equal(s77->id, KX_SKEL_SOMA77);
+  assert_int_equal(m.J, 77);
+  assert_int_equal(m.input_skeleton, KX_SKEL_SOMA30);
+  int mapped[77] = {0};
+  for (int j = 0; j < 30; j++) mapped[s30->index_in_somaskel77[j]] = 1;
+  for (uint32_t t = 0; t < T; t++) {
+    for (int j = 0; j < 30; j++)
+      assert_memory_equal(m.local_rot_mats + ((size_t)t * 77 + s30->index_in_somaskel77[j]) * 9,
+                          loc + ((size_t)t * 30 + j) * 9, 36);
+    for (int k = 0; k < 77; k++)
+      if (!mapped[k])
+        assert_memory_equal(m.local_rot_mats + ((size_t)t * 77 + k) * 9, s77->relaxed_hands_local[k], 36);
+    assert_memory_equal(m.root_positions + t * 3, root + t * 3, 12);
+    assert_memory_equal(m.posed_joints + (size_t)t * 77 * 3, root + t * 3, 12);
+  }
+  float *g = malloc((size_t)T * 77 * 9 * 4), *p = malloc((size_t)T * 77 * 3 * 4);
+  kx_motion_global_from_local(s77, (int)T, m.local_rot_mats, g);
+  kx_motion_fk(s77, (int)T, g, root, p);
+  assert_memory_equal(m.global_rot_mats, g, (size_t)T * 77 * 9 * 4);
+  assert_memory_equal(m.posed_joints, p, (size_t)T * 77 * 3 * 4);
+  free(g);
+  free(p);
+  kx_motion_free(&m);
+  b_free(&b);
+  free(loc);
+}
+
+static void test_request_guards(void **state) {
+  (void)state;
+  builder b;
+  soma_request(&b, 1, 2, NULL, NULL, NULL);
+  kx_motion m;
+  kx_error err = {0};
+  b.req.J = 77; /* disagrees with the skeleton */
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_SHAPE);
+  b.req.J = 30;
+  b.req.arrays[0].nbytes -= 4; /* byte size disagrees with the shape */
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_non_null(strstr(err.message, "global_rot_mats"));
+  b.req.arrays[0].nbytes += 4;
+  b.req.arrays[0].shape[1] = 29; /* wrong joint count in the array itself */
+  b.req.arrays[0].nbytes = 2ull * 29 * 9 * 4;
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_SHAPE);
+  b_free(&b);
+  /* neither local nor global */
+  b_init(&b, KX_SKEL_G1SKEL34, 0, 1, 2);
+  float pos[2 * 34 * 3] = {0};
+  uint64_t sp[3] = {2, 34, 3};
+  b_add(&b, "posed_joints", KX_DT_F4, 3, sp, pos);
+  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  b_free(&b);
+  kx_motion_free(NULL);
+}
+
+static int teardown(void **state) {
+  (void)state;
+  free(g_soma_rots);
+  g_soma_rots = NULL;
+  return 0;
+}
+
+int main(void) {
+  const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_global_local_round_trip),
+      cmocka_unit_test(test_fk),
+      cmocka_unit_test(test_reference_examples),
+      cmocka_unit_test(test_validation_nan_posed),
+      cmocka_unit_test(test_validation_scaled_rotation),
+      cmocka_unit_test(test_validation_reflection),
+      cmocka_unit_test(test_validation_bool),
+      cmocka_unit_test(test_validation_extras_and_f8),
+      cmocka_unit_test(test_batched_slicing_and_extras),
+      cmocka_unit_test(test_f8_input_and_defaults),
+      cmocka_unit_test(test_soma30_given_root_and_local),
+      cmocka_unit_test(test_request_guards),
+  };
+  return cmocka_run_group_tests(tests, NULL, teardown);
+}
