@@ -57,4 +57,14 @@ int kx_paths_open_root(const char *root, kx_error *err);
 /* Removes leftover temporaries (KX_TMP_PREFIX) below the root; returns how many. */
 int kx_paths_remove_temporaries(int root_fd);
 
+/* Fails with bad_path when two of the n paths of one request are equal (e.g. stem "amass",
+ * several SMPL-X samples, formats npz and amass). */
+int kx_paths_check_unique(const char *const *paths, int n, kx_error *err);
+
+/* Opens folder `dir` ("" is the root itself) below the root, following only symbolic links
+ * that stay inside it (openat2 RESOLVE_BENEATH; absolute links are refused). Without
+ * openat2, or with walk set (for tests), walks one component at a time and refuses every
+ * symbolic link. Returns a directory fd or -1 with bad_path / io_error in *err. */
+int kx_paths_open_dir(int root_fd, const char *dir, int walk, kx_error *err);
+
 #endif
