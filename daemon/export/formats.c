@@ -11,7 +11,7 @@
 static const kx_format_desc kx_formats[] = {
     /* name    skeletons                       defaults       export_fn  single  multi_prefix ext */
     {"npz", ALL_SKELETONS, ALL_SKELETONS, kx_export_npz, ".npz", NULL, ".npz"},
-    {"bvh", KX_SKEL_SOMA_BITS, 0, NULL, ".bvh", NULL, ".bvh"},
+    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh"},
     {"csv", KX_SKEL_BIT(KX_SKEL_G1SKEL34), KX_SKEL_BIT(KX_SKEL_G1SKEL34), kx_export_qpos_csv, ".csv",
      NULL, ".csv"},
     {"amass", KX_SKEL_BIT(KX_SKEL_SMPLX22), 0, NULL, "_amass.npz", "amass_", ".npz"},
