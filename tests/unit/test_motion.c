@@ -38,7 +38,8 @@ static void b_init(builder *b, kx_skel_id skel, int batched, uint32_t B, uint32_
   b->len = 1;
 }
 
-/* Appends an array; data is in the given dtype already. Returns the payload copy. */
+/* Appends an array; data is in the given dtype already. Returns the payload copy, valid
+ * until the next b_add (the payload is realloc'd). */
 static void *b_add(builder *b, const char *name, kx_dtype dt, int ndim, const uint64_t *shape,
                    const void *data) {
   kx_array_desc *a = &b->req.arrays[b->req.n_arrays++];
@@ -318,12 +319,13 @@ static void soma_request(builder *b, uint32_t B, uint32_t T, void **g, void **p,
   sg[o + 1] = sp[o + 1] = J;
   sg[o + 2] = sg[o + 3] = sp[o + 2] = 3;
   sf[o + 1] = 4;
-  void *gg = b_add(b, "global_rot_mats", KX_DT_F4, o + 4, sg, rots);
-  void *pp = b_add(b, "posed_joints", KX_DT_F4, o + 3, sp, pos);
-  void *ff = b_add(b, "foot_contacts", KX_DT_B1, o + 2, sf, contacts);
-  if (g) *g = gg;
-  if (p) *p = pp;
-  if (fc) *fc = ff;
+  b_add(b, "global_rot_mats", KX_DT_F4, o + 4, sg, rots);
+  b_add(b, "posed_joints", KX_DT_F4, o + 3, sp, pos);
+  b_add(b, "foot_contacts", KX_DT_B1, o + 2, sf, contacts);
+  /* taken after the last b_add: each may move the payload */
+  if (g) *g = b->payload + b->req.arrays[0].offset;
+  if (p) *p = b->payload + b->req.arrays[1].offset;
+  if (fc) *fc = b->payload + b->req.arrays[2].offset;
   free(g_soma_rots);
   g_soma_rots = rots;
   free(pos);
