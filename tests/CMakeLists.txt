@@ -28,3 +28,20 @@ foreach(src ${KX_INTEGRATION_TESTS})
   add_test(NAME integration/${name} COMMAND ${KX_PYTHON3} ${src})
   set_tests_properties(integration/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 900)
 endforeach()
+
+# interop/: G1 qpos CSVs replayed in MuJoCo (Debian's libmujoco-dev). MuJoCo is required:
+# without it the test is registered as a failure, never skipped.
+find_library(KX_MUJOCO_LIBRARY mujoco)
+find_path(KX_MUJOCO_INCLUDE_DIR mujoco/mujoco.h)
+if(KX_MUJOCO_LIBRARY AND KX_MUJOCO_INCLUDE_DIR)
+  add_executable(mujoco_replay interop/mujoco_replay.c)
+  target_include_directories(mujoco_replay PRIVATE ${KX_MUJOCO_INCLUDE_DIR})
+  target_link_libraries(mujoco_replay PRIVATE kxcore kxclient ${KX_MUJOCO_LIBRARY} m)
+  add_test(NAME interop/mujoco_replay
+           COMMAND mujoco_replay --model ${CMAKE_SOURCE_DIR}/tests/data/g1/g1_mujoco22.xml
+                   --examples ${CMAKE_SOURCE_DIR}/tests/data/examples)
+else()
+  message(WARNING "libmujoco-dev not found: interop/mujoco_replay will fail")
+  add_test(NAME interop/mujoco_replay COMMAND ${CMAKE_COMMAND} -E false)
+endif()
+set_tests_properties(interop/mujoco_replay PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)

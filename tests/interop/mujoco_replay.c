@@ -1,0 +1,437 @@
+/* Replays G1 qpos CSVs in MuJoCo (Debian's libmujoco-dev, 2.2.2) and compares the robot with
+ * the source motion: every body's world position (mj_kinematics xpos) against the Kimodo
+ * joint of the same name (<name>_link <-> <name>_skel, pelvis <-> pelvis_skel; a body whose
+ * name has no such joint, torso_link, goes by its hinge: waist_pitch_joint -> waist_pitch_skel)
+ * in MuJoCo axes (K·p), the pelvis pose against K·root and K·G_pelvis·Kᵀ, quaternion norms,
+ * and the header names (when present) against the model's joint order.
+ *
+ *   mujoco_replay --model XML --examples DIR
+ *       exports every DIR/g1-* /motion.npz in process with kx_export_qpos_csv under both
+ *       rules (kimodo, exact) and replays the text;
+ *   mujoco_replay --model XML --clip NAME MOTION.npz DEFAULT.csv EXACT.csv [--clip ...]
+ *       replays CSV files written elsewhere (the daemon's).
+ *
+ * Checks (exit 1 when one fails): default rule mean <= 3.0 mm and max <= 55 mm per clip
+ * (--max-mean-mm, --max-max-mm); exact mean no worse than default on any clip and lower on
+ * average; pelvis within 0.01 mm and 0.005 degrees; |q| within 1e-5 of 1. */
+#include <dirent.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <mujoco/mujoco.h>
+
+#include "formats.h"
+#include "motion.h"
+#include "npz_read.h"
+#include "rotation.h"
+#include "skeleton.h"
+
+#define NCOL 36
+#define MAX_CLIPS 32
+
+typedef struct source {
+  int T;
+  float *posed;  /* [T,34,3] */
+  float *global; /* [T,34,3,3] */
+  float *root;   /* [T,3] */
+} source;
+
+typedef struct figures {
+  double mean_mm, max_mm;
+  const char *worst_body;
+  int worst_frame;
+  double root_pos_mm, root_rot_deg, qnorm_err;
+  int failed;
+} figures;
+
+typedef struct replay {
+  mjModel *m;
+  mjData *d;
+  const kx_skeleton *skel;
+  double K[9];
+  int nbodies;
+  int body[64];  /* MuJoCo body ids compared */
+  int joint[64]; /* Kimodo joint of each */
+  int pelvis;
+} replay;
+
+static int die(const char *fmt, const char *arg) {
+  fprintf(stderr, "mujoco_replay: ");
+  fprintf(stderr, fmt, arg);
+  fprintf(stderr, "\n");
+  return 2;
+}
+
+static char *read_text(const char *path) {
+  FILE *f = fopen(path, "rb");
+  if (!f)
+    return NULL;
+  fseek(f, 0, SEEK_END);
+  long n = ftell(f);
+  fseek(f, 0, SEEK_SET);
+  char *s = malloc((size_t)n + 1);
+  if (s && fread(s, 1, (size_t)n, f) != (size_t)n) {
+    free(s);
+    s = NULL;
+  }
+  if (s)
+    s[n] = '\0';
+  fclose(f);
+  return s;
+}
+
+static int load_source(const char *path, source *src) {
+  kx_npz z;
+  kx_error err;
+  memset(src, 0, sizeof *src);
+  if (kx_npz_read_file(path, &z, &err) != 0) {
+    fprintf(stderr, "mujoco_replay: %s\n", err.message);
+    return -1;
+  }
+  const kx_npz_array *p = kx_npz_get(&z, "posed_joints");
+  const kx_npz_array *g = kx_npz_get(&z, "global_rot_mats");
+  const kx_npz_array *r = kx_npz_get(&z, "root_positions");
+  int ok = p && g && strcmp(p->descr, "<f4") == 0 && strcmp(g->descr, "<f4") == 0 &&
+           p->ndim == 3 && p->shape[1] == 34 && g->ndim == 4 && g->shape[0] == p->shape[0] &&
+           (!r || (strcmp(r->descr, "<f4") == 0 && r->shape[0] == p->shape[0]));
+  if (!ok) {
+    fprintf(stderr, "mujoco_replay: %s: needs float32 posed_joints [T,34,3], global_rot_mats\n",
+            path);
+    kx_npz_free(&z);
+    return -1;
+  }
+  src->T = (int)p->shape[0];
+  src->posed = malloc(p->nbytes);
+  src->global = malloc(g->nbytes);
+  src->root = malloc((size_t)src->T * 3 * sizeof(float));
+  memcpy(src->posed, p->data, p->nbytes);
+  memcpy(src->global, g->data, g->nbytes);
+  for (int t = 0; t < src->T; t++)
+    for (int c = 0; c < 3; c++)
+      src->root[t * 3 + c] = r ? ((const float *)r->data)[t * 3 + c] : src->posed[t * 34 * 3 + c];
+  kx_npz_free(&z);
+  return 0;
+}
+
+static void source_free(source *s) {
+  free(s->posed);
+  free(s->global);
+  free(s->root);
+}
+
+static int replay_open(replay *rp, const char *xml) {
+  char err[1024] = "";
+  memset(rp, 0, sizeof *rp);
+  rp->m = mj_loadXML(xml, NULL, err, sizeof err);
+  if (!rp->m) {
+    fprintf(stderr, "mujoco_replay: %s: %s\n", xml, err);
+    return -1;
+  }
+  rp->d = mj_makeData(rp->m);
+  rp->skel = kx_skeleton_get(KX_SKEL_G1SKEL34);
+  for (int r = 0; r < 3; r++)
+    for (int c = 0; c < 3; c++)
+      rp->K[r * 3 + c] = rp->skel->kimodo_to_mujoco[r][c];
+  if (rp->m->nq != NCOL || rp->m->njnt != 30) {
+    fprintf(stderr, "mujoco_replay: model has nq %d, njnt %d (want 36, 30)\n", rp->m->nq,
+            rp->m->njnt);
+    return -1;
+  }
+  for (int j = 1; j < rp->m->njnt; j++)
+    if (rp->m->jnt_type[j] != mjJNT_HINGE || rp->m->jnt_qposadr[j] != 6 + j) {
+      fprintf(stderr, "mujoco_replay: joint %d is not the hinge at qpos %d\n", j, 6 + j);
+      return -1;
+    }
+  for (int b = 1; b < rp->m->nbody; b++) {
+    const char *name = mj_id2name(rp->m, mjOBJ_BODY, b);
+    char want[128];
+    size_t n = strlen(name);
+    int k = -1;
+    if (strcmp(name, "pelvis") == 0) {
+      k = kx_skeleton_joint(rp->skel, "pelvis_skel");
+      rp->pelvis = b;
+    } else if (n > 5 && strcmp(name + n - 5, "_link") == 0) {
+      snprintf(want, sizeof want, "%.*s_skel", (int)(n - 5), name);
+      k = kx_skeleton_joint(rp->skel, want);
+    }
+    if (k < 0 && rp->m->body_jntadr[b] >= 0) { /* by its hinge, as Kimodo maps them */
+      const char *jn = mj_id2name(rp->m, mjOBJ_JOINT, rp->m->body_jntadr[b]);
+      size_t jl = strlen(jn);
+      if (jl > 6 && strcmp(jn + jl - 6, "_joint") == 0) {
+        snprintf(want, sizeof want, "%.*s_skel", (int)(jl - 6), jn);
+        k = kx_skeleton_joint(rp->skel, want);
+      }
+    }
+    if (k < 0) {
+      fprintf(stderr, "mujoco_replay: body %s has no Kimodo joint\n", name);
+      return -1;
+    }
+    rp->body[rp->nbodies] = b;
+    rp->joint[rp->nbodies++] = k;
+  }
+  return 0;
+}
+
+static void replay_close(replay *rp) {
+  if (rp->d)
+    mj_deleteData(rp->d);
+  if (rp->m)
+    mj_deleteModel(rp->m);
+}
+
+/* The header must name root_x..root_qz and then the model's joints in qpos order. */
+static int check_header(const replay *rp, const char *line, size_t len) {
+  static const char *const root[7] = {"root_x", "root_y", "root_z", "root_qw",
+                                      "root_qx", "root_qy", "root_qz"};
+  char want[4096] = "";
+  for (int c = 0; c < NCOL; c++) {
+    if (c)
+      strcat(want, ",");
+    strcat(want, c < 7 ? root[c] : mj_id2name(rp->m, mjOBJ_JOINT, c - 6));
+  }
+  if (len != strlen(want) || memcmp(line, want, len) != 0) {
+    fprintf(stderr, "mujoco_replay: header\n  %.*s\nis not\n  %s\n", (int)len, line, want);
+    return -1;
+  }
+  return 0;
+}
+
+/* Parses the CSV text and replays every row. */
+static int replay_csv(const replay *rp, const source *src, const char *text, const char *label,
+                      figures *fg) {
+  memset(fg, 0, sizeof *fg);
+  const char *p = text;
+  if (*p && !(*p == '-' || (*p >= '0' && *p <= '9'))) {
+    const char *nl = strchr(p, '\n');
+    if (!nl || check_header(rp, p, (size_t)(nl - p)) != 0)
+      return -1;
+    p = nl + 1;
+  }
+  double sum = 0;
+  long count = 0;
+  int t = 0;
+  mjData *d = rp->d;
+  for (; *p; t++) {
+    if (t >= src->T) {
+      fprintf(stderr, "mujoco_replay: %s: more rows than the motion's %d frames\n", label, src->T);
+      return -1;
+    }
+    for (int c = 0; c < NCOL; c++) {
+      char *end;
+      d->qpos[c] = strtod(p, &end);
+      if (end == p || *end != (c + 1 < NCOL ? ',' : '\n')) {
+        fprintf(stderr, "mujoco_replay: %s: row %d column %d malformed\n", label, t, c);
+        return -1;
+      }
+      p = end + 1;
+    }
+    const double *q = d->qpos + 3;
+    double qn = fabs(sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0);
+    if (qn > fg->qnorm_err)
+      fg->qnorm_err = qn;
+    mj_kinematics(rp->m, d);
+    for (int i = 0; i < rp->nbodies; i++) {
+      const float *s = src->posed + ((size_t)t * 34 + rp->joint[i]) * 3;
+      double ps[3] = {s[0], s[1], s[2]}, pm[3];
+      kx_mat3_vec(rp->K, ps, pm);
+      const double *x = d->xpos + 3 * rp->body[i];
+      double e = 1000.0 * sqrt((x[0] - pm[0]) * (x[0] - pm[0]) + (x[1] - pm[1]) * (x[1] - pm[1]) +
+                               (x[2] - pm[2]) * (x[2] - pm[2]));
+      sum += e;
+      count++;
+      if (e > fg->max_mm) {
+        fg->max_mm = e;
+        fg->worst_body = mj_id2name(rp->m, mjOBJ_BODY, rp->body[i]);
+        fg->worst_frame = t;
+      }
+    }
+    /* pelvis pose */
+    double rs[3] = {src->root[t * 3], src->root[t * 3 + 1], src->root[t * 3 + 2]}, rm[3];
+    kx_mat3_vec(rp->K, rs, rm);
+    const double *x = d->xpos + 3 * rp->pelvis;
+    double dp = 1000.0 * sqrt((x[0] - rm[0]) * (x[0] - rm[0]) + (x[1] - rm[1]) * (x[1] - rm[1]) +
+                              (x[2] - rm[2]) * (x[2] - rm[2]));
+    if (dp > fg->root_pos_mm)
+      fg->root_pos_mm = dp;
+    double G[9], KG[9], Rs[9], Rm[9];
+    kx_mat3_from_f32(src->global + (size_t)t * 34 * 9, G);
+    kx_mat3_mul(rp->K, G, KG);
+    kx_mat3_mul_nt(KG, rp->K, Rs);
+    memcpy(Rm, d->xmat + 9 * rp->pelvis, sizeof Rm); /* row-major, like ours */
+    double da = kx_mat3_angle_between(Rm, Rs) * 180.0 / M_PI;
+    if (da > fg->root_rot_deg)
+      fg->root_rot_deg = da;
+  }
+  if (t != src->T) {
+    fprintf(stderr, "mujoco_replay: %s: %d rows for %d frames\n", label, t, src->T);
+    return -1;
+  }
+  fg->mean_mm = count ? sum / (double)count : 0;
+  printf("  %-7s mean %6.3f mm  max %7.3f mm (%s, frame %d)  pelvis %.5f mm %.6f deg  "
+         "|q|-1 %.1e\n",
+         label, fg->mean_mm, fg->max_mm, fg->worst_body ? fg->worst_body : "-", fg->worst_frame,
+         fg->root_pos_mm, fg->root_rot_deg, fg->qnorm_err);
+  if (fg->root_pos_mm > 0.01 || fg->root_rot_deg > 0.005 || fg->qnorm_err > 1e-5) {
+    printf("  FAIL %s: pelvis %.5f mm (<= 0.01), %.6f deg (<= 0.005), |q|-1 %.1e (<= 1e-5)\n",
+           label, fg->root_pos_mm, fg->root_rot_deg, fg->qnorm_err);
+    fg->failed = 1;
+  }
+  return 0;
+}
+
+/* The clip exported in process, as the daemon would: locals from the globals. */
+static char *export_in_process(const source *src, int exact) {
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
+  kx_motion m;
+  memset(&m, 0, sizeof m);
+  m.skel = s;
+  m.input_skeleton = s->id;
+  m.T = src->T;
+  m.J = 34;
+  m.fps = 30;
+  m.global_rot_mats = src->global;
+  m.root_positions = src->root;
+  m.posed_joints = src->posed;
+  m.local_rot_mats = malloc((size_t)src->T * 34 * 9 * sizeof(float));
+  kx_motion_local_from_global(s, src->T, m.global_rot_mats, m.local_rot_mats);
+  m.opts.g1_projection_exact = exact;
+  m.opts.csv_header = 1; /* exercises the header check too */
+  kx_mem_sink ms;
+  kx_mem_sink_init(&ms);
+  kx_error err;
+  char *text = NULL;
+  if (kx_export_qpos_csv(&m, &ms.base, &err) != 0) {
+    fprintf(stderr, "mujoco_replay: export: %s\n", err.message);
+  } else {
+    text = malloc(ms.len + 1);
+    memcpy(text, ms.data, ms.len);
+    text[ms.len] = '\0';
+  }
+  kx_mem_sink_release(&ms);
+  free(m.local_rot_mats);
+  return text;
+}
+
+typedef struct clip {
+  char name[256];
+  char npz[1024];
+  const char *csv[2]; /* files; NULL: export in process */
+} clip;
+
+static int cmp_clip(const void *a, const void *b) {
+  return strcmp(((const clip *)a)->name, ((const clip *)b)->name);
+}
+
+int main(int argc, char **argv) {
+  const char *model = NULL, *examples = NULL;
+  double max_mean = 3.0, max_max = 55.0;
+  static clip clips[MAX_CLIPS];
+  int nclips = 0;
+  for (int i = 1; i < argc; i++) {
+    if (strcmp(argv[i], "--model") == 0 && i + 1 < argc) {
+      model = argv[++i];
+    } else if (strcmp(argv[i], "--examples") == 0 && i + 1 < argc) {
+      examples = argv[++i];
+    } else if (strcmp(argv[i], "--max-mean-mm") == 0 && i + 1 < argc) {
+      max_mean = atof(argv[++i]);
+    } else if (strcmp(argv[i], "--max-max-mm") == 0 && i + 1 < argc) {
+      max_max = atof(argv[++i]);
+    } else if (strcmp(argv[i], "--clip") == 0 && i + 4 < argc && nclips < MAX_CLIPS) {
+      clip *c = &clips[nclips++];
+      snprintf(c->name, sizeof c->name, "%s", argv[i + 1]);
+      snprintf(c->npz, sizeof c->npz, "%s", argv[i + 2]);
+      c->csv[0] = argv[i + 3];
+      c->csv[1] = argv[i + 4];
+      i += 4;
+    } else {
+      fprintf(stderr, "usage: mujoco_replay --model XML (--examples DIR | --clip NAME NPZ "
+                      "DEFAULT.csv EXACT.csv ...) [--max-mean-mm 3] [--max-max-mm 55]\n");
+      return 2;
+    }
+  }
+  if (!model)
+    return die("%s", "--model is required");
+  if (examples) {
+    DIR *dir = opendir(examples);
+    if (!dir)
+      return die("cannot open %s", examples);
+    struct dirent *e;
+    while ((e = readdir(dir)) != NULL && nclips < MAX_CLIPS) {
+      if (strncmp(e->d_name, "g1-", 3) != 0)
+        continue;
+      clip *c = &clips[nclips++];
+      snprintf(c->name, sizeof c->name, "%s", e->d_name);
+      snprintf(c->npz, sizeof c->npz, "%s/%s/motion.npz", examples, e->d_name);
+      c->csv[0] = c->csv[1] = NULL;
+    }
+    closedir(dir);
+    qsort(clips, (size_t)nclips, sizeof clips[0], cmp_clip);
+  }
+  if (nclips == 0)
+    return die("%s", "no clips (--examples DIR with g1-*/motion.npz, or --clip)");
+
+  printf("MuJoCo %d, model %s\n", mj_version(), model);
+  replay rp;
+  if (replay_open(&rp, model) != 0) {
+    replay_close(&rp);
+    return 2;
+  }
+  printf("%d bodies compared per frame\n", rp.nbodies);
+  int failed = 0, errors = 0;
+  double sum_mean[2] = {0, 0};
+  for (int i = 0; i < nclips; i++) {
+    source src;
+    if (load_source(clips[i].npz, &src) != 0) {
+      errors++;
+      continue;
+    }
+    printf("%s (%d frames)\n", clips[i].name, src.T);
+    figures fg[2];
+    static const char *const rule[2] = {"kimodo", "exact"};
+    int ok = 1;
+    for (int r = 0; r < 2 && ok; r++) {
+      char *text = clips[i].csv[r] ? read_text(clips[i].csv[r]) : export_in_process(&src, r);
+      if (!text) {
+        fprintf(stderr, "mujoco_replay: cannot read %s\n", clips[i].csv[r] ? clips[i].csv[r] : "export");
+        ok = 0;
+        break;
+      }
+      if (replay_csv(&rp, &src, text, rule[r], &fg[r]) != 0)
+        ok = 0;
+      free(text);
+    }
+    source_free(&src);
+    if (!ok) {
+      errors++;
+      continue;
+    }
+    failed += fg[0].failed + fg[1].failed;
+    sum_mean[0] += fg[0].mean_mm;
+    sum_mean[1] += fg[1].mean_mm;
+    if (fg[0].mean_mm > max_mean || fg[0].max_mm > max_max) {
+      printf("  FAIL kimodo: mean %.3f mm (<= %.1f), max %.3f mm (<= %.1f)\n", fg[0].mean_mm,
+             max_mean, fg[0].max_mm, max_max);
+      failed++;
+    }
+    if (fg[1].mean_mm > fg[0].mean_mm + 1e-9) {
+      printf("  FAIL exact mean %.4f mm is worse than kimodo's %.4f mm\n", fg[1].mean_mm,
+             fg[0].mean_mm);
+      failed++;
+    }
+  }
+  if (errors == 0) {
+    printf("average of clip means: kimodo %.3f mm, exact %.3f mm\n", sum_mean[0] / nclips,
+           sum_mean[1] / nclips);
+    if (!(sum_mean[1] < sum_mean[0])) {
+      printf("FAIL exact is not lower than kimodo on average\n");
+      failed++;
+    }
+  }
+  replay_close(&rp);
+  if (errors)
+    return 2;
+  printf(failed ? "FAILED (%d checks)\n" : "all checks passed\n", failed);
+  return failed ? 1 : 0;
+}
