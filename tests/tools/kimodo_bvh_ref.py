@@ -22,7 +22,7 @@ import sys
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-DATA = os.path.normpath(os.path.join(HERE, "..", "data"))
+DATA = os.environ.get("KX_TEST_DATA") or os.path.normpath(os.path.join(HERE, "..", "data"))
 REGEN_STRIDE = 10
 
 SIX = "Xposition Yposition Zposition Zrotation Yrotation Xrotation"
