@@ -179,7 +179,7 @@ class Closed(Exception):
 class Conn:
     """A blocking KXP1 connection."""
 
-    def __init__(self, unix=None, tcp=None, timeout=60.0):
+    def __init__(self, unix=None, tcp=None, timeout=60.0, sndbuf=None):
         if unix is not None:
             self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
             self.peer = "unix:" + unix
@@ -188,6 +188,9 @@ class Conn:
             self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             self.peer = "%s:%d" % tcp
             addr = tcp
+        if sndbuf is not None:
+            # a small send buffer means a sent frame larger than it has been partly read
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, sndbuf)
         self.sock.settimeout(timeout)
         self.sock.connect(addr)
         self.buf = b""
@@ -338,8 +341,8 @@ class Daemon:
         with self.connect(timeout=10) as c:
             return c.request({"op": "stats"})
 
-    def connect(self, timeout=60.0):
-        return Conn(unix=self.sock_path, timeout=timeout)
+    def connect(self, timeout=60.0, sndbuf=None):
+        return Conn(unix=self.sock_path, timeout=timeout, sndbuf=sndbuf)
 
     def connect_tcp(self, timeout=60.0):
         return Conn(tcp=self.tcp, timeout=timeout)

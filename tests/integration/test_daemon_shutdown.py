@@ -1,0 +1,128 @@
+"""Graceful shutdown: requests already sent when SIGTERM arrives are all answered ok and
+their files are complete; the daemon then exits 0 and removes its Unix socket.
+
+Each client socket gets a small send buffer (SO_SNDBUF), and every frame is much larger
+than it, so when sendall() returns the daemon has already read part of the frame: the
+request is on its way, not merely sitting in a kernel buffer the daemon never touched."""
+import os
+import sys
+
+import kxtest
+from kxtest import check, check_equal, log
+
+R = kxtest.Runner("test_daemon_shutdown")
+SNDBUF = 16384  # Linux doubles it: at most ~32 KiB of a frame can be unread by the daemon
+N = 20
+
+
+def clips():
+    """Real clips whose frames are far larger than the send buffer, with their skeletons."""
+    out = []
+    for name in kxtest.examples():
+        arrays = kxtest.load_example(name)
+        size = sum(a.nbytes for a in arrays.values())
+        if size > 8 * SNDBUF:
+            out.append((name, kxtest.skeleton_of(name), arrays))
+    check(len(out) >= 4, "too few large clips: %d", len(out))
+    return out
+
+
+def check_results(d, replies, jobs):
+    for i, (r, (name, skel, arrays, stem)) in enumerate(zip(replies, jobs)):
+        check(r.get("ok") is True, "request %d (%s) failed: %s", i, name, r)
+        check_equal(r.get("id"), "req-%02d" % i, "id of reply %d" % i)
+        check_equal(r.get("paths"), [stem + ".npz"], "paths of reply %d" % i)
+        problems = kxtest.check_npz(d.path(stem + ".npz"), kxtest.expected_npz(arrays, skel))
+        check(not problems, "%s: %s", stem, "; ".join(problems))
+    log("all %d replies ok; every file exists, loads and matches the reference" % len(replies))
+
+
+def make_jobs(tag):
+    cs = clips()
+    return [(cs[i % len(cs)][0], cs[i % len(cs)][1], cs[i % len(cs)][2],
+             "%s/%02d_%s" % (tag, i, cs[i % len(cs)][0])) for i in range(N)]
+
+
+def frame_of(i, job):
+    name, skel, arrays, stem = job
+    hdr, payload = kxtest.export_request(arrays, skeleton=skel, output=stem, formats=["npz"],
+                                         id="req-%02d" % i)
+    return kxtest.pack_frame(hdr, payload)
+
+
+def stop_and_check(d):
+    rc = d.wait(120)
+    d.logf.close()
+    log("daemon exit status %d" % rc)
+    check_equal(rc, 0, "daemon exit status after SIGTERM")
+    check(not os.path.exists(d.sock_path), "socket file %s still exists", d.sock_path)
+    leftovers = [p for p in kxtest.snapshot(d.root) if os.path.basename(p.rstrip("/"))
+                 .startswith(".")]
+    check(not leftovers, "hidden temporaries left in the root: %s", leftovers)
+
+
+@R.test
+def test_twenty_connections():
+    """20 connections each send a real clip, SIGTERM at once, all 20 answered ok"""
+    d = kxtest.Daemon()
+    try:
+        d.start()
+        jobs = make_jobs("conns")
+        frames = [frame_of(i, j) for i, j in enumerate(jobs)]
+        conns = [d.connect(timeout=120, sndbuf=SNDBUF) for _ in range(N)]
+        for c, f in zip(conns, frames):
+            c.send(f)
+        d.terminate()
+        log("sent %d requests (%d KiB in all) on %d connections, then SIGTERM"
+            % (N, sum(map(len, frames)) // 1024, N))
+        replies = [c.recv_reply() for c in conns]
+        for c in conns:
+            c.close()
+        check_results(d, replies, jobs)
+        stop_and_check(d)
+    finally:
+        d.kill()
+
+
+@R.test
+def test_twenty_pipelined():
+    """20 requests pipelined on one connection, SIGTERM at once, all 20 answered in order"""
+    d = kxtest.Daemon()
+    try:
+        d.start()
+        jobs = make_jobs("pipelined")
+        with d.connect(timeout=120, sndbuf=SNDBUF) as c:
+            data = b"".join(frame_of(i, j) for i, j in enumerate(jobs))
+            c.send(data)
+            d.terminate()
+            log("pipelined %d requests (%d KiB) on one connection, then SIGTERM"
+                % (N, len(data) // 1024))
+            replies = [c.recv_reply() for _ in range(N)]
+            check(c.is_closed(), "the connection stayed open after shutdown")
+        check_results(d, replies, jobs)
+        stop_and_check(d)
+    finally:
+        d.kill()
+
+
+@R.test
+def test_idle_connections_do_not_hold_shutdown():
+    """idle connections are closed at shutdown (grace 600 s, so waiting would time out)"""
+    d = kxtest.Daemon(args=["--grace", "600"])
+    try:
+        d.start()
+        conns = [d.connect(timeout=120) for _ in range(5)]
+        r = conns[0].request({"op": "ping"})
+        check(r.get("ok") is True, "ping failed: %s", r)
+        d.terminate()
+        log("5 idle connections open, SIGTERM")
+        for c in conns:
+            check(c.is_closed(timeout=60), "an idle connection was not closed")
+            c.close()
+        stop_and_check(d)
+    finally:
+        d.kill()
+
+
+if __name__ == "__main__":
+    sys.exit(R.run())
