@@ -683,6 +683,8 @@ int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx
   req->amass_z_up = 1;
   req->skeleton = KX_SKEL_COUNT; /* resolved for export only */
 
+  if (json == NULL)
+    return kx_fail(err, KX_E_BAD_JSON, "header: missing");
   const char *nul = memchr(json, '\0', json_len);
   if (nul != NULL)
     return kx_fail(err, KX_E_BAD_JSON, "header: NUL byte at offset %td", nul - json);
