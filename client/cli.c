@@ -165,10 +165,11 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   o->timeout_s = KX_CLIENT_DEFAULT_TIMEOUT_MS / 1000.0;
   optind = 1;
   opterr = 0;
-  int ch;
-  while ((ch = getopt_long(argc, argv, ":ho:", longopts, NULL)) != -1) {
+  int ch, idx;
+  while ((idx = -1, ch = getopt_long(argc, argv, ":ho:", longopts, &idx)) != -1) {
     if (!push && (ch >= OPT_SKELETON || ch == 'o')) {
-      snprintf(msg, sizeof msg, "option '%s' is only for push", argv[optind - 1]);
+      snprintf(msg, sizeof msg, "option '%s%s' is only for push", idx >= 0 ? "--" : "-",
+               idx >= 0 ? longopts[idx].name : "o");
       return usage_error(cmd, msg), -1;
     }
     switch (ch) {
@@ -194,10 +195,17 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     case OPT_COMPRESS: o->compress = 1; break;
     case OPT_ID: o->id = optarg; break;
     case ':':
-      snprintf(msg, sizeof msg, "option '%s' needs a value", argv[optind - 1]);
+      /* optopt names a short option; a long one is the last word looked at */
+      if (optopt != 0 && optopt < 256)
+        snprintf(msg, sizeof msg, "option '-%c' needs a value", optopt);
+      else
+        snprintf(msg, sizeof msg, "option '%s' needs a value", argv[optind - 1]);
       return usage_error(cmd, msg), -1;
     default:
-      snprintf(msg, sizeof msg, "unknown option '%s'", argv[optind - 1]);
+      if (optopt != 0 && optopt < 256)
+        snprintf(msg, sizeof msg, "unknown option '-%c'", optopt);
+      else
+        snprintf(msg, sizeof msg, "unknown option '%s'", argv[optind - 1]);
       return usage_error(cmd, msg), -1;
     }
   }

@@ -12,6 +12,7 @@
 import hashlib
 import json
 import os
+import shutil
 import signal
 import socket
 import struct
@@ -379,7 +380,13 @@ class Daemon:
             raise AssertionError("daemon exited %d after SIGTERM\n%s" % (rc, self.log()))
         if os.path.exists(self.sock_path):
             raise AssertionError("socket file %s still exists after shutdown" % self.sock_path)
+        self.cleanup()
         return rc
+
+    def cleanup(self):
+        """Removes the temporary folder (kept when a test failed, for a look)."""
+        if self.proc is None or self.proc.poll() is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
 
     def kill(self):
         if self.proc is not None and self.proc.poll() is None:

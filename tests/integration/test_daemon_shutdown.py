@@ -59,6 +59,7 @@ def stop_and_check(d):
     leftovers = [p for p in kxtest.snapshot(d.root) if os.path.basename(p.rstrip("/"))
                  .startswith(".")]
     check(not leftovers, "hidden temporaries left in the root: %s", leftovers)
+    d.cleanup()
 
 
 @R.test
