@@ -285,7 +285,9 @@ class Daemon:
     start() and stop()."""
 
     def __init__(self, tcp=False, token=None, args=()):
-        self.tmp = tempfile.mkdtemp(prefix="kx-it-")
+        # sun_path holds 108 bytes: fall back to /tmp when $TMPDIR is deep
+        base = tempfile.gettempdir()
+        self.tmp = tempfile.mkdtemp(prefix="kx-it-", dir=base if len(base) < 64 else "/tmp")
         self.root = os.path.join(self.tmp, "root")
         self.sock_path = os.path.join(self.tmp, "kx.sock")
         self.log_path = os.path.join(self.tmp, "daemon.log")
