@@ -144,6 +144,9 @@ static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_
 
 static const double kx_p10[16] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
                                   1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
+/* kx_p10_all[k + 7] = 10^k for k = -7..9 (comparisons only; the digit count is rechecked) */
+static const double kx_p10_all[17] = {1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1e0, 1e1,
+                                      1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9};
 
 /* 9 significant digits: n = round(|v|·10^(8-e)) with 10^e <= |v| < 10^(e+1). The scaling
  * is one double rounding (10^k exact for k <= 15), far below the 10^-8 relative spacing of
@@ -161,9 +164,14 @@ size_t kx_qpos_fmt_f32(float v, char out[KX_QPOS_F32_MAX]) {
   }
   if (!(a >= 1e-7 && a < 1e9))
     return (size_t)snprintf(out, KX_QPOS_F32_MAX, "%.9g", (double)v);
-  int e = 8;
-  while (e > -7 && a < (e >= 0 ? kx_p10[e] : 1.0 / kx_p10[-e]))
-    e--;
+  /* decimal exponent from the binary one (log10 2 ~ 0.30103), then one step of correction */
+  int e2;
+  frexp(a, &e2); /* a = f·2^e2, f in [0.5, 1) */
+  int e = (int)floor((double)(e2 - 1) * 0.30102999566398120);
+  if (e < -7)
+    e = -7;
+  if (e < 8 && a >= kx_p10_all[e + 8])
+    e++;
   uint64_t n = (uint64_t)(a * kx_p10[8 - e] + 0.5);
   if (n < 100000000u && e > -7) { /* |v| just under a decimal power: one more digit */
     e--;
