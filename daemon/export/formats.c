@@ -14,7 +14,8 @@ static const kx_format_desc kx_formats[] = {
     {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh"},
     {"csv", KX_SKEL_BIT(KX_SKEL_G1SKEL34), KX_SKEL_BIT(KX_SKEL_G1SKEL34), kx_export_qpos_csv, ".csv",
      NULL, ".csv"},
-    {"amass", KX_SKEL_BIT(KX_SKEL_SMPLX22), 0, NULL, "_amass.npz", "amass_", ".npz"},
+    {"amass", KX_SKEL_BIT(KX_SKEL_SMPLX22), KX_SKEL_BIT(KX_SKEL_SMPLX22), kx_export_amass,
+     "_amass.npz", "amass_", ".npz"},
 };
 
 int kx_format_count(void) {
