@@ -348,7 +348,7 @@ static void run_check(const char *script, const char *script_name, const char *a
 static void test_numpy_loads_kimodo_npz(void **state) {
   (void)state;
   if (!have_numpy())
-    skip();
+    fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
   static const struct {
     int T, J, optional, extras, compress;
   } cases[] = {{7, 5, 0, 0, 0}, {7, 5, 1, 1, 0}, {7, 5, 1, 1, 1}, {150, 77, 1, 0, 0},
@@ -374,7 +374,7 @@ static void test_numpy_loads_kimodo_npz(void **state) {
 static void test_numpy_loads_forced_zip64(void **state) {
   (void)state;
   if (!have_numpy())
-    skip();
+    fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
   for (int compress = 0; compress < 2; compress++) {
     kx_motion m;
     make_motion(&m, 9, 4, 1, 1, compress);

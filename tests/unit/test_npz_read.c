@@ -225,7 +225,7 @@ static void make_numpy_files(void) {
 static void test_numpy_written_files(void **state) {
   (void)state;
   if (!have_numpy())
-    skip();
+    fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
   make_numpy_files();
   const char *files[] = {"savez.npz", "savez_compressed.npz", "unseekable.npz", "versions.npz"};
   char args[1024] = "";
@@ -272,7 +272,7 @@ static void expect_refused(const char *file, const char *needle) {
 static void test_refusals(void **state) {
   (void)state;
   if (!have_numpy())
-    skip();
+    fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
   make_numpy_files();
   expect_refused("fortran.npz", "fortran_order");
   expect_refused("fortran.npz", "a.npy");

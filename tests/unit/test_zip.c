@@ -251,7 +251,7 @@ static void save(const char *name, const kx_mem_sink *ms, char *path, size_t cap
  * give the member sizes from the central directory. */
 static void python_check(const char *path, int n) {
   if (access(PY, X_OK) != 0)
-    skip();
+    fail_msg("%s is required (scripts/setup.sh installs python3)", PY);
   char cmd[1024];
   snprintf(cmd, sizeof cmd,
            PY " -c \"import sys, zipfile, zlib\n"
