@@ -6,6 +6,7 @@
 
 #include <cjson/cJSON.h>
 #include <stdlib.h>
+#include <sys/ioctl.h>
 #include <string.h>
 
 #include "config.h"
@@ -228,7 +229,9 @@ static void job_done(kx_pool_job *j) {
 static void handle_frame(kx_conn *c, kx_frame *f) {
   kx_server *srv = c->srv;
   kx_stats_add(&srv->stats.requests, 1);
-  int had_pending = c->n_slots > 0;
+  /* where this frame started in the connection's byte stream */
+  uint64_t end = c->bytes_read - (uint64_t)(c->rlen - c->roff);
+  uint64_t start = end - (KXP_PREFIX_LEN + (uint64_t)f->header_len + f->payload_len);
   kx_slot *s = slot_new(c);
   if (s == NULL) {
     kx_frame_free(f);
@@ -240,8 +243,7 @@ static void handle_frame(kx_conn *c, kx_frame *f) {
   kx_error err;
   kx_error_clear(&err);
 
-  int owed = !srv->shutting_down || had_pending || c->partial_at_shutdown;
-  c->partial_at_shutdown = 0; /* only the frame that was on its way is owed an answer */
+  int owed = !srv->shutting_down || start < c->owed_until;
   if (kx_request_parse(s->frame.header, s->frame.header_len, s->frame.payload_len, &s->req,
                        &err) < 0)
     goto error;
@@ -363,6 +365,7 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
   if (nread == 0)
     return;
   kx_stats_add(&c->srv->stats.bytes_in, (uint64_t)nread);
+  c->bytes_read += (uint64_t)nread;
   if ((uint8_t *)buf->base != c->rbuf) {
     if (kx_decoder_advance(&c->dec, (size_t)nread)) {
       kx_frame f;
@@ -400,14 +403,20 @@ static void conn_update(kx_conn *c) {
     kx_conn_close(c);
     return;
   }
-  if (c->srv->shutting_down && !c->partial_at_shutdown && conn_idle(c))
+  if (c->srv->shutting_down && conn_idle(c) && c->bytes_read >= c->owed_until)
     kx_conn_close(c);
 }
 
 void kx_conn_shutdown(kx_conn *c) {
   if (c->closing)
     return;
-  c->partial_at_shutdown = kx_decoder_partial(&c->dec) || c->roff < c->rlen;
+  /* Requests already sent are owed an answer: what was read, and what still waits in the
+   * socket's receive buffer. */
+  int queued = 0;
+  uv_os_fd_t fd;
+  if (uv_fileno(&c->u.handle, &fd) == 0 && ioctl(fd, FIONREAD, &queued) != 0)
+    queued = 0;
+  c->owed_until = c->bytes_read + (uint64_t)(queued > 0 ? queued : 0);
   conn_update(c);
 }
 

@@ -36,7 +36,8 @@ struct kx_conn {
   int fatal;            /* frame error or last reply queued: read no more */
   int eof;              /* the peer closed its side */
   int counted;          /* counts against max_connections (not a `busy` reject) */
-  int partial_at_shutdown;
+  uint64_t bytes_read;   /* received on this connection so far */
+  uint64_t owed_until;   /* at shutdown: frames starting before this byte are answered */
 };
 
 /* Accepts a pending connection of listener (pipe or tcp, per its type). With busy set

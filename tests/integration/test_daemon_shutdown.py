@@ -5,6 +5,7 @@ Each client socket gets a small send buffer (SO_SNDBUF), and every frame is much
 than it, so when sendall() returns the daemon has already read part of the frame: the
 request is on its way, not merely sitting in a kernel buffer the daemon never touched."""
 import os
+import signal
 import sys
 
 import kxtest
@@ -100,6 +101,42 @@ def test_twenty_pipelined():
                 % (N, len(data) // 1024))
             replies = [c.recv_reply() for _ in range(N)]
             check(c.is_closed(), "the connection stayed open after shutdown")
+        check_results(d, replies, jobs)
+        stop_and_check(d)
+    finally:
+        d.kill()
+
+
+@R.test
+def test_twenty_small_already_received():
+    """20 small requests fully sent while the daemon is stopped (SIGSTOP), then SIGTERM and
+    SIGCONT: nothing was read before the signal, so the daemon must count what waits in its
+    receive buffers as sent, and answer all 20"""
+    d = kxtest.Daemon()
+    try:
+        d.start()
+        name = kxtest.examples()[0]
+        arrays = kxtest.clip(kxtest.load_example(name), 3)
+        skel = kxtest.skeleton_of(name)
+        jobs = [(name, skel, arrays, "small/%02d" % i) for i in range(N)]
+        frames = [frame_of(i, j) for i, j in enumerate(jobs)]
+        conns = [d.connect(timeout=120) for _ in range(10)]
+        check(d.ping().get("ok") is True, "daemon does not answer")
+        d.proc.send_signal(signal.SIGSTOP)
+        try:
+            for i, f in enumerate(frames):
+                conns[i % 10].send(f)
+            d.terminate()
+        finally:
+            d.proc.send_signal(signal.SIGCONT)
+        log("daemon stopped; sent %d requests of %d bytes each on 10 connections, then SIGTERM "
+            "and SIGCONT" % (N, len(frames[0])))
+        replies = [None] * N
+        for k, c in enumerate(conns):
+            for i in range(k, N, 10):
+                replies[i] = c.recv_reply()
+        for c in conns:
+            c.close()
         check_results(d, replies, jobs)
         stop_and_check(d)
     finally:
