@@ -5,6 +5,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 scripts/setup.sh build
+# the generated skeleton tables must match tests/data/skeletons/*.json
+python3 scripts/gen_skeletons.py --check
 ctest --test-dir build --output-on-failure -j2
 
 CC=clang scripts/setup.sh build-asan -DKX_SANITIZE=ON -DCMAKE_C_COMPILER=clang
