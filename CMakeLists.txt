@@ -39,34 +39,22 @@ set_target_properties(kxproto PROPERTIES POSITION_INDEPENDENT_CODE ON)
 file(GLOB KX_CORE_SRC CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/daemon/motion/*.c
   ${CMAKE_SOURCE_DIR}/daemon/export/*.c)
-foreach(f daemon/paths.c daemon/job.c)
-  if(EXISTS ${CMAKE_SOURCE_DIR}/${f})
-    list(APPEND KX_CORE_SRC ${CMAKE_SOURCE_DIR}/${f})
-  endif()
-endforeach()
-add_library(kxcore STATIC ${KX_CORE_SRC})
+add_library(kxcore STATIC ${KX_CORE_SRC} daemon/paths.c daemon/job.c)
 target_include_directories(kxcore PUBLIC
   ${CMAKE_SOURCE_DIR}/daemon ${CMAKE_SOURCE_DIR}/daemon/motion ${CMAKE_SOURCE_DIR}/daemon/export)
 target_link_libraries(kxcore PUBLIC kxproto PkgConfig::ZLIB PkgConfig::CJSON m)
 
 # the daemon: event loop, connections, worker pool
-file(GLOB KX_DAEMON_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/daemon/*.c)
-list(REMOVE_ITEM KX_DAEMON_SRC ${CMAKE_SOURCE_DIR}/daemon/paths.c ${CMAKE_SOURCE_DIR}/daemon/job.c)
-if(EXISTS ${CMAKE_SOURCE_DIR}/daemon/main.c)
-  add_executable(kimodo-exportd ${KX_DAEMON_SRC})
-  target_link_libraries(kimodo-exportd PRIVATE kxcore PkgConfig::LIBUV Threads::Threads)
-endif()
+add_executable(kimodo-exportd
+  daemon/main.c daemon/server.c daemon/conn.c daemon/pool.c daemon/stats.c)
+target_link_libraries(kimodo-exportd PRIVATE kxcore PkgConfig::LIBUV Threads::Threads)
 
 # client library and CLI
-file(GLOB KX_CLIENT_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/client/*.c)
-list(REMOVE_ITEM KX_CLIENT_SRC ${CMAKE_SOURCE_DIR}/client/cli.c)
-add_library(kxclient STATIC ${KX_CLIENT_SRC})
+add_library(kxclient STATIC client/kxclient.c client/npz_read.c)
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::ZLIB PkgConfig::CJSON)
-if(EXISTS ${CMAKE_SOURCE_DIR}/client/cli.c)
-  add_executable(kimodo-export client/cli.c)
-  target_link_libraries(kimodo-export PRIVATE kxclient)
-endif()
+add_executable(kimodo-export client/cli.c)
+target_link_libraries(kimodo-export PRIVATE kxclient)
 
 if(KX_BUILD_TESTS)
   enable_testing()
