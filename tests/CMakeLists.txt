@@ -45,3 +45,7 @@ else()
   add_test(NAME interop/mujoco_replay COMMAND ${CMAKE_COMMAND} -E false)
 endif()
 set_tests_properties(interop/mujoco_replay PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
+
+# the worker pool lives in the daemon (it needs libuv), so its test links it directly
+target_sources(test_pool PRIVATE ${CMAKE_SOURCE_DIR}/daemon/pool.c)
+target_link_libraries(test_pool PRIVATE PkgConfig::LIBUV Threads::Threads)
