@@ -24,7 +24,7 @@
 
 #define KX_NAME_BYTES 255 /* NAME_MAX on Linux file systems */
 #define KX_SWEEP_DEPTH 64
-#define KX_RETRIES 4
+#define KX_RETRIES 16
 
 /* kx_staged_file.committed: */
 enum {
@@ -356,6 +356,7 @@ static int record_dir(kx_stage *st, const char *dir) {
 }
 
 #define KX_WALK_MISSING (-2)
+#define KX_WALK_VANISHED (-3) /* a folder on the way was removed under us: walk again */
 
 /* Resolves the folder part of rel (dir_len bytes) one prefix at a time from the root, so the
  * failing component is known. create=0: returns KX_WALK_MISSING at the first missing folder
@@ -400,6 +401,9 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
           close(parent);
           return kx_fail(err, KX_E_INTERNAL, "out of memory");
         }
+      } else if (errno == ENOENT) { /* another request's abort removed `parent` */
+        close(parent);
+        return KX_WALK_VANISHED;
       } else if (errno != EEXIST) { /* EEXIST: another request made it first */
         fd = -errno;
         break;
@@ -459,6 +463,10 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
   /* ENOENT: another request's abort removed the folder between our walk and our open. */
   for (int attempt = 0; attempt < KX_RETRIES; attempt++) {
     int dfd = walk_dirs(st, rel, dlen, 1, err);
+    if (dfd == KX_WALK_VANISHED) {
+      e = ENOENT;
+      continue;
+    }
     if (dfd < 0) return -1;
     int fd = -1;
     for (int i = 0; i < 16; i++) {
