@@ -20,6 +20,7 @@
 #include "numfmt.h"
 #include "rotation.h"
 #include "skeleton.h"
+#include "testutil.h"
 
 static const char *const soma_examples[] = {
     "soma-01_single_text_prompt",
@@ -29,28 +30,6 @@ static const char *const soma_examples[] = {
 };
 #define N_EXAMPLES (sizeof soma_examples / sizeof soma_examples[0])
 #define REF_STRIDE 10 /* kimodo_bvh_ref.py --regen takes every 10th frame */
-
-static const char *data_dir(void) {
-  const char *d = getenv("KX_TEST_DATA");
-  return d ? d : "tests/data";
-}
-
-static char *read_text(const char *path) {
-  FILE *f = fopen(path, "rb");
-  if (!f) {
-    print_error("cannot open %s: %s\n", path, strerror(errno));
-    return NULL;
-  }
-  fseek(f, 0, SEEK_END);
-  long n = ftell(f);
-  fseek(f, 0, SEEK_SET);
-  char *s = malloc((size_t)n + 1);
-  assert_non_null(s);
-  assert_int_equal(fread(s, 1, (size_t)n, f), (size_t)n);
-  s[n] = '\0';
-  fclose(f);
-  return s;
-}
 
 /* ---------------------------------------------------------------- formatting */
 
@@ -309,7 +288,7 @@ static void bvh_fk(const bvh_doc *d, int t, double (*pos)[3], double (*rot)[9]) 
  * same request path the daemon takes. */
 static void motion_from_example(const char *name, int stride, kx_motion *m) {
   char path[1024];
-  snprintf(path, sizeof path, "%s/examples/%s/motion.npz", data_dir(), name);
+  snprintf(path, sizeof path, "%s/examples/%s/motion.npz", kx_test_data_dir(), name);
   kx_npz z;
   kx_error err = {0};
   if (kx_npz_read_file(path, &z, &err) < 0)
@@ -415,8 +394,9 @@ static void test_examples_match_reference(void **state) {
     assert_ptr_equal(m.skel, s77);
     char *ours = export_text(&m, NULL);
     char path[1024];
-    snprintf(path, sizeof path, "%s/reference/bvh/%s.bvh", data_dir(), soma_examples[e]);
-    char *ref = read_text(path);
+    snprintf(path, sizeof path, "%s/reference/bvh/%s.bvh", kx_test_data_dir(), soma_examples[e]);
+    size_t ref_len;
+    char *ref = kx_test_slurp(path, &ref_len);
     assert_non_null(ref);
 
     bvh_doc a, b;

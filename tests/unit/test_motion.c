@@ -14,6 +14,7 @@
 
 #include "motion.h"
 #include "rotation.h"
+#include "testutil.h"
 
 /* ---- request builder ---------------------------------------------------- */
 
@@ -92,26 +93,10 @@ static double max_diff_f32(const float *a, const float *b, size_t n) {
   return w;
 }
 
-static const char *data_dir(void) {
-  const char *d = getenv("KX_TEST_DATA");
-  return d ? d : "tests/data";
-}
-
 static void *read_file(const char *rel, size_t *len) {
   char path[1024];
-  snprintf(path, sizeof path, "%s/%s", data_dir(), rel);
-  FILE *f = fopen(path, "rb");
-  if (!f) fail_msg("cannot open %s (set KX_TEST_DATA)", path);
-  fseek(f, 0, SEEK_END);
-  long n = ftell(f);
-  fseek(f, 0, SEEK_SET);
-  char *buf = malloc((size_t)n + 1);
-  assert_non_null(buf);
-  assert_int_equal(fread(buf, 1, (size_t)n, f), (size_t)n);
-  buf[n] = 0;
-  fclose(f);
-  *len = (size_t)n;
-  return buf;
+  snprintf(path, sizeof path, "%s/%s", kx_test_data_dir(), rel);
+  return kx_test_slurp(path, len);
 }
 
 /* ---- hierarchy helpers ------------------------------------------------- */

@@ -16,8 +16,9 @@
 #include "formats.h"
 #include "npz_read.h"
 #include "npz_writer.h"
+#include "testutil.h"
 
-#define PY "/usr/bin/python3"
+#define PY KX_TEST_PY
 
 /* Value of element i of the float array with tag k; the Python checker uses the same rule. */
 static float val(int k, size_t i) {
@@ -249,28 +250,6 @@ static void test_writer_rejects_bad_arguments(void **state) {
 
 /* ---- numpy ----------------------------------------------------------- */
 
-static char tmpdir[64];
-
-static int group_setup(void **state) {
-  (void)state;
-  strcpy(tmpdir, "/tmp/kx-test-npz-XXXXXX");
-  return mkdtemp(tmpdir) ? 0 : -1;
-}
-
-static int group_teardown(void **state) {
-  (void)state;
-  char cmd[128];
-  snprintf(cmd, sizeof cmd, "rm -rf '%s'", tmpdir);
-  return system(cmd) == 0 ? 0 : -1;
-}
-
-static void save(const char *name, const kx_mem_sink *ms, char *path, size_t cap) {
-  snprintf(path, cap, "%s/%s", tmpdir, name);
-  FILE *f = fopen(path, "wb");
-  assert_non_null(f);
-  assert_int_equal(fwrite(ms->data, 1, ms->len, f), ms->len);
-  fclose(f);
-}
 
 static const char kimodo_check_py[] =
     "import sys, zipfile, numpy as np\n"
@@ -328,13 +307,9 @@ static const char amass_check_py[] =
     "    assert t.shape == (T, 3) and np.array_equal(t, np.arange(T * 3, dtype=np.float32).reshape(T, 3))\n"
     "print('numpy ok', path)\n";
 
-static int have_numpy(void) {
-  return access(PY, X_OK) == 0 && system(PY " -c 'import numpy' 2>/dev/null") == 0;
-}
-
 static void run_check(const char *script, const char *script_name, const char *args) {
   char spath[256], cmd[1024];
-  snprintf(spath, sizeof spath, "%s/%s", tmpdir, script_name);
+  snprintf(spath, sizeof spath, "%s/%s", kx_test_tmpdir(), script_name);
   FILE *f = fopen(spath, "w");
   assert_non_null(f);
   fputs(script, f);
@@ -347,7 +322,7 @@ static void run_check(const char *script, const char *script_name, const char *a
 
 static void test_numpy_loads_kimodo_npz(void **state) {
   (void)state;
-  if (!have_numpy())
+  if (!kx_test_have_numpy())
     fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
   static const struct {
     int T, J, optional, extras, compress;
@@ -361,7 +336,7 @@ static void test_numpy_loads_kimodo_npz(void **state) {
     export_mem(&ms, &m);
     char name[64], path[256], args[512];
     snprintf(name, sizeof name, "kimodo_%zu.npz", c);
-    save(name, &ms, path, sizeof path);
+    kx_test_save(name, ms.data, ms.len, path, sizeof path);
     snprintf(args, sizeof args, "'%s' %d %d %d %d", path, cases[c].T, cases[c].J,
              cases[c].optional, cases[c].extras);
     run_check(kimodo_check_py, "kimodo_check.py", args);
@@ -373,7 +348,7 @@ static void test_numpy_loads_kimodo_npz(void **state) {
 /* The same Kimodo arrays through the writer with zip64 forced on every record. */
 static void test_numpy_loads_forced_zip64(void **state) {
   (void)state;
-  if (!have_numpy())
+  if (!kx_test_have_numpy())
     fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
   for (int compress = 0; compress < 2; compress++) {
     kx_motion m;
@@ -404,7 +379,7 @@ static void test_numpy_loads_forced_zip64(void **state) {
     check_readback(&ms, 9, 4, 1, 1);
 
     char path[256], args[512];
-    save(compress ? "forced64_deflated.npz" : "forced64.npz", &ms, path, sizeof path);
+    kx_test_save(compress ? "forced64_deflated.npz" : "forced64.npz", ms.data, ms.len, path, sizeof path);
     snprintf(args, sizeof args, "'%s' 9 4 1 1", path);
     run_check(kimodo_check_py, "kimodo_check.py", args);
     kx_mem_sink_release(&ms);
@@ -479,9 +454,9 @@ static void test_amass_like_scalars(void **state) {
     assert_int_equal(e->shape[0], 0);
     kx_npz_free(&z);
 
-    if (have_numpy()) {
+    if (kx_test_have_numpy()) {
       char path[256], args[512];
-      save(compress ? "amass_deflated.npz" : "amass.npz", &ms, path, sizeof path);
+      kx_test_save(compress ? "amass_deflated.npz" : "amass.npz", ms.data, ms.len, path, sizeof path);
       snprintf(args, sizeof args, "'%s' 11", path);
       run_check(amass_check_py, "amass_check.py", args);
     }
@@ -499,5 +474,5 @@ int main(void) {
       cmocka_unit_test(test_numpy_loads_forced_zip64),
       cmocka_unit_test(test_amass_like_scalars),
   };
-  return cmocka_run_group_tests(tests, group_setup, group_teardown);
+  return cmocka_run_group_tests(tests, kx_test_tmpdir_setup, kx_test_tmpdir_teardown);
 }

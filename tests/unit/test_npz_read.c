@@ -19,32 +19,10 @@
 #include "npz_read.h"
 #include "npz_writer.h"
 #include "zip.h"
+#include "testutil.h"
 
-#define PY "/usr/bin/python3"
+#define PY KX_TEST_PY
 
-static const char *data_dir(void) {
-  const char *d = getenv("KX_TEST_DATA");
-  return d ? d : "tests/data";
-}
-
-static int have_numpy(void) {
-  return access(PY, X_OK) == 0 && system(PY " -c 'import numpy' 2>/dev/null") == 0;
-}
-
-static char tmpdir[64];
-
-static int group_setup(void **state) {
-  (void)state;
-  strcpy(tmpdir, "/tmp/kx-test-npzr-XXXXXX");
-  return mkdtemp(tmpdir) ? 0 : -1;
-}
-
-static int group_teardown(void **state) {
-  (void)state;
-  char cmd[128];
-  snprintf(cmd, sizeof cmd, "rm -rf '%s'", tmpdir);
-  return system(cmd) == 0 ? 0 : -1;
-}
 
 /* One array as numpy describes it: "<file> <key> <descr> <shape,> <crc32> <nbytes>". */
 typedef struct np_desc {
@@ -53,10 +31,10 @@ typedef struct np_desc {
   size_t nbytes;
 } np_desc;
 
-/* Runs a Python script (written to tmpdir) whose stdout lines are np_desc records. */
+/* Runs a Python script (written to kx_test_tmpdir()) whose stdout lines are np_desc records. */
 static int run_describe(const char *script, const char *args, np_desc *out, int cap) {
   char spath[256], cmd[8192];
-  snprintf(spath, sizeof spath, "%s/describe.py", tmpdir);
+  snprintf(spath, sizeof spath, "%s/describe.py", kx_test_tmpdir());
   FILE *f = fopen(spath, "w");
   assert_non_null(f);
   fputs(script, f);
@@ -125,7 +103,7 @@ static void test_kimodo_examples(void **state) {
   (void)state;
   char paths[8][512];
   for (size_t i = 0; i < 8; i++) {
-    snprintf(paths[i], sizeof paths[i], "%s/examples/%s/motion.npz", data_dir(),
+    snprintf(paths[i], sizeof paths[i], "%s/examples/%s/motion.npz", kx_test_data_dir(),
              examples[i].name);
     kx_npz z;
     kx_error err;
@@ -156,7 +134,7 @@ static void test_kimodo_examples(void **state) {
       assert_true(b[k] <= 1);
     kx_npz_free(&z);
   }
-  if (!have_numpy())
+  if (!kx_test_have_numpy())
     return;
   np_desc d[64];
   /* describe prints only the basename (motion.npz): compare file by file */
@@ -212,33 +190,33 @@ static void make_numpy_files(void) {
   if (made)
     return;
   char spath[256], cmd[512];
-  snprintf(spath, sizeof spath, "%s/make.py", tmpdir);
+  snprintf(spath, sizeof spath, "%s/make.py", kx_test_tmpdir());
   FILE *f = fopen(spath, "w");
   assert_non_null(f);
   fputs(make_py, f);
   fclose(f);
-  snprintf(cmd, sizeof cmd, PY " '%s' '%s'", spath, tmpdir);
+  snprintf(cmd, sizeof cmd, PY " '%s' '%s'", spath, kx_test_tmpdir());
   assert_int_equal(system(cmd), 0);
   made = 1;
 }
 
 static void test_numpy_written_files(void **state) {
   (void)state;
-  if (!have_numpy())
+  if (!kx_test_have_numpy())
     fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
   make_numpy_files();
   const char *files[] = {"savez.npz", "savez_compressed.npz", "unseekable.npz", "versions.npz"};
   char args[1024] = "";
   for (int i = 0; i < 4; i++) {
     size_t k = strlen(args);
-    snprintf(args + k, sizeof args - k, " '%s/%s'", tmpdir, files[i]);
+    snprintf(args + k, sizeof args - k, " '%s/%s'", kx_test_tmpdir(), files[i]);
   }
   np_desc d[64];
   int nd = run_describe(describe_py, args, d, 64);
   assert_int_equal(nd, 9 * 3 + 3);
   for (int i = 0; i < 4; i++) {
     char path[256];
-    snprintf(path, sizeof path, "%s/%s", tmpdir, files[i]);
+    snprintf(path, sizeof path, "%s/%s", kx_test_tmpdir(), files[i]);
     kx_npz z;
     kx_error err;
     if (kx_npz_read_file(path, &z, &err) != 0)
@@ -257,7 +235,7 @@ static void test_numpy_written_files(void **state) {
 
 static void expect_refused(const char *file, const char *needle) {
   char path[256];
-  snprintf(path, sizeof path, "%s/%s", tmpdir, file);
+  snprintf(path, sizeof path, "%s/%s", kx_test_tmpdir(), file);
   kx_npz z;
   kx_error err;
   kx_error_clear(&err);
@@ -271,7 +249,7 @@ static void expect_refused(const char *file, const char *needle) {
 
 static void test_refusals(void **state) {
   (void)state;
-  if (!have_numpy())
+  if (!kx_test_have_numpy())
     fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
   make_numpy_files();
   expect_refused("fortran.npz", "fortran_order");
@@ -288,7 +266,7 @@ static void test_read_file_errors(void **state) {
   assert_int_equal(err.code, KX_E_IO_ERROR);
   assert_non_null(strstr(err.message, "/nonexistent/kx/motion.npz"));
   assert_non_null(strstr(err.message, strerror(ENOENT)));
-  assert_int_equal(kx_npz_read_file(tmpdir, &z, &err), -1);
+  assert_int_equal(kx_npz_read_file(kx_test_tmpdir(), &z, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);
   assert_int_equal(kx_npz_read_mem((const uint8_t *)"", 0, &z, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_REQUEST);
@@ -564,5 +542,5 @@ int main(void) {
       cmocka_unit_test(test_lying_directories),
       cmocka_unit_test(test_duplicate_members_refused),
   };
-  return cmocka_run_group_tests(tests, group_setup, group_teardown);
+  return cmocka_run_group_tests(tests, kx_test_tmpdir_setup, kx_test_tmpdir_teardown);
 }

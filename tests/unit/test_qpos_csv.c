@@ -20,6 +20,7 @@
 #include "qpos_csv.h"
 #include "rotation.h"
 #include "skeleton.h"
+#include "testutil.h"
 
 #define NCOL KX_QPOS_COLUMNS
 
@@ -38,11 +39,6 @@ static const char *const mujoco_joints[29] = {
     "left_wrist_yaw_joint",      "right_shoulder_pitch_joint", "right_shoulder_roll_joint",
     "right_shoulder_yaw_joint",  "right_elbow_joint",         "right_wrist_roll_joint",
     "right_wrist_pitch_joint",   "right_wrist_yaw_joint"};
-
-static const char *data_dir(void) {
-  const char *d = getenv("KX_TEST_DATA");
-  return d ? d : "tests/data";
-}
 
 /* ---- motions ----------------------------------------------------------- */
 
@@ -68,7 +64,7 @@ static void motion_alloc(kx_motion *m, const kx_skeleton *s, int T) {
  * posed_joints[:, 0]. */
 static void load_clip(const char *clip, kx_motion *m) {
   char path[1024];
-  snprintf(path, sizeof path, "%s/examples/%s/motion.npz", data_dir(), clip);
+  snprintf(path, sizeof path, "%s/examples/%s/motion.npz", kx_test_data_dir(), clip);
   kx_npz z;
   kx_error err;
   if (kx_npz_read_file(path, &z, &err) != 0)
@@ -164,7 +160,7 @@ static void table_free(table *t) {
 static int read_reference(const char *clip, const char *rule, int frames[256],
                           double (*vals)[NCOL]) {
   char path[1024];
-  snprintf(path, sizeof path, "%s/reference/csv/%s.%s.csv", data_dir(), clip, rule);
+  snprintf(path, sizeof path, "%s/reference/csv/%s.%s.csv", kx_test_data_dir(), clip, rule);
   FILE *f = fopen(path, "r");
   if (!f)
     fail_msg("cannot open %s", path);

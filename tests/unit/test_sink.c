@@ -18,26 +18,13 @@
 #include <cmocka.h>
 
 #include "sink.h"
+#include "testutil.h"
 
 static void fill(uint8_t *p, size_t n, uint32_t seed) {
   for (size_t i = 0; i < n; i++) {
     seed = seed * 1103515245u + 12345u;
     p[i] = (uint8_t)(seed >> 16);
   }
-}
-
-static uint8_t *slurp(const char *path, size_t *len) {
-  FILE *f = fopen(path, "rb");
-  assert_non_null(f);
-  fseek(f, 0, SEEK_END);
-  long n = ftell(f);
-  fseek(f, 0, SEEK_SET);
-  uint8_t *buf = malloc((size_t)n + 1);
-  assert_non_null(buf);
-  assert_int_equal(fread(buf, 1, (size_t)n, f), (size_t)n);
-  fclose(f);
-  *len = (size_t)n;
-  return buf;
 }
 
 /* Small writes (buffered), one larger than the buffer (direct) and writes that straddle a
@@ -69,7 +56,7 @@ static void test_file_sink_mixed_writes(void **state) {
   close(fd);
 
   size_t len;
-  uint8_t *got = slurp(path, &len);
+  uint8_t *got = kx_test_slurp(path, &len);
   assert_int_equal(len, off);
   assert_memory_equal(got, src, off);
   free(got);

@@ -15,8 +15,9 @@
 #include <zlib.h>
 
 #include "zip.h"
+#include "testutil.h"
 
-#define PY "/usr/bin/python3"
+#define PY KX_TEST_PY
 
 static uint16_t rd16(const uint8_t *p) { return (uint16_t)(p[0] | p[1] << 8); }
 static uint32_t rd32(const uint8_t *p) {
@@ -224,28 +225,6 @@ static void write_archive(kx_mem_sink *ms, const member *m, int n, int force64, 
   kx_zip_release(&z);
 }
 
-static char tmpdir[64];
-
-static int group_setup(void **state) {
-  (void)state;
-  strcpy(tmpdir, "/tmp/kx-test-zip-XXXXXX");
-  return mkdtemp(tmpdir) ? 0 : -1;
-}
-
-static int group_teardown(void **state) {
-  (void)state;
-  char cmd[128];
-  snprintf(cmd, sizeof cmd, "rm -rf '%s'", tmpdir);
-  return system(cmd) == 0 ? 0 : -1;
-}
-
-static void save(const char *name, const kx_mem_sink *ms, char *path, size_t cap) {
-  snprintf(path, cap, "%s/%s", tmpdir, name);
-  FILE *f = fopen(path, "wb");
-  assert_non_null(f);
-  assert_int_equal(fwrite(ms->data, 1, ms->len, f), ms->len);
-  fclose(f);
-}
 
 /* Python's zipfile must open the archive, find `n` members, pass testzip() (every CRC) and
  * give the member sizes from the central directory. */
@@ -294,7 +273,7 @@ static void test_layout_stored_and_deflated(void **state) {
   write_archive(&ms, m, 7, 0, 0);
   check_archive(ms.data, ms.len, 0, m, 7, 0);
   char path[256];
-  save("plain.zip", &ms, path, sizeof path);
+  kx_test_save("plain.zip", ms.data, ms.len, path, sizeof path);
   python_check(path, 7);
   kx_mem_sink_release(&ms);
 }
@@ -320,7 +299,7 @@ static void test_forced_zip64(void **state) {
   write_archive(&ms, m, 7, 1, 0);
   check_archive(ms.data, ms.len, 0, m, 7, 1);
   char path[256];
-  save("forced64.zip", &ms, path, sizeof path);
+  kx_test_save("forced64.zip", ms.data, ms.len, path, sizeof path);
   python_check(path, 7);
   kx_mem_sink_release(&ms);
 }
@@ -357,7 +336,7 @@ static void test_many_members_use_zip64(void **state) {
   write_archive(&ms, m, N, 0, 0);
   check_archive(ms.data, ms.len, 0, m, N, 0);
   char path[256];
-  save("many.zip", &ms, path, sizeof path);
+  kx_test_save("many.zip", ms.data, ms.len, path, sizeof path);
   python_check(path, N);
   kx_mem_sink_release(&ms);
   free(m);
@@ -420,7 +399,7 @@ int main(void) {
       cmocka_unit_test(test_utf8_name_flag),
       cmocka_unit_test(test_sink_error_propagates),
   };
-  int rc = cmocka_run_group_tests(tests, group_setup, group_teardown);
+  int rc = cmocka_run_group_tests(tests, kx_test_tmpdir_setup, kx_test_tmpdir_teardown);
   free(big_random);
   free(big_text);
   return rc;
