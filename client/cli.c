@@ -497,18 +497,28 @@ static int op_exit(const kx_error *err) {
   return err->code == KX_E_IO_ERROR || err->code == KX_E_BAD_FRAME ? EXIT_LOCAL : EXIT_DAEMON;
 }
 
-static int cmd_ping(int argc, char **argv) {
+/* ping and stats: their flags, then the connection. Returns -1 once connected, else the
+ * exit status (0 after --help). */
+static int connect_for(const char *cmd, int argc, char **argv, kx_client **c) {
   cli_opts o;
   int first;
-  int prc = parse_args("ping", argc, argv, &o, &first);
+  int prc = parse_args(cmd, argc, argv, &o, &first);
   if (prc != 0)
     return prc > 0 ? 0 : EXIT_LOCAL;
   kx_error err;
-  kx_client *c;
-  if (connect_to(&o, &c, &err) < 0) {
+  if (connect_to(&o, c, &err) < 0) {
     print_error(&err);
     return EXIT_LOCAL;
   }
+  return -1;
+}
+
+static int cmd_ping(int argc, char **argv) {
+  kx_client *c;
+  int status = connect_for("ping", argc, argv, &c);
+  if (status >= 0)
+    return status;
+  kx_error err;
   char version[128];
   int rc = kx_client_ping(c, version, sizeof version, &err);
   kx_client_close(c);
@@ -519,17 +529,11 @@ static int cmd_ping(int argc, char **argv) {
 }
 
 static int cmd_stats(int argc, char **argv) {
-  cli_opts o;
-  int first;
-  int prc = parse_args("stats", argc, argv, &o, &first);
-  if (prc != 0)
-    return prc > 0 ? 0 : EXIT_LOCAL;
-  kx_error err;
   kx_client *c;
-  if (connect_to(&o, &c, &err) < 0) {
-    print_error(&err);
-    return EXIT_LOCAL;
-  }
+  int status = connect_for("stats", argc, argv, &c);
+  if (status >= 0)
+    return status;
+  kx_error err;
   char *text;
   int rc = kx_client_stats(c, &text, &err);
   kx_client_close(c);
