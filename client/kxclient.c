@@ -286,7 +286,7 @@ static int array_nbytes(const kx_client_array *a, uint64_t *nbytes, kx_error *er
   uint64_t n = item;
   for (int d = 0; d < a->ndim; d++) {
     if (a->shape[d] != 0 && n > UINT64_MAX / a->shape[d])
-      return kx_fail(err, KX_E_TOO_LARGE, "arrays.%s.shape: byte size overflows", a->name);
+      return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s.shape: byte size overflows", a->name);
     n *= a->shape[d];
   }
   if (n > 0 && a->data == NULL)
