@@ -14,6 +14,7 @@
 #include "paths.h"
 #include "pool.h"
 #include "server.h"
+#include "token.h"
 
 #define LOG(...) (fprintf(stderr, "kimodo-exportd: " __VA_ARGS__), fputc('\n', stderr))
 
@@ -86,28 +87,11 @@ static int parse_int(const char *s, int lo, int hi, int *out) {
 }
 
 static int read_token(const char *path, kx_config *cfg) {
-  FILE *f = fopen(path, "r");
-  if (f == NULL) {
-    LOG("--token-file %s: %s", path, strerror(errno));
+  kx_error err;
+  if (kx_token_read_file(path, cfg->token, &err) < 0) {
+    LOG("--token-file: %s", err.message);
     return -1;
   }
-  char line[KX_TOKEN_MAX + 2];
-  if (fgets(line, sizeof line, f) == NULL)
-    line[0] = '\0';
-  fclose(f);
-  size_t n = strlen(line);
-  while (n > 0 && (line[n - 1] == '\n' || line[n - 1] == '\r' || line[n - 1] == ' ' ||
-                   line[n - 1] == '\t'))
-    line[--n] = '\0';
-  if (n == 0) {
-    LOG("--token-file %s: the file holds no token", path);
-    return -1;
-  }
-  if (n >= KX_TOKEN_MAX) {
-    LOG("--token-file %s: token longer than %d bytes", path, KX_TOKEN_MAX - 1);
-    return -1;
-  }
-  memcpy(cfg->token, line, n + 1);
   cfg->has_token = 1;
   return 0;
 }

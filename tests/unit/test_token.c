@@ -1,0 +1,139 @@
+/* Token files (the daemon's and the CLI's one rule) and the constant-time comparison. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <string.h>
+
+#include <cmocka.h>
+
+#include "testutil.h"
+#include "token.h"
+
+/* Writes `len` bytes to a scratch file and reads the token back; returns the call's result. */
+static int read_bytes(const char *name, const char *data, size_t len, char *tok,
+                      kx_error *err) {
+  char path[256];
+  kx_test_save(name, data, len, path, sizeof path);
+  kx_error_clear(err);
+  memset(tok, 'Z', KX_TOKEN_MAX);
+  return kx_token_read_file(path, tok, err);
+}
+
+static int read_str(const char *name, const char *data, char *tok, kx_error *err) {
+  return read_bytes(name, data, strlen(data), tok, err);
+}
+
+static void expect_token(const char *data, const char *want) {
+  char tok[KX_TOKEN_MAX];
+  kx_error err;
+  if (read_str("ok.token", data, tok, &err) != 0)
+    fail_msg("token file \"%s\": %s", data, err.message);
+  assert_string_equal(tok, want);
+}
+
+static void expect_refused(const char *name, const char *data, size_t len, kx_code code,
+                           const char *words) {
+  char tok[KX_TOKEN_MAX];
+  kx_error err;
+  assert_int_equal(read_bytes(name, data, len, tok, &err), -1);
+  assert_int_equal(err.code, code);
+  if (strstr(err.message, name) == NULL || strstr(err.message, words) == NULL)
+    fail_msg("message \"%s\" should name %s and say \"%s\"", err.message, name, words);
+}
+
+static void test_first_line(void **state) {
+  (void)state;
+  expect_token("s3cret\n", "s3cret");
+  expect_token("s3cret", "s3cret");                     /* no newline at the end */
+  expect_token("s3cret\r\n", "s3cret");                 /* written on Windows */
+  expect_token("s3cret \t \r\n", "s3cret");             /* trailing blanks */
+  expect_token("  s3 cret\n", "  s3 cret");             /* leading and inner blanks stay */
+  expect_token("first\nsecond\n", "first");             /* only the first line */
+  expect_token("a\rb\n", "a\rb");                       /* a lone CR does not end the line */
+}
+
+static void test_length_limit(void **state) {
+  (void)state;
+  char buf[KX_TOKEN_MAX + 2000];
+  char tok[KX_TOKEN_MAX];
+  kx_error err;
+  /* KX_TOKEN_MAX - 1 bytes is the longest token; blanks after it do not count. */
+  memset(buf, 'x', KX_TOKEN_MAX - 1);
+  memset(buf + KX_TOKEN_MAX - 1, ' ', 1000);
+  buf[KX_TOKEN_MAX - 1 + 1000] = '\n';
+  assert_int_equal(read_bytes("max.token", buf, KX_TOKEN_MAX + 1000, tok, &err), 0);
+  assert_int_equal(strlen(tok), KX_TOKEN_MAX - 1);
+  assert_int_equal(tok[KX_TOKEN_MAX - 2], 'x');
+  /* One more byte is refused, and so is a long line whose excess is past many blanks. */
+  memset(buf, 'x', KX_TOKEN_MAX);
+  buf[KX_TOKEN_MAX] = '\n';
+  expect_refused("long.token", buf, KX_TOKEN_MAX + 1, KX_E_BAD_REQUEST, "longer than 511");
+  memset(buf, 'x', 10);
+  memset(buf + 10, ' ', KX_TOKEN_MAX + 100);
+  buf[KX_TOKEN_MAX + 110] = 'y';
+  expect_refused("gap.token", buf, KX_TOKEN_MAX + 111, KX_E_BAD_REQUEST, "longer than");
+  /* A second line, however long, is not read. */
+  memset(buf, 'x', sizeof buf);
+  memcpy(buf, "short\n", 6);
+  assert_int_equal(read_bytes("two.token", buf, sizeof buf, tok, &err), 0);
+  assert_string_equal(tok, "short");
+}
+
+static void test_refusals(void **state) {
+  (void)state;
+  expect_refused("empty.token", "", 0, KX_E_BAD_REQUEST, "no token");
+  expect_refused("blank.token", " \t\r\n", 4, KX_E_BAD_REQUEST, "no token");
+  expect_refused("later.token", "\nsecond\n", 8, KX_E_BAD_REQUEST, "no token");
+  expect_refused("nul.token", "ab\0cd\n", 6, KX_E_BAD_REQUEST, "NUL");
+
+  char path[256];
+  snprintf(path, sizeof path, "%s/missing.token", kx_test_tmpdir());
+  char tok[KX_TOKEN_MAX];
+  kx_error err;
+  assert_int_equal(kx_token_read_file(path, tok, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, path));
+  assert_non_null(strstr(err.message, "No such file"));
+  /* A folder opens but cannot be read. */
+  assert_int_equal(kx_token_read_file(kx_test_tmpdir(), tok, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, kx_test_tmpdir()));
+}
+
+static void test_equal(void **state) {
+  (void)state;
+  assert_true(kx_token_equal("s3cret", "s3cret"));
+  assert_true(kx_token_equal("", ""));
+  assert_false(kx_token_equal("s3cret", "s3creT"));
+  assert_false(kx_token_equal("s3cret", "s3cre"));  /* a prefix is not enough */
+  assert_false(kx_token_equal("s3cre", "s3cret"));
+  assert_false(kx_token_equal("", "x"));
+  assert_false(kx_token_equal("x", ""));
+
+  /* Longest tokens; a difference in the last byte counts. */
+  char a[KX_TOKEN_MAX], b[KX_TOKEN_MAX];
+  memset(a, 'q', sizeof a - 1);
+  a[sizeof a - 1] = '\0';
+  memcpy(b, a, sizeof b);
+  assert_true(kx_token_equal(a, b));
+  b[KX_TOKEN_MAX - 2] = 'r';
+  assert_false(kx_token_equal(a, b));
+
+  /* Over-long strings (never produced by the reader) share a long prefix: not equal. */
+  char la[KX_TOKEN_MAX + 8], lb[KX_TOKEN_MAX + 8];
+  memset(la, 'q', sizeof la - 1);
+  la[sizeof la - 1] = '\0';
+  memcpy(lb, la, sizeof lb);
+  assert_false(kx_token_equal(la, lb));
+}
+
+int main(void) {
+  const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_first_line),
+      cmocka_unit_test(test_length_limit),
+      cmocka_unit_test(test_refusals),
+      cmocka_unit_test(test_equal),
+  };
+  return cmocka_run_group_tests(tests, kx_test_tmpdir_setup, kx_test_tmpdir_teardown);
+}
