@@ -1,6 +1,7 @@
-/* Exact fixed-point formatting: v = m·2^e with a 53-bit m, so v·10^d = m·10^d·2^e is an
- * integer (< 2^83) shifted right; the remainder decides the rounding (ties to even, as
- * glibc's printf and Python do). Values too large for 64-bit digits take snprintf. */
+/* Exact decimal formatting: v = m·2^e with a 53-bit m, so v·10^d = m·10^d·2^e is an
+ * integer (< 2^117) shifted right; the remainder decides the rounding (ties to even, as
+ * glibc's printf and Python do). kx_fmt_fixed and kx_fmt_sig share that core; values out
+ * of its reach take snprintf. */
 #include "numfmt.h"
 
 #include <math.h>
@@ -9,9 +10,45 @@
 #include <stdlib.h>
 #include <string.h>
 
-static const uint64_t kx_pow10[10] = {1ull,      10ull,      100ull,      1000ull,
-                                      10000ull,  100000ull,  1000000ull,  10000000ull,
-                                      100000000ull, 1000000000ull};
+static const uint64_t kx_pow10[20] = {
+    1ull,           10ull,           100ull,           1000ull,           10000ull,
+    100000ull,      1000000ull,      10000000ull,      100000000ull,      1000000000ull,
+    10000000000ull, 100000000000ull, 1000000000000ull, 10000000000000ull, 100000000000000ull,
+    1000000000000000ull, 10000000000000000ull, 100000000000000000ull,
+    1000000000000000000ull, 10000000000000000000ull};
+
+/* The exact core: a·10^d rounded to an integer, ties to even, for finite a >= 0 and
+ * 0 <= d <= 19. The caller keeps a·10^d below 2^64 (m·10^d < 2^117 always fits). */
+static uint64_t scaled_round(double a, int d) {
+  if (a == 0.0) return 0;
+  int e;
+  double fr = frexp(a, &e);             /* a = fr·2^e, fr in [0.5, 1) */
+  uint64_t m = (uint64_t)ldexp(fr, 53); /* exact: 53 significant bits */
+  e -= 53;
+  unsigned __int128 n = (unsigned __int128)m * kx_pow10[d];
+  if (e >= 0) return (uint64_t)(n << e);
+  if (-e >= 127) return 0; /* below 2^-74·10^-d: rounds to zero */
+  int sh = -e;
+  unsigned __int128 one = 1;
+  unsigned __int128 rem = n & ((one << sh) - 1);
+  unsigned __int128 half = one << (sh - 1);
+  uint64_t q = (uint64_t)(n >> sh);
+  if (rem > half || (rem == half && (q & 1))) q++;
+  return q;
+}
+
+/* q's decimal digits, most significant first, left-padded with zeros to at least `min`. */
+static int u64_digits(uint64_t q, int min, char *out) {
+  char rev[24];
+  int nd = 0;
+  do {
+    rev[nd++] = (char)('0' + q % 10);
+    q /= 10;
+  } while (q);
+  while (nd < min) rev[nd++] = '0';
+  for (int i = 0; i < nd; i++) out[i] = rev[nd - 1 - i];
+  return nd;
+}
 
 size_t kx_fmt_fixed(double v, int decimals, char *out) {
   if (decimals < 0) decimals = 0;
@@ -23,35 +60,74 @@ size_t kx_fmt_fixed(double v, int decimals, char *out) {
 
   char *p = out;
   if (signbit(v)) *p++ = '-';
-  uint64_t q = 0;
-  if (a != 0.0) {
-    int e;
-    double fr = frexp(a, &e);                /* a = fr·2^e, fr in [0.5, 1) */
-    uint64_t m = (uint64_t)ldexp(fr, 53);    /* exact: 53 significant bits */
-    e -= 53;
-    unsigned __int128 n = (unsigned __int128)m * kx_pow10[decimals];
-    if (e >= 0) {
-      q = (uint64_t)(n << e);
-    } else if (-e < 127) {
-      int sh = -e;
-      unsigned __int128 one = 1;
-      unsigned __int128 rem = n & ((one << sh) - 1);
-      unsigned __int128 half = one << (sh - 1);
-      q = (uint64_t)(n >> sh);
-      if (rem > half || (rem == half && (q & 1))) q++;
-    } /* else: below 2^-74, rounds to zero */
-  }
   char digits[24];
-  int nd = 0;
-  do {
-    digits[nd++] = (char)('0' + q % 10);
-    q /= 10;
-  } while (q);
-  while (nd < decimals + 1) digits[nd++] = '0';
-  for (int i = nd - 1; i >= decimals; i--) *p++ = digits[i];
+  int nd = u64_digits(scaled_round(a, decimals), decimals + 1, digits);
+  memcpy(p, digits, (size_t)(nd - decimals));
+  p += nd - decimals;
   if (decimals > 0) {
     *p++ = '.';
-    for (int i = decimals - 1; i >= 0; i--) *p++ = digits[i];
+    memcpy(p, digits + nd - decimals, (size_t)decimals);
+    p += decimals;
+  }
+  *p = '\0';
+  return (size_t)(p - out);
+}
+
+/* Fixed notation from 10^KX_SIG_MIN_EXP up; below, and from 10^digits up, printf's %g. */
+#define KX_SIG_MIN_EXP (-7)
+
+size_t kx_fmt_sig(double v, int digits, char *out) {
+  if (digits < 1) digits = 1;
+  if (digits > 17) digits = 17;
+  double a = fabs(v);
+  if (a == 0.0) {
+    char *p = out;
+    if (signbit(v)) *p++ = '-';
+    *p++ = '0';
+    *p = '\0';
+    return (size_t)(p - out);
+  }
+  /* x = the decimal exponent after rounding, as %e would print it: 10^x <= |v'| < 10^(x+1) */
+  int x = 0, found = 0;
+  uint64_t q = 0;
+  if (isfinite(a) && a >= 1e-7 && a < (double)kx_pow10[digits]) {
+    int e2;
+    frexp(a, &e2); /* 2^(e2-1) <= a < 2^e2 */
+    x = (int)floor((double)(e2 - 1) * 0.30102999566398120); /* exact or one low */
+    /* at most: one step up for the estimate, one for a carry to the next power of ten */
+    for (int tries = 0; tries < 3 && !found; tries++) {
+      int d = digits - 1 - x;
+      if (d < 0 || d > 19) break; /* outside the exact core's reach */
+      q = scaled_round(a, d);
+      if (q >= kx_pow10[digits])
+        x++;
+      else if (q < kx_pow10[digits - 1])
+        x--;
+      else
+        found = 1;
+    }
+  }
+  if (!found || x < KX_SIG_MIN_EXP || x >= digits)
+    return (size_t)snprintf(out, KX_FMT_SIG_MAX, "%.*g", digits, v);
+
+  char dig[24];
+  int nd = u64_digits(q, digits, dig);
+  while (nd > 1 && dig[nd - 1] == '0') nd--; /* trailing zeros go, as %g drops them */
+  char *p = out;
+  if (signbit(v)) *p++ = '-';
+  if (x >= 0) {
+    for (int i = 0; i <= x; i++) *p++ = i < nd ? dig[i] : '0';
+    if (nd > x + 1) {
+      *p++ = '.';
+      memcpy(p, dig + x + 1, (size_t)(nd - x - 1));
+      p += nd - x - 1;
+    }
+  } else {
+    *p++ = '0';
+    *p++ = '.';
+    for (int i = 0; i < -x - 1; i++) *p++ = '0';
+    memcpy(p, dig, (size_t)nd);
+    p += nd;
   }
   *p = '\0';
   return (size_t)(p - out);

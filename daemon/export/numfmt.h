@@ -1,6 +1,7 @@
 /* Number formatting for the text exporters, without printf in the hot loop.
- * Output is byte-identical to C's "%.<n>f" and Python's f"{v:.<n>f}" (exact decimal value of
- * the double, ties to even), so files match what a Python exporter writes. */
+ * kx_fmt_fixed is byte-identical to C's "%.<n>f" and Python's f"{v:.<n>f}" (exact decimal
+ * value of the double, ties to even), so files match what a Python exporter writes;
+ * kx_fmt_sig rounds the same way to significant digits. */
 #ifndef KX_NUMFMT_H
 #define KX_NUMFMT_H
 
@@ -13,6 +14,17 @@
  * keeps its '-' even when it rounds to zero ("-0.000000"), as printf does. v must be finite.
  * Writes a NUL and returns the length without it. */
 size_t kx_fmt_fixed(double v, int decimals, char *out);
+
+/* Room that kx_fmt_sig may need, NUL included. */
+#define KX_FMT_SIG_MAX 32
+
+/* v rounded to `digits` (1..17) significant digits, ties to even, with trailing zeros
+ * dropped: the digits and notation of printf's "%.<digits>g" where that prints fixed
+ * notation, and also fixed notation (not %g's exponent form) for 1e-7 <= |v| < 1e-4
+ * ("0.0000123"). Below 1e-7, from 10^digits up, and for NaN/Inf it is "%.<digits>g"
+ * ("1.5e-08", "1e+09"). -0.0 is "-0". With digits 9, strtof reads back any float32 v.
+ * Writes a NUL and returns the length without it. */
+size_t kx_fmt_sig(double v, int digits, char *out);
 
 /* Python's repr(float): the shortest digits that read back as v, fixed notation for
  * exponents -4..15 ("0.03333333333333333", "30.0"), else "1e-05" / "1.5e+16".

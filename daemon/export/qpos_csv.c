@@ -22,14 +22,16 @@
  * or z dominates, e.g. heading near 180°); we pick the same candidate from the same matrix
  * expressions, then normalise (inputs are only orthonormal to 1e-3).
  *
- * Numbers are rounded to float32 (Kimodo's tensors are float32) and printed with up to 9
- * significant digits, enough for strtof to give the same float back. */
+ * Numbers are rounded to float32 (Kimodo's tensors are float32) and printed by kx_fmt_sig
+ * with 9 significant digits (ties to even, trailing zeros dropped), enough for strtof to
+ * give the same float back. */
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 
 #include "formats.h"
+#include "numfmt.h"
 #include "qpos_csv.h"
 #include "rotation.h"
 
@@ -142,76 +144,6 @@ static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_
   }
 }
 
-static const double kx_p10[16] = {1e0, 1e1, 1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
-                                  1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
-/* kx_p10_all[k + 7] = 10^k for k = -7..9 (comparisons only; the digit count is rechecked) */
-static const double kx_p10_all[17] = {1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1e0, 1e1,
-                                      1e2,  1e3,  1e4,  1e5,  1e6,  1e7,  1e8,  1e9};
-
-/* 9 significant digits: n = round(|v|·10^(8-e)) with 10^e <= |v| < 10^(e+1). The scaling
- * is one double rounding (10^k exact for k <= 15), far below the 10^-8 relative spacing of
- * 9-digit decimals, which is itself below half a float32 ulp (2^-25), so strtof recovers v
- * even when the last digit is off by one. Outside [1e-7, 1e9) printf does it. */
-size_t kx_qpos_fmt_f32(float v, char out[KX_QPOS_F32_MAX]) {
-  double a = fabs((double)v);
-  if (a == 0.0) {
-    if (signbit(v)) {
-      memcpy(out, "-0", 3);
-      return 2;
-    }
-    memcpy(out, "0", 2);
-    return 1;
-  }
-  if (!(a >= 1e-7 && a < 1e9))
-    return (size_t)snprintf(out, KX_QPOS_F32_MAX, "%.9g", (double)v);
-  /* decimal exponent from the binary one (log10 2 ~ 0.30103), then one step of correction */
-  int e2;
-  frexp(a, &e2); /* a = f·2^e2, f in [0.5, 1) */
-  int e = (int)floor((double)(e2 - 1) * 0.30102999566398120);
-  if (e < -7)
-    e = -7;
-  if (e < 8 && a >= kx_p10_all[e + 8])
-    e++;
-  uint64_t n = (uint64_t)(a * kx_p10[8 - e] + 0.5);
-  if (n < 100000000u && e > -7) { /* |v| just under a decimal power: one more digit */
-    e--;
-    n = (uint64_t)(a * kx_p10[8 - e] + 0.5);
-  }
-  if (n >= 1000000000u) { /* rounded up to the next power of ten */
-    n = (n + 5) / 10;
-    e++;
-  }
-  char d[9];
-  for (int i = 8; i >= 0; i--) {
-    d[i] = (char)('0' + n % 10);
-    n /= 10;
-  }
-  int nd = 9;
-  while (nd > 1 && d[nd - 1] == '0')
-    nd--;
-  char *p = out;
-  if (v < 0)
-    *p++ = '-';
-  if (e >= 0) {
-    for (int i = 0; i <= e; i++)
-      *p++ = i < nd ? d[i] : '0';
-    if (nd > e + 1) {
-      *p++ = '.';
-      for (int i = e + 1; i < nd; i++)
-        *p++ = d[i];
-    }
-  } else {
-    *p++ = '0';
-    *p++ = '.';
-    for (int i = 0; i < -e - 1; i++)
-      *p++ = '0';
-    for (int i = 0; i < nd; i++)
-      *p++ = d[i];
-  }
-  *p = '\0';
-  return (size_t)(p - out);
-}
-
 static int write_header(const kx_motion *m, kx_sink *sink, kx_error *err) {
   static const char root[] = "root_x,root_y,root_z,root_qw,root_qx,root_qy,root_qz";
   if (kx_sink_write(sink, root, sizeof root - 1, err) != 0)
@@ -238,10 +170,10 @@ int kx_export_qpos_csv(const kx_motion *m, kx_sink *sink, kx_error *err) {
     double row[KX_QPOS_COLUMNS];
     frame_row(m, t, K, hp, row);
     for (int c = 0; c < KX_QPOS_COLUMNS; c++) {
-      len += kx_qpos_fmt_f32((float)row[c], buf + len);
+      len += kx_fmt_sig((double)(float)row[c], 9, buf + len);
       buf[len++] = c + 1 < KX_QPOS_COLUMNS ? ',' : '\n';
     }
-    if (len > sizeof buf - KX_QPOS_COLUMNS * KX_QPOS_F32_MAX || t + 1 == m->T) {
+    if (len > sizeof buf - KX_QPOS_COLUMNS * KX_FMT_SIG_MAX || t + 1 == m->T) {
       if (kx_sink_write(sink, buf, len, err) != 0)
         return -1;
       len = 0;

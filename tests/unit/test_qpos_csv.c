@@ -17,6 +17,7 @@
 #include "formats.h"
 #include "motion.h"
 #include "npz_read.h"
+#include "numfmt.h"
 #include "qpos_csv.h"
 #include "rotation.h"
 #include "skeleton.h"
@@ -134,8 +135,8 @@ static table parse_csv(const char *text) {
       if (end == p)
         fail_msg("row %d col %d: not a number: %.20s", t.rows, c, p);
       float f = strtof(p, NULL);
-      char again[KX_QPOS_F32_MAX];
-      size_t n = kx_qpos_fmt_f32(f, again);
+      char again[KX_FMT_SIG_MAX];
+      size_t n = kx_fmt_sig(f, 9, again);
       if ((size_t)(end - p) != n || memcmp(again, p, n) != 0)
         fail_msg("row %d col %d: '%.*s' is not the canonical text of its float32 ('%s')", t.rows,
                  c, (int)(end - p), p, again);
@@ -290,38 +291,82 @@ static int significant_digits(const char *s) {
   return n;
 }
 
+/* The significant digits of a number's text, trailing zeros dropped ("0.0012300" -> "123"). */
+static void digit_string(const char *s, char *out, size_t cap) {
+  size_t n = 0;
+  int started = 0;
+  for (const char *p = s; *p && *p != 'e' && n + 1 < cap; p++) {
+    if (*p < '0' || *p > '9')
+      continue;
+    if (*p != '0')
+      started = 1;
+    if (started)
+      out[n++] = *p;
+  }
+  while (n > 1 && out[n - 1] == '0')
+    n--;
+  out[n] = '\0';
+}
+
+/* kx_fmt_sig(v, digits) against glibc's "%.<digits>g": the same text where %g prints fixed
+ * notation, else the same significant digits (we print 1e-7..1e-4 in fixed notation). */
+static void check_vs_printf(double v, int digits) {
+  char got[KX_FMT_SIG_MAX], want[64];
+  kx_fmt_sig(v, digits, got);
+  snprintf(want, sizeof want, "%.*g", digits, v);
+  if (!strchr(want, 'e')) {
+    if (strcmp(got, want) != 0)
+      fail_msg("%.17g to %d digits: '%s', printf '%s'", v, digits, got, want);
+    return;
+  }
+  char dg[64], dw[64];
+  digit_string(got, dg, sizeof dg);
+  digit_string(want, dw, sizeof dw);
+  if (strcmp(dg, dw) != 0 || strtod(got, NULL) != strtod(want, NULL))
+    fail_msg("%.17g to %d digits: '%s', printf '%s'", v, digits, got, want);
+}
+
 static void check_fmt(float v) {
-  char buf[KX_QPOS_F32_MAX];
-  size_t n = kx_qpos_fmt_f32(v, buf);
+  char buf[KX_FMT_SIG_MAX];
+  size_t n = kx_fmt_sig(v, 9, buf);
   assert_int_equal(n, strlen(buf));
-  assert_true(n < KX_QPOS_F32_MAX);
+  assert_true(n < KX_FMT_SIG_MAX);
   float back = strtof(buf, NULL);
   if (memcmp(&back, &v, sizeof v) != 0)
     fail_msg("%.9g printed as '%s' reads back as %.9g", (double)v, buf, (double)back);
   /* trailing zeros may be written for integers (e.g. 120000000), not counted */
   if (strchr(buf, '.') && significant_digits(buf) > 9)
     fail_msg("%.9g printed as '%s': more than 9 significant digits", (double)v, buf);
+  check_vs_printf((double)v, 9);
 }
 
 static void test_float_format(void **state) {
   (void)state;
-  char buf[KX_QPOS_F32_MAX];
-  kx_qpos_fmt_f32(0.0f, buf);
+  char buf[KX_FMT_SIG_MAX];
+  kx_fmt_sig(0.0f, 9, buf);
   assert_string_equal(buf, "0");
-  kx_qpos_fmt_f32(-0.0f, buf);
+  kx_fmt_sig(-0.0f, 9, buf);
   assert_string_equal(buf, "-0");
-  kx_qpos_fmt_f32(1.0f, buf);
+  kx_fmt_sig(1.0f, 9, buf);
   assert_string_equal(buf, "1");
-  kx_qpos_fmt_f32(-2.5f, buf);
+  kx_fmt_sig(-2.5f, 9, buf);
   assert_string_equal(buf, "-2.5");
-  kx_qpos_fmt_f32(0.1f, buf);
+  kx_fmt_sig(0.1f, 9, buf);
   assert_string_equal(buf, "0.100000001");
-  kx_qpos_fmt_f32(0.785094857f, buf);
+  kx_fmt_sig(0.785094857f, 9, buf);
   assert_string_equal(buf, "0.785094857");
-  kx_qpos_fmt_f32(123.25f, buf);
+  kx_fmt_sig(123.25f, 9, buf);
   assert_string_equal(buf, "123.25");
-  kx_qpos_fmt_f32(1e-3f, buf);
+  kx_fmt_sig(1e-3f, 9, buf);
   assert_string_equal(buf, "0.00100000005");
+
+  /* exact ties at the 10th digit round to even, as printf does: 1 + 1/512 = 1.001953125 */
+  kx_fmt_sig(1.001953125f, 9, buf);
+  assert_string_equal(buf, "1.00195312");
+  kx_fmt_sig(1.005859375f, 9, buf);
+  assert_string_equal(buf, "1.00585938");
+  kx_fmt_sig(-2.001953125f, 9, buf);
+  assert_string_equal(buf, "-2.00195312");
 
   /* decimal powers and their float neighbours, both signs, across the fast path's edges */
   for (int e = -45; e <= 38; e++) {
@@ -353,6 +398,34 @@ static void test_float_format(void **state) {
     float w = (float)((double)(rng_next(&s) >> 11) / 9007199254740992.0 * 8.0 - 4.0);
     check_fmt(w);
   }
+}
+
+/* Other digit counts on doubles, dyadic values (exact ties) included. */
+static void test_sig_digits_match_printf(void **state) {
+  (void)state;
+  uint64_t s = 0x2545f4914f6cdd1dull;
+  for (int i = 0; i < 300000; i++) {
+    uint64_t r = rng_next(&s);
+    int digits = 1 + (int)(r % 17);
+    double v;
+    switch (i % 3) {
+    case 0: v = ldexp((double)(r >> 11) / 9007199254740992.0 + 0.5, (int)(r % 100) - 50); break;
+    case 1: v = ldexp((double)(int64_t)(r >> 40) - 8388608.0, -(int)(r % 24)); break;
+    default: v = ((double)(r >> 11) / 9007199254740992.0 - 0.5) * 2000.0; break;
+    }
+    check_vs_printf(v, digits);
+  }
+  char buf[KX_FMT_SIG_MAX];
+  kx_fmt_sig(0.125, 2, buf);
+  assert_string_equal(buf, "0.12"); /* tie to even */
+  kx_fmt_sig(0.375, 2, buf);
+  assert_string_equal(buf, "0.38");
+  kx_fmt_sig(99.96, 3, buf);
+  assert_string_equal(buf, "100"); /* carry into a new digit */
+  kx_fmt_sig(999.6, 3, buf);
+  assert_string_equal(buf, "1e+03"); /* carried past 10^digits: printf's form */
+  kx_fmt_sig(0.00001234, 3, buf);
+  assert_string_equal(buf, "0.0000123");
 }
 
 /* Kimodo axes of MuJoCo's basis: K^T u */
@@ -538,6 +611,7 @@ int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_reference_kimodo),     cmocka_unit_test(test_reference_exact),
       cmocka_unit_test(test_header),               cmocka_unit_test(test_float_format),
+      cmocka_unit_test(test_sig_digits_match_printf),
       cmocka_unit_test(test_reachable_pose),       cmocka_unit_test(test_root_quaternion_sign),
       cmocka_unit_test(test_other_skeleton_refused),
   };
