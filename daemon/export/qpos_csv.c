@@ -19,8 +19,8 @@
  *
  * Root quaternion sign: Kimodo's matrix_to_quaternion keeps the candidate of the largest
  * magnitude component positive (so w >= 0 unless the pelvis is turned far enough that x, y
- * or z dominates, e.g. heading near 180°); we pick the same candidate from the same matrix
- * expressions, then normalise (inputs are only orthonormal to 1e-3).
+ * or z dominates, e.g. heading near 180°): kx_mat3_to_quat_kimodo picks the same candidate
+ * from the same matrix expressions, then normalises (inputs are only orthonormal to 1e-3).
  *
  * Numbers are rounded to float32 (Kimodo's tensors are float32) and printed by kx_fmt_sig
  * with 9 significant digits (ties to even, trailing zeros dropped), enough for strtof to
@@ -86,30 +86,6 @@ static int prepare(const kx_motion *m, double K[9], hinge_prep hp[KX_G1_HINGES],
   return 0;
 }
 
-/* Kimodo's candidate choice: the largest of 1+tr, 1+m00-m11-m22, ... picks which component
- * is computed from the diagonal (and is therefore positive). */
-static void root_quat_kimodo(const double m[9], double q[4]) {
-  const double m00 = m[0], m01 = m[1], m02 = m[2];
-  const double m10 = m[3], m11 = m[4], m12 = m[5];
-  const double m20 = m[6], m21 = m[7], m22 = m[8];
-  const double d[4] = {1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22,
-                       1.0 - m00 - m11 + m22};
-  int k = 0;
-  for (int i = 1; i < 4; i++)
-    if (d[i] > d[k])
-      k = i;
-  double c[4];
-  switch (k) {
-  case 0: c[0] = d[0]; c[1] = m21 - m12; c[2] = m02 - m20; c[3] = m10 - m01; break;
-  case 1: c[0] = m21 - m12; c[1] = d[1]; c[2] = m10 + m01; c[3] = m02 + m20; break;
-  case 2: c[0] = m02 - m20; c[1] = m10 + m01; c[2] = d[2]; c[3] = m12 + m21; break;
-  default: c[0] = m10 - m01; c[1] = m20 + m02; c[2] = m21 + m12; c[3] = d[3]; break;
-  }
-  double n = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]);
-  for (int i = 0; i < 4; i++)
-    q[i] = n > 0.0 ? c[i] / n : (i == 0);
-}
-
 static double angle_kimodo(const hinge_prep *h, const double Lp[9]) {
   /* a has exact zeros for untilted axes; skip those atan2s (0·finite adds nothing) */
   double a = 0.0;
@@ -135,7 +111,7 @@ static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_
   kx_mat3_from_f32(m->global_rot_mats + (size_t)t * J * 9, G);
   kx_mat3_mul(K, G, KG);
   kx_mat3_mul_nt(KG, K, R);
-  root_quat_kimodo(R, row + 3);
+  kx_mat3_to_quat_kimodo(R, row + 3);
   for (int i = 0; i < KX_G1_HINGES; i++) {
     double L[9], Lp[9];
     kx_mat3_from_f32(m->local_rot_mats + ((size_t)t * J + hp[i].joint) * 9, L);

@@ -72,50 +72,40 @@ void kx_mat3_rotation_error(const double m[9], double *ortho_err, double *det_er
   if (det_err) *det_err = fabs(kx_mat3_det(m) - 1.0);
 }
 
-/* Shepperd's method: take the square root of the largest of the four diagonal
- * combinations, so the divisor is never small. */
-void kx_mat3_to_quat(const double m[9], double q[4]) {
+/* Shepperd's method, with the candidate choice of Kimodo's matrix_to_quaternion: of
+ * d = 1+tr, 1+m00-m11-m22, 1-m00+m11-m22, 1-m00-m11+m22 (4w², 4x², 4y², 4z²) the largest
+ * (the first on ties) picks the component computed from the diagonal, so the divisor is
+ * never small and that component is positive. The others follow from the off-diagonal
+ * sums and differences; c/|c| normalises (inputs are only orthonormal to 1e-3). */
+void kx_mat3_to_quat_kimodo(const double m[9], double q[4]) {
   const double m00 = m[0], m01 = m[1], m02 = m[2];
   const double m10 = m[3], m11 = m[4], m12 = m[5];
   const double m20 = m[6], m21 = m[7], m22 = m[8];
-  const double tr = m00 + m11 + m22;
-  double w, x, y, z;
-  if (tr >= m00 && tr >= m11 && tr >= m22) {
-    double s = 2.0 * sqrt(fmax(1.0 + tr, 0.0)); /* s = 4w */
-    w = 0.25 * s;
-    x = (m21 - m12) / s;
-    y = (m02 - m20) / s;
-    z = (m10 - m01) / s;
-  } else if (m00 >= m11 && m00 >= m22) {
-    double s = 2.0 * sqrt(fmax(1.0 + m00 - m11 - m22, 0.0)); /* s = 4x */
-    w = (m21 - m12) / s;
-    x = 0.25 * s;
-    y = (m01 + m10) / s;
-    z = (m02 + m20) / s;
-  } else if (m11 >= m22) {
-    double s = 2.0 * sqrt(fmax(1.0 - m00 + m11 - m22, 0.0)); /* s = 4y */
-    w = (m02 - m20) / s;
-    x = (m01 + m10) / s;
-    y = 0.25 * s;
-    z = (m12 + m21) / s;
-  } else {
-    double s = 2.0 * sqrt(fmax(1.0 - m00 - m11 + m22, 0.0)); /* s = 4z */
-    w = (m10 - m01) / s;
-    x = (m02 + m20) / s;
-    y = (m12 + m21) / s;
-    z = 0.25 * s;
+  const double d[4] = {1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22,
+                       1.0 - m00 - m11 + m22};
+  int k = 0;
+  for (int i = 1; i < 4; i++)
+    if (d[i] > d[k]) k = i;
+  double c[4];
+  switch (k) {
+    case 0: c[0] = d[0]; c[1] = m21 - m12; c[2] = m02 - m20; c[3] = m10 - m01; break;
+    case 1: c[0] = m21 - m12; c[1] = d[1]; c[2] = m10 + m01; c[3] = m02 + m20; break;
+    case 2: c[0] = m02 - m20; c[1] = m10 + m01; c[2] = d[2]; c[3] = m12 + m21; break;
+    default: c[0] = m10 - m01; c[1] = m20 + m02; c[2] = m21 + m12; c[3] = d[3]; break;
   }
-  double n = sqrt(w * w + x * x + y * y + z * z);
+  double n = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]);
   if (!(n > 0.0) || !isfinite(n)) { /* degenerate input: identity rather than NaN soup */
     q[0] = 1.0;
     q[1] = q[2] = q[3] = 0.0;
     return;
   }
-  if (w < 0.0) n = -n;
-  q[0] = w / n;
-  q[1] = x / n;
-  q[2] = y / n;
-  q[3] = z / n;
+  for (int i = 0; i < 4; i++) q[i] = c[i] / n;
+}
+
+void kx_mat3_to_quat(const double m[9], double q[4]) {
+  kx_mat3_to_quat_kimodo(m, q);
+  if (q[0] < 0.0)
+    for (int i = 0; i < 4; i++) q[i] = -q[i];
 }
 
 void kx_quat_to_mat3(const double q[4], double m[9]) {

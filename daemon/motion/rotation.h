@@ -14,8 +14,11 @@ void kx_mat3_to_f32(const double in[9], float out[9]);
 /* Largest |(RᵀR - I)_ij| and |det R - 1|, for the rotation check. */
 void kx_mat3_rotation_error(const double m[9], double *ortho_err, double *det_err);
 
-/* Quaternions are w x y z. kx_mat3_to_quat returns a unit quaternion with w >= 0. */
+/* Quaternions are w x y z. kx_mat3_to_quat returns a unit quaternion with w >= 0.
+ * kx_mat3_to_quat_kimodo is the same rotation with Kimodo's sign: the component of largest
+ * magnitude is positive (w may be negative, e.g. near a 180° turn). */
 void kx_mat3_to_quat(const double m[9], double q[4]);
+void kx_mat3_to_quat_kimodo(const double m[9], double q[4]);
 void kx_quat_to_mat3(const double q[4], double m[9]);
 /* Axis-angle (rotation vector), angle in [0, pi]; stable near 0 and near pi. */
 void kx_quat_to_axis_angle(const double q[4], double aa[3]);

@@ -134,6 +134,41 @@ static void test_quat_round_trip(void **state) {
   assert_true(max_abs_diff(m, rz, 9) < 1e-15);
 }
 
+/* Kimodo's sign: the largest-magnitude component is positive; otherwise the same
+ * quaternion as kx_mat3_to_quat, up to sign. */
+static void test_quat_kimodo_sign(void **state) {
+  (void)state;
+  int negative_w = 0;
+  for (int k = 0; k < 2000; k++) {
+    double r[9], q[4], qk[4], r2[9];
+    random_rotation(r);
+    kx_mat3_to_quat(r, q);
+    kx_mat3_to_quat_kimodo(r, qk);
+    int big = 0;
+    for (int i = 1; i < 4; i++)
+      if (fabs(qk[i]) > fabs(qk[big])) big = i;
+    assert_true(qk[big] > 0.0);
+    double sign = qk[0] < 0.0 ? -1.0 : 1.0;
+    negative_w += qk[0] < 0.0;
+    for (int i = 0; i < 4; i++) assert_true(fabs(sign * qk[i] - q[i]) < 1e-15);
+    kx_quat_to_mat3(qk, r2);
+    assert_true(max_abs_diff(r, r2, 9) < 1e-14);
+  }
+  assert_true(negative_w > 0); /* random rotations reach the x/y/z-dominant branches */
+  /* 170 degrees about y: y dominates and keeps its sign, w = cos(85°) > 0 */
+  double m[9], q[4];
+  axis_rot(1, 170.0 * M_PI / 180.0, m);
+  kx_mat3_to_quat_kimodo(m, q);
+  assert_true(fabs(q[2] - sin(85.0 * M_PI / 180.0)) < 1e-15 && q[0] > 0.0);
+  /* -170 degrees about y: y dominates, so it is made positive and w goes negative */
+  axis_rot(1, -170.0 * M_PI / 180.0, m);
+  kx_mat3_to_quat_kimodo(m, q);
+  assert_true(fabs(q[2] - sin(85.0 * M_PI / 180.0)) < 1e-15);
+  assert_true(fabs(q[0] + cos(85.0 * M_PI / 180.0)) < 1e-15);
+  kx_mat3_to_quat(m, q);
+  assert_true(q[0] > 0.0 && q[2] < 0.0);
+}
+
 static void check_aa_round_trip(const double aa[3], double tol) {
   double m[9], aa2[3], m2[9];
   kx_axis_angle_to_mat3(aa, m);
@@ -305,6 +340,7 @@ int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_mul_transpose_det), cmocka_unit_test(test_f32_conversion),
       cmocka_unit_test(test_rotation_error),    cmocka_unit_test(test_quat_round_trip),
+      cmocka_unit_test(test_quat_kimodo_sign),
       cmocka_unit_test(test_axis_angle),        cmocka_unit_test(test_euler),
       cmocka_unit_test(test_angle_between),
   };
