@@ -99,6 +99,12 @@ static void slot_ready(kx_slot *s) {
   s->conn->reply_bytes += s->len;
 }
 
+/* This reply is the connection's last: read nothing more, close once it is written. */
+static void slot_close_after(kx_slot *s) {
+  s->close_after = 1;
+  s->conn->fatal = 1;
+}
+
 static void slot_set_error(kx_slot *s, const char *id, const kx_error *err) {
   atomic_fetch_add(&s->conn->srv->stats.errors, 1);
   if (kx_reply_error_frame(id, err, &s->buf, &s->len) < 0) {
@@ -113,7 +119,7 @@ static void slot_set_json(kx_slot *s, char *json) {
   if (json == NULL || kx_reply_frame(json, strlen(json), &s->buf, &s->len) < 0) {
     s->buf = NULL;
     s->len = 0;
-    s->close_after = 1; /* out of memory: a missing reply would break the order */
+    slot_close_after(s); /* out of memory: a missing reply would break the order */
   }
   free(json);
   slot_ready(s);
@@ -137,9 +143,9 @@ static void on_write(uv_write_t *w, int status) {
   conn_update(c);
 }
 
-/* Hands every finished reply at the head of the FIFO to libuv. */
+/* Hands every finished reply at the head of the FIFO to libuv, up to a connection's last. */
 static void conn_flush(kx_conn *c) {
-  while (!c->closing && c->head != NULL && c->head->done) {
+  while (!c->closing && !c->sent_last && c->head != NULL && c->head->done) {
     kx_slot *s = c->head;
     c->head = s->next;
     if (c->head == NULL)
@@ -151,8 +157,6 @@ static void conn_flush(kx_conn *c) {
       kx_conn_close(c);
       return;
     }
-    if (s->close_after)
-      c->fatal = 1;
     s->wreq.data = s;
     uv_buf_t b = uv_buf_init((char *)s->buf, (unsigned)s->len);
     int rc = uv_write(&s->wreq, &c->u.stream, &b, 1, on_write);
@@ -163,6 +167,8 @@ static void conn_flush(kx_conn *c) {
       return;
     }
     c->writes++;
+    if (s->close_after)
+      c->sent_last = 1; /* nothing may follow it, even a reply already done */
   }
 }
 
@@ -243,15 +249,19 @@ static void handle_frame(kx_conn *c, kx_frame *f) {
   kx_error err;
   kx_error_clear(&err);
 
-  int owed = !srv->shutting_down || start < c->owed_until;
+  /* Decided before the header is looked at: a request that came after the shutdown gets
+   * shutting_down whatever its header holds, and is the connection's last. */
+  if (srv->shutting_down && start >= c->owed_until) {
+    kx_error ignored; /* parsed only to echo the id; other problems do not matter now */
+    kx_request_parse(s->frame.header, s->frame.header_len, s->frame.payload_len, &s->req,
+                     &ignored);
+    kx_fail(&err, KX_E_SHUTTING_DOWN, "the daemon is shutting down");
+    slot_close_after(s);
+    goto error;
+  }
   if (kx_request_parse(s->frame.header, s->frame.header_len, s->frame.payload_len, &s->req,
                        &err) < 0)
     goto error;
-  if (!owed) {
-    kx_fail(&err, KX_E_SHUTTING_DOWN, "the daemon is shutting down");
-    s->close_after = 1;
-    goto error;
-  }
   switch (s->req.op) {
   case KX_OP_PING: {
     cJSON *o = cJSON_CreateObject();
@@ -322,7 +332,7 @@ static void process_input(kx_conn *c) {
         kx_conn_close(c);
         break;
       }
-      s->close_after = 1;
+      slot_close_after(s);
       kx_stats_add(&c->srv->stats.requests, 1);
       slot_set_error(s, NULL, &err);
     }
@@ -459,7 +469,7 @@ int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy) {
     }
     kx_error err;
     kx_fail(&err, KX_E_BUSY, "too many connections (limit %d)", srv->cfg->max_connections);
-    s->close_after = 1;
+    slot_close_after(s);
     slot_set_error(s, NULL, &err);
     conn_flush(c);
     return 0;

@@ -34,6 +34,7 @@ struct kx_conn {
   int processing;       /* inside process_input (no re-entry) */
   int closing;          /* uv_close called */
   int fatal;            /* frame error or last reply queued: read no more */
+  int sent_last;        /* the last reply (close_after) went to uv_write: write no more */
   int eof;              /* the peer closed its side */
   int counted;          /* counts against max_connections (not a `busy` reject) */
   uint64_t bytes_read;   /* received on this connection so far */

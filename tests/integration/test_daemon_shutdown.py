@@ -162,5 +162,67 @@ def test_idle_connections_do_not_hold_shutdown():
         d.kill()
 
 
+@R.test
+def test_late_requests_get_one_shutting_down():
+    """after SIGTERM, on connections still owed a reply: the owed request is answered, the
+    first late one gets shutting_down (echoing its id when it has a valid one, also when the
+    rest of its header is bad or not JSON at all), nothing after it is answered, and the
+    connection is closed"""
+    d = kxtest.Daemon(args=["--grace", "600"])
+    try:
+        d.start()
+        def ping(i):
+            return kxtest.pack_frame({"op": "ping", "id": i})
+
+        cases = [
+            # (tag, late frames, id expected in the shutting_down reply)
+            ("two-pings", ping("late-1") + ping("late-2"), "late-1"),
+            ("not-json", kxtest.pack_frame(b'{"op": "ping", ') + ping("late-2"), None),
+            ("unknown-op", kxtest.pack_frame({"op": "frobnicate", "id": "late-op"})
+             + ping("late-2"), "late-op"),
+            ("bad-export", kxtest.pack_frame({"op": "export", "id": "late-x", "fps": "x"})
+             + ping("late-2"), "late-x"),
+        ]
+
+        def served():
+            c = d.connect(timeout=60)
+            check(c.request({"op": "ping"}).get("ok") is True, "ping failed")
+            return c  # accepted and served: a live connection at the signal
+
+        # The daemon goes through its connections one after the other at the signal, fixing
+        # what each is owed and closing the idle ones. Idle connections opened before and
+        # after the others: once both are closed, every connection has been through it
+        # (whichever way round the daemon walks them), so whatever is sent now is late.
+        idle = [served()]
+        conns = [served() for _ in cases]
+        idle.append(served())
+        owed = [ping("owed-" + tag) for tag, _, _ in cases]
+        for c, f in zip(conns, owed):
+            c.send(f[:10])  # a first part only: this request is owed a reply
+        d.terminate()
+        for c in idle:
+            check(c.is_closed(timeout=60), "an idle connection was not closed")
+            c.close()
+        log("%d connections each sent part of a ping, SIGTERM, idle connections closed"
+            % len(cases))
+        for c, f, (tag, late, _) in zip(conns, owed, cases):
+            c.send(f[10:] + late)
+        for c, (tag, late, want_id) in zip(conns, cases):
+            r = c.recv_reply()
+            check(r.get("ok") is True and r.get("id") == "owed-" + tag,
+                  "%s: the owed ping got %s", tag, r)
+            r = c.recv_reply()
+            log("%s: owed ping ok, first late request got %s" % (tag, r))
+            code, _ = kxtest.reply_error(r)
+            check_equal(code, "shutting_down", "%s: code of the first late reply" % tag)
+            check_equal(r.get("id"), want_id, "%s: id of the shutting_down reply" % tag)
+            check(c.is_closed(timeout=60),
+                  "%s: another reply followed shutting_down, or the connection stayed open" % tag)
+            c.close()
+        stop_and_check(d)
+    finally:
+        d.kill()
+
+
 if __name__ == "__main__":
     sys.exit(R.run())
