@@ -27,6 +27,9 @@
 #define KXC_MAX_REPLY_HEADER (64u << 20)
 #define KXC_MAX_REPLY_PAYLOAD (16u << 20)
 #define KXC_READ_BUF 65536
+/* Shape entries and offsets travel as JSON numbers, which the daemon (like most JSON
+ * readers) holds as doubles: exact only up to 2^53, the protocol's limit for both. */
+#define KXC_JSON_INT_MAX (UINT64_C(1) << 53)
 
 struct kx_client {
   int fd;
@@ -285,6 +288,9 @@ static int array_nbytes(const kx_client_array *a, uint64_t *nbytes, kx_error *er
                    a->name, a->ndim, KX_MAX_DIMS);
   uint64_t n = item;
   for (int d = 0; d < a->ndim; d++) {
+    if (a->shape[d] > KXC_JSON_INT_MAX)
+      return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s.shape[%d]: %llu exceeds 2^53", a->name, d,
+                     (unsigned long long)a->shape[d]);
     if (a->shape[d] != 0 && n > UINT64_MAX / a->shape[d])
       return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s.shape: byte size overflows", a->name);
     n *= a->shape[d];
@@ -297,6 +303,15 @@ static int array_nbytes(const kx_client_array *a, uint64_t *nbytes, kx_error *er
 
 static int add_string(cJSON *obj, const char *key, const char *val) {
   return cJSON_AddStringToObject(obj, key, val) != NULL ? 0 : -1;
+}
+
+/* An integer as exact JSON text. cJSON prints numbers with %.15g and keeps that text when
+ * it reads back within one ulp, so above 2^52 it can write a neighbour of the value; a raw
+ * item is printed as given. */
+static cJSON *json_uint(uint64_t v) {
+  char buf[24];
+  snprintf(buf, sizeof buf, "%llu", (unsigned long long)v);
+  return cJSON_CreateRaw(buf);
 }
 
 static int build_arrays(cJSON *hdr, const kx_client_array *arrays, int n_arrays,
@@ -320,13 +335,22 @@ static int build_arrays(cJSON *hdr, const kx_client_array *arrays, int n_arrays,
     if (shape == NULL || add_string(o, "dtype", a->dtype) < 0)
       return kx_fail(err, KX_E_INTERNAL, "client: out of memory");
     for (int d = 0; d < a->ndim; d++) {
-      cJSON *dim = cJSON_CreateNumber((double)a->shape[d]);
-      if (dim == NULL || !cJSON_AddItemToArray(shape, dim))
+      cJSON *dim = json_uint(a->shape[d]);
+      if (dim == NULL || !cJSON_AddItemToArray(shape, dim)) {
+        cJSON_Delete(dim);
         return kx_fail(err, KX_E_INTERNAL, "client: out of memory");
+      }
     }
-    if (cJSON_AddNumberToObject(o, "offset", (double)off) == NULL)
+    if (off > KXC_JSON_INT_MAX)
+      return kx_fail(err, KX_E_BAD_REQUEST, "arrays.%s.offset: %llu exceeds 2^53", a->name,
+                     (unsigned long long)off);
+    cJSON *jo = json_uint(off);
+    if (jo == NULL || !cJSON_AddItemToObject(o, "offset", jo)) {
+      cJSON_Delete(jo);
       return kx_fail(err, KX_E_INTERNAL, "client: out of memory");
-    off += nb;
+    }
+    if (__builtin_add_overflow(off, nb, &off))
+      return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s: payload size overflows 64 bits", a->name);
   }
   *payload_len = off;
   return 0;

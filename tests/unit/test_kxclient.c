@@ -195,6 +195,61 @@ static void test_export_header_refuses_bad_arrays(void **state) {
   assert_non_null(strstr(err.message, "output"));
 }
 
+/* Shape entries and offsets are JSON numbers: above 2^53 they would be rounded, so the
+ * client refuses them; a payload whose size wraps 64 bits is refused as well. */
+static void test_export_header_limits_2_53(void **state) {
+  (void)state;
+  static uint8_t dummy[1];
+  const uint64_t p53 = UINT64_C(1) << 53;
+  kx_export_opts o = {.skeleton = "somaskel30", .output = "x", .n_formats = -1};
+  char *json;
+  uint64_t plen;
+  kx_error err;
+
+  /* Exactly 2^53 is allowed, as a dimension and as an offset, and written exactly. */
+  kx_client_array edge[2] = {
+      {.name = "a", .dtype = "|u1", .ndim = 1, .shape = {p53}, .data = dummy},
+      {.name = "b", .dtype = "|u1", .ndim = 1, .shape = {1}, .data = dummy},
+  };
+  assert_int_equal(kx_client_export_header(edge, 2, &o, &json, &plen, &err), 0);
+  assert_true(plen == p53 + 1);
+  cJSON *h = cJSON_Parse(json);
+  const cJSON *arrays = cJSON_GetObjectItemCaseSensitive(h, "arrays");
+  const cJSON *b = cJSON_GetObjectItemCaseSensitive(arrays, "b");
+  assert_true(cJSON_GetObjectItemCaseSensitive(b, "offset")->valuedouble == (double)p53);
+  /* (cJSON's own number printing writes 2^53 as 9.00719925474099e+15) */
+  assert_non_null(strstr(json, "9007199254740992"));
+  cJSON_Delete(h);
+  free(json);
+
+  kx_client_array dim[1] = {
+      {.name = "big", .dtype = "|u1", .ndim = 2, .shape = {1, p53 + 1}, .data = dummy},
+  };
+  assert_int_equal(kx_client_export_header(dim, 1, &o, &json, &plen, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_SHAPE);
+  assert_non_null(strstr(err.message, "big"));
+  assert_non_null(strstr(err.message, "2^53"));
+
+  /* The third array would start at 2^53 + 1. */
+  kx_client_array off[3] = {
+      edge[0], edge[1],
+      {.name = "c", .dtype = "|u1", .ndim = 1, .shape = {1}, .data = dummy},
+  };
+  assert_int_equal(kx_client_export_header(off, 3, &o, &json, &plen, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_non_null(strstr(err.message, "arrays.c.offset"));
+
+  /* Each array fits 64 bits, their sum does not: 2^53 + (2^32 - 1)^2 > 2^64 - 1. */
+  kx_client_array wrap[2] = {
+      edge[0],
+      {.name = "w", .dtype = "|u1", .ndim = 2, .shape = {UINT32_MAX, UINT32_MAX}, .data = dummy},
+  };
+  assert_int_equal(kx_client_export_header(wrap, 2, &o, &json, &plen, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_SHAPE);
+  assert_non_null(strstr(err.message, "arrays.w"));
+  assert_non_null(strstr(err.message, "overflow"));
+}
+
 /* ---- a fake daemon on a Unix socket ------------------------------------ */
 
 typedef struct fake {
@@ -477,6 +532,7 @@ int main(void) {
       cmocka_unit_test(test_export_header_omits_unset_fields),
       cmocka_unit_test(test_export_header_extra_options),
       cmocka_unit_test(test_export_header_refuses_bad_arrays),
+      cmocka_unit_test(test_export_header_limits_2_53),
       cmocka_unit_test_setup_teardown(test_send_export_bytes_and_pipelined_replies, fake_setup,
                                       fake_teardown),
       cmocka_unit_test_setup_teardown(test_ping_stats_helpers, fake_setup, fake_teardown),
