@@ -332,6 +332,47 @@ static int copy_extras(kx_motion *m, const src *srcs, int n, kx_error *err) {
   return 0;
 }
 
+/* SOMA 30 -> 77: every frame starts from the relaxed-hands pose and takes the 30 local
+ * rotations in their slots. Only the 30 locals are built: copied straight from the payload,
+ * or (when only globals were sent) derived from them; 30-joint globals are never needed. */
+static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const src *s_global,
+                        kx_motion *m) {
+  const kx_skeleton *s77 = kx_skeleton_get(KX_SKEL_SOMA77);
+  const int J = s77->num_joints, Jin = in->num_joints;
+  m->skel = s77;
+  m->local_rot_mats = alloc_array((size_t)T * J * 9, sizeof(float));
+  m->global_rot_mats = alloc_array((size_t)T * J * 9, sizeof(float));
+  m->posed_joints = alloc_array((size_t)T * J * 3, sizeof(float));
+  if (!m->local_rot_mats || !m->global_rot_mats || !m->posed_joints) return -1;
+  float *derived = NULL; /* [T,30,3,3] locals from the globals, only without local_rot_mats */
+  if (!s_local) {
+    float *g30 = f32_copy(s_global);
+    derived = alloc_array((size_t)T * Jin * 9, sizeof(float));
+    if (g30 && derived) kx_motion_local_from_global(in, T, g30, derived);
+    free(g30);
+    if (!g30 || !derived) {
+      free(derived);
+      return -1;
+    }
+  }
+  for (int t = 0; t < T; t++) {
+    float *l77 = m->local_rot_mats + (size_t)t * J * 9;
+    memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
+    for (int j = 0; j < Jin; j++) {
+      float *dst = l77 + (size_t)in->index_in_somaskel77[j] * 9;
+      size_t at = ((size_t)t * Jin + j) * 9;
+      if (derived)
+        memcpy(dst, derived + at, 9 * sizeof(float));
+      else
+        for (int c = 0; c < 9; c++) dst[c] = (float)value_at(s_local, at + (size_t)c);
+    }
+  }
+  free(derived);
+  kx_motion_global_from_local(s77, T, m->local_rot_mats, m->global_rot_mats);
+  kx_motion_fk(s77, T, m->global_rot_mats, m->root_positions, m->posed_joints);
+  return 0;
+}
+
 static int normalise(const kx_request *req, const kx_skeleton *in, const src *srcs, int n,
                      kx_motion *m, kx_error *err) {
   const int T = (int)req->T, Jin = in->num_joints;
@@ -345,14 +386,6 @@ static int normalise(const kx_request *req, const kx_skeleton *in, const src *sr
   if (!s_local && !s_global)
     return kx_fail(err, KX_E_BAD_REQUEST, "arrays: local_rot_mats or global_rot_mats is required");
   const size_t rot_n = (size_t)T * Jin * 9;
-  float *local = NULL, *global = NULL;
-
-  /* on the input skeleton */
-  local = s_local ? f32_copy(s_local) : alloc_array(rot_n, sizeof(float));
-  global = s_global ? f32_copy(s_global) : alloc_array(rot_n, sizeof(float));
-  if (!local || !global) goto oom;
-  if (!s_local) kx_motion_local_from_global(in, T, global, local);
-  if (!s_global) kx_motion_global_from_local(in, T, local, global);
 
   m->root_positions = alloc_array((size_t)T * 3, sizeof(float));
   if (!m->root_positions) goto oom;
@@ -369,29 +402,15 @@ static int normalise(const kx_request *req, const kx_skeleton *in, const src *sr
     }
 
   if (in->id == KX_SKEL_SOMA30) {
-    const kx_skeleton *s77 = kx_skeleton_get(KX_SKEL_SOMA77);
-    const int J = s77->num_joints;
-    m->skel = s77;
-    m->local_rot_mats = alloc_array((size_t)T * J * 9, sizeof(float));
-    m->global_rot_mats = alloc_array((size_t)T * J * 9, sizeof(float));
-    m->posed_joints = alloc_array((size_t)T * J * 3, sizeof(float));
-    if (!m->local_rot_mats || !m->global_rot_mats || !m->posed_joints) goto oom;
-    for (int t = 0; t < T; t++) {
-      float *l77 = m->local_rot_mats + (size_t)t * J * 9;
-      memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
-      for (int j = 0; j < Jin; j++)
-        memcpy(l77 + (size_t)in->index_in_somaskel77[j] * 9, local + ((size_t)t * Jin + j) * 9,
-               9 * sizeof(float));
-    }
-    kx_motion_global_from_local(s77, T, m->local_rot_mats, m->global_rot_mats);
-    kx_motion_fk(s77, T, m->global_rot_mats, m->root_positions, m->posed_joints);
-    free(local);
-    free(global);
+    if (soma30_to_77(in, T, s_local, s_global, m) != 0) goto oom;
   } else {
+    /* on the input skeleton: what was sent is copied, the other derived */
     m->skel = in;
-    m->local_rot_mats = local;
-    m->global_rot_mats = global;
-    local = global = NULL;
+    m->local_rot_mats = s_local ? f32_copy(s_local) : alloc_array(rot_n, sizeof(float));
+    m->global_rot_mats = s_global ? f32_copy(s_global) : alloc_array(rot_n, sizeof(float));
+    if (!m->local_rot_mats || !m->global_rot_mats) goto oom;
+    if (!s_local) kx_motion_local_from_global(in, T, m->global_rot_mats, m->local_rot_mats);
+    if (!s_global) kx_motion_global_from_local(in, T, m->local_rot_mats, m->global_rot_mats);
     if (s_posed) {
       m->posed_joints = f32_copy(s_posed);
       if (!m->posed_joints) goto oom;
@@ -412,9 +431,7 @@ static int normalise(const kx_request *req, const kx_skeleton *in, const src *sr
   if (s_head && !(m->global_root_heading = f32_copy(s_head))) goto oom;
   return copy_extras(m, srcs, n, err);
 
-oom:
-  free(local);
-  free(global);
+oom: /* the caller frees what the motion holds */
   return kx_fail(err, KX_E_INTERNAL, "out of memory normalising sample %d", m->sample);
 }
 

@@ -632,6 +632,40 @@ static void test_soma30_given_root_and_local(void **state) {
   free(loc);
 }
 
+/* SOMA30 with both rotation arrays (locals as <f8, globals unrelated): the 77-joint motion
+ * is built from the locals alone, the same as from the locals as <f4 without globals. */
+static void test_soma30_given_local_and_global(void **state) {
+  (void)state;
+  const uint32_t T = 3;
+  const size_t n = (size_t)T * 30 * 9;
+  float *loc = random_rots((size_t)T * 30), *other = random_rots((size_t)T * 30);
+  double *loc64 = malloc(n * sizeof(double));
+  assert_non_null(loc64);
+  for (size_t i = 0; i < n; i++) loc64[i] = loc[i];
+  uint64_t sl[4] = {T, 30, 3, 3};
+  builder both, only;
+  b_init(&both, KX_SKEL_SOMA30, 0, 1, T);
+  b_add(&both, "global_rot_mats", KX_DT_F4, 4, sl, other);
+  b_add(&both, "local_rot_mats", KX_DT_F8, 4, sl, loc64);
+  b_init(&only, KX_SKEL_SOMA30, 0, 1, T);
+  b_add(&only, "local_rot_mats", KX_DT_F4, 4, sl, loc);
+  kx_motion mb, mo;
+  kx_error err = {0};
+  assert_int_equal(kx_motion_from_request(&both.req, both.payload, 0, &mb, &err), 0);
+  assert_int_equal(kx_motion_from_request(&only.req, only.payload, 0, &mo, &err), 0);
+  assert_int_equal(mb.J, 77);
+  assert_memory_equal(mb.local_rot_mats, mo.local_rot_mats, (size_t)T * 77 * 9 * 4);
+  assert_memory_equal(mb.global_rot_mats, mo.global_rot_mats, (size_t)T * 77 * 9 * 4);
+  assert_memory_equal(mb.posed_joints, mo.posed_joints, (size_t)T * 77 * 3 * 4);
+  kx_motion_free(&mb);
+  kx_motion_free(&mo);
+  b_free(&both);
+  b_free(&only);
+  free(loc);
+  free(other);
+  free(loc64);
+}
+
 static void test_request_guards(void **state) {
   (void)state;
   builder b;
@@ -683,6 +717,7 @@ int main(void) {
       cmocka_unit_test(test_batched_slicing_and_extras),
       cmocka_unit_test(test_f8_input_and_defaults),
       cmocka_unit_test(test_soma30_given_root_and_local),
+      cmocka_unit_test(test_soma30_given_local_and_global),
       cmocka_unit_test(test_request_guards),
   };
   return cmocka_run_group_tests(tests, NULL, teardown);
