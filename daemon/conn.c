@@ -324,6 +324,7 @@ static void process_input(kx_conn *c) {
       kx_frame f;
       kx_decoder_take(&c->dec, &f);
       handle_frame(c, &f);
+      conn_flush(c); /* a reply done at once leaves the FIFO now, so it does not pause us */
     } else if (rc < 0) {
       /* the stream is out of step: answer without an id, then close */
       c->fatal = 1;
