@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/file.h>
 #include <unistd.h>
 #include <uv.h>
 
@@ -278,9 +279,24 @@ int main(int argc, char **argv) {
     LOG("--root %s: %s", cfg.root, err.message);
     return 1;
   }
-  int n_tmp = kx_paths_remove_temporaries(root_fd);
-  if (n_tmp > 0)
-    LOG("removed %d leftover temporary file(s) below %s", n_tmp, cfg.root);
+  /* One daemon per root: the sweep below would delete another live daemon's temporaries.
+   * The lock lives as long as root_fd, i.e. the process. */
+  if (flock(root_fd, LOCK_EX | LOCK_NB) < 0) {
+    if (errno == EWOULDBLOCK) {
+      LOG("--root %s: another kimodo-exportd is already using this output root; "
+          "refusing to start", cfg.root);
+      close(root_fd);
+      return 1;
+    }
+    /* A file system without locks (ENOLCK on some NFS): run, but without the sweep, which
+     * is only safe when no other daemon can be writing here. */
+    LOG("--root %s: cannot lock the output root (%s); leftover temporaries are not removed",
+        cfg.root, strerror(errno));
+  } else {
+    int n_tmp = kx_paths_remove_temporaries(root_fd);
+    if (n_tmp > 0)
+      LOG("removed %d leftover temporary file(s) below %s", n_tmp, cfg.root);
+  }
 
   uv_loop_t loop;
   if ((rc = uv_loop_init(&loop)) != 0) {

@@ -1,0 +1,95 @@
+"""Start-up: the sweep of leftover temporaries, and one daemon per output root (a second
+daemon on the same root would otherwise sweep away the first one's temporaries)."""
+import os
+import subprocess
+import sys
+
+import kxtest
+from kxtest import check, check_equal, log
+
+R = kxtest.Runner("test_daemon_start")
+
+
+def plant(root, rel):
+    """A leftover temporary at root/rel (folders made as needed); returns its path."""
+    p = os.path.join(root, rel)
+    os.makedirs(os.path.dirname(p), exist_ok=True)
+    with open(p, "wb") as f:
+        f.write(b"partial")
+    return p
+
+
+def run_second(argv):
+    """Runs a daemon that is expected to refuse to start; returns (status, stderr)."""
+    log("start:", " ".join(argv))
+    try:
+        p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=60)
+    except subprocess.TimeoutExpired:
+        raise kxtest.Failure("the second daemon did not exit: it runs beside the first one")
+    err = p.stderr.decode("utf-8", "replace")
+    log("exit %d, stderr: %s" % (p.returncode, err.strip()))
+    return p.returncode, err
+
+
+@R.test
+def test_sweep_at_start():
+    """a daemon removes .kxtmp- files below its root at start and keeps everything else"""
+    d = kxtest.Daemon()
+    os.makedirs(d.root)
+    top = plant(d.root, ".kxtmp-123-0-walk.npz")
+    deep = plant(d.root, "runs/a/b/.kxtmp-123-1-walk_00.npz")
+    keep = plant(d.root, "runs/a/walk.npz")
+    try:
+        d.start()
+        check(not os.path.exists(top), "%s survived the start-up sweep", top)
+        check(not os.path.exists(deep), "%s survived the start-up sweep", deep)
+        check(os.path.exists(keep), "%s (not a temporary) was removed", keep)
+        check("removed 2 leftover temporary file(s)" in d.log(),
+              "the daemon did not report the 2 files it removed:\n%s", d.log())
+        d.stop()
+    finally:
+        d.kill()
+
+
+@R.test
+def test_second_daemon_on_same_root_refuses():
+    """a second daemon on the same root (own Unix socket, or TCP only) exits 1 naming the
+    root, and the first one's temporary survives; once the first stops, the root is free"""
+    a = kxtest.Daemon()
+    os.makedirs(a.root)
+    plant(a.root, "x/.kxtmp-1-0-first.npz")
+    try:
+        a.start()
+        check(not os.path.exists(os.path.join(a.root, "x/.kxtmp-1-0-first.npz")),
+              "daemon A did not sweep its root")
+        live = plant(a.root, "x/.kxtmp-%d-7-live.npz" % a.proc.pid)
+        other_sock = os.path.join(a.tmp, "b.sock")
+        for extra in (["--unix", other_sock], ["--unix", "", "--tcp", "127.0.0.1:0"]):
+            rc, err = run_second([kxtest.DAEMON, "--root", a.root] + extra)
+            check_equal(rc, 1, "exit status of the second daemon")
+            check(a.root in err and "another kimodo-exportd" in err,
+                  "the refusal does not name the root and the reason: %r", err)
+            check(os.path.exists(live), "the second daemon removed A's temporary %s", live)
+            check(not os.path.exists(other_sock), "the second daemon left %s", other_sock)
+        r = a.ping()
+        check(r.get("ok") is True, "daemon A no longer answers: %s", r)
+        a.terminate()
+        check_equal(a.wait(60), 0, "exit status of daemon A")
+        a.logf.close()
+
+        # The lock went with A: a new daemon on the root starts and sweeps.
+        b = kxtest.Daemon()
+        b.root = a.root
+        try:
+            b.start()
+            check(not os.path.exists(live), "the daemon after A did not sweep %s", live)
+            b.stop()
+        finally:
+            b.kill()
+        a.cleanup()
+    finally:
+        a.kill()
+
+
+if __name__ == "__main__":
+    sys.exit(R.run())
