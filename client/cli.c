@@ -10,6 +10,7 @@
 
 #include "kxclient.h"
 #include "npz_read.h"
+#include "token.h"
 
 #define EXIT_LOCAL 1
 #define EXIT_DAEMON 2
@@ -36,7 +37,8 @@ static const char usage_conn[] =
     "connection (one is required):\n"
     "  --socket PATH        the daemon's Unix socket\n"
     "  --tcp HOST:PORT      the daemon's TCP listener ([ADDR]:PORT for IPv6)\n"
-    "  --token-file FILE    send the token in FILE (trailing whitespace removed)\n"
+    "  --token-file FILE    send the token on FILE's first line (trailing blanks removed),\n"
+    "                       read as the daemon reads its --token-file\n"
     "  --timeout SECONDS    give up when the daemon makes no progress for this long\n"
     "                       (default 60; 0 waits forever)\n"
     "  -h, --help           show this text\n";
@@ -226,42 +228,22 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   return 0;
 }
 
-/* Reads the token, dropping trailing whitespace (files usually end in a newline). */
-static int read_token(const char *path, char *tok, size_t cap, kx_error *err) {
-  FILE *f = fopen(path, "rb");
-  if (f == NULL)
-    return kx_fail(err, KX_E_IO_ERROR, "--token-file %s: %s", path, strerror(errno));
-  size_t n = fread(tok, 1, cap, f);
-  int rerr = ferror(f);
-  fclose(f);
-  if (rerr)
-    return kx_fail(err, KX_E_IO_ERROR, "--token-file %s: read error", path);
-  if (n == cap)
-    return kx_fail(err, KX_E_BAD_REQUEST, "--token-file %s: longer than %zu bytes", path, cap - 1);
-  while (n > 0 && strchr(" \t\r\n", tok[n - 1]) != NULL)
-    n--;
-  tok[n] = '\0';
-  if (n == 0)
-    return kx_fail(err, KX_E_BAD_REQUEST, "--token-file %s: the file is empty", path);
-  if (memchr(tok, '\0', n) != NULL)
-    return kx_fail(err, KX_E_BAD_REQUEST, "--token-file %s: holds a NUL byte", path);
-  return 0;
-}
-
+/* The token is read before connecting: a bad token file is a local error that needs no
+ * daemon, and it is read by the daemon's own rule (kx_token_read_file: the first line). */
 static int connect_to(const cli_opts *o, kx_client **c, kx_error *err) {
+  *c = NULL;
+  char tok[KX_TOKEN_MAX];
+  if (o->token_file != NULL && kx_token_read_file(o->token_file, tok, err) < 0)
+    return -1;
   int tmo = (int)(o->timeout_s * 1000);
   int rc = o->socket_path != NULL ? kx_client_connect_unix(o->socket_path, tmo, c, err)
                                   : kx_client_connect_tcp_addr(o->tcp, tmo, c, err);
   if (rc < 0)
     return -1;
-  if (o->token_file != NULL) {
-    char tok[KX_TOKEN_MAX];
-    if (read_token(o->token_file, tok, sizeof tok, err) < 0 ||
-        kx_client_set_token(*c, tok, err) < 0) {
-      kx_client_close(*c);
-      *c = NULL;
-      return -1;
-    }
+  if (o->token_file != NULL && kx_client_set_token(*c, tok, err) < 0) {
+    kx_client_close(*c);
+    *c = NULL;
+    return -1;
   }
   return 0;
 }

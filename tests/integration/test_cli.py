@@ -272,6 +272,40 @@ def test_token(d):
         check_equal(r.rc, 0, "ping with a token")
 
 
+
+@R.test
+def test_token_file_first_line(d):
+    """the CLI reads --token-file as the daemon does (first line), and before connecting"""
+    tok = os.path.join(TMP, "two-lines.token")
+    with open(tok, "w") as fh:
+        fh.write("tok\nsecond line\n")
+    with kxtest.Daemon(args=["--token-file", tok]) as td:
+        f = kxtest.example_path(G1)
+        args = ["push", "--socket", td.sock_path, "--skeleton", "g1skel34", "--formats", "npz"]
+        r = run_cli(args + ["--output", "t/first", "--token-file", tok, f])
+        check_equal(r.rc, 0, "push with the two-line token file the daemon also reads")
+        check_equal(r.lines(), ["t/first.npz"], "paths")
+        one = os.path.join(TMP, "one-line.token")
+        with open(one, "w") as fh:
+            fh.write("tok  \r\n")
+        r = run_cli(args + ["--output", "t/one", "--token-file", one, f])
+        check_equal(r.rc, 0, "push with the first line alone")
+        whole = os.path.join(TMP, "whole.token")
+        with open(whole, "w") as fh:
+            fh.write("second line\ntok\n")
+        expect_daemon_error(run_cli(args + ["--output", "t/x", "--token-file", whole, f]),
+                            "unauthorized")
+    # the token file is read first: its error is reported, not the missing socket
+    r = run_cli(["ping", "--socket", os.path.join(TMP, "no.sock"), "--token-file",
+                 os.path.join(TMP, "no.token")])
+    expect_local_error(r, "no.token")
+    check("no.sock" not in r.err, "connected before reading the token file: %r", r.err)
+    empty = os.path.join(TMP, "empty-first.token")
+    with open(empty, "w") as fh:
+        fh.write("\ntok\n")
+    r = run_cli(["ping", "--socket", d.sock_path, "--token-file", empty])
+    expect_local_error(r, "empty-first.token")
+
 if __name__ == "__main__":
     try:
         rc = R.run_with_daemon(tcp=True)
