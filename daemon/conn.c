@@ -105,24 +105,16 @@ static void slot_close_after(kx_slot *s) {
   s->conn->fatal = 1;
 }
 
-static void slot_set_error(kx_slot *s, const char *id, const kx_error *err) {
-  atomic_fetch_add(&s->conn->srv->stats.errors, 1);
-  if (kx_reply_error_frame(id, err, &s->buf, &s->len) < 0) {
-    s->buf = NULL;
-    s->len = 0;
-  }
+/* The slot's reply frame was built into buf/len with result rc (0, or -1 and buf NULL). */
+static void slot_set_reply(kx_slot *s, int rc) {
+  if (rc < 0)
+    slot_close_after(s); /* out of memory: a missing reply would break the order */
   slot_ready(s);
 }
 
-/* Takes ownership of a malloc'd JSON text. */
-static void slot_set_json(kx_slot *s, char *json) {
-  if (json == NULL || kx_reply_frame(json, strlen(json), &s->buf, &s->len) < 0) {
-    s->buf = NULL;
-    s->len = 0;
-    slot_close_after(s); /* out of memory: a missing reply would break the order */
-  }
-  free(json);
-  slot_ready(s);
+static void slot_set_error(kx_slot *s, const char *id, const kx_error *err) {
+  atomic_fetch_add(&s->conn->srv->stats.errors, 1);
+  slot_set_reply(s, kx_reply_error_frame(id, err, &s->buf, &s->len));
 }
 
 static const char *slot_id(const kx_slot *s) { return s->req.has_id ? s->req.id : NULL; }
@@ -194,22 +186,29 @@ static void job_work(kx_pool_job *j) {
   kx_frame_free(&s->frame); /* free the payload here, not on the loop thread */
 }
 
-static char *export_reply_json(const kx_slot *s) {
-  cJSON *o = cJSON_CreateObject();
-  if (o == NULL)
-    return NULL;
-  if (s->req.has_id)
-    cJSON_AddStringToObject(o, "id", s->req.id);
-  cJSON_AddBoolToObject(o, "ok", 1);
-  cJSON *paths = cJSON_AddArrayToObject(o, "paths");
-  for (int i = 0; paths != NULL && i < s->res.n_paths; i++)
-    cJSON_AddItemToArray(paths, cJSON_CreateString(s->res.paths[i]));
-  cJSON_AddNumberToObject(o, "samples", s->res.samples);
-  cJSON_AddNumberToObject(o, "frames", s->res.frames);
-  cJSON_AddNumberToObject(o, "elapsed_ms", (double)(uv_hrtime() - s->t0) / 1e6);
-  char *txt = cJSON_PrintUnformatted(o);
-  cJSON_Delete(o);
-  return txt;
+static int export_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
+  cJSON *o = kx_reply_begin(slot_id(s), 1);
+  cJSON *paths = o != NULL ? cJSON_AddArrayToObject(o, "paths") : NULL;
+  int ok = paths != NULL;
+  for (int i = 0; ok && i < s->res.n_paths; i++)
+    ok = cJSON_AddItemToArray(paths, cJSON_CreateString(s->res.paths[i]));
+  ok = ok && cJSON_AddNumberToObject(o, "samples", s->res.samples) != NULL &&
+       cJSON_AddNumberToObject(o, "frames", s->res.frames) != NULL &&
+       cJSON_AddNumberToObject(o, "elapsed_ms", (double)(uv_hrtime() - s->t0) / 1e6) != NULL;
+  if (!ok) {
+    cJSON_Delete(o);
+    o = NULL;
+  }
+  return kx_reply_end(o, out, out_len);
+}
+
+static int ping_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
+  cJSON *o = kx_reply_begin(slot_id(s), 1);
+  if (o != NULL && cJSON_AddStringToObject(o, "version", KXP_VERSION) == NULL) {
+    cJSON_Delete(o);
+    o = NULL;
+  }
+  return kx_reply_end(o, out, out_len);
 }
 
 static void job_done(kx_pool_job *j) {
@@ -221,7 +220,7 @@ static void job_done(kx_pool_job *j) {
     s->done = 1; /* result dropped; freed with the connection */
   } else {
     if (s->rc == 0)
-      slot_set_json(s, export_reply_json(s));
+      slot_set_reply(s, export_reply(s, &s->buf, &s->len));
     else
       slot_set_error(s, slot_id(s), &s->err);
     kx_job_result_free(&s->res);
@@ -263,24 +262,14 @@ static void handle_frame(kx_conn *c, kx_frame *f) {
                        &err) < 0)
     goto error;
   switch (s->req.op) {
-  case KX_OP_PING: {
-    cJSON *o = cJSON_CreateObject();
-    if (o != NULL) {
-      if (s->req.has_id)
-        cJSON_AddStringToObject(o, "id", s->req.id);
-      cJSON_AddBoolToObject(o, "ok", 1);
-      cJSON_AddStringToObject(o, "version", KXP_VERSION);
-    }
-    char *txt = o != NULL ? cJSON_PrintUnformatted(o) : NULL;
-    cJSON_Delete(o);
+  case KX_OP_PING:
     kx_frame_free(&s->frame);
-    slot_set_json(s, txt);
+    slot_set_reply(s, ping_reply(s, &s->buf, &s->len));
     return;
-  }
   case KX_OP_STATS:
     kx_frame_free(&s->frame);
-    slot_set_json(s, kx_stats_reply_json(&srv->stats, slot_id(s), kx_pool_queue_depth(&srv->pool),
-                                         kx_pool_busy(&srv->pool), uv_hrtime()));
+    slot_set_reply(s, kx_stats_reply(&srv->stats, slot_id(s), kx_pool_queue_depth(&srv->pool),
+                                     kx_pool_busy(&srv->pool), uv_hrtime(), &s->buf, &s->len));
     return;
   case KX_OP_EXPORT:
     if (srv->cfg->has_token &&

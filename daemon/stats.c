@@ -3,6 +3,8 @@
 
 #include <cjson/cJSON.h>
 
+#include "kxp.h"
+
 void kx_stats_init(kx_stats *s, uint64_t now_ns) {
   atomic_init(&s->requests, 0);
   atomic_init(&s->errors, 0);
@@ -21,26 +23,28 @@ static uint64_t get(const atomic_uint_fast64_t *c) {
   return atomic_load_explicit(c, memory_order_relaxed);
 }
 
-char *kx_stats_reply_json(const kx_stats *s, const char *id, uint64_t queue_depth,
-                          uint64_t workers_busy, uint64_t now_ns) {
-  cJSON *o = cJSON_CreateObject();
-  if (o == NULL)
-    return NULL;
-  if (id != NULL)
-    cJSON_AddStringToObject(o, "id", id);
-  cJSON_AddBoolToObject(o, "ok", 1);
+int kx_stats_reply(const kx_stats *s, const char *id, uint64_t queue_depth,
+                   uint64_t workers_busy, uint64_t now_ns, uint8_t **out, size_t *out_len) {
   /* doubles are exact for counts below 2^53, which counters never reach */
-  cJSON_AddNumberToObject(o, "requests", (double)get(&s->requests));
-  cJSON_AddNumberToObject(o, "errors", (double)get(&s->errors));
-  cJSON_AddNumberToObject(o, "bytes_in", (double)get(&s->bytes_in));
-  cJSON_AddNumberToObject(o, "bytes_out", (double)get(&s->bytes_out));
-  cJSON_AddNumberToObject(o, "files_written", (double)get(&s->files_written));
-  cJSON_AddNumberToObject(o, "queue_depth", (double)queue_depth);
-  cJSON_AddNumberToObject(o, "workers_busy", (double)workers_busy);
-  cJSON_AddNumberToObject(o, "connections",
-                          (double)atomic_load_explicit(&s->connections, memory_order_relaxed));
-  cJSON_AddNumberToObject(o, "uptime_s", kx_stats_uptime_s(s, now_ns));
-  char *txt = cJSON_PrintUnformatted(o);
-  cJSON_Delete(o);
-  return txt;
+  const struct {
+    const char *key;
+    double value;
+  } fields[] = {
+      {"requests", (double)get(&s->requests)},
+      {"errors", (double)get(&s->errors)},
+      {"bytes_in", (double)get(&s->bytes_in)},
+      {"bytes_out", (double)get(&s->bytes_out)},
+      {"files_written", (double)get(&s->files_written)},
+      {"queue_depth", (double)queue_depth},
+      {"workers_busy", (double)workers_busy},
+      {"connections", (double)atomic_load_explicit(&s->connections, memory_order_relaxed)},
+      {"uptime_s", kx_stats_uptime_s(s, now_ns)},
+  };
+  cJSON *o = kx_reply_begin(id, 1);
+  for (size_t i = 0; o != NULL && i < sizeof fields / sizeof fields[0]; i++)
+    if (cJSON_AddNumberToObject(o, fields[i].key, fields[i].value) == NULL) {
+      cJSON_Delete(o);
+      o = NULL;
+    }
+  return kx_reply_end(o, out, out_len);
 }

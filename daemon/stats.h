@@ -4,6 +4,7 @@
 #define KX_STATS_H
 
 #include <stdatomic.h>
+#include <stddef.h>
 #include <stdint.h>
 
 typedef struct kx_stats {
@@ -22,9 +23,9 @@ static inline void kx_stats_add(atomic_uint_fast64_t *c, uint64_t n) {
 }
 double kx_stats_uptime_s(const kx_stats *s, uint64_t now_ns);
 
-/* The `stats` reply object, {"id"?, "ok": true, counters...}, as malloc'd JSON text
- * (NULL when out of memory). queue_depth and workers_busy come from the pool. */
-char *kx_stats_reply_json(const kx_stats *s, const char *id, uint64_t queue_depth,
-                          uint64_t workers_busy, uint64_t now_ns);
+/* The `stats` reply, {"id"?, "ok": true, counters...}, as a malloc'd frame. Returns 0, or
+ * -1 (out of memory) with *out NULL. queue_depth and workers_busy come from the pool. */
+int kx_stats_reply(const kx_stats *s, const char *id, uint64_t queue_depth,
+                   uint64_t workers_busy, uint64_t now_ns, uint8_t **out, size_t *out_len);
 
 #endif

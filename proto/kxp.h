@@ -182,5 +182,14 @@ const char *kx_dtype_name(kx_dtype dt); /* "<f4", ... */
 int kx_reply_frame(const char *json, size_t json_len, uint8_t **out, size_t *out_len);
 /* {"id": id (omitted when NULL), "ok": false, "error": {"code", "message"}} as a frame. */
 int kx_reply_error_frame(const char *id, const kx_error *err, uint8_t **out, size_t *out_len);
+/* Building a reply with cJSON. kx_reply_begin makes {"id": id (omitted when NULL), "ok"}
+ * (NULL when out of memory); the caller adds its keys, checking every cJSON_Add* result,
+ * and passes the object to kx_reply_end, or NULL (after cJSON_Delete) when an add failed.
+ * kx_reply_end prints it unformatted, frames it into a malloc'd *out and deletes it.
+ * Returns 0, or -1 with *out NULL when obj is NULL or printing or framing failed: a reply
+ * never goes out with a key missing. */
+struct cJSON;
+struct cJSON *kx_reply_begin(const char *id, int ok);
+int kx_reply_end(struct cJSON *obj, uint8_t **out, size_t *out_len);
 
 #endif

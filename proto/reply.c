@@ -21,23 +21,38 @@ int kx_reply_frame(const char *json, size_t json_len, uint8_t **out, size_t *out
   return 0;
 }
 
-int kx_reply_error_frame(const char *id, const kx_error *err, uint8_t **out, size_t *out_len) {
+cJSON *kx_reply_begin(const char *id, int ok) {
+  cJSON *o = cJSON_CreateObject();
+  if (o == NULL)
+    return NULL;
+  if ((id != NULL && cJSON_AddStringToObject(o, "id", id) == NULL) ||
+      cJSON_AddBoolToObject(o, "ok", ok) == NULL) {
+    cJSON_Delete(o);
+    return NULL;
+  }
+  return o;
+}
+
+int kx_reply_end(cJSON *obj, uint8_t **out, size_t *out_len) {
   *out = NULL;
   *out_len = 0;
-  cJSON *root = cJSON_CreateObject();
-  cJSON *e = NULL;
-  int ok = root != NULL;
-  if (ok && id != NULL)
-    ok = cJSON_AddStringToObject(root, "id", id) != NULL;
-  ok = ok && cJSON_AddFalseToObject(root, "ok") != NULL;
-  ok = ok && (e = cJSON_AddObjectToObject(root, "error")) != NULL;
-  ok = ok && cJSON_AddStringToObject(e, "code", kx_code_name(err->code)) != NULL;
-  ok = ok && cJSON_AddStringToObject(e, "message", err->message) != NULL;
-  char *text = ok ? cJSON_PrintUnformatted(root) : NULL;
-  cJSON_Delete(root);
+  char *text = obj != NULL ? cJSON_PrintUnformatted(obj) : NULL;
+  cJSON_Delete(obj);
   if (text == NULL)
     return -1;
   int rc = kx_reply_frame(text, strlen(text), out, out_len);
   cJSON_free(text);
   return rc;
+}
+
+int kx_reply_error_frame(const char *id, const kx_error *err, uint8_t **out, size_t *out_len) {
+  cJSON *root = kx_reply_begin(id, 0);
+  cJSON *e = root != NULL ? cJSON_AddObjectToObject(root, "error") : NULL;
+  int ok = e != NULL && cJSON_AddStringToObject(e, "code", kx_code_name(err->code)) != NULL &&
+           cJSON_AddStringToObject(e, "message", err->message) != NULL;
+  if (!ok) {
+    cJSON_Delete(root);
+    root = NULL;
+  }
+  return kx_reply_end(root, out, out_len);
 }
