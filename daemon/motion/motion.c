@@ -51,6 +51,8 @@ typedef struct src {
   size_t count;          /* values in the slice */
   int ndim;              /* per-sample shape (leading B removed) */
   const uint64_t *shape;
+  float *f32;            /* float32 copy made while validating (NULL: not needed); owned
+                            here until taken by the motion */
 } src;
 
 static const struct known *known_find(const char *name) {
@@ -59,6 +61,7 @@ static const struct known *known_find(const char *name) {
   return NULL;
 }
 
+/* One value of the slice, for the few read from an array that was only validated. */
 static double value_at(const src *s, size_t i) {
   const uint8_t *p = s->base + i * kx_dtype_size(s->d->dtype);
   switch (s->d->dtype) {
@@ -81,6 +84,7 @@ static int is_float(kx_dtype dt) { return dt == KX_DT_F4 || dt == KX_DT_F8; }
 static int slice(const kx_request *req, const uint8_t *payload, const kx_array_desc *d,
                  int sample, const kx_skeleton *in, src *s, kx_error *err) {
   int lead = req->batched ? 1 : 0;
+  memset(s, 0, sizeof *s);
   s->d = d;
   s->k = known_find(d->name);
   if (d->ndim < lead || d->ndim > KX_MAX_DIMS || (lead && d->shape[0] != req->B))
@@ -157,7 +161,59 @@ static void locate(char *buf, size_t cap, const src *s, int sample, const kx_ske
   snprintf(buf + len, cap - len, a0 < s->ndim ? ")]" : "]");
 }
 
-static int validate(const src *s, int sample, const kx_skeleton *in, uint64_t T,
+static void *alloc_array(size_t n, size_t item);
+
+/* Reads every value of a float array once: finite (and within float32 for <f8), stored as
+ * float32 in dst (NULL: check only), and for rotation arrays each 3x3 checked on the
+ * doubles just read. Inlined with a constant f8, so each dtype gets its own loop with no
+ * per-value dtype switch. */
+static inline __attribute__((always_inline)) int check_floats(const src *s, const int f8,
+                                                              float *dst, int sample,
+                                                              const kx_skeleton *in,
+                                                              uint64_t T, kx_error *err) {
+  const size_t item = f8 ? sizeof(double) : sizeof(float);
+  const int rot = s->k && s->k->kind == KIND_ROT;
+  const size_t block = rot ? 9 : 1; /* slice() checked count = T·J·9 for rotations */
+  char where[256];
+  for (size_t b = 0; b < s->count; b += block) {
+    double r[9];
+    for (size_t c = 0; c < block; c++) {
+      const uint8_t *p = s->base + (b + c) * item;
+      double v;
+      if (f8) {
+        memcpy(&v, p, sizeof v);
+      } else {
+        float f;
+        memcpy(&f, p, sizeof f);
+        v = f;
+      }
+      if (!isfinite(v)) {
+        locate(where, sizeof where, s, sample, in, T, b + c);
+        return kx_fail(err, KX_E_BAD_VALUES, "%s: value %g is not finite", where, v);
+      }
+      if (f8 && fabs(v) > FLT_MAX) {
+        locate(where, sizeof where, s, sample, in, T, b + c);
+        return kx_fail(err, KX_E_BAD_VALUES, "%s: value %g overflows float32", where, v);
+      }
+      r[c] = v;
+      if (dst) dst[b + c] = (float)v;
+    }
+    if (rot) {
+      double eo, ed;
+      kx_mat3_rotation_error(r, &eo, &ed);
+      if (eo > KX_ROTATION_TOLERANCE || ed > KX_ROTATION_TOLERANCE) {
+        locate(where, sizeof where, s, sample, in, T, b);
+        return kx_fail(err, KX_E_BAD_VALUES,
+                       "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)", where, eo,
+                       kx_mat3_det(r));
+      }
+    }
+  }
+  return 0;
+}
+
+/* Validates a slice; for float arrays the motion uses (need), also converts it to s->f32. */
+static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int need,
                     kx_error *err) {
   char where[256];
   if (!is_float(s->d->dtype)) {
@@ -170,36 +226,10 @@ static int validate(const src *s, int sample, const kx_skeleton *in, uint64_t T,
     }
     return 0;
   }
-  int f8 = s->d->dtype == KX_DT_F8;
-  for (size_t i = 0; i < s->count; i++) {
-    double v = value_at(s, i);
-    if (!isfinite(v)) {
-      locate(where, sizeof where, s, sample, in, T, i);
-      return kx_fail(err, KX_E_BAD_VALUES, "%s: value %g is not finite", where, v);
-    }
-    if (f8 && fabs(v) > FLT_MAX) {
-      locate(where, sizeof where, s, sample, in, T, i);
-      return kx_fail(err, KX_E_BAD_VALUES, "%s: value %g overflows float32", where, v);
-    }
-  }
-  if (s->k && s->k->kind == KIND_ROT) {
-    for (size_t m = 0; m < s->count / 9; m++) {
-      double r[9], eo, ed;
-      for (int c = 0; c < 9; c++) r[c] = value_at(s, m * 9 + (size_t)c);
-      kx_mat3_rotation_error(r, &eo, &ed);
-      if (eo > KX_ROTATION_TOLERANCE || ed > KX_ROTATION_TOLERANCE) {
-        locate(where, sizeof where, s, sample, in, T, m * 9);
-        return kx_fail(err, KX_E_BAD_VALUES,
-                       "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)", where, eo,
-                       kx_mat3_det(r));
-      }
-    }
-  }
-  return 0;
-}
-
-static void to_f32(const src *s, float *out) {
-  for (size_t i = 0; i < s->count; i++) out[i] = (float)value_at(s, i);
+  if (need && !(s->f32 = alloc_array(s->count, sizeof(float))))
+    return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
+  return s->d->dtype == KX_DT_F8 ? check_floats(s, 1, s->f32, sample, in, T, err)
+                                 : check_floats(s, 0, s->f32, sample, in, T, err);
 }
 
 static void *alloc_array(size_t n, size_t item) {
@@ -293,26 +323,27 @@ void kx_motion_free(kx_motion *m) {
   memset(m, 0, sizeof *m);
 }
 
-static const src *find_src(const src *srcs, int n, const char *name) {
+static src *find_src(src *srcs, int n, const char *name) {
   for (int i = 0; i < n; i++)
     if (strcmp(srcs[i].d->name, name) == 0) return &srcs[i];
   return NULL;
 }
 
-static float *f32_copy(const src *s) {
-  float *out = alloc_array(s->count, sizeof(float));
-  if (out) to_f32(s, out);
-  return out;
+/* The slice's float32 copy, now owned by the caller. */
+static float *take(src *s) {
+  float *p = s->f32;
+  s->f32 = NULL;
+  return p;
 }
 
-static int copy_extras(kx_motion *m, const src *srcs, int n, kx_error *err) {
+static int copy_extras(kx_motion *m, src *srcs, int n, kx_error *err) {
   int n_extras = 0;
   for (int i = 0; i < n; i++) n_extras += srcs[i].k == NULL;
   if (n_extras == 0) return 0;
   m->extras = calloc((size_t)n_extras, sizeof *m->extras);
   if (!m->extras) return kx_fail(err, KX_E_INTERNAL, "out of memory");
   for (int i = 0; i < n; i++) {
-    const src *s = &srcs[i];
+    src *s = &srcs[i];
     if (s->k) continue;
     kx_extra_array *e = &m->extras[m->n_extras];
     snprintf(e->name, sizeof e->name, "%s", s->d->name);
@@ -320,14 +351,11 @@ static int copy_extras(kx_motion *m, const src *srcs, int n, kx_error *err) {
     e->ndim = s->ndim;
     for (int a = 0; a < s->ndim; a++) e->shape[a] = s->shape[a];
     size_t item = kx_dtype_size(e->dtype);
-    e->data = alloc_array(s->count, item);
+    e->data = is_float(s->d->dtype) ? take(s) : alloc_array(s->count, item);
     if (!e->data) return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
     e->nbytes = s->count * item;
     m->n_extras++;
-    if (is_float(s->d->dtype))
-      to_f32(s, e->data);
-    else
-      memcpy(e->data, s->base, s->count);
+    if (!is_float(s->d->dtype)) memcpy(e->data, s->base, s->count);
   }
   return 0;
 }
@@ -346,25 +374,17 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
   if (!m->local_rot_mats || !m->global_rot_mats || !m->posed_joints) return -1;
   float *derived = NULL; /* [T,30,3,3] locals from the globals, only without local_rot_mats */
   if (!s_local) {
-    float *g30 = f32_copy(s_global);
     derived = alloc_array((size_t)T * Jin * 9, sizeof(float));
-    if (g30 && derived) kx_motion_local_from_global(in, T, g30, derived);
-    free(g30);
-    if (!g30 || !derived) {
-      free(derived);
-      return -1;
-    }
+    if (!derived) return -1;
+    kx_motion_local_from_global(in, T, s_global->f32, derived);
   }
+  const float *l30 = s_local ? s_local->f32 : derived;
   for (int t = 0; t < T; t++) {
     float *l77 = m->local_rot_mats + (size_t)t * J * 9;
     memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
     for (int j = 0; j < Jin; j++) {
-      float *dst = l77 + (size_t)in->index_in_somaskel77[j] * 9;
-      size_t at = ((size_t)t * Jin + j) * 9;
-      if (derived)
-        memcpy(dst, derived + at, 9 * sizeof(float));
-      else
-        for (int c = 0; c < 9; c++) dst[c] = (float)value_at(s_local, at + (size_t)c);
+      memcpy(l77 + (size_t)in->index_in_somaskel77[j] * 9, l30 + ((size_t)t * Jin + j) * 9,
+             9 * sizeof(float));
     }
   }
   free(derived);
@@ -373,16 +393,16 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
   return 0;
 }
 
-static int normalise(const kx_request *req, const kx_skeleton *in, const src *srcs, int n,
+static int normalise(const kx_request *req, const kx_skeleton *in, src *srcs, int n,
                      kx_motion *m, kx_error *err) {
   const int T = (int)req->T, Jin = in->num_joints;
-  const src *s_local = find_src(srcs, n, "local_rot_mats");
-  const src *s_global = find_src(srcs, n, "global_rot_mats");
-  const src *s_posed = find_src(srcs, n, "posed_joints");
-  const src *s_root = find_src(srcs, n, "root_positions");
-  const src *s_fc = find_src(srcs, n, "foot_contacts");
-  const src *s_smooth = find_src(srcs, n, "smooth_root_pos");
-  const src *s_head = find_src(srcs, n, "global_root_heading");
+  src *s_local = find_src(srcs, n, "local_rot_mats");
+  src *s_global = find_src(srcs, n, "global_rot_mats");
+  src *s_posed = find_src(srcs, n, "posed_joints");
+  src *s_root = find_src(srcs, n, "root_positions");
+  src *s_fc = find_src(srcs, n, "foot_contacts");
+  src *s_smooth = find_src(srcs, n, "smooth_root_pos");
+  src *s_head = find_src(srcs, n, "global_root_heading");
   if (!s_local && !s_global)
     return kx_fail(err, KX_E_BAD_REQUEST, "arrays: local_rot_mats or global_rot_mats is required");
   const size_t rot_n = (size_t)T * Jin * 9;
@@ -393,9 +413,10 @@ static int normalise(const kx_request *req, const kx_skeleton *in, const src *sr
     for (int c = 0; c < 3; c++) {
       float v;
       if (s_root)
-        v = (float)value_at(s_root, (size_t)t * 3 + c);
-      else if (s_posed)
-        v = (float)value_at(s_posed, (size_t)t * Jin * 3 + c);
+        v = s_root->f32[(size_t)t * 3 + c];
+      else if (s_posed) /* SOMA30 only validates posed_joints: read its root column */
+        v = s_posed->f32 ? s_posed->f32[(size_t)t * Jin * 3 + c]
+                         : (float)value_at(s_posed, (size_t)t * Jin * 3 + c);
       else
         v = (float)in->neutral_joints[0][c];
       m->root_positions[(size_t)t * 3 + c] = v;
@@ -406,13 +427,13 @@ static int normalise(const kx_request *req, const kx_skeleton *in, const src *sr
   } else {
     /* on the input skeleton: what was sent is copied, the other derived */
     m->skel = in;
-    m->local_rot_mats = s_local ? f32_copy(s_local) : alloc_array(rot_n, sizeof(float));
-    m->global_rot_mats = s_global ? f32_copy(s_global) : alloc_array(rot_n, sizeof(float));
+    m->local_rot_mats = s_local ? take(s_local) : alloc_array(rot_n, sizeof(float));
+    m->global_rot_mats = s_global ? take(s_global) : alloc_array(rot_n, sizeof(float));
     if (!m->local_rot_mats || !m->global_rot_mats) goto oom;
     if (!s_local) kx_motion_local_from_global(in, T, m->global_rot_mats, m->local_rot_mats);
     if (!s_global) kx_motion_global_from_local(in, T, m->local_rot_mats, m->global_rot_mats);
     if (s_posed) {
-      m->posed_joints = f32_copy(s_posed);
+      m->posed_joints = take(s_posed);
       if (!m->posed_joints) goto oom;
     } else {
       m->posed_joints = alloc_array((size_t)T * Jin * 3, sizeof(float));
@@ -427,8 +448,8 @@ static int normalise(const kx_request *req, const kx_skeleton *in, const src *sr
     if (!m->foot_contacts) goto oom;
     memcpy(m->foot_contacts, s_fc->base, s_fc->count); /* validated 0/1 */
   }
-  if (s_smooth && !(m->smooth_root_pos = f32_copy(s_smooth))) goto oom;
-  if (s_head && !(m->global_root_heading = f32_copy(s_head))) goto oom;
+  if (s_smooth) m->smooth_root_pos = take(s_smooth);
+  if (s_head) m->global_root_heading = take(s_head);
   return copy_extras(m, srcs, n, err);
 
 oom: /* the caller frees what the motion holds */
@@ -458,8 +479,18 @@ int kx_motion_from_request(const kx_request *req, const uint8_t *payload, int sa
   int n = req->n_arrays;
   for (int i = 0; i < n; i++)
     if (slice(req, payload, &req->arrays[i], sample, in, &srcs[i], err) != 0) return -1;
-  for (int i = 0; i < n; i++)
-    if (validate(&srcs[i], sample, in, req->T, err) != 0) return -1;
+  /* SOMA30 is rebuilt on 77 joints from the local rotations: its posed_joints, and its
+   * globals when locals came too, are validated but not converted */
+  const int soma30 = in->id == KX_SKEL_SOMA30;
+  const int has_local = kx_request_array(req, "local_rot_mats") != NULL;
+  int rc = 0;
+  for (int i = 0; i < n && rc == 0; i++) {
+    const src *s = &srcs[i];
+    int unused = soma30 && s->k &&
+                 (s->k->kind == KIND_JOINT_POS ||
+                  (has_local && strcmp(s->d->name, "global_rot_mats") == 0));
+    rc = validate(&srcs[i], sample, in, req->T, !unused, err);
+  }
 
   out->input_skeleton = req->skeleton;
   out->sample = sample;
@@ -471,9 +502,8 @@ int kx_motion_from_request(const kx_request *req, const uint8_t *payload, int sa
   out->opts.amass_z_up = req->amass_z_up;
   out->opts.n_betas = req->n_betas;
   out->opts.betas = req->n_betas > 0 ? req->betas : NULL;
-  if (normalise(req, in, srcs, n, out, err) != 0) {
-    kx_motion_free(out);
-    return -1;
-  }
-  return 0;
+  if (rc == 0) rc = normalise(req, in, srcs, n, out, err);
+  if (rc != 0) kx_motion_free(out);
+  for (int i = 0; i < n; i++) free(srcs[i].f32); /* what the motion did not take */
+  return rc;
 }

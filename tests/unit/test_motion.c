@@ -396,6 +396,35 @@ static void test_validation_reflection(void **state) {
   b_free(&b);
 }
 
+/* A NaN inside a rotation matrix is reported as a value that is not finite (checked as it
+ * is read, before that matrix's rotation check), also for <f8 input. */
+static void test_validation_nan_in_rotation(void **state) {
+  (void)state;
+  builder b;
+  void *g;
+  soma_request(&b, 1, 4, &g, NULL, NULL);
+  put_f32(g, (size_t)(3 * 30 + 7) * 9 + 4, NAN); /* frame 3, joint 7 (Jaw), m11 */
+  expect_error(&b, 0, KX_E_BAD_VALUES,
+               "global_rot_mats[sample 0, frame 3, joint 7 (Jaw)]: value nan is not finite");
+  b_free(&b);
+
+  const uint32_t T = 2;
+  const size_t n = (size_t)T * 30 * 9;
+  float *loc = random_rots((size_t)T * 30);
+  double *loc64 = malloc(n * sizeof(double));
+  assert_non_null(loc64);
+  for (size_t i = 0; i < n; i++) loc64[i] = loc[i];
+  loc64[(size_t)(1 * 30 + 2) * 9 + 8] = -INFINITY; /* frame 1, joint 2 (Spine2), m22 */
+  uint64_t sl[4] = {T, 30, 3, 3};
+  b_init(&b, KX_SKEL_SOMA30, 0, 1, T);
+  b_add(&b, "local_rot_mats", KX_DT_F8, 4, sl, loc64);
+  expect_error(&b, 0, KX_E_BAD_VALUES,
+               "local_rot_mats[sample 0, frame 1, joint 2 (Spine2)]: value -inf is not finite");
+  b_free(&b);
+  free(loc);
+  free(loc64);
+}
+
 static void test_validation_bool(void **state) {
   (void)state;
   builder b;
@@ -712,6 +741,7 @@ int main(void) {
       cmocka_unit_test(test_validation_nan_posed),
       cmocka_unit_test(test_validation_scaled_rotation),
       cmocka_unit_test(test_validation_reflection),
+      cmocka_unit_test(test_validation_nan_in_rotation),
       cmocka_unit_test(test_validation_bool),
       cmocka_unit_test(test_validation_extras_and_f8),
       cmocka_unit_test(test_batched_slicing_and_extras),
