@@ -54,13 +54,19 @@ static void conn_unref(kx_conn *c) {
     c->head = s->next;
     slot_free(s);
   }
-  kx_decoder_reset(&c->dec);
-  free(c->rbuf);
   free(c);
   kx_server_conn_freed(srv);
 }
 
-static void on_close(uv_handle_t *h) { conn_unref(h->data); }
+/* Nothing is read any more: the read buffer and a partly received frame (up to a whole
+ * payload) go now, not when the last job holding the connection comes back. */
+static void on_close(uv_handle_t *h) {
+  kx_conn *c = h->data;
+  kx_decoder_reset(&c->dec);
+  free(c->rbuf);
+  c->rbuf = NULL;
+  conn_unref(c);
+}
 
 void kx_conn_close(kx_conn *c) {
   if (c->closing)
@@ -440,11 +446,6 @@ int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy) {
     srv->conns->prev = c;
   srv->conns = c;
   kx_decoder_init(&c->dec, srv->cfg->max_header, srv->cfg->max_payload);
-  c->rbuf = malloc(KX_READ_BUFFER);
-  if (c->rbuf == NULL) {
-    kx_conn_close(c);
-    return UV_ENOMEM;
-  }
   if ((rc = uv_accept(listener, &c->u.stream)) != 0) {
     kx_conn_close(c);
     return rc;
@@ -463,6 +464,11 @@ int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy) {
     slot_set_error(s, NULL, &err);
     conn_flush(c);
     return 0;
+  }
+  c->rbuf = malloc(KX_READ_BUFFER); /* only a served connection reads requests */
+  if (c->rbuf == NULL) {
+    kx_conn_close(c);
+    return UV_ENOMEM;
   }
   c->counted = 1;
   srv->n_served++;
