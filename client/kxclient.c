@@ -34,6 +34,7 @@
 struct kx_client {
   int fd;
   int timeout_ms;
+  int peer_closed; /* the daemon closed while a request was being written */
   char *token;
   char peer[300]; /* "unix:/path" or "host:port", for messages */
   kx_decoder dec;
@@ -465,11 +466,34 @@ static int fail_closed(kx_client *c, kx_error *err, const char *what) {
   return kx_fail(err, KX_E_IO_ERROR, "%s %s: connection closed by the daemon", what, c->peer);
 }
 
+/* After EPIPE/ECONNRESET on a write: 1 when bytes from the daemon are waiting to be read.
+ * The daemon closes mid-request after a frame error (too_large) and when it is busy or
+ * shutting down, and in each case it sends its reply before closing; that reply, not
+ * "connection closed", is what the caller must see. A closed peer has nothing more to
+ * send once its bytes are here, so the wait is short: the client's timeout, at most 2 s. */
+static int reply_waiting(kx_client *c) {
+  if (c->rpos < c->rlen)
+    return 1;
+  int cap = c->timeout_ms > 0 && c->timeout_ms < 2000 ? c->timeout_ms : 2000;
+  if (wait_fd(c->fd, POLLIN, cap) <= 0)
+    return 0;
+  char b;
+  ssize_t n;
+  do
+    n = recv(c->fd, &b, 1, MSG_PEEK | MSG_DONTWAIT);
+  while (n < 0 && errno == EINTR);
+  return n > 0;
+}
+
 /* Writes every iovec, however the kernel splits it. sendmsg with MSG_NOSIGNAL is writev
- * that reports a closed peer as EPIPE instead of killing the process with SIGPIPE. */
+ * that reports a closed peer as EPIPE instead of killing the process with SIGPIPE.
+ * Returns 0 also when the daemon closed mid-write but answered first (reply_waiting): the
+ * request is over and its reply is next in line for kx_client_recv_reply. */
 static int send_all(kx_client *c, struct iovec *iov, int iovcnt, kx_error *err) {
   if (c->fd < 0)
     return kx_fail(err, KX_E_IO_ERROR, "send %s: the connection is closed", c->peer);
+  if (c->peer_closed)
+    return fail_closed(c, err, "send");
   while (iovcnt > 0) {
     if (iov->iov_len == 0) {
       iov++;
@@ -491,8 +515,10 @@ static int send_all(kx_client *c, struct iovec *iov, int iovcnt, kx_error *err) 
           return kx_fail(err, KX_E_IO_ERROR, "send %s: poll: %s", c->peer, strerror(errno));
         continue;
       }
-      if (errno == EPIPE || errno == ECONNRESET)
-        return fail_closed(c, err, "send");
+      if (errno == EPIPE || errno == ECONNRESET) {
+        c->peer_closed = 1;
+        return reply_waiting(c) ? 0 : fail_closed(c, err, "send");
+      }
       return kx_fail(err, KX_E_IO_ERROR, "send %s: %s", c->peer, strerror(errno));
     }
     size_t left = (size_t)n;

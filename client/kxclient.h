@@ -7,6 +7,11 @@
  *
  * Pipelining: kx_client_send_* only write a request; kx_client_recv_reply reads the next
  * reply. A caller may send N requests and then read N replies, which come back in order.
+ * When the daemon closes the connection while a request is still being written (it does so
+ * after too_large, busy or shutting_down, having sent that error first), the send returns 0
+ * as long as the daemon's bytes have arrived (waiting at most min(timeout, 2 s)): the next
+ * kx_client_recv_reply calls return the replies it sent, ending with its error. Later sends
+ * on that connection fail with io_error.
  * Not thread-safe: one client per thread. */
 #ifndef KX_CLIENT_H
 #define KX_CLIENT_H

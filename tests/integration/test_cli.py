@@ -306,6 +306,23 @@ def test_token_file_first_line(d):
     r = run_cli(["ping", "--socket", d.sock_path, "--token-file", empty])
     expect_local_error(r, "empty-first.token")
 
+
+@R.test
+def test_too_large_while_writing(d):
+    """a daemon that refuses the payload and closes mid-write: `error: too_large`, exit 2"""
+    a = kxtest.load_example(G1)
+    big = os.path.join(TMP, "big.npz")
+    # 16 MiB of payload: far more than the socket buffers, so the CLI is still writing when
+    # the daemon answers after the frame prefix and closes
+    np.savez(big, **a, padding=np.zeros(4 << 20, dtype=np.float32))
+    with kxtest.Daemon(args=["--max-payload", "1K"]) as td:
+        for f in (big, kxtest.example_path(G1)):
+            r = run_cli(["push", "--socket", td.sock_path, "--skeleton", "g1skel34", "--output",
+                         "t/big", f])
+            expect_daemon_error(r, "too_large")
+            check("payload_len" in r.err, "message does not name payload_len: %r", r.err)
+        check(not kxtest.snapshot(td.root), "a refused push wrote files")
+
 if __name__ == "__main__":
     try:
         rc = R.run_with_daemon(tcp=True)

@@ -12,6 +12,7 @@
 #include <string.h>
 #include <sys/socket.h>
 #include <sys/un.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmocka.h>
@@ -470,6 +471,70 @@ static void test_recv_timeout_and_bad_reply(void **state) {
   kx_client_close(c);
 }
 
+/* The daemon answers too_large after the prefix and closes while the client is still
+ * writing the payload: the send is not an io_error, the reply carries the daemon's code. */
+static void test_daemon_closes_mid_write(void **state) {
+  fake *f = *state;
+  kx_client *c;
+  kx_error err;
+  const char *too_large = "{\"ok\":false,\"error\":{\"code\":\"too_large\",\"message\":"
+                          "\"frame: payload_len 33554432 exceeds the limit of 1000 bytes\"}}";
+  enum { N = 32 << 20 }; /* far more than a socket buffer holds */
+  uint8_t *big = calloc(1, N);
+  assert_non_null(big);
+  kx_client_array arr = {.name = "x", .dtype = "|u1", .ndim = 1, .shape = {N}, .data = big};
+  kx_export_opts o = {.skeleton = "somaskel30", .output = "a", .n_formats = -1};
+
+  assert_int_equal(kx_client_connect_unix(f->path, 5000, &c, &err), 0);
+  pid_t pid = fork();
+  assert_true(pid >= 0);
+  if (pid == 0) { /* the "daemon": read the prefix, answer, close with the rest unread */
+    int sfd = accept(f->lfd, NULL, NULL);
+    uint8_t prefix[KXP_PREFIX_LEN];
+    size_t got = 0;
+    while (sfd >= 0 && got < sizeof prefix) {
+      ssize_t n = read(sfd, prefix + got, sizeof prefix - got);
+      if (n <= 0)
+        _exit(1);
+      got += (size_t)n;
+    }
+    uint8_t *buf;
+    size_t len;
+    if (sfd < 0 || kx_reply_frame(too_large, strlen(too_large), &buf, &len) != 0 ||
+        write(sfd, buf, len) != (ssize_t)len)
+      _exit(1);
+    _exit(0);
+  }
+  int rc = kx_client_send_export(c, &arr, 1, &o, &err);
+  if (rc != 0)
+    fail_msg("send: %s: %s", kx_code_name(err.code), err.message);
+  kx_reply r;
+  assert_int_equal(kx_client_recv_reply(c, &r, &err), 0);
+  assert_false(r.ok);
+  assert_int_equal(r.code, KX_E_TOO_LARGE);
+  assert_non_null(strstr(r.message, "payload_len"));
+  kx_reply_free(&r);
+  /* The connection is over: a further request is a plain io_error. */
+  assert_int_equal(kx_client_send_op(c, "ping", NULL, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "closed"));
+  int status;
+  assert_int_equal(waitpid(pid, &status, 0), pid);
+  assert_true(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  kx_client_close(c);
+
+  /* A daemon that closes without a word: the send fails with io_error, after a short wait. */
+  assert_int_equal(kx_client_connect_unix(f->path, 5000, &c, &err), 0);
+  int sfd = accept(f->lfd, NULL, NULL);
+  assert_true(sfd >= 0);
+  close(sfd);
+  assert_int_equal(kx_client_send_export(c, &arr, 1, &o, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "closed"));
+  kx_client_close(c);
+  free(big);
+}
+
 /* ---- connect errors --------------------------------------------------- */
 
 static void test_connect_missing_socket(void **state) {
@@ -537,6 +602,7 @@ int main(void) {
                                       fake_teardown),
       cmocka_unit_test_setup_teardown(test_ping_stats_helpers, fake_setup, fake_teardown),
       cmocka_unit_test_setup_teardown(test_recv_timeout_and_bad_reply, fake_setup, fake_teardown),
+      cmocka_unit_test_setup_teardown(test_daemon_closes_mid_write, fake_setup, fake_teardown),
       cmocka_unit_test(test_connect_missing_socket),
       cmocka_unit_test_setup_teardown(test_connect_refused_unix_and_tcp, fake_setup,
                                       fake_teardown),
