@@ -175,6 +175,26 @@ int kx_skel_joints(kx_skel_id id);
 size_t kx_dtype_size(kx_dtype dt);
 const char *kx_dtype_name(kx_dtype dt); /* "<f4", ... */
 
+/* The arrays the protocol knows, with their trailing shape after [B,]T. Any other name is
+ * passed through to the Kimodo NPZ. */
+typedef enum kx_array_kind {
+  KX_ARRAY_ROTATION,   /* [T,J,3,3] rotation matrices, <f4/<f8 */
+  KX_ARRAY_JOINTS,     /* [T,J,3] joint positions, <f4/<f8 */
+  KX_ARRAY_FRAME,      /* [T,w] one float vector per frame, <f4/<f8 */
+  KX_ARRAY_FRAME_BOOL, /* [T,w] booleans per frame, |b1/|u1 */
+} kx_array_kind;
+#define KX_KNOWN_J 0 /* in kx_known_array.rest: the skeleton's joint count */
+typedef struct kx_known_array {
+  const char *name;
+  kx_array_kind kind;
+  int per_joint; /* rest[0] is the joint count */
+  int width;     /* values per frame (per joint when per_joint) */
+  int nrest;     /* dimensions after [B,]T */
+  int rest[3];
+} kx_known_array;
+/* The known array of that name, NULL for a pass-through name. */
+const kx_known_array *kx_known_array_find(const char *name);
+
 /* ---- replies --------------------------------------------------------- */
 
 /* Encodes a complete reply frame (prefix + JSON, payload_len 0) into a malloc'd buffer.

@@ -58,26 +58,21 @@ const kx_array_desc *kx_request_array(const kx_request *req, const char *name) {
   return NULL;
 }
 
-/* Known arrays: trailing dims after [B,]T; KX_J stands for the joint count. */
-#define KX_J 0
-enum { KIND_FLOAT, KIND_BOOL };
-static const struct known_array {
-  const char *name;
-  int kind;
-  int nrest;
-  int rest[3];
-} kx_known[] = {
-    {"posed_joints", KIND_FLOAT, 2, {KX_J, 3}},
-    {"global_rot_mats", KIND_FLOAT, 3, {KX_J, 3, 3}},
-    {"local_rot_mats", KIND_FLOAT, 3, {KX_J, 3, 3}},
-    {"foot_contacts", KIND_BOOL, 1, {4}},
-    {"smooth_root_pos", KIND_FLOAT, 1, {3}},
-    {"root_positions", KIND_FLOAT, 1, {3}},
-    {"global_root_heading", KIND_FLOAT, 1, {2}},
+/* Known arrays: trailing dims after [B,]T; KX_J stands for the joint count. The one table
+ * of them (the motion normaliser reads it through kx_known_array_find). */
+#define KX_J KX_KNOWN_J
+static const kx_known_array kx_known[] = {
+    {"posed_joints", KX_ARRAY_JOINTS, 1, 3, 2, {KX_J, 3}},
+    {"global_rot_mats", KX_ARRAY_ROTATION, 1, 9, 3, {KX_J, 3, 3}},
+    {"local_rot_mats", KX_ARRAY_ROTATION, 1, 9, 3, {KX_J, 3, 3}},
+    {"foot_contacts", KX_ARRAY_FRAME_BOOL, 0, 4, 1, {4}},
+    {"smooth_root_pos", KX_ARRAY_FRAME, 0, 3, 1, {3}},
+    {"root_positions", KX_ARRAY_FRAME, 0, 3, 1, {3}},
+    {"global_root_heading", KX_ARRAY_FRAME, 0, 2, 1, {2}},
 };
 #define KX_N_KNOWN ((int)(sizeof kx_known / sizeof kx_known[0]))
 
-static const struct known_array *known_find(const char *name) {
+const kx_known_array *kx_known_array_find(const char *name) {
   for (int i = 0; i < KX_N_KNOWN; i++)
     if (strcmp(kx_known[i].name, name) == 0)
       return &kx_known[i];
@@ -120,7 +115,7 @@ static const char *shape_str(char *buf, size_t cap, const uint64_t *shape, int n
 }
 
 /* "[B,T,30,3,3]" (or "[T,J,3]" when J is 0 = not yet known) */
-static const char *pattern_str(char *buf, size_t cap, const struct known_array *k, int batched,
+static const char *pattern_str(char *buf, size_t cap, const kx_known_array *k, int batched,
                                uint32_t J) {
   size_t n = (size_t)snprintf(buf, cap, "[%sT", batched ? "B," : "");
   for (int i = 0; i < k->nrest && n < cap; i++) {
@@ -351,11 +346,11 @@ static int parse_desc(const cJSON *e, kx_array_desc *a, kx_error *err) {
   if (!found)
     return kx_fail(err, KX_E_BAD_DTYPE, "%s: unknown dtype \"%s\" (<f4, <f8, |b1, |u1)", nm,
                    q(dt->valuestring).s);
-  const struct known_array *k = known_find(nm);
-  if (k != NULL && k->kind == KIND_FLOAT && a->dtype != KX_DT_F4 && a->dtype != KX_DT_F8)
+  const kx_known_array *k = kx_known_array_find(nm);
+  if (k != NULL && k->kind != KX_ARRAY_FRAME_BOOL && a->dtype != KX_DT_F4 && a->dtype != KX_DT_F8)
     return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype \"%s\" not allowed (<f4 or <f8)", nm,
                    kx_dtype_name(a->dtype));
-  if (k != NULL && k->kind == KIND_BOOL && a->dtype != KX_DT_B1 && a->dtype != KX_DT_U1)
+  if (k != NULL && k->kind == KX_ARRAY_FRAME_BOOL && a->dtype != KX_DT_B1 && a->dtype != KX_DT_U1)
     return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype \"%s\" not allowed (|b1 or |u1)", nm,
                    kx_dtype_name(a->dtype));
 
@@ -467,7 +462,7 @@ static int check_layout(const kx_request *req, uint64_t payload_len, kx_error *e
 /* ---- arrays: shape rules ---------------------------------------------- */
 
 /* Does the shape have the known array's structure, batched or not (J not compared)? */
-static int structure_matches(const kx_array_desc *a, const struct known_array *k, int batched) {
+static int structure_matches(const kx_array_desc *a, const kx_known_array *k, int batched) {
   int lead = batched ? 2 : 1;
   if (a->ndim != lead + k->nrest)
     return 0;
@@ -477,7 +472,7 @@ static int structure_matches(const kx_array_desc *a, const struct known_array *k
   return 1;
 }
 
-static int shape_error(const kx_array_desc *a, const struct known_array *k, int batched,
+static int shape_error(const kx_array_desc *a, const kx_known_array *k, int batched,
                        int decided, uint32_t J, kx_error *err) {
   char got[160], p1[64], p2[64];
   shape_str(got, sizeof got, a->shape, a->ndim);
@@ -496,7 +491,7 @@ static int check_shapes(kx_request *req, int have_skel, kx_error *err) {
   /* Batched or not: decided by the first known array whose structure fits either way, so
    * a wrong array is reported against the layout the others use. */
   for (int i = 0; i < req->n_arrays && ref == NULL; i++) {
-    const struct known_array *k = known_find(req->arrays[i].name);
+    const kx_known_array *k = kx_known_array_find(req->arrays[i].name);
     if (k == NULL)
       continue;
     for (int b = 1; b >= 0 && ref == NULL; b--)
@@ -507,7 +502,7 @@ static int check_shapes(kx_request *req, int have_skel, kx_error *err) {
   }
   if (ref == NULL) {
     for (int i = 0; i < req->n_arrays; i++) {
-      const struct known_array *k = known_find(req->arrays[i].name);
+      const kx_known_array *k = kx_known_array_find(req->arrays[i].name);
       if (k != NULL)
         return shape_error(&req->arrays[i], k, 1, 0, J, err);
     }
@@ -524,7 +519,7 @@ static int check_shapes(kx_request *req, int have_skel, kx_error *err) {
   const kx_array_desc *jref = NULL; /* the array J was taken from when only a model fixed it */
   for (int i = 0; i < req->n_arrays; i++) {
     const kx_array_desc *a = &req->arrays[i];
-    const struct known_array *k = known_find(a->name);
+    const kx_known_array *k = kx_known_array_find(a->name);
     if (k == NULL)
       continue;
     if (!structure_matches(a, k, batched)) {
@@ -574,7 +569,7 @@ static int check_shapes(kx_request *req, int have_skel, kx_error *err) {
   /* Other arrays pass through per sample; in a batch each must be split along B. */
   for (int i = 0; i < req->n_arrays && batched; i++) {
     const kx_array_desc *a = &req->arrays[i];
-    if (known_find(a->name) != NULL)
+    if (kx_known_array_find(a->name) != NULL)
       continue;
     if (a->shape[0] != B) {
       char got[160];

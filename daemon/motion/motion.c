@@ -29,24 +29,10 @@
 /* Per-frame scratch in double lives on the stack; every Kimodo skeleton is far below. */
 #define KX_MOTION_MAX_JOINTS 128
 
-enum { KIND_ROT, KIND_JOINT_POS, KIND_FRAME_VEC, KIND_BOOL_FRAME, KIND_EXTRA };
-
-static const struct known {
-  const char *name;
-  int kind;
-  int width; /* trailing values per frame (per joint for joint arrays) */
-} kx_known_arrays[] = {
-    {"posed_joints", KIND_JOINT_POS, 3},   {"global_rot_mats", KIND_ROT, 9},
-    {"local_rot_mats", KIND_ROT, 9},       {"foot_contacts", KIND_BOOL_FRAME, 4},
-    {"smooth_root_pos", KIND_FRAME_VEC, 3}, {"root_positions", KIND_FRAME_VEC, 3},
-    {"global_root_heading", KIND_FRAME_VEC, 2},
-};
-#define KX_N_KNOWN_ARRAYS ((int)(sizeof kx_known_arrays / sizeof kx_known_arrays[0]))
-
 /* One array's slice for the sample being normalised. */
 typedef struct src {
   const kx_array_desc *d;
-  const struct known *k; /* NULL for pass-through arrays */
+  const kx_known_array *k; /* NULL for pass-through arrays */
   const uint8_t *base;
   size_t count;          /* values in the slice */
   int ndim;              /* per-sample shape (leading B removed) */
@@ -54,12 +40,6 @@ typedef struct src {
   float *f32;            /* float32 copy made while validating (NULL: not needed); owned
                             here until taken by the motion */
 } src;
-
-static const struct known *known_find(const char *name) {
-  for (int i = 0; i < KX_N_KNOWN_ARRAYS; i++)
-    if (strcmp(kx_known_arrays[i].name, name) == 0) return &kx_known_arrays[i];
-  return NULL;
-}
 
 /* One value of the slice, for the few read from an array that was only validated. */
 static double value_at(const src *s, size_t i) {
@@ -86,7 +66,7 @@ static int slice(const kx_request *req, const uint8_t *payload, const kx_array_d
   int lead = req->batched ? 1 : 0;
   memset(s, 0, sizeof *s);
   s->d = d;
-  s->k = known_find(d->name);
+  s->k = kx_known_array_find(d->name);
   if (d->ndim < lead || d->ndim > KX_MAX_DIMS || (lead && d->shape[0] != req->B))
     return kx_fail(err, KX_E_BAD_SHAPE, "%s: leading dimension must be B=%" PRIu32, d->name,
                    req->B);
@@ -109,12 +89,12 @@ static int slice(const kx_request *req, const uint8_t *payload, const kx_array_d
   s->base = payload + d->offset + (uint64_t)sample * count * item;
 
   if (s->k) { /* the parser checked these; the indexing below relies on them, so recheck */
-    int jointed = s->k->kind == KIND_ROT || s->k->kind == KIND_JOINT_POS;
-    uint64_t want = (uint64_t)req->T * (jointed ? (uint64_t)in->num_joints : 1) * s->k->width;
+    uint64_t want =
+        (uint64_t)req->T * (s->k->per_joint ? (uint64_t)in->num_joints : 1) * s->k->width;
     if (s->ndim < 2 || s->shape[0] != req->T || count != want)
       return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape does not match T=%" PRIu32 " and %d joints",
                      d->name, req->T, in->num_joints);
-    if (s->k->kind == KIND_BOOL_FRAME ? is_float(d->dtype) : !is_float(d->dtype))
+    if (s->k->kind == KX_ARRAY_FRAME_BOOL ? is_float(d->dtype) : !is_float(d->dtype))
       return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype %s not allowed", d->name,
                      kx_dtype_name(d->dtype));
   }
@@ -128,10 +108,9 @@ static void locate(char *buf, size_t cap, const src *s, int sample, const kx_ske
   if (n < 0 || (size_t)n >= cap) return;
   size_t len = (size_t)n;
   if (s->k) {
-    int jointed = s->k->kind == KIND_ROT || s->k->kind == KIND_JOINT_POS;
-    size_t per_frame = (jointed ? (size_t)in->num_joints : 1) * (size_t)s->k->width;
+    size_t per_frame = (s->k->per_joint ? (size_t)in->num_joints : 1) * (size_t)s->k->width;
     size_t f = i / per_frame, r = i % per_frame;
-    if (jointed) {
+    if (s->k->per_joint) {
       size_t j = r / (size_t)s->k->width;
       snprintf(buf + len, cap - len, ", frame %zu, joint %zu (%s)]", f, j, in->joint_names[j]);
     } else {
@@ -172,7 +151,7 @@ static inline __attribute__((always_inline)) int check_floats(const src *s, cons
                                                               const kx_skeleton *in,
                                                               uint64_t T, kx_error *err) {
   const size_t item = f8 ? sizeof(double) : sizeof(float);
-  const int rot = s->k && s->k->kind == KIND_ROT;
+  const int rot = s->k && s->k->kind == KX_ARRAY_ROTATION;
   const size_t block = rot ? 9 : 1; /* slice() checked count = T·J·9 for rotations */
   char where[256];
   for (size_t b = 0; b < s->count; b += block) {
@@ -487,7 +466,7 @@ int kx_motion_from_request(const kx_request *req, const uint8_t *payload, int sa
   for (int i = 0; i < n && rc == 0; i++) {
     const src *s = &srcs[i];
     int unused = soma30 && s->k &&
-                 (s->k->kind == KIND_JOINT_POS ||
+                 (s->k->kind == KX_ARRAY_JOINTS ||
                   (has_local && strcmp(s->d->name, "global_rot_mats") == 0));
     rc = validate(&srcs[i], sample, in, req->T, !unused, err);
   }
