@@ -35,6 +35,8 @@ enum {
 
 /* Process-wide so concurrent workers never pick the same temporary name. */
 static atomic_uint_fast64_t kx_tmp_counter;
+/* Set once openat2 fails with ENOSYS/EPERM, so the fallback does not try it every call. */
+static atomic_int kx_no_openat2;
 
 static const char *const kx_strip_exts[] = {".npz", ".bvh", ".csv"};
 
@@ -194,6 +196,18 @@ static int open_beneath(int root_fd, const char *dir) {
   return -EAGAIN;
 }
 
+/* Folder `name` (one component) in dfd, never through a symbolic link (-ELOOP for one). */
+static int open_component(int dfd, const char *name) {
+  int fd = openat(dfd, name, O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
+  if (fd >= 0) return fd;
+  int e = errno;
+  struct stat sb;
+  /* O_NOFOLLOW|O_DIRECTORY reports a link as ENOTDIR; tell the two apart. */
+  if ((e == ENOTDIR || e == ELOOP) && fstatat(dfd, name, &sb, AT_SYMLINK_NOFOLLOW) == 0)
+    e = S_ISLNK(sb.st_mode) ? ELOOP : ENOTDIR;
+  return -e;
+}
+
 /* The fallback: one component at a time, no symbolic link at all (-ELOOP for one). */
 static int walk_beneath(int root_fd, const char *dir) {
   int fd = openat(root_fd, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
@@ -214,17 +228,9 @@ static int walk_beneath(int root_fd, const char *dir) {
       }
       memcpy(comp, p, n);
       comp[n] = '\0';
-      int next = openat(fd, comp, O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
-      int e = errno;
-      if (next < 0) {
-        struct stat sb;
-        /* O_NOFOLLOW|O_DIRECTORY reports a link as ENOTDIR; tell the two apart. */
-        if ((e == ENOTDIR || e == ELOOP) && fstatat(fd, comp, &sb, AT_SYMLINK_NOFOLLOW) == 0)
-          e = S_ISLNK(sb.st_mode) ? ELOOP : ENOTDIR;
-        close(fd);
-        return -e;
-      }
+      int next = open_component(fd, comp);
       close(fd);
+      if (next < 0) return next;
       fd = next;
     }
     p = *slash ? slash + 1 : slash;
@@ -232,13 +238,18 @@ static int walk_beneath(int root_fd, const char *dir) {
   return fd;
 }
 
+static int have_openat2(void) {
+  return !atomic_load_explicit(&kx_no_openat2, memory_order_relaxed);
+}
+
 /* Returns a directory fd or -errno. */
 static int resolve_dir(int root_fd, const char *dir, int walk) {
   const char *d = *dir ? dir : ".";
-  if (!walk) {
+  if (!walk && have_openat2()) {
     int fd = open_beneath(root_fd, d);
     /* ENOSYS: kernel before 5.6; EPERM: seccomp filters of older container runtimes. */
     if (fd != -ENOSYS && fd != -EPERM) return fd;
+    atomic_store_explicit(&kx_no_openat2, 1, memory_order_relaxed);
   }
   return walk_beneath(root_fd, dir);
 }
@@ -299,9 +310,16 @@ void kx_stage_init(kx_stage *st, int root_fd, int overwrite, int do_fsync) {
   st->root_fd = root_fd;
   st->overwrite = overwrite;
   st->fsync = do_fsync;
+  st->dir_fd = -1;
+}
+
+static void cache_drop(kx_stage *st) {
+  if (st->dir_fd >= 0) close(st->dir_fd);
+  st->dir_fd = -1;
 }
 
 void kx_stage_free(kx_stage *st) {
+  cache_drop(st);
   free(st->files);
   free(st->dirs);
   st->files = NULL;
@@ -309,13 +327,15 @@ void kx_stage_free(kx_stage *st) {
   st->n_files = st->cap_files = st->n_dirs = st->cap_dirs = 0;
 }
 
-/* Defensive: rel comes from kx_paths_output, but the stage never trusts it. */
+/* Defensive: rel comes from kx_paths_output, but the stage never trusts it. The folder
+ * part must leave room for a temporary's name beside the target. */
 static int check_rel(const char *rel, kx_error *err) {
   size_t len = rel ? strlen(rel) : 0;
   if (len == 0 || rel[0] == '/' || len >= KX_PATH_MAX)
     return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is not a relative path",
                    SHOW(rel ? rel : ""));
-  for (const char *p = rel;;) {
+  const char *p = rel;
+  for (;;) {
     const char *slash = strchrnul(p, '/');
     size_t n = (size_t)(slash - p);
     if (n == 0 || is_dot_name(p, n) || n > KX_NAME_BYTES)
@@ -323,6 +343,9 @@ static int check_rel(const char *rel, kx_error *err) {
     if (!*slash) break;
     p = slash + 1;
   }
+  size_t dlen = p == rel ? 0 : (size_t)(p - 1 - rel);
+  if (dlen + 1 + KX_NAME_BYTES >= KX_PATH_MAX)
+    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is too long", SHOW(rel));
   return 0;
 }
 
@@ -364,6 +387,15 @@ static int record_dir(kx_stage *st, const char *dir) {
  * Returns the folder's fd, KX_WALK_MISSING, or -1 with *err set. */
 static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, kx_error *err) {
   char prefix[KX_PATH_MAX];
+  memcpy(prefix, rel, dir_len);
+  prefix[dir_len] = '\0';
+  /* Usually the folder exists: one resolution. The walk below is for missing folders, and
+   * for errors, where it names the component at fault. */
+  int whole = resolve_dir(st->root_fd, prefix, 0);
+  if (whole >= 0) return whole;
+  /* With openat2 each prefix is resolved from the root, so links that stay inside are
+   * followed; without it every link is refused, so one step from the parent is the same. */
+  int from_root = have_openat2();
   int parent = openat(st->root_fd, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (parent < 0) return dir_fail(err, "", errno);
   size_t pos = 0;
@@ -375,7 +407,7 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
     const char *name = prefix + pos;
     int fd = -ENOENT;
     for (int attempt = 0; attempt < KX_RETRIES && fd == -ENOENT; attempt++) {
-      fd = resolve_dir(st->root_fd, prefix, 0);
+      fd = from_root ? resolve_dir(st->root_fd, prefix, 0) : open_component(parent, name);
       if (fd != -ENOENT) break;
       struct stat sb;
       if (fstatat(parent, name, &sb, AT_SYMLINK_NOFOLLOW) == 0) {
@@ -417,16 +449,59 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
   return parent;
 }
 
-int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
+/* ---- the stage's folder cache ---------------------------------------------------
+ * Consecutive files of a request usually share a folder, so the stage keeps the last one
+ * open (st->dir_fd) for check, open, commit and abort, instead of resolving it from the
+ * root for every file. kx_stage_check may also remember a folder as KX_WALK_MISSING. */
+
+static int cache_is(const kx_stage *st, const char *rel, size_t dlen) {
+  return st->dir_fd != -1 && strlen(st->dir) == dlen && memcmp(st->dir, rel, dlen) == 0;
+}
+
+/* Takes ownership of fd (or records KX_WALK_MISSING). */
+static void cache_set(kx_stage *st, const char *rel, size_t dlen, int fd) {
+  cache_drop(st);
+  memcpy(st->dir, rel, dlen);
+  st->dir[dlen] = '\0';
+  st->dir_fd = fd;
+}
+
+/* The folder of rel, which must exist: a directory fd owned by the stage, or -errno.
+ * *fresh (may be NULL) tells whether it was opened by this call. */
+static int cache_resolve(kx_stage *st, const char *rel, int *fresh) {
+  size_t dlen = dir_len_of(rel);
+  if (fresh) *fresh = 0;
+  if (cache_is(st, rel, dlen) && st->dir_fd >= 0) return st->dir_fd;
+  char dir[KX_PATH_MAX];
+  dir_copy(dir, rel);
+  int fd = resolve_dir(st->root_fd, dir, 0);
+  if (fd < 0) {
+    cache_drop(st);
+    return fd;
+  }
+  cache_set(st, rel, dlen, fd);
+  if (fresh) *fresh = 1;
+  return fd;
+}
+
+/* Checks rel and finds (create=0) or makes (create=1) its folder: an fd owned by the stage,
+ * KX_WALK_MISSING (create=0: a folder on the way does not exist), KX_WALK_VANISHED, or -1
+ * with *err set. */
+static int stage_folder(kx_stage *st, const char *rel, int create, kx_error *err) {
   if (check_rel(rel, err) < 0) return -1;
-  int dfd = walk_dirs(st, rel, dir_len_of(rel), 0, err);
+  size_t dlen = dir_len_of(rel);
+  if (cache_is(st, rel, dlen) && (st->dir_fd >= 0 || !create)) return st->dir_fd;
+  int fd = walk_dirs(st, rel, dlen, create, err);
+  if (fd >= 0 || fd == KX_WALK_MISSING) cache_set(st, rel, dlen, fd);
+  return fd;
+}
+
+int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
+  int dfd = stage_folder(st, rel, 0, err);
   if (dfd == KX_WALK_MISSING) return 0;
   if (dfd < 0) return -1;
   struct stat sb;
-  int r = fstatat(dfd, name_of(rel), &sb, AT_SYMLINK_NOFOLLOW);
-  int e = errno;
-  close(dfd);
-  if (r == 0) {
+  if (fstatat(dfd, name_of(rel), &sb, AT_SYMLINK_NOFOLLOW) == 0) {
     /* Overwriting would not help, so this is bad_path rather than exists. */
     if (S_ISDIR(sb.st_mode))
       return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is a folder", SHOW(rel));
@@ -434,8 +509,8 @@ int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
       return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists", SHOW(rel));
     return 0;
   }
-  if (e == ENOENT) return 0;
-  return kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': %s", SHOW(rel), strerror(e));
+  if (errno == ENOENT) return 0;
+  return kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': %s", SHOW(rel), strerror(errno));
 }
 
 /* "<prefix><pid>-<counter>-<name>", the name cut so the whole stays a valid file name. */
@@ -447,10 +522,6 @@ static void tmp_name(char out[KX_NAME_BYTES + 1], const char *name) {
 }
 
 int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
-  if (check_rel(rel, err) < 0) return -1;
-  size_t dlen = dir_len_of(rel);
-  if (dlen + 1 + KX_NAME_BYTES >= KX_PATH_MAX)
-    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is too long", SHOW(rel));
   if (st->n_files == st->cap_files) {
     int cap = st->cap_files ? st->cap_files * 2 : 8;
     void *p = realloc(st->files, (size_t)cap * sizeof *st->files);
@@ -460,9 +531,10 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
   }
   char tmp[KX_NAME_BYTES + 1];
   int e = 0;
-  /* ENOENT: another request's abort removed the folder between our walk and our open. */
+  /* ENOENT: another request's abort removed the folder between our walk and our open (or
+   * after the stage cached it): walk again. */
   for (int attempt = 0; attempt < KX_RETRIES; attempt++) {
-    int dfd = walk_dirs(st, rel, dlen, 1, err);
+    int dfd = stage_folder(st, rel, 1, err);
     if (dfd == KX_WALK_VANISHED) {
       e = ENOENT;
       continue;
@@ -475,8 +547,8 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
       if (fd >= 0 || errno != EEXIST) break;
     }
     e = errno;
-    close(dfd);
     if (fd >= 0) {
+      size_t dlen = dir_len_of(rel);
       kx_staged_file *f = &st->files[st->n_files++];
       snprintf(f->rel, sizeof f->rel, "%s", rel);
       snprintf(f->tmp, sizeof f->tmp, "%.*s%s%s", (int)dlen, rel, dlen ? "/" : "", tmp);
@@ -484,38 +556,10 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
       return fd;
     }
     if (e != ENOENT) break;
+    cache_drop(st);
   }
   return kx_fail(err, KX_E_IO_ERROR, "output: temporary for '" SHOWN "': %s", SHOW(rel),
                  strerror(e));
-}
-
-/* One open folder, reused while consecutive files share it. */
-typedef struct dir_cache {
-  char dir[KX_PATH_MAX];
-  int fd;
-} dir_cache;
-
-/* Returns the fd (owned by the cache) or -errno; *fresh tells a newly opened one. */
-static int cache_get(dir_cache *c, int root_fd, const char *rel, int *fresh) {
-  char dir[KX_PATH_MAX];
-  dir_copy(dir, rel);
-  if (fresh) *fresh = 0;
-  if (c->fd >= 0 && strcmp(c->dir, dir) == 0) return c->fd;
-  if (c->fd >= 0) close(c->fd);
-  c->fd = resolve_dir(root_fd, dir, 0);
-  if (c->fd < 0) {
-    int e = c->fd;
-    c->fd = -1;
-    return e;
-  }
-  memcpy(c->dir, dir, sizeof dir);
-  if (fresh) *fresh = 1;
-  return c->fd;
-}
-
-static void cache_close(dir_cache *c) {
-  if (c->fd >= 0) close(c->fd);
-  c->fd = -1;
 }
 
 static int place_fail(kx_error *err, const kx_staged_file *f, int e) {
@@ -536,8 +580,8 @@ static int rename_noreplace(int dfd, const char *tmp, const char *name) {
   return 0;
 }
 
-static int place_one(kx_stage *st, kx_staged_file *f, dir_cache *c, kx_error *err) {
-  int dfd = cache_get(c, st->root_fd, f->rel, NULL);
+static int place_one(kx_stage *st, kx_staged_file *f, kx_error *err) {
+  int dfd = cache_resolve(st, f->rel, NULL);
   if (dfd < 0) {
     char dir[KX_PATH_MAX];
     dir_copy(dir, f->rel);
@@ -574,11 +618,11 @@ static int place_one(kx_stage *st, kx_staged_file *f, dir_cache *c, kx_error *er
 }
 
 /* Takes back what a failed commit placed, newest first. */
-static void undo_placed(kx_stage *st, dir_cache *c) {
+static void undo_placed(kx_stage *st) {
   for (int i = st->n_files - 1; i >= 0; i--) {
     kx_staged_file *f = &st->files[i];
     if (f->committed == KX_STAGED) continue;
-    int dfd = cache_get(c, st->root_fd, f->rel, NULL);
+    int dfd = cache_resolve(st, f->rel, NULL);
     if (dfd < 0) continue;
     const char *name = name_of(f->rel), *tmp = name_of(f->tmp);
     if (f->committed == KX_EXCHANGED) {
@@ -605,12 +649,11 @@ static int fsync_at(int dfd, const char *name) {
  * fsyncs it (Linux flushes the inode through any fd), so every file is durable before the
  * first one becomes visible; folders are fsynced after the renames. */
 int kx_stage_commit(kx_stage *st, kx_error *err) {
-  dir_cache c = {.fd = -1};
   int i;
   if (st->fsync) {
     for (i = 0; i < st->n_files; i++) {
       kx_staged_file *f = &st->files[i];
-      int dfd = cache_get(&c, st->root_fd, f->rel, NULL);
+      int dfd = cache_resolve(st, f->rel, NULL);
       int r = dfd < 0 ? dfd : fsync_at(dfd, name_of(f->tmp));
       if (r < 0) {
         kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': fsync: %s", SHOW(f->rel),
@@ -620,20 +663,19 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
     }
   }
   for (i = 0; i < st->n_files; i++)
-    if (place_one(st, &st->files[i], &c, err) < 0) goto fail;
+    if (place_one(st, &st->files[i], err) < 0) goto fail;
   /* Every file is in place: drop the old versions the exchanges set aside, and fsync each
-   * folder once (a fresh cache so the first folder counts as new). */
-  cache_close(&c);
+   * folder once (when the folder changes from the file before; the first always counts). */
   for (i = 0; i < st->n_files; i++) {
     kx_staged_file *f = &st->files[i];
     int fresh = 0;
-    int dfd = cache_get(&c, st->root_fd, f->rel, &fresh);
+    int dfd = cache_resolve(st, f->rel, &fresh);
     if (dfd < 0) continue;
     if (f->committed == KX_EXCHANGED) {
       unlinkat(dfd, name_of(f->tmp), 0);
       f->committed = KX_PLACED;
     }
-    if (st->fsync && fresh) fsync(dfd);
+    if (st->fsync && (fresh || i == 0)) fsync(dfd);
   }
   if (st->fsync) {
     for (i = 0; i < st->n_dirs; i++) {
@@ -646,25 +688,22 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
       }
     }
   }
-  cache_close(&c);
   st->n_dirs = 0; /* the folders now belong to the output */
   return 0;
 fail:
-  undo_placed(st, &c);
-  cache_close(&c);
+  undo_placed(st);
   kx_stage_abort(st);
   return -1;
 }
 
 void kx_stage_abort(kx_stage *st) {
-  dir_cache c = {.fd = -1};
   for (int i = 0; i < st->n_files; i++) {
     kx_staged_file *f = &st->files[i];
     if (f->committed != KX_STAGED) continue;
-    int dfd = cache_get(&c, st->root_fd, f->rel, NULL);
+    int dfd = cache_resolve(st, f->rel, NULL);
     if (dfd >= 0) unlinkat(dfd, name_of(f->tmp), 0);
   }
-  cache_close(&c);
+  cache_drop(st); /* its folder may be one of those removed below */
   /* Newest first, so children go before parents; a folder someone else filled meanwhile
    * stays (ENOTEMPTY). */
   for (int i = st->n_dirs - 1; i >= 0; i--) {

@@ -35,6 +35,10 @@ typedef struct kx_stage {
   kx_staged_file *files;
   int n_dirs, cap_dirs;
   char (*dirs)[KX_PATH_MAX]; /* folders this stage created, to remove on abort */
+  /* The folder of the last file looked at, kept open while consecutive files share it
+   * (-1: none); dir is its path relative to the root. Closed by kx_stage_free. */
+  int dir_fd;
+  char dir[KX_PATH_MAX];
 } kx_stage;
 
 void kx_stage_init(kx_stage *st, int root_fd, int overwrite, int do_fsync);
@@ -46,10 +50,11 @@ int kx_stage_check(kx_stage *st, const char *rel, kx_error *err);
  * beside rel; returns its fd (caller writes and closes it) or -1. */
 int kx_stage_open(kx_stage *st, const char *rel, kx_error *err);
 /* Renames every temporary into place (no-replace unless overwrite); on failure undoes
- * what it placed and removes the rest. */
+ * what it placed and removes the rest itself (as kx_stage_abort), so the caller only frees. */
 int kx_stage_commit(kx_stage *st, kx_error *err);
 /* Removes temporaries and the folders the stage created. */
 void kx_stage_abort(kx_stage *st);
+/* Frees the stage's memory and closes its folder; call it once for every kx_stage_init. */
 void kx_stage_free(kx_stage *st);
 
 /* Opens (creating if needed) the output root; returns a directory fd or -1. */

@@ -1025,6 +1025,100 @@ static void test_concurrent_temporaries(void **state) {
   assert_false(has_temporaries(r));
 }
 
+/* The stage keeps the folder of the last file open between check, open and commit: when
+ * that folder is removed meanwhile (another request's abort), open walks again and makes
+ * it; when a link to outside the root takes its place, open refuses it. */
+static void test_cached_folder_removed(void **state) {
+  root *r = *state;
+  char a[512], ab[512];
+  pathf(a, sizeof a, r, "a");
+  pathf(ab, sizeof ab, r, "a/b");
+  put_dir(r, "a");
+  put_dir(r, "a/b");
+  kx_stage st;
+  kx_stage_init(&st, r->fd, 0, 0);
+  kx_error err;
+  assert_int_equal(kx_stage_check(&st, "a/b/x_00.npz", &err), 0);
+  assert_int_equal(kx_stage_check(&st, "a/b/x_01.npz", &err), 0);
+  assert_int_equal(rmdir(ab), 0);
+  assert_int_equal(rmdir(a), 0);
+  assert_int_equal(stage_write(&st, "a/b/x_00.npz", "zero", &err), 0);
+  assert_int_equal(stage_write(&st, "a/b/x_01.npz", "one", &err), 0);
+  assert_int_equal(st.n_dirs, 2); /* made again, so an abort would remove them */
+  assert_int_equal(kx_stage_commit(&st, &err), 0);
+  kx_stage_free(&st);
+  char *got = get_file(r, "a/b/x_01.npz");
+  assert_non_null(got);
+  assert_string_equal(got, "one");
+  free(got);
+
+  char outside[256];
+  snprintf(outside, sizeof outside, "/tmp/kx-outside-XXXXXX");
+  assert_non_null(mkdtemp(outside));
+  put_dir(r, "c");
+  kx_stage_init(&st, r->fd, 0, 0);
+  assert_int_equal(kx_stage_check(&st, "c/y.npz", &err), 0);
+  char c[512];
+  pathf(c, sizeof c, r, "c");
+  assert_int_equal(rmdir(c), 0);
+  put_link(r, "c", outside);
+  kx_error_clear(&err);
+  assert_int_equal(kx_stage_open(&st, "c/y.npz", &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_PATH);
+  kx_stage_abort(&st);
+  kx_stage_free(&st);
+  char *out_snap = snapshot_abs(outside);
+  assert_string_equal(out_snap, "");
+  free(out_snap);
+  rm_rf(outside);
+}
+
+static int open_fds(void) {
+  DIR *d = opendir("/proc/self/fd");
+  assert_non_null(d);
+  int n = 0;
+  while (readdir(d)) n++;
+  closedir(d);
+  return n;
+}
+
+/* Whatever way a stage ends, kx_stage_free leaves no folder open. */
+static void test_stage_closes_folders(void **state) {
+  root *r = *state;
+  int before = open_fds();
+  kx_error err;
+  kx_stage st;
+  /* checked, written, committed */
+  kx_stage_init(&st, r->fd, 0, 1);
+  assert_int_equal(kx_stage_check(&st, "p/q/a.npz", &err), 0);
+  assert_int_equal(stage_write(&st, "p/q/a.npz", "a", &err), 0);
+  assert_int_equal(stage_write(&st, "p/b.npz", "b", &err), 0);
+  assert_int_equal(kx_stage_commit(&st, &err), 0);
+  kx_stage_free(&st);
+  /* only checked */
+  kx_stage_init(&st, r->fd, 0, 0);
+  assert_int_equal(kx_stage_check(&st, "p/q/new.npz", &err), 0);
+  kx_stage_free(&st);
+  /* written, aborted */
+  kx_stage_init(&st, r->fd, 0, 0);
+  assert_int_equal(stage_write(&st, "p/q/c.npz", "c", &err), 0);
+  kx_stage_abort(&st);
+  kx_stage_free(&st);
+  /* a failed commit (the target appeared), then only freed */
+  kx_stage_init(&st, r->fd, 0, 0);
+  assert_int_equal(stage_write(&st, "p/q/d.npz", "d", &err), 0);
+  put_file(r, "p/q/d.npz", "theirs");
+  assert_int_equal(kx_stage_commit(&st, &err), -1);
+  kx_stage_free(&st);
+  /* refused checks */
+  kx_stage_init(&st, r->fd, 0, 0);
+  assert_int_equal(kx_stage_check(&st, "p/q/a.npz", &err), -1);
+  assert_int_equal(kx_stage_check(&st, "p/b.npz/x.npz", &err), -1);
+  kx_stage_free(&st);
+  assert_int_equal(open_fds(), before);
+  assert_false(has_temporaries(r));
+}
+
 /* ---- start-up sweep ------------------------------------------------------------------ */
 
 static void test_remove_temporaries(void **state) {
@@ -1108,6 +1202,8 @@ int main(void) {
       cmocka_unit_test_setup_teardown(test_two_stages_one_name, root_setup, root_teardown),
       cmocka_unit_test_setup_teardown(test_temp_name_long, root_setup, root_teardown),
       cmocka_unit_test_setup_teardown(test_concurrent_temporaries, root_setup, root_teardown),
+      cmocka_unit_test_setup_teardown(test_cached_folder_removed, root_setup, root_teardown),
+      cmocka_unit_test_setup_teardown(test_stage_closes_folders, root_setup, root_teardown),
       cmocka_unit_test_setup_teardown(test_remove_temporaries, root_setup, root_teardown),
       cmocka_unit_test_setup_teardown(test_remove_temporaries_after_crash, root_setup,
                                       root_teardown),
