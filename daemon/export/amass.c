@@ -18,7 +18,8 @@ static void kx_amass_utf32(const char *s, uint32_t *out, int n) {
 
 int kx_export_amass(const kx_motion *m, kx_sink *sink, kx_error *err) {
   const kx_skeleton *s = m->skel;
-  if (s->id != KX_SKEL_SMPLX22 || m->J != 22 || !s->mean_hands_axis_angle_90 || !s->betas16)
+  if (s->id != KX_SKEL_SMPLX22 || m->J != s->num_joints || s->num_joints <= KX_AMASS_BODY_JOINTS ||
+      !s->mean_hands_axis_angle_90 || !s->betas16)
     return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: 'amass' needs an smplx22 motion");
   const size_t T = (size_t)m->T;
   const int z_up = m->opts.amass_z_up;
@@ -30,7 +31,7 @@ int kx_export_amass(const kx_motion *m, kx_sink *sink, kx_error *err) {
   double *pose_hand = malloc(T * 90 * sizeof(double));
   int rc = -1;
   kx_npz_writer w;
-  int began = 0;
+  memset(&w, 0, sizeof w); /* released on every path, also before kx_npz_begin */
   if (!trans || !root_orient || !pose_body || !pose_jaw || !pose_eye || !pose_hand) {
     kx_fail(err, KX_E_INTERNAL, "amass: out of memory for %zu frames", T);
     goto out;
@@ -69,7 +70,6 @@ int kx_export_amass(const kx_motion *m, kx_sink *sink, kx_error *err) {
 
   const uint64_t sh_t3[2] = {T, 3}, sh_t63[2] = {T, 63}, sh_t6[2] = {T, 6}, sh_t90[2] = {T, 90};
   if (kx_npz_begin(&w, sink, m->opts.compress, err) != 0) goto out;
-  began = 1;
   if (kx_npz_add(&w, "trans", "<f4", 2, sh_t3, trans, T * 3 * 4, err) != 0 ||
       kx_npz_add(&w, "root_orient", "<f4", 2, sh_t3, root_orient, T * 3 * 4, err) != 0 ||
       kx_npz_add(&w, "pose_body", "<f4", 2, sh_t63, pose_body, T * 63 * 4, err) != 0 ||
@@ -86,7 +86,7 @@ int kx_export_amass(const kx_motion *m, kx_sink *sink, kx_error *err) {
     goto out;
   rc = 0;
 out:
-  if (began) kx_npz_release(&w);
+  kx_npz_release(&w);
   free(trans);
   free(root_orient);
   free(pose_body);
