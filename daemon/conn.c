@@ -426,7 +426,8 @@ void kx_conn_shutdown(kx_conn *c) {
   conn_update(c);
 }
 
-int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy) {
+int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy, int *pending) {
+  *pending = 1; /* until uv_accept has run */
   kx_conn *c = calloc(1, sizeof *c);
   if (c == NULL)
     return UV_ENOMEM;
@@ -438,6 +439,7 @@ int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy) {
     free(c);
     return rc;
   }
+  *pending = 0; /* whatever uv_accept returns, the connection is off the listener */
   c->u.handle.data = c;
   srv->n_alive++;
   /* on the server's list before any close, which unlinks it */

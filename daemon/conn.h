@@ -42,8 +42,10 @@ struct kx_conn {
 };
 
 /* Accepts a pending connection of listener (pipe or tcp, per its type). With busy set
- * it is answered `busy` and closed. Returns 0 or a libuv error. */
-int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy);
+ * it is answered `busy` and closed. Returns 0 or a libuv error; *pending is set when the
+ * error came before uv_accept (out of memory), so the connection still waits on the
+ * listener and the caller must take it off (libuv stops watching a listener until then). */
+int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy, int *pending);
 /* The server is shutting down: close now if idle, else once idle. */
 void kx_conn_shutdown(kx_conn *c);
 /* Close now; jobs in flight finish, their results are dropped. */

@@ -20,6 +20,47 @@ static void on_listener_closed(uv_handle_t *h);
 
 /* ---- accepting --------------------------------------------------------- */
 
+static void on_connection(uv_stream_t *listener, int status);
+
+static void on_spare_closed(uv_handle_t *h) {
+  kx_server *s = h->data;
+  s->spare_open = 0;
+  /* Each stalled listener's connection still waits: it gets a kx_conn now, or the spare
+   * again, or waits for the next turn (the list is refilled as that happens). */
+  uv_stream_t *stalled[sizeof s->stalled / sizeof s->stalled[0]];
+  int n = s->n_stalled;
+  memcpy(stalled, s->stalled, sizeof stalled);
+  s->n_stalled = 0;
+  for (int i = 0; i < n; i++)
+    if (!uv_is_closing((uv_handle_t *)stalled[i]))
+      on_connection(stalled[i], 0);
+  maybe_stopped(s);
+}
+
+/* libuv stops watching a listener while a connection it took in waits for uv_accept, so
+ * one that kx_conn_accept could not take must still be accepted (into the spare handle)
+ * and closed, dropping that client; otherwise the listener would serve no one again. */
+static void reject_pending(kx_server *s, uv_stream_t *listener) {
+  if (s->spare_open) {
+    /* still closing from the last time: retried from on_spare_closed. A stalled listener
+     * reports no connection until then, so there is room for each. */
+    if (s->n_stalled < (int)(sizeof s->stalled / sizeof s->stalled[0]))
+      s->stalled[s->n_stalled++] = listener;
+    return;
+  }
+  int rc = listener->type == UV_TCP ? uv_tcp_init(s->loop, &s->spare.tcp)
+                                    : uv_pipe_init(s->loop, &s->spare.pipe, 0);
+  if (rc != 0) {
+    LOG("accept: cannot drop a connection (%s); this listener stops accepting",
+        uv_strerror(rc));
+    return;
+  }
+  s->spare_open = 1;
+  s->spare.handle.data = s;
+  uv_accept(listener, &s->spare.stream); /* on failure libuv has closed the socket */
+  uv_close(&s->spare.handle, on_spare_closed);
+}
+
 static void on_connection(uv_stream_t *listener, int status) {
   kx_server *s = listener->data;
   if (status < 0) {
@@ -27,11 +68,15 @@ static void on_connection(uv_stream_t *listener, int status) {
     return;
   }
   int busy = s->n_served >= s->cfg->max_connections;
-  int rc = kx_conn_accept(s, listener, busy);
-  if (rc < 0)
-    LOG("accept: %s", uv_strerror(rc));
-  else if (busy)
+  int pending = 0;
+  int rc = kx_conn_accept(s, listener, busy, &pending);
+  if (rc < 0) {
+    LOG("accept: %s%s", uv_strerror(rc), pending ? ": connection dropped" : "");
+    if (pending)
+      reject_pending(s, listener);
+  } else if (busy) {
     LOG("connection refused: %d connections open (--max-connections)", s->n_served);
+  }
 }
 
 /* ---- Unix socket ------------------------------------------------------- */
@@ -240,7 +285,7 @@ static void on_pool_closed(kx_pool *p) {
 /* Everything is closed once the listeners and connections are gone and no job is left:
  * then the pool and the grace timer close, and on_stopped runs after both. */
 static void maybe_stopped(kx_server *s) {
-  if (!s->shutting_down || s->listeners_open > 0 || s->n_alive > 0 ||
+  if (!s->shutting_down || s->listeners_open > 0 || s->n_alive > 0 || s->spare_open ||
       kx_pool_pending(&s->pool) > 0)
     return;
   if (!s->stopped) {

@@ -33,6 +33,18 @@ typedef struct kx_server {
   int n_served;            /* of those, the ones counted against max_connections */
   int n_alive;             /* connection structs not yet freed (jobs may hold them) */
 
+  /* A connection that could not be given a kx_conn (out of memory) is accepted into this
+   * handle and closed; listeners left waiting while it is closing are retried after. */
+  union {
+    uv_handle_t handle;
+    uv_stream_t stream;
+    uv_pipe_t pipe;
+    uv_tcp_t tcp;
+  } spare;
+  int spare_open;          /* spare is initialised and not yet closed */
+  uv_stream_t *stalled[1 + KX_MAX_TCP_LISTENERS];
+  int n_stalled;
+
   int shutting_down;
   int stopped;             /* the pool closing, nothing left to do */
   uv_timer_t grace;
