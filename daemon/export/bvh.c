@@ -12,7 +12,7 @@
 #include "numfmt.h"
 #include "rotation.h"
 
-#define BVH_BUF_CAP (256u << 10)
+#define BVH_BUF_CAP (256u << 10) /* > frame_text_max(77) ≈ 83 KB, so a motion line fits */
 #define BVH_DECIMALS 6
 #define BVH_CM 100.0
 
@@ -144,57 +144,63 @@ static double unwrap_deg(double raw, double *prev_raw, double *correction, int f
 }
 
 typedef struct bvh_frame_state {
+  double *sm;      /* [J][9] the T-pose offsets S in double, converted once per export */
   double *gp;      /* [J][9] G' = G·S for the current frame */
   double *prev;    /* [J][3] last raw Euler angles */
   double *corr;    /* [J][3] accumulated unwrap corrections */
 } bvh_frame_state;
 
-static int write_value(bvh_out *o, double v, int t, const char *joint, int last,
-                       kx_error *err) {
-  if (!isfinite(v))
-    return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value for joint %s at frame %d",
-                   joint, t);
-  if (out_room(o, KX_FMT_MAX + 1, err) < 0)
-    return -1;
-  out_num(o, v);
-  o->buf[o->len++] = last ? '\n' : ' ';
-  return 0;
+/* The Root wrapper's six all-zero channels, written first on every motion line. */
+static const char bvh_root_zeros[] = "0.000000 0.000000 0.000000 0.000000 0.000000 0.000000 ";
+
+/* Text bound of one motion line: the Root wrapper, Hips' position, three angles per joint. */
+static size_t frame_text_max(int J) {
+  return sizeof bvh_root_zeros + (size_t)(3 + 3 * J) * (KX_FMT_MAX + 1);
 }
 
+/* One motion line. Room for the whole line is made once; the values were validated finite
+ * when the motion was built, so the only check is one sum per frame (v - v is 0 unless v
+ * is NaN or infinite), and a failing line is taken back out of the buffer unwritten. */
 static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order,
                        bvh_frame_state *st, kx_error *err) {
   const kx_skeleton *s = m->skel;
   int J = m->J;
   const float *G = m->global_rot_mats + (size_t)t * J * 9;
   for (int j = 0; j < J; j++) {
-    double g[9], sm[9];
+    double g[9];
     kx_mat3_from_f32(G + (size_t)j * 9, g);
-    kx_mat3_from_f32(s->t_pose_global_offsets[j], sm);
-    kx_mat3_mul(g, sm, st->gp + (size_t)j * 9);
+    kx_mat3_mul(g, st->sm + (size_t)j * 9, st->gp + (size_t)j * 9);
   }
-  if (out_room(o, 64, err) < 0)
+  if (out_room(o, frame_text_max(J), err) < 0)
     return -1;
-  /* the Root wrapper's six channels */
-  out_str(o, "0.000000 0.000000 0.000000 0.000000 0.000000 0.000000 ");
+  const size_t start = o->len;
+  double guard = 0.0;
+  out_mem(o, bvh_root_zeros, sizeof bvh_root_zeros - 1);
   for (int k = 0; k < J; k++) {
     int j = order[k], p = s->parents[j];
-    const char *name = s->joint_names[j];
     double local[9], zyx[3];
     if (p < 0)
       memcpy(local, st->gp + (size_t)j * 9, sizeof local);
     else
       kx_mat3_mul_tn(st->gp + (size_t)p * 9, st->gp + (size_t)j * 9, local);
     if (p < 0)
-      for (int c = 0; c < 3; c++)
-        if (write_value(o, (double)m->root_positions[(size_t)t * 3 + c] * BVH_CM, t, name, 0,
-                        err) < 0)
-          return -1;
+      for (int c = 0; c < 3; c++) {
+        double v = (double)m->root_positions[(size_t)t * 3 + c] * BVH_CM;
+        guard += v - v;
+        out_num(o, v);
+        o->buf[o->len++] = ' ';
+      }
     kx_mat3_to_euler_zyx_deg(local, zyx);
     for (int c = 0; c < 3; c++) {
       double v = unwrap_deg(zyx[c], st->prev + j * 3 + c, st->corr + j * 3 + c, t == 0);
-      if (write_value(o, v, t, name, k == J - 1 && c == 2, err) < 0)
-        return -1;
+      guard += v - v;
+      out_num(o, v);
+      o->buf[o->len++] = (k == J - 1 && c == 2) ? '\n' : ' ';
     }
+  }
+  if (guard != 0.0) { /* NaN: only reachable by bypassing validation */
+    o->len = start;
+    return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
   }
   return 0;
 }
@@ -206,6 +212,8 @@ int kx_export_bvh(const kx_motion *m, kx_sink *sink, kx_error *err) {
                    s ? s->name : "(none)");
   if (m->J != s->num_joints || m->T < 1 || !m->global_rot_mats || !m->root_positions)
     return kx_fail(err, KX_E_INTERNAL, "bvh: motion is not a normalised %s motion", s->name);
+  if (frame_text_max(m->J) > BVH_BUF_CAP)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: %d joints do not fit the line buffer", m->J);
   if (!(m->fps > 0.0) || !isfinite(1.0 / m->fps))
     return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
 
@@ -213,14 +221,16 @@ int kx_export_bvh(const kx_motion *m, kx_sink *sink, kx_error *err) {
   bvh_out o = {.sink = sink, .buf = malloc(BVH_BUF_CAP), .len = 0};
   int *order = malloc(sizeof(int) * (size_t)J);
   bvh_frame_state st = {
+      .sm = malloc(sizeof(double) * 9 * (size_t)J),
       .gp = malloc(sizeof(double) * 9 * (size_t)J),
       .prev = calloc((size_t)J * 3, sizeof(double)),
       .corr = calloc((size_t)J * 3, sizeof(double)),
   };
-  if (!o.buf || !order || !st.gp || !st.prev || !st.corr) {
+  if (!o.buf || !order || !st.sm || !st.gp || !st.prev || !st.corr) {
     kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
     goto done;
   }
+  for (int j = 0; j < J; j++) kx_mat3_from_f32(s->t_pose_global_offsets[j], st.sm + (size_t)j * 9);
   if (write_header(&o, m, order, err) < 0)
     goto done;
   for (int t = 0; t < m->T; t++)
@@ -230,6 +240,7 @@ int kx_export_bvh(const kx_motion *m, kx_sink *sink, kx_error *err) {
 done:
   free(o.buf);
   free(order);
+  free(st.sm);
   free(st.gp);
   free(st.prev);
   free(st.corr);

@@ -673,6 +673,35 @@ static void test_non_finite_guard(void **state) {
   kx_motion_free(&m);
 }
 
+/* Time of one 150-frame export (soma-01, every frame), printed for the record: no
+ * assertion on it (machines differ); the text is checked by the tests above. */
+static void test_time_150_frames(void **state) {
+  (void)state;
+  kx_motion m;
+  motion_from_example(soma_examples[0], 1, &m);
+  assert_int_equal(m.T, 150);
+  double best = 1e30, total = 0.0;
+  const int runs = 20;
+  size_t bytes = 0;
+  for (int r = 0; r < runs; r++) {
+    kx_mem_sink ms;
+    kx_mem_sink_init(&ms);
+    kx_error err = {0};
+    struct timespec a, b;
+    clock_gettime(CLOCK_MONOTONIC, &a);
+    assert_int_equal(kx_export_bvh(&m, &ms.base, &err), 0);
+    clock_gettime(CLOCK_MONOTONIC, &b);
+    double ms_ = (double)(b.tv_sec - a.tv_sec) * 1e3 + (double)(b.tv_nsec - a.tv_nsec) / 1e6;
+    best = ms_ < best ? ms_ : best;
+    total += ms_;
+    bytes = ms.len;
+    kx_mem_sink_release(&ms);
+  }
+  printf("bvh: 150 frames x 77 joints, %zu bytes: best %.3f ms, mean %.3f ms over %d runs\n",
+         bytes, best, total / runs, runs);
+  kx_motion_free(&m);
+}
+
 typedef struct failing_sink {
   kx_sink base;
   size_t allow; /* bytes accepted before the failure */
@@ -716,6 +745,7 @@ int main(void) {
       cmocka_unit_test(test_not_soma),
       cmocka_unit_test(test_non_finite_guard),
       cmocka_unit_test(test_sink_error),
+      cmocka_unit_test(test_time_150_frames),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
