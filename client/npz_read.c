@@ -21,6 +21,11 @@
 #define LIMIT16 0xFFFFu
 /* deflate cannot expand more than ~1032:1; a larger claimed size is a lie (or a bomb) */
 #define MAX_INFLATE_RATIO 1032u
+/* The sum of the members' declared uncompressed sizes. With the ratio above and members
+ * that may not overlap, the sum is already at most ~1032 x the file size, but for a 1 GB
+ * file that is a terabyte to allocate and inflate. Nothing this reader serves comes near
+ * 16 GiB: the daemon takes at most its --max-payload (1 GiB by default) per request. */
+#define MAX_TOTAL_USIZE (UINT64_C(16) << 30)
 
 static uint16_t rd16(const uint8_t *p) {
   return (uint16_t)(p[0] | (p[1] << 8));
@@ -287,6 +292,7 @@ typedef struct zip_member {
   uint16_t flags, method;
   uint32_t crc;
   uint64_t csize, usize, offset;
+  size_t data; /* first byte after the local header (set by locate_data) */
 } zip_member;
 
 /* Reads central entry at *pos (inside [.., end)), advancing *pos. */
@@ -335,9 +341,8 @@ static int read_central(const uint8_t *buf, size_t *pos, size_t end, zip_member 
   return 0;
 }
 
-/* Finds the member's data: checks the local header against the central entry. */
-static int locate_data(const uint8_t *buf, size_t len, const zip_member *m, size_t *start,
-                       kx_error *err) {
+/* Finds the member's data (m->data): checks the local header against the central entry. */
+static int locate_data(const uint8_t *buf, size_t len, zip_member *m, kx_error *err) {
   if (m->offset > len || len - m->offset < 30 || rd32(buf + m->offset) != SIG_LOCAL)
     return bad(err, "npz member '%s': bad local header", m->name);
   const uint8_t *l = buf + m->offset;
@@ -350,7 +355,7 @@ static int locate_data(const uint8_t *buf, size_t len, const zip_member *m, size
   size_t s = (size_t)m->offset + 30 + nl + el;
   if (m->csize > len - s)
     return bad(err, "npz member '%s': data runs past the end of the file", m->name);
-  *start = s;
+  m->data = s;
   return 0;
 }
 
@@ -388,21 +393,25 @@ static int inflate_member(const uint8_t *src, uint64_t csize, uint8_t *dst, uint
   return 0;
 }
 
-/* Reads member m into a (data malloc'd). */
-static int read_member(const uint8_t *buf, size_t len, const zip_member *m, kx_npz_array *a,
-                       kx_error *err) {
+/* What can be checked of a member before anything is read or inflated. */
+static int check_member(const uint8_t *buf, size_t len, zip_member *m, kx_error *err) {
   if (m->flags & 0x0041)
     return bad(err, "npz member '%s': encrypted members are not supported", m->name);
   if (m->method != 0 && m->method != 8)
     return bad(err, "npz member '%s': unsupported compression method", m->name);
-  size_t start = 0;
-  if (locate_data(buf, len, m, &start, err) < 0)
-    return -1;
-  const uint8_t *src = buf + start;
+  if (m->method == 0 && m->csize != m->usize)
+    return bad(err, "npz member '%s': stored sizes disagree", m->name);
+  if (m->method == 8 && (m->usize / MAX_INFLATE_RATIO > m->csize + 1 || m->usize > SIZE_MAX - 1))
+    return bad(err, "npz member '%s': implausible uncompressed size", m->name);
+  return locate_data(buf, len, m, err);
+}
+
+/* Reads member m (already through check_member) into a (data malloc'd). */
+static int read_member(const uint8_t *buf, const zip_member *m, kx_npz_array *a,
+                       kx_error *err) {
+  const uint8_t *src = buf + m->data;
   size_t off;
   if (m->method == 0) {
-    if (m->csize != m->usize)
-      return bad(err, "npz member '%s': stored sizes disagree", m->name);
     if ((uint32_t)crc32_z(0, src, (size_t)m->usize) != m->crc)
       return bad(err, "npz member '%s': CRC mismatch", m->name);
     if (parse_npy(src, (size_t)m->usize, m->name, a, &off, err) < 0)
@@ -413,8 +422,6 @@ static int read_member(const uint8_t *buf, size_t len, const zip_member *m, kx_n
     memcpy(a->data, src + off, a->nbytes);
     return 0;
   }
-  if (m->usize / MAX_INFLATE_RATIO > m->csize + 1 || m->usize > SIZE_MAX - 1)
-    return bad(err, "npz member '%s': implausible uncompressed size", m->name);
   uint8_t *out = malloc(m->usize ? (size_t)m->usize : 1);
   if (out == NULL)
     return kx_fail(err, KX_E_INTERNAL, "npz member '%s': out of memory", m->name);
@@ -435,26 +442,41 @@ fail:
 }
 
 static int cmp_names(const void *x, const void *y) {
-  const kx_npz_array *a = *(const kx_npz_array *const *)x;
-  const kx_npz_array *b = *(const kx_npz_array *const *)y;
+  const zip_member *a = *(const zip_member *const *)x;
+  const zip_member *b = *(const zip_member *const *)y;
   return strcmp(a->name, b->name);
 }
 
-static int check_unique(const kx_npz *z, kx_error *err) {
-  if (z->n < 2)
-    return 0;
-  const kx_npz_array **v = malloc((size_t)z->n * sizeof *v);
-  if (v == NULL)
-    return kx_fail(err, KX_E_INTERNAL, "npz: out of memory");
-  for (int i = 0; i < z->n; i++)
-    v[i] = &z->arrays[i];
-  qsort(v, (size_t)z->n, sizeof *v, cmp_names);
-  int rc = 0;
-  for (int i = 1; i < z->n && rc == 0; i++)
+static int cmp_offsets(const void *x, const void *y) {
+  const zip_member *a = *(const zip_member *const *)x;
+  const zip_member *b = *(const zip_member *const *)y;
+  return (a->offset > b->offset) - (a->offset < b->offset);
+}
+
+/* The directory as a whole, before any member is read: no name twice, no two members
+ * sharing bytes (overlapping members let a small file unpack one deflate stream many
+ * times), and a bounded total to inflate. v is scratch space for n pointers. */
+static int check_directory(zip_member *m, size_t n, const zip_member **v, kx_error *err) {
+  for (size_t i = 0; i < n; i++)
+    v[i] = &m[i];
+  qsort(v, n, sizeof *v, cmp_names);
+  for (size_t i = 1; i < n; i++)
     if (strcmp(v[i - 1]->name, v[i]->name) == 0)
-      rc = bad(err, "npz: member '%s.npy' appears twice", v[i]->name);
-  free(v);
-  return rc;
+      return bad(err, "npz: member '%s' appears twice", v[i]->name);
+  qsort(v, n, sizeof *v, cmp_offsets);
+  uint64_t total = 0;
+  for (size_t i = 0; i < n; i++) {
+    /* [local header, end of data); a data descriptor, if any, follows and is not counted */
+    uint64_t end = (uint64_t)v[i]->data + v[i]->csize;
+    if (i + 1 < n && end > v[i + 1]->offset)
+      return kx_fail(err, KX_E_BAD_REQUEST, "npz members '%s' and '%s': their bytes overlap",
+                     v[i]->name, v[i + 1]->name);
+    if (__builtin_add_overflow(total, v[i]->usize, &total) || total > MAX_TOTAL_USIZE)
+      return kx_fail(err, KX_E_BAD_REQUEST,
+                     "npz: the members declare more than %llu GiB uncompressed",
+                     (unsigned long long)(MAX_TOTAL_USIZE >> 30));
+  }
+  return 0;
 }
 
 int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err) {
@@ -466,31 +488,45 @@ int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err) 
     return -1;
   if (d.n > (uint64_t)INT32_MAX)
     return kx_fail(err, KX_E_BAD_REQUEST, "npz: too many members");
-  out->arrays = calloc(d.n ? (size_t)d.n : 1, sizeof *out->arrays);
-  if (out->arrays == NULL)
-    return kx_fail(err, KX_E_INTERNAL, "npz: out of memory");
+  /* d.n <= cd_size / 46 (find_dir), so these are bounded by the file's size */
+  size_t n = (size_t)d.n;
+  zip_member *m = calloc(n ? n : 1, sizeof *m);
+  const zip_member **v = calloc(n ? n : 1, sizeof *v);
+  out->arrays = calloc(n ? n : 1, sizeof *out->arrays);
+  if (m == NULL || v == NULL || out->arrays == NULL) {
+    kx_fail(err, KX_E_INTERNAL, "npz: out of memory");
+    goto fail;
+  }
   size_t pos = (size_t)d.cd_off, end = (size_t)(d.cd_off + d.cd_size);
-  for (uint64_t i = 0; i < d.n; i++) {
-    zip_member m;
-    if (read_central(buf, &pos, end, &m, err) < 0)
+  for (size_t i = 0; i < n; i++) {
+    if (read_central(buf, &pos, end, &m[i], err) < 0)
       goto fail;
-    size_t nl = strlen(m.name);
-    if (nl < 5 || memcmp(m.name + nl - 4, ".npy", 4) != 0 || nl - 4 >= KX_NAME_MAX) {
-      bad(err, "npz member '%s': not a <name>.npy member", m.name);
+    size_t nl = strlen(m[i].name);
+    if (nl < 5 || memcmp(m[i].name + nl - 4, ".npy", 4) != 0 || nl - 4 >= KX_NAME_MAX) {
+      bad(err, "npz member '%s': not a <name>.npy member", m[i].name);
       goto fail;
     }
+    if (check_member(buf, len, &m[i], err) < 0)
+      goto fail;
+  }
+  if (check_directory(m, n, v, err) < 0)
+    goto fail;
+  for (size_t i = 0; i < n; i++) {
     kx_npz_array *a = &out->arrays[out->n];
     memset(a, 0, sizeof *a);
-    if (read_member(buf, len, &m, a, err) < 0)
+    if (read_member(buf, &m[i], a, err) < 0)
       goto fail;
-    memcpy(a->name, m.name, nl - 4);
-    a->name[nl - 4] = '\0';
+    size_t nl = strlen(m[i].name) - 4;
+    memcpy(a->name, m[i].name, nl);
+    a->name[nl] = '\0';
     out->n++;
   }
-  if (check_unique(out, err) < 0)
-    goto fail;
+  free(m);
+  free(v);
   return 0;
 fail:
+  free(m);
+  free(v);
   kx_npz_free(out);
   return -1;
 }

@@ -25,7 +25,9 @@ typedef struct kx_npz {
 } kx_npz;
 
 /* Errors: io_error (cannot read the file), bad_request (not a valid npz/npy; the message
- * names the member and what is wrong). CRCs are checked. */
+ * names the member and what is wrong). CRCs are checked; a name given twice, members
+ * sharing bytes and more than 16 GiB declared uncompressed are refused before any member is
+ * read. */
 int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err);
 int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err);
 const kx_npz_array *kx_npz_get(const kx_npz *z, const char *name);
