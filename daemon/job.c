@@ -5,6 +5,8 @@
 #include "job.h"
 
 #include <errno.h>
+#include <inttypes.h>
+#include <limits.h>
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
@@ -13,28 +15,37 @@
 #include "paths.h"
 #include "sink.h"
 
+/* 1 when the request lists `name`. */
+static int requested(const kx_request *req, const char *name) {
+  for (int i = 0; i < req->n_formats; i++)
+    if (strcmp(req->formats[i], name) == 0)
+      return 1;
+  return 0;
+}
+
 int kx_job_formats(const kx_request *req, const kx_format_desc **out, int *n_out,
                    kx_error *err) {
   const char *skel = kx_skel_name(req->skeleton);
   unsigned bit = KX_SKEL_BIT(req->skeleton);
   int n = 0;
   if (req->formats_given) {
-    unsigned want = 0; /* bit i: table entry i requested */
-    for (int i = 0; i < req->n_formats; i++) {
-      const kx_format_desc *d = kx_format_find(req->formats[i]);
-      if (d == NULL)
-        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: '%s' is not a known format",
-                       req->formats[i]);
+    int matched = 0;
+    for (int k = 0; k < kx_format_count(); k++) {
+      const kx_format_desc *d = kx_format_at(k);
+      if (!requested(req, d->name))
+        continue;
+      matched++;
       if (d->export_fn == NULL || (d->skeletons & bit) == 0)
         return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: '%s' is not supported for %s",
                        d->name, skel);
-      for (int k = 0; k < kx_format_count(); k++)
-        if (kx_format_at(k) == d)
-          want |= 1u << k;
+      if (n < KX_MAX_FORMATS)
+        out[n++] = d;
     }
-    for (int k = 0; k < kx_format_count() && n < KX_MAX_FORMATS; k++)
-      if (want & (1u << k))
-        out[n++] = kx_format_at(k);
+    /* The names arrive deduplicated, so a shortfall means a name the table lacks. */
+    for (int i = 0; matched < req->n_formats && i < req->n_formats; i++)
+      if (kx_format_find(req->formats[i]) == NULL)
+        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: '%s' is not a known format",
+                       req->formats[i]);
   } else {
     for (int k = 0; k < kx_format_count() && n < KX_MAX_FORMATS; k++) {
       const kx_format_desc *d = kx_format_at(k);
@@ -95,6 +106,11 @@ int kx_job_export(const kx_job_config *cfg, const kx_request *req, const uint8_t
   if (kx_paths_clean_stem(req->output, clean, sizeof clean, base, sizeof base, err) < 0)
     return -1;
 
+  /* Paths are counted in int; the payload limit keeps real batches far below this. */
+  if (req->B < 1 || req->B > (uint32_t)(INT_MAX / nf))
+    return kx_fail(err, KX_E_BAD_SHAPE,
+                   "arrays: B=%" PRIu32 " samples in %d format(s) is too many files for one "
+                   "request (at most %d)", req->B, nf, INT_MAX);
   int B = (int)req->B;
   int n = B * nf;
   res->paths = calloc((size_t)n, sizeof *res->paths);
@@ -134,7 +150,7 @@ int kx_job_export(const kx_job_config *cfg, const kx_request *req, const uint8_t
     kx_motion_free(&m);
   }
   if (kx_stage_commit(&st, err) < 0)
-    goto fail_stage; /* commit undid its renames; abort removes whatever is left */
+    goto fail_commit; /* commit undid its renames and removed the rest itself */
   kx_stage_free(&st);
   res->samples = req->B;
   res->frames = req->T;
@@ -142,6 +158,7 @@ int kx_job_export(const kx_job_config *cfg, const kx_request *req, const uint8_t
 
 fail_stage:
   kx_stage_abort(&st);
+fail_commit:
   kx_stage_free(&st);
 fail_paths:
   kx_job_result_free(res);

@@ -23,8 +23,9 @@ typedef struct kx_job_result {
   uint64_t bytes;   /* bytes written over all files */
 } kx_job_result;
 
-/* Formats a request asks for (or the defaults for its skeleton), in table order for the
- * defaults and request order otherwise. unsupported_format names format and skeleton. */
+/* Formats a request asks for (or the defaults for its skeleton), always in table order
+ * (npz, bvh, csv, amass) whatever order the request lists them in. unsupported_format names
+ * the format and the skeleton. */
 int kx_job_formats(const kx_request *req, const kx_format_desc **out, int *n_out,
                    kx_error *err);
 

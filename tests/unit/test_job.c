@@ -364,6 +364,64 @@ static void test_default_formats(void **state) {
   assert_string_equal(f[0]->name, "npz");
 }
 
+/* Requested formats come back in table order; unknown and unsupported names are refused. */
+static void test_requested_formats(void **state) {
+  (void)state;
+  kx_request req;
+  memset(&req, 0, sizeof req);
+  req.op = KX_OP_EXPORT;
+  req.formats_given = 1;
+  const kx_format_desc *f[KX_MAX_FORMATS];
+  int n = 0;
+  kx_error err;
+  req.skeleton = KX_SKEL_SMPLX22;
+  req.n_formats = 2;
+  strcpy(req.formats[0], "amass");
+  strcpy(req.formats[1], "npz");
+  assert_int_equal(kx_job_formats(&req, f, &n, &err), 0);
+  assert_int_equal(n, 2);
+  assert_string_equal(f[0]->name, "npz");
+  assert_string_equal(f[1]->name, "amass");
+  req.n_formats = 1; /* only what was asked: no npz */
+  assert_int_equal(kx_job_formats(&req, f, &n, &err), 0);
+  assert_int_equal(n, 1);
+  assert_string_equal(f[0]->name, "amass");
+
+  req.skeleton = KX_SKEL_SOMA30;
+  req.n_formats = 3;
+  strcpy(req.formats[0], "bvh");
+  strcpy(req.formats[1], "npz");
+  strcpy(req.formats[2], "nope");
+  kx_error_clear(&err);
+  assert_int_equal(kx_job_formats(&req, f, &n, &err), -1);
+  assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
+  assert_non_null(strstr(err.message, "'nope' is not a known format"));
+  strcpy(req.formats[2], "csv");
+  kx_error_clear(&err);
+  assert_int_equal(kx_job_formats(&req, f, &n, &err), -1);
+  assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
+  assert_non_null(strstr(err.message, "'csv' is not supported for somaskel30"));
+  req.n_formats = 2;
+  assert_int_equal(kx_job_formats(&req, f, &n, &err), 0);
+  assert_int_equal(n, 2);
+  assert_string_equal(f[0]->name, "npz");
+  assert_string_equal(f[1]->name, "bvh");
+}
+
+/* A sample count whose file count does not fit an int is bad_shape, before any path is
+ * named or anything touched on disk (the payload is never read). */
+static void test_too_many_samples(void **state) {
+  fixture *fx = *state;
+  write_file(fx, "marker", "x");
+  built b;
+  build(&b, "g1skel34", 34, 2, "huge", NULL); /* npz + csv */
+  b.req.B = 0x7fffffffu;
+  expect_refused(fx, &b, KX_E_BAD_SHAPE, "B=2147483647", "too many files");
+  b.req.B = 0x40000000u; /* x2 formats = 2^31, one past INT_MAX */
+  expect_refused(fx, &b, KX_E_BAD_SHAPE, "B=1073741824", NULL);
+  unbuild(&b);
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_default_formats),
@@ -373,6 +431,8 @@ int main(void) {
       cmocka_unit_test_setup_teardown(test_unsupported_formats, setup, teardown),
       cmocka_unit_test_setup_teardown(test_nan_in_second_sample, setup, teardown),
       cmocka_unit_test_setup_teardown(test_bad_stem, setup, teardown),
+      cmocka_unit_test(test_requested_formats),
+      cmocka_unit_test_setup_teardown(test_too_many_samples, setup, teardown),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
