@@ -6,11 +6,12 @@
 
 #include <stdlib.h>
 #include <string.h>
-#include <unistd.h>
 
+/* libuv counts the CPUs this process may run on (its affinity mask), not every online one,
+ * so `taskset` and CPU-pinned containers get a matching pool. */
 int kx_pool_default_workers(void) {
-  long n = sysconf(_SC_NPROCESSORS_ONLN);
-  return n < 1 ? 1 : (int)n;
+  unsigned n = uv_available_parallelism(); /* at least 1 */
+  return n < 1 ? 1 : n > 1024 ? 1024 : (int)n;
 }
 
 static void worker_main(void *arg) {

@@ -35,7 +35,8 @@ typedef struct kx_pool {
   void (*on_closed)(struct kx_pool *);
 } kx_pool;
 
-/* Worker count from the machine: online CPUs, at least 1. */
+/* Worker count from the machine: the CPUs this process may run on (uv_available_parallelism),
+ * from 1 to 1024 (the --workers range). */
 int kx_pool_default_workers(void);
 /* Starts n workers (n <= 0: kx_pool_default_workers()). Returns 0 or a libuv error. */
 int kx_pool_init(kx_pool *p, uv_loop_t *loop, int n);

@@ -8,6 +8,7 @@
 #include <string.h>
 
 #include <cmocka.h>
+#include <sched.h>
 #include <stdatomic.h>
 #include <uv.h>
 
@@ -157,6 +158,20 @@ static void test_close_drains(void **state) {
 static void test_default_workers(void **state) {
   (void)state;
   assert_true(kx_pool_default_workers() >= 1);
+  /* The default follows the CPUs this process may use, not every online CPU: pinned to
+   * one CPU, it is 1 (on a one-CPU machine this checks nothing more). */
+  cpu_set_t all, one;
+  assert_int_equal(sched_getaffinity(0, sizeof all, &all), 0);
+  assert_int_equal(kx_pool_default_workers(), CPU_COUNT(&all) < 1024 ? CPU_COUNT(&all) : 1024);
+  int first = 0;
+  while (!CPU_ISSET(first, &all))
+    first++;
+  CPU_ZERO(&one);
+  CPU_SET(first, &one);
+  assert_int_equal(sched_setaffinity(0, sizeof one, &one), 0);
+  int pinned = kx_pool_default_workers();
+  assert_int_equal(sched_setaffinity(0, sizeof all, &all), 0);
+  assert_int_equal(pinned, 1);
 }
 
 int main(void) {
