@@ -8,8 +8,9 @@ Stdlib only (json), any python3:
 
 Doubles are written with repr() (shortest round-trip form, so every value is exactly the
 JSON's); float32 tables with %.9g, which round-trips any float32. The generator refuses
-inputs that break what the C code relies on (parents[j] < j, float32 tables holding
-float32 values, index_in_somaskel77 naming the same joints).
+inputs that break what the C code relies on (parents[j] < j, at most 128 joints, float32
+tables holding float32 values, index_in_somaskel77 naming the same joints, 29 G1 hinges on
+non-root joints), so the C code does not check the tables again.
 """
 import json
 import os
@@ -19,6 +20,11 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SKEL_DIR = os.path.join(ROOT, "tests", "data", "skeletons")
 OUT = os.path.join(ROOT, "daemon", "motion", "skeleton_tables.c")
+
+# KX_MOTION_MAX_JOINTS in daemon/motion/motion.c: per-frame scratch arrays on the stack
+MAX_JOINTS = 128
+# KX_G1_HINGES in daemon/export/qpos_csv.c: the 29 hinge columns of the qpos CSV
+G1_HINGES = 29
 
 # (json name, kx_skel_id) in enum order
 SKELETONS = [
@@ -103,6 +109,8 @@ def generate():
         names = d["joint_names"]
         parents = d["parents"]
         nj = len(names)
+        if nj > MAX_JOINTS:
+            fail("%s: %d joints, motion.c's per-frame arrays hold %d" % (name, nj, MAX_JOINTS))
         if len(parents) != nj or len(d["neutral_joints_m"]) != nj:
             fail("%s: joint_names / parents / neutral_joints_m lengths differ" % name)
         if parents[0] != -1:
@@ -154,12 +162,18 @@ def generate():
                 out.append("    " + " ".join("%d," % p for p in idx[i:i + 16]))
             out.append("};")
             fields["index_in_somaskel77"] = name + "_index_in_somaskel77"
+        if name == "g1skel34" and ("mujoco_hinges" not in d or "kimodo_to_mujoco_matrix" not in d):
+            fail("g1skel34: mujoco_hinges and kimodo_to_mujoco_matrix are required (qpos CSV)")
         if "mujoco_hinges" in d:
             hinges = d["mujoco_hinges"]
+            if len(hinges) != G1_HINGES:
+                fail("%s: %d mujoco_hinges, the qpos CSV has %d hinge columns"
+                     % (name, len(hinges), G1_HINGES))
             out.append("static const kx_g1_hinge %s_hinges[%d] = {" % (name, len(hinges)))
             for i, h in enumerate(hinges):
                 k = h["kimodo_index"]
-                if not (0 <= k < nj) or names[k] != h["kimodo_joint"]:
+                # a hinge turns a non-root joint (the root is the free joint)
+                if not (1 <= k < nj) or names[k] != h["kimodo_joint"]:
                     fail("%s: mujoco_hinges[%d] kimodo_index %d is not %s" % (name, i, k, h["kimodo_joint"]))
                 if len(h["axis_mujoco"]) != 3 or len(h["body_quat_wxyz"]) != 4 or len(h["range_rad"]) != 2:
                     fail("%s: mujoco_hinges[%d] vector lengths" % (name, i))

@@ -26,6 +26,7 @@
  * with 9 significant digits (ties to even, trailing zeros dropped), enough for strtof to
  * give the same float back. */
 #include <math.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
@@ -51,39 +52,52 @@ static void vec_normalise(double v[3]) {
       v[i] /= n;
 }
 
-static int prepare(const kx_motion *m, double K[9], hinge_prep hp[KX_G1_HINGES],
-                   kx_error *err) {
-  const kx_skeleton *s = m->skel;
-  if (s == NULL || s->id != KX_SKEL_G1SKEL34 || s->hinges == NULL || s->kimodo_to_mujoco == NULL)
-    return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
-                   "formats: csv (G1 MuJoCo qpos) needs skeleton g1skel34, not %s",
-                   s ? s->name : "(none)");
-  if (s->num_hinges != KX_G1_HINGES)
-    return kx_fail(err, KX_E_INTERNAL, "csv: g1skel34 table has %d hinges, expected %d",
-                   s->num_hinges, KX_G1_HINGES);
+/* The per-hinge constants depend only on the generated g1skel34 table (whose hinge count
+ * and joint indices gen_skeletons.py checks), so they are computed once per process: a
+ * constant, filled on first use. */
+typedef struct g1_prep {
+  double K[9];
+  hinge_prep hp[KX_G1_HINGES];
+} g1_prep;
+
+static g1_prep kx_g1_prep;
+static pthread_once_t kx_g1_prep_once = PTHREAD_ONCE_INIT;
+
+static void g1_prep_init(void) {
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
+  double *K = kx_g1_prep.K;
   for (int r = 0; r < 3; r++)
     for (int c = 0; c < 3; c++)
       K[r * 3 + c] = s->kimodo_to_mujoco[r][c];
+  double Kt[9];
+  kx_mat3_transpose(K, Kt);
   for (int i = 0; i < KX_G1_HINGES; i++) {
     const kx_g1_hinge *h = &s->hinges[i];
-    if (h->kimodo_index <= 0 || h->kimodo_index >= m->J)
-      return kx_fail(err, KX_E_INTERNAL, "csv: hinge %s maps to joint %d of %d",
-                     h->mujoco_joint, h->kimodo_index, m->J);
-    hp[i].joint = h->kimodo_index;
+    hinge_prep *hp = &kx_g1_prep.hp[i];
+    hp->joint = h->kimodo_index;
     double Q[9], KtQ[9], Qk[9];
     kx_quat_to_mat3(h->body_quat_wxyz, Q); /* normalises, as MuJoCo and scipy do */
     kx_mat3_mul_tn(K, Q, KtQ);
     kx_mat3_mul(KtQ, K, Qk);
-    kx_mat3_transpose(Qk, hp[i].F);
+    kx_mat3_transpose(Qk, hp->F);
     /* Kᵀ u: MuJoCo x -> Kimodo z, y -> x, z -> y */
-    double Kt[9];
-    kx_mat3_transpose(K, Kt);
-    kx_mat3_vec(Kt, h->axis_mujoco, hp[i].ak);
-    vec_normalise(hp[i].ak);
-    kx_mat3_vec(hp[i].F, hp[i].ak, hp[i].af);
-    vec_normalise(hp[i].af);
+    kx_mat3_vec(Kt, h->axis_mujoco, hp->ak);
+    vec_normalise(hp->ak);
+    kx_mat3_vec(hp->F, hp->ak, hp->af);
+    vec_normalise(hp->af);
   }
-  return 0;
+}
+
+static const g1_prep *prepare(const kx_motion *m, kx_error *err) {
+  const kx_skeleton *s = m->skel;
+  if (s == NULL || s->id != KX_SKEL_G1SKEL34) {
+    kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
+            "formats: csv (G1 MuJoCo qpos) needs skeleton g1skel34, not %s",
+            s ? s->name : "(none)");
+    return NULL;
+  }
+  pthread_once(&kx_g1_prep_once, g1_prep_init);
+  return &kx_g1_prep;
 }
 
 static double angle_kimodo(const hinge_prep *h, const double Lp[9]) {
@@ -97,8 +111,12 @@ static double angle_kimodo(const hinge_prep *h, const double Lp[9]) {
 
 static double angle_exact(const hinge_prep *h, const double Lp[9]) {
   double q[4];
-  kx_mat3_to_quat(Lp, q); /* w >= 0, so the angle lies in [-π, π] */
-  return 2.0 * atan2(q[1] * h->ak[0] + q[2] * h->ak[1] + q[3] * h->ak[2], q[0]);
+  kx_mat3_to_quat(Lp, q); /* w >= 0, so 2·atan2(·, w) lies in [-π, π] */
+  double a = 2.0 * atan2(q[1] * h->ak[0] + q[2] * h->ak[1] + q[3] * h->ak[2], q[0]);
+  /* -π and π are one rotation: report (-π, π]. Compared in float32, the precision the CSV
+   * holds, so an angle within half a float32 step of -π (prints as -3.14159274) goes too. */
+  if ((float)a <= (float)-M_PI) a += 2.0 * M_PI;
+  return a;
 }
 
 static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_prep *hp,
@@ -133,9 +151,8 @@ static int write_header(const kx_motion *m, kx_sink *sink, kx_error *err) {
 }
 
 int kx_export_qpos_csv(const kx_motion *m, kx_sink *sink, kx_error *err) {
-  double K[9];
-  hinge_prep hp[KX_G1_HINGES];
-  if (prepare(m, K, hp, err) != 0)
+  const g1_prep *g1 = prepare(m, err);
+  if (g1 == NULL)
     return -1;
   if (m->opts.csv_header && write_header(m, sink, err) != 0)
     return -1;
@@ -144,7 +161,7 @@ int kx_export_qpos_csv(const kx_motion *m, kx_sink *sink, kx_error *err) {
   size_t len = 0;
   for (int t = 0; t < m->T; t++) {
     double row[KX_QPOS_COLUMNS];
-    frame_row(m, t, K, hp, row);
+    frame_row(m, t, g1->K, g1->hp, row);
     for (int c = 0; c < KX_QPOS_COLUMNS; c++) {
       len += kx_fmt_sig((double)(float)row[c], 9, buf + len);
       buf[len++] = c + 1 < KX_QPOS_COLUMNS ? ',' : '\n';

@@ -438,6 +438,46 @@ static void mj_axis_to_kimodo(const kx_skeleton *s, const double u[3], double a[
 /* Poses the robot can reach: L = rest_pose_local_rots[j] · R(θ, a_k). The exact rule must
  * give θ back; Kimodo's rule gives θ on untilted hinges and θ·(a·a_k) on the four tilted
  * ones (hip roll, shoulder pitch), where its weights a = F a_k differ from the true axis. */
+/* Half turns about each hinge axis: the exact rule reports them at the top of its range,
+ * (-π, π], never below -π or above π (-π and π are one rotation). */
+static void test_exact_half_turn(void **state) {
+  (void)state;
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
+  const int T = 2, J = s->num_joints;
+  kx_motion m;
+  motion_alloc(&m, s, T);
+  for (int t = 0; t < T; t++) {
+    for (int j = 0; j < J; j++)
+      memcpy(m.local_rot_mats + ((size_t)t * J + j) * 9, s->rest_pose_local_rots[j], 9 * sizeof(float));
+    for (int i = 0; i < 29; i++) {
+      const kx_g1_hinge *h = &s->hinges[i];
+      double ak[3], rest[9], Rh[9], L[9];
+      mj_axis_to_kimodo(s, h->axis_mujoco, ak);
+      for (int c = 0; c < 3; c++)
+        ak[c] *= t == 0 ? M_PI : -M_PI;
+      kx_axis_angle_to_mat3(ak, Rh);
+      kx_mat3_from_f32(s->rest_pose_local_rots[h->kimodo_index], rest);
+      kx_mat3_mul(rest, Rh, L);
+      kx_mat3_to_f32(L, m.local_rot_mats + ((size_t)t * J + h->kimodo_index) * 9);
+    }
+  }
+  kx_motion_global_from_local(s, T, m.local_rot_mats, m.global_rot_mats);
+  m.opts.g1_projection_exact = 1;
+  char *text = export_text(&m, NULL);
+  table ex = parse_csv(text);
+  free(text);
+  assert_int_equal(ex.rows, T);
+  for (int t = 0; t < T; t++)
+    for (int i = 0; i < 29; i++) {
+      double a = ex.v[t][7 + i];
+      /* the CSV holds float32: π rounds to 3.14159274 > M_PI, so compare in float32 */
+      if (!((float)a > (float)-M_PI && (float)a <= (float)M_PI) || fabs(fabs(a) - M_PI) > 1e-6)
+        fail_msg("%s half turn %d: %.9g outside (-pi, pi]", s->hinges[i].mujoco_joint, t, a);
+    }
+  table_free(&ex);
+  kx_motion_free(&m);
+}
+
 static void test_reachable_pose(void **state) {
   (void)state;
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
@@ -612,7 +652,7 @@ int main(void) {
       cmocka_unit_test(test_reference_kimodo),     cmocka_unit_test(test_reference_exact),
       cmocka_unit_test(test_header),               cmocka_unit_test(test_float_format),
       cmocka_unit_test(test_sig_digits_match_printf),
-      cmocka_unit_test(test_reachable_pose),       cmocka_unit_test(test_root_quaternion_sign),
+      cmocka_unit_test(test_reachable_pose),       cmocka_unit_test(test_exact_half_turn),       cmocka_unit_test(test_root_quaternion_sign),
       cmocka_unit_test(test_other_skeleton_refused),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
