@@ -5,9 +5,10 @@
 #include "conn.h"
 
 #include <cjson/cJSON.h>
+#include <linux/sockios.h>
 #include <stdlib.h>
-#include <sys/ioctl.h>
 #include <string.h>
+#include <sys/ioctl.h>
 
 #include "config.h"
 #include "job.h"
@@ -68,12 +69,16 @@ static void on_close(uv_handle_t *h) {
   conn_unref(c);
 }
 
+static void on_timer_closed(uv_handle_t *h) { conn_unref(h->data); }
+
 void kx_conn_close(kx_conn *c) {
   if (c->closing)
     return;
   c->closing = 1;
   c->reading = 0; /* uv_close stops reading */
   kx_server_conn_closing(c->srv, c);
+  if (c->timer_open)
+    uv_close((uv_handle_t *)&c->linger_timer, on_timer_closed);
   uv_close(&c->u.handle, on_close);
 }
 
@@ -125,6 +130,83 @@ static void slot_set_error(kx_slot *s, const char *id, const kx_error *err) {
 
 static const char *slot_id(const kx_slot *s) { return s->req.has_id ? s->req.id : NULL; }
 
+/* ---- lingering close ---------------------------------------------------- */
+
+/* Closing a TCP socket whose input is not all read makes the kernel answer with a reset,
+ * which throws away whatever we sent that the peer has not acknowledged yet: the last
+ * reply (busy, bad_frame, too_large, shutting_down), typically while the client is still
+ * streaming a payload or reading slowly. So after the last reply the write side is shut
+ * (the peer reads the reply, then end of stream) and input is read and dropped until the
+ * peer closes, for at most KX_LINGER_MS. A client that keeps streaming is cut off sooner,
+ * after KX_LINGER_BYTES, but only once the kernel reports everything we sent as
+ * acknowledged, so the reset can no longer take the reply with it. A Unix socket needs none
+ * of this: what we sent waits in the peer's queue whatever we do. */
+#define KX_LINGER_MS 2000
+#define KX_LINGER_BYTES ((uint64_t)1 << 20)
+#define KX_DISCARD_BUFFER 4096 /* for connections that never had a read buffer (busy) */
+
+static int conn_all_acked(const kx_conn *c) {
+  uv_os_fd_t fd;
+  int unacked = 0;
+  if (uv_fileno(&c->u.handle, &fd) != 0 || ioctl(fd, SIOCOUTQ, &unacked) != 0)
+    return 1; /* cannot tell: the byte cap alone decides */
+  return unacked == 0;
+}
+
+static void on_linger_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
+  (void)suggested;
+  kx_conn *c = h->data;
+  *buf = uv_buf_init((char *)c->rbuf, (unsigned)c->rbuf_size);
+}
+
+static void on_linger_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
+  (void)buf;
+  kx_conn *c = st->data;
+  if (nread < 0) { /* end of stream (or an error): closing now resets nothing */
+    kx_conn_close(c);
+    return;
+  }
+  kx_stats_add(&c->srv->stats.bytes_in, (uint64_t)nread);
+  c->discarded += (uint64_t)nread;
+  if (c->discarded > KX_LINGER_BYTES && conn_all_acked(c))
+    kx_conn_close(c);
+}
+
+static void on_linger_timeout(uv_timer_t *t) { kx_conn_close(t->data); }
+
+static void on_shutdown(uv_shutdown_t *req, int status) {
+  (void)req; /* a failure shows as a read error, or the timer ends it */
+  (void)status;
+}
+
+/* The last reply has been written: close, at once or after lingering (see above). */
+static void conn_linger(kx_conn *c) {
+  if (c->eof || c->u.handle.type != UV_TCP) {
+    kx_conn_close(c); /* nothing more will come, or nothing is lost by a close */
+    return;
+  }
+  if (c->reading) {
+    uv_read_stop(&c->u.stream);
+    c->reading = 0;
+  }
+  if (c->rbuf == NULL) {
+    c->rbuf = malloc(KX_DISCARD_BUFFER);
+    c->rbuf_size = KX_DISCARD_BUFFER;
+  }
+  if (c->rbuf == NULL || uv_timer_init(c->srv->loop, &c->linger_timer) != 0) {
+    kx_conn_close(c);
+    return;
+  }
+  c->linger_timer.data = c;
+  c->timer_open = 1;
+  c->refs++; /* the timer's handle */
+  c->lingering = 1;
+  if (uv_timer_start(&c->linger_timer, on_linger_timeout, KX_LINGER_MS, 0) != 0 ||
+      uv_shutdown(&c->shutdown_req, &c->u.stream, on_shutdown) != 0 ||
+      uv_read_start(&c->u.stream, on_linger_alloc, on_linger_read) != 0)
+    kx_conn_close(c);
+}
+
 static void on_write(uv_write_t *w, int status) {
   kx_slot *s = w->data;
   kx_conn *c = s->conn;
@@ -132,10 +214,14 @@ static void on_write(uv_write_t *w, int status) {
   c->reply_bytes -= s->len;
   if (status == 0)
     kx_stats_add(&c->srv->stats.bytes_out, s->len);
-  int close_now = status < 0 || s->close_after;
+  int last = s->close_after;
   slot_free(s);
-  if (close_now) {
+  if (status < 0) {
     kx_conn_close(c);
+    return;
+  }
+  if (last) {
+    conn_linger(c);
     return;
   }
   conn_update(c);
@@ -350,7 +436,7 @@ static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
       n = (size_t)1 << 30;
     *buf = uv_buf_init((char *)p, (unsigned)n);
   } else {
-    *buf = uv_buf_init((char *)c->rbuf, KX_READ_BUFFER);
+    *buf = uv_buf_init((char *)c->rbuf, (unsigned)c->rbuf_size);
   }
 }
 
@@ -389,7 +475,7 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
 
 /* Re-evaluates reading, pausing and closing after anything changed. */
 static void conn_update(kx_conn *c) {
-  if (c->closing || c->processing)
+  if (c->closing || c->processing || c->lingering)
     return;
   if (!c->fatal && !conn_paused(c) && c->roff < c->rlen) {
     process_input(c); /* bytes kept back while paused */
@@ -468,6 +554,7 @@ int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy, int *pending
     return 0;
   }
   c->rbuf = malloc(KX_READ_BUFFER); /* only a served connection reads requests */
+  c->rbuf_size = KX_READ_BUFFER;
   if (c->rbuf == NULL) {
     kx_conn_close(c);
     return UV_ENOMEM;

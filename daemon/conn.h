@@ -23,13 +23,14 @@ struct kx_conn {
   } u;
   kx_conn *prev, *next; /* the server's list */
   kx_decoder dec;
-  uint8_t *rbuf;        /* KX_READ_BUFFER bytes for everything but payloads */
+  uint8_t *rbuf;        /* for everything but payloads; a smaller one to drop input into */
+  size_t rbuf_size;     /* KX_READ_BUFFER for a served connection */
   size_t roff, rlen;    /* unprocessed bytes left in rbuf while paused */
   kx_slot *head, *tail; /* replies not yet handed to uv_write, in request order */
   int n_slots;
   int writes;           /* uv_write requests in flight */
   uint64_t reply_bytes; /* reply bytes done or in flight, not yet written */
-  int refs;             /* 1 for the handle + 1 per job in the pool */
+  int refs;             /* 1 for the handle, 1 for linger_timer, 1 per job in the pool */
   int reading;
   int processing;       /* inside process_input (no re-entry) */
   int closing;          /* uv_close called */
@@ -37,6 +38,11 @@ struct kx_conn {
   int sent_last;        /* the last reply (close_after) went to uv_write: write no more */
   int eof;              /* the peer closed its side */
   int counted;          /* counts against max_connections (not a `busy` reject) */
+  int lingering;        /* last reply written: dropping input until the peer closes */
+  uint64_t discarded;   /* bytes dropped while lingering */
+  uv_shutdown_t shutdown_req;
+  uv_timer_t linger_timer;
+  int timer_open;       /* linger_timer is initialised and holds a ref */
   uint64_t bytes_read;   /* received on this connection so far */
   uint64_t owed_until;   /* at shutdown: frames starting before this byte are answered */
 };

@@ -1,6 +1,12 @@
 """Connection handling of a live daemon, with the raw KXP1 client: pipelining against a
-small --max-outstanding, and replies that close the connection arriving intact over TCP."""
+small --max-outstanding, and the replies before a connection is closed (too_large,
+bad_frame) arriving intact over TCP while the client is still sending, rather than being
+cut off by the reset a close with unread input causes."""
+import socket
+import struct
 import sys
+import threading
+import time
 
 import kxtest
 from kxtest import check, check_equal, log
@@ -30,6 +36,94 @@ def test_pipelined_pings_in_one_write(d):
         r = c.request({"op": "ping", "id": "after"})
         check_equal(r.get("id"), "after", "id of a ping after the burst")
     log("%d pipelined requests answered in order; the connection still serves" % n)
+
+
+STREAM = 4 << 20  # bytes the client keeps sending after the refused prefix
+ROUNDS = 20
+
+
+def tcp_conn(d, rcvbuf=None):
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    if rcvbuf is not None:
+        # set before connect, so the window the daemon sees stays this small
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+    s.settimeout(60)
+    s.connect(d.tcp)
+    c = kxtest.Conn.__new__(kxtest.Conn)
+    c.sock, c.peer, c.buf = s, "%s:%d" % d.tcp, b""
+    return c
+
+
+def refused_while_streaming(d, prefix, code, before=b"", pause=0.0, rcvbuf=None):
+    """Over TCP, a thread sends `before` + `prefix` and then STREAM more bytes, while this
+    thread waits `pause` seconds and reads: first one ok reply per frame in `before`, then
+    the error `code`, none of them lost to a reset; then the connection is closed. Returns
+    the bytes streamed after the prefix."""
+    c = tcp_conn(d, rcvbuf)
+    sent = [0]
+
+    def sender():
+        chunk = b"\0" * (64 << 10)
+        try:
+            c.sock.sendall(before + prefix)
+            while sent[0] < STREAM:
+                c.sock.sendall(chunk)
+                sent[0] += len(chunk)
+        except OSError:
+            pass  # the daemon stops listening at some point: expected
+
+    t = threading.Thread(target=sender)
+    t.start()
+    try:
+        time.sleep(pause)
+        n = before.count(kxtest.MAGIC)
+        for i in range(n):
+            r = c.recv_reply()  # a reset or end of stream here is a lost reply
+            check(r.get("ok") is True, "reply %d of %d: %s", i, n, r)
+        r = c.recv_reply()
+        got, _ = kxtest.reply_error(r)
+        check_equal(got, code, "error code while the client streams")
+        check(c.is_closed(timeout=60), "the connection stayed open after %s" % code)
+    finally:
+        t.join(120)
+        c.close()
+    return sent[0]
+
+
+@R.test
+def test_too_large_reply_survives_streaming(d):
+    """too_large for a 2 GiB payload_len while the client keeps sending payload bytes over
+    TCP: the reply arrives every time (20 rounds), the connection is then closed"""
+    hb = b'{"op": "export"}'
+    prefix = kxtest.MAGIC + struct.pack("<IQ", len(hb), 2 << 30) + hb
+    for i in range(ROUNDS):
+        n = refused_while_streaming(d, prefix, "too_large")
+    log("%d rounds: too_large received each time (last round: %d KiB sent after the prefix)"
+        % (ROUNDS, n // 1024))
+    check(d.ping().get("ok") is True, "daemon does not answer after the rounds")
+
+
+@R.test
+def test_bad_frame_reply_survives_streaming(d):
+    """bad_frame (bad magic) while the client keeps sending over TCP: the reply arrives every
+    time (20 rounds), the connection is then closed"""
+    prefix = b"GET / HTTP/1.1\r\n"
+    for i in range(ROUNDS):
+        refused_while_streaming(d, prefix, "bad_frame")
+    log("%d rounds: bad_frame received each time" % ROUNDS)
+
+
+@R.test
+def test_replies_survive_a_slow_reader(d):
+    """2000 pipelined pings, then a too_large prefix and payload bytes streamed, from a client
+    with a 4 KiB receive buffer that starts reading only after a pause (its replies back up
+    in the daemon's send queue): all 2000 ping replies and the too_large arrive, 10 rounds"""
+    pings = b"".join(kxtest.pack_frame({"op": "ping", "id": "p%04d" % i}) for i in range(2000))
+    hb = b'{"op": "export"}'
+    prefix = kxtest.MAGIC + struct.pack("<IQ", len(hb), 2 << 30) + hb
+    for i in range(10):
+        refused_while_streaming(d, prefix, "too_large", before=pings, pause=0.2, rcvbuf=4096)
+    log("10 rounds: 2000 ping replies and too_large received each time")
 
 
 if __name__ == "__main__":
