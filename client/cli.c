@@ -419,14 +419,8 @@ static int cmd_push(int argc, char **argv) {
     goto out;
   }
   for (int f = 0; f < n_files; f++) {
-    if (kx_npz_read_file(paths[f], &z[f], &err) < 0) {
-      /* the reader names the member; make sure the file is named too */
-      if (strstr(err.message, paths[f]) == NULL) {
-        kx_error e2 = err;
-        kx_fail(&err, e2.code, "%s: %.300s", paths[f], e2.message);
-      }
+    if (kx_npz_read_file(paths[f], &z[f], &err) < 0) /* the message names the file */
       goto out;
-    }
     if (f > 0 && check_same(&z[0], paths[0], &z[f], paths[f], &err) < 0)
       goto out;
   }

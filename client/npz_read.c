@@ -406,7 +406,12 @@ static int check_member(const uint8_t *buf, size_t len, zip_member *m, kx_error 
   return locate_data(buf, len, m, err);
 }
 
-/* Reads member m (already through check_member) into a (data malloc'd). */
+/* Reads member m (already through check_member) into a: a->alloc is malloc'd, a->data
+ * points into it. Alignment: numpy pads the .npy header so that the data starts at a
+ * multiple of 64 bytes from the member's start (16 in older numpy), and malloc returns
+ * blocks aligned for max_align_t, so data past the header of an inflated member is aligned
+ * for every dtype as it stands; only a header padded otherwise (not written by numpy) is
+ * moved down to the block's start. */
 static int read_member(const uint8_t *buf, const zip_member *m, kx_npz_array *a,
                        kx_error *err) {
   const uint8_t *src = buf + m->data;
@@ -416,13 +421,13 @@ static int read_member(const uint8_t *buf, const zip_member *m, kx_npz_array *a,
       return bad(err, "npz member '%s': CRC mismatch", m->name);
     if (parse_npy(src, (size_t)m->usize, m->name, a, &off, err) < 0)
       return -1;
-    a->data = malloc(a->nbytes ? a->nbytes : 1);
+    a->alloc = a->data = malloc(a->nbytes ? a->nbytes : 1);
     if (a->data == NULL)
       return kx_fail(err, KX_E_INTERNAL, "npz member '%s': out of memory", m->name);
     memcpy(a->data, src + off, a->nbytes);
     return 0;
   }
-  uint8_t *out = malloc(m->usize ? (size_t)m->usize : 1);
+  uint8_t *out = malloc(m->usize ? (size_t)m->usize : 1), *out_data = out;
   if (out == NULL)
     return kx_fail(err, KX_E_INTERNAL, "npz member '%s': out of memory", m->name);
   if (inflate_member(src, m->csize, out, m->usize, m->name, err) < 0)
@@ -433,8 +438,12 @@ static int read_member(const uint8_t *buf, const zip_member *m, kx_npz_array *a,
   }
   if (parse_npy(out, (size_t)m->usize, m->name, a, &off, err) < 0)
     goto fail;
-  memmove(out, out + off, a->nbytes); /* the array keeps the inflate buffer */
-  a->data = out;
+  if (off % _Alignof(max_align_t) != 0)
+    memmove(out, out + off, a->nbytes);
+  else
+    out_data = out + off;
+  a->alloc = out;
+  a->data = out_data;
   return 0;
 fail:
   free(out);
@@ -531,27 +540,28 @@ fail:
   return -1;
 }
 
+/* Every message starts with the path, so a caller reading several files needs no wrapping. */
 int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err) {
   memset(out, 0, sizeof *out);
   char eb[128];
   int fd = open(path, O_RDONLY | O_CLOEXEC);
   if (fd < 0)
-    return kx_fail(err, KX_E_IO_ERROR, "open %s: %s", path, strerror_r(errno, eb, sizeof eb));
+    return kx_fail(err, KX_E_IO_ERROR, "%s: open: %s", path, strerror_r(errno, eb, sizeof eb));
   struct stat st;
   if (fstat(fd, &st) < 0) {
     int e = errno;
     close(fd);
-    return kx_fail(err, KX_E_IO_ERROR, "stat %s: %s", path, strerror_r(e, eb, sizeof eb));
+    return kx_fail(err, KX_E_IO_ERROR, "%s: stat: %s", path, strerror_r(e, eb, sizeof eb));
   }
   if (!S_ISREG(st.st_mode)) {
     close(fd);
-    return kx_fail(err, KX_E_IO_ERROR, "read %s: not a regular file", path);
+    return kx_fail(err, KX_E_IO_ERROR, "%s: not a regular file", path);
   }
   size_t size = (size_t)st.st_size;
   uint8_t *buf = malloc(size ? size : 1);
   if (buf == NULL) {
     close(fd);
-    return kx_fail(err, KX_E_INTERNAL, "read %s: out of memory (%zu bytes)", path, size);
+    return kx_fail(err, KX_E_INTERNAL, "%s: out of memory (%zu bytes)", path, size);
   }
   size_t got = 0;
   while (got < size) {
@@ -562,15 +572,18 @@ int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err) {
       int e = n < 0 ? errno : 0;
       close(fd);
       free(buf);
-      return kx_fail(err, KX_E_IO_ERROR, "read %s: %s", path,
+      return kx_fail(err, KX_E_IO_ERROR, "%s: read: %s", path,
                      e ? strerror_r(e, eb, sizeof eb) : "file shrank while reading");
     }
     got += (size_t)n;
   }
   close(fd);
-  int rc = kx_npz_read_mem(buf, size, out, err);
+  kx_error merr;
+  int rc = kx_npz_read_mem(buf, size, out, &merr);
   free(buf);
-  return rc;
+  if (rc < 0)
+    return kx_fail(err, merr.code, "%s: %s", path, merr.message);
+  return 0;
 }
 
 const kx_npz_array *kx_npz_get(const kx_npz *z, const char *name) {
@@ -583,7 +596,7 @@ const kx_npz_array *kx_npz_get(const kx_npz *z, const char *name) {
 void kx_npz_free(kx_npz *z) {
   if (z->arrays != NULL)
     for (int i = 0; i < z->n; i++)
-      free(z->arrays[i].data);
+      free(z->arrays[i].alloc);
   free(z->arrays);
   z->arrays = NULL;
   z->n = 0;

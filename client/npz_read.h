@@ -15,8 +15,10 @@ typedef struct kx_npz_array {
   int ndim;
   uint64_t shape[KX_MAX_DIMS];
   int fortran_order;      /* refused (bad_request) when true */
-  void *data;             /* raw little-endian bytes, C order, malloc'd */
+  void *data;             /* raw little-endian bytes, C order, inside alloc; aligned for
+                           * the dtype (see read_member in npz_read.c) */
   size_t nbytes;
+  void *alloc;            /* the block data lies in (freed by kx_npz_free; not for callers) */
 } kx_npz_array;
 
 typedef struct kx_npz {
@@ -25,7 +27,7 @@ typedef struct kx_npz {
 } kx_npz;
 
 /* Errors: io_error (cannot read the file), bad_request (not a valid npz/npy; the message
- * names the member and what is wrong). CRCs are checked; a name given twice, members
+ * names the member and what is wrong). kx_npz_read_file's messages start with "PATH: ". CRCs are checked; a name given twice, members
  * sharing bytes and more than 16 GiB declared uncompressed are refused before any member is
  * read. */
 int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err);

@@ -275,7 +275,8 @@ static void test_read_file_errors(void **state) {
 /* ---- handcrafted npy headers ------------------------------------------ */
 
 /* A one-member npz whose .npy is `text` as the header dict and `nbytes` data bytes. */
-static void npz_with_header(kx_mem_sink *ms, int version, const char *text, size_t nbytes) {
+static void npz_with_header_c(kx_mem_sink *ms, int version, const char *text, size_t nbytes,
+                              int compress) {
   size_t tl = strlen(text), pre = version == 1 ? 10 : 12;
   size_t hl = tl + 1, total = pre + hl + nbytes;
   uint8_t *npy = calloc(1, total);
@@ -293,10 +294,14 @@ static void npz_with_header(kx_mem_sink *ms, int version, const char *text, size
   kx_mem_sink_init(ms);
   assert_int_equal(kx_zip_begin(&z, &ms->base, &err), 0);
   kx_zip_piece piece = {npy, total};
-  assert_int_equal(kx_zip_add(&z, "x.npy", 0, &piece, 1, &err), 0);
+  assert_int_equal(kx_zip_add(&z, "x.npy", compress, &piece, 1, &err), 0);
   assert_int_equal(kx_zip_end(&z, &err), 0);
   kx_zip_release(&z);
   free(npy);
+}
+
+static void npz_with_header(kx_mem_sink *ms, int version, const char *text, size_t nbytes) {
+  npz_with_header_c(ms, version, text, nbytes, 0);
 }
 
 static void test_header_variants(void **state) {
@@ -401,6 +406,76 @@ static int read_copy(const uint8_t *src, size_t len, kx_error *err) {
   }
   free(buf);
   return rc;
+}
+
+/* Every message of kx_npz_read_file starts with "PATH: ", the bad-file ones included. */
+static void test_read_file_messages_start_with_path(void **state) {
+  (void)state;
+  kx_npz z;
+  kx_error err;
+  char path[256], want[300];
+  const char junk[] = "this is not a zip file at all";
+  kx_test_save("prefix_junk.npz", junk, sizeof junk, path, sizeof path);
+  snprintf(want, sizeof want, "%s: npz: ", path);
+  assert_int_equal(kx_npz_read_file(path, &z, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  if (strncmp(err.message, want, strlen(want)) != 0)
+    fail_msg("message '%s' does not start with '%s'", err.message, want);
+  assert_int_equal(kx_npz_read_file("/nonexistent/kx/motion.npz", &z, &err), -1);
+  assert_true(strncmp(err.message, "/nonexistent/kx/motion.npz: ", 28) == 0);
+  kx_mem_sink ms;
+  npz_with_header(&ms, 1, "{'descr': '<f4', 'fortran_order': True, 'shape': (2,), }", 8);
+  kx_test_save("prefix_fortran.npz", ms.data, ms.len, path, sizeof path);
+  kx_mem_sink_release(&ms);
+  snprintf(want, sizeof want, "%s: npz member 'x.npy': ", path);
+  assert_int_equal(kx_npz_read_file(path, &z, &err), -1);
+  if (strncmp(err.message, want, strlen(want)) != 0)
+    fail_msg("message '%s' does not start with '%s'", err.message, want);
+}
+
+/* An inflated member's array stays where inflate put it, past the .npy header (no copy);
+ * numpy-style padding keeps it aligned, and an oddly padded header is moved to be so. */
+static void test_inflated_data_in_place(void **state) {
+  (void)state;
+  const size_t align = _Alignof(max_align_t);
+  for (int compress = 0; compress < 2; compress++) {
+    kx_mem_sink ms;
+    small_npz(&ms, compress, 0);
+    kx_npz z;
+    kx_error err;
+    assert_int_equal(kx_npz_read_mem(ms.data, ms.len, &z, &err), 0);
+    const kx_npz_array *f = kx_npz_get(&z, "f");
+    assert_non_null(f);
+    assert_int_equal((uintptr_t)f->data % align, 0);
+    const float *v = f->data;
+    for (int i = 0; i < 12; i++)
+      assert_true(v[i] == (float)i);
+    for (int i = 0; i < z.n; i++) {
+      const char *d = z.arrays[i].data, *a = z.arrays[i].alloc;
+      if (compress) { /* data past a 64-byte-padded header, inside the inflate buffer */
+        assert_true(d > a);
+        assert_int_equal((size_t)(d - a) % 64, 0);
+      } else { /* a stored member is copied out of the file buffer */
+        assert_ptr_equal(d, a);
+      }
+    }
+    kx_npz_free(&z);
+    kx_mem_sink_release(&ms);
+  }
+  /* header + magic = 10 + 51 bytes: not a multiple of the alignment */
+  kx_mem_sink ms;
+  const char *text = "{'descr': '<f4', 'fortran_order': False, 'shape': (4,)}";
+  npz_with_header_c(&ms, 1, text, 16, 1);
+  assert_true((10 + strlen(text) + 1) % align != 0);
+  kx_npz z;
+  kx_error err;
+  assert_int_equal(kx_npz_read_mem(ms.data, ms.len, &z, &err), 0);
+  assert_int_equal((uintptr_t)z.arrays[0].data % align, 0);
+  const uint8_t *b = z.arrays[0].data;
+  for (int i = 0; i < 16; i++)
+    assert_int_equal(b[i], i);
+  kx_npz_free(&z);
+  kx_mem_sink_release(&ms);
 }
 
 static void test_truncations_fail(void **state) {
@@ -753,6 +828,8 @@ int main(void) {
       cmocka_unit_test(test_numpy_written_files),
       cmocka_unit_test(test_refusals),
       cmocka_unit_test(test_read_file_errors),
+      cmocka_unit_test(test_read_file_messages_start_with_path),
+      cmocka_unit_test(test_inflated_data_in_place),
       cmocka_unit_test(test_header_variants),
       cmocka_unit_test(test_truncations_fail),
       cmocka_unit_test(test_corruptions_do_not_crash),
