@@ -12,12 +12,11 @@
 
 #include "config.h"
 #include "kxp.h"
+#include "log.h"
 #include "paths.h"
 #include "pool.h"
 #include "server.h"
 #include "token.h"
-
-#define LOG(...) (fprintf(stderr, "kimodo-exportd: " __VA_ARGS__), fputc('\n', stderr))
 
 static void usage(FILE *out) {
   fprintf(out,
@@ -91,7 +90,7 @@ static int parse_int(const char *s, int lo, int hi, int *out) {
 static int read_token(const char *path, kx_config *cfg) {
   kx_error err;
   if (kx_token_read_file(path, cfg->token, &err) < 0) {
-    LOG("--token-file: %s", err.message);
+    kx_log("--token-file: %s", err.message);
     return -1;
   }
   cfg->has_token = 1;
@@ -142,7 +141,7 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
     switch (c) {
     case OPT_ROOT:
       if (*optarg == '\0') {
-        LOG("--root: empty");
+        kx_log("--root: empty");
         return -1;
       }
       cfg->root = optarg;
@@ -153,7 +152,7 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
     case OPT_UNIX_MODE: {
       long m = strtol(optarg, &end, 8);
       if (*optarg == '\0' || *end != '\0' || m < 0 || m > 0777) {
-        LOG("--unix-mode %s: expected octal permissions such as 0660", optarg);
+        kx_log("--unix-mode %s: expected octal permissions such as 0660", optarg);
         return -1;
       }
       cfg->unix_mode = (int)m;
@@ -164,33 +163,33 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
       break;
     case OPT_WORKERS:
       if (parse_int(optarg, 1, 1024, &cfg->workers) < 0) {
-        LOG("--workers %s: expected a number from 1 to 1024", optarg);
+        kx_log("--workers %s: expected a number from 1 to 1024", optarg);
         return -1;
       }
       break;
     case OPT_MAX_HEADER:
       if (parse_size(optarg, UINT32_MAX - 1, &v) < 0 || v < 2) {
-        LOG("--max-header %s: expected bytes, at least 2, below 4 GiB", optarg);
+        kx_log("--max-header %s: expected bytes, at least 2, below 4 GiB", optarg);
         return -1;
       }
       cfg->max_header = (uint32_t)v;
       break;
     case OPT_MAX_PAYLOAD:
       if (parse_size(optarg, (uint64_t)SIZE_MAX >> 1, &v) < 0) {
-        LOG("--max-payload %s: expected bytes (suffix K, M or G allowed)", optarg);
+        kx_log("--max-payload %s: expected bytes (suffix K, M or G allowed)", optarg);
         return -1;
       }
       cfg->max_payload = v;
       break;
     case OPT_MAX_OUTSTANDING:
       if (parse_int(optarg, 1, 1 << 20, &cfg->max_outstanding) < 0) {
-        LOG("--max-outstanding %s: expected a number, at least 1", optarg);
+        kx_log("--max-outstanding %s: expected a number, at least 1", optarg);
         return -1;
       }
       break;
     case OPT_MAX_CONNECTIONS:
       if (parse_int(optarg, 1, 1 << 20, &cfg->max_connections) < 0) {
-        LOG("--max-connections %s: expected a number, at least 1", optarg);
+        kx_log("--max-connections %s: expected a number, at least 1", optarg);
         return -1;
       }
       break;
@@ -204,7 +203,7 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
     case OPT_GRACE:
       cfg->grace_s = strtod(optarg, &end);
       if (*optarg == '\0' || *end != '\0' || !(cfg->grace_s >= 0 && cfg->grace_s <= 86400)) {
-        LOG("--grace %s: expected seconds from 0 to 86400", optarg);
+        kx_log("--grace %s: expected seconds from 0 to 86400", optarg);
         return -1;
       }
       break;
@@ -216,20 +215,20 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
       return 1;
     default:
       if (optopt != 0 && optopt < 256)
-        LOG("unknown option -%c (try --help)", optopt);
+        kx_log("unknown option -%c (try --help)", optopt);
       else if (optopt >= OPT_ROOT)
-        LOG("option %s needs a value (try --help)", argv[optind - 1]);
+        kx_log("option %s needs a value (try --help)", argv[optind - 1]);
       else
-        LOG("unknown option %s (try --help)", argv[optind - 1]);
+        kx_log("unknown option %s (try --help)", argv[optind - 1]);
       return -1;
     }
   }
   if (optind < argc) {
-    LOG("unexpected argument %s (try --help)", argv[optind]);
+    kx_log("unexpected argument %s (try --help)", argv[optind]);
     return -1;
   }
   if (cfg->unix_path == NULL && cfg->tcp == NULL) {
-    LOG("nothing to listen on: give --unix PATH or --tcp HOST:PORT");
+    kx_log("nothing to listen on: give --unix PATH or --tcp HOST:PORT");
     return -1;
   }
   return 0;
@@ -244,11 +243,11 @@ typedef struct daemon_state {
 static void on_signal(uv_signal_t *h, int signum) {
   daemon_state *d = h->data;
   if (d->srv.shutting_down) {
-    LOG("%s again while shutting down: still waiting for connections to finish",
+    kx_log("%s again while shutting down: still waiting for connections to finish",
         strsignal(signum));
     return;
   }
-  LOG("%s: shutting down (no new connections; waiting for requests in flight)",
+  kx_log("%s: shutting down (no new connections; waiting for requests in flight)",
       strsignal(signum));
   kx_server_shutdown(&d->srv);
 }
@@ -277,37 +276,37 @@ int main(int argc, char **argv) {
   kx_error_clear(&err);
   int root_fd = kx_paths_open_root(cfg.root, &err);
   if (root_fd < 0) {
-    LOG("--root %s: %s", cfg.root, err.message);
+    kx_log("--root %s: %s", cfg.root, err.message);
     return 1;
   }
   /* One daemon per root: the sweep below would delete another live daemon's temporaries.
    * The lock lives as long as root_fd, i.e. the process. */
   if (flock(root_fd, LOCK_EX | LOCK_NB) < 0) {
     if (errno == EWOULDBLOCK) {
-      LOG("--root %s: another kimodo-exportd is already using this output root; "
+      kx_log("--root %s: another kimodo-exportd is already using this output root; "
           "refusing to start", cfg.root);
       close(root_fd);
       return 1;
     }
     /* A file system without locks (ENOLCK on some NFS): run, but without the sweep, which
      * is only safe when no other daemon can be writing here. */
-    LOG("--root %s: cannot lock the output root (%s); leftover temporaries are not removed",
+    kx_log("--root %s: cannot lock the output root (%s); leftover temporaries are not removed",
         cfg.root, strerror(errno));
   } else {
     int n_tmp = kx_paths_remove_temporaries(root_fd);
     if (n_tmp > 0)
-      LOG("removed %d leftover temporary file(s) below %s", n_tmp, cfg.root);
+      kx_log("removed %d leftover temporary file(s) below %s", n_tmp, cfg.root);
   }
 
   uv_loop_t loop;
   if ((rc = uv_loop_init(&loop)) != 0) {
-    LOG("uv_loop_init: %s", uv_strerror(rc));
+    kx_log("uv_loop_init: %s", uv_strerror(rc));
     close(root_fd);
     return 1;
   }
   daemon_state *d = calloc(1, sizeof *d);
   if (d == NULL) {
-    LOG("out of memory");
+    kx_log("out of memory");
     return 1;
   }
   uv_signal_init(&loop, &d->sigint);
@@ -319,19 +318,19 @@ int main(int argc, char **argv) {
 
   int status = 0;
   if (kx_server_start(&d->srv, &loop, &cfg, root_fd, &err) < 0) {
-    LOG("%s", err.message);
+    kx_log("%s", err.message);
     close_signals(d);
     status = 1;
   } else {
     d->srv.on_stopped = on_stopped;
-    LOG("kimodo-exportd %s ready", KXP_VERSION);
+    kx_log("kimodo-exportd %s ready", KXP_VERSION);
   }
   uv_run(&loop, UV_RUN_DEFAULT);
   if (status == 0)
-    LOG("stopped");
+    kx_log("stopped");
   rc = uv_loop_close(&loop);
   if (rc != 0)
-    LOG("uv_loop_close: %s", uv_strerror(rc)); /* a handle left open: a bug */
+    kx_log("uv_loop_close: %s", uv_strerror(rc)); /* a handle left open: a bug */
   free(d);
   close(root_fd);
   return status;
