@@ -101,6 +101,11 @@ static void print_error(const kx_error *e) {
   fprintf(stderr, "error: %s: %s\n", kx_code_name(e->code), e->message);
 }
 
+/* A reply with ok=false, with the code as the daemon sent it (it may be newer than us). */
+static void print_reply_error(const kx_reply *r) {
+  fprintf(stderr, "error: %s: %s\n", r->code_name, r->message);
+}
+
 static int usage_error(const char *cmd, const char *msg) {
   fprintf(stderr, "kimodo-export %s: %s\nTry `kimodo-export %s --help`.\n", cmd, msg, cmd);
   return EXIT_LOCAL;
@@ -448,7 +453,7 @@ static int cmd_push(int argc, char **argv) {
       printf("%s\n", r.paths[i]);
     rc = fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
   } else {
-    fprintf(stderr, "error: %s: %s\n", r.code_name, r.message);
+    print_reply_error(&r);
     rc = EXIT_DAEMON;
   }
   kx_reply_free(&r);
@@ -467,12 +472,6 @@ out:
 
 /* ---- ping and stats --------------------------------------------------- */
 
-/* A failed ping/stats is the daemon's error (exit 2) unless the transport failed. */
-static int op_exit(const kx_error *err) {
-  print_error(err);
-  return err->code == KX_E_IO_ERROR || err->code == KX_E_BAD_FRAME ? EXIT_LOCAL : EXIT_DAEMON;
-}
-
 /* ping and stats: their flags, then the connection. Returns -1 once connected, else the
  * exit status (0 after --help). */
 static int connect_for(const char *cmd, int argc, char **argv, kx_client **c) {
@@ -489,19 +488,37 @@ static int connect_for(const char *cmd, int argc, char **argv, kx_client **c) {
   return -1;
 }
 
+/* Sends op and reads its reply, as push does: a reply with ok=false is the daemon's error
+ * (exit 2, whatever its code); no reply at all is a local or transport failure (exit 1).
+ * Returns -1 with *r holding an ok reply, else the exit status (the error printed). */
+static int op_reply(kx_client *c, const char *op, kx_reply *r) {
+  kx_error err;
+  if (kx_client_send_op(c, op, NULL, &err) < 0 || kx_client_recv_reply(c, r, &err) < 0) {
+    print_error(&err);
+    return EXIT_LOCAL;
+  }
+  if (!r->ok) {
+    print_reply_error(r);
+    kx_reply_free(r);
+    return EXIT_DAEMON;
+  }
+  return -1;
+}
+
 static int cmd_ping(int argc, char **argv) {
   kx_client *c;
   int status = connect_for("ping", argc, argv, &c);
   if (status >= 0)
     return status;
-  kx_error err;
-  char version[128];
-  int rc = kx_client_ping(c, version, sizeof version, &err);
+  kx_reply r;
+  status = op_reply(c, "ping", &r);
   kx_client_close(c);
-  if (rc < 0)
-    return op_exit(&err);
-  printf("ok %s\n", version);
-  return 0;
+  if (status >= 0)
+    return status;
+  const cJSON *v = cJSON_GetObjectItemCaseSensitive(r.json, "version");
+  printf("ok %s\n", cJSON_IsString(v) ? v->valuestring : "");
+  kx_reply_free(&r);
+  return fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
 }
 
 static int cmd_stats(int argc, char **argv) {
@@ -509,15 +526,20 @@ static int cmd_stats(int argc, char **argv) {
   int status = connect_for("stats", argc, argv, &c);
   if (status >= 0)
     return status;
-  kx_error err;
-  char *text;
-  int rc = kx_client_stats(c, &text, &err);
+  kx_reply r;
+  status = op_reply(c, "stats", &r);
   kx_client_close(c);
-  if (rc < 0)
-    return op_exit(&err);
+  if (status >= 0)
+    return status;
+  char *text = cJSON_Print(r.json);
+  kx_reply_free(&r);
+  if (text == NULL) {
+    fprintf(stderr, "error: internal: out of memory\n");
+    return EXIT_LOCAL;
+  }
   printf("%s\n", text);
-  free(text);
-  return 0;
+  cJSON_free(text);
+  return fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
 }
 
 int main(int argc, char **argv) {

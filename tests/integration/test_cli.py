@@ -4,8 +4,10 @@ local errors (exit 1) and tokens."""
 import json
 import os
 import shutil
+import socket
 import sys
 import tempfile
+import threading
 
 import numpy as np
 
@@ -322,6 +324,82 @@ def test_too_large_while_writing(d):
             expect_daemon_error(r, "too_large")
             check("payload_len" in r.err, "message does not name payload_len: %r", r.err)
         check(not kxtest.snapshot(td.root), "a refused push wrote files")
+
+
+class FakeDaemon:
+    """A Unix socket that answers each connection's first frame with `answer` (bytes sent
+    as they are; b"" closes without a word)."""
+
+    def __init__(self, answer):
+        # sun_path holds 108 bytes: a short folder of its own
+        self.dir = tempfile.mkdtemp(prefix="kx-fake-", dir="/tmp")
+        self.path = os.path.join(self.dir, "fake.sock")
+        self.answer = answer
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.sock.bind(self.path)
+        self.sock.listen(4)
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self):
+        try:
+            conn, _ = self.sock.accept()
+        except OSError:
+            return
+        with conn:
+            conn.settimeout(30)
+            try:
+                buf = b""
+                while len(buf) < 16:
+                    chunk = conn.recv(4096)
+                    if not chunk:
+                        return
+                    buf += chunk
+                hlen = int.from_bytes(buf[4:8], "little")
+                while len(buf) < 16 + hlen:
+                    chunk = conn.recv(4096)
+                    if not chunk:
+                        return
+                    buf += chunk
+                conn.sendall(self.answer)
+            except OSError:
+                pass
+
+    def close(self):
+        self.sock.close()
+        self.thread.join(30)
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@R.test
+def test_ping_stats_exit_status(d):
+    """ping/stats exit 2 when the daemon replied ok=false, whatever the code; 1 with no reply"""
+    def error_reply(code):
+        return kxtest.pack_frame({"ok": False, "error": {"code": code, "message": "m " + code}})
+    # io_error and bad_frame are daemon codes too when the daemon sends them
+    for cmd in ("ping", "stats"):
+        for code in ("io_error", "bad_frame", "busy", "from_a_newer_daemon"):
+            fake = FakeDaemon(error_reply(code))
+            try:
+                r = run_cli([cmd, "--socket", fake.path])
+            finally:
+                fake.close()
+            expect_daemon_error(r, code)
+            check(("m " + code) in r.err, "the daemon's message is not shown: %r", r.err)
+        # no reply: the connection closes, or the bytes are not KXP1
+        for answer, needle in ((b"", "closed"), (b"HTTP/1.1 400 Bad Request\r\n\r\n", "magic")):
+            fake = FakeDaemon(answer)
+            try:
+                r = run_cli([cmd, "--socket", fake.path])
+            finally:
+                fake.close()
+            expect_local_error(r, needle)
+    fake = FakeDaemon(kxtest.pack_frame({"ok": True, "version": "9.8.7"}))
+    try:
+        r = run_cli(["ping", "--socket", fake.path])
+    finally:
+        fake.close()
+    check_equal((r.rc, r.out), (0, "ok 9.8.7\n"), "ping against a fake daemon")
 
 if __name__ == "__main__":
     try:
