@@ -6,6 +6,7 @@
 
 #include <cjson/cJSON.h>
 #include <linux/sockios.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/ioctl.h>
@@ -32,6 +33,7 @@ struct kx_slot {
   kx_job_result res;
   kx_error err;
   int rc;
+  atomic_int cancelled; /* set by the loop when the connection closes, read by the worker */
 };
 
 static void conn_flush(kx_conn *c);
@@ -75,6 +77,11 @@ void kx_conn_close(kx_conn *c) {
   if (c->closing)
     return;
   c->closing = 1;
+  /* Nobody will read these replies: exports still waiting for a worker are skipped (what
+   * makes --grace a bound). One already running is not interrupted and finishes. */
+  for (kx_slot *s = c->head; s != NULL; s = s->next)
+    if (!s->done)
+      atomic_store(&s->cancelled, 1);
   c->reading = 0; /* uv_close stops reading */
   kx_server_conn_closing(c->srv, c);
   if (c->timer_open)
@@ -95,6 +102,7 @@ static kx_slot *slot_new(kx_conn *c) {
     return NULL;
   s->conn = c;
   s->t0 = uv_hrtime();
+  atomic_init(&s->cancelled, 0);
   if (c->tail != NULL)
     c->tail->next = s;
   else
@@ -274,7 +282,10 @@ static void job_work(kx_pool_job *j) {
   const kx_server *srv = s->conn->srv; /* root_fd and cfg do not change after start */
   kx_job_config jc = {.root_fd = srv->root_fd, .fsync = srv->cfg->fsync};
   kx_error_clear(&s->err);
-  s->rc = kx_job_export(&jc, &s->req, s->frame.payload, &s->res, &s->err);
+  if (atomic_load(&s->cancelled))
+    s->rc = kx_fail(&s->err, KX_E_SHUTTING_DOWN, "the connection closed before the export ran");
+  else
+    s->rc = kx_job_export(&jc, &s->req, s->frame.payload, &s->res, &s->err);
   kx_frame_free(&s->frame); /* free the payload here, not on the loop thread */
 }
 

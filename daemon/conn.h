@@ -54,7 +54,8 @@ struct kx_conn {
 int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy, int *pending);
 /* The server is shutting down: close now if idle, else once idle. */
 void kx_conn_shutdown(kx_conn *c);
-/* Close now; jobs in flight finish, their results are dropped. */
+/* Close now; exports not yet started are skipped, running ones finish, their results are
+ * dropped. */
 void kx_conn_close(kx_conn *c);
 
 #endif

@@ -304,8 +304,9 @@ static void maybe_stopped(kx_server *s) {
   }
 }
 
-static void on_grace(uv_timer_t *t) {
-  kx_server *s = t->data;
+/* The grace period is over: every connection closes, and the exports it still had queued
+ * are skipped (see kx_conn_close), so the pool drains quickly. */
+static void grace_over(kx_server *s) {
   int n = 0;
   while (s->conns != NULL) { /* close unlinks */
     kx_conn_close(s->conns);
@@ -314,6 +315,8 @@ static void on_grace(uv_timer_t *t) {
   if (n > 0)
     LOG("grace period over: closed %d connection(s)", n);
 }
+
+static void on_grace(uv_timer_t *t) { grace_over(t->data); }
 
 void kx_server_shutdown(kx_server *s) {
   if (s->shutting_down)
@@ -339,6 +342,13 @@ void kx_server_shutdown(kx_server *s) {
     kx_conn_shutdown(c);
   }
   maybe_stopped(s);
+}
+
+void kx_server_force_stop(kx_server *s) {
+  kx_server_shutdown(s);
+  if (s->grace_init)
+    uv_timer_stop(&s->grace); /* closed with the rest in maybe_stopped */
+  grace_over(s);
 }
 
 void kx_server_conn_closing(kx_server *s, kx_conn *c) {

@@ -60,6 +60,10 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, int roo
  * once it has nothing pending, force the rest closed after cfg->grace_s, then close the
  * pool and call on_stopped. Idempotent. */
 void kx_server_shutdown(kx_server *s);
+/* Ends the grace period now (for a second SIGINT/SIGTERM), shutting down first if need be:
+ * every connection is closed and its exports not yet started are skipped; exports already
+ * running finish, then on_stopped follows as usual. */
+void kx_server_force_stop(kx_server *s);
 
 /* For conn.c. */
 void kx_server_conn_closing(kx_server *s, kx_conn *c); /* handle is being closed */

@@ -224,5 +224,85 @@ def test_late_requests_get_one_shutting_down():
         d.kill()
 
 
+def queue_exports(d, n_conns, per_conn, tag):
+    """Pipelines per_conn exports of the longest SOMA clip on each of n_conns connections
+    and waits until the daemon has received all of them (stats). Returns the connections,
+    the stems and the last stats reply."""
+    name = "soma-05_root_path"
+    arrays = kxtest.load_example(name)
+    base = d.stats()["requests"]  # frames received so far, this stats request included
+    conns, stems = [], []
+    for k in range(n_conns):
+        c = d.connect(timeout=120)
+        frames = []
+        for i in range(per_conn):
+            stem = "%s/%d_%02d" % (tag, k, i)
+            hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output=stem,
+                                                 formats=["npz", "bvh"], id=stem)
+            frames.append(kxtest.pack_frame(hdr, payload))
+            stems.append(stem)
+        c.send(b"".join(frames))
+        conns.append(c)
+    n = n_conns * per_conn
+    for k in range(1, 1000):
+        st = d.stats()
+        # every frame counts once received: our exports, and k more stats requests
+        if st["requests"] >= base + n + k:
+            break
+    check(st["requests"] >= base + n + k, "the daemon did not receive the %d exports: %s",
+          n, st)
+    log("%d exports received; stats: queue_depth %d, workers_busy %d, files_written %d"
+        % (n, st["queue_depth"], st["workers_busy"], st["files_written"]))
+    return conns, stems, st
+
+
+def drain(conns):
+    """Reads replies until each connection closes; returns the ok replies' ids."""
+    done = []
+    for c in conns:
+        try:
+            while True:
+                r = c.recv_reply()
+                check(r.get("ok") is True, "a reply before the close failed: %s", r)
+                done.append(r["id"])
+        except (kxtest.Closed, ConnectionResetError):
+            pass
+        c.close()
+    return done
+
+
+def check_all_or_nothing(d, stems, answered):
+    """Each stem has both files or neither; every answered stem has both. Returns how many
+    were written."""
+    written = 0
+    for stem in stems:
+        have = [os.path.exists(d.path(stem + ext)) for ext in (".npz", ".bvh")]
+        check(have[0] == have[1], "%s: only one of its two files exists", stem)
+        check(have[0] or stem not in answered, "%s was answered ok but has no files", stem)
+        written += have[0]
+    return written
+
+
+@R.test
+def test_grace_bounds_queued_exports():
+    """--grace 0, one worker, 48 exports queued on 4 connections, SIGTERM: the connections
+    close at once and the exports still waiting for the worker are not run (before, all 48
+    were written after the connections had closed); nothing half-written, exit 0"""
+    d = kxtest.Daemon(args=["--grace", "0", "--workers", "1"])
+    try:
+        d.start()
+        conns, stems, st = queue_exports(d, 4, 12, "grace0")
+        d.terminate()
+        answered = drain(conns)
+        d.wait(120)  # the files are final once it has exited
+        written = check_all_or_nothing(d, stems, answered)
+        log("%d answered ok, %d of %d written" % (len(answered), written, len(stems)))
+        check(written < len(stems), "all %d queued exports ran after the grace period",
+              len(stems))
+        stop_and_check(d)
+    finally:
+        d.kill()
+
+
 if __name__ == "__main__":
     sys.exit(R.run())
