@@ -4,7 +4,9 @@
  *   + (ndim > 0) 21 - len(repr(shape[0])) spaces of growth room (GROWTH_AXIS_MAX_DIGITS)
  *   + padding spaces and '\n' so magic..'\n' is a multiple of 64 — numpy pads a full 64
  *     when the text already ends on a boundary (padlen = 64 - (len % 64)).
- * Version 1.0 (u16 length) unless that overflows, then 2.0 (u32). */
+ * Version 1.0 (u16 length) only: numpy switches to 2.0 past 65535 header bytes, which
+ * takes thousands of dimensions; our arrays have at most KX_MAX_DIMS, so such a header is
+ * refused instead. */
 #include <stdio.h>
 #include <string.h>
 
@@ -66,7 +68,7 @@ size_t kx_npy_header(uint8_t *out, size_t cap, const char *descr, int ndim,
                      const uint64_t *shape) {
   if (kx_npy_itemsize(descr) == 0 || ndim < 0 || cap < 12)
     return 0;
-  /* The dict goes after a v1 prefix (10 bytes); moved by 2 if v2 is needed. */
+  /* The dict goes after the 10-byte prefix: magic, version 1.0, u16 length. */
   size_t pos = 10;
   if (put_str(out, cap, &pos, "{'descr': '") < 0 || put_str(out, cap, &pos, descr) < 0 ||
       put_str(out, cap, &pos, "', 'fortran_order': False, 'shape': (") < 0)
@@ -85,34 +87,16 @@ size_t kx_npy_header(uint8_t *out, size_t cap, const char *descr, int ndim,
   if (ndim > 0)
     text += (size_t)(NPY_GROWTH_AXIS_MAX_DIGITS - u64_digits(shape[0]));
 
-  size_t prefix = 10;
   size_t hlen = text + 1; /* with the final '\n' */
-  size_t padlen = KX_NPY_ALIGN - (prefix + hlen) % KX_NPY_ALIGN;
-  if (hlen + padlen > 0xFFFF) {
-    prefix = 12;
-    padlen = KX_NPY_ALIGN - (prefix + hlen) % KX_NPY_ALIGN;
-  }
-  size_t total = prefix + hlen + padlen;
-  if (total > cap || hlen + padlen > 0xFFFFFFFFu)
+  size_t padlen = KX_NPY_ALIGN - (10 + hlen) % KX_NPY_ALIGN;
+  size_t total = 10 + hlen + padlen;
+  if (hlen + padlen > 0xFFFF || total > cap) /* past 0xFFFF numpy would need version 2.0 */
     return 0;
-  size_t dict_len = pos - 10;
-  if (prefix == 12)
-    memmove(out + 12, out + 10, dict_len);
-  memset(out + prefix + dict_len, ' ', total - 1 - prefix - dict_len);
+  memset(out + pos, ' ', total - 1 - pos);
   out[total - 1] = '\n';
 
-  memcpy(out, "\x93NUMPY", 6);
-  uint32_t len = (uint32_t)(hlen + padlen);
-  if (prefix == 10) {
-    out[6] = 1;
-    out[7] = 0;
-    out[8] = (uint8_t)len;
-    out[9] = (uint8_t)(len >> 8);
-  } else {
-    out[6] = 2;
-    out[7] = 0;
-    for (int i = 0; i < 4; i++)
-      out[8 + i] = (uint8_t)(len >> (8 * i));
-  }
+  memcpy(out, "\x93NUMPY\x01\x00", 8);
+  out[8] = (uint8_t)(hlen + padlen);
+  out[9] = (uint8_t)((hlen + padlen) >> 8);
   return total;
 }

@@ -12,8 +12,9 @@
 size_t kx_npy_itemsize(const char *descr);
 
 /* Writes the complete header (magic, version, length, dict, padding, '\n') into out.
- * Version 1.0, or 2.0 when the header would not fit a u16 length (as numpy does).
- * Returns the header length, or 0 when cap is too small or descr is unsupported.
+ * Version 1.0 only: returns 0 when the header would not fit its u16 length (numpy would
+ * write version 2.0; that takes thousands of dimensions), when cap is too small, or when
+ * descr is unsupported.
  * KX_NPY_HEADER_MAX is enough for any ndim <= 8. */
 #define KX_NPY_HEADER_MAX 512
 size_t kx_npy_header(uint8_t *out, size_t cap, const char *descr, int ndim,

@@ -23,7 +23,7 @@
 
 #define ZIP_LIMIT32 0xFFFFFFFFu
 #define ZIP_LIMIT16 0xFFFFu
-#define ZIP_CHUNK (1u << 20)        /* input bytes per crc32/deflate call */
+#define ZIP_CHUNK (1u << 20)        /* deflate input per call (avail_in is a 32-bit uInt) */
 #define ZIP_OUT_CHUNK (256u << 10) /* deflate output buffer */
 
 #define SIG_LOCAL 0x04034b50u
@@ -135,13 +135,10 @@ static int write_local(kx_zip_writer *z, const kx_zip_entry *e, size_t name_len,
 static int write_stored(kx_zip_writer *z, kx_zip_entry *e, size_t name_len,
                         const kx_zip_piece *pieces, int n_pieces, kx_error *err) {
   uLong crc = crc32_z(0L, Z_NULL, 0);
-  for (int i = 0; i < n_pieces; i++) {
-    const uint8_t *p = pieces[i].data;
-    for (size_t off = 0; off < pieces[i].len; off += ZIP_CHUNK) {
-      size_t n = pieces[i].len - off < ZIP_CHUNK ? pieces[i].len - off : ZIP_CHUNK;
-      crc = crc32_z(crc, p + off, n);
-    }
-  }
+  /* crc32_z takes a size_t length: one call per piece. An empty piece is skipped: its data
+   * may be NULL, and crc32_z(crc, NULL, 0) returns the initial value, not crc. */
+  for (int i = 0; i < n_pieces; i++)
+    if (pieces[i].len > 0) crc = crc32_z(crc, pieces[i].data, pieces[i].len);
   e->crc = (uint32_t)crc;
   e->csize = e->usize;
   if (write_local(z, e, name_len, err) < 0)

@@ -264,8 +264,12 @@ void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *globa
 void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float *root,
                   float *posed) {
   const int J = s->num_joints;
-  double p[KX_MOTION_MAX_JOINTS][3];
+  double p[KX_MOTION_MAX_JOINTS][3], off[KX_MOTION_MAX_JOINTS][3];
   if (J > KX_MOTION_MAX_JOINTS) abort();
+  for (int j = 0; j < J; j++) /* bone offsets n[j] - n[parent], the same every frame */
+    for (int c = 0; c < 3; c++)
+      off[j][c] = s->parents[j] < 0 ? 0.0
+                                    : s->neutral_joints[j][c] - s->neutral_joints[s->parents[j]][c];
   for (int t = 0; t < T; t++) {
     const float *g = global + (size_t)t * J * 9;
     float *o = posed + (size_t)t * J * 3;
@@ -275,10 +279,9 @@ void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float 
         for (int c = 0; c < 3; c++)
           p[j][c] = root ? (double)root[(size_t)t * 3 + c] : s->neutral_joints[j][c];
       } else {
-        double gp[9], off[3], d[3];
+        double gp[9], d[3];
         kx_mat3_from_f32(g + (size_t)par * 9, gp);
-        for (int c = 0; c < 3; c++) off[c] = s->neutral_joints[j][c] - s->neutral_joints[par][c];
-        kx_mat3_vec(gp, off, d);
+        kx_mat3_vec(gp, off[j], d);
         for (int c = 0; c < 3; c++) p[j][c] = p[par][c] + d[c];
       }
       for (int c = 0; c < 3; c++) o[(size_t)j * 3 + c] = (float)p[j][c];

@@ -74,10 +74,11 @@ static void test_headers_match_numpy(void **state) {
   }
 }
 
-/* Headers past 65535 bytes switch to version 2.0 (u32 length), as numpy does. Reference:
- * numpy's header for shape (1,)*25000 is 75136 bytes, crc32 0x4b2f5f0e; (1,)*20000 still
- * fits version 1.0: 60096 bytes, crc32 0x92efdf77. */
-static void test_version2_when_header_is_large(void **state) {
+/* Only version 1.0 is written: a header past 65535 bytes (numpy would switch to version
+ * 2.0; shape (1,)*25000 gives 75136 bytes there) is refused. Reference: (1,)*20000 still
+ * fits version 1.0: 60096 bytes, crc32 0x92efdf77; the largest that fits, (1,)*21817, is
+ * 65536 bytes (u16 length 65526), crc32 0xcb1e82de; (1,)*21818 needs version 2.0. */
+static void test_large_header_refused(void **state) {
   (void)state;
   enum { ND = 25000 };
   uint64_t *shape = malloc(ND * sizeof *shape);
@@ -88,15 +89,19 @@ static void test_version2_when_header_is_large(void **state) {
     shape[i] = 1;
 
   size_t n = kx_npy_header(out, 100000, "<f4", ND, shape);
-  assert_int_equal(n, 75136);
-  assert_memory_equal(out, "\223NUMPY\002\000", 8);
-  assert_int_equal(out[8] | out[9] << 8 | out[10] << 16 | (uint32_t)out[11] << 24, 75136 - 12);
-  assert_int_equal(crc32(0, out, (uInt)n), 0x4b2f5f0eu);
+  assert_int_equal(n, 0);
 
   n = kx_npy_header(out, 100000, "<f4", 20000, shape);
   assert_int_equal(n, 60096);
   assert_memory_equal(out, "\223NUMPY\001\000", 8);
   assert_int_equal(crc32(0, out, (uInt)n), 0x92efdf77u);
+
+  n = kx_npy_header(out, 100000, "<f4", 21817, shape);
+  assert_int_equal(n, 65536);
+  assert_memory_equal(out, "\223NUMPY\001\000", 8);
+  assert_int_equal(out[8] | out[9] << 8, 65526);
+  assert_int_equal(crc32(0, out, (uInt)n), 0xcb1e82deu);
+  assert_int_equal(kx_npy_header(out, 100000, "<f4", 21818, shape), 0);
 
   /* too small a buffer is refused, not overrun */
   assert_int_equal(kx_npy_header(out, 60095, "<f4", 20000, shape), 0);
@@ -138,7 +143,7 @@ static void test_itemsize(void **state) {
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_headers_match_numpy),
-      cmocka_unit_test(test_version2_when_header_is_large),
+      cmocka_unit_test(test_large_header_refused),
       cmocka_unit_test(test_small_buffer_refused),
       cmocka_unit_test(test_itemsize),
   };
