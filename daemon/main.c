@@ -1,4 +1,5 @@
 /* kimodo-exportd: flags, start-up, signals and shutdown. */
+#include <ctype.h>
 #include <errno.h>
 #include <getopt.h>
 #include <inttypes.h>
@@ -31,15 +32,17 @@ static void usage(FILE *out) {
           "  --tcp HOST:PORT        also listen on TCP; HOST an IPv4 or [IPv6] literal or a\n"
           "                         name such as localhost; PORT 0 picks a free port\n"
           "                         (default: no TCP)\n"
-          "  --workers N            export worker threads (default: the CPUs this process may\n"
-          "                         use, %d here)\n"
-          "  --max-header BYTES     largest JSON header accepted (default %u = 1 MiB)\n"
+          "  --workers N            export worker threads, 1 to 1024 (default: the CPUs this\n"
+          "                         process may use, %d here)\n"
+          "  --max-header BYTES     largest JSON header accepted; suffixes K M G as for\n"
+          "                         --max-payload (default %u = 1 MiB)\n"
           "  --max-payload BYTES    largest payload accepted; suffixes K M G (KiB, MiB, GiB)\n"
           "                         (default %" PRIu64 " = 1 GiB); a payload is held in\n"
           "                         memory until its request is done\n"
           "  --max-outstanding N    requests in flight per connection before reading from\n"
-          "                         it pauses (default %d)\n"
-          "  --max-connections N    open connections; more are answered busy (default %d)\n"
+          "                         it pauses, 1 to 1048576 (default %d)\n"
+          "  --max-connections N    open connections, 1 to 1048576; more are answered busy\n"
+          "                         (default %d)\n"
           "  --token-file FILE      require this token (the file's first line) on exports\n"
           "                         (default: no token)\n"
           "  --fsync                fsync files and folders around each commit (default off)\n"
@@ -52,11 +55,11 @@ static void usage(FILE *out) {
           KX_DEFAULT_MAX_CONNECTIONS, KX_DEFAULT_GRACE_S);
 }
 
-/* Non-negative integer with an optional K/M/G (binary) suffix. */
+/* Byte counts: decimal digits with an optional K/M/G (binary) suffix. */
 static int parse_size(const char *s, uint64_t max, uint64_t *out) {
   char *end;
   errno = 0;
-  if (*s == '-' || *s == '\0')
+  if (!isdigit((unsigned char)*s)) /* strtoull would take a sign or blanks */
     return -1;
   uint64_t v = strtoull(s, &end, 10);
   if (errno != 0 || end == s)
@@ -79,9 +82,15 @@ static int parse_size(const char *s, uint64_t max, uint64_t *out) {
   return 0;
 }
 
-static int parse_int(const char *s, int lo, int hi, int *out) {
-  uint64_t v;
-  if (parse_size(s, (uint64_t)hi, &v) < 0 || v < (uint64_t)lo)
+/* Counts (workers, requests, connections): decimal digits only, from lo to hi. A size
+ * suffix is refused here, so "--workers 1K" is an error rather than 1024 threads. */
+static int parse_count(const char *s, int lo, int hi, int *out) {
+  char *end;
+  errno = 0;
+  if (!isdigit((unsigned char)*s))
+    return -1;
+  unsigned long long v = strtoull(s, &end, 10);
+  if (errno != 0 || *end != '\0' || v < (unsigned long long)lo || v > (unsigned long long)hi)
     return -1;
   *out = (int)v;
   return 0;
@@ -162,14 +171,15 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
       cfg->tcp = optarg;
       break;
     case OPT_WORKERS:
-      if (parse_int(optarg, 1, 1024, &cfg->workers) < 0) {
+      if (parse_count(optarg, 1, 1024, &cfg->workers) < 0) {
         kx_log("--workers %s: expected a number from 1 to 1024", optarg);
         return -1;
       }
       break;
     case OPT_MAX_HEADER:
       if (parse_size(optarg, UINT32_MAX - 1, &v) < 0 || v < 2) {
-        kx_log("--max-header %s: expected bytes, at least 2, below 4 GiB", optarg);
+        kx_log("--max-header %s: expected bytes, at least 2, below 4 GiB (suffix K, M or G "
+               "allowed)", optarg);
         return -1;
       }
       cfg->max_header = (uint32_t)v;
@@ -182,14 +192,14 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
       cfg->max_payload = v;
       break;
     case OPT_MAX_OUTSTANDING:
-      if (parse_int(optarg, 1, 1 << 20, &cfg->max_outstanding) < 0) {
-        kx_log("--max-outstanding %s: expected a number, at least 1", optarg);
+      if (parse_count(optarg, 1, 1 << 20, &cfg->max_outstanding) < 0) {
+        kx_log("--max-outstanding %s: expected a number from 1 to %d", optarg, 1 << 20);
         return -1;
       }
       break;
     case OPT_MAX_CONNECTIONS:
-      if (parse_int(optarg, 1, 1 << 20, &cfg->max_connections) < 0) {
-        kx_log("--max-connections %s: expected a number, at least 1", optarg);
+      if (parse_count(optarg, 1, 1 << 20, &cfg->max_connections) < 0) {
+        kx_log("--max-connections %s: expected a number from 1 to %d", optarg, 1 << 20);
         return -1;
       }
       break;

@@ -1,5 +1,6 @@
-"""Start-up: the sweep of leftover temporaries, and one daemon per output root (a second
-daemon on the same root would otherwise sweep away the first one's temporaries)."""
+"""Start-up: the sweep of leftover temporaries, one daemon per output root (a second
+daemon on the same root would otherwise sweep away the first one's temporaries), and how
+the flags read numbers."""
 import os
 import subprocess
 import sys
@@ -89,6 +90,43 @@ def test_second_daemon_on_same_root_refuses():
         a.cleanup()
     finally:
         a.kill()
+
+
+def flags_status(flags):
+    """Exit status and stderr of the daemon given `flags` then --version: 0 when every flag
+    was accepted (parsing stops at --version, nothing is started), 2 when one was refused."""
+    p = subprocess.run([kxtest.DAEMON] + flags + ["--version"], stdout=subprocess.PIPE,
+                       stderr=subprocess.PIPE, timeout=60)
+    err = p.stderr.decode("utf-8", "replace").strip()
+    log("%s -> exit %d %s" % (" ".join(flags), p.returncode, err))
+    return p.returncode, err
+
+
+@R.test
+def test_count_flags_are_plain_numbers():
+    """--workers, --max-outstanding, --max-connections take plain numbers (no K/M/G, sign or
+    blanks); the byte limits take K/M/G suffixes"""
+    for flag, good, top in (("--workers", "8", "1024"),
+                            ("--max-outstanding", "64", "1048576"),
+                            ("--max-connections", "4096", "1048576")):
+        for v in (good, "1", top):
+            check_equal(flags_status([flag, v])[0], 0, "%s %s" % (flag, v))
+        for v in ("1K", "1k", "2M", "1G", "0", str(int(top) + 1), "-1", "+3", " 3", "3 ",
+                  "", "x", "99999999999999999999999"):
+            rc, err = flags_status([flag, v])
+            check_equal(rc, 2, "exit status for %s %r" % (flag, v))
+            check(flag in err, "the refusal of %s %r does not name the flag: %r", flag, v, err)
+    for flag, v in (("--max-header", "64K"), ("--max-header", "2M"), ("--max-header", "4096"),
+                    ("--max-payload", "1G"), ("--max-payload", "512k")):
+        check_equal(flags_status([flag, v])[0], 0, "%s %s" % (flag, v))
+    for flag, v in (("--max-header", "4G"), ("--max-header", "1"), ("--max-header", "1T"),
+                    ("--max-payload", "-1"), ("--max-payload", " 1K")):
+        check_equal(flags_status([flag, v])[0], 2, "%s %r" % (flag, v))
+    h = subprocess.run([kxtest.DAEMON, "--help"], stdout=subprocess.PIPE, timeout=60)
+    check_equal(h.returncode, 0, "--help exit status")
+    text = h.stdout.decode()
+    header = text[text.index("--max-header"):text.index("--max-payload BYTES")]
+    check("K M G" in header, "--help does not give the suffixes for --max-header: %r", header)
 
 
 if __name__ == "__main__":
