@@ -13,6 +13,7 @@ tables holding float32 values, index_in_somaskel77 naming the same joints, 29 G1
 non-root joints), so the C code does not check the tables again.
 """
 import json
+import math
 import os
 import struct
 import sys
@@ -35,6 +36,9 @@ SKELETONS = [
 ]
 
 
+FLT_MAX = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
+
+
 def fail(msg):
     sys.stderr.write("gen_skeletons.py: %s\n" % msg)
     sys.exit(2)
@@ -49,6 +53,10 @@ def c_double(v):
 
 def c_float(v, where):
     v = float(v)
+    if math.isinf(v) or math.isnan(v):
+        fail("%s: non-finite value %r" % (where, v))
+    if abs(v) > FLT_MAX:
+        fail("%s: %r overflows float32" % (where, v))
     f32 = struct.unpack("<f", struct.pack("<f", v))[0]
     if f32 != v:
         fail("%s: %r is not a float32 value" % (where, v))
@@ -62,6 +70,14 @@ def c_string(s):
     if any(ord(ch) < 0x20 or ch in '"\\' for ch in s):
         fail("joint name needs escaping: %r" % s)
     return '"%s"' % s
+
+
+def emit_flat(out, decl, items, per_line):
+    """`decl = {` then the already formatted items, `per_line` to a line, each with a comma."""
+    out.append(decl + " = {")
+    for i in range(0, len(items), per_line):
+        out.append("    " + " ".join(x + "," for x in items[i:i + per_line]))
+    out.append("};")
 
 
 def flat3x3(m, where):
@@ -123,14 +139,9 @@ def generate():
 
         fields = {}
         out.append("/* ---- %s (%d joints) ---- */" % (name, nj))
-        out.append("static const char *const %s_joint_names[%d] = {" % (name, nj))
-        for i in range(0, nj, 4):
-            out.append("    " + " ".join(c_string(s) + "," for s in names[i:i + 4]))
-        out.append("};")
-        out.append("static const int %s_parents[%d] = {" % (name, nj))
-        for i in range(0, nj, 16):
-            out.append("    " + " ".join("%d," % p for p in parents[i:i + 16]))
-        out.append("};")
+        emit_flat(out, "static const char *const %s_joint_names[%d]" % (name, nj),
+                  [c_string(x) for x in names], 4)
+        emit_flat(out, "static const int %s_parents[%d]" % (name, nj), ["%d" % p for p in parents], 16)
         emit_vec3_double(out, name + "_neutral_joints", d["neutral_joints_m"],
                          name + ".neutral_joints_m")
 
@@ -157,10 +168,8 @@ def generate():
             for j, k in enumerate(idx):
                 if not (0 <= k < len(names77)) or names77[k] != names[j]:
                     fail("%s: index_in_somaskel77[%d] = %d does not name %s" % (name, j, k, names[j]))
-            out.append("static const int %s_index_in_somaskel77[%d] = {" % (name, nj))
-            for i in range(0, nj, 16):
-                out.append("    " + " ".join("%d," % p for p in idx[i:i + 16]))
-            out.append("};")
+            emit_flat(out, "static const int %s_index_in_somaskel77[%d]" % (name, nj),
+                      ["%d" % k for k in idx], 16)
             fields["index_in_somaskel77"] = name + "_index_in_somaskel77"
         if name == "g1skel34" and ("mujoco_hinges" not in d or "kimodo_to_mujoco_matrix" not in d):
             fail("g1skel34: mujoco_hinges and kimodo_to_mujoco_matrix are required (qpos CSV)")
@@ -195,19 +204,15 @@ def generate():
             b = d["betas_16"]
             if len(b) != 16:
                 fail("%s: betas_16 length" % name)
-            out.append("static const float %s_betas16[16] = {" % name)
-            for i in range(0, 16, 4):
-                out.append("    " + " ".join(c_float(x, name + ".betas_16") + "," for x in b[i:i + 4]))
-            out.append("};")
+            emit_flat(out, "static const float %s_betas16[16]" % name,
+                      [c_float(x, name + ".betas_16") for x in b], 4)
             fields["betas16"] = name + "_betas16"
         if "mean_hands_axis_angle_90" in d:
             mh = d["mean_hands_axis_angle_90"]
             if len(mh) != 90:
                 fail("%s: mean_hands_axis_angle_90 length" % name)
-            out.append("static const double %s_mean_hands_axis_angle_90[90] = {" % name)
-            for i in range(0, 90, 3):
-                out.append("    " + " ".join(c_double(x) + "," for x in mh[i:i + 3]))
-            out.append("};")
+            emit_flat(out, "static const double %s_mean_hands_axis_angle_90[90]" % name,
+                      [c_double(x) for x in mh], 3)
             fields["mean_hands_axis_angle_90"] = name + "_mean_hands_axis_angle_90"
 
         out.append("")
