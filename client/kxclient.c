@@ -315,8 +315,10 @@ static cJSON *json_uint(uint64_t v) {
   return cJSON_CreateRaw(buf);
 }
 
+/* Adds "arrays" to hdr. pieces (NULL when only the header is wanted) gets each array's
+ * bytes, so the payload goes out with the sizes computed here. */
 static int build_arrays(cJSON *hdr, const kx_client_array *arrays, int n_arrays,
-                        uint64_t *payload_len, kx_error *err) {
+                        struct iovec *pieces, uint64_t *payload_len, kx_error *err) {
   cJSON *objs = cJSON_AddObjectToObject(hdr, "arrays");
   if (objs == NULL)
     return kx_fail(err, KX_E_INTERNAL, "client: out of memory");
@@ -328,7 +330,7 @@ static int build_arrays(cJSON *hdr, const kx_client_array *arrays, int n_arrays,
                      i, KX_NAME_MAX - 1);
     if (cJSON_GetObjectItemCaseSensitive(objs, a->name) != NULL)
       return kx_fail(err, KX_E_BAD_REQUEST, "arrays.%s: given twice", a->name);
-    uint64_t nb;
+    uint64_t nb = 0;
     if (array_nbytes(a, &nb, err) < 0)
       return -1;
     cJSON *o = cJSON_AddObjectToObject(objs, a->name);
@@ -352,6 +354,8 @@ static int build_arrays(cJSON *hdr, const kx_client_array *arrays, int n_arrays,
     }
     if (__builtin_add_overflow(off, nb, &off))
       return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s: payload size overflows 64 bits", a->name);
+    if (pieces != NULL) /* nb bytes are in the caller's memory at data: they fit size_t */
+      pieces[i] = (struct iovec){.iov_base = (void *)a->data, .iov_len = (size_t)nb};
   }
   *payload_len = off;
   return 0;
@@ -372,7 +376,7 @@ static int put_item(cJSON *hdr, const char *key, const cJSON *val) {
 
 static cJSON *build_export(const kx_client_array *arrays, int n_arrays,
                            const kx_export_opts *o, const char *fallback_token,
-                           uint64_t *payload_len, kx_error *err) {
+                           struct iovec *pieces, uint64_t *payload_len, kx_error *err) {
   if (o == NULL || o->output == NULL) {
     kx_fail(err, KX_E_BAD_REQUEST, "output: no output stem given");
     return NULL;
@@ -414,7 +418,7 @@ static cJSON *build_export(const kx_client_array *arrays, int n_arrays,
     kx_fail(err, KX_E_INTERNAL, "client: out of memory");
     return NULL;
   }
-  if (build_arrays(hdr, arrays, n_arrays, payload_len, err) < 0) {
+  if (build_arrays(hdr, arrays, n_arrays, pieces, payload_len, err) < 0) {
     cJSON_Delete(hdr);
     return NULL;
   }
@@ -448,7 +452,7 @@ int kx_client_export_header(const kx_client_array *arrays, int n_arrays,
                             kx_error *err) {
   *json = NULL;
   uint64_t plen = 0;
-  cJSON *hdr = build_export(arrays, n_arrays, opts, NULL, &plen, err);
+  cJSON *hdr = build_export(arrays, n_arrays, opts, NULL, NULL, &plen, err);
   if (hdr == NULL)
     return -1;
   *json = cJSON_PrintUnformatted(hdr);
@@ -543,14 +547,14 @@ static int send_frame(kx_client *c, const cJSON *hdr, const struct iovec *pieces
     return kx_fail(err, KX_E_INTERNAL, "client: out of memory");
   size_t hlen = strlen(json);
   if (hlen > UINT32_MAX) {
-    free(json);
+    cJSON_free(json);
     return kx_fail(err, KX_E_TOO_LARGE, "header: %zu bytes do not fit a KXP1 frame", hlen);
   }
   uint8_t prefix[KXP_PREFIX_LEN];
   kx_frame_prefix_encode(prefix, (uint32_t)hlen, payload_len);
   struct iovec *iov = malloc(sizeof *iov * (size_t)(n_pieces + 2));
   if (iov == NULL) {
-    free(json);
+    cJSON_free(json);
     return kx_fail(err, KX_E_INTERNAL, "client: out of memory");
   }
   iov[0] = (struct iovec){.iov_base = prefix, .iov_len = sizeof prefix};
@@ -559,27 +563,18 @@ static int send_frame(kx_client *c, const cJSON *hdr, const struct iovec *pieces
     memcpy(iov + 2, pieces, sizeof *iov * (size_t)n_pieces);
   int rc = send_all(c, iov, n_pieces + 2, err);
   free(iov);
-  free(json);
+  cJSON_free(json);
   return rc;
 }
 
 int kx_client_send_export(kx_client *c, const kx_client_array *arrays, int n_arrays,
                           const kx_export_opts *opts, kx_error *err) {
-  uint64_t plen = 0;
-  cJSON *hdr = build_export(arrays, n_arrays, opts, c->token, &plen, err);
-  if (hdr == NULL)
-    return -1;
-  struct iovec *pieces = n_arrays > 0 ? malloc(sizeof *pieces * (size_t)n_arrays) : NULL;
-  if (n_arrays > 0 && pieces == NULL) {
-    cJSON_Delete(hdr);
+  struct iovec *pieces = NULL;
+  if (n_arrays > 0 && (pieces = malloc(sizeof *pieces * (size_t)n_arrays)) == NULL)
     return kx_fail(err, KX_E_INTERNAL, "client: out of memory");
-  }
-  for (int i = 0; i < n_arrays; i++) {
-    uint64_t nb = 0;
-    array_nbytes(&arrays[i], &nb, NULL); /* already checked by build_export */
-    pieces[i] = (struct iovec){.iov_base = (void *)arrays[i].data, .iov_len = (size_t)nb};
-  }
-  int rc = send_frame(c, hdr, pieces, n_arrays, plen, err);
+  uint64_t plen = 0;
+  cJSON *hdr = build_export(arrays, n_arrays, opts, c->token, pieces, &plen, err);
+  int rc = hdr == NULL ? -1 : send_frame(c, hdr, pieces, n_arrays, plen, err);
   free(pieces);
   cJSON_Delete(hdr);
   return rc;
@@ -609,12 +604,10 @@ int kx_client_send_raw(kx_client *c, const cJSON *header, const void *payload,
 int kx_client_send_op(kx_client *c, const char *op, const char *id, kx_error *err) {
   cJSON *hdr = cJSON_CreateObject();
   int bad = hdr == NULL || add_string(hdr, "op", op ? op : "") < 0 ||
-            (id != NULL && add_string(hdr, "id", id) < 0);
-  if (bad) {
-    cJSON_Delete(hdr);
-    return kx_fail(err, KX_E_INTERNAL, "client: out of memory");
-  }
-  int rc = kx_client_send_raw(c, hdr, NULL, 0, err);
+            (id != NULL && add_string(hdr, "id", id) < 0) ||
+            (c->token != NULL && add_string(hdr, "token", c->token) < 0);
+  int rc = bad ? kx_fail(err, KX_E_INTERNAL, "client: out of memory")
+               : send_frame(c, hdr, NULL, 0, 0, err);
   cJSON_Delete(hdr);
   return rc;
 }

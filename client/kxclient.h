@@ -1,9 +1,12 @@
 /* libkxclient: a blocking KXP1 client (Unix or TCP socket, no event loop).
  *
- * Errors are kx_error values: a failure of the transport or of this side (cannot connect,
- * timeout, connection closed, bad arguments) returns -1 with err set (io_error for the
- * transport, bad_request for arguments). A reply the daemon sends is a success at this
- * level even when it says ok=false: the reply carries the daemon's code and message.
+ * Errors are kx_error values: a failure of the transport or of this side returns -1 with
+ * err set: io_error for the transport (cannot connect, timeout, connection closed); for a
+ * bad argument the code the daemon gives the same mistake (bad_dtype for a dtype that is
+ * not a numpy dtype string, bad_shape for a dimension count, a dimension above 2^53 or a
+ * byte size that overflows, bad_request for the rest); internal for out of memory. A reply
+ * the daemon sends is a success at this level even when it says ok=false: the reply
+ * carries the daemon's code and message.
  *
  * Pipelining: kx_client_send_* only write a request; kx_client_recv_reply reads the next
  * reply. A caller may send N requests and then read N replies, which come back in order.
@@ -72,7 +75,7 @@ typedef struct kx_export_opts {
 } kx_export_opts;
 
 /* Builds the export header (the JSON text) and the payload length: arrays are laid out in
- * the order given, back to back, starting at offset 0. *json is malloc'd. */
+ * the order given, back to back, starting at offset 0. Free *json with cJSON_free. */
 int kx_client_export_header(const kx_client_array *arrays, int n_arrays,
                             const kx_export_opts *opts, char **json, uint64_t *payload_len,
                             kx_error *err);
@@ -115,7 +118,8 @@ int kx_client_export(kx_client *c, const kx_client_array *arrays, int n_arrays,
                      const kx_export_opts *opts, kx_reply *r, kx_error *err);
 /* These fail (-1) also when the daemon answers ok=false, with its code and message. */
 int kx_client_ping(kx_client *c, char *version, size_t version_cap, kx_error *err);
-/* The stats reply as JSON text (malloc'd, formatted) or as an object (cJSON_Delete it). */
+/* The stats reply as JSON text (formatted; free it with cJSON_free) or as an object
+ * (cJSON_Delete it). */
 int kx_client_stats(kx_client *c, char **json_text, kx_error *err);
 int kx_client_stats_json(kx_client *c, cJSON **obj, kx_error *err);
 

@@ -92,7 +92,7 @@ static void test_export_header_fields_and_offsets(void **state) {
   assert_true(kx_request_array(req, "foot_contacts")->offset == pj + gr);
   free(req);
   cJSON_Delete(h);
-  free(json);
+  cJSON_free(json);
 }
 
 static void test_export_header_omits_unset_fields(void **state) {
@@ -116,7 +116,7 @@ static void test_export_header_omits_unset_fields(void **state) {
   assert_null(cJSON_GetObjectItemCaseSensitive(h, "token"));
   assert_null(cJSON_GetObjectItemCaseSensitive(h, "id"));
   cJSON_Delete(h);
-  free(json);
+  cJSON_free(json);
 
   /* n_formats 0 with a list pointer: an explicit empty list (which the daemon refuses). */
   o.formats = fmts;
@@ -127,7 +127,7 @@ static void test_export_header_omits_unset_fields(void **state) {
   assert_true(cJSON_IsArray(f));
   assert_int_equal(cJSON_GetArraySize(f), 0);
   cJSON_Delete(h);
-  free(json);
+  cJSON_free(json);
 }
 
 static void test_export_header_extra_options(void **state) {
@@ -153,7 +153,7 @@ static void test_export_header_extra_options(void **state) {
   assert_true(cJSON_IsFalse(cJSON_GetObjectItemCaseSensitive(h, "amass_z_up")));
   assert_int_equal(cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(h, "betas")), 2);
   cJSON_Delete(h);
-  free(json);
+  cJSON_free(json);
   cJSON_Delete(extra);
 
   /* "arrays" cannot come from extra: it would no longer describe the payload. */
@@ -221,7 +221,7 @@ static void test_export_header_limits_2_53(void **state) {
   /* (cJSON's own number printing writes 2^53 as 9.00719925474099e+15) */
   assert_non_null(strstr(json, "9007199254740992"));
   cJSON_Delete(h);
-  free(json);
+  cJSON_free(json);
 
   kx_client_array dim[1] = {
       {.name = "big", .dtype = "|u1", .ndim = 2, .shape = {1, p53 + 1}, .data = dummy},
@@ -444,6 +444,11 @@ static void test_ping_stats_helpers(void **state) {
   kx_frame fr;
   read_frame(sfd, &fr);
   assert_non_null(strstr(fr.header, "\"ping\""));
+  cJSON *h = cJSON_ParseWithLength(fr.header, fr.header_len);
+  assert_non_null(h);
+  assert_null(cJSON_GetObjectItemCaseSensitive(h, "token")); /* the client has none */
+  assert_null(cJSON_GetObjectItemCaseSensitive(h, "id"));
+  cJSON_Delete(h);
   kx_frame_free(&fr);
   close(sfd);
   kx_client_close(c);
