@@ -11,8 +11,10 @@ Usage:
   kimodo_bvh_ref.py INPUT.npz OUTPUT.bvh [--fps 30] [--stride K]
       INPUT holds a SOMA motion, 30 or 77 joints: global_rot_mats or local_rot_mats
       [T,J,3,3], optional root_positions [T,3] (else posed_joints[:, 0]).
-  kimodo_bvh_ref.py --regen
+  kimodo_bvh_ref.py --regen [--out-dir DIR]
       rewrites tests/data/reference/bvh/<example>.bvh (every 10th frame of each SOMA example)
+
+Skeletons, local <-> global and the 30 -> 77 conversion come from kimodo_ref.py.
 """
 import argparse
 import json
@@ -20,6 +22,8 @@ import os
 import sys
 
 import numpy as np
+
+import kimodo_ref  # skeletons, local <-> global, 30 -> 77: one implementation of those rules
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DATA = os.environ.get("KX_TEST_DATA") or os.path.normpath(os.path.join(HERE, "..", "data"))
@@ -29,38 +33,11 @@ SIX = "Xposition Yposition Zposition Zrotation Yrotation Xrotation"
 THREE = "Zrotation Yrotation Xrotation"
 
 
-def load_skeleton(name, data=DATA):
-    with open(os.path.join(data, "skeletons", name + ".json")) as f:
-        d = json.load(f)
-    for k, v in list(d.items()):
-        if k.endswith("_m") or k.endswith("_rots"):
-            d[k] = np.asarray(v, dtype=np.float64)
-    for k in ("standard_t_pose_global_offsets_rots", "relaxed_hands_rest_pose_local_rots"):
-        if k in d:
-            d[k] = d[k].reshape(-1, 3, 3)
-    return d
-
-
-def local_from_global(parents, g):
-    """L[j] = G[parent]^T G[j]; root L = G.  g: [T,J,3,3]."""
-    loc = g.copy()
-    for j, p in enumerate(parents):
-        if p >= 0:
-            loc[:, j] = np.swapaxes(g[:, p], -1, -2) @ g[:, j]
-    return loc
-
-
-def global_from_local(parents, loc):
-    g = loc.copy()
-    for j, p in enumerate(parents):
-        if p >= 0:
-            g[:, j] = g[:, p] @ loc[:, j]
-    return g
-
-
-def soma77_global(motion, data=DATA):
-    """Global rotations on somaskel77 [T,77,3,3] (float64) from a 30- or 77-joint motion."""
-    s77 = load_skeleton("somaskel77", data)
+def soma77_global(motion):
+    """Global rotations on somaskel77 [T,77,3,3] (float64) from a 30- or 77-joint motion,
+    by kimodo_ref's rules (30 -> 77 through soma30_to_77, rounded to float32 as the daemon
+    stores them)."""
+    s77 = kimodo_ref.load_skeleton("somaskel77")
     if "global_rot_mats" in motion:
         rot = np.asarray(motion["global_rot_mats"], dtype=np.float64)
         is_global = True
@@ -69,18 +46,13 @@ def soma77_global(motion, data=DATA):
         is_global = False
     J = rot.shape[1]
     if J == 77:
-        return rot if is_global else global_from_local(s77["parents"], rot)
+        return rot if is_global else kimodo_ref.global_from_local(rot, s77["parents"])
     if J != 30:
         raise ValueError("expected 30 or 77 joints, got %d" % J)
-    s30 = load_skeleton("somaskel30", data)
-    loc30 = local_from_global(s30["parents"], rot) if is_global else rot
-    # README 30 -> 77: relaxed-hands rest locals, the 30 locals copied into their slots by name
-    T = rot.shape[0]
-    loc77 = np.broadcast_to(s77["relaxed_hands_rest_pose_local_rots"], (T, 77, 3, 3)).copy()
-    names77 = s77["joint_names"]
-    for j, name in enumerate(s30["joint_names"]):
-        loc77[:, names77.index(name)] = loc30[:, j]
-    return global_from_local(s77["parents"], loc77)
+    s30 = kimodo_ref.load_skeleton("somaskel30")
+    loc30 = kimodo_ref.local_from_global(rot, s30["parents"]) if is_global else rot
+    _, glob77, _ = kimodo_ref.soma30_to_77(loc30, motion.get("root_positions"))
+    return glob77
 
 
 def euler_zyx_deg(r):
@@ -130,12 +102,12 @@ def dfs_order(parents):
     return order
 
 
-def bvh_text(g77, root_positions, fps, data=DATA):
+def bvh_text(g77, root_positions, fps):
     """The BVH text for global rotations [T,77,3,3] and root positions [T,3] (metres)."""
-    s = load_skeleton("somaskel77", data)
-    parents, names = s["parents"], s["joint_names"]
-    b = s["bvh_neutral_joints_m"]
-    S = s["standard_t_pose_global_offsets_rots"]
+    s = kimodo_ref.load_skeleton("somaskel77")
+    parents, names = [int(p) for p in s["parents"]], s["joint_names"]
+    b = s["bvh_neutral_joints"]
+    S = s["t_pose_global_offsets"].astype(np.float64)  # float32 values, exactly
     T = g77.shape[0]
 
     gp = np.einsum("tjab,jbc->tjac", g77, S)  # G' = G S
@@ -184,15 +156,15 @@ def motion_from_npz(path, stride=1):
     return m
 
 
-def write_reference(npz_path, out_path, fps=30.0, stride=1, data=DATA):
+def write_reference(npz_path, out_path, fps=30.0, stride=1):
     m = motion_from_npz(npz_path, stride)
-    text = bvh_text(soma77_global(m, data), m["root_positions"], fps, data)
+    text = bvh_text(soma77_global(m), m["root_positions"], fps)
     with open(out_path, "w", encoding="utf-8") as f:
         f.write(text)
 
 
-def regen():
-    out_dir = os.path.join(DATA, "reference", "bvh")
+def regen(out_dir=None):
+    out_dir = out_dir or os.path.join(DATA, "reference", "bvh")
     os.makedirs(out_dir, exist_ok=True)
     ex_dir = os.path.join(DATA, "examples")
     for name in sorted(os.listdir(ex_dir)):
@@ -209,9 +181,10 @@ def main(argv):
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--stride", type=int, default=1)
     ap.add_argument("--regen", action="store_true")
+    ap.add_argument("--out-dir", help="with --regen: write there instead of tests/data/reference/bvh")
     a = ap.parse_args(argv)
     if a.regen:
-        regen()
+        regen(a.out_dir)
         return 0
     if not a.input or not a.output:
         ap.error("INPUT and OUTPUT are required (or --regen)")

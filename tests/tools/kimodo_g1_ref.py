@@ -30,7 +30,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-DATA = os.path.normpath(os.path.join(HERE, "..", "data"))
+DATA = os.environ.get("KX_TEST_DATA") or os.path.normpath(os.path.join(HERE, "..", "data"))
 REF_DIR = os.path.join(DATA, "reference", "csv")
 ROOT_COLUMNS = ["root_x", "root_y", "root_z", "root_qw", "root_qx", "root_qy", "root_qz"]
 
