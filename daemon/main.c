@@ -253,12 +253,14 @@ typedef struct daemon_state {
 static void on_signal(uv_signal_t *h, int signum) {
   daemon_state *d = h->data;
   if (d->srv.shutting_down) {
-    kx_log("%s again while shutting down: still waiting for connections to finish",
-        strsignal(signum));
+    /* The operator will not wait for --grace: close every connection now. */
+    kx_log("%s again: closing every connection now (exports already running finish)",
+           strsignal(signum));
+    kx_server_force_stop(&d->srv);
     return;
   }
   kx_log("%s: shutting down (no new connections; waiting for requests in flight)",
-      strsignal(signum));
+         strsignal(signum));
   kx_server_shutdown(&d->srv);
 }
 

@@ -1,9 +1,11 @@
-"""Start-up: the sweep of leftover temporaries, one daemon per output root (a second
-daemon on the same root would otherwise sweep away the first one's temporaries), and how
-the flags read numbers."""
+"""What main.c decides: the start-up sweep of leftover temporaries, one daemon per output
+root (a second daemon on the same root would otherwise sweep away the first one's
+temporaries), how the flags read numbers, and a second SIGTERM ending the grace period."""
 import os
+import struct
 import subprocess
 import sys
+import time
 
 import kxtest
 from kxtest import check, check_equal, log
@@ -127,6 +129,45 @@ def test_count_flags_are_plain_numbers():
     text = h.stdout.decode()
     header = text[text.index("--max-header"):text.index("--max-payload BYTES")]
     check("K M G" in header, "--help does not give the suffixes for --max-header: %r", header)
+
+
+def wait_for(cond, what, timeout=60.0):
+    """Polls cond() until it holds; fails after timeout (a hang guard, not a measurement)."""
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise kxtest.Failure("gave up waiting for " + what)
+        time.sleep(0.02)
+
+
+@R.test
+def test_second_signal_ends_grace():
+    """SIGTERM with a request half sent and --grace 600 keeps the daemon waiting for it; a
+    second SIGTERM closes the connection at once and the daemon exits 0"""
+    d = kxtest.Daemon(args=["--grace", "600"])
+    try:
+        d.start()
+        c = d.connect(timeout=120)
+        header = b'{"op":"ping","id":"half"}'
+        # the prefix and half the header: a request whose first bytes have arrived is owed
+        # an answer, so shutdown waits for the rest of it
+        c.send(kxtest.MAGIC + struct.pack("<IQ", len(header), 0) + header[:10])
+        d.terminate()
+        wait_for(lambda: "shutting down" in d.log(), "the first SIGTERM to be handled")
+        check(not c.is_closed(timeout=0.5), "the half-sent request's connection was closed "
+              "by the first SIGTERM (expected: kept for --grace 600)")
+        check(d.proc.poll() is None, "the daemon exited with a request half received")
+        d.terminate()
+        check(c.is_closed(timeout=60), "the second SIGTERM did not close the connection")
+        c.close()
+        rc = d.wait(60)
+        d.logf.close()
+        check_equal(rc, 0, "exit status after the second SIGTERM")
+        check("again" in d.log(), "the daemon did not log the second signal:\n%s", d.log())
+        check(not os.path.exists(d.sock_path), "socket file %s still exists", d.sock_path)
+        d.cleanup()
+    finally:
+        d.kill()
 
 
 if __name__ == "__main__":
