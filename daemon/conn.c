@@ -189,6 +189,8 @@ static void on_shutdown(uv_shutdown_t *req, int status) {
 
 /* The last reply has been written: close, at once or after lingering (see above). */
 static void conn_linger(kx_conn *c) {
+  if (c->closing)
+    return;
   if (c->eof || c->u.handle.type != UV_TCP) {
     kx_conn_close(c); /* nothing more will come, or nothing is lost by a close */
     return;
@@ -282,6 +284,8 @@ static void job_work(kx_pool_job *j) {
   const kx_server *srv = s->conn->srv; /* root_fd and cfg do not change after start */
   kx_job_config jc = {.root_fd = srv->root_fd, .fsync = srv->cfg->fsync};
   kx_error_clear(&s->err);
+  /* skipped when the connection closed before a worker got to it (kx_conn_close); an export
+   * that has started is not interrupted */
   if (atomic_load(&s->cancelled))
     s->rc = kx_fail(&s->err, KX_E_SHUTTING_DOWN, "the connection closed before the export ran");
   else
