@@ -304,5 +304,32 @@ def test_grace_bounds_queued_exports():
         d.kill()
 
 
+@R.test
+def test_second_sigterm_ends_grace():
+    """--grace 600, one worker, 48 exports queued on 4 connections, SIGTERM, then SIGTERM
+    again once the first has been taken in: the connections close at once and the exports
+    still waiting for the worker are not run; nothing half-written, exit 0"""
+    d = kxtest.Daemon(args=["--grace", "600", "--workers", "1"])
+    try:
+        d.start()
+        idle = d.connect(timeout=120)
+        check(idle.request({"op": "ping"}).get("ok") is True, "ping failed")
+        conns, stems, st = queue_exports(d, 4, 12, "second")
+        d.terminate()
+        # a second signal sent before the first is delivered would merge with it
+        check(idle.is_closed(timeout=60), "the idle connection was not closed at SIGTERM")
+        idle.close()
+        d.terminate()
+        answered = drain(conns)
+        d.wait(120)
+        written = check_all_or_nothing(d, stems, answered)
+        log("%d answered ok, %d of %d written" % (len(answered), written, len(stems)))
+        check(written < len(stems), "all %d queued exports ran after the second SIGTERM",
+              len(stems))
+        stop_and_check(d)
+    finally:
+        d.kill()
+
+
 if __name__ == "__main__":
     sys.exit(R.run())
