@@ -16,6 +16,7 @@
 #include "pool.h"
 #include "server.h"
 #include "stats.h"
+#include "token.h"
 
 struct kx_slot {
   kx_slot *next;
@@ -33,7 +34,7 @@ struct kx_slot {
   kx_job_result res;
   kx_error err;
   int rc;
-  atomic_int cancelled; /* set by the loop when the connection closes, read by the worker */
+  atomic_int cancelled; /* set by the loop when shutdown's grace ends, read by the worker */
 };
 
 static void conn_flush(kx_conn *c);
@@ -73,15 +74,18 @@ static void on_close(uv_handle_t *h) {
 
 static void on_timer_closed(uv_handle_t *h) { conn_unref(h->data); }
 
+void kx_conn_cancel(kx_conn *c) {
+  /* Exports still waiting for a worker are skipped (what makes --grace a bound); one
+   * already running is not interrupted and finishes. */
+  for (kx_slot *s = c->head; s != NULL; s = s->next)
+    if (!s->done)
+      atomic_store(&s->cancelled, 1);
+}
+
 void kx_conn_close(kx_conn *c) {
   if (c->closing)
     return;
   c->closing = 1;
-  /* Nobody will read these replies: exports still waiting for a worker are skipped (what
-   * makes --grace a bound). One already running is not interrupted and finishes. */
-  for (kx_slot *s = c->head; s != NULL; s = s->next)
-    if (!s->done)
-      atomic_store(&s->cancelled, 1);
   c->reading = 0; /* uv_close stops reading */
   kx_server_conn_closing(c->srv, c);
   if (c->timer_open)
@@ -268,17 +272,6 @@ static void conn_flush(kx_conn *c) {
 
 /* ---- requests ---------------------------------------------------------- */
 
-/* Constant-time over the whole buffer, so the time does not tell how much matched. */
-static int token_equal(const char *given, const char *expected) {
-  char a[KX_TOKEN_MAX], b[KX_TOKEN_MAX];
-  strncpy(a, given, sizeof a); /* zero-pads */
-  strncpy(b, expected, sizeof b);
-  unsigned char d = 0;
-  for (size_t i = 0; i < sizeof a; i++)
-    d |= (unsigned char)(a[i] ^ b[i]);
-  return d == 0;
-}
-
 static void job_work(kx_pool_job *j) {
   kx_slot *s = (kx_slot *)((char *)j - offsetof(kx_slot, job));
   const kx_server *srv = s->conn->srv; /* root_fd and cfg do not change after start */
@@ -380,7 +373,7 @@ static void handle_frame(kx_conn *c, kx_frame *f) {
     return;
   case KX_OP_EXPORT:
     if (srv->cfg->has_token &&
-        (!s->req.has_token || !token_equal(s->req.token, srv->cfg->token))) {
+        (!s->req.has_token || !kx_token_equal(s->req.token, srv->cfg->token))) {
       kx_fail(&err, KX_E_UNAUTHORIZED,
               s->req.has_token ? "token: wrong token" : "token: required by this daemon");
       goto error;

@@ -54,8 +54,10 @@ struct kx_conn {
 int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy, int *pending);
 /* The server is shutting down: close now if idle, else once idle. */
 void kx_conn_shutdown(kx_conn *c);
-/* Close now; exports not yet started are skipped, running ones finish, their results are
- * dropped. */
+/* Close now. A request fully received is still exported (its files are committed); only
+ * its reply is dropped. */
 void kx_conn_close(kx_conn *c);
+/* Shutdown's grace is over: exports of this connection not yet started are skipped. */
+void kx_conn_cancel(kx_conn *c);
 
 #endif

@@ -12,8 +12,8 @@
 #include <unistd.h>
 
 #include "conn.h"
+#include "log.h"
 
-#define LOG(...) (fprintf(stderr, "kimodo-exportd: " __VA_ARGS__), fputc('\n', stderr))
 
 static void maybe_stopped(kx_server *s);
 static void on_listener_closed(uv_handle_t *h);
@@ -51,7 +51,7 @@ static void reject_pending(kx_server *s, uv_stream_t *listener) {
   int rc = listener->type == UV_TCP ? uv_tcp_init(s->loop, &s->spare.tcp)
                                     : uv_pipe_init(s->loop, &s->spare.pipe, 0);
   if (rc != 0) {
-    LOG("accept: cannot drop a connection (%s); this listener stops accepting",
+    kx_log("accept: cannot drop a connection (%s); this listener stops accepting",
         uv_strerror(rc));
     return;
   }
@@ -64,18 +64,18 @@ static void reject_pending(kx_server *s, uv_stream_t *listener) {
 static void on_connection(uv_stream_t *listener, int status) {
   kx_server *s = listener->data;
   if (status < 0) {
-    LOG("accept: %s", uv_strerror(status));
+    kx_log("accept: %s", uv_strerror(status));
     return;
   }
   int busy = s->n_served >= s->cfg->max_connections;
   int pending = 0;
   int rc = kx_conn_accept(s, listener, busy, &pending);
   if (rc < 0) {
-    LOG("accept: %s%s", uv_strerror(rc), pending ? ": connection dropped" : "");
+    kx_log("accept: %s%s", uv_strerror(rc), pending ? ": connection dropped" : "");
     if (pending)
       reject_pending(s, listener);
   } else if (busy) {
-    LOG("connection refused: %d connections open (--max-connections)", s->n_served);
+    kx_log("connection refused: %d connections open (--max-connections)", s->n_served);
   }
 }
 
@@ -109,7 +109,7 @@ static int unix_clear_stale(const char *path, kx_error *err) {
   if (unlink(path) < 0 && errno != ENOENT)
     return kx_fail(err, KX_E_IO_ERROR, "--unix %s: cannot remove the stale socket: %s", path,
                    strerror(errno));
-  LOG("removed stale socket %s", path);
+  kx_log("removed stale socket %s", path);
   return 0;
 }
 
@@ -130,7 +130,7 @@ static int listen_unix(kx_server *s, const char *path, kx_error *err) {
                    strerror(errno));
   if ((rc = uv_listen((uv_stream_t *)&s->unix_listener, 128, on_connection)) != 0)
     return kx_fail(err, KX_E_IO_ERROR, "--unix %s: listen: %s", path, uv_strerror(rc));
-  LOG("listening on unix:%s", path);
+  kx_log("listening on unix:%s", path);
   return 0;
 }
 
@@ -181,14 +181,14 @@ static void log_tcp(uv_tcp_t *t) {
       struct sockaddr_in6 *a = (struct sockaddr_in6 *)&ss;
       uv_ip6_name(a, addr, sizeof addr);
       port = ntohs(a->sin6_port);
-      LOG("listening on tcp:[%s]:%d", addr, port);
+      kx_log("listening on tcp:[%s]:%d", addr, port);
       return;
     }
     struct sockaddr_in *a = (struct sockaddr_in *)&ss;
     uv_ip4_name(a, addr, sizeof addr);
     port = ntohs(a->sin_port);
   }
-  LOG("listening on tcp:%s:%d", addr, port);
+  kx_log("listening on tcp:%s:%d", addr, port);
 }
 
 /* Binds every address the host resolves to ("localhost": 127.0.0.1 and ::1); an address
@@ -260,7 +260,7 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, int roo
     kx_server_shutdown(s);
     return -1;
   }
-  LOG("%d workers, output root %s", s->pool.n_threads, cfg->root);
+  kx_log("%d workers, output root %s", s->pool.n_threads, cfg->root);
   return 0;
 }
 
@@ -305,15 +305,16 @@ static void maybe_stopped(kx_server *s) {
 }
 
 /* The grace period is over: every connection closes, and the exports it still had queued
- * are skipped (see kx_conn_close), so the pool drains quickly. */
+ * are skipped (kx_conn_cancel), so the pool drains quickly. */
 static void grace_over(kx_server *s) {
   int n = 0;
   while (s->conns != NULL) { /* close unlinks */
+    kx_conn_cancel(s->conns);
     kx_conn_close(s->conns);
     n++;
   }
   if (n > 0)
-    LOG("grace period over: closed %d connection(s)", n);
+    kx_log("grace period over: closed %d connection(s)", n);
 }
 
 static void on_grace(uv_timer_t *t) { grace_over(t->data); }

@@ -2,6 +2,7 @@
 small --max-outstanding, and the replies before a connection is closed (too_large,
 bad_frame) arriving intact over TCP while the client is still sending, rather than being
 cut off by the reset a close with unread input causes."""
+import os
 import socket
 import struct
 import sys
@@ -125,6 +126,44 @@ def test_replies_survive_a_slow_reader(d):
         refused_while_streaming(d, prefix, "too_large", before=pings, pause=0.2, rcvbuf=4096)
     log("10 rounds: 2000 ping replies and too_large received each time")
 
+
+@R.test
+def test_requests_of_a_closed_connection_are_exported(d):
+    """6 exports pipelined to a daemon with one worker, then the client closes at once
+    without reading its replies: the exports still queued behind the first are written too
+    (every file valid, no temporaries) -- a request the daemon took is never dropped"""
+    d1 = kxtest.Daemon(args=["--workers", "1"])
+    try:
+        d1.start()
+        name = kxtest.examples()[0]
+        arrays = kxtest.load_example(name)
+        skel = kxtest.skeleton_of(name)
+        stems = ["gone/%02d" % i for i in range(6)]
+        data = b""
+        for i, stem in enumerate(stems):
+            hdr, payload = kxtest.export_request(arrays, skeleton=skel, output=stem,
+                                                 formats=["npz"], id="g%d" % i)
+            data += kxtest.pack_frame(hdr, payload)
+        c = d1.connect(timeout=60)
+        c.send(data)
+        c.close()
+        # wait (bounded) until the pool is idle with every file there
+        for _ in range(600):
+            st = d1.stats()
+            if st.get("queue_depth") == 0 and st.get("workers_busy") == 0 and \
+                    all(os.path.exists(d1.path(s + ".npz")) for s in stems):
+                break
+            time.sleep(0.1)
+        for stem in stems:
+            problems = kxtest.check_npz(d1.path(stem + ".npz"), kxtest.expected_npz(arrays, skel))
+            check(not problems, "%s: %s", stem, "; ".join(problems))
+        hidden = [p for p in kxtest.snapshot(d1.root)
+                  if os.path.basename(p.rstrip("/")).startswith(".")]
+        check(not hidden, "temporaries left: %s", hidden)
+        log("all %d exports of the closed connection written and valid" % len(stems))
+        d1.stop()
+    finally:
+        d1.kill()
 
 if __name__ == "__main__":
     sys.exit(R.run_with_daemon(tcp=True, args=["--max-outstanding", str(MAX_OUTSTANDING)]))
