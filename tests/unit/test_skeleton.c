@@ -14,22 +14,13 @@
 
 #include "rotation.h"
 #include "skeleton.h"
+#include "testutil.h"
 
 static cJSON *load_json(const char *name) {
-  const char *dir = getenv("KX_TEST_DATA");
-  if (!dir) dir = "tests/data";
   char path[1024];
-  snprintf(path, sizeof path, "%s/skeletons/%s.json", dir, name);
-  FILE *f = fopen(path, "rb");
-  if (!f) fail_msg("cannot open %s (set KX_TEST_DATA)", path);
-  fseek(f, 0, SEEK_END);
-  long n = ftell(f);
-  fseek(f, 0, SEEK_SET);
-  char *buf = malloc((size_t)n + 1);
-  assert_non_null(buf);
-  assert_int_equal(fread(buf, 1, (size_t)n, f), (size_t)n);
-  buf[n] = 0;
-  fclose(f);
+  snprintf(path, sizeof path, "%s/skeletons/%s.json", kx_test_data_dir(), name);
+  size_t n;
+  char *buf = kx_test_slurp(path, &n);
   cJSON *j = cJSON_Parse(buf);
   free(buf);
   assert_non_null(j);
