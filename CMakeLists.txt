@@ -10,6 +10,7 @@ endif()
 
 option(KX_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(KX_BUILD_TESTS "Build the test suite" ON)
+option(KX_FUZZ "Build the libFuzzer targets in tests/fuzz (clang only)" OFF)
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
@@ -19,6 +20,11 @@ add_compile_options(-Wall -Wextra -Werror -D_GNU_SOURCE)
 if(KX_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined
                       -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(KX_FUZZ)
+  # coverage instrumentation for everything; the fuzz targets add the libFuzzer main
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
 endif()
 

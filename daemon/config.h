@@ -15,6 +15,12 @@
 #define KX_DEFAULT_MAX_OUTSTANDING 16
 #define KX_DEFAULT_MAX_CONNECTIONS 1024
 #define KX_DEFAULT_GRACE_S 30.0
+#define KX_DEFAULT_IDLE_TIMEOUT_S 300.0  /* no request in flight and no byte received */
+#define KX_DEFAULT_FRAME_TIMEOUT_S 60.0  /* a started frame must complete within this */
+/* samples x frames x joints of one request (SOMA 77 joints: 16 M is ~13,000 s of 16 samples) */
+#define KX_DEFAULT_MAX_ELEMENTS (UINT64_C(1) << 24)
+/* payload bytes held in memory by the whole daemon; reading pauses beyond it */
+#define KX_DEFAULT_MAX_INFLIGHT (UINT64_C(4) << 30)   /* 4 GiB */
 /* Replies queued on one connection beyond this stop reading from it until they drain. */
 #define KX_DEFAULT_MAX_REPLY_BYTES (UINT64_C(8) << 20)
 /* Per-connection read buffer for everything but payload bytes. */
@@ -32,6 +38,11 @@ typedef struct kx_config {
   int max_connections;
   uint64_t max_reply_bytes;
   double grace_s;
+  double idle_timeout_s;   /* 0: none */
+  double frame_timeout_s;  /* 0: none */
+  uint64_t max_elements;
+  uint64_t max_inflight;
+  int insecure_tcp;        /* allow --tcp on a non-loopback address without a token */
   int fsync;
   int has_token;
   char token[KX_TOKEN_MAX];

@@ -43,8 +43,17 @@ static void usage(FILE *out) {
           "                         it pauses, 1 to 1048576 (default %d)\n"
           "  --max-connections N    open connections, 1 to 1048576; more are answered busy\n"
           "                         (default %d)\n"
+          "  --max-elements N       largest samples x frames x joints of one request\n"
+          "                         (default %" PRIu64 ")\n"
+          "  --max-inflight BYTES   payload bytes the whole daemon holds in memory; reading\n"
+          "                         pauses beyond it (default %" PRIu64 " = 4 GiB)\n"
+          "  --idle-timeout SECONDS close a connection with nothing in flight that sent\n"
+          "                         nothing for this long; 0 never (default %g)\n"
+          "  --frame-timeout SECONDS close a connection whose started frame does not\n"
+          "                         complete within this (slow sender); 0 never (default %g)\n"
           "  --token-file FILE      require this token (the file's first line) on exports\n"
           "                         (default: no token)\n"
+          "  --insecure-tcp         allow --tcp on a non-loopback address without a token\n"
           "  --fsync                fsync files and folders around each commit (default off)\n"
           "  --grace SECONDS        on SIGINT/SIGTERM, how long busy connections may finish\n"
           "                         before they are closed (default %g)\n"
@@ -52,7 +61,8 @@ static void usage(FILE *out) {
           "  --version              print the version\n",
           KX_DEFAULT_ROOT, KX_DEFAULT_UNIX, KX_DEFAULT_UNIX_MODE, kx_pool_default_workers(),
           KX_DEFAULT_MAX_HEADER, KX_DEFAULT_MAX_PAYLOAD, KX_DEFAULT_MAX_OUTSTANDING,
-          KX_DEFAULT_MAX_CONNECTIONS, KX_DEFAULT_GRACE_S);
+          KX_DEFAULT_MAX_CONNECTIONS, KX_DEFAULT_MAX_ELEMENTS, KX_DEFAULT_MAX_INFLIGHT,
+          KX_DEFAULT_IDLE_TIMEOUT_S, KX_DEFAULT_FRAME_TIMEOUT_S, KX_DEFAULT_GRACE_S);
 }
 
 /* Byte counts: decimal digits with an optional K/M/G (binary) suffix. */
@@ -109,7 +119,8 @@ static int read_token(const char *path, kx_config *cfg) {
 enum {
   OPT_ROOT = 256, OPT_UNIX, OPT_UNIX_MODE, OPT_TCP, OPT_WORKERS, OPT_MAX_HEADER,
   OPT_MAX_PAYLOAD, OPT_MAX_OUTSTANDING, OPT_MAX_CONNECTIONS, OPT_TOKEN_FILE, OPT_FSYNC,
-  OPT_GRACE, OPT_HELP, OPT_VERSION
+  OPT_GRACE, OPT_MAX_ELEMENTS, OPT_MAX_INFLIGHT, OPT_IDLE_TIMEOUT, OPT_FRAME_TIMEOUT,
+  OPT_INSECURE_TCP, OPT_HELP, OPT_VERSION
 };
 
 /* Returns 0 to run, 1 to exit 0 (help, version), -1 on a bad flag. */
@@ -127,6 +138,11 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
       {"token-file", required_argument, NULL, OPT_TOKEN_FILE},
       {"fsync", no_argument, NULL, OPT_FSYNC},
       {"grace", required_argument, NULL, OPT_GRACE},
+      {"max-elements", required_argument, NULL, OPT_MAX_ELEMENTS},
+      {"max-inflight", required_argument, NULL, OPT_MAX_INFLIGHT},
+      {"idle-timeout", required_argument, NULL, OPT_IDLE_TIMEOUT},
+      {"frame-timeout", required_argument, NULL, OPT_FRAME_TIMEOUT},
+      {"insecure-tcp", no_argument, NULL, OPT_INSECURE_TCP},
       {"help", no_argument, NULL, OPT_HELP},
       {"version", no_argument, NULL, OPT_VERSION},
       {NULL, 0, NULL, 0}};
@@ -141,6 +157,10 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
   cfg->max_connections = KX_DEFAULT_MAX_CONNECTIONS;
   cfg->max_reply_bytes = KX_DEFAULT_MAX_REPLY_BYTES;
   cfg->grace_s = KX_DEFAULT_GRACE_S;
+  cfg->idle_timeout_s = KX_DEFAULT_IDLE_TIMEOUT_S;
+  cfg->frame_timeout_s = KX_DEFAULT_FRAME_TIMEOUT_S;
+  cfg->max_elements = KX_DEFAULT_MAX_ELEMENTS;
+  cfg->max_inflight = KX_DEFAULT_MAX_INFLIGHT;
 
   opterr = 0;
   int c;
@@ -217,6 +237,33 @@ static int parse_flags(int argc, char **argv, kx_config *cfg) {
         return -1;
       }
       break;
+    case OPT_MAX_ELEMENTS:
+      if (parse_size(optarg, UINT64_MAX, &cfg->max_elements) < 0 || cfg->max_elements == 0) {
+        kx_log("--max-elements %s: expected a positive number (suffix K, M or G allowed)",
+               optarg);
+        return -1;
+      }
+      break;
+    case OPT_MAX_INFLIGHT:
+      if (parse_size(optarg, UINT64_MAX, &cfg->max_inflight) < 0 || cfg->max_inflight == 0) {
+        kx_log("--max-inflight %s: expected bytes, above 0 (suffix K, M or G allowed)", optarg);
+        return -1;
+      }
+      break;
+    case OPT_IDLE_TIMEOUT:
+    case OPT_FRAME_TIMEOUT: {
+      double *t = c == OPT_IDLE_TIMEOUT ? &cfg->idle_timeout_s : &cfg->frame_timeout_s;
+      *t = strtod(optarg, &end);
+      if (*optarg == '\0' || *end != '\0' || !(*t >= 0 && *t <= 86400)) {
+        kx_log("%s %s: expected seconds from 0 to 86400 (0: never)",
+               c == OPT_IDLE_TIMEOUT ? "--idle-timeout" : "--frame-timeout", optarg);
+        return -1;
+      }
+      break;
+    }
+    case OPT_INSECURE_TCP:
+      cfg->insecure_tcp = 1;
+      break;
     case OPT_HELP:
       usage(stdout);
       return 1;
@@ -283,6 +330,7 @@ int main(int argc, char **argv) {
   if (rc != 0)
     return rc > 0 ? 0 : 2;
   signal(SIGPIPE, SIG_IGN); /* a vanished client is a write error, not a death */
+  signal(SIGXFSZ, SIG_IGN); /* past RLIMIT_FSIZE a write fails with EFBIG: an io_error */
 
   kx_error err;
   kx_error_clear(&err);
