@@ -108,10 +108,17 @@ static int prefix_done(kx_decoder *d, kx_error *err) {
   return 0;
 }
 
-/* The header is complete: NUL-terminate it and allocate the payload (none when empty). */
+void kx_decoder_header_first(kx_decoder *d) { d->header_first = 1; }
+
+/* The header is complete: NUL-terminate it and allocate the payload (none when empty); in
+ * header-first mode, stop here until the caller has judged the header. */
 static int header_done(kx_decoder *d, kx_error *err) {
   d->cur.header[d->cur.header_len] = '\0';
   d->have = 0;
+  if (d->header_first) {
+    d->state = KX_DEC_HEADER_READY;
+    return 0;
+  }
   if (d->cur.payload_len == 0) {
     d->cur.payload = NULL;
     d->state = KX_DEC_DONE;
@@ -127,6 +134,58 @@ static int header_done(kx_decoder *d, kx_error *err) {
   return 0;
 }
 
+int kx_decoder_accept(kx_decoder *d, kx_error *err) {
+  if (d->state != KX_DEC_HEADER_READY)
+    return kx_fail(err, KX_E_INTERNAL, "frame: no header waiting for a decision");
+  if (d->cur.payload_len == 0) {
+    d->state = KX_DEC_DONE;
+    return 0;
+  }
+  d->cur.payload = malloc((size_t)d->cur.payload_len);
+  if (d->cur.payload == NULL) /* still HEADER_READY: the caller may discard instead */
+    return kx_fail(err, KX_E_INTERNAL, "frame: out of memory for a %" PRIu64 "-byte payload",
+                   d->cur.payload_len);
+  d->state = KX_DEC_PAYLOAD;
+  return 0;
+}
+
+/* A discarded frame is over: back to the next prefix. */
+static void discard_done(kx_decoder *d) {
+  kx_frame_free(&d->cur);
+  d->have = 0;
+  d->state = KX_DEC_PREFIX;
+  d->frames++;
+}
+
+void kx_decoder_discard(kx_decoder *d) {
+  if (d->state != KX_DEC_HEADER_READY)
+    return;
+  free(d->cur.header); /* judged: not needed any more */
+  d->cur.header = NULL;
+  d->have = 0;
+  d->state = KX_DEC_DISCARD;
+  if (d->cur.payload_len == 0)
+    discard_done(d);
+}
+
+uint64_t kx_decoder_frame_bytes(const kx_decoder *d) {
+  switch (d->state) {
+  case KX_DEC_PREFIX:
+    return d->have;
+  case KX_DEC_HEADER:
+    return KXP_PREFIX_LEN + (uint64_t)d->have;
+  case KX_DEC_HEADER_READY:
+    return KXP_PREFIX_LEN + (uint64_t)d->cur.header_len;
+  case KX_DEC_PAYLOAD:
+  case KX_DEC_DISCARD:
+  case KX_DEC_DONE:
+    return KXP_PREFIX_LEN + (uint64_t)d->cur.header_len +
+           (d->state == KX_DEC_DONE ? d->cur.payload_len : (uint64_t)d->have);
+  default:
+    return 0;
+  }
+}
+
 static size_t min_sz(size_t a, uint64_t b) { return (uint64_t)a < b ? a : (size_t)b; }
 
 int kx_decoder_feed(kx_decoder *d, const uint8_t *buf, size_t len, size_t *consumed,
@@ -136,6 +195,10 @@ int kx_decoder_feed(kx_decoder *d, const uint8_t *buf, size_t len, size_t *consu
   while (rc == 0) {
     if (d->state == KX_DEC_DONE) {
       rc = 1;
+      break;
+    }
+    if (d->state == KX_DEC_HEADER_READY) {
+      rc = 2; /* the caller judges the header first */
       break;
     }
     if (d->state == KX_DEC_FAILED) {
@@ -175,10 +238,20 @@ int kx_decoder_feed(kx_decoder *d, const uint8_t *buf, size_t len, size_t *consu
       if (d->have == d->cur.payload_len)
         d->state = KX_DEC_DONE;
       break;
+    case KX_DEC_DISCARD:
+      n = min_sz(len - pos, d->cur.payload_len - d->have);
+      d->have += n;
+      pos += n;
+      if (d->have == d->cur.payload_len) {
+        discard_done(d);
+        goto out; /* stop at the end of a frame, as for a complete one */
+      }
+      break;
     default:
       break;
     }
   }
+out:
   if (consumed != NULL)
     *consumed = pos;
   return rc;
@@ -187,6 +260,7 @@ int kx_decoder_feed(kx_decoder *d, const uint8_t *buf, size_t len, size_t *consu
 void kx_decoder_take(kx_decoder *d, kx_frame *out) {
   if (d->state == KX_DEC_DONE) {
     *out = d->cur;
+    d->frames++;
   } else {
     memset(out, 0, sizeof *out);
     kx_frame_free(&d->cur);
@@ -222,7 +296,9 @@ int kx_decoder_partial(const kx_decoder *d) {
   case KX_DEC_PREFIX:
     return d->have > 0;
   case KX_DEC_HEADER:
+  case KX_DEC_HEADER_READY:
   case KX_DEC_PAYLOAD:
+  case KX_DEC_DISCARD:
   case KX_DEC_DONE: /* a whole frame not yet taken is still unfinished business */
     return 1;
   default:

@@ -65,7 +65,11 @@ void kx_frame_free(kx_frame *f);
 void kx_frame_prefix_encode(uint8_t out[KXP_PREFIX_LEN], uint32_t header_len,
                             uint64_t payload_len);
 
-typedef enum { KX_DEC_PREFIX, KX_DEC_HEADER, KX_DEC_PAYLOAD, KX_DEC_DONE, KX_DEC_FAILED } kx_dec_state;
+typedef enum {
+  KX_DEC_PREFIX, KX_DEC_HEADER, KX_DEC_PAYLOAD, KX_DEC_DONE, KX_DEC_FAILED,
+  KX_DEC_HEADER_READY, /* header-first mode: header complete, payload not yet allocated */
+  KX_DEC_DISCARD       /* header-first mode: payload bytes consumed and dropped */
+} kx_dec_state;
 
 /* Incremental decoder: accepts bytes in any split. */
 typedef struct kx_decoder {
@@ -75,6 +79,8 @@ typedef struct kx_decoder {
   uint8_t prefix[KXP_PREFIX_LEN];
   size_t have; /* bytes of the current part already received */
   kx_frame cur;
+  int header_first; /* see kx_decoder_header_first */
+  uint64_t frames;  /* frames finished so far: taken, or discarded to their end */
 } kx_decoder;
 
 void kx_decoder_init(kx_decoder *d, uint32_t max_header, uint64_t max_payload);
@@ -95,6 +101,24 @@ size_t kx_decoder_direct(kx_decoder *d, uint8_t **ptr);
 int kx_decoder_advance(kx_decoder *d, size_t n);
 /* True when the decoder holds part of a frame (for idle/shutdown decisions). */
 int kx_decoder_partial(const kx_decoder *d);
+
+/* Header-first mode (the daemon), so nothing is allocated for a payload before its header
+ * has been judged: kx_decoder_feed then returns 2 once a frame's header is complete (and
+ * again, consuming nothing, until the caller decides). d->cur.header (NUL-terminated),
+ * header_len and payload_len are valid then. The caller either accepts the payload
+ * (kx_decoder_accept: allocated, read as usual, the frame taken on 1) or discards it
+ * (kx_decoder_discard: its bytes are consumed into nothing, the header is freed, and the
+ * frame ends without a take; feed stops at its end as at any frame's end). */
+void kx_decoder_header_first(kx_decoder *d);
+/* In KX_DEC_HEADER_READY: allocates the payload (state PAYLOAD, or DONE when it is empty).
+ * Returns 0, or -1 with *err set (internal, out of memory) and the decoder still
+ * HEADER_READY, so the caller can discard instead. */
+int kx_decoder_accept(kx_decoder *d, kx_error *err);
+/* In KX_DEC_HEADER_READY: drop this frame's payload (state DISCARD, or the next frame's
+ * PREFIX when it is empty). */
+void kx_decoder_discard(kx_decoder *d);
+/* Bytes of the current frame received so far (prefix, header and payload). */
+uint64_t kx_decoder_frame_bytes(const kx_decoder *d);
 
 /* ---- requests -------------------------------------------------------- */
 
