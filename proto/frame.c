@@ -134,18 +134,27 @@ static int header_done(kx_decoder *d, kx_error *err) {
   return 0;
 }
 
-int kx_decoder_accept(kx_decoder *d, kx_error *err) {
+/* The stored part of an accepted payload is complete: done, or drop the unused tail. */
+static void kept_done(kx_decoder *d) {
+  d->state = d->have == d->cur.payload_len ? KX_DEC_DONE : KX_DEC_DISCARD;
+}
+
+int kx_decoder_accept(kx_decoder *d, uint64_t keep, kx_error *err) {
   if (d->state != KX_DEC_HEADER_READY)
     return kx_fail(err, KX_E_INTERNAL, "frame: no header waiting for a decision");
-  if (d->cur.payload_len == 0) {
-    d->state = KX_DEC_DONE;
-    return 0;
+  if (keep > d->cur.payload_len)
+    keep = d->cur.payload_len;
+  if (keep > 0) {
+    d->cur.payload = malloc((size_t)keep);
+    if (d->cur.payload == NULL) /* still HEADER_READY: the caller may discard instead */
+      return kx_fail(err, KX_E_INTERNAL, "frame: out of memory for a %" PRIu64 "-byte payload",
+                     keep);
   }
-  d->cur.payload = malloc((size_t)d->cur.payload_len);
-  if (d->cur.payload == NULL) /* still HEADER_READY: the caller may discard instead */
-    return kx_fail(err, KX_E_INTERNAL, "frame: out of memory for a %" PRIu64 "-byte payload",
-                   d->cur.payload_len);
+  d->keep = keep;
+  d->have = 0;
   d->state = KX_DEC_PAYLOAD;
+  if (keep == 0)
+    kept_done(d);
   return 0;
 }
 
@@ -160,6 +169,7 @@ static void discard_done(kx_decoder *d) {
 void kx_decoder_discard(kx_decoder *d) {
   if (d->state != KX_DEC_HEADER_READY)
     return;
+  d->keep = 0; /* the whole frame goes */
   free(d->cur.header); /* judged: not needed any more */
   d->cur.header = NULL;
   d->have = 0;
@@ -231,18 +241,25 @@ int kx_decoder_feed(kx_decoder *d, const uint8_t *buf, size_t len, size_t *consu
         rc = -1;
       break;
     case KX_DEC_PAYLOAD:
-      n = min_sz(len - pos, d->cur.payload_len - d->have);
+      n = min_sz(len - pos, (d->header_first ? d->keep : d->cur.payload_len) - d->have);
       memcpy(d->cur.payload + d->have, buf + pos, n);
       d->have += n;
       pos += n;
-      if (d->have == d->cur.payload_len)
+      if (!d->header_first && d->have == d->cur.payload_len)
         d->state = KX_DEC_DONE;
+      else if (d->header_first && d->have == d->keep)
+        kept_done(d);
       break;
-    case KX_DEC_DISCARD:
+    case KX_DEC_DISCARD: /* a refused frame, or the unused tail of an accepted one */
       n = min_sz(len - pos, d->cur.payload_len - d->have);
       d->have += n;
       pos += n;
       if (d->have == d->cur.payload_len) {
+        if (d->cur.header != NULL) { /* accepted: the frame is complete, to be taken */
+          d->cur.payload_len = d->keep;
+          d->state = KX_DEC_DONE;
+          break;
+        }
         discard_done(d);
         goto out; /* stop at the end of a frame, as for a complete one */
       }
@@ -270,25 +287,32 @@ void kx_decoder_take(kx_decoder *d, kx_frame *out) {
   d->state = KX_DEC_PREFIX;
 }
 
+/* Payload bytes stored in the PAYLOAD state. */
+static uint64_t stored_len(const kx_decoder *d) {
+  return d->header_first ? d->keep : d->cur.payload_len;
+}
+
 size_t kx_decoder_direct(kx_decoder *d, uint8_t **ptr) {
   if (d->state != KX_DEC_PAYLOAD) {
     *ptr = NULL;
     return 0;
   }
   *ptr = d->cur.payload + d->have;
-  return (size_t)(d->cur.payload_len - d->have);
+  return (size_t)(stored_len(d) - d->have);
 }
 
 int kx_decoder_advance(kx_decoder *d, size_t n) {
   if (d->state != KX_DEC_PAYLOAD)
     return 0;
-  uint64_t left = d->cur.payload_len - d->have;
+  uint64_t left = stored_len(d) - d->have;
   d->have += (uint64_t)n < left ? n : (size_t)left;
-  if (d->have == d->cur.payload_len) {
+  if (d->have < stored_len(d))
+    return 0;
+  if (d->header_first)
+    kept_done(d); /* the tail, if any, is dropped as it arrives through feed */
+  else
     d->state = KX_DEC_DONE;
-    return 1;
-  }
-  return 0;
+  return d->state == KX_DEC_DONE;
 }
 
 int kx_decoder_partial(const kx_decoder *d) {

@@ -80,6 +80,7 @@ typedef struct kx_decoder {
   size_t have; /* bytes of the current part already received */
   kx_frame cur;
   int header_first; /* see kx_decoder_header_first */
+  uint64_t keep;    /* header-first: payload bytes stored (kx_decoder_accept), the rest dropped */
   uint64_t frames;  /* frames finished so far: taken, or discarded to their end */
 } kx_decoder;
 
@@ -110,10 +111,12 @@ int kx_decoder_partial(const kx_decoder *d);
  * (kx_decoder_discard: its bytes are consumed into nothing, the header is freed, and the
  * frame ends without a take; feed stops at its end as at any frame's end). */
 void kx_decoder_header_first(kx_decoder *d);
-/* In KX_DEC_HEADER_READY: allocates the payload (state PAYLOAD, or DONE when it is empty).
- * Returns 0, or -1 with *err set (internal, out of memory) and the decoder still
- * HEADER_READY, so the caller can discard instead. */
-int kx_decoder_accept(kx_decoder *d, kx_error *err);
+/* In KX_DEC_HEADER_READY: allocates the first `keep` payload bytes (at most payload_len;
+ * the bytes past them, which the caller knows no array uses, are consumed and dropped) and
+ * reads on. The frame then taken has payload_len == keep. Returns 0, or -1 with *err set
+ * (internal, out of memory) and the decoder still HEADER_READY, so the caller can discard
+ * instead. */
+int kx_decoder_accept(kx_decoder *d, uint64_t keep, kx_error *err);
 /* In KX_DEC_HEADER_READY: drop this frame's payload (state DISCARD, or the next frame's
  * PREFIX when it is empty). */
 void kx_decoder_discard(kx_decoder *d);
