@@ -1,0 +1,125 @@
+/* kx_bench: the benchmark program behind tests/bench/run.py (which prints the table).
+ *
+ *   kx_bench export --data DIR --out DIR [--reps N] [--only LABEL]
+ *   kx_bench e2e --data DIR (--unix PATH | --tcp HOST:PORT) --clients N
+ *                [--requests R | --seconds S] [--depth D] [--rate R] [--pid PID]
+ *                [--mem-marks] [--label L] [--clip soma150] [--formats npz,bvh]
+ *
+ * Prints JSON lines. Clips: soma150 and soma300 (Kimodo SOMA examples, 30 joints), g1_150
+ * (Kimodo G1), smplx150 (synthetic SMPL-X). */
+#include <getopt.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "bench_clips.h"
+#include "bench_e2e.h"
+#include "bench_export.h"
+
+enum { CLIP_SOMA150, CLIP_SOMA300, CLIP_G1_150, CLIP_SMPLX150, CLIP_COUNT };
+
+/* The real clips: soma-01 has 150 frames and soma-05 300, g1-01 150 (cut/tiled otherwise). */
+static int load_clips(const char *data, kxb_clip *clips, kx_error *err) {
+  if (kxb_clip_from_example(data, "soma-01_single_text_prompt", "soma150", "somaskel30", 150,
+                            &clips[CLIP_SOMA150], err) < 0 ||
+      kxb_clip_from_example(data, "soma-05_root_path", "soma300", "somaskel30", 300,
+                            &clips[CLIP_SOMA300], err) < 0 ||
+      kxb_clip_from_example(data, "g1-01_single_text_prompt", "g1_150", "g1skel34", 150,
+                            &clips[CLIP_G1_150], err) < 0 ||
+      kxb_clip_smplx("smplx150", 150, &clips[CLIP_SMPLX150], err) < 0)
+    return -1;
+  return 0;
+}
+
+static void usage(void) {
+  fprintf(stderr,
+          "usage: kx_bench export --data DIR --out DIR [--reps N] [--only LABEL]\n"
+          "       kx_bench e2e --data DIR (--unix PATH | --tcp HOST:PORT) --clients N\n"
+          "                [--requests R | --seconds S] [--depth D] [--rate R] [--pid PID]\n"
+          "                [--mem-marks] [--label L] [--clip NAME] [--formats a,b]\n");
+}
+
+int main(int argc, char **argv) {
+  if (argc < 2) {
+    usage();
+    return 2;
+  }
+  const char *mode = argv[1];
+  const char *data = getenv("KX_TEST_DATA") ? getenv("KX_TEST_DATA") : "tests/data";
+  const char *out_dir = NULL, *only = NULL, *clip_name = "soma150";
+  char formats_buf[128] = "npz,bvh";
+  kxb_e2e_cfg e = {.label = "run", .clients = 1, .depth = 1, .ring = 8, .warmup = 2};
+  int reps = 21;
+  static const struct option opts[] = {
+      {"data", required_argument, NULL, 'd'},     {"out", required_argument, NULL, 'o'},
+      {"reps", required_argument, NULL, 'r'},     {"only", required_argument, NULL, 'O'},
+      {"unix", required_argument, NULL, 'u'},     {"tcp", required_argument, NULL, 't'},
+      {"clients", required_argument, NULL, 'c'},  {"requests", required_argument, NULL, 'n'},
+      {"seconds", required_argument, NULL, 's'},  {"depth", required_argument, NULL, 'D'},
+      {"rate", required_argument, NULL, 'R'},     {"pid", required_argument, NULL, 'p'},
+      {"mem-marks", no_argument, NULL, 'm'},      {"label", required_argument, NULL, 'l'},
+      {"clip", required_argument, NULL, 'C'},     {"formats", required_argument, NULL, 'f'},
+      {"warmup", required_argument, NULL, 'w'},   {NULL, 0, NULL, 0}};
+  optind = 2;
+  int ch;
+  while ((ch = getopt_long(argc, argv, "", opts, NULL)) != -1) {
+    switch (ch) {
+      case 'd': data = optarg; break;
+      case 'o': out_dir = optarg; break;
+      case 'r': reps = atoi(optarg); break;
+      case 'O': only = optarg; break;
+      case 'u': e.unix_path = optarg; break;
+      case 't': e.tcp = optarg; break;
+      case 'c': e.clients = atoi(optarg); break;
+      case 'n': e.requests = atol(optarg); break;
+      case 's': e.seconds = atof(optarg); break;
+      case 'D': e.depth = atoi(optarg); break;
+      case 'R': e.rate = atof(optarg); break;
+      case 'p': e.pid = atoi(optarg); break;
+      case 'm': e.mem_marks = 1; break;
+      case 'l': e.label = optarg; break;
+      case 'C': clip_name = optarg; break;
+      case 'f': snprintf(formats_buf, sizeof formats_buf, "%s", optarg); break;
+      case 'w': e.warmup = atoi(optarg); break;
+      default: usage(); return 2;
+    }
+  }
+  kxb_clip clips[CLIP_COUNT];
+  memset(clips, 0, sizeof clips);
+  kx_error err = {0};
+  if (load_clips(data, clips, &err) < 0) {
+    fprintf(stderr, "kx_bench: %s\n", err.message);
+    return 1;
+  }
+  int rc = 0;
+  if (strcmp(mode, "export") == 0) {
+    if (out_dir == NULL || reps < 1) {
+      usage();
+      rc = 2;
+    } else if (kxb_run_export(clips, CLIP_COUNT, out_dir, reps, only, stdout, &err) < 0) {
+      fprintf(stderr, "kx_bench export: %s\n", err.message);
+      rc = 1;
+    }
+  } else if (strcmp(mode, "e2e") == 0) {
+    const char *fmts[8];
+    int nf = 0;
+    for (char *tok = strtok(formats_buf, ","); tok && nf < 8; tok = strtok(NULL, ",")) fmts[nf++] = tok;
+    e.formats = fmts;
+    e.n_formats = nf;
+    for (int i = 0; i < CLIP_COUNT; i++)
+      if (strcmp(clips[i].name, clip_name) == 0) e.clip = &clips[i];
+    if (e.clip == NULL || (!e.unix_path == !e.tcp) || e.clients < 1 || e.depth < 1 ||
+        (e.requests <= 0 && e.seconds <= 0)) {
+      usage();
+      rc = 2;
+    } else if (kxb_run_e2e(&e, stdout, &err) < 0) {
+      fprintf(stderr, "kx_bench e2e: %s\n", err.message);
+      rc = 1;
+    }
+  } else {
+    usage();
+    rc = 2;
+  }
+  for (int i = 0; i < CLIP_COUNT; i++) kxb_clip_free(&clips[i]);
+  return rc;
+}

@@ -1,0 +1,306 @@
+#!/usr/bin/python3
+"""The benchmark table (issue 8). Run with Debian's python (it needs numpy):
+
+    /usr/bin/python3 tests/bench/run.py [--build BUILD] [--out DIR] [--quick]
+
+BUILD is a CMake build folder holding bin/kimodo-exportd and bin/kx_bench (default: $KX_BIN/..,
+else ./build). DIR is the parent of the scratch folder the files are written to (default /tmp);
+its file system is part of the result and is printed. --quick is a smoke test (about 20 s).
+
+Prints one table; every figure is the median of repeated runs:
+  1. each exporter in process per clip (open, export through the daemon's file sink, close),
+     and into memory (no file system);
+  2. np.savez / np.savez_compressed of the same arrays into the same folder, a plain write(2) of
+     the same bytes (the floor), and zlib's crc32 over those bytes (what a zip must spend);
+  3. the daemon end to end over the Unix socket and TCP, C client threads (kx_bench);
+  4. the daemon's VmRSS/VmHWM over 100,000 requests.
+"""
+import argparse
+import json
+import os
+import platform
+import shutil
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import zlib
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SOURCE = os.path.normpath(os.path.join(HERE, "..", ".."))
+DATA = os.environ.get("KX_TEST_DATA") or os.path.join(SOURCE, "tests", "data")
+
+
+LOAD_START = os.getloadavg()[0]
+
+
+def median(xs):
+    xs = sorted(xs)
+    return xs[len(xs) // 2] if len(xs) % 2 else 0.5 * (xs[len(xs) // 2 - 1] + xs[len(xs) // 2])
+
+
+# ---- the machine --------------------------------------------------------------
+
+def cpu_model():
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def filesystem_of(path):
+    """(fstype, mount point, device) of the mount holding path."""
+    path = os.path.realpath(path)
+    best = ("unknown", "/", "?")
+    with open("/proc/self/mounts") as f:
+        for line in f:
+            dev, mnt, fstype = line.split()[:3]
+            mnt = mnt.replace("\\040", " ")
+            if (path == mnt or path.startswith(mnt.rstrip("/") + "/")) and len(mnt) >= len(best[1]):
+                best = (fstype, mnt, dev)
+    return best
+
+
+def machine_lines(out_dir):
+    fstype, mnt, dev = filesystem_of(out_dir)
+    cpus = len(os.sched_getaffinity(0))
+    return [
+        "CPU: %s, %d CPU(s) usable (os.cpu_count %d)" % (cpu_model(), cpus, os.cpu_count()),
+        "kernel: %s %s; zlib %s; numpy %s; python %s" % (
+            platform.system(), platform.release(), zlib.ZLIB_RUNTIME_VERSION, np.__version__,
+            platform.python_version()),
+        "output folder: %s (%s on %s, mounted at %s)" % (out_dir, fstype, dev, mnt),
+        "client threads (kx_bench) and the daemon share these %d CPU(s)" % cpus,
+        "load average (1 min) at the start %.2f, at the end %.2f: other work on the machine "
+        "skews the daemon rows" % (LOAD_START, os.getloadavg()[0]),
+    ]
+
+
+# ---- part 1 and 2 ------------------------------------------------------------
+
+def run_lines(cmd, env=None):
+    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    if p.returncode != 0:
+        sys.exit("%s failed (%d):\n%s" % (" ".join(cmd), p.returncode, p.stderr))
+    return [json.loads(l) for l in p.stdout.splitlines() if l.strip()]
+
+
+def time_numpy(row, out_dir, reps):
+    """np.savez (or savez_compressed) of the arrays our file holds, into the same folder."""
+    with np.load(row["keep"], allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    save = np.savez_compressed if row["format"].endswith("_c") else np.savez
+    ts = []
+    for r in range(reps + 2):
+        path = os.path.join(out_dir, "numpy_%s_%s_%d.npz" % (row["clip"], row["format"], r))
+        t0 = time.perf_counter()
+        save(path, **arrays)
+        t1 = time.perf_counter()
+        os.unlink(path)
+        if r >= 2:  # two warm-up runs, as the C side has
+            ts.append((t1 - t0) * 1e3)
+    return median(ts)
+
+
+def time_crc(row, reps):
+    with open(row["keep"], "rb") as f:
+        data = f.read()
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        zlib.crc32(data)
+        ts.append((time.perf_counter() - t0) * 1e3)
+    return median(ts)
+
+
+# ---- part 3 and 4: the daemon ---------------------------------------------------
+
+def free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def ping_unix(path):
+    hdr = b'{"op":"ping"}'
+    try:
+        s = socket.socket(socket.AF_UNIX)
+        s.settimeout(1.0)
+        s.connect(path)
+        s.sendall(b"KXP1" + struct.pack("<IQ", len(hdr), 0) + hdr)
+        ok = len(s.recv(16)) > 0
+        s.close()
+        return ok
+    except OSError:
+        return False
+
+
+class Daemon:
+    def __init__(self, build, scratch, name):
+        self.dir = os.path.join(scratch, name)
+        os.makedirs(os.path.join(self.dir, "root"))
+        self.sock = os.path.join(self.dir, "d.sock")
+        self.tcp = "127.0.0.1:%d" % free_port()
+        self.log = open(os.path.join(self.dir, "daemon.log"), "w")
+        self.p = subprocess.Popen(
+            [os.path.join(build, "bin", "kimodo-exportd"), "--root", os.path.join(self.dir, "root"),
+             "--unix", self.sock, "--tcp", self.tcp],
+            stdout=self.log, stderr=subprocess.STDOUT)
+        deadline = time.time() + 10
+        while not ping_unix(self.sock):
+            if self.p.poll() is not None or time.time() > deadline:
+                sys.exit("kimodo-exportd did not start; see %s" % self.log.name)
+            time.sleep(0.02)
+
+    def stop(self):
+        self.p.send_signal(signal.SIGTERM)
+        rc = self.p.wait(timeout=60)
+        self.log.close()
+        if rc != 0:
+            sys.exit("kimodo-exportd exited %d; see %s" % (rc, self.log.name))
+
+
+def e2e(bench, d, transport, clients, seconds=None, requests=None, rate=None, mem=False,
+        label="run"):
+    cmd = [bench, "e2e", "--data", DATA, "--clients", str(clients), "--pid", str(d.p.pid),
+           "--label", label, "--clip", "soma150", "--formats", "npz,bvh"]
+    cmd += ["--unix", d.sock] if transport == "unix" else ["--tcp", d.tcp]
+    cmd += ["--seconds", str(seconds)] if seconds else ["--requests", str(requests)]
+    if rate:
+        cmd += ["--rate", "%.1f" % rate]
+    if mem:
+        cmd += ["--mem-marks"]
+    return run_lines(cmd)[0]
+
+
+def e2e_median(bench, d, transport, clients, runs, seconds, rate=None):
+    rs = [e2e(bench, d, transport, clients, seconds=seconds, rate=rate,
+              label="%s%d%s" % (transport, clients, "r" if rate else "")) for _ in range(runs)]
+    keys = ["rps", "p50_ms", "p99_ms", "cpu_s_per_req"]
+    out = {k: median([r[k] for r in rs]) for k in keys}
+    out["requests"] = sum(r["requests"] for r in rs)
+    return out
+
+
+# ---- the table -----------------------------------------------------------------
+
+def fmt_bytes(n):
+    return "%.0f KB" % (n / 1e3) if n < 1e6 else "%.2f MB" % (n / 1e6)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--build", default=os.path.join(os.environ["KX_BIN"], "..")
+                    if os.environ.get("KX_BIN") else os.path.join(SOURCE, "build"))
+    ap.add_argument("--out", default="/tmp", help="parent of the scratch folder")
+    ap.add_argument("--quick", action="store_true", help="smoke test: few runs, short")
+    ap.add_argument("--keep", action="store_true", help="keep the scratch folder")
+    a = ap.parse_args()
+    build = os.path.abspath(a.build)
+    bench = os.path.join(build, "bin", "kx_bench")
+    for exe in (bench, os.path.join(build, "bin", "kimodo-exportd")):
+        if not os.access(exe, os.X_OK):
+            sys.exit("%s not found: build the project (and target kx_bench) first" % exe)
+    reps = 5 if a.quick else 31
+    runs = 1 if a.quick else 3
+    secs = 0.5 if a.quick else 2.0
+    rss_requests = 5000 if a.quick else 100000
+    scratch = tempfile.mkdtemp(prefix="kx-bench-", dir=a.out)
+    t_begin = time.time()
+    try:
+        exp_dir = os.path.join(scratch, "export")
+        os.makedirs(exp_dir)
+        rows = run_lines([bench, "export", "--data", DATA, "--out", exp_dir, "--reps", str(reps)])
+        for r in rows:
+            if r["kind"] == "export":
+                r["crc_ms"] = time_crc(r, reps)
+                if r["keep"].endswith(".npz"):
+                    r["np_ms"] = time_numpy(r, exp_dir, reps)
+
+        d = Daemon(build, scratch, "e2e")
+        matrix = {}
+        for transport in ("unix", "tcp"):
+            for n in (1, 4, 16, 64):
+                matrix[(transport, n)] = e2e_median(bench, d, transport, n, runs, secs)
+        half = {}
+        for transport in ("unix", "tcp"):
+            rate = 0.5 * matrix[(transport, 16)]["rps"]
+            half[transport] = (rate, e2e_median(bench, d, transport, 16, runs, secs, rate=rate))
+        d.stop()
+
+        d = Daemon(build, scratch, "rss")
+        rss = e2e(bench, d, "unix", 16, requests=rss_requests, mem=True, label="rss")
+        d.stop()
+    finally:
+        if not a.keep:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+    # ---- print
+    lines = ["kimodo-exportd benchmark (tests/bench/run.py%s), %s" % (
+        " --quick" if a.quick else "", time.strftime("%Y-%m-%d"))]
+    lines += ["- " + l for l in machine_lines(scratch)]
+    lines.append("- every figure is a median: %d reps per exporter row, %d run(s) of %.1f s per "
+                 "daemon row; SOMA clips have 30 input joints, exported on somaskel77" % (
+                     reps, runs, secs))
+    lines.append("")
+    lines.append("| part | case | size | time | throughput | compared with |")
+    lines.append("| --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        if r["kind"] == "motion":
+            lines.append("| 1 | %s: validate + normalise (%d frames, %d joints in) | %s payload | "
+                         "%.3f ms | %.0f MB/s in | every request pays this before exporting |" % (
+                             r["clip"], r["frames"], r["input_joints"], fmt_bytes(r["payload_bytes"]),
+                             r["ms"], r["payload_bytes"] / r["ms"] / 1e3))
+            continue
+        mbs = r["bytes"] / r["ms"] / 1e3
+        cmp = ["write(2) floor %.3f ms (ours at %.0f%% of it)" % (
+            r["ms_floor"], 100.0 * r["ms_floor"] / r["ms"])]
+        cmp.append("zlib crc32 alone %.3f ms" % r["crc_ms"])
+        if "np_ms" in r:
+            cmp.append("%s %.3f ms (ours %.1f× faster)" % (
+                "np.savez_compressed" if r["format"].endswith("_c") else "np.savez", r["np_ms"],
+                r["np_ms"] / r["ms"]))
+        lines.append("| 1-2 | %s %s (%d frames, %d joints) | %s | %.3f ms (in memory %.3f ms) | "
+                     "%.0f MB/s | %s |" % (r["clip"], r["format"], r["frames"], r["joints"],
+                                            fmt_bytes(r["bytes"]), r["ms"], r["ms_mem"], mbs,
+                                            "; ".join(cmp)))
+    for (transport, n), m in matrix.items():
+        lines.append("| 3 | %s, %d client(s), soma150 npz+bvh | %d requests | p50 %.2f ms, p99 "
+                     "%.2f ms | %.0f req/s | daemon CPU %.2f ms/request |" % (
+                         transport, n, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"],
+                         m["cpu_s_per_req"] * 1e3))
+    for transport, (rate, m) in half.items():
+        lines.append("| 3 | %s, 16 clients paced at half the 16-client rate | %d requests | p50 "
+                     "%.2f ms, p99 %.2f ms | %.0f req/s (asked %.0f) | daemon CPU %.2f ms/request; "
+                     "latency from the scheduled send |" % (
+                         transport, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"], rate,
+                         m["cpu_s_per_req"] * 1e3))
+    marks = rss.get("mem", [])
+    labels = ["connected, warmed up", "start", "middle", "end"]
+    for i, mk in enumerate(marks):
+        lines.append("| 4 | daemon memory, %s | after %d requests | | | VmRSS %.1f MB, VmHWM %.1f MB |" % (
+            labels[i] if i < len(labels) else "", mk["at"], mk["rss_kib"] / 1024.0,
+            mk["hwm_kib"] / 1024.0))
+    if len(rss.get("mem", [])) >= 3:
+        mid, end = rss["mem"][-2], rss["mem"][-1]
+        lines.append("| 4 | end vs middle | %d requests, %.0f req/s | | | VmRSS %+.1f%%, VmHWM %+.1f%% |" % (
+            rss["requests"], rss["rps"], 100.0 * (end["rss_kib"] - mid["rss_kib"]) / mid["rss_kib"],
+            100.0 * (end["hwm_kib"] - mid["hwm_kib"]) / mid["hwm_kib"]))
+    lines.append("")
+    lines.append("(%.0f s in all)" % (time.time() - t_begin))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
