@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "kxp.h"
+#include "utf8.h"
 
 /* Indexed by kx_code; these are the wire names (PROTOCOL.md, "Error codes"). */
 static const char *const kx_code_names[KX_CODE_COUNT] = {
@@ -37,6 +38,9 @@ int kx_fail(kx_error *err, kx_code code, const char *fmt, ...) {
   if (vsnprintf(err->message, sizeof err->message, fmt, ap) < 0)
     err->message[0] = '\0';
   va_end(ap);
+  /* Messages go out as JSON strings and must be UTF-8 (PROTOCOL.md, replies): the cut above
+   * can split a character, and a message may quote a client's bytes (a path, a name). */
+  kx_utf8_sanitize(err->message, strlen(err->message));
   return -1;
 }
 

@@ -68,10 +68,30 @@ static void test_fail(void **state) {
     assert_int_equal((unsigned char)s.guard[i], 0x5a);
 }
 
+/* Messages go out in JSON replies and must be UTF-8: a client's bytes quoted in one, or a
+ * character cut by the buffer's end, become '?'; well-formed text is left alone. */
+static void test_fail_utf8(void **state) {
+  (void)state;
+  kx_error err;
+  kx_fail(&err, KX_E_BAD_PATH, "output: '%s'", "a\xff\xc0\xaf" "b\xed\xa0\x80");
+  assert_string_equal(err.message, "output: 'a\x3f\x3f\x3f" "b\x3f\x3f\x3f'"); /* '?', no trigraphs */
+  kx_fail(&err, KX_E_BAD_VALUES, "R\xe1\xb5\x80R\xe2\x88\x92I \xf0\x9f\x98\x80 \xc3\xa9");
+  assert_string_equal(err.message, "R\xe1\xb5\x80R\xe2\x88\x92I \xf0\x9f\x98\x80 \xc3\xa9");
+  /* 382 ASCII bytes then a 3-byte character: the cut keeps 1 of its bytes, made '?' */
+  char big[400];
+  memset(big, 'm', 382);
+  strcpy(big + 382, "\xe2\x88\x92tail");
+  kx_fail(&err, KX_E_INTERNAL, "%s", big);
+  assert_int_equal(strlen(err.message), sizeof err.message - 1);
+  assert_int_equal(err.message[382], '?');
+  assert_int_equal(memcmp(err.message, big, 382), 0);
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_code_names),
       cmocka_unit_test(test_fail),
+      cmocka_unit_test(test_fail_utf8),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
