@@ -50,10 +50,11 @@ set_tests_properties(interop/mujoco_replay PROPERTIES ENVIRONMENT "${KX_TEST_ENV
 target_sources(test_pool PRIVATE ${CMAKE_SOURCE_DIR}/daemon/pool.c)
 target_link_libraries(test_pool PRIVATE PkgConfig::LIBUV Threads::Threads)
 
-# bench/: the benchmark (built, never run by ctest); fuzz/: libFuzzer targets (-DKX_FUZZ=ON)
+# bench/: the benchmark (built, never run by ctest); fuzz/: libFuzzer targets with
+# -DKX_FUZZ=ON, else replay programs that run the committed fuzz inputs once under ctest
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
   add_subdirectory(bench)
 endif()
-if(KX_FUZZ AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/CMakeLists.txt)
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/CMakeLists.txt)
   add_subdirectory(fuzz)
 endif()

@@ -1,0 +1,20 @@
+# Fuzz targets, one source each (fuzz_<name>.c defining LLVMFuzzerTestOneInput).
+# - Always: <target>_replay links the target with replay_main.c, and ctest's
+#   fuzz/replay_<target> runs it once over the committed seed corpus and regression inputs
+#   (so every build, plain or ASan, replays them).
+# - With -DKX_FUZZ=ON (clang): the libFuzzer binary <target> as well; scripts/fuzz.sh runs it.
+set(KX_FUZZ_TARGETS fuzz_frame fuzz_motion fuzz_npz_read)
+foreach(t ${KX_FUZZ_TARGETS})
+  if(KX_FUZZ)
+    add_executable(${t} ${t}.c)
+    target_link_libraries(${t} PRIVATE kxcore kxclient)
+    target_link_options(${t} PRIVATE -fsanitize=fuzzer)
+  else()
+    add_executable(${t}_replay ${t}.c replay_main.c)
+    target_link_libraries(${t}_replay PRIVATE kxcore kxclient)
+    add_test(NAME fuzz/replay_${t}
+             COMMAND ${t}_replay ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t}
+                     ${CMAKE_CURRENT_SOURCE_DIR}/regressions/${t})
+    set_tests_properties(fuzz/replay_${t} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
+  endif()
+endforeach()
