@@ -1,10 +1,14 @@
-/* One connection; see conn.h. Every complete frame gets a slot in a FIFO at once; the
- * slot is filled immediately (ping, stats, errors) or when its job comes back from the
- * pool, and replies leave from the head of the FIFO only, so pipelined requests are
- * answered in order however the workers finish. */
+/* One connection; see conn.h. Every frame gets a slot in a FIFO as soon as its header is
+ * complete; the slot is filled immediately (ping, stats, errors: the payload, if any, is
+ * then read and dropped, never stored) or when its export comes back from the pool, and
+ * replies leave from the head of the FIFO only, so pipelined requests are answered in
+ * order however the workers finish. An export's payload is allocated only once its header
+ * has passed every check (token and --max-elements included) and the daemon-wide
+ * --max-inflight budget has room for it. */
 #include "conn.h"
 
 #include <cjson/cJSON.h>
+#include <inttypes.h>
 #include <linux/sockios.h>
 #include <stdatomic.h>
 #include <stdlib.h>
@@ -13,6 +17,7 @@
 
 #include "config.h"
 #include "job.h"
+#include "log.h"
 #include "pool.h"
 #include "server.h"
 #include "stats.h"
@@ -27,6 +32,7 @@ struct kx_slot {
   size_t len;
   uv_write_t wreq;
   uint64_t t0;     /* uv_hrtime() when the frame was complete */
+  uint64_t inflight; /* bytes of the --max-inflight budget this slot holds */
   /* export only */
   kx_pool_job job;
   kx_frame frame;
@@ -42,7 +48,17 @@ static void conn_update(kx_conn *c);
 
 /* ---- lifetime ---------------------------------------------------------- */
 
+/* The slot's payload memory is gone (or never came): its budget goes back. */
+static void slot_release(kx_slot *s) {
+  if (s->inflight == 0)
+    return;
+  uint64_t n = s->inflight;
+  s->inflight = 0;
+  kx_server_budget_release(s->conn->srv, n);
+}
+
 static void slot_free(kx_slot *s) {
+  slot_release(s);
   kx_frame_free(&s->frame);
   kx_job_result_free(&s->res);
   free(s->buf);
@@ -67,6 +83,10 @@ static void conn_unref(kx_conn *c) {
 static void on_close(uv_handle_t *h) {
   kx_conn *c = h->data;
   kx_decoder_reset(&c->dec);
+  if (c->rx != NULL) { /* its payload went with the decoder */
+    slot_release(c->rx);
+    c->rx = NULL;
+  }
   free(c->rbuf);
   c->rbuf = NULL;
   conn_unref(c);
@@ -89,7 +109,7 @@ void kx_conn_close(kx_conn *c) {
   c->reading = 0; /* uv_close stops reading */
   kx_server_conn_closing(c->srv, c);
   if (c->timer_open)
-    uv_close((uv_handle_t *)&c->linger_timer, on_timer_closed);
+    uv_close((uv_handle_t *)&c->timer, on_timer_closed);
   uv_close(&c->u.handle, on_close);
 }
 
@@ -207,15 +227,13 @@ static void conn_linger(kx_conn *c) {
     c->rbuf = malloc(KX_DISCARD_BUFFER);
     c->rbuf_size = KX_DISCARD_BUFFER;
   }
-  if (c->rbuf == NULL || uv_timer_init(c->srv->loop, &c->linger_timer) != 0) {
+  if (c->rbuf == NULL || !c->timer_open) {
     kx_conn_close(c);
     return;
   }
-  c->linger_timer.data = c;
-  c->timer_open = 1;
-  c->refs++; /* the timer's handle */
-  c->lingering = 1;
-  if (uv_timer_start(&c->linger_timer, on_linger_timeout, KX_LINGER_MS, 0) != 0 ||
+  c->lingering = 1; /* the idle and frame timeouts are over: the timer is the linger's */
+  c->timer_due = 0;
+  if (uv_timer_start(&c->timer, on_linger_timeout, KX_LINGER_MS, 0) != 0 ||
       uv_shutdown(&c->shutdown_req, &c->u.stream, on_shutdown) != 0 ||
       uv_read_start(&c->u.stream, on_linger_alloc, on_linger_read) != 0)
     kx_conn_close(c);
@@ -314,6 +332,8 @@ static int ping_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
 static void job_done(kx_pool_job *j) {
   kx_slot *s = (kx_slot *)((char *)j - offsetof(kx_slot, job));
   kx_conn *c = s->conn;
+  c->refs++; /* the budget's wake-ups below may run other connections' code */
+  slot_release(s); /* job_work freed the payload */
   if (s->rc == 0)
     kx_stats_add(&c->srv->stats.files_written, (uint64_t)s->res.n_paths);
   if (c->closing) {
@@ -327,76 +347,179 @@ static void job_done(kx_pool_job *j) {
     conn_flush(c);
     conn_update(c);
   }
+  conn_unref(c); /* the job's */
   conn_unref(c);
 }
 
-/* A complete frame: parse it here (cheap) and answer or queue it. */
-static void handle_frame(kx_conn *c, kx_frame *f) {
+/* ---- requests ---------------------------------------------------------- */
+
+/* Bytes of the payload the request's arrays use: the end of the last one. The bytes past
+ * it are read and dropped, so a declared payload_len larger than the arrays need takes no
+ * memory. */
+static uint64_t payload_used(const kx_request *req) {
+  uint64_t end = 0;
+  for (int i = 0; i < req->n_arrays; i++) {
+    const kx_array_desc *a = &req->arrays[i];
+    if (a->nbytes > 0 && a->offset + a->nbytes > end)
+      end = a->offset + a->nbytes;
+  }
+  return end;
+}
+
+/* The admitted export's payload is complete: hand it to the pool. */
+static void payload_done(kx_conn *c) {
+  kx_slot *s = c->rx;
+  c->rx = NULL;
+  kx_frame f;
+  kx_decoder_take(&c->dec, &f);
+  free(f.header); /* parsed; the job needs only the payload */
+  f.header = NULL;
+  s->frame = f;
+  s->t0 = uv_hrtime();
+  s->job.work = job_work;
+  s->job.done = job_done;
+  c->refs++;
+  kx_pool_submit(&c->srv->pool, &s->job);
+}
+
+/* c->rx's budget is reserved: allocate its payload and read on. */
+static void conn_admit(kx_conn *c) {
+  kx_slot *s = c->rx;
+  s->inflight = c->wait_need;
+  c->wait_need = 0;
+  kx_error err;
+  if (kx_decoder_accept(&c->dec, s->inflight, &err) < 0) {
+    c->rx = NULL;
+    slot_release(s);
+    kx_decoder_discard(&c->dec); /* the stream stays in step; the request fails */
+    slot_set_error(s, slot_id(s), &err);
+    return;
+  }
+  if (c->dec.state == KX_DEC_DONE)
+    payload_done(c);
+}
+
+void kx_conn_budget_granted(kx_conn *c) {
+  c->refs++;
+  if (c->rx != NULL)
+    conn_admit(c);
+  conn_flush(c);
+  conn_update(c);
+  conn_unref(c);
+}
+
+/* Judges an export header that kx_request_parse accepted: token, then size. */
+static int export_allowed(const kx_conn *c, const kx_request *req, kx_error *err) {
+  const kx_config *cfg = c->srv->cfg;
+  if (cfg->has_token && (!req->has_token || !kx_token_equal(req->token, cfg->token)))
+    return kx_fail(err, KX_E_UNAUTHORIZED,
+                   req->has_token ? "token: wrong token" : "token: required by this daemon");
+  uint64_t elements = (uint64_t)req->B * req->T * req->J;
+  if (elements > cfg->max_elements)
+    return kx_fail(err, KX_E_TOO_LARGE,
+                   "arrays: samples (B=%" PRIu32 ") x frames (T=%" PRIu32 ") x joints (J=%" PRIu32
+                   ") = %" PRIu64 " exceeds the limit of %" PRIu64 " (--max-elements)",
+                   req->B, req->T, req->J, elements, cfg->max_elements);
+  return 0;
+}
+
+/* A frame's header is complete (the decoder waits in HEADER_READY): parse and judge it
+ * here, before anything is allocated for its payload, and answer it, queue it for the
+ * budget, or start reading its payload. */
+static void handle_header(kx_conn *c) {
   kx_server *srv = c->srv;
+  kx_decoder *d = &c->dec;
   kx_stats_add(&srv->stats.requests, 1);
-  /* where this frame started in the connection's byte stream */
+  /* where this frame started in the connection's byte stream (headers come through rbuf) */
   uint64_t end = c->bytes_read - (uint64_t)(c->rlen - c->roff);
-  uint64_t start = end - (KXP_PREFIX_LEN + (uint64_t)f->header_len + f->payload_len);
+  uint64_t start = end - (KXP_PREFIX_LEN + (uint64_t)d->cur.header_len);
   kx_slot *s = slot_new(c);
   if (s == NULL) {
-    kx_frame_free(f);
     kx_conn_close(c);
     return;
   }
-  s->frame = *f;
-  memset(f, 0, sizeof *f);
   kx_error err;
   kx_error_clear(&err);
+  const char *hdr = d->cur.header;
+  uint32_t hlen = d->cur.header_len;
+  uint64_t plen = d->cur.payload_len;
 
   /* Decided before the header is looked at: a request that came after the shutdown gets
    * shutting_down whatever its header holds, and is the connection's last. */
   if (srv->shutting_down && start >= c->owed_until) {
     kx_error ignored; /* parsed only to echo the id; other problems do not matter now */
-    kx_request_parse(s->frame.header, s->frame.header_len, s->frame.payload_len, &s->req,
-                     &ignored);
+    kx_request_parse(hdr, hlen, plen, &s->req, &ignored);
     kx_fail(&err, KX_E_SHUTTING_DOWN, "the daemon is shutting down");
     slot_close_after(s);
-    goto error;
+    goto refuse;
   }
-  if (kx_request_parse(s->frame.header, s->frame.header_len, s->frame.payload_len, &s->req,
-                       &err) < 0)
-    goto error;
+  if (kx_request_parse(hdr, hlen, plen, &s->req, &err) < 0)
+    goto refuse;
   switch (s->req.op) {
   case KX_OP_PING:
-    kx_frame_free(&s->frame);
+    kx_decoder_discard(d); /* a payload, if any, means nothing to ping */
     slot_set_reply(s, ping_reply(s, &s->buf, &s->len));
     return;
-  case KX_OP_STATS:
-    kx_frame_free(&s->frame);
-    slot_set_reply(s, kx_stats_reply(&srv->stats, slot_id(s), kx_pool_queue_depth(&srv->pool),
-                                     kx_pool_busy(&srv->pool), uv_hrtime(), &s->buf, &s->len));
+  case KX_OP_STATS: {
+    kx_decoder_discard(d);
+    kx_stats_now now = {
+        .now_ns = uv_hrtime(),
+        .queue_depth = kx_pool_queue_depth(&srv->pool),
+        .workers_busy = kx_pool_busy(&srv->pool),
+        .inflight_bytes = srv->inflight,
+        .inflight_limit = srv->cfg->max_inflight,
+        .inflight_waiting = (uint64_t)srv->n_waiting,
+    };
+    slot_set_reply(s, kx_stats_reply(&srv->stats, slot_id(s), &now, &s->buf, &s->len));
     return;
+  }
   case KX_OP_EXPORT:
-    if (srv->cfg->has_token &&
-        (!s->req.has_token || !kx_token_equal(s->req.token, srv->cfg->token))) {
-      kx_fail(&err, KX_E_UNAUTHORIZED,
-              s->req.has_token ? "token: wrong token" : "token: required by this daemon");
-      goto error;
+    if (export_allowed(c, &s->req, &err) < 0)
+      goto refuse;
+    c->rx = s;
+    if (kx_server_budget_take(srv, c, payload_used(&s->req))) {
+      c->wait_need = payload_used(&s->req);
+      conn_admit(c);
     }
-    free(s->frame.header); /* parsed; the job needs only the payload */
-    s->frame.header = NULL;
-    s->job.work = job_work;
-    s->job.done = job_done;
-    c->refs++;
-    kx_pool_submit(&srv->pool, &s->job);
+    /* else: queued for the budget (c->waiting), reading paused until granted */
     return;
   }
   kx_fail(&err, KX_E_INTERNAL, "op: unhandled");
-error:
-  kx_frame_free(&s->frame);
+refuse:
+  kx_decoder_discard(d); /* its payload bytes are read into rbuf and dropped */
   slot_set_error(s, slot_id(s), &err);
 }
 
 /* ---- reading ----------------------------------------------------------- */
 
+/* Inside a frame whose payload is being read (stored or dropped): finishing it takes no
+ * more memory, so backpressure waits for the frame's end and the client is never stalled
+ * mid-frame (where it could hold budget indefinitely). */
+static int conn_in_payload(const kx_conn *c) {
+  return c->dec.state == KX_DEC_PAYLOAD || c->dec.state == KX_DEC_DISCARD;
+}
+
 static int conn_paused(const kx_conn *c) {
+  if (c->waiting)
+    return 1;
+  if (conn_in_payload(c))
+    return 0;
   return c->n_slots >= c->srv->cfg->max_outstanding ||
          c->reply_bytes > c->srv->cfg->max_reply_bytes;
+}
+
+/* An error that ends the connection: answered without an id (after the replies owed),
+ * then closed. */
+static void conn_fail_frame(kx_conn *c, const kx_error *err) {
+  c->fatal = 1;
+  kx_slot *s = slot_new(c);
+  if (s == NULL) {
+    kx_conn_close(c);
+    return;
+  }
+  slot_close_after(s);
+  kx_stats_add(&c->srv->stats.requests, 1);
+  slot_set_error(s, NULL, err);
 }
 
 /* Feeds buffered bytes to the decoder, one frame at a time, until they are used up or
@@ -407,24 +530,18 @@ static void process_input(kx_conn *c) {
     size_t used = 0;
     kx_error err;
     kx_error_clear(&err);
+    int dropping = c->dec.state == KX_DEC_DISCARD;
     int rc = kx_decoder_feed(&c->dec, c->rbuf + c->roff, c->rlen - c->roff, &used, &err);
     c->roff += used;
-    if (rc == 1) {
-      kx_frame f;
-      kx_decoder_take(&c->dec, &f);
-      handle_frame(c, &f);
+    if (dropping)
+      kx_stats_add(&c->srv->stats.discarded, used);
+    if (rc == 2) {
+      handle_header(c);
       conn_flush(c); /* a reply done at once leaves the FIFO now, so it does not pause us */
+    } else if (rc == 1) {
+      payload_done(c);
     } else if (rc < 0) {
-      /* the stream is out of step: answer without an id, then close */
-      c->fatal = 1;
-      kx_slot *s = slot_new(c);
-      if (s == NULL) {
-        kx_conn_close(c);
-        break;
-      }
-      slot_close_after(s);
-      kx_stats_add(&c->srv->stats.requests, 1);
-      slot_set_error(s, NULL, &err);
+      conn_fail_frame(c, &err); /* the stream is out of step */
     }
   }
   if (c->roff == c->rlen || c->fatal)
@@ -448,6 +565,27 @@ static void on_alloc(uv_handle_t *h, size_t suggested, uv_buf_t *buf) {
   }
 }
 
+/* The peer ended its side inside an admitted export's payload: that frame can never
+ * complete, so its memory and budget go now and the request is answered bad_frame (a
+ * half-closed client may still read it). A frame cut inside its prefix or header has no
+ * slot and simply ends with the connection. */
+static void conn_truncated(kx_conn *c) {
+  kx_slot *s = c->rx;
+  if (s == NULL)
+    return;
+  c->rx = NULL;
+  uint64_t got = kx_decoder_frame_bytes(&c->dec);
+  uint64_t want = KXP_PREFIX_LEN + (uint64_t)c->dec.cur.header_len + c->dec.cur.payload_len;
+  kx_decoder_reset(&c->dec);
+  slot_release(s);
+  kx_error err;
+  kx_fail(&err, KX_E_BAD_FRAME,
+          "frame: the connection ended after %" PRIu64 " of the frame's %" PRIu64 " bytes", got,
+          want);
+  slot_set_error(s, slot_id(s), &err);
+  conn_flush(c);
+}
+
 static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
   kx_conn *c = st->data;
   if (nread < 0) {
@@ -456,6 +594,7 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
       c->eof = 1;
       uv_read_stop(st);
       c->reading = 0;
+      conn_truncated(c);
       conn_update(c);
     } else {
       kx_conn_close(c);
@@ -466,13 +605,10 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
     return;
   kx_stats_add(&c->srv->stats.bytes_in, (uint64_t)nread);
   c->bytes_read += (uint64_t)nread;
+  c->idle_since = uv_now(c->srv->loop);
   if ((uint8_t *)buf->base != c->rbuf) {
-    if (kx_decoder_advance(&c->dec, (size_t)nread)) {
-      kx_frame f;
-      kx_decoder_take(&c->dec, &f);
-      handle_frame(c, &f);
-      conn_flush(c);
-    }
+    if (kx_decoder_advance(&c->dec, (size_t)nread))
+      payload_done(c);
   } else {
     c->roff = 0;
     c->rlen = (size_t)nread;
@@ -481,7 +617,148 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
   conn_update(c);
 }
 
-/* Re-evaluates reading, pausing and closing after anything changed. */
+/* ---- timeouts ---------------------------------------------------------- */
+
+static uint64_t to_ms(double s) { return (uint64_t)(s * 1000.0 + 0.5); }
+
+/* "unix" or the TCP peer's address, for log lines. */
+static void conn_peer(const kx_conn *c, char *out, size_t cap) {
+  snprintf(out, cap, "unix");
+  if (c->u.handle.type != UV_TCP)
+    return;
+  struct sockaddr_storage ss;
+  int len = sizeof ss;
+  char ip[INET6_ADDRSTRLEN] = "?";
+  if (uv_tcp_getpeername(&c->u.tcp, (struct sockaddr *)&ss, &len) != 0)
+    return;
+  if (ss.ss_family == AF_INET6) {
+    uv_ip6_name((struct sockaddr_in6 *)&ss, ip, sizeof ip);
+    snprintf(out, cap, "tcp:[%s]:%d", ip, ntohs(((struct sockaddr_in6 *)&ss)->sin6_port));
+  } else {
+    uv_ip4_name((struct sockaddr_in *)&ss, ip, sizeof ip);
+    snprintf(out, cap, "tcp:%s:%d", ip, ntohs(((struct sockaddr_in *)&ss)->sin_port));
+  }
+}
+
+static void on_watch(uv_timer_t *t);
+
+/* Brings the idle and frame clocks up to date after any change and sets the timer for the
+ * nearer deadline (or stops it). */
+static void conn_watch(kx_conn *c) {
+  if (c->closing || c->lingering || !c->timer_open || !c->counted)
+    return;
+  const kx_config *cfg = c->srv->cfg;
+  uint64_t now = uv_now(c->srv->loop);
+  /* a frame is under way from its first byte (leftover bytes in rbuf count) to its end;
+   * a frame ending and the next starting between two looks shows in dec.frames */
+  int on = kx_decoder_partial(&c->dec) || c->roff < c->rlen;
+  if (!on) {
+    c->frame_on = 0;
+    c->frame_running = 0;
+  } else if (!c->frame_on || c->dec.frames != c->frame_seq) {
+    c->frame_on = 1;
+    c->frame_seq = c->dec.frames;
+    c->frame_used = 0;
+    c->frame_running = 0;
+  }
+  int run = c->frame_on && c->reading;
+  if (c->frame_running && !run) {
+    c->frame_used += now - c->frame_since;
+    c->frame_running = 0;
+  } else if (!c->frame_running && run) {
+    c->frame_since = now;
+    c->frame_running = 1;
+  }
+  int idle = conn_idle(c) && !c->eof && !c->fatal;
+  if (idle && !c->was_idle)
+    c->idle_since = now;
+  c->was_idle = idle;
+
+  uint64_t due = 0;
+  if (c->frame_running && cfg->frame_timeout_s > 0) {
+    uint64_t lim = to_ms(cfg->frame_timeout_s);
+    due = c->frame_since + (lim > c->frame_used ? lim - c->frame_used : 0);
+  }
+  if (idle && cfg->idle_timeout_s > 0) {
+    uint64_t d = c->idle_since + to_ms(cfg->idle_timeout_s);
+    if (due == 0 || d < due)
+      due = d;
+  }
+  if (due == 0 && (c->frame_running || idle) &&
+      (cfg->frame_timeout_s > 0 || cfg->idle_timeout_s > 0))
+    due = 1; /* a deadline at loop time 0 is still a deadline */
+  if (due == c->timer_due)
+    return;
+  c->timer_due = due;
+  if (due == 0)
+    uv_timer_stop(&c->timer);
+  else
+    uv_timer_start(&c->timer, on_watch, due > now ? due - now : 0, 0);
+}
+
+/* The frame under way did not complete in --frame-timeout seconds of reading: it is
+ * dropped (its payload freed, its budget returned) and the connection closes after a
+ * bad_frame reply, the request's own when its header had been judged. */
+static void frame_timeout(kx_conn *c) {
+  const kx_config *cfg = c->srv->cfg;
+  char peer[80];
+  conn_peer(c, peer, sizeof peer);
+  uint64_t got = kx_decoder_frame_bytes(&c->dec);
+  kx_error err;
+  if (c->dec.state == KX_DEC_PREFIX || c->dec.state == KX_DEC_HEADER)
+    kx_fail(&err, KX_E_BAD_FRAME,
+            "frame: not complete within %g s (--frame-timeout); %" PRIu64 " bytes received",
+            cfg->frame_timeout_s, got);
+  else
+    kx_fail(&err, KX_E_BAD_FRAME,
+            "frame: not complete within %g s (--frame-timeout); %" PRIu64 " of %" PRIu64
+            " bytes received", cfg->frame_timeout_s, got,
+            KXP_PREFIX_LEN + (uint64_t)c->dec.cur.header_len + c->dec.cur.payload_len);
+  kx_log("connection %s: %s; closing it", peer, err.message);
+  atomic_fetch_add(&c->srv->stats.frame_timeouts, 1);
+  kx_slot *s = c->rx;
+  c->rx = NULL;
+  kx_decoder_reset(&c->dec);
+  c->roff = c->rlen = 0;
+  if (s != NULL) {
+    slot_release(s);
+    c->fatal = 1;
+    slot_close_after(s);
+    slot_set_error(s, slot_id(s), &err);
+    conn_flush(c);
+  } else {
+    conn_fail_frame(c, &err);
+    conn_flush(c);
+  }
+  conn_update(c);
+}
+
+static void on_watch(uv_timer_t *t) {
+  kx_conn *c = t->data;
+  c->timer_due = 0;
+  if (c->closing || c->lingering)
+    return;
+  const kx_config *cfg = c->srv->cfg;
+  uint64_t now = uv_now(c->srv->loop);
+  if (c->frame_running && cfg->frame_timeout_s > 0 &&
+      c->frame_used + (now - c->frame_since) >= to_ms(cfg->frame_timeout_s)) {
+    frame_timeout(c);
+    return;
+  }
+  if (c->was_idle && conn_idle(c) && cfg->idle_timeout_s > 0 &&
+      now - c->idle_since >= to_ms(cfg->idle_timeout_s)) {
+    char peer[80];
+    conn_peer(c, peer, sizeof peer);
+    kx_log("connection %s: idle for %g s (--idle-timeout); closing it", peer,
+           cfg->idle_timeout_s);
+    atomic_fetch_add(&c->srv->stats.idle_timeouts, 1);
+    kx_conn_close(c);
+    return;
+  }
+  conn_watch(c);
+}
+
+/* Re-evaluates reading, pausing, closing and the timers after anything changed. */
 static void conn_update(kx_conn *c) {
   if (c->closing || c->processing || c->lingering)
     return;
@@ -503,8 +780,11 @@ static void conn_update(kx_conn *c) {
     kx_conn_close(c);
     return;
   }
-  if (c->srv->shutting_down && conn_idle(c) && c->bytes_read >= c->owed_until)
+  if (c->srv->shutting_down && conn_idle(c) && c->bytes_read >= c->owed_until) {
     kx_conn_close(c);
+    return;
+  }
+  conn_watch(c);
 }
 
 void kx_conn_shutdown(kx_conn *c) {
@@ -542,9 +822,19 @@ int kx_conn_accept(kx_server *srv, uv_stream_t *listener, int busy, int *pending
     srv->conns->prev = c;
   srv->conns = c;
   kx_decoder_init(&c->dec, srv->cfg->max_header, srv->cfg->max_payload);
+  kx_decoder_header_first(&c->dec);
+  if (uv_timer_init(srv->loop, &c->timer) == 0) {
+    c->timer.data = c;
+    c->timer_open = 1;
+    c->refs++; /* the timer's handle */
+  }
   if ((rc = uv_accept(listener, &c->u.stream)) != 0) {
     kx_conn_close(c);
     return rc;
+  }
+  if (!c->timer_open) {
+    kx_conn_close(c);
+    return UV_ENOMEM;
   }
   if (listener->type == UV_TCP)
     uv_tcp_nodelay(&c->u.tcp, 1); /* small replies should not wait for Nagle */

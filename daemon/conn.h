@@ -1,6 +1,8 @@
 /* One client connection (Unix pipe or TCP): the KXP1 decoder fed from the socket,
- * requests parsed on the loop thread, exports handed to the pool, replies sent strictly
- * in request order, and backpressure (reading stops while too much is outstanding). */
+ * requests judged on the loop thread from their header before any payload memory is
+ * taken, exports handed to the pool, replies sent strictly in request order, backpressure
+ * (reading stops while too much is outstanding or the daemon's in-flight budget is full),
+ * and the idle and frame (slow sender) timeouts. */
 #ifndef KX_CONN_H
 #define KX_CONN_H
 
@@ -22,7 +24,11 @@ struct kx_conn {
     uv_tcp_t tcp;
   } u;
   kx_conn *prev, *next; /* the server's list */
-  kx_decoder dec;
+  kx_conn *wprev, *wnext; /* the server's queue of connections waiting for --max-inflight */
+  int waiting;          /* in that queue: reading paused at a judged export header */
+  uint64_t wait_need;   /* payload bytes it waits to reserve */
+  kx_decoder dec;       /* header-first mode */
+  kx_slot *rx;          /* the admitted export whose payload is being received */
   uint8_t *rbuf;        /* for everything but payloads; a smaller one to drop input into */
   size_t rbuf_size;     /* KX_READ_BUFFER for a served connection */
   size_t roff, rlen;    /* unprocessed bytes left in rbuf while paused */
@@ -30,7 +36,7 @@ struct kx_conn {
   int n_slots;
   int writes;           /* uv_write requests in flight */
   uint64_t reply_bytes; /* reply bytes done or in flight, not yet written */
-  int refs;             /* 1 for the handle, 1 for linger_timer, 1 per job in the pool */
+  int refs;             /* 1 for the handle, 1 for the timer, 1 per job in the pool */
   int reading;
   int processing;       /* inside process_input (no re-entry) */
   int closing;          /* uv_close called */
@@ -41,8 +47,19 @@ struct kx_conn {
   int lingering;        /* last reply written: dropping input until the peer closes */
   uint64_t discarded;   /* bytes dropped while lingering */
   uv_shutdown_t shutdown_req;
-  uv_timer_t linger_timer;
-  int timer_open;       /* linger_timer is initialised and holds a ref */
+  uv_timer_t timer;     /* idle and frame timeouts, then the lingering close */
+  int timer_open;       /* timer is initialised and holds a ref */
+  uint64_t timer_due;   /* loop time (ms) the watch timer is set for; 0: not set */
+  /* --idle-timeout: since when (loop ms) the connection has had nothing in flight and
+   * received nothing */
+  int was_idle;
+  uint64_t idle_since;
+  /* --frame-timeout: the current frame's clock runs only while the daemon reads the
+   * connection, so time it spent paused (backpressure, budget) is not the client's */
+  int frame_on, frame_running;
+  uint64_t frame_seq;   /* dec.frames when this frame's clock started */
+  uint64_t frame_used;  /* ms used before the current running stretch */
+  uint64_t frame_since; /* loop ms the current running stretch began */
   uint64_t bytes_read;   /* received on this connection so far */
   uint64_t owed_until;   /* at shutdown: frames starting before this byte are answered */
 };
@@ -59,5 +76,8 @@ void kx_conn_shutdown(kx_conn *c);
 void kx_conn_close(kx_conn *c);
 /* Shutdown's grace is over: exports of this connection not yet started are skipped. */
 void kx_conn_cancel(kx_conn *c);
+/* The server reserved c->wait_need bytes of the in-flight budget for it (it was waiting):
+ * the payload is allocated and reading resumes. */
+void kx_conn_budget_granted(kx_conn *c);
 
 #endif

@@ -3,6 +3,7 @@
 
 #include <errno.h>
 #include <netdb.h>
+#include <netinet/in.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -191,6 +192,31 @@ static void log_tcp(uv_tcp_t *t) {
   kx_log("listening on tcp:%s:%d", addr, port);
 }
 
+static int is_loopback(const struct sockaddr *sa) {
+  if (sa->sa_family == AF_INET)
+    return (ntohl(((const struct sockaddr_in *)sa)->sin_addr.s_addr) >> 24) == 127;
+  if (sa->sa_family == AF_INET6) {
+    const struct in6_addr *a = &((const struct sockaddr_in6 *)sa)->sin6_addr;
+    return IN6_IS_ADDR_LOOPBACK(a) || (IN6_IS_ADDR_V4MAPPED(a) && a->s6_addr[12] == 127);
+  }
+  return 0;
+}
+
+int kx_server_check_tcp_auth(const kx_config *cfg, const struct sockaddr *sa, const char *what,
+                             kx_error *err) {
+  if (cfg->has_token || cfg->insecure_tcp || is_loopback(sa))
+    return 0;
+  char addr[INET6_ADDRSTRLEN] = "?";
+  if (sa->sa_family == AF_INET6)
+    uv_ip6_name((const struct sockaddr_in6 *)sa, addr, sizeof addr);
+  else if (sa->sa_family == AF_INET)
+    uv_ip4_name((const struct sockaddr_in *)sa, addr, sizeof addr);
+  return kx_fail(err, KX_E_UNAUTHORIZED,
+                 "%s: %s is not a loopback address and the daemon has no token, so anyone who "
+                 "can reach it could write files; give --token-file FILE (clients then send "
+                 "that token), or --insecure-tcp to listen without one", what, addr);
+}
+
 /* Binds every address the host resolves to ("localhost": 127.0.0.1 and ::1); an address
  * family the machine lacks is skipped as long as one address binds. Port 0 binds only the
  * first address, so there is one port to report. */
@@ -204,6 +230,13 @@ static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
   int gai = getaddrinfo(host, port, &hints, &res);
   if (gai != 0)
     return kx_fail(err, KX_E_IO_ERROR, "--tcp %s: %s", spec, gai_strerror(gai));
+  char what[300];
+  snprintf(what, sizeof what, "--tcp %s", spec);
+  for (struct addrinfo *ai = res; ai != NULL; ai = ai->ai_next)
+    if (kx_server_check_tcp_auth(s->cfg, ai->ai_addr, what, err) < 0) {
+      freeaddrinfo(res); /* refused before anything is bound */
+      return -1;
+    }
   int ok = 0, last = 0;
   for (struct addrinfo *ai = res; ai != NULL && s->n_tcp < KX_MAX_TCP_LISTENERS;
        ai = ai->ai_next) {
@@ -352,7 +385,65 @@ void kx_server_force_stop(kx_server *s) {
   grace_over(s);
 }
 
+/* ---- the in-flight budget ---------------------------------------------- */
+
+static int budget_fits(const kx_server *s, uint64_t n) {
+  return s->inflight == 0 || (n <= s->cfg->max_inflight && s->inflight <= s->cfg->max_inflight - n);
+}
+
+static void wait_unlink(kx_server *s, kx_conn *c) {
+  if (c->wprev != NULL)
+    c->wprev->wnext = c->wnext;
+  else
+    s->wait_head = c->wnext;
+  if (c->wnext != NULL)
+    c->wnext->wprev = c->wprev;
+  else
+    s->wait_tail = c->wprev;
+  c->wprev = c->wnext = NULL;
+  c->waiting = 0;
+  s->n_waiting--;
+}
+
+int kx_server_budget_take(kx_server *s, kx_conn *c, uint64_t n) {
+  /* nobody overtakes a waiter, or small requests could starve a large one */
+  if (s->wait_head == NULL && budget_fits(s, n)) {
+    s->inflight += n;
+    return 1;
+  }
+  c->wait_need = n;
+  c->waiting = 1;
+  c->wprev = s->wait_tail;
+  c->wnext = NULL;
+  if (s->wait_tail != NULL)
+    s->wait_tail->wnext = c;
+  else
+    s->wait_head = c;
+  s->wait_tail = c;
+  s->n_waiting++;
+  return 0;
+}
+
+void kx_server_budget_release(kx_server *s, uint64_t n) {
+  s->inflight -= n;
+  if (s->waking)
+    return; /* the loop below sees the room */
+  s->waking = 1;
+  while (s->wait_head != NULL && budget_fits(s, s->wait_head->wait_need)) {
+    kx_conn *c = s->wait_head;
+    wait_unlink(s, c);
+    s->inflight += c->wait_need;
+    kx_conn_budget_granted(c);
+  }
+  s->waking = 0;
+}
+
 void kx_server_conn_closing(kx_server *s, kx_conn *c) {
+  if (c->waiting) {
+    wait_unlink(s, c);
+    if (!s->waking) /* those behind it may fit now */
+      kx_server_budget_release(s, 0);
+  }
   if (c->prev != NULL)
     c->prev->next = c->next;
   else

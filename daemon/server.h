@@ -45,6 +45,13 @@ typedef struct kx_server {
   uv_stream_t *stalled[1 + KX_MAX_TCP_LISTENERS];
   int n_stalled;
 
+  /* --max-inflight: payload bytes reserved by requests being received, queued or running,
+   * and the connections waiting (reading paused) for room, first come first served */
+  uint64_t inflight;
+  kx_conn *wait_head, *wait_tail;
+  int n_waiting;
+  int waking;              /* inside kx_server_budget_release's wake-up loop */
+
   int shutting_down;
   int stopped;             /* the pool closing, nothing left to do */
   uv_timer_t grace;
@@ -68,5 +75,19 @@ void kx_server_force_stop(kx_server *s);
 /* For conn.c. */
 void kx_server_conn_closing(kx_server *s, kx_conn *c); /* handle is being closed */
 void kx_server_conn_freed(kx_server *s);               /* struct freed, jobs done */
+/* Reserves n payload bytes of --max-inflight for c. Returns 1 when reserved, or 0 when c
+ * must wait: it is queued behind earlier waiters and kx_conn_budget_granted(c) is called
+ * once its n bytes have been reserved for it. When nothing at all is reserved a request is
+ * admitted whatever its size, so one within --max-payload always runs. */
+int kx_server_budget_take(kx_server *s, kx_conn *c, uint64_t n);
+/* Gives back n reserved bytes and admits the waiters that now fit, in order. */
+void kx_server_budget_release(kx_server *s, uint64_t n);
+
+/* TCP without a token only on loopback: fails (naming --token-file and --insecure-tcp) when
+ * sa is not a loopback address, the daemon has no token and --insecure-tcp was not given.
+ * `what` names the listener in the message (the --tcp value, or an adopted socket). */
+struct sockaddr;
+int kx_server_check_tcp_auth(const kx_config *cfg, const struct sockaddr *sa, const char *what,
+                             kx_error *err);
 
 #endif

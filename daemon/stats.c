@@ -12,6 +12,9 @@ void kx_stats_init(kx_stats *s, uint64_t now_ns) {
   atomic_init(&s->bytes_out, 0);
   atomic_init(&s->files_written, 0);
   atomic_init(&s->connections, 0);
+  atomic_init(&s->idle_timeouts, 0);
+  atomic_init(&s->frame_timeouts, 0);
+  atomic_init(&s->discarded, 0);
   s->start_ns = now_ns;
 }
 
@@ -23,8 +26,8 @@ static uint64_t get(const atomic_uint_fast64_t *c) {
   return atomic_load_explicit(c, memory_order_relaxed);
 }
 
-int kx_stats_reply(const kx_stats *s, const char *id, uint64_t queue_depth,
-                   uint64_t workers_busy, uint64_t now_ns, uint8_t **out, size_t *out_len) {
+int kx_stats_reply(const kx_stats *s, const char *id, const kx_stats_now *now, uint8_t **out,
+                   size_t *out_len) {
   /* doubles are exact for counts below 2^53, which counters never reach */
   const struct {
     const char *key;
@@ -35,10 +38,16 @@ int kx_stats_reply(const kx_stats *s, const char *id, uint64_t queue_depth,
       {"bytes_in", (double)get(&s->bytes_in)},
       {"bytes_out", (double)get(&s->bytes_out)},
       {"files_written", (double)get(&s->files_written)},
-      {"queue_depth", (double)queue_depth},
-      {"workers_busy", (double)workers_busy},
+      {"queue_depth", (double)now->queue_depth},
+      {"workers_busy", (double)now->workers_busy},
       {"connections", (double)atomic_load_explicit(&s->connections, memory_order_relaxed)},
-      {"uptime_s", kx_stats_uptime_s(s, now_ns)},
+      {"uptime_s", kx_stats_uptime_s(s, now->now_ns)},
+      {"inflight_bytes", (double)now->inflight_bytes},
+      {"inflight_limit", (double)now->inflight_limit},
+      {"inflight_waiting", (double)now->inflight_waiting},
+      {"idle_timeouts", (double)get(&s->idle_timeouts)},
+      {"frame_timeouts", (double)get(&s->frame_timeouts)},
+      {"discarded_bytes", (double)get(&s->discarded)},
   };
   cJSON *o = kx_reply_begin(id, 1);
   for (size_t i = 0; o != NULL && i < sizeof fields / sizeof fields[0]; i++)

@@ -14,8 +14,21 @@ typedef struct kx_stats {
   atomic_uint_fast64_t bytes_out;     /* socket bytes written */
   atomic_uint_fast64_t files_written; /* files committed */
   atomic_int connections;             /* open connections */
+  atomic_uint_fast64_t idle_timeouts;  /* connections closed by --idle-timeout */
+  atomic_uint_fast64_t frame_timeouts; /* connections closed by --frame-timeout */
+  atomic_uint_fast64_t discarded;      /* payload bytes of refused requests, read and dropped */
   uint64_t start_ns;                  /* uv_hrtime() at start */
 } kx_stats;
+
+/* Values the loop reads at the time of a `stats` request. */
+typedef struct kx_stats_now {
+  uint64_t now_ns;
+  uint64_t queue_depth;      /* exports waiting for a worker */
+  uint64_t workers_busy;
+  uint64_t inflight_bytes;   /* payload bytes held: being received, queued or running */
+  uint64_t inflight_limit;   /* --max-inflight */
+  uint64_t inflight_waiting; /* connections paused until the budget has room */
+} kx_stats_now;
 
 void kx_stats_init(kx_stats *s, uint64_t now_ns);
 static inline void kx_stats_add(atomic_uint_fast64_t *c, uint64_t n) {
@@ -24,8 +37,8 @@ static inline void kx_stats_add(atomic_uint_fast64_t *c, uint64_t n) {
 double kx_stats_uptime_s(const kx_stats *s, uint64_t now_ns);
 
 /* The `stats` reply, {"id"?, "ok": true, counters...}, as a malloc'd frame. Returns 0, or
- * -1 (out of memory) with *out NULL. queue_depth and workers_busy come from the pool. */
-int kx_stats_reply(const kx_stats *s, const char *id, uint64_t queue_depth,
-                   uint64_t workers_busy, uint64_t now_ns, uint8_t **out, size_t *out_len);
+ * -1 (out of memory) with *out NULL. */
+int kx_stats_reply(const kx_stats *s, const char *id, const kx_stats_now *now, uint8_t **out,
+                   size_t *out_len);
 
 #endif
