@@ -32,6 +32,7 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(LIBUV REQUIRED IMPORTED_TARGET libuv)
 pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
 find_package(Threads REQUIRED)
 
 # proto: KXP1 frames, requests, replies (daemon and client)
@@ -50,10 +51,13 @@ target_include_directories(kxcore PUBLIC
   ${CMAKE_SOURCE_DIR}/daemon ${CMAKE_SOURCE_DIR}/daemon/motion ${CMAKE_SOURCE_DIR}/daemon/export)
 target_link_libraries(kxcore PUBLIC kxproto PkgConfig::ZLIB PkgConfig::CJSON m)
 
-# the daemon: event loop, connections, worker pool
-add_executable(kimodo-exportd
-  daemon/main.c daemon/server.c daemon/conn.c daemon/pool.c daemon/stats.c)
-target_link_libraries(kimodo-exportd PRIVATE kxcore PkgConfig::LIBUV Threads::Threads)
+# the daemon: every other daemon/*.c (event loop, connections, worker pool, settings,
+# systemd integration)
+file(GLOB KX_DAEMON_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/daemon/*.c)
+list(REMOVE_ITEM KX_DAEMON_SRC ${CMAKE_SOURCE_DIR}/daemon/paths.c ${CMAKE_SOURCE_DIR}/daemon/job.c)
+add_executable(kimodo-exportd ${KX_DAEMON_SRC})
+target_link_libraries(kimodo-exportd PRIVATE
+  kxcore PkgConfig::LIBUV PkgConfig::SYSTEMD Threads::Threads)
 
 # client library and CLI
 add_library(kxclient STATIC client/kxclient.c client/npz_read.c)

@@ -23,6 +23,8 @@
 #define KX_DEFAULT_MAX_INFLIGHT (UINT64_C(4) << 30)   /* 4 GiB */
 /* Replies queued on one connection beyond this stop reading from it until they drain. */
 #define KX_DEFAULT_MAX_REPLY_BYTES (UINT64_C(8) << 20)
+/* STATUS= with the counters goes to systemd this often (only under NOTIFY_SOCKET). */
+#define KX_DEFAULT_STATUS_INTERVAL_S 5.0
 /* Per-connection read buffer for everything but payload bytes. */
 #define KX_READ_BUFFER 65536
 
@@ -46,6 +48,12 @@ typedef struct kx_config {
   int fsync;
   int has_token;
   char token[KX_TOKEN_MAX];
+  /* systemd deployment (options.c, activation.c, notify.c) */
+  const char *config_path;   /* --config FILE; NULL: no file read */
+  const char *token_file;    /* the file token was read from; NULL: no token */
+  double status_interval_s;  /* STATUS= to systemd every this often; 0: at start and reload */
+  int n_listen_fds;          /* sockets passed by systemd (fds 3..3+n), used instead of
+                              * unix_path and tcp when > 0 */
 } kx_config;
 
 #endif

@@ -12,6 +12,7 @@
 #include <sys/un.h>
 #include <unistd.h>
 
+#include "activation.h"
 #include "conn.h"
 #include "log.h"
 
@@ -288,8 +289,10 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, int roo
     return kx_fail(err, KX_E_INTERNAL, "worker pool: %s", uv_strerror(rc));
   }
   s->pool_started = 1;
-  if ((cfg->unix_path != NULL && listen_unix(s, cfg->unix_path, err) < 0) ||
-      (cfg->tcp != NULL && listen_tcp(s, cfg->tcp, err) < 0)) {
+  if (cfg->n_listen_fds > 0 /* sockets passed by systemd replace unix and tcp */
+          ? kx_activation_listen(s, on_connection, err) < 0
+          : (cfg->unix_path != NULL && listen_unix(s, cfg->unix_path, err) < 0) ||
+                (cfg->tcp != NULL && listen_tcp(s, cfg->tcp, err) < 0)) {
     kx_server_shutdown(s);
     return -1;
   }
