@@ -16,6 +16,9 @@
 #include "utf8.h"
 
 #define KX_FPS_MAX 1000.0
+/* fps below this would make 1/fps (BVH frame time) or T/fps (AMASS length) overflow, or
+ * round to nonsense; nothing real is that slow (a frame every 1000 s). */
+#define KX_FPS_MIN 0.001
 #define KX_U53_MAX (UINT64_C(1) << 53) /* largest integer a JSON double holds exactly */
 
 /* ---- small tables ----------------------------------------------------- */
@@ -733,9 +736,9 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
     if (!cJSON_IsNumber(fps))
       return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be a number");
     double f = fps->valuedouble;
-    if (!isfinite(f) || !(f > 0.0) || f > KX_FPS_MAX)
-      return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be > 0 and <= %g, got %g", KX_FPS_MAX,
-                     f);
+    if (!isfinite(f) || !(f >= KX_FPS_MIN) || f > KX_FPS_MAX)
+      return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be >= %g and <= %g, got %g", KX_FPS_MIN,
+                     KX_FPS_MAX, f);
     req->fps = f;
   }
 

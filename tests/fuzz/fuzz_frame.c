@@ -99,6 +99,7 @@ static void handle_frame(const kx_frame *f) {
   kx_error_clear(&err);
   if (kx_request_parse(f->header, f->header_len, f->payload_len, &req, &err) < 0) {
     FUZZ_CHECK(!req.has_id || fuzz_utf8_valid((const uint8_t *)req.id, strlen(req.id)));
+    FUZZ_CHECK(err.code != KX_E_INTERNAL); /* for bugs and out of memory only */
     fuzz_error_reply(&req, &err);
     return;
   }

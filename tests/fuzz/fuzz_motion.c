@@ -6,7 +6,8 @@
  * through what daemon/job.c runs before and while writing: kx_job_formats, the naming
  * (kx_paths_clean_stem, kx_paths_output, kx_paths_check_unique; no files), then for each
  * sample kx_motion_from_request and every format's exporter into a kx_mem_sink. Oracles:
- * every error becomes a reply that must decode as UTF-8 JSON; a motion has the shape its
+ * every error becomes a reply that must decode as UTF-8 JSON, and none is `internal`; an
+ * exporter never fails on a motion that validated; a motion has the shape its
  * skeleton says, with finite values and rotation matrices; every NPZ written reads back with
  * the client's reader (CRCs checked) with the expected arrays and shapes; BVH and CSV have
  * one line per frame. */
@@ -181,6 +182,8 @@ static void run_export(const kx_request *req, const uint8_t *payload) {
     kx_error_clear(&err);
     if (kx_motion_from_request(req, payload, s, &m, &err) < 0) {
       fuzz_error_reply(req, &err);
+      /* internal is for bugs and out of memory: a parsed request must not reach it */
+      FUZZ_CHECK(err.code != KX_E_INTERNAL);
       return; /* the job stops at the first bad sample */
     }
     check_motion(req, &m, s);
@@ -188,10 +191,12 @@ static void run_export(const kx_request *req, const uint8_t *payload) {
       kx_mem_sink ms;
       kx_mem_sink_init(&ms);
       kx_error_clear(&err);
-      if (fmts[f]->export_fn(&m, &ms.base, &err) == 0)
-        check_output(fmts[f], &m, &ms);
-      else
-        fuzz_error_reply(req, &err);
+      /* a motion that validated is exported: into memory, nothing can fail */
+      if (fmts[f]->export_fn(&m, &ms.base, &err) != 0) {
+        fprintf(stderr, "%s: %s: %s\n", fmts[f]->name, kx_code_name(err.code), err.message);
+        FUZZ_CHECK(!"export failed on a valid motion");
+      }
+      check_output(fmts[f], &m, &ms);
       kx_mem_sink_release(&ms);
     }
     kx_motion_free(&m);
@@ -220,9 +225,10 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   static kx_request req;
   kx_error err;
   kx_error_clear(&err);
-  if (kx_request_parse(header, (size_t)hlen, plen, &req, &err) < 0)
+  if (kx_request_parse(header, (size_t)hlen, plen, &req, &err) < 0) {
     fuzz_error_reply(&req, &err);
-  else if (req.op == KX_OP_EXPORT)
+    FUZZ_CHECK(err.code != KX_E_INTERNAL);
+  } else if (req.op == KX_OP_EXPORT)
     run_export(&req, payload);
   free(header);
   free(payload);
