@@ -1,7 +1,13 @@
 /* Exact decimal formatting: v = m·2^e with a 53-bit m, so v·10^d = m·10^d·2^e is an
  * integer (< 2^117) shifted right; the remainder decides the rounding (ties to even, as
  * glibc's printf and Python do). kx_fmt_fixed and kx_fmt_sig share that core; values out
- * of its reach take snprintf. */
+ * of its reach take snprintf.
+ *
+ * The fast path (every number a BVH or CSV file holds) gets the same integer without
+ * 128-bit arithmetic: p = fl(a·10^d) plus its exact rounding error (Dekker's product: 10^d
+ * for d <= 11 has at most 26 significant bits, so splitting a alone is enough) tells on
+ * which side of n + 1/2 the exact a·10^d lies, for p < 2^52. Digits come two at a time
+ * from a table. */
 #include "numfmt.h"
 
 #include <math.h>
@@ -17,9 +23,14 @@ static const uint64_t kx_pow10[20] = {
     1000000000000000ull, 10000000000000000ull, 100000000000000000ull,
     1000000000000000000ull, 10000000000000000000ull};
 
+static const char kx_digit_pairs[201] =
+    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
+    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
+    "8081828384858687888990919293949596979899";
+
 /* The exact core: a·10^d rounded to an integer, ties to even, for finite a >= 0 and
  * 0 <= d <= 19. The caller keeps a·10^d below 2^64 (m·10^d < 2^117 always fits). */
-static uint64_t scaled_round(double a, int d) {
+static uint64_t scaled_round_exact(double a, int d) {
   if (a == 0.0) return 0;
   int e;
   double fr = frexp(a, &e);             /* a = fr·2^e, fr in [0.5, 1) */
@@ -37,16 +48,42 @@ static uint64_t scaled_round(double a, int d) {
   return q;
 }
 
-/* q's decimal digits, most significant first, left-padded with zeros to at least `min`. */
+/* The same integer for a·10^d < 2^52 and d <= 11, in a few flops. p - n is exact (n is
+ * p's integer part), (p - n) - 1/2 is exact where it matters (p - n in [1/4, 1], Sterbenz),
+ * and adding the exact error err keeps the sign of the exact a·10^d - n - 1/2. */
+static inline uint64_t scaled_round(double a, int d) {
+  const double s = (double)kx_pow10[d];
+  double p = a * s;
+  if (!(d <= 11 && p < 0x1p52)) return scaled_round_exact(a, d);
+  double c = a * 134217729.0; /* Veltkamp split: a = ah + al, 26 bits each */
+  double ah = c - (c - a), al = a - ah;
+  double err = (ah * s - p) + al * s; /* a·s - p, exactly (ah·s, al·s are exact) */
+  uint64_t q = (uint64_t)p; /* p >= 0: truncation is floor */
+  double side = ((p - (double)q) - 0.5) + err;
+  if (side > 0.0 || (side == 0.0 && (q & 1))) q++;
+  return q;
+}
+
+/* q's decimal digits at out, most significant first, left-padded with zeros to at least
+ * `min` (<= 20). Returns the count. */
 static int u64_digits(uint64_t q, int min, char *out) {
   char rev[24];
-  int nd = 0;
-  do {
-    rev[nd++] = (char)('0' + q % 10);
-    q /= 10;
-  } while (q);
-  while (nd < min) rev[nd++] = '0';
-  for (int i = 0; i < nd; i++) out[i] = rev[nd - 1 - i];
+  char *e = rev + sizeof rev, *p = e;
+  while (q >= 100) {
+    uint64_t h = q / 100;
+    p -= 2;
+    memcpy(p, kx_digit_pairs + 2 * (q - h * 100), 2);
+    q = h;
+  }
+  if (q >= 10) {
+    p -= 2;
+    memcpy(p, kx_digit_pairs + 2 * q, 2);
+  } else {
+    *--p = (char)('0' + q);
+  }
+  while (e - p < min) *--p = '0';
+  int nd = (int)(e - p);
+  memcpy(out, p, (size_t)nd);
   return nd;
 }
 

@@ -113,6 +113,42 @@ static void test_fixed_matches_printf(void **state) {
   }
 }
 
+/* The fast path's edges: a·10^d near 2^52 (where it hands over to the exact core), exact
+ * ties n + 1/2 and their neighbours one ulp away at every magnitude, every decimals. */
+static void test_fixed_fast_path_edges(void **state) {
+  (void)state;
+  uint64_t seed = 777;
+  for (int i = 0; i < 200000; i++) {
+    uint64_t r = rng_next(&seed);
+    int dec = (int)(r % 10);
+    double scale = 1.0;
+    for (int k = 0; k < dec; k++) scale *= 10.0;
+    /* n + 1/2 over 10^dec with n up to 2^53, then nudged by -2..2 ulps */
+    double top = ldexp(1.0, 1 + (int)((r >> 8) % 53));
+    double n = floor((double)(r >> 11) / 9007199254740992.0 * top);
+    double v = (n + 0.5) / scale;
+    int nudge = (int)((r >> 4) % 5) - 2;
+    for (; nudge > 0; nudge--) v = nextafter(v, INFINITY);
+    for (; nudge < 0; nudge++) v = nextafter(v, 0.0);
+    if (r & 1) v = -v;
+    char got[KX_FMT_MAX], want[KX_FMT_MAX];
+    kx_fmt_fixed(v, dec, got);
+    snprintf(want, sizeof want, "%.*f", dec, v);
+    if (strcmp(got, want) != 0)
+      fail_msg("%.17g with %d decimals: \"%s\", printf \"%s\"", v, dec, got, want);
+  }
+  /* around 2^52 / 10^6 exactly */
+  double b = ldexp(1.0, 52) / 1e6;
+  double v = b;
+  for (int k = 0; k < 64; k++) v = nextafter(v, 0.0);
+  for (int k = 0; k < 128; k++, v = nextafter(v, INFINITY)) {
+    char got[KX_FMT_MAX], want[KX_FMT_MAX];
+    kx_fmt_fixed(v, 6, got);
+    snprintf(want, sizeof want, "%.6f", v);
+    assert_string_equal(got, want);
+  }
+}
+
 static void check_repr(double v, const char *want) {
   char got[KX_FMT_MAX];
   size_t n = kx_fmt_repr(v, got);
@@ -737,6 +773,7 @@ int main(void) {
       cmocka_unit_test(test_fixed_cases),
       cmocka_unit_test(test_fixed_large_and_tiny),
       cmocka_unit_test(test_fixed_matches_printf),
+      cmocka_unit_test(test_fixed_fast_path_edges),
       cmocka_unit_test(test_repr),
       cmocka_unit_test(test_examples_match_reference),
       cmocka_unit_test(test_examples_fk),
