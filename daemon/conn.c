@@ -30,7 +30,6 @@ struct kx_slot {
   int close_after; /* the connection closes once this reply is written */
   uint8_t *buf;    /* the reply frame */
   size_t len;
-  uv_write_t wreq;
   uint64_t t0;     /* uv_hrtime() when the frame was complete */
   uint64_t inflight; /* bytes of the --max-inflight budget this slot holds */
   /* export only */
@@ -42,6 +41,19 @@ struct kx_slot {
   int rc;
   atomic_int cancelled; /* set by the loop when shutdown's grace ends, read by the worker */
 };
+
+/* A reply handed to libuv. The slot (some 8 KiB, most of it the parsed request) is freed
+ * at once, so a client that does not read its replies holds only these and the reply
+ * bytes, and reply_bytes (which pauses reading past cfg->max_reply_bytes) counts both. */
+typedef struct kx_write {
+  uv_write_t req;
+  kx_conn *conn;
+  uint8_t *buf;
+  size_t len;
+  int close_after;
+} kx_write;
+
+static size_t reply_cost(size_t len) { return len + sizeof(kx_write); }
 
 static void conn_flush(kx_conn *c);
 static void conn_update(kx_conn *c);
@@ -139,7 +151,7 @@ static kx_slot *slot_new(kx_conn *c) {
 /* The slot's reply is ready (buf/len set, or NULL when encoding ran out of memory). */
 static void slot_ready(kx_slot *s) {
   s->done = 1;
-  s->conn->reply_bytes += s->len;
+  s->conn->reply_bytes += reply_cost(s->len);
 }
 
 /* This reply is the connection's last: read nothing more, close once it is written. */
@@ -239,15 +251,16 @@ static void conn_linger(kx_conn *c) {
     kx_conn_close(c);
 }
 
-static void on_write(uv_write_t *w, int status) {
-  kx_slot *s = w->data;
-  kx_conn *c = s->conn;
+static void on_write(uv_write_t *req, int status) {
+  kx_write *w = req->data;
+  kx_conn *c = w->conn;
   c->writes--;
-  c->reply_bytes -= s->len;
+  c->reply_bytes -= reply_cost(w->len);
   if (status == 0)
-    kx_stats_add(&c->srv->stats.bytes_out, s->len);
-  int last = s->close_after;
-  slot_free(s);
+    kx_stats_add(&c->srv->stats.bytes_out, w->len);
+  int last = w->close_after;
+  free(w->buf);
+  free(w);
   if (status < 0) {
     kx_conn_close(c);
     return;
@@ -268,22 +281,31 @@ static void conn_flush(kx_conn *c) {
       c->tail = NULL;
     c->n_slots--;
     s->next = NULL;
-    if (s->buf == NULL) { /* could not encode a reply: the client cannot be answered */
+    kx_write *w = s->buf != NULL ? malloc(sizeof *w) : NULL;
+    if (w == NULL) { /* could not encode a reply: the client cannot be answered */
+      c->reply_bytes -= reply_cost(s->len);
       slot_free(s);
       kx_conn_close(c);
       return;
     }
-    s->wreq.data = s;
-    uv_buf_t b = uv_buf_init((char *)s->buf, (unsigned)s->len);
-    int rc = uv_write(&s->wreq, &c->u.stream, &b, 1, on_write);
+    w->req.data = w;
+    w->conn = c;
+    w->buf = s->buf;
+    w->len = s->len;
+    w->close_after = s->close_after;
+    s->buf = NULL;
+    slot_free(s);
+    uv_buf_t b = uv_buf_init((char *)w->buf, (unsigned)w->len);
+    int rc = uv_write(&w->req, &c->u.stream, &b, 1, on_write);
     if (rc < 0) {
-      c->reply_bytes -= s->len;
-      slot_free(s);
+      c->reply_bytes -= reply_cost(w->len);
+      free(w->buf);
+      free(w);
       kx_conn_close(c);
       return;
     }
     c->writes++;
-    if (s->close_after)
+    if (w->close_after)
       c->sent_last = 1; /* nothing may follow it, even a reply already done */
   }
 }
@@ -733,6 +755,14 @@ static void frame_timeout(kx_conn *c) {
   conn_update(c);
 }
 
+/* Bytes the kernel holds for us that the loop has not read yet (it runs timers before it
+ * polls): a connection whose request is waiting there is not idle, however late the loop. */
+static int conn_input_waiting(const kx_conn *c) {
+  int queued = 0;
+  uv_os_fd_t fd;
+  return uv_fileno(&c->u.handle, &fd) == 0 && ioctl(fd, FIONREAD, &queued) == 0 && queued > 0;
+}
+
 static void on_watch(uv_timer_t *t) {
   kx_conn *c = t->data;
   c->timer_due = 0;
@@ -747,6 +777,11 @@ static void on_watch(uv_timer_t *t) {
   }
   if (c->was_idle && conn_idle(c) && cfg->idle_timeout_s > 0 &&
       now - c->idle_since >= to_ms(cfg->idle_timeout_s)) {
+    if (conn_input_waiting(c)) { /* it is read in this iteration's poll */
+      c->idle_since = now;
+      conn_watch(c);
+      return;
+    }
     char peer[80];
     conn_peer(c, peer, sizeof peer);
     kx_log("connection %s: idle for %g s (--idle-timeout); closing it", peer,

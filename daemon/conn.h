@@ -35,7 +35,8 @@ struct kx_conn {
   kx_slot *head, *tail; /* replies not yet handed to uv_write, in request order */
   int n_slots;
   int writes;           /* uv_write requests in flight */
-  uint64_t reply_bytes; /* reply bytes done or in flight, not yet written */
+  uint64_t reply_bytes; /* reply memory (bytes + write request) done or in flight, not yet
+                         * written */
   int refs;             /* 1 for the handle, 1 for the timer, 1 per job in the pool */
   int reading;
   int processing;       /* inside process_input (no re-entry) */
