@@ -75,8 +75,12 @@ static int write_one(kx_stage *st, const char *rel, const kx_format_desc *fmt,
   int fd = kx_stage_open(st, rel, err);
   if (fd < 0)
     return -1;
+  /* The sink names the file in its io_error messages: a long path is shortened there so the
+   * message keeps the reason (the errno text) after it. */
+  char shown[KX_SHOWN_MAX];
+  kx_paths_shown(rel, shown, sizeof shown);
   kx_file_sink fs;
-  if (kx_file_sink_init(&fs, fd, rel, err) < 0) {
+  if (kx_file_sink_init(&fs, fd, shown, err) < 0) {
     close(fd);
     return -1;
   }
@@ -87,7 +91,7 @@ static int write_one(kx_stage *st, const char *rel, const kx_format_desc *fmt,
   kx_file_sink_release(&fs);
   /* close can report a deferred write error (NFS, quota): the file is not complete. */
   if (close(fd) < 0 && rc == 0)
-    rc = kx_fail(err, KX_E_IO_ERROR, "%s: close failed: %s", rel, strerror(errno));
+    rc = kx_fail(err, KX_E_IO_ERROR, "write %s: close failed: %s", shown, strerror(errno));
   return rc;
 }
 

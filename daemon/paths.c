@@ -40,9 +40,20 @@ static atomic_int kx_no_openat2;
 
 static const char *const kx_strip_exts[] = {".npz", ".bvh", ".csv"};
 
-/* Paths in messages are cut so the message keeps its end. */
-#define SHOWN "%.160s%s"
-#define SHOW(p) (p), (strlen(p) > 160 ? "..." : "")
+/* Paths in messages are cut so the message keeps its end; the cut backs off to a character
+ * boundary so a UTF-8 name does not end the message in half a character. */
+#define KX_SHOW_MAX 160
+#define SHOWN "%.*s%s"
+#define SHOW(p) show_len(p, KX_SHOW_MAX), (p), (strlen(p) > KX_SHOW_MAX ? "..." : "")
+
+/* Bytes of s to print when at most max fit: never ends inside a UTF-8 sequence. */
+static int show_len(const char *s, size_t max) {
+  size_t n = strlen(s);
+  if (n <= max) return (int)n;
+  n = max;
+  while (n > 0 && ((unsigned char)s[n] & 0xC0) == 0x80) n--;
+  return (int)n;
+}
 
 static int is_dot_name(const char *p, size_t n) {
   return (n == 1 && p[0] == '.') || (n == 2 && p[0] == '.' && p[1] == '.');
@@ -152,8 +163,9 @@ int kx_paths_output(const char *clean_stem, const char *base, int n_samples, int
   const char *slash = strrchr(out, '/');
   const char *name = slash ? slash + 1 : out;
   if (strlen(name) > KX_NAME_BYTES)
-    return kx_fail(err, KX_E_BAD_PATH, "output: file name '%.60s...' would be longer than %d bytes",
-                   name, KX_NAME_BYTES);
+    return kx_fail(err, KX_E_BAD_PATH,
+                   "output: file name '%.*s...' would be longer than %d bytes",
+                   show_len(name, 60), name, KX_NAME_BYTES);
   return 0;
 }
 
@@ -755,4 +767,21 @@ int kx_paths_remove_temporaries(int root_fd) {
   int fd = openat(root_fd, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (fd < 0) return -1;
   return sweep(fd, 0);
+}
+
+/* ---- messages ---------------------------------------------------------------- */
+
+void kx_paths_shown(const char *rel, char *out, size_t cap) {
+  if (cap == 0) return;
+  size_t n = strlen(rel);
+  if (n < cap || cap < 16) {
+    snprintf(out, cap, "%.*s", show_len(rel, cap - 1), rel);
+    return;
+  }
+  /* head ... tail: the tail keeps the file name, the head where it is */
+  size_t room = cap - 4, tail = room / 3;
+  int head = show_len(rel, room - tail);
+  const char *t = rel + n - tail;
+  while (*t && ((unsigned char)*t & 0xC0) == 0x80) t++;
+  snprintf(out, cap, "%.*s...%s", head, rel, t);
 }

@@ -72,4 +72,9 @@ int kx_paths_check_unique(const char *const *paths, int n, kx_error *err);
  * symbolic link. Returns a directory fd or -1 with bad_path / io_error in *err. */
 int kx_paths_open_dir(int root_fd, const char *dir, int walk, kx_error *err);
 
+/* rel as error messages show it: whole when shorter than cap, else its head and its tail
+ * (the file name) around "...", cut at UTF-8 character boundaries. */
+#define KX_SHOWN_MAX 200
+void kx_paths_shown(const char *rel, char *out, size_t cap);
+
 #endif

@@ -519,3 +519,177 @@ class Runner:
         finally:
             for d in box:
                 d.kill()
+
+
+# ---- output file checks (crash safety, disk full) -------------------------------------
+
+TMP_PREFIX = ".kxtmp-"  # the daemon's temporaries (daemon/paths.h KX_TMP_PREFIX)
+
+
+def temporaries(root):
+    """Relative paths of the daemon's temporaries below root."""
+    return sorted(os.path.relpath(os.path.join(dp, f), root)
+                  for dp, _, fs in os.walk(root) for f in fs if f.startswith(TMP_PREFIX))
+
+
+def output_files(root):
+    """Relative paths of every regular file below root (temporaries included), sorted."""
+    return sorted(os.path.relpath(os.path.join(dp, f), root)
+                  for dp, _, fs in os.walk(root) for f in fs)
+
+
+def validate_npz(path, shapes=None):
+    """Problems of one .npz ([] when complete and valid): the zip's CRCs (testzip), numpy
+    loads every member and reads every array; shapes: optional {name: shape} to match."""
+    problems = []
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+            if bad is not None:
+                problems.append("CRC mismatch in member %s" % bad)
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: np.asarray(z[k]) for k in z.files}
+        if not arrays:
+            problems.append("no arrays")
+        for k, want in (shapes or {}).items():
+            if k not in arrays:
+                problems.append("%s missing" % k)
+            elif arrays[k].shape != tuple(want):
+                problems.append("%s: shape %s, expected %s" % (k, arrays[k].shape, tuple(want)))
+    except Exception as e:  # a torn file fails somewhere in here
+        problems.append("%s: %s" % (type(e).__name__, e))
+    return problems
+
+
+def parse_bvh_strict(text):
+    """(frames, channels, problems) of a BVH text: HIERARCHY with balanced braces, ROOT then
+    JOINT/End Site blocks each with OFFSET (3 numbers) and CHANNELS (ROOT/JOINT), MOTION,
+    "Frames: N", "Frame Time: t", then exactly N lines of exactly `channels` finite numbers,
+    and a final newline."""
+    problems = []
+    if not text.endswith("\n"):
+        problems.append("does not end with a newline")
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()
+    if not lines or lines[0] != "HIERARCHY":
+        return 0, 0, problems + ["no HIERARCHY line"]
+    depth, channels, i, n_joints, saw_root, pending = 0, 0, 1, 0, False, None
+    while i < len(lines) and lines[i] != "MOTION":
+        tok = lines[i].split()
+        i += 1
+        if not tok:
+            problems.append("empty hierarchy line %d" % i)
+        elif tok[0] in ("ROOT", "JOINT") or tok[:2] == ["End", "Site"]:
+            if (tok[0] == "ROOT") == saw_root or (tok[0] == "ROOT" and depth != 0):
+                problems.append("line %d: misplaced %s" % (i, tok[0]))
+            saw_root = True
+            pending = tok[0]
+        elif tok == ["{"]:
+            if pending is None:
+                problems.append("line %d: '{' without a joint" % i)
+            depth += 1
+            pending = None
+            n_joints += 1
+        elif tok == ["}"]:
+            depth -= 1
+            if depth < 0:
+                problems.append("line %d: unbalanced '}'" % i)
+        elif tok[0] == "OFFSET":
+            if len(tok) != 4:
+                problems.append("line %d: OFFSET with %d numbers" % (i, len(tok) - 1))
+            else:
+                try:
+                    [float(v) for v in tok[1:]]
+                except ValueError:
+                    problems.append("line %d: bad OFFSET" % i)
+        elif tok[0] == "CHANNELS":
+            try:
+                n = int(tok[1])
+            except (IndexError, ValueError):
+                n = -1
+            if n < 0 or len(tok) != 2 + n:
+                problems.append("line %d: bad CHANNELS" % i)
+            else:
+                channels += n
+        else:
+            problems.append("line %d: unexpected %r" % (i, lines[i - 1][:40]))
+    if depth != 0:
+        problems.append("hierarchy braces unbalanced (depth %d at MOTION)" % depth)
+    if i >= len(lines):
+        return 0, channels, problems + ["no MOTION line"]
+    head = lines[i + 1:i + 3]
+    if len(head) < 2 or not head[0].startswith("Frames: ") or not head[1].startswith(
+            "Frame Time: "):
+        return 0, channels, problems + ["bad Frames/Frame Time lines %r" % head]
+    try:
+        frames = int(head[0].split()[1])
+        if not float(head[1].split()[2]) > 0:
+            problems.append("Frame Time not positive")
+    except (IndexError, ValueError):
+        return 0, channels, problems + ["bad Frames/Frame Time lines %r" % head]
+    rows = lines[i + 3:]
+    if len(rows) != frames:
+        problems.append("Frames: %d but %d data lines" % (frames, len(rows)))
+    for k, r in enumerate(rows):
+        vals = r.split(" ")
+        if len(vals) != channels:
+            problems.append("data line %d has %d numbers, expected %d" % (k, len(vals), channels))
+            break
+        try:
+            if not all(np.isfinite(float(v)) for v in vals):
+                problems.append("data line %d: non-finite number" % k)
+                break
+        except ValueError:
+            problems.append("data line %d: not a number" % k)
+            break
+    if n_joints == 0 or channels == 0:
+        problems.append("no joints or channels")
+    return frames, channels, problems
+
+
+def validate_bvh(path, frames=None):
+    """Problems of one BVH file ([] when complete and valid); frames: the expected count."""
+    try:
+        with open(path, "rb") as f:
+            text = f.read().decode("ascii")
+    except (OSError, UnicodeDecodeError) as e:
+        return ["%s: %s" % (type(e).__name__, e)]
+    n, _, problems = parse_bvh_strict(text)
+    if frames is not None and n != frames:
+        problems.append("Frames: %d, expected %d" % (n, frames))
+    return problems
+
+
+def validate_csv(path, rows=None, header=False, cols=36):
+    """Problems of one G1 qpos CSV ([] when complete and valid): every line ends with a
+    newline, has `cols` comma-separated finite numbers (the first line names when header),
+    and there are `rows` of them."""
+    try:
+        with open(path, "rb") as f:
+            text = f.read().decode("ascii")
+    except (OSError, UnicodeDecodeError) as e:
+        return ["%s: %s" % (type(e).__name__, e)]
+    problems = []
+    if not text.endswith("\n"):
+        problems.append("does not end with a newline")
+    lines = text.split("\n")[:-1] if text.endswith("\n") else text.split("\n")
+    if header:
+        if not lines or len(lines[0].split(",")) != cols or not lines[0].startswith("root_x,"):
+            problems.append("bad header line")
+        lines = lines[1:]
+    if rows is not None and len(lines) != rows:
+        problems.append("%d rows, expected %d" % (len(lines), rows))
+    for k, ln in enumerate(lines):
+        vals = ln.split(",")
+        if len(vals) != cols:
+            problems.append("row %d has %d columns, expected %d" % (k, len(vals), cols))
+            break
+        try:
+            if not all(np.isfinite(float(v)) for v in vals):
+                problems.append("row %d: non-finite number" % k)
+                break
+        except ValueError:
+            problems.append("row %d: not a number" % k)
+            break
+    return problems
