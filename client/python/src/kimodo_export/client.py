@@ -74,8 +74,10 @@ class Client:
 
     def connect(self):
         """Opens the connection if there is none. Raises ConnectFailedError."""
-        if self._conn is not None and self._conn.closed and self._outstanding == 0:
-            self._conn = None  # finished: the next call gets a new connection
+        if self._conn is not None and self._outstanding == 0 and \
+                not self._conn.has_reply() and self._conn.idle_closed():
+            self._conn.close()  # finished, or closed by the daemon while idle: a new one
+            self._conn = None
         if self._conn is None:
             self._outstanding = 0
             self._conn = Connection(self.address, self.timeout)

@@ -34,6 +34,9 @@ IOV_MAX = _iov_max()
 READ_CHUNK = 1 << 16
 MSG_NOSIGNAL = getattr(socket, "MSG_NOSIGNAL", 0)
 CLOSED_WAIT_MAX = 2.0  # after EPIPE: how long the daemon's last reply may take to show up
+# After an error reply with one of these codes the daemon closes the connection
+# (PROTOCOL.md sections 1 and 2): nothing more comes on it.
+CLOSING_CODES = frozenset(("bad_frame", "too_large", "busy", "shutting_down"))
 
 
 def parse_address(address):
@@ -72,6 +75,11 @@ def split_hostport(hp):
     if not host or not port:
         raise InvalidRequestError("bad_request", "tcp: expected HOST:PORT, got %r" % hp)
     return host, port
+
+
+def _closing(reply):
+    err = reply.get("error") if reply.get("ok") is False else None
+    return isinstance(err, dict) and err.get("code") in CLOSING_CODES
 
 
 def _connect_hint(e):
@@ -217,9 +225,25 @@ class Connection:
                 raise self._fail(self._timeout_error("recv"))
             self._read_some()
         reply = self.reader.replies.popleft()
-        if (self.eof or self.write_closed) and not self.reader.replies:
+        if (self.eof or self.write_closed or _closing(reply)) and self.sock is not None:
             self.close()  # nothing more can come; replies already read stay readable
         return reply
+
+    def idle_closed(self):
+        """True when the daemon has closed this connection (idle timeout, restart) and
+        sent nothing to read: checked before reusing it, without waiting."""
+        if self.sock is None or self.eof:
+            return True
+        if self.reader.replies or self.reader.pending():
+            return False
+        if not self._wait(selectors.EVENT_READ, 0):
+            return False
+        try:
+            return self.sock.recv(1, socket.MSG_PEEK) == b""
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:
+            return True
 
     def _reply_waiting(self):
         """After the daemon closed mid-write: True when its bytes are here to be read."""
