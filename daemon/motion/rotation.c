@@ -195,13 +195,25 @@ void kx_axis_angle_to_mat3(const double aa[3], double m[9]) {
  * y comes from row 2, x from (m21, m22). z is then taken from R Rxᵀ = Rz Ry, whose
  * entries (0,1) = -sz and (1,1) = cz are well conditioned even when cy ~ 0; so
  * whatever error x carries near gimbal lock, z compensates and the angles rebuild R.
- * At cy ~ 0 exactly, x is set to 0 (and then z = atan2(-m01, m11)). */
+ * At cy ~ 0 exactly, x is set to 0 (and then z = atan2(-m01, m11)).
+ * cos x and sin x are m22/r and m21/r (r = |(m21, m22)|), the same values without the
+ * sincos call; only r = 0 (atan2 of two zeros, maybe π) takes cos and sin. cy is a plain
+ * sqrt: rotation entries are at most ~1, so nothing hypot guards against can happen. */
 void kx_mat3_to_euler_zyx_deg(const double m[9], double zyx[3]) {
-  double cy = hypot(m[0], m[3]);
+  double cy = sqrt(m[0] * m[0] + m[3] * m[3]);
   double y = atan2(-m[6], cy);
-  double x = 0.0;
-  if (cy > 1e-12) x = atan2(m[7], m[8]);
-  double cx = cos(x), sx = sin(x);
+  double x = 0.0, cx = 1.0, sx = 0.0;
+  if (cy > 1e-12) {
+    x = atan2(m[7], m[8]);
+    double r = sqrt(m[7] * m[7] + m[8] * m[8]);
+    if (r > 0.0) {
+      cx = m[8] / r;
+      sx = m[7] / r;
+    } else {
+      cx = cos(x);
+      sx = sin(x);
+    }
+  }
   double n01 = m[1] * cx - m[2] * sx;
   double n11 = m[4] * cx - m[5] * sx;
   double z = atan2(-n01, n11);
