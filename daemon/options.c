@@ -660,6 +660,13 @@ static int check_unix(const char *path, kx_error *err) {
     *slash = '\0';
   char what[sizeof sa.sun_path + 8];
   snprintf(what, sizeof what, "unix %s", path);
+  struct stat st;
+  if (stat(dir, &st) < 0 && errno == ENOENT) {
+    /* under systemd, RuntimeDirectory= creates it when the service starts */
+    kx_log_warn("unix %s: the folder %s does not exist yet; the daemon can only bind there "
+                "once it does (systemd's RuntimeDirectory= creates it)", path, dir);
+    return 0;
+  }
   return writable_dir(dir, what, err);
 }
 
@@ -696,7 +703,7 @@ void kx_config_print(FILE *out, const kx_config *cfg) {
   char v[PATH_MAX + 32];
   for (int i = 0; i < N_OPTS; i++) {
     fmt_value(v, sizeof v, &OPTS[i], cfg);
-    fprintf(out, "%s = %s\n", OPTS[i].name, v);
+    fprintf(out, "%s =%s%s\n", OPTS[i].name, v[0] != '\0' ? " " : "", v);
   }
 }
 
