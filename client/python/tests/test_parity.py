@@ -253,3 +253,36 @@ def test_module_cli_ping_stats(daemon):
     for key in ("requests", "errors", "bytes_in", "bytes_out", "files_written",
                 "queue_depth", "workers_busy", "connections", "uptime_s"):
         assert isinstance(st[key], (int, float)), key
+
+
+def test_module_cli_output_matches_c_byte_for_byte(fake_server):
+    """against a fake daemon with fixed replies, ping and stats print exactly what the C
+    CLI prints (stats: cJSON_Print's layout and number forms), and an ok=false reply is
+    exit 2 with the same line for both"""
+    from conftest import read_frame, reply_frame
+    stats = (b'{"ok":true,"requests":12,"errors":0,"bytes_in":5000000000,"bytes_out":-3,'
+             b'"files_written":2147483647,"queue_depth":2147483648,"workers_busy":0.1,'
+             b'"connections":1e20,"uptime_s":12.000000001,"tiny":1e-7,"third":0.3333333333333333,'
+             b'"neg":-1.5e-300,"s":"a\\"b\\\\c\\n\\t\\u0001\\u00e9/","n":null,"f":false,'
+             b'"list":[1,2.5,"x",[],{}],"obj":{"a":{"b":[true]}},"empty":{}}')
+    replies = {"ping": reply_frame({"ok": True, "version": "1.2.3-fake"}),
+               "stats": reply_frame(stats)}
+    failing = {"v": False}
+
+    def handler(s):
+        req = read_frame(s)
+        if failing["v"]:
+            s.sendall(reply_frame({"ok": False, "error": {"code": "busy", "message": "full"}}))
+        else:
+            s.sendall(replies[req[0]["op"]])
+    srv = fake_server(handler)
+    for cmd in ("ping", "stats"):
+        py = run_py_cli([cmd, "--socket", srv.path])
+        c = run_c_cli([cmd, "--socket", srv.path])
+        assert py.rc == c.rc == 0, (py.err, c.err)
+        assert py.out == c.out, "%s output differs:\n%s\n---\n%s" % (cmd, py.out, c.out)
+    failing["v"] = True
+    for cmd in ("ping", "stats"):
+        py = run_py_cli([cmd, "--socket", srv.path])
+        c = run_c_cli([cmd, "--socket", srv.path])
+        assert py.rc == c.rc == 2 and py.err == c.err == "error: busy: full\n", (py.err, c.err)

@@ -400,7 +400,8 @@ def cjson_print(v, depth=0):
     if isinstance(v, str):
         return _cjson_string(v)
     if isinstance(v, list):
-        return "[" + ", ".join(cjson_print(x, depth) for x in v) + "]"
+        # cJSON counts an array as a level too (it shows in the objects inside it)
+        return "[" + ", ".join(cjson_print(x, depth + 1) for x in v) + "]"
     items = ["\t" * (depth + 1) + _cjson_string(k) + ":\t" + cjson_print(x, depth + 1)
              for k, x in v.items()]
     return "{\n" + "".join(s + (",\n" if i + 1 < len(items) else "\n")

@@ -40,7 +40,7 @@ CLOSING_CODES = frozenset(("bad_frame", "too_large", "busy", "shutting_down"))
 
 
 def parse_address(address):
-    """"unix:/path" (or a plain path with a slash) -> ("unix", path);
+    """"unix:/path" (or a plain "/path", "./path") -> ("unix", path);
     "tcp:host:port" / "tcp:[v6addr]:port" -> ("tcp", host, port)."""
     if not isinstance(address, str) or not address:
         raise InvalidRequestError("bad_request", "address: expected \"unix:PATH\" or "
@@ -55,7 +55,7 @@ def parse_address(address):
         return ("unix", path)
     if address.startswith("tcp:"):
         return ("tcp",) + split_hostport(address[4:])
-    if "/" in address:
+    if address.startswith(("/", "./", "../")):  # a plain socket path
         return parse_address("unix:" + address)
     raise InvalidRequestError("bad_request", "address: expected \"unix:PATH\" or "
                               "\"tcp:HOST:PORT\", got %r" % address)
