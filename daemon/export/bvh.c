@@ -2,7 +2,13 @@
  * a `Root` wrapper at the origin, `Hips` with six channels carrying the root motion, the
  * other joints with Z-Y-X rotation channels, OFFSETs from the BVH rest layout, everything in
  * centimetres. Rotations are re-expressed in the standard T-pose that layout is drawn in.
- * Numbers go through numfmt (exactly "%.6f") into a large buffer written in blocks. */
+ * Numbers go through numfmt (exactly "%.6f") into a buffer written in blocks of ~64 KB.
+ *
+ * Speed (issue 8): the README's rule G' = G·S, local' = G'[parent]ᵀ G'[j] is computed as
+ * S[parent]ᵀ · L[j] · S[j] from the motion's local rotations (the same product, with no
+ * float32 rounding of G in between). A joint whose local rotation is bit for bit the one
+ * of the frame before has the same angles, so its text is copied from the last frame: for
+ * a SOMA 30-joint motion that is the 47 relaxed-hand joints of somaskel77. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -12,7 +18,7 @@
 #include "numfmt.h"
 #include "rotation.h"
 
-#define BVH_BUF_CAP (256u << 10) /* > frame_text_max(77) ≈ 83 KB, so a motion line fits */
+#define BVH_BUF_CAP (64u << 10) /* > frame_text_max(77) ≈ 6 KB, so a motion line fits */
 #define BVH_DECIMALS 6
 #define BVH_CM 100.0
 
@@ -143,66 +149,108 @@ static double unwrap_deg(double raw, double *prev_raw, double *correction, int f
   return raw + *correction;
 }
 
-typedef struct bvh_frame_state {
-  double *sm;      /* [J][9] the T-pose offsets S in double, converted once per export */
-  double *gp;      /* [J][9] G' = G·S for the current frame */
-  double *prev;    /* [J][3] last raw Euler angles */
-  double *corr;    /* [J][3] accumulated unwrap corrections */
-} bvh_frame_state;
+/* An angle is atan2's [-180, 180] plus unwrap corrections, multiples of 360 of at most one
+ * per frame, so |angle| < 180 + 360·2^31 < 10^12: at most "-dddddddddddd.dddddd" and a
+ * separator. */
+#define BVH_ANGLE_TEXT_MAX 21
+#define BVH_JOINT_TEXT_MAX (3 * BVH_ANGLE_TEXT_MAX)
+
+typedef struct bvh_joint_state {
+  double s[9];        /* S[j], the T-pose offset, in double */
+  const double *sp;   /* S[parent]; NULL for the root */
+  double prev[3];     /* last raw Euler angles */
+  double corr[3];     /* accumulated unwrap corrections */
+  int text_len;       /* the last frame's text of this joint, 0 when not kept */
+  char text[BVH_JOINT_TEXT_MAX];
+} bvh_joint_state;
 
 /* The Root wrapper's six all-zero channels, written first on every motion line. */
 static const char bvh_root_zeros[] = "0.000000 0.000000 0.000000 0.000000 0.000000 0.000000 ";
 
-/* Text bound of one motion line: the Root wrapper, Hips' position, three angles per joint. */
+/* Text bound of one motion line: the Root wrapper, Hips' position (any finite float),
+ * three angles per joint. */
 static size_t frame_text_max(int J) {
-  return sizeof bvh_root_zeros + (size_t)(3 + 3 * J) * (KX_FMT_MAX + 1);
+  return sizeof bvh_root_zeros + 3 * (KX_FMT_MAX + 1) + (size_t)J * BVH_JOINT_TEXT_MAX;
+}
+
+/* out = a·b with a float32 (the motion's local rotation), b double. */
+static inline void mul_f32_d(const float *a, const double *b, double *out) {
+  for (int i = 0; i < 3; i++) {
+    const double a0 = a[i * 3], a1 = a[i * 3 + 1], a2 = a[i * 3 + 2];
+    for (int j = 0; j < 3; j++) out[i * 3 + j] = a0 * b[j] + a1 * b[3 + j] + a2 * b[6 + j];
+  }
+}
+
+/* out = aᵀ·b */
+static inline void mul_tn(const double *a, const double *b, double *out) {
+  for (int i = 0; i < 3; i++)
+    for (int j = 0; j < 3; j++)
+      out[i * 3 + j] = a[i] * b[j] + a[3 + i] * b[3 + j] + a[6 + i] * b[6 + j];
+}
+
+/* One joint's three angles, each followed by a space; returns the text length, or -1 when
+ * a value is not finite (only reachable by bypassing validation). */
+static int joint_text(bvh_joint_state *js, const float *L, int first, char *out) {
+  double ls[9], local[9], zyx[3];
+  mul_f32_d(L, js->s, ls);
+  if (js->sp)
+    mul_tn(js->sp, ls, local);
+  else
+    memcpy(local, ls, sizeof local);
+  kx_mat3_to_euler_zyx_deg(local, zyx);
+  char *p = out;
+  double guard = 0.0;
+  for (int c = 0; c < 3; c++) {
+    double v = unwrap_deg(zyx[c], js->prev + c, js->corr + c, first);
+    guard += v - v;
+    p += kx_fmt_fixed(v, BVH_DECIMALS, p);
+    *p++ = ' ';
+  }
+  return guard == 0.0 ? (int)(p - out) : -1;
 }
 
 /* One motion line. Room for the whole line is made once; the values were validated finite
- * when the motion was built, so the only check is one sum per frame (v - v is 0 unless v
+ * when the motion was built, so the only check is one sum per joint (v - v is 0 unless v
  * is NaN or infinite), and a failing line is taken back out of the buffer unwritten. */
 static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order,
-                       bvh_frame_state *st, kx_error *err) {
-  const kx_skeleton *s = m->skel;
-  int J = m->J;
-  const float *G = m->global_rot_mats + (size_t)t * J * 9;
-  for (int j = 0; j < J; j++) {
-    double g[9];
-    kx_mat3_from_f32(G + (size_t)j * 9, g);
-    kx_mat3_mul(g, st->sm + (size_t)j * 9, st->gp + (size_t)j * 9);
-  }
+                       bvh_joint_state *js, kx_error *err) {
+  const int J = m->J;
+  const size_t row = (size_t)J * 9;
+  const float *L = m->local_rot_mats + (size_t)t * row;
   if (out_room(o, frame_text_max(J), err) < 0)
     return -1;
   const size_t start = o->len;
-  double guard = 0.0;
   out_mem(o, bvh_root_zeros, sizeof bvh_root_zeros - 1);
   for (int k = 0; k < J; k++) {
-    int j = order[k], p = s->parents[j];
-    double local[9], zyx[3];
-    if (p < 0)
-      memcpy(local, st->gp + (size_t)j * 9, sizeof local);
-    else
-      kx_mat3_mul_tn(st->gp + (size_t)p * 9, st->gp + (size_t)j * 9, local);
-    if (p < 0)
+    const int j = order[k];
+    bvh_joint_state *st = &js[j];
+    const float *Lj = L + (size_t)j * 9;
+    if (st->sp == NULL) { /* Hips: the root position first */
+      double guard = 0.0;
       for (int c = 0; c < 3; c++) {
         double v = (double)m->root_positions[(size_t)t * 3 + c] * BVH_CM;
         guard += v - v;
         out_num(o, v);
         o->buf[o->len++] = ' ';
       }
-    kx_mat3_to_euler_zyx_deg(local, zyx);
-    for (int c = 0; c < 3; c++) {
-      double v = unwrap_deg(zyx[c], st->prev + j * 3 + c, st->corr + j * 3 + c, t == 0);
-      guard += v - v;
-      out_num(o, v);
-      o->buf[o->len++] = (k == J - 1 && c == 2) ? '\n' : ' ';
+      if (guard != 0.0) goto bad;
     }
+    if (t > 0 && st->text_len > 0 && memcmp(Lj, Lj - row, 9 * sizeof(float)) == 0) {
+      memcpy(o->buf + o->len, st->text, (size_t)st->text_len); /* same rotation, same text */
+      o->len += (size_t)st->text_len;
+      continue;
+    }
+    int n = joint_text(st, Lj, t == 0, o->buf + o->len);
+    if (n < 0) goto bad;
+    memcpy(st->text, o->buf + o->len, (size_t)n);
+    st->text_len = n;
+    o->len += (size_t)n;
   }
-  if (guard != 0.0) { /* NaN: only reachable by bypassing validation */
-    o->len = start;
-    return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
-  }
+  o->buf[o->len - 1] = '\n'; /* the last separator ends the line */
   return 0;
+bad:
+  o->len = start;
+  return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
 }
 
 int kx_export_bvh(const kx_motion *m, kx_sink *sink, kx_error *err) {
@@ -210,7 +258,7 @@ int kx_export_bvh(const kx_motion *m, kx_sink *sink, kx_error *err) {
   if (!s || s->id != KX_SKEL_SOMA77 || !s->bvh_neutral_joints || !s->t_pose_global_offsets)
     return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: bvh is for SOMA skeletons only, not %s",
                    s ? s->name : "(none)");
-  if (m->J != s->num_joints || m->T < 1 || !m->global_rot_mats || !m->root_positions)
+  if (m->J != s->num_joints || m->T < 1 || !m->local_rot_mats || !m->root_positions)
     return kx_fail(err, KX_E_INTERNAL, "bvh: motion is not a normalised %s motion", s->name);
   if (frame_text_max(m->J) > BVH_BUF_CAP)
     return kx_fail(err, KX_E_INTERNAL, "bvh: %d joints do not fit the line buffer", m->J);
@@ -220,29 +268,22 @@ int kx_export_bvh(const kx_motion *m, kx_sink *sink, kx_error *err) {
   int J = m->J, rc = -1;
   bvh_out o = {.sink = sink, .buf = malloc(BVH_BUF_CAP), .len = 0};
   int *order = malloc(sizeof(int) * (size_t)J);
-  bvh_frame_state st = {
-      .sm = malloc(sizeof(double) * 9 * (size_t)J),
-      .gp = malloc(sizeof(double) * 9 * (size_t)J),
-      .prev = calloc((size_t)J * 3, sizeof(double)),
-      .corr = calloc((size_t)J * 3, sizeof(double)),
-  };
-  if (!o.buf || !order || !st.sm || !st.gp || !st.prev || !st.corr) {
+  bvh_joint_state *js = calloc((size_t)J, sizeof *js);
+  if (!o.buf || !order || !js) {
     kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
     goto done;
   }
-  for (int j = 0; j < J; j++) kx_mat3_from_f32(s->t_pose_global_offsets[j], st.sm + (size_t)j * 9);
+  for (int j = 0; j < J; j++) kx_mat3_from_f32(s->t_pose_global_offsets[j], js[j].s);
+  for (int j = 0; j < J; j++) js[j].sp = s->parents[j] < 0 ? NULL : js[s->parents[j]].s;
   if (write_header(&o, m, order, err) < 0)
     goto done;
   for (int t = 0; t < m->T; t++)
-    if (write_frame(&o, m, t, order, &st, err) < 0)
+    if (write_frame(&o, m, t, order, js, err) < 0)
       goto done;
   rc = out_flush(&o, err);
 done:
   free(o.buf);
   free(order);
-  free(st.sm);
-  free(st.gp);
-  free(st.prev);
-  free(st.corr);
+  free(js);
   return rc;
 }
