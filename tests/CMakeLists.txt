@@ -58,3 +58,16 @@ endif()
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/CMakeLists.txt)
   add_subdirectory(fuzz)
 endif()
+
+# client/python: the Python client's pytest suite against live daemons, with Debian's
+# python3 (numpy, pytest); python/venv installs the package with pip into a venv (offline,
+# --no-build-isolation) and runs the suite against the installed copy.
+add_test(NAME python/pytest
+         COMMAND ${KX_PYTHON3} -m pytest -q -rs -p no:cacheprovider
+                 ${CMAKE_SOURCE_DIR}/client/python/tests
+         WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+add_test(NAME python/venv
+         COMMAND bash ${CMAKE_SOURCE_DIR}/client/python/tests/run_venv_test.sh ${KX_PYTHON3}
+         WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+set_tests_properties(python/pytest python/venv PROPERTIES
+                     ENVIRONMENT "${KX_TEST_ENV};PYTHONDONTWRITEBYTECODE=1" TIMEOUT 600)
