@@ -1,13 +1,18 @@
 /* Sinks: where exporters' bytes go. The file sink batches small writes (npy headers, zip
- * records) and passes large ones (array data) straight to write(2). */
+ * records, text) in a 64 KiB buffer and hands large ones (array data, text blocks) to the
+ * kernel from the caller's memory, in one writev(2) together with whatever is buffered:
+ * array bytes are never copied in user space, and each array costs one system call. */
 #include <errno.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/uio.h>
 #include <unistd.h>
 
 #include "sink.h"
 
-#define KX_FILE_SINK_BUF (1u << 20)
+#define KX_FILE_SINK_BUF (64u << 10)
+/* From this size a write goes straight to the kernel (after what is buffered). */
+#define KX_FILE_SINK_DIRECT (16u << 10)
 
 static int file_fail(kx_file_sink *fs, int e, kx_error *err) {
   char buf[128];
@@ -18,20 +23,32 @@ static int file_fail(kx_file_sink *fs, int e, kx_error *err) {
   return kx_fail(err, KX_E_IO_ERROR, "write %s: %s", fs->name, msg);
 }
 
-/* write(2) until everything is out: regular files may return short counts on signals or
+/* writev(2) until everything is out: regular files may return short counts on signals or
  * quota limits, and a retry then reports the real error (ENOSPC, EDQUOT). */
-static int write_all(kx_file_sink *fs, const uint8_t *p, size_t len, kx_error *err) {
-  while (len > 0) {
-    ssize_t n = write(fs->fd, p, len);
-    if (n < 0) {
+static int write_all(kx_file_sink *fs, struct iovec *iov, int n, kx_error *err) {
+  while (n > 0 && iov[0].iov_len == 0) {
+    iov++;
+    n--;
+  }
+  while (n > 0) {
+    ssize_t w = writev(fs->fd, iov, n);
+    if (w < 0) {
       if (errno == EINTR)
         continue;
       return file_fail(fs, errno, err);
     }
-    if (n == 0) /* no progress and no error: avoid spinning forever */
+    if (w == 0) /* no progress and no error: avoid spinning forever */
       return file_fail(fs, EIO, err);
-    p += n;
-    len -= (size_t)n;
+    size_t left = (size_t)w;
+    while (n > 0 && left >= iov[0].iov_len) {
+      left -= iov[0].iov_len;
+      iov++;
+      n--;
+    }
+    if (n > 0) {
+      iov[0].iov_base = (uint8_t *)iov[0].iov_base + left;
+      iov[0].iov_len -= left;
+    }
   }
   return 0;
 }
@@ -39,27 +56,25 @@ static int write_all(kx_file_sink *fs, const uint8_t *p, size_t len, kx_error *e
 int kx_file_sink_flush(kx_file_sink *fs, kx_error *err) {
   if (fs->len == 0)
     return 0;
-  size_t n = fs->len;
+  struct iovec iov = {.iov_base = fs->buf, .iov_len = fs->len};
   fs->len = 0; /* dropped even on error: the file is unusable either way */
-  return write_all(fs, fs->buf, n, err);
+  return write_all(fs, &iov, 1, err);
 }
 
 static int file_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
   kx_file_sink *fs = (kx_file_sink *)s;
-  if (len <= fs->cap - fs->len) {
+  if (len < KX_FILE_SINK_DIRECT) {
+    if (len > fs->cap - fs->len && kx_file_sink_flush(fs, err) < 0)
+      return -1;
     if (len > 0)
       memcpy(fs->buf + fs->len, buf, len);
     fs->len += len;
   } else {
-    if (kx_file_sink_flush(fs, err) < 0)
+    struct iovec iov[2] = {{.iov_base = fs->buf, .iov_len = fs->len},
+                           {.iov_base = (void *)buf, .iov_len = len}};
+    fs->len = 0;
+    if (write_all(fs, iov, 2, err) < 0)
       return -1;
-    if (len >= fs->cap) {
-      if (write_all(fs, buf, len, err) < 0)
-        return -1;
-    } else {
-      memcpy(fs->buf, buf, len);
-      fs->len = len;
-    }
   }
   s->bytes += len;
   return 0;

@@ -27,8 +27,8 @@ static void fill(uint8_t *p, size_t n, uint32_t seed) {
   }
 }
 
-/* Small writes (buffered), one larger than the buffer (direct) and writes that straddle a
- * full buffer must come out in order. */
+/* Small writes (buffered), large ones (direct, with what is buffered in the same writev)
+ * and writes that straddle a full buffer must come out in order. */
 static void test_file_sink_mixed_writes(void **state) {
   (void)state;
   char path[] = "/tmp/kx-test-sink-XXXXXX";
@@ -42,8 +42,9 @@ static void test_file_sink_mixed_writes(void **state) {
   kx_file_sink fs;
   kx_error err;
   assert_int_equal(kx_file_sink_init(&fs, fd, path, &err), 0);
-  assert_true(fs.cap >= (1u << 20));
-  size_t sizes[] = {1, 30, 128, 4096, 3u << 20, 17, (1u << 20) - 5, 100, 999999, 0, 64};
+  assert_true(fs.cap >= (16u << 10));
+  size_t sizes[] = {1,     30,    128,  4096, 3u << 20,    17, (1u << 20) - 5, 100, 999999, 0,
+                    16383, 16384, 5000, 60000, 65536, 65535, 70000,         1,   64};
   size_t off = 0;
   for (size_t i = 0; i < sizeof sizes / sizeof sizes[0] && off < total; i++) {
     size_t n = sizes[i] < total - off ? sizes[i] : total - off;
@@ -160,13 +161,16 @@ static void test_file_sink_short_writes_and_eintr(void **state) {
   kx_error err;
   assert_int_equal(kx_file_sink_init(&fs, p[1], "pipe", &err), 0);
   assert_int_equal(kx_sink_write(&fs.base, src, 3u << 20, &err), 0);      /* direct */
-  for (size_t off = 3u << 20; off < total; off += 1000) {                  /* buffered */
-    size_t n = total - off < 1000 ? total - off : 1000;
+  size_t off = 3u << 20;
+  for (int i = 0; off < total; i++) { /* buffered, and direct after buffered bytes (writev) */
+    size_t want = i % 5 == 4 ? 100000 : 1000;
+    size_t n = total - off < want ? total - off : want;
     assert_int_equal(kx_sink_write(&fs.base, src + off, n, &err), 0);
+    off += n;
   }
   assert_int_equal(kx_file_sink_flush(&fs, &err), 0);
-  struct itimerval off = {{0, 0}, {0, 0}};
-  setitimer(ITIMER_REAL, &off, NULL);
+  struct itimerval stop = {{0, 0}, {0, 0}};
+  setitimer(ITIMER_REAL, &stop, NULL);
   kx_file_sink_release(&fs);
   close(p[1]);
   pthread_join(th, NULL);
