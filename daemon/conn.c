@@ -696,19 +696,17 @@ static void conn_watch(kx_conn *c) {
     c->idle_since = now;
   c->was_idle = idle;
 
-  uint64_t due = 0;
+  uint64_t due = UINT64_MAX; /* none */
   if (c->frame_running && cfg->frame_timeout_s > 0) {
     uint64_t lim = to_ms(cfg->frame_timeout_s);
     due = c->frame_since + (lim > c->frame_used ? lim - c->frame_used : 0);
   }
   if (idle && cfg->idle_timeout_s > 0) {
     uint64_t d = c->idle_since + to_ms(cfg->idle_timeout_s);
-    if (due == 0 || d < due)
+    if (d < due)
       due = d;
   }
-  if (due == 0 && (c->frame_running || idle) &&
-      (cfg->frame_timeout_s > 0 || cfg->idle_timeout_s > 0))
-    due = 1; /* a deadline at loop time 0 is still a deadline */
+  due = due == UINT64_MAX ? 0 : due < 1 ? 1 : due; /* 0 stands for "not set" */
   if (due == c->timer_due)
     return;
   c->timer_due = due;

@@ -1,0 +1,707 @@
+"""The daemon's limits, timeouts and access rules against a live daemon, with the raw KXP1
+client: --idle-timeout and --frame-timeout close only the offending connection,
+--max-elements, headers judged before their payload takes memory (token, size), the
+--max-inflight budget, --max-connections, TCP on a non-loopback address without a token,
+the Unix socket's mode and its stale/live file. No timing assertions: timeouts are short and
+every wait has a generous upper bound."""
+import os
+import socket
+import stat
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+import kxtest
+from kxtest import check, check_equal, log
+
+R = kxtest.Runner("test_daemon_limits")
+
+
+# ---- helpers -------------------------------------------------------------------------
+
+def soma_clip():
+    """(name, arrays) of the first somaskel30 example clip."""
+    name = next(n for n in kxtest.examples() if kxtest.skeleton_of(n) == "somaskel30")
+    return name, kxtest.load_example(name)
+
+
+def tiled(arrays, reps):
+    """The clip repeated reps times along T (a long, still valid motion)."""
+    return {k: np.ascontiguousarray(np.concatenate([v] * reps)) for k, v in arrays.items()}
+
+
+def status_kb(pid):
+    """VmSize, VmRSS, VmHWM of a process in KiB, from /proc."""
+    out = {}
+    with open("/proc/%d/status" % pid) as f:
+        for line in f:
+            k, _, v = line.partition(":")
+            if k in ("VmSize", "VmRSS", "VmHWM"):
+                out[k] = int(v.split()[0])
+    return out
+
+
+def wait_for(cond, what, timeout=60.0):
+    """Polls cond() until it holds; fails after timeout (a hang guard, not a measurement)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        v = cond()
+        if v:
+            return v
+        if time.monotonic() > deadline:
+            raise kxtest.Failure("gave up waiting for " + what)
+        time.sleep(0.02)
+
+
+def stats_when(d, pred, what, timeout=60.0):
+    """The first stats reply for which pred holds."""
+    box = []
+
+    def cond():
+        st = d.stats()
+        if pred(st):
+            box.append(st)
+            return True
+        return False
+    wait_for(cond, what, timeout)
+    return box[0]
+
+
+def prefix(header_bytes, payload_len):
+    return kxtest.MAGIC + struct.pack("<IQ", len(header_bytes), payload_len)
+
+
+def header_bytes(hdr):
+    import json
+    return json.dumps(hdr).encode()
+
+
+def no_reply_yet(c, wait=0.3):
+    """True when nothing at all has arrived on c within `wait` seconds (the connection is
+    open and silent)."""
+    old = c.sock.gettimeout()
+    c.sock.settimeout(wait)
+    try:
+        if c.buf:
+            return False
+        data = c.sock.recv(1, socket.MSG_PEEK)
+        return False if data or data == b"" else True
+    except socket.timeout:
+        return True
+    finally:
+        c.sock.settimeout(old)
+
+
+class Sender(threading.Thread):
+    """Sends bytes on a connection from a thread (a payload larger than the socket buffers
+    blocks until the daemon reads it)."""
+
+    def __init__(self, conn, data):
+        super().__init__(daemon=True)
+        self.conn, self.data, self.error = conn, data, None
+        self.start()
+
+    def run(self):
+        try:
+            self.conn.send(self.data)
+        except OSError as e:
+            self.error = e
+
+
+# ---- idle timeout ------------------------------------------------------------------------
+
+@R.test
+def test_idle_timeout_closes_only_idle_connections():
+    """--idle-timeout 1: idle connections (Unix, TCP, one after its reply) are closed and
+    logged; one pinging every 0.1 s, one halfway through sending a frame, and one whose
+    export runs longer than the timeout stay open and are served"""
+    name, arrays = soma_clip()
+    d = kxtest.Daemon(tcp=True, args=["--idle-timeout", "1", "--workers", "1"])
+    try:
+        d.start()
+        idle_u = d.connect(timeout=60)
+        idle_t = d.connect_tcp(timeout=60)
+        used = d.connect(timeout=60)
+        check(used.request({"op": "ping", "id": "u"}).get("ok") is True, "first ping failed")
+        partial = d.connect(timeout=60)
+        hb = b'{"op":"ping","id":"partial"}'
+        partial.send(prefix(hb, 0) + hb[:9])
+
+        stop = threading.Event()
+        busy_replies, busy_errors = [], []
+
+        def busy():
+            try:
+                with d.connect(timeout=60) as c:
+                    i = 0
+                    while not stop.is_set():
+                        r = c.request({"op": "ping", "id": "b%d" % i})
+                        (busy_replies if r.get("id") == "b%d" % i else busy_errors).append(r)
+                        i += 1
+                        time.sleep(0.1)
+            except Exception as e:  # a close shows here
+                busy_errors.append(repr(e))
+        bt = threading.Thread(target=busy, daemon=True)
+        bt.start()
+
+        # an export that runs longer than the timeout (grown until it does)
+        long_c = d.connect(timeout=300)
+        reps, elapsed = 100, 0.0
+        for attempt in range(3):
+            hdr, payload = kxtest.export_request(tiled(arrays, reps), skeleton="somaskel30",
+                                                 output="long/%d" % attempt,
+                                                 formats=["npz", "bvh"], id="long%d" % attempt)
+            r = long_c.request(hdr, payload)
+            check(r.get("ok") is True, "the long export failed: %s", r)
+            elapsed = r.get("elapsed_ms", 0) / 1000.0
+            log("long export of %d frames: %.2f s on a connection with --idle-timeout 1"
+                % (reps * 150, elapsed))
+            if elapsed > 1.5:
+                break
+            reps *= 2
+        check(long_c.request({"op": "ping", "id": "after-long"}).get("id") == "after-long",
+              "the connection of the long export no longer serves")
+
+        for what, c in (("idle unix", idle_u), ("idle tcp", idle_t), ("idle after a reply", used)):
+            check(c.is_closed(timeout=30), "%s connection not closed within 30 s", what)
+            log("%s connection: closed by the daemon" % what)
+        check(not partial.is_closed(timeout=0.2),
+              "a connection halfway through a frame was closed as idle")
+        partial.send(hb[9:])
+        check_equal(partial.recv_reply().get("id"), "partial", "reply to the completed frame")
+        log("connection with a half-sent frame: kept open, served once completed")
+        time.sleep(1.5)  # the busy client keeps going past another timeout period
+        stop.set()
+        bt.join(60)
+        check(not busy_errors, "the busy connection failed: %s", busy_errors[:3])
+        log("busy connection: %d pings answered, never closed" % len(busy_replies))
+        check(len(busy_replies) > 0, "the busy connection got no replies")
+        lines = [l for l in d.log().splitlines() if "--idle-timeout" in l]
+        log("log: %s" % (lines[:3],))
+        check(len(lines) >= 3, "expected at least 3 idle-timeout log lines:\n%s", d.log())
+        st = d.stats()
+        check(st.get("idle_timeouts", 0) >= 3, "stats idle_timeouts %s", st.get("idle_timeouts"))
+        for c in (idle_u, idle_t, used, partial, long_c):
+            c.close()
+        d.stop()
+    finally:
+        d.kill()
+
+
+@R.test
+def test_idle_timeout_zero_never():
+    """--idle-timeout 0: a connection idle for 2.5 s is still open and served"""
+    with kxtest.Daemon(args=["--idle-timeout", "0"]) as d:
+        with d.connect(timeout=30) as c:
+            time.sleep(2.5)
+            check(not c.is_closed(timeout=0.1), "closed with --idle-timeout 0")
+            check_equal(c.request({"op": "ping", "id": "z"}).get("id"), "z", "ping after 2.5 s")
+        log("idle 2.5 s with --idle-timeout 0: still served")
+
+
+# ---- frame (slow sender) timeout -----------------------------------------------------------
+
+@R.test
+def test_slow_senders_closed_others_served():
+    """--frame-timeout 1: a sender stuck inside a header (Unix) and one stuck inside an export
+    payload (TCP) each get bad_frame naming --frame-timeout and are closed (the payload's
+    budget freed), while a normal client is served throughout and a client sending each
+    frame in two halves 0.3 s apart, for longer than the timeout overall, is never cut"""
+    name, arrays = soma_clip()
+    d = kxtest.Daemon(tcp=True, args=["--frame-timeout", "1"])
+    try:
+        d.start()
+        stop = threading.Event()
+        served, failures = [0], []
+
+        def normal():
+            try:
+                with d.connect(timeout=60) as c:
+                    i = 0
+                    while not stop.is_set():
+                        if i % 5 == 0:
+                            r = c.export(kxtest.clip(arrays, 10), skeleton="somaskel30",
+                                         output="normal/%d" % i, formats=["npz"], id="n%d" % i)
+                        else:
+                            r = c.request({"op": "ping", "id": "n%d" % i})
+                        if r.get("ok") is not True or r.get("id") != "n%d" % i:
+                            failures.append(r)
+                        served[0] += 1
+                        i += 1
+                        time.sleep(0.02)
+            except Exception as e:
+                failures.append(repr(e))
+
+        def halves():
+            try:
+                with d.connect(timeout=60) as c:
+                    for i in range(6):
+                        f = kxtest.pack_frame({"op": "ping", "id": "h%d" % i})
+                        c.send(f[:20])
+                        time.sleep(0.3)
+                        c.send(f[20:])
+                        r = c.recv_reply()
+                        if r.get("id") != "h%d" % i:
+                            failures.append(("halves", r))
+            except Exception as e:
+                failures.append(("halves", repr(e)))
+
+        nt = threading.Thread(target=normal, daemon=True)
+        ht = threading.Thread(target=halves, daemon=True)
+        nt.start()
+        ht.start()
+
+        s1 = d.connect(timeout=60)
+        hb = b'{"op":"ping","id":"slow1"}'
+        s1.send(prefix(hb, 0) + hb[: len(hb) // 2])
+        hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output="slow2",
+                                             formats=["npz"], id="slow2")
+        s2 = d.connect_tcp(timeout=60)
+        s2.send(kxtest.pack_frame(hdr, payload)[: 16 + len(header_bytes(hdr)) + len(payload) // 2])
+        st = stats_when(d, lambda s: s.get("inflight_bytes", 0) == len(payload),
+                        "the half-sent export to hold its payload budget")
+        log("half-sent export holds %d bytes of the in-flight budget" % st["inflight_bytes"])
+
+        r1 = s1.recv_reply()
+        code, msg = kxtest.reply_error(r1)
+        log("stuck in the header (unix): %s" % r1)
+        check_equal(code, "bad_frame", "code for a header that never completes")
+        check("id" not in r1, "reply to an unparsed header carries an id: %s" % r1)
+        check("--frame-timeout" in (msg or ""), "message does not name --frame-timeout: %r", msg)
+        check(s1.is_closed(timeout=30), "the slow sender's connection stayed open")
+        r2 = s2.recv_reply()
+        code, msg = kxtest.reply_error(r2)
+        log("stuck in the payload (tcp): %s" % r2)
+        check_equal(code, "bad_frame", "code for a payload that never completes")
+        check_equal(r2.get("id"), "slow2", "id of the judged header's reply")
+        check(s2.is_closed(timeout=30), "the slow sender's TCP connection stayed open")
+        check(not os.path.exists(d.path("slow2.npz")), "the dropped export was written")
+        ht.join(60)
+        stop.set()
+        nt.join(60)
+        check(not failures, "other clients failed: %s", failures[:3])
+        log("normal client: %d requests served meanwhile; the two-halves client: 6 of 6"
+            % served[0])
+        st = d.stats()
+        check_equal(st.get("frame_timeouts"), 2, "stats frame_timeouts")
+        check_equal(st.get("inflight_bytes"), 0, "in-flight bytes after the timeouts")
+        lines = [l for l in d.log().splitlines() if "--frame-timeout" in l]
+        log("log: %s" % lines)
+        check_equal(len(lines), 2, "frame-timeout log lines")
+        s1.close()
+        s2.close()
+        d.stop()
+    finally:
+        d.kill()
+
+
+@R.test
+def test_frame_clock_stops_while_waiting_for_budget():
+    """--frame-timeout 1, --max-inflight 1M, one worker: a 21 MB export (over the budget,
+    admitted because nothing else is in flight) runs for longer than the timeout while a
+    second export's header waits for the budget; that waiting is the daemon's doing, so the
+    second export is not timed out and both succeed"""
+    name, arrays = soma_clip()
+    d = kxtest.Daemon(args=["--frame-timeout", "1", "--max-inflight", "1M", "--workers", "1"])
+    try:
+        d.start()
+        big = tiled(arrays, 100)
+        hdr, payload = kxtest.export_request(big, skeleton="somaskel30", output="big",
+                                             formats=["npz", "bvh"], id="big")
+        a = d.connect(timeout=300)
+        sa = Sender(a, kxtest.pack_frame(hdr, payload))
+        stats_when(d, lambda s: s.get("inflight_bytes", 0) == len(payload),
+                   "the big export to be admitted")
+        sa.join(120)
+        check(sa.error is None, "sending the big export: %s", sa.error)
+        whdr, wpayload = kxtest.export_request(arrays, skeleton="somaskel30", output="waiter",
+                                               formats=["npz"], id="waiter")
+        w = d.connect(timeout=300)
+        t0 = time.monotonic()
+        sw = Sender(w, kxtest.pack_frame(whdr, wpayload))
+        st = stats_when(d, lambda s: s.get("inflight_waiting") == 1, "the second export to wait")
+        log("while the big export runs: inflight_bytes %d of limit %d, %d waiting"
+            % (st["inflight_bytes"], st["inflight_limit"], st["inflight_waiting"]))
+        ra = a.recv_reply()
+        check(ra.get("ok") is True, "big export: %s", ra)
+        rw = w.recv_reply()
+        waited = time.monotonic() - t0
+        log("big export: %.2f s; the waiting export's reply came %.2f s after it was sent "
+            "(--frame-timeout 1): %s" % (ra["elapsed_ms"] / 1000.0, waited,
+                                         {k: rw.get(k) for k in ("id", "ok", "error")}))
+        check(rw.get("ok") is True, "the export that waited for the budget failed: %s", rw)
+        sw.join(60)
+        problems = kxtest.check_npz(d.path("waiter.npz"),
+                                    kxtest.expected_npz(arrays, "somaskel30"))
+        check(not problems, "waiter.npz: %s", problems)
+        st = d.stats()
+        check_equal(st.get("frame_timeouts"), 0, "frame timeouts")
+        check_equal((st.get("inflight_bytes"), st.get("inflight_waiting")), (0, 0),
+                    "budget after both")
+        a.close()
+        w.close()
+        d.stop()
+    finally:
+        d.kill()
+
+
+# ---- in-flight budget --------------------------------------------------------------------
+
+@R.test
+def test_max_inflight_pauses_then_completes():
+    """--max-inflight 256K: an export half sent holds its ~217 KB; two more exports wait
+    (stats show 2 waiting, no reply yet); once the first is complete all three succeed; then
+    8 clients x 5 exports under the same budget all succeed"""
+    name, arrays = soma_clip()
+    d = kxtest.Daemon(args=["--max-inflight", "256K", "--workers", "2"])
+    try:
+        d.start()
+        hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output="hold",
+                                             formats=["npz"], id="hold")
+        frame = kxtest.pack_frame(hdr, payload)
+        h = d.connect(timeout=120)
+        cut = len(frame) - len(payload) // 2
+        h.send(frame[:cut])
+        stats_when(d, lambda s: s.get("inflight_bytes") == len(payload), "the holder's budget")
+        waiters = []
+        for i in range(2):
+            whdr, wpl = kxtest.export_request(arrays, skeleton="somaskel30", output="w%d" % i,
+                                              formats=["npz"], id="w%d" % i)
+            c = d.connect(timeout=120)
+            waiters.append((c, Sender(c, kxtest.pack_frame(whdr, wpl)), "w%d" % i))
+        st = stats_when(d, lambda s: s.get("inflight_waiting") == 2, "two waiters")
+        log("holder half sent: inflight_bytes %d (limit %d), %d connections waiting"
+            % (st["inflight_bytes"], st["inflight_limit"], st["inflight_waiting"]))
+        check_equal(st["inflight_bytes"], len(payload), "in-flight bytes while waiting")
+        for c, _, rid in waiters:
+            check(no_reply_yet(c), "%s was answered while the budget was full", rid)
+        h.send(frame[cut:])
+        check(h.recv_reply().get("ok") is True, "the holder's export failed")
+        for c, s, rid in waiters:
+            r = c.recv_reply()
+            check(r.get("ok") is True and r.get("id") == rid, "%s: %s", rid, r)
+            s.join(60)
+            c.close()
+        h.close()
+        for stem in ("hold", "w0", "w1"):
+            problems = kxtest.check_npz(d.path(stem + ".npz"),
+                                        kxtest.expected_npz(arrays, "somaskel30"))
+            check(not problems, "%s.npz: %s", stem, problems)
+        log("holder and both waiters written and valid")
+
+        errors = []
+
+        def client(k):
+            try:
+                with d.connect(timeout=120) as c:
+                    for i in range(5):
+                        r = c.export(arrays, skeleton="somaskel30", output="many/%d_%d" % (k, i),
+                                     formats=["npz"], id="m%d_%d" % (k, i))
+                        if r.get("ok") is not True or r.get("id") != "m%d_%d" % (k, i):
+                            errors.append(r)
+            except Exception as e:
+                errors.append(repr(e))
+        ts = [threading.Thread(target=client, args=(k,)) for k in range(8)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join(300)
+        check(not errors, "concurrent exports under the budget failed: %s", errors[:3])
+        n = len(os.listdir(d.path("many")))
+        check_equal(n, 40, "files written by 8 x 5 exports")
+        st = d.stats()
+        log("8 clients x 5 exports of %d bytes each under a 256 KiB budget: all %d written; "
+            "stats inflight_bytes %d, waiting %d" % (len(payload), n, st["inflight_bytes"],
+                                                     st["inflight_waiting"]))
+        check_equal((st["inflight_bytes"], st["inflight_waiting"]), (0, 0), "budget at rest")
+        d.stop()
+    finally:
+        d.kill()
+
+
+# ---- judged before the payload ----------------------------------------------------------
+
+def huge_export_header(payload_len, **fields):
+    """An export header whose one array fills payload_len bytes (a valid header)."""
+    t = payload_len // (30 * 9 * 4)
+    hdr = {"op": "export", "skeleton": "somaskel30", "output": "huge", "formats": ["npz"],
+           "arrays": {"global_rot_mats": {"dtype": "<f4", "shape": [t, 30, 3, 3], "offset": 0}}}
+    hdr.update(fields)
+    return hdr, t * 30 * 9 * 4
+
+
+@R.test
+def test_token_checked_before_payload():
+    """a daemon with a token: an export header without the token declaring a 256 MiB payload
+    is answered unauthorized before a single payload byte is sent, the daemon's memory does
+    not grow by the payload, the payload is then read and dropped and the same connection
+    still serves; a wrong token likewise; the right token exports"""
+    name, arrays = soma_clip()
+    d = kxtest.Daemon(token="open-sesame")
+    try:
+        d.start()
+        before = status_kb(d.proc.pid)
+        hdr, plen = huge_export_header(256 << 20, id="huge")
+        hb = header_bytes(hdr)
+        with d.connect(timeout=120) as c:
+            c.send(prefix(hb, plen) + hb)
+            r = c.recv_reply()
+            after = status_kb(d.proc.pid)
+            code, msg = kxtest.reply_error(r)
+            log("header only, %d-byte payload declared, no token: %s" % (plen, r))
+            check_equal(code, "unauthorized", "code without the token")
+            check_equal(r.get("id"), "huge", "id of the refused request")
+            grow = {k: after[k] - before[k] for k in before}
+            log("daemon memory before %s KiB, after %s KiB (growth %s KiB)"
+                % (before, after, grow))
+            check(grow["VmSize"] < (64 << 10) and grow["VmRSS"] < (64 << 10),
+                  "the daemon grew by %s KiB for a refused %d-byte payload", grow, plen)
+            chunk = bytes(1 << 20)
+            sent = 0
+            while sent < plen:
+                n = min(len(chunk), plen - sent)
+                c.send(chunk[:n])
+                sent += n
+            r = c.request({"op": "ping", "id": "after"})
+            check_equal(r.get("id"), "after", "ping on the same connection after the payload")
+            end = status_kb(d.proc.pid)
+            log("payload streamed and dropped; memory now %s KiB" % end)
+            check(end["VmHWM"] - before["VmHWM"] < (64 << 10),
+                  "peak memory grew by %d KiB while the payload was dropped",
+                  end["VmHWM"] - before["VmHWM"])
+            # a wrong token: same answer, connection still usable
+            hdr, plen = huge_export_header(32 << 20, id="wrong", token="nope")
+            hb = header_bytes(hdr)
+            c.send(prefix(hb, plen) + hb)
+            r = c.recv_reply()
+            check_equal(kxtest.reply_error(r)[0], "unauthorized", "code with a wrong token")
+            c.send(bytes(plen))
+            r = c.export(arrays, skeleton="somaskel30", output="ok", formats=["npz"],
+                         token="open-sesame", id="good")
+            check(r.get("ok") is True, "export with the token: %s", r)
+        st = d.stats()
+        log("stats: discarded_bytes %d, errors %d" % (st["discarded_bytes"], st["errors"]))
+        check(st["discarded_bytes"] >= (256 << 20) + (32 << 20) - 2 * 1080,
+              "discarded_bytes %d" % st["discarded_bytes"])
+        check(not os.path.exists(d.path("huge.npz")), "a refused export wrote a file")
+        d.stop()
+    finally:
+        d.kill()
+
+
+@R.test
+def test_unused_payload_tail_not_stored():
+    """an export whose payload_len is 128 MiB more than its arrays use: the export succeeds
+    and the daemon's peak memory does not grow by the unused tail (it is read and dropped)"""
+    name, arrays = soma_clip()
+    with kxtest.Daemon() as d:
+        hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output="tail",
+                                             formats=["npz"], id="tail")
+        tail = 128 << 20
+        hb = header_bytes(hdr)
+        before = status_kb(d.proc.pid)
+        with d.connect(timeout=120) as c:
+            c.send(prefix(hb, len(payload) + tail) + hb + payload)
+            chunk = bytes(1 << 20)
+            for _ in range(tail >> 20):
+                c.send(chunk)
+            r = c.recv_reply()
+        after = status_kb(d.proc.pid)
+        log("payload %d bytes used + %d unused: %s; memory before %s KiB, after %s KiB"
+            % (len(payload), tail, {k: r.get(k) for k in ("id", "ok", "paths")}, before, after))
+        check(r.get("ok") is True, "export with an unused tail: %s", r)
+        check(after["VmHWM"] - before["VmHWM"] < (64 << 10),
+              "peak memory grew by %d KiB for an unused %d-byte tail",
+              after["VmHWM"] - before["VmHWM"], tail)
+        problems = kxtest.check_npz(d.path("tail.npz"), kxtest.expected_npz(arrays, "somaskel30"))
+        check(not problems, "tail.npz: %s", problems)
+
+
+@R.test
+def test_max_elements():
+    """--max-elements 4000: 1 x 150 x 30 (4500) is too_large naming B, T, J and the flag,
+    answered from the header alone, and the connection still serves; 1 x 100 x 30 and
+    2 x 60 x 30 pass; 2 x 70 x 30 (4200) is too_large"""
+    name, arrays = soma_clip()
+    with kxtest.Daemon(args=["--max-elements", "4000"]) as d:
+        with d.connect(timeout=60) as c:
+            hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output="big",
+                                                 formats=["npz"], id="e1")
+            hb = header_bytes(hdr)
+            c.send(prefix(hb, len(payload)) + hb)  # the header alone is enough to judge
+            r = c.recv_reply()
+            code, msg = kxtest.reply_error(r)
+            log("1 x 150 x 30: %s" % r)
+            check_equal(code, "too_large", "code over --max-elements")
+            for part in ("B=1", "T=150", "J=30", "4500", "--max-elements"):
+                check(part in (msg or ""), "message lacks %r: %r", part, msg)
+            c.send(payload)  # read and dropped
+            for shape, stem, want_ok in (((100,), "t100", True), ((2, 60), "b2t60", True),
+                                         ((2, 70), "b2t70", False)):
+                if len(shape) == 1:
+                    a = kxtest.clip(arrays, shape[0])
+                else:
+                    a = {k: np.stack([v[:shape[1]]] * shape[0]) for k, v in arrays.items()}
+                r = c.export(a, skeleton="somaskel30", output=stem, formats=["npz"], id=stem)
+                log("%s: ok=%s %s" % (" x ".join(map(str, shape + (30,))), r.get("ok"),
+                                       kxtest.reply_error(r)))
+                if want_ok:
+                    check(r.get("ok") is True, "%s refused: %s", stem, r)
+                else:
+                    check_equal(kxtest.reply_error(r)[0], "too_large", "code for %s" % stem)
+            check(not os.path.exists(d.path("big.npz")), "the refused export wrote a file")
+
+
+# ---- connections -----------------------------------------------------------------------
+
+@R.test
+def test_busy_over_max_connections():
+    """--max-connections 2: a third connection gets one busy reply without id and is closed;
+    after one of the two closes, a new connection is served"""
+    with kxtest.Daemon(args=["--max-connections", "2"]) as d:
+        c1, c2 = d.connect(timeout=30), d.connect(timeout=30)
+        for i, c in enumerate((c1, c2)):
+            check(c.request({"op": "ping", "id": "c%d" % i}).get("ok") is True, "ping %d" % i)
+        c3 = d.connect(timeout=30)
+        r = c3.recv_reply()
+        log("third connection: %s" % r)
+        check_equal(kxtest.reply_error(r)[0], "busy", "code over --max-connections")
+        check("id" not in r, "the busy reply carries an id")
+        check(c3.is_closed(timeout=30), "the busy connection stayed open")
+        c1.close()
+
+        def served():
+            try:
+                with d.connect(timeout=30) as c:
+                    return c.request({"op": "ping", "id": "again"}).get("id") == "again"
+            except (OSError, kxtest.Closed):
+                return False
+        wait_for(served, "a connection to be served after one closed", 60)
+        log("after closing one: a new connection is served")
+        c2.close()
+        c3.close()
+
+
+# ---- TCP without a token --------------------------------------------------------------------
+
+def run_daemon_expect_exit(args):
+    d = kxtest.Daemon()
+    argv = [kxtest.DAEMON, "--root", d.root, "--unix", d.sock_path] + args
+    log("start:", " ".join(argv))
+    try:
+        p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=60)
+    except subprocess.TimeoutExpired:
+        raise kxtest.Failure("the daemon started (did not exit) with %s" % args)
+    err = p.stderr.decode("utf-8", "replace")
+    log("exit %d: %s" % (p.returncode, err.strip()))
+    left = os.path.exists(d.sock_path)
+    d.cleanup()
+    check(not left, "the refused daemon left its socket file")
+    return p.returncode, err
+
+
+def tcp_port_from_log(d):
+    def find():
+        for line in d.log().splitlines():
+            if "listening on tcp:" in line:
+                return int(line.rsplit(":", 1)[1])
+        return None
+    return wait_for(find, "the TCP listening line", 30)
+
+
+@R.test
+def test_tcp_non_loopback_needs_token():
+    """--tcp 0.0.0.0:0 and [::]:0 without --token-file exit non-zero naming --token-file and
+    --insecure-tcp; with --insecure-tcp, or with a token (exports then need it), they start;
+    loopback (localhost) needs neither"""
+    for spec in ("0.0.0.0:0", "[::]:0"):
+        rc, err = run_daemon_expect_exit(["--tcp", spec])
+        check(rc != 0, "exit status %d for --tcp %s without a token" % (rc, spec))
+        for part in ("--token-file", "--insecure-tcp", "loopback"):
+            check(part in err, "the refusal of --tcp %s does not say %r: %r", spec, part, err)
+
+    with kxtest.Daemon(args=["--tcp", "0.0.0.0:0", "--insecure-tcp"]) as d:
+        port = tcp_port_from_log(d)
+        with kxtest.Conn(tcp=("127.0.0.1", port), timeout=30) as c:
+            check(c.request({"op": "ping"}).get("ok") is True, "ping over --insecure-tcp")
+        log("--tcp 0.0.0.0:0 --insecure-tcp: started, port %d answers" % port)
+
+    name, arrays = soma_clip()
+    with kxtest.Daemon(token="t0ken", args=["--tcp", "0.0.0.0:0"]) as d:
+        port = tcp_port_from_log(d)
+        with kxtest.Conn(tcp=("127.0.0.1", port), timeout=30) as c:
+            r = c.export(kxtest.clip(arrays, 5), skeleton="somaskel30", output="x",
+                         formats=["npz"])
+            check_equal(kxtest.reply_error(r)[0], "unauthorized", "export without the token")
+            r = c.export(kxtest.clip(arrays, 5), skeleton="somaskel30", output="x",
+                         formats=["npz"], token="t0ken")
+            check(r.get("ok") is True, "export with the token: %s", r)
+        log("--tcp 0.0.0.0:0 with --token-file: started; exports need the token")
+
+    with kxtest.Daemon(args=["--tcp", "localhost:0"]) as d:
+        port = tcp_port_from_log(d)
+        log("--tcp localhost:0 without a token: started (port %d)" % port)
+
+
+# ---- the Unix socket --------------------------------------------------------------------------
+
+@R.test
+def test_unix_socket_mode():
+    """the socket file has mode 0660 by default and exactly --unix-mode otherwise"""
+    for args, want in (([], 0o660), (["--unix-mode", "0600"], 0o600),
+                       (["--unix-mode", "666"], 0o666)):
+        with kxtest.Daemon(args=args) as d:
+            st = os.stat(d.sock_path)
+            mode = stat.S_IMODE(st.st_mode)
+            log("%s -> socket mode %04o, a socket: %s" % (args or "default", mode,
+                                                          stat.S_ISSOCK(st.st_mode)))
+            check(stat.S_ISSOCK(st.st_mode), "not a socket")
+            check_equal(oct(mode), oct(want), "socket mode with %s" % args)
+
+
+@R.test
+def test_stale_socket_replaced_live_one_kept():
+    """a socket file left by a dead process is replaced (and logged); a live daemon's socket
+    makes a second daemon exit 1 and stays working; a regular file is never removed"""
+    d = kxtest.Daemon()
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.bind(d.sock_path)
+    s.close()  # the file stays, nobody listens: stale
+    check(os.path.exists(d.sock_path), "could not plant a stale socket")
+    try:
+        d.start()
+        check("removed stale socket" in d.log(), "no log line for the stale socket:\n%s",
+              d.log())
+        log("stale socket file: replaced, daemon serves")
+
+        other = kxtest.Daemon()  # its own root, the live daemon's socket
+        argv = [kxtest.DAEMON, "--root", other.root, "--unix", d.sock_path]
+        p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=60)
+        err = p.stderr.decode("utf-8", "replace")
+        log("second daemon on the live socket: exit %d: %s" % (p.returncode, err.strip()))
+        check_equal(p.returncode, 1, "exit status on a live socket")
+        check("another daemon is listening" in err, "refusal reason: %r", err)
+        check(d.ping().get("ok") is True, "the live daemon stopped answering")
+        other.cleanup()
+
+        plain = os.path.join(d.tmp, "plain-file")
+        with open(plain, "w") as f:
+            f.write("keep me")
+        p = subprocess.run([kxtest.DAEMON, "--root", other.root, "--unix", plain],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=60)
+        err = p.stderr.decode("utf-8", "replace")
+        log("daemon on a regular file: exit %d: %s" % (p.returncode, err.strip()))
+        check_equal(p.returncode, 1, "exit status on a regular file")
+        with open(plain) as f:
+            check_equal(f.read(), "keep me", "the regular file's content")
+        d.stop()
+    finally:
+        d.kill()
+
+
+if __name__ == "__main__":
+    sys.exit(R.run())
