@@ -111,7 +111,13 @@ int main(int argc, char **argv) {
   int rc = kx_cmdline_parse(&d->cl, argc, argv);
   if (rc != 0) {
     free_state(d);
-    return rc > 0 ? 0 : 2;
+    if (rc > 0)
+      return 0;
+    /* --check-config reports any problem as 1, also a flag refused before it was seen */
+    for (int i = 1; i < argc; i++)
+      if (strcmp(argv[i], "--check-config") == 0)
+        return 1;
+    return 2;
   }
   int refused = d->cl.check_config ? 1 : 2; /* exit status for a refused configuration */
   kx_error err;
