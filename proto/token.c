@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "token.h"
+#include "utf8.h"
 
 static int is_trailing_space(int c) { return c == ' ' || c == '\t' || c == '\r'; }
 
@@ -38,6 +39,13 @@ int kx_token_read_file(const char *path, char out[KX_TOKEN_MAX], kx_error *err) 
     return kx_fail(err, KX_E_BAD_REQUEST, "token file %s: the token holds a NUL byte", path);
   if (kept == 0)
     return kx_fail(err, KX_E_BAD_REQUEST, "token file %s: the first line holds no token", path);
+  /* A request's token is a JSON string, which must be UTF-8: another token could never be
+   * sent, so the daemon would refuse every export. */
+  size_t bad = kx_utf8_check((const uint8_t *)out, kept);
+  if (bad != kept)
+    return kx_fail(err, KX_E_BAD_REQUEST,
+                   "token file %s: the token is not valid UTF-8 (byte %zu); a request could "
+                   "never carry it", path, bad);
   out[kept] = '\0';
   return 0;
 }

@@ -7,8 +7,9 @@
 
 /* Reads the token from the file's first line: the line ends at '\n', trailing spaces, tabs
  * and CRs are removed, leading ones are kept. Fails (err names the path) when the file cannot
- * be read (io_error), or when the token is empty, holds a NUL byte or is longer than
- * KX_TOKEN_MAX - 1 bytes (bad_request). Returns 0 or -1. */
+ * be read (io_error), or when the token is empty, holds a NUL byte, is not UTF-8 (a request
+ * could not carry it) or is longer than KX_TOKEN_MAX - 1 bytes (bad_request). Returns 0 or
+ * -1. */
 int kx_token_read_file(const char *path, char out[KX_TOKEN_MAX], kx_error *err);
 
 /* 1 when the strings are equal. Always walks KX_TOKEN_MAX bytes, so the time does not tell

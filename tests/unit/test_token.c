@@ -51,6 +51,7 @@ static void test_first_line(void **state) {
   expect_token("  s3 cret\n", "  s3 cret");             /* leading and inner blanks stay */
   expect_token("first\nsecond\n", "first");             /* only the first line */
   expect_token("a\rb\n", "a\rb");                       /* a lone CR does not end the line */
+  expect_token("caf\xc3\xa9 \xf0\x9f\x94\x91\n", "caf\xc3\xa9 \xf0\x9f\x94\x91"); /* UTF-8 */
 }
 
 static void test_length_limit(void **state) {
@@ -86,6 +87,9 @@ static void test_refusals(void **state) {
   expect_refused("blank.token", " \t\r\n", 4, KX_E_BAD_REQUEST, "no token");
   expect_refused("later.token", "\nsecond\n", 8, KX_E_BAD_REQUEST, "no token");
   expect_refused("nul.token", "ab\0cd\n", 6, KX_E_BAD_REQUEST, "NUL");
+  /* a request's token is a UTF-8 JSON string, so this one could never match */
+  expect_refused("latin1.token", "caf\xe9\n", 5, KX_E_BAD_REQUEST, "not valid UTF-8 (byte 3)");
+  expect_refused("cut.token", "ab\xe2\x82\n", 5, KX_E_BAD_REQUEST, "not valid UTF-8");
 
   char path[256];
   snprintf(path, sizeof path, "%s/missing.token", kx_test_tmpdir());
