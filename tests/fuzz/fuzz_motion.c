@@ -9,8 +9,8 @@
  * every error becomes a reply that must decode as UTF-8 JSON, and none is `internal`; an
  * exporter never fails on a motion that validated; a motion has the shape its
  * skeleton says, with finite values and rotation matrices; every NPZ written reads back with
- * the client's reader (CRCs checked) with the expected arrays and shapes; BVH and CSV have
- * one line per frame. */
+ * the client's reader (CRCs checked) with the expected arrays and shapes and only finite
+ * floats; CSV has one line per frame; BVH and CSV text holds no nan/inf. */
 #include <math.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -105,6 +105,39 @@ static size_t count_lines(const uint8_t *p, size_t n) {
   return k;
 }
 
+/* Text output holds no "nan"/"inf" number: every value written comes from a validated
+ * motion. Only a word on its own counts (joint names are letters too). */
+static void check_text_finite(const uint8_t *p, size_t n) {
+  for (size_t i = 0; i + 3 <= n; i++) {
+    if (i > 0 && p[i - 1] != ' ' && p[i - 1] != ',' && p[i - 1] != '-' && p[i - 1] != '\n')
+      continue;
+    uint8_t c = p[i] | 0x20;
+    if ((c == 'n' && (p[i + 1] | 0x20) == 'a' && (p[i + 2] | 0x20) == 'n') ||
+        (c == 'i' && (p[i + 1] | 0x20) == 'n' && (p[i + 2] | 0x20) == 'f'))
+      FUZZ_CHECK(!"nan or inf in a text export");
+  }
+}
+
+/* Every float of every member is finite. */
+static void check_npz_finite(const kx_npz *z) {
+  for (int i = 0; i < z->n; i++) {
+    const kx_npz_array *a = &z->arrays[i];
+    if (strcmp(a->descr, "<f4") == 0) {
+      for (size_t k = 0; k < a->nbytes / 4; k++) {
+        float v;
+        memcpy(&v, (const uint8_t *)a->data + 4 * k, 4);
+        FUZZ_CHECK(isfinite(v));
+      }
+    } else if (strcmp(a->descr, "<f8") == 0) {
+      for (size_t k = 0; k < a->nbytes / 8; k++) {
+        double v;
+        memcpy(&v, (const uint8_t *)a->data + 8 * k, 8);
+        FUZZ_CHECK(isfinite(v));
+      }
+    }
+  }
+}
+
 static void check_output(const kx_format_desc *fmt, const kx_motion *m, const kx_mem_sink *ms) {
   FUZZ_CHECK(ms->base.bytes == ms->len && ms->len > 0);
   uint64_t T = (uint64_t)m->T, J = (uint64_t)m->J;
@@ -115,6 +148,7 @@ static void check_output(const kx_format_desc *fmt, const kx_motion *m, const kx
     if (rc != 0)
       fprintf(stderr, "%s: %s\n", fmt->name, err.message);
     FUZZ_CHECK(rc == 0);
+    check_npz_finite(&z);
     if (strcmp(fmt->name, "npz") == 0) {
       check_npz_array(&z, "local_rot_mats", T, J, 3, 3, 4);
       check_npz_array(&z, "global_rot_mats", T, J, 3, 3, 4);
@@ -129,10 +163,12 @@ static void check_output(const kx_format_desc *fmt, const kx_motion *m, const kx
     }
     kx_npz_free(&z);
   } else if (strcmp(fmt->name, "csv") == 0) {
+    check_text_finite(ms->data, ms->len);
     FUZZ_CHECK(ms->data[ms->len - 1] == '\n');
     FUZZ_CHECK(count_lines(ms->data, ms->len) == T + (m->opts.csv_header ? 1 : 0));
   } else if (strcmp(fmt->name, "bvh") == 0) {
     FUZZ_CHECK(ms->len > 9 && memcmp(ms->data, "HIERARCHY", 9) == 0);
+    check_text_finite(ms->data, ms->len);
     FUZZ_CHECK(ms->data[ms->len - 1] == '\n');
   }
 }

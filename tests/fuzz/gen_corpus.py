@@ -85,6 +85,22 @@ def rotations(rng, shape):
     return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * (K @ K)
 
 
+def edge_rotations():
+    """Matrices the protocol accepts that sit where conversions are delicate."""
+    c, s_ = np.cos(np.pi / 2), np.sin(np.pi / 2)
+    out = [
+        np.diag([1.0, -1.0, -1.0]),   # 180 degrees about x
+        np.diag([-1.0, 1.0, -1.0]),   # 180 degrees about y
+        np.diag([-1.0, -1.0, 1.0]),   # 180 degrees about z
+        np.array([[c, 0, s_], [0, 1, 0], [-s_, 0, c]]),    # pitch +90 (gimbal lock)
+        np.array([[c, 0, -s_], [0, 1, 0], [s_, 0, c]]),    # pitch -90
+        np.eye(3) * (1 + 3.3e-4),    # scaled just inside the tolerance (det 1 + 9.9e-4)
+        np.eye(3) + np.array([[0, 4.9e-4, 0], [4.9e-4, 0, 0], [0, 0, 0]]),  # sheared inside it
+        -np.eye(3) @ np.diag([1.0, 1.0, -1.0]),   # 180 degrees about z, other sign pattern
+    ]
+    return out
+
+
 def motion_seeds():
     """name -> (header dict, payload) of export requests."""
     rng = np.random.default_rng(6)
@@ -145,6 +161,31 @@ def motion_seeds():
     out["smplx_batch_amass"] = export(None, [("global_rot_mats", sg, "<f8")],
                                       model="Kimodo-SMPLX-RP-v1", formats=["amass", "npz"],
                                       amass_z_up=False, betas=[0.5, -1.0, 2.0])
+
+    # accepted edge cases: rotations at the tolerance and at the conversions' singular
+    # points (180 degrees, gimbal lock), positions near the float32 limit
+    edge = edge_rotations()
+    def with_edges(rots):
+        r = np.array(rots, dtype=np.float64)
+        flat = r.reshape(-1, 3, 3)
+        for i, m in enumerate(edge):
+            flat[(i * 7) % len(flat)] = m
+        return r
+    out["edge_g1_csv"] = export("g1skel34", [("local_rot_mats", with_edges(gl), "<f8"),
+                                             ("root_positions",
+                                              np.array([[3.4e38, -3.4e38, 1e-38]] * FRAMES_PER_CLIP),
+                                              "<f4")],
+                                formats=["csv", "npz"], g1_projection="exact")
+    out["edge_g1_kimodo"] = export("g1skel34", [("global_rot_mats", with_edges(e["global_rot_mats"]), "<f4")],
+                                   formats=["csv"], csv_header=True)
+    out["edge_soma_bvh"] = export("somaskel30", [("global_rot_mats", with_edges(gr), "<f4"),
+                                                 ("root_positions",
+                                                  np.array([[-3.4e38, 3.4e38, 0.0]] * FRAMES_PER_CLIP),
+                                                  "<f4")],
+                                  formats=["bvh"], fps=0.001)
+    out["edge_smplx_amass"] = export("smplx22", [("local_rot_mats", with_edges(sl), "<f4"),
+                                                 ("root_positions", np.full((FRAMES_PER_CLIP, 3), 3.4e38), "<f4")],
+                                     formats=["amass", "npz"], betas=[3.4e38, -3.4e38], fps=1000)
 
     # refused when the request runs (bad_values), so the validation paths are seeded
     bad = gr.copy()

@@ -404,8 +404,8 @@ static void test_field_values(void **state) {
   expect_mut("fps", "0", KX_E_BAD_REQUEST, "fps");
   expect_mut("fps", "-30", KX_E_BAD_REQUEST, "fps");
   expect_mut("fps", "1000.5", KX_E_BAD_REQUEST, "fps");
-  /* found by fuzz_motion (regressions/fuzz_motion/fps_denormal): an fps this small passed,
-   * and the BVH exporter then answered internal (1/fps is infinite) */
+  /* regressions/fuzz_motion/fps_denormal: an fps this small passed, and the BVH exporter
+   * then answered internal (1/fps is infinite) */
   expect_mut("fps", "5e-324", KX_E_BAD_REQUEST, "fps: must be >= 0.001");
   expect_mut("fps", "1e-310", KX_E_BAD_REQUEST, "fps");
   expect_mut("fps", "0.000999", KX_E_BAD_REQUEST, "fps");
