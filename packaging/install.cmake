@@ -15,7 +15,9 @@ if(prefix STREQUAL "/")
   set(prefix "")
 endif()
 set(KX_FULL_BINDIR "${prefix}/${KX_BINDIR}")
-set(gen "${KX_BINARY_DIR}/packaging")
+# one folder per destination, so two installs at once (tests, cpack) never share a file
+string(MD5 dest "$ENV{DESTDIR}|${prefix}")
+set(gen "${KX_BINARY_DIR}/packaging/${dest}")
 
 configure_file("${KX_SOURCE_DIR}/systemd/kimodo-exportd.service.in"
                "${gen}/kimodo-exportd.service" @ONLY)
