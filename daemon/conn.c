@@ -820,6 +820,12 @@ static void conn_update(kx_conn *c) {
   conn_watch(c);
 }
 
+void kx_conn_refresh(kx_conn *c) {
+  c->refs++;
+  conn_update(c);
+  conn_unref(c);
+}
+
 void kx_conn_shutdown(kx_conn *c) {
   if (c->closing)
     return;

@@ -80,5 +80,7 @@ void kx_conn_cancel(kx_conn *c);
 /* The server reserved c->wait_need bytes of the in-flight budget for it (it was waiting):
  * the payload is allocated and reading resumes. */
 void kx_conn_budget_granted(kx_conn *c);
+/* The settings changed (SIGHUP): re-evaluate pausing and re-arm the timeouts. */
+void kx_conn_refresh(kx_conn *c);
 
 #endif

@@ -441,6 +441,14 @@ void kx_server_budget_release(kx_server *s, uint64_t n) {
   s->waking = 0;
 }
 
+void kx_server_config_changed(kx_server *s) {
+  kx_server_budget_release(s, 0);
+  for (kx_conn *c = s->conns, *next; c != NULL; c = next) {
+    next = c->next; /* a refresh may close (and unlink) c */
+    kx_conn_refresh(c);
+  }
+}
+
 void kx_server_conn_closing(kx_server *s, kx_conn *c) {
   if (c->waiting) {
     wait_unlink(s, c);

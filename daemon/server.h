@@ -72,6 +72,11 @@ void kx_server_shutdown(kx_server *s);
  * running finish, then on_stopped follows as usual. */
 void kx_server_force_stop(kx_server *s);
 
+/* The live settings in cfg changed (a SIGHUP reload): waiters that now fit a larger
+ * --max-inflight are admitted, and every connection re-evaluates its pausing
+ * (--max-outstanding) and its idle and frame timeouts. */
+void kx_server_config_changed(kx_server *s);
+
 /* For conn.c. */
 void kx_server_conn_closing(kx_server *s, kx_conn *c); /* handle is being closed */
 void kx_server_conn_freed(kx_server *s);               /* struct freed, jobs done */
