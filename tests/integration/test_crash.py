@@ -347,8 +347,8 @@ def test_kill9_during_exports():
     for i, m in run.req_mode.items():
         figs[m]["requests"] += 1
     for m, f in figs.items():
-        log("%-8s: %d requests sent, %d kills, %d temporaries left by the kills (0 after "
-            "each restart unless listed below), %d files checked after its kills, %d torn "
+        log("%-8s: %d requests sent, %d kills, %d temporaries left by the kills (each restart "
+            "must sweep them), %d files checked after its kills, %d torn "
             "or invalid" % (m, f["requests"], f["kills"], f["tmp_left"], f["files"], f["torn"]))
     partial = [i for i in run.interrupted
                if any(os.path.isfile(d.path(p)) for p in specs[i].paths)]
