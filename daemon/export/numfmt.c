@@ -64,50 +64,72 @@ static inline uint64_t scaled_round(double a, int d) {
   return q;
 }
 
-/* q's decimal digits at out, most significant first, left-padded with zeros to at least
- * `min` (<= 20). Returns the count. */
-static int u64_digits(uint64_t q, int min, char *out) {
-  char rev[24];
-  char *e = rev + sizeof rev, *p = e;
-  while (q >= 100) {
-    uint64_t h = q / 100;
-    p -= 2;
-    memcpy(p, kx_digit_pairs + 2 * (q - h * 100), 2);
-    q = h;
+/* Exactly `n` digits of v < 10^n at out, zero padded. */
+static inline void put_fixed_width(char *out, uint64_t v, int n) {
+  if (n == 6) { /* the BVH's decimals: three pairs, 32-bit divisions by constants */
+    uint32_t w = (uint32_t)v, a = w / 10000, r = w - a * 10000, b = r / 100;
+    memcpy(out, kx_digit_pairs + 2 * a, 2);
+    memcpy(out + 2, kx_digit_pairs + 2 * b, 2);
+    memcpy(out + 4, kx_digit_pairs + 2 * (r - b * 100), 2);
+    return;
   }
-  if (q >= 10) {
-    p -= 2;
-    memcpy(p, kx_digit_pairs + 2 * q, 2);
-  } else {
-    *--p = (char)('0' + q);
+  for (; n >= 2; n -= 2) {
+    uint64_t h = v / 100;
+    memcpy(out + n - 2, kx_digit_pairs + 2 * (v - h * 100), 2);
+    v = h;
   }
-  while (e - p < min) *--p = '0';
-  int nd = (int)(e - p);
-  memcpy(out, p, (size_t)nd);
-  return nd;
+  if (n == 1) out[0] = (char)('0' + v);
 }
 
-size_t kx_fmt_fixed(double v, int decimals, char *out) {
-  if (decimals < 0) decimals = 0;
-  if (decimals > 9) decimals = 9;
+/* Unsigned decimal of v at out, no padding; returns the end. Up to three digits (every
+ * angle) without a loop. */
+static inline char *put_u64(char *out, uint64_t v) {
+  if (v < 10) {
+    *out = (char)('0' + v);
+    return out + 1;
+  }
+  if (v < 100) {
+    memcpy(out, kx_digit_pairs + 2 * v, 2);
+    return out + 2;
+  }
+  if (v < 1000) {
+    uint32_t h = (uint32_t)v / 100;
+    out[0] = (char)('0' + h);
+    memcpy(out + 1, kx_digit_pairs + 2 * ((uint32_t)v - h * 100), 2);
+    return out + 3;
+  }
+  int n = 4;
+  while (n < 20 && v >= kx_pow10[n]) n++;
+  put_fixed_width(out, v, n);
+  return out + n;
+}
+
+/* Inlined with a constant `decimals` for the common 6, so the divisions are by constants. */
+static inline __attribute__((always_inline)) size_t fixed_impl(double v, int decimals,
+                                                               char *out) {
   double a = fabs(v);
   /* the scaled value must fit a uint64 (with margin for the rounding carry) */
   if (!(a < 9.0e18 / (double)kx_pow10[decimals]))
     return (size_t)snprintf(out, KX_FMT_MAX, "%.*f", decimals, v);
-
   char *p = out;
   if (signbit(v)) *p++ = '-';
-  char digits[24];
-  int nd = u64_digits(scaled_round(a, decimals), decimals + 1, digits);
-  memcpy(p, digits, (size_t)(nd - decimals));
-  p += nd - decimals;
+  uint64_t q = scaled_round(a, decimals), unit = kx_pow10[decimals];
+  uint64_t ip = q / unit;
+  p = put_u64(p, ip);
   if (decimals > 0) {
     *p++ = '.';
-    memcpy(p, digits + nd - decimals, (size_t)decimals);
+    put_fixed_width(p, q - ip * unit, decimals);
     p += decimals;
   }
   *p = '\0';
   return (size_t)(p - out);
+}
+
+size_t kx_fmt_fixed(double v, int decimals, char *out) {
+  if (decimals == 6) return fixed_impl(v, 6, out);
+  if (decimals < 0) decimals = 0;
+  if (decimals > 9) decimals = 9;
+  return fixed_impl(v, decimals, out);
 }
 
 /* Fixed notation from 10^KX_SIG_MIN_EXP up; below, and from 10^digits up, printf's %g. */
@@ -148,7 +170,8 @@ size_t kx_fmt_sig(double v, int digits, char *out) {
     return (size_t)snprintf(out, KX_FMT_SIG_MAX, "%.*g", digits, v);
 
   char dig[24];
-  int nd = u64_digits(q, digits, dig);
+  int nd = digits; /* 10^(digits-1) <= q < 10^digits */
+  put_fixed_width(dig, q, digits);
   while (nd > 1 && dig[nd - 1] == '0') nd--; /* trailing zeros go, as %g drops them */
   char *p = out;
   if (signbit(v)) *p++ = '-';
