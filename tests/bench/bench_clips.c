@@ -116,6 +116,44 @@ int kxb_clip_smplx(const char *name, int T, kxb_clip *c, kx_error *err) {
   return 0;
 }
 
+int kxb_clip_soma77_moving(const kxb_clip *base, const char *name, kxb_clip *c,
+                           kx_error *err) {
+  kx_motion m;
+  if (kxb_clip_motion(base, &m, err) < 0) return -1;
+  const int T = m.T, J = m.J;
+  clip_init(c, name, base->source, "somaskel77");
+  float *rot = malloc(sizeof(float) * 9 * (size_t)J * (size_t)T);
+  float *root = malloc(sizeof(float) * 3 * (size_t)T);
+  char *n0 = strdup("local_rot_mats"), *n1 = strdup("root_positions");
+  if (!rot || !root || !n0 || !n1) {
+    free(rot);
+    free(root);
+    free(n0);
+    free(n1);
+    kx_motion_free(&m);
+    return kx_fail(err, KX_E_INTERNAL, "bench: out of memory");
+  }
+  for (int t = 0; t < T; t++)
+    for (int j = 0; j < J; j++) {
+      double aa[3], d[9], l[9], out[9];
+      for (int k = 0; k < 3; k++) aa[k] = 0.02 * sin(0.11 * t + 0.7 * j + 1.9 * k);
+      kx_axis_angle_to_mat3(aa, d);
+      kx_mat3_from_f32(m.local_rot_mats + ((size_t)t * J + j) * 9, l);
+      kx_mat3_mul(l, d, out);
+      kx_mat3_to_f32(out, rot + ((size_t)t * J + j) * 9);
+    }
+  memcpy(root, m.root_positions, sizeof(float) * 3 * (size_t)T);
+  c->arrays[0] = (kx_client_array){.name = n0, .dtype = "<f4", .ndim = 4,
+                                   .shape = {(uint64_t)T, (uint64_t)J, 3, 3}, .data = rot};
+  c->arrays[1] = (kx_client_array){.name = n1, .dtype = "<f4", .ndim = 2,
+                                   .shape = {(uint64_t)T, 3}, .data = root};
+  c->n_arrays = 2;
+  c->T = T;
+  c->J = J;
+  kx_motion_free(&m);
+  return 0;
+}
+
 int kxb_clip_motion(const kxb_clip *c, kx_motion *m, kx_error *err) {
   kx_export_opts opts = {.skeleton = c->skeleton, .output = "bench", .n_formats = -1};
   char *json = NULL;

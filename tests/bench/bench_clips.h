@@ -22,6 +22,11 @@ typedef struct kxb_clip {
  * the clip (played again from frame 0) when it is shorter. */
 int kxb_clip_from_example(const char *data_dir, const char *example, const char *name,
                           const char *skeleton, int T, kxb_clip *c, kx_error *err);
+/* A somaskel77 clip in which every joint moves every frame: `base`'s (a SOMA 30 clip)
+ * normalised local rotations, each turned by a small rotation that changes per frame and
+ * joint. Pushed as local_rot_mats + root_positions. (A SOMA 30 clip on 77 joints has 47
+ * hand joints at a constant pose, which the BVH exporter writes once.) */
+int kxb_clip_soma77_moving(const kxb_clip *base, const char *name, kxb_clip *c, kx_error *err);
 /* A smooth synthetic SMPL-X (smplx22) clip: local_rot_mats and root_positions. */
 int kxb_clip_smplx(const char *name, int T, kxb_clip *c, kx_error *err);
 void kxb_clip_free(kxb_clip *c);

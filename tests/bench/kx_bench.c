@@ -5,9 +5,11 @@
  *                [--requests R | --seconds S] [--depth D] [--rate R] [--pid PID]
  *                [--mem-marks] [--label L] [--clip soma150] [--formats npz,bvh]
  *
- * Prints JSON lines. Clips: soma150 and soma300 (Kimodo SOMA examples, 30 joints), g1_150
- * (Kimodo G1), smplx150 (synthetic SMPL-X). */
+ * Prints JSON lines. Clips: soma150 and soma300 (Kimodo SOMA examples, 30 joints),
+ * soma77_150 (soma150 on 77 joints with every joint moving), g1_150 (Kimodo G1), smplx150
+ * (synthetic SMPL-X). */
 #include <getopt.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -16,7 +18,24 @@
 #include "bench_e2e.h"
 #include "bench_export.h"
 
-enum { CLIP_SOMA150, CLIP_SOMA300, CLIP_G1_150, CLIP_SMPLX150, CLIP_COUNT };
+/* The export rows run on a thread of their own, as exports do on the daemon's workers: glibc
+ * gives such a thread its own malloc arena, which keeps freed blocks (the main arena hands
+ * large ones back to the kernel and faults them in again on every rep). */
+typedef struct export_job {
+  const kxb_clip *clips;
+  int n;
+  const char *out_dir, *only;
+  int reps, rc;
+  kx_error err;
+} export_job;
+
+static void *export_main(void *arg) {
+  export_job *j = arg;
+  j->rc = kxb_run_export(j->clips, j->n, j->out_dir, j->reps, j->only, stdout, &j->err);
+  return NULL;
+}
+
+enum { CLIP_SOMA150, CLIP_SOMA300, CLIP_SOMA77_150, CLIP_G1_150, CLIP_SMPLX150, CLIP_COUNT };
 
 /* The real clips: soma-01 has 150 frames and soma-05 300, g1-01 150 (cut/tiled otherwise). */
 static int load_clips(const char *data, kxb_clip *clips, kx_error *err) {
@@ -24,6 +43,7 @@ static int load_clips(const char *data, kxb_clip *clips, kx_error *err) {
                             &clips[CLIP_SOMA150], err) < 0 ||
       kxb_clip_from_example(data, "soma-05_root_path", "soma300", "somaskel30", 300,
                             &clips[CLIP_SOMA300], err) < 0 ||
+      kxb_clip_soma77_moving(&clips[CLIP_SOMA150], "soma77_150", &clips[CLIP_SOMA77_150], err) < 0 ||
       kxb_clip_from_example(data, "g1-01_single_text_prompt", "g1_150", "g1skel34", 150,
                             &clips[CLIP_G1_150], err) < 0 ||
       kxb_clip_smplx("smplx150", 150, &clips[CLIP_SMPLX150], err) < 0)
@@ -96,9 +116,16 @@ int main(int argc, char **argv) {
     if (out_dir == NULL || reps < 1) {
       usage();
       rc = 2;
-    } else if (kxb_run_export(clips, CLIP_COUNT, out_dir, reps, only, stdout, &err) < 0) {
-      fprintf(stderr, "kx_bench export: %s\n", err.message);
-      rc = 1;
+    } else {
+      export_job j = {.clips = clips, .n = CLIP_COUNT, .out_dir = out_dir, .only = only, .reps = reps};
+      pthread_t th;
+      if (pthread_create(&th, NULL, export_main, &j) != 0 || pthread_join(th, NULL) != 0) {
+        fprintf(stderr, "kx_bench export: cannot start a thread\n");
+        rc = 1;
+      } else if (j.rc < 0) {
+        fprintf(stderr, "kx_bench export: %s\n", j.err.message);
+        rc = 1;
+      }
     }
   } else if (strcmp(mode, "e2e") == 0) {
     const char *fmts[8];
