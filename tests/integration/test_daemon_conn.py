@@ -165,5 +165,58 @@ def test_requests_of_a_closed_connection_are_exported(d):
     finally:
         d1.kill()
 
+def soma_clip():
+    name = next(n for n in kxtest.examples() if kxtest.skeleton_of(n) == "somaskel30")
+    return kxtest.load_example(name)
+
+
+@R.test
+def test_refused_payloads_are_dropped_in_step(d):
+    """in one write: an export refused from its header (unknown skeleton) with a 1 MiB
+    payload, a ping carrying a 64 KiB payload, a good export, a ping: four replies in order
+    (the error with its id, the pings, the export ok), the dropped bytes counted in stats"""
+    arrays = soma_clip()
+    before = d.stats()["discarded_bytes"]
+    bad_hdr, _ = kxtest.export_request(arrays, skeleton="somaskel99", output="never", id="bad")
+    good_hdr, good_pl = kxtest.export_request(arrays, skeleton="somaskel30", output="inline",
+                                              formats=["npz"], id="good")
+    data = (kxtest.pack_frame(bad_hdr, bytes(1 << 20)) +
+            kxtest.pack_frame({"op": "ping", "id": "p1"}, bytes(64 << 10)) +
+            kxtest.pack_frame(good_hdr, good_pl) + kxtest.pack_frame({"op": "ping", "id": "p2"}))
+    with d.connect(timeout=60) as c:
+        sender = threading.Thread(target=c.send, args=(data,))
+        sender.start()
+        replies = [c.recv_reply() for _ in range(4)]
+        sender.join(60)
+    log("replies: %s" % [(r.get("id"), r.get("ok"), kxtest.reply_error(r)[0]) for r in replies])
+    check_equal([r.get("id") for r in replies], ["bad", "p1", "good", "p2"], "reply ids")
+    check_equal(kxtest.reply_error(replies[0])[0], "unknown_skeleton", "first reply's code")
+    check(all(r.get("ok") is True for r in replies[1:]), "later replies: %s", replies[1:])
+    check(not os.path.exists(d.path("never.npz")), "the refused export wrote a file")
+    dropped = d.stats()["discarded_bytes"] - before
+    log("discarded_bytes grew by %d" % dropped)
+    check_equal(dropped, (1 << 20) + (64 << 10), "payload bytes read and dropped")
+
+
+@R.test
+def test_end_inside_a_payload(d):
+    """a client that half-closes inside an accepted export's payload gets bad_frame with the
+    request's id, then end of stream; nothing is written and the budget is free again"""
+    arrays = soma_clip()
+    hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output="cut",
+                                         formats=["npz"], id="cut")
+    frame = kxtest.pack_frame(hdr, payload)
+    with d.connect(timeout=60) as c:
+        c.send(frame[: len(frame) - 1000])
+        c.sock.shutdown(socket.SHUT_WR)
+        r = c.recv_reply()
+        log("reply: %s" % r)
+        check_equal(kxtest.reply_error(r)[0], "bad_frame", "code")
+        check_equal(r.get("id"), "cut", "id")
+        check(c.is_closed(timeout=30), "the connection stayed open")
+    check(not os.path.exists(d.path("cut.npz")), "the cut export wrote a file")
+    check_equal(d.stats()["inflight_bytes"], 0, "in-flight bytes after the cut")
+
+
 if __name__ == "__main__":
     sys.exit(R.run_with_daemon(tcp=True, args=["--max-outstanding", str(MAX_OUTSTANDING)]))
