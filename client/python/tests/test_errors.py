@@ -9,7 +9,6 @@ server sending it shows that the client surfaces it like any other code (test_tr
 also sends a code from a newer daemon)."""
 import os
 import resource
-import signal
 import socket
 import subprocess
 
@@ -328,7 +327,8 @@ def test_internal_from_fake_server(fake_server):
 def test_local_errors_send_nothing(daemon):
     """what the protocol cannot carry is InvalidRequestError (a ValueError) with the code
     the daemon would give, raised before anything is sent"""
-    before = Client(unix(daemon)).stats()["requests"]
+    with Client(unix(daemon)) as c:
+        before = c.stats()["requests"]
     with Client(unix(daemon)) as c:
         cases = [
             ("bad_shape", dict(arrays=soma(extra=np.float32(3.0)))),       # 0-d array

@@ -95,7 +95,7 @@ def test_connection_reuse(daemon):
         n0 = c.stats()["connections"]
         for i in range(10):
             st = stem("reuse")
-            assert c.export(st, skeleton="somaskel30", arrays=kxtest.clip(SOMA, 5)) == \
+            assert c.export(st, kxtest.clip(SOMA, 5), skeleton="somaskel30") == \
                 [st + ".npz"]
             assert c.ping()
         n1 = c.stats()["connections"]

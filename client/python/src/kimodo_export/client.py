@@ -132,7 +132,7 @@ class Client:
             raise KimodoExportError("%s: %d replies of send_request are still to be read "
                                     "(recv_reply)" % (what, self._outstanding))
 
-    def build_export(self, output, *, arrays=None, skeleton=None, model=None, formats=None,
+    def build_export(self, output, arrays=None, *, skeleton=None, model=None, formats=None,
                      fps=30, overwrite=False, compress=False, id=None, token=None,
                      extra=None, **options):
         """The Request export() would send, built without sending (InvalidRequestError or
@@ -148,7 +148,7 @@ class Client:
 
     # ---- calls ------------------------------------------------------------------------
 
-    def export(self, output, *, arrays=None, skeleton=None, model=None, formats=None, fps=30,
+    def export(self, output, arrays=None, *, skeleton=None, model=None, formats=None, fps=30,
                overwrite=False, compress=False, **kw):
         """Exports arrays (dict name -> numpy array or torch tensor; [B,T,...] for a batch,
         [T,...] for one sample) to the stem `output`. Returns the paths the daemon wrote,
