@@ -110,7 +110,8 @@ def test_units_verify():
     conf = os.path.join(stage, "etc", "kimodo-exportd.conf")
     check_equal(svc.get("ExecStart"), ["%s --config %s" % (exe, conf)], "ExecStart")
     want = {"Type": "notify", "ExecReload": "/bin/kill -HUP $MAINPID",
-            "Restart": "on-failure", "StateDirectory": "kimodo-exportd",
+            "Restart": "on-failure", "RestartPreventExitStatus": "2",
+            "StateDirectory": "kimodo-exportd",
             "RuntimeDirectory": "kimodo-exportd", "User": "kimodo-exportd",
             "ProtectSystem": "strict", "ProtectHome": "yes", "PrivateTmp": "yes",
             "PrivateDevices": "yes", "NoNewPrivileges": "yes",
