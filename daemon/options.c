@@ -907,7 +907,8 @@ void kx_options_help(FILE *out, int man) {
   name_list(lists[1], sizeof lists[1], 0);
 
   if (man)
-    fprintf(out, ".TH KIMODO-EXPORTD 8 \"\" \"kimodo-exportd %s\" \"System Administration\"\n",
+    fprintf(out, ".TH KIMODO-EXPORTD 8 \"\" \"kimodo-exportd %s\" \"System Administration\"\n"
+            ".nh\n.ad l\n", /* flags read better unhyphenated and ragged */
             KXP_VERSION);
   else
     fputs("KIMODO-EXPORTD(8)\n", out);
