@@ -29,6 +29,46 @@
 /* Per-frame scratch in double lives on the stack; every Kimodo skeleton is far below. */
 #define KX_MOTION_MAX_JOINTS 128
 
+/* Hot-loop copies of rotation.c's products, inlined (rotation.c's are out of line in another
+ * file): the same operations in the same order, so the same bits. */
+static inline void m3_from_f32(const float *in, double *out) {
+  for (int i = 0; i < 9; i++) out[i] = (double)in[i];
+}
+
+static inline void m3_to_f32(const double *in, float *out) {
+  for (int i = 0; i < 9; i++) out[i] = (float)in[i];
+}
+
+static inline void m3_mul(const double *a, const double *b, double *out) { /* a b */
+  for (int i = 0; i < 3; i++)
+    for (int j = 0; j < 3; j++)
+      out[i * 3 + j] = a[i * 3 + 0] * b[0 * 3 + j] + a[i * 3 + 1] * b[1 * 3 + j] +
+                       a[i * 3 + 2] * b[2 * 3 + j];
+}
+
+static inline void m3_mul_tn(const double *a, const double *b, double *out) { /* aᵀ b */
+  for (int i = 0; i < 3; i++)
+    for (int j = 0; j < 3; j++)
+      out[i * 3 + j] = a[0 * 3 + i] * b[0 * 3 + j] + a[1 * 3 + i] * b[1 * 3 + j] +
+                       a[2 * 3 + i] * b[2 * 3 + j];
+}
+
+/* kx_mat3_rotation_error's two figures for the check: worst |(RᵀR - I)_ij| (NaN kept
+ * visible) and |det R - 1|. */
+static inline void m3_rotation_error(const double *m, double *ortho_err, double *det_err) {
+  double mtm[9];
+  m3_mul_tn(m, m, mtm);
+  double worst = 0.0;
+  for (int i = 0; i < 3; i++)
+    for (int j = 0; j < 3; j++) {
+      double e = fabs(mtm[i * 3 + j] - (i == j ? 1.0 : 0.0));
+      if (e > worst || isnan(e)) worst = e;
+    }
+  *ortho_err = worst;
+  *det_err = fabs(m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) +
+                  m[2] * (m[3] * m[7] - m[4] * m[6]) - 1.0);
+}
+
 /* One array's slice for the sample being normalised. */
 typedef struct src {
   const kx_array_desc *d;
@@ -179,7 +219,7 @@ static inline __attribute__((always_inline)) int check_floats(const src *s, cons
     }
     if (rot) {
       double eo, ed;
-      kx_mat3_rotation_error(r, &eo, &ed);
+      m3_rotation_error(r, &eo, &ed);
       if (eo > KX_ROTATION_TOLERANCE || ed > KX_ROTATION_TOLERANCE) {
         locate(where, sizeof where, s, sample, in, T, b);
         return kx_fail(err, KX_E_BAD_VALUES,
@@ -229,13 +269,13 @@ void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local
     float *o = global + (size_t)t * J * 9;
     for (int j = 0; j < J; j++) {
       double lj[9];
-      kx_mat3_from_f32(l + (size_t)j * 9, lj);
+      m3_from_f32(l + (size_t)j * 9, lj);
       int p = s->parents[j];
       if (p < 0)
         memcpy(g[j], lj, sizeof lj);
       else
-        kx_mat3_mul(g[p], lj, g[j]);
-      kx_mat3_to_f32(g[j], o + (size_t)j * 9);
+        m3_mul(g[p], lj, g[j]);
+      m3_to_f32(g[j], o + (size_t)j * 9);
     }
   }
 }
@@ -248,15 +288,15 @@ void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *globa
     float *o = local + (size_t)t * J * 9;
     for (int j = 0; j < J; j++) {
       double gj[9], gp[9], lj[9];
-      kx_mat3_from_f32(g + (size_t)j * 9, gj);
+      m3_from_f32(g + (size_t)j * 9, gj);
       int p = s->parents[j];
       if (p < 0) {
         memcpy(lj, gj, sizeof lj);
       } else {
-        kx_mat3_from_f32(g + (size_t)p * 9, gp);
-        kx_mat3_mul_tn(gp, gj, lj);
+        m3_from_f32(g + (size_t)p * 9, gp);
+        m3_mul_tn(gp, gj, lj);
       }
-      kx_mat3_to_f32(lj, o + (size_t)j * 9);
+      m3_to_f32(lj, o + (size_t)j * 9);
     }
   }
 }
@@ -279,10 +319,10 @@ void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float 
         for (int c = 0; c < 3; c++)
           p[j][c] = root ? (double)root[(size_t)t * 3 + c] : s->neutral_joints[j][c];
       } else {
-        double gp[9], d[3];
-        kx_mat3_from_f32(g + (size_t)par * 9, gp);
-        kx_mat3_vec(gp, off[j], d);
-        for (int c = 0; c < 3; c++) p[j][c] = p[par][c] + d[c];
+        const float *gp = g + (size_t)par * 9; /* kx_mat3_vec's sums, on the float32 G */
+        for (int c = 0; c < 3; c++)
+          p[j][c] = p[par][c] + ((double)gp[c * 3 + 0] * off[j][0] + (double)gp[c * 3 + 1] * off[j][1] +
+                                 (double)gp[c * 3 + 2] * off[j][2]);
       }
       for (int c = 0; c < 3; c++) o[(size_t)j * 3 + c] = (float)p[j][c];
     }
@@ -354,22 +394,31 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
   m->global_rot_mats = alloc_array((size_t)T * J * 9, sizeof(float));
   m->posed_joints = alloc_array((size_t)T * J * 3, sizeof(float));
   if (!m->local_rot_mats || !m->global_rot_mats || !m->posed_joints) return -1;
-  float *derived = NULL; /* [T,30,3,3] locals from the globals, only without local_rot_mats */
-  if (!s_local) {
-    derived = alloc_array((size_t)T * Jin * 9, sizeof(float));
-    if (!derived) return -1;
-    kx_motion_local_from_global(in, T, s_global->f32, derived);
-  }
-  const float *l30 = s_local ? s_local->f32 : derived;
   for (int t = 0; t < T; t++) {
     float *l77 = m->local_rot_mats + (size_t)t * J * 9;
     memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
+    if (s_local) {
+      const float *l30 = s_local->f32 + (size_t)t * Jin * 9;
+      for (int j = 0; j < Jin; j++)
+        memcpy(l77 + (size_t)in->index_in_somaskel77[j] * 9, l30 + (size_t)j * 9,
+               9 * sizeof(float));
+      continue;
+    }
+    /* kx_motion_local_from_global on this frame, each result straight into its slot */
+    const float *g30 = s_global->f32 + (size_t)t * Jin * 9;
     for (int j = 0; j < Jin; j++) {
-      memcpy(l77 + (size_t)in->index_in_somaskel77[j] * 9, l30 + ((size_t)t * Jin + j) * 9,
-             9 * sizeof(float));
+      double gj[9], gp[9], lj[9];
+      m3_from_f32(g30 + (size_t)j * 9, gj);
+      int p = in->parents[j];
+      if (p < 0) {
+        memcpy(lj, gj, sizeof lj);
+      } else {
+        m3_from_f32(g30 + (size_t)p * 9, gp);
+        m3_mul_tn(gp, gj, lj);
+      }
+      m3_to_f32(lj, l77 + (size_t)in->index_in_somaskel77[j] * 9);
     }
   }
-  free(derived);
   kx_motion_global_from_local(s77, T, m->local_rot_mats, m->global_rot_mats);
   kx_motion_fk(s77, T, m->global_rot_mats, m->root_positions, m->posed_joints);
   return 0;
