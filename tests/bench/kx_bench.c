@@ -1,6 +1,6 @@
 /* kx_bench: the benchmark program behind tests/bench/run.py (which prints the table).
  *
- *   kx_bench export --data DIR --out DIR [--reps N] [--only LABEL]
+ *   kx_bench export --data DIR --out DIR [--reps N] [--only LABEL] [--clip NAME]
  *   kx_bench e2e --data DIR (--unix PATH | --tcp HOST:PORT) --clients N
  *                [--requests R | --seconds S] [--depth D] [--rate R] [--pid PID]
  *                [--mem-marks] [--label L] [--clip soma150] [--formats npz,bvh]
@@ -53,7 +53,7 @@ static int load_clips(const char *data, kxb_clip *clips, kx_error *err) {
 
 static void usage(void) {
   fprintf(stderr,
-          "usage: kx_bench export --data DIR --out DIR [--reps N] [--only LABEL]\n"
+          "usage: kx_bench export --data DIR --out DIR [--reps N] [--only LABEL] [--clip NAME]\n"
           "       kx_bench e2e --data DIR (--unix PATH | --tcp HOST:PORT) --clients N\n"
           "                [--requests R | --seconds S] [--depth D] [--rate R] [--pid PID]\n"
           "                [--mem-marks] [--label L] [--clip NAME] [--formats a,b]\n");
@@ -69,7 +69,7 @@ int main(int argc, char **argv) {
   const char *out_dir = NULL, *only = NULL, *clip_name = "soma150";
   char formats_buf[128] = "npz,bvh";
   kxb_e2e_cfg e = {.label = "run", .clients = 1, .depth = 1, .ring = 8, .warmup = 2};
-  int reps = 21;
+  int reps = 21, clip_given = 0;
   static const struct option opts[] = {
       {"data", required_argument, NULL, 'd'},     {"out", required_argument, NULL, 'o'},
       {"reps", required_argument, NULL, 'r'},     {"only", required_argument, NULL, 'O'},
@@ -98,7 +98,7 @@ int main(int argc, char **argv) {
       case 'p': e.pid = atoi(optarg); break;
       case 'm': e.mem_marks = 1; break;
       case 'l': e.label = optarg; break;
-      case 'C': clip_name = optarg; break;
+      case 'C': clip_name = optarg; clip_given = 1; break;
       case 'f': snprintf(formats_buf, sizeof formats_buf, "%s", optarg); break;
       case 'w': e.warmup = atoi(optarg); break;
       default: usage(); return 2;
@@ -118,6 +118,8 @@ int main(int argc, char **argv) {
       rc = 2;
     } else {
       export_job j = {.clips = clips, .n = CLIP_COUNT, .out_dir = out_dir, .only = only, .reps = reps};
+      for (int i = 0; clip_given && i < CLIP_COUNT; i++)
+        if (strcmp(clips[i].name, clip_name) == 0) j.clips = &clips[i], j.n = 1;
       pthread_t th;
       if (pthread_create(&th, NULL, export_main, &j) != 0 || pthread_join(th, NULL) != 0) {
         fprintf(stderr, "kx_bench export: cannot start a thread\n");
