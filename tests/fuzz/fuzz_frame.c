@@ -1,13 +1,15 @@
 /* libFuzzer target: the frame decoder and the header validator, as a connection uses them.
  *
- * Input: byte 0 picks the decoder limits and whether payload bytes go through
- * kx_decoder_direct/advance (as the daemon reads them) or kx_decoder_feed; byte 1 seeds the
- * chunk sizes the stream is cut into; the rest is the byte stream of a connection. Every
- * complete frame must equal the bytes it came from, is parsed with kx_request_parse, and gets
- * the reply the daemon would build (error reply with the echoed id, a ping reply, the
- * unauthorized reply after the token compare); every reply is decoded again and checked
- * (valid UTF-8 JSON, id echoed, code known). A parsed export is checked against the
- * guarantees kxp.h makes (arrays inside the payload, no overlaps, shapes of the skeleton). */
+ * Input: byte 0 picks the decoder limits (bits 0-1), whether payload bytes go through
+ * kx_decoder_direct/advance as the daemon reads them (bit 2) or kx_decoder_feed, and the
+ * daemon's header-first mode (bit 3: each header is judged before its payload is kept, cut
+ * to the bytes its arrays use, or dropped); byte 1 seeds the chunk sizes the stream is cut
+ * into; the rest is the byte stream of a connection. Every frame taken must equal the bytes
+ * it came from, and every header is parsed with kx_request_parse and gets the reply the
+ * daemon would build (error reply with the echoed id, a ping reply, the unauthorized reply
+ * after the token compare); every reply is decoded again and checked (valid UTF-8 JSON, id
+ * echoed, code known). A parsed export is checked against the guarantees kxp.h makes
+ * (arrays inside the payload, no overlaps, shapes of the skeleton). */
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -92,16 +94,19 @@ static void check_export(const kx_request *req, uint64_t payload_len) {
   }
 }
 
-static void handle_frame(const kx_frame *f) {
-  FUZZ_CHECK(f->header != NULL && f->header[f->header_len] == '\0');
+/* Parses a complete header and builds the reply the daemon would send. Returns how many
+ * payload bytes the daemon would keep for it: the end of its last non-empty array for an
+ * admitted export, -1 for a frame whose payload is dropped (refused, ping, stats). */
+static int64_t judge_header(const char *header, uint32_t header_len, uint64_t payload_len) {
+  FUZZ_CHECK(header != NULL && header[header_len] == '\0');
   static kx_request req; /* large; the target runs on one thread */
   kx_error err;
   kx_error_clear(&err);
-  if (kx_request_parse(f->header, f->header_len, f->payload_len, &req, &err) < 0) {
+  if (kx_request_parse(header, header_len, payload_len, &req, &err) < 0) {
     FUZZ_CHECK(!req.has_id || fuzz_utf8_valid((const uint8_t *)req.id, strlen(req.id)));
     FUZZ_CHECK(err.code != KX_E_INTERNAL); /* for bugs and out of memory only */
     fuzz_error_reply(&req, &err);
-    return;
+    return -1;
   }
   if (req.has_id)
     FUZZ_CHECK(fuzz_utf8_valid((const uint8_t *)req.id, strlen(req.id)));
@@ -117,19 +122,45 @@ static void handle_frame(const kx_frame *f) {
     size_t len;
     FUZZ_CHECK(kx_reply_end(o, &buf, &len) == 0);
     fuzz_check_reply(buf, len, id, 1, NULL);
-    break;
+    return -1;
   }
-  case KX_OP_EXPORT:
-    check_export(&req, f->payload_len);
+  case KX_OP_EXPORT: {
+    check_export(&req, payload_len);
     if (!req.has_token || !kx_token_equal(req.token, "s3cret")) {
       kx_fail(&err, KX_E_UNAUTHORIZED,
               req.has_token ? "token: wrong token" : "token: required by this daemon");
       fuzz_error_reply(&req, &err);
+      return -1;
     }
-    break;
+    uint64_t keep = 0;
+    for (int i = 0; i < req.n_arrays; i++)
+      if (req.arrays[i].nbytes > 0 && req.arrays[i].offset + req.arrays[i].nbytes > keep)
+        keep = req.arrays[i].offset + req.arrays[i].nbytes;
+    FUZZ_CHECK(keep <= payload_len);
+    return (int64_t)keep;
+  }
   default:
     FUZZ_CHECK(!"unknown op accepted");
   }
+  return -1;
+}
+
+/* The frame just taken: exactly the bytes it was decoded from (its payload cut to `keep`
+ * in header-first mode). */
+static void check_taken(const kx_decoder *d, const kx_frame *f, const uint8_t *at,
+                        uint64_t wire_payload, int64_t keep) {
+  FUZZ_CHECK(f->header != NULL && f->header[f->header_len] == '\0');
+  FUZZ_CHECK(f->header_len <= d->max_header && wire_payload <= d->max_payload);
+  if (keep >= 0)
+    FUZZ_CHECK(f->payload_len == (uint64_t)keep);
+  else
+    FUZZ_CHECK(f->payload_len == wire_payload);
+  uint8_t prefix[KXP_PREFIX_LEN];
+  kx_frame_prefix_encode(prefix, f->header_len, wire_payload);
+  FUZZ_CHECK(memcmp(prefix, at, KXP_PREFIX_LEN) == 0);
+  FUZZ_CHECK(memcmp(f->header, at + KXP_PREFIX_LEN, f->header_len) == 0);
+  FUZZ_CHECK(f->payload_len == 0 ||
+             memcmp(f->payload, at + KXP_PREFIX_LEN + f->header_len, f->payload_len) == 0);
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
@@ -143,7 +174,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   kx_decoder d;
   kx_decoder_init(&d, limits[mode & 3].max_header, limits[mode & 3].max_payload);
   const int direct = (mode & 4) != 0;
+  /* bit 3: the daemon's header-first mode (judge the header, then keep or drop the payload) */
+  const int header_first = (mode & 8) != 0;
+  if (header_first)
+    kx_decoder_header_first(&d);
   size_t pos = 0, frame_start = 0;
+  uint64_t frames = 0, wire_payload = 0, frame_end = 0;
+  int64_t keep = -1;   /* header-first: payload bytes kept for the frame under way */
+  int judged = 0;      /* header-first: the frame under way had its header judged */
   while (pos < size) {
     size_t chunk = next_chunk(&rng, size - pos);
     uint8_t *dst = NULL;
@@ -161,28 +199,61 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
       size_t used = 0;
       rc = kx_decoder_feed(&d, data + pos, chunk, &used, &err);
       FUZZ_CHECK(used <= chunk);
-      FUZZ_CHECK(rc != 0 || used == chunk);
+      /* feed stops early only with a result, or at the end of a dropped frame */
+      FUZZ_CHECK(rc != 0 || used == chunk || (header_first && d.frames == frames + 1));
       pos += used;
     }
-    if (rc == 1) {
+    if (judged)
+      FUZZ_CHECK(pos <= frame_end); /* nothing of the next frame is taken with this one */
+    if (rc == 2) {
+      /* header-first: a complete header, nothing allocated for the payload yet */
+      FUZZ_CHECK(header_first && d.state == KX_DEC_HEADER_READY && d.cur.payload == NULL);
+      FUZZ_CHECK(kx_decoder_frame_bytes(&d) == pos - frame_start);
+      FUZZ_CHECK(memcmp(d.cur.header, data + frame_start + KXP_PREFIX_LEN, d.cur.header_len) == 0);
+      size_t again = 1;
+      FUZZ_CHECK(kx_decoder_feed(&d, data + pos, size - pos, &again, &err) == 2 && again == 0);
+      wire_payload = d.cur.payload_len;
+      frame_end = frame_start + KXP_PREFIX_LEN + d.cur.header_len + wire_payload;
+      judged = 1;
+      keep = judge_header(d.cur.header, d.cur.header_len, wire_payload);
+      if (keep >= 0) {
+        FUZZ_CHECK(kx_decoder_accept(&d, (uint64_t)keep, &err) == 0);
+      } else {
+        kx_decoder_discard(&d);
+        FUZZ_CHECK(d.cur.header == NULL);
+      }
+      if (d.frames == frames + 1) { /* an empty payload dropped: the frame is over */
+        FUZZ_CHECK(d.state == KX_DEC_PREFIX && !kx_decoder_partial(&d));
+        frames++;
+        frame_start = pos;
+        judged = 0;
+      }
+      continue;
+    }
+    if (rc == 0 && header_first && d.frames == frames + 1) {
+      /* a dropped payload ran to its end */
+      FUZZ_CHECK(judged && pos == frame_end && keep < 0 && !kx_decoder_partial(&d));
+      frames++;
+      frame_start = pos;
+      judged = 0;
+    } else if (rc == 0) {
+      FUZZ_CHECK(d.frames == frames);
+      if (d.state != KX_DEC_DONE) /* (DONE counts the kept payload, not the dropped tail) */
+        FUZZ_CHECK(kx_decoder_frame_bytes(&d) == pos - frame_start);
+    } else if (rc == 1) {
       FUZZ_CHECK(kx_decoder_partial(&d));
       kx_frame f;
+      if (!header_first)
+        wire_payload = d.cur.payload_len;
       kx_decoder_take(&d, &f);
-      FUZZ_CHECK(!kx_decoder_partial(&d));
-      /* the frame is exactly the bytes it was decoded from */
-      uint64_t flen = KXP_PREFIX_LEN + (uint64_t)f.header_len + f.payload_len;
-      FUZZ_CHECK(flen == pos - frame_start);
-      uint8_t prefix[KXP_PREFIX_LEN];
-      kx_frame_prefix_encode(prefix, f.header_len, f.payload_len);
-      FUZZ_CHECK(memcmp(prefix, data + frame_start, KXP_PREFIX_LEN) == 0);
-      FUZZ_CHECK(memcmp(f.header, data + frame_start + KXP_PREFIX_LEN, f.header_len) == 0);
-      FUZZ_CHECK(f.payload_len == 0 ||
-                 memcmp(f.payload, data + frame_start + KXP_PREFIX_LEN + f.header_len,
-                        f.payload_len) == 0);
-      FUZZ_CHECK(f.header_len <= d.max_header && f.payload_len <= d.max_payload);
-      handle_frame(&f);
+      FUZZ_CHECK(!kx_decoder_partial(&d) && d.frames == ++frames);
+      FUZZ_CHECK(KXP_PREFIX_LEN + (uint64_t)f.header_len + wire_payload == pos - frame_start);
+      check_taken(&d, &f, data + frame_start, wire_payload, header_first ? keep : -1);
+      if (!header_first)
+        judge_header(f.header, f.header_len, f.payload_len);
       kx_frame_free(&f);
       frame_start = pos;
+      judged = 0;
     } else if (rc < 0) {
       /* a frame error: one reply without id, then the connection closes */
       FUZZ_CHECK(err.code == KX_E_BAD_FRAME || err.code == KX_E_TOO_LARGE);

@@ -280,6 +280,15 @@ def frame_corpus():
     for name in ("pipelined", "export_token_then_ping", "export_batch_no_token", "ping"):
         for mode, seed in ((0x00, 0x01), (0x01, 0x77), (0x02, 0x10), (0x03, 0xC3), (0x07, 0x99)):
             out["%s_m%d" % (name, mode)] = bytes([mode, seed]) + streams[name]
+    # header-first mode (bit 3), as the daemon reads: headers judged, payloads kept or dropped
+    hf = b"".join(streams[k] for k in ("export_token_then_ping", "export_batch_no_token",
+                                       "hdr_overlap", "pipelined"))
+    ping_payload = frame({"op": "ping", "id": "pp"}, b"dropped payload")
+    for mode, seed in ((0x08, 0x05), (0x0C, 0x3A), (0x0C, 0xF0), (0x09, 0x11), (0x0A, 0x42)):
+        out["header_first_m%d_%02x" % (mode, seed)] = bytes([mode, seed]) + hf + ping_payload
+    h, p = motion_seeds()["soma30_global"]
+    h = dict(h, token="s3cret")
+    out["header_first_tail_dropped"] = bytes([0x0C, 0x07]) + frame(h, p + b"\x55" * 300) + streams["ping"]
     return out
 
 
