@@ -31,12 +31,17 @@
 
 /* Hot-loop copies of rotation.c's products, inlined (rotation.c's are out of line in another
  * file): the same operations in the same order, so the same bits. */
+/* written out: -O2 neither unrolls nor vectorises a 9-step loop */
 static inline void m3_from_f32(const float *in, double *out) {
-  for (int i = 0; i < 9; i++) out[i] = (double)in[i];
+  out[0] = in[0], out[1] = in[1], out[2] = in[2];
+  out[3] = in[3], out[4] = in[4], out[5] = in[5];
+  out[6] = in[6], out[7] = in[7], out[8] = in[8];
 }
 
 static inline void m3_to_f32(const double *in, float *out) {
-  for (int i = 0; i < 9; i++) out[i] = (float)in[i];
+  out[0] = (float)in[0], out[1] = (float)in[1], out[2] = (float)in[2];
+  out[3] = (float)in[3], out[4] = (float)in[4], out[5] = (float)in[5];
+  out[6] = (float)in[6], out[7] = (float)in[7], out[8] = (float)in[8];
 }
 
 static inline void m3_mul(const double *a, const double *b, double *out) { /* a b */
