@@ -173,19 +173,35 @@ static size_t frame_text_max(int J) {
   return sizeof bvh_root_zeros + 3 * (KX_FMT_MAX + 1) + (size_t)J * BVH_JOINT_TEXT_MAX;
 }
 
-/* out = a·b with a float32 (the motion's local rotation), b double. */
+/* out = a·b with a float32 (the motion's local rotation), b double. Written out: -O2
+ * neither unrolls nor vectorises 3-step loops. */
 static inline void mul_f32_d(const float *a, const double *b, double *out) {
-  for (int i = 0; i < 3; i++) {
-    const double a0 = a[i * 3], a1 = a[i * 3 + 1], a2 = a[i * 3 + 2];
-    for (int j = 0; j < 3; j++) out[i * 3 + j] = a0 * b[j] + a1 * b[3 + j] + a2 * b[6 + j];
-  }
+#define KX_ROW(i)                                                                   \
+  do {                                                                              \
+    const double a0 = a[i * 3], a1 = a[i * 3 + 1], a2 = a[i * 3 + 2];               \
+    out[i * 3 + 0] = a0 * b[0] + a1 * b[3] + a2 * b[6];                             \
+    out[i * 3 + 1] = a0 * b[1] + a1 * b[4] + a2 * b[7];                             \
+    out[i * 3 + 2] = a0 * b[2] + a1 * b[5] + a2 * b[8];                             \
+  } while (0)
+  KX_ROW(0);
+  KX_ROW(1);
+  KX_ROW(2);
+#undef KX_ROW
 }
 
 /* out = aᵀ·b */
 static inline void mul_tn(const double *a, const double *b, double *out) {
-  for (int i = 0; i < 3; i++)
-    for (int j = 0; j < 3; j++)
-      out[i * 3 + j] = a[i] * b[j] + a[3 + i] * b[3 + j] + a[6 + i] * b[6 + j];
+#define KX_ROW(i)                                                                   \
+  do {                                                                              \
+    const double a0 = a[i], a1 = a[3 + i], a2 = a[6 + i];                           \
+    out[i * 3 + 0] = a0 * b[0] + a1 * b[3] + a2 * b[6];                             \
+    out[i * 3 + 1] = a0 * b[1] + a1 * b[4] + a2 * b[7];                             \
+    out[i * 3 + 2] = a0 * b[2] + a1 * b[5] + a2 * b[8];                             \
+  } while (0)
+  KX_ROW(0);
+  KX_ROW(1);
+  KX_ROW(2);
+#undef KX_ROW
 }
 
 /* One joint's three angles, each followed by a space; returns the text length, or -1 when
