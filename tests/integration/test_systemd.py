@@ -490,6 +490,10 @@ def test_syscalls_within_filter():
     if shutil.which("strace") is None:
         log("strace is not installed: this check did not run")
         return
+    if subprocess.run(["strace", "-qq", "-o", "/dev/null", "true"], stdout=subprocess.DEVNULL,
+                      stderr=subprocess.DEVNULL, timeout=60).returncode != 0:
+        log("strace cannot trace here (ptrace not permitted): this check did not run")
+        return
     if sanitized():
         log("sanitizer build: its runtime's own system calls are not the service's; checked in "
             "the plain build only")
