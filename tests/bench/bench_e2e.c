@@ -178,7 +178,7 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
     th[i].index = i;
     pthread_create(&tid[i], NULL, client_main, &th[i]);
   }
-  mem_mark marks[4] = {{0}};
+  mem_mark marks[5] = {{0}};
   int n_marks = 0;
   pthread_barrier_wait(&sh.start); /* every client connected and warmed up */
   if (cfg->mem_marks && cfg->pid > 0) {
@@ -190,8 +190,9 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
   pthread_barrier_wait(&sh.go);
   double t_start = sh.t0;
   if (cfg->requests > 0) {
-    long want[2] = {cfg->requests / 100, cfg->requests / 2};
-    for (int k = 0; cfg->mem_marks && cfg->pid > 0 && k < 2; k++) {
+    /* start, middle, end (while the last clients are still busy) */
+    long want[3] = {cfg->requests / 100, cfg->requests / 2, cfg->requests - cfg->requests / 200};
+    for (int k = 0; cfg->mem_marks && cfg->pid > 0 && k < 3; k++) {
       while (atomic_load(&sh.done) < want[k]) {
         struct timespec ts = {0, 200000};
         nanosleep(&ts, NULL);

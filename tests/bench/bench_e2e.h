@@ -17,7 +17,8 @@ typedef struct kxb_e2e_cfg {
   double seconds;
   double rate;             /* total requests/s, paced per client (depth 1); 0: closed loop */
   int pid;                 /* the daemon, for CPU and memory readings; 0: none */
-  int mem_marks;           /* read VmRSS/VmHWM at 1%, 50% and 100% of `requests` */
+  int mem_marks;           /* read VmRSS/VmHWM after warm-up, at 1%, 50%, 99.5% of
+                              `requests` and once all replies are in */
   int ring;                /* output stems per client, reused with overwrite */
   int warmup;              /* requests per client before the clock starts */
   const kxb_clip *clip;
