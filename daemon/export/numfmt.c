@@ -66,6 +66,16 @@ static inline uint64_t scaled_round(double a, int d) {
 
 /* Exactly `n` digits of v < 10^n at out, zero padded. */
 static inline void put_fixed_width(char *out, uint64_t v, int n) {
+  if (n == 9) { /* the CSV's significant digits: one digit and four pairs */
+    uint32_t w = (uint32_t)v, a = w / 100000000, r = w - a * 100000000;
+    uint32_t hi = r / 10000, lo = r - hi * 10000, h1 = hi / 100, l1 = lo / 100;
+    out[0] = (char)('0' + a);
+    memcpy(out + 1, kx_digit_pairs + 2 * h1, 2);
+    memcpy(out + 3, kx_digit_pairs + 2 * (hi - h1 * 100), 2);
+    memcpy(out + 5, kx_digit_pairs + 2 * l1, 2);
+    memcpy(out + 7, kx_digit_pairs + 2 * (lo - l1 * 100), 2);
+    return;
+  }
   if (n == 6) { /* the BVH's decimals: three pairs, 32-bit divisions by constants */
     uint32_t w = (uint32_t)v, a = w / 10000, r = w - a * 10000, b = r / 100;
     memcpy(out, kx_digit_pairs + 2 * a, 2);
@@ -150,9 +160,12 @@ size_t kx_fmt_sig(double v, int digits, char *out) {
   int x = 0, found = 0;
   uint64_t q = 0;
   if (isfinite(a) && a >= 1e-7 && a < (double)kx_pow10[digits]) {
-    int e2;
-    frexp(a, &e2); /* 2^(e2-1) <= a < 2^e2 */
-    x = (int)floor((double)(e2 - 1) * 0.30102999566398120); /* exact or one low */
+    uint64_t bits;
+    memcpy(&bits, &a, sizeof bits); /* a >= 1e-7 is normal: 2^(e2-1) <= a < 2^e2 */
+    int e2 = (int)((bits >> 52) & 0x7ff) - 1022;
+    /* floor((e2 - 1)·log10 2) as 78913 / 2^18 (exact for these exponents; an arithmetic
+     * shift floors negatives): exact or one low for x */
+    x = ((e2 - 1) * 78913) >> 18;
     /* at most: one step up for the estimate, one for a carry to the next power of ten */
     for (int tries = 0; tries < 3 && !found; tries++) {
       int d = digits - 1 - x;
