@@ -117,10 +117,17 @@ class Sender(threading.Thread):
 @R.test
 def test_idle_timeout_closes_only_idle_connections():
     """--idle-timeout 1: idle connections (Unix, TCP, one after its reply) are closed and
-    logged; one pinging every 0.1 s, one halfway through sending a frame, and one whose
-    export runs longer than the timeout stay open and are served"""
+    logged; one pinging every 0.05 s, one halfway through sending a frame, one whose export
+    runs for over a second, and one whose export waits (for the --max-inflight budget) for
+    longer than the timeout stay open and are served"""
     name, arrays = soma_clip()
-    d = kxtest.Daemon(tcp=True, args=["--idle-timeout", "1", "--workers", "1"])
+    # built first: a busy Python thread must not be starved while a big frame is assembled
+    long_hdr, long_payload = kxtest.export_request(tiled(arrays, 100), skeleton="somaskel30",
+                                                   output="long", formats=["npz", "bvh"],
+                                                   id="long")
+    long_frame = kxtest.pack_frame(long_hdr, long_payload)
+    d = kxtest.Daemon(tcp=True, args=["--idle-timeout", "1", "--workers", "1",
+                                      "--max-inflight", "256K"])
     try:
         d.start()
         idle_u = d.connect(timeout=60)
@@ -142,29 +149,33 @@ def test_idle_timeout_closes_only_idle_connections():
                         r = c.request({"op": "ping", "id": "b%d" % i})
                         (busy_replies if r.get("id") == "b%d" % i else busy_errors).append(r)
                         i += 1
-                        time.sleep(0.1)
+                        time.sleep(0.05)
             except Exception as e:  # a close shows here
                 busy_errors.append(repr(e))
         bt = threading.Thread(target=busy, daemon=True)
         bt.start()
 
-        # an export that runs longer than the timeout (grown until it does)
+        # an export that runs longer than the timeout: its connection is not idle meanwhile
         long_c = d.connect(timeout=300)
-        reps, elapsed = 100, 0.0
-        for attempt in range(3):
-            hdr, payload = kxtest.export_request(tiled(arrays, reps), skeleton="somaskel30",
-                                                 output="long/%d" % attempt,
-                                                 formats=["npz", "bvh"], id="long%d" % attempt)
-            r = long_c.request(hdr, payload)
-            check(r.get("ok") is True, "the long export failed: %s", r)
-            elapsed = r.get("elapsed_ms", 0) / 1000.0
-            log("long export of %d frames: %.2f s on a connection with --idle-timeout 1"
-                % (reps * 150, elapsed))
-            if elapsed > 1.5:
-                break
-            reps *= 2
-        check(long_c.request({"op": "ping", "id": "after-long"}).get("id") == "after-long",
-              "the connection of the long export no longer serves")
+        long_c.send(long_frame)
+        r = long_c.recv_reply()
+        check(r.get("ok") is True and r.get("id") == "long", "the long export: %s", r)
+        log("long export of %d frames: %.2f s on a connection with --idle-timeout 1, answered"
+            % (100 * 150, r.get("elapsed_ms", 0) / 1000.0))
+        # an export left waiting: a holder keeps the budget with a half-sent payload
+        hhdr, hpl = kxtest.export_request(arrays, skeleton="somaskel30", output="holder",
+                                          formats=["npz"], id="holder")
+        hframe = kxtest.pack_frame(hhdr, hpl)
+        holder = d.connect(timeout=120)
+        holder.send(hframe[:-1000])
+        stats_when(d, lambda s: s.get("inflight_bytes") == len(hpl), "the holder's budget")
+        whdr, wpl = kxtest.export_request(arrays, skeleton="somaskel30", output="waiter",
+                                          formats=["npz"], id="waiter")
+        waiter = d.connect(timeout=120)
+        wframe = kxtest.pack_frame(whdr, wpl)
+        t_wait = time.monotonic()
+        wsend = Sender(waiter, wframe)
+        stats_when(d, lambda s: s.get("inflight_waiting") == 1, "the export to wait")
 
         for what, c in (("idle unix", idle_u), ("idle tcp", idle_t), ("idle after a reply", used)):
             check(c.is_closed(timeout=30), "%s connection not closed within 30 s", what)
@@ -175,6 +186,15 @@ def test_idle_timeout_closes_only_idle_connections():
         check_equal(partial.recv_reply().get("id"), "partial", "reply to the completed frame")
         log("connection with a half-sent frame: kept open, served once completed")
         time.sleep(1.5)  # the busy client keeps going past another timeout period
+        check(no_reply_yet(waiter, 0.2), "the waiting export's connection was closed or "
+              "answered while the budget was held")
+        holder.send(hframe[-1000:])
+        for c, rid in ((holder, "holder"), (waiter, "waiter")):
+            r = c.recv_reply()
+            check(r.get("ok") is True and r.get("id") == rid, "%s: %s", rid, r)
+        wsend.join(60)
+        log("export that waited %.1f s for the budget (--idle-timeout 1): kept open, then "
+            "written" % (time.monotonic() - t_wait))
         stop.set()
         bt.join(60)
         check(not busy_errors, "the busy connection failed: %s", busy_errors[:3])
@@ -185,7 +205,7 @@ def test_idle_timeout_closes_only_idle_connections():
         check(len(lines) >= 3, "expected at least 3 idle-timeout log lines:\n%s", d.log())
         st = d.stats()
         check(st.get("idle_timeouts", 0) >= 3, "stats idle_timeouts %s", st.get("idle_timeouts"))
-        for c in (idle_u, idle_t, used, partial, long_c):
+        for c in (idle_u, idle_t, used, partial, long_c, holder, waiter):
             c.close()
         d.stop()
     finally:
@@ -301,49 +321,53 @@ def test_slow_senders_closed_others_served():
 
 @R.test
 def test_frame_clock_stops_while_waiting_for_budget():
-    """--frame-timeout 1, --max-inflight 1M, one worker: a 21 MB export (over the budget,
-    admitted because nothing else is in flight) runs for longer than the timeout while a
-    second export's header waits for the budget; that waiting is the daemon's doing, so the
-    second export is not timed out and both succeed"""
+    """--frame-timeout 2, --max-inflight 256K: H1 holds the budget with a half-sent export;
+    H2 and then W queue for it; H1 times out, H2 gets the budget, holds it and times out too,
+    then W runs: W waited far longer than the timeout, but that waiting was the daemon's
+    doing, so W is not timed out and succeeds (and H2, which also waited, got its full
+    timeout after the wait)"""
     name, arrays = soma_clip()
-    d = kxtest.Daemon(args=["--frame-timeout", "1", "--max-inflight", "1M", "--workers", "1"])
+    d = kxtest.Daemon(args=["--frame-timeout", "2", "--max-inflight", "256K"])
     try:
         d.start()
-        big = tiled(arrays, 100)
-        hdr, payload = kxtest.export_request(big, skeleton="somaskel30", output="big",
-                                             formats=["npz", "bvh"], id="big")
-        a = d.connect(timeout=300)
-        sa = Sender(a, kxtest.pack_frame(hdr, payload))
-        stats_when(d, lambda s: s.get("inflight_bytes", 0) == len(payload),
-                   "the big export to be admitted")
-        sa.join(120)
-        check(sa.error is None, "sending the big export: %s", sa.error)
-        whdr, wpayload = kxtest.export_request(arrays, skeleton="somaskel30", output="waiter",
-                                               formats=["npz"], id="waiter")
-        w = d.connect(timeout=300)
+        frames = {}
+        for rid in ("h1", "h2", "w"):
+            hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output=rid,
+                                                 formats=["npz"], id=rid)
+            frames[rid] = (kxtest.pack_frame(hdr, payload), len(payload))
+        conns = {rid: d.connect(timeout=120) for rid in frames}
+        cut = lambda rid: len(frames[rid][0]) - frames[rid][1] + 1000
         t0 = time.monotonic()
-        sw = Sender(w, kxtest.pack_frame(whdr, wpayload))
-        st = stats_when(d, lambda s: s.get("inflight_waiting") == 1, "the second export to wait")
-        log("while the big export runs: inflight_bytes %d of limit %d, %d waiting"
-            % (st["inflight_bytes"], st["inflight_limit"], st["inflight_waiting"]))
-        ra = a.recv_reply()
-        check(ra.get("ok") is True, "big export: %s", ra)
-        rw = w.recv_reply()
+        conns["h1"].send(frames["h1"][0][:cut("h1")])
+        stats_when(d, lambda s: s.get("inflight_bytes") == frames["h1"][1], "H1 admitted")
+        conns["h2"].send(frames["h2"][0][:cut("h2")])
+        stats_when(d, lambda s: s.get("inflight_waiting") == 1, "H2 waiting")
+        sw = Sender(conns["w"], frames["w"][0])
+        st = stats_when(d, lambda s: s.get("inflight_waiting") == 2, "W waiting")
+        log("after %.2f s: H1 holds %d bytes (limit %d), H2 and W wait, frame timeouts so "
+            "far %d" % (time.monotonic() - t0, st["inflight_bytes"], st["inflight_limit"],
+                        st["frame_timeouts"]))
+        check_equal(st["frame_timeouts"], 0, "timeouts before both waiters were queued "
+                    "(the set-up was too slow to show anything)")
+        for rid in ("h1", "h2"):
+            r = conns[rid].recv_reply()
+            log("%s after %.2f s: %s" % (rid, time.monotonic() - t0, r))
+            check_equal((r.get("id"), kxtest.reply_error(r)[0]), (rid, "bad_frame"),
+                        "%s's reply" % rid)
+        r = conns["w"].recv_reply()
         waited = time.monotonic() - t0
-        log("big export: %.2f s; the waiting export's reply came %.2f s after it was sent "
-            "(--frame-timeout 1): %s" % (ra["elapsed_ms"] / 1000.0, waited,
-                                         {k: rw.get(k) for k in ("id", "ok", "error")}))
-        check(rw.get("ok") is True, "the export that waited for the budget failed: %s", rw)
+        log("w after %.2f s (it waited for the budget longer than --frame-timeout 2): %s"
+            % (waited, {k: r.get(k) for k in ("id", "ok", "paths", "error")}))
+        check(r.get("ok") is True, "the export that waited for the budget failed: %s", r)
         sw.join(60)
-        problems = kxtest.check_npz(d.path("waiter.npz"),
-                                    kxtest.expected_npz(arrays, "somaskel30"))
-        check(not problems, "waiter.npz: %s", problems)
+        problems = kxtest.check_npz(d.path("w.npz"), kxtest.expected_npz(arrays, "somaskel30"))
+        check(not problems, "w.npz: %s", problems)
         st = d.stats()
-        check_equal(st.get("frame_timeouts"), 0, "frame timeouts")
+        check_equal(st.get("frame_timeouts"), 2, "frame timeouts (H1, H2)")
         check_equal((st.get("inflight_bytes"), st.get("inflight_waiting")), (0, 0),
-                    "budget after both")
-        a.close()
-        w.close()
+                    "budget afterwards")
+        for c in conns.values():
+            c.close()
         d.stop()
     finally:
         d.kill()
