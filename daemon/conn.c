@@ -314,7 +314,8 @@ static void conn_flush(kx_conn *c) {
 
 static void job_work(kx_pool_job *j) {
   kx_slot *s = (kx_slot *)((char *)j - offsetof(kx_slot, job));
-  const kx_server *srv = s->conn->srv; /* root_fd and cfg do not change after start */
+  const kx_server *srv = s->conn->srv; /* root_fd and cfg->fsync never change (SIGHUP only
+                                         * changes limits, on the loop thread) */
   kx_job_config jc = {.root_fd = srv->root_fd, .fsync = srv->cfg->fsync};
   kx_error_clear(&s->err);
   /* skipped when the connection closed before a worker got to it (kx_conn_close); an export
@@ -499,8 +500,9 @@ static void handle_header(kx_conn *c) {
     if (export_allowed(c, &s->req, &err) < 0)
       goto refuse;
     c->rx = s;
-    if (kx_server_budget_take(srv, c, payload_used(&s->req))) {
-      c->wait_need = payload_used(&s->req);
+    uint64_t need = payload_used(&s->req);
+    if (kx_server_budget_take(srv, c, need)) {
+      c->wait_need = need;
       conn_admit(c);
     }
     /* else: queued for the budget (c->waiting), reading paused until granted */
