@@ -56,8 +56,10 @@ for t in $targets; do
   rc=0
   "$bin" -max_total_time="$secs" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
     "${dict[@]}" -artifact_prefix="$work/artifacts/" "$work/corpus" >"$work/fuzz.log" 2>&1 || rc=$?
-  execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$work/fuzz.log" | tail -n 1)
-  last=$(grep -E '^#[0-9]+' "$work/fuzz.log" | grep -o 'cov: [0-9]* ft: [0-9]* corp: [0-9]*' | tail -n 1)
+  # (a crash among the seeds leaves no stats lines: nothing here may stop the script)
+  execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$work/fuzz.log" | tail -n 1 || true)
+  last=$(grep -E '^#[0-9]+' "$work/fuzz.log" | grep -o 'cov: [0-9]* ft: [0-9]* corp: [0-9]*' |
+    tail -n 1 || true)
   corpus=$(find "$work/corpus" -type f | wc -l)
   if [ "$rc" -ne 0 ] || [ -n "$(ls -A "$work/artifacts")" ]; then
     failed=1
@@ -70,7 +72,7 @@ for t in $targets; do
     tail -n 40 "$work/fuzz.log" >&2
     summary+=("$t: FINDING after ${execs:-?} execs (${last:-no stats})")
   else
-    summary+=("$t: ${execs:-?} execs in ${secs}s, ${last:-no stats} ($seeds seeds -> $corpus inputs), ${#regs[@]} regressions, no finding")
+    summary+=("$t: ${execs:-?} execs in ${secs}s, ${last:-no stats} ($seeds seeds, $corpus files after), ${#regs[@]} regression inputs, no finding")
   fi
 done
 
