@@ -74,6 +74,24 @@ static inline void m3_rotation_error(const double *m, double *ortho_err, double 
                   m[2] * (m[3] * m[7] - m[4] * m[6]) - 1.0);
 }
 
+/* The check on m3_rotation_error's figures, eo > tol || ed > tol, without the loop: RᵀR is
+ * symmetric bit for bit (the products commute), so six entries do, and eo is NaN (which
+ * fails no comparison) as soon as one entry is. The same sums in the same order. */
+static inline int m3_not_rotation(const double *m) {
+  const double tol = KX_ROTATION_TOLERANCE;
+  const double e00 = fabs(m[0] * m[0] + m[3] * m[3] + m[6] * m[6] - 1.0);
+  const double e11 = fabs(m[1] * m[1] + m[4] * m[4] + m[7] * m[7] - 1.0);
+  const double e22 = fabs(m[2] * m[2] + m[5] * m[5] + m[8] * m[8] - 1.0);
+  const double e01 = fabs(m[0] * m[1] + m[3] * m[4] + m[6] * m[7] - 0.0);
+  const double e02 = fabs(m[0] * m[2] + m[3] * m[5] + m[6] * m[8] - 0.0);
+  const double e12 = fabs(m[1] * m[2] + m[4] * m[5] + m[7] * m[8] - 0.0);
+  const double ed = fabs(m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) +
+                         m[2] * (m[3] * m[7] - m[4] * m[6]) - 1.0);
+  const int big = (e00 > tol) | (e11 > tol) | (e22 > tol) | (e01 > tol) | (e02 > tol) | (e12 > tol);
+  const int nan = isnan(e00) | isnan(e11) | isnan(e22) | isnan(e01) | isnan(e02) | isnan(e12);
+  return (big & !nan) | (ed > tol);
+}
+
 /* One array's slice for the sample being normalised. */
 typedef struct src {
   const kx_array_desc *d;
@@ -222,15 +240,13 @@ static inline __attribute__((always_inline)) int check_floats(const src *s, cons
       r[c] = v;
       if (dst) dst[b + c] = (float)v;
     }
-    if (rot) {
+    if (rot && m3_not_rotation(r)) {
       double eo, ed;
-      m3_rotation_error(r, &eo, &ed);
-      if (eo > KX_ROTATION_TOLERANCE || ed > KX_ROTATION_TOLERANCE) {
-        locate(where, sizeof where, s, sample, in, T, b);
-        return kx_fail(err, KX_E_BAD_VALUES,
-                       "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)", where, eo,
-                       kx_mat3_det(r));
-      }
+      m3_rotation_error(r, &eo, &ed); /* the figures for the message */
+      locate(where, sizeof where, s, sample, in, T, b);
+      return kx_fail(err, KX_E_BAD_VALUES,
+                     "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)", where, eo,
+                     kx_mat3_det(r));
     }
   }
   return 0;
