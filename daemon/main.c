@@ -63,6 +63,8 @@ static void on_sighup(uv_signal_t *h, int signum) {
   } else {
     int n = kx_config_apply(&d->cfg, &d->strs, &next, &strs);
     kx_log_info("reloaded the configuration from %s: %d setting(s) changed", from, n);
+    if (n > 0)
+      kx_server_config_changed(&d->srv); /* budget waiters, timers, paused readers */
   }
   kx_strs_free(strs);
   kx_notify_ready(&d->notify, d->cfg.status_interval_s);
