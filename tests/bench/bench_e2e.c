@@ -14,6 +14,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include "bench_util.h"
 
@@ -186,6 +187,7 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
     n_marks = 1;
   }
   double cpu0 = cfg->pid > 0 ? kxb_proc_cpu_s(cfg->pid) : -1;
+  double self0 = kxb_proc_cpu_s(getpid());
   sh.t0 = kxb_now_s();
   pthread_barrier_wait(&sh.go);
   double t_start = sh.t0;
@@ -208,6 +210,7 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
   for (int i = 0; i < N; i++) pthread_join(tid[i], NULL);
   double t_end = kxb_now_s();
   double cpu1 = cfg->pid > 0 ? kxb_proc_cpu_s(cfg->pid) : -1;
+  double self1 = kxb_proc_cpu_s(getpid());
   if (cfg->mem_marks && cfg->pid > 0) {
     marks[n_marks].at = atomic_load(&sh.done);
     kxb_proc_mem_kib(cfg->pid, &marks[n_marks].rss, &marks[n_marks].hwm);
@@ -237,13 +240,16 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
   }
   double secs = t_end - t_start;
   double cpu_per_req = (cpu0 >= 0 && cpu1 >= 0 && total > 0) ? (cpu1 - cpu0) / (double)total : -1;
+  double client_per_req = total > 0 ? (self1 - self0) / (double)total : -1;
   fprintf(out,
           "{\"kind\":\"e2e\",\"label\":\"%s\",\"transport\":\"%s\",\"clients\":%d,\"depth\":%d,"
           "\"rate\":%.1f,\"requests\":%zu,\"seconds\":%.3f,\"rps\":%.1f,\"p50_ms\":%.3f,"
           "\"p90_ms\":%.3f,\"p99_ms\":%.3f,\"max_ms\":%.3f,\"cpu_s_per_req\":%.6f,"
+          "\"client_cpu_s_per_req\":%.6f,"
           "\"errors\":%ld,\"failed_clients\":%d",
           cfg->label, cfg->unix_path ? "unix" : "tcp", N, cfg->rate > 0 ? 1 : cfg->depth, cfg->rate,
-          total, secs, total / secs, p50, p90, p99, pmax, cpu_per_req, atomic_load(&sh.errors),
+          total, secs, total / secs, p50, p90, p99, pmax, cpu_per_req, client_per_req,
+          atomic_load(&sh.errors),
           failed);
   if (n_marks > 0) {
     fprintf(out, ",\"mem\":[");

@@ -192,7 +192,7 @@ def e2e(bench, d, transport, clients, seconds=None, requests=None, rate=None, me
 def e2e_median(bench, d, transport, clients, runs, seconds, rate=None):
     rs = [e2e(bench, d, transport, clients, seconds=seconds, rate=rate,
               label="%s%d%s" % (transport, clients, "r" if rate else "")) for _ in range(runs)]
-    keys = ["rps", "p50_ms", "p99_ms", "cpu_s_per_req"]
+    keys = ["rps", "p50_ms", "p99_ms", "cpu_s_per_req", "client_cpu_s_per_req"]
     out = {k: median([r[k] for r in rs]) for k in keys}
     out["requests"] = sum(r["requests"] for r in rs)
     return out
@@ -291,10 +291,11 @@ def main():
                                             "; ".join(cmp)))
     for (variant, transport, n), m in matrix.items():
         lines.append("| 3%s | %s, %d client(s), soma150 npz+bvh%s | %d requests | p50 %.2f ms, p99 "
-                     "%.2f ms | %.0f req/s | daemon CPU %.2f ms/request |" % (
+                     "%.2f ms | %.0f req/s | daemon CPU %.2f ms/request, client %.2f |" % (
                          "b" if variant else "", transport, n,
                          ", daemon with malloc thresholds" if variant else "", m["requests"],
-                         m["p50_ms"], m["p99_ms"], m["rps"], m["cpu_s_per_req"] * 1e3))
+                         m["p50_ms"], m["p99_ms"], m["rps"], m["cpu_s_per_req"] * 1e3,
+                         m["client_cpu_s_per_req"] * 1e3))
     for (variant, transport), (rate, m) in half.items():
         lines.append("| 3%s | %s, 16 clients paced at half the 16-client rate%s | %d requests | p50 "
                      "%.2f ms, p99 %.2f ms | %.0f req/s (asked %.0f) | daemon CPU %.2f ms/request; "
