@@ -63,7 +63,8 @@ static int push_lat(e2e_thread *th, double ms) {
 static int send_one(kx_client *cl, e2e_thread *th, long seq, kx_error *err) {
   const kxb_e2e_cfg *cfg = th->sh->cfg;
   char stem[128];
-  snprintf(stem, sizeof stem, "bench/%s/c%03d_%02ld", cfg->label, th->index, seq % cfg->ring);
+  /* the same stems for every run: files are replaced, not piled up */
+  snprintf(stem, sizeof stem, "bench/c%03d_%02ld", th->index, seq % cfg->ring);
   kx_export_opts o = {.skeleton = cfg->clip->skeleton,
                       .output = stem,
                       .formats = cfg->formats,

@@ -19,7 +19,7 @@ typedef struct kxb_e2e_cfg {
   int pid;                 /* the daemon, for CPU and memory readings; 0: none */
   int mem_marks;           /* read VmRSS/VmHWM after warm-up, at 1%, 50%, 99.5% of
                               `requests` and once all replies are in */
-  int ring;                /* output stems per client, reused with overwrite */
+  int ring;                /* output stems per client, reused with overwrite (> depth) */
   int warmup;              /* requests per client before the clock starts */
   const kxb_clip *clip;
   const char *const *formats;

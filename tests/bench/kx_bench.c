@@ -68,7 +68,7 @@ int main(int argc, char **argv) {
   const char *data = getenv("KX_TEST_DATA") ? getenv("KX_TEST_DATA") : "tests/data";
   const char *out_dir = NULL, *only = NULL, *clip_name = "soma150";
   char formats_buf[128] = "npz,bvh";
-  kxb_e2e_cfg e = {.label = "run", .clients = 1, .depth = 1, .ring = 8, .warmup = 2};
+  kxb_e2e_cfg e = {.label = "run", .clients = 1, .depth = 1, .ring = 4, .warmup = 2};
   int reps = 21, clip_given = 0;
   static const struct option opts[] = {
       {"data", required_argument, NULL, 'd'},     {"out", required_argument, NULL, 'o'},
@@ -134,6 +134,7 @@ int main(int argc, char **argv) {
     int nf = 0;
     for (char *tok = strtok(formats_buf, ","); tok && nf < 8; tok = strtok(NULL, ",")) fmts[nf++] = tok;
     e.formats = fmts;
+    if (e.ring <= e.depth) e.ring = e.depth + 1; /* no two requests in flight on one stem */
     e.n_formats = nf;
     for (int i = 0; i < CLIP_COUNT; i++)
       if (strcmp(clips[i].name, clip_name) == 0) e.clip = &clips[i];
