@@ -94,7 +94,8 @@ static int run_path(const char *path) {
       n++;
   }
   closedir(d);
-  qsort(names, n, sizeof *names, cmp);
+  if (n > 0) /* qsort must not get NULL, even for 0 entries */
+    qsort(names, n, sizeof *names, cmp);
   int count = 0;
   for (size_t i = 0; i < n; i++) {
     char full[4096];
