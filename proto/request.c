@@ -257,8 +257,10 @@ static int string_error(const scan_level *lv, int depth, int key, size_t at, int
                  key ? "a key is " : "", at);
 }
 
-/* Scans text that cJSON has parsed (so it is well-formed JSON: strings close, escapes are
- * complete, brackets match). */
+/* Scans text that cJSON has parsed (so strings close, escapes are complete, brackets
+ * match). It also refuses what cJSON lets through but JSON forbids (bad_json): a control
+ * character inside a string (JSON needs \uXXXX there), and one between tokens that is not
+ * JSON whitespace (cJSON skips every byte up to 0x20). */
 static int check_strings(const char *s, size_t len, kx_error *err) {
   scan_level lv[KX_SCAN_DEPTH];
   int depth = 0, want_key = 0;
@@ -292,6 +294,13 @@ static int check_strings(const char *s, size_t len, kx_error *err) {
           if (i + 5 < len && s[i + 1] == 'u' && memcmp(s + i + 2, "0000", 4) == 0)
             return string_error(lv, depth, key, i, 1, err);
           i += 2; /* the escaped character; \uXXXX's digits are ASCII and pass below */
+        } else if (u[i] < 0x20) {
+          char path[160];
+          scan_path(path, sizeof path, lv, depth, key);
+          return kx_fail(err, KX_E_BAD_JSON,
+                         "%s: %sraw control character 0x%02x at byte %zu of the header (JSON "
+                         "strings need \\u%04x)",
+                         path, key ? "a key holds a " : "", (unsigned)u[i], i, (unsigned)u[i]);
         } else if (u[i] < 0x80) {
           i++;
         } else {
@@ -309,6 +318,10 @@ static int check_strings(const char *s, size_t len, kx_error *err) {
       break;
     }
     default:
+      if ((unsigned char)s[i] < 0x20 && s[i] != '\t' && s[i] != '\n' && s[i] != '\r')
+        return kx_fail(err, KX_E_BAD_JSON,
+                       "header: control character 0x%02x at byte %zu is not JSON whitespace",
+                       (unsigned)(unsigned char)s[i], i);
       break;
     }
   }
@@ -809,12 +822,12 @@ int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx
             end - json);
     goto out;
   }
+  if (check_strings(json, json_len, err) < 0)
+    goto out;
   if (!cJSON_IsObject(root)) {
     kx_fail(err, KX_E_BAD_REQUEST, "header: must be a JSON object");
     goto out;
   }
-  if (check_strings(json, json_len, err) < 0)
-    goto out;
   if (check_unique(root, kx_top_keys, (int)(sizeof kx_top_keys / sizeof kx_top_keys[0]), "",
                    err) < 0)
     goto out;

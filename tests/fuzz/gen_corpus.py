@@ -241,6 +241,9 @@ def bytes_seeds():
         "surrogate_escape": b'{"op":"ping","id":"\\ud83d\\ude00"}',
         "lone_surrogate": b'{"op":"ping","id":"\\ud83d"}',
         "deep": b'{"op":"ping","x":' + b"[" * 1200 + b"]" * 1200 + b"}",
+        "control_between": b'{\x01"op":"ping"}',
+        "control_in_string": b'{"op":"ping","id":"a\x1fb"}',
+        "escaped_controls": b'{"op":"ping","id":"a\\u0001\\t"}',
         "wrong_types": b'{"op":"export","skeleton":1,"fps":"30","output":[],"formats":"npz",'
                        b'"overwrite":0,"arrays":[]}',
         "shape_huge": b'{"op":"export","skeleton":"smplx22","output":"o","arrays":{"local_rot_mats":'

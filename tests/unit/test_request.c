@@ -237,6 +237,17 @@ static void test_bad_json(void **state) {
   assert_int_equal(kx_request_parse(nul, sizeof nul - 1, 0, &req, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_JSON);
   assert_non_null(strstr(err.message, "NUL byte"));
+  /* control characters cJSON lets through but JSON forbids: raw inside a string, and
+   * between tokens anything but space, tab, CR, LF */
+  expect_err("{\x01\"op\":\"ping\"}", 0, KX_E_BAD_JSON, "control character 0x01 at byte 1");
+  expect_err("\x0b{\"op\":\"ping\"}", 0, KX_E_BAD_JSON, "0x0b at byte 0 is not JSON whitespace");
+  expect_err("{\"op\":\"ping\",\"id\":\"a\x1f\"}", 0, KX_E_BAD_JSON,
+             "id: raw control character 0x1f at byte 20 of the header (JSON strings need \\u001f)");
+  expect_err("{\"op\":\"ping\",\"a\tb\":1}", 0, KX_E_BAD_JSON, "header: a key holds a raw control");
+  expect_err("[\"\n\"]", 0, KX_E_BAD_JSON, "[0]: raw control character 0x0a");
+  expect_ok("{\"op\":\"ping\",\"id\":\"a\\u0001\\t\\n\"}\r\n\t ", 0); /* escaped, they are fine */
+  assert_string_equal(req.id, "a\x01\t\n");
+  expect_ok(" \t\r\n{ \"op\" :\n\t\"ping\" }", 0);
   /* bytes past json_len are not read: a valid prefix of a longer buffer parses */
   const char longer[] = "{\"op\":\"ping\"}garbage";
   assert_int_equal(kx_request_parse(longer, 13, 0, &req, &err), 0);
