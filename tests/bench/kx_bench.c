@@ -7,7 +7,7 @@
  *
  * Prints JSON lines. Clips: soma150 and soma300 (Kimodo SOMA examples, 30 joints),
  * soma77_150 (soma150 on 77 joints with every joint moving), g1_150 (Kimodo G1), smplx150
- * (synthetic SMPL-X). */
+ * (synthetic SMPL-X); e2e also soma30 (soma-01's first 30 frames, for long memory runs). */
 #include <getopt.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -36,6 +36,7 @@ static void *export_main(void *arg) {
 }
 
 enum { CLIP_SOMA150, CLIP_SOMA300, CLIP_SOMA77_150, CLIP_G1_150, CLIP_SMPLX150, CLIP_COUNT };
+enum { CLIP_SOMA30 = CLIP_COUNT, CLIP_ALL }; /* e2e only: soma-01 cut to 30 frames */
 
 /* The real clips: soma-01 has 150 frames and soma-05 300, g1-01 150 (cut/tiled otherwise). */
 static int load_clips(const char *data, kxb_clip *clips, kx_error *err) {
@@ -46,7 +47,9 @@ static int load_clips(const char *data, kxb_clip *clips, kx_error *err) {
       kxb_clip_soma77_moving(&clips[CLIP_SOMA150], "soma77_150", &clips[CLIP_SOMA77_150], err) < 0 ||
       kxb_clip_from_example(data, "g1-01_single_text_prompt", "g1_150", "g1skel34", 150,
                             &clips[CLIP_G1_150], err) < 0 ||
-      kxb_clip_smplx("smplx150", 150, &clips[CLIP_SMPLX150], err) < 0)
+      kxb_clip_smplx("smplx150", 150, &clips[CLIP_SMPLX150], err) < 0 ||
+      kxb_clip_from_example(data, "soma-01_single_text_prompt", "soma30", "somaskel30", 30,
+                            &clips[CLIP_SOMA30], err) < 0)
     return -1;
   return 0;
 }
@@ -104,7 +107,7 @@ int main(int argc, char **argv) {
       default: usage(); return 2;
     }
   }
-  kxb_clip clips[CLIP_COUNT];
+  kxb_clip clips[CLIP_ALL];
   memset(clips, 0, sizeof clips);
   kx_error err = {0};
   if (load_clips(data, clips, &err) < 0) {
@@ -136,7 +139,7 @@ int main(int argc, char **argv) {
     e.formats = fmts;
     if (e.ring <= e.depth) e.ring = e.depth + 1; /* no two requests in flight on one stem */
     e.n_formats = nf;
-    for (int i = 0; i < CLIP_COUNT; i++)
+    for (int i = 0; i < CLIP_ALL; i++)
       if (strcmp(clips[i].name, clip_name) == 0) e.clip = &clips[i];
     if (e.clip == NULL || (!e.unix_path == !e.tcp) || e.clients < 1 || e.depth < 1 ||
         (e.requests <= 0 && e.seconds <= 0)) {
@@ -150,6 +153,6 @@ int main(int argc, char **argv) {
     usage();
     rc = 2;
   }
-  for (int i = 0; i < CLIP_COUNT; i++) kxb_clip_free(&clips[i]);
+  for (int i = 0; i < CLIP_ALL; i++) kxb_clip_free(&clips[i]);
   return rc;
 }

@@ -177,9 +177,9 @@ class Daemon:
 
 
 def e2e(bench, d, transport, clients, seconds=None, requests=None, rate=None, mem=False,
-        label="run"):
+        label="run", clip="soma150"):
     cmd = [bench, "e2e", "--data", DATA, "--clients", str(clients), "--pid", str(d.p.pid),
-           "--label", label, "--clip", "soma150", "--formats", "npz,bvh"]
+           "--label", label, "--clip", clip, "--formats", "npz,bvh"]
     cmd += ["--unix", d.sock] if transport == "unix" else ["--tcp", d.tcp]
     cmd += ["--seconds", str(seconds)] if seconds else ["--requests", str(requests)]
     if rate:
@@ -211,6 +211,8 @@ def main():
     ap.add_argument("--out", default="/tmp", help="parent of the scratch folder")
     ap.add_argument("--quick", action="store_true", help="smoke test: few runs, short")
     ap.add_argument("--keep", action="store_true", help="keep the scratch folder")
+    ap.add_argument("--rss-clip", default="soma30", choices=["soma30", "soma150"],
+                    help="clip of the 100,000-request memory run (soma150 takes ~10 min here)")
     a = ap.parse_args()
     build = os.path.abspath(a.build)
     bench = os.path.join(build, "bin", "kx_bench")
@@ -220,7 +222,8 @@ def main():
     reps = 5 if a.quick else 31
     runs = 1 if a.quick else 3
     secs = 0.5 if a.quick else 2.0
-    rss_requests = 5000 if a.quick else 100000
+    rss_requests = 5000 if a.quick else 100000  # soma30 by default: the same code paths as
+    # soma150 at ~5x the rate, so 100,000 requests fit in a couple of minutes
     scratch = tempfile.mkdtemp(prefix="kx-bench-", dir=a.out)
     t_begin = time.time()
     try:
@@ -253,7 +256,8 @@ def main():
         for variant, env, n in (("", None, rss_requests),
                                 ("tuned", dict(os.environ, GLIBC_TUNABLES=TUNED), rss_requests // 5)):
             d = Daemon(build, scratch, "rss" + variant, env=env)
-            rss[variant] = e2e(bench, d, "unix", 16, requests=n, mem=True, label="rss")
+            rss[variant] = e2e(bench, d, "unix", 16, requests=n, mem=True, label="rss",
+                               clip=a.rss_clip)
             d.stop()
     finally:
         if not a.keep:
@@ -307,6 +311,7 @@ def main():
               "after the last reply (idle)"]
     for variant, r in rss.items():
         what = ", daemon with malloc thresholds" if variant else ""
+        what += ", %s npz+bvh" % a.rss_clip
         marks = r.get("mem", [])
         for i, mk in enumerate(marks):
             lines.append("| 4%s | daemon memory, %s%s | after %d requests | | | VmRSS %.1f MB, "
