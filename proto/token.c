@@ -1,51 +1,84 @@
 /* Token files and constant-time token comparison. */
 #include <errno.h>
+#include <fcntl.h>
 #include <stdio.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include "token.h"
 #include "utf8.h"
 
+/* The first line may carry this many bytes past the longest token (trailing blanks); a
+ * longer one is refused without reading on, so no file makes the reader loop or allocate. */
+#define KX_TOKEN_LINE_SLACK 4096
+#define KX_TOKEN_LINE_MAX (KX_TOKEN_MAX + KX_TOKEN_LINE_SLACK)
+
 static int is_trailing_space(int c) { return c == ' ' || c == '\t' || c == '\r'; }
 
-int kx_token_read_file(const char *path, char out[KX_TOKEN_MAX], kx_error *err) {
-  FILE *f = fopen(path, "rb");
-  if (f == NULL)
-    return kx_fail(err, KX_E_IO_ERROR, "token file %s: %s", path, strerror(errno));
-  /* Stream the first line so trailing blanks past the limit do not count against it. */
-  size_t kept = 0; /* bytes up to and including the last non-blank one */
+/* Reads up to cap bytes, stopping early at end of file or once a '\n' has arrived. Returns
+ * the count, or -1 with errno set. */
+static ssize_t read_line_bytes(int fd, char *buf, size_t cap) {
   size_t n = 0;
-  int c, too_long = 0, nul = 0;
-  while ((c = getc(f)) != EOF && c != '\n') {
-    if (c == '\0')
-      nul = 1;
-    if (n < KX_TOKEN_MAX - 1)
-      out[n] = (char)c;
-    n++;
-    if (!is_trailing_space(c)) {
-      kept = n;
-      if (kept > KX_TOKEN_MAX - 1)
-        too_long = 1;
-    }
+  while (n < cap) {
+    ssize_t r = read(fd, buf + n, cap - n);
+    if (r < 0 && errno == EINTR)
+      continue;
+    if (r < 0)
+      return -1;
+    if (r == 0 || memchr(buf + n, '\n', (size_t)r) != NULL)
+      return (ssize_t)(n + (size_t)r);
+    n += (size_t)r;
   }
-  int rerr = ferror(f);
-  fclose(f);
-  if (rerr)
-    return kx_fail(err, KX_E_IO_ERROR, "token file %s: read error", path);
-  if (too_long)
+  return (ssize_t)n;
+}
+
+int kx_token_read_file(const char *path, char out[KX_TOKEN_MAX], kx_error *err) {
+  /* O_NONBLOCK: opening a FIFO nobody writes would otherwise block (the daemon reads this on
+   * its loop thread at SIGHUP); anything but a regular file is then refused from fstat. */
+  int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0)
+    return kx_fail(err, KX_E_IO_ERROR, "token file %s: %s", path, strerror(errno));
+  struct stat st;
+  if (fstat(fd, &st) < 0) {
+    int e = errno;
+    close(fd);
+    return kx_fail(err, KX_E_IO_ERROR, "token file %s: %s", path, strerror(e));
+  }
+  if (!S_ISREG(st.st_mode)) {
+    close(fd);
+    return kx_fail(err, KX_E_IO_ERROR, "token file %s: not a regular file", path);
+  }
+  char line[KX_TOKEN_LINE_MAX + 1];
+  ssize_t got = read_line_bytes(fd, line, sizeof line);
+  int e = errno;
+  close(fd);
+  if (got < 0)
+    return kx_fail(err, KX_E_IO_ERROR, "token file %s: %s", path, strerror(e));
+  const char *nl = memchr(line, '\n', (size_t)got);
+  size_t n = nl != NULL ? (size_t)(nl - line) : (size_t)got;
+  if (n > KX_TOKEN_LINE_MAX)
+    return kx_fail(err, KX_E_BAD_REQUEST,
+                   "token file %s: the first line is too long (over %d bytes; a token has at "
+                   "most %d)", path, KX_TOKEN_LINE_MAX, KX_TOKEN_MAX - 1);
+  size_t kept = n; /* trailing blanks past the limit do not count against it */
+  while (kept > 0 && is_trailing_space((unsigned char)line[kept - 1]))
+    kept--;
+  if (kept > KX_TOKEN_MAX - 1)
     return kx_fail(err, KX_E_BAD_REQUEST, "token file %s: token longer than %d bytes", path,
                    KX_TOKEN_MAX - 1);
-  if (nul)
+  if (memchr(line, '\0', kept) != NULL)
     return kx_fail(err, KX_E_BAD_REQUEST, "token file %s: the token holds a NUL byte", path);
   if (kept == 0)
     return kx_fail(err, KX_E_BAD_REQUEST, "token file %s: the first line holds no token", path);
   /* A request's token is a JSON string, which must be UTF-8: another token could never be
    * sent, so the daemon would refuse every export. */
-  size_t bad = kx_utf8_check((const uint8_t *)out, kept);
+  size_t bad = kx_utf8_check((const uint8_t *)line, kept);
   if (bad != kept)
     return kx_fail(err, KX_E_BAD_REQUEST,
                    "token file %s: the token is not valid UTF-8 (byte %zu); a request could "
                    "never carry it", path, bad);
+  memcpy(out, line, kept);
   out[kept] = '\0';
   return 0;
 }

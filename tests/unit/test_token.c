@@ -1,9 +1,13 @@
 /* Token files (the daemon's and the CLI's one rule) and the constant-time comparison. */
 #include <setjmp.h>
+#include <signal.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <cmocka.h>
 
@@ -105,6 +109,68 @@ static void test_refusals(void **state) {
   assert_non_null(strstr(err.message, kx_test_tmpdir()));
 }
 
+/* Files that never end or never open: refused from fstat, before anything is read. A reader
+ * that blocks (a FIFO nobody writes) or loops (/dev/zero) is killed by the alarm, so the test
+ * fails instead of hanging. */
+static void test_not_regular(void **state) {
+  (void)state;
+  char fifo[256], tok[KX_TOKEN_MAX];
+  kx_error err;
+  snprintf(fifo, sizeof fifo, "%s/fifo.token", kx_test_tmpdir());
+  assert_int_equal(mkfifo(fifo, 0600), 0);
+  const char *paths[] = {fifo, "/dev/zero", "/dev/null"};
+  alarm(20);
+  for (size_t i = 0; i < sizeof paths / sizeof paths[0]; i++) {
+    kx_error_clear(&err);
+    int rc = kx_token_read_file(paths[i], tok, &err);
+    print_message("token file %s -> %d: %s\n", paths[i], rc, err.message);
+    assert_int_equal(rc, -1);
+    assert_int_equal(err.code, KX_E_IO_ERROR);
+    assert_non_null(strstr(err.message, paths[i]));
+    assert_non_null(strstr(err.message, "not a regular file"));
+  }
+  alarm(0);
+  unlink(fifo);
+}
+
+/* The first line is read up to a cap (the longest token plus slack for trailing blanks):
+ * a longer one is refused as too long even when the rest is blanks, without reading on. */
+static void test_oversize(void **state) {
+  (void)state;
+  size_t n = KX_TOKEN_MAX + (1 << 20);
+  char *buf = malloc(n);
+  assert_non_null(buf);
+  char tok[KX_TOKEN_MAX];
+  kx_error err;
+  /* a short token followed by a megabyte of blanks, with and without a newline */
+  buf[0] = 'a';
+  memset(buf + 1, ' ', n - 1);
+  int rc = read_bytes("blanks.token", buf, n, tok, &err);
+  print_message("'a' + %zu blanks, no newline -> %d: %s\n", n - 1, rc, err.message);
+  assert_int_equal(rc, -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_non_null(strstr(err.message, "too long"));
+  assert_non_null(strstr(err.message, "blanks.token"));
+  buf[n - 1] = '\n';
+  rc = read_bytes("blanks-nl.token", buf, n, tok, &err);
+  print_message("'a' + %zu blanks + newline -> %d: %s\n", n - 2, rc, err.message);
+  assert_int_equal(rc, -1);
+  assert_non_null(strstr(err.message, "too long"));
+  /* a megabyte of token bytes: too long as well */
+  memset(buf, 'x', n);
+  rc = read_bytes("huge.token", buf, n, tok, &err);
+  print_message("%zu x -> %d: %s\n", n, rc, err.message);
+  assert_int_equal(rc, -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  /* the slack still takes a few thousand trailing blanks (editors, Windows, ...) */
+  buf[0] = 'a';
+  memset(buf + 1, ' ', 2000);
+  buf[2001] = '\n';
+  assert_int_equal(read_bytes("some-blanks.token", buf, 2002, tok, &err), 0);
+  assert_string_equal(tok, "a");
+  free(buf);
+}
+
 static void test_equal(void **state) {
   (void)state;
   assert_true(kx_token_equal("s3cret", "s3cret"));
@@ -137,6 +203,8 @@ int main(void) {
       cmocka_unit_test(test_first_line),
       cmocka_unit_test(test_length_limit),
       cmocka_unit_test(test_refusals),
+      cmocka_unit_test(test_oversize),
+      cmocka_unit_test(test_not_regular),
       cmocka_unit_test(test_equal),
   };
   return cmocka_run_group_tests(tests, kx_test_tmpdir_setup, kx_test_tmpdir_teardown);
