@@ -4,6 +4,7 @@
 
 #include <ctype.h>
 #include <errno.h>
+#include <fcntl.h>
 #include <getopt.h>
 #include <inttypes.h>
 #include <limits.h>
@@ -18,7 +19,7 @@
 
 #include "log.h"
 #include "pool.h"
-#include "server.h" /* KX_MAX_TCP_LISTENERS */
+#include "server.h" /* KX_MAX_TCP_LISTENERS, kx_server_check_tcp_auth */
 #include "token.h"
 
 /* ---- the table ----------------------------------------------------------- */
@@ -542,32 +543,79 @@ static int file_line(const char *path, int lineno, char *line, kx_config *cfg, k
   return 0;
 }
 
-static int load_file(const char *path, kx_config *cfg, kx_strs **strs, int *line_of,
-                     kx_error *err) {
-  FILE *f = fopen(path, "re");
-  if (f == NULL)
+/* A config file is read whole, up to this: far more than every setting needs, and a bound
+ * on what a wrong path (a log, a disk image) makes the daemon read and hold. */
+#define KX_CONFIG_MAX ((size_t)1 << 20)
+
+/* The file's bytes (NUL-terminated, *len without the NUL) into a malloc'd *out. The file
+ * must be a regular one: opened O_NONBLOCK so that a FIFO nobody writes does not block
+ * (SIGHUP reads this on the loop thread), then refused from fstat like a device. */
+static int read_config(const char *path, char **out, size_t *len, kx_error *err) {
+  int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  if (fd < 0)
     return kx_fail(err, KX_E_IO_ERROR, "--config %s: %s", path, strerror(errno));
   struct stat st;
-  if (fstat(fileno(f), &st) == 0 && !S_ISREG(st.st_mode)) {
-    fclose(f);
+  if (fstat(fd, &st) < 0) {
+    int e = errno;
+    close(fd);
+    return kx_fail(err, KX_E_IO_ERROR, "--config %s: %s", path, strerror(e));
+  }
+  if (!S_ISREG(st.st_mode)) {
+    close(fd);
     return kx_fail(err, KX_E_IO_ERROR, "--config %s: not a regular file", path);
   }
-  char *line = NULL;
-  size_t cap = 0;
-  ssize_t n;
+  char *buf = malloc(KX_CONFIG_MAX + 1);
+  if (buf == NULL) {
+    close(fd);
+    return kx_fail(err, KX_E_INTERNAL, "--config %s: out of memory", path);
+  }
+  size_t n = 0;
+  while (n <= KX_CONFIG_MAX) { /* one byte past the cap tells "too long" from "exactly" */
+    ssize_t r = read(fd, buf + n, KX_CONFIG_MAX + 1 - n);
+    if (r < 0 && errno == EINTR)
+      continue;
+    if (r < 0) {
+      int e = errno;
+      close(fd);
+      free(buf);
+      return kx_fail(err, KX_E_IO_ERROR, "--config %s: %s", path, strerror(e));
+    }
+    if (r == 0)
+      break;
+    n += (size_t)r;
+  }
+  close(fd);
+  if (n > KX_CONFIG_MAX) {
+    free(buf);
+    return kx_fail(err, KX_E_BAD_REQUEST, "--config %s: too long (over %zu KiB)", path,
+                   KX_CONFIG_MAX >> 10);
+  }
+  buf[n] = '\0';
+  *out = buf;
+  *len = n;
+  return 0;
+}
+
+static int load_file(const char *path, kx_config *cfg, kx_strs **strs, int *line_of,
+                     kx_error *err) {
+  char *text = NULL;
+  size_t len = 0;
+  if (read_config(path, &text, &len, err) < 0)
+    return -1;
   int lineno = 0, rc = 0;
-  errno = 0;
-  while (rc == 0 && (n = getline(&line, &cap, f)) >= 0) {
+  for (size_t pos = 0; rc == 0 && pos < len;) {
+    char *line = text + pos;
+    char *nl = memchr(line, '\n', len - pos);
+    size_t n = nl != NULL ? (size_t)(nl - line) : len - pos;
+    line[n] = '\0'; /* the '\n', or the buffer's final NUL */
+    pos += n + 1;
     lineno++;
-    if (memchr(line, '\0', (size_t)n) != NULL)
+    if (memchr(line, '\0', n) != NULL)
       rc = kx_fail(err, KX_E_BAD_REQUEST, "%s:%d: a NUL byte", path, lineno);
     else
       rc = file_line(path, lineno, line, cfg, strs, line_of, err);
   }
-  if (rc == 0 && ferror(f))
-    rc = kx_fail(err, KX_E_IO_ERROR, "--config %s: %s", path, strerror(errno));
-  free(line);
-  fclose(f);
+  free(text);
   return rc;
 }
 
@@ -661,6 +709,10 @@ static int check_unix(const char *path, kx_error *err) {
   char what[sizeof sa.sun_path + 8];
   snprintf(what, sizeof what, "unix %s", path);
   struct stat st;
+  /* as the daemon's bind: a socket file (a stale one is replaced) or nothing; anything else
+   * is not the daemon's to delete */
+  if (lstat(path, &st) == 0 && !S_ISSOCK(st.st_mode))
+    return kx_fail(err, KX_E_IO_ERROR, "unix %s: exists and is not a socket", path);
   if (stat(dir, &st) < 0 && errno == ENOENT) {
     /* under systemd, RuntimeDirectory= creates it when the service starts */
     kx_log_warn("unix %s: the folder %s does not exist yet; the daemon can only bind there "
@@ -670,7 +722,7 @@ static int check_unix(const char *path, kx_error *err) {
   return writable_dir(dir, what, err);
 }
 
-static int check_tcp(const char *spec, kx_error *err) {
+static int check_tcp(const kx_config *cfg, const char *spec, kx_error *err) {
   char host[256], port[16];
   if (split_host_port(spec, host, sizeof host, port, sizeof port) < 0)
     return kx_fail(err, KX_E_BAD_REQUEST, "tcp %s: expected HOST:PORT", spec);
@@ -680,8 +732,14 @@ static int check_tcp(const char *spec, kx_error *err) {
   int gai = getaddrinfo(host, port, &hints, &res);
   if (gai != 0)
     return kx_fail(err, KX_E_IO_ERROR, "tcp %s: %s", spec, gai_strerror(gai));
+  /* the daemon's own rule, on every address it would bind: no public one without a token */
+  char what[300];
+  snprintf(what, sizeof what, "tcp %s", spec);
+  int rc = 0;
+  for (struct addrinfo *ai = res; ai != NULL && rc == 0; ai = ai->ai_next)
+    rc = kx_server_check_tcp_auth(cfg, ai->ai_addr, what, err);
   freeaddrinfo(res);
-  return 0;
+  return rc;
 }
 
 int kx_config_check(const kx_config *cfg, kx_error *err) {
@@ -694,7 +752,7 @@ int kx_config_check(const kx_config *cfg, kx_error *err) {
                    "nothing to listen on: set unix or tcp (or start under socket activation)");
   if (cfg->unix_path != NULL && check_unix(cfg->unix_path, err) < 0)
     return -1;
-  if (cfg->tcp != NULL && check_tcp(cfg->tcp, err) < 0)
+  if (cfg->tcp != NULL && check_tcp(cfg, cfg->tcp, err) < 0)
     return -1;
   return 0;
 }

@@ -182,6 +182,117 @@ def test_check_config_refusals():
 
 
 @R.test
+def test_check_config_listeners_as_the_daemon():
+    """--check-config refuses what a start would: TCP on a non-loopback address without a
+    token (naming --token-file and --insecure-tcp; --insecure-tcp or a token passes), and
+    --unix naming an existing file that is not a socket (which is left alone)"""
+    tmp = tmpdir()
+    root = ["--root", os.path.join(tmp, "root")]
+    tok = write(os.path.join(tmp, "token"), "t0ken\n")
+    for spec in ("0.0.0.0:0", "[::]:0"):
+        rc, out, err = run(["--check-config"] + root + ["--unix", "", "--tcp", spec])
+        log("--tcp %s, no token -> exit %d: %s" % (spec, rc, err.strip()))
+        check_equal(rc, 1, "--check-config exit status for --tcp %s without a token" % spec)
+        for part in ("--token-file", "--insecure-tcp", "tcp " + spec):
+            check(part in err, "the refusal does not say %r: %r", part, err)
+        # the daemon itself refuses the same configuration
+        rc2, _, err2 = run(root + ["--unix", "", "--tcp", spec], timeout=60)
+        log("    a real start of the same -> exit %d" % rc2)
+        check(rc2 != 0 and "--insecure-tcp" in err2, "the daemon started: %d %r", rc2, err2)
+        for extra in (["--insecure-tcp"], ["--token-file", tok]):
+            rc, out, err = run(["--check-config"] + root + ["--unix", "", "--tcp", spec] + extra)
+            log("--tcp %s %s -> exit %d %s" % (spec, " ".join(extra), rc, err.strip()))
+            check_equal(rc, 0, "--check-config exit status with %s" % extra)
+    rc, out, err = run(["--check-config"] + root + ["--unix", "", "--tcp", "localhost:0"])
+    log("--tcp localhost:0, no token -> exit %d" % rc)
+    check_equal(rc, 0, "--check-config exit status for loopback TCP without a token")
+
+    plain = write(os.path.join(tmp, "plain-file"), "keep me")
+    rc, out, err = run(["--check-config"] + root + ["--unix", plain])
+    log("--unix REGULAR_FILE -> exit %d: %s" % (rc, err.strip()))
+    check_equal(rc, 1, "--check-config exit status for --unix on a regular file")
+    check(plain in err and "not a socket" in err, "message: %r", err)
+    with open(plain) as f:
+        check_equal(f.read(), "keep me", "the regular file's content")
+    os.mkdir(os.path.join(tmp, "a-dir"))
+    rc, out, err = run(["--check-config"] + root + ["--unix", os.path.join(tmp, "a-dir")])
+    log("--unix FOLDER -> exit %d: %s" % (rc, err.strip()))
+    check_equal(rc, 1, "--check-config exit status for --unix on a folder")
+    # a socket file (stale or live) is fine: the daemon replaces a stale one
+    import socket as socketmod
+    sp = os.path.join(tmp, "s.sock")
+    s = socketmod.socket(socketmod.AF_UNIX, socketmod.SOCK_STREAM)
+    s.bind(sp)
+    s.close()
+    rc, out, err = run(["--check-config"] + root + ["--unix", sp])
+    log("--unix STALE_SOCKET -> exit %d %s" % (rc, err.strip()))
+    check_equal(rc, 0, "--check-config exit status for --unix on a stale socket")
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run_bounded(args, timeout=20):
+    """run(), but a daemon that hangs fails the test (killed after `timeout` seconds)."""
+    try:
+        return run(args, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise kxtest.Failure("kimodo-exportd %s still running after %d s (blocked reading?)"
+                             % (" ".join(args), timeout))
+
+
+@R.test
+def test_files_that_never_end():
+    """a --config or --token-file that is a FIFO nobody writes, /dev/zero, a folder or an
+    oversized file is refused promptly (exit 1 naming the path) instead of blocking or
+    reading forever"""
+    tmp = tmpdir()
+    base = ["--root", os.path.join(tmp, "root"), "--unix", os.path.join(tmp, "kx.sock")]
+    fifo = os.path.join(tmp, "fifo")
+    os.mkfifo(fifo)
+    big = os.path.join(tmp, "big.conf")
+    with open(big, "w") as f:
+        f.write("# padding\n" * 200000)  # 2 MB of comments, each line fine on its own
+    cases = [
+        (["--config", fifo], fifo, "not a regular file"),
+        (["--config", "/dev/zero"], "/dev/zero", "not a regular file"),
+        (["--config", tmp], tmp, "not a regular file"),
+        (["--config", big], big, "too long"),
+        (["--token-file", fifo], fifo, "not a regular file"),
+        (["--token-file", "/dev/zero"], "/dev/zero", "not a regular file"),
+    ]
+    for flags, path, want in cases:
+        rc, out, err = run_bounded(["--check-config"] + base + flags)
+        log("%s -> exit %d: %s" % (" ".join(flags), rc, err.strip()))
+        check_equal(rc, 1, "--check-config exit status for %s" % " ".join(flags))
+        check(path in err and want in err, "message lacks %r and %r: %r", path, want, err)
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+@R.test
+def test_sighup_fifo_token_does_not_stall():
+    """a reload whose token-file has become a FIFO nobody writes is refused and logged, and
+    the daemon keeps serving with the old token (the loop is not blocked in open or read)"""
+    tmp = tmpdir()
+    tok = write(os.path.join(tmp, "token"), "first\n")
+    conf = write(os.path.join(tmp, "kx.conf"), "token-file = %s\n" % tok)
+    d = kxtest.Daemon(args=["--config", conf])
+    with d:
+        with d.connect(timeout=30) as a:
+            os.unlink(tok)
+            os.mkfifo(tok)
+            reload(d, 1)
+            text = d.log()
+            log("reload with a FIFO token-file: %s" % [l for l in text.splitlines()
+                                                       if "token" in l][-2:])
+            check("not a regular file" in text and "the running configuration is kept" in text,
+                  "refused reload not logged:\n%s", text)
+            r = a.export(motion(2), skeleton="smplx22", output="fifo/a", formats=["npz"],
+                         token="first")
+            log("export with the old token after the refused reload -> %s" % code(r))
+            check_equal(code(r), "ok", "the old token after the refused reload")
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+@R.test
 def test_sample_config():
     """systemd/kimodo-exportd.conf names every setting of --help (set or commented out) and
     nothing else, and passes --check-config with root and unix moved by flags"""
