@@ -50,7 +50,7 @@ static void log_unix(uv_pipe_t *p) {
 }
 
 static void log_tcp(uv_tcp_t *t) {
-  struct sockaddr_storage ss;
+  struct sockaddr_storage ss = {0}; /* read below even when getsockname failed: AF_UNSPEC */
   int len = sizeof ss;
   char addr[64] = "?";
   int port = 0;
