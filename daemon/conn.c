@@ -130,6 +130,19 @@ static int conn_idle(const kx_conn *c) {
          c->roff == c->rlen;
 }
 
+/* Idle as --idle-timeout sees it. With --frame-timeout on, that governs a frame under way,
+ * so such a connection is not idle. With it off, a frame under way does not count, or one
+ * stray byte would keep a connection forever: what counts is work for it, requests queued,
+ * running or answered but not yet written, and waiting for the --max-inflight budget (the
+ * daemon's doing); the slot of an admitted export whose payload is being received is the
+ * client's to complete. The clock is then reset by every byte received (on_read). */
+static int conn_idle_timed(const kx_conn *c) {
+  if (c->srv->cfg->frame_timeout_s > 0)
+    return conn_idle(c);
+  int receiving = c->rx != NULL && !c->waiting;
+  return !c->waiting && c->n_slots - receiving == 0 && c->writes == 0;
+}
+
 /* ---- replies ----------------------------------------------------------- */
 
 static kx_slot *slot_new(kx_conn *c) {
@@ -305,6 +318,7 @@ static void conn_flush(kx_conn *c) {
       return;
     }
     c->writes++;
+    c->bytes_queued += w->len;
     if (w->close_after)
       c->sent_last = 1; /* nothing may follow it, even a reply already done */
   }
@@ -666,6 +680,15 @@ static void conn_peer(const kx_conn *c, char *out, size_t cap) {
 
 static void on_watch(uv_timer_t *t);
 
+/* Replies are handed to libuv but some of their bytes are not in the kernel yet (its send
+ * buffer is full: the client is not reading). *taken: the reply bytes the kernel has taken
+ * so far, which grows only as the client reads. */
+static int conn_write_stalled(const kx_conn *c, uint64_t *taken) {
+  size_t unwritten = uv_stream_get_write_queue_size(&c->u.stream);
+  *taken = c->bytes_queued - unwritten;
+  return c->writes > 0 && unwritten > 0;
+}
+
 /* Brings the idle and frame clocks up to date after any change and sets the timer for the
  * nearer deadline (or stops it). */
 static void conn_watch(kx_conn *c) {
@@ -684,6 +707,7 @@ static void conn_watch(kx_conn *c) {
     c->frame_seq = c->dec.frames;
     c->frame_used = 0;
     c->frame_running = 0;
+    c->frame_grace = 0;
   }
   int run = c->frame_on && c->reading;
   if (c->frame_running && !run) {
@@ -693,10 +717,20 @@ static void conn_watch(kx_conn *c) {
     c->frame_since = now;
     c->frame_running = 1;
   }
-  int idle = conn_idle(c) && !c->eof && !c->fatal;
+  int idle = conn_idle_timed(c) && !c->eof && !c->fatal;
   if (idle && !c->was_idle)
     c->idle_since = now;
   c->was_idle = idle;
+  /* replies libuv could not hand to the kernel: the clock restarts whenever the kernel takes
+   * more of them (the client read some), whatever else the connection is doing */
+  uint64_t taken;
+  if (!conn_write_stalled(c, &taken)) {
+    c->wstall_on = 0;
+  } else if (!c->wstall_on || taken != c->wstall_mark) {
+    c->wstall_on = 1;
+    c->wstall_mark = taken;
+    c->wstall_since = now;
+  }
 
   uint64_t due = UINT64_MAX; /* none */
   if (c->frame_running && cfg->frame_timeout_s > 0) {
@@ -705,6 +739,11 @@ static void conn_watch(kx_conn *c) {
   }
   if (idle && cfg->idle_timeout_s > 0) {
     uint64_t d = c->idle_since + to_ms(cfg->idle_timeout_s);
+    if (d < due)
+      due = d;
+  }
+  if (c->wstall_on && cfg->idle_timeout_s > 0) {
+    uint64_t d = c->wstall_since + to_ms(cfg->idle_timeout_s);
     if (d < due)
       due = d;
   }
@@ -770,12 +809,36 @@ static void on_watch(uv_timer_t *t) {
     return;
   const kx_config *cfg = c->srv->cfg;
   uint64_t now = uv_now(c->srv->loop);
+  uint64_t taken;
+  if (c->wstall_on && cfg->idle_timeout_s > 0 &&
+      now - c->wstall_since >= to_ms(cfg->idle_timeout_s) && conn_write_stalled(c, &taken) &&
+      taken == c->wstall_mark) {
+    /* it would hold its replies (up to max_reply_bytes) and a --max-connections place for
+     * ever; exports it sent still run and commit, their replies are dropped */
+    char peer[80];
+    conn_peer(c, peer, sizeof peer);
+    kx_log("connection %s: replies not read for %g s (--idle-timeout), %zu bytes unsent; "
+           "closing it", peer, cfg->idle_timeout_s,
+           uv_stream_get_write_queue_size(&c->u.stream));
+    atomic_fetch_add(&c->srv->stats.idle_timeouts, 1);
+    kx_conn_close(c);
+    return;
+  }
   if (c->frame_running && cfg->frame_timeout_s > 0 &&
       c->frame_used + (now - c->frame_since) >= to_ms(cfg->frame_timeout_s)) {
+    if (!c->frame_grace && conn_input_waiting(c)) {
+      /* the loop runs timers before it polls, so bytes that came in time wait there, maybe
+       * the frame's last: read them first (once per frame, so a steady trickle cannot
+       * put the deadline off). Not 0 ms: libuv would run this timer again in this pass. */
+      c->frame_grace = 1;
+      c->timer_due = now + 1;
+      uv_timer_start(&c->timer, on_watch, 1, 0);
+      return;
+    }
     frame_timeout(c);
     return;
   }
-  if (c->was_idle && conn_idle(c) && cfg->idle_timeout_s > 0 &&
+  if (c->was_idle && conn_idle_timed(c) && cfg->idle_timeout_s > 0 &&
       now - c->idle_since >= to_ms(cfg->idle_timeout_s)) {
     if (conn_input_waiting(c)) { /* it is read in this iteration's poll */
       c->idle_since = now;
@@ -784,8 +847,9 @@ static void on_watch(uv_timer_t *t) {
     }
     char peer[80];
     conn_peer(c, peer, sizeof peer);
-    kx_log("connection %s: idle for %g s (--idle-timeout); closing it", peer,
-           cfg->idle_timeout_s);
+    kx_log("connection %s: idle for %g s (--idle-timeout)%s; closing it", peer,
+           cfg->idle_timeout_s,
+           conn_idle(c) ? "" : " inside a frame (--frame-timeout is off)");
     atomic_fetch_add(&c->srv->stats.idle_timeouts, 1);
     kx_conn_close(c);
     return;

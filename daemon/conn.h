@@ -63,6 +63,15 @@ struct kx_conn {
   uint64_t frame_since; /* loop ms the current running stretch began */
   uint64_t bytes_read;   /* received on this connection so far */
   uint64_t owed_until;   /* at shutdown: frames starting before this byte are answered */
+  /* --frame-timeout came while the frame's next bytes already waited in the kernel: the
+   * deadline was put off once, so the loop reads them first */
+  int frame_grace;
+  /* --idle-timeout for replies the client does not read: libuv still holds unwritten reply
+   * bytes and the kernel has taken none of them since wstall_since (loop ms) */
+  uint64_t bytes_queued; /* reply bytes handed to uv_write so far */
+  int wstall_on;
+  uint64_t wstall_mark;  /* bytes_queued minus libuv's unwritten bytes at wstall_since */
+  uint64_t wstall_since;
 };
 
 /* Accepts a pending connection of listener (pipe or tcp, per its type). With busy set

@@ -90,11 +90,13 @@ static const option_def OPTS[] = {
      "K M G"},
     {"idle-timeout", "SECONDS", K_SECONDS, LIVE, F(idle_timeout_s), 0, 0,
      SECONDS_EXPECT " (0: never)",
-     "close a connection with nothing in flight that sent nothing for this long; 0: never"},
+     "close a connection that has nothing in flight and sent nothing for this long (with "
+     "frame-timeout 0 also one stopped inside a frame), or whose replies wait unread: the "
+     "client took none of the bytes for this long; 0: never"},
     {"frame-timeout", "SECONDS", K_SECONDS, LIVE, F(frame_timeout_s), 0, 0,
      SECONDS_EXPECT " (0: never)",
      "close a connection whose started frame does not complete within this (a slow "
-     "sender); 0: never"},
+     "sender); 0: never (idle-timeout then closes a frame that stopped)"},
     {"token-file", "FILE", K_TOKEN, LIVE, F(token_file), 0, 0, "expected a file",
      "require this token (the file's first line) on exports; the file is read again on "
      "SIGHUP. Empty: no token"},

@@ -373,6 +373,241 @@ def test_frame_clock_stops_while_waiting_for_budget():
         d.kill()
 
 
+# ---- a reader that stops reading, a partial frame without --frame-timeout ------------------
+
+def read_replies(c, n, chunk=1 << 16, pause=0.0):
+    """Reads up to n replies from c, recv()ing at most `chunk` bytes at a time with `pause`
+    seconds between reads; returns (ids, closed): closed when the stream ended first."""
+    ids = []
+    while len(ids) < n:
+        while True:
+            if len(c.buf) >= 16:
+                hlen, plen = struct.unpack("<IQ", c.buf[4:16])
+                if len(c.buf) >= 16 + hlen + plen:
+                    break
+            if pause:
+                time.sleep(pause)
+            try:
+                data = c.sock.recv(chunk)
+            except (ConnectionResetError, BrokenPipeError):
+                data = b""
+            if not data:
+                return ids, True
+            c.buf += data
+        ids.append(c.recv_reply().get("id"))
+    return ids, False
+
+
+@R.test
+def test_unread_replies_close_a_connection():
+    """--idle-timeout 1: a client that pipelines 5000 pings and never reads a reply is closed
+    once its replies have made no progress for the timeout (logged as such, counted in
+    idle_timeouts), the replies it had not taken dropped; a client that pipelines as many
+    and reads them slowly (4 KiB every 0.1 s, some 7 s in all) is not closed while it reads
+    and gets all 5000 in order"""
+    n = 5000
+    d = kxtest.Daemon(args=["--idle-timeout", "1"])
+    try:
+        d.start()
+        burst = lambda tag: b"".join(kxtest.pack_frame({"op": "ping", "id": "%s%d" % (tag, i)})
+                                     for i in range(n))
+        deaf = d.connect(timeout=60)
+        deaf.send(burst("d"))  # read by the daemon at once: 5000 replies owed
+        slow = d.connect(timeout=60)
+        slow.send(burst("s"))
+        got = {}
+        t0 = time.monotonic()
+
+        def slow_reader():
+            got["ids"], got["closed"] = read_replies(slow, n, chunk=4 << 10, pause=0.1)
+            got["took"] = time.monotonic() - t0
+        t = threading.Thread(target=slow_reader, daemon=True)
+        t.start()
+        wait_for(lambda: "not read" in d.log(), "the non-reading client to be closed")
+        line = [l for l in d.log().splitlines() if "--idle-timeout" in l]
+        log("log: %s" % line)
+        check(len(line) == 1 and "not read" in line[0], "log lines: %s", line)
+        ids, closed = read_replies(deaf, n)
+        log("non-reading client: closed by the daemon; %d of %d replies were in the socket "
+            "when it finally read, then end of stream: %s" % (len(ids), n, closed))
+        check(closed and len(ids) < n, "the non-reading client got %d replies, closed %s"
+              % (len(ids), closed))
+        check_equal(ids, ["d%d" % i for i in range(len(ids))], "the replies it did get")
+        t.join(300)
+        check(not t.is_alive(), "the slow reader is still reading")
+        log("slow reader: %d replies in %.1f s, stream ended early: %s"
+            % (len(got["ids"]), got["took"], got["closed"]))
+        check(not got["closed"], "the slow reader's connection was closed")
+        check_equal(got["ids"], ["s%d" % i for i in range(n)], "the slow reader's replies")
+        st = d.stats()
+        log("stats idle_timeouts %d" % st.get("idle_timeouts"))
+        check(st.get("idle_timeouts", 0) >= 1, "idle_timeouts %s" % st.get("idle_timeouts"))
+        deaf.close()
+        slow.close()
+        d.stop()
+    finally:
+        d.kill()
+
+
+@R.test
+def test_partial_frame_idle_without_frame_timeout():
+    """--frame-timeout 0 --idle-timeout 1: a connection that sent one byte of a prefix, one
+    that stopped inside a header and one that stopped inside an admitted export's payload
+    are closed as idle (the payload's budget returned); one that sends a byte of its frame
+    every 0.2 s for 2.5 s is not, and is answered when the frame is complete"""
+    name, arrays = soma_clip()
+    d = kxtest.Daemon(args=["--frame-timeout", "0", "--idle-timeout", "1"])
+    try:
+        d.start()
+        stray = d.connect(timeout=60)
+        stray.send(b"K")
+        hb = b'{"op":"ping","id":"inside"}'
+        in_header = d.connect(timeout=60)
+        in_header.send(prefix(hb, 0) + hb[:5])
+        hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output="stuck",
+                                             formats=["npz"], id="stuck")
+        frame = kxtest.pack_frame(hdr, payload)
+        in_payload = d.connect(timeout=60)
+        in_payload.send(frame[:len(frame) - len(payload) // 2])
+        stats_when(d, lambda s: s.get("inflight_bytes") == len(payload), "the payload admitted")
+        trickle = d.connect(timeout=60)
+        tf = kxtest.pack_frame({"op": "ping", "id": "trickle"})
+        t0 = time.monotonic()
+        i = 0
+        while time.monotonic() - t0 < 2.5 and i < len(tf) - 1:
+            trickle.send(tf[i:i + 1])
+            i += 1
+            time.sleep(0.2)
+        for what, c in (("one stray byte", stray), ("inside a header", in_header),
+                        ("inside a payload", in_payload)):
+            check(c.is_closed(timeout=30), "the connection %s was not closed" % what)
+            log("connection %s: closed as idle" % what)
+        check(not trickle.is_closed(timeout=0.1), "the trickling connection was closed")
+        trickle.send(tf[i:])
+        r = trickle.recv_reply()
+        log("trickling connection: %d bytes over %.1f s, then the rest: %s"
+            % (i, time.monotonic() - t0, r))
+        check_equal(r.get("id"), "trickle", "the trickled ping's reply")
+        st = d.stats()
+        log("stats: idle_timeouts %s, frame_timeouts %s, inflight_bytes %s"
+            % (st.get("idle_timeouts"), st.get("frame_timeouts"), st.get("inflight_bytes")))
+        check_equal((st.get("idle_timeouts"), st.get("frame_timeouts"), st.get("inflight_bytes")),
+                    (3, 0, 0), "idle_timeouts, frame_timeouts, inflight_bytes")
+        check(not os.path.exists(d.path("stuck.npz")), "the cut export was written")
+        for c in (stray, in_header, in_payload, trickle):
+            c.close()
+        d.stop()
+    finally:
+        d.kill()
+
+
+def main_thread_syscall(pid):
+    """The main thread's /proc syscall line split ("1 0x2 ..." is blocked in write(2, ...))."""
+    with open("/proc/%d/task/%d/syscall" % (pid, pid)) as f:
+        return f.read().split()
+
+
+class StderrPipeDaemon(kxtest.Daemon):
+    """A daemon whose stderr (the log) is a one-page pipe that the test reads only when it
+    chooses: filling it stalls the daemon's loop inside a log line, on demand."""
+
+    def start(self, timeout=30.0):
+        import fcntl
+        r, w = os.pipe()
+        fcntl.fcntl(w, 1031, 4096)  # F_SETPIPE_SZ: the smallest pipe, one page
+        self.logf = open(self.log_path, "wb")
+        log("start:", " ".join(self.argv()), "(stderr: a 4 KiB pipe)")
+        self.proc = subprocess.Popen(self.argv(), stdout=self.logf, stderr=w)
+        os.close(w)
+        self.err_r = r
+        self.err_text = b""
+        self.drainer = None
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                if self.ping().get("ok") is True:
+                    return self
+            except (OSError, kxtest.Closed):
+                pass
+            time.sleep(0.05)
+        self.kill()
+        raise RuntimeError("daemon did not answer a ping")
+
+    def pipe_bytes(self):
+        import fcntl
+        import termios
+        buf = fcntl.ioctl(self.err_r, termios.FIONREAD, b"\0\0\0\0")
+        return struct.unpack("i", buf)[0]
+
+    def drain(self):
+        """From now on stderr is read (the loop goes on)."""
+        def run():
+            while True:
+                data = os.read(self.err_r, 65536)
+                if not data:
+                    return
+                self.err_text += data
+        self.drainer = threading.Thread(target=run, daemon=True)
+        self.drainer.start()
+
+    def log(self):
+        return self.err_text.decode("utf-8", "replace")
+
+
+@R.test
+def test_frame_completed_while_the_loop_was_late():
+    """--frame-timeout 1: a frame whose last bytes reached the daemon's socket before the
+    loop got round to its deadline (the loop held up in a log write to a full stderr pipe
+    past the deadline) is answered, not dropped as a timed-out frame"""
+    d = StderrPipeDaemon(args=["--frame-timeout", "1", "--max-connections", "2"])
+    try:
+        d.start()
+        a = d.connect(timeout=60)
+        check(a.request({"op": "ping", "id": "a0"}).get("id") == "a0", "A is not served")
+        h = d.connect(timeout=60)
+        st0 = h.request({"op": "stats"})
+        check(st0.get("ok") is True, "H is not served: %s", st0)
+        f = kxtest.pack_frame({"op": "ping", "id": "late"})
+        a.send(f[:20])
+        t_sent = time.monotonic()
+        # the daemon has read A's partial frame (its frame clock runs) before the stall
+        wait_for(lambda: h.request({"op": "stats"})["bytes_in"] >= st0["bytes_in"] + 20 +
+                 len(kxtest.pack_frame({"op": "stats"})), "the partial frame to be read")
+        # each refused connection logs a line: fill the pipe until the loop blocks in one
+        refused = []
+        for k in range(400):
+            if main_thread_syscall(d.proc.pid)[:2] == ["1", "0x2"]:
+                break
+            before = d.pipe_bytes()
+            c = d.connect(timeout=60)
+            refused.append(c)
+            check_equal(kxtest.reply_error(c.recv_reply())[0], "busy", "refused connection")
+            wait_for(lambda: d.pipe_bytes() != before or
+                     main_thread_syscall(d.proc.pid)[:2] == ["1", "0x2"],
+                     "the refusal's log line", 30)
+        sc = main_thread_syscall(d.proc.pid)
+        log("after %d refused connections the pipe holds %d bytes; main thread: %s"
+            % (len(refused), d.pipe_bytes(), " ".join(sc[:3])))
+        check(sc[:2] == ["1", "0x2"], "the loop did not block in a log write: %s", sc)
+        # past A's deadline while the loop is held, then A completes its frame
+        time.sleep(max(0.0, t_sent + 2.5 - time.monotonic()))
+        a.send(f[20:])
+        time.sleep(0.2)
+        d.drain()
+        r = a.recv_reply()
+        log("A's frame, completed %.1f s after it started (while the loop was held): %s"
+            % (time.monotonic() - t_sent, r))
+        check_equal((r.get("id"), r.get("ok")), ("late", True), "the late frame's reply")
+        check_equal(a.request({"op": "ping", "id": "a1"}).get("id"), "a1", "A still served")
+        st = h.request({"op": "stats"})
+        check_equal(st.get("frame_timeouts"), 0, "frame_timeouts")
+        for c in refused + [a, h]:
+            c.close()
+        d.stop()
+    finally:
+        d.kill()
+
+
 # ---- in-flight budget --------------------------------------------------------------------
 
 @R.test
