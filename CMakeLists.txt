@@ -24,7 +24,8 @@ if(KX_SANITIZE)
 endif()
 if(KX_FUZZ)
   # coverage instrumentation for everything; the fuzz targets add the libFuzzer main
-  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined
+                      -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
