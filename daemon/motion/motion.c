@@ -354,9 +354,13 @@ void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float 
 
 void kx_motion_free(kx_motion *m) {
   if (!m) return;
-  free(m->local_rot_mats);
-  free(m->global_rot_mats);
-  free(m->posed_joints);
+  if (m->block) {
+    free(m->block);
+  } else {
+    free(m->local_rot_mats);
+    free(m->global_rot_mats);
+    free(m->posed_joints);
+  }
   free(m->root_positions);
   free(m->foot_contacts);
   free(m->smooth_root_pos);
@@ -411,10 +415,19 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
   const kx_skeleton *s77 = kx_skeleton_get(KX_SKEL_SOMA77);
   const int J = s77->num_joints, Jin = in->num_joints;
   m->skel = s77;
-  m->local_rot_mats = alloc_array((size_t)T * J * 9, sizeof(float));
-  m->global_rot_mats = alloc_array((size_t)T * J * 9, sizeof(float));
-  m->posed_joints = alloc_array((size_t)T * J * 3, sizeof(float));
-  if (!m->local_rot_mats || !m->global_rot_mats || !m->posed_joints) return -1;
+  /* One allocation for the three arrays, which live and die together. Besides saving two
+   * malloc calls, a block this size makes glibc keep such memory: freeing an mmap'd block
+   * raises its mmap threshold to the block's size (and the trim threshold to twice that,
+   * mallopt(3)), so from the second request on the arrays come from the heap again instead
+   * of fresh pages, each a page fault (separate arrays stayed just above the thresholds they
+   * raised and were faulted in anew on every request). */
+  const size_t nrot = (size_t)T * J * 9, npos = (size_t)T * J * 3;
+  float *block = alloc_array(2 * nrot + npos, sizeof(float));
+  if (!block) return -1;
+  m->block = block;
+  m->local_rot_mats = block;
+  m->global_rot_mats = block + nrot;
+  m->posed_joints = block + 2 * nrot;
   for (int t = 0; t < T; t++) {
     float *l77 = m->local_rot_mats + (size_t)t * J * 9;
     memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));

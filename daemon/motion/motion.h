@@ -49,6 +49,9 @@ typedef struct kx_motion {
   int n_extras;
   kx_extra_array *extras;
   kx_export_options opts;
+  /* Not NULL when local_rot_mats, global_rot_mats and posed_joints lie in this one
+   * allocation (SOMA 30 -> 77); kx_motion_free frees it once. NULL: each is its own. */
+  void *block;
 } kx_motion;
 
 /* Validates sample `sample` of a parsed export request (values finite, rotations are
