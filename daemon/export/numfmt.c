@@ -58,10 +58,13 @@ static inline uint64_t scaled_round(double a, int d) {
   double c = a * 134217729.0; /* Veltkamp split: a = ah + al, 26 bits each */
   double ah = c - (c - a), al = a - ah;
   double err = (ah * s - p) + al * s; /* a·s - p, exactly (ah·s, al·s are exact) */
-  uint64_t q = (uint64_t)p; /* p >= 0: truncation is floor */
-  double side = ((p - (double)q) - 0.5) + err;
-  if (side > 0.0 || (side == 0.0 && (q & 1))) q++;
-  return q;
+  /* p >= 0: truncation is floor. Through int64 (p < 2^52): x86-64 converts signed
+   * integers in one instruction, unsigned ones with a branch */
+  int64_t n = (int64_t)p;
+  double side = ((p - (double)n) - 0.5) + err;
+  uint64_t q = (uint64_t)n;
+  /* without a branch: which way a number rounds is a coin toss the predictor loses */
+  return q + (uint64_t)((side > 0.0) | ((side == 0.0) & (int)(q & 1)));
 }
 
 /* Exactly `n` digits of v < 10^n at out, zero padded. */
@@ -121,11 +124,22 @@ static inline __attribute__((always_inline)) size_t fixed_impl(double v, int dec
   /* the scaled value must fit a uint64 (with margin for the rounding carry) */
   if (!(a < 9.0e18 / (double)kx_pow10[decimals]))
     return (size_t)snprintf(out, KX_FMT_MAX, "%.*f", decimals, v);
-  char *p = out;
-  if (signbit(v)) *p++ = '-';
+  /* sign and up to three integer digits without data-dependent branches (angles and
+   * positions change sign and magnitude at random); the bytes written past the end are
+   * overwritten by what follows, and stay within the KX_FMT_MAX room the caller has */
+  out[0] = '-';
+  char *p = out + (signbit(v) != 0);
   uint64_t q = scaled_round(a, decimals), unit = kx_pow10[decimals];
   uint64_t ip = q / unit;
-  p = put_u64(p, ip);
+  if (ip < 1000) {
+    uint32_t w = (uint32_t)ip, h = w / 100, t = w - h * 100;
+    char d[4] = {(char)('0' + h), kx_digit_pairs[2 * t], kx_digit_pairs[2 * t + 1], 0};
+    int nd = 1 + (w >= 10) + (w >= 100);
+    memcpy(p, d + 3 - nd, 3);
+    p += nd;
+  } else {
+    p = put_u64(p, ip);
+  }
   if (decimals > 0) {
     *p++ = '.';
     put_fixed_width(p, q - ip * unit, decimals);
