@@ -15,7 +15,8 @@
 #define KX_DEFAULT_MAX_OUTSTANDING 16
 #define KX_DEFAULT_MAX_CONNECTIONS 1024
 #define KX_DEFAULT_GRACE_S 30.0
-#define KX_DEFAULT_IDLE_TIMEOUT_S 300.0  /* no request in flight and no byte received */
+/* nothing received and nothing worked on, or replies not read, for this long */
+#define KX_DEFAULT_IDLE_TIMEOUT_S 300.0
 #define KX_DEFAULT_FRAME_TIMEOUT_S 60.0  /* a started frame must complete within this */
 /* samples x frames x joints of one request (SOMA 77 joints: 16 M is ~13,000 s of 16 samples) */
 #define KX_DEFAULT_MAX_ELEMENTS (UINT64_C(1) << 24)

@@ -7,7 +7,8 @@
 
 /* Reads the token from the file's first line: the line ends at '\n', trailing spaces, tabs
  * and CRs are removed, leading ones are kept. Fails (err names the path) when the file cannot
- * be read (io_error), or when the token is empty, holds a NUL byte, is not UTF-8 (a request
+ * be read or is not a regular file (io_error; a FIFO or device would block or never end),
+ * or when the first line is too long, the token is empty, holds a NUL byte, is not UTF-8 (a request
  * could not carry it) or is longer than KX_TOKEN_MAX - 1 bytes (bad_request). Returns 0 or
  * -1. */
 int kx_token_read_file(const char *path, char out[KX_TOKEN_MAX], kx_error *err);
