@@ -168,9 +168,9 @@ typedef struct bvh_joint_state {
 static const char bvh_root_zeros[] = "0.000000 0.000000 0.000000 0.000000 0.000000 0.000000 ";
 
 /* Text bound of one motion line: the Root wrapper, Hips' position (any finite float),
- * three angles per joint. */
+ * three angles per joint, and the 2 bytes kx_fmt_fixed may write past its last number. */
 static size_t frame_text_max(int J) {
-  return sizeof bvh_root_zeros + 3 * (KX_FMT_MAX + 1) + (size_t)J * BVH_JOINT_TEXT_MAX;
+  return sizeof bvh_root_zeros + 3 * (KX_FMT_MAX + 1) + (size_t)J * BVH_JOINT_TEXT_MAX + 2;
 }
 
 /* out = a·b with a float32 (the motion's local rotation), b double. Written out: -O2

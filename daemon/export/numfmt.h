@@ -12,7 +12,8 @@
 
 /* v in fixed notation with `decimals` (0..9) digits after the point; a negative v (or -0.0)
  * keeps its '-' even when it rounds to zero ("-0.000000"), as printf does. v must be finite.
- * Writes a NUL and returns the length without it. */
+ * Writes a NUL and returns the length without it; may scribble on the 2 bytes after the NUL
+ * (within KX_FMT_MAX of out). */
 size_t kx_fmt_fixed(double v, int decimals, char *out);
 
 /* Room that kx_fmt_sig may need, NUL included. */
