@@ -133,7 +133,8 @@ static inline __attribute__((always_inline)) size_t fixed_impl(double v, int dec
   uint64_t ip = q / unit;
   if (ip < 1000) {
     uint32_t w = (uint32_t)ip, h = w / 100, t = w - h * 100;
-    char d[4] = {(char)('0' + h), kx_digit_pairs[2 * t], kx_digit_pairs[2 * t + 1], 0};
+    /* the last nd of the three digits; 3 bytes are read from d + 3 - nd (up to d[4]) */
+    char d[6] = {(char)('0' + h), kx_digit_pairs[2 * t], kx_digit_pairs[2 * t + 1], 0, 0, 0};
     int nd = 1 + (w >= 10) + (w >= 100);
     memcpy(p, d + 3 - nd, 3);
     p += nd;
