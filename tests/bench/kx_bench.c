@@ -9,6 +9,7 @@
  * soma77_150 (soma150 on 77 joints with every joint moving), g1_150 (Kimodo G1), smplx150
  * (synthetic SMPL-X); e2e also soma30 (soma-01's first 30 frames, for long memory runs). */
 #include <getopt.h>
+#include <malloc.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -18,9 +19,9 @@
 #include "bench_e2e.h"
 #include "bench_export.h"
 
-/* The export rows run on a thread of their own, as exports do on the daemon's workers: glibc
- * gives such a thread its own malloc arena, which keeps freed blocks (the main arena hands
- * large ones back to the kernel and faults them in again on every rep). */
+/* The export rows run on a thread of their own, as exports do on the daemon's workers (glibc
+ * gives such a thread its own malloc arena), under the malloc thresholds main() fixes as
+ * daemon/main.c does. */
 typedef struct export_job {
   const kxb_clip *clips;
   int n;
@@ -63,6 +64,10 @@ static void usage(void) {
 }
 
 int main(int argc, char **argv) {
+  /* The same as daemon/main.c at start, so every row measures what the daemon runs: freed
+   * per-request arrays stay in the heap instead of being unmapped and faulted in again. */
+  mallopt(M_MMAP_THRESHOLD, 4 << 20);
+  mallopt(M_TRIM_THRESHOLD, 64 << 20);
   if (argc < 2) {
     usage();
     return 2;

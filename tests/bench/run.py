@@ -38,12 +38,6 @@ DATA = os.environ.get("KX_TEST_DATA") or os.path.join(SOURCE, "tests", "data")
 
 LOAD_START = os.getloadavg()[0]
 
-# What mallopt(M_MMAP_THRESHOLD, 4 MiB) + mallopt(M_TRIM_THRESHOLD, 64 MiB) at start-up would
-# do, set from outside: glibc then keeps freed per-request blocks for the next request
-# instead of handing them back to the kernel and taking page faults on them again.
-TUNED = "glibc.malloc.trim_threshold=67108864:glibc.malloc.mmap_threshold=4194304"
-
-
 def median(xs):
     xs = sorted(xs)
     return xs[len(xs) // 2] if len(xs) % 2 else 0.5 * (xs[len(xs) // 2 - 1] + xs[len(xs) // 2])
@@ -92,8 +86,8 @@ def machine_lines(out_dir):
 
 # ---- part 1 and 2 ------------------------------------------------------------
 
-def run_lines(cmd, env=None):
-    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+def run_lines(cmd):
+    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if p.returncode != 0:
         sys.exit("%s failed (%d):\n%s" % (" ".join(cmd), p.returncode, p.stderr))
     return [json.loads(l) for l in p.stdout.splitlines() if l.strip()]
@@ -152,7 +146,7 @@ def ping_unix(path):
 
 
 class Daemon:
-    def __init__(self, build, scratch, name, env=None):
+    def __init__(self, build, scratch, name):
         self.dir = os.path.join(scratch, name)
         os.makedirs(os.path.join(self.dir, "root"))
         self.sock = os.path.join(self.dir, "d.sock")
@@ -161,7 +155,7 @@ class Daemon:
         self.p = subprocess.Popen(
             [os.path.join(build, "bin", "kimodo-exportd"), "--root", os.path.join(self.dir, "root"),
              "--unix", self.sock, "--tcp", self.tcp],
-            stdout=self.log, stderr=subprocess.STDOUT, env=env)
+            stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.time() + 10
         while not ping_unix(self.sock):
             if self.p.poll() is not None or time.time() > deadline:
@@ -231,34 +225,27 @@ def main():
         os.makedirs(exp_dir)
         export_cmd = [bench, "export", "--data", DATA, "--out", exp_dir, "--reps", str(reps)]
         rows = run_lines(export_cmd)
-        tuned_rows = run_lines(export_cmd, env=dict(os.environ, GLIBC_TUNABLES=TUNED))
-        for r, t in zip(rows, tuned_rows):
-            r["ms_tuned"] = t["ms"]
+        for r in rows:
             if r["kind"] == "export":
                 r["crc_ms"] = time_crc(r, reps)
                 if r["keep"].endswith(".npz"):
                     r["np_ms"] = time_numpy(r, exp_dir, reps)
 
+        # The daemon fixes glibc's malloc thresholds itself at start (daemon/main.c).
         matrix, half = {}, {}
-        for variant, env in (("", None), ("tuned", dict(os.environ, GLIBC_TUNABLES=TUNED))):
-            d = Daemon(build, scratch, "e2e" + variant, env=env)
-            counts = (1, 4, 16, 64) if not variant else (16,)
-            for transport in ("unix", "tcp"):
-                for n in counts:
-                    matrix[(variant, transport, n)] = e2e_median(bench, d, transport, n, runs, secs)
-            for transport in ("unix", "tcp"):
-                rate = 0.5 * matrix[(variant, transport, 16)]["rps"]
-                half[(variant, transport)] = (
-                    rate, e2e_median(bench, d, transport, 16, runs, secs, rate=rate))
-            d.stop()
+        d = Daemon(build, scratch, "e2e")
+        for transport in ("unix", "tcp"):
+            for n in (1, 4, 16, 64):
+                matrix[(transport, n)] = e2e_median(bench, d, transport, n, runs, secs)
+        for transport in ("unix", "tcp"):
+            rate = 0.5 * matrix[(transport, 16)]["rps"]
+            half[transport] = (rate, e2e_median(bench, d, transport, 16, runs, secs, rate=rate))
+        d.stop()
 
-        rss = {}  # the tuned daemon's memory only over a fifth as many, to keep the run short
-        for variant, env, n in (("", None, rss_requests),
-                                ("tuned", dict(os.environ, GLIBC_TUNABLES=TUNED), rss_requests // 5)):
-            d = Daemon(build, scratch, "rss" + variant, env=env)
-            rss[variant] = e2e(bench, d, "unix", 16, requests=n, mem=True, label="rss",
-                               clip=a.rss_clip)
-            d.stop()
+        d = Daemon(build, scratch, "rss")
+        rss = e2e(bench, d, "unix", 16, requests=rss_requests, mem=True, label="rss",
+                  clip=a.rss_clip)
+        d.stop()
     finally:
         if not a.keep:
             shutil.rmtree(scratch, ignore_errors=True)
@@ -274,12 +261,11 @@ def main():
     lines.append("| part | case | size | time | throughput | compared with |")
     lines.append("| --- | --- | --- | --- | --- | --- |")
     for r in rows:
-        tuned = "; with malloc thresholds %.3f ms" % r["ms_tuned"]
         if r["kind"] == "motion":
             lines.append("| 1 | %s: validate + normalise (%d frames, %d joints in) | %s payload | "
-                         "%.3f ms%s | %.0f MB/s in | every request pays this before exporting |" % (
+                         "%.3f ms | %.0f MB/s in | every request pays this before exporting |" % (
                              r["clip"], r["frames"], r["input_joints"], fmt_bytes(r["payload_bytes"]),
-                             r["ms"], tuned, r["payload_bytes"] / r["ms"] / 1e3))
+                             r["ms"], r["payload_bytes"] / r["ms"] / 1e3))
             continue
         mbs = r["bytes"] / r["ms"] / 1e3
         cmp = ["write(2) floor %.3f ms (ours at %.0f%% of it)" % (
@@ -289,46 +275,39 @@ def main():
             cmp.append("%s %.3f ms (ours %.1f× faster)" % (
                 "np.savez_compressed" if r["format"].endswith("_c") else "np.savez", r["np_ms"],
                 r["np_ms"] / r["ms"]))
-        lines.append("| 1-2 | %s %s (%d frames, %d joints) | %s | %.3f ms (in memory %.3f ms%s) | "
+        lines.append("| 1-2 | %s %s (%d frames, %d joints) | %s | %.3f ms (in memory %.3f ms) | "
                      "%.0f MB/s | %s |" % (r["clip"], r["format"], r["frames"], r["joints"],
-                                            fmt_bytes(r["bytes"]), r["ms"], r["ms_mem"], tuned, mbs,
+                                            fmt_bytes(r["bytes"]), r["ms"], r["ms_mem"], mbs,
                                             "; ".join(cmp)))
-    for (variant, transport, n), m in matrix.items():
-        lines.append("| 3%s | %s, %d client(s), soma150 npz+bvh%s | %d requests | p50 %.2f ms, p99 "
+    for (transport, n), m in matrix.items():
+        lines.append("| 3 | %s, %d client(s), soma150 npz+bvh | %d requests | p50 %.2f ms, p99 "
                      "%.2f ms | %.0f req/s | daemon CPU %.2f ms/request, client %.2f |" % (
-                         "b" if variant else "", transport, n,
-                         ", daemon with malloc thresholds" if variant else "", m["requests"],
-                         m["p50_ms"], m["p99_ms"], m["rps"], m["cpu_s_per_req"] * 1e3,
-                         m["client_cpu_s_per_req"] * 1e3))
-    for (variant, transport), (rate, m) in half.items():
-        lines.append("| 3%s | %s, 16 clients paced at half the 16-client rate%s | %d requests | p50 "
+                         transport, n, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"],
+                         m["cpu_s_per_req"] * 1e3, m["client_cpu_s_per_req"] * 1e3))
+    for transport, (rate, m) in half.items():
+        lines.append("| 3 | %s, 16 clients paced at half the 16-client rate | %d requests | p50 "
                      "%.2f ms, p99 %.2f ms | %.0f req/s (asked %.0f) | daemon CPU %.2f ms/request; "
                      "latency from the scheduled send |" % (
-                         "b" if variant else "", transport,
-                         ", daemon with malloc thresholds" if variant else "", m["requests"],
-                         m["p50_ms"], m["p99_ms"], m["rps"], rate, m["cpu_s_per_req"] * 1e3))
+                         transport, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"], rate,
+                         m["cpu_s_per_req"] * 1e3))
     labels = ["connected, warmed up", "start", "middle", "end (last requests in flight)",
               "after the last reply (idle)"]
-    for variant, r in rss.items():
-        what = ", daemon with malloc thresholds" if variant else ""
-        what += ", %s npz+bvh" % a.rss_clip
-        marks = r.get("mem", [])
-        for i, mk in enumerate(marks):
-            lines.append("| 4%s | daemon memory, %s%s | after %d requests | | | VmRSS %.1f MB, "
-                         "VmHWM %.1f MB |" % ("b" if variant else "",
-                                              labels[i] if i < len(labels) else "", what, mk["at"],
-                                              mk["rss_kib"] / 1024.0, mk["hwm_kib"] / 1024.0))
-        if len(marks) >= 4:
-            mid, end = marks[2], marks[3]
-            lines.append("| 4%s | end vs middle%s | %d requests, %.0f req/s | | | VmRSS %+.1f%%, "
-                         "VmHWM %+.1f%% |" % (
-                             "b" if variant else "", what, r["requests"], r["rps"],
-                             100.0 * (end["rss_kib"] - mid["rss_kib"]) / mid["rss_kib"],
-                             100.0 * (end["hwm_kib"] - mid["hwm_kib"]) / mid["hwm_kib"]))
+    what = ", %s npz+bvh" % a.rss_clip
+    marks = rss.get("mem", [])
+    for i, mk in enumerate(marks):
+        lines.append("| 4 | daemon memory, %s%s | after %d requests | | | VmRSS %.1f MB, "
+                     "VmHWM %.1f MB |" % (labels[i] if i < len(labels) else "", what, mk["at"],
+                                          mk["rss_kib"] / 1024.0, mk["hwm_kib"] / 1024.0))
+    if len(marks) >= 4:
+        mid, end = marks[2], marks[3]
+        lines.append("| 4 | end vs middle%s | %d requests, %.0f req/s | | | VmRSS %+.1f%%, "
+                     "VmHWM %+.1f%% |" % (
+                         what, rss["requests"], rss["rps"],
+                         100.0 * (end["rss_kib"] - mid["rss_kib"]) / mid["rss_kib"],
+                         100.0 * (end["hwm_kib"] - mid["hwm_kib"]) / mid["hwm_kib"]))
     lines.append("")
-    lines.append("Rows 3b/4b and \"with malloc thresholds\": the same binaries with GLIBC_TUNABLES=%s, "
-                 "i.e. what mallopt(M_MMAP_THRESHOLD, 4 MiB) and mallopt(M_TRIM_THRESHOLD, 64 MiB) "
-                 "in main() would give." % TUNED)
+    lines.append("kx_bench and the daemon both fix glibc's malloc thresholds at start "
+                 "(mallopt M_MMAP_THRESHOLD 4 MiB, M_TRIM_THRESHOLD 64 MiB; daemon/main.c).")
     lines.append("")
     lines.append("(%.0f s in all)" % (time.time() - t_begin))
     print("\n".join(lines))
