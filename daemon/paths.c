@@ -29,14 +29,18 @@
 /* kx_staged_file.committed: */
 enum {
   KX_STAGED = 0,    /* only the temporary exists */
-  KX_PLACED = 1,    /* renamed into place (nothing was there, or overwritten without backup) */
+  KX_PLACED = 1,    /* renamed into place (nothing was there), or committed */
   KX_EXCHANGED = 2, /* swapped with the old target, which now sits at the temporary name */
+  KX_BACKED_UP = 3, /* renamed over the old target, which sits at f->tmp (now its backup) */
+  KX_UNDONE = 4,    /* the old target is back; nothing of ours is left */
 };
 
 /* Process-wide so concurrent workers never pick the same temporary name. */
 static atomic_uint_fast64_t kx_tmp_counter;
 /* Set once openat2 fails with ENOSYS/EPERM, so the fallback does not try it every call. */
 static atomic_int kx_no_openat2;
+/* KX_PATHS_*: what kx_paths_test_fallback pretends the file system lacks. */
+static atomic_int kx_test_fallback;
 
 static const char *const kx_strip_exts[] = {".npz", ".bvh", ".csv"};
 
@@ -592,6 +596,76 @@ static int rename_noreplace(int dfd, const char *tmp, const char *name) {
   return 0;
 }
 
+void kx_paths_test_fallback(int mode) {
+  atomic_store(&kx_test_fallback, mode);
+}
+
+static int exchange_at(int dfd, const char *a, const char *b) {
+  if (atomic_load(&kx_test_fallback) >= KX_PATHS_NO_EXCHANGE) {
+    errno = EINVAL; /* what a file system without RENAME_EXCHANGE answers */
+    return -1;
+  }
+  return renameat2(dfd, a, dfd, b, RENAME_EXCHANGE);
+}
+
+static int link_at(int dfd, const char *from, const char *to) {
+  if (atomic_load(&kx_test_fallback) >= KX_PATHS_NO_LINK) {
+    errno = EPERM; /* what a file system without hard links answers */
+    return -1;
+  }
+  return linkat(dfd, from, dfd, to, 0);
+}
+
+/* Sets the old target `name` aside under a fresh temporary name (written to backup), so
+ * the start-up sweep removes it after a crash: a hard link where the file system has them
+ * (the target never goes missing; returns 0), else a rename (returns 1); or -errno
+ * (-ENOENT: no target). */
+static int set_aside(int dfd, const char *name, char backup[KX_NAME_BYTES + 1]) {
+  int e = EEXIST;
+  for (int i = 0; i < 16 && e == EEXIST; i++) {
+    tmp_name(backup, name);
+    e = link_at(dfd, name, backup) == 0 ? 0 : errno;
+  }
+  if (e == 0 || e == ENOENT || e == EEXIST) return -e;
+  /* No hard links here (EPERM, EOPNOTSUPP, EMLINK, ...). The name is new (pid and
+   * counter), so this rename replaces nothing. */
+  tmp_name(backup, name);
+  if (renameat(dfd, name, dfd, backup) < 0) return -errno;
+  struct stat sb; /* a folder raced in after place_one's check: put it back */
+  if (fstatat(dfd, backup, &sb, AT_SYMLINK_NOFOLLOW) == 0 && S_ISDIR(sb.st_mode)) {
+    renameat(dfd, backup, dfd, name);
+    return -EISDIR;
+  }
+  return 1;
+}
+
+/* Overwrite without RENAME_EXCHANGE: the old target is set aside first and only dropped when
+ * the whole request is in place, so a later failure can still put it back. Returns 0, 1 when
+ * the target came or went meanwhile (try again), or -1 with *err. */
+static int place_backed_up(int dfd, kx_staged_file *f, kx_error *err) {
+  const char *name = name_of(f->rel), *tmp = name_of(f->tmp);
+  char backup[KX_NAME_BYTES + 1];
+  int r = set_aside(dfd, name, backup);
+  if (r == -ENOENT) { /* nothing there (any more) */
+    r = rename_noreplace(dfd, tmp, name);
+    if (r == 0) f->committed = KX_PLACED;
+    return r == 0 ? 0 : r == -EEXIST ? 1 : place_fail(err, f, -r);
+  }
+  if (r < 0) return place_fail(err, f, -r);
+  if (renameat(dfd, tmp, dfd, name) < 0) {
+    int e = errno;
+    /* A link is simply dropped (renaming it onto its twin would do nothing). */
+    if (r == 0) unlinkat(dfd, backup, 0);
+    else renameat(dfd, backup, dfd, name);
+    return place_fail(err, f, e);
+  }
+  /* Our temporary name is gone; from here f->tmp names the backup. */
+  size_t off = (size_t)(tmp - f->tmp);
+  snprintf(f->tmp + off, sizeof f->tmp - off, "%s", backup);
+  f->committed = KX_BACKED_UP;
+  return 0;
+}
+
 static int place_one(kx_stage *st, kx_staged_file *f, kx_error *err) {
   int dfd = cache_resolve(st, f->rel, NULL);
   if (dfd < 0) {
@@ -606,34 +680,44 @@ static int place_one(kx_stage *st, kx_staged_file *f, kx_error *err) {
     f->committed = KX_PLACED;
     return 0;
   }
-  /* Overwrite: exchange with the old target so a later failure can put it back. */
+  /* Overwrite: exchange with the old target so a later failure can put it back; without
+   * RENAME_EXCHANGE, set the old target aside first. Retried while the target comes and
+   * goes under us. */
+  int no_exchange = 0;
   for (int attempt = 0; attempt < KX_RETRIES; attempt++) {
     struct stat sb;
     if (fstatat(dfd, name, &sb, AT_SYMLINK_NOFOLLOW) == 0 && S_ISDIR(sb.st_mode))
       return place_fail(err, f, EISDIR);
-    if (renameat2(dfd, tmp, dfd, name, RENAME_EXCHANGE) == 0) {
-      f->committed = KX_EXCHANGED;
-      return 0;
+    if (!no_exchange) {
+      if (exchange_at(dfd, tmp, name) == 0) {
+        f->committed = KX_EXCHANGED;
+        return 0;
+      }
+      if (errno == EINVAL || errno == ENOSYS) {
+        no_exchange = 1; /* no RENAME_EXCHANGE here */
+      } else if (errno != ENOENT) {
+        return place_fail(err, f, errno);
+      } else {
+        int r = rename_noreplace(dfd, tmp, name); /* nothing there yet */
+        if (r == 0) {
+          f->committed = KX_PLACED;
+          return 0;
+        }
+        if (r != -EEXIST) return place_fail(err, f, -r);
+        continue;
+      }
     }
-    if (errno == EINVAL || errno == ENOSYS) break; /* no RENAME_EXCHANGE here */
-    if (errno != ENOENT) return place_fail(err, f, errno);
-    int r = rename_noreplace(dfd, tmp, name); /* nothing there yet */
-    if (r == 0) {
-      f->committed = KX_PLACED;
-      return 0;
-    }
-    if (r != -EEXIST) return place_fail(err, f, -r);
+    int r = place_backed_up(dfd, f, err);
+    if (r <= 0) return r;
   }
-  if (renameat(dfd, tmp, dfd, name) < 0) return place_fail(err, f, errno);
-  f->committed = KX_PLACED;
-  return 0;
+  return place_fail(err, f, EAGAIN); /* the target kept appearing and disappearing */
 }
 
 /* Takes back what a failed commit placed, newest first. */
 static void undo_placed(kx_stage *st) {
   for (int i = st->n_files - 1; i >= 0; i--) {
     kx_staged_file *f = &st->files[i];
-    if (f->committed == KX_STAGED) continue;
+    if (f->committed == KX_STAGED || f->committed == KX_UNDONE) continue;
     int dfd = cache_resolve(st, f->rel, NULL);
     if (dfd < 0) continue;
     const char *name = name_of(f->rel), *tmp = name_of(f->tmp);
@@ -641,10 +725,12 @@ static void undo_placed(kx_stage *st) {
       /* The old file goes back; ours returns to the temporary name, removed by abort.
        * If that fails both stay: ours complete, the old one a temporary for the sweep. */
       if (renameat2(dfd, tmp, dfd, name, RENAME_EXCHANGE) == 0) f->committed = KX_STAGED;
+    } else if (f->committed == KX_BACKED_UP) {
+      /* The backup goes back over ours; if that fails both stay, as above. */
+      if (renameat(dfd, tmp, dfd, name) == 0) f->committed = KX_UNDONE;
     } else {
-      /* Overwritten without RENAME_EXCHANGE support: the old file is already lost. */
-      unlinkat(dfd, name, 0);
-      f->committed = KX_STAGED; /* its temporary is gone; abort's unlink fails harmlessly */
+      unlinkat(dfd, name, 0); /* nothing was there before */
+      f->committed = KX_UNDONE;
     }
   }
 }
@@ -683,7 +769,7 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
     int fresh = 0;
     int dfd = cache_resolve(st, f->rel, &fresh);
     if (dfd < 0) continue;
-    if (f->committed == KX_EXCHANGED) {
+    if (f->committed == KX_EXCHANGED || f->committed == KX_BACKED_UP) {
       unlinkat(dfd, name_of(f->tmp), 0);
       f->committed = KX_PLACED;
     }

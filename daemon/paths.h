@@ -23,7 +23,8 @@ int kx_paths_output(const char *clean_stem, const char *base, int n_samples, int
 
 typedef struct kx_staged_file {
   char rel[KX_PATH_MAX];  /* final path relative to root */
-  char tmp[KX_PATH_MAX];  /* temporary path relative to root */
+  char tmp[KX_PATH_MAX];  /* temporary path relative to root (once an overwrite without
+                           * RENAME_EXCHANGE placed the file: the old target's backup) */
   int committed;
 } kx_staged_file;
 
@@ -76,5 +77,11 @@ int kx_paths_open_dir(int root_fd, const char *dir, int walk, kx_error *err);
  * (the file name) around "...", cut at UTF-8 character boundaries. */
 #define KX_SHOWN_MAX 200
 void kx_paths_shown(const char *rel, char *out, size_t cap);
+
+/* For tests only: makes staging act as on a file system without RENAME_EXCHANGE
+ * (KX_PATHS_NO_EXCHANGE), or without it and without hard links (KX_PATHS_NO_LINK);
+ * KX_PATHS_REAL restores the real calls. Process-wide; set it while no stage commits. */
+enum { KX_PATHS_REAL = 0, KX_PATHS_NO_EXCHANGE = 1, KX_PATHS_NO_LINK = 2 };
+void kx_paths_test_fallback(int mode);
 
 #endif

@@ -807,6 +807,104 @@ static void test_overwrite_failure_restores(void **state) {
   free(after);
 }
 
+/* ---- overwrite without RENAME_EXCHANGE ---------------------------------------------
+ * kx_paths_test_fallback makes the stage act as on a file system without RENAME_EXCHANGE
+ * (and, in the second mode, without hard links), where the old target is kept under a
+ * backup temporary until the request commits. */
+
+static const int fallback_modes[] = {KX_PATHS_NO_EXCHANGE, KX_PATHS_NO_LINK};
+
+static int fallback_teardown(void **state) {
+  kx_paths_test_fallback(KX_PATHS_REAL); /* even when an assertion left the test early */
+  return root_teardown(state);
+}
+
+/* The second of two overwritten targets turns into a non-empty folder before commit: the
+ * first must keep its old content, and no temporary or backup may remain. */
+static void test_fallback_failure_restores(void **state) {
+  root *r = *state;
+  for (size_t m = 0; m < sizeof fallback_modes / sizeof fallback_modes[0]; m++) {
+    put_file(r, "a.npz", "old a");
+    put_file(r, "b.npz", "old b");
+    kx_paths_test_fallback(fallback_modes[m]);
+    kx_stage st;
+    kx_stage_init(&st, r->fd, 1, (int)m);
+    kx_error err;
+    assert_int_equal(kx_stage_check(&st, "a.npz", &err), 0);
+    assert_int_equal(kx_stage_check(&st, "b.npz", &err), 0);
+    assert_int_equal(stage_write(&st, "a.npz", "new a", &err), 0);
+    assert_int_equal(stage_write(&st, "b.npz", "new b", &err), 0);
+    char p[8192];
+    pathf(p, sizeof p, r, "b.npz");
+    assert_int_equal(unlink(p), 0);
+    put_dir(r, "b.npz");
+    put_file(r, "b.npz/inside", "x");
+    kx_error_clear(&err);
+    assert_int_equal(kx_stage_commit(&st, &err), -1);
+    assert_non_null(strstr(err.message, "'b.npz'"));
+    kx_stage_abort(&st);
+    kx_stage_free(&st);
+    kx_paths_test_fallback(KX_PATHS_REAL);
+    char *got = get_file(r, "a.npz");
+    assert_non_null(got);
+    assert_string_equal(got, "old a");
+    free(got);
+    char *after = snapshot(r);
+    assert_string_equal(after, "d b.npz 0\nf a.npz 5\nf b.npz/inside 1\n");
+    free(after);
+    rm_rf(p);
+  }
+}
+
+/* A successful overwrite places the new content and leaves no backup; a hard link to the
+ * old file keeps the old content (the old inode is set aside, never written), and a
+ * symbolic link target is replaced itself, its target untouched. */
+static void test_fallback_overwrite_replaces(void **state) {
+  root *r = *state;
+  put_dir(r, "runs");
+  put_file(r, "victim", "untouched");
+  for (size_t m = 0; m < sizeof fallback_modes / sizeof fallback_modes[0]; m++) {
+    char a[8192], keep[8192], lnk[8192];
+    pathf(a, sizeof a, r, "a.npz");
+    pathf(keep, sizeof keep, r, "keep");
+    pathf(lnk, sizeof lnk, r, "runs/b.bvh");
+    unlink(a);
+    unlink(keep);
+    unlink(lnk);
+    put_file(r, "a.npz", "old a");
+    assert_int_equal(link(a, keep), 0);
+    put_file(r, "runs/b.npz", "old b");
+    put_link(r, "runs/b.bvh", "../victim");
+    kx_paths_test_fallback(fallback_modes[m]);
+    kx_stage st;
+    kx_stage_init(&st, r->fd, 1, (int)m);
+    kx_error err;
+    const char *rels[] = {"a.npz", "runs/b.npz", "runs/b.bvh", "runs/c.csv"};
+    const char *news[] = {"new a", "new b", "BVH", "CSV"};
+    for (int i = 0; i < 4; i++) assert_int_equal(kx_stage_check(&st, rels[i], &err), 0);
+    for (int i = 0; i < 4; i++) assert_int_equal(stage_write(&st, rels[i], news[i], &err), 0);
+    assert_int_equal(kx_stage_commit(&st, &err), 0);
+    kx_stage_free(&st);
+    kx_paths_test_fallback(KX_PATHS_REAL);
+    for (int i = 0; i < 4; i++) {
+      assert_true(is_regular(r, rels[i]));
+      char *got = get_file(r, rels[i]);
+      assert_non_null(got);
+      assert_string_equal(got, news[i]);
+      free(got);
+    }
+    char *got = get_file(r, "keep");
+    assert_string_equal(got, "old a");
+    free(got);
+    got = get_file(r, "victim");
+    assert_string_equal(got, "untouched");
+    free(got);
+    assert_false(has_temporaries(r));
+    pathf(a, sizeof a, r, "runs/c.csv");
+    assert_int_equal(unlink(a), 0);
+  }
+}
+
 /* Run 0 writes new files; run 1 overwrites them with fsync on. */
 static void test_commit_places_all(void **state) {
   root *r = *state;
@@ -1195,6 +1293,10 @@ int main(void) {
       cmocka_unit_test_setup_teardown(test_exists_without_overwrite, root_setup, root_teardown),
       cmocka_unit_test_setup_teardown(test_overwrite_replaces, root_setup, root_teardown),
       cmocka_unit_test_setup_teardown(test_overwrite_failure_restores, root_setup, root_teardown),
+      cmocka_unit_test_setup_teardown(test_fallback_failure_restores, root_setup,
+                                      fallback_teardown),
+      cmocka_unit_test_setup_teardown(test_fallback_overwrite_replaces, root_setup,
+                                      fallback_teardown),
       cmocka_unit_test_setup_teardown(test_commit_places_all, root_setup, root_teardown),
       cmocka_unit_test_setup_teardown(test_abort_restores_root, root_setup, root_teardown),
       cmocka_unit_test_setup_teardown(test_abort_keeps_filled_folder, root_setup, root_teardown),
