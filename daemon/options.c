@@ -1062,7 +1062,8 @@ void kx_options_help(FILE *out, int man) {
            "--check-config found the configuration valid");
   doc_item(&d, "1", NULL, "could not start (output root, listeners, worker threads) or "
            "--check-config found a problem");
-  doc_item(&d, "2", NULL, "a flag or the configuration file was refused");
+  doc_item(&d, "2", NULL, "the configuration was refused: a flag, the configuration file, "
+           "the token file, the sockets systemd passed, or nothing to listen on");
 
   doc_section(&d, "FILES");
   doc_item(&d, "/etc/kimodo-exportd.conf", NULL, "the configuration the systemd unit reads");
