@@ -759,12 +759,15 @@ static void conn_watch(kx_conn *c) {
 
 /* The frame under way did not complete in --frame-timeout seconds of reading: it is
  * dropped (its payload freed, its budget returned) and the connection closes after a
- * bad_frame reply, the request's own when its header had been judged. */
+ * bad_frame reply, the request's own when its header had been judged. A frame whose request
+ * was already answered (refused, or a ping or stats with a payload: the payload is being
+ * dropped, and no export holds it as c->rx) gets no second reply: one reply per frame. */
 static void frame_timeout(kx_conn *c) {
   const kx_config *cfg = c->srv->cfg;
   char peer[80];
   conn_peer(c, peer, sizeof peer);
   uint64_t got = kx_decoder_frame_bytes(&c->dec);
+  int answered = c->rx == NULL && c->dec.state == KX_DEC_DISCARD;
   kx_error err;
   if (c->dec.state == KX_DEC_PREFIX || c->dec.state == KX_DEC_HEADER)
     kx_fail(&err, KX_E_BAD_FRAME,
@@ -775,13 +778,17 @@ static void frame_timeout(kx_conn *c) {
             "frame: not complete within %g s (--frame-timeout); %" PRIu64 " of %" PRIu64
             " bytes received", cfg->frame_timeout_s, got,
             KXP_PREFIX_LEN + (uint64_t)c->dec.cur.header_len + c->dec.cur.payload_len);
-  kx_log("connection %s: %s; closing it", peer, err.message);
+  kx_log("connection %s: %s; %s", peer, err.message,
+         answered ? "its request was already answered; closing it without another reply"
+                  : "closing it");
   atomic_fetch_add(&c->srv->stats.frame_timeouts, 1);
   kx_slot *s = c->rx;
   c->rx = NULL;
   kx_decoder_reset(&c->dec);
   c->roff = c->rlen = 0;
-  if (s != NULL) {
+  if (answered) {
+    c->fatal = 1; /* read nothing more; conn_update closes once the replies owed are out */
+  } else if (s != NULL) {
     slot_release(s);
     c->fatal = 1;
     slot_close_after(s);
@@ -874,9 +881,10 @@ static void conn_update(kx_conn *c) {
     uv_read_stop(&c->u.stream);
     c->reading = 0;
   }
-  /* nothing more will be read and everything is answered */
+  /* nothing more will be read and everything is answered: close (a TCP peer that may
+   * still be sending gets the lingering close, so our last reply is not reset away) */
   if ((c->eof || c->fatal) && c->n_slots == 0 && c->writes == 0 && c->roff == c->rlen) {
-    kx_conn_close(c);
+    conn_linger(c);
     return;
   }
   if (c->srv->shutting_down && conn_idle(c) && c->bytes_read >= c->owed_until) {

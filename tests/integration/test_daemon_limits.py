@@ -753,6 +753,44 @@ def test_token_checked_before_payload():
 
 
 @R.test
+def test_frame_timeout_after_refusal_one_reply():
+    """--frame-timeout 1 on a daemon with a token: an export header without the token that
+    declares a 64 MiB payload, then a few payload bytes, then nothing (Unix and TCP): exactly
+    one reply per request frame, the request's own unauthorized, then end of stream when the
+    frame times out while its payload is dropped; counted in frame_timeouts and logged"""
+    d = kxtest.Daemon(tcp=True, token="open-sesame", args=["--frame-timeout", "1"])
+    try:
+        d.start()
+        for kind in ("unix", "tcp"):
+            hdr, plen = huge_export_header(64 << 20, id="refused-" + kind)
+            hb = header_bytes(hdr)
+            c = d.connect(timeout=30) if kind == "unix" else d.connect_tcp(timeout=30)
+            with c:
+                c.send(prefix(hb, plen) + hb + bytes(100))
+                r = c.recv_reply()
+                log("%s: first reply %s" % (kind, r))
+                check_equal(kxtest.reply_error(r)[0], "unauthorized", "%s: code" % kind)
+                check_equal(r.get("id"), "refused-" + kind, "%s: id" % kind)
+                try:
+                    extra = c.recv_reply()
+                except (kxtest.Closed, ConnectionResetError) as e:
+                    log("%s: then %s" % (kind, e))
+                    extra = None
+                check(extra is None, "%s: a second reply to the same frame: %s", kind, extra)
+        st = d.stats()
+        check_equal(st.get("frame_timeouts"), 2, "stats frame_timeouts")
+        lines = [l for l in d.log().splitlines() if "--frame-timeout" in l]
+        log("log: %s" % lines)
+        check_equal(len(lines), 2, "frame-timeout log lines")
+        check(all("already answered" in l for l in lines),
+              "log lines do not say the request was already answered: %s", lines)
+        check_equal(d.ping().get("ok"), True, "ping after both connections were closed")
+        d.stop()
+    finally:
+        d.kill()
+
+
+@R.test
 def test_unused_payload_tail_not_stored():
     """an export whose payload_len is 128 MiB more than its arrays use: the export succeeds
     and the daemon's peak memory does not grow by the unused tail (it is read and dropped)"""
