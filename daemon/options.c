@@ -20,6 +20,7 @@
 #include "log.h"
 #include "pool.h"
 #include "server.h" /* KX_MAX_TCP_LISTENERS, kx_server_check_tcp_auth */
+#include "file.h"
 #include "token.h"
 
 /* ---- the table ----------------------------------------------------------- */
@@ -549,43 +550,26 @@ static int file_line(const char *path, int lineno, char *line, kx_config *cfg, k
  * on what a wrong path (a log, a disk image) makes the daemon read and hold. */
 #define KX_CONFIG_MAX ((size_t)1 << 20)
 
-/* The file's bytes (NUL-terminated, *len without the NUL) into a malloc'd *out. The file
- * must be a regular one: opened O_NONBLOCK so that a FIFO nobody writes does not block
- * (SIGHUP reads this on the loop thread), then refused from fstat like a device. */
+/* The file's bytes (NUL-terminated, *len without the NUL) into a malloc'd *out; a regular
+ * file only (kx_file_open_regular: a FIFO must not block SIGHUP on the loop thread). */
 static int read_config(const char *path, char **out, size_t *len, kx_error *err) {
-  int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  int fd = kx_file_open_regular(path, "--config", err);
   if (fd < 0)
-    return kx_fail(err, KX_E_IO_ERROR, "--config %s: %s", path, strerror(errno));
-  struct stat st;
-  if (fstat(fd, &st) < 0) {
-    int e = errno;
-    close(fd);
-    return kx_fail(err, KX_E_IO_ERROR, "--config %s: %s", path, strerror(e));
-  }
-  if (!S_ISREG(st.st_mode)) {
-    close(fd);
-    return kx_fail(err, KX_E_IO_ERROR, "--config %s: not a regular file", path);
-  }
+    return -1;
   char *buf = malloc(KX_CONFIG_MAX + 1);
   if (buf == NULL) {
     close(fd);
     return kx_fail(err, KX_E_INTERNAL, "--config %s: out of memory", path);
   }
-  size_t n = 0;
-  while (n <= KX_CONFIG_MAX) { /* one byte past the cap tells "too long" from "exactly" */
-    ssize_t r = read(fd, buf + n, KX_CONFIG_MAX + 1 - n);
-    if (r < 0 && errno == EINTR)
-      continue;
-    if (r < 0) {
-      int e = errno;
-      close(fd);
-      free(buf);
-      return kx_fail(err, KX_E_IO_ERROR, "--config %s: %s", path, strerror(e));
-    }
-    if (r == 0)
-      break;
-    n += (size_t)r;
+  /* one byte past the cap tells "too long" from "exactly" */
+  ssize_t got = kx_file_read_upto(fd, buf, KX_CONFIG_MAX + 1, 0);
+  if (got < 0) {
+    int e = errno;
+    close(fd);
+    free(buf);
+    return kx_fail(err, KX_E_IO_ERROR, "--config %s: %s", path, strerror(e));
   }
+  size_t n = (size_t)got;
   close(fd);
   if (n > KX_CONFIG_MAX) {
     free(buf);

@@ -1,12 +1,11 @@
 /* Token files and constant-time token comparison. */
 #include <errno.h>
-#include <fcntl.h>
 #include <stdio.h>
 #include <string.h>
-#include <sys/stat.h>
 #include <unistd.h>
 
 #include "token.h"
+#include "file.h"
 #include "utf8.h"
 
 /* The first line may carry this many bytes past the longest token (trailing blanks); a
@@ -16,41 +15,12 @@
 
 static int is_trailing_space(int c) { return c == ' ' || c == '\t' || c == '\r'; }
 
-/* Reads up to cap bytes, stopping early at end of file or once a '\n' has arrived. Returns
- * the count, or -1 with errno set. */
-static ssize_t read_line_bytes(int fd, char *buf, size_t cap) {
-  size_t n = 0;
-  while (n < cap) {
-    ssize_t r = read(fd, buf + n, cap - n);
-    if (r < 0 && errno == EINTR)
-      continue;
-    if (r < 0)
-      return -1;
-    if (r == 0 || memchr(buf + n, '\n', (size_t)r) != NULL)
-      return (ssize_t)(n + (size_t)r);
-    n += (size_t)r;
-  }
-  return (ssize_t)n;
-}
-
 int kx_token_read_file(const char *path, char out[KX_TOKEN_MAX], kx_error *err) {
-  /* O_NONBLOCK: opening a FIFO nobody writes would otherwise block (the daemon reads this on
-   * its loop thread at SIGHUP); anything but a regular file is then refused from fstat. */
-  int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+  int fd = kx_file_open_regular(path, "token file", err);
   if (fd < 0)
-    return kx_fail(err, KX_E_IO_ERROR, "token file %s: %s", path, strerror(errno));
-  struct stat st;
-  if (fstat(fd, &st) < 0) {
-    int e = errno;
-    close(fd);
-    return kx_fail(err, KX_E_IO_ERROR, "token file %s: %s", path, strerror(e));
-  }
-  if (!S_ISREG(st.st_mode)) {
-    close(fd);
-    return kx_fail(err, KX_E_IO_ERROR, "token file %s: not a regular file", path);
-  }
+    return -1;
   char line[KX_TOKEN_LINE_MAX + 1];
-  ssize_t got = read_line_bytes(fd, line, sizeof line);
+  ssize_t got = kx_file_read_upto(fd, line, sizeof line, 1);
   int e = errno;
   close(fd);
   if (got < 0)
