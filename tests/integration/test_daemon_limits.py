@@ -554,12 +554,37 @@ class StderrPipeDaemon(kxtest.Daemon):
         return self.err_text.decode("utf-8", "replace")
 
 
-@R.test
-def test_frame_completed_while_the_loop_was_late():
-    """--frame-timeout 1: a frame whose last bytes reached the daemon's socket before the
-    loop got round to its deadline (the loop held up in a log write to a full stderr pipe
-    past the deadline) is answered, not dropped as a timed-out frame"""
-    d = StderrPipeDaemon(args=["--frame-timeout", "1", "--max-connections", "2"])
+def wait_busy_or_blocked(d, c):
+    """True once c's `busy` reply is read; False when the loop blocked in a log write first
+    (the reply is then read by check_refused after the drain)."""
+    deadline = time.monotonic() + 60
+    c.sock.settimeout(0.2)
+    try:
+        while time.monotonic() < deadline:
+            try:
+                c.pending_reply = c.recv_reply()
+                return True
+            except (socket.timeout, TimeoutError):
+                if main_thread_syscall(d.proc.pid)[:2] == ["1", "0x2"]:
+                    return False
+        raise kxtest.Failure("no busy reply and the loop is not blocked in a log write "
+                             "(main thread: %s; pipe %d bytes)"
+                             % (" ".join(main_thread_syscall(d.proc.pid)[:3]), d.pipe_bytes()))
+    finally:
+        c.sock.settimeout(60)
+
+
+def check_refused(conns):
+    for c in conns:
+        r = getattr(c, "pending_reply", None) or c.recv_reply()
+        check_equal(kxtest.reply_error(r)[0], "busy", "refused connection")
+
+
+def late_frame_round(ft):
+    """One try of test_frame_completed_while_the_loop_was_late with --frame-timeout ft.
+    Returns None when the loop could not be held before the deadline (a slow machine: the
+    premise failed, nothing was learnt), else after checking the outcome."""
+    d = StderrPipeDaemon(args=["--frame-timeout", str(ft), "--max-connections", "2"])
     try:
         d.start()
         a = d.connect(timeout=60)
@@ -581,16 +606,29 @@ def test_frame_completed_while_the_loop_was_late():
             before = d.pipe_bytes()
             c = d.connect(timeout=60)
             refused.append(c)
-            check_equal(kxtest.reply_error(c.recv_reply())[0], "busy", "refused connection")
+            # the loop may block in this very refusal's log line before its reply is written:
+            # then the reply is read after the drain
+            if not wait_busy_or_blocked(d, c):
+                break
             wait_for(lambda: d.pipe_bytes() != before or
                      main_thread_syscall(d.proc.pid)[:2] == ["1", "0x2"],
                      "the refusal's log line", 30)
+        held_after = time.monotonic() - t_sent
         sc = main_thread_syscall(d.proc.pid)
-        log("after %d refused connections the pipe holds %d bytes; main thread: %s"
-            % (len(refused), d.pipe_bytes(), " ".join(sc[:3])))
+        log("--frame-timeout %g: after %d refused connections (%.2f s) the pipe holds %d bytes; "
+            "main thread: %s" % (ft, len(refused), held_after, d.pipe_bytes(), " ".join(sc[:3])))
         check(sc[:2] == ["1", "0x2"], "the loop did not block in a log write: %s", sc)
+        if held_after > 0.7 * ft:
+            log("the loop was held only %.2f s after the frame started, too close to the %g s "
+                "deadline: inconclusive, trying again with a longer timeout" % (held_after, ft))
+            d.drain()
+            check_refused(refused)
+            for c in refused + [a, h]:
+                c.close()
+            d.stop()
+            return None
         # past A's deadline while the loop is held, then A completes its frame
-        time.sleep(max(0.0, t_sent + 2.5 - time.monotonic()))
+        time.sleep(max(0.0, t_sent + ft + 1.5 - time.monotonic()))
         a.send(f[20:])
         time.sleep(0.2)
         d.drain()
@@ -599,13 +637,27 @@ def test_frame_completed_while_the_loop_was_late():
             % (time.monotonic() - t_sent, r))
         check_equal((r.get("id"), r.get("ok")), ("late", True), "the late frame's reply")
         check_equal(a.request({"op": "ping", "id": "a1"}).get("id"), "a1", "A still served")
+        check_refused(refused)
         st = h.request({"op": "stats"})
         check_equal(st.get("frame_timeouts"), 0, "frame_timeouts")
         for c in refused + [a, h]:
             c.close()
         d.stop()
+        return True
     finally:
         d.kill()
+
+
+@R.test
+def test_frame_completed_while_the_loop_was_late():
+    """--frame-timeout: a frame whose last bytes reached the daemon's socket before the
+    loop got round to its deadline (the loop held up in a log write to a full stderr pipe
+    past the deadline) is answered, not dropped as a timed-out frame. Holding the loop must
+    happen well before the deadline; on a slow machine the timeout is doubled and tried again"""
+    for ft in (1, 2, 4, 8, 16):
+        if late_frame_round(ft):
+            return
+    check(False, "the loop could never be held before the frame deadline, even at 16 s")
 
 
 # ---- in-flight budget --------------------------------------------------------------------
