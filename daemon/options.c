@@ -19,7 +19,7 @@
 
 #include "log.h"
 #include "pool.h"
-#include "server.h" /* KX_MAX_TCP_LISTENERS, kx_server_check_tcp_auth */
+#include "server.h" /* KX_MAX_TCP_LISTENERS, kx_server_resolve_tcp */
 #include "file.h"
 #include "token.h"
 
@@ -217,35 +217,6 @@ static int parse_bool(const char *s, int *out) {
   return -1;
 }
 
-/* "HOST:PORT" or "[V6]:PORT" into host and port (both NUL-terminated). */
-static int split_host_port(const char *spec, char *host, size_t cap, char *port, size_t pcap) {
-  const char *colon, *h = spec;
-  size_t hlen;
-  if (spec[0] == '[') {
-    const char *close = strchr(spec, ']');
-    if (close == NULL || close[1] != ':')
-      return -1;
-    h = spec + 1;
-    hlen = (size_t)(close - h);
-    colon = close + 1;
-  } else {
-    colon = strrchr(spec, ':');
-    if (colon == NULL)
-      return -1;
-    hlen = (size_t)(colon - spec);
-    if (memchr(spec, ':', hlen) != NULL)
-      return -1;
-  }
-  const char *p = colon + 1;
-  int n = 0;
-  if (parse_count(p, 0, 65535, &n) < 0 || hlen == 0 || hlen >= cap || strlen(p) >= pcap)
-    return -1;
-  memcpy(host, h, hlen);
-  host[hlen] = '\0';
-  strcpy(port, p);
-  return 0;
-}
-
 /* Parses v (which outlives cfg) into o's field. Returns 0, or -1 when v is refused. */
 static int parse_value(const option_def *o, const char *v, kx_config *cfg) {
   void *f = field(cfg, o);
@@ -262,7 +233,8 @@ static int parse_value(const option_def *o, const char *v, kx_config *cfg) {
     return 0;
   case K_TCP: {
     char host[256], port[16];
-    if (*v != '\0' && split_host_port(v, host, sizeof host, port, sizeof port) < 0)
+    if (*v != '\0' &&
+        kx_server_split_host_port(v, host, sizeof host, port, sizeof port, NULL) < 0)
       return -1;
     *(const char **)f = *v != '\0' ? v : NULL;
     return 0;
@@ -709,23 +681,11 @@ static int check_unix(const char *path, kx_error *err) {
 }
 
 static int check_tcp(const kx_config *cfg, const char *spec, kx_error *err) {
-  char host[256], port[16];
-  if (split_host_port(spec, host, sizeof host, port, sizeof port) < 0)
-    return kx_fail(err, KX_E_BAD_REQUEST, "tcp %s: expected HOST:PORT", spec);
-  struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM,
-                           .ai_flags = AI_PASSIVE | AI_NUMERICSERV};
-  struct addrinfo *res = NULL;
-  int gai = getaddrinfo(host, port, &hints, &res);
-  if (gai != 0)
-    return kx_fail(err, KX_E_IO_ERROR, "tcp %s: %s", spec, gai_strerror(gai));
-  /* the daemon's own rule, on every address it would bind: no public one without a token */
-  char what[300];
-  snprintf(what, sizeof what, "tcp %s", spec);
-  int rc = 0;
-  for (struct addrinfo *ai = res; ai != NULL && rc == 0; ai = ai->ai_next)
-    rc = kx_server_check_tcp_auth(cfg, ai->ai_addr, what, err);
+  struct addrinfo *res;
+  if (kx_server_resolve_tcp(cfg, spec, &res, err) < 0) /* the daemon's own rules */
+    return -1;
   freeaddrinfo(res);
-  return rc;
+  return 0;
 }
 
 int kx_config_check(const kx_config *cfg, kx_error *err) {

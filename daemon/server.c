@@ -1,6 +1,7 @@
 /* Listeners, the connection set and shutdown; see server.h. */
 #include "server.h"
 
+#include <ctype.h>
 #include <errno.h>
 #include <netdb.h>
 #include <netinet/in.h>
@@ -138,9 +139,8 @@ static int listen_unix(kx_server *s, const char *path, kx_error *err) {
 
 /* ---- TCP --------------------------------------------------------------- */
 
-/* "HOST:PORT", "[v6]:PORT". */
-static int split_host_port(const char *spec, char *host, size_t cap, char *port, size_t pcap,
-                           kx_error *err) {
+int kx_server_split_host_port(const char *spec, char *host, size_t cap, char *port,
+                              size_t pcap, kx_error *err) {
   const char *colon;
   const char *h = spec;
   size_t hlen;
@@ -163,7 +163,7 @@ static int split_host_port(const char *spec, char *host, size_t cap, char *port,
   const char *p = colon + 1;
   char *end;
   long v = strtol(p, &end, 10);
-  if (hlen == 0 || hlen >= cap || *p == '\0' || *end != '\0' || v < 0 || v > 65535 ||
+  if (hlen == 0 || hlen >= cap || !isdigit((unsigned char)*p) || *end != '\0' || v > 65535 ||
       strlen(p) >= pcap)
     return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: expected HOST:PORT with PORT 0-65535",
                    spec);
@@ -221,23 +221,32 @@ int kx_server_check_tcp_auth(const kx_config *cfg, const struct sockaddr *sa, co
 /* Binds every address the host resolves to ("localhost": 127.0.0.1 and ::1); an address
  * family the machine lacks is skipped as long as one address binds. Port 0 binds only the
  * first address, so there is one port to report. */
-static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
+int kx_server_resolve_tcp(const kx_config *cfg, const char *spec, struct addrinfo **res,
+                          kx_error *err) {
   char host[256], port[16];
-  if (split_host_port(spec, host, sizeof host, port, sizeof port, err) < 0)
+  if (kx_server_split_host_port(spec, host, sizeof host, port, sizeof port, err) < 0)
     return -1;
   struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM,
                            .ai_flags = AI_PASSIVE | AI_NUMERICSERV};
-  struct addrinfo *res = NULL;
-  int gai = getaddrinfo(host, port, &hints, &res);
+  *res = NULL;
+  int gai = getaddrinfo(host, port, &hints, res);
   if (gai != 0)
     return kx_fail(err, KX_E_IO_ERROR, "--tcp %s: %s", spec, gai_strerror(gai));
   char what[300];
   snprintf(what, sizeof what, "--tcp %s", spec);
-  for (struct addrinfo *ai = res; ai != NULL; ai = ai->ai_next)
-    if (kx_server_check_tcp_auth(s->cfg, ai->ai_addr, what, err) < 0) {
-      freeaddrinfo(res); /* refused before anything is bound */
+  for (struct addrinfo *ai = *res; ai != NULL; ai = ai->ai_next)
+    if (kx_server_check_tcp_auth(cfg, ai->ai_addr, what, err) < 0) {
+      freeaddrinfo(*res);
+      *res = NULL;
       return -1;
     }
+  return 0;
+}
+
+static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
+  struct addrinfo *res;
+  if (kx_server_resolve_tcp(s->cfg, spec, &res, err) < 0)
+    return -1; /* refused before anything is bound */
   int ok = 0, last = 0;
   for (struct addrinfo *ai = res; ai != NULL && s->n_tcp < KX_MAX_TCP_LISTENERS;
        ai = ai->ai_next) {
@@ -256,7 +265,10 @@ static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
         (rc = uv_listen((uv_stream_t *)t, 128, on_connection)) == 0) {
       ok++;
       log_tcp(t);
-      if (strcmp(port, "0") == 0)
+      in_port_t want = ai->ai_family == AF_INET6
+                           ? ((struct sockaddr_in6 *)ai->ai_addr)->sin6_port
+                           : ((struct sockaddr_in *)ai->ai_addr)->sin_port;
+      if (want == 0) /* port 0: one address, one port to report */
         break;
       continue;
     }

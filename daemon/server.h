@@ -94,5 +94,14 @@ void kx_server_budget_release(kx_server *s, uint64_t n);
 struct sockaddr;
 int kx_server_check_tcp_auth(const kx_config *cfg, const struct sockaddr *sa, const char *what,
                              kx_error *err);
+/* "HOST:PORT" or "[V6]:PORT" (PORT digits, 0-65535) into NUL-terminated host and port;
+ * err (may be NULL) names --tcp. */
+int kx_server_split_host_port(const char *spec, char *host, size_t cap, char *port,
+                              size_t pcap, kx_error *err);
+/* Resolves spec for listening and applies kx_server_check_tcp_auth to every address, so
+ * the daemon and --check-config refuse the same things. *res is for freeaddrinfo. */
+struct addrinfo;
+int kx_server_resolve_tcp(const kx_config *cfg, const char *spec, struct addrinfo **res,
+                          kx_error *err);
 
 #endif
