@@ -443,6 +443,19 @@ class Failure(AssertionError):
     pass
 
 
+def wait_for(cond, what, timeout=60.0):
+    """Polls cond() until it holds and returns its value; fails after timeout (a hang guard,
+    not a measurement)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        v = cond()
+        if v:
+            return v
+        if time.monotonic() > deadline:
+            raise Failure("gave up waiting for " + what)
+        time.sleep(0.02)
+
+
 def check(cond, msg, *args):
     """Fails the current test with msg when cond is false."""
     if not cond:

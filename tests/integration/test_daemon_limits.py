@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 import kxtest
-from kxtest import check, check_equal, log
+from kxtest import check, check_equal, log, wait_for
 
 R = kxtest.Runner("test_daemon_limits")
 
@@ -43,18 +43,6 @@ def status_kb(pid):
             if k in ("VmSize", "VmRSS", "VmHWM"):
                 out[k] = int(v.split()[0])
     return out
-
-
-def wait_for(cond, what, timeout=60.0):
-    """Polls cond() until it holds; fails after timeout (a hang guard, not a measurement)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        v = cond()
-        if v:
-            return v
-        if time.monotonic() > deadline:
-            raise kxtest.Failure("gave up waiting for " + what)
-        time.sleep(0.02)
 
 
 def stats_when(d, pred, what, timeout=60.0):

@@ -5,10 +5,9 @@ import os
 import struct
 import subprocess
 import sys
-import time
 
 import kxtest
-from kxtest import check, check_equal, log
+from kxtest import check, check_equal, log, wait_for
 
 R = kxtest.Runner("test_daemon_start")
 
@@ -129,15 +128,6 @@ def test_count_flags_are_plain_numbers():
     text = h.stdout.decode()
     header = text[text.index("--max-header"):text.index("--max-payload BYTES")]
     check("K M G" in header, "--help does not give the suffixes for --max-header: %r", header)
-
-
-def wait_for(cond, what, timeout=60.0):
-    """Polls cond() until it holds; fails after timeout (a hang guard, not a measurement)."""
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise kxtest.Failure("gave up waiting for " + what)
-        time.sleep(0.02)
 
 
 @R.test

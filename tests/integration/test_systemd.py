@@ -14,12 +14,11 @@ import stat
 import subprocess
 import sys
 import tempfile
-import time
 
 import numpy as np
 
 import kxtest
-from kxtest import check, check_equal, log
+from kxtest import check, check_equal, log, wait_for
 
 R = kxtest.Runner("test_systemd")
 BUILD = os.environ.get("KX_BUILD") or os.path.dirname(kxtest.BIN)
@@ -36,18 +35,6 @@ def tmpdir():
 def motion(frames=4):
     """A valid smplx22 motion: identity rotations."""
     return {"global_rot_mats": np.tile(np.eye(3, dtype="<f4"), (frames, 22, 1, 1))}
-
-
-def wait_for(cond, what, timeout=60.0):
-    """Polls cond() until it holds; fails after timeout (a hang guard, not a measurement)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        v = cond()
-        if v:
-            return v
-        if time.monotonic() > deadline:
-            raise kxtest.Failure("gave up waiting for " + what)
-        time.sleep(0.02)
 
 
 def read_log(path):
