@@ -58,23 +58,7 @@ static inline void m3_mul_tn(const double *a, const double *b, double *out) { /*
                        a[2 * 3 + i] * b[2 * 3 + j];
 }
 
-/* kx_mat3_rotation_error's two figures for the check: worst |(RᵀR - I)_ij| (NaN kept
- * visible) and |det R - 1|. */
-static inline void m3_rotation_error(const double *m, double *ortho_err, double *det_err) {
-  double mtm[9];
-  m3_mul_tn(m, m, mtm);
-  double worst = 0.0;
-  for (int i = 0; i < 3; i++)
-    for (int j = 0; j < 3; j++) {
-      double e = fabs(mtm[i * 3 + j] - (i == j ? 1.0 : 0.0));
-      if (e > worst || isnan(e)) worst = e;
-    }
-  *ortho_err = worst;
-  *det_err = fabs(m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) +
-                  m[2] * (m[3] * m[7] - m[4] * m[6]) - 1.0);
-}
-
-/* The check on m3_rotation_error's figures, eo > tol || ed > tol, without the loop: RᵀR is
+/* The check on kx_mat3_rotation_error's figures, eo > tol || ed > tol, without the loop: RᵀR is
  * symmetric bit for bit (the products commute), so six entries do, and eo is NaN (which
  * fails no comparison) as soon as one entry is. The same sums in the same order. */
 static inline int m3_not_rotation(const double *m) {
@@ -242,7 +226,7 @@ static inline __attribute__((always_inline)) int check_floats(const src *s, cons
     }
     if (rot && m3_not_rotation(r)) {
       double eo, ed;
-      m3_rotation_error(r, &eo, &ed); /* the figures for the message */
+      kx_mat3_rotation_error(r, &eo, &ed); /* the figures for the message */
       locate(where, sizeof where, s, sample, in, T, b);
       return kx_fail(err, KX_E_BAD_VALUES,
                      "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)", where, eo,
