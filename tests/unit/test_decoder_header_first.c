@@ -13,18 +13,7 @@
 #include <cmocka.h>
 
 #include "kxp.h"
-
-typedef struct {
-  uint8_t *buf;
-  size_t len;
-} bytes;
-
-static void append(bytes *b, const void *p, size_t n) {
-  b->buf = realloc(b->buf, b->len + n + 1);
-  assert_non_null(b->buf);
-  memcpy(b->buf + b->len, p, n);
-  b->len += n;
-}
+#include "testutil.h"
 
 static void append_frame(bytes *b, const char *header, uint64_t plen, unsigned seed) {
   uint8_t pre[KXP_PREFIX_LEN];

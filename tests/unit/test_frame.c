@@ -12,6 +12,7 @@
 #include <cJSON.h>
 
 #include "kxp.h"
+#include "testutil.h"
 
 /* xorshift64*: a fixed seed makes every run the same. */
 static uint64_t rng_next(uint64_t *s) {
@@ -19,18 +20,6 @@ static uint64_t rng_next(uint64_t *s) {
   *s ^= *s << 25;
   *s ^= *s >> 27;
   return *s * UINT64_C(2685821657736338717);
-}
-
-typedef struct {
-  uint8_t *buf;
-  size_t len;
-} bytes;
-
-static void append(bytes *b, const void *p, size_t n) {
-  b->buf = realloc(b->buf, b->len + n + 1);
-  assert_non_null(b->buf);
-  memcpy(b->buf + b->len, p, n);
-  b->len += n;
 }
 
 static void append_frame(bytes *b, const char *header, const uint8_t *payload, uint64_t plen) {

@@ -2,6 +2,7 @@
 #ifndef KX_TESTUTIL_H
 #define KX_TESTUTIL_H
 
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -62,6 +63,19 @@ static inline void *kx_test_slurp(const char *path, size_t *len) {
   fclose(f);
   *len = (size_t)n;
   return buf;
+}
+
+/* A growing byte string (frames built piece by piece); free(buf) when done. */
+typedef struct {
+  uint8_t *buf;
+  size_t len;
+} bytes;
+
+static inline void append(bytes *b, const void *p, size_t n) {
+  b->buf = realloc(b->buf, b->len + n + 1);
+  assert_non_null(b->buf);
+  memcpy(b->buf + b->len, p, n);
+  b->len += n;
 }
 
 #endif
