@@ -56,6 +56,17 @@ def example_path(name):
     return os.path.join(EXAMPLES_DIR, name, "motion.npz")
 
 
+def with_arrays(base, **changes):
+    """A copy of the arrays dict base with some replaced (None removes one)."""
+    a = dict(base)
+    for k, v in changes.items():
+        if v is None:
+            a.pop(k, None)
+        else:
+            a[k] = v
+    return a
+
+
 def load_example(name):
     """The clip's arrays by name, in file order."""
     with np.load(example_path(name), allow_pickle=False) as z:

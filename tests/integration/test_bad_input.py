@@ -53,14 +53,7 @@ def frame(header, payload=b"", hlen=None, plen=None):
 
 
 def soma(**changes):
-    """The SOMA clip with arrays replaced (None removes one)."""
-    a = dict(SOMA)
-    for k, v in changes.items():
-        if v is None:
-            a.pop(k, None)
-        else:
-            a[k] = v
-    return a
+    return kxtest.with_arrays(SOMA, **changes)
 
 
 def export_parts(arrays=None, edit=None, **fields):

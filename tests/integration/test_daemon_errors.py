@@ -20,14 +20,7 @@ T = 10
 
 
 def soma(**changes):
-    """SOMA arrays with some replaced (None removes one)."""
-    a = dict(SOMA)
-    for k, v in changes.items():
-        if v is None:
-            a.pop(k, None)
-        else:
-            a[k] = v
-    return a
+    return kxtest.with_arrays(SOMA, **changes)
 
 
 def good_request(conn, tag):
