@@ -11,12 +11,18 @@ endif()
 option(KX_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(KX_BUILD_TESTS "Build the test suite" ON)
 option(KX_FUZZ "Build the libFuzzer targets in tests/fuzz (clang only)" OFF)
+# Warnings are errors only when asked (scripts/test.sh and CI do): a user's or a packager's
+# build with other flags or a newer compiler must not fail on a new warning.
+option(KX_WERROR "Treat compiler warnings as errors" OFF)
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 
-add_compile_options(-Wall -Wextra -Werror -D_GNU_SOURCE)
+add_compile_options(-Wall -Wextra -D_GNU_SOURCE)
+if(KX_WERROR)
+  add_compile_options(-Werror)
+endif()
 if(KX_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined
                       -fno-omit-frame-pointer)
@@ -36,45 +42,61 @@ pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
 find_package(Threads REQUIRED)
 
-# proto: KXP1 frames, requests, replies (daemon and client)
+# The layers, each depending only on those above it:
+#   kxcommon  proto/common: error codes, dtype names (everyone)
+#   kxcore    the export engine: daemon/{motion,export,import,store,job}; no sockets, no JSON
+#   kxproto   proto: KXP1 frames, replies, tokens (daemon and client)
+#   kxservice daemon/*.c: requests, the event loop, connections, the pool, settings, systemd
+#   kxclient  client/kxclient.c: the blocking client library
+file(GLOB KX_COMMON_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/common/*.c)
+add_library(kxcommon STATIC ${KX_COMMON_SRC})
+target_include_directories(kxcommon PUBLIC ${CMAKE_SOURCE_DIR}/proto/common)
+set_target_properties(kxcommon PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+set(KX_ENGINE_DIRS motion export import store job)
+set(KX_ENGINE_SRC)
+set(KX_ENGINE_INC)
+foreach(d ${KX_ENGINE_DIRS})
+  file(GLOB src CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/daemon/${d}/*.c)
+  list(APPEND KX_ENGINE_SRC ${src})
+  list(APPEND KX_ENGINE_INC ${CMAKE_SOURCE_DIR}/daemon/${d})
+endforeach()
+add_library(kxcore STATIC ${KX_ENGINE_SRC})
+target_include_directories(kxcore PUBLIC ${KX_ENGINE_INC})
+target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB Threads::Threads m)
+
 file(GLOB KX_PROTO_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/*.c)
 add_library(kxproto STATIC ${KX_PROTO_SRC})
 target_include_directories(kxproto PUBLIC ${CMAKE_SOURCE_DIR}/proto)
-target_link_libraries(kxproto PUBLIC PkgConfig::CJSON m) # request.c uses floor()
+target_link_libraries(kxproto PUBLIC kxcommon PkgConfig::CJSON m)
 set_target_properties(kxproto PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
-# core: skeleton math, normalisation, exporters, paths, the job (no sockets)
-file(GLOB KX_CORE_SRC CONFIGURE_DEPENDS
-  ${CMAKE_SOURCE_DIR}/daemon/motion/*.c
-  ${CMAKE_SOURCE_DIR}/daemon/export/*.c)
-add_library(kxcore STATIC ${KX_CORE_SRC} daemon/paths.c daemon/job.c)
-target_include_directories(kxcore PUBLIC
-  ${CMAKE_SOURCE_DIR}/daemon ${CMAKE_SOURCE_DIR}/daemon/motion ${CMAKE_SOURCE_DIR}/daemon/export)
-target_link_libraries(kxcore PUBLIC kxproto PkgConfig::ZLIB PkgConfig::CJSON m)
+file(GLOB KX_SERVICE_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/daemon/*.c)
+list(FILTER KX_SERVICE_SRC EXCLUDE REGEX "/main\\.c$")
+add_library(kxservice STATIC ${KX_SERVICE_SRC})
+target_include_directories(kxservice PUBLIC ${CMAKE_SOURCE_DIR}/daemon)
+target_link_libraries(kxservice PUBLIC
+  kxcore kxproto PkgConfig::CJSON PkgConfig::LIBUV PkgConfig::SYSTEMD Threads::Threads)
+add_executable(kimodo-exportd daemon/main.c)
+target_link_libraries(kimodo-exportd PRIVATE kxservice)
 
-# the daemon: every other daemon/*.c (event loop, connections, worker pool, settings,
-# systemd integration)
-file(GLOB KX_DAEMON_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/daemon/*.c)
-list(REMOVE_ITEM KX_DAEMON_SRC ${CMAKE_SOURCE_DIR}/daemon/paths.c ${CMAKE_SOURCE_DIR}/daemon/job.c)
-add_executable(kimodo-exportd ${KX_DAEMON_SRC})
-target_link_libraries(kimodo-exportd PRIVATE
-  kxcore PkgConfig::LIBUV PkgConfig::SYSTEMD Threads::Threads)
-
-# client library and CLI
-add_library(kxclient STATIC client/kxclient.c client/npz_read.c)
+# client library and CLI (the CLI reads motion files with the engine's importers)
+add_library(kxclient STATIC client/kxclient.c)
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
-target_link_libraries(kxclient PUBLIC kxproto PkgConfig::ZLIB PkgConfig::CJSON)
+target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
 add_executable(kimodo-export client/cli.c)
-target_link_libraries(kimodo-export PRIVATE kxclient)
+target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
-# libkimodo-export, the installed client library (shared and static): the client and the
-# protocol code it needs, compiled again so that the static kxclient stays as the tests use it
-set(KX_LIB_SRC ${KX_PROTO_SRC} client/kxclient.c client/npz_read.c)
+# libkimodo-export, the installed client library (shared and static): the client, the
+# protocol code it needs and the error codes, compiled again so that the static kxclient
+# stays as the tests use it
+set(KX_LIB_SRC ${KX_COMMON_SRC} ${KX_PROTO_SRC} client/kxclient.c)
 add_library(kx_export_shared SHARED ${KX_LIB_SRC})
 add_library(kx_export_static STATIC ${KX_LIB_SRC})
 foreach(t kx_export_shared kx_export_static)
-  target_include_directories(${t} PUBLIC ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/proto)
-  target_link_libraries(${t} PUBLIC PkgConfig::CJSON PkgConfig::ZLIB m)
+  target_include_directories(${t} PUBLIC ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/proto
+                             ${CMAKE_SOURCE_DIR}/proto/common)
+  target_link_libraries(${t} PUBLIC PkgConfig::CJSON m)
   set_target_properties(${t} PROPERTIES OUTPUT_NAME kimodo-export)
 endforeach()
 set_target_properties(kx_export_shared PROPERTIES
@@ -100,7 +122,7 @@ install(TARGETS kx_export_shared kx_export_static
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 # kxclient.h includes kxp.h (and cJSON's header, from libcjson-dev)
-install(FILES client/kxclient.h proto/kxp.h
+install(FILES client/kxclient.h proto/kxp.h proto/common/kx_error.h proto/common/kx_dtype.h
   DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/kimodo-export)
 install(FILES ${CMAKE_BINARY_DIR}/kimodo-exportd.8 DESTINATION ${CMAKE_INSTALL_MANDIR}/man8)
 install(CODE "set(KX_SOURCE_DIR \"${CMAKE_SOURCE_DIR}\")

@@ -9,6 +9,8 @@
 #include <string.h>
 
 #include "kxclient.h"
+#include "formats.h"
+#include "motion.h"
 #include "npz_read.h"
 #include "token.h"
 
@@ -283,8 +285,8 @@ static int same_layout(const kx_npz_array *a, const kx_npz_array *b) {
  * for several. `owned` holds the stacked buffers. */
 typedef struct push_set {
   int n;
-  kx_client_array arrays[KX_MAX_ARRAYS];
-  void *owned[KX_MAX_ARRAYS];
+  kx_client_array arrays[KX_MOTION_MAX_ARRAYS];
+  void *owned[KX_MOTION_MAX_ARRAYS];
 } push_set;
 
 static void push_set_free(push_set *s) {
@@ -332,9 +334,9 @@ static int build_push_set(kx_npz *z, char **paths, int n_files, push_set *s, kx_
               paths[0], a->name, a->descr);
       continue;
     }
-    if (s->n == KX_MAX_ARRAYS) {
+    if (s->n == KX_MOTION_MAX_ARRAYS) {
       push_set_free(s);
-      return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d arrays", paths[0], KX_MAX_ARRAYS);
+      return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d arrays", paths[0], KX_MOTION_MAX_ARRAYS);
     }
     if (n_files > 1 && a->ndim + 1 > KX_MAX_DIMS) {
       push_set_free(s);

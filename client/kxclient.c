@@ -264,24 +264,12 @@ int kx_client_fd(const kx_client *c) { return c->fd; }
 
 /* ---- request headers -------------------------------------------------- */
 
-/* Item size from a numpy dtype string ("<f4" → 4, "<U7" → 28). The daemon decides which
- * dtypes it accepts; the client only needs the size to lay out the payload. */
-static int dtype_itemsize(const char *dt, size_t *size) {
-  if (dt == NULL || strlen(dt) < 3 || strchr("<>|=", dt[0]) == NULL)
-    return -1;
-  char *end;
-  errno = 0;
-  unsigned long n = strtoul(dt + 2, &end, 10);
-  if (errno != 0 || *end != '\0' || n == 0 || n > 1024 || dt[2] < '0' || dt[2] > '9')
-    return -1;
-  *size = dt[1] == 'U' ? 4 * n : n;
-  return 0;
-}
-
 /* Byte size of one array, checked against overflow. */
 static int array_nbytes(const kx_client_array *a, uint64_t *nbytes, kx_error *err) {
-  size_t item;
-  if (dtype_itemsize(a->dtype, &item) < 0)
+  /* The daemon decides which dtypes it accepts; the client only needs the size to lay out
+   * the payload. */
+  size_t item = kx_descr_itemsize(a->dtype);
+  if (item == 0)
     return kx_fail(err, KX_E_BAD_DTYPE, "arrays.%s.dtype: \"%s\" is not a numpy dtype string",
                    a->name, a->dtype ? a->dtype : "(null)");
   if (a->ndim < 1 || a->ndim > KX_MAX_DIMS)

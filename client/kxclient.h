@@ -24,6 +24,7 @@
 
 #include <cjson/cJSON.h>
 
+#include "kx_dtype.h"
 #include "kxp.h"
 
 #define KX_CLIENT_DEFAULT_TIMEOUT_MS 60000

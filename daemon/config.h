@@ -6,6 +6,7 @@
 #include <stdint.h>
 
 #include "kxp.h"
+#include "token.h"
 
 #define KX_DEFAULT_ROOT "./out"
 #define KX_DEFAULT_UNIX "./kimodo-exportd.sock"

@@ -16,7 +16,7 @@
 #include <sys/ioctl.h>
 
 #include "config.h"
-#include "job.h"
+#include "request.h"
 #include "log.h"
 #include "pool.h"
 #include "server.h"
@@ -328,16 +328,14 @@ static void conn_flush(kx_conn *c) {
 
 static void job_work(kx_pool_job *j) {
   kx_slot *s = (kx_slot *)((char *)j - offsetof(kx_slot, job));
-  const kx_server *srv = s->conn->srv; /* root_fd and cfg->fsync never change (SIGHUP only
-                                         * changes limits, on the loop thread) */
-  kx_job_config jc = {.root_fd = srv->root_fd, .fsync = srv->cfg->fsync};
+  kx_store *store = s->conn->srv->store; /* never changes while the server runs */
   kx_error_clear(&s->err);
   /* skipped when the connection closed before a worker got to it (kx_conn_close); an export
    * that has started is not interrupted */
   if (atomic_load(&s->cancelled))
     s->rc = kx_fail(&s->err, KX_E_SHUTTING_DOWN, "the connection closed before the export ran");
   else
-    s->rc = kx_job_export(&jc, &s->req, s->frame.payload, &s->res, &s->err);
+    s->rc = kx_request_export(store, &s->req, s->frame.payload, &s->res, &s->err);
   kx_frame_free(&s->frame); /* free the payload here, not on the loop thread */
 }
 

@@ -10,6 +10,7 @@
 #include <uv.h>
 
 #include "kxp.h"
+#include "request.h"
 
 typedef struct kx_server kx_server;
 typedef struct kx_slot kx_slot;

@@ -6,7 +6,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/file.h>
 #include <unistd.h>
 #include <uv.h>
 
@@ -16,8 +15,8 @@
 #include "log.h"
 #include "notify.h"
 #include "options.h"
-#include "paths.h"
 #include "server.h"
+#include "store.h"
 
 typedef struct daemon_state {
   kx_server srv;
@@ -156,36 +155,22 @@ int main(int argc, char **argv) {
   signal(SIGPIPE, SIG_IGN); /* a vanished client is a write error, not a death */
   signal(SIGXFSZ, SIG_IGN); /* past RLIMIT_FSIZE a write fails with EFBIG: an io_error */
 
-  int root_fd = kx_paths_open_root(cfg->root, &err);
-  if (root_fd < 0) {
+  kx_store *store;
+  if (kx_store_local_open(cfg->root, cfg->fsync, &store, &err) < 0) {
     kx_log_err("--root %s: %s", cfg->root, err.message);
     free_state(d);
     return 1;
   }
-  /* One daemon per root: the sweep below would delete another live daemon's temporaries.
-   * The lock lives as long as root_fd, i.e. the process. */
-  if (flock(root_fd, LOCK_EX | LOCK_NB) < 0) {
-    if (errno == EWOULDBLOCK) {
-      kx_log_err("--root %s: another kimodo-exportd is already using this output root; "
-                 "refusing to start", cfg->root);
-      close(root_fd);
-      free_state(d);
-      return 1;
-    }
-    /* A file system without locks (ENOLCK on some NFS): run, but without the sweep, which
-     * is only safe when no other daemon can be writing here. */
-    kx_log_warn("--root %s: cannot lock the output root (%s); leftover temporaries are not "
-                "removed", cfg->root, strerror(errno));
-  } else {
-    int n_tmp = kx_paths_remove_temporaries(root_fd);
-    if (n_tmp > 0)
-      kx_log("removed %d leftover temporary file(s) below %s", n_tmp, cfg->root);
-  }
+  int n_tmp = kx_store_recover(store, &err);
+  if (n_tmp < 0)
+    kx_log_warn("--root %s: %s", cfg->root, err.message);
+  else if (n_tmp > 0)
+    kx_log("removed %d leftover temporary file(s) below %s", n_tmp, cfg->root);
 
   uv_loop_t loop;
   if ((rc = uv_loop_init(&loop)) != 0) {
     kx_log_err("uv_loop_init: %s", uv_strerror(rc));
-    close(root_fd);
+    kx_store_close(store);
     free_state(d);
     return 1;
   }
@@ -200,7 +185,7 @@ int main(int argc, char **argv) {
   kx_notify_init(&d->notify, &loop, &d->srv);
 
   int status = 0;
-  if (kx_server_start(&d->srv, &loop, cfg, root_fd, &err) < 0) {
+  if (kx_server_start(&d->srv, &loop, cfg, store, &err) < 0) {
     kx_log_err("%s", err.message);
     kx_notify_failed(&d->notify, err.message);
     close_signals(d);
@@ -216,7 +201,7 @@ int main(int argc, char **argv) {
   rc = uv_loop_close(&loop);
   if (rc != 0)
     kx_log_err("uv_loop_close: %s", uv_strerror(rc)); /* a handle left open: a bug */
-  close(root_fd);
+  kx_store_close(store);
   free_state(d);
   return status;
 }

@@ -288,12 +288,12 @@ static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
 
 /* ---- life cycle -------------------------------------------------------- */
 
-int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, int root_fd,
+int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, kx_store *store,
                     kx_error *err) {
   memset(s, 0, sizeof *s);
   s->loop = loop;
   s->cfg = cfg;
-  s->root_fd = root_fd;
+  s->store = store;
   kx_stats_init(&s->stats, uv_hrtime());
   int rc = kx_pool_init(&s->pool, loop, cfg->workers);
   if (rc != 0) {

@@ -9,6 +9,7 @@
 #include "kxp.h"
 #include "pool.h"
 #include "stats.h"
+#include "store.h"
 
 #define KX_MAX_TCP_LISTENERS 4
 
@@ -17,7 +18,7 @@ typedef struct kx_conn kx_conn;
 typedef struct kx_server {
   uv_loop_t *loop;
   const kx_config *cfg;
-  int root_fd;
+  kx_store *store; /* where exports are written; shared by the workers */
   kx_pool pool;
   int pool_started;
   kx_stats stats;
@@ -61,7 +62,7 @@ typedef struct kx_server {
 
 /* Starts the pool and binds the listeners of cfg. On failure returns -1 with *err set;
  * the caller still runs the loop so the handles opened so far close, then exits. */
-int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, int root_fd,
+int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, kx_store *store,
                     kx_error *err);
 /* Stop accepting (listeners closed, the Unix socket file removed), close each connection
  * once it has nothing pending, force the rest closed after cfg->grace_s, then close the

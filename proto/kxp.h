@@ -1,4 +1,4 @@
-/* KXP1 wire protocol: frames, typed requests, error codes, replies.
+/* KXP1 wire protocol: frames and reply frames (the error codes are kx_error.h's).
  * Shared by the daemon and the client; knows nothing about sockets or formats. */
 #ifndef KXP_H
 #define KXP_H
@@ -6,47 +6,11 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "kx_error.h"
+
 #define KXP_MAGIC "KXP1"
 #define KXP_PREFIX_LEN 16
 #define KXP_VERSION "0.1.0"
-
-/* ---- errors ---------------------------------------------------------- */
-
-typedef enum kx_code {
-  KX_OK = 0,
-  KX_E_BAD_FRAME,
-  KX_E_TOO_LARGE,
-  KX_E_BAD_JSON,
-  KX_E_BAD_REQUEST,
-  KX_E_UNKNOWN_OP,
-  KX_E_UNKNOWN_SKELETON,
-  KX_E_BAD_SHAPE,
-  KX_E_BAD_DTYPE,
-  KX_E_BAD_VALUES,
-  KX_E_UNSUPPORTED_FORMAT,
-  KX_E_BAD_PATH,
-  KX_E_EXISTS,
-  KX_E_IO_ERROR,
-  KX_E_UNAUTHORIZED,
-  KX_E_BUSY,
-  KX_E_SHUTTING_DOWN,
-  KX_E_INTERNAL,
-  KX_CODE_COUNT
-} kx_code;
-
-typedef struct kx_error {
-  kx_code code;
-  char message[384];
-} kx_error;
-
-/* Sets *err (when not NULL) and returns -1, so callers can `return kx_fail(...)`. */
-int kx_fail(kx_error *err, kx_code code, const char *fmt, ...)
-    __attribute__((format(printf, 3, 4)));
-void kx_error_clear(kx_error *err);
-/* "bad_shape", ...; "internal" for out-of-range values. */
-const char *kx_code_name(kx_code code);
-/* Reverse lookup; returns KX_CODE_COUNT when unknown. */
-kx_code kx_code_from_name(const char *name);
 
 /* ---- frames ---------------------------------------------------------- */
 
@@ -122,105 +86,6 @@ int kx_decoder_accept(kx_decoder *d, uint64_t keep, kx_error *err);
 void kx_decoder_discard(kx_decoder *d);
 /* Bytes of the current frame received so far (prefix, header and payload). */
 uint64_t kx_decoder_frame_bytes(const kx_decoder *d);
-
-/* ---- requests -------------------------------------------------------- */
-
-typedef enum kx_op { KX_OP_EXPORT, KX_OP_PING, KX_OP_STATS } kx_op;
-
-typedef enum kx_skel_id {
-  KX_SKEL_SOMA30,
-  KX_SKEL_SOMA77,
-  KX_SKEL_G1SKEL34,
-  KX_SKEL_SMPLX22,
-  KX_SKEL_COUNT
-} kx_skel_id;
-
-typedef enum kx_dtype { KX_DT_F4, KX_DT_F8, KX_DT_B1, KX_DT_U1 } kx_dtype;
-
-#define KX_MAX_DIMS 8
-#define KX_MAX_ARRAYS 32
-#define KX_NAME_MAX 64
-#define KX_MAX_FORMATS 8
-#define KX_FORMAT_NAME_MAX 16
-#define KX_ID_MAX 256
-#define KX_STEM_MAX 1024
-#define KX_TOKEN_MAX 512
-#define KX_MAX_BETAS 300
-
-typedef struct kx_array_desc {
-  char name[KX_NAME_MAX];
-  kx_dtype dtype;
-  int ndim;
-  uint64_t shape[KX_MAX_DIMS];
-  uint64_t offset; /* into the payload */
-  uint64_t nbytes; /* itemsize * prod(shape), checked against the payload */
-} kx_array_desc;
-
-typedef struct kx_request {
-  kx_op op;
-  int has_id;
-  char id[KX_ID_MAX];
-  int has_token;
-  char token[KX_TOKEN_MAX];
-
-  /* export only (valid when op == KX_OP_EXPORT) */
-  kx_skel_id skeleton; /* input skeleton, resolved from skeleton/model + joint count */
-  double fps;          /* default 30 */
-  char output[KX_STEM_MAX];
-  int formats_given;   /* 0: defaults apply */
-  int n_formats;
-  char formats[KX_MAX_FORMATS][KX_FORMAT_NAME_MAX]; /* names as sent, deduplicated */
-  int overwrite;
-  int compress;
-
-  int batched;  /* shapes were [B,T,...] */
-  uint32_t B;   /* 1 when not batched */
-  uint32_t T;
-  uint32_t J;   /* input joint count */
-  int n_arrays;
-  kx_array_desc arrays[KX_MAX_ARRAYS];
-
-  /* format options (later issues; parsed here so every client sees one contract) */
-  int g1_projection_exact; /* "g1_projection": "kimodo" (default) | "exact" */
-  int csv_header;          /* "csv_header": bool */
-  int amass_z_up;          /* "amass_z_up": bool, default 1 */
-  int n_betas;             /* 0: skeleton default */
-  float betas[KX_MAX_BETAS];
-} kx_request;
-
-/* Parses and validates a JSON header against the payload length.
- * Every failure names the field. On success every array lies inside the payload,
- * no two overlap, and shapes/dtypes match the skeleton. */
-int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len,
-                     kx_request *req, kx_error *err);
-/* Finds a parsed array by name, NULL when absent. */
-const kx_array_desc *kx_request_array(const kx_request *req, const char *name);
-/* "somaskel30", ...; NULL for out-of-range. */
-const char *kx_skel_name(kx_skel_id id);
-/* Joint count fixed by the protocol for each skeleton. */
-int kx_skel_joints(kx_skel_id id);
-size_t kx_dtype_size(kx_dtype dt);
-const char *kx_dtype_name(kx_dtype dt); /* "<f4", ... */
-
-/* The arrays the protocol knows, with their trailing shape after [B,]T. Any other name is
- * passed through to the Kimodo NPZ. */
-typedef enum kx_array_kind {
-  KX_ARRAY_ROTATION,   /* [T,J,3,3] rotation matrices, <f4/<f8 */
-  KX_ARRAY_JOINTS,     /* [T,J,3] joint positions, <f4/<f8 */
-  KX_ARRAY_FRAME,      /* [T,w] one float vector per frame, <f4/<f8 */
-  KX_ARRAY_FRAME_BOOL, /* [T,w] booleans per frame, |b1/|u1 */
-} kx_array_kind;
-#define KX_KNOWN_J 0 /* in kx_known_array.rest: the skeleton's joint count */
-typedef struct kx_known_array {
-  const char *name;
-  kx_array_kind kind;
-  int per_joint; /* rest[0] is the joint count */
-  int width;     /* values per frame (per joint when per_joint) */
-  int nrest;     /* dimensions after [B,]T */
-  int rest[3];
-} kx_known_array;
-/* The known array of that name, NULL for a pass-through name. */
-const kx_known_array *kx_known_array_find(const char *name);
 
 /* ---- replies --------------------------------------------------------- */
 

@@ -3,7 +3,9 @@
 #ifndef KX_TOKEN_H
 #define KX_TOKEN_H
 
-#include "kxp.h"
+#include "kx_error.h"
+
+#define KX_TOKEN_MAX 512 /* a token, NUL included */
 
 /* Reads the token from the file's first line: the line ends at '\n', trailing spaces, tabs
  * and CRs are removed, leading ones are kept. Fails (err names the path) when the file cannot

@@ -12,7 +12,7 @@ file(GLOB KX_UNIT_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_
 foreach(src ${KX_UNIT_TESTS})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
-  target_link_libraries(${name} PRIVATE kxcore kxclient PkgConfig::CMOCKA)
+  target_link_libraries(${name} PRIVATE kxservice kxclient PkgConfig::CMOCKA)
   add_test(NAME unit/${name} COMMAND ${name})
   set_tests_properties(unit/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
 endforeach()
@@ -36,7 +36,7 @@ find_path(KX_MUJOCO_INCLUDE_DIR mujoco/mujoco.h)
 if(KX_MUJOCO_LIBRARY AND KX_MUJOCO_INCLUDE_DIR)
   add_executable(mujoco_replay interop/mujoco_replay.c)
   target_include_directories(mujoco_replay PRIVATE ${KX_MUJOCO_INCLUDE_DIR})
-  target_link_libraries(mujoco_replay PRIVATE kxcore kxclient ${KX_MUJOCO_LIBRARY} m)
+  target_link_libraries(mujoco_replay PRIVATE kxservice kxclient ${KX_MUJOCO_LIBRARY} m)
   add_test(NAME interop/mujoco_replay
            COMMAND mujoco_replay --model ${CMAKE_SOURCE_DIR}/tests/data/g1/g1_mujoco22.xml
                    --examples ${CMAKE_SOURCE_DIR}/tests/data/examples)
@@ -46,9 +46,6 @@ else()
 endif()
 set_tests_properties(interop/mujoco_replay PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
 
-# the worker pool lives in the daemon (it needs libuv), so its test links it directly
-target_sources(test_pool PRIVATE ${CMAKE_SOURCE_DIR}/daemon/pool.c)
-target_link_libraries(test_pool PRIVATE PkgConfig::LIBUV Threads::Threads)
 
 # bench/: the benchmark (built, never run by ctest); fuzz/: libFuzzer targets with
 # -DKX_FUZZ=ON, else replay programs that run the committed fuzz inputs once under ctest

@@ -16,13 +16,13 @@ static void kx_amass_utf32(const char *s, uint32_t *out, int n) {
   for (int i = 0; i < n; i++) out[i] = (uint32_t)(unsigned char)(*s ? *s++ : 0);
 }
 
-int kx_export_amass(const kx_motion *m, kx_sink *sink, kx_error *err) {
+int kx_export_amass(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err) {
   const kx_skeleton *s = m->skel;
   if (s->id != KX_SKEL_SMPLX22 || m->J != s->num_joints || s->num_joints <= KX_AMASS_BODY_JOINTS ||
       !s->mean_hands_axis_angle_90 || !s->betas16)
     return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: 'amass' needs an smplx22 motion");
   const size_t T = (size_t)m->T;
-  const int z_up = m->opts.amass_z_up;
+  const int z_up = kx_options_bool(o, "amass_z_up");
   float *trans = malloc(T * 3 * sizeof(float));
   float *root_orient = malloc(T * 3 * sizeof(float));
   float *pose_body = malloc(T * KX_AMASS_BODY_JOINTS * 3 * sizeof(float));
@@ -60,8 +60,10 @@ int kx_export_amass(const kx_motion *m, kx_sink *sink, kx_error *err) {
     memcpy(pose_hand + t * 90, s->mean_hands_axis_angle_90, 90 * sizeof(double));
   }
 
-  const float *betas = m->opts.n_betas > 0 ? m->opts.betas : s->betas16;
-  const uint64_t n_betas = m->opts.n_betas > 0 ? (uint64_t)m->opts.n_betas : 16;
+  int given_betas = 0;
+  const float *given = kx_options_floats(o, "betas", &given_betas);
+  const float *betas = given ? given : s->betas16;
+  const uint64_t n_betas = given ? (uint64_t)given_betas : 16;
   const int64_t num_betas = (int64_t)n_betas;
   const double frame_rate = m->fps, time_length = (double)T / m->fps;
   uint32_t gender[7], surface[5];
@@ -69,7 +71,7 @@ int kx_export_amass(const kx_motion *m, kx_sink *sink, kx_error *err) {
   kx_amass_utf32("smplx", surface, 5);
 
   const uint64_t sh_t3[2] = {T, 3}, sh_t63[2] = {T, 63}, sh_t6[2] = {T, 6}, sh_t90[2] = {T, 90};
-  if (kx_npz_begin(&w, sink, m->opts.compress, err) != 0) goto out;
+  if (kx_npz_begin(&w, sink, kx_options_bool(o, "compress"), err) != 0) goto out;
   if (kx_npz_add(&w, "trans", "<f4", 2, sh_t3, trans, T * 3 * 4, err) != 0 ||
       kx_npz_add(&w, "root_orient", "<f4", 2, sh_t3, root_orient, T * 3 * 4, err) != 0 ||
       kx_npz_add(&w, "pose_body", "<f4", 2, sh_t63, pose_body, T * 63 * 4, err) != 0 ||

@@ -269,7 +269,9 @@ bad:
   return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
 }
 
-int kx_export_bvh(const kx_motion *m, kx_sink *sink, kx_error *err) {
+int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
+                  kx_error *err) {
+  (void)opts; /* no options */
   const kx_skeleton *s = m->skel;
   if (!s || s->id != KX_SKEL_SOMA77 || !s->bvh_neutral_joints || !s->t_pose_global_offsets)
     return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: bvh is for SOMA skeletons only, not %s",

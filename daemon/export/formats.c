@@ -1,5 +1,5 @@
-/* The export format table. One line group per format; an exporter's owner fills in its
- * export_fn (and defaults) when the exporter exists. */
+/* The export format table and its options. One row per format; an option used by several
+ * formats is one descriptor listed in each of their rows. */
 #include <string.h>
 
 #include "formats.h"
@@ -8,14 +8,34 @@
   (KX_SKEL_BIT(KX_SKEL_SOMA30) | KX_SKEL_BIT(KX_SKEL_SOMA77) | KX_SKEL_BIT(KX_SKEL_G1SKEL34) | \
    KX_SKEL_BIT(KX_SKEL_SMPLX22))
 
+static const char *const g1_projections[] = {"kimodo", "exact", NULL};
+
+static const kx_option_desc opt_compress = {
+    "compress", KX_OPT_BOOL, 0, NULL, 0, "NPZ members deflated instead of stored"};
+static const kx_option_desc opt_g1_projection = {
+    "g1_projection", KX_OPT_CHOICE, 0, g1_projections, 0,
+    "hinge angle from a 3-DoF local rotation: Kimodo's rule, or the exact twist"};
+static const kx_option_desc opt_csv_header = {
+    "csv_header", KX_OPT_BOOL, 0, NULL, 0, "first line names the 36 columns"};
+static const kx_option_desc opt_amass_z_up = {
+    "amass_z_up", KX_OPT_BOOL, 1, NULL, 0, "AMASS arrays turned to z-up (as AMASS stores them)"};
+static const kx_option_desc opt_betas = {
+    "betas", KX_OPT_FLOATS, 0, NULL, 300,
+    "SMPL-X shape coefficients written to the AMASS file (default: the skeleton's 16)"};
+
+static const kx_option_desc *const npz_options[] = {&opt_compress, NULL};
+static const kx_option_desc *const csv_options[] = {&opt_g1_projection, &opt_csv_header, NULL};
+static const kx_option_desc *const amass_options[] = {&opt_compress, &opt_amass_z_up,
+                                                      &opt_betas, NULL};
+
 static const kx_format_desc kx_formats[] = {
-    /* name    skeletons                       defaults       export_fn  single  multi_prefix ext */
-    {"npz", ALL_SKELETONS, ALL_SKELETONS, kx_export_npz, ".npz", NULL, ".npz"},
-    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh"},
-    {"csv", KX_SKEL_BIT(KX_SKEL_G1SKEL34), KX_SKEL_BIT(KX_SKEL_G1SKEL34), kx_export_qpos_csv, ".csv",
-     NULL, ".csv"},
+    /* name skeletons defaults export_fn single multi_prefix ext options */
+    {"npz", ALL_SKELETONS, ALL_SKELETONS, kx_export_npz, ".npz", NULL, ".npz", npz_options},
+    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh", NULL},
+    {"csv", KX_SKEL_BIT(KX_SKEL_G1SKEL34), KX_SKEL_BIT(KX_SKEL_G1SKEL34), kx_export_qpos_csv,
+     ".csv", NULL, ".csv", csv_options},
     {"amass", KX_SKEL_BIT(KX_SKEL_SMPLX22), KX_SKEL_BIT(KX_SKEL_SMPLX22), kx_export_amass,
-     "_amass.npz", "amass_", ".npz"},
+     "_amass.npz", "amass_", ".npz", amass_options},
 };
 
 int kx_format_count(void) {
@@ -35,4 +55,48 @@ const kx_format_desc *kx_format_find(const char *name) {
     if (strcmp(kx_formats[i].name, name) == 0)
       return &kx_formats[i];
   return NULL;
+}
+
+static int named(const char *const *names, int n, const char *name) {
+  for (int i = 0; i < n; i++)
+    if (strcmp(names[i], name) == 0)
+      return 1;
+  return 0;
+}
+
+int kx_formats_resolve(kx_skel_id skel, int given, const char *const *names, int n,
+                       const kx_format_desc **out, int *n_out, kx_error *err) {
+  const char *sname = kx_skel_name(skel);
+  unsigned bit = KX_SKEL_BIT(skel);
+  int k = 0;
+  if (given) {
+    int matched = 0;
+    for (int f = 0; f < kx_format_count(); f++) {
+      const kx_format_desc *d = kx_format_at(f);
+      if (!named(names, n, d->name))
+        continue;
+      matched++;
+      if (d->export_fn == NULL || (d->skeletons & bit) == 0)
+        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: '%s' is not supported for %s",
+                       d->name, sname);
+      if (k < KX_MAX_FORMATS)
+        out[k++] = d;
+    }
+    /* The names are distinct, so a shortfall means a name the table lacks. */
+    for (int i = 0; matched < n && i < n; i++)
+      if (kx_format_find(names[i]) == NULL)
+        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: '%s' is not a known format",
+                       names[i]);
+  } else {
+    for (int f = 0; f < kx_format_count() && k < KX_MAX_FORMATS; f++) {
+      const kx_format_desc *d = kx_format_at(f);
+      if (d->export_fn != NULL && (d->defaults & bit) != 0)
+        out[k++] = d;
+    }
+  }
+  if (k == 0)
+    return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: no format can be written for %s",
+                   sname);
+  *n_out = k;
+  return 0;
 }

@@ -10,30 +10,18 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "kx_dtype.h"
 #include "npy.h"
 
 #define NPY_GROWTH_AXIS_MAX_DIGITS 21
 
 size_t kx_npy_itemsize(const char *descr) {
-  if (descr == NULL)
-    return 0;
-  static const struct {
-    const char *descr;
-    size_t size;
-  } fixed[] = {{"<f4", 4}, {"<f8", 8}, {"<i8", 8}, {"|b1", 1}, {"|u1", 1}};
-  for (size_t i = 0; i < sizeof fixed / sizeof fixed[0]; i++)
-    if (strcmp(descr, fixed[i].descr) == 0)
-      return fixed[i].size;
-  /* "<U<n>": n UTF-32 code units, n >= 1 without leading zeros (numpy's repr) */
-  if (descr[0] != '<' || descr[1] != 'U' || descr[2] < '1' || descr[2] > '9')
-    return 0;
-  size_t n = 0;
-  for (const char *p = descr + 2; *p; p++) {
-    if (*p < '0' || *p > '9' || n > 100000000)
-      return 0;
-    n = n * 10 + (size_t)(*p - '0');
-  }
-  return n * 4;
+  /* what the writers write: little-endian floats, int64 and UTF-32 text, bytes, booleans */
+  static const char *const written[] = {"<f4", "<f8", "<i8", "|b1", "|u1"};
+  if (descr == NULL) return 0;
+  for (size_t i = 0; i < sizeof written / sizeof written[0]; i++)
+    if (strcmp(descr, written[i]) == 0) return kx_descr_itemsize(descr);
+  return strncmp(descr, "<U", 2) == 0 ? kx_descr_itemsize(descr) : 0;
 }
 
 static int u64_digits(uint64_t v) {

@@ -7,7 +7,7 @@
 _Static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__,
                "npz.c writes host float buffers as '<f4'");
 
-int kx_export_npz(const kx_motion *m, kx_sink *sink, kx_error *err) {
+int kx_export_npz(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err) {
   if (m->T < 1 || m->J < 1)
     return kx_fail(err, KX_E_INTERNAL, "npz: motion has T=%d, J=%d", m->T, m->J);
   const uint64_t T = (uint64_t)m->T, J = (uint64_t)m->J;
@@ -18,7 +18,7 @@ int kx_export_npz(const kx_motion *m, kx_sink *sink, kx_error *err) {
                npos = (size_t)(T * J * 3) * f4, nt3 = (size_t)(T * 3) * f4;
   kx_npz_writer w;
   int rc = -1;
-  if (kx_npz_begin(&w, sink, m->opts.compress, err) < 0)
+  if (kx_npz_begin(&w, sink, kx_options_bool(o, "compress"), err) < 0)
     goto out;
   if (kx_npz_add(&w, "local_rot_mats", "<f4", 4, rot, m->local_rot_mats, nrot, err) < 0 ||
       kx_npz_add(&w, "global_rot_mats", "<f4", 4, rot, m->global_rot_mats, nrot, err) < 0 ||

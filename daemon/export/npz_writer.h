@@ -6,6 +6,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "kx_dtype.h"
 #include "sink.h"
 #include "zip.h"
 

@@ -12,7 +12,7 @@
  *     az = atan2(L'10, L'11); angle = (ax, ay, az)·a with a = F·a_k normalised. Where the
  *     body quaternion tilts the axis (hip roll, shoulder pitch) a is not the axis the hinge
  *     turns about, so these angles come out a few percent short.
- *   exact (opts.g1_projection_exact): q = quaternion of L' with q_w >= 0;
+ *   exact (g1_projection "exact"): q = quaternion of L' with q_w >= 0;
  *     angle = 2·atan2(q_xyz·a_k, q_w), the twist of L' about the hinge's own axis, i.e. the
  *     θ whose R(θ, a_k) is closest to L' (it maximises |<q, q(θ)>|); in (-π, π].
  *   Angles are not clamped to the joint ranges (Kimodo does not either).
@@ -120,7 +120,7 @@ static double angle_exact(const hinge_prep *h, const double Lp[9]) {
 }
 
 static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_prep *hp,
-                      double row[KX_QPOS_COLUMNS]) {
+                      int exact, double row[KX_QPOS_COLUMNS]) {
   const int J = m->J;
   double p[3] = {m->root_positions[t * 3], m->root_positions[t * 3 + 1],
                  m->root_positions[t * 3 + 2]};
@@ -134,7 +134,7 @@ static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_
     double L[9], Lp[9];
     kx_mat3_from_f32(m->local_rot_mats + ((size_t)t * J + hp[i].joint) * 9, L);
     kx_mat3_mul(hp[i].F, L, Lp);
-    row[7 + i] = m->opts.g1_projection_exact ? angle_exact(&hp[i], Lp) : angle_kimodo(&hp[i], Lp);
+    row[7 + i] = exact ? angle_exact(&hp[i], Lp) : angle_kimodo(&hp[i], Lp);
   }
 }
 
@@ -150,18 +150,20 @@ static int write_header(const kx_motion *m, kx_sink *sink, kx_error *err) {
   return kx_sink_write(sink, "\n", 1, err);
 }
 
-int kx_export_qpos_csv(const kx_motion *m, kx_sink *sink, kx_error *err) {
+int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink,
+                       kx_error *err) {
+  const int exact = kx_options_choice(o, "g1_projection") == 1;
   const g1_prep *g1 = prepare(m, err);
   if (g1 == NULL)
     return -1;
-  if (m->opts.csv_header && write_header(m, sink, err) != 0)
+  if (kx_options_bool(o, "csv_header") && write_header(m, sink, err) != 0)
     return -1;
   /* rows go out in chunks: one sink call per ~16 KiB */
   char buf[16384];
   size_t len = 0;
   for (int t = 0; t < m->T; t++) {
     double row[KX_QPOS_COLUMNS];
-    frame_row(m, t, g1->K, g1->hp, row);
+    frame_row(m, t, g1->K, g1->hp, exact, row);
     for (int c = 0; c < KX_QPOS_COLUMNS; c++) {
       len += kx_fmt_sig((double)(float)row[c], 9, buf + len);
       buf[len++] = c + 1 < KX_QPOS_COLUMNS ? ',' : '\n';

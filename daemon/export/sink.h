@@ -6,7 +6,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "kxp.h"
+#include "kx_error.h"
 
 typedef struct kx_sink kx_sink;
 struct kx_sink {

@@ -1,25 +1,22 @@
 /* A validated, normalised motion of one sample, on the export skeleton (somaskel77 for
- * SOMA input, else the input skeleton). Exporters read only this. */
+ * SOMA input, else the input skeleton). Exporters read only this; the builder makes it
+ * from plain arrays, whoever read them (a request, a file, a test). */
 #ifndef KX_MOTION_H
 #define KX_MOTION_H
 
 #include <stddef.h>
 #include <stdint.h>
 
-#include "kxp.h"
+#include "arrays.h"
+#include "kx_error.h"
 #include "skeleton.h"
 
 /* Rotation check tolerance: max |(RᵀR - I)_ij| and |det R - 1|. */
 #define KX_ROTATION_TOLERANCE 1e-3
 
-typedef struct kx_export_options {
-  int compress;            /* NPZ members deflated */
-  int g1_projection_exact; /* G1 CSV: exact twist instead of Kimodo's rule */
-  int csv_header;          /* G1 CSV: first line with column names */
-  int amass_z_up;          /* AMASS: convert to z-up (default 1) */
-  int n_betas;             /* 0: skeleton default */
-  const float *betas;
-} kx_export_options;
+/* Per-frame scratch in double lives on the stack; every Kimodo skeleton is far below. */
+#define KX_MOTION_MAX_JOINTS 128
+#define KX_MOTION_MAX_ARRAYS 32 /* arrays one sample may have */
 
 /* An array passed through to the Kimodo NPZ (one sample's slice). */
 typedef struct kx_extra_array {
@@ -48,18 +45,28 @@ typedef struct kx_motion {
   float *global_root_heading; /* [T,2] */
   int n_extras;
   kx_extra_array *extras;
-  kx_export_options opts;
   /* Not NULL when local_rot_mats, global_rot_mats and posed_joints lie in this one
    * allocation (SOMA 30 -> 77); kx_motion_free frees it once. NULL: each is its own. */
   void *block;
 } kx_motion;
 
-/* Validates sample `sample` of a parsed export request (values finite, rotations are
- * rotations, booleans 0/1) and normalises it: local <-> global derived, root_positions
- * and posed_joints defaulted, SOMA 30 joints converted to 77. Errors name array,
- * sample, frame and joint. The motion owns its buffers; free with kx_motion_free. */
-int kx_motion_from_request(const kx_request *req, const uint8_t *payload, int sample,
-                           kx_motion *out, kx_error *err);
+/* What the builder reads: one sample's arrays (any subset of Kimodo's, with
+ * local_rot_mats or global_rot_mats among them, plus pass-through arrays) on the input
+ * skeleton, T frames each. */
+typedef struct kx_motion_input {
+  kx_skel_id skeleton;
+  int T;
+  double fps;
+  int sample; /* the sample's index in its batch, for messages and kx_motion.sample */
+  int n_arrays;
+  const kx_array_view *arrays;
+} kx_motion_input;
+
+/* Validates the arrays (shapes against T and the skeleton, dtypes, values finite, rotations
+ * are rotations, booleans 0/1) and normalises them: local <-> global derived, root_positions
+ * and posed_joints defaulted, SOMA 30 joints converted to 77. Errors name array, sample,
+ * frame and joint. The motion owns its buffers; free with kx_motion_free. */
+int kx_motion_build(const kx_motion_input *in, kx_motion *out, kx_error *err);
 void kx_motion_free(kx_motion *m);
 
 /* Hierarchy helpers on float32 [T,J,3,3] arrays (double internally). */

@@ -24,3 +24,19 @@ int kx_skeleton_joint(const kx_skeleton *s, const char *name) {
     if (strcmp(s->joint_names[j], name) == 0) return j;
   return -1;
 }
+
+const char *kx_skel_name(kx_skel_id id) {
+  const kx_skeleton *s = kx_skeleton_get(id);
+  return s ? s->name : NULL;
+}
+
+int kx_skel_joints(kx_skel_id id) {
+  const kx_skeleton *s = kx_skeleton_get(id);
+  return s ? s->num_joints : 0;
+}
+
+kx_skel_id kx_skel_from_name(const char *name) {
+  for (int i = 0; name != NULL && i < KX_SKEL_COUNT; i++)
+    if (strcmp(kx_skel_name((kx_skel_id)i), name) == 0) return (kx_skel_id)i;
+  return KX_SKEL_COUNT;
+}

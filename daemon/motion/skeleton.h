@@ -4,7 +4,13 @@
 #ifndef KX_SKELETON_H
 #define KX_SKELETON_H
 
-#include "kxp.h"
+typedef enum kx_skel_id {
+  KX_SKEL_SOMA30,
+  KX_SKEL_SOMA77,
+  KX_SKEL_G1SKEL34,
+  KX_SKEL_SMPLX22,
+  KX_SKEL_COUNT
+} kx_skel_id;
 
 typedef struct kx_g1_hinge {
   const char *mujoco_joint;  /* "left_hip_pitch_joint" */
@@ -41,6 +47,12 @@ typedef struct kx_skeleton {
 } kx_skeleton;
 
 const kx_skeleton *kx_skeleton_get(kx_skel_id id);
+/* "somaskel30", ...; NULL for out-of-range. */
+const char *kx_skel_name(kx_skel_id id);
+/* The skeleton's joint count; 0 for out-of-range. */
+int kx_skel_joints(kx_skel_id id);
+/* The skeleton of that exact name; KX_SKEL_COUNT when none. */
+kx_skel_id kx_skel_from_name(const char *name);
 /* Index of a joint by name, -1 when absent. */
 int kx_skeleton_joint(const kx_skeleton *s, const char *name);
 

@@ -1,3 +1,3 @@
 # The benchmark: built with the tests, never run by ctest. tests/bench/run.py drives it.
 add_executable(kx_bench kx_bench.c bench_clips.c bench_export.c bench_e2e.c bench_util.c)
-target_link_libraries(kx_bench PRIVATE kxcore kxclient Threads::Threads)
+target_link_libraries(kx_bench PRIVATE kxservice kxclient Threads::Threads)

@@ -1,5 +1,6 @@
 /* Benchmark clips: real Kimodo motions cut/tiled to a frame count, plus a synthetic SMPL-X
  * clip; see bench_clips.h. */
+#include "request.h"
 #include "bench_clips.h"
 
 #include <math.h>
@@ -175,7 +176,7 @@ int kxb_clip_motion(const kxb_clip *c, kx_motion *m, kx_error *err) {
     }
     memcpy(payload + d->offset, c->arrays[i].data, (size_t)d->nbytes);
   }
-  rc = kx_motion_from_request(req, payload, 0, m, err);
+  rc = kx_request_motion(req, payload, 0, m, err);
 out:
   cJSON_free(json);
   free(req);

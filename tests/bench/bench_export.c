@@ -27,13 +27,13 @@ static const fmt_case kxb_cases[] = {
     {"csv", "csv", 0}, {"amass", "amass", 0},
 };
 
-static int export_to_file(const kx_format_desc *fd, const kx_motion *m, const char *path,
-                          kx_error *err) {
+static int export_to_file(const kx_format_desc *fd, const kx_motion *m,
+                          const kx_option_set *opts, const char *path, kx_error *err) {
   int fd_out = open(path, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd_out < 0) return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
   kx_file_sink fs;
   int rc = kx_file_sink_init(&fs, fd_out, path, err);
-  if (rc == 0) rc = fd->export_fn(m, &fs.base, err);
+  if (rc == 0) rc = fd->export_fn(m, opts, &fs.base, err);
   if (rc == 0) rc = kx_file_sink_flush(&fs, err);
   kx_file_sink_release(&fs);
   if (close(fd_out) < 0 && rc == 0) rc = kx_fail(err, KX_E_IO_ERROR, "%s: close", path);
@@ -60,12 +60,14 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
                       int reps, FILE *out, kx_error *err) {
   const kx_format_desc *fd = kx_format_find(fc->format);
   if (fd == NULL || !(fd->skeletons & KX_SKEL_BIT(m->input_skeleton))) return 0;
-  m->opts.compress = fc->compress;
+  kx_option_set opts;
+  kx_options_init(&opts);
+  kx_options_set_bool(&opts, "compress", fc->compress, NULL);
 
   /* the bytes, once, for the floor and the numpy side */
   kx_mem_sink ms;
   kx_mem_sink_init(&ms);
-  if (fd->export_fn(m, &ms.base, err) < 0) {
+  if (fd->export_fn(m, &opts, &ms.base, err) < 0) {
     kx_mem_sink_release(&ms);
     return -1;
   }
@@ -80,10 +82,10 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   char path[1024], keep[1024];
   snprintf(keep, sizeof keep, "%s/keep_%s_%s.%s", out_dir, c->name, fc->label,
            strcmp(fc->format, "csv") == 0 ? "csv" : strcmp(fc->format, "bvh") == 0 ? "bvh" : "npz");
-  if (export_to_file(fd, m, keep, err) < 0) goto done; /* also warms the caches */
+  if (export_to_file(fd, m, &opts, keep, err) < 0) goto done; /* also warms the caches */
   for (int w = 0; w < 2; w++) {
     snprintf(path, sizeof path, "%s/warm_%d", out_dir, w);
-    if (export_to_file(fd, m, path, err) < 0) goto done;
+    if (export_to_file(fd, m, &opts, path, err) < 0) goto done;
     unlink(path);
   }
   kx_mem_sink mem; /* reused, so only the first rep grows it */
@@ -91,7 +93,7 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   for (int r = 0; r < reps; r++) {
     snprintf(path, sizeof path, "%s/ours_%s_%s_%d", out_dir, c->name, fc->label, r);
     int64_t t0 = kxb_now_ns();
-    if (export_to_file(fd, m, path, err) < 0) goto done_mem;
+    if (export_to_file(fd, m, &opts, path, err) < 0) goto done_mem;
     int64_t t1 = kxb_now_ns();
     unlink(path);
     snprintf(path, sizeof path, "%s/floor_%s_%s_%d", out_dir, c->name, fc->label, r);
@@ -102,7 +104,7 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
     mem.len = 0;
     mem.base.bytes = 0;
     int64_t t4 = kxb_now_ns();
-    if (fd->export_fn(m, &mem.base, err) < 0) goto done_mem;
+    if (fd->export_fn(m, &opts, &mem.base, err) < 0) goto done_mem;
     int64_t t5 = kxb_now_ns();
     t_file[r] = (double)(t1 - t0) * 1e-6;
     t_floor[r] = (double)(t3 - t2) * 1e-6;

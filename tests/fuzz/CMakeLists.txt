@@ -7,11 +7,11 @@ set(KX_FUZZ_TARGETS fuzz_frame fuzz_motion fuzz_npz_read)
 foreach(t ${KX_FUZZ_TARGETS})
   if(KX_FUZZ)
     add_executable(${t} ${t}.c)
-    target_link_libraries(${t} PRIVATE kxcore kxclient)
+    target_link_libraries(${t} PRIVATE kxservice kxclient)
     target_link_options(${t} PRIVATE -fsanitize=fuzzer)
   else()
     add_executable(${t}_replay ${t}.c replay_main.c)
-    target_link_libraries(${t}_replay PRIVATE kxcore kxclient)
+    target_link_libraries(${t}_replay PRIVATE kxservice kxclient)
     add_test(NAME fuzz/replay_${t}
              COMMAND ${t}_replay ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t}
                      ${CMAKE_CURRENT_SOURCE_DIR}/regressions/${t})

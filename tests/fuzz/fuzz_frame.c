@@ -17,6 +17,7 @@
 
 #include "fuzz_util.h"
 #include "kxp.h"
+#include "request.h"
 #include "token.h"
 
 static const struct {
@@ -64,7 +65,9 @@ static void check_export(const kx_request *req, uint64_t payload_len) {
   for (int i = 0; i < req->n_formats; i++)
     for (int k = i + 1; k < req->n_formats; k++)
       FUZZ_CHECK(strcmp(req->formats[i], req->formats[k]) != 0);
-  FUZZ_CHECK(req->n_betas >= 0 && req->n_betas <= KX_MAX_BETAS);
+  int n_betas;
+  kx_options_floats(&req->options, "betas", &n_betas);
+  FUZZ_CHECK(n_betas >= 0 && n_betas <= KX_OPT_FLOATS_MAX);
   FUZZ_CHECK(req->n_arrays >= 1 && req->n_arrays <= KX_MAX_ARRAYS);
   FUZZ_CHECK(kx_request_array(req, "local_rot_mats") || kx_request_array(req, "global_rot_mats"));
   for (int i = 0; i < req->n_arrays; i++) {

@@ -4,7 +4,7 @@
  * input); the payload is every byte after the header (payload_len is not looked at, so a
  * mutation of the payload keeps the frame usable). A request kx_request_parse accepts goes
  * through what daemon/job.c runs before and while writing: kx_job_formats, the naming
- * (kx_paths_clean_stem, kx_paths_output, kx_paths_check_unique; no files), then for each
+ * (kx_name_clean_stem, kx_name_output, kx_name_check_unique; no files), then for each
  * sample kx_motion_from_request and every format's exporter into a kx_mem_sink. Oracles:
  * every error becomes a reply that must decode as UTF-8 JSON, and none is `internal`; an
  * exporter never fails on a motion that validated; a motion has the shape its
@@ -21,6 +21,7 @@
 #include "fuzz_util.h"
 #include "job.h"
 #include "kxp.h"
+#include "request.h"
 #include "motion.h"
 #include "npz_read.h"
 #include "paths.h"
@@ -138,7 +139,8 @@ static void check_npz_finite(const kx_npz *z) {
   }
 }
 
-static void check_output(const kx_format_desc *fmt, const kx_motion *m, const kx_mem_sink *ms) {
+static void check_output(const kx_format_desc *fmt, const kx_motion *m,
+                         const kx_option_set *opts, const kx_mem_sink *ms) {
   FUZZ_CHECK(ms->base.bytes == ms->len && ms->len > 0);
   uint64_t T = (uint64_t)m->T, J = (uint64_t)m->J;
   if (strcmp(fmt->name, "npz") == 0 || strcmp(fmt->name, "amass") == 0) {
@@ -165,7 +167,7 @@ static void check_output(const kx_format_desc *fmt, const kx_motion *m, const kx
   } else if (strcmp(fmt->name, "csv") == 0) {
     check_text_finite(ms->data, ms->len);
     FUZZ_CHECK(ms->data[ms->len - 1] == '\n');
-    FUZZ_CHECK(count_lines(ms->data, ms->len) == T + (m->opts.csv_header ? 1 : 0));
+    FUZZ_CHECK(count_lines(ms->data, ms->len) == T + (kx_options_bool(opts, "csv_header") ? 1 : 0));
   } else if (strcmp(fmt->name, "bvh") == 0) {
     FUZZ_CHECK(ms->len > 9 && memcmp(ms->data, "HIERARCHY", 9) == 0);
     check_text_finite(ms->data, ms->len);
@@ -178,19 +180,19 @@ static void run_export(const kx_request *req, const uint8_t *payload) {
   int nf = 0;
   kx_error err;
   kx_error_clear(&err);
-  if (kx_job_formats(req, fmts, &nf, &err) < 0) {
+  if (kx_request_formats(req, fmts, &nf, &err) < 0) {
     fuzz_error_reply(req, &err);
     /* carry on with the skeleton's defaults, so the motion is fuzzed whatever formats say */
     static kx_request dflt;
     dflt = *req;
     dflt.formats_given = 0;
     dflt.n_formats = 0;
-    FUZZ_CHECK(kx_job_formats(&dflt, fmts, &nf, &err) == 0);
+    FUZZ_CHECK(kx_request_formats(&dflt, fmts, &nf, &err) == 0);
   }
   FUZZ_CHECK(nf >= 1 && nf <= KX_MAX_FORMATS);
 
   char clean[KX_STEM_MAX], base[KX_STEM_MAX];
-  if (kx_paths_clean_stem(req->output, clean, sizeof clean, base, sizeof base, &err) < 0) {
+  if (kx_name_clean_stem(req->output, clean, sizeof clean, base, sizeof base, &err) < 0) {
     fuzz_error_reply(req, &err);
   } else {
     int B = req->B < FUZZ_MAX_SAMPLES ? (int)req->B : FUZZ_MAX_SAMPLES;
@@ -199,7 +201,7 @@ static void run_export(const kx_request *req, const uint8_t *payload) {
     int n = 0, ok = 1;
     for (int s = 0; s < B && ok; s++)
       for (int f = 0; f < nf && ok; f++) {
-        if (kx_paths_output(clean, base, (int)req->B, s, fmts[f], paths[n], KX_PATH_MAX,
+        if (kx_name_output(clean, base, (int)req->B, s, fmts[f], paths[n], KX_PATH_MAX,
                             &err) < 0) {
           fuzz_error_reply(req, &err);
           ok = 0;
@@ -208,7 +210,7 @@ static void run_export(const kx_request *req, const uint8_t *payload) {
           n++;
         }
       }
-    if (ok && kx_paths_check_unique(ptrs, n, &err) < 0)
+    if (ok && kx_name_check_unique(ptrs, n, &err) < 0)
       fuzz_error_reply(req, &err);
   }
 
@@ -216,7 +218,7 @@ static void run_export(const kx_request *req, const uint8_t *payload) {
   for (int s = 0; s < B; s++) {
     kx_motion m;
     kx_error_clear(&err);
-    if (kx_motion_from_request(req, payload, s, &m, &err) < 0) {
+    if (kx_request_motion(req, payload, s, &m, &err) < 0) {
       fuzz_error_reply(req, &err);
       /* internal is for bugs and out of memory: a parsed request must not reach it */
       FUZZ_CHECK(err.code != KX_E_INTERNAL);
@@ -228,11 +230,11 @@ static void run_export(const kx_request *req, const uint8_t *payload) {
       kx_mem_sink_init(&ms);
       kx_error_clear(&err);
       /* a motion that validated is exported: into memory, nothing can fail */
-      if (fmts[f]->export_fn(&m, &ms.base, &err) != 0) {
+      if (fmts[f]->export_fn(&m, &req->options, &ms.base, &err) != 0) {
         fprintf(stderr, "%s: %s: %s\n", fmts[f]->name, kx_code_name(err.code), err.message);
         FUZZ_CHECK(!"export failed on a valid motion");
       }
-      check_output(fmts[f], &m, &ms);
+      check_output(fmts[f], &m, &req->options, &ms);
       kx_mem_sink_release(&ms);
     }
     kx_motion_free(&m);

@@ -13,6 +13,7 @@
 #include <cJSON.h>
 
 #include "kxp.h"
+#include "request.h"
 
 #define FUZZ_CHECK(cond)                                                                    \
   do {                                                                                      \

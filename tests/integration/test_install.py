@@ -39,6 +39,7 @@ EXPECTED = [
     LIBDIR + "/libkimodo-export.so." + VERSION, LIBDIR + "/libkimodo-export.a",
     LIBDIR + "/pkgconfig/kimodo-export.pc",
     "include/kimodo-export/kxclient.h", "include/kimodo-export/kxp.h",
+    "include/kimodo-export/kx_error.h", "include/kimodo-export/kx_dtype.h",
     "lib/systemd/system/kimodo-exportd.service", "lib/systemd/system/kimodo-exportd.socket",
     "lib/sysusers.d/kimodo-exportd.conf",
     "etc/kimodo-exportd.conf", "share/kimodo-exportd/kimodo-exportd.conf",

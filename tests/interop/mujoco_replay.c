@@ -296,13 +296,15 @@ static char *export_in_process(const source *src, int exact) {
   m.posed_joints = src->posed;
   m.local_rot_mats = malloc((size_t)src->T * 34 * 9 * sizeof(float));
   kx_motion_local_from_global(s, src->T, m.global_rot_mats, m.local_rot_mats);
-  m.opts.g1_projection_exact = exact;
-  m.opts.csv_header = 1; /* exercises the header check too */
+  kx_option_set opts;
+  kx_options_init(&opts);
+  kx_options_set_choice(&opts, "g1_projection", exact ? "exact" : "kimodo", NULL);
+  kx_options_set_bool(&opts, "csv_header", 1, NULL); /* exercises the header check too */
   kx_mem_sink ms;
   kx_mem_sink_init(&ms);
   kx_error err;
   char *text = NULL;
-  if (kx_export_qpos_csv(&m, &ms.base, &err) != 0) {
+  if (kx_export_qpos_csv(&m, &opts, &ms.base, &err) != 0) {
     fprintf(stderr, "mujoco_replay: export: %s\n", err.message);
   } else {
     text = malloc(ms.len + 1);

@@ -24,6 +24,9 @@ typedef struct {
 } fixture;
 
 /* Frame t, joint j: a rotation chosen to cover 0, 180 degrees about x/y/z and generic ones. */
+/* The format options the exporters get; reset wherever a test makes its motion. */
+static kx_option_set opts;
+
 static void pick_rotation(int t, int j, double aa[3]) {
   static const double special[][3] = {
       {0, 0, 0}, {M_PI, 0, 0}, {0, M_PI, 0}, {0, 0, M_PI}, {1e-9, 0, 0}, {0, M_PI - 1e-7, 0}};
@@ -62,7 +65,8 @@ static fixture *make_fixture(int z_up) {
   f->m.global_rot_mats = f->global;
   f->m.posed_joints = f->posed;
   f->m.root_positions = f->root;
-  f->m.opts.amass_z_up = z_up;
+  kx_options_init(&opts);
+  kx_options_set_bool(&opts, "amass_z_up", z_up, NULL);
   return f;
 }
 
@@ -70,7 +74,7 @@ static void export_and_read(const kx_motion *m, kx_npz *z) {
   kx_mem_sink ms;
   kx_error err = {0};
   kx_mem_sink_init(&ms);
-  assert_int_equal(kx_export_amass(m, &ms.base, &err), 0);
+  assert_int_equal(kx_export_amass(m, &opts, &ms.base, &err), 0);
   assert_int_equal(kx_npz_read_mem(ms.data, ms.len, z, &err), 0);
   kx_mem_sink_release(&ms);
 }
@@ -196,8 +200,9 @@ static void test_betas_override(void **state) {
   (void)state;
   fixture *f = make_fixture(1);
   float betas[10] = {1, 2, 3, 4, 5, 6, 7, 8, 9, 10};
-  f->m.opts.n_betas = 10;
-  f->m.opts.betas = betas;
+  double betas_d[10];
+  for (int i = 0; i < 10; i++) betas_d[i] = betas[i];
+  assert_int_equal(kx_options_set_floats(&opts, "betas", betas_d, 10, NULL), 0);
   kx_npz z;
   export_and_read(&f->m, &z);
   const kx_npz_array *b = need(&z, "betas", "<f4", 1, 10, 0);
@@ -216,7 +221,7 @@ static void test_refuses_other_skeletons(void **state) {
   kx_mem_sink ms;
   kx_mem_sink_init(&ms);
   kx_error err = {0};
-  assert_int_equal(kx_export_amass(&f->m, &ms.base, &err), -1);
+  assert_int_equal(kx_export_amass(&f->m, &opts, &ms.base, &err), -1);
   assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
   assert_non_null(strstr(err.message, "amass"));
   assert_int_equal(ms.len, 0);

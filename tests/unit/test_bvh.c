@@ -14,6 +14,7 @@
 
 #include <cmocka.h>
 
+#include "request.h"
 #include "formats.h"
 #include "motion.h"
 #include "npz_read.h"
@@ -356,7 +357,7 @@ static void motion_from_example(const char *name, int stride, kx_motion *m) {
   assert_non_null(req);
   if (kx_request_parse(json, (size_t)n, pj_n + gr_n, req, &err) < 0)
     fail_msg("request: %s", err.message);
-  if (kx_motion_from_request(req, payload, 0, m, &err) < 0)
+  if (kx_request_motion(req, payload, 0, m, &err) < 0)
     fail_msg("motion: %s", err.message);
   free(req);
   free(payload);
@@ -367,7 +368,7 @@ static char *export_text(const kx_motion *m, size_t *len) {
   kx_mem_sink ms;
   kx_mem_sink_init(&ms);
   kx_error err = {0};
-  if (kx_export_bvh(m, &ms.base, &err) < 0)
+  if (kx_export_bvh(m, NULL, &ms.base, &err) < 0)
     fail_msg("kx_export_bvh: %s: %s", kx_code_name(err.code), err.message);
   assert_int_equal(ms.base.bytes, ms.len);
   char *s = malloc(ms.len + 1);
@@ -584,7 +585,7 @@ static void motion_from_bvh_locals(int T, const double *want, double fps, kx_mot
   assert_non_null(req);
   if (kx_request_parse(json, (size_t)n, rot_n + root_n, req, &err) < 0)
     fail_msg("request: %s", err.message);
-  if (kx_motion_from_request(req, payload, 0, m, &err) < 0)
+  if (kx_request_motion(req, payload, 0, m, &err) < 0)
     fail_msg("motion: %s", err.message);
   free(req);
   free(payload);
@@ -685,7 +686,7 @@ static void test_not_soma(void **state) {
     kx_mem_sink ms;
     kx_mem_sink_init(&ms);
     kx_error err = {0};
-    assert_int_equal(kx_export_bvh(&m, &ms.base, &err), -1);
+    assert_int_equal(kx_export_bvh(&m, NULL, &ms.base, &err), -1);
     assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
     assert_int_equal(ms.len, 0);
     kx_mem_sink_release(&ms);
@@ -700,7 +701,7 @@ static void test_non_finite_guard(void **state) {
   kx_mem_sink ms;
   kx_mem_sink_init(&ms);
   kx_error err = {0};
-  assert_int_equal(kx_export_bvh(&m, &ms.base, &err), -1);
+  assert_int_equal(kx_export_bvh(&m, NULL, &ms.base, &err), -1);
   assert_int_equal(err.code, KX_E_INTERNAL);
   assert_non_null(strstr(err.message, "frame 2"));
   for (size_t i = 0; i + 3 <= ms.len; i++)
@@ -725,7 +726,7 @@ static void test_time_150_frames(void **state) {
     kx_error err = {0};
     struct timespec a, b;
     clock_gettime(CLOCK_MONOTONIC, &a);
-    assert_int_equal(kx_export_bvh(&m, &ms.base, &err), 0);
+    assert_int_equal(kx_export_bvh(&m, NULL, &ms.base, &err), 0);
     clock_gettime(CLOCK_MONOTONIC, &b);
     double ms_ = (double)(b.tv_sec - a.tv_sec) * 1e3 + (double)(b.tv_nsec - a.tv_nsec) / 1e6;
     best = ms_ < best ? ms_ : best;
@@ -761,7 +762,7 @@ static void test_sink_error(void **state) {
   for (int i = 0; i < 2; i++) {
     failing_sink fs = {.base = {.write = failing_write, .bytes = 0}, .allow = allows[i]};
     kx_error err = {0};
-    assert_int_equal(kx_export_bvh(&m, &fs.base, &err), -1);
+    assert_int_equal(kx_export_bvh(&m, NULL, &fs.base, &err), -1);
     assert_int_equal(err.code, KX_E_IO_ERROR);
     assert_non_null(strstr(err.message, "test.bvh"));
   }

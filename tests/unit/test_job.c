@@ -19,13 +19,18 @@
 
 #include "job.h"
 #include "kxp.h"
-#include "paths.h"
+#include "request.h"
+#include "confine.h"
+#include "naming.h"
+#include "stage.h"
+#include "store.h"
 
 #define T_FRAMES 4
 
 typedef struct fixture {
   char dir[64];
-  int root_fd;
+  kx_store *store;
+  int root_fd; /* the store's */
 } fixture;
 
 static int setup(void **state) {
@@ -34,8 +39,8 @@ static int setup(void **state) {
   snprintf(fx->dir, sizeof fx->dir, "/tmp/kx-test-job-XXXXXX");
   assert_non_null(mkdtemp(fx->dir));
   kx_error err;
-  fx->root_fd = kx_paths_open_root(fx->dir, &err);
-  assert_true(fx->root_fd >= 0);
+  assert_int_equal(kx_store_local_open(fx->dir, 0, &fx->store, &err), 0);
+  fx->root_fd = kx_store_local_root_fd(fx->store);
   *state = fx;
   return 0;
 }
@@ -47,7 +52,7 @@ static int rm_one(const char *path, const struct stat *st, int type, struct FTW 
 
 static int teardown(void **state) {
   fixture *fx = *state;
-  close(fx->root_fd);
+  kx_store_close(fx->store);
   nftw(fx->dir, rm_one, 16, FTW_DEPTH | FTW_PHYS);
   free(fx);
   return 0;
@@ -166,9 +171,8 @@ static void build(built *b, const char *skel, int J, int B, const char *output,
 static void unbuild(built *b) { free(b->payload); }
 
 static int run(const fixture *fx, const built *b, kx_job_result *res, kx_error *err) {
-  kx_job_config cfg = {.root_fd = fx->root_fd, .fsync = 0};
   kx_error_clear(err);
-  return kx_job_export(&cfg, &b->req, b->payload, res, err);
+  return kx_request_export(fx->store, &b->req, b->payload, res, err);
 }
 
 static void assert_paths(const kx_job_result *res, const char *const *want, int n) {
@@ -354,12 +358,12 @@ static void test_default_formats(void **state) {
   int n = 0;
   kx_error err;
   req.skeleton = KX_SKEL_G1SKEL34;
-  assert_int_equal(kx_job_formats(&req, f, &n, &err), 0);
+  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
   assert_int_equal(n, 2);
   assert_string_equal(f[0]->name, "npz");
   assert_string_equal(f[1]->name, "csv");
   req.skeleton = KX_SKEL_SOMA30;
-  assert_int_equal(kx_job_formats(&req, f, &n, &err), 0);
+  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
   assert_int_equal(n, 1); /* bvh only when asked */
   assert_string_equal(f[0]->name, "npz");
 }
@@ -378,12 +382,12 @@ static void test_requested_formats(void **state) {
   req.n_formats = 2;
   strcpy(req.formats[0], "amass");
   strcpy(req.formats[1], "npz");
-  assert_int_equal(kx_job_formats(&req, f, &n, &err), 0);
+  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
   assert_int_equal(n, 2);
   assert_string_equal(f[0]->name, "npz");
   assert_string_equal(f[1]->name, "amass");
   req.n_formats = 1; /* only what was asked: no npz */
-  assert_int_equal(kx_job_formats(&req, f, &n, &err), 0);
+  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
   assert_int_equal(n, 1);
   assert_string_equal(f[0]->name, "amass");
 
@@ -393,16 +397,16 @@ static void test_requested_formats(void **state) {
   strcpy(req.formats[1], "npz");
   strcpy(req.formats[2], "nope");
   kx_error_clear(&err);
-  assert_int_equal(kx_job_formats(&req, f, &n, &err), -1);
+  assert_int_equal(kx_request_formats(&req, f, &n, &err), -1);
   assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
   assert_non_null(strstr(err.message, "'nope' is not a known format"));
   strcpy(req.formats[2], "csv");
   kx_error_clear(&err);
-  assert_int_equal(kx_job_formats(&req, f, &n, &err), -1);
+  assert_int_equal(kx_request_formats(&req, f, &n, &err), -1);
   assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
   assert_non_null(strstr(err.message, "'csv' is not supported for somaskel30"));
   req.n_formats = 2;
-  assert_int_equal(kx_job_formats(&req, f, &n, &err), 0);
+  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
   assert_int_equal(n, 2);
   assert_string_equal(f[0]->name, "npz");
   assert_string_equal(f[1]->name, "bvh");

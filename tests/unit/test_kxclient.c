@@ -17,6 +17,7 @@
 
 #include <cmocka.h>
 
+#include "request.h"
 #include "kxclient.h"
 
 static const char *const fmts[] = {"npz", "bvh"};

@@ -12,6 +12,7 @@
 #include <cJSON.h>
 #include <cmocka.h>
 
+#include "request.h"
 #include "motion.h"
 #include "rotation.h"
 #include "testutil.h"
@@ -33,7 +34,6 @@ static void b_init(builder *b, kx_skel_id skel, int batched, uint32_t B, uint32_
   b->req.B = B;
   b->req.T = T;
   b->req.J = (uint32_t)kx_skeleton_get(skel)->num_joints;
-  b->req.amass_z_up = 1;
   /* one byte of padding first, so no array is aligned: the reader must memcpy */
   b->payload = calloc(1, 1);
   b->len = 1;
@@ -203,7 +203,7 @@ static void check_reference_example(const char *name, const cJSON *ex) {
   }
   kx_motion m;
   kx_error err = {0};
-  int rc = kx_motion_from_request(&b.req, b.payload, 0, &m, &err);
+  int rc = kx_request_motion(&b.req, b.payload, 0, &m, &err);
   if (rc != 0) fail_msg("%s: %s", name, err.message);
   assert_int_equal(m.T, (int)T);
   assert_int_equal(m.input_skeleton, id);
@@ -321,7 +321,7 @@ static void expect_error(builder *b, int sample, kx_code code, const char *messa
   kx_motion m;
   kx_error err = {0};
   memset(&m, 0x5a, sizeof m);
-  int rc = kx_motion_from_request(&b->req, b->payload, sample, &m, &err);
+  int rc = kx_request_motion(&b->req, b->payload, sample, &m, &err);
   assert_int_equal(rc, -1);
   if (strcmp(err.message, message) != 0) fail_msg("got \"%s\", want \"%s\"", err.message, message);
   assert_int_equal(err.code, code);
@@ -360,7 +360,7 @@ static void test_validation_scaled_rotation(void **state) {
   /* sample 0 is fine */
   kx_motion mo;
   kx_error err = {0};
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &mo, &err), 0);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &mo, &err), 0);
   kx_motion_free(&mo);
   char want[256];
   double eo, ed, rf[9];
@@ -389,7 +389,7 @@ static void test_validation_reflection(void **state) {
   for (int c = 0; c < 9; c++) put_f32(g, m + c, -g_soma_rots[m + c]);
   kx_motion mo;
   kx_error err = {0};
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &mo, &err), -1);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &mo, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_VALUES);
   assert_non_null(strstr(err.message, "global_rot_mats[sample 0, frame 2, joint 4 (Neck1)]: not a rotation"));
   assert_non_null(strstr(err.message, "det = -1)"));
@@ -434,7 +434,7 @@ static void test_validation_bool(void **state) {
   expect_error(&b, 2, KX_E_BAD_VALUES, "foot_contacts[sample 2, frame 5, index 3]: 2 is not a boolean (0 or 1)");
   kx_motion mo;
   kx_error err = {0};
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 1, &mo, &err), 0);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 1, &mo, &err), 0);
   kx_motion_free(&mo);
   /* an extra boolean array too */
   uint8_t flags[3 * 6 * 2] = {0};
@@ -498,15 +498,11 @@ static void test_batched_slicing_and_extras(void **state) {
   b_add(&b, "global_root_heading", KX_DT_F4, 3, s2, head);
   b_add(&b, "my_f8", KX_DT_F8, 3, s2, extra);
   b_add(&b, "my_flags", KX_DT_U1, 2, su, ub);
-  b.req.compress = 1;
-  b.req.csv_header = 1;
-  b.req.n_betas = 2;
-  b.req.betas[0] = 0.5f;
   b.req.fps = 24;
   for (int s = 0; s < (int)B; s++) {
     kx_motion m;
     kx_error err = {0};
-    assert_int_equal(kx_motion_from_request(&b.req, b.payload, s, &m, &err), 0);
+    assert_int_equal(kx_request_motion(&b.req, b.payload, s, &m, &err), 0);
     assert_int_equal(m.sample, s);
     assert_int_equal(m.T, (int)T);
     assert_int_equal(m.J, J);
@@ -540,20 +536,13 @@ static void test_batched_slicing_and_extras(void **state) {
     assert_int_equal(m.extras[1].ndim, 1);
     assert_true(m.extras[1].shape[0] == 5 && m.extras[1].nbytes == 5);
     assert_memory_equal(m.extras[1].data, ub + s * 5, 5);
-    /* options */
-    assert_int_equal(m.opts.compress, 1);
-    assert_int_equal(m.opts.csv_header, 1);
-    assert_int_equal(m.opts.amass_z_up, 1);
-    assert_int_equal(m.opts.g1_projection_exact, 0);
-    assert_int_equal(m.opts.n_betas, 2);
-    assert_ptr_equal(m.opts.betas, b.req.betas);
     kx_motion_free(&m);
     assert_null(m.local_rot_mats);
   }
   /* out of range sample */
   kx_motion m;
   kx_error err = {0};
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 3, &m, &err), -1);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 3, &m, &err), -1);
   assert_int_equal(err.code, KX_E_INTERNAL);
   free(local);
   b_free(&b);
@@ -573,7 +562,7 @@ static void test_f8_input_and_defaults(void **state) {
   b_add(&b, "global_rot_mats", KX_DT_F8, 4, sg, g64);
   kx_motion m;
   kx_error err = {0};
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), 0);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), 0);
   for (size_t i = 0; i < (size_t)T * J * 9; i++) assert_true(m.global_rot_mats[i] == (float)g64[i]);
   /* no root, no posed: the neutral pelvis (not the origin for SMPL-X) */
   for (uint32_t t = 0; t < T; t++)
@@ -597,7 +586,7 @@ static void test_f8_input_and_defaults(void **state) {
   b_init(&b, KX_SKEL_SMPLX22, 0, 1, T);
   b_add(&b, "global_rot_mats", KX_DT_F4, 4, sg, g32);
   b_add(&b, "posed_joints", KX_DT_F4, 3, sp, pos);
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), 0);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), 0);
   assert_memory_equal(m.posed_joints, pos, (size_t)T * J * 3 * 4);
   for (uint32_t t = 0; t < T; t++) assert_memory_equal(m.root_positions + t * 3, pos + (size_t)t * J * 3, 12);
   kx_motion_free(&m);
@@ -608,7 +597,7 @@ static void test_f8_input_and_defaults(void **state) {
   b_init(&b, KX_SKEL_SMPLX22, 0, 1, T);
   b_add(&b, "global_rot_mats", KX_DT_F4, 4, sg, g32);
   b_add(&b, "local_rot_mats", KX_DT_F4, 4, sg, loc);
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), 0);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), 0);
   assert_memory_equal(m.global_rot_mats, g32, (size_t)T * J * 9 * 4);
   assert_memory_equal(m.local_rot_mats, loc, (size_t)T * J * 9 * 4);
   kx_motion_free(&m);
@@ -632,7 +621,7 @@ static void test_soma30_given_root_and_local(void **state) {
   b_add(&b, "root_positions", KX_DT_F4, 2, sr, root);
   kx_motion m;
   kx_error err = {0};
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), 0);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), 0);
   const kx_skeleton *s30 = kx_skeleton_get(KX_SKEL_SOMA30), *s77 = m.skel;
   assert_int_equal(s77->id, KX_SKEL_SOMA77);
   assert_int_equal(m.J, 77);
@@ -680,8 +669,8 @@ static void test_soma30_given_local_and_global(void **state) {
   b_add(&only, "local_rot_mats", KX_DT_F4, 4, sl, loc);
   kx_motion mb, mo;
   kx_error err = {0};
-  assert_int_equal(kx_motion_from_request(&both.req, both.payload, 0, &mb, &err), 0);
-  assert_int_equal(kx_motion_from_request(&only.req, only.payload, 0, &mo, &err), 0);
+  assert_int_equal(kx_request_motion(&both.req, both.payload, 0, &mb, &err), 0);
+  assert_int_equal(kx_request_motion(&only.req, only.payload, 0, &mo, &err), 0);
   assert_int_equal(mb.J, 77);
   assert_memory_equal(mb.local_rot_mats, mo.local_rot_mats, (size_t)T * 77 * 9 * 4);
   assert_memory_equal(mb.global_rot_mats, mo.global_rot_mats, (size_t)T * 77 * 9 * 4);
@@ -721,17 +710,17 @@ static void test_request_guards(void **state) {
   kx_motion m;
   kx_error err = {0};
   b.req.J = 77; /* disagrees with the skeleton */
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_SHAPE);
   b.req.J = 30;
   b.req.arrays[0].nbytes -= 4; /* byte size disagrees with the shape */
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_REQUEST);
   assert_non_null(strstr(err.message, "global_rot_mats"));
   b.req.arrays[0].nbytes += 4;
   b.req.arrays[0].shape[1] = 29; /* wrong joint count in the array itself */
   b.req.arrays[0].nbytes = 2ull * 29 * 9 * 4;
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_SHAPE);
   b_free(&b);
   /* neither local nor global */
@@ -739,7 +728,7 @@ static void test_request_guards(void **state) {
   float pos[2 * 34 * 3] = {0};
   uint64_t sp[3] = {2, 34, 3};
   b_add(&b, "posed_joints", KX_DT_F4, 3, sp, pos);
-  assert_int_equal(kx_motion_from_request(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_REQUEST);
   b_free(&b);
   kx_motion_free(NULL);

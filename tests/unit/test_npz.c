@@ -42,6 +42,9 @@ static uint8_t *bools(size_t n) {
 }
 
 /* Tags: local 0, global 1, posed 2, root 3, smooth 4, heading 6, text_embedding 7. */
+/* The format options the exporters get; reset wherever a test makes its motion. */
+static kx_option_set opts;
+
 static void make_motion(kx_motion *m, int T, int J, int optional, int extras, int compress) {
   memset(m, 0, sizeof *m);
   m->T = T;
@@ -86,7 +89,8 @@ static void make_motion(kx_motion *m, int T, int J, int optional, int extras, in
     x[2].data = l;
     x[2].nbytes = 6;
   }
-  m->opts.compress = compress;
+  kx_options_init(&opts);
+  kx_options_set_bool(&opts, "compress", compress, NULL);
 }
 
 static void free_motion(kx_motion *m) {
@@ -166,7 +170,7 @@ static void check_readback(const kx_mem_sink *ms, int T, int J, int optional, in
 static void export_mem(kx_mem_sink *ms, const kx_motion *m) {
   kx_error err;
   kx_mem_sink_init(ms);
-  if (kx_export_npz(m, &ms->base, &err) != 0)
+  if (kx_export_npz(m, &opts, &ms->base, &err) != 0)
     fail_msg("export: %s", err.message);
 }
 
@@ -193,7 +197,7 @@ static void test_compressed_is_smaller(void **state) {
   kx_mem_sink a, b;
   make_motion(&m, 150, 77, 1, 0, 0);
   export_mem(&a, &m);
-  m.opts.compress = 1;
+  kx_options_set_bool(&opts, "compress", 1, NULL);
   export_mem(&b, &m);
   assert_true(b.len < a.len);
   check_readback(&a, 150, 77, 1, 0);
@@ -217,7 +221,7 @@ static void test_export_propagates_sink_error(void **state) {
   make_motion(&m, 30, 5, 1, 1, 0);
   kx_sink s = {failing_write, 0};
   kx_error err;
-  assert_int_equal(kx_export_npz(&m, &s, &err), -1);
+  assert_int_equal(kx_export_npz(&m, &opts, &s, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);
   assert_non_null(strstr(err.message, "x.npz"));
   free_motion(&m);

@@ -20,7 +20,10 @@
 #include <cmocka.h>
 #include <cJSON.h>
 
-#include "paths.h"
+#include "confine.h"
+#include "naming.h"
+#include "stage.h"
+#include "store.h"
 
 /* Mirrors of the format table's naming columns, so these tests do not depend on it. */
 static const kx_format_desc fmt_npz = {.name = "npz", .single_suffix = ".npz", .multi_ext = ".npz"};
@@ -49,7 +52,7 @@ static int root_setup(void **state) {
   snprintf(r->path, sizeof r->path, "/tmp/kx-paths-XXXXXX");
   assert_non_null(mkdtemp(r->path));
   kx_error err;
-  r->fd = kx_paths_open_root(r->path, &err);
+  r->fd = kx_confine_open_root(r->path, &err);
   assert_true(r->fd >= 0);
   *state = r;
   return 0;
@@ -237,14 +240,14 @@ static void test_hostile_stems(void **state) {
     char clean[KX_STEM_MAX], base[KX_STEM_MAX];
     kx_error err;
     kx_error_clear(&err);
-    int rc = kx_paths_clean_stem(bad[i], clean, sizeof clean, base, sizeof base, &err);
+    int rc = kx_name_clean_stem(bad[i], clean, sizeof clean, base, sizeof base, &err);
     if (rc != -1 || err.code != KX_E_BAD_PATH) fail_msg("stem #%zu '%s' was accepted", i, bad[i]);
     assert_memory_equal(err.message, "output: ", 8);
   }
   /* NULL is refused too */
   char clean[16], base[16];
   kx_error err;
-  assert_int_equal(kx_paths_clean_stem(NULL, clean, sizeof clean, base, sizeof base, &err), -1);
+  assert_int_equal(kx_name_clean_stem(NULL, clean, sizeof clean, base, sizeof base, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
 }
 
@@ -252,17 +255,17 @@ static void test_stem_messages(void **state) {
   (void)state;
   char clean[KX_STEM_MAX], base[KX_STEM_MAX];
   kx_error err;
-  kx_paths_clean_stem("a/.npz", clean, sizeof clean, base, sizeof base, &err);
+  kx_name_clean_stem("a/.npz", clean, sizeof clean, base, sizeof base, &err);
   assert_non_null(strstr(err.message, "empty last component"));
-  kx_paths_clean_stem("/x", clean, sizeof clean, base, sizeof base, &err);
+  kx_name_clean_stem("/x", clean, sizeof clean, base, sizeof base, &err);
   assert_non_null(strstr(err.message, "absolute"));
-  kx_paths_clean_stem("a/../b", clean, sizeof clean, base, sizeof base, &err);
+  kx_name_clean_stem("a/../b", clean, sizeof clean, base, sizeof base, &err);
   assert_non_null(strstr(err.message, "'..'"));
-  kx_paths_clean_stem("ab\x01", clean, sizeof clean, base, sizeof base, &err);
+  kx_name_clean_stem("ab\x01", clean, sizeof clean, base, sizeof base, &err);
   assert_non_null(strstr(err.message, "0x01 at byte 2"));
-  kx_paths_clean_stem("a\\b", clean, sizeof clean, base, sizeof base, &err);
+  kx_name_clean_stem("a\\b", clean, sizeof clean, base, sizeof base, &err);
   assert_non_null(strstr(err.message, "backslash"));
-  kx_paths_clean_stem("x/.kxtmp-1", clean, sizeof clean, base, sizeof base, &err);
+  kx_name_clean_stem("x/.kxtmp-1", clean, sizeof clean, base, sizeof base, &err);
   assert_non_null(strstr(err.message, "reserved"));
 }
 
@@ -281,7 +284,7 @@ static void test_clean_stem_ok(void **state) {
   for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
     char clean[KX_STEM_MAX], base[KX_STEM_MAX];
     kx_error err;
-    assert_int_equal(kx_paths_clean_stem(cases[i].in, clean, sizeof clean, base, sizeof base, &err), 0);
+    assert_int_equal(kx_name_clean_stem(cases[i].in, clean, sizeof clean, base, sizeof base, &err), 0);
     assert_string_equal(clean, cases[i].clean);
     assert_string_equal(base, cases[i].base);
   }
@@ -292,37 +295,37 @@ static void test_clean_stem_ok(void **state) {
   for (size_t i = 200; i < sizeof stem - 1; i += 200) stem[i] = '/';
   char clean[KX_STEM_MAX], base[KX_STEM_MAX], tiny[4];
   kx_error err;
-  assert_int_equal(kx_paths_clean_stem(stem, clean, sizeof clean, base, sizeof base, &err), 0);
-  assert_int_equal(kx_paths_clean_stem("walk", tiny, sizeof tiny, base, sizeof base, &err), -1);
-  assert_int_equal(kx_paths_clean_stem("walk", clean, sizeof clean, tiny, sizeof tiny, &err), -1);
+  assert_int_equal(kx_name_clean_stem(stem, clean, sizeof clean, base, sizeof base, &err), 0);
+  assert_int_equal(kx_name_clean_stem("walk", tiny, sizeof tiny, base, sizeof base, &err), -1);
+  assert_int_equal(kx_name_clean_stem("walk", clean, sizeof clean, tiny, sizeof tiny, &err), -1);
 }
 
 static void test_output_names(void **state) {
   (void)state;
   char out[KX_PATH_MAX];
   kx_error err;
-  assert_int_equal(kx_paths_output("runs/walk", "walk", 1, 0, &fmt_amass, out, sizeof out, &err), 0);
+  assert_int_equal(kx_name_output("runs/walk", "walk", 1, 0, &fmt_amass, out, sizeof out, &err), 0);
   assert_string_equal(out, "runs/walk_amass.npz");
-  assert_int_equal(kx_paths_output("runs/walk", "walk", 2, 1, &fmt_amass, out, sizeof out, &err), 0);
+  assert_int_equal(kx_name_output("runs/walk", "walk", 2, 1, &fmt_amass, out, sizeof out, &err), 0);
   assert_string_equal(out, "runs/walk/amass_01.npz");
-  assert_int_equal(kx_paths_output("runs/walk", "walk", 2, 1, &fmt_csv, out, sizeof out, &err), 0);
+  assert_int_equal(kx_name_output("runs/walk", "walk", 2, 1, &fmt_csv, out, sizeof out, &err), 0);
   assert_string_equal(out, "runs/walk/walk_01.csv");
-  assert_int_equal(kx_paths_output("w", "w", 150, 100, &fmt_bvh, out, sizeof out, &err), 0);
+  assert_int_equal(kx_name_output("w", "w", 150, 100, &fmt_bvh, out, sizeof out, &err), 0);
   assert_string_equal(out, "w/w_100.bvh");
-  assert_int_equal(kx_paths_output("w", "w", 150, 149, &fmt_npz, out, sizeof out, &err), 0);
+  assert_int_equal(kx_name_output("w", "w", 150, 149, &fmt_npz, out, sizeof out, &err), 0);
   assert_string_equal(out, "w/w_149.npz");
   /* sample out of range, small buffer */
-  assert_int_equal(kx_paths_output("w", "w", 2, 2, &fmt_npz, out, sizeof out, &err), -1);
-  assert_int_equal(kx_paths_output("w", "w", 0, 0, &fmt_npz, out, sizeof out, &err), -1);
+  assert_int_equal(kx_name_output("w", "w", 2, 2, &fmt_npz, out, sizeof out, &err), -1);
+  assert_int_equal(kx_name_output("w", "w", 0, 0, &fmt_npz, out, sizeof out, &err), -1);
   char small[8];
-  assert_int_equal(kx_paths_output("walking", "walking", 1, 0, &fmt_npz, small, sizeof small, &err), -1);
+  assert_int_equal(kx_name_output("walking", "walking", 1, 0, &fmt_npz, small, sizeof small, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
   /* a 250-byte base fits alone but not as <base>_00.npz */
   char base[251];
   memset(base, 'q', 250);
   base[250] = '\0';
-  assert_int_equal(kx_paths_output(base, base, 1, 0, &fmt_npz, out, sizeof out, &err), 0);
-  assert_int_equal(kx_paths_output(base, base, 2, 0, &fmt_npz, out, sizeof out, &err), -1);
+  assert_int_equal(kx_name_output(base, base, 1, 0, &fmt_npz, out, sizeof out, &err), 0);
+  assert_int_equal(kx_name_output(base, base, 2, 0, &fmt_npz, out, sizeof out, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
 }
 
@@ -348,13 +351,13 @@ static void test_check_unique(void **state) {
   (void)state;
   kx_error err;
   const char *ok[] = {"a/a_00.npz", "a/amass_00.npz", "a/a_01.npz", "a/amass_01.npz"};
-  assert_int_equal(kx_paths_check_unique(ok, 4, &err), 0);
-  assert_int_equal(kx_paths_check_unique(ok, 0, &err), 0);
-  assert_int_equal(kx_paths_check_unique(ok, 1, &err), 0);
+  assert_int_equal(kx_name_check_unique(ok, 4, &err), 0);
+  assert_int_equal(kx_name_check_unique(ok, 0, &err), 0);
+  assert_int_equal(kx_name_check_unique(ok, 1, &err), 0);
   const char *dup[] = {"z/1", "amass/amass_00.npz", "amass/amass_01.npz", "q",
                        "amass/amass_00.npz"};
   kx_error_clear(&err);
-  assert_int_equal(kx_paths_check_unique(dup, 5, &err), -1);
+  assert_int_equal(kx_name_check_unique(dup, 5, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
   assert_non_null(strstr(err.message, "'amass/amass_00.npz'"));
   /* the input order is untouched */
@@ -398,7 +401,7 @@ static int name_case(const cJSON *c, char (*out)[KX_PATH_MAX], int cap, kx_error
   int samples = cJSON_GetObjectItem(c, "samples")->valueint;
   const cJSON *formats = cJSON_GetObjectItem(c, "formats");
   char clean[KX_STEM_MAX], base[KX_STEM_MAX];
-  if (kx_paths_clean_stem(stem, clean, sizeof clean, base, sizeof base, err) < 0) return -1;
+  if (kx_name_clean_stem(stem, clean, sizeof clean, base, sizeof base, err) < 0) return -1;
   int n = 0;
   for (int s = 0; s < samples; s++) {
     const cJSON *fj;
@@ -406,14 +409,14 @@ static int name_case(const cJSON *c, char (*out)[KX_PATH_MAX], int cap, kx_error
       const kx_format_desc *fmt = my_format(fj->valuestring);
       assert_non_null(fmt);
       assert_true(n < cap);
-      if (kx_paths_output(clean, base, samples, s, fmt, out[n], KX_PATH_MAX, err) < 0) return -1;
+      if (kx_name_output(clean, base, samples, s, fmt, out[n], KX_PATH_MAX, err) < 0) return -1;
       n++;
     }
   }
   const char **ptrs = malloc((size_t)n * sizeof *ptrs);
   assert_non_null(ptrs);
   for (int i = 0; i < n; i++) ptrs[i] = out[i];
-  int rc = kx_paths_check_unique(ptrs, n, err);
+  int rc = kx_name_check_unique(ptrs, n, err);
   free(ptrs);
   return rc < 0 ? -1 : n;
 }
@@ -493,21 +496,21 @@ static void test_open_root_creates(void **state) {
   char nested[512];
   snprintf(nested, sizeof nested, "%s/x/y/z", r->path);
   kx_error err;
-  int fd = kx_paths_open_root(nested, &err);
+  int fd = kx_confine_open_root(nested, &err);
   assert_true(fd >= 0);
   struct stat sb;
   assert_int_equal(fstat(fd, &sb), 0);
   assert_true(S_ISDIR(sb.st_mode));
   close(fd);
   /* again: it exists now */
-  fd = kx_paths_open_root(nested, &err);
+  fd = kx_confine_open_root(nested, &err);
   assert_true(fd >= 0);
   close(fd);
   /* a root below a regular file cannot be made */
   put_file(r, "plain", "x");
   snprintf(nested, sizeof nested, "%s/plain/sub", r->path);
   kx_error_clear(&err);
-  assert_int_equal(kx_paths_open_root(nested, &err), -1);
+  assert_int_equal(kx_confine_open_root(nested, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);
 }
 
@@ -553,16 +556,16 @@ static void test_symlink_escape(void **state) {
   assert_string_equal(out_snap, "");
   char *after = snapshot(r);
   assert_string_equal(before, after);
-  /* kx_paths_open_dir refuses them in both modes */
-  assert_int_equal(kx_paths_open_dir(r->fd, "esc", 0, &err), -1);
+  /* kx_confine_open_dir refuses them in both modes */
+  assert_int_equal(kx_confine_open_dir(r->fd, "esc", 0, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
-  assert_int_equal(kx_paths_open_dir(r->fd, "runs/up", 0, &err), -1);
+  assert_int_equal(kx_confine_open_dir(r->fd, "runs/up", 0, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
-  assert_int_equal(kx_paths_open_dir(r->fd, "esc", 1, &err), -1);
+  assert_int_equal(kx_confine_open_dir(r->fd, "esc", 1, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
-  assert_int_equal(kx_paths_open_dir(r->fd, "..", 1, &err), -1);
+  assert_int_equal(kx_confine_open_dir(r->fd, "..", 1, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
-  assert_int_equal(kx_paths_open_dir(r->fd, "..", 0, &err), -1);
+  assert_int_equal(kx_confine_open_dir(r->fd, "..", 0, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
   free(before);
   free(after);
@@ -594,26 +597,26 @@ static void test_symlink_inside(void **state) {
   assert_int_equal(lstat(p, &sb), 0);
   assert_true(S_ISLNK(sb.st_mode));
   /* openat2 follows it; the fallback walk refuses every link */
-  int fd = kx_paths_open_dir(r->fd, "link", 0, &err);
+  int fd = kx_confine_open_dir(r->fd, "link", 0, &err);
   assert_true(fd >= 0);
   close(fd);
-  fd = kx_paths_open_dir(r->fd, "real/sub", 1, &err);
+  fd = kx_confine_open_dir(r->fd, "real/sub", 1, &err);
   assert_true(fd >= 0);
   close(fd);
-  fd = kx_paths_open_dir(r->fd, "", 1, &err);
+  fd = kx_confine_open_dir(r->fd, "", 1, &err);
   assert_true(fd >= 0);
   close(fd);
   kx_error_clear(&err);
-  assert_int_equal(kx_paths_open_dir(r->fd, "link", 1, &err), -1);
+  assert_int_equal(kx_confine_open_dir(r->fd, "link", 1, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
   assert_non_null(strstr(err.message, "symbolic link"));
-  assert_int_equal(kx_paths_open_dir(r->fd, "other/back", 1, &err), -1);
+  assert_int_equal(kx_confine_open_dir(r->fd, "other/back", 1, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
   put_file(r, "file", "x");
-  assert_int_equal(kx_paths_open_dir(r->fd, "file", 1, &err), -1);
+  assert_int_equal(kx_confine_open_dir(r->fd, "file", 1, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
   assert_non_null(strstr(err.message, "not a folder"));
-  assert_int_equal(kx_paths_open_dir(r->fd, "nope", 1, &err), -1);
+  assert_int_equal(kx_confine_open_dir(r->fd, "nope", 1, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);
 }
 
@@ -808,14 +811,14 @@ static void test_overwrite_failure_restores(void **state) {
 }
 
 /* ---- overwrite without RENAME_EXCHANGE ---------------------------------------------
- * kx_paths_test_fallback makes the stage act as on a file system without RENAME_EXCHANGE
+ * kx_stage_test_fallback makes the stage act as on a file system without RENAME_EXCHANGE
  * (and, in the second mode, without hard links), where the old target is kept under a
  * backup temporary until the request commits. */
 
 static const int fallback_modes[] = {KX_PATHS_NO_EXCHANGE, KX_PATHS_NO_LINK};
 
 static int fallback_teardown(void **state) {
-  kx_paths_test_fallback(KX_PATHS_REAL); /* even when an assertion left the test early */
+  kx_stage_test_fallback(KX_PATHS_REAL); /* even when an assertion left the test early */
   return root_teardown(state);
 }
 
@@ -826,7 +829,7 @@ static void test_fallback_failure_restores(void **state) {
   for (size_t m = 0; m < sizeof fallback_modes / sizeof fallback_modes[0]; m++) {
     put_file(r, "a.npz", "old a");
     put_file(r, "b.npz", "old b");
-    kx_paths_test_fallback(fallback_modes[m]);
+    kx_stage_test_fallback(fallback_modes[m]);
     kx_stage st;
     kx_stage_init(&st, r->fd, 1, (int)m);
     kx_error err;
@@ -844,7 +847,7 @@ static void test_fallback_failure_restores(void **state) {
     assert_non_null(strstr(err.message, "'b.npz'"));
     kx_stage_abort(&st);
     kx_stage_free(&st);
-    kx_paths_test_fallback(KX_PATHS_REAL);
+    kx_stage_test_fallback(KX_PATHS_REAL);
     char *got = get_file(r, "a.npz");
     assert_non_null(got);
     assert_string_equal(got, "old a");
@@ -875,7 +878,7 @@ static void test_fallback_overwrite_replaces(void **state) {
     assert_int_equal(link(a, keep), 0);
     put_file(r, "runs/b.npz", "old b");
     put_link(r, "runs/b.bvh", "../victim");
-    kx_paths_test_fallback(fallback_modes[m]);
+    kx_stage_test_fallback(fallback_modes[m]);
     kx_stage st;
     kx_stage_init(&st, r->fd, 1, (int)m);
     kx_error err;
@@ -885,7 +888,7 @@ static void test_fallback_overwrite_replaces(void **state) {
     for (int i = 0; i < 4; i++) assert_int_equal(stage_write(&st, rels[i], news[i], &err), 0);
     assert_int_equal(kx_stage_commit(&st, &err), 0);
     kx_stage_free(&st);
-    kx_paths_test_fallback(KX_PATHS_REAL);
+    kx_stage_test_fallback(KX_PATHS_REAL);
     for (int i = 0; i < 4; i++) {
       assert_true(is_regular(r, rels[i]));
       char *got = get_file(r, rels[i]);
@@ -1219,6 +1222,16 @@ static void test_stage_closes_folders(void **state) {
 
 /* ---- start-up sweep ------------------------------------------------------------------ */
 
+/* The local store's start-up recovery on the root (what the daemon runs before serving). */
+static int recover(const root *r) {
+  kx_store *store;
+  kx_error err;
+  assert_int_equal(kx_store_local_open(r->path, 0, &store, &err), 0);
+  int n = kx_store_recover(store, &err);
+  kx_store_close(store);
+  return n;
+}
+
 static void test_remove_temporaries(void **state) {
   root *r = *state;
   char outside[256];
@@ -1243,7 +1256,7 @@ static void test_remove_temporaries(void **state) {
   put_file(r, "a/b/c/.kxtmp", "k"); /* prefix without its dash */
   put_link(r, KX_TMP_PREFIX "link", "keep.npz");
   put_link(r, "a/out", outside);
-  assert_int_equal(kx_paths_remove_temporaries(r->fd), 4);
+  assert_int_equal(recover(r), 4);
   char *after = snapshot(r);
   assert_string_equal(after,
                       "d " KX_TMP_PREFIX "dir 0\n"
@@ -1257,7 +1270,7 @@ static void test_remove_temporaries(void **state) {
                       "l a/out 0\n");
   free(after);
   assert_true(exists_at(p)); /* the link was not followed */
-  assert_int_equal(kx_paths_remove_temporaries(r->fd), 0);
+  assert_int_equal(recover(r), 0);
   rm_rf(outside);
 }
 
@@ -1271,7 +1284,7 @@ static void test_remove_temporaries_after_crash(void **state) {
   assert_int_equal(stage_write(&st, "runs/w/w_01.npz", "x", &err), 0);
   assert_int_equal(stage_write(&st, "top.npz", "x", &err), 0);
   kx_stage_free(&st); /* "crash": no commit, no abort */
-  assert_int_equal(kx_paths_remove_temporaries(r->fd), 3);
+  assert_int_equal(recover(r), 3);
   assert_false(has_temporaries(r));
 }
 

@@ -25,6 +25,9 @@
 
 #define NCOL KX_QPOS_COLUMNS
 
+/* The format options the exporters get; reset wherever a test makes its motion. */
+static kx_option_set opts;
+
 static const char *const clips[] = {"g1-01_single_text_prompt", "g1-03_full_body_keyframes",
                                     "g1-05_root_path", "g1-07_text_terrain"};
 
@@ -45,6 +48,7 @@ static const char *const mujoco_joints[29] = {
 
 static void motion_alloc(kx_motion *m, const kx_skeleton *s, int T) {
   memset(m, 0, sizeof *m);
+  kx_options_init(&opts);
   m->skel = s;
   m->input_skeleton = s->id;
   m->T = T;
@@ -99,7 +103,7 @@ static char *export_text(const kx_motion *m, size_t *len_out) {
   kx_mem_sink ms;
   kx_mem_sink_init(&ms);
   kx_error err;
-  if (kx_export_qpos_csv(m, &ms.base, &err) != 0)
+  if (kx_export_qpos_csv(m, &opts, &ms.base, &err) != 0)
     fail_msg("export: %s", err.message);
   char *s = malloc(ms.len + 1);
   assert_non_null(s);
@@ -189,7 +193,7 @@ static int read_reference(const char *clip, const char *rule, int frames[256],
 static void check_clip(const char *clip, int exact) {
   kx_motion m;
   load_clip(clip, &m);
-  m.opts.g1_projection_exact = exact;
+  kx_options_set_choice(&opts, "g1_projection", exact ? "exact" : "kimodo", NULL);
   char *text = export_text(&m, NULL);
   table t = parse_csv(text);
   assert_null(t.header);
@@ -246,7 +250,7 @@ static void test_header(void **state) {
   kx_motion m;
   load_clip(clips[0], &m);
   char *plain = export_text(&m, NULL);
-  m.opts.csv_header = 1;
+  kx_options_set_bool(&opts, "csv_header", 1, NULL);
   char *with = export_text(&m, NULL);
   char want[2048] = "root_x,root_y,root_z,root_qw,root_qx,root_qy,root_qz";
   for (int i = 0; i < 29; i++) {
@@ -462,7 +466,7 @@ static void test_exact_half_turn(void **state) {
     }
   }
   kx_motion_global_from_local(s, T, m.local_rot_mats, m.global_rot_mats);
-  m.opts.g1_projection_exact = 1;
+  kx_options_set_choice(&opts, "g1_projection", "exact", NULL);
   char *text = export_text(&m, NULL);
   table ex = parse_csv(text);
   free(text);
@@ -514,11 +518,11 @@ static void test_reachable_pose(void **state) {
   }
   kx_motion_global_from_local(s, T, m.local_rot_mats, m.global_rot_mats);
 
-  m.opts.g1_projection_exact = 1;
+  kx_options_set_choice(&opts, "g1_projection", "exact", NULL);
   char *text = export_text(&m, NULL);
   table ex = parse_csv(text);
   free(text);
-  m.opts.g1_projection_exact = 0;
+  kx_options_set_choice(&opts, "g1_projection", "kimodo", NULL);
   text = export_text(&m, NULL);
   table km = parse_csv(text);
   free(text);
@@ -630,7 +634,7 @@ static void test_other_skeleton_refused(void **state) {
     kx_mem_sink_init(&ms);
     kx_error err;
     memset(&err, 0, sizeof err);
-    assert_int_equal(kx_export_qpos_csv(&m, &ms.base, &err), -1);
+    assert_int_equal(kx_export_qpos_csv(&m, &opts, &ms.base, &err), -1);
     assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
     assert_non_null(strstr(err.message, "csv"));
     assert_int_equal(ms.len, 0);

@@ -13,6 +13,7 @@
 #include <cJSON.h>
 
 #include "kxp.h"
+#include "request.h"
 
 /* The protocol example, with consistent offsets: [2,150,30,...] float32 + bool contacts. */
 #define POSED_BYTES (2u * 150 * 30 * 3 * 4)    /* 108000 */
@@ -131,17 +132,19 @@ static void test_valid_export(void **state) {
   assert_string_equal(req.formats[0], "npz");
   assert_string_equal(req.formats[1], "bvh");
   assert_int_equal(req.overwrite, 0);
-  assert_int_equal(req.compress, 0);
+  assert_int_equal(kx_options_bool(&req.options, "compress"), 0);
   assert_true(req.batched);
   assert_int_equal(req.B, 2);
   assert_int_equal(req.T, 150);
   assert_int_equal(req.J, 30);
   assert_int_equal(req.n_arrays, 3);
   /* defaults of the format options */
-  assert_int_equal(req.g1_projection_exact, 0);
-  assert_int_equal(req.csv_header, 0);
-  assert_int_equal(req.amass_z_up, 1);
-  assert_int_equal(req.n_betas, 0);
+  assert_int_equal(kx_options_choice(&req.options, "g1_projection"), 0);
+  assert_int_equal(kx_options_bool(&req.options, "csv_header"), 0);
+  assert_int_equal(kx_options_bool(&req.options, "amass_z_up"), 1);
+  int n_betas;
+  assert_null(kx_options_floats(&req.options, "betas", &n_betas));
+  assert_int_equal(n_betas, 0);
 
   const kx_array_desc *g = kx_request_array(&req, "global_rot_mats");
   assert_non_null(g);
@@ -190,12 +193,14 @@ static void test_options_and_defaults(void **state) {
   assert_string_equal(req.formats[0], "csv");
   assert_string_equal(req.formats[1], "npz");
   assert_int_equal(req.overwrite, 1);
-  assert_int_equal(req.compress, 1);
-  assert_int_equal(req.csv_header, 1);
-  assert_int_equal(req.amass_z_up, 0);
-  assert_int_equal(req.g1_projection_exact, 1);
-  assert_int_equal(req.n_betas, 3);
-  assert_true(req.betas[1] == -1.25f);
+  assert_int_equal(kx_options_bool(&req.options, "compress"), 1);
+  assert_int_equal(kx_options_bool(&req.options, "csv_header"), 1);
+  assert_int_equal(kx_options_bool(&req.options, "amass_z_up"), 0);
+  assert_int_equal(kx_options_choice(&req.options, "g1_projection"), 1);
+  int n_betas;
+  const float *betas = kx_options_floats(&req.options, "betas", &n_betas);
+  assert_int_equal(n_betas, 3);
+  assert_true(betas[1] == -1.25f);
   assert_false(req.batched);
   assert_int_equal(req.B, 1);
   assert_int_equal(req.T, 10);
@@ -206,7 +211,7 @@ static void test_options_and_defaults(void **state) {
   assert_int_equal(kx_request_array(&req, "empty")->nbytes, 0);
 
   expect_mut_ok("g1_projection", "\"kimodo\"");
-  assert_int_equal(req.g1_projection_exact, 0);
+  assert_int_equal(kx_options_choice(&req.options, "g1_projection"), 0);
   expect_mut_ok("fps", "1000");
   expect_mut_ok("fps", "0.5");
 }
@@ -452,7 +457,9 @@ static void test_field_values(void **state) {
   expect_mut("betas", betas, KX_E_BAD_REQUEST, "betas");
   strcpy(p - 2, "]"); /* 300: the limit */
   expect_mut_ok("betas", betas);
-  assert_int_equal(req.n_betas, 300);
+  int n_betas;
+  kx_options_floats(&req.options, "betas", &n_betas);
+  assert_int_equal(n_betas, 300);
 }
 
 static void test_skeleton_and_model(void **state) {

@@ -3,7 +3,7 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "kxp.h"
+#include "kx_error.h"
 #include "utf8.h"
 
 /* Indexed by kx_code; these are the wire names (PROTOCOL.md, "Error codes"). */
@@ -64,4 +64,17 @@ kx_code kx_code_from_name(const char *name) {
     if (strcmp(kx_code_names[i], name) == 0)
       return (kx_code)i;
   return KX_CODE_COUNT;
+}
+
+kx_quoted kx_quote(const char *in) {
+  kx_quoted o;
+  size_t n = 0, i = 0;
+  for (; in[i] != '\0' && n < 48; i++)
+    o.s[n++] = (in[i] >= 0x20 && in[i] < 0x7f && in[i] != '"' && in[i] != '\\') ? in[i] : '?';
+  if (in[i] != '\0') {
+    memcpy(o.s + n, "...", 3);
+    n += 3;
+  }
+  o.s[n] = '\0';
+  return o;
 }

@@ -1,29 +1,22 @@
-/* Output naming (Kimodo's stem rule), confinement in the output root, and all-or-nothing
- * staging: every file of a request is written to a temporary beside its target and renamed
- * into place at commit.
- *
- * Confinement: every folder is resolved from the root fd with openat2(RESOLVE_BENEATH), one
- * prefix at a time, so a symbolic link that stays inside the root is followed and one that
- * leaves it (or is absolute) fails; without openat2 each component is opened with O_NOFOLLOW
- * and every link is refused. Files are only ever touched through a confined folder fd and a
- * single name, and final names are never followed (fstatat/renameat act on the link). */
-#include "paths.h"
+/* All-or-nothing staging in a local folder: every file of a request is written to a
+ * temporary beside its target and renamed into place at commit; a failure puts back what
+ * was there. Files are only ever touched through a confined folder fd and a single name, and
+ * final names are never followed (fstatat/renameat act on the link). */
+#include "stage.h"
 
-#include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
-#include <linux/openat2.h>
 #include <stdatomic.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
-#include <sys/syscall.h>
 #include <unistd.h>
 
-#define KX_NAME_BYTES 255 /* NAME_MAX on Linux file systems */
-#define KX_SWEEP_DEPTH 64
+#include "confine.h"
+#include "naming.h"
+
 #define KX_RETRIES 16
 
 /* kx_staged_file.committed: */
@@ -38,288 +31,8 @@ enum {
 /* Process-wide so concurrent workers never pick the same temporary name. */
 static atomic_uint_fast64_t kx_tmp_counter;
 /* Set once openat2 fails with ENOSYS/EPERM, so the fallback does not try it every call. */
-static atomic_int kx_no_openat2;
-/* KX_PATHS_*: what kx_paths_test_fallback pretends the file system lacks. */
 static atomic_int kx_test_fallback;
 
-static const char *const kx_strip_exts[] = {".npz", ".bvh", ".csv"};
-
-/* Paths in messages are cut so the message keeps its end; the cut backs off to a character
- * boundary so a UTF-8 name does not end the message in half a character. */
-#define KX_SHOW_MAX 160
-#define SHOWN "%.*s%s"
-#define SHOW(p) show_len(p, KX_SHOW_MAX), (p), (strlen(p) > KX_SHOW_MAX ? "..." : "")
-
-/* Bytes of s to print when at most max fit: never ends inside a UTF-8 sequence. */
-static int show_len(const char *s, size_t max) {
-  size_t n = strlen(s);
-  if (n <= max) return (int)n;
-  n = max;
-  while (n > 0 && ((unsigned char)s[n] & 0xC0) == 0x80) n--;
-  return (int)n;
-}
-
-static int is_dot_name(const char *p, size_t n) {
-  return (n == 1 && p[0] == '.') || (n == 2 && p[0] == '.' && p[1] == '.');
-}
-
-static int has_tmp_prefix(const char *p, size_t n) {
-  size_t k = sizeof KX_TMP_PREFIX - 1;
-  return n >= k && memcmp(p, KX_TMP_PREFIX, k) == 0;
-}
-
-/* ---- naming ------------------------------------------------------------ */
-
-int kx_paths_clean_stem(const char *stem, char *clean, size_t clean_cap, char *base,
-                        size_t base_cap, kx_error *err) {
-  if (!stem || !*stem) return kx_fail(err, KX_E_BAD_PATH, "output: must not be empty");
-  size_t len = strlen(stem);
-  if (len >= KX_STEM_MAX)
-    return kx_fail(err, KX_E_BAD_PATH, "output: %zu bytes long, at most %d", len,
-                   KX_STEM_MAX - 1);
-  for (size_t i = 0; i < len; i++) {
-    unsigned char c = (unsigned char)stem[i];
-    if (c < 0x20 || c == 0x7f)
-      return kx_fail(err, KX_E_BAD_PATH, "output: control character 0x%02x at byte %zu", c, i);
-    /* A backslash is a separator for Windows clients; refusing it avoids a name that means
-     * one folder here and two there. */
-    if (c == '\\')
-      return kx_fail(err, KX_E_BAD_PATH,
-                     "output: backslash at byte %zu; folders are separated by '/'", i);
-  }
-  if (stem[0] == '/')
-    return kx_fail(err, KX_E_BAD_PATH,
-                   "output: '" SHOWN "' is absolute; it must be relative to the output root",
-                   SHOW(stem));
-
-  char buf[KX_STEM_MAX];
-  memcpy(buf, stem, len + 1);
-  const char *stripped = NULL;
-  for (size_t i = 0; i < sizeof kx_strip_exts / sizeof kx_strip_exts[0]; i++) {
-    size_t k = strlen(kx_strip_exts[i]);
-    if (len >= k && strcmp(buf + len - k, kx_strip_exts[i]) == 0) {
-      len -= k;
-      buf[len] = '\0';
-      stripped = kx_strip_exts[i];
-      break;
-    }
-  }
-  if (len == 0)
-    return kx_fail(err, KX_E_BAD_PATH, "output: '%s' is empty once '%s' is removed", stem,
-                   stripped);
-
-  const char *p = buf, *last = buf;
-  size_t last_len = 0;
-  for (;;) {
-    const char *slash = strchr(p, '/');
-    size_t n = slash ? (size_t)(slash - p) : strlen(p);
-    if (n == 0) {
-      if (slash)
-        return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' has an empty component ('//')",
-                       SHOW(stem));
-      if (stripped)
-        return kx_fail(err, KX_E_BAD_PATH,
-                       "output: '" SHOWN "' has an empty last component once '%s' is removed",
-                       SHOW(stem), stripped);
-      return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' ends with '/'", SHOW(stem));
-    }
-    if (is_dot_name(p, n))
-      return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' has a '%.*s' component",
-                     SHOW(stem), (int)n, p);
-    if (n > KX_NAME_BYTES)
-      return kx_fail(err, KX_E_BAD_PATH, "output: a component is %zu bytes long, at most %d", n,
-                     KX_NAME_BYTES);
-    /* The start-up sweep deletes such names, so a client must not be able to pick them. */
-    if (has_tmp_prefix(p, n))
-      return kx_fail(err, KX_E_BAD_PATH,
-                     "output: '" SHOWN "' uses the reserved prefix '" KX_TMP_PREFIX "'",
-                     SHOW(stem));
-    if (!slash) {
-      last = p;
-      last_len = n;
-      break;
-    }
-    p = slash + 1;
-  }
-  if (!clean || len + 1 > clean_cap || !base || last_len + 1 > base_cap)
-    return kx_fail(err, KX_E_BAD_PATH, "output: too long");
-  memcpy(clean, buf, len + 1);
-  memcpy(base, last, last_len);
-  base[last_len] = '\0';
-  return 0;
-}
-
-int kx_paths_output(const char *clean_stem, const char *base, int n_samples, int sample,
-                    const kx_format_desc *fmt, char *out, size_t cap, kx_error *err) {
-  if (!out || cap == 0 || !fmt || n_samples < 1 || sample < 0 || sample >= n_samples)
-    return kx_fail(err, KX_E_INTERNAL, "output: sample %d of %d", sample, n_samples);
-  int n;
-  if (n_samples == 1)
-    n = snprintf(out, cap, "%s%s", clean_stem, fmt->single_suffix);
-  else if (fmt->multi_prefix)
-    n = snprintf(out, cap, "%s/%s%02d%s", clean_stem, fmt->multi_prefix, sample,
-                 fmt->multi_ext);
-  else
-    n = snprintf(out, cap, "%s/%s_%02d%s", clean_stem, base, sample, fmt->multi_ext);
-  if (n < 0 || (size_t)n >= cap || n >= KX_PATH_MAX)
-    return kx_fail(err, KX_E_BAD_PATH, "output: the path for '" SHOWN "' would be too long",
-                   SHOW(clean_stem));
-  const char *slash = strrchr(out, '/');
-  const char *name = slash ? slash + 1 : out;
-  if (strlen(name) > KX_NAME_BYTES)
-    return kx_fail(err, KX_E_BAD_PATH,
-                   "output: file name '%.*s...' would be longer than %d bytes",
-                   show_len(name, 60), name, KX_NAME_BYTES);
-  return 0;
-}
-
-static int cmp_str_ptr(const void *a, const void *b) {
-  return strcmp(*(const char *const *)a, *(const char *const *)b);
-}
-
-int kx_paths_check_unique(const char *const *paths, int n, kx_error *err) {
-  if (n < 2) return 0;
-  const char **sorted = malloc((size_t)n * sizeof *sorted);
-  if (!sorted) return kx_fail(err, KX_E_INTERNAL, "out of memory");
-  memcpy(sorted, paths, (size_t)n * sizeof *sorted);
-  qsort(sorted, (size_t)n, sizeof *sorted, cmp_str_ptr);
-  int rc = 0;
-  for (int i = 1; i < n; i++) {
-    if (strcmp(sorted[i - 1], sorted[i]) == 0) {
-      rc = kx_fail(err, KX_E_BAD_PATH,
-                   "output: two files of this request would both be written to '" SHOWN "'",
-                   SHOW(sorted[i]));
-      break;
-    }
-  }
-  free(sorted);
-  return rc;
-}
-
-/* ---- confinement --------------------------------------------------------- */
-
-static int open_beneath(int root_fd, const char *dir) {
-  struct open_how how = {
-      .flags = O_RDONLY | O_DIRECTORY | O_CLOEXEC,
-      .resolve = RESOLVE_BENEATH | RESOLVE_NO_MAGICLINKS,
-  };
-  for (int i = 0; i < 8; i++) {
-    long fd = syscall(SYS_openat2, root_fd, dir, &how, sizeof how);
-    if (fd >= 0) return (int)fd;
-    /* EAGAIN: the kernel saw a concurrent rename and could not prove confinement. */
-    if (errno != EAGAIN && errno != EINTR) return -errno;
-  }
-  return -EAGAIN;
-}
-
-/* Folder `name` (one component) in dfd, never through a symbolic link (-ELOOP for one). */
-static int open_component(int dfd, const char *name) {
-  int fd = openat(dfd, name, O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
-  if (fd >= 0) return fd;
-  int e = errno;
-  struct stat sb;
-  /* O_NOFOLLOW|O_DIRECTORY reports a link as ENOTDIR; tell the two apart. */
-  if ((e == ENOTDIR || e == ELOOP) && fstatat(dfd, name, &sb, AT_SYMLINK_NOFOLLOW) == 0)
-    e = S_ISLNK(sb.st_mode) ? ELOOP : ENOTDIR;
-  return -e;
-}
-
-/* The fallback: one component at a time, no symbolic link at all (-ELOOP for one). */
-static int walk_beneath(int root_fd, const char *dir) {
-  int fd = openat(root_fd, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (fd < 0) return -errno;
-  const char *p = dir;
-  while (*p) {
-    const char *slash = strchrnul(p, '/');
-    size_t n = (size_t)(slash - p);
-    char comp[KX_NAME_BYTES + 1];
-    if (n > KX_NAME_BYTES) {
-      close(fd);
-      return -ENAMETOOLONG;
-    }
-    if (n > 0 && !(n == 1 && p[0] == '.')) {
-      if (n == 2 && p[0] == '.' && p[1] == '.') {
-        close(fd);
-        return -EXDEV;
-      }
-      memcpy(comp, p, n);
-      comp[n] = '\0';
-      int next = open_component(fd, comp);
-      close(fd);
-      if (next < 0) return next;
-      fd = next;
-    }
-    p = *slash ? slash + 1 : slash;
-  }
-  return fd;
-}
-
-static int have_openat2(void) {
-  return !atomic_load_explicit(&kx_no_openat2, memory_order_relaxed);
-}
-
-/* Returns a directory fd or -errno. */
-static int resolve_dir(int root_fd, const char *dir, int walk) {
-  const char *d = *dir ? dir : ".";
-  if (!walk && have_openat2()) {
-    int fd = open_beneath(root_fd, d);
-    /* ENOSYS: kernel before 5.6; EPERM: seccomp filters of older container runtimes. */
-    if (fd != -ENOSYS && fd != -EPERM) return fd;
-    atomic_store_explicit(&kx_no_openat2, 1, memory_order_relaxed);
-  }
-  return walk_beneath(root_fd, dir);
-}
-
-static int dir_fail(kx_error *err, const char *dir, int e) {
-  switch (e) {
-  case EXDEV:
-    return kx_fail(err, KX_E_BAD_PATH,
-                   "output: '" SHOWN "' leaves the output root through a symbolic link",
-                   SHOW(dir));
-  case ELOOP:
-    return kx_fail(err, KX_E_BAD_PATH,
-                   "output: '" SHOWN "' goes through a symbolic link that is not followed here",
-                   SHOW(dir));
-  case ENOTDIR:
-    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' exists and is not a folder",
-                   SHOW(dir));
-  case ENAMETOOLONG:
-    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is too long", SHOW(dir));
-  default:
-    return kx_fail(err, KX_E_IO_ERROR, "output: folder '" SHOWN "': %s", SHOW(dir),
-                   strerror(e));
-  }
-}
-
-int kx_paths_open_dir(int root_fd, const char *dir, int walk, kx_error *err) {
-  int fd = resolve_dir(root_fd, dir ? dir : "", walk);
-  if (fd < 0) return dir_fail(err, dir ? dir : "", -fd);
-  return fd;
-}
-
-int kx_paths_open_root(const char *root, kx_error *err) {
-  if (!root || !*root) return kx_fail(err, KX_E_IO_ERROR, "output root: empty path");
-  size_t len = strlen(root);
-  if (len >= KX_PATH_MAX) return kx_fail(err, KX_E_IO_ERROR, "output root: path too long");
-  char buf[KX_PATH_MAX];
-  memcpy(buf, root, len + 1);
-  int mkdir_errno = 0;
-  for (size_t i = 1; i <= len; i++) {
-    if (buf[i] != '/' && buf[i] != '\0') continue;
-    char c = buf[i];
-    buf[i] = '\0';
-    if (mkdir(buf, 0755) < 0 && errno != EEXIST && !mkdir_errno) mkdir_errno = errno;
-    buf[i] = c;
-  }
-  int fd = open(root, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (fd < 0) {
-    int e = (errno == ENOENT && mkdir_errno) ? mkdir_errno : errno;
-    return kx_fail(err, KX_E_IO_ERROR, "output root '" SHOWN "': %s", SHOW(root), strerror(e));
-  }
-  return fd;
-}
-
-/* ---- staging ------------------------------------------------------------- */
 
 void kx_stage_init(kx_stage *st, int root_fd, int overwrite, int do_fsync) {
   memset(st, 0, sizeof *st);
@@ -354,7 +67,7 @@ static int check_rel(const char *rel, kx_error *err) {
   for (;;) {
     const char *slash = strchrnul(p, '/');
     size_t n = (size_t)(slash - p);
-    if (n == 0 || is_dot_name(p, n) || n > KX_NAME_BYTES)
+    if (n == 0 || kx_name_is_dot(p, n) || n > KX_NAME_BYTES)
       return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' has a bad component", SHOW(rel));
     if (!*slash) break;
     p = slash + 1;
@@ -407,13 +120,13 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
   prefix[dir_len] = '\0';
   /* Usually the folder exists: one resolution. The walk below is for missing folders, and
    * for errors, where it names the component at fault. */
-  int whole = resolve_dir(st->root_fd, prefix, 0);
+  int whole = kx_confine_resolve(st->root_fd, prefix, 0);
   if (whole >= 0) return whole;
   /* With openat2 each prefix is resolved from the root, so links that stay inside are
    * followed; without it every link is refused, so one step from the parent is the same. */
-  int from_root = have_openat2();
+  int from_root = kx_confine_have_openat2();
   int parent = openat(st->root_fd, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (parent < 0) return dir_fail(err, "", errno);
+  if (parent < 0) return kx_confine_fail(err, "", errno);
   size_t pos = 0;
   while (pos < dir_len) {
     size_t end = pos;
@@ -423,7 +136,7 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
     const char *name = prefix + pos;
     int fd = -ENOENT;
     for (int attempt = 0; attempt < KX_RETRIES && fd == -ENOENT; attempt++) {
-      fd = from_root ? resolve_dir(st->root_fd, prefix, 0) : open_component(parent, name);
+      fd = from_root ? kx_confine_resolve(st->root_fd, prefix, 0) : kx_confine_open_component(parent, name);
       if (fd != -ENOENT) break;
       struct stat sb;
       if (fstatat(parent, name, &sb, AT_SYMLINK_NOFOLLOW) == 0) {
@@ -458,7 +171,7 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
       }
     }
     close(parent);
-    if (fd < 0) return dir_fail(err, prefix, -fd);
+    if (fd < 0) return kx_confine_fail(err, prefix, -fd);
     parent = fd;
     pos = end + 1;
   }
@@ -490,7 +203,7 @@ static int cache_resolve(kx_stage *st, const char *rel, int *fresh) {
   if (cache_is(st, rel, dlen) && st->dir_fd >= 0) return st->dir_fd;
   char dir[KX_PATH_MAX];
   dir_copy(dir, rel);
-  int fd = resolve_dir(st->root_fd, dir, 0);
+  int fd = kx_confine_resolve(st->root_fd, dir, 0);
   if (fd < 0) {
     cache_drop(st);
     return fd;
@@ -596,7 +309,7 @@ static int rename_noreplace(int dfd, const char *tmp, const char *name) {
   return 0;
 }
 
-void kx_paths_test_fallback(int mode) {
+void kx_stage_test_fallback(int mode) {
   atomic_store(&kx_test_fallback, mode);
 }
 
@@ -671,7 +384,7 @@ static int place_one(kx_stage *st, kx_staged_file *f, kx_error *err) {
   if (dfd < 0) {
     char dir[KX_PATH_MAX];
     dir_copy(dir, f->rel);
-    return dir_fail(err, dir, -dfd);
+    return kx_confine_fail(err, dir, -dfd);
   }
   const char *name = name_of(f->rel), *tmp = name_of(f->tmp);
   if (!st->overwrite) {
@@ -779,7 +492,7 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
     for (i = 0; i < st->n_dirs; i++) {
       char parent[KX_PATH_MAX];
       dir_copy(parent, st->dirs[i]);
-      int dfd = resolve_dir(st->root_fd, parent, 0);
+      int dfd = kx_confine_resolve(st->root_fd, parent, 0);
       if (dfd >= 0) {
         fsync(dfd);
         close(dfd);
@@ -807,67 +520,11 @@ void kx_stage_abort(kx_stage *st) {
   for (int i = st->n_dirs - 1; i >= 0; i--) {
     char parent[KX_PATH_MAX];
     dir_copy(parent, st->dirs[i]);
-    int dfd = resolve_dir(st->root_fd, parent, 0);
+    int dfd = kx_confine_resolve(st->root_fd, parent, 0);
     if (dfd < 0) continue;
     unlinkat(dfd, name_of(st->dirs[i]), AT_REMOVEDIR);
     close(dfd);
   }
   st->n_files = 0;
   st->n_dirs = 0;
-}
-
-/* ---- start-up sweep -------------------------------------------------------- */
-
-/* Takes ownership of dfd. Symbolic links are never followed. */
-static int sweep(int dfd, int depth) {
-  DIR *d = fdopendir(dfd);
-  if (!d) {
-    close(dfd);
-    return 0;
-  }
-  int count = 0;
-  struct dirent *e;
-  while ((e = readdir(d)) != NULL) {
-    const char *name = e->d_name;
-    if (is_dot_name(name, strlen(name))) continue;
-    unsigned char type = e->d_type;
-    if (type == DT_UNKNOWN) {
-      struct stat sb;
-      if (fstatat(dirfd(d), name, &sb, AT_SYMLINK_NOFOLLOW) < 0) continue;
-      type = S_ISDIR(sb.st_mode) ? DT_DIR : S_ISREG(sb.st_mode) ? DT_REG : DT_LNK;
-    }
-    if (type == DT_DIR) {
-      if (depth >= KX_SWEEP_DEPTH) continue;
-      int sub = openat(dirfd(d), name, O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
-      if (sub >= 0) count += sweep(sub, depth + 1);
-    } else if (type == DT_REG && has_tmp_prefix(name, strlen(name))) {
-      if (unlinkat(dirfd(d), name, 0) == 0) count++;
-    }
-  }
-  closedir(d);
-  return count;
-}
-
-/* Only safe while no request is being staged, i.e. at start-up. */
-int kx_paths_remove_temporaries(int root_fd) {
-  int fd = openat(root_fd, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (fd < 0) return -1;
-  return sweep(fd, 0);
-}
-
-/* ---- messages ---------------------------------------------------------------- */
-
-void kx_paths_shown(const char *rel, char *out, size_t cap) {
-  if (cap == 0) return;
-  size_t n = strlen(rel);
-  if (n < cap || cap < 16) {
-    snprintf(out, cap, "%.*s", show_len(rel, cap - 1), rel);
-    return;
-  }
-  /* head ... tail: the tail keeps the file name, the head where it is */
-  size_t room = cap - 4, tail = room / 3;
-  int head = show_len(rel, room - tail);
-  const char *t = rel + n - tail;
-  while (*t && ((unsigned char)*t & 0xC0) == 0x80) t++;
-  snprintf(out, cap, "%.*s...%s", head, rel, t);
 }

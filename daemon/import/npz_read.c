@@ -134,25 +134,12 @@ static int parse_shape(hdr_parser *h, kx_npz_array *a) {
   return (a->ndim == 1 && !trailing_comma) ? -1 : 0;
 }
 
-/* Simple dtype strings only: byte order, kind, size ("<f4", "|b1", "<U7"). */
+/* Simple dtype strings only (kx_descr_itemsize); data is handed out as little-endian, so a
+ * big-endian multi-byte type is refused. */
 static size_t descr_itemsize(const char *d) {
-  if (d[0] != '<' && d[0] != '|' && d[0] != '>' && d[0] != '=')
-    return 0;
-  char kind = d[1];
-  if (kind == '\0' || strchr("biufcUSV", kind) == NULL)
-    return 0;
-  if (d[2] < '1' || d[2] > '9')
-    return 0;
-  size_t n = 0;
-  for (const char *p = d + 2; *p; p++) {
-    if (*p < '0' || *p > '9' || n > 100000000)
-      return 0;
-    n = n * 10 + (size_t)(*p - '0');
-  }
-  size_t unit = kind == 'U' ? 4 : (kind == 'S' || kind == 'V') ? 1 : kind == 'c' ? n / 2 : n;
-  if (d[0] == '>' && unit > 1) /* data is handed out as little-endian */
-    return 0;
-  return kind == 'U' ? n * 4 : n;
+  size_t n = kx_descr_itemsize(d);
+  size_t unit = d[1] == 'U' ? 4 : (d[1] == 'S' || d[1] == 'V') ? 1 : d[1] == 'c' ? n / 2 : n;
+  return n == 0 || (d[0] == '>' && unit > 1) ? 0 : n;
 }
 
 /* Parses the .npy at p[0..n); on success fills a (except data) and *data_off. */

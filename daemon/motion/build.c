@@ -1,16 +1,14 @@
-/* One sample of an export request → a validated kx_motion on the export skeleton.
+/* One sample's arrays → a validated kx_motion on the export skeleton.
  *
  * Rules (Kimodo's, see the kimodo README "Conventions" and PROTOCOL.md):
- *   G[j] = G[parent] L[j], root G = L; L[j] = G[parent]ᵀ G[j].
- *   FK: p[j] = p[parent] + G[parent] (n[j] - n[parent]), root at root_positions.
  *   root_positions: given, else posed_joints[:, 0], else neutral_joints[0].
  *   SOMA 30 → 77: relaxed-hands local rotations, the 30 local rotations copied into their
  *   slots, global and posed recomputed on the 77 hierarchy.
  * Values are validated before anything is derived: all floats finite (and representable
- * as float32 when sent as <f8), rotations within KX_ROTATION_TOLERANCE, booleans 0/1.
+ * as float32 when given as <f8), rotations within KX_ROTATION_TOLERANCE, booleans 0/1.
  * Large but finite positions are accepted: the protocol names no bound, and a client with
  * a kilometre-scale scene should not be refused by a guess of ours.
- * Payload arrays may be unaligned, so every value is read with memcpy. */
+ * Arrays may be unaligned, so every value is read with memcpy. */
 #include "motion.h"
 
 #include <float.h>
@@ -20,69 +18,20 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "m3.h"
 #include "rotation.h"
 
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
-#error "motion.c reads little-endian payloads with memcpy; add byte swapping for this host"
+#error "build.c reads little-endian arrays with memcpy; add byte swapping for this host"
 #endif
 
-/* Per-frame scratch in double lives on the stack; every Kimodo skeleton is far below. */
-#define KX_MOTION_MAX_JOINTS 128
-
-/* Hot-loop copies of rotation.c's products, inlined (rotation.c's are out of line in another
- * file): the same operations in the same order, so the same bits. */
-/* written out: -O2 neither unrolls nor vectorises a 9-step loop */
-static inline void m3_from_f32(const float *in, double *out) {
-  out[0] = in[0], out[1] = in[1], out[2] = in[2];
-  out[3] = in[3], out[4] = in[4], out[5] = in[5];
-  out[6] = in[6], out[7] = in[7], out[8] = in[8];
-}
-
-static inline void m3_to_f32(const double *in, float *out) {
-  out[0] = (float)in[0], out[1] = (float)in[1], out[2] = (float)in[2];
-  out[3] = (float)in[3], out[4] = (float)in[4], out[5] = (float)in[5];
-  out[6] = (float)in[6], out[7] = (float)in[7], out[8] = (float)in[8];
-}
-
-static inline void m3_mul(const double *a, const double *b, double *out) { /* a b */
-  for (int i = 0; i < 3; i++)
-    for (int j = 0; j < 3; j++)
-      out[i * 3 + j] = a[i * 3 + 0] * b[0 * 3 + j] + a[i * 3 + 1] * b[1 * 3 + j] +
-                       a[i * 3 + 2] * b[2 * 3 + j];
-}
-
-static inline void m3_mul_tn(const double *a, const double *b, double *out) { /* aᵀ b */
-  for (int i = 0; i < 3; i++)
-    for (int j = 0; j < 3; j++)
-      out[i * 3 + j] = a[0 * 3 + i] * b[0 * 3 + j] + a[1 * 3 + i] * b[1 * 3 + j] +
-                       a[2 * 3 + i] * b[2 * 3 + j];
-}
-
-/* The check on kx_mat3_rotation_error's figures, eo > tol || ed > tol, without the loop: RᵀR is
- * symmetric bit for bit (the products commute), so six entries do, and eo is NaN (which
- * fails no comparison) as soon as one entry is. The same sums in the same order. */
-static inline int m3_not_rotation(const double *m) {
-  const double tol = KX_ROTATION_TOLERANCE;
-  const double e00 = fabs(m[0] * m[0] + m[3] * m[3] + m[6] * m[6] - 1.0);
-  const double e11 = fabs(m[1] * m[1] + m[4] * m[4] + m[7] * m[7] - 1.0);
-  const double e22 = fabs(m[2] * m[2] + m[5] * m[5] + m[8] * m[8] - 1.0);
-  const double e01 = fabs(m[0] * m[1] + m[3] * m[4] + m[6] * m[7] - 0.0);
-  const double e02 = fabs(m[0] * m[2] + m[3] * m[5] + m[6] * m[8] - 0.0);
-  const double e12 = fabs(m[1] * m[2] + m[4] * m[5] + m[7] * m[8] - 0.0);
-  const double ed = fabs(m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) +
-                         m[2] * (m[3] * m[7] - m[4] * m[6]) - 1.0);
-  const int big = (e00 > tol) | (e11 > tol) | (e22 > tol) | (e01 > tol) | (e02 > tol) | (e12 > tol);
-  const int nan = isnan(e00) | isnan(e11) | isnan(e22) | isnan(e01) | isnan(e02) | isnan(e12);
-  return (big & !nan) | (ed > tol);
-}
-
-/* One array's slice for the sample being normalised. */
+/* One array of the sample being normalised. */
 typedef struct src {
-  const kx_array_desc *d;
+  const kx_array_view *d;
   const kx_known_array *k; /* NULL for pass-through arrays */
   const uint8_t *base;
   size_t count;          /* values in the slice */
-  int ndim;              /* per-sample shape (leading B removed) */
+  int ndim;
   const uint64_t *shape;
   float *f32;            /* float32 copy made while validating (NULL: not needed); owned
                             here until taken by the motion */
@@ -108,39 +57,40 @@ static double value_at(const src *s, size_t i) {
 
 static int is_float(kx_dtype dt) { return dt == KX_DT_F4 || dt == KX_DT_F8; }
 
-static int slice(const kx_request *req, const uint8_t *payload, const kx_array_desc *d,
-                 int sample, const kx_skeleton *in, src *s, kx_error *err) {
-  int lead = req->batched ? 1 : 0;
+static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_skeleton *skel,
+                 src *s, kx_error *err) {
   memset(s, 0, sizeof *s);
   s->d = d;
   s->k = kx_known_array_find(d->name);
-  if (d->ndim < lead || d->ndim > KX_MAX_DIMS || (lead && d->shape[0] != req->B))
-    return kx_fail(err, KX_E_BAD_SHAPE, "%s: leading dimension must be B=%" PRIu32, d->name,
-                   req->B);
+  if (d->ndim < 0 || d->ndim > KX_MAX_DIMS || (d->ndim > 0 && !d->shape))
+    return kx_fail(err, KX_E_BAD_SHAPE, "%s: %d dimensions, at most %d", d->name, d->ndim,
+                   KX_MAX_DIMS);
   size_t item = kx_dtype_size(d->dtype);
   if (item == 0) return kx_fail(err, KX_E_BAD_DTYPE, "%s: unsupported dtype", d->name);
+  /* a zero dimension makes the array empty whatever the others are */
   uint64_t count = 1;
-  for (int i = lead; i < d->ndim; i++) {
-    if (d->shape[i] != 0 && count > UINT64_MAX / d->shape[i])
+  for (int i = 0; i < d->ndim; i++)
+    if (d->shape[i] == 0) count = 0;
+  for (int i = 0; count != 0 && i < d->ndim; i++) {
+    if (count > UINT64_MAX / d->shape[i])
       return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
     count *= d->shape[i];
   }
-  uint64_t rows = lead ? req->B : 1;
-  if ((count != 0 && rows > UINT64_MAX / count) || count * rows > UINT64_MAX / item ||
-      count * rows * item != d->nbytes || count > SIZE_MAX / item)
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s: byte size does not match dtype and shape",
-                   d->name);
+  if (count > SIZE_MAX / item)
+    return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
+  if (count > 0 && !d->data)
+    return kx_fail(err, KX_E_INTERNAL, "%s: no data", d->name);
   s->count = (size_t)count;
-  s->ndim = d->ndim - lead;
-  s->shape = d->shape + lead;
-  s->base = payload + d->offset + (uint64_t)sample * count * item;
+  s->ndim = d->ndim;
+  s->shape = d->shape;
+  s->base = d->data;
 
-  if (s->k) { /* the parser checked these; the indexing below relies on them, so recheck */
+  if (s->k) { /* the indexing below relies on these */
     uint64_t want =
-        (uint64_t)req->T * (s->k->per_joint ? (uint64_t)in->num_joints : 1) * s->k->width;
-    if (s->ndim < 2 || s->shape[0] != req->T || count != want)
-      return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape does not match T=%" PRIu32 " and %d joints",
-                     d->name, req->T, in->num_joints);
+        (uint64_t)in->T * (s->k->per_joint ? (uint64_t)skel->num_joints : 1) * s->k->width;
+    if (s->ndim < 2 || s->shape[0] != (uint64_t)in->T || count != want)
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape does not match T=%d and %d joints",
+                     d->name, in->T, skel->num_joints);
     if (s->k->kind == KX_ARRAY_FRAME_BOOL ? is_float(d->dtype) : !is_float(d->dtype))
       return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype %s not allowed", d->name,
                      kx_dtype_name(d->dtype));
@@ -262,78 +212,6 @@ static void *alloc_array(size_t n, size_t item) {
   return malloc(bytes ? bytes : 1);
 }
 
-/* ---- hierarchy helpers ------------------------------------------------ */
-
-void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local,
-                                 float *global) {
-  const int J = s->num_joints;
-  double g[KX_MOTION_MAX_JOINTS][9];
-  if (J > KX_MOTION_MAX_JOINTS) abort(); /* tables are generated; cannot happen */
-  for (int t = 0; t < T; t++) {
-    const float *l = local + (size_t)t * J * 9;
-    float *o = global + (size_t)t * J * 9;
-    for (int j = 0; j < J; j++) {
-      double lj[9];
-      m3_from_f32(l + (size_t)j * 9, lj);
-      int p = s->parents[j];
-      if (p < 0)
-        memcpy(g[j], lj, sizeof lj);
-      else
-        m3_mul(g[p], lj, g[j]);
-      m3_to_f32(g[j], o + (size_t)j * 9);
-    }
-  }
-}
-
-void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *global,
-                                 float *local) {
-  const int J = s->num_joints;
-  for (int t = 0; t < T; t++) {
-    const float *g = global + (size_t)t * J * 9;
-    float *o = local + (size_t)t * J * 9;
-    for (int j = 0; j < J; j++) {
-      double gj[9], gp[9], lj[9];
-      m3_from_f32(g + (size_t)j * 9, gj);
-      int p = s->parents[j];
-      if (p < 0) {
-        memcpy(lj, gj, sizeof lj);
-      } else {
-        m3_from_f32(g + (size_t)p * 9, gp);
-        m3_mul_tn(gp, gj, lj);
-      }
-      m3_to_f32(lj, o + (size_t)j * 9);
-    }
-  }
-}
-
-void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float *root,
-                  float *posed) {
-  const int J = s->num_joints;
-  double p[KX_MOTION_MAX_JOINTS][3], off[KX_MOTION_MAX_JOINTS][3];
-  if (J > KX_MOTION_MAX_JOINTS) abort();
-  for (int j = 0; j < J; j++) /* bone offsets n[j] - n[parent], the same every frame */
-    for (int c = 0; c < 3; c++)
-      off[j][c] = s->parents[j] < 0 ? 0.0
-                                    : s->neutral_joints[j][c] - s->neutral_joints[s->parents[j]][c];
-  for (int t = 0; t < T; t++) {
-    const float *g = global + (size_t)t * J * 9;
-    float *o = posed + (size_t)t * J * 3;
-    for (int j = 0; j < J; j++) {
-      int par = s->parents[j];
-      if (par < 0) {
-        for (int c = 0; c < 3; c++)
-          p[j][c] = root ? (double)root[(size_t)t * 3 + c] : s->neutral_joints[j][c];
-      } else {
-        const float *gp = g + (size_t)par * 9; /* kx_mat3_vec's sums, on the float32 G */
-        for (int c = 0; c < 3; c++)
-          p[j][c] = p[par][c] + ((double)gp[c * 3 + 0] * off[j][0] + (double)gp[c * 3 + 1] * off[j][1] +
-                                 (double)gp[c * 3 + 2] * off[j][2]);
-      }
-      for (int c = 0; c < 3; c++) o[(size_t)j * 3 + c] = (float)p[j][c];
-    }
-  }
-}
-
 /* ---- normalisation ------------------------------------------------------ */
 
 void kx_motion_free(kx_motion *m) {
@@ -442,9 +320,9 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
   return 0;
 }
 
-static int normalise(const kx_request *req, const kx_skeleton *in, src *srcs, int n,
+static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs, int n,
                      kx_motion *m, kx_error *err) {
-  const int T = (int)req->T, Jin = in->num_joints;
+  const int T = mi->T, Jin = in->num_joints;
   src *s_local = find_src(srcs, n, "local_rot_mats");
   src *s_global = find_src(srcs, n, "global_rot_mats");
   src *s_posed = find_src(srcs, n, "posed_joints");
@@ -505,53 +383,50 @@ oom: /* the caller frees what the motion holds */
   return kx_fail(err, KX_E_INTERNAL, "out of memory normalising sample %d", m->sample);
 }
 
-int kx_motion_from_request(const kx_request *req, const uint8_t *payload, int sample,
-                           kx_motion *out, kx_error *err) {
+static int has_array(const kx_motion_input *in, const char *name) {
+  for (int i = 0; i < in->n_arrays; i++)
+    if (strcmp(in->arrays[i].name, name) == 0) return 1;
+  return 0;
+}
+
+int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
   if (!out) return kx_fail(err, KX_E_INTERNAL, "motion: no output");
   memset(out, 0, sizeof *out);
-  if (!req || req->op != KX_OP_EXPORT)
-    return kx_fail(err, KX_E_INTERNAL, "motion: not an export request");
-  if (sample < 0 || (uint32_t)sample >= req->B)
-    return kx_fail(err, KX_E_INTERNAL, "motion: sample %d out of range (B=%" PRIu32 ")", sample,
-                   req->B);
-  const kx_skeleton *in = kx_skeleton_get(req->skeleton);
+  if (!mi) return kx_fail(err, KX_E_INTERNAL, "motion: no input");
+  const kx_skeleton *in = kx_skeleton_get(mi->skeleton);
   if (!in) return kx_fail(err, KX_E_UNKNOWN_SKELETON, "skeleton: unknown skeleton");
-  if (req->J != (uint32_t)in->num_joints)
-    return kx_fail(err, KX_E_BAD_SHAPE, "arrays: %" PRIu32 " joints, %s has %d", req->J,
-                   in->name, in->num_joints);
-  if (req->T < 1 || req->T > INT32_MAX)
-    return kx_fail(err, KX_E_BAD_SHAPE, "arrays: T must be at least 1");
-  if (req->n_arrays < 0 || req->n_arrays > KX_MAX_ARRAYS || (req->n_arrays > 0 && !payload))
-    return kx_fail(err, KX_E_INTERNAL, "motion: bad array table");
+  if (mi->T < 1) return kx_fail(err, KX_E_BAD_SHAPE, "arrays: T must be at least 1");
+  if (!(mi->fps > 0.0) || !isfinite(mi->fps))
+    return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be a positive number, got %g", mi->fps);
+  if (mi->n_arrays < 0 || mi->n_arrays > KX_MOTION_MAX_ARRAYS || (mi->n_arrays > 0 && !mi->arrays))
+    return kx_fail(err, KX_E_BAD_REQUEST, "arrays: at most %d arrays", KX_MOTION_MAX_ARRAYS);
+  for (int i = 0; i < mi->n_arrays; i++)
+    for (int k = 0; k < i; k++)
+      if (strcmp(mi->arrays[i].name, mi->arrays[k].name) == 0)
+        return kx_fail(err, KX_E_BAD_REQUEST, "arrays: %s given twice", mi->arrays[i].name);
 
-  src srcs[KX_MAX_ARRAYS];
-  int n = req->n_arrays;
+  src srcs[KX_MOTION_MAX_ARRAYS];
+  const int n = mi->n_arrays, sample = mi->sample;
   for (int i = 0; i < n; i++)
-    if (slice(req, payload, &req->arrays[i], sample, in, &srcs[i], err) != 0) return -1;
+    if (slice(mi, &mi->arrays[i], in, &srcs[i], err) != 0) return -1;
   /* SOMA30 is rebuilt on 77 joints from the local rotations: its posed_joints, and its
    * globals when locals came too, are validated but not converted */
   const int soma30 = in->id == KX_SKEL_SOMA30;
-  const int has_local = kx_request_array(req, "local_rot_mats") != NULL;
+  const int has_local = has_array(mi, "local_rot_mats");
   int rc = 0;
   for (int i = 0; i < n && rc == 0; i++) {
     const src *s = &srcs[i];
     int unused = soma30 && s->k &&
                  (s->k->kind == KX_ARRAY_JOINTS ||
                   (has_local && strcmp(s->d->name, "global_rot_mats") == 0));
-    rc = validate(&srcs[i], sample, in, req->T, !unused, err);
+    rc = validate(&srcs[i], sample, in, (uint64_t)mi->T, !unused, err);
   }
 
-  out->input_skeleton = req->skeleton;
+  out->input_skeleton = mi->skeleton;
   out->sample = sample;
-  out->T = (int)req->T;
-  out->fps = req->fps;
-  out->opts.compress = req->compress;
-  out->opts.g1_projection_exact = req->g1_projection_exact;
-  out->opts.csv_header = req->csv_header;
-  out->opts.amass_z_up = req->amass_z_up;
-  out->opts.n_betas = req->n_betas;
-  out->opts.betas = req->n_betas > 0 ? req->betas : NULL;
-  if (rc == 0) rc = normalise(req, in, srcs, n, out, err);
+  out->T = mi->T;
+  out->fps = mi->fps;
+  if (rc == 0) rc = normalise(mi, in, srcs, n, out, err);
   if (rc != 0) kx_motion_free(out);
   for (int i = 0; i < n; i++) free(srcs[i].f32); /* what the motion did not take */
   return rc;

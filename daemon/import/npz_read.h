@@ -6,7 +6,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "kxp.h"
+#include "kx_dtype.h"
+#include "kx_error.h"
 
 typedef struct kx_npz_array {
   char name[KX_NAME_MAX]; /* member name without ".npy" */

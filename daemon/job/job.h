@@ -1,0 +1,43 @@
+/* One export's life: resolve the formats, name and check every output, build and write each
+ * sample in each format into the store, commit all or nothing. No sockets, no JSON: the
+ * daemon's worker pool, the CLI and the tests call it alike. */
+#ifndef KX_JOB_H
+#define KX_JOB_H
+
+#include <stdint.h>
+
+#include "formats.h"
+#include "motion.h"
+#include "options.h"
+#include "store.h"
+
+/* Builds sample s (0 <= s < samples) into *out; returns 0, or -1 with *err set. */
+typedef int (*kx_job_sample_fn)(void *ctx, int s, kx_motion *out, kx_error *err);
+
+typedef struct kx_job {
+  kx_skel_id skeleton;     /* the input skeleton: picks the formats */
+  const char *output;      /* the stem (naming.h) */
+  int overwrite;
+  int formats_given;       /* 0: the skeleton's default formats */
+  int n_formats;
+  const char *const *formats; /* distinct names */
+  const kx_option_set *options; /* NULL: every option at its default */
+  int samples;             /* B >= 1 */
+  kx_job_sample_fn sample;
+  void *ctx;
+} kx_job;
+
+typedef struct kx_job_result {
+  int n_paths;
+  char **paths;     /* relative to the store, sample by sample, formats in table order */
+  uint64_t bytes;   /* bytes written over all files */
+  uint32_t samples; /* samples written */
+  uint32_t frames;  /* frames of the first sample */
+} kx_job_result;
+
+/* Runs the job. Returns 0 with *res filled (free with kx_job_result_free) or -1 with *err
+ * set; on error the store is left as it was (the store's promise, store.h). */
+int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error *err);
+void kx_job_result_free(kx_job_result *res);
+
+#endif

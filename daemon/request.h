@@ -1,0 +1,83 @@
+/* A request header, parsed and validated into a typed kx_request (request.c), and the
+ * adapter that runs an accepted export through the engine's job (request_export.c). */
+#ifndef KX_REQUEST_H
+#define KX_REQUEST_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "arrays.h"
+#include "job.h"
+#include "kx_dtype.h"
+#include "kx_error.h"
+#include "naming.h"
+#include "options.h"
+#include "skeleton.h"
+#include "store.h"
+#include "token.h"
+
+typedef enum kx_op { KX_OP_EXPORT, KX_OP_PING, KX_OP_STATS } kx_op;
+
+#define KX_MAX_ARRAYS KX_MOTION_MAX_ARRAYS
+#define KX_ID_MAX 256
+
+typedef struct kx_array_desc {
+  char name[KX_NAME_MAX];
+  kx_dtype dtype;
+  int ndim;
+  uint64_t shape[KX_MAX_DIMS];
+  uint64_t offset; /* into the payload */
+  uint64_t nbytes; /* itemsize * prod(shape), checked against the payload */
+} kx_array_desc;
+
+typedef struct kx_request {
+  kx_op op;
+  int has_id;
+  char id[KX_ID_MAX];
+  int has_token;
+  char token[KX_TOKEN_MAX];
+
+  /* export only (valid when op == KX_OP_EXPORT) */
+  kx_skel_id skeleton; /* input skeleton, resolved from skeleton/model + joint count */
+  double fps;          /* default 30 */
+  char output[KX_STEM_MAX];
+  int formats_given;   /* 0: defaults apply */
+  int n_formats;
+  char formats[KX_MAX_FORMATS][KX_FORMAT_NAME_MAX]; /* names as sent, deduplicated */
+  int overwrite;
+
+  int batched;  /* shapes were [B,T,...] */
+  uint32_t B;   /* 1 when not batched */
+  uint32_t T;
+  uint32_t J;   /* input joint count */
+  int n_arrays;
+  kx_array_desc arrays[KX_MAX_ARRAYS];
+
+  /* every format option of the format table that the header gives (compress, csv_header,
+   * g1_projection, amass_z_up, betas, ...), validated by the table's rules */
+  kx_option_set options;
+} kx_request;
+
+/* Parses and validates a JSON header against the payload length.
+ * Every failure names the field. On success every array lies inside the payload,
+ * no two overlap, and shapes/dtypes match the skeleton. */
+int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len,
+                     kx_request *req, kx_error *err);
+/* Finds a parsed array by name, NULL when absent. */
+const kx_array_desc *kx_request_array(const kx_request *req, const char *name);
+
+/* The formats an accepted export request writes (kx_formats_resolve on its names). */
+int kx_request_formats(const kx_request *req, const kx_format_desc **out, int *n_out,
+                       kx_error *err);
+/* Builds sample `sample` of an accepted export request from its payload: the arrays are
+ * views into it, the batch dimension dropped (kx_motion_build). */
+int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
+                      kx_motion *out, kx_error *err);
+
+/* Runs an export request that kx_request_parse accepted against `payload` into the store.
+ * Returns 0 with *res filled (free with kx_job_result_free) or -1 with *err set; on error
+ * the store is left as it was. */
+int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *payload,
+                      kx_job_result *res, kx_error *err);
+
+#endif

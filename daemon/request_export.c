@@ -1,0 +1,102 @@
+/* An accepted export request → the engine's job: each sample's arrays are views into the
+ * payload (the batch dimension dropped), built into a motion when the job asks for it. */
+#include <inttypes.h>
+#include <limits.h>
+#include <string.h>
+
+#include "request.h"
+
+typedef struct request_ctx {
+  const kx_request *req;
+  const uint8_t *payload;
+} request_ctx;
+
+int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
+                      kx_motion *out, kx_error *err) {
+  if (req->op != KX_OP_EXPORT || sample < 0 || (uint32_t)sample >= req->B ||
+      req->n_arrays < 0 || req->n_arrays > KX_MAX_ARRAYS || (req->n_arrays > 0 && !payload))
+    return kx_fail(err, KX_E_INTERNAL, "motion: sample %d of a request with B=%" PRIu32,
+                   sample, req->B);
+  if (req->J != (uint32_t)kx_skel_joints(req->skeleton))
+    return kx_fail(err, KX_E_BAD_SHAPE, "arrays: %" PRIu32 " joints, %s has %d", req->J,
+                   kx_skel_name(req->skeleton) ? kx_skel_name(req->skeleton) : "?",
+                   kx_skel_joints(req->skeleton));
+  if (req->T < 1 || req->T > INT32_MAX)
+    return kx_fail(err, KX_E_BAD_SHAPE, "arrays: T must be at least 1");
+  /* The parser checked shapes, sizes and layout; the slicing relies on them, so recheck
+   * what it uses. */
+  const int lead = req->batched ? 1 : 0;
+  kx_array_view views[KX_MAX_ARRAYS];
+  for (int i = 0; i < req->n_arrays; i++) {
+    const kx_array_desc *d = &req->arrays[i];
+    if (d->ndim < lead || d->ndim > KX_MAX_DIMS || (lead && d->shape[0] != req->B))
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: leading dimension must be B=%" PRIu32, d->name,
+                     req->B);
+    const size_t item = kx_dtype_size(d->dtype);
+    uint64_t count = 1;
+    for (int k = 0; k < d->ndim; k++) {
+      if (d->shape[k] != 0 && count > UINT64_MAX / d->shape[k])
+        return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
+      count *= d->shape[k];
+    }
+    if (item == 0 || (count != 0 && count > UINT64_MAX / item) || count * item != d->nbytes)
+      return kx_fail(err, KX_E_BAD_REQUEST, "%s: byte size does not match dtype and shape",
+                     d->name);
+    /* one sample is 1/B of the bytes */
+    const uint64_t per_sample = d->nbytes / req->B;
+    views[i] = (kx_array_view){.name = d->name,
+                               .dtype = d->dtype,
+                               .ndim = d->ndim - lead,
+                               .shape = d->shape + lead,
+                               .data = payload + d->offset + (uint64_t)sample * per_sample};
+  }
+  kx_motion_input in = {.skeleton = req->skeleton,
+                        .T = (int)req->T,
+                        .fps = req->fps,
+                        .sample = sample,
+                        .n_arrays = req->n_arrays,
+                        .arrays = views};
+  return kx_motion_build(&in, out, err);
+}
+
+static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
+  const request_ctx *rc = ctx;
+  return kx_request_motion(rc->req, rc->payload, sample, out, err);
+}
+
+int kx_request_formats(const kx_request *req, const kx_format_desc **out, int *n_out,
+                       kx_error *err) {
+  const char *names[KX_MAX_FORMATS];
+  for (int i = 0; i < req->n_formats; i++) names[i] = req->formats[i];
+  return kx_formats_resolve(req->skeleton, req->formats_given, names, req->n_formats, out, n_out,
+                            err);
+}
+
+int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *payload,
+                      kx_job_result *res, kx_error *err) {
+  memset(res, 0, sizeof *res);
+  if (req->op != KX_OP_EXPORT) return kx_fail(err, KX_E_INTERNAL, "op: not an export request");
+  const char *names[KX_MAX_FORMATS];
+  for (int i = 0; i < req->n_formats; i++) names[i] = req->formats[i];
+  if (req->B > INT_MAX) { /* possible only with empty arrays; the job counts in int */
+    const kx_format_desc *fmts[KX_MAX_FORMATS];
+    int nf;
+    if (kx_request_formats(req, fmts, &nf, err) < 0)
+      return -1;
+    return kx_fail(err, KX_E_BAD_SHAPE,
+                   "arrays: B=%" PRIu32 " samples in %d format(s) is too many files for one "
+                   "request (at most %d)", req->B, nf, INT_MAX);
+  }
+  request_ctx ctx = {.req = req, .payload = payload};
+  kx_job job = {.skeleton = req->skeleton,
+                .output = req->output,
+                .overwrite = req->overwrite,
+                .formats_given = req->formats_given,
+                .n_formats = req->n_formats,
+                .formats = names,
+                .options = &req->options,
+                .samples = (int)req->B,
+                .sample = build_sample,
+                .ctx = &ctx};
+  return kx_job_run(store, &job, res, err);
+}

@@ -1,0 +1,36 @@
+/* The storage interface's calls, dispatched to the store's operations; see store.h. */
+#include "store.h"
+
+int kx_store_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err) {
+  *out = NULL;
+  return s->ops->begin(s, overwrite, out, err);
+}
+
+int kx_store_check(kx_store_txn *t, const char *rel, kx_error *err) {
+  return t->store->ops->check(t, rel, err);
+}
+
+int kx_store_open(kx_store_txn *t, const char *rel, kx_store_file **out, kx_error *err) {
+  *out = NULL;
+  return t->store->ops->open(t, rel, out, err);
+}
+
+kx_sink *kx_store_sink(kx_store_file *f) { return f->sink; }
+
+int kx_store_finish(kx_store_txn *t, kx_store_file *f, int ok, kx_error *err) {
+  return t->store->ops->finish(t, f, ok, err);
+}
+
+int kx_store_commit(kx_store_txn *t, kx_error *err) { return t->store->ops->commit(t, err); }
+
+void kx_store_abort(kx_store_txn *t) { t->store->ops->abort(t); }
+
+void kx_store_txn_free(kx_store_txn *t) {
+  if (t) t->store->ops->txn_free(t);
+}
+
+int kx_store_recover(kx_store *s, kx_error *err) { return s->ops->recover(s, err); }
+
+void kx_store_close(kx_store *s) {
+  if (s) s->ops->close(s);
+}

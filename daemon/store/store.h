@@ -1,0 +1,85 @@
+/* Where a request's files go: the storage interface the job writes through.
+ *
+ * The promise every store keeps: a transaction's files become visible all together at
+ * kx_store_commit, or not at all. Before commit nothing a reader can list or open under the
+ * target names has changed; a failed or aborted transaction leaves the store as it found it
+ * (files it would have replaced keep their old bytes); a crash before commit leaves only
+ * temporaries that kx_store_recover removes at the next start. Without `overwrite` an
+ * existing target refuses the transaction (exists), checked before anything is written.
+ *
+ * Use: begin, check every target, open/write/finish each file, then commit (or abort), and
+ * always kx_store_txn_free. A store is shared by threads; a transaction belongs to one. */
+#ifndef KX_STORE_H
+#define KX_STORE_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "kx_error.h"
+#include "sink.h"
+
+typedef struct kx_store kx_store;
+typedef struct kx_store_txn kx_store_txn;
+typedef struct kx_store_file kx_store_file;
+
+typedef struct kx_store_ops {
+  int (*begin)(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err);
+  int (*check)(kx_store_txn *t, const char *rel, kx_error *err);
+  int (*open)(kx_store_txn *t, const char *rel, kx_store_file **out, kx_error *err);
+  int (*finish)(kx_store_txn *t, kx_store_file *f, int ok, kx_error *err);
+  int (*commit)(kx_store_txn *t, kx_error *err);
+  void (*abort)(kx_store_txn *t);
+  void (*txn_free)(kx_store_txn *t);
+  int (*recover)(kx_store *s, kx_error *err);
+  void (*close)(kx_store *s);
+} kx_store_ops;
+
+struct kx_store {
+  const kx_store_ops *ops;
+};
+struct kx_store_txn {
+  kx_store *store;
+};
+struct kx_store_file {
+  kx_sink *sink; /* where the file's bytes go */
+};
+
+/* Starts a transaction; overwrite: existing targets are replaced at commit. */
+int kx_store_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err);
+/* Refuses rel before anything is written: exists (without overwrite), bad_path (a folder
+ * on the way is not one, or leaves the store), io_error. */
+int kx_store_check(kx_store_txn *t, const char *rel, kx_error *err);
+/* A new file for rel, invisible until commit; write it through kx_store_sink. */
+int kx_store_open(kx_store_txn *t, const char *rel, kx_store_file **out, kx_error *err);
+kx_sink *kx_store_sink(kx_store_file *f);
+/* Ends a file opened by kx_store_open (ok = 0: its writer failed; the file is dropped at
+ * abort). Returns -1 when the file could not be completed (a deferred write error). Frees f. */
+int kx_store_finish(kx_store_txn *t, kx_store_file *f, int ok, kx_error *err);
+/* Publishes every finished file at once; on failure undoes what it did, as abort. */
+int kx_store_commit(kx_store_txn *t, kx_error *err);
+void kx_store_abort(kx_store_txn *t);
+void kx_store_txn_free(kx_store_txn *t);
+/* At start, before any transaction: removes what interrupted transactions left. Returns how
+ * many leftovers it removed, or -1 with *err set when it could not safely look. */
+int kx_store_recover(kx_store *s, kx_error *err);
+void kx_store_close(kx_store *s);
+
+/* ---- the local store: files in a folder ---------------------------------------- */
+
+/* Opens (creating it if needed) the output root and takes its lock: one process per root,
+ * since recovery deletes temporaries a live writer may own. Another holder of the lock is
+ * refused with io_error; a file system without locks is accepted, and recover then refuses
+ * to sweep. fsync: files and folders are synced around the renames. */
+int kx_store_local_open(const char *root, int fsync, kx_store **out, kx_error *err);
+/* The root's directory fd (for tests). */
+int kx_store_local_root_fd(const kx_store *s);
+
+/* ---- the memory store: files in memory, for tests and in-process use ----------- */
+
+int kx_store_memory_new(kx_store **out, kx_error *err);
+/* A committed file's bytes, NULL when rel is not there. */
+const uint8_t *kx_store_memory_get(const kx_store *s, const char *rel, size_t *len);
+/* Committed files so far. */
+int kx_store_memory_count(const kx_store *s);
+
+#endif

@@ -1,0 +1,24 @@
+/* The array vocabulary shared by the wire, the engine and the client: numpy dtype strings
+ * and the bounds every array description obeys. */
+#ifndef KX_DTYPE_H
+#define KX_DTYPE_H
+
+#include <stddef.h>
+
+#define KX_MAX_DIMS 8
+#define KX_NAME_MAX 64 /* array names, NUL included */
+
+/* The dtypes a motion array may have on the wire. */
+typedef enum kx_dtype { KX_DT_F4, KX_DT_F8, KX_DT_B1, KX_DT_U1, KX_DT_COUNT } kx_dtype;
+
+size_t kx_dtype_size(kx_dtype dt);      /* 0 for out-of-range values */
+const char *kx_dtype_name(kx_dtype dt); /* "<f4", ...; NULL for out-of-range values */
+/* The wire dtype of that name; KX_DT_COUNT when it is not one. */
+kx_dtype kx_dtype_from_name(const char *name);
+
+/* Item size of a simple numpy dtype string (byte order '<' '>' '|' '=', kind one of
+ * "biufcUSV", size without leading zeros: "<f4" 4, "|b1" 1, "<U7" 28); 0 when the string is
+ * not one. Callers decide which of these they accept. */
+size_t kx_descr_itemsize(const char *descr);
+
+#endif
