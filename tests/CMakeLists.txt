@@ -14,7 +14,9 @@ foreach(src ${KX_UNIT_TESTS})
   add_executable(${name} ${src})
   target_link_libraries(${name} PRIVATE kxcore kxclient PkgConfig::CMOCKA)
   add_test(NAME unit/${name} COMMAND ${name})
-  set_tests_properties(unit/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
+  # a cmocka skip() must show as skipped, not passed (testutil.h kx_test_skip)
+  set_tests_properties(unit/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300
+                       SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
 endforeach()
 
 # integration/: Python (Debian's python3 with numpy) against a live daemon
@@ -26,7 +28,9 @@ file(GLOB KX_INTEGRATION_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/int
 foreach(src ${KX_INTEGRATION_TESTS})
   get_filename_component(name ${src} NAME_WE)
   add_test(NAME integration/${name} COMMAND ${KX_PYTHON3} ${src})
-  set_tests_properties(integration/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 900)
+  # kxtest.SKIP_EXIT: a file in which a test skipped (and none failed)
+  set_tests_properties(integration/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 900
+                       SKIP_RETURN_CODE 77)
 endforeach()
 
 # interop/: G1 qpos CSVs replayed in MuJoCo (Debian's libmujoco-dev). MuJoCo is required:
@@ -69,5 +73,7 @@ add_test(NAME python/pytest
 add_test(NAME python/venv
          COMMAND bash ${CMAKE_SOURCE_DIR}/client/python/tests/run_venv_test.sh ${KX_PYTHON3}
          WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+# conftest.py: exit 77 when a test skipped and none failed
 set_tests_properties(python/pytest python/venv PROPERTIES
-                     ENVIRONMENT "${KX_TEST_ENV};PYTHONDONTWRITEBYTECODE=1" TIMEOUT 600)
+                     ENVIRONMENT "${KX_TEST_ENV};PYTHONDONTWRITEBYTECODE=1" TIMEOUT 600
+                     SKIP_RETURN_CODE 77)

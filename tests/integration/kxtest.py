@@ -7,7 +7,11 @@
   requests the C client would refuse to build.
 - run_cli: runs kimodo-export and reports what it printed.
 - Runner: plain test functions, each printing what it tried and saw; a final
-  "N passed, M failed" line and a non-zero exit on any failure.
+  "N passed, M failed, K skipped" line; exit 1 on any failure, else SKIP_EXIT (77, ctest's
+  SKIP_RETURN_CODE) when a test skipped, else 0. skip(reason) skips a test; with CI=true in
+  the environment a skip is a failure (the CI machine can do everything) unless the caller
+  says the skip is one CI may have (allowed_in_ci: a check that cannot mean anything in this
+  build, not a missing tool).
 """
 import hashlib
 import json
@@ -454,6 +458,25 @@ class Failure(AssertionError):
     pass
 
 
+SKIP_EXIT = 77  # tests/CMakeLists.txt: SKIP_RETURN_CODE
+
+
+class Skipped(Exception):
+    def __init__(self, reason, allowed_in_ci=False):
+        Exception.__init__(self, reason)
+        self.reason = reason
+        self.allowed_in_ci = allowed_in_ci
+
+
+def in_ci():
+    return os.environ.get("CI", "").lower() == "true"
+
+
+def skip(reason, allowed_in_ci=False):
+    """Ends the current test as skipped (a failure under CI=true unless allowed_in_ci)."""
+    raise Skipped(reason, allowed_in_ci)
+
+
 def wait_for(cond, what, timeout=60.0):
     """Polls cond() until it holds and returns its value; fails after timeout (a hang guard,
     not a measurement)."""
@@ -488,43 +511,55 @@ class Runner:
         return fn
 
     def _one(self, title, doc, fn, args):
+        """Runs one test; returns "pass", "fail" or "skip"."""
         print("== %s%s" % (title, (": " + doc) if doc else ""), flush=True)
         try:
             fn(*args)
             print("   PASS %s" % title, flush=True)
-            return True
+            return "pass"
+        except Skipped as e:
+            if in_ci() and not e.allowed_in_ci:
+                print("   FAIL %s: skipped under CI=true, where it must run: %s"
+                      % (title, e.reason), flush=True)
+                return "fail"
+            print("   SKIPPED: %s (%s)" % (e.reason, title), flush=True)
+            self.skipped.append((title, e.reason))
+            return "skip"
         except Exception as e:  # a failing test must not stop the others
             print("   FAIL %s: %s" % (title, e), flush=True)
             if not isinstance(e, Failure):
                 traceback.print_exc(file=sys.stdout)
-            return False
+            return "fail"
 
     def run(self, *args, setup=None, teardown=None):
         """Runs setup (returning the tests' arguments), every test, then teardown; each
-        counts as a test. Prints "N passed, M failed"; returns the exit status."""
-        passed = failed = 0
+        counts as a test. Prints "N passed, M failed, K skipped"; returns the exit status
+        (1 on a failure, SKIP_EXIT when something skipped, else 0)."""
+        counts = {"pass": 0, "fail": 0, "skip": 0}
+        self.skipped = []
         ok = True
         if setup is not None:
             box = []
-            ok = self._one("setup", "start the daemon", lambda: box.append(setup()), ())
-            passed, failed = (1, 0) if ok else (0, 1)
+            res = self._one("setup", "start the daemon", lambda: box.append(setup()), ())
+            counts[res] += 1
+            ok = res == "pass"
             if ok:
                 args = (box[0],) + args
         for fn in self.tests if ok else []:
             doc = (fn.__doc__ or "").strip().splitlines()
-            if self._one(fn.__name__, doc[0] if doc else "", fn, args):
-                passed += 1
-            else:
-                failed += 1
+            counts[self._one(fn.__name__, doc[0] if doc else "", fn, args)] += 1
         if teardown is not None and ok:
-            if self._one("teardown", "stop the daemon (SIGTERM, exit 0, socket removed)",
-                         teardown, args[:1]):
-                passed += 1
-            else:
-                failed += 1
-        print("%s: %d passed, %d failed" % (self.name, passed, failed), flush=True)
-        print("%d passed, %d failed" % (passed, failed), flush=True)
-        return 0 if failed == 0 else 1
+            counts[self._one("teardown", "stop the daemon (SIGTERM, exit 0, socket removed)",
+                             teardown, args[:1])] += 1
+        for title, reason in self.skipped:
+            print("%s: SKIPPED %s: %s" % (self.name, title, reason), flush=True)
+        line = "%d passed, %d failed, %d skipped" % (counts["pass"], counts["fail"],
+                                                      counts["skip"])
+        print("%s: %s" % (self.name, line), flush=True)
+        print(line, flush=True)
+        if counts["fail"]:
+            return 1
+        return SKIP_EXIT if counts["skip"] else 0
 
     def run_with_daemon(self, **daemon_kwargs):
         """Runs every test against one daemon started for this file."""

@@ -8,11 +8,16 @@
     the root is unchanged (no temporary, no new file or folder, the old file of the overwrite
     intact) and a small request still succeeds. Then the limit is raised and the same
     requests succeed on the same daemon, with valid files.
-(b) A real ENOSPC on a 2 MiB tmpfs mounted as the output root, when this machine lets the
-    test mount one (root, and mount succeeds): the file system is filled, the requests fail
-    the same way, the filler is removed, and they succeed. Skipped, saying why, otherwise.
+(b) A real ENOSPC on a 2 MiB tmpfs mounted as the output root: the file system is filled,
+    the requests fail the same way, the filler is removed, and they succeed.
 (c) The same with a tmpfs out of inodes: making a folder or a temporary fails (with none
-    free, and with one free, so that the first step succeeds and must be undone)."""
+    free, and with one free, so that the first step succeeds and must be undone).
+
+(b) and (c) need no privilege: each runs this file again (--only TEST) inside a user+mount
+namespace of its own (`unshare --user --map-root-user --mount`), where it may mount a tmpfs
+and starts its daemon; the namespace's mounts are private and vanish with it. Without user
+namespaces, root mounts the tmpfs directly; otherwise the test skips, saying why (a failure
+under CI=true)."""
 import errno
 import os
 import resource
@@ -135,10 +140,51 @@ def test_rlimit_fsize():
     d.stop()
 
 
+IN_NS = "KX_DISK_FULL_IN_NS"  # set in the copy of this file run inside the namespace
+UNSHARE = ["unshare", "--user", "--map-root-user", "--mount"]
+
+
+def userns_why_not():
+    """None when unshare can make a user+mount namespace here, else why not."""
+    try:
+        p = subprocess.run(UNSHARE + ["true"], stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        return "unshare could not run: %s" % e
+    if p.returncode != 0:
+        return "unshare failed (exit %d): %s" % (p.returncode,
+                                                 p.stdout.decode(errors="replace").strip())
+    return None
+
+
+def in_namespace(fn):
+    """Runs test fn in a fresh user+mount namespace when this process is not in one already;
+    returns False when the caller should run it here (inside the namespace, or as root without
+    user namespaces)."""
+    if os.environ.get(IN_NS) == "1":
+        return False
+    why = userns_why_not()
+    if why is not None:
+        if os.geteuid() == 0:
+            log("no user namespace (%s): mounting as root" % why)
+            return False
+        kxtest.skip("no tmpfs: no user namespace (%s) and not root (euid %d)"
+                    % (why, os.geteuid()))
+    argv = UNSHARE + ["--", sys.executable, os.path.abspath(__file__), "--only", fn.__name__]
+    log("$ " + " ".join(argv))
+    env = dict(os.environ, **{IN_NS: "1"})
+    p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
+                       timeout=600)
+    for line in p.stdout.decode(errors="replace").splitlines():
+        log("ns| " + line)
+    if p.returncode == kxtest.SKIP_EXIT:
+        kxtest.skip("inside the namespace: %s" % fn.__name__)
+    check(p.returncode == 0, "%s inside the namespace exited %d", fn.__name__, p.returncode)
+    return True
+
+
 def mount_tmpfs(path, extra=None):
     """Mounts a 2 MiB tmpfs on path; returns None or why it could not."""
-    if os.geteuid() != 0:
-        return "not root (euid %d)" % os.geteuid()
     opts = "size=2m,mode=0755" + ("," + extra if extra else "")
     try:
         p = subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", path],
@@ -173,13 +219,14 @@ def fill(path, leave):
 @R.test
 def test_tmpfs_enospc():
     """(b) a full 2 MiB tmpfs as the root: io_error naming the path, nothing partial, then ok"""
+    if in_namespace(test_tmpfs_enospc):
+        return
     d = kxtest.Daemon()
     os.makedirs(d.root)
     why = mount_tmpfs(d.root)
     if why is not None:
-        log("SKIPPED: no tmpfs for a real ENOSPC: %s" % why)
         d.cleanup()
-        return
+        kxtest.skip("no tmpfs for a real ENOSPC: %s" % why)
     try:
         log("tmpfs of 2 MiB mounted on %s" % d.root)
         d.start()
@@ -247,13 +294,14 @@ def inode_cases(s):
 def test_tmpfs_no_inodes():
     """(c) a tmpfs out of inodes: folder and temporary creation fail with io_error naming the
     path; folders and temporaries made on the way are removed; then ok"""
+    if in_namespace(test_tmpfs_no_inodes):
+        return
     d = kxtest.Daemon()
     os.makedirs(d.root)
     why = mount_tmpfs(d.root, "nr_inodes=64")
     if why is not None:
-        log("SKIPPED: no tmpfs to run out of inodes: %s" % why)
         d.cleanup()
-        return
+        kxtest.skip("no tmpfs to run out of inodes: %s" % why)
     try:
         log("tmpfs (2 MiB, 64 inodes) mounted on %s" % d.root)
         d.start()
@@ -305,4 +353,7 @@ def test_tmpfs_no_inodes():
 
 
 if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "--only":
+        R.tests = [f for f in R.tests if f.__name__ == sys.argv[2]]
+        check(len(R.tests) == 1, "no test %s" % sys.argv[2])
     sys.exit(R.run())

@@ -322,8 +322,7 @@ static void run_check(const char *script, const char *script_name, const char *a
 
 static void test_numpy_loads_kimodo_npz(void **state) {
   (void)state;
-  if (!kx_test_have_numpy())
-    fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
+  kx_test_require_numpy();
   static const struct {
     int T, J, optional, extras, compress;
   } cases[] = {{7, 5, 0, 0, 0}, {7, 5, 1, 1, 0}, {7, 5, 1, 1, 1}, {150, 77, 1, 0, 0},
@@ -348,8 +347,7 @@ static void test_numpy_loads_kimodo_npz(void **state) {
 /* The same Kimodo arrays through the writer with zip64 forced on every record. */
 static void test_numpy_loads_forced_zip64(void **state) {
   (void)state;
-  if (!kx_test_have_numpy())
-    fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
+  kx_test_require_numpy();
   for (int compress = 0; compress < 2; compress++) {
     kx_motion m;
     make_motion(&m, 9, 4, 1, 1, compress);
@@ -454,7 +452,8 @@ static void test_amass_like_scalars(void **state) {
     assert_int_equal(e->shape[0], 0);
     kx_npz_free(&z);
 
-    if (kx_test_have_numpy()) {
+    {
+      kx_test_require_numpy();
       char path[256], args[512];
       kx_test_save(compress ? "amass_deflated.npz" : "amass.npz", ms.data, ms.len, path, sizeof path);
       snprintf(args, sizeof args, "'%s' 11", path);

@@ -134,8 +134,7 @@ static void test_kimodo_examples(void **state) {
       assert_true(b[k] <= 1);
     kx_npz_free(&z);
   }
-  if (!kx_test_have_numpy())
-    return;
+  kx_test_require_numpy();
   np_desc d[64];
   /* describe prints only the basename (motion.npz): compare file by file */
   for (size_t i = 0; i < 8; i++) {
@@ -202,8 +201,7 @@ static void make_numpy_files(void) {
 
 static void test_numpy_written_files(void **state) {
   (void)state;
-  if (!kx_test_have_numpy())
-    fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
+  kx_test_require_numpy();
   make_numpy_files();
   const char *files[] = {"savez.npz", "savez_compressed.npz", "unseekable.npz", "versions.npz"};
   char args[1024] = "";
@@ -249,8 +247,7 @@ static void expect_refused(const char *file, const char *needle) {
 
 static void test_refusals(void **state) {
   (void)state;
-  if (!kx_test_have_numpy())
-    fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs python3-numpy)");
+  kx_test_require_numpy();
   make_numpy_files();
   expect_refused("fortran.npz", "fortran_order");
   expect_refused("fortran.npz", "a.npy");

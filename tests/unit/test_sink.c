@@ -87,7 +87,7 @@ static void test_file_sink_enospc_reads_clearly(void **state) {
   (void)state;
   int fd = open("/dev/full", O_WRONLY);
   if (fd < 0)
-    skip();
+    kx_test_skip("/dev/full cannot be opened here");
   kx_file_sink fs;
   kx_error err;
   assert_int_equal(kx_file_sink_init(&fs, fd, "out/motion.npz", &err), 0);

@@ -20,6 +20,29 @@ static inline int kx_test_have_numpy(void) {
          system(KX_TEST_PY " -c 'import numpy' 2>/dev/null") == 0;
 }
 
+/* numpy checks fail without numpy, never pass by not running (needs cmocka.h first). */
+#define kx_test_require_numpy()                                                                \
+  do {                                                                                         \
+    if (!kx_test_have_numpy())                                                                 \
+      fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs "           \
+               "python3-numpy)");                                                              \
+  } while (0)
+
+static inline int kx_test_in_ci(void) {
+  const char *ci = getenv("CI");
+  return ci && strcmp(ci, "true") == 0;
+}
+
+/* Skips the test, saying why (ctest sees "[  SKIPPED ]"); under CI=true a skip is a failure:
+ * the CI machine can run everything. */
+#define kx_test_skip(reason)                                                                   \
+  do {                                                                                         \
+    if (kx_test_in_ci())                                                                       \
+      fail_msg("skipped under CI=true, where it must run: %s", (reason));                      \
+    print_message("SKIPPED: %s\n", (reason));                                                  \
+    skip();                                                                                    \
+  } while (0)
+
 /* The program's scratch folder, made by kx_test_tmpdir_setup (a cmocka group setup). */
 static inline char *kx_test_tmpdir(void) {
   static char dir[64];

@@ -29,6 +29,33 @@ import kxtest  # noqa: E402
 import kimodo_export  # noqa: E402
 
 
+# ---- skips ---------------------------------------------------------------------------
+# A skip is reported to ctest (exit 77, SKIP_RETURN_CODE) instead of passing silently; under
+# CI=true only the tests named here may skip (the CI machine has no torch), any other skip
+# fails.
+CI_ALLOWED_SKIPS = {"test_torch_tensors"}
+SKIP_EXIT = 77
+_skipped = []
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    if not rep.skipped or hasattr(rep, "wasxfail"):
+        return
+    if kxtest.in_ci() and item.originalname not in CI_ALLOWED_SKIPS:
+        rep.outcome = "failed"
+        rep.longrepr = "skipped under CI=true, where it must run: %s" % (rep.longrepr,)
+    else:
+        _skipped.append(item.nodeid)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if exitstatus == 0 and _skipped:
+        session.exitstatus = SKIP_EXIT
+
+
 def pytest_report_header(config):
     return "kimodo_export from %s (%s)" % (kimodo_export.__file__,
                                            "installed" if INSTALLED else "source tree")
