@@ -474,17 +474,15 @@ def test_syscalls_within_filter():
     """under strace, a daemon that listens on Unix and TCP, exports, reloads on SIGHUP and shuts
     down makes only system calls the service's SystemCallFilter allows (@system-service without
     @privileged and @resources)"""
+    if sanitized():
+        # the plain build runs it; here it could not mean anything, so CI may skip it too
+        kxtest.skip("sanitizer build: its runtime's own system calls are not the service's; "
+                    "checked in the plain build only", allowed_in_ci=True)
     if shutil.which("strace") is None:
-        log("strace is not installed: this check did not run")
-        return
+        kxtest.skip("strace is not installed (scripts/setup.sh installs it)")
     if subprocess.run(["strace", "-qq", "-o", "/dev/null", "true"], stdout=subprocess.DEVNULL,
                       stderr=subprocess.DEVNULL, timeout=60).returncode != 0:
-        log("strace cannot trace here (ptrace not permitted): this check did not run")
-        return
-    if sanitized():
-        log("sanitizer build: its runtime's own system calls are not the service's; checked in "
-            "the plain build only")
-        return
+        kxtest.skip("strace cannot trace here (ptrace not permitted)")
     svc = unit_settings(os.path.join(SOURCE, "systemd", "kimodo-exportd.service.in"))
     groups = syscall_groups()
     allowed, denied = set(), set()
@@ -523,6 +521,11 @@ def test_syscalls_within_filter():
             m = re.match(r"\d+\s+([a-z0-9_]+)\(", line)
             if m:
                 used.add(m.group(1))
+    # an empty or cut trace would find nothing outside the filter: the calls this run must
+    # have made are there
+    must = {"bind", "listen", "write", "rt_sigreturn"}
+    check(must <= used, "the trace (%d calls) lacks %s: strace did not trace the daemon",
+          len(used), sorted(must - used))
     used.discard("execve")  # strace's exec of the daemon, before any filter would apply
     outside = sorted(used - allowed)
     log("system calls used: %s" % " ".join(sorted(used)))
