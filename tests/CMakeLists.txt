@@ -44,11 +44,17 @@ if(KX_MUJOCO_LIBRARY AND KX_MUJOCO_INCLUDE_DIR)
   add_test(NAME interop/mujoco_replay
            COMMAND mujoco_replay --model ${CMAKE_SOURCE_DIR}/tests/data/g1/g1_mujoco22.xml
                    --examples ${CMAKE_SOURCE_DIR}/tests/data/examples)
+  # every hinge column over 10 degrees, negated, must fail the replay
+  add_test(NAME interop/mujoco_mutations
+           COMMAND mujoco_replay --model ${CMAKE_SOURCE_DIR}/tests/data/g1/g1_mujoco22.xml
+                   --examples ${CMAKE_SOURCE_DIR}/tests/data/examples --mutations)
 else()
   message(WARNING "libmujoco-dev not found: interop/mujoco_replay will fail")
   add_test(NAME interop/mujoco_replay COMMAND ${CMAKE_COMMAND} -E false)
+  add_test(NAME interop/mujoco_mutations COMMAND ${CMAKE_COMMAND} -E false)
 endif()
-set_tests_properties(interop/mujoco_replay PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
+set_tests_properties(interop/mujoco_replay interop/mujoco_mutations PROPERTIES
+                     ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
 
 # the worker pool lives in the daemon (it needs libuv), so its test links it directly
 target_sources(test_pool PRIVATE ${CMAKE_SOURCE_DIR}/daemon/pool.c)

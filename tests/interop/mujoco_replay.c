@@ -2,18 +2,22 @@
  * the source motion: every body's world position (mj_kinematics xpos) against the Kimodo
  * joint of the same name (<name>_link <-> <name>_skel, pelvis <-> pelvis_skel; a body whose
  * name has no such joint, torso_link, goes by its hinge: waist_pitch_joint -> waist_pitch_skel)
- * in MuJoCo axes (K·p), the pelvis pose against K·root and K·G_pelvis·Kᵀ, quaternion norms,
- * and the header names (when present) against the model's joint order.
+ * in MuJoCo axes (K·p), every body's world orientation (xmat) against K·G·Kᵀ of that joint,
+ * the pelvis pose against K·root and K·G_pelvis·Kᵀ, quaternion norms, and the header names
+ * (when present) against the model's joint order.
  *
  *   mujoco_replay --model XML --examples DIR
  *       exports every DIR/g1-* /motion.npz in process with kx_export_qpos_csv under both
  *       rules (kimodo, exact) and replays the text;
  *   mujoco_replay --model XML --clip NAME MOTION.npz DEFAULT.csv EXACT.csv [--clip ...]
- *       replays CSV files written elsewhere (the daemon's).
+ *       replays CSV files written elsewhere (the daemon's);
+ *   --mutations: besides, negates each hinge column of the default CSV whose angle exceeds
+ *       10 degrees somewhere in the clip and fails unless every such replay fails a check.
  *
  * Checks (exit 1 when one fails): default rule mean <= 3.0 mm and max <= 55 mm per clip
- * (--max-mean-mm, --max-max-mm); exact mean no worse than default on any clip and lower on
- * average; pelvis within 0.01 mm and 0.005 degrees; |q| within 1e-5 of 1. */
+ * (--max-mean-mm, --max-max-mm); default rule orientation per body and clip within the
+ * measured projection error + 10 % + 1 degree (rot_limits); exact mean no worse than default on
+ * any clip and lower on average; pelvis within 0.01 mm and 0.005 degrees; |q| within 1e-5 of 1. */
 #include <dirent.h>
 #include <math.h>
 #include <stdio.h>
@@ -43,6 +47,7 @@ typedef struct figures {
   const char *worst_body;
   int worst_frame;
   double root_pos_mm, root_rot_deg, qnorm_err;
+  double rot_max_deg[64], rot_mean_deg[64]; /* per compared body, vs K·G·Kᵀ */
   int failed;
 } figures;
 
@@ -198,10 +203,9 @@ static int check_header(const replay *rp, const char *line, size_t len) {
   return 0;
 }
 
-/* Parses the CSV text and replays every row. */
-static int replay_csv(const replay *rp, const source *src, const char *text, const char *label,
-                      figures *fg) {
-  memset(fg, 0, sizeof *fg);
+/* Parses the CSV text into qpos rows [T,36]; returns the row count or -1. */
+static int parse_csv(const replay *rp, const source *src, const char *text, const char *label,
+                     double *qpos) {
   const char *p = text;
   if (*p && !(*p == '-' || (*p >= '0' && *p <= '9'))) {
     const char *nl = strchr(p, '\n');
@@ -209,10 +213,7 @@ static int replay_csv(const replay *rp, const source *src, const char *text, con
       return -1;
     p = nl + 1;
   }
-  double sum = 0;
-  long count = 0;
   int t = 0;
-  mjData *d = rp->d;
   for (; *p; t++) {
     if (t >= src->T) {
       fprintf(stderr, "mujoco_replay: %s: more rows than the motion's %d frames\n", label, src->T);
@@ -220,13 +221,29 @@ static int replay_csv(const replay *rp, const source *src, const char *text, con
     }
     for (int c = 0; c < NCOL; c++) {
       char *end;
-      d->qpos[c] = strtod(p, &end);
+      qpos[(size_t)t * NCOL + c] = strtod(p, &end);
       if (end == p || *end != (c + 1 < NCOL ? ',' : '\n')) {
         fprintf(stderr, "mujoco_replay: %s: row %d column %d malformed\n", label, t, c);
         return -1;
       }
       p = end + 1;
     }
+  }
+  if (t != src->T) {
+    fprintf(stderr, "mujoco_replay: %s: %d rows for %d frames\n", label, t, src->T);
+    return -1;
+  }
+  return t;
+}
+
+/* Replays every row and fills the figures (no limits applied here but the pelvis's). */
+static void replay_qpos(const replay *rp, const source *src, const double *qpos, figures *fg) {
+  memset(fg, 0, sizeof *fg);
+  double sum = 0;
+  long count = 0;
+  mjData *d = rp->d;
+  for (int t = 0; t < src->T; t++) {
+    memcpy(d->qpos, qpos + (size_t)t * NCOL, NCOL * sizeof(double));
     const double *q = d->qpos + 3;
     double qn = fabs(sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0);
     if (qn > fg->qnorm_err)
@@ -246,6 +263,15 @@ static int replay_csv(const replay *rp, const source *src, const char *text, con
         fg->worst_body = mj_id2name(rp->m, mjOBJ_BODY, rp->body[i]);
         fg->worst_frame = t;
       }
+      /* Kimodo's G1 joint frames are MuJoCo's body frames in Kimodo axes: xmat = K·G·Kᵀ */
+      double G[9], KG[9], Rs[9];
+      kx_mat3_from_f32(src->global + ((size_t)t * 34 + rp->joint[i]) * 9, G);
+      kx_mat3_mul(rp->K, G, KG);
+      kx_mat3_mul_nt(KG, rp->K, Rs);
+      double a = kx_mat3_angle_between(d->xmat + 9 * rp->body[i], Rs) * 180.0 / M_PI;
+      fg->rot_mean_deg[i] += a / src->T;
+      if (a > fg->rot_max_deg[i])
+        fg->rot_max_deg[i] = a;
     }
     /* pelvis pose */
     double rs[3] = {src->root[t * 3], src->root[t * 3 + 1], src->root[t * 3 + 2]}, rm[3];
@@ -264,21 +290,19 @@ static int replay_csv(const replay *rp, const source *src, const char *text, con
     if (da > fg->root_rot_deg)
       fg->root_rot_deg = da;
   }
-  if (t != src->T) {
-    fprintf(stderr, "mujoco_replay: %s: %d rows for %d frames\n", label, t, src->T);
-    return -1;
-  }
   fg->mean_mm = count ? sum / (double)count : 0;
+  if (fg->root_pos_mm > 0.01 || fg->root_rot_deg > 0.005 || fg->qnorm_err > 1e-5)
+    fg->failed = 1;
+}
+
+static void print_figures(const figures *fg, const char *label) {
   printf("  %-7s mean %6.3f mm  max %7.3f mm (%s, frame %d)  pelvis %.5f mm %.6f deg  "
          "|q|-1 %.1e\n",
          label, fg->mean_mm, fg->max_mm, fg->worst_body ? fg->worst_body : "-", fg->worst_frame,
          fg->root_pos_mm, fg->root_rot_deg, fg->qnorm_err);
-  if (fg->root_pos_mm > 0.01 || fg->root_rot_deg > 0.005 || fg->qnorm_err > 1e-5) {
+  if (fg->failed)
     printf("  FAIL %s: pelvis %.5f mm (<= 0.01), %.6f deg (<= 0.005), |q|-1 %.1e (<= 1e-5)\n",
            label, fg->root_pos_mm, fg->root_rot_deg, fg->qnorm_err);
-    fg->failed = 1;
-  }
-  return 0;
 }
 
 /* The clip exported in process, as the daemon would: locals from the globals. */
@@ -314,6 +338,108 @@ static char *export_in_process(const source *src, int exact) {
   return text;
 }
 
+/* Orientation limits per body, degrees, for the default (kimodo) rule: the largest error
+ * measured on each G1 example (max over frames of the angle between MuJoCo's xmat and K·G·Kᵀ:
+ * what the 1-DoF projection of 3-DoF locals loses) plus a margin of 10 % + 1 degree. A clip of
+ * another name gets the largest over the examples. Per clip, because one clip's worst (the
+ * left wrist yaw of g1-01, 31 degrees) would hide a negated wrist column in the others. A
+ * negated hinge column turns its body by 2|θ| against the replay; --mutations checks that
+ * every column over 10 degrees fails. */
+#define ROT_MARGIN(measured) ((measured) * 1.10 + 1.0)
+#define N_EXAMPLES 4
+static const char *const rot_clips[N_EXAMPLES] = {
+    "g1-01_single_text_prompt", "g1-03_full_body_keyframes", "g1-05_root_path",
+    "g1-07_text_terrain"};
+typedef struct rot_limit {
+  const char *body;
+  double measured_deg[N_EXAMPLES];
+} rot_limit;
+static const rot_limit rot_limits[] = {
+    {"pelvis", {0.005, 0.005, 0.005, 0.005}}, /* also held to 0.005 deg on its own */
+    {"left_hip_pitch_link", {0.493, 0.289, 0.197, 0.218}},
+    {"left_hip_roll_link", {4.464, 2.811, 1.501, 1.735}},
+    {"left_hip_yaw_link", {4.465, 2.798, 1.357, 1.694}},
+    {"left_knee_link", {4.127, 2.728, 1.561, 1.714}},
+    {"left_ankle_pitch_link", {4.197, 2.823, 1.514, 1.667}},
+    {"left_ankle_roll_link", {5.250, 3.063, 2.307, 2.843}},
+    {"right_hip_pitch_link", {0.365, 0.238, 0.290, 0.262}},
+    {"right_hip_roll_link", {3.022, 3.328, 1.729, 1.508}},
+    {"right_hip_yaw_link", {2.976, 3.442, 1.770, 1.698}},
+    {"right_knee_link", {3.157, 3.577, 2.077, 1.347}},
+    {"right_ankle_pitch_link", {3.050, 3.547, 1.893, 1.515}},
+    {"right_ankle_roll_link", {3.003, 3.683, 3.383, 1.644}},
+    {"waist_yaw_link", {1.181, 0.361, 0.093, 0.245}},
+    {"waist_roll_link", {4.073, 1.123, 1.116, 1.156}},
+    {"torso_link", {4.041, 1.125, 1.086, 1.319}},
+    {"left_shoulder_pitch_link", {6.544, 3.621, 1.268, 2.310}},
+    {"left_shoulder_roll_link", {10.156, 2.816, 2.150, 3.559}},
+    {"left_shoulder_yaw_link", {13.240, 3.236, 2.239, 3.492}},
+    {"left_elbow_link", {12.441, 3.329, 2.212, 3.429}},
+    {"left_wrist_roll_link", {16.319, 5.623, 2.600, 4.460}},
+    {"left_wrist_pitch_link", {16.471, 5.569, 2.580, 4.477}},
+    {"left_wrist_yaw_link", {31.127, 9.025, 3.312, 4.302}},
+    {"right_shoulder_pitch_link", {5.525, 1.835, 1.763, 1.611}},
+    {"right_shoulder_roll_link", {6.354, 2.541, 1.940, 2.104}},
+    {"right_shoulder_yaw_link", {5.895, 2.443, 1.958, 2.000}},
+    {"right_elbow_link", {6.469, 2.441, 1.971, 1.965}},
+    {"right_wrist_roll_link", {6.756, 3.073, 2.548, 2.120}},
+    {"right_wrist_pitch_link", {6.905, 3.123, 2.614, 2.137}},
+    {"right_wrist_yaw_link", {13.168, 5.702, 2.904, 3.199}},
+};
+
+static double rot_limit_of(const char *clip, const char *body) {
+  int c = -1;
+  for (int k = 0; k < N_EXAMPLES; k++)
+    if (clip && strcmp(rot_clips[k], clip) == 0)
+      c = k;
+  for (size_t i = 0; i < sizeof rot_limits / sizeof rot_limits[0]; i++) {
+    if (strcmp(rot_limits[i].body, body) != 0)
+      continue;
+    double m = 0;
+    for (int k = 0; k < N_EXAMPLES; k++)
+      if (c < 0 || k == c)
+        m = fmax(m, rot_limits[i].measured_deg[k]);
+    return ROT_MARGIN(m);
+  }
+  return -1;
+}
+
+/* The clip's default-rule figures against every limit; returns the number of failed checks,
+ * printing them when verbose (the first one in *why). */
+static int judge(const replay *rp, const char *clip, const figures *fg, double max_mean,
+                 double max_max, int verbose, char *why, size_t whylen) {
+  int n = 0;
+  if (why)
+    why[0] = '\0';
+  if (fg->failed) {
+    n++;
+    if (why)
+      snprintf(why, whylen, "pelvis %.4f mm / %.4f deg", fg->root_pos_mm, fg->root_rot_deg);
+  }
+  if (fg->mean_mm > max_mean || fg->max_mm > max_max) {
+    if (verbose)
+      printf("  FAIL kimodo: mean %.3f mm (<= %.1f), max %.3f mm (<= %.1f)\n", fg->mean_mm,
+             max_mean, fg->max_mm, max_max);
+    if (why && !why[0])
+      snprintf(why, whylen, "position mean %.2f max %.2f mm (%s)", fg->mean_mm, fg->max_mm,
+               fg->worst_body);
+    n++;
+  }
+  for (int i = 0; i < rp->nbodies; i++) {
+    const char *name = mj_id2name(rp->m, mjOBJ_BODY, rp->body[i]);
+    double lim = rot_limit_of(clip, name);
+    if (fg->rot_max_deg[i] > lim) {
+      if (verbose)
+        printf("  FAIL kimodo: %s orientation off by %.3f deg (<= %.3f)\n", name,
+               fg->rot_max_deg[i], lim);
+      if (why && !why[0])
+        snprintf(why, whylen, "%s orientation %.2f deg > %.2f", name, fg->rot_max_deg[i], lim);
+      n++;
+    }
+  }
+  return n;
+}
+
 typedef struct clip {
   char name[256];
   char npz[1024];
@@ -324,9 +450,49 @@ static int cmp_clip(const void *a, const void *b) {
   return strcmp(((const clip *)a)->name, ((const clip *)b)->name);
 }
 
+/* Negates every hinge column of the default CSV whose angle exceeds 10 degrees somewhere in
+ * the clip and replays it: each must fail a check. Returns the number that passed. */
+static int mutations(const replay *rp, const char *clip, const source *src, const double *qpos,
+                     double max_mean, double max_max) {
+  size_t n = (size_t)src->T * NCOL;
+  double *mq = malloc(n * sizeof(double));
+  figures fg;
+  int tried = 0, survived = 0, small = 0;
+  for (int c = 7; c < NCOL; c++) {
+    double peak = 0;
+    for (int t = 0; t < src->T; t++)
+      peak = fmax(peak, fabs(qpos[(size_t)t * NCOL + c]));
+    const char *jn = mj_id2name(rp->m, mjOBJ_JOINT, c - 6);
+    if (peak <= 10.0 * M_PI / 180.0) {
+      small++;
+      continue;
+    }
+    memcpy(mq, qpos, n * sizeof(double));
+    for (int t = 0; t < src->T; t++)
+      mq[(size_t)t * NCOL + c] = -mq[(size_t)t * NCOL + c];
+    replay_qpos(rp, src, mq, &fg);
+    char why[256];
+    int bad = judge(rp, clip, &fg, max_mean, max_max, 0, why, sizeof why);
+    tried++;
+    if (bad) {
+      printf("  -%-26s (peak %5.1f deg): caught, %d checks fail, first: %s\n", jn,
+             peak * 180.0 / M_PI, bad, why);
+    } else {
+      printf("  FAIL -%-21s (peak %5.1f deg): the replay still passes\n", jn,
+             peak * 180.0 / M_PI);
+      survived++;
+    }
+  }
+  printf("  %d columns negated, %d caught, %d not (%d columns stay within 10 deg)\n", tried,
+         tried - survived, survived, small);
+  free(mq);
+  return tried == 0 ? 1 : survived;
+}
+
 int main(int argc, char **argv) {
   const char *model = NULL, *examples = NULL;
   double max_mean = 3.0, max_max = 55.0;
+  int mutate = 0;
   static clip clips[MAX_CLIPS];
   int nclips = 0;
   for (int i = 1; i < argc; i++) {
@@ -338,6 +504,8 @@ int main(int argc, char **argv) {
       max_mean = atof(argv[++i]);
     } else if (strcmp(argv[i], "--max-max-mm") == 0 && i + 1 < argc) {
       max_max = atof(argv[++i]);
+    } else if (strcmp(argv[i], "--mutations") == 0) {
+      mutate = 1;
     } else if (strcmp(argv[i], "--clip") == 0 && i + 4 < argc && nclips < MAX_CLIPS) {
       clip *c = &clips[nclips++];
       snprintf(c->name, sizeof c->name, "%s", argv[i + 1]);
@@ -347,7 +515,8 @@ int main(int argc, char **argv) {
       i += 4;
     } else {
       fprintf(stderr, "usage: mujoco_replay --model XML (--examples DIR | --clip NAME NPZ "
-                      "DEFAULT.csv EXACT.csv ...) [--max-mean-mm 3] [--max-max-mm 55]\n");
+                      "DEFAULT.csv EXACT.csv ...) [--max-mean-mm 3] [--max-max-mm 55] "
+                      "[--mutations]\n");
       return 2;
     }
   }
@@ -378,8 +547,15 @@ int main(int argc, char **argv) {
     replay_close(&rp);
     return 2;
   }
-  printf("%d bodies compared per frame\n", rp.nbodies);
-  int failed = 0, errors = 0;
+  for (int i = 0; i < rp.nbodies; i++)
+    if (rot_limit_of(NULL, mj_id2name(rp.m, mjOBJ_BODY, rp.body[i])) < 0) {
+      fprintf(stderr, "mujoco_replay: body %s has no orientation limit\n",
+              mj_id2name(rp.m, mjOBJ_BODY, rp.body[i]));
+      replay_close(&rp);
+      return 2;
+    }
+  printf("%d bodies compared per frame (position and orientation)\n", rp.nbodies);
+  int failed = 0, errors = 0, survived = 0;
   double sum_mean[2] = {0, 0};
   for (int i = 0; i < nclips; i++) {
     source src;
@@ -388,8 +564,9 @@ int main(int argc, char **argv) {
       continue;
     }
     printf("%s (%d frames)\n", clips[i].name, src.T);
-    figures fg[2];
+    static figures fg[2];
     static const char *const rule[2] = {"kimodo", "exact"};
+    double *qpos[2] = {NULL, NULL};
     int ok = 1;
     for (int r = 0; r < 2 && ok; r++) {
       char *text = clips[i].csv[r] ? read_text(clips[i].csv[r]) : export_in_process(&src, r);
@@ -398,28 +575,39 @@ int main(int argc, char **argv) {
         ok = 0;
         break;
       }
-      if (replay_csv(&rp, &src, text, rule[r], &fg[r]) != 0)
+      qpos[r] = malloc((size_t)src.T * NCOL * sizeof(double));
+      if (parse_csv(&rp, &src, text, rule[r], qpos[r]) < 0) {
         ok = 0;
+      } else {
+        replay_qpos(&rp, &src, qpos[r], &fg[r]);
+        print_figures(&fg[r], rule[r]);
+      }
       free(text);
     }
-    source_free(&src);
-    if (!ok) {
+    if (ok) {
+      printf("  orientation error per body, max (mean) deg: kimodo | exact | limit\n");
+      for (int b = 0; b < rp.nbodies; b++) {
+        const char *name = mj_id2name(rp.m, mjOBJ_BODY, rp.body[b]);
+        printf("    %-26s %7.3f (%6.3f) | %7.3f (%6.3f) | %7.3f\n", name, fg[0].rot_max_deg[b],
+               fg[0].rot_mean_deg[b], fg[1].rot_max_deg[b], fg[1].rot_mean_deg[b],
+               rot_limit_of(clips[i].name, name));
+      }
+      failed += judge(&rp, clips[i].name, &fg[0], max_mean, max_max, 1, NULL, 0) + fg[1].failed;
+      sum_mean[0] += fg[0].mean_mm;
+      sum_mean[1] += fg[1].mean_mm;
+      if (fg[1].mean_mm > fg[0].mean_mm + 1e-9) {
+        printf("  FAIL exact mean %.4f mm is worse than kimodo's %.4f mm\n", fg[1].mean_mm,
+               fg[0].mean_mm);
+        failed++;
+      }
+      if (mutate)
+        survived += mutations(&rp, clips[i].name, &src, qpos[0], max_mean, max_max);
+    } else {
       errors++;
-      continue;
     }
-    failed += fg[0].failed + fg[1].failed;
-    sum_mean[0] += fg[0].mean_mm;
-    sum_mean[1] += fg[1].mean_mm;
-    if (fg[0].mean_mm > max_mean || fg[0].max_mm > max_max) {
-      printf("  FAIL kimodo: mean %.3f mm (<= %.1f), max %.3f mm (<= %.1f)\n", fg[0].mean_mm,
-             max_mean, fg[0].max_mm, max_max);
-      failed++;
-    }
-    if (fg[1].mean_mm > fg[0].mean_mm + 1e-9) {
-      printf("  FAIL exact mean %.4f mm is worse than kimodo's %.4f mm\n", fg[1].mean_mm,
-             fg[0].mean_mm);
-      failed++;
-    }
+    free(qpos[0]);
+    free(qpos[1]);
+    source_free(&src);
   }
   if (errors == 0) {
     printf("average of clip means: kimodo %.3f mm, exact %.3f mm\n", sum_mean[0] / nclips,
@@ -432,6 +620,14 @@ int main(int argc, char **argv) {
   replay_close(&rp);
   if (errors)
     return 2;
+  if (mutate) {
+    printf(survived ? "FAILED: %d negated columns (or clips without one) passed the replay\n"
+                    : "every negated column fails the replay\n",
+           survived);
+    if (failed)
+      printf("FAILED: the unmutated replay fails %d checks\n", failed);
+    return (survived || failed) ? 1 : 0;
+  }
   printf(failed ? "FAILED (%d checks)\n" : "all checks passed\n", failed);
   return failed ? 1 : 0;
 }
