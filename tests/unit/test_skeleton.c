@@ -12,6 +12,7 @@
 #include <cJSON.h>
 #include <cmocka.h>
 
+#include "npz_read.h"
 #include "rotation.h"
 #include "skeleton.h"
 #include "testutil.h"
@@ -203,11 +204,82 @@ static void test_smplx22(void **state) {
   cJSON_Delete(j);
 }
 
+/* The C tables anchored outside themselves: FK of the rest joints with each Kimodo example's
+ * global rotations, p[j] = p[parent] + G[parent]·(n[j] − n[parent]), gives the example's
+ * posed_joints (written by Kimodo's model) within 0.01 mm
+ * (test_skeleton_fk.py does the same from the JSON, in numpy). Measured <= 0.0006 mm. */
+static void test_fk_matches_kimodo_examples(void **state) {
+  (void)state;
+  static const struct {
+    const char *name;
+    kx_skel_id id;
+  } ex[] = {{"g1-01_single_text_prompt", KX_SKEL_G1SKEL34},
+            {"g1-03_full_body_keyframes", KX_SKEL_G1SKEL34},
+            {"g1-05_root_path", KX_SKEL_G1SKEL34},
+            {"g1-07_text_terrain", KX_SKEL_G1SKEL34},
+            {"soma-01_single_text_prompt", KX_SKEL_SOMA30},
+            {"soma-03_full_body_keyframes", KX_SKEL_SOMA30},
+            {"soma-05_root_path", KX_SKEL_SOMA30},
+            {"soma-07_mixed_constraints", KX_SKEL_SOMA30}};
+  for (size_t e = 0; e < sizeof ex / sizeof ex[0]; e++) {
+    const kx_skeleton *s = kx_skeleton_get(ex[e].id);
+    char path[512];
+    snprintf(path, sizeof path, "%s/examples/%s/motion.npz", kx_test_data_dir(), ex[e].name);
+    kx_npz z;
+    kx_error err;
+    if (kx_npz_read_file(path, &z, &err) != 0)
+      fail_msg("%s: %s", path, err.message);
+    const kx_npz_array *pj = kx_npz_get(&z, "posed_joints");
+    const kx_npz_array *gr = kx_npz_get(&z, "global_rot_mats");
+    assert_non_null(pj);
+    assert_non_null(gr);
+    assert_string_equal(pj->descr, "<f4");
+    assert_string_equal(gr->descr, "<f4");
+    int J = s->num_joints;
+    assert_int_equal(pj->shape[1], J);
+    assert_int_equal(gr->shape[1], J);
+    size_t T = pj->shape[0];
+    const float *P = pj->data, *Gf = gr->data;
+    double worst = 0;
+    double(*p)[3] = malloc((size_t)J * sizeof *p);
+    assert_non_null(p);
+    for (size_t t = 0; t < T; t++) {
+      for (int j = 0; j < J; j++) {
+        const float *want = P + (t * (size_t)J + (size_t)j) * 3;
+        int k = s->parents[j];
+        if (k < 0) {
+          for (int c = 0; c < 3; c++)
+            p[j][c] = want[c];
+          continue;
+        }
+        assert_true(k < j);
+        double G[9], d[3], o[3];
+        kx_mat3_from_f32(Gf + (t * (size_t)J + (size_t)k) * 9, G);
+        for (int c = 0; c < 3; c++)
+          d[c] = s->neutral_joints[j][c] - s->neutral_joints[k][c];
+        kx_mat3_vec(G, d, o);
+        double e2 = 0;
+        for (int c = 0; c < 3; c++) {
+          p[j][c] = p[k][c] + o[c];
+          e2 += (p[j][c] - want[c]) * (p[j][c] - want[c]);
+        }
+        worst = fmax(worst, 1000.0 * sqrt(e2));
+      }
+    }
+    print_message("%s (%s): FK max %.5f mm off posed_joints\n", ex[e].name, s->name, worst);
+    if (worst > 0.01)
+      fail_msg("%s: FK of %s's rest joints is %.5f mm off posed_joints (<= 0.01)", ex[e].name,
+               s->name, worst);
+    free(p);
+    kx_npz_free(&z);
+  }
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_get_and_lookup), cmocka_unit_test(test_somaskel30),
       cmocka_unit_test(test_somaskel77),     cmocka_unit_test(test_g1skel34),
-      cmocka_unit_test(test_smplx22),
+      cmocka_unit_test(test_smplx22),        cmocka_unit_test(test_fk_matches_kimodo_examples),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
