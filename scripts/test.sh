@@ -5,12 +5,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# ctest shows a skipped test as "Skipped" only: list every skip with its reason from its log
+run_ctest() {
+  local rc=0
+  ctest --test-dir "$1" --output-on-failure -j2 || rc=$?
+  echo "skips in $1 (with their reasons):"
+  grep -h -E 'SKIPPED' "$1/Testing/Temporary/LastTest.log" | sort -u | sed 's/^/  /' || echo "  none"
+  return $rc
+}
+
 scripts/setup.sh build
 # the generated skeleton tables must match tests/data/skeletons/*.json
 python3 scripts/gen_skeletons.py --check
-ctest --test-dir build --output-on-failure -j2
+run_ctest build
 
 CC=clang scripts/setup.sh build-asan -DKX_SANITIZE=ON -DCMAKE_C_COMPILER=clang
-ctest --test-dir build-asan --output-on-failure -j2
+run_ctest build-asan
 
 scripts/fuzz.sh "${KX_FUZZ_SECONDS:-60}"
