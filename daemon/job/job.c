@@ -28,9 +28,9 @@ static int write_one(kx_store_txn *t, const char *rel, const kx_format_desc *fmt
     return -1;
   kx_sink *sink = kx_store_sink(f);
   int rc = fmt->export_fn(m, opts, sink, err);
+  *bytes += sink->bytes; /* before finish, which frees the file and its sink */
   kx_error ferr;
   int frc = kx_store_finish(t, f, rc == 0, rc == 0 ? err : &ferr);
-  *bytes += sink->bytes;
   return rc == 0 ? frc : -1;
 }
 
