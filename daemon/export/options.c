@@ -108,12 +108,20 @@ int kx_options_set_floats(kx_option_set *s, const char *name, const double *v, i
   for (int i = 0; i < n; i++)
     if (!isfinite(v[i]) || fabs(v[i]) > FLT_MAX)
       return kx_fail(err, KX_E_BAD_VALUES, "%s[%d]: %g is not a finite float32", name, i, v[i]);
-  int off = o->set && n <= o->n ? o->off : s->n_floats; /* given again: reuse its room */
-  if (off + n > KX_OPT_FLOATS_MAX)
+  int old = o->set ? o->n : 0; /* given again: its old values make room */
+  if (s->n_floats - old + n > KX_OPT_FLOATS_MAX)
     return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d numbers in all options", name,
                    KX_OPT_FLOATS_MAX);
+  if (old > 0) { /* close the gap, moving the values of the options stored after it */
+    memmove(s->floats + o->off, s->floats + o->off + old,
+            (size_t)(s->n_floats - o->off - old) * sizeof(float));
+    for (int i = 0; i < KX_MAX_OPTIONS; i++)
+      if (s->v[i].set && s->v[i].n > 0 && s->v[i].off > o->off) s->v[i].off -= old;
+    s->n_floats -= old;
+  }
+  int off = s->n_floats;
   for (int i = 0; i < n; i++) s->floats[off + i] = (float)v[i];
-  if (off == s->n_floats) s->n_floats += n;
+  s->n_floats += n;
   o->set = 1;
   o->n = n;
   o->off = off;
