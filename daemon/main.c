@@ -107,8 +107,8 @@ static int check_config(daemon_state *d) {
 int main(int argc, char **argv) {
   /* Every request allocates and frees the same few 0.1-4 MiB arrays. With glibc's default,
    * sliding thresholds they are mmapped and unmapped each time and page-faulted in again,
-   * which was most of a request's CPU (tests/bench: 462 -> 1092 req/s). Fixed thresholds
-   * keep them in the heap; larger payloads are still mmapped and returned at once. */
+   * most of a request's CPU (tests/bench/README.md). Fixed thresholds keep them in the heap;
+   * larger payloads are still mmapped and returned at once. */
   mallopt(M_MMAP_THRESHOLD, 4 << 20);
   mallopt(M_TRIM_THRESHOLD, 64 << 20);
   daemon_state *d = calloc(1, sizeof *d);

@@ -4,7 +4,7 @@
  * centimetres. Rotations are re-expressed in the standard T-pose that layout is drawn in.
  * Numbers go through numfmt (exactly "%.6f") into a buffer written in blocks of ~64 KB.
  *
- * Speed (issue 8): the README's rule G' = G·S, local' = G'[parent]ᵀ G'[j] is computed as
+ * Speed: the README's rule G' = G·S, local' = G'[parent]ᵀ G'[j] is computed as
  * S[parent]ᵀ · L[j] · S[j] from the motion's local rotations (the same product, with no
  * float32 rounding of G in between). A joint whose local rotation is bit for bit the one
  * of the frame before has the same angles, so its text is copied from the last frame: for

@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""The benchmark table (issue 8). Run with Debian's python (it needs numpy):
+"""The benchmark table. Run with Debian's python (it needs numpy):
 
     /usr/bin/python3 tests/bench/run.py [--build BUILD] [--out DIR] [--quick]
 

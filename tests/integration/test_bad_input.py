@@ -1,4 +1,4 @@
-"""The bad-input catalogue of issue 6: hostile bytes over one live daemon, table-driven.
+"""The bad-input catalogue: hostile bytes over one live daemon, table-driven.
 
 Each case is a name, the exact bytes sent on a fresh raw KXP1 connection, and the replies
 expected (error code plus a substring of the message naming the field, or ok with the

@@ -1,4 +1,4 @@
-"""Crash safety (issue 6): 300 export requests from a few client threads while the daemon is
+"""Crash safety: 300 export requests from a few client threads while the daemon is
 killed with SIGKILL at random moments and restarted on the same output root.
 
 The mix: Kimodo NPZ (stored and deflated), BVH, G1 CSV (with and without the header line)

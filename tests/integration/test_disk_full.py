@@ -1,4 +1,4 @@
-"""Out of space leaves nothing partial (issue 6), on one daemon each:
+"""Out of space leaves nothing partial, on one daemon each:
 
 (a) RLIMIT_FSIZE, set on the running daemon with prlimit (it ignores SIGXFSZ, so a write
     past the limit fails with EFBIG): a file larger than the limit, a request whose first
