@@ -247,7 +247,7 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
     req->fps = f;
   }
 
-  /* Path rules proper are paths.c's; an empty or over-long stem is a bad path already. */
+  /* Path rules proper are store/naming.c's; an empty or over-long stem is a bad path already. */
   if ((rc = get_string(root, "output", req->output, sizeof req->output, KX_E_BAD_PATH, err)) < 0)
     return -1;
   if (rc == 0)

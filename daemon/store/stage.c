@@ -56,7 +56,7 @@ void kx_stage_free(kx_stage *st) {
   st->n_files = st->cap_files = st->n_dirs = st->cap_dirs = 0;
 }
 
-/* Defensive: rel comes from kx_paths_output, but the stage never trusts it. The folder
+/* Defensive: rel comes from kx_name_output, but the stage never trusts it. The folder
  * part must leave room for a temporary's name beside the target. */
 static int check_rel(const char *rel, kx_error *err) {
   size_t len = rel ? strlen(rel) : 0;

@@ -3,9 +3,9 @@
  * Input: one KXP1 frame. The prefix's header_len says where the header ends (cut to the
  * input); the payload is every byte after the header (payload_len is not looked at, so a
  * mutation of the payload keeps the frame usable). A request kx_request_parse accepts goes
- * through what daemon/job.c runs before and while writing: kx_job_formats, the naming
+ * through what daemon/job/job.c runs before and while writing: kx_request_formats, the naming
  * (kx_name_clean_stem, kx_name_output, kx_name_check_unique; no files), then for each
- * sample kx_motion_from_request and every format's exporter into a kx_mem_sink. Oracles:
+ * sample kx_request_motion and every format's exporter into a kx_mem_sink. Oracles:
  * every error becomes a reply that must decode as UTF-8 JSON, and none is `internal`; an
  * exporter never fails on a motion that validated; a motion has the shape its
  * skeleton says, with finite values and rotation matrices; every NPZ written reads back with
@@ -24,7 +24,7 @@
 #include "request.h"
 #include "motion.h"
 #include "npz_read.h"
-#include "paths.h"
+#include "naming.h"
 #include "rotation.h"
 #include "sink.h"
 

@@ -1,4 +1,4 @@
-/* libFuzzer target: the client's .npz reader (client/npz_read.h) on any byte string.
+/* libFuzzer target: the .npz reader (daemon/import/npz_read.h) on any byte string.
  * Oracles on success: every array's byte size is itemsize x prod(shape), its bytes are
  * readable (each is read, so ASan sees a short buffer), its data is aligned for its item
  * size as npz_read.h promises, Fortran order never comes out, names are unique and found by

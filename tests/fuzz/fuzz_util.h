@@ -23,7 +23,7 @@
     }                                                                                       \
   } while (0)
 
-/* RFC 3629 by table (written apart from proto/request.c's checker on purpose): no overlong
+/* RFC 3629 by table (written apart from daemon/request_strings.c's checker on purpose): no overlong
  * forms, no surrogates, nothing above U+10FFFF. */
 static inline int fuzz_utf8_valid(const uint8_t *s, size_t n) {
   size_t i = 0;

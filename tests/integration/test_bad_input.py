@@ -230,7 +230,7 @@ def json_cases():
 
 def field_cases():
     """A value of the wrong JSON type (and values outside their set) for every header field
-    of PROTOCOL.md 4.1-4.3 and proto/request.c."""
+    of PROTOCOL.md 4.1-4.3 and daemon/request*.c."""
     c = []
 
     def add(name, data, code, *subs):

@@ -1,4 +1,4 @@
-/* kx_job_export end to end on a temporary output root: the paths it reports and writes
+/* kx_request_export (request -> job -> local store) end to end on a temporary output root: the paths it reports and writes
  * for one and several samples, and that every refusal (existing target, unsupported or
  * unknown format, a bad value in a later sample) leaves the root exactly as it was. */
 #include <setjmp.h>
