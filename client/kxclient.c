@@ -22,6 +22,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "net.h"
+
 /* Replies are small JSON objects; the stats reply and a big batch's path list are the
  * largest. Payloads are never expected in replies but are tolerated (and dropped). */
 #define KXC_MAX_REPLY_HEADER (64u << 20)
@@ -169,7 +171,7 @@ int kx_client_connect_tcp(const char *host, const char *port, int timeout_ms,
                           kx_client **out, kx_error *err) {
   *out = NULL;
   char peer[300];
-  snprintf(peer, sizeof peer, "%s:%s", host ? host : "", port ? port : "");
+  kx_net_join_host_port(host ? host : "", port ? port : "", peer, sizeof peer);
   if (host == NULL || host[0] == '\0' || port == NULL || port[0] == '\0')
     return kx_fail(err, KX_E_BAD_REQUEST, "tcp: expected HOST:PORT, got \"%s\"", peer);
   struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM};
@@ -214,27 +216,11 @@ int kx_client_connect_tcp_addr(const char *hostport, int timeout_ms, kx_client *
   *out = NULL;
   if (hostport == NULL)
     return kx_fail(err, KX_E_BAD_REQUEST, "tcp: no address given");
-  char host[256];
-  const char *colon, *h = hostport;
-  size_t hlen;
-  if (hostport[0] == '[') { /* [v6]:port */
-    const char *close_b = strchr(hostport, ']');
-    if (close_b == NULL || close_b[1] != ':')
-      return kx_fail(err, KX_E_BAD_REQUEST, "tcp: expected [ADDR]:PORT, got \"%s\"", hostport);
-    h = hostport + 1;
-    hlen = (size_t)(close_b - h);
-    colon = close_b + 1;
-  } else {
-    colon = strrchr(hostport, ':');
-    if (colon == NULL)
-      return kx_fail(err, KX_E_BAD_REQUEST, "tcp: expected HOST:PORT, got \"%s\"", hostport);
-    hlen = (size_t)(colon - hostport);
-  }
-  if (hlen == 0 || hlen >= sizeof host || colon[1] == '\0')
-    return kx_fail(err, KX_E_BAD_REQUEST, "tcp: expected HOST:PORT, got \"%s\"", hostport);
-  memcpy(host, h, hlen);
-  host[hlen] = '\0';
-  return kx_client_connect_tcp(host, colon + 1, timeout_ms, out, err);
+  char host[256], port[64];
+  const char *why;
+  if (kx_net_split_host_port(hostport, 0, host, sizeof host, port, sizeof port, &why) < 0)
+    return kx_fail(err, KX_E_BAD_REQUEST, "tcp: %s, got \"%s\"", why, hostport);
+  return kx_client_connect_tcp(host, port, timeout_ms, out, err);
 }
 
 void kx_client_close(kx_client *c) {

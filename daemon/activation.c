@@ -8,6 +8,7 @@
 #include <systemd/sd-daemon.h>
 
 #include "log.h"
+#include "net.h"
 
 /* AF_UNIX, AF_INET or AF_INET6 for a listening stream socket; 0 for anything else. */
 static int family_of(int fd) {
@@ -49,20 +50,6 @@ static void log_unix(uv_pipe_t *p) {
   kx_log_info("listening on unix:%s (passed by systemd)", len > 0 ? name : "?");
 }
 
-static void log_tcp(uv_tcp_t *t) {
-  struct sockaddr_storage ss = {0}; /* read below even when getsockname failed: AF_UNSPEC */
-  int len = sizeof ss;
-  char addr[64] = "?";
-  int port = 0;
-  if (uv_tcp_getsockname(t, (struct sockaddr *)&ss, &len) == 0) {
-    uv_ip_name((struct sockaddr *)&ss, addr, sizeof addr);
-    port = ntohs(ss.ss_family == AF_INET6 ? ((struct sockaddr_in6 *)&ss)->sin6_port
-                                          : ((struct sockaddr_in *)&ss)->sin_port);
-  }
-  kx_log_info("listening on tcp:%s%s%s:%d (passed by systemd)", ss.ss_family == AF_INET6 ? "[" : "",
-              addr, ss.ss_family == AF_INET6 ? "]" : "", port);
-}
-
 int kx_activation_listen(kx_server *s, uv_connection_cb on_connection, kx_error *err) {
   for (int fd = SD_LISTEN_FDS_START; fd < SD_LISTEN_FDS_START + s->cfg->n_listen_fds; fd++) {
     int family = family_of(fd), rc;
@@ -85,7 +72,8 @@ int kx_activation_listen(kx_server *s, uv_connection_cb on_connection, kx_error 
       if (getsockname(fd, (struct sockaddr *)&ss, &len) < 0)
         return kx_fail(err, KX_E_IO_ERROR, "%s: getsockname: %s", what, strerror(errno));
       /* the same rule as --tcp: no public address without a token */
-      if (kx_server_check_tcp_auth(s->cfg, (struct sockaddr *)&ss, what, err) < 0)
+      if (kx_net_check_tcp_auth((struct sockaddr *)&ss, s->cfg->has_token, s->cfg->insecure_tcp,
+                                what, err) < 0)
         return -1;
       uv_tcp_t *t = &s->tcp[s->n_tcp];
       if ((rc = uv_tcp_init(s->loop, t)) != 0)
@@ -102,10 +90,12 @@ int kx_activation_listen(kx_server *s, uv_connection_cb on_connection, kx_error 
     if ((rc = uv_listen(stream, SOMAXCONN, on_connection)) != 0)
       return kx_fail(err, KX_E_IO_ERROR, "socket activation: descriptor %d: listen: %s", fd,
                      uv_strerror(rc));
+    char addr[KX_NET_ADDR_TEXT];
     if (family == AF_UNIX)
       log_unix(&s->unix_listener);
     else
-      log_tcp((uv_tcp_t *)stream);
+      kx_log_info("listening on tcp:%s (passed by systemd)",
+                  kx_net_socket_text(fd, 0, addr, sizeof addr));
   }
   return 0;
 }

@@ -18,6 +18,7 @@
 #include <unistd.h>
 
 #include "log.h"
+#include "net.h"
 #include "pool.h"
 #include "server.h" /* KX_MAX_TCP_LISTENERS, kx_server_resolve_tcp */
 #include "file.h"
@@ -233,8 +234,9 @@ static int parse_value(const option_def *o, const char *v, kx_config *cfg) {
     return 0;
   case K_TCP: {
     char host[256], port[16];
-    if (*v != '\0' &&
-        kx_server_split_host_port(v, host, sizeof host, port, sizeof port, NULL) < 0)
+    const char *why;
+    if (*v != '\0' && kx_net_split_host_port(v, KX_NET_PORT_NUMBER, host, sizeof host, port,
+                                              sizeof port, &why) < 0)
       return -1;
     *(const char **)f = *v != '\0' ? v : NULL;
     return 0;

@@ -1,7 +1,6 @@
 /* Listeners, the connection set and shutdown; see server.h. */
 #include "server.h"
 
-#include <ctype.h>
 #include <errno.h>
 #include <netdb.h>
 #include <netinet/in.h>
@@ -16,9 +15,11 @@
 #include "activation.h"
 #include "conn.h"
 #include "log.h"
+#include "net.h"
 
 
 static void maybe_stopped(kx_server *s);
+static void on_conn_freed(kx_conn_set *set);
 static void on_listener_closed(uv_handle_t *h);
 
 /* ---- accepting --------------------------------------------------------- */
@@ -70,15 +71,15 @@ static void on_connection(uv_stream_t *listener, int status) {
     kx_log("accept: %s", uv_strerror(status));
     return;
   }
-  int busy = s->n_served >= s->cfg->max_connections;
+  int busy = s->conns.n_served >= s->cfg->max_connections;
   int pending = 0;
-  int rc = kx_conn_accept(s, listener, busy, &pending);
+  int rc = kx_conn_accept(&s->conns, listener, busy, &pending);
   if (rc < 0) {
     kx_log("accept: %s%s", uv_strerror(rc), pending ? ": connection dropped" : "");
     if (pending)
       reject_pending(s, listener);
   } else if (busy) {
-    kx_log("connection refused: %d connections open (--max-connections)", s->n_served);
+    kx_log("connection refused: %d connections open (--max-connections)", s->conns.n_served);
   }
 }
 
@@ -139,83 +140,12 @@ static int listen_unix(kx_server *s, const char *path, kx_error *err) {
 
 /* ---- TCP --------------------------------------------------------------- */
 
-int kx_server_split_host_port(const char *spec, char *host, size_t cap, char *port,
-                              size_t pcap, kx_error *err) {
-  const char *colon;
-  const char *h = spec;
-  size_t hlen;
-  if (spec[0] == '[') {
-    const char *close = strchr(spec, ']');
-    if (close == NULL || close[1] != ':')
-      return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: expected [ADDRESS]:PORT", spec);
-    h = spec + 1;
-    hlen = (size_t)(close - h);
-    colon = close + 1;
-  } else {
-    colon = strrchr(spec, ':');
-    if (colon == NULL)
-      return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: expected HOST:PORT", spec);
-    hlen = (size_t)(colon - spec);
-    if (memchr(spec, ':', hlen) != NULL)
-      return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: write IPv6 addresses as [ADDRESS]:PORT",
-                     spec);
-  }
-  const char *p = colon + 1;
-  char *end;
-  long v = strtol(p, &end, 10);
-  if (hlen == 0 || hlen >= cap || !isdigit((unsigned char)*p) || *end != '\0' || v > 65535 ||
-      strlen(p) >= pcap)
-    return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: expected HOST:PORT with PORT 0-65535",
-                   spec);
-  memcpy(host, h, hlen);
-  host[hlen] = '\0';
-  strcpy(port, p);
-  return 0;
-}
-
 static void log_tcp(uv_tcp_t *t) {
-  struct sockaddr_storage ss;
-  int len = sizeof ss;
-  char addr[INET6_ADDRSTRLEN + 8] = "?";
-  int port = 0;
-  if (uv_tcp_getsockname(t, (struct sockaddr *)&ss, &len) == 0) {
-    if (ss.ss_family == AF_INET6) {
-      struct sockaddr_in6 *a = (struct sockaddr_in6 *)&ss;
-      uv_ip6_name(a, addr, sizeof addr);
-      port = ntohs(a->sin6_port);
-      kx_log("listening on tcp:[%s]:%d", addr, port);
-      return;
-    }
-    struct sockaddr_in *a = (struct sockaddr_in *)&ss;
-    uv_ip4_name(a, addr, sizeof addr);
-    port = ntohs(a->sin_port);
-  }
-  kx_log("listening on tcp:%s:%d", addr, port);
-}
-
-static int is_loopback(const struct sockaddr *sa) {
-  if (sa->sa_family == AF_INET)
-    return (ntohl(((const struct sockaddr_in *)sa)->sin_addr.s_addr) >> 24) == 127;
-  if (sa->sa_family == AF_INET6) {
-    const struct in6_addr *a = &((const struct sockaddr_in6 *)sa)->sin6_addr;
-    return IN6_IS_ADDR_LOOPBACK(a) || (IN6_IS_ADDR_V4MAPPED(a) && a->s6_addr[12] == 127);
-  }
-  return 0;
-}
-
-int kx_server_check_tcp_auth(const kx_config *cfg, const struct sockaddr *sa, const char *what,
-                             kx_error *err) {
-  if (cfg->has_token || cfg->insecure_tcp || is_loopback(sa))
-    return 0;
-  char addr[INET6_ADDRSTRLEN] = "?";
-  if (sa->sa_family == AF_INET6)
-    uv_ip6_name((const struct sockaddr_in6 *)sa, addr, sizeof addr);
-  else if (sa->sa_family == AF_INET)
-    uv_ip4_name((const struct sockaddr_in *)sa, addr, sizeof addr);
-  return kx_fail(err, KX_E_UNAUTHORIZED,
-                 "%s: %s is not a loopback address and the daemon has no token, so anyone who "
-                 "can reach it could write files; give --token-file FILE (clients then send "
-                 "that token), or --insecure-tcp to listen without one", what, addr);
+  uv_os_fd_t fd = -1;
+  char addr[KX_NET_ADDR_TEXT] = "?";
+  if (uv_fileno((uv_handle_t *)t, &fd) == 0)
+    kx_net_socket_text(fd, 0, addr, sizeof addr);
+  kx_log("listening on tcp:%s", addr);
 }
 
 /* Binds every address the host resolves to ("localhost": 127.0.0.1 and ::1); an address
@@ -224,8 +154,10 @@ int kx_server_check_tcp_auth(const kx_config *cfg, const struct sockaddr *sa, co
 int kx_server_resolve_tcp(const kx_config *cfg, const char *spec, struct addrinfo **res,
                           kx_error *err) {
   char host[256], port[16];
-  if (kx_server_split_host_port(spec, host, sizeof host, port, sizeof port, err) < 0)
-    return -1;
+  const char *why;
+  if (kx_net_split_host_port(spec, KX_NET_PORT_NUMBER, host, sizeof host, port, sizeof port,
+                             &why) < 0)
+    return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: %s", spec, why);
   struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM,
                            .ai_flags = AI_PASSIVE | AI_NUMERICSERV};
   *res = NULL;
@@ -235,7 +167,7 @@ int kx_server_resolve_tcp(const kx_config *cfg, const char *spec, struct addrinf
   char what[300];
   snprintf(what, sizeof what, "--tcp %s", spec);
   for (struct addrinfo *ai = *res; ai != NULL; ai = ai->ai_next)
-    if (kx_server_check_tcp_auth(cfg, ai->ai_addr, what, err) < 0) {
+    if (kx_net_check_tcp_auth(ai->ai_addr, cfg->has_token, cfg->insecure_tcp, what, err) < 0) {
       freeaddrinfo(*res);
       *res = NULL;
       return -1;
@@ -293,8 +225,10 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, int roo
   memset(s, 0, sizeof *s);
   s->loop = loop;
   s->cfg = cfg;
-  s->root_fd = root_fd;
   kx_stats_init(&s->stats, uv_hrtime());
+  kx_budget_init(&s->budget, cfg->max_inflight);
+  s->conns = (kx_conn_set){.loop = loop, .cfg = cfg, .stats = &s->stats, .pool = &s->pool,
+                           .budget = &s->budget, .root_fd = root_fd, .on_freed = on_conn_freed};
   int rc = kx_pool_init(&s->pool, loop, cfg->workers);
   if (rc != 0) {
     s->stopped = 1;
@@ -310,6 +244,10 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, int roo
   }
   kx_log("%d workers, output root %s", s->pool.n_threads, cfg->root);
   return 0;
+}
+
+static void on_conn_freed(kx_conn_set *set) {
+  maybe_stopped((kx_server *)((char *)set - offsetof(kx_server, conns)));
 }
 
 static void on_listener_closed(uv_handle_t *h) {
@@ -333,7 +271,7 @@ static void on_pool_closed(kx_pool *p) {
 /* Everything is closed once the listeners and connections are gone and no job is left:
  * then the pool and the grace timer close, and on_stopped runs after both. */
 static void maybe_stopped(kx_server *s) {
-  if (!s->shutting_down || s->listeners_open > 0 || s->n_alive > 0 || s->spare_open ||
+  if (!s->shutting_down || s->listeners_open > 0 || s->conns.n_alive > 0 || s->spare_open ||
       kx_pool_pending(&s->pool) > 0)
     return;
   if (!s->stopped) {
@@ -353,14 +291,9 @@ static void maybe_stopped(kx_server *s) {
 }
 
 /* The grace period is over: every connection closes, and the exports it still had queued
- * are skipped (kx_conn_cancel), so the pool drains quickly. */
+ * are skipped, so the pool drains quickly. */
 static void grace_over(kx_server *s) {
-  int n = 0;
-  while (s->conns != NULL) { /* close unlinks */
-    kx_conn_cancel(s->conns);
-    kx_conn_close(s->conns);
-    n++;
-  }
+  int n = kx_conn_set_close_all(&s->conns);
   if (n > 0)
     kx_log("grace period over: closed %d connection(s)", n);
 }
@@ -381,15 +314,12 @@ void kx_server_shutdown(kx_server *s) {
   for (int i = 0; i < s->n_tcp; i++)
     if (!uv_is_closing((uv_handle_t *)&s->tcp[i]))
       uv_close((uv_handle_t *)&s->tcp[i], on_listener_closed);
-  if (s->conns != NULL && uv_timer_init(s->loop, &s->grace) == 0) {
+  if (s->conns.head != NULL && uv_timer_init(s->loop, &s->grace) == 0) {
     s->grace.data = s;
     s->grace_init = 1;
     uv_timer_start(&s->grace, on_grace, (uint64_t)(s->cfg->grace_s * 1000.0), 0);
   }
-  for (kx_conn *c = s->conns, *next; c != NULL; c = next) {
-    next = c->next; /* kx_conn_shutdown may close (and unlink) c */
-    kx_conn_shutdown(c);
-  }
+  kx_conn_set_shutdown(&s->conns);
   maybe_stopped(s);
 }
 
@@ -400,87 +330,7 @@ void kx_server_force_stop(kx_server *s) {
   grace_over(s);
 }
 
-/* ---- the in-flight budget ---------------------------------------------- */
-
-static int budget_fits(const kx_server *s, uint64_t n) {
-  return s->inflight == 0 || (n <= s->cfg->max_inflight && s->inflight <= s->cfg->max_inflight - n);
-}
-
-static void wait_unlink(kx_server *s, kx_conn *c) {
-  if (c->wprev != NULL)
-    c->wprev->wnext = c->wnext;
-  else
-    s->wait_head = c->wnext;
-  if (c->wnext != NULL)
-    c->wnext->wprev = c->wprev;
-  else
-    s->wait_tail = c->wprev;
-  c->wprev = c->wnext = NULL;
-  c->waiting = 0;
-  s->n_waiting--;
-}
-
-int kx_server_budget_take(kx_server *s, kx_conn *c, uint64_t n) {
-  /* nobody overtakes a waiter, or small requests could starve a large one */
-  if (s->wait_head == NULL && budget_fits(s, n)) {
-    s->inflight += n;
-    return 1;
-  }
-  c->wait_need = n;
-  c->waiting = 1;
-  c->wprev = s->wait_tail;
-  c->wnext = NULL;
-  if (s->wait_tail != NULL)
-    s->wait_tail->wnext = c;
-  else
-    s->wait_head = c;
-  s->wait_tail = c;
-  s->n_waiting++;
-  return 0;
-}
-
-void kx_server_budget_release(kx_server *s, uint64_t n) {
-  s->inflight -= n;
-  if (s->waking)
-    return; /* the loop below sees the room */
-  s->waking = 1;
-  while (s->wait_head != NULL && budget_fits(s, s->wait_head->wait_need)) {
-    kx_conn *c = s->wait_head;
-    wait_unlink(s, c);
-    s->inflight += c->wait_need;
-    kx_conn_budget_granted(c);
-  }
-  s->waking = 0;
-}
-
 void kx_server_config_changed(kx_server *s) {
-  kx_server_budget_release(s, 0);
-  for (kx_conn *c = s->conns, *next; c != NULL; c = next) {
-    next = c->next; /* a refresh may close (and unlink) c */
-    kx_conn_refresh(c);
-  }
-}
-
-void kx_server_conn_closing(kx_server *s, kx_conn *c) {
-  if (c->waiting) {
-    wait_unlink(s, c);
-    if (!s->waking) /* those behind it may fit now */
-      kx_server_budget_release(s, 0);
-  }
-  if (c->prev != NULL)
-    c->prev->next = c->next;
-  else
-    s->conns = c->next;
-  if (c->next != NULL)
-    c->next->prev = c->prev;
-  c->prev = c->next = NULL;
-  if (c->counted) {
-    s->n_served--;
-    atomic_fetch_sub(&s->stats.connections, 1);
-  }
-}
-
-void kx_server_conn_freed(kx_server *s) {
-  s->n_alive--;
-  maybe_stopped(s);
+  kx_budget_set_limit(&s->budget, s->cfg->max_inflight);
+  kx_conn_set_refresh(&s->conns);
 }

@@ -5,19 +5,18 @@
 
 #include <uv.h>
 
+#include "budget.h"
 #include "config.h"
+#include "conn.h"
 #include "kxp.h"
 #include "pool.h"
 #include "stats.h"
 
 #define KX_MAX_TCP_LISTENERS 4
 
-typedef struct kx_conn kx_conn;
-
 typedef struct kx_server {
   uv_loop_t *loop;
   const kx_config *cfg;
-  int root_fd;
   kx_pool pool;
   int pool_started;
   kx_stats stats;
@@ -29,9 +28,8 @@ typedef struct kx_server {
   int n_tcp;               /* tcp[0..n_tcp) initialised (failed binds already closing) */
   int listeners_open;      /* listener handles not yet closed */
 
-  kx_conn *conns;          /* connections whose handle is open (list via prev/next) */
-  int n_served;            /* of those, the ones counted against max_connections */
-  int n_alive;             /* connection structs not yet freed (jobs may hold them) */
+  kx_budget budget;        /* --max-inflight, shared by every connection */
+  kx_conn_set conns;       /* the connections, open or still held by jobs */
 
   /* A connection that could not be given a kx_conn (out of memory) is accepted into this
    * handle and closed; listeners left waiting while it is closing are retried after. */
@@ -44,13 +42,6 @@ typedef struct kx_server {
   int spare_open;          /* spare is initialised and not yet closed */
   uv_stream_t *stalled[1 + KX_MAX_TCP_LISTENERS];
   int n_stalled;
-
-  /* --max-inflight: payload bytes reserved by requests being received, queued or running,
-   * and the connections waiting (reading paused) for room, first come first served */
-  uint64_t inflight;
-  kx_conn *wait_head, *wait_tail;
-  int n_waiting;
-  int waking;              /* inside kx_server_budget_release's wake-up loop */
 
   int shutting_down;
   int stopped;             /* the pool closing, nothing left to do */
@@ -77,29 +68,9 @@ void kx_server_force_stop(kx_server *s);
  * (--max-outstanding) and its idle and frame timeouts. */
 void kx_server_config_changed(kx_server *s);
 
-/* For conn.c. */
-void kx_server_conn_closing(kx_server *s, kx_conn *c); /* handle is being closed */
-void kx_server_conn_freed(kx_server *s);               /* struct freed, jobs done */
-/* Reserves n payload bytes of --max-inflight for c. Returns 1 when reserved, or 0 when c
- * must wait: it is queued behind earlier waiters and kx_conn_budget_granted(c) is called
- * once its n bytes have been reserved for it. When nothing at all is reserved a request is
- * admitted whatever its size, so one within --max-payload always runs. */
-int kx_server_budget_take(kx_server *s, kx_conn *c, uint64_t n);
-/* Gives back n reserved bytes and admits the waiters that now fit, in order. */
-void kx_server_budget_release(kx_server *s, uint64_t n);
-
-/* TCP without a token only on loopback: fails (naming --token-file and --insecure-tcp) when
- * sa is not a loopback address, the daemon has no token and --insecure-tcp was not given.
- * `what` names the listener in the message (the --tcp value, or an adopted socket). */
-struct sockaddr;
-int kx_server_check_tcp_auth(const kx_config *cfg, const struct sockaddr *sa, const char *what,
-                             kx_error *err);
-/* "HOST:PORT" or "[V6]:PORT" (PORT digits, 0-65535) into NUL-terminated host and port;
- * err (may be NULL) names --tcp. */
-int kx_server_split_host_port(const char *spec, char *host, size_t cap, char *port,
-                              size_t pcap, kx_error *err);
-/* Resolves spec for listening and applies kx_server_check_tcp_auth to every address, so
- * the daemon and --check-config refuse the same things. *res is for freeaddrinfo. */
+/* Resolves spec ("HOST:PORT" or "[V6]:PORT", PORT 0-65535; err names --tcp) for listening
+ * and applies kx_net_check_tcp_auth to every address, so the daemon and --check-config
+ * refuse the same things. *res is for freeaddrinfo. */
 struct addrinfo;
 int kx_server_resolve_tcp(const kx_config *cfg, const char *spec, struct addrinfo **res,
                           kx_error *err);
