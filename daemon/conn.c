@@ -8,16 +8,14 @@
 
 #include <inttypes.h>
 #include <linux/sockios.h>
+#include <stdio.h>
 #include <stdlib.h>
-#include <string.h>
 #include <sys/ioctl.h>
 
 #include "conn_internal.h"
 #include "dispatch.h"
-#include "log.h"
 #include "net.h"
 #include "timeouts.h"
-
 
 /* A reply handed to libuv. The slot (some 8 KiB, most of it the parsed request) is freed
  * at once, so a client that does not read its replies holds only these and the reply
