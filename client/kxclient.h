@@ -36,7 +36,8 @@ int kx_client_connect_unix(const char *path, int timeout_ms, kx_client **out, kx
 /* Connects to host:port (getaddrinfo; every address is tried in turn). */
 int kx_client_connect_tcp(const char *host, const char *port, int timeout_ms,
                           kx_client **out, kx_error *err);
-/* "HOST:PORT" or "[V6ADDR]:PORT". */
+/* "HOST:PORT" or "[V6ADDR]:PORT" (an IPv6 literal in brackets, as the daemon's --tcp);
+ * PORT a number or a service name. */
 int kx_client_connect_tcp_addr(const char *hostport, int timeout_ms, kx_client **out,
                                kx_error *err);
 void kx_client_close(kx_client *c);
