@@ -302,18 +302,8 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
     }
     /* kx_motion_local_from_global on this frame, each result straight into its slot */
     const float *g30 = s_global->f32 + (size_t)t * Jin * 9;
-    for (int j = 0; j < Jin; j++) {
-      double gj[9], gp[9], lj[9];
-      m3_from_f32(g30 + (size_t)j * 9, gj);
-      int p = in->parents[j];
-      if (p < 0) {
-        memcpy(lj, gj, sizeof lj);
-      } else {
-        m3_from_f32(g30 + (size_t)p * 9, gp);
-        m3_mul_tn(gp, gj, lj);
-      }
-      m3_to_f32(lj, l77 + (size_t)in->index_in_somaskel77[j] * 9);
-    }
+    for (int j = 0; j < Jin; j++)
+      m3_local_of(in->parents, g30, j, l77 + (size_t)in->index_in_somaskel77[j] * 9);
   }
   kx_motion_global_from_local(s77, T, m->local_rot_mats, m->global_rot_mats);
   kx_motion_fk(s77, T, m->global_rot_mats, m->root_positions, m->posed_joints);

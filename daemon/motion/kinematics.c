@@ -34,18 +34,7 @@ void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *globa
   for (int t = 0; t < T; t++) {
     const float *g = global + (size_t)t * J * 9;
     float *o = local + (size_t)t * J * 9;
-    for (int j = 0; j < J; j++) {
-      double gj[9], gp[9], lj[9];
-      m3_from_f32(g + (size_t)j * 9, gj);
-      int p = s->parents[j];
-      if (p < 0) {
-        memcpy(lj, gj, sizeof lj);
-      } else {
-        m3_from_f32(g + (size_t)p * 9, gp);
-        m3_mul_tn(gp, gj, lj);
-      }
-      m3_to_f32(lj, o + (size_t)j * 9);
-    }
+    for (int j = 0; j < J; j++) m3_local_of(s->parents, g, j, o + (size_t)j * 9);
   }
 }
 

@@ -53,4 +53,18 @@ static inline int m3_not_rotation(const double *m) {
   return (big & !nan) | (ed > tol);
 }
 
+/* L[j] = G[parent]ᵀ G[j] (the root's L is its G) of one frame's float32 globals g, into out. */
+static inline void m3_local_of(const int *parents, const float *g, int j, float *out) {
+  double gj[9], gp[9], lj[9];
+  m3_from_f32(g + (size_t)j * 9, gj);
+  int p = parents[j];
+  if (p < 0) {
+    memcpy(lj, gj, sizeof lj);
+  } else {
+    m3_from_f32(g + (size_t)p * 9, gp);
+    m3_mul_tn(gp, gj, lj);
+  }
+  m3_to_f32(lj, out);
+}
+
 #endif
