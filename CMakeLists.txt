@@ -44,7 +44,8 @@ find_package(Threads REQUIRED)
 
 # The layers, each depending only on those above it:
 #   kxcommon  proto/common: error codes, dtype names (everyone)
-#   kxcore    the export engine: daemon/{motion,export,import,store,job}; no sockets, no JSON
+#   kxcore    the export engine: daemon/{motion,export,import,store,job}; no sockets, no
+#             protocol JSON
 #   kxproto   proto: KXP1 frames, replies, tokens (daemon and client)
 #   kxservice daemon/*.c: requests, the event loop, connections, the pool, settings, systemd
 #   kxclient  client/kxclient.c: the blocking client library
@@ -63,7 +64,9 @@ foreach(d ${KX_ENGINE_DIRS})
 endforeach()
 add_library(kxcore STATIC ${KX_ENGINE_SRC})
 target_include_directories(kxcore PUBLIC ${KX_ENGINE_INC})
-target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB Threads::Threads m)
+# cJSON writes the glTF document of the GLB export (the engine never sees protocol JSON)
+target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::CJSON Threads::Threads m)
+target_compile_definitions(kxcore PRIVATE KX_ENGINE_VERSION="${PROJECT_VERSION}")
 
 file(GLOB KX_PROTO_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/*.c)
 add_library(kxproto STATIC ${KX_PROTO_SRC})

@@ -26,8 +26,12 @@ if [ ${#missing[@]} -gt 0 ]; then
   apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
-# npm packages for the interop tests (three.js BVHLoader), pinned by package-lock.json.
-if [ -f tests/interop/package.json ] && [ ! -d tests/interop/node_modules ]; then
+# npm packages for the interop tests (three.js loaders, gltf-validator), pinned by
+# package-lock.json; installed again when one of package.json's is missing.
+if [ -f tests/interop/package.json ] &&
+   ! node -e 'const fs = require("fs"), d = "tests/interop/";
+     const deps = Object.keys(require("./" + d + "package.json").dependencies || {});
+     process.exit(deps.every((n) => fs.existsSync(d + "node_modules/" + n + "/package.json")) ? 0 : 1)'; then
   npm ci --prefix tests/interop --no-audit --no-fund --loglevel=error
 fi
 

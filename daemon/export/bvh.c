@@ -1,7 +1,14 @@
 /* BVH export for SOMA motions on somaskel77, laid out as Kimodo's exporter writes it:
  * a `Root` wrapper at the origin, `Hips` with six channels carrying the root motion, the
- * other joints with Z-Y-X rotation channels, OFFSETs from the BVH rest layout, everything in
- * centimetres. Rotations are re-expressed in the standard T-pose that layout is drawn in.
+ * other joints with Z-Y-X rotation channels, everything in centimetres.
+ * Rest pose (bvh_rest): "bones_seed" (Kimodo's default) takes the OFFSETs from the BVH rest
+ * layout and re-expresses rotations in the standard T-pose that layout is drawn in;
+ * "standard_tpose" (Kimodo's --bvh_standard_tpose) takes them from the neutral joints and
+ * writes the local rotations as they are (S = identity below).
+ * Angles (bvh_euler): "wrapped" is Kimodo's numpy.unwrap per channel; "continuous" picks,
+ * frame to frame, among the Z-Y-X triples of the same rotation ((z, y, x) and
+ * (z+180, 180-y, x+180), each channel shifted by turns) the one nearest the frame before, so
+ * the curves do not flip where y passes ±90.
  * Numbers go through numfmt (exactly "%.6f") into a buffer written in blocks of ~64 KB.
  *
  * Speed (issue 8): the README's rule G' = G·S, local' = G'[parent]ᵀ G'[j] is computed as
@@ -65,10 +72,9 @@ static void out_num(bvh_out *o, double v) {
 #define BVH_LINE_MAX (3 * KX_FMT_MAX + 512)
 
 /* JOINT j and its subtree, children in joint-index order; appends j to order[]. */
-static int write_joint(bvh_out *o, const kx_skeleton *s, int j, int level, int *order,
-                       int *n_order, kx_error *err) {
+static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], int j,
+                       int level, int *order, int *n_order, kx_error *err) {
   const int *par = s->parents;
-  const double (*b)[3] = s->bvh_neutral_joints;
   order[(*n_order)++] = j;
   if (out_room(o, BVH_LINE_MAX * 4, err) < 0)
     return -1;
@@ -80,9 +86,10 @@ static int write_joint(bvh_out *o, const kx_skeleton *s, int j, int level, int *
   out_str(o, "{\n");
   double off[3];
   if (par[j] < 0) {
-    /* The README fixes Hips at 0 100 0 (Kimodo: b[root]·100, or 1 m up when that is the
-     * origin, which it is for somaskel77); the position channels replace it anyway. */
-    off[0] = 0.0, off[1] = BVH_CM, off[2] = 0.0;
+    /* Kimodo: b[root]·100, or 1 m up when that is the origin (somaskel77's BVH layout); the
+     * position channels replace it anyway. */
+    for (int k = 0; k < 3; k++) off[k] = b[j][k] * BVH_CM;
+    if (off[0] == 0.0 && off[1] == 0.0 && off[2] == 0.0) off[1] = BVH_CM;
   } else {
     for (int k = 0; k < 3; k++)
       off[k] = (b[j][k] - b[par[j]][k]) * BVH_CM;
@@ -98,7 +105,7 @@ static int write_joint(bvh_out *o, const kx_skeleton *s, int j, int level, int *
   out_str(o, par[j] < 0 ? bvh_six_channels : bvh_three_channels);
   out_str(o, "\n");
   for (int c = j + 1; c < s->num_joints; c++)
-    if (par[c] == j && write_joint(o, s, c, level + 1, order, n_order, err) < 0)
+    if (par[c] == j && write_joint(o, s, b, c, level + 1, order, n_order, err) < 0)
       return -1;
   if (out_room(o, BVH_LINE_MAX, err) < 0)
     return -1;
@@ -107,7 +114,8 @@ static int write_joint(bvh_out *o, const kx_skeleton *s, int j, int level, int *
   return 0;
 }
 
-static int write_header(bvh_out *o, const kx_motion *m, int *order, kx_error *err) {
+static int write_header(bvh_out *o, const kx_motion *m, const double (*rest)[3], int *order,
+                        kx_error *err) {
   const kx_skeleton *s = m->skel;
   int root = -1;
   for (int j = 0; j < s->num_joints && root < 0; j++)
@@ -119,7 +127,7 @@ static int write_header(bvh_out *o, const kx_motion *m, int *order, kx_error *er
   out_str(o, bvh_six_channels);
   out_str(o, "\n");
   int n_order = 0;
-  if (write_joint(o, s, root, 1, order, &n_order, err) < 0)
+  if (write_joint(o, s, rest, root, 1, order, &n_order, err) < 0)
     return -1;
   if (n_order != s->num_joints)
     return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s is not one tree", s->name);
@@ -149,6 +157,23 @@ static double unwrap_deg(double raw, double *prev_raw, double *correction, int f
   return raw + *correction;
 }
 
+/* The Z-Y-X triple of the rotation zyx that is nearest prev: each channel moved by whole
+ * turns to within 180 of prev, the two equivalent triples compared by squared distance. */
+static void continuous_deg(const double zyx[3], double prev[3], double out[3]) {
+  const double cand[2][3] = {{zyx[0], zyx[1], zyx[2]},
+                             {zyx[0] + 180.0, 180.0 - zyx[1], zyx[2] + 180.0}};
+  double best = INFINITY;
+  for (int k = 0; k < 2; k++) {
+    double v[3], cost = 0.0;
+    for (int c = 0; c < 3; c++) {
+      v[c] = cand[k][c] + 360.0 * nearbyint((prev[c] - cand[k][c]) / 360.0);
+      cost += (v[c] - prev[c]) * (v[c] - prev[c]);
+    }
+    if (cost < best) best = cost, memcpy(out, v, sizeof v);
+  }
+  memcpy(prev, out, 3 * sizeof(double));
+}
+
 /* An angle is atan2's [-180, 180] plus unwrap corrections, multiples of 360 of at most one
  * per frame, so |angle| < 180 + 360·2^31 < 10^12: at most "-dddddddddddd.dddddd" and a
  * separator. */
@@ -158,8 +183,9 @@ static double unwrap_deg(double raw, double *prev_raw, double *correction, int f
 typedef struct bvh_joint_state {
   double s[9];        /* S[j], the T-pose offset, in double */
   const double *sp;   /* S[parent]; NULL for the root */
-  double prev[3];     /* last raw Euler angles */
+  double prev[3];     /* wrapped: last raw Euler angles; continuous: last written */
   double corr[3];     /* accumulated unwrap corrections */
+  int continuous;     /* bvh_euler "continuous" */
   int text_len;       /* the last frame's text of this joint, 0 when not kept */
   char text[BVH_JOINT_TEXT_MAX];
 } bvh_joint_state;
@@ -214,10 +240,15 @@ static int joint_text(bvh_joint_state *js, const float *L, int first, char *out)
   else
     memcpy(local, ls, sizeof local);
   kx_mat3_to_euler_zyx_deg(local, zyx);
+  double cont[3];
+  if (js->continuous) {
+    if (first) memcpy(js->prev, zyx, sizeof zyx);
+    continuous_deg(zyx, js->prev, cont);
+  }
   char *p = out;
   double guard = 0.0;
   for (int c = 0; c < 3; c++) {
-    double v = unwrap_deg(zyx[c], js->prev + c, js->corr + c, first);
+    double v = js->continuous ? cont[c] : unwrap_deg(zyx[c], js->prev + c, js->corr + c, first);
     guard += v - v;
     p += kx_fmt_fixed(v, BVH_DECIMALS, p);
     *p++ = ' ';
@@ -271,8 +302,9 @@ bad:
 
 int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
                   kx_error *err) {
-  (void)opts; /* no options */
   const kx_skeleton *s = m->skel;
+  const int tpose = kx_options_choice(opts, "bvh_rest") == 1;
+  const int continuous = kx_options_choice(opts, "bvh_euler") == 1;
   if (!s || s->id != KX_SKEL_SOMA77 || !s->bvh_neutral_joints || !s->t_pose_global_offsets)
     return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: bvh is for SOMA skeletons only, not %s",
                    s ? s->name : "(none)");
@@ -291,9 +323,16 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
     kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
     goto done;
   }
-  for (int j = 0; j < J; j++) kx_mat3_from_f32(s->t_pose_global_offsets[j], js[j].s);
+  static const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  for (int j = 0; j < J; j++) {
+    if (tpose)
+      memcpy(js[j].s, identity, sizeof identity);
+    else
+      kx_mat3_from_f32(s->t_pose_global_offsets[j], js[j].s);
+    js[j].continuous = continuous;
+  }
   for (int j = 0; j < J; j++) js[j].sp = s->parents[j] < 0 ? NULL : js[s->parents[j]].s;
-  if (write_header(&o, m, order, err) < 0)
+  if (write_header(&o, m, tpose ? s->neutral_joints : s->bvh_neutral_joints, order, err) < 0)
     goto done;
   for (int t = 0; t < m->T; t++)
     if (write_frame(&o, m, t, order, js, err) < 0)

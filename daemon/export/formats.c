@@ -9,6 +9,9 @@
    KX_SKEL_BIT(KX_SKEL_SMPLX22))
 
 static const char *const g1_projections[] = {"kimodo", "exact", NULL};
+static const char *const bvh_rests[] = {"bones_seed", "standard_tpose", NULL};
+static const char *const bvh_eulers[] = {"wrapped", "continuous", NULL};
+static const char *const csv_quats[] = {"wxyz", "xyzw", NULL};
 
 static const kx_option_desc opt_compress = {
     "compress", KX_OPT_BOOL, 0, NULL, 0, "NPZ members deflated instead of stored"};
@@ -17,6 +20,18 @@ static const kx_option_desc opt_g1_projection = {
     "hinge angle from a 3-DoF local rotation: Kimodo's rule, or the exact twist"};
 static const kx_option_desc opt_csv_header = {
     "csv_header", KX_OPT_BOOL, 0, NULL, 0, "first line names the 36 columns"};
+static const kx_option_desc opt_csv_quat = {
+    "csv_quat", KX_OPT_CHOICE, 0, csv_quats, 0,
+    "root quaternion column order: Kimodo's w x y z, or x y z w (motion trackers)"};
+static const kx_option_desc opt_bvh_rest = {
+    "bvh_rest", KX_OPT_CHOICE, 0, bvh_rests, 0,
+    "rest pose: the BONES-SEED layout, or Kimodo's standard T-pose (--bvh_standard_tpose)"};
+static const kx_option_desc opt_bvh_euler = {
+    "bvh_euler", KX_OPT_CHOICE, 0, bvh_eulers, 0,
+    "Euler angles: Kimodo's (each channel unwrapped), or continuous (the equivalent Z-Y-X "
+    "triple nearest the frame before)"};
+static const kx_option_desc opt_glb_mesh = {
+    "glb_mesh", KX_OPT_BOOL, 1, NULL, 0, "a skinned solid per bone; false: the skeleton alone"};
 static const kx_option_desc opt_amass_z_up = {
     "amass_z_up", KX_OPT_BOOL, 1, NULL, 0, "AMASS arrays turned to z-up (as AMASS stores them)"};
 static const kx_option_desc opt_betas = {
@@ -24,18 +39,22 @@ static const kx_option_desc opt_betas = {
     "SMPL-X shape coefficients written to the AMASS file (default: the skeleton's 16)"};
 
 static const kx_option_desc *const npz_options[] = {&opt_compress, NULL};
-static const kx_option_desc *const csv_options[] = {&opt_g1_projection, &opt_csv_header, NULL};
+static const kx_option_desc *const bvh_options[] = {&opt_bvh_rest, &opt_bvh_euler, NULL};
+static const kx_option_desc *const csv_options[] = {&opt_g1_projection, &opt_csv_header,
+                                                    &opt_csv_quat, NULL};
+static const kx_option_desc *const glb_options[] = {&opt_glb_mesh, NULL};
 static const kx_option_desc *const amass_options[] = {&opt_compress, &opt_amass_z_up,
                                                       &opt_betas, NULL};
 
 static const kx_format_desc kx_formats[] = {
     /* name skeletons defaults export_fn single multi_prefix ext options */
     {"npz", ALL_SKELETONS, ALL_SKELETONS, kx_export_npz, ".npz", NULL, ".npz", npz_options},
-    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh", NULL},
+    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh", bvh_options},
     {"csv", KX_SKEL_BIT(KX_SKEL_G1SKEL34), KX_SKEL_BIT(KX_SKEL_G1SKEL34), kx_export_qpos_csv,
      ".csv", NULL, ".csv", csv_options},
     {"amass", KX_SKEL_BIT(KX_SKEL_SMPLX22), KX_SKEL_BIT(KX_SKEL_SMPLX22), kx_export_amass,
      "_amass.npz", "amass_", ".npz", amass_options},
+    {"glb", ALL_SKELETONS, 0, kx_export_glb, ".glb", NULL, ".glb", glb_options},
 };
 
 int kx_format_count(void) {

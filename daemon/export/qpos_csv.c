@@ -1,6 +1,7 @@
 /* G1 MuJoCo qpos CSV (Kimodo's MujocoQposConverter.to_qpos + save_csv), one row per frame:
- *   root position K·p_root, root quaternion w x y z of K·G_pelvis·Kᵀ, 29 hinge angles in the
- *   MJCF joint order (skeleton hinges table), K = kimodo_to_mujoco.
+ *   root position K·p_root, root quaternion w x y z of K·G_pelvis·Kᵀ (x y z w with csv_quat
+ *   "xyzw", as BeyondMimic and mjlab read it), 29 hinge angles in the MJCF joint order
+ *   (skeleton hinges table), K = kimodo_to_mujoco.
  *
  * Frames. Kimodo's G1 joint frames are MuJoCo's body frames in Kimodo axes: FK of
  * rest_pose_local_rots (= K^T Q K per body) gives MuJoCo's qpos = 0 pose, so a local rotation
@@ -138,9 +139,10 @@ static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_
   }
 }
 
-static int write_header(const kx_motion *m, kx_sink *sink, kx_error *err) {
-  static const char root[] = "root_x,root_y,root_z,root_qw,root_qx,root_qy,root_qz";
-  if (kx_sink_write(sink, root, sizeof root - 1, err) != 0)
+static int write_header(const kx_motion *m, int xyzw, kx_sink *sink, kx_error *err) {
+  const char *root = xyzw ? "root_x,root_y,root_z,root_qx,root_qy,root_qz,root_qw"
+                          : "root_x,root_y,root_z,root_qw,root_qx,root_qy,root_qz";
+  if (kx_sink_write(sink, root, strlen(root), err) != 0)
     return -1;
   for (int i = 0; i < KX_G1_HINGES; i++) {
     const char *name = m->skel->hinges[i].mujoco_joint;
@@ -153,10 +155,11 @@ static int write_header(const kx_motion *m, kx_sink *sink, kx_error *err) {
 int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink,
                        kx_error *err) {
   const int exact = kx_options_choice(o, "g1_projection") == 1;
+  const int xyzw = kx_options_choice(o, "csv_quat") == 1;
   const g1_prep *g1 = prepare(m, err);
   if (g1 == NULL)
     return -1;
-  if (kx_options_bool(o, "csv_header") && write_header(m, sink, err) != 0)
+  if (kx_options_bool(o, "csv_header") && write_header(m, xyzw, sink, err) != 0)
     return -1;
   /* rows go out in chunks: one sink call per ~16 KiB */
   char buf[16384];
@@ -164,6 +167,11 @@ int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink
   for (int t = 0; t < m->T; t++) {
     double row[KX_QPOS_COLUMNS];
     frame_row(m, t, g1->K, g1->hp, exact, row);
+    if (xyzw) { /* the trackers' order; the same values */
+      const double w = row[3];
+      memmove(row + 3, row + 4, 3 * sizeof(double));
+      row[6] = w;
+    }
     for (int c = 0; c < KX_QPOS_COLUMNS; c++) {
       len += kx_fmt_sig((double)(float)row[c], 9, buf + len);
       buf[len++] = c + 1 < KX_QPOS_COLUMNS ? ',' : '\n';
