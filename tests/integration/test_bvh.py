@@ -2,7 +2,10 @@
 samples, next to the Kimodo NPZ), read back by three.js's BVHLoader under node
 (tests/interop/bvh_threejs.mjs) and checked against the source motion; the text is also
 checked against the numpy reference writer tests/tools/kimodo_bvh_ref.py. `bvh` for G1 is
-refused with nothing written.
+refused with nothing written. The options: `"bvh_rest": "standard_tpose"` (offsets from the
+neutral joints, a T-pose rest, rotations as they are; the same motion in three.js) and
+`"bvh_euler": "continuous"` (the same rotations, no channel jumps by more than 180 degrees;
+on a Y sweep past 90 degrees it keeps the curve where Kimodo's angles flip).
 
 node and the npm package `three` are required (installed by `npm ci --prefix tests/interop`);
 without them the tests fail rather than skip."""
@@ -288,6 +291,168 @@ def test_g1_refused(d):
         log("%s -> %s: %s" % (formats, code, msg))
         check(not kxtest.tree_diff(before, kxtest.snapshot(d.root)),
               "the output root changed: %s", kxtest.tree_diff(before, kxtest.snapshot(d.root)))
+
+
+# ---- options ----------------------------------------------------------------------------
+
+def rest_positions(joints):
+    """Rest (frame-free) positions [n, 3] of the hierarchy's joints, from the OFFSETs."""
+    pos = np.zeros((len(joints), 3))
+    for k, j in enumerate(joints):
+        pos[k] = j["offset"] + (pos[j["parent"]] if j["parent"] >= 0 else 0.0)
+    return pos
+
+
+def fk_cm(joints, values):
+    """World positions [T, n, 3] (cm) of a parsed BVH, in double: position channels replace
+    the OFFSET (as Kimodo's readers take them)."""
+    rot = joint_rotations(joints, values)
+    T, n = values.shape[0], len(joints)
+    G, P = np.zeros((T, n, 3, 3)), np.zeros((T, n, 3))
+    for k, j in enumerate(joints):
+        p = j["parent"]
+        if "Xposition" in j["channels"]:
+            local_p = values[:, j["first"]:j["first"] + 3]
+        else:
+            local_p = np.broadcast_to(j["offset"], (T, 3))
+        if p < 0:
+            G[:, k], P[:, k] = rot[:, k], local_p
+        else:
+            G[:, k] = G[:, p] @ rot[:, k]
+            P[:, k] = P[:, p] + np.einsum("tab,tb->ta", G[:, p], local_p)
+    return P
+
+
+def max_jump(joints, values):
+    """(degrees, channel) of the largest change of a rotation channel between two frames."""
+    cols = [(j["first"] + i, "%s.%s" % (j["name"], c)) for j in joints
+            for i, c in enumerate(j["channels"]) if c.endswith("rotation")]
+    jumps = np.abs(np.diff(values[:, [c for c, _ in cols]], axis=0)).max(axis=0)
+    k = int(np.argmax(jumps))
+    return float(jumps[k]), cols[k][1]
+
+
+def arm_elevation_deg(joints):
+    """Largest angle to the horizontal plane of the upper and lower arm bones, at rest."""
+    pos = rest_positions(joints)
+    idx = {j["name"]: k for k, j in enumerate(joints)}
+    worst = 0.0
+    for side in ("Left", "Right"):
+        for a, b in (("Arm", "ForeArm"), ("ForeArm", "Hand")):
+            d = pos[idx[side + b]] - pos[idx[side + a]]
+            worst = max(worst, np.degrees(np.arcsin(abs(d[1]) / np.linalg.norm(d))))
+    return worst
+
+
+@R.test
+def test_standard_tpose(d):
+    """`"bvh_rest": "standard_tpose"` on every SOMA example: the default's hierarchy with
+    OFFSETs from the neutral joints, rest arms horizontal within 1 degree, channels the
+    motion's own local rotations, and three.js puts every joint where the default file does
+    (within 0.5 mm)"""
+    s77 = kimodo_ref.load_skeleton("somaskel77")
+    neutral, parents = s77["neutral_joints"], s77["parents"]
+    for name in soma_examples():
+        arrays = input_arrays(name)
+        stem = "tpose/" + name
+        for rest in ("bones_seed", "standard_tpose"):
+            check_ok(export(d, arrays, skeleton="somaskel30", output="%s_%s" % (stem, rest),
+                            formats=["bvh"], bvh_rest=rest), name + " " + rest)
+        a = parse_bvh(read(d, stem + "_bones_seed.bvh"))
+        b = parse_bvh(read(d, stem + "_standard_tpose.bvh"))
+        check_equal([ln.split()[0] for ln in b[4]], [ln.split()[0] for ln in a[4]],
+                    name + ": hierarchy lines")
+        check_equal([(j["name"], j["parent"], j["channels"]) for j in b[0]],
+                    [(j["name"], j["parent"], j["channels"]) for j in a[0]],
+                    name + ": joints and channels")
+        joints = b[0][1:]  # without the Root wrapper
+        names = [j["name"] for j in joints]
+        for k, j in enumerate(joints):
+            s = s77["joint_names"].index(j["name"])
+            want = [0.0, 100.0, 0.0] if parents[s] < 0 else (neutral[s] - neutral[parents[s]]) * 100
+            check(np.abs(j["offset"] - want).max() <= OFFSET_TOL_CM, "%s: %s OFFSET %s, want %s",
+                  name, j["name"], j["offset"], want)
+        elev, elev_seed = arm_elevation_deg(joints), arm_elevation_deg(a[0][1:])
+        check(elev <= 1.0, "%s: rest arms %.3f deg off horizontal", name, elev)
+        # the locals are rotations only within 1e-3: compare with the reference's own Z-Y-X
+        # angles of them, rebuilt, as compare_with_reference does
+        local = kimodo_ref.kimodo_npz_arrays(arrays, "somaskel30")["local_rot_mats"]
+        order = [s77["joint_names"].index(n) for n in names]
+        want = kimodo_bvh_ref.euler_zyx_deg_to_mat(
+            kimodo_bvh_ref.euler_zyx_deg(local[:, order].astype(np.float64)))
+        ang = angle_deg(joint_rotations(joints, b[3]), want)
+        check(ang.max() <= ROT_TOL_DEG, "%s: channels are %.4f deg off the local rotations",
+              name, ang.max())
+        _, pa = threejs_positions(d.path(stem + "_bones_seed.bvh"))
+        _, pb = threejs_positions(d.path(stem + "_standard_tpose.bvh"))
+        dmm = np.abs(pa - pb).max() * 10.0
+        check(dmm <= POS_TOL_MM, "%s: three.js joints %.4f mm from the default file's", name, dmm)
+        check_with_threejs(d.path(stem + "_standard_tpose.bvh"), expected_posed77(arrays), 30.0,
+                           name + " standard_tpose")
+        log("%s: rest arms %.3f deg off horizontal (bones_seed %.1f), channels %.1e deg off the "
+            "locals, three.js %.5f mm from the default" % (name, elev, elev_seed, ang.max(), dmm))
+
+
+@R.test
+def test_continuous_euler(d):
+    """`"bvh_euler": "continuous"` on every SOMA example, with both rest poses: no rotation
+    channel jumps by more than 180 degrees between frames, the rotations are the wrapped
+    file's, and so are the joint positions (within 0.01 mm)"""
+    for name in soma_examples():
+        arrays = input_arrays(name)
+        for rest in ("bones_seed", "standard_tpose"):
+            stem = "euler/%s_%s" % (name, rest)
+            for e in ("wrapped", "continuous"):
+                check_ok(export(d, arrays, skeleton="somaskel30", output=stem + "_" + e,
+                                formats=["bvh"], bvh_rest=rest, bvh_euler=e), stem + " " + e)
+            a = parse_bvh(read(d, stem + "_wrapped.bvh"))
+            b = parse_bvh(read(d, stem + "_continuous.bvh"))
+            check_equal(b[4], a[4], stem + ": hierarchy")
+            jump, where = max_jump(b[0], b[3])
+            check(jump <= 180.0, "%s: %s jumps by %.3f deg", stem, where, jump)
+            ang = angle_deg(joint_rotations(b[0], b[3]), joint_rotations(a[0], a[3]))
+            check(ang.max() <= 1e-3, "%s: rotations differ from the wrapped file by %.2g deg",
+                  stem, ang.max())
+            dmm = np.abs(fk_cm(b[0], b[3]) - fk_cm(a[0], a[3])).max() * 10.0
+            check(dmm <= 0.01, "%s: joints %.4f mm from the wrapped file's", stem, dmm)
+            changed = int(np.any(np.abs(b[3] - a[3]) > 1e-3, axis=1).sum())
+            log("%s: largest jump %.2f deg (%s; wrapped %.2f deg), %d of %d frames have other "
+                "values, joints within %.1e mm" % (stem, jump, where, max_jump(a[0], a[3])[0],
+                                                   changed, b[1], dmm))
+    check_with_threejs(d.path("euler/%s_bones_seed_continuous.bvh" % name),
+                       expected_posed77(arrays), 30.0, name + " continuous")
+
+
+@R.test
+def test_continuous_through_gimbal(d):
+    """a joint turning about its own Y axis from 0 to 177 degrees (standard T-pose, so the
+    channels are its local rotation): Kimodo's angles flip Z and X by 180 where Y passes 90,
+    continuous ones keep Z and X still and carry Y on past 90"""
+    T, J, joint = 60, 77, kimodo_ref.load_skeleton("somaskel77")["joint_names"].index("Spine1")
+    theta = np.radians(np.linspace(0.0, 177.0, T))
+    local = np.broadcast_to(np.eye(3), (T, J, 3, 3)).copy()
+    c, s = np.cos(theta), np.sin(theta)
+    local[:, joint] = np.stack([np.stack([c, 0 * c, s], -1), np.stack([0 * c, 1 + 0 * c, 0 * c], -1),
+                                np.stack([-s, 0 * c, c], -1)], -2)
+    arrays = {"local_rot_mats": local.astype(np.float32),
+              "root_positions": np.tile(np.float32([0.0, 0.9, 0.0]), (T, 1))}
+    got = {}
+    for e in ("wrapped", "continuous"):
+        check_ok(export(d, arrays, skeleton="somaskel77", output="gimbal/" + e, formats=["bvh"],
+                        bvh_rest="standard_tpose", bvh_euler=e), e)
+        joints, _, _, values, _ = parse_bvh(read(d, "gimbal/%s.bvh" % e))
+        k = [j["name"] for j in joints].index("Spine1")
+        got[e] = values[:, joints[k]["first"]:joints[k]["first"] + 3]  # Z Y X
+    step = 177.0 / (T - 1)
+    wz = np.abs(np.diff(got["wrapped"][:, 0])).max()
+    check(wz >= 179.0, "wrapped: Z never flips (largest step %.3f deg); the case tests nothing", wz)
+    cont = got["continuous"]
+    check(np.abs(cont[:, [0, 2]]).max() <= 1e-3, "continuous: Z/X move (%.4f deg)",
+          np.abs(cont[:, [0, 2]]).max())
+    check(np.abs(cont[:, 1] - np.degrees(theta)).max() <= 1e-3,
+          "continuous: Y is not the sweep (%.4f deg off)", np.abs(cont[:, 1] - np.degrees(theta)).max())
+    log("Y sweep 0..177 deg in %.1f deg steps: wrapped Z jumps %.1f deg, continuous Y ends at %.2f"
+        % (step, wz, cont[-1, 1]))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """G1 MuJoCo qpos CSVs written by a live daemon: paths for one and several samples, written by
 default for g1skel34 next to the NPZ, values against the numpy reference of Kimodo's rule
 (tests/tools/kimodo_g1_ref.py) on every frame, `csv_header`, `"g1_projection": "exact"`,
-refusal for other skeletons with nothing written; then the daemon's CSVs are replayed in
+`"csv_quat": "xyzw"` (the default file with the quaternion columns reordered, replayed in
+MuJoCo after reordering back), refusal for other skeletons with nothing written; then the daemon's CSVs are replayed in
 MuJoCo by tests/interop/mujoco_replay.c ($KX_BIN/mujoco_replay), which must exist: without
 MuJoCo this test fails, it does not skip."""
 import os
@@ -182,6 +183,55 @@ def test_bad_projection(d):
     check_equal(code, "bad_request", "error code")
     check("g1_projection" in (msg or ""), "message does not name the field: %r", msg)
     check(not os.path.exists(d.path("bad")), "something was written")
+
+XYZW = list(range(3)) + [4, 5, 6, 3] + list(range(7, 36))  # default columns in xyzw order
+WXYZ = list(range(3)) + [6, 3, 4, 5] + list(range(7, 36))  # and back
+
+
+def csv_fields(path):
+    with open(path, encoding="ascii") as f:
+        return [ln.split(",") for ln in f.read().splitlines()]
+
+
+@R.test
+def test_csv_quat_xyzw(d):
+    """`"csv_quat": "xyzw"` is the default file with root_qw moved after root_qz (values
+    and header), both rules; a bad value is bad_request naming csv_quat; and the xyzw files,
+    reordered back, pass the MuJoCo replay"""
+    check(os.access(REPLAY, os.X_OK),
+          "%s is missing: MuJoCo (libmujoco-dev) was not found when configuring", REPLAY)
+    args = [REPLAY, "--model", MJCF]
+    for i, name in enumerate(g1_examples()):
+        arrays = input_arrays(name)
+        back = []
+        for rule in ("kimodo", "exact"):
+            stem = "quat/%s_%s" % (name, rule)
+            for q in ("wxyz", "xyzw"):
+                r = export(d, arrays, output="%s_%s" % (stem, q), formats=["csv"],
+                           g1_projection=rule, csv_quat=q, csv_header=(i % 2 == 0))
+                check_ok(r, "%s %s %s" % (name, rule, q))
+            a, b = csv_fields(d.path(stem + "_wxyz.csv")), csv_fields(d.path(stem + "_xyzw.csv"))
+            check_equal(len(b), len(a), stem + ": lines")
+            for k, (ra, rb) in enumerate(zip(a, b)):
+                check(rb == [ra[c] for c in XYZW], "%s line %d: %r is not %r reordered", stem,
+                      k + 1, rb[:8], ra[:8])
+            if i % 2 == 0:
+                check_equal(b[0][3:7], ["root_qx", "root_qy", "root_qz", "root_qw"],
+                            stem + " header")
+            with open(d.path(stem + "_back.csv"), "w", encoding="ascii") as f:
+                f.write("".join(",".join(row[c] for c in WXYZ) + "\n" for row in b))
+            back.append(d.path(stem + "_back.csv"))
+        log("%s: xyzw = default reordered, both rules" % name)
+        args += ["--clip", name, kxtest.example_path(name)] + back
+    p = subprocess.run(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=600)
+    out = p.stdout.decode(errors="replace")
+    for ln in out.splitlines()[-12:]:
+        log(ln)
+    check(p.returncode == 0, "mujoco_replay on the xyzw files reordered back exited %d: %s",
+          p.returncode, p.stderr.decode(errors="replace")[-400:])
+    r = export(d, input_arrays(g1_examples()[0], 5), output="quat/bad", csv_quat="wxzy")
+    code, msg = kxtest.reply_error(r)
+    check(code == "bad_request" and "csv_quat" in msg, "csv_quat wxzy: %s %s", code, msg)
 
 
 @R.test
