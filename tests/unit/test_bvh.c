@@ -364,11 +364,11 @@ static void motion_from_example(const char *name, int stride, kx_motion *m) {
   kx_npz_free(&z);
 }
 
-static char *export_text(const kx_motion *m, size_t *len) {
+static char *export_text_opts(const kx_motion *m, const kx_option_set *o, size_t *len) {
   kx_mem_sink ms;
   kx_mem_sink_init(&ms);
   kx_error err = {0};
-  if (kx_export_bvh(m, NULL, &ms.base, &err) < 0)
+  if (kx_export_bvh(m, o, &ms.base, &err) < 0)
     fail_msg("kx_export_bvh: %s: %s", kx_code_name(err.code), err.message);
   assert_int_equal(ms.base.bytes, ms.len);
   char *s = malloc(ms.len + 1);
@@ -380,6 +380,8 @@ static char *export_text(const kx_motion *m, size_t *len) {
   kx_mem_sink_release(&ms);
   return s;
 }
+
+static char *export_text(const kx_motion *m, size_t *len) { return export_text_opts(m, NULL, len); }
 
 /* ---------------------------------------------------------------- against the reference */
 
@@ -547,8 +549,10 @@ static void test_examples_fk(void **state) {
 /* ---------------------------------------------------------------- synthetic motions */
 
 /* A somaskel77 motion (local rotations given) whose BVH-space local rotations L'[t][j] are
- * `want` (row-major 3x3, double): L = S[p] L' S[j]ᵀ (Hips: G = L' S[0]ᵀ). */
-static void motion_from_bvh_locals(int T, const double *want, double fps, kx_motion *m) {
+ * `want` (row-major 3x3, double): L = S[p] L' S[j]ᵀ (Hips: G = L' S[0]ᵀ); with bvh_space 0
+ * the locals are `want` themselves. */
+static void motion_from_locals(int T, const double *want, double fps, int bvh_space,
+                               kx_motion *m) {
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SOMA77);
   int J = 77;
   size_t rot_n = (size_t)T * J * 9 * 4, root_n = (size_t)T * 3 * 4;
@@ -564,7 +568,9 @@ static void motion_from_bvh_locals(int T, const double *want, double fps, kx_mot
       double sj[9], sp[9], tmp[9], l[9];
       kx_mat3_from_f32(s->t_pose_global_offsets[j], sj);
       kx_mat3_mul_nt(lp, sj, tmp); /* L' S[j]ᵀ */
-      if (s->parents[j] < 0) {
+      if (!bvh_space) {
+        memcpy(l, lp, sizeof l);
+      } else if (s->parents[j] < 0) {
         memcpy(l, tmp, sizeof l);
       } else {
         kx_mat3_from_f32(s->t_pose_global_offsets[s->parents[j]], sp);
@@ -589,6 +595,10 @@ static void motion_from_bvh_locals(int T, const double *want, double fps, kx_mot
     fail_msg("motion: %s", err.message);
   free(req);
   free(payload);
+}
+
+static void motion_from_bvh_locals(int T, const double *want, double fps, kx_motion *m) {
+  motion_from_locals(T, want, fps, 1, m);
 }
 
 /* Every joint passes through Y = ±90° (and just beside it) with arbitrary Z and X: the
@@ -667,6 +677,62 @@ static void test_channels_unwrapped(void **state) {
   }
   free(d.values);
   free(text);
+  free(want);
+  kx_motion_free(&m);
+}
+
+
+/* bvh_rest standard_tpose: OFFSETs from the neutral joints (cm), channels the local
+ * rotations as they are; with bvh_euler continuous a Y sweep through 90° keeps Z and X at 0
+ * (the wrapped angles flip them by 180°), and every frame rebuilds the same rotation. */
+static void test_tpose_continuous(void **state) {
+  (void)state;
+  int T = 45, J = 77;
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SOMA77);
+  const int spine = kx_skeleton_joint(s, "Spine1");
+  double *want = calloc((size_t)T * J * 9, sizeof(double));
+  assert_non_null(want);
+  for (int t = 0; t < T; t++)
+    for (int j = 0; j < J; j++) {
+      double zyx[3] = {0.0, j == spine ? 4.0 * t : 0.0, 0.0};
+      kx_euler_zyx_deg_to_mat3(zyx, want + ((size_t)t * J + j) * 9);
+    }
+  kx_motion m;
+  motion_from_locals(T, want, 30.0, 0, &m);
+  kx_option_set o;
+  kx_options_init(&o);
+  kx_options_set_choice(&o, "bvh_rest", "standard_tpose", NULL);
+  for (int cont = 0; cont < 2; cont++) {
+    if (cont) kx_options_set_choice(&o, "bvh_euler", "continuous", NULL);
+    char *text = export_text_opts(&m, &o, NULL);
+    bvh_doc d;
+    bvh_parse(text, &d);
+    for (int j = 1; j < J; j++) {
+      int i = bvh_find(&d, s->joint_names[j]);
+      for (int k = 0; k < 3; k++) {
+        double off = (s->neutral_joints[j][k] - s->neutral_joints[s->parents[j]][k]) * 100.0;
+        if (fabs(d.offset[i][k] - off) > 1e-6)
+          fail_msg("%s OFFSET[%d] %.6f, want %.6f", s->joint_names[j], k, d.offset[i][k], off);
+      }
+    }
+    const int i = bvh_find(&d, "Spine1");
+    double zmax = 0;
+    for (int t = 0; t < T; t++) {
+      const double *v = d.values + (size_t)t * d.per_frame + d.first_value[i];
+      double r[9];
+      bvh_local_rot(&d, i, t, r);
+      double deg = kx_mat3_angle_between(r, want + ((size_t)t * J + spine) * 9) * 180 / M_PI;
+      if (deg > 0.01)
+        fail_msg("%s frame %d: %g %g %g is %.4f deg off", cont ? "continuous" : "wrapped", t,
+                 v[0], v[1], v[2], deg);
+      zmax = fmax(zmax, fabs(v[0]));
+      if (cont && (fabs(v[0]) > 1e-4 || fabs(v[1] - 4.0 * t) > 1e-4 || fabs(v[2]) > 1e-4))
+        fail_msg("continuous frame %d: %g %g %g, want 0 %g 0", t, v[0], v[1], v[2], 4.0 * t);
+    }
+    if (!cont) assert_true(zmax > 179.0); /* Kimodo's angles do flip here */
+    free(d.values);
+    free(text);
+  }
   free(want);
   kx_motion_free(&m);
 }
@@ -780,6 +846,7 @@ int main(void) {
       cmocka_unit_test(test_examples_fk),
       cmocka_unit_test(test_gimbal_lock_round_trip),
       cmocka_unit_test(test_channels_unwrapped),
+      cmocka_unit_test(test_tpose_continuous),
       cmocka_unit_test(test_not_soma),
       cmocka_unit_test(test_non_finite_guard),
       cmocka_unit_test(test_sink_error),

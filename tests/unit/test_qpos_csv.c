@@ -344,6 +344,38 @@ static void check_fmt(float v) {
   check_vs_printf((double)v, 9);
 }
 
+
+/* csv_quat "xyzw": the same rows with root_qw after root_qz, and the header to match. */
+static void test_quat_xyzw(void **state) {
+  (void)state;
+  kx_motion m;
+  load_clip(clips[1], &m);
+  kx_options_set_bool(&opts, "csv_header", 1, NULL);
+  char *def = export_text(&m, NULL);
+  kx_options_set_choice(&opts, "csv_quat", "xyzw", NULL);
+  char *xyzw = export_text(&m, NULL);
+  kx_options_init(&opts);
+  table a = parse_csv(def), b = parse_csv(xyzw);
+  assert_int_equal(b.rows, a.rows);
+  assert_non_null(strstr(b.header, "root_z,root_qx,root_qy,root_qz,root_qw,left_hip_pitch"));
+  assert_string_equal(strchr(strstr(b.header, "root_qw"), ','),
+                      strchr(strstr(a.header, "root_qz"), ','));
+  static const int from[NCOL - 29] = {0, 1, 2, 4, 5, 6, 3};
+  for (int t = 0; t < a.rows; t++)
+    for (int c = 0; c < NCOL; c++) {
+      double want = c < 7 ? a.v[t][from[c]] : a.v[t][c];
+      if (b.v[t][c] != want) fail_msg("row %d col %d: %.9g, want %.9g", t, c, b.v[t][c], want);
+    }
+  kx_error err = {0};
+  assert_int_equal(kx_options_set_choice(&opts, "csv_quat", "wzyx", &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_non_null(strstr(err.message, "csv_quat"));
+  table_free(&a);
+  table_free(&b);
+  free(def);
+  free(xyzw);
+  kx_motion_free(&m);
+}
 static void test_float_format(void **state) {
   (void)state;
   char buf[KX_FMT_SIG_MAX];
@@ -657,7 +689,7 @@ int main(void) {
       cmocka_unit_test(test_header),               cmocka_unit_test(test_float_format),
       cmocka_unit_test(test_sig_digits_match_printf),
       cmocka_unit_test(test_reachable_pose),       cmocka_unit_test(test_exact_half_turn),       cmocka_unit_test(test_root_quaternion_sign),
-      cmocka_unit_test(test_other_skeleton_refused),
+      cmocka_unit_test(test_other_skeleton_refused), cmocka_unit_test(test_quat_xyzw),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
