@@ -23,7 +23,7 @@ typedef struct fmt_case {
 } fmt_case;
 
 static const fmt_case kxb_cases[] = {
-    {"npz", "npz", 0}, {"npz_c", "npz", 1}, {"bvh", "bvh", 0},
+    {"npz", "npz", 0}, {"npz_c", "npz", 1}, {"bvh", "bvh", 0}, {"glb", "glb", 0},
     {"csv", "csv", 0}, {"amass", "amass", 0},
 };
 
@@ -81,7 +81,7 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   }
   char path[1024], keep[1024];
   snprintf(keep, sizeof keep, "%s/keep_%s_%s.%s", out_dir, c->name, fc->label,
-           strcmp(fc->format, "csv") == 0 ? "csv" : strcmp(fc->format, "bvh") == 0 ? "bvh" : "npz");
+           strcmp(fc->format, "amass") == 0 ? "npz" : fc->format);
   if (export_to_file(fd, m, &opts, keep, err) < 0) goto done; /* also warms the caches */
   for (int w = 0; w < 2; w++) {
     snprintf(path, sizeof path, "%s/warm_%d", out_dir, w);
