@@ -11,9 +11,8 @@
  *   - one animation: per joint a rotation sampler (local rotations, x y z w, each key's sign
  *     chosen next to the key before so naive interpolation takes the short way), a
  *     translation sampler on the root (root_positions), key times t / fps, LINEAR.
- * The JSON document is built with cJSON; the binary chunk holds one bufferView per kind of
+ * The JSON document is built with kx_jsondoc (cJSON); the binary chunk holds one bufferView per kind of
  * data, each 4-byte aligned. */
-#include <cjson/cJSON.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -22,6 +21,7 @@
 
 #include "formats.h"
 #include "glb_mesh.h"
+#include "kx_jsondoc.h"
 #include "rotation.h"
 
 #ifndef KX_ENGINE_VERSION
@@ -40,34 +40,20 @@ _Static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "glb.c writes host flo
 #define GL_ELEMENT_ARRAY_BUFFER 34963
 
 typedef struct glb_doc {
-  cJSON *root, *views, *accessors;
-  int oom;          /* a cJSON allocation failed somewhere */
+  kx_jdoc *doc;
+  kx_jval *root, *views, *accessors;
   uint8_t *bin;     /* the BIN chunk's bytes, sized up front */
   size_t len, cap;
 } glb_doc;
 
-/* cJSON helpers that remember a failed allocation instead of dropping the item. */
-static cJSON *add(glb_doc *d, cJSON *parent, const char *key, cJSON *item) {
-  if (item == NULL || parent == NULL) {
-    cJSON_Delete(item);
-    d->oom = 1;
-    return NULL;
-  }
-  if (!(key ? cJSON_AddItemToObject(parent, key, item) : cJSON_AddItemToArray(parent, item))) {
-    cJSON_Delete(item);
-    d->oom = 1;
-    return NULL;
-  }
-  return item;
-}
-static cJSON *obj(glb_doc *d, cJSON *p, const char *k) { return add(d, p, k, cJSON_CreateObject()); }
-static cJSON *arr(glb_doc *d, cJSON *p, const char *k) { return add(d, p, k, cJSON_CreateArray()); }
-static void num(glb_doc *d, cJSON *p, const char *k, double v) { add(d, p, k, cJSON_CreateNumber(v)); }
-static void str(glb_doc *d, cJSON *p, const char *k, const char *v) { add(d, p, k, cJSON_CreateString(v)); }
+static kx_jval *obj(glb_doc *d, kx_jval *p, const char *k) { return kx_jdoc_object(d->doc, p, k); }
+static kx_jval *arr(glb_doc *d, kx_jval *p, const char *k) { return kx_jdoc_array(d->doc, p, k); }
+static void num(glb_doc *d, kx_jval *p, const char *k, double v) { kx_jdoc_number(d->doc, p, k, v); }
+static void str(glb_doc *d, kx_jval *p, const char *k, const char *v) { kx_jdoc_string(d->doc, p, k, v); }
 
-static void floats(glb_doc *d, cJSON *p, const char *k, const float *v, int n) {
-  cJSON *a = arr(d, p, k);
-  for (int i = 0; i < n; i++) add(d, a, NULL, cJSON_CreateNumber((double)v[i]));
+static void floats(glb_doc *d, kx_jval *p, const char *k, const float *v, int n) {
+  kx_jval *a = arr(d, p, k);
+  for (int i = 0; i < n; i++) num(d, a, NULL, (double)v[i]);
 }
 
 static size_t pad4(size_t n) { return (n + 3u) & ~(size_t)3u; }
@@ -77,20 +63,20 @@ static size_t pad4(size_t n) { return (n + 3u) & ~(size_t)3u; }
 static int view(glb_doc *d, size_t n, int target, void **at) {
   if (d->len + pad4(n) > d->cap) abort(); /* bin_size() and this file disagree */
   *at = d->bin + d->len;
-  cJSON *v = obj(d, d->views, NULL);
+  kx_jval *v = obj(d, d->views, NULL);
   num(d, v, "buffer", 0);
   num(d, v, "byteOffset", (double)d->len);
   num(d, v, "byteLength", (double)n);
   if (target) num(d, v, "target", target);
   memset(d->bin + d->len + n, 0, pad4(n) - n);
   d->len += pad4(n);
-  return cJSON_GetArraySize(d->views) - 1;
+  return kx_jdoc_size(d->views) - 1;
 }
 
 /* An accessor on view v; min/max (ncomp values each) when given. Returns its index. */
 static int accessor(glb_doc *d, int v, size_t byte_offset, int component, int count,
                     const char *type, const float *min, const float *max, int ncomp) {
-  cJSON *a = obj(d, d->accessors, NULL);
+  kx_jval *a = obj(d, d->accessors, NULL);
   num(d, a, "bufferView", v);
   if (byte_offset) num(d, a, "byteOffset", (double)byte_offset);
   num(d, a, "componentType", component);
@@ -100,7 +86,7 @@ static int accessor(glb_doc *d, int v, size_t byte_offset, int component, int co
     floats(d, a, "min", min, ncomp);
     floats(d, a, "max", max, ncomp);
   }
-  return cJSON_GetArraySize(d->accessors) - 1;
+  return kx_jdoc_size(d->accessors) - 1;
 }
 
 /* Bytes of the BIN chunk for this motion, or 0 when over GLB's 32-bit lengths. */
@@ -112,20 +98,20 @@ static size_t bin_size(const kx_motion *m, const kx_glb_mesh *mesh) {
   return n > UINT32_MAX - (1u << 20) ? 0 : (size_t)n;
 }
 
-static void add_nodes(glb_doc *d, cJSON *nodes, const kx_skeleton *s) {
+static void add_nodes(glb_doc *d, kx_jval *nodes, const kx_skeleton *s) {
   for (int j = 0; j < s->num_joints; j++) {
-    cJSON *n = obj(d, nodes, NULL);
+    kx_jval *n = obj(d, nodes, NULL);
     str(d, n, "name", s->joint_names[j]);
     const int p = s->parents[j];
     float t[3];
     for (int k = 0; k < 3; k++)
       t[k] = (float)(s->neutral_joints[j][k] - (p < 0 ? 0.0 : s->neutral_joints[p][k]));
     floats(d, n, "translation", t, 3);
-    cJSON *children = NULL;
+    kx_jval *children = NULL;
     for (int c = j + 1; c < s->num_joints; c++)
       if (s->parents[c] == j) {
         if (!children) children = arr(d, n, "children");
-        add(d, children, NULL, cJSON_CreateNumber(c));
+        num(d, children, NULL, c);
       }
   }
 }
@@ -140,15 +126,15 @@ static void add_skin(glb_doc *d, const kx_skeleton *s) {
     M[0] = M[5] = M[10] = M[15] = 1.0f;
     for (int k = 0; k < 3; k++) M[12 + k] = (float)-s->neutral_joints[j][k];
   }
-  cJSON *skin = obj(d, arr(d, d->root, "skins"), NULL);
+  kx_jval *skin = obj(d, arr(d, d->root, "skins"), NULL);
   str(d, skin, "name", s->name);
   num(d, skin, "inverseBindMatrices", accessor(d, v, 0, GL_FLOAT, J, "MAT4", NULL, NULL, 0));
   num(d, skin, "skeleton", 0);
-  cJSON *joints = arr(d, skin, "joints");
-  for (int j = 0; j < J; j++) add(d, joints, NULL, cJSON_CreateNumber(j));
+  kx_jval *joints = arr(d, skin, "joints");
+  for (int j = 0; j < J; j++) num(d, joints, NULL, j);
 }
 
-static void add_mesh(glb_doc *d, cJSON *nodes, const kx_glb_mesh *mesh) {
+static void add_mesh(glb_doc *d, kx_jval *nodes, const kx_glb_mesh *mesh) {
   const size_t nv = (size_t)mesh->n_verts;
   void *at;
   int vp = view(d, nv * 12, GL_ARRAY_BUFFER, &at);
@@ -159,8 +145,8 @@ static void add_mesh(glb_doc *d, cJSON *nodes, const kx_glb_mesh *mesh) {
   memcpy(at, mesh->weights, nv * 16);
   int vi = view(d, (size_t)mesh->n_tris * 6, GL_ELEMENT_ARRAY_BUFFER, &at);
   memcpy(at, mesh->indices, (size_t)mesh->n_tris * 6);
-  cJSON *prim = obj(d, arr(d, obj(d, arr(d, d->root, "meshes"), NULL), "primitives"), NULL);
-  cJSON *attr = obj(d, prim, "attributes");
+  kx_jval *prim = obj(d, arr(d, obj(d, arr(d, d->root, "meshes"), NULL), "primitives"), NULL);
+  kx_jval *attr = obj(d, prim, "attributes");
   num(d, attr, "POSITION",
       accessor(d, vp, 0, GL_FLOAT, mesh->n_verts, "VEC3", mesh->min, mesh->max, 3));
   num(d, attr, "JOINTS_0",
@@ -168,21 +154,21 @@ static void add_mesh(glb_doc *d, cJSON *nodes, const kx_glb_mesh *mesh) {
   num(d, attr, "WEIGHTS_0", accessor(d, vw, 0, GL_FLOAT, mesh->n_verts, "VEC4", NULL, NULL, 0));
   num(d, prim, "indices",
       accessor(d, vi, 0, GL_UNSIGNED_SHORT, mesh->n_tris * 3, "SCALAR", NULL, NULL, 0));
-  cJSON *body = obj(d, nodes, NULL);
+  kx_jval *body = obj(d, nodes, NULL);
   str(d, body, "name", "body");
   num(d, body, "mesh", 0);
   num(d, body, "skin", 0);
 }
 
-static void channel(glb_doc *d, cJSON *samplers, cJSON *channels, int input, int output,
+static void channel(glb_doc *d, kx_jval *samplers, kx_jval *channels, int input, int output,
                     int node, const char *path) {
-  cJSON *s = obj(d, samplers, NULL);
+  kx_jval *s = obj(d, samplers, NULL);
   num(d, s, "input", input);
   num(d, s, "output", output);
   str(d, s, "interpolation", "LINEAR");
-  cJSON *c = obj(d, channels, NULL);
-  num(d, c, "sampler", cJSON_GetArraySize(samplers) - 1);
-  cJSON *t = obj(d, c, "target");
+  kx_jval *c = obj(d, channels, NULL);
+  num(d, c, "sampler", kx_jdoc_size(samplers) - 1);
+  kx_jval *t = obj(d, c, "target");
   num(d, t, "node", node);
   str(d, t, "path", path);
 }
@@ -220,9 +206,9 @@ static int add_animation(glb_doc *d, const kx_motion *m, kx_error *err) {
   float *pos;
   int vp = view(d, (size_t)T * 12, 0, (void **)&pos);
   memcpy(pos, m->root_positions, (size_t)T * 12);
-  cJSON *anim = obj(d, arr(d, d->root, "animations"), NULL);
+  kx_jval *anim = obj(d, arr(d, d->root, "animations"), NULL);
   str(d, anim, "name", "motion");
-  cJSON *samplers = arr(d, anim, "samplers"), *channels = arr(d, anim, "channels");
+  kx_jval *samplers = arr(d, anim, "samplers"), *channels = arr(d, anim, "channels");
   for (int j = 0; j < J; j++)
     channel(d, samplers, channels, at,
             accessor(d, vr, (size_t)j * T * 16, GL_FLOAT, T, "VEC4", NULL, NULL, 0), j,
@@ -264,7 +250,8 @@ int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
   }
   int rc = -1;
   char *json = NULL;
-  glb_doc d = {.root = cJSON_CreateObject()};
+  glb_doc d = {.doc = kx_jdoc_new()};
+  d.root = d.doc ? kx_jdoc_root(d.doc) : NULL;
   d.cap = bin_size(m, mp);
   if (d.cap == 0) {
     kx_fail(err, KX_E_TOO_LARGE, "glb: %d frames of %d joints exceed GLB's 4 GiB limit", m->T,
@@ -274,35 +261,35 @@ int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
   d.bin = malloc(d.cap);
   if (!d.root || !d.bin) goto oom;
 
-  cJSON *asset = obj(&d, d.root, "asset");
+  kx_jval *asset = obj(&d, d.root, "asset");
   str(&d, asset, "version", "2.0");
   str(&d, asset, "generator", "kimodo-exportd " KX_ENGINE_VERSION);
-  cJSON *extras = obj(&d, asset, "extras");
+  kx_jval *extras = obj(&d, asset, "extras");
   str(&d, extras, "skeleton", s->name);
   num(&d, extras, "fps", m->fps);
   num(&d, d.root, "scene", 0);
-  cJSON *scene = obj(&d, arr(&d, d.root, "scenes"), NULL);
-  cJSON *scene_nodes = arr(&d, scene, "nodes");
-  add(&d, scene_nodes, NULL, cJSON_CreateNumber(0));
-  cJSON *nodes = arr(&d, d.root, "nodes");
+  kx_jval *scene = obj(&d, arr(&d, d.root, "scenes"), NULL);
+  kx_jval *scene_nodes = arr(&d, scene, "nodes");
+  num(&d, scene_nodes, NULL, 0);
+  kx_jval *nodes = arr(&d, d.root, "nodes");
   d.views = arr(&d, d.root, "bufferViews");
   d.accessors = arr(&d, d.root, "accessors");
   add_nodes(&d, nodes, s);
   add_skin(&d, s);
   if (mp) {
     add_mesh(&d, nodes, mp);
-    add(&d, scene_nodes, NULL, cJSON_CreateNumber(s->num_joints));
+    num(&d, scene_nodes, NULL, s->num_joints);
   }
   if (add_animation(&d, m, err) < 0) goto out;
   num(&d, obj(&d, arr(&d, d.root, "buffers"), NULL), "byteLength", (double)d.len);
-  if (d.oom || !(json = cJSON_PrintUnformatted(d.root))) goto oom;
+  if (!(json = kx_jdoc_print(d.doc))) goto oom;
   rc = write_glb(sink, json, &d, err);
   goto out;
 oom:
   kx_fail(err, KX_E_INTERNAL, "glb: out of memory");
 out:
-  free(json);
-  cJSON_Delete(d.root);
+  kx_jdoc_free_text(json);
+  kx_jdoc_free(d.doc);
   free(d.bin);
   if (mp) kx_glb_mesh_free(mp);
   return rc;
