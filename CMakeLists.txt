@@ -40,6 +40,7 @@ pkg_check_modules(LIBUV REQUIRED IMPORTED_TARGET libuv)
 pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
+pkg_check_modules(LAPACKE REQUIRED IMPORTED_TARGET lapacke) # banded solve of the root smoother
 find_package(Threads REQUIRED)
 
 # The layers, each depending only on those above it:
@@ -63,7 +64,7 @@ foreach(d ${KX_ENGINE_DIRS})
 endforeach()
 add_library(kxcore STATIC ${KX_ENGINE_SRC})
 target_include_directories(kxcore PUBLIC ${KX_ENGINE_INC})
-target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB Threads::Threads m)
+target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::LAPACKE Threads::Threads m)
 
 file(GLOB KX_PROTO_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/*.c)
 add_library(kxproto STATIC ${KX_PROTO_SRC})

@@ -62,6 +62,12 @@ int kx_export_amass(const kx_motion *m, const kx_option_set *o, kx_sink *sink, k
 
   int given_betas = 0;
   const float *given = kx_options_floats(o, "betas", &given_betas);
+  for (int i = 0; !given && i < m->n_extras; i++) /* an imported AMASS file's own betas */
+    if (strcmp(m->extras[i].name, "betas") == 0 && m->extras[i].ndim == 1 &&
+        m->extras[i].dtype == KX_DT_F4) {
+      given = m->extras[i].data;
+      given_betas = (int)m->extras[i].shape[0];
+    }
   const float *betas = given ? given : s->betas16;
   const uint64_t n_betas = given ? (uint64_t)given_betas : 16;
   const int64_t num_betas = (int64_t)n_betas;

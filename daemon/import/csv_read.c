@@ -1,0 +1,170 @@
+/* G1 MuJoCo qpos CSV → motion on g1skel34, as Kimodo's MujocoQposConverter.
+ * qpos_to_motion_dict rebuilds it: 36 columns (root position, root quaternion, the 29 hinge
+ * angles in MJCF order), with or without a header row; no frame rate in the file (30 Hz
+ * unless source_fps says otherwise).
+ *   root_positions = Kᵀ p; root local rotation Kᵀ R(q) K;
+ *   hinge joint j: L = Fᵀ · R(θ, F·a_k), F = (Kᵀ Q K)ᵀ of its body, a_k its axis in Kimodo
+ *   axes; every other joint the identity (Kimodo's template). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "import.h"
+#include "qpos_csv.h"
+#include "rotation.h"
+
+#define HINGES (KX_QPOS_COLUMNS - 7)
+
+typedef struct hinge_inv {
+  int joint;
+  double Ft[9]; /* Fᵀ = Kᵀ Q K */
+  double axis[3]; /* F·a_k */
+} hinge_inv;
+
+static void prepare(const kx_skeleton *s, double K[9], hinge_inv *h) {
+  for (int r = 0; r < 3; r++)
+    for (int c = 0; c < 3; c++) K[r * 3 + c] = s->kimodo_to_mujoco[r][c];
+  for (int i = 0; i < HINGES; i++) {
+    const kx_g1_hinge *g = &s->hinges[i];
+    double Q[9], KtQ[9], F[9], ak[3];
+    kx_quat_to_mat3(g->body_quat_wxyz, Q);
+    kx_mat3_mul_tn(K, Q, KtQ);
+    kx_mat3_mul(KtQ, K, h[i].Ft);
+    kx_mat3_transpose(h[i].Ft, F);
+    double Kt[9];
+    kx_mat3_transpose(K, Kt);
+    kx_mat3_vec(Kt, g->axis_mujoco, ak);
+    double n = sqrt(ak[0] * ak[0] + ak[1] * ak[1] + ak[2] * ak[2]);
+    for (int c = 0; c < 3; c++) ak[c] /= n;
+    kx_mat3_vec(F, ak, h[i].axis);
+    h[i].joint = g->kimodo_index;
+  }
+}
+
+/* One line's 36 numbers; 0, 1 when it is a header (first field not a number), -1 error. */
+static int parse_row(const char *s, const char *e, int line, int allow_header, double *row,
+                     kx_error *err) {
+  int col = 0;
+  const char *p = s;
+  for (;;) {
+    const char *q = p;
+    while (q < e && *q != ',') q++;
+    char tok[64];
+    size_t n = (size_t)(q - p);
+    while (n > 0 && (p[0] == ' ' || p[0] == '\t')) p++, n--;
+    while (n > 0 && (p[n - 1] == ' ' || p[n - 1] == '\t' || p[n - 1] == '\r')) n--;
+    if (col >= KX_QPOS_COLUMNS)
+      return kx_fail(err, KX_E_BAD_SHAPE, "line %d: more than %d columns", line,
+                     KX_QPOS_COLUMNS);
+    char *end = NULL;
+    double v = 0.0;
+    if (n > 0 && n < sizeof tok) {
+      memcpy(tok, p, n);
+      tok[n] = 0;
+      v = strtod(tok, &end);
+    }
+    if (n == 0 || n >= sizeof tok || *end != 0 || !isfinite(v)) {
+      if (allow_header) return 1;
+      return kx_fail(err, KX_E_BAD_VALUES, "line %d, column %d: not a finite number", line,
+                     col + 1);
+    }
+    row[col++] = v;
+    if (q >= e) break;
+    p = q + 1;
+  }
+  if (col != KX_QPOS_COLUMNS)
+    return kx_fail(err, KX_E_BAD_SHAPE, "line %d: %d columns, a G1 qpos row has %d", line, col,
+                   KX_QPOS_COLUMNS);
+  return 0;
+}
+
+int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
+                  kx_error *err) {
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
+  const int J = s->num_joints;
+  double K[9];
+  hinge_inv h[HINGES];
+  prepare(s, K, h);
+  /* rows: count the lines first, so memory follows the text */
+  size_t lines = 0;
+  for (size_t i = 0; i < len; i++) lines += text[i] == '\n';
+  lines++;
+  /* a row is at least 36 one-digit values and 35 commas */
+  if (lines > len / (2 * KX_QPOS_COLUMNS - 1) + 1) lines = len / (2 * KX_QPOS_COLUMNS - 1) + 1;
+  if (lines > KX_IMPORT_MAX_FRAMES + 1)
+    return kx_fail(err, KX_E_TOO_LARGE, "%zu lines, at most %d frames", lines,
+                   KX_IMPORT_MAX_FRAMES);
+  float *local = malloc(sizeof(float) * 9 * J * lines);
+  float *root = malloc(sizeof(float) * 3 * lines);
+  int rc = -1, T = 0, line = 0;
+  if (!local || !root) {
+    kx_fail(err, KX_E_INTERNAL, "out of memory for %zu lines", lines);
+    goto done;
+  }
+  const char *p = text, *end = text + len;
+  while (p < end) {
+    const char *e = memchr(p, '\n', (size_t)(end - p));
+    if (!e) e = end;
+    line++;
+    if ((size_t)(e - p) > KX_IMPORT_MAX_LINE) {
+      kx_fail(err, KX_E_TOO_LARGE, "line %d: longer than %u bytes", line, KX_IMPORT_MAX_LINE);
+      goto done;
+    }
+    const char *q = p;
+    while (q < e && (*q == ' ' || *q == '\t' || *q == '\r')) q++;
+    if (q == e) { /* blank line */
+      p = e + 1;
+      continue;
+    }
+    double row[KX_QPOS_COLUMNS];
+    int r = parse_row(p, e, line, T == 0 && line == 1, row, err);
+    if (r < 0) goto done;
+    p = e + 1;
+    if (r == 1) continue; /* the header */
+    if ((size_t)T >= lines) { /* cannot happen: each row took 71 bytes or more */
+      kx_fail(err, KX_E_INTERNAL, "line %d: more rows than the text can hold", line);
+      goto done;
+    }
+    float *L = local + (size_t)T * J * 9;
+    for (int j = 0; j < J; j++) {
+      static const float I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+      memcpy(L + (size_t)j * 9, I, sizeof I);
+    }
+    double pk[3], Kt[9];
+    kx_mat3_transpose(K, Kt);
+    kx_mat3_vec(Kt, row, pk);
+    for (int c = 0; c < 3; c++) root[(size_t)T * 3 + c] = (float)pk[c];
+    double q4[4], Rm[9], KtR[9], Lr[9];
+    if (o->csv_xyzw) {
+      q4[0] = row[6], q4[1] = row[3], q4[2] = row[4], q4[3] = row[5];
+    } else {
+      memcpy(q4, row + 3, sizeof q4);
+    }
+    if (!(q4[0] * q4[0] + q4[1] * q4[1] + q4[2] * q4[2] + q4[3] * q4[3] > 1e-12)) {
+      kx_fail(err, KX_E_BAD_VALUES, "line %d: root quaternion is zero", line);
+      goto done;
+    }
+    kx_quat_to_mat3(q4, Rm);
+    kx_mat3_mul_tn(K, Rm, KtR);
+    kx_mat3_mul(KtR, K, Lr);
+    kx_mat3_to_f32(Lr, L);
+    for (int i = 0; i < HINGES; i++) {
+      double aa[3], R[9], Lj[9];
+      for (int c = 0; c < 3; c++) aa[c] = row[7 + i] * h[i].axis[c];
+      kx_axis_angle_to_mat3(aa, R);
+      kx_mat3_mul(h[i].Ft, R, Lj);
+      kx_mat3_to_f32(Lj, L + (size_t)h[i].joint * 9);
+    }
+    T++;
+  }
+  if (T == 0) {
+    kx_fail(err, KX_E_BAD_SHAPE, "no rows");
+    goto done;
+  }
+  rc = kx_import_one(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : 30.0, local, root,
+                     out, err);
+done:
+  free(local);
+  free(root);
+  return rc;
+}
