@@ -11,6 +11,7 @@
 #include "kxclient.h"
 #include "formats.h"
 #include "motion.h"
+#include "convert.h"
 #include "npz_read.h"
 #include "token.h"
 
@@ -26,6 +27,7 @@ static const char usage_main[] =
     "Talks to kimodo-exportd over its KXP1 socket.\n"
     "\n"
     "commands:\n"
+    "  convert convert motion files between Kimodo formats in process (no daemon)\n"
     "  push    send Kimodo NPZ files and have the daemon export them\n"
     "  ping    check that the daemon answers; prints \"ok VERSION\"\n"
     "  stats   print the daemon's counters as JSON\n"
@@ -566,6 +568,8 @@ int main(int argc, char **argv) {
       fputs(usage_main, stdout);
     return 0;
   }
+  if (strcmp(cmd, "convert") == 0)
+    return kx_cli_convert(argc - 1, argv + 1);
   if (strcmp(cmd, "push") == 0)
     return cmd_push(argc - 1, argv + 1);
   if (strcmp(cmd, "ping") == 0)

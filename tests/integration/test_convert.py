@@ -1,0 +1,286 @@
+"""kimodo-export convert (no daemon): importers, derived fields, resampling and folders.
+Round trips on every example (BVH and CSV from ../shared/kimodo/golden when present, Kimodo's
+own files, else the project's references in tests/data/reference), derived fields against the
+numpy/scipy reference tests/tools/kimodo_derive_ref.py, resampling 30 -> 15/24/60, bad
+input, and a folder of mixed files with corrupt ones."""
+import glob
+import os
+import shutil
+import tempfile
+
+import numpy as np
+
+import kxtest
+from kxtest import check, log
+
+import kimodo_derive_ref as dref
+import kimodo_ref
+
+R = kxtest.Runner("test_convert")
+GOLDEN = os.path.normpath(os.path.join(kxtest.SOURCE, "..", "shared", "kimodo", "golden"))
+REF = os.path.join(kxtest.DATA, "reference")
+AMASS = os.path.join(kxtest.DATA, "amass", "smplx_synth_amass.npz")
+
+
+def soma_examples():
+    return [e for e in kxtest.examples() if e.startswith("soma")]
+
+
+def g1_examples():
+    return [e for e in kxtest.examples() if e.startswith("g1")]
+
+
+def golden_bvh(name):
+    p = os.path.join(GOLDEN, name, "motion.bvh")
+    return p if os.path.exists(p) else os.path.join(REF, "bvh", name + ".bvh")
+
+
+def golden_csv(name):
+    p = os.path.join(GOLDEN, name, "motion.csv")
+    return p if os.path.exists(p) else os.path.join(REF, "csv", name + ".kimodo.csv")
+
+
+def convert(tmp, *args, ok=True):
+    r = kxtest.run_cli(["convert", "-o", tmp] + list(args))
+    if ok:
+        check(r.rc == 0, "convert failed (%d): %s", r.rc, r.err)
+    return r
+
+
+def load(path):
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def source_motion(name):
+    """The example's motion on its export skeleton, by the numpy reference."""
+    inputs = kxtest.load_example(name)
+    skel = kxtest.skeleton_of(name)
+    return kimodo_ref.kimodo_npz_arrays(inputs, skel), "somaskel77" if skel.startswith("soma") else skel
+
+
+def bvh_values(path):
+    text = open(path).read()
+    return np.array([[float(v) for v in l.split()] for l in text.split("Frame Time:")[1].splitlines()[1:] if l.strip()])
+
+
+@R.test
+def bvh_to_npz_positions():
+    """BVH -> NPZ reproduces the source motion's joint positions within 0.5 mm"""
+    for name in soma_examples():
+        tmp = tempfile.mkdtemp()
+        convert(tmp, "--to", "npz", "--output", name, golden_bvh(name))
+        got = load(os.path.join(tmp, name + ".npz"))
+        want, _ = source_motion(name)
+        err = np.abs(got["posed_joints"] - want["posed_joints"]).max() * 1000
+        log("%s: BVH -> NPZ max joint error %.4f mm" % (name, err))
+        check(err <= 0.5, "%s: %.3f mm", name, err)
+        shutil.rmtree(tmp)
+
+
+@R.test
+def npz_bvh_npz_bvh():
+    """NPZ -> BVH -> NPZ -> BVH: the two BVHs agree within 1e-4 degrees"""
+    for name in soma_examples():
+        tmp = tempfile.mkdtemp()
+        convert(tmp, "--to", "bvh", "--output", "a", kxtest.example_path(name))
+        convert(tmp, "--to", "npz", "--output", "b", os.path.join(tmp, "a.bvh"))
+        convert(tmp, "--to", "bvh", "--output", "c", os.path.join(tmp, "b.npz"))
+        a, c = bvh_values(os.path.join(tmp, "a.bvh")), bvh_values(os.path.join(tmp, "c.bvh"))
+        check(a.shape == c.shape, "%s: shapes %s %s", name, a.shape, c.shape)
+        d = np.abs(a - c)
+        same = open(os.path.join(tmp, "a.bvh")).read() == open(os.path.join(tmp, "c.bvh")).read()
+        log("%s: max BVH value difference %.2e (same text: %s)" % (name, d.max(), same))
+        check(d.max() <= 1e-4, "%s: %.3g", name, d.max())
+        shutil.rmtree(tmp)
+
+
+@R.test
+def standard_tpose_bvh():
+    """A standard-T-pose BVH (made here with numpy) is recognised from its OFFSETs and read back"""
+    name = soma_examples()[0]
+    want, _ = source_motion(name)
+    sk = kimodo_ref.load_skeleton("somaskel77")
+    import kimodo_bvh_ref as bref
+    local = want["local_rot_mats"].astype(np.float64)
+    n = sk["neutral_joints"]
+    order = bref.dfs_order(sk["parents"])
+    lines = ["HIERARCHY", "ROOT Root", "{", "  OFFSET 0 0 0",
+             "  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"]
+    depth, stack = 1, []
+    par = sk["parents"]
+    for j in order:  # nested blocks from the DFS order
+        while stack and stack[-1] != par[j]:
+            stack.pop(); depth -= 1; lines.append("  " * depth + "}")
+        off = (n[j] - n[par[j]]) * 100 if par[j] >= 0 else np.array([0, 100.0, 0])
+        lines += ["  " * depth + "JOINT " + sk["joint_names"][j], "  " * depth + "{",
+                  "  " * (depth + 1) + "OFFSET %.6f %.6f %.6f" % tuple(off),
+                  "  " * (depth + 1) + ("CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"
+                                        if par[j] < 0 else "CHANNELS 3 Zrotation Yrotation Xrotation")]
+        stack.append(j); depth += 1
+    while stack:
+        stack.pop(); depth -= 1; lines.append("  " * depth + "}")
+    T = len(local)
+    lines += ["MOTION", "Frames: %d" % T, "Frame Time: 0.0333333"]
+    for t in range(T):
+        vals = [0.0] * 6
+        for j in order:
+            if par[j] < 0:
+                vals += list(want["root_positions"][t] * 100)
+            vals += list(bref.euler_zyx_deg(local[t, j]))
+        lines.append(" ".join("%.6f" % v for v in vals))
+    tmp = tempfile.mkdtemp()
+    path = os.path.join(tmp, "tpose.bvh")
+    open(path, "w").write("\n".join(lines) + "\n")
+    convert(tmp, "--to", "npz", path)
+    got = load(os.path.join(tmp, "tpose.npz"))
+    err = np.abs(got["posed_joints"] - want["posed_joints"]).max() * 1000
+    log("standard T-pose BVH -> NPZ: max joint error %.4f mm" % err)
+    check(err <= 0.5, "%.3f mm", err)
+    shutil.rmtree(tmp)
+
+
+@R.test
+def csv_round_trip():
+    """CSV -> NPZ -> CSV, then again: after the first, values within 1e-5 rad"""
+    for name in g1_examples():
+        tmp = tempfile.mkdtemp()
+        convert(tmp, "--to", "npz", "--output", "a", golden_csv(name))
+        convert(tmp, "--to", "csv", "--output", "b", os.path.join(tmp, "a.npz"))
+        convert(tmp, "--to", "npz", "--output", "c", os.path.join(tmp, "b.csv"))
+        convert(tmp, "--to", "csv", "--output", "d", os.path.join(tmp, "c.npz"))
+        src = np.loadtxt(golden_csv(name), delimiter=",", ndmin=2)
+        b = np.loadtxt(os.path.join(tmp, "b.csv"), delimiter=",")
+        d = np.loadtxt(os.path.join(tmp, "d.csv"), delimiter=",")
+        first, second = np.abs(src - b).max(), np.abs(b - d).max()
+        log("%s: CSV round trip: first %.2e, second %.2e" % (name, first, second))
+        check(second <= 1e-5, "%s: %.3g", name, second)
+        shutil.rmtree(tmp)
+
+
+@R.test
+def amass_round_trip():
+    """AMASS -> NPZ -> AMASS: the same values within 1e-5, betas kept"""
+    tmp = tempfile.mkdtemp()
+    convert(tmp, "--to", "npz", "--output", "a", AMASS)
+    convert(tmp, "--to", "amass", "--output", "b", os.path.join(tmp, "a.npz"))
+    src, got = load(AMASS), load(os.path.join(tmp, "b_amass.npz"))
+    for k in ("trans", "root_orient", "pose_body", "betas"):
+        d = np.abs(src[k].astype(np.float64) - got[k]).max()
+        log("AMASS %s: max difference %.2e" % (k, d))
+        check(d <= 1e-5, "%s: %.3g", k, d)
+    shutil.rmtree(tmp)
+
+
+@R.test
+def derived_fields():
+    """derived fields against the numpy/scipy reference; contacts beside the model's own"""
+    for name in kxtest.examples():
+        tmp = tempfile.mkdtemp()
+        convert(tmp, "--to", "npz", "--output", "a", kxtest.example_path(name))
+        got = load(os.path.join(tmp, "a.npz"))
+        want, sk_name = source_motion(name)
+        sk = kimodo_ref.load_skeleton(sk_name)
+        g = kimodo_ref.global_from_local(got["local_rot_mats"], sk["parents"])
+        p = kimodo_ref.fk(g, sk["parents"], sk["neutral_joints"], got["root_positions"])
+        dp = np.abs(p - got["posed_joints"]).max()
+        dg = np.abs(g - got["global_rot_mats"]).max()
+        fc = dref.foot_contacts(got["posed_joints"], sk, 30.0)
+        hd = np.abs(dref.heading(got["posed_joints"], sk) - got["global_root_heading"]).max()
+        sr = np.abs(dref.smooth_root(got["root_positions"]) - got["smooth_root_pos"]).max()
+        model = kxtest.load_example(name).get("foot_contacts")
+        agree = (fc == model.astype(bool)).mean() * 100 if model is not None else float("nan")
+        log("%s: posed %.1e m, global %.1e, heading %.1e, smooth_root %.1e m, contacts %s; "
+            "derived contacts agree with the model's on %.1f %%" %
+            (name, dp, dg, hd, sr, "identical" if (fc == got["foot_contacts"]).all() else "DIFFER", agree))
+        check(dp <= 2e-6 and dg <= 2e-6 and hd <= 1e-6, "%s: FK/heading", name)
+        check(sr <= 1e-5, "%s: smooth_root_pos %.3g", name, sr)
+        check((fc == got["foot_contacts"]).all(), "%s: contacts differ", name)
+        shutil.rmtree(tmp)
+
+
+@R.test
+def resampling():
+    """30 -> 15 (stride), 24 and 60 (slerp): Kimodo's frame counts, no NaN, stride frames equal"""
+    for name in kxtest.examples():
+        tmp = tempfile.mkdtemp()
+        convert(tmp, "--to", "npz", "--output", "src", kxtest.example_path(name))
+        src = load(os.path.join(tmp, "src.npz"))
+        T = len(src["posed_joints"])
+        for fps in (15, 24, 60):
+            convert(tmp, "--to", "npz", "--fps", str(fps), "--output", "r%d" % fps,
+                    kxtest.example_path(name))
+            got = load(os.path.join(tmp, "r%d.npz" % fps))
+            n = dref.resample_frames(T, 30.0, fps)
+            check(len(got["posed_joints"]) == n, "%s %d: %d frames, want %d", name, fps,
+                  len(got["posed_joints"]), n)
+            for k, v in got.items():
+                if v.dtype.kind == "f":
+                    check(np.isfinite(v).all(), "%s %d: NaN in %s", name, fps, k)
+            if fps == 15:
+                d = np.abs(got["posed_joints"] - src["posed_joints"][::2]).max()
+                check(d == 0.0, "%s: stride positions differ by %g", name, d)
+        log("%s: %d frames -> 15/24/60 Hz: %s" % (name, T, [dref.resample_frames(T, 30.0, f) for f in (15, 24, 60)]))
+        shutil.rmtree(tmp)
+
+
+def write(path, data):
+    with open(path, "wb") as f:
+        f.write(data)
+
+
+@R.test
+def bad_input():
+    """a BVH claiming 10^9 frames, a CSV with an over-long line, another hierarchy, a bad NPZ"""
+    tmp = tempfile.mkdtemp()
+    bvh = open(golden_bvh(soma_examples()[0])).read()
+    head, _, rest = bvh.partition("Frames: ")
+    write(os.path.join(tmp, "huge.bvh"), (head + "Frames: 1000000000" + rest[rest.index("\n"):]).encode())
+    write(os.path.join(tmp, "other.bvh"), bvh.replace("JOINT Spine1", "JOINT Spine9", 1).encode())
+    write(os.path.join(tmp, "long.csv"), b"1," * 100000 + b"\n")
+    write(os.path.join(tmp, "bad.npz"), b"PK\x03\x04 not a zip")
+    cases = {"huge.bvh": "Frames: 1000000000", "other.bvh": "Spine9", "long.csv": "line 1",
+             "bad.npz": "bad.npz"}
+    for f, needle in cases.items():
+        out = tempfile.mkdtemp()
+        r = convert(out, os.path.join(tmp, f), ok=False)
+        check(r.rc == 2 and needle in r.err and f in r.err, "%s: rc %d, %s", f, r.rc, r.err)
+        check(os.listdir(out) == [] or all(x.startswith(".") for x in os.listdir(out)),
+              "%s: left %s", f, os.listdir(out))
+        shutil.rmtree(out)
+    shutil.rmtree(tmp)
+
+
+@R.test
+def folder_convert():
+    """a folder of mixed formats with three corrupt files: all good ones converted, the three named"""
+    src = tempfile.mkdtemp()
+    files = [kxtest.example_path(e) for e in kxtest.examples()]
+    files += [golden_bvh(e) for e in soma_examples()] + [golden_csv(e) for e in g1_examples()] + [AMASS]
+    for k in range(3):
+        os.makedirs(os.path.join(src, "set%d" % k))
+        for i, f in enumerate(files):
+            shutil.copy(f, os.path.join(src, "set%d" % k, "m%02d%s" % (i, os.path.splitext(f)[1])))
+    corrupt = ["set0/m00.npz", "set1/m09.bvh", "set2/m13.csv"]
+    for c in corrupt:
+        write(os.path.join(src, c), b"garbage\n")
+    out = tempfile.mkdtemp()
+    r = convert(out, "--to", "npz", "--keep-going", "--jobs", "2", src, ok=False)
+    n = 3 * len(files)
+    check(r.rc == 2, "exit %d", r.rc)
+    check("converted %d, skipped 0, failed 3" % (n - 3) in r.err, "summary: %s", r.err)
+    for c in corrupt:
+        check(c in r.err, "%s not named", c)
+    made = [p for p in glob.glob(os.path.join(out, "**", "*"), recursive=True) if os.path.isfile(p)]
+    check(len(made) == n - 3, "%d files", len(made))
+    check(not kxtest.temporaries(out), "temporaries left")
+    out2 = tempfile.mkdtemp()
+    r = convert(out2, "--to", "npz", "--jobs", "1", src, ok=False)
+    check(r.rc == 2 and "failed 1" in r.err and "set0/m00.npz" in r.err, "%s", r.err)
+    check(not kxtest.temporaries(out2), "temporaries left")
+    for d in (src, out, out2):
+        shutil.rmtree(d)
+
+
+if __name__ == "__main__":
+    raise SystemExit(R.run())
