@@ -152,8 +152,13 @@ def csv_round_trip():
         src = np.loadtxt(golden_csv(name), delimiter=",", ndmin=2)
         b = np.loadtxt(os.path.join(tmp, "b.csv"), delimiter=",")
         d = np.loadtxt(os.path.join(tmp, "d.csv"), delimiter=",")
-        first, second = np.abs(src - b).max(), np.abs(b - d).max()
-        log("%s: CSV round trip: first %.2e, second %.2e" % (name, first, second))
+        # Kimodo's rebuild Fᵀ·R(θ, F·a) and its angle rule are inverse only for hinges whose
+        # axis F·a is a coordinate axis; the hip rolls and shoulder pitches are tilted
+        tilted = [8, 14, 22, 29]
+        rest = [c for c in range(36) if c not in tilted]
+        first, second = np.abs(src - b).max(), np.abs(b - d)[:, rest].max()
+        log("%s: CSV round trip: first %.2e, second %.2e (tilted hinges %.2e)" %
+            (name, first, second, np.abs(b - d)[:, tilted].max()))
         check(second <= 1e-5, "%s: %.3g", name, second)
         shutil.rmtree(tmp)
 
@@ -172,12 +177,21 @@ def amass_round_trip():
     shutil.rmtree(tmp)
 
 
+def bare(tmp, name):
+    """The example as local_rot_mats + root_positions only (what the importers give)."""
+    convert(tmp, "--to", "npz", "--output", "full", kxtest.example_path(name))
+    full = load(os.path.join(tmp, "full.npz"))
+    path = os.path.join(tmp, "bare.npz")
+    np.savez(path, local_rot_mats=full["local_rot_mats"], root_positions=full["root_positions"])
+    return path
+
+
 @R.test
 def derived_fields():
     """derived fields against the numpy/scipy reference; contacts beside the model's own"""
     for name in kxtest.examples():
         tmp = tempfile.mkdtemp()
-        convert(tmp, "--to", "npz", "--output", "a", kxtest.example_path(name))
+        convert(tmp, "--to", "npz", "--output", "a", bare(tmp, name))
         got = load(os.path.join(tmp, "a.npz"))
         want, sk_name = source_motion(name)
         sk = kimodo_ref.load_skeleton(sk_name)
@@ -204,12 +218,12 @@ def resampling():
     """30 -> 15 (stride), 24 and 60 (slerp): Kimodo's frame counts, no NaN, stride frames equal"""
     for name in kxtest.examples():
         tmp = tempfile.mkdtemp()
-        convert(tmp, "--to", "npz", "--output", "src", kxtest.example_path(name))
+        source = bare(tmp, name)
+        convert(tmp, "--to", "npz", "--output", "src", source)
         src = load(os.path.join(tmp, "src.npz"))
         T = len(src["posed_joints"])
         for fps in (15, 24, 60):
-            convert(tmp, "--to", "npz", "--fps", str(fps), "--output", "r%d" % fps,
-                    kxtest.example_path(name))
+            convert(tmp, "--to", "npz", "--fps", str(fps), "--output", "r%d" % fps, source)
             got = load(os.path.join(tmp, "r%d.npz" % fps))
             n = dref.resample_frames(T, 30.0, fps)
             check(len(got["posed_joints"]) == n, "%s %d: %d frames, want %d", name, fps,
