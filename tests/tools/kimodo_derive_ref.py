@@ -24,7 +24,7 @@ FEET = {
 
 
 def _idx(skel, names):
-    return [skel["joint_names"].index(n) for n in names]
+    return [list(skel["joint_names"]).index(n) for n in names]
 
 
 def foot_contacts(posed, skel, fps):
