@@ -126,6 +126,7 @@ def standard_tpose_bvh():
         stack.append(j); depth += 1
     while stack:
         stack.pop(); depth -= 1; lines.append("  " * depth + "}")
+    lines.append("}")  # Root
     T = len(local)
     lines += ["MOTION", "Frames: %d" % T, "Frame Time: 0.0333333"]
     for t in range(T):
