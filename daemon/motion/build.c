@@ -214,8 +214,7 @@ static void *alloc_array(size_t n, size_t item) {
 
 /* ---- normalisation ------------------------------------------------------ */
 
-void kx_motion_free(kx_motion *m) {
-  if (!m) return;
+void kx_motion_free_frames(kx_motion *m) {
   if (m->block) {
     free(m->block);
   } else {
@@ -224,6 +223,13 @@ void kx_motion_free(kx_motion *m) {
     free(m->posed_joints);
   }
   free(m->root_positions);
+  m->block = NULL;
+  m->local_rot_mats = m->global_rot_mats = m->posed_joints = m->root_positions = NULL;
+}
+
+void kx_motion_free(kx_motion *m) {
+  if (!m) return;
+  kx_motion_free_frames(m);
   free(m->foot_contacts);
   free(m->smooth_root_pos);
   free(m->global_root_heading);

@@ -68,6 +68,8 @@ typedef struct kx_motion_input {
  * frame and joint. The motion owns its buffers; free with kx_motion_free. */
 int kx_motion_build(const kx_motion_input *in, kx_motion *out, kx_error *err);
 void kx_motion_free(kx_motion *m);
+/* Frees the rotation and position arrays only (for code that replaces them). */
+void kx_motion_free_frames(kx_motion *m);
 
 /* Hierarchy helpers on float32 [T,J,3,3] arrays (double internally). */
 void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local,

@@ -127,14 +127,7 @@ int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
     resample_frame(J, m->local_rot_mats, m->root_positions, f0, f1, tau,
                    block + (size_t)k * J * 9, root + (size_t)k * 3);
   }
-  if (m->block) {
-    free(m->block);
-  } else {
-    free(m->local_rot_mats);
-    free(m->global_rot_mats);
-    free(m->posed_joints);
-  }
-  free(m->root_positions);
+  kx_motion_free_frames(m);
   m->block = block;
   m->local_rot_mats = block;
   m->global_rot_mats = block + nrot;
