@@ -27,7 +27,6 @@ static const char usage_main[] =
     "Talks to kimodo-exportd over its KXP1 socket.\n"
     "\n"
     "commands:\n"
-    "  convert convert motion files between Kimodo formats in process (no daemon)\n"
     "  push    send Kimodo NPZ files and have the daemon export them\n"
     "  ping    check that the daemon answers; prints \"ok VERSION\"\n"
     "  stats   print the daemon's counters as JSON\n"
