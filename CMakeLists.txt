@@ -40,6 +40,7 @@ pkg_check_modules(LIBUV REQUIRED IMPORTED_TARGET libuv)
 pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
+pkg_check_modules(LAPACKE REQUIRED IMPORTED_TARGET lapacke) # banded solve of the root smoother
 find_package(Threads REQUIRED)
 
 # The layers, each depending only on those above it:
@@ -65,8 +66,7 @@ foreach(d ${KX_ENGINE_DIRS})
 endforeach()
 add_library(kxcore STATIC ${KX_ENGINE_SRC})
 target_include_directories(kxcore PUBLIC ${KX_ENGINE_INC})
-# cJSON writes the glTF document of the GLB export (the engine never sees protocol JSON)
-target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB Threads::Threads m)
+target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::LAPACKE Threads::Threads m)
 target_compile_definitions(kxcore PRIVATE KX_ENGINE_VERSION="${PROJECT_VERSION}")
 
 file(GLOB KX_PROTO_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/*.c)
@@ -88,7 +88,7 @@ target_link_libraries(kimodo-exportd PRIVATE kxservice)
 add_library(kxclient STATIC client/kxclient.c)
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
-add_executable(kimodo-export client/cli.c)
+add_executable(kimodo-export client/cli.c client/convert.c client/convert_walk.c)
 target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
 # libkimodo-export, the installed client library (shared and static): the client, the

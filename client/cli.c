@@ -11,6 +11,7 @@
 #include "kxclient.h"
 #include "formats.h"
 #include "motion.h"
+#include "convert.h"
 #include "npz_read.h"
 #include "token.h"
 
@@ -566,6 +567,8 @@ int main(int argc, char **argv) {
       fputs(usage_main, stdout);
     return 0;
   }
+  if (strcmp(cmd, "convert") == 0)
+    return kx_cli_convert(argc - 1, argv + 1);
   if (strcmp(cmd, "push") == 0)
     return cmd_push(argc - 1, argv + 1);
   if (strcmp(cmd, "ping") == 0)
