@@ -12,7 +12,8 @@ from .errors import InvalidRequestError
 from .wire import encode_header, frame
 
 # Options (section 5) and the Python type each is sent as.
-OPTIONS = ("csv_header", "amass_z_up", "g1_projection", "betas")
+OPTIONS = ("csv_header", "amass_z_up", "glb_mesh", "g1_projection", "csv_quat", "bvh_rest",
+           "bvh_euler", "betas")
 # Keys the client builds itself; `extra` may not replace these.
 RESERVED = ("op", "arrays")
 
@@ -68,9 +69,9 @@ def _betas(value):
 
 
 def option_value(key, value):
-    if key in ("csv_header", "amass_z_up"):
+    if key in ("csv_header", "amass_z_up", "glb_mesh"):
         return bool(value)
-    if key == "g1_projection":
+    if key in ("g1_projection", "csv_quat", "bvh_rest", "bvh_euler"):
         return _str_field(key, value)
     if key == "betas":
         return _betas(value)
