@@ -40,6 +40,10 @@ pkg_check_modules(LIBUV REQUIRED IMPORTED_TARGET libuv)
 pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
+# the S3 store: libcurl (SigV4), OpenSSL's SHA-256 for payload hashes, libxml2 for S3's XML
+pkg_check_modules(CURL REQUIRED IMPORTED_TARGET libcurl)
+pkg_check_modules(CRYPTO REQUIRED IMPORTED_TARGET libcrypto)
+pkg_check_modules(LIBXML2 REQUIRED IMPORTED_TARGET libxml-2.0)
 find_package(Threads REQUIRED)
 
 # The layers, each depending only on those above it:
@@ -63,7 +67,8 @@ foreach(d ${KX_ENGINE_DIRS})
 endforeach()
 add_library(kxcore STATIC ${KX_ENGINE_SRC})
 target_include_directories(kxcore PUBLIC ${KX_ENGINE_INC})
-target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB Threads::Threads m)
+target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::CURL PkgConfig::CRYPTO
+                      PkgConfig::LIBXML2 Threads::Threads m)
 
 file(GLOB KX_PROTO_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/*.c)
 add_library(kxproto STATIC ${KX_PROTO_SRC})

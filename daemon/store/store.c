@@ -1,6 +1,8 @@
 /* The storage interface's calls, dispatched to the store's operations; see store.h. */
 #include "store.h"
 
+#include <stdio.h>
+
 int kx_store_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err) {
   *out = NULL;
   return s->ops->begin(s, overwrite, out, err);
@@ -33,4 +35,10 @@ int kx_store_recover(kx_store *s, kx_error *err) { return s->ops->recover(s, err
 
 void kx_store_close(kx_store *s) {
   if (s) s->ops->close(s);
+}
+
+int kx_store_uri(const kx_store *s, const char *rel, char *out, size_t cap) {
+  if (s->ops->uri != NULL) return s->ops->uri(s, rel, out, cap);
+  int n = snprintf(out, cap, "%s", rel);
+  return n < 0 || (size_t)n >= cap ? -1 : n;
 }

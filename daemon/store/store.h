@@ -16,6 +16,7 @@
 #include <stdint.h>
 
 #include "kx_error.h"
+#include "s3_config.h"
 #include "sink.h"
 
 typedef struct kx_store kx_store;
@@ -31,6 +32,8 @@ typedef struct kx_store_ops {
   void (*abort)(kx_store_txn *t);
   void (*txn_free)(kx_store_txn *t);
   int (*recover)(kx_store *s, kx_error *err);
+  /* optional: the name a reply shows for rel (NULL: rel itself) */
+  int (*uri)(const kx_store *s, const char *rel, char *out, size_t cap);
   void (*close)(kx_store *s);
 } kx_store_ops;
 
@@ -63,6 +66,9 @@ void kx_store_txn_free(kx_store_txn *t);
  * many leftovers it removed, or -1 with *err set when it could not safely look. */
 int kx_store_recover(kx_store *s, kx_error *err);
 void kx_store_close(kx_store *s);
+/* What a reply calls rel: rel itself for the local and memory stores, s3://BUCKET/KEY for
+ * S3. Returns the length, or -1 when it does not fit in cap. */
+int kx_store_uri(const kx_store *s, const char *rel, char *out, size_t cap);
 
 /* ---- the local store: files in a folder ---------------------------------------- */
 
@@ -81,5 +87,32 @@ int kx_store_memory_new(kx_store **out, kx_error *err);
 const uint8_t *kx_store_memory_get(const kx_store *s, const char *rel, size_t *len);
 /* Committed files so far. */
 int kx_store_memory_count(const kx_store *s);
+
+/* ---- the S3 store: objects in an S3-compatible bucket (s3_config.h) ------------ */
+
+/* What a reader of the bucket sees, and when (multipart uploads, completed together):
+ * - While a transaction runs, each file is a multipart upload whose parts are sent but which
+ *   is not completed: nothing under the target keys changes or appears.
+ * - At commit the uploads are completed one after another. Each object appears whole, with
+ *   all of its bytes, at its completion (never a partial or torn object), but between the
+ *   first and the last completion a reader can list some of the request's objects and not
+ *   yet the others.
+ * - A failed completion fails the commit: objects this commit already completed are deleted
+ *   again when `overwrite` is off (they were new), the other uploads are aborted. With
+ *   overwrite, objects already completed keep their new bytes (S3 keeps no old version to
+ *   put back).
+ * - Without overwrite an existing key refuses the transaction at check (HEAD), before any
+ *   upload starts; commit looks again (HEAD) before the first completion, and each
+ *   completion carries If-None-Match: *, so a server that supports it (AWS) refuses a key
+ *   another writer created meanwhile (exists). Ceph RGW 16 ignores that header on
+ *   completions: there, two writers completing one new key within the milliseconds between
+ *   the second look and the completion can both succeed, and the later object wins.
+ * - A crash leaves incomplete uploads (invisible, but stored): kx_store_recover aborts
+ *   every incomplete upload under the prefix, also another live writer's when prefixes are
+ *   shared (its request then fails with io_error and publishes nothing).
+ * The store does not contact the server until the first transaction or recover. */
+int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err);
+/* Takes new credentials for the transactions that begin from now on (SIGHUP). */
+void kx_store_s3_set_credentials(kx_store *s, const kx_s3_credentials *cred);
 
 #endif
