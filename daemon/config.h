@@ -31,7 +31,11 @@
 #define KX_READ_BUFFER 65536
 
 typedef struct kx_config {
-  const char *root;
+  const char *root;        /* a folder, or s3://BUCKET/PREFIX */
+  const char *s3_endpoint; /* NULL: AWS's for s3_region */
+  const char *s3_region;   /* NULL: us-east-1 */
+  const char *s3_credentials_file; /* NULL: the AWS environment variables */
+  int s3_virtual_hosted;   /* BUCKET.host addressing also with s3_endpoint */
   const char *unix_path;   /* NULL: no Unix listener */
   const char *tcp;         /* "HOST:PORT" or NULL */
   int unix_mode;

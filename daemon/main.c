@@ -16,6 +16,7 @@
 #include "notify.h"
 #include "options.h"
 #include "server.h"
+#include "root.h"
 #include "store.h"
 
 typedef struct daemon_state {
@@ -24,6 +25,7 @@ typedef struct daemon_state {
   kx_strs *strs;   /* cfg's strings from the config file */
   kx_cmdline cl;
   kx_notify notify;
+  kx_store *store; /* the output root's */
   uv_signal_t sigint, sigterm, sighup;
   int signals;
 } daemon_state;
@@ -65,6 +67,7 @@ static void on_sighup(uv_signal_t *h, int signum) {
     kx_log_info("reloaded the configuration from %s: %d setting(s) changed", from, n);
     if (n > 0)
       kx_server_config_changed(&d->srv); /* budget waiters, timers, paused readers */
+    kx_root_reload(&d->cfg, d->store); /* S3 credentials, re-read every time */
   }
   kx_strs_free(strs);
   kx_notify_ready(&d->notify, d->cfg.status_interval_s);
@@ -156,16 +159,12 @@ int main(int argc, char **argv) {
   signal(SIGXFSZ, SIG_IGN); /* past RLIMIT_FSIZE a write fails with EFBIG: an io_error */
 
   kx_store *store;
-  if (kx_store_local_open(cfg->root, cfg->fsync, &store, &err) < 0) {
+  if (kx_root_open(cfg, &store, &err) < 0) {
     kx_log_err("--root %s: %s", cfg->root, err.message);
     free_state(d);
     return 1;
   }
-  int n_tmp = kx_store_recover(store, &err);
-  if (n_tmp < 0)
-    kx_log_warn("--root %s: %s", cfg->root, err.message);
-  else if (n_tmp > 0)
-    kx_log("removed %d leftover temporary file(s) below %s", n_tmp, cfg->root);
+  d->store = store;
 
   uv_loop_t loop;
   if ((rc = uv_loop_init(&loop)) != 0) {

@@ -18,7 +18,17 @@
 const kx_option kx_options[] = {
     {"root", "DIR", K_PATH, 0, F(root), 0, 0, "expected a folder",
      "output root: every file is written below it; created, with missing parents, when it "
-     "does not exist"},
+     "does not exist. s3://BUCKET/PREFIX: objects in an S3 bucket (see the s3-* settings)"},
+    {"s3-endpoint", "URL", K_STRING, 0, F(s3_endpoint), 0, 0, "expected http(s)://HOST[:PORT]",
+     "S3 server for an s3:// root (path-style addressing); empty: AWS for s3-region"},
+    {"s3-region", "REGION", K_STRING, 0, F(s3_region), 0, 0, "expected a region name",
+     "S3 region signed into requests; empty: us-east-1"},
+    {"s3-credentials-file", "FILE", K_STRING, KX_OPTION_LIVE, F(s3_credentials_file), 0, 0,
+     "expected a file",
+     "AWS credentials file ([profile] from AWS_PROFILE, else default), read again on SIGHUP; "
+     "empty: AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY, else ~/.aws/credentials"},
+    {"s3-virtual-hosted", NULL, K_BOOL, 0, F(s3_virtual_hosted), 0, 0, "expected yes or no",
+     "address the bucket as BUCKET.HOST also with s3-endpoint"},
     {"unix", "PATH", K_STRING, 0, F(unix_path), 0, 0, "expected a path",
      "Unix socket to listen on; empty: none"},
     {"unix-mode", "MODE", K_MODE, 0, F(unix_mode), 0, 0777,

@@ -1,6 +1,7 @@
 /* --check-config: what kx_config_load cannot see, checked without binding or creating
  * anything, and the settings printed as a config file. See options.h. */
 #include "options_table.h"
+#include "root.h"
 
 #include <errno.h>
 #include <limits.h>
@@ -96,7 +97,7 @@ static int check_tcp(const kx_config *cfg, const char *spec, kx_error *err) {
 }
 
 int kx_config_check(const kx_config *cfg, kx_error *err) {
-  if (check_root(cfg->root, err) < 0)
+  if (kx_s3_is_uri(cfg->root) ? kx_root_check_s3(cfg, err) < 0 : check_root(cfg->root, err) < 0)
     return -1;
   if (cfg->n_listen_fds > 0)
     return 0; /* systemd's sockets replace unix and tcp */

@@ -37,7 +37,7 @@ typedef struct kx_option {
   const char *help;
 } kx_option;
 
-#define KX_N_OPTIONS 18 /* entries of kx_options, checked in options.c */
+#define KX_N_OPTIONS 22 /* entries of kx_options, checked in options.c */
 extern const kx_option kx_options[];
 
 /* Command-line-only actions. */

@@ -2,6 +2,7 @@
  * payload (the batch dimension dropped), built into a motion when the job asks for it. */
 #include <inttypes.h>
 #include <limits.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "request.h"
@@ -72,6 +73,23 @@ int kx_request_formats(const kx_request *req, const kx_format_desc **out, int *n
                             err);
 }
 
+/* Replies name each file as the store does (s3://BUCKET/KEY for S3). */
+static int name_paths(const kx_store *store, kx_job_result *res, kx_error *err) {
+  char uri[2 * KX_PATH_MAX];
+  for (int i = 0; i < res->n_paths; i++) {
+    if (kx_store_uri(store, res->paths[i], uri, sizeof uri) < 0)
+      return kx_fail(err, KX_E_INTERNAL, "output: the name of '%s' is too long", res->paths[i]);
+    if (strcmp(uri, res->paths[i]) == 0)
+      continue;
+    char *p = strdup(uri);
+    if (p == NULL)
+      return kx_fail(err, KX_E_INTERNAL, "out of memory for a path");
+    free(res->paths[i]);
+    res->paths[i] = p;
+  }
+  return 0;
+}
+
 int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *payload,
                       kx_job_result *res, kx_error *err) {
   memset(res, 0, sizeof *res);
@@ -98,5 +116,11 @@ int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *pay
                 .samples = (int)req->B,
                 .sample = build_sample,
                 .ctx = &ctx};
-  return kx_job_run(store, &job, res, err);
+  if (kx_job_run(store, &job, res, err) < 0)
+    return -1;
+  if (name_paths(store, res, err) < 0) {
+    kx_job_result_free(res);
+    return -1;
+  }
+  return 0;
 }
