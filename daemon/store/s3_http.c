@@ -126,6 +126,8 @@ int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
   kx_s3_sha256_hex(r->body_len ? r->body : "", r->body_len, sha);
   snprintf(h_sha, sizeof h_sha, "x-amz-content-sha256: %s", sha);
   struct curl_slist *hdrs = NULL, *p;
+  /* only headers we send: curl 7.88 signs a removed one ("Expect:") as empty, and S3 then
+   * answers 403 SignatureDoesNotMatch */
   int ok = (p = curl_slist_append(hdrs, h_sha)) != NULL && (hdrs = p);
   if (ok && cred->session_token[0]) {
     snprintf(h_token, sizeof h_token, "x-amz-security-token: %s", cred->session_token);

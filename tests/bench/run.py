@@ -146,15 +146,16 @@ def ping_unix(path):
 
 
 class Daemon:
-    def __init__(self, build, scratch, name):
+    def __init__(self, build, scratch, name, root=None, extra=()):
         self.dir = os.path.join(scratch, name)
         os.makedirs(os.path.join(self.dir, "root"))
         self.sock = os.path.join(self.dir, "d.sock")
         self.tcp = "127.0.0.1:%d" % free_port()
         self.log = open(os.path.join(self.dir, "daemon.log"), "w")
         self.p = subprocess.Popen(
-            [os.path.join(build, "bin", "kimodo-exportd"), "--root", os.path.join(self.dir, "root"),
-             "--unix", self.sock, "--tcp", self.tcp],
+            [os.path.join(build, "bin", "kimodo-exportd"), "--root",
+             root or os.path.join(self.dir, "root"), "--unix", self.sock, "--tcp", self.tcp]
+            + list(extra),
             stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.time() + 10
         while not ping_unix(self.sock):
@@ -190,6 +191,26 @@ def e2e_median(bench, d, transport, clients, runs, seconds, rate=None):
     out = {k: median([r[k] for r in rs]) for k in keys}
     out["requests"] = sum(r["requests"] for r in rs)
     return out
+
+
+def s3_rows(build, scratch, bench, runs, secs, matrix):
+    """(store, clients, e2e figures) for the local store and S3 (tests/s3's Ceph RGW, on this
+    machine: memstore, so the gateway's own CPU is what S3 costs here)."""
+    sys.path.insert(0, os.path.join(SOURCE, "tests", "s3"))
+    import s3client
+    gw = s3client.Gateway()
+    try:
+        cred = gw.credentials_file(os.path.join(scratch, "s3-credentials"))
+        d = Daemon(build, scratch, "s3", root="s3://%s/bench/" % gw.bucket,
+                   extra=["--s3-endpoint", gw.endpoint, "--s3-credentials-file", cred])
+        rows = []
+        for n in (1, 16):
+            rows.append(("local folder", n, matrix[("unix", n)]))
+            rows.append(("S3 (Ceph RGW)", n, e2e_median(bench, d, "unix", n, runs, secs)))
+        d.stop()
+    finally:
+        gw.stop()
+    return rows
 
 
 # ---- the table -----------------------------------------------------------------
@@ -241,6 +262,13 @@ def main():
             rate = 0.5 * matrix[(transport, 16)]["rps"]
             half[transport] = (rate, e2e_median(bench, d, transport, 16, runs, secs, rate=rate))
         d.stop()
+        # bytes one request writes (npz+bvh of soma150), for MB/s
+        bench_dir = os.path.join(d.dir, "root", "bench")
+        req_bytes = sum(os.path.getsize(os.path.join(bench_dir, f)) for f in os.listdir(bench_dir)
+                        if f.startswith("c000_00"))
+
+        # 5. the same requests into S3 (the test Ceph RGW), beside the local store
+        s3rows = s3_rows(build, scratch, bench, runs, secs, matrix)
 
         d = Daemon(build, scratch, "rss")
         rss = e2e(bench, d, "unix", 16, requests=rss_requests, mem=True, label="rss",
@@ -290,6 +318,11 @@ def main():
                      "latency from the scheduled send |" % (
                          transport, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"], rate,
                          m["cpu_s_per_req"] * 1e3))
+    for store, n, m in s3rows:
+        lines.append("| 5 | %s, unix, %d client(s), soma150 npz+bvh | %d requests | p50 %.2f ms, "
+                     "p99 %.2f ms | %.0f clips/s, %.1f MB/s | daemon CPU %.2f ms/request |" % (
+                         store, n, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"],
+                         m["rps"] * req_bytes / 1e6, m["cpu_s_per_req"] * 1e3))
     labels = ["connected, warmed up", "start", "middle", "end (last requests in flight)",
               "after the last reply (idle)"]
     what = ", %s npz+bvh" % a.rss_clip
