@@ -51,7 +51,7 @@ def help_keys():
     rc, out, _ = run(["--help"])
     check_equal(rc, 0, "--help exit status")
     opts = out[out.index("\nOPTIONS\n"):out.index("\nCONFIGURATION FILE\n")]
-    return set(re.findall(r"^       --([a-z-]+)", opts, re.M)) - ACTIONS
+    return set(re.findall(r"^       --([a-z0-9-]+)", opts, re.M)) - ACTIONS
 
 
 def motion(frames):
@@ -300,7 +300,7 @@ def test_sample_config():
     keys = set()
     with open(sample) as f:
         for line in f:
-            m = re.match(r"^#?([a-z-]+) =", line)
+            m = re.match(r"^#?([a-z0-9-]+) =", line)
             if m:
                 keys.add(m.group(1))
     want = help_keys()
