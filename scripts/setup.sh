@@ -10,7 +10,7 @@ shift || true
 packages=(build-essential cmake pkg-config clang libclang-rt-14-dev
   libuv1-dev zlib1g-dev libcjson-dev libcmocka-dev libsystemd-dev
   python3 python3-numpy python3-pytest python3-venv python3-wheel libmujoco-dev
-  systemd dpkg-dev strace groff-base liblapacke-dev python3-scipy
+  systemd dpkg-dev strace groff-base liblapacke-dev python3-scipy libdeflate-dev
   libcurl4-openssl-dev libssl-dev libxml2-dev curl
   radosgw ceph-mon ceph-osd ceph-base ceph-common)
 missing=()

@@ -17,6 +17,7 @@
  * attributes are 0o600 << 16 as numpy's savez writes them. */
 #include <stdlib.h>
 #include <string.h>
+#include <libdeflate.h>
 #include <zlib.h>
 
 #include "zip.h"
@@ -134,11 +135,10 @@ static int write_local(kx_zip_writer *z, const kx_zip_entry *e, size_t name_len,
 
 static int write_stored(kx_zip_writer *z, kx_zip_entry *e, size_t name_len,
                         const kx_zip_piece *pieces, int n_pieces, kx_error *err) {
-  uLong crc = crc32_z(0L, Z_NULL, 0);
-  /* crc32_z takes a size_t length: one call per piece. An empty piece is skipped: its data
-   * may be NULL, and crc32_z(crc, NULL, 0) returns the initial value, not crc. */
+  uint32_t crc = 0;
+  /* one call per piece; an empty piece is skipped, since its data may be NULL */
   for (int i = 0; i < n_pieces; i++)
-    if (pieces[i].len > 0) crc = crc32_z(crc, pieces[i].data, pieces[i].len);
+    if (pieces[i].len > 0) crc = libdeflate_crc32(crc, pieces[i].data, pieces[i].len);
   e->crc = (uint32_t)crc;
   e->csize = e->usize;
   if (write_local(z, e, name_len, err) < 0)
@@ -179,14 +179,14 @@ static int write_deflated(kx_zip_writer *z, kx_zip_entry *e, size_t name_len,
   if (write_local(z, e, name_len, err) < 0)
     goto done;
 
-  uLong crc = crc32_z(0L, Z_NULL, 0);
+  uint32_t crc = 0;
   zs.next_out = z->out;
   zs.avail_out = (uInt)z->out_cap;
   for (int i = 0; i < n_pieces; i++) {
     const uint8_t *p = pieces[i].data;
     for (size_t off = 0; off < pieces[i].len; off += ZIP_CHUNK) {
       size_t n = pieces[i].len - off < ZIP_CHUNK ? pieces[i].len - off : ZIP_CHUNK;
-      crc = crc32_z(crc, p + off, n);
+      crc = libdeflate_crc32(crc, p + off, n);
       zs.next_in = (Bytef *)(uintptr_t)(p + off); /* zlib does not write through next_in */
       zs.avail_in = (uInt)n;
       while (zs.avail_in > 0) {

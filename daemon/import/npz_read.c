@@ -8,6 +8,7 @@
 #include <string.h>
 #include <sys/stat.h>
 #include <unistd.h>
+#include <libdeflate.h>
 #include <zlib.h>
 
 #include "npz_read.h"
@@ -404,7 +405,7 @@ static int read_member(const uint8_t *buf, const zip_member *m, kx_npz_array *a,
   const uint8_t *src = buf + m->data;
   size_t off;
   if (m->method == 0) {
-    if ((uint32_t)crc32_z(0, src, (size_t)m->usize) != m->crc)
+    if (libdeflate_crc32(0, src, (size_t)m->usize) != m->crc)
       return bad(err, "npz member '%s': CRC mismatch", m->name);
     if (parse_npy(src, (size_t)m->usize, m->name, a, &off, err) < 0)
       return -1;
@@ -419,7 +420,7 @@ static int read_member(const uint8_t *buf, const zip_member *m, kx_npz_array *a,
     return kx_fail(err, KX_E_INTERNAL, "npz member '%s': out of memory", m->name);
   if (inflate_member(src, m->csize, out, m->usize, m->name, err) < 0)
     goto fail;
-  if ((uint32_t)crc32_z(0, out, (size_t)m->usize) != m->crc) {
+  if (libdeflate_crc32(0, out, (size_t)m->usize) != m->crc) {
     bad(err, "npz member '%s': CRC mismatch", m->name);
     goto fail;
   }
