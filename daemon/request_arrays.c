@@ -221,6 +221,26 @@ static int shape_error(const kx_array_desc *a, const kx_known_array *k, int batc
   return kx_fail(err, KX_E_BAD_SHAPE, "%s: expected %s or %s, got %s", a->name, p1, p2, got);
 }
 
+/* Which skeletons a joint count fits, for a shape refused against an explicit skeleton:
+ * "30 joints fit somaskel30", or the counts every skeleton takes. */
+static const char *joint_hint(uint64_t joints, char *out, size_t cap) {
+  size_t len = (size_t)snprintf(out, cap, "%" PRIu64 " joints fit ", joints);
+  int found = 0;
+  for (int s = 0; s < KX_SKEL_COUNT && len < cap; s++)
+    if ((uint64_t)kx_skel_joints((kx_skel_id)s) == joints)
+      len += (size_t)snprintf(out + len, cap - len, "%s%s", found++ ? " or " : "",
+                              kx_skel_name((kx_skel_id)s));
+  if (found)
+    return out;
+  len = (size_t)snprintf(out, cap, "no skeleton has %" PRIu64 " joints (", joints);
+  for (int s = 0; s < KX_SKEL_COUNT && len < cap; s++)
+    len += (size_t)snprintf(out + len, cap - len, "%s%s %d", s ? ", " : "",
+                            kx_skel_name((kx_skel_id)s), kx_skel_joints((kx_skel_id)s));
+  if (len < cap)
+    snprintf(out + len, cap - len, ")");
+  return out;
+}
+
 int kx_request_check_shapes(kx_request *req, int have_skel, kx_error *err) {
   const kx_array_desc *ref = NULL; /* the array B and T are taken from */
   int batched = 0;
@@ -300,7 +320,11 @@ int kx_request_check_shapes(kx_request *req, int have_skel, kx_error *err) {
                        a->name, aj, shape_str(got, sizeof got, a->shape, a->ndim), jref->name,
                        J);
       }
-      return shape_error(a, k, batched, 1, J, err);
+      char got[160], want[64], hint[128];
+      shape_str(got, sizeof got, a->shape, a->ndim);
+      pattern_str(want, sizeof want, k, batched, J);
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: expected %s, got %s; %s", a->name, want, got,
+                     joint_hint(aj, hint, sizeof hint));
     }
   }
 

@@ -1,6 +1,8 @@
 /* The export format table and its options. One row per format; an option used by several
  * formats is one descriptor listed in each of their rows. */
+#include <stdio.h>
 #include <string.h>
+#include <strings.h>
 
 #include "formats.h"
 
@@ -64,11 +66,31 @@ static int named(const char *const *names, int n, const char *name) {
   return 0;
 }
 
+/* "npz, bvh": the implemented formats of the skeletons in `bits`, in table order. */
+static void supported_list(unsigned bits, char *out, size_t cap) {
+  size_t len = 0;
+  out[0] = '\0';
+  for (int f = 0; f < kx_format_count() && len < cap; f++) {
+    const kx_format_desc *d = kx_format_at(f);
+    if (d->export_fn != NULL && (d->skeletons & bits) != 0)
+      len += (size_t)snprintf(out + len, cap - len, "%s%s", len ? ", " : "", d->name);
+  }
+}
+
+/* A known format that the name matches but for case ("NPZ"), NULL when none. */
+static const kx_format_desc *find_nocase(const char *name) {
+  for (int i = 0; i < kx_format_count(); i++)
+    if (strcasecmp(kx_formats[i].name, name) == 0)
+      return &kx_formats[i];
+  return NULL;
+}
+
 int kx_formats_resolve(kx_skel_id skel, int given, const char *const *names, int n,
                        const kx_format_desc **out, int *n_out, kx_error *err) {
   const char *sname = kx_skel_name(skel);
   unsigned bit = KX_SKEL_BIT(skel);
   int k = 0;
+  char list[96];
   if (given) {
     int matched = 0;
     for (int f = 0; f < kx_format_count(); f++) {
@@ -76,17 +98,28 @@ int kx_formats_resolve(kx_skel_id skel, int given, const char *const *names, int
       if (!named(names, n, d->name))
         continue;
       matched++;
-      if (d->export_fn == NULL || (d->skeletons & bit) == 0)
-        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: '%s' is not supported for %s",
-                       d->name, sname);
+      if (d->export_fn == NULL || (d->skeletons & bit) == 0) {
+        supported_list(bit, list, sizeof list);
+        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
+                       "formats: '%s' is not supported for %s (%s supports %s)", d->name, sname,
+                       sname, list);
+      }
       if (k < KX_MAX_FORMATS)
         out[k++] = d;
     }
     /* The names are distinct, so a shortfall means a name the table lacks. */
     for (int i = 0; matched < n && i < n; i++)
-      if (kx_format_find(names[i]) == NULL)
-        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: '%s' is not a known format",
-                       names[i]);
+      if (kx_format_find(names[i]) == NULL) {
+        supported_list(bit, list, sizeof list);
+        const kx_format_desc *nocase = find_nocase(names[i]);
+        if (nocase != NULL)
+          return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
+                         "formats: '%s' is not a known format; names are lower case: '%s'? "
+                         "(%s supports %s)", names[i], nocase->name, sname, list);
+        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
+                       "formats: '%s' is not a known format (%s supports %s)", names[i], sname,
+                       list);
+      }
   } else {
     for (int f = 0; f < kx_format_count() && k < KX_MAX_FORMATS; f++) {
       const kx_format_desc *d = kx_format_at(f);

@@ -5,10 +5,50 @@
 #include "job.h"
 
 #include <limits.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "naming.h"
+
+/* Every target is checked, so an `exists` names all of them that exist (the first few,
+ * then a count) and the way out, rather than only the first. Any other refusal is
+ * returned at once. */
+#define KX_EXISTS_SHOWN 3
+static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *err) {
+  int shown[KX_EXISTS_SHOWN], n_exist = 0;
+  for (int i = 0; i < res->n_paths; i++) {
+    if (kx_store_check(t, res->paths[i], err) == 0)
+      continue;
+    if (err->code != KX_E_EXISTS)
+      return -1;
+    if (n_exist < KX_EXISTS_SHOWN)
+      shown[n_exist] = i;
+    n_exist++;
+  }
+  if (n_exist == 0)
+    return 0;
+  if (n_exist == 1)
+    return kx_fail(err, KX_E_EXISTS,
+                   "output: '" SHOWN "' already exists" KX_EXISTS_HINT,
+                   SHOW(res->paths[shown[0]]));
+  char list[300];
+  size_t len = 0;
+  int n_shown = n_exist < KX_EXISTS_SHOWN ? n_exist : KX_EXISTS_SHOWN;
+  for (int k = 0; k < n_shown && len < sizeof list; k++) {
+    const char *p = res->paths[shown[k]];
+    int w = kx_name_show_len(p, 80);
+    len += (size_t)snprintf(list + len, sizeof list - len, "%s'%.*s%s'", k ? ", " : "", w, p,
+                            strlen(p) > (size_t)w ? "..." : "");
+  }
+  if (n_exist > n_shown)
+    return kx_fail(err, KX_E_EXISTS,
+                   "output: %d targets already exist (%s and %d more); send overwrite: true "
+                   "to replace them", n_exist, list, n_exist - n_shown);
+  return kx_fail(err, KX_E_EXISTS,
+                 "output: %d targets already exist (%s); send overwrite: true to replace them",
+                 n_exist, list);
+}
 
 void kx_job_result_free(kx_job_result *res) {
   if (res == NULL)
@@ -84,9 +124,8 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
     kx_job_result_free(res);
     return -1;
   }
-  for (int i = 0; i < res->n_paths; i++)
-    if (kx_store_check(t, res->paths[i], err) < 0)
-      goto fail;
+  if (check_targets(t, res, err) < 0)
+    goto fail;
   for (int s = 0; s < job->samples; s++) {
     kx_motion m;
     if (job->sample(job->ctx, s, &m, err) < 0)

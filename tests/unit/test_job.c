@@ -283,6 +283,32 @@ static void test_exists_and_overwrite(void **state) {
   unbuild(&b);
 }
 
+/* `exists` names every existing target, the first three and then a count, and says
+ * overwrite. */
+static void test_exists_lists_targets(void **state) {
+  fixture *fx = *state;
+  assert_int_equal(mkdirat(fx->root_fd, "batch", 0755), 0);
+  const char *old[] = {"batch/batch_00.npz", "batch/batch_00.csv", "batch/batch_01.npz",
+                       "batch/batch_02.csv", "batch/batch_03.npz"};
+  built b;
+  kx_job_result res;
+  kx_error err;
+  write_file(fx, old[0], "x");
+  build(&b, "g1skel34", 34, 4, "batch", NULL);
+  assert_int_equal(run(fx, &b, &res, &err), -1);
+  assert_string_equal(err.message, "output: 'batch/batch_00.npz' already exists; send "
+                                   "overwrite: true to replace it");
+  for (int i = 1; i < 5; i++)
+    write_file(fx, old[i], "x");
+  assert_int_equal(run(fx, &b, &res, &err), -1);
+  assert_int_equal(err.code, KX_E_EXISTS);
+  assert_string_equal(err.message,
+                      "output: 5 targets already exist ('batch/batch_00.npz', "
+                      "'batch/batch_00.csv', 'batch/batch_01.npz' and 2 more); send "
+                      "overwrite: true to replace them");
+  unbuild(&b);
+}
+
 static void expect_refused(fixture *fx, built *b, kx_code code, const char *msg1,
                            const char *msg2) {
   char *before = snapshot(fx);
@@ -432,6 +458,7 @@ int main(void) {
       cmocka_unit_test_setup_teardown(test_one_sample_g1_defaults, setup, teardown),
       cmocka_unit_test_setup_teardown(test_two_samples_folder, setup, teardown),
       cmocka_unit_test_setup_teardown(test_exists_and_overwrite, setup, teardown),
+      cmocka_unit_test_setup_teardown(test_exists_lists_targets, setup, teardown),
       cmocka_unit_test_setup_teardown(test_unsupported_formats, setup, teardown),
       cmocka_unit_test_setup_teardown(test_nan_in_second_sample, setup, teardown),
       cmocka_unit_test_setup_teardown(test_bad_stem, setup, teardown),

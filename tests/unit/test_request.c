@@ -512,7 +512,7 @@ static void test_skeleton_and_model(void **state) {
       "{\"op\":\"export\",\"model\":\"Kimodo-SMPLX-RP-v1\",\"output\":\"o\","
       "\"arrays\":{\"local_rot_mats\":{\"dtype\":\"<f4\",\"shape\":[5,34,3,3],\"offset\":0}}}";
   expect_err(sx, 5 * 34 * 36, KX_E_BAD_SHAPE,
-             "local_rot_mats: expected [T,22,3,3], got [5,34,3,3]");
+             "local_rot_mats: expected [T,22,3,3], got [5,34,3,3]; 34 joints fit g1skel34");
 }
 
 static void test_arrays_layout(void **state) {
@@ -597,9 +597,11 @@ static void test_shapes(void **state) {
              "global_rot_mats: expected [B,T,30,3,3], got [2,150,30,9]");
   /* explicit skeleton fixes J */
   expect_mut("arrays.posed_joints.shape", "[2,150,31,3]", KX_E_BAD_SHAPE,
-             "posed_joints: expected [B,T,30,3], got [2,150,31,3]");
+             "posed_joints: expected [B,T,30,3], got [2,150,31,3]; no skeleton has 31 joints "
+             "(somaskel30 30, somaskel77 77, g1skel34 34, smplx22 22)");
   expect_mut("arrays.global_rot_mats.shape", "[2,150,77,3,3]", KX_E_BAD_SHAPE,
-             "global_rot_mats: expected [B,T,30,3,3]");
+             "global_rot_mats: expected [B,T,30,3,3], got [2,150,77,3,3]; 77 joints fit "
+             "somaskel77");
   /* wrong trailing dims */
   expect_mut("arrays.foot_contacts.shape", "[2,150,2]", KX_E_BAD_SHAPE,
              "foot_contacts: expected [B,T,4], got [2,150,2]");
