@@ -40,6 +40,7 @@ pkg_check_modules(LIBUV REQUIRED IMPORTED_TARGET libuv)
 pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
+pkg_check_modules(MHD REQUIRED IMPORTED_TARGET libmicrohttpd)  # GET /metrics (--metrics)
 find_package(Threads REQUIRED)
 
 # The layers, each depending only on those above it:
@@ -76,7 +77,8 @@ list(FILTER KX_SERVICE_SRC EXCLUDE REGEX "/main\\.c$")
 add_library(kxservice STATIC ${KX_SERVICE_SRC})
 target_include_directories(kxservice PUBLIC ${CMAKE_SOURCE_DIR}/daemon)
 target_link_libraries(kxservice PUBLIC
-  kxcore kxproto PkgConfig::CJSON PkgConfig::LIBUV PkgConfig::SYSTEMD Threads::Threads)
+  kxcore kxproto PkgConfig::CJSON PkgConfig::LIBUV PkgConfig::SYSTEMD PkgConfig::MHD
+  Threads::Threads)
 add_executable(kimodo-exportd daemon/main.c)
 target_link_libraries(kimodo-exportd PRIVATE kxservice)
 
@@ -149,7 +151,7 @@ set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
 set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
 set(CPACK_DEBIAN_PACKAGE_RELEASE 1)
 set(CPACK_DEBIAN_PACKAGE_SECTION net)
-set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON) # libuv1, libcjson1, zlib1g, libsystemd0, libc6
+set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON) # libuv1, libcjson1, zlib1g, libsystemd0, libmicrohttpd12, libc6
 # maintainer scripts (system user, enable/start when systemd runs) and the conffile
 set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA
   ${CMAKE_SOURCE_DIR}/packaging/deb/postinst

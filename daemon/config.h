@@ -27,6 +27,7 @@
 #define KX_DEFAULT_MAX_REPLY_BYTES (UINT64_C(8) << 20)
 /* STATUS= with the counters goes to systemd this often (only under NOTIFY_SOCKET). */
 #define KX_DEFAULT_STATUS_INTERVAL_S 5.0
+#define KX_DEFAULT_LOG_LEVEL 2 /* info, in kx_log_level_names */
 /* Per-connection read buffer for everything but payload bytes. */
 #define KX_READ_BUFFER 65536
 
@@ -54,6 +55,11 @@ typedef struct kx_config {
   const char *config_path;   /* --config FILE; NULL: no file read */
   const char *token_file;    /* the file token was read from; NULL: no token */
   double status_interval_s;  /* STATUS= to systemd every this often; 0: at start and reload */
+  /* operations (log.c, metrics.c) */
+  int log_level;             /* index in kx_log_level_names: error warn info debug */
+  int log_format;            /* 0 text, 1 json */
+  const char *metrics;       /* --metrics HOST:PORT, or NULL: no metrics listener */
+  int insecure_metrics;      /* allow --metrics on a non-loopback address without a token */
   int n_listen_fds;          /* sockets passed by systemd (fds 3..3+n), used instead of
                               * unix_path and tcp when > 0 */
 } kx_config;

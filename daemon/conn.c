@@ -11,9 +11,11 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <sys/ioctl.h>
+#include <sys/socket.h>
 
 #include "conn_internal.h"
 #include "dispatch.h"
+#include "metrics.h"
 #include "net.h"
 #include "timeouts.h"
 
@@ -41,6 +43,7 @@ void kx_slot_release(kx_slot *s) {
 }
 
 static void slot_free(kx_slot *s) {
+  kx_reqlog_finish(s); /* a request dropped with its connection, before its reply */
   kx_slot_release(s);
   kx_frame_free(&s->frame);
   kx_job_result_free(&s->res);
@@ -108,6 +111,8 @@ void kx_conn_close(kx_conn *c) {
   if (c->closing)
     return;
   c->closing = 1;
+  if (c->id != 0)
+    kx_reqlog_conn(c, 0);
   c->reading = 0; /* uv_close stops reading */
   set_remove(c);
   if (c->timer_open)
@@ -130,13 +135,24 @@ int kx_conn_input_queued(const kx_conn *c) {
 }
 
 void kx_conn_peer(const kx_conn *c, char *out, size_t cap) {
-  uv_os_fd_t fd;
-  char addr[KX_NET_ADDR_TEXT] = "?";
-  if (c->u.handle.type != UV_TCP) {
-    snprintf(out, cap, "unix");
+  if (c->peer[0] != '\0') {
+    snprintf(out, cap, "%s", c->peer);
     return;
   }
-  if (uv_fileno(&c->u.handle, &fd) == 0)
+  uv_os_fd_t fd;
+  char addr[KX_NET_ADDR_TEXT] = "?";
+  int have_fd = uv_fileno(&c->u.handle, &fd) == 0;
+  if (c->u.handle.type != UV_TCP) {
+    /* who wrote: the peer process's credentials, as the kernel saw them at connect */
+    struct ucred cr;
+    socklen_t len = sizeof cr;
+    if (have_fd && getsockopt(fd, SOL_SOCKET, SO_PEERCRED, &cr, &len) == 0)
+      snprintf(out, cap, "unix:uid=%u,pid=%ld", (unsigned)cr.uid, (long)cr.pid);
+    else
+      snprintf(out, cap, "unix");
+    return;
+  }
+  if (have_fd)
     kx_net_socket_text(fd, 1, addr, sizeof addr);
   snprintf(out, cap, "tcp:%s", addr);
 }
@@ -148,7 +164,9 @@ kx_slot *kx_slot_new(kx_conn *c) {
   if (s == NULL)
     return NULL;
   s->conn = c;
-  s->t0 = uv_hrtime();
+  s->t0 = s->t_header = uv_hrtime();
+  if (c->set->metrics != NULL)
+    c->set->metrics->inflight_requests++;
   atomic_init(&s->cancelled, 0);
   if (c->tail != NULL)
     c->tail->next = s;
@@ -176,10 +194,14 @@ void kx_slot_set_reply(kx_slot *s, int rc) {
   if (rc < 0)
     kx_slot_close_after(s); /* out of memory: a missing reply would break the order */
   slot_ready(s);
+  kx_reqlog_finish(s);
 }
 
 void kx_slot_set_error(kx_slot *s, const char *id, const kx_error *err) {
   atomic_fetch_add(&s->conn->set->stats->errors, 1);
+  if (err != &s->err)
+    s->err = *err;
+  s->failed = 1;
   kx_slot_set_reply(s, kx_reply_error_frame(id, err, &s->buf, &s->len));
 }
 
@@ -558,6 +580,10 @@ int kx_conn_accept(kx_conn_set *set, uv_stream_t *listener, int busy, int *pendi
   }
   if (listener->type == UV_TCP)
     uv_tcp_nodelay(&c->u.tcp, 1); /* small replies should not wait for Nagle */
+  static uint64_t next_id; /* the loop thread's */
+  c->id = ++next_id;
+  kx_conn_peer(c, c->peer, sizeof c->peer);
+  kx_reqlog_conn(c, 1);
   if (busy) {
     kx_slot *s = kx_slot_new(c);
     if (s == NULL) {

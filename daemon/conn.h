@@ -25,6 +25,7 @@ typedef struct kx_conn_set {
   kx_pool *pool;
   kx_budget *budget;       /* --max-inflight */
   kx_store *store;         /* where exports are written; shared by the workers */
+  struct kx_metrics *metrics; /* requests by result, durations (loop thread only) */
   /* a connection struct was freed (its handle closed and its jobs came back) */
   void (*on_freed)(struct kx_conn_set *set);
 
@@ -48,5 +49,8 @@ int kx_conn_set_close_all(kx_conn_set *set);
 /* The settings changed (SIGHUP): every connection re-evaluates its pausing and re-arms its
  * timeouts. */
 void kx_conn_set_refresh(kx_conn_set *set);
+/* The Prometheus text of the set's metrics with the gauges read now (malloc'd; dispatch.c),
+ * NULL when out of memory or when the set has no metrics. */
+char *kx_conn_set_metrics_text(const kx_conn_set *set);
 
 #endif

@@ -1,7 +1,8 @@
 /* What conn.c (socket I/O, the reply queue, a connection's lifetime), dispatch.c (judging
- * requests, the pool, the replies' JSON) and timeouts.c (idle, frame and write timeouts)
- * share about one connection: its struct, a request's slot in its reply order, and the
- * functions each of them calls in another. Only those three files include it. */
+ * requests, the pool, the replies' JSON), timeouts.c (idle, frame and write timeouts) and
+ * reqlog.c (a request's log line and metrics) share about one connection: its struct, a
+ * request's slot in its reply order, and the functions each of them calls in another.
+ * Only those files include it. */
 #ifndef KX_CONN_INTERNAL_H
 #define KX_CONN_INTERNAL_H
 
@@ -19,6 +20,8 @@ typedef struct kx_slot kx_slot;
 
 struct kx_conn {
   kx_conn_set *set;
+  uint64_t id;          /* 1, 2, ... in the order accepted, for log lines */
+  char peer[80];        /* kx_conn_peer's text, taken at accept */
   union {
     uv_handle_t handle;
     uv_stream_t stream;
@@ -87,6 +90,10 @@ struct kx_slot {
   uint8_t *buf;      /* the reply frame */
   size_t len;
   uint64_t t0;       /* uv_hrtime() when the frame was complete */
+  uint64_t t_header; /* uv_hrtime() when the slot was made (its header had arrived) */
+  uint64_t bytes_in; /* the request frame's size */
+  int failed;        /* the reply is an error: err holds it */
+  int finished;      /* logged and counted (reqlog.c) */
   uint64_t inflight; /* bytes of the --max-inflight budget this slot holds */
   /* export only */
   kx_pool_job job;
@@ -95,6 +102,7 @@ struct kx_slot {
   kx_job_result res;
   kx_error err;
   int rc;
+  int ran;              /* the export came back from the pool with rc */
   atomic_int cancelled; /* set by the loop when shutdown's grace ends, read by the worker */
 };
 
@@ -127,7 +135,15 @@ void kx_conn_fail_frame(kx_conn *c, const kx_error *err);
 int kx_conn_idle(const kx_conn *c);
 /* Bytes the kernel holds for c that the loop has not read yet. */
 int kx_conn_input_queued(const kx_conn *c);
-/* "unix", or "tcp:" and the peer's address, for log lines. */
+/* "unix:uid=U,pid=P", or "tcp:" and the peer's address, for log lines. */
 void kx_conn_peer(const kx_conn *c, char *out, size_t cap);
+
+/* ---- reqlog.c ------------------------------------------------------------ */
+
+/* The request's end (reply set, or dropped with its connection): its log line at info and
+ * its metrics. Once per slot; later calls do nothing. */
+void kx_reqlog_finish(kx_slot *s);
+/* A connection opened (opened 1) or closed: a debug line and the metrics' counts. */
+void kx_reqlog_conn(kx_conn *c, int opened);
 
 #endif

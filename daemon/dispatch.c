@@ -8,6 +8,7 @@
 #include <stddef.h>
 #include <stdlib.h>
 
+#include "metrics.h"
 #include "stats.h"
 #include "token.h"
 
@@ -59,10 +60,12 @@ static void job_done(kx_pool_job *j) {
   kx_conn *c = s->conn;
   c->refs++; /* the budget's wake-ups below may run other connections' code */
   kx_slot_release(s); /* job_work freed the payload */
+  s->ran = 1;
   if (s->rc == 0)
     kx_stats_add(&c->set->stats->files_written, (uint64_t)s->res.n_paths);
   if (c->closing) {
     s->done = 1; /* result dropped; freed with the connection */
+    kx_reqlog_finish(s);
   } else {
     if (s->rc == 0)
       kx_slot_set_reply(s, export_reply(s, &s->buf, &s->len));
@@ -150,9 +153,8 @@ static int export_allowed(const kx_conn *c, const kx_request *req, kx_error *err
   return 0;
 }
 
-static int stats_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
-  const kx_conn_set *set = s->conn->set;
-  kx_stats_now now = {
+void kx_dispatch_stats_now(const kx_conn_set *set, kx_stats_now *now) {
+  *now = (kx_stats_now){
       .now_ns = uv_hrtime(),
       .queue_depth = kx_pool_queue_depth(set->pool),
       .workers_busy = kx_pool_busy(set->pool),
@@ -160,13 +162,32 @@ static int stats_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
       .inflight_limit = set->budget->limit,
       .inflight_waiting = (uint64_t)set->budget->n_waiting,
   };
-  return kx_stats_reply(set->stats, kx_slot_id(s), &now, out, out_len);
+}
+
+char *kx_conn_set_metrics_text(const kx_conn_set *set) {
+  kx_stats_now now;
+  kx_dispatch_stats_now(set, &now);
+  return set->metrics != NULL ? kx_metrics_text(set->metrics, set->stats, &now) : NULL;
+}
+
+static int stats_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
+  const kx_conn_set *set = s->conn->set;
+  kx_stats_now now;
+  kx_dispatch_stats_now(set, &now);
+  /* this request is counted once it is answered, so the text does not include it */
+  char *text = s->req.prometheus ? kx_conn_set_metrics_text(set) : NULL;
+  int rc = s->req.prometheus && text == NULL
+               ? (*out = NULL, -1)
+               : kx_stats_reply(set->stats, kx_slot_id(s), &now, text, out, out_len);
+  free(text);
+  return rc;
 }
 
 void kx_dispatch_header(kx_conn *c) {
   kx_conn_set *set = c->set;
   kx_decoder *d = &c->dec;
   kx_stats_add(&set->stats->requests, 1);
+  uint64_t frame_bytes = KXP_PREFIX_LEN + (uint64_t)d->cur.header_len + d->cur.payload_len;
   /* where this frame started in the connection's byte stream (headers come through rbuf) */
   uint64_t end = c->bytes_read - (uint64_t)(c->rlen - c->roff);
   uint64_t start = end - (KXP_PREFIX_LEN + (uint64_t)d->cur.header_len);
@@ -175,6 +196,7 @@ void kx_dispatch_header(kx_conn *c) {
     kx_conn_close(c);
     return;
   }
+  s->bytes_in = frame_bytes;
   kx_error err;
   kx_error_clear(&err);
   const char *hdr = d->cur.header;

@@ -12,4 +12,7 @@ void kx_dispatch_header(kx_conn *c);
 /* The admitted export's payload (c->rx) is complete: hand it to the pool. */
 void kx_dispatch_payload(kx_conn *c);
 
+/* The gauges of a `stats` reply, read now (loop thread). */
+void kx_dispatch_stats_now(const kx_conn_set *set, kx_stats_now *now);
+
 #endif

@@ -1,6 +1,7 @@
 /* kimodo-exportd: start-up, signals, reload and shutdown. The settings (flags, config
  * file, --help) are options.c's. */
 #include <errno.h>
+#include <limits.h>
 #include <malloc.h>
 #include <signal.h>
 #include <stdio.h>
@@ -62,6 +63,7 @@ static void on_sighup(uv_signal_t *h, int signum) {
     kx_log_err("reload: %s; the running configuration is kept", err.message);
   } else {
     int n = kx_config_apply(&d->cfg, &d->strs, &next, &strs);
+    kx_log_configure(d->cfg.log_level, d->cfg.log_format);
     kx_log_info("reloaded the configuration from %s: %d setting(s) changed", from, n);
     if (n > 0)
       kx_server_config_changed(&d->srv); /* budget waiters, timers, paused readers */
@@ -89,6 +91,23 @@ static void free_state(daemon_state *d) {
   kx_strs_free(d->strs);
   kx_cmdline_free(&d->cl);
   free(d);
+}
+
+/* Opens (creating it when missing) and locks the output root, and removes the temporaries
+ * a crash left. */
+static int open_root(const kx_config *cfg, kx_store **store, kx_error *err) {
+  if (kx_store_local_open(cfg->root, cfg->fsync, store, err) < 0) {
+    char msg[sizeof err->message];
+    snprintf(msg, sizeof msg, "%s", err->message);
+    return kx_fail(err, err->code, "--root %s: %s", cfg->root, msg);
+  }
+  kx_error rerr;
+  int n_tmp = kx_store_recover(*store, &rerr);
+  if (n_tmp < 0)
+    kx_log_warn("--root %s: %s", cfg->root, rerr.message);
+  else if (n_tmp > 0)
+    kx_log("removed %d leftover temporary file(s) below %s", n_tmp, cfg->root);
+  return 0;
 }
 
 /* --check-config: 0 when everything holds, after printing the settings; 1 otherwise. */
@@ -138,6 +157,7 @@ int main(int argc, char **argv) {
     return refused;
   }
   d->cfg.n_listen_fds = n_fds;
+  kx_log_configure(d->cfg.log_level, d->cfg.log_format);
   if (d->cl.check_config) {
     rc = check_config(d);
     free_state(d);
@@ -148,6 +168,12 @@ int main(int argc, char **argv) {
     free_state(d);
     return 2;
   }
+  /* what --check-config refuses is refused before anything is created or bound */
+  if (kx_config_check(&d->cfg, &err) < 0) {
+    kx_log_err("%s", err.message);
+    free_state(d);
+    return 2;
+  }
   if (n_fds > 0)
     kx_log_info("socket activation: %d socket(s) from systemd, used instead of unix and tcp",
                 n_fds);
@@ -155,22 +181,9 @@ int main(int argc, char **argv) {
   signal(SIGPIPE, SIG_IGN); /* a vanished client is a write error, not a death */
   signal(SIGXFSZ, SIG_IGN); /* past RLIMIT_FSIZE a write fails with EFBIG: an io_error */
 
-  kx_store *store;
-  if (kx_store_local_open(cfg->root, cfg->fsync, &store, &err) < 0) {
-    kx_log_err("--root %s: %s", cfg->root, err.message);
-    free_state(d);
-    return 1;
-  }
-  int n_tmp = kx_store_recover(store, &err);
-  if (n_tmp < 0)
-    kx_log_warn("--root %s: %s", cfg->root, err.message);
-  else if (n_tmp > 0)
-    kx_log("removed %d leftover temporary file(s) below %s", n_tmp, cfg->root);
-
   uv_loop_t loop;
   if ((rc = uv_loop_init(&loop)) != 0) {
     kx_log_err("uv_loop_init: %s", uv_strerror(rc));
-    kx_store_close(store);
     free_state(d);
     return 1;
   }
@@ -184,15 +197,24 @@ int main(int argc, char **argv) {
   uv_signal_start(&d->sighup, on_sighup, SIGHUP);
   kx_notify_init(&d->notify, &loop, &d->srv);
 
+  /* Listeners first, then the output root: a daemon that cannot bind creates no root
+   * folder, and one that cannot open its root removes the socket it bound. The loop has
+   * not run yet, so no connection is served before the store is set. */
   int status = 0;
-  if (kx_server_start(&d->srv, &loop, cfg, store, &err) < 0) {
+  kx_store *store = NULL;
+  if (kx_server_start(&d->srv, &loop, cfg, NULL, &err) < 0 ||
+      open_root(cfg, &store, &err) < 0) {
     kx_log_err("%s", err.message);
     kx_notify_failed(&d->notify, err.message);
+    kx_server_shutdown(&d->srv);
     close_signals(d);
     status = 1;
   } else {
+    kx_server_set_store(&d->srv, store);
     d->srv.on_stopped = on_stopped;
-    kx_log("kimodo-exportd %s ready", KXP_VERSION);
+    char abs[PATH_MAX];
+    kx_log("kimodo-exportd %s ready: output root %s, %d workers", KXP_VERSION,
+           realpath(cfg->root, abs) != NULL ? abs : cfg->root, d->srv.pool.n_threads);
     kx_notify_ready(&d->notify, cfg->status_interval_s); /* every listener is listening */
   }
   uv_run(&loop, UV_RUN_DEFAULT);
@@ -201,7 +223,8 @@ int main(int argc, char **argv) {
   rc = uv_loop_close(&loop);
   if (rc != 0)
     kx_log_err("uv_loop_close: %s", uv_strerror(rc)); /* a handle left open: a bug */
-  kx_store_close(store);
+  if (store != NULL)
+    kx_store_close(store);
   free_state(d);
   return status;
 }

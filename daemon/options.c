@@ -9,69 +9,89 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "log.h"
 #include "net.h"
 #include "pool.h"
 
 #define F(field) offsetof(kx_config, field)
 #define SECONDS_EXPECT "expected seconds from 0 to 86400"
 
+static const char *const log_formats[] = {"text", "json", NULL};
+
 const kx_option kx_options[] = {
     {"root", "DIR", K_PATH, 0, F(root), 0, 0, "expected a folder",
      "output root: every file is written below it; created, with missing parents, when it "
-     "does not exist"},
+     "does not exist", NULL},
     {"unix", "PATH", K_STRING, 0, F(unix_path), 0, 0, "expected a path",
-     "Unix socket to listen on; empty: none"},
+     "Unix socket to listen on; empty: none", NULL},
     {"unix-mode", "MODE", K_MODE, 0, F(unix_mode), 0, 0777,
-     "expected octal permissions such as 0660", "permissions of the Unix socket file, octal"},
+     "expected octal permissions such as 0660", "permissions of the Unix socket file, octal", NULL},
     {"tcp", "HOST:PORT", K_TCP, 0, F(tcp), 0, 0,
      "expected HOST:PORT (write IPv6 addresses as [ADDRESS]:PORT) with PORT 0-65535",
      "also listen on TCP; HOST an IPv4 or [IPv6] literal or a name such as localhost "
      "(every address it resolves to); PORT 0 picks a free port. A non-loopback address "
-     "needs token-file or insecure-tcp. Empty: no TCP"},
+     "needs token-file or insecure-tcp. Empty: no TCP", NULL},
     {"workers", "N", K_COUNT, 0, F(workers), 1, 1024, "expected a number from 1 to 1024",
-     "export worker threads, 1 to 1024"},
+     "export worker threads, 1 to 1024", NULL},
     {"max-header", "BYTES", K_SIZE32, KX_OPTION_LIVE, F(max_header), 2, UINT32_MAX - 1,
      "expected bytes, at least 2, below 4 GiB (suffix K, M or G allowed)",
-     "largest JSON header accepted; suffixes K M G as for max-payload"},
+     "largest JSON header accepted; suffixes K M G as for max-payload", NULL},
     {"max-payload", "BYTES", K_SIZE, KX_OPTION_LIVE, F(max_payload), 0, (uint64_t)SIZE_MAX >> 1,
      "expected bytes (suffix K, M or G allowed)",
      "largest payload accepted; suffixes K, M, G for KiB, MiB, GiB. A payload is held in "
-     "memory until its request is done"},
+     "memory until its request is done", NULL},
     {"max-outstanding", "N", K_COUNT, KX_OPTION_LIVE, F(max_outstanding), 1, 1 << 20,
      "expected a number from 1 to 1048576",
-     "requests in flight per connection before reading from it pauses, 1 to 1048576"},
+     "requests in flight per connection before reading from it pauses, 1 to 1048576", NULL},
     {"max-connections", "N", K_COUNT, KX_OPTION_LIVE, F(max_connections), 1, 1 << 20,
      "expected a number from 1 to 1048576",
-     "open connections, 1 to 1048576; more are answered busy"},
+     "open connections, 1 to 1048576; more are answered busy", NULL},
     {"max-elements", "N", K_SIZE, KX_OPTION_LIVE, F(max_elements), 1, UINT64_MAX,
      "expected a positive number (suffix K, M or G allowed)",
-     "largest samples x frames x joints of one request; suffixes K M G"},
+     "largest samples x frames x joints of one request; suffixes K M G", NULL},
     {"max-inflight", "BYTES", K_SIZE, KX_OPTION_LIVE, F(max_inflight), 1, UINT64_MAX,
      "expected bytes, above 0 (suffix K, M or G allowed)",
      "payload bytes the whole daemon holds in memory; reading pauses beyond it; suffixes "
-     "K M G"},
+     "K M G", NULL},
     {"idle-timeout", "SECONDS", K_SECONDS, KX_OPTION_LIVE, F(idle_timeout_s), 0, 0,
      SECONDS_EXPECT " (0: never)",
      "close a connection that has nothing in flight and sent nothing for this long (with "
      "frame-timeout 0 also one stopped inside a frame), or whose replies wait unread: the "
-     "client took none of the bytes for this long; 0: never"},
+     "client took none of the bytes for this long; 0: never", NULL},
     {"frame-timeout", "SECONDS", K_SECONDS, KX_OPTION_LIVE, F(frame_timeout_s), 0, 0,
      SECONDS_EXPECT " (0: never)",
      "close a connection whose started frame does not complete within this (a slow "
-     "sender); 0: never (idle-timeout then closes a frame that stopped)"},
+     "sender); 0: never (idle-timeout then closes a frame that stopped)", NULL},
     {"token-file", "FILE", K_TOKEN, KX_OPTION_LIVE, F(token_file), 0, 0, "expected a file",
      "require this token (the file's first line) on exports; the file is read again on "
-     "SIGHUP. Empty: no token"},
+     "SIGHUP. Empty: no token", NULL},
     {"insecure-tcp", NULL, K_BOOL, 0, F(insecure_tcp), 0, 0, "expected yes or no",
-     "allow tcp on a non-loopback address without a token"},
+     "allow tcp on a non-loopback address without a token", NULL},
     {"fsync", NULL, K_BOOL, 0, F(fsync), 0, 0, "expected yes or no",
-     "fsync files and folders around each commit"},
+     "fsync files and folders around each commit", NULL},
     {"grace", "SECONDS", K_SECONDS, KX_OPTION_LIVE, F(grace_s), 0, 0, SECONDS_EXPECT,
-     "on SIGINT or SIGTERM, how long busy connections may finish before they are closed"},
+     "on SIGINT or SIGTERM, how long busy connections may finish before they are closed", NULL},
     {"status-interval", "SECONDS", K_SECONDS, KX_OPTION_LIVE, F(status_interval_s), 0, 0,
      SECONDS_EXPECT " (0: only at start and reload)",
      "how often STATUS= with the counters is sent to systemd (only when NOTIFY_SOCKET is "
-     "set); 0: only at start and reload"},
+     "set); 0: only at start and reload", NULL},
+    {"log-level", "LEVEL", K_CHOICE, KX_OPTION_LIVE, F(log_level), 0, 0,
+     "expected error, warn, info or debug",
+     "least severe messages logged: error, warn, info (one line per request) or debug "
+     "(also connections opened and closed)",
+     kx_log_level_names},
+    {"log-format", "FORMAT", K_CHOICE, KX_OPTION_LIVE, F(log_format), 0, 0,
+     "expected text or json",
+     "text: one line per message; json: one JSON object per line (level, msg and the "
+     "request's fields as keys), for log shippers",
+     log_formats},
+    {"metrics", "HOST:PORT", K_TCP, 0, F(metrics), 0, 0,
+     "expected HOST:PORT (write IPv6 addresses as [ADDRESS]:PORT) with PORT 0-65535",
+     "serve GET /metrics (Prometheus text format) on this address; a non-loopback address "
+     "needs token-file (scrapers then send Authorization: Bearer TOKEN) or insecure-metrics. "
+     "Empty: none", NULL},
+    {"insecure-metrics", NULL, K_BOOL, 0, F(insecure_metrics), 0, 0, "expected yes or no",
+     "allow metrics on a non-loopback address without a token", NULL},
 };
 
 
@@ -115,6 +135,7 @@ void kx_config_defaults(kx_config *cfg) {
   cfg->max_elements = KX_DEFAULT_MAX_ELEMENTS;
   cfg->max_inflight = KX_DEFAULT_MAX_INFLIGHT;
   cfg->status_interval_s = KX_DEFAULT_STATUS_INTERVAL_S;
+  cfg->log_level = KX_DEFAULT_LOG_LEVEL;
 }
 
 /* ---- values -------------------------------------------------------------- */
@@ -226,6 +247,11 @@ int kx_option_parse(const kx_option *o, const char *v, kx_config *cfg) {
   }
   case K_BOOL:
     return parse_bool(v, (int *)f);
+  case K_CHOICE:
+    for (int i = 0; o->choices[i] != NULL; i++)
+      if (strcmp(v, o->choices[i]) == 0)
+        return *(int *)f = i, 0;
+    return -1;
   }
   return -1;
 }
@@ -274,6 +300,9 @@ void kx_option_format(char *buf, size_t cap, const kx_option *o, const kx_config
   case K_BOOL:
     snprintf(buf, cap, "%s", *(const int *)f ? "yes" : "no");
     return;
+  case K_CHOICE:
+    snprintf(buf, cap, "%s", o->choices[*(const int *)f]);
+    return;
   }
 }
 
@@ -290,6 +319,7 @@ int kx_option_same(const kx_option *o, const kx_config *a, const kx_config *b) {
   case K_MODE:
   case K_COUNT:
   case K_BOOL:
+  case K_CHOICE:
     return *(const int *)fa == *(const int *)fb;
   case K_SIZE:
     return *(const uint64_t *)fa == *(const uint64_t *)fb;

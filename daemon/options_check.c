@@ -98,6 +98,12 @@ static int check_tcp(const kx_config *cfg, const char *spec, kx_error *err) {
 int kx_config_check(const kx_config *cfg, kx_error *err) {
   if (check_root(cfg->root, err) < 0)
     return -1;
+  if (cfg->metrics != NULL) {
+    struct addrinfo *res;
+    if (kx_metrics_http_resolve(cfg, &res, err) < 0)
+      return -1;
+    freeaddrinfo(res);
+  }
   if (cfg->n_listen_fds > 0)
     return 0; /* systemd's sockets replace unix and tcp */
   if (cfg->unix_path == NULL && cfg->tcp == NULL)

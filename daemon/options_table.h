@@ -21,7 +21,8 @@ typedef enum {
   K_SIZE,      /* uint64_t: decimal digits, optional K/M/G (binary) suffix */
   K_SIZE32,    /* uint32_t, same syntax */
   K_SECONDS,   /* double, 0 to 86400 */
-  K_BOOL       /* int 0/1: yes no true false on off 1 0 */
+  K_BOOL,      /* int 0/1: yes no true false on off 1 0 */
+  K_CHOICE     /* int: the index of one of `choices` */
 } kx_option_kind;
 
 #define KX_OPTION_LIVE 1u /* SIGHUP applies a new value while running */
@@ -35,9 +36,10 @@ typedef struct kx_option {
   uint64_t lo, hi;  /* K_COUNT, K_SIZE, K_SIZE32 */
   const char *expect; /* why a value was refused: "expected ..." */
   const char *help;
+  const char *const *choices; /* K_CHOICE: NULL-terminated */
 } kx_option;
 
-#define KX_N_OPTIONS 18 /* entries of kx_options, checked in options.c */
+#define KX_N_OPTIONS 22 /* entries of kx_options, checked in options.c */
 extern const kx_option kx_options[];
 
 /* Command-line-only actions. */

@@ -338,6 +338,7 @@ int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx
     kx_fail(err, KX_E_BAD_REQUEST, "op: must be a string");
     goto out;
   }
+  req->op_known = 1;
   if (strcmp(op->valuestring, "export") == 0) {
     req->op = KX_OP_EXPORT;
     rc = parse_export(root, payload_len, req, err);
@@ -346,8 +347,10 @@ int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx
     rc = 0;
   } else if (strcmp(op->valuestring, "stats") == 0) {
     req->op = KX_OP_STATS;
+    req->prometheus = cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(root, "prometheus"));
     rc = 0;
   } else {
+    req->op_known = 0;
     kx_fail(err, KX_E_UNKNOWN_OP, "op: unknown op \"%s\" (export, ping, stats)",
             q(op->valuestring).s);
   }

@@ -32,6 +32,8 @@ typedef struct kx_array_desc {
 
 typedef struct kx_request {
   kx_op op;
+  int op_known;   /* op was read (and is one of the three) */
+  int prometheus; /* stats: "prometheus": true asks for the metrics text as well */
   int has_id;
   char id[KX_ID_MAX];
   int has_token;

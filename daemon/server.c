@@ -4,6 +4,7 @@
 #include <errno.h>
 #include <netdb.h>
 #include <netinet/in.h>
+#include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -21,6 +22,8 @@
 static void maybe_stopped(kx_server *s);
 static void on_conn_freed(kx_conn_set *set);
 static void on_listener_closed(uv_handle_t *h);
+static char *metrics_render(void *ctx);
+static void on_http_closed(kx_metrics_http *h);
 
 /* ---- accepting --------------------------------------------------------- */
 
@@ -226,9 +229,11 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, kx_stor
   s->loop = loop;
   s->cfg = cfg;
   kx_stats_init(&s->stats, uv_hrtime());
+  kx_metrics_init(&s->metrics);
   kx_budget_init(&s->budget, cfg->max_inflight);
   s->conns = (kx_conn_set){.loop = loop, .cfg = cfg, .stats = &s->stats, .pool = &s->pool,
-                           .budget = &s->budget, .store = store, .on_freed = on_conn_freed};
+                           .budget = &s->budget, .store = store, .metrics = &s->metrics,
+                           .on_freed = on_conn_freed};
   int rc = kx_pool_init(&s->pool, loop, cfg->workers);
   if (rc != 0) {
     s->stopped = 1;
@@ -242,8 +247,30 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, kx_stor
     kx_server_shutdown(s);
     return -1;
   }
-  kx_log("%d workers, output root %s", s->pool.n_threads, cfg->root);
+  if (cfg->metrics != NULL) {
+    s->http.render = metrics_render;
+    s->http.ctx = s;
+    s->http.on_closed = on_http_closed;
+    if (kx_metrics_http_start(&s->http, loop, cfg, err) < 0) {
+      kx_server_shutdown(s);
+      return -1;
+    }
+    s->listeners_open++;
+  }
   return 0;
+}
+
+void kx_server_set_store(kx_server *s, kx_store *store) { s->conns.store = store; }
+
+static char *metrics_render(void *ctx) {
+  kx_server *s = ctx;
+  return kx_conn_set_metrics_text(&s->conns);
+}
+
+static void on_http_closed(kx_metrics_http *h) {
+  kx_server *s = (kx_server *)((char *)h - offsetof(kx_server, http));
+  s->listeners_open--;
+  maybe_stopped(s);
 }
 
 static void on_conn_freed(kx_conn_set *set) {
@@ -314,6 +341,7 @@ void kx_server_shutdown(kx_server *s) {
   for (int i = 0; i < s->n_tcp; i++)
     if (!uv_is_closing((uv_handle_t *)&s->tcp[i]))
       uv_close((uv_handle_t *)&s->tcp[i], on_listener_closed);
+  kx_metrics_http_close(&s->http);
   if (s->conns.head != NULL && uv_timer_init(s->loop, &s->grace) == 0) {
     s->grace.data = s;
     s->grace_init = 1;

@@ -9,6 +9,8 @@
 #include "config.h"
 #include "conn.h"
 #include "kxp.h"
+#include "metrics.h"
+#include "metrics_http.h"
 #include "pool.h"
 #include "stats.h"
 
@@ -20,6 +22,8 @@ typedef struct kx_server {
   kx_pool pool;
   int pool_started;
   kx_stats stats;
+  kx_metrics metrics;
+  kx_metrics_http http;    /* --metrics */
 
   uv_pipe_t unix_listener;
   int unix_init;           /* unix_listener is a live handle */
@@ -50,10 +54,13 @@ typedef struct kx_server {
   void (*on_stopped)(struct kx_server *); /* everything closed but the caller's handles */
 } kx_server;
 
-/* Starts the pool and binds the listeners of cfg. On failure returns -1 with *err set;
- * the caller still runs the loop so the handles opened so far close, then exits. */
+/* Starts the pool and binds the listeners of cfg (and --metrics). On failure returns -1
+ * with *err set; the caller still runs the loop so the handles opened so far close, then
+ * exits. store may be NULL here and set with kx_server_set_store before the loop runs, so
+ * that a daemon that cannot bind has not created its output root. */
 int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, kx_store *store,
                     kx_error *err);
+void kx_server_set_store(kx_server *s, kx_store *store);
 /* Stop accepting (listeners closed, the Unix socket file removed), close each connection
  * once it has nothing pending, force the rest closed after cfg->grace_s, then close the
  * pool and call on_stopped. Idempotent. */

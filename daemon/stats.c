@@ -26,8 +26,8 @@ static uint64_t get(const atomic_uint_fast64_t *c) {
   return atomic_load_explicit(c, memory_order_relaxed);
 }
 
-int kx_stats_reply(const kx_stats *s, const char *id, const kx_stats_now *now, uint8_t **out,
-                   size_t *out_len) {
+int kx_stats_reply(const kx_stats *s, const char *id, const kx_stats_now *now,
+                   const char *prometheus, uint8_t **out, size_t *out_len) {
   /* doubles are exact for counts below 2^53, which counters never reach */
   const struct {
     const char *key;
@@ -55,5 +55,10 @@ int kx_stats_reply(const kx_stats *s, const char *id, const kx_stats_now *now, u
       cJSON_Delete(o);
       o = NULL;
     }
+  if (o != NULL && prometheus != NULL &&
+      cJSON_AddStringToObject(o, "prometheus", prometheus) == NULL) {
+    cJSON_Delete(o);
+    o = NULL;
+  }
   return kx_reply_end(o, out, out_len);
 }

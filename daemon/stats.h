@@ -36,9 +36,10 @@ static inline void kx_stats_add(atomic_uint_fast64_t *c, uint64_t n) {
 }
 double kx_stats_uptime_s(const kx_stats *s, uint64_t now_ns);
 
-/* The `stats` reply, {"id"?, "ok": true, counters...}, as a malloc'd frame. Returns 0, or
- * -1 (out of memory) with *out NULL. */
-int kx_stats_reply(const kx_stats *s, const char *id, const kx_stats_now *now, uint8_t **out,
-                   size_t *out_len);
+/* The `stats` reply, {"id"?, "ok": true, counters..., "prometheus"?}, as a malloc'd frame;
+ * prometheus (NULL: left out) is the metrics text asked for with "prometheus": true.
+ * Returns 0, or -1 (out of memory) with *out NULL. */
+int kx_stats_reply(const kx_stats *s, const char *id, const kx_stats_now *now,
+                   const char *prometheus, uint8_t **out, size_t *out_len);
 
 #endif

@@ -59,16 +59,23 @@ int kx_net_is_loopback(const struct sockaddr *sa) {
   return 0;
 }
 
-int kx_net_check_tcp_auth(const struct sockaddr *sa, int has_token, int insecure_tcp,
-                          const char *what, kx_error *err) {
-  if (has_token || insecure_tcp || kx_net_is_loopback(sa))
+int kx_net_check_listen_auth(const struct sockaddr *sa, int has_token, int insecure,
+                             const char *what, const char *risk, const char *insecure_flag,
+                             kx_error *err) {
+  if (has_token || insecure || kx_net_is_loopback(sa))
     return 0;
   char addr[KX_NET_ADDR_TEXT];
   return kx_fail(err, KX_E_UNAUTHORIZED,
                  "%s: %s is not a loopback address and the daemon has no token, so anyone who "
-                 "can reach it could write files; give --token-file FILE (clients then send "
-                 "that token), or --insecure-tcp to listen without one",
-                 what, kx_net_ip_text(sa, addr, sizeof addr));
+                 "can reach it could %s; give --token-file FILE (clients then send that "
+                 "token), or %s to listen without one",
+                 what, kx_net_ip_text(sa, addr, sizeof addr), risk, insecure_flag);
+}
+
+int kx_net_check_tcp_auth(const struct sockaddr *sa, int has_token, int insecure_tcp,
+                          const char *what, kx_error *err) {
+  return kx_net_check_listen_auth(sa, has_token, insecure_tcp, what, "write files",
+                                  "--insecure-tcp", err);
 }
 
 const char *kx_net_ip_text(const struct sockaddr *sa, char *out, size_t cap) {

@@ -36,6 +36,11 @@ int kx_net_is_loopback(const struct sockaddr *sa);
  * systemd). Returns 0 or -1. */
 int kx_net_check_tcp_auth(const struct sockaddr *sa, int has_token, int insecure_tcp,
                           const char *what, kx_error *err);
+/* The same rule for any listener: `risk` says what a stranger could do ("read the
+ * metrics"), insecure_flag names the flag that allows it ("--insecure-metrics"). */
+int kx_net_check_listen_auth(const struct sockaddr *sa, int has_token, int insecure,
+                             const char *what, const char *risk, const char *insecure_flag,
+                             kx_error *err);
 
 /* The IP address of sa ("127.0.0.1", "::1"), or "?" for a family other than AF_INET and
  * AF_INET6. Returns out. */
