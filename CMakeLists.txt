@@ -86,7 +86,7 @@ target_link_libraries(kimodo-exportd PRIVATE kxservice)
 add_library(kxclient STATIC client/kxclient.c)
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
-add_executable(kimodo-export client/cli.c)
+add_executable(kimodo-export client/cli.c client/cli_connect.c)
 target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
 # libkimodo-export, the installed client library (shared and static): the client, the
@@ -111,7 +111,14 @@ add_custom_command(OUTPUT ${CMAKE_BINARY_DIR}/kimodo-exportd.8
           -DOUT=${CMAKE_BINARY_DIR}/kimodo-exportd.8 -P ${CMAKE_SOURCE_DIR}/packaging/man.cmake
   DEPENDS kimodo-exportd ${CMAKE_SOURCE_DIR}/packaging/man.cmake
   COMMENT "Writing kimodo-exportd.8 from kimodo-exportd --man")
-add_custom_target(kx_man ALL DEPENDS ${CMAKE_BINARY_DIR}/kimodo-exportd.8)
+# kimodo-export.1, written by the CLI from its --help texts (--man)
+add_custom_command(OUTPUT ${CMAKE_BINARY_DIR}/kimodo-export.1
+  COMMAND ${CMAKE_COMMAND} -DEXE=$<TARGET_FILE:kimodo-export>
+          -DOUT=${CMAKE_BINARY_DIR}/kimodo-export.1 -P ${CMAKE_SOURCE_DIR}/packaging/man.cmake
+  DEPENDS kimodo-export ${CMAKE_SOURCE_DIR}/packaging/man.cmake
+  COMMENT "Writing kimodo-export.1 from kimodo-export --man")
+add_custom_target(kx_man ALL DEPENDS ${CMAKE_BINARY_DIR}/kimodo-exportd.8
+                                     ${CMAKE_BINARY_DIR}/kimodo-export.1)
 
 # ---- install ----------------------------------------------------------------------
 # `cmake --install BUILD [--prefix P]`, and CPack's .deb (prefix /usr). The units, the
@@ -127,6 +134,9 @@ install(TARGETS kx_export_shared kx_export_static
 install(FILES client/kxclient.h proto/kxp.h proto/common/kx_error.h proto/common/kx_dtype.h
   DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/kimodo-export)
 install(FILES ${CMAKE_BINARY_DIR}/kimodo-exportd.8 DESTINATION ${CMAKE_INSTALL_MANDIR}/man8)
+install(FILES ${CMAKE_BINARY_DIR}/kimodo-export.1 DESTINATION ${CMAKE_INSTALL_MANDIR}/man1)
+install(FILES packaging/completion/kimodo-export packaging/completion/kimodo-exportd
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/bash-completion/completions)
 install(CODE "set(KX_SOURCE_DIR \"${CMAKE_SOURCE_DIR}\")
   set(KX_BINARY_DIR \"${CMAKE_BINARY_DIR}\")
   set(KX_BINDIR \"${CMAKE_INSTALL_BINDIR}\")

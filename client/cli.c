@@ -1,6 +1,7 @@
 /* kimodo-export: push Kimodo NPZ files to kimodo-exportd, ping it, read its stats.
  * Exit status: 0 success, 1 usage or local error (bad arguments, unreadable file, cannot
- * connect, timeout), 2 the daemon answered with an error. */
+ * connect, timeout; printed as "kimodo-export: MESSAGE"), 2 the daemon answered with an
+ * error ("error: CODE: MESSAGE"). */
 #include <errno.h>
 #include <getopt.h>
 #include <math.h>
@@ -8,6 +9,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "cli_connect.h"
 #include "kxclient.h"
 #include "formats.h"
 #include "motion.h"
@@ -32,11 +34,13 @@ static const char usage_main[] =
     "  help    show this text, or `kimodo-export help COMMAND`\n"
     "\n"
     "Run `kimodo-export COMMAND --help` for a command's options.\n"
-    "Exit status: 0 ok, 1 usage or local error (including cannot connect or timeout),\n"
-    "2 the daemon answered with an error (printed as `error: CODE: MESSAGE`).\n";
+    "Exit status: 0 ok, 1 usage or local error (including cannot connect or timeout,\n"
+    "printed as `kimodo-export: MESSAGE`), 2 the daemon answered with an error (printed\n"
+    "as `error: CODE: MESSAGE`).\n";
 
 static const char usage_conn[] =
-    "connection (one is required):\n"
+    "connection (at most one; without either: $KIMODO_EXPORTD_SOCKET, else\n"
+    "./kimodo-exportd.sock when it exists, else /run/kimodo-exportd/kimodo-exportd.sock):\n"
     "  --socket PATH        the daemon's Unix socket\n"
     "  --tcp HOST:PORT      the daemon's TCP listener ([ADDR]:PORT for IPv6)\n"
     "  --token-file FILE    send the token on FILE's first line (trailing blanks removed),\n"
@@ -46,7 +50,7 @@ static const char usage_conn[] =
     "  -h, --help           show this text\n";
 
 static const char usage_push[] =
-    "usage: kimodo-export push (--socket PATH | --tcp HOST:PORT)\n"
+    "usage: kimodo-export push [--socket PATH | --tcp HOST:PORT]\n"
     "                          (--skeleton S | --model M) [--fps F] --output STEM\n"
     "                          [--formats npz,bvh,csv,amass] [--overwrite] [--compress]\n"
     "                          [--token-file FILE] [--id ID] FILE.npz...\n"
@@ -72,16 +76,20 @@ static const char usage_push[] =
     "\n";
 
 static const char usage_ping[] =
-    "usage: kimodo-export ping (--socket PATH | --tcp HOST:PORT) [--token-file FILE]\n"
+    "usage: kimodo-export ping [--socket PATH | --tcp HOST:PORT] [--token-file FILE]\n"
     "\n"
     "Sends a ping and prints \"ok VERSION\".\n"
     "\n";
 
 static const char usage_stats[] =
-    "usage: kimodo-export stats (--socket PATH | --tcp HOST:PORT) [--token-file FILE]\n"
+    "usage: kimodo-export stats [--socket PATH | --tcp HOST:PORT] [--token-file FILE]\n"
     "\n"
     "Prints the daemon's counters (requests, errors, bytes, files, queue, workers, uptime)\n"
     "as JSON.\n"
+    "\n"
+    "  --prometheus         print the daemon's metrics in the Prometheus text format\n"
+    "                       instead (as GET /metrics serves them; for the node\n"
+    "                       exporter's textfile collector)\n"
     "\n";
 
 typedef struct cli_opts {
@@ -97,15 +105,15 @@ typedef struct cli_opts {
   int overwrite;
   int compress;
   const char *id;
+  int prometheus;
 } cli_opts;
 
-static void print_error(const kx_error *e) {
-  fprintf(stderr, "error: %s: %s\n", kx_code_name(e->code), e->message);
-}
+/* A failure here, not the daemon's answer: no protocol code. */
+static void print_error(const kx_error *e) { kx_cli_local_error(e); }
 
 /* A reply with ok=false, with the code as the daemon sent it (it may be newer than us). */
 static void print_reply_error(const kx_reply *r) {
-  fprintf(stderr, "error: %s: %s\n", r->code_name, r->message);
+  kx_cli_daemon_error(r->code_name, r->message);
 }
 
 static int usage_error(const char *cmd, const char *msg) {
@@ -137,6 +145,7 @@ enum {
   OPT_OVERWRITE,
   OPT_COMPRESS,
   OPT_ID,
+  OPT_PROMETHEUS,
 };
 
 static int parse_positive(const char *s, double *out, int allow_zero) {
@@ -165,6 +174,7 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
       {"overwrite", no_argument, NULL, OPT_OVERWRITE},
       {"compress", no_argument, NULL, OPT_COMPRESS},
       {"id", required_argument, NULL, OPT_ID},
+      {"prometheus", no_argument, NULL, OPT_PROMETHEUS},
       {"help", no_argument, NULL, 'h'},
       {NULL, 0, NULL, 0},
   };
@@ -176,7 +186,11 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   opterr = 0;
   int ch, idx;
   while ((idx = -1, ch = getopt_long(argc, argv, ":ho:", longopts, &idx)) != -1) {
-    if (!push && (ch >= OPT_SKELETON || ch == 'o')) {
+    if (ch == OPT_PROMETHEUS && strcmp(cmd, "stats") != 0) {
+      snprintf(msg, sizeof msg, "option '--prometheus' is only for stats");
+      return usage_error(cmd, msg), -1;
+    }
+    if (!push && ch != OPT_PROMETHEUS && (ch >= OPT_SKELETON || ch == 'o')) {
       snprintf(msg, sizeof msg, "option '%s%s' is only for push", idx >= 0 ? "--" : "-",
                idx >= 0 ? longopts[idx].name : "o");
       return usage_error(cmd, msg), -1;
@@ -203,6 +217,7 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     case OPT_OVERWRITE: o->overwrite = 1; break;
     case OPT_COMPRESS: o->compress = 1; break;
     case OPT_ID: o->id = optarg; break;
+    case OPT_PROMETHEUS: o->prometheus = 1; break;
     case ':':
       /* optopt names a short option; a long one is the last word looked at */
       if (optopt != 0 && optopt < 256)
@@ -219,8 +234,10 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     }
   }
   *first_file = optind;
-  if ((o->socket_path != NULL) == (o->tcp != NULL))
-    return usage_error(cmd, "give exactly one of --socket PATH or --tcp HOST:PORT"), -1;
+  if (o->socket_path != NULL && o->tcp != NULL)
+    return usage_error(cmd, "give only one of --socket PATH or --tcp HOST:PORT"), -1;
+  if (o->socket_path == NULL && o->tcp == NULL)
+    o->socket_path = kx_cli_default_socket();
   if (push) {
     if (o->skeleton == NULL && o->model == NULL)
       return usage_error(cmd, "give --skeleton S or --model M"), -1;
@@ -235,24 +252,9 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   return 0;
 }
 
-/* The token is read before connecting: a bad token file is a local error that needs no
- * daemon, and it is read by the daemon's own rule (kx_token_read_file: the first line). */
-static int connect_to(const cli_opts *o, kx_client **c, kx_error *err) {
-  *c = NULL;
-  char tok[KX_TOKEN_MAX];
-  if (o->token_file != NULL && kx_token_read_file(o->token_file, tok, err) < 0)
-    return -1;
-  int tmo = (int)(o->timeout_s * 1000);
-  int rc = o->socket_path != NULL ? kx_client_connect_unix(o->socket_path, tmo, c, err)
-                                  : kx_client_connect_tcp_addr(o->tcp, tmo, c, err);
-  if (rc < 0)
-    return -1;
-  if (o->token_file != NULL && kx_client_set_token(*c, tok, err) < 0) {
-    kx_client_close(*c);
-    *c = NULL;
-    return -1;
-  }
-  return 0;
+/* Prints why when it fails (cli_connect.c). */
+static int connect_to(const cli_opts *o, kx_client **c) {
+  return kx_cli_connect(o->socket_path, o->tcp, o->token_file, (int)(o->timeout_s * 1000), c);
 }
 
 /* ---- push ------------------------------------------------------------- */
@@ -433,8 +435,8 @@ static int cmd_push(int argc, char **argv) {
   }
   if (build_push_set(z, paths, n_files, &set, &err) < 0)
     goto out;
-  if (connect_to(&o, &c, &err) < 0)
-    goto out;
+  if (connect_to(&o, &c) < 0)
+    goto out; /* the reason is printed */
 
   kx_export_opts eo = {
       .skeleton = o.skeleton,
@@ -476,26 +478,24 @@ out:
 
 /* ping and stats: their flags, then the connection. Returns -1 once connected, else the
  * exit status (0 after --help). */
-static int connect_for(const char *cmd, int argc, char **argv, kx_client **c) {
-  cli_opts o;
+static int connect_for(const char *cmd, int argc, char **argv, kx_client **c, cli_opts *o) {
   int first;
-  int prc = parse_args(cmd, argc, argv, &o, &first);
+  int prc = parse_args(cmd, argc, argv, o, &first);
   if (prc != 0)
     return prc > 0 ? 0 : EXIT_LOCAL;
-  kx_error err;
-  if (connect_to(&o, c, &err) < 0) {
-    print_error(&err);
+  if (connect_to(o, c) < 0)
     return EXIT_LOCAL;
-  }
   return -1;
 }
 
 /* Sends op and reads its reply, as push does: a reply with ok=false is the daemon's error
  * (exit 2, whatever its code); no reply at all is a local or transport failure (exit 1).
  * Returns -1 with *r holding an ok reply, else the exit status (the error printed). */
-static int op_reply(kx_client *c, const char *op, kx_reply *r) {
+static int op_reply(kx_client *c, const char *op, int prometheus, kx_reply *r) {
   kx_error err;
-  if (kx_client_send_op(c, op, NULL, &err) < 0 || kx_client_recv_reply(c, r, &err) < 0) {
+  int sent = prometheus ? kx_client_send_stats_prometheus(c, &err)
+                        : kx_client_send_op(c, op, NULL, &err);
+  if (sent < 0 || kx_client_recv_reply(c, r, &err) < 0) {
     print_error(&err);
     return EXIT_LOCAL;
   }
@@ -509,11 +509,12 @@ static int op_reply(kx_client *c, const char *op, kx_reply *r) {
 
 static int cmd_ping(int argc, char **argv) {
   kx_client *c;
-  int status = connect_for("ping", argc, argv, &c);
+  cli_opts o;
+  int status = connect_for("ping", argc, argv, &c, &o);
   if (status >= 0)
     return status;
   kx_reply r;
-  status = op_reply(c, "ping", &r);
+  status = op_reply(c, "ping", 0, &r);
   kx_client_close(c);
   if (status >= 0)
     return status;
@@ -525,14 +526,27 @@ static int cmd_ping(int argc, char **argv) {
 
 static int cmd_stats(int argc, char **argv) {
   kx_client *c;
-  int status = connect_for("stats", argc, argv, &c);
+  cli_opts o;
+  int status = connect_for("stats", argc, argv, &c, &o);
   if (status >= 0)
     return status;
   kx_reply r;
-  status = op_reply(c, "stats", &r);
+  status = op_reply(c, "stats", o.prometheus, &r);
   kx_client_close(c);
   if (status >= 0)
     return status;
+  if (o.prometheus) {
+    const cJSON *p = cJSON_GetObjectItemCaseSensitive(r.json, "prometheus");
+    if (!cJSON_IsString(p)) {
+      kx_reply_free(&r);
+      fprintf(stderr, "kimodo-export: the daemon sent no metrics text (older than this "
+                      "client?)\n");
+      return EXIT_LOCAL;
+    }
+    fputs(p->valuestring, stdout);
+    kx_reply_free(&r);
+    return fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
+  }
   char *text = cJSON_Print(r.json);
   kx_reply_free(&r);
   if (text == NULL) {
@@ -552,6 +566,12 @@ int main(int argc, char **argv) {
   const char *cmd = argv[1];
   if (strcmp(cmd, "-h") == 0 || strcmp(cmd, "--help") == 0) {
     fputs(usage_main, stdout);
+    return 0;
+  }
+  if (strcmp(cmd, "--man") == 0) {
+    const char *const names[] = {"push", "ping", "stats"};
+    const char *const texts[] = {usage_push, usage_ping, usage_stats};
+    kx_cli_man(stdout, usage_main, names, texts, 3, usage_conn);
     return 0;
   }
   if (strcmp(cmd, "--version") == 0) {

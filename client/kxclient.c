@@ -586,6 +586,17 @@ int kx_client_send_op(kx_client *c, const char *op, const char *id, kx_error *er
   return rc;
 }
 
+int kx_client_send_stats_prometheus(kx_client *c, kx_error *err) {
+  cJSON *hdr = cJSON_CreateObject();
+  int bad = hdr == NULL || add_string(hdr, "op", "stats") < 0 ||
+            cJSON_AddTrueToObject(hdr, "prometheus") == NULL ||
+            (c->token != NULL && add_string(hdr, "token", c->token) < 0);
+  int rc = bad ? kx_fail(err, KX_E_INTERNAL, "client: out of memory")
+               : send_frame(c, hdr, NULL, 0, 0, err);
+  cJSON_Delete(hdr);
+  return rc;
+}
+
 /* ---- receiving -------------------------------------------------------- */
 
 static char *dup_str(const char *s) {

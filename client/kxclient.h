@@ -86,6 +86,9 @@ int kx_client_send_export(kx_client *c, const kx_client_array *arrays, int n_arr
                           const kx_export_opts *opts, kx_error *err);
 /* {"op": op, "id": id?, "token": ...?}. */
 int kx_client_send_op(kx_client *c, const char *op, const char *id, kx_error *err);
+/* {"op": "stats", "prometheus": true, ...}: the reply also holds the metrics text
+ * ("prometheus"). */
+int kx_client_send_stats_prometheus(kx_client *c, kx_error *err);
 /* Sends any header object (the client's token is added when it has none) and a raw
  * payload; for tests and callers that build their own requests. */
 int kx_client_send_raw(kx_client *c, const cJSON *header, const void *payload,

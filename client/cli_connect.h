@@ -1,0 +1,34 @@
+/* kimodo-export's side of reaching the daemon: where it listens when no --socket or --tcp
+ * is given, connecting with the token, and local failures worded for a person (never a
+ * protocol code: those are the daemon's answers). */
+#ifndef KX_CLI_CONNECT_H
+#define KX_CLI_CONNECT_H
+
+#include <stdio.h>
+
+#include "kxclient.h"
+
+#define KX_CLI_ENV_SOCKET "KIMODO_EXPORTD_SOCKET"
+#define KX_CLI_LOCAL_SOCKET "./kimodo-exportd.sock"
+#define KX_CLI_UNIT_SOCKET "/run/kimodo-exportd/kimodo-exportd.sock"
+
+/* The socket to use without --socket/--tcp: $KIMODO_EXPORTD_SOCKET when set and not
+ * empty, else ./kimodo-exportd.sock when it exists, else the systemd unit's. */
+const char *kx_cli_default_socket(void);
+
+/* Reads the token file (if any), then connects to socket_path or tcp. On failure prints
+ * "kimodo-export: cannot connect to WHERE: REASON" (with what to check) and returns -1. */
+int kx_cli_connect(const char *socket_path, const char *tcp, const char *token_file,
+                   int timeout_ms, kx_client **c);
+
+/* A local failure (a file, the token, the transport): "kimodo-export: MESSAGE". */
+void kx_cli_local_error(const kx_error *err);
+
+/* The daemon's error, "error: CODE: MESSAGE", and for `exists` the flag that replaces. */
+void kx_cli_daemon_error(const char *code, const char *message);
+
+/* kimodo-export(1) in roff, from the same texts as --help. */
+void kx_cli_man(FILE *out, const char *usage_main, const char *const *commands,
+                const char *const *usages, int n, const char *usage_conn);
+
+#endif
