@@ -40,6 +40,7 @@ def expect_daemon_error(r, code):
 def expect_local_error(r, *needles):
     check_equal(r.rc, 1, "exit status for a local error")
     check_equal(r.out, "", "stdout on error")
+    check(r.err.startswith("kimodo-export: "), "a local error %r not worded as local", r.err)
     for n in needles:
         check(n in r.err, "stderr %r lacks %r", r.err, n)
 
@@ -76,7 +77,6 @@ def test_usage_errors(d):
         ["frobnicate"],
         ["push"] + sock(d) + ["--skeleton", "somaskel30", f],              # no --output
         ["push"] + sock(d) + ["--output", "x", f],                          # no skeleton/model
-        ["push", "--skeleton", "somaskel30", "--output", "x", f],           # no connection
         ["push"] + sock(d) + ["--tcp", "127.0.0.1:1", "--skeleton", "somaskel30", "--output",
                               "x", f],                                      # both connections
         ["push"] + sock(d) + ["--skeleton", "somaskel30", "--output", "x"],  # no file
@@ -197,9 +197,10 @@ def test_local_errors_exit_1(d):
     f = kxtest.example_path(SOMA1)
     r = run_cli(["push", "--socket", os.path.join(TMP, "no.sock"), "--skeleton", "somaskel30",
                  "--output", "x", f])
-    expect_local_error(r, "error: io_error: ", "no.sock")
+    expect_local_error(r, "kimodo-export: cannot connect to %s: no such file \u2014 is "
+                       "kimodo-exportd running?" % os.path.join(TMP, "no.sock"))
     r = run_cli(["ping", "--tcp", "127.0.0.1:%d" % kxtest.free_tcp_port()])
-    expect_local_error(r, "error: io_error: ", "refused")
+    expect_local_error(r, "kimodo-export: cannot connect to 127.0.0.1:", ": connection refused")
 
     before = kxtest.snapshot(d.root)
     missing = os.path.join(TMP, "missing.npz")

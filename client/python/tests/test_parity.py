@@ -230,11 +230,14 @@ def test_module_cli_exit_status(daemon, tmp_path):
         c = run_c_cli(args)
         assert py.rc == c.rc == 1, "%s: python exit %d, C exit %d" % (args, py.rc, c.rc)
         assert py.out == "" and py.err, args
-        if c.err.startswith("error: "):  # the same kind of failure, by code
-            assert py.err.split(":")[:2] == c.err.split(":")[:2], (args, py.err, c.err)
-        else:  # usage: the C CLI's text, under this program's name
-            assert py.err.replace("python3 -m kimodo_export", "kimodo-export") == c.err, \
-                (args, py.err, c.err)
+        assert not c.err.startswith("error: ") and not py.err.startswith("error: "), \
+            "a local failure printed like a daemon error: %r / %r" % (c.err, py.err)
+        same = py.err.replace("python3 -m kimodo_export", "kimodo-export")
+        if "cannot connect" in c.err or "Try `" in c.err:
+            # usage and connect failures: the C CLI's text, under this program's name
+            assert same == c.err, (args, py.err, c.err)
+        else:  # a file the readers word differently: the same kind of message
+            assert same.split(":")[:2] == c.err.split(":")[:2], (args, py.err, c.err)
     for args in (["--help"], ["help", "push"], ["push", "--help"], ["ping", "-h"],
                  ["stats", "--help"]):
         py = run_py_cli(args)

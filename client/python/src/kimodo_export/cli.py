@@ -1,9 +1,12 @@
 """python3 -m kimodo_export push|ping|stats: the C CLI (kimodo-export) in Python, with its
 flags, output and exit status: 0 success, 1 usage or local error (bad arguments,
-unreadable file, cannot connect, timeout), 2 the daemon answered with an error (printed as
-`error: CODE: MESSAGE`)."""
+unreadable file, cannot connect, timeout; printed as `python3 -m kimodo_export: MESSAGE`),
+2 the daemon answered with an error (printed as `error: CODE: MESSAGE`)."""
+import errno
 import getopt
 import math
+import os
+import stat
 import re
 import sys
 import warnings
@@ -12,7 +15,7 @@ import numpy as np
 
 from . import __version__
 from .client import Client, read_token_file
-from .errors import ExportError, InvalidRequestError, KimodoExportError
+from .errors import ConnectFailedError, ExportError, InvalidRequestError, KimodoExportError
 from .transport import split_hostport
 
 EXIT_LOCAL = 1
@@ -34,11 +37,13 @@ commands:
   help    show this text, or `%(p)s help COMMAND`
 
 Run `%(p)s COMMAND --help` for a command's options.
-Exit status: 0 ok, 1 usage or local error (including cannot connect or timeout),
-2 the daemon answered with an error (printed as `error: CODE: MESSAGE`).
+Exit status: 0 ok, 1 usage or local error (including cannot connect or timeout,
+printed as `%(p)s: MESSAGE`), 2 the daemon answered with an error (printed
+as `error: CODE: MESSAGE`).
 """ % {"p": PROG}
 
-USAGE_CONN = """connection (one is required):
+USAGE_CONN = """connection (at most one; without either: $KIMODO_EXPORTD_SOCKET, else
+./kimodo-exportd.sock when it exists, else /run/kimodo-exportd/kimodo-exportd.sock):
   --socket PATH        the daemon's Unix socket
   --tcp HOST:PORT      the daemon's TCP listener ([ADDR]:PORT for IPv6)
   --token-file FILE    send the token on FILE's first line (trailing blanks removed),
@@ -48,7 +53,7 @@ USAGE_CONN = """connection (one is required):
   -h, --help           show this text
 """
 
-USAGE_PUSH = """usage: %(p)s push (--socket PATH | --tcp HOST:PORT)
+USAGE_PUSH = """usage: %(p)s push [--socket PATH | --tcp HOST:PORT]
                           (--skeleton S | --model M) [--fps F] --output STEM
                           [--formats npz,bvh,csv,amass] [--overwrite] [--compress]
                           [--token-file FILE] [--id ID] FILE.npz...
@@ -74,21 +79,25 @@ export options:
 
 """ % {"p": PROG}
 
-USAGE_PING = """usage: %(p)s ping (--socket PATH | --tcp HOST:PORT) [--token-file FILE]
+USAGE_PING = """usage: %(p)s ping [--socket PATH | --tcp HOST:PORT] [--token-file FILE]
 
 Sends a ping and prints "ok VERSION".
 
 """ % {"p": PROG}
 
-USAGE_STATS = """usage: %(p)s stats (--socket PATH | --tcp HOST:PORT) [--token-file FILE]
+USAGE_STATS = """usage: %(p)s stats [--socket PATH | --tcp HOST:PORT] [--token-file FILE]
 
 Prints the daemon's counters (requests, errors, bytes, files, queue, workers, uptime)
 as JSON.
 
+  --prometheus         print the daemon's metrics in the Prometheus text format
+                       instead (as GET /metrics serves them; for the node
+                       exporter's textfile collector)
+
 """ % {"p": PROG}
 
 LONGOPTS = ["socket=", "tcp=", "token-file=", "timeout=", "skeleton=", "model=", "fps=",
-            "output=", "formats=", "overwrite", "compress", "id=", "help"]
+            "output=", "formats=", "overwrite", "compress", "id=", "prometheus", "help"]
 PUSH_ONLY = ("--skeleton", "--model", "--fps", "--output", "-o", "--formats", "--overwrite",
              "--compress", "--id")
 
@@ -105,8 +114,29 @@ def _err(*parts):
     sys.stderr.flush()
 
 
+ENV_SOCKET = "KIMODO_EXPORTD_SOCKET"
+LOCAL_SOCKET = "./kimodo-exportd.sock"
+UNIT_SOCKET = "/run/kimodo-exportd/kimodo-exportd.sock"
+
+
 def print_error(code, message):
+    """The daemon's answer; for `exists`, the flag that replaces."""
     _err("error: %s: %s\n" % (code, message))
+    if code == "exists":
+        _err("%s: add --overwrite to replace the existing files\n" % PROG)
+
+
+def local_error(message):
+    """A failure here (a file, the token, the transport): no protocol code."""
+    _err("%s: %s\n" % (PROG, message))
+
+
+def default_socket():
+    """$KIMODO_EXPORTD_SOCKET, else ./kimodo-exportd.sock when it exists, else the unit's."""
+    env = os.environ.get(ENV_SOCKET)
+    if env:
+        return env
+    return LOCAL_SOCKET if os.path.exists(LOCAL_SOCKET) else UNIT_SOCKET
 
 
 def _usage_error(cmd, msg):
@@ -134,7 +164,7 @@ class Opts:
         self.timeout = 60.0
         self.skeleton = self.model = self.output = self.formats = self.id = None
         self.fps = None
-        self.overwrite = self.compress = False
+        self.overwrite = self.compress = self.prometheus = False
         self.files = []
         self.help = False
 
@@ -153,6 +183,8 @@ def parse_args(cmd, args):
     for flag, val in pairs:
         if not push and flag in PUSH_ONLY:
             raise UsageError("option '%s' is only for push" % flag)
+        if flag == "--prometheus" and cmd != "stats":
+            raise UsageError("option '--prometheus' is only for stats")
         if flag in ("-h", "--help"):
             o.help = True
             return o
@@ -186,9 +218,13 @@ def parse_args(cmd, args):
             o.compress = True
         elif flag == "--id":
             o.id = val
+        elif flag == "--prometheus":
+            o.prometheus = True
     o.files = rest
-    if (o.socket is not None) == (o.tcp is not None):
-        raise UsageError("give exactly one of --socket PATH or --tcp HOST:PORT")
+    if o.socket is not None and o.tcp is not None:
+        raise UsageError("give only one of --socket PATH or --tcp HOST:PORT")
+    if o.socket is None and o.tcp is None:
+        o.socket = default_socket()
     if push:
         if o.skeleton is None and o.model is None:
             raise UsageError("give --skeleton S or --model M")
@@ -201,16 +237,53 @@ def parse_args(cmd, args):
     return o
 
 
+class CannotConnect(Exception):
+    pass
+
+
+def _connect_failed(where, reason, what="is kimodo-exportd running?"):
+    """As the C CLI: "cannot connect to WHERE: REASON — WHAT"."""
+    return CannotConnect("cannot connect to %s: %s \u2014 %s" % (where, reason, what))
+
+
+def _reason_of(message):
+    """The reason in "connect PEER: Reason (hint)", as "reason"."""
+    r = message.split(": ", 1)[1] if ": " in message else message
+    r = r.split(" (", 1)[0]
+    if r and not (len(r) > 1 and r[1].isupper()):
+        r = r[0].lower() + r[1:]
+    return r
+
+
 def connect(o):
     """A connected Client; the token is read first (a bad token file needs no daemon)."""
     token = read_token_file(o.token_file) if o.token_file is not None else None
     if o.socket is not None:
         address = "unix:" + o.socket
+        where = o.socket
+        try:
+            st = os.stat(o.socket)
+            if not stat.S_ISSOCK(st.st_mode):
+                raise _connect_failed(where, "not a socket", "is that the daemon's --unix path?")
+        except FileNotFoundError:
+            raise _connect_failed(where, "no such file") from None
+        except OSError:
+            pass  # the connect says why
     else:
         split_hostport(o.tcp)
         address = "tcp:" + o.tcp
+        where = o.tcp
     c = Client(address, token=token, timeout=o.timeout if o.timeout > 0 else None)
-    return c.connect()
+    try:
+        return c.connect()
+    except ConnectFailedError as e:
+        msg = e.message
+        what = "is kimodo-exportd running?"
+        if os.strerror(errno.EACCES) in msg:
+            what = "check the socket's permissions (its group, --unix-mode)"
+        elif "timed out" in msg:
+            what = "is the daemon reachable and not stopped?"
+        raise _connect_failed(where, _reason_of(msg), what) from None
 
 
 # ---- push -------------------------------------------------------------------------
@@ -346,7 +419,16 @@ def cmd_ping(args):
     return _op("ping", args, lambda c: "ok " + c.ping())
 
 
+def _prometheus(c):
+    text = c.stats(prometheus=True).get("prometheus")
+    if not isinstance(text, str):
+        raise CannotConnect("the daemon sent no metrics text (older than this client?)")
+    return text[:-1] if text.endswith("\n") else text
+
+
 def cmd_stats(args):
+    if "--prometheus" in args:
+        return _op("stats", args, _prometheus)
     return _op("stats", args, lambda c: cjson_print(c.stats()))
 
 
@@ -442,9 +524,12 @@ def main(argv=None):
         return rc
     except UsageError as e:
         return _usage_error(cmd, str(e))
+    except CannotConnect as e:
+        local_error(str(e))
+        return EXIT_LOCAL
     except KimodoExportError as e:  # no reply: a local or transport failure
-        print_error(getattr(e, "code", "io_error"), getattr(e, "message", str(e)))
+        local_error(getattr(e, "message", str(e)))
         return EXIT_LOCAL
     except OSError as e:  # stdout closed, ...
-        print_error("io_error", str(e))
+        local_error(str(e))
         return EXIT_LOCAL

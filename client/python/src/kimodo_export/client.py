@@ -208,11 +208,15 @@ class Client:
         v = check_reply(self.recv_reply()).get("version")
         return v if isinstance(v, str) else ""
 
-    def stats(self):
+    def stats(self, prometheus=False):
         """The daemon's counters (the whole reply object: ok, requests, errors, bytes_in,
-        bytes_out, files_written, queue_depth, workers_busy, connections, uptime_s)."""
+        bytes_out, files_written, queue_depth, workers_busy, connections, uptime_s); with
+        prometheus=True also "prometheus", the metrics in the Prometheus text format."""
         self._idle("stats")
-        self.send_request(op_request("stats", token=self.token))
+        req = op_request("stats", token=self.token)
+        if prometheus:
+            req = Request(dict(req.header, prometheus=True))
+        self.send_request(req)
         return dict(check_reply(self.recv_reply()))
 
     def __repr__(self):
