@@ -32,5 +32,11 @@ if [ -f tests/interop/package.json ] && [ ! -d tests/interop/node_modules ]; the
   npm ci --prefix tests/interop --no-audit --no-fund --loglevel=error
 fi
 
+# The Python client, as the README installs it: a venv that sees Debian's numpy (Debian's pip
+# refuses system-wide installs, PEP 668), offline. .venv and the build output are git-ignored.
+[ -x .venv/bin/python3 ] || /usr/bin/python3 -m venv --system-site-packages .venv
+PIP_CONFIG_FILE=/dev/null .venv/bin/pip install -q --no-build-isolation --no-index \
+  --disable-pip-version-check client/python
+
 cmake -S . -B "$build_dir" "$@" >/dev/null
 cmake --build "$build_dir" -j"$(nproc)"

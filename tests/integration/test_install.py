@@ -43,7 +43,9 @@ EXPECTED = [
     "lib/systemd/system/kimodo-exportd.service", "lib/systemd/system/kimodo-exportd.socket",
     "lib/sysusers.d/kimodo-exportd.conf",
     "etc/kimodo-exportd.conf", "share/kimodo-exportd/kimodo-exportd.conf",
-    "share/man/man8/kimodo-exportd.8",
+    "share/man/man8/kimodo-exportd.8", "share/man/man1/kimodo-export.1",
+    "share/bash-completion/completions/kimodo-export",
+    "share/bash-completion/completions/kimodo-exportd",
 ]
 
 
