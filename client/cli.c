@@ -13,6 +13,7 @@
 #include "kxclient.h"
 #include "formats.h"
 #include "motion.h"
+#include "net.h"
 #include "npz_read.h"
 #include "token.h"
 
@@ -238,6 +239,14 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     return usage_error(cmd, "give only one of --socket PATH or --tcp HOST:PORT"), -1;
   if (o->socket_path == NULL && o->tcp == NULL)
     o->socket_path = kx_cli_default_socket();
+  char host[256], port[16];
+  const char *why;
+  if (o->tcp != NULL &&
+      kx_net_split_host_port(o->tcp, 0, host, sizeof host, port, sizeof port, &why) < 0) {
+    snprintf(msg, sizeof msg, "--tcp: expected HOST:PORT ([ADDRESS]:PORT for IPv6), got '%s'",
+             o->tcp);
+    return usage_error(cmd, msg), -1;
+  }
   if (push) {
     if (o->skeleton == NULL && o->model == NULL)
       return usage_error(cmd, "give --skeleton S or --model M"), -1;

@@ -14,28 +14,8 @@
 #define CONTENT_TYPE "text/plain; version=0.0.4; charset=utf-8"
 
 int kx_metrics_http_resolve(const kx_config *cfg, struct addrinfo **res, kx_error *err) {
-  char host[256], port[16];
-  const char *why;
-  const char *spec = cfg->metrics;
-  *res = NULL;
-  if (kx_net_split_host_port(spec, KX_NET_PORT_NUMBER, host, sizeof host, port, sizeof port,
-                             &why) < 0)
-    return kx_fail(err, KX_E_BAD_REQUEST, "--metrics %s: %s", spec, why);
-  struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM,
-                           .ai_flags = AI_PASSIVE | AI_NUMERICSERV};
-  int gai = getaddrinfo(host, port, &hints, res);
-  if (gai != 0)
-    return kx_fail(err, KX_E_IO_ERROR, "--metrics %s: %s", spec, gai_strerror(gai));
-  char what[300];
-  snprintf(what, sizeof what, "--metrics %s", spec);
-  for (struct addrinfo *ai = *res; ai != NULL; ai = ai->ai_next)
-    if (kx_net_check_listen_auth(ai->ai_addr, cfg->has_token, cfg->insecure_metrics, what,
-                                 "read the metrics", "--insecure-metrics", err) < 0) {
-      freeaddrinfo(*res);
-      *res = NULL;
-      return -1;
-    }
-  return 0;
+  return kx_net_resolve_listen("--metrics", cfg->metrics, cfg->has_token, cfg->insecure_metrics,
+                               "read the metrics", "--insecure-metrics", res, err);
 }
 
 static enum MHD_Result reply(struct MHD_Connection *conn, unsigned status, char *body,

@@ -156,26 +156,8 @@ static void log_tcp(uv_tcp_t *t) {
  * first address, so there is one port to report. */
 int kx_server_resolve_tcp(const kx_config *cfg, const char *spec, struct addrinfo **res,
                           kx_error *err) {
-  char host[256], port[16];
-  const char *why;
-  if (kx_net_split_host_port(spec, KX_NET_PORT_NUMBER, host, sizeof host, port, sizeof port,
-                             &why) < 0)
-    return kx_fail(err, KX_E_BAD_REQUEST, "--tcp %s: %s", spec, why);
-  struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM,
-                           .ai_flags = AI_PASSIVE | AI_NUMERICSERV};
-  *res = NULL;
-  int gai = getaddrinfo(host, port, &hints, res);
-  if (gai != 0)
-    return kx_fail(err, KX_E_IO_ERROR, "--tcp %s: %s", spec, gai_strerror(gai));
-  char what[300];
-  snprintf(what, sizeof what, "--tcp %s", spec);
-  for (struct addrinfo *ai = *res; ai != NULL; ai = ai->ai_next)
-    if (kx_net_check_tcp_auth(ai->ai_addr, cfg->has_token, cfg->insecure_tcp, what, err) < 0) {
-      freeaddrinfo(*res);
-      *res = NULL;
-      return -1;
-    }
-  return 0;
+  return kx_net_resolve_listen("--tcp", spec, cfg->has_token, cfg->insecure_tcp, "write files",
+                               "--insecure-tcp", res, err);
 }
 
 static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {

@@ -42,6 +42,14 @@ int kx_net_check_listen_auth(const struct sockaddr *sa, int has_token, int insec
                              const char *what, const char *risk, const char *insecure_flag,
                              kx_error *err);
 
+/* Resolves spec (HOST:PORT, PORT 0-65535) for listening and applies
+ * kx_net_check_listen_auth to every address; err names flag and spec. *res is for
+ * freeaddrinfo. */
+struct addrinfo;
+int kx_net_resolve_listen(const char *flag, const char *spec, int has_token, int insecure,
+                          const char *risk, const char *insecure_flag, struct addrinfo **res,
+                          kx_error *err);
+
 /* The IP address of sa ("127.0.0.1", "::1"), or "?" for a family other than AF_INET and
  * AF_INET6. Returns out. */
 const char *kx_net_ip_text(const struct sockaddr *sa, char *out, size_t cap);

@@ -40,7 +40,8 @@ def expect_daemon_error(r, code):
 def expect_local_error(r, *needles):
     check_equal(r.rc, 1, "exit status for a local error")
     check_equal(r.out, "", "stdout on error")
-    check(r.err.startswith("kimodo-export: "), "a local error %r not worded as local", r.err)
+    check("kimodo-export: " in r.err and "error: " not in r.err,
+          "a local error %r not worded as local", r.err)
     for n in needles:
         check(n in r.err, "stderr %r lacks %r", r.err, n)
 

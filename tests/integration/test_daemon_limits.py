@@ -297,7 +297,8 @@ def test_slow_senders_closed_others_served():
         st = d.stats()
         check_equal(st.get("frame_timeouts"), 2, "stats frame_timeouts")
         check_equal(st.get("inflight_bytes"), 0, "in-flight bytes after the timeouts")
-        lines = [l for l in d.log().splitlines() if "--frame-timeout" in l]
+        lines = [l for l in d.log().splitlines()
+                 if "--frame-timeout" in l and "kimodo-exportd: request " not in l]
         log("log: %s" % lines)
         check_equal(len(lines), 2, "frame-timeout log lines")
         s1.close()
@@ -819,7 +820,8 @@ def test_frame_timeout_after_refusal_one_reply():
                 check(extra is None, "%s: a second reply to the same frame: %s", kind, extra)
         st = d.stats()
         check_equal(st.get("frame_timeouts"), 2, "stats frame_timeouts")
-        lines = [l for l in d.log().splitlines() if "--frame-timeout" in l]
+        lines = [l for l in d.log().splitlines()
+                 if "--frame-timeout" in l and "kimodo-exportd: request " not in l]
         log("log: %s" % lines)
         check_equal(len(lines), 2, "frame-timeout log lines")
         check(all("already answered" in l for l in lines),
@@ -1032,7 +1034,9 @@ def test_stale_socket_replaced_live_one_kept():
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=60)
         err = p.stderr.decode("utf-8", "replace")
         log("daemon on a regular file: exit %d: %s" % (p.returncode, err.strip()))
-        check_equal(p.returncode, 1, "exit status on a regular file")
+        # a refused configuration (what --check-config refuses): exit 2, before the root
+        check_equal(p.returncode, 2, "exit status on a regular file")
+        check(not os.path.exists(other.root), "the refused start created its root")
         with open(plain) as f:
             check_equal(f.read(), "keep me", "the regular file's content")
         d.stop()

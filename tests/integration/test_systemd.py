@@ -434,7 +434,8 @@ def test_journal_log_lines():
     for l in lines:
         log("  " + l)
     check(lines and all(re.match(r"<[346]>", l) for l in lines), "a line without a priority")
-    check("<6>kimodo-exportd %s ready" % "0.1.0" in lines, "no <6> ready line")
+    check(any(l.startswith("<6>kimodo-exportd %s ready: output root /" % "0.1.0") for l in lines),
+          "no <6> ready line naming the absolute root")
     check(not any("kimodo-exportd: " in l for l in lines), "a program prefix under journald")
     shutil.rmtree(d.tmp, ignore_errors=True)
     shutil.rmtree(tmp, ignore_errors=True)

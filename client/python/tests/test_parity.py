@@ -191,7 +191,8 @@ def test_module_cli_push(daemon, cli_daemon, names):
     py = run_py_cli(["push", "--socket", daemon.sock_path] + args + files)
     c = run_c_cli(["push", "--socket", cli_daemon.sock_path] + args + files)
     assert py.rc == c.rc == 2
-    assert py.err == c.err and py.err.startswith("error: exists: "), (py.err, c.err)
+    assert py.err.replace("python3 -m kimodo_export", "kimodo-export") == c.err, (py.err, c.err)
+    assert py.err.startswith("error: exists: ") and "--overwrite" in py.err, py.err
     assert py.out == c.out == ""
 
 

@@ -225,6 +225,12 @@ def parse_args(cmd, args):
         raise UsageError("give only one of --socket PATH or --tcp HOST:PORT")
     if o.socket is None and o.tcp is None:
         o.socket = default_socket()
+    if o.tcp is not None:
+        try:
+            split_hostport(o.tcp)
+        except (KimodoExportError, ValueError):
+            raise UsageError("--tcp: expected HOST:PORT ([ADDRESS]:PORT for IPv6), got '%s'"
+                             % o.tcp) from None
     if push:
         if o.skeleton is None and o.model is None:
             raise UsageError("give --skeleton S or --model M")
