@@ -47,6 +47,7 @@ pkg_check_modules(LAPACKE REQUIRED IMPORTED_TARGET lapacke) # banded solve of th
 pkg_check_modules(CURL REQUIRED IMPORTED_TARGET libcurl)
 pkg_check_modules(CRYPTO REQUIRED IMPORTED_TARGET libcrypto)
 pkg_check_modules(LIBXML2 REQUIRED IMPORTED_TARGET libxml-2.0)
+pkg_check_modules(MHD REQUIRED IMPORTED_TARGET libmicrohttpd)  # GET /metrics (--metrics)
 find_package(Threads REQUIRED)
 
 # The layers, each depending only on those above it:
@@ -87,7 +88,8 @@ list(FILTER KX_SERVICE_SRC EXCLUDE REGEX "/main\\.c$")
 add_library(kxservice STATIC ${KX_SERVICE_SRC})
 target_include_directories(kxservice PUBLIC ${CMAKE_SOURCE_DIR}/daemon)
 target_link_libraries(kxservice PUBLIC
-  kxcore kxproto PkgConfig::CJSON PkgConfig::LIBUV PkgConfig::SYSTEMD Threads::Threads)
+  kxcore kxproto PkgConfig::CJSON PkgConfig::LIBUV PkgConfig::SYSTEMD PkgConfig::MHD
+  Threads::Threads)
 add_executable(kimodo-exportd daemon/main.c)
 target_link_libraries(kimodo-exportd PRIVATE kxservice)
 
@@ -95,7 +97,7 @@ target_link_libraries(kimodo-exportd PRIVATE kxservice)
 add_library(kxclient STATIC client/kxclient.c)
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
-add_executable(kimodo-export client/cli.c client/convert.c client/convert_walk.c)
+add_executable(kimodo-export client/cli.c client/cli_connect.c client/convert.c client/convert_walk.c)
 target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
 # libkimodo-export, the installed client library (shared and static): the client, the
@@ -120,7 +122,14 @@ add_custom_command(OUTPUT ${CMAKE_BINARY_DIR}/kimodo-exportd.8
           -DOUT=${CMAKE_BINARY_DIR}/kimodo-exportd.8 -P ${CMAKE_SOURCE_DIR}/packaging/man.cmake
   DEPENDS kimodo-exportd ${CMAKE_SOURCE_DIR}/packaging/man.cmake
   COMMENT "Writing kimodo-exportd.8 from kimodo-exportd --man")
-add_custom_target(kx_man ALL DEPENDS ${CMAKE_BINARY_DIR}/kimodo-exportd.8)
+# kimodo-export.1, written by the CLI from its --help texts (--man)
+add_custom_command(OUTPUT ${CMAKE_BINARY_DIR}/kimodo-export.1
+  COMMAND ${CMAKE_COMMAND} -DEXE=$<TARGET_FILE:kimodo-export>
+          -DOUT=${CMAKE_BINARY_DIR}/kimodo-export.1 -P ${CMAKE_SOURCE_DIR}/packaging/man.cmake
+  DEPENDS kimodo-export ${CMAKE_SOURCE_DIR}/packaging/man.cmake
+  COMMENT "Writing kimodo-export.1 from kimodo-export --man")
+add_custom_target(kx_man ALL DEPENDS ${CMAKE_BINARY_DIR}/kimodo-exportd.8
+                                     ${CMAKE_BINARY_DIR}/kimodo-export.1)
 
 # ---- install ----------------------------------------------------------------------
 # `cmake --install BUILD [--prefix P]`, and CPack's .deb (prefix /usr). The units, the
@@ -136,6 +145,9 @@ install(TARGETS kx_export_shared kx_export_static
 install(FILES client/kxclient.h proto/kxp.h proto/common/kx_error.h proto/common/kx_dtype.h
   DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/kimodo-export)
 install(FILES ${CMAKE_BINARY_DIR}/kimodo-exportd.8 DESTINATION ${CMAKE_INSTALL_MANDIR}/man8)
+install(FILES ${CMAKE_BINARY_DIR}/kimodo-export.1 DESTINATION ${CMAKE_INSTALL_MANDIR}/man1)
+install(FILES packaging/completion/kimodo-export packaging/completion/kimodo-exportd
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/bash-completion/completions)
 install(CODE "set(KX_SOURCE_DIR \"${CMAKE_SOURCE_DIR}\")
   set(KX_BINARY_DIR \"${CMAKE_BINARY_DIR}\")
   set(KX_BINDIR \"${CMAKE_INSTALL_BINDIR}\")
@@ -160,7 +172,7 @@ set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
 set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
 set(CPACK_DEBIAN_PACKAGE_RELEASE 1)
 set(CPACK_DEBIAN_PACKAGE_SECTION net)
-set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON) # libuv1, libcjson1, zlib1g, libsystemd0, libc6
+set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON) # libuv1, libcjson1, zlib1g, libsystemd0, libmicrohttpd12, libc6
 # maintainer scripts (system user, enable/start when systemd runs) and the conffile
 set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA
   ${CMAKE_SOURCE_DIR}/packaging/deb/postinst

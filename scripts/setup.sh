@@ -8,8 +8,9 @@ build_dir=${1:-build}
 shift || true
 
 packages=(build-essential cmake pkg-config clang libclang-rt-14-dev
-  libuv1-dev zlib1g-dev libcjson-dev libcmocka-dev libsystemd-dev
-  python3 python3-numpy python3-pytest python3-venv python3-wheel libmujoco-dev
+  libuv1-dev zlib1g-dev libcjson-dev libcmocka-dev libsystemd-dev libmicrohttpd-dev
+  python3 python3-numpy python3-pytest python3-venv python3-pip python3-wheel
+  python3-prometheus-client libmujoco-dev
   systemd dpkg-dev strace groff-base liblapacke-dev python3-scipy libdeflate-dev
   libcurl4-openssl-dev libssl-dev libxml2-dev curl
   radosgw ceph-mon ceph-osd ceph-base ceph-common)
@@ -36,6 +37,12 @@ if [ -f tests/interop/package.json ] &&
      process.exit(deps.every((n) => fs.existsSync(d + "node_modules/" + n + "/package.json")) ? 0 : 1)'; then
   npm ci --prefix tests/interop --no-audit --no-fund --loglevel=error
 fi
+
+# The Python client, as the README installs it: a venv that sees Debian's numpy (Debian's pip
+# refuses system-wide installs, PEP 668), offline. .venv and the build output are git-ignored.
+[ -x .venv/bin/python3 ] || /usr/bin/python3 -m venv --system-site-packages .venv
+PIP_CONFIG_FILE=/dev/null .venv/bin/pip install -q --no-build-isolation --no-index \
+  --disable-pip-version-check client/python
 
 cmake -S . -B "$build_dir" "$@" >/dev/null
 cmake --build "$build_dir" -j"$(nproc)"

@@ -191,7 +191,8 @@ def test_module_cli_push(daemon, cli_daemon, names):
     py = run_py_cli(["push", "--socket", daemon.sock_path] + args + files)
     c = run_c_cli(["push", "--socket", cli_daemon.sock_path] + args + files)
     assert py.rc == c.rc == 2
-    assert py.err == c.err and py.err.startswith("error: exists: "), (py.err, c.err)
+    assert py.err.replace("python3 -m kimodo_export", "kimodo-export") == c.err, (py.err, c.err)
+    assert py.err.startswith("error: exists: ") and "--overwrite" in py.err, py.err
     assert py.out == c.out == ""
 
 
@@ -230,11 +231,14 @@ def test_module_cli_exit_status(daemon, tmp_path):
         c = run_c_cli(args)
         assert py.rc == c.rc == 1, "%s: python exit %d, C exit %d" % (args, py.rc, c.rc)
         assert py.out == "" and py.err, args
-        if c.err.startswith("error: "):  # the same kind of failure, by code
-            assert py.err.split(":")[:2] == c.err.split(":")[:2], (args, py.err, c.err)
-        else:  # usage: the C CLI's text, under this program's name
-            assert py.err.replace("python3 -m kimodo_export", "kimodo-export") == c.err, \
-                (args, py.err, c.err)
+        assert not c.err.startswith("error: ") and not py.err.startswith("error: "), \
+            "a local failure printed like a daemon error: %r / %r" % (c.err, py.err)
+        same = py.err.replace("python3 -m kimodo_export", "kimodo-export")
+        if "cannot connect" in c.err or "Try `" in c.err:
+            # usage and connect failures: the C CLI's text, under this program's name
+            assert same == c.err, (args, py.err, c.err)
+        else:  # a file the readers word differently: the same kind of message
+            assert same.split(":")[:2] == c.err.split(":")[:2], (args, py.err, c.err)
     for args in (["--help"], ["help", "push"], ["push", "--help"], ["ping", "-h"],
                  ["stats", "--help"]):
         py = run_py_cli(args)
