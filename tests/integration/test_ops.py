@@ -401,9 +401,9 @@ def test_cli_finds_the_daemon():
             check_equal(r.stderr, "error: bad_shape: posed_joints: expected [T,34,3], got "
                         "[150,30,3]; 30 joints fit somaskel30\n", "bad_shape message")
         for fmts, want in (("fbx", "formats: 'fbx' is not a known format (somaskel30 supports "
-                                   "npz, bvh)"),
+                                   "npz, bvh, glb)"),
                            ("NPZ", "formats: 'NPZ' is not a known format; names are lower "
-                                   "case: 'npz'? (somaskel30 supports npz, bvh)")):
+                                   "case: 'npz'? (somaskel30 supports npz, bvh, glb)")):
             c, p = both(["push", "--skeleton", "somaskel30", "-o", "x", "--formats", fmts, f],
                         cwd=elsewhere, env=env)
             for r in (c, p):
