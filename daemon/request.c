@@ -288,6 +288,9 @@ int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx
   const char *nul = memchr(json, '\0', json_len);
   if (nul != NULL)
     return kx_fail(err, KX_E_BAD_JSON, "header: NUL byte at offset %td", nul - json);
+  /* cJSON skips a byte order mark, but the header is exactly one JSON value */
+  if (json_len >= 3 && memcmp(json, "\xef\xbb\xbf", 3) == 0)
+    return kx_fail(err, KX_E_BAD_JSON, "header: starts with a UTF-8 byte order mark (EF BB BF)");
   const char *end = NULL;
   cJSON *root = cJSON_ParseWithLengthOpts(json, json_len, &end, 0);
   if (root == NULL)

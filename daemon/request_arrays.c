@@ -121,18 +121,8 @@ static int parse_desc(const cJSON *e, kx_array_desc *a, kx_error *err) {
 
   /* nbytes = itemsize * prod(shape); an empty dimension makes the array empty whatever
    * the others are. */
-  uint64_t nb = kx_dtype_size(a->dtype);
-  int empty = 0;
-  for (int k = 0; k < nd; k++)
-    empty |= a->shape[k] == 0;
-  if (empty) {
-    nb = 0;
-  } else {
-    for (int k = 0; k < nd; k++)
-      if (__builtin_mul_overflow(nb, a->shape[k], &nb))
-        return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large (byte size overflows)", nm);
-  }
-  a->nbytes = nb;
+  if (kx_shape_bytes(nd, a->shape, kx_dtype_size(a->dtype), &a->nbytes) < 0)
+    return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large (byte size overflows)", nm);
   return 0;
 }
 

@@ -33,13 +33,10 @@ int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
       return kx_fail(err, KX_E_BAD_SHAPE, "%s: leading dimension must be B=%" PRIu32, d->name,
                      req->B);
     const size_t item = kx_dtype_size(d->dtype);
-    uint64_t count = 1;
-    for (int k = 0; k < d->ndim; k++) {
-      if (d->shape[k] != 0 && count > UINT64_MAX / d->shape[k])
-        return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
-      count *= d->shape[k];
-    }
-    if (item == 0 || (count != 0 && count > UINT64_MAX / item) || count * item != d->nbytes)
+    uint64_t bytes;
+    if (kx_shape_bytes(d->ndim, d->shape, item, &bytes) < 0)
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
+    if (item == 0 || bytes != d->nbytes)
       return kx_fail(err, KX_E_BAD_REQUEST, "%s: byte size does not match dtype and shape",
                      d->name);
     /* one sample is 1/B of the bytes */

@@ -23,12 +23,9 @@ int kx_npz_add(kx_npz_writer *w, const char *key, const char *descr, int ndim,
     return kx_fail(err, KX_E_INTERNAL, "npz %s: unsupported dtype '%s'", key, descr);
   if (ndim < 0 || ndim > KX_MAX_DIMS || (ndim > 0 && shape == NULL))
     return kx_fail(err, KX_E_INTERNAL, "npz %s: bad ndim %d", key, ndim);
-  uint64_t expect = itemsize;
-  for (int i = 0; i < ndim; i++) {
-    if (shape[i] != 0 && expect > UINT64_MAX / shape[i])
-      return kx_fail(err, KX_E_INTERNAL, "npz %s: shape overflows", key);
-    expect *= shape[i];
-  }
+  uint64_t expect;
+  if (kx_shape_bytes(ndim, shape, itemsize, &expect) < 0)
+    return kx_fail(err, KX_E_INTERNAL, "npz %s: shape overflows", key);
   if (expect != (uint64_t)nbytes)
     return kx_fail(err, KX_E_INTERNAL, "npz %s: %zu data bytes for %s x %llu items", key,
                    nbytes, descr, (unsigned long long)(expect / itemsize));

@@ -3,12 +3,12 @@
 
 #include <errno.h>
 #include <math.h>
-#include <float.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "formats.h"
+#include "kx_dtype.h"
 
 /* The distinct options, found by walking the table's rows: an option shared by two rows
  * is the same descriptor, listed once, where it first appears. */
@@ -106,7 +106,7 @@ int kx_options_set_floats(kx_option_set *s, const char *name, const double *v, i
     return kx_fail(err, KX_E_BAD_REQUEST, "%s: must hold 1 to %d numbers, got %d", name,
                    d->max_count, n);
   for (int i = 0; i < n; i++)
-    if (!isfinite(v[i]) || fabs(v[i]) > FLT_MAX)
+    if (!isfinite(v[i]) || fabs(v[i]) >= KX_F32_ROUNDS_TO_INF)
       return kx_fail(err, KX_E_BAD_VALUES, "%s[%d]: %g is not a finite float32", name, i, v[i]);
   int old = o->set ? o->n : 0; /* given again: its old values make room */
   if (s->n_floats - old + n > KX_OPT_FLOATS_MAX)

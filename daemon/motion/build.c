@@ -4,14 +4,13 @@
  *   root_positions: given, else posed_joints[:, 0], else neutral_joints[0].
  *   SOMA 30 → 77: relaxed-hands local rotations, the 30 local rotations copied into their
  *   slots, global and posed recomputed on the 77 hierarchy.
- * Values are validated before anything is derived: all floats finite (and representable
- * as float32 when given as <f8), rotations within KX_ROTATION_TOLERANCE, booleans 0/1.
+ * Values are validated before anything is derived: all floats finite (and, given as <f8,
+ * rounding to a finite float32), rotations within KX_ROTATION_TOLERANCE, booleans 0/1.
  * Large but finite positions are accepted: the protocol names no bound, and a client with
  * a kilometre-scale scene should not be refused by a guess of ours.
  * Arrays may be unaligned, so every value is read with memcpy. */
 #include "motion.h"
 
-#include <float.h>
 #include <inttypes.h>
 #include <math.h>
 #include <stdio.h>
@@ -67,15 +66,10 @@ static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_ske
                    KX_MAX_DIMS);
   size_t item = kx_dtype_size(d->dtype);
   if (item == 0) return kx_fail(err, KX_E_BAD_DTYPE, "%s: unsupported dtype", d->name);
-  /* a zero dimension makes the array empty whatever the others are */
-  uint64_t count = 1;
-  for (int i = 0; i < d->ndim; i++)
-    if (d->shape[i] == 0) count = 0;
-  for (int i = 0; count != 0 && i < d->ndim; i++) {
-    if (count > UINT64_MAX / d->shape[i])
-      return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
-    count *= d->shape[i];
-  }
+  uint64_t bytes;
+  if (kx_shape_bytes(d->ndim, d->shape, item, &bytes) < 0)
+    return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
+  const uint64_t count = bytes / item;
   if (count > SIZE_MAX / item)
     return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
   if (count > 0 && !d->data)
@@ -167,9 +161,9 @@ static inline __attribute__((always_inline)) int check_floats(const src *s, cons
         locate(where, sizeof where, s, sample, in, T, b + c);
         return kx_fail(err, KX_E_BAD_VALUES, "%s: value %g is not finite", where, v);
       }
-      if (f8 && fabs(v) > FLT_MAX) {
+      if (f8 && fabs(v) >= KX_F32_ROUNDS_TO_INF) {
         locate(where, sizeof where, s, sample, in, T, b + c);
-        return kx_fail(err, KX_E_BAD_VALUES, "%s: value %g overflows float32", where, v);
+        return kx_fail(err, KX_E_BAD_VALUES, "%s: value %.9g overflows float32", where, v);
       }
       r[c] = v;
       if (dst) dst[b + c] = (float)v;

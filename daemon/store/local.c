@@ -15,7 +15,10 @@
 #include "stage.h"
 #include "store.h"
 
-#define KX_SWEEP_DEPTH 64
+/* The deepest folder a stem can name: every component takes at least a byte and a '/', so
+ * the sweep reaches every temporary the daemon can create. It holds one directory open per
+ * level, about 512 descriptors at the bottom, well within the usual limit of 1024 at start. */
+#define KX_SWEEP_DEPTH (KX_STEM_MAX / 2)
 
 typedef struct local_store {
   kx_store base;

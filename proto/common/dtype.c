@@ -39,3 +39,16 @@ size_t kx_descr_itemsize(const char *d) {
   }
   return kind == 'U' ? n * 4 : n;
 }
+
+int kx_shape_bytes(int ndim, const uint64_t *shape, uint64_t itemsize, uint64_t *bytes) {
+  *bytes = 0;
+  for (int i = 0; i < ndim; i++)
+    if (shape[i] == 0)
+      return 0;
+  uint64_t n = itemsize;
+  for (int i = 0; i < ndim; i++)
+    if (__builtin_mul_overflow(n, shape[i], &n))
+      return -1;
+  *bytes = n;
+  return 0;
+}

@@ -368,5 +368,44 @@ def test_kill9_during_exports():
     d.stop()
 
 
+def deep_temporaries(root):
+    return [os.path.join(dp, f) for dp, _, fs in os.walk(root) for f in fs
+            if f.startswith(".kxtmp-")]
+
+
+@R.test
+def test_kill9_leaves_a_temporary_100_folders_deep():
+    """an export to d/d/.../x (100 folders) killed with SIGKILL while its temporary is being
+    written: the restart sweeps the temporary however deep it is (PROTOCOL.md 7)"""
+    name = next(n for n in kxtest.examples() if kxtest.skeleton_of(n) == "somaskel30")
+    a = kxtest.load_example(name)
+    reps = 20000 // len(a["global_rot_mats"]) + 1  # ~20,000 frames: seconds of deflate
+    long_clip = {k: np.ascontiguousarray(np.concatenate([v] * reps)) for k, v in a.items()}
+    stem = "/".join(["d"] * 100) + "/x"
+    d = kxtest.Daemon(args=["--workers", "1"])
+    d.start()
+    try:
+        c = d.connect()
+        hdr, payload = kxtest.export_request(long_clip, output=stem, skeleton="somaskel30",
+                                             formats=["npz"], compress=True)
+        c.send_frame(hdr, payload)
+        kxtest.wait_for(lambda: deep_temporaries(d.root), "a temporary being written",
+                        timeout=120)
+        d.kill()
+        left = deep_temporaries(d.root)
+        log("kill -9 left %d temporary(ies), %d folders deep, %d bytes" % (
+            len(left), left[0][len(d.root):].count("/") - 1 if left else 0,
+            sum(os.path.getsize(p) for p in left)))
+        check(left and all(p[len(d.root):].count("/") > 100 for p in left),
+              "expected a temporary below the 100 folders, found %r", left)
+        d.start()
+        left = deep_temporaries(d.root)
+        check(not left, "temporaries left after the restart: %r", left)
+        check(not os.path.exists(d.path(stem + ".npz")), "a partial export became visible")
+    finally:
+        d.kill()
+        d.cleanup()
+
+
 if __name__ == "__main__":
     sys.exit(R.run())
