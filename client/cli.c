@@ -49,7 +49,7 @@ static const char usage_push[] =
     "usage: kimodo-export push (--socket PATH | --tcp HOST:PORT)\n"
     "                          (--skeleton S | --model M) [--fps F] --output STEM\n"
     "                          [--formats npz,bvh,csv,amass] [--overwrite] [--compress]\n"
-    "                          [--token-file FILE] [--id ID] FILE.npz...\n"
+    "                          [--token-file FILE] [--id ID] [--max-input BYTES] FILE.npz...\n"
     "\n"
     "Reads each FILE.npz (stored or deflated) and sends all of its arrays in one export\n"
     "request. One file is sent as one sample (shapes [T,...]); several files are stacked\n"
@@ -69,6 +69,9 @@ static const char usage_push[] =
     "  --overwrite          replace existing files\n"
     "  --compress           deflate the NPZ members\n"
     "  --id ID              request id (echoed by the daemon)\n"
+    "  --max-input BYTES    uncompressed bytes all the files may hold together, checked\n"
+    "                       from their zip directories before anything is inflated\n"
+    "                       (default 1G, the daemon's default --max-payload; suffix K M G)\n"
     "\n";
 
 static const char usage_ping[] =
@@ -97,7 +100,11 @@ typedef struct cli_opts {
   int overwrite;
   int compress;
   const char *id;
+  uint64_t max_input;
 } cli_opts;
+
+/* The daemon's default --max-payload: a push cannot send more in one frame. */
+#define CLI_DEFAULT_MAX_INPUT (UINT64_C(1) << 30)
 
 static void print_error(const kx_error *e) {
   fprintf(stderr, "error: %s: %s\n", kx_code_name(e->code), e->message);
@@ -137,7 +144,24 @@ enum {
   OPT_OVERWRITE,
   OPT_COMPRESS,
   OPT_ID,
+  OPT_MAX_INPUT,
 };
+
+/* BYTES with an optional K, M or G suffix (powers of 1024), above 0. */
+static int parse_bytes(const char *s, uint64_t *out) {
+  char *end;
+  errno = 0;
+  if (s[0] < '0' || s[0] > '9')
+    return -1;
+  unsigned long long v = strtoull(s, &end, 10);
+  int shift = 0;
+  if (*end == 'K' || *end == 'M' || *end == 'G')
+    shift = *end == 'K' ? 10 : *end == 'M' ? 20 : 30, end++;
+  if (errno != 0 || *end != '\0' || v == 0 || v > (UINT64_MAX >> shift))
+    return -1;
+  *out = (uint64_t)v << shift;
+  return 0;
+}
 
 static int parse_positive(const char *s, double *out, int allow_zero) {
   char *end;
@@ -165,6 +189,7 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
       {"overwrite", no_argument, NULL, OPT_OVERWRITE},
       {"compress", no_argument, NULL, OPT_COMPRESS},
       {"id", required_argument, NULL, OPT_ID},
+      {"max-input", required_argument, NULL, OPT_MAX_INPUT},
       {"help", no_argument, NULL, 'h'},
       {NULL, 0, NULL, 0},
   };
@@ -172,6 +197,7 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   char msg[512];
   memset(o, 0, sizeof *o);
   o->timeout_s = KX_CLIENT_DEFAULT_TIMEOUT_MS / 1000.0;
+  o->max_input = CLI_DEFAULT_MAX_INPUT;
   optind = 1;
   opterr = 0;
   int ch, idx;
@@ -203,6 +229,10 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     case OPT_OVERWRITE: o->overwrite = 1; break;
     case OPT_COMPRESS: o->compress = 1; break;
     case OPT_ID: o->id = optarg; break;
+    case OPT_MAX_INPUT:
+      if (parse_bytes(optarg, &o->max_input) < 0)
+        return usage_error(cmd, "--max-input: expected bytes above 0 (suffix K, M or G)"), -1;
+      break;
     case ':':
       /* optopt names a short option; a long one is the last word looked at */
       if (optopt != 0 && optopt < 256)
@@ -425,9 +455,16 @@ static int cmd_push(int argc, char **argv) {
     kx_fail(&err, KX_E_INTERNAL, "out of memory");
     goto out;
   }
+  uint64_t input_left = o.max_input; /* one cap for all the files */
   for (int f = 0; f < n_files; f++) {
-    if (kx_npz_read_file(paths[f], &z[f], &err) < 0) /* the message names the file */
+    if (kx_npz_read_file_within(paths[f], &input_left, &z[f], &err) < 0) { /* names the file */
+      if (err.code == KX_E_TOO_LARGE) {
+        kx_error why = err;
+        kx_fail(&err, KX_E_TOO_LARGE, "%.400s (--max-input %llu)", why.message,
+                (unsigned long long)o.max_input);
+      }
       goto out;
+    }
     if (f > 0 && check_same(&z[0], paths[0], &z[f], paths[f], &err) < 0)
       goto out;
   }

@@ -21,8 +21,12 @@
 #define KX_DEFAULT_FRAME_TIMEOUT_S 60.0  /* a started frame must complete within this */
 /* samples x frames x joints of one request (SOMA 77 joints: 16 M is ~13,000 s of 16 samples) */
 #define KX_DEFAULT_MAX_ELEMENTS (UINT64_C(1) << 24)
-/* payload bytes held in memory by the whole daemon; reading pauses beyond it */
-#define KX_DEFAULT_MAX_INFLIGHT (UINT64_C(4) << 30)   /* 4 GiB */
+/* the memory accounts (payload + working set) of the exports the daemon holds; reading
+ * pauses beyond it. 2 GiB: with the fixed overhead the daemon fits a 4 GB machine */
+#define KX_DEFAULT_MAX_INFLIGHT (UINT64_C(2) << 30)   /* 2 GiB */
+/* Measured on top of --max-inflight (the soak's and test_memory_bounds' peak VmHWM):
+ * code, libraries, the pool's threads and malloc arenas. Printed by --help. */
+#define KX_FIXED_OVERHEAD_MIB 64
 /* Replies queued on one connection beyond this stop reading from it until they drain. */
 #define KX_DEFAULT_MAX_REPLY_BYTES (UINT64_C(8) << 20)
 /* STATUS= with the counters goes to systemd this often (only under NOTIFY_SOCKET). */

@@ -1,6 +1,7 @@
 /* Requests of one connection; see dispatch.h. An export's payload is allocated only once
  * its header has passed every check (token and --max-elements included) and the
- * daemon-wide --max-inflight budget has room for it. */
+ * daemon-wide --max-inflight budget has room for its whole memory account (payload and
+ * working set, kx_request_footprint), which it holds until its reply. */
 #include "dispatch.h"
 
 #include <cjson/cJSON.h>
@@ -93,26 +94,13 @@ void kx_dispatch_payload(kx_conn *c) {
 
 /* ---- admission ----------------------------------------------------------- */
 
-/* Bytes of the payload the request's arrays use: the end of the last one. The bytes past
- * it are read and dropped, so a declared payload_len larger than the arrays need takes no
- * memory. */
-static uint64_t payload_used(const kx_request *req) {
-  uint64_t end = 0;
-  for (int i = 0; i < req->n_arrays; i++) {
-    const kx_array_desc *a = &req->arrays[i];
-    if (a->nbytes > 0 && a->offset + a->nbytes > end)
-      end = a->offset + a->nbytes;
-  }
-  return end;
-}
-
 /* c->rx's budget is reserved: allocate its payload and read on. */
 static void admit(kx_conn *c) {
   kx_slot *s = c->rx;
   s->inflight = c->bw.need;
   c->bw.need = 0;
   kx_error err;
-  if (kx_decoder_accept(&c->dec, s->inflight, &err) < 0) {
+  if (kx_decoder_accept(&c->dec, kx_request_payload_used(&s->req), &err) < 0) {
     c->rx = NULL;
     kx_slot_release(s);
     kx_decoder_discard(&c->dec); /* the stream stays in step; the request fails */
@@ -135,8 +123,10 @@ static void budget_granted(kx_budget_waiter *w) {
   kx_conn_unref(c);
 }
 
-/* Judges an export header that kx_request_parse accepted: token, then size. */
-static int export_allowed(const kx_conn *c, const kx_request *req, kx_error *err) {
+/* Judges an export header that kx_request_parse accepted: token, then size, then its
+ * memory account against the whole budget. */
+static int export_allowed(const kx_conn *c, const kx_request *req, uint64_t footprint,
+                          kx_error *err) {
   const kx_config *cfg = c->set->cfg;
   if (cfg->has_token && (!req->has_token || !kx_token_equal(req->token, cfg->token)))
     return kx_fail(err, KX_E_UNAUTHORIZED,
@@ -147,6 +137,12 @@ static int export_allowed(const kx_conn *c, const kx_request *req, kx_error *err
                    "arrays: samples (B=%" PRIu32 ") x frames (T=%" PRIu32 ") x joints (J=%" PRIu32
                    ") = %" PRIu64 " exceeds the limit of %" PRIu64 " (--max-elements)",
                    req->B, req->T, req->J, elements, cfg->max_elements);
+  uint64_t limit = c->set->budget->limit;
+  if (footprint > limit)
+    return kx_fail(err, KX_E_TOO_LARGE,
+                   "arrays: the export needs %" PRIu64 " bytes of memory (payload %" PRIu64
+                   " + working set), over the limit of %" PRIu64 " (--max-inflight)",
+                   footprint, kx_request_payload_used(req), limit);
   return 0;
 }
 
@@ -201,15 +197,17 @@ void kx_dispatch_header(kx_conn *c) {
     kx_decoder_discard(d);
     kx_slot_set_reply(s, stats_reply(s, &s->buf, &s->len));
     return;
-  case KX_OP_EXPORT:
-    if (export_allowed(c, &s->req, &err) < 0)
+  case KX_OP_EXPORT: {
+    uint64_t footprint = kx_request_footprint(&s->req);
+    if (export_allowed(c, &s->req, footprint, &err) < 0)
       goto refuse;
     c->rx = s;
     c->bw.granted = budget_granted;
-    if (kx_budget_take(set->budget, &c->bw, payload_used(&s->req)))
+    if (kx_budget_take(set->budget, &c->bw, footprint))
       admit(c);
     /* else: queued for the budget (c->bw.queued), reading paused until granted */
     return;
+  }
   }
   kx_fail(&err, KX_E_INTERNAL, "op: unhandled");
 refuse:

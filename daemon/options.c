@@ -48,8 +48,9 @@ const kx_option kx_options[] = {
      "largest samples x frames x joints of one request; suffixes K M G"},
     {"max-inflight", "BYTES", K_SIZE, KX_OPTION_LIVE, F(max_inflight), 1, UINT64_MAX,
      "expected bytes, above 0 (suffix K, M or G allowed)",
-     "payload bytes the whole daemon holds in memory; reading pauses beyond it; suffixes "
-     "K M G"},
+     "memory the exports in flight may hold: each reserves its payload plus its working set "
+     "(normalised arrays, copies, exporter buffers), computed from its header; one that "
+     "cannot fit is too_large; reading pauses while the budget is full; suffixes K M G"},
     {"idle-timeout", "SECONDS", K_SECONDS, KX_OPTION_LIVE, F(idle_timeout_s), 0, 0,
      SECONDS_EXPECT " (0: never)",
      "close a connection that has nothing in flight and sent nothing for this long (with "

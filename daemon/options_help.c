@@ -208,6 +208,17 @@ void kx_options_help(FILE *out, int man) {
            lists[0], lists[1]);
   doc_para(&d, text, 0);
 
+  doc_section(&d, "MEMORY");
+  snprintf(text, sizeof text,
+           "Peak resident memory stays within max-inflight + %d MiB (code, libraries, the "
+           "worker threads and their malloc arenas; measured), plus, for each open "
+           "connection, its 64 KiB read buffer, a header being received (at most "
+           "max-header) and the replies it has not read. Every export reserves its whole "
+           "working set of max-inflight from its header before its payload is read, and "
+           "gives it back with its reply; exporters stream through fixed buffers.",
+           KX_FIXED_OVERHEAD_MIB);
+  doc_para(&d, text, 0);
+
   doc_section(&d, "SIGNALS");
   doc_item(&d, "SIGTERM, SIGINT", NULL,
            "stop accepting, answer every request whose bytes have arrived, remove the Unix "

@@ -69,6 +69,14 @@ const kx_array_desc *kx_request_array(const kx_request *req, const char *name);
 /* The formats an accepted export request writes (kx_formats_resolve on its names). */
 int kx_request_formats(const kx_request *req, const kx_format_desc **out, int *n_out,
                        kx_error *err);
+/* Bytes of the payload the request's arrays use: the end of the last one (the bytes past
+ * it are read and dropped). */
+uint64_t kx_request_payload_used(const kx_request *req);
+/* The export's memory account, an upper bound of what it holds from admission to its
+ * reply: the used payload, one sample's normalised motion and the copies made to build it,
+ * and the job's paths, store entries and exporter buffers. 0 for ping and stats. */
+uint64_t kx_request_footprint(const kx_request *req);
+
 /* Builds sample `sample` of an accepted export request from its payload: the arrays are
  * views into it, the batch dimension dropped (kx_motion_build). */
 int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,

@@ -10,7 +10,7 @@ shift || true
 packages=(build-essential cmake pkg-config clang libclang-rt-14-dev
   libuv1-dev zlib1g-dev libcjson-dev libcmocka-dev libsystemd-dev
   python3 python3-numpy python3-pytest python3-venv python3-wheel libmujoco-dev
-  systemd dpkg-dev strace groff-base)
+  systemd dpkg-dev strace groff-base time)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")

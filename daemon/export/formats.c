@@ -29,13 +29,16 @@ static const kx_option_desc *const amass_options[] = {&opt_compress, &opt_amass_
                                                       &opt_betas, NULL};
 
 static const kx_format_desc kx_formats[] = {
-    /* name skeletons defaults export_fn single multi_prefix ext options */
-    {"npz", ALL_SKELETONS, ALL_SKELETONS, kx_export_npz, ".npz", NULL, ".npz", npz_options},
-    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh", NULL},
+    /* name skeletons defaults export_fn single multi_prefix ext options work_per_frame
+     * (npz, bvh and csv write from the motion through bounded buffers: 0) */
+    {"npz", ALL_SKELETONS, ALL_SKELETONS, kx_export_npz, ".npz", NULL, ".npz", npz_options, 0},
+    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh", NULL, 0},
     {"csv", KX_SKEL_BIT(KX_SKEL_G1SKEL34), KX_SKEL_BIT(KX_SKEL_G1SKEL34), kx_export_qpos_csv,
-     ".csv", NULL, ".csv", csv_options},
+     ".csv", NULL, ".csv", csv_options, 0},
+    /* AMASS's per-frame arrays: trans, root_orient, pose_body as float32 (3 + 3 + 63),
+     * pose_jaw, pose_eye, pose_hand as float64 (3 + 6 + 90) */
     {"amass", KX_SKEL_BIT(KX_SKEL_SMPLX22), KX_SKEL_BIT(KX_SKEL_SMPLX22), kx_export_amass,
-     "_amass.npz", "amass_", ".npz", amass_options},
+     "_amass.npz", "amass_", ".npz", amass_options, (3 + 3 + 63) * 4 + (3 + 6 + 90) * 8},
 };
 
 int kx_format_count(void) {

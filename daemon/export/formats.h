@@ -35,7 +35,15 @@ typedef struct kx_format_desc {
   const char *multi_prefix;  /* NULL: "<basename>_"; "amass_" */
   const char *multi_ext;     /* ".npz" */
   const kx_option_desc *const *options; /* NULL-terminated; NULL: none */
+  /* bytes per frame the exporter allocates besides the motion (its own arrays); with
+   * KX_EXPORT_WORK_FIXED, what admission reserves for it (a request's memory account) */
+  uint32_t work_per_frame;
 } kx_format_desc;
+
+/* An upper bound of any exporter's buffers that do not grow with T: the file sink's 64 KiB,
+ * the zip writer's 256 KiB deflate output and zlib's ~262 KiB state, BVH's 64 KiB text
+ * buffer, per-joint tables. */
+#define KX_EXPORT_WORK_FIXED (UINT64_C(1) << 20)
 
 /* NULL when the name is unknown. */
 const kx_format_desc *kx_format_find(const char *name);

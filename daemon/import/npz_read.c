@@ -452,7 +452,10 @@ static int cmp_offsets(const void *x, const void *y) {
 /* The directory as a whole, before any member is read: no name twice, no two members
  * sharing bytes (overlapping members let a small file unpack one deflate stream many
  * times), and a bounded total to inflate. v is scratch space for n pointers. */
-static int check_directory(zip_member *m, size_t n, const zip_member **v, kx_error *err) {
+/* limit: what the members may declare uncompressed in all (MAX_TOTAL_USIZE, or what is left
+ * of a caller's cap); *total gets their sum. */
+static int check_directory(zip_member *m, size_t n, const zip_member **v, uint64_t limit,
+                           uint64_t *total_out, kx_error *err) {
   for (size_t i = 0; i < n; i++)
     v[i] = &m[i];
   qsort(v, n, sizeof *v, cmp_names);
@@ -467,15 +470,23 @@ static int check_directory(zip_member *m, size_t n, const zip_member **v, kx_err
     if (i + 1 < n && end > v[i + 1]->offset)
       return kx_fail(err, KX_E_BAD_REQUEST, "npz members '%s' and '%s': their bytes overlap",
                      v[i]->name, v[i + 1]->name);
-    if (__builtin_add_overflow(total, v[i]->usize, &total) || total > MAX_TOTAL_USIZE)
-      return kx_fail(err, KX_E_BAD_REQUEST,
-                     "npz: the members declare more than %llu GiB uncompressed",
-                     (unsigned long long)(MAX_TOTAL_USIZE >> 30));
+    if (__builtin_add_overflow(total, v[i]->usize, &total))
+      total = UINT64_MAX;
   }
+  *total_out = total;
+  if (total > MAX_TOTAL_USIZE)
+    return kx_fail(err, KX_E_BAD_REQUEST,
+                   "npz: the members declare more than %llu GiB uncompressed",
+                   (unsigned long long)(MAX_TOTAL_USIZE >> 30));
+  if (total > limit)
+    return kx_fail(err, KX_E_TOO_LARGE,
+                   "npz: the members declare %llu bytes uncompressed, over the %llu bytes left "
+                   "of the input limit", (unsigned long long)total, (unsigned long long)limit);
   return 0;
 }
 
-int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err) {
+static int read_mem(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *out,
+                    kx_error *err) {
   memset(out, 0, sizeof *out);
   zip_dir d = {0};
   if (buf == NULL)
@@ -505,7 +516,8 @@ int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err) 
     if (check_member(buf, len, &m[i], err) < 0)
       goto fail;
   }
-  if (check_directory(m, n, v, err) < 0)
+  uint64_t total = 0;
+  if (check_directory(m, n, v, budget ? *budget : UINT64_MAX, &total, err) < 0)
     goto fail;
   for (size_t i = 0; i < n; i++) {
     kx_npz_array *a = &out->arrays[out->n];
@@ -519,6 +531,8 @@ int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err) 
   }
   free(m);
   free(v);
+  if (budget)
+    *budget -= total;
   return 0;
 fail:
   free(m);
@@ -527,8 +541,12 @@ fail:
   return -1;
 }
 
+int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err) {
+  return read_mem(buf, len, NULL, out, err);
+}
+
 /* Every message starts with the path, so a caller reading several files needs no wrapping. */
-int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err) {
+static int read_file(const char *path, uint64_t *budget, kx_npz *out, kx_error *err) {
   memset(out, 0, sizeof *out);
   char eb[128];
   int fd = open(path, O_RDONLY | O_CLOEXEC);
@@ -543,6 +561,13 @@ int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err) {
   if (!S_ISREG(st.st_mode)) {
     close(fd);
     return kx_fail(err, KX_E_IO_ERROR, "%s: not a regular file", path);
+  }
+  /* A file within the cap is its members, a little deflate overhead and the zip's
+   * records: a bigger one is refused before it is read into memory. */
+  if (budget && (uint64_t)st.st_size > *budget + *budget / 256 + (UINT64_C(1) << 20)) {
+    close(fd);
+    return kx_fail(err, KX_E_TOO_LARGE, "%s: %llu bytes, over the %llu bytes left of the input "
+                   "limit", path, (unsigned long long)st.st_size, (unsigned long long)*budget);
   }
   size_t size = (size_t)st.st_size;
   uint8_t *buf = malloc(size ? size : 1);
@@ -566,11 +591,19 @@ int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err) {
   }
   close(fd);
   kx_error merr;
-  int rc = kx_npz_read_mem(buf, size, out, &merr);
+  int rc = read_mem(buf, size, budget, out, &merr);
   free(buf);
   if (rc < 0)
     return kx_fail(err, merr.code, "%s: %s", path, merr.message);
   return 0;
+}
+
+int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err) {
+  return read_file(path, NULL, out, err);
+}
+
+int kx_npz_read_file_within(const char *path, uint64_t *budget, kx_npz *out, kx_error *err) {
+  return read_file(path, budget, out, err);
 }
 
 const kx_npz_array *kx_npz_get(const kx_npz *z, const char *name) {

@@ -32,6 +32,11 @@ typedef struct kx_npz {
  * sharing bytes and more than 16 GiB declared uncompressed are refused before any member is
  * read. */
 int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err);
+/* As kx_npz_read_file, within a cap shared by every file a command reads: refused
+ * (too_large) before any member is inflated when the file is larger than *budget allows or
+ * its zip directory declares more uncompressed bytes than *budget; on success *budget
+ * drops by what the members declared. */
+int kx_npz_read_file_within(const char *path, uint64_t *budget, kx_npz *out, kx_error *err);
 int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err);
 const kx_npz_array *kx_npz_get(const kx_npz *z, const char *name);
 void kx_npz_free(kx_npz *z);

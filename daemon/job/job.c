@@ -61,6 +61,18 @@ static int name_all(const kx_job *job, const kx_format_desc *const *fmts, int nf
   return kx_name_check_unique((const char *const *)res->paths, n, err);
 }
 
+uint64_t kx_job_working_bytes(const kx_format_desc *const *fmts, int n_fmts, uint64_t samples,
+                              uint64_t stem_len, uint64_t T) {
+  uint64_t per_frame = 0;
+  for (int f = 0; f < n_fmts; f++) /* one file is written at a time */
+    if (fmts[f]->work_per_frame > per_frame) per_frame = fmts[f]->work_per_frame;
+  /* a path is the stem, a folder of the same name, a suffix and an index */
+  const uint64_t per_path = 2 * stem_len + 48 + sizeof(char *);
+  const uint64_t folders = stem_len / 2 + 2; /* each at least one byte and a '/' */
+  return samples * (uint64_t)n_fmts * (per_path + KX_STORE_FILE_BYTES) +
+         folders * KX_STORE_DIR_BYTES + T * per_frame + KX_EXPORT_WORK_FIXED;
+}
+
 int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error *err) {
   memset(res, 0, sizeof *res);
   kx_option_set defaults;

@@ -35,6 +35,12 @@ typedef struct kx_job_result {
   uint32_t frames;  /* frames of the first sample */
 } kx_job_result;
 
+/* An upper bound of the bytes kx_job_run holds besides the samples' motions: the paths of
+ * samples x n_fmts files of a stem of stem_len bytes, the store's entries for them, and the
+ * largest of the formats' working buffers for T frames. */
+uint64_t kx_job_working_bytes(const kx_format_desc *const *fmts, int n_fmts, uint64_t samples,
+                              uint64_t stem_len, uint64_t T);
+
 /* Runs the job. Returns 0 with *res filled (free with kx_job_result_free) or -1 with *err
  * set; on error the store is left as it was (the store's promise, store.h). */
 int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error *err);

@@ -68,6 +68,11 @@ typedef struct kx_motion_input {
  * frame and joint. The motion owns its buffers; free with kx_motion_free. */
 int kx_motion_build(const kx_motion_input *in, kx_motion *out, kx_error *err);
 void kx_motion_free(kx_motion *m);
+/* An upper bound of the bytes kx_motion_build allocates for one sample of these arrays
+ * (their shapes and dtypes; data is not read) on that input skeleton, T frames: the
+ * float32 copies and the normalised motion. UINT64_MAX when a shape overflows. */
+uint64_t kx_motion_build_bytes(kx_skel_id skeleton, uint64_t T, int n,
+                               const kx_array_view *arrays);
 
 /* Hierarchy helpers on float32 [T,J,3,3] arrays (double internally). */
 void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local,

@@ -3,6 +3,11 @@
  * was there. Files are only ever touched through a confined folder fd and a single name, and
  * final names are never followed (fstatat/renameat act on the link). */
 #include "stage.h"
+#include "store.h"
+
+_Static_assert(2 * sizeof(kx_staged_file) <= KX_STORE_FILE_BYTES &&
+                   2 * KX_PATH_MAX <= KX_STORE_DIR_BYTES,
+               "store.h's per-file and per-folder bounds cover the staging arrays");
 
 #include <errno.h>
 #include <fcntl.h>

@@ -44,6 +44,13 @@ struct kx_store_file {
   kx_sink *sink; /* where the file's bytes go */
 };
 
+/* An upper bound of what an open transaction holds per file, in every store but the
+ * in-memory one (which holds the files' bytes): the local store's staged entry (two
+ * KX_PATH_MAX paths) twice over, for its array's growth by doubling. */
+#define KX_STORE_FILE_BYTES (UINT64_C(4) * 4096 + 64)
+/* and per folder it creates (one KX_PATH_MAX path, twice over) */
+#define KX_STORE_DIR_BYTES (UINT64_C(2) * 4096)
+
 /* Starts a transaction; overwrite: existing targets are replaced at commit. */
 int kx_store_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err);
 /* Refuses rel before anything is written: exists (without overwrite), bad_path (a folder

@@ -477,6 +477,43 @@ def skip(reason, allowed_in_ci=False):
     raise Skipped(reason, allowed_in_ci)
 
 
+def status_kb(pid):
+    """VmSize, VmRSS, VmHWM of a process in KiB, from /proc."""
+    out = {}
+    with open("/proc/%d/status" % pid) as f:
+        for line in f:
+            k, _, v = line.partition(":")
+            if k in ("VmSize", "VmRSS", "VmHWM"):
+                out[k] = int(v.split()[0])
+    return out
+
+
+def stats_when(d, pred, what, timeout=60.0):
+    """The first stats reply for which pred holds."""
+    box = []
+
+    def cond():
+        st = d.stats()
+        if pred(st):
+            box.append(st)
+            return True
+        return False
+    wait_for(cond, what, timeout)
+    return box[0]
+
+
+def account_of(hdr, payload):
+    """The daemon's memory account for this export: what stats shows while it is held
+    half sent."""
+    with kxtest.Daemon() as d:
+        c = d.connect()
+        frame = kxtest.pack_frame(hdr, payload)
+        c.send(frame[:len(frame) // 2])
+        st = stats_when(d, lambda s: s.get("inflight_bytes", 0) > 0, "admission")
+        c.close()
+        return st["inflight_bytes"]
+
+
 def wait_for(cond, what, timeout=60.0):
     """Polls cond() until it holds and returns its value; fails after timeout (a hang guard,
     not a measurement)."""

@@ -34,29 +34,8 @@ def tiled(arrays, reps):
     return {k: np.ascontiguousarray(np.concatenate([v] * reps)) for k, v in arrays.items()}
 
 
-def status_kb(pid):
-    """VmSize, VmRSS, VmHWM of a process in KiB, from /proc."""
-    out = {}
-    with open("/proc/%d/status" % pid) as f:
-        for line in f:
-            k, _, v = line.partition(":")
-            if k in ("VmSize", "VmRSS", "VmHWM"):
-                out[k] = int(v.split()[0])
-    return out
-
-
-def stats_when(d, pred, what, timeout=60.0):
-    """The first stats reply for which pred holds."""
-    box = []
-
-    def cond():
-        st = d.stats()
-        if pred(st):
-            box.append(st)
-            return True
-        return False
-    wait_for(cond, what, timeout)
-    return box[0]
+status_kb = kxtest.status_kb
+stats_when = kxtest.stats_when
 
 
 def prefix(header_bytes, payload_len):
@@ -114,8 +93,15 @@ def test_idle_timeout_closes_only_idle_connections():
                                                    output="long", formats=["npz", "bvh"],
                                                    id="long")
     long_frame = kxtest.pack_frame(long_hdr, long_payload)
+    # the long export fits the budget alone; a half-sent copy of it holds it against a
+    # short export (an account is payload + working set, PROTOCOL.md 2)
+    hhdr, hpl = kxtest.export_request(tiled(arrays, 100), skeleton="somaskel30",
+                                      output="holder", formats=["npz"], id="holder")
+    whdr, wpl = kxtest.export_request(arrays, skeleton="somaskel30", output="waiter",
+                                      formats=["npz"], id="waiter")
+    limit = kxtest.account_of(long_hdr, long_payload) + kxtest.account_of(whdr, wpl) // 2
     d = kxtest.Daemon(tcp=True, args=["--idle-timeout", "1", "--workers", "1",
-                                      "--max-inflight", "256K"])
+                                      "--max-inflight", str(limit)])
     try:
         d.start()
         idle_u = d.connect(timeout=60)
@@ -151,14 +137,10 @@ def test_idle_timeout_closes_only_idle_connections():
         log("long export of %d frames: %.2f s on a connection with --idle-timeout 1, answered"
             % (100 * 150, r.get("elapsed_ms", 0) / 1000.0))
         # an export left waiting: a holder keeps the budget with a half-sent payload
-        hhdr, hpl = kxtest.export_request(arrays, skeleton="somaskel30", output="holder",
-                                          formats=["npz"], id="holder")
         hframe = kxtest.pack_frame(hhdr, hpl)
         holder = d.connect(timeout=120)
         holder.send(hframe[:-1000])
-        stats_when(d, lambda s: s.get("inflight_bytes") == len(hpl), "the holder's budget")
-        whdr, wpl = kxtest.export_request(arrays, skeleton="somaskel30", output="waiter",
-                                          formats=["npz"], id="waiter")
+        stats_when(d, lambda s: s.get("inflight_bytes", 0) > 0, "the holder's budget")
         waiter = d.connect(timeout=120)
         wframe = kxtest.pack_frame(whdr, wpl)
         t_wait = time.monotonic()
@@ -270,8 +252,8 @@ def test_slow_senders_closed_others_served():
                                              formats=["npz"], id="slow2")
         s2 = d.connect_tcp(timeout=60)
         s2.send(kxtest.pack_frame(hdr, payload)[: 16 + len(header_bytes(hdr)) + len(payload) // 2])
-        st = stats_when(d, lambda s: s.get("inflight_bytes", 0) == len(payload),
-                        "the half-sent export to hold its payload budget")
+        st = stats_when(d, lambda s: s.get("inflight_bytes", 0) > 0,
+                        "the half-sent export to hold its budget")
         log("half-sent export holds %d bytes of the in-flight budget" % st["inflight_bytes"])
 
         r1 = s1.recv_reply()
@@ -309,13 +291,15 @@ def test_slow_senders_closed_others_served():
 
 @R.test
 def test_frame_clock_stops_while_waiting_for_budget():
-    """--frame-timeout 2, --max-inflight 256K: H1 holds the budget with a half-sent export;
+    """--frame-timeout 2, --max-inflight 1.5 accounts: H1 holds the budget with a half-sent export;
     H2 and then W queue for it; H1 times out, H2 gets the budget, holds it and times out too,
     then W runs: W waited far longer than the timeout, but that waiting was the daemon's
     doing, so W is not timed out and succeeds (and H2, which also waited, got its full
     timeout after the wait)"""
     name, arrays = soma_clip()
-    d = kxtest.Daemon(args=["--frame-timeout", "2", "--max-inflight", "256K"])
+    one = kxtest.account_of(*kxtest.export_request(arrays, skeleton="somaskel30", output="h1",
+                                                   formats=["npz"]))
+    d = kxtest.Daemon(args=["--frame-timeout", "2", "--max-inflight", str(one * 3 // 2)])
     try:
         d.start()
         frames = {}
@@ -327,7 +311,7 @@ def test_frame_clock_stops_while_waiting_for_budget():
         cut = lambda rid: len(frames[rid][0]) - frames[rid][1] + 1000
         t0 = time.monotonic()
         conns["h1"].send(frames["h1"][0][:cut("h1")])
-        stats_when(d, lambda s: s.get("inflight_bytes") == frames["h1"][1], "H1 admitted")
+        stats_when(d, lambda s: s.get("inflight_bytes", 0) > 0, "H1 admitted")
         conns["h2"].send(frames["h2"][0][:cut("h2")])
         stats_when(d, lambda s: s.get("inflight_waiting") == 1, "H2 waiting")
         sw = Sender(conns["w"], frames["w"][0])
@@ -457,7 +441,7 @@ def test_partial_frame_idle_without_frame_timeout():
         frame = kxtest.pack_frame(hdr, payload)
         in_payload = d.connect(timeout=60)
         in_payload.send(frame[:len(frame) - len(payload) // 2])
-        stats_when(d, lambda s: s.get("inflight_bytes") == len(payload), "the payload admitted")
+        stats_when(d, lambda s: s.get("inflight_bytes", 0) > 0, "the payload admitted")
         trickle = d.connect(timeout=60)
         tf = kxtest.pack_frame({"op": "ping", "id": "trickle"})
         t0 = time.monotonic()
@@ -652,20 +636,21 @@ def test_frame_completed_while_the_loop_was_late():
 
 @R.test
 def test_max_inflight_pauses_then_completes():
-    """--max-inflight 256K: an export half sent holds its ~217 KB; two more exports wait
+    """--max-inflight 1.5 accounts: an export half sent holds its account; two more wait
     (stats show 2 waiting, no reply yet); once the first is complete all three succeed; then
     8 clients x 5 exports under the same budget all succeed"""
     name, arrays = soma_clip()
-    d = kxtest.Daemon(args=["--max-inflight", "256K", "--workers", "2"])
+    hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output="hold",
+                                         formats=["npz"], id="hold")
+    one = kxtest.account_of(hdr, payload)
+    d = kxtest.Daemon(args=["--max-inflight", str(one * 3 // 2), "--workers", "2"])
     try:
         d.start()
-        hdr, payload = kxtest.export_request(arrays, skeleton="somaskel30", output="hold",
-                                             formats=["npz"], id="hold")
         frame = kxtest.pack_frame(hdr, payload)
         h = d.connect(timeout=120)
         cut = len(frame) - len(payload) // 2
         h.send(frame[:cut])
-        stats_when(d, lambda s: s.get("inflight_bytes") == len(payload), "the holder's budget")
+        stats_when(d, lambda s: s.get("inflight_bytes", 0) > 0, "the holder's budget")
         waiters = []
         for i in range(2):
             whdr, wpl = kxtest.export_request(arrays, skeleton="somaskel30", output="w%d" % i,
@@ -675,7 +660,7 @@ def test_max_inflight_pauses_then_completes():
         st = stats_when(d, lambda s: s.get("inflight_waiting") == 2, "two waiters")
         log("holder half sent: inflight_bytes %d (limit %d), %d connections waiting"
             % (st["inflight_bytes"], st["inflight_limit"], st["inflight_waiting"]))
-        check_equal(st["inflight_bytes"], len(payload), "in-flight bytes while waiting")
+        check_equal(st["inflight_bytes"], one, "in-flight bytes while waiting (one account)")
         for c, _, rid in waiters:
             check(no_reply_yet(c), "%s was answered while the budget was full", rid)
         h.send(frame[cut:])

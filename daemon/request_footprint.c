@@ -1,0 +1,44 @@
+/* A request's memory account, from its header alone (see request.h): what admission
+ * reserves of --max-inflight before the payload is read. */
+#include <string.h>
+
+#include "request.h"
+
+uint64_t kx_request_payload_used(const kx_request *req) {
+  uint64_t end = 0;
+  for (int i = 0; i < req->n_arrays; i++) {
+    const kx_array_desc *a = &req->arrays[i];
+    if (a->nbytes > 0 && a->offset + a->nbytes > end)
+      end = a->offset + a->nbytes;
+  }
+  return end;
+}
+
+static uint64_t add_sat(uint64_t a, uint64_t b) {
+  return a > UINT64_MAX - b ? UINT64_MAX : a + b;
+}
+
+uint64_t kx_request_footprint(const kx_request *req) {
+  if (req->op != KX_OP_EXPORT)
+    return 0;
+  const int lead = req->batched ? 1 : 0;
+  kx_array_view views[KX_MAX_ARRAYS];
+  for (int i = 0; i < req->n_arrays; i++) /* one sample's shapes: the batch dimension off */
+    views[i] = (kx_array_view){.name = req->arrays[i].name,
+                               .dtype = req->arrays[i].dtype,
+                               .ndim = req->arrays[i].ndim - lead,
+                               .shape = req->arrays[i].shape + lead};
+  uint64_t motion = kx_motion_build_bytes(req->skeleton, req->T, req->n_arrays, views);
+  /* formats that do not resolve are refused when the export runs; until then the account
+   * takes the costliest format of the table */
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int nf = 0;
+  kx_error ignored;
+  if (kx_request_formats(req, fmts, &nf, &ignored) < 0) {
+    nf = 0;
+    for (int f = 0; f < kx_format_count() && nf < KX_MAX_FORMATS; f++)
+      fmts[nf++] = kx_format_at(f);
+  }
+  uint64_t job = kx_job_working_bytes(fmts, nf, req->B, strlen(req->output), req->T);
+  return add_sat(add_sat(kx_request_payload_used(req), motion), job);
+}
