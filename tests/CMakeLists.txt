@@ -57,6 +57,11 @@ set_tests_properties(interop/mujoco_replay interop/mujoco_mutations PROPERTIES
                      ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
 
 
+# soak/: the daemon under a mixed load (kill -9, SIGHUP, a disk filling) for 60 s here;
+# 10 minutes by hand (tests/soak/README.md)
+add_test(NAME soak/soak COMMAND ${KX_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/soak/soak.py --seconds 60)
+set_tests_properties(soak/soak PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 600)
+
 # bench/: the benchmark (built, never run by ctest); fuzz/: libFuzzer targets with
 # -DKX_FUZZ=ON, else replay programs that run the committed fuzz inputs once under ctest
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)

@@ -505,9 +505,9 @@ def stats_when(d, pred, what, timeout=60.0):
 def account_of(hdr, payload):
     """The daemon's memory account for this export: what stats shows while it is held
     half sent."""
-    with kxtest.Daemon() as d:
+    with Daemon() as d:
         c = d.connect()
-        frame = kxtest.pack_frame(hdr, payload)
+        frame = pack_frame(hdr, payload)
         c.send(frame[:len(frame) // 2])
         st = stats_when(d, lambda s: s.get("inflight_bytes", 0) > 0, "admission")
         c.close()

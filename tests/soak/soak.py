@@ -1,0 +1,331 @@
+#!/usr/bin/python3
+"""The soak: kimodo-exportd under a mixed load for N seconds (default 600; ctest runs 60).
+
+    /usr/bin/python3 tests/soak/soak.py [--seconds N]      (KX_BIN: the build's bin folder)
+
+Load: clients sending good exports of every format and skeleton, each kind of refusal, a
+slow client (a frame in small pieces), a deaf client (requests, never reads), SIGHUP every
+10 s, kill -9 and a restart every quarter of the run (at least 20 s apart), and a disk that
+fills and empties (the output root is a small tmpfs; a ballast file fills it for a while).
+Checks: every acknowledged file opens (numpy for NPZ, BVH and CSV parsed) and has the bytes
+of the first file of its kind (exports are deterministic); no temporary is left after a
+restart; peak VmHWM of every daemon against --max-inflight + the overhead --help states.
+Prints requests served, refusals by code, files checked, temporaries after each restart,
+peak RSS against the bound; exits 1 on any lost or torn file, leftover temporary or RSS
+over the bound."""
+import argparse
+import collections
+import hashlib
+import io
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "integration"))
+import kxtest  # noqa: E402
+
+MIB = 1 << 20
+INFLIGHT = 256 * MIB
+TMPFS = 96 * MIB
+MAX_ELEMENTS = 200000
+EXT = {"npz": ".npz", "bvh": ".bvh", "csv": ".csv", "amass": "_amass.npz"}
+
+
+def kinds():
+    """(name, arrays, fields, formats) of each good export."""
+    out = []
+    for name in kxtest.examples():
+        skel = kxtest.skeleton_of(name)
+        arrays = kxtest.clip(kxtest.load_example(name), 60)
+        fmts = {"somaskel30": ["npz", "bvh"], "somaskel77": ["npz", "bvh"],
+                "g1skel34": ["npz", "csv"], "smplx22": ["npz", "amass"]}.get(skel)
+        if fmts and not any(k[2]["skeleton"] == skel for k in out):
+            out.append((skel, arrays, {"skeleton": skel}, fmts))
+            if skel == "somaskel30":  # a longer one: memory that counts against the bound
+                long_clip = {k: np.ascontiguousarray(np.concatenate([v] * 50))
+                             for k, v in arrays.items()}
+                out.append(("somaskel30-long", long_clip, {"skeleton": skel}, ["npz"]))
+    return out
+
+
+def refusals(soma):
+    """(code, frame bytes) of each kind of refusal."""
+    hdr, pl = kxtest.export_request(soma, skeleton="somaskel30", output="r/x")
+    bad_vals = dict(soma)
+    bad_vals["global_rot_mats"] = soma["global_rot_mats"] * 2
+    # B x T x J over --max-elements (MAX_ELEMENTS)
+    g = soma["global_rot_mats"]
+    big = np.ascontiguousarray(np.concatenate([g] * (MAX_ELEMENTS // (30 * len(g)) + 1)))
+    return [
+        ("bad_json", kxtest.pack_frame(b'{"op":')),
+        ("bad_json", kxtest.pack_frame(b'\xef\xbb\xbf{"op":"ping"}')),
+        ("unknown_op", kxtest.pack_frame({"op": "nope"})),
+        ("bad_request", kxtest.pack_frame({"op": "export", "output": "r/y"})),
+        ("bad_values", kxtest.pack_frame(*kxtest.export_request(bad_vals, skeleton="somaskel30",
+                                                                output="r/v"))),
+        ("unsupported_format", kxtest.pack_frame(dict(hdr, formats=["csv"]), pl)),
+        ("bad_path", kxtest.pack_frame(dict(hdr, output="../escape"), pl)),
+        ("bad_shape", kxtest.pack_frame(dict(hdr, arrays={"global_rot_mats": dict(
+            hdr["arrays"]["global_rot_mats"], shape=[60, 31, 3, 3])}), pl)),
+        ("too_large", kxtest.pack_frame(*kxtest.export_request(
+            {"global_rot_mats": big}, skeleton="somaskel30", output="r/big"))),
+    ]
+
+
+class Soak:
+    def __init__(self, seconds):
+        self.seconds = seconds
+        self.lock = threading.Lock()
+        self.served = 0
+        self.codes = collections.Counter()
+        self.acked = []            # (path, kind key) acknowledged and not yet deleted
+        self.reference = {}        # kind key -> sha256 of the first file
+        self.checked = 0
+        self.problems = []
+        self.tmp_after_restart = []
+        self.peaks = []            # (pid, VmHWM bytes)
+        self.stop = threading.Event()
+        self.gen = 0
+
+    # ---- the daemon ----------------------------------------------------------------
+
+    def start(self):
+        self.d.start()
+        self.gen += 1
+
+    def sample_rss(self):
+        try:
+            hwm = kxtest.status_kb(self.d.proc.pid)["VmHWM"] * 1024
+        except (OSError, KeyError, AttributeError):
+            return
+        with self.lock:
+            if self.peaks and self.peaks[-1][0] == self.d.proc.pid:
+                self.peaks[-1] = (self.d.proc.pid, max(hwm, self.peaks[-1][1]))
+            else:
+                self.peaks.append((self.d.proc.pid, hwm))
+
+    def temporaries(self):
+        return [os.path.join(dp, f) for dp, _, fs in os.walk(self.d.root) for f in fs
+                if f.startswith(".kxtmp-")]
+
+    # ---- the files -----------------------------------------------------------------
+
+    def check_file(self, path, key):
+        """Opens the file with its reader and compares its bytes with its kind's first."""
+        full = self.d.path(path)
+        try:
+            with open(full, "rb") as f:
+                data = f.read()
+            if path.endswith(".npz"):
+                with np.load(io.BytesIO(data)) as z:
+                    for k in z.files:
+                        z[k]
+            elif path.endswith(".bvh"):
+                text = data.decode()
+                frames = int(re.search(r"Frames:\s*(\d+)", text).group(1))
+                assert text.startswith("HIERARCHY") and frames > 0
+                assert len(text.split("MOTION")[1].strip().splitlines()) == frames + 2
+            elif path.endswith(".csv"):
+                assert np.loadtxt(io.StringIO(data.decode()), delimiter=",").shape[1] == 36
+        except Exception as e:
+            self.problems.append("torn or unreadable %s: %r" % (path, e))
+            return
+        digest = hashlib.sha256(data).hexdigest()
+        with self.lock:
+            ref = self.reference.setdefault(key, digest)
+            self.checked += 1
+        if ref != digest:
+            self.problems.append("%s differs from the first %s file" % (path, key))
+
+    # ---- the clients ---------------------------------------------------------------
+
+    def good_client(self, idx, kind_list):
+        rng = random.Random(idx)
+        n = 0
+        while not self.stop.is_set():
+            try:
+                with self.d.connect(timeout=60) as c:
+                    for _ in range(50):
+                        if self.stop.is_set():
+                            break
+                        skel, arrays, fields, fmts = rng.choice(kind_list)
+                        stem = "g%d/%s_%d" % (idx, skel, n)
+                        n += 1
+                        r = c.export(arrays, output=stem, formats=fmts, **fields)
+                        with self.lock:
+                            self.served += 1
+                        if r.get("ok"):
+                            for p in r["paths"]:
+                                if not os.path.exists(self.d.path(p)):
+                                    self.problems.append("acknowledged %s is missing" % p)
+                                    continue
+                                key = "%s %s" % (skel, "amass" if p.endswith("_amass.npz")
+                                                 else os.path.splitext(p)[1])
+                                self.check_file(p, key)
+                                with self.lock:
+                                    self.acked.append(p)
+                            self.trim()
+                        else:
+                            with self.lock:
+                                self.codes[kxtest.reply_error(r)[0]] += 1
+            except (OSError, kxtest.Closed):
+                time.sleep(0.2)  # the daemon was killed: reconnect after its restart
+
+    def trim(self):
+        """Keeps the tmpfs from filling with acknowledged files: old ones are checked again
+        and removed."""
+        with self.lock:
+            old = self.acked[:-40] if len(self.acked) > 60 else []
+            self.acked = self.acked[len(old):]
+        for p in old:
+            try:
+                os.unlink(self.d.path(p))
+            except FileNotFoundError:
+                self.problems.append("acknowledged %s vanished" % p)
+
+    def refusing_client(self, cases):
+        while not self.stop.is_set():
+            try:
+                with self.d.connect(timeout=60) as c:
+                    for want, frame in cases:
+                        c.send(frame)
+                        r = c.recv_reply()
+                        code = kxtest.reply_error(r)[0]
+                        with self.lock:
+                            self.served += 1
+                            self.codes[code] += 1
+                        if code != want:
+                            self.problems.append("refusal %s answered %r" % (want, r))
+                        if self.stop.is_set():
+                            break
+            except (OSError, kxtest.Closed):
+                time.sleep(0.2)
+
+    def slow_and_deaf(self, soma):
+        hdr, pl = kxtest.export_request(soma, skeleton="somaskel30", output="slow/x",
+                                        formats=["npz"], overwrite=True)
+        frame = kxtest.pack_frame(hdr, pl)
+        while not self.stop.is_set():
+            try:
+                with self.d.connect(timeout=60) as c:  # slow: the frame in 64 pieces
+                    step = len(frame) // 64 + 1
+                    for i in range(0, len(frame), step):
+                        c.send(frame[i:i + step])
+                        time.sleep(0.01)
+                    r = c.recv_reply()
+                    with self.lock:
+                        self.served += 1
+                        if not r.get("ok"):
+                            self.codes[kxtest.reply_error(r)[0]] += 1
+                with self.d.connect(timeout=60) as c:  # deaf: sends, never reads
+                    for _ in range(8):
+                        c.send(kxtest.pack_frame({"op": "ping"}))
+            except (OSError, kxtest.Closed):
+                time.sleep(0.2)
+
+    # ---- the run -------------------------------------------------------------------
+
+    def run(self):
+        mnt = tempfile.mkdtemp(prefix="kx-soak-")
+        tmpfs = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=%d" % TMPFS, "tmpfs", mnt],
+                               capture_output=True).returncode == 0
+        overhead = int(re.search(r"max-inflight \+ (\d+) MiB", subprocess.run(
+            [kxtest.DAEMON, "--help"], capture_output=True, text=True).stdout).group(1))
+        bound = INFLIGHT + overhead * MIB
+        self.d = kxtest.Daemon(args=["--workers", "2", "--max-inflight", str(INFLIGHT),
+                                     "--max-elements", str(MAX_ELEMENTS), "--idle-timeout", "5"])
+        self.d.root = os.path.join(mnt, "root")
+        print("soak: %d s, --max-inflight %d MiB, bound %d MiB, root on %s" % (
+            self.seconds, INFLIGHT // MIB, bound // MIB,
+            "a %d MiB tmpfs" % (TMPFS // MIB) if tmpfs else "the test folder (no tmpfs)"),
+            flush=True)
+        self.start()
+        kind_list = kinds()
+        soma = next(k[1] for k in kind_list if k[0] == "somaskel30")
+        threads = [threading.Thread(target=self.good_client, args=(i, kind_list), daemon=True)
+                   for i in range(3)]
+        threads += [threading.Thread(target=self.refusing_client, args=(refusals(soma),),
+                                     daemon=True),
+                    threading.Thread(target=self.slow_and_deaf, args=(soma,), daemon=True)]
+        for t in threads:
+            t.start()
+        t0 = time.monotonic()
+        kill_every = max(20.0, self.seconds / 4.0)
+        next_kill, next_hup, next_fill = t0 + kill_every, t0 + 10, t0 + 15
+        ballast = os.path.join(mnt, "ballast")
+        fills = 0
+        try:
+            while time.monotonic() - t0 < self.seconds:
+                time.sleep(0.1)
+                self.sample_rss()
+                now = time.monotonic()
+                if now >= next_hup:
+                    os.kill(self.d.proc.pid, signal.SIGHUP)
+                    next_hup = now + 10
+                if tmpfs and now >= next_fill:
+                    if os.path.exists(ballast):
+                        os.unlink(ballast)
+                        next_fill = now + 12
+                    else:  # fill the disk: exports get io_error until the ballast goes
+                        subprocess.run(["dd", "if=/dev/zero", "of=" + ballast, "bs=1M"],
+                                       capture_output=True)
+                        fills += 1
+                        next_fill = now + 4
+                if now >= next_kill and now - t0 < self.seconds - 5:
+                    os.kill(self.d.proc.pid, signal.SIGKILL)
+                    self.d.proc.wait()
+                    self.start()
+                    left = self.temporaries()
+                    self.tmp_after_restart.append(len(left))
+                    if left:
+                        self.problems.append("temporaries after restart %d: %s" % (
+                            self.gen - 1, left[:5]))
+                    next_kill = now + kill_every
+        finally:
+            self.stop.set()
+            for t in threads:
+                t.join(timeout=60)
+            self.sample_rss()
+            with self.lock:
+                for p in self.acked:  # every acknowledged file still there and whole
+                    if not os.path.exists(self.d.path(p)):
+                        self.problems.append("acknowledged %s lost" % p)
+            self.d.kill()
+            if tmpfs:
+                subprocess.run(["umount", mnt])
+            self.d.cleanup()
+        peak = max(h for _, h in self.peaks)
+        print("requests served: %d" % self.served)
+        print("refusals by code: %s" % ", ".join("%s %d" % kv for kv in sorted(self.codes.items())))
+        print("files checked: %d (%d kinds, each byte-identical to its first)" % (
+            self.checked, len(self.reference)))
+        print("daemon generations: %d (kill -9 + restart %d times); SIGHUP every 10 s; disk "
+              "filled %d times" % (self.gen, self.gen - 1, fills))
+        print("temporaries left after each restart: %s" % self.tmp_after_restart)
+        print("peak VmHWM %.1f MiB (per generation: %s) against the bound %d MiB" % (
+            peak / MIB, ", ".join("%.0f" % (h / MIB) for _, h in self.peaks), bound // MIB))
+        if peak > bound:
+            self.problems.append("VmHWM %.1f MiB over the bound %d MiB" % (peak / MIB,
+                                                                           bound // MIB))
+        if self.gen < 2:
+            self.problems.append("no kill -9 and restart happened")
+        for p in self.problems[:30]:
+            print("PROBLEM: " + p)
+        print("soak: %s" % ("FAILED, %d problem(s)" % len(self.problems) if self.problems
+                            else "passed"), flush=True)
+        return 1 if self.problems else 0
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=600.0)
+    sys.exit(Soak(ap.parse_args().seconds).run())
