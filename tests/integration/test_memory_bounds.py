@@ -149,7 +149,7 @@ def zero_bomb(path, members, usize, member=None):
 @R.test
 def test_npz_bombs_are_refused_from_the_directory():
     """four 1 GiB zero members in one file, and two files of one 2 GiB member: push refuses
-    each with too_large naming --max-input in under a second, RSS under 64 MB, without
+    each refused naming --max-input in under a second, RSS under 64 MB, without
     connecting (the daemon is never asked)"""
     tmp = kxtest.tempfile.mkdtemp(prefix="kx-bomb-")
     try:
@@ -181,7 +181,9 @@ def test_npz_bombs_are_refused_from_the_directory():
                                   sum(os.path.getsize(f) for f in files) / 1e6, p.returncode,
                                   cli_secs, secs, rss_mib, err.strip()))
             check_equal(p.returncode, 1, "exit status (a local refusal)")
-            check("too_large" in err and "--max-input" in err, "message %r" % err)
+            # a local refusal reads as local (no protocol code) and names the cap
+            check(err.startswith("kimodo-export: ") and "--max-input" in err
+                  and "input limit" in err, "message %r" % err)
             check(secs < 1.0, "took %.2f s" % secs)
             check(rss_mib < 64, "max RSS %.1f MiB" % rss_mib)
         # a cap the files fit is no refusal at the reader (the socket is missing: exit 1,
@@ -190,7 +192,7 @@ def test_npz_bombs_are_refused_from_the_directory():
                             "--skeleton", "somaskel30", "--output", "b", "--max-input", "1K",
                             kxtest.example_path(kxtest.examples()[0])],
                            capture_output=True, text=True)
-        check("too_large" in p.stderr and "--max-input 1024" in p.stderr,
+        check(p.stderr.startswith("kimodo-export: ") and "--max-input 1024" in p.stderr,
               "a real clip over --max-input 1K: %r" % p.stderr)
     finally:
         kxtest.shutil.rmtree(tmp, ignore_errors=True)

@@ -264,7 +264,7 @@ def test_metrics_counters_move():
     check(metric(m1, "kimodo_exportd_sent_bytes_total") > metric(m0, "kimodo_exportd_sent_bytes_total"),
           "sent bytes did not move")
     check_equal(metric(m1, "kimodo_exportd_inflight_requests"), 0, "in-flight requests idle")
-    check_equal(metric(m1, "kimodo_exportd_inflight_limit_bytes"), float(4 << 30),
+    check_equal(metric(m1, "kimodo_exportd_inflight_limit_bytes"), float(2 << 30),
                 "inflight limit")
     check_equal(metric(m1, "kimodo_exportd_build_info", version="0.1.0"), 1, "build_info")
     check_equal(metric(m1, "kimodo_exportd_files_written_total"), st["files_written"],
