@@ -81,7 +81,9 @@ add_executable(kimodo-exportd daemon/main.c)
 target_link_libraries(kimodo-exportd PRIVATE kxservice)
 
 # client library and CLI (the CLI reads motion files with the engine's importers)
-add_library(kxclient STATIC client/kxclient.c)
+file(GLOB KX_CLIENT_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/client/*.c)
+list(FILTER KX_CLIENT_SRC EXCLUDE REGEX "/cli\\.c$")
+add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
 add_executable(kimodo-export client/cli.c)
@@ -89,14 +91,15 @@ target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
 # libkimodo-export, the installed client library (shared and static): the client, the
 # protocol code it needs and the error codes, compiled again so that the static kxclient
-# stays as the tests use it
-set(KX_LIB_SRC ${KX_COMMON_SRC} ${KX_PROTO_SRC} client/kxclient.c)
+# stays as the tests use it. Its users see only kxclient.h, kx_error.h and kx_dtype.h, so
+# cJSON is a private dependency (packaging/kimodo-export.pc.in).
+set(KX_LIB_SRC ${KX_COMMON_SRC} ${KX_PROTO_SRC} ${KX_CLIENT_SRC})
 add_library(kx_export_shared SHARED ${KX_LIB_SRC})
 add_library(kx_export_static STATIC ${KX_LIB_SRC})
 foreach(t kx_export_shared kx_export_static)
   target_include_directories(${t} PUBLIC ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/proto
                              ${CMAKE_SOURCE_DIR}/proto/common)
-  target_link_libraries(${t} PUBLIC PkgConfig::CJSON m)
+  target_link_libraries(${t} PRIVATE PkgConfig::CJSON m)
   set_target_properties(${t} PROPERTIES OUTPUT_NAME kimodo-export)
 endforeach()
 set_target_properties(kx_export_shared PROPERTIES
@@ -121,8 +124,8 @@ install(TARGETS kimodo-exportd kimodo-export RUNTIME DESTINATION ${CMAKE_INSTALL
 install(TARGETS kx_export_shared kx_export_static
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
-# kxclient.h includes kxp.h (and cJSON's header, from libcjson-dev)
-install(FILES client/kxclient.h proto/kxp.h proto/common/kx_error.h proto/common/kx_dtype.h
+# the public API: kxclient.h and the two headers it includes (no kxp.h, no cJSON)
+install(FILES client/kxclient.h proto/common/kx_error.h proto/common/kx_dtype.h
   DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/kimodo-export)
 install(FILES ${CMAKE_BINARY_DIR}/kimodo-exportd.8 DESTINATION ${CMAKE_INSTALL_MANDIR}/man8)
 install(CODE "set(KX_SOURCE_DIR \"${CMAKE_SOURCE_DIR}\")

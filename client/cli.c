@@ -8,8 +8,11 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include <cjson/cJSON.h>
+
 #include "kxclient.h"
 #include "formats.h"
+#include "kxp.h"
 #include "motion.h"
 #include "npz_read.h"
 #include "token.h"
@@ -517,8 +520,8 @@ static int cmd_ping(int argc, char **argv) {
   kx_client_close(c);
   if (status >= 0)
     return status;
-  const cJSON *v = cJSON_GetObjectItemCaseSensitive(r.json, "version");
-  printf("ok %s\n", cJSON_IsString(v) ? v->valuestring : "");
+  const char *v = kx_reply_string(&r, "version");
+  printf("ok %s\n", v ? v : "");
   kx_reply_free(&r);
   return fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
 }
@@ -533,7 +536,9 @@ static int cmd_stats(int argc, char **argv) {
   kx_client_close(c);
   if (status >= 0)
     return status;
-  char *text = cJSON_Print(r.json);
+  cJSON *obj = cJSON_ParseWithLength(r.json, r.json_len);
+  char *text = obj != NULL ? cJSON_Print(obj) : NULL;
+  cJSON_Delete(obj);
   kx_reply_free(&r);
   if (text == NULL) {
     fprintf(stderr, "error: internal: out of memory\n");

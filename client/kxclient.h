@@ -15,17 +15,19 @@
  * as long as the daemon's bytes have arrived (waiting at most min(timeout, 2 s)): the next
  * kx_client_recv_reply calls return the replies it sent, ending with its error. Later sends
  * on that connection fail with io_error.
- * Not thread-safe: one client per thread. */
+ * Not thread-safe: one client per thread.
+ *
+ * Self-contained: this header needs only kx_error.h and kx_dtype.h (installed beside it);
+ * JSON goes in and out as text, and every string the library returns for the caller to
+ * free is malloc'd (free it with free()). */
 #ifndef KX_CLIENT_H
 #define KX_CLIENT_H
 
 #include <stddef.h>
 #include <stdint.h>
 
-#include <cjson/cJSON.h>
-
 #include "kx_dtype.h"
-#include "kxp.h"
+#include "kx_error.h"
 
 #define KX_CLIENT_DEFAULT_TIMEOUT_MS 60000
 
@@ -70,13 +72,14 @@ typedef struct kx_export_opts {
   int compress;
   const char *token;         /* NULL: the client's token, if any */
   const char *id;            /* NULL: not sent */
-  /* Extra keys merged into the header; a key here replaces the one built from the fields
-   * above ("arrays" excepted: it is refused, since it must describe the payload). */
-  const cJSON *extra;
+  /* Extra keys merged into the header, as the text of a JSON object (NULL: none), e.g.
+   * {"betas": [0.5, 1], "amass_z_up": false}. A key here replaces the one built from the
+   * fields above ("arrays" excepted: it is refused, since it must describe the payload). */
+  const char *extra_json;
 } kx_export_opts;
 
 /* Builds the export header (the JSON text) and the payload length: arrays are laid out in
- * the order given, back to back, starting at offset 0. Free *json with cJSON_free. */
+ * the order given, back to back, starting at offset 0. Free *json with free(). */
 int kx_client_export_header(const kx_client_array *arrays, int n_arrays,
                             const kx_export_opts *opts, char **json, uint64_t *payload_len,
                             kx_error *err);
@@ -85,9 +88,11 @@ int kx_client_send_export(kx_client *c, const kx_client_array *arrays, int n_arr
                           const kx_export_opts *opts, kx_error *err);
 /* {"op": op, "id": id?, "token": ...?}. */
 int kx_client_send_op(kx_client *c, const char *op, const char *id, kx_error *err);
-/* Sends any header object (the client's token is added when it has none) and a raw
- * payload; for tests and callers that build their own requests. */
-int kx_client_send_raw(kx_client *c, const cJSON *header, const void *payload,
+/* Sends any header, the NUL-terminated text of a JSON object (bad_json when it is not
+ * one), and a raw payload; for tests and callers that build their own requests. The text
+ * goes out as given, except that the client's token is put first in the object when the
+ * header has no "token" key. */
+int kx_client_send_raw(kx_client *c, const char *header_json, const void *payload,
                        uint64_t payload_len, kx_error *err);
 
 /* ---- replies --------------------------------------------------------- */
@@ -103,7 +108,9 @@ typedef struct kx_reply {
   long samples;              /* -1 when absent */
   long frames;               /* -1 when absent */
   double elapsed_ms;         /* -1 when absent */
-  cJSON *json;               /* the whole reply object, owned by the reply */
+  char *json;                /* the whole reply object as received (NUL-terminated JSON text) */
+  size_t json_len;
+  struct kx_reply_doc *doc;  /* private: the parsed reply, for kx_reply_string/number */
 } kx_reply;
 
 /* Reads the next reply. Returns 0 with *r filled (free with kx_reply_free), or -1:
@@ -112,6 +119,11 @@ int kx_client_recv_reply(kx_client *c, kx_reply *r, kx_error *err);
 void kx_reply_free(kx_reply *r);
 /* Copies a failed reply's code and message into *err and returns -1; returns 0 when ok. */
 int kx_reply_error(const kx_reply *r, kx_error *err);
+/* A top-level member of the reply ("version" of a ping, a counter of stats): the string
+ * (valid until kx_reply_free), or NULL when the key is absent or not a string. */
+const char *kx_reply_string(const kx_reply *r, const char *key);
+/* The number at key in *out and 0, or -1 when the key is absent or not a number. */
+int kx_reply_number(const kx_reply *r, const char *key, double *out);
 
 /* ---- one-call helpers (send, then receive) ----------------------------- */
 
@@ -119,9 +131,7 @@ int kx_client_export(kx_client *c, const kx_client_array *arrays, int n_arrays,
                      const kx_export_opts *opts, kx_reply *r, kx_error *err);
 /* These fail (-1) also when the daemon answers ok=false, with its code and message. */
 int kx_client_ping(kx_client *c, char *version, size_t version_cap, kx_error *err);
-/* The stats reply as JSON text (formatted; free it with cJSON_free) or as an object
- * (cJSON_Delete it). */
+/* The stats reply as JSON text (formatted; free it with free()). */
 int kx_client_stats(kx_client *c, char **json_text, kx_error *err);
-int kx_client_stats_json(kx_client *c, cJSON **obj, kx_error *err);
 
 #endif

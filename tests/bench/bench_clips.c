@@ -178,7 +178,7 @@ int kxb_clip_motion(const kxb_clip *c, kx_motion *m, kx_error *err) {
   }
   rc = kx_request_motion(req, payload, 0, m, err);
 out:
-  cJSON_free(json);
+  free(json);
   free(req);
   free(payload);
   return rc;

@@ -38,8 +38,8 @@ EXPECTED = [
     LIBDIR + "/libkimodo-export.so", LIBDIR + "/libkimodo-export.so.0",
     LIBDIR + "/libkimodo-export.so." + VERSION, LIBDIR + "/libkimodo-export.a",
     LIBDIR + "/pkgconfig/kimodo-export.pc",
-    "include/kimodo-export/kxclient.h", "include/kimodo-export/kxp.h",
-    "include/kimodo-export/kx_error.h", "include/kimodo-export/kx_dtype.h",
+    "include/kimodo-export/kxclient.h", "include/kimodo-export/kx_error.h",
+    "include/kimodo-export/kx_dtype.h",
     "lib/systemd/system/kimodo-exportd.service", "lib/systemd/system/kimodo-exportd.socket",
     "lib/sysusers.d/kimodo-exportd.conf",
     "etc/kimodo-exportd.conf", "share/kimodo-exportd/kimodo-exportd.conf",
@@ -128,6 +128,11 @@ PROGRAM = r"""
 /* Pushes one smplx22 motion (identity rotations) to the daemon at argv[1] as argv[2]. */
 #include <kxclient.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#ifdef cJSON__h
+#error "kxclient.h pulled in cJSON's header"
+#endif
 
 enum { T = 5, J = 22 };
 static float rot[T][J][3][3];
@@ -154,7 +159,7 @@ int main(int argc, char **argv) {
                        .shape = {T, J, 3, 3}, .data = rot};
   const char *formats[] = {"npz"};
   kx_export_opts o = {.skeleton = "smplx22", .output = argv[2], .formats = formats,
-                      .n_formats = 1};
+                      .n_formats = 1, .extra_json = "{\"id\": \"from-extra\"}"};
   kx_reply r;
   if (kx_client_export(c, &a, 1, &o, &r, &err) < 0) {
     fprintf(stderr, "export: %s\n", err.message);
@@ -163,6 +168,20 @@ int main(int argc, char **argv) {
   int rc = r.ok ? 0 : 2;
   if (!r.ok)
     fprintf(stderr, "export refused: %s: %s\n", r.code_name, r.message);
+  /* the reply as text, and through the accessors */
+  const char *id = kx_reply_string(&r, "id");
+  double frames = 0;
+  if (id == NULL || strcmp(id, "from-extra") != 0 || strstr(r.json, "\"from-extra\"") == NULL ||
+      kx_reply_number(&r, "frames", &frames) < 0 || frames != T) {
+    fprintf(stderr, "reply: id %s, frames %g: %s\n", id ? id : "(none)", frames, r.json);
+    rc = 3;
+  }
+  char *stats;
+  if (kx_client_stats(c, &stats, &err) < 0) {
+    fprintf(stderr, "stats: %s\n", err.message);
+    return 1;
+  }
+  free(stats);
   for (int i = 0; i < r.n_paths; i++)
     printf("%s %s\n", version, r.paths[i]);
   kx_reply_free(&r);
@@ -175,8 +194,10 @@ int main(int argc, char **argv) {
 @R.test
 def test_pkg_config_program():
     """a C program compiled with pkg-config --cflags --libs kimodo-export (PKG_CONFIG_PATH to
-    the stage) runs on the staged shared library and pushes a motion; linked with the staged
-    static library and pkg-config --static it needs no libkimodo-export.so"""
+    the stage) runs on the staged shared library and pushes a motion (extra_json, the reply's
+    text and accessors, stats); linked with the staged static library and pkg-config --static
+    it needs no libkimodo-export.so; neither the headers nor the flags of a shared link bring
+    in cJSON"""
     prefix = stage()
     tmp = tmpdir()
     src = os.path.join(tmp, "push.c")
@@ -193,6 +214,19 @@ def test_pkg_config_program():
     log("pkg-config --libs: %s" % libs.strip())
     log("pkg-config --static --libs: %s" % slibs.strip())
     check("-I%s/include/kimodo-export" % prefix in cflags, "cflags do not name the stage")
+    # users compile against the client API alone: nothing of cJSON in the flags for a shared
+    # link, and the staged headers include only each other and the C library
+    check("cjson" not in (cflags + libs).lower(), "cJSON in the flags: %s %s", cflags, libs)
+    check("-lcjson" in slibs.split(), "the static link lacks -lcjson: %s", slibs)
+    incdir = os.path.join(prefix, "include", "kimodo-export")
+    for h in sorted(os.listdir(incdir)):
+        with open(os.path.join(incdir, h)) as f:
+            incs = re.findall(r'^\s*#\s*include\s*([<"])([^>"]+)[>"]', f.read(), re.M)
+        log("%s includes %s" % (h, ", ".join(n for _, n in incs)))
+        for kind, name in incs:
+            ok = (os.path.exists(os.path.join(incdir, name)) if kind == '"'
+                  else name in ("stddef.h", "stdint.h", "stdbool.h"))
+            check(ok, "staged %s includes %s%s, which a user may not have", h, kind, name)
     cc = cache("CMAKE_C_COMPILER") or "cc"
     extra = ["-fsanitize=address,undefined"] if SANITIZED else []  # the library is built so
     static_lib = os.path.join(prefix, LIBDIR, "libkimodo-export.a")

@@ -17,8 +17,11 @@
 
 #include <cmocka.h>
 
-#include "request.h"
+#include <cjson/cJSON.h>
+
 #include "kxclient.h"
+#include "kxp.h"
+#include "request.h"
 
 static const char *const fmts[] = {"npz", "bvh"};
 
@@ -93,7 +96,7 @@ static void test_export_header_fields_and_offsets(void **state) {
   assert_true(kx_request_array(req, "foot_contacts")->offset == pj + gr);
   free(req);
   cJSON_Delete(h);
-  cJSON_free(json);
+  free(json);
 }
 
 static void test_export_header_omits_unset_fields(void **state) {
@@ -117,7 +120,7 @@ static void test_export_header_omits_unset_fields(void **state) {
   assert_null(cJSON_GetObjectItemCaseSensitive(h, "token"));
   assert_null(cJSON_GetObjectItemCaseSensitive(h, "id"));
   cJSON_Delete(h);
-  cJSON_free(json);
+  free(json);
 
   /* n_formats 0 with a list pointer: an explicit empty list (which the daemon refuses). */
   o.formats = fmts;
@@ -128,7 +131,7 @@ static void test_export_header_omits_unset_fields(void **state) {
   assert_true(cJSON_IsArray(f));
   assert_int_equal(cJSON_GetArraySize(f), 0);
   cJSON_Delete(h);
-  cJSON_free(json);
+  free(json);
 }
 
 static void test_export_header_extra_options(void **state) {
@@ -136,10 +139,8 @@ static void test_export_header_extra_options(void **state) {
   static float data[3 * 22 * 9];
   kx_client_array arr = {.name = "local_rot_mats", .dtype = "<f4", .ndim = 4,
                          .shape = {3, 22, 3, 3}, .data = data};
-  cJSON *extra = cJSON_Parse("{\"fps\": 60, \"amass_z_up\": false, \"betas\": [0.5, 1]}");
-  assert_non_null(extra);
   kx_export_opts o = {.skeleton = "smplx22", .fps = 30, .output = "s", .n_formats = -1,
-                      .extra = extra};
+                      .extra_json = "{\"fps\": 60, \"amass_z_up\": false, \"betas\": [0.5, 1]}"};
   char *json;
   uint64_t plen;
   kx_error err;
@@ -153,17 +154,27 @@ static void test_export_header_extra_options(void **state) {
   assert_true(cJSON_GetObjectItemCaseSensitive(h, "fps")->valuedouble == 60);
   assert_true(cJSON_IsFalse(cJSON_GetObjectItemCaseSensitive(h, "amass_z_up")));
   assert_int_equal(cJSON_GetArraySize(cJSON_GetObjectItemCaseSensitive(h, "betas")), 2);
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "skeleton")->valuestring, "smplx22");
   cJSON_Delete(h);
-  cJSON_free(json);
-  cJSON_Delete(extra);
+  free(json);
 
   /* "arrays" cannot come from extra: it would no longer describe the payload. */
-  extra = cJSON_Parse("{\"arrays\": {}}");
-  o.extra = extra;
+  o.extra_json = "{\"betas\": [1], \"arrays\": {}}";
+  json = (char *)&json;
   assert_int_equal(kx_client_export_header(&arr, 1, &o, &json, &plen, &err), -1);
+  assert_null(json);
   assert_int_equal(err.code, KX_E_BAD_REQUEST);
-  assert_non_null(strstr(err.message, "arrays"));
-  cJSON_Delete(extra);
+  assert_non_null(strstr(err.message, "extra_json.arrays"));
+
+  /* Text that is not JSON, or JSON that is not an object, names extra_json. */
+  const char *bad[] = {"{\"fps\": ", "[1, 2]", "{} trailing", ""};
+  kx_code want[] = {KX_E_BAD_JSON, KX_E_BAD_REQUEST, KX_E_BAD_JSON, KX_E_BAD_JSON};
+  for (size_t i = 0; i < sizeof bad / sizeof *bad; i++) {
+    o.extra_json = bad[i];
+    assert_int_equal(kx_client_export_header(&arr, 1, &o, &json, &plen, &err), -1);
+    assert_int_equal(err.code, want[i]);
+    assert_non_null(strstr(err.message, "extra_json"));
+  }
 }
 
 static void test_export_header_refuses_bad_arrays(void **state) {
@@ -222,7 +233,7 @@ static void test_export_header_limits_2_53(void **state) {
   /* (cJSON's own number printing writes 2^53 as 9.00719925474099e+15) */
   assert_non_null(strstr(json, "9007199254740992"));
   cJSON_Delete(h);
-  cJSON_free(json);
+  free(json);
 
   kx_client_array dim[1] = {
       {.name = "big", .dtype = "|u1", .ndim = 2, .shape = {1, p53 + 1}, .data = dummy},
@@ -393,7 +404,21 @@ static void test_send_export_bytes_and_pipelined_replies(void **state) {
   assert_true(r.elapsed_ms == 1.5);
   assert_int_equal(r.code, KX_OK);
   assert_int_equal(kx_reply_error(&r, &err), 0);
+  /* The reply's own text, and its members through the accessors. */
+  assert_int_equal(r.json_len, strlen(r1));
+  assert_string_equal(r.json, r1);
+  assert_string_equal(kx_reply_string(&r, "id"), "one");
+  assert_null(kx_reply_string(&r, "frames"));
+  assert_null(kx_reply_string(&r, "nope"));
+  double v = 0;
+  assert_int_equal(kx_reply_number(&r, "frames", &v), 0);
+  assert_true(v == 10);
+  assert_int_equal(kx_reply_number(&r, "id", &v), -1);
+  assert_int_equal(kx_reply_number(&r, "nope", &v), -1);
   kx_reply_free(&r);
+  /* A freed (zeroed) reply has no members. */
+  assert_null(kx_reply_string(&r, "id"));
+  assert_int_equal(kx_reply_number(&r, "frames", &v), -1);
 
   assert_int_equal(kx_client_recv_reply(c, &r, &err), 0);
   assert_false(r.ok);
@@ -414,6 +439,63 @@ static void test_send_export_bytes_and_pipelined_replies(void **state) {
   kx_client_close(c);
 }
 
+/* send_raw: the caller's header text goes out byte for byte, the client's token put first
+ * only when the header has none; a header that is not a JSON object is refused unsent. */
+static void test_send_raw(void **state) {
+  fake *f = *state;
+  kx_client *c;
+  kx_error err;
+  assert_int_equal(kx_client_connect_unix(f->path, 5000, &c, &err), 0);
+  int sfd = accept(f->lfd, NULL, NULL);
+  assert_true(sfd >= 0);
+  static const uint8_t payload[] = {1, 2, 3, 4, 5};
+  kx_frame fr;
+
+  /* no token on the client: exactly the text given, duplicate keys and number spelling too */
+  const char *dup = "{\"op\":\"export\",\"fps\":30.0,\"fps\":60}";
+  assert_int_equal(kx_client_send_raw(c, dup, payload, sizeof payload, &err), 0);
+  read_frame(sfd, &fr);
+  assert_string_equal(fr.header, dup);
+  assert_true(fr.payload_len == sizeof payload);
+  assert_memory_equal(fr.payload, payload, sizeof payload);
+  kx_frame_free(&fr);
+
+  /* Refused before anything is written: the next frame read is the valid one after them. */
+  assert_int_equal(kx_client_send_raw(c, "[1, 2]", NULL, 0, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_non_null(strstr(err.message, "header"));
+  assert_int_equal(kx_client_send_raw(c, "{\"op\":", NULL, 0, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_JSON);
+  assert_int_equal(kx_client_send_raw(c, NULL, NULL, 0, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_int_equal(kx_client_send_raw(c, "{}", NULL, 3, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_non_null(strstr(err.message, "payload"));
+
+  /* with a token (one that needs escaping): put first, the rest unchanged */
+  assert_int_equal(kx_client_set_token(c, "a\"b\\", &err), 0);
+  assert_int_equal(kx_client_send_raw(c, " {\"op\":\"ping\", \"x\":1e0}", NULL, 0, &err), 0);
+  read_frame(sfd, &fr);
+  assert_string_equal(fr.header, "{\"token\":\"a\\\"b\\\\\",\"op\":\"ping\", \"x\":1e0}");
+  cJSON *h = cJSON_Parse(fr.header);
+  assert_string_equal(cJSON_GetObjectItemCaseSensitive(h, "token")->valuestring, "a\"b\\");
+  cJSON_Delete(h);
+  assert_true(fr.payload_len == 0);
+  kx_frame_free(&fr);
+  assert_int_equal(kx_client_send_raw(c, "{ }", NULL, 0, &err), 0);
+  read_frame(sfd, &fr);
+  assert_string_equal(fr.header, "{\"token\":\"a\\\"b\\\\\" }");
+  kx_frame_free(&fr);
+  /* the header's own token wins */
+  const char *own = "{\"op\":\"stats\",\"token\":\"mine\"}";
+  assert_int_equal(kx_client_send_raw(c, own, NULL, 0, &err), 0);
+  read_frame(sfd, &fr);
+  assert_string_equal(fr.header, own);
+  kx_frame_free(&fr);
+  close(sfd);
+  kx_client_close(c);
+}
+
 static void test_ping_stats_helpers(void **state) {
   fake *f = *state;
   kx_client *c;
@@ -430,11 +512,13 @@ static void test_ping_stats_helpers(void **state) {
   char version[32];
   assert_int_equal(kx_client_ping(c, version, sizeof version, &err), 0);
   assert_string_equal(version, "9.9.9");
-  cJSON *st;
-  assert_int_equal(kx_client_stats_json(c, &st, &err), 0);
-  assert_true(cJSON_GetObjectItemCaseSensitive(st, "requests")->valuedouble == 3);
-  cJSON_Delete(st);
   char *text;
+  assert_int_equal(kx_client_stats(c, &text, &err), 0);
+  cJSON *st = cJSON_Parse(text);
+  assert_true(cJSON_GetObjectItemCaseSensitive(st, "requests")->valuedouble == 3);
+  assert_non_null(strchr(text, '\n')); /* formatted */
+  cJSON_Delete(st);
+  free(text);
   assert_int_equal(kx_client_stats(c, &text, &err), -1);
   assert_int_equal(err.code, KX_E_UNAUTHORIZED);
   assert_string_equal(err.message, "token: wrong");
@@ -606,6 +690,7 @@ int main(void) {
       cmocka_unit_test(test_export_header_limits_2_53),
       cmocka_unit_test_setup_teardown(test_send_export_bytes_and_pipelined_replies, fake_setup,
                                       fake_teardown),
+      cmocka_unit_test_setup_teardown(test_send_raw, fake_setup, fake_teardown),
       cmocka_unit_test_setup_teardown(test_ping_stats_helpers, fake_setup, fake_teardown),
       cmocka_unit_test_setup_teardown(test_recv_timeout_and_bad_reply, fake_setup, fake_teardown),
       cmocka_unit_test_setup_teardown(test_daemon_closes_mid_write, fake_setup, fake_teardown),
