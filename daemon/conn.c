@@ -382,7 +382,7 @@ static void job_done(kx_pool_job *j) {
     conn_flush(c);
     conn_update(c);
   }
-  conn_unref(c); /* the job's */
+  c->refs--; /* the job's: never the last, the one taken above still holds c */
   conn_unref(c);
 }
 

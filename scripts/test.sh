@@ -14,12 +14,13 @@ run_ctest() {
   return $rc
 }
 
-scripts/setup.sh build
+# warnings are errors in both builds (a user's plain build has no -Werror)
+scripts/setup.sh build -DKX_WERROR=ON
 # the generated skeleton tables must match tests/data/skeletons/*.json
 python3 scripts/gen_skeletons.py --check
 run_ctest build
 
-CC=clang scripts/setup.sh build-asan -DKX_SANITIZE=ON -DCMAKE_C_COMPILER=clang
+CC=clang scripts/setup.sh build-asan -DKX_SANITIZE=ON -DCMAKE_C_COMPILER=clang -DKX_WERROR=ON
 run_ctest build-asan
 
 scripts/fuzz.sh "${KX_FUZZ_SECONDS:-60}"

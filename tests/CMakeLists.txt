@@ -57,6 +57,15 @@ set_tests_properties(interop/mujoco_replay interop/mujoco_mutations PROPERTIES
                      ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
 
 
+# build/check_builds: the production targets built by gcc and clang in every build type,
+# as a user would (no KX_WERROR) and with it, failing on any warning; once, in the plain
+# build (about 5 min on 2 cores)
+if(NOT KX_SANITIZE AND NOT KX_FUZZ)
+  add_test(NAME build/check_builds
+           COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_builds.sh ${CMAKE_SOURCE_DIR})
+  set_tests_properties(build/check_builds PROPERTIES TIMEOUT 1800 PROCESSORS 2)
+endif()
+
 # bench/: the benchmark (built, never run by ctest); fuzz/: libFuzzer targets with
 # -DKX_FUZZ=ON, else replay programs that run the committed fuzz inputs once under ctest
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
