@@ -59,11 +59,11 @@ set_tests_properties(interop/mujoco_replay interop/mujoco_mutations PROPERTIES
 
 # build/check_builds: the production targets built by gcc and clang in every build type,
 # as a user would (no KX_WERROR) and with it, failing on any warning; once, in the plain
-# build (about 5 min on 2 cores)
+# build (4 min of CPU; 4 to 15 min on the shared 2 cores)
 if(NOT KX_SANITIZE AND NOT KX_FUZZ)
   add_test(NAME build/check_builds
            COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_builds.sh ${CMAKE_SOURCE_DIR})
-  set_tests_properties(build/check_builds PROPERTIES TIMEOUT 1800 PROCESSORS 2)
+  set_tests_properties(build/check_builds PROPERTIES TIMEOUT 3600 PROCESSORS 2)
 endif()
 
 # bench/: the benchmark (built, never run by ctest); fuzz/: libFuzzer targets with
