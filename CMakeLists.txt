@@ -103,7 +103,10 @@ foreach(t kx_export_shared kx_export_static)
   set_target_properties(${t} PROPERTIES OUTPUT_NAME kimodo-export)
 endforeach()
 set_target_properties(kx_export_shared PROPERTIES
-  VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
+  VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
+  LINK_DEPENDS ${CMAKE_SOURCE_DIR}/packaging/libkimodo-export.map)
+target_link_options(kx_export_shared PRIVATE
+  -Wl,--version-script=${CMAKE_SOURCE_DIR}/packaging/libkimodo-export.map)
 set_target_properties(kx_export_static PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # kimodo-exportd.8, written by the daemon itself from its settings table (--man)

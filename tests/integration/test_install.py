@@ -82,8 +82,8 @@ def stage():
 @R.test
 def test_install_tree():
     """cmake --install --prefix STAGE installs exactly the expected files; the programs run
-    from there; the units and the .pc name the staged paths; the man page covers every
-    setting of --help"""
+    from there; the shared library exports just the functions of its headers; the units and
+    the .pc name the staged paths; the man page covers every setting of --help"""
     prefix = stage()
     got = files_below(prefix)
     for f in sorted(got):
@@ -104,6 +104,23 @@ def test_install_tree():
         unit = f.read()
     want = "ExecStart=%s/bin/kimodo-exportd --config %s/etc/kimodo-exportd.conf" % (prefix, prefix)
     check(want in unit, "the service lacks %r", want)
+    # the shared library exports exactly the functions its installed headers declare
+    incdir = os.path.join(prefix, "include", "kimodo-export")
+    declared = set()
+    for h in os.listdir(incdir):
+        with open(os.path.join(incdir, h)) as f:
+            code = re.sub(r"/\*.*?\*/", "", f.read(), flags=re.S)
+        declared |= set(re.findall(r"\b(kx_\w+)\s*\(", code))
+    rc, out = sh(["nm", "-D", "--defined-only", os.path.join(prefix, LIBDIR, "libkimodo-export.so")])
+    check_equal(rc, 0, "nm -D exit status")
+    exported = {l.split()[2] for l in out.splitlines()
+                if len(l.split()) == 3 and l.split()[1] in "TW"}
+    log("libkimodo-export.so exports %d functions, the headers declare %d"
+        % (len(exported), len(declared)))
+    check(len(declared) >= 20, "found only %d declarations: %s", len(declared), sorted(declared))
+    check(not exported - declared, "exported but not in the headers: %s",
+          sorted(exported - declared))
+    check(not declared - exported, "declared but not exported: %s", sorted(declared - exported))
     with open(os.path.join(prefix, LIBDIR, "pkgconfig/kimodo-export.pc")) as f:
         pc = f.read()
     check("prefix=%s\n" % prefix in pc, "the .pc does not name the stage:\n%s", pc)
