@@ -328,13 +328,20 @@ static void write_reply(int fd, const char *json) {
   free(buf);
 }
 
+/* A client connected to the fake daemon; returns the daemon's end. */
+static int connect_fake(fake *f, int timeout_ms, kx_client **c) {
+  kx_error err;
+  assert_int_equal(kx_client_connect_unix(f->path, timeout_ms, c, &err), 0);
+  int sfd = accept(f->lfd, NULL, NULL);
+  assert_true(sfd >= 0);
+  return sfd;
+}
+
 static void test_send_export_bytes_and_pipelined_replies(void **state) {
   fake *f = *state;
   kx_client *c;
   kx_error err;
-  assert_int_equal(kx_client_connect_unix(f->path, 5000, &c, &err), 0);
-  int sfd = accept(f->lfd, NULL, NULL);
-  assert_true(sfd >= 0);
+  int sfd = connect_fake(f, 5000, &c);
   assert_int_equal(kx_client_set_token(c, "tok", &err), 0);
 
   enum { T = 10, J = 30 };
@@ -445,9 +452,7 @@ static void test_send_raw(void **state) {
   fake *f = *state;
   kx_client *c;
   kx_error err;
-  assert_int_equal(kx_client_connect_unix(f->path, 5000, &c, &err), 0);
-  int sfd = accept(f->lfd, NULL, NULL);
-  assert_true(sfd >= 0);
+  int sfd = connect_fake(f, 5000, &c);
   static const uint8_t payload[] = {1, 2, 3, 4, 5};
   kx_frame fr;
 
@@ -500,9 +505,7 @@ static void test_ping_stats_helpers(void **state) {
   fake *f = *state;
   kx_client *c;
   kx_error err;
-  assert_int_equal(kx_client_connect_unix(f->path, 5000, &c, &err), 0);
-  int sfd = accept(f->lfd, NULL, NULL);
-  assert_true(sfd >= 0);
+  int sfd = connect_fake(f, 5000, &c);
 
   /* The replies are queued before the requests go out; the client reads them in order. */
   write_reply(sfd, "{\"ok\":true,\"version\":\"9.9.9\"}");
@@ -543,9 +546,7 @@ static void test_recv_timeout_and_bad_reply(void **state) {
   fake *f = *state;
   kx_client *c;
   kx_error err;
-  assert_int_equal(kx_client_connect_unix(f->path, 100, &c, &err), 0);
-  int sfd = accept(f->lfd, NULL, NULL);
-  assert_true(sfd >= 0);
+  int sfd = connect_fake(f, 100, &c);
   kx_reply r;
   /* Nothing is ever sent: the read gives up with io_error. */
   assert_int_equal(kx_client_recv_reply(c, &r, &err), -1);
