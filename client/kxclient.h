@@ -89,9 +89,9 @@ int kx_client_send_export(kx_client *c, const kx_client_array *arrays, int n_arr
 /* {"op": op, "id": id?, "token": ...?}. */
 int kx_client_send_op(kx_client *c, const char *op, const char *id, kx_error *err);
 /* Sends any header, the NUL-terminated text of a JSON object (bad_json when it is not
- * one), and a raw payload; for tests and callers that build their own requests. The text
- * goes out as given, except that the client's token is put first in the object when the
- * header has no "token" key. */
+ * JSON, bad_request when not an object), and a raw payload; for tests and callers that
+ * build their own requests. The text goes out as given, except that the client's token is
+ * put first in the object when the header has no "token" key. */
 int kx_client_send_raw(kx_client *c, const char *header_json, const void *payload,
                        uint64_t payload_len, kx_error *err);
 
