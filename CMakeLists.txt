@@ -40,17 +40,24 @@ pkg_check_modules(LIBUV REQUIRED IMPORTED_TARGET libuv)
 pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
+pkg_check_modules(LAPACKE REQUIRED IMPORTED_TARGET lapacke) # banded solve of the root smoother
+# the S3 store: libcurl (SigV4), OpenSSL's SHA-256 for payload hashes, libxml2 for S3's XML
+pkg_check_modules(CURL REQUIRED IMPORTED_TARGET libcurl)
+pkg_check_modules(CRYPTO REQUIRED IMPORTED_TARGET libcrypto)
+pkg_check_modules(LIBXML2 REQUIRED IMPORTED_TARGET libxml-2.0)
 find_package(Threads REQUIRED)
 
 # The layers, each depending only on those above it:
 #   kxcommon  proto/common: error codes, dtype names (everyone)
-#   kxcore    the export engine: daemon/{motion,export,import,store,job}; no sockets, no JSON
+#   kxcore    the export engine: daemon/{motion,export,import,store,job}; no sockets, no
+#             protocol JSON
 #   kxproto   proto: KXP1 frames, replies, tokens (daemon and client)
 #   kxservice daemon/*.c: requests, the event loop, connections, the pool, settings, systemd
-#   kxclient  client/kxclient.c: the blocking client library
+#   kxclient  client/ (but cli.c, convert*.c): the blocking client library
 file(GLOB KX_COMMON_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/common/*.c)
 add_library(kxcommon STATIC ${KX_COMMON_SRC})
 target_include_directories(kxcommon PUBLIC ${CMAKE_SOURCE_DIR}/proto/common)
+target_link_libraries(kxcommon PRIVATE PkgConfig::CJSON) # jsondoc.c: file JSON (glTF)
 set_target_properties(kxcommon PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 set(KX_ENGINE_DIRS motion export import store job)
@@ -63,7 +70,9 @@ foreach(d ${KX_ENGINE_DIRS})
 endforeach()
 add_library(kxcore STATIC ${KX_ENGINE_SRC})
 target_include_directories(kxcore PUBLIC ${KX_ENGINE_INC})
-target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB Threads::Threads m)
+target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::LAPACKE PkgConfig::CURL
+                      PkgConfig::CRYPTO PkgConfig::LIBXML2 Threads::Threads m)
+target_compile_definitions(kxcore PRIVATE KX_ENGINE_VERSION="${PROJECT_VERSION}")
 
 file(GLOB KX_PROTO_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/*.c)
 add_library(kxproto STATIC ${KX_PROTO_SRC})
@@ -81,12 +90,12 @@ add_executable(kimodo-exportd daemon/main.c)
 target_link_libraries(kimodo-exportd PRIVATE kxservice)
 
 # client library and CLI (the CLI reads motion files with the engine's importers)
-file(GLOB KX_CLIENT_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/client/*.c)
-list(FILTER KX_CLIENT_SRC EXCLUDE REGEX "/cli\\.c$")
+set(KX_CLIENT_SRC client/kxclient.c client/export_header.c client/reply_parse.c
+                  client/json_text.c)
 add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
-add_executable(kimodo-export client/cli.c)
+add_executable(kimodo-export client/cli.c client/convert.c client/convert_walk.c)
 target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
 # libkimodo-export, the installed client library (shared and static): the client, the

@@ -10,7 +10,9 @@ shift || true
 packages=(build-essential cmake pkg-config clang libclang-rt-14-dev
   libuv1-dev zlib1g-dev libcjson-dev libcmocka-dev libsystemd-dev
   python3 python3-numpy python3-pytest python3-venv python3-wheel libmujoco-dev
-  systemd dpkg-dev strace groff-base)
+  systemd dpkg-dev strace groff-base liblapacke-dev python3-scipy
+  libcurl4-openssl-dev libssl-dev libxml2-dev curl
+  radosgw ceph-mon ceph-osd ceph-base ceph-common)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
@@ -26,8 +28,12 @@ if [ ${#missing[@]} -gt 0 ]; then
   apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
-# npm packages for the interop tests (three.js BVHLoader), pinned by package-lock.json.
-if [ -f tests/interop/package.json ] && [ ! -d tests/interop/node_modules ]; then
+# npm packages for the interop tests (three.js loaders, gltf-validator), pinned by
+# package-lock.json; installed again when one of package.json's is missing.
+if [ -f tests/interop/package.json ] &&
+   ! node -e 'const fs = require("fs"), d = "tests/interop/";
+     const deps = Object.keys(require("./" + d + "package.json").dependencies || {});
+     process.exit(deps.every((n) => fs.existsSync(d + "node_modules/" + n + "/package.json")) ? 0 : 1)'; then
   npm ci --prefix tests/interop --no-audit --no-fund --loglevel=error
 fi
 

@@ -1,4 +1,4 @@
-"""The bad-input catalogue of issue 6: hostile bytes over one live daemon, table-driven.
+"""The bad-input catalogue: hostile bytes over one live daemon, table-driven.
 
 Each case is a name, the exact bytes sent on a fresh raw KXP1 connection, and the replies
 expected (error code plus a substring of the message naming the field, or ok with the
@@ -230,7 +230,7 @@ def json_cases():
 
 def field_cases():
     """A value of the wrong JSON type (and values outside their set) for every header field
-    of PROTOCOL.md 4.1-4.3 and proto/request.c."""
+    of PROTOCOL.md 4.1-4.3 and daemon/request*.c."""
     c = []
 
     def add(name, data, code, *subs):
