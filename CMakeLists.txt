@@ -56,7 +56,7 @@ find_package(Threads REQUIRED)
 #             protocol JSON
 #   kxproto   proto: KXP1 frames, replies, tokens (daemon and client)
 #   kxservice daemon/*.c: requests, the event loop, connections, the pool, settings, systemd
-#   kxclient  client/kxclient.c: the blocking client library
+#   kxclient  client/ (but cli.c, convert*.c): the blocking client library
 file(GLOB KX_COMMON_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/common/*.c)
 add_library(kxcommon STATIC ${KX_COMMON_SRC})
 target_include_directories(kxcommon PUBLIC ${CMAKE_SOURCE_DIR}/proto/common)
@@ -94,7 +94,9 @@ add_executable(kimodo-exportd daemon/main.c)
 target_link_libraries(kimodo-exportd PRIVATE kxservice)
 
 # client library and CLI (the CLI reads motion files with the engine's importers)
-add_library(kxclient STATIC client/kxclient.c)
+set(KX_CLIENT_SRC client/kxclient.c client/export_header.c client/reply_parse.c
+                  client/json_text.c)
+add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
 add_executable(kimodo-export client/cli.c client/cli_connect.c client/convert.c client/convert_walk.c)
@@ -102,18 +104,22 @@ target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
 # libkimodo-export, the installed client library (shared and static): the client, the
 # protocol code it needs and the error codes, compiled again so that the static kxclient
-# stays as the tests use it
-set(KX_LIB_SRC ${KX_COMMON_SRC} ${KX_PROTO_SRC} client/kxclient.c)
+# stays as the tests use it. Its users see only kxclient.h, kx_error.h and kx_dtype.h, so
+# cJSON is a private dependency (packaging/kimodo-export.pc.in).
+set(KX_LIB_SRC ${KX_COMMON_SRC} ${KX_PROTO_SRC} ${KX_CLIENT_SRC})
 add_library(kx_export_shared SHARED ${KX_LIB_SRC})
 add_library(kx_export_static STATIC ${KX_LIB_SRC})
 foreach(t kx_export_shared kx_export_static)
   target_include_directories(${t} PUBLIC ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/proto
                              ${CMAKE_SOURCE_DIR}/proto/common)
-  target_link_libraries(${t} PUBLIC PkgConfig::CJSON m)
+  target_link_libraries(${t} PRIVATE PkgConfig::CJSON m)
   set_target_properties(${t} PROPERTIES OUTPUT_NAME kimodo-export)
 endforeach()
 set_target_properties(kx_export_shared PROPERTIES
-  VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
+  VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
+  LINK_DEPENDS ${CMAKE_SOURCE_DIR}/packaging/libkimodo-export.map)
+target_link_options(kx_export_shared PRIVATE
+  -Wl,--version-script=${CMAKE_SOURCE_DIR}/packaging/libkimodo-export.map)
 set_target_properties(kx_export_static PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # kimodo-exportd.8, written by the daemon itself from its settings table (--man)
@@ -141,8 +147,8 @@ install(TARGETS kimodo-exportd kimodo-export RUNTIME DESTINATION ${CMAKE_INSTALL
 install(TARGETS kx_export_shared kx_export_static
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
-# kxclient.h includes kxp.h (and cJSON's header, from libcjson-dev)
-install(FILES client/kxclient.h proto/kxp.h proto/common/kx_error.h proto/common/kx_dtype.h
+# the public API: kxclient.h and the two headers it includes (no kxp.h, no cJSON)
+install(FILES client/kxclient.h proto/common/kx_error.h proto/common/kx_dtype.h
   DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/kimodo-export)
 install(FILES ${CMAKE_BINARY_DIR}/kimodo-exportd.8 DESTINATION ${CMAKE_INSTALL_MANDIR}/man8)
 install(FILES ${CMAKE_BINARY_DIR}/kimodo-export.1 DESTINATION ${CMAKE_INSTALL_MANDIR}/man1)

@@ -10,8 +10,11 @@
 #include <string.h>
 
 #include "cli_connect.h"
+#include <cjson/cJSON.h>
+
 #include "kxclient.h"
 #include "formats.h"
+#include "kxp.h"
 #include "motion.h"
 #include "convert.h"
 #include "net.h"
@@ -565,8 +568,8 @@ static int cmd_ping(int argc, char **argv) {
   kx_client_close(c);
   if (status >= 0)
     return status;
-  const cJSON *v = cJSON_GetObjectItemCaseSensitive(r.json, "version");
-  printf("ok %s\n", cJSON_IsString(v) ? v->valuestring : "");
+  const char *v = kx_reply_string(&r, "version");
+  printf("ok %s\n", v ? v : "");
   kx_reply_free(&r);
   return fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
 }
@@ -583,18 +586,20 @@ static int cmd_stats(int argc, char **argv) {
   if (status >= 0)
     return status;
   if (o.prometheus) {
-    const cJSON *p = cJSON_GetObjectItemCaseSensitive(r.json, "prometheus");
-    if (!cJSON_IsString(p)) {
+    const char *p = kx_reply_string(&r, "prometheus");
+    if (p == NULL) {
       kx_reply_free(&r);
       fprintf(stderr, "kimodo-export: the daemon sent no metrics text (older than this "
                       "client?)\n");
       return EXIT_LOCAL;
     }
-    fputs(p->valuestring, stdout);
+    fputs(p, stdout);
     kx_reply_free(&r);
     return fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
   }
-  char *text = cJSON_Print(r.json);
+  cJSON *obj = cJSON_ParseWithLength(r.json, r.json_len);
+  char *text = obj != NULL ? cJSON_Print(obj) : NULL;
+  cJSON_Delete(obj);
   kx_reply_free(&r);
   if (text == NULL) {
     fprintf(stderr, "error: internal: out of memory\n");

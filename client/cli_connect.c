@@ -7,6 +7,7 @@
 #include <string.h>
 #include <sys/stat.h>
 
+#include "kxp.h"
 #include "token.h"
 
 const char *kx_cli_default_socket(void) {

@@ -38,8 +38,8 @@ EXPECTED = [
     LIBDIR + "/libkimodo-export.so", LIBDIR + "/libkimodo-export.so.0",
     LIBDIR + "/libkimodo-export.so." + VERSION, LIBDIR + "/libkimodo-export.a",
     LIBDIR + "/pkgconfig/kimodo-export.pc",
-    "include/kimodo-export/kxclient.h", "include/kimodo-export/kxp.h",
-    "include/kimodo-export/kx_error.h", "include/kimodo-export/kx_dtype.h",
+    "include/kimodo-export/kxclient.h", "include/kimodo-export/kx_error.h",
+    "include/kimodo-export/kx_dtype.h",
     "lib/systemd/system/kimodo-exportd.service", "lib/systemd/system/kimodo-exportd.socket",
     "lib/sysusers.d/kimodo-exportd.conf",
     "etc/kimodo-exportd.conf", "share/kimodo-exportd/kimodo-exportd.conf",
@@ -84,8 +84,8 @@ def stage():
 @R.test
 def test_install_tree():
     """cmake --install --prefix STAGE installs exactly the expected files; the programs run
-    from there; the units and the .pc name the staged paths; the man page covers every
-    setting of --help"""
+    from there; the shared library exports just the functions of its headers; the units and
+    the .pc name the staged paths; the man page covers every setting of --help"""
     prefix = stage()
     got = files_below(prefix)
     for f in sorted(got):
@@ -106,6 +106,23 @@ def test_install_tree():
         unit = f.read()
     want = "ExecStart=%s/bin/kimodo-exportd --config %s/etc/kimodo-exportd.conf" % (prefix, prefix)
     check(want in unit, "the service lacks %r", want)
+    # the shared library exports exactly the functions its installed headers declare
+    incdir = os.path.join(prefix, "include", "kimodo-export")
+    declared = set()
+    for h in os.listdir(incdir):
+        with open(os.path.join(incdir, h)) as f:
+            code = re.sub(r"/\*.*?\*/", "", f.read(), flags=re.S)
+        declared |= set(re.findall(r"\b(kx_\w+)\s*\(", code))
+    rc, out = sh(["nm", "-D", "--defined-only", os.path.join(prefix, LIBDIR, "libkimodo-export.so")])
+    check_equal(rc, 0, "nm -D exit status")
+    exported = {l.split()[2] for l in out.splitlines()
+                if len(l.split()) == 3 and l.split()[1] in "TW"}
+    log("libkimodo-export.so exports %d functions, the headers declare %d"
+        % (len(exported), len(declared)))
+    check(len(declared) >= 20, "found only %d declarations: %s", len(declared), sorted(declared))
+    check(not exported - declared, "exported but not in the headers: %s",
+          sorted(exported - declared))
+    check(not declared - exported, "declared but not exported: %s", sorted(declared - exported))
     with open(os.path.join(prefix, LIBDIR, "pkgconfig/kimodo-export.pc")) as f:
         pc = f.read()
     check("prefix=%s\n" % prefix in pc, "the .pc does not name the stage:\n%s", pc)
@@ -130,6 +147,11 @@ PROGRAM = r"""
 /* Pushes one smplx22 motion (identity rotations) to the daemon at argv[1] as argv[2]. */
 #include <kxclient.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#ifdef cJSON__h
+#error "kxclient.h pulled in cJSON's header"
+#endif
 
 enum { T = 5, J = 22 };
 static float rot[T][J][3][3];
@@ -156,7 +178,7 @@ int main(int argc, char **argv) {
                        .shape = {T, J, 3, 3}, .data = rot};
   const char *formats[] = {"npz"};
   kx_export_opts o = {.skeleton = "smplx22", .output = argv[2], .formats = formats,
-                      .n_formats = 1};
+                      .n_formats = 1, .extra_json = "{\"id\": \"from-extra\"}"};
   kx_reply r;
   if (kx_client_export(c, &a, 1, &o, &r, &err) < 0) {
     fprintf(stderr, "export: %s\n", err.message);
@@ -165,6 +187,20 @@ int main(int argc, char **argv) {
   int rc = r.ok ? 0 : 2;
   if (!r.ok)
     fprintf(stderr, "export refused: %s: %s\n", r.code_name, r.message);
+  /* the reply as text, and through the accessors */
+  const char *id = kx_reply_string(&r, "id");
+  double frames = 0;
+  if (id == NULL || strcmp(id, "from-extra") != 0 || strstr(r.json, "\"from-extra\"") == NULL ||
+      kx_reply_number(&r, "frames", &frames) < 0 || frames != T) {
+    fprintf(stderr, "reply: id %s, frames %g: %s\n", id ? id : "(none)", frames, r.json);
+    rc = 3;
+  }
+  char *stats;
+  if (kx_client_stats(c, &stats, &err) < 0) {
+    fprintf(stderr, "stats: %s\n", err.message);
+    return 1;
+  }
+  free(stats);
   for (int i = 0; i < r.n_paths; i++)
     printf("%s %s\n", version, r.paths[i]);
   kx_reply_free(&r);
@@ -177,8 +213,10 @@ int main(int argc, char **argv) {
 @R.test
 def test_pkg_config_program():
     """a C program compiled with pkg-config --cflags --libs kimodo-export (PKG_CONFIG_PATH to
-    the stage) runs on the staged shared library and pushes a motion; linked with the staged
-    static library and pkg-config --static it needs no libkimodo-export.so"""
+    the stage) runs on the staged shared library and pushes a motion (extra_json, the reply's
+    text and accessors, stats); linked with the staged static library and pkg-config --static
+    it needs no libkimodo-export.so; neither the headers nor the flags of a shared link bring
+    in cJSON"""
     prefix = stage()
     tmp = tmpdir()
     src = os.path.join(tmp, "push.c")
@@ -195,6 +233,19 @@ def test_pkg_config_program():
     log("pkg-config --libs: %s" % libs.strip())
     log("pkg-config --static --libs: %s" % slibs.strip())
     check("-I%s/include/kimodo-export" % prefix in cflags, "cflags do not name the stage")
+    # users compile against the client API alone: nothing of cJSON in the flags for a shared
+    # link, and the staged headers include only each other and the C library
+    check("cjson" not in (cflags + libs).lower(), "cJSON in the flags: %s %s", cflags, libs)
+    check("-lcjson" in slibs.split(), "the static link lacks -lcjson: %s", slibs)
+    incdir = os.path.join(prefix, "include", "kimodo-export")
+    for h in sorted(os.listdir(incdir)):
+        with open(os.path.join(incdir, h)) as f:
+            incs = re.findall(r'^\s*#\s*include\s*([<"])([^>"]+)[>"]', f.read(), re.M)
+        log("%s includes %s" % (h, ", ".join(n for _, n in incs)))
+        for kind, name in incs:
+            ok = (os.path.exists(os.path.join(incdir, name)) if kind == '"'
+                  else name in ("stddef.h", "stdint.h", "stdbool.h"))
+            check(ok, "staged %s includes %s%s, which a user may not have", h, kind, name)
     cc = cache("CMAKE_C_COMPILER") or "cc"
     extra = ["-fsanitize=address,undefined"] if SANITIZED else []  # the library is built so
     static_lib = os.path.join(prefix, LIBDIR, "libkimodo-export.a")
