@@ -39,6 +39,24 @@ int kx_activation_take(kx_error *err) {
   return n;
 }
 
+int kx_activation_check(const kx_config *cfg, kx_error *err) {
+  for (int fd = SD_LISTEN_FDS_START; fd < SD_LISTEN_FDS_START + cfg->n_listen_fds; fd++) {
+    if (family_of(fd) == AF_UNIX)
+      continue;
+    struct sockaddr_storage ss;
+    socklen_t len = sizeof ss;
+    char what[64];
+    snprintf(what, sizeof what, "socket activation: descriptor %d", fd);
+    if (getsockname(fd, (struct sockaddr *)&ss, &len) < 0)
+      return kx_fail(err, KX_E_IO_ERROR, "%s: getsockname: %s", what, strerror(errno));
+    /* the same rule as --tcp: no public address without a token */
+    if (kx_net_check_tcp_auth((struct sockaddr *)&ss, cfg->has_token, cfg->insecure_tcp, what,
+                              err) < 0)
+      return -1;
+  }
+  return 0;
+}
+
 static void log_unix(uv_pipe_t *p) {
   char name[256];
   size_t len = sizeof name - 1;
@@ -65,16 +83,6 @@ int kx_activation_listen(kx_server *s, uv_connection_cb on_connection, kx_error 
                        uv_strerror(rc));
       stream = (uv_stream_t *)&s->unix_listener;
     } else {
-      struct sockaddr_storage ss;
-      socklen_t len = sizeof ss;
-      char what[64];
-      snprintf(what, sizeof what, "socket activation: descriptor %d", fd);
-      if (getsockname(fd, (struct sockaddr *)&ss, &len) < 0)
-        return kx_fail(err, KX_E_IO_ERROR, "%s: getsockname: %s", what, strerror(errno));
-      /* the same rule as --tcp: no public address without a token */
-      if (kx_net_check_tcp_auth((struct sockaddr *)&ss, s->cfg->has_token, s->cfg->insecure_tcp,
-                                what, err) < 0)
-        return -1;
       uv_tcp_t *t = &s->tcp[s->n_tcp];
       if ((rc = uv_tcp_init(s->loop, t)) != 0)
         return kx_fail(err, KX_E_INTERNAL, "uv_tcp_init: %s", uv_strerror(rc));

@@ -14,6 +14,11 @@
  * otherwise -1 with err naming the descriptor. */
 int kx_activation_take(kx_error *err);
 
+/* The passed TCP sockets follow the --tcp rule: an address that is not loopback needs a
+ * token (or insecure-tcp). Checked at start with the rest of the configuration, before
+ * anything is created; -1 with err naming the descriptor and --token-file. */
+int kx_activation_check(const kx_config *cfg, kx_error *err);
+
 /* For kx_server_start, in place of binding: opens the s->cfg->n_listen_fds passed sockets
  * as s's listeners (uv_pipe_open, uv_tcp_open) and listens with on_connection. The Unix
  * socket's file belongs to systemd, so s->unix_bound stays 0 and shutdown leaves it.

@@ -168,7 +168,7 @@ int main(int argc, char **argv) {
     return 2;
   }
   /* what --check-config refuses is refused before anything is created or bound */
-  if (kx_config_check(&d->cfg, &err) < 0) {
+  if (kx_config_check(&d->cfg, &err) < 0 || kx_activation_check(&d->cfg, &err) < 0) {
     kx_log_err("%s", err.message);
     free_state(d);
     return 2;

@@ -225,7 +225,8 @@ def test_socket_activation():
 @R.test
 def test_activation_refusals():
     """a passed datagram socket is refused (exit 2, naming descriptor 3), and a passed TCP
-    socket on 0.0.0.0 without a token is refused like --tcp (exit 1, naming --token-file)"""
+    socket on 0.0.0.0 without a token is refused like --tcp (a refused configuration: exit 2,
+    naming --token-file, no root created)"""
     tmp = tmpdir()
     root = os.path.join(tmp, "root")
     dgram = os.path.join(tmp, "dgram.sock")
@@ -259,8 +260,9 @@ def test_activation_refusals():
         rc = finish(proc)
         text = read_log(logpath)
         log("0.0.0.0 without a token -> exit %d: %s" % (rc, text.strip().splitlines()[-1]))
-        check_equal(rc, 1, "exit status for a public passed TCP socket without a token")
+        check_equal(rc, 2, "exit status for a public passed TCP socket without a token")
         check("--token-file" in text and "descriptor 3" in text, "message: %s", text)
+        check(not os.path.exists(root), "the refused start created its root")
     finally:
         if proc.poll() is None:
             proc.kill()
