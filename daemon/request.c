@@ -18,6 +18,7 @@
 /* fps below this would make 1/fps (BVH frame time) or T/fps (AMASS length) overflow, or
  * round to nonsense; nothing real is that slow (a frame every 1000 s). */
 #define KX_FPS_MIN 0.001
+#define KX_RESAMPLE_MAX_UP 8 /* resample_fps / fps at most */
 
 /* ---- small tables ----------------------------------------------------- */
 
@@ -37,7 +38,8 @@ const kx_array_desc *kx_request_array(const kx_request *req, const char *name) {
 /* Keys read at the top level; each may appear once (cJSON keeps duplicates and would
  * silently use the first, while another parser might use the last). */
 static const char *const kx_top_keys[] = {"op",  "id",     "token",   "skeleton",
-                                           "model", "fps", "output", "formats", "overwrite"};
+                                           "model", "fps", "output", "formats", "overwrite",
+                                           "complete", "resample_fps"};
 
 int kx_request_check_unique(const cJSON *obj, const char *const *keys, int nkeys, const char *where,
                         kx_error *err) {
@@ -73,6 +75,21 @@ static int get_bool(const cJSON *obj, const char *key, int *out, kx_error *err) 
   if (!cJSON_IsBool(v))
     return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be true or false", key);
   *out = cJSON_IsTrue(v) ? 1 : 0;
+  return 1;
+}
+
+/* A frame rate: a number within [KX_FPS_MIN, KX_FPS_MAX]; *out untouched when absent. */
+static int get_rate(const cJSON *obj, const char *key, double *out, kx_error *err) {
+  const cJSON *v = cJSON_GetObjectItemCaseSensitive(obj, key);
+  if (v == NULL)
+    return 0;
+  if (!cJSON_IsNumber(v))
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be a number", key);
+  double f = v->valuedouble;
+  if (!isfinite(f) || !(f >= KX_FPS_MIN) || f > KX_FPS_MAX)
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be >= %g and <= %g, got %g", key,
+                   KX_FPS_MIN, KX_FPS_MAX, f);
+  *out = f;
   return 1;
 }
 
@@ -236,16 +253,15 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
   if (!have_skel && fam == FAM_NONE)
     return kx_fail(err, KX_E_BAD_REQUEST, "skeleton: required (or model)");
 
-  const cJSON *fps = cJSON_GetObjectItemCaseSensitive(root, "fps");
-  if (fps != NULL) {
-    if (!cJSON_IsNumber(fps))
-      return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be a number");
-    double f = fps->valuedouble;
-    if (!isfinite(f) || !(f >= KX_FPS_MIN) || f > KX_FPS_MAX)
-      return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be >= %g and <= %g, got %g", KX_FPS_MIN,
-                     KX_FPS_MAX, f);
-    req->fps = f;
-  }
+  if (get_rate(root, "fps", &req->fps, err) < 0 ||
+      get_rate(root, "resample_fps", &req->resample_fps, err) < 0 ||
+      get_bool(root, "complete", &req->complete, err) < 0)
+    return -1;
+  /* the resampled frames are bounded by the payload's: a 1-frame request cannot ask for
+   * a million */
+  if (req->resample_fps > KX_RESAMPLE_MAX_UP * req->fps)
+    return kx_fail(err, KX_E_BAD_REQUEST, "resample_fps: %g is more than %d times fps (%g)",
+                   req->resample_fps, KX_RESAMPLE_MAX_UP, req->fps);
 
   /* Path rules proper are store/naming.c's; an empty or over-long stem is a bad path already. */
   if ((rc = get_string(root, "output", req->output, sizeof req->output, KX_E_BAD_PATH, err)) < 0)

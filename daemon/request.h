@@ -39,7 +39,9 @@ typedef struct kx_request {
 
   /* export only (valid when op == KX_OP_EXPORT) */
   kx_skel_id skeleton; /* input skeleton, resolved from skeleton/model + joint count */
-  double fps;          /* default 30 */
+  double fps;          /* the arrays' rate; default 30 */
+  double resample_fps; /* > 0: each sample resampled to this rate (resample.h) */
+  int complete;        /* derived fields the arrays lack are added (derive.h) */
   char output[KX_STEM_MAX];
   int formats_given;   /* 0: defaults apply */
   int n_formats;

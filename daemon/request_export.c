@@ -2,10 +2,13 @@
  * payload (the batch dimension dropped), built into a motion when the job asks for it. */
 #include <inttypes.h>
 #include <limits.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "derive.h"
 #include "request.h"
+#include "resample.h"
 
 typedef struct request_ctx {
   const kx_request *req;
@@ -60,9 +63,26 @@ int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
   return kx_motion_build(&in, out, err);
 }
 
+/* resample_fps resamples (which recomputes every derived field at the new rate, as
+ * Kimodo's conversion does); complete alone only adds the fields the request lacks. */
 static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
   const request_ctx *rc = ctx;
-  return kx_request_motion(rc->req, rc->payload, sample, out, err);
+  if (kx_request_motion(rc->req, rc->payload, sample, out, err) < 0)
+    return -1;
+  int r = 0;
+  if (rc->req->resample_fps > 0) {
+    r = kx_motion_resample(out, rc->req->resample_fps, err);
+    if (r != 0 && strncmp(err->message, "fps: ", 5) == 0) { /* the request's key */
+      char msg[sizeof err->message];
+      snprintf(msg, sizeof msg, "%s", err->message + 5);
+      kx_fail(err, err->code, "resample_fps: %s", msg);
+    }
+  }
+  else if (rc->req->complete)
+    r = kx_motion_complete(out, 0, err);
+  if (r != 0)
+    kx_motion_free(out);
+  return r != 0 ? -1 : 0;
 }
 
 int kx_request_formats(const kx_request *req, const kx_format_desc **out, int *n_out,

@@ -645,6 +645,39 @@ static void test_shapes(void **state) {
              "local_rot_mats: expected [B,T,22,3,3] or [T,22,3,3], got [9,22,9]");
 }
 
+/* complete and resample_fps are request options (not format options): typed, ranged, the
+ * target bounded by the source rate, each key once. */
+static void test_complete_resample(void **state) {
+  (void)state;
+  char *j = mutate(BASE, NULL, NULL);
+  expect_ok(j, PAYLOAD);
+  free(j);
+  assert_int_equal(req.complete, 0);
+  assert_true(req.resample_fps == 0.0);
+  assert_true(req.fps == 30.0);
+
+  j = mutate(BASE, "complete", "true");
+  expect_ok(j, PAYLOAD);
+  free(j);
+  assert_int_equal(req.complete, 1);
+  j = mutate(BASE, "resample_fps", "24");
+  expect_ok(j, PAYLOAD);
+  free(j);
+  assert_true(req.resample_fps == 24.0);
+  assert_true(req.fps == 30.0); /* fps stays the source rate */
+
+  expect_mut("complete", "1", KX_E_BAD_REQUEST, "complete: must be true or false");
+  expect_mut("resample_fps", "\"24\"", KX_E_BAD_REQUEST, "resample_fps: must be a number");
+  expect_mut("resample_fps", "0", KX_E_BAD_REQUEST, "resample_fps: must be >= 0.001");
+  expect_mut("resample_fps", "1001", KX_E_BAD_REQUEST, "resample_fps: must be >= 0.001 and <= 1000, got 1001");
+  expect_mut("resample_fps", "241", KX_E_BAD_REQUEST, "resample_fps: 241 is more than 8 times fps (30)");
+  expect_mut_ok("resample_fps", "240");
+  expect_err("{\"op\":\"export\",\"complete\":true,\"complete\":false}", 0, KX_E_BAD_REQUEST,
+             "complete: given more than once");
+  expect_err("{\"op\":\"export\",\"resample_fps\":24,\"resample_fps\":24}", 0,
+             KX_E_BAD_REQUEST, "resample_fps: given more than once");
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_valid_export),  cmocka_unit_test(test_options_and_defaults),
@@ -653,6 +686,7 @@ int main(void) {
       cmocka_unit_test(test_field_values),  cmocka_unit_test(test_skeleton_and_model),
       cmocka_unit_test(test_arrays_layout), cmocka_unit_test(test_dtypes),
       cmocka_unit_test(test_shapes),        cmocka_unit_test(test_strings),
+      cmocka_unit_test(test_complete_resample),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
