@@ -160,6 +160,30 @@ def test_amass_options(daemon):
         kxtest.log("trans z-up %s, y-up %s" % (za["trans"][-1], zb["trans"][-1]))
 
 
+def test_complete_and_resample_options(daemon):
+    """complete=True adds the derived fields the arrays lack; resample_fps=15 halves the
+    frames (fps stays the arrays' rate); both are typed like the other options"""
+    bare = {"global_rot_mats": SOMA["global_rot_mats"], "posed_joints": SOMA["posed_joints"]}
+    h = build_export("x", bare, skeleton="somaskel30",
+                     options={"complete": np.bool_(True), "resample_fps": np.int64(15)}).header
+    assert h["complete"] is True and h["resample_fps"] == 15 and type(h["resample_fps"]) is int
+    with pytest.raises(InvalidRequestError) as ei:
+        build_export("x", bare, skeleton="somaskel30", options={"resample_fps": True})
+    assert "resample_fps: must be a number" in str(ei.value)
+    with Client(unix(daemon)) as c:
+        plain, full, half = stem("opt/plain"), stem("opt/complete"), stem("opt/half")
+        c.export(plain, skeleton="somaskel30", arrays=bare, formats=["npz"])
+        c.export(full, skeleton="somaskel30", arrays=bare, formats=["npz"], complete=True)
+        c.export(half, skeleton="somaskel30", arrays=bare, formats=["npz"], resample_fps=15)
+    with np.load(daemon.path(plain + ".npz")) as zp, np.load(daemon.path(full + ".npz")) as zf, \
+            np.load(daemon.path(half + ".npz")) as zh:
+        assert "foot_contacts" not in zp.files and "smooth_root_pos" not in zp.files
+        for k in ("foot_contacts", "smooth_root_pos", "global_root_heading"):
+            assert zf[k].shape[0] == 12 and k in zh.files
+        assert zh["posed_joints"].shape[0] == 6
+        assert np.allclose(zh["posed_joints"], zf["posed_joints"][::2], atol=1e-5)
+
+
 def test_fps_in_bvh(daemon):
     with Client(unix(daemon)) as c:
         st = stem("opt/bvh")

@@ -11,9 +11,10 @@ from . import arrays as arrays_mod
 from .errors import InvalidRequestError
 from .wire import encode_header, frame
 
-# Options (section 5) and the Python type each is sent as.
+# Format options (section 5) and the request options complete and resample_fps (section
+# 4.2: derive missing fields; the rate to resample to, fps staying the arrays' rate).
 OPTIONS = ("csv_header", "amass_z_up", "glb_mesh", "g1_projection", "csv_quat", "bvh_rest",
-           "bvh_euler", "betas")
+           "bvh_euler", "betas", "complete", "resample_fps")
 # Keys the client builds itself; `extra` may not replace these.
 RESERVED = ("op", "arrays")
 
@@ -69,8 +70,10 @@ def _betas(value):
 
 
 def option_value(key, value):
-    if key in ("csv_header", "amass_z_up", "glb_mesh"):
+    if key in ("csv_header", "amass_z_up", "glb_mesh", "complete"):
         return bool(value)
+    if key == "resample_fps":
+        return _number(key, value)
     if key in ("g1_projection", "csv_quat", "bvh_rest", "bvh_euler"):
         return _str_field(key, value)
     if key == "betas":
