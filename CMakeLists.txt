@@ -93,7 +93,8 @@ target_link_libraries(kimodo-exportd PRIVATE kxservice)
 add_library(kxclient STATIC client/kxclient.c)
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
-add_executable(kimodo-export client/cli.c client/convert.c client/convert_walk.c)
+add_executable(kimodo-export client/cli.c client/convert.c client/convert_walk.c
+               client/format_flags.c client/progress.c client/push_each.c)
 target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
 # libkimodo-export, the installed client library (shared and static): the client, the

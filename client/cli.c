@@ -12,7 +12,9 @@
 #include "formats.h"
 #include "motion.h"
 #include "convert.h"
+#include "format_flags.h"
 #include "npz_read.h"
+#include "push_each.h"
 #include "token.h"
 
 #define EXIT_LOCAL 1
@@ -70,6 +72,15 @@ static const char usage_push[] =
     "  --overwrite          replace existing files\n"
     "  --compress           deflate the NPZ members\n"
     "  --id ID              request id (echoed by the daemon)\n"
+    "  --complete           the daemon derives the fields the files lack (foot_contacts,\n"
+    "                       global_root_heading, smooth_root_pos)\n"
+    "  --resample-fps N     the daemon resamples to N Hz (--fps stays the files' rate)\n"
+    "\n"
+    "push --each [-o PREFIX] [--keep-going] [options] INPUT...: one request per file (Kimodo\n"
+    "NPZ, SOMA BVH, G1 CSV or AMASS NPZ; folders walked recursively), pipelined on one\n"
+    "connection, each on its own skeleton and length; stems as `convert` gives them, under\n"
+    "PREFIX when given. Progress on a terminal, then a summary line and one line per failed\n"
+    "file; stops at the first failure unless --keep-going. Exit status 2 when a file failed.\n"
     "\n";
 
 static const char usage_ping[] =
@@ -98,6 +109,9 @@ typedef struct cli_opts {
   int overwrite;
   int compress;
   const char *id;
+  int each, complete, keep_going;
+  double resample_fps;
+  kx_option_set options; /* the format table's, from their flags */
 } cli_opts;
 
 static void print_error(const kx_error *e) {
@@ -115,8 +129,11 @@ static int usage_error(const char *cmd, const char *msg) {
 }
 
 static void print_usage(const char *cmd) {
-  if (strcmp(cmd, "push") == 0)
+  if (strcmp(cmd, "push") == 0) {
     fputs(usage_push, stdout);
+    kx_format_flags_usage(stdout);
+    fputs("\n", stdout);
+  }
   else if (strcmp(cmd, "ping") == 0)
     fputs(usage_ping, stdout);
   else
@@ -138,6 +155,11 @@ enum {
   OPT_OVERWRITE,
   OPT_COMPRESS,
   OPT_ID,
+  OPT_EACH,
+  OPT_COMPLETE,
+  OPT_RESAMPLE_FPS,
+  OPT_KEEP_GOING,
+  OPT_FORMAT_FLAG = 512, /* + 2 * option index (+ 1 for --no-NAME) */
 };
 
 static int parse_positive(const char *s, double *out, int allow_zero) {
@@ -153,7 +175,7 @@ static int parse_positive(const char *s, double *out, int allow_zero) {
 /* Parses argv (argv[0] is the command). Returns -1 on a usage error (already reported),
  * 1 when --help was shown, 0 otherwise; *first_file is the index of the first operand. */
 static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *first_file) {
-  static const struct option longopts[] = {
+  static const struct option fixed[] = {
       {"socket", required_argument, NULL, OPT_SOCKET},
       {"tcp", required_argument, NULL, OPT_TCP},
       {"token-file", required_argument, NULL, OPT_TOKEN_FILE},
@@ -166,12 +188,23 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
       {"overwrite", no_argument, NULL, OPT_OVERWRITE},
       {"compress", no_argument, NULL, OPT_COMPRESS},
       {"id", required_argument, NULL, OPT_ID},
+      {"each", no_argument, NULL, OPT_EACH},
+      {"complete", no_argument, NULL, OPT_COMPLETE},
+      {"resample-fps", required_argument, NULL, OPT_RESAMPLE_FPS},
+      {"keep-going", no_argument, NULL, OPT_KEEP_GOING},
       {"help", no_argument, NULL, 'h'},
       {NULL, 0, NULL, 0},
   };
+  const int n_fixed = (int)(sizeof fixed / sizeof *fixed) - 1;
+  struct option longopts[sizeof fixed / sizeof *fixed + 2 * KX_MAX_OPTIONS];
+  memcpy(longopts, fixed, sizeof fixed);
+  int n_long = n_fixed + kx_format_flags_longopts(longopts + n_fixed, 2 * KX_MAX_OPTIONS,
+                                                 OPT_FORMAT_FLAG, fixed);
+  longopts[n_long] = fixed[n_fixed];
   int push = strcmp(cmd, "push") == 0;
   char msg[512];
   memset(o, 0, sizeof *o);
+  kx_options_init(&o->options);
   o->timeout_s = KX_CLIENT_DEFAULT_TIMEOUT_MS / 1000.0;
   optind = 1;
   opterr = 0;
@@ -204,6 +237,13 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     case OPT_OVERWRITE: o->overwrite = 1; break;
     case OPT_COMPRESS: o->compress = 1; break;
     case OPT_ID: o->id = optarg; break;
+    case OPT_EACH: o->each = 1; break;
+    case OPT_COMPLETE: o->complete = 1; break;
+    case OPT_KEEP_GOING: o->keep_going = 1; break;
+    case OPT_RESAMPLE_FPS:
+      if (parse_positive(optarg, &o->resample_fps, 0) < 0)
+        return usage_error(cmd, "--resample-fps: expected a positive number"), -1;
+      break;
     case ':':
       /* optopt names a short option; a long one is the last word looked at */
       if (optopt != 0 && optopt < 256)
@@ -212,6 +252,13 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
         snprintf(msg, sizeof msg, "option '%s' needs a value", argv[optind - 1]);
       return usage_error(cmd, msg), -1;
     default:
+      if (ch >= OPT_FORMAT_FLAG) {
+        kx_error ferr;
+        int k = (ch - OPT_FORMAT_FLAG) / 2;
+        if (kx_format_flag_set(&o->options, k, (ch - OPT_FORMAT_FLAG) % 2, optarg, &ferr) < 0)
+          return usage_error(cmd, ferr.message), -1;
+        break;
+      }
       if (optopt != 0 && optopt < 256)
         snprintf(msg, sizeof msg, "unknown option '-%c'", optopt);
       else
@@ -222,7 +269,14 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   *first_file = optind;
   if ((o->socket_path != NULL) == (o->tcp != NULL))
     return usage_error(cmd, "give exactly one of --socket PATH or --tcp HOST:PORT"), -1;
-  if (push) {
+  if (push && o->each) {
+    if (o->skeleton != NULL || o->model != NULL)
+      return usage_error(cmd, "--each takes each file's skeleton; drop --skeleton/--model"), -1;
+    if (optind >= argc)
+      return usage_error(cmd, "no FILE given"), -1;
+  } else if (push) {
+    if (o->keep_going)
+      return usage_error(cmd, "--keep-going is for --each"), -1;
     if (o->skeleton == NULL && o->model == NULL)
       return usage_error(cmd, "give --skeleton S or --model M"), -1;
     if (o->output == NULL)
@@ -254,6 +308,10 @@ static int connect_to(const cli_opts *o, kx_client **c, kx_error *err) {
     return -1;
   }
   return 0;
+}
+
+static int connect_each(void *ctx, kx_client **c, kx_error *err) {
+  return connect_to(ctx, c, err);
 }
 
 /* ---- push ------------------------------------------------------------- */
@@ -417,12 +475,32 @@ static int cmd_push(int argc, char **argv) {
       return EXIT_LOCAL;
     }
   }
+  if (o.each) {
+    kx_push_each_opts po = {.output = o.output,
+                            .formats = formats,
+                            .n_formats = n_formats,
+                            .overwrite = o.overwrite,
+                            .compress = o.compress,
+                            .complete = o.complete,
+                            .keep_going = o.keep_going,
+                            .source_fps = o.fps,
+                            .resample_fps = o.resample_fps,
+                            .options = &o.options,
+                            .connect = connect_each,
+                            .connect_ctx = &o};
+    int st = kx_push_each(paths, n_files, &po);
+    free(fmt_buf);
+    return st;
+  }
 
   int rc = EXIT_LOCAL;
   kx_npz *z = calloc((size_t)n_files, sizeof *z);
+  cJSON *extra = cJSON_CreateObject();
   push_set set = {0};
   kx_client *c = NULL;
-  if (z == NULL) {
+  if (z == NULL || extra == NULL || kx_format_flags_to_json(&o.options, extra) < 0 ||
+      (o.complete && !cJSON_AddTrueToObject(extra, "complete")) ||
+      (o.resample_fps > 0 && !cJSON_AddNumberToObject(extra, "resample_fps", o.resample_fps))) {
     kx_fail(&err, KX_E_INTERNAL, "out of memory");
     goto out;
   }
@@ -447,6 +525,7 @@ static int cmd_push(int argc, char **argv) {
       .overwrite = o.overwrite,
       .compress = o.compress,
       .id = o.id,
+      .extra = extra,
   };
   kx_reply r;
   if (kx_client_export(c, set.arrays, set.n, &eo, &r, &err) < 0)
@@ -470,6 +549,7 @@ out:
     kx_npz_free(&z[f]);
   free(z);
   free(fmt_buf);
+  cJSON_Delete(extra);
   return rc;
 }
 

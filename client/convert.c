@@ -9,13 +9,14 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 #include <unistd.h>
 
 #include "convert_walk.h"
 #include "derive.h"
+#include "format_flags.h"
 #include "import.h"
 #include "job.h"
+#include "progress.h"
 #include "resample.h"
 
 #define CONVERT_FPS 30.0 /* Kimodo converts to this rate */
@@ -43,16 +44,9 @@ typedef struct conv {
   kx_inputs in;
   /* shared by the workers */
   pthread_mutex_t mu;
-  int next, done, failed, stop;
-  char **errors; /* per input, NULL when fine */
-  struct timespec start;
+  int next, stop;
+  kx_progress progress;
 } conv;
-
-static double since(const struct timespec *t0) {
-  struct timespec t;
-  clock_gettime(CLOCK_MONOTONIC, &t);
-  return (double)(t.tv_sec - t0->tv_sec) + (double)(t.tv_nsec - t0->tv_nsec) / 1e9;
-}
 
 static int take_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
   kx_imported *im = ctx;
@@ -88,16 +82,8 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   return rc;
 }
 
-static void progress(conv *c) {
-  double t = since(&c->start), rate = t > 0 ? c->done / t : 0;
-  int left = c->in.n - c->done;
-  fprintf(stderr, "\r%d/%d  %.1f files/s  ETA %.0f s  ", c->done, c->in.n, rate,
-          rate > 0 ? left / rate : 0.0);
-}
-
 static void *worker(void *arg) {
   conv *c = arg;
-  const int tty = isatty(2);
   for (;;) {
     pthread_mutex_lock(&c->mu);
     if (c->stop || c->next >= c->in.n) {
@@ -109,13 +95,8 @@ static void *worker(void *arg) {
     kx_error err = {0};
     int rc = convert_one(c, &c->in.v[i], &err);
     pthread_mutex_lock(&c->mu);
-    c->done++;
-    if (rc != 0) {
-      c->failed++;
-      c->errors[i] = strdup(err.message);
-      if (!c->keep_going) c->stop = 1;
-    }
-    if (tty) progress(c);
+    kx_progress_file(&c->progress, i, rc != 0 ? err.message : NULL);
+    if (rc != 0 && !c->keep_going) c->stop = 1;
     pthread_mutex_unlock(&c->mu);
   }
 }
@@ -125,26 +106,17 @@ static int usage(const char *msg) {
   return 1;
 }
 
-/* --name for a format option of the table ('-' for '_'); its index or -1. */
-static int format_option(const char *arg) {
-  if (strncmp(arg, "--", 2) != 0) return -1;
-  char name[64];
-  snprintf(name, sizeof name, "%s", arg + 2);
-  for (char *p = name; *p; p++)
-    if (*p == '-') *p = '_';
-  return kx_option_index(name);
-}
-
 static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) {
   static char formats_buf[256];
   for (int i = 1; i < argc; i++) {
     const char *a = argv[i];
     const char *v = i + 1 < argc ? argv[i + 1] : NULL;
-    int opt;
+    int opt, negated;
     kx_error err = {0};
 #define VALUE() (v ? (i++, v) : NULL)
     if (strcmp(a, "-h") == 0 || strcmp(a, "--help") == 0) {
       fputs(kx_convert_usage, stdout);
+      kx_format_flags_usage(stdout);
       exit(0);
     } else if (strcmp(a, "-o") == 0 || strcmp(a, "--outdir") == 0) {
       if (!(c->outdir = VALUE())) return usage("-o: expected a folder");
@@ -190,12 +162,9 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       else if (strcmp(v, "bones") == 0) c->iopts.bvh_rest = KX_BVH_REST_BONES;
       else if (strcmp(v, "standard") == 0) c->iopts.bvh_rest = KX_BVH_REST_STANDARD;
       else return usage("--bvh-rest: expected auto, bones or standard");
-    } else if ((opt = format_option(a)) >= 0) {
-      const kx_option_desc *d = kx_option_at(opt);
-      int rc = d->type == KX_OPT_BOOL ? kx_options_set_bool(&c->opts, d->name, 1, &err)
-               : VALUE()             ? kx_options_set_text(&c->opts, d->name, v, &err)
-                                     : kx_fail(&err, KX_E_BAD_REQUEST, "%s: expected a value", a);
-      if (rc != 0) return usage(err.message);
+    } else if ((opt = kx_format_flag(a, &negated)) >= 0) {
+      const char *value = kx_format_flag_has_value(opt) ? VALUE() : NULL;
+      if (kx_format_flag_set(&c->opts, opt, negated, value, &err) != 0) return usage(err.message);
     } else if (a[0] == '-' && a[1]) {
       char msg[128];
       snprintf(msg, sizeof msg, "unknown option '%.60s'", a);
@@ -235,9 +204,11 @@ int kx_cli_convert(int argc, char **argv) {
     fprintf(stderr, "kimodo-export convert: %s\n", err.message);
     goto out;
   }
-  c->errors = calloc((size_t)c->in.n + 1, sizeof *c->errors);
+  if (kx_progress_start(&c->progress, "converted", c->in.n) != 0) {
+    fprintf(stderr, "kimodo-export convert: out of memory\n");
+    goto out;
+  }
   pthread_mutex_init(&c->mu, NULL);
-  clock_gettime(CLOCK_MONOTONIC, &c->start);
   int nt = c->jobs < c->in.n ? c->jobs : c->in.n;
   pthread_t *th = calloc((size_t)nt + 1, sizeof *th);
   int started = 0;
@@ -246,18 +217,9 @@ int kx_cli_convert(int argc, char **argv) {
   if (started == 0) worker(c); /* no thread could start: convert here */
   for (int i = 0; i < started; i++) pthread_join(th[i], NULL);
   free(th);
-  if (isatty(2) && c->in.n) fputc('\n', stderr);
-  const int converted = c->done - c->failed, skipped = c->in.n - c->done;
-  fprintf(stderr, "converted %d, skipped %d, failed %d, %.2f s\n", converted, skipped,
-          c->failed, since(&c->start));
-  for (int i = 0; i < c->in.n; i++)
-    if (c->errors[i]) fprintf(stderr, "failed: %s\n", c->errors[i]);
-  status = c->failed || skipped ? 2 : 0;
+  status = kx_progress_finish(&c->progress);
   pthread_mutex_destroy(&c->mu);
 out:
-  if (c->errors)
-    for (int i = 0; i < c->in.n; i++) free(c->errors[i]);
-  free(c->errors);
   if (c->store) kx_store_close(c->store);
   kx_inputs_free(&c->in);
   free(c);

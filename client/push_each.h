@@ -1,0 +1,28 @@
+/* kimodo-export push --each: one export request per input file (any format the importers
+ * read; folders walked as convert walks them), pipelined on one connection, so files of
+ * different lengths and skeletons go in one command. Each file's stem is the one convert
+ * gives it, under --output when given. */
+#ifndef KX_PUSH_EACH_H
+#define KX_PUSH_EACH_H
+
+#include "kxclient.h"
+#include "options.h"
+
+typedef struct kx_push_each_opts {
+  const char *output; /* NULL, or a folder the stems go under */
+  const char *const *formats;
+  int n_formats;      /* < 0: the daemon's defaults */
+  int overwrite, compress, complete, keep_going;
+  double source_fps;   /* > 0: the rate to assume instead of what a file says */
+  double resample_fps; /* > 0: sent as resample_fps */
+  const kx_option_set *options;
+  /* connects once the inputs are known to exist */
+  int (*connect)(void *ctx, kx_client **c, kx_error *err);
+  void *connect_ctx;
+} kx_push_each_opts;
+
+/* Exit status: 0 every file exported, 1 a local or transport failure (cannot connect,
+ * connection lost), 2 a file failed (unreadable, or the daemon refused it). */
+int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o);
+
+#endif

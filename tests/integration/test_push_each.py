@@ -1,0 +1,120 @@
+"""kimodo-export push --each against a live daemon: the four SOMA examples (different
+lengths) in one command give four stems, the same files a plain push gives; files of every
+format and skeleton in one command; format flags from the table on push; a corrupt file
+stops the run (or not, with --keep-going) with its error named."""
+import os
+import shutil
+import sys
+import tempfile
+
+import numpy as np
+
+import kxtest
+from kxtest import check, check_equal, log
+
+R = kxtest.Runner("test_push_each")
+AMASS = os.path.join(kxtest.DATA, "amass", "smplx_synth_amass.npz")
+
+
+def soma():
+    return [e for e in kxtest.examples() if e.startswith("soma")]
+
+
+def copies(names):
+    """The examples as NAME.npz in a fresh folder."""
+    tmp = tempfile.mkdtemp()
+    for n in names:
+        shutil.copy(kxtest.example_path(n), os.path.join(tmp, n + ".npz"))
+    return tmp
+
+
+def push(d, *args):
+    return kxtest.run_cli(["push", "--socket", d.sock_path] + list(args))
+
+
+@R.test
+def test_four_soma_examples(d):
+    """the four SOMA examples of different lengths: four stems, as a plain push writes them"""
+    names = soma()
+    lengths = [len(kxtest.load_example(n)["posed_joints"]) for n in names]
+    log("frames: %s" % dict(zip(names, lengths)))
+    check(len(set(lengths)) > 1, "the examples have one length")
+    tmp = copies(names)
+    r = push(d, "--each", "-o", "each", "--formats", "npz,bvh",
+             *[os.path.join(tmp, n + ".npz") for n in names])
+    check(r.rc == 0, "push --each exited %d: %s", r.rc, r.err)
+    want = sorted("each/%s.%s" % (n, x) for n in names for x in ("npz", "bvh"))
+    check_equal(sorted(r.lines()), want, "paths")
+    check("pushed 4, skipped 0, failed 0" in r.err, "summary: %s", r.err)
+    for n in names:
+        p = push(d, "--skeleton", kxtest.skeleton_of(n), "-o", "plain/" + n, "--formats",
+                 "npz,bvh", os.path.join(tmp, n + ".npz"))
+        check(p.rc == 0, "plain push: %s", p.err)
+        same = open(d.path("each/%s.bvh" % n), "rb").read() == open(d.path("plain/%s.bvh" % n), "rb").read()
+        check(same, "%s: BVH differs from a plain push's", n)
+        kxtest.check_npz(d.path("each/%s.npz" % n),
+                         kxtest.expected_npz(kxtest.load_example(n), kxtest.skeleton_of(n)))
+    shutil.rmtree(tmp)
+
+
+@R.test
+def test_every_format(d):
+    """NPZ of each skeleton, a BVH, a CSV and an AMASS file in one command, --complete sent"""
+    tmp = tempfile.mkdtemp()
+    # a BVH and a CSV as Kimodo writes them, made from the examples by convert
+    r = kxtest.run_cli(["convert", "-o", tmp, "--to", "bvh", "--output", "src_bvh",
+                        kxtest.example_path(soma()[1])])
+    check(r.rc == 0, "convert: %s", r.err)
+    r = kxtest.run_cli(["convert", "-o", tmp, "--to", "csv", "--output", "src_csv",
+                        kxtest.example_path("g1-03_full_body_keyframes")])
+    check(r.rc == 0, "convert: %s", r.err)
+    files = [kxtest.example_path(e) for e in ("g1-01_single_text_prompt", soma()[0])]
+    files += [os.path.join(tmp, "src_bvh.bvh"), os.path.join(tmp, "src_csv.csv"), AMASS]
+    inputs = []
+    for i, f in enumerate(files):
+        inputs.append(os.path.join(tmp, "f%d%s" % (i, os.path.splitext(f)[1])))
+        shutil.copy(f, inputs[-1])
+    r = push(d, "--each", "-o", "mixed", "--complete", "--formats", "npz", *inputs)
+    check(r.rc == 0, "exit %d: %s", r.rc, r.err)
+    check_equal(sorted(r.lines()), ["mixed/f%d.npz" % i for i in range(5)], "paths")
+    for i in range(5):
+        with np.load(d.path("mixed/f%d.npz" % i)) as z:
+            check("smooth_root_pos" in z.files and "foot_contacts" in z.files,
+                  "f%d: derived fields missing: %s", i, z.files)
+    shutil.rmtree(tmp)
+
+
+@R.test
+def test_format_flags(d):
+    """push takes the format table's options as flags: --csv-header, --csv-quat xyzw"""
+    g1 = kxtest.example_path("g1-01_single_text_prompt")
+    r = push(d, "--skeleton", "g1skel34", "-o", "flags/g1", "--formats", "csv", "--csv-header",
+             "--csv-quat", "xyzw", g1)
+    check(r.rc == 0, "exit %d: %s", r.rc, r.err)
+    first = open(d.path("flags/g1.csv")).readline().strip().split(",")
+    check_equal(first[3:7], ["root_qx", "root_qy", "root_qz", "root_qw"], "header")
+    r = push(d, "--skeleton", "g1skel34", "-o", "flags/bad", "--csv-quat", "zyxw", g1)
+    check(r.rc == 1 and "--csv-quat" in r.err and "zyxw" in r.err, "bad value: %s", r.err)
+
+
+@R.test
+def test_failures(d):
+    """a corrupt file: named with its error, exit 2; without --keep-going nothing after it"""
+    names = soma()
+    tmp = copies(names)
+    bad = os.path.join(tmp, "%s.npz" % names[1])
+    with open(bad, "wb") as f:
+        f.write(b"PK\x03\x04 garbage")
+    r = push(d, "--each", "-o", "fail", "--formats", "npz", tmp)
+    check(r.rc == 2, "exit %d", r.rc)
+    check(bad in r.err and "failed 1" in r.err, "error not named: %s", r.err)
+    check_equal(sorted(r.lines()), ["fail/%s.npz" % names[0]], "written before the failure")
+    r = push(d, "--each", "-o", "fail2", "--keep-going", "--formats", "npz", tmp)
+    check(r.rc == 2 and "pushed 3, skipped 0, failed 1" in r.err, "keep-going: %s", r.err)
+    check_equal(len(r.lines()), 3, "files written")
+    check(not os.path.exists(d.path("fail2/%s.npz" % names[1])), "corrupt file written")
+    shutil.rmtree(tmp)
+
+
+if __name__ == "__main__":
+    sys.exit(R.run_with_daemon())
