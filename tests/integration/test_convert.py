@@ -149,25 +149,35 @@ def standard_tpose_bvh():
 
 @R.test
 def csv_round_trip():
-    """CSV -> NPZ -> CSV, then again: after the first, values within 1e-5 rad"""
+    """CSV -> NPZ -> CSV, then again, under each g1_projection: 32 columns within 1e-5 rad"""
+    # Kimodo's rebuild is L = Fᵀ·R(θ, F·a) (csv_read.c), so the exporter sees F·L = R(θ, F·a):
+    # a rotation about F·a. For the four tilted hinges (hip rolls, shoulder pitches) F·a is
+    # neither a coordinate axis (where Kimodo's atan2 rule would be exact) nor the MJCF axis a
+    # (about which "exact" measures the twist), so neither projection inverts it; "exact"
+    # inverts the robot's own L = Fᵀ·R(θ, a). Measured and bounded here, not hidden.
+    tilted = [8, 14, 22, 29]
+    rest = [c for c in range(36) if c not in tilted]
+    worst = {}
     for name in g1_examples():
-        tmp = tempfile.mkdtemp()
-        convert(tmp, "--to", "npz", "--output", "a", golden_csv(name))
-        convert(tmp, "--to", "csv", "--output", "b", os.path.join(tmp, "a.npz"))
-        convert(tmp, "--to", "npz", "--output", "c", os.path.join(tmp, "b.csv"))
-        convert(tmp, "--to", "csv", "--output", "d", os.path.join(tmp, "c.npz"))
-        src = np.loadtxt(golden_csv(name), delimiter=",", ndmin=2)
-        b = np.loadtxt(os.path.join(tmp, "b.csv"), delimiter=",")
-        d = np.loadtxt(os.path.join(tmp, "d.csv"), delimiter=",")
-        # Kimodo's rebuild Fᵀ·R(θ, F·a) and its angle rule are inverse only for hinges whose
-        # axis F·a is a coordinate axis; the hip rolls and shoulder pitches are tilted
-        tilted = [8, 14, 22, 29]
-        rest = [c for c in range(36) if c not in tilted]
-        first, second = np.abs(src - b).max(), np.abs(b - d)[:, rest].max()
-        log("%s: CSV round trip: first %.2e, second %.2e (tilted hinges %.2e)" %
-            (name, first, second, np.abs(b - d)[:, tilted].max()))
-        check(second <= 1e-5, "%s: %.3g", name, second)
-        shutil.rmtree(tmp)
+        for proj in ("kimodo", "exact"):
+            tmp = tempfile.mkdtemp()
+            flag = ["--g1-projection", proj]
+            convert(tmp, "--to", "npz", "--output", "a", golden_csv(name))
+            convert(tmp, "--to", "csv", *flag, "--output", "b", os.path.join(tmp, "a.npz"))
+            convert(tmp, "--to", "npz", "--output", "c", os.path.join(tmp, "b.csv"))
+            convert(tmp, "--to", "csv", *flag, "--output", "d", os.path.join(tmp, "c.npz"))
+            src = np.loadtxt(golden_csv(name), delimiter=",", ndmin=2)
+            b = np.loadtxt(os.path.join(tmp, "b.csv"), delimiter=",")
+            d = np.loadtxt(os.path.join(tmp, "d.csv"), delimiter=",")
+            e = np.abs(b - d).max(axis=0)
+            log("%s %s: first %.2e; second: 32 columns %.2e, tilted hinges %s rad" %
+                (name, proj, np.abs(src - b).max() if src.shape == b.shape else float("nan"),
+                 e[rest].max(), " ".join("%.2e" % x for x in e[tilted])))
+            check(e[rest].max() <= 1e-5, "%s %s: %.3g", name, proj, e[rest].max())
+            check(e[tilted].max() <= 0.05, "%s %s: tilted %.3g", name, proj, e[tilted].max())
+            worst[proj] = max(worst.get(proj, 0.0), e[tilted].max())
+            shutil.rmtree(tmp)
+    log("tilted hinges, worst second round trip: %s" % worst)
 
 
 @R.test
