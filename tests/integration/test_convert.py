@@ -282,33 +282,73 @@ def bad_input():
     shutil.rmtree(tmp)
 
 
+def sources(tmp):
+    """Files of every format from the examples alone (a clean clone has no ../shared): the
+    eight Kimodo NPZ, a BVH of each SOMA one and a CSV of each G1 one (made by convert), and
+    the AMASS file."""
+    flat = os.path.join(tmp, "flat")
+    os.makedirs(flat)
+    for e in kxtest.examples():
+        shutil.copy(kxtest.example_path(e), os.path.join(flat, e + ".npz"))
+    convert(tmp, "--to", "bvh", *[os.path.join(flat, e + ".npz") for e in soma_examples()])
+    convert(tmp, "--to", "csv", *[os.path.join(flat, e + ".npz") for e in g1_examples()])
+    files = [os.path.join(flat, e + ".npz") for e in kxtest.examples()]
+    files += [os.path.join(tmp, e + ".bvh") for e in soma_examples()]
+    files += [os.path.join(tmp, e + ".csv") for e in g1_examples()] + [AMASS]
+    return files
+
+
+N_FOLDER = 500
+CORRUPT = {103: (".npz", b"PK\x03\x04 truncated zip"),
+           251: (".bvh", b"HIERARCHY\nROOT Pelvis\n{\n  OFFSET 0 0 0\n"),
+           407: (".csv", b"1,2,3\n")}
+
+
 @R.test
 def folder_convert():
-    """a folder of mixed formats with three corrupt files: all good ones converted, the three named"""
+    """500 files (mixed skeletons and formats, three corrupt): every good one converted, the
+    three named, exit 2, nothing partial; without --keep-going it stops at the first"""
     src = tempfile.mkdtemp()
-    files = [kxtest.example_path(e) for e in kxtest.examples()]
-    files += [golden_bvh(e) for e in soma_examples()] + [golden_csv(e) for e in g1_examples()] + [AMASS]
-    for k in range(3):
-        os.makedirs(os.path.join(src, "set%d" % k))
-        for i, f in enumerate(files):
-            shutil.copy(f, os.path.join(src, "set%d" % k, "m%02d%s" % (i, os.path.splitext(f)[1])))
-    corrupt = ["set0/m00.npz", "set1/m09.bvh", "set2/m13.csv"]
-    for c in corrupt:
-        write(os.path.join(src, c), b"garbage\n")
+    files = sources(src)
+    tree = os.path.join(src, "tree")
+    names = []
+    for i in range(N_FOLDER):
+        f = files[i % len(files)]
+        ext = CORRUPT[i][0] if i in CORRUPT else os.path.splitext(f)[1]
+        rel = "d%02d/m%03d%s" % (i // 50, i, ext)
+        os.makedirs(os.path.dirname(os.path.join(tree, rel)), exist_ok=True)
+        if i in CORRUPT:
+            write(os.path.join(tree, rel), CORRUPT[i][1])
+        else:
+            shutil.copy(f, os.path.join(tree, rel))
+        names.append(rel)
+    corrupt = [names[i] for i in sorted(CORRUPT)]
     out = tempfile.mkdtemp()
-    r = convert(out, "--to", "npz", "--keep-going", "--jobs", "2", src, ok=False)
-    n = 3 * len(files)
+    r = kxtest.run_cli(["convert", "-o", out, "--to", "npz", "--keep-going", "--jobs", "2", tree],
+                       timeout=600)
+    log("%d files, --jobs 2 --keep-going: %s" % (N_FOLDER, r.err.splitlines()[0] if r.err else ""))
     check(r.rc == 2, "exit %d", r.rc)
-    check("converted %d, skipped 0, failed 3" % (n - 3) in r.err, "summary: %s", r.err)
-    for c in corrupt:
-        check(c in r.err, "%s not named", c)
-    made = [p for p in glob.glob(os.path.join(out, "**", "*"), recursive=True) if os.path.isfile(p)]
-    check(len(made) == n - 3, "%d files", len(made))
-    check(not kxtest.temporaries(out), "temporaries left")
+    check("converted %d, skipped 0, failed 3" % (N_FOLDER - 3) in r.err, "summary: %s", r.err)
+    failed = [l for l in r.err.splitlines() if l.startswith("failed: ")]
+    check(len(failed) == 3, "failure lines: %s", failed)
+    for c, line in zip(corrupt, failed):
+        check(c in line, "%s not named: %s", c, line)
+        log(line)
+    made = kxtest.output_files(out)
+    want = sorted(os.path.splitext(n)[0] + ".npz" for n in names if n not in corrupt)
+    check(made == want, "outputs: %d files, %d wanted", len(made), len(want))
+    for m in made:  # every output whole: numpy opens it
+        with np.load(os.path.join(out, m)) as z:
+            check("posed_joints" in z.files, "%s: no posed_joints", m)
     out2 = tempfile.mkdtemp()
-    r = convert(out2, "--to", "npz", "--jobs", "1", src, ok=False)
-    check(r.rc == 2 and "failed 1" in r.err and "set0/m00.npz" in r.err, "%s", r.err)
+    r = kxtest.run_cli(["convert", "-o", out2, "--to", "npz", "--jobs", "2", tree], timeout=600)
+    log("without --keep-going: %s" % (r.err.splitlines()[0] if r.err else ""))
+    check(r.rc == 2 and "failed 1" in r.err and corrupt[0] in r.err, "%s", r.err)
+    check(corrupt[1] not in r.err and corrupt[2] not in r.err, "went past the first: %s", r.err)
+    made2 = kxtest.output_files(out2)
     check(not kxtest.temporaries(out2), "temporaries left")
+    check(all(m in want for m in made2) and len(made2) < 110, "%d outputs after a stop at 103",
+          len(made2))
     for d in (src, out, out2):
         shutil.rmtree(d)
 
