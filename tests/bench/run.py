@@ -13,7 +13,8 @@ Prints one table; every figure is the median of repeated runs:
   2. np.savez / np.savez_compressed of the same arrays into the same folder, a plain write(2) of
      the same bytes (the floor), and zlib's crc32 over those bytes (what a zip must spend);
   3. the daemon end to end over the Unix socket and TCP, C client threads (kx_bench);
-  4. the daemon's VmRSS/VmHWM over 100,000 requests.
+  4. the daemon's VmRSS/VmHWM over 100,000 requests;
+  6. kimodo-export convert: clips/s per conversion and for a mixed folder (bench_convert.py).
 """
 import argparse
 import json
@@ -30,6 +31,8 @@ import time
 import zlib
 
 import numpy as np
+
+from bench_convert import conversion_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SOURCE = os.path.normpath(os.path.join(HERE, "..", ".."))
@@ -270,6 +273,8 @@ def main():
         # 5. the same requests into S3 (the test Ceph RGW), beside the local store
         s3rows = s3_rows(build, scratch, bench, runs, secs, matrix)
 
+        conv = conversion_rows(build, scratch, DATA, runs, 8 if a.quick else 40)
+
         d = Daemon(build, scratch, "rss")
         rss = e2e(bench, d, "unix", 16, requests=rss_requests, mem=True, label="rss",
                   clip=a.rss_clip)
@@ -323,6 +328,9 @@ def main():
                      "p99 %.2f ms | %.0f clips/s, %.1f MB/s | daemon CPU %.2f ms/request |" % (
                          store, n, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"],
                          m["rps"] * req_bytes / 1e6, m["cpu_s_per_req"] * 1e3))
+    for case, clips, t, rate, ref in conv:
+        lines.append("| 6 | convert %s | %d clips | %.2f s | %.1f clips/s | %s |" % (
+            case, clips, t, rate, ref))
     labels = ["connected, warmed up", "start", "middle", "end (last requests in flight)",
               "after the last reply (idle)"]
     what = ", %s npz+bvh" % a.rss_clip

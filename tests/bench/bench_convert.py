@@ -1,0 +1,124 @@
+"""Conversion rows of the benchmark (run.py part 6): kimodo-export convert in process, clips/s
+for BVH -> NPZ, NPZ -> BVH, CSV -> NPZ (one file each, N files per run, --jobs 1) and a mixed
+folder with --jobs 1 and --jobs 2, beside the numpy reference of tests/tools where it does
+the same work: kimodo_bvh_ref.write_reference for NPZ -> BVH, and kimodo_derive_ref's
+derived fields (contacts, heading, the ADMM root smoother) for the completion step that
+BVH -> NPZ and CSV -> NPZ include."""
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SOURCE = os.path.normpath(os.path.join(HERE, "..", ".."))
+sys.path.insert(0, os.path.join(SOURCE, "tests", "tools"))
+
+import numpy as np  # noqa: E402
+
+import kimodo_bvh_ref  # noqa: E402
+import kimodo_derive_ref  # noqa: E402
+import kimodo_ref  # noqa: E402
+
+
+def _median(xs):
+    xs = sorted(xs)
+    return xs[len(xs) // 2]
+
+
+def _convert(cli, out, args):
+    shutil.rmtree(out, ignore_errors=True)
+    t = time.perf_counter()
+    r = subprocess.run([cli, "convert", "-o", out] + args, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.PIPE)
+    dt = time.perf_counter() - t
+    if r.returncode != 0:
+        raise RuntimeError("convert %s: %s" % (args, r.stderr.decode()[-400:]))
+    return dt
+
+
+def _copies(src_files, folder, n):
+    os.makedirs(folder)
+    out = []
+    for i in range(n):
+        f = src_files[i % len(src_files)]
+        out.append(os.path.join(folder, "c%03d%s" % (i, os.path.splitext(f)[1])))
+        shutil.copy(f, out[-1])
+    return out
+
+
+def conversion_rows(build, scratch, data, runs, n):
+    """[(case, clips, seconds, clips/s, reference text)]"""
+    cli = os.path.join(build, "bin", "kimodo-export")
+    ex = os.path.join(data, "examples")
+    names = sorted(os.listdir(ex))
+    soma = [os.path.join(ex, e, "motion.npz") for e in names if e.startswith("soma")]
+    g1 = [os.path.join(ex, e, "motion.npz") for e in names if e.startswith("g1")]
+    base = os.path.join(scratch, "convert")
+    src = os.path.join(base, "src")
+    os.makedirs(src)
+    # BVH and CSV sources as Kimodo writes them, made by convert from the examples
+    flat = {}
+    for group, fmt in ((soma, "bvh"), (g1, "csv")):
+        for p in group:
+            stem = os.path.basename(os.path.dirname(p))
+            shutil.copy(p, os.path.join(src, stem + ".npz"))
+            flat.setdefault(fmt, []).append(os.path.join(src, stem + "." + fmt))
+        subprocess.run([cli, "convert", "-o", src, "--to", fmt] +
+                       [os.path.join(src, os.path.basename(os.path.dirname(p)) + ".npz")
+                        for p in group], check=True, stderr=subprocess.DEVNULL)
+    cases = [("BVH -> NPZ", flat["bvh"], "npz"), ("NPZ -> BVH", soma, "bvh"),
+             ("CSV -> NPZ", flat["csv"], "npz")]
+    rows = []
+    for label, files, to in cases:
+        folder = os.path.join(base, label.replace(" ", "").replace(">", ""))
+        inputs = _copies(files, folder, n)
+        t = _median([_convert(cli, os.path.join(base, "out"), ["--to", to, "--jobs", "1", folder])
+                     for _ in range(runs)])
+        rows.append(["%s, --jobs 1" % label, n, t, n / t, ""])
+        if label == "NPZ -> BVH":
+            t_ref = _median([_time(lambda: [kimodo_bvh_ref.write_reference(
+                p, os.path.join(base, "ref.bvh")) for p in inputs]) for _ in range(runs)])
+            rows[-1][4] = "kimodo_bvh_ref.write_reference %.1f clips/s (ours %.1fx)" % (
+                n / t_ref, t_ref / t)
+        else:
+            t_ref = _median([_time(lambda: _derive_all(inputs[:len(files)], cli, base))
+                             for _ in range(runs)]) * n / len(files)
+            rows[-1][4] = ("kimodo_derive_ref derived fields alone %.1f clips/s (our whole "
+                           "conversion %.1fx)" % (n / t_ref, t_ref / t))
+    mixed = os.path.join(base, "mixed")
+    _copies(soma + g1 + flat["bvh"] + flat["csv"], mixed, 2 * n)
+    for jobs in (1, 2):
+        t = _median([_convert(cli, os.path.join(base, "out"),
+                              ["--to", "npz", "--jobs", str(jobs), mixed]) for _ in range(runs)])
+        rows.append(["mixed folder (NPZ, BVH, CSV), --jobs %d" % jobs, 2 * n, t, 2 * n / t, ""])
+    shutil.rmtree(base, ignore_errors=True)
+    return rows
+
+
+def _time(fn):
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+_motions = {}
+
+
+def _derive_all(inputs, cli, base):
+    """The reference's derived fields on the motions the inputs hold (read once, untimed)."""
+    for p in inputs:
+        if p not in _motions:
+            out = os.path.join(base, "ref_in")
+            subprocess.run([cli, "convert", "-o", out, "--to", "npz", "--output", "m", p],
+                           check=True, stderr=subprocess.DEVNULL)
+            with np.load(os.path.join(out, "m.npz")) as z:
+                J = z["posed_joints"].shape[1]
+                sk = kimodo_ref.load_skeleton({77: "somaskel77", 34: "g1skel34"}[J])
+                _motions[p] = (z["posed_joints"].copy(), z["root_positions"].copy(), sk)
+            shutil.rmtree(out)
+    for p in inputs:
+        posed, root, sk = _motions[p]
+        kimodo_derive_ref.foot_contacts(posed, sk, 30.0)
+        kimodo_derive_ref.heading(posed, sk)
+        kimodo_derive_ref.smooth_root(root)
