@@ -131,8 +131,6 @@ typedef struct cli_opts {
   kx_option_set options; /* the format table's, from their flags */
 } cli_opts;
 
-/* The daemon's default --max-payload: a push cannot send more in one frame. */
-#define CLI_DEFAULT_MAX_INPUT (UINT64_C(1) << 30)
 
 /* A failure here, not the daemon's answer: no protocol code. */
 static void print_error(const kx_error *e) { kx_cli_local_error(e); }
@@ -184,21 +182,6 @@ enum {
 };
 
 /* BYTES with an optional K, M or G suffix (powers of 1024), above 0. */
-static int parse_bytes(const char *s, uint64_t *out) {
-  char *end;
-  errno = 0;
-  if (s[0] < '0' || s[0] > '9')
-    return -1;
-  unsigned long long v = strtoull(s, &end, 10);
-  int shift = 0;
-  if (*end == 'K' || *end == 'M' || *end == 'G')
-    shift = *end == 'K' ? 10 : *end == 'M' ? 20 : 30, end++;
-  if (errno != 0 || *end != '\0' || v == 0 || v > (UINT64_MAX >> shift))
-    return -1;
-  *out = (uint64_t)v << shift;
-  return 0;
-}
-
 static int parse_positive(const char *s, double *out, int allow_zero) {
   char *end;
   errno = 0;
@@ -245,7 +228,7 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   memset(o, 0, sizeof *o);
   kx_options_init(&o->options);
   o->timeout_s = KX_CLIENT_DEFAULT_TIMEOUT_MS / 1000.0;
-  o->max_input = CLI_DEFAULT_MAX_INPUT;
+  o->max_input = KX_CLI_DEFAULT_MAX_INPUT;
   optind = 1;
   opterr = 0;
   int ch, idx;
@@ -283,7 +266,7 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     case OPT_ID: o->id = optarg; break;
     case OPT_PROMETHEUS: o->prometheus = 1; break;
     case OPT_MAX_INPUT:
-      if (parse_bytes(optarg, &o->max_input) < 0)
+      if (kx_cli_parse_bytes(optarg, &o->max_input) < 0)
         return usage_error(cmd, "--max-input: expected bytes above 0 (suffix K, M or G)"), -1;
       break;
     case OPT_EACH: o->each = 1; break;
@@ -532,6 +515,7 @@ static int cmd_push(int argc, char **argv) {
                             .source_fps = o.fps,
                             .resample_fps = o.resample_fps,
                             .options = &o.options,
+                            .max_input = o.max_input,
                             .connect = connect_each,
                             .connect_ctx = &o};
     int st = kx_push_each(paths, n_files, &po);

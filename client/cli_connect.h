@@ -4,6 +4,7 @@
 #ifndef KX_CLI_CONNECT_H
 #define KX_CLI_CONNECT_H
 
+#include <stdint.h>
 #include <stdio.h>
 
 #include "kxclient.h"
@@ -20,6 +21,12 @@ const char *kx_cli_default_socket(void);
  * "kimodo-export: cannot connect to WHERE: REASON" (with what to check) and returns -1. */
 int kx_cli_connect(const char *socket_path, const char *tcp, const char *token_file,
                    int timeout_ms, kx_client **c);
+
+/* "1024", "64K", "16M", "1G": bytes above 0; -1 when not that. */
+int kx_cli_parse_bytes(const char *s, uint64_t *out);
+/* What every command that reads motion files may inflate in all, without --max-input: the
+ * daemon's default --max-payload, which no single push may exceed anyway. */
+#define KX_CLI_DEFAULT_MAX_INPUT (UINT64_C(1) << 30)
 
 /* A local failure (a file, the token, the transport): "kimodo-export: MESSAGE". */
 void kx_cli_local_error(const kx_error *err);

@@ -11,6 +11,7 @@
 #include <string.h>
 #include <unistd.h>
 
+#include "cli_connect.h"
 #include "convert_walk.h"
 #include "derive.h"
 #include "format_flags.h"
@@ -25,11 +26,15 @@ const char kx_convert_usage[] =
     "usage: kimodo-export convert [-o OUTDIR | --output STEM] [--to FORMATS] [--from FORMAT]\n"
     "                             [--fps N] [--source-fps N] [--jobs N] [--overwrite]\n"
     "                             [--keep-going] [--no-complete] [--bvh-rest auto|bones|standard]\n"
-    "                             [--csv-xyzw] [--amass-y-up] [format options] INPUT...\n"
+    "                             [--csv-xyzw] [--amass-y-up] [--max-input BYTES]\n"
+    "                             [format options] INPUT...\n"
     "Converts Kimodo NPZ, SOMA BVH, G1 CSV and AMASS NPZ files (or folders of them, walked\n"
     "recursively) to the formats named by --to (npz,bvh,csv,amass; default: the skeleton's\n"
     "defaults), without a daemon. Each file is all or nothing; folders keep their layout\n"
-    "under OUTDIR (default .). Exit status: 0 all converted, 1 usage error, 2 a file failed.\n";
+    "under OUTDIR (default .). --max-input caps the bytes all the files may hold inflated\n"
+    "together (default 1G; raise it for large folders; suffix K M G), checked from each\n"
+    "file's size and zip directory before it is read in or inflated.\n"
+    "Exit status: 0 all converted, 1 usage error, 2 a file failed.\n";
 
 typedef struct conv {
   /* settings */
@@ -39,6 +44,7 @@ typedef struct conv {
   double fps;
   kx_import_format from;
   kx_import_options iopts;
+  uint64_t input_left; /* --max-input: what the files may still hold, under mu */
   kx_option_set opts;
   kx_store *store;
   kx_inputs in;
@@ -56,9 +62,25 @@ static int take_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
   return 0;
 }
 
+/* Imports within what is left of --max-input; with several jobs each file may take what was
+ * left when it started, so at most --jobs files are in memory, each within the cap. */
+static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *err) {
+  kx_import_options io = c->iopts;
+  pthread_mutex_lock(&c->mu);
+  uint64_t before = c->input_left, left = before;
+  pthread_mutex_unlock(&c->mu);
+  io.input_left = &left;
+  int rc = kx_import_file(f->path, c->from, &io, im, err);
+  pthread_mutex_lock(&c->mu);
+  uint64_t used = before - left;
+  c->input_left = c->input_left > used ? c->input_left - used : 0;
+  pthread_mutex_unlock(&c->mu);
+  return rc;
+}
+
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
-  if (kx_import_file(f->path, c->from, &c->iopts, &im, err) != 0) return -1;
+  if (import_within(c, f, &im, err) != 0) return -1;
   int rc = 0;
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
@@ -141,6 +163,9 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       if (!v || *e || !(d > 0) || !isfinite(d) || d > 1e6) return usage("--fps: expected a positive rate");
       if (a[2] == 'f') c->fps = d;
       else c->iopts.source_fps = d;
+    } else if (strcmp(a, "--max-input") == 0) {
+      if (!VALUE() || kx_cli_parse_bytes(v, &c->input_left) < 0)
+        return usage("--max-input: expected bytes above 0 (suffix K, M or G)");
     } else if (strcmp(a, "--jobs") == 0) {
       c->jobs = VALUE() ? atoi(v) : 0;
       if (c->jobs < 1 || c->jobs > 256) return usage("--jobs: expected 1 to 256");
@@ -184,6 +209,7 @@ int kx_cli_convert(int argc, char **argv) {
   if (!c) return 1;
   c->outdir = ".";
   c->complete = 1;
+  c->input_left = KX_CLI_DEFAULT_MAX_INPUT;
   long cpus = sysconf(_SC_NPROCESSORS_ONLN);
   c->jobs = cpus > 0 ? (int)cpus : 1;
   kx_options_init(&c->opts);

@@ -102,8 +102,8 @@ static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
 /* Imports input i and sends its request. 0 sent; -1 the file failed (err set; nothing
  * sent); -2 the transport failed. */
 static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o,
-                    const char *extra_json, kx_error *err) {
-  kx_import_options io = {.source_fps = o->source_fps};
+                    const char *extra_json, uint64_t *input_left, kx_error *err) {
+  kx_import_options io = {.source_fps = o->source_fps, .input_left = input_left};
   kx_imported im;
   if (kx_import_file(in->path, KX_IMPORT_AUTO, &io, &im, err) != 0) return -1;
   char stem[KX_PATH_MAX];
@@ -154,6 +154,7 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
   }
   cJSON *extra = cJSON_CreateObject();
   char *extra_json = NULL;
+  uint64_t input_left = o->max_input; /* one cap for all the files */
   kx_client *c = NULL;
   kx_progress p;
   int status = 1;
@@ -171,7 +172,7 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
   }
   int pending[WINDOW], head = 0, n_pending = 0, broken = 0, stop = 0;
   for (int i = 0; i < in.n && !stop && !broken; i++) {
-    int rc = send_one(c, &in.v[i], o, extra_json, &err);
+    int rc = send_one(c, &in.v[i], o, extra_json, &input_left, &err);
     if (rc == -1) {
       kx_progress_file(&p, i, err.message);
       stop = !o->keep_going;

@@ -16,6 +16,7 @@ typedef struct kx_push_each_opts {
   double source_fps;   /* > 0: the rate to assume instead of what a file says */
   double resample_fps; /* > 0: sent as resample_fps */
   const kx_option_set *options;
+  uint64_t max_input;  /* bytes all the files may hold together (--max-input) */
   /* connects once the inputs are known to exist */
   int (*connect)(void *ctx, kx_client **c, kx_error *err);
   void *connect_ctx;

@@ -88,12 +88,20 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
   if (!opts) opts = &defaults;
   uint8_t *buf = NULL;
   size_t len = 0;
-  if (read_all(path, MAX_NPZ_FILE, &buf, &len, err) != 0) return -1;
+  uint64_t limit = MAX_NPZ_FILE;
+  if (opts->input_left && *opts->input_left < limit) limit = *opts->input_left;
+  if (read_all(path, (size_t)limit, &buf, &len, err) != 0) {
+    if (opts->input_left && err->code == KX_E_TOO_LARGE)
+      kx_fail(err, KX_E_TOO_LARGE, "%s: over the %llu bytes left of the input limit", path,
+              (unsigned long long)*opts->input_left);
+    return -1;
+  }
   if (format == KX_IMPORT_AUTO) format = kx_import_detect(path, buf, len < 64 ? len : 64);
   int rc;
   if (format == KX_IMPORT_KIMODO || format == KX_IMPORT_AMASS) {
     kx_npz z;
-    rc = kx_npz_read_mem(buf, len, &z, err);
+    rc = opts->input_left ? kx_npz_read_mem_within(buf, len, opts->input_left, &z, err)
+                          : kx_npz_read_mem(buf, len, &z, err);
     if (rc == 0) {
       if (format == KX_IMPORT_KIMODO && is_amass(&z)) format = KX_IMPORT_AMASS;
       rc = format == KX_IMPORT_AMASS ? kx_import_amass(&z, opts, out, err)
@@ -104,9 +112,11 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
     if (len > KX_IMPORT_MAX_TEXT)
       rc = kx_fail(err, KX_E_TOO_LARGE, "%zu bytes, at most %u for a text file", len,
                    KX_IMPORT_MAX_TEXT);
-    else
+    else {
+      if (opts->input_left) *opts->input_left -= len; /* read_all kept it within */
       rc = format == KX_IMPORT_BVH ? kx_import_bvh((const char *)buf, len, opts, out, err)
                                    : kx_import_csv((const char *)buf, len, opts, out, err);
+    }
   } else {
     rc = kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
                  "not a Kimodo NPZ, AMASS NPZ, SOMA BVH or G1 CSV (give the format)");

@@ -31,6 +31,10 @@ typedef struct kx_import_options {
   int csv_xyzw;       /* root quaternion as x y z w instead of Kimodo's w x y z */
   int amass_y_up;     /* the AMASS file is already Y-up (no z-up transform) */
   double source_fps;  /* > 0: the rate to assume instead of what the file says */
+  /* Not NULL: bytes the whole command may still read (a CLI's --max-input), shared by every
+   * file: a file over it, or an NPZ whose zip directory declares more, is refused
+   * (too_large) before it is read in or inflated; what a file takes is subtracted. */
+  uint64_t *input_left;
 } kx_import_options;
 
 /* Largest text file (BVH, CSV) read, and longest CSV line. */

@@ -607,6 +607,11 @@ int kx_npz_read_file_within(const char *path, uint64_t *budget, kx_npz *out, kx_
   return read_file(path, budget, out, err);
 }
 
+int kx_npz_read_mem_within(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *out,
+                           kx_error *err) {
+  return read_mem(buf, len, budget, out, err);
+}
+
 const kx_npz_array *kx_npz_get(const kx_npz *z, const char *name) {
   for (int i = 0; i < z->n; i++)
     if (strcmp(z->arrays[i].name, name) == 0)

@@ -37,6 +37,9 @@ int kx_npz_read_file(const char *path, kx_npz *out, kx_error *err);
  * its zip directory declares more uncompressed bytes than *budget; on success *budget
  * drops by what the members declared. */
 int kx_npz_read_file_within(const char *path, uint64_t *budget, kx_npz *out, kx_error *err);
+/* The same for an archive already in memory. */
+int kx_npz_read_mem_within(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *out,
+                           kx_error *err);
 int kx_npz_read_mem(const uint8_t *buf, size_t len, kx_npz *out, kx_error *err);
 const kx_npz_array *kx_npz_get(const kx_npz *z, const char *name);
 void kx_npz_free(kx_npz *z);

@@ -198,5 +198,54 @@ def test_npz_bombs_are_refused_from_the_directory():
         kxtest.shutil.rmtree(tmp, ignore_errors=True)
 
 
+@R.test
+def test_convert_and_push_each_share_the_cap():
+    """convert and push --each read through the importers with the same one cap: the bomb
+    files are refused each in under a second at RSS under 64 MB, naming the input limit,
+    and nothing is written"""
+    tmp = kxtest.tempfile.mkdtemp(prefix="kx-bomb-")
+    try:
+        four = os.path.join(tmp, "four.npz")
+        zero_bomb(four, 4, 1 << 30)
+        two = zero_member(2 << 30)
+        twos = [os.path.join(tmp, "two%d.npz" % i) for i in range(2)]
+        for t in twos:
+            zero_bomb(t, 1, 2 << 30, two)
+        out = os.path.join(tmp, "out")
+        d = kxtest.Daemon()
+        d.start()
+        try:
+            cases = (["convert", "-o", out, "--keep-going", "--jobs", "1", four],
+                     ["convert", "-o", out, "--keep-going", "--jobs", "1"] + twos,
+                     ["push", "--socket", d.sock_path, "--each", "--keep-going", four],
+                     ["push", "--socket", d.sock_path, "--each", "--keep-going"] + twos)
+            run_bomb_cases(tmp, cases)
+            check(not any(files for _, _, files in os.walk(d.root)), "push --each wrote something")
+        finally:
+            d.stop()
+        check(not os.path.exists(out) or not any(files for _, _, files in os.walk(out)),
+              "convert wrote something")
+    finally:
+        kxtest.shutil.rmtree(tmp, ignore_errors=True)
+
+
+def run_bomb_cases(tmp, cases):
+    for argv in cases:
+        stats = os.path.join(tmp, "time.txt")
+        t0 = time.monotonic()
+        p = subprocess.run(["/usr/bin/time", "-o", stats, "-f", "%M %e",
+                            os.path.join(kxtest.BIN, "kimodo-export")] + argv,
+                           capture_output=True, text=True, timeout=120)
+        secs = time.monotonic() - t0
+        with open(stats) as f:
+            rss_mib = int(f.read().split()[-2]) / 1024
+        log("%s: exit %d in %.2f s, max RSS %.1f MiB: %s" % (
+            " ".join(argv[:3]), p.returncode, secs, rss_mib, p.stderr.strip()[-160:]))
+        check(p.returncode != 0, "%s accepted a bomb" % argv[0])
+        check("input limit" in p.stderr, "message %r" % p.stderr)
+        check(secs < 1.0, "took %.2f s" % secs)
+        check(rss_mib < 64, "max RSS %.1f MiB" % rss_mib)
+
+
 if __name__ == "__main__":
     sys.exit(R.run())
