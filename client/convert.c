@@ -27,11 +27,13 @@ const char kx_convert_usage[] =
     "                             [--fps N] [--source-fps N] [--jobs N] [--overwrite]\n"
     "                             [--keep-going] [--no-complete] [--bvh-rest auto|bones|standard]\n"
     "                             [--csv-xyzw] [--amass-y-up] [--max-input BYTES]\n"
+    "                             [--s3-endpoint URL] [--s3-region R] [--s3-credentials-file F]\n"
     "                             [format options] INPUT...\n"
     "Converts Kimodo NPZ, SOMA BVH, G1 CSV and AMASS NPZ files (or folders of them, walked\n"
-    "recursively) to the formats named by --to (npz,bvh,csv,amass; default: the skeleton's\n"
+    "recursively) to the formats named by --to (npz,bvh,csv,amass,glb; default: the skeleton's\n"
     "defaults), without a daemon. Each file is all or nothing; folders keep their layout\n"
-    "under OUTDIR (default .). --max-input caps the bytes all the files may hold inflated\n"
+    "under OUTDIR (default .; s3://BUCKET/PREFIX writes objects there, with the --s3-*\n"
+    "flags or the AWS environment variables). --max-input caps the bytes all the files may hold inflated\n"
     "together (default 1G; raise it for large folders; suffix K M G), checked from each\n"
     "file's size and zip directory before it is read in or inflated.\n"
     "Exit status: 0 all converted, 1 usage error, 2 a file failed.\n";
@@ -44,6 +46,7 @@ typedef struct conv {
   double fps;
   kx_import_format from;
   kx_import_options iopts;
+  kx_store_root_opts root; /* --s3-*: for an -o s3://BUCKET/PREFIX */
   uint64_t input_left; /* --max-input: what the files may still hold, under mu */
   kx_option_set opts;
   kx_store *store;
@@ -163,6 +166,17 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       if (!v || *e || !(d > 0) || !isfinite(d) || d > 1e6) return usage("--fps: expected a positive rate");
       if (a[2] == 'f') c->fps = d;
       else c->iopts.source_fps = d;
+    } else if (strcmp(a, "--s3-endpoint") == 0) {
+      if (!VALUE()) return usage("--s3-endpoint: expected a URL");
+      c->root.s3_endpoint = v;
+    } else if (strcmp(a, "--s3-region") == 0) {
+      if (!VALUE()) return usage("--s3-region: expected a region name");
+      c->root.s3_region = v;
+    } else if (strcmp(a, "--s3-credentials-file") == 0) {
+      if (!VALUE()) return usage("--s3-credentials-file: expected a file");
+      c->root.s3_credentials_file = v;
+    } else if (strcmp(a, "--s3-virtual-hosted") == 0) {
+      c->root.s3_virtual_hosted = 1;
     } else if (strcmp(a, "--max-input") == 0) {
       if (!VALUE() || kx_cli_parse_bytes(v, &c->input_left) < 0)
         return usage("--max-input: expected bytes above 0 (suffix K, M or G)");
@@ -225,8 +239,10 @@ int kx_cli_convert(int argc, char **argv) {
     usage("--output STEM takes exactly one input file");
     goto out;
   }
-  if (kx_store_local_open(c->outdir, 0, &c->store, &err) != 0 ||
-      kx_store_recover(c->store, &err) < 0) {
+  /* a folder is ours while its lock is held, so its leftovers are swept; a bucket's
+   * incomplete uploads may be a live daemon's, so they are left alone */
+  if (kx_store_open_root(c->outdir, &c->root, &c->store, &err) != 0 ||
+      (!kx_store_root_is_s3(c->outdir) && kx_store_recover(c->store, &err) < 0)) {
     fprintf(stderr, "kimodo-export convert: %s\n", err.message);
     goto out;
   }

@@ -3,26 +3,23 @@
 
 #include "log.h"
 
-static int s3_config(const kx_config *cfg, kx_s3_config *s3, kx_error *err) {
-  if (kx_s3_config_init(s3, cfg->root, cfg->s3_endpoint, cfg->s3_region, err) < 0) return -1;
-  if (cfg->s3_virtual_hosted) s3->path_style = 0;
-  return kx_s3_credentials_load(cfg->s3_credentials_file, &s3->cred, err);
+static kx_store_root_opts root_opts(const kx_config *cfg) {
+  return (kx_store_root_opts){.fsync = cfg->fsync,
+                              .s3_endpoint = cfg->s3_endpoint,
+                              .s3_region = cfg->s3_region,
+                              .s3_credentials_file = cfg->s3_credentials_file,
+                              .s3_virtual_hosted = cfg->s3_virtual_hosted};
 }
 
 int kx_root_check_s3(const kx_config *cfg, kx_error *err) {
-  if (!kx_s3_is_uri(cfg->root)) return 0;
-  kx_s3_config s3;
-  return s3_config(cfg, &s3, err);
+  kx_store_root_opts o = root_opts(cfg);
+  return kx_store_check_root(cfg->root, &o, err);
 }
 
 int kx_root_open(const kx_config *cfg, kx_store **out, kx_error *err) {
-  int s3 = kx_s3_is_uri(cfg->root);
-  if (s3) {
-    kx_s3_config c;
-    if (s3_config(cfg, &c, err) < 0 || kx_store_s3_open(&c, out, err) < 0) return -1;
-  } else if (kx_store_local_open(cfg->root, cfg->fsync, out, err) < 0) {
-    return -1;
-  }
+  int s3 = kx_store_root_is_s3(cfg->root);
+  kx_store_root_opts o = root_opts(cfg);
+  if (kx_store_open_root(cfg->root, &o, out, err) < 0) return -1;
   kx_error rerr;
   int n = kx_store_recover(*out, &rerr);
   if (n < 0)

@@ -122,4 +122,23 @@ int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err);
 /* Takes new credentials for the transactions that begin from now on (SIGHUP). */
 void kx_store_s3_set_credentials(kx_store *s, const kx_s3_credentials *cred);
 
+/* ---- a store from a root string ------------------------------------------------ */
+
+typedef struct kx_store_root_opts {
+  int fsync;                       /* the local store's */
+  const char *s3_endpoint;         /* NULL or "": AWS for the region */
+  const char *s3_region;           /* NULL or "": us-east-1 */
+  const char *s3_credentials_file; /* NULL: the AWS environment variables, else
+                                    * ~/.aws/credentials */
+  int s3_virtual_hosted;           /* BUCKET.HOST addressing also with an endpoint */
+} kx_store_root_opts;
+
+/* A folder (the local store) or s3://BUCKET/PREFIX (the S3 store); o may be NULL. No
+ * recovery: the caller runs kx_store_recover when it owns the root. */
+int kx_store_open_root(const char *root, const kx_store_root_opts *o, kx_store **out,
+                       kx_error *err);
+int kx_store_root_is_s3(const char *root);
+/* For an s3:// root: its settings parse and its credentials load (no network); else 0. */
+int kx_store_check_root(const char *root, const kx_store_root_opts *o, kx_error *err);
+
 #endif

@@ -143,6 +143,44 @@ def test_gateway_stopped(gw):
         d.stop()
 
 
+@R.test
+def test_convert_to_s3(gw):
+    """kimodo-export convert -o s3://BUCKET/PREFIX (no daemon): the objects are the bytes a
+    convert into a folder writes, under the prefix with the folder's layout; again without
+    --overwrite the file is refused as existing and nothing changes"""
+    tmp = kt.tempfile.mkdtemp(prefix="kx-s3c-")
+    try:
+        cred = gw.credentials_file(os.path.join(tmp, "credentials"))
+        src = os.path.join(kt.DATA, "examples")
+        s3 = ["--s3-endpoint", gw.endpoint, "--s3-region", gw.env["S3_REGION"],
+              "--s3-credentials-file", cred]
+        local = os.path.join(tmp, "out")
+        r = kt.run_cli(["convert", "-o", local, "--to", "npz,glb", "--jobs", "2", src])
+        kt.check_equal(r.rc, 0, "convert to a folder: %s" % r.err)
+        uri = "s3://%s/convert/" % gw.bucket
+        r = kt.run_cli(["convert", "-o", uri, "--to", "npz,glb", "--jobs", "2"] + s3 + [src])
+        kt.check_equal(r.rc, 0, "convert to s3: %s" % r.err)
+        want = {}
+        for base, _, files in os.walk(local):
+            for f in files:
+                want["convert/" + os.path.relpath(os.path.join(base, f), local)] = \
+                    os.path.join(base, f)
+        kt.check_equal(sorted(gw.client.list_keys(gw.bucket, "convert/")), sorted(want),
+                       "the keys under the prefix")
+        for key, path in want.items():
+            with open(path, "rb") as f:
+                kt.check(gw.client.get(gw.bucket, key) == f.read(), "%s differs" % key)
+        r = kt.run_cli(["convert", "-o", uri, "--to", "npz,glb", "--keep-going"] + s3 + [src])
+        kt.check(r.rc != 0 and "already exist" in (r.out + r.err),
+                 "the same files again without --overwrite: %r" % (r.out + r.err))
+        kt.check_equal(sorted(gw.client.list_keys(gw.bucket, "convert/")), sorted(want),
+                       "the keys after the refused convert")
+        kt.check_equal(gw.client.list_uploads(gw.bucket, "convert/"), [], "incomplete uploads")
+        kt.log("%d objects equal the folder convert's files" % len(want))
+    finally:
+        kt.shutil.rmtree(tmp, ignore_errors=True)
+
+
 def check_object(key, data):
     """A problem with one stored object, or None: it must open whole in its format."""
     try:
