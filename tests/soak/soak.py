@@ -81,6 +81,12 @@ def refusals(soma):
     ]
 
 
+def sanitized(binary):
+    """True for an AddressSanitizer build (its runtime is linked into the binary)."""
+    with open(binary, "rb") as f:
+        return b"__asan_init" in f.read()
+
+
 class Soak:
     def __init__(self, seconds):
         self.seconds = seconds
@@ -241,11 +247,20 @@ class Soak:
         overhead = int(re.search(r"max-inflight \+ (\d+) MiB", subprocess.run(
             [kxtest.DAEMON, "--help"], capture_output=True, text=True).stdout).group(1))
         bound = INFLIGHT + overhead * MIB
+        asan = sanitized(kxtest.DAEMON)
+        if asan:
+            # The stated bound is the shipped build's. ASan adds its shadow memory and its
+            # quarantine of freed blocks (capped here at 16 MiB), allowed for as 128 MiB more
+            # (measured: 103 MiB peak in 40 s against 61 MiB for the plain build).
+            os.environ["ASAN_OPTIONS"] = (os.environ.get("ASAN_OPTIONS", "") +
+                                          ":quarantine_size_mb=16").lstrip(":")
+            bound += 128 * MIB
         self.d = kxtest.Daemon(args=["--workers", "2", "--max-inflight", str(INFLIGHT),
                                      "--max-elements", str(MAX_ELEMENTS), "--idle-timeout", "5"])
         self.d.root = os.path.join(mnt, "root")
-        print("soak: %d s, --max-inflight %d MiB, bound %d MiB, root on %s" % (
+        print("soak: %d s, --max-inflight %d MiB, bound %d MiB%s, root on %s" % (
             self.seconds, INFLIGHT // MIB, bound // MIB,
+            " (an ASan build: the sanitizer's allowance included)" if asan else "",
             "a %d MiB tmpfs" % (TMPFS // MIB) if tmpfs else "the test folder (no tmpfs)"),
             flush=True)
         self.start()
