@@ -36,6 +36,8 @@ typedef struct e2e_thread {
   int index;
   double *lat;    /* ms */
   size_t n_lat, cap_lat;
+  double *elapsed; /* the replies' elapsed_ms (the daemon's own time), cap_lat of them */
+  size_t n_elapsed;
   int failed;     /* could not connect or lost the connection */
   char msg[512];
 } e2e_thread;
@@ -54,6 +56,9 @@ static int push_lat(e2e_thread *th, double ms) {
     double *p = realloc(th->lat, cap * sizeof *p);
     if (p == NULL) return -1;
     th->lat = p;
+    double *q = realloc(th->elapsed, cap * sizeof *q);
+    if (q == NULL) return -1;
+    th->elapsed = q;
     th->cap_lat = cap;
   }
   th->lat[th->n_lat++] = ms;
@@ -73,11 +78,13 @@ static int send_one(kx_client *cl, e2e_thread *th, long seq, kx_error *err) {
   return kx_client_send_export(cl, cfg->clip->arrays, cfg->clip->n_arrays, &o, err);
 }
 
-/* Reads one reply; a daemon error counts, a transport error ends the thread. */
-static int recv_one(kx_client *cl, e2e_thread *th, kx_error *err) {
+/* Reads one reply; a daemon error counts, a transport error ends the thread. *elapsed_ms is
+ * the reply's own figure (-1 when absent). */
+static int recv_one(kx_client *cl, e2e_thread *th, double *elapsed_ms, kx_error *err) {
   kx_reply r;
   if (kx_client_recv_reply(cl, &r, err) < 0) return -1;
   if (!r.ok) note_error(th->sh, r.code_name, r.message);
+  if (elapsed_ms) *elapsed_ms = r.elapsed_ms;
   kx_reply_free(&r);
   return 0;
 }
@@ -104,7 +111,7 @@ static void *client_main(void *arg) {
                           : kx_client_connect_tcp_addr(cfg->tcp, 30000, &cl, &err);
   long seq = 0;
   for (int w = 0; rc == 0 && w < cfg->warmup; w++)
-    if (send_one(cl, th, seq++, &err) < 0 || recv_one(cl, th, &err) < 0) rc = -1;
+    if (send_one(cl, th, seq++, &err) < 0 || recv_one(cl, th, NULL, &err) < 0) rc = -1;
   if (rc < 0) {
     th->failed = 1;
     snprintf(th->msg, sizeof th->msg, "%s", err.message);
@@ -137,12 +144,14 @@ static void *client_main(void *arg) {
       inflight++;
     }
     if (inflight == 0) break;
-    if (recv_one(cl, th, &err) < 0) goto lost;
+    double elapsed_ms;
+    if (recv_one(cl, th, &elapsed_ms, &err) < 0) goto lost;
     double lat_ms = (kxb_now_s() - sent[head]) * 1e3;
     head = (head + 1) % D;
     inflight--;
     atomic_fetch_add(&sh->done, 1);
     if (push_lat(th, lat_ms) < 0) goto lost;
+    if (elapsed_ms >= 0) th->elapsed[th->n_elapsed++] = elapsed_ms;
   }
   free(sent);
   goto out;
@@ -239,6 +248,20 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
     p99 = kxb_quantile(all, total, 0.99);
     pmax = all[total - 1];
   }
+  /* the daemon's elapsed_ms: from the whole payload read to the reply built */
+  size_t n_el = 0;
+  for (int i = 0; i < N; i++) n_el += th[i].n_elapsed;
+  double *el = malloc((n_el ? n_el : 1) * sizeof *el), el_p50 = -1, el_min = -1;
+  if (el && n_el > 0) {
+    size_t m = 0;
+    for (int i = 0; i < N; i++) {
+      memcpy(el + m, th[i].elapsed, th[i].n_elapsed * sizeof *el);
+      m += th[i].n_elapsed;
+    }
+    el_p50 = kxb_quantile(el, n_el, 0.50);
+    el_min = el[0];
+  }
+  free(el);
   double secs = t_end - t_start;
   double cpu_per_req = (cpu0 >= 0 && cpu1 >= 0 && total > 0) ? (cpu1 - cpu0) / (double)total : -1;
   double client_per_req = total > 0 ? (self1 - self0) / (double)total : -1;
@@ -246,10 +269,10 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
           "{\"kind\":\"e2e\",\"label\":\"%s\",\"transport\":\"%s\",\"clients\":%d,\"depth\":%d,"
           "\"rate\":%.1f,\"requests\":%zu,\"seconds\":%.3f,\"rps\":%.1f,\"p50_ms\":%.3f,"
           "\"p90_ms\":%.3f,\"p99_ms\":%.3f,\"max_ms\":%.3f,\"cpu_s_per_req\":%.6f,"
-          "\"client_cpu_s_per_req\":%.6f,"
+          "\"client_cpu_s_per_req\":%.6f,\"elapsed_p50_ms\":%.4f,\"elapsed_min_ms\":%.4f,"
           "\"errors\":%ld,\"failed_clients\":%d",
           cfg->label, cfg->unix_path ? "unix" : "tcp", N, cfg->rate > 0 ? 1 : cfg->depth, cfg->rate,
-          total, secs, total / secs, p50, p90, p99, pmax, cpu_per_req, client_per_req,
+          total, secs, total / secs, p50, p90, p99, pmax, cpu_per_req, client_per_req, el_p50, el_min,
           atomic_load(&sh.errors),
           failed);
   if (n_marks > 0) {
@@ -267,7 +290,10 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
   esc[j] = '\0';
   fprintf(out, ",\"first_error\":\"%s\"}\n", esc);
   fflush(out);
-  for (int i = 0; i < N; i++) free(th[i].lat);
+  for (int i = 0; i < N; i++) {
+    free(th[i].lat);
+    free(th[i].elapsed);
+  }
   free(all);
   free(th);
   free(tid);

@@ -104,6 +104,7 @@ def time_numpy(row, out_dir, reps):
         t0 = time.perf_counter()
         save(path, **arrays)
         t1 = time.perf_counter()
+        row["np_bytes"] = os.path.getsize(path)
         os.unlink(path)
         if r >= 2:  # two warm-up runs, as the C side has
             ts.append((t1 - t0) * 1e3)
@@ -117,6 +118,23 @@ def time_crc(row, reps):
     for _ in range(reps):
         t0 = time.perf_counter()
         zlib.crc32(data)
+        ts.append((time.perf_counter() - t0) * 1e3)
+    return median(ts)
+
+
+def time_crc_libdeflate(row, reps):
+    """libdeflate's crc32 (what zip.c uses) over the same bytes, through ctypes."""
+    import ctypes
+    import ctypes.util
+    lib = ctypes.CDLL(ctypes.util.find_library("deflate") or "libdeflate.so.0")
+    lib.libdeflate_crc32.restype = ctypes.c_uint32
+    lib.libdeflate_crc32.argtypes = [ctypes.c_uint32, ctypes.c_char_p, ctypes.c_size_t]
+    with open(row["keep"], "rb") as f:
+        data = f.read()
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        lib.libdeflate_crc32(0, data, len(data))
         ts.append((time.perf_counter() - t0) * 1e3)
     return median(ts)
 
@@ -187,7 +205,8 @@ def e2e(bench, d, transport, clients, seconds=None, requests=None, rate=None, me
 def e2e_median(bench, d, transport, clients, runs, seconds, rate=None):
     rs = [e2e(bench, d, transport, clients, seconds=seconds, rate=rate,
               label="%s%d%s" % (transport, clients, "r" if rate else "")) for _ in range(runs)]
-    keys = ["rps", "p50_ms", "p99_ms", "cpu_s_per_req", "client_cpu_s_per_req"]
+    keys = ["rps", "p50_ms", "p99_ms", "cpu_s_per_req", "client_cpu_s_per_req",
+            "elapsed_p50_ms", "elapsed_min_ms"]
     out = {k: median([r[k] for r in rs]) for k in keys}
     out["requests"] = sum(r["requests"] for r in rs)
     return out
@@ -211,6 +230,99 @@ def s3_rows(build, scratch, bench, runs, secs, matrix):
     finally:
         gw.stop()
     return rows
+
+
+# ---- the targets (issue "speed, round two") --------------------------------------
+
+# The clips the daemon rows push, as Kimodo examples: (kx_bench clip, example, frames).
+REFERENCE_CLIPS = (("soma150", "soma-01_single_text_prompt", 150),
+                   ("soma300", "soma-05_root_path", 300))
+
+
+def time_numpy_reference(example, frames, out_dir, reps):
+    """The numpy port of Kimodo's exporters (tests/tools) on one clip: 30 -> 77, np.savez of
+    the NPZ, the BVH text written, as the daemon's npz+bvh request does."""
+    sys.path.insert(0, os.path.join(SOURCE, "tests", "tools"))
+    import kimodo_ref
+    import kimodo_bvh_ref
+    with np.load(os.path.join(DATA, "examples", example, "motion.npz")) as z:
+        inputs = {k: z[k][:frames] for k in z.files}
+    ts = []
+    for r in range(reps + 1):
+        t0 = time.perf_counter()
+        out = kimodo_ref.kimodo_npz_arrays(inputs, "somaskel30")
+        np.savez(os.path.join(out_dir, "ref.npz"), **out)
+        text = kimodo_bvh_ref.bvh_text(out["global_rot_mats"].astype(np.float64),
+                                       out["root_positions"], 30.0)
+        with open(os.path.join(out_dir, "ref.bvh"), "w", encoding="utf-8") as f:
+            f.write(text)
+        if r >= 1:
+            ts.append((time.perf_counter() - t0) * 1e3)
+    return min(ts)
+
+
+def one_in_flight(bench, d, runs, secs):
+    """The daemon's elapsed_ms for each reference clip, one request in flight (Unix)."""
+    out = {}
+    for clip, _, _ in REFERENCE_CLIPS:
+        rs = [e2e(bench, d, "unix", 1, seconds=secs, label="one_" + clip, clip=clip)
+              for _ in range(runs)]
+        out[clip] = {k: min(r[k] for r in rs) for k in ("elapsed_p50_ms", "elapsed_min_ms",
+                                                         "p50_ms")}
+    return out
+
+
+def target_lines(rows, matrix, half, single, ref_ms, rss):
+    """One row per target of the issue, the measurement beside the target."""
+    by = {(r["clip"], r.get("format", "motion")): r for r in rows}
+    t = []
+
+    def row(what, measured, target, met):
+        t.append("| %s | %s | %s | %s |" % (what, measured, target, "met" if met else "not met"))
+
+    e = single["soma150"]
+    row("daemon elapsed_ms, soma150 npz+bvh, one request in flight",
+        "%.3f ms (median; min %.3f; round trip %.3f)" % (e["elapsed_p50_ms"],
+                                                           e["elapsed_min_ms"], e["p50_ms"]),
+        "<= 0.5 ms", e["elapsed_p50_ms"] <= 0.5)
+    ratios = ["%s %.1f× (numpy %.1f ms, daemon %.3f ms)" % (
+        c, ref_ms[c] / single[c]["elapsed_p50_ms"], ref_ms[c], single[c]["elapsed_p50_ms"])
+              for c, _, _ in REFERENCE_CLIPS]
+    row("the same against the numpy reference exporters per clip", "; ".join(ratios), ">= 100×",
+        all(ref_ms[c] / single[c]["elapsed_p50_ms"] >= 100 for c, _, _ in REFERENCE_CLIPS))
+    m16 = matrix[("unix", 16)]
+    row("16 clients over Unix, soma150 npz+bvh", "%.0f req/s" % m16["rps"], ">= 2,500 req/s",
+        m16["rps"] >= 2500)
+    rate, mh = half["unix"]
+    row("p99 at half that load (Unix)", "%.2f ms (p50 %.2f ms, %.0f req/s)" % (
+        mh["p99_ms"], mh["p50_ms"], rate), "<= 5 ms", mh["p99_ms"] <= 5)
+    n = by[("soma150", "npz")]
+    row("NPZ stored against the write(2) floor, soma150",
+        "%.0f%% (%.3f ms against %.3f ms)" % (100 * n["ms_floor"] / n["ms"], n["ms"],
+                                              n["ms_floor"]),
+        ">= 70 %", n["ms_floor"] / n["ms"] >= 0.7)
+    row("NPZ stored against np.savez, soma150", "%.1f× (%.3f ms against %.3f ms)" % (
+        n["np_ms"] / n["ms"], n["ms"], n["np_ms"]), ">= 4×", n["np_ms"] / n["ms"] >= 4)
+    c = by[("soma150", "npz_c")]
+    row("compressed NPZ against np.savez_compressed, size no larger, soma150",
+        "%.1f× (%.2f ms against %.2f ms), %s against %s" % (
+            c["np_ms"] / c["ms"], c["ms"], c["np_ms"], fmt_bytes(c["bytes"]),
+            fmt_bytes(c["np_bytes"])),
+        ">= 5×, size <=", c["np_ms"] / c["ms"] >= 5 and c["bytes"] <= c["np_bytes"])
+    b = by[("soma150", "bvh")]
+    row("BVH, 150 frames (soma150, to a file)", "%.3f ms (in memory %.3f ms)" % (
+        b["ms"], b["ms_mem"]), "<= 0.3 ms", b["ms"] <= 0.3)
+    v = by[("soma150", "motion")]
+    row("validate + normalise, soma150 (30 -> 77)", "%.3f ms" % v["ms"], "<= 0.1 ms",
+        v["ms"] <= 0.1)
+    marks = rss.get("mem", [])
+    if len(marks) >= 4:
+        mid, end = marks[2], marks[3]
+        d = 100.0 * (end["rss_kib"] - mid["rss_kib"]) / mid["rss_kib"]
+        row("RSS over %d requests (end against middle)" % rss["requests"],
+            "VmRSS %+.1f%% (%.1f MB)" % (d, end["rss_kib"] / 1024.0), "flat (±10 %)",
+            abs(d) <= 10)
+    return ["| target | measured | goal | |", "| --- | --- | --- | --- |"] + t
 
 
 # ---- the table -----------------------------------------------------------------
@@ -249,6 +361,7 @@ def main():
         for r in rows:
             if r["kind"] == "export":
                 r["crc_ms"] = time_crc(r, reps)
+                r["crc_ld_ms"] = time_crc_libdeflate(r, reps)
                 if r["keep"].endswith(".npz"):
                     r["np_ms"] = time_numpy(r, exp_dir, reps)
 
@@ -261,7 +374,10 @@ def main():
         for transport in ("unix", "tcp"):
             rate = 0.5 * matrix[(transport, 16)]["rps"]
             half[transport] = (rate, e2e_median(bench, d, transport, 16, runs, secs, rate=rate))
+        single = one_in_flight(bench, d, runs, secs)
         d.stop()
+        ref_ms = {c: time_numpy_reference(ex, T, exp_dir, 3 if a.quick else 9)
+                  for c, ex, T in REFERENCE_CLIPS}
         # bytes one request writes (npz+bvh of soma150), for MB/s
         bench_dir = os.path.join(d.dir, "root", "bench")
         req_bytes = sum(os.path.getsize(os.path.join(bench_dir, f)) for f in os.listdir(bench_dir)
@@ -286,6 +402,8 @@ def main():
                  "daemon row; SOMA clips have 30 input joints, exported on somaskel77" % (
                      reps, runs, secs))
     lines.append("")
+    lines += target_lines(rows, matrix, half, single, ref_ms, rss)
+    lines.append("")
     lines.append("| part | case | size | time | throughput | compared with |")
     lines.append("| --- | --- | --- | --- | --- | --- |")
     for r in rows:
@@ -298,20 +416,31 @@ def main():
         mbs = r["bytes"] / r["ms"] / 1e3
         cmp = ["write(2) floor %.3f ms (ours at %.0f%% of it)" % (
             r["ms_floor"], 100.0 * r["ms_floor"] / r["ms"])]
-        cmp.append("zlib crc32 alone %.3f ms" % r["crc_ms"])
+        cmp.append("crc32 alone %.3f ms (zlib), %.3f ms (libdeflate)" % (r["crc_ms"],
+                                                                      r["crc_ld_ms"]))
         if "np_ms" in r:
             cmp.append("%s %.3f ms (ours %.1f× faster)" % (
                 "np.savez_compressed" if r["format"].endswith("_c") else "np.savez", r["np_ms"],
                 r["np_ms"] / r["ms"]))
+            cmp.append("numpy's file %s" % fmt_bytes(r["np_bytes"]))
         lines.append("| 1-2 | %s %s (%d frames, %d joints) | %s | %.3f ms (in memory %.3f ms) | "
                      "%.0f MB/s | %s |" % (r["clip"], r["format"], r["frames"], r["joints"],
                                             fmt_bytes(r["bytes"]), r["ms"], r["ms_mem"], mbs,
                                             "; ".join(cmp)))
     for (transport, n), m in matrix.items():
         lines.append("| 3 | %s, %d client(s), soma150 npz+bvh | %d requests | p50 %.2f ms, p99 "
-                     "%.2f ms | %.0f req/s | daemon CPU %.2f ms/request, client %.2f |" % (
+                     "%.2f ms | %.0f req/s | daemon CPU %.2f ms/request, client %.2f; daemon "
+                     "elapsed_ms p50 %.2f |" % (
                          transport, n, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"],
-                         m["cpu_s_per_req"] * 1e3, m["client_cpu_s_per_req"] * 1e3))
+                         m["cpu_s_per_req"] * 1e3, m["client_cpu_s_per_req"] * 1e3,
+                         m["elapsed_p50_ms"]))
+    for clip, ex, T in REFERENCE_CLIPS:
+        e = single[clip]
+        lines.append("| 3 | unix, one request in flight, %s npz+bvh | | elapsed_ms p50 %.3f "
+                     "(min %.3f), round trip p50 %.3f ms | | numpy reference exporters "
+                     "(tests/tools, %s) %.2f ms: ours %.0f× faster |" % (
+                         clip, e["elapsed_p50_ms"], e["elapsed_min_ms"], e["p50_ms"], ex,
+                         ref_ms[clip], ref_ms[clip] / e["elapsed_p50_ms"]))
     for transport, (rate, m) in half.items():
         lines.append("| 3 | %s, 16 clients paced at half the 16-client rate | %d requests | p50 "
                      "%.2f ms, p99 %.2f ms | %.0f req/s (asked %.0f) | daemon CPU %.2f ms/request; "
