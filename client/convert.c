@@ -74,7 +74,7 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   }
   if (rc == 0) {
     kx_job job = {im.skeleton, c->output ? c->output : f->stem, c->overwrite, c->n_formats > 0,
-                  c->n_formats, c->formats, &c->opts, im.n, take_sample, &im};
+                  c->n_formats, c->formats, &c->opts, im.n, take_sample, &im, NULL};
     kx_job_result res;
     rc = kx_job_run(c->store, &job, &res, err);
     if (rc == 0) kx_job_result_free(&res);

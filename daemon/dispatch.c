@@ -15,18 +15,23 @@
 
 /* ---- the pool ------------------------------------------------------------ */
 
+static void fanout_on_pool(void *pool, int n, void (*task)(void *arg, int i), void *arg) {
+  kx_pool_fanout(pool, n, task, arg);
+}
+
 /* On a worker thread: the export itself, into the store (which never changes while the
- * server runs). */
+ * server runs); a sample's formats are written at once on the workers that are idle. */
 static void job_work(kx_pool_job *j) {
   kx_slot *s = (kx_slot *)((char *)j - offsetof(kx_slot, job));
   kx_store *store = s->conn->set->store;
+  const kx_job_fanout fan = {.run = fanout_on_pool, .ctx = s->conn->set->pool};
   kx_error_clear(&s->err);
   /* skipped when the connection closed before a worker got to it (grace over); an export
    * that has started is not interrupted */
   if (atomic_load(&s->cancelled))
     s->rc = kx_fail(&s->err, KX_E_SHUTTING_DOWN, "the connection closed before the export ran");
   else
-    s->rc = kx_request_export(store, &s->req, s->frame.payload, &s->res, &s->err);
+    s->rc = kx_request_export(store, &s->req, s->frame.payload, &fan, &s->res, &s->err);
   kx_frame_free(&s->frame); /* free the payload here, not on the loop thread */
 }
 

@@ -30,10 +30,13 @@ static void worker_main(void *arg) {
     atomic_fetch_add(&p->busy, 1);
     uv_mutex_unlock(&p->mu);
 
+    kx_pool_fn done = job->done; /* a fanout helper may be gone once work returns */
     job->work(job);
 
     uv_mutex_lock(&p->mu);
     atomic_fetch_sub(&p->busy, 1);
+    if (done == NULL)
+      continue;
     job->next = NULL;
     if (p->done_tail != NULL)
       p->done_tail->next = job;
@@ -111,6 +114,90 @@ void kx_pool_submit(kx_pool *p, kx_pool_job *job) {
   atomic_fetch_add(&p->queue_depth, 1);
   uv_cond_signal(&p->cv);
   uv_mutex_unlock(&p->mu);
+}
+
+/* ---- one job's tasks on idle workers ----------------------------------------------- */
+
+struct fanout;
+typedef struct fanout_helper {
+  kx_pool_job job; /* first: the worker's pointer is the helper's */
+  struct fanout *f;
+} fanout_helper;
+
+typedef struct fanout {
+  void (*task)(void *arg, int i);
+  void *arg;
+  int n;
+  atomic_int next;   /* the next task index to claim */
+  uv_mutex_t mu;
+  uv_cond_t cv;
+  int helpers_out;   /* queued or running helpers, under mu */
+  fanout_helper helpers[KX_POOL_FANOUT_MAX];
+} fanout;
+
+static void fanout_claim(fanout *f) {
+  for (int i; (i = atomic_fetch_add(&f->next, 1)) < f->n;)
+    f->task(f->arg, i);
+}
+
+static void fanout_help(kx_pool_job *job) {
+  fanout *f = ((fanout_helper *)job)->f;
+  fanout_claim(f);
+  uv_mutex_lock(&f->mu); /* the caller frees f once helpers_out is 0 */
+  if (--f->helpers_out == 0)
+    uv_cond_signal(&f->cv);
+  uv_mutex_unlock(&f->mu);
+}
+
+void kx_pool_fanout(kx_pool *p, int n, void (*task)(void *arg, int i), void *arg) {
+  if (n <= 1) {
+    if (n == 1)
+      task(arg, 0);
+    return;
+  }
+  fanout f = {.task = task, .arg = arg, .n = n};
+  atomic_init(&f.next, 0);
+  int ok = uv_mutex_init(&f.mu) == 0;
+  if (ok && uv_cond_init(&f.cv) != 0) {
+    uv_mutex_destroy(&f.mu);
+    ok = 0;
+  }
+  int want = 0;
+  if (ok) {
+    uv_mutex_lock(&p->mu);
+    /* idle: workers waiting for a job once the queued ones are taken; this one is busy */
+    long idle = (long)p->n_threads - (long)atomic_load(&p->busy) -
+                (long)atomic_load(&p->queue_depth);
+    want = n - 1 < idle ? n - 1 : (int)(idle > 0 ? idle : 0);
+    if (want > KX_POOL_FANOUT_MAX)
+      want = KX_POOL_FANOUT_MAX;
+    f.helpers_out = want;
+    for (int h = 0; h < want; h++) {
+      f.helpers[h].f = &f;
+      kx_pool_job *j = &f.helpers[h].job;
+      j->work = fanout_help;
+      j->done = NULL;
+      j->next = NULL;
+      if (p->todo_tail != NULL)
+        p->todo_tail->next = j;
+      else
+        p->todo_head = j;
+      p->todo_tail = j;
+      atomic_fetch_add(&p->queue_depth, 1);
+    }
+    if (want > 0)
+      uv_cond_broadcast(&p->cv);
+    uv_mutex_unlock(&p->mu);
+  }
+  fanout_claim(&f);
+  if (!ok)
+    return;
+  uv_mutex_lock(&f.mu);
+  while (f.helpers_out > 0)
+    uv_cond_wait(&f.cv, &f.mu);
+  uv_mutex_unlock(&f.mu);
+  uv_cond_destroy(&f.cv);
+  uv_mutex_destroy(&f.mu);
 }
 
 size_t kx_pool_queue_depth(kx_pool *p) { return atomic_load(&p->queue_depth); }

@@ -14,7 +14,8 @@ typedef void (*kx_pool_fn)(kx_pool_job *job);
 
 struct kx_pool_job {
   kx_pool_fn work; /* on a worker thread */
-  kx_pool_fn done; /* on the loop thread, exactly once, after work returned */
+  kx_pool_fn done; /* on the loop thread, exactly once, after work returned; NULL for the
+                      helpers kx_pool_fanout queues, which have no completion */
   kx_pool_job *next;
 };
 
@@ -42,6 +43,12 @@ int kx_pool_default_workers(void);
 int kx_pool_init(kx_pool *p, uv_loop_t *loop, int n);
 /* Loop thread only; not after kx_pool_close. */
 void kx_pool_submit(kx_pool *p, kx_pool_job *job);
+/* On a worker, inside a job's work: runs task(arg, i) for every i in [0, n) on this thread
+ * and on the workers that are idle right now (none is taken from queued jobs, which keep
+ * their place), and returns when every call has returned. With no idle worker the tasks
+ * run here, one after another. At most KX_POOL_FANOUT_MAX helpers. */
+#define KX_POOL_FANOUT_MAX 16
+void kx_pool_fanout(kx_pool *p, int n, void (*task)(void *arg, int i), void *arg);
 size_t kx_pool_queue_depth(kx_pool *p);
 size_t kx_pool_busy(kx_pool *p);
 static inline size_t kx_pool_pending(const kx_pool *p) { return p->pending; }

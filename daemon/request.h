@@ -85,9 +85,10 @@ int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
                       kx_motion *out, kx_error *err);
 
 /* Runs an export request that kx_request_parse accepted against `payload` into the store.
- * Returns 0 with *res filled (free with kx_job_result_free) or -1 with *err set; on error
- * the store is left as it was. */
+ * fanout (NULL: none) writes each sample's formats at once (kx_job). Returns 0 with *res
+ * filled (free with kx_job_result_free) or -1 with *err set; on error the store is left as
+ * it was. */
 int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *payload,
-                      kx_job_result *res, kx_error *err);
+                      const kx_job_fanout *fanout, kx_job_result *res, kx_error *err);
 
 #endif

@@ -88,7 +88,7 @@ static int name_paths(const kx_store *store, kx_job_result *res, kx_error *err) 
 }
 
 int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *payload,
-                      kx_job_result *res, kx_error *err) {
+                      const kx_job_fanout *fanout, kx_job_result *res, kx_error *err) {
   memset(res, 0, sizeof *res);
   if (req->op != KX_OP_EXPORT) return kx_fail(err, KX_E_INTERNAL, "op: not an export request");
   const char *names[KX_MAX_FORMATS];
@@ -112,7 +112,8 @@ int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *pay
                 .options = &req->options,
                 .samples = (int)req->B,
                 .sample = build_sample,
-                .ctx = &ctx};
+                .ctx = &ctx,
+                .fanout = fanout};
   if (kx_job_run(store, &job, res, err) < 0)
     return -1;
   if (name_paths(store, res, err) < 0) {

@@ -5,6 +5,8 @@
 #include "job.h"
 
 #include <limits.h>
+#include <pthread.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -104,13 +106,77 @@ static int name_all(const kx_job *job, const kx_format_desc *const *fmts, int nf
 uint64_t kx_job_working_bytes(const kx_format_desc *const *fmts, int n_fmts, uint64_t samples,
                               uint64_t stem_len, uint64_t T) {
   uint64_t per_frame = 0;
-  for (int f = 0; f < n_fmts; f++) /* one file is written at a time */
-    if (fmts[f]->work_per_frame > per_frame) per_frame = fmts[f]->work_per_frame;
+  for (int f = 0; f < n_fmts; f++) /* a fanout writes every format of a sample at once */
+    per_frame += fmts[f]->work_per_frame;
   /* a path is the stem, a folder of the same name, a suffix and an index */
   const uint64_t per_path = 2 * stem_len + 48 + sizeof(char *);
   const uint64_t folders = stem_len / 2 + 2; /* each at least one byte and a '/' */
   return samples * (uint64_t)n_fmts * (per_path + KX_STORE_FILE_BYTES) +
-         folders * KX_STORE_DIR_BYTES + T * per_frame + KX_EXPORT_WORK_FIXED;
+         folders * KX_STORE_DIR_BYTES + T * per_frame +
+         (uint64_t)(n_fmts > 0 ? n_fmts : 1) * KX_EXPORT_WORK_FIXED;
+}
+
+/* One sample's formats written at once: each task opens, exports and finishes its file;
+ * the transaction is touched under `lock` only (a transaction belongs to one thread). */
+typedef struct fan_files {
+  kx_store_txn *t;
+  char *const *paths;
+  const kx_format_desc *const *fmts;
+  const kx_motion *m;
+  const kx_option_set *opts;
+  pthread_mutex_t lock;
+  atomic_int failed; /* a task failed: the ones not yet started skip their work */
+  int rc[KX_MAX_FORMATS]; /* 0 written, -1 failed (err), 1 skipped */
+  uint64_t bytes[KX_MAX_FORMATS];
+  kx_error err[KX_MAX_FORMATS];
+} fan_files;
+
+static void fan_file(void *arg, int f) {
+  fan_files *ff = arg;
+  kx_error *err = &ff->err[f];
+  kx_error_clear(err);
+  if (atomic_load(&ff->failed)) {
+    ff->rc[f] = 1;
+    return;
+  }
+  kx_store_file *file;
+  pthread_mutex_lock(&ff->lock);
+  int rc = kx_store_open(ff->t, ff->paths[f], &file, err);
+  pthread_mutex_unlock(&ff->lock);
+  if (rc == 0) {
+    kx_sink *sink = kx_store_sink(file);
+    rc = ff->fmts[f]->export_fn(ff->m, ff->opts, sink, err);
+    ff->bytes[f] = sink->bytes; /* before finish, which frees the file and its sink */
+    kx_error ferr;
+    pthread_mutex_lock(&ff->lock);
+    int frc = kx_store_finish(ff->t, file, rc == 0, rc == 0 ? err : &ferr);
+    pthread_mutex_unlock(&ff->lock);
+    rc = rc == 0 ? frc : -1;
+  }
+  ff->rc[f] = rc;
+  if (rc < 0) atomic_store(&ff->failed, 1);
+}
+
+/* Every format of one sample through the fanout; on failure *err is the first failed
+ * format's error in table order, the one a sequential run would have stopped at. */
+static int write_sample_fanout(const kx_job_fanout *fan, kx_store_txn *t, char *const *paths,
+                               const kx_format_desc *const *fmts, int nf, const kx_motion *m,
+                               const kx_option_set *opts, uint64_t *bytes, kx_error *err) {
+  fan_files *ff = calloc(1, sizeof *ff);
+  if (ff == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory for %d files", nf);
+  *ff = (fan_files){.t = t, .paths = paths, .fmts = fmts, .m = m, .opts = opts};
+  pthread_mutex_init(&ff->lock, NULL);
+  atomic_init(&ff->failed, 0);
+  fan->run(fan->ctx, nf, fan_file, ff);
+  int first = -1;
+  for (int f = 0; f < nf; f++) {
+    *bytes += ff->bytes[f];
+    if (ff->rc[f] < 0 && first < 0) first = f;
+  }
+  if (first >= 0) *err = ff->err[first];
+  pthread_mutex_destroy(&ff->lock);
+  free(ff);
+  return first >= 0 ? -1 : 0;
 }
 
 int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error *err) {
@@ -144,11 +210,19 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
       goto fail;
     if (s == 0)
       res->frames = (uint32_t)m.T;
-    for (int f = 0; f < nf; f++)
-      if (write_one(t, res->paths[s * nf + f], fmts[f], &m, opts, &res->bytes, err) < 0) {
+    if (job->fanout && nf > 1 && kx_store_files_in_parallel(store)) {
+      if (write_sample_fanout(job->fanout, t, res->paths + s * nf, fmts, nf, &m, opts,
+                              &res->bytes, err) < 0) {
         kx_motion_free(&m);
         goto fail;
       }
+    } else {
+      for (int f = 0; f < nf; f++)
+        if (write_one(t, res->paths[s * nf + f], fmts[f], &m, opts, &res->bytes, err) < 0) {
+          kx_motion_free(&m);
+          goto fail;
+        }
+    }
     kx_motion_free(&m);
   }
   if (kx_store_commit(t, err) < 0) { /* commit undid its own work */

@@ -14,6 +14,13 @@
 /* Builds sample s (0 <= s < samples) into *out; returns 0, or -1 with *err set. */
 typedef int (*kx_job_sample_fn)(void *ctx, int s, kx_motion *out, kx_error *err);
 
+/* Runs task(arg, i) for every i in [0, n), some of them at once on other threads when there
+ * are idle ones, and returns when every call has returned. */
+typedef struct kx_job_fanout {
+  void (*run)(void *ctx, int n, void (*task)(void *arg, int i), void *arg);
+  void *ctx;
+} kx_job_fanout;
+
 typedef struct kx_job {
   kx_skel_id skeleton;     /* the input skeleton: picks the formats */
   const char *output;      /* the stem (naming.h) */
@@ -25,6 +32,9 @@ typedef struct kx_job {
   int samples;             /* B >= 1 */
   kx_job_sample_fn sample;
   void *ctx;
+  /* NULL: one file after another. Else a sample's formats are written at once (when the
+   * store allows it), the sample built once before them; samples stay one at a time. */
+  const kx_job_fanout *fanout;
 } kx_job;
 
 typedef struct kx_job_result {
@@ -37,7 +47,8 @@ typedef struct kx_job_result {
 
 /* An upper bound of the bytes kx_job_run holds besides the samples' motions: the paths of
  * samples x n_fmts files of a stem of stem_len bytes, the store's entries for them, and the
- * largest of the formats' working buffers for T frames. */
+ * formats' working buffers for T frames, all of them at once (a fanout writes a sample's
+ * formats together). */
 uint64_t kx_job_working_bytes(const kx_format_desc *const *fmts, int n_fmts, uint64_t samples,
                               uint64_t stem_len, uint64_t T);
 

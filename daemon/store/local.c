@@ -163,6 +163,7 @@ static const kx_store_ops local_ops = {
     .txn_free = local_txn_free,
     .recover = local_recover,
     .close = local_close,
+    .files_in_parallel = 1, /* one fd (one buffer) per file */
 };
 
 int kx_store_local_open(const char *root, int fsync, kx_store **out, kx_error *err) {

@@ -178,6 +178,7 @@ static const kx_store_ops mem_ops = {
     .txn_free = mem_txn_free,
     .recover = mem_recover,
     .close = mem_close,
+    .files_in_parallel = 1, /* one fd (one buffer) per file */
 };
 
 int kx_store_memory_new(kx_store **out, kx_error *err) {

@@ -35,6 +35,9 @@ typedef struct kx_store_ops {
   /* optional: the name a reply shows for rel (NULL: rel itself) */
   int (*uri)(const kx_store *s, const char *rel, char *out, size_t cap);
   void (*close)(kx_store *s);
+  /* 1: the files of one transaction may be written (through their sinks) from several
+   * threads at once; open, finish and the rest stay one call at a time */
+  int files_in_parallel;
 } kx_store_ops;
 
 struct kx_store {
@@ -54,6 +57,8 @@ struct kx_store_file {
 /* and per folder it creates (one KX_PATH_MAX path, twice over) */
 #define KX_STORE_DIR_BYTES (UINT64_C(2) * 4096)
 
+/* Whether a transaction's files may be written from several threads at once (ops). */
+int kx_store_files_in_parallel(const kx_store *s);
 /* Starts a transaction; overwrite: existing targets are replaced at commit. */
 int kx_store_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err);
 /* Refuses rel before anything is written: exists (without overwrite), bad_path (a folder

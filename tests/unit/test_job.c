@@ -172,7 +172,7 @@ static void unbuild(built *b) { free(b->payload); }
 
 static int run(const fixture *fx, const built *b, kx_job_result *res, kx_error *err) {
   kx_error_clear(err);
-  return kx_request_export(fx->store, &b->req, b->payload, res, err);
+  return kx_request_export(fx->store, &b->req, b->payload, NULL, res, err);
 }
 
 static void assert_paths(const kx_job_result *res, const char *const *want, int n) {

@@ -1,11 +1,13 @@
 /* The worker pool: many jobs submitted from the loop thread each run once on a worker
- * and complete once on the loop thread; the counters return to zero; close drains. */
+ * and complete once on the loop thread; the counters return to zero; close drains. A job's
+ * fanout runs every task once, on idle workers too, and returns only after the last. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include <cmocka.h>
 #include <sched.h>
@@ -155,6 +157,106 @@ static void test_close_drains(void **state) {
   free(c.jobs);
 }
 
+/* ---- fanout ---------------------------------------------------------------------------- */
+
+#define FAN_TASKS 8
+#define FAN_JOBS 300
+
+typedef struct fjob {
+  kx_pool_job job;
+  kx_pool *pool;
+  int n_tasks;
+  atomic_int ran[FAN_TASKS];
+  atomic_int running;   /* tasks inside task() now */
+  atomic_int peak;      /* most tasks inside task() at once */
+  int all_done_at_return; /* every task had returned when kx_pool_fanout did */
+  int wait_for_company; /* task 0 waits (up to 10 s) for a task on another thread */
+  int done;
+} fjob;
+
+static void fan_task(void *arg, int i) {
+  fjob *f = arg;
+  int now = atomic_fetch_add(&f->running, 1) + 1;
+  for (int p = atomic_load(&f->peak); now > p && !atomic_compare_exchange_weak(&f->peak, &p, now);) {
+  }
+  if (f->wait_for_company && i == 0)
+    for (int k = 0; k < 10000 && atomic_load(&f->peak) < 2; k++) {
+      struct timespec ts = {0, 1000000};
+      nanosleep(&ts, NULL);
+    }
+  atomic_fetch_add(&f->ran[i], 1);
+  atomic_fetch_sub(&f->running, 1);
+}
+
+static void fan_work(kx_pool_job *j) {
+  fjob *f = (fjob *)j;
+  kx_pool_fanout(f->pool, f->n_tasks, fan_task, f);
+  int all = 1;
+  for (int i = 0; i < f->n_tasks; i++) all &= atomic_load(&f->ran[i]) == 1;
+  f->all_done_at_return = all && atomic_load(&f->running) == 0;
+}
+
+static int fan_done_count;
+static void fan_done(kx_pool_job *j) {
+  ((fjob *)j)->done++;
+  fan_done_count++;
+}
+
+/* Runs n jobs of n_tasks tasks each on a pool of `workers`; returns the jobs. */
+static fjob *run_fanouts(int workers, int n, int n_tasks, int wait_for_company) {
+  uv_loop_t loop;
+  kx_pool pool;
+  assert_int_equal(uv_loop_init(&loop), 0);
+  assert_int_equal(kx_pool_init(&pool, &loop, workers), 0);
+  fjob *jobs = calloc((size_t)n, sizeof *jobs);
+  assert_non_null(jobs);
+  fan_done_count = 0;
+  for (int i = 0; i < n; i++) {
+    jobs[i].job.work = fan_work;
+    jobs[i].job.done = fan_done;
+    jobs[i].pool = &pool;
+    jobs[i].n_tasks = n_tasks;
+    jobs[i].wait_for_company = wait_for_company;
+    kx_pool_submit(&pool, &jobs[i].job);
+  }
+  while (fan_done_count < n)
+    uv_run(&loop, UV_RUN_ONCE);
+  assert_int_equal(kx_pool_pending(&pool), 0);
+  assert_int_equal(kx_pool_queue_depth(&pool), 0); /* helpers leave no count behind */
+  assert_int_equal(kx_pool_busy(&pool), 0);
+  kx_pool_close(&pool, NULL);
+  uv_run(&loop, UV_RUN_DEFAULT);
+  assert_int_equal(uv_loop_close(&loop), 0);
+  for (int i = 0; i < n; i++) {
+    assert_int_equal(jobs[i].done, 1); /* helpers have no completion of their own */
+    assert_true(jobs[i].all_done_at_return);
+  }
+  return jobs;
+}
+
+/* One job on an otherwise idle pool: an idle worker takes part. */
+static void test_fanout_uses_idle_workers(void **state) {
+  (void)state;
+  fjob *jobs = run_fanouts(3, 1, FAN_TASKS, 1);
+  assert_true(atomic_load(&jobs[0].peak) >= 2);
+  free(jobs);
+}
+
+/* With no other worker the tasks run on the job's own thread, one after another. */
+static void test_fanout_alone(void **state) {
+  (void)state;
+  fjob *jobs = run_fanouts(1, 3, FAN_TASKS, 0);
+  for (int i = 0; i < 3; i++) assert_int_equal(atomic_load(&jobs[i].peak), 1);
+  free(jobs);
+}
+
+/* Many jobs fanning out on a busy pool: every task once, every job once, nothing left. */
+static void test_fanout_busy_pool(void **state) {
+  (void)state;
+  free(run_fanouts(3, FAN_JOBS, 4, 0));
+  free(run_fanouts(2, FAN_JOBS, 1, 0));
+}
+
 static void test_default_workers(void **state) {
   (void)state;
   assert_true(kx_pool_default_workers() >= 1);
@@ -180,6 +282,9 @@ int main(void) {
       cmocka_unit_test(test_many_jobs),
       cmocka_unit_test(test_close_from_done),
       cmocka_unit_test(test_close_drains),
+      cmocka_unit_test(test_fanout_uses_idle_workers),
+      cmocka_unit_test(test_fanout_alone),
+      cmocka_unit_test(test_fanout_busy_pool),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
