@@ -102,16 +102,21 @@ fail_mu:
   return rc;
 }
 
-void kx_pool_submit(kx_pool *p, kx_pool_job *job) {
+/* Under mu: job at the end of the queue. */
+static void push_todo(kx_pool *p, kx_pool_job *job) {
   job->next = NULL;
-  p->pending++;
-  uv_mutex_lock(&p->mu);
   if (p->todo_tail != NULL)
     p->todo_tail->next = job;
   else
     p->todo_head = job;
   p->todo_tail = job;
   atomic_fetch_add(&p->queue_depth, 1);
+}
+
+void kx_pool_submit(kx_pool *p, kx_pool_job *job) {
+  p->pending++;
+  uv_mutex_lock(&p->mu);
+  push_todo(p, job);
   uv_cond_signal(&p->cv);
   uv_mutex_unlock(&p->mu);
 }
@@ -173,17 +178,8 @@ void kx_pool_fanout(kx_pool *p, int n, void (*task)(void *arg, int i), void *arg
       want = KX_POOL_FANOUT_MAX;
     f.helpers_out = want;
     for (int h = 0; h < want; h++) {
-      f.helpers[h].f = &f;
-      kx_pool_job *j = &f.helpers[h].job;
-      j->work = fanout_help;
-      j->done = NULL;
-      j->next = NULL;
-      if (p->todo_tail != NULL)
-        p->todo_tail->next = j;
-      else
-        p->todo_head = j;
-      p->todo_tail = j;
-      atomic_fetch_add(&p->queue_depth, 1);
+      f.helpers[h] = (fanout_helper){.job = {.work = fanout_help, .done = NULL}, .f = &f};
+      push_todo(p, &f.helpers[h].job);
     }
     if (want > 0)
       uv_cond_broadcast(&p->cv);

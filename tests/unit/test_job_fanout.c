@@ -46,6 +46,19 @@ static void clip_init(clip *c) {
   c->arrays[1] = (kx_array_view){"root_positions", KX_DT_F4, 2, c->root_shape, c->root};
 }
 
+static int clip_setup(void **state) {
+  clip *c = calloc(1, sizeof *c);
+  assert_non_null(c);
+  clip_init(c);
+  *state = c;
+  return 0;
+}
+
+static int clip_teardown(void **state) {
+  free(*state);
+  return 0;
+}
+
 static int clip_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
   clip *c = ctx;
   kx_motion_input in = {.skeleton = KX_SKEL_SOMA30, .T = N_FRAMES, .fps = 30.0, .sample = s,
@@ -162,10 +175,7 @@ static int export(kx_store *store, const char *stem, const kx_job_fanout *fan, c
 }
 
 static void test_same_bytes(void **state) {
-  (void)state;
-  clip *c = calloc(1, sizeof *c);
-  assert_non_null(c);
-  clip_init(c);
+  clip *c = *state;
   kx_store *store;
   kx_error err;
   assert_int_equal(kx_store_memory_new(&store, &err), 0);
@@ -191,16 +201,12 @@ static void test_same_bytes(void **state) {
   kx_job_result_free(&seq);
   kx_job_result_free(&par);
   kx_store_close(store);
-  free(c);
 }
 
 /* The BVH of each sample cannot be opened: the export fails with that error, on whichever
  * thread it came, and nothing of it is committed. */
 static void test_failure_keeps_nothing(void **state) {
-  (void)state;
-  clip *c = calloc(1, sizeof *c);
-  assert_non_null(c);
-  clip_init(c);
+  clip *c = *state;
   picky_store ps = {.base.ops = &picky_ops, .refuse_suffix = ".bvh"};
   kx_error err;
   assert_int_equal(kx_store_memory_new(&ps.inner, &err), 0);
@@ -216,15 +222,11 @@ static void test_failure_keeps_nothing(void **state) {
   assert_int_equal(kx_store_memory_count(ps.inner), 6);
   kx_job_result_free(&res);
   kx_store_close(ps.inner);
-  free(c);
 }
 
 /* A store whose files must be written one at a time never sees the fanout. */
 static void test_serial_store(void **state) {
-  (void)state;
-  clip *c = calloc(1, sizeof *c);
-  assert_non_null(c);
-  clip_init(c);
+  clip *c = *state;
   picky_store ps = {.base.ops = &picky_serial_ops};
   kx_error err;
   assert_int_equal(kx_store_memory_new(&ps.inner, &err), 0);
@@ -235,7 +237,6 @@ static void test_serial_store(void **state) {
   assert_int_equal(kx_store_memory_count(ps.inner), 6);
   kx_job_result_free(&res);
   kx_store_close(ps.inner);
-  free(c);
 }
 
 int main(void) {
@@ -244,5 +245,5 @@ int main(void) {
       cmocka_unit_test(test_failure_keeps_nothing),
       cmocka_unit_test(test_serial_store),
   };
-  return cmocka_run_group_tests(tests, NULL, NULL);
+  return cmocka_run_group_tests(tests, clip_setup, clip_teardown);
 }
