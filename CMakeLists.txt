@@ -41,6 +41,8 @@ pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 # CRC-32 of NPZ members: libdeflate's is 3.9x zlib's on this machine (1 MiB: 97 vs 379 us)
 pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
+# BVH angles: SLEEF's deterministic vector atan2 (daemon/motion/atan2v.h)
+pkg_check_modules(SLEEF REQUIRED IMPORTED_TARGET sleef)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
 pkg_check_modules(LAPACKE REQUIRED IMPORTED_TARGET lapacke) # banded solve of the root smoother
 # the S3 store: libcurl (SigV4), OpenSSL's SHA-256 for payload hashes, libxml2 for S3's XML
@@ -72,8 +74,13 @@ foreach(d ${KX_ENGINE_DIRS})
   list(APPEND KX_ENGINE_INC ${CMAKE_SOURCE_DIR}/daemon/${d})
 endforeach()
 add_library(kxcore STATIC ${KX_ENGINE_SRC})
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|i.86")
+  # the one file with 256-bit code, called only where the CPU has AVX (atan2v.c)
+  set_source_files_properties(${CMAKE_SOURCE_DIR}/daemon/motion/atan2v_avx.c
+                              PROPERTIES COMPILE_OPTIONS "-mavx")
+endif()
 target_include_directories(kxcore PUBLIC ${KX_ENGINE_INC})
-target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::LIBDEFLATE PkgConfig::LAPACKE PkgConfig::CURL
+target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::LIBDEFLATE PkgConfig::SLEEF PkgConfig::LAPACKE PkgConfig::CURL
                       PkgConfig::CRYPTO PkgConfig::LIBXML2 Threads::Threads m)
 target_compile_definitions(kxcore PRIVATE KX_ENGINE_VERSION="${PROJECT_VERSION}")
 

@@ -15,7 +15,9 @@
  * S[parent]ᵀ · L[j] · S[j] from the motion's local rotations (the same product, with no
  * float32 rounding of G in between). A joint whose local rotation is bit for bit the one
  * of the frame before has the same angles, so its text is copied from the last frame: for
- * a SOMA 30-joint motion that is the 47 relaxed-hand joints of somaskel77. */
+ * a SOMA 30-joint motion that is the 47 relaxed-hand joints of somaskel77. The angles of a
+ * frame's other joints are computed together, their atan2 calls in one vector batch
+ * (kx_mat3_to_euler_zyx_deg_n). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -230,19 +232,23 @@ static inline void mul_tn(const double *a, const double *b, double *out) {
 #undef KX_ROW
 }
 
-/* One joint's three angles, each followed by a space; returns the text length, or -1 when
- * a value is not finite (only reachable by bypassing validation). */
-static int joint_text(bvh_joint_state *js, const float *L, int first, char *out) {
-  double ls[9], local[9], zyx[3];
+/* A joint's local rotation in the BVH's rest frame: S[parent]ᵀ · L[j] · S[j]. */
+static void joint_local(const bvh_joint_state *js, const float *L, double *local) {
+  double ls[9];
   mul_f32_d(L, js->s, ls);
   if (js->sp)
     mul_tn(js->sp, ls, local);
   else
-    memcpy(local, ls, sizeof local);
-  kx_mat3_to_euler_zyx_deg(local, zyx);
+    memcpy(local, ls, sizeof ls);
+}
+
+/* One joint's three angles (zyx, degrees from the matrix), each followed by a space;
+ * returns the text length, or -1 when a value is not finite (only reachable by bypassing
+ * validation). */
+static int joint_text(bvh_joint_state *js, const double *zyx, int first, char *out) {
   double cont[3];
   if (js->continuous) {
-    if (first) memcpy(js->prev, zyx, sizeof zyx);
+    if (first) memcpy(js->prev, zyx, 3 * sizeof *zyx);
     continuous_deg(zyx, js->prev, cont);
   }
   char *p = out;
@@ -256,22 +262,42 @@ static int joint_text(bvh_joint_state *js, const float *L, int first, char *out)
   return guard == 0.0 ? (int)(p - out) : -1;
 }
 
+/* One frame's work space: the local rotations of the joints that changed and their angles,
+ * computed together (kx_mat3_to_euler_zyx_deg_n batches the atan2 calls). */
+typedef struct bvh_frame_work {
+  double local[KX_MOTION_MAX_JOINTS * 9];
+  double zyx[KX_MOTION_MAX_JOINTS * 3];
+  int slot[KX_MOTION_MAX_JOINTS]; /* per position in order[]: its row above, -1 unchanged */
+} bvh_frame_work;
+
 /* One motion line. Room for the whole line is made once; the values were validated finite
  * when the motion was built, so the only check is one sum per joint (v - v is 0 unless v
  * is NaN or infinite), and a failing line is taken back out of the buffer unwritten. */
 static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order,
-                       bvh_joint_state *js, kx_error *err) {
+                       bvh_joint_state *js, bvh_frame_work *w, kx_error *err) {
   const int J = m->J;
   const size_t row = (size_t)J * 9;
   const float *L = m->local_rot_mats + (size_t)t * row;
+  /* a joint whose local rotation is bit for bit the last frame's keeps its text */
+  int n = 0;
+  for (int k = 0; k < J; k++) {
+    const int j = order[k];
+    const float *Lj = L + (size_t)j * 9;
+    if (t > 0 && js[j].text_len > 0 && memcmp(Lj, Lj - row, 9 * sizeof(float)) == 0) {
+      w->slot[k] = -1;
+      continue;
+    }
+    joint_local(&js[j], Lj, w->local + 9 * n);
+    w->slot[k] = n++;
+  }
+  kx_mat3_to_euler_zyx_deg_n(w->local, n, w->zyx);
+
   if (out_room(o, frame_text_max(J), err) < 0)
     return -1;
   const size_t start = o->len;
   out_mem(o, bvh_root_zeros, sizeof bvh_root_zeros - 1);
   for (int k = 0; k < J; k++) {
-    const int j = order[k];
-    bvh_joint_state *st = &js[j];
-    const float *Lj = L + (size_t)j * 9;
+    bvh_joint_state *st = &js[order[k]];
     if (st->sp == NULL) { /* Hips: the root position first */
       double guard = 0.0;
       for (int c = 0; c < 3; c++) {
@@ -282,16 +308,16 @@ static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order,
       }
       if (guard != 0.0) goto bad;
     }
-    if (t > 0 && st->text_len > 0 && memcmp(Lj, Lj - row, 9 * sizeof(float)) == 0) {
+    if (w->slot[k] < 0) {
       memcpy(o->buf + o->len, st->text, (size_t)st->text_len); /* same rotation, same text */
       o->len += (size_t)st->text_len;
       continue;
     }
-    int n = joint_text(st, Lj, t == 0, o->buf + o->len);
-    if (n < 0) goto bad;
-    memcpy(st->text, o->buf + o->len, (size_t)n);
-    st->text_len = n;
-    o->len += (size_t)n;
+    int len = joint_text(st, w->zyx + 3 * w->slot[k], t == 0, o->buf + o->len);
+    if (len < 0) goto bad;
+    memcpy(st->text, o->buf + o->len, (size_t)len);
+    st->text_len = len;
+    o->len += (size_t)len;
   }
   o->buf[o->len - 1] = '\n'; /* the last separator ends the line */
   return 0;
@@ -310,7 +336,7 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
                    s ? s->name : "(none)");
   if (m->J != s->num_joints || m->T < 1 || !m->local_rot_mats || !m->root_positions)
     return kx_fail(err, KX_E_INTERNAL, "bvh: motion is not a normalised %s motion", s->name);
-  if (frame_text_max(m->J) > BVH_BUF_CAP)
+  if (m->J > KX_MOTION_MAX_JOINTS || frame_text_max(m->J) > BVH_BUF_CAP)
     return kx_fail(err, KX_E_INTERNAL, "bvh: %d joints do not fit the line buffer", m->J);
   if (!(m->fps > 0.0) || !isfinite(1.0 / m->fps))
     return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
@@ -319,7 +345,8 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
   bvh_out o = {.sink = sink, .buf = malloc(BVH_BUF_CAP), .len = 0};
   int *order = malloc(sizeof(int) * (size_t)J);
   bvh_joint_state *js = calloc((size_t)J, sizeof *js);
-  if (!o.buf || !order || !js) {
+  bvh_frame_work *w = malloc(sizeof *w);
+  if (!o.buf || !order || !js || !w) {
     kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
     goto done;
   }
@@ -335,12 +362,13 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
   if (write_header(&o, m, tpose ? s->neutral_joints : s->bvh_neutral_joints, order, err) < 0)
     goto done;
   for (int t = 0; t < m->T; t++)
-    if (write_frame(&o, m, t, order, js, err) < 0)
+    if (write_frame(&o, m, t, order, js, w, err) < 0)
       goto done;
   rc = out_flush(&o, err);
 done:
   free(o.buf);
   free(order);
   free(js);
+  free(w);
   return rc;
 }

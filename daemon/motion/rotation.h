@@ -29,6 +29,10 @@ void kx_axis_angle_to_mat3(const double aa[3], double m[9]);
  * At |y| = 90 degrees (gimbal lock) x is set to 0 and z absorbs the rest, so the
  * angles always rebuild R. */
 void kx_mat3_to_euler_zyx_deg(const double m[9], double zyx[3]);
+/* The same for n matrices (m: n x 9, zyx: n x 3), with SLEEF's atan2 over all of them at
+ * once (atan2v.h): each angle within ~1 ULP of kx_mat3_to_euler_zyx_deg's, and the same
+ * bits on every CPU. */
+void kx_mat3_to_euler_zyx_deg_n(const double *m, int n, double *zyx);
 void kx_euler_zyx_deg_to_mat3(const double zyx[3], double m[9]);
 
 /* Angle in radians between two rotations (of R1ᵀ R2). */

@@ -1,0 +1,162 @@
+/* kx_atan2v and what is built on it: the vector path the CPU picks, the SSE2 path and the
+ * forced scalar path give the same bits (angles, batched Euler angles, whole BVH files), each angle within
+ * 1 ULP of glibc's atan2, and the batched Euler angles follow kx_mat3_to_euler_zyx_deg's
+ * rules (gimbal lock, the degenerate m7 = m8 = 0) to within 1e-12 degrees. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cmocka.h>
+#include <math.h>
+
+#include "atan2v.h"
+#include "formats.h"
+#include "motion.h"
+#include "rotation.h"
+#include "sink.h"
+
+#define N_PAIRS 200003 /* odd: the vector loops' tails run too */
+
+static uint64_t rng = 88172645463325252ull;
+static double uniform(void) { /* xorshift64, [0, 1) */
+  rng ^= rng << 13, rng ^= rng >> 7, rng ^= rng << 17;
+  return (double)(rng >> 11) * 0x1p-53;
+}
+
+/* Random pairs of every sign and many magnitudes, and the special values. */
+static void fill_pairs(double *y, double *x, size_t n) {
+  static const double special[] = {0.0, -0.0, 1.0, -1.0, 1e-300, -1e-300, 5e-324, 1e300,
+                                   -1e300, 0.5, 3.0, -2.0};
+  const size_t ns = sizeof special / sizeof special[0];
+  size_t i = 0;
+  for (size_t a = 0; a < ns; a++)
+    for (size_t b = 0; b < ns; b++, i++) y[i] = special[a], x[i] = special[b];
+  for (; i < n; i++) {
+    double e = ldexp(1.0, (int)(uniform() * 40) - 20);
+    y[i] = (uniform() * 2 - 1) * (i % 3 ? 1.0 : e);
+    x[i] = (uniform() * 2 - 1) * (i % 5 ? 1.0 : e);
+  }
+}
+
+static double ulps(double a, double b) {
+  if (a == b) return 0;
+  return fabs(a - b) / (nextafter(fabs(b), INFINITY) - fabs(b));
+}
+
+static void test_paths_agree(void **state) {
+  (void)state;
+  double *y = malloc(N_PAIRS * sizeof *y), *x = malloc(N_PAIRS * sizeof *x);
+  double *v = malloc(N_PAIRS * sizeof *v), *s = malloc(N_PAIRS * sizeof *s);
+  assert_true(y && x && v && s);
+  fill_pairs(y, x, N_PAIRS);
+  const char *path = kx_atan2v_path();
+  kx_atan2v(y, x, v, N_PAIRS);
+  kx_atan2v_force(KX_ATAN2V_SCALAR);
+  assert_string_equal(kx_atan2v_path(), "scalar");
+  kx_atan2v(y, x, s, N_PAIRS);
+  assert_memory_equal(v, s, N_PAIRS * sizeof *v);
+  kx_atan2v_force(KX_ATAN2V_SSE2); /* the path of x86 CPUs without AVX */
+  kx_atan2v(y, x, s, N_PAIRS);
+  kx_atan2v_force(KX_ATAN2V_AUTO);
+  assert_memory_equal(v, s, N_PAIRS * sizeof *v);
+  double worst = 0;
+  for (size_t i = 0; i < N_PAIRS; i++) {
+    double u = ulps(v[i], atan2(y[i], x[i]));
+    if (u > worst) worst = u;
+    if (u > 1.0) fail_msg("atan2(%a, %a): %a, glibc %a (%.2f ULP)", y[i], x[i], v[i],
+                          atan2(y[i], x[i]), u);
+  }
+  print_message("path %s: %d angles equal to the scalar path's, worst %.2f ULP from glibc\n",
+                path, N_PAIRS, worst);
+  free(y), free(x), free(v), free(s);
+}
+
+/* Rotations of every kind, the two gimbal-locked ones, and a matrix (not a rotation) whose
+ * m7 = m8 = 0 with cy > 0, where z needs x itself. */
+static void test_euler_batch_follows_the_rules(void **state) {
+  (void)state;
+  enum { N = 1000 };
+  double *m = malloc(N * 9 * sizeof *m), *zv = malloc(N * 3 * sizeof *zv);
+  double *zs = malloc(N * 3 * sizeof *zs);
+  assert_true(m && zv && zs);
+  for (int i = 0; i < N; i++) {
+    double zyx[3] = {uniform() * 360 - 180, uniform() * 180 - 90, uniform() * 360 - 180};
+    if (i % 10 == 1) zyx[1] = 90.0;
+    if (i % 10 == 2) zyx[1] = -90.0;
+    kx_euler_zyx_deg_to_mat3(zyx, m + 9 * i);
+  }
+  const double degenerate[9] = {0.6, 0.8, 0.0, -0.8, 0.6, 0.0, 0.0, 0.0, 0.0};
+  memcpy(m + 9 * 7, degenerate, sizeof degenerate);
+  kx_mat3_to_euler_zyx_deg_n(m, N, zv);
+  kx_atan2v_force(KX_ATAN2V_SCALAR);
+  kx_mat3_to_euler_zyx_deg_n(m, N, zs);
+  kx_atan2v_force(KX_ATAN2V_AUTO);
+  assert_memory_equal(zv, zs, N * 3 * sizeof *zv);
+  for (int i = 0; i < N; i++) {
+    double want[3];
+    kx_mat3_to_euler_zyx_deg(m + 9 * i, want);
+    for (int c = 0; c < 3; c++)
+      if (!(fabs(zv[3 * i + c] - want[c]) <= 1e-12))
+        fail_msg("matrix %d angle %d: %.17g, one at a time %.17g", i, c, zv[3 * i + c], want[c]);
+  }
+  free(m), free(zv), free(zs);
+}
+
+/* A somaskel30 clip with every joint turning, exported as BVH on either path. */
+static char *bvh_of(const kx_motion *m, size_t *len) {
+  kx_mem_sink ms;
+  kx_mem_sink_init(&ms);
+  kx_option_set o;
+  kx_options_init(&o);
+  kx_error err;
+  if (kx_export_bvh(m, &o, &ms.base, &err) != 0) fail_msg("bvh: %s", err.message);
+  *len = ms.len;
+  char *out = malloc(ms.len);
+  assert_non_null(out);
+  memcpy(out, ms.data, ms.len);
+  kx_mem_sink_release(&ms);
+  return out;
+}
+
+static void test_bvh_same_on_both_paths(void **state) {
+  (void)state;
+  enum { T = 40, J = 30 };
+  float *rot = malloc(sizeof(float) * T * J * 9);
+  assert_non_null(rot);
+  for (int t = 0; t < T; t++)
+    for (int j = 0; j < J; j++) {
+      double aa[3], r[9];
+      for (int k = 0; k < 3; k++) aa[k] = 1.4 * sin(0.21 * t + 1.3 * j + 2.1 * k);
+      kx_axis_angle_to_mat3(aa, r);
+      kx_mat3_to_f32(r, rot + ((size_t)t * J + j) * 9);
+    }
+  const uint64_t shape[4] = {T, J, 3, 3};
+  kx_array_view a = {"local_rot_mats", KX_DT_F4, 4, shape, rot};
+  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30, .T = T, .fps = 30.0, .n_arrays = 1,
+                        .arrays = &a};
+  kx_motion m;
+  kx_error err;
+  if (kx_motion_build(&in, &m, &err) != 0) fail_msg("%s", err.message);
+  size_t lv, ls;
+  char *v = bvh_of(&m, &lv);
+  kx_atan2v_force(KX_ATAN2V_SCALAR);
+  char *s = bvh_of(&m, &ls);
+  kx_atan2v_force(KX_ATAN2V_AUTO);
+  assert_int_equal(lv, ls);
+  assert_memory_equal(v, s, lv);
+  assert_true(lv > (size_t)T * J * 3 * 9); /* the motion lines are there */
+  free(v), free(s), free(rot);
+  kx_motion_free(&m);
+}
+
+int main(void) {
+  const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_paths_agree),
+      cmocka_unit_test(test_euler_batch_follows_the_rules),
+      cmocka_unit_test(test_bvh_same_on_both_paths),
+  };
+  return cmocka_run_group_tests(tests, NULL, NULL);
+}
