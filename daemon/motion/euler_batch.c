@@ -13,7 +13,7 @@
 
 static void chunk(const double *m, int n, double *zyx) {
   /* pairs in the order y, x, z per matrix */
-  double ya[3 * EULER_CHUNK], xa[3 * EULER_CHUNK], ang[3 * EULER_CHUNK];
+  double ya[3 * EULER_CHUNK + 3], xa[3 * EULER_CHUNK + 3], ang[3 * EULER_CHUNK + 3];
   unsigned char gimbal[EULER_CHUNK], late[EULER_CHUNK];
   for (int i = 0; i < n; i++) {
     const double *r = m + 9 * i;
@@ -32,7 +32,10 @@ static void chunk(const double *m, int n, double *zyx) {
     }
     ya[3 * i + 2] = -(r[1] * cx - r[2] * sx), xa[3 * i + 2] = r[4] * cx - r[5] * sx;
   }
-  kx_atan2v(ya, xa, ang, (size_t)(3 * n));
+  int pairs = 3 * n;
+  for (; pairs % 4; pairs++) /* whole vectors: no tail on the slower scalar path */
+    ya[pairs] = 0.0, xa[pairs] = 1.0;
+  kx_atan2v(ya, xa, ang, (size_t)pairs);
   for (int i = 0; i < n; i++) {
     const double *r = m + 9 * i;
     double x = gimbal[i] ? 0.0 : ang[3 * i + 1], z = ang[3 * i + 2];
