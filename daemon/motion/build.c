@@ -133,6 +133,18 @@ static void locate(char *buf, size_t cap, const src *s, int sample, const kx_ske
 
 static void *alloc_array(size_t n, size_t item);
 
+/* The error for the 3x3 r that starts at value b of the slice. */
+static int not_a_rotation(const src *s, int sample, const kx_skeleton *in, uint64_t T,
+                          size_t b, const double *r, kx_error *err) {
+  char where[256];
+  double eo, ed;
+  kx_mat3_rotation_error(r, &eo, &ed); /* the figures for the message */
+  locate(where, sizeof where, s, sample, in, T, b);
+  return kx_fail(err, KX_E_BAD_VALUES,
+                 "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)", where, eo,
+                 kx_mat3_det(r));
+}
+
 /* Reads every value of a float array once: finite (and within float32 for <f8), stored as
  * float32 in dst (NULL: check only), and for rotation arrays each 3x3 checked on the
  * doubles just read. Inlined with a constant f8, so each dtype gets its own loop with no
@@ -168,16 +180,43 @@ static inline __attribute__((always_inline)) int check_floats(const src *s, cons
       r[c] = v;
       if (dst) dst[b + c] = (float)v;
     }
-    if (rot && m3_not_rotation(r)) {
-      double eo, ed;
-      kx_mat3_rotation_error(r, &eo, &ed); /* the figures for the message */
-      locate(where, sizeof where, s, sample, in, T, b);
-      return kx_fail(err, KX_E_BAD_VALUES,
-                     "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)", where, eo,
-                     kx_mat3_det(r));
-    }
+    if (rot && m3_not_rotation(r)) return not_a_rotation(s, sample, in, T, b, r, err);
   }
   return 0;
+}
+
+/* Whether every float32 of the slice is finite, from the exponent bits alone: no branch
+ * per value, so the compiler vectorises it. */
+static int f4_all_finite(const uint8_t *base, size_t count) {
+  uint32_t bad = 0;
+  for (size_t i = 0; i < count; i++) {
+    uint32_t u;
+    memcpy(&u, base + 4 * i, sizeof u);
+    bad |= (uint32_t)((u & 0x7f800000u) == 0x7f800000u);
+  }
+  return bad == 0;
+}
+
+/* The common case of <f4 data, all finite: the float32 copy is the bytes themselves and only
+ * rotations need a look at the values. Returns 1 when it settled the slice (0 or *err set
+ * in *rc), 0 when a value is not finite and check_floats must find and name it. */
+static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton *in,
+                         uint64_t T, int *rc, kx_error *err) {
+  if (!f4_all_finite(s->base, s->count)) return 0;
+  if (dst) memcpy(dst, s->base, s->count * sizeof(float));
+  *rc = 0;
+  if (!(s->k && s->k->kind == KX_ARRAY_ROTATION)) return 1;
+  for (size_t b = 0; b < s->count; b += 9) {
+    float f[9];
+    double r[9];
+    memcpy(f, s->base + b * sizeof(float), sizeof f);
+    m3_from_f32(f, r);
+    if (m3_not_rotation(r)) {
+      *rc = not_a_rotation(s, sample, in, T, b, r, err);
+      return 1;
+    }
+  }
+  return 1;
 }
 
 /* Validates a slice; for float arrays the motion uses (need), also converts it to s->f32. */
@@ -196,6 +235,8 @@ static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int n
   }
   if (need && !(s->f32 = alloc_array(s->count, sizeof(float))))
     return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
+  int rc;
+  if (s->d->dtype == KX_DT_F4 && check_f4_fast(s, s->f32, sample, in, T, &rc, err)) return rc;
   return s->d->dtype == KX_DT_F8 ? check_floats(s, 1, s->f32, sample, in, T, err)
                                  : check_floats(s, 0, s->f32, sample, in, T, err);
 }
