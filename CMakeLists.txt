@@ -75,8 +75,9 @@ foreach(d ${KX_ENGINE_DIRS})
 endforeach()
 add_library(kxcore STATIC ${KX_ENGINE_SRC})
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|i.86")
-  # the one file with 256-bit code, called only where the CPU has AVX (atan2v.c)
+  # the files with 256-bit code, called only where the CPU has AVX (simd.h)
   set_source_files_properties(${CMAKE_SOURCE_DIR}/daemon/motion/atan2v_avx.c
+                              ${CMAKE_SOURCE_DIR}/daemon/motion/kinematics_avx.c
                               PROPERTIES COMPILE_OPTIONS "-mavx")
 endif()
 target_include_directories(kxcore PUBLIC ${KX_ENGINE_INC})

@@ -1,8 +1,10 @@
-/* kx_atan2v's dispatch, its SSE2 and scalar paths; the AVX loop is in atan2v_avx.c, the
- * one file built with -mavx (sleef.h declares the 256-bit functions only under __AVX__). */
+/* kx_atan2v's SSE2 and scalar paths; the AVX loop is in atan2v_avx.c, built with -mavx
+ * (sleef.h declares the 256-bit functions only under __AVX__). */
 #include "atan2v.h"
 
 #include <sleef.h>
+
+#include "simd.h"
 
 #if defined(__x86_64__) || defined(__i386__)
 #include <emmintrin.h>
@@ -10,34 +12,13 @@
 void kx_atan2v_avx(const double *y, const double *x, double *out, size_t n);
 #endif
 
-static kx_atan2v_mode forced;
-
-void kx_atan2v_force(kx_atan2v_mode mode) { forced = mode; }
-
-static int use_avx(void) {
-#ifdef KX_ATAN2V_X86
-  return forced == KX_ATAN2V_AUTO && __builtin_cpu_supports("avx");
-#else
-  return 0;
-#endif
-}
-
-const char *kx_atan2v_path(void) {
-  if (forced == KX_ATAN2V_SCALAR) return "scalar";
-#ifdef KX_ATAN2V_X86
-  return use_avx() ? "avx" : "sse2";
-#else
-  return "scalar";
-#endif
-}
-
 void kx_atan2v(const double *y, const double *x, double *out, size_t n) {
   size_t i = 0;
 #ifdef KX_ATAN2V_X86
-  if (use_avx()) {
+  if (kx_simd_avx()) {
     kx_atan2v_avx(y, x, out, n & ~(size_t)3);
     i = n & ~(size_t)3;
-  } else if (forced != KX_ATAN2V_SCALAR) {
+  } else if (kx_simd_forced() != KX_SIMD_SCALAR) {
     for (; i + 2 <= n; i += 2)
       _mm_storeu_pd(out + i, Sleef_cinz_atan2d2_u10sse2(_mm_loadu_pd(y + i), _mm_loadu_pd(x + i)));
   }

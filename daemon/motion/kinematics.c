@@ -6,12 +6,23 @@
 
 #include "m3.h"
 #include "motion.h"
+#include "simd.h"
+
+#if defined(__x86_64__) || defined(__i386__)
+void kx_global_from_local_avx(const kx_skeleton *s, int T, const float *local, float *global);
+#endif
 
 void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local,
                                  float *global) {
   const int J = s->num_joints;
   double g[KX_MOTION_MAX_JOINTS][9];
   if (J > KX_MOTION_MAX_JOINTS) abort(); /* tables are generated; cannot happen */
+#if defined(__x86_64__) || defined(__i386__)
+  if (kx_simd_avx()) { /* the same bits (kinematics_avx.c) */
+    kx_global_from_local_avx(s, T, local, global);
+    return;
+  }
+#endif
   for (int t = 0; t < T; t++) {
     const float *l = local + (size_t)t * J * 9;
     float *o = global + (size_t)t * J * 9;

@@ -13,6 +13,7 @@
 #include <math.h>
 
 #include "atan2v.h"
+#include "simd.h"
 #include "formats.h"
 #include "motion.h"
 #include "rotation.h"
@@ -52,15 +53,15 @@ static void test_paths_agree(void **state) {
   double *v = malloc(N_PAIRS * sizeof *v), *s = malloc(N_PAIRS * sizeof *s);
   assert_true(y && x && v && s);
   fill_pairs(y, x, N_PAIRS);
-  const char *path = kx_atan2v_path();
+  const char *path = kx_simd_path();
   kx_atan2v(y, x, v, N_PAIRS);
-  kx_atan2v_force(KX_ATAN2V_SCALAR);
-  assert_string_equal(kx_atan2v_path(), "scalar");
+  kx_simd_force(KX_SIMD_SCALAR);
+  assert_string_equal(kx_simd_path(), "scalar");
   kx_atan2v(y, x, s, N_PAIRS);
   assert_memory_equal(v, s, N_PAIRS * sizeof *v);
-  kx_atan2v_force(KX_ATAN2V_SSE2); /* the path of x86 CPUs without AVX */
+  kx_simd_force(KX_SIMD_SSE2); /* the path of x86 CPUs without AVX */
   kx_atan2v(y, x, s, N_PAIRS);
-  kx_atan2v_force(KX_ATAN2V_AUTO);
+  kx_simd_force(KX_SIMD_AUTO);
   assert_memory_equal(v, s, N_PAIRS * sizeof *v);
   double worst = 0;
   for (size_t i = 0; i < N_PAIRS; i++) {
@@ -91,9 +92,9 @@ static void test_euler_batch_follows_the_rules(void **state) {
   const double degenerate[9] = {0.6, 0.8, 0.0, -0.8, 0.6, 0.0, 0.0, 0.0, 0.0};
   memcpy(m + 9 * 7, degenerate, sizeof degenerate);
   kx_mat3_to_euler_zyx_deg_n(m, N, zv);
-  kx_atan2v_force(KX_ATAN2V_SCALAR);
+  kx_simd_force(KX_SIMD_SCALAR);
   kx_mat3_to_euler_zyx_deg_n(m, N, zs);
-  kx_atan2v_force(KX_ATAN2V_AUTO);
+  kx_simd_force(KX_SIMD_AUTO);
   assert_memory_equal(zv, zs, N * 3 * sizeof *zv);
   for (int i = 0; i < N; i++) {
     double want[3];
@@ -142,9 +143,9 @@ static void test_bvh_same_on_both_paths(void **state) {
   if (kx_motion_build(&in, &m, &err) != 0) fail_msg("%s", err.message);
   size_t lv, ls;
   char *v = bvh_of(&m, &lv);
-  kx_atan2v_force(KX_ATAN2V_SCALAR);
+  kx_simd_force(KX_SIMD_SCALAR);
   char *s = bvh_of(&m, &ls);
-  kx_atan2v_force(KX_ATAN2V_AUTO);
+  kx_simd_force(KX_SIMD_AUTO);
   assert_int_equal(lv, ls);
   assert_memory_equal(v, s, lv);
   assert_true(lv > (size_t)T * J * 3 * 9); /* the motion lines are there */

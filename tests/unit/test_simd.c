@@ -1,0 +1,106 @@
+/* The engine's AVX loops against their scalar code (simd.h): global rotations from local
+ * ones, and the whole normalised motion (30 -> 77, FK) and its NPZ, the same bits with AVX
+ * and with the scalar path forced, on every joint of every skeleton. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cmocka.h>
+#include <math.h>
+
+#include "formats.h"
+#include "motion.h"
+#include "rotation.h"
+#include "simd.h"
+#include "sink.h"
+
+#define T_FRAMES 37
+
+/* T frames of random local rotations (every joint turning) on skeleton s. */
+static float *random_locals(const kx_skeleton *s, int T, unsigned seed) {
+  float *l = malloc(sizeof(float) * 9 * (size_t)T * (size_t)s->num_joints);
+  assert_non_null(l);
+  srand(seed);
+  for (int i = 0; i < T * s->num_joints; i++) {
+    double aa[3], m[9];
+    for (int k = 0; k < 3; k++) aa[k] = 3.0 * ((double)rand() / RAND_MAX - 0.5);
+    kx_axis_angle_to_mat3(aa, m);
+    kx_mat3_to_f32(m, l + 9 * (size_t)i);
+  }
+  return l;
+}
+
+static void test_global_from_local_paths(void **state) {
+  (void)state;
+  print_message("vector path here: %s\n", kx_simd_path());
+  for (int id = 0; id < KX_SKEL_COUNT; id++) {
+    const kx_skeleton *s = kx_skeleton_get((kx_skel_id)id);
+    if (s == NULL) continue;
+    size_t n = (size_t)T_FRAMES * s->num_joints * 9;
+    float *l = random_locals(s, T_FRAMES, 7u + (unsigned)id);
+    float *a = malloc(n * sizeof *a), *b = malloc(n * sizeof *b);
+    assert_true(a && b);
+    kx_motion_global_from_local(s, T_FRAMES, l, a);
+    kx_simd_force(KX_SIMD_SCALAR);
+    kx_motion_global_from_local(s, T_FRAMES, l, b);
+    kx_simd_force(KX_SIMD_AUTO);
+    if (memcmp(a, b, n * sizeof *a) != 0) fail_msg("%s: the paths differ", s->name);
+    /* and the result is G: the root's is its local, a child's is G[parent]·L */
+    double want[9], gp[9], lj[9];
+    int j = s->num_joints - 1, p = s->parents[j];
+    kx_mat3_from_f32(b + (size_t)p * 9, gp);
+    kx_mat3_from_f32(l + (size_t)j * 9, lj);
+    kx_mat3_mul(gp, lj, want);
+    for (int k = 0; k < 9; k++) assert_true(fabs(b[(size_t)j * 9 + k] - want[k]) < 1e-6);
+    free(l), free(a), free(b);
+  }
+}
+
+/* somaskel30 in, its NPZ (77 joints: locals, globals, FK positions) out, on both paths. */
+static void npz_of(const kx_motion *m, kx_mem_sink *ms) {
+  kx_mem_sink_init(ms);
+  kx_option_set o;
+  kx_options_init(&o);
+  kx_error err;
+  if (kx_export_npz(m, &o, &ms->base, &err) != 0) fail_msg("npz: %s", err.message);
+}
+
+static void test_motion_and_npz_paths(void **state) {
+  (void)state;
+  const kx_skeleton *s30 = kx_skeleton_get(KX_SKEL_SOMA30);
+  float *l = random_locals(s30, T_FRAMES, 11u);
+  const uint64_t shape[4] = {T_FRAMES, 30, 3, 3};
+  kx_array_view a = {"local_rot_mats", KX_DT_F4, 4, shape, l};
+  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30, .T = T_FRAMES, .fps = 30.0,
+                        .n_arrays = 1, .arrays = &a};
+  kx_motion mv, ms;
+  kx_error err;
+  assert_int_equal(kx_motion_build(&in, &mv, &err), 0);
+  kx_simd_force(KX_SIMD_SCALAR);
+  assert_int_equal(kx_motion_build(&in, &ms, &err), 0);
+  kx_simd_force(KX_SIMD_AUTO);
+  size_t nrot = (size_t)T_FRAMES * 77 * 9;
+  assert_memory_equal(mv.global_rot_mats, ms.global_rot_mats, nrot * sizeof(float));
+  assert_memory_equal(mv.posed_joints, ms.posed_joints, nrot / 3 * sizeof(float));
+  kx_mem_sink zv, zs;
+  npz_of(&mv, &zv);
+  npz_of(&ms, &zs);
+  assert_int_equal(zv.len, zs.len);
+  assert_memory_equal(zv.data, zs.data, zv.len);
+  kx_mem_sink_release(&zv);
+  kx_mem_sink_release(&zs);
+  kx_motion_free(&mv);
+  kx_motion_free(&ms);
+  free(l);
+}
+
+int main(void) {
+  const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_global_from_local_paths),
+      cmocka_unit_test(test_motion_and_npz_paths),
+  };
+  return cmocka_run_group_tests(tests, NULL, NULL);
+}
