@@ -125,7 +125,8 @@ typedef struct fan_files {
   const kx_motion *m;
   const kx_option_set *opts;
   pthread_mutex_t lock;
-  atomic_int failed; /* a task failed: the ones not yet started skip their work */
+  atomic_int first_failed; /* the format whose file failed first, -1 none; the tasks not
+                              yet started then skip their work */
   int rc[KX_MAX_FORMATS]; /* 0 written, -1 failed (err), 1 skipped */
   uint64_t bytes[KX_MAX_FORMATS];
   kx_error err[KX_MAX_FORMATS];
@@ -135,7 +136,7 @@ static void fan_file(void *arg, int f) {
   fan_files *ff = arg;
   kx_error *err = &ff->err[f];
   kx_error_clear(err);
-  if (atomic_load(&ff->failed)) {
+  if (atomic_load(&ff->first_failed) >= 0) {
     ff->rc[f] = 1;
     return;
   }
@@ -154,11 +155,13 @@ static void fan_file(void *arg, int f) {
     rc = rc == 0 ? frc : -1;
   }
   ff->rc[f] = rc;
-  if (rc < 0) atomic_store(&ff->failed, 1);
+  int none = -1;
+  if (rc < 0) atomic_compare_exchange_strong(&ff->first_failed, &none, f);
 }
 
-/* Every format of one sample through the fanout; on failure *err is the first failed
- * format's error in table order, the one a sequential run would have stopped at. */
+/* Every format of one sample through the fanout; on failure *err is the error of the file
+ * that failed first (when the disk fills up under two files at once, the one that ran into
+ * it first). */
 static int write_sample_fanout(const kx_job_fanout *fan, kx_store_txn *t, char *const *paths,
                                const kx_format_desc *const *fmts, int nf, const kx_motion *m,
                                const kx_option_set *opts, uint64_t *bytes, kx_error *err) {
@@ -166,13 +169,10 @@ static int write_sample_fanout(const kx_job_fanout *fan, kx_store_txn *t, char *
   if (ff == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory for %d files", nf);
   *ff = (fan_files){.t = t, .paths = paths, .fmts = fmts, .m = m, .opts = opts};
   pthread_mutex_init(&ff->lock, NULL);
-  atomic_init(&ff->failed, 0);
+  atomic_init(&ff->first_failed, -1);
   fan->run(fan->ctx, nf, fan_file, ff);
-  int first = -1;
-  for (int f = 0; f < nf; f++) {
-    *bytes += ff->bytes[f];
-    if (ff->rc[f] < 0 && first < 0) first = f;
-  }
+  for (int f = 0; f < nf; f++) *bytes += ff->bytes[f];
+  int first = atomic_load(&ff->first_failed);
   if (first >= 0) *err = ff->err[first];
   pthread_mutex_destroy(&ff->lock);
   free(ff);

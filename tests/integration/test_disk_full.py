@@ -42,14 +42,18 @@ LONG_STEM = "full/" + "\u20ac" * 80 + "/" + "\u20ac" * 80  # 486 bytes of UTF-8
 
 
 def requests(tag):
-    """(what, arrays, fields, the file the error must name) of the requests that cannot fit,
-    in the order they are sent; the overwrite one needs overwrite_target() first."""
+    """(what, arrays, fields, the file the error must name or a tuple of files it may name)
+    of the requests that cannot fit, in the order they are sent; the overwrite one needs
+    overwrite_target() first."""
     s = "full/" + tag
     return [
         ("one NPZ of ~190 KiB", SOMA, dict(output=s + "/big", formats=["npz"]),
          s + "/big.npz"),
-        ("NPZ fits (deflated, a few KiB), the BVH after it (~75 KiB) does not", IDENT,
-         dict(output=s + "/two", formats=["npz", "bvh"], compress=True), s + "/two.bvh"),
+        # the two files are written at once when a worker is idle: the disk may run out
+        # under either, and the message names the one that hit it first
+        ("NPZ fits (deflated, a few KiB), the BVH beside it (~75 KiB) does not", IDENT,
+         dict(output=s + "/two", formats=["npz", "bvh"], compress=True),
+         (s + "/two.bvh", s + "/two.npz")),
         ("2 samples into a new folder", {k: np.stack([v, v]) for k, v in SOMA.items()},
          dict(output=s + "/batch/b", formats=["npz"]), s + "/batch/b/b_00.npz"),
         ("overwrite of a small file by a large one", SOMA,
@@ -84,7 +88,9 @@ def expect_failures(d, tag, reason, old):
         log("%s -> %s" % (what, r.get("error", r)))
         check_equal(code, "io_error", what + ": code")
         named = target if target is not None else "full/\u20ac\u20ac"
-        check(named in msg, "%s: message %r does not name %s", what, msg, named)
+        names = named if isinstance(named, tuple) else (named,)
+        check(any(n in msg for n in names), "%s: message %r does not name %s", what, msg,
+              " or ".join(names))
         check(reason in msg, "%s: message %r does not give the reason %r", what, msg, reason)
         check(d.root not in msg and d.tmp not in msg, "%s: message %r shows the absolute root",
               what, msg)
