@@ -136,9 +136,7 @@ typedef struct cli_opts {
 static void print_error(const kx_error *e) { kx_cli_local_error(e); }
 
 /* A reply with ok=false, with the code as the daemon sent it (it may be newer than us). */
-static void print_reply_error(const kx_reply *r) {
-  kx_cli_daemon_error(r->code_name, r->message);
-}
+static void print_reply_error(const kx_reply *r) { kx_cli_daemon_error(r->code_name, r->message); }
 
 static int usage_error(const char *cmd, const char *msg) {
   fprintf(stderr, "kimodo-export %s: %s\nTry `kimodo-export %s --help`.\n", cmd, msg, cmd);
@@ -150,8 +148,7 @@ static void print_usage(const char *cmd) {
     fputs(usage_push, stdout);
     kx_format_flags_usage(stdout);
     fputs("\n", stdout);
-  }
-  else if (strcmp(cmd, "ping") == 0)
+  } else if (strcmp(cmd, "ping") == 0)
     fputs(usage_ping, stdout);
   else
     fputs(usage_stats, stdout);
@@ -221,7 +218,7 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   struct option longopts[sizeof fixed / sizeof *fixed + 2 * KX_MAX_OPTIONS];
   memcpy(longopts, fixed, sizeof fixed);
   int n_long = n_fixed + kx_format_flags_longopts(longopts + n_fixed, 2 * KX_MAX_OPTIONS,
-                                                 OPT_FORMAT_FLAG, fixed);
+                                                  OPT_FORMAT_FLAG, fixed);
   longopts[n_long] = fixed[n_fixed];
   int push = strcmp(cmd, "push") == 0;
   char msg[512];
@@ -246,32 +243,60 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     case 'h':
       print_usage(cmd);
       return 1;
-    case OPT_SOCKET: o->socket_path = optarg; break;
-    case OPT_TCP: o->tcp = optarg; break;
-    case OPT_TOKEN_FILE: o->token_file = optarg; break;
+    case OPT_SOCKET:
+      o->socket_path = optarg;
+      break;
+    case OPT_TCP:
+      o->tcp = optarg;
+      break;
+    case OPT_TOKEN_FILE:
+      o->token_file = optarg;
+      break;
     case OPT_TIMEOUT:
       if (parse_positive(optarg, &o->timeout_s, 1) < 0 || o->timeout_s > 86400)
         return usage_error(cmd, "--timeout: expected seconds between 0 and 86400"), -1;
       break;
-    case OPT_SKELETON: o->skeleton = optarg; break;
-    case OPT_MODEL: o->model = optarg; break;
+    case OPT_SKELETON:
+      o->skeleton = optarg;
+      break;
+    case OPT_MODEL:
+      o->model = optarg;
+      break;
     case OPT_FPS:
       if (parse_positive(optarg, &o->fps, 0) < 0)
         return usage_error(cmd, "--fps: expected a positive number"), -1;
       break;
-    case 'o': o->output = optarg; break;
-    case OPT_FORMATS: o->formats = optarg; break;
-    case OPT_OVERWRITE: o->overwrite = 1; break;
-    case OPT_COMPRESS: o->compress = 1; break;
-    case OPT_ID: o->id = optarg; break;
-    case OPT_PROMETHEUS: o->prometheus = 1; break;
+    case 'o':
+      o->output = optarg;
+      break;
+    case OPT_FORMATS:
+      o->formats = optarg;
+      break;
+    case OPT_OVERWRITE:
+      o->overwrite = 1;
+      break;
+    case OPT_COMPRESS:
+      o->compress = 1;
+      break;
+    case OPT_ID:
+      o->id = optarg;
+      break;
+    case OPT_PROMETHEUS:
+      o->prometheus = 1;
+      break;
     case OPT_MAX_INPUT:
       if (kx_cli_parse_bytes(optarg, &o->max_input) < 0)
         return usage_error(cmd, "--max-input: expected bytes above 0 (suffix K, M or G)"), -1;
       break;
-    case OPT_EACH: o->each = 1; break;
-    case OPT_COMPLETE: o->complete = 1; break;
-    case OPT_KEEP_GOING: o->keep_going = 1; break;
+    case OPT_EACH:
+      o->each = 1;
+      break;
+    case OPT_COMPLETE:
+      o->complete = 1;
+      break;
+    case OPT_KEEP_GOING:
+      o->keep_going = 1;
+      break;
     case OPT_RESAMPLE_FPS:
       if (parse_positive(optarg, &o->resample_fps, 0) < 0)
         return usage_error(cmd, "--resample-fps: expected a positive number"), -1;
@@ -355,7 +380,8 @@ static int pushable(const char *descr) {
 static void shape_str(const kx_npz_array *a, char *buf, size_t cap) {
   size_t n = (size_t)snprintf(buf, cap, "[");
   for (int d = 0; d < a->ndim && n < cap; d++)
-    n += (size_t)snprintf(buf + n, cap - n, "%s%llu", d ? "," : "", (unsigned long long)a->shape[d]);
+    n +=
+        (size_t)snprintf(buf + n, cap - n, "%s%llu", d ? "," : "", (unsigned long long)a->shape[d]);
   if (n < cap)
     snprintf(buf + n, cap - n, "]");
 }
@@ -378,8 +404,7 @@ typedef struct push_set {
 } push_set;
 
 static void push_set_free(push_set *s) {
-  for (int i = 0; i < s->n; i++)
-    free(s->owned[i]);
+  for (int i = 0; i < s->n; i++) free(s->owned[i]);
   s->n = 0;
 }
 
@@ -387,29 +412,33 @@ static void push_set_free(push_set *s) {
 static int check_same(const kx_npz *z0, const char *path0, const kx_npz *zf, const char *pathf,
                       kx_error *err) {
   int n0 = 0, nf = 0;
-  for (int i = 0; i < z0->n; i++)
-    n0 += pushable(z0->arrays[i].descr);
-  for (int i = 0; i < zf->n; i++)
-    nf += pushable(zf->arrays[i].descr);
+  for (int i = 0; i < z0->n; i++) n0 += pushable(z0->arrays[i].descr);
+  for (int i = 0; i < zf->n; i++) nf += pushable(zf->arrays[i].descr);
   for (int i = 0; i < z0->n; i++) {
     const kx_npz_array *a = &z0->arrays[i];
     if (!pushable(a->descr))
       continue;
     const kx_npz_array *b = kx_npz_get(zf, a->name);
     if (b == NULL || !pushable(b->descr))
-      return kx_fail(err, KX_E_BAD_REQUEST, "%s: no array %s, which %s has; files of a batch "
-                     "must hold the same arrays", pathf, a->name, path0);
+      return kx_fail(err, KX_E_BAD_REQUEST,
+                     "%s: no array %s, which %s has; files of a batch "
+                     "must hold the same arrays",
+                     pathf, a->name, path0);
     if (!same_layout(a, b)) {
       char sa[128], sb[128];
       shape_str(a, sa, sizeof sa);
       shape_str(b, sb, sizeof sb);
-      return kx_fail(err, KX_E_BAD_SHAPE, "%s: %s is %s %s but %s %s in %s; files of a "
-                     "batch must match", pathf, a->name, b->descr, sb, a->descr, sa, path0);
+      return kx_fail(err, KX_E_BAD_SHAPE,
+                     "%s: %s is %s %s but %s %s in %s; files of a "
+                     "batch must match",
+                     pathf, a->name, b->descr, sb, a->descr, sa, path0);
     }
   }
   if (nf != n0)
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s: holds %d arrays to push, %s holds %d; files of "
-                   "a batch must hold the same arrays", pathf, nf, path0, n0);
+    return kx_fail(err, KX_E_BAD_REQUEST,
+                   "%s: holds %d arrays to push, %s holds %d; files of "
+                   "a batch must hold the same arrays",
+                   pathf, nf, path0, n0);
   return 0;
 }
 
@@ -424,12 +453,13 @@ static int build_push_set(kx_npz *z, char **paths, int n_files, push_set *s, kx_
     }
     if (s->n == KX_MOTION_MAX_ARRAYS) {
       push_set_free(s);
-      return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d arrays", paths[0], KX_MOTION_MAX_ARRAYS);
+      return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d arrays", paths[0],
+                     KX_MOTION_MAX_ARRAYS);
     }
     if (n_files > 1 && a->ndim + 1 > KX_MAX_DIMS) {
       push_set_free(s);
-      return kx_fail(err, KX_E_BAD_SHAPE, "%s: %s has %d dimensions, too many to batch",
-                     paths[0], a->name, a->ndim);
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: %s has %d dimensions, too many to batch", paths[0],
+                     a->name, a->ndim);
     }
     kx_client_array *ca = &s->arrays[s->n];
     ca->name = a->name;
@@ -496,9 +526,9 @@ static int cmd_push(int argc, char **argv) {
   int n_formats = -1;
   if (o.formats != NULL) {
     fmt_buf = strdup(o.formats);
-    if (fmt_buf == NULL || (n_formats = split_formats(fmt_buf, formats,
-                                                      (int)(sizeof formats / sizeof *formats),
-                                                      &err)) < 0) {
+    if (fmt_buf == NULL ||
+        (n_formats =
+             split_formats(fmt_buf, formats, (int)(sizeof formats / sizeof *formats), &err)) < 0) {
       free(fmt_buf);
       print_error(&err);
       return EXIT_LOCAL;
@@ -570,8 +600,7 @@ static int cmd_push(int argc, char **argv) {
   if (kx_client_export(c, set.arrays, set.n, &eo, &r, &err) < 0)
     goto out;
   if (r.ok) {
-    for (int i = 0; i < r.n_paths; i++)
-      printf("%s\n", r.paths[i]);
+    for (int i = 0; i < r.n_paths; i++) printf("%s\n", r.paths[i]);
     rc = fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
   } else {
     print_reply_error(&r);
@@ -584,8 +613,7 @@ out:
     print_error(&err);
   kx_client_close(c);
   push_set_free(&set);
-  for (int f = 0; z != NULL && f < n_files; f++)
-    kx_npz_free(&z[f]);
+  for (int f = 0; z != NULL && f < n_files; f++) kx_npz_free(&z[f]);
   free(z);
   free(fmt_buf);
   cJSON_Delete(extra);

@@ -74,8 +74,8 @@ static int connect_failed(const char *where, int e, const kx_error *err) {
   return -1;
 }
 
-int kx_cli_connect(const char *socket_path, const char *tcp, const char *token_file,
-                   int timeout_ms, kx_client **c) {
+int kx_cli_connect(const char *socket_path, const char *tcp, const char *token_file, int timeout_ms,
+                   kx_client **c) {
   *c = NULL;
   kx_error err;
   kx_error_clear(&err);
@@ -136,11 +136,11 @@ static void verbatim(FILE *out, const char *text) {
 
 void kx_cli_man(FILE *out, const char *usage_main, const char *const *commands,
                 const char *const *usages, int n, const char *usage_conn) {
-  fprintf(out, ".TH KIMODO-EXPORT 1 \"\" \"kimodo-export %s\" \"User Commands\"\n",
-          KXP_VERSION);
+  fprintf(out, ".TH KIMODO-EXPORT 1 \"\" \"kimodo-export %s\" \"User Commands\"\n", KXP_VERSION);
   fputs(".SH NAME\nkimodo-export \\- push Kimodo motions to kimodo-exportd, ping it, read "
         "its stats\n.SH SYNOPSIS\n.B kimodo-export\n.I COMMAND\n[\\fIOPTIONS\\fR]\n"
-        ".SH DESCRIPTION\n", out);
+        ".SH DESCRIPTION\n",
+        out);
   verbatim(out, usage_main);
   for (int i = 0; i < n; i++) {
     fprintf(out, ".SH COMMAND: %s\n", commands[i]);
@@ -150,12 +150,13 @@ void kx_cli_man(FILE *out, const char *usage_main, const char *const *commands,
   verbatim(out, usage_conn);
   fputs(".SH ENVIRONMENT\n.TP\n.B " KX_CLI_ENV_SOCKET "\nthe daemon's Unix socket when "
         "neither \\-\\-socket nor \\-\\-tcp is given\n"
-        ".SH FILES\n.TP\n.B " KX_CLI_LOCAL_SOCKET "\nused when it exists and "
-        KX_CLI_ENV_SOCKET " is not set\n.TP\n.B " KX_CLI_UNIT_SOCKET "\nthe systemd unit's "
+        ".SH FILES\n.TP\n.B " KX_CLI_LOCAL_SOCKET "\nused when it exists and " KX_CLI_ENV_SOCKET
+        " is not set\n.TP\n.B " KX_CLI_UNIT_SOCKET "\nthe systemd unit's "
         "socket, used otherwise\n"
         ".SH EXIT STATUS\n.TP\n.B 0\nsuccess\n.TP\n.B 1\na local failure: usage, an "
         "unreadable file or token file, cannot connect, the connection lost, a timeout "
         "(printed as \\fBkimodo-export: MESSAGE\\fR)\n.TP\n.B 2\nthe daemon answered with an "
         "error (printed as \\fBerror: CODE: MESSAGE\\fR)\n"
-        ".SH SEE ALSO\n.BR kimodo-exportd (8)\n", out);
+        ".SH SEE ALSO\n.BR kimodo-exportd (8)\n",
+        out);
 }

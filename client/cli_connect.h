@@ -19,8 +19,8 @@ const char *kx_cli_default_socket(void);
 
 /* Reads the token file (if any), then connects to socket_path or tcp. On failure prints
  * "kimodo-export: cannot connect to WHERE: REASON" (with what to check) and returns -1. */
-int kx_cli_connect(const char *socket_path, const char *tcp, const char *token_file,
-                   int timeout_ms, kx_client **c);
+int kx_cli_connect(const char *socket_path, const char *tcp, const char *token_file, int timeout_ms,
+                   kx_client **c);
 
 /* "1024", "64K", "16M", "1G": bytes above 0; -1 when not that. */
 int kx_cli_parse_bytes(const char *s, uint64_t *out);

@@ -47,7 +47,7 @@ typedef struct conv {
   kx_import_format from;
   kx_import_options iopts;
   kx_store_root_opts root; /* --s3-*: for an -o s3://BUCKET/PREFIX */
-  uint64_t input_left; /* --max-input: what the files may still hold, under mu */
+  uint64_t input_left;     /* --max-input: what the files may still hold, under mu */
   kx_option_set opts;
   kx_store *store;
   kx_inputs in;
@@ -59,7 +59,8 @@ typedef struct conv {
 
 static int take_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
   kx_imported *im = ctx;
-  if (s < 0 || s >= im->n) return kx_fail(err, KX_E_INTERNAL, "no sample %d", s);
+  if (s < 0 || s >= im->n)
+    return kx_fail(err, KX_E_INTERNAL, "no sample %d", s);
   *out = im->motions[s]; /* the job frees it */
   memset(&im->motions[s], 0, sizeof im->motions[s]);
   return 0;
@@ -83,20 +84,28 @@ static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *
 
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
-  if (import_within(c, f, &im, err) != 0) return -1;
+  if (import_within(c, f, &im, err) != 0)
+    return -1;
   int rc = 0;
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
     double target = c->fps > 0 ? c->fps : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS : 0;
-    if (target > 0) rc = kx_motion_resample(m, target, err);
-    else if (c->complete) rc = kx_motion_complete(m, 0, err);
+    if (target > 0)
+      rc = kx_motion_resample(m, target, err);
+    else if (c->complete)
+      rc = kx_motion_complete(m, 0, err);
   }
   if (rc == 0) {
-    kx_job job = {im.skeleton, c->output ? c->output : f->stem, c->overwrite, c->n_formats > 0,
-                  c->n_formats, c->formats, &c->opts, im.n, take_sample, &im, NULL};
+    kx_job job = {im.skeleton,  c->output ? c->output : f->stem,
+                  c->overwrite, c->n_formats > 0,
+                  c->n_formats, c->formats,
+                  &c->opts,     im.n,
+                  take_sample,  &im,
+                  NULL};
     kx_job_result res;
     rc = kx_job_run(c->store, &job, &res, err);
-    if (rc == 0) kx_job_result_free(&res);
+    if (rc == 0)
+      kx_job_result_free(&res);
   }
   if (rc != 0 && strncmp(err->message, f->path, strlen(f->path)) != 0) {
     char msg[sizeof err->message];
@@ -121,7 +130,8 @@ static void *worker(void *arg) {
     int rc = convert_one(c, &c->in.v[i], &err);
     pthread_mutex_lock(&c->mu);
     kx_progress_file(&c->progress, i, rc != 0 ? err.message : NULL);
-    if (rc != 0 && !c->keep_going) c->stop = 1;
+    if (rc != 0 && !c->keep_going)
+      c->stop = 1;
     pthread_mutex_unlock(&c->mu);
   }
 }
@@ -144,17 +154,22 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       kx_format_flags_usage(stdout);
       exit(0);
     } else if (strcmp(a, "-o") == 0 || strcmp(a, "--outdir") == 0) {
-      if (!(c->outdir = VALUE())) return usage("-o: expected a folder");
+      if (!(c->outdir = VALUE()))
+        return usage("-o: expected a folder");
     } else if (strcmp(a, "--output") == 0) {
-      if (!(c->output = VALUE())) return usage("--output: expected a stem");
+      if (!(c->output = VALUE()))
+        return usage("--output: expected a stem");
     } else if (strcmp(a, "--to") == 0) {
-      if (!VALUE()) return usage("--to: expected formats");
+      if (!VALUE())
+        return usage("--to: expected formats");
       snprintf(formats_buf, sizeof formats_buf, "%s", v);
       c->n_formats = 0;
       for (char *t = strtok(formats_buf, ","); t; t = strtok(NULL, ",")) {
-        if (c->n_formats == KX_MAX_FORMATS) return usage("--to: too many formats");
+        if (c->n_formats == KX_MAX_FORMATS)
+          return usage("--to: too many formats");
         for (int k = 0; k < c->n_formats; k++)
-          if (strcmp(c->formats[k], t) == 0) return usage("--to: a format named twice");
+          if (strcmp(c->formats[k], t) == 0)
+            return usage("--to: a format named twice");
         c->formats[c->n_formats++] = t;
       }
     } else if (strcmp(a, "--from") == 0) {
@@ -163,17 +178,23 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
     } else if (strcmp(a, "--fps") == 0 || strcmp(a, "--source-fps") == 0) {
       char *e;
       double d = VALUE() ? strtod(v, &e) : 0;
-      if (!v || *e || !(d > 0) || !isfinite(d) || d > 1e6) return usage("--fps: expected a positive rate");
-      if (a[2] == 'f') c->fps = d;
-      else c->iopts.source_fps = d;
+      if (!v || *e || !(d > 0) || !isfinite(d) || d > 1e6)
+        return usage("--fps: expected a positive rate");
+      if (a[2] == 'f')
+        c->fps = d;
+      else
+        c->iopts.source_fps = d;
     } else if (strcmp(a, "--s3-endpoint") == 0) {
-      if (!VALUE()) return usage("--s3-endpoint: expected a URL");
+      if (!VALUE())
+        return usage("--s3-endpoint: expected a URL");
       c->root.s3_endpoint = v;
     } else if (strcmp(a, "--s3-region") == 0) {
-      if (!VALUE()) return usage("--s3-region: expected a region name");
+      if (!VALUE())
+        return usage("--s3-region: expected a region name");
       c->root.s3_region = v;
     } else if (strcmp(a, "--s3-credentials-file") == 0) {
-      if (!VALUE()) return usage("--s3-credentials-file: expected a file");
+      if (!VALUE())
+        return usage("--s3-credentials-file: expected a file");
       c->root.s3_credentials_file = v;
     } else if (strcmp(a, "--s3-virtual-hosted") == 0) {
       c->root.s3_virtual_hosted = 1;
@@ -182,7 +203,8 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
         return usage("--max-input: expected bytes above 0 (suffix K, M or G)");
     } else if (strcmp(a, "--jobs") == 0) {
       c->jobs = VALUE() ? atoi(v) : 0;
-      if (c->jobs < 1 || c->jobs > 256) return usage("--jobs: expected 1 to 256");
+      if (c->jobs < 1 || c->jobs > 256)
+        return usage("--jobs: expected 1 to 256");
     } else if (strcmp(a, "--overwrite") == 0) {
       c->overwrite = 1;
     } else if (strcmp(a, "--keep-going") == 0) {
@@ -196,14 +218,20 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
     } else if (strcmp(a, "--amass-y-up") == 0) {
       c->iopts.amass_y_up = 1;
     } else if (strcmp(a, "--bvh-rest") == 0) {
-      if (!VALUE()) return usage("--bvh-rest: expected auto, bones or standard");
-      if (strcmp(v, "auto") == 0) c->iopts.bvh_rest = KX_BVH_REST_AUTO;
-      else if (strcmp(v, "bones") == 0) c->iopts.bvh_rest = KX_BVH_REST_BONES;
-      else if (strcmp(v, "standard") == 0) c->iopts.bvh_rest = KX_BVH_REST_STANDARD;
-      else return usage("--bvh-rest: expected auto, bones or standard");
+      if (!VALUE())
+        return usage("--bvh-rest: expected auto, bones or standard");
+      if (strcmp(v, "auto") == 0)
+        c->iopts.bvh_rest = KX_BVH_REST_AUTO;
+      else if (strcmp(v, "bones") == 0)
+        c->iopts.bvh_rest = KX_BVH_REST_BONES;
+      else if (strcmp(v, "standard") == 0)
+        c->iopts.bvh_rest = KX_BVH_REST_STANDARD;
+      else
+        return usage("--bvh-rest: expected auto, bones or standard");
     } else if ((opt = kx_format_flag(a, &negated)) >= 0) {
       const char *value = kx_format_flag_has_value(opt) ? VALUE() : NULL;
-      if (kx_format_flag_set(&c->opts, opt, negated, value, &err) != 0) return usage(err.message);
+      if (kx_format_flag_set(&c->opts, opt, negated, value, &err) != 0)
+        return usage(err.message);
     } else if (a[0] == '-' && a[1]) {
       char msg[128];
       snprintf(msg, sizeof msg, "unknown option '%.60s'", a);
@@ -220,7 +248,8 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
 
 int kx_cli_convert(int argc, char **argv) {
   conv *c = calloc(1, sizeof *c);
-  if (!c) return 1;
+  if (!c)
+    return 1;
   c->outdir = ".";
   c->complete = 1;
   c->input_left = KX_CLI_DEFAULT_MAX_INPUT;
@@ -230,7 +259,8 @@ int kx_cli_convert(int argc, char **argv) {
   char **inputs = NULL;
   int n_inputs = 0, status = 1;
   kx_error err = {0};
-  if (parse(c, argc, argv, &inputs, &n_inputs) != 0) goto out;
+  if (parse(c, argc, argv, &inputs, &n_inputs) != 0)
+    goto out;
   if (kx_inputs_collect(&c->in, inputs, n_inputs, &err) != 0) {
     fprintf(stderr, "kimodo-export convert: %s\n", err.message);
     goto out;
@@ -255,14 +285,17 @@ int kx_cli_convert(int argc, char **argv) {
   pthread_t *th = calloc((size_t)nt + 1, sizeof *th);
   int started = 0;
   for (; th && started < nt; started++)
-    if (pthread_create(&th[started], NULL, worker, c) != 0) break;
-  if (started == 0) worker(c); /* no thread could start: convert here */
+    if (pthread_create(&th[started], NULL, worker, c) != 0)
+      break;
+  if (started == 0)
+    worker(c); /* no thread could start: convert here */
   for (int i = 0; i < started; i++) pthread_join(th[i], NULL);
   free(th);
   status = kx_progress_finish(&c->progress);
   pthread_mutex_destroy(&c->mu);
 out:
-  if (c->store) kx_store_close(c->store);
+  if (c->store)
+    kx_store_close(c->store);
   kx_inputs_free(&c->in);
   free(c);
   return status;

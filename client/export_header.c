@@ -21,8 +21,8 @@ static int array_nbytes(const kx_client_array *a, uint64_t *nbytes, kx_error *er
     return kx_fail(err, KX_E_BAD_DTYPE, "arrays.%s.dtype: \"%s\" is not a numpy dtype string",
                    a->name, a->dtype ? a->dtype : "(null)");
   if (a->ndim < 1 || a->ndim > KX_MAX_DIMS)
-    return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s.shape: %d dimensions, expected 1..%d",
-                   a->name, a->ndim, KX_MAX_DIMS);
+    return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s.shape: %d dimensions, expected 1..%d", a->name,
+                   a->ndim, KX_MAX_DIMS);
   uint64_t n = item;
   for (int d = 0; d < a->ndim; d++) {
     if (a->shape[d] > KXC_JSON_INT_MAX)
@@ -62,8 +62,8 @@ static int build_arrays(cJSON *hdr, const kx_client_array *arrays, int n_arrays,
   for (int i = 0; i < n_arrays; i++) {
     const kx_client_array *a = &arrays[i];
     if (a->name == NULL || a->name[0] == '\0' || strlen(a->name) >= KX_NAME_MAX)
-      return kx_fail(err, KX_E_BAD_REQUEST, "arrays[%d].name: empty or longer than %d bytes",
-                     i, KX_NAME_MAX - 1);
+      return kx_fail(err, KX_E_BAD_REQUEST, "arrays[%d].name: empty or longer than %d bytes", i,
+                     KX_NAME_MAX - 1);
     if (cJSON_GetObjectItemCaseSensitive(objs, a->name) != NULL)
       return kx_fail(err, KX_E_BAD_REQUEST, "arrays.%s: given twice", a->name);
     uint64_t nb = 0;
@@ -131,8 +131,8 @@ static int merge_extra(cJSON *hdr, const char *extra_json, kx_error *err) {
 }
 
 cJSON *kxc_build_export(const kx_client_array *arrays, int n_arrays, const kx_export_opts *o,
-                        const char *fallback_token, struct iovec *pieces,
-                        uint64_t *payload_len, kx_error *err) {
+                        const char *fallback_token, struct iovec *pieces, uint64_t *payload_len,
+                        kx_error *err) {
   if (o == NULL || o->output == NULL) {
     kx_fail(err, KX_E_BAD_REQUEST, "output: no output stem given");
     return NULL;
@@ -182,9 +182,8 @@ cJSON *kxc_build_export(const kx_client_array *arrays, int n_arrays, const kx_ex
   return hdr;
 }
 
-int kx_client_export_header(const kx_client_array *arrays, int n_arrays,
-                            const kx_export_opts *opts, char **json, uint64_t *payload_len,
-                            kx_error *err) {
+int kx_client_export_header(const kx_client_array *arrays, int n_arrays, const kx_export_opts *opts,
+                            char **json, uint64_t *payload_len, kx_error *err) {
   *json = NULL;
   uint64_t plen = 0;
   cJSON *hdr = kxc_build_export(arrays, n_arrays, opts, NULL, NULL, &plen, err);

@@ -8,12 +8,14 @@ static char flag_names[KX_MAX_OPTIONS][2][64]; /* "csv-header", "no-csv-header" 
 static void flag_name(int idx, int negated, char *buf, size_t cap) {
   snprintf(buf, cap, "%s%s", negated ? "no-" : "", kx_option_at(idx)->name);
   for (char *p = buf; *p; p++)
-    if (*p == '_') *p = '-';
+    if (*p == '_')
+      *p = '-';
 }
 
 int kx_format_flag(const char *arg, int *negated) {
   *negated = 0;
-  if (strncmp(arg, "--", 2) != 0) return -1;
+  if (strncmp(arg, "--", 2) != 0)
+    return -1;
   for (int i = 0; i < kx_option_count(); i++)
     for (int neg = 0; neg <= (kx_option_at(i)->type == KX_OPT_BOOL); neg++) {
       char name[64];
@@ -28,14 +30,16 @@ int kx_format_flag(const char *arg, int *negated) {
 
 int kx_format_flag_has_value(int idx) { return kx_option_at(idx)->type != KX_OPT_BOOL; }
 
-int kx_format_flag_set(kx_option_set *set, int idx, int negated, const char *value,
-                       kx_error *err) {
+int kx_format_flag_set(kx_option_set *set, int idx, int negated, const char *value, kx_error *err) {
   const kx_option_desc *d = kx_option_at(idx);
   char flag[64];
   flag_name(idx, negated, flag, sizeof flag);
-  if (d->type == KX_OPT_BOOL) return kx_options_set_bool(set, d->name, !negated, err);
-  if (value == NULL) return kx_fail(err, KX_E_BAD_REQUEST, "--%s: expected a value", flag);
-  if (kx_options_set_text(set, d->name, value, err) == 0) return 0;
+  if (d->type == KX_OPT_BOOL)
+    return kx_options_set_bool(set, d->name, !negated, err);
+  if (value == NULL)
+    return kx_fail(err, KX_E_BAD_REQUEST, "--%s: expected a value", flag);
+  if (kx_options_set_text(set, d->name, value, err) == 0)
+    return 0;
   char msg[sizeof err->message];
   snprintf(msg, sizeof msg, "%s", err->message);
   return kx_fail(err, err->code, "--%s: %s", flag, msg);
@@ -43,7 +47,8 @@ int kx_format_flag_set(kx_option_set *set, int idx, int negated, const char *val
 
 static int skipped(const char *name, const struct option *skip) {
   for (; skip && skip->name; skip++)
-    if (strcmp(skip->name, name) == 0) return 1;
+    if (strcmp(skip->name, name) == 0)
+      return 1;
   return 0;
 }
 
@@ -53,8 +58,10 @@ int kx_format_flags_longopts(struct option *out, int cap, int base, const struct
     for (int neg = 0; neg <= (kx_option_at(i)->type == KX_OPT_BOOL); neg++) {
       char *name = flag_names[i][neg];
       flag_name(i, neg, name, sizeof flag_names[i][neg]);
-      if (skipped(name, skip) || n == cap) continue;
-      out[n++] = (struct option){name, kx_format_flag_has_value(i) ? required_argument : no_argument,
+      if (skipped(name, skip) || n == cap)
+        continue;
+      out[n++] = (struct option){name,
+                                 kx_format_flag_has_value(i) ? required_argument : no_argument,
                                  NULL, base + 2 * i + neg};
     }
   return n;
@@ -63,7 +70,8 @@ int kx_format_flags_longopts(struct option *out, int cap, int base, const struct
 int kx_format_flags_to_json(const kx_option_set *set, cJSON *obj) {
   for (int i = 0; i < kx_option_count(); i++) {
     const kx_option_desc *d = kx_option_at(i);
-    if (!set->v[i].set) continue;
+    if (!set->v[i].set)
+      continue;
     cJSON *v = NULL;
     if (d->type == KX_OPT_BOOL) {
       v = cJSON_CreateBool(kx_options_bool(set, d->name));
@@ -88,9 +96,12 @@ void kx_format_flags_usage(FILE *f) {
     const kx_option_desc *d = kx_option_at(i);
     char name[64], arg[96] = "";
     flag_name(i, 0, name, sizeof name);
-    if (d->type == KX_OPT_BOOL) snprintf(arg, sizeof arg, "  (--no-%s: false)", name);
-    else if (d->type == KX_OPT_CHOICE) kx_option_choices_text(d, arg, sizeof arg);
-    else snprintf(arg, sizeof arg, "N,N,...");
+    if (d->type == KX_OPT_BOOL)
+      snprintf(arg, sizeof arg, "  (--no-%s: false)", name);
+    else if (d->type == KX_OPT_CHOICE)
+      kx_option_choices_text(d, arg, sizeof arg);
+    else
+      snprintf(arg, sizeof arg, "N,N,...");
     fprintf(f, "  --%s %s\n        %s\n", name, arg, d->doc);
   }
 }

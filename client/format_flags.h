@@ -18,8 +18,7 @@ int kx_format_flag(const char *arg, int *negated);
 /* Whether the flag of option idx takes a value. */
 int kx_format_flag_has_value(int idx);
 /* Sets option idx from a flag (value NULL for a bool flag). Errors name the flag. */
-int kx_format_flag_set(kx_option_set *set, int idx, int negated, const char *value,
-                       kx_error *err);
+int kx_format_flag_set(kx_option_set *set, int idx, int negated, const char *value, kx_error *err);
 /* getopt_long entries for every flag (twice for bools: NAME and no-NAME) whose name is not
  * in skip[]: val is base + 2*idx (+1 for no-NAME). Names live in static storage. Returns
  * the count written (at most cap). */

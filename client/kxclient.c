@@ -170,8 +170,8 @@ int kx_client_connect_unix(const char *path, int timeout_ms, kx_client **out, kx
   return 0;
 }
 
-int kx_client_connect_tcp(const char *host, const char *port, int timeout_ms,
-                          kx_client **out, kx_error *err) {
+int kx_client_connect_tcp(const char *host, const char *port, int timeout_ms, kx_client **out,
+                          kx_error *err) {
   *out = NULL;
   char peer[300];
   kx_net_join_host_port(host ? host : "", port ? port : "", peer, sizeof peer);
@@ -270,8 +270,7 @@ static int reply_waiting(kx_client *c) {
     return 0;
   char b;
   ssize_t n;
-  do
-    n = recv(c->fd, &b, 1, MSG_PEEK | MSG_DONTWAIT);
+  do n = recv(c->fd, &b, 1, MSG_PEEK | MSG_DONTWAIT);
   while (n < 0 && errno == EINTR);
   return n > 0;
 }
@@ -291,7 +290,8 @@ static int send_all(kx_client *c, struct iovec *iov, int iovcnt, kx_error *err) 
       iovcnt--;
       continue;
     }
-    struct msghdr mh = {.msg_iov = iov, .msg_iovlen = (size_t)(iovcnt < IOV_MAX ? iovcnt : IOV_MAX)};
+    struct msghdr mh = {.msg_iov = iov,
+                        .msg_iovlen = (size_t)(iovcnt < IOV_MAX ? iovcnt : IOV_MAX)};
     ssize_t n = sendmsg(c->fd, &mh, MSG_NOSIGNAL);
     if (n < 0) {
       if (errno == EINTR)

@@ -37,8 +37,8 @@ typedef struct kx_client kx_client;
  * the socket (0: wait forever). */
 int kx_client_connect_unix(const char *path, int timeout_ms, kx_client **out, kx_error *err);
 /* Connects to host:port (getaddrinfo; every address is tried in turn). */
-int kx_client_connect_tcp(const char *host, const char *port, int timeout_ms,
-                          kx_client **out, kx_error *err);
+int kx_client_connect_tcp(const char *host, const char *port, int timeout_ms, kx_client **out,
+                          kx_error *err);
 /* "HOST:PORT" or "[V6ADDR]:PORT" (an IPv6 literal in brackets, as the daemon's --tcp);
  * PORT a number or a service name. */
 int kx_client_connect_tcp_addr(const char *hostport, int timeout_ms, kx_client **out,
@@ -56,23 +56,23 @@ int kx_client_fd(const kx_client *c);
  * written straight from this pointer; nothing is copied. */
 typedef struct kx_client_array {
   const char *name;
-  const char *dtype;         /* "<f4", "<f8", "|b1" or "|u1" */
-  int ndim;                  /* 1..KX_MAX_DIMS */
+  const char *dtype; /* "<f4", "<f8", "|b1" or "|u1" */
+  int ndim;          /* 1..KX_MAX_DIMS */
   uint64_t shape[KX_MAX_DIMS];
-  const void *data;          /* itemsize * prod(shape) bytes */
+  const void *data; /* itemsize * prod(shape) bytes */
 } kx_client_array;
 
 typedef struct kx_export_opts {
-  const char *skeleton;      /* NULL: not sent */
-  const char *model;         /* NULL: not sent */
-  double fps;                /* <= 0: not sent (the daemon's default, 30) */
-  const char *output;        /* the stem; required */
+  const char *skeleton; /* NULL: not sent */
+  const char *model;    /* NULL: not sent */
+  double fps;           /* <= 0: not sent (the daemon's default, 30) */
+  const char *output;   /* the stem; required */
   const char *const *formats;
-  int n_formats;             /* < 0 or formats NULL: not sent (defaults); 0: sent empty */
+  int n_formats; /* < 0 or formats NULL: not sent (defaults); 0: sent empty */
   int overwrite;
   int compress;
-  const char *token;         /* NULL: the client's token, if any */
-  const char *id;            /* NULL: not sent */
+  const char *token; /* NULL: the client's token, if any */
+  const char *id;    /* NULL: not sent */
   /* Extra keys merged into the header, as the text of a JSON object (NULL: none), e.g.
    * {"betas": [0.5, 1], "amass_z_up": false}. A key here replaces the one built from the
    * fields above ("arrays" excepted: it is refused, since it must describe the payload). */
@@ -81,9 +81,8 @@ typedef struct kx_export_opts {
 
 /* Builds the export header (the JSON text) and the payload length: arrays are laid out in
  * the order given, back to back, starting at offset 0. Free *json with free(). */
-int kx_client_export_header(const kx_client_array *arrays, int n_arrays,
-                            const kx_export_opts *opts, char **json, uint64_t *payload_len,
-                            kx_error *err);
+int kx_client_export_header(const kx_client_array *arrays, int n_arrays, const kx_export_opts *opts,
+                            char **json, uint64_t *payload_len, kx_error *err);
 
 int kx_client_send_export(kx_client *c, const kx_client_array *arrays, int n_arrays,
                           const kx_export_opts *opts, kx_error *err);
@@ -103,18 +102,18 @@ int kx_client_send_raw(kx_client *c, const char *header_json, const void *payloa
 
 typedef struct kx_reply {
   int ok;
-  kx_code code;              /* KX_OK when ok; KX_CODE_COUNT for a code this build lacks */
-  char code_name[32];        /* the code as sent ("" when ok) */
-  char *message;             /* "" when ok */
-  char *id;                  /* NULL when the reply has none */
+  kx_code code;       /* KX_OK when ok; KX_CODE_COUNT for a code this build lacks */
+  char code_name[32]; /* the code as sent ("" when ok) */
+  char *message;      /* "" when ok */
+  char *id;           /* NULL when the reply has none */
   int n_paths;
-  char **paths;              /* relative to the daemon's output root, in the order written */
-  long samples;              /* -1 when absent */
-  long frames;               /* -1 when absent */
-  double elapsed_ms;         /* -1 when absent */
-  char *json;                /* the whole reply object as received (NUL-terminated JSON text) */
+  char **paths;      /* relative to the daemon's output root, in the order written */
+  long samples;      /* -1 when absent */
+  long frames;       /* -1 when absent */
+  double elapsed_ms; /* -1 when absent */
+  char *json;        /* the whole reply object as received (NUL-terminated JSON text) */
   size_t json_len;
-  struct kx_reply_doc *doc;  /* private: the parsed reply, for kx_reply_string/number */
+  struct kx_reply_doc *doc; /* private: the parsed reply, for kx_reply_string/number */
 } kx_reply;
 
 /* Reads the next reply. Returns 0 with *r filled (free with kx_reply_free), or -1:

@@ -29,19 +29,22 @@ void kx_progress_file(kx_progress *p, int i, const char *error) {
     if (i >= 0 && i < p->total && !p->errors[i])
       p->errors[i] = strdup(error); /* NULL on out of memory: still counted */
   }
-  if (!p->tty) return;
+  if (!p->tty)
+    return;
   double t = kx_progress_seconds(p), rate = t > 0 ? p->done / t : 0;
   fprintf(stderr, "\r%d/%d  %.1f files/s  ETA %.0f s  ", p->done, p->total, rate,
           rate > 0 ? (p->total - p->done) / rate : 0.0);
 }
 
 int kx_progress_finish(kx_progress *p) {
-  if (p->tty && p->total) fputc('\n', stderr);
+  if (p->tty && p->total)
+    fputc('\n', stderr);
   const int ok = p->done - p->failed, skipped = p->total - p->done;
   fprintf(stderr, "%s %d, skipped %d, failed %d, %.2f s\n", p->verb, ok, skipped, p->failed,
           kx_progress_seconds(p));
   for (int i = 0; i < p->total; i++)
-    if (p->errors[i]) fprintf(stderr, "failed: %s\n", p->errors[i]);
+    if (p->errors[i])
+      fprintf(stderr, "failed: %s\n", p->errors[i]);
   for (int i = 0; i < p->total; i++) free(p->errors[i]);
   free(p->errors);
   p->errors = NULL;

@@ -32,11 +32,12 @@ static void each_arrays_free(each_arrays *s) {
 static const void *field(const kx_motion *m, int k, const char **name, kx_dtype *dt, int *ndim,
                          uint64_t *shape, size_t *nbytes) {
   const uint64_t T = (uint64_t)m->T, J = (uint64_t)m->J;
-  static const char *const names[] = {"local_rot_mats",  "global_rot_mats", "posed_joints",
-                                      "root_positions",  "smooth_root_pos", "foot_contacts",
+  static const char *const names[] = {"local_rot_mats",     "global_rot_mats", "posed_joints",
+                                      "root_positions",     "smooth_root_pos", "foot_contacts",
                                       "global_root_heading"};
-  const void *d[] = {m->local_rot_mats, m->global_rot_mats, m->posed_joints, m->root_positions,
-                     m->smooth_root_pos, m->foot_contacts, m->global_root_heading};
+  const void *d[] = {m->local_rot_mats,     m->global_rot_mats, m->posed_joints,
+                     m->root_positions,     m->smooth_root_pos, m->foot_contacts,
+                     m->global_root_heading};
   const int nd[] = {4, 4, 3, 2, 2, 2, 2};
   const uint64_t last[] = {3, 3, 3, 3, 3, 4, 2};
   if (k >= 7) {
@@ -65,7 +66,8 @@ static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
     uint64_t shape[KX_MAX_DIMS];
     size_t nbytes;
     const void *data = field(m0, k, &name, &dt, &ndim, shape, &nbytes);
-    if (!data) continue;
+    if (!data)
+      continue;
     if (s->n == KX_MOTION_MAX_ARRAYS || (im->n > 1 && ndim + 1 > KX_MAX_DIMS))
       return kx_fail(err, KX_E_BAD_REQUEST, "%s: too many arrays or dimensions to send", name);
     kx_client_array *a = &s->a[s->n];
@@ -76,7 +78,8 @@ static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
     a->data = data;
     if (im->n > 1) { /* a batch: the samples back to back */
       uint8_t *buf = malloc(nbytes * (size_t)im->n + 1);
-      if (!buf) return kx_fail(err, KX_E_INTERNAL, "out of memory stacking %s", name);
+      if (!buf)
+        return kx_fail(err, KX_E_INTERNAL, "out of memory stacking %s", name);
       s->owned[s->n] = buf;
       for (int b = 0; b < im->n; b++) {
         const char *nb;
@@ -105,7 +108,8 @@ static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o
                     const char *extra_json, uint64_t *input_left, kx_error *err) {
   kx_import_options io = {.source_fps = o->source_fps, .input_left = input_left};
   kx_imported im;
-  if (kx_import_file(in->path, KX_IMPORT_AUTO, &io, &im, err) != 0) return -1;
+  if (kx_import_file(in->path, KX_IMPORT_AUTO, &io, &im, err) != 0)
+    return -1;
   char stem[KX_PATH_MAX];
   each_arrays s;
   int rc = -1;
@@ -131,7 +135,8 @@ static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o
 /* Reads the reply for input i: its paths to stdout, or its error into the progress. */
 static int recv_one(kx_client *c, const kx_input *in, kx_progress *p, int i, kx_error *err) {
   kx_reply r;
-  if (kx_client_recv_reply(c, &r, err) < 0) return -1;
+  if (kx_client_recv_reply(c, &r, err) < 0)
+    return -1;
   char msg[sizeof err->message + 1100];
   if (r.ok) {
     for (int k = 0; k < r.n_paths; k++) printf("%s\n", r.paths[k]);
@@ -161,8 +166,7 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
   if (!extra || kx_format_flags_to_json(o->options, extra) != 0 ||
       (o->complete && !cJSON_AddTrueToObject(extra, "complete")) ||
       (o->resample_fps > 0 && !cJSON_AddNumberToObject(extra, "resample_fps", o->resample_fps)) ||
-      !(extra_json = cJSON_PrintUnformatted(extra)) ||
-      kx_progress_start(&p, "pushed", in.n) != 0) {
+      !(extra_json = cJSON_PrintUnformatted(extra)) || kx_progress_start(&p, "pushed", in.n) != 0) {
     fprintf(stderr, "error: internal: out of memory\n");
     goto out;
   }
@@ -184,14 +188,18 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
     }
     /* a full window, or a failure to stop at: read replies before sending more */
     while (!broken && n_pending > 0 && (n_pending == WINDOW || (!o->keep_going && p.failed))) {
-      if (recv_one(c, &in.v[pending[head]], &p, pending[head], &err) != 0) broken = 1;
-      else head = (head + 1) % WINDOW, n_pending--;
+      if (recv_one(c, &in.v[pending[head]], &p, pending[head], &err) != 0)
+        broken = 1;
+      else
+        head = (head + 1) % WINDOW, n_pending--;
       stop |= !o->keep_going && p.failed;
     }
   }
   while (!broken && n_pending > 0) {
-    if (recv_one(c, &in.v[pending[head]], &p, pending[head], &err) != 0) broken = 1;
-    else head = (head + 1) % WINDOW, n_pending--;
+    if (recv_one(c, &in.v[pending[head]], &p, pending[head], &err) != 0)
+      broken = 1;
+    else
+      head = (head + 1) % WINDOW, n_pending--;
   }
   if (broken) {
     char msg[sizeof err.message + 64];
@@ -202,7 +210,8 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
   }
   fflush(stdout);
   status = kx_progress_finish(&p);
-  if (broken) status = 1;
+  if (broken)
+    status = 1;
 out:
   kx_client_close(c);
   cJSON_Delete(extra);

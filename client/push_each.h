@@ -11,12 +11,12 @@
 typedef struct kx_push_each_opts {
   const char *output; /* NULL, or a folder the stems go under */
   const char *const *formats;
-  int n_formats;      /* < 0: the daemon's defaults */
+  int n_formats; /* < 0: the daemon's defaults */
   int overwrite, compress, complete, keep_going;
   double source_fps;   /* > 0: the rate to assume instead of what a file says */
   double resample_fps; /* > 0: sent as resample_fps */
   const kx_option_set *options;
-  uint64_t max_input;  /* bytes all the files may hold together (--max-input) */
+  uint64_t max_input; /* bytes all the files may hold together (--max-input) */
   /* connects once the inputs are known to exist */
   int (*connect)(void *ctx, kx_client **c, kx_error *err);
   void *connect_ctx;

@@ -78,8 +78,7 @@ oom:
 void kx_reply_free(kx_reply *r) {
   if (r == NULL)
     return;
-  for (int i = 0; i < r->n_paths; i++)
-    free(r->paths[i]);
+  for (int i = 0; i < r->n_paths; i++) free(r->paths[i]);
   free(r->paths);
   free(r->message);
   free(r->id);

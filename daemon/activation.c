@@ -29,10 +29,10 @@ int kx_activation_take(kx_error *err) {
     if (family == 0)
       return kx_fail(err, KX_E_BAD_REQUEST,
                      "socket activation: descriptor %d is not a listening stream socket "
-                     "(AF_UNIX, AF_INET or AF_INET6); use ListenStream= and Accept=no", fd);
+                     "(AF_UNIX, AF_INET or AF_INET6); use ListenStream= and Accept=no",
+                     fd);
     if (family == AF_UNIX ? ++n_unix > 1 : ++n_tcp > KX_MAX_TCP_LISTENERS)
-      return kx_fail(err, KX_E_BAD_REQUEST,
-                     "socket activation: more than %d %s sockets passed",
+      return kx_fail(err, KX_E_BAD_REQUEST, "socket activation: more than %d %s sockets passed",
                      family == AF_UNIX ? 1 : KX_MAX_TCP_LISTENERS,
                      family == AF_UNIX ? "Unix" : "TCP");
   }

@@ -3,9 +3,7 @@
 
 #include <stddef.h>
 
-void kx_budget_init(kx_budget *b, uint64_t limit) {
-  *b = (kx_budget){.limit = limit};
-}
+void kx_budget_init(kx_budget *b, uint64_t limit) { *b = (kx_budget){.limit = limit}; }
 
 static int fits(const kx_budget *b, uint64_t n) {
   return b->used == 0 || (n <= b->limit && b->used <= b->limit - n);

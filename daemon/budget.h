@@ -11,18 +11,18 @@ typedef struct kx_budget_waiter kx_budget_waiter;
 
 struct kx_budget_waiter {
   kx_budget_waiter *prev, *next;
-  uint64_t need;   /* bytes asked for by the last kx_budget_take */
-  int queued;      /* in the queue, waiting for room */
+  uint64_t need; /* bytes asked for by the last kx_budget_take */
+  int queued;    /* in the queue, waiting for room */
   /* need bytes are reserved for w now (it has left the queue) */
   void (*granted)(kx_budget_waiter *w);
 };
 
 typedef struct kx_budget {
-  uint64_t used;   /* bytes reserved */
-  uint64_t limit;  /* --max-inflight */
+  uint64_t used;  /* bytes reserved */
+  uint64_t limit; /* --max-inflight */
   kx_budget_waiter *head, *tail;
   int n_waiting;
-  int waking;      /* inside the wake-up loop */
+  int waking; /* inside the wake-up loop */
 } kx_budget;
 
 void kx_budget_init(kx_budget *b, uint64_t limit);

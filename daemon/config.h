@@ -11,19 +11,19 @@
 #define KX_DEFAULT_ROOT "./out"
 #define KX_DEFAULT_UNIX "./kimodo-exportd.sock"
 #define KX_DEFAULT_UNIX_MODE 0660
-#define KX_DEFAULT_MAX_HEADER (1u << 20)               /* 1 MiB */
-#define KX_DEFAULT_MAX_PAYLOAD (UINT64_C(1) << 30)     /* 1 GiB */
+#define KX_DEFAULT_MAX_HEADER (1u << 20)           /* 1 MiB */
+#define KX_DEFAULT_MAX_PAYLOAD (UINT64_C(1) << 30) /* 1 GiB */
 #define KX_DEFAULT_MAX_OUTSTANDING 16
 #define KX_DEFAULT_MAX_CONNECTIONS 1024
 #define KX_DEFAULT_GRACE_S 30.0
 /* nothing received and nothing worked on, or replies not read, for this long */
 #define KX_DEFAULT_IDLE_TIMEOUT_S 300.0
-#define KX_DEFAULT_FRAME_TIMEOUT_S 60.0  /* a started frame must complete within this */
+#define KX_DEFAULT_FRAME_TIMEOUT_S 60.0 /* a started frame must complete within this */
 /* samples x frames x joints of one request (SOMA 77 joints: 16 M is ~13,000 s of 16 samples) */
 #define KX_DEFAULT_MAX_ELEMENTS (UINT64_C(1) << 24)
 /* the memory accounts (payload + working set) of the exports the daemon holds; reading
  * pauses beyond it. 2 GiB: with the fixed overhead the daemon fits a 4 GB machine */
-#define KX_DEFAULT_MAX_INFLIGHT (UINT64_C(2) << 30)   /* 2 GiB */
+#define KX_DEFAULT_MAX_INFLIGHT (UINT64_C(2) << 30) /* 2 GiB */
 /* Measured on top of --max-inflight (the soak's and test_memory_bounds' peak VmHWM):
  * code, libraries, the pool's threads and malloc arenas. Printed by --help. */
 #define KX_FIXED_OVERHEAD_MIB 64
@@ -36,13 +36,13 @@
 #define KX_READ_BUFFER 65536
 
 typedef struct kx_config {
-  const char *root;        /* a folder, or s3://BUCKET/PREFIX */
-  const char *s3_endpoint; /* NULL: AWS's for s3_region */
-  const char *s3_region;   /* NULL: us-east-1 */
+  const char *root;                /* a folder, or s3://BUCKET/PREFIX */
+  const char *s3_endpoint;         /* NULL: AWS's for s3_region */
+  const char *s3_region;           /* NULL: us-east-1 */
   const char *s3_credentials_file; /* NULL: the AWS environment variables */
-  int s3_virtual_hosted;   /* BUCKET.host addressing also with s3_endpoint */
-  const char *unix_path;   /* NULL: no Unix listener */
-  const char *tcp;         /* "HOST:PORT" or NULL */
+  int s3_virtual_hosted;           /* BUCKET.host addressing also with s3_endpoint */
+  const char *unix_path;           /* NULL: no Unix listener */
+  const char *tcp;                 /* "HOST:PORT" or NULL */
   int unix_mode;
   int workers;
   uint32_t max_header;
@@ -51,24 +51,24 @@ typedef struct kx_config {
   int max_connections;
   uint64_t max_reply_bytes;
   double grace_s;
-  double idle_timeout_s;   /* 0: none */
-  double frame_timeout_s;  /* 0: none */
+  double idle_timeout_s;  /* 0: none */
+  double frame_timeout_s; /* 0: none */
   uint64_t max_elements;
   uint64_t max_inflight;
-  int insecure_tcp;        /* allow --tcp on a non-loopback address without a token */
+  int insecure_tcp; /* allow --tcp on a non-loopback address without a token */
   int fsync;
   int has_token;
   char token[KX_TOKEN_MAX];
   /* systemd deployment (options.c, activation.c, notify.c) */
-  const char *config_path;   /* --config FILE; NULL: no file read */
-  const char *token_file;    /* the file token was read from; NULL: no token */
-  double status_interval_s;  /* STATUS= to systemd every this often; 0: at start and reload */
+  const char *config_path;  /* --config FILE; NULL: no file read */
+  const char *token_file;   /* the file token was read from; NULL: no token */
+  double status_interval_s; /* STATUS= to systemd every this often; 0: at start and reload */
   /* operations (log.c, metrics.c) */
-  int log_level;             /* index in kx_log_level_names: error warn info debug */
-  int log_format;            /* 0 text, 1 json */
-  const char *metrics;       /* --metrics HOST:PORT, or NULL: no metrics listener */
-  int insecure_metrics;      /* allow --metrics on a non-loopback address without a token */
-  int n_listen_fds;          /* sockets passed by systemd (fds 3..3+n), used instead of
+  int log_level;        /* index in kx_log_level_names: error warn info debug */
+  int log_format;       /* 0 text, 1 json */
+  const char *metrics;  /* --metrics HOST:PORT, or NULL: no metrics listener */
+  int insecure_metrics; /* allow --metrics on a non-loopback address without a token */
+  int n_listen_fds;     /* sockets passed by systemd (fds 3..3+n), used instead of
                               * unix_path and tcp when > 0 */
 } kx_config;
 

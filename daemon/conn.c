@@ -122,8 +122,7 @@ void kx_conn_close(kx_conn *c) {
 
 
 int kx_conn_idle(const kx_conn *c) {
-  return c->n_slots == 0 && c->writes == 0 && !kx_decoder_partial(&c->dec) &&
-         c->roff == c->rlen;
+  return c->n_slots == 0 && c->writes == 0 && !kx_decoder_partial(&c->dec) && c->roff == c->rlen;
 }
 
 int kx_conn_input_queued(const kx_conn *c) {
@@ -580,7 +579,7 @@ int kx_conn_accept(kx_conn_set *set, uv_stream_t *listener, int busy, int *pendi
   }
   if (listener->type == UV_TCP)
     uv_tcp_nodelay(&c->u.tcp, 1); /* small replies should not wait for Nagle */
-  static uint64_t next_id; /* the loop thread's */
+  static uint64_t next_id;        /* the loop thread's */
   c->id = ++next_id;
   kx_conn_peer(c, c->peer, sizeof c->peer);
   kx_reqlog_conn(c, 1);

@@ -23,16 +23,16 @@ typedef struct kx_conn_set {
   const kx_config *cfg;
   kx_stats *stats;
   kx_pool *pool;
-  kx_budget *budget;       /* --max-inflight */
-  kx_store *store;         /* where exports are written; shared by the workers */
+  kx_budget *budget;          /* --max-inflight */
+  kx_store *store;            /* where exports are written; shared by the workers */
   struct kx_metrics *metrics; /* requests by result, durations (loop thread only) */
   /* a connection struct was freed (its handle closed and its jobs came back) */
   void (*on_freed)(struct kx_conn_set *set);
 
-  int shutting_down;       /* kx_conn_set_shutdown was called */
-  kx_conn *head;           /* connections whose handle is open */
-  int n_served;            /* of those, the ones counted against max_connections */
-  int n_alive;             /* connection structs not yet freed (jobs may hold them) */
+  int shutting_down; /* kx_conn_set_shutdown was called */
+  kx_conn *head;     /* connections whose handle is open */
+  int n_served;      /* of those, the ones counted against max_connections */
+  int n_alive;       /* connection structs not yet freed (jobs may hold them) */
 } kx_conn_set;
 
 /* Accepts a pending connection of listener (pipe or tcp, per its type). With busy set

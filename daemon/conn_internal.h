@@ -20,8 +20,8 @@ typedef struct kx_slot kx_slot;
 
 struct kx_conn {
   kx_conn_set *set;
-  uint64_t id;          /* 1, 2, ... in the order accepted, for log lines */
-  char peer[80];        /* kx_conn_peer's text, taken at accept */
+  uint64_t id;   /* 1, 2, ... in the order accepted, for log lines */
+  char peer[80]; /* kx_conn_peer's text, taken at accept */
   union {
     uv_handle_t handle;
     uv_stream_t stream;
@@ -42,23 +42,23 @@ struct kx_conn {
                          * written */
   int refs;             /* 1 for the handle, 1 for the timer, 1 per job in the pool */
   int reading;
-  int processing;       /* inside process_input (no re-entry) */
-  int closing;          /* uv_close called */
-  int fatal;            /* frame error or last reply queued: read no more */
-  int sent_last;        /* the last reply (close_after) went to uv_write: write no more */
-  int eof;              /* the peer closed its side */
-  int counted;          /* counts against max_connections (not a `busy` reject) */
-  int lingering;        /* last reply written: dropping input until the peer closes */
-  uint64_t discarded;   /* bytes dropped while lingering */
+  int processing;     /* inside process_input (no re-entry) */
+  int closing;        /* uv_close called */
+  int fatal;          /* frame error or last reply queued: read no more */
+  int sent_last;      /* the last reply (close_after) went to uv_write: write no more */
+  int eof;            /* the peer closed its side */
+  int counted;        /* counts against max_connections (not a `busy` reject) */
+  int lingering;      /* last reply written: dropping input until the peer closes */
+  uint64_t discarded; /* bytes dropped while lingering */
   uv_shutdown_t shutdown_req;
-  uv_timer_t timer;     /* idle and frame timeouts (timeouts.c), then the lingering close */
-  int timer_open;       /* timer is initialised and holds a ref */
+  uv_timer_t timer;      /* idle and frame timeouts (timeouts.c), then the lingering close */
+  int timer_open;        /* timer is initialised and holds a ref */
   uint64_t bytes_read;   /* received on this connection so far */
   uint64_t owed_until;   /* at shutdown: frames starting before this byte are answered */
   uint64_t bytes_queued; /* reply bytes handed to uv_write so far */
 
   /* timeouts.c's clocks */
-  uint64_t timer_due;   /* loop time (ms) the watch timer is set for; 0: not set */
+  uint64_t timer_due; /* loop time (ms) the watch timer is set for; 0: not set */
   /* --idle-timeout: since when (loop ms) the connection has had nothing in flight and
    * received nothing */
   int was_idle;
@@ -75,7 +75,7 @@ struct kx_conn {
   /* --idle-timeout for replies the client does not read: libuv still holds unwritten reply
    * bytes and the kernel has taken none of them since wstall_since (loop ms) */
   int wstall_on;
-  uint64_t wstall_mark;  /* bytes_queued minus libuv's unwritten bytes at wstall_since */
+  uint64_t wstall_mark; /* bytes_queued minus libuv's unwritten bytes at wstall_since */
   uint64_t wstall_since;
 };
 
@@ -86,8 +86,8 @@ struct kx_slot {
   kx_slot *next;
   kx_conn *conn;
   int done;
-  int close_after;   /* the connection closes once this reply is written */
-  uint8_t *buf;      /* the reply frame */
+  int close_after; /* the connection closes once this reply is written */
+  uint8_t *buf;    /* the reply frame */
   size_t len;
   uint64_t t0;       /* uv_hrtime() when the frame was complete */
   uint64_t t_header; /* uv_hrtime() when the slot was made (its header had arrived) */

@@ -64,7 +64,7 @@ static int ping_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
 static void job_done(kx_pool_job *j) {
   kx_slot *s = (kx_slot *)((char *)j - offsetof(kx_slot, job));
   kx_conn *c = s->conn;
-  c->refs++; /* the budget's wake-ups below may run other connections' code */
+  c->refs++;          /* the budget's wake-ups below may run other connections' code */
   kx_slot_release(s); /* job_work freed the payload */
   s->ran = 1;
   if (s->rc == 0)

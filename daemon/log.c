@@ -50,7 +50,7 @@ static const char *level_name(kx_log_level level) {
  * a test) never sees half of it; a longer one is cut with "...". */
 static void write_line(kx_log_level level, const char *body) {
   char line[LINE_MAX_BYTES];
-  int n = kx_log_to_journal() ? snprintf(line, sizeof line, "<%d>", (int)level)
+  int n = kx_log_to_journal()      ? snprintf(line, sizeof line, "<%d>", (int)level)
           : atomic_load(&log_json) ? 0
                                    : snprintf(line, sizeof line, "kimodo-exportd: ");
   size_t len = (size_t)n + strlen(body);
@@ -131,8 +131,7 @@ void kx_log_event(kx_log_level level, const char *msg, const kx_log_field *field
   size_t len = (size_t)snprintf(body, sizeof body, "%s", msg);
   if (len >= sizeof body)
     len = sizeof body - 1;
-  for (int i = 0; i < n; i++)
-    len += put_text_field(body + len, sizeof body - len, &fields[i]);
+  for (int i = 0; i < n; i++) len += put_text_field(body + len, sizeof body - len, &fields[i]);
   write_line(level, body);
 }
 

@@ -22,8 +22,8 @@
 
 typedef struct daemon_state {
   kx_server srv;
-  kx_config cfg;   /* srv.cfg points here; changed on the loop thread only (SIGHUP) */
-  kx_strs *strs;   /* cfg's strings from the config file */
+  kx_config cfg; /* srv.cfg points here; changed on the loop thread only (SIGHUP) */
+  kx_strs *strs; /* cfg's strings from the config file */
   kx_cmdline cl;
   kx_notify notify;
   kx_store *store; /* the output root's */
@@ -69,7 +69,7 @@ static void on_sighup(uv_signal_t *h, int signum) {
     kx_log_info("reloaded the configuration from %s: %d setting(s) changed", from, n);
     if (n > 0)
       kx_server_config_changed(&d->srv); /* budget waiters, timers, paused readers */
-    kx_root_reload(&d->cfg, d->store); /* S3 credentials, re-read every time */
+    kx_root_reload(&d->cfg, d->store);   /* S3 credentials, re-read every time */
   }
   kx_strs_free(strs);
   kx_notify_ready(&d->notify, d->cfg.status_interval_s);
@@ -201,8 +201,7 @@ int main(int argc, char **argv) {
    * not run yet, so no connection is served before the store is set. */
   int status = 0;
   kx_store *store = NULL;
-  if (kx_server_start(&d->srv, &loop, cfg, NULL, &err) < 0 ||
-      open_root(cfg, &store, &err) < 0) {
+  if (kx_server_start(&d->srv, &loop, cfg, NULL, &err) < 0 || open_root(cfg, &store, &err) < 0) {
     kx_log_err("%s", err.message);
     kx_notify_failed(&d->notify, err.message);
     kx_server_shutdown(&d->srv);

@@ -12,9 +12,8 @@
 
 /* upper bounds in seconds; an export of a few frames takes milliseconds, a large batch
  * seconds */
-static const double bucket_le[KX_N_BUCKETS] = {0.0005, 0.001, 0.0025, 0.005, 0.01,
-                                               0.025,  0.05,  0.1,    0.25,  0.5,
-                                               1,      2.5,   5,      10,    30};
+static const double bucket_le[KX_N_BUCKETS] = {0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1,
+                                               0.25,   0.5,   1,      2.5,   5,    10,    30};
 static const char *const op_names[KX_MOP_COUNT] = {"export", "ping", "stats", "other"};
 
 void kx_metrics_init(kx_metrics *m) {
@@ -157,8 +156,8 @@ char *kx_metrics_text(const kx_metrics *m, const kx_stats *st, const kx_stats_no
       (double)now->inflight_bytes);
   one(&t, "inflight_limit_bytes", "gauge", "The --max-inflight budget.",
       (double)now->inflight_limit);
-  one(&t, "inflight_waiting_connections", "gauge",
-      "Connections paused until the budget has room.", (double)now->inflight_waiting);
+  one(&t, "inflight_waiting_connections", "gauge", "Connections paused until the budget has room.",
+      (double)now->inflight_waiting);
   one(&t, "queue_depth", "gauge", "Exports waiting for a worker.", (double)now->queue_depth);
   one(&t, "workers_busy", "gauge", "Workers exporting now.", (double)now->workers_busy);
   if (t.oom) {

@@ -22,7 +22,7 @@ enum { KX_MOP_EXPORT, KX_MOP_PING, KX_MOP_STATS, KX_MOP_OTHER, KX_MOP_COUNT };
 typedef struct kx_metrics {
   uint64_t requests[KX_MOP_COUNT][KX_N_RESULTS];
   uint64_t formats[KX_METRICS_FORMATS][KX_N_RESULTS]; /* by row of the format table */
-  uint64_t buckets[KX_MOP_COUNT][KX_N_BUCKETS]; /* cumulative, as exposed */
+  uint64_t buckets[KX_MOP_COUNT][KX_N_BUCKETS];       /* cumulative, as exposed */
   uint64_t count[KX_MOP_COUNT];
   double sum_s[KX_MOP_COUNT];
   uint64_t connections_opened;
@@ -34,8 +34,8 @@ void kx_metrics_init(kx_metrics *m);
 /* One request ended: op (KX_MOP_*), result, the formats it wrote or asked for (NULL, 0
  * when none are known) and its duration. */
 struct kx_format_desc;
-void kx_metrics_request(kx_metrics *m, int op, int result,
-                        const struct kx_format_desc *const *fmts, int n_fmts, double seconds);
+void kx_metrics_request(kx_metrics *m, int op, int result, const struct kx_format_desc *const *fmts,
+                        int n_fmts, double seconds);
 
 /* The exposition text (version 0.0.4) as a malloc'd NUL-terminated string, NULL when out
  * of memory. */

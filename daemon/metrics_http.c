@@ -18,8 +18,8 @@ int kx_metrics_http_resolve(const kx_config *cfg, struct addrinfo **res, kx_erro
                                "read the metrics", "--insecure-metrics", res, err);
 }
 
-static enum MHD_Result reply(struct MHD_Connection *conn, unsigned status, char *body,
-                             int owned, const char *auth) {
+static enum MHD_Result reply(struct MHD_Connection *conn, unsigned status, char *body, int owned,
+                             const char *auth) {
   struct MHD_Response *r = MHD_create_response_from_buffer(
       strlen(body), body, owned ? MHD_RESPMEM_MUST_FREE : MHD_RESPMEM_PERSISTENT);
   if (r == NULL) {
@@ -38,16 +38,15 @@ static enum MHD_Result reply(struct MHD_Connection *conn, unsigned status, char 
 static int bearer_ok(const kx_config *cfg, struct MHD_Connection *conn) {
   if (!cfg->has_token)
     return 1;
-  const char *v = MHD_lookup_connection_value(conn, MHD_HEADER_KIND,
-                                              MHD_HTTP_HEADER_AUTHORIZATION);
+  const char *v = MHD_lookup_connection_value(conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_AUTHORIZATION);
   static const char prefix[] = "Bearer ";
   return v != NULL && strncmp(v, prefix, sizeof prefix - 1) == 0 &&
          kx_token_equal(v + sizeof prefix - 1, cfg->token);
 }
 
 static enum MHD_Result on_request(void *cls, struct MHD_Connection *conn, const char *url,
-                                  const char *method, const char *version,
-                                  const char *upload_data, size_t *upload_size, void **state) {
+                                  const char *method, const char *version, const char *upload_data,
+                                  size_t *upload_size, void **state) {
   kx_metrics_http *h = cls;
   (void)version;
   (void)upload_data;
@@ -59,8 +58,7 @@ static enum MHD_Result on_request(void *cls, struct MHD_Connection *conn, const 
   if (strcmp(method, "GET") != 0 && strcmp(method, "HEAD") != 0)
     return reply(conn, MHD_HTTP_METHOD_NOT_ALLOWED, "only GET /metrics\n", 0, NULL);
   if (strcmp(url, "/metrics") != 0)
-    return reply(conn, MHD_HTTP_NOT_FOUND, "not found; the metrics are at /metrics\n", 0,
-                 NULL);
+    return reply(conn, MHD_HTTP_NOT_FOUND, "not found; the metrics are at /metrics\n", 0, NULL);
   if (!bearer_ok(h->cfg, conn))
     return reply(conn, MHD_HTTP_UNAUTHORIZED,
                  "this daemon has a token: send Authorization: Bearer TOKEN\n", 0,
@@ -100,20 +98,18 @@ int kx_metrics_http_start(kx_metrics_http *h, uv_loop_t *loop, const kx_config *
   if (res->ai_family == AF_INET6)
     flags |= MHD_USE_IPv6;
   /* MHD takes the port from the address given; the first one the name resolves to */
-  h->mhd = MHD_start_daemon(flags, 0, NULL, NULL, on_request, h, MHD_OPTION_SOCK_ADDR,
-                            res->ai_addr, MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)10,
+  h->mhd = MHD_start_daemon(flags, 0, NULL, NULL, on_request, h, MHD_OPTION_SOCK_ADDR, res->ai_addr,
+                            MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)10,
                             MHD_OPTION_CONNECTION_LIMIT, (unsigned)64, MHD_OPTION_END);
   freeaddrinfo(res);
   if (h->mhd == NULL)
-    return kx_fail(err, KX_E_IO_ERROR, "--metrics %s: cannot listen there (in use?)",
-                   cfg->metrics);
+    return kx_fail(err, KX_E_IO_ERROR, "--metrics %s: cannot listen there (in use?)", cfg->metrics);
   const union MHD_DaemonInfo *ep = MHD_get_daemon_info(h->mhd, MHD_DAEMON_INFO_EPOLL_FD);
   const union MHD_DaemonInfo *lf = MHD_get_daemon_info(h->mhd, MHD_DAEMON_INFO_LISTEN_FD);
   if (ep == NULL || uv_poll_init(loop, &h->poll, ep->epoll_fd) != 0) {
     MHD_stop_daemon(h->mhd);
     h->mhd = NULL;
-    return kx_fail(err, KX_E_INTERNAL, "--metrics %s: cannot watch the HTTP server",
-                   cfg->metrics);
+    return kx_fail(err, KX_E_INTERNAL, "--metrics %s: cannot watch the HTTP server", cfg->metrics);
   }
   uv_timer_init(loop, &h->timer);
   h->poll.data = h->timer.data = h;

@@ -21,7 +21,7 @@ typedef struct kx_metrics_http {
   const kx_config *cfg;
   uv_poll_t poll;
   uv_timer_t timer;
-  int handles;       /* of poll and timer, not yet closed */
+  int handles; /* of poll and timer, not yet closed */
   char addr[KX_NET_ADDR_TEXT];
   /* the text to serve, malloc'd (NULL: out of memory) */
   char *(*render)(void *ctx);
@@ -34,8 +34,7 @@ typedef struct kx_metrics_http {
 int kx_metrics_http_resolve(const kx_config *cfg, struct addrinfo **res, kx_error *err);
 
 /* Binds cfg->metrics and starts serving. Returns 0, or -1 with err (nothing left open). */
-int kx_metrics_http_start(kx_metrics_http *h, uv_loop_t *loop, const kx_config *cfg,
-                          kx_error *err);
+int kx_metrics_http_start(kx_metrics_http *h, uv_loop_t *loop, const kx_config *cfg, kx_error *err);
 /* Stops serving and closes the handles; on_closed runs once they are closed (not at all
  * when nothing was started). Returns 1 when on_closed will run, else 0. */
 int kx_metrics_http_close(kx_metrics_http *h);

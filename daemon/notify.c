@@ -17,8 +17,8 @@ static void status_line(kx_notify *n, char *buf, size_t cap) {
            "STATUS=%s: %d connections, %" PRIu64 " requests, %" PRIu64 " files written, %" PRIu64
            " errors, %zu queued",
            s->shutting_down ? "stopping" : "serving", atomic_load(&s->stats.connections),
-           (uint64_t)atomic_load(&s->stats.requests), (uint64_t)atomic_load(&s->stats.files_written),
-           (uint64_t)atomic_load(&s->stats.errors),
+           (uint64_t)atomic_load(&s->stats.requests),
+           (uint64_t)atomic_load(&s->stats.files_written), (uint64_t)atomic_load(&s->stats.errors),
            s->pool_started ? kx_pool_queue_depth(&s->pool) : (size_t)0);
 }
 

@@ -12,8 +12,8 @@
 typedef struct kx_notify {
   kx_server *srv;
   uv_timer_t timer;
-  int timer_init;  /* timer is a live handle */
-  int enabled;     /* NOTIFY_SOCKET was set at init */
+  int timer_init; /* timer is a live handle */
+  int enabled;    /* NOTIFY_SOCKET was set at init */
 } kx_notify;
 
 /* srv is read for the counters from kx_notify_ready on. */

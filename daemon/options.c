@@ -21,7 +21,8 @@ static const char *const log_formats[] = {"text", "json", NULL};
 const kx_option kx_options[] = {
     {"root", "DIR", K_PATH, 0, F(root), 0, 0, "expected a folder",
      "output root: every file is written below it; created, with missing parents, when it "
-     "does not exist. s3://BUCKET/PREFIX: objects in an S3 bucket (see the s3-* settings)", NULL},
+     "does not exist. s3://BUCKET/PREFIX: objects in an S3 bucket (see the s3-* settings)",
+     NULL},
     {"s3-endpoint", "URL", K_STRING, 0, F(s3_endpoint), 0, 0, "expected http(s)://HOST[:PORT]",
      "S3 server for an s3:// root (path-style addressing); empty: AWS for s3-region", NULL},
     {"s3-region", "REGION", K_STRING, 0, F(s3_region), 0, 0, "expected a region name",
@@ -29,7 +30,8 @@ const kx_option kx_options[] = {
     {"s3-credentials-file", "FILE", K_STRING, KX_OPTION_LIVE, F(s3_credentials_file), 0, 0,
      "expected a file",
      "AWS credentials file ([profile] from AWS_PROFILE, else default), read again on SIGHUP; "
-     "empty: AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY, else ~/.aws/credentials", NULL},
+     "empty: AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY, else ~/.aws/credentials",
+     NULL},
     {"s3-virtual-hosted", NULL, K_BOOL, 0, F(s3_virtual_hosted), 0, 0, "expected yes or no",
      "address the bucket as BUCKET.HOST also with s3-endpoint", NULL},
     {"unix", "PATH", K_STRING, 0, F(unix_path), 0, 0, "expected a path",
@@ -40,7 +42,8 @@ const kx_option kx_options[] = {
      "expected HOST:PORT (write IPv6 addresses as [ADDRESS]:PORT) with PORT 0-65535",
      "also listen on TCP; HOST an IPv4 or [IPv6] literal or a name such as localhost "
      "(every address it resolves to); PORT 0 picks a free port. A non-loopback address "
-     "needs token-file or insecure-tcp. Empty: no TCP", NULL},
+     "needs token-file or insecure-tcp. Empty: no TCP",
+     NULL},
     {"workers", "N", K_COUNT, 0, F(workers), 1, 1024, "expected a number from 1 to 1024",
      "export worker threads, 1 to 1024", NULL},
     {"max-header", "BYTES", K_SIZE32, KX_OPTION_LIVE, F(max_header), 2, UINT32_MAX - 1,
@@ -49,7 +52,8 @@ const kx_option kx_options[] = {
     {"max-payload", "BYTES", K_SIZE, KX_OPTION_LIVE, F(max_payload), 0, (uint64_t)SIZE_MAX >> 1,
      "expected bytes (suffix K, M or G allowed)",
      "largest payload accepted; suffixes K, M, G for KiB, MiB, GiB. A payload is held in "
-     "memory until its request is done", NULL},
+     "memory until its request is done",
+     NULL},
     {"max-outstanding", "N", K_COUNT, KX_OPTION_LIVE, F(max_outstanding), 1, 1 << 20,
      "expected a number from 1 to 1048576",
      "requests in flight per connection before reading from it pauses, 1 to 1048576", NULL},
@@ -63,19 +67,23 @@ const kx_option kx_options[] = {
      "expected bytes, above 0 (suffix K, M or G allowed)",
      "memory the exports in flight may hold: each reserves its payload plus its working set "
      "(normalised arrays, copies, exporter buffers), computed from its header; one that "
-     "cannot fit is too_large; reading pauses while the budget is full; suffixes K M G", NULL},
+     "cannot fit is too_large; reading pauses while the budget is full; suffixes K M G",
+     NULL},
     {"idle-timeout", "SECONDS", K_SECONDS, KX_OPTION_LIVE, F(idle_timeout_s), 0, 0,
      SECONDS_EXPECT " (0: never)",
      "close a connection that has nothing in flight and sent nothing for this long (with "
      "frame-timeout 0 also one stopped inside a frame), or whose replies wait unread: the "
-     "client took none of the bytes for this long; 0: never", NULL},
+     "client took none of the bytes for this long; 0: never",
+     NULL},
     {"frame-timeout", "SECONDS", K_SECONDS, KX_OPTION_LIVE, F(frame_timeout_s), 0, 0,
      SECONDS_EXPECT " (0: never)",
      "close a connection whose started frame does not complete within this (a slow "
-     "sender); 0: never (idle-timeout then closes a frame that stopped)", NULL},
+     "sender); 0: never (idle-timeout then closes a frame that stopped)",
+     NULL},
     {"token-file", "FILE", K_TOKEN, KX_OPTION_LIVE, F(token_file), 0, 0, "expected a file",
      "require this token (the file's first line) on exports; the file is read again on "
-     "SIGHUP. Empty: no token", NULL},
+     "SIGHUP. Empty: no token",
+     NULL},
     {"insecure-tcp", NULL, K_BOOL, 0, F(insecure_tcp), 0, 0, "expected yes or no",
      "allow tcp on a non-loopback address without a token", NULL},
     {"fsync", NULL, K_BOOL, 0, F(fsync), 0, 0, "expected yes or no",
@@ -85,14 +93,14 @@ const kx_option kx_options[] = {
     {"status-interval", "SECONDS", K_SECONDS, KX_OPTION_LIVE, F(status_interval_s), 0, 0,
      SECONDS_EXPECT " (0: only at start and reload)",
      "how often STATUS= with the counters is sent to systemd (only when NOTIFY_SOCKET is "
-     "set); 0: only at start and reload", NULL},
+     "set); 0: only at start and reload",
+     NULL},
     {"log-level", "LEVEL", K_CHOICE, KX_OPTION_LIVE, F(log_level), 0, 0,
      "expected error, warn, info or debug",
      "least severe messages logged: error, warn, info (one line per request) or debug "
      "(also connections opened and closed)",
      kx_log_level_names},
-    {"log-format", "FORMAT", K_CHOICE, KX_OPTION_LIVE, F(log_format), 0, 0,
-     "expected text or json",
+    {"log-format", "FORMAT", K_CHOICE, KX_OPTION_LIVE, F(log_format), 0, 0, "expected text or json",
      "text: one line per message; json: one JSON object per line (level, msg and the "
      "request's fields as keys), for log shippers",
      log_formats},
@@ -100,7 +108,8 @@ const kx_option kx_options[] = {
      "expected HOST:PORT (write IPv6 addresses as [ADDRESS]:PORT) with PORT 0-65535",
      "serve GET /metrics (Prometheus text format) on this address; a non-loopback address "
      "needs token-file (scrapers then send Authorization: Bearer TOKEN) or insecure-metrics. "
-     "Empty: none", NULL},
+     "Empty: none",
+     NULL},
     {"insecure-metrics", NULL, K_BOOL, 0, F(insecure_metrics), 0, 0, "expected yes or no",
      "allow metrics on a non-loopback address without a token", NULL},
 };
@@ -111,13 +120,13 @@ _Static_assert(sizeof kx_options / sizeof kx_options[0] == KX_N_OPTIONS,
 
 const kx_action kx_actions[KX_N_ACTIONS] = {
     [KX_A_CONFIG] = {"config", "FILE",
-                  "read settings from FILE (see CONFIGURATION FILE); the flags override it. "
-                  "Without --config no file is read"},
+                     "read settings from FILE (see CONFIGURATION FILE); the flags override it. "
+                     "Without --config no file is read"},
     [KX_A_CHECK_CONFIG] = {"check-config", NULL,
-                        "check the configuration (file and flags), the output root, the "
-                        "token file and the listen addresses without binding or creating "
-                        "anything; print the settings as a config file and exit 0, or the "
-                        "problem and exit 1"},
+                           "check the configuration (file and flags), the output root, the "
+                           "token file and the listen addresses without binding or creating "
+                           "anything; print the settings as a config file and exit 0, or the "
+                           "problem and exit 1"},
     [KX_A_HELP] = {"help", NULL, "this text"},
     [KX_A_MAN] = {"man", NULL, "this text as a man page (roff)"},
     [KX_A_VERSION] = {"version", NULL, "print the version"},
@@ -222,7 +231,7 @@ int kx_option_parse(const kx_option *o, const char *v, kx_config *cfg) {
     char host[256], port[16];
     const char *why;
     if (*v != '\0' && kx_net_split_host_port(v, KX_NET_PORT_NUMBER, host, sizeof host, port,
-                                              sizeof port, &why) < 0)
+                                             sizeof port, &why) < 0)
       return -1;
     *(const char **)f = *v != '\0' ? v : NULL;
     return 0;
@@ -366,4 +375,3 @@ void kx_strs_free(kx_strs *s) {
     s = next;
   }
 }
-

@@ -25,7 +25,7 @@ typedef struct kx_cmdline {
   struct kx_cmd_setting {
     int opt;               /* index in the settings table */
     const char *value;     /* points into argv */
-  } *set;                  /* in the order given */
+  } * set;                 /* in the order given */
   const char *config_path; /* --config FILE, or NULL */
   int check_config;        /* --check-config */
 } kx_cmdline;
@@ -54,8 +54,7 @@ void kx_config_print(FILE *out, const kx_config *cfg);
  * public TCP address without a token cannot lose it while running. cur's strings move to
  * *next_strs, which then replaces *cur_strs (*next_strs is set to NULL). Returns the number
  * of settings changed. */
-int kx_config_apply(kx_config *cur, kx_strs **cur_strs, const kx_config *next,
-                    kx_strs **next_strs);
+int kx_config_apply(kx_config *cur, kx_strs **cur_strs, const kx_config *next, kx_strs **next_strs);
 
 /* The --help text (man = 0) or the same as a man page in roff (man = 1). */
 void kx_options_help(FILE *out, int man);

@@ -23,8 +23,7 @@ static int writable_dir(const char *path, const char *what, kx_error *err) {
   if (!S_ISDIR(st.st_mode))
     return kx_fail(err, KX_E_IO_ERROR, "%s: %s is not a folder", what, path);
   if (access(path, W_OK | X_OK) < 0)
-    return kx_fail(err, KX_E_IO_ERROR, "%s: %s is not writable: %s", what, path,
-                   strerror(errno));
+    return kx_fail(err, KX_E_IO_ERROR, "%s: %s is not writable: %s", what, path, strerror(errno));
   return 0;
 }
 
@@ -52,8 +51,7 @@ static int check_root(const char *root, kx_error *err) {
     } else {
       *slash = '\0';
     }
-    if (stat(buf, &st) == 0 || errno != ENOENT || strcmp(buf, ".") == 0 ||
-        strcmp(buf, "/") == 0)
+    if (stat(buf, &st) == 0 || errno != ENOENT || strcmp(buf, ".") == 0 || strcmp(buf, "/") == 0)
       return writable_dir(buf, what, err);
   }
 }
@@ -82,7 +80,8 @@ static int check_unix(const char *path, kx_error *err) {
   if (stat(dir, &st) < 0 && errno == ENOENT) {
     /* under systemd, RuntimeDirectory= creates it when the service starts */
     kx_log_warn("unix %s: the folder %s does not exist yet; the daemon can only bind there "
-                "once it does (systemd's RuntimeDirectory= creates it)", path, dir);
+                "once it does (systemd's RuntimeDirectory= creates it)",
+                path, dir);
     return 0;
   }
   return writable_dir(dir, what, err);
@@ -124,4 +123,3 @@ void kx_config_print(FILE *out, const kx_config *cfg) {
     fprintf(out, "%s =%s%s\n", kx_options[i].name, v[0] != '\0' ? " " : "", v);
   }
 }
-

@@ -33,8 +33,7 @@ static void roff_escaped(FILE *out, const char *s) {
 static void wrap(FILE *out, const char *s, int indent) {
   int col = 0;
   while (*s != '\0') {
-    while (*s == ' ')
-      s++;
+    while (*s == ' ') s++;
     size_t w = strcspn(s, " ");
     if (w == 0)
       break;
@@ -127,14 +126,16 @@ static void default_text(char *buf, size_t cap, const kx_option *o, const kx_con
 static void name_list(char *buf, size_t cap, int live) {
   size_t len = 0;
   int n = 0, total = 0;
-  for (int i = 0; i < KX_N_OPTIONS; i++)
-    total += !!(kx_options[i].flags & KX_OPTION_LIVE) == live;
+  for (int i = 0; i < KX_N_OPTIONS; i++) total += !!(kx_options[i].flags & KX_OPTION_LIVE) == live;
   buf[0] = '\0';
   for (int i = 0; i < KX_N_OPTIONS && len < cap; i++) {
     if (!!(kx_options[i].flags & KX_OPTION_LIVE) != live)
       continue;
     n++;
-    len += (size_t)snprintf(buf + len, cap - len, "%s%s", n == 1 ? "" : n == total ? " and " : ", ",
+    len += (size_t)snprintf(buf + len, cap - len, "%s%s",
+                            n == 1       ? ""
+                            : n == total ? " and "
+                                         : ", ",
                             kx_options[i].name);
   }
 }
@@ -148,27 +149,34 @@ void kx_options_help(FILE *out, int man) {
   name_list(lists[1], sizeof lists[1], 0);
 
   if (man)
-    fprintf(out, ".TH KIMODO-EXPORTD 8 \"\" \"kimodo-exportd %s\" \"System Administration\"\n"
+    fprintf(out,
+            ".TH KIMODO-EXPORTD 8 \"\" \"kimodo-exportd %s\" \"System Administration\"\n"
             ".nh\n.ad l\n", /* flags read better unhyphenated and ragged */
             KXP_VERSION);
   else
     fputs("KIMODO-EXPORTD(8)\n", out);
   doc_section(&d, "NAME");
-  doc_para(&d, "kimodo-exportd - write motion batches received over KXP1 as Kimodo NPZ, BVH, "
-           "G1 MuJoCo CSV and AMASS NPZ files", 1);
+  doc_para(&d,
+           "kimodo-exportd - write motion batches received over KXP1 as Kimodo NPZ, BVH, "
+           "G1 MuJoCo CSV and AMASS NPZ files",
+           1);
 
   doc_section(&d, "SYNOPSIS");
   doc_line(&d, "kimodo-exportd [--config FILE] [OPTION]...");
   doc_line(&d, "kimodo-exportd --check-config [--config FILE] [OPTION]...");
 
   doc_section(&d, "DESCRIPTION");
-  doc_para(&d, "kimodo-exportd receives motion batches over the KXP1 protocol, on a Unix "
+  doc_para(&d,
+           "kimodo-exportd receives motion batches over the KXP1 protocol, on a Unix "
            "socket and optionally TCP, and writes them below an output root as Kimodo NPZ, "
            "BVH, G1 MuJoCo CSV and AMASS NPZ files; the files of one request are committed "
            "all together or not at all. kimodo-export(1) and libkimodo-export are its "
-           "clients.", 1);
-  doc_para(&d, "Each setting is taken from its default, then from the configuration file "
-           "given with --config, then from the command line: a flag overrides the file.", 0);
+           "clients.",
+           1);
+  doc_para(&d,
+           "Each setting is taken from its default, then from the configuration file "
+           "given with --config, then from the command line: a flag overrides the file.",
+           0);
 
   doc_section(&d, "OPTIONS");
   for (int i = 0; i < KX_N_OPTIONS; i++) {
@@ -187,15 +195,18 @@ void kx_options_help(FILE *out, int man) {
   }
 
   doc_section(&d, "CONFIGURATION FILE");
-  doc_para(&d, "Without --config no file is read (the systemd unit passes --config "
+  doc_para(&d,
+           "Without --config no file is read (the systemd unit passes --config "
            "/etc/kimodo-exportd.conf). The file holds one setting per line, key = value, the "
            "key being the flag's name without the leading -- (root = /var/lib/kimodo-exportd). "
            "Blanks around the key and the value are ignored and the value is the rest of the "
            "line. Empty lines and lines whose first non-blank character is # are comments; "
            "a # after a value is part of it. yes/no settings take yes, no, true, false, on, "
            "off, 1 or 0; an empty value turns unix, tcp and token-file off. Relative paths "
-           "are taken from the daemon's working folder (/ under systemd).", 1);
-  doc_para(&d, "The file is strict: an unknown key, a value that is refused or a key given "
+           "are taken from the daemon's working folder (/ under systemd).",
+           1);
+  doc_para(&d,
+           "The file is strict: an unknown key, a value that is refused or a key given "
            "twice is an error naming FILE:LINE and the key, and the daemon does not start.",
            0);
   snprintf(text, sizeof text,
@@ -233,10 +244,12 @@ void kx_options_help(FILE *out, int man) {
            "io_error reply.");
 
   doc_section(&d, "SYSTEMD");
-  doc_para(&d, "With Type=notify the daemon sends READY=1 once every listener accepts "
+  doc_para(&d,
+           "With Type=notify the daemon sends READY=1 once every listener accepts "
            "connections, STATUS= with its counters (connections, requests, files written, "
            "errors, queued exports) every status-interval seconds, RELOADING=1 then READY=1 "
-           "around a SIGHUP reload, and STOPPING=1 at shutdown.", 1);
+           "around a SIGHUP reload, and STOPPING=1 at shutdown.",
+           1);
   snprintf(text, sizeof text,
            "Socket activation: sockets passed by systemd (LISTEN_FDS, from a .socket unit or "
            "systemd-socket-activate) are used instead of unix and tcp: at most one Unix "
@@ -244,27 +257,33 @@ void kx_options_help(FILE *out, int man) {
            "file of a socket it was given.",
            KX_MAX_TCP_LISTENERS);
   doc_para(&d, text, 0);
-  doc_para(&d, "Logs are one line per event on stderr. When stderr is the journal "
+  doc_para(&d,
+           "Logs are one line per event on stderr. When stderr is the journal "
            "(JOURNAL_STREAM), each line starts with its priority, <3> error, <4> warning or "
            "<6> info, and carries no time or program name; otherwise lines read "
-           "\"kimodo-exportd: message\".", 0);
+           "\"kimodo-exportd: message\".",
+           0);
 
   doc_section(&d, "EXIT STATUS");
-  doc_item(&d, "0", NULL, "stopped by SIGTERM or SIGINT; --help, --man, --version; "
+  doc_item(&d, "0", NULL,
+           "stopped by SIGTERM or SIGINT; --help, --man, --version; "
            "--check-config found the configuration valid");
-  doc_item(&d, "1", NULL, "could not start (output root, listeners, worker threads) or "
+  doc_item(&d, "1", NULL,
+           "could not start (output root, listeners, worker threads) or "
            "--check-config found a problem");
-  doc_item(&d, "2", NULL, "the configuration was refused: a flag, the configuration file, "
+  doc_item(&d, "2", NULL,
+           "the configuration was refused: a flag, the configuration file, "
            "the token file, the sockets systemd passed, or nothing to listen on");
 
   doc_section(&d, "FILES");
   doc_item(&d, "/etc/kimodo-exportd.conf", NULL, "the configuration the systemd unit reads");
-  doc_item(&d, "/var/lib/kimodo-exportd", NULL, "the output root under systemd "
+  doc_item(&d, "/var/lib/kimodo-exportd", NULL,
+           "the output root under systemd "
            "(StateDirectory=)");
-  doc_item(&d, "/run/kimodo-exportd/kimodo-exportd.sock", NULL, "the Unix socket of "
+  doc_item(&d, "/run/kimodo-exportd/kimodo-exportd.sock", NULL,
+           "the Unix socket of "
            "kimodo-exportd.socket");
 
   doc_section(&d, "SEE ALSO");
   doc_para(&d, "kimodo-export(1), systemd.service(5), systemd.socket(5), sd_notify(3)", 1);
 }
-

@@ -28,8 +28,8 @@ int kx_cmdline_parse(kx_cmdline *cl, int argc, char **argv) {
                               NULL, 256 + i};
   for (int i = 0; i < KX_N_ACTIONS; i++)
     opts[KX_N_OPTIONS + i] = (struct option){kx_actions[i].name,
-                                       kx_actions[i].arg ? required_argument : no_argument, NULL,
-                                       VAL_ACTION + i};
+                                             kx_actions[i].arg ? required_argument : no_argument,
+                                             NULL, VAL_ACTION + i};
   opts[KX_N_OPTIONS + KX_N_ACTIONS] = (struct option){NULL, 0, NULL, 0};
   cl->set = calloc((size_t)argc + 1, sizeof *cl->set);
   if (cl->set == NULL) {
@@ -104,8 +104,7 @@ void kx_cmdline_free(kx_cmdline *cl) {
 /* ---- the config file ----------------------------------------------------- */
 
 static char *trim(char *s) {
-  while (*s == ' ' || *s == '\t')
-    s++;
+  while (*s == ' ' || *s == '\t') s++;
   size_t n = strlen(s);
   while (n > 0 && (s[n - 1] == ' ' || s[n - 1] == '\t' || s[n - 1] == '\r' || s[n - 1] == '\n'))
     s[--n] = '\0';
@@ -128,8 +127,8 @@ static int file_line(const char *path, int lineno, char *line, kx_config *cfg, k
     return 0;
   char *eq = strchr(s, '=');
   if (eq == NULL)
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s:%d: expected key = value, got '%.100s'", path,
-                   lineno, s);
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s:%d: expected key = value, got '%.100s'", path, lineno,
+                   s);
   *eq = '\0';
   char *key = trim(s), *value = trim(eq + 1);
   if (*key == '\0')
@@ -137,14 +136,20 @@ static int file_line(const char *path, int lineno, char *line, kx_config *cfg, k
   int i = find_option(key);
   if (i < 0) {
     if (strncmp(key, "--", 2) == 0 && find_option(key + 2) >= 0)
-      return kx_fail(err, KX_E_BAD_REQUEST, "%s:%d: %.100s: write the key without the "
-                     "leading --", path, lineno, key);
+      return kx_fail(err, KX_E_BAD_REQUEST,
+                     "%s:%d: %.100s: write the key without the "
+                     "leading --",
+                     path, lineno, key);
     for (int a = 0; a < KX_N_ACTIONS; a++)
       if (strcmp(kx_actions[a].name, key) == 0)
-        return kx_fail(err, KX_E_BAD_REQUEST, "%s:%d: %s: only a command-line flag, not a "
-                       "config-file key", path, lineno, key);
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s:%d: unknown key '%.100s' (see kimodo-exportd "
-                   "--help)", path, lineno, key);
+        return kx_fail(err, KX_E_BAD_REQUEST,
+                       "%s:%d: %s: only a command-line flag, not a "
+                       "config-file key",
+                       path, lineno, key);
+    return kx_fail(err, KX_E_BAD_REQUEST,
+                   "%s:%d: unknown key '%.100s' (see kimodo-exportd "
+                   "--help)",
+                   path, lineno, key);
   }
   const kx_option *o = &kx_options[i];
   if (line_of[i] != 0)
@@ -154,8 +159,8 @@ static int file_line(const char *path, int lineno, char *line, kx_config *cfg, k
   if (v == NULL)
     return kx_fail(err, KX_E_INTERNAL, "%s:%d: out of memory", path, lineno);
   if (kx_option_parse(o, v, cfg) < 0)
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s:%d: %s = %.100s: %s", path, lineno, o->name,
-                   value, o->expect);
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s:%d: %s = %.100s: %s", path, lineno, o->name, value,
+                   o->expect);
   line_of[i] = lineno;
   return 0;
 }
@@ -229,8 +234,7 @@ int kx_config_load(const kx_cmdline *cl, kx_config *cfg, kx_strs **strs, kx_erro
   for (int i = 0; i < cl->n; i++) {
     const kx_option *o = &kx_options[cl->set[i].opt];
     if (kx_option_parse(o, cl->set[i].value, cfg) < 0) /* checked by kx_cmdline_parse */
-      return kx_fail(err, KX_E_BAD_REQUEST, "--%s %s: %s", o->name, cl->set[i].value,
-                     o->expect);
+      return kx_fail(err, KX_E_BAD_REQUEST, "--%s %s: %s", o->name, cl->set[i].value, o->expect);
     line_of[cl->set[i].opt] = -1;
   }
   if (cfg->token_file != NULL) {
@@ -264,15 +268,16 @@ int kx_config_apply(kx_config *cur, kx_strs **cur_strs, const kx_config *next,
     kx_option_format(was, sizeof was, o, cur);
     kx_option_format(now, sizeof now, o, next);
     if (!(o->flags & KX_OPTION_LIVE) || (token && cur->has_token && !next->has_token)) {
-      kx_log_warn("reload: %s changed from '%s' to '%s': needs a restart; keeping '%s'",
-                  o->name, was, now, was);
+      kx_log_warn("reload: %s changed from '%s' to '%s': needs a restart; keeping '%s'", o->name,
+                  was, now, was);
       continue;
     }
-    memcpy(kx_option_field(cur, o), kx_option_cfield(next, o), o->kind == K_SIZE32   ? sizeof(uint32_t)
-                                           : o->kind == K_SIZE    ? sizeof(uint64_t)
-                                           : o->kind == K_SECONDS ? sizeof(double)
-                                           : kx_option_is_string(o)         ? sizeof(const char *)
-                                                                  : sizeof(int));
+    memcpy(kx_option_field(cur, o), kx_option_cfield(next, o),
+           o->kind == K_SIZE32      ? sizeof(uint32_t)
+           : o->kind == K_SIZE      ? sizeof(uint64_t)
+           : o->kind == K_SECONDS   ? sizeof(double)
+           : kx_option_is_string(o) ? sizeof(const char *)
+                                    : sizeof(int));
     if (token) {
       memcpy(cur->token, next->token, sizeof cur->token);
       cur->has_token = next->has_token;
@@ -287,13 +292,13 @@ int kx_config_apply(kx_config *cur, kx_strs **cur_strs, const kx_config *next,
   for (int i = 0; i < KX_N_OPTIONS; i++) {
     const kx_option *o = &kx_options[i];
     const char **f = kx_option_field(cur, o);
-    if (!kx_option_is_string(o) || *f == NULL || *f == *(const char *const *)kx_option_cfield(next, o))
+    if (!kx_option_is_string(o) || *f == NULL ||
+        *f == *(const char *const *)kx_option_cfield(next, o))
       continue;
     const char *copy = kx_strs_dup(next_strs, *f);
     if (copy == NULL) { /* out of memory: keep both lists */
       kx_strs **tail = next_strs;
-      while (*tail != NULL)
-        tail = &(*tail)->next;
+      while (*tail != NULL) tail = &(*tail)->next;
       *tail = *cur_strs;
       *cur_strs = NULL;
       break;
@@ -305,4 +310,3 @@ int kx_config_apply(kx_config *cur, kx_strs **cur_strs, const kx_config *next,
   *next_strs = NULL;
   return changed;
 }
-

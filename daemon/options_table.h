@@ -12,17 +12,17 @@
 #include "options.h"
 
 typedef enum {
-  K_PATH,      /* a non-empty string */
-  K_STRING,    /* a string; empty means none (NULL) */
-  K_TCP,       /* HOST:PORT or [V6]:PORT; empty means none */
-  K_TOKEN,     /* a token file's path; empty means none; the file is read after loading */
-  K_MODE,      /* octal permissions */
-  K_COUNT,     /* int: decimal digits only */
-  K_SIZE,      /* uint64_t: decimal digits, optional K/M/G (binary) suffix */
-  K_SIZE32,    /* uint32_t, same syntax */
-  K_SECONDS,   /* double, 0 to 86400 */
-  K_BOOL,      /* int 0/1: yes no true false on off 1 0 */
-  K_CHOICE     /* int: the index of one of `choices` */
+  K_PATH,    /* a non-empty string */
+  K_STRING,  /* a string; empty means none (NULL) */
+  K_TCP,     /* HOST:PORT or [V6]:PORT; empty means none */
+  K_TOKEN,   /* a token file's path; empty means none; the file is read after loading */
+  K_MODE,    /* octal permissions */
+  K_COUNT,   /* int: decimal digits only */
+  K_SIZE,    /* uint64_t: decimal digits, optional K/M/G (binary) suffix */
+  K_SIZE32,  /* uint32_t, same syntax */
+  K_SECONDS, /* double, 0 to 86400 */
+  K_BOOL,    /* int 0/1: yes no true false on off 1 0 */
+  K_CHOICE   /* int: the index of one of `choices` */
 } kx_option_kind;
 
 #define KX_OPTION_LIVE 1u /* SIGHUP applies a new value while running */
@@ -32,8 +32,8 @@ typedef struct kx_option {
   const char *arg;  /* what the value is called in --help; NULL for yes/no settings */
   kx_option_kind kind;
   unsigned flags;
-  size_t off;       /* of the field in kx_config */
-  uint64_t lo, hi;  /* K_COUNT, K_SIZE, K_SIZE32 */
+  size_t off;         /* of the field in kx_config */
+  uint64_t lo, hi;    /* K_COUNT, K_SIZE, K_SIZE32 */
   const char *expect; /* why a value was refused: "expected ..." */
   const char *help;
   const char *const *choices; /* K_CHOICE: NULL-terminated */

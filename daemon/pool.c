@@ -18,8 +18,7 @@ static void worker_main(void *arg) {
   kx_pool *p = arg;
   uv_mutex_lock(&p->mu);
   for (;;) {
-    while (p->todo_head == NULL && !p->stopping)
-      uv_cond_wait(&p->cv, &p->mu);
+    while (p->todo_head == NULL && !p->stopping) uv_cond_wait(&p->cv, &p->mu);
     kx_pool_job *job = p->todo_head;
     if (job == NULL)
       break; /* stopping and nothing left: drained */
@@ -133,16 +132,15 @@ typedef struct fanout {
   void (*task)(void *arg, int i);
   void *arg;
   int n;
-  atomic_int next;   /* the next task index to claim */
+  atomic_int next; /* the next task index to claim */
   uv_mutex_t mu;
   uv_cond_t cv;
-  int helpers_out;   /* queued or running helpers, under mu */
+  int helpers_out; /* queued or running helpers, under mu */
   fanout_helper helpers[KX_POOL_FANOUT_MAX];
 } fanout;
 
 static void fanout_claim(fanout *f) {
-  for (int i; (i = atomic_fetch_add(&f->next, 1)) < f->n;)
-    f->task(f->arg, i);
+  for (int i; (i = atomic_fetch_add(&f->next, 1)) < f->n;) f->task(f->arg, i);
 }
 
 static void fanout_help(kx_pool_job *job) {
@@ -171,8 +169,8 @@ void kx_pool_fanout(kx_pool *p, int n, void (*task)(void *arg, int i), void *arg
   if (ok) {
     uv_mutex_lock(&p->mu);
     /* idle: workers waiting for a job once the queued ones are taken; this one is busy */
-    long idle = (long)p->n_threads - (long)atomic_load(&p->busy) -
-                (long)atomic_load(&p->queue_depth);
+    long idle =
+        (long)p->n_threads - (long)atomic_load(&p->busy) - (long)atomic_load(&p->queue_depth);
     want = n - 1 < idle ? n - 1 : (int)(idle > 0 ? idle : 0);
     if (want > KX_POOL_FANOUT_MAX)
       want = KX_POOL_FANOUT_MAX;
@@ -189,8 +187,7 @@ void kx_pool_fanout(kx_pool *p, int n, void (*task)(void *arg, int i), void *arg
   if (!ok)
     return;
   uv_mutex_lock(&f.mu);
-  while (f.helpers_out > 0)
-    uv_cond_wait(&f.cv, &f.mu);
+  while (f.helpers_out > 0) uv_cond_wait(&f.cv, &f.mu);
   uv_mutex_unlock(&f.mu);
   uv_cond_destroy(&f.cv);
   uv_mutex_destroy(&f.mu);
@@ -216,8 +213,7 @@ void kx_pool_close(kx_pool *p, void (*on_closed)(kx_pool *)) {
   p->stopping = 1;
   uv_cond_broadcast(&p->cv);
   uv_mutex_unlock(&p->mu);
-  for (int i = 0; i < p->n_threads; i++)
-    uv_thread_join(&p->threads[i]);
+  for (int i = 0; i < p->n_threads; i++) uv_thread_join(&p->threads[i]);
   free(p->threads);
   p->threads = NULL;
   p->n_threads = 0;

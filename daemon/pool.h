@@ -30,9 +30,9 @@ typedef struct kx_pool {
   kx_pool_job *done_head, *done_tail; /* under mu */
   int stopping;                       /* under mu */
   int closed;
-  size_t pending;                     /* loop thread: submitted, done not yet called */
-  atomic_size_t queue_depth;          /* waiting for a worker */
-  atomic_size_t busy;                 /* workers running a job */
+  size_t pending;            /* loop thread: submitted, done not yet called */
+  atomic_size_t queue_depth; /* waiting for a worker */
+  atomic_size_t busy;        /* workers running a job */
   void (*on_closed)(struct kx_pool *);
 } kx_pool;
 

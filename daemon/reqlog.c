@@ -73,7 +73,7 @@ void kx_reqlog_finish(kx_slot *s) {
     for (int i = 0; i < r->n_formats && len < sizeof formats; i++)
       len += (size_t)snprintf(formats + len, sizeof formats - len, "%s%s", i ? "," : "",
                               r->formats[i]);
-  const char *result_name = result == KX_OK                ? "ok"
+  const char *result_name = result == KX_OK               ? "ok"
                             : result == KX_RESULT_DROPPED ? "dropped"
                                                           : kx_code_name((kx_code)result);
   int answered = s->buf != NULL;

@@ -37,12 +37,12 @@ const kx_array_desc *kx_request_array(const kx_request *req, const char *name) {
 
 /* Keys read at the top level; each may appear once (cJSON keeps duplicates and would
  * silently use the first, while another parser might use the last). */
-static const char *const kx_top_keys[] = {"op",  "id",     "token",   "skeleton",
-                                           "model", "fps", "output", "formats", "overwrite",
-                                           "complete", "resample_fps"};
+static const char *const kx_top_keys[] = {"op",        "id",       "token",       "skeleton",
+                                          "model",     "fps",      "output",      "formats",
+                                          "overwrite", "complete", "resample_fps"};
 
 int kx_request_check_unique(const cJSON *obj, const char *const *keys, int nkeys, const char *where,
-                        kx_error *err) {
+                            kx_error *err) {
   for (int k = 0; k < nkeys; k++) {
     int seen = 0;
     for (const cJSON *c = obj->child; c != NULL; c = c->next)
@@ -54,8 +54,8 @@ int kx_request_check_unique(const cJSON *obj, const char *const *keys, int nkeys
 
 /* Optional string field copied into out[cap]. Returns 1 when present, 0 absent, -1 error.
  * code_long is the code for a value that does not fit. */
-static int get_string(const cJSON *obj, const char *key, char *out, size_t cap,
-                      kx_code code_long, kx_error *err) {
+static int get_string(const cJSON *obj, const char *key, char *out, size_t cap, kx_code code_long,
+                      kx_error *err) {
   const cJSON *v = cJSON_GetObjectItemCaseSensitive(obj, key);
   if (v == NULL)
     return 0;
@@ -87,8 +87,8 @@ static int get_rate(const cJSON *obj, const char *key, double *out, kx_error *er
     return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be a number", key);
   double f = v->valuedouble;
   if (!isfinite(f) || !(f >= KX_FPS_MIN) || f > KX_FPS_MAX)
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be >= %g and <= %g, got %g", key,
-                   KX_FPS_MIN, KX_FPS_MAX, f);
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be >= %g and <= %g, got %g", key, KX_FPS_MIN,
+                   KX_FPS_MAX, f);
   *out = f;
   return 1;
 }
@@ -160,8 +160,7 @@ static int parse_formats(const cJSON *root, kx_request *req, kx_error *err) {
       return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats[%d]: unknown format \"%s\"", i,
                      q(name).s);
     int dup = 0;
-    for (int k = 0; k < req->n_formats && !dup; k++)
-      dup = strcmp(req->formats[k], name) == 0;
+    for (int k = 0; k < req->n_formats && !dup; k++) dup = strcmp(req->formats[k], name) == 0;
     if (dup)
       continue;
     if (req->n_formats == KX_MAX_FORMATS)
@@ -221,8 +220,7 @@ static int parse_options(const cJSON *root, kx_request *req, kx_error *err) {
 
 /* ---- export ------------------------------------------------------------ */
 
-static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req,
-                        kx_error *err) {
+static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req, kx_error *err) {
   char buf[KX_STEM_MAX];
   int have_skel = 0, fam = FAM_NONE, rc;
 
@@ -242,9 +240,8 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
     if (parse_model(buf, &fam, err) < 0)
       return -1;
     if (have_skel && skel_family(req->skeleton) != fam)
-      return kx_fail(err, KX_E_BAD_REQUEST,
-                     "model: \"%s\" (%s) disagrees with skeleton \"%s\"", q(buf).s,
-                     family_name(fam), kx_skel_name(req->skeleton));
+      return kx_fail(err, KX_E_BAD_REQUEST, "model: \"%s\" (%s) disagrees with skeleton \"%s\"",
+                     q(buf).s, family_name(fam), kx_skel_name(req->skeleton));
     if (!have_skel && fam != FAM_SOMA) {
       req->skeleton = fam == FAM_G1 ? KX_SKEL_G1SKEL34 : KX_SKEL_SMPLX22;
       have_skel = 1;
@@ -283,8 +280,7 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
     return -1;
   if (kx_request_array(req, "local_rot_mats") == NULL &&
       kx_request_array(req, "global_rot_mats") == NULL)
-    return kx_fail(err, KX_E_BAD_REQUEST,
-                   "arrays: local_rot_mats or global_rot_mats is required");
+    return kx_fail(err, KX_E_BAD_REQUEST, "arrays: local_rot_mats or global_rot_mats is required");
   if (kx_request_check_shapes(req, have_skel, err) < 0)
     return -1;
   return kx_request_check_layout(req, payload_len, err);
@@ -327,8 +323,8 @@ int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx
     kx_fail(err, KX_E_BAD_REQUEST, "header: must be a JSON object");
     goto out;
   }
-  if (kx_request_check_unique(root, kx_top_keys, (int)(sizeof kx_top_keys / sizeof kx_top_keys[0]), "",
-                   err) < 0)
+  if (kx_request_check_unique(root, kx_top_keys, (int)(sizeof kx_top_keys / sizeof kx_top_keys[0]),
+                              "", err) < 0)
     goto out;
   for (int i = 0; i < kx_option_count(); i++) { /* the format options are top-level keys too */
     const char *name = kx_option_at(i)->name;

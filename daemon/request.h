@@ -45,15 +45,15 @@ typedef struct kx_request {
   double resample_fps; /* > 0: each sample resampled to this rate (resample.h) */
   int complete;        /* derived fields the arrays lack are added (derive.h) */
   char output[KX_STEM_MAX];
-  int formats_given;   /* 0: defaults apply */
+  int formats_given; /* 0: defaults apply */
   int n_formats;
   char formats[KX_MAX_FORMATS][KX_FORMAT_NAME_MAX]; /* names as sent, deduplicated */
   int overwrite;
 
-  int batched;  /* shapes were [B,T,...] */
-  uint32_t B;   /* 1 when not batched */
+  int batched; /* shapes were [B,T,...] */
+  uint32_t B;  /* 1 when not batched */
   uint32_t T;
-  uint32_t J;   /* input joint count */
+  uint32_t J; /* input joint count */
   int n_arrays;
   kx_array_desc arrays[KX_MAX_ARRAYS];
 
@@ -65,8 +65,8 @@ typedef struct kx_request {
 /* Parses and validates a JSON header against the payload length.
  * Every failure names the field. On success every array lies inside the payload,
  * no two overlap, and shapes/dtypes match the skeleton. */
-int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len,
-                     kx_request *req, kx_error *err);
+int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx_request *req,
+                     kx_error *err);
 /* Finds a parsed array by name, NULL when absent. */
 const kx_array_desc *kx_request_array(const kx_request *req, const char *name);
 
@@ -83,8 +83,8 @@ uint64_t kx_request_footprint(const kx_request *req);
 
 /* Builds sample `sample` of an accepted export request from its payload: the arrays are
  * views into it, the batch dimension dropped (kx_motion_build). */
-int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
-                      kx_motion *out, kx_error *err);
+int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample, kx_motion *out,
+                      kx_error *err);
 
 /* Runs an export request that kx_request_parse accepted against `payload` into the store.
  * fanout (NULL: none) writes each sample's formats at once (kx_job). Returns 0 with *res

@@ -68,8 +68,7 @@ static int parse_desc(const cJSON *e, kx_array_desc *a, kx_error *err) {
   static const char *const keys[] = {"dtype", "shape", "offset"};
   const char *nm = a->name;
   if (!cJSON_IsObject(e))
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be an object with dtype, shape, offset",
-                   nm);
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be an object with dtype, shape, offset", nm);
   char where[KX_NAME_MAX + 2];
   snprintf(where, sizeof where, "%s.", nm);
   if (kx_request_check_unique(e, keys, 3, where, err) < 0)
@@ -167,8 +166,7 @@ int kx_request_check_layout(const kx_request *req, uint64_t payload_len, kx_erro
                      a->name, a->nbytes, a->offset, payload_len);
     if (end > payload_len)
       return kx_fail(err, KX_E_BAD_REQUEST,
-                     "%s: bytes [%" PRIu64 ", %" PRIu64 ") outside payload of %" PRIu64
-                     " bytes",
+                     "%s: bytes [%" PRIu64 ", %" PRIu64 ") outside payload of %" PRIu64 " bytes",
                      a->name, a->offset, end, payload_len);
   }
   /* Pairwise overlap of non-empty byte ranges (n <= 32); all ends fit, checked above. */
@@ -178,11 +176,10 @@ int kx_request_check_layout(const kx_request *req, uint64_t payload_len, kx_erro
       if (a->nbytes == 0 || b->nbytes == 0)
         continue;
       if (a->offset < b->offset + b->nbytes && b->offset < a->offset + a->nbytes)
-        return kx_fail(err, KX_E_BAD_REQUEST,
-                       "%s: bytes [%" PRIu64 ", %" PRIu64 ") overlap %s: bytes [%" PRIu64
-                       ", %" PRIu64 ")",
-                       b->name, b->offset, b->offset + b->nbytes, a->name, a->offset,
-                       a->offset + a->nbytes);
+        return kx_fail(
+            err, KX_E_BAD_REQUEST,
+            "%s: bytes [%" PRIu64 ", %" PRIu64 ") overlap %s: bytes [%" PRIu64 ", %" PRIu64 ")",
+            b->name, b->offset, b->offset + b->nbytes, a->name, a->offset, a->offset + a->nbytes);
     }
   return 0;
 }
@@ -200,8 +197,8 @@ static int structure_matches(const kx_array_desc *a, const kx_known_array *k, in
   return 1;
 }
 
-static int shape_error(const kx_array_desc *a, const kx_known_array *k, int batched,
-                       int decided, uint32_t J, kx_error *err) {
+static int shape_error(const kx_array_desc *a, const kx_known_array *k, int batched, int decided,
+                       uint32_t J, kx_error *err) {
   char got[160], p1[64], p2[64];
   shape_str(got, sizeof got, a->shape, a->ndim);
   pattern_str(p1, sizeof p1, k, batched, J);
@@ -307,8 +304,7 @@ int kx_request_check_shapes(kx_request *req, int have_skel, kx_error *err) {
         char got[160];
         return kx_fail(err, KX_E_BAD_SHAPE,
                        "%s: %" PRIu64 " joints in %s disagrees with %s (%" PRIu32 " joints)",
-                       a->name, aj, shape_str(got, sizeof got, a->shape, a->ndim), jref->name,
-                       J);
+                       a->name, aj, shape_str(got, sizeof got, a->shape, a->ndim), jref->name, J);
       }
       char got[160], want[64], hint[128];
       shape_str(got, sizeof got, a->shape, a->ndim);
@@ -336,4 +332,3 @@ int kx_request_check_shapes(kx_request *req, int have_skel, kx_error *err) {
   req->J = J;
   return 0;
 }
-

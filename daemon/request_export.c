@@ -15,12 +15,12 @@ typedef struct request_ctx {
   const uint8_t *payload;
 } request_ctx;
 
-int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
-                      kx_motion *out, kx_error *err) {
-  if (req->op != KX_OP_EXPORT || sample < 0 || (uint32_t)sample >= req->B ||
-      req->n_arrays < 0 || req->n_arrays > KX_MAX_ARRAYS || (req->n_arrays > 0 && !payload))
-    return kx_fail(err, KX_E_INTERNAL, "motion: sample %d of a request with B=%" PRIu32,
-                   sample, req->B);
+int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample, kx_motion *out,
+                      kx_error *err) {
+  if (req->op != KX_OP_EXPORT || sample < 0 || (uint32_t)sample >= req->B || req->n_arrays < 0 ||
+      req->n_arrays > KX_MAX_ARRAYS || (req->n_arrays > 0 && !payload))
+    return kx_fail(err, KX_E_INTERNAL, "motion: sample %d of a request with B=%" PRIu32, sample,
+                   req->B);
   if (req->J != (uint32_t)kx_skel_joints(req->skeleton))
     return kx_fail(err, KX_E_BAD_SHAPE, "arrays: %" PRIu32 " joints, %s has %d", req->J,
                    kx_skel_name(req->skeleton) ? kx_skel_name(req->skeleton) : "?",
@@ -74,8 +74,7 @@ static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
       snprintf(msg, sizeof msg, "%s", err->message + 5);
       kx_fail(err, err->code, "resample_fps: %s", msg);
     }
-  }
-  else if (rc->req->complete)
+  } else if (rc->req->complete)
     r = kx_motion_complete(out, 0, err);
   if (r != 0)
     kx_motion_free(out);
@@ -110,7 +109,8 @@ static int name_paths(const kx_store *store, kx_job_result *res, kx_error *err) 
 int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *payload,
                       const kx_job_fanout *fanout, kx_job_result *res, kx_error *err) {
   memset(res, 0, sizeof *res);
-  if (req->op != KX_OP_EXPORT) return kx_fail(err, KX_E_INTERNAL, "op: not an export request");
+  if (req->op != KX_OP_EXPORT)
+    return kx_fail(err, KX_E_INTERNAL, "op: not an export request");
   const char *names[KX_MAX_FORMATS];
   for (int i = 0; i < req->n_formats; i++) names[i] = req->formats[i];
   if (req->B > INT_MAX) { /* possible only with empty arrays; the job counts in int */
@@ -120,7 +120,8 @@ int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *pay
       return -1;
     return kx_fail(err, KX_E_BAD_SHAPE,
                    "arrays: B=%" PRIu32 " samples in %d format(s) is too many files for one "
-                   "request (at most %d)", req->B, nf, INT_MAX);
+                   "request (at most %d)",
+                   req->B, nf, INT_MAX);
   }
   request_ctx ctx = {.req = req, .payload = payload};
   kx_job job = {.skeleton = req->skeleton,

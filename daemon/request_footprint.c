@@ -14,9 +14,7 @@ uint64_t kx_request_payload_used(const kx_request *req) {
   return end;
 }
 
-static uint64_t add_sat(uint64_t a, uint64_t b) {
-  return a > UINT64_MAX - b ? UINT64_MAX : a + b;
-}
+static uint64_t add_sat(uint64_t a, uint64_t b) { return a > UINT64_MAX - b ? UINT64_MAX : a + b; }
 
 uint64_t kx_request_footprint(const kx_request *req) {
   if (req->op != KX_OP_EXPORT)
@@ -36,8 +34,7 @@ uint64_t kx_request_footprint(const kx_request *req) {
   kx_error ignored;
   if (kx_request_formats(req, fmts, &nf, &ignored) < 0) {
     nf = 0;
-    for (int f = 0; f < kx_format_count() && nf < KX_MAX_FORMATS; f++)
-      fmts[nf++] = kx_format_at(f);
+    for (int f = 0; f < kx_format_count() && nf < KX_MAX_FORMATS; f++) fmts[nf++] = kx_format_at(f);
   }
   uint64_t job = kx_job_working_bytes(fmts, nf, req->B, strlen(req->output), req->T);
   return add_sat(add_sat(kx_request_payload_used(req), motion), job);

@@ -13,8 +13,8 @@
 
 /* request.c: fails with bad_request "<where><key>: given more than once" when obj holds one
  * of the keys twice (cJSON keeps duplicates and would silently use the first). */
-int kx_request_check_unique(const cJSON *obj, const char *const *keys, int nkeys,
-                            const char *where, kx_error *err);
+int kx_request_check_unique(const cJSON *obj, const char *const *keys, int nkeys, const char *where,
+                            kx_error *err);
 
 /* request_strings.c: every string of the header text (keys included) is UTF-8 without
  * \u0000; the error names the key the string belongs to. */

@@ -18,8 +18,8 @@
 
 typedef struct scan_level {
   int is_object;
-  uint64_t index;      /* arrays: the element being read */
-  const char *key;     /* objects: the current key's raw text (NULL before the first) */
+  uint64_t index;  /* arrays: the element being read */
+  const char *key; /* objects: the current key's raw text (NULL before the first) */
   size_t key_len;
 } scan_level;
 
@@ -144,4 +144,3 @@ int kx_request_check_strings(const char *s, size_t len, kx_error *err) {
   }
   return 0;
 }
-

@@ -19,19 +19,21 @@ int kx_root_check_s3(const kx_config *cfg, kx_error *err) {
 int kx_root_open(const kx_config *cfg, kx_store **out, kx_error *err) {
   int s3 = kx_store_root_is_s3(cfg->root);
   kx_store_root_opts o = root_opts(cfg);
-  if (kx_store_open_root(cfg->root, &o, out, err) < 0) return -1;
+  if (kx_store_open_root(cfg->root, &o, out, err) < 0)
+    return -1;
   kx_error rerr;
   int n = kx_store_recover(*out, &rerr);
   if (n < 0)
     kx_log_warn("--root %s: %s", cfg->root, rerr.message);
   else if (n > 0)
-    kx_log("removed %d leftover %s below %s", n,
-           s3 ? "incomplete upload(s)" : "temporary file(s)", cfg->root);
+    kx_log("removed %d leftover %s below %s", n, s3 ? "incomplete upload(s)" : "temporary file(s)",
+           cfg->root);
   return 0;
 }
 
 void kx_root_reload(const kx_config *cfg, kx_store *store) {
-  if (!kx_s3_is_uri(cfg->root)) return;
+  if (!kx_s3_is_uri(cfg->root))
+    return;
   kx_s3_credentials cred;
   kx_error err;
   if (kx_s3_credentials_load(cfg->s3_credentials_file, &cred, &err) < 0) {

@@ -58,8 +58,7 @@ static void reject_pending(kx_server *s, uv_stream_t *listener) {
   int rc = listener->type == UV_TCP ? uv_tcp_init(s->loop, &s->spare.tcp)
                                     : uv_pipe_init(s->loop, &s->spare.pipe, 0);
   if (rc != 0) {
-    kx_log("accept: cannot drop a connection (%s); this listener stops accepting",
-        uv_strerror(rc));
+    kx_log("accept: cannot drop a connection (%s); this listener stops accepting", uv_strerror(rc));
     return;
   }
   s->spare_open = 1;
@@ -165,8 +164,7 @@ static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
   if (kx_server_resolve_tcp(s->cfg, spec, &res, err) < 0)
     return -1; /* refused before anything is bound */
   int ok = 0, last = 0;
-  for (struct addrinfo *ai = res; ai != NULL && s->n_tcp < KX_MAX_TCP_LISTENERS;
-       ai = ai->ai_next) {
+  for (struct addrinfo *ai = res; ai != NULL && s->n_tcp < KX_MAX_TCP_LISTENERS; ai = ai->ai_next) {
     uv_tcp_t *t = &s->tcp[s->n_tcp];
     int rc = uv_tcp_init(s->loop, t);
     if (rc != 0) {
@@ -182,9 +180,8 @@ static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
         (rc = uv_listen((uv_stream_t *)t, 128, on_connection)) == 0) {
       ok++;
       log_tcp(t);
-      in_port_t want = ai->ai_family == AF_INET6
-                           ? ((struct sockaddr_in6 *)ai->ai_addr)->sin6_port
-                           : ((struct sockaddr_in *)ai->ai_addr)->sin_port;
+      in_port_t want = ai->ai_family == AF_INET6 ? ((struct sockaddr_in6 *)ai->ai_addr)->sin6_port
+                                                 : ((struct sockaddr_in *)ai->ai_addr)->sin_port;
       if (want == 0) /* port 0: one address, one port to report */
         break;
       continue;
@@ -213,8 +210,13 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, kx_stor
   kx_stats_init(&s->stats, uv_hrtime());
   kx_metrics_init(&s->metrics);
   kx_budget_init(&s->budget, cfg->max_inflight);
-  s->conns = (kx_conn_set){.loop = loop, .cfg = cfg, .stats = &s->stats, .pool = &s->pool,
-                           .budget = &s->budget, .store = store, .metrics = &s->metrics,
+  s->conns = (kx_conn_set){.loop = loop,
+                           .cfg = cfg,
+                           .stats = &s->stats,
+                           .pool = &s->pool,
+                           .budget = &s->budget,
+                           .store = store,
+                           .metrics = &s->metrics,
                            .on_freed = on_conn_freed};
   int rc = kx_pool_init(&s->pool, loop, cfg->workers);
   if (rc != 0) {

@@ -23,17 +23,17 @@ typedef struct kx_server {
   int pool_started;
   kx_stats stats;
   kx_metrics metrics;
-  kx_metrics_http http;    /* --metrics */
+  kx_metrics_http http; /* --metrics */
 
   uv_pipe_t unix_listener;
-  int unix_init;           /* unix_listener is a live handle */
-  int unix_bound;          /* the socket file is ours to unlink */
+  int unix_init;  /* unix_listener is a live handle */
+  int unix_bound; /* the socket file is ours to unlink */
   uv_tcp_t tcp[KX_MAX_TCP_LISTENERS];
-  int n_tcp;               /* tcp[0..n_tcp) initialised (failed binds already closing) */
-  int listeners_open;      /* listener handles not yet closed */
+  int n_tcp;          /* tcp[0..n_tcp) initialised (failed binds already closing) */
+  int listeners_open; /* listener handles not yet closed */
 
-  kx_budget budget;        /* --max-inflight, shared by every connection */
-  kx_conn_set conns;       /* the connections, open or still held by jobs */
+  kx_budget budget;  /* --max-inflight, shared by every connection */
+  kx_conn_set conns; /* the connections, open or still held by jobs */
 
   /* A connection that could not be given a kx_conn (out of memory) is accepted into this
    * handle and closed; listeners left waiting while it is closing are retried after. */
@@ -43,12 +43,12 @@ typedef struct kx_server {
     uv_pipe_t pipe;
     uv_tcp_t tcp;
   } spare;
-  int spare_open;          /* spare is initialised and not yet closed */
+  int spare_open; /* spare is initialised and not yet closed */
   uv_stream_t *stalled[1 + KX_MAX_TCP_LISTENERS];
   int n_stalled;
 
   int shutting_down;
-  int stopped;             /* the pool closing, nothing left to do */
+  int stopped; /* the pool closing, nothing left to do */
   uv_timer_t grace;
   int grace_init;
   void (*on_stopped)(struct kx_server *); /* everything closed but the caller's handles */

@@ -8,22 +8,22 @@
 #include <stdint.h>
 
 typedef struct kx_stats {
-  atomic_uint_fast64_t requests;      /* complete frames received */
-  atomic_uint_fast64_t errors;        /* error replies sent */
-  atomic_uint_fast64_t bytes_in;      /* socket bytes read */
-  atomic_uint_fast64_t bytes_out;     /* socket bytes written */
-  atomic_uint_fast64_t files_written; /* files committed */
-  atomic_int connections;             /* open connections */
+  atomic_uint_fast64_t requests;       /* complete frames received */
+  atomic_uint_fast64_t errors;         /* error replies sent */
+  atomic_uint_fast64_t bytes_in;       /* socket bytes read */
+  atomic_uint_fast64_t bytes_out;      /* socket bytes written */
+  atomic_uint_fast64_t files_written;  /* files committed */
+  atomic_int connections;              /* open connections */
   atomic_uint_fast64_t idle_timeouts;  /* connections closed by --idle-timeout */
   atomic_uint_fast64_t frame_timeouts; /* connections closed by --frame-timeout */
   atomic_uint_fast64_t discarded;      /* payload bytes of refused requests, read and dropped */
-  uint64_t start_ns;                  /* uv_hrtime() at start */
+  uint64_t start_ns;                   /* uv_hrtime() at start */
 } kx_stats;
 
 /* Values the loop reads at the time of a `stats` request. */
 typedef struct kx_stats_now {
   uint64_t now_ns;
-  uint64_t queue_depth;      /* exports waiting for a worker */
+  uint64_t queue_depth; /* exports waiting for a worker */
   uint64_t workers_busy;
   uint64_t inflight_bytes;   /* payload bytes held: being received, queued or running */
   uint64_t inflight_limit;   /* --max-inflight */

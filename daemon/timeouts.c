@@ -120,7 +120,8 @@ static void frame_timeout(kx_conn *c) {
   else
     kx_fail(&err, KX_E_BAD_FRAME,
             "frame: not complete within %g s (--frame-timeout); %" PRIu64 " of %" PRIu64
-            " bytes received", cfg->frame_timeout_s, got,
+            " bytes received",
+            cfg->frame_timeout_s, got,
             KXP_PREFIX_LEN + (uint64_t)c->dec.cur.header_len + c->dec.cur.payload_len);
   kx_log("connection %s: %s; %s", peer, err.message,
          answered ? "its request was already answered; closing it without another reply"
@@ -161,8 +162,8 @@ static void on_timer(uv_timer_t *t) {
     char peer[80];
     kx_conn_peer(c, peer, sizeof peer);
     kx_log("connection %s: replies not read for %g s (--idle-timeout), %zu bytes unsent; "
-           "closing it", peer, cfg->idle_timeout_s,
-           uv_stream_get_write_queue_size(&c->u.stream));
+           "closing it",
+           peer, cfg->idle_timeout_s, uv_stream_get_write_queue_size(&c->u.stream));
     atomic_fetch_add(&c->set->stats->idle_timeouts, 1);
     kx_conn_close(c);
     return;
@@ -192,8 +193,7 @@ static void on_timer(uv_timer_t *t) {
     }
     char peer[80];
     kx_conn_peer(c, peer, sizeof peer);
-    kx_log("connection %s: idle for %g s (--idle-timeout)%s; closing it", peer,
-           cfg->idle_timeout_s,
+    kx_log("connection %s: idle for %g s (--idle-timeout)%s; closing it", peer, cfg->idle_timeout_s,
            kx_conn_idle(c) ? "" : " inside a frame (--frame-timeout is off)");
     atomic_fetch_add(&c->set->stats->idle_timeouts, 1);
     kx_conn_close(c);

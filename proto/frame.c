@@ -16,13 +16,11 @@ static uint64_t get_u64le(const uint8_t *p) {
 }
 
 static void put_u32le(uint8_t *p, uint32_t v) {
-  for (int i = 0; i < 4; i++)
-    p[i] = (uint8_t)(v >> (8 * i));
+  for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i));
 }
 
 static void put_u64le(uint8_t *p, uint64_t v) {
-  for (int i = 0; i < 8; i++)
-    p[i] = (uint8_t)(v >> (8 * i));
+  for (int i = 0; i < 8; i++) p[i] = (uint8_t)(v >> (8 * i));
 }
 
 void kx_frame_prefix_encode(uint8_t out[KXP_PREFIX_LEN], uint32_t header_len,
@@ -67,8 +65,8 @@ static int check_magic(kx_decoder *d, kx_error *err) {
     return 0;
   const uint8_t *m = d->prefix;
   kx_fail(err, KX_E_BAD_FRAME,
-          "frame: bad magic %02x %02x %02x %02x, expected \"KXP1\" (4b 58 50 31)", m[0], m[1],
-          m[2], m[3]);
+          "frame: bad magic %02x %02x %02x %02x, expected \"KXP1\" (4b 58 50 31)", m[0], m[1], m[2],
+          m[3]);
   return dec_fail(d);
 }
 
@@ -81,13 +79,15 @@ static int prefix_done(kx_decoder *d, kx_error *err) {
     return dec_fail(d);
   }
   if (hlen > d->max_header) {
-    kx_fail(err, KX_E_TOO_LARGE, "frame: header_len %" PRIu32 " exceeds the limit of %" PRIu32
-            " bytes", hlen, d->max_header);
+    kx_fail(err, KX_E_TOO_LARGE,
+            "frame: header_len %" PRIu32 " exceeds the limit of %" PRIu32 " bytes", hlen,
+            d->max_header);
     return dec_fail(d);
   }
   if (plen > d->max_payload || plen > (uint64_t)(SIZE_MAX - 1)) {
-    kx_fail(err, KX_E_TOO_LARGE, "frame: payload_len %" PRIu64 " exceeds the limit of %" PRIu64
-            " bytes", plen, d->max_payload);
+    kx_fail(err, KX_E_TOO_LARGE,
+            "frame: payload_len %" PRIu64 " exceeds the limit of %" PRIu64 " bytes", plen,
+            d->max_payload);
     return dec_fail(d);
   }
 #if SIZE_MAX <= UINT32_MAX /* header_len + 1 must fit size_t */
@@ -169,7 +169,7 @@ static void discard_done(kx_decoder *d) {
 void kx_decoder_discard(kx_decoder *d) {
   if (d->state != KX_DEC_HEADER_READY)
     return;
-  d->keep = 0; /* the whole frame goes */
+  d->keep = 0;         /* the whole frame goes */
   free(d->cur.header); /* judged: not needed any more */
   d->cur.header = NULL;
   d->have = 0;

@@ -26,11 +26,14 @@ typedef struct kx_frame {
 void kx_frame_free(kx_frame *f);
 
 /* Writes the 16-byte prefix. */
-void kx_frame_prefix_encode(uint8_t out[KXP_PREFIX_LEN], uint32_t header_len,
-                            uint64_t payload_len);
+void kx_frame_prefix_encode(uint8_t out[KXP_PREFIX_LEN], uint32_t header_len, uint64_t payload_len);
 
 typedef enum {
-  KX_DEC_PREFIX, KX_DEC_HEADER, KX_DEC_PAYLOAD, KX_DEC_DONE, KX_DEC_FAILED,
+  KX_DEC_PREFIX,
+  KX_DEC_HEADER,
+  KX_DEC_PAYLOAD,
+  KX_DEC_DONE,
+  KX_DEC_FAILED,
   KX_DEC_HEADER_READY, /* header-first mode: header complete, payload not yet allocated */
   KX_DEC_DISCARD       /* header-first mode: payload bytes consumed and dropped */
 } kx_dec_state;
@@ -54,8 +57,7 @@ void kx_decoder_reset(kx_decoder *d); /* frees a partial frame */
  * Returns 1 when a frame is complete (take it with kx_decoder_take before feeding more),
  * 0 when more bytes are needed, -1 on a frame error (bad_frame / too_large in *err;
  * the decoder is then FAILED and the connection should be closed). */
-int kx_decoder_feed(kx_decoder *d, const uint8_t *buf, size_t len, size_t *consumed,
-                    kx_error *err);
+int kx_decoder_feed(kx_decoder *d, const uint8_t *buf, size_t len, size_t *consumed, kx_error *err);
 /* Moves the completed frame out and resets the decoder for the next frame. */
 void kx_decoder_take(kx_decoder *d, kx_frame *out);
 /* In the PAYLOAD state, where the next bytes belong, so a reader can fill the payload

@@ -118,19 +118,19 @@ int kx_net_resolve_listen(const char *flag, const char *spec, int has_token, int
   char host[256], port[16];
   const char *why;
   *res = NULL;
-  if (kx_net_split_host_port(spec, KX_NET_PORT_NUMBER, host, sizeof host, port, sizeof port,
-                             &why) < 0)
+  if (kx_net_split_host_port(spec, KX_NET_PORT_NUMBER, host, sizeof host, port, sizeof port, &why) <
+      0)
     return kx_fail(err, KX_E_BAD_REQUEST, "%s %s: %s", flag, spec, why);
-  struct addrinfo hints = {.ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM,
-                           .ai_flags = AI_PASSIVE | AI_NUMERICSERV};
+  struct addrinfo hints = {
+      .ai_family = AF_UNSPEC, .ai_socktype = SOCK_STREAM, .ai_flags = AI_PASSIVE | AI_NUMERICSERV};
   int gai = getaddrinfo(host, port, &hints, res);
   if (gai != 0)
     return kx_fail(err, KX_E_IO_ERROR, "%s %s: %s", flag, spec, gai_strerror(gai));
   char what[300];
   snprintf(what, sizeof what, "%s %s", flag, spec);
   for (struct addrinfo *ai = *res; ai != NULL; ai = ai->ai_next)
-    if (kx_net_check_listen_auth(ai->ai_addr, has_token, insecure, what, risk, insecure_flag,
-                                 err) < 0) {
+    if (kx_net_check_listen_auth(ai->ai_addr, has_token, insecure, what, risk, insecure_flag, err) <
+        0) {
       freeaddrinfo(*res);
       *res = NULL;
       return -1;

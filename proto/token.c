@@ -30,10 +30,10 @@ int kx_token_read_file(const char *path, char out[KX_TOKEN_MAX], kx_error *err) 
   if (n > KX_TOKEN_LINE_MAX)
     return kx_fail(err, KX_E_BAD_REQUEST,
                    "token file %s: the first line is too long (over %d bytes; a token has at "
-                   "most %d)", path, KX_TOKEN_LINE_MAX, KX_TOKEN_MAX - 1);
+                   "most %d)",
+                   path, KX_TOKEN_LINE_MAX, KX_TOKEN_MAX - 1);
   size_t kept = n; /* trailing blanks past the limit do not count against it */
-  while (kept > 0 && is_trailing_space((unsigned char)line[kept - 1]))
-    kept--;
+  while (kept > 0 && is_trailing_space((unsigned char)line[kept - 1])) kept--;
   if (kept > KX_TOKEN_MAX - 1)
     return kx_fail(err, KX_E_BAD_REQUEST, "token file %s: token longer than %d bytes", path,
                    KX_TOKEN_MAX - 1);
@@ -47,7 +47,8 @@ int kx_token_read_file(const char *path, char out[KX_TOKEN_MAX], kx_error *err) 
   if (bad != kept)
     return kx_fail(err, KX_E_BAD_REQUEST,
                    "token file %s: the token is not valid UTF-8 (byte %zu); a request could "
-                   "never carry it", path, bad);
+                   "never carry it",
+                   path, bad);
   memcpy(out, line, kept);
   out[kept] = '\0';
   return 0;

@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 build_dir=${1:-build}
 shift || true
 
-packages=(build-essential cmake pkg-config clang libclang-rt-14-dev
+packages=(build-essential cmake pkg-config clang clang-format-14 libclang-rt-14-dev
   libuv1-dev zlib1g-dev libcjson-dev libcmocka-dev libsystemd-dev libmicrohttpd-dev
   python3 python3-numpy python3-pytest python3-venv python3-pip python3-wheel
   python3-prometheus-client libmujoco-dev

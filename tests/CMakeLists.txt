@@ -62,6 +62,10 @@ set_tests_properties(interop/mujoco_replay interop/mujoco_mutations PROPERTIES
 add_test(NAME soak/soak COMMAND ${KX_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/soak/soak.py --seconds 60)
 set_tests_properties(soak/soak PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 600)
 
+# build/check_format: every hand-written C file follows .clang-format
+add_test(NAME build/check_format
+         COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_format.sh ${CMAKE_SOURCE_DIR})
+
 # build/check_builds: the production targets built by gcc and clang in every build type,
 # as a user would (no KX_WERROR) and with it, failing on any warning; once, in the plain
 # build (4 min of CPU; 4 to 15 min on the shared 2 cores)

@@ -42,20 +42,25 @@ int kx_export_amass(const kx_motion *m, const kx_option_set *o, kx_sink *sink, k
     const float *root = m->root_positions + t * 3;
     const float *L = m->local_rot_mats + t * (size_t)m->J * 9;
     double r[3] = {root[0], root[1], root[2]}, rz[3], R[9], AR[9], aa[3];
-    if (z_up) kx_mat3_vec(kx_amass_z_up, r, rz);
-    else memcpy(rz, r, sizeof rz);
+    if (z_up)
+      kx_mat3_vec(kx_amass_z_up, r, rz);
+    else
+      memcpy(rz, r, sizeof rz);
     for (int k = 0; k < 3; k++) trans[t * 3 + k] = (float)(rz[k] - pelvis_rest[k]);
 
     kx_mat3_from_f32(L, R);
-    if (z_up) kx_mat3_mul(kx_amass_z_up, R, AR);
-    else memcpy(AR, R, sizeof AR);
+    if (z_up)
+      kx_mat3_mul(kx_amass_z_up, R, AR);
+    else
+      memcpy(AR, R, sizeof AR);
     kx_mat3_to_axis_angle(AR, aa);
     for (int k = 0; k < 3; k++) root_orient[t * 3 + k] = (float)aa[k];
 
     for (int j = 1; j <= KX_AMASS_BODY_JOINTS; j++) {
       kx_mat3_from_f32(L + (size_t)j * 9, R);
       kx_mat3_to_axis_angle(R, aa);
-      for (int k = 0; k < 3; k++) pose_body[(t * KX_AMASS_BODY_JOINTS + (size_t)(j - 1)) * 3 + k] = (float)aa[k];
+      for (int k = 0; k < 3; k++)
+        pose_body[(t * KX_AMASS_BODY_JOINTS + (size_t)(j - 1)) * 3 + k] = (float)aa[k];
     }
     memcpy(pose_hand + t * 90, s->mean_hands_axis_angle_90, 90 * sizeof(double));
   }
@@ -77,7 +82,8 @@ int kx_export_amass(const kx_motion *m, const kx_option_set *o, kx_sink *sink, k
   kx_amass_utf32("smplx", surface, 5);
 
   const uint64_t sh_t3[2] = {T, 3}, sh_t63[2] = {T, 63}, sh_t6[2] = {T, 6}, sh_t90[2] = {T, 90};
-  if (kx_npz_begin(&w, sink, kx_options_bool(o, "compress"), err) != 0) goto out;
+  if (kx_npz_begin(&w, sink, kx_options_bool(o, "compress"), err) != 0)
+    goto out;
   if (kx_npz_add(&w, "trans", "<f4", 2, sh_t3, trans, T * 3 * 4, err) != 0 ||
       kx_npz_add(&w, "root_orient", "<f4", 2, sh_t3, root_orient, T * 3 * 4, err) != 0 ||
       kx_npz_add(&w, "pose_body", "<f4", 2, sh_t63, pose_body, T * 63 * 4, err) != 0 ||

@@ -62,8 +62,7 @@ static void out_mem(bvh_out *o, const char *s, size_t n) {
 static void out_str(bvh_out *o, const char *s) { out_mem(o, s, strlen(s)); }
 
 static void out_indent(bvh_out *o, int level) {
-  for (int i = 0; i < level; i++)
-    out_mem(o, "  ", 2);
+  for (int i = 0; i < level; i++) out_mem(o, "  ", 2);
 }
 
 static void out_num(bvh_out *o, double v) {
@@ -74,8 +73,8 @@ static void out_num(bvh_out *o, double v) {
 #define BVH_LINE_MAX (3 * KX_FMT_MAX + 512)
 
 /* JOINT j and its subtree, children in joint-index order; appends j to order[]. */
-static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], int j,
-                       int level, int *order, int *n_order, kx_error *err) {
+static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], int j, int level,
+                       int *order, int *n_order, kx_error *err) {
   const int *par = s->parents;
   order[(*n_order)++] = j;
   if (out_room(o, BVH_LINE_MAX * 4, err) < 0)
@@ -91,10 +90,10 @@ static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], i
     /* Kimodo: b[root]·100, or 1 m up when that is the origin (somaskel77's BVH layout); the
      * position channels replace it anyway. */
     for (int k = 0; k < 3; k++) off[k] = b[j][k] * BVH_CM;
-    if (off[0] == 0.0 && off[1] == 0.0 && off[2] == 0.0) off[1] = BVH_CM;
+    if (off[0] == 0.0 && off[1] == 0.0 && off[2] == 0.0)
+      off[1] = BVH_CM;
   } else {
-    for (int k = 0; k < 3; k++)
-      off[k] = (b[j][k] - b[par[j]][k]) * BVH_CM;
+    for (int k = 0; k < 3; k++) off[k] = (b[j][k] - b[par[j]][k]) * BVH_CM;
   }
   out_indent(o, level + 1);
   out_str(o, "OFFSET");
@@ -171,7 +170,8 @@ static void continuous_deg(const double zyx[3], double prev[3], double out[3]) {
       v[c] = cand[k][c] + 360.0 * nearbyint((prev[c] - cand[k][c]) / 360.0);
       cost += (v[c] - prev[c]) * (v[c] - prev[c]);
     }
-    if (cost < best) best = cost, memcpy(out, v, sizeof v);
+    if (cost < best)
+      best = cost, memcpy(out, v, sizeof v);
   }
   memcpy(prev, out, 3 * sizeof(double));
 }
@@ -183,12 +183,12 @@ static void continuous_deg(const double zyx[3], double prev[3], double out[3]) {
 #define BVH_JOINT_TEXT_MAX (3 * BVH_ANGLE_TEXT_MAX)
 
 typedef struct bvh_joint_state {
-  double s[9];        /* S[j], the T-pose offset, in double */
-  const double *sp;   /* S[parent]; NULL for the root */
-  double prev[3];     /* wrapped: last raw Euler angles; continuous: last written */
-  double corr[3];     /* accumulated unwrap corrections */
-  int continuous;     /* bvh_euler "continuous" */
-  int text_len;       /* the last frame's text of this joint, 0 when not kept */
+  double s[9];      /* S[j], the T-pose offset, in double */
+  const double *sp; /* S[parent]; NULL for the root */
+  double prev[3];   /* wrapped: last raw Euler angles; continuous: last written */
+  double corr[3];   /* accumulated unwrap corrections */
+  int continuous;   /* bvh_euler "continuous" */
+  int text_len;     /* the last frame's text of this joint, 0 when not kept */
   char text[BVH_JOINT_TEXT_MAX];
 } bvh_joint_state;
 
@@ -204,12 +204,12 @@ static size_t frame_text_max(int J) {
 /* out = a·b with a float32 (the motion's local rotation), b double. Written out: -O2
  * neither unrolls nor vectorises 3-step loops. */
 static inline void mul_f32_d(const float *a, const double *b, double *out) {
-#define KX_ROW(i)                                                                   \
-  do {                                                                              \
-    const double a0 = a[i * 3], a1 = a[i * 3 + 1], a2 = a[i * 3 + 2];               \
-    out[i * 3 + 0] = a0 * b[0] + a1 * b[3] + a2 * b[6];                             \
-    out[i * 3 + 1] = a0 * b[1] + a1 * b[4] + a2 * b[7];                             \
-    out[i * 3 + 2] = a0 * b[2] + a1 * b[5] + a2 * b[8];                             \
+#define KX_ROW(i)                                                     \
+  do {                                                                \
+    const double a0 = a[i * 3], a1 = a[i * 3 + 1], a2 = a[i * 3 + 2]; \
+    out[i * 3 + 0] = a0 * b[0] + a1 * b[3] + a2 * b[6];               \
+    out[i * 3 + 1] = a0 * b[1] + a1 * b[4] + a2 * b[7];               \
+    out[i * 3 + 2] = a0 * b[2] + a1 * b[5] + a2 * b[8];               \
   } while (0)
   KX_ROW(0);
   KX_ROW(1);
@@ -219,12 +219,12 @@ static inline void mul_f32_d(const float *a, const double *b, double *out) {
 
 /* out = aᵀ·b */
 static inline void mul_tn(const double *a, const double *b, double *out) {
-#define KX_ROW(i)                                                                   \
-  do {                                                                              \
-    const double a0 = a[i], a1 = a[3 + i], a2 = a[6 + i];                           \
-    out[i * 3 + 0] = a0 * b[0] + a1 * b[3] + a2 * b[6];                             \
-    out[i * 3 + 1] = a0 * b[1] + a1 * b[4] + a2 * b[7];                             \
-    out[i * 3 + 2] = a0 * b[2] + a1 * b[5] + a2 * b[8];                             \
+#define KX_ROW(i)                                         \
+  do {                                                    \
+    const double a0 = a[i], a1 = a[3 + i], a2 = a[6 + i]; \
+    out[i * 3 + 0] = a0 * b[0] + a1 * b[3] + a2 * b[6];   \
+    out[i * 3 + 1] = a0 * b[1] + a1 * b[4] + a2 * b[7];   \
+    out[i * 3 + 2] = a0 * b[2] + a1 * b[5] + a2 * b[8];   \
   } while (0)
   KX_ROW(0);
   KX_ROW(1);
@@ -248,7 +248,8 @@ static void joint_local(const bvh_joint_state *js, const float *L, double *local
 static int joint_text(bvh_joint_state *js, const double *zyx, int first, char *out) {
   double cont[3];
   if (js->continuous) {
-    if (first) memcpy(js->prev, zyx, 3 * sizeof *zyx);
+    if (first)
+      memcpy(js->prev, zyx, 3 * sizeof *zyx);
     continuous_deg(zyx, js->prev, cont);
   }
   char *p = out;
@@ -273,8 +274,8 @@ typedef struct bvh_frame_work {
 /* One motion line. Room for the whole line is made once; the values were validated finite
  * when the motion was built, so the only check is one sum per joint (v - v is 0 unless v
  * is NaN or infinite), and a failing line is taken back out of the buffer unwritten. */
-static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order,
-                       bvh_joint_state *js, bvh_frame_work *w, kx_error *err) {
+static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order, bvh_joint_state *js,
+                       bvh_frame_work *w, kx_error *err) {
   const int J = m->J;
   const size_t row = (size_t)J * 9;
   const float *L = m->local_rot_mats + (size_t)t * row;
@@ -306,7 +307,8 @@ static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order,
         out_num(o, v);
         o->buf[o->len++] = ' ';
       }
-      if (guard != 0.0) goto bad;
+      if (guard != 0.0)
+        goto bad;
     }
     if (w->slot[k] < 0) {
       memcpy(o->buf + o->len, st->text, (size_t)st->text_len); /* same rotation, same text */
@@ -314,7 +316,8 @@ static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order,
       continue;
     }
     int len = joint_text(st, w->zyx + 3 * w->slot[k], t == 0, o->buf + o->len);
-    if (len < 0) goto bad;
+    if (len < 0)
+      goto bad;
     memcpy(st->text, o->buf + o->len, (size_t)len);
     st->text_len = len;
     o->len += (size_t)len;
@@ -326,8 +329,7 @@ bad:
   return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
 }
 
-int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
-                  kx_error *err) {
+int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
   const kx_skeleton *s = m->skel;
   const int tpose = kx_options_choice(opts, "bvh_rest") == 1;
   const int continuous = kx_options_choice(opts, "bvh_euler") == 1;

@@ -6,7 +6,7 @@
 
 #include "formats.h"
 
-#define ALL_SKELETONS                                                                     \
+#define ALL_SKELETONS                                                                          \
   (KX_SKEL_BIT(KX_SKEL_SOMA30) | KX_SKEL_BIT(KX_SKEL_SOMA77) | KX_SKEL_BIT(KX_SKEL_G1SKEL34) | \
    KX_SKEL_BIT(KX_SKEL_SMPLX22))
 
@@ -18,18 +18,31 @@ static const char *const csv_quats[] = {"wxyz", "xyzw", NULL};
 static const kx_option_desc opt_compress = {
     "compress", KX_OPT_BOOL, 0, NULL, 0, "NPZ members deflated instead of stored"};
 static const kx_option_desc opt_g1_projection = {
-    "g1_projection", KX_OPT_CHOICE, 0, g1_projections, 0,
+    "g1_projection",
+    KX_OPT_CHOICE,
+    0,
+    g1_projections,
+    0,
     "hinge angle from a 3-DoF local rotation: Kimodo's rule, or the exact twist"};
 static const kx_option_desc opt_csv_header = {
     "csv_header", KX_OPT_BOOL, 0, NULL, 0, "first line names the 36 columns"};
 static const kx_option_desc opt_csv_quat = {
-    "csv_quat", KX_OPT_CHOICE, 0, csv_quats, 0,
-    "root quaternion column order: Kimodo's w x y z, or x y z w (motion trackers)"};
+    "csv_quat", KX_OPT_CHOICE,
+    0,          csv_quats,
+    0,          "root quaternion column order: Kimodo's w x y z, or x y z w (motion trackers)"};
 static const kx_option_desc opt_bvh_rest = {
-    "bvh_rest", KX_OPT_CHOICE, 0, bvh_rests, 0,
+    "bvh_rest",
+    KX_OPT_CHOICE,
+    0,
+    bvh_rests,
+    0,
     "rest pose: the BONES-SEED layout, or Kimodo's standard T-pose (--bvh_standard_tpose)"};
 static const kx_option_desc opt_bvh_euler = {
-    "bvh_euler", KX_OPT_CHOICE, 0, bvh_eulers, 0,
+    "bvh_euler",
+    KX_OPT_CHOICE,
+    0,
+    bvh_eulers,
+    0,
     "Euler angles: Kimodo's (each channel unwrapped), or continuous (the equivalent Z-Y-X "
     "triple nearest the frame before)"};
 static const kx_option_desc opt_glb_mesh = {
@@ -37,16 +50,17 @@ static const kx_option_desc opt_glb_mesh = {
 static const kx_option_desc opt_amass_z_up = {
     "amass_z_up", KX_OPT_BOOL, 1, NULL, 0, "AMASS arrays turned to z-up (as AMASS stores them)"};
 static const kx_option_desc opt_betas = {
-    "betas", KX_OPT_FLOATS, 0, NULL, 300,
-    "SMPL-X shape coefficients written to the AMASS file (default: the skeleton's 16)"};
+    "betas", KX_OPT_FLOATS,
+    0,       NULL,
+    300,     "SMPL-X shape coefficients written to the AMASS file (default: the skeleton's 16)"};
 
 static const kx_option_desc *const npz_options[] = {&opt_compress, NULL};
 static const kx_option_desc *const bvh_options[] = {&opt_bvh_rest, &opt_bvh_euler, NULL};
 static const kx_option_desc *const csv_options[] = {&opt_g1_projection, &opt_csv_header,
                                                     &opt_csv_quat, NULL};
 static const kx_option_desc *const glb_options[] = {&opt_glb_mesh, NULL};
-static const kx_option_desc *const amass_options[] = {&opt_compress, &opt_amass_z_up,
-                                                      &opt_betas, NULL};
+static const kx_option_desc *const amass_options[] = {&opt_compress, &opt_amass_z_up, &opt_betas,
+                                                      NULL};
 
 static const kx_format_desc kx_formats[] = {
     /* name skeletons defaults export_fn single multi_prefix ext options work_per_frame
@@ -61,13 +75,10 @@ static const kx_format_desc kx_formats[] = {
      "_amass.npz", "amass_", ".npz", amass_options, (3 + 3 + 63) * 4 + (3 + 6 + 90) * 8},
     /* the BIN chunk is built whole: per frame a key time, a root translation and a rotation
      * per joint (at most somaskel77's 77) */
-    {"glb", ALL_SKELETONS, 0, kx_export_glb, ".glb", NULL, ".glb", glb_options,
-     4 + 12 + 77 * 16},
+    {"glb", ALL_SKELETONS, 0, kx_export_glb, ".glb", NULL, ".glb", glb_options, 4 + 12 + 77 * 16},
 };
 
-int kx_format_count(void) {
-  return (int)(sizeof kx_formats / sizeof kx_formats[0]);
-}
+int kx_format_count(void) { return (int)(sizeof kx_formats / sizeof kx_formats[0]); }
 
 const kx_format_desc *kx_format_at(int i) {
   if (i < 0 || i >= kx_format_count())
@@ -140,7 +151,8 @@ int kx_formats_resolve(kx_skel_id skel, int given, const char *const *names, int
         if (nocase != NULL)
           return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
                          "formats: '%s' is not a known format; names are lower case: '%s'? "
-                         "(%s supports %s)", names[i], nocase->name, sname, list);
+                         "(%s supports %s)",
+                         names[i], nocase->name, sname, list);
         return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
                        "formats: '%s' is not a known format (%s supports %s)", names[i], sname,
                        list);
@@ -153,8 +165,7 @@ int kx_formats_resolve(kx_skel_id skel, int given, const char *const *names, int
     }
   }
   if (k == 0)
-    return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: no format can be written for %s",
-                   sname);
+    return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: no format can be written for %s", sname);
   *n_out = k;
   return 0;
 }

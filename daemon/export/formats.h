@@ -24,16 +24,16 @@ typedef int (*kx_export_fn)(const kx_motion *m, const kx_option_set *opts, kx_si
 #define KX_SKEL_SOMA_BITS (KX_SKEL_BIT(KX_SKEL_SOMA30) | KX_SKEL_BIT(KX_SKEL_SOMA77))
 
 typedef struct kx_format_desc {
-  const char *name;        /* as in the request: "npz", "bvh", "csv", "amass", "glb" */
-  unsigned skeletons;      /* KX_SKEL_BIT set of input skeletons it applies to */
-  unsigned defaults;       /* skeletons for which it is written when formats is absent */
-  kx_export_fn export_fn;  /* NULL: named by the protocol but not implemented yet */
+  const char *name;       /* as in the request: "npz", "bvh", "csv", "amass", "glb" */
+  unsigned skeletons;     /* KX_SKEL_BIT set of input skeletons it applies to */
+  unsigned defaults;      /* skeletons for which it is written when formats is absent */
+  kx_export_fn export_fn; /* NULL: named by the protocol but not implemented yet */
   /* naming, see proto/PROTOCOL.md: one sample "<stem><single_suffix>",
    * several "<stem>/<multi_prefix or base_>NN<multi_ext>"; a stem ending in any format's
    * multi_ext has it dropped */
-  const char *single_suffix; /* ".npz", "_amass.npz" */
-  const char *multi_prefix;  /* NULL: "<basename>_"; "amass_" */
-  const char *multi_ext;     /* ".npz" */
+  const char *single_suffix;            /* ".npz", "_amass.npz" */
+  const char *multi_prefix;             /* NULL: "<basename>_"; "amass_" */
+  const char *multi_ext;                /* ".npz" */
   const kx_option_desc *const *options; /* NULL-terminated; NULL: none */
   /* bytes per frame the exporter allocates besides the motion (its own arrays); with
    * KX_EXPORT_WORK_FIXED, what admission reserves for it (a request's memory account) */
@@ -59,8 +59,7 @@ int kx_formats_resolve(kx_skel_id skel, int given, const char *const *names, int
 /* Exporters: one file each under daemon/export/ */
 int kx_export_npz(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
 int kx_export_bvh(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
-int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink,
-                       kx_error *err);
+int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
 int kx_export_amass(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
 int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
 

@@ -42,14 +42,18 @@ _Static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "glb.c writes host flo
 typedef struct glb_doc {
   kx_jdoc *doc;
   kx_jval *root, *views, *accessors;
-  uint8_t *bin;     /* the BIN chunk's bytes, sized up front */
+  uint8_t *bin; /* the BIN chunk's bytes, sized up front */
   size_t len, cap;
 } glb_doc;
 
 static kx_jval *obj(glb_doc *d, kx_jval *p, const char *k) { return kx_jdoc_object(d->doc, p, k); }
 static kx_jval *arr(glb_doc *d, kx_jval *p, const char *k) { return kx_jdoc_array(d->doc, p, k); }
-static void num(glb_doc *d, kx_jval *p, const char *k, double v) { kx_jdoc_number(d->doc, p, k, v); }
-static void str(glb_doc *d, kx_jval *p, const char *k, const char *v) { kx_jdoc_string(d->doc, p, k, v); }
+static void num(glb_doc *d, kx_jval *p, const char *k, double v) {
+  kx_jdoc_number(d->doc, p, k, v);
+}
+static void str(glb_doc *d, kx_jval *p, const char *k, const char *v) {
+  kx_jdoc_string(d->doc, p, k, v);
+}
 
 static void floats(glb_doc *d, kx_jval *p, const char *k, const float *v, int n) {
   kx_jval *a = arr(d, p, k);
@@ -61,13 +65,15 @@ static size_t pad4(size_t n) { return (n + 3u) & ~(size_t)3u; }
 /* A bufferView of n bytes at the end of the BIN chunk; returns its index and where to fill
  * it (the room was sized by the caller, so this never reallocates). */
 static int view(glb_doc *d, size_t n, int target, void **at) {
-  if (d->len + pad4(n) > d->cap) abort(); /* bin_size() and this file disagree */
+  if (d->len + pad4(n) > d->cap)
+    abort(); /* bin_size() and this file disagree */
   *at = d->bin + d->len;
   kx_jval *v = obj(d, d->views, NULL);
   num(d, v, "buffer", 0);
   num(d, v, "byteOffset", (double)d->len);
   num(d, v, "byteLength", (double)n);
-  if (target) num(d, v, "target", target);
+  if (target)
+    num(d, v, "target", target);
   memset(d->bin + d->len + n, 0, pad4(n) - n);
   d->len += pad4(n);
   return kx_jdoc_size(d->views) - 1;
@@ -78,7 +84,8 @@ static int accessor(glb_doc *d, int v, size_t byte_offset, int component, int co
                     const char *type, const float *min, const float *max, int ncomp) {
   kx_jval *a = obj(d, d->accessors, NULL);
   num(d, a, "bufferView", v);
-  if (byte_offset) num(d, a, "byteOffset", (double)byte_offset);
+  if (byte_offset)
+    num(d, a, "byteOffset", (double)byte_offset);
   num(d, a, "componentType", component);
   num(d, a, "count", count);
   str(d, a, "type", type);
@@ -110,7 +117,8 @@ static void add_nodes(glb_doc *d, kx_jval *nodes, const kx_skeleton *s) {
     kx_jval *children = NULL;
     for (int c = j + 1; c < s->num_joints; c++)
       if (s->parents[c] == j) {
-        if (!children) children = arr(d, n, "children");
+        if (!children)
+          children = arr(d, n, "children");
         num(d, children, NULL, c);
       }
   }
@@ -211,8 +219,7 @@ static int add_animation(glb_doc *d, const kx_motion *m, kx_error *err) {
   kx_jval *samplers = arr(d, anim, "samplers"), *channels = arr(d, anim, "channels");
   for (int j = 0; j < J; j++)
     channel(d, samplers, channels, at,
-            accessor(d, vr, (size_t)j * T * 16, GL_FLOAT, T, "VEC4", NULL, NULL, 0), j,
-            "rotation");
+            accessor(d, vr, (size_t)j * T * 16, GL_FLOAT, T, "VEC4", NULL, NULL, 0), j, "rotation");
   channel(d, samplers, channels, at, accessor(d, vp, 0, GL_FLOAT, T, "VEC3", NULL, NULL, 0), 0,
           "translation");
   return 0;
@@ -227,8 +234,7 @@ static int write_glb(kx_sink *sink, const char *json, const glb_doc *d, kx_error
   const uint32_t head[5] = {GLB_MAGIC, 2, (uint32_t)total, (uint32_t)jpad, GLB_CHUNK_JSON};
   const uint32_t bin_head[2] = {(uint32_t)d->len, GLB_CHUNK_BIN};
   static const char spaces[4] = {' ', ' ', ' ', ' '};
-  if (kx_sink_write(sink, head, sizeof head, err) < 0 ||
-      kx_sink_write(sink, json, jlen, err) < 0 ||
+  if (kx_sink_write(sink, head, sizeof head, err) < 0 || kx_sink_write(sink, json, jlen, err) < 0 ||
       kx_sink_write(sink, spaces, jpad - jlen, err) < 0 ||
       kx_sink_write(sink, bin_head, sizeof bin_head, err) < 0)
     return -1;
@@ -245,7 +251,8 @@ int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
     return kx_fail(err, KX_E_INTERNAL, "glb: fps %g", m->fps);
   kx_glb_mesh mesh, *mp = NULL;
   if (kx_options_bool(o, "glb_mesh")) {
-    if (kx_glb_mesh_build(s, &mesh, err) < 0) return -1;
+    if (kx_glb_mesh_build(s, &mesh, err) < 0)
+      return -1;
     mp = &mesh;
   }
   int rc = -1;
@@ -259,7 +266,8 @@ int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
     goto out;
   }
   d.bin = malloc(d.cap);
-  if (!d.root || !d.bin) goto oom;
+  if (!d.root || !d.bin)
+    goto oom;
 
   kx_jval *asset = obj(&d, d.root, "asset");
   str(&d, asset, "version", "2.0");
@@ -280,9 +288,11 @@ int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
     add_mesh(&d, nodes, mp);
     num(&d, scene_nodes, NULL, s->num_joints);
   }
-  if (add_animation(&d, m, err) < 0) goto out;
+  if (add_animation(&d, m, err) < 0)
+    goto out;
   num(&d, obj(&d, arr(&d, d.root, "buffers"), NULL), "byteLength", (double)d.len);
-  if (!(json = kx_jdoc_print(d.doc))) goto oom;
+  if (!(json = kx_jdoc_print(d.doc)))
+    goto oom;
   rc = write_glb(sink, json, &d, err);
   goto out;
 oom:
@@ -291,6 +301,7 @@ out:
   kx_jdoc_free_text(json);
   kx_jdoc_free(d.doc);
   free(d.bin);
-  if (mp) kx_glb_mesh_free(mp);
+  if (mp)
+    kx_glb_mesh_free(mp);
   return rc;
 }

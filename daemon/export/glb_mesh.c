@@ -26,7 +26,8 @@ static void add_bone(kx_glb_mesh *m, int joint, const double head[3], const doub
   for (int k = 0; k < 3; k++) d[k] = (tail[k] - head[k]) / len;
   int least = 0; /* the axis least along d keeps u well defined */
   for (int k = 1; k < 3; k++)
-    if (fabs(d[k]) < fabs(d[least])) least = k;
+    if (fabs(d[k]) < fabs(d[least]))
+      least = k;
   a[least] = 1.0;
   cross(d, a, u);
   double nu = norm(u);
@@ -48,8 +49,10 @@ static void add_bone(kx_glb_mesh *m, int joint, const double head[3], const doub
     float *p = m->positions + (size_t)(v0 + i) * 3;
     for (int k = 0; k < 3; k++) {
       p[k] = (float)pts[i][k];
-      if (p[k] < m->min[k]) m->min[k] = p[k];
-      if (p[k] > m->max[k]) m->max[k] = p[k];
+      if (p[k] < m->min[k])
+        m->min[k] = p[k];
+      if (p[k] > m->max[k])
+        m->max[k] = p[k];
     }
     uint8_t *jn = m->joints + (size_t)(v0 + i) * 4;
     jn[0] = (uint8_t)joint, jn[1] = jn[2] = jn[3] = 0;
@@ -61,7 +64,7 @@ static void add_bone(kx_glb_mesh *m, int joint, const double head[3], const doub
     const int rk = v0 + 1 + k, rn = v0 + 1 + (k + 1) % 4;
     t[k * 3 + 0] = (uint16_t)v0, t[k * 3 + 1] = (uint16_t)rn, t[k * 3 + 2] = (uint16_t)rk;
     t[12 + k * 3 + 0] = (uint16_t)(v0 + 5), t[12 + k * 3 + 1] = (uint16_t)rk,
-    t[12 + k * 3 + 2] = (uint16_t)rn;
+                   t[12 + k * 3 + 2] = (uint16_t)rn;
   }
   m->n_verts += KX_GLB_BONE_VERTS;
   m->n_tris += KX_GLB_BONE_TRIS;
@@ -85,11 +88,13 @@ int kx_glb_mesh_build(const kx_skeleton *s, kx_glb_mesh *out, kx_error *err) {
   for (int k = 0; k < 3; k++) out->min[k] = INFINITY, out->max[k] = -INFINITY;
   for (int c = 0; c < J; c++) {
     const int p = s->parents[c];
-    if (p < 0) continue;
+    if (p < 0)
+      continue;
     const double *head = s->neutral_joints[p], *tail = s->neutral_joints[c];
     const double d[3] = {tail[0] - head[0], tail[1] - head[1], tail[2] - head[2]};
     const double len = norm(d);
-    if (len >= BONE_MIN_LENGTH) add_bone(out, p, head, tail, len);
+    if (len >= BONE_MIN_LENGTH)
+      add_bone(out, p, head, tail, len);
   }
   if (out->n_verts == 0) {
     kx_glb_mesh_free(out);

@@ -14,10 +14,10 @@
 
 typedef struct kx_glb_mesh {
   int n_verts, n_tris;
-  float *positions;   /* [n_verts,3] */
-  uint8_t *joints;    /* [n_verts,4]: the bone's joint, then unused zeros */
-  float *weights;     /* [n_verts,4]: 1 0 0 0 */
-  uint16_t *indices;  /* [n_tris,3], counter-clockwise seen from outside */
+  float *positions;     /* [n_verts,3] */
+  uint8_t *joints;      /* [n_verts,4]: the bone's joint, then unused zeros */
+  float *weights;       /* [n_verts,4]: 1 0 0 0 */
+  uint16_t *indices;    /* [n_tris,3], counter-clockwise seen from outside */
   float min[3], max[3]; /* of positions */
 } kx_glb_mesh;
 

@@ -18,9 +18,11 @@
 size_t kx_npy_itemsize(const char *descr) {
   /* what the writers write: little-endian floats, int64 and UTF-32 text, bytes, booleans */
   static const char *const written[] = {"<f4", "<f8", "<i8", "|b1", "|u1"};
-  if (descr == NULL) return 0;
+  if (descr == NULL)
+    return 0;
   for (size_t i = 0; i < sizeof written / sizeof written[0]; i++)
-    if (strcmp(descr, written[i]) == 0) return kx_descr_itemsize(descr);
+    if (strcmp(descr, written[i]) == 0)
+      return kx_descr_itemsize(descr);
   return strncmp(descr, "<U", 2) == 0 ? kx_descr_itemsize(descr) : 0;
 }
 
@@ -52,8 +54,7 @@ static int put_u64(uint8_t *out, size_t cap, size_t *pos, uint64_t v) {
   return put(out, cap, pos, buf, (size_t)n);
 }
 
-size_t kx_npy_header(uint8_t *out, size_t cap, const char *descr, int ndim,
-                     const uint64_t *shape) {
+size_t kx_npy_header(uint8_t *out, size_t cap, const char *descr, int ndim, const uint64_t *shape) {
   if (kx_npy_itemsize(descr) == 0 || ndim < 0 || cap < 12)
     return 0;
   /* The dict goes after the 10-byte prefix: magic, version 1.0, u16 length. */

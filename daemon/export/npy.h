@@ -17,7 +17,6 @@ size_t kx_npy_itemsize(const char *descr);
  * descr is unsupported.
  * KX_NPY_HEADER_MAX is enough for any ndim <= 8. */
 #define KX_NPY_HEADER_MAX 512
-size_t kx_npy_header(uint8_t *out, size_t cap, const char *descr, int ndim,
-                     const uint64_t *shape);
+size_t kx_npy_header(uint8_t *out, size_t cap, const char *descr, int ndim, const uint64_t *shape);
 
 #endif

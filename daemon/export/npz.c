@@ -14,8 +14,8 @@ int kx_export_npz(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
   const uint64_t rot[4] = {T, J, 3, 3}, pos[3] = {T, J, 3};
   const uint64_t t3[2] = {T, 3}, t4[2] = {T, 4}, t2[2] = {T, 2};
   /* byte sizes of the motion's buffers (kx_npz_add checks each against its shape) */
-  const size_t f4 = sizeof(float), nrot = (size_t)(T * J * 9) * f4,
-               npos = (size_t)(T * J * 3) * f4, nt3 = (size_t)(T * 3) * f4;
+  const size_t f4 = sizeof(float), nrot = (size_t)(T * J * 9) * f4, npos = (size_t)(T * J * 3) * f4,
+               nt3 = (size_t)(T * 3) * f4;
   kx_npz_writer w;
   int rc = -1;
   if (kx_npz_begin(&w, sink, kx_options_bool(o, "compress"), err) < 0)
@@ -31,9 +31,8 @@ int kx_export_npz(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
   if (m->foot_contacts &&
       kx_npz_add(&w, "foot_contacts", "|b1", 2, t4, m->foot_contacts, (size_t)(T * 4), err) < 0)
     goto out;
-  if (m->global_root_heading &&
-      kx_npz_add(&w, "global_root_heading", "<f4", 2, t2, m->global_root_heading,
-                 (size_t)(T * 2) * f4, err) < 0)
+  if (m->global_root_heading && kx_npz_add(&w, "global_root_heading", "<f4", 2, t2,
+                                           m->global_root_heading, (size_t)(T * 2) * f4, err) < 0)
     goto out;
   for (int i = 0; i < m->n_extras; i++) {
     const kx_extra_array *x = &m->extras[i];

@@ -27,8 +27,8 @@ int kx_npz_add(kx_npz_writer *w, const char *key, const char *descr, int ndim,
   if (kx_shape_bytes(ndim, shape, itemsize, &expect) < 0)
     return kx_fail(err, KX_E_INTERNAL, "npz %s: shape overflows", key);
   if (expect != (uint64_t)nbytes)
-    return kx_fail(err, KX_E_INTERNAL, "npz %s: %zu data bytes for %s x %llu items", key,
-                   nbytes, descr, (unsigned long long)(expect / itemsize));
+    return kx_fail(err, KX_E_INTERNAL, "npz %s: %zu data bytes for %s x %llu items", key, nbytes,
+                   descr, (unsigned long long)(expect / itemsize));
   if (nbytes > 0 && data == NULL)
     return kx_fail(err, KX_E_INTERNAL, "npz %s: no data", key);
 
@@ -43,10 +43,6 @@ int kx_npz_add(kx_npz_writer *w, const char *key, const char *descr, int ndim,
   return kx_zip_add(&w->zip, name, w->compress, pieces, 2, err);
 }
 
-int kx_npz_end(kx_npz_writer *w, kx_error *err) {
-  return kx_zip_end(&w->zip, err);
-}
+int kx_npz_end(kx_npz_writer *w, kx_error *err) { return kx_zip_end(&w->zip, err); }
 
-void kx_npz_release(kx_npz_writer *w) {
-  kx_zip_release(&w->zip);
-}
+void kx_npz_release(kx_npz_writer *w) { kx_zip_release(&w->zip); }

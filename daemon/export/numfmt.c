@@ -16,12 +16,26 @@
 #include <stdlib.h>
 #include <string.h>
 
-static const uint64_t kx_pow10[20] = {
-    1ull,           10ull,           100ull,           1000ull,           10000ull,
-    100000ull,      1000000ull,      10000000ull,      100000000ull,      1000000000ull,
-    10000000000ull, 100000000000ull, 1000000000000ull, 10000000000000ull, 100000000000000ull,
-    1000000000000000ull, 10000000000000000ull, 100000000000000000ull,
-    1000000000000000000ull, 10000000000000000000ull};
+static const uint64_t kx_pow10[20] = {1ull,
+                                      10ull,
+                                      100ull,
+                                      1000ull,
+                                      10000ull,
+                                      100000ull,
+                                      1000000ull,
+                                      10000000ull,
+                                      100000000ull,
+                                      1000000000ull,
+                                      10000000000ull,
+                                      100000000000ull,
+                                      1000000000000ull,
+                                      10000000000000ull,
+                                      100000000000000ull,
+                                      1000000000000000ull,
+                                      10000000000000000ull,
+                                      100000000000000000ull,
+                                      1000000000000000000ull,
+                                      10000000000000000000ull};
 
 static const char kx_digit_pairs[201] =
     "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
@@ -31,20 +45,24 @@ static const char kx_digit_pairs[201] =
 /* The exact core: a·10^d rounded to an integer, ties to even, for finite a >= 0 and
  * 0 <= d <= 19. The caller keeps a·10^d below 2^64 (m·10^d < 2^117 always fits). */
 static uint64_t scaled_round_exact(double a, int d) {
-  if (a == 0.0) return 0;
+  if (a == 0.0)
+    return 0;
   int e;
   double fr = frexp(a, &e);             /* a = fr·2^e, fr in [0.5, 1) */
   uint64_t m = (uint64_t)ldexp(fr, 53); /* exact: 53 significant bits */
   e -= 53;
   unsigned __int128 n = (unsigned __int128)m * kx_pow10[d];
-  if (e >= 0) return (uint64_t)(n << e);
-  if (-e >= 127) return 0; /* below 2^-74·10^-d: rounds to zero */
+  if (e >= 0)
+    return (uint64_t)(n << e);
+  if (-e >= 127)
+    return 0; /* below 2^-74·10^-d: rounds to zero */
   int sh = -e;
   unsigned __int128 one = 1;
   unsigned __int128 rem = n & ((one << sh) - 1);
   unsigned __int128 half = one << (sh - 1);
   uint64_t q = (uint64_t)(n >> sh);
-  if (rem > half || (rem == half && (q & 1))) q++;
+  if (rem > half || (rem == half && (q & 1)))
+    q++;
   return q;
 }
 
@@ -54,7 +72,8 @@ static uint64_t scaled_round_exact(double a, int d) {
 static inline uint64_t scaled_round(double a, int d) {
   const double s = (double)kx_pow10[d];
   double p = a * s;
-  if (!(d <= 11 && p < 0x1p52)) return scaled_round_exact(a, d);
+  if (!(d <= 11 && p < 0x1p52))
+    return scaled_round_exact(a, d);
   double c = a * 134217729.0; /* Veltkamp split: a = ah + al, 26 bits each */
   double ah = c - (c - a), al = a - ah;
   double err = (ah * s - p) + al * s; /* a·s - p, exactly (ah·s, al·s are exact) */
@@ -91,7 +110,8 @@ static inline void put_fixed_width(char *out, uint64_t v, int n) {
     memcpy(out + n - 2, kx_digit_pairs + 2 * (v - h * 100), 2);
     v = h;
   }
-  if (n == 1) out[0] = (char)('0' + v);
+  if (n == 1)
+    out[0] = (char)('0' + v);
 }
 
 /* Unsigned decimal of v at out, no padding; returns the end. Up to three digits (every
@@ -118,8 +138,7 @@ static inline char *put_u64(char *out, uint64_t v) {
 }
 
 /* Inlined with a constant `decimals` for the common 6, so the divisions are by constants. */
-static inline __attribute__((always_inline)) size_t fixed_impl(double v, int decimals,
-                                                               char *out) {
+static inline __attribute__((always_inline)) size_t fixed_impl(double v, int decimals, char *out) {
   double a = fabs(v);
   /* the scaled value must fit a uint64 (with margin for the rounding carry) */
   if (!(a < 9.0e18 / (double)kx_pow10[decimals]))
@@ -151,9 +170,12 @@ static inline __attribute__((always_inline)) size_t fixed_impl(double v, int dec
 }
 
 size_t kx_fmt_fixed(double v, int decimals, char *out) {
-  if (decimals == 6) return fixed_impl(v, 6, out);
-  if (decimals < 0) decimals = 0;
-  if (decimals > 9) decimals = 9;
+  if (decimals == 6)
+    return fixed_impl(v, 6, out);
+  if (decimals < 0)
+    decimals = 0;
+  if (decimals > 9)
+    decimals = 9;
   return fixed_impl(v, decimals, out);
 }
 
@@ -161,12 +183,15 @@ size_t kx_fmt_fixed(double v, int decimals, char *out) {
 #define KX_SIG_MIN_EXP (-7)
 
 size_t kx_fmt_sig(double v, int digits, char *out) {
-  if (digits < 1) digits = 1;
-  if (digits > 17) digits = 17;
+  if (digits < 1)
+    digits = 1;
+  if (digits > 17)
+    digits = 17;
   double a = fabs(v);
   if (a == 0.0) {
     char *p = out;
-    if (signbit(v)) *p++ = '-';
+    if (signbit(v))
+      *p++ = '-';
     *p++ = '0';
     *p = '\0';
     return (size_t)(p - out);
@@ -184,7 +209,8 @@ size_t kx_fmt_sig(double v, int digits, char *out) {
     /* at most: one step up for the estimate, one for a carry to the next power of ten */
     for (int tries = 0; tries < 3 && !found; tries++) {
       int d = digits - 1 - x;
-      if (d < 0 || d > 19) break; /* outside the exact core's reach */
+      if (d < 0 || d > 19)
+        break; /* outside the exact core's reach */
       q = scaled_round(a, d);
       if (q >= kx_pow10[digits])
         x++;
@@ -202,7 +228,8 @@ size_t kx_fmt_sig(double v, int digits, char *out) {
   put_fixed_width(dig, q, digits);
   while (nd > 1 && dig[nd - 1] == '0') nd--; /* trailing zeros go, as %g drops them */
   char *p = out;
-  if (signbit(v)) *p++ = '-';
+  if (signbit(v))
+    *p++ = '-';
   if (x >= 0) {
     for (int i = 0; i <= x; i++) *p++ = i < nd ? dig[i] : '0';
     if (nd > x + 1) {
@@ -227,24 +254,32 @@ size_t kx_fmt_repr(double v, char *out) {
   /* correctly rounded to prec digits; the first that reads back is the shortest */
   for (; prec < 17; prec++) {
     snprintf(buf, sizeof buf, "%.*e", prec - 1, v);
-    if (strtod(buf, NULL) == v) break;
+    if (strtod(buf, NULL) == v)
+      break;
   }
-  if (prec == 17) snprintf(buf, sizeof buf, "%.16e", v);
+  if (prec == 17)
+    snprintf(buf, sizeof buf, "%.16e", v);
 
   /* split "-d.ddde±XX" into sign, digit string and decimal exponent */
   const char *s = buf;
   int neg = 0;
-  if (*s == '-') { neg = 1; s++; }
+  if (*s == '-') {
+    neg = 1;
+    s++;
+  }
   char dig[24];
   int nd = 0;
   for (; *s && *s != 'e'; s++)
-    if (*s != '.') dig[nd++] = *s;
+    if (*s != '.')
+      dig[nd++] = *s;
   int exp10 = (*s == 'e') ? atoi(s + 1) : 0;
   while (nd > 1 && dig[nd - 1] == '0') nd--; /* "1.0e+00" style trailing zeros */
-  if (nd == 1 && dig[0] == '0') exp10 = 0;
+  if (nd == 1 && dig[0] == '0')
+    exp10 = 0;
 
   char *p = out;
-  if (neg) *p++ = '-';
+  if (neg)
+    *p++ = '-';
   int decpt = exp10 + 1; /* digits before the point */
   if (decpt > -4 && decpt <= 16) {
     if (decpt <= 0) {

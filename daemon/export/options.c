@@ -20,7 +20,8 @@ static int collect(const kx_option_desc **out) {
       int seen = 0;
       for (int i = 0; i < n; i++) seen |= out[i] == fd->options[k];
       if (!seen) {
-        if (n == KX_MAX_OPTIONS) abort(); /* raise KX_MAX_OPTIONS with the table */
+        if (n == KX_MAX_OPTIONS)
+          abort(); /* raise KX_MAX_OPTIONS with the table */
         out[n++] = fd->options[k];
       }
     }
@@ -43,7 +44,8 @@ int kx_option_index(const char *name) {
   const kx_option_desc *all[KX_MAX_OPTIONS];
   int n = collect(all);
   for (int i = 0; name != NULL && i < n; i++)
-    if (strcmp(all[i]->name, name) == 0) return i;
+    if (strcmp(all[i]->name, name) == 0)
+      return i;
   return -1;
 }
 
@@ -64,7 +66,8 @@ static kx_option_value *slot(kx_option_set *s, const char *name, kx_opt_type typ
 int kx_options_set_bool(kx_option_set *s, const char *name, int v, kx_error *err) {
   const kx_option_desc *d;
   kx_option_value *o = slot(s, name, KX_OPT_BOOL, &d, err);
-  if (!o) return -1;
+  if (!o)
+    return -1;
   o->set = 1;
   o->i = v ? 1 : 0;
   return 0;
@@ -76,7 +79,8 @@ void kx_option_choices_text(const kx_option_desc *d, char *buf, size_t cap) {
   for (int k = 0; d->choices && d->choices[k] && len < cap; k++) {
     const char *sep = k == 0 ? "" : d->choices[k + 1] ? ", " : " or ";
     int n = snprintf(buf + len, cap - len, "%s\"%s\"", sep, d->choices[k]);
-    if (n < 0) break;
+    if (n < 0)
+      break;
     len += (size_t)n;
   }
 }
@@ -84,7 +88,8 @@ void kx_option_choices_text(const kx_option_desc *d, char *buf, size_t cap) {
 int kx_options_set_choice(kx_option_set *s, const char *name, const char *v, kx_error *err) {
   const kx_option_desc *d;
   kx_option_value *o = slot(s, name, KX_OPT_CHOICE, &d, err);
-  if (!o) return -1;
+  if (!o)
+    return -1;
   for (int k = 0; d->choices[k]; k++)
     if (strcmp(d->choices[k], v) == 0) {
       o->set = 1;
@@ -93,15 +98,15 @@ int kx_options_set_choice(kx_option_set *s, const char *name, const char *v, kx_
     }
   char list[160];
   kx_option_choices_text(d, list, sizeof list);
-  return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be %s, got \"%s\"", name, list,
-                 kx_quote(v).s);
+  return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be %s, got \"%s\"", name, list, kx_quote(v).s);
 }
 
 int kx_options_set_floats(kx_option_set *s, const char *name, const double *v, int n,
                           kx_error *err) {
   const kx_option_desc *d;
   kx_option_value *o = slot(s, name, KX_OPT_FLOATS, &d, err);
-  if (!o) return -1;
+  if (!o)
+    return -1;
   if (n < 1 || n > d->max_count)
     return kx_fail(err, KX_E_BAD_REQUEST, "%s: must hold 1 to %d numbers, got %d", name,
                    d->max_count, n);
@@ -116,7 +121,8 @@ int kx_options_set_floats(kx_option_set *s, const char *name, const double *v, i
     memmove(s->floats + o->off, s->floats + o->off + old,
             (size_t)(s->n_floats - o->off - old) * sizeof(float));
     for (int i = 0; i < KX_MAX_OPTIONS; i++)
-      if (s->v[i].set && s->v[i].n > 0 && s->v[i].off > o->off) s->v[i].off -= old;
+      if (s->v[i].set && s->v[i].n > 0 && s->v[i].off > o->off)
+        s->v[i].off -= old;
     s->n_floats -= old;
   }
   int off = s->n_floats;
@@ -130,8 +136,10 @@ int kx_options_set_floats(kx_option_set *s, const char *name, const double *v, i
 
 int kx_options_set_text(kx_option_set *s, const char *name, const char *text, kx_error *err) {
   const kx_option_desc *d = kx_option_at(kx_option_index(name));
-  if (d == NULL) return kx_fail(err, KX_E_BAD_REQUEST, "%s: not a format option", name);
-  if (d->type == KX_OPT_CHOICE) return kx_options_set_choice(s, name, text, err);
+  if (d == NULL)
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: not a format option", name);
+  if (d->type == KX_OPT_CHOICE)
+    return kx_options_set_choice(s, name, text, err);
   if (d->type == KX_OPT_BOOL) {
     if (strcmp(text, "true") == 0 || strcmp(text, "1") == 0)
       return kx_options_set_bool(s, name, 1, err);
@@ -152,7 +160,8 @@ int kx_options_set_text(kx_option_set *s, const char *name, const char *text, kx
     n++;
     p = *end == ',' ? end + 1 : end;
   }
-  if (*p) return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d numbers", name, d->max_count);
+  if (*p)
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d numbers", name, d->max_count);
   return kx_options_set_floats(s, name, v, n, err);
 }
 
@@ -160,7 +169,8 @@ static const kx_option_value *get(const kx_option_set *s, const char *name, kx_o
                                   const kx_option_desc **d) {
   int i = kx_option_index(name);
   *d = kx_option_at(i);
-  if (*d == NULL || (*d)->type != type) abort(); /* an exporter names an option it lacks */
+  if (*d == NULL || (*d)->type != type)
+    abort(); /* an exporter names an option it lacks */
   return s ? &s->v[i] : NULL;
 }
 

@@ -9,8 +9,8 @@
 
 #include "kx_error.h"
 
-#define KX_MAX_OPTIONS 16      /* distinct options over the whole table */
-#define KX_OPT_FLOATS_MAX 300  /* values of all float-list options of one set together */
+#define KX_MAX_OPTIONS 16     /* distinct options over the whole table */
+#define KX_OPT_FLOATS_MAX 300 /* values of all float-list options of one set together */
 
 typedef enum kx_opt_type {
   KX_OPT_BOOL,   /* true or false */
@@ -19,7 +19,7 @@ typedef enum kx_opt_type {
 } kx_opt_type;
 
 typedef struct kx_option_desc {
-  const char *name;           /* the request key; the CLI flag is --name with '-' for '_' */
+  const char *name; /* the request key; the CLI flag is --name with '-' for '_' */
   kx_opt_type type;
   int def;                    /* BOOL: 0/1; CHOICE: index into choices */
   const char *const *choices; /* CHOICE: NULL-terminated */
@@ -28,9 +28,9 @@ typedef struct kx_option_desc {
 } kx_option_desc;
 
 typedef struct kx_option_value {
-  int set;  /* given by the request */
-  int i;    /* BOOL, CHOICE */
-  int n;    /* FLOATS: how many, from floats[off] */
+  int set; /* given by the request */
+  int i;   /* BOOL, CHOICE */
+  int n;   /* FLOATS: how many, from floats[off] */
   int off;
 } kx_option_value;
 

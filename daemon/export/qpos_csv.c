@@ -40,17 +40,16 @@
 #define KX_G1_HINGES 29
 
 typedef struct hinge_prep {
-  int joint;       /* kimodo joint index */
-  double F[9];     /* (Kᵀ Q K)ᵀ */
-  double ak[3];    /* hinge axis in Kimodo axes, in the body's own frame */
-  double af[3];    /* F·ak normalised: Kimodo's projection weights */
+  int joint;    /* kimodo joint index */
+  double F[9];  /* (Kᵀ Q K)ᵀ */
+  double ak[3]; /* hinge axis in Kimodo axes, in the body's own frame */
+  double af[3]; /* F·ak normalised: Kimodo's projection weights */
 } hinge_prep;
 
 static void vec_normalise(double v[3]) {
   double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
   if (n > 0.0)
-    for (int i = 0; i < 3; i++)
-      v[i] /= n;
+    for (int i = 0; i < 3; i++) v[i] /= n;
 }
 
 /* The per-hinge constants depend only on the generated g1skel34 table (whose hinge count
@@ -68,8 +67,7 @@ static void g1_prep_init(void) {
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
   double *K = kx_g1_prep.K;
   for (int r = 0; r < 3; r++)
-    for (int c = 0; c < 3; c++)
-      K[r * 3 + c] = s->kimodo_to_mujoco[r][c];
+    for (int c = 0; c < 3; c++) K[r * 3 + c] = s->kimodo_to_mujoco[r][c];
   double Kt[9];
   kx_mat3_transpose(K, Kt);
   for (int i = 0; i < KX_G1_HINGES; i++) {
@@ -104,9 +102,12 @@ static const g1_prep *prepare(const kx_motion *m, kx_error *err) {
 static double angle_kimodo(const hinge_prep *h, const double Lp[9]) {
   /* a has exact zeros for untilted axes; skip those atan2s (0·finite adds nothing) */
   double a = 0.0;
-  if (h->af[0] != 0.0) a += atan2(Lp[7], Lp[8]) * h->af[0];
-  if (h->af[1] != 0.0) a += atan2(Lp[2], Lp[0]) * h->af[1];
-  if (h->af[2] != 0.0) a += atan2(Lp[3], Lp[4]) * h->af[2];
+  if (h->af[0] != 0.0)
+    a += atan2(Lp[7], Lp[8]) * h->af[0];
+  if (h->af[1] != 0.0)
+    a += atan2(Lp[2], Lp[0]) * h->af[1];
+  if (h->af[2] != 0.0)
+    a += atan2(Lp[3], Lp[4]) * h->af[2];
   return a;
 }
 
@@ -116,12 +117,13 @@ static double angle_exact(const hinge_prep *h, const double Lp[9]) {
   double a = 2.0 * atan2(q[1] * h->ak[0] + q[2] * h->ak[1] + q[3] * h->ak[2], q[0]);
   /* -π and π are one rotation: report (-π, π]. Compared in float32, the precision the CSV
    * holds, so an angle within half a float32 step of -π (prints as -3.14159274) goes too. */
-  if ((float)a <= (float)-M_PI) a += 2.0 * M_PI;
+  if ((float)a <= (float)-M_PI)
+    a += 2.0 * M_PI;
   return a;
 }
 
-static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_prep *hp,
-                      int exact, double row[KX_QPOS_COLUMNS]) {
+static void frame_row(const kx_motion *m, int t, const double K[9], const hinge_prep *hp, int exact,
+                      double row[KX_QPOS_COLUMNS]) {
   const int J = m->J;
   double p[3] = {m->root_positions[t * 3], m->root_positions[t * 3 + 1],
                  m->root_positions[t * 3 + 2]};
@@ -152,8 +154,7 @@ static int write_header(const kx_motion *m, int xyzw, kx_sink *sink, kx_error *e
   return kx_sink_write(sink, "\n", 1, err);
 }
 
-int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink,
-                       kx_error *err) {
+int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err) {
   const int exact = kx_options_choice(o, "g1_projection") == 1;
   const int xyzw = kx_options_choice(o, "csv_quat") == 1;
   const g1_prep *g1 = prepare(m, err);

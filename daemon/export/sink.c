@@ -108,8 +108,7 @@ static int mem_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
     if (len > SIZE_MAX / 2 - ms->len)
       return kx_fail(err, KX_E_INTERNAL, "memory sink: size overflow");
     size_t cap = ms->cap ? ms->cap : 4096;
-    while (cap - ms->len < len)
-      cap *= 2;
+    while (cap - ms->len < len) cap *= 2;
     uint8_t *p = realloc(ms->data, cap);
     if (p == NULL)
       return kx_fail(err, KX_E_INTERNAL, "memory sink: out of memory (%zu bytes)", cap);

@@ -24,7 +24,7 @@
 
 #define ZIP_LIMIT32 0xFFFFFFFFu
 #define ZIP_LIMIT16 0xFFFFu
-#define ZIP_CHUNK (1u << 20)        /* deflate input per call (avail_in is a 32-bit uInt) */
+#define ZIP_CHUNK (1u << 20)       /* deflate input per call (avail_in is a 32-bit uInt) */
 #define ZIP_OUT_CHUNK (256u << 10) /* deflate output buffer */
 
 #define SIG_LOCAL 0x04034b50u
@@ -35,9 +35,9 @@
 #define SIG_END 0x06054b50u
 
 #define DOS_TIME 0x0000u
-#define DOS_DATE 0x0021u /* 1980-01-01: ((1980-1980) << 9) | (1 << 5) | 1 */
-#define VERSION_MADE_BY (3u << 8)    /* host: UNIX, so external attrs are mode bits */
-#define EXTERNAL_ATTR (0600u << 16)  /* as Python's zipfile.writestr */
+#define DOS_DATE 0x0021u            /* 1980-01-01: ((1980-1980) << 9) | (1 << 5) | 1 */
+#define VERSION_MADE_BY (3u << 8)   /* host: UNIX, so external attrs are mode bits */
+#define EXTERNAL_ATTR (0600u << 16) /* as Python's zipfile.writestr */
 #define FLAG_DESCRIPTOR 0x0008u
 #define FLAG_UTF8 0x0800u
 
@@ -53,18 +53,14 @@ static void le16(rec *r, uint32_t v) {
 }
 
 static void le32(rec *r, uint32_t v) {
-  for (int i = 0; i < 4; i++)
-    r->b[r->n++] = (uint8_t)(v >> (8 * i));
+  for (int i = 0; i < 4; i++) r->b[r->n++] = (uint8_t)(v >> (8 * i));
 }
 
 static void le64(rec *r, uint64_t v) {
-  for (int i = 0; i < 8; i++)
-    r->b[r->n++] = (uint8_t)(v >> (8 * i));
+  for (int i = 0; i < 8; i++) r->b[r->n++] = (uint8_t)(v >> (8 * i));
 }
 
-static uint32_t clamp32(uint64_t v, int big) {
-  return big ? ZIP_LIMIT32 : (uint32_t)v;
-}
+static uint32_t clamp32(uint64_t v, int big) { return big ? ZIP_LIMIT32 : (uint32_t)v; }
 
 static int emit(kx_zip_writer *z, const void *p, size_t n, kx_error *err) {
   if (n == 0)
@@ -86,8 +82,7 @@ int kx_zip_begin(kx_zip_writer *z, kx_sink *sink, kx_error *err) {
 }
 
 void kx_zip_release(kx_zip_writer *z) {
-  for (int i = 0; i < z->n; i++)
-    free(z->entries[i].name);
+  for (int i = 0; i < z->n; i++) free(z->entries[i].name);
   free(z->entries);
   free(z->out);
   z->entries = NULL;
@@ -102,8 +97,7 @@ static int name_is_ascii(const char *s) {
   return 1;
 }
 
-static int write_local(kx_zip_writer *z, const kx_zip_entry *e, size_t name_len,
-                       kx_error *err) {
+static int write_local(kx_zip_writer *z, const kx_zip_entry *e, size_t name_len, kx_error *err) {
   rec r = {.n = 0};
   le32(&r, SIG_LOCAL);
   le16(&r, e->zip64 ? 45 : 20);
@@ -138,7 +132,8 @@ static int write_stored(kx_zip_writer *z, kx_zip_entry *e, size_t name_len,
   uint32_t crc = 0;
   /* one call per piece; an empty piece is skipped, since its data may be NULL */
   for (int i = 0; i < n_pieces; i++)
-    if (pieces[i].len > 0) crc = libdeflate_crc32(crc, pieces[i].data, pieces[i].len);
+    if (pieces[i].len > 0)
+      crc = libdeflate_crc32(crc, pieces[i].data, pieces[i].len);
   e->crc = (uint32_t)crc;
   e->csize = e->usize;
   if (write_local(z, e, name_len, err) < 0)
@@ -256,8 +251,7 @@ int kx_zip_add(kx_zip_writer *z, const char *name, int compress, const kx_zip_pi
   e->offset = z->offset;
   e->method = compress ? 8 : 0;
   e->flags = (uint16_t)((compress ? FLAG_DESCRIPTOR : 0) | (name_is_ascii(name) ? 0 : FLAG_UTF8));
-  for (int i = 0; i < n_pieces; i++)
-    e->usize += pieces[i].len;
+  for (int i = 0; i < n_pieces; i++) e->usize += pieces[i].len;
   if (!compress && (z->force_zip64 || e->usize >= ZIP_LIMIT32))
     e->zip64 = 1;
   if (z->offset >= ZIP_LIMIT32) /* the central record needs zip64; say so in both */

@@ -18,7 +18,7 @@ typedef struct kx_zip_piece {
 } kx_zip_piece;
 
 typedef struct kx_zip_entry {
-  char *name; /* malloc'd */
+  char *name;      /* malloc'd */
   uint16_t method; /* 0 stored, 8 deflate */
   uint16_t flags;  /* general-purpose bits */
   int zip64;       /* local header carried a zip64 extra field */
@@ -28,13 +28,13 @@ typedef struct kx_zip_entry {
 
 typedef struct kx_zip_writer {
   kx_sink *sink;
-  uint64_t offset;   /* bytes written to the archive so far */
-  int force_zip64;   /* tests: write zip64 fields and records even for small archives */
-  int level;         /* deflate level, default 6 (zlib's default, as numpy's ZIP_DEFLATED) */
-  int failed;        /* a write failed: the archive is unusable */
+  uint64_t offset; /* bytes written to the archive so far */
+  int force_zip64; /* tests: write zip64 fields and records even for small archives */
+  int level;       /* deflate level, default 6 (zlib's default, as numpy's ZIP_DEFLATED) */
+  int failed;      /* a write failed: the archive is unusable */
   int n, cap;
   kx_zip_entry *entries;
-  uint8_t *out;      /* deflate output chunk */
+  uint8_t *out; /* deflate output chunk */
   size_t out_cap;
 } kx_zip_writer;
 

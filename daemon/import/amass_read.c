@@ -29,32 +29,36 @@ static double value(const kx_npz_array *a, size_t i) {
 static const kx_npz_array *frames(const kx_npz *z, const char *name, int width, uint64_t *T,
                                   kx_error *err) {
   const kx_npz_array *a = kx_npz_get(z, name);
-  if (!a) return kx_fail(err, KX_E_BAD_REQUEST, "no %s: not an AMASS NPZ", name), NULL;
+  if (!a)
+    return kx_fail(err, KX_E_BAD_REQUEST, "no %s: not an AMASS NPZ", name), NULL;
   if (!is_float_descr(a->descr))
     return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype %s, <f4 or <f8", name, a->descr), NULL;
   if (a->ndim != 2 || a->shape[1] != (uint64_t)width || (*T && a->shape[0] != *T))
-    return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape must be [T,%d] with T the frames of trans",
-                   name, width), NULL;
+    return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape must be [T,%d] with T the frames of trans", name,
+                   width),
+           NULL;
   *T = a->shape[0];
   for (size_t i = 0; i < a->shape[0] * (size_t)width; i++)
     if (!isfinite(value(a, i)))
       return kx_fail(err, KX_E_BAD_VALUES, "%s[frame %zu, index %zu]: not finite", name,
-                     i / (size_t)width, i % (size_t)width), NULL;
+                     i / (size_t)width, i % (size_t)width),
+             NULL;
   return a;
 }
 
-int kx_import_amass(const kx_npz *z, const kx_import_options *o, kx_imported *out,
-                    kx_error *err) {
+int kx_import_amass(const kx_npz *z, const kx_import_options *o, kx_imported *out, kx_error *err) {
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SMPLX22);
   const int J = s->num_joints;
   uint64_t T = 0;
   const kx_npz_array *trans = frames(z, "trans", 3, &T, err);
-  if (!trans) return -1;
+  if (!trans)
+    return -1;
   if (T < 1 || T > KX_IMPORT_MAX_FRAMES)
     return kx_fail(err, KX_E_BAD_SHAPE, "trans: %llu frames", (unsigned long long)T);
   const kx_npz_array *orient = frames(z, "root_orient", 3, &T, err);
   const kx_npz_array *body = orient ? frames(z, "pose_body", 3 * (J - 1), &T, err) : NULL;
-  if (!body) return -1;
+  if (!body)
+    return -1;
   double fps = 30.0;
   const kx_npz_array *rate = kx_npz_get(z, "mocap_frame_rate");
   if (rate) {
@@ -64,7 +68,8 @@ int kx_import_amass(const kx_npz *z, const kx_import_options *o, kx_imported *ou
     if (!(fps > 0.0) || !isfinite(fps))
       return kx_fail(err, KX_E_BAD_VALUES, "mocap_frame_rate: %g is not a positive rate", fps);
   }
-  if (o->source_fps > 0) fps = o->source_fps;
+  if (o->source_fps > 0)
+    fps = o->source_fps;
   const kx_npz_array *betas = kx_npz_get(z, "betas");
   float *beta_v = NULL;
   uint64_t n_betas = 0;
@@ -113,7 +118,8 @@ int kx_import_amass(const kx_npz *z, const kx_import_options *o, kx_imported *ou
     goto done;
   }
   out->skeleton = KX_SKEL_SMPLX22;
-  if ((rc = kx_motion_build(&in, &out->motions[0], err)) == 0) out->n = 1;
+  if ((rc = kx_motion_build(&in, &out->motions[0], err)) == 0)
+    out->n = 1;
 done:
   free(local);
   free(root);

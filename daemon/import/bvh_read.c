@@ -26,7 +26,7 @@ typedef struct bvh_joint {
   int line;
   double offset[3];
   int nch, ch[6];
-  int first; /* index of its first channel in a frame's values */
+  int first;  /* index of its first channel in a frame's values */
   int kimodo; /* somaskel77 index, -1 for the wrapper */
 } bvh_joint;
 
@@ -41,26 +41,29 @@ typedef struct parser {
 
 static int next(parser *p, const char *what) {
   int r = kx_text_token(&p->t, p->tok, &p->line, p->err);
-  if (r < 0) return -1;
+  if (r < 0)
+    return -1;
   if (r == 0)
-    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: file ends where %s was expected",
-                   p->t.line, what);
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: file ends where %s was expected", p->t.line,
+                   what);
   return 0;
 }
 
 static int expect(parser *p, const char *word) {
-  if (next(p, word) != 0) return -1;
+  if (next(p, word) != 0)
+    return -1;
   if (strcmp(p->tok, word) != 0)
-    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: expected '%s', found '%.40s'", p->line,
-                   word, p->tok);
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: expected '%s', found '%.40s'", p->line, word,
+                   p->tok);
   return 0;
 }
 
 static int number(parser *p, const char *what, double *v) {
-  if (next(p, what) != 0) return -1;
+  if (next(p, what) != 0)
+    return -1;
   if (kx_text_number(p->tok, v) != 0)
-    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: %s: '%.40s' is not a number", p->line,
-                   what, p->tok);
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: %s: '%.40s' is not a number", p->line, what,
+                   p->tok);
   return 0;
 }
 
@@ -68,7 +71,8 @@ static int channel(const char *s) {
   static const char *const names[6] = {"Xposition", "Yposition", "Zposition",
                                        "Xrotation", "Yrotation", "Zrotation"};
   for (int i = 0; i < 6; i++)
-    if (strcmp(s, names[i]) == 0) return i;
+    if (strcmp(s, names[i]) == 0)
+      return i;
   return -1;
 }
 
@@ -84,38 +88,49 @@ static int joint_block(parser *p, int parent, int depth) {
   memcpy(j->name, p->tok, sizeof j->name);
   j->parent = parent;
   j->line = p->line;
-  if (expect(p, "{") || expect(p, "OFFSET")) return -1;
+  if (expect(p, "{") || expect(p, "OFFSET"))
+    return -1;
   for (int c = 0; c < 3; c++)
-    if (number(p, "OFFSET", &j->offset[c])) return -1;
-  if (expect(p, "CHANNELS")) return -1;
+    if (number(p, "OFFSET", &j->offset[c]))
+      return -1;
+  if (expect(p, "CHANNELS"))
+    return -1;
   double nch;
-  if (number(p, "CHANNELS", &nch)) return -1;
+  if (number(p, "CHANNELS", &nch))
+    return -1;
   if (nch < 0 || nch > 6 || nch != floor(nch))
-    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: joint %.40s: %g channels, 0 to 6",
-                   p->line, j->name, nch);
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: joint %.40s: %g channels, 0 to 6", p->line,
+                   j->name, nch);
   j->nch = (int)nch;
   j->first = p->nch;
   p->nch += j->nch;
   for (int c = 0; c < j->nch; c++) {
-    if (next(p, "a channel")) return -1;
+    if (next(p, "a channel"))
+      return -1;
     if ((j->ch[c] = channel(p->tok)) < 0)
       return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: joint %.40s: unknown channel '%.40s'",
                      p->line, j->name, p->tok);
   }
   for (;;) {
-    if (next(p, "JOINT, End Site or }")) return -1;
-    if (strcmp(p->tok, "}") == 0) return 0;
+    if (next(p, "JOINT, End Site or }"))
+      return -1;
+    if (strcmp(p->tok, "}") == 0)
+      return 0;
     if (strcmp(p->tok, "JOINT") == 0) {
-      if (next(p, "a joint name") || joint_block(p, self, depth + 1)) return -1;
+      if (next(p, "a joint name") || joint_block(p, self, depth + 1))
+        return -1;
     } else if (strcmp(p->tok, "End") == 0) {
       double v;
-      if (expect(p, "Site") || expect(p, "{") || expect(p, "OFFSET")) return -1;
+      if (expect(p, "Site") || expect(p, "{") || expect(p, "OFFSET"))
+        return -1;
       for (int c = 0; c < 3; c++)
-        if (number(p, "OFFSET", &v)) return -1;
-      if (expect(p, "}")) return -1;
+        if (number(p, "OFFSET", &v))
+          return -1;
+      if (expect(p, "}"))
+        return -1;
     } else {
-      return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: expected JOINT, End Site or }, found '%.40s'",
-                     p->line, p->tok);
+      return kx_fail(p->err, KX_E_BAD_REQUEST,
+                     "line %d: expected JOINT, End Site or }, found '%.40s'", p->line, p->tok);
     }
   }
 }
@@ -161,11 +176,13 @@ static double offset_error(const parser *p, const kx_skeleton *s, const double (
   *worst = NULL;
   for (int i = 0; i < p->n; i++) {
     const bvh_joint *j = &p->j[i];
-    if (j->kimodo <= 0) continue;
+    if (j->kimodo <= 0)
+      continue;
     const int par = s->parents[j->kimodo];
     for (int c = 0; c < 3; c++) {
       double d = fabs(j->offset[c] - (b[j->kimodo][c] - b[par][c]) * 100.0);
-      if (d > e) e = d, *worst = j->name;
+      if (d > e)
+        e = d, *worst = j->name;
     }
   }
   return e;
@@ -180,8 +197,10 @@ static int rest_pose(const parser *p, const kx_skeleton *s, kx_bvh_rest want, kx
   const char *wb, *ws;
   double eb = offset_error(p, s, s->bvh_neutral_joints, &wb);
   double es = offset_error(p, s, s->neutral_joints, &ws);
-  if (eb <= OFFSET_TOL_CM) return *out = KX_BVH_REST_BONES, 0;
-  if (es <= OFFSET_TOL_CM) return *out = KX_BVH_REST_STANDARD, 0;
+  if (eb <= OFFSET_TOL_CM)
+    return *out = KX_BVH_REST_BONES, 0;
+  if (es <= OFFSET_TOL_CM)
+    return *out = KX_BVH_REST_STANDARD, 0;
   return kx_fail(err, KX_E_BAD_REQUEST,
                  "OFFSETs match neither rest pose (joint '%.40s' is %.3g cm from BONES-SEED's, "
                  "'%.40s' %.3g cm from the standard T-pose): give bvh_rest",
@@ -214,7 +233,8 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
                   kx_error *err) {
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SOMA77);
   parser *p = calloc(1, sizeof *p);
-  if (!p) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (!p)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   p->err = err;
   kx_text_init(&p->t, text, len);
   float *local = NULL, *root = NULL;
@@ -252,7 +272,8 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
   for (int t = 0; t < T; t++) {
     for (int c = 0; c < p->nch; c++) {
       int r = kx_text_token(&p->t, p->tok, &p->line, err);
-      if (r < 0) goto done;
+      if (r < 0)
+        goto done;
       if (r == 0) {
         kx_fail(err, KX_E_BAD_REQUEST, "line %d: frame %d of %d: file ends after %d of %d values",
                 p->t.line, t, T, c, p->nch);
@@ -265,7 +286,8 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
       }
     }
     double Rw[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pw[3] = {0, 0, 0};
-    if (p->j[0].kimodo < 0) joint_frame(&p->j[0], vals, Rw, pw);
+    if (p->j[0].kimodo < 0)
+      joint_frame(&p->j[0], vals, Rw, pw);
     for (int k = 0; k < J; k++) {
       double R[9], pos[3], L[9], a[9], S[9], Sp[9];
       joint_frame(&p->j[by_kimodo[k]], vals, R, pos);

@@ -17,7 +17,7 @@
 
 typedef struct hinge_inv {
   int joint;
-  double Ft[9]; /* Fᵀ = Kᵀ Q K */
+  double Ft[9];   /* Fᵀ = Kᵀ Q K */
   double axis[3]; /* F·a_k */
 } hinge_inv;
 
@@ -54,8 +54,7 @@ static int parse_row(const char *s, const char *e, int line, int allow_header, d
     while (n > 0 && (p[0] == ' ' || p[0] == '\t')) p++, n--;
     while (n > 0 && (p[n - 1] == ' ' || p[n - 1] == '\t' || p[n - 1] == '\r')) n--;
     if (col >= KX_QPOS_COLUMNS)
-      return kx_fail(err, KX_E_BAD_SHAPE, "line %d: more than %d columns", line,
-                     KX_QPOS_COLUMNS);
+      return kx_fail(err, KX_E_BAD_SHAPE, "line %d: more than %d columns", line, KX_QPOS_COLUMNS);
     char *end = NULL;
     double v = 0.0;
     if (n > 0 && n < sizeof tok) {
@@ -64,12 +63,14 @@ static int parse_row(const char *s, const char *e, int line, int allow_header, d
       v = strtod(tok, &end);
     }
     if (n == 0 || n >= sizeof tok || *end != 0 || !isfinite(v)) {
-      if (allow_header) return 1;
+      if (allow_header)
+        return 1;
       return kx_fail(err, KX_E_BAD_VALUES, "line %d, column %d: not a finite number", line,
                      col + 1);
     }
     row[col++] = v;
-    if (q >= e) break;
+    if (q >= e)
+      break;
     p = q + 1;
   }
   if (col != KX_QPOS_COLUMNS)
@@ -90,7 +91,8 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   for (size_t i = 0; i < len; i++) lines += text[i] == '\n';
   lines++;
   /* a row is at least 36 one-digit values and 35 commas */
-  if (lines > len / (2 * KX_QPOS_COLUMNS - 1) + 1) lines = len / (2 * KX_QPOS_COLUMNS - 1) + 1;
+  if (lines > len / (2 * KX_QPOS_COLUMNS - 1) + 1)
+    lines = len / (2 * KX_QPOS_COLUMNS - 1) + 1;
   if (lines > KX_IMPORT_MAX_FRAMES + 1)
     return kx_fail(err, KX_E_TOO_LARGE, "%zu lines, at most %d frames", lines,
                    KX_IMPORT_MAX_FRAMES);
@@ -104,7 +106,8 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   const char *p = text, *end = text + len;
   while (p < end) {
     const char *e = memchr(p, '\n', (size_t)(end - p));
-    if (!e) e = end;
+    if (!e)
+      e = end;
     line++;
     if ((size_t)(e - p) > KX_IMPORT_MAX_LINE) {
       kx_fail(err, KX_E_TOO_LARGE, "line %d: longer than %u bytes", line, KX_IMPORT_MAX_LINE);
@@ -118,9 +121,11 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
     }
     double row[KX_QPOS_COLUMNS];
     int r = parse_row(p, e, line, T == 0 && line == 1, row, err);
-    if (r < 0) goto done;
+    if (r < 0)
+      goto done;
     p = e + 1;
-    if (r == 1) continue; /* the header */
+    if (r == 1)
+      continue;               /* the header */
     if ((size_t)T >= lines) { /* cannot happen: each row took 71 bytes or more */
       kx_fail(err, KX_E_INTERNAL, "line %d: more rows than the text can hold", line);
       goto done;

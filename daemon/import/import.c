@@ -23,7 +23,8 @@ const char *kx_import_format_name(kx_import_format f) {
 
 kx_import_format kx_import_format_from_name(const char *name) {
   for (int f = KX_IMPORT_KIMODO; f < KX_IMPORT_COUNT; f++)
-    if (name && strcmp(name, NAMES[f]) == 0) return (kx_import_format)f;
+    if (name && strcmp(name, NAMES[f]) == 0)
+      return (kx_import_format)f;
   return KX_IMPORT_COUNT;
 }
 
@@ -33,21 +34,28 @@ static int ends_with(const char *s, const char *ext) {
 }
 
 kx_import_format kx_import_detect(const char *path, const uint8_t *head, size_t n) {
-  if (n >= 4 && memcmp(head, "PK", 2) == 0) return KX_IMPORT_KIMODO; /* AMASS told by keys */
-  if (n >= 9 && memcmp(head, "HIERARCHY", 9) == 0) return KX_IMPORT_BVH;
-  if (path && ends_with(path, ".bvh")) return KX_IMPORT_BVH;
-  if (path && ends_with(path, ".csv")) return KX_IMPORT_CSV;
-  if (path && ends_with(path, ".npz")) return KX_IMPORT_KIMODO;
+  if (n >= 4 && memcmp(head, "PK", 2) == 0)
+    return KX_IMPORT_KIMODO; /* AMASS told by keys */
+  if (n >= 9 && memcmp(head, "HIERARCHY", 9) == 0)
+    return KX_IMPORT_BVH;
+  if (path && ends_with(path, ".bvh"))
+    return KX_IMPORT_BVH;
+  if (path && ends_with(path, ".csv"))
+    return KX_IMPORT_CSV;
+  if (path && ends_with(path, ".npz"))
+    return KX_IMPORT_KIMODO;
   /* a CSV starts with a number or a header word, then a comma within the first line */
   for (size_t i = 0; i < n && head[i] != '\n'; i++)
-    if (head[i] == ',') return KX_IMPORT_CSV;
+    if (head[i] == ',')
+      return KX_IMPORT_CSV;
   return KX_IMPORT_COUNT;
 }
 
 /* The whole file, at most max bytes, NUL-terminated. */
 static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, kx_error *err) {
   int fd = open(path, O_RDONLY | O_CLOEXEC | O_NONBLOCK);
-  if (fd < 0) return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
+  if (fd < 0)
+    return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
   struct stat st;
   if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
     close(fd);
@@ -66,8 +74,10 @@ static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, 
   }
   while (got < n) {
     ssize_t r = read(fd, b + got, n - got);
-    if (r < 0 && errno == EINTR) continue;
-    if (r <= 0) break;
+    if (r < 0 && errno == EINTR)
+      continue;
+    if (r <= 0)
+      break;
     got += (size_t)r;
   }
   close(fd);
@@ -85,25 +95,29 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
                    kx_imported *out, kx_error *err) {
   memset(out, 0, sizeof *out);
   kx_import_options defaults = {0};
-  if (!opts) opts = &defaults;
+  if (!opts)
+    opts = &defaults;
   uint8_t *buf = NULL;
   size_t len = 0;
   uint64_t limit = MAX_NPZ_FILE;
-  if (opts->input_left && *opts->input_left < limit) limit = *opts->input_left;
+  if (opts->input_left && *opts->input_left < limit)
+    limit = *opts->input_left;
   if (read_all(path, (size_t)limit, &buf, &len, err) != 0) {
     if (opts->input_left && err->code == KX_E_TOO_LARGE)
       kx_fail(err, KX_E_TOO_LARGE, "%s: over the %llu bytes left of the input limit", path,
               (unsigned long long)*opts->input_left);
     return -1;
   }
-  if (format == KX_IMPORT_AUTO) format = kx_import_detect(path, buf, len < 64 ? len : 64);
+  if (format == KX_IMPORT_AUTO)
+    format = kx_import_detect(path, buf, len < 64 ? len : 64);
   int rc;
   if (format == KX_IMPORT_KIMODO || format == KX_IMPORT_AMASS) {
     kx_npz z;
     rc = opts->input_left ? kx_npz_read_mem_within(buf, len, opts->input_left, &z, err)
                           : kx_npz_read_mem(buf, len, &z, err);
     if (rc == 0) {
-      if (format == KX_IMPORT_KIMODO && is_amass(&z)) format = KX_IMPORT_AMASS;
+      if (format == KX_IMPORT_KIMODO && is_amass(&z))
+        format = KX_IMPORT_AMASS;
       rc = format == KX_IMPORT_AMASS ? kx_import_amass(&z, opts, out, err)
                                      : kx_import_kimodo_npz(&z, opts, out, err);
       kx_npz_free(&z);
@@ -113,7 +127,8 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
       rc = kx_fail(err, KX_E_TOO_LARGE, "%zu bytes, at most %u for a text file", len,
                    KX_IMPORT_MAX_TEXT);
     else {
-      if (opts->input_left) *opts->input_left -= len; /* read_all kept it within */
+      if (opts->input_left)
+        *opts->input_left -= len; /* read_all kept it within */
       rc = format == KX_IMPORT_BVH ? kx_import_bvh((const char *)buf, len, opts, out, err)
                                    : kx_import_csv((const char *)buf, len, opts, out, err);
     }
@@ -130,12 +145,14 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
   /* every message names the file */
   char msg[sizeof err->message];
   snprintf(msg, sizeof msg, "%s", err->message);
-  if (strncmp(msg, path, strlen(path)) != 0) kx_fail(err, err->code, "%s: %s", path, msg);
+  if (strncmp(msg, path, strlen(path)) != 0)
+    kx_fail(err, err->code, "%s: %s", path, msg);
   return -1;
 }
 
 void kx_imported_free(kx_imported *im) {
-  if (!im) return;
+  if (!im)
+    return;
   for (int i = 0; i < im->n; i++) kx_motion_free(&im->motions[i]);
   free(im->motions);
   memset(im, 0, sizeof *im);
@@ -151,8 +168,10 @@ int kx_import_one(kx_skel_id id, int T, double fps, const float *local, const fl
   };
   const kx_motion_input in = {id, T, fps, 0, 2, arrays};
   out->motions = calloc(1, sizeof *out->motions);
-  if (!out->motions) return kx_fail(err, KX_E_INTERNAL, "out of memory");
-  if (kx_motion_build(&in, &out->motions[0], err) != 0) return -1;
+  if (!out->motions)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (kx_motion_build(&in, &out->motions[0], err) != 0)
+    return -1;
   out->n = 1;
   out->skeleton = id;
   return 0;

@@ -28,9 +28,9 @@ typedef enum kx_bvh_rest {
 
 typedef struct kx_import_options {
   kx_bvh_rest bvh_rest;
-  int csv_xyzw;       /* root quaternion as x y z w instead of Kimodo's w x y z */
-  int amass_y_up;     /* the AMASS file is already Y-up (no z-up transform) */
-  double source_fps;  /* > 0: the rate to assume instead of what the file says */
+  int csv_xyzw;      /* root quaternion as x y z w instead of Kimodo's w x y z */
+  int amass_y_up;    /* the AMASS file is already Y-up (no z-up transform) */
+  double source_fps; /* > 0: the rate to assume instead of what the file says */
   /* Not NULL: bytes the whole command may still read (a CLI's --max-input), shared by every
    * file: a file over it, or an NPZ whose zip directory declares more, is refused
    * (too_large) before it is read in or inflated; what a file takes is subtracted. */
@@ -67,8 +67,7 @@ void kx_imported_free(kx_imported *im);
 /* The readers, on what is already in memory. */
 int kx_import_kimodo_npz(const kx_npz *z, const kx_import_options *o, kx_imported *out,
                          kx_error *err);
-int kx_import_amass(const kx_npz *z, const kx_import_options *o, kx_imported *out,
-                    kx_error *err);
+int kx_import_amass(const kx_npz *z, const kx_import_options *o, kx_imported *out, kx_error *err);
 int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
                   kx_error *err);
 int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_imported *out,

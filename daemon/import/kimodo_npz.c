@@ -9,14 +9,16 @@
 
 static kx_skel_id skeleton_of(int J) {
   for (int s = 0; s < KX_SKEL_COUNT; s++)
-    if (kx_skel_joints((kx_skel_id)s) == J) return (kx_skel_id)s;
+    if (kx_skel_joints((kx_skel_id)s) == J)
+      return (kx_skel_id)s;
   return KX_SKEL_COUNT;
 }
 
 int kx_import_kimodo_npz(const kx_npz *z, const kx_import_options *o, kx_imported *out,
                          kx_error *err) {
   const kx_npz_array *rot = kx_npz_get(z, "local_rot_mats");
-  if (!rot) rot = kx_npz_get(z, "global_rot_mats");
+  if (!rot)
+    rot = kx_npz_get(z, "global_rot_mats");
   if (!rot)
     return kx_fail(err, KX_E_BAD_REQUEST, "no local_rot_mats or global_rot_mats: not a Kimodo NPZ");
   if (rot->ndim != 4 && rot->ndim != 5)
@@ -27,8 +29,8 @@ int kx_import_kimodo_npz(const kx_npz *z, const kx_import_options *o, kx_importe
   const uint64_t J = rot->shape[batched + 1];
   const kx_skel_id id = J <= 1000 ? skeleton_of((int)J) : KX_SKEL_COUNT;
   if (id == KX_SKEL_COUNT)
-    return kx_fail(err, KX_E_UNKNOWN_SKELETON, "%s: %llu joints fit no Kimodo skeleton",
-                   rot->name, (unsigned long long)J);
+    return kx_fail(err, KX_E_UNKNOWN_SKELETON, "%s: %llu joints fit no Kimodo skeleton", rot->name,
+                   (unsigned long long)J);
   if (B < 1 || B > 4096 || T < 1 || T > KX_IMPORT_MAX_FRAMES)
     return kx_fail(err, KX_E_BAD_SHAPE, "%s: %llu samples of %llu frames", rot->name,
                    (unsigned long long)B, (unsigned long long)T);
@@ -45,7 +47,8 @@ int kx_import_kimodo_npz(const kx_npz *z, const kx_import_options *o, kx_importe
     views[i].dtype = dt;
   }
   out->motions = calloc((size_t)B, sizeof *out->motions);
-  if (!out->motions) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (!out->motions)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   out->skeleton = id;
   for (uint64_t b = 0; b < B; b++) {
     for (int i = 0; i < z->n; i++) {
@@ -59,9 +62,10 @@ int kx_import_kimodo_npz(const kx_npz *z, const kx_import_options *o, kx_importe
       views[i].shape = a->shape + sliced;
       views[i].data = (const uint8_t *)a->data + (sliced ? a->nbytes / B * b : 0);
     }
-    const kx_motion_input in = {id, (int)T, o->source_fps > 0 ? o->source_fps : 30.0, (int)b,
-                                z->n, views};
-    if (kx_motion_build(&in, &out->motions[b], err) != 0) return -1;
+    const kx_motion_input in = {id,     (int)T, o->source_fps > 0 ? o->source_fps : 30.0,
+                                (int)b, z->n,   views};
+    if (kx_motion_build(&in, &out->motions[b], err) != 0)
+      return -1;
     out->n++;
   }
   return 0;

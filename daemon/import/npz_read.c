@@ -28,18 +28,13 @@
  * 16 GiB: the daemon takes at most its --max-payload (1 GiB by default) per request. */
 #define MAX_TOTAL_USIZE (UINT64_C(16) << 30)
 
-static uint16_t rd16(const uint8_t *p) {
-  return (uint16_t)(p[0] | (p[1] << 8));
-}
+static uint16_t rd16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
 
 static uint32_t rd32(const uint8_t *p) {
-  return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) |
-         ((uint32_t)p[3] << 24);
+  return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
 }
 
-static uint64_t rd64(const uint8_t *p) {
-  return (uint64_t)rd32(p) | ((uint64_t)rd32(p + 4) << 32);
-}
+static uint64_t rd64(const uint8_t *p) { return (uint64_t)rd32(p) | ((uint64_t)rd32(p + 4) << 32); }
 
 static int bad(kx_error *err, const char *fmt, const char *a) {
   return kx_fail(err, KX_E_BAD_REQUEST, fmt, a);
@@ -53,8 +48,8 @@ typedef struct hdr_parser {
 } hdr_parser;
 
 static void skip_ws(hdr_parser *h) {
-  while (h->i < h->n && (h->s[h->i] == ' ' || h->s[h->i] == '\t' || h->s[h->i] == '\n' ||
-                         h->s[h->i] == '\r'))
+  while (h->i < h->n &&
+         (h->s[h->i] == ' ' || h->s[h->i] == '\t' || h->s[h->i] == '\n' || h->s[h->i] == '\r'))
     h->i++;
 }
 
@@ -200,8 +195,7 @@ static int parse_npy(const uint8_t *p, size_t n, const char *member, kx_npz_arra
   if (h.i != h.n)
     return bad(err, "npz member '%s': trailing bytes after the .npy header dict", member);
   if (!have_descr || !have_fortran || !have_shape)
-    return bad(err, "npz member '%s': .npy header lacks descr, fortran_order or shape",
-               member);
+    return bad(err, "npz member '%s': .npy header lacks descr, fortran_order or shape", member);
   if (a->fortran_order)
     return bad(err, "npz member '%s': fortran_order arrays are not supported", member);
   a->itemsize = descr_itemsize(a->descr);
@@ -284,8 +278,7 @@ typedef struct zip_member {
 } zip_member;
 
 /* Reads central entry at *pos (inside [.., end)), advancing *pos. */
-static int read_central(const uint8_t *buf, size_t *pos, size_t end, zip_member *m,
-                        kx_error *err) {
+static int read_central(const uint8_t *buf, size_t *pos, size_t end, zip_member *m, kx_error *err) {
   size_t p = *pos;
   if (end - p < 46 || rd32(buf + p) != SIG_CENTRAL)
     return kx_fail(err, KX_E_BAD_REQUEST, "npz: bad central directory entry");
@@ -400,8 +393,7 @@ static int check_member(const uint8_t *buf, size_t len, zip_member *m, kx_error 
  * blocks aligned for max_align_t, so data past the header of an inflated member is aligned
  * for every dtype as it stands; only a header padded otherwise (not written by numpy) is
  * moved down to the block's start. */
-static int read_member(const uint8_t *buf, const zip_member *m, kx_npz_array *a,
-                       kx_error *err) {
+static int read_member(const uint8_t *buf, const zip_member *m, kx_npz_array *a, kx_error *err) {
   const uint8_t *src = buf + m->data;
   size_t off;
   if (m->method == 0) {
@@ -457,8 +449,7 @@ static int cmp_offsets(const void *x, const void *y) {
  * of a caller's cap); *total gets their sum. */
 static int check_directory(zip_member *m, size_t n, const zip_member **v, uint64_t limit,
                            uint64_t *total_out, kx_error *err) {
-  for (size_t i = 0; i < n; i++)
-    v[i] = &m[i];
+  for (size_t i = 0; i < n; i++) v[i] = &m[i];
   qsort(v, n, sizeof *v, cmp_names);
   for (size_t i = 1; i < n; i++)
     if (strcmp(v[i - 1]->name, v[i]->name) == 0)
@@ -482,12 +473,12 @@ static int check_directory(zip_member *m, size_t n, const zip_member **v, uint64
   if (total > limit)
     return kx_fail(err, KX_E_TOO_LARGE,
                    "npz: the members declare %llu bytes uncompressed, over the %llu bytes left "
-                   "of the input limit", (unsigned long long)total, (unsigned long long)limit);
+                   "of the input limit",
+                   (unsigned long long)total, (unsigned long long)limit);
   return 0;
 }
 
-static int read_mem(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *out,
-                    kx_error *err) {
+static int read_mem(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *out, kx_error *err) {
   memset(out, 0, sizeof *out);
   zip_dir d = {0};
   if (buf == NULL)
@@ -567,8 +558,10 @@ static int read_file(const char *path, uint64_t *budget, kx_npz *out, kx_error *
    * records: a bigger one is refused before it is read into memory. */
   if (budget && (uint64_t)st.st_size > *budget + *budget / 256 + (UINT64_C(1) << 20)) {
     close(fd);
-    return kx_fail(err, KX_E_TOO_LARGE, "%s: %llu bytes, over the %llu bytes left of the input "
-                   "limit", path, (unsigned long long)st.st_size, (unsigned long long)*budget);
+    return kx_fail(err, KX_E_TOO_LARGE,
+                   "%s: %llu bytes, over the %llu bytes left of the input "
+                   "limit",
+                   path, (unsigned long long)st.st_size, (unsigned long long)*budget);
   }
   size_t size = (size_t)st.st_size;
   uint8_t *buf = malloc(size ? size : 1);
@@ -621,8 +614,7 @@ const kx_npz_array *kx_npz_get(const kx_npz *z, const char *name) {
 
 void kx_npz_free(kx_npz *z) {
   if (z->arrays != NULL)
-    for (int i = 0; i < z->n; i++)
-      free(z->arrays[i].alloc);
+    for (int i = 0; i < z->n; i++) free(z->arrays[i].alloc);
   free(z->arrays);
   z->arrays = NULL;
   z->n = 0;

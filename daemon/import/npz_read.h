@@ -15,11 +15,11 @@ typedef struct kx_npz_array {
   size_t itemsize;
   int ndim;
   uint64_t shape[KX_MAX_DIMS];
-  int fortran_order;      /* refused (bad_request) when true */
-  void *data;             /* raw little-endian bytes, C order, inside alloc; aligned for
+  int fortran_order; /* refused (bad_request) when true */
+  void *data;        /* raw little-endian bytes, C order, inside alloc; aligned for
                            * the dtype (see read_member in npz_read.c) */
   size_t nbytes;
-  void *alloc;            /* the block data lies in (freed by kx_npz_free; not for callers) */
+  void *alloc; /* the block data lies in (freed by kx_npz_free; not for callers) */
 } kx_npz_array;
 
 typedef struct kx_npz {

@@ -15,17 +15,20 @@ static int is_space(char c) { return c == ' ' || c == '\t' || c == '\r' || c == 
 
 int kx_text_token(kx_text *t, char *tok, int *line, kx_error *err) {
   while (t->p < t->end && is_space(*t->p)) {
-    if (*t->p == '\n') t->line++;
+    if (*t->p == '\n')
+      t->line++;
     t->p++;
   }
-  if (t->p >= t->end) return 0;
+  if (t->p >= t->end)
+    return 0;
   const char *s = t->p;
   while (t->p < t->end && !is_space(*t->p)) t->p++;
   size_t n = (size_t)(t->p - s);
-  if (line) *line = t->line;
+  if (line)
+    *line = t->line;
   if (n >= KX_TOKEN_MAX)
-    return kx_fail(err, KX_E_BAD_REQUEST, "line %d: a token of %zu bytes, at most %d", t->line,
-                   n, KX_TOKEN_MAX - 1);
+    return kx_fail(err, KX_E_BAD_REQUEST, "line %d: a token of %zu bytes, at most %d", t->line, n,
+                   KX_TOKEN_MAX - 1);
   memcpy(tok, s, n);
   tok[n] = 0;
   return 1;
@@ -34,7 +37,8 @@ int kx_text_token(kx_text *t, char *tok, int *line, kx_error *err) {
 int kx_text_number(const char *tok, double *v) {
   char *e;
   double d = strtod(tok, &e);
-  if (e == tok || *e != 0 || !isfinite(d)) return -1;
+  if (e == tok || *e != 0 || !isfinite(d))
+    return -1;
   *v = d;
   return 0;
 }

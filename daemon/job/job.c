@@ -31,8 +31,7 @@ static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *er
   if (n_exist == 0)
     return 0;
   if (n_exist == 1)
-    return kx_fail(err, KX_E_EXISTS,
-                   "output: '" SHOWN "' already exists" KX_EXISTS_HINT,
+    return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists" KX_EXISTS_HINT,
                    SHOW(res->paths[shown[0]]));
   char list[300];
   size_t len = 0;
@@ -46,7 +45,8 @@ static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *er
   if (n_exist > n_shown)
     return kx_fail(err, KX_E_EXISTS,
                    "output: %d targets already exist (%s and %d more); send overwrite: true "
-                   "to replace them", n_exist, list, n_exist - n_shown);
+                   "to replace them",
+                   n_exist, list, n_exist - n_shown);
   return kx_fail(err, KX_E_EXISTS,
                  "output: %d targets already exist (%s); send overwrite: true to replace them",
                  n_exist, list);
@@ -55,8 +55,7 @@ static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *er
 void kx_job_result_free(kx_job_result *res) {
   if (res == NULL)
     return;
-  for (int i = 0; i < res->n_paths; i++)
-    free(res->paths[i]);
+  for (int i = 0; i < res->n_paths; i++) free(res->paths[i]);
   free(res->paths);
   memset(res, 0, sizeof *res);
 }
@@ -86,7 +85,8 @@ static int name_all(const kx_job *job, const kx_format_desc *const *fmts, int nf
   if (job->samples < 1 || job->samples > INT_MAX / nf)
     return kx_fail(err, KX_E_BAD_SHAPE,
                    "arrays: B=%d samples in %d format(s) is too many files for one request "
-                   "(at most %d)", job->samples, nf, INT_MAX);
+                   "(at most %d)",
+                   job->samples, nf, INT_MAX);
   int n = job->samples * nf;
   res->paths = calloc((size_t)n, sizeof *res->paths);
   if (res->paths == NULL)
@@ -127,7 +127,7 @@ typedef struct fan_files {
   pthread_mutex_t lock;
   atomic_int first_failed; /* the format whose file failed first, -1 none; the tasks not
                               yet started then skip their work */
-  int rc[KX_MAX_FORMATS]; /* 0 written, -1 failed (err), 1 skipped */
+  int rc[KX_MAX_FORMATS];  /* 0 written, -1 failed (err), 1 skipped */
   uint64_t bytes[KX_MAX_FORMATS];
   kx_error err[KX_MAX_FORMATS];
 } fan_files;
@@ -156,7 +156,8 @@ static void fan_file(void *arg, int f) {
   }
   ff->rc[f] = rc;
   int none = -1;
-  if (rc < 0) atomic_compare_exchange_strong(&ff->first_failed, &none, f);
+  if (rc < 0)
+    atomic_compare_exchange_strong(&ff->first_failed, &none, f);
 }
 
 /* Every format of one sample through the fanout; on failure *err is the error of the file
@@ -166,14 +167,16 @@ static int write_sample_fanout(const kx_job_fanout *fan, kx_store_txn *t, char *
                                const kx_format_desc *const *fmts, int nf, const kx_motion *m,
                                const kx_option_set *opts, uint64_t *bytes, kx_error *err) {
   fan_files *ff = calloc(1, sizeof *ff);
-  if (ff == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory for %d files", nf);
+  if (ff == NULL)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory for %d files", nf);
   *ff = (fan_files){.t = t, .paths = paths, .fmts = fmts, .m = m, .opts = opts};
   pthread_mutex_init(&ff->lock, NULL);
   atomic_init(&ff->first_failed, -1);
   fan->run(fan->ctx, nf, fan_file, ff);
   for (int f = 0; f < nf; f++) *bytes += ff->bytes[f];
   int first = atomic_load(&ff->first_failed);
-  if (first >= 0) *err = ff->err[first];
+  if (first >= 0)
+    *err = ff->err[first];
   pthread_mutex_destroy(&ff->lock);
   free(ff);
   return first >= 0 ? -1 : 0;
@@ -189,8 +192,8 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
   }
   const kx_format_desc *fmts[KX_MAX_FORMATS];
   int nf = 0;
-  if (kx_formats_resolve(job->skeleton, job->formats_given, job->formats, job->n_formats, fmts,
-                         &nf, err) < 0)
+  if (kx_formats_resolve(job->skeleton, job->formats_given, job->formats, job->n_formats, fmts, &nf,
+                         err) < 0)
     return -1;
   if (name_all(job, fmts, nf, res, err) < 0) {
     kx_job_result_free(res);
@@ -211,8 +214,8 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
     if (s == 0)
       res->frames = (uint32_t)m.T;
     if (job->fanout && nf > 1 && kx_store_files_in_parallel(store)) {
-      if (write_sample_fanout(job->fanout, t, res->paths + s * nf, fmts, nf, &m, opts,
-                              &res->bytes, err) < 0) {
+      if (write_sample_fanout(job->fanout, t, res->paths + s * nf, fmts, nf, &m, opts, &res->bytes,
+                              err) < 0) {
         kx_motion_free(&m);
         goto fail;
       }

@@ -22,14 +22,14 @@ typedef struct kx_job_fanout {
 } kx_job_fanout;
 
 typedef struct kx_job {
-  kx_skel_id skeleton;     /* the input skeleton: picks the formats */
-  const char *output;      /* the stem (naming.h) */
+  kx_skel_id skeleton; /* the input skeleton: picks the formats */
+  const char *output;  /* the stem (naming.h) */
   int overwrite;
-  int formats_given;       /* 0: the skeleton's default formats */
+  int formats_given; /* 0: the skeleton's default formats */
   int n_formats;
-  const char *const *formats; /* distinct names */
+  const char *const *formats;   /* distinct names */
   const kx_option_set *options; /* NULL: every option at its default */
-  int samples;             /* B >= 1 */
+  int samples;                  /* B >= 1 */
   kx_job_sample_fn sample;
   void *ctx;
   /* NULL: one file after another. Else a sample's formats are written at once (when the

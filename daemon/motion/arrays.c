@@ -17,7 +17,8 @@ static const kx_known_array kx_known[] = {
 
 const kx_known_array *kx_known_array_find(const char *name) {
   for (int i = 0; name != NULL && i < KX_N_KNOWN; i++)
-    if (strcmp(kx_known[i].name, name) == 0) return &kx_known[i];
+    if (strcmp(kx_known[i].name, name) == 0)
+      return &kx_known[i];
   return NULL;
 }
 

@@ -29,10 +29,10 @@ typedef struct src {
   const kx_array_view *d;
   const kx_known_array *k; /* NULL for pass-through arrays */
   const uint8_t *base;
-  size_t count;          /* values in the slice */
+  size_t count; /* values in the slice */
   int ndim;
   const uint64_t *shape;
-  float *f32;            /* float32 copy made while validating (NULL: not needed); owned
+  float *f32; /* float32 copy made while validating (NULL: not needed); owned
                             here until taken by the motion */
 } src;
 
@@ -40,24 +40,25 @@ typedef struct src {
 static double value_at(const src *s, size_t i) {
   const uint8_t *p = s->base + i * kx_dtype_size(s->d->dtype);
   switch (s->d->dtype) {
-    case KX_DT_F4: {
-      float f;
-      memcpy(&f, p, sizeof f);
-      return f;
-    }
-    case KX_DT_F8: {
-      double v;
-      memcpy(&v, p, sizeof v);
-      return v;
-    }
-    default: return *p;
+  case KX_DT_F4: {
+    float f;
+    memcpy(&f, p, sizeof f);
+    return f;
+  }
+  case KX_DT_F8: {
+    double v;
+    memcpy(&v, p, sizeof v);
+    return v;
+  }
+  default:
+    return *p;
   }
 }
 
 static int is_float(kx_dtype dt) { return dt == KX_DT_F4 || dt == KX_DT_F8; }
 
-static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_skeleton *skel,
-                 src *s, kx_error *err) {
+static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_skeleton *skel, src *s,
+                 kx_error *err) {
   memset(s, 0, sizeof *s);
   s->d = d;
   s->k = kx_known_array_find(d->name);
@@ -65,7 +66,8 @@ static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_ske
     return kx_fail(err, KX_E_BAD_SHAPE, "%s: %d dimensions, at most %d", d->name, d->ndim,
                    KX_MAX_DIMS);
   size_t item = kx_dtype_size(d->dtype);
-  if (item == 0) return kx_fail(err, KX_E_BAD_DTYPE, "%s: unsupported dtype", d->name);
+  if (item == 0)
+    return kx_fail(err, KX_E_BAD_DTYPE, "%s: unsupported dtype", d->name);
   uint64_t bytes;
   if (kx_shape_bytes(d->ndim, d->shape, item, &bytes) < 0)
     return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
@@ -83,8 +85,8 @@ static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_ske
     uint64_t want =
         (uint64_t)in->T * (s->k->per_joint ? (uint64_t)skel->num_joints : 1) * s->k->width;
     if (s->ndim < 2 || s->shape[0] != (uint64_t)in->T || count != want)
-      return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape does not match T=%d and %d joints",
-                     d->name, in->T, skel->num_joints);
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape does not match T=%d and %d joints", d->name,
+                     in->T, skel->num_joints);
     if (s->k->kind == KX_ARRAY_FRAME_BOOL ? is_float(d->dtype) : !is_float(d->dtype))
       return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype %s not allowed", d->name,
                      kx_dtype_name(d->dtype));
@@ -96,7 +98,8 @@ static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_ske
 static void locate(char *buf, size_t cap, const src *s, int sample, const kx_skeleton *in,
                    uint64_t T, size_t i) {
   int n = snprintf(buf, cap, "%s[sample %d", s->d->name, sample);
-  if (n < 0 || (size_t)n >= cap) return;
+  if (n < 0 || (size_t)n >= cap)
+    return;
   size_t len = (size_t)n;
   if (s->k) {
     size_t per_frame = (s->k->per_joint ? (size_t)in->num_joints : 1) * (size_t)s->k->width;
@@ -119,13 +122,15 @@ static void locate(char *buf, size_t cap, const src *s, int sample, const kx_ske
   int a0 = 0;
   if (s->ndim >= 1 && s->shape[0] == T) {
     n = snprintf(buf + len, cap - len, ", frame %zu", idx[0]);
-    if (n < 0 || (size_t)n >= cap - len) return;
+    if (n < 0 || (size_t)n >= cap - len)
+      return;
     len += (size_t)n;
     a0 = 1;
   }
   for (int a = a0; a < s->ndim; a++) {
     n = snprintf(buf + len, cap - len, a == a0 ? ", index (%zu" : ", %zu", idx[a]);
-    if (n < 0 || (size_t)n >= cap - len) return;
+    if (n < 0 || (size_t)n >= cap - len)
+      return;
     len += (size_t)n;
   }
   snprintf(buf + len, cap - len, a0 < s->ndim ? ")]" : "]");
@@ -134,15 +139,14 @@ static void locate(char *buf, size_t cap, const src *s, int sample, const kx_ske
 static void *alloc_array(size_t n, size_t item);
 
 /* The error for the 3x3 r that starts at value b of the slice. */
-static int not_a_rotation(const src *s, int sample, const kx_skeleton *in, uint64_t T,
-                          size_t b, const double *r, kx_error *err) {
+static int not_a_rotation(const src *s, int sample, const kx_skeleton *in, uint64_t T, size_t b,
+                          const double *r, kx_error *err) {
   char where[256];
   double eo, ed;
   kx_mat3_rotation_error(r, &eo, &ed); /* the figures for the message */
   locate(where, sizeof where, s, sample, in, T, b);
-  return kx_fail(err, KX_E_BAD_VALUES,
-                 "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)", where, eo,
-                 kx_mat3_det(r));
+  return kx_fail(err, KX_E_BAD_VALUES, "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)",
+                 where, eo, kx_mat3_det(r));
 }
 
 /* Reads every value of a float array once: finite (and within float32 for <f8), stored as
@@ -151,8 +155,8 @@ static int not_a_rotation(const src *s, int sample, const kx_skeleton *in, uint6
  * per-value dtype switch. */
 static inline __attribute__((always_inline)) int check_floats(const src *s, const int f8,
                                                               float *dst, int sample,
-                                                              const kx_skeleton *in,
-                                                              uint64_t T, kx_error *err) {
+                                                              const kx_skeleton *in, uint64_t T,
+                                                              kx_error *err) {
   const size_t item = f8 ? sizeof(double) : sizeof(float);
   const int rot = s->k && s->k->kind == KX_ARRAY_ROTATION;
   const size_t block = rot ? 9 : 1; /* slice() checked count = T·J·9 for rotations */
@@ -178,9 +182,11 @@ static inline __attribute__((always_inline)) int check_floats(const src *s, cons
         return kx_fail(err, KX_E_BAD_VALUES, "%s: value %.9g overflows float32", where, v);
       }
       r[c] = v;
-      if (dst) dst[b + c] = (float)v;
+      if (dst)
+        dst[b + c] = (float)v;
     }
-    if (rot && m3_not_rotation(r)) return not_a_rotation(s, sample, in, T, b, r, err);
+    if (rot && m3_not_rotation(r))
+      return not_a_rotation(s, sample, in, T, b, r, err);
   }
   return 0;
 }
@@ -200,12 +206,15 @@ static int f4_all_finite(const uint8_t *base, size_t count) {
 /* The common case of <f4 data, all finite: the float32 copy is the bytes themselves and only
  * rotations need a look at the values. Returns 1 when it settled the slice (0 or *err set
  * in *rc), 0 when a value is not finite and check_floats must find and name it. */
-static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton *in,
-                         uint64_t T, int *rc, kx_error *err) {
-  if (!f4_all_finite(s->base, s->count)) return 0;
-  if (dst) memcpy(dst, s->base, s->count * sizeof(float));
+static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton *in, uint64_t T,
+                         int *rc, kx_error *err) {
+  if (!f4_all_finite(s->base, s->count))
+    return 0;
+  if (dst)
+    memcpy(dst, s->base, s->count * sizeof(float));
   *rc = 0;
-  if (!(s->k && s->k->kind == KX_ARRAY_ROTATION)) return 1;
+  if (!(s->k && s->k->kind == KX_ARRAY_ROTATION))
+    return 1;
   for (size_t b = 0; b < s->count; b += 9) {
     float f[9];
     double r[9];
@@ -236,13 +245,15 @@ static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int n
   if (need && !(s->f32 = alloc_array(s->count, sizeof(float))))
     return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
   int rc;
-  if (s->d->dtype == KX_DT_F4 && check_f4_fast(s, s->f32, sample, in, T, &rc, err)) return rc;
+  if (s->d->dtype == KX_DT_F4 && check_f4_fast(s, s->f32, sample, in, T, &rc, err))
+    return rc;
   return s->d->dtype == KX_DT_F8 ? check_floats(s, 1, s->f32, sample, in, T, err)
                                  : check_floats(s, 0, s->f32, sample, in, T, err);
 }
 
 static void *alloc_array(size_t n, size_t item) {
-  if (n != 0 && item > SIZE_MAX / n) return NULL;
+  if (n != 0 && item > SIZE_MAX / n)
+    return NULL;
   size_t bytes = n * item;
   return malloc(bytes ? bytes : 1);
 }
@@ -263,7 +274,8 @@ void kx_motion_free_frames(kx_motion *m) {
 }
 
 void kx_motion_free(kx_motion *m) {
-  if (!m) return;
+  if (!m)
+    return;
   kx_motion_free_frames(m);
   free(m->foot_contacts);
   free(m->smooth_root_pos);
@@ -275,7 +287,8 @@ void kx_motion_free(kx_motion *m) {
 
 static src *find_src(src *srcs, int n, const char *name) {
   for (int i = 0; i < n; i++)
-    if (strcmp(srcs[i].d->name, name) == 0) return &srcs[i];
+    if (strcmp(srcs[i].d->name, name) == 0)
+      return &srcs[i];
   return NULL;
 }
 
@@ -289,12 +302,15 @@ static float *take(src *s) {
 static int copy_extras(kx_motion *m, src *srcs, int n, kx_error *err) {
   int n_extras = 0;
   for (int i = 0; i < n; i++) n_extras += srcs[i].k == NULL;
-  if (n_extras == 0) return 0;
+  if (n_extras == 0)
+    return 0;
   m->extras = calloc((size_t)n_extras, sizeof *m->extras);
-  if (!m->extras) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (!m->extras)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   for (int i = 0; i < n; i++) {
     src *s = &srcs[i];
-    if (s->k) continue;
+    if (s->k)
+      continue;
     kx_extra_array *e = &m->extras[m->n_extras];
     snprintf(e->name, sizeof e->name, "%s", s->d->name);
     e->dtype = s->d->dtype == KX_DT_F8 ? KX_DT_F4 : s->d->dtype;
@@ -302,10 +318,12 @@ static int copy_extras(kx_motion *m, src *srcs, int n, kx_error *err) {
     for (int a = 0; a < s->ndim; a++) e->shape[a] = s->shape[a];
     size_t item = kx_dtype_size(e->dtype);
     e->data = is_float(s->d->dtype) ? take(s) : alloc_array(s->count, item);
-    if (!e->data) return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
+    if (!e->data)
+      return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
     e->nbytes = s->count * item;
     m->n_extras++;
-    if (!is_float(s->d->dtype)) memcpy(e->data, s->base, s->count);
+    if (!is_float(s->d->dtype))
+      memcpy(e->data, s->base, s->count);
   }
   return 0;
 }
@@ -326,7 +344,8 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
    * raised and were faulted in anew on every request). */
   const size_t nrot = (size_t)T * J * 9, npos = (size_t)T * J * 3;
   float *block = alloc_array(2 * nrot + npos, sizeof(float));
-  if (!block) return -1;
+  if (!block)
+    return -1;
   m->block = block;
   m->local_rot_mats = block;
   m->global_rot_mats = block + nrot;
@@ -366,7 +385,8 @@ static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs
   const size_t rot_n = (size_t)T * Jin * 9;
 
   m->root_positions = alloc_array((size_t)T * 3, sizeof(float));
-  if (!m->root_positions) goto oom;
+  if (!m->root_positions)
+    goto oom;
   for (int t = 0; t < T; t++)
     for (int c = 0; c < 3; c++) {
       float v;
@@ -381,21 +401,27 @@ static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs
     }
 
   if (in->id == KX_SKEL_SOMA30) {
-    if (soma30_to_77(in, T, s_local, s_global, m) != 0) goto oom;
+    if (soma30_to_77(in, T, s_local, s_global, m) != 0)
+      goto oom;
   } else {
     /* on the input skeleton: what was sent is copied, the other derived */
     m->skel = in;
     m->local_rot_mats = s_local ? take(s_local) : alloc_array(rot_n, sizeof(float));
     m->global_rot_mats = s_global ? take(s_global) : alloc_array(rot_n, sizeof(float));
-    if (!m->local_rot_mats || !m->global_rot_mats) goto oom;
-    if (!s_local) kx_motion_local_from_global(in, T, m->global_rot_mats, m->local_rot_mats);
-    if (!s_global) kx_motion_global_from_local(in, T, m->local_rot_mats, m->global_rot_mats);
+    if (!m->local_rot_mats || !m->global_rot_mats)
+      goto oom;
+    if (!s_local)
+      kx_motion_local_from_global(in, T, m->global_rot_mats, m->local_rot_mats);
+    if (!s_global)
+      kx_motion_global_from_local(in, T, m->local_rot_mats, m->global_rot_mats);
     if (s_posed) {
       m->posed_joints = take(s_posed);
-      if (!m->posed_joints) goto oom;
+      if (!m->posed_joints)
+        goto oom;
     } else {
       m->posed_joints = alloc_array((size_t)T * Jin * 3, sizeof(float));
-      if (!m->posed_joints) goto oom;
+      if (!m->posed_joints)
+        goto oom;
       kx_motion_fk(in, T, m->global_rot_mats, m->root_positions, m->posed_joints);
     }
   }
@@ -403,11 +429,14 @@ static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs
 
   if (s_fc) {
     m->foot_contacts = alloc_array(s_fc->count, 1);
-    if (!m->foot_contacts) goto oom;
+    if (!m->foot_contacts)
+      goto oom;
     memcpy(m->foot_contacts, s_fc->base, s_fc->count); /* validated 0/1 */
   }
-  if (s_smooth) m->smooth_root_pos = take(s_smooth);
-  if (s_head) m->global_root_heading = take(s_head);
+  if (s_smooth)
+    m->smooth_root_pos = take(s_smooth);
+  if (s_head)
+    m->global_root_heading = take(s_head);
   return copy_extras(m, srcs, n, err);
 
 oom: /* the caller frees what the motion holds */
@@ -416,17 +445,22 @@ oom: /* the caller frees what the motion holds */
 
 static int has_array(const kx_motion_input *in, const char *name) {
   for (int i = 0; i < in->n_arrays; i++)
-    if (strcmp(in->arrays[i].name, name) == 0) return 1;
+    if (strcmp(in->arrays[i].name, name) == 0)
+      return 1;
   return 0;
 }
 
 int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
-  if (!out) return kx_fail(err, KX_E_INTERNAL, "motion: no output");
+  if (!out)
+    return kx_fail(err, KX_E_INTERNAL, "motion: no output");
   memset(out, 0, sizeof *out);
-  if (!mi) return kx_fail(err, KX_E_INTERNAL, "motion: no input");
+  if (!mi)
+    return kx_fail(err, KX_E_INTERNAL, "motion: no input");
   const kx_skeleton *in = kx_skeleton_get(mi->skeleton);
-  if (!in) return kx_fail(err, KX_E_UNKNOWN_SKELETON, "skeleton: unknown skeleton");
-  if (mi->T < 1) return kx_fail(err, KX_E_BAD_SHAPE, "arrays: T must be at least 1");
+  if (!in)
+    return kx_fail(err, KX_E_UNKNOWN_SKELETON, "skeleton: unknown skeleton");
+  if (mi->T < 1)
+    return kx_fail(err, KX_E_BAD_SHAPE, "arrays: T must be at least 1");
   if (!(mi->fps > 0.0) || !isfinite(mi->fps))
     return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be a positive number, got %g", mi->fps);
   if (mi->n_arrays < 0 || mi->n_arrays > KX_MOTION_MAX_ARRAYS || (mi->n_arrays > 0 && !mi->arrays))
@@ -439,7 +473,8 @@ int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
   src srcs[KX_MOTION_MAX_ARRAYS];
   const int n = mi->n_arrays, sample = mi->sample;
   for (int i = 0; i < n; i++)
-    if (slice(mi, &mi->arrays[i], in, &srcs[i], err) != 0) return -1;
+    if (slice(mi, &mi->arrays[i], in, &srcs[i], err) != 0)
+      return -1;
   /* SOMA30 is rebuilt on 77 joints from the local rotations: its posed_joints, and its
    * globals when locals came too, are validated but not converted */
   const int soma30 = in->id == KX_SKEL_SOMA30;
@@ -457,8 +492,10 @@ int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
   out->sample = sample;
   out->T = mi->T;
   out->fps = mi->fps;
-  if (rc == 0) rc = normalise(mi, in, srcs, n, out, err);
-  if (rc != 0) kx_motion_free(out);
+  if (rc == 0)
+    rc = normalise(mi, in, srcs, n, out, err);
+  if (rc != 0)
+    kx_motion_free(out);
   for (int i = 0; i < n; i++) free(srcs[i].f32); /* what the motion did not take */
   return rc;
 }

@@ -14,17 +14,24 @@ typedef struct joint_groups {
 } joint_groups;
 
 static const joint_groups GROUPS[] = {
-    {KX_SKEL_SOMA30, {"LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase"}, {"RightLeg", "LeftLeg"}},
-    {KX_SKEL_SOMA77, {"LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase"}, {"RightLeg", "LeftLeg"}},
+    {KX_SKEL_SOMA30,
+     {"LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase"},
+     {"RightLeg", "LeftLeg"}},
+    {KX_SKEL_SOMA77,
+     {"LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase"},
+     {"RightLeg", "LeftLeg"}},
     {KX_SKEL_G1SKEL34,
      {"left_ankle_roll_skel", "left_toe_base", "right_ankle_roll_skel", "right_toe_base"},
      {"right_hip_pitch_skel", "left_hip_pitch_skel"}},
-    {KX_SKEL_SMPLX22, {"left_ankle", "left_foot", "right_ankle", "right_foot"}, {"right_hip", "left_hip"}},
+    {KX_SKEL_SMPLX22,
+     {"left_ankle", "left_foot", "right_ankle", "right_foot"},
+     {"right_hip", "left_hip"}},
 };
 
 static const joint_groups *groups_of(const kx_skeleton *s) {
   for (size_t i = 0; i < sizeof GROUPS / sizeof GROUPS[0]; i++)
-    if (GROUPS[i].id == s->id) return &GROUPS[i];
+    if (GROUPS[i].id == s->id)
+      return &GROUPS[i];
   abort(); /* every skeleton has a row */
 }
 
@@ -72,21 +79,24 @@ int kx_motion_complete(kx_motion *m, int recompute, kx_error *err) {
   }
   if (recompute || !m->foot_contacts) {
     uint8_t *fc = malloc((size_t)T * 4);
-    if (!fc) return kx_fail(err, KX_E_INTERNAL, "foot_contacts: out of memory");
+    if (!fc)
+      return kx_fail(err, KX_E_INTERNAL, "foot_contacts: out of memory");
     kx_derive_foot_contacts(s, T, m->fps, m->posed_joints, fc);
     free(m->foot_contacts);
     m->foot_contacts = fc;
   }
   if (recompute || !m->global_root_heading) {
     float *h = malloc(sizeof(float) * 2 * (size_t)T);
-    if (!h) return kx_fail(err, KX_E_INTERNAL, "global_root_heading: out of memory");
+    if (!h)
+      return kx_fail(err, KX_E_INTERNAL, "global_root_heading: out of memory");
     kx_derive_heading(s, T, m->posed_joints, h);
     free(m->global_root_heading);
     m->global_root_heading = h;
   }
   if (recompute || !m->smooth_root_pos) {
     float *sr = malloc(sizeof(float) * 3 * (size_t)T);
-    if (!sr) return kx_fail(err, KX_E_INTERNAL, "smooth_root_pos: out of memory");
+    if (!sr)
+      return kx_fail(err, KX_E_INTERNAL, "smooth_root_pos: out of memory");
     if (kx_smooth_root(T, m->root_positions, sr, err) != 0) {
       free(sr);
       return -1;

@@ -12,11 +12,11 @@
 void kx_global_from_local_avx(const kx_skeleton *s, int T, const float *local, float *global);
 #endif
 
-void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local,
-                                 float *global) {
+void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local, float *global) {
   const int J = s->num_joints;
   double g[KX_MOTION_MAX_JOINTS][9];
-  if (J > KX_MOTION_MAX_JOINTS) abort(); /* tables are generated; cannot happen */
+  if (J > KX_MOTION_MAX_JOINTS)
+    abort(); /* tables are generated; cannot happen */
 #if defined(__x86_64__) || defined(__i386__)
   if (kx_simd_avx()) { /* the same bits (kinematics_avx.c) */
     kx_global_from_local_avx(s, T, local, global);
@@ -39,8 +39,7 @@ void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local
   }
 }
 
-void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *global,
-                                 float *local) {
+void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *global, float *local) {
   const int J = s->num_joints;
   for (int t = 0; t < T; t++) {
     const float *g = global + (size_t)t * J * 9;
@@ -53,7 +52,8 @@ void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float 
                   float *posed) {
   const int J = s->num_joints;
   double p[KX_MOTION_MAX_JOINTS][3], off[KX_MOTION_MAX_JOINTS][3];
-  if (J > KX_MOTION_MAX_JOINTS) abort();
+  if (J > KX_MOTION_MAX_JOINTS)
+    abort();
   for (int j = 0; j < J; j++) /* bone offsets n[j] - n[parent], the same every frame */
     for (int c = 0; c < 3; c++)
       off[j][c] = s->parents[j] < 0 ? 0.0
@@ -69,11 +69,11 @@ void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float 
       } else {
         const float *gp = g + (size_t)par * 9; /* kx_mat3_vec's sums, on the float32 G */
         for (int c = 0; c < 3; c++)
-          p[j][c] = p[par][c] + ((double)gp[c * 3 + 0] * off[j][0] + (double)gp[c * 3 + 1] * off[j][1] +
-                                 (double)gp[c * 3 + 2] * off[j][2]);
+          p[j][c] =
+              p[par][c] + ((double)gp[c * 3 + 0] * off[j][0] + (double)gp[c * 3 + 1] * off[j][1] +
+                           (double)gp[c * 3 + 2] * off[j][2]);
       }
       for (int c = 0; c < 3; c++) o[(size_t)j * 3 + c] = (float)p[j][c];
     }
   }
 }
-

@@ -15,7 +15,8 @@ void kx_global_from_local_avx(const kx_skeleton *s, int T, const float *local, f
 
 /* Row k of a 3x3 as doubles, with loads that stay inside its 9 floats (lane 3 is junk). */
 static inline __m256d row_of(const float *m, int k) {
-  if (k < 2) return _mm256_cvtps_pd(_mm_loadu_ps(m + 3 * k));
+  if (k < 2)
+    return _mm256_cvtps_pd(_mm_loadu_ps(m + 3 * k));
   __m128 v = _mm_loadu_ps(m + 5); /* m5 m6 m7 m8 */
   return _mm256_cvtps_pd(_mm_shuffle_ps(v, v, _MM_SHUFFLE(3, 3, 2, 1)));
 }

@@ -24,15 +24,15 @@ static inline void m3_to_f32(const double *in, float *out) {
 static inline void m3_mul(const double *a, const double *b, double *out) { /* a b */
   for (int i = 0; i < 3; i++)
     for (int j = 0; j < 3; j++)
-      out[i * 3 + j] = a[i * 3 + 0] * b[0 * 3 + j] + a[i * 3 + 1] * b[1 * 3 + j] +
-                       a[i * 3 + 2] * b[2 * 3 + j];
+      out[i * 3 + j] =
+          a[i * 3 + 0] * b[0 * 3 + j] + a[i * 3 + 1] * b[1 * 3 + j] + a[i * 3 + 2] * b[2 * 3 + j];
 }
 
 static inline void m3_mul_tn(const double *a, const double *b, double *out) { /* aᵀ b */
   for (int i = 0; i < 3; i++)
     for (int j = 0; j < 3; j++)
-      out[i * 3 + j] = a[0 * 3 + i] * b[0 * 3 + j] + a[1 * 3 + i] * b[1 * 3 + j] +
-                       a[2 * 3 + i] * b[2 * 3 + j];
+      out[i * 3 + j] =
+          a[0 * 3 + i] * b[0 * 3 + j] + a[1 * 3 + i] * b[1 * 3 + j] + a[2 * 3 + i] * b[2 * 3 + j];
 }
 
 /* The check on kx_mat3_rotation_error's figures, eo > tol || ed > tol, without the loop: RᵀR is

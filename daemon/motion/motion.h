@@ -24,24 +24,24 @@ typedef struct kx_extra_array {
   kx_dtype dtype; /* KX_DT_F4 (f8 input is converted), KX_DT_B1 or KX_DT_U1 */
   int ndim;
   uint64_t shape[KX_MAX_DIMS];
-  void *data;     /* owned by the motion */
+  void *data; /* owned by the motion */
   size_t nbytes;
 } kx_extra_array;
 
 typedef struct kx_motion {
   const kx_skeleton *skel; /* export skeleton */
   kx_skel_id input_skeleton;
-  int sample;              /* index in the batch */
+  int sample; /* index in the batch */
   int T, J;
   double fps;
   /* Always present, float32, C order */
-  float *local_rot_mats;   /* [T,J,3,3] */
-  float *global_rot_mats;  /* [T,J,3,3] */
-  float *posed_joints;     /* [T,J,3] */
-  float *root_positions;   /* [T,3] */
+  float *local_rot_mats;  /* [T,J,3,3] */
+  float *global_rot_mats; /* [T,J,3,3] */
+  float *posed_joints;    /* [T,J,3] */
+  float *root_positions;  /* [T,3] */
   /* NULL when not given */
-  uint8_t *foot_contacts;  /* [T,4], 0/1 */
-  float *smooth_root_pos;  /* [T,3] */
+  uint8_t *foot_contacts;     /* [T,4], 0/1 */
+  float *smooth_root_pos;     /* [T,3] */
   float *global_root_heading; /* [T,2] */
   int n_extras;
   kx_extra_array *extras;
@@ -73,14 +73,11 @@ void kx_motion_free_frames(kx_motion *m);
 /* An upper bound of the bytes kx_motion_build allocates for one sample of these arrays
  * (their shapes and dtypes; data is not read) on that input skeleton, T frames: the
  * float32 copies and the normalised motion. UINT64_MAX when a shape overflows. */
-uint64_t kx_motion_build_bytes(kx_skel_id skeleton, uint64_t T, int n,
-                               const kx_array_view *arrays);
+uint64_t kx_motion_build_bytes(kx_skel_id skeleton, uint64_t T, int n, const kx_array_view *arrays);
 
 /* Hierarchy helpers on float32 [T,J,3,3] arrays (double internally). */
-void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local,
-                                 float *global);
-void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *global,
-                                 float *local);
+void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local, float *global);
+void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *global, float *local);
 /* p[j] = p[parent] + G[parent] (n[j] - n[parent]); root at root[t] (or n[0] when NULL). */
 void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float *root,
                   float *posed);

@@ -20,7 +20,8 @@ static int stride_of(double source_fps, double target_fps) {
 
 int kx_resample_frames(int T, double source_fps, double target_fps) {
   const int step = stride_of(source_fps, target_fps);
-  if (step) return (T + step - 1) / step;
+  if (step)
+    return (T + step - 1) / step;
   const double t = round((double)T * target_fps / source_fps);
   return t < 1 ? 1 : t > (double)INT32_MAX ? INT32_MAX : (int)t;
 }
@@ -52,8 +53,8 @@ void kx_quat_slerp(const double q0[4], const double q1[4], double t, double out[
 }
 
 /* Takes frame f of the source as frame k of the output, or blends f and f+1 by tau. */
-static void resample_frame(int J, const float *loc, const float *root, int f0, int f1,
-                           double tau, float *lo, float *ro) {
+static void resample_frame(int J, const float *loc, const float *root, int f0, int f1, double tau,
+                           float *lo, float *ro) {
   for (int c = 0; c < 3; c++)
     ro[c] = (float)((1.0 - tau) * root[(size_t)f0 * 3 + c] + tau * root[(size_t)f1 * 3 + c]);
   for (int j = 0; j < J; j++) {
@@ -120,12 +121,13 @@ int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
     } else {
       const double u = T2 > 1 ? (double)k * (T - 1) / (T2 - 1) : 0.0;
       f0 = (int)floor(u);
-      if (f0 > T - 1) f0 = T - 1;
+      if (f0 > T - 1)
+        f0 = T - 1;
       f1 = f0 + 1 < T ? f0 + 1 : T - 1;
       tau = u - f0;
     }
-    resample_frame(J, m->local_rot_mats, m->root_positions, f0, f1, tau,
-                   block + (size_t)k * J * 9, root + (size_t)k * 3);
+    resample_frame(J, m->local_rot_mats, m->root_positions, f0, f1, tau, block + (size_t)k * J * 9,
+                   root + (size_t)k * 3);
   }
   kx_motion_free_frames(m);
   m->block = block;

@@ -9,8 +9,8 @@ void kx_mat3_mul(const double a[9], const double b[9], double out[9]) {
   double r[9];
   for (int i = 0; i < 3; i++)
     for (int j = 0; j < 3; j++)
-      r[i * 3 + j] = a[i * 3 + 0] * b[0 * 3 + j] + a[i * 3 + 1] * b[1 * 3 + j] +
-                     a[i * 3 + 2] * b[2 * 3 + j];
+      r[i * 3 + j] =
+          a[i * 3 + 0] * b[0 * 3 + j] + a[i * 3 + 1] * b[1 * 3 + j] + a[i * 3 + 2] * b[2 * 3 + j];
   memcpy(out, r, sizeof r); /* out may alias a or b */
 }
 
@@ -18,8 +18,8 @@ void kx_mat3_mul_tn(const double a[9], const double b[9], double out[9]) {
   double r[9];
   for (int i = 0; i < 3; i++)
     for (int j = 0; j < 3; j++)
-      r[i * 3 + j] = a[0 * 3 + i] * b[0 * 3 + j] + a[1 * 3 + i] * b[1 * 3 + j] +
-                     a[2 * 3 + i] * b[2 * 3 + j];
+      r[i * 3 + j] =
+          a[0 * 3 + i] * b[0 * 3 + j] + a[1 * 3 + i] * b[1 * 3 + j] + a[2 * 3 + i] * b[2 * 3 + j];
   memcpy(out, r, sizeof r);
 }
 
@@ -27,8 +27,8 @@ void kx_mat3_mul_nt(const double a[9], const double b[9], double out[9]) {
   double r[9];
   for (int i = 0; i < 3; i++)
     for (int j = 0; j < 3; j++)
-      r[i * 3 + j] = a[i * 3 + 0] * b[j * 3 + 0] + a[i * 3 + 1] * b[j * 3 + 1] +
-                     a[i * 3 + 2] * b[j * 3 + 2];
+      r[i * 3 + j] =
+          a[i * 3 + 0] * b[j * 3 + 0] + a[i * 3 + 1] * b[j * 3 + 1] + a[i * 3 + 2] * b[j * 3 + 2];
   memcpy(out, r, sizeof r);
 }
 
@@ -41,7 +41,8 @@ void kx_mat3_transpose(const double a[9], double out[9]) {
 
 void kx_mat3_vec(const double m[9], const double v[3], double out[3]) {
   double r[3];
-  for (int i = 0; i < 3; i++) r[i] = m[i * 3 + 0] * v[0] + m[i * 3 + 1] * v[1] + m[i * 3 + 2] * v[2];
+  for (int i = 0; i < 3; i++)
+    r[i] = m[i * 3 + 0] * v[0] + m[i * 3 + 1] * v[1] + m[i * 3 + 2] * v[2];
   memcpy(out, r, sizeof r);
 }
 
@@ -66,10 +67,13 @@ void kx_mat3_rotation_error(const double m[9], double *ortho_err, double *det_er
     for (int j = 0; j < 3; j++) {
       double e = fabs(mtm[i * 3 + j] - (i == j ? 1.0 : 0.0));
       /* NaN compares false: keep it visible */
-      if (e > worst || isnan(e)) worst = e;
+      if (e > worst || isnan(e))
+        worst = e;
     }
-  if (ortho_err) *ortho_err = worst;
-  if (det_err) *det_err = fabs(kx_mat3_det(m) - 1.0);
+  if (ortho_err)
+    *ortho_err = worst;
+  if (det_err)
+    *det_err = fabs(kx_mat3_det(m) - 1.0);
 }
 
 /* Shepperd's method, with the candidate choice of Kimodo's matrix_to_quaternion: of
@@ -85,13 +89,34 @@ void kx_mat3_to_quat_kimodo(const double m[9], double q[4]) {
                        1.0 - m00 - m11 + m22};
   int k = 0;
   for (int i = 1; i < 4; i++)
-    if (d[i] > d[k]) k = i;
+    if (d[i] > d[k])
+      k = i;
   double c[4];
   switch (k) {
-    case 0: c[0] = d[0]; c[1] = m21 - m12; c[2] = m02 - m20; c[3] = m10 - m01; break;
-    case 1: c[0] = m21 - m12; c[1] = d[1]; c[2] = m10 + m01; c[3] = m02 + m20; break;
-    case 2: c[0] = m02 - m20; c[1] = m10 + m01; c[2] = d[2]; c[3] = m12 + m21; break;
-    default: c[0] = m10 - m01; c[1] = m20 + m02; c[2] = m21 + m12; c[3] = d[3]; break;
+  case 0:
+    c[0] = d[0];
+    c[1] = m21 - m12;
+    c[2] = m02 - m20;
+    c[3] = m10 - m01;
+    break;
+  case 1:
+    c[0] = m21 - m12;
+    c[1] = d[1];
+    c[2] = m10 + m01;
+    c[3] = m02 + m20;
+    break;
+  case 2:
+    c[0] = m02 - m20;
+    c[1] = m10 + m01;
+    c[2] = d[2];
+    c[3] = m12 + m21;
+    break;
+  default:
+    c[0] = m10 - m01;
+    c[1] = m20 + m02;
+    c[2] = m21 + m12;
+    c[3] = d[3];
+    break;
   }
   double n = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]);
   if (!(n > 0.0) || !isfinite(n)) { /* degenerate input: identity rather than NaN soup */
@@ -135,7 +160,8 @@ void kx_quat_to_axis_angle(const double q[4], double aa[3]) {
     aa[0] = aa[1] = aa[2] = 0.0;
     return;
   }
-  if (w < 0.0) n = -n; /* q and -q are one rotation; w >= 0 keeps the angle in [0, pi] */
+  if (w < 0.0)
+    n = -n; /* q and -q are one rotation; w >= 0 keeps the angle in [0, pi] */
   w /= n;
   x /= n;
   y /= n;

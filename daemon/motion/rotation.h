@@ -2,11 +2,11 @@
 #ifndef KX_ROTATION_H
 #define KX_ROTATION_H
 
-void kx_mat3_mul(const double a[9], const double b[9], double out[9]);     /* out = a b */
-void kx_mat3_mul_tn(const double a[9], const double b[9], double out[9]);  /* out = aᵀ b */
-void kx_mat3_mul_nt(const double a[9], const double b[9], double out[9]);  /* out = a bᵀ */
+void kx_mat3_mul(const double a[9], const double b[9], double out[9]);    /* out = a b */
+void kx_mat3_mul_tn(const double a[9], const double b[9], double out[9]); /* out = aᵀ b */
+void kx_mat3_mul_nt(const double a[9], const double b[9], double out[9]); /* out = a bᵀ */
 void kx_mat3_transpose(const double a[9], double out[9]);
-void kx_mat3_vec(const double m[9], const double v[3], double out[3]);     /* out = m v */
+void kx_mat3_vec(const double m[9], const double v[3], double out[3]); /* out = m v */
 double kx_mat3_det(const double m[9]);
 void kx_mat3_from_f32(const float in[9], double out[9]);
 void kx_mat3_to_f32(const double in[9], float out[9]);

@@ -15,9 +15,11 @@ int kx_simd_avx(void) {
 }
 
 const char *kx_simd_path(void) {
-  if (kx_simd_avx()) return "avx";
+  if (kx_simd_avx())
+    return "avx";
 #if defined(__x86_64__) || defined(__i386__)
-  if (forced != KX_SIMD_SCALAR) return "sse2";
+  if (forced != KX_SIMD_SCALAR)
+    return "sse2";
 #endif
   return "scalar";
 }

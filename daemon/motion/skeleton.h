@@ -13,9 +13,9 @@ typedef enum kx_skel_id {
 } kx_skel_id;
 
 typedef struct kx_g1_hinge {
-  const char *mujoco_joint;  /* "left_hip_pitch_joint" */
-  const char *mujoco_body;   /* "left_hip_pitch_link" */
-  const char *kimodo_joint;  /* "left_hip_pitch_skel" */
+  const char *mujoco_joint; /* "left_hip_pitch_joint" */
+  const char *mujoco_body;  /* "left_hip_pitch_link" */
+  const char *kimodo_joint; /* "left_hip_pitch_skel" */
   int kimodo_index;
   double axis_mujoco[3];
   double body_quat_wxyz[4];
@@ -27,13 +27,13 @@ typedef struct kx_skeleton {
   const char *name;
   int num_joints;
   const char *const *joint_names;
-  const int *parents;                 /* -1 for the root; parents[j] < j */
-  const double (*neutral_joints)[3];  /* rest positions, metres */
+  const int *parents;                /* -1 for the root; parents[j] < j */
+  const double (*neutral_joints)[3]; /* rest positions, metres */
 
   /* somaskel77 only (NULL elsewhere) */
   const double (*bvh_neutral_joints)[3];
-  const float (*t_pose_global_offsets)[9];  /* standard_t_pose_global_offsets_rots */
-  const float (*relaxed_hands_local)[9];    /* relaxed_hands_rest_pose_local_rots */
+  const float (*t_pose_global_offsets)[9]; /* standard_t_pose_global_offsets_rots */
+  const float (*relaxed_hands_local)[9];   /* relaxed_hands_rest_pose_local_rots */
   /* somaskel30 only */
   const int *index_in_somaskel77;
   /* g1skel34 only */

@@ -91,7 +91,8 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
     s[2 * (size_t)t + 1] = mean[1] / T;
   }
   int levels = (int)floor(log2((double)T)) - 4;
-  if (levels < 1) levels = 1;
+  if (levels < 1)
+    levels = 1;
   int rc = 0;
   for (int step = 1 << levels;; step /= 2) {
     const int n = (T - 1) / step + 1;
@@ -103,7 +104,8 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
       x[k] = s[2 * f];
       x[n + k] = s[2 * f + 1];
     }
-    if ((rc = admm(n, tg, x, work, err)) != 0) break;
+    if ((rc = admm(n, tg, x, work, err)) != 0)
+      break;
     for (int k = 0; k < n; k++) {
       s[2 * (size_t)k * step] = x[k];
       s[2 * (size_t)k * step + 1] = x[n + k];
@@ -119,11 +121,13 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
       m--;
     }
     /* read the points after that write: at stride 1 they are the same frames */
-    for (int k = 0; k < n; k++) memcpy(c + 2 * (size_t)k, s + 2 * (size_t)k * step, 2 * sizeof(double));
+    for (int k = 0; k < n; k++)
+      memcpy(c + 2 * (size_t)k, s + 2 * (size_t)k * step, 2 * sizeof(double));
     for (int k = 0; k < m; k++)
       for (int d = 0; d < 2; d++)
         s[2 * ((size_t)next + (size_t)k * step) + d] = (c[2 * k + d] + c[2 * (k + 1) + d]) / 2;
-    if (step == 1) break;
+    if (step == 1)
+      break;
   }
   if (rc == 0)
     for (int t = 0; t < T; t++) {

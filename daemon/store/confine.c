@@ -26,9 +26,11 @@ static int open_beneath(int root_fd, const char *dir) {
   };
   for (int i = 0; i < 8; i++) {
     long fd = syscall(SYS_openat2, root_fd, dir, &how, sizeof how);
-    if (fd >= 0) return (int)fd;
+    if (fd >= 0)
+      return (int)fd;
     /* EAGAIN: the kernel saw a concurrent rename and could not prove confinement. */
-    if (errno != EAGAIN && errno != EINTR) return -errno;
+    if (errno != EAGAIN && errno != EINTR)
+      return -errno;
   }
   return -EAGAIN;
 }
@@ -36,7 +38,8 @@ static int open_beneath(int root_fd, const char *dir) {
 /* Folder `name` (one component) in dfd, never through a symbolic link (-ELOOP for one). */
 int kx_confine_open_component(int dfd, const char *name) {
   int fd = openat(dfd, name, O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
-  if (fd >= 0) return fd;
+  if (fd >= 0)
+    return fd;
   int e = errno;
   struct stat sb;
   /* O_NOFOLLOW|O_DIRECTORY reports a link as ENOTDIR; tell the two apart. */
@@ -48,7 +51,8 @@ int kx_confine_open_component(int dfd, const char *name) {
 /* The fallback: one component at a time, no symbolic link at all (-ELOOP for one). */
 static int walk_beneath(int root_fd, const char *dir) {
   int fd = openat(root_fd, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (fd < 0) return -errno;
+  if (fd < 0)
+    return -errno;
   const char *p = dir;
   while (*p) {
     const char *slash = strchrnul(p, '/');
@@ -67,7 +71,8 @@ static int walk_beneath(int root_fd, const char *dir) {
       comp[n] = '\0';
       int next = kx_confine_open_component(fd, comp);
       close(fd);
-      if (next < 0) return next;
+      if (next < 0)
+        return next;
       fd = next;
     }
     p = *slash ? slash + 1 : slash;
@@ -85,7 +90,8 @@ int kx_confine_resolve(int root_fd, const char *dir, int walk) {
   if (!walk && kx_confine_have_openat2()) {
     int fd = open_beneath(root_fd, d);
     /* ENOSYS: kernel before 5.6; EPERM: seccomp filters of older container runtimes. */
-    if (fd != -ENOSYS && fd != -EPERM) return fd;
+    if (fd != -ENOSYS && fd != -EPERM)
+      return fd;
     atomic_store_explicit(&kx_no_openat2, 1, memory_order_relaxed);
   }
   return walk_beneath(root_fd, dir);
@@ -95,41 +101,43 @@ int kx_confine_fail(kx_error *err, const char *dir, int e) {
   switch (e) {
   case EXDEV:
     return kx_fail(err, KX_E_BAD_PATH,
-                   "output: '" SHOWN "' leaves the output root through a symbolic link",
-                   SHOW(dir));
+                   "output: '" SHOWN "' leaves the output root through a symbolic link", SHOW(dir));
   case ELOOP:
     return kx_fail(err, KX_E_BAD_PATH,
                    "output: '" SHOWN "' goes through a symbolic link that is not followed here",
                    SHOW(dir));
   case ENOTDIR:
-    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' exists and is not a folder",
-                   SHOW(dir));
+    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' exists and is not a folder", SHOW(dir));
   case ENAMETOOLONG:
     return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is too long", SHOW(dir));
   default:
-    return kx_fail(err, KX_E_IO_ERROR, "output: folder '" SHOWN "': %s", SHOW(dir),
-                   strerror(e));
+    return kx_fail(err, KX_E_IO_ERROR, "output: folder '" SHOWN "': %s", SHOW(dir), strerror(e));
   }
 }
 
 int kx_confine_open_dir(int root_fd, const char *dir, int walk, kx_error *err) {
   int fd = kx_confine_resolve(root_fd, dir ? dir : "", walk);
-  if (fd < 0) return kx_confine_fail(err, dir ? dir : "", -fd);
+  if (fd < 0)
+    return kx_confine_fail(err, dir ? dir : "", -fd);
   return fd;
 }
 
 int kx_confine_open_root(const char *root, kx_error *err) {
-  if (!root || !*root) return kx_fail(err, KX_E_IO_ERROR, "output root: empty path");
+  if (!root || !*root)
+    return kx_fail(err, KX_E_IO_ERROR, "output root: empty path");
   size_t len = strlen(root);
-  if (len >= KX_PATH_MAX) return kx_fail(err, KX_E_IO_ERROR, "output root: path too long");
+  if (len >= KX_PATH_MAX)
+    return kx_fail(err, KX_E_IO_ERROR, "output root: path too long");
   char buf[KX_PATH_MAX];
   memcpy(buf, root, len + 1);
   int mkdir_errno = 0;
   for (size_t i = 1; i <= len; i++) {
-    if (buf[i] != '/' && buf[i] != '\0') continue;
+    if (buf[i] != '/' && buf[i] != '\0')
+      continue;
     char c = buf[i];
     buf[i] = '\0';
-    if (mkdir(buf, 0755) < 0 && errno != EEXIST && !mkdir_errno) mkdir_errno = errno;
+    if (mkdir(buf, 0755) < 0 && errno != EEXIST && !mkdir_errno)
+      mkdir_errno = errno;
     buf[i] = c;
   }
   int fd = open(root, O_RDONLY | O_DIRECTORY | O_CLOEXEC);

@@ -50,19 +50,24 @@ static int sweep(int dfd, int depth) {
   struct dirent *e;
   while ((e = readdir(d)) != NULL) {
     const char *name = e->d_name;
-    if (kx_name_is_dot(name, strlen(name))) continue;
+    if (kx_name_is_dot(name, strlen(name)))
+      continue;
     unsigned char type = e->d_type;
     if (type == DT_UNKNOWN) {
       struct stat sb;
-      if (fstatat(dirfd(d), name, &sb, AT_SYMLINK_NOFOLLOW) < 0) continue;
+      if (fstatat(dirfd(d), name, &sb, AT_SYMLINK_NOFOLLOW) < 0)
+        continue;
       type = S_ISDIR(sb.st_mode) ? DT_DIR : S_ISREG(sb.st_mode) ? DT_REG : DT_LNK;
     }
     if (type == DT_DIR) {
-      if (depth >= KX_SWEEP_DEPTH) continue;
+      if (depth >= KX_SWEEP_DEPTH)
+        continue;
       int sub = openat(dirfd(d), name, O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
-      if (sub >= 0) count += sweep(sub, depth + 1);
+      if (sub >= 0)
+        count += sweep(sub, depth + 1);
     } else if (type == DT_REG && kx_name_is_tmp(name, strlen(name))) {
-      if (unlinkat(dirfd(d), name, 0) == 0) count++;
+      if (unlinkat(dirfd(d), name, 0) == 0)
+        count++;
     }
   }
   closedir(d);
@@ -70,12 +75,12 @@ static int sweep(int dfd, int depth) {
 }
 
 
-
 /* ---- messages ---------------------------------------------------------------- */
 static int local_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err) {
   local_store *ls = (local_store *)s;
   local_txn *t = calloc(1, sizeof *t);
-  if (!t) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (!t)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   t->base.store = s;
   kx_stage_init(&t->st, ls->root_fd, overwrite, ls->fsync);
   *out = &t->base;
@@ -88,7 +93,8 @@ static int local_check(kx_store_txn *t, const char *rel, kx_error *err) {
 
 static int local_open(kx_store_txn *t, const char *rel, kx_store_file **out, kx_error *err) {
   local_file *f = calloc(1, sizeof *f);
-  if (!f) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (!f)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   f->fd = kx_stage_open(&((local_txn *)t)->st, rel, err);
   if (f->fd < 0) {
     free(f);
@@ -127,7 +133,8 @@ static int local_commit(kx_store_txn *t, kx_error *err) {
 static void local_abort(kx_store_txn *t) { kx_stage_abort(&((local_txn *)t)->st); }
 
 static void local_txn_free(kx_store_txn *t) {
-  if (!t) return;
+  if (!t)
+    return;
   kx_stage_free(&((local_txn *)t)->st);
   free(t);
 }
@@ -148,7 +155,8 @@ static int local_recover(kx_store *s, kx_error *err) {
 
 static void local_close(kx_store *s) {
   local_store *ls = (local_store *)s;
-  if (!ls) return;
+  if (!ls)
+    return;
   close(ls->root_fd); /* releases the lock */
   free(ls);
 }
@@ -168,7 +176,8 @@ static const kx_store_ops local_ops = {
 
 int kx_store_local_open(const char *root, int fsync, kx_store **out, kx_error *err) {
   int fd = kx_confine_open_root(root, err);
-  if (fd < 0) return -1;
+  if (fd < 0)
+    return -1;
   local_store *ls = calloc(1, sizeof *ls);
   if (!ls) {
     close(fd);

@@ -37,13 +37,15 @@ typedef struct mem_txn {
 
 static int find(const mem_store *s, const char *rel) {
   for (int i = 0; i < s->n; i++)
-    if (strcmp(s->files[i].rel, rel) == 0) return i;
+    if (strcmp(s->files[i].rel, rel) == 0)
+      return i;
   return -1;
 }
 
 static int mem_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err) {
   mem_txn *t = calloc(1, sizeof *t);
-  if (!t) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (!t)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   t->base.store = s;
   t->overwrite = overwrite;
   *out = &t->base;
@@ -51,8 +53,7 @@ static int mem_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *e
 }
 
 static int exists_fail(kx_error *err, const char *rel) {
-  return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists" KX_EXISTS_HINT,
-                 SHOW(rel));
+  return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists" KX_EXISTS_HINT, SHOW(rel));
 }
 
 static int mem_check(kx_store_txn *tx, const char *rel, kx_error *err) {
@@ -69,7 +70,8 @@ static int mem_open(kx_store_txn *tx, const char *rel, kx_store_file **out, kx_e
   if (t->n == t->cap) {
     int cap = t->cap ? t->cap * 2 : 8;
     void *p = realloc(t->files, (size_t)cap * sizeof *t->files);
-    if (!p) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+    if (!p)
+      return kx_fail(err, KX_E_INTERNAL, "out of memory");
     t->files = p;
     t->cap = cap;
   }
@@ -115,7 +117,8 @@ static int mem_commit(kx_store_txn *tx, kx_error *err) {
   if (rc == 0 && s->n + t->n > s->cap) {
     int cap = (s->n + t->n) * 2;
     void *p = realloc(s->files, (size_t)cap * sizeof *s->files);
-    if (!p) rc = kx_fail(err, KX_E_INTERNAL, "out of memory");
+    if (!p)
+      rc = kx_fail(err, KX_E_INTERNAL, "out of memory");
     else {
       s->files = p;
       s->cap = cap;
@@ -125,7 +128,8 @@ static int mem_commit(kx_store_txn *tx, kx_error *err) {
     mem_file *f = t->files[i];
     int at = find(s, f->rel);
     mem_entry e = {.rel = f->rel, .data = f->ms.data, .len = f->ms.len};
-    if (!e.data) e.data = malloc(1); /* an empty file is there, with no bytes */
+    if (!e.data)
+      e.data = malloc(1); /* an empty file is there, with no bytes */
     if (at >= 0) {
       free(s->files[at].rel);
       free(s->files[at].data);
@@ -158,7 +162,8 @@ static int mem_recover(kx_store *s, kx_error *err) {
 
 static void mem_close(kx_store *st) {
   mem_store *s = (mem_store *)st;
-  if (!s) return;
+  if (!s)
+    return;
   for (int i = 0; i < s->n; i++) {
     free(s->files[i].rel);
     free(s->files[i].data);
@@ -183,7 +188,8 @@ static const kx_store_ops mem_ops = {
 
 int kx_store_memory_new(kx_store **out, kx_error *err) {
   mem_store *s = calloc(1, sizeof *s);
-  if (!s) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (!s)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   s->base.ops = &mem_ops;
   pthread_mutex_init(&s->lock, NULL);
   *out = &s->base;
@@ -195,7 +201,8 @@ const uint8_t *kx_store_memory_get(const kx_store *st, const char *rel, size_t *
   pthread_mutex_lock(&s->lock);
   int at = find(s, rel);
   const uint8_t *p = at >= 0 ? s->files[at].data : NULL;
-  if (len) *len = at >= 0 ? s->files[at].len : 0;
+  if (len)
+    *len = at >= 0 ? s->files[at].len : 0;
   pthread_mutex_unlock(&s->lock);
   return p;
 }

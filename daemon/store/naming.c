@@ -11,7 +11,8 @@
 
 int kx_name_show_len(const char *s, size_t max) {
   size_t n = strlen(s);
-  if (n <= max) return (int)n;
+  if (n <= max)
+    return (int)n;
   n = max;
   while (n > 0 && ((unsigned char)s[n] & 0xC0) == 0x80) n--;
   return (int)n;
@@ -31,18 +32,19 @@ static const char *strip_ext(const char *buf, size_t len) {
   for (int i = 0; i < kx_format_count(); i++) {
     const char *ext = kx_format_at(i)->multi_ext;
     size_t k = strlen(ext);
-    if (len >= k && strcmp(buf + len - k, ext) == 0) return ext;
+    if (len >= k && strcmp(buf + len - k, ext) == 0)
+      return ext;
   }
   return NULL;
 }
 
-int kx_name_clean_stem(const char *stem, char *clean, size_t clean_cap, char *base,
-                        size_t base_cap, kx_error *err) {
-  if (!stem || !*stem) return kx_fail(err, KX_E_BAD_PATH, "output: must not be empty");
+int kx_name_clean_stem(const char *stem, char *clean, size_t clean_cap, char *base, size_t base_cap,
+                       kx_error *err) {
+  if (!stem || !*stem)
+    return kx_fail(err, KX_E_BAD_PATH, "output: must not be empty");
   size_t len = strlen(stem);
   if (len >= KX_STEM_MAX)
-    return kx_fail(err, KX_E_BAD_PATH, "output: %zu bytes long, at most %d", len,
-                   KX_STEM_MAX - 1);
+    return kx_fail(err, KX_E_BAD_PATH, "output: %zu bytes long, at most %d", len, KX_STEM_MAX - 1);
   for (size_t i = 0; i < len; i++) {
     unsigned char c = (unsigned char)stem[i];
     if (c < 0x20 || c == 0x7f)
@@ -85,8 +87,8 @@ int kx_name_clean_stem(const char *stem, char *clean, size_t clean_cap, char *ba
       return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' ends with '/'", SHOW(stem));
     }
     if (kx_name_is_dot(p, n))
-      return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' has a '%.*s' component",
-                     SHOW(stem), (int)n, p);
+      return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' has a '%.*s' component", SHOW(stem),
+                     (int)n, p);
     if (n > KX_NAME_BYTES)
       return kx_fail(err, KX_E_BAD_PATH, "output: a component is %zu bytes long, at most %d", n,
                      KX_NAME_BYTES);
@@ -111,15 +113,14 @@ int kx_name_clean_stem(const char *stem, char *clean, size_t clean_cap, char *ba
 }
 
 int kx_name_output(const char *clean_stem, const char *base, int n_samples, int sample,
-                    const kx_format_desc *fmt, char *out, size_t cap, kx_error *err) {
+                   const kx_format_desc *fmt, char *out, size_t cap, kx_error *err) {
   if (!out || cap == 0 || !fmt || n_samples < 1 || sample < 0 || sample >= n_samples)
     return kx_fail(err, KX_E_INTERNAL, "output: sample %d of %d", sample, n_samples);
   int n;
   if (n_samples == 1)
     n = snprintf(out, cap, "%s%s", clean_stem, fmt->single_suffix);
   else if (fmt->multi_prefix)
-    n = snprintf(out, cap, "%s/%s%02d%s", clean_stem, fmt->multi_prefix, sample,
-                 fmt->multi_ext);
+    n = snprintf(out, cap, "%s/%s%02d%s", clean_stem, fmt->multi_prefix, sample, fmt->multi_ext);
   else
     n = snprintf(out, cap, "%s/%s_%02d%s", clean_stem, base, sample, fmt->multi_ext);
   if (n < 0 || (size_t)n >= cap || n >= KX_PATH_MAX)
@@ -128,8 +129,7 @@ int kx_name_output(const char *clean_stem, const char *base, int n_samples, int 
   const char *slash = strrchr(out, '/');
   const char *name = slash ? slash + 1 : out;
   if (strlen(name) > KX_NAME_BYTES)
-    return kx_fail(err, KX_E_BAD_PATH,
-                   "output: file name '%.*s...' would be longer than %d bytes",
+    return kx_fail(err, KX_E_BAD_PATH, "output: file name '%.*s...' would be longer than %d bytes",
                    kx_name_show_len(name, 60), name, KX_NAME_BYTES);
   return 0;
 }
@@ -139,9 +139,11 @@ static int cmp_str_ptr(const void *a, const void *b) {
 }
 
 int kx_name_check_unique(const char *const *paths, int n, kx_error *err) {
-  if (n < 2) return 0;
+  if (n < 2)
+    return 0;
   const char **sorted = malloc((size_t)n * sizeof *sorted);
-  if (!sorted) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (!sorted)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   memcpy(sorted, paths, (size_t)n * sizeof *sorted);
   qsort(sorted, (size_t)n, sizeof *sorted, cmp_str_ptr);
   int rc = 0;
@@ -160,7 +162,8 @@ int kx_name_check_unique(const char *const *paths, int n, kx_error *err) {
 /* ---- confinement --------------------------------------------------------- */
 
 void kx_name_shown(const char *rel, char *out, size_t cap) {
-  if (cap == 0) return;
+  if (cap == 0)
+    return;
   size_t n = strlen(rel);
   if (n < cap || cap < 16) {
     snprintf(out, cap, "%.*s", kx_name_show_len(rel, cap - 1), rel);

@@ -16,8 +16,8 @@
  * backslashes, no component over KX_NAME_BYTES or starting with KX_TMP_PREFIX) and drops one
  * trailing format extension (".npz", ".bvh", ...: any format's file extension). Returns the
  * cleaned stem and its basename. bad_path errors name the field "output". */
-int kx_name_clean_stem(const char *stem, char *clean, size_t clean_cap, char *base,
-                       size_t base_cap, kx_error *err);
+int kx_name_clean_stem(const char *stem, char *clean, size_t clean_cap, char *base, size_t base_cap,
+                       kx_error *err);
 
 /* Relative output path of one file: `n_samples` decides single vs folder naming. */
 int kx_name_output(const char *clean_stem, const char *base, int n_samples, int sample,

@@ -57,19 +57,22 @@ static int key_of(const kx_s3_config *cfg, const char *rel, char *key, kx_error 
 
 /* One request on the transaction's handle; 0 for a 2xx answer, else -1 with *err set. */
 static int call(s3_txn *t, const kx_s3_request *r, kx_s3_response *resp, kx_error *err) {
-  if (kx_s3_http(t->h, &t->cfg, &t->cfg.cred, r, resp, err) < 0) return -1;
+  if (kx_s3_http(t->h, &t->cfg, &t->cfg.cred, r, resp, err) < 0)
+    return -1;
   return kx_s3_status(&t->cfg, r, resp, err);
 }
 
 static int s3_begin(kx_store *st, int overwrite, kx_store_txn **out, kx_error *err) {
   s3_store *s = (s3_store *)st;
   s3_txn *t = calloc(1, sizeof *t);
-  if (t == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (t == NULL)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   t->base.store = st;
   t->overwrite = overwrite;
   pthread_mutex_lock(&s->lock);
   t->cfg = s->cfg;
-  if (s->n_idle > 0) t->h = s->idle[--s->n_idle];
+  if (s->n_idle > 0)
+    t->h = s->idle[--s->n_idle];
   pthread_mutex_unlock(&s->lock);
   if (t->h == NULL && (t->h = kx_s3_handle_new()) == NULL) {
     free(t);
@@ -83,7 +86,8 @@ static int s3_begin(kx_store *st, int overwrite, kx_store_txn **out, kx_error *e
 static int head_absent(s3_txn *t, const char *key, kx_error *err) {
   kx_s3_request r = {.method = "HEAD", .key = key};
   kx_s3_response resp;
-  if (kx_s3_http(t->h, &t->cfg, &t->cfg.cred, &r, &resp, err) < 0) return -1;
+  if (kx_s3_http(t->h, &t->cfg, &t->cfg.cred, &r, &resp, err) < 0)
+    return -1;
   int rc = 0;
   if (resp.status == 200)
     rc = kx_fail(err, KX_E_EXISTS, "output: 's3://%s/%s' already exists", t->cfg.bucket,
@@ -97,7 +101,8 @@ static int head_absent(s3_txn *t, const char *key, kx_error *err) {
 static int s3_check(kx_store_txn *tx, const char *rel, kx_error *err) {
   s3_txn *t = (s3_txn *)tx;
   char key[KX_S3_KEY_MAX];
-  if (key_of(&t->cfg, rel, key, err) < 0) return -1;
+  if (key_of(&t->cfg, rel, key, err) < 0)
+    return -1;
   return t->overwrite ? 0 : head_absent(t, key, err);
 }
 
@@ -106,7 +111,8 @@ static int send_part(s3_file *f, const uint8_t *data, size_t len, kx_error *err)
   if (f->n_parts == f->cap_parts) {
     int cap = f->cap_parts ? f->cap_parts * 2 : 4;
     void *p = realloc(f->etags, (size_t)cap * sizeof *f->etags);
-    if (p == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+    if (p == NULL)
+      return kx_fail(err, KX_E_INTERNAL, "out of memory");
     f->etags = p;
     f->cap_parts = cap;
   }
@@ -121,7 +127,8 @@ static int send_part(s3_file *f, const uint8_t *data, size_t len, kx_error *err)
   if (rc == 0 && !resp.etag[0])
     rc = kx_fail(err, KX_E_IO_ERROR, "S3: PUT s3://%s/%s part %s: no ETag in the answer",
                  t->cfg.bucket, f->key, num);
-  if (rc == 0) strcpy(f->etags[f->n_parts++], resp.etag);
+  if (rc == 0)
+    strcpy(f->etags[f->n_parts++], resp.etag);
   kx_s3_response_free(&resp);
   return rc;
 }
@@ -131,9 +138,11 @@ static int file_write(kx_sink *sink, const void *buf, size_t len, kx_error *err)
   while (len > 0) {
     if (f->len == f->cap) {
       size_t cap = f->cap ? f->cap * 2 : 256u << 10;
-      if (cap > PART_BYTES) cap = PART_BYTES;
+      if (cap > PART_BYTES)
+        cap = PART_BYTES;
       void *p = realloc(f->buf, cap);
-      if (p == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory for '%s'", f->key);
+      if (p == NULL)
+        return kx_fail(err, KX_E_INTERNAL, "out of memory for '%s'", f->key);
       f->buf = p;
       f->cap = cap;
     }
@@ -144,7 +153,8 @@ static int file_write(kx_sink *sink, const void *buf, size_t len, kx_error *err)
     len -= k;
     sink->bytes += k;
     if (f->len == PART_BYTES) {
-      if (send_part(f, f->buf, f->len, err) < 0) return -1;
+      if (send_part(f, f->buf, f->len, err) < 0)
+        return -1;
       f->len = 0;
     }
   }
@@ -156,12 +166,14 @@ static int s3_open(kx_store_txn *tx, const char *rel, kx_store_file **out, kx_er
   if (t->n == t->cap) {
     int cap = t->cap ? t->cap * 2 : 8;
     void *p = realloc(t->files, (size_t)cap * sizeof *t->files);
-    if (p == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+    if (p == NULL)
+      return kx_fail(err, KX_E_INTERNAL, "out of memory");
     t->files = p;
     t->cap = cap;
   }
   s3_file *f = calloc(1, sizeof *f);
-  if (f == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (f == NULL)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   f->t = t;
   f->sink.write = file_write;
   f->base.sink = &f->sink;
@@ -172,8 +184,8 @@ static int s3_open(kx_store_txn *tx, const char *rel, kx_store_file **out, kx_er
   kx_s3_request r = {.method = "POST", .key = f->key, .query = "uploads="};
   kx_s3_response resp;
   int rc = call(t, &r, &resp, err);
-  if (rc == 0 && kx_s3_xml_text(resp.body, resp.len, "UploadId", f->upload_id,
-                                sizeof f->upload_id) != 1)
+  if (rc == 0 &&
+      kx_s3_xml_text(resp.body, resp.len, "UploadId", f->upload_id, sizeof f->upload_id) != 1)
     rc = kx_fail(err, KX_E_IO_ERROR, "S3: POST s3://%s/%s?uploads: no UploadId in the answer",
                  t->cfg.bucket, f->key);
   kx_s3_response_free(&resp);
@@ -189,7 +201,8 @@ static int s3_open(kx_store_txn *tx, const char *rel, kx_store_file **out, kx_er
 static int s3_finish(kx_store_txn *tx, kx_store_file *file, int ok, kx_error *err) {
   (void)tx;
   s3_file *f = (s3_file *)file;
-  if (ok && (f->len > 0 || f->n_parts == 0) && send_part(f, f->buf, f->len, err) < 0) ok = 0;
+  if (ok && (f->len > 0 || f->n_parts == 0) && send_part(f, f->buf, f->len, err) < 0)
+    ok = 0;
   free(f->buf);
   f->buf = NULL;
   f->len = f->cap = 0;
@@ -198,14 +211,15 @@ static int s3_finish(kx_store_txn *tx, kx_store_file *file, int ok, kx_error *er
 }
 
 static void abort_upload(s3_txn *t, s3_file *f) {
-  if (!f->upload_id[0] || f->completed) return;
+  if (!f->upload_id[0] || f->completed)
+    return;
   char query[3 * KX_S3_UPLOAD_ID_MAX + 32];
   kx_s3_param q[] = {{"uploadId", f->upload_id}};
   kx_s3_request r = {.method = "DELETE", .key = f->key, .query = query};
   kx_s3_response resp;
   kx_error ignored; /* an upload left behind is swept at the next start */
-  if (kx_s3_query(q, 1, query, sizeof query) >= 0 && kx_s3_http(t->h, &t->cfg, &t->cfg.cred, &r,
-                                                                &resp, &ignored) == 0)
+  if (kx_s3_query(q, 1, query, sizeof query) >= 0 &&
+      kx_s3_http(t->h, &t->cfg, &t->cfg.cred, &r, &resp, &ignored) == 0)
     kx_s3_response_free(&resp);
   f->upload_id[0] = 0;
 }
@@ -217,9 +231,14 @@ static int complete(s3_txn *t, s3_file *f, kx_error *err) {
     return kx_fail(err, KX_E_IO_ERROR, "S3: the upload id for '%s' is too long", f->key);
   size_t len = 0;
   char *body = kx_s3_xml_complete((const char(*)[KX_S3_ETAG_MAX])f->etags, f->n_parts, &len);
-  if (body == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory");
-  kx_s3_request r = {.method = "POST", .key = f->key, .query = query, .body = body,
-                     .body_len = len, .header = t->overwrite ? NULL : "If-None-Match: *"};
+  if (body == NULL)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  kx_s3_request r = {.method = "POST",
+                     .key = f->key,
+                     .query = query,
+                     .body = body,
+                     .body_len = len,
+                     .header = t->overwrite ? NULL : "If-None-Match: *"};
   kx_s3_response resp;
   int rc = call(t, &r, &resp, err);
   char code[64];
@@ -233,7 +252,8 @@ static int complete(s3_txn *t, s3_file *f, kx_error *err) {
                  kx_quote(f->key).s);
   kx_s3_response_free(&resp);
   free(body);
-  if (rc == 0) f->completed = 1;
+  if (rc == 0)
+    f->completed = 1;
   return rc;
 }
 
@@ -252,9 +272,11 @@ static int s3_commit(kx_store_txn *tx, kx_error *err) {
       rc = kx_fail(err, KX_E_INTERNAL, "output: '%s' was not finished", t->files[i]->key);
   /* Ceph RGW 16 ignores If-None-Match on CompleteMultipartUpload: look again, so that only
    * a key created in the milliseconds between this look and the completion escapes */
-  for (int i = 0; i < t->n && rc == 0 && !t->overwrite; i++) rc = head_absent(t, t->files[i]->key, err);
+  for (int i = 0; i < t->n && rc == 0 && !t->overwrite; i++)
+    rc = head_absent(t, t->files[i]->key, err);
   for (int i = 0; i < t->n && rc == 0; i++) rc = complete(t, t->files[i], err);
-  if (rc == 0) return 0;
+  if (rc == 0)
+    return 0;
   for (int i = 0; i < t->n; i++) {
     s3_file *f = t->files[i];
     if (f->completed && !t->overwrite) {
@@ -292,14 +314,16 @@ static void s3_txn_free(kx_store_txn *tx) {
     t->h = NULL;
   }
   pthread_mutex_unlock(&s->lock);
-  if (t->h != NULL) curl_easy_cleanup(t->h);
+  if (t->h != NULL)
+    curl_easy_cleanup(t->h);
   free(t);
 }
 
 /* Aborts every incomplete upload under the prefix, page by page. */
 static int s3_recover(kx_store *st, kx_error *err) {
   kx_store_txn *tx;
-  if (s3_begin(st, 1, &tx, err) < 0) return -1;
+  if (s3_begin(st, 1, &tx, err) < 0)
+    return -1;
   s3_txn *t = (s3_txn *)tx;
   int removed = 0, rc = 0, more = 1;
   char *key_marker = strdup(""), *id_marker = strdup("");
@@ -323,12 +347,14 @@ static int s3_recover(kx_store *st, kx_error *err) {
       rc = kx_fail(err, KX_E_IO_ERROR, "S3: GET s3://%s/?uploads: not a ListMultipartUploadsResult",
                    t->cfg.bucket);
     kx_s3_response_free(&resp);
-    if (rc < 0) break;
+    if (rc < 0)
+      break;
     for (int i = 0; i < page.n; i++) {
       s3_file f = {.completed = 0};
       snprintf(f.key, sizeof f.key, "%s", page.uploads[i].key);
       snprintf(f.upload_id, sizeof f.upload_id, "%s", page.uploads[i].upload_id);
-      if (strncmp(f.key, t->cfg.prefix, strlen(t->cfg.prefix)) != 0) continue;
+      if (strncmp(f.key, t->cfg.prefix, strlen(t->cfg.prefix)) != 0)
+        continue;
       abort_upload(t, &f);
       removed++;
     }
@@ -339,7 +365,8 @@ static int s3_recover(kx_store *st, kx_error *err) {
     id_marker = strdup(page.next_upload_id);
     kx_s3_upload_page_free(&page);
   }
-  if (rc == 0 && (!key_marker || !id_marker)) rc = kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (rc == 0 && (!key_marker || !id_marker))
+    rc = kx_fail(err, KX_E_INTERNAL, "out of memory");
   free(key_marker);
   free(id_marker);
   s3_txn_free(tx);
@@ -379,7 +406,8 @@ int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err) {
   if (!cfg->cred.access_key[0] || !cfg->cred.secret_key[0])
     return kx_fail(err, KX_E_UNAUTHORIZED, "S3: no credentials for s3://%s", cfg->bucket);
   s3_store *s = calloc(1, sizeof *s);
-  if (s == NULL) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (s == NULL)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
   xmlInitParser(); /* once, before threads parse */
   kx_s3_http_init();
   s->base.ops = &s3_ops;

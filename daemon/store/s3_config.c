@@ -11,7 +11,8 @@ int kx_s3_is_uri(const char *root) { return root != NULL && strncmp(root, "s3://
 
 /* AWS's rules for new buckets: 3-63 of [a-z0-9.-], a letter or digit at both ends. */
 static int bucket_ok(const char *b, size_t n) {
-  if (n < 3 || n > 63) return 0;
+  if (n < 3 || n > 63)
+    return 0;
   for (size_t i = 0; i < n; i++)
     if (!(islower((unsigned char)b[i]) || isdigit((unsigned char)b[i]) || b[i] == '.' ||
           b[i] == '-'))
@@ -28,7 +29,8 @@ static int parse_root(kx_s3_config *cfg, const char *root, kx_error *err) {
   if (!bucket_ok(b, bn))
     return kx_fail(err, KX_E_BAD_REQUEST,
                    "root: bucket '%.*s' is not a bucket name (3-63 of a-z 0-9 . -, a letter "
-                   "or digit at both ends)", (int)(bn > 63 ? 63 : bn), b);
+                   "or digit at both ends)",
+                   (int)(bn > 63 ? 63 : bn), b);
   memcpy(cfg->bucket, b, bn);
   cfg->bucket[bn] = 0;
   const char *p = slash ? slash : "";
@@ -49,12 +51,15 @@ static int parse_root(kx_s3_config *cfg, const char *root, kx_error *err) {
   return 0;
 }
 
-int kx_s3_config_init(kx_s3_config *cfg, const char *root, const char *endpoint,
-                      const char *region, kx_error *err) {
+int kx_s3_config_init(kx_s3_config *cfg, const char *root, const char *endpoint, const char *region,
+                      kx_error *err) {
   memset(cfg, 0, sizeof *cfg);
-  if (parse_root(cfg, root, err) < 0) return -1;
-  if (region == NULL || !*region) region = "us-east-1";
-  if (strlen(region) >= sizeof cfg->region || strspn(region, "abcdefghijklmnopqrstuvwxyz0123456789-") != strlen(region))
+  if (parse_root(cfg, root, err) < 0)
+    return -1;
+  if (region == NULL || !*region)
+    region = "us-east-1";
+  if (strlen(region) >= sizeof cfg->region ||
+      strspn(region, "abcdefghijklmnopqrstuvwxyz0123456789-") != strlen(region))
     return kx_fail(err, KX_E_BAD_REQUEST, "s3-region: '%s' is not a region name",
                    kx_quote(region).s);
   strcpy(cfg->region, region);
@@ -68,8 +73,8 @@ int kx_s3_config_init(kx_s3_config *cfg, const char *root, const char *endpoint,
     const char *host = endpoint + (http ? 7 : 8);
     if ((!http && !https) || n >= sizeof cfg->endpoint || (size_t)(host - endpoint) >= n ||
         memchr(host, '/', n - (size_t)(host - endpoint)) != NULL)
-      return kx_fail(err, KX_E_BAD_REQUEST,
-                     "s3-endpoint: '%s' is not http(s)://HOST[:PORT]", kx_quote(endpoint).s);
+      return kx_fail(err, KX_E_BAD_REQUEST, "s3-endpoint: '%s' is not http(s)://HOST[:PORT]",
+                     kx_quote(endpoint).s);
     memcpy(cfg->endpoint, endpoint, n);
     cfg->endpoint[n] = 0;
     cfg->path_style = 1;
@@ -107,7 +112,8 @@ int kx_s3_credentials_read(const char *file, const char *profile, kx_s3_credenti
   while (rc == 0 && fgets(buf, sizeof buf, f) != NULL) {
     line++;
     char *s = trim(buf);
-    if (!*s || *s == '#' || *s == ';') continue;
+    if (!*s || *s == '#' || *s == ';')
+      continue;
     if (*s == '[') {
       char *end = strchr(s, ']');
       if (end == NULL) {
@@ -117,18 +123,20 @@ int kx_s3_credentials_read(const char *file, const char *profile, kx_s3_credenti
       }
       *end = 0;
       char *name = trim(s + 1);
-      if (strncmp(name, "profile ", 8) == 0) name = trim(name + 8); /* the config file's form */
+      if (strncmp(name, "profile ", 8) == 0)
+        name = trim(name + 8); /* the config file's form */
       in = strcmp(name, profile) == 0;
       found |= in;
       continue;
     }
     char *eq = strchr(s, '=');
     if (eq == NULL) {
-      rc = kx_fail(err, KX_E_BAD_REQUEST, "s3-credentials-file: %s line %d: not KEY = VALUE",
-                   file, line);
+      rc = kx_fail(err, KX_E_BAD_REQUEST, "s3-credentials-file: %s line %d: not KEY = VALUE", file,
+                   line);
       break;
     }
-    if (!in) continue;
+    if (!in)
+      continue;
     *eq = 0;
     char *k = trim(s), *v = trim(eq + 1);
     if (strcmp(k, "aws_access_key_id") == 0)
@@ -146,29 +154,35 @@ int kx_s3_credentials_read(const char *file, const char *profile, kx_s3_credenti
     rc = kx_fail(err, KX_E_BAD_REQUEST,
                  "s3-credentials-file: %s [%s] lacks aws_access_key_id or aws_secret_access_key",
                  file, kx_quote(profile).s);
-  if (rc < 0) memset(out, 0, sizeof *out);
+  if (rc < 0)
+    memset(out, 0, sizeof *out);
   return rc;
 }
 
 int kx_s3_credentials_load(const char *file, kx_s3_credentials *out, kx_error *err) {
   const char *profile = getenv("AWS_PROFILE");
-  if (profile == NULL || !*profile) profile = "default";
-  if (file != NULL && *file) return kx_s3_credentials_read(file, profile, out, err);
+  if (profile == NULL || !*profile)
+    profile = "default";
+  if (file != NULL && *file)
+    return kx_s3_credentials_read(file, profile, out, err);
   const char *id = getenv("AWS_ACCESS_KEY_ID"), *secret = getenv("AWS_SECRET_ACCESS_KEY");
   if (id != NULL && *id && secret != NULL && *secret) {
     memset(out, 0, sizeof *out);
     const char *token = getenv("AWS_SESSION_TOKEN");
     if (put(out->access_key, sizeof out->access_key, id, "$AWS_ACCESS_KEY_ID", 1, err) < 0 ||
-        put(out->secret_key, sizeof out->secret_key, secret, "$AWS_SECRET_ACCESS_KEY", 1, err) < 0 ||
-        (token && put(out->session_token, sizeof out->session_token, token, "$AWS_SESSION_TOKEN",
-                      1, err) < 0))
+        put(out->secret_key, sizeof out->secret_key, secret, "$AWS_SECRET_ACCESS_KEY", 1, err) <
+            0 ||
+        (token && put(out->session_token, sizeof out->session_token, token, "$AWS_SESSION_TOKEN", 1,
+                      err) < 0))
       return -1;
     return 0;
   }
   char path[1024];
   const char *shared = getenv("AWS_SHARED_CREDENTIALS_FILE"), *home = getenv("HOME");
-  if (shared != NULL && *shared) snprintf(path, sizeof path, "%s", shared);
-  else if (home != NULL && *home) snprintf(path, sizeof path, "%s/.aws/credentials", home);
+  if (shared != NULL && *shared)
+    snprintf(path, sizeof path, "%s", shared);
+  else if (home != NULL && *home)
+    snprintf(path, sizeof path, "%s/.aws/credentials", home);
   else
     return kx_fail(err, KX_E_UNAUTHORIZED,
                    "S3: no credentials (set AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY, or give "

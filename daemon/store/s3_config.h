@@ -21,8 +21,8 @@ typedef struct kx_s3_config {
   char prefix[KX_S3_KEY_MAX]; /* "" or ends with '/'; never starts with '/' */
   char endpoint[512];         /* scheme://host[:port], no path, no trailing '/' */
   char region[64];
-  int path_style;  /* 1: scheme://host/BUCKET/KEY; 0: scheme://BUCKET.host/KEY */
-  int verify_tls;  /* 1 unless a test turns it off */
+  int path_style; /* 1: scheme://host/BUCKET/KEY; 0: scheme://BUCKET.host/KEY */
+  int verify_tls; /* 1 unless a test turns it off */
   long connect_timeout_ms;
   long stall_timeout_s; /* a transfer slower than 1 byte/s for this long fails */
   int retries;          /* attempts after the first, on 5xx, throttling or a lost connection */
@@ -35,8 +35,8 @@ int kx_s3_is_uri(const char *root);
 /* Fills *cfg from the root URI, the endpoint (NULL or "": AWS's for the region) and the
  * region (NULL or "": us-east-1), with default timeouts, retries and addressing (path-style
  * for a given endpoint, virtual-hosted for AWS). Credentials are left empty. */
-int kx_s3_config_init(kx_s3_config *cfg, const char *root, const char *endpoint,
-                      const char *region, kx_error *err);
+int kx_s3_config_init(kx_s3_config *cfg, const char *root, const char *endpoint, const char *region,
+                      kx_error *err);
 
 /* Credentials from `file` (the AWS format; profile from $AWS_PROFILE, else "default") when
  * file is given, else from $AWS_ACCESS_KEY_ID / $AWS_SECRET_ACCESS_KEY / $AWS_SESSION_TOKEN,

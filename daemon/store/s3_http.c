@@ -30,7 +30,8 @@ static size_t on_body(char *p, size_t size, size_t n, void *ud) {
   if (r->len + len + 1 > r->cap) {
     size_t cap = (r->len + len + 1) * 2;
     char *b = realloc(r->body, cap);
-    if (b == NULL) return 0; /* curl fails the transfer: an io_error */
+    if (b == NULL)
+      return 0; /* curl fails the transfer: an io_error */
     r->body = b;
     r->cap = cap;
   }
@@ -58,7 +59,8 @@ static size_t on_header(char *p, size_t size, size_t n, void *ud) {
 /* The request's URL: path-style or virtual-hosted, the key encoded as SigV4 signs it. */
 static int build_url(const kx_s3_config *cfg, const kx_s3_request *r, char *url, size_t cap) {
   char key[3 * KX_S3_KEY_MAX + 1] = "";
-  if (r->key != NULL && kx_s3_uri_encode(r->key, 1, key, sizeof key) < 0) return -1;
+  if (r->key != NULL && kx_s3_uri_encode(r->key, 1, key, sizeof key) < 0)
+    return -1;
   const char *q = r->query != NULL && *r->query ? r->query : NULL;
   int n;
   if (cfg->path_style) {
@@ -72,11 +74,14 @@ static int build_url(const kx_s3_config *cfg, const kx_s3_request *r, char *url,
   return n < 0 || (size_t)n >= cap ? -1 : 0;
 }
 
-static int retryable_status(long s) { return s == 500 || s == 502 || s == 503 || s == 504 || s == 429; }
+static int retryable_status(long s) {
+  return s == 500 || s == 502 || s == 503 || s == 504 || s == 429;
+}
 
 static void backoff(int attempt) {
   static __thread unsigned seed;
-  if (seed == 0) seed = (unsigned)time(NULL) ^ (unsigned)(size_t)&seed;
+  if (seed == 0)
+    seed = (unsigned)time(NULL) ^ (unsigned)(size_t)&seed;
   long ms = 50L << (2 * attempt); /* 50, 200, 800 ms ... */
   ms += rand_r(&seed) % (ms / 2 + 1);
   struct timespec ts = {ms / 1000, (ms % 1000) * 1000000L};
@@ -133,7 +138,8 @@ int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
     snprintf(h_token, sizeof h_token, "x-amz-security-token: %s", cred->session_token);
     ok = (p = curl_slist_append(hdrs, h_token)) != NULL && (hdrs = p);
   }
-  if (ok && r->header != NULL) ok = (p = curl_slist_append(hdrs, r->header)) != NULL && (hdrs = p);
+  if (ok && r->header != NULL)
+    ok = (p = curl_slist_append(hdrs, r->header)) != NULL && (hdrs = p);
   if (!ok) {
     curl_slist_free_all(hdrs);
     return kx_fail(err, KX_E_INTERNAL, "S3: out of memory for the request's headers");
@@ -145,9 +151,11 @@ int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
     resp->etag[0] = 0;
     resp->attempts = attempt + 1;
     cc = send_once(h, cfg, cred, r, url, hdrs, resp);
-    if (cc == CURLE_OK) curl_easy_getinfo(h, CURLINFO_RESPONSE_CODE, &resp->status);
+    if (cc == CURLE_OK)
+      curl_easy_getinfo(h, CURLINFO_RESPONSE_CODE, &resp->status);
     int again = cc != CURLE_OK || retryable_status(resp->status);
-    if (!again || attempt >= cfg->retries) break;
+    if (!again || attempt >= cfg->retries)
+      break;
     backoff(attempt);
   }
   curl_slist_free_all(hdrs);
@@ -159,7 +167,8 @@ int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
 
 int kx_s3_status(const kx_s3_config *cfg, const kx_s3_request *r, const kx_s3_response *resp,
                  kx_error *err) {
-  if (resp->status >= 200 && resp->status < 300) return 0;
+  if (resp->status >= 200 && resp->status < 300)
+    return 0;
   char code[64] = "", msg[160] = "";
   if (resp->len > 0) {
     kx_s3_xml_text(resp->body, resp->len, "Code", code, sizeof code);

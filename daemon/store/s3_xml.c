@@ -8,24 +8,29 @@
 #include <string.h>
 
 static xmlDocPtr parse(const char *body, size_t len) {
-  if (body == NULL || len == 0 || len > 64u << 20) return NULL;
+  if (body == NULL || len == 0 || len > 64u << 20)
+    return NULL;
   return xmlReadMemory(body, (int)len, "s3.xml", NULL,
                        XML_PARSE_NONET | XML_PARSE_NOERROR | XML_PARSE_NOWARNING);
 }
 
 static xmlNodePtr find(xmlNodePtr n, const char *name) {
   for (; n != NULL; n = n->next) {
-    if (n->type != XML_ELEMENT_NODE) continue;
-    if (strcmp((const char *)n->name, name) == 0) return n;
+    if (n->type != XML_ELEMENT_NODE)
+      continue;
+    if (strcmp((const char *)n->name, name) == 0)
+      return n;
     xmlNodePtr in = find(n->children, name);
-    if (in != NULL) return in;
+    if (in != NULL)
+      return in;
   }
   return NULL;
 }
 
 static xmlNodePtr child(xmlNodePtr n, const char *name) {
   for (xmlNodePtr c = n ? n->children : NULL; c != NULL; c = c->next)
-    if (c->type == XML_ELEMENT_NODE && strcmp((const char *)c->name, name) == 0) return c;
+    if (c->type == XML_ELEMENT_NODE && strcmp((const char *)c->name, name) == 0)
+      return c;
   return NULL;
 }
 
@@ -38,7 +43,8 @@ static char *text_of(xmlNodePtr n) { /* malloc'd; "" for a missing node */
 
 int kx_s3_xml_text(const char *body, size_t len, const char *name, char *out, size_t cap) {
   xmlDocPtr doc = parse(body, len);
-  if (doc == NULL) return -1;
+  if (doc == NULL)
+    return -1;
   xmlNodePtr n = find(xmlDocGetRootElement(doc), name);
   int found = 0;
   if (n != NULL) {
@@ -74,7 +80,8 @@ int kx_s3_xml_upload_page(const char *body, size_t len, kx_s3_upload_page *out) 
   }
   int cap = 0, rc = 0;
   for (xmlNodePtr c = root->children; c != NULL && rc == 0; c = c->next) {
-    if (c->type != XML_ELEMENT_NODE || strcmp((const char *)c->name, "Upload") != 0) continue;
+    if (c->type != XML_ELEMENT_NODE || strcmp((const char *)c->name, "Upload") != 0)
+      continue;
     if (out->n == cap) {
       cap = cap ? cap * 2 : 16;
       void *p = realloc(out->uploads, (size_t)cap * sizeof *out->uploads);
@@ -87,16 +94,19 @@ int kx_s3_xml_upload_page(const char *body, size_t len, kx_s3_upload_page *out) 
     kx_s3_upload *u = &out->uploads[out->n++];
     u->key = text_of(child(c, "Key"));
     u->upload_id = text_of(child(c, "UploadId"));
-    if (u->key == NULL || u->upload_id == NULL) rc = -1;
+    if (u->key == NULL || u->upload_id == NULL)
+      rc = -1;
   }
   char *trunc = text_of(child(root, "IsTruncated"));
   out->truncated = trunc != NULL && strcmp(trunc, "true") == 0;
   free(trunc);
   out->next_key = text_of(child(root, "NextKeyMarker"));
   out->next_upload_id = text_of(child(root, "NextUploadIdMarker"));
-  if (out->next_key == NULL || out->next_upload_id == NULL) rc = -1;
+  if (out->next_key == NULL || out->next_upload_id == NULL)
+    rc = -1;
   xmlFreeDoc(doc);
-  if (rc < 0) kx_s3_upload_page_free(out);
+  if (rc < 0)
+    kx_s3_upload_page_free(out);
   return rc;
 }
 
@@ -119,7 +129,8 @@ char *kx_s3_xml_complete(const char (*etags)[KX_S3_ETAG_MAX], int n, size_t *len
   }
   xmlChar *mem = NULL;
   int size = 0;
-  if (ok) xmlDocDumpMemory(doc, &mem, &size);
+  if (ok)
+    xmlDocDumpMemory(doc, &mem, &size);
   xmlFreeDoc(doc);
   char *out = mem ? malloc((size_t)size + 1) : NULL;
   if (out != NULL) {

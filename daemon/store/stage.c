@@ -48,7 +48,8 @@ void kx_stage_init(kx_stage *st, int root_fd, int overwrite, int do_fsync) {
 }
 
 static void cache_drop(kx_stage *st) {
-  if (st->dir_fd >= 0) close(st->dir_fd);
+  if (st->dir_fd >= 0)
+    close(st->dir_fd);
   st->dir_fd = -1;
 }
 
@@ -74,7 +75,8 @@ static int check_rel(const char *rel, kx_error *err) {
     size_t n = (size_t)(slash - p);
     if (n == 0 || kx_name_is_dot(p, n) || n > KX_NAME_BYTES)
       return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' has a bad component", SHOW(rel));
-    if (!*slash) break;
+    if (!*slash)
+      break;
     p = slash + 1;
   }
   size_t dlen = p == rel ? 0 : (size_t)(p - 1 - rel);
@@ -104,7 +106,8 @@ static int record_dir(kx_stage *st, const char *dir) {
   if (st->n_dirs == st->cap_dirs) {
     int cap = st->cap_dirs ? st->cap_dirs * 2 : 4;
     void *p = realloc(st->dirs, (size_t)cap * sizeof *st->dirs);
-    if (!p) return -1;
+    if (!p)
+      return -1;
     st->dirs = p;
     st->cap_dirs = cap;
   }
@@ -126,12 +129,14 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
   /* Usually the folder exists: one resolution. The walk below is for missing folders, and
    * for errors, where it names the component at fault. */
   int whole = kx_confine_resolve(st->root_fd, prefix, 0);
-  if (whole >= 0) return whole;
+  if (whole >= 0)
+    return whole;
   /* With openat2 each prefix is resolved from the root, so links that stay inside are
    * followed; without it every link is refused, so one step from the parent is the same. */
   int from_root = kx_confine_have_openat2();
   int parent = openat(st->root_fd, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (parent < 0) return kx_confine_fail(err, "", errno);
+  if (parent < 0)
+    return kx_confine_fail(err, "", errno);
   size_t pos = 0;
   while (pos < dir_len) {
     size_t end = pos;
@@ -141,15 +146,16 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
     const char *name = prefix + pos;
     int fd = -ENOENT;
     for (int attempt = 0; attempt < KX_RETRIES && fd == -ENOENT; attempt++) {
-      fd = from_root ? kx_confine_resolve(st->root_fd, prefix, 0) : kx_confine_open_component(parent, name);
-      if (fd != -ENOENT) break;
+      fd = from_root ? kx_confine_resolve(st->root_fd, prefix, 0)
+                     : kx_confine_open_component(parent, name);
+      if (fd != -ENOENT)
+        break;
       struct stat sb;
       if (fstatat(parent, name, &sb, AT_SYMLINK_NOFOLLOW) == 0) {
         if (S_ISLNK(sb.st_mode)) {
           close(parent);
           return kx_fail(err, KX_E_BAD_PATH,
-                         "output: '" SHOWN "' is a symbolic link that leads nowhere",
-                         SHOW(prefix));
+                         "output: '" SHOWN "' is a symbolic link that leads nowhere", SHOW(prefix));
         }
         continue; /* appeared meanwhile: resolve again */
       }
@@ -176,7 +182,8 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
       }
     }
     close(parent);
-    if (fd < 0) return kx_confine_fail(err, prefix, -fd);
+    if (fd < 0)
+      return kx_confine_fail(err, prefix, -fd);
     parent = fd;
     pos = end + 1;
   }
@@ -204,8 +211,10 @@ static void cache_set(kx_stage *st, const char *rel, size_t dlen, int fd) {
  * *fresh (may be NULL) tells whether it was opened by this call. */
 static int cache_resolve(kx_stage *st, const char *rel, int *fresh) {
   size_t dlen = dir_len_of(rel);
-  if (fresh) *fresh = 0;
-  if (cache_is(st, rel, dlen) && st->dir_fd >= 0) return st->dir_fd;
+  if (fresh)
+    *fresh = 0;
+  if (cache_is(st, rel, dlen) && st->dir_fd >= 0)
+    return st->dir_fd;
   char dir[KX_PATH_MAX];
   dir_copy(dir, rel);
   int fd = kx_confine_resolve(st->root_fd, dir, 0);
@@ -214,7 +223,8 @@ static int cache_resolve(kx_stage *st, const char *rel, int *fresh) {
     return fd;
   }
   cache_set(st, rel, dlen, fd);
-  if (fresh) *fresh = 1;
+  if (fresh)
+    *fresh = 1;
   return fd;
 }
 
@@ -222,18 +232,23 @@ static int cache_resolve(kx_stage *st, const char *rel, int *fresh) {
  * KX_WALK_MISSING (create=0: a folder on the way does not exist), KX_WALK_VANISHED, or -1
  * with *err set. */
 static int stage_folder(kx_stage *st, const char *rel, int create, kx_error *err) {
-  if (check_rel(rel, err) < 0) return -1;
+  if (check_rel(rel, err) < 0)
+    return -1;
   size_t dlen = dir_len_of(rel);
-  if (cache_is(st, rel, dlen) && (st->dir_fd >= 0 || !create)) return st->dir_fd;
+  if (cache_is(st, rel, dlen) && (st->dir_fd >= 0 || !create))
+    return st->dir_fd;
   int fd = walk_dirs(st, rel, dlen, create, err);
-  if (fd >= 0 || fd == KX_WALK_MISSING) cache_set(st, rel, dlen, fd);
+  if (fd >= 0 || fd == KX_WALK_MISSING)
+    cache_set(st, rel, dlen, fd);
   return fd;
 }
 
 int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
   int dfd = stage_folder(st, rel, 0, err);
-  if (dfd == KX_WALK_MISSING) return 0;
-  if (dfd < 0) return -1;
+  if (dfd == KX_WALK_MISSING)
+    return 0;
+  if (dfd < 0)
+    return -1;
   struct stat sb;
   if (fstatat(dfd, name_of(rel), &sb, AT_SYMLINK_NOFOLLOW) == 0) {
     /* Overwriting would not help, so this is bad_path rather than exists. */
@@ -244,7 +259,8 @@ int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
                      SHOW(rel));
     return 0;
   }
-  if (errno == ENOENT) return 0;
+  if (errno == ENOENT)
+    return 0;
   return kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': %s", SHOW(rel), strerror(errno));
 }
 
@@ -260,7 +276,8 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
   if (st->n_files == st->cap_files) {
     int cap = st->cap_files ? st->cap_files * 2 : 8;
     void *p = realloc(st->files, (size_t)cap * sizeof *st->files);
-    if (!p) return kx_fail(err, KX_E_INTERNAL, "out of memory");
+    if (!p)
+      return kx_fail(err, KX_E_INTERNAL, "out of memory");
     st->files = p;
     st->cap_files = cap;
   }
@@ -274,12 +291,14 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
       e = ENOENT;
       continue;
     }
-    if (dfd < 0) return -1;
+    if (dfd < 0)
+      return -1;
     int fd = -1;
     for (int i = 0; i < 16; i++) {
       tmp_name(tmp, name_of(rel));
       fd = openat(dfd, tmp, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC | O_NOFOLLOW, 0644);
-      if (fd >= 0 || errno != EEXIST) break;
+      if (fd >= 0 || errno != EEXIST)
+        break;
     }
     e = errno;
     if (fd >= 0) {
@@ -290,7 +309,8 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
       f->committed = KX_STAGED;
       return fd;
     }
-    if (e != ENOENT) break;
+    if (e != ENOENT)
+      break;
     cache_drop(st);
   }
   return kx_fail(err, KX_E_IO_ERROR, "output: temporary for '" SHOWN "': %s", SHOW(rel),
@@ -309,16 +329,17 @@ static int place_fail(kx_error *err, const kx_staged_file *f, int e) {
 /* No-replace rename; file systems without RENAME_NOREPLACE get link+unlink, which refuses
  * an existing name just as atomically. Returns 0 or -errno. */
 static int rename_noreplace(int dfd, const char *tmp, const char *name) {
-  if (renameat2(dfd, tmp, dfd, name, RENAME_NOREPLACE) == 0) return 0;
-  if (errno != EINVAL && errno != ENOSYS) return -errno;
-  if (linkat(dfd, tmp, dfd, name, 0) < 0) return -errno;
+  if (renameat2(dfd, tmp, dfd, name, RENAME_NOREPLACE) == 0)
+    return 0;
+  if (errno != EINVAL && errno != ENOSYS)
+    return -errno;
+  if (linkat(dfd, tmp, dfd, name, 0) < 0)
+    return -errno;
   unlinkat(dfd, tmp, 0);
   return 0;
 }
 
-void kx_stage_test_fallback(int mode) {
-  atomic_store(&kx_test_fallback, mode);
-}
+void kx_stage_test_fallback(int mode) { atomic_store(&kx_test_fallback, mode); }
 
 static int exchange_at(int dfd, const char *a, const char *b) {
   if (atomic_load(&kx_test_fallback) >= KX_PATHS_NO_EXCHANGE) {
@@ -346,11 +367,13 @@ static int set_aside(int dfd, const char *name, char backup[KX_NAME_BYTES + 1]) 
     tmp_name(backup, name);
     e = link_at(dfd, name, backup) == 0 ? 0 : errno;
   }
-  if (e == 0 || e == ENOENT || e == EEXIST) return -e;
+  if (e == 0 || e == ENOENT || e == EEXIST)
+    return -e;
   /* No hard links here (EPERM, EOPNOTSUPP, EMLINK, ...). The name is new (pid and
    * counter), so this rename replaces nothing. */
   tmp_name(backup, name);
-  if (renameat(dfd, name, dfd, backup) < 0) return -errno;
+  if (renameat(dfd, name, dfd, backup) < 0)
+    return -errno;
   struct stat sb; /* a folder raced in after place_one's check: put it back */
   if (fstatat(dfd, backup, &sb, AT_SYMLINK_NOFOLLOW) == 0 && S_ISDIR(sb.st_mode)) {
     renameat(dfd, backup, dfd, name);
@@ -368,15 +391,19 @@ static int place_backed_up(int dfd, kx_staged_file *f, kx_error *err) {
   int r = set_aside(dfd, name, backup);
   if (r == -ENOENT) { /* nothing there (any more) */
     r = rename_noreplace(dfd, tmp, name);
-    if (r == 0) f->committed = KX_PLACED;
+    if (r == 0)
+      f->committed = KX_PLACED;
     return r == 0 ? 0 : r == -EEXIST ? 1 : place_fail(err, f, -r);
   }
-  if (r < 0) return place_fail(err, f, -r);
+  if (r < 0)
+    return place_fail(err, f, -r);
   if (renameat(dfd, tmp, dfd, name) < 0) {
     int e = errno;
     /* A link is simply dropped (renaming it onto its twin would do nothing). */
-    if (r == 0) unlinkat(dfd, backup, 0);
-    else renameat(dfd, backup, dfd, name);
+    if (r == 0)
+      unlinkat(dfd, backup, 0);
+    else
+      renameat(dfd, backup, dfd, name);
     return place_fail(err, f, e);
   }
   /* Our temporary name is gone; from here f->tmp names the backup. */
@@ -396,7 +423,8 @@ static int place_one(kx_stage *st, kx_staged_file *f, kx_error *err) {
   const char *name = name_of(f->rel), *tmp = name_of(f->tmp);
   if (!st->overwrite) {
     int r = rename_noreplace(dfd, tmp, name);
-    if (r < 0) return place_fail(err, f, -r);
+    if (r < 0)
+      return place_fail(err, f, -r);
     f->committed = KX_PLACED;
     return 0;
   }
@@ -423,12 +451,14 @@ static int place_one(kx_stage *st, kx_staged_file *f, kx_error *err) {
           f->committed = KX_PLACED;
           return 0;
         }
-        if (r != -EEXIST) return place_fail(err, f, -r);
+        if (r != -EEXIST)
+          return place_fail(err, f, -r);
         continue;
       }
     }
     int r = place_backed_up(dfd, f, err);
-    if (r <= 0) return r;
+    if (r <= 0)
+      return r;
   }
   return place_fail(err, f, EAGAIN); /* the target kept appearing and disappearing */
 }
@@ -437,17 +467,21 @@ static int place_one(kx_stage *st, kx_staged_file *f, kx_error *err) {
 static void undo_placed(kx_stage *st) {
   for (int i = st->n_files - 1; i >= 0; i--) {
     kx_staged_file *f = &st->files[i];
-    if (f->committed == KX_STAGED || f->committed == KX_UNDONE) continue;
+    if (f->committed == KX_STAGED || f->committed == KX_UNDONE)
+      continue;
     int dfd = cache_resolve(st, f->rel, NULL);
-    if (dfd < 0) continue;
+    if (dfd < 0)
+      continue;
     const char *name = name_of(f->rel), *tmp = name_of(f->tmp);
     if (f->committed == KX_EXCHANGED) {
       /* The old file goes back; ours returns to the temporary name, removed by abort.
        * If that fails both stay: ours complete, the old one a temporary for the sweep. */
-      if (renameat2(dfd, tmp, dfd, name, RENAME_EXCHANGE) == 0) f->committed = KX_STAGED;
+      if (renameat2(dfd, tmp, dfd, name, RENAME_EXCHANGE) == 0)
+        f->committed = KX_STAGED;
     } else if (f->committed == KX_BACKED_UP) {
       /* The backup goes back over ours; if that fails both stay, as above. */
-      if (renameat(dfd, tmp, dfd, name) == 0) f->committed = KX_UNDONE;
+      if (renameat(dfd, tmp, dfd, name) == 0)
+        f->committed = KX_UNDONE;
     } else {
       unlinkat(dfd, name, 0); /* nothing was there before */
       f->committed = KX_UNDONE;
@@ -457,7 +491,8 @@ static void undo_placed(kx_stage *st) {
 
 static int fsync_at(int dfd, const char *name) {
   int fd = openat(dfd, name, O_RDONLY | O_NOFOLLOW | O_CLOEXEC);
-  if (fd < 0) return -errno;
+  if (fd < 0)
+    return -errno;
   int r = fsync(fd) < 0 ? -errno : 0;
   close(fd);
   return r;
@@ -474,26 +509,28 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
       int dfd = cache_resolve(st, f->rel, NULL);
       int r = dfd < 0 ? dfd : fsync_at(dfd, name_of(f->tmp));
       if (r < 0) {
-        kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': fsync: %s", SHOW(f->rel),
-                strerror(-r));
+        kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': fsync: %s", SHOW(f->rel), strerror(-r));
         goto fail;
       }
     }
   }
   for (i = 0; i < st->n_files; i++)
-    if (place_one(st, &st->files[i], err) < 0) goto fail;
+    if (place_one(st, &st->files[i], err) < 0)
+      goto fail;
   /* Every file is in place: drop the old versions the exchanges set aside, and fsync each
    * folder once (when the folder changes from the file before; the first always counts). */
   for (i = 0; i < st->n_files; i++) {
     kx_staged_file *f = &st->files[i];
     int fresh = 0;
     int dfd = cache_resolve(st, f->rel, &fresh);
-    if (dfd < 0) continue;
+    if (dfd < 0)
+      continue;
     if (f->committed == KX_EXCHANGED || f->committed == KX_BACKED_UP) {
       unlinkat(dfd, name_of(f->tmp), 0);
       f->committed = KX_PLACED;
     }
-    if (st->fsync && (fresh || i == 0)) fsync(dfd);
+    if (st->fsync && (fresh || i == 0))
+      fsync(dfd);
   }
   if (st->fsync) {
     for (i = 0; i < st->n_dirs; i++) {
@@ -517,9 +554,11 @@ fail:
 void kx_stage_abort(kx_stage *st) {
   for (int i = 0; i < st->n_files; i++) {
     kx_staged_file *f = &st->files[i];
-    if (f->committed != KX_STAGED) continue;
+    if (f->committed != KX_STAGED)
+      continue;
     int dfd = cache_resolve(st, f->rel, NULL);
-    if (dfd >= 0) unlinkat(dfd, name_of(f->tmp), 0);
+    if (dfd >= 0)
+      unlinkat(dfd, name_of(f->tmp), 0);
   }
   cache_drop(st); /* its folder may be one of those removed below */
   /* Newest first, so children go before parents; a folder someone else filled meanwhile
@@ -528,7 +567,8 @@ void kx_stage_abort(kx_stage *st) {
     char parent[KX_PATH_MAX];
     dir_copy(parent, st->dirs[i]);
     int dfd = kx_confine_resolve(st->root_fd, parent, 0);
-    if (dfd < 0) continue;
+    if (dfd < 0)
+      continue;
     unlinkat(dfd, name_of(st->dirs[i]), AT_REMOVEDIR);
     close(dfd);
   }

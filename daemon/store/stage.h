@@ -7,8 +7,8 @@
 #include "naming.h"
 
 typedef struct kx_staged_file {
-  char rel[KX_PATH_MAX];  /* final path relative to root */
-  char tmp[KX_PATH_MAX];  /* temporary path relative to root (once an overwrite without
+  char rel[KX_PATH_MAX]; /* final path relative to root */
+  char tmp[KX_PATH_MAX]; /* temporary path relative to root (once an overwrite without
                            * RENAME_EXCHANGE placed the file: the old target's backup) */
   int committed;
 } kx_staged_file;

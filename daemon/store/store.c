@@ -30,17 +30,20 @@ int kx_store_commit(kx_store_txn *t, kx_error *err) { return t->store->ops->comm
 void kx_store_abort(kx_store_txn *t) { t->store->ops->abort(t); }
 
 void kx_store_txn_free(kx_store_txn *t) {
-  if (t) t->store->ops->txn_free(t);
+  if (t)
+    t->store->ops->txn_free(t);
 }
 
 int kx_store_recover(kx_store *s, kx_error *err) { return s->ops->recover(s, err); }
 
 void kx_store_close(kx_store *s) {
-  if (s) s->ops->close(s);
+  if (s)
+    s->ops->close(s);
 }
 
 int kx_store_uri(const kx_store *s, const char *rel, char *out, size_t cap) {
-  if (s->ops->uri != NULL) return s->ops->uri(s, rel, out, cap);
+  if (s->ops->uri != NULL)
+    return s->ops->uri(s, rel, out, cap);
   int n = snprintf(out, cap, "%s", rel);
   return n < 0 || (size_t)n >= cap ? -1 : n;
 }

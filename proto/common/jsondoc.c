@@ -54,7 +54,8 @@ char *kx_jdoc_print(kx_jdoc *d) { return d->oom ? NULL : cJSON_PrintUnformatted(
 void kx_jdoc_free_text(char *text) { cJSON_free(text); }
 
 void kx_jdoc_free(kx_jdoc *d) {
-  if (!d) return;
+  if (!d)
+    return;
   cJSON_Delete(d->root);
   free(d);
 }

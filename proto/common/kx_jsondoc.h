@@ -8,8 +8,8 @@
 typedef struct kx_jdoc kx_jdoc;
 typedef struct kx_jval kx_jval; /* an object or an array inside the document */
 
-kx_jdoc *kx_jdoc_new(void);          /* NULL when out of memory */
-kx_jval *kx_jdoc_root(kx_jdoc *d);   /* the top-level object */
+kx_jdoc *kx_jdoc_new(void);        /* NULL when out of memory */
+kx_jval *kx_jdoc_root(kx_jdoc *d); /* the top-level object */
 /* Each adds under parent: with a key when parent is an object, appended when it is an array
  * (key NULL). A NULL parent (an earlier failure) is recorded as a failure too. */
 kx_jval *kx_jdoc_object(kx_jdoc *d, kx_jval *parent, const char *key);

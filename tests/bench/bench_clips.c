@@ -44,12 +44,14 @@ int kxb_clip_from_example(const char *data_dir, const char *example, const char 
   char path[1024];
   snprintf(path, sizeof path, "%s/examples/%s/motion.npz", data_dir, example);
   kx_npz z;
-  if (kx_npz_read_file(path, &z, err) < 0) return -1;
+  if (kx_npz_read_file(path, &z, err) < 0)
+    return -1;
   clip_init(c, name, example, skeleton);
   int rc = -1;
   for (int i = 0; i < z.n && c->n_arrays < KXB_MAX_ARRAYS; i++) {
     const kx_npz_array *a = &z.arrays[i];
-    if (a->ndim < 1 || a->shape[0] < 1) continue;
+    if (a->ndim < 1 || a->shape[0] < 1)
+      continue;
     size_t row = a->itemsize;
     for (int d = 1; d < a->ndim; d++) row *= (size_t)a->shape[d];
     int T0 = (int)a->shape[0];
@@ -70,13 +72,15 @@ int kxb_clip_from_example(const char *data_dir, const char *example, const char 
     memcpy(ca->shape, a->shape, sizeof ca->shape);
     ca->shape[0] = (uint64_t)T;
     ca->data = data;
-    if (strcmp(a->name, "global_rot_mats") == 0) c->J = (int)a->shape[1];
+    if (strcmp(a->name, "global_rot_mats") == 0)
+      c->J = (int)a->shape[1];
   }
   c->T = T;
   rc = 0;
 out:
   kx_npz_free(&z);
-  if (rc < 0) kxb_clip_free(c);
+  if (rc < 0)
+    kxb_clip_free(c);
   return rc;
 }
 
@@ -94,8 +98,7 @@ int kxb_clip_smplx(const char *name, int T, kxb_clip *c, kx_error *err) {
   for (int t = 0; t < T; t++) {
     for (int j = 0; j < J; j++) {
       double aa[3], m[9];
-      for (int k = 0; k < 3; k++)
-        aa[k] = 0.35 * sin(0.07 * t * (1 + 0.1 * j) + 1.3 * j + 2.1 * k);
+      for (int k = 0; k < 3; k++) aa[k] = 0.35 * sin(0.07 * t * (1 + 0.1 * j) + 1.3 * j + 2.1 * k);
       kx_axis_angle_to_mat3(aa, m);
       kx_mat3_to_f32(m, rot + ((size_t)t * J + j) * 9);
     }
@@ -103,10 +106,16 @@ int kxb_clip_smplx(const char *name, int T, kxb_clip *c, kx_error *err) {
     root[t * 3 + 1] = (float)(0.9 + 0.02 * sin(0.4 * t));
     root[t * 3 + 2] = (float)(1.2 * t / 30.0);
   }
-  c->arrays[0] = (kx_client_array){.name = strdup("local_rot_mats"), .dtype = "<f4", .ndim = 4,
-                                   .shape = {(uint64_t)T, (uint64_t)J, 3, 3}, .data = rot};
-  c->arrays[1] = (kx_client_array){.name = strdup("root_positions"), .dtype = "<f4", .ndim = 2,
-                                   .shape = {(uint64_t)T, 3}, .data = root};
+  c->arrays[0] = (kx_client_array){.name = strdup("local_rot_mats"),
+                                   .dtype = "<f4",
+                                   .ndim = 4,
+                                   .shape = {(uint64_t)T, (uint64_t)J, 3, 3},
+                                   .data = rot};
+  c->arrays[1] = (kx_client_array){.name = strdup("root_positions"),
+                                   .dtype = "<f4",
+                                   .ndim = 2,
+                                   .shape = {(uint64_t)T, 3},
+                                   .data = root};
   c->n_arrays = 2;
   c->T = T;
   c->J = J;
@@ -117,10 +126,10 @@ int kxb_clip_smplx(const char *name, int T, kxb_clip *c, kx_error *err) {
   return 0;
 }
 
-int kxb_clip_soma77_moving(const kxb_clip *base, const char *name, kxb_clip *c,
-                           kx_error *err) {
+int kxb_clip_soma77_moving(const kxb_clip *base, const char *name, kxb_clip *c, kx_error *err) {
   kx_motion m;
-  if (kxb_clip_motion(base, &m, err) < 0) return -1;
+  if (kxb_clip_motion(base, &m, err) < 0)
+    return -1;
   const int T = m.T, J = m.J;
   clip_init(c, name, base->source, "somaskel77");
   float *rot = malloc(sizeof(float) * 9 * (size_t)J * (size_t)T);
@@ -144,10 +153,10 @@ int kxb_clip_soma77_moving(const kxb_clip *base, const char *name, kxb_clip *c,
       kx_mat3_to_f32(out, rot + ((size_t)t * J + j) * 9);
     }
   memcpy(root, m.root_positions, sizeof(float) * 3 * (size_t)T);
-  c->arrays[0] = (kx_client_array){.name = n0, .dtype = "<f4", .ndim = 4,
-                                   .shape = {(uint64_t)T, (uint64_t)J, 3, 3}, .data = rot};
-  c->arrays[1] = (kx_client_array){.name = n1, .dtype = "<f4", .ndim = 2,
-                                   .shape = {(uint64_t)T, 3}, .data = root};
+  c->arrays[0] = (kx_client_array){
+      .name = n0, .dtype = "<f4", .ndim = 4, .shape = {(uint64_t)T, (uint64_t)J, 3, 3}, .data = rot};
+  c->arrays[1] = (kx_client_array){
+      .name = n1, .dtype = "<f4", .ndim = 2, .shape = {(uint64_t)T, 3}, .data = root};
   c->n_arrays = 2;
   c->T = T;
   c->J = J;
@@ -159,7 +168,8 @@ int kxb_clip_motion(const kxb_clip *c, kx_motion *m, kx_error *err) {
   kx_export_opts opts = {.skeleton = c->skeleton, .output = "bench", .n_formats = -1};
   char *json = NULL;
   uint64_t plen = 0;
-  if (kx_client_export_header(c->arrays, c->n_arrays, &opts, &json, &plen, err) < 0) return -1;
+  if (kx_client_export_header(c->arrays, c->n_arrays, &opts, &json, &plen, err) < 0)
+    return -1;
   int rc = -1;
   kx_request *req = calloc(1, sizeof *req);
   uint8_t *payload = malloc(plen ? plen : 1);
@@ -167,7 +177,8 @@ int kxb_clip_motion(const kxb_clip *c, kx_motion *m, kx_error *err) {
     kx_fail(err, KX_E_INTERNAL, "bench: out of memory");
     goto out;
   }
-  if (kx_request_parse(json, strlen(json), plen, req, err) < 0) goto out;
+  if (kx_request_parse(json, strlen(json), plen, req, err) < 0)
+    goto out;
   for (int i = 0; i < c->n_arrays; i++) {
     const kx_array_desc *d = kx_request_array(req, c->arrays[i].name);
     if (d == NULL) {

@@ -20,13 +20,13 @@
 
 typedef struct e2e_shared {
   const kxb_e2e_cfg *cfg;
-  pthread_barrier_t start;  /* every client connected and warmed up */
-  pthread_barrier_t go;     /* t0 is set */
-  atomic_long next;      /* request tickets handed out (requests mode) */
-  atomic_long done;      /* replies received after the barrier */
+  pthread_barrier_t start; /* every client connected and warmed up */
+  pthread_barrier_t go;    /* t0 is set */
+  atomic_long next;        /* request tickets handed out (requests mode) */
+  atomic_long done;        /* replies received after the barrier */
   atomic_long errors;
-  atomic_int stop;       /* seconds mode: the deadline passed */
-  double t0;             /* set by the main thread between the two barriers */
+  atomic_int stop; /* seconds mode: the deadline passed */
+  double t0;       /* set by the main thread between the two barriers */
   pthread_mutex_t lock;
   char first_error[512];
 } e2e_shared;
@@ -34,11 +34,11 @@ typedef struct e2e_shared {
 typedef struct e2e_thread {
   e2e_shared *sh;
   int index;
-  double *lat;    /* ms */
+  double *lat; /* ms */
   size_t n_lat, cap_lat;
   double *elapsed; /* the replies' elapsed_ms (the daemon's own time), cap_lat of them */
   size_t n_elapsed;
-  int failed;     /* could not connect or lost the connection */
+  int failed; /* could not connect or lost the connection */
   char msg[512];
 } e2e_thread;
 
@@ -54,10 +54,12 @@ static int push_lat(e2e_thread *th, double ms) {
   if (th->n_lat == th->cap_lat) {
     size_t cap = th->cap_lat ? th->cap_lat * 2 : 4096;
     double *p = realloc(th->lat, cap * sizeof *p);
-    if (p == NULL) return -1;
+    if (p == NULL)
+      return -1;
     th->lat = p;
     double *q = realloc(th->elapsed, cap * sizeof *q);
-    if (q == NULL) return -1;
+    if (q == NULL)
+      return -1;
     th->elapsed = q;
     th->cap_lat = cap;
   }
@@ -82,16 +84,20 @@ static int send_one(kx_client *cl, e2e_thread *th, long seq, kx_error *err) {
  * the reply's own figure (-1 when absent). */
 static int recv_one(kx_client *cl, e2e_thread *th, double *elapsed_ms, kx_error *err) {
   kx_reply r;
-  if (kx_client_recv_reply(cl, &r, err) < 0) return -1;
-  if (!r.ok) note_error(th->sh, r.code_name, r.message);
-  if (elapsed_ms) *elapsed_ms = r.elapsed_ms;
+  if (kx_client_recv_reply(cl, &r, err) < 0)
+    return -1;
+  if (!r.ok)
+    note_error(th->sh, r.code_name, r.message);
+  if (elapsed_ms)
+    *elapsed_ms = r.elapsed_ms;
   kx_reply_free(&r);
   return 0;
 }
 
 /* Takes a ticket (requests mode) or checks the clock (seconds mode). */
 static int more(e2e_shared *sh) {
-  if (sh->cfg->requests > 0) return atomic_fetch_add(&sh->next, 1) < sh->cfg->requests;
+  if (sh->cfg->requests > 0)
+    return atomic_fetch_add(&sh->next, 1) < sh->cfg->requests;
   return !atomic_load(&sh->stop);
 }
 
@@ -111,14 +117,16 @@ static void *client_main(void *arg) {
                           : kx_client_connect_tcp_addr(cfg->tcp, 30000, &cl, &err);
   long seq = 0;
   for (int w = 0; rc == 0 && w < cfg->warmup; w++)
-    if (send_one(cl, th, seq++, &err) < 0 || recv_one(cl, th, NULL, &err) < 0) rc = -1;
+    if (send_one(cl, th, seq++, &err) < 0 || recv_one(cl, th, NULL, &err) < 0)
+      rc = -1;
   if (rc < 0) {
     th->failed = 1;
     snprintf(th->msg, sizeof th->msg, "%s", err.message);
   }
   pthread_barrier_wait(&sh->start);
   pthread_barrier_wait(&sh->go);
-  if (th->failed) goto out;
+  if (th->failed)
+    goto out;
 
   int D = cfg->rate > 0 ? 1 : cfg->depth;
   double *sent = calloc((size_t)D, sizeof *sent); /* FIFO of send (or scheduled) times */
@@ -139,19 +147,24 @@ static void *client_main(void *arg) {
       } else {
         ts = kxb_now_s();
       }
-      if (send_one(cl, th, seq++, &err) < 0) goto lost;
+      if (send_one(cl, th, seq++, &err) < 0)
+        goto lost;
       sent[(head + inflight) % D] = ts;
       inflight++;
     }
-    if (inflight == 0) break;
+    if (inflight == 0)
+      break;
     double elapsed_ms;
-    if (recv_one(cl, th, &elapsed_ms, &err) < 0) goto lost;
+    if (recv_one(cl, th, &elapsed_ms, &err) < 0)
+      goto lost;
     double lat_ms = (kxb_now_s() - sent[head]) * 1e3;
     head = (head + 1) % D;
     inflight--;
     atomic_fetch_add(&sh->done, 1);
-    if (push_lat(th, lat_ms) < 0) goto lost;
-    if (elapsed_ms >= 0) th->elapsed[th->n_elapsed++] = elapsed_ms;
+    if (push_lat(th, lat_ms) < 0)
+      goto lost;
+    if (elapsed_ms >= 0)
+      th->elapsed[th->n_elapsed++] = elapsed_ms;
   }
   free(sent);
   goto out;
@@ -160,7 +173,8 @@ lost:
   th->failed = 1;
   snprintf(th->msg, sizeof th->msg, "%s", err.message);
 out:
-  if (cl) kx_client_close(cl);
+  if (cl)
+    kx_client_close(cl);
   return NULL;
 }
 
@@ -232,13 +246,15 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
   const char *fail_msg = "";
   for (int i = 0; i < N; i++) {
     total += th[i].n_lat;
-    if (th[i].failed && !failed) fail_msg = th[i].msg;
+    if (th[i].failed && !failed)
+      fail_msg = th[i].msg;
     failed += th[i].failed;
   }
   double *all = malloc((total ? total : 1) * sizeof *all);
   size_t k = 0;
   for (int i = 0; i < N; i++) {
-    if (all) memcpy(all + k, th[i].lat, th[i].n_lat * sizeof *all);
+    if (all)
+      memcpy(all + k, th[i].lat, th[i].n_lat * sizeof *all);
     k += th[i].n_lat;
   }
   double p50 = 0, p90 = 0, p99 = 0, pmax = 0;
@@ -272,9 +288,8 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
           "\"client_cpu_s_per_req\":%.6f,\"elapsed_p50_ms\":%.4f,\"elapsed_min_ms\":%.4f,"
           "\"errors\":%ld,\"failed_clients\":%d",
           cfg->label, cfg->unix_path ? "unix" : "tcp", N, cfg->rate > 0 ? 1 : cfg->depth, cfg->rate,
-          total, secs, total / secs, p50, p90, p99, pmax, cpu_per_req, client_per_req, el_p50, el_min,
-          atomic_load(&sh.errors),
-          failed);
+          total, secs, total / secs, p50, p90, p99, pmax, cpu_per_req, client_per_req, el_p50,
+          el_min, atomic_load(&sh.errors), failed);
   if (n_marks > 0) {
     fprintf(out, ",\"mem\":[");
     for (int i = 0; i < n_marks; i++)
@@ -286,7 +301,8 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
   const char *e = sh.first_error[0] ? sh.first_error : fail_msg;
   size_t j = 0;
   for (; *e && j < sizeof esc - 2; e++)
-    if (*e != '"' && *e != '\\' && (unsigned char)*e >= 0x20) esc[j++] = *e;
+    if (*e != '"' && *e != '\\' && (unsigned char)*e >= 0x20)
+      esc[j++] = *e;
   esc[j] = '\0';
   fprintf(out, ",\"first_error\":\"%s\"}\n", esc);
   fflush(out);
@@ -300,7 +316,8 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
   pthread_barrier_destroy(&sh.start);
   pthread_barrier_destroy(&sh.go);
   pthread_mutex_destroy(&sh.lock);
-  return (failed || atomic_load(&sh.errors)) ? kx_fail(err, KX_E_IO_ERROR, "e2e %s: %d client(s) failed, %ld error replies: %s",
-                                                       cfg->label, failed, atomic_load(&sh.errors), esc)
-                                             : 0;
+  return (failed || atomic_load(&sh.errors))
+             ? kx_fail(err, KX_E_IO_ERROR, "e2e %s: %d client(s) failed, %ld error replies: %s",
+                       cfg->label, failed, atomic_load(&sh.errors), esc)
+             : 0;
 }

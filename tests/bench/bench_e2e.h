@@ -8,19 +8,19 @@
 #include "bench_clips.h"
 
 typedef struct kxb_e2e_cfg {
-  const char *label;       /* echoed in the JSON line */
-  const char *unix_path;   /* one of unix_path / tcp */
-  const char *tcp;         /* "HOST:PORT" */
+  const char *label;     /* echoed in the JSON line */
+  const char *unix_path; /* one of unix_path / tcp */
+  const char *tcp;       /* "HOST:PORT" */
   int clients;
-  int depth;               /* requests in flight per client (pipelining), >= 1 */
-  long requests;           /* total over all clients; 0: run for `seconds` */
+  int depth;     /* requests in flight per client (pipelining), >= 1 */
+  long requests; /* total over all clients; 0: run for `seconds` */
   double seconds;
-  double rate;             /* total requests/s, paced per client (depth 1); 0: closed loop */
-  int pid;                 /* the daemon, for CPU and memory readings; 0: none */
-  int mem_marks;           /* read VmRSS/VmHWM after warm-up, at 1%, 50%, 99.5% of
+  double rate;   /* total requests/s, paced per client (depth 1); 0: closed loop */
+  int pid;       /* the daemon, for CPU and memory readings; 0: none */
+  int mem_marks; /* read VmRSS/VmHWM after warm-up, at 1%, 50%, 99.5% of
                               `requests` and once all replies are in */
-  int ring;                /* output stems per client, reused with overwrite (> depth) */
-  int warmup;              /* requests per client before the clock starts */
+  int ring;      /* output stems per client, reused with overwrite (> depth) */
+  int warmup;    /* requests per client before the clock starts */
   const kxb_clip *clip;
   const char *const *formats;
   int n_formats;

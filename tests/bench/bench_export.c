@@ -23,26 +23,31 @@ typedef struct fmt_case {
 } fmt_case;
 
 static const fmt_case kxb_cases[] = {
-    {"npz", "npz", 0}, {"npz_c", "npz", 1}, {"bvh", "bvh", 0}, {"glb", "glb", 0},
-    {"csv", "csv", 0}, {"amass", "amass", 0},
+    {"npz", "npz", 0}, {"npz_c", "npz", 1}, {"bvh", "bvh", 0},
+    {"glb", "glb", 0}, {"csv", "csv", 0},   {"amass", "amass", 0},
 };
 
-static int export_to_file(const kx_format_desc *fd, const kx_motion *m,
-                          const kx_option_set *opts, const char *path, kx_error *err) {
+static int export_to_file(const kx_format_desc *fd, const kx_motion *m, const kx_option_set *opts,
+                          const char *path, kx_error *err) {
   int fd_out = open(path, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd_out < 0) return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
+  if (fd_out < 0)
+    return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
   kx_file_sink fs;
   int rc = kx_file_sink_init(&fs, fd_out, path, err);
-  if (rc == 0) rc = fd->export_fn(m, opts, &fs.base, err);
-  if (rc == 0) rc = kx_file_sink_flush(&fs, err);
+  if (rc == 0)
+    rc = fd->export_fn(m, opts, &fs.base, err);
+  if (rc == 0)
+    rc = kx_file_sink_flush(&fs, err);
   kx_file_sink_release(&fs);
-  if (close(fd_out) < 0 && rc == 0) rc = kx_fail(err, KX_E_IO_ERROR, "%s: close", path);
+  if (close(fd_out) < 0 && rc == 0)
+    rc = kx_fail(err, KX_E_IO_ERROR, "%s: close", path);
   return rc;
 }
 
 static int write_plain(const char *path, const uint8_t *p, size_t n, kx_error *err) {
   int fd = open(path, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
+  if (fd < 0)
+    return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
   while (n > 0) {
     ssize_t w = write(fd, p, n);
     if (w <= 0) {
@@ -59,7 +64,8 @@ static int write_plain(const char *path, const uint8_t *p, size_t n, kx_error *e
 static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const char *out_dir,
                       int reps, FILE *out, kx_error *err) {
   const kx_format_desc *fd = kx_format_find(fc->format);
-  if (fd == NULL || !(fd->skeletons & KX_SKEL_BIT(m->input_skeleton))) return 0;
+  if (fd == NULL || !(fd->skeletons & KX_SKEL_BIT(m->input_skeleton)))
+    return 0;
   kx_option_set opts;
   kx_options_init(&opts);
   kx_options_set_bool(&opts, "compress", fc->compress, NULL);
@@ -82,10 +88,12 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   char path[1024], keep[1024];
   snprintf(keep, sizeof keep, "%s/keep_%s_%s.%s", out_dir, c->name, fc->label,
            strcmp(fc->format, "amass") == 0 ? "npz" : fc->format);
-  if (export_to_file(fd, m, &opts, keep, err) < 0) goto done; /* also warms the caches */
+  if (export_to_file(fd, m, &opts, keep, err) < 0)
+    goto done; /* also warms the caches */
   for (int w = 0; w < 2; w++) {
     snprintf(path, sizeof path, "%s/warm_%d", out_dir, w);
-    if (export_to_file(fd, m, &opts, path, err) < 0) goto done;
+    if (export_to_file(fd, m, &opts, path, err) < 0)
+      goto done;
     unlink(path);
   }
   kx_mem_sink mem; /* reused, so only the first rep grows it */
@@ -93,18 +101,21 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   for (int r = 0; r < reps; r++) {
     snprintf(path, sizeof path, "%s/ours_%s_%s_%d", out_dir, c->name, fc->label, r);
     int64_t t0 = kxb_now_ns();
-    if (export_to_file(fd, m, &opts, path, err) < 0) goto done_mem;
+    if (export_to_file(fd, m, &opts, path, err) < 0)
+      goto done_mem;
     int64_t t1 = kxb_now_ns();
     unlink(path);
     snprintf(path, sizeof path, "%s/floor_%s_%s_%d", out_dir, c->name, fc->label, r);
     int64_t t2 = kxb_now_ns();
-    if (write_plain(path, ms.data, ms.len, err) < 0) goto done_mem;
+    if (write_plain(path, ms.data, ms.len, err) < 0)
+      goto done_mem;
     int64_t t3 = kxb_now_ns();
     unlink(path);
     mem.len = 0;
     mem.base.bytes = 0;
     int64_t t4 = kxb_now_ns();
-    if (fd->export_fn(m, &opts, &mem.base, err) < 0) goto done_mem;
+    if (fd->export_fn(m, &opts, &mem.base, err) < 0)
+      goto done_mem;
     int64_t t5 = kxb_now_ns();
     t_file[r] = (double)(t1 - t0) * 1e-6;
     t_floor[r] = (double)(t3 - t2) * 1e-6;
@@ -132,7 +143,8 @@ done:
 /* What every request pays before any exporter: validation and normalisation. */
 static int bench_motion(const kxb_clip *c, int reps, FILE *out, kx_error *err) {
   double *t = calloc((size_t)reps, sizeof(double));
-  if (t == NULL) return kx_fail(err, KX_E_INTERNAL, "bench: out of memory");
+  if (t == NULL)
+    return kx_fail(err, KX_E_INTERNAL, "bench: out of memory");
   for (int r = 0; r < reps; r++) {
     kx_motion m;
     int64_t t0 = kxb_now_ns();
@@ -157,11 +169,14 @@ int kxb_run_export(const kxb_clip *clips, int n_clips, const char *out_dir, int 
                    const char *only, FILE *out, kx_error *err) {
   for (int i = 0; i < n_clips; i++) {
     const kxb_clip *c = &clips[i];
-    if (bench_motion(c, reps, out, err) < 0) return -1;
+    if (bench_motion(c, reps, out, err) < 0)
+      return -1;
     kx_motion m;
-    if (kxb_clip_motion(c, &m, err) < 0) return -1;
+    if (kxb_clip_motion(c, &m, err) < 0)
+      return -1;
     for (size_t k = 0; k < sizeof kxb_cases / sizeof kxb_cases[0]; k++) {
-      if (only && strcmp(only, kxb_cases[k].label) != 0) continue;
+      if (only && strcmp(only, kxb_cases[k].label) != 0)
+        continue;
       if (bench_case(c, &m, &kxb_cases[k], out_dir, reps, out, err) < 0) {
         kx_motion_free(&m);
         return -1;

@@ -24,8 +24,10 @@ double kxb_quantile(double *v, size_t n, double q) {
   qsort(v, n, sizeof *v, cmp_double);
   /* nearest rank: the smallest value with at least q·n values at or below it */
   size_t k = (size_t)(q * (double)n + 0.999999);
-  if (k < 1) k = 1;
-  if (k > n) k = n;
+  if (k < 1)
+    k = 1;
+  if (k > n)
+    k = n;
   return v[k - 1];
 }
 
@@ -33,13 +35,15 @@ double kxb_proc_cpu_s(int pid) {
   char path[64], buf[2048];
   snprintf(path, sizeof path, "/proc/%d/stat", pid);
   FILE *f = fopen(path, "r");
-  if (f == NULL) return -1;
+  if (f == NULL)
+    return -1;
   size_t n = fread(buf, 1, sizeof buf - 1, f);
   fclose(f);
   buf[n] = '\0';
   /* the command name may hold spaces and parentheses: fields start after the last ')' */
   char *p = strrchr(buf, ')');
-  if (p == NULL) return -1;
+  if (p == NULL)
+    return -1;
   p += 2; /* field 3, state */
   unsigned long long ut = 0, st = 0;
   /* fields 3..13 skipped, 14 utime, 15 stime */
@@ -52,11 +56,14 @@ int kxb_proc_mem_kib(int pid, long *rss_kib, long *hwm_kib) {
   char path[64], line[256];
   snprintf(path, sizeof path, "/proc/%d/status", pid);
   FILE *f = fopen(path, "r");
-  if (f == NULL) return -1;
+  if (f == NULL)
+    return -1;
   *rss_kib = *hwm_kib = -1;
   while (fgets(line, sizeof line, f)) {
-    if (strncmp(line, "VmRSS:", 6) == 0) *rss_kib = strtol(line + 6, NULL, 10);
-    if (strncmp(line, "VmHWM:", 6) == 0) *hwm_kib = strtol(line + 6, NULL, 10);
+    if (strncmp(line, "VmRSS:", 6) == 0)
+      *rss_kib = strtol(line + 6, NULL, 10);
+    if (strncmp(line, "VmHWM:", 6) == 0)
+      *hwm_kib = strtol(line + 6, NULL, 10);
   }
   fclose(f);
   return (*rss_kib < 0 || *hwm_kib < 0) ? -1 : 0;

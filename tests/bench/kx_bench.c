@@ -45,7 +45,8 @@ static int load_clips(const char *data, kxb_clip *clips, kx_error *err) {
                             &clips[CLIP_SOMA150], err) < 0 ||
       kxb_clip_from_example(data, "soma-05_root_path", "soma300", "somaskel30", 300,
                             &clips[CLIP_SOMA300], err) < 0 ||
-      kxb_clip_soma77_moving(&clips[CLIP_SOMA150], "soma77_150", &clips[CLIP_SOMA77_150], err) < 0 ||
+      kxb_clip_soma77_moving(&clips[CLIP_SOMA150], "soma77_150", &clips[CLIP_SOMA77_150], err) <
+          0 ||
       kxb_clip_from_example(data, "g1-01_single_text_prompt", "g1_150", "g1skel34", 150,
                             &clips[CLIP_G1_150], err) < 0 ||
       kxb_clip_smplx("smplx150", 150, &clips[CLIP_SMPLX150], err) < 0 ||
@@ -79,37 +80,74 @@ int main(int argc, char **argv) {
   kxb_e2e_cfg e = {.label = "run", .clients = 1, .depth = 1, .ring = 4, .warmup = 2};
   int reps = 21, clip_given = 0;
   static const struct option opts[] = {
-      {"data", required_argument, NULL, 'd'},     {"out", required_argument, NULL, 'o'},
-      {"reps", required_argument, NULL, 'r'},     {"only", required_argument, NULL, 'O'},
-      {"unix", required_argument, NULL, 'u'},     {"tcp", required_argument, NULL, 't'},
-      {"clients", required_argument, NULL, 'c'},  {"requests", required_argument, NULL, 'n'},
-      {"seconds", required_argument, NULL, 's'},  {"depth", required_argument, NULL, 'D'},
-      {"rate", required_argument, NULL, 'R'},     {"pid", required_argument, NULL, 'p'},
-      {"mem-marks", no_argument, NULL, 'm'},      {"label", required_argument, NULL, 'l'},
-      {"clip", required_argument, NULL, 'C'},     {"formats", required_argument, NULL, 'f'},
-      {"warmup", required_argument, NULL, 'w'},   {NULL, 0, NULL, 0}};
+      {"data", required_argument, NULL, 'd'},    {"out", required_argument, NULL, 'o'},
+      {"reps", required_argument, NULL, 'r'},    {"only", required_argument, NULL, 'O'},
+      {"unix", required_argument, NULL, 'u'},    {"tcp", required_argument, NULL, 't'},
+      {"clients", required_argument, NULL, 'c'}, {"requests", required_argument, NULL, 'n'},
+      {"seconds", required_argument, NULL, 's'}, {"depth", required_argument, NULL, 'D'},
+      {"rate", required_argument, NULL, 'R'},    {"pid", required_argument, NULL, 'p'},
+      {"mem-marks", no_argument, NULL, 'm'},     {"label", required_argument, NULL, 'l'},
+      {"clip", required_argument, NULL, 'C'},    {"formats", required_argument, NULL, 'f'},
+      {"warmup", required_argument, NULL, 'w'},  {NULL, 0, NULL, 0}};
   optind = 2;
   int ch;
   while ((ch = getopt_long(argc, argv, "", opts, NULL)) != -1) {
     switch (ch) {
-      case 'd': data = optarg; break;
-      case 'o': out_dir = optarg; break;
-      case 'r': reps = atoi(optarg); break;
-      case 'O': only = optarg; break;
-      case 'u': e.unix_path = optarg; break;
-      case 't': e.tcp = optarg; break;
-      case 'c': e.clients = atoi(optarg); break;
-      case 'n': e.requests = atol(optarg); break;
-      case 's': e.seconds = atof(optarg); break;
-      case 'D': e.depth = atoi(optarg); break;
-      case 'R': e.rate = atof(optarg); break;
-      case 'p': e.pid = atoi(optarg); break;
-      case 'm': e.mem_marks = 1; break;
-      case 'l': e.label = optarg; break;
-      case 'C': clip_name = optarg; clip_given = 1; break;
-      case 'f': snprintf(formats_buf, sizeof formats_buf, "%s", optarg); break;
-      case 'w': e.warmup = atoi(optarg); break;
-      default: usage(); return 2;
+    case 'd':
+      data = optarg;
+      break;
+    case 'o':
+      out_dir = optarg;
+      break;
+    case 'r':
+      reps = atoi(optarg);
+      break;
+    case 'O':
+      only = optarg;
+      break;
+    case 'u':
+      e.unix_path = optarg;
+      break;
+    case 't':
+      e.tcp = optarg;
+      break;
+    case 'c':
+      e.clients = atoi(optarg);
+      break;
+    case 'n':
+      e.requests = atol(optarg);
+      break;
+    case 's':
+      e.seconds = atof(optarg);
+      break;
+    case 'D':
+      e.depth = atoi(optarg);
+      break;
+    case 'R':
+      e.rate = atof(optarg);
+      break;
+    case 'p':
+      e.pid = atoi(optarg);
+      break;
+    case 'm':
+      e.mem_marks = 1;
+      break;
+    case 'l':
+      e.label = optarg;
+      break;
+    case 'C':
+      clip_name = optarg;
+      clip_given = 1;
+      break;
+    case 'f':
+      snprintf(formats_buf, sizeof formats_buf, "%s", optarg);
+      break;
+    case 'w':
+      e.warmup = atoi(optarg);
+      break;
+    default:
+      usage();
+      return 2;
     }
   }
   kxb_clip clips[CLIP_ALL];
@@ -125,9 +163,11 @@ int main(int argc, char **argv) {
       usage();
       rc = 2;
     } else {
-      export_job j = {.clips = clips, .n = CLIP_COUNT, .out_dir = out_dir, .only = only, .reps = reps};
+      export_job j = {
+          .clips = clips, .n = CLIP_COUNT, .out_dir = out_dir, .only = only, .reps = reps};
       for (int i = 0; clip_given && i < CLIP_COUNT; i++)
-        if (strcmp(clips[i].name, clip_name) == 0) j.clips = &clips[i], j.n = 1;
+        if (strcmp(clips[i].name, clip_name) == 0)
+          j.clips = &clips[i], j.n = 1;
       pthread_t th;
       if (pthread_create(&th, NULL, export_main, &j) != 0 || pthread_join(th, NULL) != 0) {
         fprintf(stderr, "kx_bench export: cannot start a thread\n");
@@ -140,12 +180,15 @@ int main(int argc, char **argv) {
   } else if (strcmp(mode, "e2e") == 0) {
     const char *fmts[8];
     int nf = 0;
-    for (char *tok = strtok(formats_buf, ","); tok && nf < 8; tok = strtok(NULL, ",")) fmts[nf++] = tok;
+    for (char *tok = strtok(formats_buf, ","); tok && nf < 8; tok = strtok(NULL, ","))
+      fmts[nf++] = tok;
     e.formats = fmts;
-    if (e.ring <= e.depth) e.ring = e.depth + 1; /* no two requests in flight on one stem */
+    if (e.ring <= e.depth)
+      e.ring = e.depth + 1; /* no two requests in flight on one stem */
     e.n_formats = nf;
     for (int i = 0; i < CLIP_ALL; i++)
-      if (strcmp(clips[i].name, clip_name) == 0) e.clip = &clips[i];
+      if (strcmp(clips[i].name, clip_name) == 0)
+        e.clip = &clips[i];
     if (e.clip == NULL || (!e.unix_path == !e.tcp) || e.clients < 1 || e.depth < 1 ||
         (e.requests <= 0 && e.seconds <= 0)) {
       usage();

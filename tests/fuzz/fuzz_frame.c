@@ -76,10 +76,10 @@ static void check_export(const kx_request *req, uint64_t payload_len) {
     FUZZ_CHECK(a->ndim >= 1 && a->ndim <= KX_MAX_DIMS);
     unsigned __int128 nb = kx_dtype_size(a->dtype);
     FUZZ_CHECK(nb > 0);
-    for (int d = 0; d < a->ndim; d++)
-      nb *= a->shape[d];
+    for (int d = 0; d < a->ndim; d++) nb *= a->shape[d];
     FUZZ_CHECK(nb == a->nbytes);
-    FUZZ_CHECK(a->nbytes == 0 || (a->offset <= payload_len && a->nbytes <= payload_len - a->offset));
+    FUZZ_CHECK(a->nbytes == 0 ||
+               (a->offset <= payload_len && a->nbytes <= payload_len - a->offset));
     for (int k = 0; k < i; k++) {
       const kx_array_desc *b = &req->arrays[k];
       if (a->nbytes && b->nbytes)
@@ -183,8 +183,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     kx_decoder_header_first(&d);
   size_t pos = 0, frame_start = 0;
   uint64_t frames = 0, wire_payload = 0, frame_end = 0;
-  int64_t keep = -1;   /* header-first: payload bytes kept for the frame under way */
-  int judged = 0;      /* header-first: the frame under way had its header judged */
+  int64_t keep = -1; /* header-first: payload bytes kept for the frame under way */
+  int judged = 0;    /* header-first: the frame under way had its header judged */
   while (pos < size) {
     size_t chunk = next_chunk(&rng, size - pos);
     uint8_t *dst = NULL;

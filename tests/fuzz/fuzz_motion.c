@@ -34,8 +34,7 @@
 
 static void check_floats(const float *v, size_t n) {
   FUZZ_CHECK(v != NULL);
-  for (size_t i = 0; i < n; i++)
-    FUZZ_CHECK(isfinite(v[i]));
+  for (size_t i = 0; i < n; i++) FUZZ_CHECK(isfinite(v[i]));
 }
 
 static void check_rotations(const float *r, size_t n) {
@@ -66,8 +65,7 @@ static void check_motion(const kx_request *req, const kx_motion *m, int sample) 
   check_rotations(m->local_rot_mats, T * J);
   check_rotations(m->global_rot_mats, T * J);
   if (m->foot_contacts != NULL)
-    for (size_t i = 0; i < T * 4; i++)
-      FUZZ_CHECK(m->foot_contacts[i] <= 1);
+    for (size_t i = 0; i < T * 4; i++) FUZZ_CHECK(m->foot_contacts[i] <= 1);
   FUZZ_CHECK((m->foot_contacts != NULL) == (kx_request_array(req, "foot_contacts") != NULL));
   if (m->smooth_root_pos != NULL)
     check_floats(m->smooth_root_pos, T * 3);
@@ -79,14 +77,12 @@ static void check_motion(const kx_request *req, const kx_motion *m, int sample) 
     FUZZ_CHECK(kx_known_array_find(e->name) == NULL && kx_request_array(req, e->name) != NULL);
     FUZZ_CHECK(e->dtype != KX_DT_F8 && e->data != NULL);
     uint64_t n = kx_dtype_size(e->dtype);
-    for (int a = 0; a < e->ndim; a++)
-      n *= e->shape[a];
+    for (int a = 0; a < e->ndim; a++) n *= e->shape[a];
     FUZZ_CHECK(n == e->nbytes);
     if (e->dtype == KX_DT_F4)
       check_floats(e->data, e->nbytes / 4);
     else
-      for (size_t k = 0; k < e->nbytes; k++)
-        FUZZ_CHECK(((const uint8_t *)e->data)[k] <= 1);
+      for (size_t k = 0; k < e->nbytes; k++) FUZZ_CHECK(((const uint8_t *)e->data)[k] <= 1);
   }
 }
 
@@ -95,14 +91,12 @@ static void check_npz_array(const kx_npz *z, const char *name, uint64_t d0, uint
   const kx_npz_array *a = kx_npz_get(z, name);
   FUZZ_CHECK(a != NULL && a->ndim == ndim);
   const uint64_t want[4] = {d0, d1, d2, d3};
-  for (int i = 0; i < ndim; i++)
-    FUZZ_CHECK(a->shape[i] == want[i]);
+  for (int i = 0; i < ndim; i++) FUZZ_CHECK(a->shape[i] == want[i]);
 }
 
 static size_t count_lines(const uint8_t *p, size_t n) {
   size_t k = 0;
-  for (size_t i = 0; i < n; i++)
-    k += p[i] == '\n';
+  for (size_t i = 0; i < n; i++) k += p[i] == '\n';
   return k;
 }
 
@@ -139,8 +133,8 @@ static void check_npz_finite(const kx_npz *z) {
   }
 }
 
-static void check_output(const kx_format_desc *fmt, const kx_motion *m,
-                         const kx_option_set *opts, const kx_mem_sink *ms) {
+static void check_output(const kx_format_desc *fmt, const kx_motion *m, const kx_option_set *opts,
+                         const kx_mem_sink *ms) {
   FUZZ_CHECK(ms->base.bytes == ms->len && ms->len > 0);
   uint64_t T = (uint64_t)m->T, J = (uint64_t)m->J;
   if (strcmp(fmt->name, "npz") == 0 || strcmp(fmt->name, "amass") == 0) {
@@ -201,8 +195,7 @@ static void run_export(const kx_request *req, const uint8_t *payload) {
     int n = 0, ok = 1;
     for (int s = 0; s < B && ok; s++)
       for (int f = 0; f < nf && ok; f++) {
-        if (kx_name_output(clean, base, (int)req->B, s, fmts[f], paths[n], KX_PATH_MAX,
-                            &err) < 0) {
+        if (kx_name_output(clean, base, (int)req->B, s, fmts[f], paths[n], KX_PATH_MAX, &err) < 0) {
           fuzz_error_reply(req, &err);
           ok = 0;
         } else {

@@ -30,15 +30,13 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
     FUZZ_CHECK(!a->fortran_order);
     FUZZ_CHECK(a->itemsize > 0 && a->data != NULL);
     unsigned __int128 nb = a->itemsize;
-    for (int d = 0; d < a->ndim; d++)
-      nb *= a->shape[d];
+    for (int d = 0; d < a->ndim; d++) nb *= a->shape[d];
     FUZZ_CHECK(nb == a->nbytes);
     size_t is = a->itemsize;
     if (is <= 16 && (is & (is - 1)) == 0)
       FUZZ_CHECK((uintptr_t)a->data % is == 0);
     const uint8_t *p = a->data;
-    for (size_t k = 0; k < a->nbytes; k++)
-      sink ^= p[k];
+    for (size_t k = 0; k < a->nbytes; k++) sink ^= p[k];
   }
   (void)sink;
   kx_npz_free(&z);

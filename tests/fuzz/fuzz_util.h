@@ -15,12 +15,12 @@
 #include "kxp.h"
 #include "request.h"
 
-#define FUZZ_CHECK(cond)                                                                    \
-  do {                                                                                      \
-    if (!(cond)) {                                                                          \
-      fprintf(stderr, "%s:%d: fuzz check failed: %s\n", __FILE__, __LINE__, #cond);       \
-      abort();                                                                              \
-    }                                                                                       \
+#define FUZZ_CHECK(cond)                                                            \
+  do {                                                                              \
+    if (!(cond)) {                                                                  \
+      fprintf(stderr, "%s:%d: fuzz check failed: %s\n", __FILE__, __LINE__, #cond); \
+      abort();                                                                      \
+    }                                                                               \
   } while (0)
 
 /* RFC 3629 by table (written apart from daemon/request_strings.c's checker on purpose): no overlong

@@ -98,8 +98,8 @@ static int load_source(const char *path, source *src) {
   const kx_npz_array *p = kx_npz_get(&z, "posed_joints");
   const kx_npz_array *g = kx_npz_get(&z, "global_rot_mats");
   const kx_npz_array *r = kx_npz_get(&z, "root_positions");
-  int ok = p && g && strcmp(p->descr, "<f4") == 0 && strcmp(g->descr, "<f4") == 0 &&
-           p->ndim == 3 && p->shape[1] == 34 && g->ndim == 4 && g->shape[0] == p->shape[0] &&
+  int ok = p && g && strcmp(p->descr, "<f4") == 0 && strcmp(g->descr, "<f4") == 0 && p->ndim == 3 &&
+           p->shape[1] == 34 && g->ndim == 4 && g->shape[0] == p->shape[0] &&
            (!r || (strcmp(r->descr, "<f4") == 0 && r->shape[0] == p->shape[0]));
   if (!ok) {
     fprintf(stderr, "mujoco_replay: %s: needs float32 posed_joints [T,34,3], global_rot_mats\n",
@@ -137,8 +137,7 @@ static int replay_open(replay *rp, const char *xml) {
   rp->d = mj_makeData(rp->m);
   rp->skel = kx_skeleton_get(KX_SKEL_G1SKEL34);
   for (int r = 0; r < 3; r++)
-    for (int c = 0; c < 3; c++)
-      rp->K[r * 3 + c] = rp->skel->kimodo_to_mujoco[r][c];
+    for (int c = 0; c < 3; c++) rp->K[r * 3 + c] = rp->skel->kimodo_to_mujoco[r][c];
   if (rp->m->nq != NCOL || rp->m->njnt != 30) {
     fprintf(stderr, "mujoco_replay: model has nq %d, njnt %d (want 36, 30)\n", rp->m->nq,
             rp->m->njnt);
@@ -188,7 +187,7 @@ static void replay_close(replay *rp) {
 
 /* The header must name root_x..root_qz and then the model's joints in qpos order. */
 static int check_header(const replay *rp, const char *line, size_t len) {
-  static const char *const root[7] = {"root_x", "root_y", "root_z", "root_qw",
+  static const char *const root[7] = {"root_x",  "root_y",  "root_z", "root_qw",
                                       "root_qx", "root_qy", "root_qz"};
   char want[4096] = "";
   for (int c = 0; c < NCOL; c++) {
@@ -347,11 +346,11 @@ static char *export_in_process(const source *src, int exact) {
  * left wrist yaw of g1-01, 31 degrees) would hide a negated wrist column in the others. A
  * negated hinge column turns its body by 2|θ| against the replay; --mutations checks that
  * every column over 10 degrees fails. */
-#define ROT_MARGIN(measured) ((measured) * 1.10 + 1.0)
+#define ROT_MARGIN(measured) ((measured)*1.10 + 1.0)
 #define N_EXAMPLES 4
-static const char *const rot_clips[N_EXAMPLES] = {
-    "g1-01_single_text_prompt", "g1-03_full_body_keyframes", "g1-05_root_path",
-    "g1-07_text_terrain"};
+static const char *const rot_clips[N_EXAMPLES] = {"g1-01_single_text_prompt",
+                                                  "g1-03_full_body_keyframes", "g1-05_root_path",
+                                                  "g1-07_text_terrain"};
 typedef struct rot_limit {
   const char *body;
   double measured_deg[N_EXAMPLES];
@@ -462,16 +461,14 @@ static int mutations(const replay *rp, const char *clip, const source *src, cons
   int tried = 0, survived = 0, small = 0;
   for (int c = 7; c < NCOL; c++) {
     double peak = 0;
-    for (int t = 0; t < src->T; t++)
-      peak = fmax(peak, fabs(qpos[(size_t)t * NCOL + c]));
+    for (int t = 0; t < src->T; t++) peak = fmax(peak, fabs(qpos[(size_t)t * NCOL + c]));
     const char *jn = mj_id2name(rp->m, mjOBJ_JOINT, c - 6);
     if (peak <= 10.0 * M_PI / 180.0) {
       small++;
       continue;
     }
     memcpy(mq, qpos, n * sizeof(double));
-    for (int t = 0; t < src->T; t++)
-      mq[(size_t)t * NCOL + c] = -mq[(size_t)t * NCOL + c];
+    for (int t = 0; t < src->T; t++) mq[(size_t)t * NCOL + c] = -mq[(size_t)t * NCOL + c];
     replay_qpos(rp, src, mq, &fg);
     char why[256];
     int bad = judge(rp, clip, &fg, max_mean, max_max, 0, why, sizeof why);
@@ -480,8 +477,7 @@ static int mutations(const replay *rp, const char *clip, const source *src, cons
       printf("  -%-26s (peak %5.1f deg): caught, %d checks fail, first: %s\n", jn,
              peak * 180.0 / M_PI, bad, why);
     } else {
-      printf("  FAIL -%-21s (peak %5.1f deg): the replay still passes\n", jn,
-             peak * 180.0 / M_PI);
+      printf("  FAIL -%-21s (peak %5.1f deg): the replay still passes\n", jn, peak * 180.0 / M_PI);
       survived++;
     }
   }
@@ -573,7 +569,8 @@ int main(int argc, char **argv) {
     for (int r = 0; r < 2 && ok; r++) {
       char *text = clips[i].csv[r] ? read_text(clips[i].csv[r]) : export_in_process(&src, r);
       if (!text) {
-        fprintf(stderr, "mujoco_replay: cannot read %s\n", clips[i].csv[r] ? clips[i].csv[r] : "export");
+        fprintf(stderr, "mujoco_replay: cannot read %s\n",
+                clips[i].csv[r] ? clips[i].csv[r] : "export");
         ok = 0;
         break;
       }

@@ -28,8 +28,8 @@ typedef struct {
 static kx_option_set opts;
 
 static void pick_rotation(int t, int j, double aa[3]) {
-  static const double special[][3] = {
-      {0, 0, 0}, {M_PI, 0, 0}, {0, M_PI, 0}, {0, 0, M_PI}, {1e-9, 0, 0}, {0, M_PI - 1e-7, 0}};
+  static const double special[][3] = {{0, 0, 0},    {M_PI, 0, 0}, {0, M_PI, 0},
+                                      {0, 0, M_PI}, {1e-9, 0, 0}, {0, M_PI - 1e-7, 0}};
   const int n_special = (int)(sizeof special / sizeof special[0]);
   if (j < n_special) {
     memcpy(aa, special[(j + t) % n_special], sizeof(double) * 3);
@@ -85,8 +85,10 @@ static const kx_npz_array *need(const kx_npz *z, const char *name, const char *d
   assert_non_null(a);
   assert_string_equal(a->descr, descr);
   assert_int_equal(a->ndim, ndim);
-  if (ndim > 0) assert_int_equal(a->shape[0], d0);
-  if (ndim > 1) assert_int_equal(a->shape[1], d1);
+  if (ndim > 0)
+    assert_int_equal(a->shape[0], d0);
+  if (ndim > 1)
+    assert_int_equal(a->shape[1], d1);
   return a;
 }
 
@@ -95,10 +97,10 @@ static void test_keys_dtypes_shapes(void **state) {
   fixture *f = make_fixture(1);
   kx_npz z;
   export_and_read(&f->m, &z);
-  static const char *order[] = {"trans", "root_orient", "pose_body", "gender",
-                                "surface_model_type", "betas", "num_betas",
-                                "mocap_frame_rate", "pose_jaw", "pose_eye", "pose_hand",
-                                "mocap_time_length"};
+  static const char *order[] = {"trans",     "root_orient",        "pose_body",
+                                "gender",    "surface_model_type", "betas",
+                                "num_betas", "mocap_frame_rate",   "pose_jaw",
+                                "pose_eye",  "pose_hand",          "mocap_time_length"};
   assert_int_equal(z.n, 12);
   for (int i = 0; i < 12; i++) assert_string_equal(z.arrays[i].name, order[i]);
   need(&z, "trans", "<f4", 2, T_FRAMES, 3);
@@ -181,14 +183,18 @@ static void test_z_up_and_trans(void **state) {
     const double *pelvis = kx_skeleton_get(KX_SKEL_SMPLX22)->neutral_joints[0];
     for (int t = 0; t < T_FRAMES; t++) {
       double r[3] = {f->root[t * 3], f->root[t * 3 + 1], f->root[t * 3 + 2]}, w[3];
-      if (z_up) kx_mat3_vec(A, r, w);
-      else memcpy(w, r, sizeof w);
+      if (z_up)
+        kx_mat3_vec(A, r, w);
+      else
+        memcpy(w, r, sizeof w);
       for (int k = 0; k < 3; k++) assert_true(fabs(tr[t * 3 + k] - (w[k] - pelvis[k])) < 1e-6);
       double aa[3] = {ro[t * 3], ro[t * 3 + 1], ro[t * 3 + 2]}, R[9], L[9], AL[9];
       kx_axis_angle_to_mat3(aa, R);
       kx_mat3_from_f32(f->local + t * 22 * 9, L);
-      if (z_up) kx_mat3_mul(A, L, AL);
-      else memcpy(AL, L, sizeof AL);
+      if (z_up)
+        kx_mat3_mul(A, L, AL);
+      else
+        memcpy(AL, L, sizeof AL);
       assert_true(kx_mat3_angle_between(R, AL) < 1e-5);
     }
     kx_npz_free(&z);
@@ -231,10 +237,8 @@ static void test_refuses_other_skeletons(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_keys_dtypes_shapes),
-      cmocka_unit_test(test_axis_angle_round_trip),
-      cmocka_unit_test(test_z_up_and_trans),
-      cmocka_unit_test(test_betas_override),
+      cmocka_unit_test(test_keys_dtypes_shapes),      cmocka_unit_test(test_axis_angle_round_trip),
+      cmocka_unit_test(test_z_up_and_trans),          cmocka_unit_test(test_betas_override),
       cmocka_unit_test(test_refuses_other_skeletons),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);

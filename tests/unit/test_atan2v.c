@@ -29,8 +29,8 @@ static double uniform(void) { /* xorshift64, [0, 1) */
 
 /* Random pairs of every sign and many magnitudes, and the special values. */
 static void fill_pairs(double *y, double *x, size_t n) {
-  static const double special[] = {0.0, -0.0, 1.0, -1.0, 1e-300, -1e-300, 5e-324, 1e300,
-                                   -1e300, 0.5, 3.0, -2.0};
+  static const double special[] = {0.0,    -0.0,  1.0,    -1.0, 1e-300, -1e-300,
+                                   5e-324, 1e300, -1e300, 0.5,  3.0,    -2.0};
   const size_t ns = sizeof special / sizeof special[0];
   size_t i = 0;
   for (size_t a = 0; a < ns; a++)
@@ -43,7 +43,8 @@ static void fill_pairs(double *y, double *x, size_t n) {
 }
 
 static double ulps(double a, double b) {
-  if (a == b) return 0;
+  if (a == b)
+    return 0;
   return fabs(a - b) / (nextafter(fabs(b), INFINITY) - fabs(b));
 }
 
@@ -66,12 +67,13 @@ static void test_paths_agree(void **state) {
   double worst = 0;
   for (size_t i = 0; i < N_PAIRS; i++) {
     double u = ulps(v[i], atan2(y[i], x[i]));
-    if (u > worst) worst = u;
-    if (u > 1.0) fail_msg("atan2(%a, %a): %a, glibc %a (%.2f ULP)", y[i], x[i], v[i],
-                          atan2(y[i], x[i]), u);
+    if (u > worst)
+      worst = u;
+    if (u > 1.0)
+      fail_msg("atan2(%a, %a): %a, glibc %a (%.2f ULP)", y[i], x[i], v[i], atan2(y[i], x[i]), u);
   }
-  print_message("path %s: %d angles equal to the scalar path's, worst %.2f ULP from glibc\n",
-                path, N_PAIRS, worst);
+  print_message("path %s: %d angles equal to the scalar path's, worst %.2f ULP from glibc\n", path,
+                N_PAIRS, worst);
   free(y), free(x), free(v), free(s);
 }
 
@@ -85,8 +87,10 @@ static void test_euler_batch_follows_the_rules(void **state) {
   assert_true(m && zv && zs);
   for (int i = 0; i < N; i++) {
     double zyx[3] = {uniform() * 360 - 180, uniform() * 180 - 90, uniform() * 360 - 180};
-    if (i % 10 == 1) zyx[1] = 90.0;
-    if (i % 10 == 2) zyx[1] = -90.0;
+    if (i % 10 == 1)
+      zyx[1] = 90.0;
+    if (i % 10 == 2)
+      zyx[1] = -90.0;
     kx_euler_zyx_deg_to_mat3(zyx, m + 9 * i);
   }
   const double degenerate[9] = {0.6, 0.8, 0.0, -0.8, 0.6, 0.0, 0.0, 0.0, 0.0};
@@ -113,7 +117,8 @@ static char *bvh_of(const kx_motion *m, size_t *len) {
   kx_option_set o;
   kx_options_init(&o);
   kx_error err;
-  if (kx_export_bvh(m, &o, &ms.base, &err) != 0) fail_msg("bvh: %s", err.message);
+  if (kx_export_bvh(m, &o, &ms.base, &err) != 0)
+    fail_msg("bvh: %s", err.message);
   *len = ms.len;
   char *out = malloc(ms.len);
   assert_non_null(out);
@@ -136,11 +141,12 @@ static void test_bvh_same_on_both_paths(void **state) {
     }
   const uint64_t shape[4] = {T, J, 3, 3};
   kx_array_view a = {"local_rot_mats", KX_DT_F4, 4, shape, rot};
-  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30, .T = T, .fps = 30.0, .n_arrays = 1,
-                        .arrays = &a};
+  kx_motion_input in = {
+      .skeleton = KX_SKEL_SOMA30, .T = T, .fps = 30.0, .n_arrays = 1, .arrays = &a};
   kx_motion m;
   kx_error err;
-  if (kx_motion_build(&in, &m, &err) != 0) fail_msg("%s", err.message);
+  if (kx_motion_build(&in, &m, &err) != 0)
+    fail_msg("%s", err.message);
   size_t lv, ls;
   char *v = bvh_of(&m, &lv);
   kx_simd_force(KX_SIMD_SCALAR);

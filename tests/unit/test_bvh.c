@@ -52,8 +52,8 @@ static void test_fixed_cases(void **state) {
   check_fixed(123.4567894, "123.456789");
   check_fixed(123.4567896, "123.456790");
   check_fixed(-1e-7, "-0.000000");
-  check_fixed(0.0078125, "0.007812");  /* exact tie: to even */
-  check_fixed(0.0234375, "0.023438");  /* exact tie: to even */
+  check_fixed(0.0078125, "0.007812"); /* exact tie: to even */
+  check_fixed(0.0234375, "0.023438"); /* exact tie: to even */
   check_fixed(-0.0234375, "-0.023438");
   check_fixed(0.9999995, "1.000000");  /* the double is just above the tie */
   check_fixed(0.99999951, "1.000000"); /* carry into the integer part */
@@ -66,8 +66,15 @@ static void test_fixed_cases(void **state) {
 
 static void test_fixed_large_and_tiny(void **state) {
   (void)state;
-  const double vals[] = {1e300, -1e300, 1.7976931348623157e308, 5e-324, -5e-324, 1e19, 9e12,
-                         4.9406564584124654e-300, 2.2250738585072014e-308};
+  const double vals[] = {1e300,
+                         -1e300,
+                         1.7976931348623157e308,
+                         5e-324,
+                         -5e-324,
+                         1e19,
+                         9e12,
+                         4.9406564584124654e-300,
+                         2.2250738585072014e-308};
   for (size_t i = 0; i < sizeof vals / sizeof vals[0]; i++) {
     char got[KX_FMT_MAX], want[KX_FMT_MAX];
     kx_fmt_fixed(vals[i], 6, got);
@@ -96,7 +103,8 @@ static void test_fixed_matches_printf(void **state) {
       break;
     case 1: /* random exponent 1e-12 .. 1e15 */
       v = ldexp((double)(r >> 11) / 9007199254740992.0 + 0.5, (int)(r % 90) - 40);
-      if (r & 1) v = -v;
+      if (r & 1)
+        v = -v;
       break;
     case 2: /* dyadic values: exact ties at 6 decimals are common */
       v = ldexp((double)(int64_t)(r % 4000000) - 2000000.0, -(int)(r % 20));
@@ -131,7 +139,8 @@ static void test_fixed_fast_path_edges(void **state) {
     int nudge = (int)((r >> 4) % 5) - 2;
     for (; nudge > 0; nudge--) v = nextafter(v, INFINITY);
     for (; nudge < 0; nudge++) v = nextafter(v, 0.0);
-    if (r & 1) v = -v;
+    if (r & 1)
+      v = -v;
     char got[KX_FMT_MAX], want[KX_FMT_MAX];
     kx_fmt_fixed(v, dec, got);
     snprintf(want, sizeof want, "%.*f", dec, v);
@@ -197,19 +206,17 @@ typedef struct bvh_doc {
   int frames;
   char frame_time[64];
   int per_frame;
-  double *values; /* [frames][per_frame] */
+  double *values;       /* [frames][per_frame] */
   size_t hierarchy_len; /* bytes up to and including "MOTION\n" */
 } bvh_doc;
 
 static char *next_tok(char **p) {
   char *s = *p;
-  while (*s == ' ' || *s == '\t' || *s == '\n' || *s == '\r')
-    s++;
+  while (*s == ' ' || *s == '\t' || *s == '\n' || *s == '\r') s++;
   if (!*s)
     return NULL;
   char *e = s;
-  while (*e && *e != ' ' && *e != '\t' && *e != '\n' && *e != '\r')
-    e++;
+  while (*e && *e != ' ' && *e != '\t' && *e != '\n' && *e != '\r') e++;
   if (*e)
     *e++ = '\0';
   *p = e;
@@ -238,8 +245,7 @@ static void bvh_parse(char *text, bvh_doc *d) {
       assert_true(depth > 0);
       depth--;
     } else if (!strcmp(t, "OFFSET")) {
-      for (int k = 0; k < 3; k++)
-        d->offset[cur][k] = strtod(next_tok(&p), NULL);
+      for (int k = 0; k < 3; k++) d->offset[cur][k] = strtod(next_tok(&p), NULL);
     } else if (!strcmp(t, "CHANNELS")) {
       d->nch[cur] = atoi(next_tok(&p));
       assert_in_range(d->nch[cur], 0, 6);
@@ -285,9 +291,12 @@ static void bvh_local_rot(const bvh_doc *d, int i, int t, double r[9]) {
   double zyx[3] = {0, 0, 0};
   int nrot = 0;
   for (int k = 0; k < d->nch[i]; k++) {
-    if (!strcmp(d->ch[i][k], "Zrotation")) zyx[0] = v[k], nrot++;
-    if (!strcmp(d->ch[i][k], "Yrotation")) zyx[1] = v[k], nrot++;
-    if (!strcmp(d->ch[i][k], "Xrotation")) zyx[2] = v[k], nrot++;
+    if (!strcmp(d->ch[i][k], "Zrotation"))
+      zyx[0] = v[k], nrot++;
+    if (!strcmp(d->ch[i][k], "Yrotation"))
+      zyx[1] = v[k], nrot++;
+    if (!strcmp(d->ch[i][k], "Xrotation"))
+      zyx[2] = v[k], nrot++;
   }
   assert_int_equal(nrot, 3);
   kx_euler_zyx_deg_to_mat3(zyx, r);
@@ -300,9 +309,12 @@ static void bvh_fk(const bvh_doc *d, int t, double (*pos)[3], double (*rot)[9]) 
     const double *v = d->values + (size_t)t * d->per_frame + d->first_value[i];
     double off[3] = {d->offset[i][0], d->offset[i][1], d->offset[i][2]}, local[9];
     for (int k = 0; k < d->nch[i]; k++) {
-      if (!strcmp(d->ch[i][k], "Xposition")) off[0] = v[k];
-      if (!strcmp(d->ch[i][k], "Yposition")) off[1] = v[k];
-      if (!strcmp(d->ch[i][k], "Zposition")) off[2] = v[k];
+      if (!strcmp(d->ch[i][k], "Xposition"))
+        off[0] = v[k];
+      if (!strcmp(d->ch[i][k], "Yposition"))
+        off[1] = v[k];
+      if (!strcmp(d->ch[i][k], "Zposition"))
+        off[2] = v[k];
     }
     bvh_local_rot(d, i, t, local);
     int p = d->parent[i];
@@ -312,8 +324,7 @@ static void bvh_fk(const bvh_doc *d, int t, double (*pos)[3], double (*rot)[9]) 
     } else {
       double w[3];
       kx_mat3_vec(rot[p], off, w);
-      for (int k = 0; k < 3; k++)
-        pos[i][k] = pos[p][k] + w[k];
+      for (int k = 0; k < 3; k++) pos[i][k] = pos[p][k] + w[k];
       kx_mat3_mul(rot[p], local, rot[i]);
     }
   }
@@ -463,15 +474,15 @@ static void test_examples_match_reference(void **state) {
 
     double worst_deg = 0, worst_cm = 0;
     for (int t = 0; t < a.frames; t++) {
-      const double *va = a.values + (size_t)t * a.per_frame, *vb = b.values + (size_t)t * b.per_frame;
-      for (int k = 0; k < 6; k++)
-        assert_true(va[k] == 0.0);
+      const double *va = a.values + (size_t)t * a.per_frame,
+                   *vb = b.values + (size_t)t * b.per_frame;
+      for (int k = 0; k < 6; k++) assert_true(va[k] == 0.0);
       for (int k = 6; k < 9; k++) {
         double d = fabs(va[k] - vb[k]);
         worst_cm = d > worst_cm ? d : worst_cm;
         if (d > 1e-3)
-          fail_msg("%s frame %d: Hips position channel %d %.6f, reference %.6f",
-                   soma_examples[e], t, k - 6, va[k], vb[k]);
+          fail_msg("%s frame %d: Hips position channel %d %.6f, reference %.6f", soma_examples[e],
+                   t, k - 6, va[k], vb[k]);
       }
       for (int i = 1; i < a.n; i++) {
         double ra[9], rb[9];
@@ -519,10 +530,9 @@ static void test_examples_fk(void **state) {
     bvh_parse(text, &d);
     assert_int_equal(d.frames, m.T);
     int map[77];
-    for (int j = 0; j < 77; j++)
-      assert_true((map[j] = bvh_find(&d, s77->joint_names[j])) >= 1);
-    double (*pos)[3] = malloc(sizeof(double[3]) * (size_t)d.n);
-    double (*rot)[9] = malloc(sizeof(double[9]) * (size_t)d.n);
+    for (int j = 0; j < 77; j++) assert_true((map[j] = bvh_find(&d, s77->joint_names[j])) >= 1);
+    double(*pos)[3] = malloc(sizeof(double[3]) * (size_t)d.n);
+    double(*rot)[9] = malloc(sizeof(double[9]) * (size_t)d.n);
     double worst = 0;
     for (int t = 0; t < d.frames; t++) {
       bvh_fk(&d, t, pos, rot);
@@ -551,8 +561,7 @@ static void test_examples_fk(void **state) {
 /* A somaskel77 motion (local rotations given) whose BVH-space local rotations L'[t][j] are
  * `want` (row-major 3x3, double): L = S[p] L' S[j]ᵀ (Hips: G = L' S[0]ᵀ); with bvh_space 0
  * the locals are `want` themselves. */
-static void motion_from_locals(int T, const double *want, double fps, int bvh_space,
-                               kx_motion *m) {
+static void motion_from_locals(int T, const double *want, double fps, int bvh_space, kx_motion *m) {
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SOMA77);
   int J = 77;
   size_t rot_n = (size_t)T * J * 9 * 4, root_n = (size_t)T * 3 * 4;
@@ -605,8 +614,8 @@ static void motion_from_bvh_locals(int T, const double *want, double fps, kx_mot
  * printed angles must rebuild the intended rotation. */
 static void test_gimbal_lock_round_trip(void **state) {
   (void)state;
-  static const double ys[] = {90.0, -90.0, 89.9999, -89.9999, 90.0 - 1e-9, -90.0 + 1e-9,
-                              89.99, -89.99, 45.0, 0.0};
+  static const double ys[] = {90.0,         -90.0, 89.9999, -89.9999, 90.0 - 1e-9,
+                              -90.0 + 1e-9, 89.99, -89.99,  45.0,     0.0};
   const int ny = (int)(sizeof ys / sizeof ys[0]);
   int T = 3 * ny, J = 77;
   double *want = malloc(sizeof(double) * 9 * (size_t)T * J);
@@ -703,7 +712,8 @@ static void test_tpose_continuous(void **state) {
   kx_options_init(&o);
   kx_options_set_choice(&o, "bvh_rest", "standard_tpose", NULL);
   for (int cont = 0; cont < 2; cont++) {
-    if (cont) kx_options_set_choice(&o, "bvh_euler", "continuous", NULL);
+    if (cont)
+      kx_options_set_choice(&o, "bvh_euler", "continuous", NULL);
     char *text = export_text_opts(&m, &o, NULL);
     bvh_doc d;
     bvh_parse(text, &d);
@@ -723,13 +733,14 @@ static void test_tpose_continuous(void **state) {
       bvh_local_rot(&d, i, t, r);
       double deg = kx_mat3_angle_between(r, want + ((size_t)t * J + spine) * 9) * 180 / M_PI;
       if (deg > 0.01)
-        fail_msg("%s frame %d: %g %g %g is %.4f deg off", cont ? "continuous" : "wrapped", t,
-                 v[0], v[1], v[2], deg);
+        fail_msg("%s frame %d: %g %g %g is %.4f deg off", cont ? "continuous" : "wrapped", t, v[0],
+                 v[1], v[2], deg);
       zmax = fmax(zmax, fabs(v[0]));
       if (cont && (fabs(v[0]) > 1e-4 || fabs(v[1] - 4.0 * t) > 1e-4 || fabs(v[2]) > 1e-4))
         fail_msg("continuous frame %d: %g %g %g, want 0 %g 0", t, v[0], v[1], v[2], 4.0 * t);
     }
-    if (!cont) assert_true(zmax > 179.0); /* Kimodo's angles do flip here */
+    if (!cont)
+      assert_true(zmax > 179.0); /* Kimodo's angles do flip here */
     free(d.values);
     free(text);
   }
@@ -800,8 +811,8 @@ static void test_time_150_frames(void **state) {
     bytes = ms.len;
     kx_mem_sink_release(&ms);
   }
-  printf("bvh: 150 frames x 77 joints, %zu bytes: best %.3f ms, mean %.3f ms over %d runs\n",
-         bytes, best, total / runs, runs);
+  printf("bvh: 150 frames x 77 joints, %zu bytes: best %.3f ms, mean %.3f ms over %d runs\n", bytes,
+         best, total / runs, runs);
   kx_motion_free(&m);
 }
 

@@ -243,8 +243,7 @@ static void test_random_splits(void **state) {
     assert_int_equal(d.frames, NF);
     assert_false(kx_decoder_partial(&d));
     int want_taken = 0;
-    for (int i = 0; i < NF; i++)
-      want_taken += accept[i];
+    for (int i = 0; i < NF; i++) want_taken += accept[i];
     assert_int_equal(taken, want_taken);
     free(b.buf);
   }

@@ -31,15 +31,16 @@ static void test_foot_contacts_thresholds(void **state) {
   assert_true(la >= 0);
   /* 30 Hz: 0.004 m/frame is 0.12 m/s (contact), 0.006 m/frame 0.18 m/s (none); y 0.05 low,
    * 0.2 high. Frames: slow low, slow low, fast low, slow high, (last: takes frame 3's v) */
-  const float xyz[] = {0, 0.05f, 0, 0.004f, 0.05f, 0, 0.008f, 0.05f, 0, 0.014f, 0.2f, 0,
-                       0.018f, 0.2f, 0};
+  const float xyz[] = {0, 0.05f,  0,    0.004f, 0.05f,  0,    0.008f, 0.05f,
+                       0, 0.014f, 0.2f, 0,      0.018f, 0.2f, 0};
   float *p = posed_with_foot(s, 5, la, xyz);
   uint8_t fc[5 * 4];
   kx_derive_foot_contacts(s, 5, 30.0, p, fc);
   /* frame 2 -> 3 also rises 0.15 m: fast */
   const uint8_t want_left_ankle[] = {1, 1, 0, 0, 0};
   for (int t = 0; t < 5; t++) {
-    if (fc[t * 4 + 0] != want_left_ankle[t]) fail_msg("frame %d: contact %d", t, fc[t * 4]);
+    if (fc[t * 4 + 0] != want_left_ankle[t])
+      fail_msg("frame %d: contact %d", t, fc[t * 4]);
     assert_int_equal(fc[t * 4 + 2], 0); /* right ankle at y = 1: never */
   }
   /* at 10 Hz the same steps are a third as fast: 0.06 m/frame -> frame 2 in contact */
@@ -88,14 +89,17 @@ static void test_smooth_root(void **state) {
   }
   /* Kimodo's smoother keeps frames within its 0.06 m margin, then averages each with the
    * next (half a 0.02 m step) */
-  if (dx > 0.06 + 0.01 + 1e-6) fail_msg("a straight line moved by %g m", dx);
-  if (dx < 0.009) fail_msg("the final averaging step is missing (moved %g m)", dx);
+  if (dx > 0.06 + 0.01 + 1e-6)
+    fail_msg("a straight line moved by %g m", dx);
+  if (dx < 0.009)
+    fail_msg("the final averaging step is missing (moved %g m)", dx);
   /* a zig-zag in x is smoothed: its amplitude shrinks */
   for (int t = 0; t < T; t++) root[t * 3 + 0] = (t % 2) ? 0.05f : -0.05f;
   assert_int_equal(kx_smooth_root(T, root, out, &err), 0);
   double amp = 0;
   for (int t = 10; t < T - 10; t++) amp = fmax(amp, fabs(out[t * 3 + 0]));
-  if (!(amp < 0.025)) fail_msg("zig-zag amplitude %g, want < 0.025", amp);
+  if (!(amp < 0.025))
+    fail_msg("zig-zag amplitude %g, want < 0.025", amp);
   /* too short for the smoother: the root itself, no NaN */
   for (int n = 1; n < KX_SMOOTH_MIN_FRAMES; n++) {
     assert_int_equal(kx_smooth_root(n, root, out, &err), 0);

@@ -64,8 +64,7 @@ static void test_fail(void **state) {
   big[sizeof big - 1] = '\0';
   kx_fail(&s.e, KX_E_INTERNAL, "%s", big);
   assert_int_equal(strlen(s.e.message), sizeof s.e.message - 1);
-  for (size_t i = 0; i < sizeof s.guard; i++)
-    assert_int_equal((unsigned char)s.guard[i], 0x5a);
+  for (size_t i = 0; i < sizeof s.guard; i++) assert_int_equal((unsigned char)s.guard[i], 0x5a);
 }
 
 /* Messages go out in JSON replies and must be UTF-8: a client's bytes quoted in one, or a
@@ -73,8 +72,11 @@ static void test_fail(void **state) {
 static void test_fail_utf8(void **state) {
   (void)state;
   kx_error err;
-  kx_fail(&err, KX_E_BAD_PATH, "output: '%s'", "a\xff\xc0\xaf" "b\xed\xa0\x80");
-  assert_string_equal(err.message, "output: 'a\x3f\x3f\x3f" "b\x3f\x3f\x3f'"); /* '?', no trigraphs */
+  kx_fail(&err, KX_E_BAD_PATH, "output: '%s'",
+          "a\xff\xc0\xaf"
+          "b\xed\xa0\x80");
+  assert_string_equal(err.message, "output: 'a\x3f\x3f\x3f"
+                                   "b\x3f\x3f\x3f'"); /* '?', no trigraphs */
   kx_fail(&err, KX_E_BAD_VALUES, "R\xe1\xb5\x80R\xe2\x88\x92I \xf0\x9f\x98\x80 \xc3\xa9");
   assert_string_equal(err.message, "R\xe1\xb5\x80R\xe2\x88\x92I \xf0\x9f\x98\x80 \xc3\xa9");
   /* 382 ASCII bytes then a 3-byte character: the cut keeps 1 of its bytes, made '?' */

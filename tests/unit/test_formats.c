@@ -16,7 +16,8 @@ static char *read_text(const char *rel) {
   char path[512];
   snprintf(path, sizeof path, "%s/%s", src ? src : ".", rel);
   FILE *f = fopen(path, "rb");
-  if (!f) fail_msg("%s: cannot open (KX_SOURCE=%s)", path, src ? src : "(unset)");
+  if (!f)
+    fail_msg("%s: cannot open (KX_SOURCE=%s)", path, src ? src : "(unset)");
   fseek(f, 0, SEEK_END);
   long n = ftell(f);
   fseek(f, 0, SEEK_SET);
@@ -32,21 +33,24 @@ static void protocol_row(const char *doc, const char *name, char *type, char *de
   char head[96];
   snprintf(head, sizeof head, "| `%s`", name);
   const char *p = strstr(doc, head);
-  if (!p) fail_msg("PROTOCOL.md: no row for option %s in the request table", name);
+  if (!p)
+    fail_msg("PROTOCOL.md: no row for option %s in the request table", name);
   const char *cells[3];
   const char *q = strchr(p + 1, '|');
   for (int i = 0; i < 3 && q; i++) {
     cells[i] = q + 1;
     q = strchr(q + 1, '|');
   }
-  if (!q) fail_msg("PROTOCOL.md: row for %s is cut short", name);
+  if (!q)
+    fail_msg("PROTOCOL.md: row for %s is cut short", name);
   char *outs[2] = {type, def};
   for (int i = 0; i < 2; i++) {
     const char *a = cells[i], *b = strchr(a, '|');
     while (*a == ' ') a++;
     size_t n = (size_t)(b - a);
     while (n > 0 && a[n - 1] == ' ') n--;
-    if (n >= cap) n = cap - 1;
+    if (n >= cap)
+      n = cap - 1;
     memcpy(outs[i], a, n);
     outs[i][n] = '\0';
   }
@@ -75,7 +79,8 @@ static void test_protocol_lists_every_option(void **state) {
       for (int k = 0; d->choices[k]; k++) {
         char c[64];
         snprintf(c, sizeof c, "\"%s\"", d->choices[k]);
-        if (!strstr(doc, c)) fail_msg("PROTOCOL.md: %s's choice %s is not described", d->name, c);
+        if (!strstr(doc, c))
+          fail_msg("PROTOCOL.md: %s's choice %s is not described", d->name, c);
       }
     }
     /* the no-key-twice rule lists the keys the protocol defines */
@@ -85,7 +90,8 @@ static void test_protocol_lists_every_option(void **state) {
     assert_non_null(rule);
     const char *end = strstr(rule, "given twice");
     const char *at = strstr(rule, key);
-    if (!at || at > end) fail_msg("PROTOCOL.md: %s missing from the no-key-twice list", d->name);
+    if (!at || at > end)
+      fail_msg("PROTOCOL.md: %s missing from the no-key-twice list", d->name);
   }
   free(doc);
 }

@@ -33,8 +33,7 @@ static void append_frame(bytes *b, const char *header, const uint8_t *payload, u
 
 static uint8_t *pattern(size_t n, unsigned seed) {
   uint8_t *p = malloc(n ? n : 1);
-  for (size_t i = 0; i < n; i++)
-    p[i] = (uint8_t)(i * 31u + seed);
+  for (size_t i = 0; i < n; i++) p[i] = (uint8_t)(i * 31u + seed);
   return p;
 }
 
@@ -129,8 +128,7 @@ static void test_random_splits(void **state) {
     }
     assert_int_equal(got, NF);
     assert_false(kx_decoder_partial(&d));
-    for (int k = 0; k < NF; k++)
-      free(pls[k]);
+    for (int k = 0; k < NF; k++) free(pls[k]);
     free(b.buf);
     kx_decoder_reset(&d);
   }
@@ -249,8 +247,8 @@ static void test_payload_len_zero(void **state) {
   free(b.buf);
 }
 
-static void expect_fail(const uint8_t *buf, size_t len, uint32_t maxh, uint64_t maxp,
-                        kx_code code, size_t want_used, const char *n1, const char *n2) {
+static void expect_fail(const uint8_t *buf, size_t len, uint32_t maxh, uint64_t maxp, kx_code code,
+                        size_t want_used, const char *n1, const char *n2) {
   kx_decoder d;
   kx_decoder_init(&d, maxh, maxp);
   kx_error err;
@@ -393,11 +391,11 @@ static void test_reply_frames(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_prefix_encode),   cmocka_unit_test(test_one_byte_at_a_time),
-      cmocka_unit_test(test_random_splits),   cmocka_unit_test(test_pipelined),
-      cmocka_unit_test(test_direct),          cmocka_unit_test(test_payload_len_zero),
-      cmocka_unit_test(test_bad_magic),       cmocka_unit_test(test_header_len_zero),
-      cmocka_unit_test(test_too_large),       cmocka_unit_test(test_reset_partial),
+      cmocka_unit_test(test_prefix_encode), cmocka_unit_test(test_one_byte_at_a_time),
+      cmocka_unit_test(test_random_splits), cmocka_unit_test(test_pipelined),
+      cmocka_unit_test(test_direct),        cmocka_unit_test(test_payload_len_zero),
+      cmocka_unit_test(test_bad_magic),     cmocka_unit_test(test_header_len_zero),
+      cmocka_unit_test(test_too_large),     cmocka_unit_test(test_reset_partial),
       cmocka_unit_test(test_reply_frames),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);

@@ -25,7 +25,8 @@
 static void make_motion(kx_skel_id id, kx_motion *m) {
   const kx_skeleton *s = kx_skeleton_get(id);
   const int J = s->num_joints;
-  float *loc = malloc(sizeof(float) * T_FRAMES * J * 9), *root = malloc(sizeof(float) * T_FRAMES * 3);
+  float *loc = malloc(sizeof(float) * T_FRAMES * J * 9),
+        *root = malloc(sizeof(float) * T_FRAMES * 3);
   assert_non_null(loc);
   assert_non_null(root);
   for (int t = 0; t < T_FRAMES; t++) {
@@ -41,7 +42,8 @@ static void make_motion(kx_skel_id id, kx_motion *m) {
                                   {"root_positions", KX_DT_F4, 2, ps, root}};
   const kx_motion_input in = {id, T_FRAMES, 25.0, 0, 2, views};
   kx_error err = {0};
-  if (kx_motion_build(&in, m, &err) < 0) fail_msg("build: %s", err.message);
+  if (kx_motion_build(&in, m, &err) < 0)
+    fail_msg("build: %s", err.message);
   free(loc);
   free(root);
 }
@@ -64,7 +66,8 @@ static void export_glb(const kx_motion *m, const kx_option_set *o, glb *g) {
   kx_mem_sink ms;
   kx_mem_sink_init(&ms);
   kx_error err = {0};
-  if (kx_export_glb(m, o, &ms.base, &err) < 0) fail_msg("glb: %s", err.message);
+  if (kx_export_glb(m, o, &ms.base, &err) < 0)
+    fail_msg("glb: %s", err.message);
   g->data = ms.data, g->len = ms.len;
   assert_int_equal(u32(g->data), 0x46546C67u);
   assert_int_equal(u32(g->data + 4), 2);
@@ -140,7 +143,8 @@ static void check_skeleton(kx_skel_id id) {
   const float *ibm = accessor_floats(&g, geti(at(g.doc, "skins", 0), "inverseBindMatrices"), &n);
   assert_int_equal(n, J);
   for (int j = 0; j < J; j++)
-    for (int k = 0; k < 3; k++) assert_true(fabsf(ibm[j * 16 + 12 + k] + (float)s->neutral_joints[j][k]) < 1e-6f);
+    for (int k = 0; k < 3; k++)
+      assert_true(fabsf(ibm[j * 16 + 12 + k] + (float)s->neutral_joints[j][k]) < 1e-6f);
   /* POSITION carries min/max that bound its data */
   const cJSON *prim = at(at(g.doc, "meshes", 0), "primitives", 0);
   const int pa = geti(at(prim, "attributes", -1), "POSITION");
@@ -160,7 +164,8 @@ static void check_skeleton(kx_skel_id id) {
     const char *path = at(at(ch, "target", -1), "path", -1)->valuestring;
     const float *times = accessor_floats(&g, geti(sm, "input"), &n);
     assert_int_equal(n, T_FRAMES);
-    assert_non_null(cJSON_GetObjectItemCaseSensitive(at(g.doc, "accessors", geti(sm, "input")), "max"));
+    assert_non_null(
+        cJSON_GetObjectItemCaseSensitive(at(g.doc, "accessors", geti(sm, "input")), "max"));
     for (int t = 0; t < T_FRAMES; t++) assert_true(times[t] == (float)(t / 25.0));
     const float *out = accessor_floats(&g, geti(sm, "output"), &n);
     assert_int_equal(n, T_FRAMES);
@@ -178,7 +183,8 @@ static void check_skeleton(kx_skel_id id) {
       assert_true(kx_mat3_angle_between(r, l) < 1e-3);
       if (t > 0) /* neighbouring keys in one hemisphere */
         assert_true(out[t * 4] * out[t * 4 - 4] + out[t * 4 + 1] * out[t * 4 - 3] +
-                        out[t * 4 + 2] * out[t * 4 - 2] + out[t * 4 + 3] * out[t * 4 - 1] >= 0);
+                        out[t * 4 + 2] * out[t * 4 - 2] + out[t * 4 + 3] * out[t * 4 - 1] >=
+                    0);
     }
   }
   glb_free(&g);

@@ -28,7 +28,8 @@ static long peak_kb(void) {
 
 static char *slurp(const char *path, size_t *n) {
   FILE *f = fopen(path, "rb");
-  if (!f) fail_msg("cannot open %s", path);
+  if (!f)
+    fail_msg("cannot open %s", path);
   fseek(f, 0, SEEK_END);
   long len = ftell(f);
   rewind(f);
@@ -42,7 +43,8 @@ static char *slurp(const char *path, size_t *n) {
 
 static void expect(int rc, const kx_error *err, const char *needle) {
   assert_int_equal(rc, -1);
-  if (!strstr(err->message, needle)) fail_msg("want '%s' in: %s", needle, err->message);
+  if (!strstr(err->message, needle))
+    fail_msg("want '%s' in: %s", needle, err->message);
 }
 
 static void test_bvh_frames_claim(void **state) {
@@ -65,9 +67,11 @@ static void test_bvh_frames_claim(void **state) {
   char *big = malloc(n + 32);
   int k = snprintf(big, n + 32, "%.*sFrames: 1000000000%s", (int)head, bvh, eol);
   long before = peak_kb();
-  expect(kx_import_bvh(big, (size_t)k, &o, &im, &err), &err, "Frames: 1000000000, but the file holds at most");
+  expect(kx_import_bvh(big, (size_t)k, &o, &im, &err), &err,
+         "Frames: 1000000000, but the file holds at most");
   assert_non_null(strstr(err.message, "line "));
-  if (peak_kb() - before > 64 * 1024) fail_msg("peak memory grew by %ld kB", peak_kb() - before);
+  if (peak_kb() - before > 64 * 1024)
+    fail_msg("peak memory grew by %ld kB", peak_kb() - before);
   /* another hierarchy: named by its first joint that differs */
   char *spine = strstr(bvh, "JOINT Spine1");
   assert_non_null(spine);
@@ -88,7 +92,8 @@ static void test_csv_lines(void **state) {
   kx_import_options o = {0};
   long before = peak_kb();
   expect(kx_import_csv(csv, len, &o, &im, &err), &err, "line 1: longer than 65536 bytes");
-  if (peak_kb() - before > 32 * 1024) fail_msg("peak memory grew by %ld kB", peak_kb() - before);
+  if (peak_kb() - before > 32 * 1024)
+    fail_msg("peak memory grew by %ld kB", peak_kb() - before);
   free(csv);
   /* a good first row, then short and non-numeric ones: named by line */
   char row[1024] = "0,0,0.8,1,0,0,0";
@@ -117,14 +122,17 @@ static void put(buf *z, const void *p, size_t n) {
   memcpy(z->b + z->n, p, n);
   z->n += n;
 }
-static void put16(buf *z, unsigned v) { uint8_t b[2] = {v & 255, v >> 8}; put(z, b, 2); }
+static void put16(buf *z, unsigned v) {
+  uint8_t b[2] = {v & 255, v >> 8};
+  put(z, b, 2);
+}
 static void put32(buf *z, uint32_t v) {
   uint8_t b[4] = {v & 255, (v >> 8) & 255, (v >> 16) & 255, v >> 24};
   put(z, b, 4);
 }
 
-static buf one_member_zip(const char *name, const uint8_t *deflated, size_t csize,
-                          uint32_t crc, uint32_t usize) {
+static buf one_member_zip(const char *name, const uint8_t *deflated, size_t csize, uint32_t crc,
+                          uint32_t usize) {
   buf z = {0};
   const unsigned nl = (unsigned)strlen(name);
   put32(&z, 0x04034b50), put16(&z, 20), put16(&z, 0), put16(&z, 8), put32(&z, 0);
@@ -175,13 +183,15 @@ static void test_npz_deflate_bomb(void **state) {
   kx_imported im;
   kx_import_options o = {0};
   expect(kx_import_file(path, KX_IMPORT_AUTO, &o, &im, &err), &err, "local_rot_mats.npy");
-  if (strncmp(err.message, path, strlen(path)) != 0) fail_msg("not named by path: %s", err.message);
+  if (strncmp(err.message, path, strlen(path)) != 0)
+    fail_msg("not named by path: %s", err.message);
   free(z.b);
   /* a member declaring 4 GB from half a megabyte is refused before anything is inflated */
   z = one_member_zip("local_rot_mats.npy", out, csize / 8, crc, 0xFFFFFF00u);
   before = peak_kb();
   expect(kx_npz_read_mem(z.b, z.n, &r, &err), &err, "implausible uncompressed size");
-  if (peak_kb() - before > 16 * 1024) fail_msg("peak memory grew by %ld kB", peak_kb() - before);
+  if (peak_kb() - before > 16 * 1024)
+    fail_msg("peak memory grew by %ld kB", peak_kb() - before);
   free(z.b);
   free(out);
   free(zeros);

@@ -73,8 +73,7 @@ static int cmp_str(const void *a, const void *b) {
 
 static void walk(const char *base, const char *rel, char ***lines, int *n) {
   char path[4096];
-  assert_true(snprintf(path, sizeof path, "%s%s%s", base, *rel ? "/" : "", rel) <
-              (int)sizeof path);
+  assert_true(snprintf(path, sizeof path, "%s%s%s", base, *rel ? "/" : "", rel) < (int)sizeof path);
   DIR *d = opendir(path);
   assert_non_null(d);
   struct dirent *e;
@@ -115,8 +114,7 @@ static char *snapshot(const fixture *fx) {
   if (n > 0)
     qsort(lines, (size_t)n, sizeof *lines, cmp_str);
   size_t cap = 1;
-  for (int i = 0; i < n; i++)
-    cap += strlen(lines[i]) + 1;
+  for (int i = 0; i < n; i++) cap += strlen(lines[i]) + 1;
   char *out = calloc(1, cap);
   for (int i = 0; i < n; i++) {
     strcat(out, lines[i]);
@@ -141,14 +139,12 @@ typedef struct built {
   uint8_t *payload;
 } built;
 
-static void build(built *b, const char *skel, int J, int B, const char *output,
-                  const char *extra) {
+static void build(built *b, const char *skel, int J, int B, const char *output, const char *extra) {
   int nb = B == 0 ? 1 : B;
   size_t n = (size_t)nb * T_FRAMES * (size_t)J * 9;
   float *rot = calloc(n, sizeof *rot);
   assert_non_null(rot);
-  for (size_t m = 0; m < n / 9; m++)
-    rot[m * 9 + 0] = rot[m * 9 + 4] = rot[m * 9 + 8] = 1.0f;
+  for (size_t m = 0; m < n / 9; m++) rot[m * 9 + 0] = rot[m * 9 + 4] = rot[m * 9 + 8] = 1.0f;
   char shape[64];
   if (B == 0)
     snprintf(shape, sizeof shape, "[%d,%d,3,3]", T_FRAMES, J);
@@ -177,8 +173,7 @@ static int run(const fixture *fx, const built *b, kx_job_result *res, kx_error *
 
 static void assert_paths(const kx_job_result *res, const char *const *want, int n) {
   assert_int_equal(res->n_paths, n);
-  for (int i = 0; i < n; i++)
-    assert_string_equal(res->paths[i], want[i]);
+  for (int i = 0; i < n; i++) assert_string_equal(res->paths[i], want[i]);
 }
 
 static void write_file(const fixture *fx, const char *rel, const char *text) {
@@ -228,12 +223,11 @@ static void test_two_samples_folder(void **state) {
   int rc = run(fx, &b, &res, &err);
   if (rc != 0)
     fail_msg("%s: %s", kx_code_name(err.code), err.message);
-  const char *want[] = {"runs/walk/walk_00.npz", "runs/walk/walk_00.csv",
-                        "runs/walk/walk_01.npz", "runs/walk/walk_01.csv"};
+  const char *want[] = {"runs/walk/walk_00.npz", "runs/walk/walk_00.csv", "runs/walk/walk_01.npz",
+                        "runs/walk/walk_01.csv"};
   assert_paths(&res, want, 4);
   assert_int_equal(res.samples, 2);
-  for (int i = 0; i < 4; i++)
-    assert_true(exists_in(fx, want[i]));
+  for (int i = 0; i < 4; i++) assert_true(exists_in(fx, want[i]));
   kx_job_result_free(&res);
   unbuild(&b);
 
@@ -298,14 +292,12 @@ static void test_exists_lists_targets(void **state) {
   assert_int_equal(run(fx, &b, &res, &err), -1);
   assert_string_equal(err.message, "output: 'batch/batch_00.npz' already exists; send "
                                    "overwrite: true to replace it");
-  for (int i = 1; i < 5; i++)
-    write_file(fx, old[i], "x");
+  for (int i = 1; i < 5; i++) write_file(fx, old[i], "x");
   assert_int_equal(run(fx, &b, &res, &err), -1);
   assert_int_equal(err.code, KX_E_EXISTS);
-  assert_string_equal(err.message,
-                      "output: 5 targets already exist ('batch/batch_00.npz', "
-                      "'batch/batch_00.csv', 'batch/batch_01.npz' and 2 more); send "
-                      "overwrite: true to replace them");
+  assert_string_equal(err.message, "output: 5 targets already exist ('batch/batch_00.npz', "
+                                   "'batch/batch_00.csv', 'batch/batch_01.npz' and 2 more); send "
+                                   "overwrite: true to replace them");
   unbuild(&b);
 }
 
@@ -316,8 +308,7 @@ static void expect_refused(fixture *fx, built *b, kx_code code, const char *msg1
   kx_error err;
   assert_int_equal(run(fx, b, &res, &err), -1);
   if (err.code != code)
-    fail_msg("expected %s, got %s: %s", kx_code_name(code), kx_code_name(err.code),
-             err.message);
+    fail_msg("expected %s, got %s: %s", kx_code_name(code), kx_code_name(err.code), err.message);
   if (msg1 != NULL && strstr(err.message, msg1) == NULL)
     fail_msg("message '%s' lacks '%s'", err.message, msg1);
   if (msg2 != NULL && strstr(err.message, msg2) == NULL)

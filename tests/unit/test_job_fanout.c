@@ -61,8 +61,12 @@ static int clip_teardown(void **state) {
 
 static int clip_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
   clip *c = ctx;
-  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30, .T = N_FRAMES, .fps = 30.0, .sample = s,
-                        .n_arrays = 2, .arrays = c->arrays};
+  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30,
+                        .T = N_FRAMES,
+                        .fps = 30.0,
+                        .sample = s,
+                        .n_arrays = 2,
+                        .arrays = c->arrays};
   return kx_motion_build(&in, out, err);
 }
 
@@ -152,13 +156,20 @@ static void picky_txn_free(kx_store_txn *t) {
   free(t);
 }
 
-static const kx_store_ops picky_ops = {.begin = picky_begin, .check = picky_check,
-                                       .open = picky_open, .finish = picky_finish,
-                                       .commit = picky_commit, .abort = picky_abort,
-                                       .txn_free = picky_txn_free, .files_in_parallel = 1};
-static const kx_store_ops picky_serial_ops = {.begin = picky_begin, .check = picky_check,
-                                              .open = picky_open, .finish = picky_finish,
-                                              .commit = picky_commit, .abort = picky_abort,
+static const kx_store_ops picky_ops = {.begin = picky_begin,
+                                       .check = picky_check,
+                                       .open = picky_open,
+                                       .finish = picky_finish,
+                                       .commit = picky_commit,
+                                       .abort = picky_abort,
+                                       .txn_free = picky_txn_free,
+                                       .files_in_parallel = 1};
+static const kx_store_ops picky_serial_ops = {.begin = picky_begin,
+                                              .check = picky_check,
+                                              .open = picky_open,
+                                              .finish = picky_finish,
+                                              .commit = picky_commit,
+                                              .abort = picky_abort,
                                               .txn_free = picky_txn_free};
 
 /* ---- tests ------------------------------------------------------------------ */
@@ -167,9 +178,15 @@ static const char *const formats[] = {"npz", "bvh", "glb"};
 
 static int export(kx_store *store, const char *stem, const kx_job_fanout *fan, clip *c,
                   kx_job_result *res, kx_error *err) {
-  kx_job job = {.skeleton = KX_SKEL_SOMA30, .output = stem, .formats_given = 1,
-                .n_formats = 3, .formats = formats, .samples = 2, .sample = clip_sample,
-                .ctx = c, .fanout = fan};
+  kx_job job = {.skeleton = KX_SKEL_SOMA30,
+                .output = stem,
+                .formats_given = 1,
+                .n_formats = 3,
+                .formats = formats,
+                .samples = 2,
+                .sample = clip_sample,
+                .ctx = c,
+                .fanout = fan};
   kx_error_clear(err);
   return kx_job_run(store, &job, res, err);
 }

@@ -27,8 +27,8 @@ static const char *const fmts[] = {"npz", "bvh"};
 
 /* ---- header building --------------------------------------------------- */
 
-static void check_array(const cJSON *arrays, const char *name, const char *dtype,
-                        const int *shape, int ndim, double offset) {
+static void check_array(const cJSON *arrays, const char *name, const char *dtype, const int *shape,
+                        int ndim, double offset) {
   const cJSON *a = cJSON_GetObjectItemCaseSensitive(arrays, name);
   assert_non_null(a);
   assert_string_equal(cJSON_GetObjectItemCaseSensitive(a, "dtype")->valuestring, dtype);
@@ -46,13 +46,22 @@ static void test_export_header_fields_and_offsets(void **state) {
   static uint8_t dummy[1];
   kx_client_array arr[3] = {
       {.name = "posed_joints", .dtype = "<f4", .ndim = 4, .shape = {2, 150, 30, 3}, .data = dummy},
-      {.name = "global_rot_mats", .dtype = "<f4", .ndim = 5, .shape = {2, 150, 30, 3, 3},
+      {.name = "global_rot_mats",
+       .dtype = "<f4",
+       .ndim = 5,
+       .shape = {2, 150, 30, 3, 3},
        .data = dummy},
       {.name = "foot_contacts", .dtype = "|b1", .ndim = 3, .shape = {2, 150, 4}, .data = dummy},
   };
-  kx_export_opts o = {.skeleton = "somaskel30", .fps = 30, .output = "runs/walk",
-                      .formats = fmts, .n_formats = 2, .overwrite = 1, .compress = 0,
-                      .token = "s3cret", .id = "gen-42"};
+  kx_export_opts o = {.skeleton = "somaskel30",
+                      .fps = 30,
+                      .output = "runs/walk",
+                      .formats = fmts,
+                      .n_formats = 2,
+                      .overwrite = 1,
+                      .compress = 0,
+                      .token = "s3cret",
+                      .id = "gen-42"};
   char *json;
   uint64_t plen;
   kx_error err;
@@ -102,8 +111,8 @@ static void test_export_header_fields_and_offsets(void **state) {
 static void test_export_header_omits_unset_fields(void **state) {
   (void)state;
   static float data[10 * 34 * 9];
-  kx_client_array arr = {.name = "local_rot_mats", .dtype = "<f4", .ndim = 4,
-                         .shape = {10, 34, 3, 3}, .data = data};
+  kx_client_array arr = {
+      .name = "local_rot_mats", .dtype = "<f4", .ndim = 4, .shape = {10, 34, 3, 3}, .data = data};
   kx_export_opts o = {.model = "Kimodo-G1-SEED-v1", .output = "g1", .n_formats = -1};
   char *json;
   uint64_t plen;
@@ -137,9 +146,12 @@ static void test_export_header_omits_unset_fields(void **state) {
 static void test_export_header_extra_options(void **state) {
   (void)state;
   static float data[3 * 22 * 9];
-  kx_client_array arr = {.name = "local_rot_mats", .dtype = "<f4", .ndim = 4,
-                         .shape = {3, 22, 3, 3}, .data = data};
-  kx_export_opts o = {.skeleton = "smplx22", .fps = 30, .output = "s", .n_formats = -1,
+  kx_client_array arr = {
+      .name = "local_rot_mats", .dtype = "<f4", .ndim = 4, .shape = {3, 22, 3, 3}, .data = data};
+  kx_export_opts o = {.skeleton = "smplx22",
+                      .fps = 30,
+                      .output = "s",
+                      .n_formats = -1,
                       .extra_json = "{\"fps\": 60, \"amass_z_up\": false, \"betas\": [0.5, 1]}"};
   char *json;
   uint64_t plen;
@@ -148,8 +160,7 @@ static void test_export_header_extra_options(void **state) {
   cJSON *h = cJSON_Parse(json);
   /* An extra key replaces the built one and appears once. */
   int n_fps = 0;
-  for (const cJSON *it = h->child; it; it = it->next)
-    n_fps += strcmp(it->string, "fps") == 0;
+  for (const cJSON *it = h->child; it; it = it->next) n_fps += strcmp(it->string, "fps") == 0;
   assert_int_equal(n_fps, 1);
   assert_true(cJSON_GetObjectItemCaseSensitive(h, "fps")->valuedouble == 60);
   assert_true(cJSON_IsFalse(cJSON_GetObjectItemCaseSensitive(h, "amass_z_up")));
@@ -185,8 +196,8 @@ static void test_export_header_refuses_bad_arrays(void **state) {
   uint64_t plen;
   kx_error err;
 
-  kx_client_array bad_dtype = {.name = "posed_joints", .dtype = "float32", .ndim = 1,
-                               .shape = {4}, .data = data};
+  kx_client_array bad_dtype = {
+      .name = "posed_joints", .dtype = "float32", .ndim = 1, .shape = {4}, .data = data};
   assert_int_equal(kx_client_export_header(&bad_dtype, 1, &o, &json, &plen, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_DTYPE);
   assert_non_null(strstr(err.message, "posed_joints"));
@@ -245,7 +256,8 @@ static void test_export_header_limits_2_53(void **state) {
 
   /* The third array would start at 2^53 + 1. */
   kx_client_array off[3] = {
-      edge[0], edge[1],
+      edge[0],
+      edge[1],
       {.name = "c", .dtype = "|u1", .ndim = 1, .shape = {1}, .data = dummy},
   };
   assert_int_equal(kx_client_export_header(off, 3, &o, &json, &plen, &err), -1);
@@ -347,12 +359,10 @@ static void test_send_export_bytes_and_pipelined_replies(void **state) {
   enum { T = 10, J = 30 };
   static float pj[T * J * 3], rm[T * J * 9];
   static uint8_t fc[T * 4];
-  for (size_t i = 0; i < sizeof pj / sizeof *pj; i++)
-    pj[i] = (float)i * 0.5f;
+  for (size_t i = 0; i < sizeof pj / sizeof *pj; i++) pj[i] = (float)i * 0.5f;
   for (size_t i = 0; i < sizeof rm / sizeof *rm; i++)
     rm[i] = (float)(i % 9 == 0 || i % 9 == 4 || i % 9 == 8);
-  for (size_t i = 0; i < sizeof fc; i++)
-    fc[i] = (uint8_t)(i & 1);
+  for (size_t i = 0; i < sizeof fc; i++) fc[i] = (uint8_t)(i & 1);
   kx_client_array arr[3] = {
       {.name = "posed_joints", .dtype = "<f4", .ndim = 3, .shape = {T, J, 3}, .data = pj},
       {.name = "global_rot_mats", .dtype = "<f4", .ndim = 4, .shape = {T, J, 3, 3}, .data = rm},
@@ -510,7 +520,8 @@ static void test_ping_stats_helpers(void **state) {
   /* The replies are queued before the requests go out; the client reads them in order. */
   write_reply(sfd, "{\"ok\":true,\"version\":\"9.9.9\"}");
   write_reply(sfd, "{\"ok\":true,\"requests\":3,\"errors\":1}");
-  write_reply(sfd, "{\"ok\":false,\"error\":{\"code\":\"unauthorized\",\"message\":\"token: wrong\"}}");
+  write_reply(sfd,
+              "{\"ok\":false,\"error\":{\"code\":\"unauthorized\",\"message\":\"token: wrong\"}}");
   write_reply(sfd, "{\"ok\":false,\"error\":{\"code\":\"from_the_future\",\"message\":\"m\"}}");
   char version[32];
   assert_int_equal(kx_client_ping(c, version, sizeof version, &err), 0);
@@ -696,8 +707,7 @@ int main(void) {
       cmocka_unit_test_setup_teardown(test_recv_timeout_and_bad_reply, fake_setup, fake_teardown),
       cmocka_unit_test_setup_teardown(test_daemon_closes_mid_write, fake_setup, fake_teardown),
       cmocka_unit_test(test_connect_missing_socket),
-      cmocka_unit_test_setup_teardown(test_connect_refused_unix_and_tcp, fake_setup,
-                                      fake_teardown),
+      cmocka_unit_test_setup_teardown(test_connect_refused_unix_and_tcp, fake_setup, fake_teardown),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -157,7 +157,8 @@ static void test_fk(void **state) {
     double off[3], d[3];
     for (int c = 0; c < 3; c++) off[c] = s->neutral_joints[j][c] - s->neutral_joints[0][c];
     kx_mat3_vec(ry, off, d);
-    for (int c = 0; c < 3; c++) assert_true(fabs(p[((size_t)J + j) * 3 + c] - (root[3 + c] + d[c])) < 1e-6);
+    for (int c = 0; c < 3; c++)
+      assert_true(fabs(p[((size_t)J + j) * 3 + c] - (root[3 + c] + d[c])) < 1e-6);
   }
   /* root NULL: the neutral root */
   const kx_skeleton *sx = kx_skeleton_get(KX_SKEL_SMPLX22);
@@ -179,7 +180,8 @@ static void check_reference_example(const char *name, const cJSON *ex) {
   const char *skel = cJSON_GetObjectItem(ex, "skeleton")->valuestring;
   kx_skel_id id = KX_SKEL_COUNT;
   for (kx_skel_id i = 0; i < KX_SKEL_COUNT; i++)
-    if (strcmp(kx_skeleton_get(i)->name, skel) == 0) id = i;
+    if (strcmp(kx_skeleton_get(i)->name, skel) == 0)
+      id = i;
   assert_true(id != KX_SKEL_COUNT);
   const cJSON *in = cJSON_GetObjectItem(ex, "input");
   const cJSON *exp = cJSON_GetObjectItem(ex, "expected");
@@ -204,7 +206,8 @@ static void check_reference_example(const char *name, const cJSON *ex) {
   kx_motion m;
   kx_error err = {0};
   int rc = kx_request_motion(&b.req, b.payload, 0, &m, &err);
-  if (rc != 0) fail_msg("%s: %s", name, err.message);
+  if (rc != 0)
+    fail_msg("%s: %s", name, err.message);
   assert_int_equal(m.T, (int)T);
   assert_int_equal(m.input_skeleton, id);
   assert_int_equal(m.skel->id, id == KX_SKEL_SOMA30 ? KX_SKEL_SOMA77 : id);
@@ -228,14 +231,16 @@ static void check_reference_example(const char *name, const cJSON *ex) {
                          : strcmp(k, "posed_joints") == 0    ? m.posed_joints
                          : strcmp(k, "root_positions") == 0  ? m.root_positions
                                                              : NULL;
-      if (!got) fail_msg("%s: unexpected reference array %s", name, k);
+      if (!got)
+        fail_msg("%s: unexpected reference array %s", name, k);
       size_t per = strstr(k, "rot_mats") ? 9 : 3;
       size_t n = strcmp(k, "root_positions") == 0 ? (size_t)T * 3 : (size_t)T * m.J * per;
       assert_int_equal(len, n * 4);
       double d = max_diff_f32(got, want, n);
       /* float32 rounding of differently ordered sums; a wrong rule is off by >> 1e-3 */
       const double tol = 2e-6;
-      if (!(d <= tol)) fail_msg("%s: %s differs from the reference by %g", name, k, d);
+      if (!(d <= tol))
+        fail_msg("%s: %s differs from the reference by %g", name, k, d);
     }
     free(want);
   }
@@ -308,9 +313,12 @@ static void soma_request(builder *b, uint32_t B, uint32_t T, void **g, void **p,
   b_add(b, "posed_joints", KX_DT_F4, o + 3, sp, pos);
   b_add(b, "foot_contacts", KX_DT_B1, o + 2, sf, contacts);
   /* taken after the last b_add: each may move the payload */
-  if (g) *g = b->payload + b->req.arrays[0].offset;
-  if (p) *p = b->payload + b->req.arrays[1].offset;
-  if (fc) *fc = b->payload + b->req.arrays[2].offset;
+  if (g)
+    *g = b->payload + b->req.arrays[0].offset;
+  if (p)
+    *p = b->payload + b->req.arrays[1].offset;
+  if (fc)
+    *fc = b->payload + b->req.arrays[2].offset;
   free(g_soma_rots);
   g_soma_rots = rots;
   free(pos);
@@ -323,7 +331,8 @@ static void expect_error(builder *b, int sample, kx_code code, const char *messa
   memset(&m, 0x5a, sizeof m);
   int rc = kx_request_motion(&b->req, b->payload, sample, &m, &err);
   assert_int_equal(rc, -1);
-  if (strcmp(err.message, message) != 0) fail_msg("got \"%s\", want \"%s\"", err.message, message);
+  if (strcmp(err.message, message) != 0)
+    fail_msg("got \"%s\", want \"%s\"", err.message, message);
   assert_int_equal(err.code, code);
   /* nothing left allocated: the motion is zeroed */
   assert_null(m.local_rot_mats);
@@ -337,11 +346,13 @@ static void test_validation_nan_posed(void **state) {
   void *p;
   soma_request(&b, 1, 5, NULL, &p, NULL);
   put_f32(p, (3 * 30 + 2) * 3 + 1, NAN); /* frame 3, joint 2 (Spine2), y */
-  expect_error(&b, 0, KX_E_BAD_VALUES, "posed_joints[sample 0, frame 3, joint 2 (Spine2)]: value nan is not finite");
+  expect_error(&b, 0, KX_E_BAD_VALUES,
+               "posed_joints[sample 0, frame 3, joint 2 (Spine2)]: value nan is not finite");
   put_f32(p, (3 * 30 + 2) * 3 + 1, 0.0f);
   put_f32(p, (4 * 30 + 29) * 3, -INFINITY);
-  expect_error(&b, 0, KX_E_BAD_VALUES,
-               "posed_joints[sample 0, frame 4, joint 29 (RightToeBase)]: value -inf is not finite");
+  expect_error(
+      &b, 0, KX_E_BAD_VALUES,
+      "posed_joints[sample 0, frame 4, joint 29 (RightToeBase)]: value -inf is not finite");
   b_free(&b);
 }
 
@@ -391,7 +402,8 @@ static void test_validation_reflection(void **state) {
   kx_error err = {0};
   assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &mo, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_VALUES);
-  assert_non_null(strstr(err.message, "global_rot_mats[sample 0, frame 2, joint 4 (Neck1)]: not a rotation"));
+  assert_non_null(
+      strstr(err.message, "global_rot_mats[sample 0, frame 2, joint 4 (Neck1)]: not a rotation"));
   assert_non_null(strstr(err.message, "det = -1)"));
   b_free(&b);
 }
@@ -431,7 +443,8 @@ static void test_validation_bool(void **state) {
   void *fc;
   soma_request(&b, 3, 6, NULL, NULL, &fc);
   ((uint8_t *)fc)[(2 * 6 + 5) * 4 + 3] = 2; /* sample 2, frame 5, contact 3 */
-  expect_error(&b, 2, KX_E_BAD_VALUES, "foot_contacts[sample 2, frame 5, index 3]: 2 is not a boolean (0 or 1)");
+  expect_error(&b, 2, KX_E_BAD_VALUES,
+               "foot_contacts[sample 2, frame 5, index 3]: 2 is not a boolean (0 or 1)");
   kx_motion mo;
   kx_error err = {0};
   assert_int_equal(kx_request_motion(&b.req, b.payload, 1, &mo, &err), 0);
@@ -442,7 +455,8 @@ static void test_validation_bool(void **state) {
   uint64_t sh[3] = {3, 6, 2};
   b_add(&b, "flags", KX_DT_U1, 3, sh, flags);
   ((uint8_t *)b.payload + b.req.arrays[2].offset)[(2 * 6 + 5) * 4 + 3] = 1;
-  expect_error(&b, 1, KX_E_BAD_VALUES, "flags[sample 1, frame 4, index (1)]: 255 is not a boolean (0 or 1)");
+  expect_error(&b, 1, KX_E_BAD_VALUES,
+               "flags[sample 1, frame 4, index (1)]: 255 is not a boolean (0 or 1)");
   b_free(&b);
 }
 
@@ -454,7 +468,8 @@ static void test_validation_extras_and_f8(void **state) {
   ex[(2 * 2 + 1) * 2 + 0] = INFINITY;
   uint64_t sh[3] = {3, 2, 2};
   b_add(&b, "extra_vals", KX_DT_F4, 3, sh, ex);
-  expect_error(&b, 0, KX_E_BAD_VALUES, "extra_vals[sample 0, frame 2, index (1, 0)]: value inf is not finite");
+  expect_error(&b, 0, KX_E_BAD_VALUES,
+               "extra_vals[sample 0, frame 2, index (1, 0)]: value inf is not finite");
   b_free(&b);
 
   /* an extra not shaped by T, and a scalar */
@@ -470,7 +485,8 @@ static void test_validation_extras_and_f8(void **state) {
   double root[9] = {0, 1, 0, 0, 1e300, 0, 0, 1, 0};
   uint64_t sr[2] = {3, 3};
   b_add(&b, "root_positions", KX_DT_F8, 2, sr, root);
-  expect_error(&b, 0, KX_E_BAD_VALUES, "root_positions[sample 0, frame 1, index 1]: value 1e+300 overflows float32");
+  expect_error(&b, 0, KX_E_BAD_VALUES,
+               "root_positions[sample 0, frame 1, index 1]: value 1e+300 overflows float32");
   b_free(&b);
 }
 
@@ -485,7 +501,8 @@ static void test_batched_slicing_and_extras(void **state) {
   size_t n = (size_t)B * T * J;
   float *local = random_rots(n);
   float root[3 * 4 * 3], smooth[3 * 4 * 3], head[3 * 4 * 2];
-  for (size_t i = 0; i < sizeof root / sizeof root[0]; i++) root[i] = (float)i, smooth[i] = -(float)i;
+  for (size_t i = 0; i < sizeof root / sizeof root[0]; i++)
+    root[i] = (float)i, smooth[i] = -(float)i;
   for (size_t i = 0; i < sizeof head / sizeof head[0]; i++) head[i] = 0.5f * (float)i;
   double extra[3 * 4 * 2];
   for (size_t i = 0; i < sizeof extra / sizeof extra[0]; i++) extra[i] = 0.1 * (double)i;
@@ -555,7 +572,8 @@ static void test_f8_input_and_defaults(void **state) {
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SMPLX22);
   float *g32 = random_rots((size_t)T * J);
   double *g64 = malloc((size_t)T * J * 9 * sizeof(double));
-  for (size_t i = 0; i < (size_t)T * J * 9; i++) g64[i] = (double)g32[i] + 1e-9; /* not float-exact */
+  for (size_t i = 0; i < (size_t)T * J * 9; i++)
+    g64[i] = (double)g32[i] + 1e-9; /* not float-exact */
   uint64_t sg[4] = {T, (uint64_t)J, 3, 3};
   builder b;
   b_init(&b, KX_SKEL_SMPLX22, 0, 1, T);
@@ -588,7 +606,8 @@ static void test_f8_input_and_defaults(void **state) {
   b_add(&b, "posed_joints", KX_DT_F4, 3, sp, pos);
   assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), 0);
   assert_memory_equal(m.posed_joints, pos, (size_t)T * J * 3 * 4);
-  for (uint32_t t = 0; t < T; t++) assert_memory_equal(m.root_positions + t * 3, pos + (size_t)t * J * 3, 12);
+  for (uint32_t t = 0; t < T; t++)
+    assert_memory_equal(m.root_positions + t * 3, pos + (size_t)t * J * 3, 12);
   kx_motion_free(&m);
   b_free(&b);
 
@@ -634,7 +653,8 @@ static void test_soma30_given_root_and_local(void **state) {
                           loc + ((size_t)t * 30 + j) * 9, 36);
     for (int k = 0; k < 77; k++)
       if (!mapped[k])
-        assert_memory_equal(m.local_rot_mats + ((size_t)t * 77 + k) * 9, s77->relaxed_hands_local[k], 36);
+        assert_memory_equal(m.local_rot_mats + ((size_t)t * 77 + k) * 9,
+                            s77->relaxed_hands_local[k], 36);
     assert_memory_equal(m.root_positions + t * 3, root + t * 3, 12);
     assert_memory_equal(m.posed_joints + (size_t)t * 77 * 3, root + t * 3, 12);
   }

@@ -17,20 +17,23 @@ static void test_split(void **state) {
   (void)state;
   char host[64], port[16];
   const char *why = NULL;
-  assert_int_equal(kx_net_split_host_port("127.0.0.1:7341", KX_NET_PORT_NUMBER, host,
-                                          sizeof host, port, sizeof port, &why), 0);
+  assert_int_equal(kx_net_split_host_port("127.0.0.1:7341", KX_NET_PORT_NUMBER, host, sizeof host,
+                                          port, sizeof port, &why),
+                   0);
   assert_string_equal(host, "127.0.0.1");
   assert_string_equal(port, "7341");
-  assert_int_equal(kx_net_split_host_port("[::1]:0", KX_NET_PORT_NUMBER, host, sizeof host,
-                                          port, sizeof port, &why), 0);
+  assert_int_equal(kx_net_split_host_port("[::1]:0", KX_NET_PORT_NUMBER, host, sizeof host, port,
+                                          sizeof port, &why),
+                   0);
   assert_string_equal(host, "::1");
   assert_string_equal(port, "0");
   /* a service name only without KX_NET_PORT_NUMBER */
-  assert_int_equal(kx_net_split_host_port("localhost:http", 0, host, sizeof host, port,
-                                          sizeof port, &why), 0);
+  assert_int_equal(
+      kx_net_split_host_port("localhost:http", 0, host, sizeof host, port, sizeof port, &why), 0);
   assert_string_equal(port, "http");
-  assert_int_equal(kx_net_split_host_port("localhost:http", KX_NET_PORT_NUMBER, host,
-                                          sizeof host, port, sizeof port, &why), -1);
+  assert_int_equal(kx_net_split_host_port("localhost:http", KX_NET_PORT_NUMBER, host, sizeof host,
+                                          port, sizeof port, &why),
+                   -1);
   assert_string_equal(why, "expected HOST:PORT with PORT 0-65535");
 
   static const struct {
@@ -50,12 +53,12 @@ static void test_split(void **state) {
   for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
     why = NULL;
     assert_int_equal(kx_net_split_host_port(bad[i].spec, KX_NET_PORT_NUMBER, host, sizeof host,
-                                            port, sizeof port, &why), -1);
+                                            port, sizeof port, &why),
+                     -1);
     assert_string_equal(why, bad[i].why);
   }
   /* too long for the caller's buffers */
-  assert_int_equal(kx_net_split_host_port("abcdefgh:1", 0, host, 8, port, sizeof port, &why),
-                   -1);
+  assert_int_equal(kx_net_split_host_port("abcdefgh:1", 0, host, 8, port, sizeof port, &why), -1);
   assert_int_equal(kx_net_split_host_port("h:12345", 0, host, sizeof host, port, 5, &why), -1);
 }
 
@@ -95,8 +98,7 @@ static void test_loopback_rule(void **state) {
   assert_int_equal(kx_net_check_tcp_auth((struct sockaddr *)&any, 1, 0, "--tcp x", &err), 0);
   assert_int_equal(kx_net_check_tcp_auth((struct sockaddr *)&any, 0, 1, "--tcp x", &err), 0);
   kx_error_clear(&err);
-  assert_int_equal(kx_net_check_tcp_auth((struct sockaddr *)&any6, 0, 0, "--tcp [::]:1", &err),
-                   -1);
+  assert_int_equal(kx_net_check_tcp_auth((struct sockaddr *)&any6, 0, 0, "--tcp [::]:1", &err), -1);
   assert_int_equal(err.code, KX_E_UNAUTHORIZED);
   assert_non_null(strstr(err.message, "--tcp [::]:1: :: is not a loopback address"));
   assert_non_null(strstr(err.message, "--token-file"));

@@ -21,23 +21,19 @@
 #define PY KX_TEST_PY
 
 /* Value of element i of the float array with tag k; the Python checker uses the same rule. */
-static float val(int k, size_t i) {
-  return (float)((double)(k * 1000) + (double)i) * 0.5f;
-}
+static float val(int k, size_t i) { return (float)((double)(k * 1000) + (double)i) * 0.5f; }
 
 static float *floats(int k, size_t n) {
   float *p = malloc(n * sizeof *p);
   assert_non_null(p);
-  for (size_t i = 0; i < n; i++)
-    p[i] = val(k, i);
+  for (size_t i = 0; i < n; i++) p[i] = val(k, i);
   return p;
 }
 
 static uint8_t *bools(size_t n) {
   uint8_t *p = malloc(n);
   assert_non_null(p);
-  for (size_t i = 0; i < n; i++)
-    p[i] = i % 3 == 0;
+  for (size_t i = 0; i < n; i++) p[i] = i % 3 == 0;
   return p;
 }
 
@@ -84,8 +80,7 @@ static void make_motion(kx_motion *m, int T, int J, int optional, int extras, in
     x[2].shape[0] = 2;
     x[2].shape[1] = 3;
     uint8_t *l = malloc(6);
-    for (int i = 0; i < 6; i++)
-      l[i] = (uint8_t)(i * 7);
+    for (int i = 0; i < 6; i++) l[i] = (uint8_t)(i * 7);
     x[2].data = l;
     x[2].nbytes = 6;
   }
@@ -101,8 +96,7 @@ static void free_motion(kx_motion *m) {
   free(m->smooth_root_pos);
   free(m->foot_contacts);
   free(m->global_root_heading);
-  for (int i = 0; i < m->n_extras; i++)
-    free(m->extras[i].data);
+  for (int i = 0; i < m->n_extras; i++) free(m->extras[i].data);
   free(m->extras);
 }
 
@@ -154,8 +148,7 @@ static void check_readback(const kx_mem_sink *ms, int T, int J, int optional, in
     if (e[k].tag >= 0) {
       assert_int_equal(a->nbytes, count * 4);
       const float *f = a->data;
-      for (size_t i = 0; i < count; i++)
-        assert_true(f[i] == val(e[k].tag, i));
+      for (size_t i = 0; i < count; i++) assert_true(f[i] == val(e[k].tag, i));
     } else {
       assert_int_equal(a->nbytes, count);
       const uint8_t *b = a->data;
@@ -329,19 +322,18 @@ static void test_numpy_loads_kimodo_npz(void **state) {
   kx_test_require_numpy();
   static const struct {
     int T, J, optional, extras, compress;
-  } cases[] = {{7, 5, 0, 0, 0}, {7, 5, 1, 1, 0}, {7, 5, 1, 1, 1}, {150, 77, 1, 0, 0},
-               {150, 77, 1, 0, 1}, {1, 22, 0, 1, 1}};
+  } cases[] = {{7, 5, 0, 0, 0},    {7, 5, 1, 1, 0},    {7, 5, 1, 1, 1},
+               {150, 77, 1, 0, 0}, {150, 77, 1, 0, 1}, {1, 22, 0, 1, 1}};
   for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
     kx_motion m;
-    make_motion(&m, cases[c].T, cases[c].J, cases[c].optional, cases[c].extras,
-                cases[c].compress);
+    make_motion(&m, cases[c].T, cases[c].J, cases[c].optional, cases[c].extras, cases[c].compress);
     kx_mem_sink ms;
     export_mem(&ms, &m);
     char name[64], path[256], args[512];
     snprintf(name, sizeof name, "kimodo_%zu.npz", c);
     kx_test_save(name, ms.data, ms.len, path, sizeof path);
-    snprintf(args, sizeof args, "'%s' %d %d %d %d", path, cases[c].T, cases[c].J,
-             cases[c].optional, cases[c].extras);
+    snprintf(args, sizeof args, "'%s' %d %d %d %d", path, cases[c].T, cases[c].J, cases[c].optional,
+             cases[c].extras);
     run_check(kimodo_check_py, "kimodo_check.py", args);
     kx_mem_sink_release(&ms);
     free_motion(&m);
@@ -363,14 +355,13 @@ static void test_numpy_loads_forced_zip64(void **state) {
     w.zip.force_zip64 = 1;
     expect e[10];
     int n = expected_keys(9, 4, 1, 1, e);
-    const void *data[10] = {m.local_rot_mats, m.global_rot_mats, m.posed_joints,
-                            m.root_positions, m.smooth_root_pos, m.foot_contacts,
-                            m.global_root_heading, m.extras[0].data, m.extras[1].data,
+    const void *data[10] = {m.local_rot_mats,      m.global_rot_mats, m.posed_joints,
+                            m.root_positions,      m.smooth_root_pos, m.foot_contacts,
+                            m.global_root_heading, m.extras[0].data,  m.extras[1].data,
                             m.extras[2].data};
     for (int k = 0; k < n; k++) {
       size_t bytes = e[k].descr[1] == 'f' ? 4 : 1;
-      for (int d = 0; d < e[k].ndim; d++)
-        bytes *= (size_t)e[k].shape[d];
+      for (int d = 0; d < e[k].ndim; d++) bytes *= (size_t)e[k].shape[d];
       if (kx_npz_add(&w, e[k].name, e[k].descr, e[k].ndim, e[k].shape, data[k], bytes, &err))
         fail_msg("%s", err.message);
     }
@@ -381,7 +372,8 @@ static void test_numpy_loads_forced_zip64(void **state) {
     check_readback(&ms, 9, 4, 1, 1);
 
     char path[256], args[512];
-    kx_test_save(compress ? "forced64_deflated.npz" : "forced64.npz", ms.data, ms.len, path, sizeof path);
+    kx_test_save(compress ? "forced64_deflated.npz" : "forced64.npz", ms.data, ms.len, path,
+                 sizeof path);
     snprintf(args, sizeof args, "'%s' 9 4 1 1", path);
     run_check(kimodo_check_py, "kimodo_check.py", args);
     kx_mem_sink_release(&ms);
@@ -392,8 +384,7 @@ static void test_numpy_loads_forced_zip64(void **state) {
 /* UTF-32LE of an ASCII string, n code units (zero padded), as numpy's '<U<n>' stores it. */
 static void utf32(const char *s, uint8_t *out, size_t n) {
   memset(out, 0, n * 4);
-  for (size_t i = 0; s[i] && i < n; i++)
-    out[4 * i] = (uint8_t)s[i];
+  for (size_t i = 0; s[i] && i < n; i++) out[4 * i] = (uint8_t)s[i];
 }
 
 static void write_amass_like(kx_mem_sink *ms, int T, int compress) {
@@ -403,16 +394,14 @@ static void write_amass_like(kx_mem_sink *ms, int T, int compress) {
   assert_int_equal(kx_npz_begin(&w, &ms->base, compress, &err), 0);
   uint64_t t3[2] = {(uint64_t)T, 3}, b16[1] = {16}, e03[2] = {0, 3};
   float *trans = malloc((size_t)T * 3 * sizeof *trans);
-  for (int i = 0; i < T * 3; i++)
-    trans[i] = (float)i;
+  for (int i = 0; i < T * 3; i++) trans[i] = (float)i;
   uint8_t gender[7 * 4], smt[5 * 4];
   utf32("neutral", gender, 7);
   utf32("smplx", smt, 5);
   int64_t nb = 16;
   double fps = 29.97;
   float betas[16];
-  for (int i = 0; i < 16; i++)
-    betas[i] = (float)i * 0.5f;
+  for (int i = 0; i < 16; i++) betas[i] = (float)i * 0.5f;
   double *jaw = calloc((size_t)T * 3, sizeof *jaw);
   int rc = kx_npz_add(&w, "trans", "<f4", 2, t3, trans, (size_t)T * 12, &err) ||
            kx_npz_add(&w, "gender", "<U7", 0, NULL, gender, sizeof gender, &err) ||
@@ -459,7 +448,8 @@ static void test_amass_like_scalars(void **state) {
     {
       kx_test_require_numpy();
       char path[256], args[512];
-      kx_test_save(compress ? "amass_deflated.npz" : "amass.npz", ms.data, ms.len, path, sizeof path);
+      kx_test_save(compress ? "amass_deflated.npz" : "amass.npz", ms.data, ms.len, path,
+                   sizeof path);
       snprintf(args, sizeof args, "'%s' 11", path);
       run_check(amass_check_py, "amass_check.py", args);
     }

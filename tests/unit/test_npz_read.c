@@ -43,8 +43,8 @@ static int run_describe(const char *script, const char *args, np_desc *out, int 
   FILE *p = popen(cmd, "r");
   assert_non_null(p);
   int n = 0;
-  while (n < cap && fscanf(p, "%63s %63s %15s %127s %lu %zu", out[n].file, out[n].key,
-                           out[n].descr, out[n].shape, &out[n].crc, &out[n].nbytes) == 6)
+  while (n < cap && fscanf(p, "%63s %63s %15s %127s %lu %zu", out[n].file, out[n].key, out[n].descr,
+                           out[n].shape, &out[n].crc, &out[n].nbytes) == 6)
     n++;
   assert_int_equal(pclose(p), 0);
   return n;
@@ -63,8 +63,7 @@ static void shape_str(const kx_npz_array *a, char *buf, size_t cap) {
   size_t k = 0;
   buf[0] = '\0';
   for (int d = 0; d < a->ndim; d++)
-    k += (size_t)snprintf(buf + k, cap - k, d ? ",%llu" : "%llu",
-                          (unsigned long long)a->shape[d]);
+    k += (size_t)snprintf(buf + k, cap - k, d ? ",%llu" : "%llu", (unsigned long long)a->shape[d]);
   if (a->ndim == 0)
     snprintf(buf, cap, "-");
 }
@@ -93,10 +92,14 @@ static const struct {
   const char *name;
   uint64_t T, J;
 } examples[] = {
-    {"soma-01_single_text_prompt", 150, 30}, {"soma-03_full_body_keyframes", 150, 30},
-    {"soma-05_root_path", 300, 30},          {"soma-07_mixed_constraints", 152, 30},
-    {"g1-01_single_text_prompt", 150, 34},   {"g1-03_full_body_keyframes", 150, 34},
-    {"g1-05_root_path", 181, 34},            {"g1-07_text_terrain", 105, 34},
+    {"soma-01_single_text_prompt", 150, 30},
+    {"soma-03_full_body_keyframes", 150, 30},
+    {"soma-05_root_path", 300, 30},
+    {"soma-07_mixed_constraints", 152, 30},
+    {"g1-01_single_text_prompt", 150, 34},
+    {"g1-03_full_body_keyframes", 150, 34},
+    {"g1-05_root_path", 181, 34},
+    {"g1-07_text_terrain", 105, 34},
 };
 
 static void test_kimodo_examples(void **state) {
@@ -130,8 +133,7 @@ static void test_kimodo_examples(void **state) {
     assert_string_equal(fc->descr, "|b1");
     assert_int_equal(fc->shape[1], 4);
     const uint8_t *b = fc->data;
-    for (size_t k = 0; k < fc->nbytes; k++)
-      assert_true(b[k] <= 1);
+    for (size_t k = 0; k < fc->nbytes; k++) assert_true(b[k] <= 1);
     kx_npz_free(&z);
   }
   kx_test_require_numpy();
@@ -284,8 +286,7 @@ static void npz_with_header_c(kx_mem_sink *ms, int version, const char *text, si
     npy[8 + i] = (uint8_t)(hl >> (8 * i));
   memcpy(npy + pre, text, tl);
   npy[pre + tl] = '\n';
-  for (size_t i = 0; i < nbytes; i++)
-    npy[pre + hl + i] = (uint8_t)i;
+  for (size_t i = 0; i < nbytes; i++) npy[pre + hl + i] = (uint8_t)i;
   kx_zip_writer z;
   kx_error err;
   kx_mem_sink_init(ms);
@@ -327,14 +328,11 @@ static void test_header_variants(void **state) {
       {1, "{'descr': '|O', 'fortran_order': False, 'shape': (2,), }", 16, 0, 0},
       {1, "{'descr': '<f4', 'fortran_order': False, 'shape': (2,), } x", 8, 0, 0},
       {1, "{'descr': '<f4', 'fortran_order': False, 'shape': (1,1,1,1,1,1,1,1,1), }", 4, 0, 0},
-      {1, "{'descr': '<f4', 'fortran_order': False, 'shape': (99999999999999999999,), }", 8, 0,
-       0},
-      {1, "{'descr': '<f4', 'fortran_order': False, 'shape': (4294967296, 4294967296), }", 0,
-       0, 0},
+      {1, "{'descr': '<f4', 'fortran_order': False, 'shape': (99999999999999999999,), }", 8, 0, 0},
+      {1, "{'descr': '<f4', 'fortran_order': False, 'shape': (4294967296, 4294967296), }", 0, 0, 0},
       {1, "{'descr': '<f4', 'fortran_order': False, 'shape': (2,)", 8, 0, 0},
       {1, "{'descr': '<f4x', 'fortran_order': False, 'shape': (2,), }", 8, 0, 0},
-      {1, "{'descr': 'averyveryverylongdescr', 'fortran_order': False, 'shape': (2,), }", 8, 0,
-       0},
+      {1, "{'descr': 'averyveryverylongdescr', 'fortran_order': False, 'shape': (2,), }", 8, 0, 0},
       {1, "", 0, 0, 0},
   };
   for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
@@ -351,8 +349,7 @@ static void test_header_variants(void **state) {
       assert_int_equal(z.arrays[0].ndim, cases[c].ndim);
       assert_int_equal(z.arrays[0].nbytes, cases[c].nbytes);
       const uint8_t *d = z.arrays[0].data;
-      for (size_t i = 0; i < cases[c].nbytes; i++)
-        assert_int_equal(d[i], (uint8_t)i);
+      for (size_t i = 0; i < cases[c].nbytes; i++) assert_int_equal(d[i], (uint8_t)i);
       kx_npz_free(&z);
     } else {
       assert_int_equal(err.code, KX_E_BAD_REQUEST);
@@ -371,8 +368,7 @@ static void small_npz(kx_mem_sink *ms, int compress, int force64) {
   assert_int_equal(kx_npz_begin(&w, &ms->base, compress, &err), 0);
   w.zip.force_zip64 = force64;
   float f[12];
-  for (int i = 0; i < 12; i++)
-    f[i] = (float)i;
+  for (int i = 0; i < 12; i++) f[i] = (float)i;
   uint8_t b[4] = {1, 0, 0, 1};
   uint64_t s34[2] = {3, 4}, s4[1] = {4};
   assert_int_equal(kx_npz_add(&w, "f", "<f4", 2, s34, f, sizeof f, &err), 0);
@@ -392,8 +388,7 @@ static int read_copy(const uint8_t *src, size_t len, kx_error *err) {
     /* whatever was accepted is internally consistent */
     for (int i = 0; i < z.n; i++) {
       uint64_t n = z.arrays[i].itemsize;
-      for (int d = 0; d < z.arrays[i].ndim; d++)
-        n *= z.arrays[i].shape[d];
+      for (int d = 0; d < z.arrays[i].ndim; d++) n *= z.arrays[i].shape[d];
       assert_int_equal(n, z.arrays[i].nbytes);
     }
     kx_npz_free(&z);
@@ -445,8 +440,7 @@ static void test_inflated_data_in_place(void **state) {
     assert_non_null(f);
     assert_int_equal((uintptr_t)f->data % align, 0);
     const float *v = f->data;
-    for (int i = 0; i < 12; i++)
-      assert_true(v[i] == (float)i);
+    for (int i = 0; i < 12; i++) assert_true(v[i] == (float)i);
     for (int i = 0; i < z.n; i++) {
       const char *d = z.arrays[i].data, *a = z.arrays[i].alloc;
       if (compress) { /* data past a 64-byte-padded header, inside the inflate buffer */
@@ -469,8 +463,7 @@ static void test_inflated_data_in_place(void **state) {
   assert_int_equal(kx_npz_read_mem(ms.data, ms.len, &z, &err), 0);
   assert_int_equal((uintptr_t)z.arrays[0].data % align, 0);
   const uint8_t *b = z.arrays[0].data;
-  for (int i = 0; i < 16; i++)
-    assert_int_equal(b[i], i);
+  for (int i = 0; i < 16; i++) assert_int_equal(b[i], i);
   kx_npz_free(&z);
   kx_mem_sink_release(&ms);
 }
@@ -537,8 +530,7 @@ static void test_corruptions_do_not_crash(void **state) {
 }
 
 static void put32(uint8_t *p, uint32_t v) {
-  for (int i = 0; i < 4; i++)
-    p[i] = (uint8_t)(v >> (8 * i));
+  for (int i = 0; i < 4; i++) p[i] = (uint8_t)(v >> (8 * i));
 }
 
 /* Lies in the directory: a huge uncompressed size for a deflated member, a member count
@@ -553,7 +545,7 @@ static void test_lying_directories(void **state) {
   assert_non_null(buf);
   memcpy(buf, ms.data, ms.len);
   size_t cd = (size_t)(buf[eocd + 16] | buf[eocd + 17] << 8 | buf[eocd + 18] << 16 |
-                (uint32_t)buf[eocd + 19] << 24);
+                       (uint32_t)buf[eocd + 19] << 24);
   put32(buf + cd + 24, 0xFFFFFFF0u); /* usize of the first member */
   assert_int_equal(read_copy(buf, ms.len, &err), -1);
   assert_non_null(strstr(err.message, "f.npy"));
@@ -687,11 +679,10 @@ static void hz_end(hz *z, uint16_t n, size_t cd_off) {
  * out, which holds at least 128 + n bytes. */
 static size_t make_npy_u1(uint8_t *out, const uint8_t *data, size_t n) {
   char text[128];
-  int tl = snprintf(text, sizeof text, "{'descr': '|u1', 'fortran_order': False, 'shape': (%zu,), }",
-                    n);
+  int tl =
+      snprintf(text, sizeof text, "{'descr': '|u1', 'fortran_order': False, 'shape': (%zu,), }", n);
   size_t hl = 64 - 10;
-  while (10 + hl < 10 + (size_t)tl + 1)
-    hl += 64;
+  while (10 + hl < 10 + (size_t)tl + 1) hl += 64;
   memcpy(out, "\x93NUMPY\x01\x00", 8);
   out[8] = (uint8_t)hl;
   out[9] = (uint8_t)(hl >> 8);
@@ -807,8 +798,7 @@ static void test_total_uncompressed_size_capped(void **state) {
     hz_put(&z, NULL, csize); /* never inflated */
   }
   size_t cd = z.len;
-  for (int i = 0; i < 5; i++)
-    hz_central(&z, names[i], 8, 0, csize, usize, (uint32_t)offs[i]);
+  for (int i = 0; i < 5; i++) hz_central(&z, names[i], 8, 0, csize, usize, (uint32_t)offs[i]);
   hz_end(&z, 5, cd);
   kx_npz r;
   kx_error err;

@@ -35,7 +35,8 @@ static const kx_format_desc fmt_amass = {
 static const kx_format_desc *my_format(const char *name) {
   const kx_format_desc *all[] = {&fmt_npz, &fmt_bvh, &fmt_csv, &fmt_amass};
   for (size_t i = 0; i < 4; i++)
-    if (strcmp(all[i]->name, name) == 0) return all[i];
+    if (strcmp(all[i]->name, name) == 0)
+      return all[i];
   return NULL;
 }
 
@@ -60,13 +61,15 @@ static int root_setup(void **state) {
 
 static void rm_rf(const char *path) {
   struct stat sb;
-  if (lstat(path, &sb) < 0) return;
+  if (lstat(path, &sb) < 0)
+    return;
   if (S_ISDIR(sb.st_mode)) {
     DIR *d = opendir(path);
     if (d) {
       struct dirent *e;
       while ((e = readdir(d))) {
-        if (!strcmp(e->d_name, ".") || !strcmp(e->d_name, "..")) continue;
+        if (!strcmp(e->d_name, ".") || !strcmp(e->d_name, ".."))
+          continue;
         char sub[4096 + 300];
         snprintf(sub, sizeof sub, "%s/%s", path, e->d_name);
         rm_rf(sub);
@@ -117,7 +120,8 @@ static char *get_file(const root *r, const char *rel) {
   char p[8192];
   pathf(p, sizeof p, r, rel);
   FILE *f = fopen(p, "rb");
-  if (!f) return NULL;
+  if (!f)
+    return NULL;
   char *buf = calloc(1, 65536);
   assert_non_null(buf);
   size_t n = fread(buf, 1, 65535, f);
@@ -159,16 +163,22 @@ static void snap_walk(const char *abs, const char *rel, strlist *l) {
   assert_non_null(d);
   struct dirent *e;
   while ((e = readdir(d))) {
-    if (!strcmp(e->d_name, ".") || !strcmp(e->d_name, "..")) continue;
+    if (!strcmp(e->d_name, ".") || !strcmp(e->d_name, ".."))
+      continue;
     char a[8192], rl[8192], line[8400];
     snprintf(a, sizeof a, "%s/%s", abs, e->d_name);
     snprintf(rl, sizeof rl, "%s%s%s", rel, *rel ? "/" : "", e->d_name);
     struct stat sb;
     assert_int_equal(lstat(a, &sb), 0);
-    char kind = S_ISDIR(sb.st_mode) ? 'd' : S_ISLNK(sb.st_mode) ? 'l' : S_ISREG(sb.st_mode) ? 'f' : '?';
-    snprintf(line, sizeof line, "%c %s %lld", kind, rl, S_ISREG(sb.st_mode) ? (long long)sb.st_size : 0LL);
+    char kind = S_ISDIR(sb.st_mode)   ? 'd'
+                : S_ISLNK(sb.st_mode) ? 'l'
+                : S_ISREG(sb.st_mode) ? 'f'
+                                      : '?';
+    snprintf(line, sizeof line, "%c %s %lld", kind, rl,
+             S_ISREG(sb.st_mode) ? (long long)sb.st_size : 0LL);
     strlist_add(l, line);
-    if (S_ISDIR(sb.st_mode)) snap_walk(a, rl, l);
+    if (S_ISDIR(sb.st_mode))
+      snap_walk(a, rl, l);
   }
   closedir(d);
 }
@@ -181,7 +191,8 @@ static int cmp_str(const void *a, const void *b) {
 static char *snapshot_abs(const char *abs) {
   strlist l = {0};
   snap_walk(abs, "", &l);
-  if (l.n) qsort(l.v, l.n, sizeof *l.v, cmp_str);
+  if (l.n)
+    qsort(l.v, l.n, sizeof *l.v, cmp_str);
   size_t len = 1;
   for (size_t i = 0; i < l.n; i++) len += strlen(l.v[i]) + 1;
   char *out = malloc(len);
@@ -196,9 +207,7 @@ static char *snapshot_abs(const char *abs) {
   return out;
 }
 
-static char *snapshot(const root *r) {
-  return snapshot_abs(r->path);
-}
+static char *snapshot(const root *r) { return snapshot_abs(r->path); }
 
 static int has_temporaries(const root *r) {
   char *s = snapshot(r);
@@ -210,7 +219,8 @@ static int has_temporaries(const root *r) {
 /* Stages rel with the given content; returns 0 or -1 with err. */
 static int stage_write(kx_stage *st, const char *rel, const char *content, kx_error *err) {
   int fd = kx_stage_open(st, rel, err);
-  if (fd < 0) return -1;
+  if (fd < 0)
+    return -1;
   size_t n = strlen(content);
   assert_int_equal(write(fd, content, n), (ssize_t)n);
   assert_int_equal(close(fd), 0);
@@ -228,20 +238,21 @@ static void test_hostile_stems(void **state) {
   memset(longcomp, 'b', 256);
   longcomp[256] = '\0';
   const char *bad[] = {
-      "",          "/",          "/etc/passwd",   "/abs/walk",   "..",         "../x",
-      "a/..",      "a/../b",     "a/../../b",     ".",           "./a",        "a/./b",
-      "a/.",       "a//b",       "//a",           "a/",          "runs/walk/", ".npz",
-      ".bvh",      ".csv",       "a/.npz",        "a/.csv",      "..npz",      "a/..bvh",
-      "a\nb",      "a\tb",       "a\x01z",        "a\x7f",       "\x1b[31m",   "a\rb",
-      "..\\..",    "a\\b",       "\\abs",         "..\\..\\etc", ".kxtmp-1-2-x", "a/.kxtmp-b/c",
-      ".kxtmp-",   longstem,     longcomp,
+      "",        "/",      "/etc/passwd", "/abs/walk",   "..",           "../x",
+      "a/..",    "a/../b", "a/../../b",   ".",           "./a",          "a/./b",
+      "a/.",     "a//b",   "//a",         "a/",          "runs/walk/",   ".npz",
+      ".bvh",    ".csv",   "a/.npz",      "a/.csv",      "..npz",        "a/..bvh",
+      "a\nb",    "a\tb",   "a\x01z",      "a\x7f",       "\x1b[31m",     "a\rb",
+      "..\\..",  "a\\b",   "\\abs",       "..\\..\\etc", ".kxtmp-1-2-x", "a/.kxtmp-b/c",
+      ".kxtmp-", longstem, longcomp,
   };
   for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
     char clean[KX_STEM_MAX], base[KX_STEM_MAX];
     kx_error err;
     kx_error_clear(&err);
     int rc = kx_name_clean_stem(bad[i], clean, sizeof clean, base, sizeof base, &err);
-    if (rc != -1 || err.code != KX_E_BAD_PATH) fail_msg("stem #%zu '%s' was accepted", i, bad[i]);
+    if (rc != -1 || err.code != KX_E_BAD_PATH)
+      fail_msg("stem #%zu '%s' was accepted", i, bad[i]);
     assert_memory_equal(err.message, "output: ", 8);
   }
   /* NULL is refused too */
@@ -274,17 +285,23 @@ static void test_clean_stem_ok(void **state) {
   struct {
     const char *in, *clean, *base;
   } cases[] = {
-      {"walk", "walk", "walk"},           {"runs/walk.npz", "runs/walk", "walk"},
-      {"x.bvh", "x", "x"},                {"x.csv", "x", "x"},
-      {"x.NPZ", "x.NPZ", "x.NPZ"},        {"run.v2", "run.v2", "run.v2"},
-      {"a.npz.npz", "a.npz", "a.npz"},    {"a/b/c", "a/b/c", "c"},
-      {"...", "...", "..."},              {".hidden", ".hidden", ".hidden"},
+      {"walk", "walk", "walk"},
+      {"runs/walk.npz", "runs/walk", "walk"},
+      {"x.bvh", "x", "x"},
+      {"x.csv", "x", "x"},
+      {"x.NPZ", "x.NPZ", "x.NPZ"},
+      {"run.v2", "run.v2", "run.v2"},
+      {"a.npz.npz", "a.npz", "a.npz"},
+      {"a/b/c", "a/b/c", "c"},
+      {"...", "...", "..."},
+      {".hidden", ".hidden", ".hidden"},
       {"x.kxtmp-", "x.kxtmp-", "x.kxtmp-"},
   };
   for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
     char clean[KX_STEM_MAX], base[KX_STEM_MAX];
     kx_error err;
-    assert_int_equal(kx_name_clean_stem(cases[i].in, clean, sizeof clean, base, sizeof base, &err), 0);
+    assert_int_equal(kx_name_clean_stem(cases[i].in, clean, sizeof clean, base, sizeof base, &err),
+                     0);
     assert_string_equal(clean, cases[i].clean);
     assert_string_equal(base, cases[i].base);
   }
@@ -318,7 +335,8 @@ static void test_output_names(void **state) {
   assert_int_equal(kx_name_output("w", "w", 2, 2, &fmt_npz, out, sizeof out, &err), -1);
   assert_int_equal(kx_name_output("w", "w", 0, 0, &fmt_npz, out, sizeof out, &err), -1);
   char small[8];
-  assert_int_equal(kx_name_output("walking", "walking", 1, 0, &fmt_npz, small, sizeof small, &err), -1);
+  assert_int_equal(kx_name_output("walking", "walking", 1, 0, &fmt_npz, small, sizeof small, &err),
+                   -1);
   assert_int_equal(err.code, KX_E_BAD_PATH);
   /* a 250-byte base fits alone but not as <base>_00.npz */
   char base[251];
@@ -367,7 +385,8 @@ static void test_check_unique(void **state) {
 
 static char *data_path(const char *rel) {
   const char *d = getenv("KX_TEST_DATA");
-  if (!d) d = "tests/data";
+  if (!d)
+    d = "tests/data";
   char *p = malloc(strlen(d) + strlen(rel) + 2);
   assert_non_null(p);
   sprintf(p, "%s/%s", d, rel);
@@ -377,7 +396,8 @@ static char *data_path(const char *rel) {
 static cJSON *load_cases(void) {
   char *p = data_path("naming_cases.json");
   FILE *f = fopen(p, "rb");
-  if (!f) fail_msg("cannot open %s", p);
+  if (!f)
+    fail_msg("cannot open %s", p);
   free(p);
   fseek(f, 0, SEEK_END);
   long n = ftell(f);
@@ -401,7 +421,8 @@ static int name_case(const cJSON *c, char (*out)[KX_PATH_MAX], int cap, kx_error
   int samples = cJSON_GetObjectItem(c, "samples")->valueint;
   const cJSON *formats = cJSON_GetObjectItem(c, "formats");
   char clean[KX_STEM_MAX], base[KX_STEM_MAX];
-  if (kx_name_clean_stem(stem, clean, sizeof clean, base, sizeof base, err) < 0) return -1;
+  if (kx_name_clean_stem(stem, clean, sizeof clean, base, sizeof base, err) < 0)
+    return -1;
   int n = 0;
   for (int s = 0; s < samples; s++) {
     const cJSON *fj;
@@ -409,7 +430,8 @@ static int name_case(const cJSON *c, char (*out)[KX_PATH_MAX], int cap, kx_error
       const kx_format_desc *fmt = my_format(fj->valuestring);
       assert_non_null(fmt);
       assert_true(n < cap);
-      if (kx_name_output(clean, base, samples, s, fmt, out[n], KX_PATH_MAX, err) < 0) return -1;
+      if (kx_name_output(clean, base, samples, s, fmt, out[n], KX_PATH_MAX, err) < 0)
+        return -1;
       n++;
     }
   }
@@ -437,11 +459,13 @@ static void test_naming_cases(void **state) {
     kx_error_clear(&err);
     int n = name_case(c, paths, CAP, &err);
     if (error) {
-      if (n >= 0) fail_msg("case %d '%s': accepted, expected %s", idx, stem, error->valuestring);
+      if (n >= 0)
+        fail_msg("case %d '%s': accepted, expected %s", idx, stem, error->valuestring);
       assert_string_equal(kx_code_name(err.code), error->valuestring);
       n_bad++;
     } else {
-      if (n < 0) fail_msg("case %d '%s': %s", idx, stem, err.message);
+      if (n < 0)
+        fail_msg("case %d '%s': %s", idx, stem, err.message);
       assert_int_equal(n, cJSON_GetArraySize(expect));
       for (int i = 0; i < n; i++) {
         if (strcmp(paths[i], cJSON_GetArrayItem(expect, i)->valuestring) != 0)
@@ -452,16 +476,20 @@ static void test_naming_cases(void **state) {
       kx_stage st;
       kx_stage_init(&st, r->fd, 0, 0);
       for (int i = 0; i < n; i++) {
-        if (kx_stage_check(&st, paths[i], &err) < 0) fail_msg("check %s: %s", paths[i], err.message);
+        if (kx_stage_check(&st, paths[i], &err) < 0)
+          fail_msg("check %s: %s", paths[i], err.message);
       }
       for (int i = 0; i < n; i++) {
-        if (stage_write(&st, paths[i], paths[i], &err) < 0) fail_msg("open %s: %s", paths[i], err.message);
+        if (stage_write(&st, paths[i], paths[i], &err) < 0)
+          fail_msg("open %s: %s", paths[i], err.message);
       }
-      if (kx_stage_commit(&st, &err) < 0) fail_msg("commit '%s': %s", stem, err.message);
+      if (kx_stage_commit(&st, &err) < 0)
+        fail_msg("commit '%s': %s", stem, err.message);
       kx_stage_free(&st);
       for (int i = 0; i < n; i++) {
         char *got = get_file(r, paths[i]);
-        if (!got) fail_msg("case %d: %s was not written", idx, paths[i]);
+        if (!got)
+          fail_msg("case %d: %s was not written", idx, paths[i]);
         assert_string_equal(got, paths[i]);
         free(got);
       }
@@ -520,11 +548,11 @@ static void test_symlink_escape(void **state) {
   snprintf(outside, sizeof outside, "/tmp/kx-outside-XXXXXX");
   assert_non_null(mkdtemp(outside));
   put_dir(r, "runs");
-  put_link(r, "esc", outside);          /* absolute, outside */
-  put_link(r, "runs/up", "../../");     /* relative, climbs out */
+  put_link(r, "esc", outside);      /* absolute, outside */
+  put_link(r, "runs/up", "../../"); /* relative, climbs out */
   char rel_out[300];
   snprintf(rel_out, sizeof rel_out, "../..%s", outside);
-  put_link(r, "runs/rel", rel_out);     /* relative, lands in the outside folder */
+  put_link(r, "runs/rel", rel_out); /* relative, lands in the outside folder */
   char *before = snapshot(r);
   const char *targets[] = {"esc/x.npz", "esc/new/x.npz", "runs/up/x.npz", "runs/rel/x.npz",
                            "runs/rel/deeper/x.npz"};
@@ -577,8 +605,8 @@ static void test_symlink_inside(void **state) {
   root *r = *state;
   put_dir(r, "real");
   put_dir(r, "other");
-  put_link(r, "link", "real");              /* relative, stays inside */
-  put_link(r, "other/back", "../real");     /* climbs up but stays inside */
+  put_link(r, "link", "real");          /* relative, stays inside */
+  put_link(r, "other/back", "../real"); /* climbs up but stays inside */
   kx_stage st;
   kx_stage_init(&st, r->fd, 0, 0);
   kx_error err;
@@ -975,7 +1003,7 @@ static void test_abort_restores_root(void **state) {
   kx_stage_init(&st, r->fd, 0, 0);
   kx_error err;
   const char *rels[] = {"runs/a/b/c/x_00.npz", "runs/a/b/c/x_01.npz", "runs/a/y.npz",
-                        "new/deep/z.npz", "runs/top.npz", "top.npz"};
+                        "new/deep/z.npz",      "runs/top.npz",        "top.npz"};
   for (size_t i = 0; i < 6; i++) assert_int_equal(stage_write(&st, rels[i], "data", &err), 0);
   assert_int_equal(st.n_dirs, 5); /* runs/a, runs/a/b, runs/a/b/c, new, new/deep */
   char *mid = snapshot(r);
@@ -1258,16 +1286,15 @@ static void test_remove_temporaries(void **state) {
   put_link(r, "a/out", outside);
   assert_int_equal(recover(r), 4);
   char *after = snapshot(r);
-  assert_string_equal(after,
-                      "d " KX_TMP_PREFIX "dir 0\n"
-                      "d a 0\n"
-                      "d a/b 0\n"
-                      "d a/b/c 0\n"
-                      "f a/b/c/.kxtmp 1\n"
-                      "f a/b/x" KX_TMP_PREFIX "not-a-prefix 1\n"
-                      "f keep.npz 1\n"
-                      "l " KX_TMP_PREFIX "link 0\n"
-                      "l a/out 0\n");
+  assert_string_equal(after, "d " KX_TMP_PREFIX "dir 0\n"
+                             "d a 0\n"
+                             "d a/b 0\n"
+                             "d a/b/c 0\n"
+                             "f a/b/c/.kxtmp 1\n"
+                             "f a/b/x" KX_TMP_PREFIX "not-a-prefix 1\n"
+                             "f keep.npz 1\n"
+                             "l " KX_TMP_PREFIX "link 0\n"
+                             "l a/out 0\n");
   free(after);
   assert_true(exists_at(p)); /* the link was not followed */
   assert_int_equal(recover(r), 0);

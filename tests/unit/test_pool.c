@@ -43,8 +43,7 @@ static void work(kx_pool_job *j) {
   atomic_fetch_add(&t->worked, 1);
   t->worker = uv_thread_self();
   uint64_t x = t->value; /* a little real work, so jobs overlap */
-  for (int i = 0; i < 1000; i++)
-    x = x * 6364136223846793005u + 1442695040888963407u;
+  for (int i = 0; i < 1000; i++) x = x * 6364136223846793005u + 1442695040888963407u;
   t->value = x;
 }
 
@@ -83,8 +82,7 @@ static void submit_all(ctx *c, int n_workers) {
   assert_int_equal(kx_pool_pending(&c->pool), N_JOBS);
   if (!c->close_from_done) {
     /* run until every completion came back, then close */
-    while (c->n_done < N_JOBS)
-      uv_run(&loop, UV_RUN_ONCE);
+    while (c->n_done < N_JOBS) uv_run(&loop, UV_RUN_ONCE);
     assert_int_equal(kx_pool_pending(&c->pool), 0);
     assert_int_equal(kx_pool_queue_depth(&c->pool), 0);
     assert_int_equal(kx_pool_busy(&c->pool), 0);
@@ -167,17 +165,18 @@ typedef struct fjob {
   kx_pool *pool;
   int n_tasks;
   atomic_int ran[FAN_TASKS];
-  atomic_int running;   /* tasks inside task() now */
-  atomic_int peak;      /* most tasks inside task() at once */
+  atomic_int running;     /* tasks inside task() now */
+  atomic_int peak;        /* most tasks inside task() at once */
   int all_done_at_return; /* every task had returned when kx_pool_fanout did */
-  int wait_for_company; /* task 0 waits (up to 10 s) for a task on another thread */
+  int wait_for_company;   /* task 0 waits (up to 10 s) for a task on another thread */
   int done;
 } fjob;
 
 static void fan_task(void *arg, int i) {
   fjob *f = arg;
   int now = atomic_fetch_add(&f->running, 1) + 1;
-  for (int p = atomic_load(&f->peak); now > p && !atomic_compare_exchange_weak(&f->peak, &p, now);) {
+  for (int p = atomic_load(&f->peak);
+       now > p && !atomic_compare_exchange_weak(&f->peak, &p, now);) {
   }
   if (f->wait_for_company && i == 0)
     for (int k = 0; k < 10000 && atomic_load(&f->peak) < 2; k++) {
@@ -219,8 +218,7 @@ static fjob *run_fanouts(int workers, int n, int n_tasks, int wait_for_company) 
     jobs[i].wait_for_company = wait_for_company;
     kx_pool_submit(&pool, &jobs[i].job);
   }
-  while (fan_done_count < n)
-    uv_run(&loop, UV_RUN_ONCE);
+  while (fan_done_count < n) uv_run(&loop, UV_RUN_ONCE);
   assert_int_equal(kx_pool_pending(&pool), 0);
   assert_int_equal(kx_pool_queue_depth(&pool), 0); /* helpers leave no count behind */
   assert_int_equal(kx_pool_busy(&pool), 0);
@@ -266,8 +264,7 @@ static void test_default_workers(void **state) {
   assert_int_equal(sched_getaffinity(0, sizeof all, &all), 0);
   assert_int_equal(kx_pool_default_workers(), CPU_COUNT(&all) < 1024 ? CPU_COUNT(&all) : 1024);
   int first = 0;
-  while (!CPU_ISSET(first, &all))
-    first++;
+  while (!CPU_ISSET(first, &all)) first++;
   CPU_ZERO(&one);
   CPU_SET(first, &one);
   assert_int_equal(sched_setaffinity(0, sizeof one, &one), 0);
@@ -278,12 +275,9 @@ static void test_default_workers(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_default_workers),
-      cmocka_unit_test(test_many_jobs),
-      cmocka_unit_test(test_close_from_done),
-      cmocka_unit_test(test_close_drains),
-      cmocka_unit_test(test_fanout_uses_idle_workers),
-      cmocka_unit_test(test_fanout_alone),
+      cmocka_unit_test(test_default_workers),          cmocka_unit_test(test_many_jobs),
+      cmocka_unit_test(test_close_from_done),          cmocka_unit_test(test_close_drains),
+      cmocka_unit_test(test_fanout_uses_idle_workers), cmocka_unit_test(test_fanout_alone),
       cmocka_unit_test(test_fanout_busy_pool),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);

@@ -33,15 +33,15 @@ static const char *const clips[] = {"g1-01_single_text_prompt", "g1-03_full_body
 
 /* MJCF document order of g1.xml's hinges, written out independently of the tables */
 static const char *const mujoco_joints[29] = {
-    "left_hip_pitch_joint",      "left_hip_roll_joint",       "left_hip_yaw_joint",
-    "left_knee_joint",           "left_ankle_pitch_joint",    "left_ankle_roll_joint",
-    "right_hip_pitch_joint",     "right_hip_roll_joint",      "right_hip_yaw_joint",
-    "right_knee_joint",          "right_ankle_pitch_joint",   "right_ankle_roll_joint",
-    "waist_yaw_joint",           "waist_roll_joint",          "waist_pitch_joint",
-    "left_shoulder_pitch_joint", "left_shoulder_roll_joint",  "left_shoulder_yaw_joint",
-    "left_elbow_joint",          "left_wrist_roll_joint",     "left_wrist_pitch_joint",
+    "left_hip_pitch_joint",      "left_hip_roll_joint",        "left_hip_yaw_joint",
+    "left_knee_joint",           "left_ankle_pitch_joint",     "left_ankle_roll_joint",
+    "right_hip_pitch_joint",     "right_hip_roll_joint",       "right_hip_yaw_joint",
+    "right_knee_joint",          "right_ankle_pitch_joint",    "right_ankle_roll_joint",
+    "waist_yaw_joint",           "waist_roll_joint",           "waist_pitch_joint",
+    "left_shoulder_pitch_joint", "left_shoulder_roll_joint",   "left_shoulder_yaw_joint",
+    "left_elbow_joint",          "left_wrist_roll_joint",      "left_wrist_pitch_joint",
     "left_wrist_yaw_joint",      "right_shoulder_pitch_joint", "right_shoulder_roll_joint",
-    "right_shoulder_yaw_joint",  "right_elbow_joint",         "right_wrist_roll_joint",
+    "right_shoulder_yaw_joint",  "right_elbow_joint",          "right_wrist_roll_joint",
     "right_wrist_pitch_joint",   "right_wrist_yaw_joint"};
 
 /* ---- motions ----------------------------------------------------------- */
@@ -142,8 +142,8 @@ static table parse_csv(const char *text) {
       char again[KX_FMT_SIG_MAX];
       size_t n = kx_fmt_sig(f, 9, again);
       if ((size_t)(end - p) != n || memcmp(again, p, n) != 0)
-        fail_msg("row %d col %d: '%.*s' is not the canonical text of its float32 ('%s')", t.rows,
-                 c, (int)(end - p), p, again);
+        fail_msg("row %d col %d: '%.*s' is not the canonical text of its float32 ('%s')", t.rows, c,
+                 (int)(end - p), p, again);
       t.v[t.rows][c] = d;
       char want = c + 1 < NCOL ? ',' : '\n';
       if (*end != want)
@@ -209,14 +209,23 @@ static void check_clip(const char *clip, int exact) {
     for (int c = 0; c < NCOL; c++) {
       double d = fabs(got[c] - ref[i][c]);
       if (c < 3) {
-        if (d > worst_pos) worst_pos = d;
-        if (d > 1e-6) fail_msg("%s frame %d col %d: %.9g vs reference %.9g", clip, frames[i], c, got[c], ref[i][c]);
+        if (d > worst_pos)
+          worst_pos = d;
+        if (d > 1e-6)
+          fail_msg("%s frame %d col %d: %.9g vs reference %.9g", clip, frames[i], c, got[c],
+                   ref[i][c]);
       } else if (c < 7) {
-        if (d > worst_q) worst_q = d;
-        if (d > 1e-6) fail_msg("%s frame %d quat %d: %.9g vs reference %.9g", clip, frames[i], c, got[c], ref[i][c]);
+        if (d > worst_q)
+          worst_q = d;
+        if (d > 1e-6)
+          fail_msg("%s frame %d quat %d: %.9g vs reference %.9g", clip, frames[i], c, got[c],
+                   ref[i][c]);
       } else {
-        if (d > worst_ang) worst_ang = d;
-        if (d > 1e-5) fail_msg("%s frame %d %s: %.9g vs reference %.9g", clip, frames[i], mujoco_joints[c - 7], got[c], ref[i][c]);
+        if (d > worst_ang)
+          worst_ang = d;
+        if (d > 1e-5)
+          fail_msg("%s frame %d %s: %.9g vs reference %.9g", clip, frames[i], mujoco_joints[c - 7],
+                   got[c], ref[i][c]);
       }
     }
   }
@@ -226,8 +235,8 @@ static void check_clip(const char *clip, int exact) {
     if (fabs(norm - 1.0) > 1e-5)
       fail_msg("%s row %d: quaternion norm %.9g", clip, r, norm);
   }
-  printf("  %s %-6s %d frames vs reference: max |d| pos %.2g m, quat %.2g, angle %.2g rad\n",
-         clip, exact ? "exact" : "kimodo", n, worst_pos, worst_q, worst_ang);
+  printf("  %s %-6s %d frames vs reference: max |d| pos %.2g m, quat %.2g, angle %.2g rad\n", clip,
+         exact ? "exact" : "kimodo", n, worst_pos, worst_q, worst_ang);
   table_free(&t);
   free(text);
   kx_motion_free(&m);
@@ -235,14 +244,12 @@ static void check_clip(const char *clip, int exact) {
 
 static void test_reference_kimodo(void **state) {
   (void)state;
-  for (size_t i = 0; i < sizeof clips / sizeof clips[0]; i++)
-    check_clip(clips[i], 0);
+  for (size_t i = 0; i < sizeof clips / sizeof clips[0]; i++) check_clip(clips[i], 0);
 }
 
 static void test_reference_exact(void **state) {
   (void)state;
-  for (size_t i = 0; i < sizeof clips / sizeof clips[0]; i++)
-    check_clip(clips[i], 1);
+  for (size_t i = 0; i < sizeof clips / sizeof clips[0]; i++) check_clip(clips[i], 1);
 }
 
 static void test_header(void **state) {
@@ -266,8 +273,7 @@ static void test_header(void **state) {
   assert_int_equal(t.rows, m.T);
   /* 36 names */
   int commas = 0;
-  for (const char *p = t.header; *p; p++)
-    commas += *p == ',';
+  for (const char *p = t.header; *p; p++) commas += *p == ',';
   assert_int_equal(commas + 1, NCOL);
   table_free(&t);
   free(plain);
@@ -307,8 +313,7 @@ static void digit_string(const char *s, char *out, size_t cap) {
     if (started)
       out[n++] = *p;
   }
-  while (n > 1 && out[n - 1] == '0')
-    n--;
+  while (n > 1 && out[n - 1] == '0') n--;
   out[n] = '\0';
 }
 
@@ -364,7 +369,8 @@ static void test_quat_xyzw(void **state) {
   for (int t = 0; t < a.rows; t++)
     for (int c = 0; c < NCOL; c++) {
       double want = c < 7 ? a.v[t][from[c]] : a.v[t][c];
-      if (b.v[t][c] != want) fail_msg("row %d col %d: %.9g, want %.9g", t, c, b.v[t][c], want);
+      if (b.v[t][c] != want)
+        fail_msg("row %d col %d: %.9g, want %.9g", t, c, b.v[t][c], want);
     }
   kx_error err = {0};
   assert_int_equal(kx_options_set_choice(&opts, "csv_quat", "wzyx", &err), -1);
@@ -416,8 +422,8 @@ static void test_float_format(void **state) {
       check_fmt(-vs[i]);
     }
   }
-  float special[] = {FLT_MIN, FLT_MAX, FLT_TRUE_MIN, 9.99999999e8f, 999999936.0f, 1e9f,
-                     1e-7f, 9.9999997e-8f, (float)M_PI, 16777216.0f, 16777217.0f, 0.5f};
+  float special[] = {FLT_MIN, FLT_MAX,       FLT_TRUE_MIN, 9.99999999e8f, 999999936.0f, 1e9f,
+                     1e-7f,   9.9999997e-8f, (float)M_PI,  16777216.0f,   16777217.0f,  0.5f};
   for (size_t i = 0; i < sizeof special / sizeof special[0]; i++) {
     check_fmt(special[i]);
     check_fmt(-special[i]);
@@ -445,9 +451,15 @@ static void test_sig_digits_match_printf(void **state) {
     int digits = 1 + (int)(r % 17);
     double v;
     switch (i % 3) {
-    case 0: v = ldexp((double)(r >> 11) / 9007199254740992.0 + 0.5, (int)(r % 100) - 50); break;
-    case 1: v = ldexp((double)(int64_t)(r >> 40) - 8388608.0, -(int)(r % 24)); break;
-    default: v = ((double)(r >> 11) / 9007199254740992.0 - 0.5) * 2000.0; break;
+    case 0:
+      v = ldexp((double)(r >> 11) / 9007199254740992.0 + 0.5, (int)(r % 100) - 50);
+      break;
+    case 1:
+      v = ldexp((double)(int64_t)(r >> 40) - 8388608.0, -(int)(r % 24));
+      break;
+    default:
+      v = ((double)(r >> 11) / 9007199254740992.0 - 0.5) * 2000.0;
+      break;
     }
     check_vs_printf(v, digits);
   }
@@ -484,13 +496,13 @@ static void test_exact_half_turn(void **state) {
   motion_alloc(&m, s, T);
   for (int t = 0; t < T; t++) {
     for (int j = 0; j < J; j++)
-      memcpy(m.local_rot_mats + ((size_t)t * J + j) * 9, s->rest_pose_local_rots[j], 9 * sizeof(float));
+      memcpy(m.local_rot_mats + ((size_t)t * J + j) * 9, s->rest_pose_local_rots[j],
+             9 * sizeof(float));
     for (int i = 0; i < 29; i++) {
       const kx_g1_hinge *h = &s->hinges[i];
       double ak[3], rest[9], Rh[9], L[9];
       mj_axis_to_kimodo(s, h->axis_mujoco, ak);
-      for (int c = 0; c < 3; c++)
-        ak[c] *= t == 0 ? M_PI : -M_PI;
+      for (int c = 0; c < 3; c++) ak[c] *= t == 0 ? M_PI : -M_PI;
       kx_axis_angle_to_mat3(ak, Rh);
       kx_mat3_from_f32(s->rest_pose_local_rots[h->kimodo_index], rest);
       kx_mat3_mul(rest, Rh, L);
@@ -524,7 +536,8 @@ static void test_reachable_pose(void **state) {
   uint64_t rs = 12345;
   for (int t = 0; t < T; t++) {
     for (int j = 0; j < J; j++)
-      memcpy(m.local_rot_mats + ((size_t)t * J + j) * 9, s->rest_pose_local_rots[j], 9 * sizeof(float));
+      memcpy(m.local_rot_mats + ((size_t)t * J + j) * 9, s->rest_pose_local_rots[j],
+             9 * sizeof(float));
     /* the root: any rotation */
     double aa[3], R[9];
     for (int c = 0; c < 3; c++)
@@ -537,8 +550,7 @@ static void test_reachable_pose(void **state) {
       theta[t][i] = th;
       double ak[3], rest[9], Rh[9], L[9];
       mj_axis_to_kimodo(s, h->axis_mujoco, ak);
-      for (int c = 0; c < 3; c++)
-        ak[c] *= th;
+      for (int c = 0; c < 3; c++) ak[c] *= th;
       kx_axis_angle_to_mat3(ak, Rh);
       kx_mat3_from_f32(s->rest_pose_local_rots[h->kimodo_index], rest);
       kx_mat3_mul(rest, Rh, L);
@@ -570,8 +582,7 @@ static void test_reachable_pose(void **state) {
     kx_quat_to_mat3(h->body_quat_wxyz, Q);
     double Kd[9], KtQ[9], Qk[9];
     for (int r = 0; r < 3; r++)
-      for (int c = 0; c < 3; c++)
-        Kd[r * 3 + c] = s->kimodo_to_mujoco[r][c];
+      for (int c = 0; c < 3; c++) Kd[r * 3 + c] = s->kimodo_to_mujoco[r][c];
     kx_mat3_mul_tn(Kd, Q, KtQ);
     kx_mat3_mul(KtQ, Kd, Qk);
     /* F a_k = Qkᵀ a_k */
@@ -600,8 +611,7 @@ static void test_reachable_pose(void **state) {
     assert_true(fabs(row[2] - (double)m.root_positions[t * 3 + 1]) < 1e-7); /* z <- Kimodo y */
     double q[4] = {row[3], row[4], row[5], row[6]}, Rq[9], G[9], KG[9], Rm[9], Kd[9];
     for (int r = 0; r < 3; r++)
-      for (int c = 0; c < 3; c++)
-        Kd[r * 3 + c] = s->kimodo_to_mujoco[r][c];
+      for (int c = 0; c < 3; c++) Kd[r * 3 + c] = s->kimodo_to_mujoco[r][c];
     kx_mat3_from_f32(m.global_rot_mats + (size_t)t * J * 9, G);
     kx_mat3_mul(Kd, G, KG);
     kx_mat3_mul_nt(KG, Kd, Rm);
@@ -611,7 +621,8 @@ static void test_reachable_pose(void **state) {
     /* Kimodo's sign: the largest-magnitude component is positive */
     int k = 0;
     for (int c = 1; c < 4; c++)
-      if (fabs(q[c]) > fabs(q[k])) k = c;
+      if (fabs(q[c]) > fabs(q[k]))
+        k = c;
     assert_true(q[k] > 0);
   }
   table_free(&ex);
@@ -630,7 +641,8 @@ static void test_root_quaternion_sign(void **state) {
   motion_alloc(&m, s, 3);
   for (int t = 0; t < 3; t++) {
     for (int j = 0; j < J; j++)
-      memcpy(m.local_rot_mats + ((size_t)t * J + j) * 9, s->rest_pose_local_rots[j], 9 * sizeof(float));
+      memcpy(m.local_rot_mats + ((size_t)t * J + j) * 9, s->rest_pose_local_rots[j],
+             9 * sizeof(float));
     double aa[3] = {0, yaw[t] * M_PI / 180.0, 0}, R[9]; /* Kimodo y = up = MuJoCo z */
     kx_axis_angle_to_mat3(aa, R);
     kx_mat3_to_f32(R, m.local_rot_mats + (size_t)t * J * 9);
@@ -639,17 +651,15 @@ static void test_root_quaternion_sign(void **state) {
   char *text = export_text(&m, NULL);
   table t = parse_csv(text);
   double h170 = 85.0 * M_PI / 180.0, h15 = 15.0 * M_PI / 180.0;
-  const double want[3][4] = {{cos(h170), 0, 0, sin(h170)},
-                             {-cos(h170), 0, 0, sin(h170)},
-                             {cos(h15), 0, 0, sin(h15)}};
+  const double want[3][4] = {
+      {cos(h170), 0, 0, sin(h170)}, {-cos(h170), 0, 0, sin(h170)}, {cos(h15), 0, 0, sin(h15)}};
   for (int r = 0; r < 3; r++)
     for (int c = 0; c < 4; c++)
       if (fabs(t.v[r][3 + c] - want[r][c]) > 1e-6)
         fail_msg("yaw %g: q[%d] = %.9g, expected %.9g", yaw[r], c, t.v[r][3 + c], want[r][c]);
   /* the rest pose is MuJoCo's qpos = 0 */
   for (int r = 0; r < 3; r++)
-    for (int c = 7; c < NCOL; c++)
-      assert_true(fabs(t.v[r][c]) < 1e-6);
+    for (int c = 7; c < NCOL; c++) assert_true(fabs(t.v[r][c]) < 1e-6);
   table_free(&t);
   free(text);
   kx_motion_free(&m);
@@ -685,11 +695,16 @@ static void test_other_skeleton_refused(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_reference_kimodo),     cmocka_unit_test(test_reference_exact),
-      cmocka_unit_test(test_header),               cmocka_unit_test(test_float_format),
+      cmocka_unit_test(test_reference_kimodo),
+      cmocka_unit_test(test_reference_exact),
+      cmocka_unit_test(test_header),
+      cmocka_unit_test(test_float_format),
       cmocka_unit_test(test_sig_digits_match_printf),
-      cmocka_unit_test(test_reachable_pose),       cmocka_unit_test(test_exact_half_turn),       cmocka_unit_test(test_root_quaternion_sign),
-      cmocka_unit_test(test_other_skeleton_refused), cmocka_unit_test(test_quat_xyzw),
+      cmocka_unit_test(test_reachable_pose),
+      cmocka_unit_test(test_exact_half_turn),
+      cmocka_unit_test(test_root_quaternion_sign),
+      cmocka_unit_test(test_other_skeleton_refused),
+      cmocka_unit_test(test_quat_xyzw),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -16,9 +16,9 @@
 #include "request.h"
 
 /* The protocol example, with consistent offsets: [2,150,30,...] float32 + bool contacts. */
-#define POSED_BYTES (2u * 150 * 30 * 3 * 4)    /* 108000 */
-#define GROT_BYTES (2u * 150 * 30 * 9 * 4)     /* 324000 */
-#define FC_BYTES (2u * 150 * 4)                /* 1200 */
+#define POSED_BYTES (2u * 150 * 30 * 3 * 4) /* 108000 */
+#define GROT_BYTES (2u * 150 * 30 * 9 * 4)  /* 324000 */
+#define FC_BYTES (2u * 150 * 4)             /* 1200 */
 #define PAYLOAD (POSED_BYTES + GROT_BYTES + FC_BYTES)
 
 static const char *const BASE =
@@ -267,7 +267,8 @@ static void test_structure(void **state) {
   assert_true(req.has_id); /* the id survives a failure, for the error reply */
   assert_string_equal(req.id, "x1");
   expect_err("{\"op\":\"Ping\"}", 0, KX_E_UNKNOWN_OP, "op");
-  expect_err("{\"op\":\"ping\",\"op\":\"export\"}", 0, KX_E_BAD_REQUEST, "op: given more than once");
+  expect_err("{\"op\":\"ping\",\"op\":\"export\"}", 0, KX_E_BAD_REQUEST,
+             "op: given more than once");
   expect_err("{\"op\":\"ping\",\"id\":\"a\\u0000b\"}", 0, KX_E_BAD_REQUEST, "\\u0000");
   /* an escaped backslash before u0000 is no NUL */
   expect_ok("{\"op\":\"ping\",\"id\":\"a\\\\u0000b\"}", 0);
@@ -290,8 +291,7 @@ static void test_structure(void **state) {
   expect_mut("arrays", NULL, KX_E_BAD_REQUEST, "arrays: required");
   expect_mut("arrays.posed_joints.dtype", NULL, KX_E_BAD_REQUEST, "posed_joints.dtype: required");
   expect_mut("arrays.posed_joints.shape", NULL, KX_E_BAD_REQUEST, "posed_joints.shape: required");
-  expect_mut("arrays.posed_joints.offset", NULL, KX_E_BAD_REQUEST,
-             "posed_joints.offset: required");
+  expect_mut("arrays.posed_joints.offset", NULL, KX_E_BAD_REQUEST, "posed_joints.offset: required");
   expect_mut("skeleton", NULL, KX_E_BAD_REQUEST, "skeleton: required (or model)");
   expect_err("{\"op\":\"export\",\"output\":\"x\",\"skeleton\":\"g1skel34\","
              "\"arrays\":{\"posed_joints\":{\"dtype\":\"<f4\",\"shape\":[10,34,3],\"offset\":0}}}",
@@ -305,7 +305,8 @@ static void test_structure(void **state) {
 static void test_strings(void **state) {
   (void)state;
   /* well-formed UTF-8, raw or escaped (a surrogate pair is one character), is kept as is */
-  expect_ok("{\"op\":\"ping\",\"id\":\"gen-\xc3\xa9\xe4\xb8\xad\xf0\x9f\x98\x80\xf4\x8f\xbf\xbf\"}", 0);
+  expect_ok("{\"op\":\"ping\",\"id\":\"gen-\xc3\xa9\xe4\xb8\xad\xf0\x9f\x98\x80\xf4\x8f\xbf\xbf\"}",
+            0);
   assert_string_equal(req.id, "gen-\xc3\xa9\xe4\xb8\xad\xf0\x9f\x98\x80\xf4\x8f\xbf\xbf");
   expect_ok("{\"op\":\"ping\",\"id\":\"\\ud83d\\ude00\\u00e9\"}", 0);
   assert_string_equal(req.id, "\xf0\x9f\x98\x80\xc3\xa9");
@@ -325,10 +326,10 @@ static void test_strings(void **state) {
       "\xf5\x80\x80\x80", /* never a lead byte */
       "\xfe",
       "\xff",
-      "\xc3",             /* cut: the string ends */
-      "\xe2\x82",         /* cut */
-      "\xf0\x9f\x98",     /* cut */
-      "\xc3(",            /* lead byte then ASCII */
+      "\xc3",         /* cut: the string ends */
+      "\xe2\x82",     /* cut */
+      "\xf0\x9f\x98", /* cut */
+      "\xc3(",        /* lead byte then ASCII */
       "\xe2\x28\xa1",
   };
   for (size_t i = 0; i < sizeof bad_seqs / sizeof bad_seqs[0]; i++) {
@@ -366,9 +367,10 @@ static void test_strings(void **state) {
   /* keys: named by the object holding them */
   expect_err("{\"op\":\"ping\",\"\xff\":1}", 0, KX_E_BAD_REQUEST,
              "header: a key is not valid UTF-8 at byte 14");
-  expect_err("{\"op\":\"ping\",\"x\\u0000\":1}", 0, KX_E_BAD_REQUEST, "header: a key holds \\u0000");
-  expect_mut("arrays.x\xc3", "{\"dtype\":\"<f4\",\"shape\":[2],\"offset\":433200}", KX_E_BAD_REQUEST,
-             "arrays: a key is not valid UTF-8");
+  expect_err("{\"op\":\"ping\",\"x\\u0000\":1}", 0, KX_E_BAD_REQUEST,
+             "header: a key holds \\u0000");
+  expect_mut("arrays.x\xc3", "{\"dtype\":\"<f4\",\"shape\":[2],\"offset\":433200}",
+             KX_E_BAD_REQUEST, "arrays: a key is not valid UTF-8");
   /* deeper than the levels named: the path is cut with "..." */
   expect_err("{\"op\":\"ping\",\"x\":[[[[[[[[[[\"\xff\"]]]]]]]]]]}", 0, KX_E_BAD_REQUEST,
              "x[0][0][0][0][0][0][0]...: not valid UTF-8");
@@ -451,8 +453,7 @@ static void test_field_values(void **state) {
   expect_mut("betas", "[1e39]", KX_E_BAD_VALUES, "betas[0]"); /* not a float32 */
   char betas[301 * 2 + 3], *p = betas;
   *p++ = '[';
-  for (int i = 0; i < 301; i++)
-    p += sprintf(p, "%s1", i ? "," : "");
+  for (int i = 0; i < 301; i++) p += sprintf(p, "%s1", i ? "," : "");
   strcpy(p, "]");
   expect_mut("betas", betas, KX_E_BAD_REQUEST, "betas");
   strcpy(p - 2, "]"); /* 300: the limit */
@@ -531,8 +532,8 @@ static void test_arrays_layout(void **state) {
   expect_mut("arrays.posed_joints.offset", "-4", KX_E_BAD_REQUEST, "posed_joints.offset");
   expect_mut("arrays.posed_joints.offset", "1.5", KX_E_BAD_REQUEST, "posed_joints.offset");
   /* names */
-  expect_mut("arrays.bad/name", "{\"dtype\":\"|u1\",\"shape\":[2],\"offset\":0}",
-             KX_E_BAD_REQUEST, "bad/name");
+  expect_mut("arrays.bad/name", "{\"dtype\":\"|u1\",\"shape\":[2],\"offset\":0}", KX_E_BAD_REQUEST,
+             "bad/name");
   char longname[80];
   memset(longname, 'n', 64);
   strcpy(longname, "arrays.");
@@ -671,23 +672,31 @@ static void test_complete_resample(void **state) {
   expect_mut("complete", "1", KX_E_BAD_REQUEST, "complete: must be true or false");
   expect_mut("resample_fps", "\"24\"", KX_E_BAD_REQUEST, "resample_fps: must be a number");
   expect_mut("resample_fps", "0", KX_E_BAD_REQUEST, "resample_fps: must be >= 0.001");
-  expect_mut("resample_fps", "1001", KX_E_BAD_REQUEST, "resample_fps: must be >= 0.001 and <= 1000, got 1001");
-  expect_mut("resample_fps", "241", KX_E_BAD_REQUEST, "resample_fps: 241 is more than 8 times fps (30)");
+  expect_mut("resample_fps", "1001", KX_E_BAD_REQUEST,
+             "resample_fps: must be >= 0.001 and <= 1000, got 1001");
+  expect_mut("resample_fps", "241", KX_E_BAD_REQUEST,
+             "resample_fps: 241 is more than 8 times fps (30)");
   expect_mut_ok("resample_fps", "240");
   expect_err("{\"op\":\"export\",\"complete\":true,\"complete\":false}", 0, KX_E_BAD_REQUEST,
              "complete: given more than once");
-  expect_err("{\"op\":\"export\",\"resample_fps\":24,\"resample_fps\":24}", 0,
-             KX_E_BAD_REQUEST, "resample_fps: given more than once");
+  expect_err("{\"op\":\"export\",\"resample_fps\":24,\"resample_fps\":24}", 0, KX_E_BAD_REQUEST,
+             "resample_fps: given more than once");
 }
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_valid_export),  cmocka_unit_test(test_options_and_defaults),
-      cmocka_unit_test(test_ping_stats),    cmocka_unit_test(test_bad_json),
-      cmocka_unit_test(test_structure),     cmocka_unit_test(test_wrong_types),
-      cmocka_unit_test(test_field_values),  cmocka_unit_test(test_skeleton_and_model),
-      cmocka_unit_test(test_arrays_layout), cmocka_unit_test(test_dtypes),
-      cmocka_unit_test(test_shapes),        cmocka_unit_test(test_strings),
+      cmocka_unit_test(test_valid_export),
+      cmocka_unit_test(test_options_and_defaults),
+      cmocka_unit_test(test_ping_stats),
+      cmocka_unit_test(test_bad_json),
+      cmocka_unit_test(test_structure),
+      cmocka_unit_test(test_wrong_types),
+      cmocka_unit_test(test_field_values),
+      cmocka_unit_test(test_skeleton_and_model),
+      cmocka_unit_test(test_arrays_layout),
+      cmocka_unit_test(test_dtypes),
+      cmocka_unit_test(test_shapes),
+      cmocka_unit_test(test_strings),
       cmocka_unit_test(test_complete_resample),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);

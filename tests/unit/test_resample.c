@@ -22,9 +22,9 @@ static void test_frame_counts(void **state) {
   assert_int_equal(kx_resample_frames(150, 30, 24), 120); /* round(T * 24 / 30) */
   assert_int_equal(kx_resample_frames(152, 30, 24), 122); /* 121.6 */
   assert_int_equal(kx_resample_frames(150, 30, 60), 300);
-  assert_int_equal(kx_resample_frames(7, 30, 10), 3);     /* every third */
+  assert_int_equal(kx_resample_frames(7, 30, 10), 3); /* every third */
   assert_int_equal(kx_resample_frames(1, 30, 15), 1);
-  assert_int_equal(kx_resample_frames(2, 60, 1), 1);      /* never 0 */
+  assert_int_equal(kx_resample_frames(2, 60, 1), 1); /* never 0 */
 }
 
 static double qnorm(const double q[4]) {
@@ -61,7 +61,8 @@ static void test_slerp(void **state) {
 /* A G1 motion: joint 1 turning about y by 2 degrees a frame, the root on a line. */
 static void make_motion(int T, kx_motion *m) {
   const int J = kx_skel_joints(KX_SKEL_G1SKEL34);
-  float *local = calloc((size_t)T * J * 9, sizeof *local), *root = calloc((size_t)T * 3, sizeof *root);
+  float *local = calloc((size_t)T * J * 9, sizeof *local),
+        *root = calloc((size_t)T * 3, sizeof *root);
   for (int t = 0; t < T; t++) {
     for (int j = 0; j < J; j++)
       for (int d = 0; d < 3; d++) local[((size_t)t * J + j) * 9 + d * 4] = 1.0f;
@@ -73,10 +74,11 @@ static void make_motion(int T, kx_motion *m) {
   const uint64_t ls[] = {(uint64_t)T, (uint64_t)J, 3, 3}, rs[] = {(uint64_t)T, 3};
   kx_array_view v[] = {{"local_rot_mats", KX_DT_F4, 4, ls, local},
                        {"root_positions", KX_DT_F4, 2, rs, root}};
-  kx_motion_input in = {.skeleton = KX_SKEL_G1SKEL34, .T = T, .fps = 30.0, .n_arrays = 2,
-                        .arrays = v};
+  kx_motion_input in = {
+      .skeleton = KX_SKEL_G1SKEL34, .T = T, .fps = 30.0, .n_arrays = 2, .arrays = v};
   kx_error err;
-  if (kx_motion_build(&in, m, &err) != 0) fail_msg("build: %s", err.message);
+  if (kx_motion_build(&in, m, &err) != 0)
+    fail_msg("build: %s", err.message);
   free(local);
   free(root);
 }

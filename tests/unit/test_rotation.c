@@ -146,7 +146,8 @@ static void test_quat_kimodo_sign(void **state) {
     kx_mat3_to_quat_kimodo(r, qk);
     int big = 0;
     for (int i = 1; i < 4; i++)
-      if (fabs(qk[i]) > fabs(qk[big])) big = i;
+      if (fabs(qk[i]) > fabs(qk[big]))
+        big = i;
     assert_true(qk[big] > 0.0);
     double sign = qk[0] < 0.0 ? -1.0 : 1.0;
     negative_w += qk[0] < 0.0;
@@ -234,7 +235,8 @@ static void test_axis_angle(void **state) {
     for (int i = 0; i < 3; i++) a[i] *= th / n;
     kx_axis_angle_to_mat3(a, m);
     kx_mat3_to_axis_angle(m, aa);
-    if (th < M_PI - 1e-6) assert_true(max_abs_diff(a, aa, 3) < 1e-12);
+    if (th < M_PI - 1e-6)
+      assert_true(max_abs_diff(a, aa, 3) < 1e-12);
     check_aa_round_trip(a, 1e-12);
   }
 }
@@ -246,7 +248,8 @@ static void check_euler_rebuild(const double m[9]) {
   assert_true(fabs(zyx[0]) <= 180.0 + 1e-12 && fabs(zyx[2]) <= 180.0 + 1e-12);
   kx_euler_zyx_deg_to_mat3(zyx, m2);
   double ang = kx_mat3_angle_between(m, m2);
-  if (!(ang < 1e-9)) fprintf(stderr, "euler rebuild off by %g rad (zyx %g %g %g)\n", ang, zyx[0], zyx[1], zyx[2]);
+  if (!(ang < 1e-9))
+    fprintf(stderr, "euler rebuild off by %g rad (zyx %g %g %g)\n", ang, zyx[0], zyx[1], zyx[2]);
   assert_true(ang < 1e-9);
   assert_true(max_abs_diff(m, m2, 9) < 1e-9);
 }
@@ -338,10 +341,13 @@ static void test_angle_between(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_mul_transpose_det), cmocka_unit_test(test_f32_conversion),
-      cmocka_unit_test(test_rotation_error),    cmocka_unit_test(test_quat_round_trip),
+      cmocka_unit_test(test_mul_transpose_det),
+      cmocka_unit_test(test_f32_conversion),
+      cmocka_unit_test(test_rotation_error),
+      cmocka_unit_test(test_quat_round_trip),
       cmocka_unit_test(test_quat_kimodo_sign),
-      cmocka_unit_test(test_axis_angle),        cmocka_unit_test(test_euler),
+      cmocka_unit_test(test_axis_angle),
+      cmocka_unit_test(test_euler),
       cmocka_unit_test(test_angle_between),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);

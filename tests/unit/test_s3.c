@@ -31,8 +31,8 @@ static void test_root_and_endpoint(void **state) {
   assert_string_equal(c.endpoint, "http://127.0.0.1:8000");
   assert_string_equal(c.region, "us-east-1");
   assert_int_equal(c.path_style, 1);
-  const char *bad[] = {"s3://ab/x", "s3://Big/x", "s3://-ab/x", "/data", "s3://abc/x//y",
-                       "s3://abc/../x"};
+  const char *bad[] = {"s3://ab/x", "s3://Big/x",    "s3://-ab/x",
+                       "/data",     "s3://abc/x//y", "s3://abc/../x"};
   for (size_t i = 0; i < sizeof bad / sizeof *bad; i++) {
     assert_int_equal(kx_s3_config_init(&c, bad[i], NULL, NULL, &err), -1);
     assert_int_equal(err.code, KX_E_BAD_REQUEST);
@@ -168,9 +168,12 @@ static void test_xml(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_root_and_endpoint), cmocka_unit_test(test_credentials_file),
-      cmocka_unit_test(test_credentials_env),   cmocka_unit_test(test_canonical_query),
-      cmocka_unit_test(test_sha256),            cmocka_unit_test(test_xml),
+      cmocka_unit_test(test_root_and_endpoint),
+      cmocka_unit_test(test_credentials_file),
+      cmocka_unit_test(test_credentials_env),
+      cmocka_unit_test(test_canonical_query),
+      cmocka_unit_test(test_sha256),
+      cmocka_unit_test(test_xml),
   };
   return cmocka_run_group_tests(tests, kx_test_tmpdir_setup, kx_test_tmpdir_teardown);
 }

@@ -20,9 +20,10 @@
 #include "testutil.h"
 
 /* A call that must succeed; on failure the store's message says why. */
-#define OK(call)                                                                               \
-  do {                                                                                         \
-    if ((call) < 0) fail_msg("%s: %s", #call, err.message);                                    \
+#define OK(call)                              \
+  do {                                        \
+    if ((call) < 0)                           \
+      fail_msg("%s: %s", #call, err.message); \
   } while (0)
 
 static char g_dir[64];
@@ -46,7 +47,8 @@ static int read_env(const char *name, char *out, size_t cap) {
   char path[128], buf[512];
   snprintf(path, sizeof path, "%s/env", g_dir);
   FILE *f = fopen(path, "r");
-  if (!f) return -1;
+  if (!f)
+    return -1;
   int found = -1;
   size_t n = strlen(name);
   while (fgets(buf, sizeof buf, f))
@@ -62,7 +64,8 @@ static int read_env(const char *name, char *out, size_t cap) {
 static int group_setup(void **state) {
   (void)state;
   strcpy(g_dir, "/tmp/kx-rgw-XXXXXX");
-  if (!mkdtemp(g_dir)) return -1;
+  if (!mkdtemp(g_dir))
+    return -1;
   if (gateway("start") != 0) {
     fprintf(stderr, "rgw_server.sh start failed (scripts/setup.sh installs radosgw)\n");
     return -1;
@@ -72,7 +75,8 @@ static int group_setup(void **state) {
       read_env("S3_REGION", region, sizeof region) < 0)
     return -1;
   kx_error err;
-  if (kx_s3_config_init(&g_cfg, "s3://kxtest/unit", endpoint, region, &err) < 0) return -1;
+  if (kx_s3_config_init(&g_cfg, "s3://kxtest/unit", endpoint, region, &err) < 0)
+    return -1;
   g_cfg.retries = 1; /* the outage test waits through every retry */
   if (read_env("S3_ACCESS_KEY", g_cfg.cred.access_key, sizeof g_cfg.cred.access_key) < 0 ||
       read_env("S3_SECRET_KEY", g_cfg.cred.secret_key, sizeof g_cfg.cred.secret_key) < 0)
@@ -134,7 +138,8 @@ static void fill(uint8_t *p, size_t n, unsigned seed) {
 static int put_file(kx_store_txn *t, const char *rel, const uint8_t *data, size_t n,
                     kx_error *err) {
   kx_store_file *f;
-  if (kx_store_open(t, rel, &f, err) < 0) return -1;
+  if (kx_store_open(t, rel, &f, err) < 0)
+    return -1;
   int ok = 1;
   for (size_t off = 0; off < n && ok; off += 100000) /* in exporter-sized writes */
     ok = kx_sink_write(kx_store_sink(f), data + off, n - off < 100000 ? n - off : 100000, err) == 0;

@@ -38,7 +38,8 @@ static void test_global_from_local_paths(void **state) {
   print_message("vector path here: %s\n", kx_simd_path());
   for (int id = 0; id < KX_SKEL_COUNT; id++) {
     const kx_skeleton *s = kx_skeleton_get((kx_skel_id)id);
-    if (s == NULL) continue;
+    if (s == NULL)
+      continue;
     size_t n = (size_t)T_FRAMES * s->num_joints * 9;
     float *l = random_locals(s, T_FRAMES, 7u + (unsigned)id);
     float *a = malloc(n * sizeof *a), *b = malloc(n * sizeof *b);
@@ -47,7 +48,8 @@ static void test_global_from_local_paths(void **state) {
     kx_simd_force(KX_SIMD_SCALAR);
     kx_motion_global_from_local(s, T_FRAMES, l, b);
     kx_simd_force(KX_SIMD_AUTO);
-    if (memcmp(a, b, n * sizeof *a) != 0) fail_msg("%s: the paths differ", s->name);
+    if (memcmp(a, b, n * sizeof *a) != 0)
+      fail_msg("%s: the paths differ", s->name);
     /* and the result is G: the root's is its local, a child's is G[parent]·L */
     double want[9], gp[9], lj[9];
     int j = s->num_joints - 1, p = s->parents[j];
@@ -65,7 +67,8 @@ static void npz_of(const kx_motion *m, kx_mem_sink *ms) {
   kx_option_set o;
   kx_options_init(&o);
   kx_error err;
-  if (kx_export_npz(m, &o, &ms->base, &err) != 0) fail_msg("npz: %s", err.message);
+  if (kx_export_npz(m, &o, &ms->base, &err) != 0)
+    fail_msg("npz: %s", err.message);
 }
 
 static void test_motion_and_npz_paths(void **state) {
@@ -74,8 +77,8 @@ static void test_motion_and_npz_paths(void **state) {
   float *l = random_locals(s30, T_FRAMES, 11u);
   const uint64_t shape[4] = {T_FRAMES, 30, 3, 3};
   kx_array_view a = {"local_rot_mats", KX_DT_F4, 4, shape, l};
-  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30, .T = T_FRAMES, .fps = 30.0,
-                        .n_arrays = 1, .arrays = &a};
+  kx_motion_input in = {
+      .skeleton = KX_SKEL_SOMA30, .T = T_FRAMES, .fps = 30.0, .n_arrays = 1, .arrays = &a};
   kx_motion mv, ms;
   kx_error err;
   assert_int_equal(kx_motion_build(&in, &mv, &err), 0);

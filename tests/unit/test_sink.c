@@ -43,8 +43,8 @@ static void test_file_sink_mixed_writes(void **state) {
   kx_error err;
   assert_int_equal(kx_file_sink_init(&fs, fd, path, &err), 0);
   assert_true(fs.cap >= (16u << 10));
-  size_t sizes[] = {1,     30,    128,  4096, 3u << 20,    17, (1u << 20) - 5, 100, 999999, 0,
-                    16383, 16384, 5000, 60000, 65536, 65535, 70000,         1,   64};
+  size_t sizes[] = {1,     30,    128,  4096,  3u << 20, 17,    (1u << 20) - 5, 100, 999999, 0,
+                    16383, 16384, 5000, 60000, 65536,    65535, 70000,          1,   64};
   size_t off = 0;
   for (size_t i = 0; i < sizeof sizes / sizeof sizes[0] && off < total; i++) {
     size_t n = sizes[i] < total - off ? sizes[i] : total - off;
@@ -160,7 +160,7 @@ static void test_file_sink_short_writes_and_eintr(void **state) {
   kx_file_sink fs;
   kx_error err;
   assert_int_equal(kx_file_sink_init(&fs, p[1], "pipe", &err), 0);
-  assert_int_equal(kx_sink_write(&fs.base, src, 3u << 20, &err), 0);      /* direct */
+  assert_int_equal(kx_sink_write(&fs.base, src, 3u << 20, &err), 0); /* direct */
   size_t off = 3u << 20;
   for (int i = 0; off < total; i++) { /* buffered, and direct after buffered bytes (writev) */
     size_t want = i % 5 == 4 ? 100000 : 1000;

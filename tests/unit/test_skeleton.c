@@ -173,9 +173,12 @@ static void test_g1skel34(void **state) {
     assert_string_equal(g->kimodo_joint, cJSON_GetObjectItem(h, "kimodo_joint")->valuestring);
     assert_int_equal(g->kimodo_index, cJSON_GetObjectItem(h, "kimodo_index")->valueint);
     assert_int_equal(kx_skeleton_joint(s, g->kimodo_joint), g->kimodo_index);
-    for (int c = 0; c < 3; c++) assert_true(g->axis_mujoco[c] == num(cJSON_GetObjectItem(h, "axis_mujoco"), c));
-    for (int c = 0; c < 4; c++) assert_true(g->body_quat_wxyz[c] == num(cJSON_GetObjectItem(h, "body_quat_wxyz"), c));
-    for (int c = 0; c < 2; c++) assert_true(g->range_rad[c] == num(cJSON_GetObjectItem(h, "range_rad"), c));
+    for (int c = 0; c < 3; c++)
+      assert_true(g->axis_mujoco[c] == num(cJSON_GetObjectItem(h, "axis_mujoco"), c));
+    for (int c = 0; c < 4; c++)
+      assert_true(g->body_quat_wxyz[c] == num(cJSON_GetObjectItem(h, "body_quat_wxyz"), c));
+    for (int c = 0; c < 2; c++)
+      assert_true(g->range_rad[c] == num(cJSON_GetObjectItem(h, "range_rad"), c));
   }
   assert_string_equal(s->hinges[3].mujoco_joint, "left_knee_joint");
   assert_true(s->hinges[3].body_quat_wxyz[2] == 0.0873386);
@@ -248,15 +251,13 @@ static void test_fk_matches_kimodo_examples(void **state) {
         const float *want = P + (t * (size_t)J + (size_t)j) * 3;
         int k = s->parents[j];
         if (k < 0) {
-          for (int c = 0; c < 3; c++)
-            p[j][c] = want[c];
+          for (int c = 0; c < 3; c++) p[j][c] = want[c];
           continue;
         }
         assert_true(k < j);
         double G[9], d[3], o[3];
         kx_mat3_from_f32(Gf + (t * (size_t)J + (size_t)k) * 9, G);
-        for (int c = 0; c < 3; c++)
-          d[c] = s->neutral_joints[j][c] - s->neutral_joints[k][c];
+        for (int c = 0; c < 3; c++) d[c] = s->neutral_joints[j][c] - s->neutral_joints[k][c];
         kx_mat3_vec(G, d, o);
         double e2 = 0;
         for (int c = 0; c < 3; c++) {

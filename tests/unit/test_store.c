@@ -29,7 +29,8 @@ static void load_example(const char *name, kx_skel_id skel, clip *c) {
   char path[512];
   snprintf(path, sizeof path, "%s/examples/%s/motion.npz", kx_test_data_dir(), name);
   kx_error err;
-  if (kx_npz_read_file(path, &c->z, &err) != 0) fail_msg("%s", err.message);
+  if (kx_npz_read_file(path, &c->z, &err) != 0)
+    fail_msg("%s", err.message);
   c->skel = skel;
   c->n = 0;
   for (int i = 0; i < c->z.n; i++) {
@@ -87,7 +88,8 @@ static kx_job job_for(clip *c, const char *stem, const char *const *formats, int
 
 static uint8_t *read_all(int root_fd, const char *rel, size_t *len) {
   int fd = openat(root_fd, rel, O_RDONLY);
-  if (fd < 0) fail_msg("%s: not written", rel);
+  if (fd < 0)
+    fail_msg("%s: not written", rel);
   struct stat st;
   assert_int_equal(fstat(fd, &st), 0);
   uint8_t *buf = malloc((size_t)st.st_size + 1);
@@ -113,8 +115,10 @@ static void compare_stores(clip *c, const char *const *formats, int n_formats, i
   assert_int_equal(kx_store_memory_new(&mem, &err), 0);
   kx_job job = job_for(c, "out/clip", formats, n_formats, samples, 0, opts);
   kx_job_result rl, rm;
-  if (kx_job_run(local, &job, &rl, &err) != 0) fail_msg("local: %s", err.message);
-  if (kx_job_run(mem, &job, &rm, &err) != 0) fail_msg("memory: %s", err.message);
+  if (kx_job_run(local, &job, &rl, &err) != 0)
+    fail_msg("local: %s", err.message);
+  if (kx_job_run(mem, &job, &rm, &err) != 0)
+    fail_msg("memory: %s", err.message);
   assert_int_equal(rl.n_paths, want_files);
   assert_int_equal(rm.n_paths, want_files);
   assert_int_equal(kx_store_memory_count(mem), want_files);
@@ -167,13 +171,15 @@ static void test_every_exporter_same_bytes(void **state) {
     for (int k = 0; k < 3; k++)
       seen |= !strcmp(name, soma_fmts[k]) || !strcmp(name, g1_fmts[k]) ||
               !strcmp(name, smplx_fmts[k]);
-    if (kx_format_at(i)->export_fn && !seen) fail_msg("format %s not compared", name);
+    if (kx_format_at(i)->export_fn && !seen)
+      fail_msg("format %s not compared", name);
   }
 }
 
 /* Fails on its second sample: the job must abort what the first wrote. */
 static int build_fail_second(void *ctx, int sample, kx_motion *out, kx_error *err) {
-  if (sample == 1) return kx_fail(err, KX_E_BAD_VALUES, "sample 1: refused");
+  if (sample == 1)
+    return kx_fail(err, KX_E_BAD_VALUES, "sample 1: refused");
   return build(ctx, sample, out, err);
 }
 

@@ -15,8 +15,7 @@
 #include "token.h"
 
 /* Writes `len` bytes to a scratch file and reads the token back; returns the call's result. */
-static int read_bytes(const char *name, const char *data, size_t len, char *tok,
-                      kx_error *err) {
+static int read_bytes(const char *name, const char *data, size_t len, char *tok, kx_error *err) {
   char path[256];
   kx_test_save(name, data, len, path, sizeof path);
   kx_error_clear(err);
@@ -49,12 +48,12 @@ static void expect_refused(const char *name, const char *data, size_t len, kx_co
 static void test_first_line(void **state) {
   (void)state;
   expect_token("s3cret\n", "s3cret");
-  expect_token("s3cret", "s3cret");                     /* no newline at the end */
-  expect_token("s3cret\r\n", "s3cret");                 /* written on Windows */
-  expect_token("s3cret \t \r\n", "s3cret");             /* trailing blanks */
-  expect_token("  s3 cret\n", "  s3 cret");             /* leading and inner blanks stay */
-  expect_token("first\nsecond\n", "first");             /* only the first line */
-  expect_token("a\rb\n", "a\rb");                       /* a lone CR does not end the line */
+  expect_token("s3cret", "s3cret");         /* no newline at the end */
+  expect_token("s3cret\r\n", "s3cret");     /* written on Windows */
+  expect_token("s3cret \t \r\n", "s3cret"); /* trailing blanks */
+  expect_token("  s3 cret\n", "  s3 cret"); /* leading and inner blanks stay */
+  expect_token("first\nsecond\n", "first"); /* only the first line */
+  expect_token("a\rb\n", "a\rb");           /* a lone CR does not end the line */
   expect_token("caf\xc3\xa9 \xf0\x9f\x94\x91\n", "caf\xc3\xa9 \xf0\x9f\x94\x91"); /* UTF-8 */
 }
 
@@ -176,7 +175,7 @@ static void test_equal(void **state) {
   assert_true(kx_token_equal("s3cret", "s3cret"));
   assert_true(kx_token_equal("", ""));
   assert_false(kx_token_equal("s3cret", "s3creT"));
-  assert_false(kx_token_equal("s3cret", "s3cre"));  /* a prefix is not enough */
+  assert_false(kx_token_equal("s3cret", "s3cre")); /* a prefix is not enough */
   assert_false(kx_token_equal("s3cre", "s3cret"));
   assert_false(kx_token_equal("", "x"));
   assert_false(kx_token_equal("x", ""));
@@ -200,12 +199,9 @@ static void test_equal(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_first_line),
-      cmocka_unit_test(test_length_limit),
-      cmocka_unit_test(test_refusals),
-      cmocka_unit_test(test_oversize),
-      cmocka_unit_test(test_not_regular),
-      cmocka_unit_test(test_equal),
+      cmocka_unit_test(test_first_line),  cmocka_unit_test(test_length_limit),
+      cmocka_unit_test(test_refusals),    cmocka_unit_test(test_oversize),
+      cmocka_unit_test(test_not_regular), cmocka_unit_test(test_equal),
   };
   return cmocka_run_group_tests(tests, kx_test_tmpdir_setup, kx_test_tmpdir_teardown);
 }

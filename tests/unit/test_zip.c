@@ -58,8 +58,8 @@ static uint8_t *inflate_all(const uint8_t *src, size_t csize, size_t usize) {
 
 /* Checks an archive in buf[0..len) holding `ms`, written starting at archive offset `base`
  * (non-zero when the test pretends gigabytes came before). force64: zip64 everywhere. */
-static void check_archive(const uint8_t *buf, size_t len, uint64_t base, const member *ms,
-                          int n, int force64) {
+static void check_archive(const uint8_t *buf, size_t len, uint64_t base, const member *ms, int n,
+                          int force64) {
   /* end of central directory: no comment, so the last 22 bytes */
   assert_true(len >= 22);
   const uint8_t *e = buf + len - 22;
@@ -105,7 +105,7 @@ static void check_archive(const uint8_t *buf, size_t len, uint64_t base, const m
     const uint8_t *c = buf + p;
     assert_int_equal(rd32(c), 0x02014b50);
     uint16_t made = rd16(c + 4), need = rd16(c + 6), flags = rd16(c + 8), method = rd16(c + 10);
-    assert_int_equal(made >> 8, 3); /* UNIX */
+    assert_int_equal(made >> 8, 3);         /* UNIX */
     assert_int_equal(rd16(c + 12), 0);      /* time 00:00 */
     assert_int_equal(rd16(c + 14), 0x0021); /* 1980-01-01 */
     uint32_t crc = rd32(c + 16);
@@ -122,9 +122,18 @@ static void check_archive(const uint8_t *buf, size_t len, uint64_t base, const m
     if (xl > 0) {
       assert_int_equal(rd16(x), 1);
       const uint8_t *f = x + 4;
-      if (usize == 0xFFFFFFFFu) { usize = rd64(f); f += 8; }
-      if (csize == 0xFFFFFFFFu) { csize = rd64(f); f += 8; }
-      if (off == 0xFFFFFFFFu) { off = rd64(f); f += 8; }
+      if (usize == 0xFFFFFFFFu) {
+        usize = rd64(f);
+        f += 8;
+      }
+      if (csize == 0xFFFFFFFFu) {
+        csize = rd64(f);
+        f += 8;
+      }
+      if (off == 0xFFFFFFFFu) {
+        off = rd64(f);
+        f += 8;
+      }
       assert_int_equal(f - x, xl);
       assert_int_equal(need, 45);
     }

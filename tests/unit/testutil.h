@@ -16,16 +16,15 @@ static inline const char *kx_test_data_dir(void) {
 }
 
 static inline int kx_test_have_numpy(void) {
-  return access(KX_TEST_PY, X_OK) == 0 &&
-         system(KX_TEST_PY " -c 'import numpy' 2>/dev/null") == 0;
+  return access(KX_TEST_PY, X_OK) == 0 && system(KX_TEST_PY " -c 'import numpy' 2>/dev/null") == 0;
 }
 
 /* numpy checks fail without numpy, never pass by not running (needs cmocka.h first). */
-#define kx_test_require_numpy()                                                                \
-  do {                                                                                         \
-    if (!kx_test_have_numpy())                                                                 \
-      fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs "           \
-               "python3-numpy)");                                                              \
+#define kx_test_require_numpy()                                                      \
+  do {                                                                               \
+    if (!kx_test_have_numpy())                                                       \
+      fail_msg("/usr/bin/python3 with numpy is required (scripts/setup.sh installs " \
+               "python3-numpy)");                                                    \
   } while (0)
 
 static inline int kx_test_in_ci(void) {
@@ -35,12 +34,12 @@ static inline int kx_test_in_ci(void) {
 
 /* Skips the test, saying why (ctest sees "[  SKIPPED ]"); under CI=true a skip is a failure:
  * the CI machine can run everything. */
-#define kx_test_skip(reason)                                                                   \
-  do {                                                                                         \
-    if (kx_test_in_ci())                                                                       \
-      fail_msg("skipped under CI=true, where it must run: %s", (reason));                      \
-    print_message("SKIPPED: %s\n", (reason));                                                  \
-    skip();                                                                                    \
+#define kx_test_skip(reason)                                              \
+  do {                                                                    \
+    if (kx_test_in_ci())                                                  \
+      fail_msg("skipped under CI=true, where it must run: %s", (reason)); \
+    print_message("SKIPPED: %s\n", (reason));                             \
+    skip();                                                               \
   } while (0)
 
 /* The program's scratch folder, made by kx_test_tmpdir_setup (a cmocka group setup). */
@@ -67,7 +66,8 @@ static inline void kx_test_save(const char *name, const void *data, size_t len, 
                                 size_t cap) {
   snprintf(path, cap, "%s/%s", kx_test_tmpdir(), name);
   FILE *f = fopen(path, "wb");
-  if (!f) fail_msg("cannot create %s", path);
+  if (!f)
+    fail_msg("cannot create %s", path);
   assert_int_equal(fwrite(data, 1, len, f), len);
   fclose(f);
 }
@@ -75,7 +75,8 @@ static inline void kx_test_save(const char *name, const void *data, size_t len, 
 /* The whole file, NUL-terminated; fails the test when it cannot be read. */
 static inline void *kx_test_slurp(const char *path, size_t *len) {
   FILE *f = fopen(path, "rb");
-  if (!f) fail_msg("cannot open %s (set KX_TEST_DATA)", path);
+  if (!f)
+    fail_msg("cannot open %s (set KX_TEST_DATA)", path);
   fseek(f, 0, SEEK_END);
   long n = ftell(f);
   fseek(f, 0, SEEK_SET);
