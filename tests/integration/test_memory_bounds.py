@@ -164,22 +164,12 @@ def test_npz_bombs_are_refused_from_the_directory():
         sock = os.path.join(tmp, "nobody.sock")  # never reached: refused before connecting
         for files in ([four], twos):
             argv = ["push", "--socket", sock, "--skeleton", "somaskel30", "--output", "b"] + files
-            # GNU time forks the CLI itself, so the peak is the CLI's own (a child of this
-            # Python process would start from Python's high-water mark)
-            stats = os.path.join(tmp, "time.txt")
-            t0 = time.monotonic()
-            p = subprocess.run(["/usr/bin/time", "-o", stats, "-f", "%M %e",
-                                os.path.join(kxtest.BIN, "kimodo-export")] + argv,
-                               capture_output=True, text=True, timeout=120)
-            secs = time.monotonic() - t0
+            p, secs, rss_mib = timed_cli(tmp, argv)
             err = p.stderr
-            with open(stats) as f:
-                rss_kb, cli_secs = f.read().split()[-2:]
-            rss_mib = int(rss_kb) / 1024
-            log("%s (%.1f MB on disk): exit %d in %s s (%.3f s with the wrapper), max RSS "
-                "%.1f MiB: %s" % (" ".join(os.path.basename(f) for f in files),
-                                  sum(os.path.getsize(f) for f in files) / 1e6, p.returncode,
-                                  cli_secs, secs, rss_mib, err.strip()))
+            log("%s (%.1f MB on disk): exit %d in %.3f s, max RSS %.1f MiB: %s" % (
+                " ".join(os.path.basename(f) for f in files),
+                sum(os.path.getsize(f) for f in files) / 1e6, p.returncode, secs, rss_mib,
+                err.strip()))
             check_equal(p.returncode, 1, "exit status (a local refusal)")
             # a local refusal reads as local (no protocol code) and names the cap
             check(err.startswith("kimodo-export: ") and "--max-input" in err
@@ -229,16 +219,23 @@ def test_convert_and_push_each_share_the_cap():
         kxtest.shutil.rmtree(tmp, ignore_errors=True)
 
 
+def timed_cli(tmp, argv):
+    """Runs kimodo-export under GNU time, which forks the CLI itself, so the peak is the CLI's
+    own (a child of this Python process would start from Python's high-water mark)."""
+    stats = os.path.join(tmp, "time.txt")
+    t0 = time.monotonic()
+    p = subprocess.run(["/usr/bin/time", "-o", stats, "-f", "%M %e",
+                        os.path.join(kxtest.BIN, "kimodo-export")] + argv,
+                       capture_output=True, text=True, timeout=120)
+    secs = time.monotonic() - t0
+    with open(stats) as f:
+        rss_mib = int(f.read().split()[-2]) / 1024
+    return p, secs, rss_mib
+
+
 def run_bomb_cases(tmp, cases):
     for argv in cases:
-        stats = os.path.join(tmp, "time.txt")
-        t0 = time.monotonic()
-        p = subprocess.run(["/usr/bin/time", "-o", stats, "-f", "%M %e",
-                            os.path.join(kxtest.BIN, "kimodo-export")] + argv,
-                           capture_output=True, text=True, timeout=120)
-        secs = time.monotonic() - t0
-        with open(stats) as f:
-            rss_mib = int(f.read().split()[-2]) / 1024
+        p, secs, rss_mib = timed_cli(tmp, argv)
         log("%s: exit %d in %.2f s, max RSS %.1f MiB: %s" % (
             " ".join(argv[:3]), p.returncode, secs, rss_mib, p.stderr.strip()[-160:]))
         check(p.returncode != 0, "%s accepted a bomb" % argv[0])
