@@ -20,6 +20,7 @@
 #include "net.h"
 #include "format_flags.h"
 #include "npz_read.h"
+#include "push_batch.h"
 #include "push_each.h"
 #include "token.h"
 
@@ -27,7 +28,6 @@
 #define EXIT_DAEMON 2
 
 /* The dtypes the protocol accepts; other members of a file are skipped with a warning. */
-static const char *const pushable_dtypes[] = {"<f4", "<f8", "|b1", "|u1"};
 
 static const char usage_main[] =
     "usage: kimodo-export COMMAND [OPTIONS]\n"
@@ -370,126 +370,6 @@ static int connect_each(void *ctx, kx_client **c, kx_error *err) {
 
 /* ---- push ------------------------------------------------------------- */
 
-static int pushable(const char *descr) {
-  for (size_t i = 0; i < sizeof pushable_dtypes / sizeof *pushable_dtypes; i++)
-    if (strcmp(descr, pushable_dtypes[i]) == 0)
-      return 1;
-  return 0;
-}
-
-static void shape_str(const kx_npz_array *a, char *buf, size_t cap) {
-  size_t n = (size_t)snprintf(buf, cap, "[");
-  for (int d = 0; d < a->ndim && n < cap; d++)
-    n +=
-        (size_t)snprintf(buf + n, cap - n, "%s%llu", d ? "," : "", (unsigned long long)a->shape[d]);
-  if (n < cap)
-    snprintf(buf + n, cap - n, "]");
-}
-
-static int same_layout(const kx_npz_array *a, const kx_npz_array *b) {
-  if (strcmp(a->descr, b->descr) != 0 || a->ndim != b->ndim)
-    return 0;
-  for (int d = 0; d < a->ndim; d++)
-    if (a->shape[d] != b->shape[d])
-      return 0;
-  return 1;
-}
-
-/* The arrays to send, built from the files: unbatched views for one file, stacked copies
- * for several. `owned` holds the stacked buffers. */
-typedef struct push_set {
-  int n;
-  kx_client_array arrays[KX_MOTION_MAX_ARRAYS];
-  void *owned[KX_MOTION_MAX_ARRAYS];
-} push_set;
-
-static void push_set_free(push_set *s) {
-  for (int i = 0; i < s->n; i++) free(s->owned[i]);
-  s->n = 0;
-}
-
-/* Checks that file f matches file 0 on every pushed array (and holds no extra one). */
-static int check_same(const kx_npz *z0, const char *path0, const kx_npz *zf, const char *pathf,
-                      kx_error *err) {
-  int n0 = 0, nf = 0;
-  for (int i = 0; i < z0->n; i++) n0 += pushable(z0->arrays[i].descr);
-  for (int i = 0; i < zf->n; i++) nf += pushable(zf->arrays[i].descr);
-  for (int i = 0; i < z0->n; i++) {
-    const kx_npz_array *a = &z0->arrays[i];
-    if (!pushable(a->descr))
-      continue;
-    const kx_npz_array *b = kx_npz_get(zf, a->name);
-    if (b == NULL || !pushable(b->descr))
-      return kx_fail(err, KX_E_BAD_REQUEST,
-                     "%s: no array %s, which %s has; files of a batch "
-                     "must hold the same arrays",
-                     pathf, a->name, path0);
-    if (!same_layout(a, b)) {
-      char sa[128], sb[128];
-      shape_str(a, sa, sizeof sa);
-      shape_str(b, sb, sizeof sb);
-      return kx_fail(err, KX_E_BAD_SHAPE,
-                     "%s: %s is %s %s but %s %s in %s; files of a "
-                     "batch must match",
-                     pathf, a->name, b->descr, sb, a->descr, sa, path0);
-    }
-  }
-  if (nf != n0)
-    return kx_fail(err, KX_E_BAD_REQUEST,
-                   "%s: holds %d arrays to push, %s holds %d; files of "
-                   "a batch must hold the same arrays",
-                   pathf, nf, path0, n0);
-  return 0;
-}
-
-static int build_push_set(kx_npz *z, char **paths, int n_files, push_set *s, kx_error *err) {
-  memset(s, 0, sizeof *s);
-  for (int i = 0; i < z[0].n; i++) {
-    const kx_npz_array *a = &z[0].arrays[i];
-    if (!pushable(a->descr)) {
-      fprintf(stderr, "warning: %s: skipping %s (dtype %s; the daemon takes <f4 <f8 |b1 |u1)\n",
-              paths[0], a->name, a->descr);
-      continue;
-    }
-    if (s->n == KX_MOTION_MAX_ARRAYS) {
-      push_set_free(s);
-      return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d arrays", paths[0],
-                     KX_MOTION_MAX_ARRAYS);
-    }
-    if (n_files > 1 && a->ndim + 1 > KX_MAX_DIMS) {
-      push_set_free(s);
-      return kx_fail(err, KX_E_BAD_SHAPE, "%s: %s has %d dimensions, too many to batch", paths[0],
-                     a->name, a->ndim);
-    }
-    kx_client_array *ca = &s->arrays[s->n];
-    ca->name = a->name;
-    ca->dtype = a->descr;
-    if (n_files == 1) {
-      ca->ndim = a->ndim;
-      memcpy(ca->shape, a->shape, sizeof a->shape[0] * (size_t)a->ndim);
-      ca->data = a->data;
-    } else {
-      /* A batch is the files' bytes back to back: [B, ...shape]. */
-      ca->ndim = a->ndim + 1;
-      ca->shape[0] = (uint64_t)n_files;
-      memcpy(ca->shape + 1, a->shape, sizeof a->shape[0] * (size_t)a->ndim);
-      uint8_t *buf = malloc(a->nbytes * (size_t)n_files + 1);
-      if (buf == NULL) {
-        push_set_free(s);
-        return kx_fail(err, KX_E_INTERNAL, "out of memory stacking %s", a->name);
-      }
-      for (int f = 0; f < n_files; f++)
-        memcpy(buf + a->nbytes * (size_t)f, kx_npz_get(&z[f], a->name)->data, a->nbytes);
-      s->owned[s->n] = buf;
-      ca->data = buf;
-    }
-    s->n++;
-  }
-  if (s->n == 0)
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s: no array with a dtype the daemon takes", paths[0]);
-  return 0;
-}
-
 /* Splits "npz,bvh" in place into list (at most cap entries). */
 static int split_formats(char *s, const char **list, int cap, kx_error *err) {
   int n = 0;
@@ -557,7 +437,7 @@ static int cmd_push(int argc, char **argv) {
   kx_npz *z = calloc((size_t)n_files, sizeof *z);
   cJSON *extra = cJSON_CreateObject();
   char *extra_json = NULL;
-  push_set set = {0};
+  kx_push_set set = {0};
   kx_client *c = NULL;
   if (z == NULL || extra == NULL || kx_format_flags_to_json(&o.options, extra) < 0 ||
       (o.complete && !cJSON_AddTrueToObject(extra, "complete")) ||
@@ -576,10 +456,10 @@ static int cmd_push(int argc, char **argv) {
       }
       goto out;
     }
-    if (f > 0 && check_same(&z[0], paths[0], &z[f], paths[f], &err) < 0)
+    if (f > 0 && kx_push_set_check(&z[0], paths[0], &z[f], paths[f], &err) < 0)
       goto out;
   }
-  if (build_push_set(z, paths, n_files, &set, &err) < 0)
+  if (kx_push_set_build(z, paths, n_files, &set, &err) < 0)
     goto out;
   if (connect_to(&o, &c) < 0)
     goto out; /* the reason is printed */
@@ -612,7 +492,7 @@ out:
   if (err.code != KX_OK)
     print_error(&err);
   kx_client_close(c);
-  push_set_free(&set);
+  kx_push_set_free(&set);
   for (int f = 0; z != NULL && f < n_files; f++) kx_npz_free(&z[f]);
   free(z);
   free(fmt_buf);

@@ -1,0 +1,26 @@
+/* The arrays one `push` (without --each) sends: one file's arrays as they are, or several
+ * files' arrays stacked into a batch [B, ...], which must then match array for array. */
+#ifndef KX_PUSH_BATCH_H
+#define KX_PUSH_BATCH_H
+
+#include "kxclient.h"
+#include "motion.h"
+#include "npz_read.h"
+
+/* Unbatched views for one file, stacked copies for several; `owned` holds the copies. */
+typedef struct kx_push_set {
+  int n;
+  kx_client_array arrays[KX_MOTION_MAX_ARRAYS];
+  void *owned[KX_MOTION_MAX_ARRAYS];
+} kx_push_set;
+
+/* Builds the set from the n_files files read into z (paths name them in messages); arrays
+ * of other dtypes are skipped with a warning on stderr. */
+int kx_push_set_build(kx_npz *z, char **paths, int n_files, kx_push_set *s, kx_error *err);
+/* Fails unless file f holds the same pushed arrays as file 0, with the same dtypes and
+ * shapes. */
+int kx_push_set_check(const kx_npz *z0, const char *path0, const kx_npz *zf, const char *pathf,
+                      kx_error *err);
+void kx_push_set_free(kx_push_set *s);
+
+#endif
