@@ -258,9 +258,10 @@ void kx_options_help(FILE *out, int man) {
            KX_MAX_TCP_LISTENERS);
   doc_para(&d, text, 0);
   doc_para(&d,
-           "Logs are one line per event on stderr. When stderr is the journal "
-           "(JOURNAL_STREAM), each line starts with its priority, <3> error, <4> warning or "
-           "<6> info, and carries no time or program name; otherwise lines read "
+           "Logs are one line per event on stderr, one per request at info (log-level, "
+           "log-format text or json). When stderr is the journal (JOURNAL_STREAM), each text "
+           "line starts with its priority, <3> error, <4> warning, <6> info or <7> debug, and "
+           "carries no time or program name; otherwise lines read "
            "\"kimodo-exportd: message\".",
            0);
 
