@@ -108,8 +108,8 @@ add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
 add_executable(kimodo-export client/cli.c client/cli_connect.c client/convert.c
-               client/convert_walk.c client/format_flags.c client/progress.c client/push_each.c
-               client/push_batch.c)
+               client/convert_walk.c client/format_flags.c client/import_flags.c client/progress.c
+               client/push_each.c client/push_batch.c)
 target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
 # libkimodo-export, the installed client library (shared and static): the client, the

@@ -21,6 +21,7 @@
 #include "format_flags.h"
 #include "npz_read.h"
 #include "push_batch.h"
+#include "import_flags.h"
 #include "push_each.h"
 #include "token.h"
 
@@ -128,7 +129,9 @@ typedef struct cli_opts {
   uint64_t max_input;
   int each, complete, keep_going;
   double resample_fps;
-  kx_option_set options; /* the format table's, from their flags */
+  kx_option_set options;    /* the format table's, from their flags */
+  kx_import_options import; /* --each: how the files are read */
+  int import_flag;          /* an import flag was given */
 } cli_opts;
 
 
@@ -146,6 +149,8 @@ static int usage_error(const char *cmd, const char *msg) {
 static void print_usage(const char *cmd) {
   if (strcmp(cmd, "push") == 0) {
     fputs(usage_push, stdout);
+    fputs("import options (push --each):\n", stdout);
+    kx_import_flags_usage(stdout);
     kx_format_flags_usage(stdout);
     fputs("\n", stdout);
   } else if (strcmp(cmd, "ping") == 0)
@@ -175,6 +180,7 @@ enum {
   OPT_COMPLETE,
   OPT_RESAMPLE_FPS,
   OPT_KEEP_GOING,
+  OPT_IMPORT_FLAG = 480, /* + import flag index */
   OPT_FORMAT_FLAG = 512, /* + 2 * option index (+ 1 for --no-NAME) */
 };
 
@@ -215,10 +221,11 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
       {NULL, 0, NULL, 0},
   };
   const int n_fixed = (int)(sizeof fixed / sizeof *fixed) - 1;
-  struct option longopts[sizeof fixed / sizeof *fixed + 2 * KX_MAX_OPTIONS];
+  struct option longopts[sizeof fixed / sizeof *fixed + 2 * KX_MAX_OPTIONS + 8];
   memcpy(longopts, fixed, sizeof fixed);
   int n_long = n_fixed + kx_format_flags_longopts(longopts + n_fixed, 2 * KX_MAX_OPTIONS,
                                                   OPT_FORMAT_FLAG, fixed);
+  n_long += kx_import_flags_longopts(longopts + n_long, 8, OPT_IMPORT_FLAG);
   longopts[n_long] = fixed[n_fixed];
   int push = strcmp(cmd, "push") == 0;
   char msg[512];
@@ -309,6 +316,13 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
         snprintf(msg, sizeof msg, "option '%s' needs a value", argv[optind - 1]);
       return usage_error(cmd, msg), -1;
     default:
+      if (ch >= OPT_IMPORT_FLAG && ch < OPT_FORMAT_FLAG) {
+        kx_error ierr;
+        if (kx_import_flag_set(&o->import, ch - OPT_IMPORT_FLAG, optarg, &ierr) < 0)
+          return usage_error(cmd, ierr.message), -1;
+        o->import_flag = 1;
+        break;
+      }
       if (ch >= OPT_FORMAT_FLAG) {
         kx_error ferr;
         int k = (ch - OPT_FORMAT_FLAG) / 2;
@@ -344,6 +358,8 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   } else if (push) {
     if (o->keep_going)
       return usage_error(cmd, "--keep-going is for --each"), -1;
+    if (o->import_flag)
+      return usage_error(cmd, "import options are for --each (push alone sends Kimodo NPZ)"), -1;
     if (o->skeleton == NULL && o->model == NULL)
       return usage_error(cmd, "give --skeleton S or --model M"), -1;
     if (o->output == NULL)
@@ -415,6 +431,8 @@ static int cmd_push(int argc, char **argv) {
     }
   }
   if (o.each) {
+    o.import.source_fps = o.fps;
+    o.import.g1_projection = kx_options_choice(&o.options, "g1_projection");
     kx_push_each_opts po = {.output = o.output,
                             .formats = formats,
                             .n_formats = n_formats,
@@ -422,7 +440,7 @@ static int cmd_push(int argc, char **argv) {
                             .compress = o.compress,
                             .complete = o.complete,
                             .keep_going = o.keep_going,
-                            .source_fps = o.fps,
+                            .import = o.import,
                             .resample_fps = o.resample_fps,
                             .options = &o.options,
                             .max_input = o.max_input,
@@ -598,9 +616,26 @@ int main(int argc, char **argv) {
     return 0;
   }
   if (strcmp(cmd, "--man") == 0) {
-    const char *const names[] = {"push", "ping", "stats"};
-    const char *const texts[] = {usage_push, usage_ping, usage_stats};
-    kx_cli_man(stdout, usage_main, names, texts, 3, usage_conn);
+    char *flags[2] = {NULL, NULL};
+    size_t len[2];
+    for (int k = 0; k < 2; k++) {
+      FILE *f = open_memstream(&flags[k], &len[k]);
+      if (f == NULL)
+        return EXIT_LOCAL;
+      (k ? kx_format_flags_usage : kx_import_flags_usage)(f);
+      fclose(f);
+    }
+    const char *const titles[] = {"COMMAND: push",
+                                  "COMMAND: convert",
+                                  "COMMAND: ping",
+                                  "COMMAND: stats",
+                                  "IMPORT OPTIONS (convert, push --each)",
+                                  "FORMAT OPTIONS (push, convert)"};
+    const char *const texts[] = {usage_push,  kx_convert_usage, usage_ping,
+                                 usage_stats, flags[0],         flags[1]};
+    kx_cli_man(stdout, usage_main, titles, texts, 6, usage_conn);
+    free(flags[0]);
+    free(flags[1]);
     return 0;
   }
   if (strcmp(cmd, "--version") == 0) {

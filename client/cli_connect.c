@@ -134,17 +134,18 @@ static void verbatim(FILE *out, const char *text) {
   fputs(".fi\n", out);
 }
 
-void kx_cli_man(FILE *out, const char *usage_main, const char *const *commands,
-                const char *const *usages, int n, const char *usage_conn) {
+void kx_cli_man(FILE *out, const char *usage_main, const char *const *titles,
+                const char *const *texts, int n, const char *usage_conn) {
   fprintf(out, ".TH KIMODO-EXPORT 1 \"\" \"kimodo-export %s\" \"User Commands\"\n", KXP_VERSION);
-  fputs(".SH NAME\nkimodo-export \\- push Kimodo motions to kimodo-exportd, ping it, read "
-        "its stats\n.SH SYNOPSIS\n.B kimodo-export\n.I COMMAND\n[\\fIOPTIONS\\fR]\n"
-        ".SH DESCRIPTION\n",
-        out);
+  fputs(
+      ".SH NAME\nkimodo-export \\- push Kimodo motions to kimodo-exportd, convert them "
+      "without it, ping it, read its stats\n.SH SYNOPSIS\n.B kimodo-export\n.I COMMAND\n[\\fIOPTIONS\\fR]\n"
+      ".SH DESCRIPTION\n",
+      out);
   verbatim(out, usage_main);
   for (int i = 0; i < n; i++) {
-    fprintf(out, ".SH COMMAND: %s\n", commands[i]);
-    verbatim(out, usages[i]);
+    fprintf(out, ".SH %s\n", titles[i]);
+    verbatim(out, texts[i]);
   }
   fputs(".SH CONNECTION\n", out);
   verbatim(out, usage_conn);

@@ -34,8 +34,8 @@ void kx_cli_local_error(const kx_error *err);
 /* The daemon's error, "error: CODE: MESSAGE", and for `exists` the flag that replaces. */
 void kx_cli_daemon_error(const char *code, const char *message);
 
-/* kimodo-export(1) in roff, from the same texts as --help. */
-void kx_cli_man(FILE *out, const char *usage_main, const char *const *commands,
-                const char *const *usages, int n, const char *usage_conn);
+/* kimodo-export(1) in roff, from the same texts as --help: n sections (title, text). */
+void kx_cli_man(FILE *out, const char *usage_main, const char *const *titles,
+                const char *const *texts, int n, const char *usage_conn);
 
 #endif

@@ -16,6 +16,7 @@
 #include "derive.h"
 #include "format_flags.h"
 #include "import.h"
+#include "import_flags.h"
 #include "job.h"
 #include "progress.h"
 #include "resample.h"
@@ -25,10 +26,9 @@
 const char kx_convert_usage[] =
     "usage: kimodo-export convert [-o OUTDIR | --output STEM] [--to FORMATS] [--from FORMAT]\n"
     "                             [--fps N] [--source-fps N] [--jobs N] [--overwrite]\n"
-    "                             [--keep-going] [--no-complete] [--bvh-rest auto|bones|standard]\n"
-    "                             [--csv-xyzw] [--amass-y-up] [--max-input BYTES]\n"
+    "                             [--keep-going] [--no-complete] [--max-input BYTES]\n"
     "                             [--s3-endpoint URL] [--s3-region R] [--s3-credentials-file F]\n"
-    "                             [format options] INPUT...\n"
+    "                             [import options] [format options] INPUT...\n"
     "Converts Kimodo NPZ, SOMA BVH, G1 CSV and AMASS NPZ files (or folders of them, walked\n"
     "recursively) to the formats named by --to (npz,bvh,csv,amass,glb; default: the skeleton's\n"
     "defaults), without a daemon. Each file is all or nothing; folders keep their layout\n"
@@ -151,6 +151,8 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
 #define VALUE() (v ? (i++, v) : NULL)
     if (strcmp(a, "-h") == 0 || strcmp(a, "--help") == 0) {
       fputs(kx_convert_usage, stdout);
+      fputs("import options:\n", stdout);
+      kx_import_flags_usage(stdout);
       kx_format_flags_usage(stdout);
       exit(0);
     } else if (strcmp(a, "-o") == 0 || strcmp(a, "--outdir") == 0) {
@@ -213,21 +215,10 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       c->complete = 0;
     } else if (strcmp(a, "--complete") == 0) {
       c->complete = 1;
-    } else if (strcmp(a, "--csv-xyzw") == 0) {
-      c->iopts.csv_xyzw = 1;
-    } else if (strcmp(a, "--amass-y-up") == 0) {
-      c->iopts.amass_y_up = 1;
-    } else if (strcmp(a, "--bvh-rest") == 0) {
-      if (!VALUE())
-        return usage("--bvh-rest: expected auto, bones or standard");
-      if (strcmp(v, "auto") == 0)
-        c->iopts.bvh_rest = KX_BVH_REST_AUTO;
-      else if (strcmp(v, "bones") == 0)
-        c->iopts.bvh_rest = KX_BVH_REST_BONES;
-      else if (strcmp(v, "standard") == 0)
-        c->iopts.bvh_rest = KX_BVH_REST_STANDARD;
-      else
-        return usage("--bvh-rest: expected auto, bones or standard");
+    } else if (a[0] == '-' && a[1] == '-' && (opt = kx_import_flag(a + 2)) >= 0) {
+      const char *value = kx_import_flag_has_value(opt) ? VALUE() : NULL;
+      if (kx_import_flag_set(&c->iopts, opt, value, &err) != 0)
+        return usage(err.message);
     } else if ((opt = kx_format_flag(a, &negated)) >= 0) {
       const char *value = kx_format_flag_has_value(opt) ? VALUE() : NULL;
       if (kx_format_flag_set(&c->opts, opt, negated, value, &err) != 0)
@@ -261,6 +252,8 @@ int kx_cli_convert(int argc, char **argv) {
   kx_error err = {0};
   if (parse(c, argc, argv, &inputs, &n_inputs) != 0)
     goto out;
+  /* a CSV's angles follow the rule its CSVs are written with: one flag for both ways */
+  c->iopts.g1_projection = kx_options_choice(&c->opts, "g1_projection");
   if (kx_inputs_collect(&c->in, inputs, n_inputs, &err) != 0) {
     fprintf(stderr, "kimodo-export convert: %s\n", err.message);
     goto out;

@@ -106,7 +106,8 @@ static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
  * sent); -2 the transport failed. */
 static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o,
                     const char *extra_json, uint64_t *input_left, kx_error *err) {
-  kx_import_options io = {.source_fps = o->source_fps, .input_left = input_left};
+  kx_import_options io = o->import;
+  io.input_left = input_left;
   kx_imported im;
   if (kx_import_file(in->path, KX_IMPORT_AUTO, &io, &im, err) != 0)
     return -1;

@@ -5,6 +5,7 @@
 #ifndef KX_PUSH_EACH_H
 #define KX_PUSH_EACH_H
 
+#include "import.h"
 #include "kxclient.h"
 #include "options.h"
 
@@ -13,8 +14,8 @@ typedef struct kx_push_each_opts {
   const char *const *formats;
   int n_formats; /* < 0: the daemon's defaults */
   int overwrite, compress, complete, keep_going;
-  double source_fps;   /* > 0: the rate to assume instead of what a file says */
-  double resample_fps; /* > 0: sent as resample_fps */
+  kx_import_options import; /* how files are read (source_fps, --bvh-rest, ...) */
+  double resample_fps;      /* > 0: sent as resample_fps */
   const kx_option_set *options;
   uint64_t max_input; /* bytes all the files may hold together (--max-input) */
   /* connects once the inputs are known to exist */

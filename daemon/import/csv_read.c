@@ -1,45 +1,19 @@
-/* G1 MuJoCo qpos CSV → motion on g1skel34, as Kimodo's MujocoQposConverter.
- * qpos_to_motion_dict rebuilds it: 36 columns (root position, root quaternion, the 29 hinge
- * angles in MJCF order), with or without a header row; no frame rate in the file (30 Hz
- * unless source_fps says otherwise).
+/* G1 MuJoCo qpos CSV → motion on g1skel34: 36 columns (root position, root quaternion, the
+ * 29 hinge angles in MJCF order), with or without a header row; no frame rate in the file
+ * (30 Hz unless source_fps says otherwise).
  *   root_positions = Kᵀ p; root local rotation Kᵀ R(q) K;
- *   hinge joint j: L = Fᵀ · R(θ, F·a_k), F = (Kᵀ Q K)ᵀ of its body, a_k its axis in Kimodo
- *   axes; every other joint the identity (Kimodo's template). */
+ *   hinge joints: the rotation on the hinge whose angle under g1_projection's rule is the
+ *   file's (kx_g1_hinge_rotation), so CSV → motion → CSV gives the file back; or, with
+ *   csv_rebuild kimodo, Kimodo's qpos_to_motion_dict as it is (g1_hinge.h);
+ *   every other joint the identity (Kimodo's template). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "g1_hinge.h"
 #include "import.h"
 #include "qpos_csv.h"
 #include "rotation.h"
-
-#define HINGES (KX_QPOS_COLUMNS - 7)
-
-typedef struct hinge_inv {
-  int joint;
-  double Ft[9];   /* Fᵀ = Kᵀ Q K */
-  double axis[3]; /* F·a_k */
-} hinge_inv;
-
-static void prepare(const kx_skeleton *s, double K[9], hinge_inv *h) {
-  for (int r = 0; r < 3; r++)
-    for (int c = 0; c < 3; c++) K[r * 3 + c] = s->kimodo_to_mujoco[r][c];
-  for (int i = 0; i < HINGES; i++) {
-    const kx_g1_hinge *g = &s->hinges[i];
-    double Q[9], KtQ[9], F[9], ak[3];
-    kx_quat_to_mat3(g->body_quat_wxyz, Q);
-    kx_mat3_mul_tn(K, Q, KtQ);
-    kx_mat3_mul(KtQ, K, h[i].Ft);
-    kx_mat3_transpose(h[i].Ft, F);
-    double Kt[9];
-    kx_mat3_transpose(K, Kt);
-    kx_mat3_vec(Kt, g->axis_mujoco, ak);
-    double n = sqrt(ak[0] * ak[0] + ak[1] * ak[1] + ak[2] * ak[2]);
-    for (int c = 0; c < 3; c++) ak[c] /= n;
-    kx_mat3_vec(F, ak, h[i].axis);
-    h[i].joint = g->kimodo_index;
-  }
-}
 
 /* One line's 36 numbers; 0, 1 when it is a header (first field not a number), -1 error. */
 static int parse_row(const char *s, const char *e, int line, int allow_header, double *row,
@@ -83,9 +57,9 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
                   kx_error *err) {
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
   const int J = s->num_joints;
-  double K[9];
-  hinge_inv h[HINGES];
-  prepare(s, K, h);
+  const kx_g1_frames *g1 = kx_g1_frames_get();
+  const double *K = g1->K;
+  const kx_g1_rule rule = o->g1_projection == 1 ? KX_G1_RULE_EXACT : KX_G1_RULE_KIMODO;
   /* rows: count the lines first, so memory follows the text */
   size_t lines = 0;
   for (size_t i = 0; i < len; i++) lines += text[i] == '\n';
@@ -153,12 +127,13 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
     kx_mat3_mul_tn(K, Rm, KtR);
     kx_mat3_mul(KtR, K, Lr);
     kx_mat3_to_f32(Lr, L);
-    for (int i = 0; i < HINGES; i++) {
-      double aa[3], R[9], Lj[9];
-      for (int c = 0; c < 3; c++) aa[c] = row[7 + i] * h[i].axis[c];
-      kx_axis_angle_to_mat3(aa, R);
-      kx_mat3_mul(h[i].Ft, R, Lj);
-      kx_mat3_to_f32(Lj, L + (size_t)h[i].joint * 9);
+    for (int i = 0; i < KX_G1_HINGES; i++) {
+      const kx_g1_hinge_frame *h = &g1->h[i];
+      float *Lj = L + (size_t)h->joint * 9;
+      if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
+        kx_g1_hinge_rotation_kimodo_reader(h, row[7 + i], Lj);
+      else
+        kx_g1_hinge_rotation(h, row[7 + i], rule, Lj);
     }
     T++;
   }

@@ -26,9 +26,16 @@ typedef enum kx_bvh_rest {
   KX_BVH_REST_STANDARD, /* Kimodo's standard T-pose */
 } kx_bvh_rest;
 
+typedef enum kx_csv_rebuild {
+  KX_CSV_REBUILD_HINGE,  /* the rotation on the hinge that g1_projection maps to the angle */
+  KX_CSV_REBUILD_KIMODO, /* Kimodo's qpos_to_motion_dict as it is */
+} kx_csv_rebuild;
+
 typedef struct kx_import_options {
   kx_bvh_rest bvh_rest;
   int csv_xyzw;      /* root quaternion as x y z w instead of Kimodo's w x y z */
+  int g1_projection; /* the rule the CSV's hinge angles follow: 0 kimodo, 1 exact */
+  kx_csv_rebuild csv_rebuild;
   int amass_y_up;    /* the AMASS file is already Y-up (no z-up transform) */
   double source_fps; /* > 0: the rate to assume instead of what the file says */
   /* Not NULL: bytes the whole command may still read (a CLI's --max-input), shared by every

@@ -6,6 +6,7 @@ input, and a folder of mixed files with corrupt ones."""
 import glob
 import os
 import shutil
+import subprocess
 import tempfile
 
 import numpy as np
@@ -149,35 +150,86 @@ def standard_tpose_bvh():
 
 @R.test
 def csv_round_trip():
-    """CSV -> NPZ -> CSV, then again, under each g1_projection: 32 columns within 1e-5 rad"""
-    # Kimodo's rebuild is L = Fᵀ·R(θ, F·a) (csv_read.c), so the exporter sees F·L = R(θ, F·a):
-    # a rotation about F·a. For the four tilted hinges (hip rolls, shoulder pitches) F·a is
-    # neither a coordinate axis (where Kimodo's atan2 rule would be exact) nor the MJCF axis a
-    # (about which "exact" measures the twist), so neither projection inverts it; "exact"
-    # inverts the robot's own L = Fᵀ·R(θ, a). Measured and bounded here, not hidden.
-    tilted = [8, 14, 22, 29]
-    rest = [c for c in range(36) if c not in tilted]
-    worst = {}
+    """CSV -> NPZ -> CSV gives every value back within 1e-5 rad, under each g1_projection"""
+    # The first CSV of a motion is a lossy 1-DoF projection: Kimodo's own (golden) files for
+    # the default rule, ours from the example NPZ for "exact". The importer rebuilds each hinge
+    # on the robot's joint, turned so that the same rule gives the file's angle back.
     for name in g1_examples():
         for proj in ("kimodo", "exact"):
             tmp = tempfile.mkdtemp()
             flag = ["--g1-projection", proj]
-            convert(tmp, "--to", "npz", "--output", "a", golden_csv(name))
+            if proj == "kimodo":
+                src_path = golden_csv(name)
+            else:
+                convert(tmp, "--to", "csv", *flag, "--output", "src", kxtest.example_path(name))
+                src_path = os.path.join(tmp, "src.csv")
+            convert(tmp, "--to", "npz", *flag, "--output", "a", src_path)
             convert(tmp, "--to", "csv", *flag, "--output", "b", os.path.join(tmp, "a.npz"))
-            convert(tmp, "--to", "npz", "--output", "c", os.path.join(tmp, "b.csv"))
+            convert(tmp, "--to", "npz", *flag, "--output", "c", os.path.join(tmp, "b.csv"))
             convert(tmp, "--to", "csv", *flag, "--output", "d", os.path.join(tmp, "c.npz"))
-            src = np.loadtxt(golden_csv(name), delimiter=",", ndmin=2)
-            b = np.loadtxt(os.path.join(tmp, "b.csv"), delimiter=",")
-            d = np.loadtxt(os.path.join(tmp, "d.csv"), delimiter=",")
-            e = np.abs(b - d).max(axis=0)
-            log("%s %s: first %.2e; second: 32 columns %.2e, tilted hinges %s rad" %
-                (name, proj, np.abs(src - b).max() if src.shape == b.shape else float("nan"),
-                 e[rest].max(), " ".join("%.2e" % x for x in e[tilted])))
-            check(e[rest].max() <= 1e-5, "%s %s: %.3g", name, proj, e[rest].max())
-            check(e[tilted].max() <= 0.05, "%s %s: tilted %.3g", name, proj, e[tilted].max())
-            worst[proj] = max(worst.get(proj, 0.0), e[tilted].max())
+            src = np.loadtxt(src_path, delimiter=",", ndmin=2).astype(np.float32)
+            b = np.loadtxt(os.path.join(tmp, "b.csv"), delimiter=",", ndmin=2).astype(np.float32)
+            d = np.loadtxt(os.path.join(tmp, "d.csv"), delimiter=",", ndmin=2).astype(np.float32)
+            check(src.shape == b.shape == d.shape, "%s %s: shapes %s %s %s", name, proj,
+                  src.shape, b.shape, d.shape)
+            e1, e2 = np.abs(src - b).max(axis=0), np.abs(b - d).max(axis=0)
+            log("%s %s: CSV -> NPZ -> CSV max %.2e rad (hinges %.2e), %.1f %% of the values the "
+                "same float32; again: max %.2e" % (name, proj, e1.max(), e1[7:].max(),
+                                                    100.0 * (src == b).mean(), e2.max()))
+            check(e1.max() <= 1e-5, "%s %s: first round trip %.3g", name, proj, e1.max())
+            check(e2.max() <= 1e-5, "%s %s: second round trip %.3g", name, proj, e2.max())
             shutil.rmtree(tmp)
-    log("tilted hinges, worst second round trip: %s" % worst)
+
+
+def kimodo_reader_locals(csv):
+    """Kimodo's qpos_to_motion_dict for the hinge joints: F^T R(theta, F a_k), numpy."""
+    import kimodo_g1_ref
+    model = kimodo_g1_ref.G1Model()
+    out = {}
+    for i, h in enumerate(model.hinges):
+        th = csv[:, 7 + i].astype(np.float64)
+        a = h["F"] @ h["ak"]
+        a = a / np.linalg.norm(a)
+        X = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+        R = (np.eye(3)[None] + np.sin(th)[:, None, None] * X[None] +
+             (1 - np.cos(th))[:, None, None] * (X @ X)[None])
+        out[h["kimodo_index"]] = h["F"].T[None] @ R
+    return out
+
+
+@R.test
+def csv_readers():
+    """Kimodo's CSVs read three ways: against the model's motion, MuJoCo, and Kimodo's reader"""
+    replay = os.path.join(kxtest.BIN, "mujoco_replay")
+    mjcf = os.path.join(kxtest.DATA, "g1", "g1_mujoco22.xml")
+    for name in g1_examples():
+        tmp = tempfile.mkdtemp()
+        path = golden_csv(name)
+        model = source_motion(name)[0]["posed_joints"].astype(np.float64)
+        err = {}
+        for label, flags in (("hinge", []), ("exact", ["--g1-projection", "exact"]),
+                             ("kimodo", ["--csv-rebuild", "kimodo"])):
+            convert(tmp, "--to", "npz", *flags, "--output", label, path)
+            got = load(os.path.join(tmp, label + ".npz"))
+            e = np.linalg.norm(got["posed_joints"] - model, axis=-1) * 1000
+            err[label] = e.mean()
+            log("%s: read with %-6s: joints vs the model's motion mean %.2f mm, max %.1f mm" %
+                (name, label, e.mean(), e.max()))
+            if label == "kimodo":  # Kimodo's reader, as numpy has it
+                csv = np.loadtxt(path, delimiter=",", ndmin=2)
+                for j, want in kimodo_reader_locals(csv).items():
+                    d = np.abs(got["local_rot_mats"][:, j] - want).max()
+                    check(d <= 1e-6, "%s: joint %d differs from Kimodo's reader by %.2g", name, j, d)
+            if label == "exact":  # what MuJoCo plays from the file
+                p = kxtest.CliResult(None, subprocess.run(
+                    [replay, "--model", mjcf, "--imported", os.path.join(tmp, "exact.npz"), path],
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=120))
+                log("  " + " | ".join(l.strip() for l in p.out.splitlines()[-3:]))
+                check(p.rc == 0, "%s: mujoco_replay --imported exited %d: %s", name, p.rc, p.err)
+        # the default reader keeps nearer the motion Kimodo's CSV was projected from
+        check(err["hinge"] < err["kimodo"], "%s: hinge %.2f mm, Kimodo's reader %.2f mm", name,
+              err["hinge"], err["kimodo"])
+        shutil.rmtree(tmp)
 
 
 @R.test

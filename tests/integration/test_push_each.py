@@ -98,6 +98,37 @@ def test_format_flags(d):
 
 
 @R.test
+def test_import_flags(d):
+    """push --each reads files as convert does: --csv-xyzw, --g1-projection both ways"""
+    g1 = kxtest.example_path("g1-01_single_text_prompt")
+    tmp = tempfile.mkdtemp()
+    for stem, flags in (("wxyz", []), ("xyzw", ["--csv-quat", "xyzw"]),
+                        ("exact", ["--g1-projection", "exact"])):
+        r = kxtest.run_cli(["convert", "-o", tmp, "--to", "csv", "--output", stem] + flags + [g1])
+        check(r.rc == 0, "convert %s: %s", stem, r.err)
+    r = push(d, "--each", "-o", "imp", "--formats", "csv", os.path.join(tmp, "wxyz.csv"))
+    check(r.rc == 0, "exit %d: %s", r.rc, r.err)
+    r = push(d, "--each", "-o", "imp_xyzw", "--formats", "csv", "--csv-xyzw",
+             os.path.join(tmp, "xyzw.csv"))
+    check(r.rc == 0, "--csv-xyzw: exit %d: %s", r.rc, r.err)
+    r = push(d, "--each", "-o", "imp_exact", "--formats", "csv", "--g1-projection", "exact",
+             os.path.join(tmp, "exact.csv"))
+    check(r.rc == 0, "--g1-projection exact: exit %d: %s", r.rc, r.err)
+    src = np.loadtxt(os.path.join(tmp, "wxyz.csv"), delimiter=",")
+    for stem, name in (("imp", "wxyz"), ("imp_xyzw", "xyzw"), ("imp_exact", "exact")):
+        want = np.loadtxt(os.path.join(tmp, name + ".csv"), delimiter=",")
+        if name == "xyzw":  # read as xyzw, written back in Kimodo's order
+            want = src
+        got = np.loadtxt(d.path("%s/%s.csv" % (stem, name)), delimiter=",")
+        err = np.abs(got - want).max()
+        log("push --each %s: CSV back within %.2e" % (name, err))
+        check(err <= 1e-5, "%s: CSV -> daemon -> CSV %.3g", name, err)
+    r = push(d, "--skeleton", "g1skel34", "-o", "x", "--csv-xyzw", g1)
+    check(r.rc == 1 and "--each" in r.err, "an import flag without --each: %s", r.err)
+    shutil.rmtree(tmp)
+
+
+@R.test
 def test_failures(d):
     """a corrupt file: named with its error, exit 2; without --keep-going nothing after it"""
     names = soma()

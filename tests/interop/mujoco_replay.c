@@ -11,6 +11,10 @@
  *       rules (kimodo, exact) and replays the text;
  *   mujoco_replay --model XML --clip NAME MOTION.npz DEFAULT.csv EXACT.csv [--clip ...]
  *       replays CSV files written elsewhere (the daemon's);
+ *   mujoco_replay --model XML --imported MOTION.npz FILE.csv
+ *       replays FILE.csv against MOTION.npz, the motion `convert --g1-projection exact` read
+ *       from it: MuJoCo's bodies must be the motion's, every position within 0.01 mm and
+ *       every orientation within 0.001 degrees (float32 and the CSV's 9 digits);
  *   --mutations: besides, negates each hinge column of the default CSV whose angle exceeds
  *       10 degrees somewhere in the clip and fails unless every such replay fails a check.
  *
@@ -487,6 +491,40 @@ static int mutations(const replay *rp, const char *clip, const source *src, cons
   return tried == 0 ? 1 : survived;
 }
 
+/* --imported: the CSV's replay is the motion read from it (float32 level). */
+static int replay_imported(const char *model, const char *npz, const char *csv) {
+  replay rp;
+  if (replay_open(&rp, model) != 0) {
+    replay_close(&rp);
+    return 2;
+  }
+  source src;
+  char *text = NULL;
+  double *qpos = NULL;
+  int rc = 2;
+  if (load_source(npz, &src) != 0)
+    goto out;
+  text = read_text(csv);
+  qpos = malloc((size_t)src.T * NCOL * sizeof(double));
+  if (text && qpos && parse_csv(&rp, &src, text, "imported", qpos) >= 0) {
+    static figures fg;
+    replay_qpos(&rp, &src, qpos, &fg);
+    print_figures(&fg, "imported");
+    double rot = 0;
+    for (int b = 0; b < rp.nbodies; b++) rot = fmax(rot, fg.rot_max_deg[b]);
+    printf("  largest body orientation difference %.6f deg\n", rot);
+    rc = fg.failed || fg.max_mm > 0.01 || rot > 0.001;
+    printf(rc ? "FAILED: MuJoCo's replay is not the imported motion\n"
+              : "MuJoCo's replay is the imported motion\n");
+  }
+  source_free(&src);
+out:
+  free(text);
+  free(qpos);
+  replay_close(&rp);
+  return rc;
+}
+
 int main(int argc, char **argv) {
   const char *model = NULL, *examples = NULL;
   double max_mean = 3.0, max_max = 55.0;
@@ -502,6 +540,8 @@ int main(int argc, char **argv) {
       max_mean = atof(argv[++i]);
     } else if (strcmp(argv[i], "--max-max-mm") == 0 && i + 1 < argc) {
       max_max = atof(argv[++i]);
+    } else if (strcmp(argv[i], "--imported") == 0 && i + 2 < argc && model) {
+      return replay_imported(model, argv[i + 1], argv[i + 2]);
     } else if (strcmp(argv[i], "--mutations") == 0) {
       mutate = 1;
     } else if (strcmp(argv[i], "--clip") == 0 && i + 4 < argc && nclips < MAX_CLIPS) {
