@@ -82,6 +82,17 @@ static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *
   return rc;
 }
 
+/* The engine words its hint for the wire (the request's overwrite field); here it is a flag. */
+static void cli_wording(kx_error *err) {
+  static const char wire[] = "send overwrite: true", flag[] = "give --overwrite";
+  char *at = strstr(err->message, wire);
+  if (at == NULL)
+    return;
+  char tail[sizeof err->message];
+  snprintf(tail, sizeof tail, "%s", at + strlen(wire));
+  snprintf(at, sizeof err->message - (size_t)(at - err->message), "%s%s", flag, tail);
+}
+
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
   if (import_within(c, f, &im, err) != 0)
@@ -107,6 +118,8 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
     if (rc == 0)
       kx_job_result_free(&res);
   }
+  if (rc != 0 && err->code == KX_E_EXISTS)
+    cli_wording(err);
   if (rc != 0 && strncmp(err->message, f->path, strlen(f->path)) != 0) {
     char msg[sizeof err->message];
     snprintf(msg, sizeof msg, "%s", err->message);

@@ -233,6 +233,22 @@ def csv_readers():
 
 
 @R.test
+def existing_files():
+    """a second convert to the same place is refused, naming --overwrite; with it, replaced"""
+    tmp = tempfile.mkdtemp()
+    src = kxtest.example_path(g1_examples()[0])
+    convert(tmp, "--to", "npz,csv", "--output", "g", src)
+    before = open(os.path.join(tmp, "g.csv"), "rb").read()
+    r = convert(tmp, "--to", "csv", "--g1-projection", "exact", "--output", "g", src, ok=False)
+    check(r.rc == 2 and "--overwrite" in r.err and "overwrite: true" not in r.err,
+          "exit %d: %s", r.rc, r.err)
+    check(open(os.path.join(tmp, "g.csv"), "rb").read() == before, "file changed")
+    convert(tmp, "--to", "csv", "--g1-projection", "exact", "--overwrite", "--output", "g", src)
+    check(open(os.path.join(tmp, "g.csv"), "rb").read() != before, "not replaced")
+    shutil.rmtree(tmp)
+
+
+@R.test
 def amass_round_trip():
     """AMASS -> NPZ -> AMASS: the same values within 1e-5, betas kept"""
     tmp = tempfile.mkdtemp()
