@@ -17,7 +17,15 @@
  * of the frame before has the same angles, so its text is copied from the last frame: for
  * a SOMA 30-joint motion that is the 47 relaxed-hand joints of somaskel77. The angles of a
  * frame's other joints are computed together, their atan2 calls in one vector batch
- * (kx_mat3_to_euler_zyx_deg_n). */
+ * (kx_mat3_to_euler_zyx_deg_n).
+ *
+ * Kept angles: a motion read from a BVH carries the file's angles (bvh_rotations [T,J,3],
+ * float32, plus bvh_rotations_residual, what float32 dropped; bvh_read.c). Where a
+ * joint-frame's kept angles rebuild the rotation this exporter would decompose (within
+ * KEPT_TOL), they are written instead: near gimbal lock a float32 rotation fixes only z ± x,
+ * and elsewhere float32 is coarser than the six decimals, so only the file's own angles give
+ * its text back. An edited rotation no longer agrees and is decomposed as usual; arrays of
+ * another shape or dtype are ignored here. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -30,6 +38,11 @@
 #define BVH_BUF_CAP (64u << 10) /* > frame_text_max(77) ≈ 6 KB, so a motion line fits */
 #define BVH_DECIMALS 6
 #define BVH_CM 100.0
+/* Largest angle (rad) between a kept triple's rotation and the motion's. After BVH -> NPZ
+ * they differ by float32 rounding, mostly that of the T-pose offsets S (|SᵀS − I| up to
+ * 7e-7, so S[parent]ᵀ·S[parent]·L'·S[j]ᵀ·S[j] is L' within 1.5e-6 rad on the examples);
+ * 1e-5 rad (6e-4°) leaves margin and is far below anything visible. */
+#define KEPT_TOL 1e-5
 
 static const char *const bvh_six_channels =
     "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation";
@@ -242,25 +255,74 @@ static void joint_local(const bvh_joint_state *js, const float *L, double *local
     memcpy(local, ls, sizeof ls);
 }
 
-/* One joint's three angles (zyx, degrees from the matrix), each followed by a space;
- * returns the text length, or -1 when a value is not finite (only reachable by bypassing
- * validation). */
-static int joint_text(bvh_joint_state *js, const double *zyx, int first, char *out) {
-  double cont[3];
-  if (js->continuous) {
-    if (first)
-      memcpy(js->prev, zyx, 3 * sizeof *zyx);
-    continuous_deg(zyx, js->prev, cont);
-  }
+/* Three angles, each followed by a space; returns the text length, or -1 when a value is
+ * not finite (only reachable by bypassing validation). */
+static int angles_text(const double *v, char *out) {
   char *p = out;
   double guard = 0.0;
   for (int c = 0; c < 3; c++) {
-    double v = js->continuous ? cont[c] : unwrap_deg(zyx[c], js->prev + c, js->corr + c, first);
-    guard += v - v;
-    p += kx_fmt_fixed(v, BVH_DECIMALS, p);
+    guard += v[c] - v[c];
+    p += kx_fmt_fixed(v[c], BVH_DECIMALS, p);
     *p++ = ' ';
   }
   return guard == 0.0 ? (int)(p - out) : -1;
+}
+
+/* One joint's three angles from zyx (degrees from the matrix), unwrapped or continuous. */
+static int joint_text(bvh_joint_state *js, const double *zyx, int first, char *out) {
+  double v[3];
+  if (js->continuous) {
+    if (first)
+      memcpy(js->prev, zyx, 3 * sizeof *zyx);
+    continuous_deg(zyx, js->prev, v);
+  } else {
+    for (int c = 0; c < 3; c++) v[c] = unwrap_deg(zyx[c], js->prev + c, js->corr + c, first);
+  }
+  return angles_text(v, out);
+}
+
+/* The kept angles of a joint-frame (float32 plus its residual; 0 stays -0 when no residual). */
+static void kept_angles(const float *hi, const float *lo, double *v) {
+  for (int c = 0; c < 3; c++) v[c] = lo && lo[c] != 0.0f ? (double)hi[c] + lo[c] : (double)hi[c];
+}
+
+/* Whether angles v rebuild rotation local: ‖A − B‖²_F = 8 sin²(θ/2) ≈ 2θ². */
+static int kept_agrees(const double *v, const double *local) {
+  double r[9], ssd = 0.0;
+  kx_euler_zyx_deg_to_mat3(v, r);
+  for (int i = 0; i < 9; i++) ssd += (r[i] - local[i]) * (r[i] - local[i]);
+  return ssd <= 2.0 * KEPT_TOL * KEPT_TOL;
+}
+
+/* Writes kept angles v (raw: the matrix's own angles) and moves the channel state to them,
+ * so the frames computed after continue from v: wrapped takes v's whole turns over raw as
+ * its correction, continuous v itself as the previous triple. */
+static int kept_text(bvh_joint_state *js, const double *v, const double *raw, char *out) {
+  for (int c = 0; c < 3; c++) {
+    if (js->continuous) {
+      js->prev[c] = v[c];
+    } else {
+      js->corr[c] = 360.0 * nearbyint((v[c] - raw[c]) / 360.0);
+      js->prev[c] = v[c] - js->corr[c];
+    }
+  }
+  return angles_text(v, out);
+}
+
+/* The file's angles a motion read from a BVH keeps, [T,J,3] float32 each; hi NULL when
+ * absent or of another shape or dtype, lo NULL when only hi is usable. */
+typedef struct bvh_kept {
+  const float *hi, *lo;
+} bvh_kept;
+
+static const float *kept_array(const kx_motion *m, const char *name) {
+  for (int i = 0; i < m->n_extras; i++) {
+    const kx_extra_array *e = &m->extras[i];
+    if (strcmp(e->name, name) == 0 && e->dtype == KX_DT_F4 && e->ndim == 3 &&
+        e->shape[0] == (uint64_t)m->T && e->shape[1] == (uint64_t)m->J && e->shape[2] == 3)
+      return e->data;
+  }
+  return NULL;
 }
 
 /* One frame's work space: the local rotations of the joints that changed and their angles,
@@ -275,16 +337,21 @@ typedef struct bvh_frame_work {
  * when the motion was built, so the only check is one sum per joint (v - v is 0 unless v
  * is NaN or infinite), and a failing line is taken back out of the buffer unwritten. */
 static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order, bvh_joint_state *js,
-                       bvh_frame_work *w, kx_error *err) {
+                       const bvh_kept *kept, bvh_frame_work *w, kx_error *err) {
   const int J = m->J;
-  const size_t row = (size_t)J * 9;
+  const size_t row = (size_t)J * 9, krow = (size_t)J * 3;
   const float *L = m->local_rot_mats + (size_t)t * row;
-  /* a joint whose local rotation is bit for bit the last frame's keeps its text */
+  const float *khi = kept->hi ? kept->hi + (size_t)t * krow : NULL;
+  const float *klo = kept->lo ? kept->lo + (size_t)t * krow : NULL;
+  /* a joint whose local rotation (and kept angles) are bit for bit the last frame's keeps
+   * its text */
   int n = 0;
   for (int k = 0; k < J; k++) {
     const int j = order[k];
     const float *Lj = L + (size_t)j * 9;
-    if (t > 0 && js[j].text_len > 0 && memcmp(Lj, Lj - row, 9 * sizeof(float)) == 0) {
+    if (t > 0 && js[j].text_len > 0 && memcmp(Lj, Lj - row, 9 * sizeof(float)) == 0 &&
+        (!khi || memcmp(khi + 3 * j, khi + 3 * j - krow, 3 * sizeof(float)) == 0) &&
+        (!klo || memcmp(klo + 3 * j, klo + 3 * j - krow, 3 * sizeof(float)) == 0)) {
       w->slot[k] = -1;
       continue;
     }
@@ -315,7 +382,14 @@ static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order, 
       o->len += (size_t)st->text_len;
       continue;
     }
-    int len = joint_text(st, w->zyx + 3 * w->slot[k], t == 0, o->buf + o->len);
+    const double *local = w->local + 9 * w->slot[k], *zyx = w->zyx + 3 * w->slot[k];
+    const int j = order[k];
+    double v[3];
+    int len;
+    if (khi && (kept_angles(khi + 3 * j, klo ? klo + 3 * j : NULL, v), kept_agrees(v, local)))
+      len = kept_text(st, v, zyx, o->buf + o->len);
+    else
+      len = joint_text(st, zyx, t == 0, o->buf + o->len);
     if (len < 0)
       goto bad;
     memcpy(st->text, o->buf + o->len, (size_t)len);
@@ -361,10 +435,13 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
     js[j].continuous = continuous;
   }
   for (int j = 0; j < J; j++) js[j].sp = s->parents[j] < 0 ? NULL : js[s->parents[j]].s;
+  bvh_kept kept = {kept_array(m, "bvh_rotations"), NULL};
+  if (kept.hi)
+    kept.lo = kept_array(m, "bvh_rotations_residual");
   if (write_header(&o, m, tpose ? s->neutral_joints : s->bvh_neutral_joints, order, err) < 0)
     goto done;
   for (int t = 0; t < m->T; t++)
-    if (write_frame(&o, m, t, order, js, w, err) < 0)
+    if (write_frame(&o, m, t, order, js, &kept, w, err) < 0)
       goto done;
   rc = out_flush(&o, err);
 done:

@@ -6,7 +6,13 @@
  * Rest pose: BONES-SEED's (OFFSETs from bvh_neutral_joints; the file's rotations are
  * re-expressed through the standard T-pose offsets S, so L = S[parent] L' S[j]ᵀ) or Kimodo's
  * standard T-pose (OFFSETs from neutral_joints; L = L'). AUTO picks the one the OFFSETs
- * match. Joint positions come from FK on the skeleton's own rest joints, not the OFFSETs. */
+ * match. Joint positions come from FK on the skeleton's own rest joints, not the OFFSETs.
+ *
+ * When every somaskel77 joint's rotation channels are Zrotation Yrotation Xrotation (as
+ * Kimodo and our exporter write them), the file's angles are kept too, as pass-through
+ * arrays: bvh_rotations [T,77,3] (float32 of each angle) and bvh_rotations_residual (the
+ * angle minus that float32, also float32), so the BVH exporter can write the file's own
+ * text back where the rotation still agrees (bvh.c). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -207,6 +213,25 @@ static int rest_pose(const parser *p, const kx_skeleton *s, kx_bvh_rest want, kx
                  wb ? wb : "?", eb, ws ? ws : "?", es);
 }
 
+/* Where each somaskel77 joint's Z, Y and X angles are in a frame's values; 0 when some
+ * joint's rotation channels are not exactly Zrotation Yrotation Xrotation in that order. */
+static int zyx_channels(const parser *p, const int *by_kimodo, int J, int *at) {
+  for (int k = 0; k < J; k++) {
+    const bvh_joint *j = &p->j[by_kimodo[k]];
+    int n = 0;
+    for (int c = 0; c < j->nch; c++) {
+      if (j->ch[c] <= ZPOS)
+        continue;
+      if (n == 3 || j->ch[c] != ZROT - n)
+        return 0;
+      at[k * 3 + n++] = j->first + c;
+    }
+    if (n != 3)
+      return 0;
+  }
+  return 1;
+}
+
 /* A joint's rotation and translation (cm) in one frame, channels in file order. */
 static void joint_frame(const bvh_joint *j, const double *v, double R[9], double pos[3]) {
   static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
@@ -237,9 +262,9 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
     return kx_fail(err, KX_E_INTERNAL, "out of memory");
   p->err = err;
   kx_text_init(&p->t, text, len);
-  float *local = NULL, *root = NULL;
+  float *local = NULL, *root = NULL, *ang = NULL, *res = NULL;
   double *vals = NULL;
-  int rc = -1, by_kimodo[KX_MOTION_MAX_JOINTS];
+  int rc = -1, by_kimodo[KX_MOTION_MAX_JOINTS], at[KX_MOTION_MAX_JOINTS * 3];
   kx_bvh_rest rest = KX_BVH_REST_BONES;
   double frames, ft;
   if (expect(p, "HIERARCHY") || expect(p, "ROOT") || next(p, "a joint name") ||
@@ -265,7 +290,12 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
   local = malloc(sizeof(float) * 9 * (size_t)T * J);
   root = malloc(sizeof(float) * 3 * (size_t)T);
   vals = malloc(sizeof(double) * (size_t)(p->nch ? p->nch : 1));
-  if (!local || !root || !vals) {
+  int keep = zyx_channels(p, by_kimodo, J, at);
+  if (keep) {
+    ang = malloc(sizeof(float) * 3 * (size_t)T * J);
+    res = malloc(sizeof(float) * 3 * (size_t)T * J);
+  }
+  if (!local || !root || !vals || (keep && (!ang || !res))) {
     kx_fail(err, KX_E_INTERNAL, "out of memory for %d frames", T);
     goto done;
   }
@@ -284,6 +314,13 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
                 p->tok);
         goto done;
       }
+    }
+    for (int i = 0; keep && i < J * 3; i++) {
+      const size_t o = (size_t)t * J * 3 + (size_t)i;
+      ang[o] = (float)vals[at[i]];
+      res[o] = (float)(vals[at[i]] - (double)ang[o]);
+      if (!isfinite(ang[o]))
+        keep = 0; /* beyond float32: the rotations are still read, the angles not kept */
     }
     double Rw[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pw[3] = {0, 0, 0};
     if (p->j[0].kimodo < 0)
@@ -322,8 +359,15 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
     goto done;
   }
   const double fps = o->source_fps > 0 ? o->source_fps : 1.0 / ft;
-  rc = kx_import_one(KX_SKEL_SOMA77, T, fps, local, root, out, err);
+  const uint64_t shape[3] = {(uint64_t)T, (uint64_t)J, 3};
+  const kx_array_view kept[2] = {
+      {"bvh_rotations", KX_DT_F4, 3, shape, ang},
+      {"bvh_rotations_residual", KX_DT_F4, 3, shape, res},
+  };
+  rc = kx_import_one_with(KX_SKEL_SOMA77, T, fps, local, root, keep ? 2 : 0, kept, out, err);
 done:
+  free(ang);
+  free(res);
   free(local);
   free(root);
   free(vals);

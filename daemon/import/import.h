@@ -77,5 +77,8 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
  * owned by the caller) on skeleton id at fps. */
 int kx_import_one(kx_skel_id id, int T, double fps, const float *local, const float *root,
                   kx_imported *out, kx_error *err);
+/* The same with up to 4 pass-through arrays (copied into the motion). */
+int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                       int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err);
 
 #endif
