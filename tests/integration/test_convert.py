@@ -80,7 +80,8 @@ def bvh_to_npz_positions():
 
 @R.test
 def npz_bvh_npz_bvh():
-    """NPZ -> BVH -> NPZ -> BVH: the two BVHs agree within 1e-4 degrees"""
+    """NPZ -> BVH -> NPZ -> BVH: the same BVH text (the NPZ keeps the file's angles), gimbal
+    lock included"""
     for name in soma_examples():
         tmp = tempfile.mkdtemp()
         convert(tmp, "--to", "bvh", "--output", "a", kxtest.example_path(name))
@@ -88,17 +89,114 @@ def npz_bvh_npz_bvh():
         convert(tmp, "--to", "bvh", "--output", "c", os.path.join(tmp, "b.npz"))
         a, c = bvh_values(os.path.join(tmp, "a.bvh")), bvh_values(os.path.join(tmp, "c.bvh"))
         check(a.shape == c.shape, "%s: shapes %s %s", name, a.shape, c.shape)
-        # Z and X are ill-conditioned near +-90 degrees of Y (gimbal lock): there float32
-        # rotations only fix their sum, so triples with |Y| > 75 are counted, not compared
-        d = np.abs(a - c)[:, 6:].reshape(len(a), -1, 3)
         gimbal = np.abs(a[:, 6:].reshape(len(a), -1, 3)[..., 1]) > 75
-        log("%s: %d of %d joint frames near gimbal lock, max difference there %.2e" %
-            (name, gimbal.sum(), gimbal.size, d[gimbal].max() if gimbal.any() else 0))
-        d = np.concatenate([np.abs(a - c)[:, :6].ravel(), d[~gimbal].ravel()])
+        d = np.abs(a - c).max()
         same = open(os.path.join(tmp, "a.bvh")).read() == open(os.path.join(tmp, "c.bvh")).read()
-        log("%s: max BVH value difference %.2e (same text: %s)" % (name, d.max(), same))
-        check(d.max() <= 1e-4, "%s: %.3g", name, d.max())
+        log("%s: %d of %d joint frames near gimbal lock; max BVH value difference %.2e (same "
+            "text: %s)" % (name, gimbal.sum(), gimbal.size, d, same))
+        check(d <= 1e-4, "%s: %.3g", name, d)
+        check(same, "%s: the second BVH's text differs", name)
         shutil.rmtree(tmp)
+
+
+@R.test
+def kimodo_bvh_angles_kept():
+    """Kimodo's BVH -> NPZ -> BVH (wrapped and continuous): every angle the file's own"""
+    for name in soma_examples():
+        tmp = tempfile.mkdtemp()
+        src = golden_bvh(name)
+        convert(tmp, "--to", "npz", "--output", "b", src)
+        a = bvh_values(src)
+        ang = np.r_[3:6, 9:a.shape[1]]  # Root's and Hips' rotations, then the joints'
+        for mode in ("wrapped", "continuous"):
+            convert(tmp, "--to", "bvh", "--bvh-euler", mode, "--output", mode, os.path.join(tmp, "b.npz"))
+            c = bvh_values(os.path.join(tmp, mode + ".bvh"))
+            da, dp = np.abs(a[:, ang] - c[:, ang]).max(), np.abs(a[:, 6:9] - c[:, 6:9]).max()
+            log("%s %s: angles differ by at most %.2e deg, Hips position %.2e cm (float32)" %
+                (name, mode, da, dp))
+            check(da == 0.0, "%s %s: angles differ by %.3g", name, mode, da)
+            check(dp <= 1e-4, "%s %s: positions differ by %.3g", name, mode, dp)
+        shutil.rmtree(tmp)
+
+
+def bvh_joint_columns(path):
+    """[T, joints, 3] of a BVH's joint angles in file order (after Root and Hips' position)."""
+    v = bvh_values(path)
+    return v[:, 9:].reshape(len(v), -1, 3)
+
+
+@R.test
+def bvh_kept_angles_edited():
+    """an edited bvh_rotations or local rotation: that joint-frame is written from the
+    rotation; a wrong-shaped bvh_rotations is ignored for BVH and passed through"""
+    name = soma_examples()[0]
+    tmp = tempfile.mkdtemp()
+    convert(tmp, "--to", "bvh", "--output", "a", kxtest.example_path(name))
+    convert(tmp, "--to", "npz", "--output", "b", os.path.join(tmp, "a.bvh"))
+    b = load(os.path.join(tmp, "b.npz"))
+    check(b["bvh_rotations"].shape == (len(b["local_rot_mats"]), 77, 3) and
+          b["bvh_rotations_residual"].dtype == np.float32, "kept arrays %s %s",
+          b["bvh_rotations"].shape, b["bvh_rotations_residual"].dtype)
+    plain = {k: v for k, v in b.items() if not k.startswith("bvh_")}
+    np.savez(os.path.join(tmp, "plain.npz"), **plain)
+    convert(tmp, "--to", "bvh", "--output", "plain", os.path.join(tmp, "plain.npz"))
+    a = bvh_joint_columns(os.path.join(tmp, "a.bvh"))
+    computed = bvh_joint_columns(os.path.join(tmp, "plain.bvh"))
+    t, k = 20, 5  # frame, position among the joint columns (file order)
+    sk = kimodo_ref.load_skeleton("somaskel77")
+    import kimodo_bvh_ref as bref
+    j = bref.dfs_order([int(x) for x in sk["parents"]])[k + 1]  # k + 1: Hips is column block 0
+    edited = dict(b)
+    edited["bvh_rotations"] = b["bvh_rotations"].copy()
+    edited["bvh_rotations"][t, j, 0] += 5.0
+    np.savez(os.path.join(tmp, "angles.npz"), **edited)
+    convert(tmp, "--to", "bvh", "--output", "angles", os.path.join(tmp, "angles.npz"))
+    got = bvh_joint_columns(os.path.join(tmp, "angles.bvh"))
+    check(np.array_equal(got[t, k + 1], computed[t, k + 1]), "stale angles written: %s, rotation "
+          "gives %s", got[t, k + 1], computed[t, k + 1])
+    mask = np.ones(got.shape[:2], bool)
+    mask[t, k + 1] = False
+    check(np.array_equal(got[mask], a[mask]), "other joint-frames moved")
+    log("edited bvh_rotations: frame %d joint %s written from the rotation (%s), %d others kept"
+        % (t, sk["joint_names"][j], " ".join("%.6f" % x for x in got[t, k + 1]), mask.sum()))
+    # the rotation edited (local only; the rest derived again): 10 degrees about x
+    rot = b["local_rot_mats"].copy()
+    c, s = np.cos(np.radians(10)), np.sin(np.radians(10))
+    rot[t, j] = (rot[t, j].astype(np.float64) @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])).astype(np.float32)
+    np.savez(os.path.join(tmp, "rot.npz"), local_rot_mats=rot, root_positions=b["root_positions"],
+             bvh_rotations=b["bvh_rotations"], bvh_rotations_residual=b["bvh_rotations_residual"])
+    np.savez(os.path.join(tmp, "rot_plain.npz"), local_rot_mats=rot, root_positions=b["root_positions"])
+    convert(tmp, "--to", "bvh", "--output", "rot", os.path.join(tmp, "rot.npz"))
+    convert(tmp, "--to", "bvh", "--output", "rot_plain", os.path.join(tmp, "rot_plain.npz"))
+    got = bvh_joint_columns(os.path.join(tmp, "rot.bvh"))
+    want = bvh_joint_columns(os.path.join(tmp, "rot_plain.bvh"))
+    check(np.array_equal(got[t, k + 1], want[t, k + 1]) and not np.allclose(got[t, k + 1], a[t, k + 1]),
+          "edited rotation: wrote %s, rotation gives %s", got[t, k + 1], want[t, k + 1])
+    check(np.array_equal(got[mask], a[mask]), "edited rotation: other joint-frames moved")
+    # of another shape: the BVH is the computed one, the NPZ keeps the array
+    odd = dict(plain, bvh_rotations=b["bvh_rotations"][:, :, :2])
+    np.savez(os.path.join(tmp, "odd.npz"), **odd)
+    out = os.path.join(tmp, "out")
+    convert(out, "--to", "bvh,npz", "--output", "odd", os.path.join(tmp, "odd.npz"))
+    same = open(os.path.join(out, "odd.bvh")).read() == open(os.path.join(tmp, "plain.bvh")).read()
+    check(same, "a [T,77,2] bvh_rotations changed the BVH")
+    check(load(os.path.join(out, "odd.npz"))["bvh_rotations"].shape == odd["bvh_rotations"].shape,
+          "odd bvh_rotations not passed through")
+    shutil.rmtree(tmp)
+
+
+@R.test
+def bvh_resampled_drops_angles():
+    """a 30 fps BVH -> NPZ at 15 fps has no bvh_rotations (they would be stale)"""
+    tmp = tempfile.mkdtemp()
+    convert(tmp, "--to", "bvh", "--output", "a", kxtest.example_path(soma_examples()[0]))
+    convert(tmp, "--to", "npz", "--fps", "15", "--output", "b", os.path.join(tmp, "a.bvh"))
+    convert(tmp, "--to", "npz", "--output", "c", os.path.join(tmp, "a.bvh"))
+    keys15, keys30 = list(load(os.path.join(tmp, "b.npz"))), list(load(os.path.join(tmp, "c.npz")))
+    log("BVH -> NPZ keys at 30 fps: %s; at 15 fps: %s" % (keys30, keys15))
+    check("bvh_rotations" in keys30 and "bvh_rotations_residual" in keys30, "30 fps: %s", keys30)
+    check(not any(k.startswith("bvh_") for k in keys15), "15 fps: %s", keys15)
+    shutil.rmtree(tmp)
 
 
 @R.test
