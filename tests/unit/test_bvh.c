@@ -750,6 +750,77 @@ static void test_tpose_continuous(void **state) {
 
 /* ---------------------------------------------------------------- errors */
 
+/* Kept angles (bvh_rotations): written where they rebuild the rotation, and the channel
+ * state follows them. Hips spins about Z by 25° a frame; frames 10-19 keep the same
+ * rotation two turns up (+720), the others keep angles 30° off (so they are decomposed).
+ * Joint Spine1 sits at Y = 90 with a Z/X split of its own, which only the kept triple
+ * gives back. Both bvh_euler modes: the frames after 19 continue from +720. */
+static void test_kept_angles(void **state) {
+  (void)state;
+  const int T = 30, J = 77, spine = kx_skeleton_joint(kx_skeleton_get(KX_SKEL_SOMA77), "Spine1");
+  double *want = calloc((size_t)T * J * 9, sizeof(double));
+  float *kept = calloc((size_t)T * J * 3, sizeof(float));
+  assert_non_null(want);
+  assert_non_null(kept);
+  for (int t = 0; t < T; t++)
+    for (int j = 0; j < J; j++) {
+      double zyx[3] = {j == 0 ? 25.0 * t : 0.0, 0.0, 0.0};
+      if (j == spine)
+        zyx[0] = 30.0, zyx[1] = 90.0, zyx[2] = 40.0;
+      kx_euler_zyx_deg_to_mat3(zyx, want + ((size_t)t * J + j) * 9);
+      float *k = kept + ((size_t)t * J + j) * 3;
+      for (int c = 0; c < 3; c++) k[c] = (float)zyx[c];
+      if (j == 0)
+        k[0] = t >= 10 && t < 20 ? (float)(25.0 * t + 720.0) : (float)(25.0 * t + 30.0);
+    }
+  for (int mode = 0; mode < 2; mode++) {
+    kx_motion m;
+    motion_from_bvh_locals(T, want, 30.0, &m);
+    m.extras = calloc(1, sizeof *m.extras);
+    assert_non_null(m.extras);
+    kx_extra_array *e = &m.extras[0];
+    snprintf(e->name, sizeof e->name, "bvh_rotations");
+    e->dtype = KX_DT_F4, e->ndim = 3;
+    e->shape[0] = (uint64_t)T, e->shape[1] = (uint64_t)J, e->shape[2] = 3;
+    e->nbytes = sizeof(float) * 3 * (size_t)T * J;
+    e->data = malloc(e->nbytes);
+    assert_non_null(e->data);
+    memcpy(e->data, kept, e->nbytes);
+    m.n_extras = 1;
+    kx_option_set o;
+    kx_options_init(&o);
+    if (mode)
+      kx_options_set_choice(&o, "bvh_euler", "continuous", NULL);
+    char *text = export_text_opts(&m, &o, NULL);
+    bvh_doc d;
+    bvh_parse(text, &d);
+    const int hips = bvh_find(&d, "Hips"), sp = bvh_find(&d, "Spine1");
+    for (int t = 0; t < T; t++) {
+      const double *row = d.values + (size_t)t * d.per_frame;
+      const double z = row[d.first_value[hips] + 3], wz = 25.0 * t + (t >= 10 ? 720.0 : 0.0);
+      if (fabs(z - wz) > 1e-4)
+        fail_msg("%s frame %d: Hips Zrotation %.6f, want %.1f", mode ? "continuous" : "wrapped",
+                 t, z, wz);
+      const double *a = row + d.first_value[sp];
+      if (a[0] != 30.0 || a[1] != 90.0 || a[2] != 40.0)
+        fail_msg("frame %d: Spine1 %.6f %.6f %.6f, want the kept 30 90 40", t, a[0], a[1], a[2]);
+    }
+    free(d.values);
+    free(text);
+    /* of another shape: ignored, the angles computed */
+    e->shape[2] = 1, e->shape[1] = (uint64_t)J * 3;
+    text = export_text_opts(&m, &o, NULL);
+    bvh_parse(text, &d);
+    const double *a = d.values + d.first_value[sp];
+    assert_true(fabs(a[1] - 90.0) < 1e-3 && !(a[0] == 30.0 && a[2] == 40.0));
+    free(d.values);
+    free(text);
+    kx_motion_free(&m);
+  }
+  free(want);
+  free(kept);
+}
+
 static void test_not_soma(void **state) {
   (void)state;
   static const kx_skel_id others[] = {KX_SKEL_G1SKEL34, KX_SKEL_SMPLX22};
@@ -858,6 +929,7 @@ int main(void) {
       cmocka_unit_test(test_gimbal_lock_round_trip),
       cmocka_unit_test(test_channels_unwrapped),
       cmocka_unit_test(test_tpose_continuous),
+      cmocka_unit_test(test_kept_angles),
       cmocka_unit_test(test_not_soma),
       cmocka_unit_test(test_non_finite_guard),
       cmocka_unit_test(test_sink_error),
