@@ -8,6 +8,7 @@
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <math.h>
 #include <string.h>
 #include <sys/resource.h>
 
@@ -78,6 +79,59 @@ static void test_bvh_frames_claim(void **state) {
   memcpy(spine, "JOINT Spine9", 12);
   expect(kx_import_bvh(bvh, n, &o, &im, &err), &err, "'Spine9'");
   free(big);
+  free(bvh);
+}
+
+static const kx_extra_array *extra(const kx_motion *m, const char *name) {
+  for (int i = 0; i < m->n_extras; i++)
+    if (strcmp(m->extras[i].name, name) == 0)
+      return &m->extras[i];
+  return NULL;
+}
+
+/* A BVH's Z-Y-X angles are kept (float32 plus residual give the file's value back); a file
+ * with another channel order gets none. */
+static void test_bvh_kept_angles(void **state) {
+  (void)state;
+  char path[512];
+  snprintf(path, sizeof path, "%s/reference/bvh/soma-01_single_text_prompt.bvh",
+           kx_test_data_dir());
+  size_t n;
+  char *bvh = slurp(path, &n);
+  kx_imported im;
+  kx_error err;
+  kx_import_options o = {0};
+  assert_int_equal(kx_import_bvh(bvh, n, &o, &im, &err), 0);
+  const kx_motion *m = &im.motions[0];
+  const kx_extra_array *hi = extra(m, "bvh_rotations"), *lo = extra(m, "bvh_rotations_residual");
+  assert_non_null(hi);
+  assert_non_null(lo);
+  assert_int_equal(hi->dtype, KX_DT_F4);
+  assert_int_equal(hi->ndim, 3);
+  assert_true(hi->shape[0] == (uint64_t)m->T && hi->shape[1] == 77 && hi->shape[2] == 3);
+  /* frame 0: Root's six values, Hips' position, then Hips' Z Y X (joint 0) */
+  char *p = strstr(bvh, "Frame Time:");
+  assert_non_null(p);
+  p = strchr(p, '\n') + 1;
+  double v[12];
+  for (int i = 0; i < 12; i++) v[i] = strtod(p, &p);
+  for (int c = 0; c < 3; c++) {
+    const float h = ((const float *)hi->data)[c], l = ((const float *)lo->data)[c];
+    char a[64], b[64];
+    snprintf(a, sizeof a, "%.6f", (double)h + (double)l);
+    snprintf(b, sizeof b, "%.6f", v[9 + c]);
+    assert_string_equal(a, b);
+    assert_true(fabs((double)h + (double)l - v[9 + c]) < 1e-9);
+    assert_true(fabs((double)h - v[9 + c]) > 1e-7 || c != 1); /* float32 alone is not enough */
+  }
+  kx_imported_free(&im);
+  char *ch = strstr(bvh, "CHANNELS 3 Zrotation Yrotation Xrotation");
+  assert_non_null(ch);
+  memcpy(ch, "CHANNELS 3 Xrotation Yrotation Zrotation", 40);
+  assert_int_equal(kx_import_bvh(bvh, n, &o, &im, &err), 0);
+  assert_null(extra(&im.motions[0], "bvh_rotations"));
+  assert_int_equal(im.motions[0].n_extras, 0);
+  kx_imported_free(&im);
   free(bvh);
 }
 
@@ -200,6 +254,7 @@ static void test_npz_deflate_bomb(void **state) {
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_bvh_frames_claim),
+      cmocka_unit_test(test_bvh_kept_angles),
       cmocka_unit_test(test_csv_lines),
       cmocka_unit_test(test_npz_deflate_bomb),
   };
