@@ -286,8 +286,18 @@ static void kept_angles(const float *hi, const float *lo, double *v) {
   for (int c = 0; c < 3; c++) v[c] = lo && lo[c] != 0.0f ? (double)hi[c] + lo[c] : (double)hi[c];
 }
 
-/* Whether angles v rebuild rotation local: ‖A − B‖²_F = 8 sin²(θ/2) ≈ 2θ². */
-static int kept_agrees(const double *v, const double *local) {
+/* Whether angles v rebuild rotation local (raw: its own angles). Channel by channel within
+ * whole turns of raw is enough, as the angle between two Z-Y-X rotations is at most the sum
+ * of the channels' differences; that settles most joint-frames without sin/cos. Else
+ * (gimbal lock, the other triple) the matrices: ‖A − B‖²_F = 8 sin²(θ/2) ≈ 2θ². */
+static int kept_agrees(const double *v, const double *raw, const double *local) {
+  double sum = 0.0;
+  for (int c = 0; c < 3; c++) {
+    const double d = v[c] - raw[c];
+    sum += fabs(d - 360.0 * nearbyint(d / 360.0));
+  }
+  if (sum * (M_PI / 180.0) <= KEPT_TOL)
+    return 1;
   double r[9], ssd = 0.0;
   kx_euler_zyx_deg_to_mat3(v, r);
   for (int i = 0; i < 9; i++) ssd += (r[i] - local[i]) * (r[i] - local[i]);
@@ -386,7 +396,7 @@ static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order, 
     const int j = order[k];
     double v[3];
     int len;
-    if (khi && (kept_angles(khi + 3 * j, klo ? klo + 3 * j : NULL, v), kept_agrees(v, local)))
+    if (khi && (kept_angles(khi + 3 * j, klo ? klo + 3 * j : NULL, v), kept_agrees(v, zyx, local)))
       len = kept_text(st, v, zyx, o->buf + o->len);
     else
       len = joint_text(st, zyx, t == 0, o->buf + o->len);

@@ -799,8 +799,8 @@ static void test_kept_angles(void **state) {
       const double *row = d.values + (size_t)t * d.per_frame;
       const double z = row[d.first_value[hips] + 3], wz = 25.0 * t + (t >= 10 ? 720.0 : 0.0);
       if (fabs(z - wz) > 1e-4)
-        fail_msg("%s frame %d: Hips Zrotation %.6f, want %.1f", mode ? "continuous" : "wrapped",
-                 t, z, wz);
+        fail_msg("%s frame %d: Hips Zrotation %.6f, want %.1f", mode ? "continuous" : "wrapped", t,
+                 z, wz);
       const double *a = row + d.first_value[sp];
       if (a[0] != 30.0 || a[1] != 90.0 || a[2] != 40.0)
         fail_msg("frame %d: Spine1 %.6f %.6f %.6f, want the kept 30 90 40", t, a[0], a[1], a[2]);
