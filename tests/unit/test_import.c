@@ -48,13 +48,18 @@ static void expect(int rc, const kx_error *err, const char *needle) {
     fail_msg("want '%s' in: %s", needle, err->message);
 }
 
-static void test_bvh_frames_claim(void **state) {
-  (void)state;
+/* The project's reference BVH of the first SOMA example. */
+static char *reference_bvh(size_t *n) {
   char path[512];
   snprintf(path, sizeof path, "%s/reference/bvh/soma-01_single_text_prompt.bvh",
            kx_test_data_dir());
+  return slurp(path, n);
+}
+
+static void test_bvh_frames_claim(void **state) {
+  (void)state;
   size_t n;
-  char *bvh = slurp(path, &n);
+  char *bvh = reference_bvh(&n);
   kx_imported im;
   kx_error err;
   kx_import_options o = {0};
@@ -93,11 +98,8 @@ static const kx_extra_array *extra(const kx_motion *m, const char *name) {
  * with another channel order gets none. */
 static void test_bvh_kept_angles(void **state) {
   (void)state;
-  char path[512];
-  snprintf(path, sizeof path, "%s/reference/bvh/soma-01_single_text_prompt.bvh",
-           kx_test_data_dir());
   size_t n;
-  char *bvh = slurp(path, &n);
+  char *bvh = reference_bvh(&n);
   kx_imported im;
   kx_error err;
   kx_import_options o = {0};
