@@ -373,13 +373,14 @@ def read_replies(c, n, chunk=1 << 16, pause=0.0):
 
 @R.test
 def test_unread_replies_close_a_connection():
-    """--idle-timeout 1: a client that pipelines 5000 pings and never reads a reply is closed
+    """--idle-timeout 3: a client that pipelines 5000 pings and never reads a reply is closed
     once its replies have made no progress for the timeout (logged as such, counted in
     idle_timeouts), the replies it had not taken dropped; a client that pipelines as many
-    and reads them slowly (8 KiB every 0.1 s, some 4 s in all) is not closed while it reads
-    and gets all 5000 in order"""
+    and reads them slowly (4 KiB every 0.1 s, some 7 s in all) is not closed while it reads
+    and gets all 5000 in order (3 s, not 1: the reader's 0.1 s pauses keep a wide margin on a
+    loaded machine, where a sanitizer build once stalled it past 1 s)"""
     n = 5000
-    d = kxtest.Daemon(args=["--idle-timeout", "1"])
+    d = kxtest.Daemon(args=["--idle-timeout", "3"])
     try:
         d.start()
         burst = lambda tag: b"".join(kxtest.pack_frame({"op": "ping", "id": "%s%d" % (tag, i)})
@@ -392,7 +393,7 @@ def test_unread_replies_close_a_connection():
         t0 = time.monotonic()
 
         def slow_reader():
-            got["ids"], got["closed"] = read_replies(slow, n, chunk=8 << 10, pause=0.1)
+            got["ids"], got["closed"] = read_replies(slow, n, chunk=4 << 10, pause=0.1)
             got["took"] = time.monotonic() - t0
         t = threading.Thread(target=slow_reader, daemon=True)
         t.start()
