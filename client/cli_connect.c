@@ -157,7 +157,8 @@ void kx_cli_man(FILE *out, const char *usage_main, const char *const *titles,
         ".SH EXIT STATUS\n.TP\n.B 0\nsuccess\n.TP\n.B 1\na local failure: usage, an "
         "unreadable file or token file, cannot connect, the connection lost, a timeout "
         "(printed as \\fBkimodo-export: MESSAGE\\fR)\n.TP\n.B 2\nthe daemon answered with an "
-        "error (printed as \\fBerror: CODE: MESSAGE\\fR)\n"
+        "error (printed as \\fBerror: CODE: MESSAGE\\fR); for convert and push \\-\\-each, a "
+        "file failed (named with its error)\n"
         ".SH SEE ALSO\n.BR kimodo-exportd (8)\n",
         out);
 }
