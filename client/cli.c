@@ -23,6 +23,7 @@
 #include "push_batch.h"
 #include "import_flags.h"
 #include "push_each.h"
+#include "qpos_csv.h"
 #include "token.h"
 
 #define EXIT_LOCAL 1
@@ -432,7 +433,7 @@ static int cmd_push(int argc, char **argv) {
   }
   if (o.each) {
     o.import.source_fps = o.fps;
-    o.import.g1_projection = kx_options_choice(&o.options, "g1_projection");
+    o.import.g1_rule = kx_qpos_csv_rule(&o.options);
     kx_push_each_opts po = {.output = o.output,
                             .formats = formats,
                             .n_formats = n_formats,

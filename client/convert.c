@@ -19,6 +19,7 @@
 #include "import_flags.h"
 #include "job.h"
 #include "progress.h"
+#include "qpos_csv.h"
 #include "resample.h"
 
 #define CONVERT_FPS 30.0 /* Kimodo converts to this rate */
@@ -266,7 +267,7 @@ int kx_cli_convert(int argc, char **argv) {
   if (parse(c, argc, argv, &inputs, &n_inputs) != 0)
     goto out;
   /* a CSV's angles follow the rule its CSVs are written with: one flag for both ways */
-  c->iopts.g1_projection = kx_options_choice(&c->opts, "g1_projection");
+  c->iopts.g1_rule = kx_qpos_csv_rule(&c->opts);
   if (kx_inputs_collect(&c->in, inputs, n_inputs, &err) != 0) {
     fprintf(stderr, "kimodo-export convert: %s\n", err.message);
     goto out;

@@ -70,9 +70,12 @@ static int write_header(const kx_motion *m, int xyzw, kx_sink *sink, kx_error *e
   return kx_sink_write(sink, "\n", 1, err);
 }
 
+kx_g1_rule kx_qpos_csv_rule(const kx_option_set *o) {
+  return kx_options_choice(o, "g1_projection") == 1 ? KX_G1_RULE_EXACT : KX_G1_RULE_KIMODO;
+}
+
 int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err) {
-  const kx_g1_rule rule = kx_options_choice(o, "g1_projection") == 1 ? KX_G1_RULE_EXACT
-                                                                     : KX_G1_RULE_KIMODO;
+  const kx_g1_rule rule = kx_qpos_csv_rule(o);
   const int xyzw = kx_options_choice(o, "csv_quat") == 1;
   const kx_g1_frames *g1 = prepare(m, err);
   if (g1 == NULL)

@@ -59,7 +59,6 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   const int J = s->num_joints;
   const kx_g1_frames *g1 = kx_g1_frames_get();
   const double *K = g1->K;
-  const kx_g1_rule rule = o->g1_projection == 1 ? KX_G1_RULE_EXACT : KX_G1_RULE_KIMODO;
   /* rows: count the lines first, so memory follows the text */
   size_t lines = 0;
   for (size_t i = 0; i < len; i++) lines += text[i] == '\n';
@@ -133,7 +132,7 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
       if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
         kx_g1_hinge_rotation_kimodo_reader(h, row[7 + i], Lj);
       else
-        kx_g1_hinge_rotation(h, row[7 + i], rule, Lj);
+        kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
     }
     T++;
   }

@@ -7,6 +7,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "g1_hinge.h"
 #include "kx_error.h"
 #include "motion.h"
 #include "npz_read.h"
@@ -33,8 +34,8 @@ typedef enum kx_csv_rebuild {
 
 typedef struct kx_import_options {
   kx_bvh_rest bvh_rest;
-  int csv_xyzw;      /* root quaternion as x y z w instead of Kimodo's w x y z */
-  int g1_projection; /* the rule the CSV's hinge angles follow: 0 kimodo, 1 exact */
+  int csv_xyzw;       /* root quaternion as x y z w instead of Kimodo's w x y z */
+  kx_g1_rule g1_rule; /* the rule a CSV's hinge angles follow (its g1_projection) */
   kx_csv_rebuild csv_rebuild;
   int amass_y_up;    /* the AMASS file is already Y-up (no z-up transform) */
   double source_fps; /* > 0: the rate to assume instead of what the file says */
