@@ -22,8 +22,10 @@
 #include "npz_read.h"
 #include "push_batch.h"
 #include "import_flags.h"
+#include "json_text.h"
 #include "push_each.h"
 #include "qpos_csv.h"
+#include "reply_parse.h"
 #include "token.h"
 
 #define EXIT_LOCAL 1
@@ -34,10 +36,11 @@
 static const char usage_main[] =
     "usage: kimodo-export COMMAND [OPTIONS]\n"
     "\n"
-    "Talks to kimodo-exportd over its KXP1 socket.\n"
+    "Talks to kimodo-exportd over its KXP1 socket, or converts files without it.\n"
     "\n"
     "commands:\n"
     "  push    send Kimodo NPZ files and have the daemon export them\n"
+    "  convert convert Kimodo NPZ, SOMA BVH, G1 CSV and AMASS files, no daemon needed\n"
     "  ping    check that the daemon answers; prints \"ok VERSION\"\n"
     "  stats   print the daemon's counters as JSON\n"
     "  help    show this text, or `kimodo-export help COMMAND`\n"
@@ -45,7 +48,7 @@ static const char usage_main[] =
     "Run `kimodo-export COMMAND --help` for a command's options.\n"
     "Exit status: 0 ok, 1 usage or local error (including cannot connect or timeout,\n"
     "printed as `kimodo-export: MESSAGE`), 2 the daemon answered with an error (printed\n"
-    "as `error: CODE: MESSAGE`).\n";
+    "as `error: CODE: MESSAGE`) or, for convert and push --each, a file failed.\n";
 
 static const char usage_conn[] =
     "connection (at most one; without either: $KIMODO_EXPORTD_SOCKET, else\n"
@@ -593,16 +596,14 @@ static int cmd_stats(int argc, char **argv) {
     kx_reply_free(&r);
     return fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
   }
-  cJSON *obj = cJSON_ParseWithLength(r.json, r.json_len);
-  char *text = obj != NULL ? cJSON_Print(obj) : NULL;
-  cJSON_Delete(obj);
+  char *text = kxc_json_print(kxc_reply_doc(&r), 1); /* the reply as parsed */
   kx_reply_free(&r);
   if (text == NULL) {
-    fprintf(stderr, "error: internal: out of memory\n");
+    fprintf(stderr, "kimodo-export: out of memory\n");
     return EXIT_LOCAL;
   }
   printf("%s\n", text);
-  cJSON_free(text);
+  free(text);
   return fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
 }
 
@@ -644,6 +645,10 @@ int main(int argc, char **argv) {
     return 0;
   }
   if (strcmp(cmd, "help") == 0) {
+    if (argc > 2 && strcmp(argv[2], "convert") == 0) {
+      char *args[] = {argv[2], "--help", NULL};
+      return kx_cli_convert(2, args);
+    }
     if (argc > 2 && (strcmp(argv[2], "push") == 0 || strcmp(argv[2], "ping") == 0 ||
                      strcmp(argv[2], "stats") == 0))
       print_usage(argv[2]);

@@ -37,7 +37,8 @@ const char kx_convert_usage[] =
     "flags or the AWS environment variables). --max-input caps the bytes all the files may hold inflated\n"
     "together (default 1G; raise it for large folders; suffix K M G), checked from each\n"
     "file's size and zip directory before it is read in or inflated.\n"
-    "Exit status: 0 all converted, 1 usage error, 2 a file failed.\n";
+    "Exit status: 0 all converted, 1 usage error or none could start (an input not found,\n"
+    "the output unusable), 2 a file failed.\n";
 
 typedef struct conv {
   /* settings */

@@ -23,15 +23,13 @@ static int array_nbytes(const kx_client_array *a, uint64_t *nbytes, kx_error *er
   if (a->ndim < 1 || a->ndim > KX_MAX_DIMS)
     return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s.shape: %d dimensions, expected 1..%d", a->name,
                    a->ndim, KX_MAX_DIMS);
-  uint64_t n = item;
-  for (int d = 0; d < a->ndim; d++) {
+  for (int d = 0; d < a->ndim; d++)
     if (a->shape[d] > KXC_JSON_INT_MAX)
       return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s.shape[%d]: %llu exceeds 2^53", a->name, d,
                      (unsigned long long)a->shape[d]);
-    if (a->shape[d] != 0 && n > UINT64_MAX / a->shape[d])
-      return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s.shape: byte size overflows", a->name);
-    n *= a->shape[d];
-  }
+  uint64_t n;
+  if (kx_shape_bytes(a->ndim, a->shape, item, &n) != 0) /* the daemon's own rule */
+    return kx_fail(err, KX_E_BAD_SHAPE, "arrays.%s.shape: byte size overflows", a->name);
   if (n > 0 && a->data == NULL)
     return kx_fail(err, KX_E_BAD_REQUEST, "arrays.%s: data is NULL", a->name);
   *nbytes = n;

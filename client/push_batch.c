@@ -6,14 +6,7 @@
 #include <string.h>
 
 /* The protocol's dtypes: other arrays of a file (prompt text, ...) are skipped. */
-static const char *const pushable_dtypes[] = {"<f4", "<f8", "|b1", "|u1"};
-
-static int pushable(const char *descr) {
-  for (size_t i = 0; i < sizeof pushable_dtypes / sizeof *pushable_dtypes; i++)
-    if (strcmp(descr, pushable_dtypes[i]) == 0)
-      return 1;
-  return 0;
-}
+static int pushable(const char *descr) { return kx_dtype_from_name(descr) != KX_DT_COUNT; }
 
 static void shape_str(const kx_npz_array *a, char *buf, size_t cap) {
   size_t n = (size_t)snprintf(buf, cap, "[");

@@ -7,6 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "cli_connect.h"
 #include "convert_walk.h"
 #include "format_flags.h"
 #include "import.h"
@@ -80,7 +81,7 @@ static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
       uint8_t *buf = malloc(nbytes * (size_t)im->n + 1);
       if (!buf)
         return kx_fail(err, KX_E_INTERNAL, "out of memory stacking %s", name);
-      s->owned[s->n] = buf;
+      s->owned[s->n++] = buf; /* freed with the others, whatever happens below */
       for (int b = 0; b < im->n; b++) {
         const char *nb;
         kx_dtype db;
@@ -96,8 +97,9 @@ static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
       a->shape[0] = (uint64_t)im->n;
       memcpy(a->shape + 1, shape, sizeof shape[0] * (size_t)ndim);
       a->data = buf;
+    } else {
+      s->n++;
     }
-    s->n++;
   }
   return 0;
 }
@@ -112,7 +114,7 @@ static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o
   if (kx_import_file(in->path, KX_IMPORT_AUTO, &io, &im, err) != 0)
     return -1;
   char stem[KX_PATH_MAX];
-  each_arrays s;
+  each_arrays s = {0};
   int rc = -1;
   if (snprintf(stem, sizeof stem, "%s%s%s", o->output ? o->output : "", o->output ? "/" : "",
                in->stem) >= (int)sizeof stem)
@@ -154,7 +156,7 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
   kx_inputs in;
   kx_error err = {0};
   if (kx_inputs_collect(&in, paths, n_paths, &err) != 0) {
-    fprintf(stderr, "error: %s: %s\n", kx_code_name(err.code), err.message);
+    kx_cli_local_error(&err);
     kx_inputs_free(&in);
     return 1;
   }
@@ -168,7 +170,7 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
       (o->complete && !cJSON_AddTrueToObject(extra, "complete")) ||
       (o->resample_fps > 0 && !cJSON_AddNumberToObject(extra, "resample_fps", o->resample_fps)) ||
       !(extra_json = cJSON_PrintUnformatted(extra)) || kx_progress_start(&p, "pushed", in.n) != 0) {
-    fprintf(stderr, "error: internal: out of memory\n");
+    fprintf(stderr, "kimodo-export: out of memory\n");
     goto out;
   }
   if (o->connect(o->connect_ctx, &c, &err) != 0) { /* it printed why */
@@ -207,7 +209,7 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
     snprintf(msg, sizeof msg, "%s: %s", kx_code_name(err.code), err.message);
     for (; n_pending > 0; head = (head + 1) % WINDOW, n_pending--)
       kx_progress_file(&p, pending[head], msg);
-    fprintf(stderr, "error: %s\n", msg);
+    kx_cli_local_error(&err);
   }
   fflush(stdout);
   status = kx_progress_finish(&p);
