@@ -49,11 +49,8 @@ static void frame_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_r
   kx_mat3_mul_nt(KG, K, R);
   kx_mat3_to_quat_kimodo(R, row + 3);
   for (int i = 0; i < KX_G1_HINGES; i++) {
-    double L[9], Lp[9];
     const kx_g1_hinge_frame *h = &g1->h[i];
-    kx_mat3_from_f32(m->local_rot_mats + ((size_t)t * J + h->joint) * 9, L);
-    kx_mat3_mul(h->F, L, Lp);
-    row[7 + i] = kx_g1_hinge_angle(h, Lp, rule);
+    row[7 + i] = kx_g1_hinge_angle_of(h, m->local_rot_mats + ((size_t)t * J + h->joint) * 9, rule);
   }
 }
 

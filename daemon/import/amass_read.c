@@ -105,21 +105,9 @@ int kx_import_amass(const kx_npz *z, const kx_import_options *o, kx_imported *ou
     kx_mat3_vec(A, p, q); /* Aᵀ = A for both matrices */
     for (int c = 0; c < 3; c++) root[t * 3 + c] = (float)q[c];
   }
-  const uint64_t shape_l[4] = {T, (uint64_t)J, 3, 3}, shape_r[2] = {T, 3};
-  const kx_array_view views[3] = {
-      {"local_rot_mats", KX_DT_F4, 4, shape_l, local},
-      {"root_positions", KX_DT_F4, 2, shape_r, root},
-      {"betas", KX_DT_F4, 1, &n_betas, beta_v},
-  };
-  const kx_motion_input in = {KX_SKEL_SMPLX22, (int)T, fps, 0, n_betas ? 3 : 2, views};
-  out->motions = calloc(1, sizeof *out->motions);
-  if (!out->motions) {
-    kx_fail(err, KX_E_INTERNAL, "out of memory");
-    goto done;
-  }
-  out->skeleton = KX_SKEL_SMPLX22;
-  if ((rc = kx_motion_build(&in, &out->motions[0], err)) == 0)
-    out->n = 1;
+  const kx_array_view kept = {"betas", KX_DT_F4, 1, &n_betas, beta_v};
+  rc = kx_import_one_with(KX_SKEL_SMPLX22, (int)T, fps, local, root, n_betas ? 1 : 0, &kept, out,
+                          err);
 done:
   free(local);
   free(root);

@@ -14,6 +14,7 @@
 #include "import.h"
 #include "qpos_csv.h"
 #include "rotation.h"
+#include "text.h"
 
 /* One line's 36 numbers; 0, 1 when it is a header (first field not a number), -1 error. */
 static int parse_row(const char *s, const char *e, int line, int allow_header, double *row,
@@ -29,14 +30,12 @@ static int parse_row(const char *s, const char *e, int line, int allow_header, d
     while (n > 0 && (p[n - 1] == ' ' || p[n - 1] == '\t' || p[n - 1] == '\r')) n--;
     if (col >= KX_QPOS_COLUMNS)
       return kx_fail(err, KX_E_BAD_SHAPE, "line %d: more than %d columns", line, KX_QPOS_COLUMNS);
-    char *end = NULL;
     double v = 0.0;
     if (n > 0 && n < sizeof tok) {
       memcpy(tok, p, n);
       tok[n] = 0;
-      v = strtod(tok, &end);
     }
-    if (n == 0 || n >= sizeof tok || *end != 0 || !isfinite(v)) {
+    if (n == 0 || n >= sizeof tok || kx_text_number(tok, &v) != 0) {
       if (allow_header)
         return 1;
       return kx_fail(err, KX_E_BAD_VALUES, "line %d, column %d: not a finite number", line,
@@ -59,6 +58,8 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   const int J = s->num_joints;
   const kx_g1_frames *g1 = kx_g1_frames_get();
   const double *K = g1->K;
+  double Kt[9];
+  kx_mat3_transpose(K, Kt);
   /* rows: count the lines first, so memory follows the text */
   size_t lines = 0;
   for (size_t i = 0; i < len; i++) lines += text[i] == '\n';
@@ -108,8 +109,7 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
       static const float I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
       memcpy(L + (size_t)j * 9, I, sizeof I);
     }
-    double pk[3], Kt[9];
-    kx_mat3_transpose(K, Kt);
+    double pk[3];
     kx_mat3_vec(Kt, row, pk);
     for (int c = 0; c < 3; c++) root[(size_t)T * 3 + c] = (float)pk[c];
     double q4[4], Rm[9], KtR[9], Lr[9];

@@ -79,8 +79,13 @@ static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, 
     ssize_t r = read(fd, b + got, n - got);
     if (r < 0 && errno == EINTR)
       continue;
-    if (r <= 0)
-      break;
+    if (r <= 0) { /* a CSV has no frame count: a short read must not pass for the whole */
+      int e = errno;
+      close(fd);
+      free(b);
+      return r < 0 ? kx_fail(err, KX_E_IO_ERROR, "%s: read: %s", path, strerror(e))
+                   : kx_fail(err, KX_E_IO_ERROR, "%s: file shrank while reading", path);
+    }
     got += (size_t)r;
   }
   close(fd);

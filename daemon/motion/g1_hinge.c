@@ -92,6 +92,13 @@ double kx_g1_hinge_angle(const kx_g1_hinge_frame *h, const double Lp[9], kx_g1_r
   return rule == KX_G1_RULE_EXACT ? angle_exact(h, Lp) : angle_kimodo(h, Lp);
 }
 
+double kx_g1_hinge_angle_of(const kx_g1_hinge_frame *h, const float L[9], kx_g1_rule rule) {
+  double Ld[9], Lp[9];
+  kx_mat3_from_f32(L, Ld);
+  kx_mat3_mul(h->F, Ld, Lp);
+  return kx_g1_hinge_angle(h, Lp, rule);
+}
+
 static double wrap_pi(double a) {
   a = remainder(a, 2.0 * M_PI);
   return a <= -M_PI ? a + 2.0 * M_PI : a;
@@ -113,9 +120,7 @@ static double rotation_at(const kx_g1_hinge_frame *h, double psi, double turn, k
   }
   kx_mat3_mul_tn(h->F, Lp, Ld);
   kx_mat3_to_f32(Ld, L);
-  kx_mat3_from_f32(L, Ld);
-  kx_mat3_mul(h->F, Ld, Lp);
-  return kx_g1_hinge_angle(h, Lp, rule);
+  return kx_g1_hinge_angle_of(h, L, rule);
 }
 
 void kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule, float L[9]) {

@@ -41,6 +41,11 @@ const kx_g1_frames *kx_g1_frames_get(void);
 /* The hinge angle of L' = F·L (double, row-major) under rule. */
 double kx_g1_hinge_angle(const kx_g1_hinge_frame *h, const double Lp[9], kx_g1_rule rule);
 
+/* The hinge angle of a stored local rotation L (float32) under rule: L' = F·L in double,
+ * then kx_g1_hinge_angle. The exporter and the inverse both use it, so they agree bit for
+ * bit. */
+double kx_g1_hinge_angle_of(const kx_g1_hinge_frame *h, const float L[9], kx_g1_rule rule);
+
 /* The local rotation (float32, as a motion stores it) on hinge h whose angle under rule is
  * theta, to within float32 resolution (~6e-8 rad; most often the same float32); under
  * exact, angles outside (-π, π] come back wrapped; under kimodo, angles the rule cannot

@@ -17,10 +17,7 @@
 #define FLOAT32_STEP 1e-7 /* angles a float32 matrix on the hinge can reach are ~6e-8 apart */
 
 static double angle_of(const kx_g1_hinge_frame *h, const float L[9], kx_g1_rule rule) {
-  double Ld[9], Lp[9];
-  kx_mat3_from_f32(L, Ld);
-  kx_mat3_mul(h->F, Ld, Lp);
-  return kx_g1_hinge_angle(h, Lp, rule);
+  return kx_g1_hinge_angle_of(h, L, rule);
 }
 
 static void rebuild_then_project(void **state) {
