@@ -1,5 +1,5 @@
-/* The daemon's --max-inflight budget: payload bytes held in memory by requests being
- * received, queued or running. A request that does not fit waits in a first come, first
+/* The daemon's --max-inflight budget: the bytes (payload and working set) held in memory by
+ * requests being received, queued or running. A request that does not fit waits in a first come, first
  * served queue and its waiter's callback runs once its bytes have been reserved for it.
  * Loop thread only. */
 #ifndef KX_BUDGET_H

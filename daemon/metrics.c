@@ -152,7 +152,7 @@ char *kx_metrics_text(const kx_metrics *m, const kx_stats *st, const kx_stats_no
   one(&t, "inflight_requests", "gauge",
       "Requests received and not yet answered (receiving, waiting, queued or running).",
       (double)m->inflight_requests);
-  one(&t, "inflight_bytes", "gauge", "Payload bytes held in memory (--max-inflight budget).",
+  one(&t, "inflight_bytes", "gauge", "Bytes the --max-inflight budget holds: payloads and working sets.",
       (double)now->inflight_bytes);
   one(&t, "inflight_limit_bytes", "gauge", "The --max-inflight budget.",
       (double)now->inflight_limit);

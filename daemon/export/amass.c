@@ -69,7 +69,8 @@ int kx_export_amass(const kx_motion *m, const kx_option_set *o, kx_sink *sink, k
   const float *given = kx_options_floats(o, "betas", &given_betas);
   for (int i = 0; !given && i < m->n_extras; i++) /* an imported AMASS file's own betas */
     if (strcmp(m->extras[i].name, "betas") == 0 && m->extras[i].ndim == 1 &&
-        m->extras[i].dtype == KX_DT_F4) {
+        m->extras[i].dtype == KX_DT_F4 && m->extras[i].shape[0] >= 1 &&
+        m->extras[i].shape[0] <= 300) { /* the option's own bounds */
       given = m->extras[i].data;
       given_betas = (int)m->extras[i].shape[0];
     }
