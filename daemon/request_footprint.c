@@ -3,6 +3,7 @@
 #include <string.h>
 
 #include "request.h"
+#include "resample.h"
 
 uint64_t kx_request_payload_used(const kx_request *req) {
   uint64_t end = 0;
@@ -15,6 +16,9 @@ uint64_t kx_request_payload_used(const kx_request *req) {
 }
 
 static uint64_t add_sat(uint64_t a, uint64_t b) { return a > UINT64_MAX - b ? UINT64_MAX : a + b; }
+static uint64_t mul_sat(uint64_t a, uint64_t b) {
+  return b && a > UINT64_MAX / b ? UINT64_MAX : a * b;
+}
 
 uint64_t kx_request_footprint(const kx_request *req) {
   if (req->op != KX_OP_EXPORT)
@@ -36,6 +40,14 @@ uint64_t kx_request_footprint(const kx_request *req) {
     nf = 0;
     for (int f = 0; f < kx_format_count() && nf < KX_MAX_FORMATS; f++) fmts[nf++] = kx_format_at(f);
   }
-  uint64_t job = kx_job_working_bytes(fmts, nf, req->B, strlen(req->output), req->T);
+  /* resampling builds the new frames while the old are held, and exports T' frames; a
+   * motion's bytes grow linearly in its frames */
+  uint64_t T = req->T;
+  if (req->resample_fps > 0 && req->T > 0) {
+    const uint64_t T2 = (uint64_t)kx_resample_frames((int)req->T, req->fps, req->resample_fps);
+    motion = add_sat(motion, mul_sat(motion / req->T + 1, T2));
+    T = T2 > T ? T2 : T;
+  }
+  uint64_t job = kx_job_working_bytes(fmts, nf, req->B, strlen(req->output), T);
   return add_sat(add_sat(kx_request_payload_used(req), motion), job);
 }

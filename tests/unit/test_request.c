@@ -681,6 +681,23 @@ static void test_complete_resample(void **state) {
              "complete: given more than once");
   expect_err("{\"op\":\"export\",\"resample_fps\":24,\"resample_fps\":24}", 0, KX_E_BAD_REQUEST,
              "resample_fps: given more than once");
+
+  /* the account grows with the frames resampling makes, not with a rate that thins them */
+  j = mutate(BASE, NULL, NULL);
+  expect_ok(j, PAYLOAD);
+  free(j);
+  const uint64_t plain = kx_request_footprint(&req);
+  j = mutate(BASE, "resample_fps", "240");
+  expect_ok(j, PAYLOAD);
+  free(j);
+  const uint64_t up = kx_request_footprint(&req);
+  j = mutate(BASE, "resample_fps", "15");
+  expect_ok(j, PAYLOAD);
+  free(j);
+  const uint64_t down = kx_request_footprint(&req);
+  if (!(up > 2 * plain && down >= plain && down < up))
+    fail_msg("footprints: plain %llu, x8 %llu, /2 %llu", (unsigned long long)plain,
+             (unsigned long long)up, (unsigned long long)down);
 }
 
 int main(void) {
