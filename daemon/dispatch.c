@@ -176,7 +176,9 @@ static int stats_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
   kx_stats_now now;
   kx_dispatch_stats_now(set, &now);
   /* this request is counted once it is answered, so the text does not include it */
-  char *text = s->req.prometheus ? kx_conn_set_metrics_text(set) : NULL;
+  char *text = s->req.prometheus && set->metrics != NULL
+                   ? kx_metrics_text(set->metrics, set->stats, &now) /* the same gauges */
+                   : NULL;
   int rc = s->req.prometheus && text == NULL
                ? (*out = NULL, -1)
                : kx_stats_reply(set->stats, kx_slot_id(s), &now, text, out, out_len);
