@@ -60,18 +60,28 @@ void kx_job_result_free(kx_job_result *res) {
   memset(res, 0, sizeof *res);
 }
 
-/* Writes one format of one sample into a new file of the transaction. */
+/* Writes one format of one sample into a new file of the transaction; with lock, the
+ * transaction is touched under it only (the fanout's tasks share one). */
 static int write_one(kx_store_txn *t, const char *rel, const kx_format_desc *fmt,
                      const kx_motion *m, const kx_option_set *opts, uint64_t *bytes,
-                     kx_error *err) {
+                     pthread_mutex_t *lock, kx_error *err) {
   kx_store_file *f;
-  if (kx_store_open(t, rel, &f, err) < 0)
+  if (lock)
+    pthread_mutex_lock(lock);
+  int rc = kx_store_open(t, rel, &f, err);
+  if (lock)
+    pthread_mutex_unlock(lock);
+  if (rc < 0)
     return -1;
   kx_sink *sink = kx_store_sink(f);
-  int rc = fmt->export_fn(m, opts, sink, err);
+  rc = fmt->export_fn(m, opts, sink, err);
   *bytes += sink->bytes; /* before finish, which frees the file and its sink */
   kx_error ferr;
+  if (lock)
+    pthread_mutex_lock(lock);
   int frc = kx_store_finish(t, f, rc == 0, rc == 0 ? err : &ferr);
+  if (lock)
+    pthread_mutex_unlock(lock);
   return rc == 0 ? frc : -1;
 }
 
@@ -140,20 +150,8 @@ static void fan_file(void *arg, int f) {
     ff->rc[f] = 1;
     return;
   }
-  kx_store_file *file;
-  pthread_mutex_lock(&ff->lock);
-  int rc = kx_store_open(ff->t, ff->paths[f], &file, err);
-  pthread_mutex_unlock(&ff->lock);
-  if (rc == 0) {
-    kx_sink *sink = kx_store_sink(file);
-    rc = ff->fmts[f]->export_fn(ff->m, ff->opts, sink, err);
-    ff->bytes[f] = sink->bytes; /* before finish, which frees the file and its sink */
-    kx_error ferr;
-    pthread_mutex_lock(&ff->lock);
-    int frc = kx_store_finish(ff->t, file, rc == 0, rc == 0 ? err : &ferr);
-    pthread_mutex_unlock(&ff->lock);
-    rc = rc == 0 ? frc : -1;
-  }
+  int rc =
+      write_one(ff->t, ff->paths[f], ff->fmts[f], ff->m, ff->opts, &ff->bytes[f], &ff->lock, err);
   ff->rc[f] = rc;
   int none = -1;
   if (rc < 0)
@@ -221,7 +219,7 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
       }
     } else {
       for (int f = 0; f < nf; f++)
-        if (write_one(t, res->paths[s * nf + f], fmts[f], &m, opts, &res->bytes, err) < 0) {
+        if (write_one(t, res->paths[s * nf + f], fmts[f], &m, opts, &res->bytes, NULL, err) < 0) {
           kx_motion_free(&m);
           goto fail;
         }
