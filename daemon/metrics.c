@@ -23,8 +23,12 @@ void kx_metrics_init(kx_metrics *m) {
   m->start_time_s = (double)now.tv_sec + (double)now.tv_nsec / 1e9;
 }
 
-static const char *result_name(int r) {
+const char *kx_metrics_result_name(int r) {
   return r == KX_RESULT_DROPPED ? "dropped" : r == KX_OK ? "ok" : kx_code_name((kx_code)r);
+}
+
+const char *kx_metrics_op_name(int op) {
+  return op_names[op >= 0 && op < KX_MOP_COUNT ? op : KX_MOP_OTHER];
 }
 
 void kx_metrics_request(kx_metrics *m, int op, int result, const kx_format_desc *const *fmts,
@@ -110,7 +114,7 @@ char *kx_metrics_text(const kx_metrics *m, const kx_stats *st, const kx_stats_no
     for (int r = 0; r < KX_N_RESULTS; r++)
       if (m->requests[op][r] > 0 || (r == KX_OK && op != KX_MOP_OTHER))
         put(&t, "kimodo_exportd_requests_total{op=\"%s\",result=\"%s\"} %llu\n", op_names[op],
-            result_name(r), (unsigned long long)m->requests[op][r]);
+            kx_metrics_result_name(r), (unsigned long long)m->requests[op][r]);
   family(&t, "export_formats_total", "counter",
          "Exports by format asked for (or written by default) and result; an export of "
          "several formats counts once in each.");
@@ -118,7 +122,7 @@ char *kx_metrics_text(const kx_metrics *m, const kx_stats *st, const kx_stats_no
     for (int r = 0; r < KX_N_RESULTS; r++)
       if (m->formats[f][r] > 0 || r == KX_OK)
         put(&t, "kimodo_exportd_export_formats_total{format=\"%s\",result=\"%s\"} %llu\n",
-            kx_format_at(f)->name, result_name(r), (unsigned long long)m->formats[f][r]);
+            kx_format_at(f)->name, kx_metrics_result_name(r), (unsigned long long)m->formats[f][r]);
   family(&t, "request_duration_seconds", "histogram",
          "Time from a request's header to its reply, by op.");
   for (int op = 0; op < KX_MOP_COUNT; op++) {
@@ -152,7 +156,8 @@ char *kx_metrics_text(const kx_metrics *m, const kx_stats *st, const kx_stats_no
   one(&t, "inflight_requests", "gauge",
       "Requests received and not yet answered (receiving, waiting, queued or running).",
       (double)m->inflight_requests);
-  one(&t, "inflight_bytes", "gauge", "Bytes the --max-inflight budget holds: payloads and working sets.",
+  one(&t, "inflight_bytes", "gauge",
+      "Bytes the --max-inflight budget holds: payloads and working sets.",
       (double)now->inflight_bytes);
   one(&t, "inflight_limit_bytes", "gauge", "The --max-inflight budget.",
       (double)now->inflight_limit);

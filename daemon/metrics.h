@@ -31,6 +31,9 @@ typedef struct kx_metrics {
 } kx_metrics;
 
 void kx_metrics_init(kx_metrics *m);
+/* The names requests are counted and logged under: "export", ...; "ok", a code, "dropped". */
+const char *kx_metrics_op_name(int op);
+const char *kx_metrics_result_name(int result);
 /* One request ended: op (KX_MOP_*), result, the formats it wrote or asked for (NULL, 0
  * when none are known) and its duration. */
 struct kx_format_desc;

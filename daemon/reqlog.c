@@ -16,10 +16,7 @@ static int metrics_op(const kx_slot *s) {
                                    : KX_MOP_STATS;
 }
 
-static const char *op_text(const kx_slot *s) {
-  static const char *const names[] = {"export", "ping", "stats", "?"};
-  return names[metrics_op(s)];
-}
+static const char *op_text(const kx_slot *s) { return kx_metrics_op_name(metrics_op(s)); }
 
 /* The result: ok, an error code, or dropped (no reply: the connection closed first; an
  * export that had run keeps its own result). */
@@ -73,9 +70,7 @@ void kx_reqlog_finish(kx_slot *s) {
     for (int i = 0; i < r->n_formats && len < sizeof formats; i++)
       len += (size_t)snprintf(formats + len, sizeof formats - len, "%s%s", i ? "," : "",
                               r->formats[i]);
-  const char *result_name = result == KX_OK               ? "ok"
-                            : result == KX_RESULT_DROPPED ? "dropped"
-                                                          : kx_code_name((kx_code)result);
+  const char *result_name = kx_metrics_result_name(result);
   int answered = s->buf != NULL;
   kx_log_field f[] = {
       KX_LOG_NUM("conn", c->id),
