@@ -13,6 +13,7 @@
 #include <cJSON.h>
 
 #include "request_parts.h"
+#include "resample.h"
 
 #define KX_FPS_MAX 1000.0
 /* fps below this would make 1/fps (BVH frame time) or T/fps (AMASS length) overflow, or
@@ -278,6 +279,13 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
 
   if (kx_request_parse_arrays(root, req, err) < 0)
     return -1;
+  if (req->resample_fps > 0) {
+    const int T2 = kx_resample_frames((int)req->T, req->fps, req->resample_fps);
+    if (T2 > KX_RESAMPLE_MAX_FRAMES)
+      return kx_fail(err, KX_E_BAD_REQUEST,
+                     "resample_fps: %g from %g Hz gives %d frames, at most %d", req->resample_fps,
+                     req->fps, T2, KX_RESAMPLE_MAX_FRAMES);
+  }
   if (kx_request_array(req, "local_rot_mats") == NULL &&
       kx_request_array(req, "global_rot_mats") == NULL)
     return kx_fail(err, KX_E_BAD_REQUEST, "arrays: local_rot_mats or global_rot_mats is required");

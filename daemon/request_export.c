@@ -68,12 +68,7 @@ static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
     return -1;
   int r = 0;
   if (rc->req->resample_fps > 0) {
-    r = kx_motion_resample(out, rc->req->resample_fps, err);
-    if (r != 0 && strncmp(err->message, "fps: ", 5) == 0) { /* the request's key */
-      char msg[sizeof err->message];
-      snprintf(msg, sizeof msg, "%s", err->message + 5);
-      kx_fail(err, err->code, "resample_fps: %s", msg);
-    }
+    r = kx_motion_resample(out, rc->req->resample_fps, err); /* its frames checked */
   } else if (rc->req->complete)
     r = kx_motion_complete(out, 0, err);
   if (r != 0)

@@ -97,7 +97,7 @@ int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
                    source_fps);
   const int T = m->T, J = m->J;
   const double raw = round((double)T * target_fps / source_fps);
-  if (raw > 1e7)
+  if (raw > KX_RESAMPLE_MAX_FRAMES)
     return kx_fail(err, KX_E_BAD_REQUEST, "fps: %g from %g Hz gives %.0f frames, too many",
                    target_fps, source_fps, raw);
   if ((raw < 1 ? 1 : raw) == T && fabs(source_fps - target_fps) < 1e-3)

@@ -9,6 +9,9 @@
 #include "kx_error.h"
 #include "motion.h"
 
+/* Most frames a resampled motion may have. */
+#define KX_RESAMPLE_MAX_FRAMES 10000000
+
 /* Frames the rule gives for T frames from source_fps to target_fps. */
 int kx_resample_frames(int T, double source_fps, double target_fps);
 
