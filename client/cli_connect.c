@@ -7,22 +7,12 @@
 #include <string.h>
 #include <sys/stat.h>
 
+#include "kx_size.h"
 #include "kxp.h"
 #include "token.h"
 
 int kx_cli_parse_bytes(const char *s, uint64_t *out) {
-  char *end;
-  errno = 0;
-  if (s[0] < '0' || s[0] > '9')
-    return -1;
-  unsigned long long v = strtoull(s, &end, 10);
-  int shift = 0;
-  if (*end == 'K' || *end == 'M' || *end == 'G')
-    shift = *end == 'K' ? 10 : *end == 'M' ? 20 : 30, end++;
-  if (errno != 0 || *end != '\0' || v == 0 || v > (UINT64_MAX >> shift))
-    return -1;
-  *out = (uint64_t)v << shift;
-  return 0;
+  return kx_parse_size(s, 1, UINT64_MAX, out);
 }
 
 const char *kx_cli_default_socket(void) {

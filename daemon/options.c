@@ -9,6 +9,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "kx_size.h"
 #include "log.h"
 #include "net.h"
 #include "pool.h"
@@ -161,31 +162,6 @@ void kx_config_defaults(kx_config *cfg) {
 /* ---- values -------------------------------------------------------------- */
 
 /* Byte counts: decimal digits with an optional K/M/G (binary) suffix. */
-static int parse_size(const char *s, uint64_t lo, uint64_t hi, uint64_t *out) {
-  char *end;
-  errno = 0;
-  if (!isdigit((unsigned char)*s)) /* strtoull would take a sign or blanks */
-    return -1;
-  uint64_t v = strtoull(s, &end, 10);
-  if (errno != 0 || end == s)
-    return -1;
-  unsigned shift = 0;
-  if (*end == 'K' || *end == 'k')
-    shift = 10;
-  else if (*end == 'M' || *end == 'm')
-    shift = 20;
-  else if (*end == 'G' || *end == 'g')
-    shift = 30;
-  if (shift != 0)
-    end++;
-  if (*end != '\0' || (shift != 0 && v > (UINT64_MAX >> shift)))
-    return -1;
-  v <<= shift;
-  if (v < lo || v > hi)
-    return -1;
-  *out = v;
-  return 0;
-}
 
 /* Counts (workers, requests, connections): decimal digits only. A size suffix is refused
  * here, so "--workers 1K" is an error rather than 1024 threads. */
@@ -249,9 +225,9 @@ int kx_option_parse(const kx_option *o, const char *v, kx_config *cfg) {
   case K_COUNT:
     return parse_count(v, o->lo, o->hi, (int *)f);
   case K_SIZE:
-    return parse_size(v, o->lo, o->hi, (uint64_t *)f);
+    return kx_parse_size(v, o->lo, o->hi, (uint64_t *)f);
   case K_SIZE32:
-    if (parse_size(v, o->lo, o->hi, &u) < 0)
+    if (kx_parse_size(v, o->lo, o->hi, &u) < 0)
       return -1;
     *(uint32_t *)f = (uint32_t)u;
     return 0;
