@@ -457,14 +457,10 @@ static int cmd_push(int argc, char **argv) {
 
   int rc = EXIT_LOCAL;
   kx_npz *z = calloc((size_t)n_files, sizeof *z);
-  cJSON *extra = cJSON_CreateObject();
-  char *extra_json = NULL;
+  char *extra_json = kx_format_flags_extra_json(&o.options, o.complete, o.resample_fps);
   kx_push_set set = {0};
   kx_client *c = NULL;
-  if (z == NULL || extra == NULL || kx_format_flags_to_json(&o.options, extra) < 0 ||
-      (o.complete && !cJSON_AddTrueToObject(extra, "complete")) ||
-      (o.resample_fps > 0 && !cJSON_AddNumberToObject(extra, "resample_fps", o.resample_fps)) ||
-      !(extra_json = cJSON_PrintUnformatted(extra))) {
+  if (z == NULL || extra_json == NULL) {
     kx_fail(&err, KX_E_INTERNAL, "out of memory");
     goto out;
   }
@@ -518,7 +514,6 @@ out:
   for (int f = 0; z != NULL && f < n_files; f++) kx_npz_free(&z[f]);
   free(z);
   free(fmt_buf);
-  cJSON_Delete(extra);
   cJSON_free(extra_json);
   return rc;
 }

@@ -67,7 +67,7 @@ int kx_format_flags_longopts(struct option *out, int cap, int base, const struct
   return n;
 }
 
-int kx_format_flags_to_json(const kx_option_set *set, cJSON *obj) {
+static int options_to_json(const kx_option_set *set, cJSON *obj) {
   for (int i = 0; i < kx_option_count(); i++) {
     const kx_option_desc *d = kx_option_at(i);
     if (!set->v[i].set)
@@ -88,6 +88,17 @@ int kx_format_flags_to_json(const kx_option_set *set, cJSON *obj) {
     }
   }
   return 0;
+}
+
+char *kx_format_flags_extra_json(const kx_option_set *set, int complete, double resample_fps) {
+  cJSON *extra = cJSON_CreateObject();
+  char *text = NULL;
+  if (extra && options_to_json(set, extra) == 0 &&
+      (!complete || cJSON_AddTrueToObject(extra, "complete")) &&
+      (!(resample_fps > 0) || cJSON_AddNumberToObject(extra, "resample_fps", resample_fps)))
+    text = cJSON_PrintUnformatted(extra);
+  cJSON_Delete(extra);
+  return text;
 }
 
 void kx_format_flags_usage(FILE *f) {

@@ -23,8 +23,10 @@ int kx_format_flag_set(kx_option_set *set, int idx, int negated, const char *val
  * in skip[]: val is base + 2*idx (+1 for no-NAME). Names live in static storage. Returns
  * the count written (at most cap). */
 int kx_format_flags_longopts(struct option *out, int cap, int base, const struct option *skip);
-/* Adds every option the set gives to obj, in its request form (bool, string, numbers). */
-int kx_format_flags_to_json(const kx_option_set *set, cJSON *obj);
+/* The request's extra keys as JSON text: every option the set gives, in its request form
+ * (bool, string, numbers), then complete and resample_fps when asked. NULL when out of
+ * memory; free with cJSON_free. */
+char *kx_format_flags_extra_json(const kx_option_set *set, int complete, double resample_fps);
 /* One line per flag: name, value, doc (for --help). */
 void kx_format_flags_usage(FILE *f);
 

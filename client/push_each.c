@@ -160,16 +160,12 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
     kx_inputs_free(&in);
     return 1;
   }
-  cJSON *extra = cJSON_CreateObject();
-  char *extra_json = NULL;
+  char *extra_json = kx_format_flags_extra_json(o->options, o->complete, o->resample_fps);
   uint64_t input_left = o->max_input; /* one cap for all the files */
   kx_client *c = NULL;
   kx_progress p;
   int status = 1;
-  if (!extra || kx_format_flags_to_json(o->options, extra) != 0 ||
-      (o->complete && !cJSON_AddTrueToObject(extra, "complete")) ||
-      (o->resample_fps > 0 && !cJSON_AddNumberToObject(extra, "resample_fps", o->resample_fps)) ||
-      !(extra_json = cJSON_PrintUnformatted(extra)) || kx_progress_start(&p, "pushed", in.n) != 0) {
+  if (!extra_json || kx_progress_start(&p, "pushed", in.n) != 0) {
     fprintf(stderr, "kimodo-export: out of memory\n");
     goto out;
   }
@@ -217,7 +213,6 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
     status = 1;
 out:
   kx_client_close(c);
-  cJSON_Delete(extra);
   cJSON_free(extra_json);
   kx_inputs_free(&in);
   return status;
