@@ -413,7 +413,7 @@ def _op(cmd, args, fn):
         return 0
     with connect(o) as c:
         try:
-            text = fn(c)
+            text = fn(c, o)
         except ExportError as e:  # ok=false, whatever the code: the daemon's error
             print_error(e.code, e.message)
             return EXIT_DAEMON
@@ -422,7 +422,7 @@ def _op(cmd, args, fn):
 
 
 def cmd_ping(args):
-    return _op("ping", args, lambda c: "ok " + c.ping())
+    return _op("ping", args, lambda c, o: "ok " + c.ping())
 
 
 def _prometheus(c):
@@ -433,9 +433,8 @@ def _prometheus(c):
 
 
 def cmd_stats(args):
-    if "--prometheus" in args:
-        return _op("stats", args, _prometheus)
-    return _op("stats", args, lambda c: cjson_print(c.stats()))
+    # the parsed flag: getopt takes --prom for --prometheus, as the C CLI's getopt_long does
+    return _op("stats", args, lambda c, o: _prometheus(c) if o.prometheus else cjson_print(c.stats()))
 
 
 # ---- cJSON_Print, so that `stats` prints what the C CLI prints ----------------------
