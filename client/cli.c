@@ -36,11 +36,10 @@
 static const char usage_main[] =
     "usage: kimodo-export COMMAND [OPTIONS]\n"
     "\n"
-    "Talks to kimodo-exportd over its KXP1 socket, or converts files without it.\n"
+    "Talks to kimodo-exportd over its KXP1 socket.\n"
     "\n"
     "commands:\n"
     "  push    send Kimodo NPZ files and have the daemon export them\n"
-    "  convert convert Kimodo NPZ, SOMA BVH, G1 CSV and AMASS files, no daemon needed\n"
     "  ping    check that the daemon answers; prints \"ok VERSION\"\n"
     "  stats   print the daemon's counters as JSON\n"
     "  help    show this text, or `kimodo-export help COMMAND`\n"
@@ -48,7 +47,7 @@ static const char usage_main[] =
     "Run `kimodo-export COMMAND --help` for a command's options.\n"
     "Exit status: 0 ok, 1 usage or local error (including cannot connect or timeout,\n"
     "printed as `kimodo-export: MESSAGE`), 2 the daemon answered with an error (printed\n"
-    "as `error: CODE: MESSAGE`) or, for convert and push --each, a file failed.\n";
+    "as `error: CODE: MESSAGE`).\n";
 
 static const char usage_conn[] =
     "connection (at most one; without either: $KIMODO_EXPORTD_SOCKET, else\n"
