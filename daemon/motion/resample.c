@@ -52,26 +52,51 @@ void kx_quat_slerp(const double q0[4], const double q1[4], double t, double out[
   for (int i = 0; i < 4; i++) out[i] /= n;
 }
 
+/* The quaternions of the two source frames being blended, J each: output frames walk the
+ * source forward, so a frame's quaternions are made once, not once per output frame. */
+typedef struct frame_quats {
+  int f[2];     /* source frame of each slot, -1 none */
+  double *q[2]; /* [J][4] */
+} frame_quats;
+
+static void quats_of(int J, const float *loc, int f, double *q) {
+  for (int j = 0; j < J; j++) {
+    double m[9];
+    m3_from_f32(loc + ((size_t)f * J + j) * 9, m);
+    kx_mat3_to_quat(m, q + 4 * j);
+  }
+}
+
+static void frame_quats_at(frame_quats *p, int J, const float *loc, int f0, int f1) {
+  if (p->f[0] == f0 && p->f[1] == f1)
+    return;
+  if (p->f[1] == f0) { /* the pair moved on by one frame */
+    double *t = p->q[0];
+    p->q[0] = p->q[1], p->q[1] = t;
+    p->f[0] = f0;
+  } else if (p->f[0] != f0) {
+    quats_of(J, loc, f0, p->q[0]);
+    p->f[0] = f0;
+  }
+  quats_of(J, loc, f1, p->q[1]);
+  p->f[1] = f1;
+}
+
 /* Takes frame f of the source as frame k of the output, or blends f and f+1 by tau. */
 static void resample_frame(int J, const float *loc, const float *root, int f0, int f1, double tau,
-                           float *lo, float *ro) {
+                           frame_quats *fq, float *lo, float *ro) {
   for (int c = 0; c < 3; c++)
     ro[c] = (float)((1.0 - tau) * root[(size_t)f0 * 3 + c] + tau * root[(size_t)f1 * 3 + c]);
+  if (f0 == f1 || tau == 0.0) {
+    memcpy(lo, loc + (size_t)f0 * J * 9, (size_t)J * 9 * sizeof(float));
+    return;
+  }
+  frame_quats_at(fq, J, loc, f0, f1);
   for (int j = 0; j < J; j++) {
-    const float *a = loc + ((size_t)f0 * J + j) * 9, *b = loc + ((size_t)f1 * J + j) * 9;
-    float *o = lo + (size_t)j * 9;
-    if (f0 == f1 || tau == 0.0) {
-      memcpy(o, a, 9 * sizeof(float));
-      continue;
-    }
-    double ma[9], mb[9], qa[4], qb[4], q[4], r[9];
-    m3_from_f32(a, ma);
-    m3_from_f32(b, mb);
-    kx_mat3_to_quat(ma, qa);
-    kx_mat3_to_quat(mb, qb);
-    kx_quat_slerp(qa, qb, tau, q);
+    double q[4], r[9];
+    kx_quat_slerp(fq->q[0] + 4 * j, fq->q[1] + 4 * j, tau, q);
     kx_quat_to_mat3(q, r);
-    m3_to_f32(r, o);
+    m3_to_f32(r, lo + (size_t)j * 9);
   }
 }
 
@@ -108,11 +133,14 @@ int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
   const size_t nrot = (size_t)T2 * J * 9;
   float *block = malloc(sizeof(float) * (2 * nrot + (size_t)T2 * J * 3));
   float *root = malloc(sizeof(float) * 3 * (size_t)T2);
-  if (!block || !root) {
+  double *quats = step ? NULL : malloc(sizeof(double) * 8 * (size_t)J);
+  if (!block || !root || (!step && !quats)) {
     free(block);
     free(root);
+    free(quats);
     return kx_fail(err, KX_E_INTERNAL, "resample: out of memory for %d frames", T2);
   }
+  frame_quats fq = {{-1, -1}, {quats, quats ? quats + 4 * (size_t)J : NULL}};
   for (int k = 0; k < T2; k++) {
     int f0, f1;
     double tau = 0.0;
@@ -126,9 +154,10 @@ int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
       f1 = f0 + 1 < T ? f0 + 1 : T - 1;
       tau = u - f0;
     }
-    resample_frame(J, m->local_rot_mats, m->root_positions, f0, f1, tau, block + (size_t)k * J * 9,
-                   root + (size_t)k * 3);
+    resample_frame(J, m->local_rot_mats, m->root_positions, f0, f1, tau, &fq,
+                   block + (size_t)k * J * 9, root + (size_t)k * 3);
   }
+  free(quats);
   kx_motion_free_frames(m);
   m->block = block;
   m->local_rot_mats = block;
