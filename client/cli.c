@@ -390,24 +390,6 @@ static int connect_each(void *ctx, kx_client **c, kx_error *err) {
 /* ---- push ------------------------------------------------------------- */
 
 /* Splits "npz,bvh" in place into list (at most cap entries). */
-static int split_formats(char *s, const char **list, int cap, kx_error *err) {
-  int n = 0;
-  if (s[0] == '\0')
-    return 0; /* sent as an empty list; the daemon says what it thinks of that */
-  for (char *tok = s;; n++) {
-    char *comma = strchr(tok, ',');
-    if (comma != NULL)
-      *comma = '\0';
-    if (tok[0] == '\0')
-      return kx_fail(err, KX_E_BAD_REQUEST, "--formats: empty entry in the list");
-    if (n == cap)
-      return kx_fail(err, KX_E_BAD_REQUEST, "--formats: more than %d entries", cap);
-    list[n] = tok;
-    if (comma == NULL)
-      return n + 1;
-    tok = comma + 1;
-  }
-}
 
 static int cmd_push(int argc, char **argv) {
   cli_opts o;
@@ -426,8 +408,8 @@ static int cmd_push(int argc, char **argv) {
   if (o.formats != NULL) {
     fmt_buf = strdup(o.formats);
     if (fmt_buf == NULL ||
-        (n_formats =
-             split_formats(fmt_buf, formats, (int)(sizeof formats / sizeof *formats), &err)) < 0) {
+        (n_formats = kx_format_list_split(fmt_buf, "--formats", formats,
+                                          (int)(sizeof formats / sizeof *formats), &err)) < 0) {
       free(fmt_buf);
       print_error(&err);
       return EXIT_LOCAL;

@@ -4,6 +4,7 @@
  * OUTDIR, all or nothing per file. Files convert on --jobs threads. */
 #include "convert.h"
 
+#include <getopt.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -156,100 +157,174 @@ static int usage(const char *msg) {
   return 1;
 }
 
+enum {
+  C_OUTPUT = 256,
+  C_TO,
+  C_FROM,
+  C_FPS,
+  C_SOURCE_FPS,
+  C_S3_ENDPOINT,
+  C_S3_REGION,
+  C_S3_CREDENTIALS,
+  C_S3_VIRTUAL_HOSTED,
+  C_MAX_INPUT,
+  C_JOBS,
+  C_OVERWRITE,
+  C_KEEP_GOING,
+  C_NO_COMPLETE,
+  C_COMPLETE,
+  C_IMPORT_FLAG = 480, /* + import flag index */
+  C_FORMAT_FLAG = 512, /* + 2 * option index (+ 1 for --no-NAME) */
+};
+
+static int parse_rate(const char *v, double *out) {
+  char *e;
+  double d = strtod(v, &e);
+  if (e == v || *e || !(d > 0) || !isfinite(d) || d > 1e6)
+    return -1;
+  *out = d;
+  return 0;
+}
+
+/* getopt_long, as push parses: options may follow the inputs, --NAME=VALUE works. */
 static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) {
+  static const struct option fixed[] = {
+      {"outdir", required_argument, NULL, 'o'},
+      {"output", required_argument, NULL, C_OUTPUT},
+      {"to", required_argument, NULL, C_TO},
+      {"from", required_argument, NULL, C_FROM},
+      {"fps", required_argument, NULL, C_FPS},
+      {"source-fps", required_argument, NULL, C_SOURCE_FPS},
+      {"s3-endpoint", required_argument, NULL, C_S3_ENDPOINT},
+      {"s3-region", required_argument, NULL, C_S3_REGION},
+      {"s3-credentials-file", required_argument, NULL, C_S3_CREDENTIALS},
+      {"s3-virtual-hosted", no_argument, NULL, C_S3_VIRTUAL_HOSTED},
+      {"max-input", required_argument, NULL, C_MAX_INPUT},
+      {"jobs", required_argument, NULL, C_JOBS},
+      {"overwrite", no_argument, NULL, C_OVERWRITE},
+      {"keep-going", no_argument, NULL, C_KEEP_GOING},
+      {"no-complete", no_argument, NULL, C_NO_COMPLETE},
+      {"complete", no_argument, NULL, C_COMPLETE},
+      {"help", no_argument, NULL, 'h'},
+      {NULL, 0, NULL, 0},
+  };
+  const int n_fixed = (int)(sizeof fixed / sizeof *fixed) - 1;
+  struct option longopts[sizeof fixed / sizeof *fixed + 2 * KX_MAX_OPTIONS + 8];
+  memcpy(longopts, fixed, sizeof fixed);
+  int n_long = n_fixed + kx_format_flags_longopts(longopts + n_fixed, 2 * KX_MAX_OPTIONS,
+                                                  C_FORMAT_FLAG, fixed);
+  n_long += kx_import_flags_longopts(longopts + n_long, 8, C_IMPORT_FLAG);
+  longopts[n_long] = fixed[n_fixed];
   static char formats_buf[256];
-  for (int i = 1; i < argc; i++) {
-    const char *a = argv[i];
-    const char *v = i + 1 < argc ? argv[i + 1] : NULL;
-    int opt, negated;
-    kx_error err = {0};
-#define VALUE() (v ? (i++, v) : NULL)
-    if (strcmp(a, "-h") == 0 || strcmp(a, "--help") == 0) {
+  char msg[160];
+  kx_error err = {0};
+  optind = 1;
+  opterr = 0;
+  int ch;
+  while ((ch = getopt_long(argc, argv, ":ho:", longopts, NULL)) != -1) {
+    switch (ch) {
+    case 'h':
       fputs(kx_convert_usage, stdout);
       fputs("import options:\n", stdout);
       kx_import_flags_usage(stdout);
       kx_format_flags_usage(stdout);
       exit(0);
-    } else if (strcmp(a, "-o") == 0 || strcmp(a, "--outdir") == 0) {
-      if (!(c->outdir = VALUE()))
-        return usage("-o: expected a folder");
-    } else if (strcmp(a, "--output") == 0) {
-      if (!(c->output = VALUE()))
-        return usage("--output: expected a stem");
-    } else if (strcmp(a, "--to") == 0) {
-      if (!VALUE())
+    case 'o':
+      c->outdir = optarg;
+      break;
+    case C_OUTPUT:
+      c->output = optarg;
+      break;
+    case C_TO:
+      if (strlen(optarg) >= sizeof formats_buf)
+        return usage("--to: the list is too long");
+      snprintf(formats_buf, sizeof formats_buf, "%s", optarg);
+      if ((c->n_formats =
+               kx_format_list_split(formats_buf, "--to", c->formats, KX_MAX_FORMATS, &err)) < 0)
+        return usage(err.message);
+      if (c->n_formats == 0)
         return usage("--to: expected formats");
-      snprintf(formats_buf, sizeof formats_buf, "%s", v);
-      c->n_formats = 0;
-      for (char *t = strtok(formats_buf, ","); t; t = strtok(NULL, ",")) {
-        if (c->n_formats == KX_MAX_FORMATS)
-          return usage("--to: too many formats");
-        for (int k = 0; k < c->n_formats; k++)
-          if (strcmp(c->formats[k], t) == 0)
+      for (int i = 0; i < c->n_formats; i++)
+        for (int k = 0; k < i; k++)
+          if (strcmp(c->formats[k], c->formats[i]) == 0)
             return usage("--to: a format named twice");
-        c->formats[c->n_formats++] = t;
-      }
-    } else if (strcmp(a, "--from") == 0) {
-      if (!VALUE() || (c->from = kx_import_format_from_name(v)) == KX_IMPORT_COUNT)
+      break;
+    case C_FROM:
+      if ((c->from = kx_import_format_from_name(optarg)) == KX_IMPORT_COUNT)
         return usage("--from: expected npz, bvh, csv or amass");
-    } else if (strcmp(a, "--fps") == 0 || strcmp(a, "--source-fps") == 0) {
-      char *e;
-      double d = VALUE() ? strtod(v, &e) : 0;
-      if (!v || *e || !(d > 0) || !isfinite(d) || d > 1e6)
-        return usage("--fps: expected a positive rate");
-      if (a[2] == 'f')
-        c->fps = d;
-      else
-        c->iopts.source_fps = d;
-    } else if (strcmp(a, "--s3-endpoint") == 0) {
-      if (!VALUE())
-        return usage("--s3-endpoint: expected a URL");
-      c->root.s3_endpoint = v;
-    } else if (strcmp(a, "--s3-region") == 0) {
-      if (!VALUE())
-        return usage("--s3-region: expected a region name");
-      c->root.s3_region = v;
-    } else if (strcmp(a, "--s3-credentials-file") == 0) {
-      if (!VALUE())
-        return usage("--s3-credentials-file: expected a file");
-      c->root.s3_credentials_file = v;
-    } else if (strcmp(a, "--s3-virtual-hosted") == 0) {
+      break;
+    case C_FPS:
+    case C_SOURCE_FPS:
+      if (parse_rate(optarg, ch == C_FPS ? &c->fps : &c->iopts.source_fps) < 0)
+        return usage(ch == C_FPS ? "--fps: expected a positive rate"
+                                 : "--source-fps: expected a positive rate");
+      break;
+    case C_S3_ENDPOINT:
+      c->root.s3_endpoint = optarg;
+      break;
+    case C_S3_REGION:
+      c->root.s3_region = optarg;
+      break;
+    case C_S3_CREDENTIALS:
+      c->root.s3_credentials_file = optarg;
+      break;
+    case C_S3_VIRTUAL_HOSTED:
       c->root.s3_virtual_hosted = 1;
-    } else if (strcmp(a, "--max-input") == 0) {
-      if (!VALUE() || kx_cli_parse_bytes(v, &c->input_left) < 0)
+      break;
+    case C_MAX_INPUT:
+      if (kx_cli_parse_bytes(optarg, &c->input_left) < 0)
         return usage("--max-input: expected bytes above 0 (suffix K, M or G)");
-    } else if (strcmp(a, "--jobs") == 0) {
-      c->jobs = VALUE() ? atoi(v) : 0;
-      if (c->jobs < 1 || c->jobs > 256)
+      break;
+    case C_JOBS: {
+      char *e;
+      long j = strtol(optarg, &e, 10);
+      if (e == optarg || *e || j < 1 || j > 256)
         return usage("--jobs: expected 1 to 256");
-    } else if (strcmp(a, "--overwrite") == 0) {
-      c->overwrite = 1;
-    } else if (strcmp(a, "--keep-going") == 0) {
-      c->keep_going = 1;
-    } else if (strcmp(a, "--no-complete") == 0) {
-      c->complete = 0;
-    } else if (strcmp(a, "--complete") == 0) {
-      c->complete = 1;
-    } else if (a[0] == '-' && a[1] == '-' && (opt = kx_import_flag(a + 2)) >= 0) {
-      const char *value = kx_import_flag_has_value(opt) ? VALUE() : NULL;
-      if (kx_import_flag_set(&c->iopts, opt, value, &err) != 0)
-        return usage(err.message);
-    } else if ((opt = kx_format_flag(a, &negated)) >= 0) {
-      const char *value = kx_format_flag_has_value(opt) ? VALUE() : NULL;
-      if (kx_format_flag_set(&c->opts, opt, negated, value, &err) != 0)
-        return usage(err.message);
-    } else if (a[0] == '-' && a[1]) {
-      char msg[128];
-      snprintf(msg, sizeof msg, "unknown option '%.60s'", a);
-      return usage(msg);
-    } else {
-      *inputs = argv + i;
-      *n_inputs = argc - i;
-      return 0;
+      c->jobs = (int)j;
+      break;
     }
-#undef VALUE
+    case C_OVERWRITE:
+      c->overwrite = 1;
+      break;
+    case C_KEEP_GOING:
+      c->keep_going = 1;
+      break;
+    case C_NO_COMPLETE:
+      c->complete = 0;
+      break;
+    case C_COMPLETE:
+      c->complete = 1;
+      break;
+    case ':':
+      if (optopt != 0 && optopt < 256)
+        snprintf(msg, sizeof msg, "option '-%c' needs a value", optopt);
+      else
+        snprintf(msg, sizeof msg, "option '%.60s' needs a value", argv[optind - 1]);
+      return usage(msg);
+    default:
+      if (ch >= C_IMPORT_FLAG && ch < C_FORMAT_FLAG) {
+        if (kx_import_flag_set(&c->iopts, ch - C_IMPORT_FLAG, optarg, &err) != 0)
+          return usage(err.message);
+        break;
+      }
+      if (ch >= C_FORMAT_FLAG) {
+        int k = (ch - C_FORMAT_FLAG) / 2;
+        if (kx_format_flag_set(&c->opts, k, (ch - C_FORMAT_FLAG) % 2, optarg, &err) != 0)
+          return usage(err.message);
+        break;
+      }
+      if (optopt != 0 && optopt < 256)
+        snprintf(msg, sizeof msg, "unknown option '-%c'", optopt);
+      else
+        snprintf(msg, sizeof msg, "unknown option '%.60s'", argv[optind - 1]);
+      return usage(msg);
+    }
   }
-  return usage("no INPUT given");
+  if (optind >= argc)
+    return usage("no INPUT given");
+  *inputs = argv + optind;
+  *n_inputs = argc - optind;
+  return 0;
 }
 
 int kx_cli_convert(int argc, char **argv) {

@@ -12,23 +12,7 @@ static void flag_name(int idx, int negated, char *buf, size_t cap) {
       *p = '-';
 }
 
-int kx_format_flag(const char *arg, int *negated) {
-  *negated = 0;
-  if (strncmp(arg, "--", 2) != 0)
-    return -1;
-  for (int i = 0; i < kx_option_count(); i++)
-    for (int neg = 0; neg <= (kx_option_at(i)->type == KX_OPT_BOOL); neg++) {
-      char name[64];
-      flag_name(i, neg, name, sizeof name);
-      if (strcmp(arg + 2, name) == 0) {
-        *negated = neg;
-        return i;
-      }
-    }
-  return -1;
-}
-
-int kx_format_flag_has_value(int idx) { return kx_option_at(idx)->type != KX_OPT_BOOL; }
+static int has_value(int idx) { return kx_option_at(idx)->type != KX_OPT_BOOL; }
 
 int kx_format_flag_set(kx_option_set *set, int idx, int negated, const char *value, kx_error *err) {
   const kx_option_desc *d = kx_option_at(idx);
@@ -60,9 +44,8 @@ int kx_format_flags_longopts(struct option *out, int cap, int base, const struct
       flag_name(i, neg, name, sizeof flag_names[i][neg]);
       if (skipped(name, skip) || n == cap)
         continue;
-      out[n++] = (struct option){name,
-                                 kx_format_flag_has_value(i) ? required_argument : no_argument,
-                                 NULL, base + 2 * i + neg};
+      out[n++] = (struct option){name, has_value(i) ? required_argument : no_argument, NULL,
+                                 base + 2 * i + neg};
     }
   return n;
 }
@@ -114,5 +97,24 @@ void kx_format_flags_usage(FILE *f) {
     else
       snprintf(arg, sizeof arg, "N,N,...");
     fprintf(f, "  --%s %s\n        %s\n", name, arg, d->doc);
+  }
+}
+
+int kx_format_list_split(char *s, const char *flag, const char **list, int cap, kx_error *err) {
+  int n = 0;
+  if (s[0] == '\0')
+    return 0;
+  for (char *tok = s;; n++) {
+    char *comma = strchr(tok, ',');
+    if (comma != NULL)
+      *comma = '\0';
+    if (tok[0] == '\0')
+      return kx_fail(err, KX_E_BAD_REQUEST, "%s: empty entry in the list", flag);
+    if (n == cap)
+      return kx_fail(err, KX_E_BAD_REQUEST, "%s: more than %d entries", flag, cap);
+    list[n] = tok;
+    if (comma == NULL)
+      return n + 1;
+    tok = comma + 1;
   }
 }

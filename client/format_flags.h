@@ -12,11 +12,6 @@
 #include "kx_error.h"
 #include "options.h"
 
-/* "--csv-header" -> the option's index, *negated set when it is "--no-csv-header" on a bool;
- * -1 when the table has no such flag. */
-int kx_format_flag(const char *arg, int *negated);
-/* Whether the flag of option idx takes a value. */
-int kx_format_flag_has_value(int idx);
 /* Sets option idx from a flag (value NULL for a bool flag). Errors name the flag. */
 int kx_format_flag_set(kx_option_set *set, int idx, int negated, const char *value, kx_error *err);
 /* getopt_long entries for every flag (twice for bools: NAME and no-NAME) whose name is not
@@ -27,6 +22,9 @@ int kx_format_flags_longopts(struct option *out, int cap, int base, const struct
  * (bool, string, numbers), then complete and resample_fps when asked. NULL when out of
  * memory; free with cJSON_free. */
 char *kx_format_flags_extra_json(const kx_option_set *set, int complete, double resample_fps);
+/* Splits a comma-separated list of format names in place into list (at most cap); the
+ * count, 0 for "", or -1 (an empty entry, too many; err names flag). */
+int kx_format_list_split(char *s, const char *flag, const char **list, int cap, kx_error *err);
 /* One line per flag: name, value, doc (for --help). */
 void kx_format_flags_usage(FILE *f);
 

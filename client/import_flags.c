@@ -22,14 +22,6 @@ static const import_flag flags[N_FLAGS] = {
     [FLAG_AMASS_Y_UP] = {"amass-y-up", NULL, "an AMASS file is already y-up"},
 };
 
-int kx_import_flag(const char *name) {
-  for (int k = 0; k < N_FLAGS; k++)
-    if (strcmp(name, flags[k].name) == 0)
-      return k;
-  return -1;
-}
-
-int kx_import_flag_has_value(int k) { return k >= 0 && k < N_FLAGS && flags[k].choices != NULL; }
 
 /* The index of value among "a|b|c", -1 when it is not one of them. */
 static int choice_index(const char *choices, const char *value) {

@@ -10,10 +10,6 @@
 #include "import.h"
 #include "kx_error.h"
 
-/* "csv-xyzw" (the flag without its dashes) -> its index; -1 when there is no such flag. */
-int kx_import_flag(const char *name);
-/* Whether flag k takes a value. */
-int kx_import_flag_has_value(int k);
 /* Sets flag k (value NULL for one without). Errors name the flag and its choices. */
 int kx_import_flag_set(kx_import_options *io, int k, const char *value, kx_error *err);
 /* getopt_long entries for every flag, val = base + k. Returns the count written. */
