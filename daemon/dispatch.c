@@ -227,7 +227,8 @@ void kx_dispatch_header(kx_conn *c) {
     kx_slot_set_reply(s, stats_reply(s, &s->buf, &s->len));
     return;
   case KX_OP_EXPORT: {
-    uint64_t footprint = kx_request_footprint(&s->req);
+    /* a store that buffers files (S3) writes a request's files one at a time */
+    uint64_t footprint = kx_request_footprint(&s->req) + kx_store_file_buffer_bytes(set->store);
     if (export_allowed(c, &s->req, footprint, &err) < 0)
       goto refuse;
     c->rx = s;

@@ -400,6 +400,7 @@ static const kx_store_ops s3_ops = {
     .recover = s3_recover,
     .uri = s3_uri,
     .close = s3_close,
+    .file_buffer_bytes = PART_BYTES, /* one file at a time: one part buffer */
 };
 
 int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err) {

@@ -20,6 +20,7 @@ int kx_store_open(kx_store_txn *t, const char *rel, kx_store_file **out, kx_erro
 kx_sink *kx_store_sink(kx_store_file *f) { return f->sink; }
 
 int kx_store_files_in_parallel(const kx_store *s) { return s->ops->files_in_parallel; }
+uint64_t kx_store_file_buffer_bytes(const kx_store *s) { return s->ops->file_buffer_bytes; }
 
 int kx_store_finish(kx_store_txn *t, kx_store_file *f, int ok, kx_error *err) {
   return t->store->ops->finish(t, f, ok, err);

@@ -38,6 +38,8 @@ typedef struct kx_store_ops {
   /* 1: the files of one transaction may be written (through their sinks) from several
    * threads at once; open, finish and the rest stay one call at a time */
   int files_in_parallel;
+  /* memory an open file holds besides KX_STORE_FILE_BYTES (S3: the part being filled) */
+  uint64_t file_buffer_bytes;
 } kx_store_ops;
 
 struct kx_store {
@@ -52,13 +54,16 @@ struct kx_store_file {
 
 /* An upper bound of what an open transaction holds per file, in every store but the
  * in-memory one (which holds the files' bytes): the local store's staged entry (two
- * KX_PATH_MAX paths) twice over, for its array's growth by doubling. */
+ * KX_PATH_MAX paths) twice over, for its array's growth by doubling. A store that buffers
+ * a file's bytes says how many in kx_store_file_buffer_bytes. */
 #define KX_STORE_FILE_BYTES (UINT64_C(4) * 4096 + 64)
 /* and per folder it creates (one KX_PATH_MAX path, twice over) */
 #define KX_STORE_DIR_BYTES (UINT64_C(2) * 4096)
 
 /* Whether a transaction's files may be written from several threads at once (ops). */
 int kx_store_files_in_parallel(const kx_store *s);
+/* What one open file holds in memory besides KX_STORE_FILE_BYTES (0 but for S3). */
+uint64_t kx_store_file_buffer_bytes(const kx_store *s);
 /* Starts a transaction; overwrite: existing targets are replaced at commit. */
 int kx_store_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err);
 /* Refuses rel before anything is written: exists (without overwrite), bad_path (a folder
