@@ -183,11 +183,9 @@ enum {
   OPT_COMPLETE,
   OPT_RESAMPLE_FPS,
   OPT_KEEP_GOING,
-  OPT_IMPORT_FLAG = 480, /* + import flag index */
-  OPT_FORMAT_FLAG = 512, /* + 2 * option index (+ 1 for --no-NAME) */
 };
 
-/* BYTES with an optional K, M or G suffix (powers of 1024), above 0. */
+/* A finite number, above 0 (or 0 too with allow_zero). */
 static int parse_positive(const char *s, double *out, int allow_zero) {
   char *end;
   errno = 0;
@@ -223,13 +221,8 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
       {"help", no_argument, NULL, 'h'},
       {NULL, 0, NULL, 0},
   };
-  const int n_fixed = (int)(sizeof fixed / sizeof *fixed) - 1;
-  struct option longopts[sizeof fixed / sizeof *fixed + 2 * KX_MAX_OPTIONS + 8];
-  memcpy(longopts, fixed, sizeof fixed);
-  int n_long = n_fixed + kx_format_flags_longopts(longopts + n_fixed, 2 * KX_MAX_OPTIONS,
-                                                  OPT_FORMAT_FLAG, fixed);
-  n_long += kx_import_flags_longopts(longopts + n_long, 8, OPT_IMPORT_FLAG);
-  longopts[n_long] = fixed[n_fixed];
+  struct option longopts[sizeof fixed / sizeof *fixed + KX_FLAG_LONGOPTS];
+  kx_flags_longopts(fixed, longopts);
   int push = strcmp(cmd, "push") == 0;
   char msg[512];
   memset(o, 0, sizeof *o);
@@ -311,33 +304,18 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
       if (parse_positive(optarg, &o->resample_fps, 0) < 0)
         return usage_error(cmd, "--resample-fps: expected a positive number"), -1;
       break;
-    case ':':
-      /* optopt names a short option; a long one is the last word looked at */
-      if (optopt != 0 && optopt < 256)
-        snprintf(msg, sizeof msg, "option '-%c' needs a value", optopt);
-      else
-        snprintf(msg, sizeof msg, "option '%s' needs a value", argv[optind - 1]);
-      return usage_error(cmd, msg), -1;
-    default:
-      if (ch >= OPT_IMPORT_FLAG && ch < OPT_FORMAT_FLAG) {
-        kx_error ierr;
-        if (kx_import_flag_set(&o->import, ch - OPT_IMPORT_FLAG, optarg, &ierr) < 0)
-          return usage_error(cmd, ierr.message), -1;
-        o->import_flag = 1;
+    default: {
+      kx_error ferr;
+      int t = kx_flags_take(ch, optarg, &o->options, &o->import, &ferr);
+      if (t < 0)
+        return usage_error(cmd, ferr.message), -1;
+      if (t > 0) {
+        o->import_flag |= ch < KX_FLAG_FORMAT;
         break;
       }
-      if (ch >= OPT_FORMAT_FLAG) {
-        kx_error ferr;
-        int k = (ch - OPT_FORMAT_FLAG) / 2;
-        if (kx_format_flag_set(&o->options, k, (ch - OPT_FORMAT_FLAG) % 2, optarg, &ferr) < 0)
-          return usage_error(cmd, ferr.message), -1;
-        break;
-      }
-      if (optopt != 0 && optopt < 256)
-        snprintf(msg, sizeof msg, "unknown option '-%c'", optopt);
-      else
-        snprintf(msg, sizeof msg, "unknown option '%s'", argv[optind - 1]);
+      kx_flags_getopt_error(ch, argv, msg, sizeof msg);
       return usage_error(cmd, msg), -1;
+    }
     }
   }
   *first_file = optind;

@@ -173,8 +173,6 @@ enum {
   C_KEEP_GOING,
   C_NO_COMPLETE,
   C_COMPLETE,
-  C_IMPORT_FLAG = 480, /* + import flag index */
-  C_FORMAT_FLAG = 512, /* + 2 * option index (+ 1 for --no-NAME) */
 };
 
 static int parse_rate(const char *v, double *out) {
@@ -208,13 +206,8 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       {"help", no_argument, NULL, 'h'},
       {NULL, 0, NULL, 0},
   };
-  const int n_fixed = (int)(sizeof fixed / sizeof *fixed) - 1;
-  struct option longopts[sizeof fixed / sizeof *fixed + 2 * KX_MAX_OPTIONS + 8];
-  memcpy(longopts, fixed, sizeof fixed);
-  int n_long = n_fixed + kx_format_flags_longopts(longopts + n_fixed, 2 * KX_MAX_OPTIONS,
-                                                  C_FORMAT_FLAG, fixed);
-  n_long += kx_import_flags_longopts(longopts + n_long, 8, C_IMPORT_FLAG);
-  longopts[n_long] = fixed[n_fixed];
+  struct option longopts[sizeof fixed / sizeof *fixed + KX_FLAG_LONGOPTS];
+  kx_flags_longopts(fixed, longopts);
   static char formats_buf[256];
   char msg[160];
   kx_error err = {0};
@@ -295,29 +288,15 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
     case C_COMPLETE:
       c->complete = 1;
       break;
-    case ':':
-      if (optopt != 0 && optopt < 256)
-        snprintf(msg, sizeof msg, "option '-%c' needs a value", optopt);
-      else
-        snprintf(msg, sizeof msg, "option '%.60s' needs a value", argv[optind - 1]);
-      return usage(msg);
-    default:
-      if (ch >= C_IMPORT_FLAG && ch < C_FORMAT_FLAG) {
-        if (kx_import_flag_set(&c->iopts, ch - C_IMPORT_FLAG, optarg, &err) != 0)
-          return usage(err.message);
+    default: {
+      int t = kx_flags_take(ch, optarg, &c->opts, &c->iopts, &err);
+      if (t < 0)
+        return usage(err.message);
+      if (t > 0)
         break;
-      }
-      if (ch >= C_FORMAT_FLAG) {
-        int k = (ch - C_FORMAT_FLAG) / 2;
-        if (kx_format_flag_set(&c->opts, k, (ch - C_FORMAT_FLAG) % 2, optarg, &err) != 0)
-          return usage(err.message);
-        break;
-      }
-      if (optopt != 0 && optopt < 256)
-        snprintf(msg, sizeof msg, "unknown option '-%c'", optopt);
-      else
-        snprintf(msg, sizeof msg, "unknown option '%.60s'", argv[optind - 1]);
+      kx_flags_getopt_error(ch, argv, msg, sizeof msg);
       return usage(msg);
+    }
     }
   }
   if (optind >= argc)

@@ -118,3 +118,35 @@ int kx_format_list_split(char *s, const char *flag, const char **list, int cap, 
     tok = comma + 1;
   }
 }
+
+void kx_flags_longopts(const struct option *fixed, struct option *out) {
+  int n = 0;
+  while (fixed[n].name != NULL) out[n] = fixed[n], n++;
+  n += kx_format_flags_longopts(out + n, 2 * KX_MAX_OPTIONS, KX_FLAG_FORMAT, fixed);
+  n += kx_import_flags_longopts(out + n, 8, KX_FLAG_IMPORT);
+  out[n] = (struct option){NULL, 0, NULL, 0};
+}
+
+int kx_flags_take(int ch, const char *optarg, kx_option_set *opts, kx_import_options *io,
+                  kx_error *err) {
+  if (ch >= KX_FLAG_IMPORT && ch < KX_FLAG_FORMAT)
+    return kx_import_flag_set(io, ch - KX_FLAG_IMPORT, optarg, err) < 0 ? -1 : 1;
+  if (ch >= KX_FLAG_FORMAT) {
+    int k = (ch - KX_FLAG_FORMAT) / 2;
+    return kx_format_flag_set(opts, k, (ch - KX_FLAG_FORMAT) % 2, optarg, err) < 0 ? -1 : 1;
+  }
+  return 0;
+}
+
+void kx_flags_getopt_error(int ch, char **argv, char *msg, size_t cap) {
+  /* optopt names a short option; a long one is the last word looked at */
+  char name[256];
+  if (optopt != 0 && optopt < 256)
+    snprintf(name, sizeof name, "-%c", optopt);
+  else
+    snprintf(name, sizeof name, "%s", argv[optind - 1]);
+  if (ch == ':')
+    snprintf(msg, cap, "option '%s' needs a value", name);
+  else
+    snprintf(msg, cap, "unknown option '%s'", name);
+}

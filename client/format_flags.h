@@ -9,6 +9,7 @@
 
 #include <cjson/cJSON.h>
 
+#include "import_flags.h"
 #include "kx_error.h"
 #include "options.h"
 
@@ -25,6 +26,23 @@ char *kx_format_flags_extra_json(const kx_option_set *set, int complete, double 
 /* Splits a comma-separated list of format names in place into list (at most cap); the
  * count, 0 for "", or -1 (an empty entry, too many; err names flag). */
 int kx_format_list_split(char *s, const char *flag, const char **list, int cap, kx_error *err);
+/* getopt_long values of the table flags: a command's own options stay below
+ * KX_FLAG_IMPORT; import flag k is KX_FLAG_IMPORT + k, format option i KX_FLAG_FORMAT + 2i
+ * (+ 1 for --no-NAME). */
+#define KX_FLAG_IMPORT 480
+#define KX_FLAG_FORMAT 512
+/* Room kx_flags_longopts needs beyond a command's own entries. */
+#define KX_FLAG_LONGOPTS (2 * KX_MAX_OPTIONS + 8)
+
+/* out = fixed (ended by a zero entry) + every format and import flag whose name fixed does
+ * not take, ended by a zero entry; out holds at least |fixed| + KX_FLAG_LONGOPTS. */
+void kx_flags_longopts(const struct option *fixed, struct option *out);
+/* For getopt_long's return ch: sets the format or import flag it names. 1 set, 0 not a
+ * table flag, -1 a bad value (err names the flag). */
+int kx_flags_take(int ch, const char *optarg, kx_option_set *opts, kx_import_options *io,
+                  kx_error *err);
+/* getopt_long's complaint for ch ':' (a missing value) or anything else (unknown). */
+void kx_flags_getopt_error(int ch, char **argv, char *msg, size_t cap);
 /* One line per flag: name, value, doc (for --help). */
 void kx_format_flags_usage(FILE *f);
 
