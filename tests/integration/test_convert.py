@@ -18,8 +18,10 @@ import kimodo_derive_ref as dref
 import kimodo_ref
 
 R = kxtest.Runner("test_convert")
-GOLDEN = os.path.normpath(os.path.join(kxtest.SOURCE, "..", "shared", "kimodo", "golden"))
+GOLDEN = os.environ.get("KX_GOLDEN") or os.path.normpath(
+    os.path.join(kxtest.SOURCE, "..", "shared", "kimodo", "golden"))
 REF = os.path.join(kxtest.DATA, "reference")
+MADE = tempfile.mkdtemp(prefix="kx-golden-")  # whole-clip references, where GOLDEN is absent
 AMASS = os.path.join(kxtest.DATA, "amass", "smplx_synth_amass.npz")
 
 
@@ -32,13 +34,31 @@ def g1_examples():
 
 
 def golden_bvh(name):
+    """Kimodo's own BVH of the example; without ../shared, the numpy reference of Kimodo's
+    exporter (tests/tools/kimodo_bvh_ref.py) writes the whole clip (the references in
+    tests/data hold every tenth frame only)."""
     p = os.path.join(GOLDEN, name, "motion.bvh")
-    return p if os.path.exists(p) else os.path.join(REF, "bvh", name + ".bvh")
+    if os.path.exists(p):
+        return p
+    p = os.path.join(MADE, name + ".bvh")
+    if not os.path.exists(p):
+        import kimodo_bvh_ref
+        kimodo_bvh_ref.write_reference(kxtest.example_path(name), p)
+    return p
 
 
 def golden_csv(name):
+    """Kimodo's own CSV of the example, else the numpy reference of Kimodo's rule
+    (tests/tools/kimodo_g1_ref.py) for the whole clip."""
     p = os.path.join(GOLDEN, name, "motion.csv")
-    return p if os.path.exists(p) else os.path.join(REF, "csv", name + ".kimodo.csv")
+    if os.path.exists(p):
+        return p
+    p = os.path.join(MADE, name + ".csv")
+    if not os.path.exists(p):
+        import kimodo_g1_ref
+        G, root, _ = kimodo_g1_ref.load_example(kxtest.example_path(name))
+        kimodo_g1_ref.write_csv(p, kimodo_g1_ref.G1Model().qpos(G, root))
+    return p
 
 
 def convert(tmp, *args, ok=True):
@@ -520,4 +540,10 @@ def folder_convert():
 
 
 if __name__ == "__main__":
-    raise SystemExit(R.run())
+    log("Kimodo's BVH and CSV files: %s" % (GOLDEN if os.path.isdir(GOLDEN) else
+                                            "not here; the numpy references written to " + MADE))
+    try:
+        rc = R.run()
+    finally:
+        shutil.rmtree(MADE, ignore_errors=True)
+    raise SystemExit(rc)
