@@ -41,7 +41,7 @@ pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 # CRC-32 of NPZ members: libdeflate's is 3.9x zlib's on this machine (1 MiB: 97 vs 379 us)
 pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
-# BVH angles: SLEEF's deterministic vector atan2 (daemon/motion/atan2v.h)
+# BVH angles: SLEEF's deterministic vector atan2 (daemon/engine/motion/atan2v.h)
 pkg_check_modules(SLEEF REQUIRED IMPORTED_TARGET sleef)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
 pkg_check_modules(LAPACKE REQUIRED IMPORTED_TARGET lapacke) # banded solve of the root smoother
@@ -54,33 +54,33 @@ find_package(Threads REQUIRED)
 
 # The layers, each depending only on those above it:
 #   kxcommon  proto/common: error codes, dtype names (everyone)
-#   kxcore    the export engine: daemon/{motion,export,import,store,job}; no sockets, no
+#   kxcore    the export engine: daemon/engine/{motion,export,import,store,job}; no sockets, no
 #             protocol JSON
 #   kxproto   proto: KXP1 frames, replies, tokens (daemon and client)
 #   kxservice daemon/*.c: requests, the event loop, connections, the pool, settings, systemd
 #   kxclient  client/ (but cli.c, convert*.c): the blocking client library
 file(GLOB KX_COMMON_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/common/*.c)
 add_library(kxcommon STATIC ${KX_COMMON_SRC})
-target_include_directories(kxcommon PUBLIC ${CMAKE_SOURCE_DIR}/proto/common)
+# headers by their path under proto/: "common/kx_error.h"
+target_include_directories(kxcommon PUBLIC ${CMAKE_SOURCE_DIR}/proto)
 target_link_libraries(kxcommon PRIVATE PkgConfig::CJSON) # jsondoc.c: file JSON (glTF)
 set_target_properties(kxcommon PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
+# the engine's one include root is daemon/engine: "export/formats.h", "store/store.h"
 set(KX_ENGINE_DIRS motion export import store job)
 set(KX_ENGINE_SRC)
-set(KX_ENGINE_INC)
 foreach(d ${KX_ENGINE_DIRS})
-  file(GLOB src CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/daemon/${d}/*.c)
+  file(GLOB src CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/daemon/engine/${d}/*.c)
   list(APPEND KX_ENGINE_SRC ${src})
-  list(APPEND KX_ENGINE_INC ${CMAKE_SOURCE_DIR}/daemon/${d})
 endforeach()
 add_library(kxcore STATIC ${KX_ENGINE_SRC})
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|i.86")
   # the files with 256-bit code, called only where the CPU has AVX (simd.h)
-  set_source_files_properties(${CMAKE_SOURCE_DIR}/daemon/motion/atan2v_avx.c
-                              ${CMAKE_SOURCE_DIR}/daemon/motion/kinematics_avx.c
+  set_source_files_properties(${CMAKE_SOURCE_DIR}/daemon/engine/motion/atan2v_avx.c
+                              ${CMAKE_SOURCE_DIR}/daemon/engine/motion/kinematics_avx.c
                               PROPERTIES COMPILE_OPTIONS "-mavx")
 endif()
-target_include_directories(kxcore PUBLIC ${KX_ENGINE_INC})
+target_include_directories(kxcore PUBLIC ${CMAKE_SOURCE_DIR}/daemon/engine)
 target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::LIBDEFLATE PkgConfig::SLEEF PkgConfig::LAPACKE PkgConfig::CURL
                       PkgConfig::CRYPTO PkgConfig::LIBXML2 Threads::Threads m)
 target_compile_definitions(kxcore PRIVATE KX_ENGINE_VERSION="${PROJECT_VERSION}")
@@ -120,8 +120,7 @@ set(KX_LIB_SRC ${KX_COMMON_SRC} ${KX_PROTO_SRC} ${KX_CLIENT_SRC})
 add_library(kx_export_shared SHARED ${KX_LIB_SRC})
 add_library(kx_export_static STATIC ${KX_LIB_SRC})
 foreach(t kx_export_shared kx_export_static)
-  target_include_directories(${t} PUBLIC ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/proto
-                             ${CMAKE_SOURCE_DIR}/proto/common)
+  target_include_directories(${t} PUBLIC ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/proto)
   target_link_libraries(${t} PRIVATE PkgConfig::CJSON m)
   set_target_properties(${t} PROPERTIES OUTPUT_NAME kimodo-export)
 endforeach()
@@ -158,8 +157,9 @@ install(TARGETS kx_export_shared kx_export_static
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
 # the public API: kxclient.h and the two headers it includes (no kxp.h, no cJSON)
-install(FILES client/kxclient.h proto/common/kx_error.h proto/common/kx_dtype.h
-  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/kimodo-export)
+install(FILES client/kxclient.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/kimodo-export)
+install(FILES proto/common/kx_error.h proto/common/kx_dtype.h
+  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/kimodo-export/common)
 install(FILES ${CMAKE_BINARY_DIR}/kimodo-exportd.8 DESTINATION ${CMAKE_INSTALL_MANDIR}/man8)
 install(FILES ${CMAKE_BINARY_DIR}/kimodo-export.1 DESTINATION ${CMAKE_INSTALL_MANDIR}/man1)
 install(FILES packaging/completion/kimodo-export packaging/completion/kimodo-exportd

@@ -13,18 +13,18 @@
 #include <cjson/cJSON.h>
 
 #include "kxclient.h"
-#include "formats.h"
+#include "export/formats.h"
 #include "kxp.h"
-#include "motion.h"
+#include "motion/motion.h"
 #include "convert.h"
 #include "net.h"
 #include "format_flags.h"
-#include "npz_read.h"
+#include "import/npz_read.h"
 #include "push_batch.h"
 #include "import_flags.h"
 #include "json_text.h"
 #include "push_each.h"
-#include "qpos_csv.h"
+#include "export/qpos_csv.h"
 #include "reply_parse.h"
 #include "token.h"
 

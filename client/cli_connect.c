@@ -7,7 +7,7 @@
 #include <string.h>
 #include <sys/stat.h>
 
-#include "kx_size.h"
+#include "common/kx_size.h"
 #include "kxp.h"
 #include "token.h"
 

@@ -14,14 +14,14 @@
 
 #include "cli_connect.h"
 #include "convert_walk.h"
-#include "derive.h"
+#include "motion/derive.h"
 #include "format_flags.h"
-#include "import.h"
+#include "import/import.h"
 #include "import_flags.h"
-#include "job.h"
+#include "job/job.h"
 #include "progress.h"
-#include "qpos_csv.h"
-#include "resample.h"
+#include "export/qpos_csv.h"
+#include "motion/resample.h"
 
 #define CONVERT_FPS 30.0 /* Kimodo converts to this rate */
 

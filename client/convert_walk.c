@@ -9,7 +9,7 @@
 #include <strings.h>
 #include <sys/stat.h>
 
-#include "naming.h"
+#include "store/naming.h"
 
 static int has_motion_ext(const char *name) {
   const char *dot = strrchr(name, '.');

@@ -2,7 +2,7 @@
 #ifndef KX_CONVERT_WALK_H
 #define KX_CONVERT_WALK_H
 
-#include "kx_error.h"
+#include "common/kx_error.h"
 
 typedef struct kx_input {
   char *path; /* as opened */

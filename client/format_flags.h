@@ -10,8 +10,8 @@
 #include <cjson/cJSON.h>
 
 #include "import_flags.h"
-#include "kx_error.h"
-#include "options.h"
+#include "common/kx_error.h"
+#include "export/options.h"
 
 /* Sets option idx from a flag (value NULL for a bool flag). Errors name the flag. */
 int kx_format_flag_set(kx_option_set *set, int idx, int negated, const char *value, kx_error *err);

@@ -7,8 +7,8 @@
 #include <getopt.h>
 #include <stdio.h>
 
-#include "import.h"
-#include "kx_error.h"
+#include "import/import.h"
+#include "common/kx_error.h"
 
 /* Sets flag k (value NULL for one without). Errors name the flag and its choices. */
 int kx_import_flag_set(kx_import_options *io, int k, const char *value, kx_error *err);

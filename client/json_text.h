@@ -4,7 +4,7 @@
 
 #include <cjson/cJSON.h>
 
-#include "kx_error.h"
+#include "common/kx_error.h"
 
 /* j printed (formatted or not) into a malloc'd string, NULL when out of memory. */
 char *kxc_json_print(const cJSON *j, int formatted);

@@ -26,8 +26,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "kx_dtype.h"
-#include "kx_error.h"
+#include "common/kx_dtype.h"
+#include "common/kx_error.h"
 
 #define KX_CLIENT_DEFAULT_TIMEOUT_MS 60000
 

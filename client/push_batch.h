@@ -4,8 +4,8 @@
 #define KX_PUSH_BATCH_H
 
 #include "kxclient.h"
-#include "motion.h"
-#include "npz_read.h"
+#include "motion/motion.h"
+#include "import/npz_read.h"
 
 /* Unbatched views for one file, stacked copies for several; `owned` holds the copies. */
 typedef struct kx_push_set {

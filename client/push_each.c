@@ -10,8 +10,8 @@
 #include "cli_connect.h"
 #include "convert_walk.h"
 #include "format_flags.h"
-#include "import.h"
-#include "naming.h"
+#include "import/import.h"
+#include "store/naming.h"
 #include "progress.h"
 
 #define WINDOW 8

@@ -5,9 +5,9 @@
 #ifndef KX_PUSH_EACH_H
 #define KX_PUSH_EACH_H
 
-#include "import.h"
+#include "import/import.h"
 #include "kxclient.h"
-#include "options.h"
+#include "export/options.h"
 
 typedef struct kx_push_each_opts {
   const char *output; /* NULL, or a folder the stems go under */

@@ -59,7 +59,7 @@ typedef struct kx_config {
   int fsync;
   int has_token;
   char token[KX_TOKEN_MAX];
-  /* systemd deployment (options.c, activation.c, notify.c) */
+  /* systemd deployment (settings.c, activation.c, notify.c) */
   const char *config_path;  /* --config FILE; NULL: no file read */
   const char *token_file;   /* the file token was read from; NULL: no token */
   double status_interval_s; /* STATUS= to systemd every this often; 0: at start and reload */

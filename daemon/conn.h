@@ -12,7 +12,7 @@
 #include "config.h"
 #include "pool.h"
 #include "stats.h"
-#include "store.h"
+#include "store/store.h"
 
 typedef struct kx_conn kx_conn;
 

@@ -1,5 +1,5 @@
 /* kimodo-exportd: start-up, signals, reload and shutdown. The settings (flags, config
- * file, --help) are options.c's. */
+ * file, --help) are settings.c's. */
 #include <errno.h>
 #include <limits.h>
 #include <malloc.h>
@@ -15,10 +15,10 @@
 #include "kxp.h"
 #include "log.h"
 #include "notify.h"
-#include "options.h"
+#include "settings.h"
 #include "server.h"
 #include "root.h"
-#include "store.h"
+#include "store/store.h"
 
 typedef struct daemon_state {
   kx_server srv;

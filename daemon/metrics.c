@@ -7,7 +7,7 @@
 #include <string.h>
 #include <time.h>
 
-#include "formats.h"
+#include "export/formats.h"
 #include "kxp.h"
 
 /* upper bounds in seconds; an export of a few frames takes milliseconds, a large batch

@@ -8,7 +8,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "kx_error.h"
+#include "common/kx_error.h"
 #include "stats.h"
 
 enum { KX_MOP_EXPORT, KX_MOP_PING, KX_MOP_STATS, KX_MOP_OTHER, KX_MOP_COUNT };

@@ -4,7 +4,7 @@
 #include <string.h>
 
 #include "conn_internal.h"
-#include "formats.h"
+#include "export/formats.h"
 #include "log.h"
 #include "metrics.h"
 

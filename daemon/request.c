@@ -13,7 +13,7 @@
 #include <cJSON.h>
 
 #include "request_parts.h"
-#include "resample.h"
+#include "motion/resample.h"
 
 #define KX_FPS_MAX 1000.0
 /* fps below this would make 1/fps (BVH frame time) or T/fps (AMASS length) overflow, or

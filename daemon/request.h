@@ -6,14 +6,14 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "arrays.h"
-#include "job.h"
-#include "kx_dtype.h"
-#include "kx_error.h"
-#include "naming.h"
-#include "options.h"
-#include "skeleton.h"
-#include "store.h"
+#include "motion/arrays.h"
+#include "job/job.h"
+#include "common/kx_dtype.h"
+#include "common/kx_error.h"
+#include "store/naming.h"
+#include "export/options.h"
+#include "motion/skeleton.h"
+#include "store/store.h"
 #include "token.h"
 
 typedef enum kx_op { KX_OP_EXPORT, KX_OP_PING, KX_OP_STATS } kx_op;

@@ -6,9 +6,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "derive.h"
+#include "motion/derive.h"
 #include "request.h"
-#include "resample.h"
+#include "motion/resample.h"
 
 typedef struct request_ctx {
   const kx_request *req;

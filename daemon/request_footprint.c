@@ -3,7 +3,7 @@
 #include <string.h>
 
 #include "request.h"
-#include "resample.h"
+#include "motion/resample.h"
 
 uint64_t kx_request_payload_used(const kx_request *req) {
   uint64_t end = 0;

@@ -6,7 +6,7 @@
 #include <string.h>
 
 #include "request_parts.h"
-#include "utf8.h"
+#include "common/utf8.h"
 
 /* Every string of the header, keys included, must be UTF-8 and free of \u0000. cJSON
  * checks neither: it copies raw bytes as they come, and decodes \u0000 to a NUL byte that

@@ -5,7 +5,7 @@
 #define KX_ROOT_H
 
 #include "config.h"
-#include "store.h"
+#include "store/store.h"
 
 /* Opens the root's store and sweeps what interrupted requests left (a failed sweep is
  * logged, not fatal: it is retried at the next start). */

@@ -6,7 +6,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "kx_error.h"
+#include "common/kx_error.h"
 
 #define KXP_MAGIC "KXP1"
 #define KXP_PREFIX_LEN 16

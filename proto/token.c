@@ -5,8 +5,8 @@
 #include <unistd.h>
 
 #include "token.h"
-#include "file.h"
-#include "utf8.h"
+#include "common/file.h"
+#include "common/utf8.h"
 
 /* The first line may carry this many bytes past the longest token (trailing blanks); a
  * longer one is refused without reading on, so no file makes the reader loop or allocate. */

@@ -3,7 +3,7 @@
 #ifndef KX_TOKEN_H
 #define KX_TOKEN_H
 
-#include "kx_error.h"
+#include "common/kx_error.h"
 
 #define KX_TOKEN_MAX 512 /* a token, NUL included */
 

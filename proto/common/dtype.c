@@ -1,7 +1,7 @@
 /* numpy dtype strings; see kx_dtype.h. */
 #include <string.h>
 
-#include "kx_dtype.h"
+#include "common/kx_dtype.h"
 
 static const char *const kx_dtype_names[KX_DT_COUNT] = {
     [KX_DT_F4] = "<f4", [KX_DT_F8] = "<f8", [KX_DT_B1] = "|b1", [KX_DT_U1] = "|u1"};

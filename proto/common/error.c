@@ -3,8 +3,8 @@
 #include <stdio.h>
 #include <string.h>
 
-#include "kx_error.h"
-#include "utf8.h"
+#include "common/kx_error.h"
+#include "common/utf8.h"
 
 /* Indexed by kx_code; these are the wire names (PROTOCOL.md, "Error codes"). */
 static const char *const kx_code_names[KX_CODE_COUNT] = {

@@ -2,7 +2,7 @@
 #include <cjson/cJSON.h>
 #include <stdlib.h>
 
-#include "kx_jsondoc.h"
+#include "common/kx_jsondoc.h"
 
 struct kx_jdoc {
   cJSON *root;

@@ -1,5 +1,5 @@
 /* kx_parse_size (kx_size.h). */
-#include "kx_size.h"
+#include "common/kx_size.h"
 
 #include <ctype.h>
 #include <errno.h>

@@ -1,5 +1,5 @@
 /* Strict UTF-8 decoding rules, see utf8.h. */
-#include "utf8.h"
+#include "common/utf8.h"
 
 size_t kx_utf8_seq_len(const uint8_t *s, size_t n) {
   if (n == 0)

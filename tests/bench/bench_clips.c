@@ -10,8 +10,8 @@
 
 #include <cjson/cJSON.h>
 
-#include "npz_read.h"
-#include "rotation.h"
+#include "import/npz_read.h"
+#include "motion/rotation.h"
 
 static void clip_init(kxb_clip *c, const char *name, const char *source, const char *skeleton) {
   memset(c, 0, sizeof *c);

@@ -5,7 +5,7 @@
 #define KX_BENCH_CLIPS_H
 
 #include "kxclient.h"
-#include "motion.h"
+#include "motion/motion.h"
 
 #define KXB_MAX_ARRAYS 8
 

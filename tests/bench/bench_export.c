@@ -13,8 +13,8 @@
 #include <unistd.h>
 
 #include "bench_util.h"
-#include "formats.h"
-#include "sink.h"
+#include "export/formats.h"
+#include "export/sink.h"
 
 typedef struct fmt_case {
   const char *label;  /* "npz", "npz_c", ... */

@@ -3,7 +3,7 @@
  * Input: one KXP1 frame. The prefix's header_len says where the header ends (cut to the
  * input); the payload is every byte after the header (payload_len is not looked at, so a
  * mutation of the payload keeps the frame usable). A request kx_request_parse accepts goes
- * through what daemon/job/job.c runs before and while writing: kx_request_formats, the naming
+ * through what daemon/engine/job/job.c runs before and while writing: kx_request_formats, the naming
  * (kx_name_clean_stem, kx_name_output, kx_name_check_unique; no files), then for each
  * sample kx_request_motion and every format's exporter into a kx_mem_sink. Oracles:
  * every error becomes a reply that must decode as UTF-8 JSON, and none is `internal`; an
@@ -17,16 +17,16 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "formats.h"
+#include "export/formats.h"
 #include "fuzz_util.h"
-#include "job.h"
+#include "job/job.h"
 #include "kxp.h"
 #include "request.h"
-#include "motion.h"
-#include "npz_read.h"
-#include "naming.h"
-#include "rotation.h"
-#include "sink.h"
+#include "motion/motion.h"
+#include "import/npz_read.h"
+#include "store/naming.h"
+#include "motion/rotation.h"
+#include "export/sink.h"
 
 /* Samples exported per input: the payload already bounds the work, this keeps one input
  * from taking seconds when its arrays are tiny and B large. */

@@ -1,4 +1,4 @@
-/* libFuzzer target: the .npz reader (daemon/import/npz_read.h) on any byte string.
+/* libFuzzer target: the .npz reader (daemon/engine/import/npz_read.h) on any byte string.
  * Oracles on success: every array's byte size is itemsize x prod(shape), its bytes are
  * readable (each is read, so ASan sees a short buffer), its data is aligned for its item
  * size as npz_read.h promises, Fortran order never comes out, names are unique and found by
@@ -8,7 +8,7 @@
 #include <string.h>
 
 #include "fuzz_util.h"
-#include "npz_read.h"
+#include "import/npz_read.h"
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
   kx_npz z;

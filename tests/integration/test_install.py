@@ -38,8 +38,8 @@ EXPECTED = [
     LIBDIR + "/libkimodo-export.so", LIBDIR + "/libkimodo-export.so.0",
     LIBDIR + "/libkimodo-export.so." + VERSION, LIBDIR + "/libkimodo-export.a",
     LIBDIR + "/pkgconfig/kimodo-export.pc",
-    "include/kimodo-export/kxclient.h", "include/kimodo-export/kx_error.h",
-    "include/kimodo-export/kx_dtype.h",
+    "include/kimodo-export/kxclient.h", "include/kimodo-export/common/kx_error.h",
+    "include/kimodo-export/common/kx_dtype.h",
     "lib/systemd/system/kimodo-exportd.service", "lib/systemd/system/kimodo-exportd.socket",
     "lib/sysusers.d/kimodo-exportd.conf",
     "etc/kimodo-exportd.conf", "share/kimodo-exportd/kimodo-exportd.conf",
@@ -238,13 +238,17 @@ def test_pkg_config_program():
     check("cjson" not in (cflags + libs).lower(), "cJSON in the flags: %s %s", cflags, libs)
     check("-lcjson" in slibs.split(), "the static link lacks -lcjson: %s", slibs)
     incdir = os.path.join(prefix, "include", "kimodo-export")
-    for h in sorted(os.listdir(incdir)):
+    staged = sorted(os.path.relpath(os.path.join(dp, f), incdir)
+                    for dp, _, fs in os.walk(incdir) for f in fs)
+    for h in staged:
         with open(os.path.join(incdir, h)) as f:
             incs = re.findall(r'^\s*#\s*include\s*([<"])([^>"]+)[>"]', f.read(), re.M)
         log("%s includes %s" % (h, ", ".join(n for _, n in incs)))
         for kind, name in incs:
-            ok = (os.path.exists(os.path.join(incdir, name)) if kind == '"'
-                  else name in ("stddef.h", "stdint.h", "stdbool.h"))
+            # a quoted name is found beside the header, or under the -I folder
+            ok = (any(os.path.exists(os.path.join(d, name))
+                      for d in (os.path.dirname(os.path.join(incdir, h)), incdir))
+                  if kind == '"' else name in ("stddef.h", "stdint.h", "stdbool.h"))
             check(ok, "staged %s includes %s%s, which a user may not have", h, kind, name)
     cc = cache("CMAKE_C_COMPILER") or "cc"
     extra = ["-fsanitize=address,undefined"] if SANITIZED else []  # the library is built so

@@ -30,11 +30,11 @@
 
 #include <mujoco/mujoco.h>
 
-#include "formats.h"
-#include "motion.h"
-#include "npz_read.h"
-#include "rotation.h"
-#include "skeleton.h"
+#include "export/formats.h"
+#include "motion/motion.h"
+#include "import/npz_read.h"
+#include "motion/rotation.h"
+#include "motion/skeleton.h"
 
 #define NCOL 36
 #define MAX_CLIPS 32

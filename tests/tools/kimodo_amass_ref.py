@@ -1,4 +1,4 @@
-"""Independent numpy reference of the AMASS SMPL-X export (daemon/export/amass.c).
+"""Independent numpy reference of the AMASS SMPL-X export (daemon/engine/export/amass.c).
 
     Z_UP                                Kimodo (y-up, +z fwd) -> AMASS (z-up, +y fwd)
     synth_smplx(T, seed) -> (local [T,22,3,3] float32, root [T,3] float32)

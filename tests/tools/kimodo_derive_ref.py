@@ -1,6 +1,6 @@
 """Independent numpy/scipy reference of Kimodo's complete_motion_dict derived fields and of
 its resampling rule (kimodo/exports/motion_io.py, kimodo/motion_rep/{feet,smooth_root,
-feature_utils}.py), to check daemon/motion/{derive,smooth_root,resample}.c.
+feature_utils}.py), to check daemon/engine/motion/{derive,smooth_root,resample}.c.
 
     foot_contacts(posed, skeleton, fps) -> bool [T,4]
     heading(posed, skeleton) -> float32 [T,2]

@@ -2,7 +2,7 @@
 """Independent numpy reference of Kimodo's G1 MuJoCo qpos CSV rule (and of our "exact" rule).
 
 Kimodo's golden CSVs are not available, so this script is the oracle for the C exporter
-(daemon/export/qpos_csv.c). It reads only the skeleton JSON and the MJCF (hinge axes and body
+(daemon/engine/export/qpos_csv.c). It reads only the skeleton JSON and the MJCF (hinge axes and body
 quaternions are parsed from the XML, as Kimodo's MujocoQposConverter does, and checked against
 the JSON's mujoco_hinges), never the C tables.
 

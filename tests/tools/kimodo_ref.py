@@ -1,4 +1,4 @@
-"""Independent numpy reference of Kimodo's motion rules (what daemon/motion/motion.c does).
+"""Independent numpy reference of Kimodo's motion rules (what daemon/engine/motion/motion.c does).
 
 Run with Debian's /usr/bin/python3 (numpy). Other tests import this module; keep these
 names and signatures stable:

@@ -9,9 +9,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "formats.h"
-#include "npz_read.h"
-#include "rotation.h"
+#include "export/formats.h"
+#include "import/npz_read.h"
+#include "motion/rotation.h"
 
 #define T_FRAMES 8
 

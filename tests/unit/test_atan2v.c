@@ -12,12 +12,12 @@
 #include <cmocka.h>
 #include <math.h>
 
-#include "atan2v.h"
-#include "simd.h"
-#include "formats.h"
-#include "motion.h"
-#include "rotation.h"
-#include "sink.h"
+#include "motion/atan2v.h"
+#include "motion/simd.h"
+#include "export/formats.h"
+#include "motion/motion.h"
+#include "motion/rotation.h"
+#include "export/sink.h"
 
 #define N_PAIRS 200003 /* odd: the vector loops' tails run too */
 

@@ -15,12 +15,12 @@
 #include <cmocka.h>
 
 #include "request.h"
-#include "formats.h"
-#include "motion.h"
-#include "npz_read.h"
-#include "numfmt.h"
-#include "rotation.h"
-#include "skeleton.h"
+#include "export/formats.h"
+#include "motion/motion.h"
+#include "import/npz_read.h"
+#include "export/numfmt.h"
+#include "motion/rotation.h"
+#include "motion/skeleton.h"
 #include "testutil.h"
 
 static const char *const soma_examples[] = {

@@ -11,8 +11,8 @@
 
 #include <cmocka.h>
 
-#include "derive.h"
-#include "skeleton.h"
+#include "motion/derive.h"
+#include "motion/skeleton.h"
 
 /* posed [T,J,3] of the G1 skeleton, every joint at (0, 1, 0) but foot joint f */
 static float *posed_with_foot(const kx_skeleton *s, int T, int f, const float *xyz_per_frame) {

@@ -7,8 +7,8 @@
 #include <stddef.h>
 #include <cmocka.h>
 
-#include "formats.h"
-#include "options.h"
+#include "export/formats.h"
+#include "export/options.h"
 #include "testutil.h"
 
 static char *read_text(const char *rel) {

@@ -11,8 +11,8 @@
 
 #include <cmocka.h>
 
-#include "g1_hinge.h"
-#include "rotation.h"
+#include "motion/g1_hinge.h"
+#include "motion/rotation.h"
 
 #define FLOAT32_STEP 1e-7 /* angles a float32 matrix on the hinge can reach are ~6e-8 apart */
 

@@ -13,10 +13,10 @@
 
 #include <cmocka.h>
 
-#include "formats.h"
-#include "motion.h"
-#include "rotation.h"
-#include "skeleton.h"
+#include "export/formats.h"
+#include "motion/motion.h"
+#include "motion/rotation.h"
+#include "motion/skeleton.h"
 
 #define T_FRAMES 7
 

@@ -15,8 +15,8 @@
 #include <cmocka.h>
 #include <zlib.h>
 
-#include "import.h"
-#include "npz_read.h"
+#include "import/import.h"
+#include "import/npz_read.h"
 #include "testutil.h"
 
 #define MB (1024L * 1024L)

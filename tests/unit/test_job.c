@@ -17,13 +17,13 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include "job.h"
+#include "job/job.h"
 #include "kxp.h"
 #include "request.h"
-#include "confine.h"
-#include "naming.h"
-#include "stage.h"
-#include "store.h"
+#include "store/confine.h"
+#include "store/naming.h"
+#include "store/stage.h"
+#include "store/store.h"
 
 #define T_FRAMES 4
 

@@ -14,9 +14,9 @@
 #include <pthread.h>
 #include <stdatomic.h>
 
-#include "job.h"
-#include "rotation.h"
-#include "store.h"
+#include "job/job.h"
+#include "motion/rotation.h"
+#include "store/store.h"
 
 #define N_FRAMES 12
 #define N_JOINTS 30 /* somaskel30: exported on somaskel77 as npz, bvh and glb */

@@ -13,8 +13,8 @@
 #include <cmocka.h>
 
 #include "request.h"
-#include "motion.h"
-#include "rotation.h"
+#include "motion/motion.h"
+#include "motion/rotation.h"
 #include "testutil.h"
 
 /* ---- request builder ---------------------------------------------------- */

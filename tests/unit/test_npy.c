@@ -12,7 +12,7 @@
 #include <cmocka.h>
 #include <zlib.h>
 
-#include "npy.h"
+#include "export/npy.h"
 
 typedef struct npy_case {
   const char *descr;

@@ -13,9 +13,9 @@
 
 #include <cmocka.h>
 
-#include "formats.h"
-#include "npz_read.h"
-#include "npz_writer.h"
+#include "export/formats.h"
+#include "import/npz_read.h"
+#include "export/npz_writer.h"
 #include "testutil.h"
 
 #define PY KX_TEST_PY

@@ -16,9 +16,9 @@
 #include <cmocka.h>
 #include <zlib.h>
 
-#include "npz_read.h"
-#include "npz_writer.h"
-#include "zip.h"
+#include "import/npz_read.h"
+#include "export/npz_writer.h"
+#include "export/zip.h"
 #include "testutil.h"
 
 #define PY KX_TEST_PY

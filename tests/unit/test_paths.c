@@ -20,10 +20,10 @@
 #include <cmocka.h>
 #include <cJSON.h>
 
-#include "confine.h"
-#include "naming.h"
-#include "stage.h"
-#include "store.h"
+#include "store/confine.h"
+#include "store/naming.h"
+#include "store/stage.h"
+#include "store/store.h"
 
 /* Mirrors of the format table's naming columns, so these tests do not depend on it. */
 static const kx_format_desc fmt_npz = {.name = "npz", .single_suffix = ".npz", .multi_ext = ".npz"};

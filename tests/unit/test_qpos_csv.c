@@ -14,13 +14,13 @@
 
 #include <cmocka.h>
 
-#include "formats.h"
-#include "motion.h"
-#include "npz_read.h"
-#include "numfmt.h"
-#include "qpos_csv.h"
-#include "rotation.h"
-#include "skeleton.h"
+#include "export/formats.h"
+#include "motion/motion.h"
+#include "import/npz_read.h"
+#include "export/numfmt.h"
+#include "export/qpos_csv.h"
+#include "motion/rotation.h"
+#include "motion/skeleton.h"
 #include "testutil.h"
 
 #define NCOL KX_QPOS_COLUMNS

@@ -11,9 +11,9 @@
 
 #include <cmocka.h>
 
-#include "motion.h"
-#include "resample.h"
-#include "rotation.h"
+#include "motion/motion.h"
+#include "motion/resample.h"
+#include "motion/rotation.h"
 
 static void test_frame_counts(void **state) {
   (void)state;

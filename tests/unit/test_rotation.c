@@ -9,7 +9,7 @@
 
 #include <cmocka.h>
 
-#include "rotation.h"
+#include "motion/rotation.h"
 
 /* Small deterministic generator so failures reproduce. */
 static uint64_t rng_state = 0x9e3779b97f4a7c15ull;

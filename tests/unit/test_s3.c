@@ -11,9 +11,9 @@
 
 #include <cmocka.h>
 
-#include "s3_config.h"
-#include "s3_sign.h"
-#include "s3_xml.h"
+#include "store/s3_config.h"
+#include "store/s3_sign.h"
+#include "store/s3_xml.h"
 #include "testutil.h"
 
 static void test_root_and_endpoint(void **state) {

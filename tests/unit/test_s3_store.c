@@ -13,10 +13,10 @@
 #include <cmocka.h>
 #include <unistd.h>
 
-#include "s3_http.h"
-#include "s3_sign.h"
-#include "s3_xml.h"
-#include "store.h"
+#include "store/s3_http.h"
+#include "store/s3_sign.h"
+#include "store/s3_xml.h"
+#include "store/store.h"
 #include "testutil.h"
 
 /* A call that must succeed; on failure the store's message says why. */

@@ -11,11 +11,11 @@
 #include <cmocka.h>
 #include <math.h>
 
-#include "formats.h"
-#include "motion.h"
-#include "rotation.h"
-#include "simd.h"
-#include "sink.h"
+#include "export/formats.h"
+#include "motion/motion.h"
+#include "motion/rotation.h"
+#include "motion/simd.h"
+#include "export/sink.h"
 
 #define T_FRAMES 37
 

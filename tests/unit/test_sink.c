@@ -17,7 +17,7 @@
 
 #include <cmocka.h>
 
-#include "sink.h"
+#include "export/sink.h"
 #include "testutil.h"
 
 static void fill(uint8_t *p, size_t n, uint32_t seed) {

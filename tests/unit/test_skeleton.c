@@ -12,9 +12,9 @@
 #include <cJSON.h>
 #include <cmocka.h>
 
-#include "npz_read.h"
-#include "rotation.h"
-#include "skeleton.h"
+#include "import/npz_read.h"
+#include "motion/rotation.h"
+#include "motion/skeleton.h"
 #include "testutil.h"
 
 static cJSON *load_json(const char *name) {

@@ -11,9 +11,9 @@
 #include <sys/stat.h>
 #include <cmocka.h>
 
-#include "job.h"
-#include "npz_read.h"
-#include "store.h"
+#include "job/job.h"
+#include "import/npz_read.h"
+#include "store/store.h"
 #include "testutil.h"
 
 typedef struct clip {

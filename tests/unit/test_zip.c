@@ -14,7 +14,7 @@
 #include <cmocka.h>
 #include <zlib.h>
 
-#include "zip.h"
+#include "export/zip.h"
 #include "testutil.h"
 
 #define PY KX_TEST_PY

@@ -1,0 +1,463 @@
+/* BVH export for SOMA motions on somaskel77, laid out as Kimodo's exporter writes it:
+ * a `Root` wrapper at the origin, `Hips` with six channels carrying the root motion, the
+ * other joints with Z-Y-X rotation channels, everything in centimetres.
+ * Rest pose (bvh_rest): "bones_seed" (Kimodo's default) takes the OFFSETs from the BVH rest
+ * layout and re-expresses rotations in the standard T-pose that layout is drawn in;
+ * "standard_tpose" (Kimodo's --bvh_standard_tpose) takes them from the neutral joints and
+ * writes the local rotations as they are (S = identity below).
+ * Angles (bvh_euler): "wrapped" is Kimodo's numpy.unwrap per channel; "continuous" picks,
+ * frame to frame, among the Z-Y-X triples of the same rotation ((z, y, x) and
+ * (z+180, 180-y, x+180), each channel shifted by turns) the one nearest the frame before, so
+ * the curves do not flip where y passes ±90.
+ * Numbers go through numfmt (exactly "%.6f") into a buffer written in blocks of ~64 KB.
+ *
+ * Speed: the README's rule G' = G·S, local' = G'[parent]ᵀ G'[j] is computed as
+ * S[parent]ᵀ · L[j] · S[j] from the motion's local rotations (the same product, with no
+ * float32 rounding of G in between). A joint whose local rotation is bit for bit the one
+ * of the frame before has the same angles, so its text is copied from the last frame: for
+ * a SOMA 30-joint motion that is the 47 relaxed-hand joints of somaskel77. The angles of a
+ * frame's other joints are computed together, their atan2 calls in one vector batch
+ * (kx_mat3_to_euler_zyx_deg_n).
+ *
+ * Kept angles: a motion read from a BVH carries the file's angles (bvh_rotations [T,J,3],
+ * float32, plus bvh_rotations_residual, what float32 dropped; bvh_read.c). Where a
+ * joint-frame's kept angles rebuild the rotation this exporter would decompose (within
+ * KEPT_TOL), they are written instead: near gimbal lock a float32 rotation fixes only z ± x,
+ * and elsewhere float32 is coarser than the six decimals, so only the file's own angles give
+ * its text back. An edited rotation no longer agrees and is decomposed as usual; arrays of
+ * another shape or dtype are ignored here. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "export/formats.h"
+#include "export/numfmt.h"
+#include "motion/rotation.h"
+
+#define BVH_BUF_CAP (64u << 10) /* > frame_text_max(77) ≈ 6 KB, so a motion line fits */
+#define BVH_DECIMALS 6
+#define BVH_CM 100.0
+/* Largest angle (rad) between a kept triple's rotation and the motion's. After BVH -> NPZ
+ * they differ by float32 rounding, mostly that of the T-pose offsets S (|SᵀS − I| up to
+ * 7e-7, so S[parent]ᵀ·S[parent]·L'·S[j]ᵀ·S[j] is L' within 1.5e-6 rad on the examples);
+ * 1e-5 rad (6e-4°) leaves margin and is far below anything visible. */
+#define KEPT_TOL 1e-5
+
+static const char *const bvh_six_channels =
+    "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation";
+static const char *const bvh_three_channels = "CHANNELS 3 Zrotation Yrotation Xrotation";
+
+typedef struct bvh_out {
+  kx_sink *sink;
+  char *buf;
+  size_t len;
+} bvh_out;
+
+static int out_flush(bvh_out *o, kx_error *err) {
+  if (o->len == 0)
+    return 0;
+  size_t n = o->len;
+  o->len = 0;
+  return kx_sink_write(o->sink, o->buf, n, err);
+}
+
+/* Makes room for n more bytes. */
+static int out_room(bvh_out *o, size_t n, kx_error *err) {
+  return o->len + n > BVH_BUF_CAP ? out_flush(o, err) : 0;
+}
+
+static void out_mem(bvh_out *o, const char *s, size_t n) {
+  memcpy(o->buf + o->len, s, n);
+  o->len += n;
+}
+
+static void out_str(bvh_out *o, const char *s) { out_mem(o, s, strlen(s)); }
+
+static void out_indent(bvh_out *o, int level) {
+  for (int i = 0; i < level; i++) out_mem(o, "  ", 2);
+}
+
+static void out_num(bvh_out *o, double v) {
+  o->len += kx_fmt_fixed(v, BVH_DECIMALS, o->buf + o->len);
+}
+
+/* One line per hierarchy element; a line's longest part is three numbers. */
+#define BVH_LINE_MAX (3 * KX_FMT_MAX + 512)
+
+/* JOINT j and its subtree, children in joint-index order; appends j to order[]. */
+static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], int j, int level,
+                       int *order, int *n_order, kx_error *err) {
+  const int *par = s->parents;
+  order[(*n_order)++] = j;
+  if (out_room(o, BVH_LINE_MAX * 4, err) < 0)
+    return -1;
+  out_indent(o, level);
+  out_str(o, "JOINT ");
+  out_str(o, s->joint_names[j]);
+  out_str(o, "\n");
+  out_indent(o, level);
+  out_str(o, "{\n");
+  double off[3];
+  if (par[j] < 0) {
+    /* Kimodo: b[root]·100, or 1 m up when that is the origin (somaskel77's BVH layout); the
+     * position channels replace it anyway. */
+    for (int k = 0; k < 3; k++) off[k] = b[j][k] * BVH_CM;
+    if (off[0] == 0.0 && off[1] == 0.0 && off[2] == 0.0)
+      off[1] = BVH_CM;
+  } else {
+    for (int k = 0; k < 3; k++) off[k] = (b[j][k] - b[par[j]][k]) * BVH_CM;
+  }
+  out_indent(o, level + 1);
+  out_str(o, "OFFSET");
+  for (int k = 0; k < 3; k++) {
+    out_str(o, " ");
+    out_num(o, off[k]);
+  }
+  out_str(o, "\n");
+  out_indent(o, level + 1);
+  out_str(o, par[j] < 0 ? bvh_six_channels : bvh_three_channels);
+  out_str(o, "\n");
+  for (int c = j + 1; c < s->num_joints; c++)
+    if (par[c] == j && write_joint(o, s, b, c, level + 1, order, n_order, err) < 0)
+      return -1;
+  if (out_room(o, BVH_LINE_MAX, err) < 0)
+    return -1;
+  out_indent(o, level);
+  out_str(o, "}\n");
+  return 0;
+}
+
+static int write_header(bvh_out *o, const kx_motion *m, const double (*rest)[3], int *order,
+                        kx_error *err) {
+  const kx_skeleton *s = m->skel;
+  int root = -1;
+  for (int j = 0; j < s->num_joints && root < 0; j++)
+    if (s->parents[j] < 0)
+      root = j;
+  if (root < 0)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s has no root joint", s->name);
+  out_str(o, "HIERARCHY\nROOT Root\n{\n  OFFSET 0 0 0\n  ");
+  out_str(o, bvh_six_channels);
+  out_str(o, "\n");
+  int n_order = 0;
+  if (write_joint(o, s, rest, root, 1, order, &n_order, err) < 0)
+    return -1;
+  if (n_order != s->num_joints)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s is not one tree", s->name);
+  if (out_room(o, BVH_LINE_MAX, err) < 0)
+    return -1;
+  char num[KX_FMT_MAX];
+  kx_fmt_repr(1.0 / m->fps, num); /* Kimodo writes f"{1.0 / fps}", Python's repr */
+  char line[KX_FMT_MAX + 64];
+  int n = snprintf(line, sizeof line, "}\nMOTION\nFrames: %d\nFrame Time: %s\n", m->T, num);
+  out_mem(o, line, (size_t)n);
+  return 0;
+}
+
+/* numpy.unwrap over frames, as Kimodo applies to its Euler channels so curves stay
+ * continuous across the ±180° wrap: corrections accumulate from raw differences. */
+static double unwrap_deg(double raw, double *prev_raw, double *correction, int first) {
+  if (!first) {
+    double dd = raw - *prev_raw;
+    if (fabs(dd) >= 180.0) {
+      double ddmod = (dd + 180.0) - 360.0 * floor((dd + 180.0) / 360.0) - 180.0;
+      if (ddmod == -180.0 && dd > 0)
+        ddmod = 180.0;
+      *correction += ddmod - dd;
+    }
+  }
+  *prev_raw = raw;
+  return raw + *correction;
+}
+
+/* The Z-Y-X triple of the rotation zyx that is nearest prev: each channel moved by whole
+ * turns to within 180 of prev, the two equivalent triples compared by squared distance. */
+static void continuous_deg(const double zyx[3], double prev[3], double out[3]) {
+  const double cand[2][3] = {{zyx[0], zyx[1], zyx[2]},
+                             {zyx[0] + 180.0, 180.0 - zyx[1], zyx[2] + 180.0}};
+  double best = INFINITY;
+  for (int k = 0; k < 2; k++) {
+    double v[3], cost = 0.0;
+    for (int c = 0; c < 3; c++) {
+      v[c] = cand[k][c] + 360.0 * nearbyint((prev[c] - cand[k][c]) / 360.0);
+      cost += (v[c] - prev[c]) * (v[c] - prev[c]);
+    }
+    if (cost < best)
+      best = cost, memcpy(out, v, sizeof v);
+  }
+  memcpy(prev, out, 3 * sizeof(double));
+}
+
+/* An angle is atan2's [-180, 180] plus unwrap corrections, multiples of 360 of at most one
+ * per frame, so |angle| < 180 + 360·2^31 < 10^12: at most "-dddddddddddd.dddddd" and a
+ * separator. */
+#define BVH_ANGLE_TEXT_MAX 21
+#define BVH_JOINT_TEXT_MAX (3 * BVH_ANGLE_TEXT_MAX)
+
+typedef struct bvh_joint_state {
+  double s[9];      /* S[j], the T-pose offset, in double */
+  const double *sp; /* S[parent]; NULL for the root */
+  double prev[3];   /* wrapped: last raw Euler angles; continuous: last written */
+  double corr[3];   /* accumulated unwrap corrections */
+  int continuous;   /* bvh_euler "continuous" */
+  int text_len;     /* the last frame's text of this joint, 0 when not kept */
+  char text[BVH_JOINT_TEXT_MAX];
+} bvh_joint_state;
+
+/* The Root wrapper's six all-zero channels, written first on every motion line. */
+static const char bvh_root_zeros[] = "0.000000 0.000000 0.000000 0.000000 0.000000 0.000000 ";
+
+/* Text bound of one motion line: the Root wrapper, Hips' position (any finite float),
+ * three angles per joint, and the 2 bytes kx_fmt_fixed may write past its last number. */
+static size_t frame_text_max(int J) {
+  return sizeof bvh_root_zeros + 3 * (KX_FMT_MAX + 1) + (size_t)J * BVH_JOINT_TEXT_MAX + 2;
+}
+
+/* out = a·b with a float32 (the motion's local rotation), b double. Written out: -O2
+ * neither unrolls nor vectorises 3-step loops. */
+static inline void mul_f32_d(const float *a, const double *b, double *out) {
+#define KX_ROW(i)                                                     \
+  do {                                                                \
+    const double a0 = a[i * 3], a1 = a[i * 3 + 1], a2 = a[i * 3 + 2]; \
+    out[i * 3 + 0] = a0 * b[0] + a1 * b[3] + a2 * b[6];               \
+    out[i * 3 + 1] = a0 * b[1] + a1 * b[4] + a2 * b[7];               \
+    out[i * 3 + 2] = a0 * b[2] + a1 * b[5] + a2 * b[8];               \
+  } while (0)
+  KX_ROW(0);
+  KX_ROW(1);
+  KX_ROW(2);
+#undef KX_ROW
+}
+
+/* out = aᵀ·b */
+static inline void mul_tn(const double *a, const double *b, double *out) {
+#define KX_ROW(i)                                         \
+  do {                                                    \
+    const double a0 = a[i], a1 = a[3 + i], a2 = a[6 + i]; \
+    out[i * 3 + 0] = a0 * b[0] + a1 * b[3] + a2 * b[6];   \
+    out[i * 3 + 1] = a0 * b[1] + a1 * b[4] + a2 * b[7];   \
+    out[i * 3 + 2] = a0 * b[2] + a1 * b[5] + a2 * b[8];   \
+  } while (0)
+  KX_ROW(0);
+  KX_ROW(1);
+  KX_ROW(2);
+#undef KX_ROW
+}
+
+/* A joint's local rotation in the BVH's rest frame: S[parent]ᵀ · L[j] · S[j]. */
+static void joint_local(const bvh_joint_state *js, const float *L, double *local) {
+  double ls[9];
+  mul_f32_d(L, js->s, ls);
+  if (js->sp)
+    mul_tn(js->sp, ls, local);
+  else
+    memcpy(local, ls, sizeof ls);
+}
+
+/* Three angles, each followed by a space; returns the text length, or -1 when a value is
+ * not finite (only reachable by bypassing validation). */
+static int angles_text(const double *v, char *out) {
+  char *p = out;
+  double guard = 0.0;
+  for (int c = 0; c < 3; c++) {
+    guard += v[c] - v[c];
+    p += kx_fmt_fixed(v[c], BVH_DECIMALS, p);
+    *p++ = ' ';
+  }
+  return guard == 0.0 ? (int)(p - out) : -1;
+}
+
+/* One joint's three angles from zyx (degrees from the matrix), unwrapped or continuous. */
+static int joint_text(bvh_joint_state *js, const double *zyx, int first, char *out) {
+  double v[3];
+  if (js->continuous) {
+    if (first)
+      memcpy(js->prev, zyx, 3 * sizeof *zyx);
+    continuous_deg(zyx, js->prev, v);
+  } else {
+    for (int c = 0; c < 3; c++) v[c] = unwrap_deg(zyx[c], js->prev + c, js->corr + c, first);
+  }
+  return angles_text(v, out);
+}
+
+/* The kept angles of a joint-frame (float32 plus its residual; 0 stays -0 when no residual). */
+static void kept_angles(const float *hi, const float *lo, double *v) {
+  for (int c = 0; c < 3; c++) v[c] = lo && lo[c] != 0.0f ? (double)hi[c] + lo[c] : (double)hi[c];
+}
+
+/* Whether angles v rebuild rotation local (raw: its own angles). Channel by channel within
+ * whole turns of raw is enough, as the angle between two Z-Y-X rotations is at most the sum
+ * of the channels' differences; that settles most joint-frames without sin/cos. Else
+ * (gimbal lock, the other triple) the matrices: ‖A − B‖²_F = 8 sin²(θ/2) ≈ 2θ². */
+static int kept_agrees(const double *v, const double *raw, const double *local) {
+  double sum = 0.0;
+  for (int c = 0; c < 3; c++) {
+    const double d = v[c] - raw[c];
+    sum += fabs(d - 360.0 * nearbyint(d / 360.0));
+  }
+  if (sum * (M_PI / 180.0) <= KEPT_TOL)
+    return 1;
+  double r[9], ssd = 0.0;
+  kx_euler_zyx_deg_to_mat3(v, r);
+  for (int i = 0; i < 9; i++) ssd += (r[i] - local[i]) * (r[i] - local[i]);
+  return ssd <= 2.0 * KEPT_TOL * KEPT_TOL;
+}
+
+/* Writes kept angles v (raw: the matrix's own angles) and moves the channel state to them,
+ * so the frames computed after continue from v: wrapped takes v's whole turns over raw as
+ * its correction, continuous v itself as the previous triple. */
+static int kept_text(bvh_joint_state *js, const double *v, const double *raw, char *out) {
+  for (int c = 0; c < 3; c++) {
+    if (js->continuous) {
+      js->prev[c] = v[c];
+    } else {
+      js->corr[c] = 360.0 * nearbyint((v[c] - raw[c]) / 360.0);
+      js->prev[c] = v[c] - js->corr[c];
+    }
+  }
+  return angles_text(v, out);
+}
+
+/* The file's angles a motion read from a BVH keeps, [T,J,3] float32 each; hi NULL when
+ * absent or of another shape or dtype, lo NULL when only hi is usable. */
+typedef struct bvh_kept {
+  const float *hi, *lo;
+} bvh_kept;
+
+static const float *kept_array(const kx_motion *m, const char *name) {
+  for (int i = 0; i < m->n_extras; i++) {
+    const kx_extra_array *e = &m->extras[i];
+    if (strcmp(e->name, name) == 0 && e->dtype == KX_DT_F4 && e->ndim == 3 &&
+        e->shape[0] == (uint64_t)m->T && e->shape[1] == (uint64_t)m->J && e->shape[2] == 3)
+      return e->data;
+  }
+  return NULL;
+}
+
+/* One frame's work space: the local rotations of the joints that changed and their angles,
+ * computed together (kx_mat3_to_euler_zyx_deg_n batches the atan2 calls). */
+typedef struct bvh_frame_work {
+  double local[KX_MOTION_MAX_JOINTS * 9];
+  double zyx[KX_MOTION_MAX_JOINTS * 3];
+  int slot[KX_MOTION_MAX_JOINTS]; /* per position in order[]: its row above, -1 unchanged */
+} bvh_frame_work;
+
+/* One motion line. Room for the whole line is made once; the values were validated finite
+ * when the motion was built, so the only check is one sum per joint (v - v is 0 unless v
+ * is NaN or infinite), and a failing line is taken back out of the buffer unwritten. */
+static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order, bvh_joint_state *js,
+                       const bvh_kept *kept, bvh_frame_work *w, kx_error *err) {
+  const int J = m->J;
+  const size_t row = (size_t)J * 9, krow = (size_t)J * 3;
+  const float *L = m->local_rot_mats + (size_t)t * row;
+  const float *khi = kept->hi ? kept->hi + (size_t)t * krow : NULL;
+  const float *klo = kept->lo ? kept->lo + (size_t)t * krow : NULL;
+  /* a joint whose local rotation (and kept angles) are bit for bit the last frame's keeps
+   * its text */
+  int n = 0;
+  for (int k = 0; k < J; k++) {
+    const int j = order[k];
+    const float *Lj = L + (size_t)j * 9;
+    if (t > 0 && js[j].text_len > 0 && memcmp(Lj, Lj - row, 9 * sizeof(float)) == 0 &&
+        (!khi || memcmp(khi + 3 * j, khi + 3 * j - krow, 3 * sizeof(float)) == 0) &&
+        (!klo || memcmp(klo + 3 * j, klo + 3 * j - krow, 3 * sizeof(float)) == 0)) {
+      w->slot[k] = -1;
+      continue;
+    }
+    joint_local(&js[j], Lj, w->local + 9 * n);
+    w->slot[k] = n++;
+  }
+  kx_mat3_to_euler_zyx_deg_n(w->local, n, w->zyx);
+
+  if (out_room(o, frame_text_max(J), err) < 0)
+    return -1;
+  const size_t start = o->len;
+  out_mem(o, bvh_root_zeros, sizeof bvh_root_zeros - 1);
+  for (int k = 0; k < J; k++) {
+    bvh_joint_state *st = &js[order[k]];
+    if (st->sp == NULL) { /* Hips: the root position first */
+      double guard = 0.0;
+      for (int c = 0; c < 3; c++) {
+        double v = (double)m->root_positions[(size_t)t * 3 + c] * BVH_CM;
+        guard += v - v;
+        out_num(o, v);
+        o->buf[o->len++] = ' ';
+      }
+      if (guard != 0.0)
+        goto bad;
+    }
+    if (w->slot[k] < 0) {
+      memcpy(o->buf + o->len, st->text, (size_t)st->text_len); /* same rotation, same text */
+      o->len += (size_t)st->text_len;
+      continue;
+    }
+    const double *local = w->local + 9 * w->slot[k], *zyx = w->zyx + 3 * w->slot[k];
+    const int j = order[k];
+    double v[3];
+    int len;
+    if (khi && (kept_angles(khi + 3 * j, klo ? klo + 3 * j : NULL, v), kept_agrees(v, zyx, local)))
+      len = kept_text(st, v, zyx, o->buf + o->len);
+    else
+      len = joint_text(st, zyx, t == 0, o->buf + o->len);
+    if (len < 0)
+      goto bad;
+    memcpy(st->text, o->buf + o->len, (size_t)len);
+    st->text_len = len;
+    o->len += (size_t)len;
+  }
+  o->buf[o->len - 1] = '\n'; /* the last separator ends the line */
+  return 0;
+bad:
+  o->len = start;
+  return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
+}
+
+int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
+  const kx_skeleton *s = m->skel;
+  const int tpose = kx_options_choice(opts, "bvh_rest") == 1;
+  const int continuous = kx_options_choice(opts, "bvh_euler") == 1;
+  if (!s || s->id != KX_SKEL_SOMA77 || !s->bvh_neutral_joints || !s->t_pose_global_offsets)
+    return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: bvh is for SOMA skeletons only, not %s",
+                   s ? s->name : "(none)");
+  if (m->J != s->num_joints || m->T < 1 || !m->local_rot_mats || !m->root_positions)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: motion is not a normalised %s motion", s->name);
+  if (m->J > KX_MOTION_MAX_JOINTS || frame_text_max(m->J) > BVH_BUF_CAP)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: %d joints do not fit the line buffer", m->J);
+  if (!(m->fps > 0.0) || !isfinite(1.0 / m->fps))
+    return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
+
+  int J = m->J, rc = -1;
+  bvh_out o = {.sink = sink, .buf = malloc(BVH_BUF_CAP), .len = 0};
+  int *order = malloc(sizeof(int) * (size_t)J);
+  bvh_joint_state *js = calloc((size_t)J, sizeof *js);
+  bvh_frame_work *w = malloc(sizeof *w);
+  if (!o.buf || !order || !js || !w) {
+    kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
+    goto done;
+  }
+  static const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  for (int j = 0; j < J; j++) {
+    if (tpose)
+      memcpy(js[j].s, identity, sizeof identity);
+    else
+      kx_mat3_from_f32(s->t_pose_global_offsets[j], js[j].s);
+    js[j].continuous = continuous;
+  }
+  for (int j = 0; j < J; j++) js[j].sp = s->parents[j] < 0 ? NULL : js[s->parents[j]].s;
+  bvh_kept kept = {kept_array(m, "bvh_rotations"), NULL};
+  if (kept.hi)
+    kept.lo = kept_array(m, "bvh_rotations_residual");
+  if (write_header(&o, m, tpose ? s->neutral_joints : s->bvh_neutral_joints, order, err) < 0)
+    goto done;
+  for (int t = 0; t < m->T; t++)
+    if (write_frame(&o, m, t, order, js, &kept, w, err) < 0)
+      goto done;
+  rc = out_flush(&o, err);
+done:
+  free(o.buf);
+  free(order);
+  free(js);
+  free(w);
+  return rc;
+}

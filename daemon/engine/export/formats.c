@@ -1,0 +1,171 @@
+/* The export format table and its options. One row per format; an option used by several
+ * formats is one descriptor listed in each of their rows. */
+#include <stdio.h>
+#include <string.h>
+#include <strings.h>
+
+#include "export/formats.h"
+
+#define ALL_SKELETONS                                                                          \
+  (KX_SKEL_BIT(KX_SKEL_SOMA30) | KX_SKEL_BIT(KX_SKEL_SOMA77) | KX_SKEL_BIT(KX_SKEL_G1SKEL34) | \
+   KX_SKEL_BIT(KX_SKEL_SMPLX22))
+
+static const char *const g1_projections[] = {"kimodo", "exact", NULL};
+static const char *const bvh_rests[] = {"bones_seed", "standard_tpose", NULL};
+static const char *const bvh_eulers[] = {"wrapped", "continuous", NULL};
+static const char *const csv_quats[] = {"wxyz", "xyzw", NULL};
+
+static const kx_option_desc opt_compress = {
+    "compress", KX_OPT_BOOL, 0, NULL, 0, "NPZ members deflated instead of stored"};
+static const kx_option_desc opt_g1_projection = {
+    "g1_projection",
+    KX_OPT_CHOICE,
+    0,
+    g1_projections,
+    0,
+    "hinge angle from a 3-DoF local rotation: Kimodo's rule, or the exact twist"};
+static const kx_option_desc opt_csv_header = {
+    "csv_header", KX_OPT_BOOL, 0, NULL, 0, "first line names the 36 columns"};
+static const kx_option_desc opt_csv_quat = {
+    "csv_quat", KX_OPT_CHOICE,
+    0,          csv_quats,
+    0,          "root quaternion column order: Kimodo's w x y z, or x y z w (motion trackers)"};
+static const kx_option_desc opt_bvh_rest = {
+    "bvh_rest",
+    KX_OPT_CHOICE,
+    0,
+    bvh_rests,
+    0,
+    "rest pose: the BONES-SEED layout, or Kimodo's standard T-pose (--bvh_standard_tpose)"};
+static const kx_option_desc opt_bvh_euler = {
+    "bvh_euler",
+    KX_OPT_CHOICE,
+    0,
+    bvh_eulers,
+    0,
+    "Euler angles: Kimodo's (each channel unwrapped), or continuous (the equivalent Z-Y-X "
+    "triple nearest the frame before)"};
+static const kx_option_desc opt_glb_mesh = {
+    "glb_mesh", KX_OPT_BOOL, 1, NULL, 0, "a skinned solid per bone; false: the skeleton alone"};
+static const kx_option_desc opt_amass_z_up = {
+    "amass_z_up", KX_OPT_BOOL, 1, NULL, 0, "AMASS arrays turned to z-up (as AMASS stores them)"};
+static const kx_option_desc opt_betas = {
+    "betas", KX_OPT_FLOATS,
+    0,       NULL,
+    300,     "SMPL-X shape coefficients written to the AMASS file (default: the skeleton's 16)"};
+
+static const kx_option_desc *const npz_options[] = {&opt_compress, NULL};
+static const kx_option_desc *const bvh_options[] = {&opt_bvh_rest, &opt_bvh_euler, NULL};
+static const kx_option_desc *const csv_options[] = {&opt_g1_projection, &opt_csv_header,
+                                                    &opt_csv_quat, NULL};
+static const kx_option_desc *const glb_options[] = {&opt_glb_mesh, NULL};
+static const kx_option_desc *const amass_options[] = {&opt_compress, &opt_amass_z_up, &opt_betas,
+                                                      NULL};
+
+static const kx_format_desc kx_formats[] = {
+    /* name skeletons defaults export_fn single multi_prefix ext options work_per_frame
+     * (npz, bvh and csv write from the motion through bounded buffers: 0) */
+    {"npz", ALL_SKELETONS, ALL_SKELETONS, kx_export_npz, ".npz", NULL, ".npz", npz_options, 0},
+    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh", bvh_options, 0},
+    {"csv", KX_SKEL_BIT(KX_SKEL_G1SKEL34), KX_SKEL_BIT(KX_SKEL_G1SKEL34), kx_export_qpos_csv,
+     ".csv", NULL, ".csv", csv_options, 0},
+    /* AMASS's per-frame arrays: trans, root_orient, pose_body as float32 (3 + 3 + 63),
+     * pose_jaw, pose_eye, pose_hand as float64 (3 + 6 + 90) */
+    {"amass", KX_SKEL_BIT(KX_SKEL_SMPLX22), KX_SKEL_BIT(KX_SKEL_SMPLX22), kx_export_amass,
+     "_amass.npz", "amass_", ".npz", amass_options, (3 + 3 + 63) * 4 + (3 + 6 + 90) * 8},
+    /* the BIN chunk is built whole: per frame a key time, a root translation and a rotation
+     * per joint (at most somaskel77's 77) */
+    {"glb", ALL_SKELETONS, 0, kx_export_glb, ".glb", NULL, ".glb", glb_options, 4 + 12 + 77 * 16},
+};
+
+int kx_format_count(void) { return (int)(sizeof kx_formats / sizeof kx_formats[0]); }
+
+const kx_format_desc *kx_format_at(int i) {
+  if (i < 0 || i >= kx_format_count())
+    return NULL;
+  return &kx_formats[i];
+}
+
+const kx_format_desc *kx_format_find(const char *name) {
+  if (name == NULL)
+    return NULL;
+  for (int i = 0; i < kx_format_count(); i++)
+    if (strcmp(kx_formats[i].name, name) == 0)
+      return &kx_formats[i];
+  return NULL;
+}
+
+static int named(const char *const *names, int n, const char *name) {
+  for (int i = 0; i < n; i++)
+    if (strcmp(names[i], name) == 0)
+      return 1;
+  return 0;
+}
+
+/* "npz, bvh": the implemented formats of the skeletons in `bits`, in table order. */
+static void supported_list(unsigned bits, char *out, size_t cap) {
+  size_t len = 0;
+  out[0] = '\0';
+  for (int f = 0; f < kx_format_count() && len < cap; f++) {
+    const kx_format_desc *d = kx_format_at(f);
+    if (d->export_fn != NULL && (d->skeletons & bits) != 0)
+      len += (size_t)snprintf(out + len, cap - len, "%s%s", len ? ", " : "", d->name);
+  }
+}
+
+/* A known format that the name matches but for case ("NPZ"), NULL when none. */
+static const kx_format_desc *find_nocase(const char *name) {
+  for (int i = 0; i < kx_format_count(); i++)
+    if (strcasecmp(kx_formats[i].name, name) == 0)
+      return &kx_formats[i];
+  return NULL;
+}
+
+int kx_formats_resolve(kx_skel_id skel, int given, const char *const *names, int n,
+                       const kx_format_desc **out, int *n_out, kx_error *err) {
+  const char *sname = kx_skel_name(skel);
+  unsigned bit = KX_SKEL_BIT(skel);
+  int k = 0;
+  char list[96];
+  if (given) {
+    int matched = 0;
+    for (int f = 0; f < kx_format_count(); f++) {
+      const kx_format_desc *d = kx_format_at(f);
+      if (!named(names, n, d->name))
+        continue;
+      matched++;
+      if (d->export_fn == NULL || (d->skeletons & bit) == 0) {
+        supported_list(bit, list, sizeof list);
+        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
+                       "formats: '%s' is not supported for %s (%s supports %s)", d->name, sname,
+                       sname, list);
+      }
+      if (k < KX_MAX_FORMATS)
+        out[k++] = d;
+    }
+    /* The names are distinct, so a shortfall means a name the table lacks. */
+    for (int i = 0; matched < n && i < n; i++)
+      if (kx_format_find(names[i]) == NULL) {
+        supported_list(bit, list, sizeof list);
+        const kx_format_desc *nocase = find_nocase(names[i]);
+        if (nocase != NULL)
+          return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
+                         "formats: '%s' is not a known format; names are lower case: '%s'? "
+                         "(%s supports %s)",
+                         names[i], nocase->name, sname, list);
+        return kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
+                       "formats: '%s' is not a known format (%s supports %s)", names[i], sname,
+                       list);
+      }
+  } else {
+    for (int f = 0; f < kx_format_count() && k < KX_MAX_FORMATS; f++) {
+      const kx_format_desc *d = kx_format_at(f);
+      if (d->export_fn != NULL && (d->defaults & bit) != 0)
+        out[k++] = d;
+    }
+  }
+  if (k == 0)
+    return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: no format can be written for %s", sname);
+  *n_out = k;
+  return 0;
+}

@@ -1,0 +1,66 @@
+/* The table of export formats: adding a format is one exporter file and one row in
+ * formats.c; a row names the options its exporter reads (options.h).
+ * Rule: a format whose export_fn is NULL is named by the protocol but not implemented; a
+ * request naming it gets unsupported_format, and it is never a default (whatever its
+ * `defaults` bits say). A format asked for a skeleton outside `skeletons` is
+ * unsupported_format too. */
+#ifndef KX_FORMATS_H
+#define KX_FORMATS_H
+
+#include "motion/motion.h"
+#include "export/options.h"
+#include "export/sink.h"
+
+#define KX_MAX_FORMATS 8
+#define KX_FORMAT_NAME_MAX 16
+
+/* Writes one sample in one format; the options are the request's whole set (the exporter
+ * reads those of its row). Returns 0, or -1 with *err set; never called on an invalid
+ * motion. */
+typedef int (*kx_export_fn)(const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
+                            kx_error *err);
+
+#define KX_SKEL_BIT(id) (1u << (id))
+#define KX_SKEL_SOMA_BITS (KX_SKEL_BIT(KX_SKEL_SOMA30) | KX_SKEL_BIT(KX_SKEL_SOMA77))
+
+typedef struct kx_format_desc {
+  const char *name;       /* as in the request: "npz", "bvh", "csv", "amass", "glb" */
+  unsigned skeletons;     /* KX_SKEL_BIT set of input skeletons it applies to */
+  unsigned defaults;      /* skeletons for which it is written when formats is absent */
+  kx_export_fn export_fn; /* NULL: named by the protocol but not implemented yet */
+  /* naming, see proto/PROTOCOL.md: one sample "<stem><single_suffix>",
+   * several "<stem>/<multi_prefix or base_>NN<multi_ext>"; a stem ending in any format's
+   * multi_ext has it dropped */
+  const char *single_suffix;            /* ".npz", "_amass.npz" */
+  const char *multi_prefix;             /* NULL: "<basename>_"; "amass_" */
+  const char *multi_ext;                /* ".npz" */
+  const kx_option_desc *const *options; /* NULL-terminated; NULL: none */
+  /* bytes per frame the exporter allocates besides the motion (its own arrays); with
+   * KX_EXPORT_WORK_FIXED, what admission reserves for it (a request's memory account) */
+  uint32_t work_per_frame;
+} kx_format_desc;
+
+/* An upper bound of any exporter's buffers that do not grow with T: the file sink's 64 KiB,
+ * the zip writer's 256 KiB deflate output and zlib's ~262 KiB state, BVH's 64 KiB text
+ * buffer, per-joint tables. */
+#define KX_EXPORT_WORK_FIXED (UINT64_C(1) << 20)
+
+/* NULL when the name is unknown. */
+const kx_format_desc *kx_format_find(const char *name);
+const kx_format_desc *kx_format_at(int i); /* NULL past the end */
+int kx_format_count(void);
+
+/* The formats to write for input skeleton `skel`: the n named ones (given), or the
+ * skeleton's defaults (!given); always in table order whatever order the names come in.
+ * unsupported_format names the format and the skeleton. The names must be distinct. */
+int kx_formats_resolve(kx_skel_id skel, int given, const char *const *names, int n,
+                       const kx_format_desc **out, int *n_out, kx_error *err);
+
+/* Exporters: one file each under daemon/export/ */
+int kx_export_npz(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
+int kx_export_bvh(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
+int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
+int kx_export_amass(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
+int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
+
+#endif

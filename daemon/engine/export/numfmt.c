@@ -1,0 +1,308 @@
+/* Exact decimal formatting: v = m·2^e with a 53-bit m, so v·10^d = m·10^d·2^e is an
+ * integer (< 2^117) shifted right; the remainder decides the rounding (ties to even, as
+ * glibc's printf and Python do). kx_fmt_fixed and kx_fmt_sig share that core; values out
+ * of its reach take snprintf.
+ *
+ * The fast path (every number a BVH or CSV file holds) gets the same integer without
+ * 128-bit arithmetic: p = fl(a·10^d) plus its exact rounding error (Dekker's product: 10^d
+ * for d <= 11 has at most 26 significant bits, so splitting a alone is enough) tells on
+ * which side of n + 1/2 the exact a·10^d lies, for p < 2^52. Digits come two at a time
+ * from a table. */
+#include "export/numfmt.h"
+
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static const uint64_t kx_pow10[20] = {1ull,
+                                      10ull,
+                                      100ull,
+                                      1000ull,
+                                      10000ull,
+                                      100000ull,
+                                      1000000ull,
+                                      10000000ull,
+                                      100000000ull,
+                                      1000000000ull,
+                                      10000000000ull,
+                                      100000000000ull,
+                                      1000000000000ull,
+                                      10000000000000ull,
+                                      100000000000000ull,
+                                      1000000000000000ull,
+                                      10000000000000000ull,
+                                      100000000000000000ull,
+                                      1000000000000000000ull,
+                                      10000000000000000000ull};
+
+static const char kx_digit_pairs[201] =
+    "00010203040506070809101112131415161718192021222324252627282930313233343536373839"
+    "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
+    "8081828384858687888990919293949596979899";
+
+/* The exact core: a·10^d rounded to an integer, ties to even, for finite a >= 0 and
+ * 0 <= d <= 19. The caller keeps a·10^d below 2^64 (m·10^d < 2^117 always fits). */
+static uint64_t scaled_round_exact(double a, int d) {
+  if (a == 0.0)
+    return 0;
+  int e;
+  double fr = frexp(a, &e);             /* a = fr·2^e, fr in [0.5, 1) */
+  uint64_t m = (uint64_t)ldexp(fr, 53); /* exact: 53 significant bits */
+  e -= 53;
+  unsigned __int128 n = (unsigned __int128)m * kx_pow10[d];
+  if (e >= 0)
+    return (uint64_t)(n << e);
+  if (-e >= 127)
+    return 0; /* below 2^-74·10^-d: rounds to zero */
+  int sh = -e;
+  unsigned __int128 one = 1;
+  unsigned __int128 rem = n & ((one << sh) - 1);
+  unsigned __int128 half = one << (sh - 1);
+  uint64_t q = (uint64_t)(n >> sh);
+  if (rem > half || (rem == half && (q & 1)))
+    q++;
+  return q;
+}
+
+/* The same integer for a·10^d < 2^52 and d <= 11, in a few flops. p - n is exact (n is
+ * p's integer part), (p - n) - 1/2 is exact where it matters (p - n in [1/4, 1], Sterbenz),
+ * and adding the exact error err keeps the sign of the exact a·10^d - n - 1/2. */
+static inline uint64_t scaled_round(double a, int d) {
+  const double s = (double)kx_pow10[d];
+  double p = a * s;
+  if (!(d <= 11 && p < 0x1p52))
+    return scaled_round_exact(a, d);
+  double c = a * 134217729.0; /* Veltkamp split: a = ah + al, 26 bits each */
+  double ah = c - (c - a), al = a - ah;
+  double err = (ah * s - p) + al * s; /* a·s - p, exactly (ah·s, al·s are exact) */
+  /* p >= 0: truncation is floor. Through int64 (p < 2^52): x86-64 converts signed
+   * integers in one instruction, unsigned ones with a branch */
+  int64_t n = (int64_t)p;
+  double side = ((p - (double)n) - 0.5) + err;
+  uint64_t q = (uint64_t)n;
+  /* without a branch: which way a number rounds is a coin toss the predictor loses */
+  return q + (uint64_t)((side > 0.0) | ((side == 0.0) & (int)(q & 1)));
+}
+
+/* Exactly `n` digits of v < 10^n at out, zero padded. */
+static inline void put_fixed_width(char *out, uint64_t v, int n) {
+  if (n == 9) { /* the CSV's significant digits: one digit and four pairs */
+    uint32_t w = (uint32_t)v, a = w / 100000000, r = w - a * 100000000;
+    uint32_t hi = r / 10000, lo = r - hi * 10000, h1 = hi / 100, l1 = lo / 100;
+    out[0] = (char)('0' + a);
+    memcpy(out + 1, kx_digit_pairs + 2 * h1, 2);
+    memcpy(out + 3, kx_digit_pairs + 2 * (hi - h1 * 100), 2);
+    memcpy(out + 5, kx_digit_pairs + 2 * l1, 2);
+    memcpy(out + 7, kx_digit_pairs + 2 * (lo - l1 * 100), 2);
+    return;
+  }
+  if (n == 6) { /* the BVH's decimals: three pairs, 32-bit divisions by constants */
+    uint32_t w = (uint32_t)v, a = w / 10000, r = w - a * 10000, b = r / 100;
+    memcpy(out, kx_digit_pairs + 2 * a, 2);
+    memcpy(out + 2, kx_digit_pairs + 2 * b, 2);
+    memcpy(out + 4, kx_digit_pairs + 2 * (r - b * 100), 2);
+    return;
+  }
+  for (; n >= 2; n -= 2) {
+    uint64_t h = v / 100;
+    memcpy(out + n - 2, kx_digit_pairs + 2 * (v - h * 100), 2);
+    v = h;
+  }
+  if (n == 1)
+    out[0] = (char)('0' + v);
+}
+
+/* Unsigned decimal of v at out, no padding; returns the end. Up to three digits (every
+ * angle) without a loop. */
+static inline char *put_u64(char *out, uint64_t v) {
+  if (v < 10) {
+    *out = (char)('0' + v);
+    return out + 1;
+  }
+  if (v < 100) {
+    memcpy(out, kx_digit_pairs + 2 * v, 2);
+    return out + 2;
+  }
+  if (v < 1000) {
+    uint32_t h = (uint32_t)v / 100;
+    out[0] = (char)('0' + h);
+    memcpy(out + 1, kx_digit_pairs + 2 * ((uint32_t)v - h * 100), 2);
+    return out + 3;
+  }
+  int n = 4;
+  while (n < 20 && v >= kx_pow10[n]) n++;
+  put_fixed_width(out, v, n);
+  return out + n;
+}
+
+/* Inlined with a constant `decimals` for the common 6, so the divisions are by constants. */
+static inline __attribute__((always_inline)) size_t fixed_impl(double v, int decimals, char *out) {
+  double a = fabs(v);
+  /* the scaled value must fit a uint64 (with margin for the rounding carry) */
+  if (!(a < 9.0e18 / (double)kx_pow10[decimals]))
+    return (size_t)snprintf(out, KX_FMT_MAX, "%.*f", decimals, v);
+  /* sign and up to three integer digits without data-dependent branches (angles and
+   * positions change sign and magnitude at random); the bytes written past the end are
+   * overwritten by what follows, and stay within the KX_FMT_MAX room the caller has */
+  out[0] = '-';
+  char *p = out + (signbit(v) != 0);
+  uint64_t q = scaled_round(a, decimals), unit = kx_pow10[decimals];
+  uint64_t ip = q / unit;
+  if (ip < 1000) {
+    uint32_t w = (uint32_t)ip, h = w / 100, t = w - h * 100;
+    /* the last nd of the three digits; 3 bytes are read from d + 3 - nd (up to d[4]) */
+    char d[6] = {(char)('0' + h), kx_digit_pairs[2 * t], kx_digit_pairs[2 * t + 1], 0, 0, 0};
+    int nd = 1 + (w >= 10) + (w >= 100);
+    memcpy(p, d + 3 - nd, 3);
+    p += nd;
+  } else {
+    p = put_u64(p, ip);
+  }
+  if (decimals > 0) {
+    *p++ = '.';
+    put_fixed_width(p, q - ip * unit, decimals);
+    p += decimals;
+  }
+  *p = '\0';
+  return (size_t)(p - out);
+}
+
+size_t kx_fmt_fixed(double v, int decimals, char *out) {
+  if (decimals == 6)
+    return fixed_impl(v, 6, out);
+  if (decimals < 0)
+    decimals = 0;
+  if (decimals > 9)
+    decimals = 9;
+  return fixed_impl(v, decimals, out);
+}
+
+/* Fixed notation from 10^KX_SIG_MIN_EXP up; below, and from 10^digits up, printf's %g. */
+#define KX_SIG_MIN_EXP (-7)
+
+size_t kx_fmt_sig(double v, int digits, char *out) {
+  if (digits < 1)
+    digits = 1;
+  if (digits > 17)
+    digits = 17;
+  double a = fabs(v);
+  if (a == 0.0) {
+    char *p = out;
+    if (signbit(v))
+      *p++ = '-';
+    *p++ = '0';
+    *p = '\0';
+    return (size_t)(p - out);
+  }
+  /* x = the decimal exponent after rounding, as %e would print it: 10^x <= |v'| < 10^(x+1) */
+  int x = 0, found = 0;
+  uint64_t q = 0;
+  if (isfinite(a) && a >= 1e-7 && a < (double)kx_pow10[digits]) {
+    uint64_t bits;
+    memcpy(&bits, &a, sizeof bits); /* a >= 1e-7 is normal: 2^(e2-1) <= a < 2^e2 */
+    int e2 = (int)((bits >> 52) & 0x7ff) - 1022;
+    /* floor((e2 - 1)·log10 2) as 78913 / 2^18 (exact for these exponents; an arithmetic
+     * shift floors negatives): exact or one low for x */
+    x = ((e2 - 1) * 78913) >> 18;
+    /* at most: one step up for the estimate, one for a carry to the next power of ten */
+    for (int tries = 0; tries < 3 && !found; tries++) {
+      int d = digits - 1 - x;
+      if (d < 0 || d > 19)
+        break; /* outside the exact core's reach */
+      q = scaled_round(a, d);
+      if (q >= kx_pow10[digits])
+        x++;
+      else if (q < kx_pow10[digits - 1])
+        x--;
+      else
+        found = 1;
+    }
+  }
+  if (!found || x < KX_SIG_MIN_EXP || x >= digits)
+    return (size_t)snprintf(out, KX_FMT_SIG_MAX, "%.*g", digits, v);
+
+  char dig[24];
+  int nd = digits; /* 10^(digits-1) <= q < 10^digits */
+  put_fixed_width(dig, q, digits);
+  while (nd > 1 && dig[nd - 1] == '0') nd--; /* trailing zeros go, as %g drops them */
+  char *p = out;
+  if (signbit(v))
+    *p++ = '-';
+  if (x >= 0) {
+    for (int i = 0; i <= x; i++) *p++ = i < nd ? dig[i] : '0';
+    if (nd > x + 1) {
+      *p++ = '.';
+      memcpy(p, dig + x + 1, (size_t)(nd - x - 1));
+      p += nd - x - 1;
+    }
+  } else {
+    *p++ = '0';
+    *p++ = '.';
+    for (int i = 0; i < -x - 1; i++) *p++ = '0';
+    memcpy(p, dig, (size_t)nd);
+    p += nd;
+  }
+  *p = '\0';
+  return (size_t)(p - out);
+}
+
+size_t kx_fmt_repr(double v, char *out) {
+  char buf[64];
+  int prec = 1;
+  /* correctly rounded to prec digits; the first that reads back is the shortest */
+  for (; prec < 17; prec++) {
+    snprintf(buf, sizeof buf, "%.*e", prec - 1, v);
+    if (strtod(buf, NULL) == v)
+      break;
+  }
+  if (prec == 17)
+    snprintf(buf, sizeof buf, "%.16e", v);
+
+  /* split "-d.ddde±XX" into sign, digit string and decimal exponent */
+  const char *s = buf;
+  int neg = 0;
+  if (*s == '-') {
+    neg = 1;
+    s++;
+  }
+  char dig[24];
+  int nd = 0;
+  for (; *s && *s != 'e'; s++)
+    if (*s != '.')
+      dig[nd++] = *s;
+  int exp10 = (*s == 'e') ? atoi(s + 1) : 0;
+  while (nd > 1 && dig[nd - 1] == '0') nd--; /* "1.0e+00" style trailing zeros */
+  if (nd == 1 && dig[0] == '0')
+    exp10 = 0;
+
+  char *p = out;
+  if (neg)
+    *p++ = '-';
+  int decpt = exp10 + 1; /* digits before the point */
+  if (decpt > -4 && decpt <= 16) {
+    if (decpt <= 0) {
+      *p++ = '0';
+      *p++ = '.';
+      for (int i = 0; i < -decpt; i++) *p++ = '0';
+      for (int i = 0; i < nd; i++) *p++ = dig[i];
+    } else {
+      for (int i = 0; i < decpt; i++) *p++ = i < nd ? dig[i] : '0';
+      *p++ = '.';
+      if (nd > decpt)
+        for (int i = decpt; i < nd; i++) *p++ = dig[i];
+      else
+        *p++ = '0';
+    }
+  } else {
+    *p++ = dig[0];
+    if (nd > 1) {
+      *p++ = '.';
+      for (int i = 1; i < nd; i++) *p++ = dig[i];
+    }
+    p += sprintf(p, "e%c%02d", exp10 < 0 ? '-' : '+', abs(exp10));
+  }
+  *p = '\0';
+  return (size_t)(p - out);
+}

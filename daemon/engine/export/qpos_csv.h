@@ -1,0 +1,15 @@
+/* G1 MuJoCo qpos CSV: what the exporter kx_export_qpos_csv (formats.h) and the CSV reader
+ * share. Values are printed with kx_fmt_sig(v, 9, ...) (numfmt.h). */
+#ifndef KX_QPOS_CSV_H
+#define KX_QPOS_CSV_H
+
+#include "motion/g1_hinge.h"
+#include "export/options.h"
+
+#define KX_QPOS_COLUMNS 36 /* root xyz, root quaternion w x y z, 29 hinge angles */
+
+/* The hinge-angle rule an option set's g1_projection names (writing a CSV, and reading one
+ * back). */
+kx_g1_rule kx_qpos_csv_rule(const kx_option_set *o);
+
+#endif

@@ -1,0 +1,134 @@
+/* Sinks: where exporters' bytes go. The file sink batches small writes (npy headers, zip
+ * records, text) in a 64 KiB buffer and hands large ones (array data, text blocks) to the
+ * kernel from the caller's memory, in one writev(2) together with whatever is buffered:
+ * array bytes are never copied in user space, and each array costs one system call. */
+#include <errno.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/uio.h>
+#include <unistd.h>
+
+#include "export/sink.h"
+
+#define KX_FILE_SINK_BUF (64u << 10)
+/* From this size a write goes straight to the kernel (after what is buffered). */
+#define KX_FILE_SINK_DIRECT (16u << 10)
+
+static int file_fail(kx_file_sink *fs, int e, kx_error *err) {
+  char buf[128];
+  /* GNU strerror_r: thread-safe, returns the message (maybe not in buf) */
+  const char *msg = strerror_r(e, buf, sizeof buf);
+  if (e == ENOSPC)
+    return kx_fail(err, KX_E_IO_ERROR, "write %s: %s (disk full)", fs->name, msg);
+  return kx_fail(err, KX_E_IO_ERROR, "write %s: %s", fs->name, msg);
+}
+
+/* writev(2) until everything is out: regular files may return short counts on signals or
+ * quota limits, and a retry then reports the real error (ENOSPC, EDQUOT). */
+static int write_all(kx_file_sink *fs, struct iovec *iov, int n, kx_error *err) {
+  while (n > 0 && iov[0].iov_len == 0) {
+    iov++;
+    n--;
+  }
+  while (n > 0) {
+    ssize_t w = writev(fs->fd, iov, n);
+    if (w < 0) {
+      if (errno == EINTR)
+        continue;
+      return file_fail(fs, errno, err);
+    }
+    if (w == 0) /* no progress and no error: avoid spinning forever */
+      return file_fail(fs, EIO, err);
+    size_t left = (size_t)w;
+    while (n > 0 && left >= iov[0].iov_len) {
+      left -= iov[0].iov_len;
+      iov++;
+      n--;
+    }
+    if (n > 0) {
+      iov[0].iov_base = (uint8_t *)iov[0].iov_base + left;
+      iov[0].iov_len -= left;
+    }
+  }
+  return 0;
+}
+
+int kx_file_sink_flush(kx_file_sink *fs, kx_error *err) {
+  if (fs->len == 0)
+    return 0;
+  struct iovec iov = {.iov_base = fs->buf, .iov_len = fs->len};
+  fs->len = 0; /* dropped even on error: the file is unusable either way */
+  return write_all(fs, &iov, 1, err);
+}
+
+static int file_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
+  kx_file_sink *fs = (kx_file_sink *)s;
+  if (len < KX_FILE_SINK_DIRECT) {
+    if (len > fs->cap - fs->len && kx_file_sink_flush(fs, err) < 0)
+      return -1;
+    if (len > 0)
+      memcpy(fs->buf + fs->len, buf, len);
+    fs->len += len;
+  } else {
+    struct iovec iov[2] = {{.iov_base = fs->buf, .iov_len = fs->len},
+                           {.iov_base = (void *)buf, .iov_len = len}};
+    fs->len = 0;
+    if (write_all(fs, iov, 2, err) < 0)
+      return -1;
+  }
+  s->bytes += len;
+  return 0;
+}
+
+int kx_file_sink_init(kx_file_sink *fs, int fd, const char *name, kx_error *err) {
+  memset(fs, 0, sizeof *fs);
+  fs->base.write = file_write;
+  fs->fd = fd;
+  size_t n = strlen(name);
+  if (n >= sizeof fs->name)
+    n = sizeof fs->name - 1;
+  memcpy(fs->name, name, n);
+  fs->name[n] = '\0';
+  fs->buf = malloc(KX_FILE_SINK_BUF);
+  if (fs->buf == NULL)
+    return kx_fail(err, KX_E_INTERNAL, "%s: out of memory for the write buffer", fs->name);
+  fs->cap = KX_FILE_SINK_BUF;
+  return 0;
+}
+
+void kx_file_sink_release(kx_file_sink *fs) {
+  free(fs->buf);
+  fs->buf = NULL;
+  fs->len = fs->cap = 0;
+}
+
+static int mem_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
+  kx_mem_sink *ms = (kx_mem_sink *)s;
+  if (len > ms->cap - ms->len) {
+    if (len > SIZE_MAX / 2 - ms->len)
+      return kx_fail(err, KX_E_INTERNAL, "memory sink: size overflow");
+    size_t cap = ms->cap ? ms->cap : 4096;
+    while (cap - ms->len < len) cap *= 2;
+    uint8_t *p = realloc(ms->data, cap);
+    if (p == NULL)
+      return kx_fail(err, KX_E_INTERNAL, "memory sink: out of memory (%zu bytes)", cap);
+    ms->data = p;
+    ms->cap = cap;
+  }
+  if (len > 0)
+    memcpy(ms->data + ms->len, buf, len);
+  ms->len += len;
+  s->bytes += len;
+  return 0;
+}
+
+void kx_mem_sink_init(kx_mem_sink *ms) {
+  memset(ms, 0, sizeof *ms);
+  ms->base.write = mem_write;
+}
+
+void kx_mem_sink_release(kx_mem_sink *ms) {
+  free(ms->data);
+  ms->data = NULL;
+  ms->len = ms->cap = 0;
+}

@@ -1,0 +1,376 @@
+/* SOMA BVH → motion on somaskel77. Reads Kimodo's own layout (a `Root` wrapper above Hips)
+ * and BONES-SEED's (Hips as ROOT, End Site blocks), joints in any order as long as every
+ * somaskel77 joint appears once under its Kimodo parent. Channels are taken in the order the
+ * file lists them (intrinsic rotations, degrees; positions in centimetres).
+ *
+ * Rest pose: BONES-SEED's (OFFSETs from bvh_neutral_joints; the file's rotations are
+ * re-expressed through the standard T-pose offsets S, so L = S[parent] L' S[j]ᵀ) or Kimodo's
+ * standard T-pose (OFFSETs from neutral_joints; L = L'). AUTO picks the one the OFFSETs
+ * match. Joint positions come from FK on the skeleton's own rest joints, not the OFFSETs.
+ *
+ * When every somaskel77 joint's rotation channels are Zrotation Yrotation Xrotation (as
+ * Kimodo and our exporter write them), the file's angles are kept too, as pass-through
+ * arrays: bvh_rotations [T,77,3] (float32 of each angle) and bvh_rotations_residual (the
+ * angle minus that float32, also float32), so the BVH exporter can write the file's own
+ * text back where the rotation still agrees (bvh.c). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "import/import.h"
+#include "motion/rotation.h"
+#include "import/text.h"
+
+#define MAX_BVH_JOINTS (KX_MOTION_MAX_JOINTS + 1)
+#define OFFSET_TOL_CM 1e-3 /* the exporter writes six decimals */
+
+enum { XPOS, YPOS, ZPOS, XROT, YROT, ZROT };
+
+typedef struct bvh_joint {
+  char name[KX_TOKEN_MAX];
+  int parent; /* index in the file's list, -1 for ROOT */
+  int line;
+  double offset[3];
+  int nch, ch[6];
+  int first;  /* index of its first channel in a frame's values */
+  int kimodo; /* somaskel77 index, -1 for the wrapper */
+} bvh_joint;
+
+typedef struct parser {
+  kx_text t;
+  char tok[KX_TOKEN_MAX];
+  int line;
+  bvh_joint j[MAX_BVH_JOINTS];
+  int n, nch;
+  kx_error *err;
+} parser;
+
+static int next(parser *p, const char *what) {
+  int r = kx_text_token(&p->t, p->tok, &p->line, p->err);
+  if (r < 0)
+    return -1;
+  if (r == 0)
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: file ends where %s was expected", p->t.line,
+                   what);
+  return 0;
+}
+
+static int expect(parser *p, const char *word) {
+  if (next(p, word) != 0)
+    return -1;
+  if (strcmp(p->tok, word) != 0)
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: expected '%s', found '%.40s'", p->line, word,
+                   p->tok);
+  return 0;
+}
+
+static int number(parser *p, const char *what, double *v) {
+  if (next(p, what) != 0)
+    return -1;
+  if (kx_text_number(p->tok, v) != 0)
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: %s: '%.40s' is not a number", p->line, what,
+                   p->tok);
+  return 0;
+}
+
+static int channel(const char *s) {
+  static const char *const names[6] = {"Xposition", "Yposition", "Zposition",
+                                       "Xrotation", "Yrotation", "Zrotation"};
+  for (int i = 0; i < 6; i++)
+    if (strcmp(s, names[i]) == 0)
+      return i;
+  return -1;
+}
+
+/* After "ROOT name" or "JOINT name": the block. */
+static int joint_block(parser *p, int parent, int depth) {
+  if (p->n >= MAX_BVH_JOINTS)
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: more than %d joints", p->line,
+                   MAX_BVH_JOINTS);
+  if (depth > MAX_BVH_JOINTS)
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: hierarchy too deep", p->line);
+  bvh_joint *j = &p->j[p->n];
+  const int self = p->n++;
+  memcpy(j->name, p->tok, sizeof j->name);
+  j->parent = parent;
+  j->line = p->line;
+  if (expect(p, "{") || expect(p, "OFFSET"))
+    return -1;
+  for (int c = 0; c < 3; c++)
+    if (number(p, "OFFSET", &j->offset[c]))
+      return -1;
+  if (expect(p, "CHANNELS"))
+    return -1;
+  double nch;
+  if (number(p, "CHANNELS", &nch))
+    return -1;
+  if (nch < 0 || nch > 6 || nch != floor(nch))
+    return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: joint %.40s: %g channels, 0 to 6", p->line,
+                   j->name, nch);
+  j->nch = (int)nch;
+  j->first = p->nch;
+  p->nch += j->nch;
+  for (int c = 0; c < j->nch; c++) {
+    if (next(p, "a channel"))
+      return -1;
+    if ((j->ch[c] = channel(p->tok)) < 0)
+      return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: joint %.40s: unknown channel '%.40s'",
+                     p->line, j->name, p->tok);
+  }
+  for (;;) {
+    if (next(p, "JOINT, End Site or }"))
+      return -1;
+    if (strcmp(p->tok, "}") == 0)
+      return 0;
+    if (strcmp(p->tok, "JOINT") == 0) {
+      if (next(p, "a joint name") || joint_block(p, self, depth + 1))
+        return -1;
+    } else if (strcmp(p->tok, "End") == 0) {
+      double v;
+      if (expect(p, "Site") || expect(p, "{") || expect(p, "OFFSET"))
+        return -1;
+      for (int c = 0; c < 3; c++)
+        if (number(p, "OFFSET", &v))
+          return -1;
+      if (expect(p, "}"))
+        return -1;
+    } else {
+      return kx_fail(p->err, KX_E_BAD_REQUEST,
+                     "line %d: expected JOINT, End Site or }, found '%.40s'", p->line, p->tok);
+    }
+  }
+}
+
+/* Each file joint to its somaskel77 joint; the first that differs is named. */
+static int match_hierarchy(parser *p, const kx_skeleton *s, int *by_kimodo, kx_error *err) {
+  for (int k = 0; k < s->num_joints; k++) by_kimodo[k] = -1;
+  int start = 0;
+  if (p->n > 0 && strcmp(p->j[0].name, "Root") == 0 && kx_skeleton_joint(s, "Root") < 0) {
+    p->j[0].kimodo = -1; /* Kimodo's wrapper */
+    start = 1;
+  }
+  for (int i = start; i < p->n; i++) {
+    bvh_joint *j = &p->j[i];
+    int k = kx_skeleton_joint(s, j->name);
+    if (k < 0)
+      return kx_fail(err, KX_E_BAD_REQUEST, "line %d: joint '%.40s' is not a somaskel77 joint",
+                     j->line, j->name);
+    if (by_kimodo[k] >= 0)
+      return kx_fail(err, KX_E_BAD_REQUEST, "line %d: joint '%.40s' appears twice", j->line,
+                     j->name);
+    const int want = s->parents[k];
+    const int got = j->parent >= start ? p->j[j->parent].kimodo : -1;
+    if (got != want)
+      return kx_fail(err, KX_E_BAD_REQUEST,
+                     "line %d: joint '%.40s' has parent '%.40s', somaskel77 has '%s'", j->line,
+                     j->name, j->parent >= 0 ? p->j[j->parent].name : "(none)",
+                     want >= 0 ? s->joint_names[want] : "(none)");
+    j->kimodo = k;
+    by_kimodo[k] = i;
+  }
+  for (int k = 0; k < s->num_joints; k++)
+    if (by_kimodo[k] < 0)
+      return kx_fail(err, KX_E_BAD_REQUEST, "joint '%s' of somaskel77 is missing",
+                     s->joint_names[k]);
+  return 0;
+}
+
+/* Largest OFFSET difference (cm) from rest layout b over the non-root joints, and where. */
+static double offset_error(const parser *p, const kx_skeleton *s, const double (*b)[3],
+                           const char **worst) {
+  double e = 0.0;
+  *worst = NULL;
+  for (int i = 0; i < p->n; i++) {
+    const bvh_joint *j = &p->j[i];
+    if (j->kimodo <= 0)
+      continue;
+    const int par = s->parents[j->kimodo];
+    for (int c = 0; c < 3; c++) {
+      double d = fabs(j->offset[c] - (b[j->kimodo][c] - b[par][c]) * 100.0);
+      if (d > e)
+        e = d, *worst = j->name;
+    }
+  }
+  return e;
+}
+
+static int rest_pose(const parser *p, const kx_skeleton *s, kx_bvh_rest want, kx_bvh_rest *out,
+                     kx_error *err) {
+  if (want != KX_BVH_REST_AUTO) {
+    *out = want;
+    return 0;
+  }
+  const char *wb, *ws;
+  double eb = offset_error(p, s, s->bvh_neutral_joints, &wb);
+  double es = offset_error(p, s, s->neutral_joints, &ws);
+  if (eb <= OFFSET_TOL_CM)
+    return *out = KX_BVH_REST_BONES, 0;
+  if (es <= OFFSET_TOL_CM)
+    return *out = KX_BVH_REST_STANDARD, 0;
+  return kx_fail(err, KX_E_BAD_REQUEST,
+                 "OFFSETs match neither rest pose (joint '%.40s' is %.3g cm from BONES-SEED's, "
+                 "'%.40s' %.3g cm from the standard T-pose): give bvh_rest",
+                 wb ? wb : "?", eb, ws ? ws : "?", es);
+}
+
+/* Where each somaskel77 joint's Z, Y and X angles are in a frame's values; 0 when some
+ * joint's rotation channels are not exactly Zrotation Yrotation Xrotation in that order. */
+static int zyx_channels(const parser *p, const int *by_kimodo, int J, int *at) {
+  for (int k = 0; k < J; k++) {
+    const bvh_joint *j = &p->j[by_kimodo[k]];
+    int n = 0;
+    for (int c = 0; c < j->nch; c++) {
+      if (j->ch[c] <= ZPOS)
+        continue;
+      if (n == 3 || j->ch[c] != ZROT - n)
+        return 0;
+      at[k * 3 + n++] = j->first + c;
+    }
+    if (n != 3)
+      return 0;
+  }
+  return 1;
+}
+
+/* A joint's rotation and translation (cm) in one frame, channels in file order. */
+static void joint_frame(const bvh_joint *j, const double *v, double R[9], double pos[3]) {
+  static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  memcpy(R, I, sizeof I);
+  memcpy(pos, j->offset, 3 * sizeof(double));
+  for (int c = 0; c < j->nch; c++) {
+    const double a = v[j->first + c];
+    if (j->ch[c] <= ZPOS) {
+      pos[j->ch[c]] = a;
+      continue;
+    }
+    const double r = a * (M_PI / 180.0), cs = cos(r), sn = sin(r);
+    double e[9];
+    memcpy(e, I, sizeof I);
+    const int ax = j->ch[c] - XROT, u = (ax + 1) % 3, w = (ax + 2) % 3;
+    e[u * 3 + u] = cs, e[u * 3 + w] = -sn, e[w * 3 + u] = sn, e[w * 3 + w] = cs;
+    double t[9];
+    kx_mat3_mul(R, e, t);
+    memcpy(R, t, sizeof t);
+  }
+}
+
+int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
+                  kx_error *err) {
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SOMA77);
+  parser *p = calloc(1, sizeof *p);
+  if (!p)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  p->err = err;
+  kx_text_init(&p->t, text, len);
+  float *local = NULL, *root = NULL, *ang = NULL, *res = NULL;
+  double *vals = NULL;
+  int rc = -1, by_kimodo[KX_MOTION_MAX_JOINTS], at[KX_MOTION_MAX_JOINTS * 3];
+  kx_bvh_rest rest = KX_BVH_REST_BONES;
+  double frames, ft;
+  if (expect(p, "HIERARCHY") || expect(p, "ROOT") || next(p, "a joint name") ||
+      joint_block(p, -1, 0))
+    goto done;
+  if (match_hierarchy(p, s, by_kimodo, err) || rest_pose(p, s, o->bvh_rest, &rest, err))
+    goto done;
+  if (expect(p, "MOTION") || expect(p, "Frames:") || number(p, "Frames", &frames) ||
+      expect(p, "Frame") || expect(p, "Time:") || number(p, "Frame Time", &ft))
+    goto done;
+  /* each value takes at least two bytes, so the text bounds the frames it can hold */
+  const double room = (double)(p->t.end - p->t.p) / 2.0 / (p->nch ? p->nch : 1);
+  if (frames < 1 || frames != floor(frames) || frames > KX_IMPORT_MAX_FRAMES || frames > room + 1) {
+    kx_fail(err, KX_E_BAD_REQUEST, "line %d: Frames: %.0f, but the file holds at most %.0f",
+            p->line, frames, floor(room + 1));
+    goto done;
+  }
+  if (!(ft > 0.0)) {
+    kx_fail(err, KX_E_BAD_REQUEST, "line %d: Frame Time %g must be positive", p->line, ft);
+    goto done;
+  }
+  const int T = (int)frames, J = s->num_joints;
+  local = malloc(sizeof(float) * 9 * (size_t)T * J);
+  root = malloc(sizeof(float) * 3 * (size_t)T);
+  vals = malloc(sizeof(double) * (size_t)(p->nch ? p->nch : 1));
+  int keep = zyx_channels(p, by_kimodo, J, at);
+  if (keep) {
+    ang = malloc(sizeof(float) * 3 * (size_t)T * J);
+    res = malloc(sizeof(float) * 3 * (size_t)T * J);
+  }
+  if (!local || !root || !vals || (keep && (!ang || !res))) {
+    kx_fail(err, KX_E_INTERNAL, "out of memory for %d frames", T);
+    goto done;
+  }
+  for (int t = 0; t < T; t++) {
+    for (int c = 0; c < p->nch; c++) {
+      int r = kx_text_token(&p->t, p->tok, &p->line, err);
+      if (r < 0)
+        goto done;
+      if (r == 0) {
+        kx_fail(err, KX_E_BAD_REQUEST, "line %d: frame %d of %d: file ends after %d of %d values",
+                p->t.line, t, T, c, p->nch);
+        goto done;
+      }
+      if (kx_text_number(p->tok, &vals[c]) != 0) {
+        kx_fail(err, KX_E_BAD_REQUEST, "line %d: frame %d: '%.40s' is not a number", p->line, t,
+                p->tok);
+        goto done;
+      }
+    }
+    for (int i = 0; keep && i < J * 3; i++) {
+      const size_t o = (size_t)t * J * 3 + (size_t)i;
+      ang[o] = (float)vals[at[i]];
+      res[o] = (float)(vals[at[i]] - (double)ang[o]);
+      if (!isfinite(ang[o]))
+        keep = 0; /* beyond float32: the rotations are still read, the angles not kept */
+    }
+    double Rw[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pw[3] = {0, 0, 0};
+    if (p->j[0].kimodo < 0)
+      joint_frame(&p->j[0], vals, Rw, pw);
+    for (int k = 0; k < J; k++) {
+      double R[9], pos[3], L[9], a[9], S[9], Sp[9];
+      joint_frame(&p->j[by_kimodo[k]], vals, R, pos);
+      const int par = s->parents[k];
+      if (par < 0) {
+        double q[3];
+        kx_mat3_mul(Rw, R, a);
+        memcpy(R, a, sizeof a);
+        kx_mat3_vec(Rw, pos, q);
+        for (int c = 0; c < 3; c++) root[(size_t)t * 3 + c] = (float)((pw[c] + q[c]) / 100.0);
+      }
+      if (rest == KX_BVH_REST_BONES) {
+        kx_mat3_from_f32(s->t_pose_global_offsets[k], S);
+        kx_mat3_mul_nt(R, S, a); /* L' S[j]ᵀ */
+        if (par >= 0) {
+          kx_mat3_from_f32(s->t_pose_global_offsets[par], Sp);
+          kx_mat3_mul(Sp, a, L);
+        } else {
+          memcpy(L, a, sizeof a);
+        }
+      } else {
+        memcpy(L, R, sizeof L);
+      }
+      kx_mat3_to_f32(L, local + ((size_t)t * J + k) * 9);
+    }
+  }
+  int more = kx_text_token(&p->t, p->tok, &p->line, err);
+  if (more != 0) {
+    if (more > 0)
+      kx_fail(err, KX_E_BAD_REQUEST, "line %d: values after the %d frames the header gives",
+              p->line, T);
+    goto done;
+  }
+  const double fps = o->source_fps > 0 ? o->source_fps : 1.0 / ft;
+  const uint64_t shape[3] = {(uint64_t)T, (uint64_t)J, 3};
+  const kx_array_view kept[2] = {
+      {"bvh_rotations", KX_DT_F4, 3, shape, ang},
+      {"bvh_rotations_residual", KX_DT_F4, 3, shape, res},
+  };
+  rc = kx_import_one_with(KX_SKEL_SOMA77, T, fps, local, root, keep ? 2 : 0, kept, out, err);
+done:
+  free(ang);
+  free(res);
+  free(local);
+  free(root);
+  free(vals);
+  free(p);
+  return rc;
+}

@@ -1,0 +1,149 @@
+/* G1 MuJoCo qpos CSV → motion on g1skel34: 36 columns (root position, root quaternion, the
+ * 29 hinge angles in MJCF order), with or without a header row; no frame rate in the file
+ * (30 Hz unless source_fps says otherwise).
+ *   root_positions = Kᵀ p; root local rotation Kᵀ R(q) K;
+ *   hinge joints: the rotation on the hinge whose angle under g1_projection's rule is the
+ *   file's (kx_g1_hinge_rotation), so CSV → motion → CSV gives the file back; or, with
+ *   csv_rebuild kimodo, Kimodo's qpos_to_motion_dict as it is (g1_hinge.h);
+ *   every other joint the identity (Kimodo's template). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "motion/g1_hinge.h"
+#include "import/import.h"
+#include "export/qpos_csv.h"
+#include "motion/rotation.h"
+#include "import/text.h"
+
+/* One line's 36 numbers; 0, 1 when it is a header (first field not a number), -1 error. */
+static int parse_row(const char *s, const char *e, int line, int allow_header, double *row,
+                     kx_error *err) {
+  int col = 0;
+  const char *p = s;
+  for (;;) {
+    const char *q = p;
+    while (q < e && *q != ',') q++;
+    char tok[64];
+    size_t n = (size_t)(q - p);
+    while (n > 0 && (p[0] == ' ' || p[0] == '\t')) p++, n--;
+    while (n > 0 && (p[n - 1] == ' ' || p[n - 1] == '\t' || p[n - 1] == '\r')) n--;
+    if (col >= KX_QPOS_COLUMNS)
+      return kx_fail(err, KX_E_BAD_SHAPE, "line %d: more than %d columns", line, KX_QPOS_COLUMNS);
+    double v = 0.0;
+    if (n > 0 && n < sizeof tok) {
+      memcpy(tok, p, n);
+      tok[n] = 0;
+    }
+    if (n == 0 || n >= sizeof tok || kx_text_number(tok, &v) != 0) {
+      if (allow_header)
+        return 1;
+      return kx_fail(err, KX_E_BAD_VALUES, "line %d, column %d: not a finite number", line,
+                     col + 1);
+    }
+    row[col++] = v;
+    if (q >= e)
+      break;
+    p = q + 1;
+  }
+  if (col != KX_QPOS_COLUMNS)
+    return kx_fail(err, KX_E_BAD_SHAPE, "line %d: %d columns, a G1 qpos row has %d", line, col,
+                   KX_QPOS_COLUMNS);
+  return 0;
+}
+
+int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
+                  kx_error *err) {
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
+  const int J = s->num_joints;
+  const kx_g1_frames *g1 = kx_g1_frames_get();
+  const double *K = g1->K;
+  double Kt[9];
+  kx_mat3_transpose(K, Kt);
+  /* rows: count the lines first, so memory follows the text */
+  size_t lines = 0;
+  for (size_t i = 0; i < len; i++) lines += text[i] == '\n';
+  lines++;
+  /* a row is at least 36 one-digit values and 35 commas */
+  if (lines > len / (2 * KX_QPOS_COLUMNS - 1) + 1)
+    lines = len / (2 * KX_QPOS_COLUMNS - 1) + 1;
+  if (lines > KX_IMPORT_MAX_FRAMES + 1)
+    return kx_fail(err, KX_E_TOO_LARGE, "%zu lines, at most %d frames", lines,
+                   KX_IMPORT_MAX_FRAMES);
+  float *local = malloc(sizeof(float) * 9 * J * lines);
+  float *root = malloc(sizeof(float) * 3 * lines);
+  int rc = -1, T = 0, line = 0;
+  if (!local || !root) {
+    kx_fail(err, KX_E_INTERNAL, "out of memory for %zu lines", lines);
+    goto done;
+  }
+  const char *p = text, *end = text + len;
+  while (p < end) {
+    const char *e = memchr(p, '\n', (size_t)(end - p));
+    if (!e)
+      e = end;
+    line++;
+    if ((size_t)(e - p) > KX_IMPORT_MAX_LINE) {
+      kx_fail(err, KX_E_TOO_LARGE, "line %d: longer than %u bytes", line, KX_IMPORT_MAX_LINE);
+      goto done;
+    }
+    const char *q = p;
+    while (q < e && (*q == ' ' || *q == '\t' || *q == '\r')) q++;
+    if (q == e) { /* blank line */
+      p = e + 1;
+      continue;
+    }
+    double row[KX_QPOS_COLUMNS];
+    int r = parse_row(p, e, line, T == 0 && line == 1, row, err);
+    if (r < 0)
+      goto done;
+    p = e + 1;
+    if (r == 1)
+      continue;               /* the header */
+    if ((size_t)T >= lines) { /* cannot happen: each row took 71 bytes or more */
+      kx_fail(err, KX_E_INTERNAL, "line %d: more rows than the text can hold", line);
+      goto done;
+    }
+    float *L = local + (size_t)T * J * 9;
+    for (int j = 0; j < J; j++) {
+      static const float I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+      memcpy(L + (size_t)j * 9, I, sizeof I);
+    }
+    double pk[3];
+    kx_mat3_vec(Kt, row, pk);
+    for (int c = 0; c < 3; c++) root[(size_t)T * 3 + c] = (float)pk[c];
+    double q4[4], Rm[9], KtR[9], Lr[9];
+    if (o->csv_xyzw) {
+      q4[0] = row[6], q4[1] = row[3], q4[2] = row[4], q4[3] = row[5];
+    } else {
+      memcpy(q4, row + 3, sizeof q4);
+    }
+    if (!(q4[0] * q4[0] + q4[1] * q4[1] + q4[2] * q4[2] + q4[3] * q4[3] > 1e-12)) {
+      kx_fail(err, KX_E_BAD_VALUES, "line %d: root quaternion is zero", line);
+      goto done;
+    }
+    kx_quat_to_mat3(q4, Rm);
+    kx_mat3_mul_tn(K, Rm, KtR);
+    kx_mat3_mul(KtR, K, Lr);
+    kx_mat3_to_f32(Lr, L);
+    for (int i = 0; i < KX_G1_HINGES; i++) {
+      const kx_g1_hinge_frame *h = &g1->h[i];
+      float *Lj = L + (size_t)h->joint * 9;
+      if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
+        kx_g1_hinge_rotation_kimodo_reader(h, row[7 + i], Lj);
+      else
+        kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
+    }
+    T++;
+  }
+  if (T == 0) {
+    kx_fail(err, KX_E_BAD_SHAPE, "no rows");
+    goto done;
+  }
+  rc = kx_import_one(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : 30.0, local, root,
+                     out, err);
+done:
+  free(local);
+  free(root);
+  return rc;
+}

@@ -1,0 +1,194 @@
+/* Format names, detection and the file entry point of the importers (import.h). */
+#include "import/import.h"
+
+#include <errno.h>
+#include <stdio.h>
+#include <fcntl.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "motion/derive.h"
+
+/* Pass-through arrays an importer may attach (bvh_read.c: 2) */
+#define IMPORT_MAX_EXTRA 4
+
+/* Largest NPZ file read: far above any clip, small enough to hold in memory */
+#define MAX_NPZ_FILE (1ull << 30)
+
+static const char *const NAMES[KX_IMPORT_COUNT] = {NULL, "npz", "bvh", "csv", "amass"};
+
+const char *kx_import_format_name(kx_import_format f) {
+  return f > KX_IMPORT_AUTO && f < KX_IMPORT_COUNT ? NAMES[f] : NULL;
+}
+
+kx_import_format kx_import_format_from_name(const char *name) {
+  for (int f = KX_IMPORT_KIMODO; f < KX_IMPORT_COUNT; f++)
+    if (name && strcmp(name, NAMES[f]) == 0)
+      return (kx_import_format)f;
+  return KX_IMPORT_COUNT;
+}
+
+static int ends_with(const char *s, const char *ext) {
+  size_t n = strlen(s), e = strlen(ext);
+  return n >= e && strcasecmp(s + n - e, ext) == 0;
+}
+
+kx_import_format kx_import_detect(const char *path, const uint8_t *head, size_t n) {
+  if (n >= 4 && memcmp(head, "PK", 2) == 0)
+    return KX_IMPORT_KIMODO; /* AMASS told by keys */
+  if (n >= 9 && memcmp(head, "HIERARCHY", 9) == 0)
+    return KX_IMPORT_BVH;
+  if (path && ends_with(path, ".bvh"))
+    return KX_IMPORT_BVH;
+  if (path && ends_with(path, ".csv"))
+    return KX_IMPORT_CSV;
+  if (path && ends_with(path, ".npz"))
+    return KX_IMPORT_KIMODO;
+  /* a CSV starts with a number or a header word, then a comma within the first line */
+  for (size_t i = 0; i < n && head[i] != '\n'; i++)
+    if (head[i] == ',')
+      return KX_IMPORT_CSV;
+  return KX_IMPORT_COUNT;
+}
+
+/* The whole file, at most max bytes, NUL-terminated. */
+static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, kx_error *err) {
+  int fd = open(path, O_RDONLY | O_CLOEXEC | O_NONBLOCK);
+  if (fd < 0)
+    return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
+  struct stat st;
+  if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    close(fd);
+    return kx_fail(err, KX_E_IO_ERROR, "%s: not a regular file", path);
+  }
+  if ((uint64_t)st.st_size > max) {
+    close(fd);
+    return kx_fail(err, KX_E_TOO_LARGE, "%s: %lld bytes, at most %llu are read", path,
+                   (long long)st.st_size, (unsigned long long)max);
+  }
+  size_t n = (size_t)st.st_size, got = 0;
+  uint8_t *b = malloc(n + 1);
+  if (!b) {
+    close(fd);
+    return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", path);
+  }
+  while (got < n) {
+    ssize_t r = read(fd, b + got, n - got);
+    if (r < 0 && errno == EINTR)
+      continue;
+    if (r <= 0) { /* a CSV has no frame count: a short read must not pass for the whole */
+      int e = errno;
+      close(fd);
+      free(b);
+      return r < 0 ? kx_fail(err, KX_E_IO_ERROR, "%s: read: %s", path, strerror(e))
+                   : kx_fail(err, KX_E_IO_ERROR, "%s: file shrank while reading", path);
+    }
+    got += (size_t)r;
+  }
+  close(fd);
+  b[got] = 0;
+  *buf = b;
+  *len = got;
+  return 0;
+}
+
+static int is_amass(const kx_npz *z) {
+  return kx_npz_get(z, "trans") && kx_npz_get(z, "root_orient") && kx_npz_get(z, "pose_body");
+}
+
+int kx_import_file(const char *path, kx_import_format format, const kx_import_options *opts,
+                   kx_imported *out, kx_error *err) {
+  memset(out, 0, sizeof *out);
+  kx_import_options defaults = {0};
+  if (!opts)
+    opts = &defaults;
+  uint8_t *buf = NULL;
+  size_t len = 0;
+  uint64_t limit = MAX_NPZ_FILE;
+  if (opts->input_left && *opts->input_left < limit)
+    limit = *opts->input_left;
+  if (read_all(path, (size_t)limit, &buf, &len, err) != 0) {
+    if (opts->input_left && err->code == KX_E_TOO_LARGE)
+      kx_fail(err, KX_E_TOO_LARGE, "%s: over the %llu bytes left of the input limit", path,
+              (unsigned long long)*opts->input_left);
+    return -1;
+  }
+  if (format == KX_IMPORT_AUTO)
+    format = kx_import_detect(path, buf, len < 64 ? len : 64);
+  int rc;
+  if (format == KX_IMPORT_KIMODO || format == KX_IMPORT_AMASS) {
+    kx_npz z;
+    rc = opts->input_left ? kx_npz_read_mem_within(buf, len, opts->input_left, &z, err)
+                          : kx_npz_read_mem(buf, len, &z, err);
+    if (rc == 0) {
+      if (format == KX_IMPORT_KIMODO && is_amass(&z))
+        format = KX_IMPORT_AMASS;
+      rc = format == KX_IMPORT_AMASS ? kx_import_amass(&z, opts, out, err)
+                                     : kx_import_kimodo_npz(&z, opts, out, err);
+      kx_npz_free(&z);
+    }
+  } else if (format == KX_IMPORT_BVH || format == KX_IMPORT_CSV) {
+    if (len > KX_IMPORT_MAX_TEXT)
+      rc = kx_fail(err, KX_E_TOO_LARGE, "%zu bytes, at most %u for a text file", len,
+                   KX_IMPORT_MAX_TEXT);
+    else {
+      if (opts->input_left)
+        *opts->input_left -= len; /* read_all kept it within */
+      rc = format == KX_IMPORT_BVH ? kx_import_bvh((const char *)buf, len, opts, out, err)
+                                   : kx_import_csv((const char *)buf, len, opts, out, err);
+    }
+  } else {
+    rc = kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
+                 "not a Kimodo NPZ, AMASS NPZ, SOMA BVH or G1 CSV (give the format)");
+  }
+  free(buf);
+  if (rc == 0) {
+    out->format = format;
+    return 0;
+  }
+  kx_imported_free(out);
+  /* every message names the file */
+  char msg[sizeof err->message];
+  snprintf(msg, sizeof msg, "%s", err->message);
+  if (strncmp(msg, path, strlen(path)) != 0)
+    kx_fail(err, err->code, "%s: %s", path, msg);
+  return -1;
+}
+
+void kx_imported_free(kx_imported *im) {
+  if (!im)
+    return;
+  for (int i = 0; i < im->n; i++) kx_motion_free(&im->motions[i]);
+  free(im->motions);
+  memset(im, 0, sizeof *im);
+}
+
+int kx_import_one(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                  kx_imported *out, kx_error *err) {
+  return kx_import_one_with(id, T, fps, local, root, 0, NULL, out, err);
+}
+
+int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                       int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err) {
+  const int J = kx_skel_joints(id);
+  const uint64_t shape_l[4] = {(uint64_t)T, (uint64_t)J, 3, 3}, shape_r[2] = {(uint64_t)T, 3};
+  kx_array_view arrays[2 + IMPORT_MAX_EXTRA] = {
+      {"local_rot_mats", KX_DT_F4, 4, shape_l, local},
+      {"root_positions", KX_DT_F4, 2, shape_r, root},
+  };
+  if (n_extra < 0 || n_extra > IMPORT_MAX_EXTRA)
+    return kx_fail(err, KX_E_INTERNAL, "%d extra arrays, at most %d", n_extra, IMPORT_MAX_EXTRA);
+  for (int i = 0; i < n_extra; i++) arrays[2 + i] = extra[i];
+  const kx_motion_input in = {id, T, fps, 0, 2 + n_extra, arrays};
+  out->motions = calloc(1, sizeof *out->motions);
+  if (!out->motions)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  if (kx_motion_build(&in, &out->motions[0], err) != 0)
+    return -1;
+  out->n = 1;
+  out->skeleton = id;
+  return 0;
+}

@@ -1,0 +1,60 @@
+/* One export's life: resolve the formats, name and check every output, build and write each
+ * sample in each format into the store, commit all or nothing. No sockets, no JSON: the
+ * daemon's worker pool, the CLI and the tests call it alike. */
+#ifndef KX_JOB_H
+#define KX_JOB_H
+
+#include <stdint.h>
+
+#include "export/formats.h"
+#include "motion/motion.h"
+#include "export/options.h"
+#include "store/store.h"
+
+/* Builds sample s (0 <= s < samples) into *out; returns 0, or -1 with *err set. */
+typedef int (*kx_job_sample_fn)(void *ctx, int s, kx_motion *out, kx_error *err);
+
+/* Runs task(arg, i) for every i in [0, n), some of them at once on other threads when there
+ * are idle ones, and returns when every call has returned. */
+typedef struct kx_job_fanout {
+  void (*run)(void *ctx, int n, void (*task)(void *arg, int i), void *arg);
+  void *ctx;
+} kx_job_fanout;
+
+typedef struct kx_job {
+  kx_skel_id skeleton; /* the input skeleton: picks the formats */
+  const char *output;  /* the stem (naming.h) */
+  int overwrite;
+  int formats_given; /* 0: the skeleton's default formats */
+  int n_formats;
+  const char *const *formats;   /* distinct names */
+  const kx_option_set *options; /* NULL: every option at its default */
+  int samples;                  /* B >= 1 */
+  kx_job_sample_fn sample;
+  void *ctx;
+  /* NULL: one file after another. Else a sample's formats are written at once (when the
+   * store allows it), the sample built once before them; samples stay one at a time. */
+  const kx_job_fanout *fanout;
+} kx_job;
+
+typedef struct kx_job_result {
+  int n_paths;
+  char **paths;     /* relative to the store, sample by sample, formats in table order */
+  uint64_t bytes;   /* bytes written over all files */
+  uint32_t samples; /* samples written */
+  uint32_t frames;  /* frames of the first sample */
+} kx_job_result;
+
+/* An upper bound of the bytes kx_job_run holds besides the samples' motions: the paths of
+ * samples x n_fmts files of a stem of stem_len bytes, the store's entries for them, and the
+ * formats' working buffers for T frames, all of them at once (a fanout writes a sample's
+ * formats together). */
+uint64_t kx_job_working_bytes(const kx_format_desc *const *fmts, int n_fmts, uint64_t samples,
+                              uint64_t stem_len, uint64_t T);
+
+/* Runs the job. Returns 0 with *res filled (free with kx_job_result_free) or -1 with *err
+ * set; on error the store is left as it was (the store's promise, store.h). */
+int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error *err);
+void kx_job_result_free(kx_job_result *res);
+
+#endif

@@ -1,0 +1,27 @@
+/* The table of Kimodo's motion arrays; see arrays.h. */
+#include "motion/arrays.h"
+
+#include <string.h>
+
+#define KX_J KX_KNOWN_J
+static const kx_known_array kx_known[] = {
+    {"posed_joints", KX_ARRAY_JOINTS, 1, 3, 2, {KX_J, 3}},
+    {"global_rot_mats", KX_ARRAY_ROTATION, 1, 9, 3, {KX_J, 3, 3}},
+    {"local_rot_mats", KX_ARRAY_ROTATION, 1, 9, 3, {KX_J, 3, 3}},
+    {"foot_contacts", KX_ARRAY_FRAME_BOOL, 0, 4, 1, {4}},
+    {"smooth_root_pos", KX_ARRAY_FRAME, 0, 3, 1, {3}},
+    {"root_positions", KX_ARRAY_FRAME, 0, 3, 1, {3}},
+    {"global_root_heading", KX_ARRAY_FRAME, 0, 2, 1, {2}},
+};
+#define KX_N_KNOWN ((int)(sizeof kx_known / sizeof kx_known[0]))
+
+const kx_known_array *kx_known_array_find(const char *name) {
+  for (int i = 0; name != NULL && i < KX_N_KNOWN; i++)
+    if (strcmp(kx_known[i].name, name) == 0)
+      return &kx_known[i];
+  return NULL;
+}
+
+const kx_known_array *kx_known_array_at(int i) {
+  return i >= 0 && i < KX_N_KNOWN ? &kx_known[i] : NULL;
+}

@@ -1,0 +1,501 @@
+/* One sample's arrays → a validated kx_motion on the export skeleton.
+ *
+ * Rules (Kimodo's, see the kimodo README "Conventions" and PROTOCOL.md):
+ *   root_positions: given, else posed_joints[:, 0], else neutral_joints[0].
+ *   SOMA 30 → 77: relaxed-hands local rotations, the 30 local rotations copied into their
+ *   slots, global and posed recomputed on the 77 hierarchy.
+ * Values are validated before anything is derived: all floats finite (and, given as <f8,
+ * rounding to a finite float32), rotations within KX_ROTATION_TOLERANCE, booleans 0/1.
+ * Large but finite positions are accepted: the protocol names no bound, and a client with
+ * a kilometre-scale scene should not be refused by a guess of ours.
+ * Arrays may be unaligned, so every value is read with memcpy. */
+#include "motion/motion.h"
+
+#include <inttypes.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "motion/m3.h"
+#include "motion/rotation.h"
+
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+#error "build.c reads little-endian arrays with memcpy; add byte swapping for this host"
+#endif
+
+/* One array of the sample being normalised. */
+typedef struct src {
+  const kx_array_view *d;
+  const kx_known_array *k; /* NULL for pass-through arrays */
+  const uint8_t *base;
+  size_t count; /* values in the slice */
+  int ndim;
+  const uint64_t *shape;
+  float *f32; /* float32 copy made while validating (NULL: not needed); owned
+                            here until taken by the motion */
+} src;
+
+/* One value of the slice, for the few read from an array that was only validated. */
+static double value_at(const src *s, size_t i) {
+  const uint8_t *p = s->base + i * kx_dtype_size(s->d->dtype);
+  switch (s->d->dtype) {
+  case KX_DT_F4: {
+    float f;
+    memcpy(&f, p, sizeof f);
+    return f;
+  }
+  case KX_DT_F8: {
+    double v;
+    memcpy(&v, p, sizeof v);
+    return v;
+  }
+  default:
+    return *p;
+  }
+}
+
+static int is_float(kx_dtype dt) { return dt == KX_DT_F4 || dt == KX_DT_F8; }
+
+static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_skeleton *skel, src *s,
+                 kx_error *err) {
+  memset(s, 0, sizeof *s);
+  s->d = d;
+  s->k = kx_known_array_find(d->name);
+  if (d->ndim < 0 || d->ndim > KX_MAX_DIMS || (d->ndim > 0 && !d->shape))
+    return kx_fail(err, KX_E_BAD_SHAPE, "%s: %d dimensions, at most %d", d->name, d->ndim,
+                   KX_MAX_DIMS);
+  size_t item = kx_dtype_size(d->dtype);
+  if (item == 0)
+    return kx_fail(err, KX_E_BAD_DTYPE, "%s: unsupported dtype", d->name);
+  uint64_t bytes;
+  if (kx_shape_bytes(d->ndim, d->shape, item, &bytes) < 0)
+    return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
+  const uint64_t count = bytes / item;
+  if (count > SIZE_MAX / item)
+    return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape too large", d->name);
+  if (count > 0 && !d->data)
+    return kx_fail(err, KX_E_INTERNAL, "%s: no data", d->name);
+  s->count = (size_t)count;
+  s->ndim = d->ndim;
+  s->shape = d->shape;
+  s->base = d->data;
+
+  if (s->k) { /* the indexing below relies on these */
+    uint64_t want =
+        (uint64_t)in->T * (s->k->per_joint ? (uint64_t)skel->num_joints : 1) * s->k->width;
+    if (s->ndim < 2 || s->shape[0] != (uint64_t)in->T || count != want)
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape does not match T=%d and %d joints", d->name,
+                     in->T, skel->num_joints);
+    if (s->k->kind == KX_ARRAY_FRAME_BOOL ? is_float(d->dtype) : !is_float(d->dtype))
+      return kx_fail(err, KX_E_BAD_DTYPE, "%s: dtype %s not allowed", d->name,
+                     kx_dtype_name(d->dtype));
+  }
+  return 0;
+}
+
+/* "name[sample s, frame f, joint j (Name)]" and the like, for value i of the slice. */
+static void locate(char *buf, size_t cap, const src *s, int sample, const kx_skeleton *in,
+                   uint64_t T, size_t i) {
+  int n = snprintf(buf, cap, "%s[sample %d", s->d->name, sample);
+  if (n < 0 || (size_t)n >= cap)
+    return;
+  size_t len = (size_t)n;
+  if (s->k) {
+    size_t per_frame = (s->k->per_joint ? (size_t)in->num_joints : 1) * (size_t)s->k->width;
+    size_t f = i / per_frame, r = i % per_frame;
+    if (s->k->per_joint) {
+      size_t j = r / (size_t)s->k->width;
+      snprintf(buf + len, cap - len, ", frame %zu, joint %zu (%s)]", f, j, in->joint_names[j]);
+    } else {
+      snprintf(buf + len, cap - len, ", frame %zu, index %zu]", f, r);
+    }
+    return;
+  }
+  /* pass-through: its first axis is a frame when it has T entries, the rest an index */
+  size_t idx[KX_MAX_DIMS], rem = i;
+  for (int a = s->ndim - 1; a >= 0; a--) {
+    size_t dim = (size_t)s->shape[a];
+    idx[a] = dim ? rem % dim : 0;
+    rem = dim ? rem / dim : 0;
+  }
+  int a0 = 0;
+  if (s->ndim >= 1 && s->shape[0] == T) {
+    n = snprintf(buf + len, cap - len, ", frame %zu", idx[0]);
+    if (n < 0 || (size_t)n >= cap - len)
+      return;
+    len += (size_t)n;
+    a0 = 1;
+  }
+  for (int a = a0; a < s->ndim; a++) {
+    n = snprintf(buf + len, cap - len, a == a0 ? ", index (%zu" : ", %zu", idx[a]);
+    if (n < 0 || (size_t)n >= cap - len)
+      return;
+    len += (size_t)n;
+  }
+  snprintf(buf + len, cap - len, a0 < s->ndim ? ")]" : "]");
+}
+
+static void *alloc_array(size_t n, size_t item);
+
+/* The error for the 3x3 r that starts at value b of the slice. */
+static int not_a_rotation(const src *s, int sample, const kx_skeleton *in, uint64_t T, size_t b,
+                          const double *r, kx_error *err) {
+  char where[256];
+  double eo, ed;
+  kx_mat3_rotation_error(r, &eo, &ed); /* the figures for the message */
+  locate(where, sizeof where, s, sample, in, T, b);
+  return kx_fail(err, KX_E_BAD_VALUES, "%s: not a rotation (|R\u1d40R\u2212I| = %.3g, det = %.6g)",
+                 where, eo, kx_mat3_det(r));
+}
+
+/* Reads every value of a float array once: finite (and within float32 for <f8), stored as
+ * float32 in dst (NULL: check only), and for rotation arrays each 3x3 checked on the
+ * doubles just read. Inlined with a constant f8, so each dtype gets its own loop with no
+ * per-value dtype switch. */
+static inline __attribute__((always_inline)) int check_floats(const src *s, const int f8,
+                                                              float *dst, int sample,
+                                                              const kx_skeleton *in, uint64_t T,
+                                                              kx_error *err) {
+  const size_t item = f8 ? sizeof(double) : sizeof(float);
+  const int rot = s->k && s->k->kind == KX_ARRAY_ROTATION;
+  const size_t block = rot ? 9 : 1; /* slice() checked count = T·J·9 for rotations */
+  char where[256];
+  for (size_t b = 0; b < s->count; b += block) {
+    double r[9];
+    for (size_t c = 0; c < block; c++) {
+      const uint8_t *p = s->base + (b + c) * item;
+      double v;
+      if (f8) {
+        memcpy(&v, p, sizeof v);
+      } else {
+        float f;
+        memcpy(&f, p, sizeof f);
+        v = f;
+      }
+      if (!isfinite(v)) {
+        locate(where, sizeof where, s, sample, in, T, b + c);
+        return kx_fail(err, KX_E_BAD_VALUES, "%s: value %g is not finite", where, v);
+      }
+      if (f8 && fabs(v) >= KX_F32_ROUNDS_TO_INF) {
+        locate(where, sizeof where, s, sample, in, T, b + c);
+        return kx_fail(err, KX_E_BAD_VALUES, "%s: value %.9g overflows float32", where, v);
+      }
+      r[c] = v;
+      if (dst)
+        dst[b + c] = (float)v;
+    }
+    if (rot && m3_not_rotation(r))
+      return not_a_rotation(s, sample, in, T, b, r, err);
+  }
+  return 0;
+}
+
+/* Whether every float32 of the slice is finite, from the exponent bits alone: no branch
+ * per value, so the compiler vectorises it. */
+static int f4_all_finite(const uint8_t *base, size_t count) {
+  uint32_t bad = 0;
+  for (size_t i = 0; i < count; i++) {
+    uint32_t u;
+    memcpy(&u, base + 4 * i, sizeof u);
+    bad |= (uint32_t)((u & 0x7f800000u) == 0x7f800000u);
+  }
+  return bad == 0;
+}
+
+/* The common case of <f4 data, all finite: the float32 copy is the bytes themselves and only
+ * rotations need a look at the values. Returns 1 when it settled the slice (0 or *err set
+ * in *rc), 0 when a value is not finite and check_floats must find and name it. */
+static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton *in, uint64_t T,
+                         int *rc, kx_error *err) {
+  if (!f4_all_finite(s->base, s->count))
+    return 0;
+  if (dst)
+    memcpy(dst, s->base, s->count * sizeof(float));
+  *rc = 0;
+  if (!(s->k && s->k->kind == KX_ARRAY_ROTATION))
+    return 1;
+  for (size_t b = 0; b < s->count; b += 9) {
+    float f[9];
+    double r[9];
+    memcpy(f, s->base + b * sizeof(float), sizeof f);
+    m3_from_f32(f, r);
+    if (m3_not_rotation(r)) {
+      *rc = not_a_rotation(s, sample, in, T, b, r, err);
+      return 1;
+    }
+  }
+  return 1;
+}
+
+/* Validates a slice; for float arrays the motion uses (need), also converts it to s->f32. */
+static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int need,
+                    kx_error *err) {
+  char where[256];
+  if (!is_float(s->d->dtype)) {
+    for (size_t i = 0; i < s->count; i++) {
+      uint8_t b = s->base[i];
+      if (b > 1) {
+        locate(where, sizeof where, s, sample, in, T, i);
+        return kx_fail(err, KX_E_BAD_VALUES, "%s: %u is not a boolean (0 or 1)", where, b);
+      }
+    }
+    return 0;
+  }
+  if (need && !(s->f32 = alloc_array(s->count, sizeof(float))))
+    return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
+  int rc;
+  if (s->d->dtype == KX_DT_F4 && check_f4_fast(s, s->f32, sample, in, T, &rc, err))
+    return rc;
+  return s->d->dtype == KX_DT_F8 ? check_floats(s, 1, s->f32, sample, in, T, err)
+                                 : check_floats(s, 0, s->f32, sample, in, T, err);
+}
+
+static void *alloc_array(size_t n, size_t item) {
+  if (n != 0 && item > SIZE_MAX / n)
+    return NULL;
+  size_t bytes = n * item;
+  return malloc(bytes ? bytes : 1);
+}
+
+/* ---- normalisation ------------------------------------------------------ */
+
+void kx_motion_free_frames(kx_motion *m) {
+  if (m->block) {
+    free(m->block);
+  } else {
+    free(m->local_rot_mats);
+    free(m->global_rot_mats);
+    free(m->posed_joints);
+  }
+  free(m->root_positions);
+  m->block = NULL;
+  m->local_rot_mats = m->global_rot_mats = m->posed_joints = m->root_positions = NULL;
+}
+
+void kx_motion_free(kx_motion *m) {
+  if (!m)
+    return;
+  kx_motion_free_frames(m);
+  free(m->foot_contacts);
+  free(m->smooth_root_pos);
+  free(m->global_root_heading);
+  for (int i = 0; i < m->n_extras; i++) free(m->extras[i].data);
+  free(m->extras);
+  memset(m, 0, sizeof *m);
+}
+
+static src *find_src(src *srcs, int n, const char *name) {
+  for (int i = 0; i < n; i++)
+    if (strcmp(srcs[i].d->name, name) == 0)
+      return &srcs[i];
+  return NULL;
+}
+
+/* The slice's float32 copy, now owned by the caller. */
+static float *take(src *s) {
+  float *p = s->f32;
+  s->f32 = NULL;
+  return p;
+}
+
+static int copy_extras(kx_motion *m, src *srcs, int n, kx_error *err) {
+  int n_extras = 0;
+  for (int i = 0; i < n; i++) n_extras += srcs[i].k == NULL;
+  if (n_extras == 0)
+    return 0;
+  m->extras = calloc((size_t)n_extras, sizeof *m->extras);
+  if (!m->extras)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  for (int i = 0; i < n; i++) {
+    src *s = &srcs[i];
+    if (s->k)
+      continue;
+    kx_extra_array *e = &m->extras[m->n_extras];
+    snprintf(e->name, sizeof e->name, "%s", s->d->name);
+    e->dtype = s->d->dtype == KX_DT_F8 ? KX_DT_F4 : s->d->dtype;
+    e->ndim = s->ndim;
+    for (int a = 0; a < s->ndim; a++) e->shape[a] = s->shape[a];
+    size_t item = kx_dtype_size(e->dtype);
+    e->data = is_float(s->d->dtype) ? take(s) : alloc_array(s->count, item);
+    if (!e->data)
+      return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
+    e->nbytes = s->count * item;
+    m->n_extras++;
+    if (!is_float(s->d->dtype))
+      memcpy(e->data, s->base, s->count);
+  }
+  return 0;
+}
+
+/* SOMA 30 -> 77: every frame starts from the relaxed-hands pose and takes the 30 local
+ * rotations in their slots. Only the 30 locals are built: copied straight from the payload,
+ * or (when only globals were sent) derived from them; 30-joint globals are never needed. */
+static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const src *s_global,
+                        kx_motion *m) {
+  const kx_skeleton *s77 = kx_skeleton_get(KX_SKEL_SOMA77);
+  const int J = s77->num_joints, Jin = in->num_joints;
+  m->skel = s77;
+  /* One allocation for the three arrays, which live and die together. Besides saving two
+   * malloc calls, a block this size makes glibc keep such memory: freeing an mmap'd block
+   * raises its mmap threshold to the block's size (and the trim threshold to twice that,
+   * mallopt(3)), so from the second request on the arrays come from the heap again instead
+   * of fresh pages, each a page fault (separate arrays stayed just above the thresholds they
+   * raised and were faulted in anew on every request). */
+  const size_t nrot = (size_t)T * J * 9, npos = (size_t)T * J * 3;
+  float *block = alloc_array(2 * nrot + npos, sizeof(float));
+  if (!block)
+    return -1;
+  m->block = block;
+  m->local_rot_mats = block;
+  m->global_rot_mats = block + nrot;
+  m->posed_joints = block + 2 * nrot;
+  for (int t = 0; t < T; t++) {
+    float *l77 = m->local_rot_mats + (size_t)t * J * 9;
+    memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
+    if (s_local) {
+      const float *l30 = s_local->f32 + (size_t)t * Jin * 9;
+      for (int j = 0; j < Jin; j++)
+        memcpy(l77 + (size_t)in->index_in_somaskel77[j] * 9, l30 + (size_t)j * 9,
+               9 * sizeof(float));
+      continue;
+    }
+    /* kx_motion_local_from_global on this frame, each result straight into its slot */
+    const float *g30 = s_global->f32 + (size_t)t * Jin * 9;
+    for (int j = 0; j < Jin; j++)
+      m3_local_of(in->parents, g30, j, l77 + (size_t)in->index_in_somaskel77[j] * 9);
+  }
+  kx_motion_global_from_local(s77, T, m->local_rot_mats, m->global_rot_mats);
+  kx_motion_fk(s77, T, m->global_rot_mats, m->root_positions, m->posed_joints);
+  return 0;
+}
+
+static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs, int n,
+                     kx_motion *m, kx_error *err) {
+  const int T = mi->T, Jin = in->num_joints;
+  src *s_local = find_src(srcs, n, "local_rot_mats");
+  src *s_global = find_src(srcs, n, "global_rot_mats");
+  src *s_posed = find_src(srcs, n, "posed_joints");
+  src *s_root = find_src(srcs, n, "root_positions");
+  src *s_fc = find_src(srcs, n, "foot_contacts");
+  src *s_smooth = find_src(srcs, n, "smooth_root_pos");
+  src *s_head = find_src(srcs, n, "global_root_heading");
+  if (!s_local && !s_global)
+    return kx_fail(err, KX_E_BAD_REQUEST, "arrays: local_rot_mats or global_rot_mats is required");
+  const size_t rot_n = (size_t)T * Jin * 9;
+
+  m->root_positions = alloc_array((size_t)T * 3, sizeof(float));
+  if (!m->root_positions)
+    goto oom;
+  for (int t = 0; t < T; t++)
+    for (int c = 0; c < 3; c++) {
+      float v;
+      if (s_root)
+        v = s_root->f32[(size_t)t * 3 + c];
+      else if (s_posed) /* SOMA30 only validates posed_joints: read its root column */
+        v = s_posed->f32 ? s_posed->f32[(size_t)t * Jin * 3 + c]
+                         : (float)value_at(s_posed, (size_t)t * Jin * 3 + c);
+      else
+        v = (float)in->neutral_joints[0][c];
+      m->root_positions[(size_t)t * 3 + c] = v;
+    }
+
+  if (in->id == KX_SKEL_SOMA30) {
+    if (soma30_to_77(in, T, s_local, s_global, m) != 0)
+      goto oom;
+  } else {
+    /* on the input skeleton: what was sent is copied, the other derived */
+    m->skel = in;
+    m->local_rot_mats = s_local ? take(s_local) : alloc_array(rot_n, sizeof(float));
+    m->global_rot_mats = s_global ? take(s_global) : alloc_array(rot_n, sizeof(float));
+    if (!m->local_rot_mats || !m->global_rot_mats)
+      goto oom;
+    if (!s_local)
+      kx_motion_local_from_global(in, T, m->global_rot_mats, m->local_rot_mats);
+    if (!s_global)
+      kx_motion_global_from_local(in, T, m->local_rot_mats, m->global_rot_mats);
+    if (s_posed) {
+      m->posed_joints = take(s_posed);
+      if (!m->posed_joints)
+        goto oom;
+    } else {
+      m->posed_joints = alloc_array((size_t)T * Jin * 3, sizeof(float));
+      if (!m->posed_joints)
+        goto oom;
+      kx_motion_fk(in, T, m->global_rot_mats, m->root_positions, m->posed_joints);
+    }
+  }
+  m->J = m->skel->num_joints;
+
+  if (s_fc) {
+    m->foot_contacts = alloc_array(s_fc->count, 1);
+    if (!m->foot_contacts)
+      goto oom;
+    memcpy(m->foot_contacts, s_fc->base, s_fc->count); /* validated 0/1 */
+  }
+  if (s_smooth)
+    m->smooth_root_pos = take(s_smooth);
+  if (s_head)
+    m->global_root_heading = take(s_head);
+  return copy_extras(m, srcs, n, err);
+
+oom: /* the caller frees what the motion holds */
+  return kx_fail(err, KX_E_INTERNAL, "out of memory normalising sample %d", m->sample);
+}
+
+static int has_array(const kx_motion_input *in, const char *name) {
+  for (int i = 0; i < in->n_arrays; i++)
+    if (strcmp(in->arrays[i].name, name) == 0)
+      return 1;
+  return 0;
+}
+
+int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
+  if (!out)
+    return kx_fail(err, KX_E_INTERNAL, "motion: no output");
+  memset(out, 0, sizeof *out);
+  if (!mi)
+    return kx_fail(err, KX_E_INTERNAL, "motion: no input");
+  const kx_skeleton *in = kx_skeleton_get(mi->skeleton);
+  if (!in)
+    return kx_fail(err, KX_E_UNKNOWN_SKELETON, "skeleton: unknown skeleton");
+  if (mi->T < 1)
+    return kx_fail(err, KX_E_BAD_SHAPE, "arrays: T must be at least 1");
+  if (!(mi->fps > 0.0) || !isfinite(mi->fps))
+    return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be a positive number, got %g", mi->fps);
+  if (mi->n_arrays < 0 || mi->n_arrays > KX_MOTION_MAX_ARRAYS || (mi->n_arrays > 0 && !mi->arrays))
+    return kx_fail(err, KX_E_BAD_REQUEST, "arrays: at most %d arrays", KX_MOTION_MAX_ARRAYS);
+  for (int i = 0; i < mi->n_arrays; i++)
+    for (int k = 0; k < i; k++)
+      if (strcmp(mi->arrays[i].name, mi->arrays[k].name) == 0)
+        return kx_fail(err, KX_E_BAD_REQUEST, "arrays: %s given twice", mi->arrays[i].name);
+
+  src srcs[KX_MOTION_MAX_ARRAYS];
+  const int n = mi->n_arrays, sample = mi->sample;
+  for (int i = 0; i < n; i++)
+    if (slice(mi, &mi->arrays[i], in, &srcs[i], err) != 0)
+      return -1;
+  /* SOMA30 is rebuilt on 77 joints from the local rotations: its posed_joints, and its
+   * globals when locals came too, are validated but not converted */
+  const int soma30 = in->id == KX_SKEL_SOMA30;
+  const int has_local = has_array(mi, "local_rot_mats");
+  int rc = 0;
+  for (int i = 0; i < n && rc == 0; i++) {
+    const src *s = &srcs[i];
+    int unused = soma30 && s->k &&
+                 (s->k->kind == KX_ARRAY_JOINTS ||
+                  (has_local && strcmp(s->d->name, "global_rot_mats") == 0));
+    rc = validate(&srcs[i], sample, in, (uint64_t)mi->T, !unused, err);
+  }
+
+  out->input_skeleton = mi->skeleton;
+  out->sample = sample;
+  out->T = mi->T;
+  out->fps = mi->fps;
+  if (rc == 0)
+    rc = normalise(mi, in, srcs, n, out, err);
+  if (rc != 0)
+    kx_motion_free(out);
+  for (int i = 0; i < n; i++) free(srcs[i].f32); /* what the motion did not take */
+  return rc;
+}

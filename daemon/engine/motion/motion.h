@@ -1,0 +1,85 @@
+/* A validated, normalised motion of one sample, on the export skeleton (somaskel77 for
+ * SOMA input, else the input skeleton). Exporters read only this; the builder makes it
+ * from plain arrays, whoever read them (a request, a file, a test). */
+#ifndef KX_MOTION_H
+#define KX_MOTION_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "motion/arrays.h"
+#include "common/kx_error.h"
+#include "motion/skeleton.h"
+
+/* Rotation check tolerance: max |(RᵀR - I)_ij| and |det R - 1|. */
+#define KX_ROTATION_TOLERANCE 1e-3
+
+/* Per-frame scratch in double lives on the stack; every Kimodo skeleton is far below. */
+#define KX_MOTION_MAX_JOINTS 128
+#define KX_MOTION_MAX_ARRAYS 32 /* arrays one sample may have */
+
+/* An array passed through to the Kimodo NPZ (one sample's slice). */
+typedef struct kx_extra_array {
+  char name[KX_NAME_MAX];
+  kx_dtype dtype; /* KX_DT_F4 (f8 input is converted), KX_DT_B1 or KX_DT_U1 */
+  int ndim;
+  uint64_t shape[KX_MAX_DIMS];
+  void *data; /* owned by the motion */
+  size_t nbytes;
+} kx_extra_array;
+
+typedef struct kx_motion {
+  const kx_skeleton *skel; /* export skeleton */
+  kx_skel_id input_skeleton;
+  int sample; /* index in the batch */
+  int T, J;
+  double fps;
+  /* Always present, float32, C order */
+  float *local_rot_mats;  /* [T,J,3,3] */
+  float *global_rot_mats; /* [T,J,3,3] */
+  float *posed_joints;    /* [T,J,3] */
+  float *root_positions;  /* [T,3] */
+  /* NULL when not given */
+  uint8_t *foot_contacts;     /* [T,4], 0/1 */
+  float *smooth_root_pos;     /* [T,3] */
+  float *global_root_heading; /* [T,2] */
+  int n_extras;
+  kx_extra_array *extras;
+  /* Not NULL when local_rot_mats, global_rot_mats and posed_joints lie in this one
+   * allocation (SOMA 30 -> 77); kx_motion_free frees it once. NULL: each is its own. */
+  void *block;
+} kx_motion;
+
+/* What the builder reads: one sample's arrays (any subset of Kimodo's, with
+ * local_rot_mats or global_rot_mats among them, plus pass-through arrays) on the input
+ * skeleton, T frames each. */
+typedef struct kx_motion_input {
+  kx_skel_id skeleton;
+  int T;
+  double fps;
+  int sample; /* the sample's index in its batch, for messages and kx_motion.sample */
+  int n_arrays;
+  const kx_array_view *arrays;
+} kx_motion_input;
+
+/* Validates the arrays (shapes against T and the skeleton, dtypes, values finite, rotations
+ * are rotations, booleans 0/1) and normalises them: local <-> global derived, root_positions
+ * and posed_joints defaulted, SOMA 30 joints converted to 77. Errors name array, sample,
+ * frame and joint. The motion owns its buffers; free with kx_motion_free. */
+int kx_motion_build(const kx_motion_input *in, kx_motion *out, kx_error *err);
+void kx_motion_free(kx_motion *m);
+/* Frees the rotation and position arrays only (for code that replaces them). */
+void kx_motion_free_frames(kx_motion *m);
+/* An upper bound of the bytes kx_motion_build allocates for one sample of these arrays
+ * (their shapes and dtypes; data is not read) on that input skeleton, T frames: the
+ * float32 copies and the normalised motion. UINT64_MAX when a shape overflows. */
+uint64_t kx_motion_build_bytes(kx_skel_id skeleton, uint64_t T, int n, const kx_array_view *arrays);
+
+/* Hierarchy helpers on float32 [T,J,3,3] arrays (double internally). */
+void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local, float *global);
+void kx_motion_local_from_global(const kx_skeleton *s, int T, const float *global, float *local);
+/* p[j] = p[parent] + G[parent] (n[j] - n[parent]); root at root[t] (or n[0] when NULL). */
+void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float *root,
+                  float *posed);
+
+#endif

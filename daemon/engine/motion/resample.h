@@ -1,0 +1,28 @@
+/* Resampling a motion to another frame rate, by Kimodo's rule
+ * (resample_motion_dict_to_kimodo_fps): T' = max(1, round(T · target / source)); a rate
+ * ratio within 0.05 of an integer n >= 2 takes every n-th frame (T' = ceil(T / n));
+ * otherwise T' frames evenly spaced over [0, T-1], roots interpolated linearly and local
+ * rotations by quaternion slerp. Then every derived field is recomputed at the new rate. */
+#ifndef KX_RESAMPLE_H
+#define KX_RESAMPLE_H
+
+#include "common/kx_error.h"
+#include "motion/motion.h"
+
+/* Most frames a resampled motion may have. */
+#define KX_RESAMPLE_MAX_FRAMES 10000000
+
+/* Frames the rule gives for T frames from source_fps to target_fps. */
+int kx_resample_frames(int T, double source_fps, double target_fps);
+
+/* Slerp of unit quaternions (w x y z), shortest arc; nearly equal ones (where Kimodo's
+ * slerp divides 0 by its 1e-8 floor and returns a zero quaternion) take the normalised
+ * lerp, so the result is always a unit quaternion. */
+void kx_quat_slerp(const double q0[4], const double q1[4], double t, double out[4]);
+
+/* Resamples m in place to target_fps (m->fps is the source rate) and recomputes global
+ * rotations, positions and the derived fields (derive.h). Pass-through arrays with a frame
+ * axis cannot follow and are dropped; the others are kept. The same rate only recomputes. */
+int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err);
+
+#endif

@@ -1,0 +1,25 @@
+/* See simd.h. */
+#include "motion/simd.h"
+
+static kx_simd_mode forced;
+
+void kx_simd_force(kx_simd_mode mode) { forced = mode; }
+kx_simd_mode kx_simd_forced(void) { return forced; }
+
+int kx_simd_avx(void) {
+#if defined(__x86_64__) || defined(__i386__)
+  return forced == KX_SIMD_AUTO && __builtin_cpu_supports("avx");
+#else
+  return 0;
+#endif
+}
+
+const char *kx_simd_path(void) {
+  if (kx_simd_avx())
+    return "avx";
+#if defined(__x86_64__) || defined(__i386__)
+  if (forced != KX_SIMD_SCALAR)
+    return "sse2";
+#endif
+  return "scalar";
+}

@@ -1,0 +1,206 @@
+/* The local store: a request's files staged in the output root (stage.c) and published
+ * by renames; recovery sweeps the temporaries a crash left. See store.h for the promise. */
+#include <dirent.h>
+#include <stdio.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include "store/confine.h"
+#include "store/naming.h"
+#include "store/stage.h"
+#include "store/store.h"
+
+/* The deepest folder a stem can name: every component takes at least a byte and a '/', so
+ * the sweep reaches every temporary the daemon can create. It holds one directory open per
+ * level, about 512 descriptors at the bottom, well within the usual limit of 1024 at start. */
+#define KX_SWEEP_DEPTH (KX_STEM_MAX / 2)
+
+typedef struct local_store {
+  kx_store base;
+  int root_fd;
+  int fsync;
+  int locked; /* the root's flock is held: recovery may sweep */
+  char lock_error[128];
+} local_store;
+
+typedef struct local_txn {
+  kx_store_txn base;
+  kx_stage st;
+} local_txn;
+
+typedef struct local_file {
+  kx_store_file base;
+  kx_file_sink fs;
+  int fd;
+} local_file;
+
+/* Takes ownership of dfd. Symbolic links are never followed. */
+static int sweep(int dfd, int depth) {
+  DIR *d = fdopendir(dfd);
+  if (!d) {
+    close(dfd);
+    return 0;
+  }
+  int count = 0;
+  struct dirent *e;
+  while ((e = readdir(d)) != NULL) {
+    const char *name = e->d_name;
+    if (kx_name_is_dot(name, strlen(name)))
+      continue;
+    unsigned char type = e->d_type;
+    if (type == DT_UNKNOWN) {
+      struct stat sb;
+      if (fstatat(dirfd(d), name, &sb, AT_SYMLINK_NOFOLLOW) < 0)
+        continue;
+      type = S_ISDIR(sb.st_mode) ? DT_DIR : S_ISREG(sb.st_mode) ? DT_REG : DT_LNK;
+    }
+    if (type == DT_DIR) {
+      if (depth >= KX_SWEEP_DEPTH)
+        continue;
+      int sub = openat(dirfd(d), name, O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
+      if (sub >= 0)
+        count += sweep(sub, depth + 1);
+    } else if (type == DT_REG && kx_name_is_tmp(name, strlen(name))) {
+      if (unlinkat(dirfd(d), name, 0) == 0)
+        count++;
+    }
+  }
+  closedir(d);
+  return count;
+}
+
+
+/* ---- messages ---------------------------------------------------------------- */
+static int local_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err) {
+  local_store *ls = (local_store *)s;
+  local_txn *t = calloc(1, sizeof *t);
+  if (!t)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  t->base.store = s;
+  kx_stage_init(&t->st, ls->root_fd, overwrite, ls->fsync);
+  *out = &t->base;
+  return 0;
+}
+
+static int local_check(kx_store_txn *t, const char *rel, kx_error *err) {
+  return kx_stage_check(&((local_txn *)t)->st, rel, err);
+}
+
+static int local_open(kx_store_txn *t, const char *rel, kx_store_file **out, kx_error *err) {
+  local_file *f = calloc(1, sizeof *f);
+  if (!f)
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  f->fd = kx_stage_open(&((local_txn *)t)->st, rel, err);
+  if (f->fd < 0) {
+    free(f);
+    return -1;
+  }
+  /* The sink names the file in its io_error messages: a long path is shortened there so the
+   * message keeps the reason (the errno text) after it. */
+  char shown[KX_SHOWN_MAX];
+  kx_name_shown(rel, shown, sizeof shown);
+  if (kx_file_sink_init(&f->fs, f->fd, shown, err) < 0) {
+    close(f->fd);
+    free(f);
+    return -1;
+  }
+  f->base.sink = &f->fs.base;
+  *out = &f->base;
+  return 0;
+}
+
+static int local_finish(kx_store_txn *t, kx_store_file *file, int ok, kx_error *err) {
+  (void)t;
+  local_file *f = (local_file *)file;
+  int rc = ok ? kx_file_sink_flush(&f->fs, err) : -1;
+  /* close can report a deferred write error (NFS, quota): the file is not complete. */
+  if (close(f->fd) < 0 && rc == 0)
+    rc = kx_fail(err, KX_E_IO_ERROR, "write %s: close failed: %s", f->fs.name, strerror(errno));
+  kx_file_sink_release(&f->fs);
+  free(f);
+  return rc;
+}
+
+static int local_commit(kx_store_txn *t, kx_error *err) {
+  return kx_stage_commit(&((local_txn *)t)->st, err);
+}
+
+static void local_abort(kx_store_txn *t) { kx_stage_abort(&((local_txn *)t)->st); }
+
+static void local_txn_free(kx_store_txn *t) {
+  if (!t)
+    return;
+  kx_stage_free(&((local_txn *)t)->st);
+  free(t);
+}
+
+/* Only safe while no request is being staged, i.e. at start-up, and while we hold the lock
+ * (another daemon on the same root could be staging). */
+static int local_recover(kx_store *s, kx_error *err) {
+  local_store *ls = (local_store *)s;
+  if (!ls->locked)
+    return kx_fail(err, KX_E_IO_ERROR,
+                   "cannot lock the output root (%s); leftover temporaries are not removed",
+                   ls->lock_error);
+  int fd = openat(ls->root_fd, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0)
+    return kx_fail(err, KX_E_IO_ERROR, "output root: %s", strerror(errno));
+  return sweep(fd, 0);
+}
+
+static void local_close(kx_store *s) {
+  local_store *ls = (local_store *)s;
+  if (!ls)
+    return;
+  close(ls->root_fd); /* releases the lock */
+  free(ls);
+}
+
+static const kx_store_ops local_ops = {
+    .begin = local_begin,
+    .check = local_check,
+    .open = local_open,
+    .finish = local_finish,
+    .commit = local_commit,
+    .abort = local_abort,
+    .txn_free = local_txn_free,
+    .recover = local_recover,
+    .close = local_close,
+    .files_in_parallel = 1, /* one fd (one buffer) per file */
+};
+
+int kx_store_local_open(const char *root, int fsync, kx_store **out, kx_error *err) {
+  int fd = kx_confine_open_root(root, err);
+  if (fd < 0)
+    return -1;
+  local_store *ls = calloc(1, sizeof *ls);
+  if (!ls) {
+    close(fd);
+    return kx_fail(err, KX_E_INTERNAL, "out of memory");
+  }
+  ls->base.ops = &local_ops;
+  ls->root_fd = fd;
+  ls->fsync = fsync;
+  /* The lock lives as long as root_fd, i.e. the store. */
+  if (flock(fd, LOCK_EX | LOCK_NB) == 0) {
+    ls->locked = 1;
+  } else if (errno == EWOULDBLOCK) {
+    close(fd);
+    free(ls);
+    return kx_fail(err, KX_E_IO_ERROR,
+                   "another kimodo-exportd is already using this output root; refusing to "
+                   "start");
+  } else {
+    /* A file system without locks (ENOLCK on some NFS): usable, but never swept. */
+    snprintf(ls->lock_error, sizeof ls->lock_error, "%s", strerror(errno));
+  }
+  *out = &ls->base;
+  return 0;
+}
+
+int kx_store_local_root_fd(const kx_store *s) { return ((const local_store *)s)->root_fd; }

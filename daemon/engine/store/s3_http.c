@@ -1,0 +1,183 @@
+/* S3 requests over libcurl; see s3_http.h. */
+#include "store/s3_http.h"
+
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <time.h>
+
+#include "store/s3_sign.h"
+
+static pthread_once_t global_once = PTHREAD_ONCE_INIT;
+static void global_init(void) { curl_global_init(CURL_GLOBAL_DEFAULT); }
+void kx_s3_http_init(void) { pthread_once(&global_once, global_init); }
+
+CURL *kx_s3_handle_new(void) {
+  kx_s3_http_init();
+  return curl_easy_init();
+}
+
+void kx_s3_response_free(kx_s3_response *resp) {
+  free(resp->body);
+  memset(resp, 0, sizeof *resp);
+}
+
+static size_t on_body(char *p, size_t size, size_t n, void *ud) {
+  kx_s3_response *r = ud;
+  size_t len = size * n;
+  if (r->len + len + 1 > r->cap) {
+    size_t cap = (r->len + len + 1) * 2;
+    char *b = realloc(r->body, cap);
+    if (b == NULL)
+      return 0; /* curl fails the transfer: an io_error */
+    r->body = b;
+    r->cap = cap;
+  }
+  memcpy(r->body + r->len, p, len);
+  r->len += len;
+  r->body[r->len] = 0;
+  return len;
+}
+
+static size_t on_header(char *p, size_t size, size_t n, void *ud) {
+  kx_s3_response *r = ud;
+  size_t len = size * n;
+  if (len > 5 && strncasecmp(p, "ETag:", 5) == 0) {
+    size_t i = 5, e = len;
+    while (i < e && (p[i] == ' ' || p[i] == '\t')) i++;
+    while (e > i && (p[e - 1] == '\r' || p[e - 1] == '\n' || p[e - 1] == ' ')) e--;
+    if (e - i < sizeof r->etag) {
+      memcpy(r->etag, p + i, e - i);
+      r->etag[e - i] = 0;
+    }
+  }
+  return len;
+}
+
+/* The request's URL: path-style or virtual-hosted, the key encoded as SigV4 signs it. */
+static int build_url(const kx_s3_config *cfg, const kx_s3_request *r, char *url, size_t cap) {
+  char key[3 * KX_S3_KEY_MAX + 1] = "";
+  if (r->key != NULL && kx_s3_uri_encode(r->key, 1, key, sizeof key) < 0)
+    return -1;
+  const char *q = r->query != NULL && *r->query ? r->query : NULL;
+  int n;
+  if (cfg->path_style) {
+    n = snprintf(url, cap, "%s/%s%s%s%s%s", cfg->endpoint, cfg->bucket, r->key ? "/" : "", key,
+                 q ? "?" : "", q ? q : "");
+  } else {
+    const char *host = strstr(cfg->endpoint, "://") + 3;
+    n = snprintf(url, cap, "%.*s%s.%s/%s%s%s", (int)(host - cfg->endpoint), cfg->endpoint,
+                 cfg->bucket, host, key, q ? "?" : "", q ? q : "");
+  }
+  return n < 0 || (size_t)n >= cap ? -1 : 0;
+}
+
+static int retryable_status(long s) {
+  return s == 500 || s == 502 || s == 503 || s == 504 || s == 429;
+}
+
+static void backoff(int attempt) {
+  static __thread unsigned seed;
+  if (seed == 0)
+    seed = (unsigned)time(NULL) ^ (unsigned)(size_t)&seed;
+  long ms = 50L << (2 * attempt); /* 50, 200, 800 ms ... */
+  ms += rand_r(&seed) % (ms / 2 + 1);
+  struct timespec ts = {ms / 1000, (ms % 1000) * 1000000L};
+  nanosleep(&ts, NULL);
+}
+
+static CURLcode send_once(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
+                          const kx_s3_request *r, const char *url, struct curl_slist *hdrs,
+                          kx_s3_response *resp) {
+  char sigv4[96];
+  snprintf(sigv4, sizeof sigv4, "aws:amz:%s:s3", cfg->region);
+  curl_easy_reset(h); /* keeps the connection cache */
+  curl_easy_setopt(h, CURLOPT_URL, url);
+  curl_easy_setopt(h, CURLOPT_NOSIGNAL, 1L);
+  curl_easy_setopt(h, CURLOPT_AWS_SIGV4, sigv4);
+  curl_easy_setopt(h, CURLOPT_USERNAME, cred->access_key);
+  curl_easy_setopt(h, CURLOPT_PASSWORD, cred->secret_key);
+  curl_easy_setopt(h, CURLOPT_HTTPHEADER, hdrs);
+  curl_easy_setopt(h, CURLOPT_CONNECTTIMEOUT_MS, cfg->connect_timeout_ms);
+  curl_easy_setopt(h, CURLOPT_LOW_SPEED_LIMIT, 1L);
+  curl_easy_setopt(h, CURLOPT_LOW_SPEED_TIME, cfg->stall_timeout_s);
+  curl_easy_setopt(h, CURLOPT_SSL_VERIFYPEER, cfg->verify_tls ? 1L : 0L);
+  curl_easy_setopt(h, CURLOPT_SSL_VERIFYHOST, cfg->verify_tls ? 2L : 0L);
+  curl_easy_setopt(h, CURLOPT_WRITEFUNCTION, on_body);
+  curl_easy_setopt(h, CURLOPT_WRITEDATA, resp);
+  curl_easy_setopt(h, CURLOPT_HEADERFUNCTION, on_header);
+  curl_easy_setopt(h, CURLOPT_HEADERDATA, resp);
+  if (strcmp(r->method, "HEAD") == 0) {
+    curl_easy_setopt(h, CURLOPT_NOBODY, 1L);
+  } else if (strcmp(r->method, "GET") != 0) {
+    curl_easy_setopt(h, CURLOPT_CUSTOMREQUEST, r->method);
+    if (strcmp(r->method, "DELETE") != 0) { /* a body of known length, never chunked */
+      curl_easy_setopt(h, CURLOPT_POSTFIELDSIZE_LARGE, (curl_off_t)r->body_len);
+      curl_easy_setopt(h, CURLOPT_POSTFIELDS, r->body_len ? (const char *)r->body : "");
+    }
+  }
+  return curl_easy_perform(h);
+}
+
+int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
+               const kx_s3_request *r, kx_s3_response *resp, kx_error *err) {
+  memset(resp, 0, sizeof *resp);
+  char url[4 * KX_S3_KEY_MAX + 1024];
+  if (build_url(cfg, r, url, sizeof url) < 0)
+    return kx_fail(err, KX_E_BAD_PATH, "S3: the key for '%s' is too long", kx_quote(r->key).s);
+  char sha[65], h_sha[96], h_token[2100];
+  kx_s3_sha256_hex(r->body_len ? r->body : "", r->body_len, sha);
+  snprintf(h_sha, sizeof h_sha, "x-amz-content-sha256: %s", sha);
+  struct curl_slist *hdrs = NULL, *p;
+  /* only headers we send: curl 7.88 signs a removed one ("Expect:") as empty, and S3 then
+   * answers 403 SignatureDoesNotMatch */
+  int ok = (p = curl_slist_append(hdrs, h_sha)) != NULL && (hdrs = p);
+  if (ok && cred->session_token[0]) {
+    snprintf(h_token, sizeof h_token, "x-amz-security-token: %s", cred->session_token);
+    ok = (p = curl_slist_append(hdrs, h_token)) != NULL && (hdrs = p);
+  }
+  if (ok && r->header != NULL)
+    ok = (p = curl_slist_append(hdrs, r->header)) != NULL && (hdrs = p);
+  if (!ok) {
+    curl_slist_free_all(hdrs);
+    return kx_fail(err, KX_E_INTERNAL, "S3: out of memory for the request's headers");
+  }
+  CURLcode cc = CURLE_OK;
+  for (int attempt = 0;; attempt++) {
+    resp->len = 0;
+    resp->status = 0;
+    resp->etag[0] = 0;
+    resp->attempts = attempt + 1;
+    cc = send_once(h, cfg, cred, r, url, hdrs, resp);
+    if (cc == CURLE_OK)
+      curl_easy_getinfo(h, CURLINFO_RESPONSE_CODE, &resp->status);
+    int again = cc != CURLE_OK || retryable_status(resp->status);
+    if (!again || attempt >= cfg->retries)
+      break;
+    backoff(attempt);
+  }
+  curl_slist_free_all(hdrs);
+  if (cc != CURLE_OK)
+    return kx_fail(err, KX_E_IO_ERROR, "S3: %s s3://%s/%s: %s (after %d attempts)", r->method,
+                   cfg->bucket, r->key ? r->key : "", curl_easy_strerror(cc), resp->attempts);
+  return 0;
+}
+
+int kx_s3_status(const kx_s3_config *cfg, const kx_s3_request *r, const kx_s3_response *resp,
+                 kx_error *err) {
+  if (resp->status >= 200 && resp->status < 300)
+    return 0;
+  char code[64] = "", msg[160] = "";
+  if (resp->len > 0) {
+    kx_s3_xml_text(resp->body, resp->len, "Code", code, sizeof code);
+    kx_s3_xml_text(resp->body, resp->len, "Message", msg, sizeof msg);
+  }
+  kx_code c = resp->status == 401 || resp->status == 403 ? KX_E_UNAUTHORIZED
+              : resp->status == 412                      ? KX_E_EXISTS
+                                                         : KX_E_IO_ERROR;
+  return kx_fail(err, c, "S3: %s s3://%s/%s: HTTP %ld%s%s%s%s", r->method, cfg->bucket,
+                 r->key ? r->key : "", resp->status, code[0] ? " " : "", kx_quote(code).s,
+                 msg[0] ? ": " : "", msg[0] ? kx_quote(msg).s : "");
+}
