@@ -109,8 +109,8 @@ def test_install_tree():
     # the shared library exports exactly the functions its installed headers declare
     incdir = os.path.join(prefix, "include", "kimodo-export")
     declared = set()
-    for h in os.listdir(incdir):
-        with open(os.path.join(incdir, h)) as f:
+    for h in [os.path.join(dp, f) for dp, _, fs in os.walk(incdir) for f in fs]:
+        with open(h) as f:
             code = re.sub(r"/\*.*?\*/", "", f.read(), flags=re.S)
         declared |= set(re.findall(r"\b(kx_\w+)\s*\(", code))
     rc, out = sh(["nm", "-D", "--defined-only", os.path.join(prefix, LIBDIR, "libkimodo-export.so")])
