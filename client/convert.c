@@ -14,14 +14,14 @@
 
 #include "cli_connect.h"
 #include "convert_walk.h"
-#include "motion/derive.h"
 #include "format_flags.h"
 #include "import/import.h"
 #include "import_flags.h"
 #include "job/job.h"
 #include "progress.h"
 #include "export/qpos_csv.h"
-#include "motion/resample.h"
+#include "motion/prepare.h"
+#include "common/error_text.h"
 
 #define CONVERT_FPS 30.0 /* Kimodo converts to this rate */
 
@@ -85,17 +85,6 @@ static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *
   return rc;
 }
 
-/* The engine words its hint for the wire (the request's overwrite field); here it is a flag. */
-static void cli_wording(kx_error *err) {
-  static const char wire[] = "send overwrite: true", flag[] = "give --overwrite";
-  char *at = strstr(err->message, wire);
-  if (at == NULL)
-    return;
-  char tail[sizeof err->message];
-  snprintf(tail, sizeof tail, "%s", at + strlen(wire));
-  snprintf(at, sizeof err->message - (size_t)(at - err->message), "%s%s", flag, tail);
-}
-
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
   if (import_within(c, f, &im, err) != 0)
@@ -103,11 +92,11 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   int rc = 0;
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
-    double target = c->fps > 0 ? c->fps : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS : 0;
-    if (target > 0)
-      rc = kx_motion_resample(m, target, err);
-    else if (c->complete)
-      rc = kx_motion_complete(m, 0, err);
+    kx_prepare prep = {.resample_fps = c->fps > 0                         ? c->fps
+                                       : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS
+                                                                          : 0,
+                       .complete = c->complete};
+    rc = kx_motion_prepare(m, &prep, err);
   }
   if (rc == 0) {
     kx_job job = {im.skeleton,  c->output ? c->output : f->stem,
@@ -120,9 +109,9 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
     rc = kx_job_run(c->store, &job, &res, err);
     if (rc == 0)
       kx_job_result_free(&res);
+    else if (err->code == KX_E_EXISTS)
+      kx_error_exists_hint(err, "give --overwrite", res.n_existing);
   }
-  if (rc != 0 && err->code == KX_E_EXISTS)
-    cli_wording(err);
   if (rc != 0 && strncmp(err->message, f->path, strlen(f->path)) != 0) {
     char msg[sizeof err->message];
     snprintf(msg, sizeof msg, "%s", err->message);

@@ -6,9 +6,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "motion/derive.h"
 #include "request.h"
-#include "motion/resample.h"
+#include "motion/prepare.h"
+#include "common/error_text.h"
 
 typedef struct request_ctx {
   const kx_request *req;
@@ -60,20 +60,16 @@ int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
   return kx_motion_build(&in, out, err);
 }
 
-/* resample_fps resamples (which recomputes every derived field at the new rate, as
- * Kimodo's conversion does); complete alone only adds the fields the request lacks. */
 static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
   const request_ctx *rc = ctx;
   if (kx_request_motion(rc->req, rc->payload, sample, out, err) < 0)
     return -1;
-  int r = 0;
-  if (rc->req->resample_fps > 0) {
-    r = kx_motion_resample(out, rc->req->resample_fps, err); /* its frames checked */
-  } else if (rc->req->complete)
-    r = kx_motion_complete(out, 0, err);
-  if (r != 0)
+  kx_prepare prep = {.resample_fps = rc->req->resample_fps, .complete = rc->req->complete};
+  if (kx_motion_prepare(out, &prep, err) < 0) { /* resample_fps's frames checked */
     kx_motion_free(out);
-  return r != 0 ? -1 : 0;
+    return -1;
+  }
+  return 0;
 }
 
 int kx_request_formats(const kx_request *req, const kx_format_desc **out, int *n_out,
@@ -130,8 +126,11 @@ int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *pay
                 .sample = build_sample,
                 .ctx = &ctx,
                 .fanout = fanout};
-  if (kx_job_run(store, &job, res, err) < 0)
+  if (kx_job_run(store, &job, res, err) < 0) {
+    if (err->code == KX_E_EXISTS) /* the way out, in the request's own terms */
+      kx_error_exists_hint(err, "send overwrite: true", res->n_existing);
     return -1;
+  }
   if (name_paths(store, res, err) < 0) {
     kx_job_result_free(res);
     return -1;

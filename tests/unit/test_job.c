@@ -292,12 +292,14 @@ static void test_exists_lists_targets(void **state) {
   assert_int_equal(run(fx, &b, &res, &err), -1);
   assert_string_equal(err.message, "output: 'batch/batch_00.npz' already exists; send "
                                    "overwrite: true to replace it");
+  assert_int_equal(res.n_existing, 1);
   for (int i = 1; i < 5; i++) write_file(fx, old[i], "x");
   assert_int_equal(run(fx, &b, &res, &err), -1);
   assert_int_equal(err.code, KX_E_EXISTS);
   assert_string_equal(err.message, "output: 5 targets already exist ('batch/batch_00.npz', "
                                    "'batch/batch_00.csv', 'batch/batch_01.npz' and 2 more); send "
                                    "overwrite: true to replace them");
+  assert_int_equal(res.n_existing, 5);
   unbuild(&b);
 }
 

@@ -17,7 +17,9 @@
  * then a count) and the way out, rather than only the first. Any other refusal is
  * returned at once. */
 #define KX_EXISTS_SHOWN 3
-static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *err) {
+/* On `exists`, *n_exist says how many of the targets are there. */
+static int check_targets(kx_store_txn *t, const kx_job_result *res, int *n_existing,
+                         kx_error *err) {
   int shown[KX_EXISTS_SHOWN], n_exist = 0;
   for (int i = 0; i < res->n_paths; i++) {
     if (kx_store_check(t, res->paths[i], err) == 0)
@@ -28,10 +30,11 @@ static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *er
       shown[n_exist] = i;
     n_exist++;
   }
+  *n_existing = n_exist;
   if (n_exist == 0)
     return 0;
   if (n_exist == 1)
-    return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists" KX_EXISTS_HINT,
+    return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists",
                    SHOW(res->paths[shown[0]]));
   char list[300];
   size_t len = 0;
@@ -43,13 +46,9 @@ static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *er
                             strlen(p) > (size_t)w ? "..." : "");
   }
   if (n_exist > n_shown)
-    return kx_fail(err, KX_E_EXISTS,
-                   "output: %d targets already exist (%s and %d more); send overwrite: true "
-                   "to replace them",
-                   n_exist, list, n_exist - n_shown);
-  return kx_fail(err, KX_E_EXISTS,
-                 "output: %d targets already exist (%s); send overwrite: true to replace them",
-                 n_exist, list);
+    return kx_fail(err, KX_E_EXISTS, "output: %d targets already exist (%s and %d more)", n_exist,
+                   list, n_exist - n_shown);
+  return kx_fail(err, KX_E_EXISTS, "output: %d targets already exist (%s)", n_exist, list);
 }
 
 void kx_job_result_free(kx_job_result *res) {
@@ -198,12 +197,13 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
     return -1;
   }
 
+  int n_existing = 0;
   kx_store_txn *t;
   if (kx_store_begin(store, job->overwrite, &t, err) < 0) {
     kx_job_result_free(res);
     return -1;
   }
-  if (check_targets(t, res, err) < 0)
+  if (check_targets(t, res, &n_existing, err) < 0)
     goto fail;
   for (int s = 0; s < job->samples; s++) {
     kx_motion m;
@@ -229,6 +229,7 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
   if (kx_store_commit(t, err) < 0) { /* commit undid its own work */
     kx_store_txn_free(t);
     kx_job_result_free(res);
+    res->n_existing = err->code == KX_E_EXISTS; /* one appeared meanwhile */
     return -1;
   }
   kx_store_txn_free(t);
@@ -239,5 +240,7 @@ fail:
   kx_store_abort(t);
   kx_store_txn_free(t);
   kx_job_result_free(res);
+  if (err->code == KX_E_EXISTS)
+    res->n_existing = n_existing > 0 ? n_existing : 1;
   return -1;
 }

@@ -43,6 +43,10 @@ typedef struct kx_job_result {
   uint64_t bytes;   /* bytes written over all files */
   uint32_t samples; /* samples written */
   uint32_t frames;  /* frames of the first sample */
+  /* When kx_job_run fails with KX_E_EXISTS (the rest is then empty): how many targets
+   * exist. The message names them and no way out: each front end words its own (the
+   * request's overwrite on the wire, --overwrite in the CLI). */
+  int n_existing;
 } kx_job_result;
 
 /* An upper bound of the bytes kx_job_run holds besides the samples' motions: the paths of

@@ -53,7 +53,7 @@ static int mem_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *e
 }
 
 static int exists_fail(kx_error *err, const char *rel) {
-  return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists" KX_EXISTS_HINT, SHOW(rel));
+  return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists", SHOW(rel));
 }
 
 static int mem_check(kx_store_txn *tx, const char *rel, kx_error *err) {

@@ -37,8 +37,6 @@ void kx_name_shown(const char *rel, char *out, size_t cap);
  * printf("'" SHOWN "'", SHOW(path)). */
 #define KX_SHOW_MAX 160
 #define SHOWN "%.*s%s"
-/* The way out that every `exists` message names. */
-#define KX_EXISTS_HINT "; send overwrite: true to replace it"
 #define SHOW(p) kx_name_show_len(p, KX_SHOW_MAX), (p), (strlen(p) > KX_SHOW_MAX ? "..." : "")
 /* Bytes of s to print when at most max fit: never ends inside a UTF-8 sequence. */
 int kx_name_show_len(const char *s, size_t max);

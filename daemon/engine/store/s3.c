@@ -91,8 +91,8 @@ static int head_absent(s3_txn *t, const char *key, kx_error *err) {
     return -1;
   int rc = 0;
   if (resp.status == 200)
-    rc = kx_fail(err, KX_E_EXISTS, "output: 's3://%s/%s' already exists" KX_EXISTS_HINT,
-                 t->cfg.bucket, kx_quote(key).s);
+    rc = kx_fail(err, KX_E_EXISTS, "output: 's3://%s/%s' already exists", t->cfg.bucket,
+                 kx_quote(key).s);
   else if (resp.status != 404)
     rc = kx_s3_status(&t->cfg, &r, &resp, err);
   kx_s3_response_free(&resp);
@@ -249,8 +249,8 @@ static int complete(s3_txn *t, s3_file *f, kx_error *err) {
     rc = kx_fail(err, KX_E_IO_ERROR, "S3: completing s3://%s/%s: %s", t->cfg.bucket, f->key,
                  kx_quote(code).s);
   if (rc < 0 && err->code == KX_E_EXISTS)
-    rc = kx_fail(err, KX_E_EXISTS, "output: 's3://%s/%s' already exists" KX_EXISTS_HINT,
-                 t->cfg.bucket, kx_quote(f->key).s);
+    rc = kx_fail(err, KX_E_EXISTS, "output: 's3://%s/%s' already exists", t->cfg.bucket,
+                 kx_quote(f->key).s);
   kx_s3_response_free(&resp);
   free(body);
   if (rc == 0)

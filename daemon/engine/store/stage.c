@@ -255,8 +255,7 @@ int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
     if (S_ISDIR(sb.st_mode))
       return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is a folder", SHOW(rel));
     if (!st->overwrite)
-      return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists" KX_EXISTS_HINT,
-                     SHOW(rel));
+      return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists", SHOW(rel));
     return 0;
   }
   if (errno == ENOENT)
@@ -319,8 +318,7 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
 
 static int place_fail(kx_error *err, const kx_staged_file *f, int e) {
   if (e == EEXIST || e == ENOTEMPTY)
-    return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists" KX_EXISTS_HINT,
-                   SHOW(f->rel));
+    return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists", SHOW(f->rel));
   if (e == EISDIR)
     return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is a folder", SHOW(f->rel));
   return kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': %s", SHOW(f->rel), strerror(e));

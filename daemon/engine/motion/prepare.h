@@ -1,0 +1,20 @@
+/* The one step a sample takes between being built (or imported) and being exported, the
+ * same for the daemon and the CLI: resampled when a rate is asked for (which recomputes
+ * every derived field at the new rate, as Kimodo's conversion does), else, when asked,
+ * given the derived fields it lacks. */
+#ifndef KX_MOTION_PREPARE_H
+#define KX_MOTION_PREPARE_H
+
+#include "common/kx_error.h"
+#include "motion/motion.h"
+
+typedef struct kx_prepare {
+  double resample_fps; /* > 0: resample to this rate (resample.h) */
+  int complete;        /* without resampling: derive the missing fields (derive.h) */
+} kx_prepare;
+
+/* Prepares m in place. Returns 0, or -1 with *err set (m is then left for the caller to
+ * free). */
+int kx_motion_prepare(kx_motion *m, const kx_prepare *p, kx_error *err);
+
+#endif
