@@ -9,7 +9,7 @@
 #include <strings.h>
 #include <sys/stat.h>
 
-#include "store/naming.h"
+#include "store/path.h"
 
 static int has_motion_ext(const char *name) {
   const char *dot = strrchr(name, '.');

@@ -11,7 +11,7 @@
 #include "convert_walk.h"
 #include "format_flags.h"
 #include "import/import.h"
-#include "store/naming.h"
+#include "store/path.h"
 #include "progress.h"
 
 #define WINDOW 8

@@ -261,7 +261,7 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
     return kx_fail(err, KX_E_BAD_REQUEST, "resample_fps: %g is more than %d times fps (%g)",
                    req->resample_fps, KX_RESAMPLE_MAX_UP, req->fps);
 
-  /* Path rules proper are store/naming.c's; an empty or over-long stem is a bad path already. */
+  /* Path rules proper are job/naming.c's; an empty or over-long stem is a bad path already. */
   if ((rc = get_string(root, "output", req->output, sizeof req->output, KX_E_BAD_PATH, err)) < 0)
     return -1;
   if (rc == 0)

@@ -10,7 +10,7 @@
 #include "job/job.h"
 #include "common/kx_dtype.h"
 #include "common/kx_error.h"
-#include "store/naming.h"
+#include "job/naming.h"
 #include "export/options.h"
 #include "motion/skeleton.h"
 #include "store/store.h"

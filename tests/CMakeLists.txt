@@ -66,6 +66,13 @@ set_tests_properties(soak/soak PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 6
 add_test(NAME build/check_format
          COMMAND bash ${CMAKE_SOURCE_DIR}/scripts/check_format.sh ${CMAKE_SOURCE_DIR})
 
+# build/check_layers: includes stay within their layer's roots, the engine names headers by
+# path, guards and header names are unique, no source files call each other in a circle
+# (from this build's objects), every header compiles alone and with all the others
+add_test(NAME build/check_layers
+         COMMAND ${KX_PYTHON3} ${CMAKE_SOURCE_DIR}/scripts/check_layers.py --build ${CMAKE_BINARY_DIR}
+                 --cc ${CMAKE_C_COMPILER} ${CMAKE_SOURCE_DIR})
+
 # build/check_builds: the production targets built by gcc and clang in every build type,
 # as a user would (no KX_WERROR) and with it, failing on any warning; once, in the plain
 # build (4 min of CPU; 4 to 15 min on the shared 2 cores)

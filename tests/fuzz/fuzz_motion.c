@@ -24,7 +24,7 @@
 #include "request.h"
 #include "motion/motion.h"
 #include "import/npz_read.h"
-#include "store/naming.h"
+#include "job/naming.h"
 #include "motion/rotation.h"
 #include "export/sink.h"
 

@@ -619,7 +619,7 @@ class Runner:
 
 # ---- output file checks (crash safety, disk full) -------------------------------------
 
-TMP_PREFIX = ".kxtmp-"  # the daemon's temporaries (daemon/engine/store/naming.h KX_TMP_PREFIX)
+TMP_PREFIX = ".kxtmp-"  # the daemon's temporaries (daemon/engine/store/path.h KX_TMP_PREFIX)
 
 
 def temporaries(root):

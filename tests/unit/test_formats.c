@@ -114,6 +114,20 @@ static void test_python_client_knows_every_option(void **state) {
   free(py);
 }
 
+/* Every option a format row names is in the option table, which is what requests and
+ * exporters index (an option only in a row could not be set). */
+static void test_rows_name_table_options(void **state) {
+  (void)state;
+  for (int f = 0; f < kx_format_count(); f++) {
+    const kx_format_desc *fd = kx_format_at(f);
+    for (int k = 0; fd->options != NULL && fd->options[k] != NULL; k++) {
+      int i = kx_option_index(fd->options[k]->name);
+      assert_true(i >= 0);
+      assert_ptr_equal(kx_option_at(i), fd->options[k]);
+    }
+  }
+}
+
 static void test_options_generic_rules(void **state) {
   (void)state;
   kx_option_set s;
@@ -204,6 +218,7 @@ static void test_formats_resolve(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_rows_name_table_options),
       cmocka_unit_test(test_options_generic_rules),
       cmocka_unit_test(test_formats_resolve),
       cmocka_unit_test(test_protocol_lists_every_option),

@@ -21,7 +21,7 @@
 #include "kxp.h"
 #include "request.h"
 #include "store/confine.h"
-#include "store/naming.h"
+#include "store/path.h"
 #include "store/stage.h"
 #include "store/store.h"
 

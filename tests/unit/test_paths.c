@@ -21,7 +21,7 @@
 #include <cJSON.h>
 
 #include "store/confine.h"
-#include "store/naming.h"
+#include "job/naming.h"
 #include "store/stage.h"
 #include "store/store.h"
 

@@ -1,66 +1,23 @@
-/* The export format table and its options. One row per format; an option used by several
- * formats is one descriptor listed in each of their rows. */
+/* The export format table. One row per format; a row lists the options its exporter reads
+ * (option_table.c), an option used by several formats is one descriptor in each row. */
 #include <stdio.h>
 #include <string.h>
 #include <strings.h>
 
 #include "export/formats.h"
+#include "export/option_table.h"
 
 #define ALL_SKELETONS                                                                          \
   (KX_SKEL_BIT(KX_SKEL_SOMA30) | KX_SKEL_BIT(KX_SKEL_SOMA77) | KX_SKEL_BIT(KX_SKEL_G1SKEL34) | \
    KX_SKEL_BIT(KX_SKEL_SMPLX22))
 
-static const char *const g1_projections[] = {"kimodo", "exact", NULL};
-static const char *const bvh_rests[] = {"bones_seed", "standard_tpose", NULL};
-static const char *const bvh_eulers[] = {"wrapped", "continuous", NULL};
-static const char *const csv_quats[] = {"wxyz", "xyzw", NULL};
-
-static const kx_option_desc opt_compress = {
-    "compress", KX_OPT_BOOL, 0, NULL, 0, "NPZ members deflated instead of stored"};
-static const kx_option_desc opt_g1_projection = {
-    "g1_projection",
-    KX_OPT_CHOICE,
-    0,
-    g1_projections,
-    0,
-    "hinge angle from a 3-DoF local rotation: Kimodo's rule, or the exact twist"};
-static const kx_option_desc opt_csv_header = {
-    "csv_header", KX_OPT_BOOL, 0, NULL, 0, "first line names the 36 columns"};
-static const kx_option_desc opt_csv_quat = {
-    "csv_quat", KX_OPT_CHOICE,
-    0,          csv_quats,
-    0,          "root quaternion column order: Kimodo's w x y z, or x y z w (motion trackers)"};
-static const kx_option_desc opt_bvh_rest = {
-    "bvh_rest",
-    KX_OPT_CHOICE,
-    0,
-    bvh_rests,
-    0,
-    "rest pose: the BONES-SEED layout, or Kimodo's standard T-pose (--bvh_standard_tpose)"};
-static const kx_option_desc opt_bvh_euler = {
-    "bvh_euler",
-    KX_OPT_CHOICE,
-    0,
-    bvh_eulers,
-    0,
-    "Euler angles: Kimodo's (each channel unwrapped), or continuous (the equivalent Z-Y-X "
-    "triple nearest the frame before)"};
-static const kx_option_desc opt_glb_mesh = {
-    "glb_mesh", KX_OPT_BOOL, 1, NULL, 0, "a skinned solid per bone; false: the skeleton alone"};
-static const kx_option_desc opt_amass_z_up = {
-    "amass_z_up", KX_OPT_BOOL, 1, NULL, 0, "AMASS arrays turned to z-up (as AMASS stores them)"};
-static const kx_option_desc opt_betas = {
-    "betas", KX_OPT_FLOATS,
-    0,       NULL,
-    300,     "SMPL-X shape coefficients written to the AMASS file (default: the skeleton's 16)"};
-
-static const kx_option_desc *const npz_options[] = {&opt_compress, NULL};
-static const kx_option_desc *const bvh_options[] = {&opt_bvh_rest, &opt_bvh_euler, NULL};
-static const kx_option_desc *const csv_options[] = {&opt_g1_projection, &opt_csv_header,
-                                                    &opt_csv_quat, NULL};
-static const kx_option_desc *const glb_options[] = {&opt_glb_mesh, NULL};
-static const kx_option_desc *const amass_options[] = {&opt_compress, &opt_amass_z_up, &opt_betas,
-                                                      NULL};
+static const kx_option_desc *const npz_options[] = {&kx_opt_compress, NULL};
+static const kx_option_desc *const bvh_options[] = {&kx_opt_bvh_rest, &kx_opt_bvh_euler, NULL};
+static const kx_option_desc *const csv_options[] = {&kx_opt_g1_projection, &kx_opt_csv_header,
+                                                    &kx_opt_csv_quat, NULL};
+static const kx_option_desc *const glb_options[] = {&kx_opt_glb_mesh, NULL};
+static const kx_option_desc *const amass_options[] = {&kx_opt_compress, &kx_opt_amass_z_up,
+                                                      &kx_opt_betas, NULL};
 
 static const kx_format_desc kx_formats[] = {
     /* name skeletons defaults export_fn single multi_prefix ext options work_per_frame

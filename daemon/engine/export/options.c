@@ -1,4 +1,4 @@
-/* Generic format options over the format table; see options.h. */
+/* Generic format options over the option table; see options.h. */
 #include "export/options.h"
 
 #include <errno.h>
@@ -7,24 +7,17 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "export/formats.h"
+#include "export/option_table.h"
 #include "common/kx_dtype.h"
 
-/* The distinct options, found by walking the table's rows: an option shared by two rows
- * is the same descriptor, listed once, where it first appears. */
+/* The distinct options, from the option table. */
 static int collect(const kx_option_desc **out) {
   int n = 0;
-  for (int f = 0; f < kx_format_count(); f++) {
-    const kx_format_desc *fd = kx_format_at(f);
-    for (int k = 0; fd->options != NULL && fd->options[k] != NULL; k++) {
-      int seen = 0;
-      for (int i = 0; i < n; i++) seen |= out[i] == fd->options[k];
-      if (!seen) {
-        if (n == KX_MAX_OPTIONS)
-          abort(); /* raise KX_MAX_OPTIONS with the table */
-        out[n++] = fd->options[k];
-      }
-    }
+  while (kx_option_table[n] != NULL) {
+    if (n == KX_MAX_OPTIONS)
+      abort(); /* raise KX_MAX_OPTIONS with the table */
+    out[n] = kx_option_table[n];
+    n++;
   }
   return n;
 }

@@ -1,9 +1,9 @@
-/* Format options: each row of the format table names the options it reads (formats.c),
- * and this module validates any of them generically, so a new option is one table line
- * plus its documentation. A request carries one set of values for every option of the
+/* Format options: each option is one descriptor (option_table.c), each row of the format
+ * table names the options it reads (formats.c), and this module validates any of them
+ * generically, so a new option is one table line plus its documentation. A request carries one set of values for every option of the
  * table; an option shared by several formats (compress) has one value for all of them. */
-#ifndef KX_OPTIONS_H
-#define KX_OPTIONS_H
+#ifndef KX_EXPORT_OPTIONS_H
+#define KX_EXPORT_OPTIONS_H
 
 #include <stddef.h>
 
@@ -40,7 +40,7 @@ typedef struct kx_option_set {
   float floats[KX_OPT_FLOATS_MAX];
 } kx_option_set;
 
-/* Every distinct option of the format table, in table order. */
+/* Every format option, in the option table's order. */
 int kx_option_count(void);
 const kx_option_desc *kx_option_at(int i); /* NULL past the end */
 /* Index of the option of that name, -1 when the table has none. */

@@ -7,7 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "import/import.h"
+#include "import/readers.h"
 #include "motion/rotation.h"
 
 static const double Z_UP[9] = {-1, 0, 0, 0, 0, 1, 0, 1, 0};

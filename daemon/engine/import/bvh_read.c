@@ -17,7 +17,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "import/import.h"
+#include "import/readers.h"
 #include "motion/rotation.h"
 #include "import/text.h"
 
@@ -27,7 +27,7 @@
 enum { XPOS, YPOS, ZPOS, XROT, YROT, ZROT };
 
 typedef struct bvh_joint {
-  char name[KX_TOKEN_MAX];
+  char name[KX_TEXT_TOKEN_MAX];
   int parent; /* index in the file's list, -1 for ROOT */
   int line;
   double offset[3];
@@ -38,7 +38,7 @@ typedef struct bvh_joint {
 
 typedef struct parser {
   kx_text t;
-  char tok[KX_TOKEN_MAX];
+  char tok[KX_TEXT_TOKEN_MAX];
   int line;
   bvh_joint j[MAX_BVH_JOINTS];
   int n, nch;

@@ -11,7 +11,7 @@
 #include <string.h>
 
 #include "motion/g1_hinge.h"
-#include "import/import.h"
+#include "import/readers.h"
 #include "export/qpos_csv.h"
 #include "motion/rotation.h"
 #include "import/text.h"

@@ -10,19 +10,12 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-#include "motion/derive.h"
-
-/* Pass-through arrays an importer may attach (bvh_read.c: 2) */
-#define IMPORT_MAX_EXTRA 4
 
 /* Largest NPZ file read: far above any clip, small enough to hold in memory */
 #define MAX_NPZ_FILE (1ull << 30)
 
 static const char *const NAMES[KX_IMPORT_COUNT] = {NULL, "npz", "bvh", "csv", "amass"};
 
-const char *kx_import_format_name(kx_import_format f) {
-  return f > KX_IMPORT_AUTO && f < KX_IMPORT_COUNT ? NAMES[f] : NULL;
-}
 
 kx_import_format kx_import_format_from_name(const char *name) {
   for (int f = KX_IMPORT_KIMODO; f < KX_IMPORT_COUNT; f++)
@@ -156,39 +149,4 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
   if (strncmp(msg, path, strlen(path)) != 0)
     kx_fail(err, err->code, "%s: %s", path, msg);
   return -1;
-}
-
-void kx_imported_free(kx_imported *im) {
-  if (!im)
-    return;
-  for (int i = 0; i < im->n; i++) kx_motion_free(&im->motions[i]);
-  free(im->motions);
-  memset(im, 0, sizeof *im);
-}
-
-int kx_import_one(kx_skel_id id, int T, double fps, const float *local, const float *root,
-                  kx_imported *out, kx_error *err) {
-  return kx_import_one_with(id, T, fps, local, root, 0, NULL, out, err);
-}
-
-int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
-                       int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err) {
-  const int J = kx_skel_joints(id);
-  const uint64_t shape_l[4] = {(uint64_t)T, (uint64_t)J, 3, 3}, shape_r[2] = {(uint64_t)T, 3};
-  kx_array_view arrays[2 + IMPORT_MAX_EXTRA] = {
-      {"local_rot_mats", KX_DT_F4, 4, shape_l, local},
-      {"root_positions", KX_DT_F4, 2, shape_r, root},
-  };
-  if (n_extra < 0 || n_extra > IMPORT_MAX_EXTRA)
-    return kx_fail(err, KX_E_INTERNAL, "%d extra arrays, at most %d", n_extra, IMPORT_MAX_EXTRA);
-  for (int i = 0; i < n_extra; i++) arrays[2 + i] = extra[i];
-  const kx_motion_input in = {id, T, fps, 0, 2 + n_extra, arrays};
-  out->motions = calloc(1, sizeof *out->motions);
-  if (!out->motions)
-    return kx_fail(err, KX_E_INTERNAL, "out of memory");
-  if (kx_motion_build(&in, &out->motions[0], err) != 0)
-    return -1;
-  out->n = 1;
-  out->skeleton = id;
-  return 0;
 }

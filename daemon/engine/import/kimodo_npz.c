@@ -5,7 +5,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "import/import.h"
+#include "import/readers.h"
 
 static kx_skel_id skeleton_of(int J) {
   for (int s = 0; s < KX_SKEL_COUNT; s++)

@@ -26,9 +26,9 @@ int kx_text_token(kx_text *t, char *tok, int *line, kx_error *err) {
   size_t n = (size_t)(t->p - s);
   if (line)
     *line = t->line;
-  if (n >= KX_TOKEN_MAX)
+  if (n >= KX_TEXT_TOKEN_MAX)
     return kx_fail(err, KX_E_BAD_REQUEST, "line %d: a token of %zu bytes, at most %d", t->line, n,
-                   KX_TOKEN_MAX - 1);
+                   KX_TEXT_TOKEN_MAX - 1);
   memcpy(tok, s, n);
   tok[n] = 0;
   return 1;

@@ -11,11 +11,11 @@ typedef struct kx_text {
   int line; /* 1-based line of p */
 } kx_text;
 
-#define KX_TOKEN_MAX 128
+#define KX_TEXT_TOKEN_MAX 128
 
 void kx_text_init(kx_text *t, const char *s, size_t len);
 /* The next whitespace-separated token into tok (NUL-terminated); 0 at the end of the text,
- * -1 with *err when longer than KX_TOKEN_MAX - 1. *line gets its line. */
+ * -1 with *err when longer than KX_TEXT_TOKEN_MAX - 1. *line gets its line. */
 int kx_text_token(kx_text *t, char *tok, int *line, kx_error *err);
 /* A finite number from a whole token; -1 when it is not one. */
 int kx_text_number(const char *tok, double *v);

@@ -11,7 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "store/naming.h"
+#include "job/naming.h"
 
 /* Every target is checked, so an `exists` names all of them that exist (the first few,
  * then a count) and the way out, rather than only the first. Any other refusal is
@@ -34,8 +34,8 @@ static int check_targets(kx_store_txn *t, const kx_job_result *res, int *n_exist
   if (n_exist == 0)
     return 0;
   if (n_exist == 1)
-    return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists",
-                   SHOW(res->paths[shown[0]]));
+    return kx_fail(err, KX_E_EXISTS, "output: '" KX_PATH_FMT "' already exists",
+                   KX_PATH_ARG(res->paths[shown[0]]));
   char list[300];
   size_t len = 0;
   int n_shown = n_exist < KX_EXISTS_SHOWN ? n_exist : KX_EXISTS_SHOWN;

@@ -21,7 +21,3 @@ const kx_known_array *kx_known_array_find(const char *name) {
       return &kx_known[i];
   return NULL;
 }
-
-const kx_known_array *kx_known_array_at(int i) {
-  return i >= 0 && i < KX_N_KNOWN ? &kx_known[i] : NULL;
-}

@@ -27,7 +27,6 @@ typedef struct kx_known_array {
 
 /* The known array of that name, NULL for a pass-through name. */
 const kx_known_array *kx_known_array_find(const char *name);
-const kx_known_array *kx_known_array_at(int i); /* NULL past the end */
 
 /* One sample's array in the caller's memory: C order, little-endian, any alignment. */
 typedef struct kx_array_view {

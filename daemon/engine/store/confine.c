@@ -14,7 +14,7 @@
 #include <sys/syscall.h>
 #include <unistd.h>
 
-#include "store/naming.h"
+#include "store/path.h"
 
 /* Set once openat2 fails with ENOSYS/EPERM, so the fallback does not try it every call. */
 static atomic_int kx_no_openat2;
@@ -101,17 +101,21 @@ int kx_confine_fail(kx_error *err, const char *dir, int e) {
   switch (e) {
   case EXDEV:
     return kx_fail(err, KX_E_BAD_PATH,
-                   "output: '" SHOWN "' leaves the output root through a symbolic link", SHOW(dir));
+                   "output: '" KX_PATH_FMT "' leaves the output root through a symbolic link",
+                   KX_PATH_ARG(dir));
   case ELOOP:
     return kx_fail(err, KX_E_BAD_PATH,
-                   "output: '" SHOWN "' goes through a symbolic link that is not followed here",
-                   SHOW(dir));
+                   "output: '" KX_PATH_FMT
+                   "' goes through a symbolic link that is not followed here",
+                   KX_PATH_ARG(dir));
   case ENOTDIR:
-    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' exists and is not a folder", SHOW(dir));
+    return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' exists and is not a folder",
+                   KX_PATH_ARG(dir));
   case ENAMETOOLONG:
-    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is too long", SHOW(dir));
+    return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' is too long", KX_PATH_ARG(dir));
   default:
-    return kx_fail(err, KX_E_IO_ERROR, "output: folder '" SHOWN "': %s", SHOW(dir), strerror(e));
+    return kx_fail(err, KX_E_IO_ERROR, "output: folder '" KX_PATH_FMT "': %s", KX_PATH_ARG(dir),
+                   strerror(e));
   }
 }
 
@@ -143,7 +147,8 @@ int kx_confine_open_root(const char *root, kx_error *err) {
   int fd = open(root, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   if (fd < 0) {
     int e = (errno == ENOENT && mkdir_errno) ? mkdir_errno : errno;
-    return kx_fail(err, KX_E_IO_ERROR, "output root '" SHOWN "': %s", SHOW(root), strerror(e));
+    return kx_fail(err, KX_E_IO_ERROR, "output root '" KX_PATH_FMT "': %s", KX_PATH_ARG(root),
+                   strerror(e));
   }
   return fd;
 }

@@ -11,7 +11,7 @@
 #include <unistd.h>
 
 #include "store/confine.h"
-#include "store/naming.h"
+#include "store/path.h"
 #include "store/stage.h"
 #include "store/store.h"
 

@@ -5,7 +5,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "store/naming.h"
+#include "store/path.h"
 #include "store/store.h"
 
 typedef struct mem_entry {
@@ -53,7 +53,7 @@ static int mem_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *e
 }
 
 static int exists_fail(kx_error *err, const char *rel) {
-  return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists", SHOW(rel));
+  return kx_fail(err, KX_E_EXISTS, "output: '" KX_PATH_FMT "' already exists", KX_PATH_ARG(rel));
 }
 
 static int mem_check(kx_store_txn *tx, const char *rel, kx_error *err) {

@@ -7,7 +7,7 @@
 
 #include <libxml/parser.h>
 
-#include "store/naming.h"
+#include "store/path.h"
 #include "store/s3_http.h"
 #include "store/s3_sign.h"
 #include "store/store.h"

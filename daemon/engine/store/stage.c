@@ -20,7 +20,7 @@ _Static_assert(2 * sizeof(kx_staged_file) <= KX_STORE_FILE_BYTES &&
 #include <unistd.h>
 
 #include "store/confine.h"
-#include "store/naming.h"
+#include "store/path.h"
 
 #define KX_RETRIES 16
 
@@ -67,21 +67,22 @@ void kx_stage_free(kx_stage *st) {
 static int check_rel(const char *rel, kx_error *err) {
   size_t len = rel ? strlen(rel) : 0;
   if (len == 0 || rel[0] == '/' || len >= KX_PATH_MAX)
-    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is not a relative path",
-                   SHOW(rel ? rel : ""));
+    return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' is not a relative path",
+                   KX_PATH_ARG(rel ? rel : ""));
   const char *p = rel;
   for (;;) {
     const char *slash = strchrnul(p, '/');
     size_t n = (size_t)(slash - p);
     if (n == 0 || kx_name_is_dot(p, n) || n > KX_NAME_BYTES)
-      return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' has a bad component", SHOW(rel));
+      return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' has a bad component",
+                     KX_PATH_ARG(rel));
     if (!*slash)
       break;
     p = slash + 1;
   }
   size_t dlen = p == rel ? 0 : (size_t)(p - 1 - rel);
   if (dlen + 1 + KX_NAME_BYTES >= KX_PATH_MAX)
-    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is too long", SHOW(rel));
+    return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' is too long", KX_PATH_ARG(rel));
   return 0;
 }
 
@@ -155,7 +156,8 @@ static int walk_dirs(kx_stage *st, const char *rel, size_t dir_len, int create, 
         if (S_ISLNK(sb.st_mode)) {
           close(parent);
           return kx_fail(err, KX_E_BAD_PATH,
-                         "output: '" SHOWN "' is a symbolic link that leads nowhere", SHOW(prefix));
+                         "output: '" KX_PATH_FMT "' is a symbolic link that leads nowhere",
+                         KX_PATH_ARG(prefix));
         }
         continue; /* appeared meanwhile: resolve again */
       }
@@ -253,14 +255,16 @@ int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
   if (fstatat(dfd, name_of(rel), &sb, AT_SYMLINK_NOFOLLOW) == 0) {
     /* Overwriting would not help, so this is bad_path rather than exists. */
     if (S_ISDIR(sb.st_mode))
-      return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is a folder", SHOW(rel));
+      return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' is a folder", KX_PATH_ARG(rel));
     if (!st->overwrite)
-      return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists", SHOW(rel));
+      return kx_fail(err, KX_E_EXISTS, "output: '" KX_PATH_FMT "' already exists",
+                     KX_PATH_ARG(rel));
     return 0;
   }
   if (errno == ENOENT)
     return 0;
-  return kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': %s", SHOW(rel), strerror(errno));
+  return kx_fail(err, KX_E_IO_ERROR, "output: '" KX_PATH_FMT "': %s", KX_PATH_ARG(rel),
+                 strerror(errno));
 }
 
 /* "<prefix><pid>-<counter>-<name>", the name cut so the whole stays a valid file name. */
@@ -312,16 +316,19 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
       break;
     cache_drop(st);
   }
-  return kx_fail(err, KX_E_IO_ERROR, "output: temporary for '" SHOWN "': %s", SHOW(rel),
-                 strerror(e));
+  return kx_fail(err, KX_E_IO_ERROR, "output: temporary for '" KX_PATH_FMT "': %s",
+                 KX_PATH_ARG(rel), strerror(e));
 }
 
 static int place_fail(kx_error *err, const kx_staged_file *f, int e) {
   if (e == EEXIST || e == ENOTEMPTY)
-    return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists", SHOW(f->rel));
+    return kx_fail(err, KX_E_EXISTS, "output: '" KX_PATH_FMT "' already exists",
+                   KX_PATH_ARG(f->rel));
   if (e == EISDIR)
-    return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' is a folder", SHOW(f->rel));
-  return kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': %s", SHOW(f->rel), strerror(e));
+    return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' is a folder",
+                   KX_PATH_ARG(f->rel));
+  return kx_fail(err, KX_E_IO_ERROR, "output: '" KX_PATH_FMT "': %s", KX_PATH_ARG(f->rel),
+                 strerror(e));
 }
 
 /* No-replace rename; file systems without RENAME_NOREPLACE get link+unlink, which refuses
@@ -507,7 +514,8 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
       int dfd = cache_resolve(st, f->rel, NULL);
       int r = dfd < 0 ? dfd : fsync_at(dfd, name_of(f->tmp));
       if (r < 0) {
-        kx_fail(err, KX_E_IO_ERROR, "output: '" SHOWN "': fsync: %s", SHOW(f->rel), strerror(-r));
+        kx_fail(err, KX_E_IO_ERROR, "output: '" KX_PATH_FMT "': fsync: %s", KX_PATH_ARG(f->rel),
+                strerror(-r));
         goto fail;
       }
     }

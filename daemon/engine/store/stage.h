@@ -4,7 +4,7 @@
 #define KX_STAGE_H
 
 #include "common/kx_error.h"
-#include "store/naming.h"
+#include "store/path.h"
 
 typedef struct kx_staged_file {
   char rel[KX_PATH_MAX]; /* final path relative to root */

@@ -1,31 +1,9 @@
-/* Output naming: Kimodo's stem rule (a stem, cleaned, becomes one relative path per
- * sample and format) and how paths are shown in messages. Pure string code: no file system,
- * so every store (local folder, memory, object storage) names its files the same way. */
-#include "store/naming.h"
+/* Kimodo's stem rule: a stem, cleaned, becomes one relative path per sample and format. */
+#include "job/naming.h"
 
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-
-#include "export/formats.h"
-
-int kx_name_show_len(const char *s, size_t max) {
-  size_t n = strlen(s);
-  if (n <= max)
-    return (int)n;
-  n = max;
-  while (n > 0 && ((unsigned char)s[n] & 0xC0) == 0x80) n--;
-  return (int)n;
-}
-
-int kx_name_is_dot(const char *p, size_t n) {
-  return (n == 1 && p[0] == '.') || (n == 2 && p[0] == '.' && p[1] == '.');
-}
-
-int kx_name_is_tmp(const char *p, size_t n) {
-  size_t k = sizeof KX_TMP_PREFIX - 1;
-  return n >= k && memcmp(p, KX_TMP_PREFIX, k) == 0;
-}
 
 /* The extension a stem may end in: any format's file extension, dropped once. */
 static const char *strip_ext(const char *buf, size_t len) {
@@ -57,8 +35,8 @@ int kx_name_clean_stem(const char *stem, char *clean, size_t clean_cap, char *ba
   }
   if (stem[0] == '/')
     return kx_fail(err, KX_E_BAD_PATH,
-                   "output: '" SHOWN "' is absolute; it must be relative to the output root",
-                   SHOW(stem));
+                   "output: '" KX_PATH_FMT "' is absolute; it must be relative to the output root",
+                   KX_PATH_ARG(stem));
 
   char buf[KX_STEM_MAX];
   memcpy(buf, stem, len + 1);
@@ -78,25 +56,27 @@ int kx_name_clean_stem(const char *stem, char *clean, size_t clean_cap, char *ba
     size_t n = slash ? (size_t)(slash - p) : strlen(p);
     if (n == 0) {
       if (slash)
-        return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' has an empty component ('//')",
-                       SHOW(stem));
+        return kx_fail(err, KX_E_BAD_PATH,
+                       "output: '" KX_PATH_FMT "' has an empty component ('//')",
+                       KX_PATH_ARG(stem));
       if (stripped)
         return kx_fail(err, KX_E_BAD_PATH,
-                       "output: '" SHOWN "' has an empty last component once '%s' is removed",
-                       SHOW(stem), stripped);
-      return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' ends with '/'", SHOW(stem));
+                       "output: '" KX_PATH_FMT "' has an empty last component once '%s' is removed",
+                       KX_PATH_ARG(stem), stripped);
+      return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' ends with '/'",
+                     KX_PATH_ARG(stem));
     }
     if (kx_name_is_dot(p, n))
-      return kx_fail(err, KX_E_BAD_PATH, "output: '" SHOWN "' has a '%.*s' component", SHOW(stem),
-                     (int)n, p);
+      return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' has a '%.*s' component",
+                     KX_PATH_ARG(stem), (int)n, p);
     if (n > KX_NAME_BYTES)
       return kx_fail(err, KX_E_BAD_PATH, "output: a component is %zu bytes long, at most %d", n,
                      KX_NAME_BYTES);
     /* The start-up sweep deletes such names, so a client must not be able to pick them. */
     if (kx_name_is_tmp(p, n))
       return kx_fail(err, KX_E_BAD_PATH,
-                     "output: '" SHOWN "' uses the reserved prefix '" KX_TMP_PREFIX "'",
-                     SHOW(stem));
+                     "output: '" KX_PATH_FMT "' uses the reserved prefix '" KX_TMP_PREFIX "'",
+                     KX_PATH_ARG(stem));
     if (!slash) {
       last = p;
       last_len = n;
@@ -124,8 +104,8 @@ int kx_name_output(const char *clean_stem, const char *base, int n_samples, int 
   else
     n = snprintf(out, cap, "%s/%s_%02d%s", clean_stem, base, sample, fmt->multi_ext);
   if (n < 0 || (size_t)n >= cap || n >= KX_PATH_MAX)
-    return kx_fail(err, KX_E_BAD_PATH, "output: the path for '" SHOWN "' would be too long",
-                   SHOW(clean_stem));
+    return kx_fail(err, KX_E_BAD_PATH, "output: the path for '" KX_PATH_FMT "' would be too long",
+                   KX_PATH_ARG(clean_stem));
   const char *slash = strrchr(out, '/');
   const char *name = slash ? slash + 1 : out;
   if (strlen(name) > KX_NAME_BYTES)
@@ -150,29 +130,11 @@ int kx_name_check_unique(const char *const *paths, int n, kx_error *err) {
   for (int i = 1; i < n; i++) {
     if (strcmp(sorted[i - 1], sorted[i]) == 0) {
       rc = kx_fail(err, KX_E_BAD_PATH,
-                   "output: two files of this request would both be written to '" SHOWN "'",
-                   SHOW(sorted[i]));
+                   "output: two files of this request would both be written to '" KX_PATH_FMT "'",
+                   KX_PATH_ARG(sorted[i]));
       break;
     }
   }
   free(sorted);
   return rc;
-}
-
-/* ---- confinement --------------------------------------------------------- */
-
-void kx_name_shown(const char *rel, char *out, size_t cap) {
-  if (cap == 0)
-    return;
-  size_t n = strlen(rel);
-  if (n < cap || cap < 16) {
-    snprintf(out, cap, "%.*s", kx_name_show_len(rel, cap - 1), rel);
-    return;
-  }
-  /* head ... tail: the tail keeps the file name, the head where it is */
-  size_t room = cap - 4, tail = room / 3;
-  int head = kx_name_show_len(rel, room - tail);
-  const char *t = rel + n - tail;
-  while (*t && ((unsigned char)*t & 0xC0) == 0x80) t++;
-  snprintf(out, cap, "%.*s...%s", head, rel, t);
 }

@@ -1,0 +1,71 @@
+/* What an importer yields and the options every reader takes: the motions read from one
+ * file, built through kx_motion_build (imported.c), for the readers and the entry point
+ * (import.h) alike. */
+#ifndef KX_IMPORT_IMPORTED_H
+#define KX_IMPORT_IMPORTED_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "common/kx_error.h"
+#include "motion/g1_hinge.h"
+#include "motion/motion.h"
+
+typedef enum kx_import_format {
+  KX_IMPORT_AUTO,   /* from the extension and the first bytes */
+  KX_IMPORT_KIMODO, /* Kimodo NPZ */
+  KX_IMPORT_BVH,    /* SOMA BVH */
+  KX_IMPORT_CSV,    /* G1 MuJoCo qpos CSV */
+  KX_IMPORT_AMASS,  /* AMASS NPZ (SMPL-X) */
+  KX_IMPORT_COUNT
+} kx_import_format;
+
+typedef enum kx_bvh_rest {
+  KX_BVH_REST_AUTO,     /* from the OFFSETs */
+  KX_BVH_REST_BONES,    /* BONES-SEED rest pose (Kimodo's default BVH) */
+  KX_BVH_REST_STANDARD, /* Kimodo's standard T-pose */
+} kx_bvh_rest;
+
+typedef enum kx_csv_rebuild {
+  KX_CSV_REBUILD_HINGE,  /* the rotation on the hinge that g1_projection maps to the angle */
+  KX_CSV_REBUILD_KIMODO, /* Kimodo's qpos_to_motion_dict as it is */
+} kx_csv_rebuild;
+
+typedef struct kx_import_options {
+  kx_bvh_rest bvh_rest;
+  int csv_xyzw;       /* root quaternion as x y z w instead of Kimodo's w x y z */
+  kx_g1_rule g1_rule; /* the rule a CSV's hinge angles follow (its g1_projection) */
+  kx_csv_rebuild csv_rebuild;
+  int amass_y_up;    /* the AMASS file is already Y-up (no z-up transform) */
+  double source_fps; /* > 0: the rate to assume instead of what the file says */
+  /* Not NULL: bytes the whole command may still read (a CLI's --max-input), shared by every
+   * file: a file over it, or an NPZ whose zip directory declares more, is refused
+   * (too_large) before it is read in or inflated; what a file takes is subtracted. */
+  uint64_t *input_left;
+} kx_import_options;
+
+/* Largest text file (BVH, CSV) read, and longest CSV line. */
+#define KX_IMPORT_MAX_TEXT (256u << 20)
+#define KX_IMPORT_MAX_LINE (64u << 10)
+/* Most frames one imported motion may have. */
+#define KX_IMPORT_MAX_FRAMES 10000000
+
+/* What a file held: n motions (a Kimodo NPZ batch has several; the others one). */
+typedef struct kx_imported {
+  kx_import_format format;
+  kx_skel_id skeleton; /* the input skeleton */
+  int n;
+  kx_motion *motions;
+} kx_imported;
+
+void kx_imported_free(kx_imported *im);
+
+/* Builds the one motion of *out from local rotations [T,J,3,3] and roots [T,3] (float32,
+ * owned by the caller) on skeleton id at fps. */
+int kx_import_one(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                  kx_imported *out, kx_error *err);
+/* The same with up to 4 pass-through arrays (copied into the motion). */
+int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                       int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err);
+
+#endif
