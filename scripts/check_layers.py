@@ -198,6 +198,9 @@ def main():
                 bad.append("%s: #include \"%s\" is not under a root %s may use (%s)"
                            % (rel, name, lay, ", ".join(sorted(ALLOWED[lay]))))
                 continue
+            if layer_of(target) not in ALLOWED[lay]:  # roots shared by two layers (proto/)
+                bad.append("%s: #include \"%s\" reaches %s, of the %s layer, which %s may not "
+                           "use" % (rel, name, target, layer_of(target), lay))
             if lay == "engine" and "/" not in name:
                 bad.append("%s: #include \"%s\" by a bare name; name it by its path under "
                            "daemon/engine" % (rel, name))

@@ -1,12 +1,12 @@
 /* Reading the small files an operator names (token file, config file): never blocking on a
  * FIFO, never reading a device or an endless file. */
-#ifndef KX_FILE_H
-#define KX_FILE_H
+#ifndef KX_COMMON_FILE_H
+#define KX_COMMON_FILE_H
 
 #include <stddef.h>
 #include <sys/types.h>
 
-#include "kxp.h"
+#include "common/kx_error.h"
 
 /* Opens path read-only and close-on-exec. Refuses (io_error, message "WHAT PATH: ...")
  * anything but a regular file; O_NONBLOCK so that opening a FIFO nobody writes returns at

@@ -8,6 +8,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <cmocka.h>
 
@@ -84,6 +86,15 @@ static void test_credentials_file(void **state) {
   assert_int_equal(kx_s3_credentials_read("/nonexistent/creds", "default", &c, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);
   assert_non_null(strstr(err.message, "/nonexistent/creds"));
+  /* an operator's file: a FIFO nobody writes is refused at once, not waited on */
+  char fifo[160];
+  snprintf(fifo, sizeof fifo, "%s/credentials.fifo", kx_test_tmpdir());
+  unlink(fifo);
+  assert_int_equal(mkfifo(fifo, 0600), 0);
+  assert_int_equal(kx_s3_credentials_read(fifo, "default", &c, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "s3-credentials-file"));
+  unlink(fifo);
 }
 
 static void test_credentials_env(void **state) {

@@ -6,6 +6,9 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
+
+#include "common/file.h"
 
 int kx_s3_is_uri(const char *root) { return root != NULL && strncmp(root, "s3://", 5) == 0; }
 
@@ -101,15 +104,37 @@ static int put(char *dst, size_t cap, const char *v, const char *file, int line,
   return 0;
 }
 
+/* Largest credentials file read: a few profiles */
+#define CREDENTIALS_MAX (64 << 10)
+
 int kx_s3_credentials_read(const char *file, const char *profile, kx_s3_credentials *out,
                            kx_error *err) {
   memset(out, 0, sizeof *out);
-  FILE *f = fopen(file, "r");
-  if (f == NULL)
-    return kx_fail(err, KX_E_IO_ERROR, "s3-credentials-file: %s: %s", file, strerror(errno));
-  char buf[4096];
+  /* an operator's file: a regular file, read without blocking, bounded */
+  int fd = kx_file_open_regular(file, "s3-credentials-file", err);
+  if (fd < 0)
+    return -1;
+  char *text = malloc(CREDENTIALS_MAX + 1);
+  ssize_t len = text ? kx_file_read_upto(fd, text, CREDENTIALS_MAX + 1, 0) : -1;
+  int read_errno = errno;
+  close(fd);
+  if (len < 0 || len > CREDENTIALS_MAX) {
+    free(text);
+    if (len > CREDENTIALS_MAX)
+      return kx_fail(err, KX_E_BAD_REQUEST, "s3-credentials-file: %s: over %d bytes", file,
+                     CREDENTIALS_MAX);
+    return kx_fail(err, KX_E_IO_ERROR, "s3-credentials-file: %s: %s", file,
+                   text ? strerror(read_errno) : "out of memory");
+  }
+  text[len] = '\0';
   int line = 0, in = 0, found = 0, rc = 0;
-  while (rc == 0 && fgets(buf, sizeof buf, f) != NULL) {
+  for (char *next = text, *buf; rc == 0 && next != NULL;) {
+    buf = next;
+    next = strchr(buf, '\n');
+    if (next != NULL)
+      *next++ = '\0';
+    else if (*buf == '\0')
+      break;
     line++;
     char *s = trim(buf);
     if (!*s || *s == '#' || *s == ';')
@@ -146,7 +171,8 @@ int kx_s3_credentials_read(const char *file, const char *profile, kx_s3_credenti
     else if (strcmp(k, "aws_session_token") == 0)
       rc = put(out->session_token, sizeof out->session_token, v, file, line, err);
   }
-  fclose(f);
+  explicit_bzero(text, (size_t)len); /* the secrets' copy */
+  free(text);
   if (rc == 0 && !found)
     rc = kx_fail(err, KX_E_BAD_REQUEST, "s3-credentials-file: %s has no [%s] profile", file,
                  kx_quote(profile).s);
