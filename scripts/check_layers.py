@@ -177,6 +177,23 @@ def compile_probe(src, headers, rts, cc):
     return bad
 
 
+def options_headers(src, files, rts, cc):
+    """gcc -H of every service file: at most one header named like options."""
+    flags = ["-fsyntax-only", "-H", "-std=gnu11", "-D_GNU_SOURCE", "-I/usr/include/cjson"]
+    flags += ["-I" + rts[l] for l in ("service", "engine", "proto")]
+    bad = []
+    for rel in files:
+        if layer_of(rel) != "service" or not rel.endswith(".c"):
+            continue
+        r = subprocess.run([cc] + flags + [os.path.join(src, rel)], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+        seen = {l.split()[-1] for l in r.stderr.splitlines()
+                if l.startswith(".") and "options" in os.path.basename(l.split()[-1])}
+        if len(seen) > 1:
+            bad.append("%s reads %d options headers: %s" % (rel, len(seen), ", ".join(sorted(seen))))
+    return bad
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--build")
@@ -230,6 +247,7 @@ def main():
             bad.append("modules call each other in a circle: " + " -> ".join(c))
     headers = [r for r in files if r.endswith(".h")]
     bad += compile_probe(src, headers, rts, a.cc)
+    bad += options_headers(src, files, rts, a.cc)
     for b in bad:
         print("check_layers: " + b)
     print("check_layers: %d files, %d headers, %d header includes, %d call edges: %s"
