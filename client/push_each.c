@@ -40,7 +40,7 @@ static const void *field(const kx_motion *m, int k, const char **name, kx_dtype 
                      m->root_positions,     m->smooth_root_pos, m->foot_contacts,
                      m->global_root_heading};
   const int nd[] = {4, 4, 3, 2, 2, 2, 2};
-  const uint64_t last[] = {3, 3, 3, 3, 3, 4, 2};
+  const uint64_t last[] = {3, 3, 3, 3, 3, (uint64_t)kx_motion_contacts_width(m), 2};
   if (k >= 7) {
     const kx_extra_array *e = &m->extras[k - 7];
     *name = e->name, *dt = e->dtype, *ndim = e->ndim, *nbytes = e->nbytes;

@@ -37,6 +37,8 @@ static const char *pattern_str(char *buf, size_t cap, const kx_known_array *k, i
       n += (size_t)snprintf(buf + n, cap - n, ",J");
     else
       n += (size_t)snprintf(buf + n, cap - n, ",%d", k->rest[i] == KX_J ? (int)J : k->rest[i]);
+    if (i == k->nrest - 1 && k->alt_width > 0 && n < cap) /* foot_contacts [T,4|6] */
+      n += (size_t)snprintf(buf + n, cap - n, "|%d", k->alt_width);
   }
   if (n < cap)
     snprintf(buf + n, cap - n, "]");
@@ -192,7 +194,8 @@ static int structure_matches(const kx_array_desc *a, const kx_known_array *k, in
   if (a->ndim != lead + k->nrest)
     return 0;
   for (int i = 0; i < k->nrest; i++)
-    if (k->rest[i] != KX_J && a->shape[lead + i] != (uint64_t)k->rest[i])
+    if (k->rest[i] != KX_J && a->shape[lead + i] != (uint64_t)k->rest[i] &&
+        !(i == k->nrest - 1 && kx_known_array_width(k, a->shape[lead + i]) > 0))
       return 0;
   return 1;
 }

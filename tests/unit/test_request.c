@@ -605,7 +605,7 @@ static void test_shapes(void **state) {
              "somaskel77");
   /* wrong trailing dims */
   expect_mut("arrays.foot_contacts.shape", "[2,150,2]", KX_E_BAD_SHAPE,
-             "foot_contacts: expected [B,T,4], got [2,150,2]");
+             "foot_contacts: expected [B,T,4|6], got [2,150,2]");
   expect_mut("arrays.posed_joints.shape", "[2,150,30,4]", KX_E_BAD_SHAPE, "posed_joints");
   /* B and T at least 1 */
   char *j = mutate(BASE, "arrays.posed_joints.shape", "[0,150,30,3]");

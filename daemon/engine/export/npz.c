@@ -12,7 +12,8 @@ int kx_export_npz(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
     return kx_fail(err, KX_E_INTERNAL, "npz: motion has T=%d, J=%d", m->T, m->J);
   const uint64_t T = (uint64_t)m->T, J = (uint64_t)m->J;
   const uint64_t rot[4] = {T, J, 3, 3}, pos[3] = {T, J, 3};
-  const uint64_t t3[2] = {T, 3}, t4[2] = {T, 4}, t2[2] = {T, 2};
+  const uint64_t cw = (uint64_t)kx_motion_contacts_width(m);
+  const uint64_t t3[2] = {T, 3}, tc[2] = {T, cw}, t2[2] = {T, 2};
   /* byte sizes of the motion's buffers (kx_npz_add checks each against its shape) */
   const size_t f4 = sizeof(float), nrot = (size_t)(T * J * 9) * f4, npos = (size_t)(T * J * 3) * f4,
                nt3 = (size_t)(T * 3) * f4;
@@ -29,7 +30,7 @@ int kx_export_npz(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
       kx_npz_add(&w, "smooth_root_pos", "<f4", 2, t3, m->smooth_root_pos, nt3, err) < 0)
     goto out;
   if (m->foot_contacts &&
-      kx_npz_add(&w, "foot_contacts", "|b1", 2, t4, m->foot_contacts, (size_t)(T * 4), err) < 0)
+      kx_npz_add(&w, "foot_contacts", "|b1", 2, tc, m->foot_contacts, (size_t)(T * cw), err) < 0)
     goto out;
   if (m->global_root_heading && kx_npz_add(&w, "global_root_heading", "<f4", 2, t2,
                                            m->global_root_heading, (size_t)(T * 2) * f4, err) < 0)

@@ -102,13 +102,6 @@ static int parse_shape(hdr_parser *h, kx_npz_array *a) {
   return (a->ndim == 1 && !trailing_comma) ? -1 : 0;
 }
 
-/* Simple dtype strings only (kx_descr_itemsize); data is handed out as little-endian, so a
- * big-endian multi-byte type is refused. */
-static size_t descr_itemsize(const char *d) {
-  size_t n = kx_descr_itemsize(d);
-  size_t unit = d[1] == 'U' ? 4 : (d[1] == 'S' || d[1] == 'V') ? 1 : d[1] == 'c' ? n / 2 : n;
-  return n == 0 || (d[0] == '>' && unit > 1) ? 0 : n;
-}
 
 int kx_npy_header_parse(const uint8_t *p, size_t n, const char *member, kx_npz_array *a,
                         size_t *data_off, kx_error *err) {
@@ -167,12 +160,9 @@ int kx_npy_header_parse(const uint8_t *p, size_t n, const char *member, kx_npz_a
     return bad(err, "npz member '%s': trailing bytes after the .npy header dict", member);
   if (!have_descr || !have_fortran || !have_shape)
     return bad(err, "npz member '%s': .npy header lacks descr, fortran_order or shape", member);
-  if (a->fortran_order)
-    return bad(err, "npz member '%s': fortran_order arrays are not supported", member);
-  a->itemsize = descr_itemsize(a->descr);
+  a->itemsize = kx_descr_itemsize(a->descr); /* byte order and layout: npy_native.c */
   if (a->itemsize == 0)
-    return bad(err, "npz member '%s': unsupported dtype (need a little-endian simple dtype)",
-               member);
+    return bad(err, "npz member '%s': unsupported dtype (need a simple dtype)", member);
   uint64_t nbytes = a->itemsize;
   for (int i = 0; i < a->ndim; i++) {
     if (a->shape[i] != 0 && nbytes > UINT64_MAX / a->shape[i])

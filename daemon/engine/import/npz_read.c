@@ -12,6 +12,7 @@
 #include <zlib.h>
 
 #include "import/npy_header.h"
+#include "import/npy_native.h"
 #include "import/npz_read.h"
 
 #define SIG_LOCAL 0x04034b50u
@@ -344,7 +345,9 @@ static int read_mem(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *ou
     size_t nl = strlen(m[i].name) - 4;
     memcpy(a->name, m[i].name, nl);
     a->name[nl] = '\0';
-    out->n++;
+    out->n++; /* owned by out from here */
+    if (kx_npy_make_native(a, err) < 0)
+      goto fail;
   }
   free(m);
   free(v);

@@ -15,9 +15,9 @@ typedef struct kx_npz_array {
   size_t itemsize;
   int ndim;
   uint64_t shape[KX_MAX_DIMS];
-  int fortran_order; /* refused (bad_request) when true */
-  void *data;        /* raw little-endian bytes, C order, inside alloc; aligned for
-                           * the dtype (see read_member in npz_read.c) */
+  int fortran_order; /* 0: Fortran-order members are reordered (npy_native.h) */
+  void *data;        /* little-endian bytes (big-endian members are swapped), C order,
+                        inside alloc; aligned for the dtype (read_member in npz_read.c) */
   size_t nbytes;
   void *alloc; /* the block data lies in (freed by kx_npz_free; not for callers) */
 } kx_npz_array;

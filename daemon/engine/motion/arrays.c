@@ -5,13 +5,14 @@
 
 #define KX_J KX_KNOWN_J
 static const kx_known_array kx_known[] = {
-    {"posed_joints", KX_ARRAY_JOINTS, 1, 3, 2, {KX_J, 3}},
-    {"global_rot_mats", KX_ARRAY_ROTATION, 1, 9, 3, {KX_J, 3, 3}},
-    {"local_rot_mats", KX_ARRAY_ROTATION, 1, 9, 3, {KX_J, 3, 3}},
-    {"foot_contacts", KX_ARRAY_FRAME_BOOL, 0, 4, 1, {4}},
-    {"smooth_root_pos", KX_ARRAY_FRAME, 0, 3, 1, {3}},
-    {"root_positions", KX_ARRAY_FRAME, 0, 3, 1, {3}},
-    {"global_root_heading", KX_ARRAY_FRAME, 0, 2, 1, {2}},
+    {"posed_joints", KX_ARRAY_JOINTS, 1, 3, 2, {KX_J, 3}, 0},
+    {"global_rot_mats", KX_ARRAY_ROTATION, 1, 9, 3, {KX_J, 3, 3}, 0},
+    {"local_rot_mats", KX_ARRAY_ROTATION, 1, 9, 3, {KX_J, 3, 3}, 0},
+    /* [T,6]: the newer Kimodo's SOMA output, toe ends beside the toe bases */
+    {"foot_contacts", KX_ARRAY_FRAME_BOOL, 0, 4, 1, {4}, 6},
+    {"smooth_root_pos", KX_ARRAY_FRAME, 0, 3, 1, {3}, 0},
+    {"root_positions", KX_ARRAY_FRAME, 0, 3, 1, {3}, 0},
+    {"global_root_heading", KX_ARRAY_FRAME, 0, 2, 1, {2}, 0},
 };
 #define KX_N_KNOWN ((int)(sizeof kx_known / sizeof kx_known[0]))
 
@@ -20,4 +21,10 @@ const kx_known_array *kx_known_array_find(const char *name) {
     if (strcmp(kx_known[i].name, name) == 0)
       return &kx_known[i];
   return NULL;
+}
+
+int kx_known_array_width(const kx_known_array *k, uint64_t last) {
+  if (last == (uint64_t)k->width)
+    return k->width;
+  return k->alt_width > 0 && last == (uint64_t)k->alt_width ? k->alt_width : 0;
 }

@@ -23,7 +23,12 @@ typedef struct kx_known_array {
   int width;     /* values per frame (per joint when per_joint) */
   int nrest;     /* dimensions after [B,]T */
   int rest[3];
+  int alt_width; /* > 0: the last axis may hold this many instead (foot_contacts [T,6]) */
 } kx_known_array;
+
+/* The width of array k for a last axis of `last` values: k->width, or k->alt_width when
+ * that is allowed and given; 0 when neither. */
+int kx_known_array_width(const kx_known_array *k, uint64_t last);
 
 /* The known array of that name, NULL for a pass-through name. */
 const kx_known_array *kx_known_array_find(const char *name);

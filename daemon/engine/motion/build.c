@@ -30,6 +30,7 @@ typedef struct src {
   const kx_known_array *k; /* NULL for pass-through arrays */
   const uint8_t *base;
   size_t count; /* values in the slice */
+  int width;    /* of a known array: values per frame (per joint) */
   int ndim;
   const uint64_t *shape;
   float *f32; /* float32 copy made while validating (NULL: not needed); owned
@@ -82,8 +83,10 @@ static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_ske
   s->base = d->data;
 
   if (s->k) { /* the indexing below relies on these */
-    uint64_t want =
-        (uint64_t)in->T * (s->k->per_joint ? (uint64_t)skel->num_joints : 1) * s->k->width;
+    s->width = s->ndim >= 2 ? kx_known_array_width(s->k, s->shape[s->ndim - 1]) : 0;
+    if (s->width == 0 || s->k->per_joint)
+      s->width = s->k->width;
+    uint64_t want = (uint64_t)in->T * (s->k->per_joint ? (uint64_t)skel->num_joints : 1) * s->width;
     if (s->ndim < 2 || s->shape[0] != (uint64_t)in->T || count != want)
       return kx_fail(err, KX_E_BAD_SHAPE, "%s: shape does not match T=%d and %d joints", d->name,
                      in->T, skel->num_joints);
@@ -102,10 +105,10 @@ static void locate(char *buf, size_t cap, const src *s, int sample, const kx_ske
     return;
   size_t len = (size_t)n;
   if (s->k) {
-    size_t per_frame = (s->k->per_joint ? (size_t)in->num_joints : 1) * (size_t)s->k->width;
+    size_t per_frame = (s->k->per_joint ? (size_t)in->num_joints : 1) * (size_t)s->width;
     size_t f = i / per_frame, r = i % per_frame;
     if (s->k->per_joint) {
-      size_t j = r / (size_t)s->k->width;
+      size_t j = r / (size_t)s->width;
       snprintf(buf + len, cap - len, ", frame %zu, joint %zu (%s)]", f, j, in->joint_names[j]);
     } else {
       snprintf(buf + len, cap - len, ", frame %zu, index %zu]", f, r);
@@ -432,6 +435,7 @@ static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs
     if (!m->foot_contacts)
       goto oom;
     memcpy(m->foot_contacts, s_fc->base, s_fc->count); /* validated 0/1 */
+    m->contacts_width = s_fc->width;
   }
   if (s_smooth)
     m->smooth_root_pos = take(s_smooth);

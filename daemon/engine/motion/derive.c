@@ -78,12 +78,20 @@ int kx_motion_complete(kx_motion *m, int recompute, kx_error *err) {
     kx_motion_fk(s, T, m->global_rot_mats, m->root_positions, m->posed_joints);
   }
   if (recompute || !m->foot_contacts) {
-    uint8_t *fc = malloc((size_t)T * 4);
+    const int w = kx_motion_contacts_width(m);
+    uint8_t *fc = malloc((size_t)T * 6);
     if (!fc)
       return kx_fail(err, KX_E_INTERNAL, "foot_contacts: out of memory");
     kx_derive_foot_contacts(s, T, m->fps, m->posed_joints, fc);
+    if (w == 6) /* kept at its width: each toe end as its toe base */
+      for (int t = T - 1; t >= 0; t--) {
+        const uint8_t c[4] = {fc[t * 4], fc[t * 4 + 1], fc[t * 4 + 2], fc[t * 4 + 3]};
+        uint8_t *o = fc + (size_t)t * 6;
+        o[0] = c[0], o[1] = c[1], o[2] = c[1], o[3] = c[2], o[4] = c[3], o[5] = c[3];
+      }
     free(m->foot_contacts);
     m->foot_contacts = fc;
+    m->contacts_width = w;
   }
   if (recompute || !m->global_root_heading) {
     float *h = malloc(sizeof(float) * 2 * (size_t)T);

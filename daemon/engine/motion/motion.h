@@ -40,15 +40,24 @@ typedef struct kx_motion {
   float *posed_joints;    /* [T,J,3] */
   float *root_positions;  /* [T,3] */
   /* NULL when not given */
-  uint8_t *foot_contacts;     /* [T,4], 0/1 */
+  uint8_t *foot_contacts;     /* [T,contacts_width], 0/1 */
   float *smooth_root_pos;     /* [T,3] */
   float *global_root_heading; /* [T,2] */
+  /* 4: [L_heel, L_toe, R_heel, R_toe]; 6: the newer Kimodo's SOMA, [L_heel, L_toe,
+   * L_toe_end, R_heel, R_toe, R_toe_end] (toe ends copy the toe bases). Derived contacts
+   * keep the width the motion came with. */
+  int contacts_width;
   int n_extras;
   kx_extra_array *extras;
   /* Not NULL when local_rot_mats, global_rot_mats and posed_joints lie in this one
    * allocation (SOMA 30 -> 77); kx_motion_free frees it once. NULL: each is its own. */
   void *block;
 } kx_motion;
+
+/* foot_contacts' values per frame: 4 unless the motion came with 6. */
+static inline int kx_motion_contacts_width(const kx_motion *m) {
+  return m->contacts_width == 6 ? 6 : 4;
+}
 
 /* What the builder reads: one sample's arrays (any subset of Kimodo's, with
  * local_rot_mats or global_rot_mats among them, plus pass-through arrays) on the input
