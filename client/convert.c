@@ -109,13 +109,21 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
     else if (c->complete)
       rc = kx_motion_complete(m, 0, err);
   }
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int nf = 0;
+  if (rc == 0)
+    rc =
+        kx_formats_resolve(im.skeleton, c->n_formats > 0, c->formats, c->n_formats, fmts, &nf, err);
   if (rc == 0) {
-    kx_job job = {im.skeleton,  c->output ? c->output : f->stem,
-                  c->overwrite, c->n_formats > 0,
-                  c->n_formats, c->formats,
-                  &c->opts,     im.n,
-                  take_sample,  &im,
-                  NULL};
+    kx_job job = {.skeleton = im.skeleton,
+                  .output = c->output ? c->output : f->stem,
+                  .overwrite = c->overwrite,
+                  .n_formats = nf,
+                  .formats = fmts,
+                  .options = &c->opts,
+                  .samples = im.n,
+                  .sample = take_sample,
+                  .ctx = &im};
     kx_job_result res;
     rc = kx_job_run(c->store, &job, &res, err);
     if (rc == 0)

@@ -31,13 +31,13 @@ static int result_of(const kx_slot *s, const char **message) {
   return KX_RESULT_DROPPED;
 }
 
-/* The formats of an export whose header was accepted (written, or to be written). */
-static int formats_of(const kx_slot *s, const kx_format_desc **out) {
+/* The formats of an export whose header was accepted (written, or to be written): the
+ * rows its header resolved to; none for a refused header. */
+static int formats_of(const kx_slot *s, const kx_format_desc *const **out) {
+  *out = s->req.formats;
   if (!s->req.op_known || s->req.op != KX_OP_EXPORT || s->req.B == 0)
     return 0;
-  kx_error ignored;
-  int n = 0;
-  return kx_request_formats(&s->req, out, &n, &ignored) == 0 ? n : 0;
+  return s->req.n_formats;
 }
 
 void kx_reqlog_finish(kx_slot *s) {
@@ -49,8 +49,8 @@ void kx_reqlog_finish(kx_slot *s) {
   double ms = (double)(uv_hrtime() - s->t_header) / 1e6;
   const char *message;
   int result = result_of(s, &message);
-  const kx_format_desc *fmts[KX_MAX_FORMATS];
-  int nf = formats_of(s, fmts);
+  const kx_format_desc *const *fmts;
+  int nf = formats_of(s, &fmts);
   if (m != NULL) {
     kx_metrics_request(m, metrics_op(s), result, fmts, nf, ms / 1e3);
     m->inflight_requests--;
@@ -62,14 +62,9 @@ void kx_reqlog_finish(kx_slot *s) {
   int export = r->op_known && r->op == KX_OP_EXPORT;
   char formats[KX_MAX_FORMATS * (KX_FORMAT_NAME_MAX + 1) + 1] = "";
   size_t len = 0;
-  if (nf > 0)
-    for (int i = 0; i < nf; i++)
-      len += (size_t)snprintf(formats + len, sizeof formats - len, "%s%s", i ? "," : "",
-                              fmts[i]->name);
-  else if (export)
-    for (int i = 0; i < r->n_formats && len < sizeof formats; i++)
-      len += (size_t)snprintf(formats + len, sizeof formats - len, "%s%s", i ? "," : "",
-                              r->formats[i]);
+  for (int i = 0; i < nf; i++)
+    len +=
+        (size_t)snprintf(formats + len, sizeof formats - len, "%s%s", i ? "," : "", fmts[i]->name);
   const char *result_name = kx_metrics_result_name(result);
   int answered = s->buf != NULL;
   kx_log_field f[] = {

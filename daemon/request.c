@@ -15,43 +15,15 @@
 #include "request_parts.h"
 #include "motion/resample.h"
 
-#define KX_FPS_MAX 1000.0
-/* fps below this would make 1/fps (BVH frame time) or T/fps (AMASS length) overflow, or
- * round to nonsense; nothing real is that slow (a frame every 1000 s). */
-#define KX_FPS_MIN 0.001
 #define KX_RESAMPLE_MAX_UP 8 /* resample_fps / fps at most */
-
-/* ---- small tables ----------------------------------------------------- */
-
-const kx_array_desc *kx_request_array(const kx_request *req, const char *name) {
-  for (int i = 0; i < req->n_arrays; i++)
-    if (strcmp(req->arrays[i].name, name) == 0)
-      return &req->arrays[i];
-  return NULL;
-}
-
-/* ---- message helpers -------------------------------------------------- */
 
 #define q(x) kx_quote(x)
 
-/* ---- JSON field helpers ---------------------------------------------- */
-
-/* Keys read at the top level; each may appear once (cJSON keeps duplicates and would
- * silently use the first, while another parser might use the last). */
-static const char *const kx_top_keys[] = {"op",        "id",       "token",       "skeleton",
-                                          "model",     "fps",      "output",      "formats",
-                                          "overwrite", "complete", "resample_fps"};
-
-int kx_request_check_unique(const cJSON *obj, const char *const *keys, int nkeys, const char *where,
-                            kx_error *err) {
-  for (int k = 0; k < nkeys; k++) {
-    int seen = 0;
-    for (const cJSON *c = obj->child; c != NULL; c = c->next)
-      if (c->string != NULL && strcmp(c->string, keys[k]) == 0 && ++seen > 1)
-        return kx_fail(err, KX_E_BAD_REQUEST, "%s%s: given more than once", where, keys[k]);
-  }
-  return 0;
-}
+/* Keys read at the top level besides the two tables' options; each may appear once
+ * (cJSON keeps duplicates and would silently use the first, while another parser might
+ * use the last). */
+static const char *const kx_top_keys[] = {"op",    "id",     "token",   "skeleton",
+                                          "model", "output", "formats", "arrays"};
 
 /* Optional string field copied into out[cap]. Returns 1 when present, 0 absent, -1 error.
  * code_long is the code for a value that does not fit. */
@@ -69,29 +41,28 @@ static int get_string(const cJSON *obj, const char *key, char *out, size_t cap, 
   return 1;
 }
 
-static int get_bool(const cJSON *obj, const char *key, int *out, kx_error *err) {
-  const cJSON *v = cJSON_GetObjectItemCaseSensitive(obj, key);
-  if (v == NULL)
-    return 0;
-  if (!cJSON_IsBool(v))
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be true or false", key);
-  *out = cJSON_IsTrue(v) ? 1 : 0;
-  return 1;
-}
-
-/* A frame rate: a number within [KX_FPS_MIN, KX_FPS_MAX]; *out untouched when absent. */
-static int get_rate(const cJSON *obj, const char *key, double *out, kx_error *err) {
-  const cJSON *v = cJSON_GetObjectItemCaseSensitive(obj, key);
-  if (v == NULL)
-    return 0;
-  if (!cJSON_IsNumber(v))
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be a number", key);
-  double f = v->valuedouble;
-  if (!isfinite(f) || !(f >= KX_FPS_MIN) || f > KX_FPS_MAX)
-    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be >= %g and <= %g, got %g", key, KX_FPS_MIN,
-                   KX_FPS_MAX, f);
-  *out = f;
-  return 1;
+/* Every request option of the table (reqopts.h), by its type's JSON form; the table's
+ * rules judge the values. */
+static int parse_reqopts(const cJSON *root, kx_reqopts *o, kx_error *err) {
+  for (int i = 0; i < kx_reqopt_count(); i++) {
+    const kx_reqopt_desc *d = kx_reqopt_at(i);
+    const cJSON *v = cJSON_GetObjectItemCaseSensitive(root, d->name);
+    if (v == NULL)
+      continue;
+    int rc;
+    if (d->type == KX_REQOPT_BOOL) {
+      if (!cJSON_IsBool(v))
+        return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be true or false", d->name);
+      rc = kx_reqopt_set_bool(o, i, cJSON_IsTrue(v), err);
+    } else {
+      if (!cJSON_IsNumber(v))
+        return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be a number", d->name);
+      rc = kx_reqopt_set_number(o, i, v->valuedouble, err);
+    }
+    if (rc < 0)
+      return -1;
+  }
+  return 0;
 }
 
 /* ---- top-level fields ------------------------------------------------- */
@@ -142,7 +113,15 @@ static int parse_model(const char *model, int *fam, kx_error *err) {
   return 0;
 }
 
-static int parse_formats(const cJSON *root, kx_request *req, kx_error *err) {
+/* The names of "formats" as sent, deduplicated (their order kept), into names[]; *n is
+ * -1 when the key is absent (the skeleton's defaults). */
+typedef struct format_names {
+  int n;
+  char v[KX_MAX_FORMATS][KX_FORMAT_NAME_MAX];
+} format_names;
+
+static int parse_formats(const cJSON *root, format_names *names, kx_error *err) {
+  names->n = -1;
   const cJSON *v = cJSON_GetObjectItemCaseSensitive(root, "formats");
   if (v == NULL)
     return 0;
@@ -150,7 +129,7 @@ static int parse_formats(const cJSON *root, kx_request *req, kx_error *err) {
     return kx_fail(err, KX_E_BAD_REQUEST, "formats: must be an array of strings");
   if (v->child == NULL)
     return kx_fail(err, KX_E_BAD_REQUEST, "formats: must not be empty");
-  req->formats_given = 1;
+  names->n = 0;
   int i = 0;
   for (const cJSON *e = v->child; e != NULL; e = e->next, i++) {
     if (!cJSON_IsString(e) || e->valuestring == NULL)
@@ -161,15 +140,24 @@ static int parse_formats(const cJSON *root, kx_request *req, kx_error *err) {
       return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats[%d]: unknown format \"%s\"", i,
                      q(name).s);
     int dup = 0;
-    for (int k = 0; k < req->n_formats && !dup; k++) dup = strcmp(req->formats[k], name) == 0;
+    for (int k = 0; k < names->n && !dup; k++) dup = strcmp(names->v[k], name) == 0;
     if (dup)
       continue;
-    if (req->n_formats == KX_MAX_FORMATS)
+    if (names->n == KX_MAX_FORMATS)
       return kx_fail(err, KX_E_BAD_REQUEST, "formats: more than %d distinct formats",
                      KX_MAX_FORMATS);
-    strcpy(req->formats[req->n_formats++], name);
+    strcpy(names->v[names->n++], name);
   }
   return 0;
+}
+
+/* The names to their rows in the format table, for the skeleton the arrays settled. */
+static int resolve_formats(const format_names *names, kx_request *req, kx_error *err) {
+  const char *list[KX_MAX_FORMATS];
+  for (int i = 0; i < names->n; i++) list[i] = names->v[i];
+  req->formats_given = names->n >= 0;
+  return kx_formats_resolve(req->skeleton, req->formats_given, list, names->n > 0 ? names->n : 0,
+                            req->formats, &req->n_formats, err);
 }
 
 /* Every format option of the table, by its type's JSON form; the table's rules judge the
@@ -224,6 +212,7 @@ static int parse_options(const cJSON *root, kx_request *req, kx_error *err) {
 static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req, kx_error *err) {
   char buf[KX_STEM_MAX];
   int have_skel = 0, fam = FAM_NONE, rc;
+  format_names names;
 
   if ((rc = get_string(root, "skeleton", buf, sizeof buf, KX_E_UNKNOWN_SKELETON, err)) < 0)
     return -1;
@@ -251,15 +240,14 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
   if (!have_skel && fam == FAM_NONE)
     return kx_fail(err, KX_E_BAD_REQUEST, "skeleton: required (or model)");
 
-  if (get_rate(root, "fps", &req->fps, err) < 0 ||
-      get_rate(root, "resample_fps", &req->resample_fps, err) < 0 ||
-      get_bool(root, "complete", &req->complete, err) < 0)
+  const kx_reqopts *ro = &req->reqopts;
+  if (parse_reqopts(root, &req->reqopts, err) < 0)
     return -1;
   /* the resampled frames are bounded by the payload's: a 1-frame request cannot ask for
    * a million */
-  if (req->resample_fps > KX_RESAMPLE_MAX_UP * req->fps)
+  if (ro->resample_fps > KX_RESAMPLE_MAX_UP * ro->fps)
     return kx_fail(err, KX_E_BAD_REQUEST, "resample_fps: %g is more than %d times fps (%g)",
-                   req->resample_fps, KX_RESAMPLE_MAX_UP, req->fps);
+                   ro->resample_fps, KX_RESAMPLE_MAX_UP, ro->fps);
 
   /* Path rules proper are store/naming.c's; an empty or over-long stem is a bad path already. */
   if ((rc = get_string(root, "output", req->output, sizeof req->output, KX_E_BAD_PATH, err)) < 0)
@@ -269,9 +257,7 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
   if (req->output[0] == '\0')
     return kx_fail(err, KX_E_BAD_PATH, "output: must not be empty");
 
-  if (parse_formats(root, req, err) < 0)
-    return -1;
-  if (get_bool(root, "overwrite", &req->overwrite, err) < 0)
+  if (parse_formats(root, &names, err) < 0)
     return -1;
 
   if (parse_options(root, req, err) < 0)
@@ -279,19 +265,21 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
 
   if (kx_request_parse_arrays(root, req, err) < 0)
     return -1;
-  if (req->resample_fps > 0) {
-    const int T2 = kx_resample_frames((int)req->T, req->fps, req->resample_fps);
+  if (ro->resample_fps > 0) {
+    const int T2 = kx_resample_frames((int)req->T, ro->fps, ro->resample_fps);
     if (T2 > KX_RESAMPLE_MAX_FRAMES)
       return kx_fail(err, KX_E_BAD_REQUEST,
-                     "resample_fps: %g from %g Hz gives %d frames, at most %d", req->resample_fps,
-                     req->fps, T2, KX_RESAMPLE_MAX_FRAMES);
+                     "resample_fps: %g from %g Hz gives %d frames, at most %d", ro->resample_fps,
+                     ro->fps, T2, KX_RESAMPLE_MAX_FRAMES);
   }
   if (kx_request_array(req, "local_rot_mats") == NULL &&
       kx_request_array(req, "global_rot_mats") == NULL)
     return kx_fail(err, KX_E_BAD_REQUEST, "arrays: local_rot_mats or global_rot_mats is required");
-  if (kx_request_check_shapes(req, have_skel, err) < 0)
+  if (kx_request_check_shapes(req, have_skel, err) < 0 ||
+      kx_request_check_layout(req, payload_len, err) < 0)
     return -1;
-  return kx_request_check_layout(req, payload_len, err);
+  /* last, once the arrays have settled a SOMA model's skeleton */
+  return resolve_formats(&names, req, err);
 }
 
 /* ---- entry point ------------------------------------------------------ */
@@ -299,7 +287,7 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
 int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx_request *req,
                      kx_error *err) {
   memset(req, 0, sizeof *req);
-  req->fps = 30.0;
+  kx_reqopts_init(&req->reqopts);
   kx_options_init(&req->options);
   req->skeleton = KX_SKEL_COUNT; /* resolved for export only */
 
@@ -334,14 +322,16 @@ int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx
   if (kx_request_check_unique(root, kx_top_keys, (int)(sizeof kx_top_keys / sizeof kx_top_keys[0]),
                               "", err) < 0)
     goto out;
-  for (int i = 0; i < kx_option_count(); i++) { /* the format options are top-level keys too */
+  for (int i = 0; i < kx_reqopt_count(); i++) { /* the two tables' options are keys too */
+    const char *name = kx_reqopt_at(i)->name;
+    if (kx_request_check_unique(root, &name, 1, "", err) < 0)
+      goto out;
+  }
+  for (int i = 0; i < kx_option_count(); i++) {
     const char *name = kx_option_at(i)->name;
     if (kx_request_check_unique(root, &name, 1, "", err) < 0)
       goto out;
   }
-  static const char *const arrays_key[] = {"arrays"};
-  if (kx_request_check_unique(root, arrays_key, 1, "", err) < 0)
-    goto out;
 
   /* id first, so even a rejected request's reply can echo it. */
   if (get_string(root, "id", req->id, sizeof req->id, KX_E_BAD_REQUEST, err) < 0)

@@ -1,5 +1,7 @@
-/* A request header, parsed and validated into a typed kx_request (request.c), and the
- * adapter that runs an accepted export through the engine's job (request_export.c). */
+/* A request header, parsed and validated into a typed kx_request (request.c): skeleton,
+ * formats (their table rows), request options and format options all resolved, so what
+ * the header can be refused for is refused before its payload is read. And the adapter
+ * that runs an accepted export through the engine's job (request_export.c). */
 #ifndef KX_REQUEST_H
 #define KX_REQUEST_H
 
@@ -11,9 +13,11 @@
 #include "common/kx_dtype.h"
 #include "common/kx_error.h"
 #include "store/naming.h"
+#include "export/formats.h"
 #include "export/options.h"
 #include "motion/skeleton.h"
 #include "store/store.h"
+#include "reqopts.h"
 #include "token.h"
 
 typedef enum kx_op { KX_OP_EXPORT, KX_OP_PING, KX_OP_STATS } kx_op;
@@ -41,14 +45,13 @@ typedef struct kx_request {
 
   /* export only (valid when op == KX_OP_EXPORT) */
   kx_skel_id skeleton; /* input skeleton, resolved from skeleton/model + joint count */
-  double fps;          /* the arrays' rate; default 30 */
-  double resample_fps; /* > 0: each sample resampled to this rate (resample.h) */
-  int complete;        /* derived fields the arrays lack are added (derive.h) */
+  /* the request options of the table (reqopts.h): fps (default 30), resample_fps (> 0:
+   * each sample resampled to it, resample.h), complete (derive.h), overwrite */
+  kx_reqopts reqopts;
   char output[KX_STEM_MAX];
-  int formats_given; /* 0: defaults apply */
-  int n_formats;
-  char formats[KX_MAX_FORMATS][KX_FORMAT_NAME_MAX]; /* names as sent, deduplicated */
-  int overwrite;
+  int formats_given;                             /* 0: the skeleton's defaults */
+  int n_formats;                                 /* >= 1 once parsed */
+  const kx_format_desc *formats[KX_MAX_FORMATS]; /* their rows, in table order */
 
   int batched; /* shapes were [B,T,...] */
   uint32_t B;  /* 1 when not batched */
@@ -64,15 +67,13 @@ typedef struct kx_request {
 
 /* Parses and validates a JSON header against the payload length.
  * Every failure names the field. On success every array lies inside the payload,
- * no two overlap, and shapes/dtypes match the skeleton. */
+ * no two overlap, shapes/dtypes match the skeleton, and the formats are the rows the
+ * skeleton supports (an unknown one, or one the skeleton lacks: unsupported_format). */
 int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx_request *req,
                      kx_error *err);
 /* Finds a parsed array by name, NULL when absent. */
 const kx_array_desc *kx_request_array(const kx_request *req, const char *name);
 
-/* The formats an accepted export request writes (kx_formats_resolve on its names). */
-int kx_request_formats(const kx_request *req, const kx_format_desc **out, int *n_out,
-                       kx_error *err);
 /* Bytes of the payload the request's arrays use: the end of the last one (the bytes past
  * it are read and dropped). */
 uint64_t kx_request_payload_used(const kx_request *req);

@@ -53,7 +53,7 @@ int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
   }
   kx_motion_input in = {.skeleton = req->skeleton,
                         .T = (int)req->T,
-                        .fps = req->fps,
+                        .fps = req->reqopts.fps,
                         .sample = sample,
                         .n_arrays = req->n_arrays,
                         .arrays = views};
@@ -67,21 +67,13 @@ static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
   if (kx_request_motion(rc->req, rc->payload, sample, out, err) < 0)
     return -1;
   int r = 0;
-  if (rc->req->resample_fps > 0) {
-    r = kx_motion_resample(out, rc->req->resample_fps, err); /* its frames checked */
-  } else if (rc->req->complete)
+  if (rc->req->reqopts.resample_fps > 0) {
+    r = kx_motion_resample(out, rc->req->reqopts.resample_fps, err); /* its frames checked */
+  } else if (rc->req->reqopts.complete)
     r = kx_motion_complete(out, 0, err);
   if (r != 0)
     kx_motion_free(out);
   return r != 0 ? -1 : 0;
-}
-
-int kx_request_formats(const kx_request *req, const kx_format_desc **out, int *n_out,
-                       kx_error *err) {
-  const char *names[KX_MAX_FORMATS];
-  for (int i = 0; i < req->n_formats; i++) names[i] = req->formats[i];
-  return kx_formats_resolve(req->skeleton, req->formats_given, names, req->n_formats, out, n_out,
-                            err);
 }
 
 /* Replies name each file as the store does (s3://BUCKET/KEY for S3). */
@@ -106,25 +98,17 @@ int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *pay
   memset(res, 0, sizeof *res);
   if (req->op != KX_OP_EXPORT)
     return kx_fail(err, KX_E_INTERNAL, "op: not an export request");
-  const char *names[KX_MAX_FORMATS];
-  for (int i = 0; i < req->n_formats; i++) names[i] = req->formats[i];
-  if (req->B > INT_MAX) { /* possible only with empty arrays; the job counts in int */
-    const kx_format_desc *fmts[KX_MAX_FORMATS];
-    int nf;
-    if (kx_request_formats(req, fmts, &nf, err) < 0)
-      return -1;
+  if (req->B > INT_MAX) /* possible only with empty arrays; the job counts in int */
     return kx_fail(err, KX_E_BAD_SHAPE,
                    "arrays: B=%" PRIu32 " samples in %d format(s) is too many files for one "
                    "request (at most %d)",
-                   req->B, nf, INT_MAX);
-  }
+                   req->B, req->n_formats, INT_MAX);
   request_ctx ctx = {.req = req, .payload = payload};
   kx_job job = {.skeleton = req->skeleton,
                 .output = req->output,
-                .overwrite = req->overwrite,
-                .formats_given = req->formats_given,
+                .overwrite = req->reqopts.overwrite,
                 .n_formats = req->n_formats,
-                .formats = names,
+                .formats = req->formats,
                 .options = &req->options,
                 .samples = (int)req->B,
                 .sample = build_sample,

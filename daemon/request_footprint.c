@@ -31,23 +31,15 @@ uint64_t kx_request_footprint(const kx_request *req) {
                                .ndim = req->arrays[i].ndim - lead,
                                .shape = req->arrays[i].shape + lead};
   uint64_t motion = kx_motion_build_bytes(req->skeleton, req->T, req->n_arrays, views);
-  /* formats that do not resolve are refused when the export runs; until then the account
-   * takes the costliest format of the table */
-  const kx_format_desc *fmts[KX_MAX_FORMATS];
-  int nf = 0;
-  kx_error ignored;
-  if (kx_request_formats(req, fmts, &nf, &ignored) < 0) {
-    nf = 0;
-    for (int f = 0; f < kx_format_count() && nf < KX_MAX_FORMATS; f++) fmts[nf++] = kx_format_at(f);
-  }
   /* resampling builds the new frames while the old are held, and exports T' frames; a
    * motion's bytes grow linearly in its frames */
   uint64_t T = req->T;
-  if (req->resample_fps > 0 && req->T > 0) {
-    const uint64_t T2 = (uint64_t)kx_resample_frames((int)req->T, req->fps, req->resample_fps);
+  const kx_reqopts *ro = &req->reqopts;
+  if (ro->resample_fps > 0 && req->T > 0) {
+    const uint64_t T2 = (uint64_t)kx_resample_frames((int)req->T, ro->fps, ro->resample_fps);
     motion = add_sat(motion, mul_sat(motion / req->T + 1, T2));
     T = T2 > T ? T2 : T;
   }
-  uint64_t job = kx_job_working_bytes(fmts, nf, req->B, strlen(req->output), T);
+  uint64_t job = kx_job_working_bytes(req->formats, req->n_formats, req->B, strlen(req->output), T);
   return add_sat(add_sat(kx_request_payload_used(req), motion), job);
 }

@@ -11,7 +11,7 @@
 
 #define KX_U53_MAX (UINT64_C(1) << 53) /* largest integer a JSON double holds exactly */
 
-/* request.c: fails with bad_request "<where><key>: given more than once" when obj holds one
+/* request_fields.c: fails with bad_request "<where><key>: given more than once" when obj holds one
  * of the keys twice (cJSON keeps duplicates and would silently use the first). */
 int kx_request_check_unique(const cJSON *obj, const char *const *keys, int nkeys, const char *where,
                             kx_error *err);

@@ -58,13 +58,14 @@ static void check_export(const kx_request *req, uint64_t payload_len) {
   FUZZ_CHECK(req->J == (uint32_t)kx_skel_joints(req->skeleton));
   FUZZ_CHECK(req->B >= 1 && req->T >= 1 && req->B <= INT32_MAX && req->T <= INT32_MAX);
   FUZZ_CHECK(req->batched || req->B == 1);
-  FUZZ_CHECK(req->fps > 0 && req->fps <= 1000);
+  FUZZ_CHECK(req->reqopts.fps > 0 && req->reqopts.fps <= 1000);
   FUZZ_CHECK(req->output[0] != '\0' && strlen(req->output) < KX_STEM_MAX);
-  FUZZ_CHECK(req->n_formats >= 0 && req->n_formats <= KX_MAX_FORMATS);
-  FUZZ_CHECK(req->formats_given || req->n_formats == 0);
-  for (int i = 0; i < req->n_formats; i++)
-    for (int k = i + 1; k < req->n_formats; k++)
-      FUZZ_CHECK(strcmp(req->formats[i], req->formats[k]) != 0);
+  FUZZ_CHECK(req->n_formats >= 1 && req->n_formats <= KX_MAX_FORMATS);
+  for (int i = 0; i < req->n_formats; i++) { /* rows the skeleton supports, in table order */
+    FUZZ_CHECK(req->formats[i] != NULL && req->formats[i]->export_fn != NULL);
+    FUZZ_CHECK((req->formats[i]->skeletons & KX_SKEL_BIT(req->skeleton)) != 0);
+    for (int k = i + 1; k < req->n_formats; k++) FUZZ_CHECK(req->formats[i] != req->formats[k]);
+  }
   int n_betas;
   kx_options_floats(&req->options, "betas", &n_betas);
   FUZZ_CHECK(n_betas >= 0 && n_betas <= KX_OPT_FLOATS_MAX);

@@ -3,7 +3,7 @@
  * Input: one KXP1 frame. The prefix's header_len says where the header ends (cut to the
  * input); the payload is every byte after the header (payload_len is not looked at, so a
  * mutation of the payload keeps the frame usable). A request kx_request_parse accepts goes
- * through what daemon/engine/job/job.c runs before and while writing: kx_request_formats, the naming
+ * through what daemon/engine/job/job.c runs before and while writing: the parser's format rows, the naming
  * (kx_name_clean_stem, kx_name_output, kx_name_check_unique; no files), then for each
  * sample kx_request_motion and every format's exporter into a kx_mem_sink. Oracles:
  * every error becomes a reply that must decode as UTF-8 JSON, and none is `internal`; an
@@ -170,19 +170,10 @@ static void check_output(const kx_format_desc *fmt, const kx_motion *m, const kx
 }
 
 static void run_export(const kx_request *req, const uint8_t *payload) {
-  const kx_format_desc *fmts[KX_MAX_FORMATS];
-  int nf = 0;
+  const kx_format_desc *const *fmts = req->formats; /* resolved by the parser */
+  const int nf = req->n_formats;
   kx_error err;
   kx_error_clear(&err);
-  if (kx_request_formats(req, fmts, &nf, &err) < 0) {
-    fuzz_error_reply(req, &err);
-    /* carry on with the skeleton's defaults, so the motion is fuzzed whatever formats say */
-    static kx_request dflt;
-    dflt = *req;
-    dflt.formats_given = 0;
-    dflt.n_formats = 0;
-    FUZZ_CHECK(kx_request_formats(&dflt, fmts, &nf, &err) == 0);
-  }
   FUZZ_CHECK(nf >= 1 && nf <= KX_MAX_FORMATS);
 
   char clean[KX_STEM_MAX], base[KX_STEM_MAX];

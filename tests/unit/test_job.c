@@ -139,22 +139,31 @@ typedef struct built {
   uint8_t *payload;
 } built;
 
-static void build(built *b, const char *skel, int J, int B, const char *output, const char *extra) {
-  int nb = B == 0 ? 1 : B;
-  size_t n = (size_t)nb * T_FRAMES * (size_t)J * 9;
-  float *rot = calloc(n, sizeof *rot);
-  assert_non_null(rot);
-  for (size_t m = 0; m < n / 9; m++) rot[m * 9 + 0] = rot[m * 9 + 4] = rot[m * 9 + 8] = 1.0f;
+/* The header of a request of B samples (0: unbatched) of identity rotations. */
+static void header_for(char *json, size_t cap, const char *skel, int J, int B, const char *output,
+                       const char *extra) {
   char shape[64];
   if (B == 0)
     snprintf(shape, sizeof shape, "[%d,%d,3,3]", T_FRAMES, J);
   else
     snprintf(shape, sizeof shape, "[%d,%d,%d,3,3]", B, T_FRAMES, J);
-  char json[2048];
-  snprintf(json, sizeof json,
+  snprintf(json, cap,
            "{\"op\":\"export\",\"id\":\"t\",\"skeleton\":\"%s\",\"output\":\"%s\"%s,"
            "\"arrays\":{\"global_rot_mats\":{\"dtype\":\"<f4\",\"shape\":%s,\"offset\":0}}}",
            skel, output, extra ? extra : "", shape);
+}
+
+static size_t payload_bytes(int J, int B) {
+  return (size_t)(B == 0 ? 1 : B) * T_FRAMES * (size_t)J * 9 * sizeof(float);
+}
+
+static void build(built *b, const char *skel, int J, int B, const char *output, const char *extra) {
+  size_t n = payload_bytes(J, B) / sizeof(float);
+  float *rot = calloc(n, sizeof *rot);
+  assert_non_null(rot);
+  for (size_t m = 0; m < n / 9; m++) rot[m * 9 + 0] = rot[m * 9 + 4] = rot[m * 9 + 8] = 1.0f;
+  char json[2048];
+  header_for(json, sizeof json, skel, J, B, output, extra);
   kx_error err;
   kx_error_clear(&err);
   memset(&b->req, 0, sizeof b->req);
@@ -321,23 +330,30 @@ static void expect_refused(fixture *fx, built *b, kx_code code, const char *msg1
   free(after);
 }
 
+/* The header's formats are judged by the parser, before any payload or store: refused
+ * with the format and the skeleton named. */
+static void expect_header_refused(const char *skel, int J, int B, const char *extra,
+                                  const char *msg1, const char *msg2) {
+  char json[2048];
+  header_for(json, sizeof json, skel, J, B, "out", extra);
+  kx_request req;
+  kx_error err;
+  kx_error_clear(&err);
+  assert_int_equal(kx_request_parse(json, strlen(json), payload_bytes(J, B), &req, &err), -1);
+  if (err.code != KX_E_UNSUPPORTED_FORMAT)
+    fail_msg("expected unsupported_format, got %s: %s", kx_code_name(err.code), err.message);
+  if (strstr(err.message, msg1) == NULL || (msg2 != NULL && strstr(err.message, msg2) == NULL))
+    fail_msg("message '%s' lacks '%s' or '%s'", err.message, msg1, msg2 ? msg2 : "");
+}
+
 /* BVH exists for SOMA only, CSV for G1 only; unknown names are refused too. */
 static void test_unsupported_formats(void **state) {
-  fixture *fx = *state;
-  write_file(fx, "marker", "x"); /* a non-empty root, so a snapshot has something in it */
-  built b;
-  build(&b, "g1skel34", 34, 2, "runs/g1", ",\"formats\":[\"npz\",\"bvh\"]");
-  expect_refused(fx, &b, KX_E_UNSUPPORTED_FORMAT, "'bvh'", "g1skel34");
-  unbuild(&b);
-  build(&b, "g1skel34", 34, 0, "g1", ",\"formats\":[\"foo\"]");
-  expect_refused(fx, &b, KX_E_UNSUPPORTED_FORMAT, "'foo'", NULL);
-  unbuild(&b);
-  build(&b, "somaskel77", 77, 0, "soma", ",\"formats\":[\"npz\",\"csv\"]");
-  expect_refused(fx, &b, KX_E_UNSUPPORTED_FORMAT, "'csv'", "somaskel77");
-  unbuild(&b);
-  build(&b, "somaskel77", 77, 0, "soma", ",\"formats\":[\"amass\"]");
-  expect_refused(fx, &b, KX_E_UNSUPPORTED_FORMAT, "'amass'", "somaskel77");
-  unbuild(&b);
+  (void)state;
+  expect_header_refused("g1skel34", 34, 2, ",\"formats\":[\"npz\",\"bvh\"]", "'bvh'", "g1skel34");
+  expect_header_refused("g1skel34", 34, 0, ",\"formats\":[\"foo\"]", "'foo'", NULL);
+  expect_header_refused("somaskel77", 77, 0, ",\"formats\":[\"npz\",\"csv\"]", "'csv'",
+                        "somaskel77");
+  expect_header_refused("somaskel77", 77, 0, ",\"formats\":[\"amass\"]", "'amass'", "somaskel77");
 }
 
 /* Sample 0 is fine and gets written to temporaries in new folders; sample 1 has a NaN:
@@ -368,19 +384,14 @@ static void test_bad_stem(void **state) {
 /* The format resolution on its own: defaults per skeleton, in table order. */
 static void test_default_formats(void **state) {
   (void)state;
-  kx_request req;
-  memset(&req, 0, sizeof req);
-  req.op = KX_OP_EXPORT;
   const kx_format_desc *f[KX_MAX_FORMATS];
   int n = 0;
   kx_error err;
-  req.skeleton = KX_SKEL_G1SKEL34;
-  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
+  assert_int_equal(kx_formats_resolve(KX_SKEL_G1SKEL34, 0, NULL, 0, f, &n, &err), 0);
   assert_int_equal(n, 2);
   assert_string_equal(f[0]->name, "npz");
   assert_string_equal(f[1]->name, "csv");
-  req.skeleton = KX_SKEL_SOMA30;
-  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 0, NULL, 0, f, &n, &err), 0);
   assert_int_equal(n, 1); /* bvh only when asked */
   assert_string_equal(f[0]->name, "npz");
 }
@@ -388,42 +399,29 @@ static void test_default_formats(void **state) {
 /* Requested formats come back in table order; unknown and unsupported names are refused. */
 static void test_requested_formats(void **state) {
   (void)state;
-  kx_request req;
-  memset(&req, 0, sizeof req);
-  req.op = KX_OP_EXPORT;
-  req.formats_given = 1;
   const kx_format_desc *f[KX_MAX_FORMATS];
   int n = 0;
   kx_error err;
-  req.skeleton = KX_SKEL_SMPLX22;
-  req.n_formats = 2;
-  strcpy(req.formats[0], "amass");
-  strcpy(req.formats[1], "npz");
-  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
+  const char *names[] = {"amass", "npz", "nope"};
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SMPLX22, 1, names, 2, f, &n, &err), 0);
   assert_int_equal(n, 2);
   assert_string_equal(f[0]->name, "npz");
   assert_string_equal(f[1]->name, "amass");
-  req.n_formats = 1; /* only what was asked: no npz */
-  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
-  assert_int_equal(n, 1);
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SMPLX22, 1, names, 1, f, &n, &err), 0);
+  assert_int_equal(n, 1); /* only what was asked: no npz */
   assert_string_equal(f[0]->name, "amass");
 
-  req.skeleton = KX_SKEL_SOMA30;
-  req.n_formats = 3;
-  strcpy(req.formats[0], "bvh");
-  strcpy(req.formats[1], "npz");
-  strcpy(req.formats[2], "nope");
+  const char *soma[] = {"bvh", "npz", "nope"};
   kx_error_clear(&err);
-  assert_int_equal(kx_request_formats(&req, f, &n, &err), -1);
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, soma, 3, f, &n, &err), -1);
   assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
   assert_non_null(strstr(err.message, "'nope' is not a known format"));
-  strcpy(req.formats[2], "csv");
+  soma[2] = "csv";
   kx_error_clear(&err);
-  assert_int_equal(kx_request_formats(&req, f, &n, &err), -1);
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, soma, 3, f, &n, &err), -1);
   assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
   assert_non_null(strstr(err.message, "'csv' is not supported for somaskel30"));
-  req.n_formats = 2;
-  assert_int_equal(kx_request_formats(&req, f, &n, &err), 0);
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, soma, 2, f, &n, &err), 0);
   assert_int_equal(n, 2);
   assert_string_equal(f[0]->name, "npz");
   assert_string_equal(f[1]->name, "bvh");

@@ -178,11 +178,14 @@ static const char *const formats[] = {"npz", "bvh", "glb"};
 
 static int export(kx_store *store, const char *stem, const kx_job_fanout *fan, clip *c,
                   kx_job_result *res, kx_error *err) {
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int nf = 0;
+  if (kx_formats_resolve(KX_SKEL_SOMA30, 1, formats, 3, fmts, &nf, err) < 0)
+    return -1;
   kx_job job = {.skeleton = KX_SKEL_SOMA30,
                 .output = stem,
-                .formats_given = 1,
-                .n_formats = 3,
-                .formats = formats,
+                .n_formats = nf,
+                .formats = fmts,
                 .samples = 2,
                 .sample = clip_sample,
                 .ctx = c,

@@ -29,7 +29,7 @@ static void b_init(builder *b, kx_skel_id skel, int batched, uint32_t B, uint32_
   memset(b, 0, sizeof *b);
   b->req.op = KX_OP_EXPORT;
   b->req.skeleton = skel;
-  b->req.fps = 30;
+  b->req.reqopts.fps = 30;
   b->req.batched = batched;
   b->req.B = B;
   b->req.T = T;
@@ -515,7 +515,7 @@ static void test_batched_slicing_and_extras(void **state) {
   b_add(&b, "global_root_heading", KX_DT_F4, 3, s2, head);
   b_add(&b, "my_f8", KX_DT_F8, 3, s2, extra);
   b_add(&b, "my_flags", KX_DT_U1, 2, su, ub);
-  b.req.fps = 24;
+  b.req.reqopts.fps = 24;
   for (int s = 0; s < (int)B; s++) {
     kx_motion m;
     kx_error err = {0};

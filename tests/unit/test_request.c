@@ -125,13 +125,13 @@ static void test_valid_export(void **state) {
   assert_true(req.has_token);
   assert_string_equal(req.token, "s3cret");
   assert_int_equal(req.skeleton, KX_SKEL_SOMA30);
-  assert_true(req.fps == 30.0);
+  assert_true(req.reqopts.fps == 30.0);
   assert_string_equal(req.output, "runs/walk");
   assert_true(req.formats_given);
   assert_int_equal(req.n_formats, 2);
-  assert_string_equal(req.formats[0], "npz");
-  assert_string_equal(req.formats[1], "bvh");
-  assert_int_equal(req.overwrite, 0);
+  assert_string_equal(req.formats[0]->name, "npz"); /* their table rows */
+  assert_string_equal(req.formats[1]->name, "bvh");
+  assert_int_equal(req.reqopts.overwrite, 0);
   assert_int_equal(kx_options_bool(&req.options, "compress"), 0);
   assert_true(req.batched);
   assert_int_equal(req.B, 2);
@@ -170,7 +170,8 @@ static void test_options_and_defaults(void **state) {
   expect_ok(j, PAYLOAD);
   free(j);
   assert_int_equal(req.formats_given, 0);
-  assert_int_equal(req.n_formats, 0);
+  assert_int_equal(req.n_formats, 1); /* somaskel30's defaults: npz */
+  assert_string_equal(req.formats[0]->name, "npz");
 
   const char *opts =
       "{\"op\":\"export\",\"skeleton\":\"g1skel34\",\"fps\":59.94,\"output\":\"g/x\","
@@ -186,13 +187,13 @@ static void test_options_and_defaults(void **state) {
       "\"empty\":{\"dtype\":\"<f4\",\"shape\":[0,5],\"offset\":24967}}}";
   expect_ok(opts, 24967);
   assert_int_equal(req.skeleton, KX_SKEL_G1SKEL34);
-  assert_true(req.fps == 59.94);
+  assert_true(req.reqopts.fps == 59.94);
   assert_false(req.has_id);
   assert_false(req.has_token);
-  assert_int_equal(req.n_formats, 2); /* deduplicated, order kept */
-  assert_string_equal(req.formats[0], "csv");
-  assert_string_equal(req.formats[1], "npz");
-  assert_int_equal(req.overwrite, 1);
+  assert_int_equal(req.n_formats, 2); /* deduplicated, in table order */
+  assert_string_equal(req.formats[0]->name, "npz");
+  assert_string_equal(req.formats[1]->name, "csv");
+  assert_int_equal(req.reqopts.overwrite, 1);
   assert_int_equal(kx_options_bool(&req.options, "compress"), 1);
   assert_int_equal(kx_options_bool(&req.options, "csv_header"), 1);
   assert_int_equal(kx_options_bool(&req.options, "amass_z_up"), 0);
@@ -443,10 +444,16 @@ static void test_field_values(void **state) {
              "formats: more than 8");
   expect_mut("formats", "[\"npz\",\"averyveryverylongformatname\"]", KX_E_UNSUPPORTED_FORMAT,
              "formats[1]");
-  /* names are only stored here: the daemon's format table judges them */
-  expect_mut_ok("formats", "[\"npz\",\"npz\",\"gltf\"]");
+  /* the format table judges the names, here at the header: unknown, or not the skeleton's */
+  expect_mut("formats", "[\"npz\",\"npz\",\"gltf\"]", KX_E_UNSUPPORTED_FORMAT,
+             "formats: 'gltf' is not a known format (somaskel30 supports npz, bvh, glb)");
+  expect_mut("formats", "[\"nope\"]", KX_E_UNSUPPORTED_FORMAT, "'nope' is not a known format");
+  expect_mut("formats", "[\"NPZ\"]", KX_E_UNSUPPORTED_FORMAT, "names are lower case: 'npz'?");
+  expect_mut("formats", "[\"npz\",\"csv\"]", KX_E_UNSUPPORTED_FORMAT,
+             "formats: 'csv' is not supported for somaskel30");
+  expect_mut_ok("formats", "[\"npz\",\"npz\",\"glb\"]");
   assert_int_equal(req.n_formats, 2);
-  assert_string_equal(req.formats[1], "gltf");
+  assert_string_equal(req.formats[1]->name, "glb");
   expect_mut("g1_projection", "\"fast\"", KX_E_BAD_REQUEST, "g1_projection");
   expect_mut("betas", "[]", KX_E_BAD_REQUEST, "betas");
   expect_mut("betas", "[1e999]", KX_E_BAD_VALUES, "betas[0]");
@@ -655,19 +662,19 @@ static void test_complete_resample(void **state) {
   char *j = mutate(BASE, NULL, NULL);
   expect_ok(j, PAYLOAD);
   free(j);
-  assert_int_equal(req.complete, 0);
-  assert_true(req.resample_fps == 0.0);
-  assert_true(req.fps == 30.0);
+  assert_int_equal(req.reqopts.complete, 0);
+  assert_true(req.reqopts.resample_fps == 0.0);
+  assert_true(req.reqopts.fps == 30.0);
 
   j = mutate(BASE, "complete", "true");
   expect_ok(j, PAYLOAD);
   free(j);
-  assert_int_equal(req.complete, 1);
+  assert_int_equal(req.reqopts.complete, 1);
   j = mutate(BASE, "resample_fps", "24");
   expect_ok(j, PAYLOAD);
   free(j);
-  assert_true(req.resample_fps == 24.0);
-  assert_true(req.fps == 30.0); /* fps stays the source rate */
+  assert_true(req.reqopts.resample_fps == 24.0);
+  assert_true(req.reqopts.fps == 30.0); /* fps stays the source rate */
 
   expect_mut("complete", "1", KX_E_BAD_REQUEST, "complete: must be true or false");
   expect_mut("resample_fps", "\"24\"", KX_E_BAD_REQUEST, "resample_fps: must be a number");

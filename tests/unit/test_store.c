@@ -72,14 +72,20 @@ static int build(void *ctx, int sample, kx_motion *out, kx_error *err) {
   return kx_motion_build(&in, out, err);
 }
 
+/* The job's formats: the names resolved for the clip's skeleton (NULL: its defaults). */
+static const kx_format_desc *job_formats[KX_MAX_FORMATS];
+
 static kx_job job_for(clip *c, const char *stem, const char *const *formats, int n_formats,
                       int samples, int overwrite, const kx_option_set *opts) {
+  int nf = 0;
+  kx_error err;
+  if (kx_formats_resolve(c->skel, formats != NULL, formats, n_formats, job_formats, &nf, &err) < 0)
+    fail_msg("formats: %s", err.message);
   return (kx_job){.skeleton = c->skel,
                   .output = stem,
                   .overwrite = overwrite,
-                  .formats_given = formats != NULL,
-                  .n_formats = n_formats,
-                  .formats = formats,
+                  .n_formats = nf,
+                  .formats = job_formats,
                   .options = opts,
                   .samples = samples,
                   .sample = build,

@@ -188,11 +188,17 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
     kx_options_init(&defaults);
     opts = &defaults;
   }
-  const kx_format_desc *fmts[KX_MAX_FORMATS];
-  int nf = 0;
-  if (kx_formats_resolve(job->skeleton, job->formats_given, job->formats, job->n_formats, fmts, &nf,
-                         err) < 0)
-    return -1;
+  const kx_format_desc *const *fmts = job->formats;
+  const int nf = job->n_formats;
+  if (nf < 1 || nf > KX_MAX_FORMATS || fmts == NULL || job->skeleton < 0 ||
+      job->skeleton >= KX_SKEL_COUNT)
+    return kx_fail(err, KX_E_INTERNAL, "formats: %d for skeleton %d, the job takes 1 to %d", nf,
+                   (int)job->skeleton, KX_MAX_FORMATS);
+  for (int f = 0; f < nf; f++) /* resolved by the caller; a wrong row is a bug there */
+    if (fmts[f] == NULL || fmts[f]->export_fn == NULL ||
+        (fmts[f]->skeletons & KX_SKEL_BIT(job->skeleton)) == 0)
+      return kx_fail(err, KX_E_INTERNAL, "formats[%d]: not a format %s supports", f,
+                     kx_skel_name(job->skeleton));
   if (name_all(job, fmts, nf, res, err) < 0) {
     kx_job_result_free(res);
     return -1;

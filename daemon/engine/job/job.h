@@ -1,4 +1,4 @@
-/* One export's life: resolve the formats, name and check every output, build and write each
+/* One export's life: name and check every output in the formats given (their table rows), build and write each
  * sample in each format into the store, commit all or nothing. No sockets, no JSON: the
  * daemon's worker pool, the CLI and the tests call it alike. */
 #ifndef KX_JOB_H
@@ -22,12 +22,12 @@ typedef struct kx_job_fanout {
 } kx_job_fanout;
 
 typedef struct kx_job {
-  kx_skel_id skeleton; /* the input skeleton: picks the formats */
+  kx_skel_id skeleton; /* the input skeleton; every format must support it */
   const char *output;  /* the stem (naming.h) */
   int overwrite;
-  int formats_given; /* 0: the skeleton's default formats */
+  /* 1..KX_MAX_FORMATS distinct rows in table order, as kx_formats_resolve gives them */
   int n_formats;
-  const char *const *formats;   /* distinct names */
+  const kx_format_desc *const *formats;
   const kx_option_set *options; /* NULL: every option at its default */
   int samples;                  /* B >= 1 */
   kx_job_sample_fn sample;
