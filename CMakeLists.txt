@@ -108,8 +108,8 @@ add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
 add_executable(kimodo-export client/cli.c client/cli_connect.c client/convert.c
-               client/convert_walk.c client/format_flags.c client/import_flags.c client/progress.c
-               client/push_each.c client/push_batch.c)
+               client/convert_walk.c client/format_flags.c client/import_flags.c
+               client/list_options.c client/progress.c client/push_each.c client/push_batch.c)
 target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
 # libkimodo-export, the installed client library (shared and static): the client, the
@@ -178,10 +178,11 @@ set(CPACK_PACKAGE_NAME kimodo-exportd)
 set(CPACK_PACKAGE_VERSION ${PROJECT_VERSION})
 set(CPACK_PACKAGE_VENDOR kimodo-exportd)
 set(CPACK_PACKAGE_CONTACT "kimodo-exportd maintainers <kimodo-exportd@localhost>")
+# the format lists here are held to the format table by tests/integration/test_option_tables.py
 set(CPACK_PACKAGE_DESCRIPTION_SUMMARY
-  "Kimodo motion export daemon (KXP1 to Kimodo NPZ, BVH, G1 MuJoCo CSV, AMASS NPZ)")
+  "Kimodo motion export daemon (KXP1 to Kimodo NPZ, BVH, G1 MuJoCo CSV, AMASS NPZ, GLB)")
 set(CPACK_PACKAGE_DESCRIPTION "kimodo-exportd receives motion batches over the KXP1 \
-protocol and writes them as Kimodo NPZ, BVH, G1 MuJoCo CSV and AMASS NPZ files. The \
+protocol and writes them as Kimodo NPZ, BVH, G1 MuJoCo CSV, AMASS NPZ and GLB files. The \
 package has the daemon with its systemd units (socket activation, Type=notify), the \
 kimodo-export command-line client, and libkimodo-export with its header and pkg-config file.")
 set(CPACK_PACKAGING_INSTALL_PREFIX /usr)

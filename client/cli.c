@@ -23,6 +23,7 @@
 #include "push_batch.h"
 #include "import_flags.h"
 #include "json_text.h"
+#include "list_options.h"
 #include "push_each.h"
 #include "export/qpos_csv.h"
 #include "reply_parse.h"
@@ -44,6 +45,8 @@ static const char usage_main[] =
     "  stats   print the daemon's counters as JSON\n"
     "  help    show this text, or `kimodo-export help COMMAND`\n"
     "\n"
+    "  --list-options  print the format and request option tables as JSON\n"
+    "\n"
     "Run `kimodo-export COMMAND --help` for a command's options.\n"
     "Exit status: 0 ok, 1 usage or local error (including cannot connect or timeout,\n"
     "printed as `kimodo-export: MESSAGE`), 2 the daemon answered with an error (printed\n"
@@ -62,8 +65,8 @@ static const char usage_conn[] =
 
 static const char usage_push[] =
     "usage: kimodo-export push [--socket PATH | --tcp HOST:PORT]\n"
-    "                          (--skeleton S | --model M) [--fps F] --output STEM\n"
-    "                          [--formats npz,bvh,csv,amass] [--overwrite] [--compress]\n"
+    "                          (--skeleton S | --model M) [--fps HZ] --output STEM\n"
+    "                          [--formats npz,bvh,csv,amass,glb] [--overwrite] [--compress]\n"
     "                          [--token-file FILE] [--id ID] [--max-input BYTES] FILE.npz...\n"
     "\n"
     "Reads each FILE.npz (stored or deflated) and sends all of its arrays in one export\n"
@@ -78,18 +81,13 @@ static const char usage_push[] =
     "export options:\n"
     "  --skeleton S         somaskel30 | somaskel77 | g1skel34 | smplx22\n"
     "  --model M            a Kimodo model name (e.g. Kimodo-SOMA-RP-v1), instead of --skeleton\n"
-    "  --fps F              frame rate (default: the daemon's, 30)\n"
     "  -o, --output STEM    output stem, relative to the daemon's output root\n"
     "  --formats LIST       comma-separated formats (default: the daemon's, as Kimodo's CLI)\n"
-    "  --overwrite          replace existing files\n"
     "  --compress           deflate the NPZ members\n"
     "  --id ID              request id (echoed by the daemon)\n"
     "  --max-input BYTES    uncompressed bytes all the files may hold together, checked\n"
     "                       from their zip directories before anything is inflated\n"
     "                       (default 1G, the daemon's default --max-payload; suffix K M G)\n"
-    "  --complete           the daemon derives the fields the files lack (foot_contacts,\n"
-    "                       global_root_heading, smooth_root_pos)\n"
-    "  --resample-fps N     the daemon resamples to N Hz (--fps stays the files' rate)\n"
     "\n"
     "push --each [-o PREFIX] [--keep-going] [options] INPUT...: one request per file (Kimodo\n"
     "NPZ, SOMA BVH, G1 CSV or AMASS NPZ; folders walked recursively), pipelined on one\n"
@@ -122,16 +120,14 @@ typedef struct cli_opts {
   double timeout_s;
   const char *skeleton;
   const char *model;
-  double fps;
   const char *output;
   const char *formats;
-  int overwrite;
   int compress;
   const char *id;
   int prometheus;
   uint64_t max_input;
-  int each, complete, keep_going;
-  double resample_fps;
+  int each, keep_going;
+  kx_reqopts reqopts;       /* the request-option table's, from their flags */
   kx_option_set options;    /* the format table's, from their flags */
   kx_import_options import; /* --each: how the files are read */
   int import_flag;          /* an import flag was given */
@@ -152,6 +148,7 @@ static int usage_error(const char *cmd, const char *msg) {
 static void print_usage(const char *cmd) {
   if (strcmp(cmd, "push") == 0) {
     fputs(usage_push, stdout);
+    kx_request_flags_usage(stdout, KX_REQOPT_PUSH);
     fputs("import options (push --each):\n", stdout);
     kx_import_flags_usage(stdout);
     kx_format_flags_usage(stdout);
@@ -172,16 +169,12 @@ enum {
   OPT_TIMEOUT,
   OPT_SKELETON,
   OPT_MODEL,
-  OPT_FPS,
   OPT_FORMATS,
-  OPT_OVERWRITE,
   OPT_COMPRESS,
   OPT_ID,
   OPT_PROMETHEUS,
   OPT_MAX_INPUT,
   OPT_EACH,
-  OPT_COMPLETE,
-  OPT_RESAMPLE_FPS,
   OPT_KEEP_GOING,
 };
 
@@ -206,26 +199,23 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
       {"timeout", required_argument, NULL, OPT_TIMEOUT},
       {"skeleton", required_argument, NULL, OPT_SKELETON},
       {"model", required_argument, NULL, OPT_MODEL},
-      {"fps", required_argument, NULL, OPT_FPS},
       {"output", required_argument, NULL, 'o'},
       {"formats", required_argument, NULL, OPT_FORMATS},
-      {"overwrite", no_argument, NULL, OPT_OVERWRITE},
       {"compress", no_argument, NULL, OPT_COMPRESS},
       {"id", required_argument, NULL, OPT_ID},
       {"prometheus", no_argument, NULL, OPT_PROMETHEUS},
       {"max-input", required_argument, NULL, OPT_MAX_INPUT},
       {"each", no_argument, NULL, OPT_EACH},
-      {"complete", no_argument, NULL, OPT_COMPLETE},
-      {"resample-fps", required_argument, NULL, OPT_RESAMPLE_FPS},
       {"keep-going", no_argument, NULL, OPT_KEEP_GOING},
       {"help", no_argument, NULL, 'h'},
       {NULL, 0, NULL, 0},
   };
   struct option longopts[sizeof fixed / sizeof *fixed + KX_FLAG_LONGOPTS];
-  kx_flags_longopts(fixed, longopts);
+  kx_flags_longopts(fixed, KX_REQOPT_PUSH, longopts);
   int push = strcmp(cmd, "push") == 0;
   char msg[512];
   memset(o, 0, sizeof *o);
+  kx_reqopts_init(&o->reqopts);
   kx_options_init(&o->options);
   o->timeout_s = KX_CLIENT_DEFAULT_TIMEOUT_MS / 1000.0;
   o->max_input = KX_CLI_DEFAULT_MAX_INPUT;
@@ -265,18 +255,11 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     case OPT_MODEL:
       o->model = optarg;
       break;
-    case OPT_FPS:
-      if (parse_positive(optarg, &o->fps, 0) < 0)
-        return usage_error(cmd, "--fps: expected a positive number"), -1;
-      break;
     case 'o':
       o->output = optarg;
       break;
     case OPT_FORMATS:
       o->formats = optarg;
-      break;
-    case OPT_OVERWRITE:
-      o->overwrite = 1;
       break;
     case OPT_COMPRESS:
       o->compress = 1;
@@ -294,23 +277,16 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     case OPT_EACH:
       o->each = 1;
       break;
-    case OPT_COMPLETE:
-      o->complete = 1;
-      break;
     case OPT_KEEP_GOING:
       o->keep_going = 1;
       break;
-    case OPT_RESAMPLE_FPS:
-      if (parse_positive(optarg, &o->resample_fps, 0) < 0)
-        return usage_error(cmd, "--resample-fps: expected a positive number"), -1;
-      break;
     default: {
       kx_error ferr;
-      int t = kx_flags_take(ch, optarg, &o->options, &o->import, &ferr);
+      int t = kx_flags_take(ch, optarg, &o->reqopts, &o->options, &o->import, &ferr);
       if (t < 0)
         return usage_error(cmd, ferr.message), -1;
       if (t > 0) {
-        o->import_flag |= ch < KX_FLAG_FORMAT;
+        o->import_flag |= ch >= KX_FLAG_IMPORT && ch < KX_FLAG_FORMAT;
         break;
       }
       kx_flags_getopt_error(ch, argv, msg, sizeof msg);
@@ -394,17 +370,16 @@ static int cmd_push(int argc, char **argv) {
     }
   }
   if (o.each) {
-    o.import.source_fps = o.fps;
+    if (kx_reqopt_given(&o.reqopts, kx_reqopt_index("fps")))
+      o.import.source_fps = o.reqopts.fps; /* the files' rate, as push sends it */
     o.import.g1_rule = kx_qpos_csv_rule(&o.options);
     kx_push_each_opts po = {.output = o.output,
                             .formats = formats,
                             .n_formats = n_formats,
-                            .overwrite = o.overwrite,
                             .compress = o.compress,
-                            .complete = o.complete,
                             .keep_going = o.keep_going,
                             .import = o.import,
-                            .resample_fps = o.resample_fps,
+                            .reqopts = &o.reqopts,
                             .options = &o.options,
                             .max_input = o.max_input,
                             .connect = connect_each,
@@ -416,7 +391,7 @@ static int cmd_push(int argc, char **argv) {
 
   int rc = EXIT_LOCAL;
   kx_npz *z = calloc((size_t)n_files, sizeof *z);
-  char *extra_json = kx_format_flags_extra_json(&o.options, o.complete, o.resample_fps);
+  char *extra_json = kx_format_flags_extra_json(&o.options, &o.reqopts);
   kx_push_set set = {0};
   kx_client *c = NULL;
   if (z == NULL || extra_json == NULL) {
@@ -444,11 +419,9 @@ static int cmd_push(int argc, char **argv) {
   kx_export_opts eo = {
       .skeleton = o.skeleton,
       .model = o.model,
-      .fps = o.fps,
-      .output = o.output,
+      .output = o.output, /* fps, overwrite, ...: the request options in extra_json */
       .formats = n_formats >= 0 ? formats : NULL,
       .n_formats = n_formats,
-      .overwrite = o.overwrite,
       .compress = o.compress,
       .id = o.id,
       .extra_json = extra_json,
@@ -572,28 +545,35 @@ int main(int argc, char **argv) {
     return 0;
   }
   if (strcmp(cmd, "--man") == 0) {
-    char *flags[2] = {NULL, NULL};
-    size_t len[2];
-    for (int k = 0; k < 2; k++) {
+    /* the option sections come from the tables, as --help prints them */
+    char *flags[4] = {NULL, NULL, NULL, NULL};
+    size_t len[4];
+    for (int k = 0; k < 4; k++) {
       FILE *f = open_memstream(&flags[k], &len[k]);
       if (f == NULL)
         return EXIT_LOCAL;
-      (k ? kx_format_flags_usage : kx_import_flags_usage)(f);
+      if (k < 2)
+        kx_request_flags_usage(f, k == 0 ? KX_REQOPT_PUSH : KX_REQOPT_CONVERT);
+      else
+        (k == 3 ? kx_format_flags_usage : kx_import_flags_usage)(f);
       fclose(f);
     }
     const char *const titles[] = {"COMMAND: push",
                                   "COMMAND: convert",
                                   "COMMAND: ping",
                                   "COMMAND: stats",
+                                  "REQUEST OPTIONS (push, push --each)",
+                                  "REQUEST OPTIONS (convert)",
                                   "IMPORT OPTIONS (convert, push --each)",
                                   "FORMAT OPTIONS (push, convert)"};
-    const char *const texts[] = {usage_push,  kx_convert_usage, usage_ping,
-                                 usage_stats, flags[0],         flags[1]};
-    kx_cli_man(stdout, usage_main, titles, texts, 6, usage_conn);
-    free(flags[0]);
-    free(flags[1]);
+    const char *const texts[] = {usage_push, kx_convert_usage, usage_ping, usage_stats,
+                                 flags[0],   flags[1],         flags[2],   flags[3]};
+    kx_cli_man(stdout, usage_main, titles, texts, 8, usage_conn);
+    for (int k = 0; k < 4; k++) free(flags[k]);
     return 0;
   }
+  if (strcmp(cmd, "--list-options") == 0) /* the option tables as JSON, for the checks */
+    return kx_list_options(stdout) == 0 && fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
   if (strcmp(cmd, "--version") == 0) {
     printf("kimodo-export %s\n", KXP_VERSION);
     return 0;

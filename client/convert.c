@@ -38,6 +38,8 @@ const char kx_convert_usage[] =
     "flags or the AWS environment variables). --max-input caps the bytes all the files may hold inflated\n"
     "together (default 1G; raise it for large folders; suffix K M G), checked from each\n"
     "file's size and zip directory before it is read in or inflated.\n"
+    "Each sample is resampled to --fps N (default: to 30 Hz when its rate is more than\n"
+    "0.5 Hz away), else completed with the derived fields it lacks (--no-complete: as read).\n"
     "Exit status: 0 all converted, 1 usage error or none could start (an input not found,\n"
     "the output unusable), 2 a file failed.\n";
 
@@ -45,7 +47,8 @@ typedef struct conv {
   /* settings */
   const char *outdir, *output;
   const char *formats[KX_MAX_FORMATS];
-  int n_formats, overwrite, keep_going, complete, jobs;
+  int n_formats, keep_going, jobs;
+  kx_reqopts reqopts; /* the request options convert takes: complete (on by default), overwrite */
   double fps;
   kx_import_format from;
   kx_import_options iopts;
@@ -106,7 +109,7 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
     double target = c->fps > 0 ? c->fps : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS : 0;
     if (target > 0)
       rc = kx_motion_resample(m, target, err);
-    else if (c->complete)
+    else if (c->reqopts.complete)
       rc = kx_motion_complete(m, 0, err);
   }
   const kx_format_desc *fmts[KX_MAX_FORMATS];
@@ -117,7 +120,7 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   if (rc == 0) {
     kx_job job = {.skeleton = im.skeleton,
                   .output = c->output ? c->output : f->stem,
-                  .overwrite = c->overwrite,
+                  .overwrite = c->reqopts.overwrite,
                   .n_formats = nf,
                   .formats = fmts,
                   .options = &c->opts,
@@ -177,10 +180,7 @@ enum {
   C_S3_VIRTUAL_HOSTED,
   C_MAX_INPUT,
   C_JOBS,
-  C_OVERWRITE,
   C_KEEP_GOING,
-  C_NO_COMPLETE,
-  C_COMPLETE,
 };
 
 static int parse_rate(const char *v, double *out) {
@@ -207,15 +207,12 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       {"s3-virtual-hosted", no_argument, NULL, C_S3_VIRTUAL_HOSTED},
       {"max-input", required_argument, NULL, C_MAX_INPUT},
       {"jobs", required_argument, NULL, C_JOBS},
-      {"overwrite", no_argument, NULL, C_OVERWRITE},
       {"keep-going", no_argument, NULL, C_KEEP_GOING},
-      {"no-complete", no_argument, NULL, C_NO_COMPLETE},
-      {"complete", no_argument, NULL, C_COMPLETE},
       {"help", no_argument, NULL, 'h'},
       {NULL, 0, NULL, 0},
   };
   struct option longopts[sizeof fixed / sizeof *fixed + KX_FLAG_LONGOPTS];
-  kx_flags_longopts(fixed, longopts);
+  kx_flags_longopts(fixed, KX_REQOPT_CONVERT, longopts);
   static char formats_buf[256];
   char msg[160];
   kx_error err = {0};
@@ -226,6 +223,7 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
     switch (ch) {
     case 'h':
       fputs(kx_convert_usage, stdout);
+      kx_request_flags_usage(stdout, KX_REQOPT_CONVERT);
       fputs("import options:\n", stdout);
       kx_import_flags_usage(stdout);
       kx_format_flags_usage(stdout);
@@ -284,20 +282,11 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       c->jobs = (int)j;
       break;
     }
-    case C_OVERWRITE:
-      c->overwrite = 1;
-      break;
     case C_KEEP_GOING:
       c->keep_going = 1;
       break;
-    case C_NO_COMPLETE:
-      c->complete = 0;
-      break;
-    case C_COMPLETE:
-      c->complete = 1;
-      break;
     default: {
-      int t = kx_flags_take(ch, optarg, &c->opts, &c->iopts, &err);
+      int t = kx_flags_take(ch, optarg, &c->reqopts, &c->opts, &c->iopts, &err);
       if (t < 0)
         return usage(err.message);
       if (t > 0)
@@ -319,7 +308,8 @@ int kx_cli_convert(int argc, char **argv) {
   if (!c)
     return 1;
   c->outdir = ".";
-  c->complete = 1;
+  kx_reqopts_init(&c->reqopts);
+  c->reqopts.complete = 1; /* as Kimodo's conversion: derived fields always there */
   c->input_left = KX_CLI_DEFAULT_MAX_INPUT;
   long cpus = sysconf(_SC_NPROCESSORS_ONLN);
   c->jobs = cpus > 0 ? (int)cpus : 1;

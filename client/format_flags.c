@@ -4,12 +4,18 @@
 #include <string.h>
 
 static char flag_names[KX_MAX_OPTIONS][2][64]; /* "csv-header", "no-csv-header" */
+static char request_flag_names[KX_REQOPT_MAX][2][64];
 
-static void flag_name(int idx, int negated, char *buf, size_t cap) {
-  snprintf(buf, cap, "%s%s", negated ? "no-" : "", kx_option_at(idx)->name);
+/* "no-csv-header" from "csv_header" */
+static void dashed(const char *name, int negated, char *buf, size_t cap) {
+  snprintf(buf, cap, "%s%s", negated ? "no-" : "", name);
   for (char *p = buf; *p; p++)
     if (*p == '_')
       *p = '-';
+}
+
+static void flag_name(int idx, int negated, char *buf, size_t cap) {
+  dashed(kx_option_at(idx)->name, negated, buf, cap);
 }
 
 static int has_value(int idx) { return kx_option_at(idx)->type != KX_OPT_BOOL; }
@@ -73,12 +79,25 @@ static int options_to_json(const kx_option_set *set, cJSON *obj) {
   return 0;
 }
 
-char *kx_format_flags_extra_json(const kx_option_set *set, int complete, double resample_fps) {
+static int reqopts_to_json(const kx_reqopts *ro, cJSON *obj) {
+  for (int i = 0; i < kx_reqopt_count(); i++) {
+    const kx_reqopt_desc *d = kx_reqopt_at(i);
+    if (!kx_reqopt_given(ro, i))
+      continue;
+    cJSON *v = d->type == KX_REQOPT_BOOL ? cJSON_CreateBool(kx_reqopt_bool(ro, i))
+                                         : cJSON_CreateNumber(kx_reqopt_number(ro, i));
+    if (v == NULL || !cJSON_AddItemToObject(obj, d->name, v)) {
+      cJSON_Delete(v);
+      return -1;
+    }
+  }
+  return 0;
+}
+
+char *kx_format_flags_extra_json(const kx_option_set *set, const kx_reqopts *ro) {
   cJSON *extra = cJSON_CreateObject();
   char *text = NULL;
-  if (extra && options_to_json(set, extra) == 0 &&
-      (!complete || cJSON_AddTrueToObject(extra, "complete")) &&
-      (!(resample_fps > 0) || cJSON_AddNumberToObject(extra, "resample_fps", resample_fps)))
+  if (extra && options_to_json(set, extra) == 0 && reqopts_to_json(ro, extra) == 0)
     text = cJSON_PrintUnformatted(extra);
   cJSON_Delete(extra);
   return text;
@@ -97,6 +116,24 @@ void kx_format_flags_usage(FILE *f) {
     else
       snprintf(arg, sizeof arg, "N,N,...");
     fprintf(f, "  --%s %s\n        %s\n", name, arg, d->doc);
+  }
+}
+
+void kx_request_flags_usage(FILE *f, unsigned front) {
+  fputs("request options (from the request-option table; see PROTOCOL.md section 4.2):\n", f);
+  for (int i = 0; i < kx_reqopt_count(); i++) {
+    const kx_reqopt_desc *d = kx_reqopt_at(i);
+    if (!(d->fronts & front))
+      continue;
+    char name[64], arg[96];
+    dashed(d->name, 0, name, sizeof name);
+    if (d->type == KX_REQOPT_BOOL)
+      snprintf(arg, sizeof arg, " (--no-%s: false; default %s)", name, d->def ? "true" : "false");
+    else if (d->def > 0)
+      snprintf(arg, sizeof arg, " %s (%g to %g; default %g)", d->arg, d->min, d->max, d->def);
+    else
+      snprintf(arg, sizeof arg, " %s (%g to %g)", d->arg, d->min, d->max);
+    fprintf(f, "  --%s%s\n        %s\n", name, arg, d->help);
   }
 }
 
@@ -119,16 +156,53 @@ int kx_format_list_split(char *s, const char *flag, const char **list, int cap, 
   }
 }
 
-void kx_flags_longopts(const struct option *fixed, struct option *out) {
+/* The request options of `front` (their rows say which commands take them). */
+static int request_longopts(struct option *out, unsigned front, const struct option *skip) {
+  int n = 0;
+  for (int i = 0; i < kx_reqopt_count(); i++) {
+    const kx_reqopt_desc *d = kx_reqopt_at(i);
+    for (int neg = 0; (d->fronts & front) && neg <= (d->type == KX_REQOPT_BOOL); neg++) {
+      char *name = request_flag_names[i][neg];
+      dashed(d->name, neg, name, sizeof request_flag_names[i][neg]);
+      if (!skipped(name, skip))
+        out[n++] = (struct option){name,
+                                   d->type == KX_REQOPT_BOOL ? no_argument : required_argument,
+                                   NULL, KX_FLAG_REQUEST + 2 * i + neg};
+    }
+  }
+  return n;
+}
+
+void kx_flags_longopts(const struct option *fixed, unsigned front, struct option *out) {
   int n = 0;
   while (fixed[n].name != NULL) out[n] = fixed[n], n++;
+  n += request_longopts(out + n, front, fixed);
   n += kx_format_flags_longopts(out + n, 2 * KX_MAX_OPTIONS, KX_FLAG_FORMAT, fixed);
   n += kx_import_flags_longopts(out + n, 8, KX_FLAG_IMPORT);
   out[n] = (struct option){NULL, 0, NULL, 0};
 }
 
-int kx_flags_take(int ch, const char *optarg, kx_option_set *opts, kx_import_options *io,
-                  kx_error *err) {
+/* Sets request option i from its flag; errors name the flag ("--fps: fps: must be ..."). */
+static int request_flag_set(kx_reqopts *ro, int i, int negated, const char *value, kx_error *err) {
+  const kx_reqopt_desc *d = kx_reqopt_at(i);
+  if (d == NULL)
+    return kx_fail(err, KX_E_INTERNAL, "no request option %d", i);
+  if (d->type == KX_REQOPT_BOOL)
+    return kx_reqopt_set_bool(ro, i, !negated, err);
+  if (kx_reqopt_set_text(ro, i, value ? value : "", err) == 0)
+    return 0;
+  char flag[64], msg[sizeof err->message];
+  dashed(d->name, 0, flag, sizeof flag);
+  snprintf(msg, sizeof msg, "%s", err->message);
+  return kx_fail(err, err->code, "--%s: %s", flag, msg);
+}
+
+int kx_flags_take(int ch, const char *optarg, kx_reqopts *ro, kx_option_set *opts,
+                  kx_import_options *io, kx_error *err) {
+  if (ch >= KX_FLAG_REQUEST && ch < KX_FLAG_IMPORT) {
+    int i = (ch - KX_FLAG_REQUEST) / 2;
+    return request_flag_set(ro, i, (ch - KX_FLAG_REQUEST) % 2, optarg, err) < 0 ? -1 : 1;
+  }
   if (ch >= KX_FLAG_IMPORT && ch < KX_FLAG_FORMAT)
     return kx_import_flag_set(io, ch - KX_FLAG_IMPORT, optarg, err) < 0 ? -1 : 1;
   if (ch >= KX_FLAG_FORMAT) {

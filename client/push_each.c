@@ -125,7 +125,6 @@ static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o
                          .output = stem,
                          .formats = o->n_formats >= 0 ? o->formats : NULL,
                          .n_formats = o->n_formats,
-                         .overwrite = o->overwrite,
                          .compress = o->compress,
                          .extra_json = extra_json};
     rc = kx_client_send_export(c, s.a, s.n, &eo, err) == 0 ? 0 : -2;
@@ -160,7 +159,7 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
     kx_inputs_free(&in);
     return 1;
   }
-  char *extra_json = kx_format_flags_extra_json(o->options, o->complete, o->resample_fps);
+  char *extra_json = kx_format_flags_extra_json(o->options, o->reqopts);
   uint64_t input_left = o->max_input; /* one cap for all the files */
   kx_client *c = NULL;
   kx_progress p;

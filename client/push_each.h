@@ -8,14 +8,15 @@
 #include "import/import.h"
 #include "kxclient.h"
 #include "export/options.h"
+#include "reqopts.h"
 
 typedef struct kx_push_each_opts {
   const char *output; /* NULL, or a folder the stems go under */
   const char *const *formats;
   int n_formats; /* < 0: the daemon's defaults */
-  int overwrite, compress, complete, keep_going;
-  kx_import_options import; /* how files are read (source_fps, --bvh-rest, ...) */
-  double resample_fps;      /* > 0: sent as resample_fps */
+  int compress, keep_going;
+  kx_import_options import;  /* how files are read (source_fps, --bvh-rest, ...) */
+  const kx_reqopts *reqopts; /* the request options given (overwrite, complete, ...) */
   const kx_option_set *options;
   uint64_t max_input; /* bytes all the files may hold together (--max-input) */
   /* connects once the inputs are known to exist */

@@ -5,6 +5,7 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "export/formats.h"
 #include "server.h" /* KX_MAX_TCP_LISTENERS */
 
 /* ---- --help and the man page --------------------------------------------- */
@@ -141,6 +142,43 @@ static void name_list(char *buf, size_t cap, int live) {
   }
 }
 
+/* "somaskel30, somaskel77" for a set of skeleton bits, "none" for 0 */
+static void skeleton_list(char *buf, size_t cap, unsigned bits) {
+  size_t len = 0;
+  buf[0] = '\0';
+  for (int s = 0; s < KX_SKEL_COUNT && len < cap; s++)
+    if (bits & KX_SKEL_BIT(s))
+      len += (size_t)snprintf(buf + len, cap - len, "%s%s", len ? ", " : "",
+                              kx_skel_name((kx_skel_id)s));
+  if (len == 0)
+    snprintf(buf, cap, "none (only when asked)");
+}
+
+/* The format table: each format a request may name, what it applies to, its options. */
+static void doc_formats(doc *d) {
+  doc_section(d, "FORMATS");
+  doc_para(d,
+           "The formats an export request names in \"formats\" (kimodo-export push --formats, "
+           "convert --to), from the daemon's format table; see PROTOCOL.md section 5.",
+           1);
+  for (int f = 0; f < kx_format_count(); f++) {
+    const kx_format_desc *fd = kx_format_at(f);
+    if (fd->export_fn == NULL)
+      continue;
+    char skels[128], dflt[128], opts[256], text[640];
+    size_t len = 0;
+    skeleton_list(skels, sizeof skels, fd->skeletons);
+    skeleton_list(dflt, sizeof dflt, fd->defaults);
+    opts[0] = '\0';
+    for (int k = 0; fd->options != NULL && fd->options[k] != NULL && len < sizeof opts; k++)
+      len += (size_t)snprintf(opts + len, sizeof opts - len, "%s%s", k ? ", " : "",
+                              fd->options[k]->name);
+    snprintf(text, sizeof text, "for %s; written by default for %s; options: %s", skels, dflt,
+             opts[0] ? opts : "none");
+    doc_item(d, fd->name, NULL, text);
+  }
+}
+
 void kx_settings_help(FILE *out, int man) {
   doc d = {out, man};
   char text[2048], lists[2][512];
@@ -159,7 +197,7 @@ void kx_settings_help(FILE *out, int man) {
   doc_section(&d, "NAME");
   doc_para(&d,
            "kimodo-exportd - write motion batches received over KXP1 as Kimodo NPZ, BVH, "
-           "G1 MuJoCo CSV and AMASS NPZ files",
+           "G1 MuJoCo CSV, AMASS NPZ and GLB files",
            1);
 
   doc_section(&d, "SYNOPSIS");
@@ -167,13 +205,14 @@ void kx_settings_help(FILE *out, int man) {
   doc_line(&d, "kimodo-exportd --check-config [--config FILE] [OPTION]...");
 
   doc_section(&d, "DESCRIPTION");
-  doc_para(&d,
-           "kimodo-exportd receives motion batches over the KXP1 protocol, on a Unix "
-           "socket and optionally TCP, and writes them below an output root as Kimodo NPZ, "
-           "BVH, G1 MuJoCo CSV and AMASS NPZ files; the files of one request are committed "
-           "all together or not at all. kimodo-export(1) and libkimodo-export are its "
-           "clients.",
-           1);
+  doc_para(
+      &d,
+      "kimodo-exportd receives motion batches over the KXP1 protocol, on a Unix "
+      "socket and optionally TCP, and writes them below an output root as Kimodo NPZ, "
+      "BVH, G1 MuJoCo CSV, AMASS NPZ and GLB (glTF binary) files (see FORMATS); the files of one request are committed "
+      "all together or not at all. kimodo-export(1) and libkimodo-export are its "
+      "clients.",
+      1);
   doc_para(&d,
            "Each setting is taken from its default, then from the configuration file "
            "given with --config, then from the command line: a flag overrides the file.",
@@ -194,6 +233,8 @@ void kx_settings_help(FILE *out, int man) {
     snprintf(flag, sizeof flag, "--%s", kx_actions[i].name);
     doc_item(&d, flag, kx_actions[i].arg, kx_actions[i].help);
   }
+
+  doc_formats(&d);
 
   doc_section(&d, "CONFIGURATION FILE");
   doc_para(&d,

@@ -25,8 +25,7 @@ static const kx_reqopt_desc rows[] = {
      KX_REQOPT_PUSH | KX_REQOPT_CONVERT, NULL, "existing target files are replaced"},
 };
 
-/* `given` is a bit per row */
-_Static_assert(sizeof rows / sizeof rows[0] <= 32, "kx_reqopts.given holds 32 rows");
+_Static_assert(sizeof rows / sizeof rows[0] <= KX_REQOPT_MAX, "raise KX_REQOPT_MAX");
 
 int kx_reqopt_count(void) { return (int)(sizeof rows / sizeof rows[0]); }
 

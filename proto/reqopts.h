@@ -20,6 +20,8 @@ typedef enum kx_reqopt_type {
 #define KX_REQOPT_PUSH 1u    /* push and push --each */
 #define KX_REQOPT_CONVERT 2u /* convert, which does locally what the daemon does */
 
+#define KX_REQOPT_MAX 16 /* rows the table may have */
+
 /* The values, typed; `given` has bit i set when row i was given. */
 typedef struct kx_reqopts {
   double fps;          /* the arrays' rate */

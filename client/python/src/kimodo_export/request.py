@@ -11,10 +11,19 @@ from . import arrays as arrays_mod
 from .errors import InvalidRequestError
 from .wire import encode_header, frame
 
-# Format options (section 5) and the request options complete and resample_fps (section
-# 4.2: derive missing fields; the rate to resample to, fps staying the arrays' rate).
-OPTIONS = ("csv_header", "amass_z_up", "glb_mesh", "g1_projection", "csv_quat", "bvh_rest",
-           "bvh_euler", "betas", "complete", "resample_fps")
+# The options export() takes as keywords besides its named ones, by type: the format
+# options (section 5) and the request options complete and resample_fps (section 4.2:
+# derive missing fields; the rate to resample to, fps staying the arrays' rate). fps,
+# overwrite and compress are named arguments of export(). The daemon's two tables are the
+# source: tests/integration/test_option_tables.py holds this list to
+# `kimodo-export --list-options`.
+OPTION_TYPES = {
+    "csv_header": "bool", "amass_z_up": "bool", "glb_mesh": "bool",
+    "g1_projection": "choice", "csv_quat": "choice", "bvh_rest": "choice", "bvh_euler": "choice",
+    "betas": "numbers",
+    "complete": "bool", "resample_fps": "number",
+}
+OPTIONS = tuple(OPTION_TYPES)
 # Keys the client builds itself; `extra` may not replace these.
 RESERVED = ("op", "arrays")
 
@@ -70,13 +79,14 @@ def _betas(value):
 
 
 def option_value(key, value):
-    if key in ("csv_header", "amass_z_up", "glb_mesh", "complete"):
+    kind = OPTION_TYPES.get(key)
+    if kind == "bool":
         return bool(value)
-    if key == "resample_fps":
+    if kind == "number":
         return _number(key, value)
-    if key in ("g1_projection", "csv_quat", "bvh_rest", "bvh_euler"):
+    if kind == "choice":
         return _str_field(key, value)
-    if key == "betas":
+    if kind == "numbers" and key == "betas":
         return _betas(value)
     raise TypeError("unknown export option %r (known: %s; pass new protocol keys in extra=)"
                     % (key, ", ".join(OPTIONS)))
