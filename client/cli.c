@@ -45,8 +45,6 @@ static const char usage_main[] =
     "  stats   print the daemon's counters as JSON\n"
     "  help    show this text, or `kimodo-export help COMMAND`\n"
     "\n"
-    "  --list-options  print the format and request option tables as JSON\n"
-    "\n"
     "Run `kimodo-export COMMAND --help` for a command's options.\n"
     "Exit status: 0 ok, 1 usage or local error (including cannot connect or timeout,\n"
     "printed as `kimodo-export: MESSAGE`), 2 the daemon answered with an error (printed\n"
@@ -572,7 +570,9 @@ int main(int argc, char **argv) {
     for (int k = 0; k < 4; k++) free(flags[k]);
     return 0;
   }
-  if (strcmp(cmd, "--list-options") == 0) /* the option tables as JSON, for the checks */
+  /* the option tables as JSON, for the checks that hold the documents to them (kept out
+   * of the usage text, which the Python CLI's must equal) */
+  if (strcmp(cmd, "--list-options") == 0)
     return kx_list_options(stdout) == 0 && fflush(stdout) == 0 ? 0 : EXIT_LOCAL;
   if (strcmp(cmd, "--version") == 0) {
     printf("kimodo-export %s\n", KXP_VERSION);

@@ -167,6 +167,11 @@ def test_python_client():
         check(name in request.OPTION_TYPES, "Python client: option %s missing from OPTIONS",
               name)
         check_equal(request.OPTION_TYPES[name], types[o["type"]], "Python type of %s" % name)
+    for name, (lo, hi) in request.RATE_RANGES.items():
+        check_equal((lo, hi), (rows[name]["min"], rows[name]["max"]), "Python range of %s" % name)
+    for o in t["request_options"]:
+        if o["type"] == "number":
+            check(o["name"] in request.RATE_RANGES, "Python client: no range for %s", o["name"])
     for name in request.OPTION_TYPES:
         check(name in rows, "Python client: OPTIONS has %s, which no table has", name)
     check_equal(request.OPTIONS, tuple(request.OPTION_TYPES), "OPTIONS")

@@ -99,17 +99,17 @@ static void test_protocol_lists_every_option(void **state) {
 static void test_python_client_knows_every_option(void **state) {
   (void)state;
   char *py = read_text("client/python/src/kimodo_export/request.py");
-  const char *opts = strstr(py, "\nOPTIONS = (");
+  const char *opts = strstr(py, "\nOPTION_TYPES = {");
   assert_non_null(opts);
-  const char *end = strchr(opts, ')');
+  const char *end = strchr(opts, '}');
   for (int i = 0; i < kx_option_count(); i++) {
     const char *name = kx_option_at(i)->name;
     char q[80];
-    snprintf(q, sizeof q, "\"%s\"", name);
+    snprintf(q, sizeof q, "\"%s\":", name);
     const char *at = strstr(opts, q);
     /* compress is a keyword of its own in export() */
     if ((!at || at > end) && !(strcmp(name, "compress") == 0 && strstr(py, "compress=False")))
-      fail_msg("client/python request.py: option %s is not in OPTIONS", name);
+      fail_msg("client/python request.py: option %s is not in OPTION_TYPES", name);
   }
   free(py);
 }

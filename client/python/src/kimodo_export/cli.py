@@ -15,6 +15,7 @@ import numpy as np
 
 from . import __version__
 from .client import Client, read_token_file
+from .request import rate_error
 from .errors import ConnectFailedError, ExportError, InvalidRequestError, KimodoExportError
 from .transport import split_hostport
 
@@ -204,10 +205,10 @@ def parse_args(cmd, args):
         elif flag == "--model":
             o.model = val
         elif flag == "--fps":
-            v = _positive(val, False)
-            if v is None:
-                raise UsageError("--fps: expected a positive number")
-            o.fps = v
+            why = rate_error("fps", val)  # the request-option table's range, as the C CLI
+            if why is not None:
+                raise UsageError("--fps: " + why)
+            o.fps = float(val)
         elif flag in ("-o", "--output"):
             o.output = val
         elif flag == "--formats":

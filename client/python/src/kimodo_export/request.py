@@ -24,6 +24,20 @@ OPTION_TYPES = {
     "complete": "bool", "resample_fps": "number",
 }
 OPTIONS = tuple(OPTION_TYPES)
+# The range of each rate (fps, the arrays' rate, is a named argument of export()).
+RATE_RANGES = {"fps": (0.001, 1000.0), "resample_fps": (0.001, 1000.0)}
+
+
+def rate_error(key, text):
+    """The daemon's and the C CLI's words for a rate outside its range, None when it is in."""
+    lo, hi = RATE_RANGES[key]
+    try:
+        v = float(text)
+    except ValueError:
+        return '%s: must be a number, got "%s"' % (key, text)
+    if not (lo <= v <= hi):
+        return "%s: must be >= %g and <= %g, got %g" % (key, lo, hi, v)
+    return None
 # Keys the client builds itself; `extra` may not replace these.
 RESERVED = ("op", "arrays")
 
