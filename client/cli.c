@@ -144,9 +144,11 @@ static int usage_error(const char *cmd, const char *msg) {
 }
 
 static void print_usage(const char *cmd) {
+  kx_reqopts push_defaults;
+  kx_reqopts_init(&push_defaults); /* push sends only what is given: the daemon's defaults */
   if (strcmp(cmd, "push") == 0) {
     fputs(usage_push, stdout);
-    kx_request_flags_usage(stdout, KX_REQOPT_PUSH);
+    kx_request_flags_usage(stdout, KX_REQOPT_PUSH, &push_defaults);
     fputs("import options (push --each):\n", stdout);
     kx_import_flags_usage(stdout);
     kx_format_flags_usage(stdout);
@@ -550,8 +552,12 @@ int main(int argc, char **argv) {
       FILE *f = open_memstream(&flags[k], &len[k]);
       if (f == NULL)
         return EXIT_LOCAL;
-      if (k < 2)
-        kx_request_flags_usage(f, k == 0 ? KX_REQOPT_PUSH : KX_REQOPT_CONVERT);
+      if (k == 0) {
+        kx_reqopts push_defaults;
+        kx_reqopts_init(&push_defaults);
+        kx_request_flags_usage(f, KX_REQOPT_PUSH, &push_defaults);
+      } else if (k == 1)
+        kx_convert_request_usage(f);
       else
         (k == 3 ? kx_format_flags_usage : kx_import_flags_usage)(f);
       fclose(f);

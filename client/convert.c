@@ -163,6 +163,19 @@ static void *worker(void *arg) {
   }
 }
 
+/* convert's request options: the table's, but complete is on, as Kimodo's conversion
+ * always has the derived fields */
+static void convert_defaults(kx_reqopts *o) {
+  kx_reqopts_init(o);
+  o->complete = 1;
+}
+
+void kx_convert_request_usage(FILE *f) {
+  kx_reqopts d;
+  convert_defaults(&d);
+  kx_request_flags_usage(f, KX_REQOPT_CONVERT, &d);
+}
+
 static int usage(const char *msg) {
   fprintf(stderr, "kimodo-export convert: %s\n\n%s", msg, kx_convert_usage);
   return 1;
@@ -223,7 +236,7 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
     switch (ch) {
     case 'h':
       fputs(kx_convert_usage, stdout);
-      kx_request_flags_usage(stdout, KX_REQOPT_CONVERT);
+      kx_convert_request_usage(stdout);
       fputs("import options:\n", stdout);
       kx_import_flags_usage(stdout);
       kx_format_flags_usage(stdout);
@@ -308,8 +321,7 @@ int kx_cli_convert(int argc, char **argv) {
   if (!c)
     return 1;
   c->outdir = ".";
-  kx_reqopts_init(&c->reqopts);
-  c->reqopts.complete = 1; /* as Kimodo's conversion: derived fields always there */
+  convert_defaults(&c->reqopts);
   c->input_left = KX_CLI_DEFAULT_MAX_INPUT;
   long cpus = sysconf(_SC_NPROCESSORS_ONLN);
   c->jobs = cpus > 0 ? (int)cpus : 1;

@@ -119,7 +119,7 @@ void kx_format_flags_usage(FILE *f) {
   }
 }
 
-void kx_request_flags_usage(FILE *f, unsigned front) {
+void kx_request_flags_usage(FILE *f, unsigned front, const kx_reqopts *defaults) {
   fputs("request options (from the request-option table; see PROTOCOL.md section 4.2):\n", f);
   for (int i = 0; i < kx_reqopt_count(); i++) {
     const kx_reqopt_desc *d = kx_reqopt_at(i);
@@ -128,9 +128,11 @@ void kx_request_flags_usage(FILE *f, unsigned front) {
     char name[64], arg[96];
     dashed(d->name, 0, name, sizeof name);
     if (d->type == KX_REQOPT_BOOL)
-      snprintf(arg, sizeof arg, " (--no-%s: false; default %s)", name, d->def ? "true" : "false");
-    else if (d->def > 0)
-      snprintf(arg, sizeof arg, " %s (%g to %g; default %g)", d->arg, d->min, d->max, d->def);
+      snprintf(arg, sizeof arg, " (--no-%s: false; default %s)", name,
+               kx_reqopt_bool(defaults, i) ? "true" : "false");
+    else if (kx_reqopt_number(defaults, i) > 0)
+      snprintf(arg, sizeof arg, " %s (%g to %g; default %g)", d->arg, d->min, d->max,
+               kx_reqopt_number(defaults, i));
     else
       snprintf(arg, sizeof arg, " %s (%g to %g)", d->arg, d->min, d->max);
     fprintf(f, "  --%s%s\n        %s\n", name, arg, d->help);

@@ -50,7 +50,8 @@ int kx_flags_take(int ch, const char *optarg, kx_reqopts *ro, kx_option_set *opt
 void kx_flags_getopt_error(int ch, char **argv, char *msg, size_t cap);
 /* One line per flag: name, value, doc (for --help). */
 void kx_format_flags_usage(FILE *f);
-/* The request options of `front` the same way, with their defaults and ranges. */
-void kx_request_flags_usage(FILE *f, unsigned front);
+/* The request options of `front` the same way, with their ranges and the command's
+ * defaults (the table's, but where the command sets its own: convert completes). */
+void kx_request_flags_usage(FILE *f, unsigned front, const kx_reqopts *defaults);
 
 #endif
