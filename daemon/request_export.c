@@ -53,7 +53,7 @@ int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
   }
   kx_motion_input in = {.skeleton = req->skeleton,
                         .T = (int)req->T,
-                        .fps = req->fps,
+                        .fps = req->reqopts.fps,
                         .sample = sample,
                         .n_arrays = req->n_arrays,
                         .arrays = views};
@@ -64,20 +64,13 @@ static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
   const request_ctx *rc = ctx;
   if (kx_request_motion(rc->req, rc->payload, sample, out, err) < 0)
     return -1;
-  kx_prepare prep = {.resample_fps = rc->req->resample_fps, .complete = rc->req->complete};
+  kx_prepare prep = {.resample_fps = rc->req->reqopts.resample_fps,
+                     .complete = rc->req->reqopts.complete};
   if (kx_motion_prepare(out, &prep, err) < 0) { /* resample_fps's frames checked */
     kx_motion_free(out);
     return -1;
   }
   return 0;
-}
-
-int kx_request_formats(const kx_request *req, const kx_format_desc **out, int *n_out,
-                       kx_error *err) {
-  const char *names[KX_MAX_FORMATS];
-  for (int i = 0; i < req->n_formats; i++) names[i] = req->formats[i];
-  return kx_formats_resolve(req->skeleton, req->formats_given, names, req->n_formats, out, n_out,
-                            err);
 }
 
 /* Replies name each file as the store does (s3://BUCKET/KEY for S3). */
@@ -102,25 +95,17 @@ int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *pay
   memset(res, 0, sizeof *res);
   if (req->op != KX_OP_EXPORT)
     return kx_fail(err, KX_E_INTERNAL, "op: not an export request");
-  const char *names[KX_MAX_FORMATS];
-  for (int i = 0; i < req->n_formats; i++) names[i] = req->formats[i];
-  if (req->B > INT_MAX) { /* possible only with empty arrays; the job counts in int */
-    const kx_format_desc *fmts[KX_MAX_FORMATS];
-    int nf;
-    if (kx_request_formats(req, fmts, &nf, err) < 0)
-      return -1;
+  if (req->B > INT_MAX) /* possible only with empty arrays; the job counts in int */
     return kx_fail(err, KX_E_BAD_SHAPE,
                    "arrays: B=%" PRIu32 " samples in %d format(s) is too many files for one "
                    "request (at most %d)",
-                   req->B, nf, INT_MAX);
-  }
+                   req->B, req->n_formats, INT_MAX);
   request_ctx ctx = {.req = req, .payload = payload};
   kx_job job = {.skeleton = req->skeleton,
                 .output = req->output,
-                .overwrite = req->overwrite,
-                .formats_given = req->formats_given,
+                .overwrite = req->reqopts.overwrite,
                 .n_formats = req->n_formats,
-                .formats = names,
+                .formats = req->formats,
                 .options = &req->options,
                 .samples = (int)req->B,
                 .sample = build_sample,

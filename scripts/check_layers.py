@@ -27,6 +27,7 @@ import tempfile
 # The connection's state files are one documented unit (daemon/conn_internal.h).
 CIRCLE_UNITS = [{"daemon/conn", "daemon/dispatch", "daemon/timeouts"}]
 CLI_FILES = {"cli", "cli_connect", "convert", "convert_walk", "format_flags", "import_flags",
+             "list_options",
              "progress", "push_each", "push_batch"}
 ALLOWED = {"common": {"common"}, "engine": {"engine", "common"}, "proto": {"proto", "common"},
            "service": {"service", "engine", "proto", "common"},
