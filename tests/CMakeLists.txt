@@ -7,11 +7,12 @@ set(KX_TEST_ENV
   "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1"
   "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
 
-# unit/: one cmocka program per module, test_<module>.c
-file(GLOB KX_UNIT_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_*.c)
+# unit/: one cmocka program per module, test_<module>.c, in the folder of its source
+file(GLOB_RECURSE KX_UNIT_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_*.c)
 foreach(src ${KX_UNIT_TESTS})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/unit)
   target_link_libraries(${name} PRIVATE kxservice kxclient PkgConfig::CMOCKA)
   add_test(NAME unit/${name} COMMAND ${name})
   # a cmocka skip() must show as skipped, not passed (testutil.h kx_test_skip)
