@@ -7,17 +7,47 @@ set(KX_TEST_ENV
   "ASAN_OPTIONS=detect_leaks=1:abort_on_error=1"
   "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
 
-# unit/: one cmocka program per module, test_<module>.c, in the folder of its source
-file(GLOB_RECURSE KX_UNIT_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_*.c)
-foreach(src ${KX_UNIT_TESTS})
+# unit/: one cmocka program per module, test_<module>.c, in the folder that mirrors its
+# source. Each folder's programs link their layer's library and what it depends on, nothing
+# above it, so a test (or the library) reaching up a layer fails to build:
+#   unit/engine/<dir>/  kxcore (daemon/engine/<dir>; brings kxcommon)
+#   unit/common/        kxcommon (proto/common)
+#   unit/proto/         kxproto (proto; brings kxcommon)
+#   unit/service/       kxservice (daemon; brings kxcore, kxproto)
+#   unit/client/        kxclient (client; brings kxproto)
+#   unit/wire/          kxservice and kxclient: the client's requests through the daemon's parser
+# Besides: cmocka, cJSON (the tests read JSON data and glTF with it), and kxtest_fs
+# (unit/fsutil.c: plain POSIX file-system helpers, no project code).
+add_library(kxtest_fs STATIC unit/fsutil.c)
+target_link_libraries(kxtest_fs PUBLIC PkgConfig::CMOCKA)
+target_include_directories(kxtest_fs PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/unit)
+set(KX_UNIT_LAYERS
+  "engine/motion:kxcore" "engine/export:kxcore" "engine/import:kxcore" "engine/store:kxcore"
+  "engine/job:kxcore" "common:kxcommon" "proto:kxproto" "service:kxservice" "client:kxclient"
+  "wire:kxservice,kxclient")
+foreach(layer ${KX_UNIT_LAYERS})
+  string(REPLACE ":" ";" layer ${layer})
+  list(GET layer 0 dir)
+  list(GET layer 1 libs)
+  string(REPLACE "," ";" libs ${libs})
+  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/${dir}/test_*.c)
+  foreach(src ${srcs})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE ${libs} kxtest_fs PkgConfig::CJSON)
+    add_test(NAME unit/${dir}/${name} COMMAND ${name})
+    # a cmocka skip() must show as skipped, not passed (testutil.h kx_test_skip)
+    set_tests_properties(unit/${dir}/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}"
+                         TIMEOUT 300 SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
+  endforeach()
+endforeach()
+# every test_*.c below unit/ is in one of the folders above
+file(GLOB_RECURSE KX_UNIT_ALL CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_*.c)
+foreach(src ${KX_UNIT_ALL})
   get_filename_component(name ${src} NAME_WE)
-  add_executable(${name} ${src})
-  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/unit)
-  target_link_libraries(${name} PRIVATE kxservice kxclient PkgConfig::CMOCKA)
-  add_test(NAME unit/${name} COMMAND ${name})
-  # a cmocka skip() must show as skipped, not passed (testutil.h kx_test_skip)
-  set_tests_properties(unit/${name} PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300
-                       SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
+  if(NOT TARGET ${name})
+    message(FATAL_ERROR "${src}: not in a folder of KX_UNIT_LAYERS (tests/CMakeLists.txt)")
+  endif()
 endforeach()
 
 # integration/: Python (Debian's python3 with numpy) against a live daemon
@@ -41,7 +71,7 @@ find_path(KX_MUJOCO_INCLUDE_DIR mujoco/mujoco.h)
 if(KX_MUJOCO_LIBRARY AND KX_MUJOCO_INCLUDE_DIR)
   add_executable(mujoco_replay interop/mujoco_replay.c)
   target_include_directories(mujoco_replay PRIVATE ${KX_MUJOCO_INCLUDE_DIR})
-  target_link_libraries(mujoco_replay PRIVATE kxservice kxclient ${KX_MUJOCO_LIBRARY} m)
+  target_link_libraries(mujoco_replay PRIVATE kxcore ${KX_MUJOCO_LIBRARY} m)
   add_test(NAME interop/mujoco_replay
            COMMAND mujoco_replay --model ${CMAKE_SOURCE_DIR}/tests/data/g1/g1_mujoco22.xml
                    --examples ${CMAKE_SOURCE_DIR}/tests/data/examples)

@@ -7,7 +7,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#include "fuzz_util.h"
+#include "fuzz_check.h"
 #include "import/npz_read.h"
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {

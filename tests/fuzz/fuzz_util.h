@@ -1,6 +1,6 @@
-/* Shared by the libFuzzer targets: a check that aborts (so libFuzzer and the replay driver
- * report it), an independent strict UTF-8 checker used as an oracle on every reply, and a
- * reply-frame check. Header-only: each target is one translation unit. */
+/* Shared by the libFuzzer targets of the protocol and the request parser (kxservice): an
+ * independent strict UTF-8 checker used as an oracle on every reply, and a reply-frame
+ * check, besides fuzz_check.h. Header-only: each target is one translation unit. */
 #ifndef KX_FUZZ_UTIL_H
 #define KX_FUZZ_UTIL_H
 
@@ -12,16 +12,9 @@
 
 #include <cJSON.h>
 
+#include "fuzz_check.h"
 #include "kxp.h"
 #include "request.h"
-
-#define FUZZ_CHECK(cond)                                                            \
-  do {                                                                              \
-    if (!(cond)) {                                                                  \
-      fprintf(stderr, "%s:%d: fuzz check failed: %s\n", __FILE__, __LINE__, #cond); \
-      abort();                                                                      \
-    }                                                                               \
-  } while (0)
 
 /* RFC 3629 by table (written apart from daemon/request_strings.c's checker on purpose): no overlong
  * forms, no surrogates, nothing above U+10FFFF. */
@@ -61,14 +54,6 @@ static inline int fuzz_utf8_valid(const uint8_t *s, size_t n) {
     i += len;
   }
   return 1;
-}
-
-/* An error as the daemon could send it: a real code, a NUL-terminated message. */
-static inline void fuzz_check_error(const kx_error *err) {
-  FUZZ_CHECK(err->code > KX_OK && err->code < KX_CODE_COUNT);
-  FUZZ_CHECK(memchr(err->message, '\0', sizeof err->message) != NULL);
-  FUZZ_CHECK(err->message[0] != '\0');
-  FUZZ_CHECK(kx_code_from_name(kx_code_name(err->code)) == err->code);
 }
 
 /* A reply frame must decode as one frame without payload whose header is UTF-8 JSON with

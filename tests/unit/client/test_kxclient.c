@@ -21,7 +21,6 @@
 
 #include "kxclient.h"
 #include "kxp.h"
-#include "request.h"
 
 static const char *const fmts[] = {"npz", "bvh"};
 
@@ -90,20 +89,7 @@ static void test_export_header_fields_and_offsets(void **state) {
   check_array(arrays, "global_rot_mats", "<f4", (int[]){2, 150, 30, 3, 3}, 5, (double)pj);
   check_array(arrays, "foot_contacts", "|b1", (int[]){2, 150, 4}, 3, (double)(pj + gr));
 
-  /* The header the client builds is one the protocol's own parser accepts as is. */
-  kx_request *req = calloc(1, sizeof *req);
-  assert_non_null(req);
-  int rc = kx_request_parse(json, strlen(json), plen, req, &err);
-  if (rc != 0)
-    fail_msg("kx_request_parse refused the client's header: %s: %s", kx_code_name(err.code),
-             err.message);
-  assert_int_equal(req->op, KX_OP_EXPORT);
-  assert_int_equal(req->skeleton, KX_SKEL_SOMA30);
-  assert_int_equal(req->B, 2);
-  assert_int_equal(req->T, 150);
-  assert_int_equal(req->n_arrays, 3);
-  assert_true(kx_request_array(req, "foot_contacts")->offset == pj + gr);
-  free(req);
+  /* that the daemon's parser accepts it as is: wire/test_client_header.c */
   cJSON_Delete(h);
   free(json);
 }

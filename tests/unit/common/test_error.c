@@ -7,7 +7,7 @@
 
 #include <cmocka.h>
 
-#include "kxp.h"
+#include "common/kx_error.h"
 
 static void test_code_names(void **state) {
   (void)state;

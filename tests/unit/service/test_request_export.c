@@ -1,6 +1,8 @@
-/* kx_request_export (request -> job -> local store) end to end on a temporary output root: the paths it reports and writes
- * for one and several samples, and that every refusal (existing target, unsupported or
- * unknown format, a bad value in a later sample) leaves the root exactly as it was. */
+/* request_export.c: kx_request_export (request -> job -> local store) end to end on a
+ * temporary output root: the paths it reports and writes for one and several samples, and
+ * that every refusal (existing target, unsupported or unknown format, a bad value in a later
+ * sample) leaves the root exactly as it was; kx_request_formats; kx_request_motion's views
+ * of one sample of a batched payload, and its guards. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -10,20 +12,20 @@
 #include <string.h>
 
 #include <cmocka.h>
-#include <dirent.h>
 #include <fcntl.h>
-#include <ftw.h>
 #include <math.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include "job/job.h"
+#include "motion/rotation.h"
 #include "kxp.h"
 #include "request.h"
 #include "store/confine.h"
 #include "store/naming.h"
 #include "store/stage.h"
 #include "store/store.h"
+#include "fsutil.h"
 
 #define T_FRAMES 4
 
@@ -45,85 +47,19 @@ static int setup(void **state) {
   return 0;
 }
 
-static int rm_one(const char *path, const struct stat *st, int type, struct FTW *ftw) {
-  (void)st, (void)type, (void)ftw;
-  return remove(path);
-}
-
 static int teardown(void **state) {
   fixture *fx = *state;
   kx_store_close(fx->store);
-  nftw(fx->dir, rm_one, 16, FTW_DEPTH | FTW_PHYS);
+  kx_test_rm_rf(fx->dir);
   free(fx);
   return 0;
 }
 
 /* ---- helpers ----------------------------------------------------------- */
 
-/* Every entry below the root (hidden ones too) with its type, size and first bytes, one
- * line each, sorted: two equal snapshots mean nothing was created, removed or changed. */
-typedef struct snap {
-  char *text;
-  size_t len;
-} snap;
-
-static int cmp_str(const void *a, const void *b) {
-  return strcmp(*(char *const *)a, *(char *const *)b);
-}
-
-static void walk(const char *base, const char *rel, char ***lines, int *n) {
-  char path[4096];
-  assert_true(snprintf(path, sizeof path, "%s%s%s", base, *rel ? "/" : "", rel) < (int)sizeof path);
-  DIR *d = opendir(path);
-  assert_non_null(d);
-  struct dirent *e;
-  while ((e = readdir(d)) != NULL) {
-    if (strcmp(e->d_name, ".") == 0 || strcmp(e->d_name, "..") == 0)
-      continue;
-    char sub[4096], full[4096];
-    assert_true(snprintf(sub, sizeof sub, "%s%s%s", rel, *rel ? "/" : "", e->d_name) <
-                (int)sizeof sub);
-    assert_true(snprintf(full, sizeof full, "%s/%s", base, sub) < (int)sizeof full);
-    struct stat st;
-    assert_int_equal(lstat(full, &st), 0);
-    char head[17] = {0};
-    if (S_ISREG(st.st_mode)) {
-      FILE *f = fopen(full, "rb");
-      assert_non_null(f);
-      size_t got = fread(head, 1, 16, f);
-      fclose(f);
-      for (size_t i = 0; i < got; i++)
-        if (head[i] < 32 || head[i] > 126)
-          head[i] = '.';
-    }
-    char *line = NULL;
-    assert_true(asprintf(&line, "%s %c %lld %s", sub, S_ISDIR(st.st_mode) ? 'd' : 'f',
-                         (long long)st.st_size, head) > 0);
-    *lines = realloc(*lines, (size_t)(*n + 1) * sizeof **lines);
-    (*lines)[(*n)++] = line;
-    if (S_ISDIR(st.st_mode))
-      walk(base, sub, lines, n);
-  }
-  closedir(d);
-}
-
-static char *snapshot(const fixture *fx) {
-  char **lines = NULL;
-  int n = 0;
-  walk(fx->dir, "", &lines, &n);
-  if (n > 0)
-    qsort(lines, (size_t)n, sizeof *lines, cmp_str);
-  size_t cap = 1;
-  for (int i = 0; i < n; i++) cap += strlen(lines[i]) + 1;
-  char *out = calloc(1, cap);
-  for (int i = 0; i < n; i++) {
-    strcat(out, lines[i]);
-    strcat(out, "\n");
-    free(lines[i]);
-  }
-  free(lines);
-  return out;
-}
+/* Every entry below the root with its first bytes (fsutil.h): two equal snapshots mean
+ * nothing was created, removed or changed. */
+static char *snapshot(const fixture *fx) { return kx_test_snapshot(fx->dir, 1); }
 
 static int exists_in(const fixture *fx, const char *rel) {
   struct stat st;
@@ -203,8 +139,8 @@ static void test_one_sample_g1_defaults(void **state) {
   assert_true(exists_in(fx, "walk.csv"));
   char *s = snapshot(fx);
   /* nothing else: no folder, no temporaries */
-  assert_int_equal(strncmp(s, "walk.csv f ", 11), 0);
-  assert_non_null(strstr(s, "\nwalk.npz f "));
+  assert_int_equal(strncmp(s, "f walk.csv ", 11), 0);
+  assert_non_null(strstr(s, "\nf walk.npz "));
   assert_null(strstr(s, KX_TMP_PREFIX));
   assert_int_equal(strchr(strchr(s, '\n') + 1, '\n')[1], '\0'); /* two lines */
   free(s);
@@ -269,7 +205,7 @@ static void test_exists_and_overwrite(void **state) {
   after = snapshot(fx);
   assert_string_not_equal(before, after);
   assert_null(strstr(after, "old contents"));
-  assert_non_null(strstr(after, "walk.npz f "));
+  assert_non_null(strstr(after, "f walk.npz "));
   assert_null(strstr(after, KX_TMP_PREFIX));
   free(after);
   free(before);
@@ -443,6 +379,219 @@ static void test_too_many_samples(void **state) {
   unbuild(&b);
 }
 
+/* ---- kx_request_motion ---------------------------------------------------- */
+
+typedef struct builder {
+  kx_request req;
+  uint8_t *payload;
+  size_t len;
+} builder;
+
+static void b_init(builder *b, kx_skel_id skel, int batched, uint32_t B, uint32_t T) {
+  memset(b, 0, sizeof *b);
+  b->req.op = KX_OP_EXPORT;
+  b->req.skeleton = skel;
+  b->req.fps = 30;
+  b->req.batched = batched;
+  b->req.B = B;
+  b->req.T = T;
+  b->req.J = (uint32_t)kx_skeleton_get(skel)->num_joints;
+  /* one byte of padding first, so no array is aligned: the reader must memcpy */
+  b->payload = calloc(1, 1);
+  b->len = 1;
+}
+
+/* Appends an array; data is in the given dtype already. Returns the payload copy, valid
+ * until the next b_add (the payload is realloc'd). */
+static void *b_add(builder *b, const char *name, kx_dtype dt, int ndim, const uint64_t *shape,
+                   const void *data) {
+  kx_array_desc *a = &b->req.arrays[b->req.n_arrays++];
+  snprintf(a->name, sizeof a->name, "%s", name);
+  a->dtype = dt;
+  a->ndim = ndim;
+  uint64_t n = 1;
+  for (int i = 0; i < ndim; i++) n *= (a->shape[i] = shape[i]);
+  a->nbytes = n * kx_dtype_size(dt);
+  a->offset = b->len;
+  b->payload = realloc(b->payload, b->len + a->nbytes + 3);
+  assert_non_null(b->payload);
+  memcpy(b->payload + b->len, data, a->nbytes);
+  b->len += a->nbytes + 3; /* odd gaps keep the next array unaligned too */
+  return b->payload + a->offset;
+}
+
+static void b_free(builder *b) { free(b->payload); }
+
+static uint64_t rng = 0x243f6a8885a308d3ull;
+static double rnd(void) {
+  rng ^= rng << 13;
+  rng ^= rng >> 7;
+  rng ^= rng << 17;
+  return (double)(rng >> 11) / 9007199254740992.0;
+}
+
+static void random_rot_f32(float out[9]) {
+  double aa[3] = {rnd() * 2 - 1, rnd() * 2 - 1, rnd() * 2 - 1}, m[9];
+  for (int i = 0; i < 3; i++) aa[i] *= 1.5;
+  kx_axis_angle_to_mat3(aa, m);
+  kx_mat3_to_f32(m, out);
+}
+
+static float *random_rots(size_t n) {
+  float *r = malloc(n * 9 * sizeof(float));
+  assert_non_null(r);
+  for (size_t i = 0; i < n; i++) random_rot_f32(r + i * 9);
+  return r;
+}
+
+/* A one-sample SOMA30 request: global_rot_mats (random), posed_joints, foot_contacts. */
+static float *g_soma_rots;
+static void soma_request(builder *b, uint32_t B, uint32_t T, void **g, void **p, void **fc) {
+  const int J = 30;
+  b_init(b, KX_SKEL_SOMA30, B > 1, B, T);
+  size_t n = (size_t)B * T * J;
+  float *rots = random_rots(n);
+  float *pos = calloc(n * 3, sizeof(float));
+  uint8_t *contacts = calloc((size_t)B * T * 4, 1);
+  for (size_t i = 0; i < n * 3; i++) pos[i] = (float)(rnd() - 0.5);
+  for (size_t i = 0; i < (size_t)B * T * 4; i++) contacts[i] = rnd() < 0.5;
+  uint64_t sg[6], sp[5], sf[4];
+  int o = 0;
+  if (B > 1) {
+    sg[0] = sp[0] = sf[0] = B;
+    o = 1;
+  }
+  sg[o] = sp[o] = sf[o] = T;
+  sg[o + 1] = sp[o + 1] = J;
+  sg[o + 2] = sg[o + 3] = sp[o + 2] = 3;
+  sf[o + 1] = 4;
+  b_add(b, "global_rot_mats", KX_DT_F4, o + 4, sg, rots);
+  b_add(b, "posed_joints", KX_DT_F4, o + 3, sp, pos);
+  b_add(b, "foot_contacts", KX_DT_B1, o + 2, sf, contacts);
+  /* taken after the last b_add: each may move the payload */
+  if (g)
+    *g = b->payload + b->req.arrays[0].offset;
+  if (p)
+    *p = b->payload + b->req.arrays[1].offset;
+  if (fc)
+    *fc = b->payload + b->req.arrays[2].offset;
+  free(g_soma_rots);
+  g_soma_rots = rots;
+  free(pos);
+  free(contacts);
+}
+
+static void test_batched_slicing_and_extras(void **state) {
+  (void)state;
+  const uint32_t B = 3, T = 4;
+  const int J = 22;
+  builder b;
+  b_init(&b, KX_SKEL_SMPLX22, 1, B, T);
+  size_t n = (size_t)B * T * J;
+  float *local = random_rots(n);
+  float root[3 * 4 * 3], smooth[3 * 4 * 3], head[3 * 4 * 2];
+  for (size_t i = 0; i < sizeof root / sizeof root[0]; i++)
+    root[i] = (float)i, smooth[i] = -(float)i;
+  for (size_t i = 0; i < sizeof head / sizeof head[0]; i++) head[i] = 0.5f * (float)i;
+  double extra[3 * 4 * 2];
+  for (size_t i = 0; i < sizeof extra / sizeof extra[0]; i++) extra[i] = 0.1 * (double)i;
+  uint8_t ub[3 * 5];
+  for (int i = 0; i < 15; i++) ub[i] = (uint8_t)(i & 1);
+  uint64_t sl[5] = {B, T, (uint64_t)J, 3, 3}, s3[3] = {B, T, 3}, s2[3] = {B, T, 2}, su[2] = {B, 5};
+  b_add(&b, "local_rot_mats", KX_DT_F4, 5, sl, local);
+  b_add(&b, "root_positions", KX_DT_F4, 3, s3, root);
+  b_add(&b, "smooth_root_pos", KX_DT_F4, 3, s3, smooth);
+  b_add(&b, "global_root_heading", KX_DT_F4, 3, s2, head);
+  b_add(&b, "my_f8", KX_DT_F8, 3, s2, extra);
+  b_add(&b, "my_flags", KX_DT_U1, 2, su, ub);
+  b.req.fps = 24;
+  for (int s = 0; s < (int)B; s++) {
+    kx_motion m;
+    kx_error err = {0};
+    assert_int_equal(kx_request_motion(&b.req, b.payload, s, &m, &err), 0);
+    assert_int_equal(m.sample, s);
+    assert_int_equal(m.T, (int)T);
+    assert_int_equal(m.J, J);
+    assert_true(m.fps == 24);
+    assert_ptr_equal(m.skel, kx_skeleton_get(KX_SKEL_SMPLX22));
+    assert_memory_equal(m.local_rot_mats, local + (size_t)s * T * J * 9, (size_t)T * J * 9 * 4);
+    assert_memory_equal(m.root_positions, root + s * T * 3, T * 3 * 4);
+    assert_memory_equal(m.smooth_root_pos, smooth + s * T * 3, T * 3 * 4);
+    assert_memory_equal(m.global_root_heading, head + s * T * 2, T * 2 * 4);
+    assert_null(m.foot_contacts);
+    /* global derived, posed by FK from the given root */
+    float *g = malloc((size_t)T * J * 9 * 4), *p = malloc((size_t)T * J * 3 * 4);
+    kx_motion_global_from_local(m.skel, (int)T, m.local_rot_mats, g);
+    kx_motion_fk(m.skel, (int)T, g, m.root_positions, p);
+    assert_memory_equal(m.global_rot_mats, g, (size_t)T * J * 9 * 4);
+    assert_memory_equal(m.posed_joints, p, (size_t)T * J * 3 * 4);
+    assert_true(m.posed_joints[0] == root[s * T * 3]);
+    free(g);
+    free(p);
+    /* extras: leading B removed, f8 -> f4, u1 kept */
+    assert_int_equal(m.n_extras, 2);
+    assert_string_equal(m.extras[0].name, "my_f8");
+    assert_int_equal(m.extras[0].dtype, KX_DT_F4);
+    assert_int_equal(m.extras[0].ndim, 2);
+    assert_true(m.extras[0].shape[0] == T && m.extras[0].shape[1] == 2);
+    assert_int_equal(m.extras[0].nbytes, T * 2 * 4);
+    for (uint32_t i = 0; i < T * 2; i++)
+      assert_true(((float *)m.extras[0].data)[i] == (float)extra[s * T * 2 + i]);
+    assert_string_equal(m.extras[1].name, "my_flags");
+    assert_int_equal(m.extras[1].dtype, KX_DT_U1);
+    assert_int_equal(m.extras[1].ndim, 1);
+    assert_true(m.extras[1].shape[0] == 5 && m.extras[1].nbytes == 5);
+    assert_memory_equal(m.extras[1].data, ub + s * 5, 5);
+    kx_motion_free(&m);
+    assert_null(m.local_rot_mats);
+  }
+  /* out of range sample */
+  kx_motion m;
+  kx_error err = {0};
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 3, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_INTERNAL);
+  free(local);
+  b_free(&b);
+}
+
+static void test_request_guards(void **state) {
+  (void)state;
+  builder b;
+  soma_request(&b, 1, 2, NULL, NULL, NULL);
+  kx_motion m;
+  kx_error err = {0};
+  b.req.J = 77; /* disagrees with the skeleton */
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_SHAPE);
+  b.req.J = 30;
+  b.req.arrays[0].nbytes -= 4; /* byte size disagrees with the shape */
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_non_null(strstr(err.message, "global_rot_mats"));
+  b.req.arrays[0].nbytes += 4;
+  b.req.arrays[0].shape[1] = 29; /* wrong joint count in the array itself */
+  b.req.arrays[0].nbytes = 2ull * 29 * 9 * 4;
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_SHAPE);
+  b_free(&b);
+  /* neither local nor global */
+  b_init(&b, KX_SKEL_G1SKEL34, 0, 1, 2);
+  float pos[2 * 34 * 3] = {0};
+  uint64_t sp[3] = {2, 34, 3};
+  b_add(&b, "posed_joints", KX_DT_F4, 3, sp, pos);
+  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  b_free(&b);
+  kx_motion_free(NULL);
+}
+
+static int soma_teardown(void **state) {
+  (void)state;
+  free(g_soma_rots);
+  g_soma_rots = NULL;
+  return 0;
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_default_formats),
@@ -455,6 +604,8 @@ int main(void) {
       cmocka_unit_test_setup_teardown(test_bad_stem, setup, teardown),
       cmocka_unit_test(test_requested_formats),
       cmocka_unit_test_setup_teardown(test_too_many_samples, setup, teardown),
+      cmocka_unit_test(test_batched_slicing_and_extras),
+      cmocka_unit_test(test_request_guards),
   };
-  return cmocka_run_group_tests(tests, NULL, NULL);
+  return cmocka_run_group_tests(tests, NULL, soma_teardown);
 }

@@ -14,7 +14,6 @@
 
 #include <cmocka.h>
 
-#include "request.h"
 #include "export/formats.h"
 #include "motion/motion.h"
 #include "import/npz_read.h"
@@ -333,7 +332,7 @@ static void bvh_fk(const bvh_doc *d, int t, double (*pos)[3], double (*rot)[9]) 
 /* ---------------------------------------------------------------- motions */
 
 /* A motion from an example's motion.npz (30 joints), every `stride`-th frame, through the
- * same request path the daemon takes. */
+ * motion builder the daemon and the CLI call. */
 static void motion_from_example(const char *name, int stride, kx_motion *m) {
   char path[1024];
   snprintf(path, sizeof path, "%s/examples/%s/motion.npz", kx_test_data_dir(), name);
@@ -357,20 +356,24 @@ static void motion_from_example(const char *name, int stride, kx_motion *m) {
     memcpy(payload + pj_n + (size_t)t * gr_row, (uint8_t *)gr->data + (size_t)t * stride * gr_row,
            gr_row);
   }
-  char json[1024];
-  int n = snprintf(json, sizeof json,
-                   "{\"op\":\"export\",\"skeleton\":\"somaskel%d\",\"fps\":30,\"output\":\"t\","
-                   "\"formats\":[\"bvh\"],\"arrays\":{"
-                   "\"posed_joints\":{\"dtype\":\"<f4\",\"shape\":[%d,%d,3],\"offset\":0},"
-                   "\"global_rot_mats\":{\"dtype\":\"<f4\",\"shape\":[%d,%d,3,3],\"offset\":%zu}}}",
-                   J, T, J, T, J, pj_n);
-  kx_request *req = calloc(1, sizeof *req);
-  assert_non_null(req);
-  if (kx_request_parse(json, (size_t)n, pj_n + gr_n, req, &err) < 0)
-    fail_msg("request: %s", err.message);
-  if (kx_request_motion(req, payload, 0, m, &err) < 0)
+  const uint64_t pj_shape[3] = {(uint64_t)T, (uint64_t)J, 3},
+                 gr_shape[4] = {(uint64_t)T, (uint64_t)J, 3, 3};
+  const kx_array_view views[2] = {
+      {.name = "posed_joints", .dtype = KX_DT_F4, .ndim = 3, .shape = pj_shape, .data = payload},
+      {.name = "global_rot_mats",
+       .dtype = KX_DT_F4,
+       .ndim = 4,
+       .shape = gr_shape,
+       .data = payload + pj_n},
+  };
+  assert_true(J == 30 || J == 77);
+  kx_motion_input in = {.skeleton = J == 30 ? KX_SKEL_SOMA30 : KX_SKEL_SOMA77,
+                        .T = T,
+                        .fps = 30,
+                        .n_arrays = 2,
+                        .arrays = views};
+  if (kx_motion_build(&in, m, &err) < 0)
     fail_msg("motion: %s", err.message);
-  free(req);
   free(payload);
   kx_npz_free(&z);
 }
@@ -588,21 +591,20 @@ static void motion_from_locals(int T, const double *want, double fps, int bvh_sp
       kx_mat3_to_f32(l, loc + ((size_t)t * J + j) * 9);
     }
   }
-  char json[1024];
-  int n = snprintf(json, sizeof json,
-                   "{\"op\":\"export\",\"skeleton\":\"somaskel77\",\"fps\":%.17g,\"output\":\"g\","
-                   "\"formats\":[\"bvh\"],\"arrays\":{"
-                   "\"local_rot_mats\":{\"dtype\":\"<f4\",\"shape\":[%d,77,3,3],\"offset\":0},"
-                   "\"root_positions\":{\"dtype\":\"<f4\",\"shape\":[%d,3],\"offset\":%zu}}}",
-                   fps, T, T, rot_n);
-  kx_request *req = calloc(1, sizeof *req);
+  const uint64_t rot_shape[4] = {(uint64_t)T, 77, 3, 3}, root_shape[2] = {(uint64_t)T, 3};
+  const kx_array_view views[2] = {
+      {.name = "local_rot_mats", .dtype = KX_DT_F4, .ndim = 4, .shape = rot_shape, .data = payload},
+      {.name = "root_positions",
+       .dtype = KX_DT_F4,
+       .ndim = 2,
+       .shape = root_shape,
+       .data = payload + rot_n},
+  };
+  kx_motion_input in = {
+      .skeleton = KX_SKEL_SOMA77, .T = T, .fps = fps, .n_arrays = 2, .arrays = views};
   kx_error err = {0};
-  assert_non_null(req);
-  if (kx_request_parse(json, (size_t)n, rot_n + root_n, req, &err) < 0)
-    fail_msg("request: %s", err.message);
-  if (kx_request_motion(req, payload, 0, m, &err) < 0)
+  if (kx_motion_build(&in, m, &err) < 0)
     fail_msg("motion: %s", err.message);
-  free(req);
   free(payload);
 }
 

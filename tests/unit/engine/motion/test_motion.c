@@ -1,5 +1,7 @@
-/* kx_motion: validation (messages name array, sample, frame, joint), local/global
- * derivation, FK, SOMA 30 -> 77 against the numpy reference, batch slicing, f8 input. */
+/* kx_motion_build from array views: validation (messages name array, sample, frame,
+ * joint), local/global derivation, SOMA 30 -> 77 against the numpy reference, f8 input.
+ * (The hierarchy helpers: test_kinematics.c; a request's slicing into views:
+ * service/test_request_export.c.) */
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -12,28 +14,36 @@
 #include <cJSON.h>
 #include <cmocka.h>
 
-#include "request.h"
 #include "motion/motion.h"
 #include "motion/rotation.h"
 #include "testutil.h"
 
-/* ---- request builder ---------------------------------------------------- */
+/* ---- array builder ------------------------------------------------------ */
 
+/* One payload of B samples (batched: each array's leading dimension is B), as a request or
+ * a file would hold them; b_motion builds one sample from views into it. */
 typedef struct builder {
-  kx_request req;
+  kx_skel_id skel;
+  double fps;
+  int batched;
+  uint32_t B, T;
+  int n;
+  char names[KX_MOTION_MAX_ARRAYS][KX_NAME_MAX];
+  kx_dtype dtype[KX_MOTION_MAX_ARRAYS];
+  int ndim[KX_MOTION_MAX_ARRAYS];
+  uint64_t shape[KX_MOTION_MAX_ARRAYS][KX_MAX_DIMS];
+  size_t offset[KX_MOTION_MAX_ARRAYS], nbytes[KX_MOTION_MAX_ARRAYS];
   uint8_t *payload;
   size_t len;
 } builder;
 
 static void b_init(builder *b, kx_skel_id skel, int batched, uint32_t B, uint32_t T) {
   memset(b, 0, sizeof *b);
-  b->req.op = KX_OP_EXPORT;
-  b->req.skeleton = skel;
-  b->req.fps = 30;
-  b->req.batched = batched;
-  b->req.B = B;
-  b->req.T = T;
-  b->req.J = (uint32_t)kx_skeleton_get(skel)->num_joints;
+  b->skel = skel;
+  b->fps = 30;
+  b->batched = batched;
+  b->B = B;
+  b->T = T;
   /* one byte of padding first, so no array is aligned: the reader must memcpy */
   b->payload = calloc(1, 1);
   b->len = 1;
@@ -43,19 +53,43 @@ static void b_init(builder *b, kx_skel_id skel, int batched, uint32_t B, uint32_
  * until the next b_add (the payload is realloc'd). */
 static void *b_add(builder *b, const char *name, kx_dtype dt, int ndim, const uint64_t *shape,
                    const void *data) {
-  kx_array_desc *a = &b->req.arrays[b->req.n_arrays++];
-  snprintf(a->name, sizeof a->name, "%s", name);
-  a->dtype = dt;
-  a->ndim = ndim;
+  assert_true(b->n < KX_MOTION_MAX_ARRAYS);
+  int i = b->n++;
+  snprintf(b->names[i], sizeof b->names[i], "%s", name);
+  b->dtype[i] = dt;
+  b->ndim[i] = ndim;
   uint64_t n = 1;
-  for (int i = 0; i < ndim; i++) n *= (a->shape[i] = shape[i]);
-  a->nbytes = n * kx_dtype_size(dt);
-  a->offset = b->len;
-  b->payload = realloc(b->payload, b->len + a->nbytes + 3);
+  for (int d = 0; d < ndim; d++) n *= (b->shape[i][d] = shape[d]);
+  b->nbytes[i] = n * kx_dtype_size(dt);
+  b->offset[i] = b->len;
+  b->payload = realloc(b->payload, b->len + b->nbytes[i] + 3);
   assert_non_null(b->payload);
-  memcpy(b->payload + b->len, data, a->nbytes);
-  b->len += a->nbytes + 3; /* odd gaps keep the next array unaligned too */
-  return b->payload + a->offset;
+  memcpy(b->payload + b->len, data, b->nbytes[i]);
+  b->len += b->nbytes[i] + 3; /* odd gaps keep the next array unaligned too */
+  return b->payload + b->offset[i];
+}
+
+/* Array i's bytes in the payload. */
+static uint8_t *b_data(const builder *b, int i) { return b->payload + b->offset[i]; }
+
+/* Sample `sample` built by kx_motion_build from views into the payload (the batch
+ * dimension dropped, the sample's 1/B of each array's bytes). */
+static int b_motion(const builder *b, int sample, kx_motion *out, kx_error *err) {
+  const int lead = b->batched ? 1 : 0;
+  kx_array_view v[KX_MOTION_MAX_ARRAYS];
+  for (int i = 0; i < b->n; i++)
+    v[i] = (kx_array_view){.name = b->names[i],
+                           .dtype = b->dtype[i],
+                           .ndim = b->ndim[i] - lead,
+                           .shape = b->shape[i] + lead,
+                           .data = b_data(b, i) + (size_t)sample * (b->nbytes[i] / b->B)};
+  kx_motion_input in = {.skeleton = b->skel,
+                        .T = (int)b->T,
+                        .fps = b->fps,
+                        .sample = sample,
+                        .n_arrays = b->n,
+                        .arrays = v};
+  return kx_motion_build(&in, out, err);
 }
 
 static void b_free(builder *b) { free(b->payload); }
@@ -99,81 +133,6 @@ static void *read_file(const char *rel, size_t *len) {
   return kx_test_slurp(path, len);
 }
 
-/* ---- hierarchy helpers ------------------------------------------------- */
-
-static void test_global_local_round_trip(void **state) {
-  (void)state;
-  for (kx_skel_id id = 0; id < KX_SKEL_COUNT; id++) {
-    const kx_skeleton *s = kx_skeleton_get(id);
-    const int T = 3, J = s->num_joints;
-    float *local = random_rots((size_t)T * J);
-    float *global = malloc((size_t)T * J * 9 * sizeof(float));
-    float *back = malloc((size_t)T * J * 9 * sizeof(float));
-    kx_motion_global_from_local(s, T, local, global);
-    /* definition, checked joint by joint in double */
-    for (int t = 0; t < T; t++)
-      for (int j = 0; j < J; j++) {
-        double gp[9], l[9], ref[9], got[9];
-        kx_mat3_from_f32(local + ((size_t)t * J + j) * 9, l);
-        kx_mat3_from_f32(global + ((size_t)t * J + j) * 9, got);
-        if (s->parents[j] < 0) {
-          memcpy(ref, l, sizeof ref);
-        } else {
-          kx_mat3_from_f32(global + ((size_t)t * J + s->parents[j]) * 9, gp);
-          kx_mat3_mul(gp, l, ref);
-        }
-        for (int c = 0; c < 9; c++) assert_true(fabs(ref[c] - got[c]) < 2e-6);
-      }
-    kx_motion_local_from_global(s, T, global, back);
-    double d = max_diff_f32(local, back, (size_t)T * J * 9);
-    assert_true(d < 1e-5);
-    /* root: G = L exactly */
-    assert_memory_equal(global, local, 9 * sizeof(float));
-    free(local);
-    free(global);
-    free(back);
-  }
-}
-
-static void test_fk(void **state) {
-  (void)state;
-  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
-  const int J = s->num_joints, T = 2;
-  float *g = calloc((size_t)T * J * 9, sizeof(float));
-  float *p = malloc((size_t)T * J * 3 * sizeof(float));
-  float root[6] = {1, 2, 3, -0.5f, 0.25f, 0};
-  for (int t = 0; t < T; t++)
-    for (int j = 0; j < J; j++)
-      for (int c = 0; c < 3; c++) g[((size_t)t * J + j) * 9 + c * 4] = 1;
-  /* frame 1: the whole body rotated 90 degrees about y */
-  double ry[9] = {0, 0, 1, 0, 1, 0, -1, 0, 0};
-  for (int j = 0; j < J; j++) kx_mat3_to_f32(ry, g + ((size_t)J + j) * 9);
-  kx_motion_fk(s, T, g, root, p);
-  for (int j = 0; j < J; j++) {
-    for (int c = 0; c < 3; c++) {
-      double want = root[c] + s->neutral_joints[j][c] - s->neutral_joints[0][c];
-      assert_true(fabs(p[(size_t)j * 3 + c] - want) < 1e-6);
-    }
-    double off[3], d[3];
-    for (int c = 0; c < 3; c++) off[c] = s->neutral_joints[j][c] - s->neutral_joints[0][c];
-    kx_mat3_vec(ry, off, d);
-    for (int c = 0; c < 3; c++)
-      assert_true(fabs(p[((size_t)J + j) * 3 + c] - (root[3 + c] + d[c])) < 1e-6);
-  }
-  /* root NULL: the neutral root */
-  const kx_skeleton *sx = kx_skeleton_get(KX_SKEL_SMPLX22);
-  float *g2 = calloc((size_t)22 * 9, sizeof(float));
-  float p2[22 * 3];
-  for (int j = 0; j < 22; j++)
-    for (int c = 0; c < 3; c++) g2[(size_t)j * 9 + c * 4] = 1;
-  kx_motion_fk(sx, 1, g2, NULL, p2);
-  for (int j = 0; j < 22; j++)
-    for (int c = 0; c < 3; c++) assert_true(fabs(p2[j * 3 + c] - sx->neutral_joints[j][c]) < 1e-6);
-  free(g);
-  free(p);
-  free(g2);
-}
-
 /* ---- against the numpy reference (tests/data/reference) ------------------ */
 
 static void check_reference_example(const char *name, const cJSON *ex) {
@@ -205,7 +164,7 @@ static void check_reference_example(const char *name, const cJSON *ex) {
   }
   kx_motion m;
   kx_error err = {0};
-  int rc = kx_request_motion(&b.req, b.payload, 0, &m, &err);
+  int rc = b_motion(&b, 0, &m, &err);
   if (rc != 0)
     fail_msg("%s: %s", name, err.message);
   assert_int_equal(m.T, (int)T);
@@ -288,9 +247,9 @@ static void test_reference_examples(void **state) {
 
 /* ---- validation ----------------------------------------------------------- */
 
-/* A one-sample SOMA30 request: global_rot_mats (random), posed_joints, foot_contacts. */
+/* SOMA30 arrays of B samples: global_rot_mats (random), posed_joints, foot_contacts. */
 static float *g_soma_rots;
-static void soma_request(builder *b, uint32_t B, uint32_t T, void **g, void **p, void **fc) {
+static void soma_arrays(builder *b, uint32_t B, uint32_t T, void **g, void **p, void **fc) {
   const int J = 30;
   b_init(b, KX_SKEL_SOMA30, B > 1, B, T);
   size_t n = (size_t)B * T * J;
@@ -314,11 +273,11 @@ static void soma_request(builder *b, uint32_t B, uint32_t T, void **g, void **p,
   b_add(b, "foot_contacts", KX_DT_B1, o + 2, sf, contacts);
   /* taken after the last b_add: each may move the payload */
   if (g)
-    *g = b->payload + b->req.arrays[0].offset;
+    *g = b_data(b, 0);
   if (p)
-    *p = b->payload + b->req.arrays[1].offset;
+    *p = b_data(b, 1);
   if (fc)
-    *fc = b->payload + b->req.arrays[2].offset;
+    *fc = b_data(b, 2);
   free(g_soma_rots);
   g_soma_rots = rots;
   free(pos);
@@ -329,7 +288,7 @@ static void expect_error(builder *b, int sample, kx_code code, const char *messa
   kx_motion m;
   kx_error err = {0};
   memset(&m, 0x5a, sizeof m);
-  int rc = kx_request_motion(&b->req, b->payload, sample, &m, &err);
+  int rc = b_motion(b, sample, &m, &err);
   assert_int_equal(rc, -1);
   if (strcmp(err.message, message) != 0)
     fail_msg("got \"%s\", want \"%s\"", err.message, message);
@@ -344,7 +303,7 @@ static void test_validation_nan_posed(void **state) {
   (void)state;
   builder b;
   void *p;
-  soma_request(&b, 1, 5, NULL, &p, NULL);
+  soma_arrays(&b, 1, 5, NULL, &p, NULL);
   put_f32(p, (3 * 30 + 2) * 3 + 1, NAN); /* frame 3, joint 2 (Spine2), y */
   expect_error(&b, 0, KX_E_BAD_VALUES,
                "posed_joints[sample 0, frame 3, joint 2 (Spine2)]: value nan is not finite");
@@ -360,7 +319,7 @@ static void test_validation_scaled_rotation(void **state) {
   (void)state;
   builder b;
   void *g;
-  soma_request(&b, 2, 20, &g, NULL, NULL);
+  soma_arrays(&b, 2, 20, &g, NULL, NULL);
   /* sample 1, frame 17, joint 11 (LeftArm): 1.01 R */
   size_t m = ((size_t)1 * 20 * 30 + 17 * 30 + 11) * 9;
   double r[9];
@@ -371,7 +330,7 @@ static void test_validation_scaled_rotation(void **state) {
   /* sample 0 is fine */
   kx_motion mo;
   kx_error err = {0};
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &mo, &err), 0);
+  assert_int_equal(b_motion(&b, 0, &mo, &err), 0);
   kx_motion_free(&mo);
   char want[256];
   double eo, ed, rf[9];
@@ -395,12 +354,12 @@ static void test_validation_reflection(void **state) {
   (void)state;
   builder b;
   void *g;
-  soma_request(&b, 1, 4, &g, NULL, NULL);
+  soma_arrays(&b, 1, 4, &g, NULL, NULL);
   size_t m = (size_t)(2 * 30 + 4) * 9; /* frame 2, joint 4 (Neck1) */
   for (int c = 0; c < 9; c++) put_f32(g, m + c, -g_soma_rots[m + c]);
   kx_motion mo;
   kx_error err = {0};
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &mo, &err), -1);
+  assert_int_equal(b_motion(&b, 0, &mo, &err), -1);
   assert_int_equal(err.code, KX_E_BAD_VALUES);
   assert_non_null(
       strstr(err.message, "global_rot_mats[sample 0, frame 2, joint 4 (Neck1)]: not a rotation"));
@@ -414,7 +373,7 @@ static void test_validation_nan_in_rotation(void **state) {
   (void)state;
   builder b;
   void *g;
-  soma_request(&b, 1, 4, &g, NULL, NULL);
+  soma_arrays(&b, 1, 4, &g, NULL, NULL);
   put_f32(g, (size_t)(3 * 30 + 7) * 9 + 4, NAN); /* frame 3, joint 7 (Jaw), m11 */
   expect_error(&b, 0, KX_E_BAD_VALUES,
                "global_rot_mats[sample 0, frame 3, joint 7 (Jaw)]: value nan is not finite");
@@ -441,20 +400,20 @@ static void test_validation_bool(void **state) {
   (void)state;
   builder b;
   void *fc;
-  soma_request(&b, 3, 6, NULL, NULL, &fc);
+  soma_arrays(&b, 3, 6, NULL, NULL, &fc);
   ((uint8_t *)fc)[(2 * 6 + 5) * 4 + 3] = 2; /* sample 2, frame 5, contact 3 */
   expect_error(&b, 2, KX_E_BAD_VALUES,
                "foot_contacts[sample 2, frame 5, index 3]: 2 is not a boolean (0 or 1)");
   kx_motion mo;
   kx_error err = {0};
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 1, &mo, &err), 0);
+  assert_int_equal(b_motion(&b, 1, &mo, &err), 0);
   kx_motion_free(&mo);
   /* an extra boolean array too */
   uint8_t flags[3 * 6 * 2] = {0};
   flags[(1 * 6 + 4) * 2 + 1] = 255;
   uint64_t sh[3] = {3, 6, 2};
   b_add(&b, "flags", KX_DT_U1, 3, sh, flags);
-  ((uint8_t *)b.payload + b.req.arrays[2].offset)[(2 * 6 + 5) * 4 + 3] = 1;
+  b_data(&b, 2)[(2 * 6 + 5) * 4 + 3] = 1;
   expect_error(&b, 1, KX_E_BAD_VALUES,
                "flags[sample 1, frame 4, index (1)]: 255 is not a boolean (0 or 1)");
   b_free(&b);
@@ -463,7 +422,7 @@ static void test_validation_bool(void **state) {
 static void test_validation_extras_and_f8(void **state) {
   (void)state;
   builder b;
-  soma_request(&b, 1, 3, NULL, NULL, NULL);
+  soma_arrays(&b, 1, 3, NULL, NULL, NULL);
   float ex[3 * 2 * 2] = {0};
   ex[(2 * 2 + 1) * 2 + 0] = INFINITY;
   uint64_t sh[3] = {3, 2, 2};
@@ -473,7 +432,7 @@ static void test_validation_extras_and_f8(void **state) {
   b_free(&b);
 
   /* an extra not shaped by T, and a scalar */
-  soma_request(&b, 1, 3, NULL, NULL, NULL);
+  soma_arrays(&b, 1, 3, NULL, NULL, NULL);
   double v[5] = {1, 2, 3, NAN, 5};
   uint64_t s5[1] = {5};
   b_add(&b, "weights", KX_DT_F8, 1, s5, v);
@@ -481,7 +440,7 @@ static void test_validation_extras_and_f8(void **state) {
   b_free(&b);
 
   /* f8 beyond float32 */
-  soma_request(&b, 1, 3, NULL, NULL, NULL);
+  soma_arrays(&b, 1, 3, NULL, NULL, NULL);
   double root[9] = {0, 1, 0, 0, 1e300, 0, 0, 1, 0};
   uint64_t sr[2] = {3, 3};
   b_add(&b, "root_positions", KX_DT_F8, 2, sr, root);
@@ -491,79 +450,6 @@ static void test_validation_extras_and_f8(void **state) {
 }
 
 /* ---- normalisation rules --------------------------------------------------- */
-
-static void test_batched_slicing_and_extras(void **state) {
-  (void)state;
-  const uint32_t B = 3, T = 4;
-  const int J = 22;
-  builder b;
-  b_init(&b, KX_SKEL_SMPLX22, 1, B, T);
-  size_t n = (size_t)B * T * J;
-  float *local = random_rots(n);
-  float root[3 * 4 * 3], smooth[3 * 4 * 3], head[3 * 4 * 2];
-  for (size_t i = 0; i < sizeof root / sizeof root[0]; i++)
-    root[i] = (float)i, smooth[i] = -(float)i;
-  for (size_t i = 0; i < sizeof head / sizeof head[0]; i++) head[i] = 0.5f * (float)i;
-  double extra[3 * 4 * 2];
-  for (size_t i = 0; i < sizeof extra / sizeof extra[0]; i++) extra[i] = 0.1 * (double)i;
-  uint8_t ub[3 * 5];
-  for (int i = 0; i < 15; i++) ub[i] = (uint8_t)(i & 1);
-  uint64_t sl[5] = {B, T, (uint64_t)J, 3, 3}, s3[3] = {B, T, 3}, s2[3] = {B, T, 2}, su[2] = {B, 5};
-  b_add(&b, "local_rot_mats", KX_DT_F4, 5, sl, local);
-  b_add(&b, "root_positions", KX_DT_F4, 3, s3, root);
-  b_add(&b, "smooth_root_pos", KX_DT_F4, 3, s3, smooth);
-  b_add(&b, "global_root_heading", KX_DT_F4, 3, s2, head);
-  b_add(&b, "my_f8", KX_DT_F8, 3, s2, extra);
-  b_add(&b, "my_flags", KX_DT_U1, 2, su, ub);
-  b.req.fps = 24;
-  for (int s = 0; s < (int)B; s++) {
-    kx_motion m;
-    kx_error err = {0};
-    assert_int_equal(kx_request_motion(&b.req, b.payload, s, &m, &err), 0);
-    assert_int_equal(m.sample, s);
-    assert_int_equal(m.T, (int)T);
-    assert_int_equal(m.J, J);
-    assert_true(m.fps == 24);
-    assert_ptr_equal(m.skel, kx_skeleton_get(KX_SKEL_SMPLX22));
-    assert_memory_equal(m.local_rot_mats, local + (size_t)s * T * J * 9, (size_t)T * J * 9 * 4);
-    assert_memory_equal(m.root_positions, root + s * T * 3, T * 3 * 4);
-    assert_memory_equal(m.smooth_root_pos, smooth + s * T * 3, T * 3 * 4);
-    assert_memory_equal(m.global_root_heading, head + s * T * 2, T * 2 * 4);
-    assert_null(m.foot_contacts);
-    /* global derived, posed by FK from the given root */
-    float *g = malloc((size_t)T * J * 9 * 4), *p = malloc((size_t)T * J * 3 * 4);
-    kx_motion_global_from_local(m.skel, (int)T, m.local_rot_mats, g);
-    kx_motion_fk(m.skel, (int)T, g, m.root_positions, p);
-    assert_memory_equal(m.global_rot_mats, g, (size_t)T * J * 9 * 4);
-    assert_memory_equal(m.posed_joints, p, (size_t)T * J * 3 * 4);
-    assert_true(m.posed_joints[0] == root[s * T * 3]);
-    free(g);
-    free(p);
-    /* extras: leading B removed, f8 -> f4, u1 kept */
-    assert_int_equal(m.n_extras, 2);
-    assert_string_equal(m.extras[0].name, "my_f8");
-    assert_int_equal(m.extras[0].dtype, KX_DT_F4);
-    assert_int_equal(m.extras[0].ndim, 2);
-    assert_true(m.extras[0].shape[0] == T && m.extras[0].shape[1] == 2);
-    assert_int_equal(m.extras[0].nbytes, T * 2 * 4);
-    for (uint32_t i = 0; i < T * 2; i++)
-      assert_true(((float *)m.extras[0].data)[i] == (float)extra[s * T * 2 + i]);
-    assert_string_equal(m.extras[1].name, "my_flags");
-    assert_int_equal(m.extras[1].dtype, KX_DT_U1);
-    assert_int_equal(m.extras[1].ndim, 1);
-    assert_true(m.extras[1].shape[0] == 5 && m.extras[1].nbytes == 5);
-    assert_memory_equal(m.extras[1].data, ub + s * 5, 5);
-    kx_motion_free(&m);
-    assert_null(m.local_rot_mats);
-  }
-  /* out of range sample */
-  kx_motion m;
-  kx_error err = {0};
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 3, &m, &err), -1);
-  assert_int_equal(err.code, KX_E_INTERNAL);
-  free(local);
-  b_free(&b);
-}
 
 static void test_f8_input_and_defaults(void **state) {
   (void)state;
@@ -580,7 +466,7 @@ static void test_f8_input_and_defaults(void **state) {
   b_add(&b, "global_rot_mats", KX_DT_F8, 4, sg, g64);
   kx_motion m;
   kx_error err = {0};
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), 0);
+  assert_int_equal(b_motion(&b, 0, &m, &err), 0);
   for (size_t i = 0; i < (size_t)T * J * 9; i++) assert_true(m.global_rot_mats[i] == (float)g64[i]);
   /* no root, no posed: the neutral pelvis (not the origin for SMPL-X) */
   for (uint32_t t = 0; t < T; t++)
@@ -604,7 +490,7 @@ static void test_f8_input_and_defaults(void **state) {
   b_init(&b, KX_SKEL_SMPLX22, 0, 1, T);
   b_add(&b, "global_rot_mats", KX_DT_F4, 4, sg, g32);
   b_add(&b, "posed_joints", KX_DT_F4, 3, sp, pos);
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), 0);
+  assert_int_equal(b_motion(&b, 0, &m, &err), 0);
   assert_memory_equal(m.posed_joints, pos, (size_t)T * J * 3 * 4);
   for (uint32_t t = 0; t < T; t++)
     assert_memory_equal(m.root_positions + t * 3, pos + (size_t)t * J * 3, 12);
@@ -616,7 +502,7 @@ static void test_f8_input_and_defaults(void **state) {
   b_init(&b, KX_SKEL_SMPLX22, 0, 1, T);
   b_add(&b, "global_rot_mats", KX_DT_F4, 4, sg, g32);
   b_add(&b, "local_rot_mats", KX_DT_F4, 4, sg, loc);
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), 0);
+  assert_int_equal(b_motion(&b, 0, &m, &err), 0);
   assert_memory_equal(m.global_rot_mats, g32, (size_t)T * J * 9 * 4);
   assert_memory_equal(m.local_rot_mats, loc, (size_t)T * J * 9 * 4);
   kx_motion_free(&m);
@@ -640,7 +526,7 @@ static void test_soma30_given_root_and_local(void **state) {
   b_add(&b, "root_positions", KX_DT_F4, 2, sr, root);
   kx_motion m;
   kx_error err = {0};
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), 0);
+  assert_int_equal(b_motion(&b, 0, &m, &err), 0);
   const kx_skeleton *s30 = kx_skeleton_get(KX_SKEL_SOMA30), *s77 = m.skel;
   assert_int_equal(s77->id, KX_SKEL_SOMA77);
   assert_int_equal(m.J, 77);
@@ -689,8 +575,8 @@ static void test_soma30_given_local_and_global(void **state) {
   b_add(&only, "local_rot_mats", KX_DT_F4, 4, sl, loc);
   kx_motion mb, mo;
   kx_error err = {0};
-  assert_int_equal(kx_request_motion(&both.req, both.payload, 0, &mb, &err), 0);
-  assert_int_equal(kx_request_motion(&only.req, only.payload, 0, &mo, &err), 0);
+  assert_int_equal(b_motion(&both, 0, &mb, &err), 0);
+  assert_int_equal(b_motion(&only, 0, &mo, &err), 0);
   assert_int_equal(mb.J, 77);
   assert_memory_equal(mb.local_rot_mats, mo.local_rot_mats, (size_t)T * 77 * 9 * 4);
   assert_memory_equal(mb.global_rot_mats, mo.global_rot_mats, (size_t)T * 77 * 9 * 4);
@@ -704,56 +590,6 @@ static void test_soma30_given_local_and_global(void **state) {
   free(loc64);
 }
 
-/* The protocol's known-array table, as the normaliser reads it. */
-static void test_known_arrays(void **state) {
-  (void)state;
-  const kx_known_array *k = kx_known_array_find("global_rot_mats");
-  assert_non_null(k);
-  assert_int_equal(k->kind, KX_ARRAY_ROTATION);
-  assert_true(k->per_joint && k->width == 9 && k->nrest == 3 && k->rest[0] == KX_KNOWN_J);
-  k = kx_known_array_find("foot_contacts");
-  assert_non_null(k);
-  assert_int_equal(k->kind, KX_ARRAY_FRAME_BOOL);
-  assert_true(!k->per_joint && k->width == 4 && k->nrest == 1 && k->rest[0] == 4);
-  k = kx_known_array_find("global_root_heading");
-  assert_non_null(k);
-  assert_true(k->kind == KX_ARRAY_FRAME && k->width == 2);
-  assert_int_equal(kx_known_array_find("posed_joints")->kind, KX_ARRAY_JOINTS);
-  assert_null(kx_known_array_find("text_embedding"));
-  assert_null(kx_known_array_find("Posed_joints"));
-}
-
-static void test_request_guards(void **state) {
-  (void)state;
-  builder b;
-  soma_request(&b, 1, 2, NULL, NULL, NULL);
-  kx_motion m;
-  kx_error err = {0};
-  b.req.J = 77; /* disagrees with the skeleton */
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
-  assert_int_equal(err.code, KX_E_BAD_SHAPE);
-  b.req.J = 30;
-  b.req.arrays[0].nbytes -= 4; /* byte size disagrees with the shape */
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
-  assert_int_equal(err.code, KX_E_BAD_REQUEST);
-  assert_non_null(strstr(err.message, "global_rot_mats"));
-  b.req.arrays[0].nbytes += 4;
-  b.req.arrays[0].shape[1] = 29; /* wrong joint count in the array itself */
-  b.req.arrays[0].nbytes = 2ull * 29 * 9 * 4;
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
-  assert_int_equal(err.code, KX_E_BAD_SHAPE);
-  b_free(&b);
-  /* neither local nor global */
-  b_init(&b, KX_SKEL_G1SKEL34, 0, 1, 2);
-  float pos[2 * 34 * 3] = {0};
-  uint64_t sp[3] = {2, 34, 3};
-  b_add(&b, "posed_joints", KX_DT_F4, 3, sp, pos);
-  assert_int_equal(kx_request_motion(&b.req, b.payload, 0, &m, &err), -1);
-  assert_int_equal(err.code, KX_E_BAD_REQUEST);
-  b_free(&b);
-  kx_motion_free(NULL);
-}
-
 static int teardown(void **state) {
   (void)state;
   free(g_soma_rots);
@@ -763,8 +599,6 @@ static int teardown(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_global_local_round_trip),
-      cmocka_unit_test(test_fk),
       cmocka_unit_test(test_reference_examples),
       cmocka_unit_test(test_validation_nan_posed),
       cmocka_unit_test(test_validation_scaled_rotation),
@@ -772,12 +606,9 @@ int main(void) {
       cmocka_unit_test(test_validation_nan_in_rotation),
       cmocka_unit_test(test_validation_bool),
       cmocka_unit_test(test_validation_extras_and_f8),
-      cmocka_unit_test(test_batched_slicing_and_extras),
       cmocka_unit_test(test_f8_input_and_defaults),
       cmocka_unit_test(test_soma30_given_root_and_local),
       cmocka_unit_test(test_soma30_given_local_and_global),
-      cmocka_unit_test(test_known_arrays),
-      cmocka_unit_test(test_request_guards),
   };
   return cmocka_run_group_tests(tests, NULL, teardown);
 }
