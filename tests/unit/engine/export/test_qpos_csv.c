@@ -1,6 +1,6 @@
 /* G1 MuJoCo qpos CSV exporter: the default (Kimodo) and exact rules against the numpy
  * reference frames (tests/data/reference/csv, made by tests/tools/kimodo_g1_ref.py), the
- * header option, the float formatter's round trip, synthetic hinge poses whose angles are
+ * header option (the float formatter: test_numfmt.c), synthetic hinge poses whose angles are
  * known, the root quaternion's sign convention, and refusal for other skeletons. */
 #include <float.h>
 #include <math.h>
@@ -288,67 +288,6 @@ static uint64_t rng_next(uint64_t *s) {
   return *s;
 }
 
-static int significant_digits(const char *s) {
-  int n = 0, started = 0;
-  for (const char *p = s; *p && *p != 'e'; p++) {
-    if (*p < '0' || *p > '9')
-      continue;
-    if (*p != '0')
-      started = 1;
-    if (started)
-      n++;
-  }
-  return n;
-}
-
-/* The significant digits of a number's text, trailing zeros dropped ("0.0012300" -> "123"). */
-static void digit_string(const char *s, char *out, size_t cap) {
-  size_t n = 0;
-  int started = 0;
-  for (const char *p = s; *p && *p != 'e' && n + 1 < cap; p++) {
-    if (*p < '0' || *p > '9')
-      continue;
-    if (*p != '0')
-      started = 1;
-    if (started)
-      out[n++] = *p;
-  }
-  while (n > 1 && out[n - 1] == '0') n--;
-  out[n] = '\0';
-}
-
-/* kx_fmt_sig(v, digits) against glibc's "%.<digits>g": the same text where %g prints fixed
- * notation, else the same significant digits (we print 1e-7..1e-4 in fixed notation). */
-static void check_vs_printf(double v, int digits) {
-  char got[KX_FMT_SIG_MAX], want[64];
-  kx_fmt_sig(v, digits, got);
-  snprintf(want, sizeof want, "%.*g", digits, v);
-  if (!strchr(want, 'e')) {
-    if (strcmp(got, want) != 0)
-      fail_msg("%.17g to %d digits: '%s', printf '%s'", v, digits, got, want);
-    return;
-  }
-  char dg[64], dw[64];
-  digit_string(got, dg, sizeof dg);
-  digit_string(want, dw, sizeof dw);
-  if (strcmp(dg, dw) != 0 || strtod(got, NULL) != strtod(want, NULL))
-    fail_msg("%.17g to %d digits: '%s', printf '%s'", v, digits, got, want);
-}
-
-static void check_fmt(float v) {
-  char buf[KX_FMT_SIG_MAX];
-  size_t n = kx_fmt_sig(v, 9, buf);
-  assert_int_equal(n, strlen(buf));
-  assert_true(n < KX_FMT_SIG_MAX);
-  float back = strtof(buf, NULL);
-  if (memcmp(&back, &v, sizeof v) != 0)
-    fail_msg("%.9g printed as '%s' reads back as %.9g", (double)v, buf, (double)back);
-  /* trailing zeros may be written for integers (e.g. 120000000), not counted */
-  if (strchr(buf, '.') && significant_digits(buf) > 9)
-    fail_msg("%.9g printed as '%s': more than 9 significant digits", (double)v, buf);
-  check_vs_printf((double)v, 9);
-}
-
 
 /* csv_quat "xyzw": the same rows with root_qw after root_qz, and the header to match. */
 static void test_quat_xyzw(void **state) {
@@ -381,99 +320,6 @@ static void test_quat_xyzw(void **state) {
   free(def);
   free(xyzw);
   kx_motion_free(&m);
-}
-static void test_float_format(void **state) {
-  (void)state;
-  char buf[KX_FMT_SIG_MAX];
-  kx_fmt_sig(0.0f, 9, buf);
-  assert_string_equal(buf, "0");
-  kx_fmt_sig(-0.0f, 9, buf);
-  assert_string_equal(buf, "-0");
-  kx_fmt_sig(1.0f, 9, buf);
-  assert_string_equal(buf, "1");
-  kx_fmt_sig(-2.5f, 9, buf);
-  assert_string_equal(buf, "-2.5");
-  kx_fmt_sig(0.1f, 9, buf);
-  assert_string_equal(buf, "0.100000001");
-  kx_fmt_sig(0.785094857f, 9, buf);
-  assert_string_equal(buf, "0.785094857");
-  kx_fmt_sig(123.25f, 9, buf);
-  assert_string_equal(buf, "123.25");
-  kx_fmt_sig(1e-3f, 9, buf);
-  assert_string_equal(buf, "0.00100000005");
-
-  /* exact ties at the 10th digit round to even, as printf does: 1 + 1/512 = 1.001953125 */
-  kx_fmt_sig(1.001953125f, 9, buf);
-  assert_string_equal(buf, "1.00195312");
-  kx_fmt_sig(1.005859375f, 9, buf);
-  assert_string_equal(buf, "1.00585938");
-  kx_fmt_sig(-2.001953125f, 9, buf);
-  assert_string_equal(buf, "-2.00195312");
-
-  /* decimal powers and their float neighbours, both signs, across the fast path's edges */
-  for (int e = -45; e <= 38; e++) {
-    float p = (float)pow(10.0, e);
-    float lo = nextafterf(p, 0.0f), hi = nextafterf(p, INFINITY);
-    float vs[] = {p, lo, hi, nextafterf(lo, 0.0f), nextafterf(hi, INFINITY)};
-    for (size_t i = 0; i < 5; i++) {
-      if (!isfinite(vs[i]))
-        continue;
-      check_fmt(vs[i]);
-      check_fmt(-vs[i]);
-    }
-  }
-  float special[] = {FLT_MIN, FLT_MAX,       FLT_TRUE_MIN, 9.99999999e8f, 999999936.0f, 1e9f,
-                     1e-7f,   9.9999997e-8f, (float)M_PI,  16777216.0f,   16777217.0f,  0.5f};
-  for (size_t i = 0; i < sizeof special / sizeof special[0]; i++) {
-    check_fmt(special[i]);
-    check_fmt(-special[i]);
-  }
-  /* random bit patterns over the whole range, and dense in the ranges a CSV uses */
-  uint64_t s = 0x9e3779b97f4a7c15ull;
-  for (int i = 0; i < 2000000; i++) {
-    uint32_t bits = (uint32_t)rng_next(&s);
-    float v;
-    memcpy(&v, &bits, sizeof v);
-    if (!isfinite(v))
-      continue;
-    check_fmt(v);
-    float w = (float)((double)(rng_next(&s) >> 11) / 9007199254740992.0 * 8.0 - 4.0);
-    check_fmt(w);
-  }
-}
-
-/* Other digit counts on doubles, dyadic values (exact ties) included. */
-static void test_sig_digits_match_printf(void **state) {
-  (void)state;
-  uint64_t s = 0x2545f4914f6cdd1dull;
-  for (int i = 0; i < 300000; i++) {
-    uint64_t r = rng_next(&s);
-    int digits = 1 + (int)(r % 17);
-    double v;
-    switch (i % 3) {
-    case 0:
-      v = ldexp((double)(r >> 11) / 9007199254740992.0 + 0.5, (int)(r % 100) - 50);
-      break;
-    case 1:
-      v = ldexp((double)(int64_t)(r >> 40) - 8388608.0, -(int)(r % 24));
-      break;
-    default:
-      v = ((double)(r >> 11) / 9007199254740992.0 - 0.5) * 2000.0;
-      break;
-    }
-    check_vs_printf(v, digits);
-  }
-  char buf[KX_FMT_SIG_MAX];
-  kx_fmt_sig(0.125, 2, buf);
-  assert_string_equal(buf, "0.12"); /* tie to even */
-  kx_fmt_sig(0.375, 2, buf);
-  assert_string_equal(buf, "0.38");
-  kx_fmt_sig(99.96, 3, buf);
-  assert_string_equal(buf, "100"); /* carry into a new digit */
-  kx_fmt_sig(999.6, 3, buf);
-  assert_string_equal(buf, "1e+03"); /* carried past 10^digits: printf's form */
-  kx_fmt_sig(0.00001234, 3, buf);
-  assert_string_equal(buf, "0.0000123");
 }
 
 /* Kimodo axes of MuJoCo's basis: K^T u */
@@ -698,8 +544,6 @@ int main(void) {
       cmocka_unit_test(test_reference_kimodo),
       cmocka_unit_test(test_reference_exact),
       cmocka_unit_test(test_header),
-      cmocka_unit_test(test_float_format),
-      cmocka_unit_test(test_sig_digits_match_printf),
       cmocka_unit_test(test_reachable_pose),
       cmocka_unit_test(test_exact_half_turn),
       cmocka_unit_test(test_root_quaternion_sign),
