@@ -1,6 +1,7 @@
-/* Request validation: a valid export parses with every field, and each error this module
- * produces comes with its code and a message naming the field. Requests are built as
- * cJSON trees from one valid template and mutated one field at a time. */
+/* request.c, request validation: a valid export parses with every field, and each error it
+ * produces comes with its code and a message naming the field. Requests are built as cJSON
+ * trees from one valid template and mutated one field at a time (requesttest.h; the arrays:
+ * test_request_arrays.c, the strings: test_request_strings.c). */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -13,108 +14,7 @@
 #include <cJSON.h>
 
 #include "kxp.h"
-#include "request.h"
-
-/* The protocol example, with consistent offsets: [2,150,30,...] float32 + bool contacts. */
-#define POSED_BYTES (2u * 150 * 30 * 3 * 4) /* 108000 */
-#define GROT_BYTES (2u * 150 * 30 * 9 * 4)  /* 324000 */
-#define FC_BYTES (2u * 150 * 4)             /* 1200 */
-#define PAYLOAD (POSED_BYTES + GROT_BYTES + FC_BYTES)
-
-static const char *const BASE =
-    "{\"op\":\"export\",\"id\":\"gen-42\",\"skeleton\":\"somaskel30\","
-    "\"fps\":30,\"output\":\"runs/walk\",\"formats\":[\"npz\",\"bvh\"],"
-    "\"overwrite\":false,\"compress\":false,\"token\":\"s3cret\","
-    "\"arrays\":{"
-    "\"posed_joints\":{\"dtype\":\"<f4\",\"shape\":[2,150,30,3],\"offset\":0},"
-    "\"global_rot_mats\":{\"dtype\":\"<f4\",\"shape\":[2,150,30,3,3],\"offset\":108000},"
-    "\"foot_contacts\":{\"dtype\":\"|b1\",\"shape\":[2,150,4],\"offset\":432000}}}";
-
-/* Where the raw value text goes: cJSON cannot print 1e999 or -0 as written. */
-#define MARK "@@RAW@@"
-
-/* Parses the template, sets (value != NULL) or deletes the dotted path, prints it with
- * the raw value text spliced in. */
-static char *mutate(const char *base, const char *path, const char *value) {
-  cJSON *root = cJSON_Parse(base);
-  assert_non_null(root);
-  if (path != NULL) {
-    char buf[256];
-    snprintf(buf, sizeof buf, "%s", path);
-    cJSON *obj = root;
-    char *key = buf, *dot;
-    while ((dot = strchr(key, '.')) != NULL) {
-      *dot = '\0';
-      cJSON *next = cJSON_GetObjectItemCaseSensitive(obj, key);
-      if (next == NULL)
-        next = cJSON_AddObjectToObject(obj, key);
-      obj = next;
-      key = dot + 1;
-    }
-    cJSON_DeleteItemFromObjectCaseSensitive(obj, key);
-    if (value != NULL)
-      cJSON_AddStringToObject(obj, key, MARK);
-  }
-  char *text = cJSON_PrintUnformatted(root);
-  cJSON_Delete(root);
-  if (value != NULL && path != NULL) {
-    char *m = strstr(text, "\"" MARK "\"");
-    assert_non_null(m);
-    size_t pre = (size_t)(m - text), ml = strlen(MARK) + 2;
-    char *out = malloc(strlen(text) - ml + strlen(value) + 1);
-    memcpy(out, text, pre);
-    strcpy(out + pre, value);
-    strcat(out, m + ml);
-    cJSON_free(text);
-    return out;
-  }
-  char *out = strdup(text);
-  cJSON_free(text);
-  return out;
-}
-
-/* Parses exactly strlen(json) bytes from a buffer with no NUL after them (ASan catches an
- * over-read). */
-static int parse(const char *json, uint64_t payload, kx_request *req, kx_error *err) {
-  size_t n = strlen(json);
-  char *exact = malloc(n ? n : 1);
-  memcpy(exact, json, n);
-  kx_error_clear(err);
-  int rc = kx_request_parse(exact, n, payload, req, err);
-  free(exact);
-  return rc;
-}
-
-static kx_request req; /* large; one per test program is enough */
-
-static void expect_ok(const char *json, uint64_t payload) {
-  kx_error err;
-  int rc = parse(json, payload, &req, &err);
-  if (rc != 0)
-    fail_msg("unexpected %s: %s\n  for %s", kx_code_name(err.code), err.message, json);
-}
-
-static void expect_err(const char *json, uint64_t payload, kx_code code, const char *needle) {
-  kx_error err;
-  int rc = parse(json, payload, &req, &err);
-  if (rc != -1 || err.code != code || strstr(err.message, needle) == NULL)
-    fail_msg("want %s containing '%s', got rc %d %s: '%s'\n  for %s", kx_code_name(code), needle,
-             rc, kx_code_name(err.code), err.message, json);
-}
-
-/* Mutates BASE at path and expects the given error. */
-static void expect_mut(const char *path, const char *value, kx_code code, const char *needle) {
-  char *j = mutate(BASE, path, value);
-  expect_err(j, PAYLOAD, code, needle);
-  free(j);
-}
-
-/* The payload has room after the template's arrays for an added one at offset PAYLOAD. */
-static void expect_mut_ok(const char *path, const char *value) {
-  char *j = mutate(BASE, path, value);
-  expect_ok(j, PAYLOAD + 4096);
-  free(j);
-}
+#include "requesttest.h"
 
 static void test_valid_export(void **state) {
   (void)state;
@@ -300,88 +200,6 @@ static void test_structure(void **state) {
              KX_E_BAD_REQUEST, "local_rot_mats or global_rot_mats");
 }
 
-/* Every string of the header, keys included, is UTF-8 without \u0000 (bad_request naming
- * where it is); a bad id is not kept for the reply, which must itself be UTF-8. */
-static void test_strings(void **state) {
-  (void)state;
-  /* well-formed UTF-8, raw or escaped (a surrogate pair is one character), is kept as is */
-  expect_ok("{\"op\":\"ping\",\"id\":\"gen-\xc3\xa9\xe4\xb8\xad\xf0\x9f\x98\x80\xf4\x8f\xbf\xbf\"}",
-            0);
-  assert_string_equal(req.id, "gen-\xc3\xa9\xe4\xb8\xad\xf0\x9f\x98\x80\xf4\x8f\xbf\xbf");
-  expect_ok("{\"op\":\"ping\",\"id\":\"\\ud83d\\ude00\\u00e9\"}", 0);
-  assert_string_equal(req.id, "\xf0\x9f\x98\x80\xc3\xa9");
-  expect_mut_ok("model", "\"Kimodo-SOMA-\xe2\x9c\x93\"");
-
-  /* each kind of malformed sequence, in the id */
-  static const char *const bad_seqs[] = {
-      "\x80",             /* continuation byte alone */
-      "\xbf\xbf",         /* continuation bytes alone */
-      "\xc0\xaf",         /* overlong '/' */
-      "\xc1\xbf",         /* overlong */
-      "\xe0\x80\xaf",     /* overlong 3-byte */
-      "\xf0\x80\x80\xaf", /* overlong 4-byte */
-      "\xed\xa0\x80",     /* surrogate U+D800 */
-      "\xed\xbf\xbf",     /* surrogate U+DFFF */
-      "\xf4\x90\x80\x80", /* above U+10FFFF */
-      "\xf5\x80\x80\x80", /* never a lead byte */
-      "\xfe",
-      "\xff",
-      "\xc3",         /* cut: the string ends */
-      "\xe2\x82",     /* cut */
-      "\xf0\x9f\x98", /* cut */
-      "\xc3(",        /* lead byte then ASCII */
-      "\xe2\x28\xa1",
-  };
-  for (size_t i = 0; i < sizeof bad_seqs / sizeof bad_seqs[0]; i++) {
-    char j[128];
-    snprintf(j, sizeof j, "{\"op\":\"ping\",\"id\":\"ab%s\"}", bad_seqs[i]);
-    expect_err(j, 0, KX_E_BAD_REQUEST, "id: not valid UTF-8 at byte 21 of the header");
-    assert_false(req.has_id); /* never echoed */
-  }
-
-  /* every field the daemon reads, and any other string, names where it is */
-  static const struct {
-    const char *path, *value, *needle;
-  } cases[] = {
-      {"op", "\"exp\xffort\"", "op: not valid UTF-8"},
-      {"id", "\"\xff\"", "id: not valid UTF-8"},
-      {"token", "\"s\xc3\"", "token: not valid UTF-8"},
-      {"skeleton", "\"somaskel30\xed\xa0\x80\"", "skeleton: not valid UTF-8"},
-      {"model", "\"Kimodo-SOMA\xc0\xaf\"", "model: not valid UTF-8"},
-      {"output", "\"runs/\xe0\x80\xafwalk\"", "output: not valid UTF-8"},
-      {"formats", "[\"npz\",\"bv\xf8h\"]", "formats[1]: not valid UTF-8"},
-      {"g1_projection", "\"ex\x80\"", "g1_projection: not valid UTF-8"},
-      {"arrays.posed_joints.dtype", "\"<f4\xff\"", "arrays.posed_joints.dtype: not valid UTF-8"},
-      {"future", "{\"a\":[1,{\"b\":\"\xff\"}]}", "future.a[1].b: not valid UTF-8"},
-      {"op", "\"exp\\u0000ort\"", "op: \\u0000 at byte"},
-      {"id", "\"a\\u0000\"", "id: \\u0000"},
-      {"token", "\"\\u0000\"", "token: \\u0000"},
-      {"skeleton", "\"somaskel30\\u0000x\"", "skeleton: \\u0000"},
-      {"output", "\"runs\\u0000/walk\"", "output: \\u0000"},
-      {"formats", "[\"npz\\u0000\"]", "formats[0]: \\u0000"},
-      {"arrays.global_rot_mats.dtype", "\"<f4\\u0000\"", "arrays.global_rot_mats.dtype: \\u0000"},
-  };
-  for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++)
-    expect_mut(cases[i].path, cases[i].value, KX_E_BAD_REQUEST, cases[i].needle);
-
-  /* keys: named by the object holding them */
-  expect_err("{\"op\":\"ping\",\"\xff\":1}", 0, KX_E_BAD_REQUEST,
-             "header: a key is not valid UTF-8 at byte 14");
-  expect_err("{\"op\":\"ping\",\"x\\u0000\":1}", 0, KX_E_BAD_REQUEST,
-             "header: a key holds \\u0000");
-  expect_mut("arrays.x\xc3", "{\"dtype\":\"<f4\",\"shape\":[2],\"offset\":433200}",
-             KX_E_BAD_REQUEST, "arrays: a key is not valid UTF-8");
-  /* deeper than the levels named: the path is cut with "..." */
-  expect_err("{\"op\":\"ping\",\"x\":[[[[[[[[[[\"\xff\"]]]]]]]]]]}", 0, KX_E_BAD_REQUEST,
-             "x[0][0][0][0][0][0][0]...: not valid UTF-8");
-  /* an escaped quote or backslash does not end the string early for the scan */
-  expect_err("{\"op\":\"ping\",\"id\":\"a\\\"b\\\\\",\"token\":\"\xff\"}", 0, KX_E_BAD_REQUEST,
-             "token: not valid UTF-8");
-  /* the id is read after the string checks: a bad string elsewhere is not echoed with it */
-  expect_err("{\"op\":\"ping\",\"id\":\"ok\",\"token\":\"\xff\"}", 0, KX_E_BAD_REQUEST, "token:");
-  assert_false(req.has_id);
-}
-
 /* A wrong JSON type for every field is bad_request naming the field. */
 static void test_wrong_types(void **state) {
   (void)state;
@@ -516,138 +334,6 @@ static void test_skeleton_and_model(void **state) {
              "local_rot_mats: expected [T,22,3,3], got [5,34,3,3]; 34 joints fit g1skel34");
 }
 
-static void test_arrays_layout(void **state) {
-  (void)state;
-  /* outside the payload */
-  expect_err(BASE, PAYLOAD - 1, KX_E_BAD_REQUEST,
-             "foot_contacts: bytes [432000, 433200) outside payload of 433199 bytes");
-  expect_mut("arrays.posed_joints.offset", "9007199254740992", KX_E_BAD_REQUEST,
-             "posed_joints: bytes");
-  /* overlap names both */
-  expect_mut("arrays.foot_contacts.offset", "107000", KX_E_BAD_REQUEST, "overlap");
-  expect_mut("arrays.foot_contacts.offset", "107000", KX_E_BAD_REQUEST, "posed_joints");
-  expect_mut("arrays.foot_contacts.offset", "107000", KX_E_BAD_REQUEST, "foot_contacts");
-  /* touching is not overlapping; an empty array overlaps nothing */
-  expect_mut_ok("arrays.z", "{\"dtype\":\"|u1\",\"shape\":[2,0],\"offset\":100}");
-  expect_mut("arrays.posed_joints.offset", "-4", KX_E_BAD_REQUEST, "posed_joints.offset");
-  expect_mut("arrays.posed_joints.offset", "1.5", KX_E_BAD_REQUEST, "posed_joints.offset");
-  /* names */
-  expect_mut("arrays.bad/name", "{\"dtype\":\"|u1\",\"shape\":[2],\"offset\":0}", KX_E_BAD_REQUEST,
-             "bad/name");
-  char longname[80];
-  memset(longname, 'n', 64);
-  strcpy(longname, "arrays.");
-  memset(longname + 7, 'n', 64);
-  longname[7 + 64] = '\0';
-  expect_mut(longname, "{\"dtype\":\"|u1\",\"shape\":[2],\"offset\":0}", KX_E_BAD_REQUEST,
-             "arrays: name");
-  longname[7 + 63] = '\0'; /* 63 bytes: fits */
-  expect_mut_ok(longname, "{\"dtype\":\"|u1\",\"shape\":[2,0],\"offset\":433200}");
-  /* a name given twice */
-  char *j = mutate(BASE, NULL, NULL);
-  char *dup = malloc(strlen(j) + 100);
-  size_t cut = strlen(j) - 2; /* before the closing "}}" */
-  memcpy(dup, j, cut);
-  strcpy(dup + cut, ",\"foot_contacts\":{\"dtype\":\"|b1\",\"shape\":[2,150,4],\"offset\":0}}}");
-  expect_err(dup, PAYLOAD, KX_E_BAD_REQUEST, "foot_contacts: given more than once");
-  free(dup);
-  free(j);
-  /* too many arrays */
-  char big[8192], *p = big;
-  p += sprintf(p, "{\"op\":\"export\",\"skeleton\":\"g1skel34\",\"output\":\"o\",\"arrays\":{"
-                  "\"local_rot_mats\":{\"dtype\":\"<f4\",\"shape\":[1,34,3,3],\"offset\":0}");
-  for (int i = 0; i < KX_MAX_ARRAYS; i++)
-    p += sprintf(p, ",\"x%d\":{\"dtype\":\"|u1\",\"shape\":[1],\"offset\":%d}", i, 1224 + i);
-  strcpy(p, "}}");
-  expect_err(big, 2000, KX_E_BAD_REQUEST, "arrays: 33 arrays");
-}
-
-static void test_dtypes(void **state) {
-  (void)state;
-  expect_mut("arrays.posed_joints.dtype", "\"<i4\"", KX_E_BAD_DTYPE, "posed_joints");
-  expect_mut("arrays.posed_joints.dtype", "\"<b1\"", KX_E_BAD_DTYPE, "posed_joints");
-  expect_mut("arrays.posed_joints.dtype", "\">f4\"", KX_E_BAD_DTYPE, "posed_joints");
-  expect_mut("arrays.global_rot_mats.dtype", "\"|u1\"", KX_E_BAD_DTYPE, "global_rot_mats");
-  expect_mut("arrays.foot_contacts.dtype", "\"<f4\"", KX_E_BAD_DTYPE, "foot_contacts");
-  expect_mut_ok("arrays.foot_contacts.dtype", "\"|u1\"");
-  /* extras take any of the four */
-  expect_mut_ok("arrays.extra", "{\"dtype\":\"<f8\",\"shape\":[2,5],\"offset\":433200}");
-  expect_mut("arrays.extra", "{\"dtype\":\"<u2\",\"shape\":[2,5],\"offset\":433200}",
-             KX_E_BAD_DTYPE, "extra");
-
-  assert_int_equal(kx_dtype_size(KX_DT_F4), 4);
-  assert_int_equal(kx_dtype_size(KX_DT_F8), 8);
-  assert_int_equal(kx_dtype_size(KX_DT_B1), 1);
-  assert_int_equal(kx_dtype_size(KX_DT_U1), 1);
-  assert_string_equal(kx_dtype_name(KX_DT_F8), "<f8");
-  assert_string_equal(kx_dtype_name(KX_DT_B1), "|b1");
-  assert_null(kx_dtype_name((kx_dtype)9));
-  assert_string_equal(kx_skel_name(KX_SKEL_SOMA77), "somaskel77");
-  assert_string_equal(kx_skel_name(KX_SKEL_SMPLX22), "smplx22");
-  assert_null(kx_skel_name(KX_SKEL_COUNT));
-  assert_int_equal(kx_skel_joints(KX_SKEL_SOMA30), 30);
-  assert_int_equal(kx_skel_joints(KX_SKEL_SOMA77), 77);
-  assert_int_equal(kx_skel_joints(KX_SKEL_G1SKEL34), 34);
-  assert_int_equal(kx_skel_joints(KX_SKEL_SMPLX22), 22);
-}
-
-static void test_shapes(void **state) {
-  (void)state;
-  /* The protocol's own example message */
-  expect_mut("arrays.global_rot_mats.shape", "[2,150,30,9]", KX_E_BAD_SHAPE,
-             "global_rot_mats: expected [B,T,30,3,3], got [2,150,30,9]");
-  /* explicit skeleton fixes J */
-  expect_mut("arrays.posed_joints.shape", "[2,150,31,3]", KX_E_BAD_SHAPE,
-             "posed_joints: expected [B,T,30,3], got [2,150,31,3]; no skeleton has 31 joints "
-             "(somaskel30 30, somaskel77 77, g1skel34 34, smplx22 22)");
-  expect_mut("arrays.global_rot_mats.shape", "[2,150,77,3,3]", KX_E_BAD_SHAPE,
-             "global_rot_mats: expected [B,T,30,3,3], got [2,150,77,3,3]; 77 joints fit "
-             "somaskel77");
-  /* wrong trailing dims */
-  expect_mut("arrays.foot_contacts.shape", "[2,150,2]", KX_E_BAD_SHAPE,
-             "foot_contacts: expected [B,T,4], got [2,150,2]");
-  expect_mut("arrays.posed_joints.shape", "[2,150,30,4]", KX_E_BAD_SHAPE, "posed_joints");
-  /* B and T at least 1 */
-  char *j = mutate(BASE, "arrays.posed_joints.shape", "[0,150,30,3]");
-  char *k = mutate(j, "arrays.global_rot_mats.shape", "[0,150,30,3,3]");
-  char *l = mutate(k, "arrays.foot_contacts.shape", "[0,150,4]");
-  expect_err(l, PAYLOAD, KX_E_BAD_SHAPE, "B must be at least 1");
-  free(j), free(k), free(l);
-  j = mutate(BASE, "arrays.posed_joints.shape", "[2,0,30,3]");
-  k = mutate(j, "arrays.global_rot_mats.shape", "[2,0,30,3,3]");
-  l = mutate(k, "arrays.foot_contacts.shape", "[2,0,4]");
-  expect_err(l, PAYLOAD, KX_E_BAD_SHAPE, "T must be at least 1");
-  free(j), free(k), free(l);
-  /* batched and unbatched mixed */
-  expect_mut("arrays.foot_contacts.shape", "[150,4]", KX_E_BAD_SHAPE,
-             "foot_contacts: shape [150,4] is unbatched");
-  /* T and B disagreeing */
-  expect_mut("arrays.foot_contacts.shape", "[2,100,4]", KX_E_BAD_SHAPE, "foot_contacts: T=100");
-  expect_mut("arrays.foot_contacts.shape", "[1,150,4]", KX_E_BAD_SHAPE, "foot_contacts: B=1");
-  /* dimension values */
-  expect_mut("arrays.posed_joints.shape", "[]", KX_E_BAD_SHAPE, "posed_joints: shape must have");
-  expect_mut("arrays.posed_joints.shape", "[1,1,1,1,1,1,1,1,1]", KX_E_BAD_SHAPE,
-             "posed_joints: shape must have");
-  expect_mut("arrays.posed_joints.shape", "[2,-150,30,3]", KX_E_BAD_SHAPE, "posed_joints.shape[1]");
-  expect_mut("arrays.posed_joints.shape", "[2,1.5,30,3]", KX_E_BAD_SHAPE, "posed_joints.shape[1]");
-  expect_mut("arrays.posed_joints.shape", "[2,9007199254740994,30,3]", KX_E_BAD_SHAPE,
-             "posed_joints.shape[1]");
-  /* byte size overflow */
-  expect_mut("arrays.x", "{\"dtype\":\"<f8\",\"shape\":[2,9007199254740992,4096],\"offset\":0}",
-             KX_E_BAD_SHAPE, "x: shape too large");
-  /* extras in a batch are split along B */
-  expect_mut("arrays.x", "{\"dtype\":\"<f4\",\"shape\":[3,5],\"offset\":433200}", KX_E_BAD_SHAPE,
-             "x: leading dimension");
-  expect_mut_ok("arrays.x", "{\"dtype\":\"<f4\",\"shape\":[2],\"offset\":433200}");
-  assert_int_equal(kx_request_array(&req, "x")->nbytes, 8);
-  /* a single wrong array with nothing to compare against lists both layouts */
-  const char *one =
-      "{\"op\":\"export\",\"skeleton\":\"smplx22\",\"output\":\"o\","
-      "\"arrays\":{\"local_rot_mats\":{\"dtype\":\"<f4\",\"shape\":[9,22,9],\"offset\":0}}}";
-  expect_err(one, 9 * 22 * 36, KX_E_BAD_SHAPE,
-             "local_rot_mats: expected [B,T,22,3,3] or [T,22,3,3], got [9,22,9]");
-}
-
 /* complete and resample_fps are request options (not format options): typed, ranged, the
  * target bounded by the source rate, each key once. */
 static void test_complete_resample(void **state) {
@@ -702,18 +388,10 @@ static void test_complete_resample(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_valid_export),
-      cmocka_unit_test(test_options_and_defaults),
-      cmocka_unit_test(test_ping_stats),
-      cmocka_unit_test(test_bad_json),
-      cmocka_unit_test(test_structure),
-      cmocka_unit_test(test_wrong_types),
-      cmocka_unit_test(test_field_values),
-      cmocka_unit_test(test_skeleton_and_model),
-      cmocka_unit_test(test_arrays_layout),
-      cmocka_unit_test(test_dtypes),
-      cmocka_unit_test(test_shapes),
-      cmocka_unit_test(test_strings),
+      cmocka_unit_test(test_valid_export),      cmocka_unit_test(test_options_and_defaults),
+      cmocka_unit_test(test_ping_stats),        cmocka_unit_test(test_bad_json),
+      cmocka_unit_test(test_structure),         cmocka_unit_test(test_wrong_types),
+      cmocka_unit_test(test_field_values),      cmocka_unit_test(test_skeleton_and_model),
       cmocka_unit_test(test_complete_resample),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
