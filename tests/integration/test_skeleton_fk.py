@@ -6,7 +6,7 @@ Kimodo's README (p[j] = p[parent] + G[parent]·(n[j] − n[parent]), locals G[pa
 numpy only: no project code is involved.
 
 Measured (float32 data): G1 34 reproduces to at most 0.00025 mm, SOMA 30 to 0.0011 mm (finger
-ends); the limit is 0.01 mm. tests/unit/test_skeleton.c checks the C tables the same way. The 77-joint SOMA table has no Kimodo example of its own: its 30 shared joints must
+ends); the limit is 0.01 mm. tests/unit/engine/motion/test_skeleton.c checks the C tables the same way. The 77-joint SOMA table has no Kimodo example of its own: its 30 shared joints must
 equal the 30-joint table's exactly (the daemon's 30 -> 77 rule relies on it)."""
 import json
 import os

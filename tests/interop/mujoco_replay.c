@@ -35,6 +35,7 @@
 #include "import/npz_read.h"
 #include "motion/rotation.h"
 #include "motion/skeleton.h"
+#include "mujoco_limits.h"
 
 #define NCOL 36
 #define MAX_CLIPS 32
@@ -343,72 +344,6 @@ static char *export_in_process(const source *src, int exact) {
   return text;
 }
 
-/* Orientation limits per body, degrees, for the default (kimodo) rule: the largest error
- * measured on each G1 example (max over frames of the angle between MuJoCo's xmat and K·G·Kᵀ:
- * what the 1-DoF projection of 3-DoF locals loses) plus a margin of 10 % + 1 degree. A clip of
- * another name gets the largest over the examples. Per clip, because one clip's worst (the
- * left wrist yaw of g1-01, 31 degrees) would hide a negated wrist column in the others. A
- * negated hinge column turns its body by 2|θ| against the replay; --mutations checks that
- * every column over 10 degrees fails. */
-#define ROT_MARGIN(measured) ((measured)*1.10 + 1.0)
-#define N_EXAMPLES 4
-static const char *const rot_clips[N_EXAMPLES] = {"g1-01_single_text_prompt",
-                                                  "g1-03_full_body_keyframes", "g1-05_root_path",
-                                                  "g1-07_text_terrain"};
-typedef struct rot_limit {
-  const char *body;
-  double measured_deg[N_EXAMPLES];
-} rot_limit;
-static const rot_limit rot_limits[] = {
-    {"pelvis", {0.005, 0.005, 0.005, 0.005}}, /* also held to 0.005 deg on its own */
-    {"left_hip_pitch_link", {0.493, 0.289, 0.197, 0.218}},
-    {"left_hip_roll_link", {4.464, 2.811, 1.501, 1.735}},
-    {"left_hip_yaw_link", {4.465, 2.798, 1.357, 1.694}},
-    {"left_knee_link", {4.127, 2.728, 1.561, 1.714}},
-    {"left_ankle_pitch_link", {4.197, 2.823, 1.514, 1.667}},
-    {"left_ankle_roll_link", {5.250, 3.063, 2.307, 2.843}},
-    {"right_hip_pitch_link", {0.365, 0.238, 0.290, 0.262}},
-    {"right_hip_roll_link", {3.022, 3.328, 1.729, 1.508}},
-    {"right_hip_yaw_link", {2.976, 3.442, 1.770, 1.698}},
-    {"right_knee_link", {3.157, 3.577, 2.077, 1.347}},
-    {"right_ankle_pitch_link", {3.050, 3.547, 1.893, 1.515}},
-    {"right_ankle_roll_link", {3.003, 3.683, 3.383, 1.644}},
-    {"waist_yaw_link", {1.181, 0.361, 0.093, 0.245}},
-    {"waist_roll_link", {4.073, 1.123, 1.116, 1.156}},
-    {"torso_link", {4.041, 1.125, 1.086, 1.319}},
-    {"left_shoulder_pitch_link", {6.544, 3.621, 1.268, 2.310}},
-    {"left_shoulder_roll_link", {10.156, 2.816, 2.150, 3.559}},
-    {"left_shoulder_yaw_link", {13.240, 3.236, 2.239, 3.492}},
-    {"left_elbow_link", {12.441, 3.329, 2.212, 3.429}},
-    {"left_wrist_roll_link", {16.319, 5.623, 2.600, 4.460}},
-    {"left_wrist_pitch_link", {16.471, 5.569, 2.580, 4.477}},
-    {"left_wrist_yaw_link", {31.127, 9.025, 3.312, 4.302}},
-    {"right_shoulder_pitch_link", {5.525, 1.835, 1.763, 1.611}},
-    {"right_shoulder_roll_link", {6.354, 2.541, 1.940, 2.104}},
-    {"right_shoulder_yaw_link", {5.895, 2.443, 1.958, 2.000}},
-    {"right_elbow_link", {6.469, 2.441, 1.971, 1.965}},
-    {"right_wrist_roll_link", {6.756, 3.073, 2.548, 2.120}},
-    {"right_wrist_pitch_link", {6.905, 3.123, 2.614, 2.137}},
-    {"right_wrist_yaw_link", {13.168, 5.702, 2.904, 3.199}},
-};
-
-static double rot_limit_of(const char *clip, const char *body) {
-  int c = -1;
-  for (int k = 0; k < N_EXAMPLES; k++)
-    if (clip && strcmp(rot_clips[k], clip) == 0)
-      c = k;
-  for (size_t i = 0; i < sizeof rot_limits / sizeof rot_limits[0]; i++) {
-    if (strcmp(rot_limits[i].body, body) != 0)
-      continue;
-    double m = 0;
-    for (int k = 0; k < N_EXAMPLES; k++)
-      if (c < 0 || k == c)
-        m = fmax(m, rot_limits[i].measured_deg[k]);
-    return ROT_MARGIN(m);
-  }
-  return -1;
-}
-
 /* The clip's default-rule figures against every limit; returns the number of failed checks,
  * printing them when verbose (the first one in *why). */
 static int judge(const replay *rp, const char *clip, const figures *fg, double max_mean,
@@ -525,27 +460,35 @@ out:
   return rc;
 }
 
-int main(int argc, char **argv) {
-  const char *model = NULL, *examples = NULL;
-  double max_mean = 3.0, max_max = 55.0;
-  int mutate = 0;
-  static clip clips[MAX_CLIPS];
-  int nclips = 0;
+/* The command line into *a. Returns 0, or -1 with the exit code in *exit_code when the
+ * program is done (--imported ran, or a usage error). */
+typedef struct args {
+  const char *model, *examples;
+  double max_mean, max_max;
+  int mutate;
+  int nclips;
+  clip clips[MAX_CLIPS];
+} args;
+
+static int parse_args(int argc, char **argv, args *a, int *exit_code) {
+  a->max_mean = 3.0;
+  a->max_max = 55.0;
   for (int i = 1; i < argc; i++) {
     if (strcmp(argv[i], "--model") == 0 && i + 1 < argc) {
-      model = argv[++i];
+      a->model = argv[++i];
     } else if (strcmp(argv[i], "--examples") == 0 && i + 1 < argc) {
-      examples = argv[++i];
+      a->examples = argv[++i];
     } else if (strcmp(argv[i], "--max-mean-mm") == 0 && i + 1 < argc) {
-      max_mean = atof(argv[++i]);
+      a->max_mean = atof(argv[++i]);
     } else if (strcmp(argv[i], "--max-max-mm") == 0 && i + 1 < argc) {
-      max_max = atof(argv[++i]);
-    } else if (strcmp(argv[i], "--imported") == 0 && i + 2 < argc && model) {
-      return replay_imported(model, argv[i + 1], argv[i + 2]);
+      a->max_max = atof(argv[++i]);
+    } else if (strcmp(argv[i], "--imported") == 0 && i + 2 < argc && a->model) {
+      *exit_code = replay_imported(a->model, argv[i + 1], argv[i + 2]);
+      return -1;
     } else if (strcmp(argv[i], "--mutations") == 0) {
-      mutate = 1;
-    } else if (strcmp(argv[i], "--clip") == 0 && i + 4 < argc && nclips < MAX_CLIPS) {
-      clip *c = &clips[nclips++];
+      a->mutate = 1;
+    } else if (strcmp(argv[i], "--clip") == 0 && i + 4 < argc && a->nclips < MAX_CLIPS) {
+      clip *c = &a->clips[a->nclips++];
       snprintf(c->name, sizeof c->name, "%s", argv[i + 1]);
       snprintf(c->npz, sizeof c->npz, "%s", argv[i + 2]);
       c->csv[0] = argv[i + 3];
@@ -555,118 +498,144 @@ int main(int argc, char **argv) {
       fprintf(stderr, "usage: mujoco_replay --model XML (--examples DIR | --clip NAME NPZ "
                       "DEFAULT.csv EXACT.csv ...) [--max-mean-mm 3] [--max-max-mm 55] "
                       "[--mutations]\n");
-      return 2;
+      *exit_code = 2;
+      return -1;
     }
   }
-  if (!model)
+  return 0;
+}
+
+/* Adds DIR/g1-* /motion.npz as clips, sorted by name. */
+static int add_examples(args *a) {
+  DIR *dir = opendir(a->examples);
+  if (!dir)
+    return die("cannot open %s", a->examples);
+  struct dirent *e;
+  while ((e = readdir(dir)) != NULL && a->nclips < MAX_CLIPS) {
+    if (strncmp(e->d_name, "g1-", 3) != 0)
+      continue;
+    clip *c = &a->clips[a->nclips++];
+    snprintf(c->name, sizeof c->name, "%s", e->d_name);
+    snprintf(c->npz, sizeof c->npz, "%s/%s/motion.npz", a->examples, e->d_name);
+    c->csv[0] = c->csv[1] = NULL;
+  }
+  closedir(dir);
+  qsort(a->clips, (size_t)a->nclips, sizeof a->clips[0], cmp_clip);
+  return 0;
+}
+
+/* What the clips gave: failed checks, clips that could not be read or parsed, negated
+ * columns that passed, and the sum of each rule's clip means. */
+typedef struct totals {
+  int failed, errors, survived;
+  double sum_mean[2];
+} totals;
+
+/* One clip: both rules replayed and judged (and mutated with --mutations). */
+static void run_clip(const replay *rp, const args *a, const clip *cl, totals *tot) {
+  source src;
+  if (load_source(cl->npz, &src) != 0) {
+    tot->errors++;
+    return;
+  }
+  printf("%s (%d frames)\n", cl->name, src.T);
+  static figures fg[2];
+  static const char *const rule[2] = {"kimodo", "exact"};
+  double *qpos[2] = {NULL, NULL};
+  int ok = 1;
+  for (int r = 0; r < 2 && ok; r++) {
+    char *text = cl->csv[r] ? read_text(cl->csv[r]) : export_in_process(&src, r);
+    if (!text) {
+      fprintf(stderr, "mujoco_replay: cannot read %s\n", cl->csv[r] ? cl->csv[r] : "export");
+      ok = 0;
+      break;
+    }
+    qpos[r] = malloc((size_t)src.T * NCOL * sizeof(double));
+    if (parse_csv(rp, &src, text, rule[r], qpos[r]) < 0) {
+      ok = 0;
+    } else {
+      replay_qpos(rp, &src, qpos[r], &fg[r]);
+      print_figures(&fg[r], rule[r]);
+    }
+    free(text);
+  }
+  if (ok) {
+    printf("  orientation error per body, max (mean) deg: kimodo | exact | limit\n");
+    for (int b = 0; b < rp->nbodies; b++) {
+      const char *name = mj_id2name(rp->m, mjOBJ_BODY, rp->body[b]);
+      printf("    %-26s %7.3f (%6.3f) | %7.3f (%6.3f) | %7.3f\n", name, fg[0].rot_max_deg[b],
+             fg[0].rot_mean_deg[b], fg[1].rot_max_deg[b], fg[1].rot_mean_deg[b],
+             rot_limit_of(cl->name, name));
+    }
+    tot->failed += judge(rp, cl->name, &fg[0], a->max_mean, a->max_max, 1, NULL, 0) + fg[1].failed;
+    tot->sum_mean[0] += fg[0].mean_mm;
+    tot->sum_mean[1] += fg[1].mean_mm;
+    if (fg[1].mean_mm > fg[0].mean_mm + 1e-9) {
+      printf("  FAIL exact mean %.4f mm is worse than kimodo's %.4f mm\n", fg[1].mean_mm,
+             fg[0].mean_mm);
+      tot->failed++;
+    }
+    if (a->mutate)
+      tot->survived += mutations(rp, cl->name, &src, qpos[0], a->max_mean, a->max_max);
+  } else {
+    tot->errors++;
+  }
+  free(qpos[0]);
+  free(qpos[1]);
+  source_free(&src);
+}
+
+/* Every body of the model has an orientation limit. */
+static int check_limits(const replay *rp) {
+  for (int i = 0; i < rp->nbodies; i++)
+    if (rot_limit_of(NULL, mj_id2name(rp->m, mjOBJ_BODY, rp->body[i])) < 0) {
+      fprintf(stderr, "mujoco_replay: body %s has no orientation limit\n",
+              mj_id2name(rp->m, mjOBJ_BODY, rp->body[i]));
+      return -1;
+    }
+  return 0;
+}
+
+int main(int argc, char **argv) {
+  static args a;
+  int exit_code = 0;
+  if (parse_args(argc, argv, &a, &exit_code) < 0)
+    return exit_code;
+  if (!a.model)
     return die("%s", "--model is required");
-  if (examples) {
-    DIR *dir = opendir(examples);
-    if (!dir)
-      return die("cannot open %s", examples);
-    struct dirent *e;
-    while ((e = readdir(dir)) != NULL && nclips < MAX_CLIPS) {
-      if (strncmp(e->d_name, "g1-", 3) != 0)
-        continue;
-      clip *c = &clips[nclips++];
-      snprintf(c->name, sizeof c->name, "%s", e->d_name);
-      snprintf(c->npz, sizeof c->npz, "%s/%s/motion.npz", examples, e->d_name);
-      c->csv[0] = c->csv[1] = NULL;
-    }
-    closedir(dir);
-    qsort(clips, (size_t)nclips, sizeof clips[0], cmp_clip);
-  }
-  if (nclips == 0)
+  if (a.examples && add_examples(&a) != 0)
+    return 2;
+  if (a.nclips == 0)
     return die("%s", "no clips (--examples DIR with g1-*/motion.npz, or --clip)");
 
-  printf("MuJoCo %d, model %s\n", mj_version(), model);
+  printf("MuJoCo %d, model %s\n", mj_version(), a.model);
   replay rp;
-  if (replay_open(&rp, model) != 0) {
+  if (replay_open(&rp, a.model) != 0 || check_limits(&rp) != 0) {
     replay_close(&rp);
     return 2;
   }
-  for (int i = 0; i < rp.nbodies; i++)
-    if (rot_limit_of(NULL, mj_id2name(rp.m, mjOBJ_BODY, rp.body[i])) < 0) {
-      fprintf(stderr, "mujoco_replay: body %s has no orientation limit\n",
-              mj_id2name(rp.m, mjOBJ_BODY, rp.body[i]));
-      replay_close(&rp);
-      return 2;
-    }
   printf("%d bodies compared per frame (position and orientation)\n", rp.nbodies);
-  int failed = 0, errors = 0, survived = 0;
-  double sum_mean[2] = {0, 0};
-  for (int i = 0; i < nclips; i++) {
-    source src;
-    if (load_source(clips[i].npz, &src) != 0) {
-      errors++;
-      continue;
-    }
-    printf("%s (%d frames)\n", clips[i].name, src.T);
-    static figures fg[2];
-    static const char *const rule[2] = {"kimodo", "exact"};
-    double *qpos[2] = {NULL, NULL};
-    int ok = 1;
-    for (int r = 0; r < 2 && ok; r++) {
-      char *text = clips[i].csv[r] ? read_text(clips[i].csv[r]) : export_in_process(&src, r);
-      if (!text) {
-        fprintf(stderr, "mujoco_replay: cannot read %s\n",
-                clips[i].csv[r] ? clips[i].csv[r] : "export");
-        ok = 0;
-        break;
-      }
-      qpos[r] = malloc((size_t)src.T * NCOL * sizeof(double));
-      if (parse_csv(&rp, &src, text, rule[r], qpos[r]) < 0) {
-        ok = 0;
-      } else {
-        replay_qpos(&rp, &src, qpos[r], &fg[r]);
-        print_figures(&fg[r], rule[r]);
-      }
-      free(text);
-    }
-    if (ok) {
-      printf("  orientation error per body, max (mean) deg: kimodo | exact | limit\n");
-      for (int b = 0; b < rp.nbodies; b++) {
-        const char *name = mj_id2name(rp.m, mjOBJ_BODY, rp.body[b]);
-        printf("    %-26s %7.3f (%6.3f) | %7.3f (%6.3f) | %7.3f\n", name, fg[0].rot_max_deg[b],
-               fg[0].rot_mean_deg[b], fg[1].rot_max_deg[b], fg[1].rot_mean_deg[b],
-               rot_limit_of(clips[i].name, name));
-      }
-      failed += judge(&rp, clips[i].name, &fg[0], max_mean, max_max, 1, NULL, 0) + fg[1].failed;
-      sum_mean[0] += fg[0].mean_mm;
-      sum_mean[1] += fg[1].mean_mm;
-      if (fg[1].mean_mm > fg[0].mean_mm + 1e-9) {
-        printf("  FAIL exact mean %.4f mm is worse than kimodo's %.4f mm\n", fg[1].mean_mm,
-               fg[0].mean_mm);
-        failed++;
-      }
-      if (mutate)
-        survived += mutations(&rp, clips[i].name, &src, qpos[0], max_mean, max_max);
-    } else {
-      errors++;
-    }
-    free(qpos[0]);
-    free(qpos[1]);
-    source_free(&src);
-  }
-  if (errors == 0) {
-    printf("average of clip means: kimodo %.3f mm, exact %.3f mm\n", sum_mean[0] / nclips,
-           sum_mean[1] / nclips);
-    if (!(sum_mean[1] < sum_mean[0])) {
+  totals tot = {0};
+  for (int i = 0; i < a.nclips; i++) run_clip(&rp, &a, &a.clips[i], &tot);
+  if (tot.errors == 0) {
+    printf("average of clip means: kimodo %.3f mm, exact %.3f mm\n", tot.sum_mean[0] / a.nclips,
+           tot.sum_mean[1] / a.nclips);
+    if (!(tot.sum_mean[1] < tot.sum_mean[0])) {
       printf("FAIL exact is not lower than kimodo on average\n");
-      failed++;
+      tot.failed++;
     }
   }
   replay_close(&rp);
-  if (errors)
+  if (tot.errors)
     return 2;
-  if (mutate) {
-    printf(survived ? "FAILED: %d negated columns (or clips without one) passed the replay\n"
-                    : "every negated column fails the replay\n",
-           survived);
-    if (failed)
-      printf("FAILED: the unmutated replay fails %d checks\n", failed);
-    return (survived || failed) ? 1 : 0;
+  if (a.mutate) {
+    printf(tot.survived ? "FAILED: %d negated columns (or clips without one) passed the replay\n"
+                        : "every negated column fails the replay\n",
+           tot.survived);
+    if (tot.failed)
+      printf("FAILED: the unmutated replay fails %d checks\n", tot.failed);
+    return (tot.survived || tot.failed) ? 1 : 0;
   }
-  printf(failed ? "FAILED (%d checks)\n" : "all checks passed\n", failed);
-  return failed ? 1 : 0;
+  printf(tot.failed ? "FAILED (%d checks)\n" : "all checks passed\n", tot.failed);
+  return tot.failed ? 1 : 0;
 }
