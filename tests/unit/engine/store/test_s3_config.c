@@ -1,6 +1,5 @@
-/* The S3 store's offline parts: s3:// roots and endpoints, AWS credentials files and
- * environment variables, SigV4's canonical query strings and URI encoding, payload hashes,
- * and the XML the store reads and writes. */
+/* s3_config.c, the S3 store's settings: s3:// roots and endpoints, AWS credentials files
+ * and environment variables. (SigV4's parts: test_s3_sign.c; the XML: test_s3_xml.c.) */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -12,8 +11,6 @@
 #include <cmocka.h>
 
 #include "store/s3_config.h"
-#include "store/s3_sign.h"
-#include "store/s3_xml.h"
 #include "testutil.h"
 
 static void test_root_and_endpoint(void **state) {
@@ -103,77 +100,11 @@ static void test_credentials_env(void **state) {
   unsetenv("AWS_SHARED_CREDENTIALS_FILE");
 }
 
-static void test_canonical_query(void **state) {
-  (void)state;
-  char q[256];
-  kx_s3_param up[] = {{"uploads", NULL}};
-  assert_int_equal(kx_s3_query(up, 1, q, sizeof q), 8);
-  assert_string_equal(q, "uploads=");
-  kx_s3_param part[] = {{"uploadId", "2~a/b+c="}, {"partNumber", "3"}};
-  assert_true(kx_s3_query(part, 2, q, sizeof q) > 0);
-  assert_string_equal(q, "partNumber=3&uploadId=2~a%2Fb%2Bc%3D");
-  kx_s3_param list[] = {{"uploads", ""}, {"prefix", "runs/a b/"}, {"key-marker", "k"}};
-  assert_true(kx_s3_query(list, 3, q, sizeof q) > 0);
-  assert_string_equal(q, "key-marker=k&prefix=runs%2Fa%20b%2F&uploads=");
-  assert_int_equal(kx_s3_query(list, 3, q, 10), -1);
-  char e[64];
-  assert_true(kx_s3_uri_encode("dir/a b_~.npz", 1, e, sizeof e) > 0);
-  assert_string_equal(e, "dir/a%20b_~.npz");
-  assert_true(kx_s3_uri_encode("\xc3\xa9", 1, e, sizeof e) > 0);
-  assert_string_equal(e, "%C3%A9");
-}
-
-static void test_sha256(void **state) {
-  (void)state;
-  char hex[65];
-  kx_s3_sha256_hex("", 0, hex);
-  assert_string_equal(hex, "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
-  kx_s3_sha256_hex("abc", 3, hex);
-  assert_string_equal(hex, "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
-}
-
-static void test_xml(void **state) {
-  (void)state;
-  const char *init = "<?xml version=\"1.0\"?><InitiateMultipartUploadResult xmlns=\"http://s3."
-                     "amazonaws.com/doc/2006-03-01/\"><Bucket>b</Bucket><Key>k</Key><UploadId>"
-                     "2~xyz</UploadId></InitiateMultipartUploadResult>";
-  char id[64];
-  assert_int_equal(kx_s3_xml_text(init, strlen(init), "UploadId", id, sizeof id), 1);
-  assert_string_equal(id, "2~xyz");
-  assert_int_equal(kx_s3_xml_text(init, strlen(init), "Code", id, sizeof id), 0);
-  assert_int_equal(kx_s3_xml_text("not xml", 7, "Code", id, sizeof id), -1);
-  const char *list = "<ListMultipartUploadsResult><IsTruncated>true</IsTruncated>"
-                     "<NextKeyMarker>p/b</NextKeyMarker><NextUploadIdMarker>2~b"
-                     "</NextUploadIdMarker><Upload><Key>p/a</Key><UploadId>2~a</UploadId>"
-                     "</Upload><Upload><Key>p/b</Key><UploadId>2~b</UploadId></Upload>"
-                     "</ListMultipartUploadsResult>";
-  kx_s3_upload_page pg;
-  assert_int_equal(kx_s3_xml_upload_page(list, strlen(list), &pg), 0);
-  assert_int_equal(pg.n, 2);
-  assert_string_equal(pg.uploads[1].key, "p/b");
-  assert_string_equal(pg.uploads[1].upload_id, "2~b");
-  assert_int_equal(pg.truncated, 1);
-  assert_string_equal(pg.next_key, "p/b");
-  kx_s3_upload_page_free(&pg);
-  assert_int_equal(kx_s3_xml_upload_page(init, strlen(init), &pg), -1);
-  const char etags[2][KX_S3_ETAG_MAX] = {"\"aa\"", "\"b<b\""};
-  size_t len;
-  char *body = kx_s3_xml_complete(etags, 2, &len);
-  assert_non_null(body);
-  assert_int_equal(strlen(body), len);
-  assert_non_null(strstr(body, "<Part><PartNumber>1</PartNumber><ETag>\"aa\"</ETag></Part>"));
-  assert_non_null(strstr(body, "<PartNumber>2</PartNumber><ETag>\"b&lt;b\"</ETag>"));
-  free(body);
-}
-
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_root_and_endpoint),
       cmocka_unit_test(test_credentials_file),
       cmocka_unit_test(test_credentials_env),
-      cmocka_unit_test(test_canonical_query),
-      cmocka_unit_test(test_sha256),
-      cmocka_unit_test(test_xml),
   };
   return cmocka_run_group_tests(tests, kx_test_tmpdir_setup, kx_test_tmpdir_teardown);
 }
