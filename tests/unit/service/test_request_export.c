@@ -26,6 +26,7 @@
 #include "store/stage.h"
 #include "store/store.h"
 #include "fsutil.h"
+#include "randrot.h"
 
 #define T_FRAMES 4
 
@@ -421,28 +422,6 @@ static void *b_add(builder *b, const char *name, kx_dtype dt, int ndim, const ui
 }
 
 static void b_free(builder *b) { free(b->payload); }
-
-static uint64_t rng = 0x243f6a8885a308d3ull;
-static double rnd(void) {
-  rng ^= rng << 13;
-  rng ^= rng >> 7;
-  rng ^= rng << 17;
-  return (double)(rng >> 11) / 9007199254740992.0;
-}
-
-static void random_rot_f32(float out[9]) {
-  double aa[3] = {rnd() * 2 - 1, rnd() * 2 - 1, rnd() * 2 - 1}, m[9];
-  for (int i = 0; i < 3; i++) aa[i] *= 1.5;
-  kx_axis_angle_to_mat3(aa, m);
-  kx_mat3_to_f32(m, out);
-}
-
-static float *random_rots(size_t n) {
-  float *r = malloc(n * 9 * sizeof(float));
-  assert_non_null(r);
-  for (size_t i = 0; i < n; i++) random_rot_f32(r + i * 9);
-  return r;
-}
 
 /* A one-sample SOMA30 request: global_rot_mats (random), posed_joints, foot_contacts. */
 static float *g_soma_rots;

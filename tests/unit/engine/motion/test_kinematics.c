@@ -13,34 +13,7 @@
 
 #include "motion/motion.h"
 #include "motion/rotation.h"
-
-static uint64_t rng = 0x243f6a8885a308d3ull;
-static double rnd(void) {
-  rng ^= rng << 13;
-  rng ^= rng >> 7;
-  rng ^= rng << 17;
-  return (double)(rng >> 11) / 9007199254740992.0;
-}
-
-static void random_rot_f32(float out[9]) {
-  double aa[3] = {rnd() * 2 - 1, rnd() * 2 - 1, rnd() * 2 - 1}, m[9];
-  for (int i = 0; i < 3; i++) aa[i] *= 1.5;
-  kx_axis_angle_to_mat3(aa, m);
-  kx_mat3_to_f32(m, out);
-}
-
-static float *random_rots(size_t n) {
-  float *r = malloc(n * 9 * sizeof(float));
-  assert_non_null(r);
-  for (size_t i = 0; i < n; i++) random_rot_f32(r + i * 9);
-  return r;
-}
-
-static double max_diff_f32(const float *a, const float *b, size_t n) {
-  double w = 0;
-  for (size_t i = 0; i < n; i++) w = fmax(w, fabs((double)a[i] - (double)b[i]));
-  return w;
-}
+#include "randrot.h"
 
 static void test_global_local_round_trip(void **state) {
   (void)state;

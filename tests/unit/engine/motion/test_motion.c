@@ -16,6 +16,7 @@
 
 #include "motion/motion.h"
 #include "motion/rotation.h"
+#include "randrot.h"
 #include "testutil.h"
 
 /* ---- array builder ------------------------------------------------------ */
@@ -98,34 +99,6 @@ static void b_free(builder *b) { free(b->payload); }
 static void put_f32(void *base, size_t i, float v) { memcpy((uint8_t *)base + i * 4, &v, 4); }
 
 /* ---- helpers -------------------------------------------------------------- */
-
-static uint64_t rng = 0x243f6a8885a308d3ull;
-static double rnd(void) {
-  rng ^= rng << 13;
-  rng ^= rng >> 7;
-  rng ^= rng << 17;
-  return (double)(rng >> 11) / 9007199254740992.0;
-}
-
-static void random_rot_f32(float out[9]) {
-  double aa[3] = {rnd() * 2 - 1, rnd() * 2 - 1, rnd() * 2 - 1}, m[9];
-  for (int i = 0; i < 3; i++) aa[i] *= 1.5;
-  kx_axis_angle_to_mat3(aa, m);
-  kx_mat3_to_f32(m, out);
-}
-
-static float *random_rots(size_t n) {
-  float *r = malloc(n * 9 * sizeof(float));
-  assert_non_null(r);
-  for (size_t i = 0; i < n; i++) random_rot_f32(r + i * 9);
-  return r;
-}
-
-static double max_diff_f32(const float *a, const float *b, size_t n) {
-  double w = 0;
-  for (size_t i = 0; i < n; i++) w = fmax(w, fabs((double)a[i] - (double)b[i]));
-  return w;
-}
 
 static void *read_file(const char *rel, size_t *len) {
   char path[1024];
