@@ -183,6 +183,133 @@ typedef struct mem_mark {
   long rss, hwm;
 } mem_mark;
 
+/* What the main thread reads around the run: the clock, CPU times, memory marks. */
+typedef struct e2e_run {
+  double t_start, t_end;
+  double cpu0, cpu1, self0, self1; /* the daemon's (-1: no pid) and our own CPU seconds */
+  mem_mark marks[5];
+  int n_marks;
+} e2e_run;
+
+/* Releases the connected clients, takes the readings while they run, and joins them. */
+static void e2e_measure(e2e_shared *sh, pthread_t *tid, int N, e2e_run *r) {
+  const kxb_e2e_cfg *cfg = sh->cfg;
+  pthread_barrier_wait(&sh->start); /* every client connected and warmed up */
+  if (cfg->mem_marks && cfg->pid > 0) {
+    kxb_proc_mem_kib(cfg->pid, &r->marks[0].rss, &r->marks[0].hwm);
+    r->n_marks = 1;
+  }
+  r->cpu0 = cfg->pid > 0 ? kxb_proc_cpu_s(cfg->pid) : -1;
+  r->self0 = kxb_proc_cpu_s(getpid());
+  sh->t0 = kxb_now_s();
+  pthread_barrier_wait(&sh->go);
+  r->t_start = sh->t0;
+  if (cfg->requests > 0) {
+    /* start, middle, end (while the last clients are still busy) */
+    long want[3] = {cfg->requests / 100, cfg->requests / 2, cfg->requests - cfg->requests / 200};
+    for (int k = 0; cfg->mem_marks && cfg->pid > 0 && k < 3; k++) {
+      while (atomic_load(&sh->done) < want[k]) {
+        struct timespec ts = {0, 200000};
+        nanosleep(&ts, NULL);
+      }
+      r->marks[r->n_marks].at = atomic_load(&sh->done);
+      kxb_proc_mem_kib(cfg->pid, &r->marks[r->n_marks].rss, &r->marks[r->n_marks].hwm);
+      r->n_marks++;
+    }
+  } else {
+    sleep_until(r->t_start + cfg->seconds);
+    atomic_store(&sh->stop, 1);
+  }
+  for (int i = 0; i < N; i++) pthread_join(tid[i], NULL);
+  r->t_end = kxb_now_s();
+  r->cpu1 = cfg->pid > 0 ? kxb_proc_cpu_s(cfg->pid) : -1;
+  r->self1 = kxb_proc_cpu_s(getpid());
+  if (cfg->mem_marks && cfg->pid > 0) {
+    r->marks[r->n_marks].at = atomic_load(&sh->done);
+    kxb_proc_mem_kib(cfg->pid, &r->marks[r->n_marks].rss, &r->marks[r->n_marks].hwm);
+    r->n_marks++;
+  }
+}
+
+/* Every client's samples in one array (*out, malloc'd; NULL when out of memory): the
+ * latencies, or with `elapsed` the daemon's elapsed_ms. */
+static void e2e_pooled(const e2e_thread *th, int N, int elapsed, size_t *n_out, double **out) {
+  size_t n = 0;
+  for (int i = 0; i < N; i++) n += elapsed ? th[i].n_elapsed : th[i].n_lat;
+  double *all = malloc((n ? n : 1) * sizeof *all);
+  size_t k = 0;
+  for (int i = 0; i < N; i++) {
+    size_t m = elapsed ? th[i].n_elapsed : th[i].n_lat;
+    if (all)
+      memcpy(all + k, elapsed ? th[i].elapsed : th[i].lat, m * sizeof *all);
+    k += m;
+  }
+  *n_out = n;
+  *out = all;
+}
+
+/* Prints the JSON line; the first error (escaped) is left in esc. Returns the failed
+ * clients. */
+static int e2e_print(const e2e_shared *sh, const e2e_thread *th, int N, const e2e_run *r, FILE *out,
+                     char esc[600]) {
+  const kxb_e2e_cfg *cfg = sh->cfg;
+  int failed = 0;
+  const char *fail_msg = "";
+  for (int i = 0; i < N; i++) {
+    if (th[i].failed && !failed)
+      fail_msg = th[i].msg;
+    failed += th[i].failed;
+  }
+  size_t total, n_el;
+  double *all, *el;
+  e2e_pooled(th, N, 0, &total, &all);
+  double p50 = 0, p90 = 0, p99 = 0, pmax = 0;
+  if (all && total > 0) {
+    p50 = kxb_quantile(all, total, 0.50);
+    p90 = kxb_quantile(all, total, 0.90);
+    p99 = kxb_quantile(all, total, 0.99);
+    pmax = all[total - 1];
+  }
+  /* the daemon's elapsed_ms: from the whole payload read to the reply built */
+  e2e_pooled(th, N, 1, &n_el, &el);
+  double el_p50 = -1, el_min = -1;
+  if (el && n_el > 0) {
+    el_p50 = kxb_quantile(el, n_el, 0.50);
+    el_min = el[0];
+  }
+  free(el);
+  free(all);
+  double secs = r->t_end - r->t_start;
+  double cpu_per_req =
+      (r->cpu0 >= 0 && r->cpu1 >= 0 && total > 0) ? (r->cpu1 - r->cpu0) / (double)total : -1;
+  double client_per_req = total > 0 ? (r->self1 - r->self0) / (double)total : -1;
+  fprintf(out,
+          "{\"kind\":\"e2e\",\"label\":\"%s\",\"transport\":\"%s\",\"clients\":%d,\"depth\":%d,"
+          "\"rate\":%.1f,\"requests\":%zu,\"seconds\":%.3f,\"rps\":%.1f,\"p50_ms\":%.3f,"
+          "\"p90_ms\":%.3f,\"p99_ms\":%.3f,\"max_ms\":%.3f,\"cpu_s_per_req\":%.6f,"
+          "\"client_cpu_s_per_req\":%.6f,\"elapsed_p50_ms\":%.4f,\"elapsed_min_ms\":%.4f,"
+          "\"errors\":%ld,\"failed_clients\":%d",
+          cfg->label, cfg->unix_path ? "unix" : "tcp", N, cfg->rate > 0 ? 1 : cfg->depth, cfg->rate,
+          total, secs, total / secs, p50, p90, p99, pmax, cpu_per_req, client_per_req, el_p50,
+          el_min, atomic_load(&sh->errors), failed);
+  if (r->n_marks > 0) {
+    fprintf(out, ",\"mem\":[");
+    for (int i = 0; i < r->n_marks; i++)
+      fprintf(out, "%s{\"at\":%ld,\"rss_kib\":%ld,\"hwm_kib\":%ld}", i ? "," : "", r->marks[i].at,
+              r->marks[i].rss, r->marks[i].hwm);
+    fprintf(out, "]");
+  }
+  const char *e = sh->first_error[0] ? sh->first_error : fail_msg;
+  size_t j = 0;
+  for (; *e && j < 600 - 2; e++)
+    if (*e != '"' && *e != '\\' && (unsigned char)*e >= 0x20)
+      esc[j++] = *e;
+  esc[j] = '\0';
+  fprintf(out, ",\"first_error\":\"%s\"}\n", esc);
+  fflush(out);
+  return failed;
+}
+
 int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
   int N = cfg->clients;
   e2e_shared sh;
@@ -203,114 +330,14 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
     th[i].index = i;
     pthread_create(&tid[i], NULL, client_main, &th[i]);
   }
-  mem_mark marks[5] = {{0}};
-  int n_marks = 0;
-  pthread_barrier_wait(&sh.start); /* every client connected and warmed up */
-  if (cfg->mem_marks && cfg->pid > 0) {
-    kxb_proc_mem_kib(cfg->pid, &marks[0].rss, &marks[0].hwm);
-    n_marks = 1;
-  }
-  double cpu0 = cfg->pid > 0 ? kxb_proc_cpu_s(cfg->pid) : -1;
-  double self0 = kxb_proc_cpu_s(getpid());
-  sh.t0 = kxb_now_s();
-  pthread_barrier_wait(&sh.go);
-  double t_start = sh.t0;
-  if (cfg->requests > 0) {
-    /* start, middle, end (while the last clients are still busy) */
-    long want[3] = {cfg->requests / 100, cfg->requests / 2, cfg->requests - cfg->requests / 200};
-    for (int k = 0; cfg->mem_marks && cfg->pid > 0 && k < 3; k++) {
-      while (atomic_load(&sh.done) < want[k]) {
-        struct timespec ts = {0, 200000};
-        nanosleep(&ts, NULL);
-      }
-      marks[n_marks].at = atomic_load(&sh.done);
-      kxb_proc_mem_kib(cfg->pid, &marks[n_marks].rss, &marks[n_marks].hwm);
-      n_marks++;
-    }
-  } else {
-    sleep_until(t_start + cfg->seconds);
-    atomic_store(&sh.stop, 1);
-  }
-  for (int i = 0; i < N; i++) pthread_join(tid[i], NULL);
-  double t_end = kxb_now_s();
-  double cpu1 = cfg->pid > 0 ? kxb_proc_cpu_s(cfg->pid) : -1;
-  double self1 = kxb_proc_cpu_s(getpid());
-  if (cfg->mem_marks && cfg->pid > 0) {
-    marks[n_marks].at = atomic_load(&sh.done);
-    kxb_proc_mem_kib(cfg->pid, &marks[n_marks].rss, &marks[n_marks].hwm);
-    n_marks++;
-  }
-
-  size_t total = 0;
-  int failed = 0;
-  const char *fail_msg = "";
-  for (int i = 0; i < N; i++) {
-    total += th[i].n_lat;
-    if (th[i].failed && !failed)
-      fail_msg = th[i].msg;
-    failed += th[i].failed;
-  }
-  double *all = malloc((total ? total : 1) * sizeof *all);
-  size_t k = 0;
-  for (int i = 0; i < N; i++) {
-    if (all)
-      memcpy(all + k, th[i].lat, th[i].n_lat * sizeof *all);
-    k += th[i].n_lat;
-  }
-  double p50 = 0, p90 = 0, p99 = 0, pmax = 0;
-  if (all && total > 0) {
-    p50 = kxb_quantile(all, total, 0.50);
-    p90 = kxb_quantile(all, total, 0.90);
-    p99 = kxb_quantile(all, total, 0.99);
-    pmax = all[total - 1];
-  }
-  /* the daemon's elapsed_ms: from the whole payload read to the reply built */
-  size_t n_el = 0;
-  for (int i = 0; i < N; i++) n_el += th[i].n_elapsed;
-  double *el = malloc((n_el ? n_el : 1) * sizeof *el), el_p50 = -1, el_min = -1;
-  if (el && n_el > 0) {
-    size_t m = 0;
-    for (int i = 0; i < N; i++) {
-      memcpy(el + m, th[i].elapsed, th[i].n_elapsed * sizeof *el);
-      m += th[i].n_elapsed;
-    }
-    el_p50 = kxb_quantile(el, n_el, 0.50);
-    el_min = el[0];
-  }
-  free(el);
-  double secs = t_end - t_start;
-  double cpu_per_req = (cpu0 >= 0 && cpu1 >= 0 && total > 0) ? (cpu1 - cpu0) / (double)total : -1;
-  double client_per_req = total > 0 ? (self1 - self0) / (double)total : -1;
-  fprintf(out,
-          "{\"kind\":\"e2e\",\"label\":\"%s\",\"transport\":\"%s\",\"clients\":%d,\"depth\":%d,"
-          "\"rate\":%.1f,\"requests\":%zu,\"seconds\":%.3f,\"rps\":%.1f,\"p50_ms\":%.3f,"
-          "\"p90_ms\":%.3f,\"p99_ms\":%.3f,\"max_ms\":%.3f,\"cpu_s_per_req\":%.6f,"
-          "\"client_cpu_s_per_req\":%.6f,\"elapsed_p50_ms\":%.4f,\"elapsed_min_ms\":%.4f,"
-          "\"errors\":%ld,\"failed_clients\":%d",
-          cfg->label, cfg->unix_path ? "unix" : "tcp", N, cfg->rate > 0 ? 1 : cfg->depth, cfg->rate,
-          total, secs, total / secs, p50, p90, p99, pmax, cpu_per_req, client_per_req, el_p50,
-          el_min, atomic_load(&sh.errors), failed);
-  if (n_marks > 0) {
-    fprintf(out, ",\"mem\":[");
-    for (int i = 0; i < n_marks; i++)
-      fprintf(out, "%s{\"at\":%ld,\"rss_kib\":%ld,\"hwm_kib\":%ld}", i ? "," : "", marks[i].at,
-              marks[i].rss, marks[i].hwm);
-    fprintf(out, "]");
-  }
+  e2e_run r = {0};
+  e2e_measure(&sh, tid, N, &r);
   char esc[600];
-  const char *e = sh.first_error[0] ? sh.first_error : fail_msg;
-  size_t j = 0;
-  for (; *e && j < sizeof esc - 2; e++)
-    if (*e != '"' && *e != '\\' && (unsigned char)*e >= 0x20)
-      esc[j++] = *e;
-  esc[j] = '\0';
-  fprintf(out, ",\"first_error\":\"%s\"}\n", esc);
-  fflush(out);
+  int failed = e2e_print(&sh, th, N, &r, out, esc);
   for (int i = 0; i < N; i++) {
     free(th[i].lat);
     free(th[i].elapsed);
   }
-  free(all);
   free(th);
   free(tid);
   pthread_barrier_destroy(&sh.start);

@@ -64,21 +64,16 @@ static void usage(void) {
           "                [--mem-marks] [--label L] [--clip NAME] [--formats a,b]\n");
 }
 
-int main(int argc, char **argv) {
-  /* The same as daemon/main.c at start, so every row measures what the daemon runs: freed
-   * per-request arrays stay in the heap instead of being unmapped and faulted in again. */
-  mallopt(M_MMAP_THRESHOLD, 4 << 20);
-  mallopt(M_TRIM_THRESHOLD, 64 << 20);
-  if (argc < 2) {
-    usage();
-    return 2;
-  }
-  const char *mode = argv[1];
-  const char *data = getenv("KX_TEST_DATA") ? getenv("KX_TEST_DATA") : "tests/data";
-  const char *out_dir = NULL, *only = NULL, *clip_name = "soma150";
-  char formats_buf[128] = "npz,bvh";
-  kxb_e2e_cfg e = {.label = "run", .clients = 1, .depth = 1, .ring = 4, .warmup = 2};
-  int reps = 21, clip_given = 0;
+/* The command line after the mode. */
+typedef struct bench_opts {
+  const char *data, *out_dir, *only, *clip_name;
+  char formats[128];
+  kxb_e2e_cfg e;
+  int reps, clip_given;
+} bench_opts;
+
+/* Returns 0, or -1 on an unknown option (usage printed). */
+static int parse_opts(int argc, char **argv, bench_opts *o) {
   static const struct option opts[] = {
       {"data", required_argument, NULL, 'd'},    {"out", required_argument, NULL, 'o'},
       {"reps", required_argument, NULL, 'r'},    {"only", required_argument, NULL, 'O'},
@@ -94,109 +89,144 @@ int main(int argc, char **argv) {
   while ((ch = getopt_long(argc, argv, "", opts, NULL)) != -1) {
     switch (ch) {
     case 'd':
-      data = optarg;
+      o->data = optarg;
       break;
     case 'o':
-      out_dir = optarg;
+      o->out_dir = optarg;
       break;
     case 'r':
-      reps = atoi(optarg);
+      o->reps = atoi(optarg);
       break;
     case 'O':
-      only = optarg;
+      o->only = optarg;
       break;
     case 'u':
-      e.unix_path = optarg;
+      o->e.unix_path = optarg;
       break;
     case 't':
-      e.tcp = optarg;
+      o->e.tcp = optarg;
       break;
     case 'c':
-      e.clients = atoi(optarg);
+      o->e.clients = atoi(optarg);
       break;
     case 'n':
-      e.requests = atol(optarg);
+      o->e.requests = atol(optarg);
       break;
     case 's':
-      e.seconds = atof(optarg);
+      o->e.seconds = atof(optarg);
       break;
     case 'D':
-      e.depth = atoi(optarg);
+      o->e.depth = atoi(optarg);
       break;
     case 'R':
-      e.rate = atof(optarg);
+      o->e.rate = atof(optarg);
       break;
     case 'p':
-      e.pid = atoi(optarg);
+      o->e.pid = atoi(optarg);
       break;
     case 'm':
-      e.mem_marks = 1;
+      o->e.mem_marks = 1;
       break;
     case 'l':
-      e.label = optarg;
+      o->e.label = optarg;
       break;
     case 'C':
-      clip_name = optarg;
-      clip_given = 1;
+      o->clip_name = optarg;
+      o->clip_given = 1;
       break;
     case 'f':
-      snprintf(formats_buf, sizeof formats_buf, "%s", optarg);
+      snprintf(o->formats, sizeof o->formats, "%s", optarg);
       break;
     case 'w':
-      e.warmup = atoi(optarg);
+      o->e.warmup = atoi(optarg);
       break;
     default:
       usage();
-      return 2;
+      return -1;
     }
   }
+  return 0;
+}
+
+/* kx_bench export: the rows on a thread of their own. Returns the exit code. */
+static int run_export(const bench_opts *o, const kxb_clip *clips) {
+  if (o->out_dir == NULL || o->reps < 1) {
+    usage();
+    return 2;
+  }
+  export_job j = {
+      .clips = clips, .n = CLIP_COUNT, .out_dir = o->out_dir, .only = o->only, .reps = o->reps};
+  for (int i = 0; o->clip_given && i < CLIP_COUNT; i++)
+    if (strcmp(clips[i].name, o->clip_name) == 0)
+      j.clips = &clips[i], j.n = 1;
+  pthread_t th;
+  if (pthread_create(&th, NULL, export_main, &j) != 0 || pthread_join(th, NULL) != 0) {
+    fprintf(stderr, "kx_bench export: cannot start a thread\n");
+    return 1;
+  }
+  if (j.rc < 0) {
+    fprintf(stderr, "kx_bench export: %s\n", j.err.message);
+    return 1;
+  }
+  return 0;
+}
+
+/* kx_bench e2e. Returns the exit code. */
+static int run_e2e(bench_opts *o, const kxb_clip *clips) {
+  kxb_e2e_cfg *e = &o->e;
+  const char *fmts[8];
+  int nf = 0;
+  for (char *tok = strtok(o->formats, ","); tok && nf < 8; tok = strtok(NULL, ","))
+    fmts[nf++] = tok;
+  e->formats = fmts;
+  if (e->ring <= e->depth)
+    e->ring = e->depth + 1; /* no two requests in flight on one stem */
+  e->n_formats = nf;
+  for (int i = 0; i < CLIP_ALL; i++)
+    if (strcmp(clips[i].name, o->clip_name) == 0)
+      e->clip = &clips[i];
+  if (e->clip == NULL || (!e->unix_path == !e->tcp) || e->clients < 1 || e->depth < 1 ||
+      (e->requests <= 0 && e->seconds <= 0)) {
+    usage();
+    return 2;
+  }
+  kx_error err = {0};
+  if (kxb_run_e2e(e, stdout, &err) < 0) {
+    fprintf(stderr, "kx_bench e2e: %s\n", err.message);
+    return 1;
+  }
+  return 0;
+}
+
+int main(int argc, char **argv) {
+  /* The same as daemon/main.c at start, so every row measures what the daemon runs: freed
+   * per-request arrays stay in the heap instead of being unmapped and faulted in again. */
+  mallopt(M_MMAP_THRESHOLD, 4 << 20);
+  mallopt(M_TRIM_THRESHOLD, 64 << 20);
+  if (argc < 2) {
+    usage();
+    return 2;
+  }
+  const char *mode = argv[1];
+  static bench_opts o = {.clip_name = "soma150",
+                         .formats = "npz,bvh",
+                         .e = {.label = "run", .clients = 1, .depth = 1, .ring = 4, .warmup = 2},
+                         .reps = 21};
+  o.data = getenv("KX_TEST_DATA") ? getenv("KX_TEST_DATA") : "tests/data";
+  if (parse_opts(argc, argv, &o) < 0)
+    return 2;
   kxb_clip clips[CLIP_ALL];
   memset(clips, 0, sizeof clips);
   kx_error err = {0};
-  if (load_clips(data, clips, &err) < 0) {
+  if (load_clips(o.data, clips, &err) < 0) {
     fprintf(stderr, "kx_bench: %s\n", err.message);
     return 1;
   }
-  int rc = 0;
+  int rc;
   if (strcmp(mode, "export") == 0) {
-    if (out_dir == NULL || reps < 1) {
-      usage();
-      rc = 2;
-    } else {
-      export_job j = {
-          .clips = clips, .n = CLIP_COUNT, .out_dir = out_dir, .only = only, .reps = reps};
-      for (int i = 0; clip_given && i < CLIP_COUNT; i++)
-        if (strcmp(clips[i].name, clip_name) == 0)
-          j.clips = &clips[i], j.n = 1;
-      pthread_t th;
-      if (pthread_create(&th, NULL, export_main, &j) != 0 || pthread_join(th, NULL) != 0) {
-        fprintf(stderr, "kx_bench export: cannot start a thread\n");
-        rc = 1;
-      } else if (j.rc < 0) {
-        fprintf(stderr, "kx_bench export: %s\n", j.err.message);
-        rc = 1;
-      }
-    }
+    rc = run_export(&o, clips);
   } else if (strcmp(mode, "e2e") == 0) {
-    const char *fmts[8];
-    int nf = 0;
-    for (char *tok = strtok(formats_buf, ","); tok && nf < 8; tok = strtok(NULL, ","))
-      fmts[nf++] = tok;
-    e.formats = fmts;
-    if (e.ring <= e.depth)
-      e.ring = e.depth + 1; /* no two requests in flight on one stem */
-    e.n_formats = nf;
-    for (int i = 0; i < CLIP_ALL; i++)
-      if (strcmp(clips[i].name, clip_name) == 0)
-        e.clip = &clips[i];
-    if (e.clip == NULL || (!e.unix_path == !e.tcp) || e.clients < 1 || e.depth < 1 ||
-        (e.requests <= 0 && e.seconds <= 0)) {
-      usage();
-      rc = 2;
-    } else if (kxb_run_e2e(&e, stdout, &err) < 0) {
-      fprintf(stderr, "kx_bench e2e: %s\n", err.message);
-      rc = 1;
-    }
+    rc = run_e2e(&o, clips);
   } else {
     usage();
     rc = 2;
