@@ -1,6 +1,6 @@
 /* The npz reader: the real Kimodo example files, files numpy writes itself (savez,
  * savez_compressed, an unseekable stream with data descriptors, npy versions 2.0/3.0), header
- * dict variants, Fortran order and big-endian bytes, refusals (object arrays), and hostile input:
+ * dict variants, refusals (object arrays), and hostile input (other layouts: test_npy_native.c):
  * every truncation and many corruptions must give an error or a valid result, never a read
  * outside the buffer (run under ASan to mean it). Hand-made zips: test_npz_read_zip.c. */
 #include <errno.h>
@@ -184,8 +184,7 @@ static const char make_py[] =
     "        z.writestr('v%d_%s.npy' % (v[0], k), b.getvalue())\n"
     "np.savez(d + '/fortran.npz', a=np.asfortranarray(np.arange(6.).reshape(2, 3)))\n"
     "np.savez(d + '/bigendian.npz', a=np.arange(4, dtype='>f4'))\n"
-    "np.savez(d + '/fortran3.npz', a=np.asfortranarray(np.arange(24, dtype='>i2').reshape(2, 3, "
-    "4)), b=np.arange(3, dtype='>c8') * (1 + 2j))\n"
+
     "np.savez(d + '/object.npz', a=np.array([1, 'x'], dtype=object))\n";
 
 static void make_numpy_files(void) {
@@ -255,47 +254,6 @@ static void test_refusals(void **state) {
   make_numpy_files();
   expect_refused("object.npz", "dtype");
   expect_refused("object.npz", "a.npy");
-}
-
-static kx_npz read_tmp(const char *file) {
-  char path[256];
-  snprintf(path, sizeof path, "%s/%s", kx_test_tmpdir(), file);
-  kx_npz z;
-  kx_error err;
-  if (kx_npz_read_file(path, &z, &err) != 0)
-    fail_msg("%s: %s", file, err.message);
-  return z;
-}
-
-/* Fortran order and big-endian bytes, which numpy writes and reads, come out C order and
- * little-endian (Kimodo's converter stores Fortran-order root_positions). */
-static void test_other_layouts(void **state) {
-  (void)state;
-  kx_test_require_numpy();
-  make_numpy_files();
-  kx_npz z = read_tmp("fortran.npz");
-  const kx_npz_array *a = kx_npz_get(&z, "a");
-  assert_string_equal(a->descr, "<f8");
-  assert_int_equal(a->fortran_order, 0);
-  for (int i = 0; i < 6; i++) assert_true(((const double *)a->data)[i] == i);
-  kx_npz_free(&z);
-  z = read_tmp("bigendian.npz");
-  a = kx_npz_get(&z, "a");
-  assert_string_equal(a->descr, "<f4");
-  for (int i = 0; i < 4; i++) assert_true(((const float *)a->data)[i] == (float)i);
-  kx_npz_free(&z);
-  z = read_tmp("fortran3.npz");
-  a = kx_npz_get(&z, "a");
-  assert_string_equal(a->descr, "<i2");
-  assert_int_equal(a->ndim, 3);
-  for (int i = 0; i < 24; i++) assert_int_equal(((const int16_t *)a->data)[i], i);
-  a = kx_npz_get(&z, "b"); /* complex: each half swapped on its own */
-  assert_string_equal(a->descr, "<c8");
-  for (int i = 0; i < 3; i++) {
-    assert_true(((const float *)a->data)[2 * i] == (float)i);
-    assert_true(((const float *)a->data)[2 * i + 1] == (float)(2 * i));
-  }
-  kx_npz_free(&z);
 }
 
 static void test_read_file_errors(void **state) {
@@ -621,7 +579,6 @@ int main(void) {
       cmocka_unit_test(test_kimodo_examples),
       cmocka_unit_test(test_numpy_written_files),
       cmocka_unit_test(test_refusals),
-      cmocka_unit_test(test_other_layouts),
       cmocka_unit_test(test_read_file_errors),
       cmocka_unit_test(test_read_file_messages_start_with_path),
       cmocka_unit_test(test_inflated_data_in_place),
