@@ -22,11 +22,29 @@ done
 if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
   missing+=(nodejs npm)
 fi
+# Another apt (unattended-upgrades on a fresh machine) may hold the dpkg lock: wait for it
+# (up to 10 minutes, saying so) rather than fail.
+wait_for_dpkg() {
+  command -v fuser >/dev/null 2>&1 || return 0
+  local waited=0
+  while fuser /var/lib/dpkg/lock-frontend /var/lib/dpkg/lock /var/lib/apt/lists/lock \
+    >/dev/null 2>&1; do
+    [ $waited -eq 0 ] && echo "setup: another package manager holds the dpkg lock; waiting"
+    if [ $waited -ge 600 ]; then
+      echo "setup: the dpkg lock is still held after 10 minutes" >&2
+      return 1
+    fi
+    sleep 5
+    waited=$((waited + 5))
+  done
+}
 if [ ${#missing[@]} -gt 0 ]; then
   echo "setup: installing ${missing[*]}"
   export DEBIAN_FRONTEND=noninteractive
-  apt-get update -qq
-  apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  wait_for_dpkg
+  # apt's own wait covers a lock taken between the check and the install
+  apt-get -o DPkg::Lock::Timeout=600 update -qq
+  apt-get -o DPkg::Lock::Timeout=600 install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
 # npm packages for the interop tests (three.js loaders, gltf-validator), pinned by
