@@ -209,10 +209,27 @@ static int parse_options(const cJSON *root, kx_request *req, kx_error *err) {
 
 /* ---- export ------------------------------------------------------------ */
 
+/* An export's keys: the protocol's own and both tables' options. A key this daemon does
+ * not know (a newer client's, a typo) is refused rather than left at its default. */
+static int check_export_keys(const cJSON *root, kx_error *err) {
+  const char *known[KX_REQUEST_MAX_KEYS];
+  int n = 0;
+  for (size_t i = 0; i < sizeof kx_top_keys / sizeof kx_top_keys[0]; i++)
+    known[n++] = kx_top_keys[i];
+  for (int i = 0; i < kx_reqopt_count() && n < KX_REQUEST_MAX_KEYS; i++)
+    known[n++] = kx_reqopt_at(i)->name;
+  for (int i = 0; i < kx_option_count() && n < KX_REQUEST_MAX_KEYS; i++)
+    known[n++] = kx_option_at(i)->name;
+  return kx_request_check_known(root, known, n, err);
+}
+
 static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req, kx_error *err) {
   char buf[KX_STEM_MAX];
   int have_skel = 0, fam = FAM_NONE, rc;
   format_names names;
+
+  if (check_export_keys(root, err) < 0)
+    return -1;
 
   if ((rc = get_string(root, "skeleton", buf, sizeof buf, KX_E_UNKNOWN_SKELETON, err)) < 0)
     return -1;

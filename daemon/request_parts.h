@@ -13,6 +13,10 @@
 
 /* request_fields.c: fails with bad_request "<where><key>: given more than once" when obj holds one
  * of the keys twice (cJSON keeps duplicates and would silently use the first). */
+/* Refuses (bad_request) the first key of obj that is not one of known, naming it, with the
+ * nearest known key as a suggestion and all of them listed, nearest first. */
+#define KX_REQUEST_MAX_KEYS 64
+int kx_request_check_known(const cJSON *obj, const char *const *known, int nknown, kx_error *err);
 int kx_request_check_unique(const cJSON *obj, const char *const *keys, int nkeys, const char *where,
                             kx_error *err);
 

@@ -116,3 +116,26 @@ def test_send_recv_low_level(daemon):
         ids = [c.recv_reply().get("id") for _ in range(3)]
         assert ids == ["a", "b", "c"]
         assert c.ping()
+
+
+def test_describe_and_unknown_options(daemon):
+    """describe() lists the daemon's formats and options from its ping; an option the
+    client does not know is refused before anything is sent, the nearest one suggested"""
+    with Client(unix(daemon)) as c:
+        d = c.describe()
+        assert d["version"]
+        names = [f["name"] for f in d["formats"]]
+        assert names[:2] == ["npz", "bvh"] and "glb" in names
+        bvh = [o for o in d["options"] if o["name"] == "bvh_euler"][0]
+        assert bvh["type"] == "choice" and bvh["default"] == bvh["choices"][0]
+        assert {o["name"] for o in d["request_options"]} >= {"fps", "complete", "overwrite"}
+        n0 = c.stats()["requests"]
+        with pytest.raises(TypeError, match="did you mean 'bvh_euler'"):
+            c.export(stem("typo"), kxtest.clip(SOMA, 5), skeleton="somaskel30",
+                     bvh_eular="continuous")
+        assert c.stats()["requests"] == n0 + 1  # only the stats call itself reached it
+        # the daemon refuses an unknown key too (sent through extra=)
+        with pytest.raises(ExportError) as e:
+            c.export(stem("typo"), kxtest.clip(SOMA, 5), skeleton="somaskel30",
+                     extra={"bvh_eular": "continuous"})
+        assert e.value.code == "bad_request" and "did you mean bvh_euler?" in str(e.value)

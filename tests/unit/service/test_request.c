@@ -77,7 +77,7 @@ static void test_options_and_defaults(void **state) {
       "{\"op\":\"export\",\"skeleton\":\"g1skel34\",\"fps\":59.94,\"output\":\"g/x\","
       "\"formats\":[\"csv\",\"npz\",\"csv\"],\"overwrite\":true,\"compress\":true,"
       "\"csv_header\":true,\"amass_z_up\":false,\"g1_projection\":\"exact\","
-      "\"betas\":[0.5,-1.25,3],\"future_key\":{\"ignored\":[1,2]},"
+      "\"betas\":[0.5,-1.25,3],"
       "\"arrays\":{\"local_rot_mats\":{\"dtype\":\"<f8\",\"shape\":[10,34,3,3],\"offset\":0},"
       "\"root_positions\":{\"dtype\":\"<f4\",\"shape\":[10,3],\"offset\":24480},"
       "\"smooth_root_pos\":{\"dtype\":\"<f8\",\"shape\":[10,3],\"offset\":24600},"
@@ -115,6 +115,13 @@ static void test_options_and_defaults(void **state) {
   assert_int_equal(kx_options_choice(&req.options, "g1_projection"), 0);
   expect_mut_ok("fps", "1000");
   expect_mut_ok("fps", "0.5");
+  /* a key this daemon does not know is refused, not left at a default: named, with the
+   * nearest known key suggested and every known one listed, nearest first */
+  expect_mut("bvh_eular", "\"continuous\"", KX_E_BAD_REQUEST,
+             "bvh_eular: unknown key; did you mean bvh_euler? (known, nearest first: bvh_euler, "
+             "bvh_rest");
+  expect_mut("future_key", "{\"x\":[1,2]}", KX_E_BAD_REQUEST, "future_key: unknown key (known");
+  expect_mut("Overwrite", "true", KX_E_BAD_REQUEST, "did you mean overwrite?");
 }
 
 static void test_ping_stats(void **state) {

@@ -1,6 +1,8 @@
 """Client: one connection to kimodo-exportd, reused for every call and opened again on
 the next call after it failed or the daemon closed it (a failed request is never resent).
 Not thread-safe: one Client per thread."""
+import difflib
+
 from .errors import (ConnectionClosedError, ExportError, InvalidRequestError,
                      KimodoExportError, TransportError)
 from .request import OPTIONS, build_export, op_request, Request
@@ -139,8 +141,10 @@ class Client:
         TypeError for what cannot be sent)."""
         for key in options:
             if key not in OPTIONS:
-                raise TypeError("export: unknown option %r (options: %s; other protocol keys "
-                                "go in extra=)" % (key, ", ".join(OPTIONS)))
+                near = difflib.get_close_matches(key, OPTIONS, n=1)
+                raise TypeError("export: unknown option %r%s (options: %s; other protocol keys "
+                                "go in extra=)" % (key, "; did you mean %r?" % near[0] if near
+                                                   else "", ", ".join(OPTIONS)))
         return build_export(output, arrays, skeleton=skeleton, model=model, fps=fps,
                             formats=formats, overwrite=overwrite, compress=compress,
                             token=token if token is not None else self.token, id=id,
@@ -209,6 +213,16 @@ class Client:
         self.send_request(op_request("ping", token=self.token))
         v = check_reply(self.recv_reply()).get("version")
         return v if isinstance(v, str) else ""
+
+    def describe(self):
+        """What the daemon can do, from its ping reply: {"version", "formats" (name,
+        skeletons, default_for, options), "options" (the format options: name, type,
+        choices, default, help), "request_options" (name, type, default, min, max, help)}."""
+        self._idle("describe")
+        self.send_request(op_request("ping", token=self.token))
+        r = dict(check_reply(self.recv_reply()))
+        return {k: r.get(k, [] if k != "version" else "") for k in
+                ("version", "formats", "options", "request_options")}
 
     def stats(self, prometheus=False):
         """The daemon's counters (the whole reply object: ok, requests, errors, bytes_in,
