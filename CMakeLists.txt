@@ -48,6 +48,8 @@ pkg_check_modules(LAPACKE REQUIRED IMPORTED_TARGET lapacke) # banded solve of th
 # the S3 store: libcurl (SigV4), OpenSSL's SHA-256 for payload hashes, libxml2 for S3's XML
 pkg_check_modules(CURL REQUIRED IMPORTED_TARGET libcurl)
 pkg_check_modules(CRYPTO REQUIRED IMPORTED_TARGET libcrypto)
+# TLS on the daemon's TCP listeners (daemon/tls*.c) and in the client (client/kxclient_tls.c)
+pkg_check_modules(SSL REQUIRED IMPORTED_TARGET libssl)
 pkg_check_modules(LIBXML2 REQUIRED IMPORTED_TARGET libxml-2.0)
 pkg_check_modules(MHD REQUIRED IMPORTED_TARGET libmicrohttpd)  # GET /metrics (--metrics)
 find_package(Threads REQUIRED)
@@ -97,7 +99,7 @@ add_library(kxservice STATIC ${KX_SERVICE_SRC})
 target_include_directories(kxservice PUBLIC ${CMAKE_SOURCE_DIR}/daemon)
 target_link_libraries(kxservice PUBLIC
   kxcore kxproto PkgConfig::CJSON PkgConfig::LIBUV PkgConfig::SYSTEMD PkgConfig::MHD
-  Threads::Threads)
+  PkgConfig::SSL PkgConfig::CRYPTO Threads::Threads)
 add_executable(kimodo-exportd daemon/main.c)
 target_link_libraries(kimodo-exportd PRIVATE kxservice)
 

@@ -9,6 +9,7 @@
 
 #include "log.h"
 #include "net.h"
+#include "tls.h"
 
 /* AF_UNIX, AF_INET or AF_INET6 for a listening stream socket; 0 for anything else. */
 static int family_of(int fd) {
@@ -49,9 +50,8 @@ int kx_activation_check(const kx_config *cfg, kx_error *err) {
     snprintf(what, sizeof what, "socket activation: descriptor %d", fd);
     if (getsockname(fd, (struct sockaddr *)&ss, &len) < 0)
       return kx_fail(err, KX_E_IO_ERROR, "%s: getsockname: %s", what, strerror(errno));
-    /* the same rule as --tcp: no public address without a token */
-    if (kx_net_check_tcp_auth((struct sockaddr *)&ss, cfg->has_token, cfg->insecure_tcp, what,
-                              err) < 0)
+    /* the same rule as --tcp: no public address without TLS and a token */
+    if (kx_tls_check_listen(cfg, (struct sockaddr *)&ss, what, err) < 0)
       return -1;
   }
   return 0;

@@ -55,7 +55,11 @@ typedef struct kx_config {
   double frame_timeout_s; /* 0: none */
   uint64_t max_elements;
   uint64_t max_inflight;
-  int insecure_tcp; /* allow --tcp on a non-loopback address without a token */
+  int insecure_tcp; /* allow --tcp on a non-loopback address without TLS or a token */
+  /* TLS on every TCP listener (tls.h); NULL: plaintext */
+  const char *tls_cert;      /* PEM certificate chain, the server's first */
+  const char *tls_key;       /* PEM private key */
+  const char *tls_client_ca; /* PEM CA certificates client certificates must chain to */
   int fsync;
   int has_token;
   char token[KX_TOKEN_MAX];

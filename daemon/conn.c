@@ -7,6 +7,7 @@
 #include "conn.h"
 
 #include <inttypes.h>
+#include <limits.h>
 #include <linux/sockios.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -60,6 +61,7 @@ void kx_conn_unref(kx_conn *c) {
     c->head = s->next;
     slot_free(s);
   }
+  kx_tls_free(c->tls);
   free(c);
   set->n_alive--;
   set->on_freed(set);
@@ -117,20 +119,33 @@ void kx_conn_close(kx_conn *c) {
   set_remove(c);
   if (c->timer_open)
     uv_close((uv_handle_t *)&c->timer, on_timer_closed);
+  kx_tls_close(c);
   uv_close(&c->u.handle, on_close);
 }
 
 
 int kx_conn_idle(const kx_conn *c) {
-  return c->n_slots == 0 && c->writes == 0 && !kx_decoder_partial(&c->dec) && c->roff == c->rlen;
+  return c->n_slots == 0 && c->writes == 0 && !kx_decoder_partial(&c->dec) && c->roff == c->rlen &&
+         !kx_tls_handshaking(c) && kx_tls_buffered(c) == 0;
 }
 
-int kx_conn_input_queued(const kx_conn *c) {
+/* Bytes the kernel holds for c (ciphertext with TLS). */
+static int kernel_queued(const kx_conn *c) {
   int queued = 0;
   uv_os_fd_t fd;
   if (uv_fileno(&c->u.handle, &fd) != 0 || ioctl(fd, FIONREAD, &queued) != 0)
     return 0;
   return queued > 0 ? queued : 0;
+}
+
+int kx_conn_input_queued(const kx_conn *c) {
+  size_t n = (size_t)kernel_queued(c) + kx_tls_buffered(c);
+  return n > INT_MAX ? INT_MAX : (int)n;
+}
+
+/* Bytes received from the socket so far, the unit of owed_until. */
+static uint64_t wire_in(const kx_conn *c) {
+  return c->tls != NULL ? kx_tls_bytes_in(c) : c->bytes_read;
 }
 
 void kx_conn_peer(const kx_conn *c, char *out, size_t cap) {
@@ -264,7 +279,7 @@ static void conn_linger(kx_conn *c) {
     return;
   }
   if (c->reading) {
-    uv_read_stop(&c->u.stream);
+    kx_io_read_stop(c);
     c->reading = 0;
   }
   if (c->rbuf == NULL) {
@@ -278,8 +293,8 @@ static void conn_linger(kx_conn *c) {
   c->lingering = 1; /* the idle and frame timeouts are over: the timer is the linger's */
   c->timer_due = 0;
   if (uv_timer_start(&c->timer, on_linger_timeout, KX_LINGER_MS, 0) != 0 ||
-      uv_shutdown(&c->shutdown_req, &c->u.stream, on_shutdown) != 0 ||
-      uv_read_start(&c->u.stream, on_linger_alloc, on_linger_read) != 0)
+      kx_io_shutdown(c, &c->shutdown_req, on_shutdown) != 0 ||
+      kx_io_read_start(c, on_linger_alloc, on_linger_read) != 0)
     kx_conn_close(c);
 }
 
@@ -328,7 +343,7 @@ void kx_conn_flush(kx_conn *c) {
     s->buf = NULL;
     slot_free(s);
     uv_buf_t b = uv_buf_init((char *)w->buf, (unsigned)w->len);
-    int rc = uv_write(&w->req, &c->u.stream, &b, 1, on_write);
+    int rc = kx_io_write(c, &w->req, &b, on_write);
     if (rc < 0) {
       c->reply_bytes -= reply_cost(w->len);
       free(w->buf);
@@ -445,7 +460,7 @@ static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
     if (nread == UV_EOF) {
       /* a client may half-close after its last request and still read the replies */
       c->eof = 1;
-      uv_read_stop(st);
+      kx_io_read_stop(c);
       c->reading = 0;
       conn_truncated(c);
       kx_conn_update(c);
@@ -480,10 +495,10 @@ void kx_conn_update(kx_conn *c) {
   }
   int want = !c->fatal && !c->eof && c->counted && !conn_paused(c) && c->roff == c->rlen;
   if (want && !c->reading) {
-    if (uv_read_start(&c->u.stream, on_alloc, on_read) == 0)
+    if (kx_io_read_start(c, on_alloc, on_read) == 0)
       c->reading = 1;
   } else if (!want && c->reading) {
-    uv_read_stop(&c->u.stream);
+    kx_io_read_stop(c);
     c->reading = 0;
   }
   /* nothing more will be read and everything is answered: close (a TCP peer that may
@@ -492,7 +507,7 @@ void kx_conn_update(kx_conn *c) {
     conn_linger(c);
     return;
   }
-  if (c->set->shutting_down && kx_conn_idle(c) && c->bytes_read >= c->owed_until) {
+  if (c->set->shutting_down && kx_conn_idle(c) && wire_in(c) >= c->owed_until) {
     kx_conn_close(c);
     return;
   }
@@ -519,7 +534,7 @@ static void conn_shutdown(kx_conn *c) {
     return;
   /* Requests already sent are owed an answer: what was read, and what still waits in the
    * socket's receive buffer. */
-  c->owed_until = c->bytes_read + (uint64_t)kx_conn_input_queued(c);
+  c->owed_until = wire_in(c) + (uint64_t)kernel_queued(c);
   kx_conn_update(c);
 }
 
@@ -583,6 +598,14 @@ int kx_conn_accept(kx_conn_set *set, uv_stream_t *listener, int busy, int *pendi
   c->id = ++next_id;
   kx_conn_peer(c, c->peer, sizeof c->peer);
   kx_reqlog_conn(c, 1);
+  if (listener->type == UV_TCP && set->tls_ctx != NULL) {
+    /* over the cap a TLS client is not worth a handshake: closed unanswered, so a
+     * handshake flood costs no more than --max-connections handshakes */
+    if (busy || (rc = kx_tls_attach(c, set->tls_ctx)) != 0) {
+      kx_conn_close(c);
+      return busy ? 0 : rc;
+    }
+  }
   if (busy) {
     kx_slot *s = kx_slot_new(c);
     if (s == NULL) {

@@ -26,6 +26,7 @@ typedef struct kx_conn_set {
   kx_budget *budget;          /* --max-inflight */
   kx_store *store;            /* where exports are written; shared by the workers */
   struct kx_metrics *metrics; /* requests by result, durations (loop thread only) */
+  void *tls_ctx;              /* TLS on TCP connections (tls.h), or NULL; the server's */
   /* a connection struct was freed (its handle closed and its jobs came back) */
   void (*on_freed)(struct kx_conn_set *set);
 

@@ -15,6 +15,7 @@
 #include "request.h"
 #include "kxp.h"
 #include "pool.h"
+#include "tls.h"
 
 typedef struct kx_slot kx_slot;
 
@@ -28,6 +29,7 @@ struct kx_conn {
     uv_pipe_t pipe;
     uv_tcp_t tcp;
   } u;
+  kx_tls *tls;          /* TLS on a TCP connection (tls.h); NULL: plaintext */
   kx_conn *prev, *next; /* the set's list */
   kx_budget_waiter bw;  /* queued (bw.queued): reading paused at a judged export header */
   kx_decoder dec;       /* header-first mode */
@@ -40,7 +42,7 @@ struct kx_conn {
   int writes;           /* uv_write requests in flight */
   uint64_t reply_bytes; /* reply memory (bytes + write request) done or in flight, not yet
                          * written */
-  int refs;             /* 1 for the handle, 1 for the timer, 1 per job in the pool */
+  int refs; /* 1 for the handle, 1 for the timer, 1 for TLS's handle, 1 per job in the pool */
   int reading;
   int processing;     /* inside process_input (no re-entry) */
   int closing;        /* uv_close called */

@@ -69,6 +69,7 @@ static void on_sighup(uv_signal_t *h, int signum) {
     kx_log_info("reloaded the configuration from %s: %d setting(s) changed", from, n);
     if (n > 0)
       kx_server_config_changed(&d->srv); /* budget waiters, timers, paused readers */
+    kx_server_tls_reload(&d->srv);       /* certificate and key, re-read every time */
     kx_root_reload(&d->cfg, d->store);   /* S3 credentials, re-read every time */
   }
   kx_strs_free(strs);

@@ -75,6 +75,7 @@ void kx_reqlog_finish(kx_slot *s) {
   kx_log_field f[] = {
       KX_LOG_NUM("conn", c->id),
       KX_LOG_STR("peer", c->peer),
+      KX_LOG_STR("client_cert", kx_tls_subject(c)), /* --tls-client-ca: who it was */
       KX_LOG_STR("op", op_text(s)),
       KX_LOG_STR("id", r->has_id ? r->id : NULL),
       KX_LOG_STR("stem", export && r->output[0] != '\0' ? r->output : NULL),

@@ -17,6 +17,7 @@
 #include "conn.h"
 #include "log.h"
 #include "net.h"
+#include "tls.h"
 
 
 static void maybe_stopped(kx_server *s);
@@ -155,8 +156,53 @@ static void log_tcp(uv_tcp_t *t) {
  * first address, so there is one port to report. */
 int kx_server_resolve_tcp(const kx_config *cfg, const char *spec, struct addrinfo **res,
                           kx_error *err) {
-  return kx_net_resolve_listen("--tcp", spec, cfg->has_token, cfg->insecure_tcp, "write files",
-                               "--insecure-tcp", res, err);
+  /* resolved without kx_net's token rule: kx_tls_check_listen has TCP's (TLS, then a token
+   * or client certificates) */
+  if (kx_net_resolve_listen("--tcp", spec, 1, 1, "write files", "--insecure-tcp", res, err) < 0)
+    return -1;
+  char what[300];
+  snprintf(what, sizeof what, "--tcp %s", spec);
+  for (struct addrinfo *ai = *res; ai != NULL; ai = ai->ai_next)
+    if (kx_tls_check_listen(cfg, ai->ai_addr, what, err) < 0) {
+      freeaddrinfo(*res);
+      *res = NULL;
+      return -1;
+    }
+  return 0;
+}
+
+/* ---- TLS --------------------------------------------------------------- */
+
+static int tls_start(kx_server *s, kx_error *err) {
+  if (kx_tls_ctx_new(s->cfg, &s->conns.tls_ctx, err) < 0)
+    return -1;
+  if (s->conns.tls_ctx != NULL) {
+    char what[512];
+    kx_tls_ctx_describe(s->conns.tls_ctx, what, sizeof what);
+    kx_log_info("TLS on every TCP listener: %s %s%s%s", s->cfg->tls_cert, what,
+                s->cfg->tls_client_ca != NULL ? "; client certificates from " : "",
+                s->cfg->tls_client_ca != NULL ? s->cfg->tls_client_ca : "");
+  }
+  return 0;
+}
+
+void kx_server_tls_reload(kx_server *s) {
+  if (s->conns.tls_ctx == NULL)
+    return; /* turning TLS on needs a restart (kx_config_apply says so) */
+  void *ctx;
+  kx_error err;
+  if (kx_tls_ctx_new(s->cfg, &ctx, &err) < 0) {
+    kx_log_err("reload: %s; the running certificate and key are kept", err.message);
+    return;
+  }
+  if (ctx == NULL)
+    return;
+  /* connections open keep the old context (OpenSSL counts its users); new ones get this */
+  kx_tls_ctx_free(s->conns.tls_ctx);
+  s->conns.tls_ctx = ctx;
+  char what[512];
+  kx_tls_ctx_describe(ctx, what, sizeof what);
+  kx_log_info("reload: TLS certificate read from %s: %s", s->cfg->tls_cert, what);
 }
 
 static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
@@ -231,6 +277,10 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, kx_stor
     kx_server_shutdown(s);
     return -1;
   }
+  if ((cfg->tcp != NULL || cfg->n_listen_fds > 0) && tls_start(s, err) < 0) {
+    kx_server_shutdown(s);
+    return -1;
+  }
   if (cfg->metrics != NULL) {
     s->http.render = metrics_render;
     s->http.ctx = s;
@@ -294,6 +344,8 @@ static void maybe_stopped(kx_server *s) {
   }
   if (s->pool_started || s->grace_init)
     return;
+  kx_tls_ctx_free(s->conns.tls_ctx); /* no connection is left */
+  s->conns.tls_ctx = NULL;
   if (s->on_stopped != NULL) {
     void (*cb)(kx_server *) = s->on_stopped;
     s->on_stopped = NULL;

@@ -75,8 +75,12 @@ void kx_server_force_stop(kx_server *s);
  * (--max-outstanding) and its idle and frame timeouts. */
 void kx_server_config_changed(kx_server *s);
 
+/* SIGHUP: the TLS certificate and key (and client CA) are read again; new connections get
+ * them, open ones keep theirs. Files that do not load are logged and the running pair kept. */
+void kx_server_tls_reload(kx_server *s);
+
 /* Resolves spec ("HOST:PORT" or "[V6]:PORT", PORT 0-65535; err names --tcp) for listening
- * and applies kx_net_check_tcp_auth to every address, so the daemon and --check-config
+ * and applies kx_tls_check_listen to every address, so the daemon and --check-config
  * refuse the same things. *res is for freeaddrinfo. */
 struct addrinfo;
 int kx_server_resolve_tcp(const kx_config *cfg, const char *spec, struct addrinfo **res,

@@ -43,7 +43,7 @@ const kx_setting kx_settings[] = {
      "expected HOST:PORT (write IPv6 addresses as [ADDRESS]:PORT) with PORT 0-65535",
      "also listen on TCP; HOST an IPv4 or [IPv6] literal or a name such as localhost "
      "(every address it resolves to); PORT 0 picks a free port. A non-loopback address "
-     "needs token-file or insecure-tcp. Empty: no TCP",
+     "needs tls-cert and token-file (or tls-client-ca), or insecure-tcp. Empty: no TCP",
      NULL},
     {"workers", "N", K_COUNT, 0, F(workers), 1, 1024, "expected a number from 1 to 1024",
      "export worker threads, 1 to 1024", NULL},
@@ -85,8 +85,25 @@ const kx_setting kx_settings[] = {
      "require this token (the file's first line) on exports; the file is read again on "
      "SIGHUP. Empty: no token",
      NULL},
+    {"tls-cert", "FILE", K_STRING, KX_SETTING_LIVE | KX_SETTING_KEEP_PRESENCE, F(tls_cert), 0, 0,
+     "expected a file",
+     "PEM certificate (then its chain) every TCP listener presents: TCP becomes TLS (1.2 at "
+     "least, 1.3 preferred, the system's cipher policy); with tls-key. Read again on SIGHUP "
+     "(new connections get it; a file that does not load keeps the running pair). Empty: "
+     "plaintext TCP",
+     NULL},
+    {"tls-key", "FILE", K_STRING, KX_SETTING_LIVE | KX_SETTING_KEEP_PRESENCE, F(tls_key), 0, 0,
+     "expected a file", "PEM private key of tls-cert, readable by the daemon's user only", NULL},
+    {"tls-client-ca", "FILE", K_STRING, KX_SETTING_LIVE | KX_SETTING_KEEP_PRESENCE,
+     F(tls_client_ca), 0, 0, "expected a file",
+     "require a client certificate issued by a CA of this PEM file (mutual TLS); its subject "
+     "is logged with each request. Counts as authentication for a non-loopback tcp (as "
+     "token-file, which stays an independent check). Empty: none asked",
+     NULL},
     {"insecure-tcp", NULL, K_BOOL, 0, F(insecure_tcp), 0, 0, "expected yes or no",
-     "allow tcp on a non-loopback address without a token", NULL},
+     "allow tcp on a non-loopback address in plaintext (without tls-cert) or without a token "
+     "or client certificates",
+     NULL},
     {"fsync", NULL, K_BOOL, 0, F(fsync), 0, 0, "expected yes or no",
      "fsync files and folders around each commit", NULL},
     {"grace", "SECONDS", K_SECONDS, KX_SETTING_LIVE, F(grace_s), 0, 0, SECONDS_EXPECT,

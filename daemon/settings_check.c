@@ -15,6 +15,7 @@
 
 #include "log.h"
 #include "server.h" /* kx_server_resolve_tcp */
+#include "tls.h"
 
 static int writable_dir(const char *path, const char *what, kx_error *err) {
   struct stat st;
@@ -104,6 +105,10 @@ int kx_config_check(const kx_config *cfg, kx_error *err) {
       return -1;
     freeaddrinfo(res);
   }
+  void *tls = NULL; /* the certificate, key and CA load as the daemon loads them */
+  if (kx_tls_ctx_new(cfg, &tls, err) < 0)
+    return -1;
+  kx_tls_ctx_free(tls);
   if (cfg->n_listen_fds > 0)
     return 0; /* systemd's sockets replace unix and tcp */
   if (cfg->unix_path == NULL && cfg->tcp == NULL)

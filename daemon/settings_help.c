@@ -143,7 +143,7 @@ static void name_list(char *buf, size_t cap, int live) {
 
 void kx_settings_help(FILE *out, int man) {
   doc d = {out, man};
-  char text[2048], lists[2][512];
+  char text[2048], lists[2][640];
   kx_config dflt;
   kx_config_defaults(&dflt);
   name_list(lists[0], sizeof lists[0], 1);
@@ -211,12 +211,14 @@ void kx_settings_help(FILE *out, int man) {
            "twice is an error naming FILE:LINE and the key, and the daemon does not start.",
            0);
   snprintf(text, sizeof text,
-           "SIGHUP reads the configuration again (defaults, file, flags, token file) and "
-           "applies %s at once, without closing any connection: each limit holds from its "
-           "next check (max-header and max-payload for connections opened after the "
-           "reload). A change to %s is logged as needing a restart and the running value is "
-           "kept; so is removing the token. A file that does not load is logged and changes "
-           "nothing.",
+           "SIGHUP reads the configuration again (defaults, file, flags, token file, TLS "
+           "certificate and key) and applies %s at once, without closing any connection: each "
+           "limit holds from its next check (max-header and max-payload for connections "
+           "opened after the reload; a new certificate for new connections, open ones go on "
+           "with theirs). A change to %s is logged as needing a restart and the running "
+           "value is kept; so is removing the token or turning TLS on or off. A file that "
+           "does not load (a certificate and key that do not load or match keep the running "
+           "pair) is logged and changes nothing.",
            lists[0], lists[1]);
   doc_para(&d, text, 0);
 

@@ -13,6 +13,7 @@
 
 #include "common/file.h"
 #include "log.h"
+#include "tls.h"
 #include "token.h"
 
 #define VAL_ACTION 1000 /* getopt values: a setting is 256 + its index */
@@ -248,7 +249,7 @@ int kx_config_load(const kx_cmdline *cl, kx_config *cfg, kx_strs **strs, kx_erro
     }
     cfg->has_token = 1;
   }
-  return 0;
+  return kx_tls_check_settings(cfg, err); /* the files themselves: kx_tls_ctx_new */
 }
 
 /* ---- SIGHUP -------------------------------------------------------------- */
@@ -267,7 +268,11 @@ int kx_config_apply(kx_config *cur, kx_strs **cur_strs, const kx_config *next,
       continue;
     kx_settings_format(was, sizeof was, o, cur);
     kx_settings_format(now, sizeof now, o, next);
-    if (!(o->flags & KX_SETTING_LIVE) || (token && cur->has_token && !next->has_token)) {
+    int presence = (o->flags & KX_SETTING_KEEP_PRESENCE) &&
+                   (*(const char *const *)kx_settings_cfield(cur, o) == NULL) !=
+                       (*(const char *const *)kx_settings_cfield(next, o) == NULL);
+    if (!(o->flags & KX_SETTING_LIVE) || presence ||
+        (token && cur->has_token && !next->has_token)) {
       kx_log_warn("reload: %s changed from '%s' to '%s': needs a restart; keeping '%s'", o->name,
                   was, now, was);
       continue;

@@ -26,6 +26,8 @@ typedef enum {
 } kx_setting_kind;
 
 #define KX_SETTING_LIVE 1u /* SIGHUP applies a new value while running */
+/* SIGHUP can change the value but not turn the setting on or off (TLS on the listeners) */
+#define KX_SETTING_KEEP_PRESENCE 2u
 
 typedef struct kx_setting {
   const char *name; /* the flag without "--" and the config-file key */
@@ -39,7 +41,7 @@ typedef struct kx_setting {
   const char *const *choices; /* K_CHOICE: NULL-terminated */
 } kx_setting;
 
-#define KX_N_SETTINGS 26 /* entries of kx_settings, checked in settings.c */
+#define KX_N_SETTINGS 29 /* entries of kx_settings, checked in settings.c */
 extern const kx_setting kx_settings[];
 
 /* Command-line-only actions. */

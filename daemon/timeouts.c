@@ -42,7 +42,8 @@ void kx_timeouts_watch(kx_conn *c) {
   uint64_t now = uv_now(c->set->loop);
   /* a frame is under way from its first byte (leftover bytes in rbuf count) to its end;
    * a frame ending and the next starting between two looks shows in dec.frames */
-  int on = kx_decoder_partial(&c->dec) || c->roff < c->rlen;
+  /* a TLS handshake counts as the first frame's start: a slow one is bounded the same way */
+  int on = kx_decoder_partial(&c->dec) || c->roff < c->rlen || kx_tls_handshaking(c);
   if (!on) {
     c->frame_on = 0;
     c->frame_running = 0;
@@ -110,6 +111,13 @@ static void frame_timeout(kx_conn *c) {
   const kx_config *cfg = c->set->cfg;
   char peer[80];
   kx_conn_peer(c, peer, sizeof peer);
+  if (kx_tls_handshaking(c)) { /* nothing can be answered before the handshake */
+    kx_log("connection %s: TLS handshake not complete within %g s (--frame-timeout); closing it",
+           peer, cfg->frame_timeout_s);
+    atomic_fetch_add(&c->set->stats->frame_timeouts, 1);
+    kx_conn_close(c);
+    return;
+  }
   uint64_t got = kx_decoder_frame_bytes(&c->dec);
   int answered = c->rx == NULL && c->dec.state == KX_DEC_DISCARD;
   kx_error err;
