@@ -104,11 +104,11 @@ add_executable(kimodo-exportd daemon/main.c)
 target_link_libraries(kimodo-exportd PRIVATE kxservice)
 
 # client library and CLI (the CLI reads motion files with the engine's importers)
-set(KX_CLIENT_SRC client/kxclient.c client/export_header.c client/reply_parse.c
-                  client/json_text.c)
+set(KX_CLIENT_SRC client/kxclient.c client/kxclient_tls.c client/export_header.c
+                  client/reply_parse.c client/json_text.c)
 add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
-target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
+target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON PkgConfig::SSL PkgConfig::CRYPTO)
 add_executable(kimodo-export client/cli.c client/cli_connect.c client/convert.c
                client/convert_walk.c client/format_flags.c client/import_flags.c client/progress.c
                client/push_each.c client/push_batch.c)
@@ -117,13 +117,13 @@ target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 # libkimodo-export, the installed client library (shared and static): the client, the
 # protocol code it needs and the error codes, compiled again so that the static kxclient
 # stays as the tests use it. Its users see only kxclient.h, kx_error.h and kx_dtype.h, so
-# cJSON is a private dependency (packaging/kimodo-export.pc.in).
+# cJSON and OpenSSL are private dependencies (packaging/kimodo-export.pc.in).
 set(KX_LIB_SRC ${KX_COMMON_SRC} ${KX_PROTO_SRC} ${KX_CLIENT_SRC})
 add_library(kx_export_shared SHARED ${KX_LIB_SRC})
 add_library(kx_export_static STATIC ${KX_LIB_SRC})
 foreach(t kx_export_shared kx_export_static)
   target_include_directories(${t} PUBLIC ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/proto)
-  target_link_libraries(${t} PRIVATE PkgConfig::CJSON m)
+  target_link_libraries(${t} PRIVATE PkgConfig::CJSON PkgConfig::SSL PkgConfig::CRYPTO m)
   set_target_properties(${t} PROPERTIES OUTPUT_NAME kimodo-export)
 endforeach()
 set_target_properties(kx_export_shared PROPERTIES

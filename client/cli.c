@@ -50,10 +50,17 @@ static const char usage_main[] =
     "as `error: CODE: MESSAGE`).\n";
 
 static const char usage_conn[] =
-    "connection (at most one; without either: $KIMODO_EXPORTD_SOCKET, else\n"
+    "connection (at most one; without either: $KIMODO_EXPORTD_SOCKET (a path, unix:PATH,\n"
+    "tcp:HOST:PORT or tls:HOST:PORT), else\n"
     "./kimodo-exportd.sock when it exists, else /run/kimodo-exportd/kimodo-exportd.sock):\n"
     "  --socket PATH        the daemon's Unix socket\n"
-    "  --tcp HOST:PORT      the daemon's TCP listener ([ADDR]:PORT for IPv6)\n"
+    "  --tcp HOST:PORT      the daemon's TCP listener ([ADDR]:PORT for IPv6);\n"
+    "                       tls:HOST:PORT is --tcp HOST:PORT --tls\n"
+    "  --tls                TLS over --tcp, the daemon's certificate checked against the\n"
+    "                       system's CAs and for HOST\n"
+    "  --tls-ca FILE        trust the CAs of this PEM file instead (implies --tls)\n"
+    "  --tls-cert FILE      client certificate, PEM, for a daemon with --tls-client-ca\n"
+    "  --tls-key FILE       its private key (default: in --tls-cert's file)\n"
     "  --token-file FILE    send the token on FILE's first line (trailing blanks removed),\n"
     "                       read as the daemon reads its --token-file\n"
     "  --timeout SECONDS    give up when the daemon makes no progress for this long\n"
@@ -119,6 +126,8 @@ typedef struct cli_opts {
   const char *socket_path;
   const char *tcp;
   const char *token_file;
+  int tls; /* over tcp */
+  kx_client_tls tls_opts;
   double timeout_s;
   const char *skeleton;
   const char *model;
@@ -170,7 +179,11 @@ enum {
   OPT_TCP,
   OPT_TOKEN_FILE,
   OPT_TIMEOUT,
-  OPT_SKELETON,
+  OPT_TLS,
+  OPT_TLS_CA,
+  OPT_TLS_CERT,
+  OPT_TLS_KEY,
+  OPT_SKELETON, /* push's options from here on */
   OPT_MODEL,
   OPT_FPS,
   OPT_FORMATS,
@@ -204,6 +217,10 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
       {"tcp", required_argument, NULL, OPT_TCP},
       {"token-file", required_argument, NULL, OPT_TOKEN_FILE},
       {"timeout", required_argument, NULL, OPT_TIMEOUT},
+      {"tls", no_argument, NULL, OPT_TLS},
+      {"tls-ca", required_argument, NULL, OPT_TLS_CA},
+      {"tls-cert", required_argument, NULL, OPT_TLS_CERT},
+      {"tls-key", required_argument, NULL, OPT_TLS_KEY},
       {"skeleton", required_argument, NULL, OPT_SKELETON},
       {"model", required_argument, NULL, OPT_MODEL},
       {"fps", required_argument, NULL, OPT_FPS},
@@ -254,6 +271,21 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
       break;
     case OPT_TOKEN_FILE:
       o->token_file = optarg;
+      break;
+    case OPT_TLS:
+      o->tls = 1;
+      break;
+    case OPT_TLS_CA:
+      o->tls_opts.ca_file = optarg;
+      o->tls = 1;
+      break;
+    case OPT_TLS_CERT:
+      o->tls_opts.cert_file = optarg;
+      o->tls = 1;
+      break;
+    case OPT_TLS_KEY:
+      o->tls_opts.key_file = optarg;
+      o->tls = 1;
       break;
     case OPT_TIMEOUT:
       if (parse_positive(optarg, &o->timeout_s, 1) < 0 || o->timeout_s > 86400)
@@ -322,7 +354,15 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
   if (o->socket_path != NULL && o->tcp != NULL)
     return usage_error(cmd, "give only one of --socket PATH or --tcp HOST:PORT"), -1;
   if (o->socket_path == NULL && o->tcp == NULL)
-    o->socket_path = kx_cli_default_socket();
+    kx_cli_take_address(kx_cli_default_socket(), &o->socket_path, &o->tcp, &o->tls);
+  else if (o->tcp != NULL && (strncmp(o->tcp, "tls:", 4) == 0 || strncmp(o->tcp, "tcp:", 4) == 0))
+    kx_cli_take_address(o->tcp, &o->socket_path, &o->tcp, &o->tls);
+  if (o->tls && o->socket_path != NULL)
+    return usage_error(cmd, "TLS (--tls, --tls-ca, --tls-cert, --tls-key) is for --tcp "
+                            "HOST:PORT; a Unix socket takes none"),
+           -1;
+  if (o->tls_opts.key_file != NULL && o->tls_opts.cert_file == NULL)
+    return usage_error(cmd, "--tls-key needs --tls-cert"), -1;
   char host[256], port[16];
   const char *why;
   if (o->tcp != NULL &&
@@ -356,7 +396,8 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
 
 /* Prints why when it fails (cli_connect.c). */
 static int connect_to(const cli_opts *o, kx_client **c) {
-  return kx_cli_connect(o->socket_path, o->tcp, o->token_file, (int)(o->timeout_s * 1000), c);
+  return kx_cli_connect(o->socket_path, o->tcp, o->tls ? &o->tls_opts : NULL, o->token_file,
+                        (int)(o->timeout_s * 1000), c);
 }
 
 /* For push --each: connect_to prints why it failed itself. */

@@ -25,6 +25,21 @@ const char *kx_cli_default_socket(void) {
   return KX_CLI_UNIT_SOCKET;
 }
 
+void kx_cli_take_address(const char *address, const char **socket_path, const char **tcp,
+                         int *tls) {
+  *socket_path = *tcp = NULL;
+  if (strncmp(address, "tls:", 4) == 0) {
+    *tcp = address + 4;
+    *tls = 1;
+  } else if (strncmp(address, "tcp:", 4) == 0) {
+    *tcp = address + 4;
+  } else if (strncmp(address, "unix:", 5) == 0) {
+    *socket_path = address + 5;
+  } else {
+    *socket_path = address; /* a plain path */
+  }
+}
+
 void kx_cli_local_error(const kx_error *err) {
   fprintf(stderr, "kimodo-export: %s\n", err->message);
 }
@@ -58,14 +73,18 @@ static int connect_failed(const char *where, int e, const kx_error *err) {
     reason_of(err->message, reason, sizeof reason);
   if (e == EACCES || strstr(err->message, strerror(EACCES)) != NULL)
     what = "check the socket's permissions (its group, --unix-mode)";
+  else if (strncmp(err->message, "tls ", 4) == 0 && strstr(err->message, "certificate") != NULL)
+    what = "check --tls-ca (the CA that signed the daemon's certificate) and the host name";
+  else if (strncmp(err->message, "tls ", 4) == 0)
+    what = "is the daemon listening with TLS (--tls-cert) there?";
   else if (strstr(err->message, "timed out") != NULL)
     what = "is the daemon reachable and not stopped?";
   fprintf(stderr, "kimodo-export: cannot connect to %s: %s — %s\n", where, reason, what);
   return -1;
 }
 
-int kx_cli_connect(const char *socket_path, const char *tcp, const char *token_file, int timeout_ms,
-                   kx_client **c) {
+int kx_cli_connect(const char *socket_path, const char *tcp, const kx_client_tls *tls,
+                   const char *token_file, int timeout_ms, kx_client **c) {
   *c = NULL;
   kx_error err;
   kx_error_clear(&err);
@@ -83,7 +102,8 @@ int kx_cli_connect(const char *socket_path, const char *tcp, const char *token_f
       return connect_failed(socket_path, ENOTSOCK, &err);
     if (kx_client_connect_unix(socket_path, timeout_ms, c, &err) < 0)
       return connect_failed(socket_path, 0, &err);
-  } else if (kx_client_connect_tcp_addr(tcp, timeout_ms, c, &err) < 0) {
+  } else if (tls != NULL ? kx_client_connect_tls_addr(tcp, tls, timeout_ms, c, &err) < 0
+                         : kx_client_connect_tcp_addr(tcp, timeout_ms, c, &err) < 0) {
     return connect_failed(tcp, 0, &err);
   }
   if (token_file != NULL && kx_client_set_token(*c, tok, &err) < 0) {

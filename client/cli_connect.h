@@ -13,14 +13,21 @@
 #define KX_CLI_LOCAL_SOCKET "./kimodo-exportd.sock"
 #define KX_CLI_UNIT_SOCKET "/run/kimodo-exportd/kimodo-exportd.sock"
 
-/* The socket to use without --socket/--tcp: $KIMODO_EXPORTD_SOCKET when set and not
- * empty, else ./kimodo-exportd.sock when it exists, else the systemd unit's. */
+/* The address to use without --socket/--tcp: $KIMODO_EXPORTD_SOCKET when set and not
+ * empty (any form kx_cli_take_address takes), else ./kimodo-exportd.sock when it exists,
+ * else the systemd unit's socket. */
 const char *kx_cli_default_socket(void);
 
-/* Reads the token file (if any), then connects to socket_path or tcp. On failure prints
- * "kimodo-export: cannot connect to WHERE: REASON" (with what to check) and returns -1. */
-int kx_cli_connect(const char *socket_path, const char *tcp, const char *token_file, int timeout_ms,
-                   kx_client **c);
+/* An address as $KIMODO_EXPORTD_SOCKET holds it: "unix:PATH" or a plain path sets
+ * *socket_path; "tcp:HOST:PORT" sets *tcp; "tls:HOST:PORT" sets *tcp and *tls (and NULLs
+ * the other). */
+void kx_cli_take_address(const char *address, const char **socket_path, const char **tcp, int *tls);
+
+/* Reads the token file (if any), then connects to socket_path or tcp, over TLS when tls is
+ * not NULL. On failure prints "kimodo-export: cannot connect to WHERE: REASON" (with what
+ * to check) and returns -1. */
+int kx_cli_connect(const char *socket_path, const char *tcp, const kx_client_tls *tls,
+                   const char *token_file, int timeout_ms, kx_client **c);
 
 /* "1024", "64K", "16M", "1G": bytes above 0; -1 when not that. */
 int kx_cli_parse_bytes(const char *s, uint64_t *out);

@@ -1,4 +1,4 @@
-/* libkxclient: blocking KXP1 client over Unix or TCP sockets.
+/* libkxclient: blocking KXP1 client over Unix or TCP sockets, or TLS (kxclient_tls.c).
  *
  * The socket is non-blocking underneath so that every wait (connect, write, read) goes
  * through poll() with the client's timeout; the caller still sees blocking calls. The
@@ -26,6 +26,7 @@
 
 #include "export_header.h"
 #include "json_text.h"
+#include "kxclient_tls.h"
 #include "kxp.h"
 #include "net.h"
 #include "reply_parse.h"
@@ -40,6 +41,7 @@ struct kx_client {
   int fd;
   int timeout_ms;
   int peer_closed; /* the daemon closed while a request was being written */
+  kxc_tls *tls;    /* NULL: plaintext */
   char *token;
   char peer[300]; /* "unix:/path" or "host:port", for messages */
   kx_decoder dec;
@@ -214,21 +216,72 @@ int kx_client_connect_tcp(const char *host, const char *port, int timeout_ms, kx
   return 0;
 }
 
+/* HOST:PORT as kx_client_connect_tcp or _tls take it. */
+static int split_addr(const char *what, const char *hostport, char *host, size_t host_cap,
+                      char *port, size_t port_cap, kx_error *err) {
+  if (hostport == NULL)
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: no address given", what);
+  const char *why;
+  if (kx_net_split_host_port(hostport, 0, host, host_cap, port, port_cap, &why) < 0)
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: %s, got \"%s\"", what, why, hostport);
+  return 0;
+}
+
 int kx_client_connect_tcp_addr(const char *hostport, int timeout_ms, kx_client **out,
                                kx_error *err) {
   *out = NULL;
-  if (hostport == NULL)
-    return kx_fail(err, KX_E_BAD_REQUEST, "tcp: no address given");
   char host[256], port[64];
-  const char *why;
-  if (kx_net_split_host_port(hostport, 0, host, sizeof host, port, sizeof port, &why) < 0)
-    return kx_fail(err, KX_E_BAD_REQUEST, "tcp: %s, got \"%s\"", why, hostport);
+  if (split_addr("tcp", hostport, host, sizeof host, port, sizeof port, err) < 0)
+    return -1;
   return kx_client_connect_tcp(host, port, timeout_ms, out, err);
 }
+
+int kx_client_connect_tls(const char *host, const char *port, const kx_client_tls *tls,
+                          int timeout_ms, kx_client **out, kx_error *err) {
+  if (kx_client_connect_tcp(host, port, timeout_ms, out, err) < 0)
+    return -1;
+  kx_client *c = *out;
+  if (kxc_tls_connect(c->fd, host, tls, timeout_ms, c->peer, &c->tls, err) < 0) {
+    kx_client_close(c);
+    *out = NULL;
+    return -1;
+  }
+  return 0;
+}
+
+int kx_client_connect_tls_addr(const char *hostport, const kx_client_tls *tls, int timeout_ms,
+                               kx_client **out, kx_error *err) {
+  *out = NULL;
+  char host[256], port[64];
+  if (split_addr("tls", hostport, host, sizeof host, port, sizeof port, err) < 0)
+    return -1;
+  return kx_client_connect_tls(host, port, tls, timeout_ms, out, err);
+}
+
+int kx_client_connect_addr(const char *address, const kx_client_tls *tls, int timeout_ms,
+                           kx_client **out, kx_error *err) {
+  *out = NULL;
+  if (address == NULL)
+    return kx_fail(err, KX_E_BAD_REQUEST, "address: none given");
+  if (strncmp(address, "unix:", 5) == 0)
+    return kx_client_connect_unix(address + 5, timeout_ms, out, err);
+  if (strncmp(address, "tcp:", 4) == 0)
+    return kx_client_connect_tcp_addr(address + 4, timeout_ms, out, err);
+  if (strncmp(address, "tls:", 4) == 0)
+    return kx_client_connect_tls_addr(address + 4, tls, timeout_ms, out, err);
+  if (strchr(address, '/') != NULL)
+    return kx_client_connect_unix(address, timeout_ms, out, err);
+  return kx_fail(err, KX_E_BAD_REQUEST,
+                 "address: expected unix:PATH, tcp:HOST:PORT or tls:HOST:PORT, got \"%s\"",
+                 address);
+}
+
+int kx_client_is_tls(const kx_client *c) { return c->tls != NULL; }
 
 void kx_client_close(kx_client *c) {
   if (c == NULL)
     return;
+  kxc_tls_free(c->tls);
   if (c->fd >= 0)
     close(c->fd);
   kx_decoder_reset(&c->dec);
@@ -263,7 +316,7 @@ static int fail_closed(kx_client *c, kx_error *err, const char *what) {
  * "connection closed", is what the caller must see. A closed peer has nothing more to
  * send once its bytes are here, so the wait is short: the client's timeout, at most 2 s. */
 static int reply_waiting(kx_client *c) {
-  if (c->rpos < c->rlen)
+  if (c->rpos < c->rlen || (c->tls != NULL && kxc_tls_pending(c->tls)))
     return 1;
   int cap = c->timeout_ms > 0 && c->timeout_ms < 2000 ? c->timeout_ms : 2000;
   if (wait_fd(c->fd, POLLIN, cap) <= 0)
@@ -284,15 +337,16 @@ static int send_all(kx_client *c, struct iovec *iov, int iovcnt, kx_error *err) 
     return kx_fail(err, KX_E_IO_ERROR, "send %s: the connection is closed", c->peer);
   if (c->peer_closed)
     return fail_closed(c, err, "send");
-  while (iovcnt > 0) {
-    if (iov->iov_len == 0) {
+  while (iovcnt > 0 || (c->tls != NULL && kxc_tls_unsent(c->tls) > 0)) {
+    if (iovcnt > 0 && iov->iov_len == 0) {
       iov++;
       iovcnt--;
       continue;
     }
     struct msghdr mh = {.msg_iov = iov,
                         .msg_iovlen = (size_t)(iovcnt < IOV_MAX ? iovcnt : IOV_MAX)};
-    ssize_t n = sendmsg(c->fd, &mh, MSG_NOSIGNAL);
+    ssize_t n = c->tls != NULL ? kxc_tls_sendmsg(c->tls, c->fd, iov, (int)mh.msg_iovlen)
+                               : sendmsg(c->fd, &mh, MSG_NOSIGNAL);
     if (n < 0) {
       if (errno == EINTR)
         continue;
@@ -310,6 +364,8 @@ static int send_all(kx_client *c, struct iovec *iov, int iovcnt, kx_error *err) 
         c->peer_closed = 1;
         return reply_waiting(c) ? 0 : fail_closed(c, err, "send");
       }
+      if (errno == EPROTO && c->tls != NULL)
+        return kx_fail(err, KX_E_IO_ERROR, "send %s: TLS: %s", c->peer, kxc_tls_why(c->tls));
       return kx_fail(err, KX_E_IO_ERROR, "send %s: %s", c->peer, strerror(errno));
     }
     size_t left = (size_t)n;
@@ -434,7 +490,8 @@ int kx_client_recv_reply(kx_client *c, kx_reply *r, kx_error *err) {
       continue;
     }
     c->rpos = c->rlen = 0;
-    ssize_t n = recv(c->fd, c->rbuf, sizeof c->rbuf, 0);
+    ssize_t n = c->tls != NULL ? kxc_tls_recv(c->tls, c->fd, c->rbuf, sizeof c->rbuf)
+                               : recv(c->fd, c->rbuf, sizeof c->rbuf, 0);
     if (n > 0) {
       c->rlen = (size_t)n;
       continue;
@@ -455,6 +512,8 @@ int kx_client_recv_reply(kx_client *c, kx_reply *r, kx_error *err) {
     }
     if (errno == ECONNRESET)
       return fail_closed(c, err, "read");
+    if (errno == EPROTO && c->tls != NULL) /* e.g. the daemon refused our certificate */
+      return kx_fail(err, KX_E_IO_ERROR, "read %s: TLS: %s", c->peer, kxc_tls_why(c->tls));
     return kx_fail(err, KX_E_IO_ERROR, "read %s: %s", c->peer, strerror(errno));
   }
 }

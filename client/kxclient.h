@@ -1,4 +1,4 @@
-/* libkxclient: a blocking KXP1 client (Unix or TCP socket, no event loop).
+/* libkxclient: a blocking KXP1 client (Unix socket, TCP or TLS over TCP, no event loop).
  *
  * Errors are kx_error values: a failure of the transport or of this side returns -1 with
  * err set: io_error for the transport (cannot connect, timeout, connection closed); for a
@@ -43,6 +43,31 @@ int kx_client_connect_tcp(const char *host, const char *port, int timeout_ms, kx
  * PORT a number or a service name. */
 int kx_client_connect_tcp_addr(const char *hostport, int timeout_ms, kx_client **out,
                                kx_error *err);
+
+/* TLS to a daemon started with --tls-cert (TLS 1.2 at least). The daemon's certificate is
+ * verified against ca_file (or the system's CA store) and must name the host connected to
+ * (a DNS name, or an IP address for an IP literal). */
+typedef struct kx_client_tls {
+  const char *ca_file;     /* PEM CA certificates to trust; NULL: the system's store */
+  const char *cert_file;   /* PEM client certificate (mutual TLS, --tls-client-ca); NULL: none */
+  const char *key_file;    /* its PEM private key; NULL: in cert_file */
+  const char *server_name; /* the name the certificate must hold; NULL: the host */
+} kx_client_tls;
+
+/* As kx_client_connect_tcp, then the TLS handshake (bounded by timeout_ms as a whole);
+ * tls NULL: every field NULL. A failed handshake is io_error with OpenSSL's reason. Over
+ * TLS the client's calls and errors are the same as over TCP. */
+int kx_client_connect_tls(const char *host, const char *port, const kx_client_tls *tls,
+                          int timeout_ms, kx_client **out, kx_error *err);
+/* "HOST:PORT" or "[V6ADDR]:PORT", as kx_client_connect_tcp_addr. */
+int kx_client_connect_tls_addr(const char *hostport, const kx_client_tls *tls, int timeout_ms,
+                               kx_client **out, kx_error *err);
+/* Any address form: "unix:PATH" (or a path holding a '/'), "tcp:HOST:PORT",
+ * "tls:HOST:PORT" (with tls, which may be NULL; tls is ignored for the others). */
+int kx_client_connect_addr(const char *address, const kx_client_tls *tls, int timeout_ms,
+                           kx_client **out, kx_error *err);
+/* 1 when c talks TLS. */
+int kx_client_is_tls(const kx_client *c);
 void kx_client_close(kx_client *c);
 
 /* Added to every request that does not carry its own token (NULL clears it). */
