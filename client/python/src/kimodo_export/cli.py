@@ -15,7 +15,8 @@ import numpy as np
 
 from . import __version__
 from .client import Client, read_token_file
-from .errors import ConnectFailedError, ExportError, InvalidRequestError, KimodoExportError
+from .errors import (ConnectFailedError, ExportError, InvalidRequestError, KimodoExportError,
+                     TransportError)
 from .transport import split_hostport
 
 EXIT_LOCAL = 1
@@ -42,10 +43,17 @@ printed as `%(p)s: MESSAGE`), 2 the daemon answered with an error (printed
 as `error: CODE: MESSAGE`).
 """ % {"p": PROG}
 
-USAGE_CONN = """connection (at most one; without either: $KIMODO_EXPORTD_SOCKET, else
+USAGE_CONN = """connection (at most one; without either: $KIMODO_EXPORTD_SOCKET (a path, unix:PATH,
+tcp:HOST:PORT or tls:HOST:PORT), else
 ./kimodo-exportd.sock when it exists, else /run/kimodo-exportd/kimodo-exportd.sock):
   --socket PATH        the daemon's Unix socket
-  --tcp HOST:PORT      the daemon's TCP listener ([ADDR]:PORT for IPv6)
+  --tcp HOST:PORT      the daemon's TCP listener ([ADDR]:PORT for IPv6);
+                       tls:HOST:PORT is --tcp HOST:PORT --tls
+  --tls                TLS over --tcp, the daemon's certificate checked against the
+                       system's CAs and for HOST
+  --tls-ca FILE        trust the CAs of this PEM file instead (implies --tls)
+  --tls-cert FILE      client certificate, PEM, for a daemon with --tls-client-ca
+  --tls-key FILE       its private key (default: in --tls-cert's file)
   --token-file FILE    send the token on FILE's first line (trailing blanks removed),
                        read as the daemon reads its --token-file
   --timeout SECONDS    give up when the daemon makes no progress for this long
@@ -96,7 +104,8 @@ as JSON.
 
 """ % {"p": PROG}
 
-LONGOPTS = ["socket=", "tcp=", "token-file=", "timeout=", "skeleton=", "model=", "fps=",
+LONGOPTS = ["socket=", "tcp=", "token-file=", "timeout=", "tls", "tls-ca=", "tls-cert=",
+            "tls-key=", "skeleton=", "model=", "fps=",
             "output=", "formats=", "overwrite", "compress", "id=", "prometheus", "help"]
 PUSH_ONLY = ("--skeleton", "--model", "--fps", "--output", "-o", "--formats", "--overwrite",
              "--compress", "--id")
@@ -161,6 +170,8 @@ def _positive(s, allow_zero):
 class Opts:
     def __init__(self):
         self.socket = self.tcp = self.token_file = None
+        self.tls = False
+        self.tls_ca = self.tls_cert = self.tls_key = None
         self.timeout = 60.0
         self.skeleton = self.model = self.output = self.formats = self.id = None
         self.fps = None
@@ -194,6 +205,11 @@ def parse_args(cmd, args):
             o.tcp = val
         elif flag == "--token-file":
             o.token_file = val
+        elif flag == "--tls":
+            o.tls = True
+        elif flag in ("--tls-ca", "--tls-cert", "--tls-key"):
+            setattr(o, flag[2:].replace("-", "_"), val)
+            o.tls = True
         elif flag == "--timeout":
             v = _positive(val, True)
             if v is None or v > 86400:
@@ -224,7 +240,14 @@ def parse_args(cmd, args):
     if o.socket is not None and o.tcp is not None:
         raise UsageError("give only one of --socket PATH or --tcp HOST:PORT")
     if o.socket is None and o.tcp is None:
-        o.socket = default_socket()
+        take_address(o, default_socket())
+    elif o.tcp is not None and o.tcp.startswith(("tls:", "tcp:")):
+        take_address(o, o.tcp)
+    if o.tls and o.socket is not None:
+        raise UsageError("TLS (--tls, --tls-ca, --tls-cert, --tls-key) is for --tcp "
+                         "HOST:PORT; a Unix socket takes none")
+    if o.tls_key is not None and o.tls_cert is None:
+        raise UsageError("--tls-key needs --tls-cert")
     if o.tcp is not None:
         try:
             split_hostport(o.tcp)
@@ -241,6 +264,35 @@ def parse_args(cmd, args):
     elif rest:
         raise UsageError("unexpected argument '%s'" % rest[0])
     return o
+
+
+def take_address(o, address):
+    """$KIMODO_EXPORTD_SOCKET's forms, as the C CLI's kx_cli_take_address."""
+    o.socket = o.tcp = None
+    if address.startswith(("tls:", "tcp:")):
+        o.tcp = address[4:]
+        o.tls = o.tls or address.startswith("tls:")
+    elif address.startswith("unix:"):
+        o.socket = address[5:]
+    else:
+        o.socket = address
+
+
+def tls_context_of(o):
+    """The SSLContext of --tls-ca, --tls-cert and --tls-key."""
+    import ssl
+    try:
+        ctx = ssl.create_default_context(cafile=o.tls_ca)
+    except (OSError, ssl.SSLError) as e:
+        raise TransportError("tls-ca %s: %s" % (o.tls_ca, getattr(e, "strerror", None) or e))
+    ctx.minimum_version = ssl.TLSVersion.TLSv1_2
+    if o.tls_cert is not None:
+        try:
+            ctx.load_cert_chain(o.tls_cert, o.tls_key)
+        except (OSError, ssl.SSLError) as e:
+            raise TransportError("tls-cert %s: %s" % (o.tls_cert,
+                                                      getattr(e, "strerror", None) or e))
+    return ctx
 
 
 class CannotConnect(Exception):
@@ -279,7 +331,8 @@ def connect(o):
         split_hostport(o.tcp)
         address = "tcp:" + o.tcp
         where = o.tcp
-    c = Client(address, token=token, timeout=o.timeout if o.timeout > 0 else None)
+    tls = tls_context_of(o) if o.tls else None
+    c = Client(address, token=token, timeout=o.timeout if o.timeout > 0 else None, tls=tls)
     try:
         return c.connect()
     except ConnectFailedError as e:
@@ -289,6 +342,10 @@ def connect(o):
             what = "check the socket's permissions (its group, --unix-mode)"
         elif "timed out" in msg:
             what = "is the daemon reachable and not stopped?"
+        elif msg.startswith("tls ") and "certificate" in msg:
+            what = "check --tls-ca (the CA that signed the daemon's certificate) and the host name"
+        elif msg.startswith("tls "):
+            what = "is the daemon listening with TLS (--tls-cert) there?"
         raise _connect_failed(where, _reason_of(msg), what) from None
 
 

@@ -4,7 +4,7 @@ Not thread-safe: one Client per thread."""
 from .errors import (ConnectionClosedError, ExportError, InvalidRequestError,
                      KimodoExportError, TransportError)
 from .request import OPTIONS, build_export, op_request, Request
-from .transport import Connection, parse_address
+from .transport import Connection, parse_address, tls_context
 
 DEFAULT_TIMEOUT = 60.0
 
@@ -53,19 +53,25 @@ def read_token_file(path):
 
 
 class Client:
-    """Client("unix:/run/kimodo-exportd/sock" | "tcp:host:port", token=None, timeout=60).
+    """Client("unix:/run/kimodo-exportd/sock" | "tcp:host:port" | "tls:host:port",
+    token=None, timeout=60, tls=None).
 
     timeout (seconds; None waits forever) bounds the connect and every wait for the daemon
     to make progress, not a whole transfer. The connection opens on first use (or on
-    `with`), stays open between calls, and closes with close() or at the end of `with`."""
+    `with`), stays open between calls, and closes with close() or at the end of `with`.
+    tls: True (the system's CAs; the default for "tls:" addresses) or an ssl.SSLContext
+    (your CA with load_verify_locations, a client certificate with load_cert_chain for a
+    daemon with --tls-client-ca); given with a "tcp:" address it makes that TLS too."""
 
-    def __init__(self, address, token=None, timeout=DEFAULT_TIMEOUT):
+    def __init__(self, address, token=None, timeout=DEFAULT_TIMEOUT, tls=None):
         parse_address(address)  # a malformed address is an error now, not at first use
+        tls_context(tls)
         if timeout is not None and not timeout > 0:
             raise ValueError("timeout: seconds > 0, or None to wait forever")
         self.address = address
         self.token = token
         self.timeout = timeout
+        self.tls = tls
         self.last_reply = None  # the last reply read, ok or not (samples, frames, elapsed_ms)
         self._conn = None
         self._outstanding = 0  # requests sent whose replies are not read yet
@@ -80,7 +86,7 @@ class Client:
             self._conn = None
         if self._conn is None:
             self._outstanding = 0
-            self._conn = Connection(self.address, self.timeout)
+            self._conn = Connection(self.address, self.timeout, self.tls)
         return self
 
     @property

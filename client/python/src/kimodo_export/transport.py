@@ -1,4 +1,5 @@
-"""One KXP1 connection (Unix or TCP), blocking for the caller, non-blocking underneath.
+"""One KXP1 connection (Unix, TCP or TLS over TCP), blocking for the caller, non-blocking
+underneath.
 
 Every wait goes through a selector with the client's timeout, which bounds each wait for
 progress rather than a whole transfer: a big payload or a slow export is fine as long as
@@ -14,6 +15,7 @@ import errno
 import os
 import selectors
 import socket
+import ssl
 import time
 
 from .errors import (ConnectFailedError, ConnectionClosedError, DaemonTimeoutError,
@@ -32,6 +34,7 @@ def _iov_max():
 
 IOV_MAX = _iov_max()
 READ_CHUNK = 1 << 16
+TLS_CHUNK = 1 << 20  # plaintext per SSL send
 MSG_NOSIGNAL = getattr(socket, "MSG_NOSIGNAL", 0)
 CLOSED_WAIT_MAX = 2.0  # after EPIPE: how long the daemon's last reply may take to show up
 # After an error reply with one of these codes the daemon closes the connection
@@ -41,10 +44,12 @@ CLOSING_CODES = frozenset(("bad_frame", "too_large", "busy", "shutting_down"))
 
 def parse_address(address):
     """"unix:/path" (or a plain "/path", "./path") -> ("unix", path);
-    "tcp:host:port" / "tcp:[v6addr]:port" -> ("tcp", host, port)."""
+    "tcp:host:port" / "tcp:[v6addr]:port" -> ("tcp", host, port); "tls:host:port" ->
+    ("tls", host, port)."""
     if not isinstance(address, str) or not address:
-        raise InvalidRequestError("bad_request", "address: expected \"unix:PATH\" or "
-                                  "\"tcp:HOST:PORT\", got %r" % (address,))
+        raise InvalidRequestError("bad_request", "address: expected \"unix:PATH\", "
+                                  "\"tcp:HOST:PORT\" or \"tls:HOST:PORT\", got %r"
+                                  % (address,))
     if address.startswith("unix:"):
         path = address[5:]
         if not path:
@@ -53,12 +58,27 @@ def parse_address(address):
             raise InvalidRequestError("bad_request", "socket: path is %d bytes, the limit is "
                                       "107: %s" % (len(os.fsencode(path)), path))
         return ("unix", path)
-    if address.startswith("tcp:"):
-        return ("tcp",) + split_hostport(address[4:])
+    if address.startswith(("tcp:", "tls:")):
+        return (address[:3],) + split_hostport(address[4:])
     if address.startswith(("/", "./", "../")):  # a plain socket path
         return parse_address("unix:" + address)
-    raise InvalidRequestError("bad_request", "address: expected \"unix:PATH\" or "
-                              "\"tcp:HOST:PORT\", got %r" % address)
+    raise InvalidRequestError("bad_request", "address: expected \"unix:PATH\", "
+                              "\"tcp:HOST:PORT\" or \"tls:HOST:PORT\", got %r" % address)
+
+
+def tls_context(tls):
+    """An ssl.SSLContext from Client's tls argument: True (the system's CAs, the host's
+    name checked), or a context as it is. None or False: no TLS."""
+    if isinstance(tls, ssl.SSLContext):
+        return tls
+    if tls is True:
+        ctx = ssl.create_default_context()
+        ctx.minimum_version = ssl.TLSVersion.TLSv1_2
+        return ctx
+    if tls is None or tls is False:
+        return None
+    raise InvalidRequestError("bad_request", "tls: expected True or an ssl.SSLContext, got %r"
+                              % (tls,))
 
 
 def split_hostport(hp):
@@ -93,13 +113,20 @@ def _ms(timeout):
 
 
 class Connection:
-    def __init__(self, address, timeout=None):
+    def __init__(self, address, timeout=None, tls=None):
         self.address = address
         self.timeout = timeout
         kind = parse_address(address)
+        ctx = tls_context(True if kind[0] == "tls" and tls is None else tls)
         self.peer = "unix:%s" % kind[1] if kind[0] == "unix" else "%s:%s" % kind[1:]
+        if ctx is not None and kind[0] == "unix":
+            raise InvalidRequestError("bad_request", "tls: for tcp: and tls: addresses; a "
+                                      "Unix socket takes none")
         self.sock = self._connect_unix(kind[1]) if kind[0] == "unix" else \
             self._connect_tcp(kind[1], kind[2])
+        self.tls = ctx is not None
+        if self.tls:
+            self.sock = self._handshake(ctx, kind[1])
         self.sock.setblocking(False)
         self.sel = selectors.DefaultSelector()
         self.sel.register(self.sock, selectors.EVENT_READ)
@@ -154,6 +181,24 @@ class Connection:
             s.close()
         raise ConnectFailedError("connect %s: %s" % (self.peer, last or "no address"))
 
+    def _handshake(self, ctx, host):
+        """The TLS handshake, blocking with the timeout; the daemon's certificate must name
+        host (ctx.check_hostname) and chain to ctx's CAs."""
+        try:
+            return ctx.wrap_socket(self.sock, server_hostname=host)
+        except ssl.SSLCertVerificationError as e:
+            self.sock.close()
+            raise ConnectFailedError("tls %s: the daemon's certificate was refused: %s (check "
+                                     "the CA and the name connected to)"
+                                     % (self.peer, e.verify_message or e)) from None
+        except socket.timeout:
+            self.sock.close()
+            raise ConnectFailedError("tls %s: handshake timed out after %s"
+                                     % (self.peer, _ms(self.timeout))) from None
+        except (ssl.SSLError, OSError) as e:
+            self.sock.close()
+            raise ConnectFailedError("tls %s: handshake failed: %s" % (self.peer, e)) from None
+
     # ---- state --------------------------------------------------------------------
 
     @property
@@ -190,10 +235,12 @@ class Connection:
         """One recv; queues complete replies. False when nothing could be read now."""
         try:
             n = self.sock.recv_into(self.rbuf)
-        except (BlockingIOError, InterruptedError):
+        except (BlockingIOError, InterruptedError, ssl.SSLWantReadError, ssl.SSLWantWriteError):
             return False
-        except (ConnectionResetError, ConnectionAbortedError):
+        except (ConnectionResetError, ConnectionAbortedError, ssl.SSLEOFError):
             n = 0
+        except ssl.SSLError as e:  # e.g. the daemon refused this client's certificate
+            raise self._fail(TransportError("recv %s: TLS: %s" % (self.peer, e))) from None
         except OSError as e:
             raise self._fail(TransportError("recv %s: %s" % (self.peer, e.strerror or e)))
         if n == 0:
@@ -206,6 +253,8 @@ class Connection:
         return True
 
     def _wait(self, events, timeout):
+        if self.tls and events & selectors.EVENT_READ and self.sock.pending():
+            return [selectors.EVENT_READ]  # decrypted bytes wait in the SSL object
         self.sel.modify(self.sock, events)
         return [ev for _key, ev in self.sel.select(timeout)]
 
@@ -238,6 +287,10 @@ class Connection:
             return False
         if not self._wait(selectors.EVENT_READ, 0):
             return False
+        if self.tls:  # no MSG_PEEK through TLS: read what came, keeping any reply
+            self._read_some()
+            return self.sock is None or (self.eof and not self.reader.replies
+                                         and not self.reader.pending())
         try:
             return self.sock.recv(1, socket.MSG_PEEK) == b""
         except (BlockingIOError, InterruptedError):
@@ -279,10 +332,15 @@ class Connection:
         i = 0
         while i < len(views):
             try:
-                n = self.sock.sendmsg(views[i:i + IOV_MAX], [], MSG_NOSIGNAL)
-            except (BlockingIOError, InterruptedError):
+                if self.tls:  # an SSL socket has no sendmsg: one buffer at a time
+                    n = self.sock.send(views[i][:TLS_CHUNK])
+                else:
+                    n = self.sock.sendmsg(views[i:i + IOV_MAX], [], MSG_NOSIGNAL)
+            except (BlockingIOError, InterruptedError, ssl.SSLWantReadError,
+                    ssl.SSLWantWriteError):
                 n = 0
-            except (BrokenPipeError, ConnectionResetError, ConnectionAbortedError):
+            except (BrokenPipeError, ConnectionResetError, ConnectionAbortedError,
+                    ssl.SSLEOFError, ssl.SSLZeroReturnError):
                 self.write_closed = True
                 if self._reply_waiting():
                     return
