@@ -132,7 +132,8 @@ int kx_tls_check_listen(const kx_config *cfg, const struct sockaddr *sa, const c
     return kx_fail(err, KX_E_UNAUTHORIZED,
                    "%s: %s is not a loopback address and TCP there would be plaintext, so "
                    "anyone on the path could read the motions and the token; give --tls-cert "
-                   "FILE and --tls-key FILE, or --insecure-tcp to listen in plaintext",
+                   "FILE and --tls-key FILE (with --token-file FILE or --tls-client-ca FILE), "
+                   "or --insecure-tcp to listen in plaintext",
                    what, addr);
   if (!cfg->has_token && cfg->tls_client_ca == NULL)
     return kx_fail(err, KX_E_UNAUTHORIZED,

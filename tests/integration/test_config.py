@@ -184,8 +184,9 @@ def test_check_config_refusals():
 @R.test
 def test_check_config_listeners_as_the_daemon():
     """--check-config refuses what a start would: TCP on a non-loopback address without a
-    token (naming --token-file and --insecure-tcp; --insecure-tcp or a token passes), and
-    --unix naming an existing file that is not a socket (which is left alone)"""
+    token, or with one but without TLS (naming --token-file, --tls-cert and --insecure-tcp;
+    --insecure-tcp passes, and the token then still holds; TLS with a token: test_tls.py),
+    and --unix naming an existing file that is not a socket (which is left alone)"""
     tmp = tmpdir()
     root = ["--root", os.path.join(tmp, "root")]
     tok = write(os.path.join(tmp, "token"), "t0ken\n")
@@ -193,13 +194,18 @@ def test_check_config_listeners_as_the_daemon():
         rc, out, err = run(["--check-config"] + root + ["--unix", "", "--tcp", spec])
         log("--tcp %s, no token -> exit %d: %s" % (spec, rc, err.strip()))
         check_equal(rc, 1, "--check-config exit status for --tcp %s without a token" % spec)
-        for part in ("--token-file", "--insecure-tcp", "tcp " + spec):
+        for part in ("--token-file", "--tls-cert", "--insecure-tcp", "tcp " + spec):
             check(part in err, "the refusal does not say %r: %r", part, err)
+        rc, out, err = run(["--check-config"] + root + ["--unix", "", "--tcp", spec,
+                                                         "--token-file", tok])
+        log("--tcp %s with a token, no TLS -> exit %d: %s" % (spec, rc, err.strip()))
+        check_equal(rc, 1, "--check-config exit status for plaintext --tcp %s with a token" % spec)
+        check("--tls-cert" in err and "plaintext" in err, "message: %r", err)
         # the daemon itself refuses the same configuration
         rc2, _, err2 = run(root + ["--unix", "", "--tcp", spec], timeout=60)
         log("    a real start of the same -> exit %d" % rc2)
         check(rc2 != 0 and "--insecure-tcp" in err2, "the daemon started: %d %r", rc2, err2)
-        for extra in (["--insecure-tcp"], ["--token-file", tok]):
+        for extra in (["--insecure-tcp"], ["--token-file", tok, "--insecure-tcp"]):
             rc, out, err = run(["--check-config"] + root + ["--unix", "", "--tcp", spec] + extra)
             log("--tcp %s %s -> exit %d %s" % (spec, " ".join(extra), rc, err.strip()))
             check_equal(rc, 0, "--check-config exit status with %s" % extra)

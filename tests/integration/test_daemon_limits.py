@@ -941,8 +941,9 @@ def tcp_port_from_log(d):
 @R.test
 def test_tcp_non_loopback_needs_token():
     """--tcp 0.0.0.0:0 and [::]:0 without --token-file exit non-zero naming --token-file and
-    --insecure-tcp; with --insecure-tcp, or with a token (exports then need it), they start;
-    loopback (localhost) needs neither"""
+    --insecure-tcp; with --insecure-tcp they start, and a token given too still holds
+    (exports need it); loopback (localhost) needs neither. Plaintext with a token alone is
+    refused since TLS (test_tls.py)"""
     for spec in ("0.0.0.0:0", "[::]:0"):
         rc, err = run_daemon_expect_exit(["--tcp", spec])
         check(rc != 0, "exit status %d for --tcp %s without a token" % (rc, spec))
@@ -956,7 +957,7 @@ def test_tcp_non_loopback_needs_token():
         log("--tcp 0.0.0.0:0 --insecure-tcp: started, port %d answers" % port)
 
     name, arrays = soma_clip()
-    with kxtest.Daemon(token="t0ken", args=["--tcp", "0.0.0.0:0"]) as d:
+    with kxtest.Daemon(token="t0ken", args=["--tcp", "0.0.0.0:0", "--insecure-tcp"]) as d:
         port = tcp_port_from_log(d)
         with kxtest.Conn(tcp=("127.0.0.1", port), timeout=30) as c:
             r = c.export(kxtest.clip(arrays, 5), skeleton="somaskel30", output="x",
@@ -965,7 +966,7 @@ def test_tcp_non_loopback_needs_token():
             r = c.export(kxtest.clip(arrays, 5), skeleton="somaskel30", output="x",
                          formats=["npz"], token="t0ken")
             check(r.get("ok") is True, "export with the token: %s", r)
-        log("--tcp 0.0.0.0:0 with --token-file: started; exports need the token")
+        log("--tcp 0.0.0.0:0 --insecure-tcp with --token-file: started; exports need the token")
 
     with kxtest.Daemon(args=["--tcp", "localhost:0"]) as d:
         port = tcp_port_from_log(d)
