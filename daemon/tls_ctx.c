@@ -13,9 +13,9 @@
 #include "log.h"
 #include "net.h"
 
-/* OpenSSL's last error for a message ("no such file", "PEM routines::no start line"). */
+/* OpenSSL's first error for a message ("no such file", "PEM routines::no start line"). */
 static const char *ssl_reason(char *buf, size_t cap) {
-  unsigned long e = ERR_peek_last_error();
+  unsigned long e = ERR_peek_error();
   if (e == 0)
     snprintf(buf, cap, "not loaded");
   else
@@ -82,7 +82,10 @@ int kx_tls_ctx_new(const kx_config *cfg, void **out, kx_error *err) {
   if (SSL_CTX_use_certificate_chain_file(ctx, cfg->tls_cert) != 1)
     return fail_ssl(err, ctx, "--tls-cert", cfg->tls_cert, "");
   if (SSL_CTX_use_PrivateKey_file(ctx, cfg->tls_key, SSL_FILETYPE_PEM) != 1)
-    return fail_ssl(err, ctx, "--tls-key", cfg->tls_key, "");
+    return fail_ssl(err, ctx, "--tls-key", cfg->tls_key,
+                    ERR_GET_REASON(ERR_peek_last_error()) == X509_R_KEY_VALUES_MISMATCH
+                        ? "does not match --tls-cert: "
+                        : "");
   if (SSL_CTX_check_private_key(ctx) != 1)
     return fail_ssl(err, ctx, "--tls-key", cfg->tls_key, "does not match --tls-cert: ");
   if (cfg->tls_client_ca != NULL && load_client_ca(ctx, cfg->tls_client_ca, err) < 0)
