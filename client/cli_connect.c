@@ -159,8 +159,9 @@ void kx_cli_man(FILE *out, const char *usage_main, const char *const *titles,
   }
   fputs(".SH CONNECTION\n", out);
   verbatim(out, usage_conn);
-  fputs(".SH ENVIRONMENT\n.TP\n.B " KX_CLI_ENV_SOCKET "\nthe daemon's Unix socket when "
-        "neither \\-\\-socket nor \\-\\-tcp is given\n"
+  fputs(".SH ENVIRONMENT\n.TP\n.B " KX_CLI_ENV_SOCKET "\nthe daemon's address when "
+        "neither \\-\\-socket nor \\-\\-tcp is given: a Unix socket path, unix:PATH, "
+        "tcp:HOST:PORT or tls:HOST:PORT (TLS, as \\-\\-tls)\n"
         ".SH FILES\n.TP\n.B " KX_CLI_LOCAL_SOCKET "\nused when it exists and " KX_CLI_ENV_SOCKET
         " is not set\n.TP\n.B " KX_CLI_UNIT_SOCKET "\nthe systemd unit's "
         "socket, used otherwise\n"
