@@ -113,7 +113,9 @@ static void *client_main(void *arg) {
   const kxb_e2e_cfg *cfg = sh->cfg;
   kx_error err = {0};
   kx_client *cl = NULL;
+  kx_client_tls tls = {.ca_file = cfg->tls_ca, .server_name = "localhost"};
   int rc = cfg->unix_path ? kx_client_connect_unix(cfg->unix_path, 30000, &cl, &err)
+           : cfg->tls_ca  ? kx_client_connect_tls_addr(cfg->tcp, &tls, 30000, &cl, &err)
                           : kx_client_connect_tcp_addr(cfg->tcp, 30000, &cl, &err);
   long seq = 0;
   for (int w = 0; rc == 0 && w < cfg->warmup; w++)
@@ -287,9 +289,12 @@ int kxb_run_e2e(const kxb_e2e_cfg *cfg, FILE *out, kx_error *err) {
           "\"p90_ms\":%.3f,\"p99_ms\":%.3f,\"max_ms\":%.3f,\"cpu_s_per_req\":%.6f,"
           "\"client_cpu_s_per_req\":%.6f,\"elapsed_p50_ms\":%.4f,\"elapsed_min_ms\":%.4f,"
           "\"errors\":%ld,\"failed_clients\":%d",
-          cfg->label, cfg->unix_path ? "unix" : "tcp", N, cfg->rate > 0 ? 1 : cfg->depth, cfg->rate,
-          total, secs, total / secs, p50, p90, p99, pmax, cpu_per_req, client_per_req, el_p50,
-          el_min, atomic_load(&sh.errors), failed);
+          cfg->label,
+          cfg->unix_path ? "unix"
+          : cfg->tls_ca  ? "tls"
+                         : "tcp",
+          N, cfg->rate > 0 ? 1 : cfg->depth, cfg->rate, total, secs, total / secs, p50, p90, p99,
+          pmax, cpu_per_req, client_per_req, el_p50, el_min, atomic_load(&sh.errors), failed);
   if (n_marks > 0) {
     fprintf(out, ",\"mem\":[");
     for (int i = 0; i < n_marks; i++)

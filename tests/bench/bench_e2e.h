@@ -1,5 +1,5 @@
 /* The daemon end to end (parts 3 and 4 of the benchmark table): C client threads, one
- * kx_client each, pushing one clip over the Unix socket or TCP. */
+ * kx_client each, pushing one clip over the Unix socket, TCP or TLS. */
 #ifndef KX_BENCH_E2E_H
 #define KX_BENCH_E2E_H
 
@@ -11,6 +11,7 @@ typedef struct kxb_e2e_cfg {
   const char *label;     /* echoed in the JSON line */
   const char *unix_path; /* one of unix_path / tcp */
   const char *tcp;       /* "HOST:PORT" */
+  const char *tls_ca;    /* with tcp: TLS, trusting this CA file (the name checked: localhost) */
   int clients;
   int depth;     /* requests in flight per client (pipelining), >= 1 */
   long requests; /* total over all clients; 0: run for `seconds` */

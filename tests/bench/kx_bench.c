@@ -1,7 +1,7 @@
 /* kx_bench: the benchmark program behind tests/bench/run.py (which prints the table).
  *
  *   kx_bench export --data DIR --out DIR [--reps N] [--only LABEL] [--clip NAME]
- *   kx_bench e2e --data DIR (--unix PATH | --tcp HOST:PORT) --clients N
+ *   kx_bench e2e --data DIR (--unix PATH | --tcp HOST:PORT [--tls-ca FILE]) --clients N
  *                [--requests R | --seconds S] [--depth D] [--rate R] [--pid PID]
  *                [--mem-marks] [--label L] [--clip soma150] [--formats npz,bvh]
  *
@@ -59,7 +59,8 @@ static int load_clips(const char *data, kxb_clip *clips, kx_error *err) {
 static void usage(void) {
   fprintf(stderr,
           "usage: kx_bench export --data DIR --out DIR [--reps N] [--only LABEL] [--clip NAME]\n"
-          "       kx_bench e2e --data DIR (--unix PATH | --tcp HOST:PORT) --clients N\n"
+          "       kx_bench e2e --data DIR (--unix PATH | --tcp HOST:PORT [--tls-ca FILE])\n"
+          "                --clients N\n"
           "                [--requests R | --seconds S] [--depth D] [--rate R] [--pid PID]\n"
           "                [--mem-marks] [--label L] [--clip NAME] [--formats a,b]\n");
 }
@@ -79,16 +80,25 @@ int main(int argc, char **argv) {
   char formats_buf[128] = "npz,bvh";
   kxb_e2e_cfg e = {.label = "run", .clients = 1, .depth = 1, .ring = 4, .warmup = 2};
   int reps = 21, clip_given = 0;
-  static const struct option opts[] = {
-      {"data", required_argument, NULL, 'd'},    {"out", required_argument, NULL, 'o'},
-      {"reps", required_argument, NULL, 'r'},    {"only", required_argument, NULL, 'O'},
-      {"unix", required_argument, NULL, 'u'},    {"tcp", required_argument, NULL, 't'},
-      {"clients", required_argument, NULL, 'c'}, {"requests", required_argument, NULL, 'n'},
-      {"seconds", required_argument, NULL, 's'}, {"depth", required_argument, NULL, 'D'},
-      {"rate", required_argument, NULL, 'R'},    {"pid", required_argument, NULL, 'p'},
-      {"mem-marks", no_argument, NULL, 'm'},     {"label", required_argument, NULL, 'l'},
-      {"clip", required_argument, NULL, 'C'},    {"formats", required_argument, NULL, 'f'},
-      {"warmup", required_argument, NULL, 'w'},  {NULL, 0, NULL, 0}};
+  static const struct option opts[] = {{"data", required_argument, NULL, 'd'},
+                                       {"out", required_argument, NULL, 'o'},
+                                       {"reps", required_argument, NULL, 'r'},
+                                       {"only", required_argument, NULL, 'O'},
+                                       {"unix", required_argument, NULL, 'u'},
+                                       {"tcp", required_argument, NULL, 't'},
+                                       {"clients", required_argument, NULL, 'c'},
+                                       {"requests", required_argument, NULL, 'n'},
+                                       {"seconds", required_argument, NULL, 's'},
+                                       {"depth", required_argument, NULL, 'D'},
+                                       {"rate", required_argument, NULL, 'R'},
+                                       {"pid", required_argument, NULL, 'p'},
+                                       {"mem-marks", no_argument, NULL, 'm'},
+                                       {"label", required_argument, NULL, 'l'},
+                                       {"clip", required_argument, NULL, 'C'},
+                                       {"formats", required_argument, NULL, 'f'},
+                                       {"warmup", required_argument, NULL, 'w'},
+                                       {"tls-ca", required_argument, NULL, 'T'},
+                                       {NULL, 0, NULL, 0}};
   optind = 2;
   int ch;
   while ((ch = getopt_long(argc, argv, "", opts, NULL)) != -1) {
@@ -144,6 +154,9 @@ int main(int argc, char **argv) {
       break;
     case 'w':
       e.warmup = atoi(optarg);
+      break;
+    case 'T':
+      e.tls_ca = optarg;
       break;
     default:
       usage();

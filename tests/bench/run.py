@@ -13,6 +13,7 @@ Prints one table; every figure is the median of repeated runs:
   2. np.savez / np.savez_compressed of the same arrays into the same folder, a plain write(2) of
      the same bytes (the floor), and zlib's crc32 over those bytes (what a zip must spend);
   3. the daemon end to end over the Unix socket and TCP, C client threads (kx_bench);
+     7. plain TCP beside TLS (--tls-only runs this part alone);
   4. the daemon's VmRSS/VmHWM over 100,000 requests;
   6. kimodo-export convert: clips/s per conversion and for a mixed folder (bench_convert.py).
 """
@@ -197,6 +198,8 @@ def e2e(bench, d, transport, clients, seconds=None, requests=None, rate=None, me
     cmd = [bench, "e2e", "--data", DATA, "--clients", str(clients), "--pid", str(d.p.pid),
            "--label", label, "--clip", clip, "--formats", "npz,bvh"]
     cmd += ["--unix", d.sock] if transport == "unix" else ["--tcp", d.tcp]
+    if transport == "tls":
+        cmd += ["--tls-ca", d.tls_ca]
     cmd += ["--seconds", str(seconds)] if seconds else ["--requests", str(requests)]
     if rate:
         cmd += ["--rate", "%.1f" % rate]
@@ -213,6 +216,66 @@ def e2e_median(bench, d, transport, clients, runs, seconds, rate=None):
     out = {k: median([r[k] for r in rs]) for k in keys}
     out["requests"] = sum(r["requests"] for r in rs)
     return out
+
+
+def tls_certs(scratch):
+    """A CA and a server certificate for localhost (EC P-256), made with openssl."""
+    d = os.path.join(scratch, "tls")
+    os.makedirs(d)
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+
+    def ssl(*args):
+        subprocess.run(["openssl"] + list(args), cwd=d, check=True, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+    ssl("req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj",
+        "/CN=bench CA")
+    ssl("req", *ec, "-keyout", "srv.key", "-out", "srv.csr", "-subj", "/CN=localhost")
+    with open(os.path.join(d, "san.ext"), "w") as f:
+        f.write("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    ssl("x509", "-req", "-in", "srv.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+        "-out", "srv.pem", "-days", "2", "-extfile", "san.ext")
+    return tuple(os.path.join(d, n) for n in ("ca.pem", "srv.pem", "srv.key"))
+
+
+def tls_rows(build, scratch, bench, runs, secs):
+    """Plain TCP and TLS side by side: two daemons, their runs alternated; per client count,
+    the medians of each."""
+    ca, crt, key = tls_certs(scratch)
+    plain = Daemon(build, scratch, "tcp-plain")
+    tls = Daemon(build, scratch, "tcp-tls", extra=["--tls-cert", crt, "--tls-key", key])
+    tls.tls_ca = ca
+    keys = ["rps", "p50_ms", "p99_ms", "cpu_s_per_req", "client_cpu_s_per_req",
+            "elapsed_p50_ms"]
+    out = {}
+    for n in (1, 16):
+        got = {"tcp": [], "tls": []}
+        for _ in range(runs):
+            for transport, d in (("tcp", plain), ("tls", tls)):
+                got[transport].append(e2e(bench, d, transport, n, seconds=secs,
+                                          label="%s%d" % (transport, n)))
+        for transport, rs in got.items():
+            out[(transport, n)] = {k: median([r[k] for r in rs]) for k in keys}
+            out[(transport, n)]["requests"] = sum(r["requests"] for r in rs)
+    plain.stop()
+    tls.stop()
+    return out
+
+
+def tls_lines(tr):
+    lines = []
+    for n in (1, 16):
+        p, t = tr[("tcp", n)], tr[("tls", n)]
+        for transport, m in (("tcp", p), ("tls", t)):
+            lines.append("| 7 | %s, %d client(s), soma150 npz+bvh | %d requests | round trip p50 "
+                         "%.2f ms, p99 %.2f ms | %.0f req/s | daemon CPU %.2f ms/request, client "
+                         "%.2f%s |" % (
+                             transport, n, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"],
+                             m["cpu_s_per_req"] * 1e3, m["client_cpu_s_per_req"] * 1e3,
+                             "" if transport == "tcp" else
+                             "; against plain TCP: round trip %+.0f%%, req/s %+.0f%%" % (
+                                 100.0 * (t["p50_ms"] - p["p50_ms"]) / p["p50_ms"],
+                                 100.0 * (t["rps"] - p["rps"]) / p["rps"])))
+    return lines
 
 
 def s3_rows(build, scratch, bench, runs, secs, matrix):
@@ -341,6 +404,8 @@ def main():
     ap.add_argument("--out", default="/tmp", help="parent of the scratch folder")
     ap.add_argument("--quick", action="store_true", help="smoke test: few runs, short")
     ap.add_argument("--keep", action="store_true", help="keep the scratch folder")
+    ap.add_argument("--tls-only", action="store_true",
+                    help="only part 7: plain TCP beside TLS (two daemons, runs alternated)")
     ap.add_argument("--rss-clip", default="soma30", choices=["soma30", "soma150"],
                     help="clip of the 100,000-request memory run (soma150 takes ~10 min here)")
     a = ap.parse_args()
@@ -356,6 +421,20 @@ def main():
     # soma150 at ~5x the rate, so 100,000 requests fit in a couple of minutes
     scratch = tempfile.mkdtemp(prefix="kx-bench-", dir=a.out)
     t_begin = time.time()
+    if a.tls_only:
+        try:
+            tr = tls_rows(build, scratch, bench, runs, secs)
+        finally:
+            if not a.keep:
+                shutil.rmtree(scratch, ignore_errors=True)
+        print("\n".join(["kimodo-exportd benchmark (tests/bench/run.py --tls-only%s), %s" % (
+            " --quick" if a.quick else "", time.strftime("%Y-%m-%d"))]
+            + ["- " + l for l in machine_lines(scratch)]
+            + ["- %d run(s) of %.1f s per row, plain and TLS alternated" % (runs, secs), "",
+               "| part | case | size | time | throughput | compared with |",
+               "| --- | --- | --- | --- | --- | --- |"] + tls_lines(tr)
+            + ["", "(%.0f s in all)" % (time.time() - t_begin)]))
+        return
     try:
         exp_dir = os.path.join(scratch, "export")
         os.makedirs(exp_dir)
@@ -390,6 +469,7 @@ def main():
         s3rows = s3_rows(build, scratch, bench, runs, secs, matrix)
 
         conv = conversion_rows(build, scratch, DATA, runs, 8 if a.quick else 40)
+        tr = tls_rows(build, scratch, bench, runs, secs)
 
         d = Daemon(build, scratch, "rss")
         rss = e2e(bench, d, "unix", 16, requests=rss_requests, mem=True, label="rss",
@@ -460,6 +540,7 @@ def main():
     for case, clips, t, rate, ref in conv:
         lines.append("| 6 | convert %s | %d clips | %.2f s | %.1f clips/s | %s |" % (
             case, clips, t, rate, ref))
+    lines += tls_lines(tr)
     labels = ["connected, warmed up", "start", "middle", "end (last requests in flight)",
               "after the last reply (idle)"]
     what = ", %s npz+bvh" % a.rss_clip
