@@ -217,6 +217,50 @@ def test_openssl_s_client_ping():
         check("verify return:1" in err and "verify error" not in err, "s_client: %s", err)
 
 
+@R.test
+def test_pipelined_backpressure_errors_shutdown():
+    """over TLS with --max-outstanding 1: 12 pipelined exports of a 4x-tiled clip (reading
+    pauses and resumes with bytes waiting in the TLS layer) write what the Unix socket
+    writes; a header over --max-header is answered too_large before the close (the lingering
+    close over TLS); an idle TLS connection does not hold up SIGTERM (no grace-period close)"""
+    c = certs()
+    base = kxtest.load_example(SOMA)
+    import numpy as np
+    arrays = {k: np.ascontiguousarray(np.concatenate([v] * 4)) for k, v in base.items()}
+    reqs = [("pipe/%02d" % i, arrays, {"skeleton": "somaskel30", "formats": ["npz", "bvh"]})
+            for i in range(12)]
+    d = tls_daemon(c, ["--max-outstanding", "1", "--max-header", "4096"]).start()
+    try:
+        with Client("tls:localhost:%d" % d.tls_port, tls=c.context()) as cl:
+            pt = cl.export_many(reqs)
+        with Client("unix:" + d.sock_path) as cl:
+            pu = cl.export_many([("u" + o, a, k) for o, a, k in reqs])
+        check_equal(len(pt), 12, "replies over TLS")
+        for a, b in zip(pt, pu):
+            check_equal(len(a), 2, "paths of one request")
+            for x, y in zip(a, b):
+                same_bytes(d, x, y)
+        with TlsConn(d.tls_port, c.context()) as t:
+            r = t.request({"op": "ping", "pad": "x" * 8000})
+            code, msg = kxtest.reply_error(r)
+            log("a 8 KB header over TLS: %s %s" % (code, msg))
+            check_equal(code, "too_large", "code for a header over --max-header")
+            check(t.is_closed(), "the connection stayed open after the frame error")
+        idle = TlsConn(d.tls_port, c.context())
+        check_equal(idle.request({"op": "ping"}).get("ok"), True, "ping on the idle connection")
+        d.terminate()
+        check_equal(d.wait(), 0, "exit status after SIGTERM")
+        idle.close()
+        text = d.log()
+        check("stopped" in text, "no 'stopped' line: %s", text[-500:])
+        check("grace period over" not in text, "SIGTERM waited for the idle TLS connection")
+        d.cleanup()
+        log("12 pipelined 600-frame exports over TLS: same bytes; too_large delivered; "
+            "idle connection closed at SIGTERM")
+    finally:
+        d.kill()
+
+
 # ---- refusals ------------------------------------------------------------------------------
 
 @R.test
