@@ -175,3 +175,41 @@ def test_connect_failures(tmp_path):
             Client(addr)
     with pytest.raises(ValueError):
         Client("unix:/x", timeout=0)
+
+
+def test_tls_arguments(tmp_path, fake_server):
+    """tls: "tls:HOST:PORT" parses (and is refused without a port), tls= takes True or an
+    SSLContext and nothing else, a Unix socket takes no TLS, and a plaintext server on the
+    other end fails the handshake as ConnectFailedError, promptly"""
+    import ssl
+    from kimodo_export import InvalidRequestError
+    from kimodo_export.transport import parse_address
+    assert parse_address("tls:localhost:7341") == ("tls", "localhost", "7341")
+    assert parse_address("tls:[::1]:7341") == ("tls", "::1", "7341")
+    for addr in ("tls:host", "tls:"):
+        with pytest.raises(InvalidRequestError):
+            Client(addr)
+    for bad in ("yes", 1, object()):
+        with pytest.raises(InvalidRequestError):
+            Client("tcp:127.0.0.1:1", tls=bad)
+    Client("tcp:127.0.0.1:1", tls=ssl.create_default_context())  # accepted, not connected
+    srv = fake_server(lambda s: s.sendall(b"KXP1" + b"\0" * 12))
+    with pytest.raises(InvalidRequestError):
+        Client("unix:" + srv.path, tls=True).ping()
+    lst = socket.socket()
+    lst.bind(("127.0.0.1", 0))
+    lst.listen(1)
+
+    def plain():
+        c, _ = lst.accept()
+        c.recv(4096)
+        c.sendall(b"KXP1" + b"\0" * 12)  # not a TLS record
+        c.close()
+    import threading
+    t = threading.Thread(target=plain)
+    t.start()
+    e = expect_raises(ConnectFailedError,
+                      lambda: Client("tls:127.0.0.1:%d" % lst.getsockname()[1], timeout=10).ping())
+    assert "tls" in str(e) and "handshake" in str(e), e
+    t.join(LIMIT)
+    lst.close()

@@ -19,7 +19,7 @@ import ssl
 import time
 
 from .errors import (ConnectFailedError, ConnectionClosedError, DaemonTimeoutError,
-                     InvalidRequestError, ProtocolError, TransportError)
+                     InvalidRequestError, KimodoExportError, ProtocolError, TransportError)
 from .wire import ReplyReader
 
 
@@ -117,7 +117,9 @@ class Connection:
         self.address = address
         self.timeout = timeout
         kind = parse_address(address)
-        ctx = tls_context(True if kind[0] == "tls" and tls is None else tls)
+        ctx = tls_context(tls)
+        if ctx is None and kind[0] == "tls":  # a "tls:" address is TLS whatever tls says
+            ctx = tls_context(True)
         self.peer = "unix:%s" % kind[1] if kind[0] == "unix" else "%s:%s" % kind[1:]
         if ctx is not None and kind[0] == "unix":
             raise InvalidRequestError("bad_request", "tls: for tcp: and tls: addresses; a "
@@ -288,7 +290,10 @@ class Connection:
         if not self._wait(selectors.EVENT_READ, 0):
             return False
         if self.tls:  # no MSG_PEEK through TLS: read what came, keeping any reply
-            self._read_some()
+            try:
+                self._read_some()
+            except KimodoExportError:  # a TLS error: the connection is finished
+                return True
             return self.sock is None or (self.eof and not self.reader.replies
                                          and not self.reader.pending())
         try:
