@@ -435,6 +435,63 @@ def test_policy():
         log("0.0.0.0 with TLS and a token: serves, the token still checked")
 
 
+@R.test
+def test_socket_activation():
+    """a TCP socket passed by systemd (systemd-socket-activate) on 0.0.0.0 speaks TLS with
+    --tls-cert and a token; with a token but no TLS it is refused like --tcp (exit 2, no root)"""
+    c = certs()
+    if shutil.which("systemd-socket-activate") is None:
+        kxtest.skip("no systemd-socket-activate")
+    tmp = tempfile.mkdtemp(prefix="kx-tls-act-")
+    tok = os.path.join(tmp, "token")
+    with open(tok, "w") as f:
+        f.write("t0ken\n")
+    root = os.path.join(tmp, "root")
+    for tls, want in ((False, 2), (True, 0)):
+        port = kxtest.free_tcp_port()
+        args = [kxtest.DAEMON, "--root", root, "--token-file", tok]
+        if tls:
+            args += ["--tls-cert", c.server[0], "--tls-key", c.server[1]]
+        argv = ["systemd-socket-activate", "-l", "0.0.0.0:%d" % port]
+        for v in ("ASAN_OPTIONS", "UBSAN_OPTIONS", "LSAN_OPTIONS"):
+            if v in os.environ:
+                argv += ["-E", v]
+        logpath = os.path.join(tmp, "act%d.log" % tls)
+        with open(logpath, "wb") as logf:
+            proc = subprocess.Popen(argv + args, stdout=logf, stderr=subprocess.STDOUT)
+        try:
+            def up():
+                try:
+                    return socket.create_connection(("127.0.0.1", port), timeout=30)
+                except OSError:
+                    return None
+            s = kxtest.wait_for(up, "systemd-socket-activate on port %d" % port, 30)
+            if not tls:
+                s.close()
+                rc = proc.wait(60)
+                text = open(logpath, encoding="utf-8", errors="replace").read()
+                log("passed socket, token, no TLS -> exit %d: %s" % (rc, text.strip()[-200:]))
+                check_equal(rc, want, "exit status")
+                check("--tls-cert" in text and "descriptor 3" in text, "message: %s", text)
+                check(not os.path.exists(root), "the refused start created its root")
+                continue
+            t = c.context().wrap_socket(s, server_hostname="localhost")
+            conn = TlsConn.__new__(TlsConn)
+            conn.sock, conn.peer, conn.buf = t, "activated", b""
+            check_equal(conn.request({"op": "ping"}).get("ok"), True, "ping over the passed socket")
+            conn.close()
+            proc.send_signal(signal.SIGTERM)
+            check_equal(proc.wait(60), want, "exit status after SIGTERM")
+            text = open(logpath, encoding="utf-8", errors="replace").read()
+            check("TLS on every TCP listener" in text, "log: %s", text)
+            log("passed socket on 0.0.0.0 with TLS and a token: ping over TLS, exit 0")
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
 # ---- load ----------------------------------------------------------------------------------
 
 @R.test
