@@ -351,18 +351,9 @@ static int parse_args(const char *cmd, int argc, char **argv, cli_opts *o, int *
     }
   }
   *first_file = optind;
-  if (o->socket_path != NULL && o->tcp != NULL)
-    return usage_error(cmd, "give only one of --socket PATH or --tcp HOST:PORT"), -1;
-  if (o->socket_path == NULL && o->tcp == NULL)
-    kx_cli_take_address(kx_cli_default_socket(), &o->socket_path, &o->tcp, &o->tls);
-  else if (o->tcp != NULL && (strncmp(o->tcp, "tls:", 4) == 0 || strncmp(o->tcp, "tcp:", 4) == 0))
-    kx_cli_take_address(o->tcp, &o->socket_path, &o->tcp, &o->tls);
-  if (o->tls && o->socket_path != NULL)
-    return usage_error(cmd, "TLS (--tls, --tls-ca, --tls-cert, --tls-key) is for --tcp "
-                            "HOST:PORT; a Unix socket takes none"),
-           -1;
-  if (o->tls_opts.key_file != NULL && o->tls_opts.cert_file == NULL)
-    return usage_error(cmd, "--tls-key needs --tls-cert"), -1;
+  const char *where = kx_cli_where(&o->socket_path, &o->tcp, &o->tls, &o->tls_opts);
+  if (where != NULL)
+    return usage_error(cmd, where), -1;
   char host[256], port[16];
   const char *why;
   if (o->tcp != NULL &&

@@ -40,6 +40,22 @@ void kx_cli_take_address(const char *address, const char **socket_path, const ch
   }
 }
 
+const char *kx_cli_where(const char **socket_path, const char **tcp, int *tls,
+                         const kx_client_tls *opts) {
+  if (*socket_path != NULL && *tcp != NULL)
+    return "give only one of --socket PATH or --tcp HOST:PORT";
+  if (*socket_path == NULL && *tcp == NULL)
+    kx_cli_take_address(kx_cli_default_socket(), socket_path, tcp, tls);
+  else if (*tcp != NULL && (strncmp(*tcp, "tls:", 4) == 0 || strncmp(*tcp, "tcp:", 4) == 0))
+    kx_cli_take_address(*tcp, socket_path, tcp, tls);
+  if (*tls && *socket_path != NULL)
+    return "TLS (--tls, --tls-ca, --tls-cert, --tls-key) is for --tcp HOST:PORT; a Unix "
+           "socket takes none";
+  if (opts->key_file != NULL && opts->cert_file == NULL)
+    return "--tls-key needs --tls-cert";
+  return NULL;
+}
+
 void kx_cli_local_error(const kx_error *err) {
   fprintf(stderr, "kimodo-export: %s\n", err->message);
 }

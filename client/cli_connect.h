@@ -23,6 +23,12 @@ const char *kx_cli_default_socket(void);
  * the other). */
 void kx_cli_take_address(const char *address, const char **socket_path, const char **tcp, int *tls);
 
+/* After the flags: without --socket/--tcp the default address, --tcp's tls:/tcp: prefix
+ * taken off (tls: sets *tls), and TLS checked against the rest. Returns NULL, or the usage
+ * error ("give only one of --socket PATH or --tcp HOST:PORT"). */
+const char *kx_cli_where(const char **socket_path, const char **tcp, int *tls,
+                         const kx_client_tls *opts);
+
 /* Reads the token file (if any), then connects to socket_path or tcp, over TLS when tls is
  * not NULL. On failure prints "kimodo-export: cannot connect to WHERE: REASON" (with what
  * to check) and returns -1. */

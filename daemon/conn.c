@@ -129,23 +129,9 @@ int kx_conn_idle(const kx_conn *c) {
          !kx_tls_handshaking(c) && kx_tls_buffered(c) == 0;
 }
 
-/* Bytes the kernel holds for c (ciphertext with TLS). */
-static int kernel_queued(const kx_conn *c) {
-  int queued = 0;
-  uv_os_fd_t fd;
-  if (uv_fileno(&c->u.handle, &fd) != 0 || ioctl(fd, FIONREAD, &queued) != 0)
-    return 0;
-  return queued > 0 ? queued : 0;
-}
-
 int kx_conn_input_queued(const kx_conn *c) {
-  size_t n = (size_t)kernel_queued(c) + kx_tls_buffered(c);
+  size_t n = (size_t)kx_io_kernel_queued(c) + kx_tls_buffered(c);
   return n > INT_MAX ? INT_MAX : (int)n;
-}
-
-/* Bytes received from the socket so far, the unit of owed_until. */
-static uint64_t wire_in(const kx_conn *c) {
-  return c->tls != NULL ? kx_tls_bytes_in(c) : c->bytes_read;
 }
 
 void kx_conn_peer(const kx_conn *c, char *out, size_t cap) {
@@ -507,7 +493,7 @@ void kx_conn_update(kx_conn *c) {
     conn_linger(c);
     return;
   }
-  if (c->set->shutting_down && kx_conn_idle(c) && wire_in(c) >= c->owed_until) {
+  if (c->set->shutting_down && kx_conn_idle(c) && kx_io_bytes_in(c) >= c->owed_until) {
     kx_conn_close(c);
     return;
   }
@@ -534,7 +520,7 @@ static void conn_shutdown(kx_conn *c) {
     return;
   /* Requests already sent are owed an answer: what was read, and what still waits in the
    * socket's receive buffer. */
-  c->owed_until = wire_in(c) + (uint64_t)kernel_queued(c);
+  c->owed_until = kx_io_bytes_in(c) + (uint64_t)kx_io_kernel_queued(c);
   kx_conn_update(c);
 }
 

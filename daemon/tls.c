@@ -12,6 +12,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/ioctl.h>
 
 #include "conn_internal.h"
 #include "log.h"
@@ -306,8 +307,6 @@ size_t kx_tls_buffered(const kx_conn *c) {
   return BIO_ctrl_pending(c->tls->rbio) + (size_t)SSL_pending(c->tls->ssl);
 }
 
-uint64_t kx_tls_bytes_in(const kx_conn *c) { return c->tls != NULL ? c->tls->bytes_in : 0; }
-
 const char *kx_tls_subject(const kx_conn *c) {
   return c->tls != NULL && c->tls->subject[0] != '\0' ? c->tls->subject : NULL;
 }
@@ -349,6 +348,18 @@ int kx_io_write(kx_conn *c, uv_write_t *req, const uv_buf_t *buf, uv_write_cb cb
     return UV_EPROTO;
   }
   return tls_flush(t, req, cb);
+}
+
+int kx_io_kernel_queued(const kx_conn *c) {
+  int queued = 0;
+  uv_os_fd_t fd;
+  if (uv_fileno(&c->u.handle, &fd) != 0 || ioctl(fd, FIONREAD, &queued) != 0)
+    return 0;
+  return queued > 0 ? queued : 0;
+}
+
+uint64_t kx_io_bytes_in(const kx_conn *c) {
+  return c->tls != NULL ? c->tls->bytes_in : c->bytes_read;
 }
 
 int kx_io_shutdown(kx_conn *c, uv_shutdown_t *req, uv_shutdown_cb cb) {

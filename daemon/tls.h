@@ -58,8 +58,6 @@ int kx_tls_handshaking(const kx_conn *c);
 /* Received bytes the layer holds that conn.c has not read yet (ciphertext, or plaintext
  * decrypted but not delivered). */
 size_t kx_tls_buffered(const kx_conn *c);
-/* Ciphertext bytes received so far. */
-uint64_t kx_tls_bytes_in(const kx_conn *c);
 /* The client certificate's subject (RFC 2253), or NULL when there is none. */
 const char *kx_tls_subject(const kx_conn *c);
 
@@ -68,5 +66,10 @@ int kx_io_read_start(kx_conn *c, uv_alloc_cb alloc_cb, uv_read_cb read_cb);
 void kx_io_read_stop(kx_conn *c);
 int kx_io_write(kx_conn *c, uv_write_t *req, const uv_buf_t *buf, uv_write_cb cb);
 int kx_io_shutdown(kx_conn *c, uv_shutdown_t *req, uv_shutdown_cb cb);
+/* Bytes the kernel holds for c that the loop has not read (ciphertext with TLS). */
+int kx_io_kernel_queued(const kx_conn *c);
+/* Bytes read from the socket so far (ciphertext with TLS; plaintext is c->bytes_read): the
+ * unit of conn.c's owed_until, which kx_io_kernel_queued extends. */
+uint64_t kx_io_bytes_in(const kx_conn *c);
 
 #endif
