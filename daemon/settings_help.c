@@ -196,16 +196,17 @@ void kx_settings_help(FILE *out, int man) {
   }
 
   doc_section(&d, "CONFIGURATION FILE");
-  doc_para(&d,
-           "Without --config no file is read (the systemd unit passes --config "
-           "/etc/kimodo-exportd.conf). The file holds one setting per line, key = value, the "
-           "key being the flag's name without the leading -- (root = /var/lib/kimodo-exportd). "
-           "Blanks around the key and the value are ignored and the value is the rest of the "
-           "line. Empty lines and lines whose first non-blank character is # are comments; "
-           "a # after a value is part of it. yes/no settings take yes, no, true, false, on, "
-           "off, 1 or 0; an empty value turns unix, tcp and token-file off. Relative paths "
-           "are taken from the daemon's working folder (/ under systemd).",
-           1);
+  doc_para(
+      &d,
+      "Without --config no file is read (the systemd unit passes --config "
+      "/etc/kimodo-exportd.conf). The file holds one setting per line, key = value, the "
+      "key being the flag's name without the leading -- (root = /var/lib/kimodo-exportd). "
+      "Blanks around the key and the value are ignored and the value is the rest of the "
+      "line. Empty lines and lines whose first non-blank character is # are comments; "
+      "a # after a value is part of it. yes/no settings take yes, no, true, false, on, "
+      "off, 1 or 0; an empty value turns unix, tcp, token-file and the tls- files off. Relative paths "
+      "are taken from the daemon's working folder (/ under systemd).",
+      1);
   doc_para(&d,
            "The file is strict: an unknown key, a value that is refused or a key given "
            "twice is an error naming FILE:LINE and the key, and the daemon does not start.",
@@ -277,7 +278,9 @@ void kx_settings_help(FILE *out, int man) {
            "--check-config found a problem");
   doc_item(&d, "2", NULL,
            "the configuration was refused: a flag, the configuration file, "
-           "the token file, the sockets systemd passed, or nothing to listen on");
+           "the token file, the TLS certificate, key or client CA, a non-loopback TCP "
+           "listener without TLS and a token (see tcp), the sockets systemd passed, or "
+           "nothing to listen on");
 
   doc_section(&d, "FILES");
   doc_item(&d, "/etc/kimodo-exportd.conf", NULL, "the configuration the systemd unit reads");
