@@ -73,6 +73,8 @@ void kx_client_close(kx_client *c);
 /* Added to every request that does not carry its own token (NULL clears it). */
 int kx_client_set_token(kx_client *c, const char *token, kx_error *err);
 void kx_client_set_timeout(kx_client *c, int timeout_ms);
+/* The socket. Over TLS a reply may already wait decrypted inside the client while the socket
+ * is not readable, so poll() on it does not say whether a reply is there. */
 int kx_client_fd(const kx_client *c);
 
 /* ---- requests -------------------------------------------------------- */
