@@ -120,6 +120,10 @@ int kx_cli_connect(const char *socket_path, const char *tcp, const kx_client_tls
       return connect_failed(socket_path, 0, &err);
   } else if (tls != NULL ? kx_client_connect_tls_addr(tcp, tls, timeout_ms, c, &err) < 0
                          : kx_client_connect_tcp_addr(tcp, timeout_ms, c, &err) < 0) {
+    if (strncmp(err.message, "tls-", 4) == 0) { /* --tls-ca, --tls-cert, --tls-key: ours */
+      kx_cli_local_error(&err);
+      return -1;
+    }
     return connect_failed(tcp, 0, &err);
   }
   if (token_file != NULL && kx_client_set_token(*c, tok, &err) < 0) {

@@ -238,7 +238,9 @@ int kx_client_connect_tcp_addr(const char *hostport, int timeout_ms, kx_client *
 
 int kx_client_connect_tls(const char *host, const char *port, const kx_client_tls *tls,
                           int timeout_ms, kx_client **out, kx_error *err) {
-  if (kx_client_connect_tcp(host, port, timeout_ms, out, err) < 0)
+  *out = NULL;
+  if (kxc_tls_check_files(tls, err) < 0 ||
+      kx_client_connect_tcp(host, port, timeout_ms, out, err) < 0)
     return -1;
   kx_client *c = *out;
   if (kxc_tls_connect(c->fd, host, tls, timeout_ms, c->peer, &c->tls, err) < 0) {

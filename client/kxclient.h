@@ -55,8 +55,9 @@ typedef struct kx_client_tls {
 } kx_client_tls;
 
 /* As kx_client_connect_tcp, then the TLS handshake (bounded by timeout_ms as a whole);
- * tls NULL: every field NULL. A failed handshake is io_error with OpenSSL's reason. Over
- * TLS the client's calls and errors are the same as over TCP. */
+ * tls NULL: every field NULL. A file of tls that cannot be read is io_error naming tls-ca,
+ * tls-cert or tls-key, before connecting; a failed handshake is io_error with OpenSSL's
+ * reason. Over TLS the client's calls and errors are the same as over TCP. */
 int kx_client_connect_tls(const char *host, const char *port, const kx_client_tls *tls,
                           int timeout_ms, kx_client **out, kx_error *err);
 /* "HOST:PORT" or "[V6ADDR]:PORT", as kx_client_connect_tcp_addr. */

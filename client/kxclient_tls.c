@@ -13,6 +13,7 @@
 #include <string.h>
 #include <sys/socket.h>
 #include <time.h>
+#include <unistd.h>
 
 #define KXC_TLS_CHUNK 65536 /* plaintext encrypted per send: bounds the ciphertext held */
 #define KXC_TLS_READ 32768  /* ciphertext per recv */
@@ -111,7 +112,25 @@ static int set_name(SSL *ssl, const char *name) {
   return 0;
 }
 
+/* A file the caller named that cannot be read: said before OpenSSL's "system lib". */
+static int unreadable(const char *what, const char *path, kx_error *err) {
+  if (path == NULL || access(path, R_OK) == 0)
+    return 0;
+  return kx_fail(err, KX_E_IO_ERROR, "%s %s: %s", what, path, strerror(errno));
+}
+
+int kxc_tls_check_files(const kx_client_tls *o, kx_error *err) {
+  if (o == NULL)
+    return 0;
+  if (unreadable("tls-ca", o->ca_file, err) < 0 || unreadable("tls-cert", o->cert_file, err) < 0 ||
+      unreadable("tls-key", o->key_file, err) < 0)
+    return -1;
+  return 0;
+}
+
 static int make_ctx(kxc_tls *t, const kx_client_tls *o, const char *peer, kx_error *err) {
+  if (kxc_tls_check_files(o, err) < 0)
+    return -1;
   t->ctx = SSL_CTX_new(TLS_client_method());
   if (t->ctx == NULL)
     return kx_fail(err, KX_E_INTERNAL, "tls %s: out of memory", peer);

@@ -21,6 +21,9 @@ typedef struct kxc_tls kxc_tls;
 int kxc_tls_connect(int fd, const char *host, const kx_client_tls *opts, int timeout_ms,
                     const char *peer, kxc_tls **out, kx_error *err);
 void kxc_tls_free(kxc_tls *t);
+/* The files opts names can be read (checked before connecting): 0, or -1 with err naming
+ * tls-ca, tls-cert or tls-key and the file. */
+int kxc_tls_check_files(const kx_client_tls *opts, kx_error *err);
 
 /* Encrypts up to a chunk of iov and sends what it can: the plaintext bytes taken (0 with
  * iovcnt 0 once everything encrypted has been sent), or -1 with errno (EAGAIN: wait for
