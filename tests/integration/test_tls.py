@@ -404,7 +404,8 @@ def refused_start(args, *parts):
 def test_policy():
     """non-loopback TCP without TLS and without --insecure-tcp refuses to start (exit 2,
     nothing created), also with a token; with TLS it needs a token or --tls-client-ca; half
-    a pair and a bad certificate are refused; TLS with a token on 0.0.0.0 serves"""
+    a pair and a bad certificate are refused; a world-readable key is warned about; TLS with
+    a token on 0.0.0.0 serves"""
     c = certs()
     tok = os.path.join(c.dir, "token")
     with open(tok, "w") as f:
@@ -426,6 +427,15 @@ def test_policy():
                            + tls + extra, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         check_equal(p.returncode, 0, "--check-config with TLS and %s: %s" % (extra, p.stderr))
         d.cleanup()
+    loose = os.path.join(c.dir, "loose.key")
+    shutil.copy(c.server[1], loose)
+    os.chmod(loose, 0o644)
+    p = subprocess.run([kxtest.DAEMON, "--check-config", "--root", os.path.join(c.dir, "r"),
+                        "--unix", "", "--tcp", "127.0.0.1:0", "--tls-cert", c.server[0],
+                        "--tls-key", loose], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    err = p.stderr.decode()
+    check(p.returncode == 0 and "readable by every user" in err, "a 0644 key: %d %r",
+          p.returncode, err)
     with kxtest.Daemon(token="t0ken", args=any_ + tls) as d:
         with TlsConn(port, c.context()) as t:
             r = t.export(kxtest.clip(kxtest.load_example(SOMA), 5), skeleton="somaskel30",
