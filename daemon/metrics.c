@@ -149,6 +149,9 @@ char *kx_metrics_text(const kx_metrics *m, const kx_stats *st, const kx_stats_no
       (double)get(&st->idle_timeouts));
   one(&t, "frame_timeouts_total", "counter", "Connections closed by --frame-timeout.",
       (double)get(&st->frame_timeouts));
+  one(&t, "tls_handshake_failures_total", "counter",
+      "TLS handshakes refused or broken off (bad or missing certificates, plaintext clients).",
+      (double)get(&st->tls_failures));
   one(&t, "connections_opened_total", "counter", "Connections accepted.",
       (double)m->connections_opened);
   one(&t, "connections", "gauge", "Open connections served.",

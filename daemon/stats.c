@@ -14,6 +14,7 @@ void kx_stats_init(kx_stats *s, uint64_t now_ns) {
   atomic_init(&s->connections, 0);
   atomic_init(&s->idle_timeouts, 0);
   atomic_init(&s->frame_timeouts, 0);
+  atomic_init(&s->tls_failures, 0);
   atomic_init(&s->discarded, 0);
   s->start_ns = now_ns;
 }
@@ -48,6 +49,7 @@ int kx_stats_reply(const kx_stats *s, const char *id, const kx_stats_now *now,
       {"idle_timeouts", (double)get(&s->idle_timeouts)},
       {"frame_timeouts", (double)get(&s->frame_timeouts)},
       {"discarded_bytes", (double)get(&s->discarded)},
+      {"tls_handshake_failures", (double)get(&s->tls_failures)},
   };
   cJSON *o = kx_reply_begin(id, 1);
   for (size_t i = 0; o != NULL && i < sizeof fields / sizeof fields[0]; i++)

@@ -17,6 +17,7 @@ typedef struct kx_stats {
   atomic_uint_fast64_t idle_timeouts;  /* connections closed by --idle-timeout */
   atomic_uint_fast64_t frame_timeouts; /* connections closed by --frame-timeout */
   atomic_uint_fast64_t discarded;      /* payload bytes of refused requests, read and dropped */
+  atomic_uint_fast64_t tls_failures;   /* TLS handshakes that failed (tls.c) */
   uint64_t start_ns;                   /* uv_hrtime() at start */
 } kx_stats;
 

@@ -202,6 +202,7 @@ static int tls_handshake(kx_tls *t) {
               v != X509_V_OK ? X509_verify_cert_error_string(v) : "");
   tls_flush_now(t);
   ERR_clear_error();
+  atomic_fetch_add(&c->set->stats->tls_failures, 1);
   kx_conn_close(c);
   return -1;
 }

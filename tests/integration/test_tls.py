@@ -343,6 +343,11 @@ def test_client_certificates():
         check_equal(written(d), before, "files after the refused clients")
         n = d.log().count("TLS handshake failed")
         check(n >= refused, "%d failed handshakes logged, expected %d:\n%s", n, refused, d.log())
+        st = d.stats()
+        check(st.get("tls_handshake_failures", 0) >= refused, "stats: %s", st)
+        with d.connect() as cx:
+            text = cx.request({"op": "stats", "prometheus": True}).get("prometheus", "")
+        check("kimodo_exportd_tls_handshake_failures_total" in text, "no TLS counter: %s", text)
         with TlsConn(d.tls_port, c.context(cert=c.client)) as t:
             check_equal(t.request({"op": "ping"}).get("ok"), True, "ping after the refusals")
 
