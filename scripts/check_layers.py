@@ -25,7 +25,7 @@ import sys
 import tempfile
 
 # The connection's state files are one documented unit (daemon/conn_internal.h).
-CIRCLE_UNITS = [{"daemon/conn", "daemon/dispatch", "daemon/timeouts"}]
+CIRCLE_UNITS = [{"daemon/conn", "daemon/dispatch", "daemon/timeouts", "daemon/tls"}]
 CLI_FILES = {"cli", "cli_connect", "convert", "convert_walk", "format_flags", "import_flags",
              "list_options",
              "progress", "push_each", "push_batch"}
