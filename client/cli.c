@@ -43,6 +43,7 @@ static const char usage_main[] =
     "  push    send Kimodo NPZ files and have the daemon export them\n"
     "  ping    check that the daemon answers; prints \"ok VERSION\"\n"
     "  stats   print the daemon's counters as JSON\n"
+    "  convert convert motion files between formats, without a daemon\n"
     "  help    show this text, or `kimodo-export help COMMAND`\n"
     "\n"
     "Run `kimodo-export COMMAND --help` for a command's options.\n"
@@ -433,6 +434,8 @@ static int cmd_push(int argc, char **argv) {
   uint64_t input_left = o.max_input; /* one cap for all the files */
   for (int f = 0; f < n_files; f++) {
     if (kx_npz_read_file_within(paths[f], &input_left, &z[f], &err) < 0) { /* names the file */
+      if (err.code == KX_E_BAD_REQUEST)
+        kx_push_not_kimodo(paths[f], NULL, &err);
       if (err.code == KX_E_TOO_LARGE) {
         kx_error why = err;
         kx_fail(&err, KX_E_TOO_LARGE, "%.400s (--max-input %llu)", why.message,
@@ -440,7 +443,8 @@ static int cmd_push(int argc, char **argv) {
       }
       goto out;
     }
-    if (f > 0 && kx_push_set_check(&z[0], paths[0], &z[f], paths[f], &err) < 0)
+    if (kx_push_not_kimodo(paths[f], &z[f], &err) ||
+        (f > 0 && kx_push_set_check(&z[0], paths[0], &z[f], paths[f], &err) < 0))
       goto out;
   }
   if (kx_push_set_build(z, paths, n_files, &set, &err) < 0)

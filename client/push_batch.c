@@ -5,6 +5,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "import/import.h"
+
 /* The protocol's dtypes: other arrays of a file (prompt text, ...) are skipped. */
 static int pushable(const char *descr) { return kx_dtype_from_name(descr) != KX_DT_COUNT; }
 
@@ -110,4 +112,30 @@ int kx_push_set_build(kx_npz *z, char **paths, int n_files, kx_push_set *s, kx_e
   if (s->n == 0)
     return kx_fail(err, KX_E_BAD_REQUEST, "%s: no array with a dtype the daemon takes", paths[0]);
   return 0;
+}
+
+int kx_push_not_kimodo(const char *path, const kx_npz *z, kx_error *err) {
+  const char *what = NULL;
+  if (z != NULL) {
+    if (!kx_npz_get(z, "local_rot_mats") && !kx_npz_get(z, "global_rot_mats") &&
+        kx_npz_get(z, "pose_body"))
+      what = "an AMASS NPZ";
+  } else {
+    uint8_t head[256];
+    size_t n = 0;
+    FILE *f = fopen(path, "rb");
+    if (f != NULL) {
+      n = fread(head, 1, sizeof head, f);
+      fclose(f);
+    }
+    kx_import_format fmt = kx_import_detect(path, head, n);
+    what = fmt == KX_IMPORT_BVH ? "a BVH file" : fmt == KX_IMPORT_CSV ? "a CSV file" : NULL;
+  }
+  if (what == NULL)
+    return 0;
+  kx_fail(err, KX_E_BAD_REQUEST,
+          "%s: %s; push sends the arrays of Kimodo NPZ files as they are: `push --each` or "
+          "`convert` read BVH, G1 CSV and AMASS files",
+          path, what);
+  return 1;
 }

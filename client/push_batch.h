@@ -16,6 +16,11 @@ typedef struct kx_push_set {
 
 /* Builds the set from the n_files files read into z (paths name them in messages); arrays
  * of other dtypes are skipped with a warning on stderr. */
+/* A file push cannot send as it is (a BVH, a CSV, an AMASS NPZ): *err, as reading it left
+ * it (or, for z, not set yet), gets the way out: push --each or convert read those. Returns
+ * 1 when it is such a file, else 0. z: the file as read, NULL when reading failed. */
+int kx_push_not_kimodo(const char *path, const kx_npz *z, kx_error *err);
+
 int kx_push_set_build(kx_npz *z, char **paths, int n_files, kx_push_set *s, kx_error *err);
 /* Fails unless file f holds the same pushed arrays as file 0, with the same dtypes and
  * shapes. */

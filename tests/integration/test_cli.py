@@ -51,7 +51,7 @@ def test_help(d):
     """--help for the program and each command"""
     r = run_cli(["--help"], quiet=True)
     check_equal(r.rc, 0, "--help exit status")
-    for w in ("push", "ping", "stats", "Exit status"):
+    for w in ("push", "ping", "stats", "convert", "Exit status"):
         check(w in r.out, "--help lacks %r", w)
     log("kimodo-export --help: %d lines" % len(r.out.splitlines()))
     for cmd, words in (("push", ["--skeleton", "--model", "--output", "--formats",
@@ -221,6 +221,17 @@ def test_local_errors_exit_1(d):
     np.savez(fewer, posed_joints=a["posed_joints"], global_rot_mats=a["global_rot_mats"])
     r = push(d, "--skeleton", "somaskel30", "--output", "cli/local", f, fewer)
     expect_local_error(r, "foot_contacts")
+    # files push cannot send as they are: the message says what reads them
+    bvh = os.path.join(TMP, "walk.bvh")
+    with open(bvh, "w") as fh:
+        fh.write("HIERARCHY\nROOT Root\n{\n}\n")
+    csv = os.path.join(TMP, "walk.csv")
+    with open(csv, "w") as fh:
+        fh.write(",".join(["0"] * 36) + "\n")
+    amass = os.path.join(kxtest.DATA, "amass", "smplx_synth_amass.npz")
+    for path, what in ((bvh, "a BVH file"), (csv, "a CSV file"), (amass, "an AMASS NPZ")):
+        r = push(d, "--skeleton", "somaskel30", "--output", "cli/local", path)
+        expect_local_error(r, "%s: %s" % (path, what), "`push --each` or `convert`")
     diff = kxtest.tree_diff(before, kxtest.snapshot(d.root))
     check(not diff, "local errors changed the root: %s", diff)
 

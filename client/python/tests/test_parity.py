@@ -234,9 +234,12 @@ def test_module_cli_exit_status(daemon, tmp_path):
         assert not c.err.startswith("error: ") and not py.err.startswith("error: "), \
             "a local failure printed like a daemon error: %r / %r" % (c.err, py.err)
         same = py.err.replace("python3 -m kimodo_export", "kimodo-export")
+        # the commands both have: the C CLI lists more (convert is its alone)
+        shared = "".join(l for l in c.err.splitlines(True)
+                         if l.split()[:1] != ["convert"] or not l.startswith("  "))
         if "cannot connect" in c.err or "Try `" in c.err:
             # usage and connect failures: the C CLI's text, under this program's name
-            assert same == c.err, (args, py.err, c.err)
+            assert same == shared, (args, py.err, c.err)
         else:  # a file the readers word differently: the same kind of message
             assert same.split(":")[:2] == c.err.split(":")[:2], (args, py.err, c.err)
     for args in (["--help"], ["help", "push"], ["push", "--help"], ["ping", "-h"],
