@@ -110,6 +110,7 @@ static const char usage_ping[] =
 
 static const char usage_stats[] =
     "usage: kimodo-export stats [--socket PATH | --tcp HOST:PORT] [--token-file FILE]\n"
+    "                           [--prometheus]\n"
     "\n"
     "Prints the daemon's counters (requests, errors, bytes, files, queue, workers, uptime)\n"
     "as JSON.\n"

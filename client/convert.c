@@ -21,6 +21,8 @@
 #include "progress.h"
 #include "export/qpos_csv.h"
 #include "motion/prepare.h"
+#include "motion/skeleton.h"
+#include "store/path.h"
 #include "common/error_text.h"
 
 #define CONVERT_FPS 30.0 /* Kimodo converts to this rate */
@@ -32,14 +34,24 @@ const char kx_convert_usage[] =
     "                             [--s3-endpoint URL] [--s3-region R] [--s3-credentials-file F]\n"
     "                             [import options] [format options] INPUT...\n"
     "Converts Kimodo NPZ, SOMA BVH, G1 CSV and AMASS NPZ files (or folders of them, walked\n"
-    "recursively) to the formats named by --to (npz,bvh,csv,amass,glb; default: the skeleton's\n"
-    "defaults), without a daemon. Each file is all or nothing; folders keep their layout\n"
-    "under OUTDIR (default .; s3://BUCKET/PREFIX writes objects there, with the --s3-*\n"
-    "flags or the AWS environment variables). --max-input caps the bytes all the files may hold inflated\n"
+    "recursively) to the formats named by --to (npz,bvh,csv,amass,glb, or all), each file to\n"
+    "those of them its skeleton has (the summary lists what it left out; a format no input\n"
+    "has is an error); default: the skeleton's defaults. No daemon is needed. Each file is\n"
+    "all or nothing. One folder keeps its layout under OUTDIR (default .); several keep\n"
+    "their own names too (like cp -r a b OUT/); s3://BUCKET/PREFIX writes objects there,\n"
+    "with the --s3-* flags or the AWS environment variables. --output STEM (one input) is a\n"
+    "path, absolute or under OUTDIR. Inputs that would write to one stem (walk.bvh and\n"
+    "walk.npz) are refused together, before anything is written, with --overwrite too.\n"
+    "--max-input caps the bytes all the files may hold inflated\n"
     "together (default 1G; raise it for large folders; suffix K M G), checked from each\n"
     "file's size and zip directory before it is read in or inflated.\n"
     "Each sample is resampled to --fps N (default: to 30 Hz when its rate is more than\n"
     "0.5 Hz away), else completed with the derived fields it lacks (--no-complete: as read).\n"
+    "--from FORMAT reads every input as npz, bvh, csv or amass (default: each file's\n"
+    "name and first bytes tell); --source-fps N is the inputs' rate, instead of what each\n"
+    "file says (a BVH's Frame Time, an AMASS mocap_frame_rate; NPZ and CSV files: 30);\n"
+    "--jobs N converts N files at once (default: one per CPU); --keep-going goes on past a\n"
+    "failed file.\n"
     "Exit status: 0 all converted, 1 usage error or none could start (an input not found,\n"
     "the output unusable), 2 a file failed.\n";
 
@@ -56,10 +68,14 @@ typedef struct conv {
   uint64_t input_left;     /* --max-input: what the files may still hold, under mu */
   kx_option_set opts;
   kx_store *store;
+  int to_all; /* --to all: every format each file's skeleton has */
   kx_inputs in;
+  int *clash; /* per input: another input with the same output stem, -1 none */
   /* shared by the workers */
   pthread_mutex_t mu;
   int next, stop;
+  int used[KX_MAX_FORMATS];                /* per --to format: files written in it */
+  int left[KX_MAX_FORMATS][KX_SKEL_COUNT]; /* per --to format: files left out, by skeleton */
   kx_progress progress;
 } conv;
 
@@ -88,6 +104,56 @@ static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *
   return rc;
 }
 
+/* The formats of --to that the file's skeleton has (all of them with --to all, its
+ * defaults without --to); the others are counted as left out for the summary. A file
+ * none of them applies to gets nf 0: left out whole, not failed. */
+static int file_formats(conv *c, const kx_input *f, kx_skel_id skel, const kx_format_desc **fmts,
+                        int *nf, kx_error *err) {
+  (void)f;
+  if (c->n_formats == 0 && !c->to_all)
+    return kx_formats_resolve(skel, 0, NULL, 0, fmts, nf, err);
+  const char *names[KX_MAX_FORMATS];
+  int n = 0;
+  pthread_mutex_lock(&c->mu);
+  for (int i = 0; i < kx_format_count() && c->to_all; i++) {
+    const kx_format_desc *d = kx_format_at(i);
+    if (d->export_fn != NULL && (d->skeletons & KX_SKEL_BIT(skel)))
+      names[n++] = d->name;
+  }
+  for (int i = 0; i < c->n_formats; i++) {
+    if (kx_format_find(c->formats[i])->skeletons & KX_SKEL_BIT(skel)) {
+      names[n++] = c->formats[i];
+      c->used[i]++;
+    } else {
+      c->left[i][skel]++;
+    }
+  }
+  pthread_mutex_unlock(&c->mu);
+  *nf = 0;
+  return n > 0 ? kx_formats_resolve(skel, 1, names, n, fmts, nf, err) : 0;
+}
+
+/* What --to left out, and why; 1 when a format of --to applied to no file at all. */
+static int report_left_out(const conv *c) {
+  int none = 0;
+  for (int i = 0; i < c->n_formats; i++)
+    for (int s = 0; s < KX_SKEL_COUNT; s++)
+      if (c->left[i][s] > 0)
+        fprintf(stderr, "left out: %s for %d %s file%s (%s has no %s)\n", c->formats[i],
+                c->left[i][s], kx_skel_name((kx_skel_id)s), c->left[i][s] > 1 ? "s" : "",
+                kx_skel_name((kx_skel_id)s), c->formats[i]);
+  for (int i = 0; i < c->n_formats; i++) {
+    int tried = c->used[i];
+    for (int s = 0; s < KX_SKEL_COUNT; s++) tried += c->left[i][s];
+    if (tried > 0 && c->used[i] == 0) {
+      fprintf(stderr, "kimodo-export convert: --to %s: no input's skeleton has it\n",
+              c->formats[i]);
+      none = 1;
+    }
+  }
+  return none;
+}
+
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
   if (import_within(c, f, &im, err) != 0)
@@ -104,9 +170,8 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   const kx_format_desc *fmts[KX_MAX_FORMATS];
   int nf = 0;
   if (rc == 0)
-    rc =
-        kx_formats_resolve(im.skeleton, c->n_formats > 0, c->formats, c->n_formats, fmts, &nf, err);
-  if (rc == 0) {
+    rc = file_formats(c, f, im.skeleton, fmts, &nf, err);
+  if (rc == 0 && nf > 0) {
     kx_job job = {.skeleton = im.skeleton,
                   .output = c->output ? c->output : f->stem,
                   .overwrite = c->reqopts.overwrite,
@@ -143,10 +208,12 @@ static void *worker(void *arg) {
     int i = c->next++;
     pthread_mutex_unlock(&c->mu);
     kx_error err = {0};
-    int rc = convert_one(c, &c->in.v[i], &err);
+    const int clash = c->clash[i] >= 0; /* refused before anything was written */
+    int rc = clash ? kx_inputs_clash_error(&c->in, i, c->clash[i], &err)
+                   : convert_one(c, &c->in.v[i], &err);
     pthread_mutex_lock(&c->mu);
     kx_progress_file(&c->progress, i, rc != 0 ? err.message : NULL);
-    if (rc != 0 && !c->keep_going)
+    if (rc != 0 && !c->keep_going && !clash)
       c->stop = 1;
     pthread_mutex_unlock(&c->mu);
   }
@@ -245,10 +312,21 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
         return usage(err.message);
       if (c->n_formats == 0)
         return usage("--to: expected formats");
-      for (int i = 0; i < c->n_formats; i++)
+      if (c->n_formats == 1 && strcmp(c->formats[0], "all") == 0) {
+        c->to_all = 1, c->n_formats = 0;
+        break;
+      }
+      for (int i = 0; i < c->n_formats; i++) {
+        const kx_format_desc *d = kx_format_find(c->formats[i]);
+        if (d == NULL || d->export_fn == NULL) {
+          snprintf(msg, sizeof msg, "--to: '%.40s' is not a format (%s, or all)", c->formats[i],
+                   "npz, bvh, csv, amass, glb");
+          return usage(msg);
+        }
         for (int k = 0; k < i; k++)
           if (strcmp(c->formats[k], c->formats[i]) == 0)
             return usage("--to: a format named twice");
+      }
       break;
     case C_FROM:
       if ((c->from = kx_import_format_from_name(optarg)) == KX_IMPORT_COUNT)
@@ -330,6 +408,24 @@ int kx_cli_convert(int argc, char **argv) {
     usage("--output STEM takes exactly one input file");
     goto out;
   }
+  /* a local path is the user's own: an absolute --output is a folder and a stem in it */
+  char outdir_buf[KX_PATH_MAX];
+  if (c->output && c->output[0] == '/' && !kx_store_root_is_s3(c->outdir)) {
+    const char *slash = strrchr(c->output, '/');
+    size_t n = slash == c->output ? 1 : (size_t)(slash - c->output);
+    if (n >= sizeof outdir_buf || slash[1] == '\0') {
+      usage("--output: expected a file stem, not a folder");
+      goto out;
+    }
+    memcpy(outdir_buf, c->output, n);
+    outdir_buf[n] = '\0';
+    c->outdir = outdir_buf;
+    c->output = slash + 1;
+  }
+  if (kx_inputs_clashes(&c->in, c->output, &c->clash, &err) != 0) {
+    fprintf(stderr, "kimodo-export convert: %s\n", err.message);
+    goto out;
+  }
   /* a folder is ours while its lock is held, so its leftovers are swept; a bucket's
    * incomplete uploads may be a live daemon's, so they are left alone */
   if (kx_store_open_root(c->outdir, &c->root, &c->store, &err) != 0 ||
@@ -353,11 +449,14 @@ int kx_cli_convert(int argc, char **argv) {
   for (int i = 0; i < started; i++) pthread_join(th[i], NULL);
   free(th);
   status = kx_progress_finish(&c->progress);
+  if (report_left_out(c) && status == 0)
+    status = 2;
   pthread_mutex_destroy(&c->mu);
 out:
   if (c->store)
     kx_store_close(c->store);
   kx_inputs_free(&c->in);
+  free(c->clash);
   free(c);
   return status;
 }

@@ -9,6 +9,7 @@
 #include <strings.h>
 #include <sys/stat.h>
 
+#include "job/naming.h"
 #include "store/path.h"
 
 static int has_motion_ext(const char *name) {
@@ -92,6 +93,18 @@ static int walk(kx_inputs *in, const char *dir, const char *rel, int depth, kx_e
   return rc;
 }
 
+/* A folder's own name, as `cp -r a b OUT/` keeps it ("." and "a/" name their folder). */
+static int folder_name(const char *arg, char *out, size_t cap, kx_error *err) {
+  char *real = realpath(arg, NULL);
+  if (real == NULL)
+    return kx_fail(err, KX_E_IO_ERROR, "%s: cannot resolve the folder", arg);
+  const char *base = strrchr(real, '/');
+  base = base ? base + 1 : real;
+  int n = snprintf(out, cap, "%s", base);
+  free(real);
+  return n < 0 || (size_t)n >= cap ? kx_fail(err, KX_E_BAD_PATH, "%s: name too long", arg) : 0;
+}
+
 int kx_inputs_collect(kx_inputs *in, char **args, int n, kx_error *err) {
   memset(in, 0, sizeof *in);
   for (int i = 0; i < n; i++) {
@@ -99,7 +112,11 @@ int kx_inputs_collect(kx_inputs *in, char **args, int n, kx_error *err) {
     if (stat(args[i], &st) != 0)
       return kx_fail(err, KX_E_IO_ERROR, "%s: no such file", args[i]);
     if (S_ISDIR(st.st_mode)) {
-      if (walk(in, args[i], "", 0, err) != 0)
+      /* one folder: its layout under OUTDIR; several: each under its own name */
+      char name[KX_NAME_BYTES + 1] = "";
+      if (n > 1 && folder_name(args[i], name, sizeof name, err) != 0)
+        return -1;
+      if (walk(in, args[i], name, 0, err) != 0)
         return -1;
     } else {
       const char *base = strrchr(args[i], '/');
@@ -108,6 +125,58 @@ int kx_inputs_collect(kx_inputs *in, char **args, int n, kx_error *err) {
     }
   }
   return 0;
+}
+
+typedef struct keyed {
+  char *stem; /* the cleaned output stem */
+  int i;
+} keyed;
+
+static int by_stem(const void *a, const void *b) {
+  const keyed *x = a, *y = b;
+  int c = strcmp(x->stem, y->stem);
+  return c ? c : x->i - y->i;
+}
+
+int kx_inputs_clashes(const kx_inputs *in, const char *output, int **clash, kx_error *err) {
+  *clash = malloc(sizeof **clash * (size_t)(in->n ? in->n : 1));
+  keyed *k = calloc((size_t)(in->n ? in->n : 1), sizeof *k);
+  int rc = *clash && k ? 0 : kx_fail(err, KX_E_INTERNAL, "out of memory");
+  for (int i = 0; rc == 0 && i < in->n; i++) {
+    (*clash)[i] = -1;
+    char clean[KX_PATH_MAX], base[KX_PATH_MAX];
+    kx_error ignored;
+    const char *stem = output ? output : in->v[i].stem;
+    /* a stem the rule refuses fails on its own when converted */
+    if (kx_name_clean_stem(stem, clean, sizeof clean, base, sizeof base, &ignored) != 0)
+      snprintf(clean, sizeof clean, "%s", stem);
+    k[i] = (keyed){strdup(clean), i};
+    if (k[i].stem == NULL)
+      rc = kx_fail(err, KX_E_INTERNAL, "out of memory");
+  }
+  if (rc == 0)
+    qsort(k, (size_t)in->n, sizeof *k, by_stem);
+  for (int a = 0; rc == 0 && a < in->n;) {
+    int b = a + 1;
+    while (b < in->n && strcmp(k[a].stem, k[b].stem) == 0) b++;
+    for (int j = a; b - a > 1 && j < b; j++) /* each names the first other one */
+      (*clash)[k[j].i] = k[j == a ? a + 1 : a].i;
+    a = b;
+  }
+  for (int i = 0; k && i < in->n; i++) free(k[i].stem);
+  free(k);
+  return rc;
+}
+
+int kx_inputs_clash_error(const kx_inputs *in, int i, int other, kx_error *err) {
+  char clean[KX_PATH_MAX], base[KX_PATH_MAX];
+  kx_error ignored;
+  if (kx_name_clean_stem(in->v[i].stem, clean, sizeof clean, base, sizeof base, &ignored) != 0)
+    snprintf(clean, sizeof clean, "%s", in->v[i].stem);
+  return kx_fail(err, KX_E_EXISTS,
+                 "%s: its output stem '%s' is also that of %s: neither is written (rename one, "
+                 "or write them apart)",
+                 in->v[i].path, clean, in->v[other].path);
 }
 
 void kx_inputs_free(kx_inputs *in) {

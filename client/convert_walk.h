@@ -14,7 +14,16 @@ typedef struct kx_inputs {
   kx_input *v;
 } kx_inputs;
 
+/* Files as given; folders walked, each under its own name when several arguments are
+ * given (like `cp -r a b OUT/`). */
 int kx_inputs_collect(kx_inputs *in, char **args, int n, kx_error *err);
+/* Inputs that would write to one output stem (Kimodo's stem rule: "walk.bvh" and
+ * "walk.npz", "run.bvh" and "run.bvh.bvh"; with output, every input's stem is it): *clash
+ * (malloc'd, one per input) holds another such input's index, -1 for none. Found before
+ * anything is written, so the run refuses them all rather than let one replace another. */
+int kx_inputs_clashes(const kx_inputs *in, const char *output, int **clash, kx_error *err);
+/* Input i's refusal for its clash with `other`, naming both and the stem. Returns -1. */
+int kx_inputs_clash_error(const kx_inputs *in, int i, int other, kx_error *err);
 void kx_inputs_free(kx_inputs *in);
 
 #endif

@@ -159,6 +159,12 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
     kx_inputs_free(&in);
     return 1;
   }
+  int *clash = NULL; /* inputs with one output stem: none of them is sent */
+  if (kx_inputs_clashes(&in, NULL, &clash, &err) != 0) {
+    kx_cli_local_error(&err);
+    kx_inputs_free(&in);
+    return 1;
+  }
   char *extra_json = kx_format_flags_extra_json(o->options, o->reqopts);
   uint64_t input_left = o->max_input; /* one cap for all the files */
   kx_client *c = NULL;
@@ -172,8 +178,14 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
     kx_progress_finish(&p);
     goto out;
   }
-  int pending[WINDOW], head = 0, n_pending = 0, broken = 0, stop = 0;
+  int pending[WINDOW], head = 0, n_pending = 0, broken = 0, stop = 0, n_clash = 0;
   for (int i = 0; i < in.n && !stop && !broken; i++) {
+    if (clash[i] >= 0) { /* refused before anything is sent; not a reason to stop */
+      kx_inputs_clash_error(&in, i, clash[i], &err);
+      kx_progress_file(&p, i, err.message);
+      n_clash++;
+      continue;
+    }
     int rc = send_one(c, &in.v[i], o, extra_json, &input_left, &err);
     if (rc == -1) {
       kx_progress_file(&p, i, err.message);
@@ -185,12 +197,13 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
       pending[(head + n_pending++) % WINDOW] = i;
     }
     /* a full window, or a failure to stop at: read replies before sending more */
-    while (!broken && n_pending > 0 && (n_pending == WINDOW || (!o->keep_going && p.failed))) {
+    while (!broken && n_pending > 0 &&
+           (n_pending == WINDOW || (!o->keep_going && p.failed > n_clash))) {
       if (recv_one(c, &in.v[pending[head]], &p, pending[head], &err) != 0)
         broken = 1;
       else
         head = (head + 1) % WINDOW, n_pending--;
-      stop |= !o->keep_going && p.failed;
+      stop |= !o->keep_going && p.failed > n_clash;
     }
   }
   while (!broken && n_pending > 0) {
@@ -213,6 +226,7 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
 out:
   kx_client_close(c);
   cJSON_free(extra_json);
+  free(clash);
   kx_inputs_free(&in);
   return status;
 }

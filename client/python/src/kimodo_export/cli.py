@@ -64,7 +64,7 @@ tcp:HOST:PORT or tls:HOST:PORT), else
 
 USAGE_PUSH = """usage: %(p)s push [--socket PATH | --tcp HOST:PORT]
                           (--skeleton S | --model M) [--fps F] --output STEM
-                          [--formats npz,bvh,csv,amass] [--overwrite] [--compress]
+                          [--formats npz,bvh,csv,amass,glb] [--overwrite] [--compress]
                           [--token-file FILE] [--id ID] FILE.npz...
 
 Reads each FILE.npz (stored or deflated) and sends all of its arrays in one export
@@ -95,6 +95,7 @@ Sends a ping and prints "ok VERSION".
 """ % {"p": PROG}
 
 USAGE_STATS = """usage: %(p)s stats [--socket PATH | --tcp HOST:PORT] [--token-file FILE]
+                           [--prometheus]
 
 Prints the daemon's counters (requests, errors, bytes, files, queue, workers, uptime)
 as JSON.
