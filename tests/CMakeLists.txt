@@ -56,6 +56,24 @@ endif()
 set_tests_properties(interop/mujoco_replay interop/mujoco_mutations PROPERTIES
                      ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
 
+# interop/: every example and the SMPL-X clip exported to FBX in process and read back by
+# Assimp (Debian's libassimp-dev); without the library the test fails, never skips.
+find_library(KX_ASSIMP_LIBRARY assimp)
+find_path(KX_ASSIMP_INCLUDE_DIR assimp/cimport.h)
+file(GLOB KX_EXAMPLE_MOTIONS ${CMAKE_SOURCE_DIR}/tests/data/examples/*/motion.npz)
+if(KX_ASSIMP_LIBRARY AND KX_ASSIMP_INCLUDE_DIR)
+  add_executable(fbx_assimp interop/fbx_assimp.c)
+  target_include_directories(fbx_assimp PRIVATE ${KX_ASSIMP_INCLUDE_DIR})
+  target_link_libraries(fbx_assimp PRIVATE kxservice kxclient ${KX_ASSIMP_LIBRARY} m)
+  add_test(NAME interop/fbx_assimp
+           COMMAND fbx_assimp ${KX_EXAMPLE_MOTIONS}
+                   ${CMAKE_SOURCE_DIR}/tests/data/amass/smplx_synth_amass.npz)
+else()
+  message(WARNING "libassimp-dev not found: interop/fbx_assimp will fail")
+  add_test(NAME interop/fbx_assimp COMMAND ${CMAKE_COMMAND} -E false)
+endif()
+set_tests_properties(interop/fbx_assimp PROPERTIES ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
+
 
 # soak/: the daemon under a mixed load (kill -9, SIGHUP, a disk filling) for 60 s here;
 # 10 minutes by hand (tests/soak/README.md)

@@ -171,24 +171,6 @@ static double unwrap_deg(double raw, double *prev_raw, double *correction, int f
   return raw + *correction;
 }
 
-/* The Z-Y-X triple of the rotation zyx that is nearest prev: each channel moved by whole
- * turns to within 180 of prev, the two equivalent triples compared by squared distance. */
-static void continuous_deg(const double zyx[3], double prev[3], double out[3]) {
-  const double cand[2][3] = {{zyx[0], zyx[1], zyx[2]},
-                             {zyx[0] + 180.0, 180.0 - zyx[1], zyx[2] + 180.0}};
-  double best = INFINITY;
-  for (int k = 0; k < 2; k++) {
-    double v[3], cost = 0.0;
-    for (int c = 0; c < 3; c++) {
-      v[c] = cand[k][c] + 360.0 * nearbyint((prev[c] - cand[k][c]) / 360.0);
-      cost += (v[c] - prev[c]) * (v[c] - prev[c]);
-    }
-    if (cost < best)
-      best = cost, memcpy(out, v, sizeof v);
-  }
-  memcpy(prev, out, 3 * sizeof(double));
-}
-
 /* An angle is atan2's [-180, 180] plus unwrap corrections, multiples of 360 of at most one
  * per frame, so |angle| < 180 + 360·2^31 < 10^12: at most "-dddddddddddd.dddddd" and a
  * separator. */
@@ -274,7 +256,7 @@ static int joint_text(bvh_joint_state *js, const double *zyx, int first, char *o
   if (js->continuous) {
     if (first)
       memcpy(js->prev, zyx, 3 * sizeof *zyx);
-    continuous_deg(zyx, js->prev, v);
+    kx_euler_zyx_deg_nearest(zyx, js->prev, v);
   } else {
     for (int c = 0; c < 3; c++) v[c] = unwrap_deg(zyx[c], js->prev + c, js->corr + c, first);
   }

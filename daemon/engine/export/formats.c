@@ -47,6 +47,8 @@ static const kx_option_desc opt_bvh_euler = {
     "triple nearest the frame before)"};
 static const kx_option_desc opt_glb_mesh = {
     "glb_mesh", KX_OPT_BOOL, 1, NULL, 0, "a skinned solid per bone; false: the skeleton alone"};
+static const kx_option_desc opt_fbx_mesh = {
+    "fbx_mesh", KX_OPT_BOOL, 1, NULL, 0, "a skinned solid per bone; false: the skeleton alone"};
 static const kx_option_desc opt_amass_z_up = {
     "amass_z_up", KX_OPT_BOOL, 1, NULL, 0, "AMASS arrays turned to z-up (as AMASS stores them)"};
 static const kx_option_desc opt_betas = {
@@ -59,6 +61,7 @@ static const kx_option_desc *const bvh_options[] = {&opt_bvh_rest, &opt_bvh_eule
 static const kx_option_desc *const csv_options[] = {&opt_g1_projection, &opt_csv_header,
                                                     &opt_csv_quat, NULL};
 static const kx_option_desc *const glb_options[] = {&opt_glb_mesh, NULL};
+static const kx_option_desc *const fbx_options[] = {&opt_fbx_mesh, NULL};
 static const kx_option_desc *const amass_options[] = {&opt_compress, &opt_amass_z_up, &opt_betas,
                                                       NULL};
 
@@ -76,6 +79,11 @@ static const kx_format_desc kx_formats[] = {
     /* the BIN chunk is built whole: per frame a key time, a root translation and a rotation
      * per joint (at most somaskel77's 77) */
     {"glb", ALL_SKELETONS, 0, kx_export_glb, ".glb", NULL, ".glb", glb_options, 4 + 12 + 77 * 16},
+    /* the file is built whole: per frame a key time and a float per curve (three per joint,
+     * at most 77, and three for the root), and one joint's Euler scratch (9 + 3 doubles, 3
+     * floats, a key time) */
+    {"fbx", ALL_SKELETONS, 0, kx_export_fbx, ".fbx", NULL, ".fbx", fbx_options,
+     (77 + 1) * 3 * (8 + 4) + 12 * 8 + 3 * 4 + 8},
 };
 
 int kx_format_count(void) { return (int)(sizeof kx_formats / sizeof kx_formats[0]); }

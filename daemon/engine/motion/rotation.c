@@ -271,3 +271,21 @@ double kx_mat3_angle_between(const double a[9], const double b[9]) {
   double v = sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
   return 2.0 * atan2(v, fabs(q[0]));
 }
+
+/* Each channel moved by whole turns to within 180 of prev, the two equivalent triples
+ * compared by squared distance. */
+void kx_euler_zyx_deg_nearest(const double zyx[3], double prev[3], double out[3]) {
+  const double cand[2][3] = {{zyx[0], zyx[1], zyx[2]},
+                             {zyx[0] + 180.0, 180.0 - zyx[1], zyx[2] + 180.0}};
+  double best = INFINITY;
+  for (int k = 0; k < 2; k++) {
+    double v[3], cost = 0.0;
+    for (int c = 0; c < 3; c++) {
+      v[c] = cand[k][c] + 360.0 * nearbyint((prev[c] - cand[k][c]) / 360.0);
+      cost += (v[c] - prev[c]) * (v[c] - prev[c]);
+    }
+    if (cost < best)
+      best = cost, memcpy(out, v, sizeof v);
+  }
+  memcpy(prev, out, 3 * sizeof(double));
+}

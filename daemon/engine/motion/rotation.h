@@ -34,6 +34,10 @@ void kx_mat3_to_euler_zyx_deg(const double m[9], double zyx[3]);
  * bits on every CPU. */
 void kx_mat3_to_euler_zyx_deg_n(const double *m, int n, double *zyx);
 void kx_euler_zyx_deg_to_mat3(const double zyx[3], double m[9]);
+/* The Z-Y-X triple of rotation zyx nearest prev ((z, y, x) or (z+180, 180-y, x+180), each
+ * channel shifted by whole turns), so curves do not flip at ±180 or where y passes ±90;
+ * out is also stored in prev. */
+void kx_euler_zyx_deg_nearest(const double zyx[3], double prev[3], double out[3]);
 
 /* Angle in radians between two rotations (of R1ᵀ R2). */
 double kx_mat3_angle_between(const double a[9], const double b[9]);
