@@ -183,15 +183,15 @@ static void test_formats_resolve(void **state) {
   assert_int_equal(kx_formats_resolve(KX_SKEL_G1SKEL34, 1, asked, 2, out, &n, &err), -1);
   assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
   assert_string_equal(err.message, "formats: 'bvh' is not supported for g1skel34 (g1skel34 "
-                                   "supports npz, csv, glb)");
-  const char *unknown[] = {"npz", "fbx"};
+                                   "supports npz, csv, glb, fbx)");
+  const char *unknown[] = {"npz", "obj"};
   assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, unknown, 2, out, &n, &err), -1);
   assert_string_equal(err.message,
-                      "formats: 'fbx' is not a known format (somaskel30 supports npz, bvh, glb)");
+                      "formats: 'obj' is not a known format (somaskel30 supports npz, bvh, glb, fbx)");
   const char *upper[] = {"NPZ"};
   assert_int_equal(kx_formats_resolve(KX_SKEL_SMPLX22, 1, upper, 1, out, &n, &err), -1);
   assert_string_equal(err.message, "formats: 'NPZ' is not a known format; names are lower case: "
-                                   "'npz'? (smplx22 supports npz, amass, glb)");
+                                   "'npz'? (smplx22 supports npz, amass, glb, fbx)");
   assert_int_equal(kx_formats_resolve(KX_SKEL_G1SKEL34, 0, NULL, 0, out, &n, &err), 0);
   assert_int_equal(n, 2); /* npz and csv, as Kimodo's CLI */
   /* every row's options are in the distinct list */

@@ -13,8 +13,8 @@ from .wire import encode_header, frame
 
 # Format options (section 5) and the request options complete and resample_fps (section
 # 4.2: derive missing fields; the rate to resample to, fps staying the arrays' rate).
-OPTIONS = ("csv_header", "amass_z_up", "glb_mesh", "g1_projection", "csv_quat", "bvh_rest",
-           "bvh_euler", "betas", "complete", "resample_fps")
+OPTIONS = ("csv_header", "amass_z_up", "glb_mesh", "fbx_mesh", "g1_projection", "csv_quat",
+           "bvh_rest", "bvh_euler", "betas", "complete", "resample_fps")
 # Keys the client builds itself; `extra` may not replace these.
 RESERVED = ("op", "arrays")
 
@@ -70,7 +70,7 @@ def _betas(value):
 
 
 def option_value(key, value):
-    if key in ("csv_header", "amass_z_up", "glb_mesh", "complete"):
+    if key in ("csv_header", "amass_z_up", "glb_mesh", "fbx_mesh", "complete"):
         return bool(value)
     if key == "resample_fps":
         return _number(key, value)
