@@ -156,6 +156,27 @@ def fbx_assimp(c, path=None):
     return p.returncode, (p.stdout + p.stderr).decode(errors="replace").strip()
 
 
+def check_continuous(what, xyz):
+    """xyz [T,3] Euler X-Y-Z degrees: each frame's triple is, of the triples of the same
+    rotation ((x, y, z) and (x+180, 180-y, z+180), each angle shifted by whole turns), the
+    one nearest the frame before, so no curve jumps by 360 or flips by 180. Returns the
+    largest step."""
+    if len(xyz) < 2:
+        return 0.0
+    prev, cur = xyz[:-1], xyz[1:]
+    alt = cur + np.array([180.0, 0.0, 180.0])
+    alt[:, 1] = 180.0 - cur[:, 1]
+    best = np.full(len(cur), np.inf)
+    for cand in (cur, alt):
+        near = cand + 360.0 * np.round((prev - cand) / 360.0)
+        best = np.minimum(best, np.linalg.norm(near - prev, axis=1))
+    step = np.linalg.norm(cur - prev, axis=1)
+    t = int(np.argmax(step - best))
+    check(step[t] <= best[t] + 1e-3, "%s: frame %d's Euler triple %s is %.3f degrees from the "
+          "frame before where an equivalent one is %.3f", what, t + 1, cur[t], step[t], best[t])
+    return float(step.max())
+
+
 def check_tree(c):
     """Ids unique, Definitions counts = objects, connections between existing objects."""
     with open(c.path, "rb") as f:
@@ -187,12 +208,11 @@ def check_tree(c):
               "unknown object", c.path, [p[1] for p in cn.props])
     check_equal(sum(1 for cn in conns if cn.props[0][1] == b"OP"), 4 * J + 4,
                 c.path + ": OP connections")
-    # every curve: a key per frame at t * 46186158000 / fps ticks, linear; rotation curves
-    # continuous (no 360 jump or ±180 flip between frames)
+    # every curve: a key per frame at t * 46186158000 / fps ticks, linear
     T = c.posed.shape[0]
     want_t = [round(t * 46186158000 / c.fps) for t in range(T)]
     by_id = {o.props[0][1]: o for o in objs}
-    jump = 0.0
+    rot = {}
     for cn in conns:
         if cn.props[0][1] != b"OP" or not cn.props[3][1].startswith(b"d|"):
             continue
@@ -200,10 +220,12 @@ def check_tree(c):
         check_equal(curve.first("KeyTime").props[0][1], want_t, c.path + ": KeyTime")
         check_equal(curve.first("KeyAttrFlags").props[0][1], [4], c.path + ": linear keys")
         if fb.name_of(by_id[cn.props[2][1]]) == "R":
-            v = np.asarray(curve.first("KeyValueFloat").props[0][1])
-            jump = max(jump, float(np.abs(np.diff(v)).max()) if T > 1 else 0.0)
-    check(jump < 90.0, "%s: a rotation curve jumps %.1f degrees between frames", c.path, jump)
-    c.max_jump = jump
+            axis = "XYZ".index(cn.props[3][1].decode()[-1])
+            rot.setdefault(cn.props[2][1], [None] * 3)[axis] = \
+                curve.first("KeyValueFloat").props[0][1]
+    check_equal(len(rot), J, c.path + ": rotation curve nodes")
+    c.max_step = max(check_continuous(c.path, np.asarray(v, dtype=np.float64).T)
+                     for v in rot.values())
     gs = {p.props[0][1]: p.props[4][1] for p in
           next(n for n in nodes if n.name == "GlobalSettings").first("Properties70").children}
     check_equal([gs[k] for k in (b"UpAxis", b"UpAxisSign", b"FrontAxis", b"FrontAxisSign",
@@ -220,8 +242,9 @@ def check_all(cases):
         check_assimp_info(c)
         rc, out = fbx_assimp(c)
         check(rc == 0, "%s: fbx_assimp: %s", c.path, out[-600:])
-    log("records: ids unique, Definitions = objects, KeyTime t*46186158000/fps, largest "
-        "rotation step between frames %.2f deg" % max(c.max_jump for c in cases))
+    log("records: ids unique, Definitions = objects, KeyTime t*46186158000/fps, Euler "
+        "triples the nearest equivalent ones (largest step %.2f deg, through gimbal lock)"
+        % max(c.max_step for c in cases))
     log("assimp info + fbx_assimp: %d files, 1 animation, a node and a channel per joint, "
         "joints within %g mm" % (len(cases), POS_TOL_MM))
     check_blender(cases)
