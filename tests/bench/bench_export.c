@@ -23,8 +23,8 @@ typedef struct fmt_case {
 } fmt_case;
 
 static const fmt_case kxb_cases[] = {
-    {"npz", "npz", 0}, {"npz_c", "npz", 1}, {"bvh", "bvh", 0},
-    {"glb", "glb", 0}, {"csv", "csv", 0},   {"amass", "amass", 0},
+    {"npz", "npz", 0}, {"npz_c", "npz", 1}, {"bvh", "bvh", 0},     {"glb", "glb", 0},
+    {"fbx", "fbx", 0}, {"csv", "csv", 0},   {"amass", "amass", 0},
 };
 
 static int export_to_file(const kx_format_desc *fd, const kx_motion *m, const kx_option_set *opts,

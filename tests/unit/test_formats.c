@@ -186,8 +186,8 @@ static void test_formats_resolve(void **state) {
                                    "supports npz, csv, glb, fbx)");
   const char *unknown[] = {"npz", "obj"};
   assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, unknown, 2, out, &n, &err), -1);
-  assert_string_equal(err.message,
-                      "formats: 'obj' is not a known format (somaskel30 supports npz, bvh, glb, fbx)");
+  assert_string_equal(
+      err.message, "formats: 'obj' is not a known format (somaskel30 supports npz, bvh, glb, fbx)");
   const char *upper[] = {"NPZ"};
   assert_int_equal(kx_formats_resolve(KX_SKEL_SMPLX22, 1, upper, 1, out, &n, &err), -1);
   assert_string_equal(err.message, "formats: 'NPZ' is not a known format; names are lower case: "

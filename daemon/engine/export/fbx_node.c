@@ -1,6 +1,7 @@
 /* Binary FBX records; see fbx_node.h. */
 #include "export/fbx_node.h"
 
+#include <libdeflate.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -63,8 +64,8 @@ void kx_fbx_w_init(kx_fbx_w *w, size_t reserve) {
 }
 
 void kx_fbx_w_free(kx_fbx_w *w) {
-  if (w->z_ready)
-    deflateEnd(&w->z);
+  if (w->z)
+    libdeflate_free_compressor(w->z);
   free(w->buf);
   memset(w, 0, sizeof *w);
 }
@@ -157,32 +158,19 @@ void kx_fbx_name_class(kx_fbx_w *w, const char *name, const char *cls) {
   put(w, cls, b);
 }
 
-/* Deflates n bytes into the buffer's end; returns the stream's length, 0 on failure. */
+/* Deflates n bytes (a zlib stream, libdeflate level 1) into the buffer's end; returns the
+ * stream's length, 0 when it would not be shorter than the data (or on failure). */
 static size_t deflate_into(kx_fbx_w *w, const void *data, size_t n) {
-  if (!w->z_ready) {
-    if (deflateInit(&w->z, Z_BEST_SPEED) != Z_OK) {
-      w->failed = 1;
-      return 0;
-    }
-    w->z_ready = 1;
-  } else if (deflateReset(&w->z) != Z_OK) {
+  if (!w->z && !(w->z = libdeflate_alloc_compressor(1))) {
     w->failed = 1;
     return 0;
   }
-  const size_t bound = deflateBound(&w->z, (uLong)n);
   const size_t at = w->len;
-  if (!room(w, bound))
+  if (!room(w, n))
     return 0;
-  w->z.next_in = (Bytef *)(uintptr_t)data;
-  w->z.avail_in = (uInt)n;
-  w->z.next_out = w->buf + at;
-  w->z.avail_out = (uInt)bound;
-  if (deflate(&w->z, Z_FINISH) != Z_STREAM_END) {
-    w->failed = 1;
-    return 0;
-  }
-  w->len = at + w->z.total_out;
-  return w->z.total_out;
+  const size_t z = libdeflate_zlib_compress(w->z, data, n, w->buf + at, n - 1);
+  w->len = at + z;
+  return z;
 }
 
 void kx_fbx_array(kx_fbx_w *w, char type, const void *data, uint32_t n, size_t elem) {
@@ -193,18 +181,21 @@ void kx_fbx_array(kx_fbx_w *w, char type, const void *data, uint32_t n, size_t e
   }
   w->open[w->depth - 1].nprops++;
   put(w, &type, 1);
-  const int enc = bytes > KX_FBX_RAW_ARRAY_MAX;
   put_u32(w, n);
-  put_u32(w, (uint32_t)enc);
-  const size_t len_at = w->len;
-  put_u32(w, (uint32_t)bytes);
-  if (!enc) {
-    put(w, data, bytes);
+  const size_t head = w->len;
+  put_u32(w, 1);
+  put_u32(w, 0);
+  /* deflated when that is shorter; small arrays are stored, as the FBX SDK does */
+  const size_t z = bytes > KX_FBX_RAW_ARRAY_MAX ? deflate_into(w, data, bytes) : 0;
+  if (w->failed)
+    return;
+  if (z) {
+    patch_u32(w, head + 4, z);
     return;
   }
-  const size_t z = deflate_into(w, data, bytes);
-  if (z)
-    patch_u32(w, len_at, z);
+  patch_u32(w, head, 0);
+  patch_u32(w, head + 4, bytes);
+  put(w, data, bytes);
 }
 
 void kx_fbx_repeat(kx_fbx_w *w, size_t at, size_t n) {

@@ -7,7 +7,8 @@
  *             it has children or no property;
  *   property= type byte, then: C bool (1 byte), I int32, L int64, D double, S string and
  *             R raw (uint32 length, bytes), arrays f d i l (uint32 count, uint32 encoding,
- *             uint32 byte length, data; encoding 1 = zlib stream, 0 = raw).
+ *             uint32 byte length, data; encoding 1 = zlib stream, 0 = raw: arrays over
+ *             128 bytes are deflated unless that does not make them shorter).
  * Every number little-endian. A record's end offset is patched when it closes; an out of
  * memory condition is kept and reported once by kx_fbx_w_finish. */
 #ifndef KX_FBX_NODE_H
@@ -15,7 +16,6 @@
 
 #include <stddef.h>
 #include <stdint.h>
-#include <zlib.h>
 
 #include "common/kx_error.h"
 
@@ -26,10 +26,9 @@
 typedef struct kx_fbx_w {
   uint8_t *buf;
   size_t len, cap;
-  int failed;  /* out of memory, or a size over FBX 7.4's 32-bit offsets */
-  int depth;   /* open records */
-  z_stream z;  /* reused for every deflated array */
-  int z_ready; /* deflateInit done */
+  int failed;                      /* out of memory, or a size over FBX 7.4's 32-bit offsets */
+  int depth;                       /* open records */
+  struct libdeflate_compressor *z; /* reused for every deflated array */
   struct {
     size_t start;       /* offset of the record's end-offset field */
     size_t props_start; /* where its properties begin */
