@@ -39,7 +39,7 @@ static uint8_t *room(kx_fbx_w *w, size_t n) {
 }
 
 static void put(kx_fbx_w *w, const void *p, size_t n) {
-  uint8_t *at = room(w, n);
+  uint8_t *at = n ? room(w, n) : NULL;
   if (at)
     memcpy(at, p, n);
 }
