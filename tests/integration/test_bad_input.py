@@ -506,8 +506,8 @@ def format_cases():
 
     add("unknown format", export(formats=["xyz"]), "unsupported_format", "xyz")
     add("format in upper case", export(formats=["NPZ"]), "unsupported_format", "NPZ")
-    add("unknown format after a good one", export(formats=["npz", "fbx"]),
-        "unsupported_format", "fbx")
+    add("unknown format after a good one", export(formats=["npz", "obj"]),
+        "unsupported_format", "obj")
     add("bvh for G1", export(G1, skeleton="g1skel34", formats=["npz", "bvh"]),
         "unsupported_format", "bvh")
     add("csv for SOMA", export(formats=["csv"]), "unsupported_format", "csv")

@@ -81,7 +81,7 @@ def mixed_run(d):
         r = c.export(a, id="shape-1", skeleton="g1skel34", output="ops/shape", token=TOKEN)
         want.append(dict(id="shape-1", stem="ops/shape", result="bad_shape",
                          error_has="30 joints fit somaskel30"))
-        r = c.export(a, id="fmt-1", skeleton="somaskel30", output="ops/fmt", formats=["fbx"],
+        r = c.export(a, id="fmt-1", skeleton="somaskel30", output="ops/fmt", formats=["obj"],
                      token=TOKEN)
         want.append(dict(id="fmt-1", result="unsupported_format", error_has="npz, bvh"))
         r = c.export(a, id="tok-1", skeleton="somaskel30", output="ops/tok", token="wrong")
@@ -400,10 +400,10 @@ def test_cli_finds_the_daemon():
             check_equal(r.returncode, 2, "bad_shape exit status")
             check_equal(r.stderr, "error: bad_shape: posed_joints: expected [T,34,3], got "
                         "[150,30,3]; 30 joints fit somaskel30\n", "bad_shape message")
-        for fmts, want in (("fbx", "formats: 'fbx' is not a known format (somaskel30 supports "
-                                   "npz, bvh, glb)"),
+        for fmts, want in (("obj", "formats: 'obj' is not a known format (somaskel30 supports "
+                                   "npz, bvh, glb, fbx)"),
                            ("NPZ", "formats: 'NPZ' is not a known format; names are lower "
-                                   "case: 'npz'? (somaskel30 supports npz, bvh, glb)")):
+                                   "case: 'npz'? (somaskel30 supports npz, bvh, glb, fbx)")):
             c, p = both(["push", "--skeleton", "somaskel30", "-o", "x", "--formats", fmts, f],
                         cwd=elsewhere, env=env)
             for r in (c, p):

@@ -142,9 +142,9 @@ static void compare_stores(clip *c, const char *const *formats, int n_formats, i
 
 static void test_every_exporter_same_bytes(void **state) {
   (void)state;
-  static const char *const soma_fmts[] = {"npz", "bvh", "glb"};
-  static const char *const g1_fmts[] = {"npz", "csv", "glb"};
-  static const char *const smplx_fmts[] = {"npz", "amass", "glb"};
+  static const char *const soma_fmts[] = {"npz", "bvh", "glb", "fbx"};
+  static const char *const g1_fmts[] = {"npz", "csv", "glb", "fbx"};
+  static const char *const smplx_fmts[] = {"npz", "amass", "glb", "fbx"};
   static const char *const examples[] = {"soma-01_single_text_prompt", "soma-05_root_path",
                                          "g1-01_single_text_prompt", "g1-07_text_terrain"};
   kx_option_set opts;
@@ -155,20 +155,20 @@ static void test_every_exporter_same_bytes(void **state) {
     clip c;
     int soma = strncmp(examples[e], "soma", 4) == 0;
     load_example(examples[e], soma ? KX_SKEL_SOMA30 : KX_SKEL_G1SKEL34, &c);
-    compare_stores(&c, soma ? soma_fmts : g1_fmts, 3, 1, NULL, 3);
-    compare_stores(&c, soma ? soma_fmts : g1_fmts, 3, 3, &opts, 9); /* a batch of 3 */
+    compare_stores(&c, soma ? soma_fmts : g1_fmts, 4, 1, NULL, 4);
+    compare_stores(&c, soma ? soma_fmts : g1_fmts, 4, 3, &opts, 12); /* a batch of 3 */
     kx_npz_free(&c.z);
   }
   synth s;
   clip c;
   make_smplx(&s, &c);
-  compare_stores(&c, smplx_fmts, 3, 1, NULL, 3);
-  compare_stores(&c, smplx_fmts, 3, 2, &opts, 6);
+  compare_stores(&c, smplx_fmts, 4, 1, NULL, 4);
+  compare_stores(&c, smplx_fmts, 4, 2, &opts, 8);
   /* every format of the table that has an exporter was written above */
   for (int i = 0; i < kx_format_count(); i++) {
     const char *name = kx_format_at(i)->name;
     int seen = 0;
-    for (int k = 0; k < 3; k++)
+    for (int k = 0; k < 4; k++)
       seen |= !strcmp(name, soma_fmts[k]) || !strcmp(name, g1_fmts[k]) ||
               !strcmp(name, smplx_fmts[k]);
     if (kx_format_at(i)->export_fn && !seen)

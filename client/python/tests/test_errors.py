@@ -142,7 +142,7 @@ def test_bad_values_not_rotation(daemon):
 
 
 def test_unsupported_format(daemon):
-    request_error(daemon, "unsupported_format", "fbx", formats=["npz", "fbx"])
+    request_error(daemon, "unsupported_format", "obj", formats=["npz", "obj"])
 
 
 def test_unsupported_format_for_skeleton(daemon):
