@@ -4,7 +4,8 @@ by the real tools:
 - Blender's own FBX importer (`blender -b`, bpy.ops.import_scene.fbx, through
   tests/interop/fbx_blender.py, one Blender run for many files): one armature holding every
   joint as a bone, one action, the file's frame rate, and every bone head within 1 mm of the
-  motion's posed_joints on the first, middle and last frame and 10 random ones;
+  motion's posed_joints on 10 frames spread from the first to the last, the middle one and
+  5 random ones;
 - `assimp info` (assimp-utils): 1 animation, a node per joint (plus Assimp's root and, with
   the mesh, `body`) and an animation channel per joint;
 - tests/interop/fbx_assimp (libassimp): Assimp's node tree and keys sampled against
@@ -38,7 +39,8 @@ BLENDER_SCRIPT = os.path.join(INTEROP, "fbx_blender.py")
 FBX_ASSIMP = os.path.join(kxtest.BIN, "fbx_assimp")
 INSTALL_HINT = "install blender, assimp-utils and libassimp-dev (scripts/setup.sh)"
 POS_TOL_MM = 1.0
-RANDOM_FRAMES = 10
+SPREAD_FRAMES = 10  # evenly spaced from the first frame to the last
+RANDOM_FRAMES = 5
 EXPORT_SKELETON = {"somaskel30": "somaskel77", "somaskel77": "somaskel77",
                    "g1skel34": "g1skel34", "smplx22": "smplx22"}
 TMP = tempfile.mkdtemp(prefix="kx-fbx-")
@@ -53,8 +55,11 @@ class Case:
         self.names = list(kimodo_ref.load_skeleton(skeleton)["joint_names"])
         T = posed.shape[0]
         rng = np.random.default_rng(T)
-        self.frames = sorted({0, T // 2, T - 1} | set(int(f) for f in
-                                                       rng.integers(0, T, RANDOM_FRAMES)))
+        spread = np.linspace(0, T - 1, SPREAD_FRAMES).round().astype(int)
+        self.frames = sorted({T // 2} | set(int(f) for f in spread)
+                             | set(int(f) for f in rng.integers(0, T, RANDOM_FRAMES)))
+        check(len(self.frames) >= SPREAD_FRAMES, "%s: %d frames to sample", path,
+              len(self.frames))
 
 
 # ---- the tools --------------------------------------------------------------------------
@@ -112,7 +117,7 @@ def check_blender(cases):
         check_equal(rep["meshes"], 1 if c.mesh else 0, c.path + ": Blender meshes")
     worst = max(c.blender_mm for c in cases if c.blender)
     log("Blender: %d files, one armature and one action each, bone heads within %.5f mm on "
-        "%d+ frames" % (len(reps), worst, len(cases[0].frames)))
+        "%d+ frames" % (len(reps), worst, min(len(c.frames) for c in cases)))
 
 
 def assimp_info(path):

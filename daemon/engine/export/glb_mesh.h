@@ -1,4 +1,4 @@
-/* The small body mesh the GLB export carries so that every viewer shows the motion: one
+/* The small body mesh the GLB and FBX exports carry so that every viewer shows the motion: one
  * slim octahedral solid per bone (a joint to each of its children), every vertex weighted
  * fully to the bone's parent joint, in the skeleton's rest layout (neutral joints, metres). */
 #ifndef KX_GLB_MESH_H
