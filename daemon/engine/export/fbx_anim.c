@@ -61,8 +61,12 @@ static void curve(kx_fbx_w *w, int64_t id, const float *v, int T, const int64_t 
     *times_n = w->len - *times_at;
   }
   kx_fbx_end(w);
+  /* a curve that moves is float32 noise to deflate (it comes out no shorter): stored; a
+   * still one (SOMA's relaxed hands) deflates to a few bytes */
+  int still = 1;
+  for (int t = 1; t < T && still; t++) still = v[t] == v[0];
   kx_fbx_begin(w, "KeyValueFloat", 0);
-  kx_fbx_array(w, 'f', v, (uint32_t)T, 4);
+  kx_fbx_array_as(w, 'f', v, (uint32_t)T, 4, still);
   kx_fbx_end(w);
   kx_fbx_begin(w, "KeyAttrFlags", 0);
   kx_fbx_array(w, 'i', &flags, 1, 4);

@@ -174,6 +174,11 @@ static size_t deflate_into(kx_fbx_w *w, const void *data, size_t n) {
 }
 
 void kx_fbx_array(kx_fbx_w *w, char type, const void *data, uint32_t n, size_t elem) {
+  kx_fbx_array_as(w, type, data, n, elem, 1);
+}
+
+void kx_fbx_array_as(kx_fbx_w *w, char type, const void *data, uint32_t n, size_t elem,
+                     int try_deflate) {
   const size_t bytes = (size_t)n * elem;
   if (bytes > UINT32_MAX) {
     w->failed = 2;
@@ -186,7 +191,7 @@ void kx_fbx_array(kx_fbx_w *w, char type, const void *data, uint32_t n, size_t e
   put_u32(w, 1);
   put_u32(w, 0);
   /* deflated when that is shorter; small arrays are stored, as the FBX SDK does */
-  const size_t z = bytes > KX_FBX_RAW_ARRAY_MAX ? deflate_into(w, data, bytes) : 0;
+  const size_t z = try_deflate && bytes > KX_FBX_RAW_ARRAY_MAX ? deflate_into(w, data, bytes) : 0;
   if (w->failed)
     return;
   if (z) {

@@ -57,6 +57,9 @@ void kx_fbx_name_class(kx_fbx_w *w, const char *name, const char *cls);
 void kx_fbx_raw(kx_fbx_w *w, const void *data, uint32_t n);
 /* Arrays: type 'f' float, 'd' double, 'i' int32, 'l' int64; n elements of `elem` bytes. */
 void kx_fbx_array(kx_fbx_w *w, char type, const void *data, uint32_t n, size_t elem);
+/* The same, stored without trying deflate when !try_deflate (data known not to shrink). */
+void kx_fbx_array_as(kx_fbx_w *w, char type, const void *data, uint32_t n, size_t elem,
+                     int try_deflate);
 /* Repeats the property written at buf[at, at + n) (offsets from before it, e.g. w->len
  * then): the same key times for every curve are deflated once. */
 void kx_fbx_repeat(kx_fbx_w *w, size_t at, size_t n);
