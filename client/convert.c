@@ -14,14 +14,14 @@
 
 #include "cli_connect.h"
 #include "convert_walk.h"
-#include "motion/derive.h"
 #include "format_flags.h"
 #include "import/import.h"
 #include "import_flags.h"
 #include "job/job.h"
 #include "progress.h"
 #include "export/qpos_csv.h"
-#include "motion/resample.h"
+#include "motion/prepare.h"
+#include "common/error_text.h"
 
 #define CONVERT_FPS 30.0 /* Kimodo converts to this rate */
 
@@ -39,6 +39,8 @@ const char kx_convert_usage[] =
     "flags or the AWS environment variables). --max-input caps the bytes all the files may hold inflated\n"
     "together (default 1G; raise it for large folders; suffix K M G), checked from each\n"
     "file's size and zip directory before it is read in or inflated.\n"
+    "Each sample is resampled to --fps N (default: to 30 Hz when its rate is more than\n"
+    "0.5 Hz away), else completed with the derived fields it lacks (--no-complete: as read).\n"
     "Exit status: 0 all converted, 1 usage error or none could start (an input not found,\n"
     "the output unusable), 2 a file failed.\n";
 
@@ -46,7 +48,8 @@ typedef struct conv {
   /* settings */
   const char *outdir, *output;
   const char *formats[KX_MAX_FORMATS];
-  int n_formats, overwrite, keep_going, complete, jobs;
+  int n_formats, keep_going, jobs;
+  kx_reqopts reqopts; /* the request options convert takes: complete (on by default), overwrite */
   double fps;
   kx_import_format from;
   kx_import_options iopts;
@@ -86,17 +89,6 @@ static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *
   return rc;
 }
 
-/* The engine words its hint for the wire (the request's overwrite field); here it is a flag. */
-static void cli_wording(kx_error *err) {
-  static const char wire[] = "send overwrite: true", flag[] = "give --overwrite";
-  char *at = strstr(err->message, wire);
-  if (at == NULL)
-    return;
-  char tail[sizeof err->message];
-  snprintf(tail, sizeof tail, "%s", at + strlen(wire));
-  snprintf(at, sizeof err->message - (size_t)(at - err->message), "%s%s", flag, tail);
-}
-
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
   if (import_within(c, f, &im, err) != 0)
@@ -104,26 +96,34 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   int rc = 0;
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
-    double target = c->fps > 0 ? c->fps : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS : 0;
-    if (target > 0)
-      rc = kx_motion_resample(m, target, err);
-    else if (c->complete)
-      rc = kx_motion_complete(m, 0, err);
+    kx_prepare prep = {.resample_fps = c->fps > 0                         ? c->fps
+                                       : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS
+                                                                          : 0,
+                       .complete = c->reqopts.complete};
+    rc = kx_motion_prepare(m, &prep, err);
   }
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int nf = 0;
+  if (rc == 0)
+    rc =
+        kx_formats_resolve(im.skeleton, c->n_formats > 0, c->formats, c->n_formats, fmts, &nf, err);
   if (rc == 0) {
-    kx_job job = {im.skeleton,  c->output ? c->output : f->stem,
-                  c->overwrite, c->n_formats > 0,
-                  c->n_formats, c->formats,
-                  &c->opts,     im.n,
-                  take_sample,  &im,
-                  NULL};
+    kx_job job = {.skeleton = im.skeleton,
+                  .output = c->output ? c->output : f->stem,
+                  .overwrite = c->reqopts.overwrite,
+                  .n_formats = nf,
+                  .formats = fmts,
+                  .options = &c->opts,
+                  .samples = im.n,
+                  .sample = take_sample,
+                  .ctx = &im};
     kx_job_result res;
     rc = kx_job_run(c->store, &job, &res, err);
     if (rc == 0)
       kx_job_result_free(&res);
+    else if (err->code == KX_E_EXISTS)
+      kx_error_exists_hint(err, "give --overwrite", res.n_existing);
   }
-  if (rc != 0 && err->code == KX_E_EXISTS)
-    cli_wording(err);
   if (rc != 0 && strncmp(err->message, f->path, strlen(f->path)) != 0) {
     char msg[sizeof err->message];
     snprintf(msg, sizeof msg, "%s", err->message);
@@ -153,6 +153,19 @@ static void *worker(void *arg) {
   }
 }
 
+/* convert's request options: the table's, but complete is on, as Kimodo's conversion
+ * always has the derived fields */
+static void convert_defaults(kx_reqopts *o) {
+  kx_reqopts_init(o);
+  o->complete = 1;
+}
+
+void kx_convert_request_usage(FILE *f) {
+  kx_reqopts d;
+  convert_defaults(&d);
+  kx_request_flags_usage(f, KX_REQOPT_CONVERT, &d);
+}
+
 static int usage(const char *msg) {
   fprintf(stderr, "kimodo-export convert: %s\n\n%s", msg, kx_convert_usage);
   return 1;
@@ -170,10 +183,7 @@ enum {
   C_S3_VIRTUAL_HOSTED,
   C_MAX_INPUT,
   C_JOBS,
-  C_OVERWRITE,
   C_KEEP_GOING,
-  C_NO_COMPLETE,
-  C_COMPLETE,
 };
 
 static int parse_rate(const char *v, double *out) {
@@ -200,15 +210,12 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       {"s3-virtual-hosted", no_argument, NULL, C_S3_VIRTUAL_HOSTED},
       {"max-input", required_argument, NULL, C_MAX_INPUT},
       {"jobs", required_argument, NULL, C_JOBS},
-      {"overwrite", no_argument, NULL, C_OVERWRITE},
       {"keep-going", no_argument, NULL, C_KEEP_GOING},
-      {"no-complete", no_argument, NULL, C_NO_COMPLETE},
-      {"complete", no_argument, NULL, C_COMPLETE},
       {"help", no_argument, NULL, 'h'},
       {NULL, 0, NULL, 0},
   };
   struct option longopts[sizeof fixed / sizeof *fixed + KX_FLAG_LONGOPTS];
-  kx_flags_longopts(fixed, longopts);
+  kx_flags_longopts(fixed, KX_REQOPT_CONVERT, longopts);
   static char formats_buf[256];
   char msg[160];
   kx_error err = {0};
@@ -219,6 +226,7 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
     switch (ch) {
     case 'h':
       fputs(kx_convert_usage, stdout);
+      kx_convert_request_usage(stdout);
       fputs("import options:\n", stdout);
       kx_import_flags_usage(stdout);
       kx_format_flags_usage(stdout);
@@ -277,20 +285,11 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       c->jobs = (int)j;
       break;
     }
-    case C_OVERWRITE:
-      c->overwrite = 1;
-      break;
     case C_KEEP_GOING:
       c->keep_going = 1;
       break;
-    case C_NO_COMPLETE:
-      c->complete = 0;
-      break;
-    case C_COMPLETE:
-      c->complete = 1;
-      break;
     default: {
-      int t = kx_flags_take(ch, optarg, &c->opts, &c->iopts, &err);
+      int t = kx_flags_take(ch, optarg, &c->reqopts, &c->opts, &c->iopts, &err);
       if (t < 0)
         return usage(err.message);
       if (t > 0)
@@ -312,7 +311,7 @@ int kx_cli_convert(int argc, char **argv) {
   if (!c)
     return 1;
   c->outdir = ".";
-  c->complete = 1;
+  convert_defaults(&c->reqopts);
   c->input_left = KX_CLI_DEFAULT_MAX_INPUT;
   long cpus = sysconf(_SC_NPROCESSORS_ONLN);
   c->jobs = cpus > 0 ? (int)cpus : 1;

@@ -50,7 +50,9 @@ def settings(out):
 def help_keys():
     rc, out, _ = run(["--help"])
     check_equal(rc, 0, "--help exit status")
-    opts = out[out.index("\nOPTIONS\n"):out.index("\nCONFIGURATION FILE\n")]
+    start = out.index("\nOPTIONS\n") + len("\nOPTIONS\n")
+    end = re.search(r"^[A-Z][A-Z ]+$", out[start:], re.M)  # the next section
+    opts = out[start:start + end.start()] if end else out[start:]
     return set(re.findall(r"^       --([a-z0-9-]+)", opts, re.M)) - ACTIONS
 
 

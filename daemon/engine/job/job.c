@@ -11,13 +11,15 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "store/naming.h"
+#include "job/naming.h"
 
 /* Every target is checked, so an `exists` names all of them that exist (the first few,
  * then a count) and the way out, rather than only the first. Any other refusal is
  * returned at once. */
 #define KX_EXISTS_SHOWN 3
-static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *err) {
+/* On `exists`, *n_exist says how many of the targets are there. */
+static int check_targets(kx_store_txn *t, const kx_job_result *res, int *n_existing,
+                         kx_error *err) {
   int shown[KX_EXISTS_SHOWN], n_exist = 0;
   for (int i = 0; i < res->n_paths; i++) {
     if (kx_store_check(t, res->paths[i], err) == 0)
@@ -28,11 +30,12 @@ static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *er
       shown[n_exist] = i;
     n_exist++;
   }
+  *n_existing = n_exist;
   if (n_exist == 0)
     return 0;
   if (n_exist == 1)
-    return kx_fail(err, KX_E_EXISTS, "output: '" SHOWN "' already exists" KX_EXISTS_HINT,
-                   SHOW(res->paths[shown[0]]));
+    return kx_fail(err, KX_E_EXISTS, "output: '" KX_PATH_FMT "' already exists",
+                   KX_PATH_ARG(res->paths[shown[0]]));
   char list[300];
   size_t len = 0;
   int n_shown = n_exist < KX_EXISTS_SHOWN ? n_exist : KX_EXISTS_SHOWN;
@@ -43,13 +46,9 @@ static int check_targets(kx_store_txn *t, const kx_job_result *res, kx_error *er
                             strlen(p) > (size_t)w ? "..." : "");
   }
   if (n_exist > n_shown)
-    return kx_fail(err, KX_E_EXISTS,
-                   "output: %d targets already exist (%s and %d more); send overwrite: true "
-                   "to replace them",
-                   n_exist, list, n_exist - n_shown);
-  return kx_fail(err, KX_E_EXISTS,
-                 "output: %d targets already exist (%s); send overwrite: true to replace them",
-                 n_exist, list);
+    return kx_fail(err, KX_E_EXISTS, "output: %d targets already exist (%s and %d more)", n_exist,
+                   list, n_exist - n_shown);
+  return kx_fail(err, KX_E_EXISTS, "output: %d targets already exist (%s)", n_exist, list);
 }
 
 void kx_job_result_free(kx_job_result *res) {
@@ -188,22 +187,29 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
     kx_options_init(&defaults);
     opts = &defaults;
   }
-  const kx_format_desc *fmts[KX_MAX_FORMATS];
-  int nf = 0;
-  if (kx_formats_resolve(job->skeleton, job->formats_given, job->formats, job->n_formats, fmts, &nf,
-                         err) < 0)
-    return -1;
+  const kx_format_desc *const *fmts = job->formats;
+  const int nf = job->n_formats;
+  if (nf < 1 || nf > KX_MAX_FORMATS || fmts == NULL || job->skeleton < 0 ||
+      job->skeleton >= KX_SKEL_COUNT)
+    return kx_fail(err, KX_E_INTERNAL, "formats: %d for skeleton %d, the job takes 1 to %d", nf,
+                   (int)job->skeleton, KX_MAX_FORMATS);
+  for (int f = 0; f < nf; f++) /* resolved by the caller; a wrong row is a bug there */
+    if (fmts[f] == NULL || fmts[f]->export_fn == NULL ||
+        (fmts[f]->skeletons & KX_SKEL_BIT(job->skeleton)) == 0)
+      return kx_fail(err, KX_E_INTERNAL, "formats[%d]: not a format %s supports", f,
+                     kx_skel_name(job->skeleton));
   if (name_all(job, fmts, nf, res, err) < 0) {
     kx_job_result_free(res);
     return -1;
   }
 
+  int n_existing = 0;
   kx_store_txn *t;
   if (kx_store_begin(store, job->overwrite, &t, err) < 0) {
     kx_job_result_free(res);
     return -1;
   }
-  if (check_targets(t, res, err) < 0)
+  if (check_targets(t, res, &n_existing, err) < 0)
     goto fail;
   for (int s = 0; s < job->samples; s++) {
     kx_motion m;
@@ -229,6 +235,7 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
   if (kx_store_commit(t, err) < 0) { /* commit undid its own work */
     kx_store_txn_free(t);
     kx_job_result_free(res);
+    res->n_existing = err->code == KX_E_EXISTS; /* one appeared meanwhile */
     return -1;
   }
   kx_store_txn_free(t);
@@ -239,5 +246,7 @@ fail:
   kx_store_abort(t);
   kx_store_txn_free(t);
   kx_job_result_free(res);
+  if (err->code == KX_E_EXISTS)
+    res->n_existing = n_existing > 0 ? n_existing : 1;
   return -1;
 }
