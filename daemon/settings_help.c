@@ -197,7 +197,7 @@ void kx_settings_help(FILE *out, int man) {
   doc_section(&d, "NAME");
   doc_para(&d,
            "kimodo-exportd - write motion batches received over KXP1 as Kimodo NPZ, BVH, "
-           "G1 MuJoCo CSV, AMASS NPZ and GLB files",
+           "G1 MuJoCo CSV, AMASS NPZ, GLB and FBX files",
            1);
 
   doc_section(&d, "SYNOPSIS");
@@ -205,14 +205,14 @@ void kx_settings_help(FILE *out, int man) {
   doc_line(&d, "kimodo-exportd --check-config [--config FILE] [OPTION]...");
 
   doc_section(&d, "DESCRIPTION");
-  doc_para(
-      &d,
-      "kimodo-exportd receives motion batches over the KXP1 protocol, on a Unix "
-      "socket and optionally TCP, and writes them below an output root as Kimodo NPZ, "
-      "BVH, G1 MuJoCo CSV, AMASS NPZ and GLB (glTF binary) files (see FORMATS); the files of one request are committed "
-      "all together or not at all. kimodo-export(1) and libkimodo-export are its "
-      "clients.",
-      1);
+  doc_para(&d,
+           "kimodo-exportd receives motion batches over the KXP1 protocol, on a Unix "
+           "socket and optionally TCP, and writes them below an output root as Kimodo NPZ, "
+           "BVH, G1 MuJoCo CSV, AMASS NPZ, GLB (glTF binary) and FBX (binary FBX 7.4) files (see "
+           "FORMATS); the files of one request are committed "
+           "all together or not at all. kimodo-export(1) and libkimodo-export are its "
+           "clients.",
+           1);
   doc_para(&d,
            "Each setting is taken from its default, then from the configuration file "
            "given with --config, then from the command line: a flag overrides the file.",
