@@ -48,6 +48,8 @@ pkg_check_modules(LAPACKE REQUIRED IMPORTED_TARGET lapacke) # banded solve of th
 # the S3 store: libcurl (SigV4), OpenSSL's SHA-256 for payload hashes, libxml2 for S3's XML
 pkg_check_modules(CURL REQUIRED IMPORTED_TARGET libcurl)
 pkg_check_modules(CRYPTO REQUIRED IMPORTED_TARGET libcrypto)
+# TLS on the daemon's TCP listeners (daemon/tls*.c) and in the client (client/kxclient_tls.c)
+pkg_check_modules(SSL REQUIRED IMPORTED_TARGET libssl)
 pkg_check_modules(LIBXML2 REQUIRED IMPORTED_TARGET libxml-2.0)
 pkg_check_modules(MHD REQUIRED IMPORTED_TARGET libmicrohttpd)  # GET /metrics (--metrics)
 find_package(Threads REQUIRED)
@@ -97,16 +99,16 @@ add_library(kxservice STATIC ${KX_SERVICE_SRC})
 target_include_directories(kxservice PUBLIC ${CMAKE_SOURCE_DIR}/daemon)
 target_link_libraries(kxservice PUBLIC
   kxcore kxproto PkgConfig::CJSON PkgConfig::LIBUV PkgConfig::SYSTEMD PkgConfig::MHD
-  Threads::Threads)
+  PkgConfig::SSL PkgConfig::CRYPTO Threads::Threads)
 add_executable(kimodo-exportd daemon/main.c)
 target_link_libraries(kimodo-exportd PRIVATE kxservice)
 
 # client library and CLI (the CLI reads motion files with the engine's importers)
-set(KX_CLIENT_SRC client/kxclient.c client/export_header.c client/reply_parse.c
-                  client/json_text.c)
+set(KX_CLIENT_SRC client/kxclient.c client/kxclient_tls.c client/export_header.c
+                  client/reply_parse.c client/json_text.c)
 add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
-target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON)
+target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON PkgConfig::SSL PkgConfig::CRYPTO)
 add_executable(kimodo-export client/cli.c client/cli_connect.c client/convert.c
                client/convert_walk.c client/format_flags.c client/import_flags.c
                client/list_options.c client/progress.c client/push_each.c client/push_batch.c)
@@ -115,13 +117,13 @@ target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 # libkimodo-export, the installed client library (shared and static): the client, the
 # protocol code it needs and the error codes, compiled again so that the static kxclient
 # stays as the tests use it. Its users see only kxclient.h, kx_error.h and kx_dtype.h, so
-# cJSON is a private dependency (packaging/kimodo-export.pc.in).
+# cJSON and OpenSSL are private dependencies (packaging/kimodo-export.pc.in).
 set(KX_LIB_SRC ${KX_COMMON_SRC} ${KX_PROTO_SRC} ${KX_CLIENT_SRC})
 add_library(kx_export_shared SHARED ${KX_LIB_SRC})
 add_library(kx_export_static STATIC ${KX_LIB_SRC})
 foreach(t kx_export_shared kx_export_static)
   target_include_directories(${t} PUBLIC ${CMAKE_SOURCE_DIR}/client ${CMAKE_SOURCE_DIR}/proto)
-  target_link_libraries(${t} PRIVATE PkgConfig::CJSON m)
+  target_link_libraries(${t} PRIVATE PkgConfig::CJSON PkgConfig::SSL PkgConfig::CRYPTO m)
   set_target_properties(${t} PROPERTIES OUTPUT_NAME kimodo-export)
 endforeach()
 set_target_properties(kx_export_shared PROPERTIES

@@ -1,8 +1,9 @@
 /* What conn.c (socket I/O, the reply queue, a connection's lifetime), dispatch.c (judging
- * requests, the pool, the replies' JSON), timeouts.c (idle, frame and write timeouts) and
- * reqlog.c (a request's log line and metrics) share about one connection: its struct, a
- * request's slot in its reply order, and the functions each of them calls in another.
- * Only those files include it. */
+ * requests, the pool, the replies' JSON), timeouts.c (idle, frame and write timeouts),
+ * tls.c (the TLS layer under the stream) and reqlog.c (a request's log line and metrics)
+ * share about one connection: its struct, a request's slot in its reply order, and the
+ * functions each of them calls in another. conn, dispatch, timeouts and tls are one unit
+ * and call each other; reqlog only reads. Only those files include it. */
 #ifndef KX_CONN_INTERNAL_H
 #define KX_CONN_INTERNAL_H
 
@@ -15,19 +16,22 @@
 #include "request.h"
 #include "kxp.h"
 #include "pool.h"
+#include "tls.h"
 
 typedef struct kx_slot kx_slot;
 
 struct kx_conn {
   kx_conn_set *set;
-  uint64_t id;   /* 1, 2, ... in the order accepted, for log lines */
-  char peer[80]; /* kx_conn_peer's text, taken at accept */
+  uint64_t id;           /* 1, 2, ... in the order accepted, for log lines */
+  char peer[80];         /* kx_conn_peer's text, taken at accept */
+  char client_cert[256]; /* the client certificate's subject (tls.c), "" for none */
   union {
     uv_handle_t handle;
     uv_stream_t stream;
     uv_pipe_t pipe;
     uv_tcp_t tcp;
   } u;
+  kx_tls *tls;          /* TLS on a TCP connection (tls.h); NULL: plaintext */
   kx_conn *prev, *next; /* the set's list */
   kx_budget_waiter bw;  /* queued (bw.queued): reading paused at a judged export header */
   kx_decoder dec;       /* header-first mode */
@@ -40,7 +44,7 @@ struct kx_conn {
   int writes;           /* uv_write requests in flight */
   uint64_t reply_bytes; /* reply memory (bytes + write request) done or in flight, not yet
                          * written */
-  int refs;             /* 1 for the handle, 1 for the timer, 1 per job in the pool */
+  int refs; /* 1 for the handle, 1 for the timer, 1 for TLS's handle, 1 per job in the pool */
   int reading;
   int processing;     /* inside process_input (no re-entry) */
   int closing;        /* uv_close called */

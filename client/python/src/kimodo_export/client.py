@@ -1,10 +1,12 @@
 """Client: one connection to kimodo-exportd, reused for every call and opened again on
 the next call after it failed or the daemon closed it (a failed request is never resent).
 Not thread-safe: one Client per thread."""
+import difflib
+
 from .errors import (ConnectionClosedError, ExportError, InvalidRequestError,
                      KimodoExportError, TransportError)
 from .request import OPTIONS, build_export, op_request, Request
-from .transport import Connection, parse_address
+from .transport import Connection, parse_address, tls_context
 
 DEFAULT_TIMEOUT = 60.0
 
@@ -53,19 +55,25 @@ def read_token_file(path):
 
 
 class Client:
-    """Client("unix:/run/kimodo-exportd/sock" | "tcp:host:port", token=None, timeout=60).
+    """Client("unix:/run/kimodo-exportd/sock" | "tcp:host:port" | "tls:host:port",
+    token=None, timeout=60, tls=None).
 
     timeout (seconds; None waits forever) bounds the connect and every wait for the daemon
     to make progress, not a whole transfer. The connection opens on first use (or on
-    `with`), stays open between calls, and closes with close() or at the end of `with`."""
+    `with`), stays open between calls, and closes with close() or at the end of `with`.
+    tls: True (the system's CAs; the default for "tls:" addresses) or an ssl.SSLContext
+    (your CA with load_verify_locations, a client certificate with load_cert_chain for a
+    daemon with --tls-client-ca); given with a "tcp:" address it makes that TLS too."""
 
-    def __init__(self, address, token=None, timeout=DEFAULT_TIMEOUT):
+    def __init__(self, address, token=None, timeout=DEFAULT_TIMEOUT, tls=None):
         parse_address(address)  # a malformed address is an error now, not at first use
+        tls_context(tls)
         if timeout is not None and not timeout > 0:
             raise ValueError("timeout: seconds > 0, or None to wait forever")
         self.address = address
         self.token = token
         self.timeout = timeout
+        self.tls = tls
         self.last_reply = None  # the last reply read, ok or not (samples, frames, elapsed_ms)
         self._conn = None
         self._outstanding = 0  # requests sent whose replies are not read yet
@@ -80,7 +88,7 @@ class Client:
             self._conn = None
         if self._conn is None:
             self._outstanding = 0
-            self._conn = Connection(self.address, self.timeout)
+            self._conn = Connection(self.address, self.timeout, self.tls)
         return self
 
     @property
@@ -139,8 +147,10 @@ class Client:
         TypeError for what cannot be sent)."""
         for key in options:
             if key not in OPTIONS:
-                raise TypeError("export: unknown option %r (options: %s; other protocol keys "
-                                "go in extra=)" % (key, ", ".join(OPTIONS)))
+                near = difflib.get_close_matches(key, OPTIONS, n=1)
+                raise TypeError("export: unknown option %r%s (options: %s; other protocol keys "
+                                "go in extra=)" % (key, "; did you mean %r?" % near[0] if near
+                                                   else "", ", ".join(OPTIONS)))
         return build_export(output, arrays, skeleton=skeleton, model=model, fps=fps,
                             formats=formats, overwrite=overwrite, compress=compress,
                             token=token if token is not None else self.token, id=id,
@@ -209,6 +219,16 @@ class Client:
         self.send_request(op_request("ping", token=self.token))
         v = check_reply(self.recv_reply()).get("version")
         return v if isinstance(v, str) else ""
+
+    def describe(self):
+        """What the daemon can do, from its ping reply: {"version", "formats" (name,
+        skeletons, default_for, options), "options" (the format options: name, type,
+        choices, default, help), "request_options" (name, type, default, min, max, help)}."""
+        self._idle("describe")
+        self.send_request(op_request("ping", token=self.token))
+        r = dict(check_reply(self.recv_reply()))
+        return {k: r.get(k, [] if k != "version" else "") for k in
+                ("version", "formats", "options", "request_options")}
 
     def stats(self, prometheus=False):
         """The daemon's counters (the whole reply object: ok, requests, errors, bytes_in,
