@@ -271,7 +271,7 @@ static void test_field_values(void **state) {
              "formats[1]");
   /* the format table judges the names, here at the header: unknown, or not the skeleton's */
   expect_mut("formats", "[\"npz\",\"npz\",\"gltf\"]", KX_E_UNSUPPORTED_FORMAT,
-             "formats: 'gltf' is not a known format (somaskel30 supports npz, bvh, glb)");
+             "formats: 'gltf' is not a known format (somaskel30 supports npz, bvh, glb, fbx)");
   expect_mut("formats", "[\"nope\"]", KX_E_UNSUPPORTED_FORMAT, "'nope' is not a known format");
   expect_mut("formats", "[\"NPZ\"]", KX_E_UNSUPPORTED_FORMAT, "names are lower case: 'npz'?");
   expect_mut("formats", "[\"npz\",\"csv\"]", KX_E_UNSUPPORTED_FORMAT,
