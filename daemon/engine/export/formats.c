@@ -16,6 +16,7 @@ static const kx_option_desc *const bvh_options[] = {&kx_opt_bvh_rest, &kx_opt_bv
 static const kx_option_desc *const csv_options[] = {&kx_opt_g1_projection, &kx_opt_csv_header,
                                                     &kx_opt_csv_quat, NULL};
 static const kx_option_desc *const glb_options[] = {&kx_opt_glb_mesh, NULL};
+static const kx_option_desc *const fbx_options[] = {&kx_opt_fbx_mesh, NULL};
 static const kx_option_desc *const amass_options[] = {&kx_opt_compress, &kx_opt_amass_z_up,
                                                       &kx_opt_betas, NULL};
 
@@ -33,6 +34,11 @@ static const kx_format_desc kx_formats[] = {
     /* the BIN chunk is built whole: per frame a key time, a root translation and a rotation
      * per joint (at most somaskel77's 77) */
     {"glb", ALL_SKELETONS, 0, kx_export_glb, ".glb", NULL, ".glb", glb_options, 4 + 12 + 77 * 16},
+    /* the file is built whole: per frame a key time and a float per curve (three per joint,
+     * at most 77, and three for the root), and one joint's Euler scratch (9 + 3 doubles, 3
+     * floats, a key time) */
+    {"fbx", ALL_SKELETONS, 0, kx_export_fbx, ".fbx", NULL, ".fbx", fbx_options,
+     (77 + 1) * 3 * (8 + 4) + 12 * 8 + 3 * 4 + 8},
 };
 
 int kx_format_count(void) { return (int)(sizeof kx_formats / sizeof kx_formats[0]); }

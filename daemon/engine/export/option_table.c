@@ -41,6 +41,8 @@ const kx_option_desc kx_opt_bvh_euler = {
     "triple nearest the frame before)"};
 const kx_option_desc kx_opt_glb_mesh = {
     "glb_mesh", KX_OPT_BOOL, 1, NULL, 0, "a skinned solid per bone; false: the skeleton alone"};
+const kx_option_desc kx_opt_fbx_mesh = {
+    "fbx_mesh", KX_OPT_BOOL, 1, NULL, 0, "a skinned solid per bone; false: the skeleton alone"};
 const kx_option_desc kx_opt_amass_z_up = {
     "amass_z_up", KX_OPT_BOOL, 1, NULL, 0, "AMASS arrays turned to z-up (as AMASS stores them)"};
 const kx_option_desc kx_opt_betas = {
@@ -49,8 +51,14 @@ const kx_option_desc kx_opt_betas = {
     300,     "SMPL-X shape coefficients written to the AMASS file (default: the skeleton's 16)"};
 
 /* In the order the format rows first name them (the order of --help and of an option set). */
-const kx_option_desc *const kx_option_table[] = {&kx_opt_compress,   &kx_opt_bvh_rest,
-                                                 &kx_opt_bvh_euler,  &kx_opt_g1_projection,
-                                                 &kx_opt_csv_header, &kx_opt_csv_quat,
-                                                 &kx_opt_amass_z_up, &kx_opt_betas,
-                                                 &kx_opt_glb_mesh,   NULL};
+const kx_option_desc *const kx_option_table[] = {&kx_opt_compress,
+                                                 &kx_opt_bvh_rest,
+                                                 &kx_opt_bvh_euler,
+                                                 &kx_opt_g1_projection,
+                                                 &kx_opt_csv_header,
+                                                 &kx_opt_csv_quat,
+                                                 &kx_opt_amass_z_up,
+                                                 &kx_opt_betas,
+                                                 &kx_opt_glb_mesh,
+                                                 &kx_opt_fbx_mesh,
+                                                 NULL};

@@ -18,7 +18,7 @@ from .wire import encode_header, frame
 # source: tests/integration/test_option_tables.py holds this list to
 # `kimodo-export --list-options`.
 OPTION_TYPES = {
-    "csv_header": "bool", "amass_z_up": "bool", "glb_mesh": "bool",
+    "csv_header": "bool", "amass_z_up": "bool", "glb_mesh": "bool", "fbx_mesh": "bool",
     "g1_projection": "choice", "csv_quat": "choice", "bvh_rest": "choice", "bvh_euler": "choice",
     "betas": "numbers",
     "complete": "bool", "resample_fps": "number",
