@@ -1,4 +1,4 @@
-/* What a ping answers besides ok and the version: the formats this daemon writes and every
+/* What a ping with "describe": true answers besides ok and the version: the formats this daemon writes and every
  * option a request may carry (the format options and the request's own), from the tables
  * the parser itself reads, so a client can ask before it sends. */
 #ifndef KX_PING_H

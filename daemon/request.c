@@ -374,6 +374,7 @@ int kx_request_parse(const char *json, size_t json_len, uint64_t payload_len, kx
     rc = parse_export(root, payload_len, req, err);
   } else if (strcmp(op->valuestring, "ping") == 0) {
     req->op = KX_OP_PING;
+    req->describe = cJSON_IsTrue(cJSON_GetObjectItemCaseSensitive(root, "describe"));
     rc = 0;
   } else if (strcmp(op->valuestring, "stats") == 0) {
     req->op = KX_OP_STATS;

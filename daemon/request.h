@@ -38,6 +38,7 @@ typedef struct kx_request {
   kx_op op;
   int op_known;   /* op was read (and is one of the three) */
   int prometheus; /* stats: "prometheus": true asks for the metrics text as well */
+  int describe;   /* ping: "describe": true asks for the formats and options as well */
   int has_id;
   char id[KX_ID_MAX];
   int has_token;

@@ -225,7 +225,8 @@ class Client:
         skeletons, default_for, options), "options" (the format options: name, type,
         choices, default, help), "request_options" (name, type, default, min, max, help)}."""
         self._idle("describe")
-        self.send_request(op_request("ping", token=self.token))
+        req = op_request("ping", token=self.token)
+        self.send_request(Request(dict(req.header, describe=True)))
         r = dict(check_reply(self.recv_reply()))
         return {k: r.get(k, [] if k != "version" else "") for k in
                 ("version", "formats", "options", "request_options")}
