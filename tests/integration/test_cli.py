@@ -56,9 +56,11 @@ def test_help(d):
     log("kimodo-export --help: %d lines" % len(r.out.splitlines()))
     for cmd, words in (("push", ["--skeleton", "--model", "--output", "--formats",
                                  "--overwrite", "--compress", "--token-file", "<f4 <f8 |b1 |u1",
-                                 "skipped"]),
+                                 "skipped", "npz,bvh,csv,amass,glb"]),
                        ("ping", ["--socket", "--tcp"]),
-                       ("stats", ["--socket", "JSON"])):
+                       ("stats", ["--socket", "JSON", "[--prometheus]"]),
+                       ("convert", ["--from FORMAT", "--source-fps N", "--jobs N",
+                                    "--no-complete", "--to", "all", "absolute"])):
         r = run_cli([cmd, "--help"], quiet=True)
         check_equal(r.rc, 0, "%s --help exit status" % cmd)
         for w in words:
@@ -67,6 +69,15 @@ def test_help(d):
                                                                  words))
         r2 = run_cli(["help", cmd], quiet=True)
         check_equal(r2.out, r.out, "`help %s` vs `%s --help`" % (cmd, cmd))
+    # the manuals are in the build folder before install (README: man -l build/...)
+    for page, words in (("kimodo-export.1", [".SH NAME", "convert", "push"]),
+                        ("kimodo-exportd.8", [".SH NAME", "GLB", "FBX"])):
+        path = os.path.join(kxtest.BIN, "..", page)
+        check(os.path.isfile(path), "%s is not in the build folder", page)
+        with open(path) as fh:
+            text = fh.read()
+        for w in words:
+            check(w in text, "%s lacks %r", page, w)
 
 
 @R.test
