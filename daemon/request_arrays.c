@@ -56,16 +56,6 @@ static int as_u53(const cJSON *v, uint64_t *out) {
   return 1;
 }
 
-static int valid_array_name(const char *s) {
-  size_t n = strlen(s);
-  if (n == 0 || n >= KX_NAME_MAX)
-    return 0;
-  for (size_t i = 0; i < n; i++)
-    if (!isalnum((unsigned char)s[i]) && s[i] != '_' && s[i] != '.' && s[i] != '-')
-      return 0;
-  return 1;
-}
-
 static int parse_desc(const cJSON *e, kx_array_desc *a, kx_error *err) {
   static const char *const keys[] = {"dtype", "shape", "offset"};
   const char *nm = a->name;
@@ -139,10 +129,9 @@ int kx_request_parse_arrays(const cJSON *root, kx_request *req, kx_error *err) {
                    KX_MAX_ARRAYS);
   for (const cJSON *e = arr->child; e != NULL; e = e->next) {
     const char *name = e->string ? e->string : "";
-    if (!valid_array_name(name))
-      return kx_fail(err, KX_E_BAD_REQUEST,
-                     "arrays: name \"%s\" must be 1 to %d characters of A-Z a-z 0-9 _ . -",
-                     q(name).s, KX_NAME_MAX - 1);
+    if (!kx_array_name_ok(name))
+      return kx_fail(err, KX_E_BAD_REQUEST, "arrays: name \"%s\" must be " KX_ARRAY_NAME_RULE,
+                     q(name).s);
     if (kx_request_array(req, name) != NULL)
       return kx_fail(err, KX_E_BAD_REQUEST, "arrays.%s: given more than once", name);
     kx_array_desc *a = &req->arrays[req->n_arrays];

@@ -16,6 +16,19 @@ static const kx_known_array kx_known[] = {
 };
 #define KX_N_KNOWN ((int)(sizeof kx_known / sizeof kx_known[0]))
 
+int kx_array_name_ok(const char *s) {
+  size_t n = strlen(s);
+  if (n == 0 || n >= KX_NAME_MAX)
+    return 0;
+  for (size_t i = 0; i < n; i++) {
+    const char c = s[i]; /* ASCII only: isalnum would follow the locale */
+    if (!((c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' ||
+          c == '.' || c == '-'))
+      return 0;
+  }
+  return 1;
+}
+
 const kx_known_array *kx_known_array_find(const char *name) {
   for (int i = 0; name != NULL && i < KX_N_KNOWN; i++)
     if (strcmp(kx_known[i].name, name) == 0)
@@ -28,3 +41,5 @@ int kx_known_array_width(const kx_known_array *k, uint64_t last) {
     return k->width;
   return k->alt_width > 0 && last == (uint64_t)k->alt_width ? k->alt_width : 0;
 }
+
+_Static_assert(KX_NAME_MAX == 64, "KX_ARRAY_NAME_RULE says 63 characters");

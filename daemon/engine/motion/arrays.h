@@ -30,6 +30,12 @@ typedef struct kx_known_array {
  * that is allowed and given; 0 when neither. */
 int kx_known_array_width(const kx_known_array *k, uint64_t last);
 
+/* An array name as the protocol allows it, whoever read it (a request, an NPZ member):
+ * 1 to KX_NAME_MAX - 1 characters of A-Z a-z 0-9 _ . - (so never a path, a control
+ * character or an escape sequence in the files written). */
+int kx_array_name_ok(const char *name);
+#define KX_ARRAY_NAME_RULE "1 to 63 characters of A-Z a-z 0-9 _ . -"
+
 /* The known array of that name, NULL for a pass-through name. */
 const kx_known_array *kx_known_array_find(const char *name);
 

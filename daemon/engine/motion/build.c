@@ -62,6 +62,9 @@ static int slice(const kx_motion_input *in, const kx_array_view *d, const kx_ske
                  kx_error *err) {
   memset(s, 0, sizeof *s);
   s->d = d;
+  if (d->name == NULL || !kx_array_name_ok(d->name)) /* it may name a file member */
+    return kx_fail(err, KX_E_BAD_REQUEST, "arrays: name \"%s\" must be " KX_ARRAY_NAME_RULE,
+                   kx_quote(d->name ? d->name : "").s);
   s->k = kx_known_array_find(d->name);
   if (d->ndim < 0 || d->ndim > KX_MAX_DIMS || (d->ndim > 0 && !d->shape))
     return kx_fail(err, KX_E_BAD_SHAPE, "%s: %d dimensions, at most %d", d->name, d->ndim,
@@ -465,8 +468,9 @@ int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
     return kx_fail(err, KX_E_UNKNOWN_SKELETON, "skeleton: unknown skeleton");
   if (mi->T < 1)
     return kx_fail(err, KX_E_BAD_SHAPE, "arrays: T must be at least 1");
-  if (!(mi->fps > 0.0) || !isfinite(mi->fps))
-    return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be a positive number, got %g", mi->fps);
+  if (!(mi->fps >= KX_FPS_MIN && mi->fps <= KX_FPS_MAX))
+    return kx_fail(err, KX_E_BAD_REQUEST, "fps: %g is outside [%g, %g]", mi->fps, KX_FPS_MIN,
+                   KX_FPS_MAX);
   if (mi->n_arrays < 0 || mi->n_arrays > KX_MOTION_MAX_ARRAYS || (mi->n_arrays > 0 && !mi->arrays))
     return kx_fail(err, KX_E_BAD_REQUEST, "arrays: at most %d arrays", KX_MOTION_MAX_ARRAYS);
   for (int i = 0; i < mi->n_arrays; i++)

@@ -15,7 +15,8 @@
 static int stride_of(double source_fps, double target_fps) {
   const double ratio = source_fps / target_fps;
   const double step = round(ratio);
-  return step >= 2 && fabs(ratio - step) < 0.05 ? (int)step : 0;
+  /* any rates: a ratio past int's range (or NaN) is no stride, never an int overflow */
+  return step >= 2 && step <= (double)INT32_MAX && fabs(ratio - step) < 0.05 ? (int)step : 0;
 }
 
 int kx_resample_frames(int T, double source_fps, double target_fps) {
@@ -23,7 +24,7 @@ int kx_resample_frames(int T, double source_fps, double target_fps) {
   if (step)
     return (T + step - 1) / step;
   const double t = round((double)T * target_fps / source_fps);
-  return t < 1 ? 1 : t > (double)INT32_MAX ? INT32_MAX : (int)t;
+  return !(t >= 1) ? 1 : t > (double)INT32_MAX ? INT32_MAX : (int)t; /* NaN: 1 */
 }
 
 void kx_quat_slerp(const double q0[4], const double q1[4], double t, double out[4]) {
@@ -114,12 +115,18 @@ static void drop_frame_extras(kx_motion *m, int T_old) {
 }
 
 int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
-  if (!(target_fps > 0.0) || !isfinite(target_fps))
-    return kx_fail(err, KX_E_BAD_REQUEST, "fps: must be a positive number, got %g", target_fps);
+  /* the daemon's bounds, for every caller (its parser refuses the same, earlier) */
+  if (!(target_fps >= KX_FPS_MIN && target_fps <= KX_FPS_MAX))
+    return kx_fail(err, KX_E_BAD_REQUEST, "fps: %g is outside [%g, %g]", target_fps, KX_FPS_MIN,
+                   KX_FPS_MAX);
   const double source_fps = m->fps;
-  if (!(source_fps > 0.0) || !isfinite(source_fps))
-    return kx_fail(err, KX_E_BAD_REQUEST, "source fps: must be a positive number, got %g",
-                   source_fps);
+  if (!(source_fps >= KX_FPS_MIN && source_fps <= KX_FPS_MAX))
+    return kx_fail(err, KX_E_BAD_REQUEST, "source fps: %g is outside [%g, %g]", source_fps,
+                   KX_FPS_MIN, KX_FPS_MAX);
+  if (target_fps > KX_RESAMPLE_MAX_RATIO * source_fps)
+    return kx_fail(err, KX_E_BAD_REQUEST,
+                   "fps: %g Hz from %g Hz is more than %d times the source's frames", target_fps,
+                   source_fps, KX_RESAMPLE_MAX_RATIO);
   const int T = m->T, J = m->J;
   const double raw = round((double)T * target_fps / source_fps);
   if (raw > KX_RESAMPLE_MAX_FRAMES)

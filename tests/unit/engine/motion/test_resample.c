@@ -129,11 +129,22 @@ static void test_refusals(void **state) {
   make_motion(4, &m);
   kx_error err;
   assert_int_equal(kx_motion_resample(&m, 0.0, &err), -1);
-  assert_non_null(strstr(err.message, "fps: must be a positive number"));
+  assert_non_null(strstr(err.message, "fps: 0 is outside [0.001, 1000]"));
   assert_int_equal(kx_motion_resample(&m, NAN, &err), -1);
-  assert_int_equal(kx_motion_resample(&m, 1e9, &err), -1); /* 4 frames -> 1.3e8 */
-  assert_non_null(strstr(err.message, "too many"));
+  assert_int_equal(kx_motion_resample(&m, 1e9, &err), -1);
+  assert_non_null(strstr(err.message, "outside"));
+  assert_int_equal(kx_motion_resample(&m, 1e-300, &err), -1); /* was a double-to-int overflow */
+  assert_int_equal(kx_motion_resample(&m, 241, &err), -1);    /* from 30 Hz: over 8x */
+  assert_non_null(strstr(err.message, "more than 8 times"));
+  m.fps = 1e300; /* a source rate no builder takes */
+  assert_int_equal(kx_motion_resample(&m, 30, &err), -1);
+  assert_non_null(strstr(err.message, "source fps"));
+  m.fps = 30;
   assert_int_equal(m.T, 4); /* left as it was */
+  /* the frame rule never overflows, whatever the rates */
+  assert_int_equal(kx_resample_frames(150, 1e-300, 1000), INT32_MAX);
+  assert_int_equal(kx_resample_frames(150, 1000, 1e-300), 1);
+  assert_int_equal(kx_resample_frames(150, 1e300, 1e-300), 1);
   kx_motion_free(&m);
 }
 

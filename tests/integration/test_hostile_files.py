@@ -1,0 +1,106 @@
+#!/usr/bin/env python3
+"""Hostile files given to convert (and push --each): refused with a message, never copied
+into what is written, nothing partial left.
+
+- NPZ member names a daemon request could not use (paths, control characters, escape
+  sequences) are refused by the same rule, not copied into the NPZ written.
+- Frame rates that used to overflow a double-to-int cast in resampling (a BVH Frame Time of
+  1e-300, --fps 0.000001 with --source-fps 1000000) and rates outside the daemon's
+  [0.001, 1000] are refused by the engine itself, for the CLI as for the daemon; so is
+  resampling to more than 8 times the source's frames.
+"""
+import os
+import shutil
+import sys
+import tempfile
+import zipfile
+
+import numpy as np
+
+import kxtest
+from kxtest import check, check_equal, log
+
+R = kxtest.Runner("test_hostile_files")
+
+
+def convert(*args):
+    return kxtest.run_cli(["convert"] + list(args))
+
+
+def files_under(root):
+    return sorted(os.path.relpath(os.path.join(dp, f), root)
+                  for dp, _, fs in os.walk(root) for f in fs)
+
+
+def npz_with_member(path, base, member):
+    """The example's arrays plus one extra member named `member` (written raw, as a
+    hand-made zip can name it anything)."""
+    np.savez(path, **base)
+    with zipfile.ZipFile(path, "a") as z:
+        import io
+        b = io.BytesIO()
+        np.lib.format.write_array(b, np.zeros(3, "<f4"))
+        z.writestr(member, b.getvalue())
+
+
+@R.test
+def test_member_names_refused():
+    """members named ../../../x.npy, /abs.npy, a\\nb.npy, ESC[31mred.npy, ..\\..\\x.npy are
+    refused by convert (the daemon's array-name rule) and nothing is written"""
+    tmp = tempfile.mkdtemp()
+    try:
+        base = kxtest.load_example(kxtest.examples()[0])
+        for k, member in enumerate(["../../../x.npy", "/abs.npy", "a\nb.npy",
+                                    "\x1b[31mred.npy", "..\\..\\x.npy", "sp ace.npy"]):
+            src = os.path.join(tmp, "in%d.npz" % k)
+            npz_with_member(src, base, member)
+            out = os.path.join(tmp, "out%d" % k)
+            r = convert("-o", out, "--to", "npz", src)
+            check(r.rc == 2, "%r: exit %d: %s", member, r.rc, r.err)
+            check("must be 1 to 63 characters of A-Z a-z 0-9 _ . -" in r.err,
+                  "%r: message: %s", member, r.err)
+            check("\x1b" not in r.err, "%r: a raw escape reached the terminal", member)
+            got = files_under(out) if os.path.isdir(out) else []
+            check(not [f for f in got if not f.startswith(".")], "%r: wrote %s", member, got)
+        log("6 hostile member names refused, nothing written")
+    finally:
+        shutil.rmtree(tmp)
+
+
+@R.test
+def test_rates_refused_cleanly():
+    """rates that overflowed resampling or lie outside [0.001, 1000] are refused by the
+    engine (no undefined behaviour under the sanitizers: the process exits normally)"""
+    tmp = tempfile.mkdtemp()
+    try:
+        ex = kxtest.example_path([e for e in kxtest.examples() if e.startswith("soma")][0])
+        bvh_dir = os.path.join(tmp, "bvh")
+        r = convert("-o", bvh_dir, "--to", "bvh", ex)
+        check(r.rc == 0, "making a BVH: %s", r.err)
+        bvh = os.path.join(bvh_dir, "motion.bvh")
+        text = open(bvh).read()
+        cases = []
+        for ft in ("1e-300", "1000000", "20"):
+            p = os.path.join(tmp, "ft_%s.bvh" % ft)
+            with open(p, "w") as f:
+                f.write("\n".join("Frame Time: " + ft if l.startswith("Frame Time:") else l
+                                  for l in text.split("\n")))
+            cases.append(("Frame Time " + ft, [p]))
+        cases.append(("--fps 0.000001 --source-fps 1000000",
+                      ["--fps", "0.000001", "--source-fps", "1000000", ex]))
+        cases.append(("--fps 1000 from 30 Hz (over 8x)", ["--fps", "1000", ex]))
+        for what, args in cases:
+            out = os.path.join(tmp, "out_" + str(len(os.listdir(tmp))))
+            r = convert("-o", out, "--to", "npz", *args)
+            log("%s: exit %d: %s" % (what, r.rc, r.err.strip().splitlines()[-1]))
+            check(r.rc == 2, "%s: exit %d: %s", what, r.rc, r.err)
+            check("outside [0.001, 1000]" in r.err or "more than 8 times" in r.err,
+                  "%s: message: %s", what, r.err)
+            got = files_under(out) if os.path.isdir(out) else []
+            check(not [f for f in got if not f.startswith(".")], "%s: wrote %s", what, got)
+    finally:
+        shutil.rmtree(tmp)
+
+
+if __name__ == "__main__":
+    sys.exit(R.run())
