@@ -56,7 +56,8 @@ int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
                         .fps = req->fps,
                         .sample = sample,
                         .n_arrays = req->n_arrays,
-                        .arrays = views};
+                        .arrays = views,
+                        .bvh_from_globals = 1}; /* the daemon replaces generate.py */
   return kx_motion_build(&in, out, err);
 }
 

@@ -5,11 +5,15 @@
  * layout and re-expresses rotations in the standard T-pose that layout is drawn in;
  * "standard_tpose" (Kimodo's --bvh_standard_tpose) takes them from the neutral joints and
  * writes the local rotations as they are (S = identity below).
- * Angles (bvh_euler): "wrapped" is Kimodo's numpy.unwrap per channel; "continuous" picks,
- * frame to frame, among the Z-Y-X triples of the same rotation ((z, y, x) and
+ * Angles (bvh_euler): "wrapped" (the default) is Kimodo's own text: each frame's atan2
+ * angles computed in float32 as Kimodo does (bvh_kimodo.c: from the global rotations for the
+ * daemon, as generate.py; from the stored locals for convert, as kimodo_convert) and every
+ * number printed as Python's repr(round(v, 6)). "unwrapped" (the files before it) unwraps
+ * each channel over the frames (numpy.unwrap) from double-precision angles; "continuous"
+ * picks, frame to frame, among the Z-Y-X triples of the same rotation ((z, y, x) and
  * (z+180, 180-y, x+180), each channel shifted by turns) the one nearest the frame before, so
- * the curves do not flip where y passes ±90.
- * Numbers go through numfmt (exactly "%.6f") into a buffer written in blocks of ~64 KB.
+ * the curves do not flip where y passes ±90. Those two print "%.6f".
+ * Numbers go through numfmt into a buffer written in blocks of ~64 KB.
  *
  * Speed: the README's rule G' = G·S, local' = G'[parent]ᵀ G'[j] is computed as
  * S[parent]ᵀ · L[j] · S[j] from the motion's local rotations (the same product, with no
@@ -31,6 +35,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "export/bvh_kimodo.h"
 #include "export/formats.h"
 #include "export/numfmt.h"
 #include "motion/rotation.h"
@@ -52,6 +57,7 @@ typedef struct bvh_out {
   kx_sink *sink;
   char *buf;
   size_t len;
+  int kimodo; /* numbers as Python's repr(round(v, 6)), else "%.6f" */
 } bvh_out;
 
 static int out_flush(bvh_out *o, kx_error *err) {
@@ -79,7 +85,15 @@ static void out_indent(bvh_out *o, int level) {
 }
 
 static void out_num(bvh_out *o, double v) {
-  o->len += kx_fmt_fixed(v, BVH_DECIMALS, o->buf + o->len);
+  o->len += o->kimodo ? kx_fmt_round6(v, o->buf + o->len)
+                      : kx_fmt_fixed(v, BVH_DECIMALS, o->buf + o->len);
+}
+
+/* x rounded to float32. Out of line: GCC 12 at -O3 dropped the cast of an inline
+ * (float)(a - b) stored back into a double here. */
+static __attribute__((noinline)) double to_f32(double x) {
+  volatile float f = (float)x;
+  return f;
 }
 
 /* One line per hierarchy element; a line's longest part is three numbers. */
@@ -105,6 +119,8 @@ static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], i
     for (int k = 0; k < 3; k++) off[k] = b[j][k] * BVH_CM;
     if (off[0] == 0.0 && off[1] == 0.0 && off[2] == 0.0)
       off[1] = BVH_CM;
+  } else if (o->kimodo) { /* Kimodo: b·100 in double, the difference, a float32 (glm.vec3) */
+    for (int k = 0; k < 3; k++) off[k] = to_f32(b[j][k] * BVH_CM - b[par[j]][k] * BVH_CM);
   } else {
     for (int k = 0; k < 3; k++) off[k] = (b[j][k] - b[par[j]][k]) * BVH_CM;
   }
@@ -137,7 +153,8 @@ static int write_header(bvh_out *o, const kx_motion *m, const double (*rest)[3],
       root = j;
   if (root < 0)
     return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s has no root joint", s->name);
-  out_str(o, "HIERARCHY\nROOT Root\n{\n  OFFSET 0 0 0\n  ");
+  out_str(o, o->kimodo ? "HIERARCHY\nROOT Root\n{\n  OFFSET 0.0 0.0 0.0\n  "
+                       : "HIERARCHY\nROOT Root\n{\n  OFFSET 0 0 0\n  ");
   out_str(o, bvh_six_channels);
   out_str(o, "\n");
   int n_order = 0;
@@ -196,6 +213,7 @@ static void continuous_deg(const double zyx[3], double prev[3], double out[3]) {
 #define BVH_JOINT_TEXT_MAX (3 * BVH_ANGLE_TEXT_MAX)
 
 typedef struct bvh_joint_state {
+  float lp[9];      /* kimodo: the last frame's local rotation in the rest frame */
   double s[9];      /* S[j], the T-pose offset, in double */
   const double *sp; /* S[parent]; NULL for the root */
   double prev[3];   /* wrapped: last raw Euler angles; continuous: last written */
@@ -205,8 +223,10 @@ typedef struct bvh_joint_state {
   char text[BVH_JOINT_TEXT_MAX];
 } bvh_joint_state;
 
-/* The Root wrapper's six all-zero channels, written first on every motion line. */
+/* The Root wrapper's six all-zero channels, written first on every motion line; Kimodo's
+ * identity has Y = atan2(-0, 1) = -0. */
 static const char bvh_root_zeros[] = "0.000000 0.000000 0.000000 0.000000 0.000000 0.000000 ";
+static const char bvh_root_zeros_kimodo[] = "0.0 0.0 0.0 0.0 -0.0 0.0 ";
 
 /* Text bound of one motion line: the Root wrapper, Hips' position (any finite float),
  * three angles per joint, and the 2 bytes kx_fmt_fixed may write past its last number. */
@@ -257,12 +277,12 @@ static void joint_local(const bvh_joint_state *js, const float *L, double *local
 
 /* Three angles, each followed by a space; returns the text length, or -1 when a value is
  * not finite (only reachable by bypassing validation). */
-static int angles_text(const double *v, char *out) {
+static int angles_text(const double *v, int kimodo, char *out) {
   char *p = out;
   double guard = 0.0;
   for (int c = 0; c < 3; c++) {
     guard += v[c] - v[c];
-    p += kx_fmt_fixed(v[c], BVH_DECIMALS, p);
+    p += kimodo ? kx_fmt_round6(v[c], p) : kx_fmt_fixed(v[c], BVH_DECIMALS, p);
     *p++ = ' ';
   }
   return guard == 0.0 ? (int)(p - out) : -1;
@@ -278,7 +298,7 @@ static int joint_text(bvh_joint_state *js, const double *zyx, int first, char *o
   } else {
     for (int c = 0; c < 3; c++) v[c] = unwrap_deg(zyx[c], js->prev + c, js->corr + c, first);
   }
-  return angles_text(v, out);
+  return angles_text(v, 0, out);
 }
 
 /* The kept angles of a joint-frame (float32 plus its residual; 0 stays -0 when no residual). */
@@ -292,6 +312,9 @@ static void kept_angles(const float *hi, const float *lo, double *v) {
  * (gimbal lock, the other triple) the matrices: ‖A − B‖²_F = 8 sin²(θ/2) ≈ 2θ². */
 static int kept_agrees(const double *v, const double *raw, const double *local) {
   double sum = 0.0;
+  for (int c = 0; c < 3; c++)
+    if (!(fabs(v[c]) < 1e9)) /* beyond any file's angles; keeps the text within its bound */
+      return 0;
   for (int c = 0; c < 3; c++) {
     const double d = v[c] - raw[c];
     sum += fabs(d - 360.0 * nearbyint(d / 360.0));
@@ -307,7 +330,8 @@ static int kept_agrees(const double *v, const double *raw, const double *local) 
 /* Writes kept angles v (raw: the matrix's own angles) and moves the channel state to them,
  * so the frames computed after continue from v: wrapped takes v's whole turns over raw as
  * its correction, continuous v itself as the previous triple. */
-static int kept_text(bvh_joint_state *js, const double *v, const double *raw, char *out) {
+static int kept_text(bvh_joint_state *js, const double *v, const double *raw, int kimodo,
+                     char *out) {
   for (int c = 0; c < 3; c++) {
     if (js->continuous) {
       js->prev[c] = v[c];
@@ -316,7 +340,7 @@ static int kept_text(bvh_joint_state *js, const double *v, const double *raw, ch
       js->prev[c] = v[c] - js->corr[c];
     }
   }
-  return angles_text(v, out);
+  return angles_text(v, kimodo, out);
 }
 
 /* The file's angles a motion read from a BVH keeps, [T,J,3] float32 each; hi NULL when
@@ -341,6 +365,12 @@ typedef struct bvh_frame_work {
   double local[KX_MOTION_MAX_JOINTS * 9];
   double zyx[KX_MOTION_MAX_JOINTS * 3];
   int slot[KX_MOTION_MAX_JOINTS]; /* per position in order[]: its row above, -1 unchanged */
+  /* kimodo: the frame's rest-frame locals, the chain's work space, the changed ones' rows
+   * and their angles */
+  float lp[KX_MOTION_MAX_JOINTS * 9];
+  float chain[2 * KX_MOTION_MAX_JOINTS * 9];
+  float batch[KX_MOTION_MAX_JOINTS * 9];
+  float zyxf[KX_MOTION_MAX_JOINTS * 3];
 } bvh_frame_work;
 
 /* One motion line. Room for the whole line is made once; the values were validated finite
@@ -397,7 +427,7 @@ static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order, 
     double v[3];
     int len;
     if (khi && (kept_angles(khi + 3 * j, klo ? klo + 3 * j : NULL, v), kept_agrees(v, zyx, local)))
-      len = kept_text(st, v, zyx, o->buf + o->len);
+      len = kept_text(st, v, zyx, 0, o->buf + o->len);
     else
       len = joint_text(st, zyx, t == 0, o->buf + o->len);
     if (len < 0)
@@ -413,10 +443,89 @@ bad:
   return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
 }
 
+/* Whether joint j's kept angles at frame t give its text (kept_agrees on the double-precision
+ * rotation, as the other modes check); v gets them. */
+static int kept_use(const kx_motion *m, int t, int j, const bvh_joint_state *st,
+                    const bvh_kept *kept, double *v) {
+  const size_t k3 = ((size_t)t * m->J + j) * 3;
+  double local[9], zyx[3];
+  kept_angles(kept->hi + k3, kept->lo ? kept->lo + k3 : NULL, v);
+  joint_local(st, m->local_rot_mats + ((size_t)t * m->J + j) * 9, local);
+  kx_mat3_to_euler_zyx_deg(local, zyx);
+  return kept_agrees(v, zyx, local);
+}
+
+/* One motion line of Kimodo's text (bvh_euler "wrapped"): the chain of bvh_kimodo.c, a
+ * joint whose float32 rest-frame local is bit for bit the last frame's keeping its text. */
+static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *order,
+                              bvh_joint_state *js, const kx_bvh_kimodo *chain, const bvh_kept *kept,
+                              bvh_frame_work *w, kx_error *err) {
+  const int J = m->J;
+  const size_t krow = (size_t)J * 3;
+  kx_bvh_kimodo_locals(chain, t, w->chain, w->lp);
+  const float *khi = kept->hi ? kept->hi + (size_t)t * krow : NULL;
+  const float *klo = kept->lo ? kept->lo + (size_t)t * krow : NULL;
+  int n = 0;
+  for (int k = 0; k < J; k++) {
+    const int j = order[k];
+    const float *lj = w->lp + 9 * j;
+    if (t > 0 && js[j].text_len > 0 && memcmp(lj, js[j].lp, sizeof js[j].lp) == 0 &&
+        (!khi || memcmp(khi + 3 * j, khi + 3 * j - krow, 3 * sizeof(float)) == 0) &&
+        (!klo || memcmp(klo + 3 * j, klo + 3 * j - krow, 3 * sizeof(float)) == 0)) {
+      w->slot[k] = -1;
+      continue;
+    }
+    memcpy(js[j].lp, lj, sizeof js[j].lp);
+    memcpy(w->batch + 9 * n, lj, sizeof js[j].lp);
+    w->slot[k] = n++;
+  }
+  kx_bvh_kimodo_euler(w->batch, n, w->zyxf);
+
+  if (out_room(o, frame_text_max(J), err) < 0)
+    return -1;
+  const size_t start = o->len;
+  out_mem(o, bvh_root_zeros_kimodo, sizeof bvh_root_zeros_kimodo - 1);
+  for (int k = 0; k < J; k++) {
+    bvh_joint_state *st = &js[order[k]];
+    if (st->sp == NULL) { /* Hips: the root position, float32 centimetres (numpy's ·100) */
+      double guard = 0.0;
+      for (int c = 0; c < 3; c++) {
+        const double v = (double)(m->root_positions[(size_t)t * 3 + c] * 100.0f);
+        guard += v - v;
+        out_num(o, v);
+        o->buf[o->len++] = ' ';
+      }
+      if (guard != 0.0)
+        goto bad;
+    }
+    if (w->slot[k] < 0) {
+      memcpy(o->buf + o->len, st->text, (size_t)st->text_len); /* same rotation, same text */
+      o->len += (size_t)st->text_len;
+      continue;
+    }
+    const float *zf = w->zyxf + 3 * w->slot[k];
+    double v[3] = {zf[0], zf[1], zf[2]}, kv[3];
+    if (khi && kept_use(m, t, order[k], st, kept, kv))
+      memcpy(v, kv, sizeof v);
+    const int len = angles_text(v, 1, o->buf + o->len);
+    if (len < 0)
+      goto bad;
+    memcpy(st->text, o->buf + o->len, (size_t)len);
+    st->text_len = len;
+    o->len += (size_t)len;
+  }
+  o->buf[o->len++] = '\n'; /* bvhio ends the line after its last separator */
+  return 0;
+bad:
+  o->len = start;
+  return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
+}
+
 int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
   const kx_skeleton *s = m->skel;
   const int tpose = kx_options_choice(opts, "bvh_rest") == 1;
-  const int continuous = kx_options_choice(opts, "bvh_euler") == 1;
+  const int euler = kx_options_choice(opts, "bvh_euler"); /* wrapped, continuous, unwrapped */
+  const int continuous = euler == 1;
   if (!s || s->id != KX_SKEL_SOMA77 || !s->bvh_neutral_joints || !s->t_pose_global_offsets)
     return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: bvh is for SOMA skeletons only, not %s",
                    s ? s->name : "(none)");
@@ -428,7 +537,7 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
     return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
 
   int J = m->J, rc = -1;
-  bvh_out o = {.sink = sink, .buf = malloc(BVH_BUF_CAP), .len = 0};
+  bvh_out o = {.sink = sink, .buf = malloc(BVH_BUF_CAP), .len = 0, .kimodo = euler == 0};
   int *order = malloc(sizeof(int) * (size_t)J);
   bvh_joint_state *js = calloc((size_t)J, sizeof *js);
   bvh_frame_work *w = malloc(sizeof *w);
@@ -450,8 +559,17 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
     kept.lo = kept_array(m, "bvh_rotations_residual");
   if (write_header(&o, m, tpose ? s->neutral_joints : s->bvh_neutral_joints, order, err) < 0)
     goto done;
+  /* Kimodo's locals: its float32 ones where ours were derived in double */
+  const float *kl = m->kimodo_local ? m->kimodo_local : m->local_rot_mats;
+  const kx_bvh_kimodo chain = {.J = J,
+                               .parents = s->parents,
+                               .S = tpose ? NULL : s->t_pose_global_offsets,
+                               .from_globals = m->bvh_from_globals,
+                               .local = kl,
+                               .global = m->kimodo_local ? NULL : m->global_rot_mats};
   for (int t = 0; t < m->T; t++)
-    if (write_frame(&o, m, t, order, js, &kept, w, err) < 0)
+    if ((o.kimodo ? write_frame_kimodo(&o, m, t, order, js, &chain, &kept, w, err)
+                  : write_frame(&o, m, t, order, js, &kept, w, err)) < 0)
       goto done;
   rc = out_flush(&o, err);
 done:

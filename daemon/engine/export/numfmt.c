@@ -306,3 +306,47 @@ size_t kx_fmt_repr(double v, char *out) {
   *p = '\0';
   return (size_t)(p - out);
 }
+
+/* Below 1e9 six decimals need at most 16 digits, and the double nearest such a decimal
+ * prints back as that decimal with its trailing zeros dropped (the doubles there are closer
+ * than 1e-6 apart): repr is the rounded digits themselves. Above, the long way. */
+size_t kx_fmt_round6(double v, char *out) {
+  const double a = fabs(v);
+  if (!(a < 1e9)) {
+    char buf[KX_FMT_MAX];
+    snprintf(buf, sizeof buf, "%.6f", v);
+    return kx_fmt_repr(strtod(buf, NULL), out);
+  }
+  char *p = out + (signbit(v) != 0);
+  out[0] = '-';
+  const uint64_t q = scaled_round(a, 6);
+  if (q < 100) { /* below 1e-4: repr's exponent form, or zero */
+    static const char tail[2][5] = {"e-06", "e-05"};
+    if (q == 0) {
+      memcpy(p, "0.0", 4);
+      return (size_t)(p + 3 - out);
+    }
+    const int two = q >= 10;
+    *p++ = (char)('0' + (two ? q / 10 : q));
+    if (two && q % 10) {
+      *p++ = '.';
+      *p++ = (char)('0' + q % 10);
+    }
+    memcpy(p, tail[two], 5);
+    return (size_t)(p + 4 - out);
+  }
+  const uint64_t ip = q / 1000000u;
+  const uint32_t fr = (uint32_t)(q - ip * 1000000u);
+  p = put_u64(p, ip);
+  *p++ = '.';
+  if (fr == 0) {
+    *p++ = '0';
+  } else {
+    put_fixed_width(p, fr, 6);
+    int n = 6;
+    while (p[n - 1] == '0') n--;
+    p += n;
+  }
+  *p = '\0';
+  return (size_t)(p - out);
+}

@@ -32,4 +32,10 @@ size_t kx_fmt_sig(double v, int digits, char *out);
  * v must be finite. Returns the length. */
 size_t kx_fmt_repr(double v, char *out);
 
+/* Python's repr(round(v, 6)): v rounded to 6 decimals (its exact value, ties to even, as
+ * Python's round), then the shortest text of that double: "0.0", "-0.0", "5.63329",
+ * "100.0", "1e-06", "1.2e-05". v must be finite. Writes a NUL and returns the length;
+ * may scribble on the 2 bytes after it (within KX_FMT_MAX of out). */
+size_t kx_fmt_round6(double v, char *out);
+
 #endif

@@ -6,7 +6,7 @@
 
 static const char *const g1_projections[] = {"kimodo", "exact", NULL};
 static const char *const bvh_rests[] = {"bones_seed", "standard_tpose", NULL};
-static const char *const bvh_eulers[] = {"wrapped", "continuous", NULL};
+static const char *const bvh_eulers[] = {"wrapped", "continuous", "unwrapped", NULL};
 static const char *const csv_quats[] = {"wxyz", "xyzw", NULL};
 
 const kx_option_desc kx_opt_compress = {
@@ -37,8 +37,9 @@ const kx_option_desc kx_opt_bvh_euler = {
     0,
     bvh_eulers,
     0,
-    "Euler angles: Kimodo's (each channel unwrapped), or continuous (the equivalent Z-Y-X "
-    "triple nearest the frame before)"};
+    "Euler angles: Kimodo's own text (each frame's atan2 angles, Python's repr of six "
+    "decimals), continuous (the equivalent Z-Y-X triple nearest the frame before), or "
+    "unwrapped (each channel unwrapped over the frames, \"%.6f\")"};
 const kx_option_desc kx_opt_glb_mesh = {
     "glb_mesh", KX_OPT_BOOL, 1, NULL, 0, "a skinned solid per bone; false: the skeleton alone"};
 const kx_option_desc kx_opt_amass_z_up = {

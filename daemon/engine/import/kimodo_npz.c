@@ -62,8 +62,8 @@ int kx_import_kimodo_npz(const kx_npz *z, const kx_import_options *o, kx_importe
       views[i].shape = a->shape + sliced;
       views[i].data = (const uint8_t *)a->data + (sliced ? a->nbytes / B * b : 0);
     }
-    const kx_motion_input in = {id,     (int)T, o->source_fps > 0 ? o->source_fps : 30.0,
-                                (int)b, z->n,   views};
+    const kx_motion_input in = {
+        id, (int)T, o->source_fps > 0 ? o->source_fps : 30.0, (int)b, z->n, views, 0};
     if (kx_motion_build(&in, &out->motions[b], err) != 0)
       return -1;
     out->n++;

@@ -270,6 +270,7 @@ void kx_motion_free_frames(kx_motion *m) {
   }
   free(m->root_positions);
   m->block = NULL;
+  m->kimodo_local = NULL;
   m->local_rot_mats = m->global_rot_mats = m->posed_joints = m->root_positions = NULL;
 }
 
@@ -328,6 +329,23 @@ static int copy_extras(kx_motion *m, src *srcs, int n, kx_error *err) {
   return 0;
 }
 
+/* Kimodo's locals of one frame from 30 globals g30 (global_rots_to_local_rots: float32,
+ * three terms summed left to right) in their 77-joint slots, the others those of l77. */
+static void kimodo_locals(const kx_skeleton *in, const float *g30, const float *l77, float *out) {
+  memcpy(out, l77, (size_t)kx_skeleton_get(KX_SKEL_SOMA77)->num_joints * 9 * sizeof(float));
+  for (int j = 0; j < in->num_joints; j++) {
+    const float *g = g30 + (size_t)j * 9, *a = in->parents[j] < 0 ? NULL : g30 + 9 * in->parents[j];
+    float *o = out + (size_t)in->index_in_somaskel77[j] * 9;
+    if (!a) {
+      memcpy(o, g, 9 * sizeof(float));
+      continue;
+    }
+    for (int i = 0; i < 3; i++)
+      for (int k = 0; k < 3; k++)
+        o[i * 3 + k] = (a[i] * g[k] + a[3 + i] * g[3 + k]) + a[6 + i] * g[6 + k];
+  }
+}
+
 /* SOMA 30 -> 77: every frame starts from the relaxed-hands pose and takes the 30 local
  * rotations in their slots. Only the 30 locals are built: copied straight from the payload,
  * or (when only globals were sent) derived from them; 30-joint globals are never needed. */
@@ -343,16 +361,20 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
    * of fresh pages, each a page fault (separate arrays stayed just above the thresholds they
    * raised and were faulted in anew on every request). */
   const size_t nrot = (size_t)T * J * 9, npos = (size_t)T * J * 3;
-  float *block = alloc_array(2 * nrot + npos, sizeof(float));
+  float *block = alloc_array((s_local ? 2 : 3) * nrot + npos, sizeof(float));
   if (!block)
     return -1;
   m->block = block;
   m->local_rot_mats = block;
   m->global_rot_mats = block + nrot;
   m->posed_joints = block + 2 * nrot;
+  float *kimodo = s_local ? NULL : block + 2 * nrot + npos;
+  m->kimodo_local = kimodo;
   for (int t = 0; t < T; t++) {
     float *l77 = m->local_rot_mats + (size_t)t * J * 9;
     memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
+    if (kimodo)
+      kimodo_locals(in, s_global->f32 + (size_t)t * Jin * 9, l77, kimodo + (size_t)t * J * 9);
     if (s_local) {
       const float *l30 = s_local->f32 + (size_t)t * Jin * 9;
       for (int j = 0; j < Jin; j++)
@@ -492,6 +514,7 @@ int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
   out->sample = sample;
   out->T = mi->T;
   out->fps = mi->fps;
+  out->bvh_from_globals = mi->bvh_from_globals;
   if (rc == 0)
     rc = normalise(mi, in, srcs, n, out, err);
   if (rc != 0)

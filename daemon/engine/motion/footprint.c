@@ -44,7 +44,8 @@ uint64_t kx_motion_build_bytes(kx_skel_id skeleton, uint64_t T, int n,
   total += T * 3 * f4; /* root_positions */
   const uint64_t J = (uint64_t)(soma30 ? kx_skeleton_get(KX_SKEL_SOMA77) : in)->num_joints;
   if (soma30)
-    return total + T * J * (9 + 9 + 3) * f4; /* the 77-joint block */
+    /* the 77-joint block, and Kimodo's float32 locals when derived from globals */
+    return total + T * J * (9 + 9 + 3 + (has_local ? 0 : 9)) * f4;
   if (!has_local)
     total += T * J * 9 * f4;
   if (!given(n, arrays, "global_rot_mats"))

@@ -48,6 +48,12 @@ typedef struct kx_motion {
   /* Not NULL when local_rot_mats, global_rot_mats and posed_joints lie in this one
    * allocation (SOMA 30 -> 77); kx_motion_free frees it once. NULL: each is its own. */
   void *block;
+  /* [T,J,3,3] Kimodo's own float32 locals where local_rot_mats (derived in double) may
+   * differ from them by a rounding: SOMA 30 joints given as globals only. In block, NULL
+   * otherwise; the BVH exporter reads it to print Kimodo's digits. */
+  const float *kimodo_local;
+  /* Which of Kimodo's BVH writers to follow (kx_motion_input.bvh_from_globals). */
+  int bvh_from_globals;
 } kx_motion;
 
 /* What the builder reads: one sample's arrays (any subset of Kimodo's, with
@@ -60,6 +66,10 @@ typedef struct kx_motion_input {
   int sample; /* the sample's index in its batch, for messages and kx_motion.sample */
   int n_arrays;
   const kx_array_view *arrays;
+  /* BVH angles as Kimodo's generate.py makes them, from the global rotations (the daemon,
+   * which takes the place of generate.py); 0: kimodo_convert's, from the local rotations
+   * as stored (`convert`). */
+  int bvh_from_globals;
 } kx_motion_input;
 
 /* Validates the arrays (shapes against T and the skeleton, dtypes, values finite, rotations

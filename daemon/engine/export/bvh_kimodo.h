@@ -1,0 +1,30 @@
+/* Kimodo's BVH angles, computed as Kimodo computes them: in float32, step by step, so the
+ * text it prints comes out (bvh.c's default, bvh_euler "wrapped"). */
+#ifndef KX_BVH_KIMODO_H
+#define KX_BVH_KIMODO_H
+
+#include "motion/motion.h"
+
+/* One motion's fixed inputs of the chain. */
+typedef struct kx_bvh_kimodo {
+  int J;
+  const int *parents;
+  const float (*S)[9]; /* T-pose offsets per joint (bones_seed); NULL: none (standard_tpose) */
+  /* 1: local rotations from the global ones (generate.py), 0: the local ones as stored
+   * (kimodo_convert) */
+  int from_globals;
+  const float *local;  /* [T,J,3,3] Kimodo's float32 locals */
+  const float *global; /* [T,J,3,3]; NULL: FK of local in float32 (from_globals only) */
+} kx_bvh_kimodo;
+
+/* Frame t's local rotations in the BVH's rest frame, lp [J,9], as Kimodo has them before
+ * its quaternions: (generate.py: L = G[parent]ᵀ·G), then for bones_seed
+ * G = FK(L), G' = G·S, L' = G'[parent]ᵀ·G'; every product in float32. work: [2·J·9]. */
+void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp);
+
+/* Z, Y, X in degrees (float32) of n rotations lp [n,9]: torch's matrix_to_quaternion, glm's
+ * mat3_cast, then atan2 in double of the float32 entries, back to float32, times 180/π in
+ * float32. */
+void kx_bvh_kimodo_euler(const float *lp, int n, float *zyx);
+
+#endif
