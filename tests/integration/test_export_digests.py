@@ -25,7 +25,8 @@ FORMATS = {"soma": ["npz", "bvh", "glb"], "g1": ["npz", "csv", "glb"],
 # one non-default choice of each option, exported on its own (flag, formats it applies to)
 VARIANTS = {
     "soma": [(["--compress"], "npz"), (["--bvh-rest", "standard_tpose"], "bvh"),
-             (["--bvh-euler", "continuous"], "bvh"), (["--no-glb-mesh"], "glb")],
+             (["--bvh-euler", "continuous"], "bvh"), (["--bvh-euler", "unwrapped"], "bvh"),
+             (["--no-glb-mesh"], "glb")],
     "g1": [(["--csv-header"], "csv"), (["--g1-projection", "exact"], "csv"),
            (["--csv-quat", "xyzw"], "csv")],
     "smplx": [(["--no-amass-z-up"], "amass"), (["--betas", "0.5,-0.25"], "amass")],
@@ -75,6 +76,18 @@ def daemon_cases(d):
             with open(d.path(rel), "rb") as fh:
                 got[os.path.relpath(rel, "daemon")] = hashlib.sha256(fh.read()).hexdigest()
         yield "push %s" % name, got
+        if fam != "soma":
+            continue
+        # the BVH before Kimodo's text became the default: bvh_euler "unwrapped"
+        r = kxtest.run_cli(["push", "--socket", d.sock_path, "--skeleton", MODEL[fam],
+                            "--output", stem + "_unwrapped", "--formats", "bvh",
+                            "--bvh-euler", "unwrapped", kxtest.example_path(name)], quiet=True)
+        check(r.rc == 0, "push %s --bvh-euler unwrapped failed (%d): %s", name, r.rc, r.err)
+        got = {}
+        for rel in r.lines():
+            with open(d.path(rel), "rb") as fh:
+                got[os.path.relpath(rel, "daemon")] = hashlib.sha256(fh.read()).hexdigest()
+        yield "push %s --bvh-euler unwrapped" % name, got
 
 
 def collect():
