@@ -93,7 +93,7 @@ def parse_bvh(text):
     ft = lines[i + 2].split()[2]
     rows = lines[i + 3:-1]
     check_equal(len(rows), T, "frame rows")
-    values = np.array([[float(v) for v in r.split(" ")] for r in rows])
+    values = np.array([[float(v) for v in r.split()] for r in rows])
     check_equal(values.shape, (T, col), "values per frame")
     check(np.isfinite(values).all(), "non-finite values")
     return joints, T, ft, values, hier

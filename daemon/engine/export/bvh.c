@@ -347,13 +347,16 @@ static int kept_text(bvh_joint_state *js, const double *v, const double *raw, in
  * absent or of another shape or dtype, lo NULL when only hi is usable. */
 typedef struct bvh_kept {
   const float *hi, *lo;
+  const float *root_hi, *root_lo; /* bvh_root_cm (+ residual) [T,3], or NULL */
 } bvh_kept;
 
-static const float *kept_array(const kx_motion *m, const char *name) {
+/* The pass-through array `name` of shape [T,J,3] (per_joint) or [T,3], float32; else NULL. */
+static const float *kept_array(const kx_motion *m, const char *name, int per_joint) {
   for (int i = 0; i < m->n_extras; i++) {
     const kx_extra_array *e = &m->extras[i];
-    if (strcmp(e->name, name) == 0 && e->dtype == KX_DT_F4 && e->ndim == 3 &&
-        e->shape[0] == (uint64_t)m->T && e->shape[1] == (uint64_t)m->J && e->shape[2] == 3)
+    if (strcmp(e->name, name) == 0 && e->dtype == KX_DT_F4 && e->ndim == 2 + per_joint &&
+        e->shape[0] == (uint64_t)m->T && e->shape[1] == (per_joint ? (uint64_t)m->J : 3) &&
+        (!per_joint || e->shape[2] == 3))
       return e->data;
   }
   return NULL;
@@ -490,7 +493,16 @@ static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *
     if (st->sp == NULL) { /* Hips: the root position, float32 centimetres (numpy's ·100) */
       double guard = 0.0;
       for (int c = 0; c < 3; c++) {
-        const double v = (double)(m->root_positions[(size_t)t * 3 + c] * 100.0f);
+        const size_t i = (size_t)t * 3 + c;
+        const float r = m->root_positions[i];
+        double v = (double)(r * 100.0f);
+        /* a file's own centimetres where they still give this root (bvh_read.c's rule):
+         * float32 metres do not always give Kimodo's float32 centimetres back */
+        const double kv = kept->root_hi
+                              ? (double)kept->root_hi[i] + (kept->root_lo ? kept->root_lo[i] : 0.0f)
+                              : 0.0;
+        if (kept->root_hi && fabs(kv) < 1e9 && (float)(kv / 100.0) == r)
+          v = kv;
         guard += v - v;
         out_num(o, v);
         o->buf[o->len++] = ' ';
@@ -554,9 +566,11 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
     js[j].continuous = continuous;
   }
   for (int j = 0; j < J; j++) js[j].sp = s->parents[j] < 0 ? NULL : js[s->parents[j]].s;
-  bvh_kept kept = {kept_array(m, "bvh_rotations"), NULL};
+  bvh_kept kept = {kept_array(m, "bvh_rotations", 1), NULL, kept_array(m, "bvh_root_cm", 0), NULL};
   if (kept.hi)
-    kept.lo = kept_array(m, "bvh_rotations_residual");
+    kept.lo = kept_array(m, "bvh_rotations_residual", 1);
+  if (kept.root_hi)
+    kept.root_lo = kept_array(m, "bvh_root_cm_residual", 0);
   if (write_header(&o, m, tpose ? s->neutral_joints : s->bvh_neutral_joints, order, err) < 0)
     goto done;
   /* Kimodo's locals: its float32 ones where ours were derived in double */

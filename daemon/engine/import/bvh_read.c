@@ -12,7 +12,9 @@
  * Kimodo and our exporter write them), the file's angles are kept too, as pass-through
  * arrays: bvh_rotations [T,77,3] (float32 of each angle) and bvh_rotations_residual (the
  * angle minus that float32, also float32), so the BVH exporter can write the file's own
- * text back where the rotation still agrees (bvh.c). */
+ * text back where the rotation still agrees (bvh.c); likewise the root's position in
+ * centimetres, bvh_root_cm [T,3] and bvh_root_cm_residual (Kimodo's text prints the float32
+ * of cm, which the metres of root_positions do not always give back). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -262,7 +264,7 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
     return kx_fail(err, KX_E_INTERNAL, "out of memory");
   p->err = err;
   kx_text_init(&p->t, text, len);
-  float *local = NULL, *root = NULL, *ang = NULL, *res = NULL;
+  float *local = NULL, *root = NULL, *ang = NULL, *res = NULL, *rootcm = NULL;
   double *vals = NULL;
   int rc = -1, by_kimodo[KX_MOTION_MAX_JOINTS], at[KX_MOTION_MAX_JOINTS * 3];
   kx_bvh_rest rest = KX_BVH_REST_BONES;
@@ -294,8 +296,9 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
   if (keep) {
     ang = malloc(sizeof(float) * 3 * (size_t)T * J);
     res = malloc(sizeof(float) * 3 * (size_t)T * J);
+    rootcm = malloc(sizeof(float) * 6 * (size_t)T);
   }
-  if (!local || !root || !vals || (keep && (!ang || !res))) {
+  if (!local || !root || !vals || (keep && (!ang || !res || !rootcm))) {
     kx_fail(err, KX_E_INTERNAL, "out of memory for %d frames", T);
     goto done;
   }
@@ -334,7 +337,14 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
         kx_mat3_mul(Rw, R, a);
         memcpy(R, a, sizeof a);
         kx_mat3_vec(Rw, pos, q);
-        for (int c = 0; c < 3; c++) root[(size_t)t * 3 + c] = (float)((pw[c] + q[c]) / 100.0);
+        for (int c = 0; c < 3; c++) {
+          const double cm = pw[c] + q[c];
+          root[(size_t)t * 3 + c] = (float)(cm / 100.0);
+          if (keep) { /* the root's centimetres as the file has them, float32 + residual */
+            rootcm[(size_t)t * 3 + c] = (float)cm;
+            rootcm[(size_t)(T + t) * 3 + c] = (float)(cm - (double)(float)cm);
+          }
+        }
       }
       if (rest == KX_BVH_REST_BONES) {
         kx_mat3_from_f32(s->t_pose_global_offsets[k], S);
@@ -359,15 +369,18 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
     goto done;
   }
   const double fps = o->source_fps > 0 ? o->source_fps : 1.0 / ft;
-  const uint64_t shape[3] = {(uint64_t)T, (uint64_t)J, 3};
-  const kx_array_view kept[2] = {
+  const uint64_t shape[3] = {(uint64_t)T, (uint64_t)J, 3}, shape_p[2] = {(uint64_t)T, 3};
+  const kx_array_view kept[4] = {
       {"bvh_rotations", KX_DT_F4, 3, shape, ang},
       {"bvh_rotations_residual", KX_DT_F4, 3, shape, res},
+      {"bvh_root_cm", KX_DT_F4, 2, shape_p, rootcm},
+      {"bvh_root_cm_residual", KX_DT_F4, 2, shape_p, rootcm ? rootcm + (size_t)T * 3 : NULL},
   };
-  rc = kx_import_one_with(KX_SKEL_SOMA77, T, fps, local, root, keep ? 2 : 0, kept, out, err);
+  rc = kx_import_one_with(KX_SKEL_SOMA77, T, fps, local, root, keep ? 4 : 0, kept, out, err);
 done:
   free(ang);
   free(res);
+  free(rootcm);
   free(local);
   free(root);
   free(vals);
