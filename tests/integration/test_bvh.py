@@ -30,6 +30,10 @@ INSTALL_HINT = "install the npm deps with: npm ci --prefix tests/interop"
 
 POS_TOL_MM = 0.5
 ROT_TOL_DEG = 0.01
+# The default BVH is Kimodo's text, computed in float32 as Kimodo does: near Y = ±90 its
+# Y = atan2(-r20, sqrt(1 - r20²)) takes r20 as a float32, one ULP (6e-8) of which moves
+# sqrt(1 - r20²) by up to sqrt(1.2e-7) = 3.5e-4 rad (0.02 deg); 0.0117 deg measured.
+KIMODO_ROT_TOL_DEG = 0.025
 HIPS_TOL_CM = 1e-3
 OFFSET_TOL_CM = 1e-4
 
@@ -116,8 +120,9 @@ def angle_deg(a, b):
     return np.degrees(np.arccos(c))
 
 
-def compare_with_reference(text, global77, root, what):
-    """Our BVH text against kimodo_bvh_ref's for the same motion."""
+def compare_with_reference(text, global77, root, what, rot_tol=KIMODO_ROT_TOL_DEG):
+    """Our BVH text against kimodo_bvh_ref's for the same motion (values; the default
+    file's number text is Kimodo's, checked against Kimodo's own files in test_kimodo_text)."""
     ref = kimodo_bvh_ref.bvh_text(global77, root, 30.0)
     a_j, a_T, a_ft, a_v, a_h = parse_bvh(text)
     b_j, b_T, b_ft, b_v, b_h = parse_bvh(ref)
@@ -139,7 +144,7 @@ def compare_with_reference(text, global77, root, what):
     check(dh <= HIPS_TOL_CM, "%s: Hips position differs from the reference by %.3g cm", what, dh)
     ang = angle_deg(joint_rotations(a_j[1:], a_v), joint_rotations(b_j[1:], b_v))
     t, k = np.unravel_index(np.argmax(ang), ang.shape)
-    check(ang.max() <= ROT_TOL_DEG, "%s: frame %d joint %s rotation differs by %.4f deg",
+    check(ang.max() <= rot_tol, "%s: frame %d joint %s rotation differs by %.4f deg",
           what, t, a_j[k + 1]["name"], ang.max())
     log("%s: text matches the reference (rotations within %.1e deg, Hips %.1e cm)"
         % (what, ang.max(), dh))
@@ -252,7 +257,7 @@ def test_single_77(d):
     b = parse_bvh(read(d, stem + "_from30.bvh"))
     check_equal(a[4], b[4], "hierarchy of the 77- and 30-joint requests")
     ang = angle_deg(joint_rotations(a[0][1:], a[3]), joint_rotations(b[0][1:], b[3]))
-    check(ang.max() <= ROT_TOL_DEG, "77- vs 30-joint request: rotations differ by %.4f deg",
+    check(ang.max() <= KIMODO_ROT_TOL_DEG, "77- vs 30-joint request: rotations differ by %.4f deg",
           ang.max())
 
 
@@ -402,10 +407,10 @@ def test_continuous_euler(d):
         arrays = input_arrays(name)
         for rest in ("bones_seed", "standard_tpose"):
             stem = "euler/%s_%s" % (name, rest)
-            for e in ("wrapped", "continuous"):
+            for e in ("unwrapped", "continuous"):  # the same double-precision rotations
                 check_ok(export(d, arrays, skeleton="somaskel30", output=stem + "_" + e,
                                 formats=["bvh"], bvh_rest=rest, bvh_euler=e), stem + " " + e)
-            a = parse_bvh(read(d, stem + "_wrapped.bvh"))
+            a = parse_bvh(read(d, stem + "_unwrapped.bvh"))
             b = parse_bvh(read(d, stem + "_continuous.bvh"))
             check_equal(b[4], a[4], stem + ": hierarchy")
             jump, where = max_jump(b[0], b[3])

@@ -394,6 +394,14 @@ static char *export_text_opts(const kx_motion *m, const kx_option_set *o, size_t
 
 static char *export_text(const kx_motion *m, size_t *len) { return export_text_opts(m, NULL, len); }
 
+/* The text with bvh_euler `euler` ("wrapped", the default, is Kimodo's). */
+static char *export_text_euler(const kx_motion *m, const char *euler) {
+  kx_option_set o;
+  kx_options_init(&o);
+  kx_options_set_choice(&o, "bvh_euler", euler, NULL);
+  return export_text_opts(m, &o, NULL);
+}
+
 /* ---------------------------------------------------------------- against the reference */
 
 /* Hierarchy lines equal token by token (indentation exact), numbers within tol. */
@@ -611,7 +619,14 @@ static void motion_from_bvh_locals(int T, const double *want, double fps, kx_mot
 }
 
 /* Every joint passes through Y = ±90° (and just beside it) with arbitrary Z and X: the
- * printed angles must rebuild the intended rotation. */
+ * printed angles must rebuild the intended rotation. With bvh_euler unwrapped (double
+ * precision, a gimbal-lock rule) everywhere within 0.01°. Kimodo's float32 rule (wrapped)
+ * has no gimbal-lock case: X = atan2(R21, R22) and Z = atan2(R10, R00) divide float32
+ * rounding (~1e-6 after the chain) by cos y, so at 89.99 the rebuilt rotation is already
+ * ~1.4° off and at 90 Z and X are noise (Kimodo's own text); every angle is still finite and
+ * within ±180, and away from the lock (45, 0 here) within 0.025°: this motion comes as a
+ * request, so its locals are generate.py's, taken from float32 globals (Kimodo's two paths
+ * differ by up to 0.007° on the examples; 0.011° here, on a thumb's end). */
 static void test_gimbal_lock_round_trip(void **state) {
   (void)state;
   static const double ys[] = {90.0,         -90.0, 89.9999, -89.9999, 90.0 - 1e-9,
@@ -628,23 +643,36 @@ static void test_gimbal_lock_round_trip(void **state) {
     }
   kx_motion m;
   motion_from_bvh_locals(T, want, 30.0, &m);
-  char *text = export_text(&m, NULL);
-  bvh_doc d;
-  bvh_parse(text, &d);
-  assert_int_equal(d.frames, T);
   const kx_skeleton *s = m.skel;
-  double worst = 0;
-  for (int t = 0; t < T; t++)
-    for (int j = 0; j < J; j++) {
-      double r[9];
-      bvh_local_rot(&d, bvh_find(&d, s->joint_names[j]), t, r);
-      double deg = kx_mat3_angle_between(r, want + ((size_t)t * J + j) * 9) * 180.0 / M_PI;
-      worst = deg > worst ? deg : worst;
-      if (deg > 0.01)
-        fail_msg("frame %d joint %s (y %.9g): rebuilt rotation off by %.5f deg", t,
-                 s->joint_names[j], ys[(t + j) % ny], deg);
-    }
-  print_message("gimbal lock: worst rebuilt rotation error %.2e deg\n", worst);
+  for (int kimodo = 0; kimodo < 2; kimodo++) {
+    char *text = export_text_euler(&m, kimodo ? "wrapped" : "unwrapped");
+    bvh_doc d;
+    bvh_parse(text, &d);
+    assert_int_equal(d.frames, T);
+    double worst = 0;
+    for (int t = 0; t < T; t++)
+      for (int j = 0; j < J; j++) {
+        const double y = ys[(t + j) % ny];
+        const int i = bvh_find(&d, s->joint_names[j]);
+        double r[9];
+        bvh_local_rot(&d, i, t, r);
+        double deg = kx_mat3_angle_between(r, want + ((size_t)t * J + j) * 9) * 180.0 / M_PI;
+        const double *v = d.values + (size_t)t * d.per_frame + d.first_value[i] + (j ? 0 : 3);
+        for (int c = 0; c < 3; c++)
+          if (kimodo && !(fabs(v[c]) <= 180.0))
+            fail_msg("Kimodo's frame %d joint %s: angle %g", t, s->joint_names[j], v[c]);
+        if (kimodo && fabs(y) > 60.0)
+          continue;
+        worst = deg > worst ? deg : worst;
+        if (deg > (kimodo ? 0.025 : 0.01))
+          fail_msg("%s frame %d joint %s (y %.9g): rebuilt rotation off by %.5f deg",
+                   kimodo ? "Kimodo's" : "unwrapped", t, s->joint_names[j], y, deg);
+      }
+    print_message("gimbal lock (%s): worst rebuilt rotation error %.2e deg\n",
+                  kimodo ? "Kimodo's float32, |y| <= 45" : "unwrapped", worst);
+    free(d.values);
+    free(text);
+  }
   /* the extraction itself, in double at exactly ±90 */
   for (int k = 0; k < 2; k++) {
     double zyx[3] = {33.0, k ? -90.0 : 90.0, -71.0}, r[9], back[3], r2[9];
@@ -654,14 +682,12 @@ static void test_gimbal_lock_round_trip(void **state) {
     assert_true(kx_mat3_angle_between(r, r2) < 1e-9);
     assert_true(fabs(back[1] - zyx[1]) < 1e-6);
   }
-  free(d.values);
-  free(text);
   free(want);
   kx_motion_free(&m);
 }
 
-/* Hips spinning about Z by 25° a frame: with the unwrap (as Kimodo) the Z
- * channel keeps growing past 180° instead of jumping back by 360°. */
+/* Hips spinning about Z by 25° a frame: with bvh_euler unwrapped the Z channel keeps
+ * growing past 180° instead of jumping back by 360°; Kimodo's (wrapped) jumps back. */
 static void test_channels_unwrapped(void **state) {
   (void)state;
   int T = 40, J = 77;
@@ -674,18 +700,22 @@ static void test_channels_unwrapped(void **state) {
     }
   kx_motion m;
   motion_from_bvh_locals(T, want, 24.0, &m);
-  char *text = export_text(&m, NULL);
-  bvh_doc d;
-  bvh_parse(text, &d);
-  assert_string_equal(d.frame_time, "0.041666666666666664");
-  int hips = bvh_find(&d, "Hips");
-  for (int t = 0; t < T; t++) {
-    double z = d.values[(size_t)t * d.per_frame + d.first_value[hips] + 3];
-    if (fabs(z - 25.0 * t) > 1e-3)
-      fail_msg("frame %d: Hips Zrotation %.6f, want %.1f", t, z, 25.0 * t);
+  for (int kimodo = 0; kimodo < 2; kimodo++) {
+    char *text = export_text_euler(&m, kimodo ? "wrapped" : "unwrapped");
+    bvh_doc d;
+    bvh_parse(text, &d);
+    assert_string_equal(d.frame_time, "0.041666666666666664");
+    int hips = bvh_find(&d, "Hips");
+    for (int t = 0; t < T; t++) {
+      double z = d.values[(size_t)t * d.per_frame + d.first_value[hips] + 3];
+      double wz = kimodo ? remainder(25.0 * t, 360.0) : 25.0 * t;
+      if (fabs(z - wz) > 1e-3)
+        fail_msg("%s frame %d: Hips Zrotation %.6f, want %.1f", kimodo ? "Kimodo's" : "unwrapped",
+                 t, z, wz);
+    }
+    free(d.values);
+    free(text);
   }
-  free(d.values);
-  free(text);
   free(want);
   kx_motion_free(&m);
 }
@@ -721,7 +751,8 @@ static void test_tpose_continuous(void **state) {
       int i = bvh_find(&d, s->joint_names[j]);
       for (int k = 0; k < 3; k++) {
         double off = (s->neutral_joints[j][k] - s->neutral_joints[s->parents[j]][k]) * 100.0;
-        if (fabs(d.offset[i][k] - off) > 1e-6)
+        /* Kimodo's (cont 0) are float32 centimetres: within 2e-6 at these lengths */
+        if (fabs(d.offset[i][k] - off) > (cont ? 1e-6 : 3e-6))
           fail_msg("%s OFFSET[%d] %.6f, want %.6f", s->joint_names[j], k, d.offset[i][k], off);
       }
     }
@@ -754,7 +785,8 @@ static void test_tpose_continuous(void **state) {
  * state follows them. Hips spins about Z by 25° a frame; frames 10-19 keep the same
  * rotation two turns up (+720), the others keep angles 30° off (so they are decomposed).
  * Joint Spine1 sits at Y = 90 with a Z/X split of its own, which only the kept triple
- * gives back. Both bvh_euler modes: the frames after 19 continue from +720. */
+ * gives back. unwrapped and continuous: the frames after 19 continue from +720; Kimodo's
+ * (wrapped): each frame's own atan2 angle, kept ones written as kept. */
 static void test_kept_angles(void **state) {
   (void)state;
   const int T = 30, J = 77, spine = kx_skeleton_joint(kx_skeleton_get(KX_SKEL_SOMA77), "Spine1");
@@ -773,7 +805,8 @@ static void test_kept_angles(void **state) {
       if (j == 0)
         k[0] = t >= 10 && t < 20 ? (float)(25.0 * t + 720.0) : (float)(25.0 * t + 30.0);
     }
-  for (int mode = 0; mode < 2; mode++) {
+  static const char *const modes[] = {"unwrapped", "continuous", "wrapped"};
+  for (int mode = 0; mode < 3; mode++) {
     kx_motion m;
     motion_from_bvh_locals(T, want, 30.0, &m);
     m.extras = calloc(1, sizeof *m.extras);
@@ -789,18 +822,19 @@ static void test_kept_angles(void **state) {
     m.n_extras = 1;
     kx_option_set o;
     kx_options_init(&o);
-    if (mode)
-      kx_options_set_choice(&o, "bvh_euler", "continuous", NULL);
+    kx_options_set_choice(&o, "bvh_euler", modes[mode], NULL);
     char *text = export_text_opts(&m, &o, NULL);
     bvh_doc d;
     bvh_parse(text, &d);
     const int hips = bvh_find(&d, "Hips"), sp = bvh_find(&d, "Spine1");
     for (int t = 0; t < T; t++) {
       const double *row = d.values + (size_t)t * d.per_frame;
-      const double z = row[d.first_value[hips] + 3], wz = 25.0 * t + (t >= 10 ? 720.0 : 0.0);
+      const int kept_turns = t >= 10 && t < 20;
+      const double z = row[d.first_value[hips] + 3],
+                   wz = mode < 2 ? 25.0 * t + (t >= 10 ? 720.0 : 0.0)
+                                 : (kept_turns ? 25.0 * t + 720.0 : remainder(25.0 * t, 360.0));
       if (fabs(z - wz) > 1e-4)
-        fail_msg("%s frame %d: Hips Zrotation %.6f, want %.1f", mode ? "continuous" : "wrapped", t,
-                 z, wz);
+        fail_msg("%s frame %d: Hips Zrotation %.6f, want %.1f", modes[mode], t, z, wz);
       const double *a = row + d.first_value[sp];
       if (a[0] != 30.0 || a[1] != 90.0 || a[2] != 40.0)
         fail_msg("frame %d: Spine1 %.6f %.6f %.6f, want the kept 30 90 40", t, a[0], a[1], a[2]);

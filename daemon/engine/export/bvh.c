@@ -495,7 +495,8 @@ static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *
       for (int c = 0; c < 3; c++) {
         const size_t i = (size_t)t * 3 + c;
         const float r = m->root_positions[i];
-        double v = (double)(r * 100.0f);
+        const float cm = r * 100.0f;
+        double v = isfinite(cm) ? (double)cm : (double)r * BVH_CM; /* no float32 overflow */
         /* a file's own centimetres where they still give this root (bvh_read.c's rule):
          * float32 metres do not always give Kimodo's float32 centimetres back */
         const double kv = kept->root_hi

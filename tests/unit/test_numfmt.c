@@ -1,0 +1,128 @@
+/* kx_fmt_round6, the number text of Kimodo's BVH (Python's repr(round(v, 6))): fixed cases
+ * taken from Python, and the fast path against the long way (printf's "%.6f", strtod, the
+ * shortest repr) on a million float32 values of every magnitude. Run as
+ * `test_numfmt --round6`, it formats the float32 values (hex bit patterns, one a line) read
+ * from stdin, one a line: tests/integration/test_numfmt.py compares those with Python. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cmocka.h>
+#include <math.h>
+
+#include "export/numfmt.h"
+
+typedef struct {
+  double v;
+  const char *want;
+} fmt_case;
+
+/* repr(round(v, 6)) printed by Python 3.11 for these doubles (most are float32 values) */
+static const fmt_case cases[] = {
+    {0.0, "0.0"},
+    {-0.0, "-0.0"},
+    {9.999999974752427e-07, "1e-06"},
+    {-9.999999974752427e-07, "-1e-06"},
+    {4.999999987376214e-07, "0.0"},
+    {-4.999999987376214e-07, "-0.0"},
+    {1.500000053056283e-06, "2e-06"},
+    {0.0078125, "0.007812"}, /* an exact tie: to even */
+    {1.249999968422344e-05, "1.2e-05"},
+    {9.999999747378752e-06, "1e-05"},
+    {9.999999747378752e-05, "0.0001"},
+    {9.899999713525176e-05, "9.9e-05"},
+    {9.950000094249845e-05, "0.0001"},
+    {5.633289813995361, "5.63329"},
+    {100.0, "100.0"},
+    {-163.27789306640625, "-163.277893"},
+    {180.0, "180.0"},
+    {-180.0, "-180.0"},
+    {0.03333333507180214, "0.033333"},
+    {26.313085556030273, "26.313086"},
+    {123456792.0, "123456792.0"},
+    {1000000000.0, "1000000000.0"},
+    {-1000000000.0, "-1000000000.0"},
+    {1.5000000408846336e+16, "1.5000000408846336e+16"},
+    {3.4028234663852886e+38, "3.4028234663852886e+38"},
+    {1.401298464324817e-45, "0.0"},
+    {0.10000000149011612, "0.1"},
+    {0.1234565, "0.123456"},
+    {2.0000005, "2.000001"},
+    {9.999999999999999e-05, "0.0001"},
+    {99.9999995, "100.0"},
+    {1.5e-06, "2e-06"},
+    {4503599627.370497, "4503599627.370497"},
+    {1000000000000000.2, "1000000000000000.2"},
+    {7.62939453125e-06, "8e-06"},
+};
+
+static void check_one(double v, const char *want) {
+  char got[KX_FMT_MAX];
+  size_t n = kx_fmt_round6(v, got);
+  if (strcmp(got, want) != 0 || n != strlen(want))
+    fail_msg("kx_fmt_round6(%.17g) = \"%s\" (%zu), want \"%s\"", v, got, n, want);
+}
+
+static void test_python_cases(void **state) {
+  (void)state;
+  for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) check_one(cases[i].v, cases[i].want);
+}
+
+static uint64_t rng = 0x9E3779B97F4A7C15ull;
+static uint32_t next32(void) { /* xorshift64 */
+  rng ^= rng << 13, rng ^= rng >> 7, rng ^= rng << 17;
+  return (uint32_t)(rng >> 32);
+}
+
+/* Python's rule the long way: the decimal rounded exactly (glibc's printf, ties to even,
+ * as Python's round), read back to the nearest double, its shortest repr. */
+static void slow_round6(double v, char *out) {
+  char buf[KX_FMT_MAX];
+  snprintf(buf, sizeof buf, "%.6f", v);
+  kx_fmt_repr(strtod(buf, NULL), out);
+}
+
+static void test_fast_path_matches_long_way(void **state) {
+  (void)state;
+  char want[KX_FMT_MAX];
+  for (int i = 0; i < 1000000; i++) {
+    /* float32 of every exponent from 2^-30 to 2^40, half of them below 1000 (angles) */
+    uint32_t r = next32(), e = i % 2 ? 97 + r % 70 : 97 + r % 40;
+    uint32_t bits = (r & 0x80000000u) | (e << 23) | (next32() & 0x7fffffu);
+    float f;
+    memcpy(&f, &bits, sizeof f);
+    slow_round6(f, want);
+    check_one(f, want);
+  }
+}
+
+/* The filter: hex float32 bit patterns in, repr(round(v, 6)) out. */
+static int filter(void) {
+  char line[64], out[KX_FMT_MAX];
+  while (fgets(line, sizeof line, stdin)) {
+    uint32_t bits = (uint32_t)strtoul(line, NULL, 16);
+    float f;
+    memcpy(&f, &bits, sizeof f);
+    if (!isfinite(f)) {
+      puts("nonfinite");
+      continue;
+    }
+    kx_fmt_round6(f, out);
+    puts(out);
+  }
+  return 0;
+}
+
+int main(int argc, char **argv) {
+  if (argc > 1 && strcmp(argv[1], "--round6") == 0)
+    return filter();
+  const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_python_cases),
+      cmocka_unit_test(test_fast_path_matches_long_way),
+  };
+  return cmocka_run_group_tests(tests, NULL, NULL);
+}
