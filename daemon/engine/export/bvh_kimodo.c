@@ -10,18 +10,37 @@
 
 #include "motion/atan2v.h"
 
-/* out = a·b, float32 */
-static void mul_f(const float *a, const float *b, float *out) {
-  for (int i = 0; i < 3; i++)
-    for (int k = 0; k < 3; k++)
-      out[i * 3 + k] = (a[i * 3] * b[k] + a[i * 3 + 1] * b[3 + k]) + a[i * 3 + 2] * b[6 + k];
+/* out = a·b, float32; written out and inlined (the loops' calls were a quarter of the
+ * export), the sums' order unchanged */
+static inline __attribute__((always_inline)) void mul_f(const float *a, const float *b,
+                                                        float *out) {
+#define KX_ROW(i)                                                    \
+  do {                                                               \
+    const float a0 = a[i * 3], a1 = a[i * 3 + 1], a2 = a[i * 3 + 2]; \
+    out[i * 3 + 0] = (a0 * b[0] + a1 * b[3]) + a2 * b[6];            \
+    out[i * 3 + 1] = (a0 * b[1] + a1 * b[4]) + a2 * b[7];            \
+    out[i * 3 + 2] = (a0 * b[2] + a1 * b[5]) + a2 * b[8];            \
+  } while (0)
+  KX_ROW(0);
+  KX_ROW(1);
+  KX_ROW(2);
+#undef KX_ROW
 }
 
 /* out = aᵀ·b, float32 */
-static void mul_tn_f(const float *a, const float *b, float *out) {
-  for (int i = 0; i < 3; i++)
-    for (int k = 0; k < 3; k++)
-      out[i * 3 + k] = (a[i] * b[k] + a[3 + i] * b[3 + k]) + a[6 + i] * b[6 + k];
+static inline __attribute__((always_inline)) void mul_tn_f(const float *a, const float *b,
+                                                           float *out) {
+#define KX_ROW(i)                                         \
+  do {                                                    \
+    const float a0 = a[i], a1 = a[3 + i], a2 = a[6 + i];  \
+    out[i * 3 + 0] = (a0 * b[0] + a1 * b[3]) + a2 * b[6]; \
+    out[i * 3 + 1] = (a0 * b[1] + a1 * b[4]) + a2 * b[7]; \
+    out[i * 3 + 2] = (a0 * b[2] + a1 * b[5]) + a2 * b[8]; \
+  } while (0)
+  KX_ROW(0);
+  KX_ROW(1);
+  KX_ROW(2);
+#undef KX_ROW
 }
 
 /* local from global over one frame (global_rots_to_local_rots): the root as it is */
