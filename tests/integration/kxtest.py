@@ -660,8 +660,9 @@ def validate_npz(path, shapes=None):
 def parse_bvh_strict(text):
     """(frames, channels, problems) of a BVH text: HIERARCHY with balanced braces, ROOT then
     JOINT/End Site blocks each with OFFSET (3 numbers) and CHANNELS (ROOT/JOINT), MOTION,
-    "Frames: N", "Frame Time: t", then exactly N lines of exactly `channels` finite numbers,
-    and a final newline."""
+    "Frames: N", "Frame Time: t", then exactly N lines of exactly `channels` finite numbers
+    (single spaces; one after the last, as Kimodo's writer leaves it, is allowed), and a final
+    newline."""
     problems = []
     if not text.endswith("\n"):
         problems.append("does not end with a newline")
@@ -728,7 +729,7 @@ def parse_bvh_strict(text):
     if len(rows) != frames:
         problems.append("Frames: %d but %d data lines" % (frames, len(rows)))
     for k, r in enumerate(rows):
-        vals = r.split(" ")
+        vals = (r[:-1] if r.endswith(" ") else r).split(" ")  # Kimodo's lines end with a space
         if len(vals) != channels:
             problems.append("data line %d has %d numbers, expected %d" % (k, len(vals), channels))
             break
