@@ -9,6 +9,7 @@
 
 #include "cli_connect.h"
 #include "convert_walk.h"
+#include "export/bvh_kimodo.h"
 #include "format_flags.h"
 #include "import/import.h"
 #include "store/path.h"
@@ -22,22 +23,33 @@ typedef struct each_arrays {
   int n;
   kx_client_array a[KX_MOTION_MAX_ARRAYS];
   void *owned[KX_MOTION_MAX_ARRAYS];
+  float *kimodo_global; /* [n,T,J,3,3] for motions with kimodo_local, else NULL */
 } each_arrays;
 
 static void each_arrays_free(each_arrays *s) {
   for (int i = 0; i < s->n; i++) free(s->owned[i]);
+  free(s->kimodo_global);
+  s->kimodo_global = NULL;
   s->n = 0;
 }
 
-/* The data of array k (a known field, or extra k - 7) of motion m; NULL when absent. */
-static const void *field(const kx_motion *m, int k, const char **name, kx_dtype *dt, int *ndim,
-                         uint64_t *shape, size_t *nbytes) {
+/* The data of array k (a known field, or extra k - 7) of motion m; NULL when absent. Where
+ * the motion has Kimodo's float32 locals (SOMA 30 given as globals), those and their float32
+ * FK (kg) are sent, as Kimodo's model output holds them, so the daemon's BVH is a plain
+ * push's of the file. */
+static const void *field(const kx_motion *m, const float *kg, int k, const char **name,
+                         kx_dtype *dt, int *ndim, uint64_t *shape, size_t *nbytes) {
   const uint64_t T = (uint64_t)m->T, J = (uint64_t)m->J;
   static const char *const names[] = {"local_rot_mats",     "global_rot_mats", "posed_joints",
                                       "root_positions",     "smooth_root_pos", "foot_contacts",
                                       "global_root_heading"};
-  const void *d[] = {m->local_rot_mats,     m->global_rot_mats, m->posed_joints,
-                     m->root_positions,     m->smooth_root_pos, m->foot_contacts,
+  const int kimodo = m->kimodo_local && kg;
+  const void *d[] = {kimodo ? m->kimodo_local : m->local_rot_mats,
+                     kimodo ? kg : m->global_rot_mats,
+                     m->posed_joints,
+                     m->root_positions,
+                     m->smooth_root_pos,
+                     m->foot_contacts,
                      m->global_root_heading};
   const int nd[] = {4, 4, 3, 2, 2, 2, 2};
   const uint64_t last[] = {3, 3, 3, 3, 3, 4, 2};
@@ -60,13 +72,25 @@ static const void *field(const kx_motion *m, int k, const char **name, kx_dtype 
 static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
   memset(s, 0, sizeof *s);
   const kx_motion *m0 = &im->motions[0];
+  const size_t rot = (size_t)m0->T * (size_t)m0->J * 9;
+  if (m0->kimodo_local) {
+    s->kimodo_global = malloc(sizeof(float) * rot * (size_t)im->n);
+    if (!s->kimodo_global)
+      return kx_fail(err, KX_E_INTERNAL, "out of memory for the global rotations");
+    for (int b = 0; b < im->n; b++) {
+      const kx_motion *m = &im->motions[b];
+      if (m->kimodo_local && (size_t)m->T * (size_t)m->J * 9 == rot)
+        kx_bvh_kimodo_globals(m->skel->parents, m->J, m->T, m->kimodo_local,
+                              s->kimodo_global + rot * (size_t)b);
+    }
+  }
   for (int k = 0; k < 7 + m0->n_extras; k++) {
     const char *name;
     kx_dtype dt;
     int ndim;
     uint64_t shape[KX_MAX_DIMS];
     size_t nbytes;
-    const void *data = field(m0, k, &name, &dt, &ndim, shape, &nbytes);
+    const void *data = field(m0, s->kimodo_global, k, &name, &dt, &ndim, shape, &nbytes);
     if (!data)
       continue;
     if (s->n == KX_MOTION_MAX_ARRAYS || (im->n > 1 && ndim + 1 > KX_MAX_DIMS))
@@ -88,7 +112,9 @@ static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
         int ndb;
         uint64_t sb[KX_MAX_DIMS];
         size_t bytes;
-        const void *src = field(&im->motions[b], k, &nb, &db, &ndb, sb, &bytes);
+        const void *src = field(&im->motions[b],
+                                s->kimodo_global ? s->kimodo_global + rot * (size_t)b : NULL, k,
+                                &nb, &db, &ndb, sb, &bytes);
         if (!src || bytes != nbytes)
           return kx_fail(err, KX_E_BAD_SHAPE, "%s: sample %d differs from sample 0", name, b);
         memcpy(buf + nbytes * (size_t)b, src, nbytes);

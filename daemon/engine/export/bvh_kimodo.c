@@ -63,6 +63,11 @@ static void globals_of(const int *parents, int J, const float *l, float *g) {
   }
 }
 
+void kx_bvh_kimodo_globals(const int *parents, int J, int T, const float *local, float *global) {
+  for (int t = 0; t < T; t++)
+    globals_of(parents, J, local + (size_t)t * J * 9, global + (size_t)t * J * 9);
+}
+
 void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp) {
   const int J = k->J;
   const size_t row = (size_t)J * 9;

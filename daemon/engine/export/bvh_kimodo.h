@@ -22,6 +22,11 @@ typedef struct kx_bvh_kimodo {
  * G = FK(L), G' = G·S, L' = G'[parent]ᵀ·G'; every product in float32. work: [2·J·9]. */
 void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp);
 
+/* Global rotations of T frames of Kimodo's float32 locals by FK in float32 (batch_rigid_
+ * transform), as Kimodo's model output holds them: what a client sends for a motion with
+ * kimodo_local, so the daemon's BVH (from the globals) is the one the file itself gives. */
+void kx_bvh_kimodo_globals(const int *parents, int J, int T, const float *local, float *global);
+
 /* Z, Y, X in degrees (float32) of n rotations lp [n,9]: torch's matrix_to_quaternion, glm's
  * mat3_cast, then atan2 in double of the float32 entries, back to float32, times 180/π in
  * float32. */

@@ -337,7 +337,15 @@ size_t kx_fmt_round6(double v, char *out) {
   }
   const uint64_t ip = q / 1000000u;
   const uint32_t fr = (uint32_t)(q - ip * 1000000u);
-  p = put_u64(p, ip);
+  if (ip < 1000) { /* up to three digits without data-dependent branches, as fixed_impl */
+    uint32_t w = (uint32_t)ip, h = w / 100, t = w - h * 100;
+    char d[6] = {(char)('0' + h), kx_digit_pairs[2 * t], kx_digit_pairs[2 * t + 1], 0, 0, 0};
+    int nd = 1 + (w >= 10) + (w >= 100);
+    memcpy(p, d + 3 - nd, 3);
+    p += nd;
+  } else {
+    p = put_u64(p, ip);
+  }
   *p++ = '.';
   if (fr == 0) {
     *p++ = '0';
