@@ -15,6 +15,10 @@
  * the curves do not flip where y passes ±90. Those two print "%.6f".
  * Numbers go through numfmt into a buffer written in blocks of ~64 KB.
  *
+ * Kimodo's text keeps a joint's text from the frame before only where its float32 rest-frame
+ * local is bit for bit the same (the relaxed-hand joints' are not: Kimodo's own files show
+ * their float32 noise), so it formats all 77 joints a frame, about 2.5 times the numbers.
+ *
  * Speed: the README's rule G' = G·S, local' = G'[parent]ᵀ G'[j] is computed as
  * S[parent]ᵀ · L[j] · S[j] from the motion's local rotations (the same product, with no
  * float32 rounding of G in between). A joint whose local rotation is bit for bit the one
@@ -330,8 +334,7 @@ static int kept_agrees(const double *v, const double *raw, const double *local) 
 /* Writes kept angles v (raw: the matrix's own angles) and moves the channel state to them,
  * so the frames computed after continue from v: wrapped takes v's whole turns over raw as
  * its correction, continuous v itself as the previous triple. */
-static int kept_text(bvh_joint_state *js, const double *v, const double *raw, int kimodo,
-                     char *out) {
+static int kept_text(bvh_joint_state *js, const double *v, const double *raw, char *out) {
   for (int c = 0; c < 3; c++) {
     if (js->continuous) {
       js->prev[c] = v[c];
@@ -340,7 +343,7 @@ static int kept_text(bvh_joint_state *js, const double *v, const double *raw, in
       js->prev[c] = v[c] - js->corr[c];
     }
   }
-  return angles_text(v, kimodo, out);
+  return angles_text(v, 0, out);
 }
 
 /* The file's angles a motion read from a BVH keeps, [T,J,3] float32 each; hi NULL when
@@ -430,7 +433,7 @@ static int write_frame(bvh_out *o, const kx_motion *m, int t, const int *order, 
     double v[3];
     int len;
     if (khi && (kept_angles(khi + 3 * j, klo ? klo + 3 * j : NULL, v), kept_agrees(v, zyx, local)))
-      len = kept_text(st, v, zyx, 0, o->buf + o->len);
+      len = kept_text(st, v, zyx, o->buf + o->len);
     else
       len = joint_text(st, zyx, t == 0, o->buf + o->len);
     if (len < 0)
