@@ -337,29 +337,15 @@ size_t kx_fmt_round6(double v, char *out) {
   }
   const uint64_t ip = q / 1000000u;
   const uint32_t fr = (uint32_t)(q - ip * 1000000u);
-  if (ip < 1000) { /* up to three digits without branches, in a register (little endian:
-                    * the first character in the low byte); the point overwrites the rest */
-    uint32_t w = (uint32_t)ip, h = w / 100, t = w - h * 100;
-    int nd = 1 + (w >= 10) + (w >= 100);
-    uint32_t chars = (uint32_t)('0' + h) | (uint32_t)(unsigned char)kx_digit_pairs[2 * t] << 8 |
-                     (uint32_t)(unsigned char)kx_digit_pairs[2 * t + 1] << 16;
-    chars >>= 8 * (3 - nd);
-    unsigned char b[4] = {(unsigned char)chars, (unsigned char)(chars >> 8),
-                          (unsigned char)(chars >> 16), 0};
-    memcpy(p, b, 4);
-    p += nd;
-  } else {
-    p = put_u64(p, ip);
-  }
+  p = put_u64(p, ip);
   *p++ = '.';
   if (fr == 0) {
     *p++ = '0';
   } else {
     put_fixed_width(p, fr, 6);
-    /* trailing zeros dropped, counted without branches (and without reading back the
-     * digits just stored) */
-    p += 6 - (fr % 10 == 0) - (fr % 100 == 0) - (fr % 1000 == 0) - (fr % 10000 == 0) -
-         (fr % 100000 == 0);
+    int n = 6;
+    while (p[n - 1] == '0') n--;
+    p += n;
   }
   *p = '\0';
   return (size_t)(p - out);
