@@ -123,6 +123,7 @@ static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], i
     for (int k = 0; k < 3; k++) off[k] = b[j][k] * BVH_CM;
     if (off[0] == 0.0 && off[1] == 0.0 && off[2] == 0.0)
       off[1] = BVH_CM;
+    for (int k = 0; k < 3 && o->kimodo; k++) off[k] = to_f32(off[k]); /* glm.vec3 */
   } else if (o->kimodo) { /* Kimodo: b·100 in double, the difference, a float32 (glm.vec3) */
     for (int k = 0; k < 3; k++) off[k] = to_f32(b[j][k] * BVH_CM - b[par[j]][k] * BVH_CM);
   } else {
