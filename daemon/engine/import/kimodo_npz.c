@@ -114,7 +114,7 @@ static int build_all(const kx_npz *z, const kx_import_options *o, kx_skel_id id,
       const size_t per_sample = count / (size_t)B * kx_dtype_size(views[i].dtype);
       views[i].data = data + (sliced ? per_sample * (size_t)b : 0);
     }
-    const kx_motion_input in = {id, T, o->source_fps > 0 ? o->source_fps : 30.0, b, z->n, views};
+    const kx_motion_input in = {id, T, o->source_fps > 0 ? o->source_fps : 30.0, b, z->n, views, 0};
     if (kx_motion_build(&in, &out->motions[b], err) != 0)
       return -1;
     out->n++;
