@@ -208,12 +208,14 @@ static void *worker(void *arg) {
     int i = c->next++;
     pthread_mutex_unlock(&c->mu);
     kx_error err = {0};
-    const int clash = c->clash[i] >= 0; /* refused before anything was written */
-    int rc = clash ? kx_inputs_clash_error(&c->in, i, c->clash[i], &err)
-                   : convert_one(c, &c->in.v[i], &err);
+    const int clash = c->clash[i] >= 0;    /* refused before anything was written */
+    const char *unread = c->in.v[i].error; /* a folder the walk could not read */
+    int rc = unread  ? kx_fail(&err, KX_E_IO_ERROR, "%s", unread)
+             : clash ? kx_inputs_clash_error(&c->in, i, c->clash[i], &err)
+                     : convert_one(c, &c->in.v[i], &err);
     pthread_mutex_lock(&c->mu);
     kx_progress_file(&c->progress, i, rc != 0 ? err.message : NULL);
-    if (rc != 0 && !c->keep_going && !clash)
+    if (rc != 0 && !c->keep_going && !clash && !unread)
       c->stop = 1;
     pthread_mutex_unlock(&c->mu);
   }
@@ -400,7 +402,7 @@ int kx_cli_convert(int argc, char **argv) {
     goto out;
   /* a CSV's angles follow the rule its CSVs are written with: one flag for both ways */
   c->iopts.g1_rule = kx_qpos_csv_rule(&c->opts);
-  if (kx_inputs_collect(&c->in, inputs, n_inputs, &err) != 0) {
+  if (kx_inputs_collect(&c->in, inputs, n_inputs, "kimodo-export convert", &err) != 0) {
     fprintf(stderr, "kimodo-export convert: %s\n", err.message);
     goto out;
   }

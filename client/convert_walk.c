@@ -3,6 +3,7 @@
 #include "convert_walk.h"
 
 #include <dirent.h>
+#include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -18,7 +19,15 @@ static int has_motion_ext(const char *name) {
                  strcasecmp(dot, ".csv") == 0);
 }
 
+static int add_error(kx_inputs *in, const char *path, const char *rel, const char *why,
+                     kx_error *err);
+
 static int add(kx_inputs *in, const char *path, const char *rel, kx_error *err) {
+  return add_error(in, path, rel, NULL, err);
+}
+
+static int add_error(kx_inputs *in, const char *path, const char *rel, const char *why,
+                     kx_error *err) {
   if (in->n == in->cap) {
     int cap = in->cap ? in->cap * 2 : 64;
     kx_input *v = realloc(in->v, sizeof *v * (size_t)cap);
@@ -29,7 +38,8 @@ static int add(kx_inputs *in, const char *path, const char *rel, kx_error *err) 
   kx_input *e = &in->v[in->n];
   e->path = strdup(path);
   e->stem = strdup(rel);
-  if (!e->path || !e->stem)
+  e->error = why ? strdup(why) : NULL;
+  if (!e->path || !e->stem || (why && !e->error))
     return kx_fail(err, KX_E_INTERNAL, "out of memory");
   char *dot = strrchr(e->stem, '.'), *slash = strrchr(e->stem, '/');
   if (dot && (!slash || dot > slash))
@@ -42,12 +52,38 @@ static int cmp_name(const void *a, const void *b) {
   return strcmp(*(char *const *)a, *(char *const *)b);
 }
 
-static int walk(kx_inputs *in, const char *dir, const char *rel, int depth, kx_error *err) {
+/* Marks a folder walked; 1 when it was already (a link loop, or the same folder twice). */
+static int seen_before(kx_inputs *in, const struct stat *st, kx_error *err) {
+  for (int i = 0; i < in->n_dirs; i++)
+    if (in->dirs[i].dev == (unsigned long long)st->st_dev &&
+        in->dirs[i].ino == (unsigned long long)st->st_ino)
+      return 1;
+  if (in->n_dirs == in->cap_dirs) {
+    int cap = in->cap_dirs ? in->cap_dirs * 2 : 32;
+    kx_dir_id *v = realloc(in->dirs, sizeof *v * (size_t)cap);
+    if (!v)
+      return kx_fail(err, KX_E_INTERNAL, "out of memory");
+    in->dirs = v, in->cap_dirs = cap;
+  }
+  in->dirs[in->n_dirs++] = (kx_dir_id){st->st_dev, st->st_ino};
+  return 0;
+}
+
+static void skip(kx_inputs *in, const char *prog, const char *path, const char *why) {
+  in->skipped++;
+  fprintf(stderr, "%s: skipped %s: %s\n", prog, kx_quote(path).s, why);
+}
+
+static int walk(kx_inputs *in, const char *dir, const char *rel, int depth, const char *prog,
+                kx_error *err) {
   if (depth > 64)
     return kx_fail(err, KX_E_BAD_PATH, "%s: folders nested too deep", dir);
   DIR *d = opendir(dir);
-  if (!d)
-    return kx_fail(err, KX_E_IO_ERROR, "%s: cannot read the folder", dir);
+  if (!d) { /* one failure among the others, not the end of the run */
+    char why[160];
+    snprintf(why, sizeof why, "%s: cannot read the folder: %s", dir, strerror(errno));
+    return add_error(in, dir, rel[0] ? rel : ".", why, err);
+  }
   char **names = NULL;
   size_t n = 0, cap = 0;
   struct dirent *e;
@@ -81,12 +117,24 @@ static int walk(kx_inputs *in, const char *dir, const char *rel, int depth, kx_e
       rc = kx_fail(err, KX_E_BAD_PATH, "%s/%s: path too long", dir, names[i]);
       break;
     }
-    if (stat(path, &st) != 0)
+    if (stat(path, &st) != 0) {
+      skip(in, prog, path, errno == ENOENT ? "a link to nothing" : strerror(errno));
       continue;
-    if (S_ISDIR(st.st_mode))
-      rc = walk(in, path, sub, depth + 1, err);
-    else if (S_ISREG(st.st_mode) && has_motion_ext(names[i]))
+    }
+    if (S_ISDIR(st.st_mode)) {
+      int seen = seen_before(in, &st, err);
+      if (seen == 1)
+        skip(in, prog, path, "a folder already walked (a link loop?)");
+      else
+        rc = seen < 0 ? -1 : walk(in, path, sub, depth + 1, prog, err);
+    } else if (!S_ISREG(st.st_mode)) {
+      skip(in, prog, path,
+           S_ISFIFO(st.st_mode)   ? "a FIFO, not a file"
+           : S_ISSOCK(st.st_mode) ? "a socket, not a file"
+                                  : "a device, not a file");
+    } else if (has_motion_ext(names[i])) {
       rc = add(in, path, sub, err);
+    }
   }
   for (size_t i = 0; i < n; i++) free(names[i]);
   free(names);
@@ -105,7 +153,7 @@ static int folder_name(const char *arg, char *out, size_t cap, kx_error *err) {
   return n < 0 || (size_t)n >= cap ? kx_fail(err, KX_E_BAD_PATH, "%s: name too long", arg) : 0;
 }
 
-int kx_inputs_collect(kx_inputs *in, char **args, int n, kx_error *err) {
+int kx_inputs_collect(kx_inputs *in, char **args, int n, const char *prog, kx_error *err) {
   memset(in, 0, sizeof *in);
   for (int i = 0; i < n; i++) {
     struct stat st;
@@ -116,7 +164,8 @@ int kx_inputs_collect(kx_inputs *in, char **args, int n, kx_error *err) {
       char name[KX_NAME_BYTES + 1] = "";
       if (n > 1 && folder_name(args[i], name, sizeof name, err) != 0)
         return -1;
-      if (walk(in, args[i], name, 0, err) != 0)
+      int seen = seen_before(in, &st, err);
+      if (seen < 0 || (seen == 0 && walk(in, args[i], name, 0, prog, err) != 0))
         return -1;
     } else {
       const char *base = strrchr(args[i], '/');
@@ -180,7 +229,8 @@ int kx_inputs_clash_error(const kx_inputs *in, int i, int other, kx_error *err) 
 }
 
 void kx_inputs_free(kx_inputs *in) {
-  for (int i = 0; i < in->n; i++) free(in->v[i].path), free(in->v[i].stem);
+  for (int i = 0; i < in->n; i++) free(in->v[i].path), free(in->v[i].stem), free(in->v[i].error);
   free(in->v);
+  free(in->dirs);
   memset(in, 0, sizeof *in);
 }

@@ -5,18 +5,29 @@
 #include "common/kx_error.h"
 
 typedef struct kx_input {
-  char *path; /* as opened */
-  char *stem; /* output stem: the name (or the path under its folder) without extension */
+  char *path;  /* as opened */
+  char *stem;  /* output stem: the name (or the path under its folder) without extension */
+  char *error; /* not NULL: the walk could not read it (an unreadable folder): it fails with
+                  this, one failure among the others */
 } kx_input;
+
+typedef struct kx_dir_id {
+  unsigned long long dev, ino;
+} kx_dir_id;
 
 typedef struct kx_inputs {
   int n, cap;
   kx_input *v;
+  int n_dirs, cap_dirs; /* folders walked, by device and inode: a link loop is walked once */
+  kx_dir_id *dirs;
+  int skipped; /* entries skipped, each reported on stderr with why */
 } kx_inputs;
 
 /* Files as given; folders walked, each under its own name when several arguments are
- * given (like `cp -r a b OUT/`). */
-int kx_inputs_collect(kx_inputs *in, char **args, int n, kx_error *err);
+ * given (like `cp -r a b OUT/`). A folder reached again (a link loop) is skipped; so are
+ * links to nothing, FIFOs, sockets and devices; each skip is reported on stderr with why
+ * (prefix: the command's name). An unreadable folder becomes an input that fails. */
+int kx_inputs_collect(kx_inputs *in, char **args, int n, const char *prog, kx_error *err);
 /* Inputs that would write to one output stem (Kimodo's stem rule: "walk.bvh" and
  * "walk.npz", "run.bvh" and "run.bvh.bvh"; with output, every input's stem is it): *clash
  * (malloc'd, one per input) holds another such input's index, -1 for none. Found before

@@ -180,7 +180,7 @@ static int recv_one(kx_client *c, const kx_input *in, kx_progress *p, int i, kx_
 int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
   kx_inputs in;
   kx_error err = {0};
-  if (kx_inputs_collect(&in, paths, n_paths, &err) != 0) {
+  if (kx_inputs_collect(&in, paths, n_paths, "kimodo-export push", &err) != 0) {
     kx_cli_local_error(&err);
     kx_inputs_free(&in);
     return 1;
@@ -206,8 +206,11 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
   }
   int pending[WINDOW], head = 0, n_pending = 0, broken = 0, stop = 0, n_clash = 0;
   for (int i = 0; i < in.n && !stop && !broken; i++) {
-    if (clash[i] >= 0) { /* refused before anything is sent; not a reason to stop */
-      kx_inputs_clash_error(&in, i, clash[i], &err);
+    if (clash[i] >= 0 || in.v[i].error) { /* refused before anything is sent; no stop */
+      if (in.v[i].error)
+        kx_fail(&err, KX_E_IO_ERROR, "%s", in.v[i].error);
+      else
+        kx_inputs_clash_error(&in, i, clash[i], &err);
       kx_progress_file(&p, i, err.message);
       n_clash++;
       continue;

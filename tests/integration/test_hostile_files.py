@@ -102,5 +102,64 @@ def test_rates_refused_cleanly():
         shutil.rmtree(tmp)
 
 
+@R.test
+def test_folder_walk():
+    """a folder with `ln -s . loop` and a second loop, a dangling link, a FIFO, a link to
+    /dev/zero and an unreadable folder: each real file converted once, every skipped entry
+    reported with why, the unreadable folder one failure among the others (run as nobody:
+    root reads any folder)"""
+    tmp = tempfile.mkdtemp()
+    try:
+        os.chmod(tmp, 0o755)
+        src = os.path.join(tmp, "in")
+        os.makedirs(os.path.join(src, "sub"))
+        ex = kxtest.example_path(kxtest.examples()[0])
+        shutil.copy(ex, os.path.join(src, "a.npz"))
+        shutil.copy(ex, os.path.join(src, "sub", "b.npz"))
+        os.symlink(".", os.path.join(src, "loop"))
+        os.symlink("..", os.path.join(src, "sub", "up"))
+        os.symlink("nowhere.npz", os.path.join(src, "dangle.npz"))
+        os.mkfifo(os.path.join(src, "fifo.npz"))
+        os.symlink("/dev/zero", os.path.join(src, "zero.npz"))
+        locked = os.path.join(src, "locked")
+        os.mkdir(locked)
+        shutil.copy(ex, os.path.join(locked, "c.npz"))
+        for dp, ds, fs in os.walk(src):
+            for n in ds + fs:
+                p = os.path.join(dp, n)
+                if not os.path.islink(p) and not n.startswith("fifo"):
+                    os.chmod(p, 0o755 if os.path.isdir(p) else 0o644)
+        os.chmod(locked, 0)
+        out = os.path.join(tmp, "out")
+        os.mkdir(out)
+        os.chmod(out, 0o777)
+        setpriv = shutil.which("setpriv")
+        check(setpriv is not None, "setpriv (util-linux) is not installed")
+        import subprocess
+        cli = os.path.join(tmp, "kimodo-export")  # where nobody can run it, whatever the clone's
+        shutil.copy(kxtest.CLI, cli)
+        os.chmod(cli, 0o755)
+        argv = [setpriv, "--reuid", "65534", "--regid", "65534", "--clear-groups", cli,
+                "convert", "-o", os.path.join(out, "o"), "--to", "npz", src]
+        p = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=60)
+        err = p.stderr.decode()
+        log("exit %d:\n      %s" % (p.returncode, err.strip().replace("\n", "\n      ")))
+        check_equal(p.returncode, 2, "exit status (the unreadable folder failed)")
+        check_equal(files_under(os.path.join(out, "o")), ["a.npz", "sub/b.npz"], "files")
+        for what in ("dangle.npz: a link to nothing", "fifo.npz: a FIFO", "loop: a folder already",
+                     "up: a folder already", "zero.npz: a device",
+                     "failed: %s: cannot read the folder: Permission denied" % locked,
+                     "converted 2, skipped 0, failed 1"):
+            check(what in err, "stderr lacks %r", what)
+    finally:
+        for dp, ds, _ in os.walk(tmp):
+            for n in ds:
+                try:
+                    os.chmod(os.path.join(dp, n), 0o755)
+                except OSError:
+                    pass
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 if __name__ == "__main__":
     sys.exit(R.run())
