@@ -47,6 +47,12 @@ kx_import_format kx_import_detect(const char *path, const uint8_t *head, size_t 
   return KX_IMPORT_COUNT;
 }
 
+static size_t count_lines(const uint8_t *p, size_t n) {
+  size_t lines = 0;
+  for (size_t i = 0; i < n; i++) lines += p[i] == '\n';
+  return lines;
+}
+
 /* The whole file, at most max bytes, NUL-terminated. */
 static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, kx_error *err) {
   int fd = open(path, O_RDONLY | O_CLOEXEC | O_NONBLOCK);
@@ -103,14 +109,24 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
   uint64_t limit = MAX_NPZ_FILE;
   if (opts->input_left && *opts->input_left < limit)
     limit = *opts->input_left;
+  /* a text file's cap is checked from its size, before it is read in */
+  const kx_import_format named = format != KX_IMPORT_AUTO ? format
+                                                          : kx_import_detect(path, NULL, 0);
+  const int text = named == KX_IMPORT_BVH || named == KX_IMPORT_CSV;
+  if (text && limit > KX_IMPORT_MAX_TEXT)
+    limit = KX_IMPORT_MAX_TEXT;
   if (read_all(path, (size_t)limit, &buf, &len, err) != 0) {
-    if (opts->input_left && err->code == KX_E_TOO_LARGE)
+    if (err->code == KX_E_TOO_LARGE && text && limit == KX_IMPORT_MAX_TEXT)
+      kx_fail(err, KX_E_TOO_LARGE, "%s: over %u bytes, the most a text file may have", path,
+              KX_IMPORT_MAX_TEXT);
+    else if (opts->input_left && err->code == KX_E_TOO_LARGE)
       kx_fail(err, KX_E_TOO_LARGE, "%s: over the %llu bytes left of the input limit", path,
               (unsigned long long)*opts->input_left);
     return -1;
   }
+  size_t skip = len >= 3 && memcmp(buf, "\xef\xbb\xbf", 3) == 0 ? 3 : 0; /* a UTF-8 BOM */
   if (format == KX_IMPORT_AUTO)
-    format = kx_import_detect(path, buf, len < 64 ? len : 64);
+    format = kx_import_detect(path, buf + skip, len - skip < 64 ? len - skip : 64);
   int rc;
   if (format == KX_IMPORT_KIMODO || format == KX_IMPORT_AMASS) {
     kx_npz z;
@@ -124,14 +140,19 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
       kx_npz_free(&z);
     }
   } else if (format == KX_IMPORT_BVH || format == KX_IMPORT_CSV) {
+    const uint8_t *nul = memchr(buf + skip, 0, len - skip);
     if (len > KX_IMPORT_MAX_TEXT)
       rc = kx_fail(err, KX_E_TOO_LARGE, "%zu bytes, at most %u for a text file", len,
                    KX_IMPORT_MAX_TEXT);
+    else if (nul != NULL) /* a NUL would cut a name or a number short */
+      rc = kx_fail(err, KX_E_BAD_REQUEST, "line %zu: a NUL byte: not a text file",
+                   1 + count_lines(buf, (size_t)(nul - buf)));
     else {
       if (opts->input_left)
         *opts->input_left -= len; /* read_all kept it within */
-      rc = format == KX_IMPORT_BVH ? kx_import_bvh((const char *)buf, len, opts, out, err)
-                                   : kx_import_csv((const char *)buf, len, opts, out, err);
+      const char *t = (const char *)buf + skip;
+      rc = format == KX_IMPORT_BVH ? kx_import_bvh(t, len - skip, opts, out, err)
+                                   : kx_import_csv(t, len - skip, opts, out, err);
     }
   } else {
     rc = kx_fail(err, KX_E_UNSUPPORTED_FORMAT,

@@ -35,6 +35,11 @@ int kx_text_token(kx_text *t, char *tok, int *line, kx_error *err) {
 }
 
 int kx_text_number(const char *tok, double *v) {
+  /* decimal only: strtod would also take hex ("0x96"), "inf" and "nan" */
+  for (const char *c = tok; *c; c++)
+    if (!((*c >= '0' && *c <= '9') || *c == '+' || *c == '-' || *c == '.' || *c == 'e' ||
+          *c == 'E'))
+      return -1;
   char *e;
   double d = strtod(tok, &e);
   if (e == tok || *e != 0 || !isfinite(d))
