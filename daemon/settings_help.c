@@ -179,33 +179,33 @@ static void doc_formats(doc *d) {
   }
 }
 
-void kx_settings_help(FILE *out, int man) {
-  doc d = {out, man};
-  char text[2048], lists[2][640];
-  kx_config dflt;
-  kx_config_defaults(&dflt);
-  name_list(lists[0], sizeof lists[0], 1);
-  name_list(lists[1], sizeof lists[1], 0);
-
-  if (man)
-    fprintf(out,
+/* The title line (roff: .TH and the layout) and NAME. */
+static void doc_name(doc *d) {
+  if (d->man)
+    fprintf(d->out,
             ".TH KIMODO-EXPORTD 8 \"\" \"kimodo-exportd %s\" \"System Administration\"\n"
             ".nh\n.ad l\n", /* flags read better unhyphenated and ragged */
             KXP_VERSION);
   else
-    fputs("KIMODO-EXPORTD(8)\n", out);
-  doc_section(&d, "NAME");
-  doc_para(&d,
+    fputs("KIMODO-EXPORTD(8)\n", d->out);
+  doc_section(d, "NAME");
+  doc_para(d,
            "kimodo-exportd - write motion batches received over KXP1 as Kimodo NPZ, BVH, "
            "G1 MuJoCo CSV, AMASS NPZ, GLB and FBX files",
            1);
+}
 
-  doc_section(&d, "SYNOPSIS");
-  doc_line(&d, "kimodo-exportd [--config FILE] [OPTION]...");
-  doc_line(&d, "kimodo-exportd --check-config [--config FILE] [OPTION]...");
+/* SYNOPSIS: the two ways to start. */
+static void doc_synopsis(doc *d) {
+  doc_section(d, "SYNOPSIS");
+  doc_line(d, "kimodo-exportd [--config FILE] [OPTION]...");
+  doc_line(d, "kimodo-exportd --check-config [--config FILE] [OPTION]...");
+}
 
-  doc_section(&d, "DESCRIPTION");
-  doc_para(&d,
+/* DESCRIPTION: what the daemon does, where settings come from. */
+static void doc_description(doc *d) {
+  doc_section(d, "DESCRIPTION");
+  doc_para(d,
            "kimodo-exportd receives motion batches over the KXP1 protocol, on a Unix "
            "socket and optionally TCP, and writes them below an output root as Kimodo NPZ, "
            "BVH, G1 MuJoCo CSV, AMASS NPZ, GLB (glTF binary) and FBX (binary FBX 7.4) files (see "
@@ -213,32 +213,42 @@ void kx_settings_help(FILE *out, int man) {
            "all together or not at all. kimodo-export(1) and libkimodo-export are its "
            "clients.",
            1);
-  doc_para(&d,
+  doc_para(d,
            "Each setting is taken from its default, then from the configuration file "
            "given with --config, then from the command line: a flag overrides the file.",
            0);
+}
 
-  doc_section(&d, "OPTIONS");
+/* OPTIONS: every setting of the table with its default, then the actions. */
+static void doc_options(doc *d) {
+  char text[2048];
+  kx_config dflt;
+  kx_config_defaults(&dflt);
+  doc_section(d, "OPTIONS");
   for (int i = 0; i < KX_N_SETTINGS; i++) {
     const kx_setting *o = &kx_settings[i];
     char flag[64], dtext[300];
     snprintf(flag, sizeof flag, "--%s", o->name);
-    default_text(dtext, sizeof dtext, o, &dflt, man);
+    default_text(dtext, sizeof dtext, o, &dflt, d->man);
     snprintf(text, sizeof text, "%s (default: %s%s)", o->help, dtext,
              o->flags & KX_SETTING_LIVE ? "; reloaded by SIGHUP" : "");
-    doc_item(&d, flag, o->kind == K_BOOL ? "[=yes|no]" : o->arg, text);
+    doc_item(d, flag, o->kind == K_BOOL ? "[=yes|no]" : o->arg, text);
   }
   for (int i = 0; i < KX_N_ACTIONS; i++) {
     char flag[64];
     snprintf(flag, sizeof flag, "--%s", kx_actions[i].name);
-    doc_item(&d, flag, kx_actions[i].arg, kx_actions[i].help);
+    doc_item(d, flag, kx_actions[i].arg, kx_actions[i].help);
   }
+}
 
-  doc_formats(&d);
-
-  doc_section(&d, "CONFIGURATION FILE");
+/* CONFIGURATION FILE: its syntax, and what SIGHUP applies. */
+static void doc_config_file(doc *d) {
+  char text[2048], lists[2][640];
+  name_list(lists[0], sizeof lists[0], 1);
+  name_list(lists[1], sizeof lists[1], 0);
+  doc_section(d, "CONFIGURATION FILE");
   doc_para(
-      &d,
+      d,
       "Without --config no file is read (the systemd unit passes --config "
       "/etc/kimodo-exportd.conf). The file holds one setting per line, key = value, the "
       "key being the flag's name without the leading -- (root = /var/lib/kimodo-exportd). "
@@ -248,7 +258,7 @@ void kx_settings_help(FILE *out, int man) {
       "off, 1 or 0; an empty value turns unix, tcp, token-file and the tls- files off. Relative paths "
       "are taken from the daemon's working folder (/ under systemd).",
       1);
-  doc_para(&d,
+  doc_para(d,
            "The file is strict: an unknown key, a value that is refused or a key given "
            "twice is an error naming FILE:LINE and the key, and the daemon does not start.",
            0);
@@ -262,9 +272,13 @@ void kx_settings_help(FILE *out, int man) {
            "does not load (a certificate and key that do not load or match keep the running "
            "pair) is logged and changes nothing.",
            lists[0], lists[1]);
-  doc_para(&d, text, 0);
+  doc_para(d, text, 0);
+}
 
-  doc_section(&d, "MEMORY");
+/* MEMORY: the bound on resident memory. */
+static void doc_memory(doc *d) {
+  char text[2048];
+  doc_section(d, "MEMORY");
   snprintf(text, sizeof text,
            "Peak resident memory stays within max-inflight + %d MiB (code, libraries, the "
            "worker threads and their malloc arenas; measured), plus, for each open "
@@ -273,23 +287,30 @@ void kx_settings_help(FILE *out, int man) {
            "working set of max-inflight from its header before its payload is read, and "
            "gives it back with its reply; exporters stream through fixed buffers.",
            KX_FIXED_OVERHEAD_MIB);
-  doc_para(&d, text, 0);
+  doc_para(d, text, 0);
+}
 
-  doc_section(&d, "SIGNALS");
-  doc_item(&d, "SIGTERM, SIGINT", NULL,
+/* SIGNALS. */
+static void doc_signals(doc *d) {
+  doc_section(d, "SIGNALS");
+  doc_item(d, "SIGTERM, SIGINT", NULL,
            "stop accepting, answer every request whose bytes have arrived, remove the Unix "
            "socket file (never one passed by systemd) and exit 0; busy connections get grace "
            "seconds. A second signal closes every connection at once (exports already "
            "running finish).");
-  doc_item(&d, "SIGHUP", NULL,
+  doc_item(d, "SIGHUP", NULL,
            "reload the configuration (see CONFIGURATION FILE). The log is stderr, so there is "
            "no log file to reopen.");
-  doc_item(&d, "SIGPIPE, SIGXFSZ", NULL,
+  doc_item(d, "SIGPIPE, SIGXFSZ", NULL,
            "ignored: a vanished client is a write error, a file past RLIMIT_FSIZE an "
            "io_error reply.");
+}
 
-  doc_section(&d, "SYSTEMD");
-  doc_para(&d,
+/* SYSTEMD: notify, socket activation, the journal. */
+static void doc_systemd(doc *d) {
+  char text[2048];
+  doc_section(d, "SYSTEMD");
+  doc_para(d,
            "With Type=notify the daemon sends READY=1 once every listener accepts "
            "connections, STATUS= with its counters (connections, requests, files written, "
            "errors, queued exports) every status-interval seconds, RELOADING=1 then READY=1 "
@@ -301,37 +322,62 @@ void kx_settings_help(FILE *out, int man) {
            "stream socket and %d TCP ones, already listening. The daemon never removes the "
            "file of a socket it was given.",
            KX_MAX_TCP_LISTENERS);
-  doc_para(&d, text, 0);
-  doc_para(&d,
+  doc_para(d, text, 0);
+  doc_para(d,
            "Logs are one line per event on stderr, one per request at info (log-level, "
            "log-format text or json). When stderr is the journal (JOURNAL_STREAM), each text "
            "line starts with its priority, <3> error, <4> warning, <6> info or <7> debug, and "
            "carries no time or program name; otherwise lines read "
            "\"kimodo-exportd: message\".",
            0);
+}
 
-  doc_section(&d, "EXIT STATUS");
-  doc_item(&d, "0", NULL,
+/* EXIT STATUS. */
+static void doc_exit_status(doc *d) {
+  doc_section(d, "EXIT STATUS");
+  doc_item(d, "0", NULL,
            "stopped by SIGTERM or SIGINT; --help, --man, --version; "
            "--check-config found the configuration valid");
-  doc_item(&d, "1", NULL,
+  doc_item(d, "1", NULL,
            "could not start (output root, listeners, worker threads) or "
            "--check-config found a problem");
-  doc_item(&d, "2", NULL,
+  doc_item(d, "2", NULL,
            "the configuration was refused: a flag, the configuration file, "
            "the token file, the TLS certificate, key or client CA, a non-loopback TCP "
            "listener without TLS and a token (see tcp), the sockets systemd passed, or "
            "nothing to listen on");
+}
 
-  doc_section(&d, "FILES");
-  doc_item(&d, "/etc/kimodo-exportd.conf", NULL, "the configuration the systemd unit reads");
-  doc_item(&d, "/var/lib/kimodo-exportd", NULL,
+/* FILES: where the systemd unit keeps things. */
+static void doc_files(doc *d) {
+  doc_section(d, "FILES");
+  doc_item(d, "/etc/kimodo-exportd.conf", NULL, "the configuration the systemd unit reads");
+  doc_item(d, "/var/lib/kimodo-exportd", NULL,
            "the output root under systemd "
            "(StateDirectory=)");
-  doc_item(&d, "/run/kimodo-exportd/kimodo-exportd.sock", NULL,
+  doc_item(d, "/run/kimodo-exportd/kimodo-exportd.sock", NULL,
            "the Unix socket of "
            "kimodo-exportd.socket");
+}
 
-  doc_section(&d, "SEE ALSO");
-  doc_para(&d, "kimodo-export(1), systemd.service(5), systemd.socket(5), sd_notify(3)", 1);
+/* SEE ALSO. */
+static void doc_see_also(doc *d) {
+  doc_section(d, "SEE ALSO");
+  doc_para(d, "kimodo-export(1), systemd.service(5), systemd.socket(5), sd_notify(3)", 1);
+}
+
+void kx_settings_help(FILE *out, int man) {
+  doc d = {out, man};
+  doc_name(&d);
+  doc_synopsis(&d);
+  doc_description(&d);
+  doc_options(&d);
+  doc_formats(&d);
+  doc_config_file(&d);
+  doc_memory(&d);
+  doc_signals(&d);
+  doc_systemd(&d);
+  doc_exit_status(&d);
+  doc_files(&d);
+  doc_see_also(&d);
 }
