@@ -56,10 +56,11 @@ static uint8_t *inflate_all(const uint8_t *src, size_t csize, size_t usize) {
   return out;
 }
 
-/* Checks an archive in buf[0..len) holding `ms`, written starting at archive offset `base`
- * (non-zero when the test pretends gigabytes came before). force64: zip64 everywhere. */
-static void check_archive(const uint8_t *buf, size_t len, uint64_t base, const member *ms, int n,
-                          int force64) {
+/* The end records of an archive of n members in buf[0..len), written from archive offset
+ * base (see check_archive): the end of central directory, and the zip64 ones when needed.
+ * Gives the central directory's offset (in archive offsets) and size. */
+static void check_end(const uint8_t *buf, size_t len, uint64_t base, int n, int force64,
+                      uint64_t *cd_off_out, uint64_t *cd_size_out) {
   /* end of central directory: no comment, so the last 22 bytes */
   assert_true(len >= 22);
   const uint8_t *e = buf + len - 22;
@@ -97,119 +98,156 @@ static void check_archive(const uint8_t *buf, size_t len, uint64_t base, const m
     assert_int_equal(cd_off + cd_size, (uint64_t)(len - 22));
   }
   assert_int_equal(count, (uint64_t)n);
+  *cd_off_out = cd_off;
+  *cd_size_out = cd_size;
+}
 
+/* What a central directory entry says of its member (zip64 extra applied). */
+typedef struct entry {
+  uint16_t need, flags, method;
+  uint32_t crc;
+  uint64_t csize, usize, off;
+  size_t nl, xl; /* name and extra lengths */
+} entry;
+
+/* The central directory entry at c, for member m. */
+static void check_central(const uint8_t *c, const member *m, uint64_t base, int force64,
+                          entry *en) {
+  assert_int_equal(rd32(c), 0x02014b50);
+  uint16_t made = rd16(c + 4), need = rd16(c + 6), flags = rd16(c + 8), method = rd16(c + 10);
+  assert_int_equal(made >> 8, 3);         /* UNIX */
+  assert_int_equal(rd16(c + 12), 0);      /* time 00:00 */
+  assert_int_equal(rd16(c + 14), 0x0021); /* 1980-01-01 */
+  uint32_t crc = rd32(c + 16);
+  uint64_t csize = rd32(c + 20), usize = rd32(c + 24);
+  size_t nl = rd16(c + 28), xl = rd16(c + 30);
+  assert_int_equal(rd16(c + 32), 0);
+  assert_int_equal(rd32(c + 38), 0600u << 16);
+  uint64_t off = rd32(c + 42);
+  assert_int_equal(nl, strlen(m->name));
+  assert_memory_equal(c + 46, m->name, nl);
+  assert_int_equal(method, m->compress ? 8 : 0);
+  assert_int_equal(crc, (uint32_t)crc32_z(0, m->data, m->len));
+  const uint8_t *x = c + 46 + nl;
+  if (xl > 0) {
+    assert_int_equal(rd16(x), 1);
+    const uint8_t *f = x + 4;
+    if (usize == 0xFFFFFFFFu) {
+      usize = rd64(f);
+      f += 8;
+    }
+    if (csize == 0xFFFFFFFFu) {
+      csize = rd64(f);
+      f += 8;
+    }
+    if (off == 0xFFFFFFFFu) {
+      off = rd64(f);
+      f += 8;
+    }
+    assert_int_equal(f - x, xl);
+    assert_int_equal(need, 45);
+  }
+  if (force64) {
+    assert_int_equal(xl, 28); /* all three fields */
+    assert_int_equal(need, 45);
+  } else if (base == 0 && m->len < 0xFFFFFFFFu) {
+    assert_int_equal(xl, 0);
+    assert_int_equal(need, 20);
+  }
+  assert_int_equal(usize, m->len);
+  assert_int_equal(made & 0xFF, need);
+  *en = (entry){.need = need,
+                .flags = flags,
+                .method = method,
+                .crc = crc,
+                .csize = csize,
+                .usize = usize,
+                .off = off,
+                .nl = nl,
+                .xl = xl};
+}
+
+/* The local header, data (inflated back when deflated) and data descriptor of member m, as
+ * its central entry en describes it. Returns the bytes they take. */
+static size_t check_local(const uint8_t *buf, uint64_t base, const member *m, const entry *en) {
+  size_t nl = en->nl;
+  uint64_t csize = en->csize, usize = en->usize;
+  const uint8_t *l = buf + (en->off - base);
+  assert_int_equal(rd32(l), 0x04034b50);
+  assert_int_equal(rd16(l + 4), en->need);
+  assert_int_equal(rd16(l + 6), en->flags);
+  assert_int_equal(rd16(l + 8), en->method);
+  assert_int_equal(rd16(l + 12), 0x0021);
+  size_t lnl = rd16(l + 26), lxl = rd16(l + 28);
+  assert_int_equal(lnl, nl);
+  assert_memory_equal(l + 30, m->name, nl);
+  int local64 = en->need == 45;
+  if (local64) {
+    assert_int_equal(lxl, 20);
+    assert_int_equal(rd32(l + 18), 0xFFFFFFFFu);
+    assert_int_equal(rd32(l + 22), 0xFFFFFFFFu);
+    assert_int_equal(rd16(l + 30 + nl), 1);
+    assert_int_equal(rd16(l + 32 + nl), 16);
+  } else {
+    assert_int_equal(lxl, 0);
+  }
+  const uint8_t *data = l + 30 + lnl + lxl;
+  size_t consumed = 30 + lnl + lxl + (size_t)csize;
+  if (m->compress) {
+    assert_int_equal(en->flags & 0x0008, 0x0008); /* data descriptor */
+    assert_int_equal(rd32(l + 14), 0);
+    if (local64) {
+      assert_int_equal(rd64(l + 30 + nl + 4), 0);
+      assert_int_equal(rd64(l + 30 + nl + 12), 0);
+    } else {
+      assert_int_equal(rd32(l + 18), 0);
+      assert_int_equal(rd32(l + 22), 0);
+    }
+    uint8_t *back = inflate_all(data, (size_t)csize, m->len);
+    assert_memory_equal(back, m->data, m->len);
+    free(back);
+    const uint8_t *d = data + csize;
+    assert_int_equal(rd32(d), 0x08074b50);
+    assert_int_equal(rd32(d + 4), en->crc);
+    if (local64) {
+      assert_int_equal(rd64(d + 8), csize);
+      assert_int_equal(rd64(d + 16), usize);
+      consumed += 24;
+    } else {
+      assert_int_equal(rd32(d + 8), csize);
+      assert_int_equal(rd32(d + 12), usize);
+      consumed += 16;
+    }
+  } else {
+    assert_int_equal(en->flags & 0x0008, 0);
+    assert_int_equal(csize, usize);
+    assert_int_equal(rd32(l + 14), en->crc);
+    if (local64) {
+      assert_int_equal(rd64(l + 30 + nl + 4), usize);
+      assert_int_equal(rd64(l + 30 + nl + 12), csize);
+    } else {
+      assert_int_equal(rd32(l + 18), csize);
+      assert_int_equal(rd32(l + 22), usize);
+    }
+    assert_memory_equal(data, m->data, m->len);
+  }
+  return consumed;
+}
+
+/* Checks an archive in buf[0..len) holding `ms`, written starting at archive offset `base`
+ * (non-zero when the test pretends gigabytes came before). force64: zip64 everywhere. */
+static void check_archive(const uint8_t *buf, size_t len, uint64_t base, const member *ms, int n,
+                          int force64) {
+  uint64_t cd_off, cd_size;
+  check_end(buf, len, base, n, force64, &cd_off, &cd_size);
   size_t p = (size_t)(cd_off - base);
   uint64_t expect_local = base; /* members are contiguous from the start */
   for (int i = 0; i < n; i++) {
-    const member *m = &ms[i];
-    const uint8_t *c = buf + p;
-    assert_int_equal(rd32(c), 0x02014b50);
-    uint16_t made = rd16(c + 4), need = rd16(c + 6), flags = rd16(c + 8), method = rd16(c + 10);
-    assert_int_equal(made >> 8, 3);         /* UNIX */
-    assert_int_equal(rd16(c + 12), 0);      /* time 00:00 */
-    assert_int_equal(rd16(c + 14), 0x0021); /* 1980-01-01 */
-    uint32_t crc = rd32(c + 16);
-    uint64_t csize = rd32(c + 20), usize = rd32(c + 24);
-    size_t nl = rd16(c + 28), xl = rd16(c + 30);
-    assert_int_equal(rd16(c + 32), 0);
-    assert_int_equal(rd32(c + 38), 0600u << 16);
-    uint64_t off = rd32(c + 42);
-    assert_int_equal(nl, strlen(m->name));
-    assert_memory_equal(c + 46, m->name, nl);
-    assert_int_equal(method, m->compress ? 8 : 0);
-    assert_int_equal(crc, (uint32_t)crc32_z(0, m->data, m->len));
-    const uint8_t *x = c + 46 + nl;
-    if (xl > 0) {
-      assert_int_equal(rd16(x), 1);
-      const uint8_t *f = x + 4;
-      if (usize == 0xFFFFFFFFu) {
-        usize = rd64(f);
-        f += 8;
-      }
-      if (csize == 0xFFFFFFFFu) {
-        csize = rd64(f);
-        f += 8;
-      }
-      if (off == 0xFFFFFFFFu) {
-        off = rd64(f);
-        f += 8;
-      }
-      assert_int_equal(f - x, xl);
-      assert_int_equal(need, 45);
-    }
-    if (force64) {
-      assert_int_equal(xl, 28); /* all three fields */
-      assert_int_equal(need, 45);
-    } else if (base == 0 && m->len < 0xFFFFFFFFu) {
-      assert_int_equal(xl, 0);
-      assert_int_equal(need, 20);
-    }
-    assert_int_equal(usize, m->len);
-    assert_int_equal(off, expect_local);
-    assert_int_equal(made & 0xFF, need);
-
-    /* the local header */
-    const uint8_t *l = buf + (off - base);
-    assert_int_equal(rd32(l), 0x04034b50);
-    assert_int_equal(rd16(l + 4), need);
-    assert_int_equal(rd16(l + 6), flags);
-    assert_int_equal(rd16(l + 8), method);
-    assert_int_equal(rd16(l + 12), 0x0021);
-    size_t lnl = rd16(l + 26), lxl = rd16(l + 28);
-    assert_int_equal(lnl, nl);
-    assert_memory_equal(l + 30, m->name, nl);
-    int local64 = need == 45;
-    if (local64) {
-      assert_int_equal(lxl, 20);
-      assert_int_equal(rd32(l + 18), 0xFFFFFFFFu);
-      assert_int_equal(rd32(l + 22), 0xFFFFFFFFu);
-      assert_int_equal(rd16(l + 30 + nl), 1);
-      assert_int_equal(rd16(l + 32 + nl), 16);
-    } else {
-      assert_int_equal(lxl, 0);
-    }
-    const uint8_t *data = l + 30 + lnl + lxl;
-    size_t consumed = 30 + lnl + lxl + (size_t)csize;
-    if (m->compress) {
-      assert_int_equal(flags & 0x0008, 0x0008); /* data descriptor */
-      assert_int_equal(rd32(l + 14), 0);
-      if (local64) {
-        assert_int_equal(rd64(l + 30 + nl + 4), 0);
-        assert_int_equal(rd64(l + 30 + nl + 12), 0);
-      } else {
-        assert_int_equal(rd32(l + 18), 0);
-        assert_int_equal(rd32(l + 22), 0);
-      }
-      uint8_t *back = inflate_all(data, (size_t)csize, m->len);
-      assert_memory_equal(back, m->data, m->len);
-      free(back);
-      const uint8_t *d = data + csize;
-      assert_int_equal(rd32(d), 0x08074b50);
-      assert_int_equal(rd32(d + 4), crc);
-      if (local64) {
-        assert_int_equal(rd64(d + 8), csize);
-        assert_int_equal(rd64(d + 16), usize);
-        consumed += 24;
-      } else {
-        assert_int_equal(rd32(d + 8), csize);
-        assert_int_equal(rd32(d + 12), usize);
-        consumed += 16;
-      }
-    } else {
-      assert_int_equal(flags & 0x0008, 0);
-      assert_int_equal(csize, usize);
-      assert_int_equal(rd32(l + 14), crc);
-      if (local64) {
-        assert_int_equal(rd64(l + 30 + nl + 4), usize);
-        assert_int_equal(rd64(l + 30 + nl + 12), csize);
-      } else {
-        assert_int_equal(rd32(l + 18), csize);
-        assert_int_equal(rd32(l + 22), usize);
-      }
-      assert_memory_equal(data, m->data, m->len);
-    }
-    expect_local += consumed;
-    p += 46 + nl + xl;
+    entry en;
+    check_central(buf + p, &ms[i], base, force64, &en);
+    assert_int_equal(en.off, expect_local);
+    expect_local += check_local(buf, base, &ms[i], &en);
+    p += 46 + en.nl + en.xl;
   }
   assert_int_equal(expect_local, cd_off); /* the directory follows the last member */
   assert_int_equal(p, (size_t)(cd_off - base + cd_size));
