@@ -1,9 +1,10 @@
-/* What conn.c (socket I/O, the reply queue, a connection's lifetime), dispatch.c (judging
- * requests, the pool, the replies' JSON), timeouts.c (idle, frame and write timeouts),
- * tls.c (the TLS layer under the stream) and reqlog.c (a request's log line and metrics)
- * share about one connection: its struct, a request's slot in its reply order, and the
- * functions each of them calls in another. conn, dispatch, timeouts and tls are one unit
- * and call each other; reqlog only reads. Only those files include it. */
+/* What conn.c (socket I/O, a connection's lifetime), conn_reply.c (the reply queue, the
+ * writes, the lingering close), dispatch.c (judging requests, the pool, the replies' JSON),
+ * timeouts.c (idle, frame and write timeouts), tls.c (the TLS layer under the stream) and
+ * reqlog.c (a request's log line and metrics) share about one connection: its struct, a
+ * request's slot in its reply order, and the functions each of them calls in another.
+ * conn, conn_reply, dispatch, timeouts and tls are one unit and call each other; reqlog
+ * only reads. Only those files include it. */
 #ifndef KX_CONN_INTERNAL_H
 #define KX_CONN_INTERNAL_H
 
@@ -110,12 +111,14 @@ struct kx_slot {
   atomic_int cancelled; /* set by the loop when shutdown's grace ends, read by the worker */
 };
 
-/* ---- conn.c -------------------------------------------------------------- */
+/* ---- conn_reply.c -------------------------------------------------------- */
 
 /* A new slot at the tail of c's reply order; NULL when out of memory. */
 kx_slot *kx_slot_new(kx_conn *c);
 /* The slot's payload memory is gone (or never came): its budget goes back. */
 void kx_slot_release(kx_slot *s);
+/* Frees a slot off the reply order (its request logged as dropped if it had no reply). */
+void kx_slot_free(kx_slot *s);
 /* This reply is the connection's last: read nothing more, close once it is written. */
 void kx_slot_close_after(kx_slot *s);
 /* The slot's reply frame was built into buf/len with result rc (0, or -1 and buf NULL). */
@@ -127,6 +130,12 @@ const char *kx_slot_id(const kx_slot *s);
 
 /* Hands every finished reply at the head of the reply order to libuv. */
 void kx_conn_flush(kx_conn *c);
+/* The last reply has been written: close, at once or after lingering (conn_reply.c says
+ * why). */
+void kx_conn_linger(kx_conn *c);
+
+/* ---- conn.c -------------------------------------------------------------- */
+
 /* Re-evaluates reading, pausing, closing and the timers after anything changed. */
 void kx_conn_update(kx_conn *c);
 /* Drops a reference (the handle's, the timer's or a job's); the last one frees c. */

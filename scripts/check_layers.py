@@ -25,8 +25,10 @@ import sys
 import tempfile
 
 # The connection's state files are one documented unit (daemon/conn_internal.h).
-CIRCLE_UNITS = [{"daemon/conn", "daemon/dispatch", "daemon/timeouts", "daemon/tls"}]
-CLI_FILES = {"cli", "cli_connect", "convert", "convert_walk", "format_flags", "import_flags",
+CIRCLE_UNITS = [{"daemon/conn", "daemon/conn_reply", "daemon/dispatch", "daemon/timeouts",
+                 "daemon/tls"}]
+CLI_FILES = {"cli", "cli_args", "cli_connect", "cli_usage", "convert", "convert_walk",
+             "format_flags", "import_flags",
              "list_options",
              "progress", "push_each", "push_batch"}
 ALLOWED = {"common": {"common"}, "engine": {"engine", "common"}, "proto": {"proto", "common"},
