@@ -69,7 +69,7 @@ endforeach()
 find_library(KX_MUJOCO_LIBRARY mujoco)
 find_path(KX_MUJOCO_INCLUDE_DIR mujoco/mujoco.h)
 if(KX_MUJOCO_LIBRARY AND KX_MUJOCO_INCLUDE_DIR)
-  add_executable(mujoco_replay interop/mujoco_replay.c)
+  add_executable(mujoco_replay interop/mujoco_replay.c interop/mujoco_replay_model.c)
   target_include_directories(mujoco_replay PRIVATE ${KX_MUJOCO_INCLUDE_DIR})
   target_link_libraries(mujoco_replay PRIVATE kxcore ${KX_MUJOCO_LIBRARY} m)
   add_test(NAME interop/mujoco_replay
