@@ -161,5 +161,113 @@ def test_folder_walk():
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def soma_bvh_text(tmp):
+    ex = kxtest.example_path([e for e in kxtest.examples() if e.startswith("soma")][0])
+    out = os.path.join(tmp, "bvh_src")
+    r = convert("-o", out, "--to", "bvh", ex)
+    check(r.rc == 0, "making a BVH: %s", r.err)
+    return open(os.path.join(out, "motion.bvh")).read()
+
+
+def g1_csv_text(tmp):
+    ex = kxtest.example_path([e for e in kxtest.examples() if e.startswith("g1")][0])
+    out = os.path.join(tmp, "csv_src")
+    r = convert("-o", out, "--to", "csv", ex)
+    check(r.rc == 0, "making a CSV: %s", r.err)
+    return open(os.path.join(out, "motion.csv")).read()
+
+
+@R.test
+def test_strict_text():
+    """a joint name with a NUL, a CSV value with a NUL, Frames: 0x96 and an infinite value
+    are refused naming the line; a CSV with a UTF-8 BOM keeps its first row"""
+    tmp = tempfile.mkdtemp()
+    try:
+        bvh, csv = soma_bvh_text(tmp), g1_csv_text(tmp)
+        frames = [l for l in bvh.split("\n") if l.startswith("Frames:")][0]
+        cases = [("nul_name.bvh", bvh.replace("JOINT Spine1", "JOINT Spine1\0junk", 1),
+                  "a NUL byte"),
+                 ("hex.bvh", bvh.replace(frames, "Frames: 0x96"), "Frames"),
+                 ("nul.csv", csv.replace(",", ",1\0", 1), "a NUL byte"),
+                 ("inf.csv", "inf" + csv[csv.index(","):], "not a finite number"),
+                 ("bad_first.csv", csv.replace(",", ",x", 1), "not a finite number")]
+        for name, text, want in cases:
+            p = os.path.join(tmp, name)
+            with open(p, "w") as f:
+                f.write(text)
+            r = convert("-o", os.path.join(tmp, "o_" + name), "--to", "npz", p)
+            log("%s: exit %d: %s" % (name, r.rc, r.err.strip().splitlines()[-1]))
+            check(r.rc == 2 and want in r.err and "line " in r.err, "%s: %d %s", name, r.rc,
+                  r.err)
+        bom = os.path.join(tmp, "bom.csv")
+        with open(bom, "w", encoding="utf-8-sig") as f:
+            f.write(csv)
+        plain = os.path.join(tmp, "plain.csv")
+        with open(plain, "w") as f:
+            f.write(csv)
+        rows = []
+        for p in (bom, plain):
+            out = os.path.join(tmp, "o_" + os.path.basename(p))
+            r = convert("-o", out, "--to", "npz", "--source-fps", "30", p)
+            check(r.rc == 0, "%s: %s", p, r.err)
+            with np.load(os.path.join(out, os.path.basename(p)[:-4] + ".npz")) as z:
+                rows.append(len(z["root_positions"]))
+        check_equal(rows[0], rows[1], "frames of the CSV with a BOM")
+    finally:
+        shutil.rmtree(tmp)
+
+
+def peak_rss_kib(argv):
+    """Runs argv under /usr/bin/time -v; (exit status, stderr, peak RSS in KiB)."""
+    import subprocess
+    p = subprocess.run(["/usr/bin/time", "-v"] + argv, stdout=subprocess.PIPE,
+                       stderr=subprocess.PIPE, timeout=120)
+    err = p.stderr.decode("utf-8", "replace")
+    rss = [int(l.split(":")[1]) for l in err.splitlines() if "Maximum resident set size" in l]
+    return p.returncode, err, rss[0] if rss else -1
+
+
+@R.test
+def test_reader_allocation_bounded():
+    """a BVH with one value a frame (CHANNELS 0 on all but one joint) and 300k frames, and
+    a 900 MB sparse BVH, are refused before they are allocated or read: peak RSS below
+    --max-input + 64 MiB, no file written"""
+    tmp = tempfile.mkdtemp()
+    try:
+        bvh = soma_bvh_text(tmp)
+        head = bvh[:bvh.index("MOTION")]
+        lines = head.split("\n")
+        first = True
+        for i, l in enumerate(lines):
+            if "CHANNELS" in l:
+                lines[i] = l[:l.index("CHANNELS")] + ("CHANNELS 1 Zrotation" if first
+                                                      else "CHANNELS 0")
+                first = False
+        n = 300000
+        sparse_frames = os.path.join(tmp, "one_value.bvh")
+        with open(sparse_frames, "w") as f:
+            f.write("\n".join(lines) + "MOTION\nFrames: %d\nFrame Time: 0.033333\n" % n)
+            f.write("0\n" * n)
+        big = os.path.join(tmp, "huge.bvh")
+        with open(big, "w") as f:
+            f.write(bvh)
+        os.truncate(big, 900 << 20)
+        cap = 64 << 20
+        for path, want, limit in ((sparse_frames, "over the", cap),
+                                  (big, "the most a text file", 512 << 20)):
+            out = os.path.join(tmp, "o_" + os.path.basename(path))
+            rc, err, rss = peak_rss_kib([kxtest.CLI, "convert", "-o", out, "--to", "npz",
+                                         "--max-input", str(limit), path])
+            log("%s (%d KB): exit %d, peak RSS %d KiB: %s" % (
+                os.path.basename(path), os.path.getsize(path) >> 10, rc, rss,
+                [l for l in err.splitlines() if l.startswith("failed")][:1]))
+            check(rc == 2 and want in err, "%s: %d %s", path, rc, err[-600:])
+            check(0 < rss < (cap >> 10) + 64 * 1024, "%s: peak RSS %d KiB", path, rss)
+            got = files_under(out) if os.path.isdir(out) else []
+            check(not [f for f in got if not f.startswith(".")], "%s: wrote %s", path, got)
+    finally:
+        shutil.rmtree(tmp)
+
+
 if __name__ == "__main__":
     sys.exit(R.run())

@@ -256,6 +256,50 @@ static void joint_frame(const bvh_joint *j, const double *v, double R[9], double
   }
 }
 
+/* Frame t's local rotations on the Kimodo skeleton (in its rest pose: BONES-SEED's
+ * re-expressed through the T-pose offsets) and its root in metres; with rootcm, the root's
+ * centimetres as the file has them (float32 + residual, rows T on). */
+static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest,
+                         const int *by_kimodo, const double *vals, int T, int t, float *local,
+                         float *root, float *rootcm) {
+  const int J = s->num_joints;
+  double Rw[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pw[3] = {0, 0, 0};
+  if (p->j[0].kimodo < 0)
+    joint_frame(&p->j[0], vals, Rw, pw);
+  for (int k = 0; k < J; k++) {
+    double R[9], pos[3], L[9], a[9], S[9], Sp[9];
+    joint_frame(&p->j[by_kimodo[k]], vals, R, pos);
+    const int par = s->parents[k];
+    if (par < 0) {
+      double q[3];
+      kx_mat3_mul(Rw, R, a);
+      memcpy(R, a, sizeof a);
+      kx_mat3_vec(Rw, pos, q);
+      for (int c = 0; c < 3; c++) {
+        const double cm = pw[c] + q[c];
+        root[(size_t)t * 3 + c] = (float)(cm / 100.0);
+        if (rootcm) { /* the root's centimetres as the file has them, float32 + residual */
+          rootcm[(size_t)t * 3 + c] = (float)cm;
+          rootcm[(size_t)(T + t) * 3 + c] = (float)(cm - (double)(float)cm);
+        }
+      }
+    }
+    if (rest == KX_BVH_REST_BONES) {
+      kx_mat3_from_f32(s->t_pose_global_offsets[k], S);
+      kx_mat3_mul_nt(R, S, a); /* L' S[j]ᵀ */
+      if (par >= 0) {
+        kx_mat3_from_f32(s->t_pose_global_offsets[par], Sp);
+        kx_mat3_mul(Sp, a, L);
+      } else {
+        memcpy(L, a, sizeof a);
+      }
+    } else {
+      memcpy(L, R, sizeof L);
+    }
+    kx_mat3_to_f32(L, local + ((size_t)t * J + k) * 9);
+  }
+}
+
 int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
                   kx_error *err) {
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SOMA77);
@@ -289,6 +333,14 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
     goto done;
   }
   const int T = (int)frames, J = s->num_joints;
+  const uint64_t need = (uint64_t)T * (uint64_t)J * KX_IMPORT_BYTES_PER_JOINT_FRAME;
+  if (o->input_left && need > *o->input_left) { /* a few values a frame, many frames */
+    kx_fail(err, KX_E_TOO_LARGE,
+            "line %d: Frames: %d of %d joints take %llu bytes, over the %llu left of the "
+            "input limit",
+            p->line, T, J, (unsigned long long)need, (unsigned long long)*o->input_left);
+    goto done;
+  }
   local = malloc(sizeof(float) * 9 * (size_t)T * J);
   root = malloc(sizeof(float) * 3 * (size_t)T);
   vals = malloc(sizeof(double) * (size_t)(p->nch ? p->nch : 1));
@@ -325,41 +377,7 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
       if (!isfinite(ang[o]))
         keep = 0; /* beyond float32: the rotations are still read, the angles not kept */
     }
-    double Rw[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pw[3] = {0, 0, 0};
-    if (p->j[0].kimodo < 0)
-      joint_frame(&p->j[0], vals, Rw, pw);
-    for (int k = 0; k < J; k++) {
-      double R[9], pos[3], L[9], a[9], S[9], Sp[9];
-      joint_frame(&p->j[by_kimodo[k]], vals, R, pos);
-      const int par = s->parents[k];
-      if (par < 0) {
-        double q[3];
-        kx_mat3_mul(Rw, R, a);
-        memcpy(R, a, sizeof a);
-        kx_mat3_vec(Rw, pos, q);
-        for (int c = 0; c < 3; c++) {
-          const double cm = pw[c] + q[c];
-          root[(size_t)t * 3 + c] = (float)(cm / 100.0);
-          if (keep) { /* the root's centimetres as the file has them, float32 + residual */
-            rootcm[(size_t)t * 3 + c] = (float)cm;
-            rootcm[(size_t)(T + t) * 3 + c] = (float)(cm - (double)(float)cm);
-          }
-        }
-      }
-      if (rest == KX_BVH_REST_BONES) {
-        kx_mat3_from_f32(s->t_pose_global_offsets[k], S);
-        kx_mat3_mul_nt(R, S, a); /* L' S[j]ᵀ */
-        if (par >= 0) {
-          kx_mat3_from_f32(s->t_pose_global_offsets[par], Sp);
-          kx_mat3_mul(Sp, a, L);
-        } else {
-          memcpy(L, a, sizeof a);
-        }
-      } else {
-        memcpy(L, R, sizeof L);
-      }
-      kx_mat3_to_f32(L, local + ((size_t)t * J + k) * 9);
-    }
+    frame_locals(p, s, rest, by_kimodo, vals, T, t, local, root, keep ? rootcm : NULL);
   }
   int more = kx_text_token(&p->t, p->tok, &p->line, err);
   if (more != 0) {

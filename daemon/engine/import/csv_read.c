@@ -9,6 +9,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 
 #include "motion/g1_hinge.h"
 #include "import/readers.h"
@@ -17,6 +18,24 @@
 #include "import/text.h"
 
 /* One line's 36 numbers; 0, 1 when it is a header (first field not a number), -1 error. */
+/* A header row names columns: every field a name (a letter or '_' first, and no inf or
+ * nan), so a first data row with one bad value is an error, not a header taken away. */
+static int is_header(const char *s, const char *e) {
+  int fields = 0;
+  for (const char *p = s; p <= e;) {
+    const char *q = p;
+    while (q < e && *q != ',') q++;
+    while (p < q && (*p == ' ' || *p == '\t')) p++;
+    const size_t n = (size_t)(q - p);
+    if (n == 0 || !((*p >= 'a' && *p <= 'z') || (*p >= 'A' && *p <= 'Z') || *p == '_') ||
+        (n >= 3 && (strncasecmp(p, "inf", 3) == 0 || strncasecmp(p, "nan", 3) == 0)))
+      return 0;
+    fields++;
+    p = q + 1;
+  }
+  return fields == KX_QPOS_COLUMNS;
+}
+
 static int parse_row(const char *s, const char *e, int line, int allow_header, double *row,
                      kx_error *err) {
   int col = 0;
@@ -36,7 +55,7 @@ static int parse_row(const char *s, const char *e, int line, int allow_header, d
       tok[n] = 0;
     }
     if (n == 0 || n >= sizeof tok || kx_text_number(tok, &v) != 0) {
-      if (allow_header)
+      if (allow_header && is_header(s, e))
         return 1;
       return kx_fail(err, KX_E_BAD_VALUES, "line %d, column %d: not a finite number", line,
                      col + 1);

@@ -47,6 +47,11 @@ typedef struct kx_import_options {
 /* Largest text file (BVH, CSV) read, and longest CSV line. */
 #define KX_IMPORT_MAX_TEXT (256u << 20)
 #define KX_IMPORT_MAX_LINE (64u << 10)
+/* What one joint-frame of an imported motion takes once built (local rotations, kept
+ * angles, then the motion's local and global rotations and positions): a reader checks
+ * frames x joints x this against the command's input cap before it allocates. */
+#define KX_IMPORT_BYTES_PER_JOINT_FRAME 160u
+
 /* Most frames one imported motion may have. */
 #define KX_IMPORT_MAX_FRAMES 10000000
 
