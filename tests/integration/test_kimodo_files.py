@@ -239,5 +239,33 @@ def test_real_converter_outputs_convert_back():
         shutil.rmtree(tmp)
 
 
+@R.test
+def test_real_model_csv_values():
+    """convert of Kimodo's own G1 model.npz --to csv gives its conv.csv's values (within
+    float32 rounding: Kimodo prints %.18e of float32 values, we 9 significant digits)"""
+    if not os.path.isdir(REAL):
+        kxtest.skip("no %s (Kimodo's own files; ../shared beside the clone)" % REAL)
+    tmp = tempfile.mkdtemp()
+    try:
+        n = 0
+        for name in sorted(os.listdir(REAL)):
+            model = os.path.join(REAL, name, "model.npz")
+            if not name.startswith("g1") or not os.path.isfile(model):
+                continue
+            out = os.path.join(tmp, name)
+            r = convert("-o", out, "--to", "csv", model)
+            check(r.rc == 0, "%s: %s", name, r.err)
+            got = np.loadtxt(os.path.join(out, "model.csv"), delimiter=",")
+            want = np.loadtxt(os.path.join(REAL, name, "conv.csv"), delimiter=",")
+            check_equal(got.shape, want.shape, name + " shape")
+            err = float(np.abs(got - want).max())
+            log("%s: conv.csv within %.2e" % (name, err))
+            check(err <= 1e-6, "%s: values differ by %g", name, err)
+            n += 1
+        check(n == 4, "expected 4 G1 model outputs, found %d", n)
+    finally:
+        shutil.rmtree(tmp)
+
+
 if __name__ == "__main__":
     sys.exit(R.run())
