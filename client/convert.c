@@ -65,7 +65,7 @@ typedef struct conv {
   kx_import_format from;
   kx_import_options iopts;
   kx_store_root_opts root; /* --s3-*: for an -o s3://BUCKET/PREFIX */
-  uint64_t input_left;     /* --max-input: what the files may still hold, under mu */
+  uint64_t input_left;     /* --max-input: what the files may still hold (input_budget.h) */
   kx_option_set opts;
   kx_store *store;
   int to_all; /* --to all: every format each file's skeleton has */
@@ -90,18 +90,12 @@ static int take_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
 
 /* Imports within what is left of --max-input; with several jobs each file may take what was
  * left when it started, so at most --jobs files are in memory, each within the cap. */
+/* Every job reads within the one --max-input budget, taken atomically as files are read
+ * (import/input_budget.h), so files read at once cannot both count on the same bytes. */
 static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *err) {
   kx_import_options io = c->iopts;
-  pthread_mutex_lock(&c->mu);
-  uint64_t before = c->input_left, left = before;
-  pthread_mutex_unlock(&c->mu);
-  io.input_left = &left;
-  int rc = kx_import_file(f->path, c->from, &io, im, err);
-  pthread_mutex_lock(&c->mu);
-  uint64_t used = before - left;
-  c->input_left = c->input_left > used ? c->input_left - used : 0;
-  pthread_mutex_unlock(&c->mu);
-  return rc;
+  io.input_left = &c->input_left;
+  return kx_import_file(f->path, c->from, &io, im, err);
 }
 
 /* The formats of --to that the file's skeleton has (all of them with --to all, its

@@ -269,5 +269,28 @@ def test_reader_allocation_bounded():
         shutil.rmtree(tmp)
 
 
+@R.test
+def test_max_input_shared_across_jobs():
+    """two NPZ files of 30 MB inflated each, --max-input 45M, --jobs 2: the cap covers both
+    together, so exactly one converts and the other is refused as too_large"""
+    tmp = tempfile.mkdtemp()
+    try:
+        base = kxtest.load_example(kxtest.examples()[0])
+        for k in range(2):
+            a = dict(base)
+            a["pad"] = np.zeros(30 << 20, np.uint8)
+            np.savez_compressed(os.path.join(tmp, "big%d.npz" % k), **a)
+        out = os.path.join(tmp, "out")
+        r = convert("-o", out, "--to", "npz", "--jobs", "2", "--keep-going", "--max-input", "45M",
+                    os.path.join(tmp, "big0.npz"), os.path.join(tmp, "big1.npz"))
+        log(r.err.strip())
+        check_equal(r.rc, 2, "exit status")
+        check("converted 1, skipped 0, failed 1" in r.err, "summary: %s", r.err)
+        check("input limit" in r.err, "the refusal does not name the input limit: %s", r.err)
+        check_equal(len([f for f in files_under(out) if not f.startswith(".")]), 1, "files")
+    finally:
+        shutil.rmtree(tmp)
+
+
 if __name__ == "__main__":
     sys.exit(R.run())

@@ -19,6 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "import/input_budget.h"
 #include "import/readers.h"
 #include "motion/rotation.h"
 #include "import/text.h"
@@ -334,11 +335,12 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
   }
   const int T = (int)frames, J = s->num_joints;
   const uint64_t need = (uint64_t)T * (uint64_t)J * KX_IMPORT_BYTES_PER_JOINT_FRAME;
-  if (o->input_left && need > *o->input_left) { /* a few values a frame, many frames */
+  if (o->input_left && need > kx_input_budget_left(o->input_left)) { /* few values, many frames */
     kx_fail(err, KX_E_TOO_LARGE,
             "line %d: Frames: %d of %d joints take %llu bytes, over the %llu left of the "
             "input limit",
-            p->line, T, J, (unsigned long long)need, (unsigned long long)*o->input_left);
+            p->line, T, J, (unsigned long long)need,
+            (unsigned long long)kx_input_budget_left(o->input_left));
     goto done;
   }
   local = malloc(sizeof(float) * 9 * (size_t)T * J);

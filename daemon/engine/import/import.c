@@ -1,5 +1,6 @@
 /* Format names, detection and the file entry point of the importers (import.h). */
 #include "import/import.h"
+#include "import/input_budget.h"
 
 #include <errno.h>
 #include <stdio.h>
@@ -107,8 +108,8 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
   uint8_t *buf = NULL;
   size_t len = 0;
   uint64_t limit = MAX_NPZ_FILE;
-  if (opts->input_left && *opts->input_left < limit)
-    limit = *opts->input_left;
+  if (opts->input_left && kx_input_budget_left(opts->input_left) < limit)
+    limit = kx_input_budget_left(opts->input_left);
   /* a text file's cap is checked from its size, before it is read in */
   const kx_import_format named = format != KX_IMPORT_AUTO ? format
                                                           : kx_import_detect(path, NULL, 0);
@@ -121,7 +122,7 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
               KX_IMPORT_MAX_TEXT);
     else if (opts->input_left && err->code == KX_E_TOO_LARGE)
       kx_fail(err, KX_E_TOO_LARGE, "%s: over the %llu bytes left of the input limit", path,
-              (unsigned long long)*opts->input_left);
+              (unsigned long long)kx_input_budget_left(opts->input_left));
     return -1;
   }
   size_t skip = len >= 3 && memcmp(buf, "\xef\xbb\xbf", 3) == 0 ? 3 : 0; /* a UTF-8 BOM */
@@ -147,9 +148,10 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
     else if (nul != NULL) /* a NUL would cut a name or a number short */
       rc = kx_fail(err, KX_E_BAD_REQUEST, "line %zu: a NUL byte: not a text file",
                    1 + count_lines(buf, (size_t)(nul - buf)));
+    else if (opts->input_left && !kx_input_budget_take(opts->input_left, len))
+      rc = kx_fail(err, KX_E_TOO_LARGE, "%zu bytes, over the %llu left of the input limit", len,
+                   (unsigned long long)kx_input_budget_left(opts->input_left));
     else {
-      if (opts->input_left)
-        *opts->input_left -= len; /* read_all kept it within */
       const char *t = (const char *)buf + skip;
       rc = format == KX_IMPORT_BVH ? kx_import_bvh(t, len - skip, opts, out, err)
                                    : kx_import_csv(t, len - skip, opts, out, err);

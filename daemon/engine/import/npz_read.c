@@ -12,6 +12,7 @@
 #include <zlib.h>
 
 #include "import/npy_header.h"
+#include "import/input_budget.h"
 #include "import/npy_native.h"
 #include "import/npz_read.h"
 
@@ -305,6 +306,7 @@ static int check_directory(zip_member *m, size_t n, const zip_member **v, uint64
 }
 
 static int read_mem(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *out, kx_error *err) {
+  uint64_t taken = 0; /* of *budget, given back on failure */
   memset(out, 0, sizeof *out);
   zip_dir d = {0};
   if (buf == NULL)
@@ -335,8 +337,17 @@ static int read_mem(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *ou
       goto fail;
   }
   uint64_t total = 0;
-  if (check_directory(m, n, v, budget ? *budget : UINT64_MAX, &total, err) < 0)
+  if (check_directory(m, n, v, budget ? kx_input_budget_left(budget) : UINT64_MAX, &total, err) < 0)
     goto fail;
+  if (budget) { /* taken before anything is inflated: files read at once share the cap */
+    if (!kx_input_budget_take(budget, total)) {
+      kx_fail(err, KX_E_TOO_LARGE,
+              "npz: the members declare %llu bytes, over the %llu left of the input limit",
+              (unsigned long long)total, (unsigned long long)kx_input_budget_left(budget));
+      goto fail;
+    }
+    taken = total;
+  }
   for (size_t i = 0; i < n; i++) {
     kx_npz_array *a = &out->arrays[out->n];
     memset(a, 0, sizeof *a);
@@ -351,10 +362,10 @@ static int read_mem(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *ou
   }
   free(m);
   free(v);
-  if (budget)
-    *budget -= total;
   return 0;
 fail:
+  if (taken)
+    kx_input_budget_give(budget, taken);
   free(m);
   free(v);
   kx_npz_free(out);
@@ -384,12 +395,13 @@ static int read_file(const char *path, uint64_t *budget, kx_npz *out, kx_error *
   }
   /* A file within the cap is its members, a little deflate overhead and the zip's
    * records: a bigger one is refused before it is read into memory. */
-  if (budget && (uint64_t)st.st_size > *budget + *budget / 256 + (UINT64_C(1) << 20)) {
+  const uint64_t left = budget ? kx_input_budget_left(budget) : 0;
+  if (budget && (uint64_t)st.st_size > left + left / 256 + (UINT64_C(1) << 20)) {
     close(fd);
     return kx_fail(err, KX_E_TOO_LARGE,
                    "%s: %llu bytes, over the %llu bytes left of the input "
                    "limit",
-                   path, (unsigned long long)st.st_size, (unsigned long long)*budget);
+                   path, (unsigned long long)st.st_size, (unsigned long long)left);
   }
   size_t size = (size_t)st.st_size;
   uint8_t *buf = malloc(size ? size : 1);
