@@ -18,6 +18,17 @@ int kx_metrics_http_resolve(const kx_config *cfg, struct addrinfo **res, kx_erro
                                "read the metrics", "--insecure-metrics", res, err);
 }
 
+/* libmicrohttpd's own messages go through our log, so a JSON log stays JSON lines and the
+ * text log's escaping applies. */
+__attribute__((format(printf, 2, 0))) static void mhd_log(void *cls, const char *fmt, va_list ap) {
+  (void)cls;
+  char msg[512];
+  vsnprintf(msg, sizeof msg, fmt, ap);
+  size_t n = strlen(msg);
+  while (n > 0 && (msg[n - 1] == '\n' || msg[n - 1] == '\r')) msg[--n] = '\0';
+  kx_log_warn("metrics: %s", msg);
+}
+
 static enum MHD_Result reply(struct MHD_Connection *conn, unsigned status, char *body, int owned,
                              const char *auth) {
   struct MHD_Response *r = MHD_create_response_from_buffer(
@@ -100,7 +111,8 @@ int kx_metrics_http_start(kx_metrics_http *h, uv_loop_t *loop, const kx_config *
   /* MHD takes the port from the address given; the first one the name resolves to */
   h->mhd = MHD_start_daemon(flags, 0, NULL, NULL, on_request, h, MHD_OPTION_SOCK_ADDR, res->ai_addr,
                             MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)10,
-                            MHD_OPTION_CONNECTION_LIMIT, (unsigned)64, MHD_OPTION_END);
+                            MHD_OPTION_CONNECTION_LIMIT, (unsigned)64, MHD_OPTION_EXTERNAL_LOGGER,
+                            mhd_log, NULL, MHD_OPTION_END);
   freeaddrinfo(res);
   if (h->mhd == NULL)
     return kx_fail(err, KX_E_IO_ERROR, "--metrics %s: cannot listen there (in use?)", cfg->metrics);

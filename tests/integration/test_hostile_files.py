@@ -292,5 +292,37 @@ def test_max_input_shared_across_jobs():
         shutil.rmtree(tmp)
 
 
+@R.test
+def test_log_escaping():
+    """ids and stems with ESC, VT, BEL, a C1 control and U+2028 reach the daemon's text log
+    escaped (\\x1b, \\u2028), never raw; the JSON log stays one JSON object a line"""
+    import json as _json
+    for fmt in ("text", "json"):
+        d = kxtest.Daemon(args=["--log-format", fmt]).start()
+        try:
+            hostile = "a\x1b[31mb\x0bc\x07d\u0085e\u2028f"
+            with d.connect() as c:
+                r = c.request({"op": "ping", "id": hostile})
+                check(r.get("ok") is True, "ping: %r", r)
+                r = c.request({"op": "export", "id": hostile, "output": "x" + hostile,
+                               "skeleton": "somaskel30", "arrays": {}})
+                check(r.get("ok") is False, "export: %r", r)
+            kxtest.wait_for(lambda: "x" in d.log() and d.log().count("\n") >= 3, "log lines")
+            raw = d.log()
+            d.stop()
+            for bad in ("\x1b", "\x0b", "\x07", "\u0085", "\u2028"):
+                check(bad not in raw, "%s log: a raw %r", fmt, bad)
+            if fmt == "text":
+                check("\\x1b" in raw and "\\u2028" in raw, "text log: no escapes: %r",
+                      raw[-400:])
+            else:
+                for line in raw.splitlines():
+                    if line.strip():
+                        _json.loads(line)  # every line one JSON object
+            log("%s log: %d lines, no raw control characters" % (fmt, len(raw.splitlines())))
+        finally:
+            d.kill()
+
+
 if __name__ == "__main__":
     sys.exit(R.run())
