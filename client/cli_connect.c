@@ -1,6 +1,8 @@
 /* See cli_connect.h. */
 #include "cli_connect.h"
 
+#include "common/escape.h"
+
 #include <ctype.h>
 #include <errno.h>
 #include <stdlib.h>
@@ -57,11 +59,15 @@ const char *kx_cli_where(const char **socket_path, const char **tcp, int *tls,
 }
 
 void kx_cli_local_error(const kx_error *err) {
-  fprintf(stderr, "kimodo-export: %s\n", err->message);
+  char shown[4 * sizeof err->message]; /* names from files (joints, members) stay text */
+  kx_escape_controls(err->message, shown, sizeof shown);
+  fprintf(stderr, "kimodo-export: %s\n", shown);
 }
 
 void kx_cli_daemon_error(const char *code, const char *message) {
-  fprintf(stderr, "error: %s: %s\n", code, message);
+  char shown[4096];
+  kx_escape_controls(message, shown, sizeof shown);
+  fprintf(stderr, "error: %s: %s\n", code, shown);
   if (strcmp(code, "exists") == 0)
     fprintf(stderr, "kimodo-export: add --overwrite to replace the existing files\n");
 }

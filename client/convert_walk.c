@@ -10,6 +10,7 @@
 #include <strings.h>
 #include <sys/stat.h>
 
+#include "common/escape.h"
 #include "job/naming.h"
 #include "store/path.h"
 
@@ -71,7 +72,9 @@ static int seen_before(kx_inputs *in, const struct stat *st, kx_error *err) {
 
 static void skip(kx_inputs *in, const char *prog, const char *path, const char *why) {
   in->skipped++;
-  fprintf(stderr, "%s: skipped %s: %s\n", prog, kx_quote(path).s, why);
+  char shown[3 * KX_PATH_MAX];
+  kx_escape_controls(path, shown, sizeof shown);
+  fprintf(stderr, "%s: skipped %s: %s\n", prog, shown, why);
 }
 
 static int walk(kx_inputs *in, const char *dir, const char *rel, int depth, const char *prog,

@@ -1,6 +1,8 @@
 /* Progress line and summary (progress.h). */
 #include "progress.h"
 
+#include "common/escape.h"
+
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -43,8 +45,11 @@ int kx_progress_finish(kx_progress *p) {
   fprintf(stderr, "%s %d, skipped %d, failed %d, %.2f s\n", p->verb, ok, skipped, p->failed,
           kx_progress_seconds(p));
   for (int i = 0; i < p->total; i++)
-    if (p->errors[i])
-      fprintf(stderr, "failed: %s\n", p->errors[i]);
+    if (p->errors[i]) {
+      char shown[2048]; /* a file name with a newline or an escape stays on its line */
+      kx_escape_controls(p->errors[i], shown, sizeof shown);
+      fprintf(stderr, "failed: %s\n", shown);
+    }
   for (int i = 0; i < p->total; i++) free(p->errors[i]);
   free(p->errors);
   p->errors = NULL;

@@ -1,6 +1,8 @@
 /* See log.h. */
 #include "log.h"
 
+#include "common/escape.h"
+
 #include <cjson/cJSON.h>
 #include <inttypes.h>
 #include <stdatomic.h>
@@ -48,31 +50,9 @@ static const char *level_name(kx_log_level level) {
 
 /* The line is built first and written with one fwrite, so a reader of the pipe (journald,
  * a test) never sees half of it; a longer one is cut with "...". */
-/* One rule for text logs: what a terminal or a log viewer would act on is written as an
- * escape, \xHH for C0 controls and DEL, \uHHHH for C1 controls and U+2028/2029 (line and
- * paragraph separators), so a client's id, stem or file name cannot forge a line or move a
- * cursor. Everything else passes, UTF-8 included. */
-static void escape_controls(const char *in, char *out, size_t cap) {
-  size_t len = 0;
-  for (const unsigned char *s = (const unsigned char *)in; *s != '\0' && len + 8 < cap; s++) {
-    if (*s < 0x20 || *s == 0x7f) {
-      len += (size_t)snprintf(out + len, cap - len, "\\x%02x", *s);
-    } else if (*s == 0xc2 && s[1] >= 0x80 && s[1] <= 0x9f) {
-      len += (size_t)snprintf(out + len, cap - len, "\\u%04x", s[1]);
-      s++;
-    } else if (*s == 0xe2 && s[1] == 0x80 && (s[2] == 0xa8 || s[2] == 0xa9)) {
-      len += (size_t)snprintf(out + len, cap - len, "\\u%04x", 0x2000 + (s[2] - 0x80));
-      s += 2;
-    } else {
-      out[len++] = (char)*s;
-    }
-  }
-  out[len] = '\0';
-}
-
 static void write_line(kx_log_level level, const char *raw) {
   char line[LINE_MAX_BYTES], body[LINE_MAX_BYTES];
-  escape_controls(raw, body, sizeof body);
+  kx_escape_controls(raw, body, sizeof body);
   int n = kx_log_to_journal()      ? snprintf(line, sizeof line, "<%d>", (int)level)
           : atomic_load(&log_json) ? 0
                                    : snprintf(line, sizeof line, "kimodo-exportd: ");

@@ -293,6 +293,24 @@ def test_max_input_shared_across_jobs():
 
 
 @R.test
+def test_terminal_escaping():
+    """a file whose name holds ESC and a newline fails on one line of stderr, escaped"""
+    tmp = tempfile.mkdtemp()
+    try:
+        bad = os.path.join(tmp, "bad\x1b[31m\nname.npz")
+        with open(bad, "wb") as f:
+            f.write(b"not a zip at all")
+        r = convert("-o", os.path.join(tmp, "out"), "--to", "npz", bad)
+        check(r.rc == 2, "exit %d", r.rc)
+        check("\x1b" not in r.err, "a raw ESC reached the terminal: %r", r.err)
+        failed = [l for l in r.err.splitlines() if l.startswith("failed: ")]
+        check(len(failed) == 1 and "bad\\x1b[31m\\x0aname.npz" in failed[0],
+              "the failed line: %r", r.err)
+    finally:
+        shutil.rmtree(tmp)
+
+
+@R.test
 def test_log_escaping():
     """ids and stems with ESC, VT, BEL, a C1 control and U+2028 reach the daemon's text log
     escaped (\\x1b, \\u2028), never raw; the JSON log stays one JSON object a line"""
