@@ -27,6 +27,13 @@ int kx_name_clean_stem(const char *stem, char *clean, size_t clean_cap, char *ba
     unsigned char c = (unsigned char)stem[i];
     if (c < 0x20 || c == 0x7f)
       return kx_fail(err, KX_E_BAD_PATH, "output: control character 0x%02x at byte %zu", c, i);
+    /* C1 controls and the line/paragraph separators: names a terminal or a log acts on */
+    const unsigned char c1 = i + 1 < len ? (unsigned char)stem[i + 1] : 0;
+    const unsigned char c2 = i + 2 < len ? (unsigned char)stem[i + 2] : 0;
+    if ((c == 0xc2 && c1 >= 0x80 && c1 <= 0x9f) ||
+        (c == 0xe2 && c1 == 0x80 && (c2 == 0xa8 || c2 == 0xa9)))
+      return kx_fail(err, KX_E_BAD_PATH, "output: control character U+%04X at byte %zu",
+                     c == 0xc2 ? c1 : 0x2000u + (c2 - 0x80u), i);
     /* A backslash is a separator for Windows clients; refusing it avoids a name that means
      * one folder here and two there. */
     if (c == '\\')

@@ -193,8 +193,8 @@ int kx_store_local_open(const char *root, int fsync, kx_store **out, kx_error *e
     close(fd);
     free(ls);
     return kx_fail(err, KX_E_IO_ERROR,
-                   "another kimodo-exportd is already using this output root; refusing to "
-                   "start");
+                   "another kimodo-exportd, or a kimodo-export convert, is already using this "
+                   "output root (it holds its lock); refusing to start");
   } else {
     /* A file system without locks (ENOLCK on some NFS): usable, but never swept. */
     snprintf(ls->lock_error, sizeof ls->lock_error, "%s", strerror(errno));

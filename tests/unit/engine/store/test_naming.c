@@ -50,13 +50,48 @@ static void test_hostile_stems(void **state) {
   memset(longcomp, 'b', 256);
   longcomp[256] = '\0';
   const char *bad[] = {
-      "",        "/",      "/etc/passwd", "/abs/walk",   "..",           "../x",
-      "a/..",    "a/../b", "a/../../b",   ".",           "./a",          "a/./b",
-      "a/.",     "a//b",   "//a",         "a/",          "runs/walk/",   ".npz",
-      ".bvh",    ".csv",   "a/.npz",      "a/.csv",      "..npz",        "a/..bvh",
-      "a\nb",    "a\tb",   "a\x01z",      "a\x7f",       "\x1b[31m",     "a\rb",
-      "..\\..",  "a\\b",   "\\abs",       "..\\..\\etc", ".kxtmp-1-2-x", "a/.kxtmp-b/c",
-      ".kxtmp-", longstem, longcomp,
+      "",
+      "/",
+      "/etc/passwd",
+      "/abs/walk",
+      "..",
+      "../x",
+      "a/..",
+      "a/../b",
+      "a/../../b",
+      ".",
+      "./a",
+      "a/./b",
+      "a/.",
+      "a//b",
+      "//a",
+      "a/",
+      "runs/walk/",
+      ".npz",
+      ".bvh",
+      ".csv",
+      "a/.npz",
+      "a/.csv",
+      "..npz",
+      "a/..bvh",
+      "a\nb",
+      "a\tb",
+      "a\x01z",
+      "a\x7f",
+      "\x1b[31m",
+      "a\rb",
+      "..\\..",
+      "a\\b",
+      "\\abs",
+      "..\\..\\etc",
+      ".kxtmp-1-2-x",
+      "a/.kxtmp-b/c",
+      ".kxtmp-",
+      longstem,
+      longcomp,
+      "a\xe2\x80\xa8b",
+      "a\xe2\x80\xa9",
+      "a\xc2\x85b",
   };
   for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
     char clean[KX_STEM_MAX], base[KX_STEM_MAX];
@@ -66,6 +101,14 @@ static void test_hostile_stems(void **state) {
     if (rc != -1 || err.code != KX_E_BAD_PATH)
       fail_msg("stem #%zu '%s' was accepted", i, bad[i]);
     assert_memory_equal(err.message, "output: ", 8);
+  }
+  /* the separators U+2028/2029 and the C1 controls: named as characters */
+  {
+    char c[32], b[32];
+    kx_error e;
+    assert_int_equal(kx_name_clean_stem("a\xe2\x80\xa8b", c, sizeof c, b, sizeof b, &e), -1);
+    assert_string_equal(e.message, "output: control character U+2028 at byte 1");
+    assert_int_equal(kx_name_clean_stem("\xc3\xa9t\xc3\xa9", c, sizeof c, b, sizeof b, &e), 0);
   }
   /* NULL is refused too */
   char clean[16], base[16];
