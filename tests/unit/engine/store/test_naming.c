@@ -89,9 +89,11 @@ static void test_hostile_stems(void **state) {
       ".kxtmp-",
       longstem,
       longcomp,
-      "a\xe2\x80\xa8b",
+      "a\xe2\x80\xa8"
+      "b",
       "a\xe2\x80\xa9",
-      "a\xc2\x85b",
+      "a\xc2\x85"
+      "b",
   };
   for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
     char clean[KX_STEM_MAX], base[KX_STEM_MAX];
@@ -106,9 +108,15 @@ static void test_hostile_stems(void **state) {
   {
     char c[32], b[32];
     kx_error e;
-    assert_int_equal(kx_name_clean_stem("a\xe2\x80\xa8b", c, sizeof c, b, sizeof b, &e), -1);
+    assert_int_equal(kx_name_clean_stem("a\xe2\x80\xa8"
+                                        "b",
+                                        c, sizeof c, b, sizeof b, &e),
+                     -1);
     assert_string_equal(e.message, "output: control character U+2028 at byte 1");
-    assert_int_equal(kx_name_clean_stem("\xc3\xa9t\xc3\xa9", c, sizeof c, b, sizeof b, &e), 0);
+    assert_int_equal(kx_name_clean_stem("\xc3\xa9"
+                                        "t\xc3\xa9",
+                                        c, sizeof c, b, sizeof b, &e),
+                     0);
   }
   /* NULL is refused too */
   char clean[16], base[16];
