@@ -54,8 +54,9 @@ fi
 
 fuzz_log=$(mktemp)
 scripts/fuzz.sh "${KX_FUZZ_SECONDS:-60}" 2>&1 | tee "$fuzz_log"
-fuzz_ok=$(grep -c ', no finding$' "$fuzz_log" || true)
-fuzz_bad=$(grep -c -E ': (FINDING|REGRESSION FAILED)' "$fuzz_log" || true)
+# the summary's lines, one per target ("  fuzz_x: ... no finding" or "  fuzz_x: FINDING ...")
+fuzz_ok=$(grep -c -E '^  fuzz_[a-z_]+: .*, no finding$' "$fuzz_log" || true)
+fuzz_bad=$(grep -c -E '^  fuzz_[a-z_]+: (FINDING|REGRESSION FAILED)' "$fuzz_log" || true)
 if [ "$fuzz_ok" -eq 0 ] && [ "$fuzz_bad" -eq 0 ]; then fuzz_bad=1; fi # fuzz.sh did not get to run
 count "fuzz" "$fuzz_ok" "$fuzz_bad" 0
 rm -f "$fuzz_log"

@@ -93,8 +93,10 @@ static void check_export(const kx_request *req, uint64_t payload_len) {
     if (k == NULL)
       continue;
     FUZZ_CHECK(a->ndim == lead + k->nrest && a->shape[lead - 1] == req->T);
-    for (int r = 0; r < k->nrest; r++)
-      FUZZ_CHECK(a->shape[lead + r] == (k->rest[r] == KX_KNOWN_J ? req->J : (uint64_t)k->rest[r]));
+    for (int r = 0; r < k->nrest; r++) /* the last axis may have its other width ([T,6]) */
+      FUZZ_CHECK(a->shape[lead + r] == (k->rest[r] == KX_KNOWN_J ? req->J : (uint64_t)k->rest[r]) ||
+                 (r == k->nrest - 1 && k->rest[r] != KX_KNOWN_J &&
+                  kx_known_array_width(k, a->shape[lead + r]) > 0));
   }
 }
 
