@@ -65,7 +65,8 @@ static void check_motion(const kx_request *req, const kx_motion *m, int sample) 
   check_rotations(m->local_rot_mats, T * J);
   check_rotations(m->global_rot_mats, T * J);
   if (m->foot_contacts != NULL)
-    for (size_t i = 0; i < T * 4; i++) FUZZ_CHECK(m->foot_contacts[i] <= 1);
+    for (size_t i = 0; i < T * (size_t)kx_motion_contacts_width(m); i++)
+      FUZZ_CHECK(m->foot_contacts[i] <= 1);
   FUZZ_CHECK((m->foot_contacts != NULL) == (kx_request_array(req, "foot_contacts") != NULL));
   if (m->smooth_root_pos != NULL)
     check_floats(m->smooth_root_pos, T * 3);
