@@ -293,6 +293,32 @@ def test_max_input_shared_across_jobs():
 
 
 @R.test
+def test_nested_roots():
+    """a daemon on ROOT: convert -o ROOT/sub and convert -o (ROOT's parent) are refused at
+    start naming the root they meet, and nothing of the daemon's is deleted"""
+    d = kxtest.Daemon().start()
+    try:
+        sub = d.path("sub")
+        os.makedirs(sub, exist_ok=True)
+        live = os.path.join(sub, ".kxtmp-1-2-live")  # as a running export's temporary
+        open(live, "w").close()
+        ex = kxtest.example_path(kxtest.examples()[0])
+        r = convert("-o", sub, "--to", "npz", ex)
+        check(r.rc == 1 and "lies inside '%s'" % os.path.realpath(d.root) in r.err,
+              "convert inside the daemon's root: %d %s", r.rc, r.err)
+        r = convert("-o", os.path.dirname(d.root), "--to", "npz", ex)
+        check(r.rc == 1 and "or a folder below it" in r.err,
+              "convert around the daemon's root: %d %s", r.rc, r.err)
+        check(os.path.exists(live), "the daemon's temporary was deleted")
+        os.unlink(live)
+        with d.connect() as c:
+            check(c.request({"op": "ping"}).get("ok") is True, "the daemon stopped answering")
+        d.stop()
+    finally:
+        d.kill()
+
+
+@R.test
 def test_terminal_escaping():
     """a file whose name holds ESC and a newline fails on one line of stderr, escaped"""
     tmp = tempfile.mkdtemp()

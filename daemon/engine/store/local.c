@@ -6,12 +6,12 @@
 #include <fcntl.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include "store/confine.h"
 #include "store/path.h"
+#include "store/root_lock.h"
 #include "store/stage.h"
 #include "store/store.h"
 
@@ -26,6 +26,7 @@ typedef struct local_store {
   int fsync;
   int locked; /* the root's flock is held: recovery may sweep */
   char lock_error[128];
+  kx_root_lock above; /* the shared locks on the folders above the root */
 } local_store;
 
 typedef struct local_txn {
@@ -158,6 +159,7 @@ static void local_close(kx_store *s) {
   if (!ls)
     return;
   close(ls->root_fd); /* releases the lock */
+  kx_root_lock_release(&ls->above);
   free(ls);
 }
 
@@ -186,19 +188,15 @@ int kx_store_local_open(const char *root, int fsync, kx_store **out, kx_error *e
   ls->base.ops = &local_ops;
   ls->root_fd = fd;
   ls->fsync = fsync;
-  /* The lock lives as long as root_fd, i.e. the store. */
-  if (flock(fd, LOCK_EX | LOCK_NB) == 0) {
-    ls->locked = 1;
-  } else if (errno == EWOULDBLOCK) {
+  /* The locks live as long as root_fd and the folders above it, i.e. the store. Without
+   * locks (ENOLCK on some NFS) the root is usable, but never swept. */
+  int held = kx_root_lock_take(fd, root, &ls->above, ls->lock_error, sizeof ls->lock_error, err);
+  if (held < 0) {
     close(fd);
     free(ls);
-    return kx_fail(err, KX_E_IO_ERROR,
-                   "another kimodo-exportd, or a kimodo-export convert, is already using this "
-                   "output root (it holds its lock); refusing to start");
-  } else {
-    /* A file system without locks (ENOLCK on some NFS): usable, but never swept. */
-    snprintf(ls->lock_error, sizeof ls->lock_error, "%s", strerror(errno));
+    return -1;
   }
+  ls->locked = held;
   *out = &ls->base;
   return 0;
 }

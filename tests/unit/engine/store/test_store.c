@@ -263,8 +263,8 @@ static void test_memory_commit_race(void **state) {
   kx_store_close(mem);
 }
 
-/* The local store refuses a second holder of the same root (recovery would delete a live
- * daemon's temporaries). */
+/* The local store refuses a second holder of the same root, of a root inside it and of one
+ * around it (recovery would delete a live daemon's temporaries); siblings share a parent. */
 static void test_local_store_lock(void **state) {
   (void)state;
   char dir[] = "/tmp/kx-test-lock-XXXXXX";
@@ -274,11 +274,34 @@ static void test_local_store_lock(void **state) {
   assert_int_equal(kx_store_local_open(dir, 0, &one, &err), 0);
   assert_int_equal(kx_store_local_open(dir, 0, &two, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);
-  assert_non_null(strstr(err.message, "already using this output root"));
+  assert_non_null(strstr(err.message, "already using output root"));
+  /* a root inside a held one, named; and a root around a held one */
+  char sub[64], subsub[80];
+  snprintf(sub, sizeof sub, "%s/sub", dir);
+  snprintf(subsub, sizeof subsub, "%s/sub/deeper", dir);
+  assert_int_equal(mkdir(sub, 0755), 0);
+  assert_int_equal(mkdir(subsub, 0755), 0);
+  assert_int_equal(kx_store_local_open(subsub, 0, &two, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "lies inside"));
+  assert_non_null(strstr(err.message, dir));
   assert_int_equal(kx_store_recover(one, &err), 0);
   kx_store_close(one);
-  assert_int_equal(kx_store_local_open(dir, 0, &two, &err), 0); /* released */
+  assert_int_equal(kx_store_local_open(sub, 0, &one, &err), 0);  /* released */
+  assert_int_equal(kx_store_local_open(dir, 0, &two, &err), -1); /* around it */
+  assert_non_null(strstr(err.message, "or a folder below it"));
+  kx_store *side;
+  char other[64];
+  snprintf(other, sizeof other, "%s/other", dir);
+  assert_int_equal(mkdir(other, 0755), 0);
+  assert_int_equal(kx_store_local_open(other, 0, &side, &err), 0); /* a sibling is fine */
+  kx_store_close(side);
+  kx_store_close(one);
+  assert_int_equal(kx_store_local_open(dir, 0, &two, &err), 0);
   kx_store_close(two);
+  rmdir(other);
+  rmdir(subsub);
+  rmdir(sub);
   rmdir(dir);
 }
 
