@@ -101,9 +101,8 @@ static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *
 /* The formats of --to that the file's skeleton has (all of them with --to all, its
  * defaults without --to); the others are counted as left out for the summary. A file
  * none of them applies to gets nf 0: left out whole, not failed. */
-static int file_formats(conv *c, const kx_input *f, kx_skel_id skel, const kx_format_desc **fmts,
-                        int *nf, kx_error *err) {
-  (void)f;
+static int file_formats(conv *c, kx_skel_id skel, const kx_format_desc **fmts, int *nf,
+                        kx_error *err) {
   if (c->n_formats == 0 && !c->to_all)
     return kx_formats_resolve(skel, 0, NULL, 0, fmts, nf, err);
   const char *names[KX_MAX_FORMATS];
@@ -164,7 +163,7 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   const kx_format_desc *fmts[KX_MAX_FORMATS];
   int nf = 0;
   if (rc == 0)
-    rc = file_formats(c, f, im.skeleton, fmts, &nf, err);
+    rc = file_formats(c, im.skeleton, fmts, &nf, err);
   if (rc == 0 && nf > 0) {
     kx_job job = {.skeleton = im.skeleton,
                   .output = c->output ? c->output : f->stem,

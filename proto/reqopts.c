@@ -6,10 +6,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* fps below 0.001 would make 1/fps (BVH frame time) or T/fps (AMASS length) overflow or
- * round to nonsense; nothing real is that slow (a frame every 1000 s). */
-#define RATE_MIN 0.001
-#define RATE_MAX 1000.0
+#include "common/kx_rates.h"
+
+#define RATE_MIN KX_FPS_MIN
+#define RATE_MAX KX_FPS_MAX
 
 static const kx_reqopt_desc rows[] = {
     {"fps", KX_REQOPT_RATE, offsetof(kx_reqopts, fps), 30.0, RATE_MIN, RATE_MAX, KX_REQOPT_PUSH,

@@ -9,12 +9,9 @@
 
 #include "motion/arrays.h"
 #include "common/kx_error.h"
+#include "common/kx_rates.h"
 #include "motion/skeleton.h"
 
-/* The frame rates a motion may have (the daemon's fps and resample_fps range, PROTOCOL
- * 4.2): below, 1/fps (a BVH's Frame Time) or T/fps (an AMASS length) is nonsense. */
-#define KX_FPS_MIN 0.001
-#define KX_FPS_MAX 1000.0
 /* Resampling makes at most this many times the frames it is given (a memory bound). */
 #define KX_RESAMPLE_MAX_RATIO 8
 
