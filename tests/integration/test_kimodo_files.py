@@ -219,7 +219,9 @@ def test_model_output_contacts6_everywhere():
 def test_real_converter_outputs_convert_back():
     """every conv.npz Kimodo's converter wrote converts back to BVH (SOMA) or CSV (G1)"""
     if not os.path.isdir(REAL):
-        kxtest.skip("no %s (Kimodo's own files; ../shared beside the clone)" % REAL)
+        kxtest.skip("no %s (Kimodo's own files; ../shared beside the clone): a plain clone "
+                    "has no such files; the other tests here build their like" % REAL,
+                    allowed_in_ci=True)
     tmp = tempfile.mkdtemp()
     try:
         n = 0
@@ -244,7 +246,9 @@ def test_real_model_csv_values():
     """convert of Kimodo's own G1 model.npz --to csv gives its conv.csv's values (within
     float32 rounding: Kimodo prints %.18e of float32 values, we 9 significant digits)"""
     if not os.path.isdir(REAL):
-        kxtest.skip("no %s (Kimodo's own files; ../shared beside the clone)" % REAL)
+        kxtest.skip("no %s (Kimodo's own files; ../shared beside the clone): a plain clone "
+                    "has no such files; the other tests here build their like" % REAL,
+                    allowed_in_ci=True)
     tmp = tempfile.mkdtemp()
     try:
         n = 0
