@@ -2,8 +2,9 @@
  * ground-plane (x, z) path smoothed as one 2-D signal by a multigrid ADMM smoother that keeps
  * each frame within 0.06 m of the root (no position weight, over-relaxation 1.8, 500
  * iterations per level, penalty ‖A x‖² with A the second difference). The system matrix
- * AᵀA + ρI is symmetric positive definite with two bands, so LAPACK's banded Cholesky is
- * factored once per level and solves every iteration exactly in O(n).
+ * AᵀA + ρI is symmetric positive definite with two bands, so LAPACK's banded Cholesky
+ * (dpbtrf) is factored once per level and every iteration solves exactly in O(n), by
+ * band_solve: dpbtrs's two substitutions, written out for kd = 2.
  *
  * Kimodo's level loop interpolates once more after the finest level (stride 1 to "stride 0"),
  * which replaces each frame by the mean of it and the next, the last extrapolated first; that
@@ -36,9 +37,40 @@ static double build_band(int n, double *ab) {
   return rho;
 }
 
+/* Solves UᵀU x = b for the two columns of x (n each) on dpbtrf's factor (kd = 2): what
+ * LAPACK's dpbtrs does, in the reference BLAS dtbsv's order of operations (so the same bits,
+ * the diagonal divided, not multiplied by its inverse). At n <= a few hundred the library
+ * call costs ~8x this in its own overhead (LAPACKE's NaN scans of the band and the right-hand
+ * sides, dtbsv's per-column set-up), 2,000 times per clip. */
+static void band_solve(int n, const double *ab, double *x) {
+  double *bx = x, *bz = x + n;  /* the two columns side by side: independent chains */
+  for (int j = 0; j < n; j++) { /* Uᵀ y = b, forward; row 0 of the band is U(j-2, j) */
+    const double *u = ab + (size_t)j * 3;
+    double tx = bx[j], tz = bz[j];
+    if (j >= 2)
+      tx = tx - u[0] * bx[j - 2], tz = tz - u[0] * bz[j - 2];
+    if (j >= 1)
+      tx = tx - u[1] * bx[j - 1], tz = tz - u[1] * bz[j - 1];
+    bx[j] = tx / u[2], bz[j] = tz / u[2];
+  }
+  for (int j = n - 1; j >= 0; j--) { /* U x = y, backward; dtbsv skips a zero */
+    const double *u = ab + (size_t)j * 3;
+    for (int r = 0; r < 2; r++) {
+      double *b = r ? bz : bx;
+      if (b[j] == 0.0)
+        continue;
+      const double t = b[j] = b[j] / u[2];
+      if (j >= 1)
+        b[j - 1] = b[j - 1] - t * u[1];
+      if (j >= 2)
+        b[j - 2] = b[j - 2] - t * u[0];
+    }
+  }
+}
+
 /* One level: x (n points, x coords then z coords) from x0 towards targets t. */
 static int admm(int n, const double *t, double *x, double *work, kx_error *err) {
-  double *ab = work, *z = ab + 3 * (size_t)n, *u = z + 2 * (size_t)n;
+  double *ab = work, *u = ab + 3 * (size_t)n;
   double rho = build_band(n, ab);
   lapack_int info = LAPACKE_dpbtrf(LAPACK_COL_MAJOR, 'U', n, 2, ab, 3);
   if (info != 0)
@@ -49,20 +81,14 @@ static int admm(int n, const double *t, double *x, double *work, kx_error *err) 
     for (int k = 0; k < n; k++) { /* z: x + u projected into the margin disc around t */
       double dx = x[k] + u[k] - t[k], dz = x[n + k] + u[n + k] - t[n + k];
       double norm = sqrt(dx * dx + dz * dz);
-      if (norm > MARGIN) {
-        dx *= MARGIN / norm;
-        dz *= MARGIN / norm;
-      }
-      z[k] = dx + t[k];
-      z[n + k] = dz + t[n + k];
+      const double f = norm > MARGIN ? MARGIN / norm : 1.0; /* × 1 is exact: no branch */
+      const double zx = dx * f + t[k], zz = dz * f + t[n + k];
+      u[k] += OVERRELAX * (x[k] - zx);
+      u[n + k] += OVERRELAX * (x[n + k] - zz);
+      x[k] = rho * (zx - u[k]);
+      x[n + k] = rho * (zz - u[n + k]);
     }
-    for (int i = 0; i < 2 * n; i++) {
-      u[i] += OVERRELAX * (x[i] - z[i]);
-      x[i] = rho * (z[i] - u[i]);
-    }
-    info = LAPACKE_dpbtrs(LAPACK_COL_MAJOR, 'U', n, 2, 2, ab, 3, x, n);
-    if (info != 0)
-      return kx_fail(err, KX_E_INTERNAL, "smooth_root_pos: banded solve failed (%d)", (int)info);
+    band_solve(n, ab, x);
   }
   return 0;
 }
