@@ -5,6 +5,7 @@
 #include "convert.h"
 
 #include <getopt.h>
+#include <malloc.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -379,6 +380,10 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
 }
 
 int kx_cli_convert(int argc, char **argv) {
+  /* as the daemon (daemon/main.c): each file's 0.1-4 MiB arrays stay in the heap rather
+   * than being mmapped, unmapped and page-faulted in again file after file */
+  mallopt(M_MMAP_THRESHOLD, 4 << 20);
+  mallopt(M_TRIM_THRESHOLD, 64 << 20);
   conv *c = calloc(1, sizeof *c);
   if (!c)
     return 1;
