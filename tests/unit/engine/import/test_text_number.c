@@ -1,0 +1,112 @@
+/* kx_text_number (text.c): its fast path gives strtod's bits for every decimal it takes,
+ * and the tokens strtod would take that are not plain decimals (hex, inf, nan) or not whole
+ * numbers are still refused. */
+#include <math.h>
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cmocka.h>
+
+#include "import/text.h"
+
+static uint64_t rng = 0x9e3779b97f4a7c15ull;
+
+static uint64_t next_u64(void) { /* xorshift64*: the same values on every run */
+  rng ^= rng >> 12, rng ^= rng << 25, rng ^= rng >> 27;
+  return rng * 2685821657736338717ull;
+}
+
+static void same_as_strtod(const char *tok) {
+  double v = 12345.0;
+  char *e;
+  const double want = strtod(tok, &e);
+  assert_int_equal(kx_text_number(tok, &v), 0);
+  uint64_t a, b;
+  memcpy(&a, &v, 8);
+  memcpy(&b, &want, 8);
+  if (a != b)
+    fail_msg("'%s': %.17g, strtod %.17g", tok, v, want);
+}
+
+static void test_random_decimals(void **state) {
+  (void)state;
+  static const char *const fmts[] = {"%.6f", "%.9g", "%.17g", "%.3e", "%.12e", "%.0f", "%.15f"};
+  char tok[128];
+  for (int i = 0; i < 200000; i++) {
+    const uint64_t r = next_u64();
+    double x; /* finite doubles of every magnitude, and values near BVH angles and metres */
+    if (i % 2) {
+      memcpy(&x, &r, 8);
+      if (!isfinite(x))
+        continue;
+    } else {
+      x = ((double)(r >> 11) / 9007199254740992.0 - 0.5) * pow(10.0, (double)(i % 9) - 3.0);
+    }
+    snprintf(tok, sizeof tok, fmts[i % 7], x);
+    if (strlen(tok) < sizeof tok - 1)
+      same_as_strtod(tok);
+  }
+  for (int i = 0; i < 100000; i++) { /* integer digits with a point somewhere, ±exponents */
+    const uint64_t r = next_u64();
+    const int nd = 1 + (int)(r % 22), point = (int)((r >> 8) % (uint64_t)(nd + 1));
+    int n = 0;
+    tok[n++] = (r >> 16) & 1 ? '-' : '+';
+    for (int d = 0; d < nd; d++) {
+      if (d == point)
+        tok[n++] = '.';
+      tok[n++] = (char)('0' + (next_u64() % 10));
+    }
+    if ((r >> 20) & 1)
+      n += snprintf(tok + n, sizeof tok - (size_t)n, "e%d", (int)((r >> 24) % 61) - 30);
+    tok[n] = 0;
+    same_as_strtod(tok);
+  }
+}
+
+static void test_edges(void **state) {
+  (void)state;
+  static const char *const ok[] = {"0",
+                                   "-0",
+                                   "+0.0",
+                                   ".5",
+                                   "5.",
+                                   "-0.000000",
+                                   "000123.4500",
+                                   "1e22",
+                                   "1e23",
+                                   "1e-22",
+                                   "1e-23",
+                                   "9007199254740992",
+                                   "9007199254740993",
+                                   "1E+5",
+                                   "2.5e-0",
+                                   "1e0000",
+                                   "1e00001",
+                                   "123456789012345678901",
+                                   "0.1",
+                                   "-180.0",
+                                   "179.999999"};
+  for (size_t i = 0; i < sizeof ok / sizeof *ok; i++) same_as_strtod(ok[i]);
+  double v = 0;
+  assert_int_equal(kx_text_number("-0", &v), 0);
+  assert_true(signbit(v));
+  static const char *const bad[] = {"",   "-",   "+",    ".",      "1.2.3", "1e",    "1e+",
+                                    "e5", "0x1", "0x96", "inf",    "-inf",  "nan",   "1e999",
+                                    "1-", "1 ",  "--1",  "1.5e2x", "1,5",   "1e-5.0"};
+  for (size_t i = 0; i < sizeof bad / sizeof *bad; i++)
+    if (kx_text_number(bad[i], &v) == 0)
+      fail_msg("'%s' taken as %g", bad[i], v);
+}
+
+int main(void) {
+  const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_random_decimals),
+      cmocka_unit_test(test_edges),
+  };
+  return cmocka_run_group_tests(tests, NULL, NULL);
+}
