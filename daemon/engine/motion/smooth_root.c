@@ -3,8 +3,7 @@
  * each frame within 0.06 m of the root (no position weight, over-relaxation 1.8, 500
  * iterations per level, penalty ‖A x‖² with A the second difference). The system matrix
  * AᵀA + ρI is symmetric positive definite with two bands, so LAPACK's banded Cholesky
- * (dpbtrf) is factored once per level and every iteration solves exactly in O(n), by
- * band_solve: dpbtrs's two substitutions, written out for kd = 2.
+ * (dpbtrf) is factored once per level and every iteration solves in O(n) (band_solve).
  *
  * Kimodo's level loop interpolates once more after the finest level (stride 1 to "stride 0"),
  * which replaces each frame by the mean of it and the next, the last extrapolated first; that
@@ -37,46 +36,57 @@ static double build_band(int n, double *ab) {
   return rho;
 }
 
-/* Solves UᵀU x = b for the two columns of x (n each) on dpbtrf's factor (kd = 2): what
- * LAPACK's dpbtrs does, in the reference BLAS dtbsv's order of operations (so the same bits,
- * the diagonal divided, not multiplied by its inverse). At n <= a few hundred the library
- * call costs ~8x this in its own overhead (LAPACKE's NaN scans of the band and the right-hand
- * sides, dtbsv's per-column set-up), 2,000 times per clip. */
-static void band_solve(int n, const double *ab, double *x) {
-  double *bx = x, *bz = x + n;  /* the two columns side by side: independent chains */
-  for (int j = 0; j < n; j++) { /* Uᵀ y = b, forward; row 0 of the band is U(j-2, j) */
-    const double *u = ab + (size_t)j * 3;
-    double tx = bx[j], tz = bz[j];
-    if (j >= 2)
-      tx = tx - u[0] * bx[j - 2], tz = tz - u[0] * bz[j - 2];
-    if (j >= 1)
-      tx = tx - u[1] * bx[j - 1], tz = tz - u[1] * bz[j - 1];
-    bx[j] = tx / u[2], bz[j] = tz / u[2];
+/* UᵀU x = b on dpbtrf's factor (kd = 2) is two recurrences, each row
+ * y[j] = b[j]/U(j,j) - (U(j-2,j)/U(j,j)) y[j-2] - (U(j-1,j)/U(j,j)) y[j-1] and back
+ * x[j] = y[j]/U(j,j) - (U(j,j+1)/U(j,j)) x[j+1] - (U(j,j+2)/U(j,j)) x[j+2], with the
+ * quotients made once per level (c, 5 per row). Each iteration's solve is a chain through
+ * all n points twice, 2,000 times per clip: a multiplication and a subtraction per step
+ * instead of dpbtrs's division (and LAPACKE's NaN scans and dtbsv's set-up per call) makes
+ * the smoother ~2.7x faster. The doubles differ from dpbtrs's in their last bits; the
+ * float32 smooth_root_pos came out the same on every clip tried (tests/bench/README.md). */
+static void band_coeffs(int n, const double *ab, double *c) {
+  for (int j = 0; j < n; j++) {
+    const double inv = 1.0 / ab[2 + 3 * (size_t)j];
+    double *k = c + 5 * (size_t)j;
+    k[0] = inv;
+    k[1] = ab[3 * (size_t)j] * inv;
+    k[2] = ab[1 + 3 * (size_t)j] * inv;
+    k[3] = j + 1 < n ? ab[1 + 3 * (size_t)(j + 1)] * inv : 0.0;
+    k[4] = j + 2 < n ? ab[3 * (size_t)(j + 2)] * inv : 0.0;
   }
-  for (int j = n - 1; j >= 0; j--) { /* U x = y, backward; dtbsv skips a zero */
-    const double *u = ab + (size_t)j * 3;
-    for (int r = 0; r < 2; r++) {
-      double *b = r ? bz : bx;
-      if (b[j] == 0.0)
-        continue;
-      const double t = b[j] = b[j] / u[2];
-      if (j >= 1)
-        b[j - 1] = b[j - 1] - t * u[1];
-      if (j >= 2)
-        b[j - 2] = b[j - 2] - t * u[0];
-    }
+}
+
+/* The two columns of x (n each) side by side: two independent chains. */
+static void band_solve(int n, const double *c, double *x) {
+  double *bx = x, *bz = x + n;
+  double x1 = 0.0, x2 = 0.0, z1 = 0.0, z2 = 0.0; /* the last two rows solved */
+  for (int j = 0; j < n; j++) {
+    const double *k = c + 5 * (size_t)j;
+    const double vx = bx[j] * k[0] - k[1] * x2 - k[2] * x1;
+    const double vz = bz[j] * k[0] - k[1] * z2 - k[2] * z1;
+    bx[j] = vx, bz[j] = vz;
+    x2 = x1, x1 = vx, z2 = z1, z1 = vz;
+  }
+  x1 = x2 = z1 = z2 = 0.0;
+  for (int j = n - 1; j >= 0; j--) {
+    const double *k = c + 5 * (size_t)j;
+    const double vx = bx[j] * k[0] - k[3] * x1 - k[4] * x2;
+    const double vz = bz[j] * k[0] - k[3] * z1 - k[4] * z2;
+    bx[j] = vx, bz[j] = vz;
+    x2 = x1, x1 = vx, z2 = z1, z1 = vz;
   }
 }
 
 /* One level: x (n points, x coords then z coords) from x0 towards targets t. */
 static int admm(int n, const double *t, double *x, double *work, kx_error *err) {
-  double *ab = work, *u = ab + 3 * (size_t)n;
+  double *ab = work, *u = ab + 3 * (size_t)n, *c = u + 2 * (size_t)n;
   double rho = build_band(n, ab);
   lapack_int info = LAPACKE_dpbtrf(LAPACK_COL_MAJOR, 'U', n, 2, ab, 3);
   if (info != 0)
     return kx_fail(err, KX_E_INTERNAL, "smooth_root_pos: banded factorisation failed (%d)",
                    (int)info);
   memset(u, 0, sizeof(double) * 2 * (size_t)n);
+  band_coeffs(n, ab, c);
   for (int it = 0; it < ADMM_ITERS; it++) {
     for (int k = 0; k < n; k++) { /* z: x + u projected into the margin disc around t */
       double dx = x[k] + u[k] - t[k], dz = x[n + k] + u[n + k] - t[n + k];
@@ -88,7 +98,7 @@ static int admm(int n, const double *t, double *x, double *work, kx_error *err) 
       x[k] = rho * (zx - u[k]);
       x[n + k] = rho * (zz - u[n + k]);
     }
-    band_solve(n, ab, x);
+    band_solve(n, c, x);
   }
   return 0;
 }
@@ -98,10 +108,10 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
     memcpy(out, root, sizeof(float) * 3 * (size_t)T);
     return 0;
   }
-  /* s: the signal being smoothed, [T][2]; per level: targets, x, band, z, u, coarse copy */
+  /* s: the signal being smoothed, [T][2]; per level: targets, x, band, u, quotients, coarse copy */
   const size_t nT = (size_t)T;
   double *s = malloc(sizeof(double) * 2 * nT);
-  double *buf = malloc(sizeof(double) * 14 * nT);
+  double *buf = malloc(sizeof(double) * 16 * nT);
   if (!s || !buf) {
     free(s);
     free(buf);
@@ -122,7 +132,7 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
   int rc = 0;
   for (int step = 1 << levels;; step /= 2) {
     const int n = (T - 1) / step + 1;
-    double *tg = buf, *x = tg + 2 * nT, *work = x + 2 * nT, *c = work + 8 * nT;
+    double *tg = buf, *x = tg + 2 * nT, *work = x + 2 * nT, *c = work + 10 * nT;
     for (int k = 0; k < n; k++) {
       const size_t f = (size_t)k * step;
       tg[k] = root[f * 3 + 0];
