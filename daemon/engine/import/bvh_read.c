@@ -358,7 +358,7 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
   }
   for (int t = 0; t < T; t++) {
     for (int c = 0; c < p->nch; c++) {
-      int r = kx_text_token(&p->t, p->tok, &p->line, err);
+      int r = kx_text_next_number(&p->t, p->tok, &vals[c], &p->line, err);
       if (r < 0)
         goto done;
       if (r == 0) {
@@ -366,7 +366,7 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
                 p->t.line, t, T, c, p->nch);
         goto done;
       }
-      if (kx_text_number(p->tok, &vals[c]) != 0) {
+      if (r == 2) {
         kx_fail(err, KX_E_BAD_REQUEST, "line %d: frame %d: '%.40s' is not a number", p->line, t,
                 p->tok);
         goto done;

@@ -19,5 +19,9 @@ void kx_text_init(kx_text *t, const char *s, size_t len);
 int kx_text_token(kx_text *t, char *tok, int *line, kx_error *err);
 /* A finite number from a whole token; -1 when it is not one. */
 int kx_text_number(const char *tok, double *v);
+/* The next token as a number (kx_text_token then kx_text_number, without the copy when it
+ * is a plain decimal): 1 with *v, 0 at the end, -1 with *err for a token too long, 2 when
+ * it is not a number (then tok holds it). */
+int kx_text_next_number(kx_text *t, char *tok, double *v, int *line, kx_error *err);
 
 #endif

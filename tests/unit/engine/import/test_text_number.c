@@ -103,10 +103,44 @@ static void test_edges(void **state) {
       fail_msg("'%s' taken as %g", bad[i], v);
 }
 
+/* kx_text_next_number reads numbers in place and the rest as kx_text_token would. */
+static void test_next_number(void **state) {
+  (void)state;
+  static const char text[] = "1.5 -2e3\n\n0x10 abc\t7\r\n5.";
+  kx_text t;
+  kx_text_init(&t, text, sizeof text - 1); /* not NUL-terminated past its end: "5." last */
+  char tok[KX_TEXT_TOKEN_MAX];
+  double v;
+  int line;
+  kx_error err = {0};
+  assert_int_equal(kx_text_next_number(&t, tok, &v, &line, &err), 1);
+  assert_true(v == 1.5 && line == 1);
+  assert_int_equal(kx_text_next_number(&t, tok, &v, &line, &err), 1);
+  assert_true(v == -2000.0 && line == 1);
+  assert_int_equal(kx_text_next_number(&t, tok, &v, &line, &err), 2);
+  assert_string_equal(tok, "0x10");
+  assert_int_equal(line, 3);
+  assert_int_equal(kx_text_next_number(&t, tok, &v, &line, &err), 2);
+  assert_string_equal(tok, "abc");
+  assert_int_equal(kx_text_next_number(&t, tok, &v, &line, &err), 1);
+  assert_true(v == 7.0);
+  assert_int_equal(kx_text_next_number(&t, tok, &v, &line, &err), 1);
+  assert_true(v == 5.0 && line == 4);
+  assert_int_equal(kx_text_next_number(&t, tok, &v, &line, &err), 0);
+  char big[300]; /* a plain decimal longer than a token may be is refused as before */
+  memset(big, '0', sizeof big - 2);
+  big[sizeof big - 2] = '1';
+  big[sizeof big - 1] = ' ';
+  kx_text_init(&t, big, sizeof big);
+  assert_int_equal(kx_text_next_number(&t, tok, &v, &line, &err), -1);
+  assert_non_null(strstr(err.message, "token"));
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_random_decimals),
       cmocka_unit_test(test_edges),
+      cmocka_unit_test(test_next_number),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
