@@ -3,7 +3,12 @@ for BVH -> NPZ, NPZ -> BVH, CSV -> NPZ (one file each, N files per run, --jobs 1
 folder with --jobs 1 and --jobs 2, beside the numpy reference of tests/tools where it does
 the same work: kimodo_bvh_ref.write_reference for NPZ -> BVH, and kimodo_derive_ref's
 derived fields (contacts, heading, the ADMM root smoother) for the completion step that
-BVH -> NPZ and CSV -> NPZ include."""
+BVH -> NPZ and CSV -> NPZ include. Each row also gives the CPU time convert used (its
+user + system time): on a machine shared with other work the wall clock measures the share
+of the cores it got, the CPU time what the conversion costs.
+
+Alone: /usr/bin/python3 tests/bench/bench_convert.py --build BUILD [--runs 3] [--clips 40]"""
+import argparse
 import os
 import shutil
 import subprocess
@@ -26,15 +31,26 @@ def _median(xs):
     return xs[len(xs) // 2]
 
 
+_cpu = {}  # wall seconds of a run -> its CPU seconds (user + system)
+
+
 def _convert(cli, out, args):
     shutil.rmtree(out, ignore_errors=True)
+    r0 = os.times()
     t = time.perf_counter()
     r = subprocess.run([cli, "convert", "-o", out] + args, stdout=subprocess.DEVNULL,
                        stderr=subprocess.PIPE)
     dt = time.perf_counter() - t
+    r1 = os.times()
     if r.returncode != 0:
         raise RuntimeError("convert %s: %s" % (args, r.stderr.decode()[-400:]))
+    _cpu[dt] = (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
     return dt
+
+
+def _cpu_text(t, n):
+    c = _cpu.get(t)
+    return "CPU %.2f s, %.0f clips per CPU-second" % (c, n / c) if c else ""
 
 
 def _copies(src_files, folder, n):
@@ -75,23 +91,24 @@ def conversion_rows(build, scratch, data, runs, n):
         inputs = _copies(files, folder, n)
         t = _median([_convert(cli, os.path.join(base, "out"), ["--to", to, "--jobs", "1", folder])
                      for _ in range(runs)])
-        rows.append(["%s, --jobs 1" % label, n, t, n / t, ""])
+        rows.append(["%s, --jobs 1" % label, n, t, n / t, _cpu_text(t, n)])
         if label == "NPZ -> BVH":
             t_ref = _median([_time(lambda: [kimodo_bvh_ref.write_reference(
                 p, os.path.join(base, "ref.bvh")) for p in inputs]) for _ in range(runs)])
-            rows[-1][4] = "kimodo_bvh_ref.write_reference %.1f clips/s (ours %.1fx)" % (
+            rows[-1][4] += "; kimodo_bvh_ref.write_reference %.1f clips/s (ours %.1fx)" % (
                 n / t_ref, t_ref / t)
         else:
             t_ref = _median([_time(lambda: _derive_all(inputs[:len(files)], cli, base))
                              for _ in range(runs)]) * n / len(files)
-            rows[-1][4] = ("kimodo_derive_ref derived fields alone %.1f clips/s (our whole "
-                           "conversion %.1fx)" % (n / t_ref, t_ref / t))
+            rows[-1][4] += ("; kimodo_derive_ref derived fields alone %.1f clips/s (our whole "
+                            "conversion %.1fx)" % (n / t_ref, t_ref / t))
     mixed = os.path.join(base, "mixed")
     _copies(soma + g1 + flat["bvh"] + flat["csv"], mixed, 2 * n)
     for jobs in (1, 2):
         t = _median([_convert(cli, os.path.join(base, "out"),
                               ["--to", "npz", "--jobs", str(jobs), mixed]) for _ in range(runs)])
-        rows.append(["mixed folder (NPZ, BVH, CSV), --jobs %d" % jobs, 2 * n, t, 2 * n / t, ""])
+        rows.append(["mixed folder (NPZ, BVH, CSV), --jobs %d" % jobs, 2 * n, t, 2 * n / t,
+                     _cpu_text(t, 2 * n)])
     shutil.rmtree(base, ignore_errors=True)
     return rows
 
@@ -122,3 +139,31 @@ def _derive_all(inputs, cli, base):
         kimodo_derive_ref.foot_contacts(posed, sk, 30.0)
         kimodo_derive_ref.heading(posed, sk)
         kimodo_derive_ref.smooth_root(root)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--build", default=os.path.join(SOURCE, "build"))
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--clips", type=int, default=40)
+    ap.add_argument("--out", default="/tmp")
+    a = ap.parse_args()
+    import tempfile
+    scratch = tempfile.mkdtemp(prefix="kx-conv-", dir=a.out)
+    data = os.environ.get("KX_TEST_DATA") or os.path.join(SOURCE, "tests", "data")
+    l0 = os.getloadavg()[0]
+    try:
+        rows = conversion_rows(os.path.abspath(a.build), scratch, data, a.runs, a.clips)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    print("load average (1 min) %.2f at the start, %.2f at the end; medians of %d runs" % (
+        l0, os.getloadavg()[0], a.runs))
+    print("| part | case | size | time | rate | reference |")
+    print("|---|---|---|---|---|---|")
+    for case, clips, t, rate, ref in rows:
+        print("| 6 | convert %s | %d clips | %.2f s | %.1f clips/s | %s |" % (case, clips, t, rate,
+                                                                         ref))
+
+
+if __name__ == "__main__":
+    main()
