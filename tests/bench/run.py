@@ -15,7 +15,8 @@ Prints one table; every figure is the median of repeated runs:
   3. the daemon end to end over the Unix socket and TCP, C client threads (kx_bench);
      7. plain TCP beside TLS (--tls-only runs this part alone);
   4. the daemon's VmRSS/VmHWM over 100,000 requests;
-  6. kimodo-export convert: clips/s per conversion and for a mixed folder (bench_convert.py).
+  6. kimodo-export convert: clips/s per conversion and for a mixed folder (bench_convert.py);
+  8. the anchor: Kimodo's own export code clip by clip, with --kimodo DIR (kimodo_anchor.py).
 """
 import argparse
 import json
@@ -34,6 +35,7 @@ import zlib
 import numpy as np
 
 from bench_convert import conversion_rows
+from kimodo_anchor import anchor_lines, anchor_rows
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SOURCE = os.path.normpath(os.path.join(HERE, "..", ".."))
@@ -408,6 +410,9 @@ def main():
                     help="only part 7: plain TCP beside TLS (two daemons, runs alternated)")
     ap.add_argument("--rss-clip", default="soma30", choices=["soma30", "soma150"],
                     help="clip of the 100,000-request memory run (soma150 takes ~10 min here)")
+    ap.add_argument("--kimodo", default=os.environ.get("KX_KIMODO_DEPS"),
+                    help="part 8: the checkouts of Kimodo and its dependencies "
+                         "(tests/bench/setup_kimodo.sh)")
     a = ap.parse_args()
     build = os.path.abspath(a.build)
     bench = os.path.join(build, "bin", "kx_bench")
@@ -469,6 +474,7 @@ def main():
         s3rows = s3_rows(build, scratch, bench, runs, secs, matrix)
 
         conv = conversion_rows(build, scratch, DATA, runs, 8 if a.quick else 40)
+        anchor = anchor_rows(build, a.kimodo, 2 if a.quick else 5, 50 if a.quick else 200)
         tr = tls_rows(build, scratch, bench, runs, secs)
 
         d = Daemon(build, scratch, "rss")
@@ -540,6 +546,7 @@ def main():
     for case, clips, t, rate, ref in conv:
         lines.append("| 6 | convert %s | %d clips | %.2f s | %.1f clips/s | %s |" % (
             case, clips, t, rate, ref))
+    lines += anchor_lines(*anchor)
     lines += tls_lines(tr)
     labels = ["connected, warmed up", "start", "middle", "end (last requests in flight)",
               "after the last reply (idle)"]
