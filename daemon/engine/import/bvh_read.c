@@ -41,6 +41,7 @@ typedef struct bvh_joint {
 
 typedef struct parser {
   kx_text t;
+  double S[KX_MOTION_MAX_JOINTS][9]; /* the standard T-pose offsets, in double once */
   char tok[KX_TEXT_TOKEN_MAX];
   int line;
   bvh_joint j[MAX_BVH_JOINTS];
@@ -235,11 +236,33 @@ static int zyx_channels(const parser *p, const int *by_kimodo, int J, int *at) {
   return 1;
 }
 
+/* R · E for E the rotation by (cs, sn) about axis ax, with kx_mat3_mul's bits. Its sums
+ * run over k = 0, 1, 2, and a column of E has one exact zero (two in column ax); adding an
+ * exact zero changes nothing but the sign of a zero result, so the other terms summed in
+ * the same order are the value, save where that is zero: there the full sum is taken. */
+static void rotate_axis(double R[9], int ax, double cs, double sn) {
+  const int u = (ax + 1) % 3, w = (ax + 2) % 3;
+  double E[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, t[9];
+  E[u * 3 + u] = cs, E[u * 3 + w] = -sn, E[w * 3 + u] = sn, E[w * 3 + w] = cs;
+  for (int i = 0; i < 3; i++) {
+    const double *r = R + i * 3;
+    const double pu = r[u] * cs, pw = r[w] * sn, qu = r[u] * -sn, qw = r[w] * cs;
+    double *o = t + i * 3;
+    o[ax] = r[ax];
+    o[u] = u < w ? pu + pw : pw + pu;
+    o[w] = u < w ? qu + qw : qw + qu;
+    if (o[0] == 0.0 || o[1] == 0.0 || o[2] == 0.0)
+      for (int j = 0; j < 3; j++) o[j] = r[0] * E[j] + r[1] * E[3 + j] + r[2] * E[6 + j];
+  }
+  memcpy(R, t, sizeof t);
+}
+
 /* A joint's rotation and translation (cm) in one frame, channels in file order. */
 static void joint_frame(const bvh_joint *j, const double *v, double R[9], double pos[3]) {
   static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   memcpy(R, I, sizeof I);
   memcpy(pos, j->offset, 3 * sizeof(double));
+  int first = 1;
   for (int c = 0; c < j->nch; c++) {
     const double a = v[j->first + c];
     if (j->ch[c] <= ZPOS) {
@@ -247,13 +270,17 @@ static void joint_frame(const bvh_joint *j, const double *v, double R[9], double
       continue;
     }
     const double r = a * (M_PI / 180.0), cs = cos(r), sn = sin(r);
-    double e[9];
-    memcpy(e, I, sizeof I);
-    const int ax = j->ch[c] - XROT, u = (ax + 1) % 3, w = (ax + 2) % 3;
-    e[u * 3 + u] = cs, e[u * 3 + w] = -sn, e[w * 3 + u] = sn, e[w * 3 + w] = cs;
-    double t[9];
-    kx_mat3_mul(R, e, t);
-    memcpy(R, t, sizeof t);
+    const int ax = j->ch[c] - XROT;
+    if (first) { /* I · E: its zeros as kx_mat3_mul makes them */
+      const int u = (ax + 1) % 3, w = (ax + 2) % 3;
+      double e[9];
+      memcpy(e, I, sizeof I);
+      e[u * 3 + u] = cs, e[u * 3 + w] = -sn, e[w * 3 + u] = sn, e[w * 3 + w] = cs;
+      kx_mat3_mul(R, e, R);
+      first = 0;
+    } else {
+      rotate_axis(R, ax, cs, sn);
+    }
   }
 }
 
@@ -268,7 +295,7 @@ static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest
   if (p->j[0].kimodo < 0)
     joint_frame(&p->j[0], vals, Rw, pw);
   for (int k = 0; k < J; k++) {
-    double R[9], pos[3], L[9], a[9], S[9], Sp[9];
+    double R[9], pos[3], L[9], a[9];
     joint_frame(&p->j[by_kimodo[k]], vals, R, pos);
     const int par = s->parents[k];
     if (par < 0) {
@@ -286,11 +313,9 @@ static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest
       }
     }
     if (rest == KX_BVH_REST_BONES) {
-      kx_mat3_from_f32(s->t_pose_global_offsets[k], S);
-      kx_mat3_mul_nt(R, S, a); /* L' S[j]ᵀ */
+      kx_mat3_mul_nt(R, p->S[k], a); /* L' S[j]ᵀ */
       if (par >= 0) {
-        kx_mat3_from_f32(s->t_pose_global_offsets[par], Sp);
-        kx_mat3_mul(Sp, a, L);
+        kx_mat3_mul(p->S[par], a, L);
       } else {
         memcpy(L, a, sizeof a);
       }
@@ -347,6 +372,7 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
   root = malloc(sizeof(float) * 3 * (size_t)T);
   vals = malloc(sizeof(double) * (size_t)(p->nch ? p->nch : 1));
   int keep = zyx_channels(p, by_kimodo, J, at);
+  for (int k = 0; k < J; k++) kx_mat3_from_f32(s->t_pose_global_offsets[k], p->S[k]);
   if (keep) {
     ang = malloc(sizeof(float) * 3 * (size_t)T * J);
     res = malloc(sizeof(float) * 3 * (size_t)T * J);
