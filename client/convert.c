@@ -47,7 +47,8 @@ const char kx_convert_usage[] =
     "together (default 1G; raise it for large folders; suffix K M G), checked from each\n"
     "file's size and zip directory before it is read in or inflated.\n"
     "Each sample is resampled to --fps N (default: to 30 Hz when its rate is more than\n"
-    "0.5 Hz away), else completed with the derived fields it lacks (--no-complete: as read).\n"
+    "0.5 Hz away), else completed with the derived fields it lacks when the formats include\n"
+    "npz, the one that writes them (--no-complete: as read).\n"
     "--from FORMAT reads every input as npz, bvh, csv or amass (default: each file's\n"
     "name and first bytes tell); --source-fps N is the inputs' rate, instead of what each\n"
     "file says (a BVH's Frame Time, an AMASS mocap_frame_rate; NPZ and CSV files: 30);\n"
@@ -148,6 +149,17 @@ static int report_left_out(const conv *c) {
   return none;
 }
 
+/* Only the Kimodo NPZ writes the derived fields (contacts, heading, smooth_root_pos): a
+ * --to list without npz skips deriving them, the ADMM smoother most of all. */
+static int writes_derived(const conv *c) {
+  if (c->n_formats == 0) /* the skeleton's defaults, or --to all */
+    return 1;
+  for (int i = 0; i < c->n_formats; i++)
+    if (strcmp(c->formats[i], "npz") == 0)
+      return 1;
+  return 0;
+}
+
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
   if (import_within(c, f, &im, err) != 0)
@@ -158,7 +170,7 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
     kx_prepare prep = {.resample_fps = c->fps > 0                         ? c->fps
                                        : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS
                                                                           : 0,
-                       .complete = c->reqopts.complete};
+                       .complete = c->reqopts.complete && writes_derived(c)};
     rc = kx_motion_prepare(m, &prep, err);
   }
   const kx_format_desc *fmts[KX_MAX_FORMATS];

@@ -172,9 +172,9 @@ def anchor_lines(rows, why):
         if kn is not None:
             out.append("| 8 | %s (%d frames), Kimodo's own save_kimodo_npz + BVH (bvhio, torch 1 "
                        "thread) | | %.2f ms (npz %.2f, bvh %.2f) | | ours %.3f ms: %.0f× faster; "
-                       "numpy stand-ins %.2f ms (%.2f× Kimodo's speed) |" % (
-                           clip, T, kn + kb, kn, kb, ours, (kn + kb) / ours, npy,
-                           (kn + kb) / npy))
+                       "the numpy stand-ins %.2f ms, %.1f× faster than Kimodo's own (ours %.0f× "
+                       "them) |" % (clip, T, kn + kb, kn, kb, ours, (kn + kb) / ours, npy,
+                                    (kn + kb) / npy, npy / ours))
         else:
             out.append("| 8 | %s (%d frames), numpy stand-ins (tests/tools) | | %.2f ms | | ours "
                        "%.3f ms: %.0f× faster |" % (clip, T, npy, ours, npy / ours))
