@@ -39,20 +39,37 @@ static double build_band(int n, double *ab) {
 /* UᵀU x = b on dpbtrf's factor (kd = 2) is two recurrences, each row
  * y[j] = b[j]/U(j,j) - (U(j-2,j)/U(j,j)) y[j-2] - (U(j-1,j)/U(j,j)) y[j-1] and back
  * x[j] = y[j]/U(j,j) - (U(j,j+1)/U(j,j)) x[j+1] - (U(j,j+2)/U(j,j)) x[j+2], with the
- * quotients made once per level (c, 5 per row). Each iteration's solve is a chain through
- * all n points twice, 2,000 times per clip: a multiplication and a subtraction per step
- * instead of dpbtrs's division (and LAPACKE's NaN scans and dtbsv's set-up per call) makes
- * the smoother ~2.7x faster. The doubles differ from dpbtrs's in their last bits; the
+ * quotients made once per level. Each iteration's solve is a chain through all n points
+ * twice, 2,000 times per clip, so the chain is the smoother's cost: a step is a
+ * multiplication and a subtraction instead of dpbtrs's division (and LAPACKE's NaN scans and
+ * dtbsv's set-up per call), and two rows are taken per step, the second with the first
+ * substituted in (c's D, E, F, G). The doubles differ from dpbtrs's in their last bits; the
  * float32 smooth_root_pos came out the same on every clip tried (tests/bench/README.md). */
+enum { K_INV, K_M2, K_M1, K_P1, K_P2, K_D, K_E, K_F, K_G, K_ROW };
+
 static void band_coeffs(int n, const double *ab, double *c) {
   for (int j = 0; j < n; j++) {
     const double inv = 1.0 / ab[2 + 3 * (size_t)j];
-    double *k = c + 5 * (size_t)j;
-    k[0] = inv;
-    k[1] = ab[3 * (size_t)j] * inv;
-    k[2] = ab[1 + 3 * (size_t)j] * inv;
-    k[3] = j + 1 < n ? ab[1 + 3 * (size_t)(j + 1)] * inv : 0.0;
-    k[4] = j + 2 < n ? ab[3 * (size_t)(j + 2)] * inv : 0.0;
+    double *k = c + K_ROW * (size_t)j;
+    k[K_INV] = inv;
+    k[K_M2] = ab[3 * (size_t)j] * inv;
+    k[K_M1] = ab[1 + 3 * (size_t)j] * inv;
+    k[K_P1] = j + 1 < n ? ab[1 + 3 * (size_t)(j + 1)] * inv : 0.0;
+    k[K_P2] = j + 2 < n ? ab[3 * (size_t)(j + 2)] * inv : 0.0;
+  }
+  for (int j = 0; j < n; j++) { /* row j as the second of a pair, forward and back */
+    double *k = c + K_ROW * (size_t)j;
+    k[K_D] = k[K_E] = k[K_F] = k[K_G] = 0.0;
+    if (j > 0) {
+      const double *pk = k - K_ROW;
+      k[K_D] = k[K_M1] * pk[K_M2];
+      k[K_E] = k[K_M1] * pk[K_M1] - k[K_M2];
+    }
+    if (j + 1 < n) {
+      const double *nk = k + K_ROW;
+      k[K_F] = k[K_P1] * nk[K_P1] - k[K_P2];
+      k[K_G] = k[K_P1] * nk[K_P2];
+    }
   }
 }
 
@@ -60,18 +77,41 @@ static void band_coeffs(int n, const double *ab, double *c) {
 static void band_solve(int n, const double *c, double *x) {
   double *bx = x, *bz = x + n;
   double x1 = 0.0, x2 = 0.0, z1 = 0.0, z2 = 0.0; /* the last two rows solved */
-  for (int j = 0; j < n; j++) {
-    const double *k = c + 5 * (size_t)j;
-    const double vx = bx[j] * k[0] - k[1] * x2 - k[2] * x1;
-    const double vz = bz[j] * k[0] - k[1] * z2 - k[2] * z1;
+  int j = 0;
+  for (; j + 1 < n; j += 2) { /* rows j and j + 1 */
+    const double *k = c + K_ROW * (size_t)j, *q = k + K_ROW;
+    const double bx0 = bx[j] * k[K_INV], bx1 = bx[j + 1] * q[K_INV];
+    const double bz0 = bz[j] * k[K_INV], bz1 = bz[j + 1] * q[K_INV];
+    const double y0 = bx0 - k[K_M2] * x2 - k[K_M1] * x1;
+    const double y1 = (bx1 - q[K_M1] * bx0) + q[K_D] * x2 + q[K_E] * x1;
+    const double w0 = bz0 - k[K_M2] * z2 - k[K_M1] * z1;
+    const double w1 = (bz1 - q[K_M1] * bz0) + q[K_D] * z2 + q[K_E] * z1;
+    bx[j] = y0, bx[j + 1] = y1, bz[j] = w0, bz[j + 1] = w1;
+    x2 = y0, x1 = y1, z2 = w0, z1 = w1;
+  }
+  for (; j < n; j++) {
+    const double *k = c + K_ROW * (size_t)j;
+    const double vx = bx[j] * k[K_INV] - k[K_M2] * x2 - k[K_M1] * x1;
+    const double vz = bz[j] * k[K_INV] - k[K_M2] * z2 - k[K_M1] * z1;
     bx[j] = vx, bz[j] = vz;
     x2 = x1, x1 = vx, z2 = z1, z1 = vz;
   }
   x1 = x2 = z1 = z2 = 0.0;
-  for (int j = n - 1; j >= 0; j--) {
-    const double *k = c + 5 * (size_t)j;
-    const double vx = bx[j] * k[0] - k[3] * x1 - k[4] * x2;
-    const double vz = bz[j] * k[0] - k[3] * z1 - k[4] * z2;
+  for (j = n - 1; j >= 1; j -= 2) { /* rows j and j - 1 */
+    const double *k = c + K_ROW * (size_t)j, *q = k - K_ROW;
+    const double yx0 = bx[j] * k[K_INV], yx1 = bx[j - 1] * q[K_INV];
+    const double yz0 = bz[j] * k[K_INV], yz1 = bz[j - 1] * q[K_INV];
+    const double v0 = yx0 - k[K_P1] * x1 - k[K_P2] * x2;
+    const double v1 = (yx1 - q[K_P1] * yx0) + q[K_F] * x1 + q[K_G] * x2;
+    const double u0 = yz0 - k[K_P1] * z1 - k[K_P2] * z2;
+    const double u1 = (yz1 - q[K_P1] * yz0) + q[K_F] * z1 + q[K_G] * z2;
+    bx[j] = v0, bx[j - 1] = v1, bz[j] = u0, bz[j - 1] = u1;
+    x2 = v0, x1 = v1, z2 = u0, z1 = u1;
+  }
+  for (; j >= 0; j--) {
+    const double *k = c + K_ROW * (size_t)j;
+    const double vx = bx[j] * k[K_INV] - k[K_P1] * x1 - k[K_P2] * x2;
+    const double vz = bz[j] * k[K_INV] - k[K_P1] * z1 - k[K_P2] * z2;
     bx[j] = vx, bz[j] = vz;
     x2 = x1, x1 = vx, z2 = z1, z1 = vz;
   }
@@ -111,7 +151,7 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
   /* s: the signal being smoothed, [T][2]; per level: targets, x, band, u, quotients, coarse copy */
   const size_t nT = (size_t)T;
   double *s = malloc(sizeof(double) * 2 * nT);
-  double *buf = malloc(sizeof(double) * 16 * nT);
+  double *buf = malloc(sizeof(double) * (6 + 5 + K_ROW) * nT);
   if (!s || !buf) {
     free(s);
     free(buf);
@@ -132,7 +172,7 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
   int rc = 0;
   for (int step = 1 << levels;; step /= 2) {
     const int n = (T - 1) / step + 1;
-    double *tg = buf, *x = tg + 2 * nT, *work = x + 2 * nT, *c = work + 10 * nT;
+    double *tg = buf, *x = tg + 2 * nT, *work = x + 2 * nT, *c = work + (5 + K_ROW) * nT;
     for (int k = 0; k < n; k++) {
       const size_t f = (size_t)k * step;
       tg[k] = root[f * 3 + 0];
