@@ -28,7 +28,7 @@ VARIANTS = {
              (["--bvh-euler", "continuous"], "bvh"), (["--bvh-euler", "unwrapped"], "bvh"),
              (["--no-glb-mesh"], "glb")],
     "g1": [(["--csv-header"], "csv"), (["--g1-projection", "exact"], "csv"),
-           (["--csv-quat", "xyzw"], "csv")],
+           (["--csv-quat", "xyzw"], "csv"), (["--csv-layout", "bones_seed"], "csv")],
     "smplx": [(["--no-amass-z-up"], "amass"), (["--betas", "0.5,-0.25"], "amass")],
 }
 MODEL = {"soma": "somaskel30", "g1": "g1skel34"}

@@ -14,7 +14,7 @@
 static const kx_option_desc *const npz_options[] = {&kx_opt_compress, NULL};
 static const kx_option_desc *const bvh_options[] = {&kx_opt_bvh_rest, &kx_opt_bvh_euler, NULL};
 static const kx_option_desc *const csv_options[] = {&kx_opt_g1_projection, &kx_opt_csv_header,
-                                                    &kx_opt_csv_quat, NULL};
+                                                    &kx_opt_csv_quat, &kx_opt_csv_layout, NULL};
 static const kx_option_desc *const glb_options[] = {&kx_opt_glb_mesh, NULL};
 static const kx_option_desc *const fbx_options[] = {&kx_opt_fbx_mesh, NULL};
 static const kx_option_desc *const amass_options[] = {&kx_opt_compress, &kx_opt_amass_z_up,

@@ -8,6 +8,7 @@ static const char *const g1_projections[] = {"kimodo", "exact", NULL};
 static const char *const bvh_rests[] = {"bones_seed", "standard_tpose", NULL};
 static const char *const bvh_eulers[] = {"wrapped", "continuous", "unwrapped", NULL};
 static const char *const csv_quats[] = {"wxyz", "xyzw", NULL};
+static const char *const csv_layouts[] = {"kimodo", "bones_seed", NULL};
 
 const kx_option_desc kx_opt_compress = {
     "compress", KX_OPT_BOOL, 0, NULL, 0, "NPZ members deflated instead of stored"};
@@ -24,6 +25,14 @@ const kx_option_desc kx_opt_csv_quat = {
     "csv_quat", KX_OPT_CHOICE,
     0,          csv_quats,
     0,          "root quaternion column order: Kimodo's w x y z, or x y z w (motion trackers)"};
+const kx_option_desc kx_opt_csv_layout = {
+    "csv_layout",
+    KX_OPT_CHOICE,
+    0,
+    csv_layouts,
+    0,
+    "columns: Kimodo's qpos (metres, quaternion, radians), or BONES-SEED's (Frame, "
+    "centimetres, extrinsic XYZ Euler degrees, degrees; always a header)"};
 const kx_option_desc kx_opt_bvh_rest = {
     "bvh_rest",
     KX_OPT_CHOICE,
@@ -52,14 +61,7 @@ const kx_option_desc kx_opt_betas = {
     300,     "SMPL-X shape coefficients written to the AMASS file (default: the skeleton's 16)"};
 
 /* In the order the format rows first name them (the order of --help and of an option set). */
-const kx_option_desc *const kx_option_table[] = {&kx_opt_compress,
-                                                 &kx_opt_bvh_rest,
-                                                 &kx_opt_bvh_euler,
-                                                 &kx_opt_g1_projection,
-                                                 &kx_opt_csv_header,
-                                                 &kx_opt_csv_quat,
-                                                 &kx_opt_amass_z_up,
-                                                 &kx_opt_betas,
-                                                 &kx_opt_glb_mesh,
-                                                 &kx_opt_fbx_mesh,
-                                                 NULL};
+const kx_option_desc *const kx_option_table[] = {
+    &kx_opt_compress,   &kx_opt_bvh_rest, &kx_opt_bvh_euler,  &kx_opt_g1_projection,
+    &kx_opt_csv_header, &kx_opt_csv_quat, &kx_opt_csv_layout, &kx_opt_amass_z_up,
+    &kx_opt_betas,      &kx_opt_glb_mesh, &kx_opt_fbx_mesh,   NULL};

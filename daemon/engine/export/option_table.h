@@ -10,6 +10,7 @@ extern const kx_option_desc kx_opt_bvh_euler;
 extern const kx_option_desc kx_opt_g1_projection;
 extern const kx_option_desc kx_opt_csv_header;
 extern const kx_option_desc kx_opt_csv_quat;
+extern const kx_option_desc kx_opt_csv_layout;
 extern const kx_option_desc kx_opt_amass_z_up;
 extern const kx_option_desc kx_opt_betas;
 extern const kx_option_desc kx_opt_glb_mesh;

@@ -1,6 +1,7 @@
 /* G1 MuJoCo qpos CSV → motion on g1skel34: 36 columns (root position, root quaternion, the
  * 29 hinge angles in MJCF order), with or without a header row; no frame rate in the file
- * (30 Hz unless source_fps says otherwise).
+ * (30 Hz unless source_fps says otherwise). A first line starting with "Frame" is
+ * BONES-SEED's layout, read by csv_bones.c.
  *   root_positions = Kᵀ p; root local rotation Kᵀ R(q) K;
  *   hinge joints: the rotation on the hinge whose angle under g1_projection's rule is the
  *   file's (kx_g1_hinge_rotation), so CSV → motion → CSV gives the file back; or, with
@@ -43,18 +44,13 @@ static int parse_row(const char *s, const char *e, int line, int allow_header, d
   for (;;) {
     const char *q = p;
     while (q < e && *q != ',') q++;
-    char tok[64];
     size_t n = (size_t)(q - p);
     while (n > 0 && (p[0] == ' ' || p[0] == '\t')) p++, n--;
     while (n > 0 && (p[n - 1] == ' ' || p[n - 1] == '\t' || p[n - 1] == '\r')) n--;
     if (col >= KX_QPOS_COLUMNS)
       return kx_fail(err, KX_E_BAD_SHAPE, "line %d: more than %d columns", line, KX_QPOS_COLUMNS);
     double v = 0.0;
-    if (n > 0 && n < sizeof tok) {
-      memcpy(tok, p, n);
-      tok[n] = 0;
-    }
-    if (n == 0 || n >= sizeof tok || kx_text_number(tok, &v) != 0) {
+    if (n == 0 || n >= 64 || kx_text_number_span(p, n, &v) != 0) {
       if (allow_header && is_header(s, e))
         return 1;
       return kx_fail(err, KX_E_BAD_VALUES, "line %d, column %d: not a finite number", line,
@@ -71,8 +67,21 @@ static int parse_row(const char *s, const char *e, int line, int allow_header, d
   return 0;
 }
 
+/* The first line's first field is "Frame" (BONES-SEED's header). */
+static int is_bones_seed(const char *text, size_t len) {
+  size_t i = 0;
+  while (i < len && (text[i] == ' ' || text[i] == '\t')) i++;
+  if (len - i < 5 || memcmp(text + i, "Frame", 5) != 0)
+    return 0;
+  for (i += 5; i < len && (text[i] == ' ' || text[i] == '\t' || text[i] == '\r'); i++) {
+  }
+  return i == len || text[i] == ',' || text[i] == '\n';
+}
+
 int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
                   kx_error *err) {
+  if (is_bones_seed(text, len))
+    return kx_import_csv_bones(text, len, o, out, err);
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
   const int J = s->num_joints;
   const kx_g1_frames *g1 = kx_g1_frames_get();

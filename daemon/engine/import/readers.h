@@ -15,5 +15,9 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
                   kx_error *err);
 int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
                   kx_error *err);
+/* csv_bones.c: a CSV whose first line starts with "Frame" (BONES-SEED's G1 layout), which
+ * kx_import_csv hands over; 120 fps unless o->source_fps says otherwise. */
+int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
+                        kx_error *err);
 
 #endif

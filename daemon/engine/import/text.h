@@ -19,5 +19,9 @@ void kx_text_init(kx_text *t, const char *s, size_t len);
 int kx_text_token(kx_text *t, char *tok, int *line, kx_error *err);
 /* A finite number from a whole token; -1 when it is not one. */
 int kx_text_number(const char *tok, double *v);
+/* The same for the n bytes at s (not NUL-terminated, no spaces), without strtod for the
+ * usual CSV numbers (up to 19 digits, exponents within ±22): the same double, correctly
+ * rounded, some ten times faster. */
+int kx_text_number_span(const char *s, size_t n, double *v);
 
 #endif

@@ -19,7 +19,8 @@ from .wire import encode_header, frame
 # `kimodo-export --list-options`.
 OPTION_TYPES = {
     "csv_header": "bool", "amass_z_up": "bool", "glb_mesh": "bool", "fbx_mesh": "bool",
-    "g1_projection": "choice", "csv_quat": "choice", "bvh_rest": "choice", "bvh_euler": "choice",
+    "g1_projection": "choice", "csv_quat": "choice", "csv_layout": "choice",
+    "bvh_rest": "choice", "bvh_euler": "choice",
     "betas": "numbers",
     "complete": "bool", "resample_fps": "number",
 }
