@@ -27,9 +27,8 @@ static int is_blank(char c) { return c == ' ' || c == '\t' || c == '\r'; }
 
 /* [*p, *q) trimmed of blanks: the field that starts at s and ends before the next ',' or e */
 static const char *field(const char *s, const char *e, const char **p, const char **q) {
-  const char *end = memchr(s, ',', (size_t)(e - s));
-  if (!end)
-    end = e;
+  const char *end = s;
+  while (end < e && *end != ',') end++; /* short fields: no memchr call */
   const char *a = s, *b = end;
   while (a < b && is_blank(*a)) a++;
   while (b > a && is_blank(b[-1])) b--;

@@ -1,6 +1,7 @@
 /* Tokens of the text importers (text.h). */
 #include "import/text.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -49,14 +50,17 @@ int kx_text_number(const char *tok, double *v) {
   return 0;
 }
 
-/* Clinger's fast path: a decimal of at most 19 significant digits whose value is w · 10^e
- * with w <= 2^53 and |e| <= 22 is one IEEE multiplication or division of two exact doubles,
- * so correctly rounded: the double strtod gives. Anything else goes to strtod. */
+/* Decimals without strtod, exactly as strtod rounds them (to nearest, ties to even):
+ *  - Clinger's fast path: w · 10^e with w <= 2^53 and |e| <= 22 is one IEEE multiplication
+ *    or division of two exact doubles, so correctly rounded;
+ *  - up to 19 digits and |e| <= 27 where long double is x87's 64-bit significand: w and
+ *    10^e are exact there, the one operation is correctly rounded to 64 bits, and rounding
+ *    that to double is the correct rounding unless it is a double midpoint (its 11 low bits
+ *    exactly 0x400), which goes to strtod. (%.17g and %.18e text, 17 to 19 digits.)
+ * Anything else goes to strtod. */
 static const double POW10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
                                  1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
                                  1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
-
-static int is_digit(char c) { return c >= '0' && c <= '9'; }
 
 static int slow_number(const char *s, size_t n, double *v) {
   char tok[KX_TEXT_TOKEN_MAX];
@@ -67,28 +71,40 @@ static int slow_number(const char *s, size_t n, double *v) {
   return kx_text_number(tok, v);
 }
 
+#if LDBL_MANT_DIG == 64
+static const long double POW10L[28] = {/* each exact: 5^27 < 2^64 */
+                                       1e0L,  1e1L,  1e2L,  1e3L,  1e4L,  1e5L,  1e6L,
+                                       1e7L,  1e8L,  1e9L,  1e10L, 1e11L, 1e12L, 1e13L,
+                                       1e14L, 1e15L, 1e16L, 1e17L, 1e18L, 1e19L, 1e20L,
+                                       1e21L, 1e22L, 1e23L, 1e24L, 1e25L, 1e26L, 1e27L};
+
+static int wide_number(uint64_t w, long e10, double *v) {
+  const long double p = POW10L[e10 < 0 ? -e10 : e10];
+  const long double q = e10 < 0 ? (long double)w / p : (long double)w * p;
+  uint64_t mant;
+  memcpy(&mant, &q, sizeof mant); /* x87: the explicit 64-bit significand */
+  if ((mant & 0x7ff) == 0x400)
+    return -1; /* a double midpoint: strtod decides */
+  *v = (double)q;
+  return 0;
+}
+#endif
+
 int kx_text_number_span(const char *s, size_t n, double *v) {
   const char *p = s, *e = s + n;
   const int neg = p < e && *p == '-';
   if (p < e && (*p == '+' || *p == '-'))
     p++;
   uint64_t w = 0;
-  int sig = 0, digits = 0, scale = 0;
-  for (; p < e && is_digit(*p); p++, digits++) {
-    if (w == 0 && *p == '0')
-      continue; /* a leading zero */
-    if (sig++ < 19)
-      w = w * 10 + (uint64_t)(*p - '0');
+  const char *d0 = p;
+  for (unsigned d; p < e && (d = (unsigned)(*p - '0')) < 10; p++) w = w * 10 + d;
+  int digits = (int)(p - d0), frac = 0;
+  if (p < e && *p == '.') {
+    const char *f0 = ++p;
+    for (unsigned d; p < e && (d = (unsigned)(*p - '0')) < 10; p++) w = w * 10 + d;
+    frac = (int)(p - f0);
+    digits += frac;
   }
-  if (p < e && *p == '.')
-    for (p++; p < e && is_digit(*p); p++, digits++) {
-      if (w == 0 && *p == '0') {
-        scale--;
-        continue;
-      }
-      if (sig++ < 19)
-        w = w * 10 + (uint64_t)(*p - '0'), scale--;
-    }
   if (digits == 0)
     return -1;
   long ex = 0;
@@ -97,9 +113,9 @@ int kx_text_number_span(const char *s, size_t n, double *v) {
     const int eneg = p < e && *p == '-';
     if (p < e && (*p == '+' || *p == '-'))
       p++;
-    if (p == e || !is_digit(*p))
+    if (p == e || (unsigned)(*p - '0') >= 10)
       return -1;
-    for (; p < e && is_digit(*p); p++)
+    for (; p < e && (unsigned)(*p - '0') < 10; p++)
       if (ex < 100000)
         ex = ex * 10 + (*p - '0');
     if (eneg)
@@ -107,14 +123,22 @@ int kx_text_number_span(const char *s, size_t n, double *v) {
   }
   if (p != e)
     return -1;
+  if (digits > 19) /* w may have wrapped (leading zeros included): strtod */
+    return slow_number(s, n, v);
   if (w == 0) {
     *v = neg ? -0.0 : 0.0;
     return 0;
   }
-  const long e10 = ex + scale;
-  if (sig > 19 || w > (1ull << 53) || e10 < -22 || e10 > 22)
+  const long e10 = ex - frac;
+  double d;
+  if (w <= (1ull << 53) && e10 >= -22 && e10 <= 22)
+    d = e10 < 0 ? (double)w / POW10[-e10] : (double)w * POW10[e10];
+#if LDBL_MANT_DIG == 64
+  else if (e10 >= -27 && e10 <= 27 && wide_number(w, e10, &d) == 0) {
+  }
+#endif
+  else
     return slow_number(s, n, v);
-  const double d = e10 < 0 ? (double)w / POW10[-e10] : (double)w * POW10[e10];
   *v = neg ? -d : d;
   return 0;
 }
