@@ -1,5 +1,6 @@
 """Conversion rows of the benchmark (run.py part 6): kimodo-export convert in process, clips/s
-for BVH -> NPZ, NPZ -> BVH, CSV -> NPZ (one file each, N files per run, --jobs 1) and a mixed
+for BVH -> NPZ, NPZ -> BVH, CSV -> NPZ (one file each, N files per run, --jobs 1), BONES-SEED
+CSV (10 s at 120 fps, 1200 rows) -> NPZ with --jobs 1 and 2, and a mixed
 folder with --jobs 1 and --jobs 2, beside the numpy reference of tests/tools where it does
 the same work: kimodo_bvh_ref.write_reference for NPZ -> BVH, and kimodo_derive_ref's
 derived fields (contacts, heading, the ADMM root smoother) for the completion step that
@@ -86,6 +87,7 @@ def conversion_rows(build, scratch, data, runs, n):
                              for _ in range(runs)]) * n / len(files)
             rows[-1][4] = ("kimodo_derive_ref derived fields alone %.1f clips/s (our whole "
                            "conversion %.1fx)" % (n / t_ref, t_ref / t))
+    rows += _bones_seed_rows(cli, base, g1, runs, n)
     mixed = os.path.join(base, "mixed")
     _copies(soma + g1 + flat["bvh"] + flat["csv"], mixed, 2 * n)
     for jobs in (1, 2):
@@ -93,6 +95,38 @@ def conversion_rows(build, scratch, data, runs, n):
                               ["--to", "npz", "--jobs", str(jobs), mixed]) for _ in range(runs)])
         rows.append(["mixed folder (NPZ, BVH, CSV), --jobs %d" % jobs, 2 * n, t, 2 * n / t, ""])
     shutil.rmtree(base, ignore_errors=True)
+    return rows
+
+
+def _bones_seed_clip(cli, base, npz, path):
+    """A 10 s BONES-SEED G1 CSV at 120 fps (1200 rows) from an example: its BONES-SEED file
+    resampled to 120 fps by convert, repeated to 1200 rows, Frame renumbered."""
+    out = os.path.join(base, "bones_src")
+    subprocess.run([cli, "convert", "-o", out, "--to", "csv", "--csv-layout", "bones_seed",
+                    "--fps", "120", "--output", "b", npz], check=True, stderr=subprocess.DEVNULL)
+    with open(os.path.join(out, "b.csv")) as f:
+        lines = f.read().splitlines()
+    rows = [l.split(",", 1)[1] for l in lines[1:]]
+    with open(path, "w") as f:
+        f.write(lines[0] + "\n")
+        for i in range(1200):
+            f.write("%d,%s\n" % (i, rows[i % len(rows)]))
+    shutil.rmtree(out)
+
+
+def _bones_seed_rows(cli, base, g1, runs, n):
+    """BONES-SEED 120 fps CSV -> Kimodo NPZ (read, resampled to 30 Hz, completed, written)."""
+    src = []
+    for p in g1:
+        src.append(os.path.join(base, "bones_%s.csv" % os.path.basename(os.path.dirname(p))))
+        _bones_seed_clip(cli, base, p, src[-1])
+    folder = os.path.join(base, "bones_seed")
+    _copies(src, folder, n)
+    rows = []
+    for jobs in (1, 2):
+        t = _median([_convert(cli, os.path.join(base, "out"),
+                              ["--to", "npz", "--jobs", str(jobs), folder]) for _ in range(runs)])
+        rows.append(["BONES-SEED CSV (10 s, 120 fps) -> NPZ, --jobs %d" % jobs, n, t, n / t, ""])
     return rows
 
 
