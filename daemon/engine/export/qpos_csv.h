@@ -1,6 +1,5 @@
 /* G1 MuJoCo qpos CSV: what the exporter kx_export_qpos_csv (formats.h), its BONES-SEED
- * layout and the CSV reader share. Values are printed with kx_fmt_sig(v, 9,
- * ...) (numfmt.h). */
+ * layout and the CSV readers share. Values are printed with kx_fmt_sig(v, 9, ...). */
 #ifndef KX_QPOS_CSV_H
 #define KX_QPOS_CSV_H
 
