@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include "cli_connect.h"
+#include "convert_s3.h"
 #include "convert_walk.h"
 #include "format_flags.h"
 #include "import/import.h"
@@ -24,6 +25,7 @@
 #include "motion/skeleton.h"
 #include "store/path.h"
 #include "common/error_text.h"
+#include "job/shard.h"
 
 #define CONVERT_FPS 30.0 /* Kimodo converts to this rate */
 
@@ -31,7 +33,8 @@ const char kx_convert_usage[] =
     "usage: kimodo-export convert [-o OUTDIR | --output STEM] [--to FORMATS] [--from FORMAT]\n"
     "                             [--fps N] [--source-fps N] [--jobs N] [--overwrite]\n"
     "                             [--keep-going] [--no-complete] [--max-input BYTES]\n"
-    "                             [--s3-endpoint URL] [--s3-region R] [--s3-credentials-file F]\n"
+    "                             [--shard K/N] [--s3-endpoint URL] [--s3-region R]\n"
+    "                             [--s3-credentials-file F] [--s3-virtual-hosted]\n"
     "                             [import options] [format options] INPUT...\n"
     "Converts Kimodo NPZ, SOMA BVH, G1 CSV and AMASS NPZ files (or folders of them, walked\n"
     "recursively) to the formats named by --to (npz,bvh,csv,amass,glb,fbx, or all), each\n"
@@ -39,7 +42,13 @@ const char kx_convert_usage[] =
     "no input has is an error); default: the skeleton's defaults. No daemon is needed.\n"
     "Each file is all or nothing. One folder keeps its layout under OUTDIR (default .);\n"
     "several keep their own names too (like cp -r a b OUT/); s3://BUCKET/PREFIX writes\n"
-    "objects there, with the --s3-* flags or the AWS environment variables. --output STEM\n"
+    "objects there, with the --s3-* flags or the AWS environment variables. An INPUT\n"
+    "s3://BUCKET/PREFIX is read like a folder: the objects under the prefix (listed, every\n"
+    "page), each by its suffix, named by its key under the prefix (s3://BUCKET/KEY: that\n"
+    "one object); the same --s3-* flags. --shard K/N converts only the inputs whose\n"
+    "path under their INPUT (extension kept) has a zlib crc32 that is K-1 modulo N\n"
+    "(1 <= K <= N): N runs, K = 1..N, one per machine, convert every file once with no\n"
+    "coordination (each lists the same inputs). --output STEM\n"
     "(one input) is a path, absolute or under OUTDIR. Inputs that would write to one stem\n"
     "(walk.bvh and walk.npz) are refused together, before anything is written, with\n"
     "--overwrite too. --max-input caps the bytes all the files may hold inflated\n"
@@ -64,13 +73,15 @@ typedef struct conv {
   double fps;
   kx_import_format from;
   kx_import_options iopts;
-  kx_store_root_opts root; /* --s3-*: for an -o s3://BUCKET/PREFIX */
+  kx_store_root_opts root; /* --s3-*: for an -o s3://BUCKET/PREFIX and s3:// inputs */
+  kx_shard shard;          /* --shard K/N; n 0: every input */
   uint64_t input_left;     /* --max-input: what the files may still hold (input_budget.h) */
   kx_option_set opts;
   kx_store *store;
   int to_all; /* --to all: every format each file's skeleton has */
   kx_inputs in;
-  int *clash; /* per input: another input with the same output stem, -1 none */
+  int *clash;        /* per input: another input with the same output stem, -1 none */
+  int *todo, n_todo; /* the inputs of the shard, in order */
   /* shared by the workers */
   pthread_mutex_t mu;
   int next, stop;
@@ -95,7 +106,8 @@ static int take_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
 static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *err) {
   kx_import_options io = c->iopts;
   io.input_left = &c->input_left;
-  return kx_import_file(f->path, c->from, &io, im, err);
+  return f->reader >= 0 ? kx_input_import_s3(&c->in, f, c->from, &io, im, err)
+                        : kx_import_file(f->path, c->from, &io, im, err);
 }
 
 /* The formats of --to that the file's skeleton has (all of them with --to all, its
@@ -194,11 +206,11 @@ static void *worker(void *arg) {
   conv *c = arg;
   for (;;) {
     pthread_mutex_lock(&c->mu);
-    if (c->stop || c->next >= c->in.n) {
+    if (c->stop || c->next >= c->n_todo) {
       pthread_mutex_unlock(&c->mu);
       return NULL;
     }
-    int i = c->next++;
+    const int j = c->next++, i = c->todo[j];
     pthread_mutex_unlock(&c->mu);
     kx_error err = {0};
     const int clash = c->clash[i] >= 0;    /* refused before anything was written */
@@ -207,7 +219,7 @@ static void *worker(void *arg) {
              : clash ? kx_inputs_clash_error(&c->in, i, c->clash[i], &err)
                      : convert_one(c, &c->in.v[i], &err);
     pthread_mutex_lock(&c->mu);
-    kx_progress_file(&c->progress, i, rc != 0 ? err.message : NULL);
+    kx_progress_file(&c->progress, j, rc != 0 ? err.message : NULL);
     if (rc != 0 && !c->keep_going && !clash && !unread)
       c->stop = 1;
     pthread_mutex_unlock(&c->mu);
@@ -245,6 +257,7 @@ enum {
   C_MAX_INPUT,
   C_JOBS,
   C_KEEP_GOING,
+  C_SHARD,
 };
 
 static int parse_rate(const char *v, double *out) {
@@ -272,6 +285,7 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
       {"max-input", required_argument, NULL, C_MAX_INPUT},
       {"jobs", required_argument, NULL, C_JOBS},
       {"keep-going", no_argument, NULL, C_KEEP_GOING},
+      {"shard", required_argument, NULL, C_SHARD},
       {"help", no_argument, NULL, 'h'},
       {NULL, 0, NULL, 0},
   };
@@ -360,6 +374,10 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
     case C_KEEP_GOING:
       c->keep_going = 1;
       break;
+    case C_SHARD:
+      if (kx_shard_parse(optarg, "--shard", &c->shard, &err) < 0)
+        return usage(err.message);
+      break;
     default: {
       int t = kx_flags_take(ch, optarg, &c->reqopts, &c->opts, &c->iopts, &err);
       if (t < 0)
@@ -375,6 +393,32 @@ static int parse(conv *c, int argc, char **argv, char ***inputs, int *n_inputs) 
     return usage("no INPUT given");
   *inputs = argv + optind;
   *n_inputs = argc - optind;
+  return 0;
+}
+
+/* Every input, local or s3://, as the arguments name them. */
+static int collect(conv *c, char **args, int n, kx_error *err) {
+  kx_inputs_init(&c->in);
+  for (int i = 0; i < n; i++)
+    if ((kx_store_root_is_s3(args[i])
+             ? kx_inputs_add_s3(&c->in, args[i], n > 1, &c->root, 0, err)
+             : kx_inputs_add_arg(&c->in, args[i], n > 1, "kimodo-export convert", err)) != 0)
+      return -1;
+  return 0;
+}
+
+/* The inputs of --shard (all without it), chosen once every input is known: clashes are
+ * found among all of them first, so each run refuses the same pairs. */
+static int select_shard(conv *c) {
+  c->todo = malloc(sizeof *c->todo * (size_t)(c->in.n ? c->in.n : 1));
+  if (c->todo == NULL)
+    return -1;
+  for (int i = 0; i < c->in.n; i++)
+    if (kx_shard_keeps(&c->shard, c->in.v[i].rel))
+      c->todo[c->n_todo++] = i;
+  if (c->shard.n > 0)
+    fprintf(stderr, "kimodo-export convert: shard %u/%u: %d of %d input%s\n", c->shard.k,
+            c->shard.n, c->n_todo, c->in.n, c->in.n == 1 ? "" : "s");
   return 0;
 }
 
@@ -395,7 +439,7 @@ int kx_cli_convert(int argc, char **argv) {
     goto out;
   /* a CSV's angles follow the rule its CSVs are written with: one flag for both ways */
   c->iopts.g1_rule = kx_qpos_csv_rule(&c->opts);
-  if (kx_inputs_collect(&c->in, inputs, n_inputs, "kimodo-export convert", &err) != 0) {
+  if (collect(c, inputs, n_inputs, &err) != 0) {
     fprintf(stderr, "kimodo-export convert: %s\n", err.message);
     goto out;
   }
@@ -421,6 +465,10 @@ int kx_cli_convert(int argc, char **argv) {
     fprintf(stderr, "kimodo-export convert: %s\n", err.message);
     goto out;
   }
+  if (select_shard(c) != 0) {
+    fprintf(stderr, "kimodo-export convert: out of memory\n");
+    goto out;
+  }
   /* a folder is ours while its lock is held, so its leftovers are swept; a bucket's
    * incomplete uploads may be a live daemon's, so they are left alone */
   if (kx_store_open_root(c->outdir, &c->root, &c->store, &err) != 0 ||
@@ -428,12 +476,12 @@ int kx_cli_convert(int argc, char **argv) {
     fprintf(stderr, "kimodo-export convert: %s\n", err.message);
     goto out;
   }
-  if (kx_progress_start(&c->progress, "converted", c->in.n) != 0) {
+  if (kx_progress_start(&c->progress, "converted", c->n_todo) != 0) {
     fprintf(stderr, "kimodo-export convert: out of memory\n");
     goto out;
   }
   pthread_mutex_init(&c->mu, NULL);
-  int nt = c->jobs < c->in.n ? c->jobs : c->in.n;
+  int nt = c->jobs < c->n_todo ? c->jobs : c->n_todo;
   pthread_t *th = calloc((size_t)nt + 1, sizeof *th);
   int started = 0;
   for (; th && started < nt; started++)
@@ -452,6 +500,7 @@ out:
     kx_store_close(c->store);
   kx_inputs_free(&c->in);
   free(c->clash);
+  free(c->todo);
   free(c);
   return status;
 }

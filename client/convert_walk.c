@@ -13,8 +13,9 @@
 #include "common/escape.h"
 #include "job/naming.h"
 #include "store/path.h"
+#include "store/s3_read.h"
 
-static int has_motion_ext(const char *name) {
+int kx_inputs_is_motion_name(const char *name) {
   const char *dot = strrchr(name, '.');
   return dot && (strcasecmp(dot, ".npz") == 0 || strcasecmp(dot, ".bvh") == 0 ||
                  strcasecmp(dot, ".csv") == 0);
@@ -23,7 +24,7 @@ static int has_motion_ext(const char *name) {
 static int add_error(kx_inputs *in, const char *path, const char *rel, const char *why,
                      kx_error *err);
 
-static int add(kx_inputs *in, const char *path, const char *rel, kx_error *err) {
+int kx_inputs_add(kx_inputs *in, const char *path, const char *rel, kx_error *err) {
   return add_error(in, path, rel, NULL, err);
 }
 
@@ -37,15 +38,17 @@ static int add_error(kx_inputs *in, const char *path, const char *rel, const cha
     in->v = v, in->cap = cap;
   }
   kx_input *e = &in->v[in->n];
+  *e = (kx_input){.reader = -1};
   e->path = strdup(path);
+  e->rel = strdup(rel);
   e->stem = strdup(rel);
   e->error = why ? strdup(why) : NULL;
-  if (!e->path || !e->stem || (why && !e->error))
+  in->n++; /* freed with the others from here on */
+  if (!e->path || !e->rel || !e->stem || (why && !e->error))
     return kx_fail(err, KX_E_INTERNAL, "out of memory");
   char *dot = strrchr(e->stem, '.'), *slash = strrchr(e->stem, '/');
   if (dot && (!slash || dot > slash))
     *dot = 0; /* the stem rule drops the extension */
-  in->n++;
   return 0;
 }
 
@@ -135,8 +138,8 @@ static int walk(kx_inputs *in, const char *dir, const char *rel, int depth, cons
            S_ISFIFO(st.st_mode)   ? "a FIFO, not a file"
            : S_ISSOCK(st.st_mode) ? "a socket, not a file"
                                   : "a device, not a file");
-    } else if (has_motion_ext(names[i])) {
-      rc = add(in, path, sub, err);
+    } else if (kx_inputs_is_motion_name(names[i])) {
+      rc = kx_inputs_add(in, path, sub, err);
     }
   }
   for (size_t i = 0; i < n; i++) free(names[i]);
@@ -156,26 +159,32 @@ static int folder_name(const char *arg, char *out, size_t cap, kx_error *err) {
   return n < 0 || (size_t)n >= cap ? kx_fail(err, KX_E_BAD_PATH, "%s: name too long", arg) : 0;
 }
 
-int kx_inputs_collect(kx_inputs *in, char **args, int n, const char *prog, kx_error *err) {
-  memset(in, 0, sizeof *in);
-  for (int i = 0; i < n; i++) {
-    struct stat st;
-    if (stat(args[i], &st) != 0)
-      return kx_fail(err, KX_E_IO_ERROR, "%s: no such file", args[i]);
-    if (S_ISDIR(st.st_mode)) {
-      /* one folder: its layout under OUTDIR; several: each under its own name */
-      char name[KX_NAME_BYTES + 1] = "";
-      if (n > 1 && folder_name(args[i], name, sizeof name, err) != 0)
-        return -1;
-      int seen = seen_before(in, &st, err);
-      if (seen < 0 || (seen == 0 && walk(in, args[i], name, 0, prog, err) != 0))
-        return -1;
-    } else {
-      const char *base = strrchr(args[i], '/');
-      if (add(in, args[i], base ? base + 1 : args[i], err) != 0)
-        return -1;
-    }
+void kx_inputs_init(kx_inputs *in) { memset(in, 0, sizeof *in); }
+
+int kx_inputs_add_arg(kx_inputs *in, const char *arg, int several, const char *prog,
+                      kx_error *err) {
+  struct stat st;
+  if (strncmp(arg, "s3://", 5) == 0)
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: s3:// inputs are convert's", arg);
+  if (stat(arg, &st) != 0)
+    return kx_fail(err, KX_E_IO_ERROR, "%s: no such file", arg);
+  if (S_ISDIR(st.st_mode)) {
+    /* one folder: its layout under OUTDIR; several: each under its own name */
+    char name[KX_NAME_BYTES + 1] = "";
+    if (several && folder_name(arg, name, sizeof name, err) != 0)
+      return -1;
+    int seen = seen_before(in, &st, err);
+    return seen < 0 || (seen == 0 && walk(in, arg, name, 0, prog, err) != 0) ? -1 : 0;
   }
+  const char *base = strrchr(arg, '/');
+  return kx_inputs_add(in, arg, base ? base + 1 : arg, err);
+}
+
+int kx_inputs_collect(kx_inputs *in, char **args, int n, const char *prog, kx_error *err) {
+  kx_inputs_init(in);
+  for (int i = 0; i < n; i++)
+    if (kx_inputs_add_arg(in, args[i], n > 1, prog, err) != 0)
+      return -1;
   return 0;
 }
 
@@ -232,8 +241,11 @@ int kx_inputs_clash_error(const kx_inputs *in, int i, int other, kx_error *err) 
 }
 
 void kx_inputs_free(kx_inputs *in) {
-  for (int i = 0; i < in->n; i++) free(in->v[i].path), free(in->v[i].stem), free(in->v[i].error);
+  for (int i = 0; i < in->n; i++)
+    free(in->v[i].path), free(in->v[i].rel), free(in->v[i].stem), free(in->v[i].error);
   free(in->v);
+  for (int i = 0; i < in->n_readers; i++) kx_s3_reader_close(in->readers[i]);
+  free(in->readers);
   free(in->dirs);
   memset(in, 0, sizeof *in);
 }

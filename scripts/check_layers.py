@@ -27,7 +27,7 @@ import tempfile
 # The connection's state files are one documented unit (daemon/conn_internal.h).
 CIRCLE_UNITS = [{"daemon/conn", "daemon/conn_reply", "daemon/dispatch", "daemon/timeouts",
                  "daemon/tls"}]
-CLI_FILES = {"cli", "cli_args", "cli_connect", "cli_usage", "convert", "convert_walk",
+CLI_FILES = {"cli", "cli_args", "cli_connect", "cli_usage", "convert", "convert_s3", "convert_walk",
              "format_flags", "import_flags",
              "list_options",
              "progress", "push_each", "push_batch"}

@@ -99,32 +99,58 @@ static int is_amass(const kx_npz *z) {
   return kx_npz_get(z, "trans") && kx_npz_get(z, "root_orient") && kx_npz_get(z, "pose_body");
 }
 
+uint64_t kx_import_size_limit(const char *name, kx_import_format format,
+                              const kx_import_options *opts) {
+  uint64_t limit = MAX_NPZ_FILE;
+  if (opts && opts->input_left && kx_input_budget_left(opts->input_left) < limit)
+    limit = kx_input_budget_left(opts->input_left);
+  /* a text file's cap is checked from its size, before it is read in */
+  const kx_import_format named = format != KX_IMPORT_AUTO ? format
+                                                          : kx_import_detect(name, NULL, 0);
+  if ((named == KX_IMPORT_BVH || named == KX_IMPORT_CSV) && limit > KX_IMPORT_MAX_TEXT)
+    limit = KX_IMPORT_MAX_TEXT;
+  return limit;
+}
+
+int kx_import_size_error(const char *name, uint64_t size, kx_import_format format,
+                         const kx_import_options *opts, kx_error *err) {
+  const kx_import_format named = format != KX_IMPORT_AUTO ? format
+                                                          : kx_import_detect(name, NULL, 0);
+  const int text = named == KX_IMPORT_BVH || named == KX_IMPORT_CSV;
+  const uint64_t limit = kx_import_size_limit(name, format, opts);
+  if (text && limit == KX_IMPORT_MAX_TEXT)
+    return kx_fail(err, KX_E_TOO_LARGE, "%s: over %u bytes, the most a text file may have", name,
+                   KX_IMPORT_MAX_TEXT);
+  if (opts && opts->input_left)
+    return kx_fail(err, KX_E_TOO_LARGE, "%s: over the %llu bytes left of the input limit", name,
+                   (unsigned long long)kx_input_budget_left(opts->input_left));
+  return kx_fail(err, KX_E_TOO_LARGE, "%s: %llu bytes, at most %llu are read", name,
+                 (unsigned long long)size, (unsigned long long)limit);
+}
+
 int kx_import_file(const char *path, kx_import_format format, const kx_import_options *opts,
                    kx_imported *out, kx_error *err) {
+  memset(out, 0, sizeof *out);
+  uint8_t *buf = NULL;
+  size_t len = 0;
+  const uint64_t limit = kx_import_size_limit(path, format, opts);
+  if (read_all(path, limit, &buf, &len, err) != 0) {
+    /* read_all's own message names the size, for the NPZ cap */
+    if (err->code == KX_E_TOO_LARGE && ((opts && opts->input_left) || limit == KX_IMPORT_MAX_TEXT))
+      kx_import_size_error(path, limit + 1, format, opts, err);
+    return -1;
+  }
+  int rc = kx_import_mem(path, buf, len, format, opts, out, err);
+  free(buf);
+  return rc;
+}
+
+int kx_import_mem(const char *path, const uint8_t *buf, size_t len, kx_import_format format,
+                  const kx_import_options *opts, kx_imported *out, kx_error *err) {
   memset(out, 0, sizeof *out);
   kx_import_options defaults = {0};
   if (!opts)
     opts = &defaults;
-  uint8_t *buf = NULL;
-  size_t len = 0;
-  uint64_t limit = MAX_NPZ_FILE;
-  if (opts->input_left && kx_input_budget_left(opts->input_left) < limit)
-    limit = kx_input_budget_left(opts->input_left);
-  /* a text file's cap is checked from its size, before it is read in */
-  const kx_import_format named = format != KX_IMPORT_AUTO ? format
-                                                          : kx_import_detect(path, NULL, 0);
-  const int text = named == KX_IMPORT_BVH || named == KX_IMPORT_CSV;
-  if (text && limit > KX_IMPORT_MAX_TEXT)
-    limit = KX_IMPORT_MAX_TEXT;
-  if (read_all(path, (size_t)limit, &buf, &len, err) != 0) {
-    if (err->code == KX_E_TOO_LARGE && text && limit == KX_IMPORT_MAX_TEXT)
-      kx_fail(err, KX_E_TOO_LARGE, "%s: over %u bytes, the most a text file may have", path,
-              KX_IMPORT_MAX_TEXT);
-    else if (opts->input_left && err->code == KX_E_TOO_LARGE)
-      kx_fail(err, KX_E_TOO_LARGE, "%s: over the %llu bytes left of the input limit", path,
-              (unsigned long long)kx_input_budget_left(opts->input_left));
-    return -1;
-  }
   size_t skip = len >= 3 && memcmp(buf, "\xef\xbb\xbf", 3) == 0 ? 3 : 0; /* a UTF-8 BOM */
   if (format == KX_IMPORT_AUTO)
     format = kx_import_detect(path, buf + skip, len - skip < 64 ? len - skip : 64);
@@ -160,7 +186,6 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
     rc = kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
                  "not a Kimodo NPZ, AMASS NPZ, SOMA BVH or G1 CSV (give the format)");
   }
-  free(buf);
   if (rc == 0) {
     out->format = format;
     return 0;

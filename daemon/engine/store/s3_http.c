@@ -27,6 +27,11 @@ void kx_s3_response_free(kx_s3_response *resp) {
 static size_t on_body(char *p, size_t size, size_t n, void *ud) {
   kx_s3_response *r = ud;
   size_t len = size * n;
+  /* an error's body is read whole: it names the error */
+  if (r->max_body > 0 && r->seen_status / 100 == 2 && r->len + len > r->max_body) {
+    r->too_large = 1;
+    return 0; /* curl stops the transfer */
+  }
   if (r->len + len + 1 > r->cap) {
     size_t cap = (r->len + len + 1) * 2;
     char *b = realloc(r->body, cap);
@@ -44,6 +49,16 @@ static size_t on_body(char *p, size_t size, size_t n, void *ud) {
 static size_t on_header(char *p, size_t size, size_t n, void *ud) {
   kx_s3_response *r = ud;
   size_t len = size * n;
+  if (len > 9 && strncmp(p, "HTTP/", 5) == 0) { /* a status line (one per answer, 100 too) */
+    const char *sp = memchr(p, ' ', len);
+    r->seen_status = sp && (size_t)(sp - p) + 4 <= len ? strtol(sp + 1, NULL, 10) : 0;
+  }
+  if (r->max_body > 0 && r->seen_status / 100 == 2 && len > 15 &&
+      strncasecmp(p, "Content-Length:", 15) == 0 &&
+      strtoull(p + 15, NULL, 10) > r->max_body) { /* refused before the body comes */
+    r->too_large = 1;
+    return 0;
+  }
   if (len > 5 && strncasecmp(p, "ETag:", 5) == 0) {
     size_t i = 5, e = len;
     while (i < e && (p[i] == ' ' || p[i] == '\t')) i++;
@@ -150,15 +165,21 @@ int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
     resp->status = 0;
     resp->etag[0] = 0;
     resp->attempts = attempt + 1;
+    resp->max_body = r->max_body;
+    resp->seen_status = 0;
+    resp->too_large = 0;
     cc = send_once(h, cfg, cred, r, url, hdrs, resp);
     if (cc == CURLE_OK)
       curl_easy_getinfo(h, CURLINFO_RESPONSE_CODE, &resp->status);
-    int again = cc != CURLE_OK || retryable_status(resp->status);
+    int again = (cc != CURLE_OK && !resp->too_large) || retryable_status(resp->status);
     if (!again || attempt >= cfg->retries)
       break;
     backoff(attempt);
   }
   curl_slist_free_all(hdrs);
+  if (resp->too_large)
+    return kx_fail(err, KX_E_TOO_LARGE, "S3: %s s3://%s/%s: over %llu bytes", r->method,
+                   cfg->bucket, r->key ? r->key : "", (unsigned long long)r->max_body);
   if (cc != CURLE_OK)
     return kx_fail(err, KX_E_IO_ERROR, "S3: %s s3://%s/%s: %s (after %d attempts)", r->method,
                    cfg->bucket, r->key ? r->key : "", curl_easy_strerror(cc), resp->attempts);

@@ -7,6 +7,7 @@
 
 #include <curl/curl.h>
 #include <stddef.h>
+#include <stdint.h>
 
 #include "common/kx_error.h"
 #include "store/s3_config.h"
@@ -19,6 +20,8 @@ typedef struct kx_s3_request {
   const void *body;
   size_t body_len;
   const char *header; /* one more header line, or NULL */
+  uint64_t max_body;  /* > 0: an answer's body over this many bytes fails (too_large), and is
+                         not asked for again */
 } kx_s3_request;
 
 typedef struct kx_s3_response {
@@ -27,6 +30,9 @@ typedef struct kx_s3_response {
   char *body; /* NUL-terminated, len bytes */
   size_t len, cap;
   char etag[KX_S3_ETAG_MAX];
+  uint64_t max_body; /* the request's, for a 2xx answer's body */
+  long seen_status;  /* the last status line's, as the headers come in */
+  int too_large;     /* the body went over max_body */
 } kx_s3_response;
 
 /* curl_global_init, once per process (kx_s3_handle_new calls it). */
@@ -34,7 +40,8 @@ void kx_s3_http_init(void);
 CURL *kx_s3_handle_new(void);
 
 /* Sends r. 0 with resp->status once the server answered (after the retries a 5xx or 429 gets);
- * -1 with io_error when it could not be reached. Free resp with kx_s3_response_free. */
+ * -1 with io_error when it could not be reached, too_large when the body went over
+ * r->max_body. Free resp with kx_s3_response_free. */
 int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
                const kx_s3_request *r, kx_s3_response *resp, kx_error *err);
 void kx_s3_response_free(kx_s3_response *resp);

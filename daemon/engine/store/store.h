@@ -150,5 +150,9 @@ int kx_store_open_root(const char *root, const kx_store_root_opts *o, kx_store *
 int kx_store_root_is_s3(const char *root);
 /* For an s3:// root: its settings parse and its credentials load (no network); else 0. */
 int kx_store_check_root(const char *root, const kx_store_root_opts *o, kx_error *err);
+/* An s3:// root's settings, with its credentials, as kx_store_open_root would use them (no
+ * network): for a reader of the bucket (s3_read.h). */
+int kx_store_root_s3_config(const char *root, const kx_store_root_opts *o, kx_s3_config *cfg,
+                            kx_error *err);
 
 #endif

@@ -31,4 +31,10 @@ int kx_store_check_root(const char *root, const kx_store_root_opts *o, kx_error 
   return s3_setup(root, o ? o : &none, &c, err);
 }
 
+int kx_store_root_s3_config(const char *root, const kx_store_root_opts *o, kx_s3_config *cfg,
+                            kx_error *err) {
+  kx_store_root_opts none = {0};
+  return s3_setup(root, o ? o : &none, cfg, err);
+}
+
 int kx_store_root_is_s3(const char *root) { return kx_s3_is_uri(root); }
