@@ -34,6 +34,8 @@ static size_t on_body(char *p, size_t size, size_t n, void *ud) {
   }
   if (r->len + len + 1 > r->cap) {
     size_t cap = (r->len + len + 1) * 2;
+    if (r->max_body > 0 && cap > r->max_body + 1 && r->len + len + 1 <= r->max_body + 1)
+      cap = (size_t)r->max_body + 1; /* a bounded body never takes more */
     char *b = realloc(r->body, cap);
     if (b == NULL)
       return 0; /* curl fails the transfer: an io_error */
