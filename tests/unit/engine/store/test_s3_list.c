@@ -75,8 +75,8 @@ static void test_refused(void **state) {
       "<ListBucketResult><Contents><Key>k</Key></Contents></ListBucketResult>",
       "<ListBucketResult><Contents><Key>k</Key><Size>-1</Size></Contents></ListBucketResult>",
       "<ListBucketResult><Contents><Key>k</Key><Size>1e3</Size></Contents></ListBucketResult>",
-      "<ListBucketResult><Contents><Key>k</Key><Size>99999999999999999999999</Size></Contents>"
-      "</ListBucketResult>",
+      ("<ListBucketResult><Contents><Key>k</Key><Size>99999999999999999999999</Size>"
+       "</Contents></ListBucketResult>"), /* one string, over two lines */
       "<ListBucketResult><Contents><Key>k</Key><Size>1</Size></Contents>",
   };
   for (size_t i = 0; i < sizeof bad / sizeof *bad; i++) {
