@@ -85,11 +85,14 @@ int kx_s3_get(kx_s3_reader *r, const char *key, uint64_t max, uint8_t **buf, siz
               kx_error *err) {
   *buf = NULL;
   *len = 0;
-  if (max == 0 || max >= SIZE_MAX)
-    max = max == 0 ? 1 : SIZE_MAX - 1; /* 0 bytes left: any byte is over */
-  kx_s3_request req = {.method = "GET", .key = key, .max_body = max};
+  if (max >= SIZE_MAX)
+    max = SIZE_MAX - 1;
+  /* max_body 0 would be no bound: with max 0, a body of 1 byte is asked for, and refused */
+  kx_s3_request req = {.method = "GET", .key = key, .max_body = max ? max : 1};
   kx_s3_response resp;
   int rc = kx_s3_reader_call(r, &req, &resp, err);
+  if (rc == 0 && resp.len > max)
+    rc = kx_fail(err, KX_E_TOO_LARGE, "over");
   if (rc < 0 && err->code == KX_E_TOO_LARGE)
     kx_fail(err, KX_E_TOO_LARGE, "s3://%s/%s: over %llu bytes, the most it may have here",
             r->cfg.bucket, key, (unsigned long long)max);

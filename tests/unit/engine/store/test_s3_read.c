@@ -171,6 +171,12 @@ static void test_get_bounded(void **state) {
   assert_int_equal(err.code, KX_E_TOO_LARGE);
   assert_non_null(strstr(err.message, "s3://kxtest/read/k12.npz"));
   assert_null(buf);
+  assert_int_equal(kx_s3_get(r, "read", 0, &buf, &len, &err), -1); /* 1 byte, none left */
+  assert_int_equal(err.code, KX_E_TOO_LARGE);
+  OK(kx_s3_get(r, "read", 1, &buf, &len, &err));
+  assert_int_equal(len, 1);
+  assert_int_equal(buf[0], 'y');
+  free(buf);
   assert_int_equal(kx_s3_get(r, "big/large.npz", 1u << 20, &buf, &len, &err), -1);
   assert_int_equal(err.code, KX_E_TOO_LARGE);
   assert_non_null(strstr(err.message, "big/large.npz"));
