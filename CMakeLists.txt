@@ -183,9 +183,10 @@ set(CPACK_PACKAGE_VENDOR kimodo-exportd)
 set(CPACK_PACKAGE_CONTACT "kimodo-exportd maintainers <kimodo-exportd@localhost>")
 # the format lists here are held to the format table by tests/integration/test_option_tables.py
 set(CPACK_PACKAGE_DESCRIPTION_SUMMARY
-  "Kimodo motion export daemon (KXP1 to Kimodo NPZ, BVH, G1 MuJoCo CSV, AMASS NPZ, GLB, FBX)")
+  "Kimodo motion export daemon (KXP1 to Kimodo NPZ, BVH, G1 MuJoCo CSV, G1 TRACKER NPZ, AMASS NPZ, GLB, FBX)")
 set(CPACK_PACKAGE_DESCRIPTION "kimodo-exportd receives motion batches over the KXP1 \
-protocol and writes them as Kimodo NPZ, BVH, G1 MuJoCo CSV, AMASS NPZ, glTF binary (GLB) \
+protocol and writes them as Kimodo NPZ, BVH, G1 MuJoCo CSV, G1 TRACKER NPZ (the motion \
+file of mjlab's tracking task), AMASS NPZ, glTF binary (GLB) \
 and binary FBX files. The \
 package has the daemon with its systemd units (socket activation, Type=notify), the \
 kimodo-export command-line client, and libkimodo-export with its header and pkg-config file.")

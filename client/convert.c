@@ -34,7 +34,7 @@ const char kx_convert_usage[] =
     "                             [--s3-endpoint URL] [--s3-region R] [--s3-credentials-file F]\n"
     "                             [import options] [format options] INPUT...\n"
     "Converts Kimodo NPZ, SOMA BVH, G1 CSV and AMASS NPZ files (or folders of them, walked\n"
-    "recursively) to the formats named by --to (npz,bvh,csv,amass,glb,fbx, or all), each\n"
+    "recursively) to the formats named by --to (npz,bvh,csv,amass,glb,fbx,tracker, or all), each\n"
     "file to those of them its skeleton has (the summary lists what it left out; a format\n"
     "no input has is an error); default: the skeleton's defaults. No daemon is needed.\n"
     "Each file is all or nothing. One folder keeps its layout under OUTDIR (default .);\n"

@@ -3,6 +3,8 @@
 
 #include <string.h>
 
+#include "common/kx_rates.h"
+
 static char flag_names[KX_MAX_OPTIONS][2][64]; /* "csv-header", "no-csv-header" */
 static char request_flag_names[KX_REQOPT_MAX][2][64];
 
@@ -66,6 +68,8 @@ static int options_to_json(const kx_option_set *set, cJSON *obj) {
       v = cJSON_CreateBool(kx_options_bool(set, d->name));
     } else if (d->type == KX_OPT_CHOICE) {
       v = cJSON_CreateString(d->choices[kx_options_choice(set, d->name)]);
+    } else if (d->type == KX_OPT_RATE) {
+      v = cJSON_CreateNumber(kx_options_rate(set, d->name));
     } else {
       int n;
       const float *f = kx_options_floats(set, d->name, &n);
@@ -113,6 +117,8 @@ void kx_format_flags_usage(FILE *f) {
       snprintf(arg, sizeof arg, "  (--no-%s: false)", name);
     else if (d->type == KX_OPT_CHOICE)
       kx_option_choices_text(d, arg, sizeof arg);
+    else if (d->type == KX_OPT_RATE)
+      snprintf(arg, sizeof arg, "HZ (%g to %g; default %d)", KX_FPS_MIN, KX_FPS_MAX, d->def);
     else
       snprintf(arg, sizeof arg, "N,N,...");
     fprintf(f, "  --%s %s\n        %s\n", name, arg, d->doc);

@@ -5,6 +5,7 @@
 
 #include <cjson/cJSON.h>
 
+#include "common/kx_rates.h"
 #include "export/formats.h"
 #include "motion/skeleton.h"
 #include "reqopts.h"
@@ -29,8 +30,10 @@ static cJSON *format_row(const kx_format_desc *d) {
   return o;
 }
 
-static const char *const type_names[] = {
-    [KX_OPT_BOOL] = "bool", [KX_OPT_CHOICE] = "choice", [KX_OPT_FLOATS] = "numbers"};
+static const char *const type_names[] = {[KX_OPT_BOOL] = "bool",
+                                         [KX_OPT_CHOICE] = "choice",
+                                         [KX_OPT_FLOATS] = "numbers",
+                                         [KX_OPT_RATE] = "number"};
 
 static cJSON *format_option_row(const kx_option_desc *d) {
   cJSON *o = cJSON_CreateObject();
@@ -40,6 +43,8 @@ static cJSON *format_option_row(const kx_option_desc *d) {
     cJSON_AddBoolToObject(o, "default", d->def);
   else if (d->type == KX_OPT_CHOICE)
     cJSON_AddStringToObject(o, "default", d->choices[d->def]);
+  else if (d->type == KX_OPT_RATE)
+    cJSON_AddNumberToObject(o, "default", d->def);
   else
     cJSON_AddNullToObject(o, "default");
   cJSON *choices = cJSON_AddArrayToObject(o, "choices");
@@ -47,6 +52,10 @@ static cJSON *format_option_row(const kx_option_desc *d) {
     cJSON_AddItemToArray(choices, cJSON_CreateString(d->choices[k]));
   if (d->type == KX_OPT_FLOATS)
     cJSON_AddNumberToObject(o, "max_count", d->max_count);
+  if (d->type == KX_OPT_RATE) { /* the rate bounds every layer shares */
+    cJSON_AddNumberToObject(o, "min", KX_FPS_MIN);
+    cJSON_AddNumberToObject(o, "max", KX_FPS_MAX);
+  }
   cJSON_AddStringToObject(o, "help", d->doc);
   return o;
 }

@@ -1,5 +1,6 @@
 #include "ping.h"
 
+#include "common/kx_rates.h"
 #include "export/formats.h"
 #include "export/options.h"
 #include "motion/skeleton.h"
@@ -51,6 +52,12 @@ static cJSON *option_entry(const kx_option_desc *d) {
     cJSON_AddStringToObject(e, "type", "floats");
     cJSON_AddNumberToObject(e, "max_count", d->max_count);
     cJSON_AddNullToObject(e, "default");
+    break;
+  case KX_OPT_RATE: /* as a request option's rate */
+    cJSON_AddStringToObject(e, "type", "rate");
+    cJSON_AddNumberToObject(e, "default", d->def);
+    cJSON_AddNumberToObject(e, "min", KX_FPS_MIN);
+    cJSON_AddNumberToObject(e, "max", KX_FPS_MAX);
     break;
   }
   cJSON_AddStringToObject(e, "help", d->doc);

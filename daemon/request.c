@@ -196,6 +196,10 @@ static int parse_option(const cJSON *root, const kx_option_desc *d, kx_option_se
     }
     return kx_options_set_floats(set, d->name, vals, i, err);
   }
+  case KX_OPT_RATE:
+    if (!cJSON_IsNumber(v))
+      return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be a number", d->name);
+    return kx_options_set_rate(set, d->name, v->valuedouble, err);
   }
   return kx_fail(err, KX_E_INTERNAL, "%s: unknown option type", d->name);
 }
@@ -204,6 +208,19 @@ static int parse_options(const cJSON *root, kx_request *req, kx_error *err) {
   for (int i = 0; i < kx_option_count(); i++)
     if (parse_option(root, kx_option_at(i), &req->options, err) < 0)
       return -1;
+  return 0;
+}
+
+/* The tracker's output frames are bounded by the motion's (its exporter refuses the same):
+ * judged here so that such a request is refused before its payload is read. */
+static int check_tracker_fps(const kx_request *req, kx_error *err) {
+  const double rate = req->reqopts.resample_fps > 0 ? req->reqopts.resample_fps : req->reqopts.fps;
+  const double fps = kx_options_rate(&req->options, "tracker_fps");
+  for (int i = 0; i < req->n_formats; i++)
+    if (strcmp(req->formats[i]->name, "tracker") == 0 && fps > KX_RESAMPLE_MAX_RATIO * rate)
+      return kx_fail(err, KX_E_BAD_REQUEST,
+                     "tracker_fps: %g Hz is more than %d times the motion's %g Hz", fps,
+                     KX_RESAMPLE_MAX_RATIO, rate);
   return 0;
 }
 
@@ -296,7 +313,9 @@ static int parse_export(const cJSON *root, uint64_t payload_len, kx_request *req
       kx_request_check_layout(req, payload_len, err) < 0)
     return -1;
   /* last, once the arrays have settled a SOMA model's skeleton */
-  return resolve_formats(&names, req, err);
+  if (resolve_formats(&names, req, err) < 0)
+    return -1;
+  return check_tracker_fps(req, err);
 }
 
 /* ---- entry point ------------------------------------------------------ */

@@ -191,7 +191,7 @@ static void doc_name(doc *d) {
   doc_section(d, "NAME");
   doc_para(d,
            "kimodo-exportd - write motion batches received over KXP1 as Kimodo NPZ, BVH, "
-           "G1 MuJoCo CSV, AMASS NPZ, GLB and FBX files",
+           "G1 MuJoCo CSV, G1 TRACKER NPZ, AMASS NPZ, GLB and FBX files",
            1);
 }
 
@@ -208,7 +208,8 @@ static void doc_description(doc *d) {
   doc_para(d,
            "kimodo-exportd receives motion batches over the KXP1 protocol, on a Unix "
            "socket and optionally TCP, and writes them below an output root as Kimodo NPZ, "
-           "BVH, G1 MuJoCo CSV, AMASS NPZ, GLB (glTF binary) and FBX (binary FBX 7.4) files (see "
+           "BVH, G1 MuJoCo CSV, G1 TRACKER NPZ (mjlab's motion.npz), AMASS NPZ, GLB (glTF "
+           "binary) and FBX (binary FBX 7.4) files (see "
            "FORMATS); the files of one request are committed "
            "all together or not at all. kimodo-export(1) and libkimodo-export are its "
            "clients.",

@@ -75,6 +75,13 @@ if(KX_MUJOCO_LIBRARY AND KX_MUJOCO_INCLUDE_DIR)
   add_test(NAME interop/mujoco_replay
            COMMAND mujoco_replay --model ${CMAKE_SOURCE_DIR}/tests/data/g1/g1_mujoco22.xml
                    --examples ${CMAKE_SOURCE_DIR}/tests/data/examples)
+  # the tracker NPZ's bodies and velocities against mj_forward and mj_objectVelocity
+  add_executable(mujoco_tracker interop/mujoco_tracker.c interop/mujoco_replay_model.c)
+  target_include_directories(mujoco_tracker PRIVATE ${KX_MUJOCO_INCLUDE_DIR})
+  target_link_libraries(mujoco_tracker PRIVATE kxcore ${KX_MUJOCO_LIBRARY} m)
+  add_test(NAME interop/mujoco_tracker
+           COMMAND mujoco_tracker --model ${CMAKE_SOURCE_DIR}/tests/data/g1/g1_mujoco22.xml
+                   --examples ${CMAKE_SOURCE_DIR}/tests/data/examples)
   # every hinge column over 10 degrees, negated, must fail the replay
   add_test(NAME interop/mujoco_mutations
            COMMAND mujoco_replay --model ${CMAKE_SOURCE_DIR}/tests/data/g1/g1_mujoco22.xml
@@ -83,8 +90,9 @@ else()
   message(WARNING "libmujoco-dev not found: interop/mujoco_replay will fail")
   add_test(NAME interop/mujoco_replay COMMAND ${CMAKE_COMMAND} -E false)
   add_test(NAME interop/mujoco_mutations COMMAND ${CMAKE_COMMAND} -E false)
+  add_test(NAME interop/mujoco_tracker COMMAND ${CMAKE_COMMAND} -E false)
 endif()
-set_tests_properties(interop/mujoco_replay interop/mujoco_mutations PROPERTIES
+set_tests_properties(interop/mujoco_replay interop/mujoco_mutations interop/mujoco_tracker PROPERTIES
                      ENVIRONMENT "${KX_TEST_ENV}" TIMEOUT 300)
 
 # interop/: every example and the SMPL-X clip exported to FBX in process and read back by

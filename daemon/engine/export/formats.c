@@ -6,6 +6,7 @@
 
 #include "export/formats.h"
 #include "export/option_table.h"
+#include "export/tracker.h"
 
 #define ALL_SKELETONS                                                                          \
   (KX_SKEL_BIT(KX_SKEL_SOMA30) | KX_SKEL_BIT(KX_SKEL_SOMA77) | KX_SKEL_BIT(KX_SKEL_G1SKEL34) | \
@@ -17,6 +18,8 @@ static const kx_option_desc *const csv_options[] = {&kx_opt_g1_projection, &kx_o
                                                     &kx_opt_csv_quat, NULL};
 static const kx_option_desc *const glb_options[] = {&kx_opt_glb_mesh, NULL};
 static const kx_option_desc *const fbx_options[] = {&kx_opt_fbx_mesh, NULL};
+static const kx_option_desc *const tracker_options[] = {&kx_opt_compress, &kx_opt_g1_projection,
+                                                        &kx_opt_tracker_fps, NULL};
 static const kx_option_desc *const amass_options[] = {&kx_opt_compress, &kx_opt_amass_z_up,
                                                       &kx_opt_betas, NULL};
 
@@ -39,6 +42,12 @@ static const kx_format_desc kx_formats[] = {
      * floats, a key time) */
     {"fbx", ALL_SKELETONS, 0, kx_export_fbx, ".fbx", NULL, ".fbx", fbx_options,
      (77 + 1) * 3 * (8 + 4) + 12 * 8 + 3 * 4 + 8},
+    /* mjlab's motion.npz: per source frame its qpos row, per output frame (at most
+     * KX_RESAMPLE_MAX_RATIO per source frame) the resampled qpos and qvel and the file's
+     * float32 arrays */
+    {"tracker", KX_SKEL_BIT(KX_SKEL_G1SKEL34), 0, kx_export_tracker, "_tracker.npz", NULL,
+     "_tracker.npz", tracker_options,
+     KX_TRACKER_SOURCE_BYTES + KX_RESAMPLE_MAX_RATIO *KX_TRACKER_FRAME_BYTES},
 };
 
 int kx_format_count(void) { return (int)(sizeof kx_formats / sizeof kx_formats[0]); }

@@ -24,7 +24,7 @@ typedef int (*kx_export_fn)(const kx_motion *m, const kx_option_set *opts, kx_si
 #define KX_SKEL_SOMA_BITS (KX_SKEL_BIT(KX_SKEL_SOMA30) | KX_SKEL_BIT(KX_SKEL_SOMA77))
 
 typedef struct kx_format_desc {
-  const char *name;       /* as in the request: "npz", "bvh", "csv", "amass", "glb", "fbx" */
+  const char *name;       /* as in the request: "npz", "bvh", "csv", "amass", "glb", "fbx", ... */
   unsigned skeletons;     /* KX_SKEL_BIT set of input skeletons it applies to */
   unsigned defaults;      /* skeletons for which it is written when formats is absent */
   kx_export_fn export_fn; /* NULL: named by the protocol but not implemented yet */
@@ -63,5 +63,6 @@ int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink
 int kx_export_amass(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
 int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
 int kx_export_fbx(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
+int kx_export_tracker(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_error *err);
 
 #endif

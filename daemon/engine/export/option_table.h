@@ -14,6 +14,7 @@ extern const kx_option_desc kx_opt_amass_z_up;
 extern const kx_option_desc kx_opt_betas;
 extern const kx_option_desc kx_opt_glb_mesh;
 extern const kx_option_desc kx_opt_fbx_mesh;
+extern const kx_option_desc kx_opt_tracker_fps;
 
 /* Every option, NULL-terminated. */
 extern const kx_option_desc *const kx_option_table[];

@@ -9,6 +9,7 @@
 
 #include "export/option_table.h"
 #include "common/kx_dtype.h"
+#include "common/kx_rates.h"
 
 /* The distinct options, from the option table. */
 static int collect(const kx_option_desc **out) {
@@ -127,12 +128,34 @@ int kx_options_set_floats(kx_option_set *s, const char *name, const double *v, i
   return 0;
 }
 
+int kx_options_set_rate(kx_option_set *s, const char *name, double v, kx_error *err) {
+  const kx_option_desc *d;
+  kx_option_value *o = slot(s, name, KX_OPT_RATE, &d, err);
+  if (!o)
+    return -1;
+  if (!(v >= KX_FPS_MIN && v <= KX_FPS_MAX)) /* the request options' words (reqopts.c) */
+    return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be >= %g and <= %g, got %g", name, KX_FPS_MIN,
+                   KX_FPS_MAX, v);
+  o->set = 1;
+  o->x = v;
+  return 0;
+}
+
 int kx_options_set_text(kx_option_set *s, const char *name, const char *text, kx_error *err) {
   const kx_option_desc *d = kx_option_at(kx_option_index(name));
   if (d == NULL)
     return kx_fail(err, KX_E_BAD_REQUEST, "%s: not a format option", name);
   if (d->type == KX_OPT_CHOICE)
     return kx_options_set_choice(s, name, text, err);
+  if (d->type == KX_OPT_RATE) {
+    char *end;
+    errno = 0;
+    const double v = strtod(text, &end);
+    if (end == text || *end != '\0' || errno == ERANGE)
+      return kx_fail(err, KX_E_BAD_REQUEST, "%s: must be a number, got \"%s\"", name,
+                     kx_quote(text).s);
+    return kx_options_set_rate(s, name, v, err);
+  }
   if (d->type == KX_OPT_BOOL) {
     if (strcmp(text, "true") == 0 || strcmp(text, "1") == 0)
       return kx_options_set_bool(s, name, 1, err);
@@ -177,6 +200,12 @@ int kx_options_choice(const kx_option_set *s, const char *name) {
   const kx_option_desc *d;
   const kx_option_value *o = get(s, name, KX_OPT_CHOICE, &d);
   return o && o->set ? o->i : d->def;
+}
+
+double kx_options_rate(const kx_option_set *s, const char *name) {
+  const kx_option_desc *d;
+  const kx_option_value *o = get(s, name, KX_OPT_RATE, &d);
+  return o && o->set ? o->x : (double)d->def;
 }
 
 const float *kx_options_floats(const kx_option_set *s, const char *name, int *n) {

@@ -16,12 +16,13 @@ typedef enum kx_opt_type {
   KX_OPT_BOOL,   /* true or false */
   KX_OPT_CHOICE, /* one string of `choices` */
   KX_OPT_FLOATS, /* 1..max_count finite float32 values */
+  KX_OPT_RATE,   /* a frame rate in Hz within [KX_FPS_MIN, KX_FPS_MAX] (common/kx_rates.h) */
 } kx_opt_type;
 
 typedef struct kx_option_desc {
   const char *name; /* the request key; the CLI flag is --name with '-' for '_' */
   kx_opt_type type;
-  int def;                    /* BOOL: 0/1; CHOICE: index into choices */
+  int def;                    /* BOOL: 0/1; CHOICE: index into choices; RATE: Hz */
   const char *const *choices; /* CHOICE: NULL-terminated */
   int max_count;              /* FLOATS */
   const char *doc;            /* one line: what it does, and the default when there is none */
@@ -32,6 +33,7 @@ typedef struct kx_option_value {
   int i;   /* BOOL, CHOICE */
   int n;   /* FLOATS: how many, from floats[off] */
   int off;
+  double x; /* RATE */
 } kx_option_value;
 
 typedef struct kx_option_set {
@@ -54,14 +56,16 @@ int kx_options_set_bool(kx_option_set *s, const char *name, int v, kx_error *err
 int kx_options_set_choice(kx_option_set *s, const char *name, const char *v, kx_error *err);
 int kx_options_set_floats(kx_option_set *s, const char *name, const double *v, int n,
                           kx_error *err);
-/* From command-line text: "true"/"false"/"1"/"0" for BOOL, the choice, or comma-separated
- * numbers for FLOATS. */
+int kx_options_set_rate(kx_option_set *s, const char *name, double v, kx_error *err);
+/* From command-line text: "true"/"false"/"1"/"0" for BOOL, the choice, comma-separated
+ * numbers for FLOATS, a number for RATE. */
 int kx_options_set_text(kx_option_set *s, const char *name, const char *text, kx_error *err);
 
 /* Values as the exporters read them: given or default (a NULL set: every default). Asking for an option the table lacks
  * is a programming error and aborts. */
 int kx_options_bool(const kx_option_set *s, const char *name);
 int kx_options_choice(const kx_option_set *s, const char *name);
+double kx_options_rate(const kx_option_set *s, const char *name);
 /* NULL (and *n 0) when not given. */
 const float *kx_options_floats(const kx_option_set *s, const char *name, int *n);
 

@@ -36,8 +36,8 @@ static const kx_g1_frames *prepare(const kx_motion *m, kx_error *err) {
   return kx_g1_frames_get();
 }
 
-static void frame_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_rule rule,
-                      double row[KX_QPOS_COLUMNS]) {
+void kx_qpos_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_rule rule,
+                 double row[KX_QPOS_COLUMNS]) {
   const double *K = g1->K;
   const int J = m->J;
   double p[3] = {m->root_positions[t * 3], m->root_positions[t * 3 + 1],
@@ -84,7 +84,7 @@ int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink
   size_t len = 0;
   for (int t = 0; t < m->T; t++) {
     double row[KX_QPOS_COLUMNS];
-    frame_row(m, t, g1, rule, row);
+    kx_qpos_row(m, t, g1, rule, row);
     if (xyzw) { /* the trackers' order; the same values */
       const double w = row[3];
       memmove(row + 3, row + 4, 3 * sizeof(double));

@@ -4,6 +4,7 @@
 #define KX_QPOS_CSV_H
 
 #include "motion/g1_hinge.h"
+#include "motion/motion.h"
 #include "export/options.h"
 
 #define KX_QPOS_COLUMNS 36 /* root xyz, root quaternion w x y z, 29 hinge angles */
@@ -11,5 +12,11 @@
 /* The hinge-angle rule an option set's g1_projection names (writing a CSV, and reading one
  * back). */
 kx_g1_rule kx_qpos_csv_rule(const kx_option_set *o);
+
+/* Frame t's 36 values (double, before the float32 rounding the file prints): root
+ * position, root quaternion w x y z, hinge angles under rule. The tracker NPZ starts from
+ * them too. */
+void kx_qpos_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_rule rule,
+                 double row[KX_QPOS_COLUMNS]);
 
 #endif

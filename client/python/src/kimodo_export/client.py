@@ -163,7 +163,7 @@ class Client:
         """Exports arrays (dict name -> numpy array or torch tensor; [B,T,...] for a batch,
         [T,...] for one sample) to the stem `output`. Returns the paths the daemon wrote,
         relative to its output root. Options: csv_header, csv_quat, g1_projection, amass_z_up, betas,
-        bvh_rest, bvh_euler, glb_mesh, fbx_mesh; complete (derive the fields the arrays lack) and
+        bvh_rest, bvh_euler, glb_mesh, fbx_mesh, tracker_fps; complete (derive the fields the arrays lack) and
         resample_fps (the rate to write; fps is the arrays' rate);
         also id, token, extra (a dict of further header keys). Raises ExportError."""
         req = self.build_export(output, arrays=arrays, skeleton=skeleton, model=model,

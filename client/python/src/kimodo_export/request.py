@@ -20,12 +20,13 @@ from .wire import encode_header, frame
 OPTION_TYPES = {
     "csv_header": "bool", "amass_z_up": "bool", "glb_mesh": "bool", "fbx_mesh": "bool",
     "g1_projection": "choice", "csv_quat": "choice", "bvh_rest": "choice", "bvh_euler": "choice",
-    "betas": "numbers",
+    "betas": "numbers", "tracker_fps": "number",
     "complete": "bool", "resample_fps": "number",
 }
 OPTIONS = tuple(OPTION_TYPES)
 # The range of each rate (fps, the arrays' rate, is a named argument of export()).
-RATE_RANGES = {"fps": (0.001, 1000.0), "resample_fps": (0.001, 1000.0)}
+RATE_RANGES = {"fps": (0.001, 1000.0), "resample_fps": (0.001, 1000.0),
+               "tracker_fps": (0.001, 1000.0)}
 
 
 def rate_error(key, text):

@@ -2,6 +2,7 @@
  * the table checked against the documents and clients that restate it: PROTOCOL.md's
  * request table and the Python client's option list must name every option with its type
  * and default, so a new option cannot land in one place only. */
+#include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -66,11 +67,16 @@ static void test_protocol_lists_every_option(void **state) {
     protocol_row(doc, d->name, type, def, sizeof type);
     const char *want = d->type == KX_OPT_BOOL     ? "bool"
                        : d->type == KX_OPT_CHOICE ? "string"
+                       : d->type == KX_OPT_RATE   ? "number"
                                                   : "array of numbers";
     if (strcmp(type, want) != 0)
       fail_msg("PROTOCOL.md: %s is '%s', the table says '%s'", d->name, type, want);
     if (d->type == KX_OPT_BOOL && strcmp(def, d->def ? "true" : "false") != 0)
       fail_msg("PROTOCOL.md: %s defaults to '%s', the table to %d", d->name, def, d->def);
+    char rate[32];
+    snprintf(rate, sizeof rate, "%d", d->def);
+    if (d->type == KX_OPT_RATE && strcmp(def, rate) != 0)
+      fail_msg("PROTOCOL.md: %s defaults to '%s', the table to %s", d->name, def, rate);
     if (d->type == KX_OPT_CHOICE) {
       char quoted[64];
       snprintf(quoted, sizeof quoted, "`\"%s\"`", d->choices[d->def]);
@@ -173,6 +179,19 @@ static void test_options_generic_rules(void **state) {
   assert_true(n == 3 && f[1] == 2.5f && f[2] == -3.0f);
   assert_int_equal(kx_options_set_text(&s, "betas", "1,,2", &err), -1);
   assert_string_equal(err.message, "betas[1]: must be a number");
+  /* rates: the bounds of common/kx_rates.h, from JSON numbers or text */
+  assert_true(kx_options_rate(&s, "tracker_fps") == 50.0);
+  assert_int_equal(kx_options_set_rate(&s, "tracker_fps", 1000.5, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_REQUEST);
+  assert_string_equal(err.message, "tracker_fps: must be >= 0.001 and <= 1000, got 1000.5");
+  assert_int_equal(kx_options_set_rate(&s, "tracker_fps", NAN, &err), -1);
+  assert_int_equal(kx_options_set_text(&s, "tracker_fps", "60x", &err), -1);
+  assert_string_equal(err.message, "tracker_fps: must be a number, got \"60x\"");
+  assert_true(kx_options_rate(&s, "tracker_fps") == 50.0); /* refused values change nothing */
+  assert_int_equal(kx_options_set_text(&s, "tracker_fps", "29.97", &err), 0);
+  assert_true(kx_options_rate(&s, "tracker_fps") == 29.97);
+  assert_int_equal(kx_options_set_rate(&s, "betas", 30, &err), -1); /* not a rate */
+  assert_int_equal(err.code, KX_E_INTERNAL);
   assert_int_equal(kx_options_set_text(&s, "no_such_option", "1", &err), -1);
   /* a wrong type is the caller's bug */
   assert_int_equal(kx_options_set_bool(&s, "betas", 1, &err), -1);
@@ -197,7 +216,7 @@ static void test_formats_resolve(void **state) {
   assert_int_equal(kx_formats_resolve(KX_SKEL_G1SKEL34, 1, asked, 2, out, &n, &err), -1);
   assert_int_equal(err.code, KX_E_UNSUPPORTED_FORMAT);
   assert_string_equal(err.message, "formats: 'bvh' is not supported for g1skel34 (g1skel34 "
-                                   "supports npz, csv, glb, fbx)");
+                                   "supports npz, csv, glb, fbx, tracker)");
   const char *unknown[] = {"npz", "obj"};
   assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, unknown, 2, out, &n, &err), -1);
   assert_string_equal(
