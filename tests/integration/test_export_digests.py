@@ -20,7 +20,7 @@ from kxtest import check, log
 DIGESTS = os.path.join(kxtest.DATA, "export_digests.json")
 AMASS = os.path.join(kxtest.DATA, "amass", "smplx_synth_amass.npz")
 
-FORMATS = {"soma": ["npz", "bvh", "glb"], "g1": ["npz", "csv", "glb"],
+FORMATS = {"soma": ["npz", "bvh", "glb"], "g1": ["npz", "csv", "glb", "tracker"],
            "smplx": ["npz", "amass", "glb"]}
 # one non-default choice of each option, exported on its own (flag, formats it applies to)
 VARIANTS = {
@@ -28,7 +28,7 @@ VARIANTS = {
              (["--bvh-euler", "continuous"], "bvh"), (["--bvh-euler", "unwrapped"], "bvh"),
              (["--no-glb-mesh"], "glb")],
     "g1": [(["--csv-header"], "csv"), (["--g1-projection", "exact"], "csv"),
-           (["--csv-quat", "xyzw"], "csv")],
+           (["--csv-quat", "xyzw"], "csv"), (["--tracker-fps", "30"], "tracker")],
     "smplx": [(["--no-amass-z-up"], "amass"), (["--betas", "0.5,-0.25"], "amass")],
 }
 MODEL = {"soma": "somaskel30", "g1": "g1skel34"}
