@@ -24,7 +24,7 @@ typedef struct fmt_case {
 
 static const fmt_case kxb_cases[] = {
     {"npz", "npz", 0}, {"npz_c", "npz", 1}, {"bvh", "bvh", 0},     {"glb", "glb", 0},
-    {"fbx", "fbx", 0}, {"csv", "csv", 0},   {"amass", "amass", 0},
+    {"fbx", "fbx", 0}, {"csv", "csv", 0},   {"amass", "amass", 0}, {"tracker", "tracker", 0},
 };
 
 static int export_to_file(const kx_format_desc *fd, const kx_motion *m, const kx_option_set *opts,
@@ -87,7 +87,8 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   }
   char path[1024], keep[1024];
   snprintf(keep, sizeof keep, "%s/keep_%s_%s.%s", out_dir, c->name, fc->label,
-           strcmp(fc->format, "amass") == 0 ? "npz" : fc->format);
+           strcmp(fc->format, "amass") == 0 || strcmp(fc->format, "tracker") == 0 ? "npz"
+                                                                                  : fc->format);
   if (export_to_file(fd, m, &opts, keep, err) < 0)
     goto done; /* also warms the caches */
   for (int w = 0; w < 2; w++) {

@@ -26,6 +26,7 @@
 typedef struct tracker_bufs {
   double *src, *qpos, *qvel;
   float *joint_pos, *joint_vel, *body_pos, *body_quat, *body_lin, *body_ang;
+  unsigned char *used; /* per source frame: read by the resampling */
 } tracker_bufs;
 
 static void *carve(char **p, size_t bytes) {
@@ -48,6 +49,7 @@ static void *bufs_alloc(tracker_bufs *b, size_t n, size_t T) {
   b->body_quat = carve(&p, T * KX_G1_BODIES * 4 * 4);
   b->body_lin = carve(&p, T * KX_G1_BODIES * 3 * 4);
   b->body_ang = carve(&p, T * KX_G1_BODIES * 3 * 4);
+  b->used = carve(&p, n);
   return block;
 }
 
@@ -153,8 +155,12 @@ int kx_export_tracker(const kx_motion *m, const kx_option_set *o, kx_sink *sink,
     return kx_fail(err, KX_E_INTERNAL, "tracker: out of memory for %zu frames", T);
   const kx_g1_frames *g1 = kx_g1_frames_get();
   const kx_g1_rule rule = kx_qpos_csv_rule(o);
+  /* only the source rows the grid reads (a 120 fps source at 50 Hz skips one in six) */
+  kx_track_sources(m->T, m->fps, fps, (int)T, b.used);
   for (size_t t = 0; t < n; t++) {
     double *row = b.src + t * KX_G1_QPOS;
+    if (!b.used[t])
+      continue;
     kx_qpos_row(m, (int)t, g1, rule, row);
     for (int c = 0; c < KX_G1_QPOS; c++) row[c] = (double)(float)row[c]; /* the CSV's values */
   }

@@ -6,8 +6,8 @@
 #include "motion/g1_body.h"
 #include "motion/g1_hinge.h"
 
-/* bytes per source frame: its qpos row in double */
-#define KX_TRACKER_SOURCE_BYTES (KX_G1_QPOS * 8)
+/* bytes per source frame: its qpos row in double (and a byte saying whether it is read) */
+#define KX_TRACKER_SOURCE_BYTES (KX_G1_QPOS * 8 + 1)
 /* bytes per output frame: qpos and qvel in double; joint_pos, joint_vel, body_pos_w,
  * body_quat_w, body_lin_vel_w, body_ang_vel_w in float32 */
 #define KX_TRACKER_FRAME_BYTES \

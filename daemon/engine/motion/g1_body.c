@@ -1,6 +1,6 @@
 /* G1 forward kinematics and body velocities (g1_body.h), in MuJoCo's order of operations:
  * a body's frame is its parent's moved by <body pos quat>, then turned by its hinge
- * (axis-angle quaternion on the right), renormalised, as mj_kinematics does. */
+ * (axis-angle quaternion on the right), as mj_kinematics does. */
 #include "motion/g1_body.h"
 
 #include <math.h>
@@ -16,10 +16,28 @@ static void quat_mul(const double a[4], const double b[4], double out[4]) {
 
 static void quat_normalise(double q[4]) {
   const double n = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-  if (n > 0.0)
-    for (int k = 0; k < 4; k++) q[k] /= n;
-  else
+  if (n > 0.0) {
+    const double r = 1.0 / n;
+    for (int k = 0; k < 4; k++) q[k] *= r;
+  } else {
     q[0] = 1.0, q[1] = q[2] = q[3] = 0.0; /* MuJoCo's choice for a zero quaternion */
+  }
+}
+
+/* out = q ⊗ (c, s·e_axis): a turn about a coordinate axis, 8 products instead of 16 */
+static void quat_mul_axis(const double q[4], int axis, double c, double s, double out[4]) {
+  const double w = q[0], x = q[1], y = q[2], z = q[3];
+  switch (axis) {
+  case 0:
+    out[0] = w * c - x * s, out[1] = x * c + w * s, out[2] = y * c + z * s, out[3] = z * c - y * s;
+    break;
+  case 1:
+    out[0] = w * c - y * s, out[1] = x * c - z * s, out[2] = y * c + w * s, out[3] = z * c + x * s;
+    break;
+  default:
+    out[0] = w * c - z * s, out[1] = x * c + y * s, out[2] = y * c - x * s, out[3] = z * c + w * s;
+    break;
+  }
 }
 
 /* Row-major matrix of a unit quaternion. */
@@ -49,13 +67,15 @@ void kx_g1_forward(const double qpos[KX_G1_QPOS], kx_g1_pose *pose) {
     for (int r = 0; r < 3; r++)
       pose->pos[b][r] =
           pose->pos[p][r] + R[r * 3] * o[0] + R[r * 3 + 1] * o[1] + R[r * 3 + 2] * o[2];
-    double q[4], h[4] = {0, 0, 0, 0};
-    quat_mul(pose->quat[p], d->quat, q);
-    const double half = 0.5 * qpos[7 + (b - 1)];
-    h[0] = cos(half);
-    h[1 + d->axis] = sin(half);
-    quat_mul(q, h, pose->quat[b]);
-    quat_normalise(pose->quat[b]);
+    double q[4], sn, cs;
+    if (d->quat[0] == 1.0) /* no <body quat>: the product would give the parent's exactly */
+      memcpy(q, pose->quat[p], sizeof q);
+    else
+      quat_mul(pose->quat[p], d->quat, q);
+    sincos(0.5 * qpos[7 + (b - 1)], &sn, &cs);
+    /* products of unit quaternions stay unit to ~1e-16: MuJoCo's renormalisation here
+     * changes nothing a float32 can hold, so it is left out */
+    quat_mul_axis(q, d->axis, cs, sn, pose->quat[b]);
     quat_mat(pose->quat[b], pose->rot[b]);
   }
 }

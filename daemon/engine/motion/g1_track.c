@@ -16,19 +16,33 @@ double kx_track_frames(int n, double fps_in, double fps_out) {
   return ceil(duration / dt); /* numpy's and torch's arange length */
 }
 
+/* Output frame i's source frames and blend: phase = t / duration, index_0 =
+ * floor(phase·(n − 1)), index_1 the next (the last at most), blend the rest. */
+static double source_of(int i, int n, double duration, double dt, int *i0, int *i1) {
+  const double s = n > 1 ? (double)i * dt / duration * (double)(n - 1) : 0.0;
+  int a = (int)floor(s);
+  a = a > n - 1 ? n - 1 : a < 0 ? 0 : a;
+  *i0 = a;
+  *i1 = a + 1 < n ? a + 1 : n - 1;
+  return s - (double)a;
+}
+
+void kx_track_sources(int n, double fps_in, double fps_out, int T, unsigned char *used) {
+  const double duration = (double)(n - 1) * (1.0 / fps_in), dt = 1.0 / fps_out;
+  memset(used, 0, (size_t)n);
+  for (int i = 0; i < T; i++) {
+    int i0, i1;
+    source_of(i, n, duration, dt, &i0, &i1);
+    used[i0] = used[i1] = 1;
+  }
+}
+
 void kx_track_resample(const double *in, int n, double fps_in, double fps_out, double *out, int T) {
   const double duration = (double)(n - 1) * (1.0 / fps_in), dt = 1.0 / fps_out;
   for (int i = 0; i < T; i++) {
     double *o = out + (size_t)i * KX_G1_QPOS;
-    /* phase = t / duration; index_0 = floor(phase·(n − 1)); blend the rest */
-    const double s = n > 1 ? (double)i * dt / duration * (double)(n - 1) : 0.0;
-    int i0 = (int)floor(s);
-    if (i0 > n - 1)
-      i0 = n - 1;
-    if (i0 < 0)
-      i0 = 0;
-    const int i1 = i0 + 1 < n ? i0 + 1 : n - 1;
-    const double blend = s - (double)i0;
+    int i0, i1;
+    const double blend = source_of(i, n, duration, dt, &i0, &i1);
     const double *a = in + (size_t)i0 * KX_G1_QPOS, *b = in + (size_t)i1 * KX_G1_QPOS;
     for (int c = 0; c < KX_G1_QPOS; c++) o[c] = a[c] * (1.0 - blend) + b[c] * blend;
     kx_quat_slerp(a + 3, b + 3, blend, o + 3); /* unit, shortest arc, never NaN */

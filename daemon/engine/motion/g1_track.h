@@ -18,6 +18,9 @@
  * a double so that no rate ratio overflows it. */
 double kx_track_frames(int n, double fps_in, double fps_out);
 
+/* used[k] = 1 for each of the n source frames the resampling to T frames reads, else 0. */
+void kx_track_sources(int n, double fps_in, double fps_out, int T, unsigned char *used);
+
 /* in [n][36] at fps_in to out [T][36], T = kx_track_frames(n, fps_in, fps_out); every
  * output quaternion is unit length. */
 void kx_track_resample(const double *in, int n, double fps_in, double fps_out, double *out, int T);
