@@ -138,7 +138,16 @@ static void check_output(const kx_format_desc *fmt, const kx_motion *m, const kx
                          const kx_mem_sink *ms) {
   FUZZ_CHECK(ms->base.bytes == ms->len && ms->len > 0);
   uint64_t T = (uint64_t)m->T, J = (uint64_t)m->J;
-  if (strcmp(fmt->name, "npz") == 0 || strcmp(fmt->name, "amass") == 0) {
+  if (strcmp(fmt->name, "tracker") == 0) { /* on its own time grid: T' frames, 29 + 30 */
+    kx_npz z;
+    kx_error err;
+    FUZZ_CHECK(kx_npz_read_mem(ms->data, ms->len, &z, &err) == 0);
+    check_npz_finite(&z);
+    const kx_npz_array *jp = kx_npz_get(&z, "joint_pos"), *bq = kx_npz_get(&z, "body_quat_w");
+    FUZZ_CHECK(z.n == 9 && jp && bq && jp->ndim == 2 && jp->shape[1] == 29 && jp->shape[0] >= 1);
+    check_npz_array(&z, "body_quat_w", jp->shape[0], 30, 4, 0, 3);
+    kx_npz_free(&z);
+  } else if (strcmp(fmt->name, "npz") == 0 || strcmp(fmt->name, "amass") == 0) {
     kx_npz z;
     kx_error err;
     int rc = kx_npz_read_mem(ms->data, ms->len, &z, &err);

@@ -8,6 +8,7 @@
  * Keys, in mjlab's order: fps <f8 [1]; joint_pos, joint_vel <f4 [T,29]; body_pos_w <f4
  * [T,30,3]; body_quat_w <f4 [T,30,4] (w x y z); body_lin_vel_w, body_ang_vel_w <f4
  * [T,30,3]; then joint_names [29] and body_names [30], numpy unicode (<U) arrays. */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -53,6 +54,11 @@ static void *bufs_alloc(tracker_bufs *b, size_t n, size_t T) {
   return block;
 }
 
+/* A velocity as float32: a root that jumps by ~1e38 m a frame (finite float32 positions,
+ * validated) would overflow it; such a value is written as ±FLT_MAX, so that every member
+ * stays finite. */
+static float vel32(double v) { return v > FLT_MAX ? FLT_MAX : v < -FLT_MAX ? -FLT_MAX : (float)v; }
+
 /* Output frame t's arrays from its resampled qpos and qvel. */
 static void frame_out(const tracker_bufs *b, size_t t) {
   const double *q = b->qpos + t * KX_G1_QPOS, *v = b->qvel + t * KX_G1_QVEL;
@@ -62,7 +68,7 @@ static void frame_out(const tracker_bufs *b, size_t t) {
   kx_g1_velocity(&pose, v, lin, ang);
   for (int j = 0; j < KX_G1_HINGES; j++) {
     b->joint_pos[t * KX_G1_HINGES + j] = (float)q[7 + j];
-    b->joint_vel[t * KX_G1_HINGES + j] = (float)v[6 + j];
+    b->joint_vel[t * KX_G1_HINGES + j] = vel32(v[6 + j]);
   }
   float *bp = b->body_pos + t * KX_G1_BODIES * 3, *bq = b->body_quat + t * KX_G1_BODIES * 4;
   float *bl = b->body_lin + t * KX_G1_BODIES * 3, *ba = b->body_ang + t * KX_G1_BODIES * 3;
@@ -71,8 +77,8 @@ static void frame_out(const tracker_bufs *b, size_t t) {
       bq[i * 4 + k] = (float)pose.quat[i][k];
       if (k < 3) {
         bp[i * 3 + k] = (float)pose.pos[i][k];
-        bl[i * 3 + k] = (float)lin[i][k];
-        ba[i * 3 + k] = (float)ang[i][k];
+        bl[i * 3 + k] = vel32(lin[i][k]);
+        ba[i * 3 + k] = vel32(ang[i][k]);
       }
     }
 }

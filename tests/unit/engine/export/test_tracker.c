@@ -3,6 +3,7 @@
  * tests/integration/test_tracker.py, MuJoCo checks the values in
  * tests/interop/mujoco_tracker.c); joint_pos equals the CSV exporter's hinges where the
  * grid meets a source frame; the rate option and its bounds; other skeletons refused. */
+#include <float.h>
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -139,6 +140,29 @@ static void test_one_frame(void **state) {
   motion_drop(&m);
 }
 
+/* Roots jumping between ±3.4e38 m (finite float32, so valid): the velocities would
+ * overflow float32; every member stays finite. */
+static void test_huge_root_stays_finite(void **state) {
+  (void)state;
+  kx_motion m;
+  motion_make(&m, KX_SKEL_G1SKEL34, 4, 1000);
+  for (int t = 0; t < 4; t++) m.root_positions[t * 3] = t % 2 ? 3.4e38f : -3.4e38f;
+  kx_options_init(&opts);
+  kx_npz z;
+  kx_error err;
+  assert_int_equal(kx_options_set_rate(&opts, "tracker_fps", 1000, &err), 0); /* 3 frames */
+  assert_int_equal(export_npz(&m, &z, &err), 0);
+  for (int i = 1; i < 7; i++) {
+    const float *v = z.arrays[i].data;
+    for (size_t k = 0; k < z.arrays[i].nbytes / 4; k++) assert_true(isfinite(v[k]));
+  }
+  const float *lin = z.arrays[5].data;
+  assert_true(z.arrays[5].shape[0] == 3);
+  assert_true(fabsf(lin[1]) == FLT_MAX); /* Kimodo x is MuJoCo y; saturated */
+  kx_npz_free(&z);
+  motion_drop(&m);
+}
+
 static void test_other_skeleton_refused(void **state) {
   (void)state;
   kx_motion m;
@@ -159,6 +183,7 @@ int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_members),
       cmocka_unit_test(test_one_frame),
+      cmocka_unit_test(test_huge_root_stays_finite),
       cmocka_unit_test(test_other_skeleton_refused),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
