@@ -228,6 +228,23 @@ static void test_format_table_naming(void **state) {
   }
 }
 
+/* The tracker NPZ (PROTOCOL.md section 6): S_tracker.npz, S/b_00_tracker.npz; a stem
+ * ending in _tracker.npz loses only its .npz, as Kimodo's rule does. */
+static void test_tracker_naming(void **state) {
+  (void)state;
+  const kx_format_desc *t = kx_format_find("tracker");
+  assert_non_null(t);
+  char out[KX_PATH_MAX], clean[KX_STEM_MAX], base[KX_STEM_MAX];
+  kx_error err;
+  assert_int_equal(kx_name_output("runs/walk", "walk", 1, 0, t, out, sizeof out, &err), 0);
+  assert_string_equal(out, "runs/walk_tracker.npz");
+  assert_int_equal(kx_name_output("runs/walk", "walk", 12, 10, t, out, sizeof out, &err), 0);
+  assert_string_equal(out, "runs/walk/walk_10_tracker.npz");
+  assert_int_equal(
+      kx_name_clean_stem("runs/walk_tracker.npz", clean, sizeof clean, base, sizeof base, &err), 0);
+  assert_string_equal(clean, "runs/walk_tracker");
+}
+
 static void test_check_unique(void **state) {
   (void)state;
   kx_error err;
@@ -378,6 +395,7 @@ int main(void) {
       cmocka_unit_test(test_clean_stem_ok),
       cmocka_unit_test(test_output_names),
       cmocka_unit_test(test_format_table_naming),
+      cmocka_unit_test(test_tracker_naming),
       cmocka_unit_test(test_check_unique),
       cmocka_unit_test_setup_teardown(test_naming_cases, kx_test_root_setup, kx_test_root_teardown),
   };
