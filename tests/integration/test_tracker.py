@@ -181,6 +181,23 @@ def test_daemon_files(d):
 
 
 @R.test
+def test_cli_push(d):
+    """kimodo-export push --formats csv,tracker --tracker-fps 25 (the flag from the table)"""
+    name = g1_examples()[0]
+    r = kxtest.run_cli(["push", "--socket", d.sock_path, "--skeleton", "g1skel34", "--output",
+                        "cli/" + name, "--formats", "csv,tracker", "--tracker-fps", "25",
+                        kxtest.example_path(name)])
+    check(r.rc == 0, "push failed (%d): %s", r.rc, r.err)
+    check_equal(r.lines(), ["cli/%s.csv" % name, "cli/%s_tracker.npz" % name], "push paths")
+    check_against_csv(d.path(r.lines()[1]), d.path(r.lines()[0]), 30, 25, "push --tracker-fps 25")
+    r = kxtest.run_cli(["push", "--socket", d.sock_path, "--skeleton", "g1skel34", "--output",
+                        "cli/bad", "--formats", "tracker", "--tracker-fps", "2000",
+                        kxtest.example_path(name)])
+    check(r.rc == 1 and "--tracker-fps" in r.err and "1000" in r.err, "--tracker-fps 2000: %d %s",
+          r.rc, r.err)
+
+
+@R.test
 def test_daemon_refusals(d):
     """tracker_fps outside its range or above 8x the rate, and tracker for SOMA: refused at
     the header, naming the field, nothing written"""
