@@ -15,6 +15,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import zipfile
 
 import numpy as np
 
@@ -175,6 +176,11 @@ def test_daemon_files(d):
                    g1_projection="exact")
     check_against_csv(d.path(paths[1]), d.path(paths[0]), 30, 60, "daemon tracker_fps 60 exact")
     FILES.append(("daemon tracker_fps 60 exact", d.path(paths[1])))
+    paths = export(d, a, output="zip/" + name, formats=["csv", "tracker"], compress=True)
+    with zipfile.ZipFile(d.path(paths[1])) as zf:
+        check(all(i.compress_type == zipfile.ZIP_DEFLATED for i in zf.infolist()),
+              "compress: members not deflated")
+    check_against_csv(d.path(paths[1]), d.path(paths[0]), 30, 50, "daemon compress")
     paths = export(d, a, output="rate/" + name + "_r", formats=["csv", "tracker"],
                    resample_fps=120, tracker_fps=50)
     check_against_csv(d.path(paths[1]), d.path(paths[0]), 120, 50, "daemon resample_fps 120")
