@@ -4,7 +4,8 @@ convert --to tracker`. Each file is loaded with np.load(allow_pickle=False) and 
 mjlab's csv_to_npz.py run on the G1 CSV written beside it: the frame count is
 len(np.arange(0, (N - 1)/fps_in, 1/fps_out)), joint_pos and the root position are np.interp
 of the CSV's columns within 1e-5, joint_vel and the root's linear velocity np.gradient of
-them, the root quaternion the CSV's where the grid meets a source frame. Then mjlab's
+them, the root's angular velocity scipy's rotation vector of q[t+1]·q[t-1]⁻¹ over 2·dt (world
+frame), the root quaternion the CSV's where the grid meets a source frame. Then mjlab's
 tracking MotionLoader (src/mjlab/tasks/tracking/mdp/commands.py: np.load, float32 tensors,
 bodies picked by the G1 task's body_names with find_bodies(preserve_order=True), the
 command indexing its arrays by time step and anchor body) loads every file: with torch
@@ -18,6 +19,7 @@ import tempfile
 import zipfile
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 import kxtest
 from kxtest import check, check_equal, log
@@ -64,6 +66,12 @@ def check_against_csv(npz_path, csv_path, fps_in, fps_out, label):
     times = np.arange(0, (n - 1) * (1.0 / fps_in), 1.0 / fps_out)
     T = len(times)
     check_equal(z["joint_pos"].shape, (T, 29), label + ": joint_pos shape (mjlab's grid)")
+    try:  # mjlab's own call, when torch loads: torch.arange(0, duration, output_dt, float32)
+        import torch
+        tt = torch.arange(0, (n - 1) * (1.0 / fps_in), 1.0 / fps_out, dtype=torch.float32)
+        check_equal(tt.shape[0], T, label + ": torch.arange's frame count")
+    except ImportError:
+        pass
     check(z["fps"].dtype == np.float64 and z["fps"].tolist() == [fps_out], "%s: fps %r",
           label, z["fps"])
     for k, shape in (("joint_vel", (T, 29)), ("body_pos_w", (T, 30, 3)),
@@ -88,6 +96,14 @@ def check_against_csv(npz_path, csv_path, fps_in, fps_out, label):
         got = z["joint_vel"] if k == "joint_vel" else z["body_lin_vel_w"][:, 0]
         check(np.abs(g - got).max() <= tol, "%s: %s %.2e from np.gradient", label, k,
               np.abs(g - got).max())
+    # root angular velocity: world-frame rotation q[t+1]·q[t-1]* over 2·dt, ends copied
+    if T >= 3:
+        q = z["body_quat_w"][:, 0].astype(np.float64)
+        rot = Rotation.from_quat(q[:, [1, 2, 3, 0]])
+        w = (rot[2:] * rot[:-2].inv()).as_rotvec() / (2 * dt)
+        w = np.concatenate([w[:1], w, w[-1:]])
+        dw = np.abs(w - z["body_ang_vel_w"][:, 0]).max()
+        check(dw <= 1e-3, "%s: root angular velocity %.2e from scipy's q[t+1]q[t-1]^-1", label, dw)
     # grid times on a source frame: the CSV's root quaternion (either sign)
     s = times * fps_in
     on = np.where(np.abs(s - np.round(s)) < 1e-9)[0]
