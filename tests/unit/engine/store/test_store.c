@@ -149,7 +149,7 @@ static void compare_stores(clip *c, const char *const *formats, int n_formats, i
 static void test_every_exporter_same_bytes(void **state) {
   (void)state;
   static const char *const soma_fmts[] = {"npz", "bvh", "glb", "fbx"};
-  static const char *const g1_fmts[] = {"npz", "csv", "glb", "fbx"};
+  static const char *const g1_fmts[] = {"npz", "csv", "glb", "fbx", "tracker"};
   static const char *const smplx_fmts[] = {"npz", "amass", "glb", "fbx"};
   static const char *const examples[] = {"soma-01_single_text_prompt", "soma-05_root_path",
                                          "g1-01_single_text_prompt", "g1-07_text_terrain"};
@@ -161,8 +161,9 @@ static void test_every_exporter_same_bytes(void **state) {
     clip c;
     int soma = strncmp(examples[e], "soma", 4) == 0;
     load_example(examples[e], soma ? KX_SKEL_SOMA30 : KX_SKEL_G1SKEL34, &c);
-    compare_stores(&c, soma ? soma_fmts : g1_fmts, 4, 1, NULL, 4);
-    compare_stores(&c, soma ? soma_fmts : g1_fmts, 4, 3, &opts, 12); /* a batch of 3 */
+    const int nf = soma ? 4 : 5;
+    compare_stores(&c, soma ? soma_fmts : g1_fmts, nf, 1, NULL, nf);
+    compare_stores(&c, soma ? soma_fmts : g1_fmts, nf, 3, &opts, 3 * nf); /* a batch of 3 */
     kx_npz_free(&c.z);
   }
   synth s;
@@ -174,9 +175,8 @@ static void test_every_exporter_same_bytes(void **state) {
   for (int i = 0; i < kx_format_count(); i++) {
     const char *name = kx_format_at(i)->name;
     int seen = 0;
-    for (int k = 0; k < 4; k++)
-      seen |= !strcmp(name, soma_fmts[k]) || !strcmp(name, g1_fmts[k]) ||
-              !strcmp(name, smplx_fmts[k]);
+    for (int k = 0; k < 4; k++) seen |= !strcmp(name, soma_fmts[k]) || !strcmp(name, smplx_fmts[k]);
+    for (int k = 0; k < 5; k++) seen |= !strcmp(name, g1_fmts[k]);
     if (kx_format_at(i)->export_fn && !seen)
       fail_msg("format %s not compared", name);
   }
