@@ -131,9 +131,9 @@ def test_to_where_it_applies():
         out2 = os.path.join(tmp, "all")
         r = convert("-o", out2, "--to", "all", kxtest.EXAMPLES_DIR)
         check_equal(r.rc, 0, "--to all: %s" % r.err)
-        every = sorted("%s/motion.%s" % (n, f) for n in kxtest.examples() for f in
-                       (("bvh", "npz", "glb", "fbx") if n.startswith("soma")
-                        else ("csv", "npz", "glb", "fbx")))
+        every = sorted("%s/motion%s" % (n, f) for n in kxtest.examples() for f in
+                       ((".bvh", ".npz", ".glb", ".fbx") if n.startswith("soma")
+                        else (".csv", ".npz", ".glb", ".fbx", "_tracker.npz")))
         check_equal(sorted(tree(out2)), every, "--to all writes what every skeleton has")
         g1 = [os.path.join(kxtest.EXAMPLES_DIR, n) for n in kxtest.examples() if n.startswith("g1")]
         r = convert("-o", os.path.join(tmp, "none"), "--to", "bvh", *g1)
