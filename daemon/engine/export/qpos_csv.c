@@ -39,8 +39,8 @@ const kx_g1_frames *kx_qpos_csv_prepare(const kx_motion *m, kx_error *err) {
   return kx_g1_frames_get();
 }
 
-void kx_qpos_csv_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_rule rule,
-                     double row[KX_QPOS_COLUMNS]) {
+void kx_qpos_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_rule rule,
+                 double row[KX_QPOS_COLUMNS]) {
   const double *K = g1->K;
   const int J = m->J;
   double p[3] = {m->root_positions[t * 3], m->root_positions[t * 3 + 1],
@@ -79,7 +79,7 @@ static int write_header(const kx_motion *m, int xyzw, kx_sink *sink, kx_error *e
  * the root orientation as extrinsic X-Y-Z Euler angles in degrees (scipy's
  * as_euler("xyz", degrees=True)) and the 29 hinge angles in degrees.
  *
- * Each row is the Kimodo-layout row as that file holds it (kx_qpos_csv_row, every value
+ * Each row is the Kimodo-layout row as that file holds it (kx_qpos_row, every value
  * rounded to float32) turned in double: metres x 100, the quaternion (normalised) to a
  * matrix to the angles, radians x 180/pi; so the two files of one motion agree to the
  * printing (9 significant digits, kx_fmt_sig). */
@@ -149,7 +149,7 @@ int kx_export_qpos_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sink
   size_t len = 0;
   for (int t = 0; t < m->T; t++) {
     double row[KX_QPOS_COLUMNS];
-    kx_qpos_csv_row(m, t, g1, rule, row);
+    kx_qpos_row(m, t, g1, rule, row);
     if (xyzw) { /* the trackers' order; the same values */
       const double w = row[3];
       memmove(row + 3, row + 4, 3 * sizeof(double));
@@ -177,7 +177,7 @@ int kx_export_bones_csv(const kx_motion *m, const kx_option_set *o, kx_sink *sin
   size_t len = 0;
   for (int t = 0; t < m->T; t++) {
     double row[KX_QPOS_COLUMNS], out[KX_QPOS_COLUMNS - 1];
-    kx_qpos_csv_row(m, t, g1, rule, row);
+    kx_qpos_row(m, t, g1, rule, row);
     bones_row(row, out);
     len += put_uint((unsigned)t, buf + len);
     for (int c = 0; c < KX_QPOS_COLUMNS - 1; c++) {

@@ -17,9 +17,11 @@ kx_g1_rule kx_qpos_csv_rule(const kx_option_set *o);
 
 /* The hinge frames for a g1skel34 motion; NULL (unsupported_format) for another skeleton. */
 const kx_g1_frames *kx_qpos_csv_prepare(const kx_motion *m, kx_error *err);
-/* Frame t's 36 values in Kimodo's layout (w x y z), in double before the float32 rounding. */
-void kx_qpos_csv_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_rule rule,
-                     double row[KX_QPOS_COLUMNS]);
+/* Frame t's 36 values (double, before the float32 rounding the file prints): root
+ * position, root quaternion w x y z, hinge angles under rule. The tracker NPZ starts from
+ * them too. */
+void kx_qpos_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_rule rule,
+                 double row[KX_QPOS_COLUMNS]);
 
 /* BONES-SEED layout (csv_layout "bones_seed"): Frame, the root position in centimetres, the
  * root orientation as extrinsic X-Y-Z Euler degrees, then "<MJCF joint>_dof" in degrees. */
