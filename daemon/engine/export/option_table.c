@@ -69,7 +69,16 @@ const kx_option_desc kx_opt_tracker_fps = {
     "the tracker NPZ's frame rate in Hz, mjlab's output_fps (default 50)"};
 
 /* In the order the format rows first name them (the order of --help and of an option set). */
-const kx_option_desc *const kx_option_table[] = {
-    &kx_opt_compress,   &kx_opt_bvh_rest,   &kx_opt_bvh_euler,  &kx_opt_g1_projection,
-    &kx_opt_csv_header, &kx_opt_csv_quat,   &kx_opt_csv_layout, &kx_opt_amass_z_up,
-    &kx_opt_betas,      &kx_opt_glb_mesh,   &kx_opt_fbx_mesh,   &kx_opt_tracker_fps, NULL};
+const kx_option_desc *const kx_option_table[] = {&kx_opt_compress,
+                                                 &kx_opt_bvh_rest,
+                                                 &kx_opt_bvh_euler,
+                                                 &kx_opt_g1_projection,
+                                                 &kx_opt_csv_header,
+                                                 &kx_opt_csv_quat,
+                                                 &kx_opt_csv_layout,
+                                                 &kx_opt_amass_z_up,
+                                                 &kx_opt_betas,
+                                                 &kx_opt_glb_mesh,
+                                                 &kx_opt_fbx_mesh,
+                                                 &kx_opt_tracker_fps,
+                                                 NULL};
