@@ -31,6 +31,10 @@
 #define KX_DEFAULT_MAX_REPLY_BYTES (UINT64_C(8) << 20)
 /* STATUS= with the counters goes to systemd this often (only under NOTIFY_SOCKET). */
 #define KX_DEFAULT_STATUS_INTERVAL_S 5.0
+/* GET /metrics: connections at once, and the time each has for a request (headers in,
+ * reply out) from its accept or its last reply */
+#define KX_DEFAULT_METRICS_MAX_CONNECTIONS 64
+#define KX_DEFAULT_METRICS_HEADER_TIMEOUT_S 5.0
 #define KX_DEFAULT_LOG_LEVEL 2 /* info, in kx_log_level_names */
 /* Per-connection read buffer for everything but payload bytes. */
 #define KX_READ_BUFFER 65536
@@ -72,7 +76,9 @@ typedef struct kx_config {
   int log_format;       /* 0 text, 1 json */
   const char *metrics;  /* --metrics HOST:PORT, or NULL: no metrics listener */
   int insecure_metrics; /* allow --metrics on a non-loopback address without a token */
-  int n_listen_fds;     /* sockets passed by systemd (fds 3..3+n), used instead of
+  int metrics_max_connections;
+  double metrics_header_timeout_s; /* above 0 */
+  int n_listen_fds;                /* sockets passed by systemd (fds 3..3+n), used instead of
                               * unix_path and tcp when > 0 */
 } kx_config;
 

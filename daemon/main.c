@@ -12,6 +12,7 @@
 
 #include "activation.h"
 #include "config.h"
+#include "fdlimit.h"
 #include "kxp.h"
 #include "log.h"
 #include "notify.h"
@@ -67,10 +68,12 @@ static void on_sighup(uv_signal_t *h, int signum) {
     int n = kx_config_apply(&d->cfg, &d->strs, &next, &strs);
     kx_log_configure(d->cfg.log_level, d->cfg.log_format);
     kx_log_info("reloaded the configuration from %s: %d setting(s) changed", from, n);
-    if (n > 0)
+    if (n > 0) {
       kx_server_config_changed(&d->srv); /* budget waiters, timers, paused readers */
-    kx_server_tls_reload(&d->srv);       /* certificate and key, re-read every time */
-    kx_root_reload(&d->cfg, d->store);   /* S3 credentials, re-read every time */
+      kx_fdlimit_fit(&d->cfg);           /* max-connections may have grown */
+    }
+    kx_server_tls_reload(&d->srv);     /* certificate and key, re-read every time */
+    kx_root_reload(&d->cfg, d->store); /* S3 credentials, re-read every time */
   }
   kx_strs_free(strs);
   kx_notify_ready(&d->notify, d->cfg.status_interval_s);
@@ -180,6 +183,7 @@ int main(int argc, char **argv) {
   kx_config *cfg = &d->cfg;
   signal(SIGPIPE, SIG_IGN); /* a vanished client is a write error, not a death */
   signal(SIGXFSZ, SIG_IGN); /* past RLIMIT_FSIZE a write fails with EFBIG: an io_error */
+  kx_fdlimit_fit(cfg);
 
   uv_loop_t loop;
   if ((rc = uv_loop_init(&loop)) != 0) {

@@ -55,17 +55,30 @@ static int bearer_ok(const kx_config *cfg, struct MHD_Connection *conn) {
          kx_token_equal(v + sizeof prefix - 1, cfg->token);
 }
 
+/* The connection's slot in h->conns, NULL when it could not be tracked. */
+static kx_mconn *conn_slot(struct MHD_Connection *conn) {
+  const union MHD_ConnectionInfo *i =
+      MHD_get_connection_info(conn, MHD_CONNECTION_INFO_SOCKET_CONTEXT);
+  return i != NULL ? i->socket_context : NULL;
+}
+
+/* Called once a request's headers are in, before any body: every request is answered right
+ * then (a body is never read: libmicrohttpd closes the connection after such a reply), so
+ * the token is checked before anything more is read. */
 static enum MHD_Result on_request(void *cls, struct MHD_Connection *conn, const char *url,
                                   const char *method, const char *version, const char *upload_data,
                                   size_t *upload_size, void **state) {
   kx_metrics_http *h = cls;
   (void)version;
   (void)upload_data;
-  (void)state;
-  if (*upload_size != 0) {
-    *upload_size = 0; /* a body means nothing here; dropped */
+  if (*state != NULL) { /* not reached: the first call queues the reply */
+    *upload_size = 0;
     return MHD_YES;
   }
+  *state = h;
+  kx_mconn *c = conn_slot(conn);
+  if (c != NULL)
+    kx_mconns_request(c);
   if (strcmp(method, "GET") != 0 && strcmp(method, "HEAD") != 0)
     return reply(conn, MHD_HTTP_METHOD_NOT_ALLOWED, "only GET /metrics\n", 0, NULL);
   if (strcmp(url, "/metrics") != 0)
@@ -80,16 +93,63 @@ static enum MHD_Result on_request(void *cls, struct MHD_Connection *conn, const 
   return reply(conn, MHD_HTTP_OK, text, 1, NULL);
 }
 
+/* A request is over (its reply sent, or the connection broke): the next one on this
+ * connection has its own deadline. */
+static void on_completed(void *cls, struct MHD_Connection *conn, void **state,
+                         enum MHD_RequestTerminationCode toe) {
+  kx_metrics_http *h = cls;
+  (void)state;
+  (void)toe;
+  kx_mconn *c = conn_slot(conn);
+  if (c != NULL)
+    kx_mconns_replied(&h->conns, c, uv_now(h->loop));
+}
+
+static void on_connection(void *cls, struct MHD_Connection *conn, void **slot,
+                          enum MHD_ConnectionNotificationCode toe) {
+  kx_metrics_http *h = cls;
+  if (toe == MHD_CONNECTION_NOTIFY_STARTED) {
+    const union MHD_ConnectionInfo *i =
+        MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CONNECTION_FD);
+    *slot = i != NULL ? kx_mconns_open(&h->conns, i->connect_fd, uv_now(h->loop)) : NULL;
+    return;
+  }
+  if (*slot != NULL)
+    kx_mconns_closed(&h->conns, *slot);
+  *slot = NULL;
+  /* libmicrohttpd stops watching its listen socket at the connection limit and watches it
+   * again only at the start of a run after one closed; MHD_get_timeout does not say so,
+   * so without another run a burst that reached the limit would leave it deaf for good. */
+  h->rerun = 1;
+}
+
 static void on_timer(uv_timer_t *t);
 
-/* MHD's work is done whenever its epoll fd is readable, and its timeouts re-armed after. */
-static void run_mhd(kx_metrics_http *h) {
-  MHD_run(h->mhd);
+/* The next run: right away after a connection closed, else at libmicrohttpd's timeout or
+ * the earliest deadline, whichever comes first; none when there is nothing to wait for
+ * (then only the epoll fd wakes it). */
+static void arm(kx_metrics_http *h) {
+  uint64_t now = uv_now(h->loop), wait = UINT64_MAX;
   MHD_UNSIGNED_LONG_LONG ms;
-  if (MHD_get_timeout(h->mhd, &ms) == MHD_YES)
-    uv_timer_start(&h->timer, on_timer, (uint64_t)ms, 0);
-  else
+  if (h->rerun)
+    wait = 0;
+  else if (MHD_get_timeout(h->mhd, &ms) == MHD_YES)
+    wait = (uint64_t)ms;
+  uint64_t next = kx_mconns_next(&h->conns);
+  if (next != 0 && (next <= now ? 0 : next - now) < wait)
+    wait = next <= now ? 0 : next - now;
+  if (wait == UINT64_MAX)
     uv_timer_stop(&h->timer);
+  else
+    uv_timer_start(&h->timer, on_timer, wait, 0);
+}
+
+/* Connections past their deadline are shut down first, so this same run frees them. */
+static void run_mhd(kx_metrics_http *h) {
+  kx_mconns_expire(&h->conns, uv_now(h->loop));
+  h->rerun = 0;
+  MHD_run(h->mhd);
+  arm(h);
 }
 
 static void on_timer(uv_timer_t *t) { run_mhd(t->data); }
@@ -102,17 +162,24 @@ static void on_poll(uv_poll_t *p, int status, int events) {
 int kx_metrics_http_start(kx_metrics_http *h, uv_loop_t *loop, const kx_config *cfg,
                           kx_error *err) {
   h->cfg = cfg;
+  h->loop = loop;
   struct addrinfo *res;
   if (kx_metrics_http_resolve(cfg, &res, err) < 0)
     return -1;
   unsigned flags = MHD_USE_EPOLL | MHD_USE_ERROR_LOG;
   if (res->ai_family == AF_INET6)
     flags |= MHD_USE_IPv6;
-  /* MHD takes the port from the address given; the first one the name resolves to */
-  h->mhd = MHD_start_daemon(flags, 0, NULL, NULL, on_request, h, MHD_OPTION_SOCK_ADDR, res->ai_addr,
-                            MHD_OPTION_CONNECTION_TIMEOUT, (unsigned)10,
-                            MHD_OPTION_CONNECTION_LIMIT, (unsigned)64, MHD_OPTION_EXTERNAL_LOGGER,
-                            mhd_log, NULL, MHD_OPTION_END);
+  kx_mconns_init(&h->conns, cfg->metrics_max_connections,
+                 (uint64_t)(cfg->metrics_header_timeout_s * 1000.0 + 0.5));
+  /* MHD takes the port from the address given; the first one the name resolves to. Its
+   * own limit is ours: at it, new connections wait in the listen queue (a slot frees as
+   * kx_mconns closes the oldest idle one). Its inactivity timeout is not used: every
+   * request has a deadline. */
+  h->mhd = MHD_start_daemon(flags, 0, NULL, NULL, on_request, h, MHD_OPTION_EXTERNAL_LOGGER,
+                            mhd_log, NULL, MHD_OPTION_SOCK_ADDR, res->ai_addr,
+                            MHD_OPTION_CONNECTION_LIMIT, (unsigned)cfg->metrics_max_connections,
+                            MHD_OPTION_NOTIFY_CONNECTION, on_connection, h,
+                            MHD_OPTION_NOTIFY_COMPLETED, on_completed, h, MHD_OPTION_END);
   freeaddrinfo(res);
   if (h->mhd == NULL)
     return kx_fail(err, KX_E_IO_ERROR, "--metrics %s: cannot listen there (in use?)", cfg->metrics);

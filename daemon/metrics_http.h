@@ -1,7 +1,8 @@
 /* GET /metrics over HTTP (--metrics HOST:PORT), served by libmicrohttpd on the daemon's
  * own loop: MHD runs without threads of its own (its epoll fd is watched by a uv_poll and
  * its timeouts by a uv_timer), so the handler reads the loop's counters and gauges
- * without locks. A non-loopback address needs the daemon's token (scrapers send
+ * without locks. Each connection has a deadline per request and their number a cap
+ * (metrics_conns.h). A non-loopback address needs the daemon's token (scrapers send
  * "Authorization: Bearer TOKEN") or --insecure-metrics; with a token every scrape must
  * carry it. */
 #ifndef KX_METRICS_HTTP_H
@@ -11,6 +12,7 @@
 
 #include "config.h"
 #include "kxp.h"
+#include "metrics_conns.h"
 #include "net.h"
 
 struct MHD_Daemon;
@@ -19,9 +21,12 @@ struct addrinfo;
 typedef struct kx_metrics_http {
   struct MHD_Daemon *mhd;
   const kx_config *cfg;
+  uv_loop_t *loop;
   uv_poll_t poll;
   uv_timer_t timer;
   int handles; /* of poll and timer, not yet closed */
+  int rerun;   /* a connection closed during the last run: run again now */
+  kx_mconns conns;
   char addr[KX_NET_ADDR_TEXT];
   /* the text to serve, malloc'd (NULL: out of memory) */
   char *(*render)(void *ctx);

@@ -131,6 +131,18 @@ const kx_setting kx_settings[] = {
      NULL},
     {"insecure-metrics", NULL, K_BOOL, 0, F(insecure_metrics), 0, 0, "expected yes or no",
      "allow metrics on a non-loopback address without a token", NULL},
+    {"metrics-max-connections", "N", K_COUNT, 0, F(metrics_max_connections), 2, 4096,
+     "expected a number from 2 to 4096",
+     "connections the metrics address holds at once, 2 to 4096; when they are all taken the "
+     "oldest one without a request in progress is closed, so a new scraper always gets in; "
+     "more wait in the listen queue",
+     NULL},
+    {"metrics-header-timeout", "SECONDS", K_SECONDS, 0, F(metrics_header_timeout_s), 1, 0,
+     "expected seconds above 0, at most 86400",
+     "a metrics connection must send its request's headers and take the reply within this "
+     "long of being accepted (or of its previous reply), else it is closed: slow or idle "
+     "clients cannot hold it",
+     NULL},
 };
 
 
@@ -175,6 +187,8 @@ void kx_config_defaults(kx_config *cfg) {
   cfg->max_inflight = KX_DEFAULT_MAX_INFLIGHT;
   cfg->status_interval_s = KX_DEFAULT_STATUS_INTERVAL_S;
   cfg->log_level = KX_DEFAULT_LOG_LEVEL;
+  cfg->metrics_max_connections = KX_DEFAULT_METRICS_MAX_CONNECTIONS;
+  cfg->metrics_header_timeout_s = KX_DEFAULT_METRICS_HEADER_TIMEOUT_S;
 }
 
 /* ---- values -------------------------------------------------------------- */
@@ -254,7 +268,7 @@ int kx_settings_parse(const kx_setting *o, const char *v, kx_config *cfg) {
     if (!isdigit((unsigned char)*v) && *v != '.') /* no blanks, signs, inf or nan */
       return -1;
     double d = strtod(v, &end);
-    if (*end != '\0' || !(d >= 0 && d <= 86400))
+    if (*end != '\0' || !(d >= 0 && d <= 86400) || (o->lo > 0 && d == 0))
       return -1;
     *(double *)f = d;
     return 0;

@@ -35,13 +35,13 @@ typedef struct kx_setting {
   kx_setting_kind kind;
   unsigned flags;
   size_t off;         /* of the field in kx_config */
-  uint64_t lo, hi;    /* K_COUNT, K_SIZE, K_SIZE32 */
+  uint64_t lo, hi;    /* K_COUNT, K_SIZE, K_SIZE32; K_SECONDS: lo 1 refuses 0 */
   const char *expect; /* why a value was refused: "expected ..." */
   const char *help;
   const char *const *choices; /* K_CHOICE: NULL-terminated */
 } kx_setting;
 
-#define KX_N_SETTINGS 29 /* entries of kx_settings, checked in settings.c */
+#define KX_N_SETTINGS 31 /* entries of kx_settings, checked in settings.c */
 extern const kx_setting kx_settings[];
 
 /* Command-line-only actions. */
