@@ -288,6 +288,13 @@ static void doc_memory(doc *d) {
            "gives it back with its reply; exporters stream through fixed buffers.",
            KX_FIXED_OVERHEAD_MIB);
   doc_para(d, text, 0);
+  doc_para(d,
+           "Open files: at most max-connections, plus metrics-max-connections with metrics, "
+           "plus a reserve for listeners, files and S3 sockets; a burst on the metrics "
+           "address waits in its listen queue and takes no more. At start (and on a reload "
+           "that raises max-connections) the daemon raises its soft RLIMIT_NOFILE that far, "
+           "up to the hard limit, and warns when the hard limit is lower.",
+           0);
 }
 
 /* SIGNALS. */
