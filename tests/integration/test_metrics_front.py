@@ -216,7 +216,8 @@ def test_slow_clients():
 @R.test
 def test_slow_clients_default_timeout():
     """64 slow clients at the default metrics-header-timeout (5 s) and cap (64): a normal
-    scrape still gets in (the oldest idle connection makes room)"""
+    scrape still gets in (the oldest idle connection makes room); the daemon stops cleanly
+    (exit 0, nothing leaked under the sanitizers) with them still connected"""
     with kxtest.Daemon(args=["--metrics", "127.0.0.1:0"]) as d:
         port = metrics_port(d)
         slow = start_slow(port, 64)
@@ -225,7 +226,7 @@ def test_slow_clients_default_timeout():
             check_scrape(port, "with 64 slow clients at the defaults (%d)" % i)
             trickle(slow)
         ping_and_export(d, "slow-default")
-        close_all(slow)
+    close_all(slow)
 
 
 @R.test
