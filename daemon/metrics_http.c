@@ -19,14 +19,19 @@ int kx_metrics_http_resolve(const kx_config *cfg, struct addrinfo **res, kx_erro
 }
 
 /* libmicrohttpd's own messages go through our log, so a JSON log stays JSON lines and the
- * text log's escaping applies. */
+ * text log's escaping applies. Once it serves they are about clients (one per connection a
+ * client dropped: a burst would be thousands of lines), so debug; at start, warnings. The
+ * logger's closure is not passed back reliably (0.9.75 gives NULL), hence a flag of the
+ * process, which has one metrics address. */
+static int mhd_serving;
+
 __attribute__((format(printf, 2, 0))) static void mhd_log(void *cls, const char *fmt, va_list ap) {
   (void)cls;
   char msg[512];
   vsnprintf(msg, sizeof msg, fmt, ap);
   size_t n = strlen(msg);
   while (n > 0 && (msg[n - 1] == '\n' || msg[n - 1] == '\r')) msg[--n] = '\0';
-  kx_log_warn("metrics: %s", msg);
+  kx_logp(mhd_serving ? KX_LOG_DEBUG : KX_LOG_WARNING, "metrics: %s", msg);
 }
 
 static enum MHD_Result reply(struct MHD_Connection *conn, unsigned status, char *body, int owned,
@@ -198,6 +203,7 @@ int kx_metrics_http_start(kx_metrics_http *h, uv_loop_t *loop, const kx_config *
   if (lf != NULL)
     kx_net_socket_text(lf->listen_fd, 0, h->addr, sizeof h->addr);
   kx_log("metrics on http://%s/metrics", h->addr);
+  mhd_serving = 1;
   return 0;
 }
 
@@ -214,5 +220,6 @@ int kx_metrics_http_close(kx_metrics_http *h) {
   uv_close((uv_handle_t *)&h->timer, on_handle_closed);
   MHD_stop_daemon(h->mhd);
   h->mhd = NULL;
+  mhd_serving = 0;
   return 1;
 }
