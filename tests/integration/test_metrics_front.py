@@ -4,12 +4,14 @@ connections that reach the limit and then all close at once leave it answering (
 wakeup: libmicrohttpd watches its listen socket again only on a run after a close); 64 slow
 clients (a header line every few seconds) do not keep a normal scrape out and are closed at
 metrics-header-timeout; a request with a body and no token gets its 401 without the body
-being read; exports and pings on the Unix socket are answered throughout, and the daemon's
-descriptors stay within metrics-max-connections of where they were.
+being read; exports and pings on the Unix socket are answered throughout, the daemon's
+descriptors stay within metrics-max-connections of where they were, and a JSON log stays
+JSON lines with no line per dropped connection.
 
 Every scrape has a 5 s socket timeout: generous (a scrape is answered in milliseconds),
 there only so that a deaf endpoint fails the test instead of hanging it."""
 import http.client
+import json
 import os
 import resource
 import socket
@@ -37,7 +39,7 @@ def raise_nofile(want):
 def metrics_port(d):
     for line in d.log().splitlines():
         if "metrics on http://127.0.0.1:" in line:
-            return int(line.rsplit(":", 1)[1].split("/")[0])
+            return int(line.split("metrics on http://127.0.0.1:")[1].split("/")[0])
     raise AssertionError("no metrics line in the log:\n" + d.log())
 
 
@@ -98,9 +100,10 @@ def ping_and_export(d, tag):
 @R.test
 def test_bursts():
     """20 rounds each of 65, 200 and 1,000 connections held and closed, a scrape after each
-    answered with the text; a ping and an export during each hold"""
+    answered with the text; a ping and an export during some holds; the JSON log stays JSON
+    lines, without a line per dropped connection"""
     raise_nofile(1000 + 256)
-    with kxtest.Daemon(args=["--metrics", "127.0.0.1:0"]) as d:
+    with kxtest.Daemon(args=["--metrics", "127.0.0.1:0", "--log-format", "json"]) as d:
         port = metrics_port(d)
         check_scrape(port, "before any burst")
         fds0 = daemon_fds(d)
@@ -119,6 +122,11 @@ def test_bursts():
         check(peak <= fds0 + 64 + 2, "the bursts held %d fds in the daemon, %d at rest "
               "(metrics-max-connections 64)", peak, fds0)
         ping_and_export(d, "after-bursts")
+    lines = d.log().splitlines()
+    for line in lines:
+        json.loads(line)  # every line is one JSON object
+    warned = [line for line in lines if '"metrics: ' in line]
+    check_equal(warned, [], "libmicrohttpd's lines at info (one per dropped connection?)")
 
 
 @R.test
