@@ -111,7 +111,8 @@ target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON PkgConfig::SSL PkgConfig::CRYPTO)
 add_executable(kimodo-export client/cli.c client/cli_args.c client/cli_connect.c
                client/cli_usage.c client/convert.c
-               client/convert_walk.c client/format_flags.c client/import_flags.c
+               client/convert_s3.c client/convert_walk.c client/format_flags.c
+               client/import_flags.c
                client/list_options.c client/progress.c client/push_each.c client/push_batch.c)
 target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
 
@@ -183,9 +184,10 @@ set(CPACK_PACKAGE_VENDOR kimodo-exportd)
 set(CPACK_PACKAGE_CONTACT "kimodo-exportd maintainers <kimodo-exportd@localhost>")
 # the format lists here are held to the format table by tests/integration/test_option_tables.py
 set(CPACK_PACKAGE_DESCRIPTION_SUMMARY
-  "Kimodo motion export daemon (KXP1 to Kimodo NPZ, BVH, G1 MuJoCo CSV, AMASS NPZ, GLB, FBX)")
+  "Kimodo motion export daemon (KXP1 to Kimodo NPZ, BVH, G1 MuJoCo CSV, G1 TRACKER NPZ, AMASS NPZ, GLB, FBX)")
 set(CPACK_PACKAGE_DESCRIPTION "kimodo-exportd receives motion batches over the KXP1 \
-protocol and writes them as Kimodo NPZ, BVH, G1 MuJoCo CSV, AMASS NPZ, glTF binary (GLB) \
+protocol and writes them as Kimodo NPZ, BVH, G1 MuJoCo CSV, G1 TRACKER NPZ (the motion \
+file of mjlab's tracking task), AMASS NPZ, glTF binary (GLB) \
 and binary FBX files. The \
 package has the daemon with its systemd units (socket activation, Type=notify), the \
 kimodo-export command-line client, and libkimodo-export with its header and pkg-config file.")

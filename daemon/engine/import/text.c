@@ -1,6 +1,7 @@
 /* Tokens of the text importers (text.h). */
 #include "import/text.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -35,60 +36,7 @@ int kx_text_token(kx_text *t, char *tok, int *line, kx_error *err) {
   return 1;
 }
 
-/* A plain decimal ("-12.345678", "3e-2") of at most 19 digits whose integer m is below 2^53
- * and whose power of ten is within 10^±22: m and 10^k are both exact doubles, so one
- * multiplication or division is the correctly rounded value, strtod's bits (Clinger's fast
- * path). 0 when the token is not such a number (strtod then decides). */
-static const char *digits_of(const char *c, const char *end, uint64_t *m) {
-  for (; c < end; c++) {
-    const unsigned d = (unsigned)(unsigned char)*c - '0';
-    if (d > 9)
-      break;
-    *m = *m * 10 + d; /* wraps past 19 digits: such a number is left to strtod */
-  }
-  return c;
-}
-
-static int fast_decimal(const char *c, const char *end, const char **stop, double *v) {
-  static const double p10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
-                                 1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
-                                 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
-  const int neg = c < end && *c == '-';
-  c += neg || (c < end && *c == '+');
-  uint64_t m = 0;
-  const char *i0 = c;
-  c = digits_of(c, end, &m);
-  long nd = c - i0, frac = 0;
-  if (c < end && *c == '.') {
-    const char *f0 = ++c;
-    c = digits_of(c, end, &m);
-    frac = c - f0;
-  }
-  if (nd + frac == 0 || nd + frac > 19) /* no digit, or more than m holds */
-    return 0;
-  long k = -frac;
-  if (c < end && (*c == 'e' || *c == 'E')) {
-    const int eneg = c + 1 < end && c[1] == '-';
-    c += 1 + (eneg || (c + 1 < end && c[1] == '+'));
-    const char *e0 = c;
-    long e = 0;
-    for (; c < end && *c >= '0' && *c <= '9' && c - e0 < 4; c++) e = e * 10 + (*c - '0');
-    if (c == e0)
-      return 0;
-    k += eneg ? -e : e;
-  }
-  *stop = c;
-  if (m > (1ull << 53) || k < -22 || k > 22)
-    return 0;
-  const double d = k < 0 ? (double)m / p10[-k] : (double)m * p10[k];
-  *v = neg ? -d : d;
-  return 1;
-}
-
 int kx_text_number(const char *tok, double *v) {
-  const char *end = tok + strlen(tok), *stop;
-  if (fast_decimal(tok, end, &stop, v) && stop == end)
-    return 0;
   /* decimal only: strtod would also take hex ("0x96"), "inf" and "nan" */
   for (const char *c = tok; *c; c++)
     if (!((*c >= '0' && *c <= '9') || *c == '+' || *c == '-' || *c == '.' || *c == 'e' ||
@@ -102,15 +50,109 @@ int kx_text_number(const char *tok, double *v) {
   return 0;
 }
 
+/* Decimals without strtod, exactly as strtod rounds them (to nearest, ties to even):
+ *  - Clinger's fast path: w · 10^e with w <= 2^53 and |e| <= 22 is one IEEE multiplication
+ *    or division of two exact doubles, so correctly rounded;
+ *  - up to 19 digits and |e| <= 27 where long double is x87's 64-bit significand: w and
+ *    10^e are exact there, the one operation is correctly rounded to 64 bits, and rounding
+ *    that to double is the correct rounding unless it is a double midpoint (its 11 low bits
+ *    exactly 0x400), which goes to strtod. (%.17g and %.18e text, 17 to 19 digits.)
+ * Anything else goes to strtod. */
+static const double POW10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
+                                 1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+                                 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+
+static int slow_number(const char *s, size_t n, double *v) {
+  char tok[KX_TEXT_TOKEN_MAX];
+  if (n >= sizeof tok)
+    return -1;
+  memcpy(tok, s, n);
+  tok[n] = 0;
+  return kx_text_number(tok, v);
+}
+
+#if LDBL_MANT_DIG == 64
+static const long double POW10L[28] = {/* each exact: 5^27 < 2^64 */
+                                       1e0L,  1e1L,  1e2L,  1e3L,  1e4L,  1e5L,  1e6L,
+                                       1e7L,  1e8L,  1e9L,  1e10L, 1e11L, 1e12L, 1e13L,
+                                       1e14L, 1e15L, 1e16L, 1e17L, 1e18L, 1e19L, 1e20L,
+                                       1e21L, 1e22L, 1e23L, 1e24L, 1e25L, 1e26L, 1e27L};
+
+static int wide_number(uint64_t w, long e10, double *v) {
+  const long double p = POW10L[e10 < 0 ? -e10 : e10];
+  const long double q = e10 < 0 ? (long double)w / p : (long double)w * p;
+  uint64_t mant;
+  memcpy(&mant, &q, sizeof mant); /* x87: the explicit 64-bit significand */
+  if ((mant & 0x7ff) == 0x400)
+    return -1; /* a double midpoint: strtod decides */
+  *v = (double)q;
+  return 0;
+}
+#endif
+
+int kx_text_number_span(const char *s, size_t n, double *v) {
+  const char *p = s, *e = s + n;
+  const int neg = p < e && *p == '-';
+  if (p < e && (*p == '+' || *p == '-'))
+    p++;
+  uint64_t w = 0;
+  const char *d0 = p;
+  for (unsigned d; p < e && (d = (unsigned)(*p - '0')) < 10; p++) w = w * 10 + d;
+  int digits = (int)(p - d0), frac = 0;
+  if (p < e && *p == '.') {
+    const char *f0 = ++p;
+    for (unsigned d; p < e && (d = (unsigned)(*p - '0')) < 10; p++) w = w * 10 + d;
+    frac = (int)(p - f0);
+    digits += frac;
+  }
+  if (digits == 0)
+    return -1;
+  long ex = 0;
+  if (p < e && (*p == 'e' || *p == 'E')) {
+    p++;
+    const int eneg = p < e && *p == '-';
+    if (p < e && (*p == '+' || *p == '-'))
+      p++;
+    if (p == e || (unsigned)(*p - '0') >= 10)
+      return -1;
+    for (; p < e && (unsigned)(*p - '0') < 10; p++)
+      if (ex < 100000)
+        ex = ex * 10 + (*p - '0');
+    if (eneg)
+      ex = -ex;
+  }
+  if (p != e)
+    return -1;
+  if (digits > 19) /* w may have wrapped (leading zeros included): strtod */
+    return slow_number(s, n, v);
+  if (w == 0) {
+    *v = neg ? -0.0 : 0.0;
+    return 0;
+  }
+  const long e10 = ex - frac;
+  double d;
+  if (w <= (1ull << 53) && e10 >= -22 && e10 <= 22)
+    d = e10 < 0 ? (double)w / POW10[-e10] : (double)w * POW10[e10];
+#if LDBL_MANT_DIG == 64
+  else if (e10 >= -27 && e10 <= 27 && wide_number(w, e10, &d) == 0) {
+  }
+#endif
+  else
+    return slow_number(s, n, v);
+  *v = neg ? -d : d;
+  return 0;
+}
+
 int kx_text_next_number(kx_text *t, char *tok, double *v, int *line, kx_error *err) {
   while (t->p < t->end && is_space(*t->p)) {
     if (*t->p == '\n')
       t->line++;
     t->p++;
   }
-  const char *e;
-  if (fast_decimal(t->p, t->end, &e, v) && (e == t->end || is_space(*e)) &&
-      e - t->p < KX_TEXT_TOKEN_MAX) {
+  const char *e = t->p;
+  while (e < t->end && !is_space(*e)) e++;
+  const size_t n = (size_t)(e - t->p);
+  if (n > 0 && n < KX_TEXT_TOKEN_MAX && kx_text_number_span(t->p, n, v) == 0) {
     t->p = e; /* read in place: no copy */
     if (line)
       *line = t->line;

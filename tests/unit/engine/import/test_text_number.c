@@ -1,6 +1,6 @@
-/* kx_text_number (text.c): its fast path gives strtod's bits for every decimal it takes,
- * and the tokens strtod would take that are not plain decimals (hex, inf, nan) or not whole
- * numbers are still refused. */
+/* kx_text_next_number (text.c), the BVH reader's frames: a number read in place gives
+ * strtod's bits, as kx_text_number does, and the tokens strtod would take that are not plain
+ * decimals (hex, inf, nan) or not whole numbers are still refused. */
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -21,16 +21,31 @@ static uint64_t next_u64(void) { /* xorshift64*: the same values on every run */
   return rng * 2685821657736338717ull;
 }
 
+/* tok's number through the stream reader (the text not NUL-terminated) and as a token */
+static int next_number(const char *tok, double *v) {
+  char text[160], t2[KX_TEXT_TOKEN_MAX];
+  const size_t n = strlen(tok);
+  memcpy(text, tok, n);
+  text[n] = '\xff'; /* past the end: must not be read */
+  kx_text t;
+  kx_text_init(&t, text, n);
+  kx_error err = {0};
+  int line, r = kx_text_next_number(&t, t2, v, &line, &err);
+  return r == 1 && kx_text_next_number(&t, t2, v + 1, &line, &err) == 0 ? 0 : -1;
+}
+
 static void same_as_strtod(const char *tok) {
-  double v = 12345.0;
+  double v[2] = {12345.0, 0}, w = 0;
   char *e;
   const double want = strtod(tok, &e);
-  assert_int_equal(kx_text_number(tok, &v), 0);
-  uint64_t a, b;
-  memcpy(&a, &v, 8);
+  assert_int_equal(next_number(tok, v), 0);
+  assert_int_equal(kx_text_number(tok, &w), 0);
+  uint64_t a, b, c;
+  memcpy(&a, &v[0], 8);
   memcpy(&b, &want, 8);
-  if (a != b)
-    fail_msg("'%s': %.17g, strtod %.17g", tok, v, want);
+  memcpy(&c, &w, 8);
+  if (a != b || c != b)
+    fail_msg("'%s': %.17g (token %.17g), strtod %.17g", tok, v[0], w, want);
 }
 
 static void test_random_decimals(void **state) {
@@ -92,15 +107,16 @@ static void test_edges(void **state) {
                                    "-180.0",
                                    "179.999999"};
   for (size_t i = 0; i < sizeof ok / sizeof *ok; i++) same_as_strtod(ok[i]);
-  double v = 0;
-  assert_int_equal(kx_text_number("-0", &v), 0);
-  assert_true(signbit(v));
+  double v = 0, vv[2];
+  assert_int_equal(next_number("-0", vv), 0);
+  assert_true(signbit(vv[0]));
   static const char *const bad[] = {"",   "-",   "+",    ".",      "1.2.3", "1e",    "1e+",
                                     "e5", "0x1", "0x96", "inf",    "-inf",  "nan",   "1e999",
                                     "1-", "1 ",  "--1",  "1.5e2x", "1,5",   "1e-5.0"};
   for (size_t i = 0; i < sizeof bad / sizeof *bad; i++)
-    if (kx_text_number(bad[i], &v) == 0)
-      fail_msg("'%s' taken as %g", bad[i], v);
+    if (kx_text_number(bad[i], &v) == 0 ||
+        (bad[i][0] && !strchr(bad[i], ' ') && next_number(bad[i], vv) == 0))
+      fail_msg("'%s' taken as a number", bad[i]);
 }
 
 /* kx_text_next_number reads numbers in place and the rest as kx_text_token would. */
