@@ -12,6 +12,7 @@
 #include "export/bvh_kimodo.h"
 #include "format_flags.h"
 #include "import/import.h"
+#include "import/input_budget.h"
 #include "store/path.h"
 #include "progress.h"
 
@@ -130,10 +131,30 @@ static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
   return 0;
 }
 
+/* The daemon's --max-payload as its ping describe says (0: it does not say), so a file over
+ * it is refused here, named, instead of costing the connection. */
+static uint64_t daemon_max_payload(kx_client *c) {
+  kx_error err;
+  kx_reply r;
+  uint64_t max = 0;
+  if (kx_client_send_raw(c, "{\"op\":\"ping\",\"describe\":true}", NULL, 0, &err) != 0 ||
+      kx_client_recv_reply(c, &r, &err) != 0)
+    return 0;
+  cJSON *o = r.ok ? cJSON_Parse(r.json) : NULL;
+  const cJSON *v = cJSON_GetObjectItemCaseSensitive(cJSON_GetObjectItemCaseSensitive(o, "limits"),
+                                                    "max_payload");
+  if (cJSON_IsNumber(v) && v->valuedouble >= 1)
+    max = (uint64_t)v->valuedouble;
+  cJSON_Delete(o);
+  kx_reply_free(&r);
+  return max;
+}
+
 /* Imports input i and sends its request. 0 sent; -1 the file failed (err set; nothing
  * sent); -2 the transport failed. */
 static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o,
-                    const char *extra_json, uint64_t *input_left, kx_error *err) {
+                    const char *extra_json, uint64_t max_payload, uint64_t *input_left,
+                    kx_error *err) {
   kx_import_options io = o->import;
   io.input_left = input_left;
   kx_imported im;
@@ -142,10 +163,16 @@ static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o
   char stem[KX_PATH_MAX];
   each_arrays s = {0};
   int rc = -1;
+  uint64_t payload = 0;
   if (snprintf(stem, sizeof stem, "%s%s%s", o->output ? o->output : "", o->output ? "/" : "",
                in->stem) >= (int)sizeof stem)
     kx_fail(err, KX_E_BAD_PATH, "%s: output stem too long", in->path);
   else if (build_arrays(&im, &s, err) == 0) {
+    for (int k = 0; k < s.n; k++) {
+      uint64_t n = 0;
+      kx_shape_bytes(s.a[k].ndim, s.a[k].shape, kx_descr_itemsize(s.a[k].dtype), &n);
+      payload += n;
+    }
     kx_export_opts eo = {.skeleton = kx_skel_name(im.motions[0].skel->id),
                          .fps = im.motions[0].fps,
                          .output = stem,
@@ -153,7 +180,13 @@ static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o
                          .n_formats = o->n_formats,
                          .compress = o->compress,
                          .extra_json = extra_json};
-    rc = kx_client_send_export(c, s.a, s.n, &eo, err) == 0 ? 0 : -2;
+    if (max_payload > 0 && payload > max_payload)
+      kx_fail(err, KX_E_TOO_LARGE,
+              "%s: too_large: a payload of %llu bytes, over the daemon's "
+              "--max-payload of %llu",
+              in->path, (unsigned long long)payload, (unsigned long long)max_payload);
+    else
+      rc = kx_client_send_export(c, s.a, s.n, &eo, err) == 0 ? 0 : -2;
   }
   each_arrays_free(&s);
   kx_imported_free(&im);
@@ -177,6 +210,121 @@ static int recv_one(kx_client *c, const kx_input *in, kx_progress *p, int i, kx_
   return 0;
 }
 
+/* One push --each run: the connection, the requests in flight (input indices in the order
+ * sent, so the daemon's replies, in that order, are theirs), and per input whether it is
+ * settled and what it took of the --max-input budget. */
+typedef struct each_run {
+  const kx_push_each_opts *o;
+  kx_inputs *in;
+  kx_progress p;
+  kx_client *c;
+  uint64_t max_payload, input_left;
+  int pending[WINDOW], head, n_pending, n_clash;
+  char *settled;
+  uint64_t *taken;
+} each_run;
+
+static int pop_reply(each_run *r, kx_error *err) {
+  const int i = r->pending[r->head];
+  if (recv_one(r->c, &r->in->v[i], &r->p, i, err) != 0)
+    return -1;
+  r->settled[i] = 1;
+  r->head = (r->head + 1) % WINDOW;
+  r->n_pending--;
+  return 0;
+}
+
+static void fail_file(each_run *r, int i, const kx_error *err) {
+  char msg[sizeof err->message + KX_PATH_MAX + 32];
+  if (strncmp(err->message, r->in->v[i].path, strlen(r->in->v[i].path)) == 0)
+    snprintf(msg, sizeof msg, "%s", err->message);
+  else
+    snprintf(msg, sizeof msg, "%s: %s: %s", r->in->v[i].path, kx_code_name(err->code),
+             err->message);
+  kx_progress_file(&r->p, i, msg);
+  r->settled[i] = 1;
+}
+
+/* The connection broke (the daemon closed it: a frame over its limits, busy, shutting down).
+ * Its replies still on the way are read and given to their files; the first file left
+ * without one is where sending resumes (next when none is), on a new connection, with the
+ * budget of the unanswered given back (they are sent again). A file the connection breaks
+ * at twice in a row fails with the transport error, so every break settles a file. Returns
+ * the index to resume at; -1 to stop; -2 no new connection (it printed why). */
+static int recover(each_run *r, int next, int *last_break, int stop, kx_error *err) {
+  kx_error why = *err;
+  while (r->n_pending > 0 && pop_reply(r, err) == 0) {
+  }
+  if (r->n_pending > 0 && r->pending[r->head] == *last_break) {
+    fail_file(r, *last_break, &why);
+    r->head = (r->head + 1) % WINDOW;
+    r->n_pending--;
+  }
+  stop |= !r->o->keep_going && r->p.failed > r->n_clash;
+  const int resume = r->n_pending > 0 ? r->pending[r->head] : next;
+  for (; r->n_pending > 0; r->head = (r->head + 1) % WINDOW, r->n_pending--)
+    kx_input_budget_give(&r->input_left, r->taken[r->pending[r->head]]);
+  kx_client_close(r->c);
+  r->c = NULL;
+  if (stop || resume >= r->in->n)
+    return -1;
+  *last_break = resume;
+  if (r->o->connect(r->o->connect_ctx, &r->c, err) != 0)
+    return -2;
+  r->max_payload = daemon_max_payload(r->c);
+  return resume;
+}
+
+/* Sends input i, or settles it when it cannot be sent (sets *stop without --keep-going);
+ * -1 when the connection broke. */
+static int each_send(each_run *r, int i, const char *extra_json, int *stop, kx_error *err) {
+  const uint64_t before = kx_input_budget_left(&r->input_left);
+  int rc = send_one(r->c, &r->in->v[i], r->o, extra_json, r->max_payload, &r->input_left, err);
+  r->taken[i] = before - kx_input_budget_left(&r->input_left);
+  if (rc == -1) {
+    fail_file(r, i, err);
+    *stop |= !r->o->keep_going;
+    return 0;
+  }
+  r->pending[(r->head + r->n_pending++) % WINDOW] = i;
+  return rc == -2 ? -1 : 0;
+}
+
+/* Sends every input in turn, reading replies when the window is full, at a failure to
+ * stop at, and at the end. 0, or 1 when the daemon could not be reached again. */
+static int each_loop(each_run *r, const int *clash, const char *extra_json) {
+  kx_error err = {0};
+  const kx_inputs *in = r->in;
+  int stop = 0, last_break = -1;
+  for (int i = 0;;) {
+    int broken = 0;
+    if (i < in->n && !stop) {
+      if (!r->settled[i] && (clash[i] >= 0 || in->v[i].error)) { /* refused unsent; no stop */
+        if (in->v[i].error)
+          kx_fail(&err, KX_E_IO_ERROR, "%s", in->v[i].error);
+        else
+          kx_inputs_clash_error(in, i, clash[i], &err);
+        kx_progress_file(&r->p, i, err.message);
+        r->settled[i] = 1;
+        r->n_clash++;
+      } else if (!r->settled[i]) {
+        broken = each_send(r, i, extra_json, &stop, &err) != 0;
+      }
+      i++;
+    } else if (r->n_pending == 0) {
+      return 0;
+    }
+    const int drain = i >= in->n || stop;
+    while (!broken && r->n_pending > 0 &&
+           (drain || r->n_pending == WINDOW || (!r->o->keep_going && r->p.failed > r->n_clash))) {
+      broken = pop_reply(r, &err) != 0;
+      stop |= !r->o->keep_going && r->p.failed > r->n_clash;
+    }
+    if (broken && (i = recover(r, i, &last_break, stop, &err)) < 0)
+      return i == -2;
+  }
+}
+
 int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
   kx_inputs in;
   kx_error err = {0};
@@ -192,70 +340,29 @@ int kx_push_each(char **paths, int n_paths, const kx_push_each_opts *o) {
     return 1;
   }
   char *extra_json = kx_format_flags_extra_json(o->options, o->reqopts);
-  uint64_t input_left = o->max_input; /* one cap for all the files */
-  kx_client *c = NULL;
-  kx_progress p;
+  each_run r = {.o = o, .in = &in, .input_left = o->max_input}; /* one cap for all the files */
+  r.settled = calloc((size_t)in.n + 1, 1);
+  r.taken = calloc((size_t)in.n + 1, sizeof *r.taken);
   int status = 1;
-  if (!extra_json || kx_progress_start(&p, "pushed", in.n) != 0) {
+  if (!extra_json || !r.settled || !r.taken || kx_progress_start(&r.p, "pushed", in.n) != 0) {
     fprintf(stderr, "kimodo-export: out of memory\n");
     goto out;
   }
-  if (o->connect(o->connect_ctx, &c, &err) != 0) { /* it printed why */
-    kx_progress_finish(&p);
-    goto out;
-  }
-  int pending[WINDOW], head = 0, n_pending = 0, broken = 0, stop = 0, n_clash = 0;
-  for (int i = 0; i < in.n && !stop && !broken; i++) {
-    if (clash[i] >= 0 || in.v[i].error) { /* refused before anything is sent; no stop */
-      if (in.v[i].error)
-        kx_fail(&err, KX_E_IO_ERROR, "%s", in.v[i].error);
-      else
-        kx_inputs_clash_error(&in, i, clash[i], &err);
-      kx_progress_file(&p, i, err.message);
-      n_clash++;
-      continue;
-    }
-    int rc = send_one(c, &in.v[i], o, extra_json, &input_left, &err);
-    if (rc == -1) {
-      kx_progress_file(&p, i, err.message);
-      stop = !o->keep_going;
-    } else if (rc == -2) {
-      broken = 1; /* counted failed with those in flight */
-      pending[(head + n_pending++) % WINDOW] = i;
-    } else {
-      pending[(head + n_pending++) % WINDOW] = i;
-    }
-    /* a full window, or a failure to stop at: read replies before sending more */
-    while (!broken && n_pending > 0 &&
-           (n_pending == WINDOW || (!o->keep_going && p.failed > n_clash))) {
-      if (recv_one(c, &in.v[pending[head]], &p, pending[head], &err) != 0)
-        broken = 1;
-      else
-        head = (head + 1) % WINDOW, n_pending--;
-      stop |= !o->keep_going && p.failed > n_clash;
-    }
-  }
-  while (!broken && n_pending > 0) {
-    if (recv_one(c, &in.v[pending[head]], &p, pending[head], &err) != 0)
-      broken = 1;
-    else
-      head = (head + 1) % WINDOW, n_pending--;
-  }
-  if (broken) {
-    char msg[sizeof err.message + 64];
-    snprintf(msg, sizeof msg, "%s: %s", kx_code_name(err.code), err.message);
-    for (; n_pending > 0; head = (head + 1) % WINDOW, n_pending--)
-      kx_progress_file(&p, pending[head], msg);
-    kx_cli_local_error(&err);
+  int lost = 1;
+  if (o->connect(o->connect_ctx, &r.c, &err) == 0) { /* else it printed why */
+    r.max_payload = daemon_max_payload(r.c);
+    lost = each_loop(&r, clash, extra_json);
   }
   fflush(stdout);
-  status = kx_progress_finish(&p);
-  if (broken)
+  status = kx_progress_finish(&r.p);
+  if (lost)
     status = 1;
 out:
-  kx_client_close(c);
+  kx_client_close(r.c);
   cJSON_free(extra_json);
   free(clash);
+  free(r.settled);
+  free(r.taken);
   kx_inputs_free(&in);
   return status;
 }

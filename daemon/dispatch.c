@@ -55,7 +55,8 @@ static int export_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
 static int ping_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
   cJSON *o = kx_reply_begin(kx_slot_id(s), 1);
   if (o != NULL && (cJSON_AddStringToObject(o, "version", KXP_VERSION) == NULL ||
-                    (s->req.describe && kx_ping_describe(o) < 0))) {
+                    (s->req.describe &&
+                     kx_ping_describe(o, s->conn->dec.max_header, s->conn->dec.max_payload) < 0))) {
     cJSON_Delete(o);
     o = NULL;
   }

@@ -78,11 +78,14 @@ static cJSON *reqopt_entry(const kx_reqopt_desc *d) {
   return e;
 }
 
-int kx_ping_describe(cJSON *o) {
+int kx_ping_describe(cJSON *o, uint32_t max_header, uint64_t max_payload) {
   cJSON *fmts = cJSON_AddArrayToObject(o, "formats");
   cJSON *opts = cJSON_AddArrayToObject(o, "options");
   cJSON *req = cJSON_AddArrayToObject(o, "request_options");
-  if (fmts == NULL || opts == NULL || req == NULL)
+  cJSON *lim = cJSON_AddObjectToObject(o, "limits");
+  if (fmts == NULL || opts == NULL || req == NULL || lim == NULL ||
+      cJSON_AddNumberToObject(lim, "max_header", max_header) == NULL ||
+      cJSON_AddNumberToObject(lim, "max_payload", (double)max_payload) == NULL)
     return -1;
   for (int i = 0; i < kx_format_count(); i++) {
     const kx_format_desc *f = kx_format_at(i);

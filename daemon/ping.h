@@ -5,8 +5,11 @@
 #define KX_PING_H
 
 #include <cjson/cJSON.h>
+#include <stdint.h>
 
-/* Adds "formats", "options" and "request_options" to reply o. Returns 0, -1 out of memory. */
-int kx_ping_describe(cJSON *o);
+/* Adds "formats", "options", "request_options" and "limits" (the frame limits this
+ * connection is held to, so a client can refuse an oversize file itself) to reply o.
+ * Returns 0, -1 out of memory. */
+int kx_ping_describe(cJSON *o, uint32_t max_header, uint64_t max_payload);
 
 #endif

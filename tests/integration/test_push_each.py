@@ -1,7 +1,9 @@
 """kimodo-export push --each against a live daemon: the four SOMA examples (different
 lengths) in one command give four stems, the same files a plain push gives; files of every
 format and skeleton in one command; format flags from the table on push; a corrupt file
-stops the run (or not, with --keep-going) with its error named."""
+stops the run (or not, with --keep-going) with its error named; a file over the daemon's
+--max-payload is refused before it is sent, and one over --max-header (the daemon refuses the
+frame and closes) is named too_large while the files after it go on a new connection."""
 import os
 import shutil
 import sys
@@ -144,6 +146,58 @@ def test_failures(d):
     check(r.rc == 2 and "pushed 3, skipped 0, failed 1" in r.err, "keep-going: %s", r.err)
     check_equal(len(r.lines()), 3, "files written")
     check(not os.path.exists(d.path("fail2/%s.npz" % names[1])), "corrupt file written")
+    shutil.rmtree(tmp)
+
+
+def pushed_files(d2, sub):
+    top = d2.path(sub)
+    return sorted(os.listdir(top)) if os.path.isdir(top) else []
+
+
+@R.test
+def test_over_max_payload(d):
+    """a file over --max-payload: too_large naming it and the limit, the others pushed"""
+    names = soma()
+    tmp = copies(names)
+    big = os.path.join(tmp, "soma-05_root_path.npz")  # 300 frames: a 1.9 MB payload
+    check(os.path.exists(big), "no soma-05 example")
+    with kxtest.Daemon(args=["--max-payload", "1500K"]) as d2:
+        r = push(d2, "--each", "--keep-going", "-o", "kg", "--formats", "npz", tmp)
+        check(r.rc == 2 and "pushed 3, skipped 0, failed 1" in r.err, "keep-going: %s", r.err)
+        check("%s: too_large" % big in r.err and "--max-payload of 1536000" in r.err,
+              "the file and the limit not named: %s", r.err)
+        check("connection closed" not in r.err, "the connection was lost: %s", r.err)
+        check_equal(pushed_files(d2, "kg"), sorted(n + ".npz" for n in names if n not in big),
+                    "written")
+        r = push(d2, "--each", "-o", "stop", "--formats", "npz", tmp)
+        check(r.rc == 2 and "%s: too_large" % big in r.err, "without --keep-going: %s", r.err)
+        check_equal(pushed_files(d2, "stop"), sorted(n + ".npz" for n in names if n < "soma-05"),
+                    "written before the refusal")
+    shutil.rmtree(tmp)
+
+
+@R.test
+def test_over_max_header(d):
+    """the daemon refuses a frame and closes: that file is named too_large, the next ones go
+    on a new connection"""
+    names = soma()
+    tmp = copies(names)
+    # a 200-character name makes the second file's header 665 bytes, the others' under 500
+    long = os.path.join(tmp, "soma-02_" + "x" * 200 + ".npz")
+    shutil.copy(kxtest.example_path(names[0]), long)
+    want = sorted(n + ".npz" for n in names)
+    with kxtest.Daemon(args=["--max-header", "600"]) as d2:
+        r = push(d2, "--each", "--keep-going", "-o", "kg", "--formats", "npz", tmp)
+        check(r.rc == 2 and "pushed 4, skipped 0, failed 1" in r.err, "keep-going: %s", r.err)
+        check("%s: too_large: frame: header_len" % long in r.err, "not named: %s", r.err)
+        check("connection closed" not in r.err, "connection closed: %s", r.err)
+        check_equal(pushed_files(d2, "kg"), want, "written")
+        r = push(d2, "--each", "-o", "stop", "--formats", "npz", tmp)
+        check(r.rc == 2 and "%s: too_large" % long in r.err, "without --keep-going: %s", r.err)
+        check_equal(pushed_files(d2, "stop"), [names[0] + ".npz"], "written before the refusal")
+        conns = set(l.split()[2] for l in d2.log().splitlines() if "op=export" in l)
+        log("connections the exports came on: %s" % sorted(conns))
+        check(len(conns) >= 2, "no new connection after the refusal: %s", conns)
     shutil.rmtree(tmp)
 
 
