@@ -44,7 +44,10 @@ const char kx_convert_usage[] =
     "(walk.bvh and walk.npz) are refused together, before anything is written, with\n"
     "--overwrite too. --max-input caps the bytes all the files may hold inflated\n"
     "together (default 1G; raise it for large folders; suffix K M G), checked from each\n"
-    "file's size and zip directory before it is read in or inflated.\n"
+    "file's size and zip directory before it is read in or inflated; what a file's\n"
+    "motions, resampling and export will allocate is taken of it too before it is\n"
+    "allocated (given back when the file is done), so a file too large for it is refused\n"
+    "with the number.\n"
     "Each sample is resampled to --fps N (default: to 30 Hz when its rate is more than\n"
     "0.5 Hz away), else completed with the derived fields it lacks (--no-complete: as read).\n"
     "--from FORMAT reads every input as npz, bvh, csv or amass (default: each file's\n"
@@ -151,22 +154,36 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
   if (import_within(c, f, &im, err) != 0)
     return -1;
-  int rc = 0;
+  int rc = 0, T_out = 0;
+  /* what preparing and exporting take is held of --max-input with the motions, taken
+   * before it is allocated (given back with them) */
+  kx_import_options io = c->iopts;
+  io.input_left = &c->input_left;
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
     kx_prepare prep = {.resample_fps = c->fps > 0                         ? c->fps
                                        : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS
                                                                           : 0,
                        .complete = c->reqopts.complete};
-    rc = kx_motion_prepare(m, &prep, err);
+    int T2;
+    const uint64_t need = kx_motion_prepare_bytes(m, &prep, &T2);
+    T_out = T2 > T_out ? T2 : T_out;
+    rc = kx_import_reserve(&io, &im, need, prep.resample_fps > 0 ? "resampling" : "deriving", err);
+    if (rc == 0)
+      rc = kx_motion_prepare(m, &prep, err);
   }
   const kx_format_desc *fmts[KX_MAX_FORMATS];
   int nf = 0;
   if (rc == 0)
     rc = file_formats(c, im.skeleton, fmts, &nf, err);
+  const char *stem = c->output ? c->output : f->stem;
+  if (rc == 0 && nf > 0)
+    rc = kx_import_reserve(
+        &io, &im, kx_job_working_bytes(fmts, nf, (uint64_t)im.n, strlen(stem), (uint64_t)T_out),
+        "exporting", err);
   if (rc == 0 && nf > 0) {
     kx_job job = {.skeleton = im.skeleton,
-                  .output = c->output ? c->output : f->stem,
+                  .output = stem,
                   .overwrite = c->reqopts.overwrite,
                   .n_formats = nf,
                   .formats = fmts,

@@ -271,8 +271,11 @@ def test_reader_allocation_bounded():
 
 @R.test
 def test_max_input_shared_across_jobs():
-    """two NPZ files of 30 MB inflated each, --max-input 45M, --jobs 2: the cap covers both
-    together, so exactly one converts and the other is refused as too_large"""
+    """two NPZ files of 30 MB inflated each, --max-input 80M, --jobs 2: the cap covers both
+    together. Each file holds its 30 MB inflated, then the 30 MB its motion copies while it
+    is built (both taken of the cap before they are allocated), so at most one of them
+    converts (which one, or neither, depends on how the two jobs interleave) and every
+    refusal names the input limit"""
     tmp = tempfile.mkdtemp()
     try:
         base = kxtest.load_example(kxtest.examples()[0])
@@ -281,13 +284,19 @@ def test_max_input_shared_across_jobs():
             a["pad"] = np.zeros(30 << 20, np.uint8)
             np.savez_compressed(os.path.join(tmp, "big%d.npz" % k), **a)
         out = os.path.join(tmp, "out")
-        r = convert("-o", out, "--to", "npz", "--jobs", "2", "--keep-going", "--max-input", "45M",
-                    os.path.join(tmp, "big0.npz"), os.path.join(tmp, "big1.npz"))
-        log(r.err.strip())
-        check_equal(r.rc, 2, "exit status")
-        check("converted 1, skipped 0, failed 1" in r.err, "summary: %s", r.err)
-        check("input limit" in r.err, "the refusal does not name the input limit: %s", r.err)
-        check_equal(len([f for f in files_under(out) if not f.startswith(".")]), 1, "files")
+        rc, err, rss = peak_rss_kib([kxtest.CLI, "convert", "-o", out, "--to", "npz", "--jobs",
+                                     "2", "--keep-going", "--max-input", "80M",
+                                     os.path.join(tmp, "big0.npz"), os.path.join(tmp, "big1.npz")])
+        err = err[:err.find("\tCommand being timed")]
+        log("%s; peak RSS %d MiB" % (err.strip(), rss >> 10))
+        check_equal(rc, 2, "exit status")
+        failed = [l for l in err.splitlines() if l.startswith("failed: ")]
+        check(1 <= len(failed) <= 2 and "failed %d" % len(failed) in err, "summary: %s", err)
+        check(all("input limit" in l for l in failed), "a refusal does not name the input limit: %s",
+              err)
+        check_equal(len([f for f in files_under(out) if not f.startswith(".")]), 2 - len(failed),
+                    "files")
+        check(0 < rss < (80 + 64) << 10, "peak RSS %d KiB", rss)
     finally:
         shutil.rmtree(tmp)
 

@@ -4,6 +4,7 @@
  * mocap_frame_rate gives the rate (30 when absent); betas are kept as a pass-through array
  * so the AMASS exporter writes them back. Hands, jaw and eyes are not part of the motion. */
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -47,6 +48,7 @@ static const kx_npz_array *frames(const kx_npz *z, const char *name, int width, 
 }
 
 int kx_import_amass(const kx_npz *z, const kx_import_options *o, kx_imported *out, kx_error *err) {
+  memset(out, 0, sizeof *out); /* nothing reserved yet (kx_import_reserve) */
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SMPLX22);
   const int J = s->num_joints;
   uint64_t T = 0;
@@ -82,6 +84,13 @@ int kx_import_amass(const kx_npz *z, const kx_import_options *o, kx_imported *ou
 
   static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   const double *A = o->amass_y_up ? I : Z_UP;
+  char what[64]; /* the local rotations and roots here, then the motion built of them */
+  snprintf(what, sizeof what, "%llu frames of %d joints", (unsigned long long)T, J);
+  if (kx_import_reserve(o, out,
+                        T * (36u * (uint64_t)J + 12) + 8 * n_betas +
+                            kx_import_one_bytes(KX_SKEL_SMPLX22, T, 4 * n_betas),
+                        what, err) != 0)
+    return -1;
   float *local = malloc(sizeof(float) * 9 * J * T), *root = malloc(sizeof(float) * 3 * T);
   beta_v = malloc(sizeof(float) * (n_betas ? n_betas : 1));
   int rc = -1;

@@ -16,10 +16,10 @@
  * centimetres, bvh_root_cm [T,3] and bvh_root_cm_residual (Kimodo's text prints the float32
  * of cm, which the metres of root_positions do not always give back). */
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "import/input_budget.h"
 #include "import/readers.h"
 #include "motion/rotation.h"
 #include "import/text.h"
@@ -303,6 +303,7 @@ static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest
 
 int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
                   kx_error *err) {
+  memset(out, 0, sizeof *out); /* nothing reserved yet (kx_import_reserve) */
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SOMA77);
   parser *p = calloc(1, sizeof *p);
   if (!p)
@@ -335,14 +336,10 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
   }
   const int T = (int)frames, J = s->num_joints;
   const uint64_t need = (uint64_t)T * (uint64_t)J * KX_IMPORT_BYTES_PER_JOINT_FRAME;
-  if (o->input_left && need > kx_input_budget_left(o->input_left)) { /* few values, many frames */
-    kx_fail(err, KX_E_TOO_LARGE,
-            "line %d: Frames: %d of %d joints take %llu bytes, over the %llu left of the "
-            "input limit",
-            p->line, T, J, (unsigned long long)need,
-            (unsigned long long)kx_input_budget_left(o->input_left));
+  char what[64]; /* few values, many frames: what the frames take, not the text */
+  snprintf(what, sizeof what, "line %d: Frames: %d of %d joints", p->line, T, J);
+  if (kx_import_reserve(o, out, need, what, err) != 0)
     goto done;
-  }
   local = malloc(sizeof(float) * 9 * (size_t)T * J);
   root = malloc(sizeof(float) * 3 * (size_t)T);
   vals = malloc(sizeof(double) * (size_t)(p->nch ? p->nch : 1));

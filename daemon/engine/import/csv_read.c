@@ -7,6 +7,7 @@
  *   csv_rebuild kimodo, Kimodo's qpos_to_motion_dict as it is (g1_hinge.h);
  *   every other joint the identity (Kimodo's template). */
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
@@ -73,6 +74,7 @@ static int parse_row(const char *s, const char *e, int line, int allow_header, d
 
 int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
                   kx_error *err) {
+  memset(out, 0, sizeof *out); /* nothing reserved yet (kx_import_reserve) */
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
   const int J = s->num_joints;
   const kx_g1_frames *g1 = kx_g1_frames_get();
@@ -89,6 +91,13 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   if (lines > KX_IMPORT_MAX_FRAMES + 1)
     return kx_fail(err, KX_E_TOO_LARGE, "%zu lines, at most %d frames", lines,
                    KX_IMPORT_MAX_FRAMES);
+  char what[64]; /* the rows' arrays here, then the motion built of them */
+  snprintf(what, sizeof what, "%zu rows of %d joints", lines, J);
+  if (kx_import_reserve(o, out,
+                        (uint64_t)lines * (36u * (uint64_t)J + 12) +
+                            kx_import_one_bytes(KX_SKEL_G1SKEL34, lines, 0),
+                        what, err) != 0)
+    return -1;
   float *local = malloc(sizeof(float) * 9 * J * lines);
   float *root = malloc(sizeof(float) * 3 * lines);
   int rc = -1, T = 0, line = 0;

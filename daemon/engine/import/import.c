@@ -54,8 +54,10 @@ static size_t count_lines(const uint8_t *p, size_t n) {
   return lines;
 }
 
-/* The whole file, at most max bytes, NUL-terminated. */
-static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, kx_error *err) {
+/* The whole file, at most max bytes, NUL-terminated; its size taken of *budget (when not
+ * NULL) before it is read in. */
+static int read_all(const char *path, uint64_t max, uint64_t *budget, uint8_t **buf, size_t *len,
+                    kx_error *err) {
   int fd = open(path, O_RDONLY | O_CLOEXEC | O_NONBLOCK);
   if (fd < 0)
     return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
@@ -70,8 +72,14 @@ static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, 
                    (long long)st.st_size, (unsigned long long)max);
   }
   size_t n = (size_t)st.st_size, got = 0;
+  if (budget && !kx_input_budget_take(budget, n)) {
+    close(fd);
+    return kx_fail(err, KX_E_TOO_LARGE, "%s: %zu bytes, over what is left", path, n);
+  }
   uint8_t *b = malloc(n + 1);
   if (!b) {
+    if (budget)
+      kx_input_budget_give(budget, n);
     close(fd);
     return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", path);
   }
@@ -83,6 +91,8 @@ static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, 
       int e = errno;
       close(fd);
       free(b);
+      if (budget)
+        kx_input_budget_give(budget, n);
       return r < 0 ? kx_fail(err, KX_E_IO_ERROR, "%s: read: %s", path, strerror(e))
                    : kx_fail(err, KX_E_IO_ERROR, "%s: file shrank while reading", path);
     }
@@ -116,7 +126,7 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
   const int text = named == KX_IMPORT_BVH || named == KX_IMPORT_CSV;
   if (text && limit > KX_IMPORT_MAX_TEXT)
     limit = KX_IMPORT_MAX_TEXT;
-  if (read_all(path, (size_t)limit, &buf, &len, err) != 0) {
+  if (read_all(path, (size_t)limit, opts->input_left, &buf, &len, err) != 0) {
     if (err->code == KX_E_TOO_LARGE && text && limit == KX_IMPORT_MAX_TEXT)
       kx_fail(err, KX_E_TOO_LARGE, "%s: over %u bytes, the most a text file may have", path,
               KX_IMPORT_MAX_TEXT);
@@ -125,6 +135,7 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
               (unsigned long long)kx_input_budget_left(opts->input_left));
     return -1;
   }
+  uint64_t held = opts->input_left ? len : 0; /* the file's bytes, taken by read_all */
   size_t skip = len >= 3 && memcmp(buf, "\xef\xbb\xbf", 3) == 0 ? 3 : 0; /* a UTF-8 BOM */
   if (format == KX_IMPORT_AUTO)
     format = kx_import_detect(path, buf + skip, len - skip < 64 ? len - skip : 64);
@@ -133,6 +144,11 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
     kx_npz z;
     rc = opts->input_left ? kx_npz_read_mem_within(buf, len, opts->input_left, &z, err)
                           : kx_npz_read_mem(buf, len, &z, err);
+    free(buf); /* the members are copies: the file's bytes go back before anything is built */
+    buf = NULL;
+    if (held)
+      kx_input_budget_give(opts->input_left, held);
+    held = 0; /* what the members inflate to is held instead */
     if (rc == 0) {
       if (format == KX_IMPORT_KIMODO && is_amass(&z))
         format = KX_IMPORT_AMASS;
@@ -148,9 +164,6 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
     else if (nul != NULL) /* a NUL would cut a name or a number short */
       rc = kx_fail(err, KX_E_BAD_REQUEST, "line %zu: a NUL byte: not a text file",
                    1 + count_lines(buf, (size_t)(nul - buf)));
-    else if (opts->input_left && !kx_input_budget_take(opts->input_left, len))
-      rc = kx_fail(err, KX_E_TOO_LARGE, "%zu bytes, over the %llu left of the input limit", len,
-                   (unsigned long long)kx_input_budget_left(opts->input_left));
     else {
       const char *t = (const char *)buf + skip;
       rc = format == KX_IMPORT_BVH ? kx_import_bvh(t, len - skip, opts, out, err)
@@ -162,9 +175,11 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
   }
   free(buf);
   if (rc == 0) {
-    out->format = format;
+    out->format = format; /* a text file's bytes stay counted */
     return 0;
   }
+  if (held)
+    kx_input_budget_give(opts->input_left, held);
   kx_imported_free(out);
   /* every message names the file */
   char msg[sizeof err->message];

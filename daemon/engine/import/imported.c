@@ -1,6 +1,8 @@
 /* The motions an importer yields, built through kx_motion_build. */
 #include "import/imported.h"
 
+#include "import/input_budget.h"
+
 #include <stdlib.h>
 #include <string.h>
 
@@ -12,7 +14,33 @@ void kx_imported_free(kx_imported *im) {
     return;
   for (int i = 0; i < im->n; i++) kx_motion_free(&im->motions[i]);
   free(im->motions);
+  if (im->budget)
+    kx_input_budget_give(im->budget, im->reserved);
   memset(im, 0, sizeof *im);
+}
+
+int kx_import_reserve(const kx_import_options *o, kx_imported *out, uint64_t n, const char *what,
+                      kx_error *err) {
+  if (!o || !o->input_left)
+    return 0;
+  if (out->budget && out->budget != o->input_left)
+    return kx_fail(err, KX_E_INTERNAL, "%s: reserved from two input caps", what);
+  if (!kx_input_budget_take(o->input_left, n))
+    return kx_fail(err, KX_E_TOO_LARGE,
+                   "%s takes %llu bytes, over the %llu left of the input limit", what,
+                   (unsigned long long)n, (unsigned long long)kx_input_budget_left(o->input_left));
+  out->budget = o->input_left;
+  out->reserved += n;
+  return 0;
+}
+
+uint64_t kx_import_one_bytes(kx_skel_id id, uint64_t T, uint64_t extra_bytes) {
+  const uint64_t J = (uint64_t)kx_skel_joints(id);
+  const uint64_t shape_l[4] = {T, J, 3, 3}, shape_r[2] = {T, 3};
+  const kx_array_view arrays[2] = {{"local_rot_mats", KX_DT_F4, 4, shape_l, NULL},
+                                   {"root_positions", KX_DT_F4, 2, shape_r, NULL}};
+  const uint64_t b = kx_motion_build_bytes(id, T, 2, arrays);
+  return b > UINT64_MAX - extra_bytes ? UINT64_MAX : b + extra_bytes;
 }
 
 int kx_import_one(kx_skel_id id, int T, double fps, const float *local, const float *root,

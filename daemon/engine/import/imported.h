@@ -61,9 +61,25 @@ typedef struct kx_imported {
   kx_skel_id skeleton; /* the input skeleton */
   int n;
   kx_motion *motions;
+  /* what the reader took of the input cap (budget) for the memory it built the motions
+   * in; kx_imported_free gives it back */
+  uint64_t *budget;
+  uint64_t reserved;
 } kx_imported;
 
+/* Frees the motions and gives back what they held of the input cap. */
 void kx_imported_free(kx_imported *im);
+
+/* Before a reader allocates n bytes: takes them of the command's input cap (none when
+ * o->input_left is NULL), held by out until kx_imported_free. too_large "WHAT takes N
+ * bytes, over the M left of the input limit" when they are not left. */
+int kx_import_reserve(const kx_import_options *o, kx_imported *out, uint64_t n, const char *what,
+                      kx_error *err);
+
+/* What kx_import_one(_with) allocates for T frames of skeleton id beside the caller's
+ * arrays: the motion kx_motion_build makes of local rotations and roots, extra_bytes of
+ * pass-through arrays. */
+uint64_t kx_import_one_bytes(kx_skel_id id, uint64_t T, uint64_t extra_bytes);
 
 /* Builds the one motion of *out from local rotations [T,J,3,3] and roots [T,3] (float32,
  * owned by the caller) on skeleton id at fps. */

@@ -3,6 +3,7 @@
  * 77 SOMA, 34 G1, 22 SMPL-X). Other arrays pass through, sliced per sample when batched
  * with B first. The builder validates every value and names the array at fault. */
 #include <math.h>
+#include <stdio.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -86,7 +87,27 @@ static kx_skel_id skeleton_of(int J) {
   return KX_SKEL_COUNT;
 }
 
-/* The B motions of z, from views of its members (or of their converted copies). */
+/* views of sample b of z's members (or of their converted copies). */
+static int sample_views(const kx_npz *z, int B, int b, int batched, kx_array_view *views,
+                        void *const *owned, kx_error *err) {
+  for (int i = 0; i < z->n; i++) {
+    const kx_npz_array *a = &z->arrays[i];
+    const int sliced = batched && a->ndim >= 1 && a->shape[0] == (uint64_t)B &&
+                       (kx_known_array_find(a->name) || B > 1);
+    if (batched && kx_known_array_find(a->name) && !sliced)
+      return kx_fail(err, KX_E_BAD_SHAPE, "%s: no batch axis of %d samples", a->name, B);
+    views[i].ndim = a->ndim - sliced;
+    views[i].shape = a->shape + sliced;
+    const uint8_t *data = owned[i] ? owned[i] : a->data;
+    const size_t count = a->itemsize ? a->nbytes / a->itemsize : 0;
+    const size_t per_sample = count / (size_t)B * kx_dtype_size(views[i].dtype);
+    views[i].data = data + (sliced ? per_sample * (size_t)b : 0);
+  }
+  return 0;
+}
+
+/* The B motions of z, from views of its members (or of their converted copies); what
+ * building them takes is reserved of the input cap first. */
 static int build_all(const kx_npz *z, const kx_import_options *o, kx_skel_id id, int B, int T,
                      int batched, kx_array_view *views, void **owned, kx_imported *out,
                      kx_error *err) {
@@ -96,24 +117,21 @@ static int build_all(const kx_npz *z, const kx_import_options *o, kx_skel_id id,
     if (views[i].dtype == KX_DT_COUNT)
       return -1;
   }
+  if (sample_views(z, B, 0, batched, views, owned, err) != 0)
+    return -1;
+  const uint64_t one = kx_motion_build_bytes(id, (uint64_t)T, z->n, views);
+  char what[96];
+  snprintf(what, sizeof what, "building %d sample%s of %d frames", B, B > 1 ? "s" : "", T);
+  if (kx_import_reserve(o, out, one > UINT64_MAX / (uint64_t)B ? UINT64_MAX : one * (uint64_t)B,
+                        what, err) != 0)
+    return -1;
   out->motions = calloc((size_t)B, sizeof *out->motions);
   if (!out->motions)
     return kx_fail(err, KX_E_INTERNAL, "out of memory");
   out->skeleton = id;
   for (int b = 0; b < B; b++) {
-    for (int i = 0; i < z->n; i++) {
-      const kx_npz_array *a = &z->arrays[i];
-      const int sliced = batched && a->ndim >= 1 && a->shape[0] == (uint64_t)B &&
-                         (kx_known_array_find(a->name) || B > 1);
-      if (batched && kx_known_array_find(a->name) && !sliced)
-        return kx_fail(err, KX_E_BAD_SHAPE, "%s: no batch axis of %d samples", a->name, B);
-      views[i].ndim = a->ndim - sliced;
-      views[i].shape = a->shape + sliced;
-      const uint8_t *data = owned[i] ? owned[i] : a->data;
-      const size_t count = a->itemsize ? a->nbytes / a->itemsize : 0;
-      const size_t per_sample = count / (size_t)B * kx_dtype_size(views[i].dtype);
-      views[i].data = data + (sliced ? per_sample * (size_t)b : 0);
-    }
+    if (sample_views(z, B, b, batched, views, owned, err) != 0)
+      return -1;
     const kx_motion_input in = {id, T, o->source_fps > 0 ? o->source_fps : 30.0, b, z->n, views, 0};
     if (kx_motion_build(&in, &out->motions[b], err) != 0)
       return -1;
@@ -124,6 +142,7 @@ static int build_all(const kx_npz *z, const kx_import_options *o, kx_skel_id id,
 
 int kx_import_kimodo_npz(const kx_npz *z, const kx_import_options *o, kx_imported *out,
                          kx_error *err) {
+  memset(out, 0, sizeof *out); /* nothing reserved yet (kx_import_reserve) */
   const kx_npz_array *rot = kx_npz_get(z, "local_rot_mats");
   if (!rot)
     rot = kx_npz_get(z, "global_rot_mats");

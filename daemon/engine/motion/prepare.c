@@ -10,3 +10,22 @@ int kx_motion_prepare(kx_motion *m, const kx_prepare *p, kx_error *err) {
     return kx_motion_complete(m, 0, err) != 0 ? -1 : 0;
   return 0;
 }
+
+/* a derived frame: foot contacts (6), heading (2 floats), smoothed root (3 floats) and
+ * the smoothing's 16 doubles of work */
+#define DERIVED_BYTES_PER_FRAME (6 + 8 + 12 + 128)
+
+uint64_t kx_motion_prepare_bytes(const kx_motion *m, const kx_prepare *p, int *T_after) {
+  *T_after = m->T;
+  if (p->resample_fps > 0) {
+    kx_error ignored;
+    if (kx_resample_check(m->T, m->fps, p->resample_fps, &ignored) != 0)
+      return 0;
+    const uint64_t T2 = (uint64_t)kx_resample_frames(m->T, m->fps, p->resample_fps);
+    const uint64_t J = (uint64_t)m->J;
+    *T_after = (int)T2;
+    /* local and global rotations and positions, roots, two frames' quaternions */
+    return T2 * (J * 21 * sizeof(float) + 12 + DERIVED_BYTES_PER_FRAME) + 64 * J;
+  }
+  return p->complete ? (uint64_t)m->T * DERIVED_BYTES_PER_FRAME : 0;
+}

@@ -5,6 +5,8 @@
 #ifndef KX_MOTION_PREPARE_H
 #define KX_MOTION_PREPARE_H
 
+#include <stdint.h>
+
 #include "common/kx_error.h"
 #include "motion/motion.h"
 
@@ -16,5 +18,11 @@ typedef struct kx_prepare {
 /* Prepares m in place. Returns 0, or -1 with *err set (m is then left for the caller to
  * free). */
 int kx_motion_prepare(kx_motion *m, const kx_prepare *p, kx_error *err);
+
+/* An upper bound of what kx_motion_prepare(m, p) allocates beyond what m holds: the
+ * resampled frames built while m's are held, the derived fields and their work; the frames
+ * m has after it in *T_after. 0 when the resampling will be refused (nothing is
+ * allocated then). */
+uint64_t kx_motion_prepare_bytes(const kx_motion *m, const kx_prepare *p, int *T_after);
 
 #endif

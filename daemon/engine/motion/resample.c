@@ -114,12 +114,11 @@ static void drop_frame_extras(kx_motion *m, int T_old) {
   m->n_extras = k;
 }
 
-int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
+int kx_resample_check(int T, double source_fps, double target_fps, kx_error *err) {
   /* the daemon's bounds, for every caller (its parser refuses the same, earlier) */
   if (!(target_fps >= KX_FPS_MIN && target_fps <= KX_FPS_MAX))
     return kx_fail(err, KX_E_BAD_REQUEST, "fps: %g is outside [%g, %g]", target_fps, KX_FPS_MIN,
                    KX_FPS_MAX);
-  const double source_fps = m->fps;
   if (!(source_fps >= KX_FPS_MIN && source_fps <= KX_FPS_MAX))
     return kx_fail(err, KX_E_BAD_REQUEST, "source fps: %g is outside [%g, %g]", source_fps,
                    KX_FPS_MIN, KX_FPS_MAX);
@@ -127,11 +126,19 @@ int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
     return kx_fail(err, KX_E_BAD_REQUEST,
                    "fps: %g Hz from %g Hz is more than %d times the source's frames", target_fps,
                    source_fps, KX_RESAMPLE_MAX_RATIO);
-  const int T = m->T, J = m->J;
   const double raw = round((double)T * target_fps / source_fps);
   if (raw > KX_RESAMPLE_MAX_FRAMES)
     return kx_fail(err, KX_E_BAD_REQUEST, "fps: %g from %g Hz gives %.0f frames, too many",
                    target_fps, source_fps, raw);
+  return 0;
+}
+
+int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
+  const double source_fps = m->fps;
+  const int T = m->T, J = m->J;
+  if (kx_resample_check(T, source_fps, target_fps, err) != 0)
+    return -1;
+  const double raw = round((double)T * target_fps / source_fps);
   if ((raw < 1 ? 1 : raw) == T && fabs(source_fps - target_fps) < 1e-3)
     return kx_motion_complete(m, 1, err);
 

@@ -15,6 +15,11 @@
 /* Frames the rule gives for T frames from source_fps to target_fps. */
 int kx_resample_frames(int T, double source_fps, double target_fps);
 
+/* The rules kx_motion_resample holds T frames at source_fps to, to target_fps: both rates
+ * within [KX_FPS_MIN, KX_FPS_MAX], at most KX_RESAMPLE_MAX_RATIO times the frames and
+ * KX_RESAMPLE_MAX_FRAMES in all. 0, or -1 with *err naming the rule. */
+int kx_resample_check(int T, double source_fps, double target_fps, kx_error *err);
+
 /* Slerp of unit quaternions (w x y z), shortest arc; nearly equal ones (where Kimodo's
  * slerp divides 0 by its 1e-8 floor and returns a zero quaternion) take the normalised
  * lerp, so the result is always a unit quaternion. */
