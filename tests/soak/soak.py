@@ -1,13 +1,22 @@
 #!/usr/bin/python3
 """The soak: kimodo-exportd under a mixed load for N seconds (default 600; ctest runs 60).
 
-    /usr/bin/python3 tests/soak/soak.py [--seconds N]      (KX_BIN: the build's bin folder)
+    /usr/bin/python3 tests/soak/soak.py [--seconds N | --minutes M]   (KX_BIN: the bin folder)
 
 Load: clients sending good exports of every format and skeleton, each kind of refusal, a
 slow client (a frame in small pieces), a deaf client (requests, never reads), SIGHUP every
 10 s, kill -9 and a restart every quarter of the run (at least 20 s apart), and a disk that
 fills and empties (the output root is a small tmpfs; a ballast file fills it for a while).
-Checks: every acknowledged file opens (numpy for NPZ, BVH and CSV parsed) and has the bytes
+Hostile traffic alongside (issue 26): bad frames (bad magic, header_len 0, a payload over
+--max-payload), names a path or a terminal would act on (stems and array names with "..",
+ESC, U+2028), log-forging ids, half-open clients (half a frame, then shutdown) and slow ones
+(a frame never finished: --frame-timeout), and convert runs of every hostile reader input of
+tests/integration/test_hostile_memory.py under /usr/bin/time.
+Checks: every good request answered (unless the daemon was killed under it); resident memory
+of each daemon generation after its warm-up within +-10 % (the median of its last window
+against its first: no leak); no raw control character or forged line in the daemon's log;
+each hostile convert refused or converted within --max-input + 64 MiB, nothing left when
+refused; every acknowledged file opens (numpy for NPZ, BVH and CSV parsed) and has the bytes
 of the first file of its kind (exports are deterministic); no temporary is left after a
 restart; peak VmHWM of every daemon against --max-inflight + the overhead --help states.
 Prints requests served, refusals by code, files checked, temporaries after each restart,
@@ -20,6 +29,7 @@ import io
 import os
 import random
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -32,11 +42,17 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "integration"))
 import kxtest  # noqa: E402
+import test_hostile_memory as hostile  # noqa: E402  (the generators of the hostile inputs)
 
 MIB = 1 << 20
 INFLIGHT = 256 * MIB
 TMPFS = 96 * MIB
 MAX_ELEMENTS = 200000
+MAX_PAYLOAD = 16 * MIB
+FRAME_TIMEOUT = 3
+FORGED = "kimodo-exportd: FORGED"
+WARM = 10.0      # seconds of a daemon generation before its memory is taken as settled
+QUIET_EVERY = 5.0
 EXT = {"npz": ".npz", "bvh": ".bvh", "csv": ".csv", "amass": "_amass.npz"}
 
 
@@ -100,17 +116,30 @@ class Soak:
         self.tmp_after_restart = []
         self.peaks = []            # (pid, VmHWM bytes)
         self.stop = threading.Event()
+        self.go = threading.Event()  # cleared while the daemon is let go quiet
+        self.go.set()
+        self.quiet = []            # (generation, monotonic time, VmRSS bytes) when quiet
         self.gen = 0
+        self.kills = 0             # kill -9 sent so far (a request under one may go unanswered)
+        self.good_sent = 0
+        self.good_answered = 0
+        self.gen_start = {}
+        self.hostile = collections.Counter()
+        self.converts = collections.Counter()
+        self.convert_peak = 0
+        self.log_lines = 0
 
     # ---- the daemon ----------------------------------------------------------------
 
     def start(self):
         self.d.start()
         self.gen += 1
+        self.gen_start[self.gen] = time.monotonic()
 
     def sample_rss(self):
         try:
-            hwm = kxtest.status_kb(self.d.proc.pid)["VmHWM"] * 1024
+            st = kxtest.status_kb(self.d.proc.pid)
+            hwm = st["VmHWM"] * 1024
         except (OSError, KeyError, AttributeError):
             return
         with self.lock:
@@ -120,8 +149,11 @@ class Soak:
                 self.peaks.append((self.d.proc.pid, hwm))
 
     def temporaries(self):
+        """Temporaries of an earlier daemon (.kxtmp-PID-...; the new one's are its exports
+        in flight, as its clients are back)."""
+        mine = ".kxtmp-%d-" % self.d.proc.pid
         return [os.path.join(dp, f) for dp, _, fs in os.walk(self.d.root) for f in fs
-                if f.startswith(".kxtmp-")]
+                if f.startswith(".kxtmp-") and not f.startswith(mine)]
 
     # ---- the files -----------------------------------------------------------------
 
@@ -159,16 +191,26 @@ class Soak:
         n = 0
         while not self.stop.is_set():
             try:
+                kills = self.kills  # a request on a connection a kill -9 ended goes unanswered
                 with self.d.connect(timeout=60) as c:
                     for _ in range(50):
+                        self.go.wait()
                         if self.stop.is_set():
                             break
                         skel, arrays, fields, fmts = rng.choice(kind_list)
                         stem = "g%d/%s_%d" % (idx, skel, n)
                         n += 1
-                        r = c.export(arrays, output=stem, formats=fmts, **fields)
+                        with self.lock:
+                            self.good_sent += 1
+                        try:
+                            r = c.export(arrays, output=stem, formats=fmts, **fields)
+                        except (OSError, kxtest.Closed) as e:
+                            if self.kills == kills and not self.stop.is_set():
+                                self.problems.append("good request %s unanswered: %r" % (stem, e))
+                            raise
                         with self.lock:
                             self.served += 1
+                            self.good_answered += 1
                         if r.get("ok"):
                             for p in r["paths"]:
                                 if not os.path.exists(self.d.path(p)):
@@ -203,6 +245,7 @@ class Soak:
             try:
                 with self.d.connect(timeout=60) as c:
                     for want, frame in cases:
+                        self.go.wait()
                         c.send(frame)
                         r = c.recv_reply()
                         code = kxtest.reply_error(r)[0]
@@ -221,6 +264,7 @@ class Soak:
                                         formats=["npz"], overwrite=True)
         frame = kxtest.pack_frame(hdr, pl)
         while not self.stop.is_set():
+            self.go.wait()
             try:
                 with self.d.connect(timeout=60) as c:  # slow: the frame in 64 pieces
                     step = len(frame) // 64 + 1
@@ -237,6 +281,161 @@ class Soak:
                         c.send(kxtest.pack_frame({"op": "ping"}))
             except (OSError, kxtest.Closed):
                 time.sleep(0.2)
+
+    # ---- hostile traffic (issue 26) ------------------------------------------------
+
+    def hostile_frames(self, soma):
+        """(what, frame bytes, the error code wanted, whether the daemon closes after it)."""
+        hdr, pl = kxtest.export_request(soma, skeleton="somaskel30", output="h/x",
+                                        formats=["npz"])
+        big = kxtest.MAGIC + __import__("struct").pack("<IQ", len(b'{"op":"ping"}'),
+                                                        MAX_PAYLOAD + 1) + b'{"op":"ping"}'
+        forged = "p\n%s result=ok\x1b[2J\u2028" % FORGED
+        cases = [
+            ("bad magic", b"GET / HTTP/1.1\r\nHost: x\r\n\r\n", "bad_frame", True),
+            ("header_len 0", kxtest.MAGIC + b"\0" * 12, "bad_frame", True),
+            ("payload over --max-payload", big, "too_large", True),
+            ("log-forging id", kxtest.pack_frame({"op": "ping", "id": forged}), None, False),
+            ("array named ../../x", kxtest.pack_frame(dict(hdr, arrays={"../../x": dict(
+                hdr["arrays"]["global_rot_mats"])}), pl), "any", False),
+        ]
+        for stem in ("../x", "/abs", "a\x1b[31m/b", "x\u2028y", "a\nb", "..\\..\\x"):
+            cases.append(("stem %r" % stem, kxtest.pack_frame(dict(hdr, output=stem, id=forged),
+                                                             pl), "any", False))
+        return cases
+
+    def hostile_client(self, soma):
+        """Each hostile frame on its own connection: the refusal it must get, then a ping on
+        the same connection when the daemon keeps it."""
+        cases = self.hostile_frames(soma)
+        while not self.stop.is_set():
+            for what, frame, want, closes in cases:
+                self.go.wait()
+                if self.stop.is_set():
+                    break
+                try:
+                    with self.d.connect(timeout=30) as c:
+                        c.send(frame)
+                        r = c.recv_reply()
+                        code = kxtest.reply_error(r)[0]
+                        if (want is None and code is not None) or \
+                                (want not in (None, "any") and code != want) or \
+                                (want == "any" and code is None):
+                            self.problems.append("%s answered %r" % (what, r))
+                        if closes:
+                            if not c.is_closed(timeout=10):
+                                self.problems.append("%s: connection kept" % what)
+                        elif c.request({"op": "ping"}).get("ok") is not True:
+                            self.problems.append("%s: no ping after it" % what)
+                        with self.lock:
+                            self.hostile[what.split(" ")[0] if what.startswith("stem") else what] += 1
+                except (OSError, kxtest.Closed):
+                    time.sleep(0.2)  # killed under it
+
+    def half_open_and_slow(self, soma):
+        """Half a frame then shutdown (the daemon sees the end mid-frame), and a frame
+        never finished (refused at --frame-timeout): neither holds the daemon up."""
+        import socket as _socket
+        frame = kxtest.pack_frame(*kxtest.export_request(soma, skeleton="somaskel30",
+                                                         output="h/half", formats=["npz"]))
+        while not self.stop.is_set():
+            self.go.wait()
+            try:
+                with self.d.connect(timeout=30) as c:
+                    c.send(frame[:len(frame) // 2])
+                    c.sock.shutdown(_socket.SHUT_WR)
+                    try:
+                        r = c.recv_reply()
+                        if kxtest.reply_error(r)[0] != "bad_frame":
+                            self.problems.append("half-open client answered %r" % r)
+                    except kxtest.Closed:
+                        pass  # closed without a reply is allowed for a frame never accepted
+                with self.lock:
+                    self.hostile["half-open"] += 1
+                with self.d.connect(timeout=FRAME_TIMEOUT + 30) as c:
+                    c.send(frame[:20])
+                    r = c.recv_reply()
+                    if kxtest.reply_error(r)[0] != "bad_frame":
+                        self.problems.append("slow client answered %r" % r)
+                with self.lock:
+                    self.hostile["slow (frame timeout)"] += 1
+            except (OSError, kxtest.Closed):
+                time.sleep(0.2)
+
+    def hostile_converts(self, cases, work):
+        """convert --max-input 64M of each hostile reader input, in turn, under time -v."""
+        k = 0
+        while not self.stop.is_set():
+            for what, args, refusal in cases:
+                if self.stop.is_set():
+                    break
+                out = os.path.join(work, "out%d" % k)
+                k += 1
+                try:
+                    rc, err, rss = hostile.peak_rss([kxtest.CLI, "convert", "-o", out, "--to",
+                                                     "npz", "--max-input", str(hostile.CAP)]
+                                                    + args)
+                except subprocess.TimeoutExpired:
+                    self.problems.append("convert of %s timed out" % what)
+                    continue
+                got = hostile.files_under(out)
+                if rc not in (0, 2) or (refusal is not None and rc != 2):
+                    self.problems.append("convert of %s: exit %d: %s" % (what, rc, err[-300:]))
+                if rc != 0 and got:
+                    self.problems.append("convert of %s refused but left %s" % (what, got))
+                if [f for f in got if ".kxtmp" in f]:
+                    self.problems.append("convert of %s left temporaries %s" % (what, got))
+                if not 0 < rss < hostile.CAP + hostile.SLACK:
+                    self.problems.append("convert of %s: peak RSS %d MiB" % (what, rss >> 20))
+                with self.lock:
+                    self.converts["refused" if rc == 2 else "converted"] += 1
+                    self.convert_peak = max(self.convert_peak, rss)
+                subprocess.run(["rm", "-rf", out])
+
+    def check_log(self):
+        """No raw control character, U+2028 or forged line in the daemon's log."""
+        text = self.d.log()
+        self.log_lines += len(text.splitlines())
+        if "\x1b" in text or "\u2028" in text or \
+                any(l.startswith(FORGED) for l in text.splitlines()):
+            self.problems.append("generation %d: a raw control character or a forged line "
+                                 "in the log" % self.gen)
+
+    def sample_quiet(self):
+        """Holds the clients back (at most 2.5 s, under --idle-timeout) until the daemon has
+        nothing in flight, then samples VmRSS: what it keeps between requests, the figure a
+        leak grows."""
+        self.go.clear()
+        try:
+            time.sleep(0.5)
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                st = self.d.stats()
+                if st.get("inflight_bytes") == 0 and st.get("workers_busy") == 0 and \
+                        st.get("queue_depth") == 0:
+                    rss = kxtest.status_kb(self.d.proc.pid)["VmRSS"] * 1024
+                    with self.lock:
+                        self.quiet.append((self.gen, time.monotonic(), rss))
+                    return
+                time.sleep(0.05)
+        except (OSError, KeyError, kxtest.Closed):
+            pass
+        finally:
+            self.go.set()
+
+    def leak_check(self):
+        """Per generation, the quiet VmRSS after a warm-up of WARM s: its last samples
+        against its first, the median of a third of them each, within +-10 %.
+        (generation, first MiB, last MiB, change) of each generation long enough."""
+        out = []
+        for gen, t0 in sorted(self.gen_start.items()):
+            rs = [r for g, t, r in self.quiet if g == gen and t >= t0 + WARM]
+            if len(rs) < 3:
+                continue
+            k = max(1, len(rs) // 3)
+            a, b = sorted(rs[:k])[k // 2], sorted(rs[-k:])[k // 2]
+            out.append((gen, a / MIB, b / MIB, b / a - 1))
+        return out
 
     # ---- the run -------------------------------------------------------------------
 
@@ -256,7 +455,9 @@ class Soak:
                                           ":quarantine_size_mb=16").lstrip(":")
             bound += 128 * MIB
         self.d = kxtest.Daemon(args=["--workers", "2", "--max-inflight", str(INFLIGHT),
-                                     "--max-elements", str(MAX_ELEMENTS), "--idle-timeout", "5"])
+                                     "--max-elements", str(MAX_ELEMENTS), "--idle-timeout", "5",
+                                     "--max-payload", str(MAX_PAYLOAD),
+                                     "--frame-timeout", str(FRAME_TIMEOUT)])
         self.d.root = os.path.join(mnt, "root")
         print("soak: %d s, --max-inflight %d MiB, bound %d MiB%s, root on %s" % (
             self.seconds, INFLIGHT // MIB, bound // MIB,
@@ -268,14 +469,21 @@ class Soak:
         soma = next(k[1] for k in kind_list if k[0] == "somaskel30")
         threads = [threading.Thread(target=self.good_client, args=(i, kind_list), daemon=True)
                    for i in range(3)]
+        work = tempfile.mkdtemp(prefix="kx-soak-hostile-")
+        cases = hostile.make_cases(work)
         threads += [threading.Thread(target=self.refusing_client, args=(refusals(soma),),
                                      daemon=True),
-                    threading.Thread(target=self.slow_and_deaf, args=(soma,), daemon=True)]
+                    threading.Thread(target=self.slow_and_deaf, args=(soma,), daemon=True),
+                    threading.Thread(target=self.hostile_client, args=(soma,), daemon=True),
+                    threading.Thread(target=self.half_open_and_slow, args=(soma,), daemon=True),
+                    threading.Thread(target=self.hostile_converts, args=(cases, work),
+                                     daemon=True)]
         for t in threads:
             t.start()
         t0 = time.monotonic()
-        kill_every = max(20.0, self.seconds / 4.0)
+        kill_every = max(30.0, self.seconds / 4.0)
         next_kill, next_hup, next_fill = t0 + kill_every, t0 + 10, t0 + 15
+        next_quiet = t0 + QUIET_EVERY
         ballast = os.path.join(mnt, "ballast")
         fills = 0
         try:
@@ -283,6 +491,9 @@ class Soak:
                 time.sleep(0.1)
                 self.sample_rss()
                 now = time.monotonic()
+                if now >= next_quiet:
+                    self.sample_quiet()
+                    next_quiet = time.monotonic() + QUIET_EVERY
                 if now >= next_hup:
                     os.kill(self.d.proc.pid, signal.SIGHUP)
                     next_hup = now + 10
@@ -296,7 +507,9 @@ class Soak:
                         fills += 1
                         next_fill = now + 4
                 if now >= next_kill and now - t0 < self.seconds - 5:
+                    self.kills += 1
                     os.kill(self.d.proc.pid, signal.SIGKILL)
+                    self.check_log()  # each start begins a new log
                     self.d.proc.wait()
                     self.start()
                     left = self.temporaries()
@@ -315,6 +528,8 @@ class Soak:
                     if not os.path.exists(self.d.path(p)):
                         self.problems.append("acknowledged %s lost" % p)
             self.d.kill()
+            shutil.rmtree(work, ignore_errors=True)
+            self.check_log()
             if tmpfs:
                 subprocess.run(["umount", mnt])
             self.d.cleanup()
@@ -326,6 +541,32 @@ class Soak:
         print("daemon generations: %d (kill -9 + restart %d times); SIGHUP every 10 s; disk "
               "filled %d times" % (self.gen, self.gen - 1, fills))
         print("temporaries left after each restart: %s" % self.tmp_after_restart)
+        print("daemon log: %d lines checked, no raw control character or forged line" %
+              self.log_lines if not any("forged" in p for p in self.problems) else
+              "daemon log: FORGED")
+        print("good requests: %d sent, %d answered (the rest under a kill -9)" % (
+            self.good_sent, self.good_answered))
+        print("hostile requests: %s" % ", ".join("%s %d" % kv for kv in sorted(
+            self.hostile.items())))
+        print("hostile converts: %s; peak RSS %.0f MiB against %d MiB" % (
+            ", ".join("%s %d" % kv for kv in sorted(self.converts.items())),
+            self.convert_peak / MIB, (hostile.CAP + hostile.SLACK) // MIB))
+        for gen, t0 in sorted(self.gen_start.items()):
+            print("generation %d, quiet VmRSS (MiB) every %g s: %s" % (gen, QUIET_EVERY, " ".join(
+                "%.0f" % (r / MIB) for g, t, r in self.quiet if g == gen)))
+        leaks = self.leak_check()
+        print("quiet VmRSS after %g s of warm-up, first third -> last, per generation: %s" % (
+            WARM,
+            ", ".join("%.0f -> %.0f MiB (%+.1f %%)" % (a, b, 100 * x) for _, a, b, x in leaks)
+            or "no generation long enough"))
+        for gen, a, b, x in leaks:
+            if abs(x) > 0.10:
+                self.problems.append("generation %d: VmRSS %.0f -> %.0f MiB (%+.1f %%)" % (
+                    gen, a, b, 100 * x))
+        if not leaks:
+            self.problems.append("no generation long enough to check VmRSS")
+        if not self.hostile or not self.converts:
+            self.problems.append("no hostile traffic ran")
         print("peak VmHWM %.1f MiB (per generation: %s) against the bound %d MiB" % (
             peak / MIB, ", ".join("%.0f" % (h / MIB) for _, h in self.peaks), bound // MIB))
         if peak > bound:
@@ -343,4 +584,6 @@ class Soak:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=600.0)
-    sys.exit(Soak(ap.parse_args().seconds).run())
+    ap.add_argument("--minutes", type=float, help="the same in minutes (--minutes 10)")
+    a = ap.parse_args()
+    sys.exit(Soak(a.minutes * 60 if a.minutes else a.seconds).run())
