@@ -131,6 +131,24 @@ static int build_arrays(const kx_imported *im, each_arrays *s, kx_error *err) {
   return 0;
 }
 
+/* What build_arrays allocates for im: Kimodo's globals beside its locals, and a batch's
+ * stacked copies. */
+static uint64_t send_bytes(const kx_imported *im) {
+  const kx_motion *m0 = &im->motions[0];
+  const uint64_t n = (uint64_t)im->n;
+  uint64_t total = m0->kimodo_local ? (uint64_t)m0->T * (uint64_t)m0->J * 9 * sizeof(float) * n : 0;
+  for (int k = 0; n > 1 && k < 7 + m0->n_extras; k++) {
+    const char *name;
+    kx_dtype dt;
+    int ndim;
+    uint64_t shape[KX_MAX_DIMS];
+    size_t nbytes;
+    if (field(m0, NULL, k, &name, &dt, &ndim, shape, &nbytes))
+      total += (uint64_t)nbytes * n;
+  }
+  return total;
+}
+
 /* The daemon's --max-payload as its ping describe says (0: it does not say), so a file over
  * it is refused here, named, instead of costing the connection. */
 static uint64_t daemon_max_payload(kx_client *c) {
@@ -167,7 +185,8 @@ static int send_one(kx_client *c, const kx_input *in, const kx_push_each_opts *o
   if (snprintf(stem, sizeof stem, "%s%s%s", o->output ? o->output : "", o->output ? "/" : "",
                in->stem) >= (int)sizeof stem)
     kx_fail(err, KX_E_BAD_PATH, "%s: output stem too long", in->path);
-  else if (build_arrays(&im, &s, err) == 0) {
+  else if (kx_import_reserve(&io, &im, send_bytes(&im), "stacking the samples to send", err) == 0 &&
+           build_arrays(&im, &s, err) == 0) {
     for (int k = 0; k < s.n; k++) {
       uint64_t n = 0;
       kx_shape_bytes(s.a[k].ndim, s.a[k].shape, kx_descr_itemsize(s.a[k].dtype), &n);
