@@ -273,9 +273,9 @@ def test_reader_allocation_bounded():
 def test_max_input_shared_across_jobs():
     """two NPZ files of 30 MB inflated each, --max-input 80M, --jobs 2: the cap covers both
     together. Each file holds its 30 MB inflated, then the 30 MB its motion copies while it
-    is built (both taken of the cap before they are allocated), so at most one of them
-    converts (which one, or neither, depends on how the two jobs interleave) and every
-    refusal names the input limit"""
+    is built (both taken of the cap before they are allocated; a file refused gives its
+    share back), so at most one of them converts (one, as a rule; neither if both jobs are
+    refused at the same instant) and every refusal names the input limit"""
     tmp = tempfile.mkdtemp()
     try:
         base = kxtest.load_example(kxtest.examples()[0])

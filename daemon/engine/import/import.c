@@ -154,6 +154,8 @@ int kx_import_file(const char *path, kx_import_format format, const kx_import_op
         format = KX_IMPORT_AMASS;
       rc = format == KX_IMPORT_AMASS ? kx_import_amass(&z, opts, out, err)
                                      : kx_import_kimodo_npz(&z, opts, out, err);
+      if (rc != 0 && z.budgeted) /* a file that fails holds nothing of the cap */
+        kx_input_budget_give(opts->input_left, z.budgeted);
       kx_npz_free(&z);
     }
   } else if (format == KX_IMPORT_BVH || format == KX_IMPORT_CSV) {

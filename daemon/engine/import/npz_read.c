@@ -362,6 +362,7 @@ static int read_mem(const uint8_t *buf, size_t len, uint64_t *budget, kx_npz *ou
   }
   free(m);
   free(v);
+  out->budgeted = taken;
   return 0;
 fail:
   if (taken)

@@ -25,6 +25,7 @@ typedef struct kx_npz_array {
 typedef struct kx_npz {
   int n;
   kx_npz_array *arrays;
+  uint64_t budgeted; /* what the _within readers took of their cap for it */
 } kx_npz;
 
 /* Errors: io_error (cannot read the file), bad_request (not a valid npz/npy; the message
