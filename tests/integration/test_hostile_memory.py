@@ -212,6 +212,41 @@ def test_convert_bounded():
 
 
 @R.test
+def test_tightest_cap():
+    """files that convert: at the smallest --max-input they convert under (found by
+    bisection to 1 MiB), peak RSS still below it + 64 MiB: what the readers, resampling and
+    the export account covers what they allocate, whatever the cap"""
+    tmp = tempfile.mkdtemp()
+    try:
+        files = [("Kimodo NPZ of 4k frames", kimodo_npz(os.path.join(tmp, "k4k.npz"), 4000)),
+                 ("AMASS of 12k frames", amass(os.path.join(tmp, "a12k.npz"), frames=12000)),
+                 ("AMASS of 2k frames at 4 Hz", amass(os.path.join(tmp, "a4.npz"), rate=4.0,
+                                                        frames=2000)),
+                 ("CSV of 2.4 MB", write(os.path.join(tmp, "m.csv"), g1_csv_text(tmp) * 40))]
+        for what, path in files:
+            lo, hi, at_hi = 1 << 20, 256 << 20, None
+            while hi - lo > (1 << 20):
+                mid = (lo + hi) // 2
+                out = os.path.join(tmp, "out%d" % mid)
+                rc, err, rss = peak_rss([kxtest.CLI, "convert", "-o", out, "--to", "npz",
+                                         "--max-input", str(mid), path])
+                shutil.rmtree(out, ignore_errors=True)
+                check(rc in (0, 2), "%s at %d: exit %d: %s", what, mid, rc, err)
+                if rc == 0:
+                    hi, at_hi = mid, rss
+                else:
+                    check("input limit" in err, "%s at %d: %s", what, mid, err)
+                    lo = mid
+            check(at_hi is not None, "%s: did not convert under 256 MiB", what)
+            log("%-26s converts from --max-input %3d MiB; peak RSS there %3d MiB" % (
+                what, hi >> 20, at_hi >> 20))
+            check(at_hi < hi + SLACK, "%s: peak RSS %d MiB at --max-input %d MiB", what,
+                  at_hi >> 20, hi >> 20)
+    finally:
+        shutil.rmtree(tmp)
+
+
+@R.test
 def test_push_each_bounded():
     """push --each of the 612 KB one-value BVH: refused in the client within the bound,
     nothing sent"""

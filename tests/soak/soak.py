@@ -5,7 +5,7 @@
 
 Load: clients sending good exports of every format and skeleton, each kind of refusal, a
 slow client (a frame in small pieces), a deaf client (requests, never reads), SIGHUP every
-10 s, kill -9 and a restart every quarter of the run (at least 20 s apart), and a disk that
+10 s, kill -9 and a restart every quarter of the run (at least 30 s apart), and a disk that
 fills and empties (the output root is a small tmpfs; a ballast file fills it for a while).
 Hostile traffic alongside (issue 26): bad frames (bad magic, header_len 0, a payload over
 --max-payload), names a path or a terminal would act on (stems and array names with "..",
