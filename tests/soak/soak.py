@@ -53,6 +53,7 @@ FRAME_TIMEOUT = 3
 FORGED = "kimodo-exportd: FORGED"
 WARM = 10.0      # seconds of a daemon generation before its memory is taken as settled
 QUIET_EVERY = 5.0
+QUARANTINE_MB = 16  # ASan's quarantine of freed blocks, in an ASan build
 EXT = {"npz": ".npz", "bvh": ".bvh", "csv": ".csv", "amass": "_amass.npz"}
 
 
@@ -452,7 +453,7 @@ class Soak:
             # quarantine of freed blocks (capped here at 16 MiB), allowed for as 128 MiB more
             # (measured: 103 MiB peak in 40 s against 61 MiB for the plain build).
             os.environ["ASAN_OPTIONS"] = (os.environ.get("ASAN_OPTIONS", "") +
-                                          ":quarantine_size_mb=16").lstrip(":")
+                                          ":quarantine_size_mb=%d" % QUARANTINE_MB).lstrip(":")
             bound += 128 * MIB
         self.d = kxtest.Daemon(args=["--workers", "2", "--max-inflight", str(INFLIGHT),
                                      "--max-elements", str(MAX_ELEMENTS), "--idle-timeout", "5",
@@ -555,12 +556,15 @@ class Soak:
             print("generation %d, quiet VmRSS (MiB) every %g s: %s" % (gen, QUIET_EVERY, " ".join(
                 "%.0f" % (r / MIB) for g, t, r in self.quiet if g == gen)))
         leaks = self.leak_check()
-        print("quiet VmRSS after %g s of warm-up, first third -> last, per generation: %s" % (
-            WARM,
+        print("quiet VmRSS after %g s of warm-up, first third -> last, per generation%s: %s" % (
+            WARM, " (ASan: its %d MiB quarantine allowed for)" % QUARANTINE_MB if asan else "",
             ", ".join("%.0f -> %.0f MiB (%+.1f %%)" % (a, b, 100 * x) for _, a, b, x in leaks)
             or "no generation long enough"))
+        # ASan keeps up to its quarantine of freed blocks resident, more or less of it at each
+        # sample: allowed for besides the 10 %
+        slack = QUARANTINE_MB if asan else 0  # MiB, as a and b
         for gen, a, b, x in leaks:
-            if abs(x) > 0.10:
+            if abs(b - a) > 0.10 * a + slack:
                 self.problems.append("generation %d: VmRSS %.0f -> %.0f MiB (%+.1f %%)" % (
                     gen, a, b, 100 * x))
         if not leaks:
