@@ -78,6 +78,9 @@ static const char usage_push[] =
     "connection, each on its own skeleton and length; stems as `convert` gives them, under\n"
     "PREFIX when given. Progress on a terminal, then a summary line and one line per failed\n"
     "file; stops at the first failure unless --keep-going. Exit status 2 when a file failed.\n"
+    "A file over the daemon's --max-payload is refused before it is sent; when the daemon\n"
+    "refuses a frame and closes the connection, that file fails with its answer and the\n"
+    "files after it go on a new connection.\n"
     "\n";
 
 static const char usage_ping[] =
