@@ -166,6 +166,28 @@ static void test_csv_lines(void **state) {
   kx_imported_free(&im);
 }
 
+/* What a reader builds is taken of the input cap before it is allocated and given back
+ * with the motions; a refusal takes nothing. */
+static void test_csv_reserves(void **state) {
+  (void)state;
+  char row[1024] = "0,0,0.8,1,0,0,0";
+  for (int i = 0; i < 29; i++) strcat(row, ",0");
+  char text[4096];
+  snprintf(text, sizeof text, "%s\n%s\n", row, row);
+  kx_imported im;
+  kx_error err;
+  uint64_t budget = 1000;
+  kx_import_options o = {.input_left = &budget};
+  expect(kx_import_csv(text, strlen(text), &o, &im, &err), &err, "over the 1000 left");
+  assert_int_equal(err.code, KX_E_TOO_LARGE);
+  assert_int_equal(budget, 1000);
+  budget = 1 << 20;
+  assert_int_equal(kx_import_csv(text, strlen(text), &o, &im, &err), 0);
+  assert_true(im.reserved > 2 * 34 * 9 * 4 && budget == (1u << 20) - im.reserved);
+  kx_imported_free(&im);
+  assert_int_equal(budget, 1 << 20);
+}
+
 /* ---- a one-member zip, written by hand so the sizes can lie ---------------------------- */
 
 typedef struct buf {
@@ -255,9 +277,8 @@ static void test_npz_deflate_bomb(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_bvh_frames_claim),
-      cmocka_unit_test(test_bvh_kept_angles),
-      cmocka_unit_test(test_csv_lines),
+      cmocka_unit_test(test_bvh_frames_claim), cmocka_unit_test(test_bvh_kept_angles),
+      cmocka_unit_test(test_csv_lines),        cmocka_unit_test(test_csv_reserves),
       cmocka_unit_test(test_npz_deflate_bomb),
   };
   return cmocka_run_group_tests(tests, kx_test_tmpdir_setup, kx_test_tmpdir_teardown);
