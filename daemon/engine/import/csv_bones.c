@@ -178,13 +178,13 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
   if (lines > KX_IMPORT_MAX_FRAMES)
     return kx_fail(err, KX_E_TOO_LARGE, "%zu lines, at most %d frames", lines,
                    KX_IMPORT_MAX_FRAMES);
-  const uint64_t need = (uint64_t)(lines + 1) * (uint64_t)J * KX_IMPORT_BYTES_PER_JOINT_FRAME;
-  if (o->input_left && need > kx_input_budget_left(o->input_left))
-    return kx_fail(err, KX_E_TOO_LARGE,
-                   "%zu rows of %d joints take %llu bytes, over the %llu left of the input "
-                   "limit",
-                   lines, J, (unsigned long long)need,
-                   (unsigned long long)kx_input_budget_left(o->input_left));
+  char what[64]; /* the rows' arrays here, then the motion built of them */
+  snprintf(what, sizeof what, "%zu rows of %d joints", lines, J);
+  if (kx_import_reserve(o, out,
+                        (uint64_t)(lines + 1) * (36u * (uint64_t)J + 12) +
+                            kx_import_one_bytes(KX_SKEL_G1SKEL34, lines + 1, 0),
+                        what, err) != 0)
+    return -1;
   float *local = malloc(sizeof(float) * 9 * (size_t)J * (lines + 1));
   float *root = malloc(sizeof(float) * 3 * (lines + 1));
   int rc = -1, T = 0, lno = 1;

@@ -54,8 +54,10 @@ static size_t count_lines(const uint8_t *p, size_t n) {
   return lines;
 }
 
-/* The whole file, at most max bytes, NUL-terminated. */
-static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, kx_error *err) {
+/* The whole file, at most max bytes, NUL-terminated; its size taken of *budget (when not
+ * NULL) before it is read in. */
+static int read_all(const char *path, uint64_t max, uint64_t *budget, uint8_t **buf, size_t *len,
+                    kx_error *err) {
   int fd = open(path, O_RDONLY | O_CLOEXEC | O_NONBLOCK);
   if (fd < 0)
     return kx_fail(err, KX_E_IO_ERROR, "%s: %s", path, strerror(errno));
@@ -70,8 +72,14 @@ static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, 
                    (long long)st.st_size, (unsigned long long)max);
   }
   size_t n = (size_t)st.st_size, got = 0;
+  if (budget && !kx_input_budget_take(budget, n)) {
+    close(fd);
+    return kx_fail(err, KX_E_TOO_LARGE, "%s: %zu bytes, over what is left", path, n);
+  }
   uint8_t *b = malloc(n + 1);
   if (!b) {
+    if (budget)
+      kx_input_budget_give(budget, n);
     close(fd);
     return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", path);
   }
@@ -83,6 +91,8 @@ static int read_all(const char *path, uint64_t max, uint8_t **buf, size_t *len, 
       int e = errno;
       close(fd);
       free(b);
+      if (budget)
+        kx_input_budget_give(budget, n);
       return r < 0 ? kx_fail(err, KX_E_IO_ERROR, "%s: read: %s", path, strerror(e))
                    : kx_fail(err, KX_E_IO_ERROR, "%s: file shrank while reading", path);
     }
@@ -128,19 +138,26 @@ int kx_import_size_error(const char *name, uint64_t size, kx_import_format forma
                  (unsigned long long)size, (unsigned long long)limit);
 }
 
+static int import_held(const char *path, uint8_t **own, const uint8_t *buf, size_t len,
+                       uint64_t held, kx_import_format format, const kx_import_options *opts,
+                       kx_imported *out, kx_error *err);
+
 int kx_import_file(const char *path, kx_import_format format, const kx_import_options *opts,
                    kx_imported *out, kx_error *err) {
   memset(out, 0, sizeof *out);
+  kx_import_options defaults = {0};
+  if (!opts)
+    opts = &defaults;
   uint8_t *buf = NULL;
   size_t len = 0;
   const uint64_t limit = kx_import_size_limit(path, format, opts);
-  if (read_all(path, limit, &buf, &len, err) != 0) {
+  if (read_all(path, limit, opts->input_left, &buf, &len, err) != 0) {
     /* read_all's own message names the size, for the NPZ cap */
-    if (err->code == KX_E_TOO_LARGE && ((opts && opts->input_left) || limit == KX_IMPORT_MAX_TEXT))
+    if (err->code == KX_E_TOO_LARGE && (opts->input_left || limit == KX_IMPORT_MAX_TEXT))
       kx_import_size_error(path, limit + 1, format, opts, err);
     return -1;
   }
-  int rc = kx_import_mem(path, buf, len, format, opts, out, err);
+  int rc = import_held(path, &buf, buf, len, opts->input_left ? len : 0, format, opts, out, err);
   free(buf);
   return rc;
 }
@@ -151,6 +168,17 @@ int kx_import_mem(const char *path, const uint8_t *buf, size_t len, kx_import_fo
   kx_import_options defaults = {0};
   if (!opts)
     opts = &defaults;
+  if (opts->input_left && !kx_input_budget_take(opts->input_left, len))
+    return kx_fail(err, KX_E_TOO_LARGE, "%s: %zu bytes, over the %llu left of the input limit",
+                   path, len, (unsigned long long)kx_input_budget_left(opts->input_left));
+  return import_held(path, NULL, buf, len, opts->input_left ? len : 0, format, opts, out, err);
+}
+
+/* buf's len bytes hold `held` of the input cap, given back once they are no longer needed;
+ * *own, when given, is freed as soon as an NPZ's members are inflated. */
+static int import_held(const char *path, uint8_t **own, const uint8_t *buf, size_t len,
+                       uint64_t held, kx_import_format format, const kx_import_options *opts,
+                       kx_imported *out, kx_error *err) {
   size_t skip = len >= 3 && memcmp(buf, "\xef\xbb\xbf", 3) == 0 ? 3 : 0; /* a UTF-8 BOM */
   if (format == KX_IMPORT_AUTO)
     format = kx_import_detect(path, buf + skip, len - skip < 64 ? len - skip : 64);
@@ -159,11 +187,20 @@ int kx_import_mem(const char *path, const uint8_t *buf, size_t len, kx_import_fo
     kx_npz z;
     rc = opts->input_left ? kx_npz_read_mem_within(buf, len, opts->input_left, &z, err)
                           : kx_npz_read_mem(buf, len, &z, err);
+    if (own) { /* the members are copies: the file's bytes go back before anything is built */
+      free(*own);
+      *own = NULL;
+    }
+    if (held)
+      kx_input_budget_give(opts->input_left, held);
+    held = 0; /* what the members inflate to is held instead */
     if (rc == 0) {
       if (format == KX_IMPORT_KIMODO && is_amass(&z))
         format = KX_IMPORT_AMASS;
       rc = format == KX_IMPORT_AMASS ? kx_import_amass(&z, opts, out, err)
                                      : kx_import_kimodo_npz(&z, opts, out, err);
+      if (z.budgeted) /* the members are freed: what the motions hold was reserved */
+        kx_input_budget_give(opts->input_left, z.budgeted);
       kx_npz_free(&z);
     }
   } else if (format == KX_IMPORT_BVH || format == KX_IMPORT_CSV) {
@@ -174,9 +211,6 @@ int kx_import_mem(const char *path, const uint8_t *buf, size_t len, kx_import_fo
     else if (nul != NULL) /* a NUL would cut a name or a number short */
       rc = kx_fail(err, KX_E_BAD_REQUEST, "line %zu: a NUL byte: not a text file",
                    1 + count_lines(buf, (size_t)(nul - buf)));
-    else if (opts->input_left && !kx_input_budget_take(opts->input_left, len))
-      rc = kx_fail(err, KX_E_TOO_LARGE, "%zu bytes, over the %llu left of the input limit", len,
-                   (unsigned long long)kx_input_budget_left(opts->input_left));
     else {
       const char *t = (const char *)buf + skip;
       rc = format == KX_IMPORT_BVH ? kx_import_bvh(t, len - skip, opts, out, err)
@@ -186,6 +220,8 @@ int kx_import_mem(const char *path, const uint8_t *buf, size_t len, kx_import_fo
     rc = kx_fail(err, KX_E_UNSUPPORTED_FORMAT,
                  "not a Kimodo NPZ, AMASS NPZ, SOMA BVH or G1 CSV (give the format)");
   }
+  if (held) /* the text is read: what the motions hold was reserved */
+    kx_input_budget_give(opts->input_left, held);
   if (rc == 0) {
     out->format = format;
     return 0;
