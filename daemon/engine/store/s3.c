@@ -4,6 +4,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include <libxml/parser.h>
 
@@ -15,9 +16,14 @@
 /* Parts are sent as the file grows; S3's smallest part but the last is 5 MiB. */
 #define PART_BYTES (8u << 20)
 
+/* Commits whose keys share a stripe run one after another (below). */
+#define COMMIT_STRIPES 64
+
 typedef struct s3_store {
   kx_store base;
-  pthread_mutex_t lock; /* cfg.cred and the idle handles */
+  pthread_mutex_t lock; /* cfg.cred, the idle handles and `committing` */
+  pthread_cond_t commit_done;
+  uint64_t committing; /* the stripes of the commits under way */
   kx_s3_config cfg;
   int n_idle, cap_idle;
   CURL **idle; /* handles with their connections, kept for the next transaction */
@@ -42,6 +48,7 @@ typedef struct s3_file {
 struct s3_txn {
   kx_store_txn base;
   int overwrite;
+  long long deadline_ms; /* every request's (kx_s3_request); moved on when undoing */
   CURL *h;
   kx_s3_config cfg; /* the store's, credentials as at begin */
   int n, cap;
@@ -56,11 +63,25 @@ static int key_of(const kx_s3_config *cfg, const char *rel, char *key, kx_error 
   return 0;
 }
 
+/* One request on the transaction's handle, by its deadline: 0 once answered. */
+static int http(s3_txn *t, const kx_s3_request *r0, kx_s3_response *resp, kx_error *err) {
+  kx_s3_request r = *r0;
+  r.deadline_ms = t->deadline_ms;
+  return kx_s3_http(t->h, &t->cfg, &t->cfg.cred, &r, resp, err);
+}
+
 /* One request on the transaction's handle; 0 for a 2xx answer, else -1 with *err set. */
 static int call(s3_txn *t, const kx_s3_request *r, kx_s3_response *resp, kx_error *err) {
-  if (kx_s3_http(t->h, &t->cfg, &t->cfg.cred, r, resp, err) < 0)
+  if (http(t, r, resp, err) < 0)
     return -1;
   return kx_s3_status(&t->cfg, r, resp, err);
+}
+
+/* From here on the transaction is being undone: its requests get the undo budget. */
+static void start_undo(s3_txn *t) {
+  long long undo = kx_s3_now_ms() + kx_s3_undo_ms(&t->cfg);
+  if (t->deadline_ms < undo)
+    t->deadline_ms = undo;
 }
 
 static int s3_begin(kx_store *st, int overwrite, kx_store_txn **out, kx_error *err) {
@@ -72,6 +93,7 @@ static int s3_begin(kx_store *st, int overwrite, kx_store_txn **out, kx_error *e
   t->overwrite = overwrite;
   pthread_mutex_lock(&s->lock);
   t->cfg = s->cfg;
+  t->deadline_ms = kx_s3_now_ms() + t->cfg.timeout_ms;
   if (s->n_idle > 0)
     t->h = s->idle[--s->n_idle];
   pthread_mutex_unlock(&s->lock);
@@ -87,7 +109,7 @@ static int s3_begin(kx_store *st, int overwrite, kx_store_txn **out, kx_error *e
 static int head_absent(s3_txn *t, const char *key, kx_error *err) {
   kx_s3_request r = {.method = "HEAD", .key = key};
   kx_s3_response resp;
-  if (kx_s3_http(t->h, &t->cfg, &t->cfg.cred, &r, &resp, err) < 0)
+  if (http(t, &r, &resp, err) < 0)
     return -1;
   int rc = 0;
   if (resp.status == 200)
@@ -219,8 +241,7 @@ static void abort_upload(s3_txn *t, s3_file *f) {
   kx_s3_request r = {.method = "DELETE", .key = f->key, .query = query};
   kx_s3_response resp;
   kx_error ignored; /* an upload left behind is swept at the next start */
-  if (kx_s3_query(q, 1, query, sizeof query) >= 0 &&
-      kx_s3_http(t->h, &t->cfg, &t->cfg.cred, &r, &resp, &ignored) == 0)
+  if (kx_s3_query(q, 1, query, sizeof query) >= 0 && http(t, &r, &resp, &ignored) == 0)
     kx_s3_response_free(&resp);
   f->upload_id[0] = 0;
 }
@@ -260,7 +281,97 @@ static int complete(s3_txn *t, s3_file *f, kx_error *err) {
 
 static void s3_abort(kx_store_txn *tx) {
   s3_txn *t = (s3_txn *)tx;
+  start_undo(t);
   for (int i = 0; i < t->n; i++) abort_upload(t, t->files[i]);
+}
+
+/* The stripes of the transaction's keys: two commits that share a key share a stripe. */
+static uint64_t stripes_of(const s3_txn *t) {
+  uint64_t mask = 0;
+  for (int i = 0; i < t->n; i++) {
+    uint32_t h = 2166136261u; /* FNV-1a */
+    for (const char *p = t->files[i]->key; *p; p++) h = (h ^ (uint8_t)*p) * 16777619u;
+    mask |= UINT64_C(1) << (h % COMMIT_STRIPES);
+  }
+  return mask;
+}
+
+/* Waits until no other commit of this store holds one of `mask`'s stripes, then holds
+ * them: within a daemon, the completions of two requests to one stem never interleave,
+ * so the later request's set wins whole. Gives up at the transaction's deadline. */
+static int hold_stripes(s3_txn *t, uint64_t mask, kx_error *err) {
+  s3_store *s = (s3_store *)t->base.store;
+  struct timespec until;
+  clock_gettime(CLOCK_REALTIME, &until);
+  long long wait = t->deadline_ms - kx_s3_now_ms();
+  wait = wait > 0 ? wait : 0;
+  until.tv_sec += (time_t)(wait / 1000);
+  until.tv_nsec += (long)(wait % 1000) * 1000000L;
+  if (until.tv_nsec >= 1000000000L) {
+    until.tv_sec++;
+    until.tv_nsec -= 1000000000L;
+  }
+  int rc = 0;
+  pthread_mutex_lock(&s->lock);
+  while ((s->committing & mask) != 0 && rc == 0)
+    rc = pthread_cond_timedwait(&s->commit_done, &s->lock, &until);
+  if ((s->committing & mask) == 0) {
+    s->committing |= mask;
+    rc = 0;
+  }
+  pthread_mutex_unlock(&s->lock);
+  if (rc != 0)
+    return kx_fail(err, KX_E_IO_ERROR,
+                   "S3: another export to the same keys under s3://%s/%s was still being "
+                   "committed at the S3 timeout",
+                   t->cfg.bucket, t->cfg.prefix);
+  return 0;
+}
+
+static void release_stripes(s3_txn *t, uint64_t mask) {
+  s3_store *s = (s3_store *)t->base.store;
+  pthread_mutex_lock(&s->lock);
+  s->committing &= ~mask;
+  pthread_cond_broadcast(&s->commit_done);
+  pthread_mutex_unlock(&s->lock);
+}
+
+/* After a failed completion: deletes the objects this commit completed (without overwrite
+ * they are new), and says in *err which ones stay (with overwrite: all of them, S3 keeps
+ * no old version to put back). */
+static void roll_back(s3_txn *t, kx_error *err) {
+  start_undo(t);
+  char left[KX_S3_KEY_MAX + 96] = "";
+  int n_left = 0;
+  for (int i = 0; i < t->n; i++) {
+    s3_file *f = t->files[i];
+    if (!f->completed)
+      continue;
+    if (!t->overwrite) {
+      kx_s3_request r = {.method = "DELETE", .key = f->key};
+      kx_s3_response resp;
+      kx_error derr;
+      int rc = call(t, &r, &resp, &derr);
+      long status = resp.status;
+      kx_s3_response_free(&resp);
+      if (rc == 0 || status == 404)
+        continue;
+    }
+    if (n_left++ == 0)
+      snprintf(left, sizeof left, "s3://%s/%s", t->cfg.bucket, kx_quote(f->key).s);
+  }
+  if (n_left == 0)
+    return;
+  char more[32] = "";
+  if (n_left > 1)
+    snprintf(more, sizeof more, " and %d more", n_left - 1);
+  char note[sizeof left + 160];
+  int w = snprintf(note, sizeof note, "; not undone: %s%s %s", left, more,
+                   t->overwrite ? "already replaced (overwrite)" : "left in place (DELETE failed)");
+  char msg[sizeof err->message];
+  snprintf(msg, sizeof msg, "%s", err->message);
+  int room = (int)sizeof msg - 1 - (w > 0 ? w : 0);
+  kx_fail(err, err->code, "%.*s%s", room > 0 ? room : 0, msg, note);
 }
 
 /* Completes every upload; on a failure removes the objects it had completed (without
@@ -271,23 +382,21 @@ static int s3_commit(kx_store_txn *tx, kx_error *err) {
   for (int i = 0; i < t->n && rc == 0; i++)
     if (!t->files[i]->finished)
       rc = kx_fail(err, KX_E_INTERNAL, "output: '%s' was not finished", t->files[i]->key);
+  const uint64_t mask = stripes_of(t);
+  if (rc < 0 || hold_stripes(t, mask, err) < 0) {
+    s3_abort(tx);
+    return -1;
+  }
   /* Ceph RGW 16 ignores If-None-Match on CompleteMultipartUpload: look again, so that only
-   * a key created in the milliseconds between this look and the completion escapes */
+   * a key another daemon creates between this look and the completion escapes */
   for (int i = 0; i < t->n && rc == 0 && !t->overwrite; i++)
     rc = head_absent(t, t->files[i]->key, err);
   for (int i = 0; i < t->n && rc == 0; i++) rc = complete(t, t->files[i], err);
+  if (rc < 0)
+    roll_back(t, err);
+  release_stripes(t, mask);
   if (rc == 0)
     return 0;
-  for (int i = 0; i < t->n; i++) {
-    s3_file *f = t->files[i];
-    if (f->completed && !t->overwrite) {
-      kx_s3_request r = {.method = "DELETE", .key = f->key};
-      kx_s3_response resp;
-      kx_error ignored;
-      if (kx_s3_http(t->h, &t->cfg, &t->cfg.cred, &r, &resp, &ignored) == 0)
-        kx_s3_response_free(&resp);
-    }
-  }
   s3_abort(tx);
   return -1;
 }
@@ -329,6 +438,7 @@ static int s3_recover(kx_store *st, kx_error *err) {
   int removed = 0, rc = 0, more = 1;
   char *key_marker = strdup(""), *id_marker = strdup("");
   while (rc == 0 && more && key_marker && id_marker) {
+    t->deadline_ms = kx_s3_now_ms() + t->cfg.timeout_ms; /* each page has the whole budget */
     char q[4 * KX_S3_KEY_MAX + 3 * KX_S3_UPLOAD_ID_MAX];
     kx_s3_param p[4] = {{"uploads", ""}, {"prefix", t->cfg.prefix}};
     int np = 2;
@@ -385,6 +495,7 @@ static void s3_close(kx_store *st) {
   for (int i = 0; i < s->n_idle; i++) curl_easy_cleanup(s->idle[i]);
   free(s->idle);
   pthread_mutex_destroy(&s->lock);
+  pthread_cond_destroy(&s->commit_done);
   memset(&s->cfg.cred, 0, sizeof s->cfg.cred);
   free(s);
 }
@@ -415,6 +526,7 @@ int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err) {
   s->base.ops = &s3_ops;
   s->cfg = *cfg;
   pthread_mutex_init(&s->lock, NULL);
+  pthread_cond_init(&s->commit_done, NULL);
   *out = &s->base;
   return 0;
 }

@@ -84,9 +84,15 @@ int kx_s3_config_init(kx_s3_config *cfg, const char *root, const char *endpoint,
   }
   cfg->verify_tls = 1;
   cfg->connect_timeout_ms = 5000;
-  cfg->stall_timeout_s = 30;
+  cfg->stall_timeout_s = 15;
   cfg->retries = 3;
+  cfg->timeout_ms = KX_S3_DEFAULT_TIMEOUT_MS;
   return 0;
+}
+
+long kx_s3_undo_ms(const kx_s3_config *cfg) {
+  long q = cfg->timeout_ms / 4;
+  return q < 5000 ? (q > 0 ? q : 1) : 5000;
 }
 
 static char *trim(char *s) {

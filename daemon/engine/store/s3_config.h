@@ -26,8 +26,16 @@ typedef struct kx_s3_config {
   long connect_timeout_ms;
   long stall_timeout_s; /* a transfer slower than 1 byte/s for this long fails */
   int retries;          /* attempts after the first, on 5xx, throttling or a lost connection */
+  /* a transaction's requests, retries included, end within this from its begin, and its
+   * undoing (aborts, a rollback's deletes) within kx_s3_undo_ms more */
+  long timeout_ms;
   kx_s3_credentials cred;
 } kx_s3_config;
+
+/* Below a client's default 60 s wait for a reply, with the undo budget and some work. */
+#define KX_S3_DEFAULT_TIMEOUT_MS 45000L
+/* What undoing a failed transaction may take after its timeout: a quarter, at most 5 s. */
+long kx_s3_undo_ms(const kx_s3_config *cfg);
 
 /* 1 when root names an S3 store (starts with "s3://"). */
 int kx_s3_is_uri(const char *root);

@@ -19,6 +19,12 @@ CURL *kx_s3_handle_new(void) {
   return curl_easy_init();
 }
 
+long long kx_s3_now_ms(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (long long)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
+}
+
 void kx_s3_response_free(kx_s3_response *resp) {
   free(resp->body);
   memset(resp, 0, sizeof *resp);
@@ -41,9 +47,26 @@ static size_t on_body(char *p, size_t size, size_t n, void *ud) {
   return len;
 }
 
+/* The date of a "Name: value" header line p[0, len) when it is `name`, else -2. */
+static long long header_date(const char *p, size_t len, const char *name) {
+  size_t n = strlen(name);
+  if (len <= n || strncasecmp(p, name, n) != 0 || len - n > 127)
+    return -2;
+  char v[128];
+  memcpy(v, p + n, len - n);
+  v[len - n] = 0;
+  time_t t = curl_getdate(v, NULL);
+  return t < 0 ? -1 : (long long)t;
+}
+
 static size_t on_header(char *p, size_t size, size_t n, void *ud) {
   kx_s3_response *r = ud;
   size_t len = size * n;
+  long long t;
+  if ((t = header_date(p, len, "Date:")) != -2)
+    r->date = t;
+  if ((t = header_date(p, len, "Last-Modified:")) != -2)
+    r->last_modified = t;
   if (len > 5 && strncasecmp(p, "ETag:", 5) == 0) {
     size_t i = 5, e = len;
     while (i < e && (p[i] == ' ' || p[i] == '\t')) i++;
@@ -78,19 +101,23 @@ static int retryable_status(long s) {
   return s == 500 || s == 502 || s == 503 || s == 504 || s == 429;
 }
 
-static void backoff(int attempt) {
+/* Sleeps before the next attempt, never past the deadline (0: none). */
+static void backoff(int attempt, long long deadline_ms) {
   static __thread unsigned seed;
   if (seed == 0)
     seed = (unsigned)time(NULL) ^ (unsigned)(size_t)&seed;
   long ms = 50L << (2 * attempt); /* 50, 200, 800 ms ... */
   ms += rand_r(&seed) % (ms / 2 + 1);
+  long long left = deadline_ms > 0 ? deadline_ms - kx_s3_now_ms() : ms;
+  if (left < ms)
+    ms = left > 0 ? (long)left : 0;
   struct timespec ts = {ms / 1000, (ms % 1000) * 1000000L};
   nanosleep(&ts, NULL);
 }
 
 static CURLcode send_once(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
                           const kx_s3_request *r, const char *url, struct curl_slist *hdrs,
-                          kx_s3_response *resp) {
+                          long left_ms, kx_s3_response *resp) {
   char sigv4[96];
   snprintf(sigv4, sizeof sigv4, "aws:amz:%s:s3", cfg->region);
   curl_easy_reset(h); /* keeps the connection cache */
@@ -100,7 +127,11 @@ static CURLcode send_once(CURL *h, const kx_s3_config *cfg, const kx_s3_credenti
   curl_easy_setopt(h, CURLOPT_USERNAME, cred->access_key);
   curl_easy_setopt(h, CURLOPT_PASSWORD, cred->secret_key);
   curl_easy_setopt(h, CURLOPT_HTTPHEADER, hdrs);
-  curl_easy_setopt(h, CURLOPT_CONNECTTIMEOUT_MS, cfg->connect_timeout_ms);
+  curl_easy_setopt(h, CURLOPT_CONNECTTIMEOUT_MS,
+                   left_ms > 0 && left_ms < cfg->connect_timeout_ms ? left_ms
+                                                                    : cfg->connect_timeout_ms);
+  if (left_ms > 0) /* the whole attempt, connection and answer included */
+    curl_easy_setopt(h, CURLOPT_TIMEOUT_MS, left_ms);
   curl_easy_setopt(h, CURLOPT_LOW_SPEED_LIMIT, 1L);
   curl_easy_setopt(h, CURLOPT_LOW_SPEED_TIME, cfg->stall_timeout_s);
   curl_easy_setopt(h, CURLOPT_SSL_VERIFYPEER, cfg->verify_tls ? 1L : 0L);
@@ -145,20 +176,36 @@ int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
     return kx_fail(err, KX_E_INTERNAL, "S3: out of memory for the request's headers");
   }
   CURLcode cc = CURLE_OK;
+  int late = 0; /* the deadline came before an answer */
   for (int attempt = 0;; attempt++) {
     resp->len = 0;
     resp->status = 0;
     resp->etag[0] = 0;
+    resp->date = resp->last_modified = -1;
     resp->attempts = attempt + 1;
-    cc = send_once(h, cfg, cred, r, url, hdrs, resp);
+    long long left = r->deadline_ms > 0 ? r->deadline_ms - kx_s3_now_ms() : 0;
+    if (r->deadline_ms > 0 && left < 1) {
+      cc = CURLE_OPERATION_TIMEDOUT;
+      late = 1;
+      resp->attempts = attempt;
+      break;
+    }
+    cc = send_once(h, cfg, cred, r, url, hdrs, (long)left, resp);
     if (cc == CURLE_OK)
       curl_easy_getinfo(h, CURLINFO_RESPONSE_CODE, &resp->status);
+    late = r->deadline_ms > 0 && kx_s3_now_ms() >= r->deadline_ms;
     int again = cc != CURLE_OK || retryable_status(resp->status);
-    if (!again || attempt >= cfg->retries)
+    if (!again || attempt >= cfg->retries || late)
       break;
-    backoff(attempt);
+    backoff(attempt, r->deadline_ms);
   }
   curl_slist_free_all(hdrs);
+  if (cc != CURLE_OK && late)
+    return kx_fail(err, KX_E_IO_ERROR,
+                   "S3: %s s3://%s/%s: no answer from the S3 server in time (%s, after %d "
+                   "attempt(s); s3-timeout bounds an export's S3 requests)",
+                   r->method, cfg->bucket, r->key ? r->key : "", curl_easy_strerror(cc),
+                   resp->attempts);
   if (cc != CURLE_OK)
     return kx_fail(err, KX_E_IO_ERROR, "S3: %s s3://%s/%s: %s (after %d attempts)", r->method,
                    cfg->bucket, r->key ? r->key : "", curl_easy_strerror(cc), resp->attempts);

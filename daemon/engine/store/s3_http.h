@@ -19,6 +19,9 @@ typedef struct kx_s3_request {
   const void *body;
   size_t body_len;
   const char *header; /* one more header line, or NULL */
+  /* CLOCK_MONOTONIC ms by which the request, its retries included, has its answer or
+   * fails with io_error; 0: none (then each attempt only has the stall limit) */
+  long long deadline_ms;
 } kx_s3_request;
 
 typedef struct kx_s3_response {
@@ -27,14 +30,18 @@ typedef struct kx_s3_response {
   char *body; /* NUL-terminated, len bytes */
   size_t len, cap;
   char etag[KX_S3_ETAG_MAX];
+  long long date, last_modified; /* the Date and Last-Modified headers, Unix s; -1 none */
 } kx_s3_response;
+
+/* Now on CLOCK_MONOTONIC, in ms (for deadline_ms). */
+long long kx_s3_now_ms(void);
 
 /* curl_global_init, once per process (kx_s3_handle_new calls it). */
 void kx_s3_http_init(void);
 CURL *kx_s3_handle_new(void);
 
 /* Sends r. 0 with resp->status once the server answered (after the retries a 5xx or 429 gets);
- * -1 with io_error when it could not be reached. Free resp with kx_s3_response_free. */
+ * -1 with io_error when it could not be reached or gave no answer by r->deadline_ms. Free resp with kx_s3_response_free. */
 int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
                const kx_s3_request *r, kx_s3_response *resp, kx_error *err);
 void kx_s3_response_free(kx_s3_response *resp);
