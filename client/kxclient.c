@@ -506,8 +506,10 @@ int kx_client_recv_reply(kx_client *c, kx_reply *r, kx_error *err) {
     if (errno == EAGAIN || errno == EWOULDBLOCK) {
       int w = wait_fd(c->fd, POLLIN, c->timeout_ms);
       if (w == 0)
-        return kx_fail(err, KX_E_IO_ERROR, "read %s: no reply within %d ms", c->peer,
-                       c->timeout_ms);
+        return kx_fail(err, KX_E_IO_ERROR,
+                       "read %s: no reply from the daemon within %d ms (the request timeout; "
+                       "--timeout)",
+                       c->peer, c->timeout_ms);
       if (w < 0)
         return kx_fail(err, KX_E_IO_ERROR, "read %s: poll: %s", c->peer, strerror(errno));
       continue;

@@ -19,6 +19,7 @@
 /* nothing received and nothing worked on, or replies not read, for this long */
 #define KX_DEFAULT_IDLE_TIMEOUT_S 300.0
 #define KX_DEFAULT_FRAME_TIMEOUT_S 60.0 /* a started frame must complete within this */
+#define KX_DEFAULT_S3_TIMEOUT_S 45.0    /* below the clients' 60 s, with the undo budget */
 /* samples x frames x joints of one request (SOMA 77 joints: 16 M is ~13,000 s of 16 samples) */
 #define KX_DEFAULT_MAX_ELEMENTS (UINT64_C(1) << 24)
 /* the memory accounts (payload + working set) of the exports the daemon holds; reading
@@ -41,6 +42,7 @@ typedef struct kx_config {
   const char *s3_region;           /* NULL: us-east-1 */
   const char *s3_credentials_file; /* NULL: the AWS environment variables */
   int s3_virtual_hosted;           /* BUCKET.host addressing also with s3_endpoint */
+  double s3_timeout_s;             /* an export's S3 requests end within this; 0: none */
   const char *unix_path;           /* NULL: no Unix listener */
   const char *tcp;                 /* "HOST:PORT" or NULL */
   int unix_mode;

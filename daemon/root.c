@@ -8,7 +8,8 @@ static kx_store_root_opts root_opts(const kx_config *cfg) {
                               .s3_endpoint = cfg->s3_endpoint,
                               .s3_region = cfg->s3_region,
                               .s3_credentials_file = cfg->s3_credentials_file,
-                              .s3_virtual_hosted = cfg->s3_virtual_hosted};
+                              .s3_virtual_hosted = cfg->s3_virtual_hosted,
+                              .s3_timeout_ms = (long)(cfg->s3_timeout_s * 1000)};
 }
 
 int kx_root_check_s3(const kx_config *cfg, kx_error *err) {
@@ -22,6 +23,18 @@ int kx_root_open(const kx_config *cfg, kx_store **out, kx_error *err) {
   if (kx_store_open_root(cfg->root, &o, out, err) < 0)
     return -1;
   kx_error rerr;
+  int held = kx_store_hold(*out, &rerr); /* before recovery touches anything */
+  if (held < 0) {
+    *err = rerr;
+    kx_store_close(*out);
+    *out = NULL;
+    return -1;
+  }
+  if (held > 0) {
+    kx_log_warn("--root %s: cannot take the root's lease yet (%s); exports take it first",
+                cfg->root, rerr.message);
+    return 0;
+  }
   int n = kx_store_recover(*out, &rerr);
   if (n < 0)
     kx_log_warn("--root %s: %s", cfg->root, rerr.message);

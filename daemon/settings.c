@@ -35,6 +35,12 @@ const kx_setting kx_settings[] = {
      NULL},
     {"s3-virtual-hosted", NULL, K_BOOL, 0, F(s3_virtual_hosted), 0, 0, "expected yes or no",
      "address the bucket as BUCKET.HOST also with s3-endpoint", NULL},
+    {"s3-timeout", "SECONDS", K_SECONDS, 0, F(s3_timeout_s), 0, 0, SECONDS_EXPECT " (0: none)",
+     "every S3 request of an export, retries included, ends within this from the export's "
+     "start, and undoing a failed one (aborts, deletes) within a quarter of it more (at "
+     "most 5 s): io_error naming S3. Keep it below the clients' timeout (60 s by default); "
+     "0: none (each attempt still fails after 15 s without a byte)",
+     NULL},
     {"unix", "PATH", K_STRING, 0, F(unix_path), 0, 0, "expected a path",
      "Unix socket to listen on; empty: none", NULL},
     {"unix-mode", "MODE", K_MODE, 0, F(unix_mode), 0, 0777,
@@ -171,6 +177,7 @@ void kx_config_defaults(kx_config *cfg) {
   cfg->grace_s = KX_DEFAULT_GRACE_S;
   cfg->idle_timeout_s = KX_DEFAULT_IDLE_TIMEOUT_S;
   cfg->frame_timeout_s = KX_DEFAULT_FRAME_TIMEOUT_S;
+  cfg->s3_timeout_s = KX_DEFAULT_S3_TIMEOUT_S;
   cfg->max_elements = KX_DEFAULT_MAX_ELEMENTS;
   cfg->max_inflight = KX_DEFAULT_MAX_INFLIGHT;
   cfg->status_interval_s = KX_DEFAULT_STATUS_INTERVAL_S;

@@ -4,7 +4,8 @@ local store's files for every example and format, replies name exactly the objec
 the prefix, a wrong secret is unauthorized (and SIGHUP takes the fixed file), a stopped
 gateway is an io_error with nothing published, kill -9 during 200 requests leaves no torn
 object and no incomplete upload after the restart, and two daemons on one bucket never
-replace each other's objects without overwrite."""
+replace each other's objects without overwrite, and a second daemon on one's prefix is refused
+at start."""
 import io
 import os
 import random
@@ -250,9 +251,10 @@ def test_kill_during_requests(gw):
 
 @R.test
 def test_two_daemons_one_bucket(gw):
-    """two daemons on one bucket: neither replaces the other's objects without overwrite"""
+    """two daemons on one bucket: neither replaces the other's objects without overwrite; a
+    second daemon on A's prefix is refused at start (one daemon per prefix)"""
     a, b = S3Daemon(gw, "two/hostA/").start(), S3Daemon(gw, "two/hostB/").start()
-    shared = S3Daemon(gw, "two/hostA/").start()  # a second host on A's prefix
+    shared = S3Daemon(gw, "two/hostA/")  # a second host on A's prefix
     names = kt.examples()
     try:
         res = {}
@@ -269,9 +271,15 @@ def test_two_daemons_one_bucket(gw):
             kt.check(all(r.get("ok") for r in res[tag]), "%s: %r", tag,
                      [r for r in res[tag] if not r.get("ok")][:2])
         before = {u: a.get(u) for r in res["a"] for u in r["paths"]}
-        for n in names:  # A's names from the other host on A's prefix, overwrite off
-            r = export(shared, request(n, "c/" + n))
-            kt.check_equal(kt.reply_error(r)[0], "exists", "the other host's " + n)
+        try:
+            shared.start()
+            kt.check(False, "a second daemon on A's prefix started")
+        except RuntimeError as e:
+            kt.check("already using output root 's3://%s/two/hostA/'" % gw.bucket in str(e),
+                     "the refusal names the root: %s", e)
+        for n in names:  # A's names again, overwrite off
+            r = export(a, request(n, "c/" + n))
+            kt.check_equal(kt.reply_error(r)[0], "exists", "again " + n)
         for u, data in before.items():
             kt.check(a.get(u) == data, "%s changed", u)
         for r in res["b"]:
@@ -279,7 +287,7 @@ def test_two_daemons_one_bucket(gw):
                 kt.check(u.startswith(b.uri("")), "%s outside B's prefix", u)
         kt.check_equal(len(a.keys()), len(before), "objects under A's prefix")
     finally:
-        for d in (a, b, shared):
+        for d in (a, b):
             d.stop()
 
 

@@ -10,6 +10,7 @@
 
 #include "store/path.h"
 #include "store/s3_http.h"
+#include "store/s3_lock.h"
 #include "store/s3_sign.h"
 #include "store/store.h"
 
@@ -23,7 +24,10 @@ typedef struct s3_store {
   kx_store base;
   pthread_mutex_t lock; /* cfg.cred, the idle handles and `committing` */
   pthread_cond_t commit_done;
-  uint64_t committing; /* the stripes of the commits under way */
+  uint64_t committing;     /* the stripes of the commits under way */
+  pthread_mutex_t hold_mu; /* lease, hold_wanted */
+  int hold_wanted;         /* kx_store_hold was called: transactions need the lease */
+  kx_s3_lock *lease;       /* NULL until taken */
   kx_s3_config cfg;
   int n_idle, cap_idle;
   CURL **idle; /* handles with their connections, kept for the next transaction */
@@ -79,12 +83,16 @@ static int call(s3_txn *t, const kx_s3_request *r, kx_s3_response *resp, kx_erro
 
 /* From here on the transaction is being undone: its requests get the undo budget. */
 static void start_undo(s3_txn *t) {
+  if (t->deadline_ms == 0)
+    return; /* no timeout */
   long long undo = kx_s3_now_ms() + kx_s3_undo_ms(&t->cfg);
   if (t->deadline_ms < undo)
     t->deadline_ms = undo;
 }
 
-static int s3_begin(kx_store *st, int overwrite, kx_store_txn **out, kx_error *err) {
+static void s3_txn_free(kx_store_txn *tx);
+
+static int begin_txn(kx_store *st, int overwrite, kx_store_txn **out, kx_error *err) {
   s3_store *s = (s3_store *)st;
   s3_txn *t = calloc(1, sizeof *t);
   if (t == NULL)
@@ -93,7 +101,7 @@ static int s3_begin(kx_store *st, int overwrite, kx_store_txn **out, kx_error *e
   t->overwrite = overwrite;
   pthread_mutex_lock(&s->lock);
   t->cfg = s->cfg;
-  t->deadline_ms = kx_s3_now_ms() + t->cfg.timeout_ms;
+  t->deadline_ms = t->cfg.timeout_ms > 0 ? kx_s3_now_ms() + t->cfg.timeout_ms : 0;
   if (s->n_idle > 0)
     t->h = s->idle[--s->n_idle];
   pthread_mutex_unlock(&s->lock);
@@ -303,7 +311,7 @@ static int hold_stripes(s3_txn *t, uint64_t mask, kx_error *err) {
   s3_store *s = (s3_store *)t->base.store;
   struct timespec until;
   clock_gettime(CLOCK_REALTIME, &until);
-  long long wait = t->deadline_ms - kx_s3_now_ms();
+  long long wait = t->deadline_ms > 0 ? t->deadline_ms - kx_s3_now_ms() : 86400000LL;
   wait = wait > 0 ? wait : 0;
   until.tv_sec += (time_t)(wait / 1000);
   until.tv_nsec += (long)(wait % 1000) * 1000000L;
@@ -432,13 +440,14 @@ static void s3_txn_free(kx_store_txn *tx) {
 /* Aborts every incomplete upload under the prefix, page by page. */
 static int s3_recover(kx_store *st, kx_error *err) {
   kx_store_txn *tx;
-  if (s3_begin(st, 1, &tx, err) < 0)
+  if (begin_txn(st, 1, &tx, err) < 0)
     return -1;
   s3_txn *t = (s3_txn *)tx;
   int removed = 0, rc = 0, more = 1;
   char *key_marker = strdup(""), *id_marker = strdup("");
   while (rc == 0 && more && key_marker && id_marker) {
-    t->deadline_ms = kx_s3_now_ms() + t->cfg.timeout_ms; /* each page has the whole budget */
+    if (t->cfg.timeout_ms > 0) /* each page has the whole budget */
+      t->deadline_ms = kx_s3_now_ms() + t->cfg.timeout_ms;
     char q[4 * KX_S3_KEY_MAX + 3 * KX_S3_UPLOAD_ID_MAX];
     kx_s3_param p[4] = {{"uploads", ""}, {"prefix", t->cfg.prefix}};
     int np = 2;
@@ -490,12 +499,59 @@ static int s3_uri(const kx_store *st, const char *rel, char *out, size_t cap) {
   return n < 0 || (size_t)n >= cap ? -1 : n;
 }
 
+/* Takes the lease (under hold_mu): 0, -1 refused, -2 the server could not be asked. */
+static int take_lease(s3_store *s, kx_error *err) {
+  pthread_mutex_lock(&s->lock);
+  kx_s3_config cfg = s->cfg;
+  pthread_mutex_unlock(&s->lock);
+  int rc = kx_s3_lock_take(&cfg, &s->lease, err);
+  memset(&cfg.cred, 0, sizeof cfg.cred);
+  return rc;
+}
+
+/* 0 held; 1 not yet (the server could not be asked: the first transaction tries again,
+ * then recovers); -1 refused. */
+static int s3_hold(kx_store *st, kx_error *err) {
+  s3_store *s = (s3_store *)st;
+  pthread_mutex_lock(&s->hold_mu);
+  s->hold_wanted = 1;
+  int rc = s->lease != NULL ? 0 : take_lease(s, err);
+  pthread_mutex_unlock(&s->hold_mu);
+  return rc == -2 ? 1 : rc;
+}
+
+/* A held store's transactions run under its lease. One taken late (the server could not
+ * be asked at hold, so its caller did not recover) is followed by the recovery here. */
+static int ensure_lease(s3_store *s, kx_error *err) {
+  pthread_mutex_lock(&s->hold_mu);
+  int rc = 0;
+  if (s->hold_wanted && s->lease == NULL && (rc = take_lease(s, err)) == 0) {
+    kx_error rerr;
+    s3_recover(&s->base, &rerr); /* what it cannot sweep now waits for the next start */
+  }
+  if (rc == 0 && s->lease != NULL && kx_s3_lock_lost(s->lease))
+    rc = kx_fail(err, KX_E_IO_ERROR,
+                 "S3: another kimodo-exportd took over the lease of output root 's3://%s/%s' "
+                 "(it was not renewed in time); restart this daemon",
+                 s->cfg.bucket, kx_quote(s->cfg.prefix).s);
+  pthread_mutex_unlock(&s->hold_mu);
+  return rc < 0 ? -1 : 0;
+}
+
+static int s3_begin(kx_store *st, int overwrite, kx_store_txn **out, kx_error *err) {
+  if (ensure_lease((s3_store *)st, err) < 0)
+    return -1;
+  return begin_txn(st, overwrite, out, err);
+}
+
 static void s3_close(kx_store *st) {
   s3_store *s = (s3_store *)st;
+  kx_s3_lock_release(s->lease);
   for (int i = 0; i < s->n_idle; i++) curl_easy_cleanup(s->idle[i]);
   free(s->idle);
   pthread_mutex_destroy(&s->lock);
   pthread_cond_destroy(&s->commit_done);
+  pthread_mutex_destroy(&s->hold_mu);
   memset(&s->cfg.cred, 0, sizeof s->cfg.cred);
   free(s);
 }
@@ -509,6 +565,7 @@ static const kx_store_ops s3_ops = {
     .abort = s3_abort,
     .txn_free = s3_txn_free,
     .recover = s3_recover,
+    .hold = s3_hold,
     .uri = s3_uri,
     .close = s3_close,
     .file_buffer_bytes = PART_BYTES, /* one file at a time: one part buffer */
@@ -527,6 +584,7 @@ int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err) {
   s->cfg = *cfg;
   pthread_mutex_init(&s->lock, NULL);
   pthread_cond_init(&s->commit_done, NULL);
+  pthread_mutex_init(&s->hold_mu, NULL);
   *out = &s->base;
   return 0;
 }
@@ -536,4 +594,8 @@ void kx_store_s3_set_credentials(kx_store *st, const kx_s3_credentials *cred) {
   pthread_mutex_lock(&s->lock);
   s->cfg.cred = *cred;
   pthread_mutex_unlock(&s->lock);
+  pthread_mutex_lock(&s->hold_mu);
+  if (s->lease != NULL)
+    kx_s3_lock_set_credentials(s->lease, cred);
+  pthread_mutex_unlock(&s->hold_mu);
 }

@@ -91,6 +91,8 @@ int kx_s3_config_init(kx_s3_config *cfg, const char *root, const char *endpoint,
 }
 
 long kx_s3_undo_ms(const kx_s3_config *cfg) {
+  if (cfg->timeout_ms <= 0)
+    return 5000;
   long q = cfg->timeout_ms / 4;
   return q < 5000 ? (q > 0 ? q : 1) : 5000;
 }

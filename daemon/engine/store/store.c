@@ -37,6 +37,10 @@ void kx_store_txn_free(kx_store_txn *t) {
 
 int kx_store_recover(kx_store *s, kx_error *err) { return s->ops->recover(s, err); }
 
+int kx_store_hold(kx_store *s, kx_error *err) {
+  return s->ops->hold != NULL ? s->ops->hold(s, err) : 0;
+}
+
 void kx_store_close(kx_store *s) {
   if (s)
     s->ops->close(s);

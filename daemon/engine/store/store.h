@@ -32,6 +32,8 @@ typedef struct kx_store_ops {
   void (*abort)(kx_store_txn *t);
   void (*txn_free)(kx_store_txn *t);
   int (*recover)(kx_store *s, kx_error *err);
+  /* optional: takes the root for this process before recover (S3: its lease) */
+  int (*hold)(kx_store *s, kx_error *err);
   /* optional: the name a reply shows for rel (NULL: rel itself) */
   int (*uri)(const kx_store *s, const char *rel, char *out, size_t cap);
   void (*close)(kx_store *s);
@@ -82,6 +84,12 @@ void kx_store_txn_free(kx_store_txn *t);
 /* At start, before any transaction: removes what interrupted transactions left. Returns how
  * many leftovers it removed, or -1 with *err set when it could not safely look. */
 int kx_store_recover(kx_store *s, kx_error *err);
+/* Before recover, by the one process that owns the root: takes what keeps other writers
+ * off the root, inside it and around it until close (the local store takes its lock at
+ * open; S3 its lease, s3_lock.h). 0 held; -1 refused, naming the other root; 1 not yet,
+ * *err saying why (S3: the server could not be asked): do not recover, the store takes
+ * it, and recovers, before its first transaction, which fails while it cannot. */
+int kx_store_hold(kx_store *s, kx_error *err);
 void kx_store_close(kx_store *s);
 /* What a reply calls rel: rel itself for the local and memory stores, s3://BUCKET/KEY for
  * S3. Returns the length, or -1 when it does not fit in cap. */
@@ -124,9 +132,16 @@ int kx_store_memory_count(const kx_store *s);
  *   another writer created meanwhile (exists). Ceph RGW 16 ignores that header on
  *   completions: there, two writers completing one new key within the milliseconds between
  *   the second look and the completion can both succeed, and the later object wins.
+ * - Within one store, commits that share a key run one after another (their completions
+ *   never interleave), so of two overwriting requests to one stem the later one's set
+ *   is what stays, whole. Across processes nothing orders completions: one daemon per
+ *   prefix, which kx_store_hold enforces (s3_lock.h).
  * - A crash leaves incomplete uploads (invisible, but stored): kx_store_recover aborts
- *   every incomplete upload under the prefix, also another live writer's when prefixes are
- *   shared (its request then fails with io_error and publishes nothing).
+ *   every incomplete upload under the prefix. Run it only after kx_store_hold: the lease
+ *   keeps it off another live daemon's uploads, on this prefix or a nested one.
+ * - Every request of a transaction ends (or fails with io_error naming S3) within the
+ *   S3 timeout from its begin, retries included (kx_s3_config.timeout_ms); aborting what
+ *   it started gets kx_s3_undo_ms more. A failed rollback names the objects it left.
  * The store does not contact the server until the first transaction or recover. */
 int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err);
 /* Takes new credentials for the transactions that begin from now on (SIGHUP). */
@@ -141,6 +156,8 @@ typedef struct kx_store_root_opts {
   const char *s3_credentials_file; /* NULL: the AWS environment variables, else
                                     * ~/.aws/credentials */
   int s3_virtual_hosted;           /* BUCKET.HOST addressing also with an endpoint */
+  long s3_timeout_ms;              /* a transaction's S3 requests end within this; 0: the default
+                       * (KX_S3_DEFAULT_TIMEOUT_MS), < 0: none */
 } kx_store_root_opts;
 
 /* A folder (the local store) or s3://BUCKET/PREFIX (the S3 store); o may be NULL. No

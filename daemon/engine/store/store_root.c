@@ -7,6 +7,8 @@ static int s3_setup(const char *root, const kx_store_root_opts *o, kx_s3_config 
     return -1;
   if (o->s3_virtual_hosted)
     c->path_style = 0;
+  if (o->s3_timeout_ms != 0)
+    c->timeout_ms = o->s3_timeout_ms > 0 ? o->s3_timeout_ms : 0;
   return kx_s3_credentials_load(o->s3_credentials_file, &c->cred, err);
 }
 

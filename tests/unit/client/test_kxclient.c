@@ -309,7 +309,8 @@ static void test_recv_timeout_and_bad_reply(void **state) {
   /* Nothing is ever sent: the read gives up with io_error. */
   assert_int_equal(kx_client_recv_reply(c, &r, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);
-  assert_non_null(strstr(err.message, "no reply within 100 ms"));
+  assert_non_null(
+      strstr(err.message, "no reply from the daemon within 100 ms (the request timeout"));
 
   /* Bytes that are not KXP1. */
   assert_true(write(sfd, "HTTP/1.1 400 Bad\r\n\r\n", 20) == 20);
