@@ -5,6 +5,7 @@ import datetime
 import hashlib
 import hmac
 import os
+import signal
 import subprocess
 import tempfile
 import urllib.error
@@ -34,6 +35,17 @@ class Gateway:
 
     def start_rgw(self):
         subprocess.run([SCRIPT, "start-rgw", self.dir], check=True, capture_output=True)
+
+    def _signal_rgw(self, sig):
+        with open(os.path.join(self.dir, "run", "client.rgw.pid")) as f:
+            os.kill(int(f.read().strip()), sig)
+
+    def pause_rgw(self):
+        """SIGSTOP: the gateway hangs (its sockets still accept, nothing answers)."""
+        self._signal_rgw(signal.SIGSTOP)
+
+    def resume_rgw(self):
+        self._signal_rgw(signal.SIGCONT)
 
     def stop(self):
         subprocess.run([SCRIPT, "stop", self.dir], check=True)
