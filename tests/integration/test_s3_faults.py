@@ -90,10 +90,20 @@ def frames_of(key, data):
 
 @R.test
 def test_overwrite_race_one_set(gw):
-    """two overwriting exports to one stem at once, 100 rounds: one request's set each time"""
+    """two overwriting exports to one stem at once, 100 rounds: one request's set each time.
+    Each object's frames come from its size, which the first round ties to the frames its
+    bytes hold (parsed) for either request; every tenth round parses every object again."""
     d = S3Daemon(gw, "race/", args=["--workers", "2"]).start()
     full = kt.load_example(CLIP)
     clips = {100: kt.clip(full, 100), 140: kt.clip(full, 140)}
+    frames_by_size = {}
+    for t, arrays in clips.items():  # sizes differ between the two lengths, per format
+        r = export(d, arrays, "ref%d" % t)
+        kt.check(r.get("ok"), "reference %d: %r", t, r)
+        for k, size in gw.client.list_sizes(gw.bucket, "race/ref%d." % t):
+            kt.check_equal(frames_of(k, gw.client.get(gw.bucket, k)), t, k + " frames")
+            frames_by_size[(k.rsplit(".", 1)[1], size)] = t
+    kt.check_equal(len(frames_by_size), 6, "distinct (format, size) pairs")
     mixed, counts = [], {100: 0, 140: 0}
     try:
         for rnd in range(100):
@@ -108,8 +118,11 @@ def test_overwrite_race_one_set(gw):
                 t.join()
             for t, r in replies.items():
                 kt.check(r.get("ok"), "round %d, %d frames: %r", rnd, t, r)
-            got = [frames_of(k, gw.client.get(gw.bucket, k)) for k in d.keys()]
-            kt.check_equal(len(got), 3, "objects in round %d" % rnd)
+            objs = gw.client.list_sizes(gw.bucket, "race/m.")
+            kt.check_equal(len(objs), 3, "objects in round %d" % rnd)
+            got = [frames_by_size.get((k.rsplit(".", 1)[1], n)) for k, n in objs]
+            if rnd % 10 == 0 or None in got:
+                got = [frames_of(k, gw.client.get(gw.bucket, k)) for k, _ in objs]
             if len(set(got)) != 1:
                 mixed.append((rnd, got))
             else:

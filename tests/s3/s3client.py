@@ -99,6 +99,10 @@ class Client:
         return body if st == 200 else None
 
     def list_keys(self, bucket, prefix):
+        return [k for k, _ in self.list_sizes(bucket, prefix)]
+
+    def list_sizes(self, bucket, prefix):
+        """[(key, size)] under prefix."""
         keys, token = [], None
         while True:
             p = [("list-type", "2"), ("prefix", prefix)]
@@ -108,7 +112,8 @@ class Client:
             assert st == 200, (st, body[:300])
             root = ET.fromstring(body)
             ns = root.tag[:root.tag.index("}") + 1] if root.tag.startswith("{") else ""
-            keys += [c.find(ns + "Key").text for c in root.findall(ns + "Contents")]
+            keys += [(c.find(ns + "Key").text, int(c.find(ns + "Size").text))
+                     for c in root.findall(ns + "Contents")]
             t = root.find(ns + "NextContinuationToken")
             if root.findtext(ns + "IsTruncated") != "true" or t is None:
                 return keys
