@@ -142,7 +142,8 @@ int kx_store_memory_count(const kx_store *s);
  * - Every request of a transaction ends (or fails with io_error naming S3) within the
  *   S3 timeout from its begin, retries included (kx_s3_config.timeout_ms); aborting what
  *   it started gets kx_s3_undo_ms more. A failed rollback names the objects it left.
- * The store does not contact the server until the first transaction or recover. */
+ * The store does not contact the server until kx_store_hold, recover or the first
+ * transaction. */
 int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err);
 /* Takes new credentials for the transactions that begin from now on (SIGHUP). */
 void kx_store_s3_set_credentials(kx_store *s, const kx_s3_credentials *cred);
