@@ -422,6 +422,9 @@ int kx_s3_lock_take(const kx_s3_config *cfg, kx_s3_lock **out, kx_error *err) {
     lock_free(l);
     return rc > 0 ? -1 : -2;
   }
+  /* renewals and the release are short: a hung server must not hold a shutdown long */
+  if (l->cfg.timeout_ms <= 0 || l->cfg.timeout_ms > 10000)
+    l->cfg.timeout_ms = 10000;
   if (pthread_create(&l->renewer, NULL, renew, l) != 0) {
     delete_lease(l);
     lock_free(l);
