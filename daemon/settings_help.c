@@ -191,7 +191,7 @@ static void doc_name(doc *d) {
   doc_section(d, "NAME");
   doc_para(d,
            "kimodo-exportd - write motion batches received over KXP1 as Kimodo NPZ, BVH, "
-           "G1 MuJoCo CSV, AMASS NPZ, GLB and FBX files",
+           "G1 MuJoCo CSV, G1 TRACKER NPZ, AMASS NPZ, GLB and FBX files",
            1);
 }
 
@@ -208,7 +208,8 @@ static void doc_description(doc *d) {
   doc_para(d,
            "kimodo-exportd receives motion batches over the KXP1 protocol, on a Unix "
            "socket and optionally TCP, and writes them below an output root as Kimodo NPZ, "
-           "BVH, G1 MuJoCo CSV, AMASS NPZ, GLB (glTF binary) and FBX (binary FBX 7.4) files (see "
+           "BVH, G1 MuJoCo CSV, G1 TRACKER NPZ (mjlab's motion.npz), AMASS NPZ, GLB (glTF "
+           "binary) and FBX (binary FBX 7.4) files (see "
            "FORMATS); the files of one request are committed "
            "all together or not at all. kimodo-export(1) and libkimodo-export are its "
            "clients.",
@@ -288,6 +289,13 @@ static void doc_memory(doc *d) {
            "gives it back with its reply; exporters stream through fixed buffers.",
            KX_FIXED_OVERHEAD_MIB);
   doc_para(d, text, 0);
+  doc_para(d,
+           "Open files: at most max-connections, plus metrics-max-connections with metrics, "
+           "plus a reserve for listeners, files and S3 sockets; a burst on the metrics "
+           "address waits in its listen queue and takes no more. At start (and on a reload "
+           "that raises max-connections) the daemon raises its soft RLIMIT_NOFILE that far, "
+           "up to the hard limit, and warns when the hard limit is lower.",
+           0);
 }
 
 /* SIGNALS. */

@@ -7,6 +7,7 @@
 
 #include <curl/curl.h>
 #include <stddef.h>
+#include <stdint.h>
 
 #include "common/kx_error.h"
 #include "store/s3_config.h"
@@ -22,6 +23,8 @@ typedef struct kx_s3_request {
   /* CLOCK_MONOTONIC ms by which the request, its retries included, has its answer or
    * fails with io_error; 0: none (then each attempt only has the stall limit) */
   long long deadline_ms;
+  uint64_t max_body; /* > 0: an answer's body over this many bytes fails (too_large), and is
+                         not asked for again */
 } kx_s3_request;
 
 typedef struct kx_s3_response {
@@ -31,6 +34,9 @@ typedef struct kx_s3_response {
   size_t len, cap;
   char etag[KX_S3_ETAG_MAX];
   long long date, last_modified; /* the Date and Last-Modified headers, Unix s; -1 none */
+  uint64_t max_body;             /* the request's, for a 2xx answer's body */
+  long seen_status;              /* the last status line's, as the headers come in */
+  int too_large;                 /* the body went over max_body */
 } kx_s3_response;
 
 /* Now on CLOCK_MONOTONIC, in ms (for deadline_ms). */
@@ -41,7 +47,8 @@ void kx_s3_http_init(void);
 CURL *kx_s3_handle_new(void);
 
 /* Sends r. 0 with resp->status once the server answered (after the retries a 5xx or 429 gets);
- * -1 with io_error when it could not be reached or gave no answer by r->deadline_ms. Free resp with kx_s3_response_free. */
+ * -1 with io_error when it could not be reached or gave no answer by r->deadline_ms,
+ * too_large when the body went over r->max_body. Free resp with kx_s3_response_free. */
 int kx_s3_http(CURL *h, const kx_s3_config *cfg, const kx_s3_credentials *cred,
                const kx_s3_request *r, kx_s3_response *resp, kx_error *err);
 void kx_s3_response_free(kx_s3_response *resp);
