@@ -8,6 +8,7 @@
 
 #include <libxml/parser.h>
 
+#include "store/key_stripes.h"
 #include "store/path.h"
 #include "store/s3_http.h"
 #include "store/s3_lock.h"
@@ -17,17 +18,13 @@
 /* Parts are sent as the file grows; S3's smallest part but the last is 5 MiB. */
 #define PART_BYTES (8u << 20)
 
-/* Commits whose keys share a stripe run one after another (below). */
-#define COMMIT_STRIPES 64
-
 typedef struct s3_store {
   kx_store base;
-  pthread_mutex_t lock; /* cfg.cred, the idle handles and `committing` */
-  pthread_cond_t commit_done;
-  uint64_t committing;     /* the stripes of the commits under way */
-  pthread_mutex_t hold_mu; /* lease, hold_wanted */
-  int hold_wanted;         /* kx_store_hold was called: transactions need the lease */
-  kx_s3_lock *lease;       /* NULL until taken */
+  pthread_mutex_t lock;      /* cfg.cred and the idle handles */
+  kx_key_stripes committing; /* the keys of the commits under way */
+  pthread_mutex_t hold_mu;   /* lease, hold_wanted */
+  int hold_wanted;           /* kx_store_hold was called: transactions need the lease */
+  kx_s3_lock *lease;         /* NULL until taken */
   kx_s3_config cfg;
   int n_idle, cap_idle;
   CURL **idle; /* handles with their connections, kept for the next transaction */
@@ -293,55 +290,21 @@ static void s3_abort(kx_store_txn *tx) {
   for (int i = 0; i < t->n; i++) abort_upload(t, t->files[i]);
 }
 
-/* The stripes of the transaction's keys: two commits that share a key share a stripe. */
-static uint64_t stripes_of(const s3_txn *t) {
-  uint64_t mask = 0;
-  for (int i = 0; i < t->n; i++) {
-    uint32_t h = 2166136261u; /* FNV-1a */
-    for (const char *p = t->files[i]->key; *p; p++) h = (h ^ (uint8_t)*p) * 16777619u;
-    mask |= UINT64_C(1) << (h % COMMIT_STRIPES);
-  }
-  return mask;
-}
-
-/* Waits until no other commit of this store holds one of `mask`'s stripes, then holds
- * them: within a daemon, the completions of two requests to one stem never interleave,
+/* Waits until no other commit of this store shares a key with t's, then holds its keys'
+ * stripes: within a daemon, the completions of two requests to one stem never interleave,
  * so the later request's set wins whole. Gives up at the transaction's deadline. */
-static int hold_stripes(s3_txn *t, uint64_t mask, kx_error *err) {
-  s3_store *s = (s3_store *)t->base.store;
-  struct timespec until;
-  clock_gettime(CLOCK_REALTIME, &until);
-  long long wait = t->deadline_ms > 0 ? t->deadline_ms - kx_s3_now_ms() : 86400000LL;
-  wait = wait > 0 ? wait : 0;
-  until.tv_sec += (time_t)(wait / 1000);
-  until.tv_nsec += (long)(wait % 1000) * 1000000L;
-  if (until.tv_nsec >= 1000000000L) {
-    until.tv_sec++;
-    until.tv_nsec -= 1000000000L;
-  }
-  int rc = 0;
-  pthread_mutex_lock(&s->lock);
-  while ((s->committing & mask) != 0 && rc == 0)
-    rc = pthread_cond_timedwait(&s->commit_done, &s->lock, &until);
-  if ((s->committing & mask) == 0) {
-    s->committing |= mask;
-    rc = 0;
-  }
-  pthread_mutex_unlock(&s->lock);
-  if (rc != 0)
-    return kx_fail(err, KX_E_IO_ERROR,
-                   "S3: another export to the same keys under s3://%s/%s was still being "
-                   "committed at the S3 timeout",
-                   t->cfg.bucket, t->cfg.prefix);
-  return 0;
-}
-
-static void release_stripes(s3_txn *t, uint64_t mask) {
-  s3_store *s = (s3_store *)t->base.store;
-  pthread_mutex_lock(&s->lock);
-  s->committing &= ~mask;
-  pthread_cond_broadcast(&s->commit_done);
-  pthread_mutex_unlock(&s->lock);
+static int hold_keys(s3_txn *t, uint64_t *mask, kx_error *err) {
+  *mask = 0;
+  for (int i = 0; i < t->n; i++) *mask |= kx_key_stripe(t->files[i]->key);
+  long long wait = t->deadline_ms > 0 ? t->deadline_ms - kx_s3_now_ms() : -1;
+  if (kx_key_stripes_hold(&((s3_store *)t->base.store)->committing, *mask,
+                          wait < 0 && t->deadline_ms > 0 ? 0 : wait) == 0)
+    return 0;
+  *mask = 0;
+  return kx_fail(err, KX_E_IO_ERROR,
+                 "S3: another export to the same keys under s3://%s/%s was still being "
+                 "committed at the S3 timeout",
+                 t->cfg.bucket, kx_quote(t->cfg.prefix).s);
 }
 
 /* After a failed completion: deletes the objects this commit completed (without overwrite
@@ -390,8 +353,8 @@ static int s3_commit(kx_store_txn *tx, kx_error *err) {
   for (int i = 0; i < t->n && rc == 0; i++)
     if (!t->files[i]->finished)
       rc = kx_fail(err, KX_E_INTERNAL, "output: '%s' was not finished", t->files[i]->key);
-  const uint64_t mask = stripes_of(t);
-  if (rc < 0 || hold_stripes(t, mask, err) < 0) {
+  uint64_t mask = 0;
+  if (rc < 0 || hold_keys(t, &mask, err) < 0) {
     s3_abort(tx);
     return -1;
   }
@@ -402,7 +365,7 @@ static int s3_commit(kx_store_txn *tx, kx_error *err) {
   for (int i = 0; i < t->n && rc == 0; i++) rc = complete(t, t->files[i], err);
   if (rc < 0)
     roll_back(t, err);
-  release_stripes(t, mask);
+  kx_key_stripes_release(&((s3_store *)tx->store)->committing, mask);
   if (rc == 0)
     return 0;
   s3_abort(tx);
@@ -550,7 +513,7 @@ static void s3_close(kx_store *st) {
   for (int i = 0; i < s->n_idle; i++) curl_easy_cleanup(s->idle[i]);
   free(s->idle);
   pthread_mutex_destroy(&s->lock);
-  pthread_cond_destroy(&s->commit_done);
+  kx_key_stripes_destroy(&s->committing);
   pthread_mutex_destroy(&s->hold_mu);
   memset(&s->cfg.cred, 0, sizeof s->cfg.cred);
   free(s);
@@ -583,7 +546,7 @@ int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err) {
   s->base.ops = &s3_ops;
   s->cfg = *cfg;
   pthread_mutex_init(&s->lock, NULL);
-  pthread_cond_init(&s->commit_done, NULL);
+  kx_key_stripes_init(&s->committing);
   pthread_mutex_init(&s->hold_mu, NULL);
   *out = &s->base;
   return 0;
