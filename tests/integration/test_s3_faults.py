@@ -2,7 +2,8 @@
 - two overwriting exports to one stem at once (npz, bvh, glb; 100 and 140 frames, 2
   workers), 100 rounds: the objects are always one request's set (frames per object);
 - the gateway hung (SIGSTOP): every request fails with io_error naming S3 within the S3
-  timeout (a request that never returns fails the test), the daemon still answers ping and
+  timeout (a request that never returns fails the test; the CLI with its default --timeout
+  gets that answer), the daemon still answers ping and
   takes the next request; after SIGCONT no torn object, and after a restart no upload left;
 - nested prefixes: a daemon inside, or around, another's prefix is refused at start naming
   the other root, and nothing of the other's is deleted or aborted;
@@ -167,6 +168,11 @@ def test_gateway_hung(gw):
             kt.check_equal(d.ping().get("ok"), True, "ping while the gateway is stopped")
             r = export(d, kt.clip(full, 50), "h/after", timeout=60.0)  # the workers are free
             kt.check_equal(kt.reply_error(r)[0], "io_error", "a later request")
+            # the CLI with its default --timeout (60 s) gets the daemon's answer, not its own
+            cli = kt.run_cli(["push", "--socket", d.sock_path, "--skeleton", "somaskel30",
+                              "-o", "h/cli", "--formats", "npz", kt.example_path(CLIP)])
+            kt.check(cli.rc == 2 and "io_error" in cli.err and "S3" in cli.err,
+                     "push while stopped: exit %d, %s", cli.rc, cli.err)
         finally:
             gw.resume_rgw()
         settled = None
