@@ -3,7 +3,8 @@
   workers), 100 rounds: the objects are always one request's set (frames per object);
 - the gateway hung (SIGSTOP): every request fails with io_error naming S3 within the S3
   timeout (a request that never returns fails the test; the CLI with its default --timeout
-  gets that answer), the daemon still answers ping and takes the next request; after SIGCONT no torn object, and after a restart no upload left;
+  gets that answer), the daemon still answers ping and takes the next request; after
+  SIGCONT no torn object, and after a restart no upload left;
 - nested prefixes: a daemon inside, or around, another's prefix is refused at start naming
   the other root, and nothing of the other's is deleted or aborted;
 - a failed rollback (the second completion and every DELETE fail, injected by a proxy
