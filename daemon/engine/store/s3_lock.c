@@ -27,14 +27,14 @@ struct kx_s3_lock {
   char key[KX_S3_KEY_MAX];
   char etag[KX_S3_ETAG_MAX];
   char owner[33]; /* random, this holder's */
-  char host[128], boot[64];
+  char host[128], boot[96];
   long pid;
   unsigned long long start; /* the process's start time, clock ticks after boot */
 };
 
 /* What a lease object says about its holder. */
 typedef struct holder {
-  char owner[33], host[128], boot[64];
+  char owner[33], host[128], boot[96];
   long pid;
   unsigned long long start;
 } holder;
@@ -72,7 +72,13 @@ static void identify(kx_s3_lock *l) {
     l->host[0] = 0;
   l->host[sizeof l->host - 1] = 0;
   l->host[strcspn(l->host, "\n= ")] = 0;
-  read_line("/proc/sys/kernel/random/boot_id", l->boot, sizeof l->boot);
+  /* where a pid names one process: this boot of the host, in this pid namespace (two
+   * containers may share a host name and a boot) */
+  char id[40], ns[48];
+  read_line("/proc/sys/kernel/random/boot_id", id, sizeof id);
+  ssize_t n = readlink("/proc/self/ns/pid", ns, sizeof ns - 1);
+  ns[n > 0 ? n : 0] = 0;
+  snprintf(l->boot, sizeof l->boot, "%s %s", id, ns);
   l->pid = (long)getpid();
   l->start = proc_start(l->pid);
   unsigned char r[16] = {0};

@@ -4,7 +4,7 @@
  * other root, before anything is deleted or aborted.
  *
  * The lease: the object names its holder (host, boot id, pid and the process's start
- * time) and is rewritten every KX_S3_LEASE_S / 4 seconds with a conditional PUT (If-Match
+ * time; the boot is the host's boot id and pid namespace) and is rewritten every KX_S3_LEASE_S / 4 seconds with a conditional PUT (If-Match
  * its last ETag). A lease is stale, and may be taken over, when the server's clock says it
  * was not rewritten for KX_S3_LEASE_S, or at once when its holder ran on this host and
  * that process is gone (a restart after kill -9). Taking is a conditional PUT too

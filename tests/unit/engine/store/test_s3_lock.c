@@ -1,7 +1,7 @@
 /* The S3 root lease against a real Ceph RADOS Gateway (tests/s3/rgw_server.sh): a prefix
  * equal to, inside or around a held one is refused naming it, a sibling is not; a lease
- * of a process gone from this host is taken over at once, a fresh one from another host
- * is not; release deletes the lease object. */
+ * of a process gone from this host (in our pid namespace) is taken over at once, one from
+ * another pid namespace or another host is not while fresh; release deletes the lease. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -128,18 +128,23 @@ static void lease(const char *key, const char *host, const char *boot, long pid)
 
 static void test_dead_holder_here_taken_over(void **state) {
   (void)state;
-  char host[128] = "", boot[64] = "", msg[512];
+  char host[128] = "", id[64] = "", ns[64] = "", boot[160], msg[512];
   gethostname(host, sizeof host);
   FILE *f = fopen("/proc/sys/kernel/random/boot_id", "r");
   assert_non_null(f);
-  assert_non_null(fgets(boot, sizeof boot, f));
+  assert_non_null(fgets(id, sizeof id, f));
   fclose(f);
-  boot[strcspn(boot, "\n")] = 0;
+  id[strcspn(id, "\n")] = 0;
+  assert_true(readlink("/proc/self/ns/pid", ns, sizeof ns - 1) > 0);
+  snprintf(boot, sizeof boot, "%s %s", id, ns); /* as the lease says where its pid lives */
   pid_t child = fork();
   if (child == 0)
     _exit(0);
   waitpid(child, NULL, 0); /* gone: its pid names no process (or another one) */
   lease(KX_S3_LOCK_AREA "dead/.lock", host, boot, (long)child);
+  lease(KX_S3_LOCK_AREA "ns/.lock", host, id, (long)child); /* another pid namespace */
+  kx_s3_lock *fresh;
+  assert_int_equal(take("ns/", &fresh, msg, sizeof msg), -1); /* not judged by its pid */
   kx_s3_lock *l;
   assert_int_equal(take("dead/", &l, msg, sizeof msg), 0);
   kx_s3_lock_release(l);
