@@ -5,6 +5,7 @@ import datetime
 import hashlib
 import hmac
 import os
+import signal
 import subprocess
 import tempfile
 import urllib.error
@@ -34,6 +35,17 @@ class Gateway:
 
     def start_rgw(self):
         subprocess.run([SCRIPT, "start-rgw", self.dir], check=True, capture_output=True)
+
+    def _signal_rgw(self, sig):
+        with open(os.path.join(self.dir, "run", "client.rgw.pid")) as f:
+            os.kill(int(f.read().strip()), sig)
+
+    def pause_rgw(self):
+        """SIGSTOP: the gateway hangs (its sockets still accept, nothing answers)."""
+        self._signal_rgw(signal.SIGSTOP)
+
+    def resume_rgw(self):
+        self._signal_rgw(signal.SIGCONT)
 
     def stop(self):
         subprocess.run([SCRIPT, "stop", self.dir], check=True)
@@ -87,6 +99,10 @@ class Client:
         return body if st == 200 else None
 
     def list_keys(self, bucket, prefix):
+        return [k for k, _ in self.list_sizes(bucket, prefix)]
+
+    def list_sizes(self, bucket, prefix):
+        """[(key, size)] under prefix."""
         keys, token = [], None
         while True:
             p = [("list-type", "2"), ("prefix", prefix)]
@@ -96,7 +112,8 @@ class Client:
             assert st == 200, (st, body[:300])
             root = ET.fromstring(body)
             ns = root.tag[:root.tag.index("}") + 1] if root.tag.startswith("{") else ""
-            keys += [c.find(ns + "Key").text for c in root.findall(ns + "Contents")]
+            keys += [(c.find(ns + "Key").text, int(c.find(ns + "Size").text))
+                     for c in root.findall(ns + "Contents")]
             t = root.find(ns + "NextContinuationToken")
             if root.findtext(ns + "IsTruncated") != "true" or t is None:
                 return keys
