@@ -216,9 +216,10 @@ static const char bvh_root_zeros[] = "0.000000 0.000000 0.000000 0.000000 0.0000
 static const char bvh_root_zeros_kimodo[] = "0.0 0.0 0.0 0.0 -0.0 0.0 ";
 
 /* Text bound of one motion line: the Root wrapper, Hips' position (any finite float),
- * three angles per joint, and the 2 bytes kx_fmt_fixed may write past its last number. */
+ * three angles per joint, and the bytes kx_fmt_fixed (2) or kx_fmt_round6 (6) may write
+ * past its last number. */
 static size_t frame_text_max(int J) {
-  return sizeof bvh_root_zeros + 3 * (KX_FMT_MAX + 1) + (size_t)J * BVH_JOINT_TEXT_MAX + 2;
+  return sizeof bvh_root_zeros + 3 * (KX_FMT_MAX + 1) + (size_t)J * BVH_JOINT_TEXT_MAX + 6;
 }
 
 /* out = a·b with a float32 (the motion's local rotation), b double. Written out: -O2
@@ -273,6 +274,18 @@ static int angles_text(const double *v, int kimodo, char *out) {
     *p++ = ' ';
   }
   return guard == 0.0 ? (int)(p - out) : -1;
+}
+
+/* angles_text of float32 angles (Kimodo's), through the float32 formatter. */
+static int angles_text_f(const float *v, char *out) {
+  char *p = out;
+  float guard = 0.0f;
+  for (int c = 0; c < 3; c++) {
+    guard += v[c] - v[c];
+    p += kx_fmt_round6f(v[c], p);
+    *p++ = ' ';
+  }
+  return guard == 0.0f ? (int)(p - out) : -1;
 }
 
 /* One joint's three angles from zyx (degrees from the matrix), unwrapped or continuous. */
@@ -482,16 +495,20 @@ static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *
         const size_t i = (size_t)t * 3 + c;
         const float r = m->root_positions[i];
         const float cm = r * 100.0f;
-        double v = isfinite(cm) ? (double)cm : (double)r * BVH_CM; /* no float32 overflow */
+        int in_f32 = isfinite(cm) != 0;
+        double v = in_f32 ? (double)cm : (double)r * BVH_CM; /* no float32 overflow */
         /* a file's own centimetres where they still give this root (bvh_read.c's rule):
          * float32 metres do not always give Kimodo's float32 centimetres back */
         const double kv = kept->root_hi
                               ? (double)kept->root_hi[i] + (kept->root_lo ? kept->root_lo[i] : 0.0f)
                               : 0.0;
         if (kept->root_hi && fabs(kv) < 1e9 && (float)(kv / 100.0) == r)
-          v = kv;
+          v = kv, in_f32 = 0;
         guard += v - v;
-        out_num(o, v);
+        if (in_f32)
+          o->len += kx_fmt_round6f(cm, o->buf + o->len); /* the same text, in integers */
+        else
+          out_num(o, v);
         o->buf[o->len++] = ' ';
       }
       if (guard != 0.0)
@@ -503,10 +520,10 @@ static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *
       continue;
     }
     const float *zf = w->zyxf + 3 * w->slot[k];
-    double v[3] = {zf[0], zf[1], zf[2]}, kv[3];
-    if (khi && kept_use(m, t, order[k], st, kept, kv))
-      memcpy(v, kv, sizeof v);
-    const int len = angles_text(v, 1, o->buf + o->len);
+    double kv[3];
+    const int len = khi && kept_use(m, t, order[k], st, kept, kv)
+                        ? angles_text(kv, 1, o->buf + o->len)
+                        : angles_text_f(zf, o->buf + o->len);
     if (len < 0)
       goto bad;
     memcpy(st->text, o->buf + o->len, (size_t)len);

@@ -42,6 +42,15 @@ static const char kx_digit_pairs[201] =
     "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
     "8081828384858687888990919293949596979899";
 
+_Static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "numfmt.c stores digit words");
+
+/* The two digits of v < 100 as a little-endian 16-bit word. */
+static inline uint16_t digit_pair(uint32_t v) {
+  uint16_t w;
+  memcpy(&w, kx_digit_pairs + 2 * v, 2);
+  return w;
+}
+
 /* The exact core: a·10^d rounded to an integer, ties to even, for finite a >= 0 and
  * 0 <= d <= 19. The caller keeps a·10^d below 2^64 (m·10^d < 2^117 always fits). */
 static uint64_t scaled_round_exact(double a, int d) {
@@ -307,19 +316,12 @@ size_t kx_fmt_repr(double v, char *out) {
   return (size_t)(p - out);
 }
 
-/* Below 1e9 six decimals need at most 16 digits, and the double nearest such a decimal
- * prints back as that decimal with its trailing zeros dropped (the doubles there are closer
- * than 1e-6 apart): repr is the rounded digits themselves. Above, the long way. */
-size_t kx_fmt_round6(double v, char *out) {
-  const double a = fabs(v);
-  if (!(a < 1e9)) {
-    char buf[KX_FMT_MAX];
-    snprintf(buf, sizeof buf, "%.6f", v);
-    return kx_fmt_repr(strtod(buf, NULL), out);
-  }
-  char *p = out + (signbit(v) != 0);
-  out[0] = '-';
-  const uint64_t q = scaled_round(a, 6);
+/* The text of q·10^-6 (q = v rounded to 6 decimals, v below 1e9) as repr prints that
+ * double: below 1e9 six decimals need at most 16 digits, and the double nearest such a
+ * decimal prints back as that decimal with its trailing zeros dropped (the doubles there are
+ * closer than 1e-6 apart), so repr is the rounded digits themselves. out[0] is the sign's
+ * place: p is out or out + 1. */
+static inline size_t round6_text(uint64_t q, char *out, char *p) {
   if (q < 100) { /* below 1e-4: repr's exponent form, or zero */
     static const char tail[2][5] = {"e-06", "e-05"};
     if (q == 0) {
@@ -337,16 +339,70 @@ size_t kx_fmt_round6(double v, char *out) {
   }
   const uint64_t ip = q / 1000000u;
   const uint32_t fr = (uint32_t)(q - ip * 1000000u);
-  p = put_u64(p, ip);
-  *p++ = '.';
-  if (fr == 0) {
-    *p++ = '0';
+  if (ip < 1000) { /* up to three integer digits in one store, no branch on their count */
+    const uint32_t w = (uint32_t)ip, h = w / 100, nd = 1 + (w >= 10) + (w >= 100);
+    uint32_t word = ('0' + h) | (uint32_t)digit_pair(w - h * 100) << 8;
+    word >>= 8 * (3 - nd);
+    memcpy(p, &word, 4);
+    p += nd;
   } else {
-    put_fixed_width(p, fr, 6);
-    int n = 6;
-    while (p[n - 1] == '0') n--;
-    p += n;
+    p = put_u64(p, ip);
   }
-  *p = '\0';
-  return (size_t)(p - out);
+  if (fr == 0) {
+    memcpy(p, ".0", 3);
+    return (size_t)(p + 2 - out);
+  }
+  /* ".dddddd" in one 8-byte word (its last byte 0), the trailing zero digits counted on
+   * the word: its top bytes that are '0' */
+  const uint32_t a = fr / 10000, r = fr - a * 10000, b = r / 100;
+  const uint64_t d = '.' | (uint64_t)digit_pair(a) << 8 | (uint64_t)digit_pair(b) << 24 |
+                     (uint64_t)digit_pair(r - b * 100) << 40;
+  const uint64_t v = (d ^ 0x0030303030303000ull) & 0x00ffffffffffff00ull; /* fr > 0: v != 0 */
+  const int len = 8 - __builtin_clzll(v) / 8; /* '.' and the digits up to the last non-zero */
+  memcpy(p, &d, 8);
+  p[len] = '\0';
+  return (size_t)(p + len - out);
+}
+
+/* The long way, from 1e9 up (and for what is not finite): printf's rounding, then repr. */
+static size_t round6_long(double v, char *out) {
+  char buf[KX_FMT_MAX];
+  snprintf(buf, sizeof buf, "%.6f", v);
+  return kx_fmt_repr(strtod(buf, NULL), out);
+}
+
+size_t kx_fmt_round6(double v, char *out) {
+  const double a = fabs(v);
+  if (!(a < 1e9))
+    return round6_long(v, out);
+  out[0] = '-';
+  return round6_text(scaled_round(a, 6), out, out + (signbit(v) != 0));
+}
+
+/* A float32 is m·2^e with a 24-bit m, so v·10^6 = m·10^6·2^e with m·10^6 < 2^44: the exact
+ * scaled value, and its rounding (ties to even), in 64-bit integers. */
+size_t kx_fmt_round6f(float v, char *out) {
+  uint32_t bits;
+  memcpy(&bits, &v, sizeof bits);
+  const uint32_t be = (bits >> 23) & 0xffu, frac = bits & 0x7fffffu;
+  if (be >= 158) /* from 2^31 up (and inf, NaN): beyond 1e9 */
+    return round6_long((double)v, out);
+  const uint64_t m = be ? (frac | 0x800000u) : frac;
+  const int e = (be ? (int)be : 1) - 150; /* v = m·2^e */
+  const uint64_t n = m * 1000000u;
+  uint64_t q;
+  if (e >= 0) {
+    q = n << e; /* e <= 7 here */
+  } else if (e > -64) {
+    const int sh = -e;
+    const uint64_t rem = n & ((1ull << sh) - 1), half = 1ull << (sh - 1);
+    q = n >> sh;
+    q += (rem > half) | ((rem == half) & (q & 1));
+  } else {
+    q = 0; /* below 2^-40: rounds to zero */
+  }
+  if (q >= 1000000000000000ull) /* 1e9 (only reached from 2^30 up) */
+    return round6_long((double)v, out);
+  out[0] = '-';
+  return round6_text(q, out, out + (bits >> 31));
 }

@@ -35,7 +35,12 @@ size_t kx_fmt_repr(double v, char *out);
 /* Python's repr(round(v, 6)): v rounded to 6 decimals (its exact value, ties to even, as
  * Python's round), then the shortest text of that double: "0.0", "-0.0", "5.63329",
  * "100.0", "1e-06", "1.2e-05". v must be finite. Writes a NUL and returns the length;
- * may scribble on the 2 bytes after it (within KX_FMT_MAX of out). */
+ * may scribble on the 6 bytes after it (within KX_FMT_MAX of out). */
 size_t kx_fmt_round6(double v, char *out);
+
+/* kx_fmt_round6((double)v, out), the same bytes (and scribbles), for a float32 v (every angle and position
+ * of Kimodo's BVH): exact integer arithmetic on its 24-bit significand instead of the
+ * double path's error terms. */
+size_t kx_fmt_round6f(float v, char *out);
 
 #endif

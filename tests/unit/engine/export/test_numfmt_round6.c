@@ -100,6 +100,43 @@ static void test_fast_path_matches_long_way(void **state) {
   }
 }
 
+/* kx_fmt_round6f, the float32 formatter, gives kx_fmt_round6's bytes, and the long way's
+ * (snprintf), for every exponent a float32 has: subnormals, around 1e9 and 2^31, up to
+ * FLT_MAX, both signs; plus every float32 of a few narrow ranges bit by bit (the ties of
+ * 2^-7 steps, values next to x.xxxxxx5 and 1e-4). */
+static void check_f(float f) {
+  char want[KX_FMT_MAX], got[KX_FMT_MAX], dbl[KX_FMT_MAX];
+  slow_round6(f, want);
+  size_t n = kx_fmt_round6f(f, got);
+  kx_fmt_round6(f, dbl);
+  if (strcmp(got, want) != 0 || n != strlen(want) || strcmp(dbl, want) != 0)
+    fail_msg("kx_fmt_round6f(%a) = \"%s\" (%zu), want \"%s\"", (double)f, got, n, want);
+}
+
+static void test_float_path_matches_long_way(void **state) {
+  (void)state;
+  for (int i = 0; i < 1000000; i++) {
+    uint32_t r = next32(), e = i % 4 == 0 ? r % 255 : i % 4 == 1 ? 97 + r % 70 : 110 + r % 25;
+    uint32_t bits = (r & 0x80000000u) | (e << 23) | (next32() & 0x7fffffu);
+    float f;
+    memcpy(&f, &bits, sizeof f);
+    check_f(f);
+  }
+  static const float starts[] = {0.0078125f, 1e-4f, 9.5e-7f, 0.5f, 179.99998f, 1e9f, 2147483520.0f};
+  for (size_t k = 0; k < sizeof starts / sizeof starts[0]; k++) {
+    float f = starts[k];
+    for (int i = 0; i < 20000; i++) {
+      check_f(f);
+      check_f(-f);
+      f = nextafterf(f, INFINITY);
+    }
+  }
+  check_f(0.0f);
+  check_f(-0.0f);
+  check_f(3.4028234663852886e+38f);
+  check_f(1.401298464324817e-45f);
+}
+
 /* The filter: hex float32 bit patterns in, repr(round(v, 6)) out. */
 static int filter(void) {
   char line[64], out[KX_FMT_MAX];
@@ -123,6 +160,7 @@ int main(int argc, char **argv) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_python_cases),
       cmocka_unit_test(test_fast_path_matches_long_way),
+      cmocka_unit_test(test_float_path_matches_long_way),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
