@@ -81,7 +81,8 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   double *t_file = calloc((size_t)reps, sizeof(double));
   double *t_floor = calloc((size_t)reps, sizeof(double));
   double *t_mem = calloc((size_t)reps, sizeof(double));
-  if (!t_file || !t_floor || !t_mem) {
+  double *c_mem = calloc((size_t)reps, sizeof(double));
+  if (!t_file || !t_floor || !t_mem || !c_mem) {
     kx_fail(err, KX_E_INTERNAL, "bench: out of memory");
     goto done;
   }
@@ -113,21 +114,23 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
     unlink(path);
     mem.len = 0;
     mem.base.bytes = 0;
-    int64_t t4 = kxb_now_ns();
+    int64_t c4 = kxb_thread_cpu_ns(), t4 = kxb_now_ns();
     if (fd->export_fn(m, &opts, &mem.base, err) < 0)
       goto done_mem;
-    int64_t t5 = kxb_now_ns();
+    int64_t t5 = kxb_now_ns(), c5 = kxb_thread_cpu_ns();
+    c_mem[r] = (double)(c5 - c4) * 1e-6;
     t_file[r] = (double)(t1 - t0) * 1e-6;
     t_floor[r] = (double)(t3 - t2) * 1e-6;
     t_mem[r] = (double)(t5 - t4) * 1e-6;
   }
   double ms_file = kxb_median(t_file, (size_t)reps), ms_floor = kxb_median(t_floor, (size_t)reps),
-         ms_mem = kxb_median(t_mem, (size_t)reps);
+         ms_mem = kxb_median(t_mem, (size_t)reps), cpu_mem = kxb_median(c_mem, (size_t)reps);
   fprintf(out,
           "{\"kind\":\"export\",\"clip\":\"%s\",\"source\":\"%s\",\"frames\":%d,\"joints\":%d,"
           "\"format\":\"%s\",\"bytes\":%zu,\"ms\":%.4f,\"ms_floor\":%.4f,\"ms_mem\":%.4f,"
-          "\"reps\":%d,\"keep\":\"%s\"}\n",
-          c->name, c->source, m->T, m->J, fc->label, ms.len, ms_file, ms_floor, ms_mem, reps, keep);
+          "\"cpu_ms_mem\":%.4f,\"reps\":%d,\"keep\":\"%s\"}\n",
+          c->name, c->source, m->T, m->J, fc->label, ms.len, ms_file, ms_floor, ms_mem, cpu_mem,
+          reps, keep);
   fflush(out);
   rc = 0;
 done_mem:
@@ -136,30 +139,33 @@ done:
   free(t_file);
   free(t_floor);
   free(t_mem);
+  free(c_mem);
   kx_mem_sink_release(&ms);
   return rc;
 }
 
 /* What every request pays before any exporter: validation and normalisation. */
 static int bench_motion(const kxb_clip *c, int reps, FILE *out, kx_error *err) {
-  double *t = calloc((size_t)reps, sizeof(double));
+  double *t = calloc(2 * (size_t)reps, sizeof(double)), *cpu = t + reps;
   if (t == NULL)
     return kx_fail(err, KX_E_INTERNAL, "bench: out of memory");
   for (int r = 0; r < reps; r++) {
     kx_motion m;
-    int64_t t0 = kxb_now_ns();
+    int64_t c0 = kxb_thread_cpu_ns(), t0 = kxb_now_ns();
     if (kxb_clip_motion(c, &m, err) < 0) {
       free(t);
       return -1;
     }
-    int64_t t1 = kxb_now_ns();
+    int64_t t1 = kxb_now_ns(), c1 = kxb_thread_cpu_ns();
     kx_motion_free(&m);
     t[r] = (double)(t1 - t0) * 1e-6;
+    cpu[r] = (double)(c1 - c0) * 1e-6;
   }
   fprintf(out,
           "{\"kind\":\"motion\",\"clip\":\"%s\",\"frames\":%d,\"input_joints\":%d,"
-          "\"payload_bytes\":%zu,\"ms\":%.4f,\"reps\":%d}\n",
-          c->name, c->T, c->J, kxb_clip_payload_bytes(c), kxb_median(t, (size_t)reps), reps);
+          "\"payload_bytes\":%zu,\"ms\":%.4f,\"cpu_ms\":%.4f,\"reps\":%d}\n",
+          c->name, c->T, c->J, kxb_clip_payload_bytes(c), kxb_median(t, (size_t)reps),
+          kxb_median(cpu, (size_t)reps), reps);
   fflush(out);
   free(t);
   return 0;

@@ -15,6 +15,12 @@ int64_t kxb_now_ns(void) {
 
 double kxb_now_s(void) { return (double)kxb_now_ns() * 1e-9; }
 
+int64_t kxb_thread_cpu_ns(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
 static int cmp_double(const void *a, const void *b) {
   double x = *(const double *)a, y = *(const double *)b;
   return (x > y) - (x < y);

@@ -9,6 +9,10 @@
 /* CLOCK_MONOTONIC in nanoseconds / seconds. */
 int64_t kxb_now_ns(void);
 double kxb_now_s(void);
+/* CLOCK_THREAD_CPUTIME_ID in nanoseconds: the calling thread's CPU time, which other work
+ * on a shared machine does not stretch as it does the wall clock (cache and frequency
+ * effects aside). */
+int64_t kxb_thread_cpu_ns(void);
 
 /* Sorts v in place; the q-quantile (0..1) by nearest rank. n > 0. */
 double kxb_quantile(double *v, size_t n, double q);

@@ -367,10 +367,9 @@ typedef struct bvh_frame_work {
   double local[KX_MOTION_MAX_JOINTS * 9];
   double zyx[KX_MOTION_MAX_JOINTS * 3];
   int slot[KX_MOTION_MAX_JOINTS]; /* per position in order[]: its row above, -1 unchanged */
-  /* kimodo: the frame's rest-frame locals, the chain's work space, the changed ones' rows
-   * and their angles */
-  float lp[KX_MOTION_MAX_JOINTS * 9];
-  float chain[2 * KX_MOTION_MAX_JOINTS * 9];
+  /* kimodo: the rest-frame locals of a block of frames (kx_bvh_kimodo_locals_block), the
+   * changed ones' rows and their angles */
+  float lp[KX_BVH_KIMODO_LANES * KX_MOTION_MAX_JOINTS * 9];
   float batch[KX_MOTION_MAX_JOINTS * 9];
   float zyxf[KX_MOTION_MAX_JOINTS * 3];
 } bvh_frame_work;
@@ -460,17 +459,16 @@ static int kept_use(const kx_motion *m, int t, int j, const bvh_joint_state *st,
 /* One motion line of Kimodo's text (bvh_euler "wrapped"): the chain of bvh_kimodo.c, a
  * joint whose float32 rest-frame local is bit for bit the last frame's keeping its text. */
 static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *order,
-                              bvh_joint_state *js, const kx_bvh_kimodo *chain, const bvh_kept *kept,
+                              bvh_joint_state *js, const float *lp, const bvh_kept *kept,
                               bvh_frame_work *w, kx_error *err) {
   const int J = m->J;
   const size_t krow = (size_t)J * 3;
-  kx_bvh_kimodo_locals(chain, t, w->chain, w->lp);
   const float *khi = kept->hi ? kept->hi + (size_t)t * krow : NULL;
   const float *klo = kept->lo ? kept->lo + (size_t)t * krow : NULL;
   int n = 0;
   for (int k = 0; k < J; k++) {
     const int j = order[k];
-    const float *lj = w->lp + 9 * j;
+    const float *lj = lp + 9 * j;
     if (t > 0 && js[j].text_len > 0 && memcmp(lj, js[j].lp, sizeof js[j].lp) == 0 &&
         (!khi || memcmp(khi + 3 * j, khi + 3 * j - krow, 3 * sizeof(float)) == 0) &&
         (!klo || memcmp(klo + 3 * j, klo + 3 * j - krow, 3 * sizeof(float)) == 0)) {
@@ -557,7 +555,8 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
   int *order = malloc(sizeof(int) * (size_t)J);
   bvh_joint_state *js = calloc((size_t)J, sizeof *js);
   bvh_frame_work *w = malloc(sizeof *w);
-  if (!o.buf || !order || !js || !w) {
+  void *lanes = o.kimodo ? aligned_alloc(32, kx_bvh_kimodo_block_work(J)) : NULL;
+  if (!o.buf || !order || !js || !w || (o.kimodo && !lanes)) {
     kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
     goto done;
   }
@@ -585,15 +584,22 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
                                .from_globals = m->bvh_from_globals,
                                .local = kl,
                                .global = m->kimodo_local ? NULL : m->global_rot_mats};
-  for (int t = 0; t < m->T; t++)
-    if ((o.kimodo ? write_frame_kimodo(&o, m, t, order, js, &chain, &kept, w, err)
-                  : write_frame(&o, m, t, order, js, &kept, w, err)) < 0)
+  for (int t = 0; t < m->T; t++) {
+    const int b = t % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block of frames at once */
+    if (o.kimodo && b == 0)
+      kx_bvh_kimodo_locals_block(
+          &chain, t, m->T - t < KX_BVH_KIMODO_LANES ? m->T - t : KX_BVH_KIMODO_LANES, lanes, w->lp);
+    if ((o.kimodo
+             ? write_frame_kimodo(&o, m, t, order, js, w->lp + (size_t)b * J * 9, &kept, w, err)
+             : write_frame(&o, m, t, order, js, &kept, w, err)) < 0)
       goto done;
+  }
   rc = out_flush(&o, err);
 done:
   free(o.buf);
   free(order);
   free(js);
   free(w);
+  free(lanes);
   return rc;
 }

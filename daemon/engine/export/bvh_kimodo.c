@@ -8,7 +8,9 @@
 #include <math.h>
 #include <string.h>
 
+#include "export/bvh_lanes.h"
 #include "motion/atan2v.h"
+#include "motion/simd.h"
 
 /* out = a·b, float32; written out and inlined (the loops' calls were a quarter of the
  * export), the sums' order unchanged */
@@ -90,6 +92,23 @@ void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp)
   globals_of(k->parents, J, L, g);
   for (int j = 0; j < J; j++) mul_f(g + 9 * j, k->S[j], l + 9 * j);
   locals_of(k->parents, J, l, lp);
+}
+
+size_t kx_bvh_kimodo_block_work(int J) { return 3 * (size_t)J * 9 * 4 * KX_BVH_KIMODO_LANES; }
+
+#if defined(__x86_64__) || defined(__i386__)
+void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp);
+#define KX_BVH_AVX 1
+#endif
+
+void kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp) {
+#ifdef KX_BVH_AVX
+  if (kx_simd_avx()) {
+    kx_bvh_kimodo_block_avx(k, t0, n, work, lp);
+    return;
+  }
+#endif
+  kx_bvh_lanes_block(k, t0, n, work, lp);
 }
 
 /* torch's matrix_to_quaternion (w, x, y, z): of the four candidates, the one whose

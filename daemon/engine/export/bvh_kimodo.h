@@ -22,6 +22,17 @@ typedef struct kx_bvh_kimodo {
  * G = FK(L), G' = G·S, L' = G'[parent]ᵀ·G'; every product in float32. work: [2·J·9]. */
 void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp);
 
+/* Frames per block of kx_bvh_kimodo_locals_block. */
+#define KX_BVH_KIMODO_LANES 8
+
+/* Bytes of the work space kx_bvh_kimodo_locals_block needs for J joints; it must be aligned
+ * to 32 bytes. */
+size_t kx_bvh_kimodo_block_work(int J);
+
+/* kx_bvh_kimodo_locals of frames t0 .. t0+n-1 (1 <= n <= KX_BVH_KIMODO_LANES) at once, the
+ * same bits: lp [n][J·9]. */
+void kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp);
+
 /* Global rotations of T frames of Kimodo's float32 locals by FK in float32 (batch_rigid_
  * transform), as Kimodo's model output holds them: what a client sends for a motion with
  * kimodo_local, so the daemon's BVH (from the globals) is the one the file itself gives. */

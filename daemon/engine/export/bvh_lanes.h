@@ -1,0 +1,104 @@
+/* The float32 chain of bvh_kimodo.c over a block of frames, one vector lane per frame; a
+ * header of static functions, built twice: in bvh_kimodo.c for the target's baseline
+ * (SSE2 on x86-64) and in bvh_kimodo_avx.c with -mavx (8 lanes in one register). Not FMA:
+ * each lane's products and sums are the scalar chain's, so the same bits. */
+#ifndef KX_BVH_LANES_H
+#define KX_BVH_LANES_H
+
+#include <string.h>
+
+#include "export/bvh_kimodo.h"
+
+/* GCC's vector extension (clang has it too), lowered to what the target has. */
+typedef float kx_v8 __attribute__((vector_size(4 * KX_BVH_KIMODO_LANES)));
+
+/* out = a·b, 9 vectors each (a 3x3 matrix per lane) */
+static inline __attribute__((always_inline)) void mul_v(const kx_v8 *a, const kx_v8 *b,
+                                                        kx_v8 *out) {
+  for (int i = 0; i < 3; i++) {
+    const kx_v8 a0 = a[i * 3], a1 = a[i * 3 + 1], a2 = a[i * 3 + 2];
+    for (int c = 0; c < 3; c++) out[i * 3 + c] = (a0 * b[c] + a1 * b[3 + c]) + a2 * b[6 + c];
+  }
+}
+
+/* out = aᵀ·b */
+static inline __attribute__((always_inline)) void mul_tn_v(const kx_v8 *a, const kx_v8 *b,
+                                                           kx_v8 *out) {
+  for (int i = 0; i < 3; i++) {
+    const kx_v8 a0 = a[i], a1 = a[3 + i], a2 = a[6 + i];
+    for (int c = 0; c < 3; c++) out[i * 3 + c] = (a0 * b[c] + a1 * b[3 + c]) + a2 * b[6 + c];
+  }
+}
+
+/* out = a·s, s the same float32 matrix in every lane */
+static inline __attribute__((always_inline)) void mul_vs(const kx_v8 *a, const float *s,
+                                                         kx_v8 *out) {
+  for (int i = 0; i < 3; i++) {
+    const kx_v8 a0 = a[i * 3], a1 = a[i * 3 + 1], a2 = a[i * 3 + 2];
+    for (int c = 0; c < 3; c++) out[i * 3 + c] = (a0 * s[c] + a1 * s[3 + c]) + a2 * s[6 + c];
+  }
+}
+
+static void locals_v(const int *parents, int J, const kx_v8 *g, kx_v8 *l) {
+  for (int j = 0; j < J; j++) {
+    if (parents[j] < 0)
+      memcpy(l + 9 * j, g + 9 * j, 9 * sizeof *l);
+    else
+      mul_tn_v(g + 9 * parents[j], g + 9 * j, l + 9 * j);
+  }
+}
+
+static void globals_v(const int *parents, int J, const kx_v8 *l, kx_v8 *g) {
+  for (int j = 0; j < J; j++) {
+    if (parents[j] < 0)
+      memcpy(g + 9 * j, l + 9 * j, 9 * sizeof *g);
+    else
+      mul_v(g + 9 * parents[j], l + 9 * j, g + 9 * j);
+  }
+}
+
+/* [n frames][J·9] floats into lanes (the last frame repeated in the lanes beyond n) */
+static void to_lanes(const float *src, size_t row, int n, kx_v8 *dst) {
+  float *d = (float *)dst;
+  for (int l = 0; l < KX_BVH_KIMODO_LANES; l++) {
+    const float *s = src + (size_t)(l < n ? l : n - 1) * row;
+    for (size_t i = 0; i < row; i++) d[i * KX_BVH_KIMODO_LANES + l] = s[i];
+  }
+}
+
+static void from_lanes(const kx_v8 *src, size_t row, int n, float *dst) {
+  const float *s = (const float *)src;
+  for (int l = 0; l < n; l++) {
+    float *d = dst + (size_t)l * row;
+    for (size_t i = 0; i < row; i++) d[i] = s[i * KX_BVH_KIMODO_LANES + l];
+  }
+}
+
+static void kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp) {
+  const int J = k->J;
+  const size_t row = (size_t)J * 9;
+  kx_v8 *a = work, *b = a + row, *c = b + row;
+  const kx_v8 *L = a;
+  to_lanes(k->local + (size_t)t0 * row, row, n, a);
+  if (k->from_globals) {
+    const kx_v8 *G = b;
+    if (k->global)
+      to_lanes(k->global + (size_t)t0 * row, row, n, b);
+    else
+      globals_v(k->parents, J, a, b);
+    locals_v(k->parents, J, G, c);
+    L = c;
+  }
+  if (!k->S) {
+    from_lanes(L, row, n, lp);
+    return;
+  }
+  kx_v8 *g = L == a ? b : a, *gs = L == a ? c : b; /* the two not holding L */
+  globals_v(k->parents, J, L, g);
+  for (int j = 0; j < J; j++) mul_vs(g + 9 * j, k->S[j], gs + 9 * j);
+  kx_v8 *out = g; /* g is no longer needed */
+  locals_v(k->parents, J, gs, out);
+  from_lanes(out, row, n, lp);
+}
+
+#endif

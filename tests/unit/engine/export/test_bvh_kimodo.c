@@ -1,0 +1,78 @@
+/* kx_bvh_kimodo_locals_block (frames in vector lanes, AVX or the baseline build) against
+ * kx_bvh_kimodo_locals (one frame at a time, scalar): the same bits for every frame, with and
+ * without the T-pose offsets, from the globals or the locals, blocks cut short at the end. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cmocka.h>
+
+#include "export/bvh_kimodo.h"
+#include "motion/simd.h"
+#include "motion/skeleton.h"
+#include "randrot.h"
+
+#define T_FRAMES 21 /* two full blocks of 8 and one of 5 */
+
+static void check_chain(int from_globals, int with_s, int with_global) {
+  const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SOMA77);
+  assert_non_null(s);
+  const int J = s->num_joints;
+  const size_t row = (size_t)J * 9;
+  float *local = random_rots((size_t)T_FRAMES * J), *global = random_rots((size_t)T_FRAMES * J);
+  const kx_bvh_kimodo k = {.J = J,
+                           .parents = s->parents,
+                           .S = with_s ? s->t_pose_global_offsets : NULL,
+                           .from_globals = from_globals,
+                           .local = local,
+                           .global = with_global ? global : NULL};
+  float *work = malloc(2 * row * sizeof(float)), *want = malloc(row * sizeof(float));
+  float *got = malloc(KX_BVH_KIMODO_LANES * row * sizeof(float));
+  void *lanes = aligned_alloc(32, kx_bvh_kimodo_block_work(J));
+  assert_true(work && want && got && lanes);
+  for (int t0 = 0; t0 < T_FRAMES; t0 += KX_BVH_KIMODO_LANES) {
+    const int n = T_FRAMES - t0 < KX_BVH_KIMODO_LANES ? T_FRAMES - t0 : KX_BVH_KIMODO_LANES;
+    kx_bvh_kimodo_locals_block(&k, t0, n, lanes, got);
+    for (int i = 0; i < n; i++) {
+      kx_bvh_kimodo_locals(&k, t0 + i, work, want);
+      if (memcmp(want, got + (size_t)i * row, row * sizeof(float)) != 0)
+        fail_msg("frame %d (from_globals %d, S %d, global %d, %s): block differs", t0 + i,
+                 from_globals, with_s, with_global, kx_simd_path());
+    }
+  }
+  free(local);
+  free(global);
+  free(work);
+  free(want);
+  free(got);
+  free(lanes);
+}
+
+static void run_all(void) {
+  for (int fg = 0; fg < 2; fg++)
+    for (int ws = 0; ws < 2; ws++)
+      for (int wg = 0; wg < 1 + fg; wg++) check_chain(fg, ws, wg);
+}
+
+static void test_block_is_scalar_chain(void **state) {
+  (void)state;
+  run_all();
+}
+
+static void test_block_is_scalar_chain_without_avx(void **state) {
+  (void)state;
+  kx_simd_force(KX_SIMD_SSE2);
+  run_all();
+  kx_simd_force(KX_SIMD_AUTO);
+}
+
+int main(void) {
+  const struct CMUnitTest tests[] = {
+      cmocka_unit_test(test_block_is_scalar_chain),
+      cmocka_unit_test(test_block_is_scalar_chain_without_avx),
+  };
+  return cmocka_run_group_tests(tests, NULL, NULL);
+}
