@@ -41,6 +41,8 @@ pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 # CRC-32 of NPZ members: libdeflate's is 3.9x zlib's on this machine (1 MiB: 97 vs 379 us)
 pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
+# ... and ISA-L's, 4x libdeflate's where the CPU has VPCLMULQDQ (974 KB: 16 vs 65 us)
+pkg_check_modules(ISAL REQUIRED IMPORTED_TARGET libisal)
 # BVH angles: SLEEF's deterministic vector atan2 (daemon/engine/motion/atan2v.h)
 pkg_check_modules(SLEEF REQUIRED IMPORTED_TARGET sleef)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
@@ -84,7 +86,7 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|i.86")
                               PROPERTIES COMPILE_OPTIONS "-mavx")
 endif()
 target_include_directories(kxcore PUBLIC ${CMAKE_SOURCE_DIR}/daemon/engine)
-target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::LIBDEFLATE PkgConfig::SLEEF PkgConfig::LAPACKE PkgConfig::CURL
+target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::LIBDEFLATE PkgConfig::ISAL PkgConfig::SLEEF PkgConfig::LAPACKE PkgConfig::CURL
                       PkgConfig::CRYPTO PkgConfig::LIBXML2 Threads::Threads m)
 target_compile_definitions(kxcore PRIVATE KX_ENGINE_VERSION="${PROJECT_VERSION}")
 

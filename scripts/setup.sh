@@ -12,6 +12,7 @@ packages=(build-essential cmake pkg-config clang clang-format-14 libclang-rt-14-
   python3 python3-numpy python3-pytest python3-venv python3-pip python3-wheel
   python3-prometheus-client libmujoco-dev blender assimp-utils libassimp-dev
   systemd dpkg-dev strace groff-base time liblapacke-dev python3-scipy libdeflate-dev libsleef-dev
+  libisal-dev
   libcurl4-openssl-dev libssl-dev openssl libxml2-dev curl
   radosgw ceph-mon ceph-osd ceph-base ceph-common)
 missing=()

@@ -21,6 +21,7 @@ int kx_export_npz(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
   int rc = -1;
   if (kx_npz_begin(&w, sink, kx_options_bool(o, "compress"), err) < 0)
     goto out;
+  w.data_stable = 1; /* the motion's arrays: the caller flushes the sink before freeing it */
   if (kx_npz_add(&w, "local_rot_mats", "<f4", 4, rot, m->local_rot_mats, nrot, err) < 0 ||
       kx_npz_add(&w, "global_rot_mats", "<f4", 4, rot, m->global_rot_mats, nrot, err) < 0 ||
       kx_npz_add(&w, "posed_joints", "<f4", 3, pos, m->posed_joints, npos, err) < 0 ||

@@ -39,7 +39,7 @@ int kx_npz_add(kx_npz_writer *w, const char *key, const char *descr, int ndim,
   char name[NPZ_NAME_MAX];
   memcpy(name, key, key_len);
   memcpy(name + key_len, ".npy", 5);
-  kx_zip_piece pieces[2] = {{header, hlen}, {data, nbytes}};
+  kx_zip_piece pieces[2] = {{header, hlen, 0}, {data, nbytes, w->data_stable}};
   return kx_zip_add(&w->zip, name, w->compress, pieces, 2, err);
 }
 

@@ -13,6 +13,9 @@
 typedef struct kx_npz_writer {
   kx_zip_writer zip; /* zip.force_zip64 may be set after kx_npz_begin (tests) */
   int compress;
+  /* set after kx_npz_begin: the arrays given outlive the sink's flush (a motion's), so the
+   * sink may write them from there in one go (kx_sink_write_ref) */
+  int data_stable;
 } kx_npz_writer; /* stack-allocatable */
 
 int kx_npz_begin(kx_npz_writer *w, kx_sink *sink, int compress, kx_error *err);

@@ -1,7 +1,9 @@
 /* Sinks: where exporters' bytes go. The file sink batches small writes (npy headers, zip
  * records, text) in a 64 KiB buffer and hands large ones (array data, text blocks) to the
  * kernel from the caller's memory, in one writev(2) together with whatever is buffered:
- * array bytes are never copied in user space, and each array costs one system call. */
+ * array bytes are never copied in user space. Arrays given by reference (write_ref: the
+ * NPZ's) wait for the flush, so a whole stored NPZ is one system call: each write(2) into
+ * a file also pays the file's time stamps and the journal, once per call. */
 #include <errno.h>
 #include <stdlib.h>
 #include <string.h>
@@ -53,28 +55,55 @@ static int write_all(kx_file_sink *fs, struct iovec *iov, int n, kx_error *err) 
   return 0;
 }
 
-int kx_file_sink_flush(kx_file_sink *fs, kx_error *err) {
-  if (fs->len == 0)
-    return 0;
-  struct iovec iov = {.iov_base = fs->buf, .iov_len = fs->len};
-  fs->len = 0; /* dropped even on error: the file is unusable either way */
-  return write_all(fs, &iov, 1, err);
+/* The buffer's bytes since the last piece become a piece of their own. */
+static void queue_tail(kx_file_sink *fs) {
+  if (fs->len > fs->queued) {
+    fs->iov[fs->n_iov++] =
+        (struct iovec){.iov_base = fs->buf + fs->queued, .iov_len = fs->len - fs->queued};
+    fs->queued = fs->len;
+  }
 }
+
+/* Everything pending, plus buf (NULL: nothing more), in one writev. */
+static int write_pending(kx_file_sink *fs, const void *buf, size_t len, kx_error *err) {
+  queue_tail(fs);
+  if (buf)
+    fs->iov[fs->n_iov++] = (struct iovec){.iov_base = (void *)buf, .iov_len = len};
+  int n = fs->n_iov;
+  fs->n_iov = 0; /* dropped even on error: the file is unusable either way */
+  fs->len = fs->queued = 0;
+  return n ? write_all(fs, fs->iov, n, err) : 0;
+}
+
+int kx_file_sink_flush(kx_file_sink *fs, kx_error *err) { return write_pending(fs, NULL, 0, err); }
 
 static int file_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
   kx_file_sink *fs = (kx_file_sink *)s;
   if (len < KX_FILE_SINK_DIRECT) {
-    if (len > fs->cap - fs->len && kx_file_sink_flush(fs, err) < 0)
+    if (len > fs->cap - fs->len && write_pending(fs, NULL, 0, err) < 0)
       return -1;
     if (len > 0)
       memcpy(fs->buf + fs->len, buf, len);
     fs->len += len;
-  } else {
-    struct iovec iov[2] = {{.iov_base = fs->buf, .iov_len = fs->len},
-                           {.iov_base = (void *)buf, .iov_len = len}};
-    fs->len = 0;
-    if (write_all(fs, iov, 2, err) < 0)
+  } else if (write_pending(fs, buf, len, err) < 0) {
+    return -1;
+  }
+  s->bytes += len;
+  return 0;
+}
+
+/* Large stable bytes join the pending pieces (the buffer stays append-only until the next
+ * writev, so its pieces stay valid too); small ones are copied as write does. */
+static int file_write_ref(kx_sink *s, const void *buf, size_t len, kx_error *err) {
+  kx_file_sink *fs = (kx_file_sink *)s;
+  if (len < KX_FILE_SINK_DIRECT)
+    return file_write(s, buf, len, err);
+  if (fs->n_iov + 2 >= KX_FILE_SINK_IOV) {
+    if (write_pending(fs, buf, len, err) < 0)
       return -1;
+  } else {
+    queue_tail(fs);
+    fs->iov[fs->n_iov++] = (struct iovec){.iov_base = (void *)buf, .iov_len = len};
   }
   s->bytes += len;
   return 0;
@@ -83,6 +112,7 @@ static int file_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
 int kx_file_sink_init(kx_file_sink *fs, int fd, const char *name, kx_error *err) {
   memset(fs, 0, sizeof *fs);
   fs->base.write = file_write;
+  fs->base.write_ref = file_write_ref;
   fs->fd = fd;
   size_t n = strlen(name);
   if (n >= sizeof fs->name)
@@ -90,16 +120,22 @@ int kx_file_sink_init(kx_file_sink *fs, int fd, const char *name, kx_error *err)
   memcpy(fs->name, name, n);
   fs->name[n] = '\0';
   fs->buf = malloc(KX_FILE_SINK_BUF);
-  if (fs->buf == NULL)
+  fs->iov = malloc(KX_FILE_SINK_IOV * sizeof *fs->iov);
+  if (fs->buf == NULL || fs->iov == NULL) {
+    kx_file_sink_release(fs);
     return kx_fail(err, KX_E_INTERNAL, "%s: out of memory for the write buffer", fs->name);
+  }
   fs->cap = KX_FILE_SINK_BUF;
   return 0;
 }
 
 void kx_file_sink_release(kx_file_sink *fs) {
   free(fs->buf);
+  free(fs->iov);
   fs->buf = NULL;
-  fs->len = fs->cap = 0;
+  fs->iov = NULL;
+  fs->len = fs->cap = fs->queued = 0;
+  fs->n_iov = 0;
 }
 
 static int mem_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {

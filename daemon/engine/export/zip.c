@@ -3,7 +3,9 @@
  * any sink.
  *
  * Stored members: the CRC is computed over the pieces first, so the local header carries the
- * real CRC and sizes and the data is written from the caller's buffers without a copy.
+ * real CRC and sizes and the data is written from the caller's buffers without a copy. The
+ * CRC is ISA-L's crc32_gzip_refl (zlib's polynomial and conditioning, chained the same way),
+ * which folds 64 bytes a step with VPCLMULQDQ where the CPU has it.
  *
  * Deflated members use a data descriptor (general-purpose bit 3) instead of deflating into
  * memory first: memory stays one output chunk whatever the array size, and the data is read
@@ -17,7 +19,7 @@
  * attributes are 0o600 << 16 as numpy's savez writes them. */
 #include <stdlib.h>
 #include <string.h>
-#include <libdeflate.h>
+#include <isa-l/crc.h>
 #include <zlib.h>
 
 #include "export/zip.h"
@@ -62,10 +64,10 @@ static void le64(rec *r, uint64_t v) {
 
 static uint32_t clamp32(uint64_t v, int big) { return big ? ZIP_LIMIT32 : (uint32_t)v; }
 
-static int emit(kx_zip_writer *z, const void *p, size_t n, kx_error *err) {
+static int emit(kx_zip_writer *z, const void *p, size_t n, int stable, kx_error *err) {
   if (n == 0)
     return 0;
-  if (kx_sink_write(z->sink, p, n, err) < 0) {
+  if ((stable ? kx_sink_write_ref(z->sink, p, n, err) : kx_sink_write(z->sink, p, n, err)) < 0) {
     z->failed = 1;
     return -1;
   }
@@ -112,7 +114,7 @@ static int write_local(kx_zip_writer *z, const kx_zip_entry *e, size_t name_len,
   le32(&r, e->zip64 ? ZIP_LIMIT32 : desc ? 0 : (uint32_t)e->usize);
   le16(&r, (uint32_t)name_len);
   le16(&r, e->zip64 ? 20 : 0);
-  if (emit(z, r.b, r.n, err) < 0 || emit(z, e->name, name_len, err) < 0)
+  if (emit(z, r.b, r.n, 0, err) < 0 || emit(z, e->name, name_len, 0, err) < 0)
     return -1;
   if (e->zip64) {
     /* local zip64 extra: both sizes, always (APPNOTE 4.5.3) */
@@ -121,7 +123,7 @@ static int write_local(kx_zip_writer *z, const kx_zip_entry *e, size_t name_len,
     le16(&x, 16);
     le64(&x, desc ? 0 : e->usize);
     le64(&x, desc ? 0 : e->csize);
-    if (emit(z, x.b, x.n, err) < 0)
+    if (emit(z, x.b, x.n, 0, err) < 0)
       return -1;
   }
   return 0;
@@ -133,20 +135,20 @@ static int write_stored(kx_zip_writer *z, kx_zip_entry *e, size_t name_len,
   /* one call per piece; an empty piece is skipped, since its data may be NULL */
   for (int i = 0; i < n_pieces; i++)
     if (pieces[i].len > 0)
-      crc = libdeflate_crc32(crc, pieces[i].data, pieces[i].len);
+      crc = crc32_gzip_refl(crc, pieces[i].data, pieces[i].len);
   e->crc = (uint32_t)crc;
   e->csize = e->usize;
   if (write_local(z, e, name_len, err) < 0)
     return -1;
   for (int i = 0; i < n_pieces; i++)
-    if (emit(z, pieces[i].data, pieces[i].len, err) < 0)
+    if (emit(z, pieces[i].data, pieces[i].len, pieces[i].stable, err) < 0)
       return -1;
   return 0;
 }
 
 static int deflate_out(kx_zip_writer *z, z_stream *zs, kx_zip_entry *e, kx_error *err) {
   size_t n = z->out_cap - zs->avail_out;
-  if (emit(z, z->out, n, err) < 0)
+  if (emit(z, z->out, n, 0, err) < 0)
     return -1;
   e->csize += n;
   zs->next_out = z->out;
@@ -181,7 +183,7 @@ static int write_deflated(kx_zip_writer *z, kx_zip_entry *e, size_t name_len,
     const uint8_t *p = pieces[i].data;
     for (size_t off = 0; off < pieces[i].len; off += ZIP_CHUNK) {
       size_t n = pieces[i].len - off < ZIP_CHUNK ? pieces[i].len - off : ZIP_CHUNK;
-      crc = libdeflate_crc32(crc, p + off, n);
+      crc = crc32_gzip_refl(crc, p + off, n);
       zs.next_in = (Bytef *)(uintptr_t)(p + off); /* zlib does not write through next_in */
       zs.avail_in = (uInt)n;
       while (zs.avail_in > 0) {
@@ -217,7 +219,7 @@ static int write_deflated(kx_zip_writer *z, kx_zip_entry *e, size_t name_len,
     le32(&r, (uint32_t)e->csize);
     le32(&r, (uint32_t)e->usize);
   }
-  if (emit(z, r.b, r.n, err) < 0)
+  if (emit(z, r.b, r.n, 0, err) < 0)
     goto done;
   rc = 0;
 done:
@@ -300,8 +302,8 @@ static int write_central(kx_zip_writer *z, const kx_zip_entry *e, kx_error *err)
   le16(&r, 0); /* internal attributes */
   le32(&r, EXTERNAL_ATTR);
   le32(&r, clamp32(e->offset, big_o));
-  if (emit(z, r.b, r.n, err) < 0 || emit(z, e->name, name_len, err) < 0 ||
-      emit(z, x.b, x.n, err) < 0)
+  if (emit(z, r.b, r.n, 0, err) < 0 || emit(z, e->name, name_len, 0, err) < 0 ||
+      emit(z, x.b, x.n, 0, err) < 0)
     return -1;
   return 0;
 }
@@ -335,7 +337,7 @@ int kx_zip_end(kx_zip_writer *z, kx_error *err) {
     le32(&r, 0); /* disk with the zip64 end record */
     le64(&r, z64_end);
     le32(&r, 1); /* total disks */
-    if (emit(z, r.b, r.n, err) < 0)
+    if (emit(z, r.b, r.n, 0, err) < 0)
       return -1;
   }
   rec r = {.n = 0};
@@ -347,5 +349,5 @@ int kx_zip_end(kx_zip_writer *z, kx_error *err) {
   le32(&r, clamp32(cd_size, big_s));
   le32(&r, clamp32(cd_start, big_o));
   le16(&r, 0); /* comment */
-  return emit(z, r.b, r.n, err);
+  return emit(z, r.b, r.n, 0, err);
 }

@@ -15,6 +15,7 @@
 typedef struct kx_zip_piece {
   const void *data;
   size_t len;
+  int stable; /* data outlives the sink's flush (kx_sink_write_ref) */
 } kx_zip_piece;
 
 typedef struct kx_zip_entry {

@@ -216,7 +216,7 @@ static void test_errors(void **state) {
   (void)state;
   kx_motion m;
   make_motion(KX_SKEL_G1SKEL34, &m);
-  kx_sink bad = {failing_write, 0};
+  kx_sink bad = {.write = failing_write};
   kx_error err = {0};
   assert_int_equal(kx_export_glb(&m, NULL, &bad, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);

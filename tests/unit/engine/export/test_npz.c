@@ -212,7 +212,7 @@ static void test_export_propagates_sink_error(void **state) {
   (void)state;
   kx_motion m;
   make_motion(&m, 30, 5, 1, 1, 0);
-  kx_sink s = {failing_write, 0};
+  kx_sink s = {.write = failing_write};
   kx_error err;
   assert_int_equal(kx_export_npz(&m, &opts, &s, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);

@@ -1,4 +1,5 @@
-/* Sinks: file sink buffering and direct writes land every byte in order; short writes and
+/* Sinks: file sink buffering, direct writes and writes by reference land every byte in
+ * order; short writes and
  * EINTR are retried; errors are io_error naming the file; the memory sink grows. */
 #include <errno.h>
 #include <fcntl.h>
@@ -52,6 +53,57 @@ static void test_file_sink_mixed_writes(void **state) {
     off += n;
     assert_int_equal(fs.base.bytes, off);
   }
+  assert_int_equal(kx_file_sink_flush(&fs, &err), 0);
+  kx_file_sink_release(&fs);
+  close(fd);
+
+  size_t len;
+  uint8_t *got = kx_test_slurp(path, &len);
+  assert_int_equal(len, off);
+  assert_memory_equal(got, src, off);
+  free(got);
+  free(src);
+  unlink(path);
+}
+
+/* Stable bytes by reference (write_ref) among copied ones: everything in order, small
+ * references copied, more references than one writev holds, a buffer that fills between
+ * them; nothing reaches the file before the flush while the pieces fit. */
+static void test_file_sink_refs_in_order(void **state) {
+  (void)state;
+  char path[] = "/tmp/kx-test-sink-XXXXXX";
+  int fd = mkstemp(path);
+  assert_true(fd >= 0);
+  size_t total = 12u << 20;
+  uint8_t *src = malloc(total);
+  assert_non_null(src);
+  fill(src, total, 11);
+
+  kx_file_sink fs;
+  kx_error err;
+  assert_int_equal(kx_file_sink_init(&fs, fd, path, &err), 0);
+  size_t off = 0;
+  struct stat st;
+  for (int i = 0; i < 3; i++) { /* header, array, header, array, ...: as an NPZ */
+    assert_int_equal(kx_sink_write(&fs.base, src + off, 90, &err), 0);
+    off += 90;
+    assert_int_equal(kx_sink_write_ref(&fs.base, src + off, 200000, &err), 0);
+    off += 200000;
+  }
+  assert_int_equal(fstat(fd, &st), 0);
+  assert_int_equal(st.st_size, 0); /* all still pending */
+  for (int i = 0; i < 150; i++) {  /* more pieces than KX_FILE_SINK_IOV */
+    size_t small = (size_t)(i % 7) * 3000, big = 16384 + (size_t)i * 97;
+    assert_int_equal(kx_sink_write(&fs.base, src + off, small, &err), 0);
+    off += small;
+    assert_int_equal(kx_sink_write_ref(&fs.base, src + off, i % 5 ? big : 100, &err), 0);
+    off += i % 5 ? big : 100;
+    assert_int_equal(fs.base.bytes, off);
+  }
+  assert_int_equal(kx_sink_write(&fs.base, src + off, 3u << 20, &err), 0); /* direct */
+  off += 3u << 20;
+  assert_int_equal(kx_sink_write(&fs.base, src + off, 33, &err), 0);
+  off += 33;
   assert_int_equal(kx_file_sink_flush(&fs, &err), 0);
   kx_file_sink_release(&fs);
   close(fd);
@@ -214,6 +266,7 @@ static void test_mem_sink_grows(void **state) {
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_file_sink_mixed_writes),
+      cmocka_unit_test(test_file_sink_refs_in_order),
       cmocka_unit_test(test_file_sink_bad_fd_names_file),
       cmocka_unit_test(test_file_sink_enospc_reads_clearly),
       cmocka_unit_test(test_file_sink_short_writes_and_eintr),

@@ -264,7 +264,7 @@ static void write_archive(kx_mem_sink *ms, const member *m, int n, int force64, 
   for (int i = 0; i < n; i++) {
     size_t a = m[i].len / 3, b = m[i].len / 2;
     kx_zip_piece pieces[3] = {
-        {m[i].data, a}, {m[i].data + a, b - a}, {m[i].data + b, m[i].len - b}};
+        {m[i].data, a, 0}, {m[i].data + a, b - a, 0}, {m[i].data + b, m[i].len - b, 0}};
     if (kx_zip_add(&z, m[i].name, m[i].compress, pieces, 3, &err) != 0)
       fail_msg("%s", err.message);
   }
@@ -415,12 +415,12 @@ static int failing_write(kx_sink *s, const void *buf, size_t len, kx_error *err)
 
 static void test_sink_error_propagates(void **state) {
   (void)state;
-  kx_sink s = {failing_write, 0};
+  kx_sink s = {.write = failing_write};
   kx_zip_writer z;
   kx_error err;
   uint8_t data[200];
   fill(data, sizeof data, 5, 0); /* incompressible: the deflated copy overflows the sink too */
-  kx_zip_piece piece = {data, sizeof data};
+  kx_zip_piece piece = {data, sizeof data, 0};
   assert_int_equal(kx_zip_begin(&z, &s, &err), 0);
   assert_int_equal(kx_zip_add(&z, "x.npy", 0, &piece, 1, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);

@@ -290,7 +290,7 @@ static void npz_with_header_c(kx_mem_sink *ms, int version, const char *text, si
   kx_error err;
   kx_mem_sink_init(ms);
   assert_int_equal(kx_zip_begin(&z, &ms->base, &err), 0);
-  kx_zip_piece piece = {npy, total};
+  kx_zip_piece piece = {npy, total, 0};
   assert_int_equal(kx_zip_add(&z, "x.npy", compress, &piece, 1, &err), 0);
   assert_int_equal(kx_zip_end(&z, &err), 0);
   kx_zip_release(&z);
