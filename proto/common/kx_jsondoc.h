@@ -17,6 +17,13 @@ kx_jval *kx_jdoc_array(kx_jdoc *d, kx_jval *parent, const char *key);
 void kx_jdoc_number(kx_jdoc *d, kx_jval *parent, const char *key, double v);
 void kx_jdoc_string(kx_jdoc *d, kx_jval *parent, const char *key, const char *v);
 int kx_jdoc_size(const kx_jval *v); /* items of an array or object (0 for NULL) */
+/* JSON text printed earlier (kx_jdoc_print_value), added as it is: a part of a document
+ * that does not change is printed once and copied after. json must outlive the print. */
+void kx_jdoc_raw(kx_jdoc *d, kx_jval *parent, const char *key, const char *json);
+kx_jval *kx_jdoc_item(const kx_jval *array, int i); /* the i-th item, NULL when none */
+/* One object or array of a document as compact text, as kx_jdoc_print prints it there;
+ * NULL when out of memory. Free it with kx_jdoc_free_text. */
+char *kx_jdoc_print_value(const kx_jval *v);
 /* The document as compact JSON text (free it with kx_jdoc_free_text), NULL when any
  * allocation failed. */
 char *kx_jdoc_print(kx_jdoc *d);

@@ -12,8 +12,14 @@
  *     chosen next to the key before so naive interpolation takes the short way), a
  *     translation sampler on the root (root_positions), key times t / fps, LINEAR.
  * The JSON document is built with kx_jsondoc (cJSON); the binary chunk holds one bufferView per kind of
- * data, each 4-byte aligned. */
+ * data, each 4-byte aligned.
+ * Speed: what depends only on the skeleton (and glb_mesh) — the nodes, the skin and its
+ * inverse bind matrices, the mesh, the animation's samplers and channels — is built once
+ * per skeleton by the same code, printed by cJSON, and copied into each file after (as raw
+ * JSON and bytes): most of the document's numbers, and its only non-integer ones besides
+ * fps and the last key time, are printed once. */
 #include <math.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -181,9 +187,20 @@ static void channel(glb_doc *d, kx_jval *samplers, kx_jval *channels, int input,
   str(d, t, "path", path);
 }
 
-/* Returns -1 when the key times do not increase in float32 (a very long clip at a very
+/* The animation's samplers and channels: per joint a rotation from accessor at + 1 + j, then
+ * the root's translation from at + 1 + J, all keyed by accessor at (the key times). */
+static void add_channels(glb_doc *d, int J, int at) {
+  kx_jval *anim = obj(d, arr(d, d->root, "animations"), NULL);
+  str(d, anim, "name", "motion");
+  kx_jval *samplers = arr(d, anim, "samplers"), *channels = arr(d, anim, "channels");
+  for (int j = 0; j < J; j++) channel(d, samplers, channels, at, at + 1 + j, j, "rotation");
+  channel(d, samplers, channels, at, at + 1 + J, 0, "translation");
+}
+
+/* The key times, the rotations and the root positions with their views and accessors.
+ * Returns -1 when the key times do not increase in float32 (a very long clip at a very
  * high rate). */
-static int add_animation(glb_doc *d, const kx_motion *m, kx_error *err) {
+static int add_samples(glb_doc *d, const kx_motion *m, kx_error *err) {
   const int T = m->T, J = m->J;
   float *times;
   int vt = view(d, (size_t)T * 4, 0, (void **)&times);
@@ -195,7 +212,7 @@ static int add_animation(glb_doc *d, const kx_motion *m, kx_error *err) {
                      m->fps);
   }
   const float tmin = times[0], tmax = times[T - 1];
-  int at = accessor(d, vt, 0, GL_FLOAT, T, "SCALAR", &tmin, &tmax, 1);
+  accessor(d, vt, 0, GL_FLOAT, T, "SCALAR", &tmin, &tmax, 1);
   float *rot;
   int vr = view(d, (size_t)J * T * 16, 0, (void **)&rot);
   for (int j = 0; j < J; j++) { /* joint-major: one accessor per joint */
@@ -203,7 +220,8 @@ static int add_animation(glb_doc *d, const kx_motion *m, kx_error *err) {
     double prev[4] = {0, 0, 0, 1};
     for (int t = 0; t < T; t++) {
       double L[9], wxyz[4];
-      kx_mat3_from_f32(m->local_rot_mats + ((size_t)t * J + j) * 9, L);
+      const float *Lf = m->local_rot_mats + ((size_t)t * J + j) * 9;
+      for (int k = 0; k < 9; k++) L[k] = Lf[k]; /* kx_mat3_from_f32, inlined */
       kx_mat3_to_quat(L, wxyz);
       double x[4] = {wxyz[1], wxyz[2], wxyz[3], wxyz[0]};
       if (x[0] * prev[0] + x[1] * prev[1] + x[2] * prev[2] + x[3] * prev[3] < 0.0)
@@ -214,15 +232,106 @@ static int add_animation(glb_doc *d, const kx_motion *m, kx_error *err) {
   float *pos;
   int vp = view(d, (size_t)T * 12, 0, (void **)&pos);
   memcpy(pos, m->root_positions, (size_t)T * 12);
-  kx_jval *anim = obj(d, arr(d, d->root, "animations"), NULL);
-  str(d, anim, "name", "motion");
-  kx_jval *samplers = arr(d, anim, "samplers"), *channels = arr(d, anim, "channels");
   for (int j = 0; j < J; j++)
-    channel(d, samplers, channels, at,
-            accessor(d, vr, (size_t)j * T * 16, GL_FLOAT, T, "VEC4", NULL, NULL, 0), j, "rotation");
-  channel(d, samplers, channels, at, accessor(d, vp, 0, GL_FLOAT, T, "VEC3", NULL, NULL, 0), 0,
-          "translation");
+    accessor(d, vr, (size_t)j * T * 16, GL_FLOAT, T, "VEC4", NULL, NULL, 0);
+  accessor(d, vp, 0, GL_FLOAT, T, "VEC3", NULL, NULL, 0);
   return 0;
+}
+
+/* A skeleton's fixed parts: JSON text as cJSON prints it there, and the BIN chunk's first
+ * bytes (inverse bind matrices, then the mesh's views). */
+#define GLB_FIXED_MAX 5 /* bufferViews / accessors before the samples': IBM and 4 of the mesh */
+typedef struct glb_static {
+  int ready;
+  int has_mesh;
+  kx_glb_mesh mesh;
+  uint8_t *bin;
+  size_t bin_len;
+  char *nodes, *skins, *meshes, *animations;
+  char *views[GLB_FIXED_MAX], *accessors[GLB_FIXED_MAX];
+  int n_fixed;
+} glb_static;
+
+static void static_free(glb_static *st) {
+  kx_jdoc_free_text(st->nodes);
+  kx_jdoc_free_text(st->skins);
+  kx_jdoc_free_text(st->meshes);
+  kx_jdoc_free_text(st->animations);
+  for (int i = 0; i < GLB_FIXED_MAX; i++) {
+    kx_jdoc_free_text(st->views[i]);
+    kx_jdoc_free_text(st->accessors[i]);
+  }
+  free(st->bin);
+  if (st->has_mesh)
+    kx_glb_mesh_free(&st->mesh);
+  memset(st, 0, sizeof *st);
+}
+
+/* Builds st for skeleton s with the code that wrote them into each file before. */
+static int static_build(const kx_skeleton *s, int with_mesh, glb_static *st, kx_error *err) {
+  memset(st, 0, sizeof *st);
+  if (with_mesh) {
+    if (kx_glb_mesh_build(s, &st->mesh, err) < 0)
+      return -1;
+    st->has_mesh = 1;
+  }
+  const kx_glb_mesh *mp = with_mesh ? &st->mesh : NULL;
+  glb_doc d = {.doc = kx_jdoc_new()};
+  d.root = d.doc ? kx_jdoc_root(d.doc) : NULL;
+  d.cap = pad4((size_t)s->num_joints * 64) +
+          (mp ? (size_t)mp->n_verts * (12 + 4 + 16) + pad4((size_t)mp->n_tris * 6) : 0);
+  d.bin = malloc(d.cap);
+  int rc = -1;
+  if (d.root && d.bin) {
+    kx_jval *nodes = arr(&d, d.root, "nodes");
+    d.views = arr(&d, d.root, "bufferViews");
+    d.accessors = arr(&d, d.root, "accessors");
+    add_nodes(&d, nodes, s);
+    add_skin(&d, s);
+    if (mp)
+      add_mesh(&d, nodes, mp);
+    add_channels(&d, s->num_joints, kx_jdoc_size(d.accessors));
+    st->n_fixed = kx_jdoc_size(d.views);
+    int ok = st->n_fixed == kx_jdoc_size(d.accessors) && st->n_fixed <= GLB_FIXED_MAX;
+    for (int i = 0; ok && i < st->n_fixed; i++) {
+      st->views[i] = kx_jdoc_print_value(kx_jdoc_item(d.views, i));
+      st->accessors[i] = kx_jdoc_print_value(kx_jdoc_item(d.accessors, i));
+      ok = st->views[i] && st->accessors[i];
+    }
+    int k = 3; /* the root's items: nodes, bufferViews, accessors, skins, [meshes], animations */
+    st->nodes = kx_jdoc_print_value(nodes);
+    st->skins = kx_jdoc_print_value(kx_jdoc_item(d.root, k++));
+    st->meshes = mp ? kx_jdoc_print_value(kx_jdoc_item(d.root, k++)) : NULL;
+    st->animations = kx_jdoc_print_value(kx_jdoc_item(d.root, k));
+    if (ok && st->nodes && st->skins && (st->meshes || !mp) && st->animations) {
+      st->bin = d.bin, st->bin_len = d.len, d.bin = NULL;
+      rc = 0;
+    }
+  }
+  kx_jdoc_free(d.doc);
+  free(d.bin);
+  if (rc < 0) {
+    static_free(st);
+    return kx_fail(err, KX_E_INTERNAL, "glb: out of memory for the skeleton's parts");
+  }
+  st->ready = 1;
+  return 0;
+}
+
+/* The table's skeletons' fixed parts are built once and kept; any other skeleton's into own
+ * (the caller frees it). */
+static pthread_mutex_t glb_cache_lock = PTHREAD_MUTEX_INITIALIZER;
+static glb_static glb_cache[KX_SKEL_COUNT][2];
+
+static const glb_static *static_get(const kx_skeleton *s, int mesh, glb_static *own,
+                                    kx_error *err) {
+  if ((unsigned)s->id >= KX_SKEL_COUNT || kx_skeleton_get(s->id) != s)
+    return static_build(s, mesh, own, err) < 0 ? NULL : own;
+  pthread_mutex_lock(&glb_cache_lock);
+  glb_static *st = &glb_cache[s->id][mesh != 0];
+  int rc = st->ready ? 0 : static_build(s, mesh, st, err);
+  pthread_mutex_unlock(&glb_cache_lock);
+  return rc < 0 ? NULL : st;
 }
 
 static int write_glb(kx_sink *sink, const char *json, const glb_doc *d, kx_error *err) {
@@ -249,17 +358,15 @@ int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
     return kx_fail(err, KX_E_INTERNAL, "glb: skeleton %s does not start at its root", s->name);
   if (!(m->fps > 0.0) || !isfinite(m->fps))
     return kx_fail(err, KX_E_INTERNAL, "glb: fps %g", m->fps);
-  kx_glb_mesh mesh, *mp = NULL;
-  if (kx_options_bool(o, "glb_mesh")) {
-    if (kx_glb_mesh_build(s, &mesh, err) < 0)
-      return -1;
-    mp = &mesh;
-  }
+  glb_static own = {0};
+  const glb_static *st = static_get(s, kx_options_bool(o, "glb_mesh"), &own, err);
+  if (!st)
+    return -1;
   int rc = -1;
   char *json = NULL;
   glb_doc d = {.doc = kx_jdoc_new()};
   d.root = d.doc ? kx_jdoc_root(d.doc) : NULL;
-  d.cap = bin_size(m, mp);
+  d.cap = bin_size(m, st->has_mesh ? &st->mesh : NULL);
   if (d.cap == 0) {
     kx_fail(err, KX_E_TOO_LARGE, "glb: %d frames of %d joints exceed GLB's 4 GiB limit", m->T,
             m->J);
@@ -268,6 +375,8 @@ int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
   d.bin = malloc(d.cap);
   if (!d.root || !d.bin)
     goto oom;
+  memcpy(d.bin, st->bin, st->bin_len);
+  d.len = st->bin_len;
 
   kx_jval *asset = obj(&d, d.root, "asset");
   str(&d, asset, "version", "2.0");
@@ -279,17 +388,21 @@ int kx_export_glb(const kx_motion *m, const kx_option_set *o, kx_sink *sink, kx_
   kx_jval *scene = obj(&d, arr(&d, d.root, "scenes"), NULL);
   kx_jval *scene_nodes = arr(&d, scene, "nodes");
   num(&d, scene_nodes, NULL, 0);
-  kx_jval *nodes = arr(&d, d.root, "nodes");
+  if (st->has_mesh)
+    num(&d, scene_nodes, NULL, s->num_joints);
+  kx_jdoc_raw(d.doc, d.root, "nodes", st->nodes);
   d.views = arr(&d, d.root, "bufferViews");
   d.accessors = arr(&d, d.root, "accessors");
-  add_nodes(&d, nodes, s);
-  add_skin(&d, s);
-  if (mp) {
-    add_mesh(&d, nodes, mp);
-    num(&d, scene_nodes, NULL, s->num_joints);
+  for (int i = 0; i < st->n_fixed; i++) {
+    kx_jdoc_raw(d.doc, d.views, NULL, st->views[i]);
+    kx_jdoc_raw(d.doc, d.accessors, NULL, st->accessors[i]);
   }
-  if (add_animation(&d, m, err) < 0)
+  kx_jdoc_raw(d.doc, d.root, "skins", st->skins);
+  if (st->has_mesh)
+    kx_jdoc_raw(d.doc, d.root, "meshes", st->meshes);
+  if (add_samples(&d, m, err) < 0)
     goto out;
+  kx_jdoc_raw(d.doc, d.root, "animations", st->animations);
   num(&d, obj(&d, arr(&d, d.root, "buffers"), NULL), "byteLength", (double)d.len);
   if (!(json = kx_jdoc_print(d.doc)))
     goto oom;
@@ -301,7 +414,7 @@ out:
   kx_jdoc_free_text(json);
   kx_jdoc_free(d.doc);
   free(d.bin);
-  if (mp)
-    kx_glb_mesh_free(mp);
+  if (st == &own)
+    static_free(&own);
   return rc;
 }
