@@ -10,6 +10,8 @@
 
 #if defined(__x86_64__) || defined(__i386__)
 void kx_global_from_local_avx(const kx_skeleton *s, int T, const float *local, float *global);
+void kx_motion_fk_avx(const kx_skeleton *s, int T, const float *global, const float *root,
+                      const double (*off)[3], float *posed);
 #endif
 
 void kx_motion_global_from_local(const kx_skeleton *s, int T, const float *local, float *global) {
@@ -58,6 +60,12 @@ void kx_motion_fk(const kx_skeleton *s, int T, const float *global, const float 
     for (int c = 0; c < 3; c++)
       off[j][c] = s->parents[j] < 0 ? 0.0
                                     : s->neutral_joints[j][c] - s->neutral_joints[s->parents[j]][c];
+#if defined(__x86_64__) || defined(__i386__)
+  if (kx_simd_avx()) { /* the same bits (kinematics_avx.c) */
+    kx_motion_fk_avx(s, T, global, root, (const double(*)[3])off, posed);
+    return;
+  }
+#endif
   for (int t = 0; t < T; t++) {
     const float *g = global + (size_t)t * J * 9;
     float *o = posed + (size_t)t * J * 3;

@@ -60,4 +60,48 @@ void kx_global_from_local_avx(const kx_skeleton *s, int T, const float *local, f
     }
   }
 }
+/* kx_motion_fk's loop: p[j] = p[parent] + G[parent]·off[j] on the float32 G. The rows of
+ * G[parent] are read as doubles and turned into columns, so the vector of the three sums is
+ * col0·o0 + col1·o1 + col2·o2, each lane the scalar row's ((g0·o0 + g1·o1) + g2·o2): the same
+ * doubles, the same floats. */
+void kx_motion_fk_avx(const kx_skeleton *s, int T, const float *global, const float *root,
+                      const double (*off)[3], float *posed);
+
+void kx_motion_fk_avx(const kx_skeleton *s, int T, const float *global, const float *root,
+                      const double (*off)[3], float *posed) {
+  const int J = s->num_joints;
+  double p[KX_MOTION_MAX_JOINTS][4];
+  const __m256d zero = _mm256_setzero_pd();
+  for (int t = 0; t < T; t++) {
+    const float *g = global + (size_t)t * J * 9;
+    float *o = posed + (size_t)t * J * 3;
+    for (int j = 0; j < J; j++) {
+      const int par = s->parents[j];
+      __m256d pj;
+      if (par < 0) {
+        const double *n = s->neutral_joints[j];
+        pj = root ? _mm256_set_pd(0.0, root[(size_t)t * 3 + 2], root[(size_t)t * 3 + 1],
+                                  root[(size_t)t * 3])
+                  : _mm256_set_pd(0.0, n[2], n[1], n[0]);
+      } else {
+        const float *gp = g + (size_t)par * 9;
+        const __m256d r0 = row_of(gp, 0), r1 = row_of(gp, 1), r2 = row_of(gp, 2);
+        const __m256d lo01 = _mm256_unpacklo_pd(r0, r1), hi01 = _mm256_unpackhi_pd(r0, r1);
+        const __m256d lo2 = _mm256_unpacklo_pd(r2, zero), hi2 = _mm256_unpackhi_pd(r2, zero);
+        const __m256d c0 = _mm256_permute2f128_pd(lo01, lo2, 0x20);
+        const __m256d c1 = _mm256_permute2f128_pd(hi01, hi2, 0x20);
+        const __m256d c2 = _mm256_permute2f128_pd(lo01, lo2, 0x31);
+        const __m256d sum =
+            _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(c0, _mm256_set1_pd(off[j][0])),
+                                        _mm256_mul_pd(c1, _mm256_set1_pd(off[j][1]))),
+                          _mm256_mul_pd(c2, _mm256_set1_pd(off[j][2])));
+        pj = _mm256_add_pd(_mm256_loadu_pd(p[par]), sum);
+      }
+      _mm256_storeu_pd(p[j], pj);
+      const __m128 f = _mm256_cvtpd_ps(pj);
+      _mm_storel_pi((__m64 *)(void *)(o + (size_t)j * 3), f);
+      _mm_store_ss(o + (size_t)j * 3 + 2, _mm_movehl_ps(f, f));
+    }
+  }
+}
 #endif

@@ -1,5 +1,5 @@
 /* The engine's AVX loops against their scalar code (simd.h): global rotations from local
- * ones, and the whole normalised motion (30 -> 77, FK) and its NPZ, the same bits with AVX
+ * ones, FK positions, and the whole normalised motion (30 -> 77, FK) and its NPZ, the same bits with AVX
  * and with the scalar path forced, on every joint of every skeleton. */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -61,6 +61,30 @@ static void test_global_from_local_paths(void **state) {
   }
 }
 
+/* FK positions from random globals, with the root's positions given and without. */
+static void test_fk_paths(void **state) {
+  (void)state;
+  for (int id = 0; id < KX_SKEL_COUNT; id++) {
+    const kx_skeleton *s = kx_skeleton_get((kx_skel_id)id);
+    if (s == NULL)
+      continue;
+    const size_t n = (size_t)T_FRAMES * s->num_joints * 3;
+    float *g = random_locals(s, T_FRAMES, 91u + (unsigned)id), root[T_FRAMES * 3];
+    for (int i = 0; i < T_FRAMES * 3; i++) root[i] = (float)rand() / (float)RAND_MAX * 4.0f - 2.0f;
+    float *a = malloc(n * sizeof *a), *b = malloc(n * sizeof *b);
+    assert_true(a && b);
+    for (int with_root = 0; with_root < 2; with_root++) {
+      kx_motion_fk(s, T_FRAMES, g, with_root ? root : NULL, a);
+      kx_simd_force(KX_SIMD_SCALAR);
+      kx_motion_fk(s, T_FRAMES, g, with_root ? root : NULL, b);
+      kx_simd_force(KX_SIMD_AUTO);
+      if (memcmp(a, b, n * sizeof *a) != 0)
+        fail_msg("%s (root %d): the FK paths differ", s->name, with_root);
+    }
+    free(g), free(a), free(b);
+  }
+}
+
 /* somaskel30 in, its NPZ (77 joints: locals, globals, FK positions) out, on both paths. */
 static void npz_of(const kx_motion *m, kx_mem_sink *ms) {
   kx_mem_sink_init(ms);
@@ -103,6 +127,7 @@ static void test_motion_and_npz_paths(void **state) {
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_global_from_local_paths),
+      cmocka_unit_test(test_fk_paths),
       cmocka_unit_test(test_motion_and_npz_paths),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
