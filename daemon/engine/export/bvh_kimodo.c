@@ -169,7 +169,17 @@ static void euler_chunk(const float *lp, int n, float *zyx) {
   for (int i = 0; i < 3 * n; i++) zyx[i] = (float)ang[i] * 57.295779513082320876798154814105f;
 }
 
+#ifdef KX_BVH_AVX
+void kx_bvh_kimodo_euler8_avx(const float *lp, int n, float *zyx);
+#endif
+
 void kx_bvh_kimodo_euler(const float *lp, int n, float *zyx) {
+#ifdef KX_BVH_AVX
+  if (kx_simd_avx()) { /* the same floats (bvh_kimodo_avx.c) */
+    kx_bvh_kimodo_euler8_avx(lp, n, zyx);
+    return;
+  }
+#endif
   for (int k = 0; k < n; k += KX_CHUNK)
     euler_chunk(lp + 9 * k, n - k < KX_CHUNK ? n - k : KX_CHUNK, zyx + 3 * k);
 }

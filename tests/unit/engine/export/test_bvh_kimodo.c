@@ -1,6 +1,7 @@
 /* kx_bvh_kimodo_locals_block (frames in vector lanes, AVX or the baseline build) against
  * kx_bvh_kimodo_locals (one frame at a time, scalar): the same bits for every frame, with and
- * without the T-pose offsets, from the globals or the locals, blocks cut short at the end. */
+ * without the T-pose offsets, from the globals or the locals, blocks cut short at the end;
+ * and the Euler angles' AVX path against the scalar one. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -69,10 +70,45 @@ static void test_block_is_scalar_chain_without_avx(void **state) {
   kx_simd_force(KX_SIMD_AUTO);
 }
 
+/* kx_bvh_kimodo_euler with AVX (8 rotations a step, the quaternion case chosen by masks)
+ * against the scalar code: random rotations, and the ones where the cases tie or entries
+ * are zero (identity, half turns about each axis and the diagonals, Y at ±90°). */
+static void test_euler_paths(void **state) {
+  (void)state;
+  enum { N = 4000 + 37 };
+  float *r = random_rots(N);
+  static const float special[][9] = {
+      {1, 0, 0, 0, 1, 0, 0, 0, 1},          {1, 0, 0, 0, -1, 0, 0, 0, -1},
+      {-1, 0, 0, 0, 1, 0, 0, 0, -1},        {-1, 0, 0, 0, -1, 0, 0, 0, 1},
+      {0, 0, 1, 0, 1, 0, -1, 0, 0},         {0, 0, -1, 0, 1, 0, 1, 0, 0},
+      {0, 1, 0, 1, 0, 0, 0, 0, -1},         {0, -1, 0, 1, 0, 0, 0, 0, 1},
+      {-0.0f, 0, 1, 0, 1, -0.0f, -1, 0, 0}, {0, 0, 1, 1, 0, 0, 0, 1, 0},
+      {0, 1, 0, 0, 0, 1, 1, 0, 0},
+  };
+  const int ns = (int)(sizeof special / sizeof special[0]);
+  for (int i = 0; i < ns; i++) memcpy(r + 9 * (size_t)(100 + 3 * i), special[i], sizeof special[i]);
+  float *a = malloc(N * 3 * sizeof(float)), *b = malloc(N * 3 * sizeof(float));
+  assert_true(a && b);
+  for (int n = 1; n <= N; n = n < 20 ? n + 1 : n * 3) {
+    kx_bvh_kimodo_euler(r, n, a);
+    kx_simd_force(KX_SIMD_SCALAR);
+    kx_bvh_kimodo_euler(r, n, b);
+    kx_simd_force(KX_SIMD_AUTO);
+    for (int i = 0; i < 3 * n; i++)
+      if (memcmp(&a[i], &b[i], sizeof(float)) != 0)
+        fail_msg("n %d, rotation %d, angle %d: %a (%s) against %a (scalar)", n, i / 3, i % 3,
+                 (double)a[i], kx_simd_path(), (double)b[i]);
+  }
+  free(r);
+  free(a);
+  free(b);
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_block_is_scalar_chain),
       cmocka_unit_test(test_block_is_scalar_chain_without_avx),
+      cmocka_unit_test(test_euler_paths),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
