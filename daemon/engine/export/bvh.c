@@ -44,7 +44,9 @@
 #include "export/numfmt.h"
 #include "motion/rotation.h"
 
-#define BVH_BUF_CAP (64u << 10) /* > frame_text_max(77) ≈ 6 KB, so a motion line fits */
+/* > frame_text_max(77) ≈ 6 KB, so a motion line fits; 256 KB: a 150-frame SOMA file (348 KB)
+ * in two writev(2) rather than six (each write into a file also updates its times) */
+#define BVH_BUF_CAP (256u << 10)
 #define BVH_DECIMALS 6
 #define BVH_CM 100.0
 /* Largest angle (rad) between a kept triple's rotation and the motion's. After BVH -> NPZ
