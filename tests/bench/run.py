@@ -127,7 +127,7 @@ def time_crc(row, reps):
 
 
 def time_crc_libdeflate(row, reps):
-    """libdeflate's crc32 (what zip.c uses) over the same bytes, through ctypes."""
+    """libdeflate's crc32 over the same bytes, through ctypes (zip.c's is ISA-L's now)."""
     import ctypes
     import ctypes.util
     lib = ctypes.CDLL(ctypes.util.find_library("deflate") or "libdeflate.so.0")
