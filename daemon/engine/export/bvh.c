@@ -372,6 +372,8 @@ typedef struct bvh_frame_work {
   /* kimodo: the rest-frame locals of a block of frames (kx_bvh_kimodo_locals_block), the
    * changed ones' rows and their angles */
   float lp[KX_BVH_KIMODO_LANES * KX_MOTION_MAX_JOINTS * 9];
+  float zyxb[KX_BVH_KIMODO_LANES * KX_MOTION_MAX_JOINTS * 3]; /* their angles, when the block
+                                                                  computed them (AVX) */
   float batch[KX_MOTION_MAX_JOINTS * 9];
   float zyxf[KX_MOTION_MAX_JOINTS * 3];
 } bvh_frame_work;
@@ -461,8 +463,8 @@ static int kept_use(const kx_motion *m, int t, int j, const bvh_joint_state *st,
 /* One motion line of Kimodo's text (bvh_euler "wrapped"): the chain of bvh_kimodo.c, a
  * joint whose float32 rest-frame local is bit for bit the last frame's keeping its text. */
 static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *order,
-                              bvh_joint_state *js, const float *lp, const bvh_kept *kept,
-                              bvh_frame_work *w, kx_error *err) {
+                              bvh_joint_state *js, const float *lp, const float *zyx,
+                              const bvh_kept *kept, bvh_frame_work *w, kx_error *err) {
   const int J = m->J;
   const size_t krow = (size_t)J * 3;
   const float *khi = kept->hi ? kept->hi + (size_t)t * krow : NULL;
@@ -478,10 +480,12 @@ static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *
       continue;
     }
     memcpy(js[j].lp, lj, sizeof js[j].lp);
-    memcpy(w->batch + 9 * n, lj, sizeof js[j].lp);
+    if (!zyx)
+      memcpy(w->batch + 9 * n, lj, sizeof js[j].lp);
     w->slot[k] = n++;
   }
-  kx_bvh_kimodo_euler(w->batch, n, w->zyxf);
+  if (!zyx) /* the block did not compute the angles: the changed joints' in one batch */
+    kx_bvh_kimodo_euler(w->batch, n, w->zyxf);
 
   if (out_room(o, frame_text_max(J), err) < 0)
     return -1;
@@ -519,7 +523,7 @@ static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *
       o->len += (size_t)st->text_len;
       continue;
     }
-    const float *zf = w->zyxf + 3 * w->slot[k];
+    const float *zf = zyx ? zyx + 3 * order[k] : w->zyxf + 3 * w->slot[k];
     double kv[3];
     const int len = khi && kept_use(m, t, order[k], st, kept, kv)
                         ? angles_text(kv, 1, o->buf + o->len)
@@ -586,14 +590,17 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
                                .from_globals = m->bvh_from_globals,
                                .local = kl,
                                .global = m->kimodo_local ? NULL : m->global_rot_mats};
+  int block_angles = 0;
   for (int t = 0; t < m->T; t++) {
     const int b = t % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block of frames at once */
     if (o.kimodo && b == 0)
-      kx_bvh_kimodo_locals_block(
-          &chain, t, m->T - t < KX_BVH_KIMODO_LANES ? m->T - t : KX_BVH_KIMODO_LANES, lanes, w->lp);
-    if ((o.kimodo
-             ? write_frame_kimodo(&o, m, t, order, js, w->lp + (size_t)b * J * 9, &kept, w, err)
-             : write_frame(&o, m, t, order, js, &kept, w, err)) < 0)
+      block_angles = kx_bvh_kimodo_locals_block(
+          &chain, t, m->T - t < KX_BVH_KIMODO_LANES ? m->T - t : KX_BVH_KIMODO_LANES, lanes, w->lp,
+          w->zyxb);
+    const float *zyx = block_angles ? w->zyxb + (size_t)b * J * 3 : NULL;
+    if ((o.kimodo ? write_frame_kimodo(&o, m, t, order, js, w->lp + (size_t)b * J * 9, zyx, &kept,
+                                       w, err)
+                  : write_frame(&o, m, t, order, js, &kept, w, err)) < 0)
       goto done;
   }
   rc = out_flush(&o, err);

@@ -97,18 +97,23 @@ void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp)
 size_t kx_bvh_kimodo_block_work(int J) { return 3 * (size_t)J * 9 * 4 * KX_BVH_KIMODO_LANES; }
 
 #if defined(__x86_64__) || defined(__i386__)
-void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp);
+void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                             float *zyx);
 #define KX_BVH_AVX 1
 #endif
 
-void kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp) {
+int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                               float *zyx) {
 #ifdef KX_BVH_AVX
   if (kx_simd_avx()) {
-    kx_bvh_kimodo_block_avx(k, t0, n, work, lp);
-    return;
+    kx_bvh_kimodo_block_avx(k, t0, n, work, lp, zyx);
+    return 1;
   }
+#else
+  (void)zyx;
 #endif
   kx_bvh_lanes_block(k, t0, n, work, lp);
+  return 0;
 }
 
 /* torch's matrix_to_quaternion (w, x, y, z): of the four candidates, the one whose

@@ -30,8 +30,10 @@ void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp)
 size_t kx_bvh_kimodo_block_work(int J);
 
 /* kx_bvh_kimodo_locals of frames t0 .. t0+n-1 (1 <= n <= KX_BVH_KIMODO_LANES) at once, the
- * same bits: lp [n][J·9]. */
-void kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp);
+ * same bits: lp [n][J·9]. Returns 1 when it also wrote every joint's kx_bvh_kimodo_euler
+ * angles, zyx [n][J][3] (the AVX path, from the lanes), 0 when zyx is untouched. */
+int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                               float *zyx);
 
 /* Global rotations of T frames of Kimodo's float32 locals by FK in float32 (batch_rigid_
  * transform), as Kimodo's model output holds them: what a client sends for a motion with

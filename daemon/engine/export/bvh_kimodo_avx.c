@@ -2,11 +2,6 @@
  * CPU has AVX (bvh_kimodo.c). */
 #include "export/bvh_lanes.h"
 
-void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp);
-
-void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp) {
-  kx_bvh_lanes_block(k, t0, n, work, lp);
-}
 
 /* kx_bvh_kimodo_euler for 8 rotations at once, one per lane: quat_f's four candidates all
  * computed and the largest chosen by masks (first of equals, as argmax), glm's mat3_cast,
@@ -32,18 +27,11 @@ static inline void angles4(__m128 r00, __m128 r10, __m128 r20, __m128 r21, __m12
   out[2] = Sleef_cinz_atan2d4_u10avx(_mm256_cvtps_pd(r21), _mm256_cvtps_pd(r22)); /* X */
 }
 
-static void euler8(const float *lp, int n, float *zyx) {
-  float m[9][8];
-  for (int r = 0; r < 8; r++) { /* lanes past n repeat the last rotation */
-    const float *src = lp + 9 * (r < n ? r : n - 1);
-    for (int e = 0; e < 9; e++) m[e][r] = src[e];
-  }
-  const __m256 m00 = _mm256_loadu_ps(m[0]), m01 = _mm256_loadu_ps(m[1]),
-               m02 = _mm256_loadu_ps(m[2]);
-  const __m256 m10 = _mm256_loadu_ps(m[3]), m11 = _mm256_loadu_ps(m[4]),
-               m12 = _mm256_loadu_ps(m[5]);
-  const __m256 m20 = _mm256_loadu_ps(m[6]), m21 = _mm256_loadu_ps(m[7]),
-               m22 = _mm256_loadu_ps(m[8]);
+/* The three angles (Z, Y, X; degrees, float32) of the 8 rotations whose entries are m[0..8],
+ * one rotation per lane, into out[c][lane]. */
+static void euler_v(const __m256 *m, float out[3][8]) {
+  const __m256 m00 = m[0], m01 = m[1], m02 = m[2], m10 = m[3], m11 = m[4], m12 = m[5];
+  const __m256 m20 = m[6], m21 = m[7], m22 = m[8];
   const __m256 one = _mm256_set1_ps(1.0f), zero = _mm256_setzero_ps();
   const __m256 x[4] = {_mm256_add_ps(_mm256_add_ps(_mm256_add_ps(one, m00), m11), m22),
                        _mm256_sub_ps(_mm256_sub_ps(_mm256_add_ps(one, m00), m11), m22),
@@ -91,16 +79,46 @@ static void euler8(const float *lp, int n, float *zyx) {
           _mm256_extractf128_ps(r20, 1), _mm256_extractf128_ps(r21, 1),
           _mm256_extractf128_ps(r22, 1), hi);
   const __m256 deg = _mm256_set1_ps(57.295779513082320876798154814105f);
-  float out[3][8];
   for (int c = 0; c < 3; c++) /* glm::degrees in float32 */
     _mm256_storeu_ps(
         out[c],
         _mm256_mul_ps(_mm256_set_m128(_mm256_cvtpd_ps(hi[c]), _mm256_cvtpd_ps(lo[c])), deg));
+}
+
+static void euler8(const float *lp, int n, float *zyx) {
+  float m[9][8];
+  for (int r = 0; r < 8; r++) { /* lanes past n repeat the last rotation */
+    const float *src = lp + 9 * (r < n ? r : n - 1);
+    for (int e = 0; e < 9; e++) m[e][r] = src[e];
+  }
+  __m256 v[9];
+  for (int e = 0; e < 9; e++) v[e] = _mm256_loadu_ps(m[e]);
+  float out[3][8];
+  euler_v(v, out);
   for (int r = 0; r < n; r++)
     for (int c = 0; c < 3; c++) zyx[3 * r + c] = out[c][r];
 }
 
 void kx_bvh_kimodo_euler8_avx(const float *lp, int n, float *zyx) {
   for (int k = 0; k < n; k += 8) euler8(lp + 9 * k, n - k < 8 ? n - k : 8, zyx + 3 * k);
+}
+
+/* The block's chain, then every joint's angles straight from its lanes (one frame a lane,
+ * no transposes): zyx [n][J][3]. */
+void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                             float *zyx);
+
+void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                             float *zyx) {
+  const kx_v8 *lanes = kx_bvh_lanes_block(k, t0, n, work, lp);
+  const int J = k->J;
+  for (int j = 0; j < J; j++) {
+    __m256 v[9];
+    for (int e = 0; e < 9; e++) v[e] = (__m256)lanes[9 * j + e];
+    float out[3][8];
+    euler_v(v, out);
+    for (int l = 0; l < n; l++)
+      for (int c = 0; c < 3; c++) zyx[((size_t)l * J + j) * 3 + c] = out[c][l];
+  }
 }
 #endif

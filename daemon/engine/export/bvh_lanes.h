@@ -74,7 +74,9 @@ static void from_lanes(const kx_v8 *src, size_t row, int n, float *dst) {
   }
 }
 
-static void kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp) {
+/* Fills lp and returns the lanes holding it (9 vectors a joint), valid until work is reused. */
+static const kx_v8 *kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, int n, void *work,
+                                       float *lp) {
   const int J = k->J;
   const size_t row = (size_t)J * 9;
   kx_v8 *a = work, *b = a + row, *c = b + row;
@@ -91,7 +93,7 @@ static void kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, int n, void *work
   }
   if (!k->S) {
     from_lanes(L, row, n, lp);
-    return;
+    return L;
   }
   kx_v8 *g = L == a ? b : a, *gs = L == a ? c : b; /* the two not holding L */
   globals_v(k->parents, J, L, g);
@@ -99,6 +101,7 @@ static void kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, int n, void *work
   kx_v8 *out = g; /* g is no longer needed */
   locals_v(k->parents, J, gs, out);
   from_lanes(out, row, n, lp);
+  return out;
 }
 
 #endif

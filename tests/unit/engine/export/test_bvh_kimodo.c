@@ -32,18 +32,32 @@ static void check_chain(int from_globals, int with_s, int with_global) {
                            .global = with_global ? global : NULL};
   float *work = malloc(2 * row * sizeof(float)), *want = malloc(row * sizeof(float));
   float *got = malloc(KX_BVH_KIMODO_LANES * row * sizeof(float));
+  float *zyx = malloc(KX_BVH_KIMODO_LANES * (size_t)J * 3 * sizeof(float));
+  float *zyx_want = malloc((size_t)J * 3 * sizeof(float));
   void *lanes = aligned_alloc(32, kx_bvh_kimodo_block_work(J));
-  assert_true(work && want && got && lanes);
+  assert_true(work && want && got && zyx && zyx_want && lanes);
+  const kx_simd_mode mode = kx_simd_forced();
   for (int t0 = 0; t0 < T_FRAMES; t0 += KX_BVH_KIMODO_LANES) {
     const int n = T_FRAMES - t0 < KX_BVH_KIMODO_LANES ? T_FRAMES - t0 : KX_BVH_KIMODO_LANES;
-    kx_bvh_kimodo_locals_block(&k, t0, n, lanes, got);
+    const int angles = kx_bvh_kimodo_locals_block(&k, t0, n, lanes, got, zyx);
+    assert_int_equal(angles, mode == KX_SIMD_AUTO && strcmp(kx_simd_path(), "avx") == 0);
     for (int i = 0; i < n; i++) {
       kx_bvh_kimodo_locals(&k, t0 + i, work, want);
       if (memcmp(want, got + (size_t)i * row, row * sizeof(float)) != 0)
         fail_msg("frame %d (from_globals %d, S %d, global %d, %s): block differs", t0 + i,
                  from_globals, with_s, with_global, kx_simd_path());
+      if (!angles)
+        continue;
+      kx_simd_force(KX_SIMD_SCALAR); /* the reference: the scalar angles of the scalar chain */
+      kx_bvh_kimodo_euler(want, J, zyx_want);
+      kx_simd_force(mode);
+      if (memcmp(zyx_want, zyx + (size_t)i * J * 3, (size_t)J * 3 * sizeof(float)) != 0)
+        fail_msg("frame %d (from_globals %d, S %d, global %d): the block's angles differ", t0 + i,
+                 from_globals, with_s, with_global);
     }
   }
+  free(zyx);
+  free(zyx_want);
   free(local);
   free(global);
   free(work);
