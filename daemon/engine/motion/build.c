@@ -19,6 +19,11 @@
 
 #include "motion/m3.h"
 #include "motion/rotation.h"
+#include "motion/simd.h"
+
+#if defined(__x86_64__) || defined(__i386__)
+size_t kx_rotations_first_bad_avx(const void *m, size_t n);
+#endif
 
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
 #error "build.c reads little-endian arrays with memcpy; add byte swapping for this host"
@@ -221,7 +226,12 @@ static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton
   *rc = 0;
   if (!(s->k && s->k->kind == KX_ARRAY_ROTATION))
     return 1;
-  for (size_t b = 0; b < s->count; b += 9) {
+  size_t b = 0;
+#if defined(__x86_64__) || defined(__i386__)
+  if (kx_simd_avx()) /* the same verdicts (kinematics_avx.c); the scalar loop names the bad one */
+    b = 9 * kx_rotations_first_bad_avx(s->base, s->count / 9);
+#endif
+  for (; b < s->count; b += 9) {
     float f[9];
     double r[9];
     memcpy(f, s->base + b * sizeof(float), sizeof f);

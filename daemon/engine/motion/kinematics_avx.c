@@ -1,8 +1,9 @@
-/* kx_motion_global_from_local's AVX loop (kinematics.c dispatches), built with -mavx: one
+/* The motion's AVX loops (kinematics.c and build.c dispatch), built with -mavx. Globals: one
  * 3x3 row per register (lane 3 unused). Row i of G[parent]·L[j] is
  * (g_i0·L_0 + g_i1·L_1) + g_i2·L_2, the scalar code's sums in the scalar code's order, and
  * AVX has no fused multiply-add, so every entry is the same double, rounded to the same
  * float. */
+#include <math.h>
 #include <stddef.h>
 #include <string.h>
 
@@ -103,5 +104,61 @@ void kx_motion_fk_avx(const kx_skeleton *s, int T, const float *global, const fl
       _mm_store_ss(o + (size_t)j * 3 + 2, _mm_movehl_ps(f, f));
     }
   }
+}
+/* m3_not_rotation over n float32 3x3s (9 floats each, maybe unaligned): the index of the first
+ * that is not a rotation, n when all are. The rows as doubles: RᵀR's diagonal is
+ * (r0·r0 + r1·r1) + r2·r2 lane by lane, its off-diagonal (0,1), (1,2), (2,0) the same sums
+ * of each row times itself turned by one lane, and the determinant r0 · (r1' r2'' − r1'' r2')
+ * with the turned rows giving the cofactors; each lane the scalar check's products and sums
+ * in its order (products commute, x − y = −(y − x)), so the same verdict. */
+size_t kx_rotations_first_bad_avx(const void *m, size_t n);
+
+/* Row k of a 3x3 as floats (lane 3 junk), loads inside its 9 floats, as row_of. */
+static inline __m128 row_f(const float *m, int k) {
+  if (k < 2)
+    return _mm_loadu_ps(m + 3 * k);
+  __m128 v = _mm_loadu_ps(m + 5);
+  return _mm_shuffle_ps(v, v, _MM_SHUFFLE(3, 3, 2, 1));
+}
+
+/* The row as doubles, and turned by one lane (1, 2, 0) and by two (2, 0, 1). */
+static inline void row_turns(const float *m, int k, __m256d *r, __m256d *t1, __m256d *t2) {
+  const __m128 f = row_f(m, k);
+  *r = _mm256_cvtps_pd(f);
+  *t1 = _mm256_cvtps_pd(_mm_shuffle_ps(f, f, _MM_SHUFFLE(3, 0, 2, 1)));
+  *t2 = _mm256_cvtps_pd(_mm_shuffle_ps(f, f, _MM_SHUFFLE(3, 1, 0, 2)));
+}
+
+size_t kx_rotations_first_bad_avx(const void *m, size_t n) {
+  const __m256d one = _mm256_set1_pd(1.0), tol = _mm256_set1_pd(KX_ROTATION_TOLERANCE);
+  const __m256d sign = _mm256_set1_pd(-0.0);
+  for (size_t i = 0; i < n; i++) {
+    const float *a = (const float *)m + 9 * i; /* unaligned: read with loadu only */
+    __m256d r0, r1, r2, r0a, r1a, r2a, r0b, r1b, r2b;
+    row_turns(a, 0, &r0, &r0a, &r0b);
+    row_turns(a, 1, &r1, &r1a, &r1b);
+    row_turns(a, 2, &r2, &r2a, &r2b);
+    (void)r0b;
+    const __m256d diag =
+        _mm256_sub_pd(_mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(r0, r0), _mm256_mul_pd(r1, r1)),
+                                    _mm256_mul_pd(r2, r2)),
+                      one);
+    const __m256d off = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(r0, r0a), _mm256_mul_pd(r1, r1a)),
+                                      _mm256_mul_pd(r2, r2a));
+    const __m256d cof = _mm256_sub_pd(_mm256_mul_pd(r1a, r2b), _mm256_mul_pd(r1b, r2a));
+    double t[4];
+    _mm256_storeu_pd(t, _mm256_mul_pd(r0, cof));
+    const double ed = fabs(((t[0] + t[1]) + t[2]) - 1.0);
+    const __m256d ad = _mm256_andnot_pd(sign, diag), ao = _mm256_andnot_pd(sign, off);
+    const int big = (_mm256_movemask_pd(_mm256_cmp_pd(ad, tol, _CMP_GT_OQ)) |
+                     _mm256_movemask_pd(_mm256_cmp_pd(ao, tol, _CMP_GT_OQ))) &
+                    7;
+    const int nan = (_mm256_movemask_pd(_mm256_cmp_pd(diag, diag, _CMP_UNORD_Q)) |
+                     _mm256_movemask_pd(_mm256_cmp_pd(off, off, _CMP_UNORD_Q))) &
+                    7;
+    if ((big && !nan) || ed > KX_ROTATION_TOLERANCE)
+      return i;
+  }
+  return n;
 }
 #endif

@@ -85,6 +85,51 @@ static void test_fk_paths(void **state) {
   }
 }
 
+/* The rotation check's verdicts on both paths, on matrices near the tolerance: a rotation
+ * scaled by 1 + e (RᵀR's diagonal off by ~2e, the determinant by ~3e) for e around the
+ * limits, with an entry skewed instead, NaN or infinite, placed at a random frame and joint
+ * of otherwise good rotations: accepted or refused alike, and the same value named. The
+ * data starts one float into its buffer (payload arrays need not be aligned). */
+static void test_rotation_check_paths(void **state) {
+  (void)state;
+  const kx_skeleton *s30 = kx_skeleton_get(KX_SKEL_SOMA30);
+  const int T = 3, n = T * 30;
+  float *l = random_locals(s30, T, 5u), *buf = malloc((size_t)(n * 9 + 1) * sizeof(float));
+  assert_true(l && buf);
+  const uint64_t shape[4] = {(uint64_t)T, 30, 3, 3};
+  kx_array_view a = {"global_rot_mats", KX_DT_F4, 4, shape, buf + 1};
+  kx_motion_input in = {
+      .skeleton = KX_SKEL_SOMA30, .T = T, .fps = 30.0, .n_arrays = 1, .arrays = &a};
+  int refused = 0;
+  for (int c = 0; c < 3000; c++) {
+    memcpy(buf + 1, l, (size_t)n * 9 * sizeof(float));
+    float *r = buf + 1 + 9 * (rand() % n);
+    const double e = (c % 3 == 0 ? 3.3e-4 : 5.0e-4) * (0.99 + 0.02 * rand() / RAND_MAX);
+    if (c % 7 == 0)
+      r[rand() % 9] += (float)(2.0 * e); /* one entry off */
+    else
+      for (int k = 0; k < 9; k++) r[k] = (float)(r[k] * (1.0 + e));
+    if (c % 101 == 0)
+      r[rand() % 9] = c % 202 ? NAN : INFINITY;
+    kx_motion mv, ms;
+    kx_error ev = {0}, es = {0};
+    const int rv = kx_motion_build(&in, &mv, &ev);
+    kx_simd_force(KX_SIMD_SCALAR);
+    const int rs = kx_motion_build(&in, &ms, &es);
+    kx_simd_force(KX_SIMD_AUTO);
+    if (rv != rs || strcmp(ev.message, es.message) != 0)
+      fail_msg("case %d: %s (%d) against the scalar path's %s (%d)", c, ev.message, rv, es.message,
+               rs);
+    refused += rv != 0;
+    if (rv == 0)
+      kx_motion_free(&mv), kx_motion_free(&ms);
+  }
+  print_message("rotation check: %d of 3000 refused on both paths\n", refused);
+  assert_true(refused > 300 && refused < 2700); /* both verdicts were exercised */
+  free(l);
+  free(buf);
+}
+
 /* somaskel30 in, its NPZ (77 joints: locals, globals, FK positions) out, on both paths. */
 static void npz_of(const kx_motion *m, kx_mem_sink *ms) {
   kx_mem_sink_init(ms);
@@ -128,6 +173,7 @@ int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_global_from_local_paths),
       cmocka_unit_test(test_fk_paths),
+      cmocka_unit_test(test_rotation_check_paths),
       cmocka_unit_test(test_motion_and_npz_paths),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
