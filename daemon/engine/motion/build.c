@@ -23,6 +23,8 @@
 
 #if defined(__x86_64__) || defined(__i386__)
 size_t kx_rotations_first_bad_avx(const void *m, size_t n);
+void kx_locals30_avx(const int *parents, int n, const int *slot, const float *g30, float *kimodo,
+                     float *l77);
 #endif
 
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
@@ -389,6 +391,15 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
   for (int t = 0; t < T; t++) {
     float *l77 = m->local_rot_mats + (size_t)t * J * 9;
     memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
+#if defined(__x86_64__) || defined(__i386__)
+    if (!s_local && kx_simd_avx()) { /* both kinds of locals in one pass, the same bits */
+      float *k77 = kimodo + (size_t)t * J * 9;
+      memcpy(k77, l77, (size_t)J * 9 * sizeof(float));
+      kx_locals30_avx(in->parents, Jin, in->index_in_somaskel77,
+                      s_global->f32 + (size_t)t * Jin * 9, k77, l77);
+      continue;
+    }
+#endif
     if (kimodo)
       kimodo_locals(in, s_global->f32 + (size_t)t * Jin * 9, l77, kimodo + (size_t)t * J * 9);
     if (s_local) {

@@ -161,4 +161,49 @@ size_t kx_rotations_first_bad_avx(const void *m, size_t n) {
   }
   return n;
 }
+/* One frame of SOMA 30 -> 77 from the 30 globals g30: each joint's local G[parent]ᵀ·G in
+ * double (m3_local_of) into its slot of l77, and, when kimodo is not NULL, in float32 as
+ * Kimodo has it (build.c's kimodo_locals) into its slot of kimodo. Row i of either is
+ * (a0i·G0 + a1i·G1) + a2i·G2 over the rows Gk of G and the column a·i of G[parent], the
+ * scalar sums in their order; each row stored as three floats. */
+void kx_locals30_avx(const int *parents, int n, const int *slot, const float *g30, float *kimodo,
+                     float *l77);
+
+static inline void store_rows_f(float *out, const __m128 r[3]) {
+  _mm_storeu_ps(out, r[0]); /* spills into row 1, written next */
+  _mm_storeu_ps(out + 3, r[1]);
+  _mm_storel_pi((__m64 *)(void *)(out + 6), r[2]);
+  _mm_store_ss(out + 8, _mm_movehl_ps(r[2], r[2]));
+}
+
+void kx_locals30_avx(const int *parents, int n, const int *slot, const float *g30, float *kimodo,
+                     float *l77) {
+  for (int j = 0; j < n; j++) {
+    const float *g = g30 + (size_t)j * 9;
+    float *ol = l77 + (size_t)slot[j] * 9, *ok = kimodo ? kimodo + (size_t)slot[j] * 9 : NULL;
+    if (parents[j] < 0) { /* the root's local is its global, in either precision */
+      memcpy(ol, g, 9 * sizeof(float));
+      if (ok)
+        memcpy(ok, g, 9 * sizeof(float));
+      continue;
+    }
+    const float *a = g30 + (size_t)parents[j] * 9;
+    if (ok) {
+      const __m128 g0 = row_f(g, 0), g1 = row_f(g, 1), g2 = row_f(g, 2);
+      __m128 r[3];
+      for (int k = 0; k < 3; k++)
+        r[k] = _mm_add_ps(
+            _mm_add_ps(_mm_mul_ps(_mm_set1_ps(a[k]), g0), _mm_mul_ps(_mm_set1_ps(a[3 + k]), g1)),
+            _mm_mul_ps(_mm_set1_ps(a[6 + k]), g2));
+      store_rows_f(ok, r);
+    }
+    const __m256d d0 = row_of(g, 0), d1 = row_of(g, 1), d2 = row_of(g, 2);
+    __m256d r[3];
+    for (int k = 0; k < 3; k++)
+      r[k] = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(a[k]), d0),
+                                         _mm256_mul_pd(_mm256_set1_pd(a[3 + k]), d1)),
+                           _mm256_mul_pd(_mm256_set1_pd(a[6 + k]), d2));
+    store_rows(ol, r);
+  }
+}
 #endif

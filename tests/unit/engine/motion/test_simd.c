@@ -130,6 +130,38 @@ static void test_rotation_check_paths(void **state) {
   free(buf);
 }
 
+/* somaskel30 from its globals only (what Kimodo's NPZ holds): the 77-joint locals, Kimodo's
+ * float32 locals, globals and positions the same on both paths. */
+static void test_soma30_from_globals_paths(void **state) {
+  (void)state;
+  const kx_skeleton *s30 = kx_skeleton_get(KX_SKEL_SOMA30);
+  float *l = random_locals(s30, T_FRAMES, 23u);
+  float *g = malloc(sizeof(float) * 9 * T_FRAMES * 30);
+  assert_non_null(g);
+  kx_motion_global_from_local(s30, T_FRAMES, l, g);
+  const uint64_t shape[4] = {T_FRAMES, 30, 3, 3};
+  kx_array_view a = {"global_rot_mats", KX_DT_F4, 4, shape, g};
+  kx_motion_input in = {
+      .skeleton = KX_SKEL_SOMA30, .T = T_FRAMES, .fps = 30.0, .n_arrays = 1, .arrays = &a};
+  kx_motion mv, ms;
+  kx_error err;
+  assert_int_equal(kx_motion_build(&in, &mv, &err), 0);
+  kx_simd_force(KX_SIMD_SCALAR);
+  assert_int_equal(kx_motion_build(&in, &ms, &err), 0);
+  kx_simd_force(KX_SIMD_AUTO);
+  const size_t nrot = (size_t)T_FRAMES * 77 * 9;
+  assert_non_null(mv.kimodo_local);
+  assert_non_null(ms.kimodo_local);
+  assert_memory_equal(mv.local_rot_mats, ms.local_rot_mats, nrot * sizeof(float));
+  assert_memory_equal(mv.kimodo_local, ms.kimodo_local, nrot * sizeof(float));
+  assert_memory_equal(mv.global_rot_mats, ms.global_rot_mats, nrot * sizeof(float));
+  assert_memory_equal(mv.posed_joints, ms.posed_joints, nrot / 3 * sizeof(float));
+  kx_motion_free(&mv);
+  kx_motion_free(&ms);
+  free(l);
+  free(g);
+}
+
 /* somaskel30 in, its NPZ (77 joints: locals, globals, FK positions) out, on both paths. */
 static void npz_of(const kx_motion *m, kx_mem_sink *ms) {
   kx_mem_sink_init(ms);
@@ -174,6 +206,7 @@ int main(void) {
       cmocka_unit_test(test_global_from_local_paths),
       cmocka_unit_test(test_fk_paths),
       cmocka_unit_test(test_rotation_check_paths),
+      cmocka_unit_test(test_soma30_from_globals_paths),
       cmocka_unit_test(test_motion_and_npz_paths),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
