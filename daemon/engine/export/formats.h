@@ -41,8 +41,9 @@ typedef struct kx_format_desc {
 } kx_format_desc;
 
 /* An upper bound of any exporter's buffers that do not grow with T: the file sink's 64 KiB,
- * the zip writer's 256 KiB deflate output and zlib's ~262 KiB state, BVH's 64 KiB text
- * buffer, per-joint tables. */
+ * the zip writer's 256 KiB deflate output and zlib's ~262 KiB state, BVH's 256 KiB text
+ * buffer and ~200 KiB of per-joint frame work (8 frames of 128 joints in vector lanes),
+ * per-joint tables. (GLB's per-skeleton parts are built once for the process.) */
 #define KX_EXPORT_WORK_FIXED (UINT64_C(1) << 20)
 
 /* NULL when the name is unknown. */
