@@ -44,7 +44,9 @@
 #include "export/numfmt.h"
 #include "motion/rotation.h"
 
-#define BVH_BUF_CAP (64u << 10) /* > frame_text_max(77) ≈ 6 KB, so a motion line fits */
+/* > frame_text_max(77) ≈ 6 KB, so a motion line fits; 256 KB: a 150-frame SOMA file (348 KB)
+ * in two writev(2) rather than six (each write into a file also updates its times) */
+#define BVH_BUF_CAP (256u << 10)
 #define BVH_DECIMALS 6
 #define BVH_CM 100.0
 /* Largest angle (rad) between a kept triple's rotation and the motion's. After BVH -> NPZ
@@ -216,9 +218,10 @@ static const char bvh_root_zeros[] = "0.000000 0.000000 0.000000 0.000000 0.0000
 static const char bvh_root_zeros_kimodo[] = "0.0 0.0 0.0 0.0 -0.0 0.0 ";
 
 /* Text bound of one motion line: the Root wrapper, Hips' position (any finite float),
- * three angles per joint, and the 2 bytes kx_fmt_fixed may write past its last number. */
+ * three angles per joint, and the bytes kx_fmt_fixed (2) or kx_fmt_round6 (6) may write
+ * past its last number. */
 static size_t frame_text_max(int J) {
-  return sizeof bvh_root_zeros + 3 * (KX_FMT_MAX + 1) + (size_t)J * BVH_JOINT_TEXT_MAX + 2;
+  return sizeof bvh_root_zeros + 3 * (KX_FMT_MAX + 1) + (size_t)J * BVH_JOINT_TEXT_MAX + 6;
 }
 
 /* out = a·b with a float32 (the motion's local rotation), b double. Written out: -O2
@@ -273,6 +276,18 @@ static int angles_text(const double *v, int kimodo, char *out) {
     *p++ = ' ';
   }
   return guard == 0.0 ? (int)(p - out) : -1;
+}
+
+/* angles_text of float32 angles (Kimodo's), through the float32 formatter. */
+static int angles_text_f(const float *v, char *out) {
+  char *p = out;
+  float guard = 0.0f;
+  for (int c = 0; c < 3; c++) {
+    guard += v[c] - v[c];
+    p += kx_fmt_round6f(v[c], p);
+    *p++ = ' ';
+  }
+  return guard == 0.0f ? (int)(p - out) : -1;
 }
 
 /* One joint's three angles from zyx (degrees from the matrix), unwrapped or continuous. */
@@ -354,10 +369,11 @@ typedef struct bvh_frame_work {
   double local[KX_MOTION_MAX_JOINTS * 9];
   double zyx[KX_MOTION_MAX_JOINTS * 3];
   int slot[KX_MOTION_MAX_JOINTS]; /* per position in order[]: its row above, -1 unchanged */
-  /* kimodo: the frame's rest-frame locals, the chain's work space, the changed ones' rows
-   * and their angles */
-  float lp[KX_MOTION_MAX_JOINTS * 9];
-  float chain[2 * KX_MOTION_MAX_JOINTS * 9];
+  /* kimodo: the rest-frame locals of a block of frames (kx_bvh_kimodo_locals_block), the
+   * changed ones' rows and their angles */
+  float lp[KX_BVH_KIMODO_LANES * KX_MOTION_MAX_JOINTS * 9];
+  float zyxb[KX_BVH_KIMODO_LANES * KX_MOTION_MAX_JOINTS * 3]; /* their angles, when the block
+                                                                  computed them (AVX) */
   float batch[KX_MOTION_MAX_JOINTS * 9];
   float zyxf[KX_MOTION_MAX_JOINTS * 3];
 } bvh_frame_work;
@@ -447,17 +463,16 @@ static int kept_use(const kx_motion *m, int t, int j, const bvh_joint_state *st,
 /* One motion line of Kimodo's text (bvh_euler "wrapped"): the chain of bvh_kimodo.c, a
  * joint whose float32 rest-frame local is bit for bit the last frame's keeping its text. */
 static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *order,
-                              bvh_joint_state *js, const kx_bvh_kimodo *chain, const bvh_kept *kept,
-                              bvh_frame_work *w, kx_error *err) {
+                              bvh_joint_state *js, const float *lp, const float *zyx,
+                              const bvh_kept *kept, bvh_frame_work *w, kx_error *err) {
   const int J = m->J;
   const size_t krow = (size_t)J * 3;
-  kx_bvh_kimodo_locals(chain, t, w->chain, w->lp);
   const float *khi = kept->hi ? kept->hi + (size_t)t * krow : NULL;
   const float *klo = kept->lo ? kept->lo + (size_t)t * krow : NULL;
   int n = 0;
   for (int k = 0; k < J; k++) {
     const int j = order[k];
-    const float *lj = w->lp + 9 * j;
+    const float *lj = lp + 9 * j;
     if (t > 0 && js[j].text_len > 0 && memcmp(lj, js[j].lp, sizeof js[j].lp) == 0 &&
         (!khi || memcmp(khi + 3 * j, khi + 3 * j - krow, 3 * sizeof(float)) == 0) &&
         (!klo || memcmp(klo + 3 * j, klo + 3 * j - krow, 3 * sizeof(float)) == 0)) {
@@ -465,10 +480,12 @@ static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *
       continue;
     }
     memcpy(js[j].lp, lj, sizeof js[j].lp);
-    memcpy(w->batch + 9 * n, lj, sizeof js[j].lp);
+    if (!zyx)
+      memcpy(w->batch + 9 * n, lj, sizeof js[j].lp);
     w->slot[k] = n++;
   }
-  kx_bvh_kimodo_euler(w->batch, n, w->zyxf);
+  if (!zyx) /* the block did not compute the angles: the changed joints' in one batch */
+    kx_bvh_kimodo_euler(w->batch, n, w->zyxf);
 
   if (out_room(o, frame_text_max(J), err) < 0)
     return -1;
@@ -482,16 +499,20 @@ static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *
         const size_t i = (size_t)t * 3 + c;
         const float r = m->root_positions[i];
         const float cm = r * 100.0f;
-        double v = isfinite(cm) ? (double)cm : (double)r * BVH_CM; /* no float32 overflow */
+        int in_f32 = isfinite(cm) != 0;
+        double v = in_f32 ? (double)cm : (double)r * BVH_CM; /* no float32 overflow */
         /* a file's own centimetres where they still give this root (bvh_read.c's rule):
          * float32 metres do not always give Kimodo's float32 centimetres back */
         const double kv = kept->root_hi
                               ? (double)kept->root_hi[i] + (kept->root_lo ? kept->root_lo[i] : 0.0f)
                               : 0.0;
         if (kept->root_hi && fabs(kv) < 1e9 && (float)(kv / 100.0) == r)
-          v = kv;
+          v = kv, in_f32 = 0;
         guard += v - v;
-        out_num(o, v);
+        if (in_f32)
+          o->len += kx_fmt_round6f(cm, o->buf + o->len); /* the same text, in integers */
+        else
+          out_num(o, v);
         o->buf[o->len++] = ' ';
       }
       if (guard != 0.0)
@@ -502,11 +523,11 @@ static int write_frame_kimodo(bvh_out *o, const kx_motion *m, int t, const int *
       o->len += (size_t)st->text_len;
       continue;
     }
-    const float *zf = w->zyxf + 3 * w->slot[k];
-    double v[3] = {zf[0], zf[1], zf[2]}, kv[3];
-    if (khi && kept_use(m, t, order[k], st, kept, kv))
-      memcpy(v, kv, sizeof v);
-    const int len = angles_text(v, 1, o->buf + o->len);
+    const float *zf = zyx ? zyx + 3 * order[k] : w->zyxf + 3 * w->slot[k];
+    double kv[3];
+    const int len = khi && kept_use(m, t, order[k], st, kept, kv)
+                        ? angles_text(kv, 1, o->buf + o->len)
+                        : angles_text_f(zf, o->buf + o->len);
     if (len < 0)
       goto bad;
     memcpy(st->text, o->buf + o->len, (size_t)len);
@@ -540,7 +561,8 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
   int *order = malloc(sizeof(int) * (size_t)J);
   bvh_joint_state *js = calloc((size_t)J, sizeof *js);
   bvh_frame_work *w = malloc(sizeof *w);
-  if (!o.buf || !order || !js || !w) {
+  void *lanes = o.kimodo ? aligned_alloc(32, kx_bvh_kimodo_block_work(J)) : NULL;
+  if (!o.buf || !order || !js || !w || (o.kimodo && !lanes)) {
     kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
     goto done;
   }
@@ -568,15 +590,25 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
                                .from_globals = m->bvh_from_globals,
                                .local = kl,
                                .global = m->kimodo_local ? NULL : m->global_rot_mats};
-  for (int t = 0; t < m->T; t++)
-    if ((o.kimodo ? write_frame_kimodo(&o, m, t, order, js, &chain, &kept, w, err)
+  int block_angles = 0;
+  for (int t = 0; t < m->T; t++) {
+    const int b = t % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block of frames at once */
+    if (o.kimodo && b == 0)
+      block_angles = kx_bvh_kimodo_locals_block(
+          &chain, t, m->T - t < KX_BVH_KIMODO_LANES ? m->T - t : KX_BVH_KIMODO_LANES, lanes, w->lp,
+          w->zyxb);
+    const float *zyx = block_angles ? w->zyxb + (size_t)b * J * 3 : NULL;
+    if ((o.kimodo ? write_frame_kimodo(&o, m, t, order, js, w->lp + (size_t)b * J * 9, zyx, &kept,
+                                       w, err)
                   : write_frame(&o, m, t, order, js, &kept, w, err)) < 0)
       goto done;
+  }
   rc = out_flush(&o, err);
 done:
   free(o.buf);
   free(order);
   free(js);
   free(w);
+  free(lanes);
   return rc;
 }

@@ -8,7 +8,9 @@
 #include <math.h>
 #include <string.h>
 
+#include "export/bvh_lanes.h"
 #include "motion/atan2v.h"
+#include "motion/simd.h"
 
 /* out = a·b, float32; written out and inlined (the loops' calls were a quarter of the
  * export), the sums' order unchanged */
@@ -92,6 +94,28 @@ void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp)
   locals_of(k->parents, J, l, lp);
 }
 
+size_t kx_bvh_kimodo_block_work(int J) { return 3 * (size_t)J * 9 * 4 * KX_BVH_KIMODO_LANES; }
+
+#if defined(__x86_64__) || defined(__i386__)
+void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                             float *zyx);
+#define KX_BVH_AVX 1
+#endif
+
+int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                               float *zyx) {
+#ifdef KX_BVH_AVX
+  if (kx_simd_avx()) {
+    kx_bvh_kimodo_block_avx(k, t0, n, work, lp, zyx);
+    return 1;
+  }
+#else
+  (void)zyx;
+#endif
+  kx_bvh_lanes_block(k, t0, n, work, lp);
+  return 0;
+}
+
 /* torch's matrix_to_quaternion (w, x, y, z): of the four candidates, the one whose
  * |component| is largest (the first of equals, as argmax), divided by 2·max(that, 0.1) */
 static void quat_f(const float *m, float *q) {
@@ -150,7 +174,17 @@ static void euler_chunk(const float *lp, int n, float *zyx) {
   for (int i = 0; i < 3 * n; i++) zyx[i] = (float)ang[i] * 57.295779513082320876798154814105f;
 }
 
+#ifdef KX_BVH_AVX
+void kx_bvh_kimodo_euler8_avx(const float *lp, int n, float *zyx);
+#endif
+
 void kx_bvh_kimodo_euler(const float *lp, int n, float *zyx) {
+#ifdef KX_BVH_AVX
+  if (kx_simd_avx()) { /* the same floats (bvh_kimodo_avx.c) */
+    kx_bvh_kimodo_euler8_avx(lp, n, zyx);
+    return;
+  }
+#endif
   for (int k = 0; k < n; k += KX_CHUNK)
     euler_chunk(lp + 9 * k, n - k < KX_CHUNK ? n - k : KX_CHUNK, zyx + 3 * k);
 }
