@@ -160,17 +160,36 @@ static int report_left_out(const conv *c) {
   return none;
 }
 
+/* 1 when a format file_formats would give for skel writes the derived fields (or when
+ * that cannot be told: they are then computed as always). */
+static int wants_derived(const conv *c, kx_skel_id skel) {
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int n = 0;
+  kx_error e = {0};
+  if (c->to_all)
+    return 1;
+  if (c->n_formats == 0 && kx_formats_resolve(skel, 0, NULL, 0, fmts, &n, &e) != 0)
+    return 1;
+  for (int i = 0; i < c->n_formats; i++) fmts[n++] = kx_format_find(c->formats[i]);
+  for (int i = 0; i < n; i++)
+    if (fmts[i]->reads_derived && (fmts[i]->skeletons & KX_SKEL_BIT(skel)))
+      return 1;
+  return 0;
+}
+
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
   if (import_within(c, f, &im, err) != 0)
     return -1;
   int rc = 0;
+  const int underived = !wants_derived(c, im.skeleton);
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
     kx_prepare prep = {.resample_fps = c->fps > 0                         ? c->fps
                                        : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS
                                                                           : 0,
-                       .complete = c->reqopts.complete};
+                       .complete = c->reqopts.complete,
+                       .underived = underived};
     rc = kx_motion_prepare(m, &prep, err);
   }
   const kx_format_desc *fmts[KX_MAX_FORMATS];

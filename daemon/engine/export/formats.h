@@ -38,6 +38,9 @@ typedef struct kx_format_desc {
   /* bytes per frame the exporter allocates besides the motion (its own arrays); with
    * KX_EXPORT_WORK_FIXED, what admission reserves for it (a request's memory account) */
   uint32_t work_per_frame;
+  /* 1: it writes the derived fields (foot_contacts, global_root_heading, smooth_root_pos);
+   * convert computes them only for a file one such format is written for */
+  int reads_derived;
 } kx_format_desc;
 
 /* An upper bound of any exporter's buffers that do not grow with T: the file sink's 64 KiB,

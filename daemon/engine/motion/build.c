@@ -452,6 +452,7 @@ static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs
         goto oom;
       kx_motion_fk(in, T, m->global_rot_mats, m->root_positions, m->posed_joints);
     }
+    m->frames_derived = !s_global && !s_posed;
   }
   m->J = m->skel->num_joints;
 

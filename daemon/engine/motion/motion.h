@@ -62,6 +62,9 @@ typedef struct kx_motion {
   const float *kimodo_local;
   /* Which of Kimodo's BVH writers to follow (kx_motion_input.bvh_from_globals). */
   int bvh_from_globals;
+  /* 1: global_rot_mats and posed_joints were computed from local_rot_mats and
+   * root_positions as they are (recomputing them would give the same bits) */
+  int frames_derived;
 } kx_motion;
 
 /* foot_contacts' values per frame: 4 unless the motion came with 6. */

@@ -11,6 +11,9 @@
 typedef struct kx_prepare {
   double resample_fps; /* > 0: resample to this rate (resample.h) */
   int complete;        /* without resampling: derive the missing fields (derive.h) */
+  /* 1: no format to be written reads the derived fields (kx_format_desc.reads_derived):
+   * neither completed nor recomputed; resampling drops the old ones */
+  int underived;
 } kx_prepare;
 
 /* Prepares m in place. Returns 0, or -1 with *err set (m is then left for the caller to

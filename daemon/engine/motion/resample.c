@@ -115,6 +115,13 @@ static void drop_frame_extras(kx_motion *m, int T_old) {
 }
 
 int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
+  int same = 0;
+  if (kx_motion_resample_frames(m, target_fps, &same, err) != 0)
+    return -1;
+  return kx_motion_complete(m, 1, err);
+}
+
+int kx_motion_resample_frames(kx_motion *m, double target_fps, int *same, kx_error *err) {
   /* the daemon's bounds, for every caller (its parser refuses the same, earlier) */
   if (!(target_fps >= KX_FPS_MIN && target_fps <= KX_FPS_MAX))
     return kx_fail(err, KX_E_BAD_REQUEST, "fps: %g is outside [%g, %g]", target_fps, KX_FPS_MIN,
@@ -132,8 +139,9 @@ int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
   if (raw > KX_RESAMPLE_MAX_FRAMES)
     return kx_fail(err, KX_E_BAD_REQUEST, "fps: %g from %g Hz gives %.0f frames, too many",
                    target_fps, source_fps, raw);
-  if ((raw < 1 ? 1 : raw) == T && fabs(source_fps - target_fps) < 1e-3)
-    return kx_motion_complete(m, 1, err);
+  *same = (raw < 1 ? 1 : raw) == T && fabs(source_fps - target_fps) < 1e-3;
+  if (*same)
+    return 0;
 
   const int step = stride_of(source_fps, target_fps);
   const int T2 = kx_resample_frames(T, source_fps, target_fps);
@@ -174,5 +182,5 @@ int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
   drop_frame_extras(m, T);
   m->T = T2;
   m->fps = target_fps;
-  return kx_motion_complete(m, 1, err);
+  return 0;
 }

@@ -25,4 +25,9 @@ void kx_quat_slerp(const double q0[4], const double q1[4], double t, double out[
  * axis cannot follow and are dropped; the others are kept. The same rate only recomputes. */
 int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err);
 
+/* The frames of kx_motion_resample alone: local rotations and root positions resampled,
+ * global rotations and positions left for the caller to recompute, derived fields kept as
+ * they were (of the old frames); *same = 1 when the rate keeps the frames (m untouched). */
+int kx_motion_resample_frames(kx_motion *m, double target_fps, int *same, kx_error *err);
+
 #endif
