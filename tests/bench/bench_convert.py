@@ -1,11 +1,12 @@
 """Conversion rows of the benchmark (run.py part 6): kimodo-export convert in process, clips/s
 for BVH -> NPZ, NPZ -> BVH, CSV -> NPZ (one file each, N files per run, --jobs 1), BONES-SEED
-CSV (10 s at 120 fps, 1200 rows) -> NPZ with --jobs 1 and 2, and a mixed
+CSV (10 s at 120 fps, 1200 rows) -> NPZ and -> tracker with --jobs 1 and 2, and a mixed
 folder with --jobs 1 and --jobs 2, beside the numpy reference of tests/tools where it does
 the same work: kimodo_bvh_ref.write_reference for NPZ -> BVH, and kimodo_derive_ref's
 derived fields (contacts, heading, the ADMM root smoother) for the completion step that
 BVH -> NPZ and CSV -> NPZ include."""
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -115,7 +116,10 @@ def _bones_seed_clip(cli, base, npz, path):
 
 
 def _bones_seed_rows(cli, base, g1, runs, n):
-    """BONES-SEED 120 fps CSV -> Kimodo NPZ (read, resampled to 30 Hz, completed, written)."""
+    """BONES-SEED 120 fps CSV -> Kimodo NPZ (read, resampled to 30 Hz, completed, written) and
+    -> tracker NPZ at the source rate (--fps 120: mjlab's csv_to_npz.py resamples the 120 fps
+    file to 50 Hz itself), --jobs 1 and 2 (issue 27: >= 1,000 clips/s on 2 cores for the
+    tracker). CPU ms per clip is the children's user + system time over the clips."""
     src = []
     for p in g1:
         src.append(os.path.join(base, "bones_%s.csv" % os.path.basename(os.path.dirname(p))))
@@ -123,11 +127,23 @@ def _bones_seed_rows(cli, base, g1, runs, n):
     folder = os.path.join(base, "bones_seed")
     _copies(src, folder, n)
     rows = []
-    for jobs in (1, 2):
-        t = _median([_convert(cli, os.path.join(base, "out"),
-                              ["--to", "npz", "--jobs", str(jobs), folder]) for _ in range(runs)])
-        rows.append(["BONES-SEED CSV (10 s, 120 fps) -> NPZ, --jobs %d" % jobs, n, t, n / t, ""])
+    for label, to in (("NPZ", ["--to", "npz"]), ("tracker", ["--to", "tracker", "--fps", "120"])):
+        for jobs in (1, 2):
+            runs_t = [_convert_cpu(cli, os.path.join(base, "out"),
+                                   to + ["--jobs", str(jobs), folder]) for _ in range(runs)]
+            t = _median([w for w, _ in runs_t])
+            cpu = _median([c for _, c in runs_t])
+            rows.append(["BONES-SEED CSV (10 s, 120 fps) -> %s, --jobs %d" % (label, jobs), n, t,
+                         n / t, "%.1f ms CPU per clip" % (1000.0 * cpu / n)])
     return rows
+
+
+def _convert_cpu(cli, out, args):
+    """(wall seconds, CPU seconds of the convert process)"""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall = _convert(cli, out, args)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def _time(fn):

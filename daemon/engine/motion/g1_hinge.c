@@ -92,7 +92,23 @@ double kx_g1_hinge_angle(const kx_g1_hinge_frame *h, const double Lp[9], kx_g1_r
   return rule == KX_G1_RULE_EXACT ? angle_exact(h, Lp) : angle_kimodo(h, Lp);
 }
 
+/* Entry (i, j) of F·L, the same expression kx_mat3_mul evaluates for it (so the same bits). */
+static double fl_entry(const double F[9], const float L[9], int i, int j) {
+  return F[i * 3 + 0] * (double)L[0 * 3 + j] + F[i * 3 + 1] * (double)L[1 * 3 + j] +
+         F[i * 3 + 2] * (double)L[2 * 3 + j];
+}
+
 double kx_g1_hinge_angle_of(const kx_g1_hinge_frame *h, const float L[9], kx_g1_rule rule) {
+  if (rule == KX_G1_RULE_KIMODO) { /* angle_kimodo, on the entries of L' it reads only */
+    double a = 0.0;
+    if (h->af[0] != 0.0)
+      a += atan2(fl_entry(h->F, L, 2, 1), fl_entry(h->F, L, 2, 2)) * h->af[0];
+    if (h->af[1] != 0.0)
+      a += atan2(fl_entry(h->F, L, 0, 2), fl_entry(h->F, L, 0, 0)) * h->af[1];
+    if (h->af[2] != 0.0)
+      a += atan2(fl_entry(h->F, L, 1, 0), fl_entry(h->F, L, 1, 1)) * h->af[2];
+    return a;
+  }
   double Ld[9], Lp[9];
   kx_mat3_from_f32(L, Ld);
   kx_mat3_mul(h->F, Ld, Lp);
