@@ -2,6 +2,7 @@
  * Exit status: 0 success, 1 usage or local error (bad arguments, unreadable file, cannot
  * connect, timeout; printed as "kimodo-export: MESSAGE"), 2 the daemon answered with an
  * error ("error: CODE: MESSAGE"). */
+#include <malloc.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -238,6 +239,11 @@ static int cmd_stats(int argc, char **argv) {
 }
 
 int main(int argc, char **argv) {
+  /* convert allocates and frees the same 0.1-4 MiB arrays per file: with glibc's sliding
+   * thresholds (per thread arena too) they are unmapped and page-faulted in again each time.
+   * The daemon's fixed thresholds (daemon/main.c) keep them in the heap. */
+  mallopt(M_MMAP_THRESHOLD, 4 << 20);
+  mallopt(M_TRIM_THRESHOLD, 64 << 20);
   if (argc < 2) {
     fputs(kx_cli_usage_main, stderr);
     return EXIT_LOCAL;
