@@ -51,6 +51,10 @@ void kx_qpos_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_rule r
   kx_mat3_mul(K, G, KG);
   kx_mat3_mul_nt(KG, K, R);
   kx_mat3_to_quat_kimodo(R, row + 3);
+  if (m->hinge_angles && m->hinge_rule == (int)rule) { /* the reader's, of these rotations */
+    memcpy(row + 7, m->hinge_angles + (size_t)t * KX_G1_HINGES, sizeof(double) * KX_G1_HINGES);
+    return;
+  }
   for (int i = 0; i < KX_G1_HINGES; i++) {
     const kx_g1_hinge_frame *h = &g1->h[i];
     row[7 + i] = kx_g1_hinge_angle_of(h, m->local_rot_mats + ((size_t)t * J + h->joint) * 9, rule);

@@ -132,9 +132,10 @@ static int parse_row(const kx_skeleton *s, const char *line, const char *e, int 
   return 0;
 }
 
-/* Frame's local rotations [J,3,3] and root [3] from a checked row. */
+/* Frame's local rotations [J,3,3], root [3] and hinge angles [29] (kx_motion.hinge_angles;
+ * NULL with csv_rebuild kimodo) from a checked row. */
 static void frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int J,
-                         const double row[KX_QPOS_COLUMNS], float *L, float *root) {
+                         const double row[KX_QPOS_COLUMNS], float *L, float *root, double *ang) {
   static const float I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   for (int j = 0; j < J; j++) memcpy(L + (size_t)j * 9, I, sizeof I);
   const double p[3] = {row[1] / 100.0, row[2] / 100.0, row[3] / 100.0};
@@ -153,7 +154,7 @@ static void frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int
     if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
       kx_g1_hinge_rotation_kimodo_reader(h, theta, Lj);
     else
-      kx_g1_hinge_rotation(h, theta, o->g1_rule, Lj);
+      ang[i] = kx_g1_hinge_rotation(h, theta, o->g1_rule, Lj);
   }
 }
 
@@ -187,8 +188,11 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
                    (unsigned long long)kx_input_budget_left(o->input_left));
   float *local = malloc(sizeof(float) * 9 * (size_t)J * (lines + 1));
   float *root = malloc(sizeof(float) * 3 * (lines + 1));
+  double *ang = o->csv_rebuild == KX_CSV_REBUILD_KIMODO
+                    ? NULL
+                    : malloc(sizeof(double) * KX_G1_HINGES * (lines + 1));
   int rc = -1, T = 0, lno = 1;
-  if (!local || !root) {
+  if (!local || !root || (!ang && o->csv_rebuild != KX_CSV_REBUILD_KIMODO)) {
     kx_fail(err, KX_E_INTERNAL, "out of memory for %zu rows", lines);
     goto done;
   }
@@ -212,7 +216,8 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
       kx_fail(err, KX_E_INTERNAL, "line %d: more rows than the text can hold", lno);
       goto done;
     }
-    frame_motion(g1, o, J, row, local + (size_t)T * J * 9, root + (size_t)T * 3);
+    frame_motion(g1, o, J, row, local + (size_t)T * J * 9, root + (size_t)T * 3,
+                 ang ? ang + (size_t)T * KX_G1_HINGES : NULL);
     T++;
   }
   if (T == 0) {
@@ -221,8 +226,11 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
   }
   rc = kx_import_one(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : BONES_FPS, local,
                      root, out, err);
+  if (rc == 0)
+    kx_imported_hinge_angles(out, &ang, o->g1_rule);
 done:
   free(local);
   free(root);
+  free(ang);
   return rc;
 }

@@ -100,8 +100,11 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
                    KX_IMPORT_MAX_FRAMES);
   float *local = malloc(sizeof(float) * 9 * J * lines);
   float *root = malloc(sizeof(float) * 3 * lines);
+  double *ang = o->csv_rebuild == KX_CSV_REBUILD_KIMODO
+                    ? NULL
+                    : malloc(sizeof(double) * KX_G1_HINGES * lines);
   int rc = -1, T = 0, line = 0;
-  if (!local || !root) {
+  if (!local || !root || (!ang && o->csv_rebuild != KX_CSV_REBUILD_KIMODO)) {
     kx_fail(err, KX_E_INTERNAL, "out of memory for %zu lines", lines);
     goto done;
   }
@@ -160,7 +163,7 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
       if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
         kx_g1_hinge_rotation_kimodo_reader(h, row[7 + i], Lj);
       else
-        kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
+        ang[(size_t)T * KX_G1_HINGES + i] = kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
     }
     T++;
   }
@@ -170,8 +173,11 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   }
   rc = kx_import_one(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : 30.0, local, root,
                      out, err);
+  if (rc == 0)
+    kx_imported_hinge_angles(out, &ang, o->g1_rule);
 done:
   free(local);
   free(root);
+  free(ang);
   return rc;
 }

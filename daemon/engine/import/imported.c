@@ -41,3 +41,11 @@ int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, con
   out->skeleton = id;
   return 0;
 }
+
+void kx_imported_hinge_angles(kx_imported *im, double **angles, int rule) {
+  if (im->n != 1 || *angles == NULL)
+    return;
+  im->motions[0].hinge_angles = *angles;
+  im->motions[0].hinge_rule = rule;
+  *angles = NULL;
+}

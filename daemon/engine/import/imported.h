@@ -73,4 +73,8 @@ int kx_import_one(kx_skel_id id, int T, double fps, const float *local, const fl
 int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
                        int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err);
 
+/* Hands a G1 CSV reader's hinge angles [T,29] (kx_motion.hinge_angles, under rule) to the one
+ * motion of im, which then owns them (*angles set to NULL). */
+void kx_imported_hinge_angles(kx_imported *im, double **angles, int rule);
+
 #endif

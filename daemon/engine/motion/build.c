@@ -275,6 +275,8 @@ void kx_motion_free_frames(kx_motion *m) {
     free(m->posed_joints);
   }
   free(m->root_positions);
+  free(m->hinge_angles);
+  m->hinge_angles = NULL;
   m->block = NULL;
   m->kimodo_local = NULL;
   m->local_rot_mats = m->global_rot_mats = m->posed_joints = m->root_positions = NULL;

@@ -139,7 +139,7 @@ static double rotation_at(const kx_g1_hinge_frame *h, double psi, double turn, k
   return kx_g1_hinge_angle_of(h, L, rule);
 }
 
-void kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule, float L[9]) {
+double kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule, float L[9]) {
   const int kimodo = rule == KX_G1_RULE_KIMODO;
   const double gain = kimodo ? h->scale : 1.0;
   /* Kimodo's angle is a weighted sum of atan2s, not an angle mod 2π: only exact wraps */
@@ -154,7 +154,7 @@ void kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule r
       start[n++][1] = s * BRANCH_TURN;
     }
   }
-  double best = INFINITY;
+  double best = INFINITY, best_w = 0.0;
   for (int k = 0; k < n; k++) {
     double psi = start[k][0];
     for (int it = 0; it < NEWTON_STEPS; it++) {
@@ -164,14 +164,16 @@ void kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule r
       const double d = kimodo ? theta - w : wrap_pi(theta - w);
       if (fabs(d) < best) {
         best = fabs(d);
+        best_w = w;
         memcpy(L, cand, sizeof cand);
       }
       /* done once the float32 the exporter prints is the one asked for */
       if ((float)w == (float)theta || fabs(d) < 1e-12)
-        return;
+        return best_w;
       psi += d / gain;
     }
   }
+  return best_w;
 }
 
 void kx_g1_hinge_rotation_kimodo_reader(const kx_g1_hinge_frame *h, double theta, float L[9]) {

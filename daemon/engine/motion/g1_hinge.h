@@ -49,8 +49,9 @@ double kx_g1_hinge_angle_of(const kx_g1_hinge_frame *h, const float L[9], kx_g1_
 /* The local rotation (float32, as a motion stores it) on hinge h whose angle under rule is
  * theta, to within float32 resolution (~6e-8 rad; most often the same float32); under
  * exact, angles outside (-π, π] come back wrapped; under kimodo, angles the rule cannot
- * give (the gaps its ±π jumps leave, |θ| beyond ~π) come back as the nearest it gives. */
-void kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule, float L[9]);
+ * give (the gaps its ±π jumps leave, |θ| beyond ~π) come back as the nearest it gives.
+ * Returns kx_g1_hinge_angle_of(h, L, rule), the angle the stored L gives back. */
+double kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule, float L[9]);
 
 /* Kimodo's own reader (qpos_to_motion_dict): Fᵀ·R(θ, a_f), the hinge turned about the
  * body-tilted axis, which neither rule inverts on the tilted hinges. */

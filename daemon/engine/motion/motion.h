@@ -65,6 +65,11 @@ typedef struct kx_motion {
   /* 1: global_rot_mats and posed_joints were computed from local_rot_mats and
    * root_positions as they are (recomputing them would give the same bits) */
   int frames_derived;
+  /* [T,29] or NULL: each G1 hinge's angle (kx_g1_hinge_angle_of) of local_rot_mats as they
+   * are, under rule hinge_rule, as the G1 CSV readers found them while building the rotations
+   * (so the CSV and tracker exporters need not recompute them); freed with the frames. */
+  double *hinge_angles;
+  int hinge_rule;
 } kx_motion;
 
 /* foot_contacts' values per frame: 4 unless the motion came with 6. */
