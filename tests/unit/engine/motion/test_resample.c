@@ -12,6 +12,7 @@
 #include <cmocka.h>
 
 #include "motion/motion.h"
+#include "motion/prepare.h"
 #include "motion/resample.h"
 #include "motion/rotation.h"
 
@@ -104,6 +105,43 @@ static void test_stride_takes_frames(void **state) {
   kx_motion_free(&src);
 }
 
+/* Without the derived fields (convert when no format writes them): the frames, globals and
+ * positions are kx_motion_resample's, the derived fields absent; at the same rate a motion
+ * the builder derived is kept as it is. */
+static void test_prepare_underived(void **state) {
+  (void)state;
+  kx_motion a, b, c, d;
+  make_motion(31, &a);
+  make_motion(31, &b);
+  make_motion(31, &c);
+  make_motion(31, &d);
+  kx_error err;
+  const kx_prepare p60 = {.resample_fps = 60.0, .complete = 1, .underived = 1};
+  assert_int_equal(kx_motion_resample(&a, 60.0, &err), 0);
+  assert_int_equal(kx_motion_prepare(&b, &p60, &err), 0);
+  assert_int_equal(b.T, a.T);
+  const size_t J = (size_t)a.J, T = (size_t)a.T;
+  assert_memory_equal(b.local_rot_mats, a.local_rot_mats, T * J * 9 * sizeof(float));
+  assert_memory_equal(b.global_rot_mats, a.global_rot_mats, T * J * 9 * sizeof(float));
+  assert_memory_equal(b.posed_joints, a.posed_joints, T * J * 3 * sizeof(float));
+  assert_memory_equal(b.root_positions, a.root_positions, T * 3 * sizeof(float));
+  assert_non_null(a.smooth_root_pos);
+  assert_null(b.smooth_root_pos);
+  assert_null(b.foot_contacts);
+  assert_null(b.global_root_heading);
+  const kx_prepare p30 = {.resample_fps = 30.0, .complete = 1, .underived = 1};
+  assert_true(c.frames_derived);
+  assert_int_equal(kx_motion_prepare(&c, &p30, &err), 0);
+  assert_int_equal(c.T, 31);
+  assert_memory_equal(c.global_rot_mats, d.global_rot_mats, 31 * J * 9 * sizeof(float));
+  assert_memory_equal(c.posed_joints, d.posed_joints, 31 * J * 3 * sizeof(float));
+  assert_null(c.smooth_root_pos);
+  kx_motion_free(&a);
+  kx_motion_free(&b);
+  kx_motion_free(&c);
+  kx_motion_free(&d);
+}
+
 static void test_interpolated_values(void **state) {
   (void)state;
   kx_motion m;
@@ -150,11 +188,9 @@ static void test_refusals(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_frame_counts),
-      cmocka_unit_test(test_slerp),
-      cmocka_unit_test(test_stride_takes_frames),
-      cmocka_unit_test(test_interpolated_values),
-      cmocka_unit_test(test_refusals),
+      cmocka_unit_test(test_frame_counts),        cmocka_unit_test(test_slerp),
+      cmocka_unit_test(test_stride_takes_frames), cmocka_unit_test(test_interpolated_values),
+      cmocka_unit_test(test_prepare_underived),   cmocka_unit_test(test_refusals),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
