@@ -5,7 +5,6 @@
 #include "convert.h"
 
 #include <getopt.h>
-#include <malloc.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -164,13 +163,19 @@ static int report_left_out(const conv *c) {
   return none;
 }
 
-/* Only the Kimodo NPZ writes the derived fields (contacts, heading, smooth_root_pos): a
- * --to list without npz skips deriving them, the ADMM smoother most of all. */
-static int writes_derived(const conv *c) {
-  if (c->n_formats == 0) /* the skeleton's defaults, or --to all */
+/* 1 when a format file_formats would give for skel writes the derived fields (or when
+ * that cannot be told: they are then computed as always). */
+static int wants_derived(const conv *c, kx_skel_id skel) {
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int n = 0;
+  kx_error e = {0};
+  if (c->to_all)
     return 1;
-  for (int i = 0; i < c->n_formats; i++)
-    if (strcmp(c->formats[i], "npz") == 0)
+  if (c->n_formats == 0 && kx_formats_resolve(skel, 0, NULL, 0, fmts, &n, &e) != 0)
+    return 1;
+  for (int i = 0; i < c->n_formats; i++) fmts[n++] = kx_format_find(c->formats[i]);
+  for (int i = 0; i < n; i++)
+    if (fmts[i]->reads_derived && (fmts[i]->skeletons & KX_SKEL_BIT(skel)))
       return 1;
   return 0;
 }
@@ -184,12 +189,14 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
    * before it is allocated (given back with them) */
   kx_import_options io = c->iopts;
   io.input_left = &c->input_left;
+  const int underived = !wants_derived(c, im.skeleton);
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
     kx_prepare prep = {.resample_fps = c->fps > 0                         ? c->fps
                                        : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS
                                                                           : 0,
-                       .complete = c->reqopts.complete && writes_derived(c)};
+                       .complete = c->reqopts.complete,
+                       .underived = underived};
     int T2;
     const uint64_t need = kx_motion_prepare_bytes(m, &prep, &T2);
     T_out = T2 > T_out ? T2 : T_out;
@@ -453,10 +460,6 @@ static int select_shard(conv *c) {
 }
 
 int kx_cli_convert(int argc, char **argv) {
-  /* as the daemon (daemon/main.c): each file's 0.1-4 MiB arrays stay in the heap rather
-   * than being mmapped, unmapped and page-faulted in again file after file */
-  mallopt(M_MMAP_THRESHOLD, 4 << 20);
-  mallopt(M_TRIM_THRESHOLD, 64 << 20);
   conv *c = calloc(1, sizeof *c);
   if (!c)
     return 1;

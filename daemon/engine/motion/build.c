@@ -287,6 +287,8 @@ void kx_motion_free_frames(kx_motion *m) {
     free(m->posed_joints);
   }
   free(m->root_positions);
+  free(m->hinge_angles);
+  m->hinge_angles = NULL;
   m->block = NULL;
   m->kimodo_local = NULL;
   m->local_rot_mats = m->global_rot_mats = m->posed_joints = m->root_positions = NULL;
@@ -473,6 +475,7 @@ static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs
         goto oom;
       kx_motion_fk(in, T, m->global_rot_mats, m->root_positions, m->posed_joints);
     }
+    m->frames_derived = !s_global && !s_posed;
   }
   m->J = m->skel->num_joints;
 

@@ -134,13 +134,21 @@ int kx_resample_check(int T, double source_fps, double target_fps, kx_error *err
 }
 
 int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
+  int same = 0;
+  if (kx_motion_resample_frames(m, target_fps, &same, err) != 0)
+    return -1;
+  return kx_motion_complete(m, 1, err);
+}
+
+int kx_motion_resample_frames(kx_motion *m, double target_fps, int *same, kx_error *err) {
   const double source_fps = m->fps;
   const int T = m->T, J = m->J;
   if (kx_resample_check(T, source_fps, target_fps, err) != 0)
     return -1;
   const double raw = round((double)T * target_fps / source_fps);
-  if ((raw < 1 ? 1 : raw) == T && fabs(source_fps - target_fps) < 1e-3)
-    return kx_motion_complete(m, 1, err);
+  *same = (raw < 1 ? 1 : raw) == T && fabs(source_fps - target_fps) < 1e-3;
+  if (*same)
+    return 0;
 
   const int step = stride_of(source_fps, target_fps);
   const int T2 = kx_resample_frames(T, source_fps, target_fps);
@@ -181,5 +189,5 @@ int kx_motion_resample(kx_motion *m, double target_fps, kx_error *err) {
   drop_frame_extras(m, T);
   m->T = T2;
   m->fps = target_fps;
-  return kx_motion_complete(m, 1, err);
+  return 0;
 }
