@@ -15,6 +15,7 @@
 #include <cmocka.h>
 #include <unistd.h>
 
+#include "rgwtest.h"
 #include "store/s3_read.h"
 
 #define OK(call)                              \
@@ -27,32 +28,6 @@
 
 static char g_dir[64];
 static kx_s3_config g_cfg;
-
-static int gateway(const char *cmd) {
-  const char *src = getenv("KX_SOURCE");
-  char line[1200];
-  snprintf(line, sizeof line, "%s/tests/s3/rgw_server.sh %s %s >/dev/null", src ? src : ".", cmd,
-           g_dir);
-  return system(line);
-}
-
-static int read_env(const char *name, char *out, size_t cap) {
-  char path[128], buf[512];
-  snprintf(path, sizeof path, "%s/env", g_dir);
-  FILE *f = fopen(path, "r");
-  if (!f)
-    return -1;
-  int found = -1;
-  size_t n = strlen(name);
-  while (fgets(buf, sizeof buf, f))
-    if (strncmp(buf, name, n) == 0 && buf[n] == '=') {
-      buf[strcspn(buf, "\n")] = 0;
-      snprintf(out, cap, "%s", buf + n + 1);
-      found = 0;
-    }
-  fclose(f);
-  return found;
-}
 
 static void fill(uint8_t *p, size_t n, unsigned seed) {
   for (size_t i = 0; i < n; i++) p[i] = (uint8_t)((i * 131 + seed * 7) ^ (i >> 8));
@@ -74,17 +49,17 @@ static int put(const char *key, const void *data, size_t n) {
 static int group_setup(void **state) {
   (void)state;
   strcpy(g_dir, "/tmp/kx-rgw-XXXXXX");
-  if (!mkdtemp(g_dir) || gateway("start") != 0) {
+  if (!mkdtemp(g_dir) || rgw_gateway(g_dir, "start") != 0) {
     fprintf(stderr, "rgw_server.sh start failed (scripts/setup.sh installs radosgw)\n");
     return -1;
   }
   char endpoint[128], region[32];
   kx_error err;
-  if (read_env("S3_ENDPOINT", endpoint, sizeof endpoint) < 0 ||
-      read_env("S3_REGION", region, sizeof region) < 0 ||
+  if (rgw_env(g_dir, "S3_ENDPOINT", endpoint, sizeof endpoint) < 0 ||
+      rgw_env(g_dir, "S3_REGION", region, sizeof region) < 0 ||
       kx_s3_config_init(&g_cfg, "s3://kxtest/", endpoint, region, &err) < 0 ||
-      read_env("S3_ACCESS_KEY", g_cfg.cred.access_key, sizeof g_cfg.cred.access_key) < 0 ||
-      read_env("S3_SECRET_KEY", g_cfg.cred.secret_key, sizeof g_cfg.cred.secret_key) < 0)
+      rgw_env(g_dir, "S3_ACCESS_KEY", g_cfg.cred.access_key, sizeof g_cfg.cred.access_key) < 0 ||
+      rgw_env(g_dir, "S3_SECRET_KEY", g_cfg.cred.secret_key, sizeof g_cfg.cred.secret_key) < 0)
     return -1;
   g_cfg.retries = 1;
   uint8_t buf[2048];
@@ -106,7 +81,7 @@ static int group_setup(void **state) {
 
 static int group_teardown(void **state) {
   (void)state;
-  gateway("stop");
+  rgw_gateway(g_dir, "stop");
   return 0;
 }
 

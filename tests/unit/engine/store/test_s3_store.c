@@ -17,6 +17,7 @@
 #include "store/s3_sign.h"
 #include "store/s3_xml.h"
 #include "store/store.h"
+#include "rgwtest.h"
 #include "testutil.h"
 
 /* A call that must succeed; on failure the store's message says why. */
@@ -30,63 +31,32 @@ static char g_dir[64];
 static kx_s3_config g_cfg;
 static int g_prefix_n;
 
-static const char *script(void) {
-  static char path[1024];
-  const char *src = getenv("KX_SOURCE");
-  snprintf(path, sizeof path, "%s/tests/s3/rgw_server.sh", src ? src : ".");
-  return path;
-}
-
-static int gateway(const char *cmd) {
-  char line[1200];
-  snprintf(line, sizeof line, "%s %s %s >/dev/null", script(), cmd, g_dir);
-  return system(line);
-}
-
-static int read_env(const char *name, char *out, size_t cap) {
-  char path[128], buf[512];
-  snprintf(path, sizeof path, "%s/env", g_dir);
-  FILE *f = fopen(path, "r");
-  if (!f)
-    return -1;
-  int found = -1;
-  size_t n = strlen(name);
-  while (fgets(buf, sizeof buf, f))
-    if (strncmp(buf, name, n) == 0 && buf[n] == '=') {
-      buf[strcspn(buf, "\n")] = 0;
-      snprintf(out, cap, "%s", buf + n + 1);
-      found = 0;
-    }
-  fclose(f);
-  return found;
-}
-
 static int group_setup(void **state) {
   (void)state;
   strcpy(g_dir, "/tmp/kx-rgw-XXXXXX");
   if (!mkdtemp(g_dir))
     return -1;
-  if (gateway("start") != 0) {
+  if (rgw_gateway(g_dir, "start") != 0) {
     fprintf(stderr, "rgw_server.sh start failed (scripts/setup.sh installs radosgw)\n");
     return -1;
   }
   char endpoint[128], region[32];
-  if (read_env("S3_ENDPOINT", endpoint, sizeof endpoint) < 0 ||
-      read_env("S3_REGION", region, sizeof region) < 0)
+  if (rgw_env(g_dir, "S3_ENDPOINT", endpoint, sizeof endpoint) < 0 ||
+      rgw_env(g_dir, "S3_REGION", region, sizeof region) < 0)
     return -1;
   kx_error err;
   if (kx_s3_config_init(&g_cfg, "s3://kxtest/unit", endpoint, region, &err) < 0)
     return -1;
   g_cfg.retries = 1; /* the outage test waits through every retry */
-  if (read_env("S3_ACCESS_KEY", g_cfg.cred.access_key, sizeof g_cfg.cred.access_key) < 0 ||
-      read_env("S3_SECRET_KEY", g_cfg.cred.secret_key, sizeof g_cfg.cred.secret_key) < 0)
+  if (rgw_env(g_dir, "S3_ACCESS_KEY", g_cfg.cred.access_key, sizeof g_cfg.cred.access_key) < 0 ||
+      rgw_env(g_dir, "S3_SECRET_KEY", g_cfg.cred.secret_key, sizeof g_cfg.cred.secret_key) < 0)
     return -1;
   return 0;
 }
 
 static int group_teardown(void **state) {
   (void)state;
-  gateway("stop");
+  rgw_gateway(g_dir, "stop");
   return 0;
 }
 
@@ -335,12 +305,12 @@ static void test_gateway_down_then_back(void **state) {
   kx_error err;
   OK(kx_store_begin(s, 0, &t, &err));
   OK(put_file(t, "mid.npz", data, sizeof data, &err));
-  assert_int_equal(gateway("stop-rgw"), 0);
+  assert_int_equal(rgw_gateway(g_dir, "stop-rgw"), 0);
   assert_int_equal(kx_store_commit(t, &err), -1);
   assert_int_equal(err.code, KX_E_IO_ERROR);
   assert_non_null(strstr(err.message, "S3"));
   kx_store_txn_free(t);
-  assert_int_equal(gateway("start-rgw"), 0);
+  assert_int_equal(rgw_gateway(g_dir, "start-rgw"), 0);
   char key[KX_S3_KEY_MAX];
   kx_s3_response resp;
   key_of(&cfg, "mid.npz", key);
