@@ -57,7 +57,8 @@ const char kx_convert_usage[] =
     "export will allocate is taken of the cap before it is allocated and given back when\n"
     "the file is done, so a file too large for it is refused with the number.\n"
     "Each sample is resampled to --fps N (default: to 30 Hz when its rate is more than\n"
-    "0.5 Hz away), else completed with the derived fields it lacks when the formats include\n"
+    "0.5 Hz away, unless the only format is the tracker, which resamples the file's own\n"
+    "frames to --tracker-fps), else completed with the derived fields it lacks when the formats include\n"
     "npz, the one that writes them (--no-complete: as read).\n"
     "--from FORMAT reads every input as npz, bvh, csv or amass (default: each file's\n"
     "name and first bytes tell); --source-fps N is the inputs' rate, instead of what each\n"
@@ -163,21 +164,25 @@ static int report_left_out(const conv *c) {
   return none;
 }
 
-/* 1 when a format file_formats would give for skel writes the derived fields (or when
- * that cannot be told: they are then computed as always). */
-static int wants_derived(const conv *c, kx_skel_id skel) {
+/* What the formats file_formats would give for skel need of the motion: *derived, one
+ * writes the derived fields; *kimodo_rate, one writes the motion's own frames (all but a
+ * format of its own rate, the tracker). When that cannot be told, both, as always. */
+static void formats_need(const conv *c, kx_skel_id skel, int *derived, int *kimodo_rate) {
   const kx_format_desc *fmts[KX_MAX_FORMATS];
   int n = 0;
   kx_error e = {0};
+  *derived = *kimodo_rate = 1;
   if (c->to_all)
-    return 1;
+    return;
   if (c->n_formats == 0 && kx_formats_resolve(skel, 0, NULL, 0, fmts, &n, &e) != 0)
-    return 1;
+    return;
   for (int i = 0; i < c->n_formats; i++) fmts[n++] = kx_format_find(c->formats[i]);
+  *derived = *kimodo_rate = 0;
   for (int i = 0; i < n; i++)
-    if (fmts[i]->reads_derived && (fmts[i]->skeletons & KX_SKEL_BIT(skel)))
-      return 1;
-  return 0;
+    if (fmts[i]->skeletons & KX_SKEL_BIT(skel)) {
+      *derived |= fmts[i]->reads_derived;
+      *kimodo_rate |= !fmts[i]->own_rate;
+    }
 }
 
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
@@ -189,14 +194,16 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
    * before it is allocated (given back with them) */
   kx_import_options io = c->iopts;
   io.input_left = &c->input_left;
-  const int underived = !wants_derived(c, im.skeleton);
+  int derived, kimodo_rate;
+  formats_need(c, im.skeleton, &derived, &kimodo_rate);
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
-    kx_prepare prep = {.resample_fps = c->fps > 0                         ? c->fps
-                                       : fabs(m->fps - CONVERT_FPS) > 0.5 ? CONVERT_FPS
-                                                                          : 0,
+    kx_prepare prep = {.resample_fps = c->fps > 0 ? c->fps
+                                       : kimodo_rate && fabs(m->fps - CONVERT_FPS) > 0.5
+                                           ? CONVERT_FPS
+                                           : 0,
                        .complete = c->reqopts.complete,
-                       .underived = underived};
+                       .underived = !derived};
     int T2;
     const uint64_t need = kx_motion_prepare_bytes(m, &prep, &T2);
     T_out = T2 > T_out ? T2 : T_out;

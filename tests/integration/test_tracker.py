@@ -268,6 +268,17 @@ def test_convert_files(d):
     trk = os.path.join(out2, name + "_tracker.npz")
     check_against_csv(trk, d.path("hi/%s.csv" % name), 120, 50, "convert 120 fps CSV")
     FILES.append(("convert 120 fps CSV", trk))
+    # without --fps the tracker alone takes the file's own frames too (no 30 Hz step first):
+    # the same file; with npz beside it, the file is resampled to 30 Hz for the NPZ first
+    out3 = os.path.join(tmp, "convert120-default")
+    for to, same in (("tracker", True), ("tracker,npz", False)):
+        shutil.rmtree(out3, ignore_errors=True)
+        r = kxtest.run_cli(["convert", "-o", out3, "--to", to, "--source-fps", "120",
+                            "--g1-projection", "kimodo", d.path("hi/%s.csv" % name)])
+        check(r.rc == 0, "convert --to %s of the 120 fps CSV failed (%d): %s", to, r.rc, r.err)
+        with open(trk, "rb") as a, open(os.path.join(out3, name + "_tracker.npz"), "rb") as b:
+            check((a.read() == b.read()) == same, "--to %s without --fps: the tracker file %s",
+                  to, "differs from --fps 120's" if same else "is --fps 120's")
 
 
 @R.test

@@ -41,6 +41,9 @@ typedef struct kx_format_desc {
   /* 1: it writes the derived fields (foot_contacts, global_root_heading, smooth_root_pos);
    * convert computes them only for a file one such format is written for */
   int reads_derived;
+  /* 1: it resamples to a rate of its own (tracker_fps) from the motion's frames, so convert
+   * keeps a file's rate for it rather than first resampling to Kimodo's 30 Hz */
+  int own_rate;
 } kx_format_desc;
 
 /* An upper bound of any exporter's buffers that do not grow with T: the file sink's 64 KiB,

@@ -61,12 +61,8 @@ const kx_option_desc kx_opt_betas = {
     300,     "SMPL-X shape coefficients written to the AMASS file (default: the skeleton's 16)"};
 
 const kx_option_desc kx_opt_tracker_fps = {
-    "tracker_fps",
-    KX_OPT_RATE,
-    50,
-    NULL,
-    0,
-    "the tracker NPZ's frame rate in Hz, mjlab's output_fps (default 50)"};
+    "tracker_fps", KX_OPT_RATE, 50,
+    NULL,          0,           "the tracker NPZ's frame rate in Hz, mjlab's output_fps"};
 
 /* In the order the format rows first name them (the order of --help and of an option set). */
 const kx_option_desc *const kx_option_table[] = {&kx_opt_compress,
