@@ -220,8 +220,12 @@ def test_strict_text():
 def peak_rss_kib(argv):
     """Runs argv under /usr/bin/time -v; (exit status, stderr, peak RSS in KiB)."""
     import subprocess
+    # in an ASan build, freed blocks stay resident in its quarantine (256 MiB by default):
+    # held to 16 MiB, as the soak does, so what is measured is what the CLI holds
+    env = dict(os.environ)
+    env["ASAN_OPTIONS"] = (env.get("ASAN_OPTIONS", "") + ":quarantine_size_mb=16").lstrip(":")
     p = subprocess.run(["/usr/bin/time", "-v"] + argv, stdout=subprocess.PIPE,
-                       stderr=subprocess.PIPE, timeout=120)
+                       stderr=subprocess.PIPE, timeout=120, env=env)
     err = p.stderr.decode("utf-8", "replace")
     rss = [int(l.split(":")[1]) for l in err.splitlines() if "Maximum resident set size" in l]
     return p.returncode, err, rss[0] if rss else -1

@@ -39,7 +39,7 @@ static inline __attribute__((always_inline)) void mul_vs(const kx_v8 *a, const f
   }
 }
 
-static void locals_v(const int *parents, int J, const kx_v8 *g, kx_v8 *l) {
+static inline void locals_v(const int *parents, int J, const kx_v8 *g, kx_v8 *l) {
   for (int j = 0; j < J; j++) {
     if (parents[j] < 0)
       memcpy(l + 9 * j, g + 9 * j, 9 * sizeof *l);
@@ -48,7 +48,7 @@ static void locals_v(const int *parents, int J, const kx_v8 *g, kx_v8 *l) {
   }
 }
 
-static void globals_v(const int *parents, int J, const kx_v8 *l, kx_v8 *g) {
+static inline void globals_v(const int *parents, int J, const kx_v8 *l, kx_v8 *g) {
   for (int j = 0; j < J; j++) {
     if (parents[j] < 0)
       memcpy(g + 9 * j, l + 9 * j, 9 * sizeof *g);
@@ -58,7 +58,7 @@ static void globals_v(const int *parents, int J, const kx_v8 *l, kx_v8 *g) {
 }
 
 /* [n frames][J·9] floats into lanes (the last frame repeated in the lanes beyond n) */
-static void to_lanes(const float *src, size_t row, int n, kx_v8 *dst) {
+static inline void to_lanes(const float *src, size_t row, int n, kx_v8 *dst) {
   float *d = (float *)dst;
   for (int l = 0; l < KX_BVH_KIMODO_LANES; l++) {
     const float *s = src + (size_t)(l < n ? l : n - 1) * row;
@@ -66,7 +66,7 @@ static void to_lanes(const float *src, size_t row, int n, kx_v8 *dst) {
   }
 }
 
-static void from_lanes(const kx_v8 *src, size_t row, int n, float *dst) {
+static inline void from_lanes(const kx_v8 *src, size_t row, int n, float *dst) {
   const float *s = (const float *)src;
   for (int l = 0; l < n; l++) {
     float *d = dst + (size_t)l * row;
@@ -75,8 +75,8 @@ static void from_lanes(const kx_v8 *src, size_t row, int n, float *dst) {
 }
 
 /* Fills lp and returns the lanes holding it (9 vectors a joint), valid until work is reused. */
-static const kx_v8 *kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, int n, void *work,
-                                       float *lp) {
+static inline const kx_v8 *kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, int n, void *work,
+                                              float *lp) {
   const int J = k->J;
   const size_t row = (size_t)J * 9;
   kx_v8 *a = work, *b = a + row, *c = b + row;

@@ -402,7 +402,7 @@ static void s3_txn_free(kx_store_txn *tx) {
 
 /* Aborts every incomplete upload under the prefix, page by page. */
 static int s3_recover(kx_store *st, kx_error *err) {
-  kx_store_txn *tx;
+  kx_store_txn *tx = NULL;
   if (begin_txn(st, 1, &tx, err) < 0)
     return -1;
   s3_txn *t = (s3_txn *)tx;
