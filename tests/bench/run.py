@@ -300,7 +300,7 @@ def s3_rows(build, scratch, bench, runs, secs, matrix):
     return rows
 
 
-# ---- the targets (issue "speed, round two") --------------------------------------
+# ---- the targets the daemon rows are held to -------------------------------------
 
 # The clips the daemon rows push, as Kimodo examples: (kx_bench clip, example, frames).
 REFERENCE_CLIPS = (("soma150", "soma-01_single_text_prompt", 150),

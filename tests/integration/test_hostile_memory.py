@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
-"""Every hostile reader input of issue 26 (items 1, 8, 10, 13) given to `convert
---max-input 64M` under /usr/bin/time -v: refused (exit 2, the file named) or converted, with
-peak RSS below --max-input + 64 MiB; a refused file leaves no output and no temporary, a
-converted one no temporary. Then `push --each` of the 612 KB one-value BVH, bounded the same
+"""Hostile reader inputs (allocation bombs, bad member names, extreme rates, lenient
+numbers) given to `convert --max-input 64M` under /usr/bin/time -v: refused (exit 2, the
+file named) or converted, with peak RSS below --max-input + 64 MiB; a refused file leaves no
+output and no temporary, a converted one no temporary. Then `push --each` of the 612 KB one-value BVH, bounded the same
 way in the client.
 
 The generators (make_cases) are shared with tests/soak/soak.py, which converts them under

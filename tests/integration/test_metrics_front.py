@@ -1,4 +1,4 @@
-"""GET /metrics under bursts and slow clients (issue 26, item 3): after bursts of 65, 200,
+"""GET /metrics under bursts and slow clients: after bursts of 65, 200,
 1,000 and 10,000 connections held and closed, a scrape gets its 200 and the text; the
 connections that reach the limit and then all close at once leave it answering (the missed
 wakeup: libmicrohttpd watches its listen socket again only on a run after a close); 64 slow

@@ -7,7 +7,7 @@ Load: clients sending good exports of every format and skeleton, each kind of re
 slow client (a frame in small pieces), a deaf client (requests, never reads), SIGHUP every
 10 s, kill -9 and a restart every quarter of the run (at least 30 s apart), and a disk that
 fills and empties (the output root is a small tmpfs; a ballast file fills it for a while).
-Hostile traffic alongside (issue 26): bad frames (bad magic, header_len 0, a payload over
+Hostile traffic alongside: bad frames (bad magic, header_len 0, a payload over
 --max-payload), names a path or a terminal would act on (stems and array names with "..",
 ESC, U+2028), log-forging ids, half-open clients (half a frame, then shutdown) and slow ones
 (a frame never finished: --frame-timeout), and convert runs of every hostile reader input of
@@ -283,7 +283,7 @@ class Soak:
             except (OSError, kxtest.Closed):
                 time.sleep(0.2)
 
-    # ---- hostile traffic (issue 26) ------------------------------------------------
+    # ---- hostile traffic -----------------------------------------------------------
 
     def hostile_frames(self, soma):
         """(what, frame bytes, the error code wanted, whether the daemon closes after it)."""
