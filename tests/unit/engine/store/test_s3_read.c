@@ -48,18 +48,7 @@ static int put(const char *key, const void *data, size_t n) {
 
 static int group_setup(void **state) {
   (void)state;
-  strcpy(g_dir, "/tmp/kx-rgw-XXXXXX");
-  if (!mkdtemp(g_dir) || rgw_gateway(g_dir, "start") != 0) {
-    fprintf(stderr, "rgw_server.sh start failed (scripts/setup.sh installs radosgw)\n");
-    return -1;
-  }
-  char endpoint[128], region[32];
-  kx_error err;
-  if (rgw_env(g_dir, "S3_ENDPOINT", endpoint, sizeof endpoint) < 0 ||
-      rgw_env(g_dir, "S3_REGION", region, sizeof region) < 0 ||
-      kx_s3_config_init(&g_cfg, "s3://kxtest/", endpoint, region, &err) < 0 ||
-      rgw_env(g_dir, "S3_ACCESS_KEY", g_cfg.cred.access_key, sizeof g_cfg.cred.access_key) < 0 ||
-      rgw_env(g_dir, "S3_SECRET_KEY", g_cfg.cred.secret_key, sizeof g_cfg.cred.secret_key) < 0)
+  if (rgw_start_config(g_dir, "s3://kxtest/", &g_cfg) < 0)
     return -1;
   g_cfg.retries = 1;
   uint8_t buf[2048];
