@@ -37,9 +37,10 @@ const char kx_convert_usage[] =
     "                             [--s3-credentials-file F] [--s3-virtual-hosted]\n"
     "                             [import options] [format options] INPUT...\n"
     "Converts Kimodo NPZ, SOMA BVH, G1 CSV and AMASS NPZ files (or folders of them, walked\n"
-    "recursively) to the formats named by --to (npz,bvh,csv,amass,glb,fbx,tracker, or all), each\n"
-    "file to those of them its skeleton has (the summary lists what it left out; a format\n"
-    "no input has is an error); default: the skeleton's defaults. No daemon is needed.\n"
+    "recursively) to the formats named by --to (npz,bvh,csv,amass,glb,fbx,tracker, or\n"
+    "all), each file to those of them its skeleton has (the summary lists what it left\n"
+    "out; a format no input has is an error); default: the skeleton's defaults. No daemon\n"
+    "is needed.\n"
     "Each file is all or nothing. One folder keeps its layout under OUTDIR (default .);\n"
     "several keep their own names too (like cp -r a b OUT/); s3://BUCKET/PREFIX writes\n"
     "objects there, with the --s3-* flags or the AWS environment variables. An INPUT\n"
@@ -58,8 +59,8 @@ const char kx_convert_usage[] =
     "the file is done, so a file too large for it is refused with the number.\n"
     "Each sample is resampled to --fps N (default: to 30 Hz when its rate is more than\n"
     "0.5 Hz away, unless the only format is the tracker, which resamples the file's own\n"
-    "frames to --tracker-fps), else completed with the derived fields it lacks when the formats include\n"
-    "npz, the one that writes them (--no-complete: as read).\n"
+    "frames to --tracker-fps), else completed with the derived fields it lacks when the\n"
+    "formats include npz, the one that writes them (--no-complete: as read).\n"
     "--from FORMAT reads every input as npz, bvh, csv or amass (default: each file's\n"
     "name and first bytes tell); --source-fps N is the inputs' rate, instead of what each\n"
     "file says (a BVH's Frame Time, an AMASS mocap_frame_rate; NPZ and CSV files: 30, a\n"
@@ -104,8 +105,6 @@ static int take_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
   return 0;
 }
 
-/* Imports within what is left of --max-input; with several jobs each file may take what was
- * left when it started, so at most --jobs files are in memory, each within the cap. */
 /* Every job reads within the one --max-input budget, taken atomically as files are read
  * (import/input_budget.h), so files read at once cannot both count on the same bytes. */
 static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *err) {
