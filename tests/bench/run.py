@@ -7,7 +7,8 @@ BUILD is a CMake build folder holding bin/kimodo-exportd and bin/kx_bench (defau
 else ./build). DIR is the parent of the scratch folder the files are written to (default /tmp);
 its file system is part of the result and is printed. --quick is a smoke test (about 20 s).
 
-Prints one table; every figure is the median of repeated runs:
+Prints the targets the open speed work is held to first, each beside its measurement from the
+same run, then one table; every figure is the median of repeated runs:
   1. each exporter in process per clip (open, export through the daemon's file sink, close),
      and into memory (no file system);
   2. np.savez / np.savez_compressed of the same arrays into the same folder, a plain write(2) of
@@ -340,49 +341,68 @@ def one_in_flight(bench, d, runs, secs):
     return out
 
 
-def target_lines(rows, matrix, half, single, ref_ms, rss):
-    """One row per target of the issue, the measurement beside the target."""
+def _conv(conv, prefix):
+    """clips/s of the first conversion row whose case starts with prefix, else None."""
+    for case, _, _, rate, _ in conv:
+        if case.startswith(prefix):
+            return rate
+    return None
+
+
+def target_lines(rows, matrix, single, conv, anchor, rss):
+    """One row per target of the open speed work (the daemon's stages, conversion, the
+    tracker at scale), the measurement beside it, from this run only."""
     by = {(r["clip"], r.get("format", "motion")): r for r in rows}
     t = []
 
     def row(what, measured, target, met):
-        t.append("| %s | %s | %s | %s |" % (what, measured, target, "met" if met else "not met"))
+        t.append("| %s | %s | %s | %s |" % (what, measured, target,
+                                              "met" if met else "not met"))
 
     e = single["soma150"]
     row("daemon elapsed_ms, soma150 npz+bvh, one request in flight",
         "%.3f ms (median; min %.3f; round trip %.3f)" % (e["elapsed_p50_ms"],
                                                            e["elapsed_min_ms"], e["p50_ms"]),
-        "<= 0.5 ms", e["elapsed_p50_ms"] <= 0.5)
-    ratios = ["%s %.1f× (numpy %.1f ms, daemon %.3f ms)" % (
-        c, ref_ms[c] / single[c]["elapsed_p50_ms"], ref_ms[c], single[c]["elapsed_p50_ms"])
-              for c, _, _ in REFERENCE_CLIPS]
-    row("the same against the numpy reference exporters per clip", "; ".join(ratios), ">= 100×",
-        all(ref_ms[c] / single[c]["elapsed_p50_ms"] >= 100 for c, _, _ in REFERENCE_CLIPS))
+        "<= 0.6 ms", e["elapsed_p50_ms"] <= 0.6)
+    kimodo = [(c, kn + kb, ours) for c, _, kn, kb, _, ours in anchor[0] if kn is not None]
+    if kimodo:
+        row("the same against Kimodo's own exporter, clip by clip (part 8)",
+            "; ".join("%s %.0f× (%.1f ms against %.3f)" % (c, k / o, k, o)
+                      for c, k, o in kimodo), ">= 130×", all(k / o >= 130 for _, k, o in kimodo))
+    else:
+        row("the same against Kimodo's own exporter (part 8)", "absent: %s" % anchor[1],
+            ">= 130×", False)
     m16 = matrix[("unix", 16)]
-    row("16 clients over Unix, soma150 npz+bvh", "%.0f req/s" % m16["rps"], ">= 2,500 req/s",
-        m16["rps"] >= 2500)
-    rate, mh = half["unix"]
-    row("p99 at half that load (Unix)", "%.2f ms (p50 %.2f ms, %.0f req/s)" % (
-        mh["p99_ms"], mh["p50_ms"], rate), "<= 5 ms", mh["p99_ms"] <= 5)
+    row("16 clients over Unix, soma150 npz+bvh", "%.0f req/s (daemon CPU %.2f ms/request)" % (
+        m16["rps"], m16["cpu_s_per_req"] * 1e3), ">= 2,500 req/s", m16["rps"] >= 2500)
+    b = by[("soma150", "bvh")]
+    row("BVH in memory, soma150", "%.3f ms" % b["ms_mem"], "<= 0.2 ms", b["ms_mem"] <= 0.2)
+    g = by.get(("soma150", "glb"))
+    if g:
+        row("GLB in memory, soma150", "%.3f ms" % g["ms_mem"], "<= 0.3 ms", g["ms_mem"] <= 0.3)
+    v = by[("soma150", "motion")]
+    row("validate + normalise, soma150 (30 -> 77)", "%.3f ms" % v["ms"], "<= 0.15 ms",
+        v["ms"] <= 0.15)
     n = by[("soma150", "npz")]
     row("NPZ stored against the write(2) floor, soma150",
         "%.0f%% (%.3f ms against %.3f ms)" % (100 * n["ms_floor"] / n["ms"], n["ms"],
                                               n["ms_floor"]),
-        ">= 70 %", n["ms_floor"] / n["ms"] >= 0.7)
-    row("NPZ stored against np.savez, soma150", "%.1f× (%.3f ms against %.3f ms)" % (
-        n["np_ms"] / n["ms"], n["ms"], n["np_ms"]), ">= 4×", n["np_ms"] / n["ms"] >= 4)
-    c = by[("soma150", "npz_c")]
-    row("compressed NPZ against np.savez_compressed, size no larger, soma150",
-        "%.1f× (%.2f ms against %.2f ms), %s against %s" % (
-            c["np_ms"] / c["ms"], c["ms"], c["np_ms"], fmt_bytes(c["bytes"]),
-            fmt_bytes(c["np_bytes"])),
-        ">= 5×, size <=", c["np_ms"] / c["ms"] >= 5 and c["bytes"] <= c["np_bytes"])
-    b = by[("soma150", "bvh")]
-    row("BVH, 150 frames (soma150, to a file)", "%.3f ms (in memory %.3f ms)" % (
-        b["ms"], b["ms_mem"]), "<= 0.3 ms", b["ms"] <= 0.3)
-    v = by[("soma150", "motion")]
-    row("validate + normalise, soma150 (30 -> 77)", "%.3f ms" % v["ms"], "<= 0.1 ms",
-        v["ms"] <= 0.1)
+        ">= 80 %", n["ms_floor"] / n["ms"] >= 0.8)
+    for case, goal in (("NPZ -> BVH, --jobs 1", 600), ("BVH -> NPZ, --jobs 1", 300),
+                       ("CSV -> NPZ, --jobs 1", 600)):
+        r = _conv(conv, case)
+        if r is not None:
+            row("convert %s (150-frame clips)" % case, "%.0f clips/s" % r,
+                ">= %d clips/s" % goal, r >= goal)
+    r1, r2 = _conv(conv, "mixed folder (NPZ, BVH, CSV), --jobs 1"), _conv(
+        conv, "mixed folder (NPZ, BVH, CSV), --jobs 2")
+    if r1 and r2:
+        row("convert --jobs 2 against --jobs 1 (mixed folder)", "%.2f× (%.0f -> %.0f clips/s)" % (
+            r2 / r1, r1, r2), ">= 1.8×", r2 / r1 >= 1.8)
+    r = _conv(conv, "BONES-SEED CSV (10 s, 120 fps) -> tracker, --jobs 2")
+    if r is not None:
+        row("convert BONES-SEED CSV (10 s, 120 fps) -> tracker, --jobs 2", "%.0f clips/s" % r,
+            ">= 1,000 clips/s", r >= 1000)
     marks = rss.get("mem", [])
     if len(marks) >= 4:
         mid, end = marks[2], marks[3]
@@ -493,7 +513,7 @@ def main():
                  "daemon row; SOMA clips have 30 input joints, exported on somaskel77" % (
                      reps, runs, secs))
     lines.append("")
-    lines += target_lines(rows, matrix, half, single, ref_ms, rss)
+    lines += target_lines(rows, matrix, single, conv, anchor, rss)
     lines.append("")
     lines.append("| part | case | size | time | throughput | compared with |")
     lines.append("| --- | --- | --- | --- | --- | --- |")
