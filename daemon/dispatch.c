@@ -36,6 +36,10 @@ static void job_work(kx_pool_job *j) {
   kx_frame_free(&s->frame); /* free the payload here, not on the loop thread */
 }
 
+/* After the reply is queued: the old versions the export replaced are freed
+ * (kx_store_defer_release, set by kx_root_open). */
+static void release_replaced(void *store) { kx_store_release_replaced(store); }
+
 static int export_reply(const kx_slot *s, uint8_t **out, size_t *out_len) {
   cJSON *o = kx_reply_begin(kx_slot_id(s), 1);
   cJSON *paths = o != NULL ? cJSON_AddArrayToObject(o, "paths") : NULL;
@@ -99,6 +103,8 @@ void kx_dispatch_payload(kx_conn *c) {
   s->t0 = uv_hrtime();
   s->job.work = job_work;
   s->job.done = job_done;
+  s->job.after = release_replaced;
+  s->job.after_arg = c->set->store;
   c->refs++;
   kx_pool_submit(c->set->pool, &s->job);
 }

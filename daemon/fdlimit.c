@@ -6,9 +6,12 @@
 #include <sys/resource.h>
 
 #include "log.h"
+#include "store/store.h"
 
 unsigned long kx_fdlimit_need(const kx_config *cfg) {
-  unsigned long n = (unsigned long)cfg->max_connections + 64 + 4 * (unsigned long)cfg->workers;
+  /* and the replaced files the store holds until their replies are out */
+  unsigned long n = (unsigned long)cfg->max_connections + 64 + 4 * (unsigned long)cfg->workers +
+                    KX_STORE_HELD_MAX;
   if (cfg->metrics != NULL)
     n += (unsigned long)cfg->metrics_max_connections;
   return n;

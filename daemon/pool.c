@@ -31,11 +31,14 @@ static void worker_main(void *arg) {
 
     kx_pool_fn done = job->done; /* a fanout helper may be gone once work returns */
     job->work(job);
+    void (*after)(void *) = done != NULL ? job->after : NULL; /* read before it is queued */
+    void *after_arg = job->after_arg;
 
     uv_mutex_lock(&p->mu);
-    atomic_fetch_sub(&p->busy, 1);
-    if (done == NULL)
+    if (done == NULL) {
+      atomic_fetch_sub(&p->busy, 1);
       continue;
+    }
     job->next = NULL;
     if (p->done_tail != NULL)
       p->done_tail->next = job;
@@ -44,6 +47,12 @@ static void worker_main(void *arg) {
     p->done_tail = job;
     /* under mu so that close() cannot uv_close the handle between push and send */
     uv_async_send(&p->async);
+    if (after != NULL) { /* still counted busy, so a fanout does not count on this worker */
+      uv_mutex_unlock(&p->mu);
+      after(after_arg);
+      uv_mutex_lock(&p->mu);
+    }
+    atomic_fetch_sub(&p->busy, 1);
   }
   uv_mutex_unlock(&p->mu);
 }

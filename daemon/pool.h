@@ -16,6 +16,10 @@ struct kx_pool_job {
   kx_pool_fn work; /* on a worker thread */
   kx_pool_fn done; /* on the loop thread, exactly once, after work returned; NULL for the
                       helpers kx_pool_fanout queues, which have no completion */
+  /* optional: on the worker, once the completion is queued (the job itself may be gone
+   * by then, so it gets only after_arg): work that need not delay the reply */
+  void (*after)(void *arg);
+  void *after_arg;
   kx_pool_job *next;
 };
 

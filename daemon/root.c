@@ -22,6 +22,7 @@ int kx_root_open(const kx_config *cfg, kx_store **out, kx_error *err) {
   kx_store_root_opts o = root_opts(cfg);
   if (kx_store_open_root(cfg->root, &o, out, err) < 0)
     return -1;
+  kx_store_defer_release(*out, 1); /* released after each reply (dispatch.c) */
   kx_error rerr;
   int held = kx_store_hold(*out, &rerr); /* before recovery touches anything */
   if (held < 0) {

@@ -4,6 +4,7 @@
 #include <stdio.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <pthread.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
@@ -27,6 +28,12 @@ typedef struct local_store {
   int locked; /* the root's flock is held: recovery may sweep */
   char lock_error[128];
   kx_root_lock above; /* the shared locks on the folders above the root */
+  /* kx_store_defer_release: the last descriptors of replaced files, closed by
+   * kx_store_release_replaced (or close) */
+  pthread_mutex_t held_mu;
+  int defer;
+  int n_held;
+  int held[KX_STORE_HELD_MAX];
 } local_store;
 
 typedef struct local_txn {
@@ -77,6 +84,36 @@ static int sweep(int dfd, int depth) {
 
 
 /* ---- messages ---------------------------------------------------------------- */
+/* The stage's keep_fd: 0 when fd is held for kx_store_release_replaced, -1 when full. */
+static int keep_fd(void *ctx, int fd) {
+  local_store *ls = ctx;
+  pthread_mutex_lock(&ls->held_mu);
+  int taken = ls->defer && ls->n_held < KX_STORE_HELD_MAX;
+  if (taken)
+    ls->held[ls->n_held++] = fd;
+  pthread_mutex_unlock(&ls->held_mu);
+  return taken ? 0 : -1;
+}
+
+static void local_defer_release(kx_store *s, int on) {
+  local_store *ls = (local_store *)s;
+  pthread_mutex_lock(&ls->held_mu);
+  ls->defer = on;
+  pthread_mutex_unlock(&ls->held_mu);
+}
+
+/* Closes outside the lock: each close may free a large file's pages. */
+static void local_release(kx_store *s) {
+  local_store *ls = (local_store *)s;
+  int fds[KX_STORE_HELD_MAX];
+  pthread_mutex_lock(&ls->held_mu);
+  int n = ls->n_held;
+  memcpy(fds, ls->held, (size_t)n * sizeof *fds);
+  ls->n_held = 0;
+  pthread_mutex_unlock(&ls->held_mu);
+  for (int i = 0; i < n; i++) close(fds[i]);
+}
+
 static int local_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err) {
   local_store *ls = (local_store *)s;
   local_txn *t = calloc(1, sizeof *t);
@@ -84,6 +121,10 @@ static int local_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error 
     return kx_fail(err, KX_E_INTERNAL, "out of memory");
   t->base.store = s;
   kx_stage_init(&t->st, ls->root_fd, overwrite, ls->fsync);
+  if (ls->defer) { /* read unlocked: a stale value only means one commit more or less */
+    t->st.keep_fd = keep_fd;
+    t->st.keep_ctx = ls;
+  }
   *out = &t->base;
   return 0;
 }
@@ -158,6 +199,8 @@ static void local_close(kx_store *s) {
   local_store *ls = (local_store *)s;
   if (!ls)
     return;
+  local_release(s);
+  pthread_mutex_destroy(&ls->held_mu);
   close(ls->root_fd); /* releases the lock */
   kx_root_lock_release(&ls->above);
   free(ls);
@@ -173,6 +216,8 @@ static const kx_store_ops local_ops = {
     .txn_free = local_txn_free,
     .recover = local_recover,
     .close = local_close,
+    .defer_release = local_defer_release,
+    .release_replaced = local_release,
     .files_in_parallel = 1, /* one fd (one buffer) per file */
 };
 
@@ -187,6 +232,7 @@ int kx_store_local_open(const char *root, int fsync, kx_store **out, kx_error *e
   }
   ls->base.ops = &local_ops;
   ls->root_fd = fd;
+  pthread_mutex_init(&ls->held_mu, NULL);
   ls->fsync = fsync;
   /* The locks live as long as root_fd and the folders above it, i.e. the store. Without
    * locks (ENOLCK on some NFS) the root is usable, but never swept. */

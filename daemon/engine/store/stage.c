@@ -503,6 +503,16 @@ static int fsync_at(int dfd, const char *name) {
   return r;
 }
 
+/* Removes the name of an old version a commit replaced. An unlink that drops the last
+ * link frees the file's pages (tens of microseconds for a large file) unless a descriptor
+ * is still open: with keep_fd that cost moves to the descriptor's close. */
+static void drop_old(kx_stage *st, int dfd, const char *name) {
+  int fd = st->keep_fd ? openat(dfd, name, O_RDONLY | O_NOFOLLOW | O_CLOEXEC | O_NONBLOCK) : -1;
+  unlinkat(dfd, name, 0);
+  if (fd >= 0 && st->keep_fd(st->keep_ctx, fd) < 0)
+    close(fd);
+}
+
 /* The caller closes its fds before commit; commit reopens each temporary read-only and
  * fsyncs it (Linux flushes the inode through any fd), so every file is durable before the
  * first one becomes visible; folders are fsynced after the renames. */
@@ -532,7 +542,7 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
     if (dfd < 0)
       continue;
     if (f->committed == KX_EXCHANGED || f->committed == KX_BACKED_UP) {
-      unlinkat(dfd, name_of(f->tmp), 0);
+      drop_old(st, dfd, name_of(f->tmp));
       f->committed = KX_PLACED;
     }
     if (st->fsync && (fresh || i == 0))

@@ -25,6 +25,11 @@ typedef struct kx_stage {
    * (-1: none); dir is its path relative to the root. Closed by kx_stage_free. */
   int dir_fd;
   char dir[KX_PATH_MAX];
+  /* NULL: commit unlinks a replaced file's old version outright. Else commit opens it
+   * before the unlink and hands keep_fd that last descriptor (0: taken; -1: the stage
+   * closes it), so the cost of freeing its pages moves to whoever closes it later. */
+  int (*keep_fd)(void *ctx, int fd);
+  void *keep_ctx;
 } kx_stage;
 
 void kx_stage_init(kx_stage *st, int root_fd, int overwrite, int do_fsync);

@@ -52,3 +52,13 @@ int kx_store_uri(const kx_store *s, const char *rel, char *out, size_t cap) {
   int n = snprintf(out, cap, "%s", rel);
   return n < 0 || (size_t)n >= cap ? -1 : n;
 }
+
+void kx_store_defer_release(kx_store *s, int on) {
+  if (s->ops->defer_release != NULL)
+    s->ops->defer_release(s, on);
+}
+
+void kx_store_release_replaced(kx_store *s) {
+  if (s->ops->release_replaced != NULL)
+    s->ops->release_replaced(s);
+}

@@ -37,6 +37,9 @@ typedef struct kx_store_ops {
   /* optional: the name a reply shows for rel (NULL: rel itself) */
   int (*uri)(const kx_store *s, const char *rel, char *out, size_t cap);
   void (*close)(kx_store *s);
+  /* optional: kx_store_defer_release and kx_store_release_replaced */
+  void (*defer_release)(kx_store *s, int on);
+  void (*release_replaced)(kx_store *s);
   /* 1: the files of one transaction may be written (through their sinks) from several
    * threads at once; open, finish and the rest stay one call at a time */
   int files_in_parallel;
@@ -91,6 +94,15 @@ int kx_store_recover(kx_store *s, kx_error *err);
  * it, and recovers, before its first transaction, which fails while it cannot. */
 int kx_store_hold(kx_store *s, kx_error *err);
 void kx_store_close(kx_store *s);
+/* on: a commit that replaces files still drops their old versions' names before it returns,
+ * but the local store keeps the last descriptor of up to KX_STORE_HELD_MAX of them, so that
+ * freeing their pages (what makes an unlink of a large file slow) happens in
+ * kx_store_release_replaced, which the daemon calls after the reply. Off by default; a
+ * no-op for the other stores. */
+#define KX_STORE_HELD_MAX 16
+void kx_store_defer_release(kx_store *s, int on);
+/* Closes what kx_store_defer_release kept; any thread. Also done by kx_store_close. */
+void kx_store_release_replaced(kx_store *s);
 /* What a reply calls rel: rel itself for the local and memory stores, s3://BUCKET/KEY for
  * S3. Returns the length, or -1 when it does not fit in cap. */
 int kx_store_uri(const kx_store *s, const char *rel, char *out, size_t cap);

@@ -1,6 +1,7 @@
 /* The worker pool: many jobs submitted from the loop thread each run once on a worker
  * and complete once on the loop thread; the counters return to zero; close drains. A job's
- * fanout runs every task once, on idle workers too, and returns only after the last. */
+ * fanout runs every task once, on idle workers too, and returns only after the last; a
+ * job's after hook runs once on a worker. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -106,6 +107,55 @@ static void check_exactly_once(ctx *c) {
   assert_int_equal(kx_pool_queue_depth(&c->pool), 0);
   assert_int_equal(kx_pool_busy(&c->pool), 0);
   assert_int_equal(kx_pool_pending(&c->pool), 0);
+}
+
+/* A job's after hook: once per job, on a worker, and all of them run by the time the pool
+ * is closed (the daemon's release of replaced files relies on both). */
+typedef struct after_mark {
+  atomic_int runs;
+  atomic_int on_loop; /* ran on the loop thread */
+  uv_thread_t loop_thread;
+} after_mark;
+
+static void after_hook(void *arg) {
+  after_mark *m = arg;
+  uv_thread_t self = uv_thread_self();
+  atomic_fetch_add(&m->runs, 1);
+  if (uv_thread_equal(&self, &m->loop_thread))
+    atomic_fetch_add(&m->on_loop, 1);
+}
+
+static void test_after_hook(void **state) {
+  (void)state;
+  ctx c;
+  memset(&c, 0, sizeof c);
+  after_mark *marks = calloc(N_JOBS, sizeof *marks);
+  assert_non_null(marks);
+  uv_loop_t loop;
+  assert_int_equal(uv_loop_init(&loop), 0);
+  c.loop_thread = uv_thread_self();
+  assert_int_equal(kx_pool_init(&c.pool, &loop, 2), 0);
+  c.jobs = calloc(N_JOBS, sizeof *c.jobs);
+  assert_non_null(c.jobs);
+  for (int i = 0; i < N_JOBS; i++) {
+    marks[i].loop_thread = c.loop_thread;
+    c.jobs[i].job =
+        (kx_pool_job){.work = work, .done = done, .after = after_hook, .after_arg = &marks[i]};
+    c.jobs[i].ctx = &c;
+    c.jobs[i].value = (uint64_t)i;
+    kx_pool_submit(&c.pool, &c.jobs[i].job);
+  }
+  while (c.n_done < N_JOBS) uv_run(&loop, UV_RUN_ONCE);
+  kx_pool_close(&c.pool, on_closed);
+  uv_run(&loop, UV_RUN_DEFAULT);
+  assert_int_equal(uv_loop_close(&loop), 0);
+  check_exactly_once(&c);
+  for (int i = 0; i < N_JOBS; i++) {
+    assert_int_equal(atomic_load(&marks[i].runs), 1);
+    assert_int_equal(atomic_load(&marks[i].on_loop), 0);
+  }
+  free(marks);
+  free(c.jobs);
 }
 
 static void test_many_jobs(void **state) {
@@ -278,7 +328,7 @@ int main(void) {
       cmocka_unit_test(test_default_workers),          cmocka_unit_test(test_many_jobs),
       cmocka_unit_test(test_close_from_done),          cmocka_unit_test(test_close_drains),
       cmocka_unit_test(test_fanout_uses_idle_workers), cmocka_unit_test(test_fanout_alone),
-      cmocka_unit_test(test_fanout_busy_pool),
+      cmocka_unit_test(test_fanout_busy_pool),         cmocka_unit_test(test_after_hook),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
