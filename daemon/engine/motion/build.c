@@ -40,9 +40,15 @@ typedef struct src {
   int width;    /* of a known array: values per frame (per joint) */
   int ndim;
   const uint64_t *shape;
-  float *f32; /* float32 copy made while validating (NULL: not needed); owned
+  float *f32;        /* float32 copy made while validating (NULL: not needed); owned
                             here until taken by the motion */
+  const float *vals; /* the values the build reads: f32, or for an aligned <f4 array read
+                        only here (KX_NEED_READ), the payload's own bytes */
 } src;
+
+/* What the build does with a validated float array: nothing, keep a float32 copy (the
+ * motion takes it), or only read it while building. */
+enum { KX_NEED_NONE = 0, KX_NEED_COPY = 1, KX_NEED_READ = 2 };
 
 /* One value of the slice, for the few read from an array that was only validated. */
 static double value_at(const src *s, size_t i) {
@@ -246,7 +252,8 @@ static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton
   return 1;
 }
 
-/* Validates a slice; for float arrays the motion uses (need), also converts it to s->f32. */
+/* Validates a slice; for float arrays the motion uses (need), also converts it to s->f32,
+ * or, for an aligned <f4 array it only reads, points s->vals at the payload (no copy). */
 static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int need,
                     kx_error *err) {
   char where[256];
@@ -260,8 +267,11 @@ static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int n
     }
     return 0;
   }
-  if (need && !(s->f32 = alloc_array(s->count, sizeof(float))))
+  const int borrow = need == KX_NEED_READ && s->d->dtype == KX_DT_F4 &&
+                     (uintptr_t)s->base % _Alignof(float) == 0;
+  if (need && !borrow && !(s->f32 = alloc_array(s->count, sizeof(float))))
     return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
+  s->vals = borrow ? (const float *)(const void *)s->base : s->f32;
   int rc;
   if (s->d->dtype == KX_DT_F4 && check_f4_fast(s, s->f32, sample, in, T, &rc, err))
     return rc;
@@ -398,21 +408,21 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
       float *k77 = kimodo + (size_t)t * J * 9;
       memcpy(k77, l77, (size_t)J * 9 * sizeof(float));
       kx_locals30_avx(in->parents, Jin, in->index_in_somaskel77,
-                      s_global->f32 + (size_t)t * Jin * 9, k77, l77);
+                      s_global->vals + (size_t)t * Jin * 9, k77, l77);
       continue;
     }
 #endif
     if (kimodo)
-      kimodo_locals(in, s_global->f32 + (size_t)t * Jin * 9, l77, kimodo + (size_t)t * J * 9);
+      kimodo_locals(in, s_global->vals + (size_t)t * Jin * 9, l77, kimodo + (size_t)t * J * 9);
     if (s_local) {
-      const float *l30 = s_local->f32 + (size_t)t * Jin * 9;
+      const float *l30 = s_local->vals + (size_t)t * Jin * 9;
       for (int j = 0; j < Jin; j++)
         memcpy(l77 + (size_t)in->index_in_somaskel77[j] * 9, l30 + (size_t)j * 9,
                9 * sizeof(float));
       continue;
     }
     /* kx_motion_local_from_global on this frame, each result straight into its slot */
-    const float *g30 = s_global->f32 + (size_t)t * Jin * 9;
+    const float *g30 = s_global->vals + (size_t)t * Jin * 9;
     for (int j = 0; j < Jin; j++)
       m3_local_of(in->parents, g30, j, l77 + (size_t)in->index_in_somaskel77[j] * 9);
   }
@@ -539,7 +549,13 @@ int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
     int unused = soma30 && s->k &&
                  (s->k->kind == KX_ARRAY_JOINTS ||
                   (has_local && strcmp(s->d->name, "global_rot_mats") == 0));
-    rc = validate(&srcs[i], sample, in, (uint64_t)mi->T, !unused, err);
+    /* SOMA30's rotations are read into the 77-joint arrays, never kept */
+    int read_only = soma30 && s->k && s->k->kind == KX_ARRAY_ROTATION;
+    rc = validate(&srcs[i], sample, in, (uint64_t)mi->T,
+                  unused      ? KX_NEED_NONE
+                  : read_only ? KX_NEED_READ
+                              : KX_NEED_COPY,
+                  err);
   }
 
   out->input_skeleton = mi->skeleton;

@@ -36,6 +36,7 @@ typedef struct builder {
   size_t offset[KX_MOTION_MAX_ARRAYS], nbytes[KX_MOTION_MAX_ARRAYS];
   uint8_t *payload;
   size_t len;
+  int aligned; /* b_init_aligned: no padding, so <f4 arrays of whole floats stay aligned */
 } builder;
 
 static void b_init(builder *b, kx_skel_id skel, int batched, uint32_t B, uint32_t T) {
@@ -48,6 +49,13 @@ static void b_init(builder *b, kx_skel_id skel, int batched, uint32_t B, uint32_
   /* one byte of padding first, so no array is aligned: the reader must memcpy */
   b->payload = calloc(1, 1);
   b->len = 1;
+}
+
+/* As b_init, but every array starts where the last ended, at offset 0 first. */
+static void b_init_aligned(builder *b, kx_skel_id skel, uint32_t T) {
+  b_init(b, skel, 0, 1, T);
+  b->len = 0;
+  b->aligned = 1;
 }
 
 /* Appends an array; data is in the given dtype already. Returns the payload copy, valid
@@ -66,7 +74,7 @@ static void *b_add(builder *b, const char *name, kx_dtype dt, int ndim, const ui
   b->payload = realloc(b->payload, b->len + b->nbytes[i] + 3);
   assert_non_null(b->payload);
   memcpy(b->payload + b->len, data, b->nbytes[i]);
-  b->len += b->nbytes[i] + 3; /* odd gaps keep the next array unaligned too */
+  b->len += b->nbytes[i] + (b->aligned ? 0 : 3); /* odd gaps keep the next array unaligned too */
   return b->payload + b->offset[i];
 }
 
@@ -563,6 +571,66 @@ static void test_soma30_given_local_and_global(void **state) {
   free(loc64);
 }
 
+/* SOMA30 from globals as a request brings them (aligned <f4, which the build reads in
+ * place), the same bits as from an unaligned copy and from <f8; a bad rotation in the
+ * aligned array is still named by frame and joint. */
+static void test_soma30_globals_aligned(void **state) {
+  (void)state;
+  const uint32_t T = 5;
+  const size_t n = (size_t)T * 30 * 9;
+  float *glob = random_rots((size_t)T * 30);
+  double *glob64 = malloc(n * sizeof(double));
+  float *posed = calloc((size_t)T * 30 * 3, sizeof(float));
+  assert_non_null(glob64);
+  assert_non_null(posed);
+  for (size_t i = 0; i < n; i++) glob64[i] = glob[i];
+  for (uint32_t t = 0; t < T; t++) posed[(size_t)t * 90 + 1] = 0.9f + 0.01f * (float)t;
+  uint64_t sg[4] = {T, 30, 3, 3}, sp[3] = {T, 30, 3};
+  builder ba, bu, b8;
+  b_init_aligned(&ba, KX_SKEL_SOMA30, T);
+  b_add(&ba, "posed_joints", KX_DT_F4, 3, sp, posed);
+  b_add(&ba, "global_rot_mats", KX_DT_F4, 4, sg, glob);
+  assert_int_equal((uintptr_t)b_data(&ba, 1) % 4, 0);
+  b_init(&bu, KX_SKEL_SOMA30, 0, 1, T);
+  b_add(&bu, "global_rot_mats", KX_DT_F4, 4, sg, glob);
+  b_add(&bu, "posed_joints", KX_DT_F4, 3, sp, posed);
+  assert_int_not_equal((uintptr_t)b_data(&bu, 0) % 4, 0);
+  b_init_aligned(&b8, KX_SKEL_SOMA30, T);
+  b_add(&b8, "posed_joints", KX_DT_F4, 3, sp, posed);
+  b_add(&b8, "global_rot_mats", KX_DT_F8, 4, sg, glob64);
+  kx_motion ma, mu, m8;
+  kx_error err = {0};
+  assert_int_equal(b_motion(&ba, 0, &ma, &err), 0);
+  assert_int_equal(b_motion(&bu, 0, &mu, &err), 0);
+  assert_int_equal(b_motion(&b8, 0, &m8, &err), 0);
+  const kx_motion *others[2] = {&mu, &m8};
+  for (int k = 0; k < 2; k++) {
+    assert_memory_equal(ma.local_rot_mats, others[k]->local_rot_mats, (size_t)T * 77 * 9 * 4);
+    assert_memory_equal(ma.global_rot_mats, others[k]->global_rot_mats, (size_t)T * 77 * 9 * 4);
+    assert_memory_equal(ma.posed_joints, others[k]->posed_joints, (size_t)T * 77 * 3 * 4);
+    assert_memory_equal(ma.root_positions, others[k]->root_positions, (size_t)T * 3 * 4);
+    if (ma.kimodo_local != NULL || others[k]->kimodo_local != NULL)
+      assert_memory_equal(ma.kimodo_local, others[k]->kimodo_local, (size_t)T * 77 * 9 * 4);
+  }
+  /* the globals' local rotations are in their slots (the root's is its global) */
+  assert_memory_equal(ma.local_rot_mats, glob, 36);
+  kx_motion_free(&ma);
+  kx_motion_free(&mu);
+  kx_motion_free(&m8);
+
+  put_f32(b_data(&ba, 1), ((size_t)3 * 30 + 7) * 9 + 4, 1.5f); /* frame 3, joint 7 */
+  assert_int_equal(b_motion(&ba, 0, &ma, &err), -1);
+  assert_int_equal(err.code, KX_E_BAD_VALUES);
+  assert_non_null(strstr(err.message, "global_rot_mats[sample 0, frame 3, joint 7"));
+  assert_non_null(strstr(err.message, "not a rotation"));
+  b_free(&ba);
+  b_free(&bu);
+  b_free(&b8);
+  free(glob);
+  free(glob64);
+  free(posed);
+}
+
 static int teardown(void **state) {
   (void)state;
   free(g_soma_rots);
@@ -582,6 +650,7 @@ int main(void) {
       cmocka_unit_test(test_f8_input_and_defaults),
       cmocka_unit_test(test_soma30_given_root_and_local),
       cmocka_unit_test(test_soma30_given_local_and_global),
+      cmocka_unit_test(test_soma30_globals_aligned),
   };
   return cmocka_run_group_tests(tests, NULL, teardown);
 }
