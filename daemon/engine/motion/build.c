@@ -227,19 +227,28 @@ static int f4_all_finite(const uint8_t *base, size_t count) {
  * in *rc), 0 when a value is not finite and check_floats must find and name it. */
 static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton *in, uint64_t T,
                          int *rc, kx_error *err) {
+  const int rot = s->k && s->k->kind == KX_ARRAY_ROTATION;
+#if defined(__x86_64__) || defined(__i386__)
+  /* The AVX check's verdicts are the scalar one's (kinematics_avx.c), and it also stops at a
+   * value that is not finite, so rotations need no finite pass of their own; check_floats
+   * names what it stopped at (every matrix before it is a finite rotation). */
+  if (rot && kx_simd_avx()) {
+    if (kx_rotations_first_bad_avx(s->base, s->count / 9) < s->count / 9)
+      return 0;
+    if (dst)
+      memcpy(dst, s->base, s->count * sizeof(float));
+    *rc = 0;
+    return 1;
+  }
+#endif
   if (!f4_all_finite(s->base, s->count))
     return 0;
   if (dst)
     memcpy(dst, s->base, s->count * sizeof(float));
   *rc = 0;
-  if (!(s->k && s->k->kind == KX_ARRAY_ROTATION))
+  if (!rot)
     return 1;
-  size_t b = 0;
-#if defined(__x86_64__) || defined(__i386__)
-  if (kx_simd_avx()) /* the same verdicts (kinematics_avx.c); the scalar loop names the bad one */
-    b = 9 * kx_rotations_first_bad_avx(s->base, s->count / 9);
-#endif
-  for (; b < s->count; b += 9) {
+  for (size_t b = 0; b < s->count; b += 9) {
     float f[9];
     double r[9];
     memcpy(f, s->base + b * sizeof(float), sizeof f);

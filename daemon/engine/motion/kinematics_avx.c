@@ -106,7 +106,8 @@ void kx_motion_fk_avx(const kx_skeleton *s, int T, const float *global, const fl
   }
 }
 /* m3_not_rotation over n float32 3x3s (9 floats each, maybe unaligned): the index of the first
- * that is not a rotation, n when all are. The rows as doubles: RᵀR's diagonal is
+ * that is not a rotation or holds a value that is not finite (its sums are then inf or NaN),
+ * n when all are finite rotations. The rows as doubles: RᵀR's diagonal is
  * (r0·r0 + r1·r1) + r2·r2 lane by lane, its off-diagonal (0,1), (1,2), (2,0) the same sums
  * of each row times itself turned by one lane, and the determinant r0 · (r1' r2'' − r1'' r2')
  * with the turned rows giving the cofactors; each lane the scalar check's products and sums
@@ -156,7 +157,7 @@ size_t kx_rotations_first_bad_avx(const void *m, size_t n) {
     const int nan = (_mm256_movemask_pd(_mm256_cmp_pd(diag, diag, _CMP_UNORD_Q)) |
                      _mm256_movemask_pd(_mm256_cmp_pd(off, off, _CMP_UNORD_Q))) &
                     7;
-    if ((big && !nan) || ed > KX_ROTATION_TOLERANCE)
+    if (big || nan || !(ed <= KX_ROTATION_TOLERANCE))
       return i;
   }
   return n;
