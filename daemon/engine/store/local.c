@@ -5,6 +5,7 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <pthread.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
@@ -31,7 +32,7 @@ typedef struct local_store {
   /* kx_store_defer_release: the last descriptors of replaced files, closed by
    * kx_store_release_replaced (or close) */
   pthread_mutex_t held_mu;
-  int defer;
+  atomic_int defer;
   int n_held;
   int held[KX_STORE_HELD_MAX];
 } local_store;
@@ -88,7 +89,7 @@ static int sweep(int dfd, int depth) {
 static int keep_fd(void *ctx, int fd) {
   local_store *ls = ctx;
   pthread_mutex_lock(&ls->held_mu);
-  int taken = ls->defer && ls->n_held < KX_STORE_HELD_MAX;
+  int taken = atomic_load(&ls->defer) && ls->n_held < KX_STORE_HELD_MAX;
   if (taken)
     ls->held[ls->n_held++] = fd;
   pthread_mutex_unlock(&ls->held_mu);
@@ -97,9 +98,7 @@ static int keep_fd(void *ctx, int fd) {
 
 static void local_defer_release(kx_store *s, int on) {
   local_store *ls = (local_store *)s;
-  pthread_mutex_lock(&ls->held_mu);
-  ls->defer = on;
-  pthread_mutex_unlock(&ls->held_mu);
+  atomic_store(&ls->defer, on);
 }
 
 /* Closes outside the lock: each close may free a large file's pages. */
@@ -121,7 +120,7 @@ static int local_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error 
     return kx_fail(err, KX_E_INTERNAL, "out of memory");
   t->base.store = s;
   kx_stage_init(&t->st, ls->root_fd, overwrite, ls->fsync);
-  if (ls->defer) { /* read unlocked: a stale value only means one commit more or less */
+  if (atomic_load(&ls->defer)) {
     t->st.keep_fd = keep_fd;
     t->st.keep_ctx = ls;
   }

@@ -505,9 +505,10 @@ static int fsync_at(int dfd, const char *name) {
 
 /* Removes the name of an old version a commit replaced. An unlink that drops the last
  * link frees the file's pages (tens of microseconds for a large file) unless a descriptor
- * is still open: with keep_fd that cost moves to the descriptor's close. */
+ * still refers to it: with keep_fd that cost moves to the descriptor's close. O_PATH opens
+ * nothing (no read permission needed, no device or FIFO opened) but holds the file. */
 static void drop_old(kx_stage *st, int dfd, const char *name) {
-  int fd = st->keep_fd ? openat(dfd, name, O_RDONLY | O_NOFOLLOW | O_CLOEXEC | O_NONBLOCK) : -1;
+  int fd = st->keep_fd ? openat(dfd, name, O_PATH | O_NOFOLLOW | O_CLOEXEC) : -1;
   unlinkat(dfd, name, 0);
   if (fd >= 0 && st->keep_fd(st->keep_ctx, fd) < 0)
     close(fd);
