@@ -107,9 +107,11 @@ static int take_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
 
 /* Every job reads within the one --max-input budget, taken atomically as files are read
  * (import/input_budget.h), so files read at once cannot both count on the same bytes. */
-static int import_within(conv *c, const kx_input *f, kx_imported *im, kx_error *err) {
+static int import_within(conv *c, const kx_input *f, int angles_as_read, kx_imported *im,
+                         kx_error *err) {
   kx_import_options io = c->iopts;
   io.input_left = &c->input_left;
+  io.g1_angles_as_read = angles_as_read;
   return f->reader >= 0 ? kx_input_import_s3(&c->in, f, c->from, &io, im, err)
                         : kx_import_file(f->path, c->from, &io, im, err);
 }
@@ -165,36 +167,40 @@ static int report_left_out(const conv *c) {
 
 /* What the formats file_formats would give for skel need of the motion: *derived, one
  * writes the derived fields; *kimodo_rate, one writes the motion's own frames (all but a
- * format of its own rate, the tracker). When that cannot be told, both, as always. */
-static void formats_need(const conv *c, kx_skel_id skel, int *derived, int *kimodo_rate) {
+ * format of its own rate, the tracker); *rotations, one reads the hinge rotations' bits
+ * (all but the tracker). When that cannot be told, all three, as always. */
+static void formats_need(const conv *c, kx_skel_id skel, int *derived, int *kimodo_rate,
+                         int *rotations) {
   const kx_format_desc *fmts[KX_MAX_FORMATS];
   int n = 0;
   kx_error e = {0};
-  *derived = *kimodo_rate = 1;
+  *derived = *kimodo_rate = *rotations = 1;
   if (c->to_all)
     return;
   if (c->n_formats == 0 && kx_formats_resolve(skel, 0, NULL, 0, fmts, &n, &e) != 0)
     return;
   for (int i = 0; i < c->n_formats; i++) fmts[n++] = kx_format_find(c->formats[i]);
-  *derived = *kimodo_rate = 0;
+  *derived = *kimodo_rate = *rotations = 0;
   for (int i = 0; i < n; i++)
     if (fmts[i]->skeletons & KX_SKEL_BIT(skel)) {
       *derived |= fmts[i]->reads_derived;
       *kimodo_rate |= !fmts[i]->own_rate;
+      *rotations |= !fmts[i]->angles_only;
     }
 }
 
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
-  if (import_within(c, f, &im, err) != 0)
+  int derived, kimodo_rate, rotations; /* a CSV is a G1 motion: known before it is read */
+  formats_need(c, KX_SKEL_G1SKEL34, &derived, &kimodo_rate, &rotations);
+  if (import_within(c, f, !rotations, &im, err) != 0)
     return -1;
   int rc = 0, T_out = 0;
   /* what preparing and exporting take is held of --max-input with the motions, taken
    * before it is allocated (given back with them) */
   kx_import_options io = c->iopts;
   io.input_left = &c->input_left;
-  int derived, kimodo_rate;
-  formats_need(c, im.skeleton, &derived, &kimodo_rate);
+  formats_need(c, im.skeleton, &derived, &kimodo_rate, &rotations);
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
     kx_prepare prep = {.resample_fps = c->fps > 0 ? c->fps

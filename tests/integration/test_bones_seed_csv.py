@@ -7,7 +7,9 @@ Read: a BONES-SEED file built with scipy from Kimodo-layout rows (Kimodo's golde
 ../shared when they are there, our own CSVs of tests/data/examples always), read as 120 fps
 and converted to 30 Hz (`convert`, and `push --each` to the daemon), gives the joints of those
 rows [::4] within 0.2 mm, and MuJoCo (tests/interop/mujoco_replay, `--imported`) plays
-rows [::4] onto the motion read with `--g1-projection exact`. Refused, with the line named and
+rows [::4] onto the motion read with `--g1-projection exact`. Read for the tracker alone
+(`convert --to tracker`, the file's angles kept), joint_pos is the file's angles on mjlab's
+50 Hz grid within 1e-5 rad. Refused (by the tracker's reading too), with the line named and
 nothing written: a bad header, a Frame column that is not 0, 1, 2, ..., values out of range
 for the units, numbers that are not plain decimals, a NUL byte.
 The column facts come from ProtoMotions (docs seed_g1_csv_preparation; data/scripts/
@@ -251,6 +253,42 @@ def test_read_golden(d):
 
 
 @R.test
+def test_tracker_takes_the_files_angles(d):
+    """convert --to tracker of a 120 fps BONES-SEED file keeps the file's hinge angles (no
+    solve for the rotations' float32 bits, which only the CSV and NPZ need): joint_pos is the
+    file's angles in radians on mjlab's 50 Hz grid (np.interp) within 1e-5 rad, and within
+    1e-5 of the tracker written beside a CSV (--to tracker,csv, the solved rotations)"""
+    tmp = tempfile.mkdtemp()
+    try:
+        for name in g1_examples():
+            r = convert("-o", os.path.join(tmp, "src", name), "--to", "csv", "--fps", "120",
+                        kxtest.example_path(name))
+            check(r.rc == 0, "%s: convert: %s", name, r.err)
+            bones = os.path.join(tmp, name + ".csv")
+            write_bones(bones, kimodo_to_bones(read_kimodo(
+                os.path.join(tmp, "src", name, "motion.csv"))), fmt="%.9g")
+            got = {}
+            for to in ("tracker", "tracker,csv"):
+                out = os.path.join(tmp, to.replace(",", "_"))
+                r = convert("-o", out, "--to", to, "--fps", "120", bones)
+                check(r.rc == 0, "%s: convert --to %s: %s", name, to, r.err)
+                got[to] = npz(os.path.join(out, name + "_tracker.npz"))["joint_pos"]
+            src = np.deg2rad(np.loadtxt(bones, delimiter=",", skiprows=1, ndmin=2)[:, 7:])
+            n = len(src)
+            s = np.arange(0.0, (n - 1) / 120.0, 1.0 / 50.0) * 120.0  # source frame of each time
+            want = np.stack([np.interp(s, np.arange(n), src[:, j]) for j in range(29)], axis=1)
+            check_equal(got["tracker"].shape, want.shape, name + ": joint_pos shape")
+            dw = np.abs(got["tracker"] - want).max()
+            de = np.abs(got["tracker"] - got["tracker,csv"]).max()
+            check(dw <= 1e-5 and de <= 1e-5, "%s: joint_pos %.2e rad from the file's angles, "
+                  "%.2e from the solved rotations'", name, dw, de)
+            log("%s: %d rows -> %d tracker frames, joint_pos within %.1e rad of the file's, "
+                "%.1e of the solved rotations'" % (name, n, len(want), dw, de))
+    finally:
+        shutil.rmtree(tmp)
+
+
+@R.test
 def test_line_endings_and_bom(d):
     """CRLF line ends (Python's csv.writer), a UTF-8 byte order mark, spaces around fields
     and blank lines read as the plain file does"""
@@ -347,11 +385,13 @@ def test_refusals(d):
             with open(path, "w", newline="") as f:
                 f.write(text)
             out = os.path.join(tmp, "out%02d" % i)
-            r = convert("-o", out, "--to", "npz,csv", path)
-            check(r.rc != 0, "%s: accepted", what)
-            check(want in r.err, "%s: message %r lacks %r", what, r.err.strip(), want)
-            check(os.path.basename(path) in r.err, "%s: message does not name the file", what)
-            check(not os.path.exists(out) or not os.listdir(out), "%s: files written", what)
+            for to in ("npz,csv", "tracker"):  # the tracker's reading refuses alike
+                r = convert("-o", out, "--to", to, path)
+                check(r.rc != 0, "%s: accepted (--to %s)", what, to)
+                check(want in r.err, "%s: message %r lacks %r", what, r.err.strip(), want)
+                check(os.path.basename(path) in r.err, "%s: message does not name the file",
+                      what)
+                check(not os.path.exists(out) or not os.listdir(out), "%s: files written", what)
             n += 1
         log("%d bad files refused" % n)
     finally:

@@ -44,6 +44,10 @@ typedef struct kx_format_desc {
   /* 1: it resamples to a rate of its own (tracker_fps) from the motion's frames, so convert
    * keeps a file's rate for it rather than first resampling to Kimodo's 30 Hz */
   int own_rate;
+  /* 1: of a G1 motion it reads only the root and the hinge angles (kx_motion.hinge_angles
+   * where there are some), not the hinge rotations' bits: convert lets a G1 CSV reader take
+   * the file's angles (kx_import_options.g1_angles_as_read) when only such formats are due */
+  int angles_only;
 } kx_format_desc;
 
 /* An upper bound of any exporter's buffers that do not grow with T: the file sink's 64 KiB,

@@ -153,6 +153,8 @@ static void frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int
     float *Lj = L + (size_t)h->joint * 9;
     if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
       kx_g1_hinge_rotation_kimodo_reader(h, theta, Lj);
+    else if (o->g1_angles_as_read)
+      ang[i] = kx_g1_hinge_rotation_near(h, theta, o->g1_rule, Lj);
     else
       ang[i] = kx_g1_hinge_rotation(h, theta, o->g1_rule, Lj);
   }

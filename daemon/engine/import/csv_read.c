@@ -172,7 +172,9 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
       if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
         kx_g1_hinge_rotation_kimodo_reader(h, row[7 + i], Lj);
       else
-        ang[(size_t)T * KX_G1_HINGES + i] = kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
+        ang[(size_t)T * KX_G1_HINGES + i] =
+            o->g1_angles_as_read ? kx_g1_hinge_rotation_near(h, row[7 + i], o->g1_rule, Lj)
+                                 : kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
     }
     T++;
   }

@@ -38,6 +38,11 @@ typedef struct kx_import_options {
   kx_csv_rebuild csv_rebuild;
   int amass_y_up;    /* the AMASS file is already Y-up (no z-up transform) */
   double source_fps; /* > 0: the rate to assume instead of what the file says */
+  /* 1: only formats that read a G1 motion's root and hinge angles will be written
+   * (kx_format_desc.angles_only): the G1 CSV readers keep the file's angles as hinge_angles
+   * and build the rotations in closed form (kx_g1_hinge_rotation_near), not to the bits
+   * whose angles give the file's back (what the CSV and NPZ exporters need) */
+  int g1_angles_as_read;
   /* Not NULL: bytes the whole command may still read (a CLI's --max-input), shared by every
    * file: a file over it, or an NPZ whose zip directory declares more, is refused
    * (too_large) before it is read in or inflated; what a file takes is subtracted. */

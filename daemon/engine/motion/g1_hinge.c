@@ -54,6 +54,8 @@ static void g1_frames_init(void) {
     for (int c = 1; c < 3; c++)
       if (fabs(h->ak[c]) > fabs(h->ak[h->axis]))
         h->axis = c;
+    h->pure = fabs(h->ak[h->axis]) == 1.0;
+    for (int c = 0; c < 3; c++) h->pure &= c == h->axis || h->ak[c] == 0.0;
     h->scale = h->ak[0] * h->af[0] + h->ak[1] * h->af[1] + h->ak[2] * h->af[2];
     h->tilted = 0;
     for (int c = 0; c < 3; c++) h->tilted |= c != h->axis && h->af[c] != 0.0;
@@ -174,6 +176,24 @@ double kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule
     }
   }
   return best_w;
+}
+
+double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule,
+                                 float L[9]) {
+  const int kimodo = rule == KX_G1_RULE_KIMODO;
+  const double psi = kimodo ? theta / h->scale : wrap_pi(theta);
+  if (!h->pure || (kimodo && (fabs(psi) > M_PI || (h->tilted && fabs(psi) > M_PI / 2 - 0.1))))
+    return kx_g1_hinge_rotation(h, theta, rule, L);
+  /* R(ψ, ±e_a): cos on the diagonal but a, sin off it, signed by the axis' direction */
+  double sn, cs, R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Lj[9];
+  sincos(psi * h->ak[h->axis], &sn, &cs);
+  const int a = h->axis, b = (a + 1) % 3, c = (a + 2) % 3;
+  R[b * 3 + b] = R[c * 3 + c] = cs;
+  R[c * 3 + b] = sn;
+  R[b * 3 + c] = -sn;
+  kx_mat3_mul_tn(h->F, R, Lj);
+  kx_mat3_to_f32(Lj, L);
+  return kimodo ? theta : psi;
 }
 
 void kx_g1_hinge_rotation_kimodo_reader(const kx_g1_hinge_frame *h, double theta, float L[9]) {

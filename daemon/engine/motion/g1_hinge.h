@@ -24,6 +24,7 @@ typedef struct kx_g1_hinge_frame {
   int joint;    /* Kimodo joint index */
   int axis;     /* the coordinate axis a_k is (0 x, 1 y, 2 z) */
   int tilted;   /* a_f differs from a_k */
+  int pure;     /* a_k is exactly the coordinate axis `axis` */
   double F[9];  /* (Kᵀ Q K)ᵀ */
   double ak[3]; /* hinge axis in Kimodo axes, in the body's own frame */
   double af[3]; /* F·a_k normalised: Kimodo's projection weights */
@@ -55,6 +56,15 @@ double kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule
 
 /* Kimodo's own reader (qpos_to_motion_dict): Fᵀ·R(θ, a_f), the hinge turned about the
  * body-tilted axis, which neither rule inverts on the tilted hinges. */
+/* The same rotation in closed form, Fᵀ·R(θ/scale, a_k) (θ wrapped under exact), without
+ * solving for its float32 bits: its angle under rule is θ to float32 rounding (~1e-7 rad)
+ * but not always the float32 θ is. Where the closed form is not the rotation the rule maps
+ * to θ (kimodo: past ±π, or a tilted hinge near 90°, where the rule jumps) it is
+ * kx_g1_hinge_rotation. Returns the angle L stands for: θ as the rule reports it (wrapped
+ * under exact), or kx_g1_hinge_rotation's. */
+double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule,
+                                 float L[9]);
+
 void kx_g1_hinge_rotation_kimodo_reader(const kx_g1_hinge_frame *h, double theta, float L[9]);
 
 #endif

@@ -67,7 +67,8 @@ typedef struct kx_motion {
   int frames_derived;
   /* [T,29] or NULL: each G1 hinge's angle (kx_g1_hinge_angle_of) of local_rot_mats as they
    * are, under rule hinge_rule, as the G1 CSV readers found them while building the rotations
-   * (so the CSV and tracker exporters need not recompute them); freed with the frames. */
+   * (so the CSV and tracker exporters need not recompute them); with g1_angles_as_read the
+   * file's own, within float32 rounding of that; freed with the frames. */
   double *hinge_angles;
   int hinge_rule;
 } kx_motion;

@@ -2,7 +2,8 @@
  * same rule, as the exporter computes it from the stored float32 matrix, over the whole
  * turn (the tilted hinges past 90° included, where Kimodo's rule jumps); that rotation lies
  * on the robot's hinge; and Kimodo's own reader, which turns about the tilted axis, is not
- * inverted by Kimodo's rule there. */
+ * inverted by Kimodo's rule there. The closed form (kx_g1_hinge_rotation_near) is within
+ * float32 rounding of the solved rotation. */
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -57,6 +58,30 @@ static void rebuild_then_project(void **state) {
   assert_int_equal(tilted, 4); /* hip rolls, shoulder pitches */
 }
 
+/* The closed form gives back θ (wrapped under exact) as the angle it stands for, and its
+ * stored matrix's angle is θ to float32 rounding, over the same range. */
+static void near_is_within_float32(void **state) {
+  (void)state;
+  const kx_g1_frames *g = kx_g1_frames_get();
+  int closed = 0;
+  for (int r = 0; r < 2; r++) {
+    const kx_g1_rule rule = r ? KX_G1_RULE_EXACT : KX_G1_RULE_KIMODO;
+    for (int i = 0; i < KX_G1_HINGES; i++) {
+      const kx_g1_hinge_frame *h = &g->h[i];
+      const double reach = rule == KX_G1_RULE_EXACT ? M_PI : h->scale * M_PI;
+      for (double th = -reach + 0.005; th <= reach - 0.005; th += 0.0123) {
+        float L[9], S[9];
+        const double w = kx_g1_hinge_rotation_near(h, th, rule, L);
+        const double solved = kx_g1_hinge_rotation(h, th, rule, S);
+        assert_true(fabs(angle_of(h, L, rule) - w) <= 2 * FLOAT32_STEP);
+        assert_true(fabs(w - solved) <= 2 * FLOAT32_STEP);
+        closed += w == th;
+      }
+    }
+  }
+  assert_true(closed > 1000); /* most values take the closed form */
+}
+
 static void kimodo_reader_drifts_on_tilted_hinges(void **state) {
   (void)state;
   const kx_g1_frames *g = kx_g1_frames_get();
@@ -75,6 +100,7 @@ static void kimodo_reader_drifts_on_tilted_hinges(void **state) {
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(rebuild_then_project),
+      cmocka_unit_test(near_is_within_float32),
       cmocka_unit_test(kimodo_reader_drifts_on_tilted_hinges),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
