@@ -93,10 +93,18 @@ static int parse_row(const kx_skeleton *s, const char *line, const char *e, int 
   char name[64];
   int c = 0;
   for (const char *f = line;; c++) {
-    const char *p, *q;
-    const char *next = field(f, e, &p, &q);
     if (c >= KX_QPOS_COLUMNS)
       return kx_fail(err, KX_E_BAD_SHAPE, "line %d: more than %d columns", lno, KX_QPOS_COLUMNS);
+    /* the usual field, a bare decimal and its comma, read in one pass */
+    const char *next = kx_text_decimal(f, e, &row[c]);
+    if (next != NULL && (next == e || *next == ',')) {
+      if (next == e)
+        break;
+      f = next + 1;
+      continue;
+    }
+    const char *p, *q; /* blanks around it, or not a number: as a trimmed field */
+    next = field(f, e, &p, &q);
     if (kx_text_number_span(p, (size_t)(q - p), &row[c]) != 0) {
       column_name(s, c, name, sizeof name);
       return kx_fail(err, KX_E_BAD_VALUES, "line %d, column %d (%s): not a finite number", lno,
@@ -147,16 +155,19 @@ static void frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int
   kx_mat3_mul_tn(g1->K, R, KtR);
   kx_mat3_mul(KtR, g1->K, Lr);
   kx_mat3_to_f32(Lr, L);
+  double theta[KX_G1_HINGES];
+  for (int i = 0; i < KX_G1_HINGES; i++) theta[i] = row[KX_BONES_ROOT_COLUMNS + i] * (M_PI / 180.0);
+  if (o->csv_rebuild != KX_CSV_REBUILD_KIMODO && o->g1_angles_as_read) {
+    kx_g1_hinges_near(g1, theta, o->g1_rule, L, ang);
+    return;
+  }
   for (int i = 0; i < KX_G1_HINGES; i++) {
     const kx_g1_hinge_frame *h = &g1->h[i];
-    const double theta = row[KX_BONES_ROOT_COLUMNS + i] * (M_PI / 180.0);
     float *Lj = L + (size_t)h->joint * 9;
     if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
-      kx_g1_hinge_rotation_kimodo_reader(h, theta, Lj);
-    else if (o->g1_angles_as_read)
-      ang[i] = kx_g1_hinge_rotation_near(h, theta, o->g1_rule, Lj);
+      kx_g1_hinge_rotation_kimodo_reader(h, theta[i], Lj);
     else
-      ang[i] = kx_g1_hinge_rotation(h, theta, o->g1_rule, Lj);
+      ang[i] = kx_g1_hinge_rotation(h, theta[i], o->g1_rule, Lj);
   }
 }
 

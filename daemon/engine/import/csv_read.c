@@ -43,6 +43,16 @@ static int parse_row(const char *s, const char *e, int line, int allow_header, d
   int col = 0;
   const char *p = s;
   for (;;) {
+    if (col < KX_QPOS_COLUMNS) { /* the usual field, a bare decimal and its comma */
+      const char *d = kx_text_decimal(p, e, &row[col]);
+      if (d != NULL && d - p < 64 && (d == e || *d == ',')) {
+        col++;
+        if (d == e)
+          break;
+        p = d + 1;
+        continue;
+      }
+    }
     const char *q = p;
     while (q < e && *q != ',') q++;
     size_t n = (size_t)(q - p);
@@ -166,15 +176,16 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
     kx_mat3_mul_tn(K, Rm, KtR);
     kx_mat3_mul(KtR, K, Lr);
     kx_mat3_to_f32(Lr, L);
-    for (int i = 0; i < KX_G1_HINGES; i++) {
+    const int near = o->csv_rebuild != KX_CSV_REBUILD_KIMODO && o->g1_angles_as_read;
+    if (near)
+      kx_g1_hinges_near(g1, row + 7, o->g1_rule, L, ang + (size_t)T * KX_G1_HINGES);
+    for (int i = 0; i < KX_G1_HINGES && !near; i++) {
       const kx_g1_hinge_frame *h = &g1->h[i];
       float *Lj = L + (size_t)h->joint * 9;
       if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
         kx_g1_hinge_rotation_kimodo_reader(h, row[7 + i], Lj);
       else
-        ang[(size_t)T * KX_G1_HINGES + i] =
-            o->g1_angles_as_read ? kx_g1_hinge_rotation_near(h, row[7 + i], o->g1_rule, Lj)
-                                 : kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
+        ang[(size_t)T * KX_G1_HINGES + i] = kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
     }
     T++;
   }

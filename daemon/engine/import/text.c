@@ -90,23 +90,68 @@ static int wide_number(uint64_t w, long e10, double *v) {
 }
 #endif
 
-int kx_text_number_span(const char *s, size_t n, double *v) {
-  const char *p = s, *e = s + n;
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+#define KX_TEXT_SWAR 1
+static const uint64_t POW10U[9] = {1, 10, 100, 1000, 10000, 100000, 1000000, 10000000, 100000000};
+
+/* How many of the 8 bytes in x (first byte lowest) lead as digits, and their value. Each
+ * byte's flags stay in it (no carry crosses a byte): its top bit, or it is past '9' (the 7
+ * low bits + 0x46 reach 0x80), or below '0' ((0x80 | low bits) - 0x30 loses 0x80). */
+static int digits8(uint64_t x, uint64_t *value) {
+  const uint64_t hi = 0x8080808080808080ull, low = x & 0x7f7f7f7f7f7f7f7full;
+  const uint64_t bad = (x | (low + 0x4646464646464646ull) | ~((low | hi) - 0x3030303030303030ull)) &
+                       hi;
+  const int k = bad ? __builtin_ctzll(bad) / 8 : 8;
+  if (k == 0)
+    return 0;
+  /* the k digits to the top bytes (the bytes after them, borrows included, shift out);
+   * the zero bytes below are leading zeros; then pairs, fours, eights */
+  uint64_t d = (x - 0x3030303030303030ull) << (8 * (8 - k));
+  d = (d * 10 + (d >> 8)) & 0x00ff00ff00ff00ffull;
+  d = (d * 100 + (d >> 16)) & 0x0000ffff0000ffffull;
+  *value = (d * 10000 + (d >> 32)) & 0xffffffffull;
+  return k;
+}
+#endif
+
+/* Digits from p on into w (w·10 + d each; it wraps past 19 digits, which the caller counts);
+ * eight at a time where the text has room (a fraction's run), else one by one */
+static inline __attribute__((always_inline)) const char *digit_run(const char *p, const char *e,
+                                                                   uint64_t *w, int wide) {
+#ifdef KX_TEXT_SWAR
+  while (wide && e - p >= 8) {
+    uint64_t x, v = 0;
+    memcpy(&x, p, 8);
+    const int k = digits8(x, &v);
+    *w = *w * POW10U[k] + v;
+    p += k;
+    if (k < 8)
+      return p;
+  }
+#else
+  (void)wide;
+#endif
+  for (unsigned d; p < e && (d = (unsigned)(*p - '0')) < 10; p++) *w = *w * 10 + d;
+  return p;
+}
+
+const char *kx_text_decimal(const char *s, const char *e, double *v) {
+  const char *p = s;
   const int neg = p < e && *p == '-';
   if (p < e && (*p == '+' || *p == '-'))
     p++;
   uint64_t w = 0;
   const char *d0 = p;
-  for (unsigned d; p < e && (d = (unsigned)(*p - '0')) < 10; p++) w = w * 10 + d;
+  p = digit_run(p, e, &w, 0); /* the integer part: mostly a digit or two */
   int digits = (int)(p - d0), frac = 0;
   if (p < e && *p == '.') {
     const char *f0 = ++p;
-    for (unsigned d; p < e && (d = (unsigned)(*p - '0')) < 10; p++) w = w * 10 + d;
+    p = digit_run(p, e, &w, 1);
     frac = (int)(p - f0);
     digits += frac;
   }
   if (digits == 0)
-    return -1;
+    return NULL;
   long ex = 0;
   if (p < e && (*p == 'e' || *p == 'E')) {
     p++;
@@ -114,20 +159,18 @@ int kx_text_number_span(const char *s, size_t n, double *v) {
     if (p < e && (*p == '+' || *p == '-'))
       p++;
     if (p == e || (unsigned)(*p - '0') >= 10)
-      return -1;
+      return NULL;
     for (; p < e && (unsigned)(*p - '0') < 10; p++)
       if (ex < 100000)
         ex = ex * 10 + (*p - '0');
     if (eneg)
       ex = -ex;
   }
-  if (p != e)
-    return -1;
   if (digits > 19) /* w may have wrapped (leading zeros included): strtod */
-    return slow_number(s, n, v);
+    return slow_number(s, (size_t)(p - s), v) == 0 ? p : NULL;
   if (w == 0) {
     *v = neg ? -0.0 : 0.0;
-    return 0;
+    return p;
   }
   const long e10 = ex - frac;
   double d;
@@ -138,9 +181,13 @@ int kx_text_number_span(const char *s, size_t n, double *v) {
   }
 #endif
   else
-    return slow_number(s, n, v);
+    return slow_number(s, (size_t)(p - s), v) == 0 ? p : NULL;
   *v = neg ? -d : d;
-  return 0;
+  return p;
+}
+
+int kx_text_number_span(const char *s, size_t n, double *v) {
+  return kx_text_decimal(s, s + n, v) == s + n ? 0 : -1;
 }
 
 int kx_text_next_number(kx_text *t, char *tok, double *v, int *line, kx_error *err) {

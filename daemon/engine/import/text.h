@@ -23,6 +23,10 @@ int kx_text_number(const char *tok, double *v);
  * usual CSV numbers (up to 19 digits, exponents within ±22): the same double, correctly
  * rounded, some ten times faster. */
 int kx_text_number_span(const char *s, size_t n, double *v);
+/* The plain decimal that starts at s (sign, digits, point, exponent; no spaces), read as
+ * kx_text_number_span reads it: the same double; returns where it ends, or NULL when s does
+ * not start with one. Nothing at or past e is read. */
+const char *kx_text_decimal(const char *s, const char *e, double *v);
 /* The next token as a number: kx_text_token then kx_text_number, or read in place by
  * kx_text_number_span when it is a plain decimal. 1 with *v, 0 at the end, -1 with *err
  * for a token too long, 2 when it is not a number (then tok holds it). */

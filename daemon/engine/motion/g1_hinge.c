@@ -15,7 +15,14 @@
 #include <string.h>
 
 #include "motion/rotation.h"
+#include "motion/simd.h"
 #include "motion/skeleton.h"
+
+#if defined(__x86_64__) || defined(__i386__)
+#include <emmintrin.h>
+#define KX_G1_SSE2 1
+#endif
+#include <sleef.h>
 
 #define BRANCH_TURN 1e-5 /* rad: well above the float32 noise (~1e-7) of a stored entry */
 #define NEWTON_STEPS 4
@@ -54,6 +61,8 @@ static void g1_frames_init(void) {
     for (int c = 1; c < 3; c++)
       if (fabs(h->ak[c]) > fabs(h->ak[h->axis]))
         h->axis = c;
+    h->turn[0] = (h->axis + 1) % 3;
+    h->turn[1] = (h->axis + 2) % 3;
     h->pure = fabs(h->ak[h->axis]) == 1.0;
     for (int c = 0; c < 3; c++) h->pure &= c == h->axis || h->ak[c] == 0.0;
     h->scale = h->ak[0] * h->af[0] + h->ak[1] * h->af[1] + h->ak[2] * h->af[2];
@@ -178,22 +187,75 @@ double kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule
   return best_w;
 }
 
-double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule,
-                                 float L[9]) {
+/* ψ for θ, or NAN where the closed form is not the rotation the rule maps to θ */
+static double closed_psi(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule) {
   const int kimodo = rule == KX_G1_RULE_KIMODO;
   const double psi = kimodo ? theta / h->scale : wrap_pi(theta);
   if (!h->pure || (kimodo && (fabs(psi) > M_PI || (h->tilted && fabs(psi) > M_PI / 2 - 0.1))))
+    return NAN;
+  return psi;
+}
+
+/* L = Fᵀ·R(ψ, a_k) with sn, cs = sin, cos of ψ·a_k[axis] (a_k = ±e_axis): column axis is
+ * F's row axis, the other two turned by it. */
+static inline void closed_rotation(const kx_g1_hinge_frame *h, double sn, double cs, float L[9]) {
+  const int a = h->axis, b = h->turn[0], c = h->turn[1];
+  const double *F = h->F;
+  for (int i = 0; i < 3; i++) {
+    L[i * 3 + a] = (float)F[a * 3 + i];
+    L[i * 3 + b] = (float)(cs * F[b * 3 + i] + sn * F[c * 3 + i]);
+    L[i * 3 + c] = (float)(cs * F[c * 3 + i] - sn * F[b * 3 + i]);
+  }
+}
+
+/* sn[i], cs[i] of x[i], i < n: SLEEF's deterministic sincos (1 ULP, the same bits on SSE2
+ * and in portable C) */
+static void sincos_n(const double *x, double *sn, double *cs, int n) {
+  int i = 0;
+#ifdef KX_G1_SSE2
+  if (kx_simd_forced() != KX_SIMD_SCALAR)
+    for (; i + 2 <= n; i += 2) {
+      const Sleef___m128d_2 r = Sleef_cinz_sincosd2_u10sse2(_mm_loadu_pd(x + i));
+      _mm_storeu_pd(sn + i, r.x);
+      _mm_storeu_pd(cs + i, r.y);
+    }
+#endif
+  for (; i < n; i++) {
+    const Sleef_double_2 r = Sleef_cinz_sincosd1_u10purec(x[i]);
+    sn[i] = r.x;
+    cs[i] = r.y;
+  }
+}
+
+double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule,
+                                 float L[9]) {
+  const double psi = closed_psi(h, theta, rule);
+  if (isnan(psi))
     return kx_g1_hinge_rotation(h, theta, rule, L);
-  /* R(ψ, ±e_a): cos on the diagonal but a, sin off it, signed by the axis' direction */
-  double sn, cs, R[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, Lj[9];
-  sincos(psi * h->ak[h->axis], &sn, &cs);
-  const int a = h->axis, b = (a + 1) % 3, c = (a + 2) % 3;
-  R[b * 3 + b] = R[c * 3 + c] = cs;
-  R[c * 3 + b] = sn;
-  R[b * 3 + c] = -sn;
-  kx_mat3_mul_tn(h->F, R, Lj);
-  kx_mat3_to_f32(Lj, L);
-  return kimodo ? theta : psi;
+  double x = psi * h->ak[h->axis], sn, cs;
+  sincos_n(&x, &sn, &cs, 1);
+  closed_rotation(h, sn, cs, L);
+  return rule == KX_G1_RULE_KIMODO ? theta : psi;
+}
+
+void kx_g1_hinges_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES], kx_g1_rule rule,
+                       float *L, double ang[KX_G1_HINGES]) {
+  double psi[KX_G1_HINGES], x[KX_G1_HINGES], sn[KX_G1_HINGES], cs[KX_G1_HINGES];
+  for (int i = 0; i < KX_G1_HINGES; i++) {
+    psi[i] = closed_psi(&g1->h[i], theta[i], rule);
+    x[i] = isnan(psi[i]) ? 0.0 : psi[i] * g1->h[i].ak[g1->h[i].axis];
+  }
+  sincos_n(x, sn, cs, KX_G1_HINGES);
+  for (int i = 0; i < KX_G1_HINGES; i++) {
+    const kx_g1_hinge_frame *h = &g1->h[i];
+    float *Lj = L + (size_t)h->joint * 9;
+    if (isnan(psi[i])) {
+      ang[i] = kx_g1_hinge_rotation(h, theta[i], rule, Lj);
+    } else {
+      closed_rotation(h, sn[i], cs[i], Lj);
+      ang[i] = rule == KX_G1_RULE_KIMODO ? theta[i] : psi[i];
+    }
+  }
 }
 
 void kx_g1_hinge_rotation_kimodo_reader(const kx_g1_hinge_frame *h, double theta, float L[9]) {

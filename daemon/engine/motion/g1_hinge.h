@@ -25,6 +25,7 @@ typedef struct kx_g1_hinge_frame {
   int axis;     /* the coordinate axis a_k is (0 x, 1 y, 2 z) */
   int tilted;   /* a_f differs from a_k */
   int pure;     /* a_k is exactly the coordinate axis `axis` */
+  int turn[2];  /* the two axes after it, (axis + 1) % 3 and (axis + 2) % 3 */
   double F[9];  /* (Kᵀ Q K)ᵀ */
   double ak[3]; /* hinge axis in Kimodo axes, in the body's own frame */
   double af[3]; /* F·a_k normalised: Kimodo's projection weights */
@@ -64,6 +65,11 @@ double kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule
  * under exact), or kx_g1_hinge_rotation's. */
 double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule,
                                  float L[9]);
+
+/* kx_g1_hinge_rotation_near for the 29 hinges of one frame: theta[i] in hinge order, L the
+ * frame's local rotations [J,3,3] (each hinge's joint written), ang[i] what each returns. */
+void kx_g1_hinges_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES], kx_g1_rule rule,
+                       float *L, double ang[KX_G1_HINGES]);
 
 void kx_g1_hinge_rotation_kimodo_reader(const kx_g1_hinge_frame *h, double theta, float L[9]);
 

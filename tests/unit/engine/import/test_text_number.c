@@ -1,5 +1,6 @@
-/* kx_text_next_number (text.c), the BVH reader's frames: a number read in place gives
- * strtod's bits, as kx_text_number does, and the tokens strtod would take that are not plain
+/* kx_text_next_number (text.c), the BVH reader's frames, and kx_text_decimal and
+ * kx_text_number_span, the CSV readers' fields: a number read in place gives strtod's bits,
+ * as kx_text_number does, and the tokens strtod would take that are not plain
  * decimals (hex, inf, nan) or not whole numbers are still refused. */
 #include <math.h>
 #include <setjmp.h>
@@ -34,18 +35,36 @@ static int next_number(const char *tok, double *v) {
   return r == 1 && kx_text_next_number(&t, t2, v + 1, &line, &err) == 0 ? 0 : -1;
 }
 
+/* tok as a CSV field, "tok,2.5,..." and alone in a heap block of its size (ASan sees a
+ * read past it): kx_text_decimal stops at the comma, kx_text_number_span takes it whole. */
+static void as_field(const char *tok, double *f, double *g) {
+  const size_t n = strlen(tok);
+  char line[200];
+  snprintf(line, sizeof line, "%s,2.5,-1.25e-3,777", tok);
+  assert_ptr_equal(kx_text_decimal(line, line + strlen(line), f), line + n);
+  char *heap = malloc(n ? n : 1);
+  assert_non_null(heap);
+  memcpy(heap, tok, n);
+  assert_int_equal(kx_text_number_span(heap, n, g), 0);
+  free(heap);
+}
+
 static void same_as_strtod(const char *tok) {
-  double v[2] = {12345.0, 0}, w = 0;
+  double v[2] = {12345.0, 0}, w = 0, f = 0, g = 0;
   char *e;
   const double want = strtod(tok, &e);
   assert_int_equal(next_number(tok, v), 0);
   assert_int_equal(kx_text_number(tok, &w), 0);
-  uint64_t a, b, c;
+  as_field(tok, &f, &g);
+  uint64_t a, b, c, d, h;
   memcpy(&a, &v[0], 8);
   memcpy(&b, &want, 8);
   memcpy(&c, &w, 8);
-  if (a != b || c != b)
-    fail_msg("'%s': %.17g (token %.17g), strtod %.17g", tok, v[0], w, want);
+  memcpy(&d, &f, 8);
+  memcpy(&h, &g, 8);
+  if (a != b || c != b || d != b || h != b)
+    fail_msg("'%s': %.17g (token %.17g, field %.17g, span %.17g), strtod %.17g", tok, v[0], w, f, g,
+             want);
 }
 
 static void test_random_decimals(void **state) {
@@ -113,10 +132,16 @@ static void test_edges(void **state) {
   static const char *const bad[] = {"",   "-",   "+",    ".",      "1.2.3", "1e",    "1e+",
                                     "e5", "0x1", "0x96", "inf",    "-inf",  "nan",   "1e999",
                                     "1-", "1 ",  "--1",  "1.5e2x", "1,5",   "1e-5.0"};
-  for (size_t i = 0; i < sizeof bad / sizeof *bad; i++)
+  for (size_t i = 0; i < sizeof bad / sizeof *bad; i++) {
+    char line[64]; /* as a CSV field: no decimal that ends at the comma */
+    const int n = snprintf(line, sizeof line, "%s,12345678", bad[i]);
+    const char *end = kx_text_decimal(line, line + n, &v);
+    if (end != NULL && *end == ',' && bad[i][0] && !strchr(bad[i], ','))
+      fail_msg("'%s' read as a field", bad[i]);
     if (kx_text_number(bad[i], &v) == 0 ||
         (bad[i][0] && !strchr(bad[i], ' ') && next_number(bad[i], vv) == 0))
       fail_msg("'%s' taken as a number", bad[i]);
+  }
 }
 
 /* kx_text_next_number reads numbers in place and the rest as kx_text_token would. */
