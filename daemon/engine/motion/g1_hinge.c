@@ -208,20 +208,20 @@ static inline void closed_rotation(const kx_g1_hinge_frame *h, double sn, double
   }
 }
 
-/* sn[i], cs[i] of x[i], i < n: SLEEF's deterministic sincos (1 ULP, the same bits on SSE2
+/* sn[i], cs[i] of x[i], i < n: SLEEF's deterministic sincos (3.5 ULP, far below a float32 step; the same bits on SSE2
  * and in portable C) */
 static void sincos_n(const double *x, double *sn, double *cs, int n) {
   int i = 0;
 #ifdef KX_G1_SSE2
   if (kx_simd_forced() != KX_SIMD_SCALAR)
     for (; i + 2 <= n; i += 2) {
-      const Sleef___m128d_2 r = Sleef_cinz_sincosd2_u10sse2(_mm_loadu_pd(x + i));
+      const Sleef___m128d_2 r = Sleef_cinz_sincosd2_u35sse2(_mm_loadu_pd(x + i));
       _mm_storeu_pd(sn + i, r.x);
       _mm_storeu_pd(cs + i, r.y);
     }
 #endif
   for (; i < n; i++) {
-    const Sleef_double_2 r = Sleef_cinz_sincosd1_u10purec(x[i]);
+    const Sleef_double_2 r = Sleef_cinz_sincosd1_u35purec(x[i]);
     sn[i] = r.x;
     cs[i] = r.y;
   }
@@ -240,21 +240,26 @@ double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1
 
 void kx_g1_hinges_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES], kx_g1_rule rule,
                        float *L, double ang[KX_G1_HINGES]) {
-  double psi[KX_G1_HINGES], x[KX_G1_HINGES], sn[KX_G1_HINGES], cs[KX_G1_HINGES];
+  enum { N = KX_G1_HINGES + 1 }; /* an even count: sincos two at a time throughout */
+  double x[N], sn[N], cs[N];
+  unsigned solve = 0; /* the hinges the closed form does not give */
   for (int i = 0; i < KX_G1_HINGES; i++) {
-    psi[i] = closed_psi(&g1->h[i], theta[i], rule);
-    x[i] = isnan(psi[i]) ? 0.0 : psi[i] * g1->h[i].ak[g1->h[i].axis];
+    const kx_g1_hinge_frame *h = &g1->h[i];
+    const double psi = closed_psi(h, theta[i], rule);
+    if (isnan(psi))
+      solve |= 1u << i;
+    x[i] = isnan(psi) ? 0.0 : psi * h->ak[h->axis];
+    ang[i] = rule == KX_G1_RULE_KIMODO ? theta[i] : psi;
   }
-  sincos_n(x, sn, cs, KX_G1_HINGES);
+  x[KX_G1_HINGES] = 0.0;
+  sincos_n(x, sn, cs, N);
   for (int i = 0; i < KX_G1_HINGES; i++) {
     const kx_g1_hinge_frame *h = &g1->h[i];
     float *Lj = L + (size_t)h->joint * 9;
-    if (isnan(psi[i])) {
+    if (solve & (1u << i))
       ang[i] = kx_g1_hinge_rotation(h, theta[i], rule, Lj);
-    } else {
+    else
       closed_rotation(h, sn[i], cs[i], Lj);
-      ang[i] = rule == KX_G1_RULE_KIMODO ? theta[i] : psi[i];
-    }
   }
 }
 
