@@ -8,7 +8,8 @@ BVH -> NPZ and CSV -> NPZ include. Each row also gives the CPU time convert used
 user + system time): on a machine shared with other work the wall clock measures the share
 of the cores it got, the CPU time what the conversion costs.
 
-Alone: /usr/bin/python3 tests/bench/bench_convert.py --build BUILD [--runs 3] [--clips 40]"""
+Alone: /usr/bin/python3 tests/bench/bench_convert.py --build BUILD [--runs 3] [--clips 40]
+[--only bones_seed]"""
 import argparse
 import os
 import shutil
@@ -133,8 +134,8 @@ def _bones_seed_clip(cli, base, npz, path):
 
 def _bones_seed_rows(cli, base, g1, runs, n):
     """BONES-SEED 120 fps CSV -> Kimodo NPZ (read, resampled to 30 Hz, completed, written) and
-    -> tracker NPZ at the source rate (--fps 120: mjlab's csv_to_npz.py resamples the 120 fps
-    file to 50 Hz itself), --jobs 1 and 2 (the aim: >= 1,000 clips/s on 2 cores for the
+    -> tracker NPZ (at the file's own rate, as convert keeps it for the tracker alone: mjlab's
+    csv_to_npz.py resamples the 120 fps file to 50 Hz itself), --jobs 1 and 2 (the aim: >= 1,000 clips/s on 2 cores for the
     tracker). CPU ms per clip is the children's user + system time over the clips."""
     src = []
     for p in g1:
@@ -143,12 +144,14 @@ def _bones_seed_rows(cli, base, g1, runs, n):
     folder = os.path.join(base, "bones_seed")
     _copies(src, folder, n)
     rows = []
-    for label, to in (("NPZ", ["--to", "npz"]), ("tracker", ["--to", "tracker", "--fps", "120"])):
+    for label, to in (("NPZ", ["--to", "npz"]), ("tracker", ["--to", "tracker"])):
         for jobs in (1, 2):
             t = _median([_convert(cli, os.path.join(base, "out"),
                                   to + ["--jobs", str(jobs), folder]) for _ in range(runs)])
+            c = _cpu.get(t)
             rows.append(["BONES-SEED CSV (10 s, 120 fps) -> %s, --jobs %d" % (label, jobs), n, t,
-                         n / t, _cpu_text(t, n)])
+                         n / t, _cpu_text(t, n) + (", %.2f ms per clip" % (1e3 * c / n) if c
+                                                   else "")])
     return rows
 
 
@@ -186,13 +189,22 @@ def main():
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--clips", type=int, default=40)
     ap.add_argument("--out", default="/tmp")
+    ap.add_argument("--only", choices=["bones_seed"], help="only the BONES-SEED rows")
     a = ap.parse_args()
     import tempfile
     scratch = tempfile.mkdtemp(prefix="kx-conv-", dir=a.out)
     data = os.environ.get("KX_TEST_DATA") or os.path.join(SOURCE, "tests", "data")
     l0 = os.getloadavg()[0]
     try:
-        rows = conversion_rows(os.path.abspath(a.build), scratch, data, a.runs, a.clips)
+        if a.only == "bones_seed":
+            cli = os.path.join(os.path.abspath(a.build), "bin", "kimodo-export")
+            ex = os.path.join(data, "examples")
+            g1 = [os.path.join(ex, e, "motion.npz") for e in sorted(os.listdir(ex))
+                  if e.startswith("g1")]
+            os.makedirs(os.path.join(scratch, "convert"))
+            rows = _bones_seed_rows(cli, os.path.join(scratch, "convert"), g1, a.runs, a.clips)
+        else:
+            rows = conversion_rows(os.path.abspath(a.build), scratch, data, a.runs, a.clips)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
     print("load average (1 min) %.2f at the start, %.2f at the end; medians of %d runs" % (

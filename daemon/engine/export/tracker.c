@@ -70,17 +70,16 @@ static void frame_out(const tracker_bufs *b, size_t t) {
     b->joint_pos[t * KX_G1_HINGES + j] = (float)q[7 + j];
     b->joint_vel[t * KX_G1_HINGES + j] = vel32(v[6 + j]);
   }
+  /* flat loops over the [30][3] and [30][4] arrays, which the compiler vectorises */
   float *bp = b->body_pos + t * KX_G1_BODIES * 3, *bq = b->body_quat + t * KX_G1_BODIES * 4;
   float *bl = b->body_lin + t * KX_G1_BODIES * 3, *ba = b->body_ang + t * KX_G1_BODIES * 3;
-  for (int i = 0; i < KX_G1_BODIES; i++)
-    for (int k = 0; k < 4; k++) {
-      bq[i * 4 + k] = (float)pose.quat[i][k];
-      if (k < 3) {
-        bp[i * 3 + k] = (float)pose.pos[i][k];
-        bl[i * 3 + k] = vel32(lin[i][k]);
-        ba[i * 3 + k] = vel32(ang[i][k]);
-      }
-    }
+  const double *pq = &pose.quat[0][0], *pp = &pose.pos[0][0], *pl = &lin[0][0], *pa = &ang[0][0];
+  for (int i = 0; i < KX_G1_BODIES * 4; i++) bq[i] = (float)pq[i];
+  for (int i = 0; i < KX_G1_BODIES * 3; i++) {
+    bp[i] = (float)pp[i];
+    bl[i] = vel32(pl[i]);
+    ba[i] = vel32(pa[i]);
+  }
 }
 
 /* n names as a numpy <U array of `units` code units each (ASCII). */
