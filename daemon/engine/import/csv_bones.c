@@ -186,7 +186,7 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
     return -1;
   /* rows: at most one a line, and each at least 36 one-digit values and 35 commas */
   size_t lines = 0;
-  for (const char *c = e; c < end; c++) lines += *c == '\n';
+  for (const char *c = e; c < end && (c = memchr(c, '\n', (size_t)(end - c))) != NULL; c++) lines++;
   if (lines > len / (2 * KX_QPOS_COLUMNS - 1) + 1)
     lines = len / (2 * KX_QPOS_COLUMNS - 1) + 1;
   if (lines > KX_IMPORT_MAX_FRAMES)

@@ -101,9 +101,10 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   double Kt[9];
   kx_mat3_transpose(K, Kt);
   /* rows: count the lines first, so memory follows the text */
-  size_t lines = 0;
-  for (size_t i = 0; i < len; i++) lines += text[i] == '\n';
-  lines++;
+  size_t lines = 1;
+  for (const char *c = text, *end = text + len;
+       c < end && (c = memchr(c, '\n', (size_t)(end - c))) != NULL; c++)
+    lines++;
   /* a row is at least 36 one-digit values and 35 commas */
   if (lines > len / (2 * KX_QPOS_COLUMNS - 1) + 1)
     lines = len / (2 * KX_QPOS_COLUMNS - 1) + 1;

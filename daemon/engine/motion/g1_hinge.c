@@ -61,10 +61,19 @@ static void g1_frames_init(void) {
     for (int c = 1; c < 3; c++)
       if (fabs(h->ak[c]) > fabs(h->ak[h->axis]))
         h->axis = c;
-    h->turn[0] = (h->axis + 1) % 3;
-    h->turn[1] = (h->axis + 2) % 3;
     h->pure = fabs(h->ak[h->axis]) == 1.0;
     for (int c = 0; c < 3; c++) h->pure &= c == h->axis || h->ak[c] == 0.0;
+    /* R(ψ, e_a) has cos at (b,b), (c,c), sin at (c,b), -sin at (b,c), 1 at (a,a):
+     * column a of Fᵀ·R is F's row a, columns b and c turn F's rows b and c */
+    const int a = h->axis, b = (a + 1) % 3, c = (a + 2) % 3;
+    memset(h->lin, 0, sizeof h->lin);
+    for (int i = 0; i < 3; i++) {
+      h->lin[0][i * 3 + a] = h->F[a * 3 + i];
+      h->lin[1][i * 3 + b] = h->F[b * 3 + i];
+      h->lin[2][i * 3 + b] = h->F[c * 3 + i];
+      h->lin[1][i * 3 + c] = h->F[c * 3 + i];
+      h->lin[2][i * 3 + c] = -h->F[b * 3 + i];
+    }
     h->scale = h->ak[0] * h->af[0] + h->ak[1] * h->af[1] + h->ak[2] * h->af[2];
     h->tilted = 0;
     for (int c = 0; c < 3; c++) h->tilted |= c != h->axis && h->af[c] != 0.0;
@@ -196,16 +205,10 @@ static double closed_psi(const kx_g1_hinge_frame *h, double theta, kx_g1_rule ru
   return psi;
 }
 
-/* L = Fᵀ·R(ψ, a_k) with sn, cs = sin, cos of ψ·a_k[axis] (a_k = ±e_axis): column axis is
- * F's row axis, the other two turned by it. */
+/* L = Fᵀ·R(ψ, a_k) with sn, cs = sin, cos of ψ·a_k[axis] (a_k = ±e_axis): nine lanes of
+ * lin[0] + cs·lin[1] + sn·lin[2] */
 static inline void closed_rotation(const kx_g1_hinge_frame *h, double sn, double cs, float L[9]) {
-  const int a = h->axis, b = h->turn[0], c = h->turn[1];
-  const double *F = h->F;
-  for (int i = 0; i < 3; i++) {
-    L[i * 3 + a] = (float)F[a * 3 + i];
-    L[i * 3 + b] = (float)(cs * F[b * 3 + i] + sn * F[c * 3 + i]);
-    L[i * 3 + c] = (float)(cs * F[c * 3 + i] - sn * F[b * 3 + i]);
-  }
+  for (int k = 0; k < 9; k++) L[k] = (float)(h->lin[0][k] + cs * h->lin[1][k] + sn * h->lin[2][k]);
 }
 
 /* sn[i], cs[i] of x[i], i < n: SLEEF's deterministic sincos (3.5 ULP, far below a float32 step; the same bits on SSE2

@@ -21,11 +21,12 @@
 typedef enum kx_g1_rule { KX_G1_RULE_KIMODO, KX_G1_RULE_EXACT } kx_g1_rule;
 
 typedef struct kx_g1_hinge_frame {
-  int joint;    /* Kimodo joint index */
-  int axis;     /* the coordinate axis a_k is (0 x, 1 y, 2 z) */
-  int tilted;   /* a_f differs from a_k */
-  int pure;     /* a_k is exactly the coordinate axis `axis` */
-  int turn[2];  /* the two axes after it, (axis + 1) % 3 and (axis + 2) % 3 */
+  int joint;  /* Kimodo joint index */
+  int axis;   /* the coordinate axis a_k is (0 x, 1 y, 2 z) */
+  int tilted; /* a_f differs from a_k */
+  int pure;   /* a_k is exactly the coordinate axis `axis` */
+  /* Fᵀ·R(ψ, a_k) = lin[0] + cos·lin[1] + sin·lin[2] (row-major), when pure */
+  double lin[3][9];
   double F[9];  /* (Kᵀ Q K)ᵀ */
   double ak[3]; /* hinge axis in Kimodo axes, in the body's own frame */
   double af[3]; /* F·a_k normalised: Kimodo's projection weights */
