@@ -135,7 +135,38 @@ static inline __attribute__((always_inline)) const char *digit_run(const char *p
   return p;
 }
 
+/* The usual CSV number, [-]digits[.digits] with at most 19 digits and no exponent, when
+ * its value is one exact division (the fast path below): its end, else NULL and the whole
+ * reading decides. */
+static inline const char *plain_decimal(const char *s, const char *e, double *v) {
+  const char *p = s + (*s == '-');
+  uint64_t w = 0;
+  const char *d0 = p;
+  for (unsigned d; p < e && (d = (unsigned)(*p - '0')) < 10; p++) w = w * 10 + d;
+  int digits = (int)(p - d0), frac = 0;
+  if (p < e && *p == '.') {
+    const char *f0 = ++p;
+    p = digit_run(p, e, &w, 1);
+    frac = (int)(p - f0);
+    digits += frac;
+  }
+  if (digits == 0 || digits > 19 || w > (1ull << 53) || frac > 22 || (p < e && (*p | 0x20) == 'e'))
+    return NULL;
+  const double d = (double)(int64_t)w / POW10[frac]; /* w < 2^53: exact as a signed one */
+  *v = *s == '-' ? -d : d;
+  return p;
+}
+
+static __attribute__((noinline)) const char *any_decimal(const char *s, const char *e, double *v);
+
 const char *kx_text_decimal(const char *s, const char *e, double *v) {
+  if (s >= e)
+    return NULL;
+  const char *p = plain_decimal(s, e, v);
+  return p ? p : any_decimal(s, e, v);
+}
+
+static const char *any_decimal(const char *s, const char *e, double *v) {
   const char *p = s;
   const int neg = p < e && *p == '-';
   if (p < e && (*p == '+' || *p == '-'))
