@@ -237,8 +237,8 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
     kx_fail(err, KX_E_BAD_SHAPE, "no rows after the BONES-SEED header");
     goto done;
   }
-  rc = kx_import_one(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : BONES_FPS, local,
-                     root, out, err);
+  rc = kx_import_one_made(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : BONES_FPS, local,
+                          root, out, err);
   if (rc == 0)
     kx_imported_hinge_angles(out, &ang, o->g1_rule);
 done:

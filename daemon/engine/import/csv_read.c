@@ -194,8 +194,8 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
     kx_fail(err, KX_E_BAD_SHAPE, "no rows");
     goto done;
   }
-  rc = kx_import_one(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : 30.0, local, root,
-                     out, err);
+  rc = kx_import_one_made(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : 30.0, local,
+                          root, out, err);
   if (rc == 0)
     kx_imported_hinge_angles(out, &ang, o->g1_rule);
 done:

@@ -48,8 +48,23 @@ int kx_import_one(kx_skel_id id, int T, double fps, const float *local, const fl
   return kx_import_one_with(id, T, fps, local, root, 0, NULL, out, err);
 }
 
+static int one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                    int n_extra, const kx_array_view *extra, int made, kx_imported *out,
+                    kx_error *err);
+
 int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
                        int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err) {
+  return one_with(id, T, fps, local, root, n_extra, extra, 0, out, err);
+}
+
+int kx_import_one_made(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                       kx_imported *out, kx_error *err) {
+  return one_with(id, T, fps, local, root, 0, NULL, 1, out, err);
+}
+
+static int one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                    int n_extra, const kx_array_view *extra, int made, kx_imported *out,
+                    kx_error *err) {
   const int J = kx_skel_joints(id);
   const uint64_t shape_l[4] = {(uint64_t)T, (uint64_t)J, 3, 3}, shape_r[2] = {(uint64_t)T, 3};
   kx_array_view arrays[2 + IMPORT_MAX_EXTRA] = {
@@ -63,7 +78,7 @@ int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, con
   out->motions = calloc(1, sizeof *out->motions);
   if (!out->motions)
     return kx_fail(err, KX_E_INTERNAL, "out of memory");
-  if (kx_motion_build(&in, &out->motions[0], err) != 0)
+  if ((made ? kx_motion_build_made : kx_motion_build)(&in, &out->motions[0], err) != 0)
     return -1;
   out->n = 1;
   out->skeleton = id;

@@ -90,6 +90,10 @@ uint64_t kx_import_one_bytes(kx_skel_id id, uint64_t T, uint64_t extra_bytes);
  * owned by the caller) on skeleton id at fps. */
 int kx_import_one(kx_skel_id id, int T, double fps, const float *local, const float *root,
                   kx_imported *out, kx_error *err);
+/* The same for rotations the reader made itself from finite angles (kx_motion_build_made:
+ * not checked again). */
+int kx_import_one_made(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                       kx_imported *out, kx_error *err);
 /* The same with up to 4 pass-through arrays (copied into the motion). */
 int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
                        int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err);

@@ -42,6 +42,7 @@ typedef struct src {
   const uint64_t *shape;
   float *f32; /* float32 copy made while validating (NULL: not needed); owned
                             here until taken by the motion */
+  int made;   /* rotations an importer made from angles (kx_motion_build_made): not checked */
 } src;
 
 /* One value of the slice, for the few read from an array that was only validated. */
@@ -226,7 +227,7 @@ static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton
   if (dst)
     memcpy(dst, s->base, s->count * sizeof(float));
   *rc = 0;
-  if (!(s->k && s->k->kind == KX_ARRAY_ROTATION))
+  if (!(s->k && s->k->kind == KX_ARRAY_ROTATION) || s->made)
     return 1;
   size_t b = 0;
 #if defined(__x86_64__) || defined(__i386__)
@@ -503,7 +504,17 @@ static int has_array(const kx_motion_input *in, const char *name) {
   return 0;
 }
 
+static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *err);
+
 int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
+  return build(mi, 0, out, err);
+}
+
+int kx_motion_build_made(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
+  return build(mi, 1, out, err);
+}
+
+static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *err) {
   if (!out)
     return kx_fail(err, KX_E_INTERNAL, "motion: no output");
   memset(out, 0, sizeof *out);
@@ -526,9 +537,11 @@ int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
 
   src srcs[KX_MOTION_MAX_ARRAYS];
   const int n = mi->n_arrays, sample = mi->sample;
-  for (int i = 0; i < n; i++)
+  for (int i = 0; i < n; i++) {
     if (slice(mi, &mi->arrays[i], in, &srcs[i], err) != 0)
       return -1;
+    srcs[i].made = made;
+  }
   /* SOMA30 is rebuilt on 77 joints from the local rotations: its posed_joints, and its
    * globals when locals came too, are validated but not converted */
   const int soma30 = in->id == KX_SKEL_SOMA30;

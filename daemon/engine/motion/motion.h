@@ -99,6 +99,9 @@ typedef struct kx_motion_input {
  * and posed_joints defaulted, SOMA 30 joints converted to 77. Errors name array, sample,
  * frame and joint. The motion owns its buffers; free with kx_motion_free. */
 int kx_motion_build(const kx_motion_input *in, kx_motion *out, kx_error *err);
+/* The same for rotations an importer made itself from finite angles (the G1 CSV readers):
+ * rotations by construction, so each is not checked again (values still must be finite). */
+int kx_motion_build_made(const kx_motion_input *in, kx_motion *out, kx_error *err);
 void kx_motion_free(kx_motion *m);
 /* Frees the rotation and position arrays only (for code that replaces them). */
 void kx_motion_free_frames(kx_motion *m);

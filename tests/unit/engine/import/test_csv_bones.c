@@ -5,6 +5,8 @@
  *     printed values;
  *   - a BONES-SEED text is told from its header, read at 120 fps (source_fps overrides),
  *     root and hinges in the right units and axes;
+ *   - read for the tracker alone (g1_angles_as_read), the file's angles are kept as they are
+ *     and the rotations stay within a float32 step of the solved ones;
  *   - header, Frame and unit faults are refused naming line and column;
  *   - exported with csv_layout "bones_seed" and read back, the values return. */
 #include <math.h>
@@ -156,6 +158,41 @@ static void test_read(void **state) {
   free(text);
 }
 
+/* g1_angles_as_read (convert --to tracker alone): the motion keeps the file's angles as
+ * hinge_angles (exactly, in radians), its hinge rotations within a float32 step of the
+ * solved ones, its root bit for bit; under both rules. */
+static void test_angles_as_read(void **state) {
+  (void)state;
+  char *text = bones_text(9, -1, NULL);
+  for (int r = 0; r < 2; r++) {
+    kx_imported solved, read;
+    kx_error err;
+    kx_import_options o = {.g1_rule = r ? KX_G1_RULE_EXACT : KX_G1_RULE_KIMODO};
+    assert_int_equal(kx_import_csv(text, strlen(text), &o, &solved, &err), 0);
+    o.g1_angles_as_read = 1;
+    assert_int_equal(kx_import_csv(text, strlen(text), &o, &read, &err), 0);
+    const kx_motion *a = &solved.motions[0], *b = &read.motions[0];
+    assert_non_null(b->hinge_angles);
+    assert_int_equal(b->hinge_rule, (int)o.g1_rule);
+    const size_t n = (size_t)a->T * (size_t)a->J * 9;
+    for (size_t k = 0; k < n; k++)
+      assert_true(fabsf(a->local_rot_mats[k] - b->local_rot_mats[k]) < 1e-6f);
+    assert_memory_equal(a->root_positions, b->root_positions, sizeof(float) * 3 * (size_t)a->T);
+    for (int t = 0; t < a->T; t++)
+      assert_memory_equal(a->global_rot_mats + (size_t)t * a->J * 9,
+                          b->global_rot_mats + (size_t)t * b->J * 9, sizeof(float) * 9);
+    for (int t = 0; t < b->T; t++)
+      for (int i = 0; i < KX_G1_HINGES; i++) {
+        const double want = (i - 14) * (M_PI / 180.0), got = b->hinge_angles[t * KX_G1_HINGES + i];
+        assert_true(got == want);
+        assert_true(fabs(a->hinge_angles[t * KX_G1_HINGES + i] - want) < 2e-7);
+      }
+    kx_imported_free(&solved);
+    kx_imported_free(&read);
+  }
+  free(text);
+}
+
 static void test_refused(void **state) {
   (void)state;
   char *text = bones_text(4, 2, NULL);
@@ -224,11 +261,9 @@ static void test_write_read_back(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_number_edges),
-      cmocka_unit_test(test_number_printed_values),
-      cmocka_unit_test(test_read),
-      cmocka_unit_test(test_refused),
-      cmocka_unit_test(test_write_read_back),
+      cmocka_unit_test(test_number_edges), cmocka_unit_test(test_number_printed_values),
+      cmocka_unit_test(test_read),         cmocka_unit_test(test_angles_as_read),
+      cmocka_unit_test(test_refused),      cmocka_unit_test(test_write_read_back),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
