@@ -7,7 +7,9 @@
  * only reaches angles ~6e-8 apart, so rebuild then projection gives θ to that. Past 90° Kimodo's rule adds
  * ±π·a_f[o] from the atan2 of component o, whose numerator is zero on the hinge: its sign
  * would be float32 noise, so those starts pre-turn by ±1e-5 rad about axis o (far below
- * anything visible) to fix it, and the start whose angle comes back closest wins. */
+ * anything visible) to fix it, and the start whose angle comes back closest wins.
+ * A reader whose motion only the tracker will see takes the closed form instead
+ * (kx_g1_hinges_near): the rotation on the hinge for θ, to float32 rounding. */
 #include "motion/g1_hinge.h"
 
 #include <math.h>
@@ -211,8 +213,8 @@ static inline void closed_rotation(const kx_g1_hinge_frame *h, double sn, double
   for (int k = 0; k < 9; k++) L[k] = (float)(h->lin[0][k] + cs * h->lin[1][k] + sn * h->lin[2][k]);
 }
 
-/* sn[i], cs[i] of x[i], i < n: SLEEF's deterministic sincos (3.5 ULP, far below a float32 step; the same bits on SSE2
- * and in portable C) */
+/* sn[i], cs[i] of x[i], i < n: SLEEF's deterministic sincos (3.5 ULP, far below a float32
+ * step; the same bits on SSE2 and in portable C) */
 static void sincos_n(const double *x, double *sn, double *cs, int n) {
   int i = 0;
 #ifdef KX_G1_SSE2

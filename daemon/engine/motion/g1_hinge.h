@@ -56,14 +56,12 @@ double kx_g1_hinge_angle_of(const kx_g1_hinge_frame *h, const float L[9], kx_g1_
  * Returns kx_g1_hinge_angle_of(h, L, rule), the angle the stored L gives back. */
 double kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule, float L[9]);
 
-/* Kimodo's own reader (qpos_to_motion_dict): Fᵀ·R(θ, a_f), the hinge turned about the
- * body-tilted axis, which neither rule inverts on the tilted hinges. */
-/* The same rotation in closed form, Fᵀ·R(θ/scale, a_k) (θ wrapped under exact), without
- * solving for its float32 bits: its angle under rule is θ to float32 rounding (~1e-7 rad)
- * but not always the float32 θ is. Where the closed form is not the rotation the rule maps
- * to θ (kimodo: past ±π, or a tilted hinge near 90°, where the rule jumps) it is
- * kx_g1_hinge_rotation. Returns the angle L stands for: θ as the rule reports it (wrapped
- * under exact), or kx_g1_hinge_rotation's. */
+/* kx_g1_hinge_rotation's rotation in closed form, Fᵀ·R(θ/scale, a_k) (θ wrapped under
+ * exact), without solving for its float32 bits: its angle under rule is θ to float32
+ * rounding (~1e-7 rad), not always θ's own float32. Where the closed form is not the
+ * rotation the rule maps to θ (kimodo: past ±π, or a tilted hinge near 90°, where the rule
+ * jumps) it is kx_g1_hinge_rotation. Returns the angle L stands for: θ as the rule reports
+ * it (wrapped under exact), or kx_g1_hinge_rotation's. */
 double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule,
                                  float L[9]);
 
@@ -72,6 +70,8 @@ double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1
 void kx_g1_hinges_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES], kx_g1_rule rule,
                        float *L, double ang[KX_G1_HINGES]);
 
+/* Kimodo's own reader (qpos_to_motion_dict): Fᵀ·R(θ, a_f), the hinge turned about the
+ * body-tilted axis, which neither rule inverts on the tilted hinges. */
 void kx_g1_hinge_rotation_kimodo_reader(const kx_g1_hinge_frame *h, double theta, float L[9]);
 
 #endif
