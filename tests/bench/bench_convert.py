@@ -135,8 +135,9 @@ def _bones_seed_clip(cli, base, npz, path):
 def _bones_seed_rows(cli, base, g1, runs, n):
     """BONES-SEED 120 fps CSV -> Kimodo NPZ (read, resampled to 30 Hz, completed, written) and
     -> tracker NPZ (at the file's own rate, as convert keeps it for the tracker alone: mjlab's
-    csv_to_npz.py resamples the 120 fps file to 50 Hz itself), --jobs 1 and 2 (the aim: >= 1,000 clips/s on 2 cores for the
-    tracker). CPU ms per clip is the children's user + system time over the clips."""
+    csv_to_npz.py resamples the 120 fps file to 50 Hz itself), --jobs 1 and 2 (the aim:
+    >= 1,000 clips/s on 2 cores for the tracker). CPU ms per clip is the children's user +
+    system time over the clips."""
     src = []
     for p in g1:
         src.append(os.path.join(base, "bones_%s.csv" % os.path.basename(os.path.dirname(p))))
