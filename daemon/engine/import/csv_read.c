@@ -43,6 +43,16 @@ static int parse_row(const char *s, const char *e, int line, int allow_header, d
   int col = 0;
   const char *p = s;
   for (;;) {
+    if (col < KX_QPOS_COLUMNS) { /* the usual field, a bare decimal and its comma */
+      const char *d = kx_text_decimal(p, e, &row[col]);
+      if (d != NULL && d - p < 64 && (d == e || *d == ',')) {
+        col++;
+        if (d == e)
+          break;
+        p = d + 1;
+        continue;
+      }
+    }
     const char *q = p;
     while (q < e && *q != ',') q++;
     size_t n = (size_t)(q - p);
@@ -91,9 +101,10 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   double Kt[9];
   kx_mat3_transpose(K, Kt);
   /* rows: count the lines first, so memory follows the text */
-  size_t lines = 0;
-  for (size_t i = 0; i < len; i++) lines += text[i] == '\n';
-  lines++;
+  size_t lines = 1;
+  for (const char *c = text, *end = text + len;
+       c < end && (c = memchr(c, '\n', (size_t)(end - c))) != NULL; c++)
+    lines++;
   /* a row is at least 36 one-digit values and 35 commas */
   if (lines > len / (2 * KX_QPOS_COLUMNS - 1) + 1)
     lines = len / (2 * KX_QPOS_COLUMNS - 1) + 1;
@@ -166,7 +177,10 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
     kx_mat3_mul_tn(K, Rm, KtR);
     kx_mat3_mul(KtR, K, Lr);
     kx_mat3_to_f32(Lr, L);
-    for (int i = 0; i < KX_G1_HINGES; i++) {
+    const int near = o->csv_rebuild != KX_CSV_REBUILD_KIMODO && o->g1_angles_as_read;
+    if (near)
+      kx_g1_hinges_near(g1, row + 7, o->g1_rule, L, ang + (size_t)T * KX_G1_HINGES);
+    for (int i = 0; i < KX_G1_HINGES && !near; i++) {
       const kx_g1_hinge_frame *h = &g1->h[i];
       float *Lj = L + (size_t)h->joint * 9;
       if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
@@ -180,8 +194,8 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
     kx_fail(err, KX_E_BAD_SHAPE, "no rows");
     goto done;
   }
-  rc = kx_import_one(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : 30.0, local, root,
-                     out, err);
+  rc = kx_import_one_made(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : 30.0, local,
+                          root, out, err);
   if (rc == 0)
     kx_imported_hinge_angles(out, &ang, o->g1_rule);
 done:

@@ -44,6 +44,8 @@ typedef struct src {
                             here until taken by the motion */
   const float *vals; /* the values the build reads: f32, or for an aligned <f4 array read
                         only here (KX_NEED_READ), the payload's own bytes */
+  int made;          /* rotations an importer made from angles (kx_motion_build_made): not
+                        checked */
 } src;
 
 /* What the build does with a validated float array: nothing, keep a float32 copy (the
@@ -227,7 +229,7 @@ static int f4_all_finite(const uint8_t *base, size_t count) {
  * in *rc), 0 when a value is not finite and check_floats must find and name it. */
 static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton *in, uint64_t T,
                          int *rc, kx_error *err) {
-  const int rot = s->k && s->k->kind == KX_ARRAY_ROTATION;
+  const int rot = s->k && s->k->kind == KX_ARRAY_ROTATION && !s->made;
 #if defined(__x86_64__) || defined(__i386__)
   /* The AVX check's verdicts are the scalar one's (kinematics_avx.c), and it also stops at a
    * value that is not finite, so rotations need no finite pass of their own; check_floats
@@ -522,7 +524,17 @@ static int has_array(const kx_motion_input *in, const char *name) {
   return 0;
 }
 
+static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *err);
+
 int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
+  return build(mi, 0, out, err);
+}
+
+int kx_motion_build_made(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
+  return build(mi, 1, out, err);
+}
+
+static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *err) {
   if (!out)
     return kx_fail(err, KX_E_INTERNAL, "motion: no output");
   memset(out, 0, sizeof *out);
@@ -545,9 +557,11 @@ int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
 
   src srcs[KX_MOTION_MAX_ARRAYS];
   const int n = mi->n_arrays, sample = mi->sample;
-  for (int i = 0; i < n; i++)
+  for (int i = 0; i < n; i++) {
     if (slice(mi, &mi->arrays[i], in, &srcs[i], err) != 0)
       return -1;
+    srcs[i].made = made;
+  }
   /* SOMA30 is rebuilt on 77 joints from the local rotations: its posed_joints, and its
    * globals when locals came too, are validated but not converted */
   const int soma30 = in->id == KX_SKEL_SOMA30;

@@ -7,7 +7,9 @@
  * only reaches angles ~6e-8 apart, so rebuild then projection gives θ to that. Past 90° Kimodo's rule adds
  * ±π·a_f[o] from the atan2 of component o, whose numerator is zero on the hinge: its sign
  * would be float32 noise, so those starts pre-turn by ±1e-5 rad about axis o (far below
- * anything visible) to fix it, and the start whose angle comes back closest wins. */
+ * anything visible) to fix it, and the start whose angle comes back closest wins.
+ * A reader whose motion only the tracker will see takes the closed form instead
+ * (kx_g1_hinges_near): the rotation on the hinge for θ, to float32 rounding. */
 #include "motion/g1_hinge.h"
 
 #include <math.h>
@@ -15,7 +17,14 @@
 #include <string.h>
 
 #include "motion/rotation.h"
+#include "motion/simd.h"
 #include "motion/skeleton.h"
+
+#if defined(__x86_64__) || defined(__i386__)
+#include <emmintrin.h>
+#define KX_G1_SSE2 1
+#endif
+#include <sleef.h>
 
 #define BRANCH_TURN 1e-5 /* rad: well above the float32 noise (~1e-7) of a stored entry */
 #define NEWTON_STEPS 4
@@ -54,6 +63,19 @@ static void g1_frames_init(void) {
     for (int c = 1; c < 3; c++)
       if (fabs(h->ak[c]) > fabs(h->ak[h->axis]))
         h->axis = c;
+    h->pure = fabs(h->ak[h->axis]) == 1.0;
+    for (int c = 0; c < 3; c++) h->pure &= c == h->axis || h->ak[c] == 0.0;
+    /* R(ψ, e_a) has cos at (b,b), (c,c), sin at (c,b), -sin at (b,c), 1 at (a,a):
+     * column a of Fᵀ·R is F's row a, columns b and c turn F's rows b and c */
+    const int a = h->axis, b = (a + 1) % 3, c = (a + 2) % 3;
+    memset(h->lin, 0, sizeof h->lin);
+    for (int i = 0; i < 3; i++) {
+      h->lin[0][i * 3 + a] = h->F[a * 3 + i];
+      h->lin[1][i * 3 + b] = h->F[b * 3 + i];
+      h->lin[2][i * 3 + b] = h->F[c * 3 + i];
+      h->lin[1][i * 3 + c] = h->F[c * 3 + i];
+      h->lin[2][i * 3 + c] = -h->F[b * 3 + i];
+    }
     h->scale = h->ak[0] * h->af[0] + h->ak[1] * h->af[1] + h->ak[2] * h->af[2];
     h->tilted = 0;
     for (int c = 0; c < 3; c++) h->tilted |= c != h->axis && h->af[c] != 0.0;
@@ -174,6 +196,76 @@ double kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule
     }
   }
   return best_w;
+}
+
+/* ψ for θ, or NAN where the closed form is not the rotation the rule maps to θ */
+static double closed_psi(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule) {
+  const int kimodo = rule == KX_G1_RULE_KIMODO;
+  const double psi = kimodo ? theta / h->scale : wrap_pi(theta);
+  if (!h->pure || (kimodo && (fabs(psi) > M_PI || (h->tilted && fabs(psi) > M_PI / 2 - 0.1))))
+    return NAN;
+  return psi;
+}
+
+/* L = Fᵀ·R(ψ, a_k) with sn, cs = sin, cos of ψ·a_k[axis] (a_k = ±e_axis): nine lanes of
+ * lin[0] + cs·lin[1] + sn·lin[2] */
+static inline void closed_rotation(const kx_g1_hinge_frame *h, double sn, double cs, float L[9]) {
+  for (int k = 0; k < 9; k++) L[k] = (float)(h->lin[0][k] + cs * h->lin[1][k] + sn * h->lin[2][k]);
+}
+
+/* sn[i], cs[i] of x[i], i < n: SLEEF's deterministic sincos (3.5 ULP, far below a float32
+ * step; the same bits on SSE2 and in portable C) */
+static void sincos_n(const double *x, double *sn, double *cs, int n) {
+  int i = 0;
+#ifdef KX_G1_SSE2
+  if (kx_simd_forced() != KX_SIMD_SCALAR)
+    for (; i + 2 <= n; i += 2) {
+      const Sleef___m128d_2 r = Sleef_cinz_sincosd2_u35sse2(_mm_loadu_pd(x + i));
+      _mm_storeu_pd(sn + i, r.x);
+      _mm_storeu_pd(cs + i, r.y);
+    }
+#endif
+  for (; i < n; i++) {
+    const Sleef_double_2 r = Sleef_cinz_sincosd1_u35purec(x[i]);
+    sn[i] = r.x;
+    cs[i] = r.y;
+  }
+}
+
+double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule,
+                                 float L[9]) {
+  const double psi = closed_psi(h, theta, rule);
+  if (isnan(psi))
+    return kx_g1_hinge_rotation(h, theta, rule, L);
+  double x = psi * h->ak[h->axis], sn, cs;
+  sincos_n(&x, &sn, &cs, 1);
+  closed_rotation(h, sn, cs, L);
+  return rule == KX_G1_RULE_KIMODO ? theta : psi;
+}
+
+void kx_g1_hinges_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES], kx_g1_rule rule,
+                       float *L, double ang[KX_G1_HINGES]) {
+  enum { N = KX_G1_HINGES + 1 }; /* an even count: sincos two at a time throughout */
+  double x[N], sn[N], cs[N];
+  unsigned solve = 0; /* the hinges the closed form does not give */
+  for (int i = 0; i < KX_G1_HINGES; i++) {
+    const kx_g1_hinge_frame *h = &g1->h[i];
+    const double psi = closed_psi(h, theta[i], rule);
+    if (isnan(psi))
+      solve |= 1u << i;
+    x[i] = isnan(psi) ? 0.0 : psi * h->ak[h->axis];
+    ang[i] = rule == KX_G1_RULE_KIMODO ? theta[i] : psi;
+  }
+  x[KX_G1_HINGES] = 0.0;
+  sincos_n(x, sn, cs, N);
+  for (int i = 0; i < KX_G1_HINGES; i++) {
+    const kx_g1_hinge_frame *h = &g1->h[i];
+    float *Lj = L + (size_t)h->joint * 9;
+    if (solve & (1u << i))
+      ang[i] = kx_g1_hinge_rotation(h, theta[i], rule, Lj);
+    else
+      closed_rotation(h, sn[i], cs[i], Lj);
+  }
 }
 
 void kx_g1_hinge_rotation_kimodo_reader(const kx_g1_hinge_frame *h, double theta, float L[9]) {

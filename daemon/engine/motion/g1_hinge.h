@@ -21,9 +21,12 @@
 typedef enum kx_g1_rule { KX_G1_RULE_KIMODO, KX_G1_RULE_EXACT } kx_g1_rule;
 
 typedef struct kx_g1_hinge_frame {
-  int joint;    /* Kimodo joint index */
-  int axis;     /* the coordinate axis a_k is (0 x, 1 y, 2 z) */
-  int tilted;   /* a_f differs from a_k */
+  int joint;  /* Kimodo joint index */
+  int axis;   /* the coordinate axis a_k is (0 x, 1 y, 2 z) */
+  int tilted; /* a_f differs from a_k */
+  int pure;   /* a_k is exactly the coordinate axis `axis` */
+  /* Fᵀ·R(ψ, a_k) = lin[0] + cos·lin[1] + sin·lin[2] (row-major), when pure */
+  double lin[3][9];
   double F[9];  /* (Kᵀ Q K)ᵀ */
   double ak[3]; /* hinge axis in Kimodo axes, in the body's own frame */
   double af[3]; /* F·a_k normalised: Kimodo's projection weights */
@@ -52,6 +55,20 @@ double kx_g1_hinge_angle_of(const kx_g1_hinge_frame *h, const float L[9], kx_g1_
  * give (the gaps its ±π jumps leave, |θ| beyond ~π) come back as the nearest it gives.
  * Returns kx_g1_hinge_angle_of(h, L, rule), the angle the stored L gives back. */
 double kx_g1_hinge_rotation(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule, float L[9]);
+
+/* kx_g1_hinge_rotation's rotation in closed form, Fᵀ·R(θ/scale, a_k) (θ wrapped under
+ * exact), without solving for its float32 bits: its angle under rule is θ to float32
+ * rounding (~1e-7 rad), not always θ's own float32. Where the closed form is not the
+ * rotation the rule maps to θ (kimodo: past ±π, or a tilted hinge near 90°, where the rule
+ * jumps) it is kx_g1_hinge_rotation. Returns the angle L stands for: θ as the rule reports
+ * it (wrapped under exact), or kx_g1_hinge_rotation's. */
+double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1_rule rule,
+                                 float L[9]);
+
+/* kx_g1_hinge_rotation_near for the 29 hinges of one frame: theta[i] in hinge order, L the
+ * frame's local rotations [J,3,3] (each hinge's joint written), ang[i] what each returns. */
+void kx_g1_hinges_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES], kx_g1_rule rule,
+                       float *L, double ang[KX_G1_HINGES]);
 
 /* Kimodo's own reader (qpos_to_motion_dict): Fᵀ·R(θ, a_f), the hinge turned about the
  * body-tilted axis, which neither rule inverts on the tilted hinges. */

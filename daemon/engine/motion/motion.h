@@ -67,7 +67,8 @@ typedef struct kx_motion {
   int frames_derived;
   /* [T,29] or NULL: each G1 hinge's angle (kx_g1_hinge_angle_of) of local_rot_mats as they
    * are, under rule hinge_rule, as the G1 CSV readers found them while building the rotations
-   * (so the CSV and tracker exporters need not recompute them); freed with the frames. */
+   * (so the CSV and tracker exporters need not recompute them); with g1_angles_as_read the
+   * file's own, within float32 rounding of that; freed with the frames. */
   double *hinge_angles;
   int hinge_rule;
 } kx_motion;
@@ -98,6 +99,9 @@ typedef struct kx_motion_input {
  * and posed_joints defaulted, SOMA 30 joints converted to 77. Errors name array, sample,
  * frame and joint. The motion owns its buffers; free with kx_motion_free. */
 int kx_motion_build(const kx_motion_input *in, kx_motion *out, kx_error *err);
+/* The same for rotations an importer made itself from finite angles (the G1 CSV readers):
+ * rotations by construction, so each is not checked again (values still must be finite). */
+int kx_motion_build_made(const kx_motion_input *in, kx_motion *out, kx_error *err);
 void kx_motion_free(kx_motion *m);
 /* Frees the rotation and position arrays only (for code that replaces them). */
 void kx_motion_free_frames(kx_motion *m);
