@@ -77,7 +77,13 @@ foreach(d ${KX_ENGINE_DIRS})
   file(GLOB src CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/daemon/engine/${d}/*.c)
   list(APPEND KX_ENGINE_SRC ${src})
 endforeach()
-add_library(kxcore STATIC ${KX_ENGINE_SRC})
+# the S3 store's code that needs libcurl, libxml2 and libcrypto (store/s3_module.h): linked
+# into the daemon and the tests (kxcore), loaded by kimodo-export only for an s3:// path
+set(KX_S3_DIR ${CMAKE_SOURCE_DIR}/daemon/engine/store)
+set(KX_S3_SRC ${KX_S3_DIR}/s3.c ${KX_S3_DIR}/s3_get.c ${KX_S3_DIR}/s3_http.c
+              ${KX_S3_DIR}/s3_list.c ${KX_S3_DIR}/s3_lock.c ${KX_S3_DIR}/s3_sign.c
+              ${KX_S3_DIR}/s3_xml.c)
+list(REMOVE_ITEM KX_ENGINE_SRC ${KX_S3_SRC} ${KX_S3_DIR}/s3_module.c ${KX_S3_DIR}/s3_module_api.c)
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|i.86")
   # the files with 256-bit code, called only where the CPU has AVX (simd.h)
   set_source_files_properties(${CMAKE_SOURCE_DIR}/daemon/engine/motion/atan2v_avx.c
@@ -85,10 +91,43 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|i.86")
                               ${CMAKE_SOURCE_DIR}/daemon/engine/export/bvh_kimodo_avx.c
                               PROPERTIES COMPILE_OPTIONS "-mavx")
 endif()
-target_include_directories(kxcore PUBLIC ${CMAKE_SOURCE_DIR}/daemon/engine)
-target_link_libraries(kxcore PUBLIC kxcommon PkgConfig::ZLIB PkgConfig::LIBDEFLATE PkgConfig::ISAL PkgConfig::SLEEF PkgConfig::LAPACKE PkgConfig::CURL
-                      PkgConfig::CRYPTO PkgConfig::LIBXML2 Threads::Threads m)
-target_compile_definitions(kxcore PRIVATE KX_ENGINE_VERSION="${PROJECT_VERSION}")
+add_library(kxengine_deps INTERFACE)
+target_include_directories(kxengine_deps INTERFACE ${CMAKE_SOURCE_DIR}/daemon/engine)
+target_link_libraries(kxengine_deps INTERFACE kxcommon PkgConfig::ZLIB PkgConfig::LIBDEFLATE
+                      PkgConfig::ISAL PkgConfig::SLEEF PkgConfig::LAPACKE Threads::Threads m)
+add_library(kxengine OBJECT ${KX_ENGINE_SRC}) # compiled once for kxcore and kxcore_nos3
+target_link_libraries(kxengine PUBLIC kxengine_deps)
+target_compile_definitions(kxengine PRIVATE KX_ENGINE_VERSION="${PROJECT_VERSION}")
+add_library(kxcore STATIC $<TARGET_OBJECTS:kxengine> ${KX_S3_SRC})
+target_link_libraries(kxcore PUBLIC kxengine_deps PkgConfig::CURL PkgConfig::CRYPTO
+                      PkgConfig::LIBXML2)
+
+# kimodo-export's engine: the S3 entry points load the module on first use
+include(GNUInstallDirs)
+set(KX_S3_MODULE_NAME kimodo-export-s3.so)
+if(IS_ABSOLUTE "${CMAKE_INSTALL_LIBDIR}" OR IS_ABSOLUTE "${CMAKE_INSTALL_BINDIR}")
+  set(KX_S3_MODULE_PATH ${CMAKE_INSTALL_FULL_LIBDIR}/kimodo-export/${KX_S3_MODULE_NAME})
+else() # relative to the program's folder, so that a staged prefix finds its own
+  file(RELATIVE_PATH KX_S3_MODULE_PATH /p/${CMAKE_INSTALL_BINDIR}
+       /p/${CMAKE_INSTALL_LIBDIR}/kimodo-export/${KX_S3_MODULE_NAME})
+endif()
+add_library(kxcore_nos3 STATIC $<TARGET_OBJECTS:kxengine> ${KX_S3_DIR}/s3_module.c)
+target_link_libraries(kxcore_nos3 PUBLIC kxengine_deps ${CMAKE_DL_LIBS})
+target_compile_definitions(kxcore_nos3 PRIVATE KX_S3_MODULE_PATH="${KX_S3_MODULE_PATH}")
+# the module: s3*.c and the engine and common code they call, one exported symbol
+add_library(kx_s3_module MODULE ${KX_S3_SRC} ${KX_S3_DIR}/s3_module_api.c
+            ${KX_S3_DIR}/s3_config.c ${KX_S3_DIR}/key_stripes.c)
+target_link_libraries(kx_s3_module PRIVATE kxengine_deps PkgConfig::CURL PkgConfig::CRYPTO
+                      PkgConfig::LIBXML2)
+set_target_properties(kx_s3_module PROPERTIES PREFIX "" OUTPUT_NAME kimodo-export-s3
+  C_VISIBILITY_PRESET hidden
+  LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib/kimodo-export
+  LINK_DEPENDS ${CMAKE_SOURCE_DIR}/packaging/kimodo-export-s3.map)
+target_link_options(kx_s3_module PRIVATE -Wl,--as-needed
+  -Wl,--version-script=${CMAKE_SOURCE_DIR}/packaging/kimodo-export-s3.map)
+if(NOT KX_SANITIZE AND NOT KX_FUZZ) # the sanitizers' runtime is the program's
+  target_link_options(kx_s3_module PRIVATE -Wl,--no-undefined)
+endif()
 
 file(GLOB KX_PROTO_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/*.c)
 add_library(kxproto STATIC ${KX_PROTO_SRC})
@@ -117,7 +156,8 @@ add_executable(kimodo-export client/cli.c client/cli_args.c client/cli_connect.c
                client/convert_s3.c client/convert_walk.c client/format_flags.c
                client/import_flags.c
                client/list_options.c client/progress.c client/push_each.c client/push_batch.c)
-target_link_libraries(kimodo-export PRIVATE kxclient kxcore)
+target_link_libraries(kimodo-export PRIVATE kxclient kxcore_nos3)
+add_dependencies(kimodo-export kx_s3_module)
 
 # libkimodo-export, the installed client library (shared and static): the client, the
 # protocol code it needs and the error codes, compiled again so that the static kxclient
@@ -158,8 +198,8 @@ add_custom_target(kx_man ALL DEPENDS ${CMAKE_BINARY_DIR}/kimodo-exportd.8
 # sample config, sysusers.d and the .pc are written at install time by
 # packaging/install.cmake, so the paths inside them follow the prefix actually installed to
 # (a staged --prefix, /usr/local, or /usr with /etc for the package).
-include(GNUInstallDirs)
 install(TARGETS kimodo-exportd kimodo-export RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS kx_s3_module LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/kimodo-export)
 install(TARGETS kx_export_shared kx_export_static
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})

@@ -37,6 +37,7 @@ EXPECTED = [
     "bin/kimodo-exportd", "bin/kimodo-export",
     LIBDIR + "/libkimodo-export.so", LIBDIR + "/libkimodo-export.so.0",
     LIBDIR + "/libkimodo-export.so." + VERSION, LIBDIR + "/libkimodo-export.a",
+    LIBDIR + "/kimodo-export/kimodo-export-s3.so",
     LIBDIR + "/pkgconfig/kimodo-export.pc",
     "include/kimodo-export/kxclient.h", "include/kimodo-export/common/kx_error.h",
     "include/kimodo-export/common/kx_dtype.h",
@@ -102,6 +103,7 @@ def test_install_tree():
     check(rc == 0 and VERSION in out, "staged daemon --version: %d %r", rc, out)
     rc, out = sh([os.path.join(prefix, "bin", "kimodo-export"), "--help"])
     check_equal(rc, 0, "staged kimodo-export --help exit status")
+    s3_module_staged(prefix)
     with open(os.path.join(prefix, "lib/systemd/system/kimodo-exportd.service")) as f:
         unit = f.read()
     want = "ExecStart=%s/bin/kimodo-exportd --config %s/etc/kimodo-exportd.conf" % (prefix, prefix)
@@ -141,6 +143,48 @@ def test_install_tree():
         log("groff -man -ww -z -> exit %d %s" % (rc, out.strip()))
         check(rc == 0 and out.strip() == "", "groff warnings: %s", out)
     log("man page: %d flags of --help all present" % len(flags))
+
+
+def needed(path):
+    rc, out = sh(["readelf", "-d", path])
+    check_equal(rc, 0, "readelf -d %s exit status" % path)
+    return re.findall(r"\(NEEDED\)\s+Shared library: \[([^\]]+)\]", out)
+
+
+def s3_module_staged(prefix):
+    """kimodo-export starts without libcurl and libxml2; the staged S3 module has them and
+    is found from the staged program (an s3:// input gets as far as the network)"""
+    exe = os.path.join(prefix, "bin", "kimodo-export")
+    libs = needed(exe)
+    log("kimodo-export needs %s" % " ".join(libs))
+    check(libs and not [l for l in libs if l.startswith(("libcurl", "libxml2"))],
+          "kimodo-export links the S3 libraries: %s", libs)
+    mod = needed(os.path.join(prefix, LIBDIR, "kimodo-export", "kimodo-export-s3.so"))
+    check([l for l in mod if l.startswith("libcurl")] and
+          [l for l in mod if l.startswith("libxml2")], "the S3 module's libraries: %s", mod)
+    env = dict(os.environ, AWS_ACCESS_KEY_ID="k", AWS_SECRET_ACCESS_KEY="s")
+    out_dir = os.path.join(tmpdir(), "out")
+    rc, out = sh([exe, "convert", "--s3-endpoint", "http://127.0.0.1:1", "-o", out_dir,
+                  "s3://bucket/clips/"], env=env)
+    log("staged convert s3:// with no server -> %d %s" % (rc, out.strip()))
+    check(rc != 0 and "S3: GET s3://bucket/" in out and "module" not in out,
+          "the staged S3 module: %d %s", rc, out)
+    check(not os.path.exists(out_dir) or not os.listdir(out_dir), "files written: %s", out_dir)
+    # the program alone, without the module: local files convert, s3:// names the module
+    alone = os.path.join(tmpdir(), "bin")
+    os.makedirs(alone)
+    shutil.copy(exe, alone)
+    exe = os.path.join(alone, "kimodo-export")
+    rc, out = sh([exe, "convert", "--s3-endpoint", "http://127.0.0.1:1", "-o", out_dir,
+                  "s3://bucket/clips/"], env=env)
+    log("convert s3:// without the module -> %d %s" % (rc, out.strip()))
+    check(rc != 0 and "S3 module" in out and "kimodo-export-s3.so" in out,
+          "without the S3 module: %d %s", rc, out)
+    check(not os.path.exists(out_dir) or not os.listdir(out_dir), "files written: %s", out_dir)
+    src = os.path.join(kxtest.DATA, "examples", "g1-01_single_text_prompt", "motion.npz")
+    rc, out = sh([exe, "convert", "--to", "csv", "-o", out_dir, src])
+    check(rc == 0 and os.listdir(out_dir), "a local convert without the S3 module: %d %s", rc, out)
+    log("a local convert without the module -> %d, wrote %s" % (rc, os.listdir(out_dir)))
 
 
 PROGRAM = r"""
