@@ -73,70 +73,74 @@ static void band_coeffs(int n, const double *ab, double *c) {
   }
 }
 
-/* The two columns of x (n each) side by side: two independent chains. */
-static void band_solve(int n, const double *c, double *x) {
-  double *bx = x, *bz = x + n;
-  double x1 = 0.0, x2 = 0.0, z1 = 0.0, z2 = 0.0; /* the last two rows solved */
+/* A point's x and z as the two lanes of one vector (GCC's vector extension): each lane's
+ * operations are the scalar ones in the same order, so the same bits in half the
+ * instructions. The two lanes are the two independent chains of each solve. */
+typedef double v2d __attribute__((vector_size(16)));
+
+static void band_solve(int n, const double *c, v2d *x) {
+  v2d x1 = {0.0, 0.0}, x2 = {0.0, 0.0}; /* the last two rows solved */
   int j = 0;
   for (; j + 1 < n; j += 2) { /* rows j and j + 1 */
     const double *k = c + K_ROW * (size_t)j, *q = k + K_ROW;
-    const double bx0 = bx[j] * k[K_INV], bx1 = bx[j + 1] * q[K_INV];
-    const double bz0 = bz[j] * k[K_INV], bz1 = bz[j + 1] * q[K_INV];
-    const double y0 = bx0 - k[K_M2] * x2 - k[K_M1] * x1;
-    const double y1 = (bx1 - q[K_M1] * bx0) + q[K_D] * x2 + q[K_E] * x1;
-    const double w0 = bz0 - k[K_M2] * z2 - k[K_M1] * z1;
-    const double w1 = (bz1 - q[K_M1] * bz0) + q[K_D] * z2 + q[K_E] * z1;
-    bx[j] = y0, bx[j + 1] = y1, bz[j] = w0, bz[j + 1] = w1;
-    x2 = y0, x1 = y1, z2 = w0, z1 = w1;
+    const v2d b0 = x[j] * k[K_INV], b1 = x[j + 1] * q[K_INV];
+    const v2d y0 = b0 - k[K_M2] * x2 - k[K_M1] * x1;
+    const v2d y1 = (b1 - q[K_M1] * b0) + q[K_D] * x2 + q[K_E] * x1;
+    x[j] = y0, x[j + 1] = y1;
+    x2 = y0, x1 = y1;
   }
   for (; j < n; j++) {
     const double *k = c + K_ROW * (size_t)j;
-    const double vx = bx[j] * k[K_INV] - k[K_M2] * x2 - k[K_M1] * x1;
-    const double vz = bz[j] * k[K_INV] - k[K_M2] * z2 - k[K_M1] * z1;
-    bx[j] = vx, bz[j] = vz;
-    x2 = x1, x1 = vx, z2 = z1, z1 = vz;
+    const v2d v = x[j] * k[K_INV] - k[K_M2] * x2 - k[K_M1] * x1;
+    x[j] = v;
+    x2 = x1, x1 = v;
   }
-  x1 = x2 = z1 = z2 = 0.0;
+  x1 = x2 = (v2d){0.0, 0.0};
   for (j = n - 1; j >= 1; j -= 2) { /* rows j and j - 1 */
     const double *k = c + K_ROW * (size_t)j, *q = k - K_ROW;
-    const double yx0 = bx[j] * k[K_INV], yx1 = bx[j - 1] * q[K_INV];
-    const double yz0 = bz[j] * k[K_INV], yz1 = bz[j - 1] * q[K_INV];
-    const double v0 = yx0 - k[K_P1] * x1 - k[K_P2] * x2;
-    const double v1 = (yx1 - q[K_P1] * yx0) + q[K_F] * x1 + q[K_G] * x2;
-    const double u0 = yz0 - k[K_P1] * z1 - k[K_P2] * z2;
-    const double u1 = (yz1 - q[K_P1] * yz0) + q[K_F] * z1 + q[K_G] * z2;
-    bx[j] = v0, bx[j - 1] = v1, bz[j] = u0, bz[j - 1] = u1;
-    x2 = v0, x1 = v1, z2 = u0, z1 = u1;
+    const v2d y0 = x[j] * k[K_INV], y1 = x[j - 1] * q[K_INV];
+    const v2d v0 = y0 - k[K_P1] * x1 - k[K_P2] * x2;
+    const v2d v1 = (y1 - q[K_P1] * y0) + q[K_F] * x1 + q[K_G] * x2;
+    x[j] = v0, x[j - 1] = v1;
+    x2 = v0, x1 = v1;
   }
   for (; j >= 0; j--) {
     const double *k = c + K_ROW * (size_t)j;
-    const double vx = bx[j] * k[K_INV] - k[K_P1] * x1 - k[K_P2] * x2;
-    const double vz = bz[j] * k[K_INV] - k[K_P1] * z1 - k[K_P2] * z2;
-    bx[j] = vx, bz[j] = vz;
-    x2 = x1, x1 = vx, z2 = z1, z1 = vz;
+    const v2d v = x[j] * k[K_INV] - k[K_P1] * x1 - k[K_P2] * x2;
+    x[j] = v;
+    x2 = x1, x1 = v;
   }
 }
 
-/* One level: x (n points, x coords then z coords) from x0 towards targets t. */
-static int admm(int n, const double *t, double *x, double *work, kx_error *err) {
-  double *ab = work, *u = ab + 3 * (size_t)n, *c = u + 2 * (size_t)n;
+/* One level: x (n points) from x0 towards targets t; work holds u, the band and the
+ * quotients. */
+static int admm(int n, const v2d *t, v2d *x, v2d *work, kx_error *err) {
+  v2d *u = work;
+  double *ab = (double *)(u + n), *c = ab + 3 * (size_t)n;
   double rho = build_band(n, ab);
   lapack_int info = LAPACKE_dpbtrf(LAPACK_COL_MAJOR, 'U', n, 2, ab, 3);
   if (info != 0)
     return kx_fail(err, KX_E_INTERNAL, "smooth_root_pos: banded factorisation failed (%d)",
                    (int)info);
-  memset(u, 0, sizeof(double) * 2 * (size_t)n);
+  memset(u, 0, sizeof(v2d) * (size_t)n);
   band_coeffs(n, ab, c);
+  /* below this squared distance the norm is at most MARGIN (sqrt rounds monotonically, and
+   * this is under the exact MARGIN²), so the point is inside: no sqrt, no division */
+  const double inside = nextafter(MARGIN * MARGIN, 0.0);
   for (int it = 0; it < ADMM_ITERS; it++) {
     for (int k = 0; k < n; k++) { /* z: x + u projected into the margin disc around t */
-      double dx = x[k] + u[k] - t[k], dz = x[n + k] + u[n + k] - t[n + k];
-      double norm = sqrt(dx * dx + dz * dz);
-      const double f = norm > MARGIN ? MARGIN / norm : 1.0; /* × 1 is exact: no branch */
-      const double zx = dx * f + t[k], zz = dz * f + t[n + k];
-      u[k] += OVERRELAX * (x[k] - zx);
-      u[n + k] += OVERRELAX * (x[n + k] - zz);
-      x[k] = rho * (zx - u[k]);
-      x[n + k] = rho * (zz - u[n + k]);
+      const v2d d = x[k] + u[k] - t[k];
+      const double ss = d[0] * d[0] + d[1] * d[1];
+      v2d z;
+      if (ss <= inside) { /* 81-98 % of the points of the examples */
+        z = d * 1.0 + t[k];
+      } else {
+        const double norm = sqrt(ss);
+        const double f = norm > MARGIN ? MARGIN / norm : 1.0;
+        z = d * f + t[k];
+      }
+      u[k] += OVERRELAX * (x[k] - z);
+      x[k] = rho * (z - u[k]);
     }
     band_solve(n, c, x);
   }
@@ -151,7 +155,9 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
   /* s: the signal being smoothed, [T][2]; per level: targets, x, band, u, quotients, coarse copy */
   const size_t nT = (size_t)T;
   double *s = malloc(sizeof(double) * 2 * nT);
-  double *buf = malloc(sizeof(double) * (6 + 5 + K_ROW) * nT);
+  /* per point: targets, x, u and the coarse copy (a vector each), the band (3 doubles) and
+   * the quotients (K_ROW), in whole vectors */
+  v2d *buf = aligned_alloc(sizeof(v2d), sizeof(v2d) * (4 + (3 + K_ROW + 1) / 2) * nT);
   if (!s || !buf) {
     free(s);
     free(buf);
@@ -172,19 +178,18 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
   int rc = 0;
   for (int step = 1 << levels;; step /= 2) {
     const int n = (T - 1) / step + 1;
-    double *tg = buf, *x = tg + 2 * nT, *work = x + 2 * nT, *c = work + (5 + K_ROW) * nT;
+    v2d *tg = buf, *x = tg + nT, *work = x + nT;
+    double *c = (double *)(work + nT) + (3 + K_ROW) * nT;
     for (int k = 0; k < n; k++) {
       const size_t f = (size_t)k * step;
-      tg[k] = root[f * 3 + 0];
-      tg[n + k] = root[f * 3 + 2];
-      x[k] = s[2 * f];
-      x[n + k] = s[2 * f + 1];
+      tg[k] = (v2d){root[f * 3 + 0], root[f * 3 + 2]};
+      x[k] = (v2d){s[2 * f], s[2 * f + 1]};
     }
     if ((rc = admm(n, tg, x, work, err)) != 0)
       break;
     for (int k = 0; k < n; k++) {
-      s[2 * (size_t)k * step] = x[k];
-      s[2 * (size_t)k * step + 1] = x[n + k];
+      s[2 * (size_t)k * step] = x[k][0];
+      s[2 * (size_t)k * step + 1] = x[k][1];
     }
     /* to the next level: the frames half a stride after each point */
     const int next = step / 2;
