@@ -236,14 +236,21 @@ static int zyx_channels(const parser *p, const int *by_kimodo, int J, int *at) {
   return 1;
 }
 
+/* E, the rotation by (cs, sn) about axis ax. */
+static void axis_matrix(int ax, double cs, double sn, double E[9]) {
+  const int u = (ax + 1) % 3, w = (ax + 2) % 3;
+  static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  memcpy(E, I, sizeof I);
+  E[u * 3 + u] = cs, E[u * 3 + w] = -sn, E[w * 3 + u] = sn, E[w * 3 + w] = cs;
+}
+
 /* R · E for E the rotation by (cs, sn) about axis ax, with kx_mat3_mul's bits. Its sums
  * run over k = 0, 1, 2, and a column of E has one exact zero (two in column ax); adding an
  * exact zero changes nothing but the sign of a zero result, so the other terms summed in
  * the same order are the value, save where that is zero: there the full sum is taken. */
 static void rotate_axis(double R[9], int ax, double cs, double sn) {
   const int u = (ax + 1) % 3, w = (ax + 2) % 3;
-  double E[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, t[9];
-  E[u * 3 + u] = cs, E[u * 3 + w] = -sn, E[w * 3 + u] = sn, E[w * 3 + w] = cs;
+  double t[9];
   for (int i = 0; i < 3; i++) {
     const double *r = R + i * 3;
     const double pu = r[u] * cs, pw = r[w] * sn, qu = r[u] * -sn, qw = r[w] * cs;
@@ -251,10 +258,30 @@ static void rotate_axis(double R[9], int ax, double cs, double sn) {
     o[ax] = r[ax];
     o[u] = u < w ? pu + pw : pw + pu;
     o[w] = u < w ? qu + qw : qw + qu;
-    if (o[0] == 0.0 || o[1] == 0.0 || o[2] == 0.0)
+    if (o[0] == 0.0 || o[1] == 0.0 || o[2] == 0.0) {
+      double E[9];
+      axis_matrix(ax, cs, sn, E);
       for (int j = 0; j < 3; j++) o[j] = r[0] * E[j] + r[1] * E[3 + j] + r[2] * E[6 + j];
+    }
   }
   memcpy(R, t, sizeof t);
+}
+
+/* I · E with kx_mat3_mul's bits: each entry is the sum of E(i,j) and two products
+ * 0 · E(k,j), one of which is 0 · (+0) (a zero of E's row ax or column ax), so a zero result
+ * is +0 and any other is E(i,j): E + 0.0. A value that is not finite takes the product. */
+static void first_axis(double R[9], int ax, double cs, double sn) {
+  static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  const int u = (ax + 1) % 3, w = (ax + 2) % 3;
+  if (!isfinite(cs) || !isfinite(sn)) {
+    double E[9];
+    axis_matrix(ax, cs, sn, E);
+    kx_mat3_mul(I, E, R);
+    return;
+  }
+  memcpy(R, I, sizeof I);
+  R[u * 3 + u] = cs + 0.0, R[u * 3 + w] = -sn + 0.0, R[w * 3 + u] = sn + 0.0;
+  R[w * 3 + w] = cs + 0.0;
 }
 
 /* A joint's rotation and translation (cm) in one frame, channels in file order. */
@@ -271,16 +298,11 @@ static void joint_frame(const bvh_joint *j, const double *v, double R[9], double
     }
     const double r = a * (M_PI / 180.0), cs = cos(r), sn = sin(r);
     const int ax = j->ch[c] - XROT;
-    if (first) { /* I · E: its zeros as kx_mat3_mul makes them */
-      const int u = (ax + 1) % 3, w = (ax + 2) % 3;
-      double e[9];
-      memcpy(e, I, sizeof I);
-      e[u * 3 + u] = cs, e[u * 3 + w] = -sn, e[w * 3 + u] = sn, e[w * 3 + w] = cs;
-      kx_mat3_mul(R, e, R);
-      first = 0;
-    } else {
+    if (first) /* I · E: its zeros as kx_mat3_mul makes them */
+      first_axis(R, ax, cs, sn);
+    else
       rotate_axis(R, ax, cs, sn);
-    }
+    first = 0;
   }
 }
 
