@@ -236,9 +236,11 @@ static int zyx_channels(const parser *p, const int *by_kimodo, int J, int *at) {
   return 1;
 }
 
+static const int NEXT_AXIS[3] = {1, 2, 0}; /* (ax + 1) % 3 without the division */
+
 /* E, the rotation by (cs, sn) about axis ax. */
 static void axis_matrix(int ax, double cs, double sn, double E[9]) {
-  const int u = (ax + 1) % 3, w = (ax + 2) % 3;
+  const int u = NEXT_AXIS[ax], w = NEXT_AXIS[u];
   static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   memcpy(E, I, sizeof I);
   E[u * 3 + u] = cs, E[u * 3 + w] = -sn, E[w * 3 + u] = sn, E[w * 3 + w] = cs;
@@ -249,7 +251,7 @@ static void axis_matrix(int ax, double cs, double sn, double E[9]) {
  * exact zero changes nothing but the sign of a zero result, so the other terms summed in
  * the same order are the value, save where that is zero: there the full sum is taken. */
 static void rotate_axis(double R[9], int ax, double cs, double sn) {
-  const int u = (ax + 1) % 3, w = (ax + 2) % 3;
+  const int u = NEXT_AXIS[ax], w = NEXT_AXIS[u];
   double t[9];
   for (int i = 0; i < 3; i++) {
     const double *r = R + i * 3;
@@ -272,7 +274,7 @@ static void rotate_axis(double R[9], int ax, double cs, double sn) {
  * is +0 and any other is E(i,j): E + 0.0. A value that is not finite takes the product. */
 static void first_axis(double R[9], int ax, double cs, double sn) {
   static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-  const int u = (ax + 1) % 3, w = (ax + 2) % 3;
+  const int u = NEXT_AXIS[ax], w = NEXT_AXIS[u];
   if (!isfinite(cs) || !isfinite(sn)) {
     double E[9];
     axis_matrix(ax, cs, sn, E);
