@@ -40,12 +40,25 @@ static double build_band(int n, double *ab) {
  * y[j] = b[j]/U(j,j) - (U(j-2,j)/U(j,j)) y[j-2] - (U(j-1,j)/U(j,j)) y[j-1] and back
  * x[j] = y[j]/U(j,j) - (U(j,j+1)/U(j,j)) x[j+1] - (U(j,j+2)/U(j,j)) x[j+2], with the
  * quotients made once per level. Each iteration's solve is a chain through all n points
- * twice, 2,000 times per clip, so the chain is the smoother's cost: a step is a
- * multiplication and a subtraction instead of dpbtrs's division (and LAPACKE's NaN scans and
- * dtbsv's set-up per call), and two rows are taken per step, the second with the first
- * substituted in (c's D, E, F, G). The doubles differ from dpbtrs's in their last bits; the
- * float32 smooth_root_pos came out the same on every clip tried (tests/bench/README.md). */
-enum { K_INV, K_M2, K_M1, K_P1, K_P2, K_D, K_E, K_F, K_G, K_ROW };
+ * twice, 2,000 times per clip, so the chain bounds the smoother: BLOCK rows are taken per
+ * step, each as r + P y[j-2] + Q y[j-1] with r the row's part from b (a chain within the
+ * block that need not wait for the step before) and P, Q made once per level. The doubles
+ * differ from dpbtrs's in their last bits; the float32 smooth_root_pos came out the same
+ * on every clip tried (tests/bench/README.md). */
+enum { K_INV, K_M2, K_M1, K_P1, K_P2, K_FP, K_FQ, K_BP, K_BQ, K_ROW };
+#define BLOCK 4 /* 4 rows a step: 0.64 -> 0.58 ms a clip; 6 or 8 are slower again */
+
+/* A block's P and Q for rows j0, j0 + dir, ...: the row recurrence y_i = b_i - a2_i y_{i-2}
+ * - a1_i y_{i-1} run on the coefficients of y_{-2} and y_{-1}. */
+static void block_coeffs(double *c, int j0, int dir, int a2, int a1, int kp, int kq) {
+  double P2 = 1.0, P1 = 0.0, Q2 = 0.0, Q1 = 1.0;
+  for (int i = 0; i < BLOCK; i++) {
+    double *k = c + K_ROW * (size_t)(j0 + dir * i);
+    const double P = -k[a2] * P2 - k[a1] * P1, Q = -k[a2] * Q2 - k[a1] * Q1;
+    k[kp] = P, k[kq] = Q;
+    P2 = P1, P1 = P, Q2 = Q1, Q1 = Q;
+  }
+}
 
 static void band_coeffs(int n, const double *ab, double *c) {
   for (int j = 0; j < n; j++) {
@@ -56,21 +69,11 @@ static void band_coeffs(int n, const double *ab, double *c) {
     k[K_M1] = ab[1 + 3 * (size_t)j] * inv;
     k[K_P1] = j + 1 < n ? ab[1 + 3 * (size_t)(j + 1)] * inv : 0.0;
     k[K_P2] = j + 2 < n ? ab[3 * (size_t)(j + 2)] * inv : 0.0;
+    k[K_FP] = k[K_FQ] = k[K_BP] = k[K_BQ] = 0.0;
   }
-  for (int j = 0; j < n; j++) { /* row j as the second of a pair, forward and back */
-    double *k = c + K_ROW * (size_t)j;
-    k[K_D] = k[K_E] = k[K_F] = k[K_G] = 0.0;
-    if (j > 0) {
-      const double *pk = k - K_ROW;
-      k[K_D] = k[K_M1] * pk[K_M2];
-      k[K_E] = k[K_M1] * pk[K_M1] - k[K_M2];
-    }
-    if (j + 1 < n) {
-      const double *nk = k + K_ROW;
-      k[K_F] = k[K_P1] * nk[K_P1] - k[K_P2];
-      k[K_G] = k[K_P1] * nk[K_P2];
-    }
-  }
+  for (int j = 0; j + BLOCK - 1 < n; j += BLOCK) block_coeffs(c, j, 1, K_M2, K_M1, K_FP, K_FQ);
+  for (int j = n - 1; j - BLOCK + 1 >= 0; j -= BLOCK)
+    block_coeffs(c, j, -1, K_P2, K_P1, K_BP, K_BQ);
 }
 
 /* A point's x and z as the two lanes of one vector (GCC's vector extension): each lane's
@@ -78,38 +81,34 @@ static void band_coeffs(int n, const double *ab, double *c) {
  * instructions. The two lanes are the two independent chains of each solve. */
 typedef double v2d __attribute__((vector_size(16)));
 
+/* One substitution over rows first, first + dir, ... (n of them), with the quotients a2, a1
+ * of the two rows before and the blocks' kp, kq. */
+static inline void sweep(int n, const double *c, v2d *x, int first, int dir, int a2, int a1, int kp,
+                         int kq) {
+  v2d p1 = {0.0, 0.0}, p2 = {0.0, 0.0}; /* the last two rows solved */
+  int i = 0, j = first;
+  for (; i + BLOCK - 1 < n; i += BLOCK, j += BLOCK * dir) {
+    v2d r[BLOCK];
+    const double *k[BLOCK];
+    for (int b = 0; b < BLOCK; b++) k[b] = c + K_ROW * (size_t)(j + b * dir);
+    r[0] = x[j] * k[0][K_INV];
+    r[1] = x[j + dir] * k[1][K_INV] - k[1][a1] * r[0];
+    for (int b = 2; b < BLOCK; b++)
+      r[b] = x[j + b * dir] * k[b][K_INV] - k[b][a2] * r[b - 2] - k[b][a1] * r[b - 1];
+    for (int b = 0; b < BLOCK; b++) x[j + b * dir] = r[b] + k[b][kp] * p2 + k[b][kq] * p1;
+    p2 = x[j + (BLOCK - 2) * dir], p1 = x[j + (BLOCK - 1) * dir];
+  }
+  for (; i < n; i++, j += dir) {
+    const double *k = c + K_ROW * (size_t)j;
+    const v2d v = x[j] * k[K_INV] - k[a2] * p2 - k[a1] * p1;
+    x[j] = v;
+    p2 = p1, p1 = v;
+  }
+}
+
 static void band_solve(int n, const double *c, v2d *x) {
-  v2d x1 = {0.0, 0.0}, x2 = {0.0, 0.0}; /* the last two rows solved */
-  int j = 0;
-  for (; j + 1 < n; j += 2) { /* rows j and j + 1 */
-    const double *k = c + K_ROW * (size_t)j, *q = k + K_ROW;
-    const v2d b0 = x[j] * k[K_INV], b1 = x[j + 1] * q[K_INV];
-    const v2d y0 = b0 - k[K_M2] * x2 - k[K_M1] * x1;
-    const v2d y1 = (b1 - q[K_M1] * b0) + q[K_D] * x2 + q[K_E] * x1;
-    x[j] = y0, x[j + 1] = y1;
-    x2 = y0, x1 = y1;
-  }
-  for (; j < n; j++) {
-    const double *k = c + K_ROW * (size_t)j;
-    const v2d v = x[j] * k[K_INV] - k[K_M2] * x2 - k[K_M1] * x1;
-    x[j] = v;
-    x2 = x1, x1 = v;
-  }
-  x1 = x2 = (v2d){0.0, 0.0};
-  for (j = n - 1; j >= 1; j -= 2) { /* rows j and j - 1 */
-    const double *k = c + K_ROW * (size_t)j, *q = k - K_ROW;
-    const v2d y0 = x[j] * k[K_INV], y1 = x[j - 1] * q[K_INV];
-    const v2d v0 = y0 - k[K_P1] * x1 - k[K_P2] * x2;
-    const v2d v1 = (y1 - q[K_P1] * y0) + q[K_F] * x1 + q[K_G] * x2;
-    x[j] = v0, x[j - 1] = v1;
-    x2 = v0, x1 = v1;
-  }
-  for (; j >= 0; j--) {
-    const double *k = c + K_ROW * (size_t)j;
-    const v2d v = x[j] * k[K_INV] - k[K_P1] * x1 - k[K_P2] * x2;
-    x[j] = v;
-    x2 = x1, x1 = v;
-  }
+  sweep(n, c, x, 0, 1, K_M2, K_M1, K_FP, K_FQ);
+  sweep(n, c, x, n - 1, -1, K_P2, K_P1, K_BP, K_BQ);
 }
 
 /* One level: x (n points) from x0 towards targets t; work holds u, the band and the
