@@ -14,9 +14,11 @@
 #include <string.h>
 
 #include "motion/derive.h"
+#include "motion/simd.h"
+#include "motion/smooth_root_avx.h"
 
-#define MARGIN 0.06
-#define OVERRELAX 1.8
+#define MARGIN KX_SMOOTH_MARGIN
+#define OVERRELAX KX_SMOOTH_OVERRELAX
 #define ADMM_ITERS 500
 
 /* M = AᵀA + ρI in LAPACK upper band storage (kd = 2, column-major, ldab = 3). */
@@ -111,6 +113,26 @@ static void band_solve(int n, const double *c, v2d *x) {
   sweep(n, c, x, n - 1, -1, K_P2, K_P1, K_BP, K_BQ);
 }
 
+void kx_smooth_project_scalar(int n, const double *t, double *u, double *x, double rho,
+                              double inside) {
+  const v2d *tv = (const v2d *)t;
+  v2d *uv = (v2d *)u, *xv = (v2d *)x;
+  for (int k = 0; k < n; k++) {
+    const v2d d = xv[k] + uv[k] - tv[k];
+    const double ss = d[0] * d[0] + d[1] * d[1];
+    v2d z;
+    if (ss <= inside) { /* 81-98 % of the points of the examples */
+      z = d * 1.0 + tv[k];
+    } else {
+      const double norm = sqrt(ss);
+      const double f = norm > MARGIN ? MARGIN / norm : 1.0;
+      z = d * f + tv[k];
+    }
+    uv[k] += OVERRELAX * (xv[k] - z);
+    xv[k] = rho * (z - uv[k]);
+  }
+}
+
 /* One level: x (n points) from x0 towards targets t; work holds u, the band and the
  * quotients. */
 static int admm(int n, const v2d *t, v2d *x, v2d *work, kx_error *err) {
@@ -126,21 +148,14 @@ static int admm(int n, const v2d *t, v2d *x, v2d *work, kx_error *err) {
   /* below this squared distance the norm is at most MARGIN (sqrt rounds monotonically, and
    * this is under the exact MARGIN²), so the point is inside: no sqrt, no division */
   const double inside = nextafter(MARGIN * MARGIN, 0.0);
+  void (*project)(int, const double *, double *, double *, double, double) =
+      kx_smooth_project_scalar;
+#if defined(__x86_64__) || defined(__i386__)
+  if (kx_simd_avx()) /* two points a vector, the same bits (smooth_root_avx.c) */
+    project = kx_smooth_project_avx;
+#endif
   for (int it = 0; it < ADMM_ITERS; it++) {
-    for (int k = 0; k < n; k++) { /* z: x + u projected into the margin disc around t */
-      const v2d d = x[k] + u[k] - t[k];
-      const double ss = d[0] * d[0] + d[1] * d[1];
-      v2d z;
-      if (ss <= inside) { /* 81-98 % of the points of the examples */
-        z = d * 1.0 + t[k];
-      } else {
-        const double norm = sqrt(ss);
-        const double f = norm > MARGIN ? MARGIN / norm : 1.0;
-        z = d * f + t[k];
-      }
-      u[k] += OVERRELAX * (x[k] - z);
-      x[k] = rho * (z - u[k]);
-    }
+    project(n, (const double *)t, (double *)u, (double *)x, rho, inside);
     band_solve(n, c, x);
   }
   return 0;

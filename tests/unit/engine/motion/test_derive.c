@@ -12,6 +12,7 @@
 #include <cmocka.h>
 
 #include "motion/derive.h"
+#include "motion/simd.h"
 #include "motion/skeleton.h"
 
 /* posed [T,J,3] of the G1 skeleton, every joint at (0, 1, 0) but foot joint f */
@@ -107,6 +108,42 @@ static void test_smooth_root(void **state) {
   }
 }
 
+/* The AVX projection (two points a vector) gives the scalar code's bits: random root paths
+ * of every length class, jittered so that points fall inside and outside the margin. */
+static void test_smooth_root_paths_agree(void **state) {
+  (void)state;
+  if (!kx_simd_avx())
+    skip();
+  enum { TMAX = 333 };
+  float root[TMAX * 3], a[TMAX * 3], b[TMAX * 3];
+  kx_error err;
+  unsigned seed = 12345;
+  int outside = 0;
+  for (int c = 0; c < 60; c++) {
+    const int T = KX_SMOOTH_MIN_FRAMES + (c * 37) % (TMAX - KX_SMOOTH_MIN_FRAMES);
+    double px = 0, pz = 0, vx = 0.01, vz = -0.02;
+    const double jitter = 0.03 * (c % 4);
+    for (int t = 0; t < T; t++) {
+      seed = seed * 1103515245u + 12345u;
+      vx += ((seed >> 8) % 100 - 50) * 2e-4;
+      vz += ((seed >> 16) % 100 - 50) * 2e-4;
+      px += vx, pz += vz;
+      root[t * 3 + 0] = (float)(px + jitter * (((seed >> 4) % 64) / 64.0 - 0.5));
+      root[t * 3 + 1] = 0.9f;
+      root[t * 3 + 2] = (float)(pz + jitter * (((seed >> 12) % 64) / 64.0 - 0.5));
+    }
+    kx_simd_force(KX_SIMD_SCALAR);
+    assert_int_equal(kx_smooth_root(T, root, a, &err), 0);
+    kx_simd_force(KX_SIMD_AUTO);
+    assert_int_equal(kx_smooth_root(T, root, b, &err), 0);
+    if (memcmp(a, b, sizeof(float) * 3 * (size_t)T) != 0)
+      fail_msg("path %d (%d frames): the AVX projection's smooth_root_pos differs", c, T);
+    for (int t = 0; t < T; t++) /* the margin was active somewhere: the smoother moved it */
+      outside += fabs(a[t * 3] - root[t * 3]) > 0.05;
+  }
+  assert_true(outside > 0);
+}
+
 static void test_complete_keeps_given(void **state) {
   (void)state;
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
@@ -140,6 +177,7 @@ int main(void) {
       cmocka_unit_test(test_foot_contacts_thresholds),
       cmocka_unit_test(test_heading),
       cmocka_unit_test(test_smooth_root),
+      cmocka_unit_test(test_smooth_root_paths_agree),
       cmocka_unit_test(test_complete_keeps_given),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
