@@ -14,9 +14,11 @@
 #include <string.h>
 
 #include "motion/derive.h"
+#include "motion/simd.h"
+#include "motion/smooth_root_avx.h"
 
-#define MARGIN 0.06
-#define OVERRELAX 1.8
+#define MARGIN KX_SMOOTH_MARGIN
+#define OVERRELAX KX_SMOOTH_OVERRELAX
 #define ADMM_ITERS 500
 
 /* M = AᵀA + ρI in LAPACK upper band storage (kd = 2, column-major, ldab = 3). */
@@ -40,12 +42,25 @@ static double build_band(int n, double *ab) {
  * y[j] = b[j]/U(j,j) - (U(j-2,j)/U(j,j)) y[j-2] - (U(j-1,j)/U(j,j)) y[j-1] and back
  * x[j] = y[j]/U(j,j) - (U(j,j+1)/U(j,j)) x[j+1] - (U(j,j+2)/U(j,j)) x[j+2], with the
  * quotients made once per level. Each iteration's solve is a chain through all n points
- * twice, 2,000 times per clip, so the chain is the smoother's cost: a step is a
- * multiplication and a subtraction instead of dpbtrs's division (and LAPACKE's NaN scans and
- * dtbsv's set-up per call), and two rows are taken per step, the second with the first
- * substituted in (c's D, E, F, G). The doubles differ from dpbtrs's in their last bits; the
- * float32 smooth_root_pos came out the same on every clip tried (tests/bench/README.md). */
-enum { K_INV, K_M2, K_M1, K_P1, K_P2, K_D, K_E, K_F, K_G, K_ROW };
+ * twice, 2,000 times per clip, so the chain bounds the smoother: BLOCK rows are taken per
+ * step, each as r + P y[j-2] + Q y[j-1] with r the row's part from b (a chain within the
+ * block that need not wait for the step before) and P, Q made once per level. The doubles
+ * differ from dpbtrs's in their last bits; the float32 smooth_root_pos came out the same
+ * on every clip tried (tests/bench/README.md). */
+enum { K_INV, K_M2, K_M1, K_P1, K_P2, K_FP, K_FQ, K_BP, K_BQ, K_ROW };
+#define BLOCK 4 /* 4 rows a step: 0.64 -> 0.58 ms a clip; 6 or 8 are slower again */
+
+/* A block's P and Q for rows j0, j0 + dir, ...: the row recurrence y_i = b_i - a2_i y_{i-2}
+ * - a1_i y_{i-1} run on the coefficients of y_{-2} and y_{-1}. */
+static void block_coeffs(double *c, int j0, int dir, int a2, int a1, int kp, int kq) {
+  double P2 = 1.0, P1 = 0.0, Q2 = 0.0, Q1 = 1.0;
+  for (int i = 0; i < BLOCK; i++) {
+    double *k = c + K_ROW * (size_t)(j0 + dir * i);
+    const double P = -k[a2] * P2 - k[a1] * P1, Q = -k[a2] * Q2 - k[a1] * Q1;
+    k[kp] = P, k[kq] = Q;
+    P2 = P1, P1 = P, Q2 = Q1, Q1 = Q;
+  }
+}
 
 static void band_coeffs(int n, const double *ab, double *c) {
   for (int j = 0; j < n; j++) {
@@ -56,88 +71,91 @@ static void band_coeffs(int n, const double *ab, double *c) {
     k[K_M1] = ab[1 + 3 * (size_t)j] * inv;
     k[K_P1] = j + 1 < n ? ab[1 + 3 * (size_t)(j + 1)] * inv : 0.0;
     k[K_P2] = j + 2 < n ? ab[3 * (size_t)(j + 2)] * inv : 0.0;
+    k[K_FP] = k[K_FQ] = k[K_BP] = k[K_BQ] = 0.0;
   }
-  for (int j = 0; j < n; j++) { /* row j as the second of a pair, forward and back */
-    double *k = c + K_ROW * (size_t)j;
-    k[K_D] = k[K_E] = k[K_F] = k[K_G] = 0.0;
-    if (j > 0) {
-      const double *pk = k - K_ROW;
-      k[K_D] = k[K_M1] * pk[K_M2];
-      k[K_E] = k[K_M1] * pk[K_M1] - k[K_M2];
-    }
-    if (j + 1 < n) {
-      const double *nk = k + K_ROW;
-      k[K_F] = k[K_P1] * nk[K_P1] - k[K_P2];
-      k[K_G] = k[K_P1] * nk[K_P2];
-    }
+  for (int j = 0; j + BLOCK - 1 < n; j += BLOCK) block_coeffs(c, j, 1, K_M2, K_M1, K_FP, K_FQ);
+  for (int j = n - 1; j - BLOCK + 1 >= 0; j -= BLOCK)
+    block_coeffs(c, j, -1, K_P2, K_P1, K_BP, K_BQ);
+}
+
+/* A point's x and z as the two lanes of one vector (GCC's vector extension): each lane's
+ * operations are the scalar ones in the same order, so the same bits in half the
+ * instructions. The two lanes are the two independent chains of each solve. */
+typedef double v2d __attribute__((vector_size(16)));
+
+/* One substitution over rows first, first + dir, ... (n of them), with the quotients a2, a1
+ * of the two rows before and the blocks' kp, kq. */
+static inline void sweep(int n, const double *c, v2d *x, int first, int dir, int a2, int a1, int kp,
+                         int kq) {
+  v2d p1 = {0.0, 0.0}, p2 = {0.0, 0.0}; /* the last two rows solved */
+  int i = 0, j = first;
+  for (; i + BLOCK - 1 < n; i += BLOCK, j += BLOCK * dir) {
+    v2d r[BLOCK];
+    const double *k[BLOCK];
+    for (int b = 0; b < BLOCK; b++) k[b] = c + K_ROW * (size_t)(j + b * dir);
+    r[0] = x[j] * k[0][K_INV];
+    r[1] = x[j + dir] * k[1][K_INV] - k[1][a1] * r[0];
+    for (int b = 2; b < BLOCK; b++)
+      r[b] = x[j + b * dir] * k[b][K_INV] - k[b][a2] * r[b - 2] - k[b][a1] * r[b - 1];
+    for (int b = 0; b < BLOCK; b++) x[j + b * dir] = r[b] + k[b][kp] * p2 + k[b][kq] * p1;
+    p2 = x[j + (BLOCK - 2) * dir], p1 = x[j + (BLOCK - 1) * dir];
+  }
+  for (; i < n; i++, j += dir) {
+    const double *k = c + K_ROW * (size_t)j;
+    const v2d v = x[j] * k[K_INV] - k[a2] * p2 - k[a1] * p1;
+    x[j] = v;
+    p2 = p1, p1 = v;
   }
 }
 
-/* The two columns of x (n each) side by side: two independent chains. */
-static void band_solve(int n, const double *c, double *x) {
-  double *bx = x, *bz = x + n;
-  double x1 = 0.0, x2 = 0.0, z1 = 0.0, z2 = 0.0; /* the last two rows solved */
-  int j = 0;
-  for (; j + 1 < n; j += 2) { /* rows j and j + 1 */
-    const double *k = c + K_ROW * (size_t)j, *q = k + K_ROW;
-    const double bx0 = bx[j] * k[K_INV], bx1 = bx[j + 1] * q[K_INV];
-    const double bz0 = bz[j] * k[K_INV], bz1 = bz[j + 1] * q[K_INV];
-    const double y0 = bx0 - k[K_M2] * x2 - k[K_M1] * x1;
-    const double y1 = (bx1 - q[K_M1] * bx0) + q[K_D] * x2 + q[K_E] * x1;
-    const double w0 = bz0 - k[K_M2] * z2 - k[K_M1] * z1;
-    const double w1 = (bz1 - q[K_M1] * bz0) + q[K_D] * z2 + q[K_E] * z1;
-    bx[j] = y0, bx[j + 1] = y1, bz[j] = w0, bz[j + 1] = w1;
-    x2 = y0, x1 = y1, z2 = w0, z1 = w1;
-  }
-  for (; j < n; j++) {
-    const double *k = c + K_ROW * (size_t)j;
-    const double vx = bx[j] * k[K_INV] - k[K_M2] * x2 - k[K_M1] * x1;
-    const double vz = bz[j] * k[K_INV] - k[K_M2] * z2 - k[K_M1] * z1;
-    bx[j] = vx, bz[j] = vz;
-    x2 = x1, x1 = vx, z2 = z1, z1 = vz;
-  }
-  x1 = x2 = z1 = z2 = 0.0;
-  for (j = n - 1; j >= 1; j -= 2) { /* rows j and j - 1 */
-    const double *k = c + K_ROW * (size_t)j, *q = k - K_ROW;
-    const double yx0 = bx[j] * k[K_INV], yx1 = bx[j - 1] * q[K_INV];
-    const double yz0 = bz[j] * k[K_INV], yz1 = bz[j - 1] * q[K_INV];
-    const double v0 = yx0 - k[K_P1] * x1 - k[K_P2] * x2;
-    const double v1 = (yx1 - q[K_P1] * yx0) + q[K_F] * x1 + q[K_G] * x2;
-    const double u0 = yz0 - k[K_P1] * z1 - k[K_P2] * z2;
-    const double u1 = (yz1 - q[K_P1] * yz0) + q[K_F] * z1 + q[K_G] * z2;
-    bx[j] = v0, bx[j - 1] = v1, bz[j] = u0, bz[j - 1] = u1;
-    x2 = v0, x1 = v1, z2 = u0, z1 = u1;
-  }
-  for (; j >= 0; j--) {
-    const double *k = c + K_ROW * (size_t)j;
-    const double vx = bx[j] * k[K_INV] - k[K_P1] * x1 - k[K_P2] * x2;
-    const double vz = bz[j] * k[K_INV] - k[K_P1] * z1 - k[K_P2] * z2;
-    bx[j] = vx, bz[j] = vz;
-    x2 = x1, x1 = vx, z2 = z1, z1 = vz;
+static void band_solve(int n, const double *c, v2d *x) {
+  sweep(n, c, x, 0, 1, K_M2, K_M1, K_FP, K_FQ);
+  sweep(n, c, x, n - 1, -1, K_P2, K_P1, K_BP, K_BQ);
+}
+
+void kx_smooth_project_scalar(int n, const double *t, double *u, double *x, double rho,
+                              double inside) {
+  const v2d *tv = (const v2d *)t;
+  v2d *uv = (v2d *)u, *xv = (v2d *)x;
+  for (int k = 0; k < n; k++) {
+    const v2d d = xv[k] + uv[k] - tv[k];
+    const double ss = d[0] * d[0] + d[1] * d[1];
+    v2d z;
+    if (ss <= inside) { /* 81-98 % of the points of the examples */
+      z = d * 1.0 + tv[k];
+    } else {
+      const double norm = sqrt(ss);
+      const double f = norm > MARGIN ? MARGIN / norm : 1.0;
+      z = d * f + tv[k];
+    }
+    uv[k] += OVERRELAX * (xv[k] - z);
+    xv[k] = rho * (z - uv[k]);
   }
 }
 
-/* One level: x (n points, x coords then z coords) from x0 towards targets t. */
-static int admm(int n, const double *t, double *x, double *work, kx_error *err) {
-  double *ab = work, *u = ab + 3 * (size_t)n, *c = u + 2 * (size_t)n;
+/* One level: x (n points) from x0 towards targets t; work holds u, the band and the
+ * quotients. */
+static int admm(int n, const v2d *t, v2d *x, v2d *work, kx_error *err) {
+  v2d *u = work;
+  double *ab = (double *)(u + n), *c = ab + 3 * (size_t)n;
   double rho = build_band(n, ab);
   lapack_int info = LAPACKE_dpbtrf(LAPACK_COL_MAJOR, 'U', n, 2, ab, 3);
   if (info != 0)
     return kx_fail(err, KX_E_INTERNAL, "smooth_root_pos: banded factorisation failed (%d)",
                    (int)info);
-  memset(u, 0, sizeof(double) * 2 * (size_t)n);
+  memset(u, 0, sizeof(v2d) * (size_t)n);
   band_coeffs(n, ab, c);
+  /* below this squared distance the norm is at most MARGIN (sqrt rounds monotonically, and
+   * this is under the exact MARGIN²), so the point is inside: no sqrt, no division */
+  const double inside = nextafter(MARGIN * MARGIN, 0.0);
+  void (*project)(int, const double *, double *, double *, double, double) =
+      kx_smooth_project_scalar;
+#if defined(__x86_64__) || defined(__i386__)
+  if (kx_simd_avx()) /* two points a vector, the same bits (smooth_root_avx.c) */
+    project = kx_smooth_project_avx;
+#endif
   for (int it = 0; it < ADMM_ITERS; it++) {
-    for (int k = 0; k < n; k++) { /* z: x + u projected into the margin disc around t */
-      double dx = x[k] + u[k] - t[k], dz = x[n + k] + u[n + k] - t[n + k];
-      double norm = sqrt(dx * dx + dz * dz);
-      const double f = norm > MARGIN ? MARGIN / norm : 1.0; /* × 1 is exact: no branch */
-      const double zx = dx * f + t[k], zz = dz * f + t[n + k];
-      u[k] += OVERRELAX * (x[k] - zx);
-      u[n + k] += OVERRELAX * (x[n + k] - zz);
-      x[k] = rho * (zx - u[k]);
-      x[n + k] = rho * (zz - u[n + k]);
-    }
+    project(n, (const double *)t, (double *)u, (double *)x, rho, inside);
     band_solve(n, c, x);
   }
   return 0;
@@ -151,7 +169,9 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
   /* s: the signal being smoothed, [T][2]; per level: targets, x, band, u, quotients, coarse copy */
   const size_t nT = (size_t)T;
   double *s = malloc(sizeof(double) * 2 * nT);
-  double *buf = malloc(sizeof(double) * (6 + 5 + K_ROW) * nT);
+  /* per point: targets, x, u and the coarse copy (a vector each), the band (3 doubles) and
+   * the quotients (K_ROW), in whole vectors */
+  v2d *buf = aligned_alloc(sizeof(v2d), sizeof(v2d) * (4 + (3 + K_ROW + 1) / 2) * nT);
   if (!s || !buf) {
     free(s);
     free(buf);
@@ -172,19 +192,18 @@ int kx_smooth_root(int T, const float *root, float *out, kx_error *err) {
   int rc = 0;
   for (int step = 1 << levels;; step /= 2) {
     const int n = (T - 1) / step + 1;
-    double *tg = buf, *x = tg + 2 * nT, *work = x + 2 * nT, *c = work + (5 + K_ROW) * nT;
+    v2d *tg = buf, *x = tg + nT, *work = x + nT;
+    double *c = (double *)(work + nT) + (3 + K_ROW) * nT;
     for (int k = 0; k < n; k++) {
       const size_t f = (size_t)k * step;
-      tg[k] = root[f * 3 + 0];
-      tg[n + k] = root[f * 3 + 2];
-      x[k] = s[2 * f];
-      x[n + k] = s[2 * f + 1];
+      tg[k] = (v2d){root[f * 3 + 0], root[f * 3 + 2]};
+      x[k] = (v2d){s[2 * f], s[2 * f + 1]};
     }
     if ((rc = admm(n, tg, x, work, err)) != 0)
       break;
     for (int k = 0; k < n; k++) {
-      s[2 * (size_t)k * step] = x[k];
-      s[2 * (size_t)k * step + 1] = x[n + k];
+      s[2 * (size_t)k * step] = x[k][0];
+      s[2 * (size_t)k * step + 1] = x[k][1];
     }
     /* to the next level: the frames half a stride after each point */
     const int next = step / 2;
