@@ -124,12 +124,15 @@ def call_graph(build):
     """module -> modules it calls, from the object files' symbols."""
     objs = []
     for dp, _, fs in os.walk(os.path.join(build, "CMakeFiles")):
-        if os.path.basename(dp) == "CMakeFiles" or "kx_export_" in dp:
+        # kx_export_* and the S3 module compile again what kxclient and kxcore hold;
+        # kxcore_nos3's loader stands in for the S3 store kxcore links
+        if os.path.basename(dp) == "CMakeFiles" or any(
+                x in dp for x in ("kx_export_", "kx_s3_module", "kxcore_nos3")):
             continue
         for f in fs:
-            if f.endswith(".c.o") and ("kxcore" in dp or "kxcommon" in dp or "kxproto" in dp
-                                       or "kxservice" in dp or "kxclient" in dp
-                                       or "kimodo-export" in dp):
+            if f.endswith(".c.o") and any(x in dp for x in (
+                    "kxcore", "kxengine", "kxcommon", "kxproto", "kxservice", "kxclient",
+                    "kimodo-export")):
                 objs.append(os.path.join(dp, f))
     defined, used = {}, {}
     for o in objs:

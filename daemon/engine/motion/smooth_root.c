@@ -133,6 +133,14 @@ void kx_smooth_project_scalar(int n, const double *t, double *u, double *x, doub
   }
 }
 
+#if defined(__x86_64__) || defined(__i386__)
+static void project_avx(int n, const double *t, double *u, double *x, double rho, double inside) {
+  const int k = kx_smooth_project_avx(n, t, u, x, rho, inside);
+  if (k < n)
+    kx_smooth_project_scalar(n - k, t + 2 * k, u + 2 * k, x + 2 * k, rho, inside);
+}
+#endif
+
 /* One level: x (n points) from x0 towards targets t; work holds u, the band and the
  * quotients. */
 static int admm(int n, const v2d *t, v2d *x, v2d *work, kx_error *err) {
@@ -152,7 +160,7 @@ static int admm(int n, const v2d *t, v2d *x, v2d *work, kx_error *err) {
       kx_smooth_project_scalar;
 #if defined(__x86_64__) || defined(__i386__)
   if (kx_simd_avx()) /* two points a vector, the same bits (smooth_root_avx.c) */
-    project = kx_smooth_project_avx;
+    project = project_avx;
 #endif
   for (int it = 0; it < ADMM_ITERS; it++) {
     project(n, (const double *)t, (double *)u, (double *)x, rho, inside);

@@ -9,8 +9,7 @@
 
 #include "motion/smooth_root_avx.h"
 
-void kx_smooth_project_avx(int n, const double *t, double *u, double *x, double rho,
-                           double inside) {
+int kx_smooth_project_avx(int n, const double *t, double *u, double *x, double rho, double inside) {
   const __m256d vin = _mm256_set1_pd(inside), margin = _mm256_set1_pd(KX_SMOOTH_MARGIN);
   const __m256d one = _mm256_set1_pd(1.0), relax = _mm256_set1_pd(KX_SMOOTH_OVERRELAX);
   const __m256d vrho = _mm256_set1_pd(rho);
@@ -34,7 +33,6 @@ void kx_smooth_project_avx(int n, const double *t, double *u, double *x, double 
     _mm256_storeu_pd(u + 2 * k, un);
     _mm256_storeu_pd(x + 2 * k, _mm256_mul_pd(vrho, _mm256_sub_pd(z, un)));
   }
-  if (k < n)
-    kx_smooth_project_scalar(n - k, t + 2 * k, u + 2 * k, x + 2 * k, rho, inside);
+  return k;
 }
 #endif

@@ -12,7 +12,9 @@
 void kx_smooth_project_scalar(int n, const double *t, double *u, double *x, double rho,
                               double inside);
 #if defined(__x86_64__) || defined(__i386__)
-void kx_smooth_project_avx(int n, const double *t, double *u, double *x, double rho, double inside);
+/* The points in pairs; returns how many it did (n rounded down to even): the caller does
+ * the last one with the scalar code. */
+int kx_smooth_project_avx(int n, const double *t, double *u, double *x, double rho, double inside);
 #endif
 
 #endif
