@@ -39,6 +39,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "export/bvh.h"
 #include "export/bvh_kimodo.h"
 #include "export/formats.h"
 #include "export/numfmt.h"
@@ -60,14 +61,14 @@ static const char *const bvh_six_channels =
 static const char *const bvh_three_channels = "CHANNELS 3 Zrotation Yrotation Xrotation";
 
 typedef struct bvh_out {
-  kx_sink *sink;
+  kx_sink *sink; /* NULL: the buffer grows and holds the whole text (a part, bvh.h) */
   char *buf;
-  size_t len;
+  size_t len, cap;
   int kimodo; /* numbers as Python's repr(round(v, 6)), else "%.6f" */
 } bvh_out;
 
 static int out_flush(bvh_out *o, kx_error *err) {
-  if (o->len == 0)
+  if (o->len == 0 || !o->sink)
     return 0;
   size_t n = o->len;
   o->len = 0;
@@ -76,7 +77,16 @@ static int out_flush(bvh_out *o, kx_error *err) {
 
 /* Makes room for n more bytes. */
 static int out_room(bvh_out *o, size_t n, kx_error *err) {
-  return o->len + n > BVH_BUF_CAP ? out_flush(o, err) : 0;
+  if (o->len + n <= o->cap)
+    return 0;
+  if (o->sink)
+    return out_flush(o, err);
+  size_t cap = 2 * o->cap > o->len + n ? 2 * o->cap : o->len + n;
+  char *b = realloc(o->buf, cap);
+  if (!b)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: out of memory for %zu bytes of text", cap);
+  o->buf = b, o->cap = cap;
+  return 0;
 }
 
 static void out_mem(bvh_out *o, const char *s, size_t n) {
@@ -541,11 +551,32 @@ bad:
   return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
 }
 
-int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
+/* One export's state: checked motion, joint order, channel state, the chain's inputs. */
+typedef struct bvh_run {
+  const kx_motion *m;
+  bvh_out o;
+  int tpose, *order;
+  bvh_joint_state *js;
+  bvh_frame_work *w;
+  void *lanes;
+  bvh_kept kept;
+  kx_bvh_kimodo chain;
+} bvh_run;
+
+static void run_free(bvh_run *r) {
+  free(r->o.buf);
+  free(r->order);
+  free(r->js);
+  free(r->w);
+  free(r->lanes);
+}
+
+/* Checks m, allocates and writes the header into r->o (sink NULL: into a growing buffer). */
+static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
+                     kx_error *err) {
   const kx_skeleton *s = m->skel;
-  const int tpose = kx_options_choice(opts, "bvh_rest") == 1;
   const int euler = kx_options_choice(opts, "bvh_euler"); /* wrapped, continuous, unwrapped */
-  const int continuous = euler == 1;
+  *r = (bvh_run){.m = m, .tpose = kx_options_choice(opts, "bvh_rest") == 1};
   if (!s || s->id != KX_SKEL_SOMA77 || !s->bvh_neutral_joints || !s->t_pose_global_offsets)
     return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: bvh is for SOMA skeletons only, not %s",
                    s ? s->name : "(none)");
@@ -556,59 +587,90 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
   if (!(m->fps > 0.0) || !isfinite(1.0 / m->fps))
     return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
 
-  int J = m->J, rc = -1;
-  bvh_out o = {.sink = sink, .buf = malloc(BVH_BUF_CAP), .len = 0, .kimodo = euler == 0};
-  int *order = malloc(sizeof(int) * (size_t)J);
-  bvh_joint_state *js = calloc((size_t)J, sizeof *js);
-  bvh_frame_work *w = malloc(sizeof *w);
-  void *lanes = o.kimodo ? aligned_alloc(32, kx_bvh_kimodo_block_work(J)) : NULL;
-  if (!o.buf || !order || !js || !w || (o.kimodo && !lanes)) {
-    kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
-    goto done;
-  }
+  const int J = m->J;
+  r->o = (bvh_out){.sink = sink, .buf = malloc(BVH_BUF_CAP), .cap = BVH_BUF_CAP, .kimodo = !euler};
+  r->order = malloc(sizeof(int) * (size_t)J);
+  r->js = calloc((size_t)J, sizeof *r->js);
+  r->w = malloc(sizeof *r->w);
+  r->lanes = r->o.kimodo ? aligned_alloc(32, kx_bvh_kimodo_block_work(J)) : NULL;
+  if (!r->o.buf || !r->order || !r->js || !r->w || (r->o.kimodo && !r->lanes))
+    return kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
   static const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   for (int j = 0; j < J; j++) {
-    if (tpose)
-      memcpy(js[j].s, identity, sizeof identity);
+    if (r->tpose)
+      memcpy(r->js[j].s, identity, sizeof identity);
     else
-      kx_mat3_from_f32(s->t_pose_global_offsets[j], js[j].s);
-    js[j].continuous = continuous;
+      kx_mat3_from_f32(s->t_pose_global_offsets[j], r->js[j].s);
+    r->js[j].continuous = euler == 1;
   }
-  for (int j = 0; j < J; j++) js[j].sp = s->parents[j] < 0 ? NULL : js[s->parents[j]].s;
-  bvh_kept kept = {kept_array(m, "bvh_rotations", 1), NULL, kept_array(m, "bvh_root_cm", 0), NULL};
-  if (kept.hi)
-    kept.lo = kept_array(m, "bvh_rotations_residual", 1);
-  if (kept.root_hi)
-    kept.root_lo = kept_array(m, "bvh_root_cm_residual", 0);
-  if (write_header(&o, m, tpose ? s->neutral_joints : s->bvh_neutral_joints, order, err) < 0)
-    goto done;
+  for (int j = 0; j < J; j++) r->js[j].sp = s->parents[j] < 0 ? NULL : r->js[s->parents[j]].s;
+  r->kept =
+      (bvh_kept){kept_array(m, "bvh_rotations", 1), NULL, kept_array(m, "bvh_root_cm", 0), NULL};
+  if (r->kept.hi)
+    r->kept.lo = kept_array(m, "bvh_rotations_residual", 1);
+  if (r->kept.root_hi)
+    r->kept.root_lo = kept_array(m, "bvh_root_cm_residual", 0);
   /* Kimodo's locals: its float32 ones where ours were derived in double */
-  const float *kl = m->kimodo_local ? m->kimodo_local : m->local_rot_mats;
-  const kx_bvh_kimodo chain = {.J = J,
-                               .parents = s->parents,
-                               .S = tpose ? NULL : s->t_pose_global_offsets,
-                               .from_globals = m->bvh_from_globals,
-                               .local = kl,
-                               .global = m->kimodo_local ? NULL : m->global_rot_mats};
+  r->chain = (kx_bvh_kimodo){.J = J,
+                             .parents = s->parents,
+                             .S = r->tpose ? NULL : s->t_pose_global_offsets,
+                             .from_globals = m->bvh_from_globals,
+                             .local = m->kimodo_local ? m->kimodo_local : m->local_rot_mats,
+                             .global = m->kimodo_local ? NULL : m->global_rot_mats};
+  return write_header(&r->o, m, r->tpose ? s->neutral_joints : s->bvh_neutral_joints, r->order,
+                      err);
+}
+
+/* The motion lines of frames [t0, t1). Kimodo's text reads nothing of the frames before t0
+ * (a joint's kept text only saves work), so any t0 gives the lines of the whole file. */
+static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
+  const kx_motion *m = r->m;
+  const int J = m->J;
   int block_angles = 0;
-  for (int t = 0; t < m->T; t++) {
-    const int b = t % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block of frames at once */
-    if (o.kimodo && b == 0)
+  for (int t = t0; t < t1; t++) {
+    const int b = (t - t0) % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block at once */
+    if (r->o.kimodo && b == 0)
       block_angles = kx_bvh_kimodo_locals_block(
-          &chain, t, m->T - t < KX_BVH_KIMODO_LANES ? m->T - t : KX_BVH_KIMODO_LANES, lanes, w->lp,
-          w->zyxb);
-    const float *zyx = block_angles ? w->zyxb + (size_t)b * J * 3 : NULL;
-    if ((o.kimodo ? write_frame_kimodo(&o, m, t, order, js, w->lp + (size_t)b * J * 9, zyx, &kept,
-                                       w, err)
-                  : write_frame(&o, m, t, order, js, &kept, w, err)) < 0)
-      goto done;
+          &r->chain, t, t1 - t < KX_BVH_KIMODO_LANES ? t1 - t : KX_BVH_KIMODO_LANES, r->lanes,
+          r->w->lp, r->w->zyxb);
+    const float *zyx = block_angles ? r->w->zyxb + (size_t)b * J * 3 : NULL;
+    if ((r->o.kimodo ? write_frame_kimodo(&r->o, m, t, r->order, r->js,
+                                          r->w->lp + (size_t)b * J * 9, zyx, &r->kept, r->w, err)
+                     : write_frame(&r->o, m, t, r->order, r->js, &r->kept, r->w, err)) < 0)
+      return -1;
   }
-  rc = out_flush(&o, err);
-done:
-  free(o.buf);
-  free(order);
-  free(js);
-  free(w);
-  free(lanes);
+  return 0;
+}
+
+int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
+  bvh_run r;
+  int rc = -1;
+  if (run_begin(&r, m, opts, sink, err) == 0 && run_frames(&r, 0, m->T, err) == 0)
+    rc = out_flush(&r.o, err);
+  run_free(&r);
+  return rc;
+}
+
+int kx_bvh_parts_ok(const kx_option_set *opts) { return kx_options_choice(opts, "bvh_euler") == 0; }
+
+int kx_bvh_part(const kx_motion *m, const kx_option_set *opts, int part, int n_parts, char **text,
+                size_t *len, kx_error *err) {
+  *text = NULL, *len = 0;
+  if (!kx_bvh_parts_ok(opts) || n_parts < 1 || part < 0 || part >= n_parts || n_parts > m->T)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: part %d of %d of %d frames in bvh_euler %d", part,
+                   n_parts, m->T, kx_options_choice(opts, "bvh_euler"));
+  bvh_run r;
+  int rc = run_begin(&r, m, opts, NULL, err);
+  if (rc == 0) {
+    if (part > 0)
+      r.o.len = 0; /* the header is part 0's; the others needed only its joint order */
+    const int t0 = (int)((int64_t)m->T * part / n_parts);
+    rc = run_frames(&r, t0, (int)((int64_t)m->T * (part + 1) / n_parts), err);
+  }
+  if (rc == 0) {
+    *text = r.o.buf, *len = r.o.len;
+    r.o.buf = NULL;
+  }
+  run_free(&r);
   return rc;
 }

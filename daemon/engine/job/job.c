@@ -11,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "export/bvh.h"
 #include "job/naming.h"
 
 /* Every target is checked, so an `exists` names all of them that exist (the first few,
@@ -59,11 +60,13 @@ void kx_job_result_free(kx_job_result *res) {
   memset(res, 0, sizeof *res);
 }
 
-/* Writes one format of one sample into a new file of the transaction; with lock, the
- * transaction is touched under it only (the fanout's tasks share one). */
+/* Writes one format of one sample into a new file of the transaction: the exporter's bytes,
+ * or with parts the n texts given (a BVH made in parts). With lock, the transaction is
+ * touched under it only (the fanout's tasks share one). */
 static int write_one(kx_store_txn *t, const char *rel, const kx_format_desc *fmt,
-                     const kx_motion *m, const kx_option_set *opts, uint64_t *bytes,
-                     pthread_mutex_t *lock, kx_error *err) {
+                     const kx_motion *m, const kx_option_set *opts, char *const *parts,
+                     const size_t *part_len, int n_parts, uint64_t *bytes, pthread_mutex_t *lock,
+                     kx_error *err) {
   kx_store_file *f;
   if (lock)
     pthread_mutex_lock(lock);
@@ -73,7 +76,11 @@ static int write_one(kx_store_txn *t, const char *rel, const kx_format_desc *fmt
   if (rc < 0)
     return -1;
   kx_sink *sink = kx_store_sink(f);
-  rc = fmt->export_fn(m, opts, sink, err);
+  if (parts) /* the texts outlive the file: the sink may keep them until its flush */
+    for (int p = 0; p < n_parts && rc == 0; p++)
+      rc = kx_sink_write_ref(sink, parts[p], part_len[p], err);
+  else
+    rc = fmt->export_fn(m, opts, sink, err);
   *bytes += sink->bytes; /* before finish, which frees the file and its sink */
   kx_error ferr;
   if (lock)
@@ -112,21 +119,33 @@ static int name_all(const kx_job *job, const kx_format_desc *const *fmts, int nf
   return kx_name_check_unique((const char *const *)res->paths, n, err);
 }
 
+/* A BVH of at least 2·KX_BVH_PART_FRAMES frames is made in parts on the fanout's threads
+ * (bvh.h), up to KX_BVH_PARTS of them, and the last part done writes the file: one
+ * request's BVH, the longest of its files, then takes a fraction of its time. */
+#define KX_BVH_PARTS 4
+#define KX_BVH_PART_FRAMES 16
+#define KX_FAN_TASKS (KX_MAX_FORMATS + KX_BVH_PARTS)
+
 uint64_t kx_job_working_bytes(const kx_format_desc *const *fmts, int n_fmts, uint64_t samples,
                               uint64_t stem_len, uint64_t T) {
-  uint64_t per_frame = 0;
-  for (int f = 0; f < n_fmts; f++) /* a fanout writes every format of a sample at once */
+  uint64_t per_frame = 0, parts = 0;
+  for (int f = 0; f < n_fmts; f++) { /* a fanout writes every format of a sample at once */
     per_frame += fmts[f]->work_per_frame;
+    if (fmts[f]->export_fn == kx_export_bvh) /* in parts: each its buffers, the whole text */
+      per_frame += KX_BVH_PART_BYTES_PER_FRAME, parts = KX_BVH_PARTS;
+  }
   /* a path is the stem, a folder of the same name, a suffix and an index */
   const uint64_t per_path = 2 * stem_len + 48 + sizeof(char *);
   const uint64_t folders = stem_len / 2 + 2; /* each at least one byte and a '/' */
   return samples * (uint64_t)n_fmts * (per_path + KX_STORE_FILE_BYTES) +
          folders * KX_STORE_DIR_BYTES + T * per_frame +
-         (uint64_t)(n_fmts > 0 ? n_fmts : 1) * KX_EXPORT_WORK_FIXED;
+         ((uint64_t)(n_fmts > 0 ? n_fmts : 1) + parts) * KX_EXPORT_WORK_FIXED;
 }
 
-/* One sample's formats written at once: each task opens, exports and finishes its file;
- * the transaction is touched under `lock` only (a transaction belongs to one thread). */
+
+/* One sample's formats written at once: each task opens, exports and finishes its file, or
+ * makes one part of the split format's text; the transaction is touched under `lock` only
+ * (a transaction belongs to one thread). */
 typedef struct fan_files {
   kx_store_txn *t;
   char *const *paths;
@@ -136,25 +155,71 @@ typedef struct fan_files {
   pthread_mutex_t lock;
   atomic_int first_failed; /* the format whose file failed first, -1 none; the tasks not
                               yet started then skip their work */
-  int rc[KX_MAX_FORMATS];  /* 0 written, -1 failed (err), 1 skipped */
+  kx_error first_err;      /* its error, under lock */
+  int n_tasks;
+  int task_fmt[KX_FAN_TASKS], task_part[KX_FAN_TASKS]; /* part -1: the whole file */
   uint64_t bytes[KX_MAX_FORMATS];
-  kx_error err[KX_MAX_FORMATS];
+  int split_fmt, n_parts; /* the format made in parts (-1 none) */
+  atomic_int parts_left;
+  char *part[KX_BVH_PARTS];
+  size_t part_len[KX_BVH_PARTS];
 } fan_files;
 
-static void fan_file(void *arg, int f) {
+static void fan_fail(fan_files *ff, int f, const kx_error *err) {
+  pthread_mutex_lock(&ff->lock);
+  int none = -1;
+  if (atomic_compare_exchange_strong(&ff->first_failed, &none, f))
+    ff->first_err = *err;
+  pthread_mutex_unlock(&ff->lock);
+}
+
+/* One part of the split format; the last one done writes the file from all of them. */
+static void fan_part(fan_files *ff, int p) {
+  const int f = ff->split_fmt;
+  kx_error err;
+  kx_error_clear(&err);
+  if (atomic_load(&ff->first_failed) < 0 &&
+      kx_bvh_part(ff->m, ff->opts, p, ff->n_parts, &ff->part[p], &ff->part_len[p], &err) < 0)
+    fan_fail(ff, f, &err);
+  if (atomic_fetch_sub(&ff->parts_left, 1) != 1 || atomic_load(&ff->first_failed) >= 0)
+    return;
+  if (write_one(ff->t, ff->paths[f], ff->fmts[f], ff->m, ff->opts, ff->part, ff->part_len,
+                ff->n_parts, &ff->bytes[f], &ff->lock, &err) < 0)
+    fan_fail(ff, f, &err);
+}
+
+static void fan_task(void *arg, int i) {
   fan_files *ff = arg;
-  kx_error *err = &ff->err[f];
-  kx_error_clear(err);
-  if (atomic_load(&ff->first_failed) >= 0) {
-    ff->rc[f] = 1;
+  const int f = ff->task_fmt[i];
+  if (ff->task_part[i] >= 0) {
+    fan_part(ff, ff->task_part[i]);
     return;
   }
-  int rc =
-      write_one(ff->t, ff->paths[f], ff->fmts[f], ff->m, ff->opts, &ff->bytes[f], &ff->lock, err);
-  ff->rc[f] = rc;
-  int none = -1;
-  if (rc < 0)
-    atomic_compare_exchange_strong(&ff->first_failed, &none, f);
+  if (atomic_load(&ff->first_failed) >= 0)
+    return;
+  kx_error err;
+  kx_error_clear(&err);
+  if (write_one(ff->t, ff->paths[f], ff->fmts[f], ff->m, ff->opts, NULL, NULL, 0, &ff->bytes[f],
+                &ff->lock, &err) < 0)
+    fan_fail(ff, f, &err);
+}
+
+/* The tasks: each format's file, the BVH's (when it can be split) as its parts. */
+static void fan_plan(fan_files *ff, int nf) {
+  ff->split_fmt = -1;
+  for (int f = 0; f < nf; f++) {
+    int parts = ff->m->T / KX_BVH_PART_FRAMES;
+    parts = parts < KX_BVH_PARTS ? parts : KX_BVH_PARTS;
+    if (ff->split_fmt < 0 && ff->fmts[f]->export_fn == kx_export_bvh && parts >= 2 &&
+        kx_bvh_parts_ok(ff->opts)) {
+      ff->split_fmt = f, ff->n_parts = parts;
+      atomic_init(&ff->parts_left, parts);
+      for (int p = 0; p < parts; p++, ff->n_tasks++)
+        ff->task_fmt[ff->n_tasks] = f, ff->task_part[ff->n_tasks] = p;
+    } else {
+      ff->task_fmt[ff->n_tasks] = f, ff->task_part[ff->n_tasks++] = -1;
+    }
+  }
 }
 
 /* Every format of one sample through the fanout; on failure *err is the error of the file
@@ -169,14 +234,23 @@ static int write_sample_fanout(const kx_job_fanout *fan, kx_store_txn *t, char *
   *ff = (fan_files){.t = t, .paths = paths, .fmts = fmts, .m = m, .opts = opts};
   pthread_mutex_init(&ff->lock, NULL);
   atomic_init(&ff->first_failed, -1);
-  fan->run(fan->ctx, nf, fan_file, ff);
+  fan_plan(ff, nf);
+  fan->run(fan->ctx, ff->n_tasks, fan_task, ff);
   for (int f = 0; f < nf; f++) *bytes += ff->bytes[f];
   int first = atomic_load(&ff->first_failed);
   if (first >= 0)
-    *err = ff->err[first];
+    *err = ff->first_err;
+  for (int p = 0; p < ff->n_parts; p++) free(ff->part[p]);
   pthread_mutex_destroy(&ff->lock);
   free(ff);
   return first >= 0 ? -1 : 0;
+}
+
+/* Whether a sample goes through the fanout: several files, or a BVH it splits. */
+static int use_fanout(const kx_job *job, kx_store *store, int nf, const kx_option_set *opts) {
+  if (!job->fanout || !kx_store_files_in_parallel(store))
+    return 0;
+  return nf > 1 || (job->formats[0]->export_fn == kx_export_bvh && kx_bvh_parts_ok(opts));
 }
 
 int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error *err) {
@@ -217,7 +291,7 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
       goto fail;
     if (s == 0)
       res->frames = (uint32_t)m.T;
-    if (job->fanout && nf > 1 && kx_store_files_in_parallel(store)) {
+    if (use_fanout(job, store, nf, opts)) {
       if (write_sample_fanout(job->fanout, t, res->paths + s * nf, fmts, nf, &m, opts, &res->bytes,
                               err) < 0) {
         kx_motion_free(&m);
@@ -225,7 +299,8 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
       }
     } else {
       for (int f = 0; f < nf; f++)
-        if (write_one(t, res->paths[s * nf + f], fmts[f], &m, opts, &res->bytes, NULL, err) < 0) {
+        if (write_one(t, res->paths[s * nf + f], fmts[f], &m, opts, NULL, NULL, 0, &res->bytes,
+                      NULL, err) < 0) {
           kx_motion_free(&m);
           goto fail;
         }

@@ -1,5 +1,6 @@
-/* kx_job with a fanout: a sample's formats written at once on other threads give the same
- * files, byte for byte, as one after another; a format failing on another thread fails
+/* kx_job with a fanout: a sample's formats written at once on other threads, the BVH's
+ * frames made in parts (Kimodo's text), give the same files, byte for byte, as one after
+ * another; a format failing on another thread fails
  * the whole export and the store keeps nothing of it; a store that cannot take files in
  * parallel is written one file at a time even with a fanout. */
 #include <setjmp.h>
@@ -18,7 +19,8 @@
 #include "motion/rotation.h"
 #include "store/store.h"
 
-#define N_FRAMES 12
+/* 4 BVH parts of 17-18 frames: each starts inside a block of the chain's 8 lanes */
+#define N_FRAMES 70
 #define N_JOINTS 30 /* somaskel30: exported on somaskel77 as npz, bvh and glb */
 
 /* ---- the sample: T frames of somaskel30 with every joint turning ---------------- */
@@ -79,7 +81,7 @@ typedef struct task_thread {
   int i;
 } task_thread;
 
-static atomic_int fanout_calls;
+static atomic_int fanout_calls, fanout_tasks;
 
 static void *task_main(void *p) {
   task_thread *t = p;
@@ -90,6 +92,7 @@ static void *task_main(void *p) {
 static void threads_run(void *ctx, int n, void (*task)(void *arg, int i), void *arg) {
   (void)ctx;
   atomic_fetch_add(&fanout_calls, 1);
+  atomic_fetch_add(&fanout_tasks, n);
   task_thread *ts = calloc((size_t)n, sizeof *ts);
   assert_non_null(ts);
   for (int i = n - 1; i >= 0; i--) {
@@ -176,22 +179,48 @@ static const kx_store_ops picky_serial_ops = {.begin = picky_begin,
 
 static const char *const formats[] = {"npz", "bvh", "glb"};
 
-static int export(kx_store *store, const char *stem, const kx_job_fanout *fan, clip *c,
-                  kx_job_result *res, kx_error *err) {
+/* The first n of formats[] (bvh alone: n 1, first 1), bvh_euler `euler` (NULL: default). */
+static int export_some(kx_store *store, const char *stem, const kx_job_fanout *fan, clip *c,
+                       int first, int n, const char *euler, kx_job_result *res, kx_error *err) {
   const kx_format_desc *fmts[KX_MAX_FORMATS];
   int nf = 0;
-  if (kx_formats_resolve(KX_SKEL_SOMA30, 1, formats, 3, fmts, &nf, err) < 0)
+  if (kx_formats_resolve(KX_SKEL_SOMA30, 1, formats + first, n, fmts, &nf, err) < 0)
+    return -1;
+  kx_option_set opts;
+  kx_options_init(&opts);
+  if (euler && kx_options_set_choice(&opts, "bvh_euler", euler, err) < 0)
     return -1;
   kx_job job = {.skeleton = KX_SKEL_SOMA30,
                 .output = stem,
                 .n_formats = nf,
                 .formats = fmts,
+                .options = &opts,
                 .samples = 2,
                 .sample = clip_sample,
                 .ctx = c,
                 .fanout = fan};
   kx_error_clear(err);
   return kx_job_run(store, &job, res, err);
+}
+
+static int export(kx_store *store, const char *stem, const kx_job_fanout *fan, clip *c,
+                  kx_job_result *res, kx_error *err) {
+  return export_some(store, stem, fan, c, 0, 3, NULL, res, err);
+}
+
+/* Every file of a and b the same bytes. */
+static void same_files(kx_store *store, const kx_job_result *a, const kx_job_result *b) {
+  assert_int_equal(a->n_paths, b->n_paths);
+  assert_true(a->bytes == b->bytes);
+  for (int i = 0; i < a->n_paths; i++) {
+    size_t la, lb;
+    const uint8_t *x = kx_store_memory_get(store, a->paths[i], &la);
+    const uint8_t *y = kx_store_memory_get(store, b->paths[i], &lb);
+    assert_non_null(x);
+    assert_non_null(y);
+    assert_int_equal(la, lb);
+    assert_memory_equal(x, y, la);
+  }
 }
 
 static void test_same_bytes(void **state) {
@@ -202,9 +231,11 @@ static void test_same_bytes(void **state) {
   kx_job_result seq, par;
   assert_int_equal(export(store, "seq/walk", NULL, c, &seq, &err), 0);
   atomic_store(&fanout_calls, 0);
+  atomic_store(&fanout_tasks, 0);
   if (export(store, "par/walk", &threads_fanout, c, &par, &err) != 0)
     fail_msg("%s", err.message);
-  assert_int_equal(atomic_load(&fanout_calls), 2); /* once per sample */
+  assert_int_equal(atomic_load(&fanout_calls), 2);     /* once per sample */
+  assert_int_equal(atomic_load(&fanout_tasks), 2 * 6); /* npz, glb, the BVH in 4 parts */
   assert_int_equal(seq.n_paths, 6);
   assert_int_equal(par.n_paths, 6);
   assert_true(seq.bytes == par.bytes);
@@ -218,6 +249,35 @@ static void test_same_bytes(void **state) {
     assert_memory_equal(a, b, ls);
     assert_string_equal(seq.paths[i] + 4, par.paths[i] + 4); /* "seq/" vs "par/" */
   }
+  kx_job_result_free(&seq);
+  kx_job_result_free(&par);
+  kx_store_close(store);
+}
+
+/* A BVH alone goes through the fanout in parts, the same bytes; bvh_euler "unwrapped"
+ * carries each channel over the frames, so it stays one task. */
+static void test_bvh_parts(void **state) {
+  clip *c = *state;
+  kx_store *store;
+  kx_error err;
+  assert_int_equal(kx_store_memory_new(&store, &err), 0);
+  kx_job_result seq, par;
+  assert_int_equal(export_some(store, "seq/walk", NULL, c, 1, 1, NULL, &seq, &err), 0);
+  atomic_store(&fanout_tasks, 0);
+  if (export_some(store, "par/walk", &threads_fanout, c, 1, 1, NULL, &par, &err) != 0)
+    fail_msg("%s", err.message);
+  assert_int_equal(atomic_load(&fanout_tasks), 2 * 4);
+  assert_int_equal(seq.n_paths, 2);
+  same_files(store, &seq, &par);
+  kx_job_result_free(&seq);
+  kx_job_result_free(&par);
+
+  assert_int_equal(export_some(store, "seq/unwrapped", NULL, c, 0, 2, "unwrapped", &seq, &err), 0);
+  atomic_store(&fanout_tasks, 0);
+  if (export_some(store, "par/unwrapped", &threads_fanout, c, 0, 2, "unwrapped", &par, &err) != 0)
+    fail_msg("%s", err.message);
+  assert_int_equal(atomic_load(&fanout_tasks), 2 * 2);
+  same_files(store, &seq, &par);
   kx_job_result_free(&seq);
   kx_job_result_free(&par);
   kx_store_close(store);
@@ -262,6 +322,7 @@ static void test_serial_store(void **state) {
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_same_bytes),
+      cmocka_unit_test(test_bvh_parts),
       cmocka_unit_test(test_failure_keeps_nothing),
       cmocka_unit_test(test_serial_store),
   };
