@@ -5,26 +5,28 @@
 
 /* kx_bvh_kimodo_euler for 8 rotations at once, one per lane: quat_f's four candidates all
  * computed and the largest chosen by masks (first of equals, as argmax), glm's mat3_cast,
- * then SLEEF's atan2 on the entries as doubles, 4 lanes a call. Every operation is the
+ * then atan2 on the entries as doubles, rounded to float32, 4 lanes a call (atan2v_avx.h:
+ * SLEEF's 1.0-ULP angle's float32). Every operation is the
  * scalar code's on each lane (IEEE, no FMA; a + b == b + a exactly), so the same floats. */
 #if defined(__x86_64__) || defined(__i386__)
 #include <immintrin.h>
-#include <sleef.h>
+
+#include "motion/atan2v_avx.h"
 
 void kx_bvh_kimodo_euler8_avx(const float *lp, int n, float *zyx);
 
 static inline __m256 sel(__m256 mask, __m256 a, __m256 b) { return _mm256_blendv_ps(b, a, mask); }
 
-/* The three angles (radians, double) of 4 lanes, from the entries as floats. */
+/* The three angles (radians, rounded to float32) of 4 lanes, from the entries as floats. */
 static inline void angles4(__m128 r00, __m128 r10, __m128 r20, __m128 r21, __m128 r22,
-                           __m256d out[3]) {
+                           __m128 out[3]) {
   const __m256d s = _mm256_cvtps_pd(r20);
   const __m256d c2 = _mm256_sub_pd(_mm256_set1_pd(1.0), _mm256_mul_pd(s, s));
   const __m256d cy = _mm256_sqrt_pd(_mm256_blendv_pd(
       _mm256_setzero_pd(), c2, _mm256_cmp_pd(c2, _mm256_setzero_pd(), _CMP_GT_OQ)));
-  out[0] = Sleef_cinz_atan2d4_u10avx(_mm256_cvtps_pd(r10), _mm256_cvtps_pd(r00)); /* Z */
-  out[1] = Sleef_cinz_atan2d4_u10avx(_mm256_xor_pd(s, _mm256_set1_pd(-0.0)), cy); /* Y: -s */
-  out[2] = Sleef_cinz_atan2d4_u10avx(_mm256_cvtps_pd(r21), _mm256_cvtps_pd(r22)); /* X */
+  out[0] = kx_atan2f4_avx(_mm256_cvtps_pd(r10), _mm256_cvtps_pd(r00)); /* Z */
+  out[1] = kx_atan2f4_avx(_mm256_xor_pd(s, _mm256_set1_pd(-0.0)), cy); /* Y: -s */
+  out[2] = kx_atan2f4_avx(_mm256_cvtps_pd(r21), _mm256_cvtps_pd(r22)); /* X */
 }
 
 /* The three angles (Z, Y, X; degrees, float32) of the 8 rotations whose entries are m[0..8],
@@ -72,7 +74,7 @@ static void euler_v(const __m256 *m, float out[3][8]) {
   const __m256 r21 = _mm256_mul_ps(two, _mm256_add_ps(_mm256_mul_ps(qy, qz), _mm256_mul_ps(w, qx)));
   const __m256 r22 = _mm256_sub_ps(
       one, _mm256_mul_ps(two, _mm256_add_ps(_mm256_mul_ps(qx, qx), _mm256_mul_ps(qy, qy))));
-  __m256d lo[3], hi[3];
+  __m128 lo[3], hi[3];
   angles4(_mm256_castps256_ps128(r00), _mm256_castps256_ps128(r10), _mm256_castps256_ps128(r20),
           _mm256_castps256_ps128(r21), _mm256_castps256_ps128(r22), lo);
   angles4(_mm256_extractf128_ps(r00, 1), _mm256_extractf128_ps(r10, 1),
@@ -80,9 +82,7 @@ static void euler_v(const __m256 *m, float out[3][8]) {
           _mm256_extractf128_ps(r22, 1), hi);
   const __m256 deg = _mm256_set1_ps(57.295779513082320876798154814105f);
   for (int c = 0; c < 3; c++) /* glm::degrees in float32 */
-    _mm256_storeu_ps(
-        out[c],
-        _mm256_mul_ps(_mm256_set_m128(_mm256_cvtpd_ps(hi[c]), _mm256_cvtpd_ps(lo[c])), deg));
+    _mm256_storeu_ps(out[c], _mm256_mul_ps(_mm256_set_m128(hi[c], lo[c]), deg));
 }
 
 static void euler8(const float *lp, int n, float *zyx) {

@@ -10,6 +10,7 @@
 #include <emmintrin.h>
 #define KX_ATAN2V_X86 1
 void kx_atan2v_avx(const double *y, const double *x, double *out, size_t n);
+void kx_atan2v_f32_avx(const double *y, const double *x, float *out, size_t n);
 #endif
 
 void kx_atan2v(const double *y, const double *x, double *out, size_t n) {
@@ -24,4 +25,19 @@ void kx_atan2v(const double *y, const double *x, double *out, size_t n) {
   }
 #endif
   for (; i < n; i++) out[i] = Sleef_cinz_atan2d1_u10purec(y[i], x[i]);
+}
+
+void kx_atan2v_f32(const double *y, const double *x, float *out, size_t n) {
+  size_t i = 0;
+#ifdef KX_ATAN2V_X86
+  if (kx_simd_avx()) {
+    kx_atan2v_f32_avx(y, x, out, n & ~(size_t)3);
+    i = n & ~(size_t)3;
+  }
+#endif
+  for (; i < n; i++) {
+    double a;
+    kx_atan2v(y + i, x + i, &a, 1);
+    out[i] = (float)a;
+  }
 }

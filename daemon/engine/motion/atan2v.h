@@ -10,4 +10,8 @@
 /* out[i] = atan2(y[i], x[i]) for i < n; out may not alias y or x. */
 void kx_atan2v(const double *y, const double *x, double *out, size_t n);
 
+/* out[i] = (float)kx_atan2v's angle, the same float32 on every path; with AVX about twice
+ * as fast (atan2v_avx.h). */
+void kx_atan2v_f32(const double *y, const double *x, float *out, size_t n);
+
 #endif

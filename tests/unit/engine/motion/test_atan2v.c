@@ -1,6 +1,7 @@
 /* kx_atan2v and what is built on it: the vector path the CPU picks, the SSE2 path and the
  * forced scalar path give the same bits (angles, batched Euler angles, whole BVH files), each angle within
- * 1 ULP of glibc's atan2, and the batched Euler angles follow kx_mat3_to_euler_zyx_deg's
+ * 1 ULP of glibc's atan2; kx_atan2v_f32 (the 3.5-ULP atan2 first) rounds to kx_atan2v's
+ * float32 on every pair, those right at a float32 rounding boundary included; and the batched Euler angles follow kx_mat3_to_euler_zyx_deg's
  * rules (gimbal lock, the degenerate m7 = m8 = 0) to within 1e-12 degrees. */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -75,6 +76,48 @@ static void test_paths_agree(void **state) {
   print_message("path %s: %d angles equal to the scalar path's, worst %.2f ULP from glibc\n", path,
                 N_PAIRS, worst);
   free(y), free(x), free(v), free(s);
+}
+
+/* The float32 of kx_atan2v on random pairs, on float32 pairs (the BVH's Z and X), and on
+ * pairs whose angle is within ~1e-16 of the midpoint of two float32 angles, where the
+ * 3.5-ULP angle alone could round the other way. */
+static void test_f32_rounds_as_double(void **state) {
+  (void)state;
+  enum { N = 3 * 200003 };
+  double *y = malloc(N * sizeof *y), *x = malloc(N * sizeof *x), *v = malloc(N * sizeof *v);
+  float *f = malloc(N * sizeof *f), *fs = malloc(N * sizeof *fs);
+  assert_true(y && x && v && f && fs);
+  const size_t third = N / 3;
+  fill_pairs(y, x, third);
+  for (size_t i = third; i < 2 * third; i++) {
+    const double a = (uniform() * 2 - 1) * M_PI, r = i % 7 ? 1.0 : uniform() * 2;
+    y[i] = (float)(r * sin(a)), x[i] = (float)(r * cos(a));
+  }
+  size_t near = 0;
+  for (size_t i = 2 * third; i < N; i++) {
+    const float lo = (float)((uniform() * 2 - 1) * M_PI), hi = nextafterf(lo, INFINITY);
+    const double mid = ((double)lo + (double)hi) / 2, r = i % 3 ? 1.0 : 0.25 + uniform();
+    y[i] = r * sin(mid), x[i] = r * cos(mid);
+  }
+  kx_atan2v(y, x, v, N);
+  kx_atan2v_f32(y, x, f, N);
+  for (size_t i = 0; i < N; i++) {
+    if (memcmp(&f[i], &(float){(float)v[i]}, sizeof(float)) != 0)
+      fail_msg("atan2(%a, %a): %a, the double's float32 %a", y[i], x[i], (double)f[i],
+               (double)(float)v[i]);
+    /* the midpoint pairs: the double angle within 2^-40 of a rounding boundary */
+    const double up = (double)nextafterf(f[i], INFINITY), dn = (double)nextafterf(f[i], -INFINITY);
+    near += i >= 2 * third && (fabs(v[i] - (f[i] + up) / 2) < fabs(v[i]) * 0x1p-40 ||
+                               fabs(v[i] - (f[i] + dn) / 2) < fabs(v[i]) * 0x1p-40);
+  }
+  assert_true(near > third / 2); /* the hard cases were hard */
+  kx_simd_force(KX_SIMD_SCALAR);
+  kx_atan2v_f32(y, x, fs, N);
+  kx_simd_force(KX_SIMD_AUTO);
+  assert_memory_equal(f, fs, N * sizeof *f);
+  print_message("path %s: %d float32 angles, %zu of them at a rounding boundary\n", kx_simd_path(),
+                N, near);
+  free(y), free(x), free(v), free(f), free(fs);
 }
 
 /* Rotations of every kind, the two gimbal-locked ones, and a matrix (not a rotation) whose
@@ -162,6 +205,7 @@ static void test_bvh_same_on_both_paths(void **state) {
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_paths_agree),
+      cmocka_unit_test(test_f32_rounds_as_double),
       cmocka_unit_test(test_euler_batch_follows_the_rules),
       cmocka_unit_test(test_bvh_same_on_both_paths),
   };
