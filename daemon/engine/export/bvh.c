@@ -290,14 +290,9 @@ static int angles_text(const double *v, int kimodo, char *out) {
 
 /* angles_text of float32 angles (Kimodo's), through the float32 formatter. */
 static int angles_text_f(const float *v, char *out) {
-  char *p = out;
-  float guard = 0.0f;
-  for (int c = 0; c < 3; c++) {
-    guard += v[c] - v[c];
-    p += kx_fmt_round6f(v[c], p);
-    *p++ = ' ';
-  }
-  return guard == 0.0f ? (int)(p - out) : -1;
+  const float guard = (v[0] - v[0]) + (v[1] - v[1]) + (v[2] - v[2]);
+  const size_t len = kx_fmt_round6f_3(v, out);
+  return guard == 0.0f ? (int)len : -1;
 }
 
 /* One joint's three angles from zyx (degrees from the matrix), unwrapped or continuous. */

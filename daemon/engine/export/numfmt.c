@@ -379,9 +379,69 @@ size_t kx_fmt_round6(double v, char *out) {
   return round6_text(scaled_round(a, 6), out, out + (signbit(v) != 0));
 }
 
+/* "000" .. "999" as little-endian words (the fourth byte 0): a number's three integer
+ * digits and its six decimals in three loads. */
+#define KX_D3(a, b, c) ((uint32_t)('0' + a) | (uint32_t)('0' + b) << 8 | (uint32_t)('0' + c) << 16)
+#define KX_D2(a, b)                                                                               \
+  KX_D3(a, b, 0), KX_D3(a, b, 1), KX_D3(a, b, 2), KX_D3(a, b, 3), KX_D3(a, b, 4), KX_D3(a, b, 5), \
+      KX_D3(a, b, 6), KX_D3(a, b, 7), KX_D3(a, b, 8), KX_D3(a, b, 9)
+#define KX_D1(a)                                                                             \
+  KX_D2(a, 0), KX_D2(a, 1), KX_D2(a, 2), KX_D2(a, 3), KX_D2(a, 4), KX_D2(a, 5), KX_D2(a, 6), \
+      KX_D2(a, 7), KX_D2(a, 8), KX_D2(a, 9)
+static const uint32_t kx_digit_triples[1000] = {KX_D1(0), KX_D1(1), KX_D1(2), KX_D1(3), KX_D1(4),
+                                                KX_D1(5), KX_D1(6), KX_D1(7), KX_D1(8), KX_D1(9)};
+#undef KX_D1
+#undef KX_D2
+#undef KX_D3
+
+/* kx_fmt_round6f below 1000 (nearly every number of a BVH), inlined: the exact rounding of
+ * kx_fmt_round6f, then from 1e-4 up the digits from three table words, the integer
+ * digits' count and the trailing zeros without a branch (the text is only as long as the
+ * dependency chain from v to its length: several numbers are then worked on at once).
+ * Returns the length (no NUL; may write 6 bytes past it), or 0, writing nothing, from
+ * 1000 up. */
+static inline __attribute__((always_inline)) size_t round6f_fast(float v, char *out) {
+  uint32_t bits;
+  memcpy(&bits, &v, sizeof bits);
+  const uint32_t be = (bits >> 23) & 0xffu;
+  if (be > 136) /* from 2^10 up */
+    return 0;
+  uint64_t q = 0; /* below 2^-27 v rounds to zero */
+  if (be >= 100) {
+    const uint64_t n = (uint64_t)((bits & 0x7fffffu) | 0x800000u) * 1000000u;
+    const int sh = 150 - (int)be; /* 14..50: v = m·2^-sh */
+    /* round half to even: a remainder of exactly half carries only onto an odd quotient */
+    q = (n + ((1ull << (sh - 1)) - 1) + ((n >> sh) & 1)) >> sh;
+  }
+  if (q >= 1000000000u)
+    return 0;
+  out[0] = '-';
+  char *p = out + (bits >> 31);
+  if (q < 100)
+    return round6_text(q, out, p);
+  const uint32_t q32 = (uint32_t)q, ip = q32 / 1000000u, fr = q32 - ip * 1000000u;
+  const uint32_t hi = fr / 1000u, lo = fr - hi * 1000u;
+  const uint32_t nd = 1 + (ip >= 10) + (ip >= 100);
+  const uint32_t iw = kx_digit_triples[ip] >> (8 * (3 - nd));
+  memcpy(p, &iw, 4);
+  p += nd;
+  /* ".dddddd" and the decimals' bytes that are not '0': the text ends after the last
+   * (".0" when none is: then byte 1 counts, a '0') */
+  const uint64_t d = '.' | (uint64_t)kx_digit_triples[hi] << 8 |
+                     (uint64_t)kx_digit_triples[lo] << 32;
+  const uint64_t nz = (d ^ 0x0030303030303000ull) & 0x00ffffffffffff00ull;
+  memcpy(p, &d, 8);
+  return (size_t)(p - out) + (size_t)(63 - __builtin_clzll(nz | 0x100)) / 8 + 1;
+}
+
 /* A float32 is m·2^e with a 24-bit m, so v·10^6 = m·10^6·2^e with m·10^6 < 2^44: the exact
  * scaled value, and its rounding (ties to even), in 64-bit integers. */
 size_t kx_fmt_round6f(float v, char *out) {
+  const size_t len = round6f_fast(v, out);
+  if (len) {
+    out[len] = '\0';
+    return len;
+  }
   uint32_t bits;
   memcpy(&bits, &v, sizeof bits);
   const uint32_t be = (bits >> 23) & 0xffu, frac = bits & 0x7fffffu;
@@ -405,4 +465,14 @@ size_t kx_fmt_round6f(float v, char *out) {
     return round6_long((double)v, out);
   out[0] = '-';
   return round6_text(q, out, out + (bits >> 31));
+}
+
+size_t kx_fmt_round6f_3(const float *v, char *out) {
+  char *p = out;
+  for (int c = 0; c < 3; c++) {
+    size_t len = round6f_fast(v[c], p);
+    p += len ? len : kx_fmt_round6f(v[c], p);
+    *p++ = ' ';
+  }
+  return (size_t)(p - out);
 }

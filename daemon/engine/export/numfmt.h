@@ -43,4 +43,8 @@ size_t kx_fmt_round6(double v, char *out);
  * double path's error terms. */
 size_t kx_fmt_round6f(float v, char *out);
 
+/* kx_fmt_round6f of v[0], v[1], v[2], each followed by a space (no NUL): a joint's angles in
+ * one call. Returns the length; may scribble on the 6 bytes after it. */
+size_t kx_fmt_round6f_3(const float *v, char *out);
+
 #endif

@@ -100,10 +100,10 @@ static void test_fast_path_matches_long_way(void **state) {
   }
 }
 
-/* kx_fmt_round6f, the float32 formatter, gives kx_fmt_round6's bytes, and the long way's
- * (snprintf), for every exponent a float32 has: subnormals, around 1e9 and 2^31, up to
- * FLT_MAX, both signs; plus every float32 of a few narrow ranges bit by bit (the ties of
- * 2^-7 steps, values next to x.xxxxxx5 and 1e-4). */
+/* kx_fmt_round6f, the float32 formatter, and kx_fmt_round6f_3 give kx_fmt_round6's bytes,
+ * and the long way's (snprintf), for every exponent a float32 has: subnormals, around 1e9
+ * and 2^31, up to FLT_MAX, both signs; plus every float32 of a few narrow ranges bit by bit
+ * (the ties of 2^-7 steps, values next to x.xxxxxx5 and 1e-4, the inlined path's ends). */
 static void check_f(float f) {
   char want[KX_FMT_MAX], got[KX_FMT_MAX], dbl[KX_FMT_MAX];
   slow_round6(f, want);
@@ -111,6 +111,18 @@ static void check_f(float f) {
   kx_fmt_round6(f, dbl);
   if (strcmp(got, want) != 0 || n != strlen(want) || strcmp(dbl, want) != 0)
     fail_msg("kx_fmt_round6f(%a) = \"%s\" (%zu), want \"%s\"", (double)f, got, n, want);
+  /* kx_fmt_round6f_3: the three texts, each and a space */
+  const float three[3] = {f, -f, f * 0.37f};
+  char t3[3 * KX_FMT_MAX], each[3 * KX_FMT_MAX];
+  size_t len = 0;
+  for (int c = 0; c < 3; c++) {
+    len += kx_fmt_round6f(three[c], each + len);
+    each[len++] = ' ';
+  }
+  size_t n3 = kx_fmt_round6f_3(three, t3);
+  if (n3 != len || memcmp(t3, each, len) != 0)
+    fail_msg("kx_fmt_round6f_3(%a, %a, %a) = \"%.*s\", want \"%.*s\"", (double)three[0],
+             (double)three[1], (double)three[2], (int)n3, t3, (int)len, each);
 }
 
 static void test_float_path_matches_long_way(void **state) {
@@ -122,7 +134,10 @@ static void test_float_path_matches_long_way(void **state) {
     memcpy(&f, &bits, sizeof f);
     check_f(f);
   }
-  static const float starts[] = {0.0078125f, 1e-4f, 9.5e-7f, 0.5f, 179.99998f, 1e9f, 2147483520.0f};
+  /* the ends of the inlined path too: 2^-27, 2^-14, 9.99999, 99.99999, 1000, 2^10 */
+  static const float starts[] = {0.0078125f, 1e-4f,    9.5e-7f,      0x1p-27f,   0x1p-14f,
+                                 0.5f,       9.99999f, 99.99999f,    179.99998f, 999.999f,
+                                 0x1p10f,    1e9f,     2147483520.0f};
   for (size_t k = 0; k < sizeof starts / sizeof starts[0]; k++) {
     float f = starts[k];
     for (int i = 0; i < 20000; i++) {
