@@ -96,7 +96,7 @@ def test_idle_timeout_closes_only_idle_connections():
     # the long export fits the budget alone; a half-sent copy of it holds it against a
     # short export (an account is payload + working set, PROTOCOL.md 2)
     hhdr, hpl = kxtest.export_request(tiled(arrays, 100), skeleton="somaskel30",
-                                      output="holder", formats=["npz"], id="holder")
+                                      output="holder", formats=["npz", "bvh"], id="holder")
     whdr, wpl = kxtest.export_request(arrays, skeleton="somaskel30", output="waiter",
                                       formats=["npz"], id="waiter")
     limit = kxtest.account_of(long_hdr, long_payload) + kxtest.account_of(whdr, wpl) // 2

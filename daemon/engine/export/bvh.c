@@ -566,9 +566,10 @@ static void run_free(bvh_run *r) {
   free(r->lanes);
 }
 
-/* Checks m, allocates and writes the header into r->o (sink NULL: into a growing buffer). */
+/* Checks m, allocates and writes the header into r->o (sink NULL: into a buffer of cap bytes
+ * that grows when it must). */
 static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
-                     kx_error *err) {
+                     size_t cap, kx_error *err) {
   const kx_skeleton *s = m->skel;
   const int euler = kx_options_choice(opts, "bvh_euler"); /* wrapped, continuous, unwrapped */
   *r = (bvh_run){.m = m, .tpose = kx_options_choice(opts, "bvh_rest") == 1};
@@ -583,7 +584,7 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
     return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
 
   const int J = m->J;
-  r->o = (bvh_out){.sink = sink, .buf = malloc(BVH_BUF_CAP), .cap = BVH_BUF_CAP, .kimodo = !euler};
+  r->o = (bvh_out){.sink = sink, .buf = malloc(cap), .cap = cap, .kimodo = !euler};
   r->order = malloc(sizeof(int) * (size_t)J);
   r->js = calloc((size_t)J, sizeof *r->js);
   r->w = malloc(sizeof *r->w);
@@ -640,7 +641,7 @@ static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
 int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
   bvh_run r;
   int rc = -1;
-  if (run_begin(&r, m, opts, sink, err) == 0 && run_frames(&r, 0, m->T, err) == 0)
+  if (run_begin(&r, m, opts, sink, BVH_BUF_CAP, err) == 0 && run_frames(&r, 0, m->T, err) == 0)
     rc = out_flush(&r.o, err);
   run_free(&r);
   return rc;
@@ -654,13 +655,19 @@ int kx_bvh_part(const kx_motion *m, const kx_option_set *opts, int part, int n_p
   if (!kx_bvh_parts_ok(opts) || n_parts < 1 || part < 0 || part >= n_parts || n_parts > m->T)
     return kx_fail(err, KX_E_INTERNAL, "bvh: part %d of %d of %d frames in bvh_euler %d", part,
                    n_parts, m->T, kx_options_choice(opts, "bvh_euler"));
+  const int t0 = (int)((int64_t)m->T * part / n_parts);
+  const int t1 = (int)((int64_t)m->T * (part + 1) / n_parts);
   bvh_run r;
-  int rc = run_begin(&r, m, opts, NULL, err);
+  /* room for the header and every line: the buffer is not moved while the lines go in */
+  int rc = run_begin(&r, m, opts, NULL,
+                     ((size_t)64 << 10) + (size_t)(t1 - t0) * KX_BVH_PART_BYTES_PER_FRAME, err);
+  if (rc == 0 && frame_text_max(m->J) > KX_BVH_PART_BYTES_PER_FRAME)
+    rc =
+        kx_fail(err, KX_E_INTERNAL, "bvh: a motion line of %d joints is over a part's bound", m->J);
   if (rc == 0) {
     if (part > 0)
       r.o.len = 0; /* the header is part 0's; the others needed only its joint order */
-    const int t0 = (int)((int64_t)m->T * part / n_parts);
-    rc = run_frames(&r, t0, (int)((int64_t)m->T * (part + 1) / n_parts), err);
+    rc = run_frames(&r, t0, t1, err);
   }
   if (rc == 0) {
     *text = r.o.buf, *len = r.o.len;

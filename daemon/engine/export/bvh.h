@@ -10,9 +10,10 @@
 #include "export/options.h"
 #include "motion/motion.h"
 
-/* An upper bound of a part's text buffer per frame (somaskel77's motion line is at most
- * ~6 KB; the buffer grows by doubling); its other buffers are within KX_EXPORT_WORK_FIXED. */
-#define KX_BVH_PART_BYTES_PER_FRAME 12288
+/* An upper bound of a part's text per frame (somaskel77's motion line is at most ~6 KB;
+ * a part's buffer is that for each of its frames and 64 KiB); the parts' other buffers are
+ * within KX_EXPORT_WORK_FIXED together. */
+#define KX_BVH_PART_BYTES_PER_FRAME 6144
 
 /* Whether kx_bvh_part can split the file opts asks for. */
 int kx_bvh_parts_ok(const kx_option_set *opts);

@@ -119,11 +119,13 @@ static int name_all(const kx_job *job, const kx_format_desc *const *fmts, int nf
   return kx_name_check_unique((const char *const *)res->paths, n, err);
 }
 
-/* A BVH of at least 2·KX_BVH_PART_FRAMES frames is made in parts on the fanout's threads
- * (bvh.h), up to KX_BVH_PARTS of them, and the last part done writes the file: one
- * request's BVH, the longest of its files, then takes a fraction of its time. */
+/* A BVH of 2·KX_BVH_PART_FRAMES to KX_BVH_SPLIT_MAX_FRAMES frames is made in parts on the
+ * fanout's threads (bvh.h), up to KX_BVH_PARTS of them, and the last part done writes the
+ * file: one request's BVH, the longest of its files, then takes a fraction of its time.
+ * The parts hold the whole text until then, so longer ones are written as one stream. */
 #define KX_BVH_PARTS 4
 #define KX_BVH_PART_FRAMES 16
+#define KX_BVH_SPLIT_MAX_FRAMES 4096
 #define KX_FAN_TASKS (KX_MAX_FORMATS + KX_BVH_PARTS)
 
 uint64_t kx_job_working_bytes(const kx_format_desc *const *fmts, int n_fmts, uint64_t samples,
@@ -131,15 +133,17 @@ uint64_t kx_job_working_bytes(const kx_format_desc *const *fmts, int n_fmts, uin
   uint64_t per_frame = 0, parts = 0;
   for (int f = 0; f < n_fmts; f++) { /* a fanout writes every format of a sample at once */
     per_frame += fmts[f]->work_per_frame;
-    if (fmts[f]->export_fn == kx_export_bvh) /* in parts: each its buffers, the whole text */
-      per_frame += KX_BVH_PART_BYTES_PER_FRAME, parts = KX_BVH_PARTS;
+    /* in parts (T may be a resampled motion's frames, so any T): their buffers, the text */
+    if (fmts[f]->export_fn == kx_export_bvh)
+      parts = KX_EXPORT_WORK_FIXED + (T < KX_BVH_SPLIT_MAX_FRAMES ? T : KX_BVH_SPLIT_MAX_FRAMES) *
+                                         KX_BVH_PART_BYTES_PER_FRAME;
   }
   /* a path is the stem, a folder of the same name, a suffix and an index */
   const uint64_t per_path = 2 * stem_len + 48 + sizeof(char *);
   const uint64_t folders = stem_len / 2 + 2; /* each at least one byte and a '/' */
   return samples * (uint64_t)n_fmts * (per_path + KX_STORE_FILE_BYTES) +
          folders * KX_STORE_DIR_BYTES + T * per_frame +
-         ((uint64_t)(n_fmts > 0 ? n_fmts : 1) + parts) * KX_EXPORT_WORK_FIXED;
+         (uint64_t)(n_fmts > 0 ? n_fmts : 1) * KX_EXPORT_WORK_FIXED + parts;
 }
 
 
@@ -211,7 +215,7 @@ static void fan_plan(fan_files *ff, int nf) {
     int parts = ff->m->T / KX_BVH_PART_FRAMES;
     parts = parts < KX_BVH_PARTS ? parts : KX_BVH_PARTS;
     if (ff->split_fmt < 0 && ff->fmts[f]->export_fn == kx_export_bvh && parts >= 2 &&
-        kx_bvh_parts_ok(ff->opts)) {
+        ff->m->T <= KX_BVH_SPLIT_MAX_FRAMES && kx_bvh_parts_ok(ff->opts)) {
       ff->split_fmt = f, ff->n_parts = parts;
       atomic_init(&ff->parts_left, parts);
       for (int p = 0; p < parts; p++, ff->n_tasks++)
