@@ -3,10 +3,12 @@
  * Rounding to float32 is monotonic, so where a − d and a + d (d = |a|·2^-40, ~1000 times
  * the 4.5 ULP the two may differ by) round to one float32, the 1.0-ULP angle rounds to it
  * too; else (about 1 lane in 2^15: within 2^-40 of a float32 rounding boundary) and for a
- * zero (its sign) or NaN, the 1.0-ULP call decides. For files built with -mavx only. */
+ * zero (its sign) or NaN, the 1.0-ULP call decides. For files built with -mavx: empty
+ * elsewhere. */
 #ifndef KX_ATAN2V_AVX_H
 #define KX_ATAN2V_AVX_H
 
+#ifdef __AVX__
 #include <immintrin.h>
 #include <sleef.h>
 
@@ -21,5 +23,6 @@ static inline __m128 kx_atan2f4_avx(__m256d y, __m256d x) {
     return _mm256_cvtpd_ps(Sleef_cinz_atan2d4_u10avx(y, x));
   return _mm256_cvtpd_ps(a);
 }
+#endif
 
 #endif
