@@ -41,6 +41,7 @@
 
 #include "export/bvh.h"
 #include "export/bvh_kimodo.h"
+#include "export/bvh_out.h"
 #include "export/formats.h"
 #include "export/numfmt.h"
 #include "motion/rotation.h"
@@ -48,146 +49,11 @@
 /* > frame_text_max(77) ≈ 6 KB, so a motion line fits; 256 KB: a 150-frame SOMA file (348 KB)
  * in two writev(2) rather than six (each write into a file also updates its times) */
 #define BVH_BUF_CAP (256u << 10)
-#define BVH_DECIMALS 6
-#define BVH_CM 100.0
 /* Largest angle (rad) between a kept triple's rotation and the motion's. After BVH -> NPZ
  * they differ by float32 rounding, mostly that of the T-pose offsets S (|SᵀS − I| up to
  * 7e-7, so S[parent]ᵀ·S[parent]·L'·S[j]ᵀ·S[j] is L' within 1.5e-6 rad on the examples);
  * 1e-5 rad (6e-4°) leaves margin and is far below anything visible. */
 #define KEPT_TOL 1e-5
-
-static const char *const bvh_six_channels =
-    "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation";
-static const char *const bvh_three_channels = "CHANNELS 3 Zrotation Yrotation Xrotation";
-
-typedef struct bvh_out {
-  kx_sink *sink; /* NULL: the buffer grows and holds the whole text (a part, bvh.h) */
-  char *buf;
-  size_t len, cap;
-  int kimodo; /* numbers as Python's repr(round(v, 6)), else "%.6f" */
-} bvh_out;
-
-static int out_flush(bvh_out *o, kx_error *err) {
-  if (o->len == 0 || !o->sink)
-    return 0;
-  size_t n = o->len;
-  o->len = 0;
-  return kx_sink_write(o->sink, o->buf, n, err);
-}
-
-/* Makes room for n more bytes. */
-static int out_room(bvh_out *o, size_t n, kx_error *err) {
-  if (o->len + n <= o->cap)
-    return 0;
-  if (o->sink)
-    return out_flush(o, err);
-  size_t cap = 2 * o->cap > o->len + n ? 2 * o->cap : o->len + n;
-  char *b = realloc(o->buf, cap);
-  if (!b)
-    return kx_fail(err, KX_E_INTERNAL, "bvh: out of memory for %zu bytes of text", cap);
-  o->buf = b, o->cap = cap;
-  return 0;
-}
-
-static void out_mem(bvh_out *o, const char *s, size_t n) {
-  memcpy(o->buf + o->len, s, n);
-  o->len += n;
-}
-
-static void out_str(bvh_out *o, const char *s) { out_mem(o, s, strlen(s)); }
-
-static void out_indent(bvh_out *o, int level) {
-  for (int i = 0; i < level; i++) out_mem(o, "  ", 2);
-}
-
-static void out_num(bvh_out *o, double v) {
-  o->len += o->kimodo ? kx_fmt_round6(v, o->buf + o->len)
-                      : kx_fmt_fixed(v, BVH_DECIMALS, o->buf + o->len);
-}
-
-/* x rounded to float32. Out of line: GCC 12 at -O3 dropped the cast of an inline
- * (float)(a - b) stored back into a double here. */
-static __attribute__((noinline)) double to_f32(double x) {
-  volatile float f = (float)x;
-  return f;
-}
-
-/* One line per hierarchy element; a line's longest part is three numbers. */
-#define BVH_LINE_MAX (3 * KX_FMT_MAX + 512)
-
-/* JOINT j and its subtree, children in joint-index order; appends j to order[]. */
-static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], int j, int level,
-                       int *order, int *n_order, kx_error *err) {
-  const int *par = s->parents;
-  order[(*n_order)++] = j;
-  if (out_room(o, BVH_LINE_MAX * 4, err) < 0)
-    return -1;
-  out_indent(o, level);
-  out_str(o, "JOINT ");
-  out_str(o, s->joint_names[j]);
-  out_str(o, "\n");
-  out_indent(o, level);
-  out_str(o, "{\n");
-  double off[3];
-  if (par[j] < 0) {
-    /* Kimodo: b[root]·100, or 1 m up when that is the origin (somaskel77's BVH layout); the
-     * position channels replace it anyway. */
-    for (int k = 0; k < 3; k++) off[k] = b[j][k] * BVH_CM;
-    if (off[0] == 0.0 && off[1] == 0.0 && off[2] == 0.0)
-      off[1] = BVH_CM;
-    for (int k = 0; k < 3 && o->kimodo; k++) off[k] = to_f32(off[k]); /* glm.vec3 */
-  } else if (o->kimodo) { /* Kimodo: b·100 in double, the difference, a float32 (glm.vec3) */
-    for (int k = 0; k < 3; k++) off[k] = to_f32(b[j][k] * BVH_CM - b[par[j]][k] * BVH_CM);
-  } else {
-    for (int k = 0; k < 3; k++) off[k] = (b[j][k] - b[par[j]][k]) * BVH_CM;
-  }
-  out_indent(o, level + 1);
-  out_str(o, "OFFSET");
-  for (int k = 0; k < 3; k++) {
-    out_str(o, " ");
-    out_num(o, off[k]);
-  }
-  out_str(o, "\n");
-  out_indent(o, level + 1);
-  out_str(o, par[j] < 0 ? bvh_six_channels : bvh_three_channels);
-  out_str(o, "\n");
-  for (int c = j + 1; c < s->num_joints; c++)
-    if (par[c] == j && write_joint(o, s, b, c, level + 1, order, n_order, err) < 0)
-      return -1;
-  if (out_room(o, BVH_LINE_MAX, err) < 0)
-    return -1;
-  out_indent(o, level);
-  out_str(o, "}\n");
-  return 0;
-}
-
-static int write_header(bvh_out *o, const kx_motion *m, const double (*rest)[3], int *order,
-                        kx_error *err) {
-  const kx_skeleton *s = m->skel;
-  int root = -1;
-  for (int j = 0; j < s->num_joints && root < 0; j++)
-    if (s->parents[j] < 0)
-      root = j;
-  if (root < 0)
-    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s has no root joint", s->name);
-  out_str(o, o->kimodo ? "HIERARCHY\nROOT Root\n{\n  OFFSET 0.0 0.0 0.0\n  "
-                       : "HIERARCHY\nROOT Root\n{\n  OFFSET 0 0 0\n  ");
-  out_str(o, bvh_six_channels);
-  out_str(o, "\n");
-  int n_order = 0;
-  if (write_joint(o, s, rest, root, 1, order, &n_order, err) < 0)
-    return -1;
-  if (n_order != s->num_joints)
-    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s is not one tree", s->name);
-  if (out_room(o, BVH_LINE_MAX, err) < 0)
-    return -1;
-  char num[KX_FMT_MAX];
-  kx_fmt_repr(1.0 / m->fps, num); /* Kimodo writes f"{1.0 / fps}", Python's repr */
-  char line[KX_FMT_MAX + 64];
-  int n = snprintf(line, sizeof line, "}\nMOTION\nFrames: %d\nFrame Time: %s\n", m->T, num);
-  out_mem(o, line, (size_t)n);
-  return 0;
-}
 
 /* numpy.unwrap over frames, as Kimodo applies to its Euler channels so curves stay
  * continuous across the ±180° wrap: corrections accumulate from raw differences. */
@@ -613,8 +479,8 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
                              .from_globals = m->bvh_from_globals,
                              .local = m->kimodo_local ? m->kimodo_local : m->local_rot_mats,
                              .global = m->kimodo_local ? NULL : m->global_rot_mats};
-  return write_header(&r->o, m, r->tpose ? s->neutral_joints : s->bvh_neutral_joints, r->order,
-                      err);
+  return kx_bvh_write_header(&r->o, m, r->tpose ? s->neutral_joints : s->bvh_neutral_joints,
+                             r->order, err);
 }
 
 /* The motion lines of frames [t0, t1). Kimodo's text reads nothing of the frames before t0
