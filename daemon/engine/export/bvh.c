@@ -433,9 +433,9 @@ static void run_free(bvh_run *r) {
 }
 
 /* Checks m, allocates and writes the header into r->o (sink NULL: into a buffer of cap bytes
- * that grows when it must). */
+ * that grows when it must; header 0: only the joints' order). */
 static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
-                     size_t cap, kx_error *err) {
+                     size_t cap, int header, kx_error *err) {
   const kx_skeleton *s = m->skel;
   const int euler = kx_options_choice(opts, "bvh_euler"); /* wrapped, continuous, unwrapped */
   *r = (bvh_run){.m = m, .tpose = kx_options_choice(opts, "bvh_rest") == 1};
@@ -479,6 +479,8 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
                              .from_globals = m->bvh_from_globals,
                              .local = m->kimodo_local ? m->kimodo_local : m->local_rot_mats,
                              .global = m->kimodo_local ? NULL : m->global_rot_mats};
+  if (!header) /* a later part: the joints' order only */
+    return kx_bvh_joint_order(s, r->order, err);
   return kx_bvh_write_header(&r->o, m, r->tpose ? s->neutral_joints : s->bvh_neutral_joints,
                              r->order, err);
 }
@@ -507,7 +509,7 @@ static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
 int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
   bvh_run r;
   int rc = -1;
-  if (run_begin(&r, m, opts, sink, BVH_BUF_CAP, err) == 0 && run_frames(&r, 0, m->T, err) == 0)
+  if (run_begin(&r, m, opts, sink, BVH_BUF_CAP, 1, err) == 0 && run_frames(&r, 0, m->T, err) == 0)
     rc = out_flush(&r.o, err);
   run_free(&r);
   return rc;
@@ -526,15 +528,13 @@ int kx_bvh_part(const kx_motion *m, const kx_option_set *opts, int part, int n_p
   bvh_run r;
   /* room for the header and every line: the buffer is not moved while the lines go in */
   int rc = run_begin(&r, m, opts, NULL,
-                     ((size_t)64 << 10) + (size_t)(t1 - t0) * KX_BVH_PART_BYTES_PER_FRAME, err);
+                     ((size_t)64 << 10) + (size_t)(t1 - t0) * KX_BVH_PART_BYTES_PER_FRAME,
+                     part == 0, err); /* the header is part 0's */
   if (rc == 0 && frame_text_max(m->J) > KX_BVH_PART_BYTES_PER_FRAME)
     rc =
         kx_fail(err, KX_E_INTERNAL, "bvh: a motion line of %d joints is over a part's bound", m->J);
-  if (rc == 0) {
-    if (part > 0)
-      r.o.len = 0; /* the header is part 0's; the others needed only its joint order */
+  if (rc == 0)
     rc = run_frames(&r, t0, t1, err);
-  }
   if (rc == 0) {
     *text = r.o.buf, *len = r.o.len;
     r.o.buf = NULL;

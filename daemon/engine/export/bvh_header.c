@@ -91,3 +91,24 @@ int kx_bvh_write_header(bvh_out *o, const kx_motion *m, const double (*rest)[3],
   out_mem(o, line, (size_t)n);
   return 0;
 }
+
+/* write_joint's order without the text */
+static void order_from(const kx_skeleton *s, int j, int *order, int *n_order) {
+  order[(*n_order)++] = j;
+  for (int c = j + 1; c < s->num_joints; c++)
+    if (s->parents[c] == j)
+      order_from(s, c, order, n_order);
+}
+
+int kx_bvh_joint_order(const kx_skeleton *s, int *order, kx_error *err) {
+  int root = -1, n_order = 0;
+  for (int j = 0; j < s->num_joints && root < 0; j++)
+    if (s->parents[j] < 0)
+      root = j;
+  if (root < 0)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s has no root joint", s->name);
+  order_from(s, root, order, &n_order);
+  if (n_order != s->num_joints)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s is not one tree", s->name);
+  return 0;
+}

@@ -63,4 +63,7 @@ static inline void out_num(bvh_out *o, double v) {
 int kx_bvh_write_header(bvh_out *o, const kx_motion *m, const double (*rest)[3], int *order,
                         kx_error *err);
 
+/* The joints in the file's order (kx_bvh_write_header's), without the text. */
+int kx_bvh_joint_order(const kx_skeleton *s, int *order, kx_error *err);
+
 #endif
