@@ -39,7 +39,9 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "export/bvh.h"
 #include "export/bvh_kimodo.h"
+#include "export/bvh_out.h"
 #include "export/formats.h"
 #include "export/numfmt.h"
 #include "motion/rotation.h"
@@ -47,137 +49,11 @@
 /* > frame_text_max(77) ≈ 6 KB, so a motion line fits; 256 KB: a 150-frame SOMA file (348 KB)
  * in two writev(2) rather than six (each write into a file also updates its times) */
 #define BVH_BUF_CAP (256u << 10)
-#define BVH_DECIMALS 6
-#define BVH_CM 100.0
 /* Largest angle (rad) between a kept triple's rotation and the motion's. After BVH -> NPZ
  * they differ by float32 rounding, mostly that of the T-pose offsets S (|SᵀS − I| up to
  * 7e-7, so S[parent]ᵀ·S[parent]·L'·S[j]ᵀ·S[j] is L' within 1.5e-6 rad on the examples);
  * 1e-5 rad (6e-4°) leaves margin and is far below anything visible. */
 #define KEPT_TOL 1e-5
-
-static const char *const bvh_six_channels =
-    "CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation";
-static const char *const bvh_three_channels = "CHANNELS 3 Zrotation Yrotation Xrotation";
-
-typedef struct bvh_out {
-  kx_sink *sink;
-  char *buf;
-  size_t len;
-  int kimodo; /* numbers as Python's repr(round(v, 6)), else "%.6f" */
-} bvh_out;
-
-static int out_flush(bvh_out *o, kx_error *err) {
-  if (o->len == 0)
-    return 0;
-  size_t n = o->len;
-  o->len = 0;
-  return kx_sink_write(o->sink, o->buf, n, err);
-}
-
-/* Makes room for n more bytes. */
-static int out_room(bvh_out *o, size_t n, kx_error *err) {
-  return o->len + n > BVH_BUF_CAP ? out_flush(o, err) : 0;
-}
-
-static void out_mem(bvh_out *o, const char *s, size_t n) {
-  memcpy(o->buf + o->len, s, n);
-  o->len += n;
-}
-
-static void out_str(bvh_out *o, const char *s) { out_mem(o, s, strlen(s)); }
-
-static void out_indent(bvh_out *o, int level) {
-  for (int i = 0; i < level; i++) out_mem(o, "  ", 2);
-}
-
-static void out_num(bvh_out *o, double v) {
-  o->len += o->kimodo ? kx_fmt_round6(v, o->buf + o->len)
-                      : kx_fmt_fixed(v, BVH_DECIMALS, o->buf + o->len);
-}
-
-/* x rounded to float32. Out of line: GCC 12 at -O3 dropped the cast of an inline
- * (float)(a - b) stored back into a double here. */
-static __attribute__((noinline)) double to_f32(double x) {
-  volatile float f = (float)x;
-  return f;
-}
-
-/* One line per hierarchy element; a line's longest part is three numbers. */
-#define BVH_LINE_MAX (3 * KX_FMT_MAX + 512)
-
-/* JOINT j and its subtree, children in joint-index order; appends j to order[]. */
-static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], int j, int level,
-                       int *order, int *n_order, kx_error *err) {
-  const int *par = s->parents;
-  order[(*n_order)++] = j;
-  if (out_room(o, BVH_LINE_MAX * 4, err) < 0)
-    return -1;
-  out_indent(o, level);
-  out_str(o, "JOINT ");
-  out_str(o, s->joint_names[j]);
-  out_str(o, "\n");
-  out_indent(o, level);
-  out_str(o, "{\n");
-  double off[3];
-  if (par[j] < 0) {
-    /* Kimodo: b[root]·100, or 1 m up when that is the origin (somaskel77's BVH layout); the
-     * position channels replace it anyway. */
-    for (int k = 0; k < 3; k++) off[k] = b[j][k] * BVH_CM;
-    if (off[0] == 0.0 && off[1] == 0.0 && off[2] == 0.0)
-      off[1] = BVH_CM;
-    for (int k = 0; k < 3 && o->kimodo; k++) off[k] = to_f32(off[k]); /* glm.vec3 */
-  } else if (o->kimodo) { /* Kimodo: b·100 in double, the difference, a float32 (glm.vec3) */
-    for (int k = 0; k < 3; k++) off[k] = to_f32(b[j][k] * BVH_CM - b[par[j]][k] * BVH_CM);
-  } else {
-    for (int k = 0; k < 3; k++) off[k] = (b[j][k] - b[par[j]][k]) * BVH_CM;
-  }
-  out_indent(o, level + 1);
-  out_str(o, "OFFSET");
-  for (int k = 0; k < 3; k++) {
-    out_str(o, " ");
-    out_num(o, off[k]);
-  }
-  out_str(o, "\n");
-  out_indent(o, level + 1);
-  out_str(o, par[j] < 0 ? bvh_six_channels : bvh_three_channels);
-  out_str(o, "\n");
-  for (int c = j + 1; c < s->num_joints; c++)
-    if (par[c] == j && write_joint(o, s, b, c, level + 1, order, n_order, err) < 0)
-      return -1;
-  if (out_room(o, BVH_LINE_MAX, err) < 0)
-    return -1;
-  out_indent(o, level);
-  out_str(o, "}\n");
-  return 0;
-}
-
-static int write_header(bvh_out *o, const kx_motion *m, const double (*rest)[3], int *order,
-                        kx_error *err) {
-  const kx_skeleton *s = m->skel;
-  int root = -1;
-  for (int j = 0; j < s->num_joints && root < 0; j++)
-    if (s->parents[j] < 0)
-      root = j;
-  if (root < 0)
-    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s has no root joint", s->name);
-  out_str(o, o->kimodo ? "HIERARCHY\nROOT Root\n{\n  OFFSET 0.0 0.0 0.0\n  "
-                       : "HIERARCHY\nROOT Root\n{\n  OFFSET 0 0 0\n  ");
-  out_str(o, bvh_six_channels);
-  out_str(o, "\n");
-  int n_order = 0;
-  if (write_joint(o, s, rest, root, 1, order, &n_order, err) < 0)
-    return -1;
-  if (n_order != s->num_joints)
-    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s is not one tree", s->name);
-  if (out_room(o, BVH_LINE_MAX, err) < 0)
-    return -1;
-  char num[KX_FMT_MAX];
-  kx_fmt_repr(1.0 / m->fps, num); /* Kimodo writes f"{1.0 / fps}", Python's repr */
-  char line[KX_FMT_MAX + 64];
-  int n = snprintf(line, sizeof line, "}\nMOTION\nFrames: %d\nFrame Time: %s\n", m->T, num);
-  out_mem(o, line, (size_t)n);
-  return 0;
-}
 
 /* numpy.unwrap over frames, as Kimodo applies to its Euler channels so curves stay
  * continuous across the ±180° wrap: corrections accumulate from raw differences. */
@@ -280,14 +156,9 @@ static int angles_text(const double *v, int kimodo, char *out) {
 
 /* angles_text of float32 angles (Kimodo's), through the float32 formatter. */
 static int angles_text_f(const float *v, char *out) {
-  char *p = out;
-  float guard = 0.0f;
-  for (int c = 0; c < 3; c++) {
-    guard += v[c] - v[c];
-    p += kx_fmt_round6f(v[c], p);
-    *p++ = ' ';
-  }
-  return guard == 0.0f ? (int)(p - out) : -1;
+  const float guard = (v[0] - v[0]) + (v[1] - v[1]) + (v[2] - v[2]);
+  const size_t len = kx_fmt_round6f_3(v, out);
+  return guard == 0.0f ? (int)len : -1;
 }
 
 /* One joint's three angles from zyx (degrees from the matrix), unwrapped or continuous. */
@@ -541,11 +412,33 @@ bad:
   return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
 }
 
-int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
+/* One export's state: checked motion, joint order, channel state, the chain's inputs. */
+typedef struct bvh_run {
+  const kx_motion *m;
+  bvh_out o;
+  int tpose, *order;
+  bvh_joint_state *js;
+  bvh_frame_work *w;
+  void *lanes;
+  bvh_kept kept;
+  kx_bvh_kimodo chain;
+} bvh_run;
+
+static void run_free(bvh_run *r) {
+  free(r->o.buf);
+  free(r->order);
+  free(r->js);
+  free(r->w);
+  free(r->lanes);
+}
+
+/* Checks m, allocates and writes the header into r->o (sink NULL: into a buffer of cap bytes
+ * that grows when it must; header 0: only the joints' order). */
+static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
+                     size_t cap, int header, kx_error *err) {
   const kx_skeleton *s = m->skel;
-  const int tpose = kx_options_choice(opts, "bvh_rest") == 1;
   const int euler = kx_options_choice(opts, "bvh_euler"); /* wrapped, continuous, unwrapped */
-  const int continuous = euler == 1;
+  *r = (bvh_run){.m = m, .tpose = kx_options_choice(opts, "bvh_rest") == 1};
   if (!s || s->id != KX_SKEL_SOMA77 || !s->bvh_neutral_joints || !s->t_pose_global_offsets)
     return kx_fail(err, KX_E_UNSUPPORTED_FORMAT, "formats: bvh is for SOMA skeletons only, not %s",
                    s ? s->name : "(none)");
@@ -556,59 +449,96 @@ int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, 
   if (!(m->fps > 0.0) || !isfinite(1.0 / m->fps))
     return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
 
-  int J = m->J, rc = -1;
-  bvh_out o = {.sink = sink, .buf = malloc(BVH_BUF_CAP), .len = 0, .kimodo = euler == 0};
-  int *order = malloc(sizeof(int) * (size_t)J);
-  bvh_joint_state *js = calloc((size_t)J, sizeof *js);
-  bvh_frame_work *w = malloc(sizeof *w);
-  void *lanes = o.kimodo ? aligned_alloc(32, kx_bvh_kimodo_block_work(J)) : NULL;
-  if (!o.buf || !order || !js || !w || (o.kimodo && !lanes)) {
-    kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
-    goto done;
-  }
+  const int J = m->J;
+  r->o = (bvh_out){.sink = sink, .buf = malloc(cap), .cap = cap, .kimodo = !euler};
+  r->order = malloc(sizeof(int) * (size_t)J);
+  r->js = calloc((size_t)J, sizeof *r->js);
+  r->w = malloc(sizeof *r->w);
+  r->lanes = r->o.kimodo ? aligned_alloc(32, kx_bvh_kimodo_block_work(J)) : NULL;
+  if (!r->o.buf || !r->order || !r->js || !r->w || (r->o.kimodo && !r->lanes))
+    return kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
   static const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   for (int j = 0; j < J; j++) {
-    if (tpose)
-      memcpy(js[j].s, identity, sizeof identity);
+    if (r->tpose)
+      memcpy(r->js[j].s, identity, sizeof identity);
     else
-      kx_mat3_from_f32(s->t_pose_global_offsets[j], js[j].s);
-    js[j].continuous = continuous;
+      kx_mat3_from_f32(s->t_pose_global_offsets[j], r->js[j].s);
+    r->js[j].continuous = euler == 1;
   }
-  for (int j = 0; j < J; j++) js[j].sp = s->parents[j] < 0 ? NULL : js[s->parents[j]].s;
-  bvh_kept kept = {kept_array(m, "bvh_rotations", 1), NULL, kept_array(m, "bvh_root_cm", 0), NULL};
-  if (kept.hi)
-    kept.lo = kept_array(m, "bvh_rotations_residual", 1);
-  if (kept.root_hi)
-    kept.root_lo = kept_array(m, "bvh_root_cm_residual", 0);
-  if (write_header(&o, m, tpose ? s->neutral_joints : s->bvh_neutral_joints, order, err) < 0)
-    goto done;
+  for (int j = 0; j < J; j++) r->js[j].sp = s->parents[j] < 0 ? NULL : r->js[s->parents[j]].s;
+  r->kept =
+      (bvh_kept){kept_array(m, "bvh_rotations", 1), NULL, kept_array(m, "bvh_root_cm", 0), NULL};
+  if (r->kept.hi)
+    r->kept.lo = kept_array(m, "bvh_rotations_residual", 1);
+  if (r->kept.root_hi)
+    r->kept.root_lo = kept_array(m, "bvh_root_cm_residual", 0);
   /* Kimodo's locals: its float32 ones where ours were derived in double */
-  const float *kl = m->kimodo_local ? m->kimodo_local : m->local_rot_mats;
-  const kx_bvh_kimodo chain = {.J = J,
-                               .parents = s->parents,
-                               .S = tpose ? NULL : s->t_pose_global_offsets,
-                               .from_globals = m->bvh_from_globals,
-                               .local = kl,
-                               .global = m->kimodo_local ? NULL : m->global_rot_mats};
+  r->chain = (kx_bvh_kimodo){.J = J,
+                             .parents = s->parents,
+                             .S = r->tpose ? NULL : s->t_pose_global_offsets,
+                             .from_globals = m->bvh_from_globals,
+                             .local = m->kimodo_local ? m->kimodo_local : m->local_rot_mats,
+                             .global = m->kimodo_local ? NULL : m->global_rot_mats};
+  if (!header) /* a later part: the joints' order only */
+    return kx_bvh_joint_order(s, r->order, err);
+  return kx_bvh_write_header(&r->o, m, r->tpose ? s->neutral_joints : s->bvh_neutral_joints,
+                             r->order, err);
+}
+
+/* The motion lines of frames [t0, t1). Kimodo's text reads nothing of the frames before t0
+ * (a joint's kept text only saves work), so any t0 gives the lines of the whole file. */
+static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
+  const kx_motion *m = r->m;
+  const int J = m->J;
   int block_angles = 0;
-  for (int t = 0; t < m->T; t++) {
-    const int b = t % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block of frames at once */
-    if (o.kimodo && b == 0)
+  for (int t = t0; t < t1; t++) {
+    const int b = (t - t0) % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block at once */
+    if (r->o.kimodo && b == 0)
       block_angles = kx_bvh_kimodo_locals_block(
-          &chain, t, m->T - t < KX_BVH_KIMODO_LANES ? m->T - t : KX_BVH_KIMODO_LANES, lanes, w->lp,
-          w->zyxb);
-    const float *zyx = block_angles ? w->zyxb + (size_t)b * J * 3 : NULL;
-    if ((o.kimodo ? write_frame_kimodo(&o, m, t, order, js, w->lp + (size_t)b * J * 9, zyx, &kept,
-                                       w, err)
-                  : write_frame(&o, m, t, order, js, &kept, w, err)) < 0)
-      goto done;
+          &r->chain, t, t1 - t < KX_BVH_KIMODO_LANES ? t1 - t : KX_BVH_KIMODO_LANES, r->lanes,
+          r->w->lp, r->w->zyxb);
+    const float *zyx = block_angles ? r->w->zyxb + (size_t)b * J * 3 : NULL;
+    if ((r->o.kimodo ? write_frame_kimodo(&r->o, m, t, r->order, r->js,
+                                          r->w->lp + (size_t)b * J * 9, zyx, &r->kept, r->w, err)
+                     : write_frame(&r->o, m, t, r->order, r->js, &r->kept, r->w, err)) < 0)
+      return -1;
   }
-  rc = out_flush(&o, err);
-done:
-  free(o.buf);
-  free(order);
-  free(js);
-  free(w);
-  free(lanes);
+  return 0;
+}
+
+int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
+  bvh_run r;
+  int rc = -1;
+  if (run_begin(&r, m, opts, sink, BVH_BUF_CAP, 1, err) == 0 && run_frames(&r, 0, m->T, err) == 0)
+    rc = out_flush(&r.o, err);
+  run_free(&r);
+  return rc;
+}
+
+int kx_bvh_parts_ok(const kx_option_set *opts) { return kx_options_choice(opts, "bvh_euler") == 0; }
+
+int kx_bvh_part(const kx_motion *m, const kx_option_set *opts, int part, int n_parts, char **text,
+                size_t *len, kx_error *err) {
+  *text = NULL, *len = 0;
+  if (!kx_bvh_parts_ok(opts) || n_parts < 1 || part < 0 || part >= n_parts || n_parts > m->T)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: part %d of %d of %d frames in bvh_euler %d", part,
+                   n_parts, m->T, kx_options_choice(opts, "bvh_euler"));
+  const int t0 = (int)((int64_t)m->T * part / n_parts);
+  const int t1 = (int)((int64_t)m->T * (part + 1) / n_parts);
+  bvh_run r;
+  /* room for the header and every line: the buffer is not moved while the lines go in */
+  int rc = run_begin(&r, m, opts, NULL,
+                     ((size_t)64 << 10) + (size_t)(t1 - t0) * KX_BVH_PART_BYTES_PER_FRAME,
+                     part == 0, err); /* the header is part 0's */
+  if (rc == 0 && frame_text_max(m->J) > KX_BVH_PART_BYTES_PER_FRAME)
+    rc =
+        kx_fail(err, KX_E_INTERNAL, "bvh: a motion line of %d joints is over a part's bound", m->J);
+  if (rc == 0)
+    rc = run_frames(&r, t0, t1, err);
+  if (rc == 0) {
+    *text = r.o.buf, *len = r.o.len;
+    r.o.buf = NULL;
+  }
+  run_free(&r);
   return rc;
 }
