@@ -107,11 +107,12 @@ static int take_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
 
 /* Every job reads within the one --max-input budget, taken atomically as files are read
  * (import/input_budget.h), so files read at once cannot both count on the same bytes. */
-static int import_within(conv *c, const kx_input *f, int angles_as_read, kx_imported *im,
-                         kx_error *err) {
+static int import_within(conv *c, const kx_input *f, int angles_as_read, int tracker_only,
+                         kx_imported *im, kx_error *err) {
   kx_import_options io = c->iopts;
   io.input_left = &c->input_left;
   io.g1_angles_as_read = angles_as_read;
+  io.g1_tracker_only = tracker_only;
   return f->reader >= 0 ? kx_input_import_s3(&c->in, f, c->from, &io, im, err)
                         : kx_import_file(f->path, c->from, &io, im, err);
 }
@@ -193,7 +194,10 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
   int derived, kimodo_rate, rotations; /* a CSV is a G1 motion: known before it is read */
   formats_need(c, KX_SKEL_G1SKEL34, &derived, &kimodo_rate, &rotations);
-  if (import_within(c, f, !rotations, &im, err) != 0)
+  /* only the tracker, and nothing to resample or derive: the reader may keep the root and
+   * the angles alone (kx_motion.angles_only) */
+  const int tracker_only = !rotations && !derived && !kimodo_rate && c->fps <= 0;
+  if (import_within(c, f, !rotations, tracker_only, &im, err) != 0)
     return -1;
   int rc = 0, T_out = 0;
   /* what preparing and exporting take is held of --max-input with the motions, taken
@@ -203,6 +207,10 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   formats_need(c, im.skeleton, &derived, &kimodo_rate, &rotations);
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
+    if (m->angles_only) { /* nothing to prepare; only angles_only formats (below) */
+      T_out = m->T > T_out ? m->T : T_out;
+      continue;
+    }
     kx_prepare prep = {.resample_fps = c->fps > 0 ? c->fps
                                        : kimodo_rate && fabs(m->fps - CONVERT_FPS) > 0.5
                                            ? CONVERT_FPS
@@ -220,6 +228,11 @@ static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   int nf = 0;
   if (rc == 0)
     rc = file_formats(c, im.skeleton, fmts, &nf, err);
+  for (int i = 0; rc == 0 && i < nf; i++)
+    for (int s = 0; rc == 0 && s < im.n; s++)
+      if (im.motions[s].angles_only && !fmts[i]->angles_only)
+        rc = kx_fail(err, KX_E_INTERNAL,
+                     "formats: %s needs the rotations a tracker-only read left out", fmts[i]->name);
   const char *stem = c->output ? c->output : f->stem;
   if (rc == 0 && nf > 0)
     rc = kx_import_reserve(

@@ -47,7 +47,9 @@ void kx_qpos_row(const kx_motion *m, int t, const kx_g1_frames *g1, kx_g1_rule r
                  m->root_positions[t * 3 + 2]};
   kx_mat3_vec(K, p, row);
   double G[9], KG[9], R[9];
-  kx_mat3_from_f32(m->global_rot_mats + (size_t)t * J * 9, G);
+  kx_mat3_from_f32(m->angles_only ? m->root_rot_mats + (size_t)t * 9
+                                  : m->global_rot_mats + (size_t)t * J * 9,
+                   G);
   kx_mat3_mul(K, G, KG);
   kx_mat3_mul_nt(KG, K, R);
   kx_mat3_to_quat_kimodo(R, row + 3);

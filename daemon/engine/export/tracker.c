@@ -160,6 +160,11 @@ int kx_export_tracker(const kx_motion *m, const kx_option_set *o, kx_sink *sink,
     return kx_fail(err, KX_E_INTERNAL, "tracker: out of memory for %zu frames", T);
   const kx_g1_frames *g1 = kx_g1_frames_get();
   const kx_g1_rule rule = kx_qpos_csv_rule(o);
+  if (m->angles_only && (m->hinge_angles == NULL || m->hinge_rule != (int)rule)) {
+    free(block); /* only the reader's angles stand for the hinges of such a motion */
+    return kx_fail(err, KX_E_BAD_REQUEST,
+                   "g1_projection: the motion was read for the tracker under another rule");
+  }
   /* only the source rows the grid reads (a 120 fps source at 50 Hz skips one in six) */
   kx_track_sources(m->T, m->fps, fps, (int)T, b.used);
   for (size_t t = 0; t < n; t++) {

@@ -140,12 +140,15 @@ static int parse_row(const kx_skeleton *s, const char *line, const char *e, int 
   return 0;
 }
 
-/* Frame's local rotations [J,3,3], root [3] and hinge angles [29] (kx_motion.hinge_angles;
- * NULL with csv_rebuild kimodo) from a checked row. */
-static void frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int J,
-                         const double row[KX_QPOS_COLUMNS], float *L, float *root, double *ang) {
-  static const float I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-  for (int j = 0; j < J; j++) memcpy(L + (size_t)j * 9, I, sizeof I);
+/* The motion only the tracker reads (kx_motion.angles_only) */
+static int lean(const kx_import_options *o) {
+  return o->g1_tracker_only && o->g1_angles_as_read && o->csv_rebuild != KX_CSV_REBUILD_KIMODO;
+}
+
+/* Frame's root [3] and root local rotation [3,3] from a checked row, its hinge angles in
+ * radians into theta. */
+static void frame_root(const kx_g1_frames *g1, const double row[KX_QPOS_COLUMNS], float *Lroot,
+                       float *root, double theta[KX_G1_HINGES]) {
   const double p[3] = {row[1] / 100.0, row[2] / 100.0, row[3] / 100.0};
   const double *K = g1->K;
   for (int r = 0; r < 3; r++) /* Kᵀ p */
@@ -154,9 +157,23 @@ static void frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int
   kx_euler_xyz_deg_to_mat3(row + 4, R);
   kx_mat3_mul_tn(g1->K, R, KtR);
   kx_mat3_mul(KtR, g1->K, Lr);
-  kx_mat3_to_f32(Lr, L);
-  double theta[KX_G1_HINGES];
+  kx_mat3_to_f32(Lr, Lroot);
   for (int i = 0; i < KX_G1_HINGES; i++) theta[i] = row[KX_BONES_ROOT_COLUMNS + i] * (M_PI / 180.0);
+}
+
+/* Frame's local rotations [J,3,3], root [3] and hinge angles [29] (kx_motion.hinge_angles;
+ * NULL with csv_rebuild kimodo) from a checked row; lean, the root's
+ * rotation [3,3] and the angles alone. */
+static void frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int J,
+                         const double row[KX_QPOS_COLUMNS], float *L, float *root, double *ang) {
+  static const float I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  double theta[KX_G1_HINGES];
+  frame_root(g1, row, L, root, theta);
+  if (lean(o)) { /* only what the tracker reads: L is the root's alone */
+    kx_g1_hinge_angles_near(g1, theta, o->g1_rule, ang);
+    return;
+  }
+  for (int j = 1; j < J; j++) memcpy(L + (size_t)j * 9, I, sizeof I);
   if (o->csv_rebuild != KX_CSV_REBUILD_KIMODO && o->g1_angles_as_read) {
     kx_g1_hinges_near(g1, theta, o->g1_rule, L, ang);
     return;
@@ -199,7 +216,8 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
                             kx_import_one_bytes(KX_SKEL_G1SKEL34, lines + 1, 0),
                         what, err) != 0)
     return -1;
-  float *local = malloc(sizeof(float) * 9 * (size_t)J * (lines + 1));
+  const int Jl = lean(o) ? 1 : J; /* lean: the root's rotation alone */
+  float *local = malloc(sizeof(float) * 9 * (size_t)Jl * (lines + 1));
   float *root = malloc(sizeof(float) * 3 * (lines + 1));
   double *ang = o->csv_rebuild == KX_CSV_REBUILD_KIMODO
                     ? NULL
@@ -229,7 +247,7 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
       kx_fail(err, KX_E_INTERNAL, "line %d: more rows than the text can hold", lno);
       goto done;
     }
-    frame_motion(g1, o, J, row, local + (size_t)T * J * 9, root + (size_t)T * 3,
+    frame_motion(g1, o, J, row, local + (size_t)T * Jl * 9, root + (size_t)T * 3,
                  ang ? ang + (size_t)T * KX_G1_HINGES : NULL);
     T++;
   }
@@ -237,8 +255,12 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
     kx_fail(err, KX_E_BAD_SHAPE, "no rows after the BONES-SEED header");
     goto done;
   }
-  rc = kx_import_one_made(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : BONES_FPS, local,
-                          root, out, err);
+  const double fps = o->source_fps > 0 ? o->source_fps : BONES_FPS;
+  if (lean(o)) {
+    rc = kx_import_angles_only(T, fps, &local, &root, &ang, o->g1_rule, out, err);
+    goto done;
+  }
+  rc = kx_import_one_made(KX_SKEL_G1SKEL34, T, fps, local, root, out, err);
   if (rc == 0)
     kx_imported_hinge_angles(out, &ang, o->g1_rule);
 done:

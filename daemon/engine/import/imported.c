@@ -92,3 +92,33 @@ void kx_imported_hinge_angles(kx_imported *im, double **angles, int rule) {
   im->motions[0].hinge_rule = rule;
   *angles = NULL;
 }
+
+int kx_import_angles_only(int T, double fps, float **root_rot, float **root, double **angles,
+                          int rule, kx_imported *out, kx_error *err) {
+  /* what kx_motion_build checks of these */
+  const int bad_fps = !(fps >= KX_FPS_MIN && fps <= KX_FPS_MAX);
+  kx_motion *m = T >= 1 && !bad_fps ? calloc(1, sizeof *m) : NULL;
+  if (!m) {
+    free(*root_rot), free(*root), free(*angles);
+    *root_rot = *root = NULL, *angles = NULL;
+    return T < 1     ? kx_fail(err, KX_E_BAD_SHAPE, "arrays: T must be at least 1")
+           : bad_fps ? kx_fail(err, KX_E_BAD_REQUEST, "fps: %g is outside [%g, %g]", fps,
+                               KX_FPS_MIN, KX_FPS_MAX)
+                     : kx_fail(err, KX_E_INTERNAL, "out of memory");
+  }
+  m->skel = kx_skeleton_get(KX_SKEL_G1SKEL34);
+  m->input_skeleton = KX_SKEL_G1SKEL34;
+  m->T = T;
+  m->J = m->skel->num_joints;
+  m->fps = fps;
+  m->angles_only = 1;
+  m->root_rot_mats = *root_rot;
+  m->root_positions = *root;
+  m->hinge_angles = *angles;
+  m->hinge_rule = rule;
+  *root_rot = *root = NULL, *angles = NULL;
+  out->motions = m;
+  out->n = 1;
+  out->skeleton = KX_SKEL_G1SKEL34;
+  return 0;
+}

@@ -43,6 +43,10 @@ typedef struct kx_import_options {
    * and build the rotations in closed form (kx_g1_hinge_rotation_near), not to the bits
    * whose angles give the file's back (what the CSV and NPZ exporters need) */
   int g1_angles_as_read;
+  /* 1 (with g1_angles_as_read): the tracker alone will read the motion, neither resampled
+   * nor completed: a G1 CSV reader then keeps only the root and the hinge angles
+   * (kx_motion.angles_only), no rotations of the joints */
+  int g1_tracker_only;
   /* Not NULL: bytes the whole command may still read (a CLI's --max-input), shared by every
    * file: a file over it, or an NPZ whose zip directory declares more, is refused
    * (too_large) before it is read in or inflated; what a file takes is subtracted. */
@@ -97,6 +101,12 @@ int kx_import_one_made(kx_skel_id id, int T, double fps, const float *local, con
 /* The same with up to 4 pass-through arrays (copied into the motion). */
 int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
                        int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err);
+
+/* The one motion of *out as kx_motion.angles_only: T frames of g1skel34 at fps, root rotations
+ * [T,3,3] and positions [T,3] (float32) and hinge angles [T,29] under rule, all three taken
+ * over (set to NULL), whatever the result. */
+int kx_import_angles_only(int T, double fps, float **root_rot, float **root, double **angles,
+                          int rule, kx_imported *out, kx_error *err);
 
 /* Hands a G1 CSV reader's hinge angles [T,29] (kx_motion.hinge_angles, under rule) to the one
  * motion of im, which then owns them (*angles set to NULL). */

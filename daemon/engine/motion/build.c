@@ -309,7 +309,9 @@ void kx_motion_free_frames(kx_motion *m) {
   }
   free(m->root_positions);
   free(m->hinge_angles);
+  free(m->root_rot_mats);
   m->hinge_angles = NULL;
+  m->root_rot_mats = NULL;
   m->block = NULL;
   m->kimodo_local = NULL;
   m->local_rot_mats = m->global_rot_mats = m->posed_joints = m->root_positions = NULL;

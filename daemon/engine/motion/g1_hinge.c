@@ -268,6 +268,18 @@ void kx_g1_hinges_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES],
   }
 }
 
+void kx_g1_hinge_angles_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES],
+                             kx_g1_rule rule, double ang[KX_G1_HINGES]) {
+  for (int i = 0; i < KX_G1_HINGES; i++) {
+    const kx_g1_hinge_frame *h = &g1->h[i];
+    const double psi = closed_psi(h, theta[i], rule);
+    float L[9]; /* the solve's rotation, not kept */
+    ang[i] = isnan(psi)                  ? kx_g1_hinge_rotation(h, theta[i], rule, L)
+             : rule == KX_G1_RULE_KIMODO ? theta[i]
+                                         : psi;
+  }
+}
+
 void kx_g1_hinge_rotation_kimodo_reader(const kx_g1_hinge_frame *h, double theta, float L[9]) {
   double aa[3], R[9], Lj[9];
   for (int c = 0; c < 3; c++) aa[c] = theta * h->af[c];

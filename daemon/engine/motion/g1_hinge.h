@@ -69,6 +69,10 @@ double kx_g1_hinge_rotation_near(const kx_g1_hinge_frame *h, double theta, kx_g1
  * frame's local rotations [J,3,3] (each hinge's joint written), ang[i] what each returns. */
 void kx_g1_hinges_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES], kx_g1_rule rule,
                        float *L, double ang[KX_G1_HINGES]);
+/* Only the ang[i] kx_g1_hinges_near gives, without its rotations: the closed form's angle
+ * is θ as the rule reports it, so only the hinges it does not give are solved. */
+void kx_g1_hinge_angles_near(const kx_g1_frames *g1, const double theta[KX_G1_HINGES],
+                             kx_g1_rule rule, double ang[KX_G1_HINGES]);
 
 /* Kimodo's own reader (qpos_to_motion_dict): Fᵀ·R(θ, a_f), the hinge turned about the
  * body-tilted axis, which neither rule inverts on the tilted hinges. */

@@ -71,6 +71,12 @@ typedef struct kx_motion {
    * file's own, within float32 rounding of that; freed with the frames. */
   double *hinge_angles;
   int hinge_rule;
+  /* 1: a G1 motion of only what the tracker reads (a G1 CSV read with g1_tracker_only):
+   * root_positions, root_rot_mats and hinge_angles; local_rot_mats, global_rot_mats and
+   * posed_joints are NULL. Only a format with angles_only may be given it, never resampled
+   * or completed: convert, the one caller that asks for it, checks both. */
+  int angles_only;
+  float *root_rot_mats; /* [T,3,3] with angles_only: the root's rotation (local = global) */
 } kx_motion;
 
 /* foot_contacts' values per frame: 4 unless the motion came with 6. */

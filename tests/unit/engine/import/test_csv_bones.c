@@ -7,6 +7,9 @@
  *     root and hinges in the right units and axes;
  *   - read for the tracker alone (g1_angles_as_read), the file's angles are kept as they are
  *     and the rotations stay within a float32 step of the solved ones;
+ *   - read for the tracker alone and nothing else (g1_tracker_only), the motion holds the
+ *     root and the angles alone, and the tracker's file of it is the full motion's, byte
+ *     for byte;
  *   - header, Frame and unit faults are refused naming line and column;
  *   - exported with csv_layout "bones_seed" and read back, the values return. */
 #include <math.h>
@@ -22,6 +25,8 @@
 
 #include "export/formats.h"
 #include "export/qpos_csv.h"
+#include "export/sink.h"
+#include "export/tracker.h"
 #include "import/import.h"
 #include "import/text.h"
 #include "motion/euler_xyz.h"
@@ -193,6 +198,63 @@ static void test_angles_as_read(void **state) {
   free(text);
 }
 
+/* The tracker's file of m (tracker_fps 50, g1_projection under rule) into *out. */
+static int tracker_bytes(const kx_motion *m, kx_g1_rule rule, kx_mem_sink *out, kx_error *err) {
+  kx_option_set o;
+  kx_options_init(&o);
+  if (kx_options_set_choice(&o, "g1_projection", rule == KX_G1_RULE_EXACT ? "exact" : "kimodo",
+                            err) != 0)
+    return -1;
+  kx_mem_sink_init(out);
+  return kx_export_tracker(m, &o, &out->base, err);
+}
+
+/* g1_tracker_only (convert --to tracker alone, nothing resampled): the motion keeps the root
+ * and the angles alone (angles_only, no joint rotations), the same angles and root as the
+ * full read, and the tracker's file from it is byte-identical to the full motion's; a
+ * tracker under the other rule refuses it. */
+static void test_tracker_only(void **state) {
+  (void)state;
+  char *text = bones_text(40, -1, NULL);
+  for (int r = 0; r < 2; r++) {
+    kx_imported full, lean;
+    kx_error err;
+    const kx_g1_rule rule = r ? KX_G1_RULE_EXACT : KX_G1_RULE_KIMODO;
+    kx_import_options o = {.g1_rule = rule, .g1_angles_as_read = 1};
+    assert_int_equal(kx_import_csv(text, strlen(text), &o, &full, &err), 0);
+    o.g1_tracker_only = 1;
+    assert_int_equal(kx_import_csv(text, strlen(text), &o, &lean, &err), 0);
+    const kx_motion *a = &full.motions[0], *b = &lean.motions[0];
+    assert_int_equal(b->angles_only, 1);
+    assert_int_equal(a->angles_only, 0);
+    assert_null(b->local_rot_mats);
+    assert_null(b->global_rot_mats);
+    assert_int_equal(b->T, a->T);
+    assert_true(b->fps == a->fps);
+    assert_memory_equal(a->hinge_angles, b->hinge_angles,
+                        sizeof(double) * KX_G1_HINGES * (size_t)a->T);
+    assert_memory_equal(a->root_positions, b->root_positions, sizeof(float) * 3 * (size_t)a->T);
+    for (int t = 0; t < a->T; t++)
+      assert_memory_equal(a->global_rot_mats + (size_t)t * a->J * 9, b->root_rot_mats + t * 9,
+                          sizeof(float) * 9);
+    kx_mem_sink fa, fb;
+    if (tracker_bytes(a, rule, &fa, &err) != 0 || tracker_bytes(b, rule, &fb, &err) != 0)
+      fail_msg("%s", err.message);
+    assert_true(fa.len > 1000);
+    assert_int_equal(fa.len, fb.len);
+    assert_memory_equal(fa.data, fb.data, fa.len);
+    kx_mem_sink_release(&fa);
+    kx_mem_sink_release(&fb);
+    kx_mem_sink other;
+    assert_int_equal(tracker_bytes(b, r ? KX_G1_RULE_KIMODO : KX_G1_RULE_EXACT, &other, &err), -1);
+    assert_non_null(strstr(err.message, "g1_projection"));
+    kx_mem_sink_release(&other);
+    kx_imported_free(&full);
+    kx_imported_free(&lean);
+  }
+  free(text);
+}
+
 static void test_refused(void **state) {
   (void)state;
   char *text = bones_text(4, 2, NULL);
@@ -261,9 +323,13 @@ static void test_write_read_back(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_number_edges), cmocka_unit_test(test_number_printed_values),
-      cmocka_unit_test(test_read),         cmocka_unit_test(test_angles_as_read),
-      cmocka_unit_test(test_refused),      cmocka_unit_test(test_write_read_back),
+      cmocka_unit_test(test_number_edges),
+      cmocka_unit_test(test_number_printed_values),
+      cmocka_unit_test(test_read),
+      cmocka_unit_test(test_angles_as_read),
+      cmocka_unit_test(test_refused),
+      cmocka_unit_test(test_tracker_only),
+      cmocka_unit_test(test_write_read_back),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
