@@ -91,8 +91,11 @@ static int check_header(const kx_skeleton *s, const char *line, const char *e, k
 static int parse_row(const kx_skeleton *s, const char *line, const char *e, int lno, int frame,
                      double row[KX_QPOS_COLUMNS], kx_error *err) {
   char name[64];
-  int c = 0;
-  for (const char *f = line;; c++) {
+  const char *f; /* the usual fields, bare decimals and commas, in one pass */
+  int c = kx_text_decimal_row(line, e, row, KX_QPOS_COLUMNS, &f);
+  if (f == NULL)
+    c--; /* the last field read ended the line */
+  for (; f != NULL; c++) {
     if (c >= KX_QPOS_COLUMNS)
       return kx_fail(err, KX_E_BAD_SHAPE, "line %d: more than %d columns", lno, KX_QPOS_COLUMNS);
     /* the usual field, a bare decimal and its comma, read in one pass */

@@ -97,7 +97,7 @@ static const uint64_t POW10U[9] = {1, 10, 100, 1000, 10000, 100000, 1000000, 100
 /* How many of the 8 bytes in x (first byte lowest) lead as digits, and their value. Each
  * byte's flags stay in it (no carry crosses a byte): its top bit, or it is past '9' (the 7
  * low bits + 0x46 reach 0x80), or below '0' ((0x80 | low bits) - 0x30 loses 0x80). */
-static int digits8(uint64_t x, uint64_t *value) {
+static inline __attribute__((always_inline)) int digits8(uint64_t x, uint64_t *value) {
   const uint64_t hi = 0x8080808080808080ull, low = x & 0x7f7f7f7f7f7f7f7full;
   const uint64_t bad = (x | (low + 0x4646464646464646ull) | ~((low | hi) - 0x3030303030303030ull)) &
                        hi;
@@ -159,11 +159,82 @@ static inline const char *plain_decimal(const char *s, const char *e, double *v)
 
 static __attribute__((noinline)) const char *any_decimal(const char *s, const char *e, double *v);
 
-const char *kx_text_decimal(const char *s, const char *e, double *v) {
+#ifdef KX_TEXT_SWAR
+#define FAST_ROOM 18 /* sign, 7 digits, point, a word of 8 and the byte after */
+/* The CSV's own numbers, [-]d{1,7}[.d{0,16}], with FAST_ROOM bytes at s (and 9 more for a
+ * second fraction word before e): the integer digits one by one (mostly one or two), the
+ * fraction a word of eight at a time; NULL for anything else. What plain_decimal reads them
+ * as: the same w, frac and division. */
+static inline __attribute__((always_inline)) const char *fast_decimal(const char *s, const char *e,
+                                                                      double *v) {
+  const char *q = s + (*s == '-'), *q0 = q;
+  uint64_t w = 0, x, f = 0;
+  for (unsigned d; q < q0 + 7 && (d = (unsigned)(*q - '0')) < 10; q++) w = w * 10 + d;
+  const int ki = (int)(q - q0);
+  int kf = 0;
+  if (ki == 0)
+    return NULL;
+  if (*q == '.') {
+    memcpy(&x, q + 1, 8);
+    kf = digits8(x, &f);
+    w = w * POW10U[kf] + f;
+    q += 1 + kf;
+    if (kf == 8) { /* a ninth fraction digit and on: w stays below 10^19 */
+      if (e - q < 9)
+        return NULL;
+      memcpy(&x, q, 8);
+      f = 0;
+      const int k = digits8(x, &f);
+      if (k == 8 || ki + kf + k > 19)
+        return NULL;
+      w = w * POW10U[k] + f;
+      kf += k;
+      q += k;
+    }
+  }
+  if ((unsigned)(*q - '0') < 10 || (*q | 0x20) == 'e' || w > (1ull << 53))
+    return NULL;
+  const double d = (double)(int64_t)w / POW10[kf];
+  *v = *s == '-' ? -d : d;
+  return q;
+}
+#endif
+
+static __attribute__((noinline)) const char *slow_decimal(const char *s, const char *e, double *v) {
   if (s >= e)
     return NULL;
   const char *p = plain_decimal(s, e, v);
   return p ? p : any_decimal(s, e, v);
+}
+
+static inline __attribute__((always_inline)) const char *decimal(const char *s, const char *e,
+                                                                 double *v) {
+#ifdef KX_TEXT_SWAR
+  if (e - s >= FAST_ROOM) {
+    const char *p = fast_decimal(s, e, v);
+    if (p)
+      return p;
+  }
+#endif
+  return slow_decimal(s, e, v);
+}
+
+const char *kx_text_decimal(const char *s, const char *e, double *v) { return decimal(s, e, v); }
+
+int kx_text_decimal_row(const char *s, const char *e, double *v, int n, const char **next) {
+  int c = 0;
+  for (; c < n; c++) { /* one loop, so that the fast path's constants stay in registers */
+    const char *p = decimal(s, e, &v[c]);
+    if (p == NULL || (p < e && *p != ','))
+      break;
+    if (p == e) {
+      *next = NULL;
+      return c + 1;
+    }
+    s = p + 1;
+  }
+  *next = s;
+  return c;
 }
 
 static const char *any_decimal(const char *s, const char *e, double *v) {

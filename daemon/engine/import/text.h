@@ -27,6 +27,9 @@ int kx_text_number_span(const char *s, size_t n, double *v);
  * kx_text_number_span reads it: the same double; returns where it ends, or NULL when s does
  * not start with one. Nothing at or past e is read. */
 const char *kx_text_decimal(const char *s, const char *e, double *v);
+/* Up to n kx_text_decimal fields, each ended by ',' or e: how many were read into v, and in
+ * *next where the next field starts (NULL when the last one read ended at e). */
+int kx_text_decimal_row(const char *s, const char *e, double *v, int n, const char **next);
 /* The next token as a number: kx_text_token then kx_text_number, or read in place by
  * kx_text_number_span when it is a plain decimal. 1 with *v, 0 at the end, -1 with *err
  * for a token too long, 2 when it is not a number (then tok holds it). */

@@ -43,6 +43,26 @@ static void same_as_strtod(const char *s) {
     fail_msg("\"%s\": span says %d, strtod path %d", s, ra, rb);
   if (ra == 0 && memcmp(&a, &b, sizeof a) != 0)
     fail_msg("\"%s\": span %.17g, strtod %.17g", s, a, b);
+  /* as a field of a row, text after it (kx_text_decimal's two-word path needs 18 bytes) */
+  char row[160];
+  const size_t n = strlen(s);
+  assert_true(n + 40 < sizeof row);
+  snprintf(row, sizeof row, "%s,12345678901234567890,7", s);
+  double c = 0.0;
+  const char *end = kx_text_decimal(row, row + strlen(row), &c);
+  if ((end == row + n) != (rb == 0))
+    fail_msg("\"%s\" in a row: ends at %td, strtod path says %d", s, end ? end - row : -1, rb);
+  if (rb == 0 && memcmp(&c, &b, sizeof c) != 0)
+    fail_msg("\"%s\" in a row: %.17g, strtod %.17g", s, c, b);
+  /* and the field's bytes alone (in a buffer no longer, so a read past them is seen by ASan) */
+  char *own = malloc(n ? n : 1);
+  memcpy(own, s, n);
+  end = kx_text_decimal(own, own + n, &c);
+  if (n > 0 && (end == own + n) != (rb == 0))
+    fail_msg("\"%s\" alone: ends at %td, strtod path says %d", s, end ? end - own : -1, rb);
+  if (rb == 0 && memcmp(&c, &b, sizeof c) != 0)
+    fail_msg("\"%s\" alone: %.17g, strtod %.17g", s, c, b);
+  free(own);
 }
 
 static void test_number_edges(void **state) {
@@ -52,7 +72,11 @@ static void test_number_edges(void **state) {
       "2.5e-3", "123456789", "-78.5094857", "0.000000001", "1e22", "1e23", "9e-22", "1e-23",
       "9007199254740992", "9007199254740993", "12345678901234567890", "1234567890123456789012345",
       "0.1234567890123456789", "1e308", "1e309", "1e-400", "4.9e-324", "2.2250738585072014e-308",
-      "179.999999", "-0e7", "100000000000000000000e-3",
+      "179.999999", "-0e7", "100000000000000000000e-3", "1234567.12345678", "-1234567.12345678",
+      "12345678.1", "1.123456789", "-0.00000001", "5.", "5.e3", "7", "-7", "1.5E2", "0.99999999",
+      "9999999.99999999", "0.718285323", "-0.000123456789", "1234.1234567812345678",
+      "123.1234567812345678", "1.1234567812345678", "0.12345678901234567", "9007.19925474099",
+      "9007.199254740993", "-1234567.", "0.0000000000000001234",
       /* refused by both */
       "", "-", "+", ".", "e5", "1e", "1e+", "--1", "+-1", "1-", "1..2", "1.2.3", "0x10", "inf",
       "-inf", "nan", "NaN", "1e5x", "1,2", " 1", "1 ", "1d5", "١"};
