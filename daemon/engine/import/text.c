@@ -200,6 +200,50 @@ static inline __attribute__((always_inline)) const char *fast_decimal(const char
 }
 #endif
 
+#if defined(KX_TEXT_SWAR) && defined(__SSE2__) && defined(__x86_64__)
+#include <emmintrin.h>
+#define KX_TEXT_SSE2 1
+#define SSE2_ROOM 17 /* the sign and 16 bytes */
+static const uint8_t KEEP[32] = {
+    0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+    0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff}; /* [16 - n, 32 - n): n bytes kept */
+
+/* [-]d{1,7}.d+ ending within the 16 bytes after the sign: the integer digits moved one
+ * byte on over the point (a 0 first), so the 16 bytes hold w·10^m, the digits without the
+ * point (< 10^15), as one number (pairs, fours, eights by pmaddwd); one division by
+ * 10^(frac+m), both exact, so correctly rounded like plain_decimal's w / 10^frac: the same
+ * double. NULL for anything else. */
+static inline __attribute__((always_inline)) const char *sse2_decimal(const char *s, double *v) {
+  const char *q = s + (*s == '-');
+  const __m128i d =
+      _mm_sub_epi8(_mm_loadu_si128((const __m128i *)(const void *)q), _mm_set1_epi8('0'));
+  const __m128i dig = _mm_cmpeq_epi8(_mm_min_epu8(d, _mm_set1_epi8(9)), d);
+  const unsigned nd = ~(unsigned)_mm_movemask_epi8(dig) & 0xffffu; /* the non-digits */
+  const int i = nd ? __builtin_ctz(nd) : 16;                       /* integer digits */
+  const unsigned rest = nd & (nd - 1);
+  if (i == 0 || i > 7 || q[i] != '.' || rest == 0)
+    return NULL;
+  const int end = __builtin_ctz(rest);
+  if ((q[end] | 0x20) == 'e')
+    return NULL;
+  const __m128i upto_i = _mm_loadu_si128((const __m128i *)(const void *)(KEEP + 15 - i));
+  const __m128i below_end = _mm_loadu_si128((const __m128i *)(const void *)(KEEP + 16 - end));
+  const __m128i dd = _mm_or_si128(_mm_and_si128(_mm_slli_si128(d, 1), upto_i),
+                                  _mm_and_si128(d, _mm_andnot_si128(upto_i, below_end)));
+  const __m128i z = _mm_setzero_si128(), w10 = _mm_set1_epi32(0x0001000a); /* 10, 1, ... */
+  __m128i t = _mm_packs_epi32(_mm_madd_epi16(_mm_unpacklo_epi8(dd, z), w10),
+                              _mm_madd_epi16(_mm_unpackhi_epi8(dd, z), w10));
+  t = _mm_madd_epi16(t, _mm_set1_epi32(0x00010064)); /* 100, 1 */
+  t = _mm_packs_epi32(t, t);
+  t = _mm_madd_epi16(t, _mm_set1_epi32(0x00012710)); /* 10000, 1 */
+  const uint64_t two = (uint64_t)_mm_cvtsi128_si64(t);
+  const uint64_t V = (two & 0xffffffffu) * 100000000u + (two >> 32);
+  const double r = (double)(int64_t)V / POW10[15 - i];
+  *v = *s == '-' ? -r : r;
+  return q + end;
+}
+#endif
+
 static __attribute__((noinline)) const char *slow_decimal(const char *s, const char *e, double *v) {
   if (s >= e)
     return NULL;
@@ -209,6 +253,13 @@ static __attribute__((noinline)) const char *slow_decimal(const char *s, const c
 
 static inline __attribute__((always_inline)) const char *decimal(const char *s, const char *e,
                                                                  double *v) {
+#ifdef KX_TEXT_SSE2
+  if (e - s >= SSE2_ROOM) {
+    const char *p = sse2_decimal(s, v);
+    if (p)
+      return p;
+  }
+#endif
 #ifdef KX_TEXT_SWAR
   if (e - s >= FAST_ROOM) {
     const char *p = fast_decimal(s, e, v);
