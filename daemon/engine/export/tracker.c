@@ -14,6 +14,11 @@
 #include <stdlib.h>
 #include <string.h>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#define KX_TRACKER_SSE2 1
+#endif
+
 #include "export/formats.h"
 #include "export/npz_writer.h"
 #include "export/qpos_csv.h"
@@ -59,6 +64,21 @@ static void *bufs_alloc(tracker_bufs *b, size_t n, size_t T) {
  * stays finite. */
 static float vel32(double v) { return v > FLT_MAX ? FLT_MAX : v < -FLT_MAX ? -FLT_MAX : (float)v; }
 
+/* vel32 of n values, two at a time on SSE2: minpd(FLT_MAX, v) is FLT_MAX < v ? FLT_MAX : v and
+ * maxpd(-FLT_MAX, t) is -FLT_MAX > t ? -FLT_MAX : t (a NaN passes through both, as in vel32),
+ * then cvtpd2ps rounds as the cast does: the same floats */
+static void vel32_n(const double *v, float *out, int n) {
+  int i = 0;
+#ifdef KX_TRACKER_SSE2
+  const __m128d hi = _mm_set1_pd(FLT_MAX), lo = _mm_set1_pd(-FLT_MAX);
+  for (; i + 2 <= n; i += 2) {
+    const __m128d t = _mm_max_pd(lo, _mm_min_pd(hi, _mm_loadu_pd(v + i)));
+    _mm_storel_pi((__m64 *)(void *)(out + i), _mm_cvtpd_ps(t));
+  }
+#endif
+  for (; i < n; i++) out[i] = vel32(v[i]);
+}
+
 /* Output frame t's arrays from its resampled qpos and qvel. */
 static void frame_out(const tracker_bufs *b, size_t t) {
   const double *q = b->qpos + t * KX_G1_QPOS, *v = b->qvel + t * KX_G1_QVEL;
@@ -66,20 +86,16 @@ static void frame_out(const tracker_bufs *b, size_t t) {
   double lin[KX_G1_BODIES][3], ang[KX_G1_BODIES][3];
   kx_g1_forward(q, &pose);
   kx_g1_velocity(&pose, v, lin, ang);
-  for (int j = 0; j < KX_G1_HINGES; j++) {
-    b->joint_pos[t * KX_G1_HINGES + j] = (float)q[7 + j];
-    b->joint_vel[t * KX_G1_HINGES + j] = vel32(v[6 + j]);
-  }
+  for (int j = 0; j < KX_G1_HINGES; j++) b->joint_pos[t * KX_G1_HINGES + j] = (float)q[7 + j];
+  vel32_n(v + 6, b->joint_vel + t * KX_G1_HINGES, KX_G1_HINGES);
   /* flat loops over the [30][3] and [30][4] arrays, which the compiler vectorises */
   float *bp = b->body_pos + t * KX_G1_BODIES * 3, *bq = b->body_quat + t * KX_G1_BODIES * 4;
   float *bl = b->body_lin + t * KX_G1_BODIES * 3, *ba = b->body_ang + t * KX_G1_BODIES * 3;
-  const double *pq = &pose.quat[0][0], *pp = &pose.pos[0][0], *pl = &lin[0][0], *pa = &ang[0][0];
+  const double *pq = &pose.quat[0][0], *pp = &pose.pos[0][0];
   for (int i = 0; i < KX_G1_BODIES * 4; i++) bq[i] = (float)pq[i];
-  for (int i = 0; i < KX_G1_BODIES * 3; i++) {
-    bp[i] = (float)pp[i];
-    bl[i] = vel32(pl[i]);
-    ba[i] = vel32(pa[i]);
-  }
+  for (int i = 0; i < KX_G1_BODIES * 3; i++) bp[i] = (float)pp[i];
+  vel32_n(&lin[0][0], bl, KX_G1_BODIES * 3);
+  vel32_n(&ang[0][0], ba, KX_G1_BODIES * 3);
 }
 
 /* n names as a numpy <U array of `units` code units each (ASCII). */

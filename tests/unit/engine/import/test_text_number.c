@@ -1,5 +1,5 @@
-/* kx_text_next_number (text.c), the BVH reader's frames, and kx_text_decimal and
- * kx_text_number_span, the CSV readers' fields: a number read in place gives strtod's bits,
+/* kx_text_next_number (text.c), the BVH reader's frames, and kx_text_decimal,
+ * kx_text_decimal_row and kx_text_number_span, the CSV readers' fields: a number read in place gives strtod's bits,
  * as kx_text_number does, and the tokens strtod would take that are not plain
  * decimals (hex, inf, nan) or not whole numbers are still refused. */
 #include <math.h>
@@ -144,6 +144,32 @@ static void test_edges(void **state) {
   }
 }
 
+/* kx_text_decimal_row: the fields it read, each ended by a comma or the end, and where the
+ * first it did not read starts; a row long enough for the 16-byte path and one too short. */
+static void row_case(const char *line, int n, int want, int next_at, const double *values) {
+  double v[8];
+  const char *next = line;
+  const int got = kx_text_decimal_row(line, line + strlen(line), v, n, &next);
+  if (got != want || (next_at < 0 ? next != NULL : next != line + next_at))
+    fail_msg("'%s': %d fields, next at %td; want %d, %d", line, got, next ? next - line : -1, want,
+             next_at);
+  for (int i = 0; i < want; i++)
+    if (v[i] != values[i])
+      fail_msg("'%s': field %d is %.17g, want %.17g", line, i, v[i], values[i]);
+}
+
+static void test_decimal_row(void **state) {
+  (void)state;
+  const double a[] = {1.5, -2.25, 3, 0.718285323, -15.3529675};
+  row_case("1.5,-2.25,3,0.718285323,-15.3529675", 8, 5, -1, a);
+  row_case("1.5,-2.25,3,0.718285323,-15.3529675,", 8, 5, 36, a); /* an empty sixth */
+  row_case("1.5,-2.25,3,0.718285323,-15.3529675", 3, 3, 12, a);  /* n reached */
+  row_case("1.5,-2.25, 3,0.718285323", 8, 2, 10, a);             /* a blank: not read */
+  row_case("1.5,-2.25x,3", 8, 1, 4, a);
+  row_case("1.5", 8, 1, -1, a);
+  row_case("abc", 8, 0, 0, a);
+}
+
 /* kx_text_next_number reads numbers in place and the rest as kx_text_token would. */
 static void test_next_number(void **state) {
   (void)state;
@@ -182,6 +208,7 @@ int main(void) {
       cmocka_unit_test(test_random_decimals),
       cmocka_unit_test(test_edges),
       cmocka_unit_test(test_next_number),
+      cmocka_unit_test(test_decimal_row),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
