@@ -6,7 +6,8 @@
  *   hinge joints: the rotation on the hinge whose angle under g1_projection's rule is the
  *   file's (kx_g1_hinge_rotation), so CSV → motion → CSV gives the file back; or, with
  *   csv_rebuild kimodo, Kimodo's qpos_to_motion_dict as it is (g1_hinge.h);
- *   every other joint the identity (Kimodo's template). */
+ *   every other joint the identity (Kimodo's template); with g1_tracker_only only the root
+ *   and the hinge angles (kx_motion.angles_only). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -89,6 +90,53 @@ static int is_bones_seed(const char *text, size_t len) {
   return i == len || text[i] == ',' || text[i] == '\n';
 }
 
+/* The motion only the tracker reads (kx_motion.angles_only) */
+static int lean(const kx_import_options *o) {
+  return o->g1_tracker_only && o->g1_angles_as_read && o->csv_rebuild != KX_CSV_REBUILD_KIMODO;
+}
+
+/* A row's local rotations [J,3,3] (lean: the root's [3,3] alone), root [3] and hinge angles
+ * [29] (NULL with csv_rebuild kimodo); -1 when its root quaternion is zero. */
+static int frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int J,
+                        const double row[KX_QPOS_COLUMNS], float *L, float *root, double *ang) {
+  const double *K = g1->K;
+  double Kt[9], pk[3];
+  kx_mat3_transpose(K, Kt);
+  kx_mat3_vec(Kt, row, pk);
+  for (int c = 0; c < 3; c++) root[c] = (float)pk[c];
+  double q4[4], Rm[9], KtR[9], Lr[9];
+  if (o->csv_xyzw) {
+    q4[0] = row[6], q4[1] = row[3], q4[2] = row[4], q4[3] = row[5];
+  } else {
+    memcpy(q4, row + 3, sizeof q4);
+  }
+  if (!(q4[0] * q4[0] + q4[1] * q4[1] + q4[2] * q4[2] + q4[3] * q4[3] > 1e-12))
+    return -1;
+  kx_quat_to_mat3(q4, Rm);
+  kx_mat3_mul_tn(K, Rm, KtR);
+  kx_mat3_mul(KtR, K, Lr);
+  kx_mat3_to_f32(Lr, L);
+  if (lean(o)) {
+    kx_g1_hinge_angles_near(g1, row + 7, o->g1_rule, ang);
+    return 0;
+  }
+  static const float I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  for (int j = 1; j < J; j++) memcpy(L + (size_t)j * 9, I, sizeof I);
+  if (o->csv_rebuild != KX_CSV_REBUILD_KIMODO && o->g1_angles_as_read) {
+    kx_g1_hinges_near(g1, row + 7, o->g1_rule, L, ang);
+    return 0;
+  }
+  for (int i = 0; i < KX_G1_HINGES; i++) {
+    const kx_g1_hinge_frame *h = &g1->h[i];
+    float *Lj = L + (size_t)h->joint * 9;
+    if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
+      kx_g1_hinge_rotation_kimodo_reader(h, row[7 + i], Lj);
+    else
+      ang[i] = kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
+  }
+  return 0;
+}
+
 int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_imported *out,
                   kx_error *err) {
   memset(out, 0, sizeof *out); /* nothing reserved yet (kx_import_reserve) */
@@ -97,9 +145,6 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_G1SKEL34);
   const int J = s->num_joints;
   const kx_g1_frames *g1 = kx_g1_frames_get();
-  const double *K = g1->K;
-  double Kt[9];
-  kx_mat3_transpose(K, Kt);
   /* rows: count the lines first, so memory follows the text */
   size_t lines = 1;
   for (const char *c = text, *end = text + len;
@@ -118,7 +163,8 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
                             kx_import_one_bytes(KX_SKEL_G1SKEL34, lines, 0),
                         what, err) != 0)
     return -1;
-  float *local = malloc(sizeof(float) * 9 * J * lines);
+  const int Jl = lean(o) ? 1 : J; /* lean: the root's rotation alone */
+  float *local = malloc(sizeof(float) * 9 * Jl * lines);
   float *root = malloc(sizeof(float) * 3 * lines);
   double *ang = o->csv_rebuild == KX_CSV_REBUILD_KIMODO
                     ? NULL
@@ -155,38 +201,10 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
       kx_fail(err, KX_E_INTERNAL, "line %d: more rows than the text can hold", line);
       goto done;
     }
-    float *L = local + (size_t)T * J * 9;
-    for (int j = 0; j < J; j++) {
-      static const float I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-      memcpy(L + (size_t)j * 9, I, sizeof I);
-    }
-    double pk[3];
-    kx_mat3_vec(Kt, row, pk);
-    for (int c = 0; c < 3; c++) root[(size_t)T * 3 + c] = (float)pk[c];
-    double q4[4], Rm[9], KtR[9], Lr[9];
-    if (o->csv_xyzw) {
-      q4[0] = row[6], q4[1] = row[3], q4[2] = row[4], q4[3] = row[5];
-    } else {
-      memcpy(q4, row + 3, sizeof q4);
-    }
-    if (!(q4[0] * q4[0] + q4[1] * q4[1] + q4[2] * q4[2] + q4[3] * q4[3] > 1e-12)) {
+    if (frame_motion(g1, o, J, row, local + (size_t)T * Jl * 9, root + (size_t)T * 3,
+                     ang ? ang + (size_t)T * KX_G1_HINGES : NULL) != 0) {
       kx_fail(err, KX_E_BAD_VALUES, "line %d: root quaternion is zero", line);
       goto done;
-    }
-    kx_quat_to_mat3(q4, Rm);
-    kx_mat3_mul_tn(K, Rm, KtR);
-    kx_mat3_mul(KtR, K, Lr);
-    kx_mat3_to_f32(Lr, L);
-    const int near = o->csv_rebuild != KX_CSV_REBUILD_KIMODO && o->g1_angles_as_read;
-    if (near)
-      kx_g1_hinges_near(g1, row + 7, o->g1_rule, L, ang + (size_t)T * KX_G1_HINGES);
-    for (int i = 0; i < KX_G1_HINGES && !near; i++) {
-      const kx_g1_hinge_frame *h = &g1->h[i];
-      float *Lj = L + (size_t)h->joint * 9;
-      if (o->csv_rebuild == KX_CSV_REBUILD_KIMODO)
-        kx_g1_hinge_rotation_kimodo_reader(h, row[7 + i], Lj);
-      else
-        ang[(size_t)T * KX_G1_HINGES + i] = kx_g1_hinge_rotation(h, row[7 + i], o->g1_rule, Lj);
     }
     T++;
   }
@@ -194,8 +212,12 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
     kx_fail(err, KX_E_BAD_SHAPE, "no rows");
     goto done;
   }
-  rc = kx_import_one_made(KX_SKEL_G1SKEL34, T, o->source_fps > 0 ? o->source_fps : 30.0, local,
-                          root, out, err);
+  const double fps = o->source_fps > 0 ? o->source_fps : 30.0;
+  if (lean(o)) {
+    rc = kx_import_angles_only(T, fps, &local, &root, &ang, o->g1_rule, out, err);
+    goto done;
+  }
+  rc = kx_import_one_made(KX_SKEL_G1SKEL34, T, fps, local, root, out, err);
   if (rc == 0)
     kx_imported_hinge_angles(out, &ang, o->g1_rule);
 done:

@@ -7,9 +7,9 @@
  *     root and hinges in the right units and axes;
  *   - read for the tracker alone (g1_angles_as_read), the file's angles are kept as they are
  *     and the rotations stay within a float32 step of the solved ones;
- *   - read for the tracker alone and nothing else (g1_tracker_only), the motion holds the
- *     root and the angles alone, and the tracker's file of it is the full motion's, byte
- *     for byte;
+ *   - read for the tracker alone and nothing else (g1_tracker_only), a BONES-SEED or qpos
+ *     CSV's motion holds the root and the angles alone, and the tracker's file of it is the
+ *     full motion's, byte for byte;
  *   - header, Frame and unit faults are refused naming line and column;
  *   - exported with csv_layout "bones_seed" and read back, the values return. */
 #include <math.h>
@@ -233,17 +233,34 @@ static int tracker_bytes(const kx_motion *m, kx_g1_rule rule, kx_mem_sink *out, 
   return kx_export_tracker(m, &o, &out->base, err);
 }
 
+/* T rows of a G1 qpos CSV (no header): root (0.1 + 0.01 t, -0.2, 0.78) m, a turn about z,
+ * hinge i at (i - 14) / 50 rad. */
+static char *qpos_text(int T) {
+  size_t cap = (size_t)T * 512 + 1, n = 0;
+  char *s = malloc(cap);
+  for (int t = 0; t < T; t++) {
+    const double a = 0.05 * t;
+    n += (size_t)snprintf(s + n, cap - n, "%.9g,-0.2,0.78,%.9g,0,0,%.9g", 0.1 + 0.01 * t, cos(a),
+                          sin(a));
+    for (int i = 0; i < KX_G1_HINGES; i++)
+      n += (size_t)snprintf(s + n, cap - n, ",%.9g", (i - 14) / 50.0);
+    s[n++] = '\n';
+  }
+  s[n] = 0;
+  return s;
+}
+
 /* g1_tracker_only (convert --to tracker alone, nothing resampled): the motion keeps the root
  * and the angles alone (angles_only, no joint rotations), the same angles and root as the
  * full read, and the tracker's file from it is byte-identical to the full motion's; a
  * tracker under the other rule refuses it. */
 static void test_tracker_only(void **state) {
   (void)state;
-  char *text = bones_text(40, -1, NULL);
-  for (int r = 0; r < 2; r++) {
+  for (int r = 0; r < 4; r++) { /* both rules, on BONES-SEED's layout and on the qpos one */
+    char *text = r < 2 ? bones_text(40, -1, NULL) : qpos_text(40);
     kx_imported full, lean;
     kx_error err;
-    const kx_g1_rule rule = r ? KX_G1_RULE_EXACT : KX_G1_RULE_KIMODO;
+    const kx_g1_rule rule = r % 2 ? KX_G1_RULE_EXACT : KX_G1_RULE_KIMODO;
     kx_import_options o = {.g1_rule = rule, .g1_angles_as_read = 1};
     assert_int_equal(kx_import_csv(text, strlen(text), &o, &full, &err), 0);
     o.g1_tracker_only = 1;
@@ -270,13 +287,16 @@ static void test_tracker_only(void **state) {
     kx_mem_sink_release(&fa);
     kx_mem_sink_release(&fb);
     kx_mem_sink other;
-    assert_int_equal(tracker_bytes(b, r ? KX_G1_RULE_KIMODO : KX_G1_RULE_EXACT, &other, &err), -1);
+    assert_int_equal(tracker_bytes(b,
+                                   rule == KX_G1_RULE_EXACT ? KX_G1_RULE_KIMODO : KX_G1_RULE_EXACT,
+                                   &other, &err),
+                     -1);
     assert_non_null(strstr(err.message, "g1_projection"));
     kx_mem_sink_release(&other);
     kx_imported_free(&full);
     kx_imported_free(&lean);
+    free(text);
   }
-  free(text);
 }
 
 static void test_refused(void **state) {
