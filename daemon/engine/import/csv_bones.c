@@ -6,7 +6,8 @@
  *   angles within a full turn and the root within 10 km (a file in other units); each
  *   failure names its line and column.
  *   root_positions = Kᵀ p / 100; root local rotation Kᵀ Rz Ry Rx K; hinges as the Kimodo
- *   layout's (kx_g1_hinge_rotation under g1_projection, or csv_rebuild kimodo), in radians. */
+ *   layout's (kx_g1_hinge_rotation under g1_projection, or csv_rebuild kimodo), in radians;
+ *   with g1_tracker_only only the root and the angles (kx_motion.angles_only). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -98,7 +99,7 @@ static int parse_row(const kx_skeleton *s, const char *line, const char *e, int 
   for (; f != NULL; c++) {
     if (c >= KX_QPOS_COLUMNS)
       return kx_fail(err, KX_E_BAD_SHAPE, "line %d: more than %d columns", lno, KX_QPOS_COLUMNS);
-    /* the usual field, a bare decimal and its comma, read in one pass */
+    /* from the field the row pass stopped at, one by one: a bare decimal first */
     const char *next = kx_text_decimal(f, e, &row[c]);
     if (next != NULL && (next == e || *next == ',')) {
       if (next == e)
