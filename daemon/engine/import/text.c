@@ -97,7 +97,7 @@ static const uint64_t POW10U[9] = {1, 10, 100, 1000, 10000, 100000, 1000000, 100
 /* How many of the 8 bytes in x (first byte lowest) lead as digits, and their value. Each
  * byte's flags stay in it (no carry crosses a byte): its top bit, or it is past '9' (the 7
  * low bits + 0x46 reach 0x80), or below '0' ((0x80 | low bits) - 0x30 loses 0x80). */
-static int digits8(uint64_t x, uint64_t *value) {
+static inline __attribute__((always_inline)) int digits8(uint64_t x, uint64_t *value) {
   const uint64_t hi = 0x8080808080808080ull, low = x & 0x7f7f7f7f7f7f7f7full;
   const uint64_t bad = (x | (low + 0x4646464646464646ull) | ~((low | hi) - 0x3030303030303030ull)) &
                        hi;
@@ -159,11 +159,133 @@ static inline const char *plain_decimal(const char *s, const char *e, double *v)
 
 static __attribute__((noinline)) const char *any_decimal(const char *s, const char *e, double *v);
 
-const char *kx_text_decimal(const char *s, const char *e, double *v) {
+#ifdef KX_TEXT_SWAR
+#define FAST_ROOM 18 /* sign, 7 digits, point, a word of 8 and the byte after */
+/* The CSV's own numbers, [-]d{1,7}[.d{0,16}], with FAST_ROOM bytes at s (and 9 more for a
+ * second fraction word before e): the integer digits one by one (mostly one or two), the
+ * fraction a word of eight at a time; NULL for anything else. What plain_decimal reads them
+ * as: the same w, frac and division. */
+static inline __attribute__((always_inline)) const char *fast_decimal(const char *s, const char *e,
+                                                                      double *v) {
+  const char *q = s + (*s == '-'), *q0 = q;
+  uint64_t w = 0, x, f = 0;
+  for (unsigned d; q < q0 + 7 && (d = (unsigned)(*q - '0')) < 10; q++) w = w * 10 + d;
+  const int ki = (int)(q - q0);
+  int kf = 0;
+  if (ki == 0)
+    return NULL;
+  if (*q == '.') {
+    memcpy(&x, q + 1, 8);
+    kf = digits8(x, &f);
+    w = w * POW10U[kf] + f;
+    q += 1 + kf;
+    if (kf == 8) { /* a ninth fraction digit and on: w stays below 10^19 */
+      if (e - q < 9)
+        return NULL;
+      memcpy(&x, q, 8);
+      f = 0;
+      const int k = digits8(x, &f);
+      if (k == 8 || ki + kf + k > 19)
+        return NULL;
+      w = w * POW10U[k] + f;
+      kf += k;
+      q += k;
+    }
+  }
+  if ((unsigned)(*q - '0') < 10 || (*q | 0x20) == 'e' || w > (1ull << 53))
+    return NULL;
+  const double d = (double)(int64_t)w / POW10[kf];
+  *v = *s == '-' ? -d : d;
+  return q;
+}
+#endif
+
+#if defined(KX_TEXT_SWAR) && defined(__SSE2__) && defined(__x86_64__)
+#include <emmintrin.h>
+#define KX_TEXT_SSE2 1
+#define SSE2_ROOM 17 /* the sign and 16 bytes */
+static const uint8_t KEEP[32] = {
+    0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
+    0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff}; /* [16 - n, 32 - n): n bytes kept */
+
+/* [-]d{1,7}.d+ ending within the 16 bytes after the sign: the integer digits moved one
+ * byte on over the point (a 0 first), so the 16 bytes hold w·10^m, the digits without the
+ * point (< 10^15), as one number (pairs, fours, eights by pmaddwd); one division by
+ * 10^(frac+m), both exact, so correctly rounded like plain_decimal's w / 10^frac: the same
+ * double. NULL for anything else. */
+static inline __attribute__((always_inline)) const char *sse2_decimal(const char *s, double *v) {
+  const char *q = s + (*s == '-');
+  const __m128i d =
+      _mm_sub_epi8(_mm_loadu_si128((const __m128i *)(const void *)q), _mm_set1_epi8('0'));
+  const __m128i dig = _mm_cmpeq_epi8(_mm_min_epu8(d, _mm_set1_epi8(9)), d);
+  const unsigned nd = ~(unsigned)_mm_movemask_epi8(dig) & 0xffffu; /* the non-digits */
+  const int i = nd ? __builtin_ctz(nd) : 16;                       /* integer digits */
+  const unsigned rest = nd & (nd - 1);
+  if (i == 0 || i > 7 || q[i] != '.' || rest == 0)
+    return NULL;
+  const int end = __builtin_ctz(rest);
+  if ((q[end] | 0x20) == 'e')
+    return NULL;
+  const __m128i upto_i = _mm_loadu_si128((const __m128i *)(const void *)(KEEP + 15 - i));
+  const __m128i below_end = _mm_loadu_si128((const __m128i *)(const void *)(KEEP + 16 - end));
+  const __m128i dd = _mm_or_si128(_mm_and_si128(_mm_slli_si128(d, 1), upto_i),
+                                  _mm_and_si128(d, _mm_andnot_si128(upto_i, below_end)));
+  const __m128i z = _mm_setzero_si128(), w10 = _mm_set1_epi32(0x0001000a); /* 10, 1, ... */
+  __m128i t = _mm_packs_epi32(_mm_madd_epi16(_mm_unpacklo_epi8(dd, z), w10),
+                              _mm_madd_epi16(_mm_unpackhi_epi8(dd, z), w10));
+  t = _mm_madd_epi16(t, _mm_set1_epi32(0x00010064)); /* 100, 1 */
+  t = _mm_packs_epi32(t, t);
+  t = _mm_madd_epi16(t, _mm_set1_epi32(0x00012710)); /* 10000, 1 */
+  const uint64_t two = (uint64_t)_mm_cvtsi128_si64(t);
+  const uint64_t V = (two & 0xffffffffu) * 100000000u + (two >> 32);
+  const double r = (double)(int64_t)V / POW10[15 - i];
+  *v = *s == '-' ? -r : r;
+  return q + end;
+}
+#endif
+
+static __attribute__((noinline)) const char *slow_decimal(const char *s, const char *e, double *v) {
   if (s >= e)
     return NULL;
   const char *p = plain_decimal(s, e, v);
   return p ? p : any_decimal(s, e, v);
+}
+
+static inline __attribute__((always_inline)) const char *decimal(const char *s, const char *e,
+                                                                 double *v) {
+#ifdef KX_TEXT_SSE2
+  if (e - s >= SSE2_ROOM) {
+    const char *p = sse2_decimal(s, v);
+    if (p)
+      return p;
+  }
+#endif
+#ifdef KX_TEXT_SWAR
+  if (e - s >= FAST_ROOM) {
+    const char *p = fast_decimal(s, e, v);
+    if (p)
+      return p;
+  }
+#endif
+  return slow_decimal(s, e, v);
+}
+
+const char *kx_text_decimal(const char *s, const char *e, double *v) { return decimal(s, e, v); }
+
+int kx_text_decimal_row(const char *s, const char *e, double *v, int n, const char **next) {
+  int c = 0;
+  for (; c < n; c++) { /* one loop, so that the fast path's constants stay in registers */
+    const char *p = decimal(s, e, &v[c]);
+    if (p == NULL || (p < e && *p != ','))
+      break;
+    if (p == e) {
+      *next = NULL;
+      return c + 1;
+    }
+    s = p + 1;
+  }
+  *next = s;
+  return c;
 }
 
 static const char *any_decimal(const char *s, const char *e, double *v) {

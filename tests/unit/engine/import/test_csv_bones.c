@@ -7,6 +7,9 @@
  *     root and hinges in the right units and axes;
  *   - read for the tracker alone (g1_angles_as_read), the file's angles are kept as they are
  *     and the rotations stay within a float32 step of the solved ones;
+ *   - read for the tracker alone and nothing else (g1_tracker_only), a BONES-SEED or qpos
+ *     CSV's motion holds the root and the angles alone, and the tracker's file of it is the
+ *     full motion's, byte for byte;
  *   - header, Frame and unit faults are refused naming line and column;
  *   - exported with csv_layout "bones_seed" and read back, the values return. */
 #include <math.h>
@@ -22,6 +25,8 @@
 
 #include "export/formats.h"
 #include "export/qpos_csv.h"
+#include "export/sink.h"
+#include "export/tracker.h"
 #include "import/import.h"
 #include "import/text.h"
 #include "motion/euler_xyz.h"
@@ -38,6 +43,26 @@ static void same_as_strtod(const char *s) {
     fail_msg("\"%s\": span says %d, strtod path %d", s, ra, rb);
   if (ra == 0 && memcmp(&a, &b, sizeof a) != 0)
     fail_msg("\"%s\": span %.17g, strtod %.17g", s, a, b);
+  /* as a field of a row, text after it (kx_text_decimal's two-word path needs 18 bytes) */
+  char row[160];
+  const size_t n = strlen(s);
+  assert_true(n + 40 < sizeof row);
+  snprintf(row, sizeof row, "%s,12345678901234567890,7", s);
+  double c = 0.0;
+  const char *end = kx_text_decimal(row, row + strlen(row), &c);
+  if ((end == row + n) != (rb == 0))
+    fail_msg("\"%s\" in a row: ends at %td, strtod path says %d", s, end ? end - row : -1, rb);
+  if (rb == 0 && memcmp(&c, &b, sizeof c) != 0)
+    fail_msg("\"%s\" in a row: %.17g, strtod %.17g", s, c, b);
+  /* and the field's bytes alone (in a buffer no longer, so a read past them is seen by ASan) */
+  char *own = malloc(n ? n : 1);
+  memcpy(own, s, n);
+  end = kx_text_decimal(own, own + n, &c);
+  if (n > 0 && (end == own + n) != (rb == 0))
+    fail_msg("\"%s\" alone: ends at %td, strtod path says %d", s, end ? end - own : -1, rb);
+  if (rb == 0 && memcmp(&c, &b, sizeof c) != 0)
+    fail_msg("\"%s\" alone: %.17g, strtod %.17g", s, c, b);
+  free(own);
 }
 
 static void test_number_edges(void **state) {
@@ -47,7 +72,11 @@ static void test_number_edges(void **state) {
       "2.5e-3", "123456789", "-78.5094857", "0.000000001", "1e22", "1e23", "9e-22", "1e-23",
       "9007199254740992", "9007199254740993", "12345678901234567890", "1234567890123456789012345",
       "0.1234567890123456789", "1e308", "1e309", "1e-400", "4.9e-324", "2.2250738585072014e-308",
-      "179.999999", "-0e7", "100000000000000000000e-3",
+      "179.999999", "-0e7", "100000000000000000000e-3", "1234567.12345678", "-1234567.12345678",
+      "12345678.1", "1.123456789", "-0.00000001", "5.", "5.e3", "7", "-7", "1.5E2", "0.99999999",
+      "9999999.99999999", "0.718285323", "-0.000123456789", "1234.1234567812345678",
+      "123.1234567812345678", "1.1234567812345678", "0.12345678901234567", "9007.19925474099",
+      "9007.199254740993", "-1234567.", "0.0000000000000001234",
       /* refused by both */
       "", "-", "+", ".", "e5", "1e", "1e+", "--1", "+-1", "1-", "1..2", "1.2.3", "0x10", "inf",
       "-inf", "nan", "NaN", "1e5x", "1,2", " 1", "1 ", "1d5", "١"};
@@ -193,6 +222,83 @@ static void test_angles_as_read(void **state) {
   free(text);
 }
 
+/* The tracker's file of m (tracker_fps 50, g1_projection under rule) into *out. */
+static int tracker_bytes(const kx_motion *m, kx_g1_rule rule, kx_mem_sink *out, kx_error *err) {
+  kx_option_set o;
+  kx_options_init(&o);
+  if (kx_options_set_choice(&o, "g1_projection", rule == KX_G1_RULE_EXACT ? "exact" : "kimodo",
+                            err) != 0)
+    return -1;
+  kx_mem_sink_init(out);
+  return kx_export_tracker(m, &o, &out->base, err);
+}
+
+/* T rows of a G1 qpos CSV (no header): root (0.1 + 0.01 t, -0.2, 0.78) m, a turn about z,
+ * hinge i at (i - 14) / 50 rad. */
+static char *qpos_text(int T) {
+  size_t cap = (size_t)T * 512 + 1, n = 0;
+  char *s = malloc(cap);
+  for (int t = 0; t < T; t++) {
+    const double a = 0.05 * t;
+    n += (size_t)snprintf(s + n, cap - n, "%.9g,-0.2,0.78,%.9g,0,0,%.9g", 0.1 + 0.01 * t, cos(a),
+                          sin(a));
+    for (int i = 0; i < KX_G1_HINGES; i++)
+      n += (size_t)snprintf(s + n, cap - n, ",%.9g", (i - 14) / 50.0);
+    s[n++] = '\n';
+  }
+  s[n] = 0;
+  return s;
+}
+
+/* g1_tracker_only (convert --to tracker alone, nothing resampled): the motion keeps the root
+ * and the angles alone (angles_only, no joint rotations), the same angles and root as the
+ * full read, and the tracker's file from it is byte-identical to the full motion's; a
+ * tracker under the other rule refuses it. */
+static void test_tracker_only(void **state) {
+  (void)state;
+  for (int r = 0; r < 4; r++) { /* both rules, on BONES-SEED's layout and on the qpos one */
+    char *text = r < 2 ? bones_text(40, -1, NULL) : qpos_text(40);
+    kx_imported full, lean;
+    kx_error err;
+    const kx_g1_rule rule = r % 2 ? KX_G1_RULE_EXACT : KX_G1_RULE_KIMODO;
+    kx_import_options o = {.g1_rule = rule, .g1_angles_as_read = 1};
+    assert_int_equal(kx_import_csv(text, strlen(text), &o, &full, &err), 0);
+    o.g1_tracker_only = 1;
+    assert_int_equal(kx_import_csv(text, strlen(text), &o, &lean, &err), 0);
+    const kx_motion *a = &full.motions[0], *b = &lean.motions[0];
+    assert_int_equal(b->angles_only, 1);
+    assert_int_equal(a->angles_only, 0);
+    assert_null(b->local_rot_mats);
+    assert_null(b->global_rot_mats);
+    assert_int_equal(b->T, a->T);
+    assert_true(b->fps == a->fps);
+    assert_memory_equal(a->hinge_angles, b->hinge_angles,
+                        sizeof(double) * KX_G1_HINGES * (size_t)a->T);
+    assert_memory_equal(a->root_positions, b->root_positions, sizeof(float) * 3 * (size_t)a->T);
+    for (int t = 0; t < a->T; t++)
+      assert_memory_equal(a->global_rot_mats + (size_t)t * a->J * 9, b->root_rot_mats + t * 9,
+                          sizeof(float) * 9);
+    kx_mem_sink fa, fb;
+    if (tracker_bytes(a, rule, &fa, &err) != 0 || tracker_bytes(b, rule, &fb, &err) != 0)
+      fail_msg("%s", err.message);
+    assert_true(fa.len > 1000);
+    assert_int_equal(fa.len, fb.len);
+    assert_memory_equal(fa.data, fb.data, fa.len);
+    kx_mem_sink_release(&fa);
+    kx_mem_sink_release(&fb);
+    kx_mem_sink other;
+    assert_int_equal(tracker_bytes(b,
+                                   rule == KX_G1_RULE_EXACT ? KX_G1_RULE_KIMODO : KX_G1_RULE_EXACT,
+                                   &other, &err),
+                     -1);
+    assert_non_null(strstr(err.message, "g1_projection"));
+    kx_mem_sink_release(&other);
+    kx_imported_free(&full);
+    kx_imported_free(&lean);
+    free(text);
+  }
+}
+
 static void test_refused(void **state) {
   (void)state;
   char *text = bones_text(4, 2, NULL);
@@ -261,9 +367,13 @@ static void test_write_read_back(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_number_edges), cmocka_unit_test(test_number_printed_values),
-      cmocka_unit_test(test_read),         cmocka_unit_test(test_angles_as_read),
-      cmocka_unit_test(test_refused),      cmocka_unit_test(test_write_read_back),
+      cmocka_unit_test(test_number_edges),
+      cmocka_unit_test(test_number_printed_values),
+      cmocka_unit_test(test_read),
+      cmocka_unit_test(test_angles_as_read),
+      cmocka_unit_test(test_refused),
+      cmocka_unit_test(test_tracker_only),
+      cmocka_unit_test(test_write_read_back),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
