@@ -37,6 +37,8 @@ typedef struct bvh_joint {
   int nch, ch[6];
   int first;  /* index of its first channel in a frame's values */
   int kimodo; /* somaskel77 index, -1 for the wrapper */
+  int zyx[3]; /* its Z, Y, X angles' channels when its rotations are exactly those; zyx[0] -1 */
+
 } bvh_joint;
 
 typedef struct parser {
@@ -86,6 +88,21 @@ static int channel(const char *s) {
   return -1;
 }
 
+/* j->zyx: where its Z, Y and X angles are when its rotation channels are exactly those. */
+static void zyx_of(bvh_joint *j) {
+  int n = 0, at[3];
+  j->zyx[0] = -1;
+  for (int c = 0; c < j->nch; c++) {
+    if (j->ch[c] <= ZPOS)
+      continue;
+    if (n == 3 || j->ch[c] != ZROT - n)
+      return;
+    at[n++] = j->first + c;
+  }
+  if (n == 3)
+    memcpy(j->zyx, at, sizeof at);
+}
+
 /* After "ROOT name" or "JOINT name": the block. */
 static int joint_block(parser *p, int parent, int depth) {
   if (p->n >= MAX_BVH_JOINTS)
@@ -121,6 +138,7 @@ static int joint_block(parser *p, int parent, int depth) {
       return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: joint %.40s: unknown channel '%.40s'",
                      p->line, j->name, p->tok);
   }
+  zyx_of(j);
   for (;;) {
     if (next(p, "JOINT, End Site or }"))
       return -1;
@@ -222,16 +240,9 @@ static int rest_pose(const parser *p, const kx_skeleton *s, kx_bvh_rest want, kx
 static int zyx_channels(const parser *p, const int *by_kimodo, int J, int *at) {
   for (int k = 0; k < J; k++) {
     const bvh_joint *j = &p->j[by_kimodo[k]];
-    int n = 0;
-    for (int c = 0; c < j->nch; c++) {
-      if (j->ch[c] <= ZPOS)
-        continue;
-      if (n == 3 || j->ch[c] != ZROT - n)
-        return 0;
-      at[k * 3 + n++] = j->first + c;
-    }
-    if (n != 3)
+    if (j->zyx[0] < 0)
       return 0;
+    memcpy(at + k * 3, j->zyx, sizeof j->zyx);
   }
   return 1;
 }
@@ -286,9 +297,44 @@ static void first_axis(double R[9], int ax, double cs, double sn) {
   R[w * 3 + w] = cs + 0.0;
 }
 
+/* Ez·Ey·Ex for a joint's Z, Y, X angles (degrees), with the bits of the products below.
+ * The closed form's sums keep the products' terms less the exact zeros, which change nothing
+ * but the sign of a zero result: it holds when no entry is zero (NaN fails the test too);
+ * otherwise the products, from the same sines and cosines. Three zero angles give I with +0s,
+ * as the products do. */
+static void zyx_rotation(const double *v, const int at[3], double R[9]) {
+  static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  const double dz = v[at[0]], dy = v[at[1]], dx = v[at[2]];
+  if (dz == 0.0 && dy == 0.0 && dx == 0.0) {
+    memcpy(R, I, sizeof I);
+    return;
+  }
+  const double rz = dz * (M_PI / 180.0), ry = dy * (M_PI / 180.0), rx = dx * (M_PI / 180.0);
+  const double cz = cos(rz), sz = sin(rz), cy = cos(ry), sy = sin(ry), cx = cos(rx), sx = sin(rx);
+  const double a = cz * sy, b = sz * sy; /* Ez·Ey's rows 0 and 1, column 2 */
+  R[0] = cz * cy, R[1] = -sz * cx + a * sx, R[2] = -sz * -sx + a * cx;
+  R[3] = sz * cy, R[4] = cz * cx + b * sx, R[5] = cz * -sx + b * cx;
+  R[6] = -sy, R[7] = cy * sx, R[8] = cy * cx;
+  int ok = 1;
+  for (int i = 0; i < 9; i++) ok &= fabs(R[i]) > 0.0;
+  if (ok)
+    return;
+  first_axis(R, 2, cz, sz);
+  rotate_axis(R, 1, cy, sy);
+  rotate_axis(R, 0, cx, sx);
+}
+
 /* A joint's rotation and translation (cm) in one frame, channels in file order. */
 static void joint_frame(const bvh_joint *j, const double *v, double R[9], double pos[3]) {
   static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  if (j->zyx[0] >= 0) {
+    zyx_rotation(v, j->zyx, R);
+    memcpy(pos, j->offset, 3 * sizeof(double));
+    for (int c = 0; c < j->nch; c++)
+      if (j->ch[c] <= ZPOS)
+        pos[j->ch[c]] = v[j->first + c];
+    return;
+  }
   memcpy(R, I, sizeof I);
   memcpy(pos, j->offset, 3 * sizeof(double));
   int first = 1;
