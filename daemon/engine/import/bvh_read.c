@@ -21,6 +21,7 @@
 #include <string.h>
 
 #include "import/readers.h"
+#include "motion/m3.h"
 #include "motion/rotation.h"
 #include "import/text.h"
 
@@ -392,7 +393,7 @@ static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest
     } else {
       memcpy(L, R, sizeof L);
     }
-    kx_mat3_to_f32(L, local + ((size_t)t * J + k) * 9);
+    m3_to_f32(L, local + ((size_t)t * J + k) * 9);
   }
 }
 
@@ -489,7 +490,10 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
       {"bvh_root_cm", KX_DT_F4, 2, shape_p, rootcm},
       {"bvh_root_cm_residual", KX_DT_F4, 2, shape_p, rootcm ? rootcm + (size_t)T * 3 : NULL},
   };
-  rc = kx_import_one_with(KX_SKEL_SOMA77, T, fps, local, root, keep ? 4 : 0, kept, out, err);
+  /* every rotation is a product of axis rotations (and the rest's float32 rotations), a
+   * rotation within float rounding for any finite angle; a value that is not finite is still
+   * found and named by the build */
+  rc = kx_import_one_made_with(KX_SKEL_SOMA77, T, fps, local, root, keep ? 4 : 0, kept, out, err);
 done:
   free(ang);
   free(res);

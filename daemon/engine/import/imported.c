@@ -62,6 +62,12 @@ int kx_import_one_made(kx_skel_id id, int T, double fps, const float *local, con
   return one_with(id, T, fps, local, root, 0, NULL, 1, out, err);
 }
 
+int kx_import_one_made_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                            int n_extra, const kx_array_view *extra, kx_imported *out,
+                            kx_error *err) {
+  return one_with(id, T, fps, local, root, n_extra, extra, 1, out, err);
+}
+
 static int one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
                     int n_extra, const kx_array_view *extra, int made, kx_imported *out,
                     kx_error *err) {

@@ -97,6 +97,10 @@ int kx_import_one_made(kx_skel_id id, int T, double fps, const float *local, con
 /* The same with up to 4 pass-through arrays (copied into the motion). */
 int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
                        int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err);
+/* Both: made rotations and pass-through arrays. */
+int kx_import_one_made_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                            int n_extra, const kx_array_view *extra, kx_imported *out,
+                            kx_error *err);
 
 /* Hands a G1 CSV reader's hinge angles [T,29] (kx_motion.hinge_angles, under rule) to the one
  * motion of im, which then owns them (*angles set to NULL). */
