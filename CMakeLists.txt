@@ -89,6 +89,7 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|i.86")
   set_source_files_properties(${CMAKE_SOURCE_DIR}/daemon/engine/motion/atan2v_avx.c
                               ${CMAKE_SOURCE_DIR}/daemon/engine/motion/kinematics_avx.c
                               ${CMAKE_SOURCE_DIR}/daemon/engine/motion/smooth_root_avx.c
+                              ${CMAKE_SOURCE_DIR}/daemon/engine/motion/sincosv_avx.c
                               ${CMAKE_SOURCE_DIR}/daemon/engine/export/bvh_kimodo_avx.c
                               PROPERTIES COMPILE_OPTIONS "-mavx")
 endif()

@@ -23,6 +23,7 @@
 #include "import/readers.h"
 #include "motion/m3.h"
 #include "motion/rotation.h"
+#include "motion/sincosv.h"
 #include "import/text.h"
 
 #define MAX_BVH_JOINTS (KX_MOTION_MAX_JOINTS + 1)
@@ -303,15 +304,16 @@ static void first_axis(double R[9], int ax, double cs, double sn) {
  * but the sign of a zero result: it holds when no entry is zero (NaN fails the test too);
  * otherwise the products, from the same sines and cosines. Three zero angles give I with +0s,
  * as the products do. */
-static void zyx_rotation(const double *v, const int at[3], double R[9]) {
+static void zyx_rotation(const double *v, const double *cs, const double *sn, const int at[3],
+                         double R[9]) {
   static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   const double dz = v[at[0]], dy = v[at[1]], dx = v[at[2]];
   if (dz == 0.0 && dy == 0.0 && dx == 0.0) {
     memcpy(R, I, sizeof I);
     return;
   }
-  const double rz = dz * (M_PI / 180.0), ry = dy * (M_PI / 180.0), rx = dx * (M_PI / 180.0);
-  const double cz = cos(rz), sz = sin(rz), cy = cos(ry), sy = sin(ry), cx = cos(rx), sx = sin(rx);
+  const double cz = cs[at[0]], sz = sn[at[0]], cy = cs[at[1]], sy = sn[at[1]], cx = cs[at[2]],
+               sx = sn[at[2]];
   const double a = cz * sy, b = sz * sy; /* Ez·Ey's rows 0 and 1, column 2 */
   R[0] = cz * cy, R[1] = -sz * cx + a * sx, R[2] = -sz * -sx + a * cx;
   R[3] = sz * cy, R[4] = cz * cx + b * sx, R[5] = cz * -sx + b * cx;
@@ -326,10 +328,11 @@ static void zyx_rotation(const double *v, const int at[3], double R[9]) {
 }
 
 /* A joint's rotation and translation (cm) in one frame, channels in file order. */
-static void joint_frame(const bvh_joint *j, const double *v, double R[9], double pos[3]) {
+static void joint_frame(const bvh_joint *j, const double *v, const double *cs, const double *sn,
+                        double R[9], double pos[3]) {
   static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   if (j->zyx[0] >= 0) {
-    zyx_rotation(v, j->zyx, R);
+    zyx_rotation(v, cs, sn, j->zyx, R);
     memcpy(pos, j->offset, 3 * sizeof(double));
     for (int c = 0; c < j->nch; c++)
       if (j->ch[c] <= ZPOS)
@@ -345,12 +348,11 @@ static void joint_frame(const bvh_joint *j, const double *v, double R[9], double
       pos[j->ch[c]] = a;
       continue;
     }
-    const double r = a * (M_PI / 180.0), cs = cos(r), sn = sin(r);
-    const int ax = j->ch[c] - XROT;
+    const int ax = j->ch[c] - XROT, i = j->first + c;
     if (first) /* I · E: its zeros as kx_mat3_mul makes them */
-      first_axis(R, ax, cs, sn);
+      first_axis(R, ax, cs[i], sn[i]);
     else
-      rotate_axis(R, ax, cs, sn);
+      rotate_axis(R, ax, cs[i], sn[i]);
     first = 0;
   }
 }
@@ -362,12 +364,13 @@ static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest
                          const int *by_kimodo, const double *vals, int T, int t, float *local,
                          float *root, float *rootcm) {
   const int J = s->num_joints;
+  const double *cs = vals + p->nch, *sn = vals + 2 * p->nch; /* kx_sincosv_deg's */
   double Rw[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pw[3] = {0, 0, 0};
   if (p->j[0].kimodo < 0)
-    joint_frame(&p->j[0], vals, Rw, pw);
+    joint_frame(&p->j[0], vals, cs, sn, Rw, pw);
   for (int k = 0; k < J; k++) {
     double R[9], pos[3], L[9], a[9];
-    joint_frame(&p->j[by_kimodo[k]], vals, R, pos);
+    joint_frame(&p->j[by_kimodo[k]], vals, cs, sn, R, pos);
     const int par = s->parents[k];
     if (par < 0) {
       double q[3];
@@ -438,7 +441,7 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
     goto done;
   local = malloc(sizeof(float) * 9 * (size_t)T * J);
   root = malloc(sizeof(float) * 3 * (size_t)T);
-  vals = malloc(sizeof(double) * (size_t)(p->nch ? p->nch : 1));
+  vals = malloc(sizeof(double) * 3 * (size_t)(p->nch ? p->nch : 1)); /* values, cos, sin */
   int keep = zyx_channels(p, by_kimodo, J, at);
   for (int k = 0; k < J; k++) kx_mat3_from_f32(s->t_pose_global_offsets[k], p->S[k]);
   if (keep) {
@@ -473,6 +476,8 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
       if (!isfinite(ang[o]))
         keep = 0; /* beyond float32: the rotations are still read, the angles not kept */
     }
+    /* the values' (as degrees, positions' too) sines and cosines after them */
+    kx_sincosv_deg(vals, vals + 2 * p->nch, vals + p->nch, (size_t)p->nch);
     frame_locals(p, s, rest, by_kimodo, vals, T, t, local, root, keep ? rootcm : NULL);
   }
   int more = kx_text_token(&p->t, p->tok, &p->line, err);

@@ -1,6 +1,6 @@
 /* The BVH reader's rotations (bvh_read.c): a joint's Zrotation Yrotation Xrotation, taken in
- * closed form, must give the bits of the product of its three axis rotations as kx_mat3_mul
- * sums them, signed zeros included, for angles that make exact zeros (0, -0, 90, 180),
+ * closed form, must give the bits of the product of its three axis rotations (from
+ * kx_sincosv_deg's sines and cosines) as kx_mat3_mul sums them, signed zeros included, for angles that make exact zeros (0, -0, 90, 180),
  * tiny and huge ones. A SOMA hierarchy in the standard T-pose is written here so each local
  * rotation is the file's own (L = L'). */
 #include <setjmp.h>
@@ -16,6 +16,7 @@
 
 #include "import/import.h"
 #include "motion/rotation.h"
+#include "motion/sincosv.h"
 #include "motion/skeleton.h"
 
 #define FRAMES 400
@@ -78,7 +79,8 @@ static double angle(void) {
 }
 
 static void axis(int ax, double deg, double E[9]) {
-  const double r = deg * (M_PI / 180.0), cs = cos(r), sn = sin(r);
+  double cs, sn; /* the reader's sines and cosines */
+  kx_sincosv_deg(&deg, &sn, &cs, 1);
   const int u = (ax + 1) % 3, w = (ax + 2) % 3;
   memset(E, 0, 9 * sizeof(double));
   E[0] = E[4] = E[8] = 1.0;
