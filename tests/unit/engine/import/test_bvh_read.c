@@ -28,6 +28,10 @@ typedef struct text {
 
 static void add(text *t, const char *fmt, ...) {
   va_list ap;
+  if (!t->s) {
+    t->s = malloc(t->cap = 1 << 16);
+    assert_non_null(t->s);
+  }
   for (;;) {
     va_start(ap, fmt);
     int k = vsnprintf(t->s + t->n, t->cap - t->n, fmt, ap);
