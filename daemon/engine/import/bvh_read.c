@@ -357,6 +357,32 @@ static void joint_frame(const bvh_joint *j, const double *v, const double *cs, c
   }
 }
 
+/* kx_mat3_mul_nt's and kx_mat3_mul's sums written out (a loop here is neither unrolled nor
+ * cheaper than the call): the same terms in the same order, so the same bits. */
+static inline void mul_nt(const double *a, const double *b, double *o) { /* a bᵀ */
+  o[0] = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+  o[1] = a[0] * b[3] + a[1] * b[4] + a[2] * b[5];
+  o[2] = a[0] * b[6] + a[1] * b[7] + a[2] * b[8];
+  o[3] = a[3] * b[0] + a[4] * b[1] + a[5] * b[2];
+  o[4] = a[3] * b[3] + a[4] * b[4] + a[5] * b[5];
+  o[5] = a[3] * b[6] + a[4] * b[7] + a[5] * b[8];
+  o[6] = a[6] * b[0] + a[7] * b[1] + a[8] * b[2];
+  o[7] = a[6] * b[3] + a[7] * b[4] + a[8] * b[5];
+  o[8] = a[6] * b[6] + a[7] * b[7] + a[8] * b[8];
+}
+
+static inline void mul(const double *a, const double *b, double *o) { /* a b */
+  o[0] = a[0] * b[0] + a[1] * b[3] + a[2] * b[6];
+  o[1] = a[0] * b[1] + a[1] * b[4] + a[2] * b[7];
+  o[2] = a[0] * b[2] + a[1] * b[5] + a[2] * b[8];
+  o[3] = a[3] * b[0] + a[4] * b[3] + a[5] * b[6];
+  o[4] = a[3] * b[1] + a[4] * b[4] + a[5] * b[7];
+  o[5] = a[3] * b[2] + a[4] * b[5] + a[5] * b[8];
+  o[6] = a[6] * b[0] + a[7] * b[3] + a[8] * b[6];
+  o[7] = a[6] * b[1] + a[7] * b[4] + a[8] * b[7];
+  o[8] = a[6] * b[2] + a[7] * b[5] + a[8] * b[8];
+}
+
 /* Frame t's local rotations on the Kimodo skeleton (in its rest pose: BONES-SEED's
  * re-expressed through the T-pose offsets) and its root in metres; with rootcm, the root's
  * centimetres as the file has them (float32 + residual, rows T on). */
@@ -387,9 +413,9 @@ static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest
       }
     }
     if (rest == KX_BVH_REST_BONES) {
-      kx_mat3_mul_nt(R, p->S[k], a); /* L' S[j]ᵀ */
+      mul_nt(R, p->S[k], a); /* L' S[j]ᵀ */
       if (par >= 0) {
-        kx_mat3_mul(p->S[par], a, L);
+        mul(p->S[par], a, L);
       } else {
         memcpy(L, a, sizeof a);
       }
