@@ -15,6 +15,7 @@
  * text back where the rotation still agrees (bvh.c); likewise the root's position in
  * centimetres, bvh_root_cm [T,3] and bvh_root_cm_residual (Kimodo's text prints the float32
  * of cm, which the metres of root_positions do not always give back). */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -495,12 +496,16 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
         goto done;
       }
     }
-    for (int i = 0; keep && i < J * 3; i++) {
-      const size_t o = (size_t)t * J * 3 + (size_t)i;
-      ang[o] = (float)vals[at[i]];
-      res[o] = (float)(vals[at[i]] - (double)ang[o]);
-      if (!isfinite(ang[o]))
-        keep = 0; /* beyond float32: the rotations are still read, the angles not kept */
+    if (keep) {
+      float *a = ang + (size_t)t * J * 3, *r = res + (size_t)t * J * 3;
+      int finite = 1; /* no branch a value */
+      for (int i = 0; i < J * 3; i++) {
+        const double v = vals[at[i]];
+        const float f = (float)v;
+        a[i] = f, r[i] = (float)(v - (double)f);
+        finite &= fabsf(f) <= FLT_MAX;
+      }
+      keep = finite; /* beyond float32: the rotations are still read, the angles not kept */
     }
     /* the values' (as degrees, positions' too) sines and cosines after them */
     kx_sincosv_deg(vals, vals + 2 * p->nch, vals + p->nch, (size_t)p->nch);

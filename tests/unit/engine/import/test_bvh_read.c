@@ -72,12 +72,14 @@ static uint64_t rnd(void) {
 
 /* Half the angles special (their sines or cosines exact zeros, or products that underflow),
  * the rest any double or float32 in (-360, 360). */
-static double angle(void) {
+static double angle(int huge) {
   static const double sp[] = {0.0,  -0.0,   90.0,    -90.0,  180.0,  -180.0, 270.0, 360.0, -360.,
                               45.0, 1e-300, -1e-300, 5e-324, 1e-160, 1e300,  720.0, 1e-20, -1e-170};
   const uint64_t k = rnd() % 4;
-  if (k < 2)
-    return sp[rnd() % (sizeof sp / sizeof sp[0])];
+  if (k < 2) {
+    const double a = sp[rnd() % (sizeof sp / sizeof sp[0])];
+    return huge || fabs(a) < 1e30 ? a : 1.0;
+  }
   const double d = (double)(rnd() >> 11) / 9007199254740992.0 * 720.0 - 360.0;
   return k == 2 ? d : (double)(float)d;
 }
@@ -91,8 +93,7 @@ static void axis(int ax, double deg, double E[9]) {
   E[u * 3 + u] = cs, E[u * 3 + w] = -sn, E[w * 3 + u] = sn, E[w * 3 + w] = cs;
 }
 
-static void test_rotations_are_the_products(void **st) {
-  (void)st;
+static void rotations_are_the_products(int huge) {
   const kx_skeleton *s = kx_skeleton_get(KX_SKEL_SOMA77);
   const int J = s->num_joints;
   int order[128], n = 0;
@@ -107,7 +108,7 @@ static void test_rotations_are_the_products(void **st) {
     add(&t, "1.5 90.25 -3.0");
     for (int i = 0; i < J; i++) {
       double *a = deg + ((size_t)f * J + order[i]) * 3;
-      for (int c = 0; c < 3; c++) add(&t, " %.17g", a[c] = angle());
+      for (int c = 0; c < 3; c++) add(&t, " %.17g", a[c] = angle(huge));
     }
     add(&t, "\n");
   }
@@ -138,12 +139,26 @@ static void test_rotations_are_the_products(void **st) {
     }
   assert_int_equal(differ, 0);
   assert_true(zeros > 1000); /* the zeros' signs were put to the test */
+  /* the file's angles are kept only when every one is within float32 */
+  assert_int_equal(im.motions[0].n_extras, huge ? 0 : 4);
   kx_imported_free(&im);
   free(deg);
   free(t.s);
 }
 
+static void test_rotations_are_the_products(void **st) {
+  (void)st;
+  rotations_are_the_products(0);
+}
+
+/* 1e300 degrees among the angles: the rotations still read, the angles not kept */
+static void test_huge_angles(void **st) {
+  (void)st;
+  rotations_are_the_products(1);
+}
+
 int main(void) {
-  const struct CMUnitTest tests[] = {cmocka_unit_test(test_rotations_are_the_products)};
+  const struct CMUnitTest tests[] = {cmocka_unit_test(test_rotations_are_the_products),
+                                     cmocka_unit_test(test_huge_angles)};
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
