@@ -397,8 +397,12 @@ static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest
     joint_frame(&p->j[0], vals, cs, sn, Rw, pw);
   for (int k = 0; k < J; k++) {
     double R[9], pos[3], L[9], a[9];
-    joint_frame(&p->j[by_kimodo[k]], vals, cs, sn, R, pos);
+    const bvh_joint *j = &p->j[by_kimodo[k]];
     const int par = s->parents[k];
+    if (par >= 0 && j->zyx[0] >= 0) /* only the root's translation is used */
+      zyx_rotation(vals, cs, sn, j->zyx, R);
+    else
+      joint_frame(j, vals, cs, sn, R, pos);
     if (par < 0) {
       double q[3];
       kx_mat3_mul(Rw, R, a);
