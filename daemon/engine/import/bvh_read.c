@@ -15,13 +15,16 @@
  * text back where the rotation still agrees (bvh.c); likewise the root's position in
  * centimetres, bvh_root_cm [T,3] and bvh_root_cm_residual (Kimodo's text prints the float32
  * of cm, which the metres of root_positions do not always give back). */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "import/readers.h"
+#include "motion/m3.h"
 #include "motion/rotation.h"
+#include "motion/sincosv.h"
 #include "import/text.h"
 
 #define MAX_BVH_JOINTS (KX_MOTION_MAX_JOINTS + 1)
@@ -37,6 +40,8 @@ typedef struct bvh_joint {
   int nch, ch[6];
   int first;  /* index of its first channel in a frame's values */
   int kimodo; /* somaskel77 index, -1 for the wrapper */
+  int zyx[3]; /* its Z, Y, X angles' channels when its rotations are exactly those; zyx[0] -1 */
+
 } bvh_joint;
 
 typedef struct parser {
@@ -86,6 +91,21 @@ static int channel(const char *s) {
   return -1;
 }
 
+/* j->zyx: where its Z, Y and X angles are when its rotation channels are exactly those. */
+static void zyx_of(bvh_joint *j) {
+  int n = 0, at[3];
+  j->zyx[0] = -1;
+  for (int c = 0; c < j->nch; c++) {
+    if (j->ch[c] <= ZPOS)
+      continue;
+    if (n == 3 || j->ch[c] != ZROT - n)
+      return;
+    at[n++] = j->first + c;
+  }
+  if (n == 3)
+    memcpy(j->zyx, at, sizeof at);
+}
+
 /* After "ROOT name" or "JOINT name": the block. */
 static int joint_block(parser *p, int parent, int depth) {
   if (p->n >= MAX_BVH_JOINTS)
@@ -121,6 +141,7 @@ static int joint_block(parser *p, int parent, int depth) {
       return kx_fail(p->err, KX_E_BAD_REQUEST, "line %d: joint %.40s: unknown channel '%.40s'",
                      p->line, j->name, p->tok);
   }
+  zyx_of(j);
   for (;;) {
     if (next(p, "JOINT, End Site or }"))
       return -1;
@@ -222,16 +243,9 @@ static int rest_pose(const parser *p, const kx_skeleton *s, kx_bvh_rest want, kx
 static int zyx_channels(const parser *p, const int *by_kimodo, int J, int *at) {
   for (int k = 0; k < J; k++) {
     const bvh_joint *j = &p->j[by_kimodo[k]];
-    int n = 0;
-    for (int c = 0; c < j->nch; c++) {
-      if (j->ch[c] <= ZPOS)
-        continue;
-      if (n == 3 || j->ch[c] != ZROT - n)
-        return 0;
-      at[k * 3 + n++] = j->first + c;
-    }
-    if (n != 3)
+    if (j->zyx[0] < 0)
       return 0;
+    memcpy(at + k * 3, j->zyx, sizeof j->zyx);
   }
   return 1;
 }
@@ -286,9 +300,46 @@ static void first_axis(double R[9], int ax, double cs, double sn) {
   R[w * 3 + w] = cs + 0.0;
 }
 
-/* A joint's rotation and translation (cm) in one frame, channels in file order. */
-static void joint_frame(const bvh_joint *j, const double *v, double R[9], double pos[3]) {
+/* Ez·Ey·Ex for a joint's Z, Y, X angles (degrees), with the bits of the products below.
+ * The closed form's sums keep the products' terms less the exact zeros, which change nothing
+ * but the sign of a zero result: it holds when no entry is zero (NaN fails the test too);
+ * otherwise the products, from the same sines and cosines. Three zero angles give I with +0s,
+ * as the products do. */
+static void zyx_rotation(const double *v, const double *cs, const double *sn, const int at[3],
+                         double R[9]) {
   static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  const double dz = v[at[0]], dy = v[at[1]], dx = v[at[2]];
+  if (dz == 0.0 && dy == 0.0 && dx == 0.0) {
+    memcpy(R, I, sizeof I);
+    return;
+  }
+  const double cz = cs[at[0]], sz = sn[at[0]], cy = cs[at[1]], sy = sn[at[1]], cx = cs[at[2]],
+               sx = sn[at[2]];
+  const double a = cz * sy, b = sz * sy; /* Ez·Ey's rows 0 and 1, column 2 */
+  R[0] = cz * cy, R[1] = -sz * cx + a * sx, R[2] = -sz * -sx + a * cx;
+  R[3] = sz * cy, R[4] = cz * cx + b * sx, R[5] = cz * -sx + b * cx;
+  R[6] = -sy, R[7] = cy * sx, R[8] = cy * cx;
+  int ok = 1;
+  for (int i = 0; i < 9; i++) ok &= fabs(R[i]) > 0.0;
+  if (ok)
+    return;
+  first_axis(R, 2, cz, sz);
+  rotate_axis(R, 1, cy, sy);
+  rotate_axis(R, 0, cx, sx);
+}
+
+/* A joint's rotation and translation (cm) in one frame, channels in file order. */
+static void joint_frame(const bvh_joint *j, const double *v, const double *cs, const double *sn,
+                        double R[9], double pos[3]) {
+  static const double I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  if (j->zyx[0] >= 0) {
+    zyx_rotation(v, cs, sn, j->zyx, R);
+    memcpy(pos, j->offset, 3 * sizeof(double));
+    for (int c = 0; c < j->nch; c++)
+      if (j->ch[c] <= ZPOS)
+        pos[j->ch[c]] = v[j->first + c];
+    return;
+  }
   memcpy(R, I, sizeof I);
   memcpy(pos, j->offset, 3 * sizeof(double));
   int first = 1;
@@ -298,14 +349,39 @@ static void joint_frame(const bvh_joint *j, const double *v, double R[9], double
       pos[j->ch[c]] = a;
       continue;
     }
-    const double r = a * (M_PI / 180.0), cs = cos(r), sn = sin(r);
-    const int ax = j->ch[c] - XROT;
+    const int ax = j->ch[c] - XROT, i = j->first + c;
     if (first) /* I · E: its zeros as kx_mat3_mul makes them */
-      first_axis(R, ax, cs, sn);
+      first_axis(R, ax, cs[i], sn[i]);
     else
-      rotate_axis(R, ax, cs, sn);
+      rotate_axis(R, ax, cs[i], sn[i]);
     first = 0;
   }
+}
+
+/* kx_mat3_mul_nt's and kx_mat3_mul's sums written out (a loop here is neither unrolled nor
+ * cheaper than the call): the same terms in the same order, so the same bits. */
+static inline void mul_nt(const double *a, const double *b, double *o) { /* a bᵀ */
+  o[0] = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+  o[1] = a[0] * b[3] + a[1] * b[4] + a[2] * b[5];
+  o[2] = a[0] * b[6] + a[1] * b[7] + a[2] * b[8];
+  o[3] = a[3] * b[0] + a[4] * b[1] + a[5] * b[2];
+  o[4] = a[3] * b[3] + a[4] * b[4] + a[5] * b[5];
+  o[5] = a[3] * b[6] + a[4] * b[7] + a[5] * b[8];
+  o[6] = a[6] * b[0] + a[7] * b[1] + a[8] * b[2];
+  o[7] = a[6] * b[3] + a[7] * b[4] + a[8] * b[5];
+  o[8] = a[6] * b[6] + a[7] * b[7] + a[8] * b[8];
+}
+
+static inline void mul(const double *a, const double *b, double *o) { /* a b */
+  o[0] = a[0] * b[0] + a[1] * b[3] + a[2] * b[6];
+  o[1] = a[0] * b[1] + a[1] * b[4] + a[2] * b[7];
+  o[2] = a[0] * b[2] + a[1] * b[5] + a[2] * b[8];
+  o[3] = a[3] * b[0] + a[4] * b[3] + a[5] * b[6];
+  o[4] = a[3] * b[1] + a[4] * b[4] + a[5] * b[7];
+  o[5] = a[3] * b[2] + a[4] * b[5] + a[5] * b[8];
+  o[6] = a[6] * b[0] + a[7] * b[3] + a[8] * b[6];
+  o[7] = a[6] * b[1] + a[7] * b[4] + a[8] * b[7];
+  o[8] = a[6] * b[2] + a[7] * b[5] + a[8] * b[8];
 }
 
 /* Frame t's local rotations on the Kimodo skeleton (in its rest pose: BONES-SEED's
@@ -315,13 +391,18 @@ static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest
                          const int *by_kimodo, const double *vals, int T, int t, float *local,
                          float *root, float *rootcm) {
   const int J = s->num_joints;
+  const double *cs = vals + p->nch, *sn = vals + 2 * p->nch; /* kx_sincosv_deg's */
   double Rw[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, pw[3] = {0, 0, 0};
   if (p->j[0].kimodo < 0)
-    joint_frame(&p->j[0], vals, Rw, pw);
+    joint_frame(&p->j[0], vals, cs, sn, Rw, pw);
   for (int k = 0; k < J; k++) {
     double R[9], pos[3], L[9], a[9];
-    joint_frame(&p->j[by_kimodo[k]], vals, R, pos);
+    const bvh_joint *j = &p->j[by_kimodo[k]];
     const int par = s->parents[k];
+    if (par >= 0 && j->zyx[0] >= 0) /* only the root's translation is used */
+      zyx_rotation(vals, cs, sn, j->zyx, R);
+    else
+      joint_frame(j, vals, cs, sn, R, pos);
     if (par < 0) {
       double q[3];
       kx_mat3_mul(Rw, R, a);
@@ -337,16 +418,16 @@ static void frame_locals(const parser *p, const kx_skeleton *s, kx_bvh_rest rest
       }
     }
     if (rest == KX_BVH_REST_BONES) {
-      kx_mat3_mul_nt(R, p->S[k], a); /* L' S[j]ᵀ */
+      mul_nt(R, p->S[k], a); /* L' S[j]ᵀ */
       if (par >= 0) {
-        kx_mat3_mul(p->S[par], a, L);
+        mul(p->S[par], a, L);
       } else {
         memcpy(L, a, sizeof a);
       }
     } else {
       memcpy(L, R, sizeof L);
     }
-    kx_mat3_to_f32(L, local + ((size_t)t * J + k) * 9);
+    m3_to_f32(L, local + ((size_t)t * J + k) * 9);
   }
 }
 
@@ -391,7 +472,7 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
     goto done;
   local = malloc(sizeof(float) * 9 * (size_t)T * J);
   root = malloc(sizeof(float) * 3 * (size_t)T);
-  vals = malloc(sizeof(double) * (size_t)(p->nch ? p->nch : 1));
+  vals = malloc(sizeof(double) * 3 * (size_t)(p->nch ? p->nch : 1)); /* values, cos, sin */
   int keep = zyx_channels(p, by_kimodo, J, at);
   for (int k = 0; k < J; k++) kx_mat3_from_f32(s->t_pose_global_offsets[k], p->S[k]);
   if (keep) {
@@ -419,13 +500,19 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
         goto done;
       }
     }
-    for (int i = 0; keep && i < J * 3; i++) {
-      const size_t o = (size_t)t * J * 3 + (size_t)i;
-      ang[o] = (float)vals[at[i]];
-      res[o] = (float)(vals[at[i]] - (double)ang[o]);
-      if (!isfinite(ang[o]))
-        keep = 0; /* beyond float32: the rotations are still read, the angles not kept */
+    if (keep) {
+      float *a = ang + (size_t)t * J * 3, *r = res + (size_t)t * J * 3;
+      int finite = 1; /* no branch a value */
+      for (int i = 0; i < J * 3; i++) {
+        const double v = vals[at[i]];
+        const float f = (float)v;
+        a[i] = f, r[i] = (float)(v - (double)f);
+        finite &= fabsf(f) <= FLT_MAX;
+      }
+      keep = finite; /* beyond float32: the rotations are still read, the angles not kept */
     }
+    /* the values' (as degrees, positions' too) sines and cosines after them */
+    kx_sincosv_deg(vals, vals + 2 * p->nch, vals + p->nch, (size_t)p->nch);
     frame_locals(p, s, rest, by_kimodo, vals, T, t, local, root, keep ? rootcm : NULL);
   }
   int more = kx_text_token(&p->t, p->tok, &p->line, err);
@@ -443,7 +530,10 @@ int kx_import_bvh(const char *text, size_t len, const kx_import_options *o, kx_i
       {"bvh_root_cm", KX_DT_F4, 2, shape_p, rootcm},
       {"bvh_root_cm_residual", KX_DT_F4, 2, shape_p, rootcm ? rootcm + (size_t)T * 3 : NULL},
   };
-  rc = kx_import_one_with(KX_SKEL_SOMA77, T, fps, local, root, keep ? 4 : 0, kept, out, err);
+  /* every rotation is a product of axis rotations (and the rest's float32 rotations), a
+   * rotation within float rounding for any finite angle; a value that is not finite is still
+   * found and named by the build */
+  rc = kx_import_one_made_with(KX_SKEL_SOMA77, T, fps, local, root, keep ? 4 : 0, kept, out, err);
 done:
   free(ang);
   free(res);

@@ -101,6 +101,10 @@ int kx_import_one_made(kx_skel_id id, int T, double fps, const float *local, con
 /* The same with up to 4 pass-through arrays (copied into the motion). */
 int kx_import_one_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
                        int n_extra, const kx_array_view *extra, kx_imported *out, kx_error *err);
+/* Both: made rotations and pass-through arrays. */
+int kx_import_one_made_with(kx_skel_id id, int T, double fps, const float *local, const float *root,
+                            int n_extra, const kx_array_view *extra, kx_imported *out,
+                            kx_error *err);
 
 /* The one motion of *out as kx_motion.angles_only: T frames of g1skel34 at fps, root rotations
  * [T,3,3] and positions [T,3] (float32) and hinge angles [T,29] under rule, all three taken
