@@ -104,7 +104,8 @@ def conversion_rows(build, scratch, data, runs, n):
                              for _ in range(runs)]) * n / len(files)
             rows[-1][4] += ("; kimodo_derive_ref derived fields alone %.1f clips/s (our whole "
                             "conversion %.1fx)" % (n / t_ref, t_ref / t))
-    rows += _bones_seed_rows(cli, base, g1, runs, n)
+    # a dataset's folder: 200 clips (--quick's 8 aside), so one process start is not the row
+    rows += _bones_seed_rows(cli, base, g1, runs, n if n < 40 else max(n, 200))
     mixed = os.path.join(base, "mixed")
     _copies(soma + g1 + flat["bvh"] + flat["csv"], mixed, 2 * n)
     for jobs in (1, 2):
