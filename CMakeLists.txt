@@ -46,7 +46,7 @@ pkg_check_modules(ISAL REQUIRED IMPORTED_TARGET libisal)
 # BVH angles: SLEEF's deterministic vector atan2 (daemon/engine/motion/atan2v.h)
 pkg_check_modules(SLEEF REQUIRED IMPORTED_TARGET sleef)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd) # sd_notify, sd_listen_fds
-pkg_check_modules(LAPACKE REQUIRED IMPORTED_TARGET lapacke) # banded solve of the root smoother
+pkg_check_modules(LAPACK REQUIRED IMPORTED_TARGET lapack) # banded solve of the root smoother
 # the S3 store: libcurl (SigV4), OpenSSL's SHA-256 for payload hashes, libxml2 for S3's XML
 pkg_check_modules(CURL REQUIRED IMPORTED_TARGET libcurl)
 pkg_check_modules(CRYPTO REQUIRED IMPORTED_TARGET libcrypto)
@@ -96,7 +96,7 @@ endif()
 add_library(kxengine_deps INTERFACE)
 target_include_directories(kxengine_deps INTERFACE ${CMAKE_SOURCE_DIR}/daemon/engine)
 target_link_libraries(kxengine_deps INTERFACE kxcommon PkgConfig::ZLIB PkgConfig::LIBDEFLATE
-                      PkgConfig::ISAL PkgConfig::SLEEF PkgConfig::LAPACKE Threads::Threads m)
+                      PkgConfig::ISAL PkgConfig::SLEEF PkgConfig::LAPACK Threads::Threads m)
 add_library(kxengine OBJECT ${KX_ENGINE_SRC}) # compiled once for kxcore and kxcore_nos3
 target_link_libraries(kxengine PUBLIC kxengine_deps)
 target_compile_definitions(kxengine PRIVATE KX_ENGINE_VERSION="${PROJECT_VERSION}")

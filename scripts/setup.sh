@@ -11,7 +11,7 @@ packages=(build-essential cmake pkg-config clang clang-format-14 libclang-rt-14-
   libuv1-dev zlib1g-dev libcjson-dev libcmocka-dev libsystemd-dev libmicrohttpd-dev
   python3 python3-numpy python3-pytest python3-venv python3-pip python3-wheel
   python3-prometheus-client libmujoco-dev blender assimp-utils libassimp-dev
-  systemd dpkg-dev strace groff-base time liblapacke-dev python3-scipy libdeflate-dev libsleef-dev
+  systemd dpkg-dev strace groff-base time liblapacke-dev liblapack-dev python3-scipy libdeflate-dev libsleef-dev
   libisal-dev
   libcurl4-openssl-dev libssl-dev openssl libxml2-dev curl
   radosgw ceph-mon ceph-osd ceph-base ceph-common)

@@ -8,7 +8,8 @@
  * Kimodo's level loop interpolates once more after the finest level (stride 1 to "stride 0"),
  * which replaces each frame by the mean of it and the next, the last extrapolated first; that
  * is part of its definition and kept here. */
-#include <lapacke.h>
+#include <lapack.h> /* LAPACK's own dpbtrf: LAPACKE's wrapper library cost 2,564 relocations
+                     * at every start */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -147,7 +148,9 @@ static int admm(int n, const v2d *t, v2d *x, v2d *work, kx_error *err) {
   v2d *u = work;
   double *ab = (double *)(u + n), *c = ab + 3 * (size_t)n;
   double rho = build_band(n, ab);
-  lapack_int info = LAPACKE_dpbtrf(LAPACK_COL_MAJOR, 'U', n, 2, ab, 3);
+  const lapack_int nn = n, kd = 2, ldab = 3;
+  lapack_int info = 0;
+  LAPACK_dpbtrf("U", &nn, &kd, ab, &ldab, &info);
   if (info != 0)
     return kx_fail(err, KX_E_INTERNAL, "smooth_root_pos: banded factorisation failed (%d)",
                    (int)info);
