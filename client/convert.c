@@ -108,11 +108,12 @@ static int take_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
 /* Every job reads within the one --max-input budget, taken atomically as files are read
  * (import/input_budget.h), so files read at once cannot both count on the same bytes. */
 static int import_within(conv *c, const kx_input *f, int angles_as_read, int tracker_only,
-                         kx_imported *im, kx_error *err) {
+                         int frames_unused, kx_imported *im, kx_error *err) {
   kx_import_options io = c->iopts;
   io.input_left = &c->input_left;
   io.g1_angles_as_read = angles_as_read;
   io.g1_tracker_only = tracker_only;
+  io.frames_unused = frames_unused;
   return f->reader >= 0 ? kx_input_import_s3(&c->in, f, c->from, &io, im, err)
                         : kx_import_file(f->path, c->from, &io, im, err);
 }
@@ -169,42 +170,48 @@ static int report_left_out(const conv *c) {
 /* What the formats file_formats would give for skel need of the motion: *derived, one
  * writes the derived fields; *kimodo_rate, one writes the motion's own frames (all but a
  * format of its own rate, the tracker); *rotations, one reads the hinge rotations' bits
- * (all but the tracker). When that cannot be told, all three, as always. */
+ * (all but the tracker); *frames, one reads global_rot_mats or posed_joints beside
+ * kimodo_local (all but BVH). When that cannot be told, all four, as always. */
 static void formats_need(const conv *c, kx_skel_id skel, int *derived, int *kimodo_rate,
-                         int *rotations) {
+                         int *rotations, int *frames) {
   const kx_format_desc *fmts[KX_MAX_FORMATS];
   int n = 0;
   kx_error e = {0};
-  *derived = *kimodo_rate = *rotations = 1;
+  *derived = *kimodo_rate = *rotations = *frames = 1;
   if (c->to_all)
     return;
   if (c->n_formats == 0 && kx_formats_resolve(skel, 0, NULL, 0, fmts, &n, &e) != 0)
     return;
   for (int i = 0; i < c->n_formats; i++) fmts[n++] = kx_format_find(c->formats[i]);
-  *derived = *kimodo_rate = *rotations = 0;
+  *derived = *kimodo_rate = *rotations = *frames = 0;
   for (int i = 0; i < n; i++)
     if (fmts[i]->skeletons & KX_SKEL_BIT(skel)) {
       *derived |= fmts[i]->reads_derived;
       *kimodo_rate |= !fmts[i]->own_rate;
       *rotations |= !fmts[i]->angles_only;
+      *frames |= fmts[i]->reads_frames;
     }
 }
 
 static int convert_one(conv *c, const kx_input *f, kx_error *err) {
   kx_imported im;
-  int derived, kimodo_rate, rotations; /* a CSV is a G1 motion: known before it is read */
-  formats_need(c, KX_SKEL_G1SKEL34, &derived, &kimodo_rate, &rotations);
+  int derived, kimodo_rate, rotations, frames; /* a CSV is a G1 motion: known before it is read */
+  formats_need(c, KX_SKEL_G1SKEL34, &derived, &kimodo_rate, &rotations, &frames);
   /* only the tracker, and nothing to resample or derive: the reader may keep the root and
    * the angles alone (kx_motion.angles_only) */
   const int tracker_only = !rotations && !derived && !kimodo_rate && c->fps <= 0;
-  if (import_within(c, f, !rotations, tracker_only, &im, err) != 0)
+  /* the builder leaves only SOMA 30's frames unset (kx_motion_input.frames_unused); deriving
+   * reads posed_joints, a resample remakes them */
+  int derived30, rate30, rotations30, frames30;
+  formats_need(c, KX_SKEL_SOMA30, &derived30, &rate30, &rotations30, &frames30);
+  if (import_within(c, f, !rotations, tracker_only, !frames30 && !derived30, &im, err) != 0)
     return -1;
   int rc = 0, T_out = 0;
   /* what preparing and exporting take is held of --max-input with the motions, taken
    * before it is allocated (given back with them) */
   kx_import_options io = c->iopts;
   io.input_left = &c->input_left;
-  formats_need(c, im.skeleton, &derived, &kimodo_rate, &rotations);
+  formats_need(c, im.skeleton, &derived, &kimodo_rate, &rotations, &frames);
   for (int s = 0; rc == 0 && s < im.n; s++) {
     kx_motion *m = &im.motions[s];
     if (m->angles_only) { /* nothing to prepare; only angles_only formats (below) */

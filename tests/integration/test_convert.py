@@ -121,6 +121,26 @@ def npz_bvh_npz_bvh():
 
 
 @R.test
+def bvh_alone_same_as_beside_npz():
+    """--to bvh alone (the builder leaves SOMA 30's 77-joint globals and positions unset)
+    writes the BVH that --to bvh,npz writes (they are built), resampled or not; the NPZ
+    beside it still has them"""
+    for extra in ([], ["--fps", "20"], ["--source-fps", "24"]):
+        alone, both = tempfile.mkdtemp(), tempfile.mkdtemp()
+        for name in soma_examples():
+            convert(alone, "--to", "bvh", "--output", name, *extra, kxtest.example_path(name))
+            convert(both, "--to", "bvh,npz", "--output", name, *extra, kxtest.example_path(name))
+            a = open(os.path.join(alone, name + ".bvh"), "rb").read()
+            b = open(os.path.join(both, name + ".bvh"), "rb").read()
+            check(len(a) > 1000 and a == b, "%s %s: the BVH of --to bvh differs", name, extra)
+            z = load(os.path.join(both, name + ".npz"))
+            check(z["posed_joints"].shape[1:] == (77, 3) and np.abs(z["posed_joints"]).max() > 0.1,
+                  "%s %s: posed_joints %s", name, extra, z["posed_joints"].shape)
+        shutil.rmtree(alone)
+        shutil.rmtree(both)
+
+
+@R.test
 def kimodo_bvh_angles_kept():
     """Kimodo's BVH -> NPZ -> BVH (wrapped and continuous): every angle the file's own"""
     for name in soma_examples():

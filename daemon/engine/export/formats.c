@@ -25,32 +25,33 @@ static const kx_option_desc *const amass_options[] = {&kx_opt_compress, &kx_opt_
 
 static const kx_format_desc kx_formats[] = {
     /* name skeletons defaults export_fn single multi_prefix ext options work_per_frame
-     * reads_derived own_rate angles_only (npz, bvh and csv write from the motion through bounded
+     * reads_derived own_rate angles_only reads_frames (npz, bvh and csv write from the motion through bounded
      * buffers: work_per_frame 0) */
     {"npz", ALL_SKELETONS, ALL_SKELETONS, kx_export_npz, ".npz", NULL, ".npz", npz_options, 0, 1, 0,
-     0},
-    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh", bvh_options, 0, 0, 0, 0},
+     0, 1},
+    {"bvh", KX_SKEL_SOMA_BITS, 0, kx_export_bvh, ".bvh", NULL, ".bvh", bvh_options, 0, 0, 0, 0, 0},
     {"csv", KX_SKEL_BIT(KX_SKEL_G1SKEL34), KX_SKEL_BIT(KX_SKEL_G1SKEL34), kx_export_qpos_csv,
-     ".csv", NULL, ".csv", csv_options, 0, 0, 0, 0},
+     ".csv", NULL, ".csv", csv_options, 0, 0, 0, 0, 1},
     /* AMASS's per-frame arrays: trans, root_orient, pose_body as float32 (3 + 3 + 63),
      * pose_jaw, pose_eye, pose_hand as float64 (3 + 6 + 90) */
     {"amass", KX_SKEL_BIT(KX_SKEL_SMPLX22), KX_SKEL_BIT(KX_SKEL_SMPLX22), kx_export_amass,
-     "_amass.npz", "amass_", ".npz", amass_options, (3 + 3 + 63) * 4 + (3 + 6 + 90) * 8, 0, 0, 0},
+     "_amass.npz", "amass_", ".npz", amass_options, (3 + 3 + 63) * 4 + (3 + 6 + 90) * 8, 0, 0, 0,
+     1},
     /* the BIN chunk is built whole: per frame a key time, a root translation and a rotation
      * per joint (at most somaskel77's 77) */
     {"glb", ALL_SKELETONS, 0, kx_export_glb, ".glb", NULL, ".glb", glb_options, 4 + 12 + 77 * 16, 0,
-     0, 0},
+     0, 0, 1},
     /* the file is built whole: per frame a key time and a float per curve (three per joint,
      * at most 77, and three for the root), and one joint's Euler scratch (9 + 3 doubles, 3
      * floats, a key time) */
     {"fbx", ALL_SKELETONS, 0, kx_export_fbx, ".fbx", NULL, ".fbx", fbx_options,
-     (77 + 1) * 3 * (8 + 4) + 12 * 8 + 3 * 4 + 8, 0, 0, 0},
+     (77 + 1) * 3 * (8 + 4) + 12 * 8 + 3 * 4 + 8, 0, 0, 0, 1},
     /* mjlab's motion.npz: per source frame its qpos row, per output frame (at most
      * KX_RESAMPLE_MAX_RATIO per source frame) the resampled qpos and qvel and the file's
      * float32 arrays */
     {"tracker", KX_SKEL_BIT(KX_SKEL_G1SKEL34), 0, kx_export_tracker, "_tracker.npz", NULL,
      "_tracker.npz", tracker_options,
-     KX_TRACKER_SOURCE_BYTES + KX_RESAMPLE_MAX_RATIO *KX_TRACKER_FRAME_BYTES, 0, 1, 1},
+     KX_TRACKER_SOURCE_BYTES + KX_RESAMPLE_MAX_RATIO *KX_TRACKER_FRAME_BYTES, 0, 1, 1, 1},
 };
 
 int kx_format_count(void) { return (int)(sizeof kx_formats / sizeof kx_formats[0]); }

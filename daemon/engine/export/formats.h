@@ -48,6 +48,10 @@ typedef struct kx_format_desc {
    * where there are some), not the hinge rotations' bits: convert lets a G1 CSV reader take
    * the file's angles (kx_import_options.g1_angles_as_read) when only such formats are due */
   int angles_only;
+  /* 0: of a motion with kimodo_local it reads neither global_rot_mats nor posed_joints, so
+   * convert lets the builder leave them unset when only such formats are due
+   * (kx_import_options.frames_unused) */
+  int reads_frames;
 } kx_format_desc;
 
 /* An upper bound of any exporter's buffers that do not grow with T: the file sink's 64 KiB,

@@ -80,7 +80,7 @@ static int one_with(kx_skel_id id, int T, double fps, const float *local, const 
   if (n_extra < 0 || n_extra > IMPORT_MAX_EXTRA)
     return kx_fail(err, KX_E_INTERNAL, "%d extra arrays, at most %d", n_extra, IMPORT_MAX_EXTRA);
   for (int i = 0; i < n_extra; i++) arrays[2 + i] = extra[i];
-  const kx_motion_input in = {id, T, fps, 0, 2 + n_extra, arrays, 0};
+  const kx_motion_input in = {id, T, fps, 0, 2 + n_extra, arrays, 0, 0};
   out->motions = calloc(1, sizeof *out->motions);
   if (!out->motions)
     return kx_fail(err, KX_E_INTERNAL, "out of memory");

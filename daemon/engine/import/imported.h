@@ -47,6 +47,10 @@ typedef struct kx_import_options {
    * nor completed: a G1 CSV reader then keeps only the root and the hinge angles
    * (kx_motion.angles_only), no rotations of the joints */
   int g1_tracker_only;
+  /* 1: no format due reads global_rot_mats or posed_joints beside kimodo_local
+   * (kx_format_desc.reads_frames): a Kimodo NPZ of SOMA 30 globals is built without them
+   * (kx_motion_input.frames_unused) */
+  int frames_unused;
   /* Not NULL: bytes the whole command may still read (a CLI's --max-input), shared by every
    * file: a file over it, or an NPZ whose zip directory declares more, is refused
    * (too_large) before it is read in or inflated; what a file takes is subtracted. */

@@ -132,7 +132,8 @@ static int build_all(const kx_npz *z, const kx_import_options *o, kx_skel_id id,
   for (int b = 0; b < B; b++) {
     if (sample_views(z, B, b, batched, views, owned, err) != 0)
       return -1;
-    const kx_motion_input in = {id, T, o->source_fps > 0 ? o->source_fps : 30.0, b, z->n, views, 0};
+    const kx_motion_input in = {
+        id, T, o->source_fps > 0 ? o->source_fps : 30.0, b, z->n, views, 0, o->frames_unused};
     if (kx_motion_build(&in, &out->motions[b], err) != 0)
       return -1;
     out->n++;

@@ -393,7 +393,7 @@ static void kimodo_locals(const kx_skeleton *in, const float *g30, const float *
  * rotations in their slots. Only the 30 locals are built: copied straight from the payload,
  * or (when only globals were sent) derived from them; 30-joint globals are never needed. */
 static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const src *s_global,
-                        kx_motion *m) {
+                        int frames_unused, kx_motion *m) {
   const kx_skeleton *s77 = kx_skeleton_get(KX_SKEL_SOMA77);
   const int J = s77->num_joints, Jin = in->num_joints;
   m->skel = s77;
@@ -439,6 +439,8 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
     for (int j = 0; j < Jin; j++)
       m3_local_of(in->parents, g30, j, l77 + (size_t)in->index_in_somaskel77[j] * 9);
   }
+  if (frames_unused && kimodo) /* the exporters due read kimodo_local and the locals */
+    return 0;
   kx_motion_global_from_local(s77, T, m->local_rot_mats, m->global_rot_mats);
   kx_motion_fk(s77, T, m->global_rot_mats, m->root_positions, m->posed_joints);
   return 0;
@@ -475,7 +477,7 @@ static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs
     }
 
   if (in->id == KX_SKEL_SOMA30) {
-    if (soma30_to_77(in, T, s_local, s_global, m) != 0)
+    if (soma30_to_77(in, T, s_local, s_global, mi->frames_unused, m) != 0)
       goto oom;
   } else {
     /* on the input skeleton: what was sent is copied, the other derived */

@@ -98,6 +98,10 @@ typedef struct kx_motion_input {
    * which takes the place of generate.py); 0: kimodo_convert's, from the local rotations
    * as stored (`convert`). */
   int bvh_from_globals;
+  /* 1: SOMA 30 given as globals alone is built without its 77-joint global_rot_mats and
+   * posed_joints (allocated, left unset; frames_derived 0, so a resample remakes them): the
+   * one caller, convert, asks for it only when no format due reads them (reads_frames). */
+  int frames_unused;
 } kx_motion_input;
 
 /* Validates the arrays (shapes against T and the skeleton, dtypes, values finite, rotations

@@ -43,7 +43,7 @@ static void make_motion(kx_skel_id id, double fps, kx_motion *m) {
   const uint64_t rs[4] = {T_FRAMES, (uint64_t)J, 3, 3}, ps[2] = {T_FRAMES, 3};
   const kx_array_view views[2] = {{"local_rot_mats", KX_DT_F4, 4, rs, loc},
                                   {"root_positions", KX_DT_F4, 2, ps, root}};
-  const kx_motion_input in = {id, T_FRAMES, fps, 0, 2, views, 0};
+  const kx_motion_input in = {id, T_FRAMES, fps, 0, 2, views, 0, 0};
   kx_error err = {0};
   if (kx_motion_build(&in, m, &err) < 0)
     fail_msg("build: %s", err.message);

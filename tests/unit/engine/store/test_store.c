@@ -68,7 +68,7 @@ static void make_smplx(synth *s, clip *c) {
 
 static int build(void *ctx, int sample, kx_motion *out, kx_error *err) {
   const clip *c = ctx;
-  kx_motion_input in = {c->skel, c->T, 30.0, sample, c->n, c->views, 0};
+  kx_motion_input in = {c->skel, c->T, 30.0, sample, c->n, c->views, 0, 0};
   return kx_motion_build(&in, out, err);
 }
 
