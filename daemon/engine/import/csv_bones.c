@@ -144,10 +144,6 @@ static int parse_row(const kx_skeleton *s, const char *line, const char *e, int 
   return 0;
 }
 
-/* The motion only the tracker reads (kx_motion.angles_only) */
-static int lean(const kx_import_options *o) {
-  return o->g1_tracker_only && o->g1_angles_as_read && o->csv_rebuild != KX_CSV_REBUILD_KIMODO;
-}
 
 /* Frame's root [3] and root local rotation [3,3] from a checked row, its hinge angles in
  * radians into theta. */
@@ -173,7 +169,7 @@ static void frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int
   static const float I[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   double theta[KX_G1_HINGES];
   frame_root(g1, row, L, root, theta);
-  if (lean(o)) { /* only what the tracker reads: L is the root's alone */
+  if (kx_import_g1_lean(o)) { /* only what the tracker reads: L is the root's alone */
     kx_g1_hinge_angles_near(g1, theta, o->g1_rule, ang);
     return;
   }
@@ -220,7 +216,7 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
                             kx_import_one_bytes(KX_SKEL_G1SKEL34, lines + 1, 0),
                         what, err) != 0)
     return -1;
-  const int Jl = lean(o) ? 1 : J; /* lean: the root's rotation alone */
+  const int Jl = kx_import_g1_lean(o) ? 1 : J; /* lean: the root's rotation alone */
   float *local = malloc(sizeof(float) * 9 * (size_t)Jl * (lines + 1));
   float *root = malloc(sizeof(float) * 3 * (lines + 1));
   double *ang = o->csv_rebuild == KX_CSV_REBUILD_KIMODO
@@ -260,13 +256,7 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
     goto done;
   }
   const double fps = o->source_fps > 0 ? o->source_fps : BONES_FPS;
-  if (lean(o)) {
-    rc = kx_import_angles_only(T, fps, &local, &root, &ang, o->g1_rule, out, err);
-    goto done;
-  }
-  rc = kx_import_one_made(KX_SKEL_G1SKEL34, T, fps, local, root, out, err);
-  if (rc == 0)
-    kx_imported_hinge_angles(out, &ang, o->g1_rule);
+  rc = kx_import_g1_rows(o, T, fps, &local, &root, &ang, out, err);
 done:
   free(local);
   free(root);

@@ -90,10 +90,6 @@ static int is_bones_seed(const char *text, size_t len) {
   return i == len || text[i] == ',' || text[i] == '\n';
 }
 
-/* The motion only the tracker reads (kx_motion.angles_only) */
-static int lean(const kx_import_options *o) {
-  return o->g1_tracker_only && o->g1_angles_as_read && o->csv_rebuild != KX_CSV_REBUILD_KIMODO;
-}
 
 /* A row's local rotations [J,3,3] (lean: the root's [3,3] alone), root [3] and hinge angles
  * [29] (NULL with csv_rebuild kimodo); -1 when its root quaternion is zero. */
@@ -116,7 +112,7 @@ static int frame_motion(const kx_g1_frames *g1, const kx_import_options *o, int 
   kx_mat3_mul_tn(K, Rm, KtR);
   kx_mat3_mul(KtR, K, Lr);
   kx_mat3_to_f32(Lr, L);
-  if (lean(o)) {
+  if (kx_import_g1_lean(o)) {
     kx_g1_hinge_angles_near(g1, row + 7, o->g1_rule, ang);
     return 0;
   }
@@ -163,7 +159,7 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
                             kx_import_one_bytes(KX_SKEL_G1SKEL34, lines, 0),
                         what, err) != 0)
     return -1;
-  const int Jl = lean(o) ? 1 : J; /* lean: the root's rotation alone */
+  const int Jl = kx_import_g1_lean(o) ? 1 : J; /* lean: the root's rotation alone */
   float *local = malloc(sizeof(float) * 9 * Jl * lines);
   float *root = malloc(sizeof(float) * 3 * lines);
   double *ang = o->csv_rebuild == KX_CSV_REBUILD_KIMODO
@@ -213,13 +209,7 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
     goto done;
   }
   const double fps = o->source_fps > 0 ? o->source_fps : 30.0;
-  if (lean(o)) {
-    rc = kx_import_angles_only(T, fps, &local, &root, &ang, o->g1_rule, out, err);
-    goto done;
-  }
-  rc = kx_import_one_made(KX_SKEL_G1SKEL34, T, fps, local, root, out, err);
-  if (rc == 0)
-    kx_imported_hinge_angles(out, &ang, o->g1_rule);
+  rc = kx_import_g1_rows(o, T, fps, &local, &root, &ang, out, err);
 done:
   free(local);
   free(root);

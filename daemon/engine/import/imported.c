@@ -91,14 +91,6 @@ static int one_with(kx_skel_id id, int T, double fps, const float *local, const 
   return 0;
 }
 
-void kx_imported_hinge_angles(kx_imported *im, double **angles, int rule) {
-  if (im->n != 1 || *angles == NULL)
-    return;
-  im->motions[0].hinge_angles = *angles;
-  im->motions[0].hinge_rule = rule;
-  *angles = NULL;
-}
-
 int kx_import_angles_only(int T, double fps, float **root_rot, float **root, double **angles,
                           int rule, kx_imported *out, kx_error *err) {
   /* what kx_motion_build checks of these */
@@ -126,5 +118,19 @@ int kx_import_angles_only(int T, double fps, float **root_rot, float **root, dou
   out->motions = m;
   out->n = 1;
   out->skeleton = KX_SKEL_G1SKEL34;
+  return 0;
+}
+
+int kx_import_g1_rows(const kx_import_options *o, int T, double fps, float **local, float **root,
+                      double **angles, kx_imported *out, kx_error *err) {
+  if (kx_import_g1_lean(o))
+    return kx_import_angles_only(T, fps, local, root, angles, o->g1_rule, out, err);
+  if (kx_import_one_made(KX_SKEL_G1SKEL34, T, fps, *local, *root, out, err) < 0)
+    return -1;
+  if (out->n == 1 && *angles != NULL) { /* the motion's hinge_angles from now on */
+    out->motions[0].hinge_angles = *angles;
+    out->motions[0].hinge_rule = o->g1_rule;
+    *angles = NULL;
+  }
   return 0;
 }

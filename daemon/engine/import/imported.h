@@ -116,8 +116,16 @@ int kx_import_one_made_with(kx_skel_id id, int T, double fps, const float *local
 int kx_import_angles_only(int T, double fps, float **root_rot, float **root, double **angles,
                           int rule, kx_imported *out, kx_error *err);
 
-/* Hands a G1 CSV reader's hinge angles [T,29] (kx_motion.hinge_angles, under rule) to the one
- * motion of im, which then owns them (*angles set to NULL). */
-void kx_imported_hinge_angles(kx_imported *im, double **angles, int rule);
+/* Whether a G1 CSV reader keeps only what the tracker reads (kx_motion.angles_only): its
+ * local rotations are then the root's alone, [T,3,3]. */
+static inline int kx_import_g1_lean(const kx_import_options *o) {
+  return o->g1_tracker_only && o->g1_angles_as_read && o->csv_rebuild != KX_CSV_REBUILD_KIMODO;
+}
+
+/* A G1 CSV reader's T rows into *out: with kx_import_g1_lean, the angles-only motion; else the
+ * motion built from its made local rotations, the hinge angles [T,29] handed to it. The three
+ * arrays stay the caller's to free (NULL once a motion owns them). */
+int kx_import_g1_rows(const kx_import_options *o, int T, double fps, float **local, float **root,
+                      double **angles, kx_imported *out, kx_error *err);
 
 #endif
