@@ -135,21 +135,30 @@ static inline __attribute__((always_inline)) const char *digit_run(const char *p
   return p;
 }
 
+/* digits[.digits] from p on: their value w (wrapping past 19 digits), how many digits in
+ * all and after the point; returns the end */
+static inline __attribute__((always_inline)) const char *
+mantissa(const char *p, const char *e, uint64_t *w, int *digits, int *frac) {
+  const char *d0 = p;
+  p = digit_run(p, e, w, 0); /* the integer part: mostly a digit or two */
+  *digits = (int)(p - d0);
+  *frac = 0;
+  if (p < e && *p == '.') {
+    const char *f0 = ++p;
+    p = digit_run(p, e, w, 1);
+    *frac = (int)(p - f0);
+    *digits += *frac;
+  }
+  return p;
+}
+
 /* The usual CSV number, [-]digits[.digits] with at most 19 digits and no exponent, when
  * its value is one exact division (the fast path below): its end, else NULL and the whole
  * reading decides. */
 static inline const char *plain_decimal(const char *s, const char *e, double *v) {
-  const char *p = s + (*s == '-');
   uint64_t w = 0;
-  const char *d0 = p;
-  for (unsigned d; p < e && (d = (unsigned)(*p - '0')) < 10; p++) w = w * 10 + d;
-  int digits = (int)(p - d0), frac = 0;
-  if (p < e && *p == '.') {
-    const char *f0 = ++p;
-    p = digit_run(p, e, &w, 1);
-    frac = (int)(p - f0);
-    digits += frac;
-  }
+  int digits, frac;
+  const char *p = mantissa(s + (*s == '-'), e, &w, &digits, &frac);
   if (digits == 0 || digits > 19 || w > (1ull << 53) || frac > 22 || (p < e && (*p | 0x20) == 'e'))
     return NULL;
   const double d = (double)(int64_t)w / POW10[frac]; /* w < 2^53: exact as a signed one */
@@ -294,15 +303,8 @@ static const char *any_decimal(const char *s, const char *e, double *v) {
   if (p < e && (*p == '+' || *p == '-'))
     p++;
   uint64_t w = 0;
-  const char *d0 = p;
-  p = digit_run(p, e, &w, 0); /* the integer part: mostly a digit or two */
-  int digits = (int)(p - d0), frac = 0;
-  if (p < e && *p == '.') {
-    const char *f0 = ++p;
-    p = digit_run(p, e, &w, 1);
-    frac = (int)(p - f0);
-    digits += frac;
-  }
+  int digits, frac;
+  p = mantissa(p, e, &w, &digits, &frac);
   if (digits == 0)
     return NULL;
   long ex = 0;
