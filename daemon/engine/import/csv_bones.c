@@ -209,57 +209,33 @@ int kx_import_csv_bones(const char *text, size_t len, const kx_import_options *o
   if (lines > KX_IMPORT_MAX_FRAMES)
     return kx_fail(err, KX_E_TOO_LARGE, "%zu lines, at most %d frames", lines,
                    KX_IMPORT_MAX_FRAMES);
-  char what[64]; /* the rows' arrays here, then the motion built of them */
-  snprintf(what, sizeof what, "%zu rows of %d joints", lines, J);
-  if (kx_import_reserve(o, out,
-                        (uint64_t)(lines + 1) * (36u * (uint64_t)J + 12) +
-                            kx_import_one_bytes(KX_SKEL_G1SKEL34, lines + 1, 0),
-                        what, err) != 0)
-    return -1;
-  const int Jl = kx_import_g1_lean(o) ? 1 : J; /* lean: the root's rotation alone */
-  float *local = malloc(sizeof(float) * 9 * (size_t)Jl * (lines + 1));
-  float *root = malloc(sizeof(float) * 3 * (lines + 1));
-  double *ang = o->csv_rebuild == KX_CSV_REBUILD_KIMODO
-                    ? NULL
-                    : malloc(sizeof(double) * KX_G1_HINGES * (lines + 1));
-  int rc = -1, T = 0, lno = 1;
-  if (!local || !root || (!ang && o->csv_rebuild != KX_CSV_REBUILD_KIMODO)) {
-    kx_fail(err, KX_E_INTERNAL, "out of memory for %zu rows", lines);
+  kx_g1_rowbuf rb;
+  int rc = -1, T = 0, lno = 1, r;
+  if (kx_g1_rowbuf_alloc(&rb, o, lines + 1, "rows", out, err) != 0)
     goto done;
-  }
-  for (p = e + 1; p < end; p = e + 1) {
-    e = memchr(p, '\n', (size_t)(end - p));
-    if (!e)
-      e = end;
-    lno++;
-    if ((size_t)(e - p) > KX_IMPORT_MAX_LINE) {
-      kx_fail(err, KX_E_TOO_LARGE, "line %d: longer than %u bytes", lno, KX_IMPORT_MAX_LINE);
-      goto done;
-    }
-    const char *q = p;
-    while (q < e && is_blank(*q)) q++;
-    if (q == e)
-      continue; /* a blank line */
+  const char *s0;
+  p = e + 1;
+  while ((r = kx_text_next_line(&p, end, KX_IMPORT_MAX_LINE, &lno, &s0, &e, err)) == 1) {
     double row[KX_QPOS_COLUMNS];
-    if (parse_row(s, p, e, lno, T, row, err) != 0)
+    if (parse_row(s, s0, e, lno, T, row, err) != 0)
       goto done;
     if ((size_t)T > lines) { /* cannot happen: each row took 71 bytes or more */
       kx_fail(err, KX_E_INTERNAL, "line %d: more rows than the text can hold", lno);
       goto done;
     }
-    frame_motion(g1, o, J, row, local + (size_t)T * Jl * 9, root + (size_t)T * 3,
-                 ang ? ang + (size_t)T * KX_G1_HINGES : NULL);
+    frame_motion(g1, o, J, row, rb.local + (size_t)T * rb.Jl * 9, rb.root + (size_t)T * 3,
+                 rb.ang ? rb.ang + (size_t)T * KX_G1_HINGES : NULL);
     T++;
   }
+  if (r < 0)
+    goto done;
   if (T == 0) {
     kx_fail(err, KX_E_BAD_SHAPE, "no rows after the BONES-SEED header");
     goto done;
   }
   const double fps = o->source_fps > 0 ? o->source_fps : BONES_FPS;
-  rc = kx_import_g1_rows(o, T, fps, &local, &root, &ang, out, err);
+  rc = kx_import_g1_rows(o, T, fps, &rb.local, &rb.root, &rb.ang, out, err);
 done:
-  free(local);
-  free(root);
-  free(ang);
+  kx_g1_rowbuf_free(&rb);
   return rc;
 }

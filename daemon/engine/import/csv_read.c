@@ -152,67 +152,38 @@ int kx_import_csv(const char *text, size_t len, const kx_import_options *o, kx_i
   if (lines > KX_IMPORT_MAX_FRAMES + 1)
     return kx_fail(err, KX_E_TOO_LARGE, "%zu lines, at most %d frames", lines,
                    KX_IMPORT_MAX_FRAMES);
-  char what[64]; /* the rows' arrays here, then the motion built of them */
-  snprintf(what, sizeof what, "%zu rows of %d joints", lines, J);
-  if (kx_import_reserve(o, out,
-                        (uint64_t)lines * (36u * (uint64_t)J + 12) +
-                            kx_import_one_bytes(KX_SKEL_G1SKEL34, lines, 0),
-                        what, err) != 0)
-    return -1;
-  const int Jl = kx_import_g1_lean(o) ? 1 : J; /* lean: the root's rotation alone */
-  float *local = malloc(sizeof(float) * 9 * Jl * lines);
-  float *root = malloc(sizeof(float) * 3 * lines);
-  double *ang = o->csv_rebuild == KX_CSV_REBUILD_KIMODO
-                    ? NULL
-                    : malloc(sizeof(double) * KX_G1_HINGES * lines);
-  int rc = -1, T = 0, line = 0;
-  if (!local || !root || (!ang && o->csv_rebuild != KX_CSV_REBUILD_KIMODO)) {
-    kx_fail(err, KX_E_INTERNAL, "out of memory for %zu lines", lines);
+  kx_g1_rowbuf rb;
+  int rc = -1, T = 0, line = 0, r;
+  if (kx_g1_rowbuf_alloc(&rb, o, lines, "rows", out, err) != 0)
     goto done;
-  }
-  const char *p = text, *end = text + len;
-  while (p < end) {
-    const char *e = memchr(p, '\n', (size_t)(end - p));
-    if (!e)
-      e = end;
-    line++;
-    if ((size_t)(e - p) > KX_IMPORT_MAX_LINE) {
-      kx_fail(err, KX_E_TOO_LARGE, "line %d: longer than %u bytes", line, KX_IMPORT_MAX_LINE);
-      goto done;
-    }
-    const char *q = p;
-    while (q < e && (*q == ' ' || *q == '\t' || *q == '\r')) q++;
-    if (q == e) { /* blank line */
-      p = e + 1;
-      continue;
-    }
+  const char *p = text, *end = text + len, *s0, *e;
+  while ((r = kx_text_next_line(&p, end, KX_IMPORT_MAX_LINE, &line, &s0, &e, err)) == 1) {
     double row[KX_QPOS_COLUMNS];
-    int r = parse_row(p, e, line, T == 0 && line == 1, row, err);
+    r = parse_row(s0, e, line, T == 0 && line == 1, row, err);
     if (r < 0)
       goto done;
-    p = e + 1;
     if (r == 1)
       continue;               /* the header */
     if ((size_t)T >= lines) { /* cannot happen: each row took 71 bytes or more */
       kx_fail(err, KX_E_INTERNAL, "line %d: more rows than the text can hold", line);
       goto done;
     }
-    if (frame_motion(g1, o, J, row, local + (size_t)T * Jl * 9, root + (size_t)T * 3,
-                     ang ? ang + (size_t)T * KX_G1_HINGES : NULL) != 0) {
+    if (frame_motion(g1, o, J, row, rb.local + (size_t)T * rb.Jl * 9, rb.root + (size_t)T * 3,
+                     rb.ang ? rb.ang + (size_t)T * KX_G1_HINGES : NULL) != 0) {
       kx_fail(err, KX_E_BAD_VALUES, "line %d: root quaternion is zero", line);
       goto done;
     }
     T++;
   }
+  if (r < 0)
+    goto done;
   if (T == 0) {
     kx_fail(err, KX_E_BAD_SHAPE, "no rows");
     goto done;
   }
   const double fps = o->source_fps > 0 ? o->source_fps : 30.0;
-  rc = kx_import_g1_rows(o, T, fps, &local, &root, &ang, out, err);
+  rc = kx_import_g1_rows(o, T, fps, &rb.local, &rb.root, &rb.ang, out, err);
 done:
-  free(local);
-  free(root);
-  free(ang);
+  kx_g1_rowbuf_free(&rb);
   return rc;
 }

@@ -3,6 +3,7 @@
 
 #include "import/input_budget.h"
 
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -119,6 +120,34 @@ int kx_import_angles_only(int T, double fps, float **root_rot, float **root, dou
   out->n = 1;
   out->skeleton = KX_SKEL_G1SKEL34;
   return 0;
+}
+
+int kx_g1_rowbuf_alloc(kx_g1_rowbuf *b, const kx_import_options *o, size_t cap, const char *what,
+                       kx_imported *out, kx_error *err) {
+  const int J = kx_skeleton_get(KX_SKEL_G1SKEL34)->num_joints;
+  memset(b, 0, sizeof *b);
+  char msg[64]; /* the rows' arrays here, then the motion built of them */
+  snprintf(msg, sizeof msg, "%zu %s of %d joints", cap, what, J);
+  if (kx_import_reserve(o, out,
+                        (uint64_t)cap * (36u * (uint64_t)J + 12) +
+                            kx_import_one_bytes(KX_SKEL_G1SKEL34, cap, 0),
+                        msg, err) != 0)
+    return -1;
+  b->Jl = kx_import_g1_lean(o) ? 1 : J;
+  b->local = malloc(sizeof(float) * 9 * (size_t)b->Jl * cap);
+  b->root = malloc(sizeof(float) * 3 * cap);
+  if (o->csv_rebuild != KX_CSV_REBUILD_KIMODO)
+    b->ang = malloc(sizeof(double) * KX_G1_HINGES * cap);
+  if (!b->local || !b->root || (!b->ang && o->csv_rebuild != KX_CSV_REBUILD_KIMODO))
+    return kx_fail(err, KX_E_INTERNAL, "out of memory for %zu %s", cap, what);
+  return 0;
+}
+
+void kx_g1_rowbuf_free(kx_g1_rowbuf *b) {
+  free(b->local);
+  free(b->root);
+  free(b->ang);
+  memset(b, 0, sizeof *b);
 }
 
 int kx_import_g1_rows(const kx_import_options *o, int T, double fps, float **local, float **root,

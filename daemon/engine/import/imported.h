@@ -122,6 +122,19 @@ static inline int kx_import_g1_lean(const kx_import_options *o) {
   return o->g1_tracker_only && o->g1_angles_as_read && o->csv_rebuild != KX_CSV_REBUILD_KIMODO;
 }
 
+/* A G1 CSV reader's arrays for up to cap rows: the local rotations (the root's alone with
+ * kx_import_g1_lean), the root positions and, unless Kimodo's rebuild, the hinge angles. */
+typedef struct kx_g1_rowbuf {
+  float *local, *root;
+  double *ang;
+  int Jl; /* the rotations a row holds */
+} kx_g1_rowbuf;
+/* Reserves the budget of cap rows and the motion built of them, then allocates (what: the
+ * message's "N rows"). -1 with *err; kx_g1_rowbuf_free in either case. */
+int kx_g1_rowbuf_alloc(kx_g1_rowbuf *b, const kx_import_options *o, size_t cap, const char *what,
+                       kx_imported *out, kx_error *err);
+void kx_g1_rowbuf_free(kx_g1_rowbuf *b);
+
 /* A G1 CSV reader's T rows into *out: with kx_import_g1_lean, the angles-only motion; else the
  * motion built from its made local rotations, the hinge angles [T,29] handed to it. The three
  * arrays stay the caller's to free (NULL once a motion owns them). */

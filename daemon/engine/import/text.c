@@ -365,3 +365,23 @@ int kx_text_next_number(kx_text *t, char *tok, double *v, int *line, kx_error *e
     return r;
   return kx_text_number(tok, v) == 0 ? 1 : 2;
 }
+
+int kx_text_next_line(const char **p, const char *end, size_t max, int *line, const char **s,
+                      const char **e, kx_error *err) {
+  while (*p < end) {
+    const char *a = *p, *b = memchr(a, '\n', (size_t)(end - a));
+    if (!b)
+      b = end;
+    ++*line;
+    if ((size_t)(b - a) > max)
+      return kx_fail(err, KX_E_TOO_LARGE, "line %d: longer than %zu bytes", *line, max);
+    *p = b + 1;
+    for (const char *q = a; q < b; q++)
+      if (*q != ' ' && *q != '\t' && *q != '\r') {
+        *s = a;
+        *e = b;
+        return 1;
+      }
+  }
+  return 0;
+}

@@ -35,4 +35,10 @@ int kx_text_decimal_row(const char *s, const char *e, double *v, int n, const ch
  * for a token too long, 2 when it is not a number (then tok holds it). */
 int kx_text_next_number(kx_text *t, char *tok, double *v, int *line, kx_error *err);
 
+/* The next line of [*p, end) that is not blank (only spaces, tabs, CRs) into [*s, *e), *p
+ * past it, *line counting every line: 1, or 0 at the end; -1 with *err for a line longer
+ * than max bytes, blank or not. */
+int kx_text_next_line(const char **p, const char *end, size_t max, int *line, const char **s,
+                      const char **e, kx_error *err);
+
 #endif

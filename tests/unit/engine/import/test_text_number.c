@@ -1,5 +1,6 @@
 /* kx_text_next_number (text.c), the BVH reader's frames, and kx_text_decimal,
- * kx_text_decimal_row and kx_text_number_span, the CSV readers' fields: a number read in place gives strtod's bits,
+ * kx_text_decimal_row, kx_text_number_span and kx_text_next_line, the CSV readers' rows and
+ * fields: a number read in place gives strtod's bits,
  * as kx_text_number does, and the tokens strtod would take that are not plain
  * decimals (hex, inf, nan) or not whole numbers are still refused. */
 #include <math.h>
@@ -203,12 +204,37 @@ static void test_next_number(void **state) {
   assert_non_null(strstr(err.message, "token"));
 }
 
+/* kx_text_next_line, the CSV readers' rows: blank lines skipped but counted, the last line
+ * without its newline, and a line over the limit refused even when blank. */
+static void test_next_line(void **state) {
+  (void)state;
+  static const char text[] = "a,b\n \t\r\n\nc\r\n   \nd";
+  const char *p = text, *end = text + sizeof text - 1, *s = NULL, *e = NULL;
+  int line = 0;
+  kx_error err = {0};
+  assert_int_equal(kx_text_next_line(&p, end, 16, &line, &s, &e, &err), 1);
+  assert_int_equal(line, 1);
+  assert_true(s == text && e - s == 3);
+  assert_int_equal(kx_text_next_line(&p, end, 16, &line, &s, &e, &err), 1);
+  assert_int_equal(line, 4);
+  assert_true(e - s == 2 && s[0] == 'c'); /* the CR stays the row's */
+  assert_int_equal(kx_text_next_line(&p, end, 16, &line, &s, &e, &err), 1);
+  assert_int_equal(line, 6);
+  assert_true(e == end && s[0] == 'd');
+  assert_int_equal(kx_text_next_line(&p, end, 16, &line, &s, &e, &err), 0);
+  static const char blank[] = "1\n      \n2";
+  p = blank;
+  line = 0;
+  assert_int_equal(kx_text_next_line(&p, blank + sizeof blank - 1, 4, &line, &s, &e, &err), 1);
+  assert_int_equal(kx_text_next_line(&p, blank + sizeof blank - 1, 4, &line, &s, &e, &err), -1);
+  assert_string_equal(err.message, "line 2: longer than 4 bytes");
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_random_decimals),
-      cmocka_unit_test(test_edges),
-      cmocka_unit_test(test_next_number),
-      cmocka_unit_test(test_decimal_row),
+      cmocka_unit_test(test_random_decimals), cmocka_unit_test(test_edges),
+      cmocka_unit_test(test_next_number),     cmocka_unit_test(test_decimal_row),
+      cmocka_unit_test(test_next_line),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
