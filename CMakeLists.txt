@@ -67,7 +67,8 @@ file(GLOB KX_COMMON_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/common/*.c)
 add_library(kxcommon STATIC ${KX_COMMON_SRC})
 # headers by their path under proto/: "common/kx_error.h"
 target_include_directories(kxcommon PUBLIC ${CMAKE_SOURCE_DIR}/proto)
-target_link_libraries(kxcommon PRIVATE PkgConfig::CJSON) # jsondoc.c: file JSON (glTF)
+target_link_libraries(kxcommon PRIVATE PkgConfig::CJSON # jsondoc.c: file JSON (glTF)
+                      PUBLIC ${CMAKE_DL_LIBS})           # module.c: the optional modules
 set_target_properties(kxcommon PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # the engine's one include root is daemon/engine: "export/formats.h", "store/store.h"
@@ -106,13 +107,29 @@ target_link_libraries(kxcore PUBLIC kxengine_deps PkgConfig::CURL PkgConfig::CRY
 
 # kimodo-export's engine: the S3 entry points load the module on first use
 include(GNUInstallDirs)
-set(KX_S3_MODULE_NAME kimodo-export-s3.so)
-if(IS_ABSOLUTE "${CMAKE_INSTALL_LIBDIR}" OR IS_ABSOLUTE "${CMAKE_INSTALL_BINDIR}")
-  set(KX_S3_MODULE_PATH ${CMAKE_INSTALL_FULL_LIBDIR}/kimodo-export/${KX_S3_MODULE_NAME})
-else() # relative to the program's folder, so that a staged prefix finds its own
-  file(RELATIVE_PATH KX_S3_MODULE_PATH /p/${CMAKE_INSTALL_BINDIR}
-       /p/${CMAKE_INSTALL_LIBDIR}/kimodo-export/${KX_S3_MODULE_NAME})
-endif()
+# where kimodo-export finds an installed module (common/module.h): absolute, or relative to
+# the program's folder, so that a staged prefix finds its own
+function(kx_module_path var name)
+  if(IS_ABSOLUTE "${CMAKE_INSTALL_LIBDIR}" OR IS_ABSOLUTE "${CMAKE_INSTALL_BINDIR}")
+    set(p ${CMAKE_INSTALL_FULL_LIBDIR}/kimodo-export/${name})
+  else()
+    file(RELATIVE_PATH p /p/${CMAKE_INSTALL_BINDIR} /p/${CMAKE_INSTALL_LIBDIR}/kimodo-export/${name})
+  endif()
+  set(${var} ${p} PARENT_SCOPE)
+endfunction()
+# a module: hidden symbols but its one table (packaging/<name>.map), beside the other
+function(kx_module target name)
+  set_target_properties(${target} PROPERTIES PREFIX "" OUTPUT_NAME ${name}
+    C_VISIBILITY_PRESET hidden
+    LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib/kimodo-export
+    LINK_DEPENDS ${CMAKE_SOURCE_DIR}/packaging/${name}.map)
+  target_link_options(${target} PRIVATE -Wl,--as-needed
+    -Wl,--version-script=${CMAKE_SOURCE_DIR}/packaging/${name}.map)
+  if(NOT KX_SANITIZE AND NOT KX_FUZZ) # the sanitizers' runtime is the program's
+    target_link_options(${target} PRIVATE -Wl,--no-undefined)
+  endif()
+endfunction()
+kx_module_path(KX_S3_MODULE_PATH kimodo-export-s3.so)
 add_library(kxcore_nos3 STATIC $<TARGET_OBJECTS:kxengine> ${KX_S3_DIR}/s3_module.c)
 target_link_libraries(kxcore_nos3 PUBLIC kxengine_deps ${CMAKE_DL_LIBS})
 target_compile_definitions(kxcore_nos3 PRIVATE KX_S3_MODULE_PATH="${KX_S3_MODULE_PATH}")
@@ -121,15 +138,7 @@ add_library(kx_s3_module MODULE ${KX_S3_SRC} ${KX_S3_DIR}/s3_module_api.c
             ${KX_S3_DIR}/s3_config.c ${KX_S3_DIR}/key_stripes.c)
 target_link_libraries(kx_s3_module PRIVATE kxengine_deps PkgConfig::CURL PkgConfig::CRYPTO
                       PkgConfig::LIBXML2)
-set_target_properties(kx_s3_module PROPERTIES PREFIX "" OUTPUT_NAME kimodo-export-s3
-  C_VISIBILITY_PRESET hidden
-  LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib/kimodo-export
-  LINK_DEPENDS ${CMAKE_SOURCE_DIR}/packaging/kimodo-export-s3.map)
-target_link_options(kx_s3_module PRIVATE -Wl,--as-needed
-  -Wl,--version-script=${CMAKE_SOURCE_DIR}/packaging/kimodo-export-s3.map)
-if(NOT KX_SANITIZE AND NOT KX_FUZZ) # the sanitizers' runtime is the program's
-  target_link_options(kx_s3_module PRIVATE -Wl,--no-undefined)
-endif()
+kx_module(kx_s3_module kimodo-export-s3)
 
 file(GLOB KX_PROTO_SRC CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/proto/*.c)
 add_library(kxproto STATIC ${KX_PROTO_SRC})
@@ -153,13 +162,26 @@ set(KX_CLIENT_SRC client/kxclient.c client/kxclient_tls.c client/export_header.c
 add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON PkgConfig::SSL PkgConfig::CRYPTO)
+# kimodo-export's client: the TLS calls load kimodo-export-tls.so on first use
+# (client/kxclient_tls_module.h), so OpenSSL is not loaded by every start
+kx_module_path(KX_TLS_MODULE_PATH kimodo-export-tls.so)
+set(KX_CLIENT_NOTLS_SRC ${KX_CLIENT_SRC})
+list(REMOVE_ITEM KX_CLIENT_NOTLS_SRC client/kxclient_tls.c)
+add_library(kxclient_notls STATIC ${KX_CLIENT_NOTLS_SRC} client/kxclient_tls_load.c)
+target_include_directories(kxclient_notls PUBLIC ${CMAKE_SOURCE_DIR}/client)
+target_link_libraries(kxclient_notls PUBLIC kxproto PkgConfig::CJSON)
+target_compile_definitions(kxclient_notls PRIVATE KX_TLS_MODULE_PATH="${KX_TLS_MODULE_PATH}")
+add_library(kx_tls_module MODULE client/kxclient_tls.c client/kxclient_tls_api.c)
+target_include_directories(kx_tls_module PRIVATE ${CMAKE_SOURCE_DIR}/client)
+target_link_libraries(kx_tls_module PRIVATE kxcommon PkgConfig::SSL PkgConfig::CRYPTO)
+kx_module(kx_tls_module kimodo-export-tls)
 add_executable(kimodo-export client/cli.c client/cli_args.c client/cli_connect.c
                client/cli_usage.c client/convert.c
                client/convert_s3.c client/convert_walk.c client/format_flags.c
                client/import_flags.c
                client/list_options.c client/progress.c client/push_each.c client/push_batch.c)
-target_link_libraries(kimodo-export PRIVATE kxclient kxcore_nos3)
-add_dependencies(kimodo-export kx_s3_module)
+target_link_libraries(kimodo-export PRIVATE kxclient_notls kxcore_nos3)
+add_dependencies(kimodo-export kx_s3_module kx_tls_module)
 
 # libkimodo-export, the installed client library (shared and static): the client, the
 # protocol code it needs and the error codes, compiled again so that the static kxclient
@@ -201,7 +223,7 @@ add_custom_target(kx_man ALL DEPENDS ${CMAKE_BINARY_DIR}/kimodo-exportd.8
 # packaging/install.cmake, so the paths inside them follow the prefix actually installed to
 # (a staged --prefix, /usr/local, or /usr with /etc for the package).
 install(TARGETS kimodo-exportd kimodo-export RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-install(TARGETS kx_s3_module LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/kimodo-export)
+install(TARGETS kx_s3_module kx_tls_module LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/kimodo-export)
 install(TARGETS kx_export_shared kx_export_static
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})

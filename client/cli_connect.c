@@ -99,6 +99,8 @@ static int connect_failed(const char *where, int e, const kx_error *err) {
     what = "check --tls-ca (the CA that signed the daemon's certificate) and the host name";
   else if (strncmp(err->message, "tls ", 4) == 0)
     what = "is the daemon listening with TLS (--tls-cert) there?";
+  else if (strstr(err->message, "TLS module") != NULL)
+    what = "kimodo-export-tls.so belongs beside the S3 module (LIBDIR/kimodo-export)";
   else if (strstr(err->message, "timed out") != NULL)
     what = "is the daemon reachable and not stopped?";
   fprintf(stderr, "kimodo-export: cannot connect to %s: %s — %s\n", where, reason, what);

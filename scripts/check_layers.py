@@ -124,10 +124,11 @@ def call_graph(build):
     """module -> modules it calls, from the object files' symbols."""
     objs = []
     for dp, _, fs in os.walk(os.path.join(build, "CMakeFiles")):
-        # kx_export_* and the S3 module compile again what kxclient and kxcore hold;
-        # kxcore_nos3's loader stands in for the S3 store kxcore links
+        # kx_export_* and the modules compile again what kxclient and kxcore hold;
+        # kxcore_nos3's and kxclient_notls's loaders stand in for the code they load
         if os.path.basename(dp) == "CMakeFiles" or any(
-                x in dp for x in ("kx_export_", "kx_s3_module", "kxcore_nos3")):
+                x in dp for x in ("kx_export_", "kx_s3_module", "kxcore_nos3", "kx_tls_module",
+                                  "kxclient_notls")):
             continue
         for f in fs:
             if f.endswith(".c.o") and any(x in dp for x in (

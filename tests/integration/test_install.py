@@ -37,7 +37,7 @@ EXPECTED = [
     "bin/kimodo-exportd", "bin/kimodo-export",
     LIBDIR + "/libkimodo-export.so", LIBDIR + "/libkimodo-export.so.0",
     LIBDIR + "/libkimodo-export.so." + VERSION, LIBDIR + "/libkimodo-export.a",
-    LIBDIR + "/kimodo-export/kimodo-export-s3.so",
+    LIBDIR + "/kimodo-export/kimodo-export-s3.so", LIBDIR + "/kimodo-export/kimodo-export-tls.so",
     LIBDIR + "/pkgconfig/kimodo-export.pc",
     "include/kimodo-export/kxclient.h", "include/kimodo-export/common/kx_error.h",
     "include/kimodo-export/common/kx_dtype.h",
@@ -104,6 +104,7 @@ def test_install_tree():
     rc, out = sh([os.path.join(prefix, "bin", "kimodo-export"), "--help"])
     check_equal(rc, 0, "staged kimodo-export --help exit status")
     s3_module_staged(prefix)
+    tls_module_staged(prefix)
     with open(os.path.join(prefix, "lib/systemd/system/kimodo-exportd.service")) as f:
         unit = f.read()
     want = "ExecStart=%s/bin/kimodo-exportd --config %s/etc/kimodo-exportd.conf" % (prefix, prefix)
@@ -185,6 +186,32 @@ def s3_module_staged(prefix):
     rc, out = sh([exe, "convert", "--to", "csv", "-o", out_dir, src])
     check(rc == 0 and os.listdir(out_dir), "a local convert without the S3 module: %d %s", rc, out)
     log("a local convert without the module -> %d, wrote %s" % (rc, os.listdir(out_dir)))
+
+
+def tls_module_staged(prefix):
+    """kimodo-export starts without OpenSSL; the staged TLS module has it and is found from
+    the staged program (a tls: address gets as far as the network); a copy of the program
+    without the module names it"""
+    exe = os.path.join(prefix, "bin", "kimodo-export")
+    libs = needed(exe)
+    check(not [l for l in libs if l.startswith(("libssl", "libcrypto"))],
+          "kimodo-export links OpenSSL: %s", libs)
+    mod = needed(os.path.join(prefix, LIBDIR, "kimodo-export", "kimodo-export-tls.so"))
+    check([l for l in mod if l.startswith("libssl")], "the TLS module's libraries: %s", mod)
+    rc, out = sh([exe, "ping", "--tcp", "tls:127.0.0.1:1", "--timeout", "5"])
+    log("staged ping tls:127.0.0.1:1 -> %d %s" % (rc, out.strip()))
+    check(rc == 1 and "connection refused" in out and "module" not in out,
+          "the staged TLS module: %d %s", rc, out)
+    alone = os.path.join(tmpdir(), "bin")
+    os.makedirs(alone)
+    shutil.copy(exe, alone)
+    rc, out = sh([os.path.join(alone, "kimodo-export"), "ping", "--tcp", "tls:127.0.0.1:1"])
+    log("ping tls: without the module -> %d %s" % (rc, out.strip()))
+    check(rc == 1 and "TLS module" in out and "kimodo-export-tls.so" in out,
+          "without the TLS module: %d %s", rc, out)
+    rc, out = sh([os.path.join(alone, "kimodo-export"), "ping", "--tcp", "127.0.0.1:1"])
+    check(rc == 1 and "connection refused" in out, "plain TCP without the TLS module: %d %s",
+          rc, out)
 
 
 PROGRAM = r"""

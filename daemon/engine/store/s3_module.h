@@ -15,16 +15,15 @@
 #include <stdint.h>
 
 #include "common/kx_error.h"
+#include "common/module.h"
 #include "store/s3_read.h"
 #include "store/store.h"
 
 #define KX_S3_MODULE_SYMBOL "kx_s3_module_api"
-/* bumped when a member of kx_s3_module changes; a module of another version is refused */
 #define KX_S3_MODULE_VERSION 1
 
 typedef struct kx_s3_module {
-  int version;
-  size_t size; /* sizeof (kx_s3_module) where the module was built */
+  kx_module_head head;
   int (*store_open)(const kx_s3_config *cfg, kx_store **out, kx_error *err);
   void (*store_set_credentials)(kx_store *s, const kx_s3_credentials *cred);
   int (*reader_open)(const kx_s3_config *cfg, kx_s3_reader **out, kx_error *err);

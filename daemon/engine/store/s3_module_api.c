@@ -3,8 +3,7 @@
 #include "store/s3_module.h"
 
 __attribute__((visibility("default"))) const kx_s3_module kx_s3_module_api = {
-    .version = KX_S3_MODULE_VERSION,
-    .size = sizeof(kx_s3_module),
+    .head = {KX_S3_MODULE_VERSION, sizeof(kx_s3_module)},
     .store_open = kx_store_s3_open,
     .store_set_credentials = kx_store_s3_set_credentials,
     .reader_open = kx_s3_reader_open,
