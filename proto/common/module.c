@@ -43,15 +43,25 @@ static const void *try_open(const char *path, const char *symbol, int version, s
   return m;
 }
 
-const void *kx_module_load(const char *installed, const char *built, const char *symbol,
-                           int version, size_t size, char *why, size_t cap) {
-  const void *m = try_open(installed, symbol, version, size, why, cap);
-  if (m != NULL || strcmp(installed, built) == 0)
-    return m;
+static const void *load(const kx_module_slot *m, char *why, size_t cap) {
+  const void *api = try_open(m->installed, m->symbol, m->version, m->size, why, cap);
+  if (api != NULL || strcmp(m->installed, m->built) == 0)
+    return api;
   char first[PATH_MAX + 512];
   snprintf(first, sizeof first, "%s", why);
-  m = try_open(built, symbol, version, size, why, cap);
-  if (m == NULL)
+  api = try_open(m->built, m->symbol, m->version, m->size, why, cap);
+  if (api == NULL)
     snprintf(why, cap, "%s", first); /* the installed path's reason is the one to show */
-  return m;
+  return api;
+}
+
+const void *kx_module_get(kx_module_slot *slot) {
+  pthread_mutex_lock(&slot->lock);
+  if (!slot->tried) {
+    slot->api = load(slot, slot->why, sizeof slot->why);
+    slot->tried = 1;
+  }
+  const void *api = slot->api;
+  pthread_mutex_unlock(&slot->lock);
+  return api;
 }

@@ -2,30 +2,21 @@
  * see s3_module.h. Linked instead of s3*.c (kxcore_nos3). */
 #include "store/s3_module.h"
 
-#include <limits.h>
-#include <pthread.h>
-
-#include "common/module.h"
-
 #ifndef KX_S3_MODULE_PATH /* the installed module: absolute, or relative to the program's folder */
 #define KX_S3_MODULE_PATH "../lib/kimodo-export/kimodo-export-s3.so"
 #endif
-/* where the build tree puts it, relative to bin/ */
-#define KX_S3_MODULE_BUILT "../lib/kimodo-export/kimodo-export-s3.so"
 
-static pthread_once_t once = PTHREAD_ONCE_INIT;
-static const kx_s3_module *api;
-static char why[PATH_MAX + 512]; /* when api is NULL: the path tried and the reason */
-
-static void load(void) {
-  api = kx_module_load(KX_S3_MODULE_PATH, KX_S3_MODULE_BUILT, KX_S3_MODULE_SYMBOL,
-                       KX_S3_MODULE_VERSION, sizeof(kx_s3_module), why, sizeof why);
-}
+static kx_module_slot slot =
+    KX_MODULE_SLOT(KX_S3_MODULE_PATH, "../lib/kimodo-export/kimodo-export-s3.so",
+                   KX_S3_MODULE_SYMBOL, KX_S3_MODULE_VERSION, sizeof(kx_s3_module));
+/* the table, for the calls that come after one that loaded it (on this thread, or on one
+ * that handed over what the module made) */
+#define API ((const kx_s3_module *)slot.api)
 
 static const kx_s3_module *module(kx_error *err) {
-  pthread_once(&once, load);
+  const kx_s3_module *api = kx_module_get(&slot);
   if (api == NULL)
-    kx_fail(err, KX_E_IO_ERROR, "s3:// needs the S3 module, which did not load: %s", why);
+    kx_fail(err, KX_E_IO_ERROR, "s3:// needs the S3 module, which did not load: %s", slot.why);
   return api;
 }
 
@@ -37,7 +28,7 @@ int kx_store_s3_open(const kx_s3_config *cfg, kx_store **out, kx_error *err) {
 
 /* s points into the module, which is loaded then */
 void kx_store_s3_set_credentials(kx_store *s, const kx_s3_credentials *cred) {
-  api->store_set_credentials(s, cred);
+  API->store_set_credentials(s, cred);
 }
 
 int kx_s3_reader_open(const kx_s3_config *cfg, kx_s3_reader **out, kx_error *err) {
@@ -48,15 +39,15 @@ int kx_s3_reader_open(const kx_s3_config *cfg, kx_s3_reader **out, kx_error *err
 
 void kx_s3_reader_close(kx_s3_reader *r) {
   if (r)
-    api->reader_close(r);
+    API->reader_close(r);
 }
 
 int kx_s3_list(kx_s3_reader *r, const char *prefix, int page_keys, kx_s3_list_fn fn, void *ctx,
                kx_error *err) {
-  return api->list(r, prefix, page_keys, fn, ctx, err);
+  return API->list(r, prefix, page_keys, fn, ctx, err);
 }
 
 int kx_s3_get(kx_s3_reader *r, const char *key, uint64_t max, uint8_t **buf, size_t *len,
               kx_error *err) {
-  return api->get(r, key, max, buf, len, err);
+  return API->get(r, key, max, buf, len, err);
 }
