@@ -7,7 +7,6 @@
  * Version 1.0 (u16 length) only: numpy switches to 2.0 past 65535 header bytes, which
  * takes thousands of dimensions; our arrays have at most KX_MAX_DIMS, so such a header is
  * refused instead. */
-#include <stdio.h>
 #include <string.h>
 
 #include "common/kx_dtype.h"
@@ -48,9 +47,12 @@ static int put_str(uint8_t *out, size_t cap, size_t *pos, const char *s) {
   return put(out, cap, pos, s, strlen(s));
 }
 
+/* The digits by hand: snprintf's format parsing was most of a stored NPZ's CPU time
+ * besides the CRC (about 16k instructions for a motion's seven headers). */
 static int put_u64(uint8_t *out, size_t cap, size_t *pos, uint64_t v) {
-  char buf[24];
-  int n = snprintf(buf, sizeof buf, "%llu", (unsigned long long)v);
+  char buf[20];
+  int n = u64_digits(v);
+  for (int i = n - 1; i >= 0; i--, v /= 10) buf[i] = (char)('0' + v % 10);
   return put(out, cap, pos, buf, (size_t)n);
 }
 

@@ -6,6 +6,7 @@
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -178,6 +179,29 @@ static void test_small_buffer_refused(void **state) {
   assert_int_equal(kx_npy_header(out, 128, "<f4", 3, shape), 128);
 }
 
+/* Every digit count, both sides of each power of ten, in both places a number goes (first
+ * axis, with its growth room, and a later one), against the C library's printing. */
+static void test_shape_digits(void **state) {
+  (void)state;
+  static const char head[] = "{'descr': '<f4', 'fortran_order': False, 'shape': (";
+  for (int k = 0; k <= 20; k++) {
+    uint64_t p = 1;
+    for (int i = 0; i < k && i < 19; i++) p *= 10;
+    uint64_t vals[3] = {p - 1, p, k == 20 ? UINT64_MAX : p + 7};
+    for (int j = 0; j < 3; j++) {
+      uint64_t shape[2] = {vals[j], vals[(j + 1) % 3]};
+      char want[160];
+      int wl = snprintf(want, sizeof want, "%s%llu, %llu), }", head, (unsigned long long)shape[0],
+                        (unsigned long long)shape[1]);
+      uint8_t got[KX_NPY_HEADER_MAX];
+      size_t n = kx_npy_header(got, sizeof got, "<f4", 2, shape);
+      assert_true(n > 10 + (size_t)wl);
+      assert_memory_equal(got + 10, want, (size_t)wl);
+      assert_int_equal(n % KX_NPY_ALIGN, 0);
+    }
+  }
+}
+
 static void test_itemsize(void **state) {
   (void)state;
   assert_int_equal(kx_npy_itemsize("<f4"), 4);
@@ -204,6 +228,7 @@ int main(void) {
       cmocka_unit_test(test_headers_match_numpy),
       cmocka_unit_test(test_large_header_refused),
       cmocka_unit_test(test_small_buffer_refused),
+      cmocka_unit_test(test_shape_digits),
       cmocka_unit_test(test_itemsize),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
