@@ -2,7 +2,9 @@
  * output folder (open, export through the daemon's file sink, close), against a plain
  * write(2) of the same bytes to a fresh file in the same folder (the floor). Also the
  * exporter into memory (no file system) and the motion normalisation each request pays.
- * Reps of ours and of the floor alternate, so drift hits both alike. One JSON line per row. */
+ * Reps of ours and of the floor alternate, so drift hits both alike, and swap order every
+ * rep, so each follows the in-memory export (whose stores evict the page-cache pages the
+ * last unlink freed, which the next file reuses) as often as the other. One JSON line per row. */
 #include "bench_export.h"
 
 #include <errno.h>
@@ -82,7 +84,14 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   double *t_floor = calloc((size_t)reps, sizeof(double));
   double *t_mem = calloc((size_t)reps, sizeof(double));
   double *c_mem = calloc((size_t)reps, sizeof(double));
-  if (!t_file || !t_floor || !t_mem || !c_mem) {
+  double *c_file = calloc((size_t)reps, sizeof(double));
+  double *c_floor = calloc((size_t)reps, sizeof(double));
+  /* The floor writes from a page-aligned copy: the kernel's copy into the page cache took
+   * ~10 % longer here when the source sits 64..2900 bytes before its destination's offset
+   * within a page and not on the same offset within a cache line (4K aliasing, likely), so a
+   * heap buffer's accidental address would move the floor by that much. */
+  uint8_t *floor_src = aligned_alloc(4096, (ms.len / 4096 + 1) * 4096);
+  if (!t_file || !t_floor || !t_mem || !c_mem || !c_file || !c_floor || !floor_src) {
     kx_fail(err, KX_E_INTERNAL, "bench: out of memory");
     goto done;
   }
@@ -90,6 +99,7 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   snprintf(keep, sizeof keep, "%s/keep_%s_%s.%s", out_dir, c->name, fc->label,
            strcmp(fc->format, "amass") == 0 || strcmp(fc->format, "tracker") == 0 ? "npz"
                                                                                   : fc->format);
+  memcpy(floor_src, ms.data, ms.len);
   if (export_to_file(fd, m, &opts, keep, err) < 0)
     goto done; /* also warms the caches */
   for (int w = 0; w < 2; w++) {
@@ -101,18 +111,19 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   kx_mem_sink mem; /* reused, so only the first rep grows it */
   kx_mem_sink_init(&mem);
   for (int r = 0; r < reps; r++) {
-    snprintf(path, sizeof path, "%s/ours_%s_%s_%d", out_dir, c->name, fc->label, r);
-    int64_t t0 = kxb_now_ns();
-    if (export_to_file(fd, m, &opts, path, err) < 0)
-      goto done_mem;
-    int64_t t1 = kxb_now_ns();
-    unlink(path);
-    snprintf(path, sizeof path, "%s/floor_%s_%s_%d", out_dir, c->name, fc->label, r);
-    int64_t t2 = kxb_now_ns();
-    if (write_plain(path, ms.data, ms.len, err) < 0)
-      goto done_mem;
-    int64_t t3 = kxb_now_ns();
-    unlink(path);
+    for (int k = 0; k < 2; k++) {
+      int ours = k == r % 2;
+      snprintf(path, sizeof path, "%s/%s_%s_%s_%d", out_dir, ours ? "ours" : "floor", c->name,
+               fc->label, r);
+      int64_t c0 = kxb_thread_cpu_ns(), t0 = kxb_now_ns();
+      if ((ours ? export_to_file(fd, m, &opts, path, err)
+                : write_plain(path, floor_src, ms.len, err)) < 0)
+        goto done_mem;
+      int64_t t1 = kxb_now_ns(), c1 = kxb_thread_cpu_ns();
+      (ours ? t_file : t_floor)[r] = (double)(t1 - t0) * 1e-6;
+      (ours ? c_file : c_floor)[r] = (double)(c1 - c0) * 1e-6;
+      unlink(path);
+    }
     mem.len = 0;
     mem.base.bytes = 0;
     int64_t c4 = kxb_thread_cpu_ns(), t4 = kxb_now_ns();
@@ -120,27 +131,30 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
       goto done_mem;
     int64_t t5 = kxb_now_ns(), c5 = kxb_thread_cpu_ns();
     c_mem[r] = (double)(c5 - c4) * 1e-6;
-    t_file[r] = (double)(t1 - t0) * 1e-6;
-    t_floor[r] = (double)(t3 - t2) * 1e-6;
     t_mem[r] = (double)(t5 - t4) * 1e-6;
   }
   double ms_file = kxb_median(t_file, (size_t)reps), ms_floor = kxb_median(t_floor, (size_t)reps),
-         ms_mem = kxb_median(t_mem, (size_t)reps), cpu_mem = kxb_median(c_mem, (size_t)reps);
+         ms_mem = kxb_median(t_mem, (size_t)reps), cpu_mem = kxb_median(c_mem, (size_t)reps),
+         cpu_file = kxb_median(c_file, (size_t)reps), cpu_floor = kxb_median(c_floor, (size_t)reps);
   fprintf(out,
           "{\"kind\":\"export\",\"clip\":\"%s\",\"source\":\"%s\",\"frames\":%d,\"joints\":%d,"
           "\"format\":\"%s\",\"bytes\":%zu,\"ms\":%.4f,\"ms_floor\":%.4f,\"ms_mem\":%.4f,"
-          "\"cpu_ms_mem\":%.4f,\"reps\":%d,\"keep\":\"%s\"}\n",
-          c->name, c->source, m->T, m->J, fc->label, ms.len, ms_file, ms_floor, ms_mem, cpu_mem,
-          reps, keep);
+          "\"cpu_ms\":%.4f,\"cpu_ms_floor\":%.4f,\"cpu_ms_mem\":%.4f,\"reps\":%d,"
+          "\"keep\":\"%s\"}\n",
+          c->name, c->source, m->T, m->J, fc->label, ms.len, ms_file, ms_floor, ms_mem, cpu_file,
+          cpu_floor, cpu_mem, reps, keep);
   fflush(out);
   rc = 0;
 done_mem:
   kx_mem_sink_release(&mem);
 done:
+  free(floor_src);
   free(t_file);
   free(t_floor);
   free(t_mem);
   free(c_mem);
+  free(c_file);
+  free(c_floor);
   kx_mem_sink_release(&ms);
   return rc;
 }
