@@ -297,6 +297,22 @@ static void *alloc_array(size_t n, size_t item) {
   return malloc(bytes ? bytes : 1);
 }
 
+/* The 77-joint arrays start 1 KiB into a page. The NPZ hands them to the kernel by reference
+ * at file offsets ~176, ~353 and ~527 bytes past a page's start (mod 4 KiB, the members'
+ * headers), and the kernel's copy into the page cache took ~10 % longer on this EPYC when a
+ * source sits 64..2900 bytes before its destination within a page, off a cache line's
+ * offset (4K aliasing, likely): from 1 KiB in, all three sources are 0.5-0.9 KiB after
+ * theirs. *base is what to free. */
+#define BLOCK_ARRAYS_AT 1024u
+static float *alloc_block(size_t n_floats, void **base) {
+  *base = NULL;
+  if (n_floats > (SIZE_MAX - 2 * 4096) / sizeof(float))
+    return NULL;
+  size_t bytes = (BLOCK_ARRAYS_AT + n_floats * sizeof(float) + 4095) / 4096 * 4096;
+  *base = aligned_alloc(4096, bytes);
+  return *base ? (float *)(void *)((char *)*base + BLOCK_ARRAYS_AT) : NULL;
+}
+
 /* ---- normalisation ------------------------------------------------------ */
 
 void kx_motion_free_frames(kx_motion *m) {
@@ -404,10 +420,9 @@ static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const 
    * of fresh pages, each a page fault (separate arrays stayed just above the thresholds they
    * raised and were faulted in anew on every request). */
   const size_t nrot = (size_t)T * J * 9, npos = (size_t)T * J * 3;
-  float *block = alloc_array((s_local ? 2 : 3) * nrot + npos, sizeof(float));
+  float *block = alloc_block((s_local ? 2 : 3) * nrot + npos, &m->block);
   if (!block)
     return -1;
-  m->block = block;
   m->local_rot_mats = block;
   m->global_rot_mats = block + nrot;
   m->posed_joints = block + 2 * nrot;
