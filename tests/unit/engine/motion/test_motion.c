@@ -512,6 +512,8 @@ static void test_soma30_given_root_and_local(void **state) {
   assert_int_equal(s77->id, KX_SKEL_SOMA77);
   assert_int_equal(m.J, 77);
   assert_int_equal(m.input_skeleton, KX_SKEL_SOMA30);
+  /* the block starts 1 KiB into a page: the NPZ's kernel copy of it is then in its fast case */
+  assert_int_equal((uintptr_t)m.local_rot_mats % 4096, 1024);
   int mapped[77] = {0};
   for (int j = 0; j < 30; j++) mapped[s30->index_in_somaskel77[j]] = 1;
   for (uint32_t t = 0; t < T; t++) {
