@@ -10,6 +10,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "export/bvh.h"
 #include "job/naming.h"
@@ -60,27 +61,22 @@ void kx_job_result_free(kx_job_result *res) {
   memset(res, 0, sizeof *res);
 }
 
-/* Writes one format of one sample into a new file of the transaction: the exporter's bytes,
- * or with parts the n texts given (a BVH made in parts). With lock, the transaction is
- * touched under it only (the fanout's tasks share one). */
-static int write_one(kx_store_txn *t, const char *rel, const kx_format_desc *fmt,
-                     const kx_motion *m, const kx_option_set *opts, char *const *parts,
-                     const size_t *part_len, int n_parts, uint64_t *bytes, pthread_mutex_t *lock,
-                     kx_error *err) {
-  kx_store_file *f;
-  if (lock)
-    pthread_mutex_lock(lock);
-  int rc = kx_store_open(t, rel, &f, err);
-  if (lock)
-    pthread_mutex_unlock(lock);
-  if (rc < 0)
-    return -1;
+/* Exports one format of one sample into an open file (with parts: writes the n texts
+ * given, a BVH made in parts) and ends it. Its bytes go out before the transaction is
+ * touched, which happens under lock when there is one (the fanout's tasks share it). */
+static int write_file(kx_store_txn *t, kx_store_file *f, const kx_format_desc *fmt,
+                      const kx_motion *m, const kx_option_set *opts, char *const *parts,
+                      const size_t *part_len, int n_parts, uint64_t *bytes, pthread_mutex_t *lock,
+                      kx_error *err) {
   kx_sink *sink = kx_store_sink(f);
+  int rc = 0;
   if (parts) /* the texts outlive the file: the sink may keep them until its flush */
     for (int p = 0; p < n_parts && rc == 0; p++)
       rc = kx_sink_write_ref(sink, parts[p], part_len[p], err);
   else
     rc = fmt->export_fn(m, opts, sink, err);
+  if (rc == 0)
+    rc = kx_store_flush(t, f, err);
   *bytes += sink->bytes; /* before finish, which frees the file and its sink */
   kx_error ferr;
   if (lock)
@@ -89,6 +85,16 @@ static int write_one(kx_store_txn *t, const char *rel, const kx_format_desc *fmt
   if (lock)
     pthread_mutex_unlock(lock);
   return rc == 0 ? frc : -1;
+}
+
+/* One format of one sample into a new file of the transaction, one file at a time. */
+static int write_one(kx_store_txn *t, const char *rel, const kx_format_desc *fmt,
+                     const kx_motion *m, const kx_option_set *opts, uint64_t *bytes,
+                     kx_error *err) {
+  kx_store_file *f;
+  if (kx_store_open(t, rel, &f, err) < 0)
+    return -1;
+  return write_file(t, f, fmt, m, opts, NULL, NULL, 0, bytes, NULL, err);
 }
 
 /* Every output path, sample by sample, formats in table order. */
@@ -147,19 +153,35 @@ uint64_t kx_job_working_bytes(const kx_format_desc *const *fmts, int n_fmts, uin
 }
 
 
-/* One sample's formats written at once: each task opens, exports and finishes its file, or
- * makes one part of the split format's text; the transaction is touched under `lock` only
- * (a transaction belongs to one thread). */
+/* One sample through the fanout. The first two tasks build its motion and open its files
+ * (so each starts as soon as a thread is free, the opens beside the build); then each
+ * format's file is written, the split format's parts first, so that its file is written
+ * while the other formats are still being made. A task that needs the motion and the
+ * files waits for them: spinning briefly (a build is a fraction of a millisecond, a
+ * thread's sleep and wake-up a good part of that), then on a condition variable. The
+ * transaction is touched under `lock` only (a transaction belongs to one thread); a
+ * file's bytes are written outside it. */
+enum { FAN_BUILD = 0, FAN_OPEN = 1, FAN_PREP = 2 };
+#define KX_FAN_SPIN_NS 200000
+
 typedef struct fan_files {
   kx_store_txn *t;
   char *const *paths;
   const kx_format_desc *const *fmts;
-  const kx_motion *m;
+  int nf;
+  const kx_job *job;
+  int sample;
+  kx_motion *m;
   const kx_option_set *opts;
   pthread_mutex_t lock;
-  atomic_int first_failed; /* the format whose file failed first, -1 none; the tasks not
+  pthread_cond_t ready_cv;
+  atomic_int prep_left; /* of the build and the opens, how many have not returned */
+  int build_rc;         /* set before prep_left drops */
+  kx_error build_err;
+  kx_store_file *file[KX_MAX_FORMATS]; /* opened and not yet taken by its writer */
+  atomic_int first_failed;             /* the format whose file failed first, -1 none; the tasks not
                               yet started then skip their work */
-  kx_error first_err;      /* its error, under lock */
+  kx_error first_err;                  /* its error, under lock */
   int n_tasks;
   int task_fmt[KX_FAN_TASKS], task_part[KX_FAN_TASKS]; /* part -1: the whole file */
   uint64_t bytes[KX_MAX_FORMATS];
@@ -169,12 +191,90 @@ typedef struct fan_files {
   size_t part_len[KX_BVH_PARTS];
 } fan_files;
 
-static void fan_fail(fan_files *ff, int f, const kx_error *err) {
-  pthread_mutex_lock(&ff->lock);
+/* Under ff->lock. */
+static void fan_fail_locked(fan_files *ff, int f, const kx_error *err) {
   int none = -1;
   if (atomic_compare_exchange_strong(&ff->first_failed, &none, f))
     ff->first_err = *err;
+}
+
+static void fan_fail(fan_files *ff, int f, const kx_error *err) {
+  pthread_mutex_lock(&ff->lock);
+  fan_fail_locked(ff, f, err);
   pthread_mutex_unlock(&ff->lock);
+}
+
+static void fan_prep_done(fan_files *ff) {
+  pthread_mutex_lock(&ff->lock);
+  atomic_fetch_sub(&ff->prep_left, 1);
+  pthread_cond_broadcast(&ff->ready_cv);
+  pthread_mutex_unlock(&ff->lock);
+}
+
+static uint64_t now_ns(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
+}
+
+static inline void cpu_relax(void) {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#endif
+}
+
+/* Waits for the motion and the files; 1 when the export goes on. */
+static int fan_ready(fan_files *ff) {
+  if (atomic_load(&ff->prep_left) > 0) {
+    const uint64_t until = now_ns() + KX_FAN_SPIN_NS;
+    for (unsigned i = 1; atomic_load(&ff->prep_left) > 0; i++) {
+      cpu_relax();
+      if (i % 64 == 0 && now_ns() > until)
+        break;
+    }
+    pthread_mutex_lock(&ff->lock);
+    while (atomic_load(&ff->prep_left) > 0) pthread_cond_wait(&ff->ready_cv, &ff->lock);
+    pthread_mutex_unlock(&ff->lock);
+  }
+  return ff->build_rc == 0 && atomic_load(&ff->first_failed) < 0;
+}
+
+/* The motion, and in how many parts its BVH is made: 1 (the whole file, streamed) when
+ * it is too short for two parts or too long to hold as text. */
+static void fan_build(fan_files *ff) {
+  kx_error_clear(&ff->build_err);
+  ff->build_rc = ff->job->sample(ff->job->ctx, ff->sample, ff->m, &ff->build_err);
+  if (ff->build_rc == 0 && ff->split_fmt >= 0) {
+    const int T = ff->m->T;
+    int parts = T / KX_BVH_PART_FRAMES;
+    parts = parts < KX_BVH_PARTS ? parts : KX_BVH_PARTS;
+    ff->n_parts = parts >= 2 && T <= KX_BVH_SPLIT_MAX_FRAMES ? parts : 1;
+    atomic_store(&ff->parts_left, ff->n_parts);
+  }
+  fan_prep_done(ff);
+}
+
+/* Every file in table order; the first that cannot be opened stops the rest. */
+static void fan_open(fan_files *ff) {
+  pthread_mutex_lock(&ff->lock);
+  for (int f = 0; f < ff->nf; f++) {
+    kx_error err;
+    kx_error_clear(&err);
+    if (kx_store_open(ff->t, ff->paths[f], &ff->file[f], &err) < 0) {
+      ff->file[f] = NULL;
+      fan_fail_locked(ff, f, &err);
+      break;
+    }
+  }
+  pthread_mutex_unlock(&ff->lock);
+  fan_prep_done(ff);
+}
+
+/* Format f's file, taken by the one task that writes it. */
+static kx_store_file *fan_take(fan_files *ff, int f) {
+  kx_store_file *file = ff->file[f];
+  ff->file[f] = NULL;
+  return file;
 }
 
 /* One part of the split format; the last one done writes the file from all of them. */
@@ -182,18 +282,33 @@ static void fan_part(fan_files *ff, int p) {
   const int f = ff->split_fmt;
   kx_error err;
   kx_error_clear(&err);
+  if (p >= ff->n_parts)
+    return;
+  if (ff->n_parts == 1) {
+    if (write_file(ff->t, fan_take(ff, f), ff->fmts[f], ff->m, ff->opts, NULL, NULL, 0,
+                   &ff->bytes[f], &ff->lock, &err) < 0)
+      fan_fail(ff, f, &err);
+    return;
+  }
   if (atomic_load(&ff->first_failed) < 0 &&
       kx_bvh_part(ff->m, ff->opts, p, ff->n_parts, &ff->part[p], &ff->part_len[p], &err) < 0)
     fan_fail(ff, f, &err);
   if (atomic_fetch_sub(&ff->parts_left, 1) != 1 || atomic_load(&ff->first_failed) >= 0)
     return;
-  if (write_one(ff->t, ff->paths[f], ff->fmts[f], ff->m, ff->opts, ff->part, ff->part_len,
-                ff->n_parts, &ff->bytes[f], &ff->lock, &err) < 0)
+  if (write_file(ff->t, fan_take(ff, f), ff->fmts[f], ff->m, ff->opts, ff->part, ff->part_len,
+                 ff->n_parts, &ff->bytes[f], &ff->lock, &err) < 0)
     fan_fail(ff, f, &err);
 }
 
 static void fan_task(void *arg, int i) {
   fan_files *ff = arg;
+  if (i == FAN_BUILD || i == FAN_OPEN) {
+    (i == FAN_BUILD ? fan_build : fan_open)(ff);
+    return;
+  }
+  if (!fan_ready(ff))
+    return;
+  i -= FAN_PREP;
   const int f = ff->task_fmt[i];
   if (ff->task_part[i] >= 0) {
     fan_part(ff, ff->task_part[i]);
@@ -203,51 +318,72 @@ static void fan_task(void *arg, int i) {
     return;
   kx_error err;
   kx_error_clear(&err);
-  if (write_one(ff->t, ff->paths[f], ff->fmts[f], ff->m, ff->opts, NULL, NULL, 0, &ff->bytes[f],
-                &ff->lock, &err) < 0)
+  if (write_file(ff->t, fan_take(ff, f), ff->fmts[f], ff->m, ff->opts, NULL, NULL, 0, &ff->bytes[f],
+                 &ff->lock, &err) < 0)
     fan_fail(ff, f, &err);
 }
 
-/* The tasks: each format's file, the BVH's (when it can be split) as its parts. */
-static void fan_plan(fan_files *ff, int nf) {
+/* The writing tasks: the first BVH that can be split as KX_BVH_PARTS part tasks (how many
+ * of them work is known once the motion is built, fan_build), then every other format's
+ * file in table order. */
+static void fan_plan(fan_files *ff) {
   ff->split_fmt = -1;
-  for (int f = 0; f < nf; f++) {
-    int parts = ff->m->T / KX_BVH_PART_FRAMES;
-    parts = parts < KX_BVH_PARTS ? parts : KX_BVH_PARTS;
-    if (ff->split_fmt < 0 && ff->fmts[f]->export_fn == kx_export_bvh && parts >= 2 &&
-        ff->m->T <= KX_BVH_SPLIT_MAX_FRAMES && kx_bvh_parts_ok(ff->opts)) {
-      ff->split_fmt = f, ff->n_parts = parts;
-      atomic_init(&ff->parts_left, parts);
-      for (int p = 0; p < parts; p++, ff->n_tasks++)
+  for (int f = 0; f < ff->nf && ff->split_fmt < 0; f++)
+    if (ff->fmts[f]->export_fn == kx_export_bvh && kx_bvh_parts_ok(ff->opts)) {
+      ff->split_fmt = f;
+      for (int p = 0; p < KX_BVH_PARTS; p++, ff->n_tasks++)
         ff->task_fmt[ff->n_tasks] = f, ff->task_part[ff->n_tasks] = p;
-    } else {
-      ff->task_fmt[ff->n_tasks] = f, ff->task_part[ff->n_tasks++] = -1;
     }
-  }
+  for (int f = 0; f < ff->nf; f++)
+    if (f != ff->split_fmt)
+      ff->task_fmt[ff->n_tasks] = f, ff->task_part[ff->n_tasks++] = -1;
 }
 
-/* Every format of one sample through the fanout; on failure *err is the error of the file
- * that failed first (when the disk fills up under two files at once, the one that ran into
- * it first). */
-static int write_sample_fanout(const kx_job_fanout *fan, kx_store_txn *t, char *const *paths,
-                               const kx_format_desc *const *fmts, int nf, const kx_motion *m,
-                               const kx_option_set *opts, uint64_t *bytes, kx_error *err) {
+/* Builds sample s into *m and writes every format of it through the fanout; *built says
+ * whether *m holds a motion to free. On failure *err is the build's error, else that of
+ * the file that failed first (when the disk fills up under two files at once, the one
+ * that ran into it first); the files left open are ended unfinished, for the abort. */
+static int write_sample_fanout(const kx_job *job, int s, kx_store_txn *t, char *const *paths,
+                               const kx_option_set *opts, kx_motion *m, int *built, uint64_t *bytes,
+                               kx_error *err) {
+  *built = 0;
   fan_files *ff = calloc(1, sizeof *ff);
   if (ff == NULL)
-    return kx_fail(err, KX_E_INTERNAL, "out of memory for %d files", nf);
-  *ff = (fan_files){.t = t, .paths = paths, .fmts = fmts, .m = m, .opts = opts};
+    return kx_fail(err, KX_E_INTERNAL, "out of memory for %d files", job->n_formats);
+  *ff = (fan_files){.t = t,
+                    .paths = paths,
+                    .fmts = job->formats,
+                    .nf = job->n_formats,
+                    .job = job,
+                    .sample = s,
+                    .m = m,
+                    .opts = opts,
+                    .build_rc = -1};
   pthread_mutex_init(&ff->lock, NULL);
+  pthread_cond_init(&ff->ready_cv, NULL);
+  atomic_init(&ff->prep_left, FAN_PREP);
   atomic_init(&ff->first_failed, -1);
-  fan_plan(ff, nf);
-  fan->run(fan->ctx, ff->n_tasks, fan_task, ff);
-  for (int f = 0; f < nf; f++) *bytes += ff->bytes[f];
+  atomic_init(&ff->parts_left, 0);
+  fan_plan(ff);
+  job->fanout->run(job->fanout->ctx, FAN_PREP + ff->n_tasks, fan_task, ff);
+  for (int f = 0; f < ff->nf; f++) {
+    *bytes += ff->bytes[f];
+    kx_error ignored;
+    if (ff->file[f] != NULL)
+      kx_store_finish(t, ff->file[f], 0, &ignored);
+  }
   int first = atomic_load(&ff->first_failed);
-  if (first >= 0)
+  *built = ff->build_rc == 0;
+  if (ff->build_rc != 0)
+    *err = ff->build_err;
+  else if (first >= 0)
     *err = ff->first_err;
-  for (int p = 0; p < ff->n_parts; p++) free(ff->part[p]);
+  int rc = ff->build_rc != 0 || first >= 0 ? -1 : 0;
+  for (int p = 0; p < KX_BVH_PARTS; p++) free(ff->part[p]);
+  pthread_cond_destroy(&ff->ready_cv);
   pthread_mutex_destroy(&ff->lock);
   free(ff);
-  return first >= 0 ? -1 : 0;
+  return rc;
 }
 
 /* Whether a sample goes through the fanout: several files, or a BVH it splits. */
@@ -289,27 +425,24 @@ int kx_job_run(kx_store *store, const kx_job *job, kx_job_result *res, kx_error 
   }
   if (check_targets(t, res, &n_existing, err) < 0)
     goto fail;
+  const int fanned = use_fanout(job, store, nf, opts);
   for (int s = 0; s < job->samples; s++) {
     kx_motion m;
-    if (job->sample(job->ctx, s, &m, err) < 0)
-      goto fail;
-    if (s == 0)
-      res->frames = (uint32_t)m.T;
-    if (use_fanout(job, store, nf, opts)) {
-      if (write_sample_fanout(job->fanout, t, res->paths + s * nf, fmts, nf, &m, opts, &res->bytes,
-                              err) < 0) {
-        kx_motion_free(&m);
-        goto fail;
-      }
+    int built = 0, rc = 0;
+    if (fanned) {
+      rc = write_sample_fanout(job, s, t, res->paths + s * nf, opts, &m, &built, &res->bytes, err);
     } else {
-      for (int f = 0; f < nf; f++)
-        if (write_one(t, res->paths[s * nf + f], fmts[f], &m, opts, NULL, NULL, 0, &res->bytes,
-                      NULL, err) < 0) {
-          kx_motion_free(&m);
-          goto fail;
-        }
+      rc = job->sample(job->ctx, s, &m, err);
+      built = rc == 0;
+      for (int f = 0; f < nf && rc == 0; f++)
+        rc = write_one(t, res->paths[s * nf + f], fmts[f], &m, opts, &res->bytes, err);
     }
-    kx_motion_free(&m);
+    if (built && s == 0)
+      res->frames = (uint32_t)m.T;
+    if (built)
+      kx_motion_free(&m);
+    if (rc < 0)
+      goto fail;
   }
   if (kx_store_commit(t, err) < 0) { /* commit undid its own work */
     kx_store_txn_free(t);

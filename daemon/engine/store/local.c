@@ -167,6 +167,10 @@ static int local_finish(kx_store_txn *t, kx_store_file *file, int ok, kx_error *
   return rc;
 }
 
+static int local_flush(kx_store_file *file, kx_error *err) {
+  return kx_file_sink_flush(&((local_file *)file)->fs, err);
+}
+
 static int local_commit(kx_store_txn *t, kx_error *err) {
   return kx_stage_commit(&((local_txn *)t)->st, err);
 }
@@ -210,6 +214,7 @@ static const kx_store_ops local_ops = {
     .check = local_check,
     .open = local_open,
     .finish = local_finish,
+    .flush = local_flush,
     .commit = local_commit,
     .abort = local_abort,
     .txn_free = local_txn_free,

@@ -26,6 +26,10 @@ int kx_store_finish(kx_store_txn *t, kx_store_file *f, int ok, kx_error *err) {
   return t->store->ops->finish(t, f, ok, err);
 }
 
+int kx_store_flush(kx_store_txn *t, kx_store_file *f, kx_error *err) {
+  return t->store->ops->flush != NULL ? t->store->ops->flush(f, err) : 0;
+}
+
 int kx_store_commit(kx_store_txn *t, kx_error *err) { return t->store->ops->commit(t, err); }
 
 void kx_store_abort(kx_store_txn *t) { t->store->ops->abort(t); }

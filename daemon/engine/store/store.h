@@ -28,6 +28,9 @@ typedef struct kx_store_ops {
   int (*check)(kx_store_txn *t, const char *rel, kx_error *err);
   int (*open)(kx_store_txn *t, const char *rel, kx_store_file **out, kx_error *err);
   int (*finish)(kx_store_txn *t, kx_store_file *f, int ok, kx_error *err);
+  /* optional: writes out what f's sink holds, without the transaction (so from the file's
+   * own thread while others open or finish theirs); finish does it otherwise */
+  int (*flush)(kx_store_file *f, kx_error *err);
   int (*commit)(kx_store_txn *t, kx_error *err);
   void (*abort)(kx_store_txn *t);
   void (*txn_free)(kx_store_txn *t);
@@ -77,6 +80,10 @@ int kx_store_check(kx_store_txn *t, const char *rel, kx_error *err);
 /* A new file for rel, invisible until commit; write it through kx_store_sink. */
 int kx_store_open(kx_store_txn *t, const char *rel, kx_store_file **out, kx_error *err);
 kx_sink *kx_store_sink(kx_store_file *f);
+/* Before kx_store_finish, optional: the file's bytes written out. It touches the file only,
+ * (t is only read for its store), so with files_in_parallel it needs no lock shared with
+ * the transaction's other calls. */
+int kx_store_flush(kx_store_txn *t, kx_store_file *f, kx_error *err);
 /* Ends a file opened by kx_store_open (ok = 0: its writer failed; the file is dropped at
  * abort). Returns -1 when the file could not be completed (a deferred write error). Frees f. */
 int kx_store_finish(kx_store_txn *t, kx_store_file *f, int ok, kx_error *err);

@@ -234,8 +234,9 @@ static void test_same_bytes(void **state) {
   atomic_store(&fanout_tasks, 0);
   if (export(store, "par/walk", &threads_fanout, c, &par, &err) != 0)
     fail_msg("%s", err.message);
-  assert_int_equal(atomic_load(&fanout_calls), 2);     /* once per sample */
-  assert_int_equal(atomic_load(&fanout_tasks), 2 * 6); /* npz, glb, the BVH in 4 parts */
+  assert_int_equal(atomic_load(&fanout_calls), 2); /* once per sample */
+  assert_int_equal(atomic_load(&fanout_tasks),
+                   2 * 8); /* build, open, npz, glb, the BVH in 4 parts */
   assert_int_equal(seq.n_paths, 6);
   assert_int_equal(par.n_paths, 6);
   assert_true(seq.bytes == par.bytes);
@@ -266,7 +267,7 @@ static void test_bvh_parts(void **state) {
   atomic_store(&fanout_tasks, 0);
   if (export_some(store, "par/walk", &threads_fanout, c, 1, 1, NULL, &par, &err) != 0)
     fail_msg("%s", err.message);
-  assert_int_equal(atomic_load(&fanout_tasks), 2 * 4);
+  assert_int_equal(atomic_load(&fanout_tasks), 2 * 6); /* build, open, 4 parts */
   assert_int_equal(seq.n_paths, 2);
   same_files(store, &seq, &par);
   kx_job_result_free(&seq);
@@ -276,7 +277,7 @@ static void test_bvh_parts(void **state) {
   atomic_store(&fanout_tasks, 0);
   if (export_some(store, "par/unwrapped", &threads_fanout, c, 0, 2, "unwrapped", &par, &err) != 0)
     fail_msg("%s", err.message);
-  assert_int_equal(atomic_load(&fanout_tasks), 2 * 2);
+  assert_int_equal(atomic_load(&fanout_tasks), 2 * 4); /* build, open, npz, bvh */
   same_files(store, &seq, &par);
   kx_job_result_free(&seq);
   kx_job_result_free(&par);
@@ -304,6 +305,44 @@ static void test_failure_keeps_nothing(void **state) {
   kx_store_close(ps.inner);
 }
 
+/* Sample 1 cannot be built; sample 0 can. */
+static int clip_sample_bad_second(void *ctx, int s, kx_motion *out, kx_error *err) {
+  if (s == 1)
+    return kx_fail(err, KX_E_BAD_VALUES, "local_rot_mats[sample 1]: test");
+  return clip_sample(ctx, s, out, err);
+}
+
+/* A sample that cannot be built fails the export with the build's error, even when its
+ * files' opens (made beside the build) fail too, and nothing of it is committed. */
+static void test_build_failure_keeps_nothing(void **state) {
+  clip *c = *state;
+  picky_store ps = {.base.ops = &picky_ops};
+  kx_error err;
+  assert_int_equal(kx_store_memory_new(&ps.inner, &err), 0);
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int nf = 0;
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, formats, 3, fmts, &nf, &err), 0);
+  kx_job job = {.skeleton = KX_SKEL_SOMA30,
+                .output = "walk",
+                .n_formats = nf,
+                .formats = fmts,
+                .samples = 2,
+                .sample = clip_sample_bad_second,
+                .ctx = c,
+                .fanout = &threads_fanout};
+  for (int refuse = 0; refuse < 2; refuse++) {
+    ps.refuse_suffix = refuse ? "_01.npz" : NULL; /* sample 1's first file */
+    kx_job_result res;
+    kx_error_clear(&err);
+    assert_int_equal(kx_job_run(&ps.base, &job, &res, &err), -1);
+    assert_int_equal(err.code, KX_E_BAD_VALUES);
+    assert_string_equal(err.message, "local_rot_mats[sample 1]: test");
+    assert_int_equal(kx_store_memory_count(ps.inner), 0);
+    assert_int_equal(res.n_paths, 0);
+  }
+  kx_store_close(ps.inner);
+}
+
 /* A store whose files must be written one at a time never sees the fanout. */
 static void test_serial_store(void **state) {
   clip *c = *state;
@@ -324,6 +363,7 @@ int main(void) {
       cmocka_unit_test(test_same_bytes),
       cmocka_unit_test(test_bvh_parts),
       cmocka_unit_test(test_failure_keeps_nothing),
+      cmocka_unit_test(test_build_failure_keeps_nothing),
       cmocka_unit_test(test_serial_store),
   };
   return cmocka_run_group_tests(tests, clip_setup, clip_teardown);
