@@ -15,8 +15,9 @@ typedef struct request_ctx {
   const uint8_t *payload;
 } request_ctx;
 
-int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample, kx_motion *out,
-                      kx_error *err) {
+/* kx_request_motion, its frames made through par when there is one (kx_motion_build_par). */
+static int request_motion(const kx_request *req, const uint8_t *payload, int sample,
+                          const kx_job_fanout *par, kx_motion *out, kx_error *err) {
   if (req->op != KX_OP_EXPORT || sample < 0 || (uint32_t)sample >= req->B || req->n_arrays < 0 ||
       req->n_arrays > KX_MAX_ARRAYS || (req->n_arrays > 0 && !payload))
     return kx_fail(err, KX_E_INTERNAL, "motion: sample %d of a request with B=%" PRIu32, sample,
@@ -58,12 +59,19 @@ int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample,
                         .n_arrays = req->n_arrays,
                         .arrays = views,
                         .bvh_from_globals = 1}; /* the daemon replaces generate.py */
-  return kx_motion_build(&in, out, err);
+  return par ? kx_motion_build_par(&in, par->run, par->ctx, out, err)
+             : kx_motion_build(&in, out, err);
 }
 
-static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
+int kx_request_motion(const kx_request *req, const uint8_t *payload, int sample, kx_motion *out,
+                      kx_error *err) {
+  return request_motion(req, payload, sample, NULL, out, err);
+}
+
+static int build_sample_on(void *ctx, int sample, const kx_job_fanout *par, kx_motion *out,
+                           kx_error *err) {
   const request_ctx *rc = ctx;
-  if (kx_request_motion(rc->req, rc->payload, sample, out, err) < 0)
+  if (request_motion(rc->req, rc->payload, sample, par, out, err) < 0)
     return -1;
   kx_prepare prep = {.resample_fps = rc->req->reqopts.resample_fps,
                      .complete = rc->req->reqopts.complete};
@@ -72,6 +80,10 @@ static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
     return -1;
   }
   return 0;
+}
+
+static int build_sample(void *ctx, int sample, kx_motion *out, kx_error *err) {
+  return build_sample_on(ctx, sample, NULL, out, err);
 }
 
 /* Replies name each file as the store does (s3://BUCKET/KEY for S3). */
@@ -110,6 +122,7 @@ int kx_request_export(kx_store *store, const kx_request *req, const uint8_t *pay
                 .options = &req->options,
                 .samples = (int)req->B,
                 .sample = build_sample,
+                .sample_on = build_sample_on,
                 .ctx = &ctx,
                 .fanout = fanout};
   if (kx_job_run(store, &job, res, err) < 0) {

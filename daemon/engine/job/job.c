@@ -6,6 +6,7 @@
 
 #include <limits.h>
 #include <pthread.h>
+#include <sched.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -189,6 +190,13 @@ typedef struct fan_files {
   atomic_int parts_left;
   char *part[KX_BVH_PARTS];
   size_t part_len[KX_BVH_PARTS];
+  /* the build's parallel part (kx_job.sample_on): chunks any thread waiting for the motion
+   * takes; published once, by side_on */
+  atomic_int side_on;
+  void (*side_task)(void *arg, int i);
+  void *side_arg;
+  int side_n;
+  atomic_int side_next, side_left;
 } fan_files;
 
 /* Under ff->lock. */
@@ -223,11 +231,43 @@ static inline void cpu_relax(void) {
 #endif
 }
 
-/* Waits for the motion and the files; 1 when the export goes on. */
+/* Runs the build's chunks not yet taken. */
+static void side_claim(fan_files *ff) {
+  for (int i; (i = atomic_fetch_add(&ff->side_next, 1)) < ff->side_n;) {
+    ff->side_task(ff->side_arg, i);
+    atomic_fetch_sub(&ff->side_left, 1);
+  }
+}
+
+/* The par of kx_job.sample_on: the chunks go to the threads spinning in fan_ready, the
+ * builder takes what they have not, then waits for theirs (each a few tens of
+ * microseconds; it yields once that is long past, for a helper that lost its CPU). */
+static void side_run(void *ctx, int n, void (*task)(void *arg, int i), void *arg) {
+  fan_files *ff = ctx;
+  if (atomic_load(&ff->side_on) || n < 2) { /* published once; nested calls run here */
+    for (int i = 0; i < n; i++) task(arg, i);
+    return;
+  }
+  ff->side_task = task, ff->side_arg = arg, ff->side_n = n;
+  atomic_store(&ff->side_left, n);
+  atomic_store(&ff->side_on, 1);
+  side_claim(ff);
+  const uint64_t until = now_ns() + KX_FAN_SPIN_NS;
+  for (unsigned i = 1; atomic_load(&ff->side_left) > 0; i++) {
+    cpu_relax();
+    if (i % 64 == 0 && now_ns() > until)
+      sched_yield();
+  }
+}
+
+/* Waits for the motion and the files, taking the build's chunks meanwhile; 1 when the
+ * export goes on. */
 static int fan_ready(fan_files *ff) {
   if (atomic_load(&ff->prep_left) > 0) {
     const uint64_t until = now_ns() + KX_FAN_SPIN_NS;
     for (unsigned i = 1; atomic_load(&ff->prep_left) > 0; i++) {
+      if (atomic_load(&ff->side_on))
+        side_claim(ff);
       cpu_relax();
       if (i % 64 == 0 && now_ns() > until)
         break;
@@ -243,7 +283,11 @@ static int fan_ready(fan_files *ff) {
  * it is too short for two parts or too long to hold as text. */
 static void fan_build(fan_files *ff) {
   kx_error_clear(&ff->build_err);
-  ff->build_rc = ff->job->sample(ff->job->ctx, ff->sample, ff->m, &ff->build_err);
+  const kx_job *job = ff->job;
+  const kx_job_fanout side = {.run = side_run, .ctx = ff};
+  ff->build_rc = job->sample_on != NULL
+                     ? job->sample_on(job->ctx, ff->sample, &side, ff->m, &ff->build_err)
+                     : job->sample(job->ctx, ff->sample, ff->m, &ff->build_err);
   if (ff->build_rc == 0 && ff->split_fmt >= 0) {
     const int T = ff->m->T;
     int parts = T / KX_BVH_PART_FRAMES;
@@ -364,6 +408,9 @@ static int write_sample_fanout(const kx_job *job, int s, kx_store_txn *t, char *
   atomic_init(&ff->prep_left, FAN_PREP);
   atomic_init(&ff->first_failed, -1);
   atomic_init(&ff->parts_left, 0);
+  atomic_init(&ff->side_on, 0);
+  atomic_init(&ff->side_next, 0);
+  atomic_init(&ff->side_left, 0);
   fan_plan(ff);
   job->fanout->run(job->fanout->ctx, FAN_PREP + ff->n_tasks, fan_task, ff);
   for (int f = 0; f < ff->nf; f++) {

@@ -21,6 +21,10 @@ typedef struct kx_job_fanout {
   void *ctx;
 } kx_job_fanout;
 
+/* As kx_job_sample_fn, with par to run parts of the build at once on other threads. */
+typedef int (*kx_job_sample_on_fn)(void *ctx, int s, const kx_job_fanout *par, kx_motion *out,
+                                   kx_error *err);
+
 typedef struct kx_job {
   kx_skel_id skeleton; /* the input skeleton; every format must support it */
   const char *output;  /* the stem (naming.h) */
@@ -31,6 +35,9 @@ typedef struct kx_job {
   const kx_option_set *options; /* NULL: every option at its default */
   int samples;                  /* B >= 1 */
   kx_job_sample_fn sample;
+  /* optional: used instead of sample under a fanout, par then being the threads that wait
+   * for the motion (the same motion, the same bits) */
+  kx_job_sample_on_fn sample_on;
   void *ctx;
   /* NULL: one file after another. Else a sample's formats are written at once (when the
    * store allows it), the sample built once before them; samples stay one at a time. */

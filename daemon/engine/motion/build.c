@@ -20,11 +20,10 @@
 #include "motion/m3.h"
 #include "motion/rotation.h"
 #include "motion/simd.h"
+#include "motion/soma30.h"
 
 #if defined(__x86_64__) || defined(__i386__)
 size_t kx_rotations_first_bad_avx(const void *m, size_t n);
-void kx_locals30_avx(const int *parents, int n, const int *slot, const float *g30, float *kimodo,
-                     float *l77);
 #endif
 
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
@@ -372,82 +371,14 @@ static int copy_extras(kx_motion *m, src *srcs, int n, kx_error *err) {
   return 0;
 }
 
-/* Kimodo's locals of one frame from 30 globals g30 (global_rots_to_local_rots: float32,
- * three terms summed left to right) in their 77-joint slots, the others those of l77. */
-static void kimodo_locals(const kx_skeleton *in, const float *g30, const float *l77, float *out) {
-  memcpy(out, l77, (size_t)kx_skeleton_get(KX_SKEL_SOMA77)->num_joints * 9 * sizeof(float));
-  for (int j = 0; j < in->num_joints; j++) {
-    const float *g = g30 + (size_t)j * 9, *a = in->parents[j] < 0 ? NULL : g30 + 9 * in->parents[j];
-    float *o = out + (size_t)in->index_in_somaskel77[j] * 9;
-    if (!a) {
-      memcpy(o, g, 9 * sizeof(float));
-      continue;
-    }
-    for (int i = 0; i < 3; i++)
-      for (int k = 0; k < 3; k++)
-        o[i * 3 + k] = (a[i] * g[k] + a[3 + i] * g[3 + k]) + a[6 + i] * g[6 + k];
-  }
-}
+/* Where the frames are made: par (NULL: here). */
+typedef struct frames_par {
+  kx_motion_par_fn run;
+  void *ctx;
+} frames_par;
 
-/* SOMA 30 -> 77: every frame starts from the relaxed-hands pose and takes the 30 local
- * rotations in their slots. Only the 30 locals are built: copied straight from the payload,
- * or (when only globals were sent) derived from them; 30-joint globals are never needed. */
-static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const src *s_global,
-                        int frames_unused, kx_motion *m) {
-  const kx_skeleton *s77 = kx_skeleton_get(KX_SKEL_SOMA77);
-  const int J = s77->num_joints, Jin = in->num_joints;
-  m->skel = s77;
-  /* One allocation for the three arrays, which live and die together. Besides saving two
-   * malloc calls, a block this size makes glibc keep such memory: freeing an mmap'd block
-   * raises its mmap threshold to the block's size (and the trim threshold to twice that,
-   * mallopt(3)), so from the second request on the arrays come from the heap again instead
-   * of fresh pages, each a page fault (separate arrays stayed just above the thresholds they
-   * raised and were faulted in anew on every request). */
-  const size_t nrot = (size_t)T * J * 9, npos = (size_t)T * J * 3;
-  float *block = alloc_array((s_local ? 2 : 3) * nrot + npos, sizeof(float));
-  if (!block)
-    return -1;
-  m->block = block;
-  m->local_rot_mats = block;
-  m->global_rot_mats = block + nrot;
-  m->posed_joints = block + 2 * nrot;
-  float *kimodo = s_local ? NULL : block + 2 * nrot + npos;
-  m->kimodo_local = kimodo;
-  for (int t = 0; t < T; t++) {
-    float *l77 = m->local_rot_mats + (size_t)t * J * 9;
-    memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
-#if defined(__x86_64__) || defined(__i386__)
-    if (!s_local && kx_simd_avx()) { /* both kinds of locals in one pass, the same bits */
-      float *k77 = kimodo + (size_t)t * J * 9;
-      memcpy(k77, l77, (size_t)J * 9 * sizeof(float));
-      kx_locals30_avx(in->parents, Jin, in->index_in_somaskel77,
-                      s_global->vals + (size_t)t * Jin * 9, k77, l77);
-      continue;
-    }
-#endif
-    if (kimodo)
-      kimodo_locals(in, s_global->vals + (size_t)t * Jin * 9, l77, kimodo + (size_t)t * J * 9);
-    if (s_local) {
-      const float *l30 = s_local->vals + (size_t)t * Jin * 9;
-      for (int j = 0; j < Jin; j++)
-        memcpy(l77 + (size_t)in->index_in_somaskel77[j] * 9, l30 + (size_t)j * 9,
-               9 * sizeof(float));
-      continue;
-    }
-    /* kx_motion_local_from_global on this frame, each result straight into its slot */
-    const float *g30 = s_global->vals + (size_t)t * Jin * 9;
-    for (int j = 0; j < Jin; j++)
-      m3_local_of(in->parents, g30, j, l77 + (size_t)in->index_in_somaskel77[j] * 9);
-  }
-  if (frames_unused && kimodo) /* the exporters due read kimodo_local and the locals */
-    return 0;
-  kx_motion_global_from_local(s77, T, m->local_rot_mats, m->global_rot_mats);
-  kx_motion_fk(s77, T, m->global_rot_mats, m->root_positions, m->posed_joints);
-  return 0;
-}
-
-static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs, int n,
-                     kx_motion *m, kx_error *err) {
+static int normalise(const kx_motion_input *mi, const frames_par *par, const kx_skeleton *in,
+                     src *srcs, int n, kx_motion *m, kx_error *err) {
   const int T = mi->T, Jin = in->num_joints;
   src *s_local = find_src(srcs, n, "local_rot_mats");
   src *s_global = find_src(srcs, n, "global_rot_mats");
@@ -477,7 +408,8 @@ static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs
     }
 
   if (in->id == KX_SKEL_SOMA30) {
-    if (soma30_to_77(in, T, s_local, s_global, mi->frames_unused, m) != 0)
+    if (kx_soma30_to_77(in, T, mi->frames_unused, s_local ? s_local->vals : NULL,
+                        s_global ? s_global->vals : NULL, par->run, par->ctx, m) != 0)
       goto oom;
   } else {
     /* on the input skeleton: what was sent is copied, the other derived */
@@ -528,17 +460,24 @@ static int has_array(const kx_motion_input *in, const char *name) {
   return 0;
 }
 
-static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *err);
+static int build(const kx_motion_input *mi, int made, const frames_par *par, kx_motion *out,
+                 kx_error *err);
 
 int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
-  return build(mi, 0, out, err);
+  return build(mi, 0, &(frames_par){0}, out, err);
 }
 
 int kx_motion_build_made(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
-  return build(mi, 1, out, err);
+  return build(mi, 1, &(frames_par){0}, out, err);
 }
 
-static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *err) {
+int kx_motion_build_par(const kx_motion_input *mi, kx_motion_par_fn run, void *par_ctx,
+                        kx_motion *out, kx_error *err) {
+  return build(mi, 0, &(frames_par){run, par_ctx}, out, err);
+}
+
+static int build(const kx_motion_input *mi, int made, const frames_par *par, kx_motion *out,
+                 kx_error *err) {
   if (!out)
     return kx_fail(err, KX_E_INTERNAL, "motion: no output");
   memset(out, 0, sizeof *out);
@@ -591,7 +530,7 @@ static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *
   out->fps = mi->fps;
   out->bvh_from_globals = mi->bvh_from_globals;
   if (rc == 0)
-    rc = normalise(mi, in, srcs, n, out, err);
+    rc = normalise(mi, par, in, srcs, n, out, err);
   if (rc != 0)
     kx_motion_free(out);
   for (int i = 0; i < n; i++) free(srcs[i].f32); /* what the motion did not take */

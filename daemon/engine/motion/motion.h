@@ -112,6 +112,12 @@ int kx_motion_build(const kx_motion_input *in, kx_motion *out, kx_error *err);
 /* The same for rotations an importer made itself from finite angles (the G1 CSV readers):
  * rotations by construction, so each is not checked again (values still must be finite). */
 int kx_motion_build_made(const kx_motion_input *in, kx_motion *out, kx_error *err);
+/* As kx_motion_build, with SOMA 30 -> 77's frames made in chunks through par, which runs
+ * task(arg, i) for every i in [0, n), some at once on other threads, and returns when all
+ * have returned (each frame's bits do not depend on the chunks). */
+typedef void (*kx_motion_par_fn)(void *par_ctx, int n, void (*task)(void *arg, int i), void *arg);
+int kx_motion_build_par(const kx_motion_input *in, kx_motion_par_fn par, void *par_ctx,
+                        kx_motion *out, kx_error *err);
 void kx_motion_free(kx_motion *m);
 /* Frees the rotation and position arrays only (for code that replaces them). */
 void kx_motion_free_frames(kx_motion *m);

@@ -72,6 +72,22 @@ static int clip_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
   return kx_motion_build(&in, out, err);
 }
 
+/* The same sample with its frames made in chunks by the threads the job lends. */
+static atomic_int sample_on_calls;
+
+static int clip_sample_on(void *ctx, int s, const kx_job_fanout *par, kx_motion *out,
+                          kx_error *err) {
+  clip *c = ctx;
+  atomic_fetch_add(&sample_on_calls, 1);
+  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30,
+                        .T = N_FRAMES,
+                        .fps = 30.0,
+                        .sample = s,
+                        .n_arrays = 2,
+                        .arrays = c->arrays};
+  return kx_motion_build_par(&in, par->run, par->ctx, out, err);
+}
+
 /* ---- a fanout on real threads: every task on its own thread, started last first ---- */
 
 typedef struct task_thread {
@@ -197,6 +213,7 @@ static int export_some(kx_store *store, const char *stem, const kx_job_fanout *f
                 .options = &opts,
                 .samples = 2,
                 .sample = clip_sample,
+                .sample_on = clip_sample_on, /* under the fanout only */
                 .ctx = c,
                 .fanout = fan};
   kx_error_clear(err);
@@ -230,11 +247,13 @@ static void test_same_bytes(void **state) {
   assert_int_equal(kx_store_memory_new(&store, &err), 0);
   kx_job_result seq, par;
   assert_int_equal(export(store, "seq/walk", NULL, c, &seq, &err), 0);
+  assert_int_equal(atomic_load(&sample_on_calls), 0);
   atomic_store(&fanout_calls, 0);
   atomic_store(&fanout_tasks, 0);
   if (export(store, "par/walk", &threads_fanout, c, &par, &err) != 0)
     fail_msg("%s", err.message);
-  assert_int_equal(atomic_load(&fanout_calls), 2); /* once per sample */
+  assert_int_equal(atomic_load(&sample_on_calls), 2); /* each sample's frames in chunks */
+  assert_int_equal(atomic_load(&fanout_calls), 2);    /* once per sample */
   assert_int_equal(atomic_load(&fanout_tasks),
                    2 * 8); /* build, open, npz, glb, the BVH in 4 parts */
   assert_int_equal(seq.n_paths, 6);
