@@ -190,13 +190,14 @@ typedef struct fan_files {
   atomic_int parts_left;
   char *part[KX_BVH_PARTS];
   size_t part_len[KX_BVH_PARTS];
-  /* the build's parallel part (kx_job.sample_on): chunks any thread waiting for the motion
-   * takes; published once, by side_on */
+  /* the build's parallel parts (kx_job.sample_on), one at a time: chunks any thread
+   * waiting for the motion takes (side_on says there may be some; the rest under side_mu) */
   atomic_int side_on;
+  pthread_mutex_t side_mu;
   void (*side_task)(void *arg, int i);
   void *side_arg;
-  int side_n;
-  atomic_int side_next, side_left;
+  int side_n, side_next;
+  atomic_int side_left; /* chunks not yet returned */
 } fan_files;
 
 /* Under ff->lock. */
@@ -233,8 +234,15 @@ static inline void cpu_relax(void) {
 
 /* Runs the build's chunks not yet taken. */
 static void side_claim(fan_files *ff) {
-  for (int i; (i = atomic_fetch_add(&ff->side_next, 1)) < ff->side_n;) {
-    ff->side_task(ff->side_arg, i);
+  for (;;) {
+    pthread_mutex_lock(&ff->side_mu);
+    const int i = ff->side_next < ff->side_n ? ff->side_next++ : -1;
+    void (*task)(void *, int) = ff->side_task;
+    void *arg = ff->side_arg;
+    pthread_mutex_unlock(&ff->side_mu);
+    if (i < 0)
+      return;
+    task(arg, i);
     atomic_fetch_sub(&ff->side_left, 1);
   }
 }
@@ -244,13 +252,11 @@ static void side_claim(fan_files *ff) {
  * microseconds; it yields once that is long past, for a helper that lost its CPU). */
 static void side_run(void *ctx, int n, void (*task)(void *arg, int i), void *arg) {
   fan_files *ff = ctx;
-  if (atomic_load(&ff->side_on) || n < 2) { /* published once; nested calls run here */
-    for (int i = 0; i < n; i++) task(arg, i);
-    return;
-  }
-  ff->side_task = task, ff->side_arg = arg, ff->side_n = n;
+  pthread_mutex_lock(&ff->side_mu);
+  ff->side_task = task, ff->side_arg = arg, ff->side_n = n, ff->side_next = 0;
   atomic_store(&ff->side_left, n);
   atomic_store(&ff->side_on, 1);
+  pthread_mutex_unlock(&ff->side_mu);
   side_claim(ff);
   const uint64_t until = now_ns() + KX_FAN_SPIN_NS;
   for (unsigned i = 1; atomic_load(&ff->side_left) > 0; i++) {
@@ -258,6 +264,7 @@ static void side_run(void *ctx, int n, void (*task)(void *arg, int i), void *arg
     if (i % 64 == 0 && now_ns() > until)
       sched_yield();
   }
+  atomic_store(&ff->side_on, 0); /* every chunk is claimed: nothing to look for */
 }
 
 /* Waits for the motion and the files, taking the build's chunks meanwhile; 1 when the
@@ -409,8 +416,8 @@ static int write_sample_fanout(const kx_job *job, int s, kx_store_txn *t, char *
   atomic_init(&ff->first_failed, -1);
   atomic_init(&ff->parts_left, 0);
   atomic_init(&ff->side_on, 0);
-  atomic_init(&ff->side_next, 0);
   atomic_init(&ff->side_left, 0);
+  pthread_mutex_init(&ff->side_mu, NULL);
   fan_plan(ff);
   job->fanout->run(job->fanout->ctx, FAN_PREP + ff->n_tasks, fan_task, ff);
   for (int f = 0; f < ff->nf; f++) {
@@ -428,6 +435,7 @@ static int write_sample_fanout(const kx_job *job, int s, kx_store_txn *t, char *
   int rc = ff->build_rc != 0 || first >= 0 ? -1 : 0;
   for (int p = 0; p < KX_BVH_PARTS; p++) free(ff->part[p]);
   pthread_cond_destroy(&ff->ready_cv);
+  pthread_mutex_destroy(&ff->side_mu);
   pthread_mutex_destroy(&ff->lock);
   free(ff);
   return rc;

@@ -223,18 +223,61 @@ static int f4_all_finite(const uint8_t *base, size_t count) {
   return bad == 0;
 }
 
+/* Where the work is done: par (NULL: here), kx_motion_build_par. */
+typedef struct frames_par {
+  kx_motion_par_fn run;
+  void *ctx;
+} frames_par;
+
+#if defined(__x86_64__) || defined(__i386__)
+/* The AVX rotation check in chunks of at least KX_CHECK_CHUNK matrices: each chunk's first
+ * bad matrix, the first chunk that has one giving the slice's (the same as one pass). */
+#define KX_CHECK_CHUNK 1024
+#define KX_CHECK_CHUNKS 4
+typedef struct rot_check {
+  const uint8_t *base;
+  size_t n;
+  int chunks;
+  size_t first[KX_CHECK_CHUNKS];
+} rot_check;
+
+static size_t chunk_end(const rot_check *c, int i) {
+  return c->n * (size_t)(i + 1) / (size_t)c->chunks;
+}
+
+static void rot_check_chunk(void *arg, int i) {
+  rot_check *c = arg;
+  const size_t a = i == 0 ? 0 : chunk_end(c, i - 1);
+  c->first[i] =
+      a + kx_rotations_first_bad_avx(c->base + a * 9 * sizeof(float), chunk_end(c, i) - a);
+}
+
+static size_t first_bad_rotation(const frames_par *par, const uint8_t *base, size_t n) {
+  size_t chunks = n / KX_CHECK_CHUNK;
+  chunks = chunks < KX_CHECK_CHUNKS ? chunks : KX_CHECK_CHUNKS;
+  if (par->run == NULL || chunks < 2)
+    return kx_rotations_first_bad_avx(base, n);
+  rot_check c = {.base = base, .n = n, .chunks = (int)chunks};
+  par->run(par->ctx, c.chunks, rot_check_chunk, &c);
+  for (int i = 0; i < c.chunks; i++)
+    if (c.first[i] < chunk_end(&c, i))
+      return c.first[i];
+  return n;
+}
+#endif
+
 /* The common case of <f4 data, all finite: the float32 copy is the bytes themselves and only
  * rotations need a look at the values. Returns 1 when it settled the slice (0 or *err set
  * in *rc), 0 when a value is not finite and check_floats must find and name it. */
-static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton *in, uint64_t T,
-                         int *rc, kx_error *err) {
+static int check_f4_fast(const src *s, const frames_par *par, float *dst, int sample,
+                         const kx_skeleton *in, uint64_t T, int *rc, kx_error *err) {
   const int rot = s->k && s->k->kind == KX_ARRAY_ROTATION && !s->made;
 #if defined(__x86_64__) || defined(__i386__)
   /* The AVX check's verdicts are the scalar one's (kinematics_avx.c), and it also stops at a
    * value that is not finite, so rotations need no finite pass of their own; check_floats
    * names what it stopped at (every matrix before it is a finite rotation). */
   if (rot && kx_simd_avx()) {
-    if (kx_rotations_first_bad_avx(s->base, s->count / 9) < s->count / 9)
+    if (first_bad_rotation(par, s->base, s->count / 9) < s->count / 9)
       return 0;
     if (dst)
       memcpy(dst, s->base, s->count * sizeof(float));
@@ -264,8 +307,8 @@ static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton
 
 /* Validates a slice; for float arrays the motion uses (need), also converts it to s->f32,
  * or, for an aligned <f4 array it only reads, points s->vals at the payload (no copy). */
-static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int need,
-                    kx_error *err) {
+static int validate(src *s, const frames_par *par, int sample, const kx_skeleton *in, uint64_t T,
+                    int need, kx_error *err) {
   char where[256];
   if (!is_float(s->d->dtype)) {
     for (size_t i = 0; i < s->count; i++) {
@@ -283,7 +326,7 @@ static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int n
     return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
   s->vals = borrow ? (const float *)(const void *)s->base : s->f32;
   int rc;
-  if (s->d->dtype == KX_DT_F4 && check_f4_fast(s, s->f32, sample, in, T, &rc, err))
+  if (s->d->dtype == KX_DT_F4 && check_f4_fast(s, par, s->f32, sample, in, T, &rc, err))
     return rc;
   return s->d->dtype == KX_DT_F8 ? check_floats(s, 1, s->f32, sample, in, T, err)
                                  : check_floats(s, 0, s->f32, sample, in, T, err);
@@ -370,12 +413,6 @@ static int copy_extras(kx_motion *m, src *srcs, int n, kx_error *err) {
   }
   return 0;
 }
-
-/* Where the frames are made: par (NULL: here). */
-typedef struct frames_par {
-  kx_motion_par_fn run;
-  void *ctx;
-} frames_par;
 
 static int normalise(const kx_motion_input *mi, const frames_par *par, const kx_skeleton *in,
                      src *srcs, int n, kx_motion *m, kx_error *err) {
@@ -517,7 +554,7 @@ static int build(const kx_motion_input *mi, int made, const frames_par *par, kx_
                   (has_local && strcmp(s->d->name, "global_rot_mats") == 0));
     /* SOMA30's rotations are read into the 77-joint arrays, never kept */
     int read_only = soma30 && s->k && s->k->kind == KX_ARRAY_ROTATION;
-    rc = validate(&srcs[i], sample, in, (uint64_t)mi->T,
+    rc = validate(&srcs[i], par, sample, in, (uint64_t)mi->T,
                   unused      ? KX_NEED_NONE
                   : read_only ? KX_NEED_READ
                               : KX_NEED_COPY,

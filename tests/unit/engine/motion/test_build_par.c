@@ -1,7 +1,7 @@
 /* kx_motion_build_par: SOMA 30 -> 77 with its frames made in chunks on other threads gives
  * the motion of kx_motion_build bit for bit (from globals, from locals, from <f8); a short
- * motion is one chunk and never reaches par; a bad value is still refused, named as
- * before, with no chunk run. */
+ * motion is one chunk and never reaches par; the first bad value is still the one named
+ * when the rotation check runs in chunks. */
 #include <math.h>
 #include <pthread.h>
 #include <setjmp.h>
@@ -114,8 +114,9 @@ static void test_same_bits(void **state) {
     par_calls = par_chunks = 0;
     if (kx_motion_build_par(&x.in, threads_par, NULL, &par, &err) != 0)
       fail_msg("%s", err.message);
-    assert_int_equal(par_calls, 1);
-    assert_int_equal(par_chunks, 4);
+    /* the frames in 4 chunks, and with AVX the <f4 rotation check in 2 */
+    assert_true(par_calls >= 1);
+    assert_true(par_chunks == 4 || par_chunks == 6);
     assert_int_equal(par.J, 77);
     same_motion(&one, &par);
     kx_motion_free(&one);
@@ -141,20 +142,26 @@ static void test_short_is_one_chunk(void **state) {
   free(x.rot);
 }
 
+/* Bad matrices in both halves of the rotation check (frames 41 and 55; with a,
+ * frame 10 too): the first one is named, whichever chunk finds its own first. */
 static void test_bad_value_named(void **state) {
   (void)state;
-  input x;
-  input_init(&x, "global_rot_mats", T_LONG, 0);
-  ((float *)x.rot)[((size_t)41 * J30 + 5) * 9 + 2] = NAN; /* frame 41, joint 5 */
-  kx_motion m;
-  kx_error err;
-  kx_error_clear(&err);
-  par_calls = 0;
-  assert_int_equal(kx_motion_build_par(&x.in, threads_par, NULL, &m, &err), -1);
-  assert_int_equal(err.code, KX_E_BAD_VALUES);
-  assert_non_null(strstr(err.message, "global_rot_mats[sample 0, frame 41, joint 5"));
-  assert_int_equal(par_calls, 0);
-  free(x.rot);
+  static const int frames[2][3] = {{41, 55, -1}, {55, 10, 41}};
+  static const char *const named[2] = {"frame 41, joint 5", "frame 10, joint 5"};
+  for (int k = 0; k < 2; k++) {
+    input x;
+    input_init(&x, "global_rot_mats", T_LONG, 0);
+    for (int b = 0; b < 3 && frames[k][b] >= 0; b++)
+      ((float *)x.rot)[((size_t)frames[k][b] * J30 + 5) * 9 + 2] = b == 0 ? NAN : 1.5f;
+    kx_motion m;
+    kx_error err;
+    kx_error_clear(&err);
+    assert_int_equal(kx_motion_build_par(&x.in, threads_par, NULL, &m, &err), -1);
+    assert_int_equal(err.code, KX_E_BAD_VALUES);
+    if (strstr(err.message, named[k]) == NULL)
+      fail_msg("%s", err.message);
+    free(x.rot);
+  }
 }
 
 int main(void) {
