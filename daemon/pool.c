@@ -4,6 +4,7 @@
  * the loop for completions (uv_async_send coalesces, so the loop drains a list). */
 #include "pool.h"
 
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -121,15 +122,25 @@ static void push_todo(kx_pool *p, kx_pool_job *job) {
   atomic_fetch_add(&p->queue_depth, 1);
 }
 
+/* The wake-up after the unlock: a worker woken under the lock would only block on it (a
+ * second sleep and wake-up before it can take the job). */
 void kx_pool_submit(kx_pool *p, kx_pool_job *job) {
   p->pending++;
   uv_mutex_lock(&p->mu);
   push_todo(p, job);
-  uv_cond_signal(&p->cv);
   uv_mutex_unlock(&p->mu);
+  uv_cond_signal(&p->cv);
 }
 
 /* ---- one job's tasks on idle workers ----------------------------------------------- */
+
+#define KX_POOL_SPIN_NS 200000
+
+static inline void cpu_relax(void) {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#endif
+}
 
 struct fanout;
 typedef struct fanout_helper {
@@ -144,7 +155,7 @@ typedef struct fanout {
   atomic_int next; /* the next task index to claim */
   uv_mutex_t mu;
   uv_cond_t cv;
-  int helpers_out; /* queued or running helpers, under mu */
+  atomic_int helpers_out; /* queued or running helpers, changed under mu */
   fanout_helper helpers[KX_POOL_FANOUT_MAX];
 } fanout;
 
@@ -155,8 +166,8 @@ static void fanout_claim(fanout *f) {
 static void fanout_help(kx_pool_job *job) {
   fanout *f = ((fanout_helper *)job)->f;
   fanout_claim(f);
-  uv_mutex_lock(&f->mu); /* the caller frees f once helpers_out is 0 */
-  if (--f->helpers_out == 0)
+  uv_mutex_lock(&f->mu); /* the caller frees f once helpers_out is 0 and mu is free */
+  if (atomic_fetch_sub(&f->helpers_out, 1) == 1)
     uv_cond_signal(&f->cv);
   uv_mutex_unlock(&f->mu);
 }
@@ -169,6 +180,7 @@ void kx_pool_fanout(kx_pool *p, int n, void (*task)(void *arg, int i), void *arg
   }
   fanout f = {.task = task, .arg = arg, .n = n};
   atomic_init(&f.next, 0);
+  atomic_init(&f.helpers_out, 0);
   int ok = uv_mutex_init(&f.mu) == 0;
   if (ok && uv_cond_init(&f.cv) != 0) {
     uv_mutex_destroy(&f.mu);
@@ -183,20 +195,28 @@ void kx_pool_fanout(kx_pool *p, int n, void (*task)(void *arg, int i), void *arg
     want = n - 1 < idle ? n - 1 : (int)(idle > 0 ? idle : 0);
     if (want > KX_POOL_FANOUT_MAX)
       want = KX_POOL_FANOUT_MAX;
-    f.helpers_out = want;
+    atomic_store(&f.helpers_out, want);
     for (int h = 0; h < want; h++) {
       f.helpers[h] = (fanout_helper){.job = {.work = fanout_help, .done = NULL}, .f = &f};
       push_todo(p, &f.helpers[h].job);
     }
-    if (want > 0)
-      uv_cond_broadcast(&p->cv);
     uv_mutex_unlock(&p->mu);
+    for (int h = 0; h < want; h++) /* after the unlock, as in kx_pool_submit */
+      uv_cond_signal(&p->cv);
   }
   fanout_claim(&f);
   if (!ok)
     return;
-  uv_mutex_lock(&f.mu);
-  while (f.helpers_out > 0) uv_cond_wait(&f.cv, &f.mu);
+  /* A helper's last task is a fraction of a millisecond: spin on it first, the wake-up
+   * from the condition variable costing tens of microseconds more. */
+  const uint64_t until = uv_hrtime() + KX_POOL_SPIN_NS;
+  for (unsigned i = 1; atomic_load(&f.helpers_out) > 0; i++) {
+    cpu_relax();
+    if (i % 64 == 0 && uv_hrtime() > until)
+      break;
+  }
+  uv_mutex_lock(&f.mu); /* also waits for the last helper's unlock */
+  while (atomic_load(&f.helpers_out) > 0) uv_cond_wait(&f.cv, &f.mu);
   uv_mutex_unlock(&f.mu);
   uv_cond_destroy(&f.cv);
   uv_mutex_destroy(&f.mu);
