@@ -91,7 +91,7 @@ static void soma30_chunk(void *arg, int i) {
 /* Chunks of at least this many frames, at most KX_SOMA30_CHUNKS of them: a chunk is worth
  * handing to another thread once it takes tens of microseconds. */
 #define KX_SOMA30_CHUNK_FRAMES 16
-#define KX_SOMA30_CHUNKS 4
+#define KX_SOMA30_CHUNKS 8
 
 int kx_soma30_to_77(const kx_skeleton *in, int T, int frames_unused, const float *l30,
                     const float *g30, kx_motion_par_fn par, void *par_ctx, kx_motion *m) {
