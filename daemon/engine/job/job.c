@@ -6,7 +6,6 @@
 
 #include <limits.h>
 #include <pthread.h>
-#include <sched.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -197,7 +196,8 @@ typedef struct fan_files {
   void (*side_task)(void *arg, int i);
   void *side_arg;
   int side_n, side_next;
-  atomic_int side_left; /* chunks not yet returned */
+  atomic_int side_left;   /* chunks not yet returned */
+  pthread_cond_t side_cv; /* the last chunk's return, for a builder that stopped spinning */
 } fan_files;
 
 /* Under ff->lock. */
@@ -243,13 +243,18 @@ static void side_claim(fan_files *ff) {
     if (i < 0)
       return;
     task(arg, i);
-    atomic_fetch_sub(&ff->side_left, 1);
+    if (atomic_fetch_sub(&ff->side_left, 1) == 1) {
+      pthread_mutex_lock(&ff->side_mu);
+      pthread_cond_broadcast(&ff->side_cv);
+      pthread_mutex_unlock(&ff->side_mu);
+    }
   }
 }
 
 /* The par of kx_job.sample_on: the chunks go to the threads spinning in fan_ready, the
  * builder takes what they have not, then waits for theirs (each a few tens of
- * microseconds; it yields once that is long past, for a helper that lost its CPU). */
+ * microseconds: a short spin, then the condition variable, for a helper that lost its
+ * CPU to another process). */
 static void side_run(void *ctx, int n, void (*task)(void *arg, int i), void *arg) {
   fan_files *ff = ctx;
   pthread_mutex_lock(&ff->side_mu);
@@ -262,9 +267,12 @@ static void side_run(void *ctx, int n, void (*task)(void *arg, int i), void *arg
   for (unsigned i = 1; atomic_load(&ff->side_left) > 0; i++) {
     cpu_relax();
     if (i % 64 == 0 && now_ns() > until)
-      sched_yield();
+      break;
   }
-  atomic_store(&ff->side_on, 0); /* every chunk is claimed: nothing to look for */
+  pthread_mutex_lock(&ff->side_mu);
+  while (atomic_load(&ff->side_left) > 0) pthread_cond_wait(&ff->side_cv, &ff->side_mu);
+  atomic_store(&ff->side_on, 0); /* every chunk has returned: nothing to look for */
+  pthread_mutex_unlock(&ff->side_mu);
 }
 
 /* Waits for the motion and the files, taking the build's chunks meanwhile; 1 when the
@@ -418,6 +426,7 @@ static int write_sample_fanout(const kx_job *job, int s, kx_store_txn *t, char *
   atomic_init(&ff->side_on, 0);
   atomic_init(&ff->side_left, 0);
   pthread_mutex_init(&ff->side_mu, NULL);
+  pthread_cond_init(&ff->side_cv, NULL);
   fan_plan(ff);
   job->fanout->run(job->fanout->ctx, FAN_PREP + ff->n_tasks, fan_task, ff);
   for (int f = 0; f < ff->nf; f++) {
@@ -435,6 +444,7 @@ static int write_sample_fanout(const kx_job *job, int s, kx_store_txn *t, char *
   int rc = ff->build_rc != 0 || first >= 0 ? -1 : 0;
   for (int p = 0; p < KX_BVH_PARTS; p++) free(ff->part[p]);
   pthread_cond_destroy(&ff->ready_cv);
+  pthread_cond_destroy(&ff->side_cv);
   pthread_mutex_destroy(&ff->side_mu);
   pthread_mutex_destroy(&ff->lock);
   free(ff);
