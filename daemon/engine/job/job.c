@@ -179,9 +179,10 @@ typedef struct fan_files {
   int build_rc;         /* set before prep_left drops */
   kx_error build_err;
   kx_store_file *file[KX_MAX_FORMATS]; /* opened and not yet taken by its writer */
-  atomic_int first_failed;             /* the format whose file failed first, -1 none; the tasks not
-                              yet started then skip their work */
-  kx_error first_err;                  /* its error, under lock */
+  /* the format whose file failed first, -1 none; the tasks not yet started then skip
+   * their work */
+  atomic_int first_failed;
+  kx_error first_err; /* its error, under lock */
   int n_tasks;
   int task_fmt[KX_FAN_TASKS], task_part[KX_FAN_TASKS]; /* part -1: the whole file */
   uint64_t bytes[KX_MAX_FORMATS];
