@@ -324,6 +324,51 @@ static void test_failure_keeps_nothing(void **state) {
   kx_store_close(ps.inner);
 }
 
+/* The clip's first 20 frames: too short for BVH parts, so the BVH is one streamed task. */
+#define SHORT_FRAMES 20
+static int clip_sample_short(void *ctx, int s, kx_motion *out, kx_error *err) {
+  clip *c = ctx;
+  uint64_t rot_shape[4] = {SHORT_FRAMES, N_JOINTS, 3, 3}, root_shape[2] = {SHORT_FRAMES, 3};
+  kx_array_view arrays[2] = {c->arrays[0], c->arrays[1]};
+  arrays[0].shape = rot_shape;
+  arrays[1].shape = root_shape;
+  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30,
+                        .T = SHORT_FRAMES,
+                        .fps = 30.0,
+                        .sample = s,
+                        .n_arrays = 2,
+                        .arrays = arrays};
+  return kx_motion_build(&in, out, err);
+}
+
+static void test_short_bvh(void **state) {
+  clip *c = *state;
+  kx_store *store;
+  kx_error err;
+  assert_int_equal(kx_store_memory_new(&store, &err), 0);
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int nf = 0;
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, formats, 2, fmts, &nf, &err), 0);
+  kx_job job = {.skeleton = KX_SKEL_SOMA30,
+                .output = "seq/short",
+                .n_formats = nf,
+                .formats = fmts,
+                .samples = 2,
+                .sample = clip_sample_short,
+                .ctx = c};
+  kx_job_result seq, par;
+  assert_int_equal(kx_job_run(store, &job, &seq, &err), 0);
+  job.output = "par/short";
+  job.fanout = &threads_fanout;
+  if (kx_job_run(store, &job, &par, &err) != 0)
+    fail_msg("%s", err.message);
+  assert_int_equal(seq.frames, SHORT_FRAMES);
+  same_files(store, &seq, &par);
+  kx_job_result_free(&seq);
+  kx_job_result_free(&par);
+  kx_store_close(store);
+}
+
 /* Sample 1 cannot be built; sample 0 can. */
 static int clip_sample_bad_second(void *ctx, int s, kx_motion *out, kx_error *err) {
   if (s == 1)
@@ -382,6 +427,7 @@ int main(void) {
       cmocka_unit_test(test_same_bytes),
       cmocka_unit_test(test_bvh_parts),
       cmocka_unit_test(test_failure_keeps_nothing),
+      cmocka_unit_test(test_short_bvh),
       cmocka_unit_test(test_build_failure_keeps_nothing),
       cmocka_unit_test(test_serial_store),
   };
