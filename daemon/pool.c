@@ -134,7 +134,7 @@ void kx_pool_submit(kx_pool *p, kx_pool_job *job) {
 
 /* ---- one job's tasks on idle workers ----------------------------------------------- */
 
-#define KX_POOL_SPIN_NS 200000
+#define KX_POOL_SPIN_NS 50000
 
 static inline void cpu_relax(void) {
 #if defined(__x86_64__) || defined(__i386__)
