@@ -20,11 +20,10 @@
 #include "motion/m3.h"
 #include "motion/rotation.h"
 #include "motion/simd.h"
+#include "motion/soma30.h"
 
 #if defined(__x86_64__) || defined(__i386__)
 size_t kx_rotations_first_bad_avx(const void *m, size_t n);
-void kx_locals30_avx(const int *parents, int n, const int *slot, const float *g30, float *kimodo,
-                     float *l77);
 #endif
 
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
@@ -224,18 +223,61 @@ static int f4_all_finite(const uint8_t *base, size_t count) {
   return bad == 0;
 }
 
+/* Where the work is done: par (NULL: here), kx_motion_build_par. */
+typedef struct frames_par {
+  kx_motion_par_fn run;
+  void *ctx;
+} frames_par;
+
+#if defined(__x86_64__) || defined(__i386__)
+/* The AVX rotation check in chunks of at least KX_CHECK_CHUNK matrices: each chunk's first
+ * bad matrix, the first chunk that has one giving the slice's (the same as one pass). */
+#define KX_CHECK_CHUNK 1024
+#define KX_CHECK_CHUNKS 4
+typedef struct rot_check {
+  const uint8_t *base;
+  size_t n;
+  int chunks;
+  size_t first[KX_CHECK_CHUNKS];
+} rot_check;
+
+static size_t chunk_end(const rot_check *c, int i) {
+  return c->n * (size_t)(i + 1) / (size_t)c->chunks;
+}
+
+static void rot_check_chunk(void *arg, int i) {
+  rot_check *c = arg;
+  const size_t a = i == 0 ? 0 : chunk_end(c, i - 1);
+  c->first[i] =
+      a + kx_rotations_first_bad_avx(c->base + a * 9 * sizeof(float), chunk_end(c, i) - a);
+}
+
+static size_t first_bad_rotation(const frames_par *par, const uint8_t *base, size_t n) {
+  size_t chunks = n / KX_CHECK_CHUNK;
+  chunks = chunks < KX_CHECK_CHUNKS ? chunks : KX_CHECK_CHUNKS;
+  if (par->run == NULL || chunks < 2)
+    return kx_rotations_first_bad_avx(base, n);
+  rot_check c = {.base = base, .n = n, .chunks = (int)chunks};
+  par->run(par->ctx, c.chunks, rot_check_chunk, &c);
+  for (int i = 0; i < c.chunks; i++)
+    if (c.first[i] < chunk_end(&c, i))
+      return c.first[i];
+  return n;
+}
+#endif
+
 /* The common case of <f4 data, all finite: the float32 copy is the bytes themselves and only
  * rotations need a look at the values. Returns 1 when it settled the slice (0 or *err set
  * in *rc), 0 when a value is not finite and check_floats must find and name it. */
-static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton *in, uint64_t T,
-                         int *rc, kx_error *err) {
+static int check_f4_fast(const src *s, const frames_par *par, float *dst, int sample,
+                         const kx_skeleton *in, uint64_t T, int *rc, kx_error *err) {
   const int rot = s->k && s->k->kind == KX_ARRAY_ROTATION && !s->made;
 #if defined(__x86_64__) || defined(__i386__)
   /* The AVX check's verdicts are the scalar one's (kinematics_avx.c), and it also stops at a
    * value that is not finite, so rotations need no finite pass of their own; check_floats
    * names what it stopped at (every matrix before it is a finite rotation). */
   if (rot && kx_simd_avx()) {
-    if (kx_rotations_first_bad_avx(s->base, s->count / 9) < s->count / 9)
+    if (first_bad_rotation(par, s->base, s->count / 9) < s->count / 9)
       return 0;
     if (dst)
       memcpy(dst, s->base, s->count * sizeof(float));
@@ -265,8 +307,8 @@ static int check_f4_fast(const src *s, float *dst, int sample, const kx_skeleton
 
 /* Validates a slice; for float arrays the motion uses (need), also converts it to s->f32,
  * or, for an aligned <f4 array it only reads, points s->vals at the payload (no copy). */
-static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int need,
-                    kx_error *err) {
+static int validate(src *s, const frames_par *par, int sample, const kx_skeleton *in, uint64_t T,
+                    int need, kx_error *err) {
   char where[256];
   if (!is_float(s->d->dtype)) {
     for (size_t i = 0; i < s->count; i++) {
@@ -284,7 +326,7 @@ static int validate(src *s, int sample, const kx_skeleton *in, uint64_t T, int n
     return kx_fail(err, KX_E_INTERNAL, "%s: out of memory", s->d->name);
   s->vals = borrow ? (const float *)(const void *)s->base : s->f32;
   int rc;
-  if (s->d->dtype == KX_DT_F4 && check_f4_fast(s, s->f32, sample, in, T, &rc, err))
+  if (s->d->dtype == KX_DT_F4 && check_f4_fast(s, par, s->f32, sample, in, T, &rc, err))
     return rc;
   return s->d->dtype == KX_DT_F8 ? check_floats(s, 1, s->f32, sample, in, T, err)
                                  : check_floats(s, 0, s->f32, sample, in, T, err);
@@ -295,22 +337,6 @@ static void *alloc_array(size_t n, size_t item) {
     return NULL;
   size_t bytes = n * item;
   return malloc(bytes ? bytes : 1);
-}
-
-/* The 77-joint arrays start 1 KiB into a page. The NPZ hands them to the kernel by reference
- * at file offsets ~176, ~353 and ~527 bytes past a page's start (mod 4 KiB, the members'
- * headers), and the kernel's copy into the page cache took ~10 % longer on this EPYC when a
- * source sits 64..2900 bytes before its destination within a page, off a cache line's
- * offset (4K aliasing, likely): from 1 KiB in, all three sources are 0.5-0.9 KiB after
- * theirs. *base is what to free. */
-#define BLOCK_ARRAYS_AT 1024u
-static float *alloc_block(size_t n_floats, void **base) {
-  *base = NULL;
-  if (n_floats > (SIZE_MAX - 2 * 4096) / sizeof(float))
-    return NULL;
-  size_t bytes = (BLOCK_ARRAYS_AT + n_floats * sizeof(float) + 4095) / 4096 * 4096;
-  *base = aligned_alloc(4096, bytes);
-  return *base ? (float *)(void *)((char *)*base + BLOCK_ARRAYS_AT) : NULL;
 }
 
 /* ---- normalisation ------------------------------------------------------ */
@@ -388,81 +414,8 @@ static int copy_extras(kx_motion *m, src *srcs, int n, kx_error *err) {
   return 0;
 }
 
-/* Kimodo's locals of one frame from 30 globals g30 (global_rots_to_local_rots: float32,
- * three terms summed left to right) in their 77-joint slots, the others those of l77. */
-static void kimodo_locals(const kx_skeleton *in, const float *g30, const float *l77, float *out) {
-  memcpy(out, l77, (size_t)kx_skeleton_get(KX_SKEL_SOMA77)->num_joints * 9 * sizeof(float));
-  for (int j = 0; j < in->num_joints; j++) {
-    const float *g = g30 + (size_t)j * 9, *a = in->parents[j] < 0 ? NULL : g30 + 9 * in->parents[j];
-    float *o = out + (size_t)in->index_in_somaskel77[j] * 9;
-    if (!a) {
-      memcpy(o, g, 9 * sizeof(float));
-      continue;
-    }
-    for (int i = 0; i < 3; i++)
-      for (int k = 0; k < 3; k++)
-        o[i * 3 + k] = (a[i] * g[k] + a[3 + i] * g[3 + k]) + a[6 + i] * g[6 + k];
-  }
-}
-
-/* SOMA 30 -> 77: every frame starts from the relaxed-hands pose and takes the 30 local
- * rotations in their slots. Only the 30 locals are built: copied straight from the payload,
- * or (when only globals were sent) derived from them; 30-joint globals are never needed. */
-static int soma30_to_77(const kx_skeleton *in, int T, const src *s_local, const src *s_global,
-                        int frames_unused, kx_motion *m) {
-  const kx_skeleton *s77 = kx_skeleton_get(KX_SKEL_SOMA77);
-  const int J = s77->num_joints, Jin = in->num_joints;
-  m->skel = s77;
-  /* One allocation for the three arrays, which live and die together. Besides saving two
-   * malloc calls, a block this size makes glibc keep such memory: freeing an mmap'd block
-   * raises its mmap threshold to the block's size (and the trim threshold to twice that,
-   * mallopt(3)), so from the second request on the arrays come from the heap again instead
-   * of fresh pages, each a page fault (separate arrays stayed just above the thresholds they
-   * raised and were faulted in anew on every request). */
-  const size_t nrot = (size_t)T * J * 9, npos = (size_t)T * J * 3;
-  float *block = alloc_block((s_local ? 2 : 3) * nrot + npos, &m->block);
-  if (!block)
-    return -1;
-  m->local_rot_mats = block;
-  m->global_rot_mats = block + nrot;
-  m->posed_joints = block + 2 * nrot;
-  float *kimodo = s_local ? NULL : block + 2 * nrot + npos;
-  m->kimodo_local = kimodo;
-  for (int t = 0; t < T; t++) {
-    float *l77 = m->local_rot_mats + (size_t)t * J * 9;
-    memcpy(l77, s77->relaxed_hands_local, (size_t)J * 9 * sizeof(float));
-#if defined(__x86_64__) || defined(__i386__)
-    if (!s_local && kx_simd_avx()) { /* both kinds of locals in one pass, the same bits */
-      float *k77 = kimodo + (size_t)t * J * 9;
-      memcpy(k77, l77, (size_t)J * 9 * sizeof(float));
-      kx_locals30_avx(in->parents, Jin, in->index_in_somaskel77,
-                      s_global->vals + (size_t)t * Jin * 9, k77, l77);
-      continue;
-    }
-#endif
-    if (kimodo)
-      kimodo_locals(in, s_global->vals + (size_t)t * Jin * 9, l77, kimodo + (size_t)t * J * 9);
-    if (s_local) {
-      const float *l30 = s_local->vals + (size_t)t * Jin * 9;
-      for (int j = 0; j < Jin; j++)
-        memcpy(l77 + (size_t)in->index_in_somaskel77[j] * 9, l30 + (size_t)j * 9,
-               9 * sizeof(float));
-      continue;
-    }
-    /* kx_motion_local_from_global on this frame, each result straight into its slot */
-    const float *g30 = s_global->vals + (size_t)t * Jin * 9;
-    for (int j = 0; j < Jin; j++)
-      m3_local_of(in->parents, g30, j, l77 + (size_t)in->index_in_somaskel77[j] * 9);
-  }
-  if (frames_unused && kimodo) /* the exporters due read kimodo_local and the locals */
-    return 0;
-  kx_motion_global_from_local(s77, T, m->local_rot_mats, m->global_rot_mats);
-  kx_motion_fk(s77, T, m->global_rot_mats, m->root_positions, m->posed_joints);
-  return 0;
-}
-
-static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs, int n,
-                     kx_motion *m, kx_error *err) {
+static int normalise(const kx_motion_input *mi, const frames_par *par, const kx_skeleton *in,
+                     src *srcs, int n, kx_motion *m, kx_error *err) {
   const int T = mi->T, Jin = in->num_joints;
   src *s_local = find_src(srcs, n, "local_rot_mats");
   src *s_global = find_src(srcs, n, "global_rot_mats");
@@ -492,7 +445,8 @@ static int normalise(const kx_motion_input *mi, const kx_skeleton *in, src *srcs
     }
 
   if (in->id == KX_SKEL_SOMA30) {
-    if (soma30_to_77(in, T, s_local, s_global, mi->frames_unused, m) != 0)
+    if (kx_soma30_to_77(in, T, mi->frames_unused, s_local ? s_local->vals : NULL,
+                        s_global ? s_global->vals : NULL, par->run, par->ctx, m) != 0)
       goto oom;
   } else {
     /* on the input skeleton: what was sent is copied, the other derived */
@@ -543,17 +497,24 @@ static int has_array(const kx_motion_input *in, const char *name) {
   return 0;
 }
 
-static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *err);
+static int build(const kx_motion_input *mi, int made, const frames_par *par, kx_motion *out,
+                 kx_error *err);
 
 int kx_motion_build(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
-  return build(mi, 0, out, err);
+  return build(mi, 0, &(frames_par){0}, out, err);
 }
 
 int kx_motion_build_made(const kx_motion_input *mi, kx_motion *out, kx_error *err) {
-  return build(mi, 1, out, err);
+  return build(mi, 1, &(frames_par){0}, out, err);
 }
 
-static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *err) {
+int kx_motion_build_par(const kx_motion_input *mi, kx_motion_par_fn run, void *par_ctx,
+                        kx_motion *out, kx_error *err) {
+  return build(mi, 0, &(frames_par){run, par_ctx}, out, err);
+}
+
+static int build(const kx_motion_input *mi, int made, const frames_par *par, kx_motion *out,
+                 kx_error *err) {
   if (!out)
     return kx_fail(err, KX_E_INTERNAL, "motion: no output");
   memset(out, 0, sizeof *out);
@@ -593,7 +554,7 @@ static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *
                   (has_local && strcmp(s->d->name, "global_rot_mats") == 0));
     /* SOMA30's rotations are read into the 77-joint arrays, never kept */
     int read_only = soma30 && s->k && s->k->kind == KX_ARRAY_ROTATION;
-    rc = validate(&srcs[i], sample, in, (uint64_t)mi->T,
+    rc = validate(&srcs[i], par, sample, in, (uint64_t)mi->T,
                   unused      ? KX_NEED_NONE
                   : read_only ? KX_NEED_READ
                               : KX_NEED_COPY,
@@ -606,7 +567,7 @@ static int build(const kx_motion_input *mi, int made, kx_motion *out, kx_error *
   out->fps = mi->fps;
   out->bvh_from_globals = mi->bvh_from_globals;
   if (rc == 0)
-    rc = normalise(mi, in, srcs, n, out, err);
+    rc = normalise(mi, par, in, srcs, n, out, err);
   if (rc != 0)
     kx_motion_free(out);
   for (int i = 0; i < n; i++) free(srcs[i].f32); /* what the motion did not take */

@@ -72,6 +72,22 @@ static int clip_sample(void *ctx, int s, kx_motion *out, kx_error *err) {
   return kx_motion_build(&in, out, err);
 }
 
+/* The same sample with its frames made in chunks by the threads the job lends. */
+static atomic_int sample_on_calls;
+
+static int clip_sample_on(void *ctx, int s, const kx_job_fanout *par, kx_motion *out,
+                          kx_error *err) {
+  clip *c = ctx;
+  atomic_fetch_add(&sample_on_calls, 1);
+  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30,
+                        .T = N_FRAMES,
+                        .fps = 30.0,
+                        .sample = s,
+                        .n_arrays = 2,
+                        .arrays = c->arrays};
+  return kx_motion_build_par(&in, par->run, par->ctx, out, err);
+}
+
 /* ---- a fanout on real threads: every task on its own thread, started last first ---- */
 
 typedef struct task_thread {
@@ -197,6 +213,7 @@ static int export_some(kx_store *store, const char *stem, const kx_job_fanout *f
                 .options = &opts,
                 .samples = 2,
                 .sample = clip_sample,
+                .sample_on = clip_sample_on, /* under the fanout only */
                 .ctx = c,
                 .fanout = fan};
   kx_error_clear(err);
@@ -230,12 +247,15 @@ static void test_same_bytes(void **state) {
   assert_int_equal(kx_store_memory_new(&store, &err), 0);
   kx_job_result seq, par;
   assert_int_equal(export(store, "seq/walk", NULL, c, &seq, &err), 0);
+  assert_int_equal(atomic_load(&sample_on_calls), 0);
   atomic_store(&fanout_calls, 0);
   atomic_store(&fanout_tasks, 0);
   if (export(store, "par/walk", &threads_fanout, c, &par, &err) != 0)
     fail_msg("%s", err.message);
-  assert_int_equal(atomic_load(&fanout_calls), 2);     /* once per sample */
-  assert_int_equal(atomic_load(&fanout_tasks), 2 * 6); /* npz, glb, the BVH in 4 parts */
+  assert_int_equal(atomic_load(&sample_on_calls), 2); /* each sample's frames in chunks */
+  assert_int_equal(atomic_load(&fanout_calls), 2);    /* once per sample */
+  assert_int_equal(atomic_load(&fanout_tasks),
+                   2 * 8); /* build, open, npz, glb, the BVH in 4 parts */
   assert_int_equal(seq.n_paths, 6);
   assert_int_equal(par.n_paths, 6);
   assert_true(seq.bytes == par.bytes);
@@ -266,7 +286,7 @@ static void test_bvh_parts(void **state) {
   atomic_store(&fanout_tasks, 0);
   if (export_some(store, "par/walk", &threads_fanout, c, 1, 1, NULL, &par, &err) != 0)
     fail_msg("%s", err.message);
-  assert_int_equal(atomic_load(&fanout_tasks), 2 * 4);
+  assert_int_equal(atomic_load(&fanout_tasks), 2 * 6); /* build, open, 4 parts */
   assert_int_equal(seq.n_paths, 2);
   same_files(store, &seq, &par);
   kx_job_result_free(&seq);
@@ -276,7 +296,7 @@ static void test_bvh_parts(void **state) {
   atomic_store(&fanout_tasks, 0);
   if (export_some(store, "par/unwrapped", &threads_fanout, c, 0, 2, "unwrapped", &par, &err) != 0)
     fail_msg("%s", err.message);
-  assert_int_equal(atomic_load(&fanout_tasks), 2 * 2);
+  assert_int_equal(atomic_load(&fanout_tasks), 2 * 4); /* build, open, npz, bvh */
   same_files(store, &seq, &par);
   kx_job_result_free(&seq);
   kx_job_result_free(&par);
@@ -304,6 +324,89 @@ static void test_failure_keeps_nothing(void **state) {
   kx_store_close(ps.inner);
 }
 
+/* The clip's first 20 frames: too short for BVH parts, so the BVH is one streamed task. */
+#define SHORT_FRAMES 20
+static int clip_sample_short(void *ctx, int s, kx_motion *out, kx_error *err) {
+  clip *c = ctx;
+  uint64_t rot_shape[4] = {SHORT_FRAMES, N_JOINTS, 3, 3}, root_shape[2] = {SHORT_FRAMES, 3};
+  kx_array_view arrays[2] = {c->arrays[0], c->arrays[1]};
+  arrays[0].shape = rot_shape;
+  arrays[1].shape = root_shape;
+  kx_motion_input in = {.skeleton = KX_SKEL_SOMA30,
+                        .T = SHORT_FRAMES,
+                        .fps = 30.0,
+                        .sample = s,
+                        .n_arrays = 2,
+                        .arrays = arrays};
+  return kx_motion_build(&in, out, err);
+}
+
+static void test_short_bvh(void **state) {
+  clip *c = *state;
+  kx_store *store;
+  kx_error err;
+  assert_int_equal(kx_store_memory_new(&store, &err), 0);
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int nf = 0;
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, formats, 2, fmts, &nf, &err), 0);
+  kx_job job = {.skeleton = KX_SKEL_SOMA30,
+                .output = "seq/short",
+                .n_formats = nf,
+                .formats = fmts,
+                .samples = 2,
+                .sample = clip_sample_short,
+                .ctx = c};
+  kx_job_result seq, par;
+  assert_int_equal(kx_job_run(store, &job, &seq, &err), 0);
+  job.output = "par/short";
+  job.fanout = &threads_fanout;
+  if (kx_job_run(store, &job, &par, &err) != 0)
+    fail_msg("%s", err.message);
+  assert_int_equal(seq.frames, SHORT_FRAMES);
+  same_files(store, &seq, &par);
+  kx_job_result_free(&seq);
+  kx_job_result_free(&par);
+  kx_store_close(store);
+}
+
+/* Sample 1 cannot be built; sample 0 can. */
+static int clip_sample_bad_second(void *ctx, int s, kx_motion *out, kx_error *err) {
+  if (s == 1)
+    return kx_fail(err, KX_E_BAD_VALUES, "local_rot_mats[sample 1]: test");
+  return clip_sample(ctx, s, out, err);
+}
+
+/* A sample that cannot be built fails the export with the build's error, even when its
+ * files' opens (made beside the build) fail too, and nothing of it is committed. */
+static void test_build_failure_keeps_nothing(void **state) {
+  clip *c = *state;
+  picky_store ps = {.base.ops = &picky_ops};
+  kx_error err;
+  assert_int_equal(kx_store_memory_new(&ps.inner, &err), 0);
+  const kx_format_desc *fmts[KX_MAX_FORMATS];
+  int nf = 0;
+  assert_int_equal(kx_formats_resolve(KX_SKEL_SOMA30, 1, formats, 3, fmts, &nf, &err), 0);
+  kx_job job = {.skeleton = KX_SKEL_SOMA30,
+                .output = "walk",
+                .n_formats = nf,
+                .formats = fmts,
+                .samples = 2,
+                .sample = clip_sample_bad_second,
+                .ctx = c,
+                .fanout = &threads_fanout};
+  for (int refuse = 0; refuse < 2; refuse++) {
+    ps.refuse_suffix = refuse ? "_01.npz" : NULL; /* sample 1's first file */
+    kx_job_result res;
+    kx_error_clear(&err);
+    assert_int_equal(kx_job_run(&ps.base, &job, &res, &err), -1);
+    assert_int_equal(err.code, KX_E_BAD_VALUES);
+    assert_string_equal(err.message, "local_rot_mats[sample 1]: test");
+    assert_int_equal(kx_store_memory_count(ps.inner), 0);
+    assert_int_equal(res.n_paths, 0);
+  }
+  kx_store_close(ps.inner);
+}
+
 /* A store whose files must be written one at a time never sees the fanout. */
 static void test_serial_store(void **state) {
   clip *c = *state;
@@ -324,6 +427,8 @@ int main(void) {
       cmocka_unit_test(test_same_bytes),
       cmocka_unit_test(test_bvh_parts),
       cmocka_unit_test(test_failure_keeps_nothing),
+      cmocka_unit_test(test_short_bvh),
+      cmocka_unit_test(test_build_failure_keeps_nothing),
       cmocka_unit_test(test_serial_store),
   };
   return cmocka_run_group_tests(tests, clip_setup, clip_teardown);
