@@ -154,7 +154,7 @@ add_library(kxclient STATIC ${KX_CLIENT_SRC})
 target_include_directories(kxclient PUBLIC ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kxclient PUBLIC kxproto PkgConfig::CJSON PkgConfig::SSL PkgConfig::CRYPTO)
 add_executable(kimodo-export client/cli.c client/cli_args.c client/cli_connect.c
-               client/cli_usage.c client/convert.c
+               client/cli_usage.c client/convert.c client/convert_heap.c
                client/convert_s3.c client/convert_walk.c client/format_flags.c
                client/import_flags.c
                client/list_options.c client/progress.c client/push_each.c client/push_batch.c)

@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include "cli_connect.h"
+#include "convert_heap.h"
 #include "convert_s3.h"
 #include "convert_walk.h"
 #include "format_flags.h"
@@ -506,6 +507,7 @@ int kx_cli_convert(int argc, char **argv) {
   kx_error err = {0};
   if (parse(c, argc, argv, &inputs, &n_inputs) != 0)
     goto out;
+  kx_convert_heap_start();
   /* a CSV's angles follow the rule its CSVs are written with: one flag for both ways */
   c->iopts.g1_rule = kx_qpos_csv_rule(&c->opts);
   if (collect(c, inputs, n_inputs, &err) != 0) {
@@ -571,5 +573,6 @@ out:
   free(c->clash);
   free(c->todo);
   free(c);
+  kx_convert_heap_end();
   return status;
 }
