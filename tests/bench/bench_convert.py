@@ -12,6 +12,7 @@ Alone: /usr/bin/python3 tests/bench/bench_convert.py --build BUILD [--runs 3] [-
 [--only bones_seed]"""
 import argparse
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -34,19 +35,22 @@ def _median(xs):
 
 
 _cpu = {}  # wall seconds of a run -> its CPU seconds (user + system)
+_faults = {}  # wall seconds of a run -> its page faults (minor)
 
 
 def _convert(cli, out, args):
     shutil.rmtree(out, ignore_errors=True)
-    r0 = os.times()
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     r = subprocess.run([cli, "convert", "-o", out] + args, stdout=subprocess.DEVNULL,
                        stderr=subprocess.PIPE)
     dt = time.perf_counter() - t
-    r1 = os.times()
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise RuntimeError("convert %s: %s" % (args, r.stderr.decode()[-400:]))
-    _cpu[dt] = (r1.children_user - r0.children_user) + (r1.children_system - r0.children_system)
+    # getrusage, not os.times: microseconds, not 10 ms ticks
+    _cpu[dt] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    _faults[dt] = r1.ru_minflt - r0.ru_minflt
     return dt
 
 
@@ -108,11 +112,23 @@ def conversion_rows(build, scratch, data, runs, n):
     rows += _bones_seed_rows(cli, base, g1, runs, n if n < 40 else max(n, 200))
     mixed = os.path.join(base, "mixed")
     _copies(soma + g1 + flat["bvh"] + flat["csv"], mixed, 2 * n)
+    # what --jobs 2 cannot share: the process start-up, the walk and the store's opening, as
+    # an empty folder's conversion takes them
+    empty = os.path.join(base, "empty")
+    os.makedirs(empty)
+    t0 = _median([_convert(cli, os.path.join(base, "out"), ["--to", "npz", empty])
+                  for _ in range(max(runs, 5))])
+    t1 = None
     for jobs in (1, 2):
         t = _median([_convert(cli, os.path.join(base, "out"),
                               ["--to", "npz", "--jobs", str(jobs), mixed]) for _ in range(runs)])
+        extra = ", %d page faults" % _faults[t]
+        if jobs == 2:
+            extra += ("; %.2fx --jobs 1; an empty folder (start-up, walk, store) %.1f ms wall, "
+                      "%.1f ms CPU" % (t1 / t, 1e3 * t0, 1e3 * _cpu[t0]))
+        t1 = t
         rows.append(["mixed folder (NPZ, BVH, CSV), --jobs %d" % jobs, 2 * n, t, 2 * n / t,
-                     _cpu_text(t, 2 * n)])
+                     _cpu_text(t, 2 * n) + extra])
     shutil.rmtree(base, ignore_errors=True)
     return rows
 
