@@ -559,6 +559,37 @@ def folder_convert():
         shutil.rmtree(d)
 
 
+@R.test
+def jobs_same_bytes():
+    """every format from every input kind, 40 files: --jobs 2 and 3 (one heap shared by the
+    jobs) write the bytes --jobs 1 writes, file for file"""
+    src = tempfile.mkdtemp()
+    files = sources(src)
+    folder = os.path.join(src, "many")
+    os.makedirs(folder)
+    for i in range(40):
+        f = files[i % len(files)]
+        shutil.copy(f, os.path.join(folder, "f%02d%s" % (i, os.path.splitext(f)[1])))
+    outs = {}
+    for jobs in (1, 2, 3):
+        outs[jobs] = tempfile.mkdtemp()
+        r = kxtest.run_cli(["convert", "-o", outs[jobs], "--to", "all", "--jobs", str(jobs),
+                            folder], timeout=600)
+        check(r.rc == 0 and "converted 40, skipped 0, failed 0" in r.err, "--jobs %d: rc %d, %s",
+              jobs, r.rc, r.err)
+    made = kxtest.output_files(outs[1])
+    check(len(made) >= 40 * 3 and not kxtest.temporaries(outs[1]), "%d outputs", len(made))
+    for jobs in (2, 3):
+        check(kxtest.output_files(outs[jobs]) == made, "--jobs %d: other files", jobs)
+        differ = [m for m in made if open(os.path.join(outs[1], m), "rb").read() !=
+                  open(os.path.join(outs[jobs], m), "rb").read()]
+        check(not differ, "--jobs %d: %d files differ from --jobs 1's: %s", jobs, len(differ),
+              differ[:5])
+    log("%d files, the same bytes with --jobs 1, 2 and 3" % len(made))
+    for d in [src] + list(outs.values()):
+        shutil.rmtree(d)
+
+
 if __name__ == "__main__":
     log("Kimodo's BVH and CSV files: %s" % (GOLDEN if os.path.isdir(GOLDEN) else
                                             "not here; the numpy references written to " + MADE))
