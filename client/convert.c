@@ -552,14 +552,14 @@ int kx_cli_convert(int argc, char **argv) {
     goto out;
   }
   pthread_mutex_init(&c->mu, NULL);
+  /* this thread is one of the jobs: its stack and heap are already faulted in */
   int nt = c->jobs < c->n_todo ? c->jobs : c->n_todo;
   pthread_t *th = calloc((size_t)nt + 1, sizeof *th);
   int started = 0;
-  for (; th && started < nt; started++)
+  for (; th && started < nt - 1; started++)
     if (pthread_create(&th[started], NULL, worker, c) != 0)
-      break;
-  if (started == 0)
-    worker(c); /* no thread could start: convert here */
+      break; /* fewer jobs, as many as could start */
+  worker(c);
   for (int i = 0; i < started; i++) pthread_join(th[i], NULL);
   free(th);
   status = kx_progress_finish(&c->progress);
