@@ -22,18 +22,21 @@ static void *filler; /* the heap below the first huge page: held, never touched 
 int kx_convert_heap_start(void) {
   if (mallopt(M_ARENA_MAX, 1) != 1 || mallopt(M_TOP_PAD, HEAP_PAD) != 1)
     return 0;
-  /* The next block comes from the top of the brk heap (it ends at the break); one
-   * ending just below the next 2 MiB boundary grows the heap by the pad, and every
-   * block after it starts above that boundary. Its header is written below it, before
-   * the advice: a 4 KiB page touched inside a 2 MiB range keeps that range small. */
+  /* The next block comes from the top of the brk heap (which ends at the break): one
+   * larger than the top and ending just below the next 2 MiB boundary grows the heap by
+   * the pad, and the blocks after it start at that boundary. The header malloc writes
+   * after it stays below the boundary: a 4 KiB page touched in a 2 MiB range before the
+   * advice would keep that range in 4 KiB pages. */
   const uintptr_t brk0 = (uintptr_t)sbrk(0);
   uintptr_t lo = (brk0 + HUGE_PAGE - 1) & ~(HUGE_PAGE - 1);
-  if (lo - brk0 < ((uintptr_t)1 << 20)) /* more than the top can hold: the heap grows */
+  if (lo - brk0 < ((uintptr_t)1 << 20)) /* the top holds ~132 KiB at start */
     lo += HUGE_PAGE;
   filler = malloc(lo - brk0 - 64);
   const uintptr_t hi = (uintptr_t)sbrk(0) & ~(HUGE_PAGE - 1);
-  if (filler == NULL || hi <= lo) /* not the brk heap (a sanitizer's malloc) */
+  if (filler == NULL || hi <= lo) { /* no brk heap to grow (a sanitizer's malloc, a limit) */
+    mallopt(M_TOP_PAD, 128 << 10);  /* glibc's default: later growths as before */
     return 0;
+  }
   return madvise((void *)lo, hi - lo, MADV_HUGEPAGE) == 0;
 }
 
