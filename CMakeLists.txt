@@ -176,7 +176,7 @@ target_include_directories(kx_tls_module PRIVATE ${CMAKE_SOURCE_DIR}/client)
 target_link_libraries(kx_tls_module PRIVATE kxcommon PkgConfig::SSL PkgConfig::CRYPTO)
 kx_module(kx_tls_module kimodo-export-tls)
 add_executable(kimodo-export client/cli.c client/cli_args.c client/cli_connect.c
-               client/cli_usage.c client/convert.c
+               client/cli_usage.c client/convert.c client/convert_heap.c
                client/convert_s3.c client/convert_walk.c client/format_flags.c
                client/import_flags.c
                client/list_options.c client/progress.c client/push_each.c client/push_batch.c)

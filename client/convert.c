@@ -13,6 +13,7 @@
 #include <unistd.h>
 
 #include "cli_connect.h"
+#include "convert_heap.h"
 #include "convert_s3.h"
 #include "convert_walk.h"
 #include "format_flags.h"
@@ -506,6 +507,7 @@ int kx_cli_convert(int argc, char **argv) {
   kx_error err = {0};
   if (parse(c, argc, argv, &inputs, &n_inputs) != 0)
     goto out;
+  kx_convert_heap_start();
   /* a CSV's angles follow the rule its CSVs are written with: one flag for both ways */
   c->iopts.g1_rule = kx_qpos_csv_rule(&c->opts);
   if (collect(c, inputs, n_inputs, &err) != 0) {
@@ -550,14 +552,14 @@ int kx_cli_convert(int argc, char **argv) {
     goto out;
   }
   pthread_mutex_init(&c->mu, NULL);
+  /* this thread is one of the jobs: its stack and heap are already faulted in */
   int nt = c->jobs < c->n_todo ? c->jobs : c->n_todo;
   pthread_t *th = calloc((size_t)nt + 1, sizeof *th);
   int started = 0;
-  for (; th && started < nt; started++)
+  for (; th && started < nt - 1; started++)
     if (pthread_create(&th[started], NULL, worker, c) != 0)
-      break;
-  if (started == 0)
-    worker(c); /* no thread could start: convert here */
+      break; /* fewer jobs, as many as could start */
+  worker(c);
   for (int i = 0; i < started; i++) pthread_join(th[i], NULL);
   free(th);
   status = kx_progress_finish(&c->progress);
@@ -571,5 +573,6 @@ out:
   free(c->clash);
   free(c->todo);
   free(c);
+  kx_convert_heap_end();
   return status;
 }
