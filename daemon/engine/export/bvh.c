@@ -45,6 +45,7 @@
 #include "export/formats.h"
 #include "export/numfmt.h"
 #include "motion/rotation.h"
+#include "motion/simd.h"
 
 /* > frame_text_max(77) ≈ 6 KB, so a motion line fits; 256 KB: a 150-frame SOMA file (348 KB)
  * in two writev(2) rather than six (each write into a file also updates its times) */
@@ -247,6 +248,7 @@ typedef struct bvh_frame_work {
                                                                   computed them (AVX) */
   float batch[KX_MOTION_MAX_JOINTS * 9];
   float zyxf[KX_MOTION_MAX_JOINTS * 3];
+  float nums[3 + KX_MOTION_MAX_JOINTS * 3]; /* write_frame_all: a line's numbers */
 } bvh_frame_work;
 
 /* One motion line. Room for the whole line is made once; the values were validated finite
@@ -412,6 +414,41 @@ bad:
   return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
 }
 
+/* write_frame_kimodo's line where nothing is kept from a file and the block gave every
+ * joint's angles (zyx): the line's numbers gathered in file order and formatted in one
+ * kx_fmt_round6f_n call (an unchanged joint's kept text is the text it gets anyway).
+ * Returns 1, writing nothing, when the line needs write_frame_kimodo: a value not finite
+ * (its error), or root centimetres beyond float32. */
+static int write_frame_all(bvh_out *o, const kx_motion *m, int t, const int *order,
+                           const bvh_joint_state *js, const float *zyx, bvh_frame_work *w,
+                           kx_error *err) {
+  const int J = m->J;
+  float *v = w->nums;
+  size_t n = 0;
+  for (int k = 0; k < J; k++) {
+    const int j = order[k];
+    if (js[j].sp == NULL) /* Hips: the root position, float32 centimetres (numpy's ·100) */
+      for (int c = 0; c < 3; c++) v[n++] = m->root_positions[(size_t)t * 3 + c] * 100.0f;
+    v[n] = zyx[3 * j], v[n + 1] = zyx[3 * j + 1], v[n + 2] = zyx[3 * j + 2];
+    n += 3;
+  }
+  uint32_t top = 0; /* the largest exponent field: 0xff only for inf and NaN */
+  for (size_t i = 0; i < n; i++) {
+    uint32_t bits;
+    memcpy(&bits, v + i, sizeof bits);
+    bits &= 0x7f800000u;
+    top = bits > top ? bits : top;
+  }
+  if (top == 0x7f800000u)
+    return 1;
+  if (out_room(o, frame_text_max(J) + KX_FMT_N_SLACK, err) < 0)
+    return -1;
+  out_mem(o, bvh_root_zeros_kimodo, sizeof bvh_root_zeros_kimodo - 1);
+  o->len += kx_fmt_round6f_n(v, n, o->buf + o->len);
+  o->buf[o->len++] = '\n'; /* bvhio ends the line after its last separator */
+  return 0;
+}
+
 /* One export's state: checked motion, joint order, channel state, the chain's inputs. */
 typedef struct bvh_run {
   const kx_motion *m;
@@ -422,6 +459,7 @@ typedef struct bvh_run {
   void *lanes;
   bvh_kept kept;
   kx_bvh_kimodo chain;
+  int all; /* write_frame_all may write the lines: kimodo, nothing kept, AVX-512's numbers */
 } bvh_run;
 
 static void run_free(bvh_run *r) {
@@ -472,6 +510,7 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
     r->kept.lo = kept_array(m, "bvh_rotations_residual", 1);
   if (r->kept.root_hi)
     r->kept.root_lo = kept_array(m, "bvh_root_cm_residual", 0);
+  r->all = r->o.kimodo && !r->kept.hi && !r->kept.root_hi && kx_simd_avx512();
   /* Kimodo's locals: its float32 ones where ours were derived in double */
   r->chain = (kx_bvh_kimodo){.J = J,
                              .parents = s->parents,
@@ -498,6 +537,14 @@ static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
           &r->chain, t, t1 - t < KX_BVH_KIMODO_LANES ? t1 - t : KX_BVH_KIMODO_LANES, r->lanes,
           r->w->lp, r->w->zyxb);
     const float *zyx = block_angles ? r->w->zyxb + (size_t)b * J * 3 : NULL;
+    if (zyx && r->all) {
+      const int rc = write_frame_all(&r->o, m, t, r->order, r->js, zyx, r->w, err);
+      if (rc <= 0) {
+        if (rc < 0)
+          return -1;
+        continue;
+      }
+    }
     if ((r->o.kimodo ? write_frame_kimodo(&r->o, m, t, r->order, r->js,
                                           r->w->lp + (size_t)b * J * 9, zyx, &r->kept, r->w, err)
                      : write_frame(&r->o, m, t, r->order, r->js, &r->kept, r->w, err)) < 0)

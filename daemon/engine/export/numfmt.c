@@ -16,6 +16,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "motion/simd.h"
+
 static const uint64_t kx_pow10[20] = {1ull,
                                       10ull,
                                       100ull,
@@ -472,6 +474,25 @@ size_t kx_fmt_round6f_3(const float *v, char *out) {
   for (int c = 0; c < 3; c++) {
     size_t len = round6f_fast(v[c], p);
     p += len ? len : kx_fmt_round6f(v[c], p);
+    *p++ = ' ';
+  }
+  return (size_t)(p - out);
+}
+
+#if defined(__x86_64__) || defined(__i386__)
+size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out);
+#define KX_FMT_AVX512 1
+#endif
+
+size_t kx_fmt_round6f_n(const float *v, size_t n, char *out) {
+#ifdef KX_FMT_AVX512
+  if (kx_simd_avx512()) /* numfmt_avx512.c */
+    return kx_fmt_round6f_n_avx512(v, n, out);
+#endif
+  char *p = out;
+  for (size_t i = 0; i < n; i++) {
+    size_t len = round6f_fast(v[i], p);
+    p += len ? len : kx_fmt_round6f(v[i], p);
     *p++ = ' ';
   }
   return (size_t)(p - out);

@@ -47,4 +47,12 @@ size_t kx_fmt_round6f(float v, char *out);
  * one call. Returns the length; may scribble on the 6 bytes after it. */
 size_t kx_fmt_round6f_3(const float *v, char *out);
 
+/* Room past the end of kx_fmt_round6f_n's text that it may write on. */
+#define KX_FMT_N_SLACK 64
+
+/* kx_fmt_round6f of v[0] .. v[n-1], each followed by a space (no NUL): with AVX-512
+ * (simd.h) 16 numbers at a time, the same bytes. Returns the length; may write on the
+ * KX_FMT_N_SLACK bytes after it. */
+size_t kx_fmt_round6f_n(const float *v, size_t n, char *out);
+
 #endif

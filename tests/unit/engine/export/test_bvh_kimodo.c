@@ -40,7 +40,7 @@ static void check_chain(int from_globals, int with_s, int with_global) {
   for (int t0 = 0; t0 < T_FRAMES; t0 += KX_BVH_KIMODO_LANES) {
     const int n = T_FRAMES - t0 < KX_BVH_KIMODO_LANES ? T_FRAMES - t0 : KX_BVH_KIMODO_LANES;
     const int angles = kx_bvh_kimodo_locals_block(&k, t0, n, lanes, got, zyx);
-    assert_int_equal(angles, mode == KX_SIMD_AUTO && strcmp(kx_simd_path(), "avx") == 0);
+    assert_int_equal(angles, kx_simd_avx());
     for (int i = 0; i < n; i++) {
       kx_bvh_kimodo_locals(&k, t0 + i, work, want);
       if (memcmp(want, got + (size_t)i * row, row * sizeof(float)) != 0)

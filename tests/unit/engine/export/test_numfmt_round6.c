@@ -15,6 +15,7 @@
 #include <math.h>
 
 #include "export/numfmt.h"
+#include "motion/simd.h"
 
 typedef struct {
   double v;
@@ -152,6 +153,67 @@ static void test_float_path_matches_long_way(void **state) {
   check_f(1.401298464324817e-45f);
 }
 
+/* kx_fmt_round6f_n (16 numbers a step with AVX-512) against kx_fmt_round6f number by number:
+ * lists of every length up to 40 (whole batches and tails) walking up from each end of the
+ * vector path (1e-6 and its tie, 1e-5, 1e-4, 1, 10, 100, 1000, 2^10, where the rounding
+ * carries into the next digit), with the values the vector path hands to the scalar code
+ * (from 1000 up, inf, NaN, subnormals) mixed in; nothing written past its room. */
+static void check_list(const float *v, size_t n) {
+  char got[40 * 24 + KX_FMT_N_SLACK + 16], want[40 * KX_FMT_MAX];
+  size_t len = 0;
+  for (size_t i = 0; i < n; i++) {
+    len += kx_fmt_round6f(v[i], want + len);
+    want[len++] = ' ';
+  }
+  memset(got, 0x5a, sizeof got);
+  const size_t room = len + KX_FMT_N_SLACK; /* len < 40 · 24 here */
+  size_t got_len = kx_fmt_round6f_n(v, n, got);
+  if (got_len != len || memcmp(got, want, len) != 0)
+    fail_msg("kx_fmt_round6f_n of %zu from %a (%s): \"%.*s\", want \"%.*s\"", n, (double)v[0],
+             kx_simd_path(), (int)got_len, got, (int)len, want);
+  for (size_t i = room; i < sizeof got; i++)
+    if (got[i] != 0x5a)
+      fail_msg("kx_fmt_round6f_n of %zu from %a wrote byte %zu, past its room", n, (double)v[0], i);
+}
+
+static void list_walks(void) {
+  static const float starts[] = {0.0f,         4.9999e-7f, 9.99999e-7f, 9.9999e-6f, 9.9995e-5f,
+                                 0.99999f,     9.999995f,  99.999995f,  999.99994f, 1000.0f,
+                                 0x1p10f,      0x1p-27f,   0.0078125f,  179.99998f, 0x1p-149f,
+                                 5.63329e-3f};
+  float v[40];
+  for (size_t k = 0; k < sizeof starts / sizeof starts[0]; k++) {
+    float f = starts[k];
+    for (int step = 0; step < 4000; step++) {
+      const size_t n = 1 + (size_t)step % 40;
+      for (size_t i = 0; i < n; i++) {
+        v[i] = i % 3 == 1 ? -f : f;
+        f = nextafterf(f, INFINITY);
+      }
+      if (step % 7 == 3) /* a value for the scalar code in the batch */
+        v[(size_t)step % n] = step % 21 == 3 ? NAN : step % 21 == 10 ? -INFINITY : 1234.5678f;
+      check_list(v, n);
+    }
+  }
+  for (int i = 0; i < 200000; i++) { /* random float32 of the angles' and positions' range */
+    const size_t n = 1 + (size_t)i % 40;
+    for (size_t j = 0; j < n; j++) {
+      uint32_t r = next32(), bits = (r & 0x80000000u) | ((90 + r % 48) << 23) | (next32() >> 9);
+      memcpy(v + j, &bits, sizeof bits);
+    }
+    check_list(v, n);
+  }
+}
+
+static void test_list_paths(void **state) {
+  (void)state;
+  print_message("kx_fmt_round6f_n on the %s path\n", kx_simd_path());
+  list_walks();
+  kx_simd_force(KX_SIMD_AVX); /* the loop of CPUs without AVX-512 */
+  list_walks();
+  kx_simd_force(KX_SIMD_AUTO);
+}
+
 /* The filter: hex float32 bit patterns in, repr(round(v, 6)) out. */
 static int filter(void) {
   char line[64], out[KX_FMT_MAX];
@@ -176,6 +238,7 @@ int main(int argc, char **argv) {
       cmocka_unit_test(test_python_cases),
       cmocka_unit_test(test_fast_path_matches_long_way),
       cmocka_unit_test(test_float_path_matches_long_way),
+      cmocka_unit_test(test_list_paths),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }

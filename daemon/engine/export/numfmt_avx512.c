@@ -1,0 +1,154 @@
+/* kx_fmt_round6f_n's AVX-512 loop (numfmt.h), 16 numbers at a time: round6f_fast's exact
+ * rounding in 64-bit lanes, the digits by multiply-shift, and each number's text in a
+ * 16-byte slot of fixed places ("-ddd.dddddd " or "-d.de-0X ") whose unwanted bytes (the
+ * sign, leading and trailing zeros) VBMI2's byte compress drops. A batch holding a value
+ * the slots cannot (from 1000 up, NaN, inf) is formatted by the scalar code. Built with the
+ * AVX-512 flags (CMakeLists.txt) and called only where the CPU has them (numfmt.c). */
+#include <stddef.h>
+#include <stdint.h>
+
+#include "export/numfmt.h"
+
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+
+size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out);
+
+/* x / d in each 32-bit lane as (x·magic) >> shift (32 <= shift; exact for the lanes' range,
+ * checked in test_numfmt_round6) */
+static inline __m512i div_magic(__m512i x, uint32_t magic, int shift) {
+  const __m512i m = _mm512_set1_epi64(magic);
+  const __m512i even = _mm512_srli_epi64(_mm512_mul_epu32(x, m), (unsigned)shift);
+  const __m512i odd = _mm512_mul_epu32(_mm512_srli_epi64(x, 32), m);
+  return _mm512_mask_blend_epi32(0xaaaa, even, _mm512_srli_epi64(odd, (unsigned)shift - 32));
+}
+
+/* x < 1000 as three ASCII digits, the hundreds in the low byte */
+static inline __m512i triple(__m512i x) {
+  const __m512i a = _mm512_srli_epi32(_mm512_mullo_epi32(x, _mm512_set1_epi32(41)), 12);
+  const __m512i r = _mm512_sub_epi32(x, _mm512_mullo_epi32(a, _mm512_set1_epi32(100)));
+  const __m512i b = _mm512_srli_epi32(_mm512_mullo_epi32(r, _mm512_set1_epi32(103)), 10);
+  const __m512i c = _mm512_sub_epi32(r, _mm512_mullo_epi32(b, _mm512_set1_epi32(10)));
+  return _mm512_add_epi32(
+      _mm512_set1_epi32(0x303030),
+      _mm512_add_epi32(a, _mm512_add_epi32(_mm512_slli_epi32(b, 8), _mm512_slli_epi32(c, 16))));
+}
+
+/* round6f_fast's q (v·10^6 rounded, ties to even) of 8 float32 bit patterns */
+static inline __m256i round_q8(__m256i bits) {
+  const __m512i b = _mm512_cvtepu32_epi64(bits);
+  const __m512i one = _mm512_set1_epi64(1);
+  const __m512i m = _mm512_or_si512(_mm512_and_si512(b, _mm512_set1_epi64(0x7fffff)),
+                                    _mm512_set1_epi64(0x800000));
+  /* v = m·2^-sh; from 2^64 on the shifts give 0, so tiny values round to 0 */
+  const __m512i sh = _mm512_sub_epi64(
+      _mm512_set1_epi64(150), _mm512_and_si512(_mm512_srli_epi64(b, 23), _mm512_set1_epi64(0xff)));
+  const __m512i n = _mm512_mul_epu32(m, _mm512_set1_epi64(1000000));
+  const __m512i half = _mm512_sub_epi64(_mm512_sllv_epi64(one, _mm512_sub_epi64(sh, one)), one);
+  const __m512i odd = _mm512_and_si512(_mm512_srlv_epi64(n, sh), one);
+  const __m512i q = _mm512_srlv_epi64(_mm512_add_epi64(n, _mm512_add_epi64(half, odd)), sh);
+  return _mm512_cvtepi64_epi32(q);
+}
+
+/* numbers 4r + k in lane 4k + r: the 4x4 transpose within 128-bit lanes then leaves numbers
+ * 4r .. 4r+3 in the slots of vector r (its own inverse) */
+static const int32_t kx_slot_order[16] = {0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15};
+
+/* The text of 16 numbers (lanes beyond n: none); returns the end, or NULL, writing nothing
+ * kept, when a lane needs the scalar code. */
+static char *batch(const float *v, size_t n, char *p) {
+  const __mmask16 valid = (__mmask16)(n >= 16 ? 0xffff : (1u << n) - 1);
+  const __m512i order = _mm512_loadu_si512(kx_slot_order);
+  const __m512i bits = _mm512_permutexvar_epi32(order, _mm512_maskz_loadu_epi32(valid, v));
+  const __m512i q =
+      _mm512_inserti64x4(_mm512_castsi256_si512(round_q8(_mm512_castsi512_si256(bits))),
+                         round_q8(_mm512_extracti64x4_epi64(bits, 1)), 1);
+  const __m512i be = _mm512_and_si512(_mm512_srli_epi32(bits, 23), _mm512_set1_epi32(0xff));
+  if (_mm512_cmpgt_epu32_mask(be, _mm512_set1_epi32(136)) |
+      _mm512_cmpge_epu32_mask(q, _mm512_set1_epi32(1000000000)))
+    return NULL;
+  const __m512i ip = div_magic(q, 1125899907u, 50); /* q / 10^6 for q < 2^30 */
+  const __m512i fr = _mm512_sub_epi32(q, _mm512_mullo_epi32(ip, _mm512_set1_epi32(1000000)));
+  const __m512i hi = div_magic(fr, 1099511628u, 40); /* fr / 1000 for fr < 2^20 */
+  const __m512i lo = _mm512_sub_epi32(fr, _mm512_mullo_epi32(hi, _mm512_set1_epi32(1000)));
+  const __m512i ti = triple(ip), th = triple(hi), tl = triple(lo);
+  const __m512i neg = _mm512_srli_epi32(bits, 31), zeros = _mm512_set1_epi32(0x303030);
+  const __m512i sp24 = _mm512_set1_epi32(' ' << 24), ff = _mm512_set1_epi32(0xff);
+
+  /* "-ddd.dddddd ": the integer digits from the first non-zero (the last always), the
+   * decimals up to the last non-zero (the first always) */
+  __m512i keep = _mm512_or_si512(neg, _mm512_set1_epi32(0x818));
+  keep = _mm512_mask_or_epi32(keep, _mm512_cmpge_epu32_mask(ip, _mm512_set1_epi32(10)), keep,
+                              _mm512_set1_epi32(0x4));
+  keep = _mm512_mask_or_epi32(keep, _mm512_cmpge_epu32_mask(ip, _mm512_set1_epi32(100)), keep,
+                              _mm512_set1_epi32(0x2));
+  /* decimals kept k: 3 + the last non-zero byte of lo's digits, else that of hi's, else 1 */
+  const __m512i k31 = _mm512_set1_epi32(31);
+  const __m512i kl =
+      _mm512_srai_epi32(_mm512_sub_epi32(k31, _mm512_lzcnt_epi32(_mm512_xor_si512(tl, zeros))), 3);
+  const __m512i kh =
+      _mm512_srai_epi32(_mm512_sub_epi32(k31, _mm512_lzcnt_epi32(_mm512_xor_si512(th, zeros))), 3);
+  const __m512i k = _mm512_mask_blend_epi32(
+      _mm512_cmpge_epi32_mask(kl, _mm512_setzero_si512()),
+      _mm512_max_epi32(_mm512_add_epi32(kh, _mm512_set1_epi32(1)), _mm512_set1_epi32(1)),
+      _mm512_add_epi32(kl, _mm512_set1_epi32(4)));
+  keep = _mm512_or_si512(
+      keep, _mm512_sub_epi32(_mm512_sllv_epi32(_mm512_set1_epi32(32), k), _mm512_set1_epi32(32)));
+  __m512i a = _mm512_or_si512(_mm512_set1_epi32('-'), _mm512_slli_epi32(ti, 8));
+  __m512i b = _mm512_or_si512(_mm512_set1_epi32('.'), _mm512_slli_epi32(th, 8));
+  __m512i c = _mm512_or_si512(tl, sp24);
+
+  /* 1 <= q < 100: repr's exponent form, "-d.de-05 " (q's two digits) or "-de-06 " */
+  const __mmask16 expf = _mm512_cmplt_epu32_mask(q, _mm512_set1_epi32(100)) &
+                         _mm512_cmpneq_epi32_mask(q, _mm512_setzero_si512());
+  const __mmask16 two = _mm512_cmpge_epu32_mask(q, _mm512_set1_epi32(10));
+  const __m512i d0 = _mm512_and_si512(_mm512_srli_epi32(tl, 16), ff);
+  const __m512i d1 =
+      _mm512_mask_blend_epi32(two, d0, _mm512_and_si512(_mm512_srli_epi32(tl, 8), ff));
+  const __m512i ke = _mm512_mask_or_epi32(
+      _mm512_or_si512(neg, _mm512_set1_epi32(0xbc8)),
+      two & _mm512_cmpneq_epi32_mask(d0, _mm512_set1_epi32('0')), neg, _mm512_set1_epi32(0xbf8));
+  keep = _mm512_mask_blend_epi32(expf, keep, ke);
+  a = _mm512_mask_blend_epi32(expf, a,
+                              _mm512_or_si512(_mm512_set1_epi32('-'), _mm512_slli_epi32(d1, 24)));
+  b = _mm512_mask_blend_epi32(
+      expf, b,
+      _mm512_or_si512(_mm512_set1_epi32('.' | 'e' << 16 | '-' << 24), _mm512_slli_epi32(d0, 8)));
+  c = _mm512_mask_blend_epi32(
+      expf, c,
+      _mm512_mask_blend_epi32(two, _mm512_set1_epi32('0' | '6' << 8 | ' ' << 24),
+                              _mm512_set1_epi32('0' | '5' << 8 | ' ' << 24)));
+
+  /* the slots, and each slot's 16-bit keep mask in number order */
+  const __m512i z = _mm512_setzero_si512();
+  const __m512i ab0 = _mm512_unpacklo_epi32(a, b), ab1 = _mm512_unpackhi_epi32(a, b);
+  const __m512i c0 = _mm512_unpacklo_epi32(c, z), c1 = _mm512_unpackhi_epi32(c, z);
+  const __m512i t[4] = {_mm512_unpacklo_epi64(ab0, c0), _mm512_unpackhi_epi64(ab0, c0),
+                        _mm512_unpacklo_epi64(ab1, c1), _mm512_unpackhi_epi64(ab1, c1)};
+  uint64_t masks[4];
+  _mm256_storeu_si256((__m256i *)masks,
+                      _mm512_cvtepi32_epi16(_mm512_maskz_permutexvar_epi32(valid, order, keep)));
+  for (int r = 0; r < 4; r++) {
+    _mm512_storeu_si512(p, _mm512_maskz_compress_epi8(masks[r], t[r]));
+    p += __builtin_popcountll(masks[r]);
+  }
+  return p;
+}
+
+size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out) {
+  char *p = out;
+  for (size_t i = 0; i < n; i += 16) {
+    const size_t m = n - i < 16 ? n - i : 16;
+    char *e = batch(v + i, m, p);
+    if (e) {
+      p = e;
+      continue;
+    }
+    for (size_t j = 0; j < m; j++) { /* the scalar code's bytes */
+      p += kx_fmt_round6f(v[i + j], p);
+      *p++ = ' ';
+    }
+  }
+  return (size_t)(p - out);
+}
+#endif
