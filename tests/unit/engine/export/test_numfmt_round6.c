@@ -177,10 +177,10 @@ static void check_list(const float *v, size_t n) {
 }
 
 static void list_walks(void) {
-  static const float starts[] = {0.0f,         4.9999e-7f, 9.99999e-7f, 9.9999e-6f, 9.9995e-5f,
-                                 0.99999f,     9.999995f,  99.999995f,  999.99994f, 1000.0f,
-                                 0x1p10f,      0x1p-27f,   0.0078125f,  179.99998f, 0x1p-149f,
-                                 5.63329e-3f};
+  static const float starts[] = {0.0f,       4.9999e-7f, 9.99999e-7f, 9.9999e-6f,
+                                 9.9995e-5f, 0.99999f,   9.999995f,   99.999995f,
+                                 999.99994f, 1000.0f,    0x1p10f,     0x1p-27f,
+                                 0.0078125f, 179.99998f, 0x1p-149f,   5.63329e-3f};
   float v[40];
   for (size_t k = 0; k < sizeof starts / sizeof starts[0]; k++) {
     float f = starts[k];
