@@ -95,6 +95,8 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|i.86")
   # the files with 512-bit code, called only where the CPU has what simd.h's kx_simd_avx512
   # checks; no FMA contraction (the scalar code's roundings)
   set_source_files_properties(${CMAKE_SOURCE_DIR}/daemon/engine/export/numfmt_avx512.c
+                              ${CMAKE_SOURCE_DIR}/daemon/engine/export/bvh_kimodo_avx512.c
+                              ${CMAKE_SOURCE_DIR}/daemon/engine/motion/atan2v_avx512.c
                               PROPERTIES COMPILE_OPTIONS
                               "-mavx512f;-mavx512bw;-mavx512dq;-mavx512vl;-mavx512cd;-mavx512vbmi;-mavx512vbmi2;-ffp-contract=off")
 endif()

@@ -492,7 +492,7 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
   r->order = malloc(sizeof(int) * (size_t)J);
   r->js = calloc((size_t)J, sizeof *r->js);
   r->w = malloc(sizeof *r->w);
-  r->lanes = r->o.kimodo ? aligned_alloc(32, kx_bvh_kimodo_block_work(J)) : NULL;
+  r->lanes = r->o.kimodo ? aligned_alloc(64, kx_bvh_kimodo_block_work(J)) : NULL;
   if (!r->o.buf || !r->order || !r->js || !r->w || (r->o.kimodo && !r->lanes))
     return kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
   static const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};

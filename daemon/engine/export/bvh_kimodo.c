@@ -99,20 +99,35 @@ size_t kx_bvh_kimodo_block_work(int J) { return 3 * (size_t)J * 9 * 4 * KX_BVH_K
 #if defined(__x86_64__) || defined(__i386__)
 void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                              float *zyx);
+void kx_bvh_kimodo_block_avx512(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                                float *zyx);
 #define KX_BVH_AVX 1
 #endif
 
 int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                                float *zyx) {
 #ifdef KX_BVH_AVX
-  if (kx_simd_avx()) {
-    kx_bvh_kimodo_block_avx(k, t0, n, work, lp, zyx);
+  if (kx_simd_avx512()) { /* bvh_kimodo_avx512.c: 16 frames in one step */
+    kx_bvh_kimodo_block_avx512(k, t0, n, work, lp, zyx);
     return 1;
   }
-#else
-  (void)zyx;
 #endif
-  kx_bvh_lanes_block(k, t0, n, work, lp);
+  const size_t row = (size_t)k->J * 9;
+  for (int s = 0; s < n; s += KX_BVH_LANES_N) { /* 8 frames a step */
+    const int m = n - s < KX_BVH_LANES_N ? n - s : KX_BVH_LANES_N;
+#ifdef KX_BVH_AVX
+    if (kx_simd_avx()) {
+      kx_bvh_kimodo_block_avx(k, t0 + s, m, work, lp + (size_t)s * row, zyx + (size_t)s * k->J * 3);
+      continue;
+    }
+#endif
+    kx_bvh_lanes_block(k, t0 + s, m, work, lp + (size_t)s * row);
+  }
+#ifdef KX_BVH_AVX
+  if (kx_simd_avx())
+    return 1;
+#endif
+  (void)zyx;
   return 0;
 }
 

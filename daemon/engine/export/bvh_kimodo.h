@@ -22,16 +22,17 @@ typedef struct kx_bvh_kimodo {
  * G = FK(L), G' = G·S, L' = G'[parent]ᵀ·G'; every product in float32. work: [2·J·9]. */
 void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp);
 
-/* Frames per block of kx_bvh_kimodo_locals_block. */
-#define KX_BVH_KIMODO_LANES 8
+/* Frames per block of kx_bvh_kimodo_locals_block, at most. */
+#define KX_BVH_KIMODO_LANES 16
 
 /* Bytes of the work space kx_bvh_kimodo_locals_block needs for J joints; it must be aligned
- * to 32 bytes. */
+ * to 64 bytes. */
 size_t kx_bvh_kimodo_block_work(int J);
 
 /* kx_bvh_kimodo_locals of frames t0 .. t0+n-1 (1 <= n <= KX_BVH_KIMODO_LANES) at once, the
- * same bits: lp [n][J·9]. Returns 1 when it also wrote every joint's kx_bvh_kimodo_euler
- * angles, zyx [n][J][3] (the AVX path, from the lanes), 0 when zyx is untouched. */
+ * same bits: lp [n][J·9] (16 frames a step with AVX-512, else 8). Returns 1 when it also
+ * wrote every joint's kx_bvh_kimodo_euler angles, zyx [n][J][3] (the AVX and AVX-512 paths,
+ * from the lanes), 0 when zyx is untouched. */
 int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                                float *zyx);
 

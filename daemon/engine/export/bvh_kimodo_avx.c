@@ -110,7 +110,7 @@ void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, 
 
 void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                              float *zyx) {
-  const kx_v8 *lanes = kx_bvh_lanes_block(k, t0, n, work, lp);
+  const kx_vf *lanes = kx_bvh_lanes_block(k, t0, n, work, lp);
   const int J = k->J;
   for (int j = 0; j < J; j++) {
     __m256 v[9];

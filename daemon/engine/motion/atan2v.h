@@ -11,7 +11,7 @@
 void kx_atan2v(const double *y, const double *x, double *out, size_t n);
 
 /* out[i] = (float)kx_atan2v's angle, the same float32 on every path; with AVX about twice
- * as fast (atan2v_avx.h). */
+ * as fast (atan2v_avx.h), with AVX-512 eight a call (atan2v_avx512.h). */
 void kx_atan2v_f32(const double *y, const double *x, float *out, size_t n);
 
 #endif

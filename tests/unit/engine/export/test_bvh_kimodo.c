@@ -34,7 +34,7 @@ static void check_chain(int from_globals, int with_s, int with_global) {
   float *got = malloc(KX_BVH_KIMODO_LANES * row * sizeof(float));
   float *zyx = malloc(KX_BVH_KIMODO_LANES * (size_t)J * 3 * sizeof(float));
   float *zyx_want = malloc((size_t)J * 3 * sizeof(float));
-  void *lanes = aligned_alloc(32, kx_bvh_kimodo_block_work(J));
+  void *lanes = aligned_alloc(64, kx_bvh_kimodo_block_work(J));
   assert_true(work && want && got && zyx && zyx_want && lanes);
   const kx_simd_mode mode = kx_simd_forced();
   for (int t0 = 0; t0 < T_FRAMES; t0 += KX_BVH_KIMODO_LANES) {
@@ -75,6 +75,13 @@ static void run_all(void) {
 static void test_block_is_scalar_chain(void **state) {
   (void)state;
   run_all();
+}
+
+static void test_block_is_scalar_chain_avx_only(void **state) {
+  (void)state;
+  kx_simd_force(KX_SIMD_AVX); /* 8 frames a step, as CPUs without AVX-512 */
+  run_all();
+  kx_simd_force(KX_SIMD_AUTO);
 }
 
 static void test_block_is_scalar_chain_without_avx(void **state) {
@@ -121,6 +128,7 @@ static void test_euler_paths(void **state) {
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_block_is_scalar_chain),
+      cmocka_unit_test(test_block_is_scalar_chain_avx_only),
       cmocka_unit_test(test_block_is_scalar_chain_without_avx),
       cmocka_unit_test(test_euler_paths),
   };

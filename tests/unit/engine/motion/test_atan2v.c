@@ -113,6 +113,9 @@ static void test_f32_rounds_as_double(void **state) {
   assert_true(near > third / 2); /* the hard cases were hard */
   kx_simd_force(KX_SIMD_SCALAR);
   kx_atan2v_f32(y, x, fs, N);
+  assert_memory_equal(f, fs, N * sizeof *f);
+  kx_simd_force(KX_SIMD_AVX); /* the 4-lane loop of CPUs without AVX-512 */
+  kx_atan2v_f32(y, x, fs, N);
   kx_simd_force(KX_SIMD_AUTO);
   assert_memory_equal(f, fs, N * sizeof *f);
   print_message("path %s: %d float32 angles, %zu of them at a rounding boundary\n", kx_simd_path(),
@@ -194,6 +197,11 @@ static void test_bvh_same_on_both_paths(void **state) {
   char *v = bvh_of(&m, &lv);
   kx_simd_force(KX_SIMD_SCALAR);
   char *s = bvh_of(&m, &ls);
+  assert_int_equal(lv, ls);
+  assert_memory_equal(v, s, lv);
+  free(s);
+  kx_simd_force(KX_SIMD_AVX); /* AVX without AVX-512: 8 frames a block, 4 atan2 a call */
+  s = bvh_of(&m, &ls);
   kx_simd_force(KX_SIMD_AUTO);
   assert_int_equal(lv, ls);
   assert_memory_equal(v, s, lv);

@@ -1,0 +1,107 @@
+/* kx_bvh_kimodo_locals_block's AVX-512 build: bvh_lanes.h's chain 16 frames a block, one
+ * frame a lane of one register, then every joint's angles from the lanes as
+ * bvh_kimodo_avx.c's euler_v computes them for 8 (the same operations on each lane, no FMA:
+ * the same floats), atan2 8 lanes a call (atan2v_avx512.h). Built with the AVX-512 flags
+ * and called only where the CPU has them (bvh_kimodo.c). */
+#define KX_BVH_LANES_N 16
+#include "export/bvh_lanes.h"
+
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+
+#include "motion/atan2v_avx512.h"
+
+void kx_bvh_kimodo_block_avx512(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                                float *zyx);
+
+static inline __m512 sel(__mmask16 mask, __m512 a, __m512 b) {
+  return _mm512_mask_blend_ps(mask, b, a);
+}
+
+/* The three angles (radians, rounded to float32) of 8 lanes, from the entries as floats. */
+static inline void angles8(__m256 r00, __m256 r10, __m256 r20, __m256 r21, __m256 r22,
+                           __m256 out[3]) {
+  const __m512d s = _mm512_cvtps_pd(r20), zero = _mm512_setzero_pd();
+  const __m512d c2 = _mm512_sub_pd(_mm512_set1_pd(1.0), _mm512_mul_pd(s, s));
+  const __m512d cy =
+      _mm512_sqrt_pd(_mm512_maskz_mov_pd(_mm512_cmp_pd_mask(c2, zero, _CMP_GT_OQ), c2));
+  out[0] = kx_atan2f8_avx512(_mm512_cvtps_pd(r10), _mm512_cvtps_pd(r00)); /* Z */
+  out[1] = kx_atan2f8_avx512(_mm512_xor_pd(s, _mm512_set1_pd(-0.0)), cy); /* Y: -s */
+  out[2] = kx_atan2f8_avx512(_mm512_cvtps_pd(r21), _mm512_cvtps_pd(r22)); /* X */
+}
+
+static inline __m256 lo8(__m512 v) { return _mm512_castps512_ps256(v); }
+static inline __m256 hi8(__m512 v) {
+  return _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(v), 1));
+}
+
+/* Z, Y, X (degrees, float32) of the 16 rotations whose entries are m[0..8], one a lane:
+ * quat_f's four candidates, the largest by masks (the first of equals, as argmax), glm's
+ * mat3_cast, the angles. */
+static void euler_v(const __m512 *m, __m512 out[3]) {
+  const __m512 m00 = m[0], m01 = m[1], m02 = m[2], m10 = m[3], m11 = m[4], m12 = m[5];
+  const __m512 m20 = m[6], m21 = m[7], m22 = m[8];
+  const __m512 one = _mm512_set1_ps(1.0f), zero = _mm512_setzero_ps();
+  const __m512 x[4] = {_mm512_add_ps(_mm512_add_ps(_mm512_add_ps(one, m00), m11), m22),
+                       _mm512_sub_ps(_mm512_sub_ps(_mm512_add_ps(one, m00), m11), m22),
+                       _mm512_sub_ps(_mm512_add_ps(_mm512_sub_ps(one, m00), m11), m22),
+                       _mm512_add_ps(_mm512_sub_ps(_mm512_sub_ps(one, m00), m11), m22)};
+  __m512 a[4];
+  for (int i = 0; i < 4; i++)
+    a[i] = sel(_mm512_cmp_ps_mask(x[i], zero, _CMP_GT_OQ), _mm512_sqrt_ps(x[i]), zero);
+  __m512 best = a[0];
+  for (int i = 1; i < 4; i++) best = sel(_mm512_cmp_ps_mask(a[i], best, _CMP_GT_OQ), a[i], best);
+  __mmask16 is[4], left = 0xffff;
+  for (int i = 0; i < 4; i++) {
+    is[i] = left & _mm512_cmp_ps_mask(a[i], best, _CMP_EQ_OQ);
+    left &= (__mmask16)~is[i];
+  }
+  const __m512 tenth = _mm512_set1_ps(0.1f);
+  const __m512 d = _mm512_mul_ps(_mm512_set1_ps(2.0f),
+                                 sel(_mm512_cmp_ps_mask(best, tenth, _CMP_GT_OQ), best, tenth));
+  const __m512 A = _mm512_sub_ps(m21, m12), B = _mm512_sub_ps(m02, m20),
+               C = _mm512_sub_ps(m10, m01);
+  const __m512 D = _mm512_add_ps(m10, m01), E = _mm512_add_ps(m02, m20),
+               F = _mm512_add_ps(m12, m21);
+  __m512 s[4];
+  for (int i = 0; i < 4; i++) s[i] = _mm512_mul_ps(a[i], a[i]);
+#define KX_PICK(c0, c1, c2, c3) sel(is[0], c0, sel(is[1], c1, sel(is[2], c2, c3)))
+  const __m512 w = _mm512_div_ps(KX_PICK(s[0], A, B, C), d);
+  const __m512 qx = _mm512_div_ps(KX_PICK(A, s[1], D, E), d);
+  const __m512 qy = _mm512_div_ps(KX_PICK(B, D, s[2], F), d);
+  const __m512 qz = _mm512_div_ps(KX_PICK(C, E, F, s[3]), d);
+#undef KX_PICK
+  const __m512 two = _mm512_set1_ps(2.0f);
+  const __m512 r00 = _mm512_sub_ps(
+      one, _mm512_mul_ps(two, _mm512_add_ps(_mm512_mul_ps(qy, qy), _mm512_mul_ps(qz, qz))));
+  const __m512 r10 = _mm512_mul_ps(two, _mm512_add_ps(_mm512_mul_ps(qx, qy), _mm512_mul_ps(w, qz)));
+  const __m512 r20 = _mm512_mul_ps(two, _mm512_sub_ps(_mm512_mul_ps(qx, qz), _mm512_mul_ps(w, qy)));
+  const __m512 r21 = _mm512_mul_ps(two, _mm512_add_ps(_mm512_mul_ps(qy, qz), _mm512_mul_ps(w, qx)));
+  const __m512 r22 = _mm512_sub_ps(
+      one, _mm512_mul_ps(two, _mm512_add_ps(_mm512_mul_ps(qx, qx), _mm512_mul_ps(qy, qy))));
+  __m256 l[3], h[3];
+  angles8(lo8(r00), lo8(r10), lo8(r20), lo8(r21), lo8(r22), l);
+  angles8(hi8(r00), hi8(r10), hi8(r20), hi8(r21), hi8(r22), h);
+  const __m512 deg = _mm512_set1_ps(57.295779513082320876798154814105f);
+  for (int c = 0; c < 3; c++) /* glm::degrees in float32 */
+    out[c] = _mm512_mul_ps(
+        _mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_castps_pd(l[c])),
+                                            _mm256_castps_pd(h[c]), 1)),
+        deg);
+}
+
+void kx_bvh_kimodo_block_avx512(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                                float *zyx) {
+  const kx_vf *lanes = kx_bvh_lanes_block(k, t0, n, work, lp);
+  const int J = k->J;
+  for (int j = 0; j < J; j++) {
+    __m512 v[9], out[3];
+    for (int e = 0; e < 9; e++) v[e] = (__m512)lanes[9 * j + e];
+    euler_v(v, out);
+    float o[3][16];
+    for (int c = 0; c < 3; c++) _mm512_storeu_ps(o[c], out[c]);
+    for (int l = 0; l < n; l++)
+      for (int c = 0; c < 3; c++) zyx[((size_t)l * J + j) * 3 + c] = o[c][l];
+  }
+}
+#endif
