@@ -248,7 +248,8 @@ typedef struct bvh_frame_work {
                                                                   computed them (AVX) */
   float batch[KX_MOTION_MAX_JOINTS * 9];
   float zyxf[KX_MOTION_MAX_JOINTS * 3];
-  float nums[3 + KX_MOTION_MAX_JOINTS * 3]; /* write_frame_all: a line's numbers */
+  float nums[3 + KX_MOTION_MAX_JOINTS * 3];  /* write_frame_all: a line's numbers */
+  float chain[2 * KX_MOTION_MAX_JOINTS * 9]; /* kx_bvh_kimodo_locals' work space */
 } bvh_frame_work;
 
 /* One motion line. Room for the whole line is made once; the values were validated finite
@@ -459,7 +460,9 @@ typedef struct bvh_run {
   void *lanes;
   bvh_kept kept;
   kx_bvh_kimodo chain;
-  int all; /* write_frame_all may write the lines: kimodo, nothing kept, AVX-512's numbers */
+  /* write_frame_all may write the lines: kimodo, nothing kept, AVX-512 (its numbers, and
+   * a block of angles without the locals) */
+  int all;
 } bvh_run;
 
 static void run_free(bvh_run *r) {
@@ -532,10 +535,10 @@ static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
   int block_angles = 0;
   for (int t = t0; t < t1; t++) {
     const int b = (t - t0) % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block at once */
-    if (r->o.kimodo && b == 0)
+    if (r->o.kimodo && b == 0)                    /* write_frame_all needs only the angles */
       block_angles = kx_bvh_kimodo_locals_block(
           &r->chain, t, t1 - t < KX_BVH_KIMODO_LANES ? t1 - t : KX_BVH_KIMODO_LANES, r->lanes,
-          r->w->lp, r->w->zyxb);
+          r->all ? NULL : r->w->lp, r->w->zyxb);
     const float *zyx = block_angles ? r->w->zyxb + (size_t)b * J * 3 : NULL;
     if (zyx && r->all) {
       const int rc = write_frame_all(&r->o, m, t, r->order, r->js, zyx, r->w, err);
@@ -544,6 +547,8 @@ static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
           return -1;
         continue;
       }
+      /* write_frame_kimodo's line: this frame's locals (the block's bits) */
+      kx_bvh_kimodo_locals(&r->chain, t, r->w->chain, r->w->lp + (size_t)b * J * 9);
     }
     if ((r->o.kimodo ? write_frame_kimodo(&r->o, m, t, r->order, r->js,
                                           r->w->lp + (size_t)b * J * 9, zyx, &r->kept, r->w, err)

@@ -80,7 +80,8 @@ static inline void from_lanes(const kx_vf *src, size_t row, int n, float *dst) {
   }
 }
 
-/* Fills lp and returns the lanes holding it (9 vectors a joint), valid until work is reused. */
+/* Fills lp (unless NULL) and returns the lanes holding it (9 vectors a joint), valid until
+ * work is reused. */
 static inline const kx_vf *kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, int n, void *work,
                                               float *lp) {
   const int J = k->J;
@@ -98,7 +99,8 @@ static inline const kx_vf *kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, in
     L = c;
   }
   if (!k->S) {
-    from_lanes(L, row, n, lp);
+    if (lp)
+      from_lanes(L, row, n, lp);
     return L;
   }
   kx_vf *g = L == a ? b : a, *gs = L == a ? c : b; /* the two not holding L */
@@ -106,7 +108,8 @@ static inline const kx_vf *kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, in
   for (int j = 0; j < J; j++) mul_vs(g + 9 * j, k->S[j], gs + 9 * j);
   kx_vf *out = g; /* g is no longer needed */
   locals_v(k->parents, J, gs, out);
-  from_lanes(out, row, n, lp);
+  if (lp)
+    from_lanes(out, row, n, lp);
   return out;
 }
 

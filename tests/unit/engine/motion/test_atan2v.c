@@ -173,6 +173,14 @@ static char *bvh_of(const kx_motion *m, size_t *len) {
   return out;
 }
 
+static int has_text(const char *s, size_t n, const char *want) {
+  const size_t k = strlen(want);
+  for (size_t i = 0; i + k <= n; i++)
+    if (memcmp(s + i, want, k) == 0)
+      return 1;
+  return 0;
+}
+
 static void test_bvh_same_on_both_paths(void **state) {
   (void)state;
   enum { T = 40, J = 30 };
@@ -193,8 +201,14 @@ static void test_bvh_same_on_both_paths(void **state) {
   kx_error err;
   if (kx_motion_build(&in, &m, &err) != 0)
     fail_msg("%s", err.message);
+  /* a root beyond float32 centimetres (the double path) and roots from 1000 cm up (the
+   * numbers' scalar code): the AVX-512 line writer hands those on */
+  m.root_positions[3 * 5] = 3e38f;
+  m.root_positions[3 * 9 + 1] = -50.0f;
+  m.root_positions[3 * 23 + 2] = 123456.7f;
   size_t lv, ls;
   char *v = bvh_of(&m, &lv);
+  assert_true(has_text(v, lv, "e+40 ") && has_text(v, lv, " -5000.0 "));
   kx_simd_force(KX_SIMD_SCALAR);
   char *s = bvh_of(&m, &ls);
   assert_int_equal(lv, ls);
