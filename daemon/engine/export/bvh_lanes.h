@@ -88,7 +88,8 @@ static inline const kx_vf *kx_bvh_lanes_block(const kx_bvh_kimodo *k, int t0, in
   const size_t row = (size_t)J * 9;
   kx_vf *a = work, *b = a + row, *c = b + row;
   const kx_vf *L = a;
-  to_lanes(k->local + (size_t)t0 * row, row, n, a);
+  if (!k->from_globals || !k->global) /* else a is only scratch below */
+    to_lanes(k->local + (size_t)t0 * row, row, n, a);
   if (k->from_globals) {
     const kx_vf *G = b;
     if (k->global)
