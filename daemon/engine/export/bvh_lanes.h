@@ -63,8 +63,13 @@ static inline void globals_v(const int *parents, int J, const kx_vf *l, kx_vf *g
   }
 }
 
-/* [n frames][J·9] floats into lanes (the last frame repeated in the lanes beyond n) */
+/* [n frames][J·9] floats into lanes (the last frame repeated in the lanes beyond n); an
+ * includer may bring its own (KX_BVH_TO_LANES: transposes) */
 static inline void to_lanes(const float *src, size_t row, int n, kx_vf *dst) {
+#ifdef KX_BVH_TO_LANES
+  KX_BVH_TO_LANES(src, row, n, dst);
+  return;
+#endif
   float *d = (float *)dst;
   for (int l = 0; l < KX_BVH_LANES_N; l++) {
     const float *s = src + (size_t)(l < n ? l : n - 1) * row;
