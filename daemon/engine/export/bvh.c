@@ -416,13 +416,13 @@ bad:
 }
 
 /* write_frame_kimodo's line where nothing is kept from a file and the block gave every
- * joint's angles (zyx): the line's numbers gathered in file order and formatted in one
+ * joint's angles (angle c of joint j at zyx[(3j + c)·stride]): the line's numbers gathered in file order and formatted in one
  * kx_fmt_round6f_n call (an unchanged joint's kept text is the text it gets anyway).
  * Returns 1, writing nothing, when the line needs write_frame_kimodo: a value not finite
  * (its error), or root centimetres beyond float32. */
 static int write_frame_all(bvh_out *o, const kx_motion *m, int t, const int *order,
-                           const bvh_joint_state *js, const float *zyx, bvh_frame_work *w,
-                           kx_error *err) {
+                           const bvh_joint_state *js, const float *zyx, size_t stride,
+                           bvh_frame_work *w, kx_error *err) {
   const int J = m->J;
   float *v = w->nums;
   size_t n = 0;
@@ -430,7 +430,8 @@ static int write_frame_all(bvh_out *o, const kx_motion *m, int t, const int *ord
     const int j = order[k];
     if (js[j].sp == NULL) /* Hips: the root position, float32 centimetres (numpy's ·100) */
       for (int c = 0; c < 3; c++) v[n++] = m->root_positions[(size_t)t * 3 + c] * 100.0f;
-    v[n] = zyx[3 * j], v[n + 1] = zyx[3 * j + 1], v[n + 2] = zyx[3 * j + 2];
+    const float *z = zyx + (size_t)(3 * j) * stride; /* angle c at z[c·stride] */
+    v[n] = z[0], v[n + 1] = z[stride], v[n + 2] = z[2 * stride];
     n += 3;
   }
   uint32_t top = 0; /* the largest exponent field: 0xff only for inf and NaN */
@@ -539,9 +540,13 @@ static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
       block_angles = kx_bvh_kimodo_locals_block(
           &r->chain, t, t1 - t < KX_BVH_KIMODO_LANES ? t1 - t : KX_BVH_KIMODO_LANES, r->lanes,
           r->all ? NULL : r->w->lp, r->w->zyxb);
-    const float *zyx = block_angles ? r->w->zyxb + (size_t)b * J * 3 : NULL;
+    /* the block's angles of frame t: angle c of joint j at zyx[(3j + c)·stride] */
+    const size_t stride = block_angles == 2 ? KX_BVH_KIMODO_LANES : 1;
+    const float *zyx = !block_angles       ? NULL
+                       : block_angles == 2 ? r->w->zyxb + b
+                                           : r->w->zyxb + (size_t)b * J * 3;
     if (zyx && r->all) {
-      const int rc = write_frame_all(&r->o, m, t, r->order, r->js, zyx, r->w, err);
+      const int rc = write_frame_all(&r->o, m, t, r->order, r->js, zyx, stride, r->w, err);
       if (rc <= 0) {
         if (rc < 0)
           return -1;
@@ -549,6 +554,10 @@ static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
       }
       /* write_frame_kimodo's line: this frame's locals (the block's bits) */
       kx_bvh_kimodo_locals(&r->chain, t, r->w->chain, r->w->lp + (size_t)b * J * 9);
+    }
+    if (stride > 1) { /* write_frame_kimodo reads [J][3] */
+      for (int i = 0; i < 3 * J; i++) r->w->zyxf[i] = zyx[(size_t)i * stride];
+      zyx = r->w->zyxf;
     }
     if ((r->o.kimodo ? write_frame_kimodo(&r->o, m, t, r->order, r->js,
                                           r->w->lp + (size_t)b * J * 9, zyx, &r->kept, r->w, err)

@@ -109,7 +109,7 @@ int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work
 #ifdef KX_BVH_AVX
   if (kx_simd_avx512()) { /* bvh_kimodo_avx512.c: 16 frames in one step */
     kx_bvh_kimodo_block_avx512(k, t0, n, work, lp, zyx);
-    return 1;
+    return 2;
   }
 #endif
   const size_t row = (size_t)k->J * 9;

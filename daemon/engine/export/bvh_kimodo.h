@@ -30,10 +30,11 @@ void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp)
 size_t kx_bvh_kimodo_block_work(int J);
 
 /* kx_bvh_kimodo_locals of frames t0 .. t0+n-1 (1 <= n <= KX_BVH_KIMODO_LANES) at once, the
- * same bits: lp [n][J·9] (16 frames a step with AVX-512, else 8). Returns 1 when it also
- * wrote every joint's kx_bvh_kimodo_euler angles, zyx [n][J][3] (the AVX and AVX-512 paths,
- * from the lanes), 0 when zyx is untouched. With AVX-512 (kx_simd_avx512) lp may be NULL:
- * the angles only. */
+ * same bits: lp [n][J·9] (16 frames a step with AVX-512, else 8). It also writes every
+ * joint's kx_bvh_kimodo_euler angles from the lanes on the AVX paths: returns 1 for zyx
+ * [n][J][3] (AVX), 2 for zyx [J·3][KX_BVH_KIMODO_LANES], angle c of joint j of frame t0 + l
+ * at zyx[(3j + c)·KX_BVH_KIMODO_LANES + l] (AVX-512, lanes beyond n repeating frame n-1),
+ * 0 when zyx is untouched. With AVX-512 (kx_simd_avx512) lp may be NULL: the angles only. */
 int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                                float *zyx);
 

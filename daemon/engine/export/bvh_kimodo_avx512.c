@@ -137,15 +137,11 @@ static void euler_v(const __m512 *m, __m512 out[3]) {
 void kx_bvh_kimodo_block_avx512(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                                 float *zyx) {
   const kx_vf *lanes = kx_bvh_lanes_block(k, t0, n, work, lp);
-  const int J = k->J;
-  for (int j = 0; j < J; j++) {
+  for (int j = 0; j < k->J; j++) { /* zyx [J·3][16]: lane-major, as the lanes are */
     __m512 v[9], out[3];
     for (int e = 0; e < 9; e++) v[e] = (__m512)lanes[9 * j + e];
     euler_v(v, out);
-    float o[3][16];
-    for (int c = 0; c < 3; c++) _mm512_storeu_ps(o[c], out[c]);
-    for (int l = 0; l < n; l++)
-      for (int c = 0; c < 3; c++) zyx[((size_t)l * J + j) * 3 + c] = o[c][l];
+    for (int c = 0; c < 3; c++) _mm512_storeu_ps(zyx + (size_t)(3 * j + c) * 16, out[c]);
   }
 }
 #endif

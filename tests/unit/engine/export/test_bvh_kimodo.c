@@ -34,13 +34,20 @@ static void check_chain(int from_globals, int with_s, int with_global) {
   float *got = malloc(KX_BVH_KIMODO_LANES * row * sizeof(float));
   float *zyx = malloc(KX_BVH_KIMODO_LANES * (size_t)J * 3 * sizeof(float));
   float *zyx_want = malloc((size_t)J * 3 * sizeof(float));
+  float *zyx_frames = malloc(KX_BVH_KIMODO_LANES * (size_t)J * 3 * sizeof(float));
   void *lanes = aligned_alloc(64, kx_bvh_kimodo_block_work(J));
-  assert_true(work && want && got && zyx && zyx_want && lanes);
+  assert_true(work && want && got && zyx && zyx_want && zyx_frames && lanes);
   const kx_simd_mode mode = kx_simd_forced();
   for (int t0 = 0; t0 < T_FRAMES; t0 += KX_BVH_KIMODO_LANES) {
     const int n = T_FRAMES - t0 < KX_BVH_KIMODO_LANES ? T_FRAMES - t0 : KX_BVH_KIMODO_LANES;
     const int angles = kx_bvh_kimodo_locals_block(&k, t0, n, lanes, got, zyx);
-    assert_int_equal(angles, kx_simd_avx());
+    assert_int_equal(angles, kx_simd_avx512() ? 2 : kx_simd_avx());
+    if (angles == 2) /* [J·3][lanes] -> [n][J][3] */
+      for (int i = 0; i < n; i++)
+        for (int a = 0; a < J * 3; a++)
+          zyx_frames[(size_t)i * J * 3 + a] = zyx[(size_t)a * KX_BVH_KIMODO_LANES + i];
+    else if (angles)
+      memcpy(zyx_frames, zyx, (size_t)n * J * 3 * sizeof(float));
     for (int i = 0; i < n; i++) {
       kx_bvh_kimodo_locals(&k, t0 + i, work, want);
       if (memcmp(want, got + (size_t)i * row, row * sizeof(float)) != 0)
@@ -51,13 +58,14 @@ static void check_chain(int from_globals, int with_s, int with_global) {
       kx_simd_force(KX_SIMD_SCALAR); /* the reference: the scalar angles of the scalar chain */
       kx_bvh_kimodo_euler(want, J, zyx_want);
       kx_simd_force(mode);
-      if (memcmp(zyx_want, zyx + (size_t)i * J * 3, (size_t)J * 3 * sizeof(float)) != 0)
+      if (memcmp(zyx_want, zyx_frames + (size_t)i * J * 3, (size_t)J * 3 * sizeof(float)) != 0)
         fail_msg("frame %d (from_globals %d, S %d, global %d): the block's angles differ", t0 + i,
                  from_globals, with_s, with_global);
     }
   }
   free(zyx);
   free(zyx_want);
+  free(zyx_frames);
   free(local);
   free(global);
   free(work);
