@@ -1,5 +1,5 @@
 /* kx_fmt_round6f_n's AVX-512 loop (numfmt.h), 16 numbers at a time: round6f_fast's exact
- * rounding in 64-bit lanes, the digits by multiply-shift, and each number's text in a
+ * rounding (in doubles, where it is exact), the digits by multiply-shift, and each number's text in a
  * 16-byte slot of fixed places ("-ddd.dddddd " or "-d.de-0X ") whose unwanted bytes (the
  * sign, leading and trailing zeros) VBMI2's byte compress drops. A batch holding a value
  * the slots cannot (from 1000 up, NaN, inf) is formatted by the scalar code. Built with the
@@ -34,20 +34,12 @@ static inline __m512i triple(__m512i x) {
       _mm512_add_epi32(a, _mm512_add_epi32(_mm512_slli_epi32(b, 8), _mm512_slli_epi32(c, 16))));
 }
 
-/* round6f_fast's q (v·10^6 rounded, ties to even) of 8 float32 bit patterns */
-static inline __m256i round_q8(__m256i bits) {
-  const __m512i b = _mm512_cvtepu32_epi64(bits);
-  const __m512i one = _mm512_set1_epi64(1);
-  const __m512i m = _mm512_or_si512(_mm512_and_si512(b, _mm512_set1_epi64(0x7fffff)),
-                                    _mm512_set1_epi64(0x800000));
-  /* v = m·2^-sh; from 2^64 on the shifts give 0, so tiny values round to 0 */
-  const __m512i sh = _mm512_sub_epi64(
-      _mm512_set1_epi64(150), _mm512_and_si512(_mm512_srli_epi64(b, 23), _mm512_set1_epi64(0xff)));
-  const __m512i n = _mm512_mul_epu32(m, _mm512_set1_epi64(1000000));
-  const __m512i half = _mm512_sub_epi64(_mm512_sllv_epi64(one, _mm512_sub_epi64(sh, one)), one);
-  const __m512i odd = _mm512_and_si512(_mm512_srlv_epi64(n, sh), one);
-  const __m512i q = _mm512_srlv_epi64(_mm512_add_epi64(n, _mm512_add_epi64(half, odd)), sh);
-  return _mm512_cvtepi64_epi32(q);
+/* round6f_fast's q (|v|·10^6 rounded, ties to even) of 8 float32: m·2^e times 10^6 =
+ * m·15625·2^(e+6) has at most 24 + 14 significant bits, so the double product is exact, and
+ * its conversion rounds it as the integer code does (for |v| < 2^31 / 10^6) */
+static inline __m256i round_q8(__m256 a) {
+  const __m512d d = _mm512_mul_pd(_mm512_cvtps_pd(a), _mm512_set1_pd(1e6));
+  return _mm512_cvt_roundpd_epi32(d, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
 }
 
 /* numbers 4r + k in lane 4k + r: the 4x4 transpose within 128-bit lanes then leaves numbers
@@ -60,9 +52,10 @@ static char *batch(const float *v, size_t n, char *p) {
   const __mmask16 valid = (__mmask16)(n >= 16 ? 0xffff : (1u << n) - 1);
   const __m512i order = _mm512_loadu_si512(kx_slot_order);
   const __m512i bits = _mm512_permutexvar_epi32(order, _mm512_maskz_loadu_epi32(valid, v));
-  const __m512i q =
-      _mm512_inserti64x4(_mm512_castsi256_si512(round_q8(_mm512_castsi512_si256(bits))),
-                         round_q8(_mm512_extracti64x4_epi64(bits, 1)), 1);
+  const __m512 av = _mm512_castsi512_ps(_mm512_and_si512(bits, _mm512_set1_epi32(0x7fffffff)));
+  const __m256 a_hi = _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(av), 1));
+  const __m512i q = _mm512_inserti64x4(_mm512_castsi256_si512(round_q8(_mm512_castps512_ps256(av))),
+                                       round_q8(a_hi), 1);
   const __m512i be = _mm512_and_si512(_mm512_srli_epi32(bits, 23), _mm512_set1_epi32(0xff));
   if (_mm512_cmpgt_epu32_mask(be, _mm512_set1_epi32(136)) |
       _mm512_cmpge_epu32_mask(q, _mm512_set1_epi32(1000000000)))
