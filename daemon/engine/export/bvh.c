@@ -434,19 +434,16 @@ static int write_frame_all(bvh_out *o, const kx_motion *m, int t, const int *ord
     v[n] = z[0], v[n + 1] = z[stride], v[n + 2] = z[2 * stride];
     n += 3;
   }
-  uint32_t top = 0; /* the largest exponent field: 0xff only for inf and NaN */
-  for (size_t i = 0; i < n; i++) {
-    uint32_t bits;
-    memcpy(&bits, v + i, sizeof bits);
-    bits &= 0x7f800000u;
-    top = bits > top ? bits : top;
-  }
-  if (top == 0x7f800000u)
-    return 1;
   if (out_room(o, frame_text_max(J) + KX_FMT_N_SLACK, err) < 0)
     return -1;
+  const size_t start = o->len;
   out_mem(o, bvh_root_zeros_kimodo, sizeof bvh_root_zeros_kimodo - 1);
-  o->len += kx_fmt_round6f_n(v, n, o->buf + o->len);
+  const size_t len = kx_fmt_round6f_n(v, n, o->buf + o->len);
+  if (len == 0) { /* a value not finite: taken back */
+    o->len = start;
+    return 1;
+  }
+  o->len += len;
   o->buf[o->len++] = '\n'; /* bvhio ends the line after its last separator */
   return 0;
 }

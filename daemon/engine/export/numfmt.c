@@ -492,6 +492,8 @@ size_t kx_fmt_round6f_n(const float *v, size_t n, char *out) {
   char *p = out;
   for (size_t i = 0; i < n; i++) {
     size_t len = round6f_fast(v[i], p);
+    if (!len && !isfinite(v[i]))
+      return 0;
     p += len ? len : kx_fmt_round6f(v[i], p);
     *p++ = ' ';
   }

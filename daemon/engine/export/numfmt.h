@@ -51,8 +51,8 @@ size_t kx_fmt_round6f_3(const float *v, char *out);
 #define KX_FMT_N_SLACK 64
 
 /* kx_fmt_round6f of v[0] .. v[n-1], each followed by a space (no NUL): with AVX-512
- * (simd.h) 16 numbers at a time, the same bytes. Returns the length; may write on the
- * KX_FMT_N_SLACK bytes after it. */
+ * (simd.h) 16 numbers at a time, the same bytes. Returns the length, or 0 when a value is
+ * not finite (the text is then unusable); may write on the KX_FMT_N_SLACK bytes after it. */
 size_t kx_fmt_round6f_n(const float *v, size_t n, char *out);
 
 #endif

@@ -2,10 +2,12 @@
  * rounding (in doubles, where it is exact), the digits by multiply-shift, and each number's text in a
  * 16-byte slot of fixed places ("-ddd.dddddd " or "-d.de-0X ") whose unwanted bytes (the
  * sign, leading and trailing zeros) VBMI2's byte compress drops. A batch holding a value
- * the slots cannot (from 1000 up, NaN, inf) is formatted by the scalar code. Built with the
+ * the slots cannot (from 1000 up, NaN, inf) is formatted by the scalar code (0 for NaN and
+ * inf). Built with the
  * AVX-512 flags (CMakeLists.txt) and called only where the CPU has them (numfmt.c). */
 #include <stddef.h>
 #include <stdint.h>
+#include <string.h>
 
 #include "export/numfmt.h"
 
@@ -138,6 +140,10 @@ size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out) {
       continue;
     }
     for (size_t j = 0; j < m; j++) { /* the scalar code's bytes */
+      uint32_t bits;
+      memcpy(&bits, v + i + j, sizeof bits);
+      if ((bits & 0x7f800000u) == 0x7f800000u) /* inf, NaN */
+        return 0;
       p += kx_fmt_round6f(v[i + j], p);
       *p++ = ' ';
     }

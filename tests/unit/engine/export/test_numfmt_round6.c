@@ -168,6 +168,14 @@ static void check_list(const float *v, size_t n) {
   memset(got, 0x5a, sizeof got);
   const size_t room = len + KX_FMT_N_SLACK; /* len < 40 · 24 here */
   size_t got_len = kx_fmt_round6f_n(v, n, got);
+  int finite = 1;
+  for (size_t i = 0; i < n; i++) finite &= isfinite(v[i]) != 0;
+  if (!finite) { /* 0: the caller's error */
+    if (got_len != 0)
+      fail_msg("kx_fmt_round6f_n of %zu from %a (%s): %zu for a value not finite", n, (double)v[0],
+               kx_simd_path(), got_len);
+    return;
+  }
   if (got_len != len || memcmp(got, want, len) != 0)
     fail_msg("kx_fmt_round6f_n of %zu from %a (%s): \"%.*s\", want \"%.*s\"", n, (double)v[0],
              kx_simd_path(), (int)got_len, got, (int)len, want);
