@@ -36,6 +36,37 @@ static inline __m512i triple(__m512i x) {
       _mm512_add_epi32(a, _mm512_add_epi32(_mm512_slli_epi32(b, 8), _mm512_slli_epi32(c, 16))));
 }
 
+/* the bytes of vpermt2b: from each 32-bit lane of ab (x/100 + '0', x/10 % 10 + '0' as
+ * 16-bit words, hi then lo) and cc (x % 10 + '0', the same), hi's three digits into bytes
+ * 1..3 and lo's into bytes 0..2 */
+#define KX_HI(i) 0, 4 * (i), 4 * (i) + 1, 64 + 4 * (i)
+#define KX_LO(i) 4 * (i) + 2, 4 * (i) + 3, 64 + 4 * (i) + 2, 0
+static const uint8_t kx_hi_bytes[64] = {
+    KX_HI(0), KX_HI(1), KX_HI(2),  KX_HI(3),  KX_HI(4),  KX_HI(5),  KX_HI(6),  KX_HI(7),
+    KX_HI(8), KX_HI(9), KX_HI(10), KX_HI(11), KX_HI(12), KX_HI(13), KX_HI(14), KX_HI(15)};
+static const uint8_t kx_lo_bytes[64] = {
+    KX_LO(0), KX_LO(1), KX_LO(2),  KX_LO(3),  KX_LO(4),  KX_LO(5),  KX_LO(6),  KX_LO(7),
+    KX_LO(8), KX_LO(9), KX_LO(10), KX_LO(11), KX_LO(12), KX_LO(13), KX_LO(14), KX_LO(15)};
+#undef KX_HI
+#undef KX_LO
+
+/* The six decimals: hl holds hi | lo << 16 (each < 1000) a lane; their digits in 16-bit
+ * lanes (x/100 as (x·656) >> 16, r/10 as (r·6554) >> 16: exact below 1000 and 100), th8
+ * gets hi's in bytes 1..3, tl lo's in bytes 0..2 (the other byte 0) */
+static inline void decimals(__m512i hl, __m512i *th8, __m512i *tl) {
+  const __m512i a = _mm512_mulhi_epu16(hl, _mm512_set1_epi16(656));
+  const __m512i r = _mm512_sub_epi16(hl, _mm512_mullo_epi16(a, _mm512_set1_epi16(100)));
+  const __m512i t = _mm512_mulhi_epu16(r, _mm512_set1_epi16(6554));
+  const __m512i u = _mm512_sub_epi16(r, _mm512_mullo_epi16(t, _mm512_set1_epi16(10)));
+  const __m512i ab =
+      _mm512_add_epi16(_mm512_or_si512(a, _mm512_slli_epi16(t, 8)), _mm512_set1_epi16(0x3030));
+  const __m512i cc = _mm512_add_epi16(u, _mm512_set1_epi16(0x30));
+  *th8 = _mm512_maskz_permutex2var_epi8(0xeeeeeeeeeeeeeeeeull, ab, _mm512_loadu_si512(kx_hi_bytes),
+                                        cc);
+  *tl = _mm512_maskz_permutex2var_epi8(0x7777777777777777ull, ab, _mm512_loadu_si512(kx_lo_bytes),
+                                       cc);
+}
+
 /* round6f_fast's q (|v|·10^6 rounded, ties to even) of 8 float32: m·2^e times 10^6 =
  * m·15625·2^(e+6) has at most 24 + 14 significant bits, so the double product is exact, and
  * its conversion rounds it as the integer code does (for |v| < 2^31 / 10^6) */
@@ -66,7 +97,9 @@ static char *batch(const float *v, size_t n, char *p) {
   const __m512i fr = _mm512_sub_epi32(q, _mm512_mullo_epi32(ip, _mm512_set1_epi32(1000000)));
   const __m512i hi = div_magic(fr, 1099511628u, 40); /* fr / 1000 for fr < 2^20 */
   const __m512i lo = _mm512_sub_epi32(fr, _mm512_mullo_epi32(hi, _mm512_set1_epi32(1000)));
-  const __m512i ti = triple(ip), th = triple(hi), tl = triple(lo);
+  const __m512i ti = triple(ip);
+  __m512i th8, tl; /* hi's digits in bytes 1..3, lo's in bytes 0..2 */
+  decimals(_mm512_or_si512(hi, _mm512_slli_epi32(lo, 16)), &th8, &tl);
   const __m512i neg = _mm512_srli_epi32(bits, 31), zeros = _mm512_set1_epi32(0x303030);
   const __m512i sp24 = _mm512_set1_epi32(' ' << 24), ff = _mm512_set1_epi32(0xff);
 
@@ -82,15 +115,17 @@ static char *batch(const float *v, size_t n, char *p) {
   const __m512i kl =
       _mm512_srai_epi32(_mm512_sub_epi32(k31, _mm512_lzcnt_epi32(_mm512_xor_si512(tl, zeros))), 3);
   const __m512i kh =
-      _mm512_srai_epi32(_mm512_sub_epi32(k31, _mm512_lzcnt_epi32(_mm512_xor_si512(th, zeros))), 3);
-  const __m512i k = _mm512_mask_blend_epi32(
-      _mm512_cmpge_epi32_mask(kl, _mm512_setzero_si512()),
-      _mm512_max_epi32(_mm512_add_epi32(kh, _mm512_set1_epi32(1)), _mm512_set1_epi32(1)),
-      _mm512_add_epi32(kl, _mm512_set1_epi32(4)));
+      _mm512_srai_epi32(/* 1..3, or -1 */
+                        _mm512_sub_epi32(k31, _mm512_lzcnt_epi32(_mm512_xor_si512(
+                                                  th8, _mm512_slli_epi32(zeros, 8)))),
+                        3);
+  const __m512i k = _mm512_mask_blend_epi32(_mm512_cmpge_epi32_mask(kl, _mm512_setzero_si512()),
+                                            _mm512_max_epi32(kh, _mm512_set1_epi32(1)),
+                                            _mm512_add_epi32(kl, _mm512_set1_epi32(4)));
   keep = _mm512_or_si512(
       keep, _mm512_sub_epi32(_mm512_sllv_epi32(_mm512_set1_epi32(32), k), _mm512_set1_epi32(32)));
   __m512i a = _mm512_or_si512(_mm512_set1_epi32('-'), _mm512_slli_epi32(ti, 8));
-  __m512i b = _mm512_or_si512(_mm512_set1_epi32('.'), _mm512_slli_epi32(th, 8));
+  __m512i b = _mm512_or_si512(_mm512_set1_epi32('.'), th8);
   __m512i c = _mm512_or_si512(tl, sp24);
 
   /* 1 <= q < 100: repr's exponent form, "-d.de-05 " (q's two digits) or "-de-06 " */

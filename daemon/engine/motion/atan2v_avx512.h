@@ -16,10 +16,11 @@ static inline __m256 kx_atan2f8_avx512(__m512d y, __m512d x) {
   const __m512d d = _mm512_mul_pd(_mm512_abs_pd(a), _mm512_set1_pd(0x1p-40));
   const __m256 lo = _mm512_cvtpd_ps(_mm512_sub_pd(a, d));
   const __m256 hi = _mm512_cvtpd_ps(_mm512_add_pd(a, d));
-  if (_mm256_cmp_ps_mask(lo, hi, _CMP_NEQ_UQ) |
-      _mm512_cmp_pd_mask(a, _mm512_setzero_pd(), _CMP_EQ_OQ))
+  /* one test and branch for both masks */
+  if (!_kortestz_mask8_u8(_mm256_cmp_ps_mask(lo, hi, _CMP_NEQ_UQ),
+                          _mm512_cmp_pd_mask(a, _mm512_setzero_pd(), _CMP_EQ_OQ)))
     return _mm512_cvtpd_ps(Sleef_cinz_atan2d8_u10avx512fnofma(y, x));
-  return _mm512_cvtpd_ps(a);
+  return lo; /* a's float32 too: a - d <= a <= a + d, and a is not 0 (so lo has its sign) */
 }
 #endif
 
