@@ -261,15 +261,19 @@ size_t kx_fmt_sig(double v, int digits, char *out) {
 
 size_t kx_fmt_repr(double v, char *out) {
   char buf[64];
-  int prec = 1;
-  /* correctly rounded to prec digits; the first that reads back is the shortest */
-  for (; prec < 17; prec++) {
-    snprintf(buf, sizeof buf, "%.*e", prec - 1, v);
+  /* correctly rounded to prec digits; the fewest that read back are the shortest. If prec
+   * digits read back so do prec + 1 (the nearest of those is no farther), and 17 always do:
+   * a binary search (5 tries where counting up took up to 17, for 1/30 say) */
+  int lo = 1, hi = 17;
+  while (lo < hi) {
+    const int mid = (lo + hi) / 2;
+    snprintf(buf, sizeof buf, "%.*e", mid - 1, v);
     if (strtod(buf, NULL) == v)
-      break;
+      hi = mid;
+    else
+      lo = mid + 1;
   }
-  if (prec == 17)
-    snprintf(buf, sizeof buf, "%.16e", v);
+  snprintf(buf, sizeof buf, "%.*e", hi - 1, v);
 
   /* split "-d.ddde±XX" into sign, digit string and decimal exponent */
   const char *s = buf;
