@@ -16,8 +16,8 @@
 
 size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out);
 
-/* x / d in each 32-bit lane as (x·magic) >> shift (32 <= shift; exact for the lanes' range,
- * checked in test_numfmt_round6) */
+/* x / d in each 32-bit lane as (x·magic) >> shift (32 <= shift; exact for the lanes' range:
+ * q < 2^30 and fr < 2^20 below, every value checked) */
 static inline __m512i div_magic(__m512i x, uint32_t magic, int shift) {
   const __m512i m = _mm512_set1_epi64(magic);
   const __m512i even = _mm512_srli_epi64(_mm512_mul_epu32(x, m), (unsigned)shift);
@@ -25,22 +25,16 @@ static inline __m512i div_magic(__m512i x, uint32_t magic, int shift) {
   return _mm512_mask_blend_epi32(0xaaaa, even, _mm512_srli_epi64(odd, (unsigned)shift - 32));
 }
 
-/* x < 1000 as three ASCII digits, the hundreds in the low byte */
-static inline __m512i triple(__m512i x) {
-  const __m512i a = _mm512_srli_epi32(_mm512_mullo_epi32(x, _mm512_set1_epi32(41)), 12);
-  const __m512i r = _mm512_sub_epi32(x, _mm512_mullo_epi32(a, _mm512_set1_epi32(100)));
-  const __m512i b = _mm512_srli_epi32(_mm512_mullo_epi32(r, _mm512_set1_epi32(103)), 10);
-  const __m512i c = _mm512_sub_epi32(r, _mm512_mullo_epi32(b, _mm512_set1_epi32(10)));
-  return _mm512_add_epi32(
-      _mm512_set1_epi32(0x303030),
-      _mm512_add_epi32(a, _mm512_add_epi32(_mm512_slli_epi32(b, 8), _mm512_slli_epi32(c, 16))));
-}
-
 /* the bytes of vpermt2b: from each 32-bit lane of ab (x/100 + '0', x/10 % 10 + '0' as
  * 16-bit words, hi then lo) and cc (x % 10 + '0', the same), hi's three digits into bytes
  * 1..3 and lo's into bytes 0..2 */
 #define KX_HI(i) 0, 4 * (i), 4 * (i) + 1, 64 + 4 * (i)
 #define KX_LO(i) 4 * (i) + 2, 4 * (i) + 3, 64 + 4 * (i) + 2, 0
+#define KX_IP(i) 0, 2 * (i), 2 * (i) + 1, 64 + 2 * (i)
+static const uint8_t kx_ip_bytes[64] = {
+    KX_IP(0), KX_IP(1), KX_IP(2),  KX_IP(3),  KX_IP(4),  KX_IP(5),  KX_IP(6),  KX_IP(7),
+    KX_IP(8), KX_IP(9), KX_IP(10), KX_IP(11), KX_IP(12), KX_IP(13), KX_IP(14), KX_IP(15)};
+#undef KX_IP
 static const uint8_t kx_hi_bytes[64] = {
     KX_HI(0), KX_HI(1), KX_HI(2),  KX_HI(3),  KX_HI(4),  KX_HI(5),  KX_HI(6),  KX_HI(7),
     KX_HI(8), KX_HI(9), KX_HI(10), KX_HI(11), KX_HI(12), KX_HI(13), KX_HI(14), KX_HI(15)};
@@ -67,6 +61,22 @@ static inline void decimals(__m512i hl, __m512i *th8, __m512i *tl) {
                                        cc);
 }
 
+/* The integer part's digits (ip < 1000 a lane) in bytes 1..3, in 16-bit lanes as
+ * decimals' */
+static inline __m512i integer_digits(__m512i ip) {
+  const __m256i x = _mm512_cvtepi32_epi16(ip);
+  const __m256i a = _mm256_mulhi_epu16(x, _mm256_set1_epi16(656));
+  const __m256i r = _mm256_sub_epi16(x, _mm256_mullo_epi16(a, _mm256_set1_epi16(100)));
+  const __m256i t = _mm256_mulhi_epu16(r, _mm256_set1_epi16(6554));
+  const __m256i u = _mm256_sub_epi16(r, _mm256_mullo_epi16(t, _mm256_set1_epi16(10)));
+  const __m256i ab =
+      _mm256_add_epi16(_mm256_or_si256(a, _mm256_slli_epi16(t, 8)), _mm256_set1_epi16(0x3030));
+  const __m256i cc = _mm256_add_epi16(u, _mm256_set1_epi16(0x30));
+  return _mm512_maskz_permutex2var_epi8(0xeeeeeeeeeeeeeeeeull, _mm512_castsi256_si512(ab),
+                                        _mm512_loadu_si512(kx_ip_bytes),
+                                        _mm512_castsi256_si512(cc));
+}
+
 /* round6f_fast's q (|v|·10^6 rounded, ties to even) of 8 float32: m·2^e times 10^6 =
  * m·15625·2^(e+6) has at most 24 + 14 significant bits, so the double product is exact, and
  * its conversion rounds it as the integer code does (for |v| < 2^31 / 10^6) */
@@ -89,16 +99,16 @@ static char *batch(const float *v, size_t n, char *p) {
   const __m256 a_hi = _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(av), 1));
   const __m512i q = _mm512_inserti64x4(_mm512_castsi256_si512(round_q8(_mm512_castps512_ps256(av))),
                                        round_q8(a_hi), 1);
-  const __m512i be = _mm512_and_si512(_mm512_srli_epi32(bits, 23), _mm512_set1_epi32(0xff));
-  if (_mm512_cmpgt_epu32_mask(be, _mm512_set1_epi32(136)) |
-      _mm512_cmpge_epu32_mask(q, _mm512_set1_epi32(1000000000)))
+  /* from 1000.0f up (inf and NaN too): below it q < 10^9, the float below 1000 being
+   * 999.99994 */
+  if (_mm512_cmpge_epu32_mask(_mm512_castps_si512(av), _mm512_set1_epi32(0x447a0000)))
     return NULL;
   const __m512i ip = div_magic(q, 1125899907u, 50); /* q / 10^6 for q < 2^30 */
   const __m512i fr = _mm512_sub_epi32(q, _mm512_mullo_epi32(ip, _mm512_set1_epi32(1000000)));
   const __m512i hi = div_magic(fr, 1099511628u, 40); /* fr / 1000 for fr < 2^20 */
   const __m512i lo = _mm512_sub_epi32(fr, _mm512_mullo_epi32(hi, _mm512_set1_epi32(1000)));
-  const __m512i ti = triple(ip);
-  __m512i th8, tl; /* hi's digits in bytes 1..3, lo's in bytes 0..2 */
+  const __m512i ti8 = integer_digits(ip); /* in bytes 1..3 */
+  __m512i th8, tl;                        /* hi's digits in bytes 1..3, lo's in bytes 0..2 */
   decimals(_mm512_or_si512(hi, _mm512_slli_epi32(lo, 16)), &th8, &tl);
   const __m512i neg = _mm512_srli_epi32(bits, 31), zeros = _mm512_set1_epi32(0x303030);
   const __m512i sp24 = _mm512_set1_epi32(' ' << 24), ff = _mm512_set1_epi32(0xff);
@@ -124,7 +134,7 @@ static char *batch(const float *v, size_t n, char *p) {
                                             _mm512_add_epi32(kl, _mm512_set1_epi32(4)));
   keep = _mm512_or_si512(
       keep, _mm512_sub_epi32(_mm512_sllv_epi32(_mm512_set1_epi32(32), k), _mm512_set1_epi32(32)));
-  __m512i a = _mm512_or_si512(_mm512_set1_epi32('-'), _mm512_slli_epi32(ti, 8));
+  __m512i a = _mm512_or_si512(_mm512_set1_epi32('-'), ti8);
   __m512i b = _mm512_or_si512(_mm512_set1_epi32('.'), th8);
   __m512i c = _mm512_or_si512(tl, sp24);
 
