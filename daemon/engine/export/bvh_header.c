@@ -48,7 +48,10 @@ static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], i
   out_str(o, "OFFSET");
   for (int k = 0; k < 3; k++) {
     out_str(o, " ");
-    out_num(o, off[k]);
+    if (o->kimodo) /* a float32 (above): the float32 formatter's text is the same, sooner */
+      o->len += kx_fmt_round6f((float)off[k], o->buf + o->len);
+    else
+      out_num(o, off[k]);
   }
   out_str(o, "\n");
   out_indent(o, level + 1);
