@@ -544,11 +544,10 @@ static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
                                            : r->w->zyxb + (size_t)b * J * 3;
     if (zyx && r->all) {
       const int rc = write_frame_all(&r->o, m, t, r->order, r->js, zyx, stride, r->w, err);
-      if (rc <= 0) {
-        if (rc < 0)
-          return -1;
+      if (rc < 0)
+        return -1;
+      if (rc == 0)
         continue;
-      }
       /* write_frame_kimodo's line: this frame's locals (the block's bits) */
       kx_bvh_kimodo_locals(&r->chain, t, r->w->chain, r->w->lp + (size_t)b * J * 9);
     }
