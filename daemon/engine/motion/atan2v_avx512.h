@@ -1,8 +1,8 @@
 /* kx_atan2f4_avx's rule (atan2v_avx.h) for 8 double pairs: (float)atan2(y, x), the float32
  * that SLEEF's deterministic 1.0-ULP atan2 rounds to. The first guess is SLEEF's 3.5-ULP
- * AVX-512F atan2 (with FMA: its bits may differ from the deterministic one's, but it keeps
- * SLEEF's 3.5-ULP bound, all the rule needs); where a ± |a|·2^-40 round to two float32, at
- * a zero or NaN, the deterministic 1.0-ULP function (the bits of every other path)
+ * AVX-512F atan2 with FMA (finz: its bits need not be those of the no-FMA cinz functions,
+ * but it keeps SLEEF's 3.5-ULP bound, all the rule needs); where a ± |a|·2^-40 round to
+ * two float32, at a zero or NaN, the cinz 1.0-ULP function (the bits of every other path)
  * decides. For files built with the AVX-512 flags: empty elsewhere. */
 #ifndef KX_ATAN2V_AVX512_H
 #define KX_ATAN2V_AVX512_H
