@@ -16,6 +16,17 @@
 
 size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out);
 
+/* v as a value the compiler does not know: a product by it stays one multiplication (GCC
+ * turns one by a known constant into up to five shifts and adds) */
+static inline __m512i opaque(__m512i v) {
+  __asm__("" : "+v"(v));
+  return v;
+}
+static inline __m256i opaque256(__m256i v) {
+  __asm__("" : "+v"(v));
+  return v;
+}
+
 /* x / d in each 32-bit lane as (x·magic) >> shift (32 <= shift; exact for the lanes' range:
  * q < 2^30 and fr < 2^20 below, every value checked) */
 static inline __m512i div_magic(__m512i x, uint32_t magic, int shift) {
@@ -49,9 +60,9 @@ static const uint8_t kx_lo_bytes[64] = {
  * gets hi's in bytes 1..3, tl lo's in bytes 0..2 (the other byte 0) */
 static inline void decimals(__m512i hl, __m512i *th8, __m512i *tl) {
   const __m512i a = _mm512_mulhi_epu16(hl, _mm512_set1_epi16(656));
-  const __m512i r = _mm512_sub_epi16(hl, _mm512_mullo_epi16(a, _mm512_set1_epi16(100)));
+  const __m512i r = _mm512_sub_epi16(hl, _mm512_mullo_epi16(a, opaque(_mm512_set1_epi16(100))));
   const __m512i t = _mm512_mulhi_epu16(r, _mm512_set1_epi16(6554));
-  const __m512i u = _mm512_sub_epi16(r, _mm512_mullo_epi16(t, _mm512_set1_epi16(10)));
+  const __m512i u = _mm512_sub_epi16(r, _mm512_mullo_epi16(t, opaque(_mm512_set1_epi16(10))));
   const __m512i ab =
       _mm512_add_epi16(_mm512_or_si512(a, _mm512_slli_epi16(t, 8)), _mm512_set1_epi16(0x3030));
   const __m512i cc = _mm512_add_epi16(u, _mm512_set1_epi16(0x30));
@@ -66,9 +77,9 @@ static inline void decimals(__m512i hl, __m512i *th8, __m512i *tl) {
 static inline __m512i integer_digits(__m512i ip) {
   const __m256i x = _mm512_cvtepi32_epi16(ip);
   const __m256i a = _mm256_mulhi_epu16(x, _mm256_set1_epi16(656));
-  const __m256i r = _mm256_sub_epi16(x, _mm256_mullo_epi16(a, _mm256_set1_epi16(100)));
+  const __m256i r = _mm256_sub_epi16(x, _mm256_mullo_epi16(a, opaque256(_mm256_set1_epi16(100))));
   const __m256i t = _mm256_mulhi_epu16(r, _mm256_set1_epi16(6554));
-  const __m256i u = _mm256_sub_epi16(r, _mm256_mullo_epi16(t, _mm256_set1_epi16(10)));
+  const __m256i u = _mm256_sub_epi16(r, _mm256_mullo_epi16(t, opaque256(_mm256_set1_epi16(10))));
   const __m256i ab =
       _mm256_add_epi16(_mm256_or_si256(a, _mm256_slli_epi16(t, 8)), _mm256_set1_epi16(0x3030));
   const __m256i cc = _mm256_add_epi16(u, _mm256_set1_epi16(0x30));
@@ -106,7 +117,7 @@ static char *batch(const float *v, size_t n, char *p) {
   const __m512i ip = div_magic(q, 1125899907u, 50); /* q / 10^6 for q < 2^30 */
   const __m512i fr = _mm512_sub_epi32(q, _mm512_mullo_epi32(ip, _mm512_set1_epi32(1000000)));
   const __m512i hi = div_magic(fr, 1099511628u, 40); /* fr / 1000 for fr < 2^20 */
-  const __m512i lo = _mm512_sub_epi32(fr, _mm512_mullo_epi32(hi, _mm512_set1_epi32(1000)));
+  const __m512i lo = _mm512_sub_epi32(fr, _mm512_mullo_epi32(hi, opaque(_mm512_set1_epi32(1000))));
   const __m512i ti8 = integer_digits(ip); /* in bytes 1..3 */
   __m512i th8, tl;                        /* hi's digits in bytes 1..3, lo's in bytes 0..2 */
   decimals(_mm512_or_si512(hi, _mm512_slli_epi32(lo, 16)), &th8, &tl);
