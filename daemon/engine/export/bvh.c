@@ -235,6 +235,9 @@ static const float *kept_array(const kx_motion *m, const char *name, int per_joi
   return NULL;
 }
 
+/* write_frame_all's numbers a line, rounded up to whole vectors */
+#define BVH_LINE_STRIDE ((3 + KX_MOTION_MAX_JOINTS * 3 + 15) / 16 * 16)
+
 /* One frame's work space: the local rotations of the joints that changed and their angles,
  * computed together (kx_mat3_to_euler_zyx_deg_n batches the atan2 calls). */
 typedef struct bvh_frame_work {
@@ -244,11 +247,13 @@ typedef struct bvh_frame_work {
   /* kimodo: the rest-frame locals of a block of frames (kx_bvh_kimodo_locals_block), the
    * changed ones' rows and their angles */
   float lp[KX_BVH_KIMODO_LANES * KX_MOTION_MAX_JOINTS * 9];
-  float zyxb[KX_BVH_KIMODO_LANES * KX_MOTION_MAX_JOINTS * 3]; /* their angles, when the block
-                                                                  computed them (AVX) */
+  /* their angles, when the block computed them (AVX); then, for write_frame_all, the
+   * root centimetres as three more rows, and the block's lines of numbers */
+  float zyxb[KX_BVH_KIMODO_LANES * (KX_MOTION_MAX_JOINTS * 3 + 3)];
+  float lines[KX_BVH_KIMODO_LANES * BVH_LINE_STRIDE];
+  int line_rows[3 + KX_MOTION_MAX_JOINTS * 3]; /* the rows of a line's numbers, in order */
   float batch[KX_MOTION_MAX_JOINTS * 9];
   float zyxf[KX_MOTION_MAX_JOINTS * 3];
-  float nums[3 + KX_MOTION_MAX_JOINTS * 3];  /* write_frame_all: a line's numbers */
   float chain[2 * KX_MOTION_MAX_JOINTS * 9]; /* kx_bvh_kimodo_locals' work space */
 } bvh_frame_work;
 
@@ -415,25 +420,11 @@ bad:
   return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
 }
 
-/* write_frame_kimodo's line where nothing is kept from a file and the block gave every
- * joint's angles (angle c of joint j at zyx[(3j + c)·stride]): the line's numbers gathered in file order and formatted in one
- * kx_fmt_round6f_n call (an unchanged joint's kept text is the text it gets anyway).
- * Returns 1, writing nothing, when the line needs write_frame_kimodo: a value not finite
- * (its error), or root centimetres beyond float32. */
-static int write_frame_all(bvh_out *o, const kx_motion *m, int t, const int *order,
-                           const bvh_joint_state *js, const float *zyx, size_t stride,
-                           bvh_frame_work *w, kx_error *err) {
-  const int J = m->J;
-  float *v = w->nums;
-  size_t n = 0;
-  for (int k = 0; k < J; k++) {
-    const int j = order[k];
-    if (js[j].sp == NULL) /* Hips: the root position, float32 centimetres (numpy's ·100) */
-      for (int c = 0; c < 3; c++) v[n++] = m->root_positions[(size_t)t * 3 + c] * 100.0f;
-    const float *z = zyx + (size_t)(3 * j) * stride; /* angle c at z[c·stride] */
-    v[n] = z[0], v[n + 1] = z[stride], v[n + 2] = z[2 * stride];
-    n += 3;
-  }
+/* write_frame_kimodo's line from its numbers v [n] (the block's line: nothing kept from a
+ * file; an unchanged joint's kept text is the text it gets anyway) in one kx_fmt_round6f_n
+ * call. 1, writing nothing: a value not finite, for write_frame_kimodo (its error, or root
+ * centimetres beyond float32). */
+static int write_frame_all(bvh_out *o, int J, const float *v, size_t n, kx_error *err) {
   if (out_room(o, frame_text_max(J) + KX_FMT_N_SLACK, err) < 0)
     return -1;
   const size_t start = o->len;
@@ -530,20 +521,34 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
 static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
   const kx_motion *m = r->m;
   const int J = m->J;
-  int block_angles = 0;
+  int block_angles = 0, n_line = 0, *rows = r->w->line_rows;
+  for (int k = 0; k < J && r->all; k++) { /* a line: Hips' root position, then its angles */
+    const int j = r->order[k];
+    for (int c = 0; c < 3 && r->js[j].sp == NULL; c++) rows[n_line++] = 3 * J + c;
+    for (int c = 0; c < 3; c++) rows[n_line++] = 3 * j + c;
+  }
   for (int t = t0; t < t1; t++) {
     const int b = (t - t0) % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block at once */
-    if (r->o.kimodo && b == 0)                    /* write_frame_all needs only the angles */
-      block_angles = kx_bvh_kimodo_locals_block(
-          &r->chain, t, t1 - t < KX_BVH_KIMODO_LANES ? t1 - t : KX_BVH_KIMODO_LANES, r->lanes,
-          r->all ? NULL : r->w->lp, r->w->zyxb);
+    const int n = t1 - t < KX_BVH_KIMODO_LANES ? t1 - t : KX_BVH_KIMODO_LANES;
+    if (r->o.kimodo && b == 0) /* write_frame_all needs only the angles */
+      block_angles = kx_bvh_kimodo_locals_block(&r->chain, t, n, r->lanes, r->all ? NULL : r->w->lp,
+                                                r->w->zyxb);
+    if (r->all && b == 0) { /* the root rows (float32 centimetres, numpy's ·100), the lines */
+      float *root = r->w->zyxb + (size_t)3 * J * KX_BVH_KIMODO_LANES;
+      for (int l = 0; l < KX_BVH_KIMODO_LANES; l++)
+        for (int c = 0; c < 3; c++)
+          root[c * KX_BVH_KIMODO_LANES + l] =
+              m->root_positions[(size_t)(t + (l < n ? l : n - 1)) * 3 + c] * 100.0f;
+      kx_bvh_kimodo_lines(r->w->zyxb, rows, n_line, r->w->lines, BVH_LINE_STRIDE);
+    }
     /* the block's angles of frame t: angle c of joint j at zyx[(3j + c)·stride] */
     const size_t stride = block_angles == 2 ? KX_BVH_KIMODO_LANES : 1;
     const float *zyx = !block_angles       ? NULL
                        : block_angles == 2 ? r->w->zyxb + b
                                            : r->w->zyxb + (size_t)b * J * 3;
     if (zyx && r->all) {
-      const int rc = write_frame_all(&r->o, m, t, r->order, r->js, zyx, stride, r->w, err);
+      const int rc =
+          write_frame_all(&r->o, J, r->w->lines + (size_t)b * BVH_LINE_STRIDE, (size_t)n_line, err);
       if (rc < 0)
         return -1;
       if (rc == 0)

@@ -131,6 +131,23 @@ int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work
   return 0;
 }
 
+#ifdef KX_BVH_AVX
+void kx_bvh_kimodo_lines_avx512(const float *rows, const int *idx, int count, float *lines,
+                                int stride);
+#endif
+
+void kx_bvh_kimodo_lines(const float *rows, const int *idx, int count, float *lines, int stride) {
+#ifdef KX_BVH_AVX
+  if (kx_simd_avx512()) {
+    kx_bvh_kimodo_lines_avx512(rows, idx, count, lines, stride);
+    return;
+  }
+#endif
+  for (int l = 0; l < KX_BVH_KIMODO_LANES; l++)
+    for (int i = 0; i < count; i++)
+      lines[(size_t)l * stride + i] = rows[(size_t)idx[i] * KX_BVH_KIMODO_LANES + l];
+}
+
 /* torch's matrix_to_quaternion (w, x, y, z): of the four candidates, the one whose
  * |component| is largest (the first of equals, as argmax), divided by 2·max(that, 0.1) */
 static void quat_f(const float *m, float *q) {

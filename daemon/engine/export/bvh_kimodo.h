@@ -38,6 +38,12 @@ size_t kx_bvh_kimodo_block_work(int J);
 int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                                float *zyx);
 
+/* A block's lines of numbers from its lane-major rows [R][KX_BVH_KIMODO_LANES]:
+ * lines[l·stride + i] = rows[idx[i]·KX_BVH_KIMODO_LANES + l] for i < count and every lane l
+ * (with AVX-512 by 16x16 transposes); stride is a multiple of 16 and at least count (each
+ * line's tail up to it may be written). */
+void kx_bvh_kimodo_lines(const float *rows, const int *idx, int count, float *lines, int stride);
+
 /* Global rotations of T frames of Kimodo's float32 locals by FK in float32 (batch_rigid_
  * transform), as Kimodo's model output holds them: what a client sends for a motion with
  * kimodo_local, so the daemon's BVH (from the globals) is the one the file itself gives. */

@@ -10,6 +10,34 @@
 
 /* bvh_lanes.h's to_lanes by 16x16 transposes: 16 loads, 64 shuffles and 16 stores where
  * the plain loop has 256 scalar loads and stores (dst is aligned to 64 bytes) */
+/* col[i] lane l = r[l] lane i: unpacks of 32 and 64 bits, then the 128-bit lanes */
+static inline void transpose16(const __m512 r[16], __m512 col[16]) {
+  __m512 t[16], u[16];
+  for (int k = 0; k < 8; k++) {
+    t[2 * k] = _mm512_unpacklo_ps(r[2 * k], r[2 * k + 1]);
+    t[2 * k + 1] = _mm512_unpackhi_ps(r[2 * k], r[2 * k + 1]);
+  }
+  for (int k = 0; k < 4; k++) { /* u[4k + c] lane q: column 4q + c of rows 4k .. 4k+3 */
+    const __m512d t0 = _mm512_castps_pd(t[4 * k]), t1 = _mm512_castps_pd(t[4 * k + 1]);
+    const __m512d t2 = _mm512_castps_pd(t[4 * k + 2]), t3 = _mm512_castps_pd(t[4 * k + 3]);
+    u[4 * k] = _mm512_castpd_ps(_mm512_unpacklo_pd(t0, t2));
+    u[4 * k + 1] = _mm512_castpd_ps(_mm512_unpackhi_pd(t0, t2));
+    u[4 * k + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(t1, t3));
+    u[4 * k + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(t1, t3));
+  }
+  for (int c = 0; c < 4; c++) { /* column 4q + c */
+    const __m512 v0 = _mm512_shuffle_f32x4(u[c], u[4 + c], 0x44);
+    const __m512 v1 = _mm512_shuffle_f32x4(u[c], u[4 + c], 0xee);
+    const __m512 v2 = _mm512_shuffle_f32x4(u[8 + c], u[12 + c], 0x44);
+    const __m512 v3 = _mm512_shuffle_f32x4(u[8 + c], u[12 + c], 0xee);
+    col[c] = _mm512_shuffle_f32x4(v0, v2, 0x88), col[4 + c] = _mm512_shuffle_f32x4(v0, v2, 0xdd);
+    col[8 + c] = _mm512_shuffle_f32x4(v1, v3, 0x88),
+            col[12 + c] = _mm512_shuffle_f32x4(v1, v3, 0xdd);
+  }
+}
+
+/* bvh_lanes.h's to_lanes by 16x16 transposes: 16 loads, 64 shuffles and 16 stores where
+ * the plain loop has 256 scalar loads and stores (dst is aligned to 64 bytes) */
 static void to_lanes16(const float *src, size_t row, int n, void *dst) {
   const float *s[16];
   for (int l = 0; l < 16; l++) s[l] = src + (size_t)(l < n ? l : n - 1) * row;
@@ -17,32 +45,10 @@ static void to_lanes16(const float *src, size_t row, int n, void *dst) {
   for (size_t i0 = 0; i0 < row; i0 += 16) {
     const size_t w = row - i0 < 16 ? row - i0 : 16;
     const __mmask16 m = (__mmask16)((1u << w) - 1);
-    __m512 r[16], t[16], u[16];
+    __m512 r[16], col[16];
     for (int l = 0; l < 16; l++) r[l] = _mm512_maskz_loadu_ps(m, s[l] + i0);
-    for (int k = 0; k < 8; k++) {
-      t[2 * k] = _mm512_unpacklo_ps(r[2 * k], r[2 * k + 1]);
-      t[2 * k + 1] = _mm512_unpackhi_ps(r[2 * k], r[2 * k + 1]);
-    }
-    for (int k = 0; k < 4; k++) { /* u[4k + c] lane q: column 4q + c of rows 4k .. 4k+3 */
-      const __m512d t0 = _mm512_castps_pd(t[4 * k]), t1 = _mm512_castps_pd(t[4 * k + 1]);
-      const __m512d t2 = _mm512_castps_pd(t[4 * k + 2]), t3 = _mm512_castps_pd(t[4 * k + 3]);
-      u[4 * k] = _mm512_castpd_ps(_mm512_unpacklo_pd(t0, t2));
-      u[4 * k + 1] = _mm512_castpd_ps(_mm512_unpackhi_pd(t0, t2));
-      u[4 * k + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(t1, t3));
-      u[4 * k + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(t1, t3));
-    }
-    for (int c = 0; c < 4; c++) { /* the 128-bit lanes transposed: column 4q + c */
-      const __m512 v0 = _mm512_shuffle_f32x4(u[c], u[4 + c], 0x44);
-      const __m512 v1 = _mm512_shuffle_f32x4(u[c], u[4 + c], 0xee);
-      const __m512 v2 = _mm512_shuffle_f32x4(u[8 + c], u[12 + c], 0x44);
-      const __m512 v3 = _mm512_shuffle_f32x4(u[8 + c], u[12 + c], 0xee);
-      const __m512 col[4] = {_mm512_shuffle_f32x4(v0, v2, 0x88), _mm512_shuffle_f32x4(v0, v2, 0xdd),
-                             _mm512_shuffle_f32x4(v1, v3, 0x88),
-                             _mm512_shuffle_f32x4(v1, v3, 0xdd)};
-      for (int q = 0; q < 4; q++)
-        if ((size_t)(4 * q + c) < w)
-          _mm512_store_ps(d + (i0 + 4 * (size_t)q + (size_t)c) * 16, col[q]);
-    }
+    transpose16(r, col);
+    for (size_t i = 0; i < w; i++) _mm512_store_ps(d + (i0 + i) * 16, col[i]);
   }
 }
 #define KX_BVH_TO_LANES to_lanes16
@@ -57,6 +63,22 @@ static void to_lanes16(const float *src, size_t row, int n, void *dst) {
 
 void kx_bvh_kimodo_block_avx512(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                                 float *zyx);
+
+void kx_bvh_kimodo_lines_avx512(const float *rows, const int *idx, int count, float *lines,
+                                int stride);
+
+/* kx_bvh_kimodo_lines (bvh_kimodo.h) by 16x16 transposes: 16 numbers of every lane a step */
+void kx_bvh_kimodo_lines_avx512(const float *rows, const int *idx, int count, float *lines,
+                                int stride) {
+  for (int i0 = 0; i0 < count; i0 += 16) {
+    const int w = count - i0 < 16 ? count - i0 : 16;
+    __m512 r[16], col[16];
+    for (int k = 0; k < 16; k++)
+      r[k] = k < w ? _mm512_loadu_ps(rows + (size_t)idx[i0 + k] * 16) : _mm512_setzero_ps();
+    transpose16(r, col);
+    for (int l = 0; l < 16; l++) _mm512_storeu_ps(lines + (size_t)l * stride + i0, col[l]);
+  }
+}
 
 static inline __m512 sel(__mmask16 mask, __m512 a, __m512 b) {
   return _mm512_mask_blend_ps(mask, b, a);

@@ -99,6 +99,32 @@ static void test_block_is_scalar_chain_without_avx(void **state) {
   kx_simd_force(KX_SIMD_AUTO);
 }
 
+/* kx_bvh_kimodo_lines on the AVX-512 path (16x16 transposes) and the plain loop against its
+ * definition: every count to 40 (whole steps and tails) and a 77-joint line. */
+static void test_lines_paths(void **state) {
+  (void)state;
+  enum { R = 3 * 77 + 3, STRIDE = 240 };
+  float *rows = malloc(R * KX_BVH_KIMODO_LANES * sizeof(float));
+  float *lines = malloc(KX_BVH_KIMODO_LANES * STRIDE * sizeof(float));
+  int idx[R];
+  assert_true(rows && lines);
+  for (int i = 0; i < R * KX_BVH_KIMODO_LANES; i++) rows[i] = (float)i * 0.5f - 7.0f;
+  for (int i = 0; i < R; i++) idx[i] = (i * 37 + 11) % R; /* every row, out of order */
+  for (int mode = 0; mode < 2; mode++) {
+    kx_simd_force(mode ? KX_SIMD_AVX : KX_SIMD_AUTO);
+    for (int count = 1; count <= R; count = count < 40 ? count + 1 : count < R ? R : R + 1) {
+      kx_bvh_kimodo_lines(rows, idx, count, lines, STRIDE);
+      for (int l = 0; l < KX_BVH_KIMODO_LANES; l++)
+        for (int i = 0; i < count; i++)
+          if (lines[l * STRIDE + i] != rows[idx[i] * KX_BVH_KIMODO_LANES + l])
+            fail_msg("%s: count %d, lane %d, number %d", kx_simd_path(), count, l, i);
+    }
+  }
+  kx_simd_force(KX_SIMD_AUTO);
+  free(rows);
+  free(lines);
+}
+
 /* kx_bvh_kimodo_euler with AVX (8 rotations a step, the quaternion case chosen by masks)
  * against the scalar code: random rotations, and the ones where the cases tie or entries
  * are zero (identity, half turns about each axis and the diagonals, Y at ±90°). */
@@ -139,6 +165,7 @@ int main(void) {
       cmocka_unit_test(test_block_is_scalar_chain_avx_only),
       cmocka_unit_test(test_block_is_scalar_chain_without_avx),
       cmocka_unit_test(test_euler_paths),
+      cmocka_unit_test(test_lines_paths),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
