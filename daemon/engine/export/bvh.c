@@ -45,6 +45,7 @@
 #include "export/formats.h"
 #include "export/numfmt.h"
 #include "motion/rotation.h"
+#include "motion/simd.h"
 
 /* > frame_text_max(77) ≈ 6 KB, so a motion line fits; 256 KB: a 150-frame SOMA file (348 KB)
  * in two writev(2) rather than six (each write into a file also updates its times) */
@@ -234,6 +235,9 @@ static const float *kept_array(const kx_motion *m, const char *name, int per_joi
   return NULL;
 }
 
+/* write_frame_all's numbers a line, rounded up to whole vectors */
+#define BVH_LINE_STRIDE ((3 + KX_MOTION_MAX_JOINTS * 3 + 15) / 16 * 16)
+
 /* One frame's work space: the local rotations of the joints that changed and their angles,
  * computed together (kx_mat3_to_euler_zyx_deg_n batches the atan2 calls). */
 typedef struct bvh_frame_work {
@@ -243,10 +247,14 @@ typedef struct bvh_frame_work {
   /* kimodo: the rest-frame locals of a block of frames (kx_bvh_kimodo_locals_block), the
    * changed ones' rows and their angles */
   float lp[KX_BVH_KIMODO_LANES * KX_MOTION_MAX_JOINTS * 9];
-  float zyxb[KX_BVH_KIMODO_LANES * KX_MOTION_MAX_JOINTS * 3]; /* their angles, when the block
-                                                                  computed them (AVX) */
+  /* their angles, when the block computed them (AVX); then, for write_frame_all, the
+   * root centimetres as three more rows, and the block's lines of numbers */
+  float zyxb[KX_BVH_KIMODO_LANES * (KX_MOTION_MAX_JOINTS * 3 + 3)];
+  float lines[KX_BVH_KIMODO_LANES * BVH_LINE_STRIDE];
+  int line_rows[3 + KX_MOTION_MAX_JOINTS * 3]; /* the rows of a line's numbers, in order */
   float batch[KX_MOTION_MAX_JOINTS * 9];
   float zyxf[KX_MOTION_MAX_JOINTS * 3];
+  float chain[2 * KX_MOTION_MAX_JOINTS * 9]; /* kx_bvh_kimodo_locals' work space */
 } bvh_frame_work;
 
 /* One motion line. Room for the whole line is made once; the values were validated finite
@@ -412,6 +420,25 @@ bad:
   return kx_fail(err, KX_E_INTERNAL, "bvh: non-finite value at frame %d", t);
 }
 
+/* write_frame_kimodo's line from its numbers v [n] (the block's line: nothing kept from a
+ * file; an unchanged joint's kept text is the text it gets anyway) in one kx_fmt_round6f_n
+ * call. 1, writing nothing: a value not finite, for write_frame_kimodo (its error, or root
+ * centimetres beyond float32). */
+static int write_frame_all(bvh_out *o, int J, const float *v, size_t n, kx_error *err) {
+  if (out_room(o, frame_text_max(J) + KX_FMT_N_SLACK, err) < 0)
+    return -1;
+  const size_t start = o->len;
+  out_mem(o, bvh_root_zeros_kimodo, sizeof bvh_root_zeros_kimodo - 1);
+  const size_t len = kx_fmt_round6f_n(v, n, o->buf + o->len);
+  if (len == 0) { /* a value not finite: taken back */
+    o->len = start;
+    return 1;
+  }
+  o->len += len;
+  o->buf[o->len++] = '\n'; /* bvhio ends the line after its last separator */
+  return 0;
+}
+
 /* One export's state: checked motion, joint order, channel state, the chain's inputs. */
 typedef struct bvh_run {
   const kx_motion *m;
@@ -422,6 +449,9 @@ typedef struct bvh_run {
   void *lanes;
   bvh_kept kept;
   kx_bvh_kimodo chain;
+  /* write_frame_all may write the lines: kimodo, nothing kept, AVX-512 (its numbers, and
+   * a block of angles without the locals) */
+  int all;
 } bvh_run;
 
 static void run_free(bvh_run *r) {
@@ -454,7 +484,7 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
   r->order = malloc(sizeof(int) * (size_t)J);
   r->js = calloc((size_t)J, sizeof *r->js);
   r->w = malloc(sizeof *r->w);
-  r->lanes = r->o.kimodo ? aligned_alloc(32, kx_bvh_kimodo_block_work(J)) : NULL;
+  r->lanes = r->o.kimodo ? aligned_alloc(64, kx_bvh_kimodo_block_work(J)) : NULL;
   if (!r->o.buf || !r->order || !r->js || !r->w || (r->o.kimodo && !r->lanes))
     return kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
   static const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
@@ -472,6 +502,7 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
     r->kept.lo = kept_array(m, "bvh_rotations_residual", 1);
   if (r->kept.root_hi)
     r->kept.root_lo = kept_array(m, "bvh_root_cm_residual", 0);
+  r->all = r->o.kimodo && !r->kept.hi && !r->kept.root_hi && kx_simd_avx512();
   /* Kimodo's locals: its float32 ones where ours were derived in double */
   r->chain = (kx_bvh_kimodo){.J = J,
                              .parents = s->parents,
@@ -490,14 +521,45 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
 static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
   const kx_motion *m = r->m;
   const int J = m->J;
-  int block_angles = 0;
+  int block_angles = 0, n_line = 0, *rows = r->w->line_rows;
+  for (int k = 0; k < J && r->all; k++) { /* a line: Hips' root position, then its angles */
+    const int j = r->order[k];
+    for (int c = 0; c < 3 && r->js[j].sp == NULL; c++) rows[n_line++] = 3 * J + c;
+    for (int c = 0; c < 3; c++) rows[n_line++] = 3 * j + c;
+  }
   for (int t = t0; t < t1; t++) {
     const int b = (t - t0) % KX_BVH_KIMODO_LANES; /* kimodo: the chain a block at once */
-    if (r->o.kimodo && b == 0)
-      block_angles = kx_bvh_kimodo_locals_block(
-          &r->chain, t, t1 - t < KX_BVH_KIMODO_LANES ? t1 - t : KX_BVH_KIMODO_LANES, r->lanes,
-          r->w->lp, r->w->zyxb);
-    const float *zyx = block_angles ? r->w->zyxb + (size_t)b * J * 3 : NULL;
+    const int n = t1 - t < KX_BVH_KIMODO_LANES ? t1 - t : KX_BVH_KIMODO_LANES;
+    if (r->o.kimodo && b == 0) /* write_frame_all needs only the angles */
+      block_angles = kx_bvh_kimodo_locals_block(&r->chain, t, n, r->lanes, r->all ? NULL : r->w->lp,
+                                                r->w->zyxb);
+    if (r->all && b == 0) { /* the root rows (float32 centimetres, numpy's ·100), the lines */
+      float *root = r->w->zyxb + (size_t)3 * J * KX_BVH_KIMODO_LANES;
+      for (int l = 0; l < KX_BVH_KIMODO_LANES; l++)
+        for (int c = 0; c < 3; c++)
+          root[c * KX_BVH_KIMODO_LANES + l] =
+              m->root_positions[(size_t)(t + (l < n ? l : n - 1)) * 3 + c] * 100.0f;
+      kx_bvh_kimodo_lines(r->w->zyxb, rows, n_line, r->w->lines, BVH_LINE_STRIDE);
+    }
+    /* the block's angles of frame t: angle c of joint j at zyx[(3j + c)·stride] */
+    const size_t stride = block_angles == 2 ? KX_BVH_KIMODO_LANES : 1;
+    const float *zyx = !block_angles       ? NULL
+                       : block_angles == 2 ? r->w->zyxb + b
+                                           : r->w->zyxb + (size_t)b * J * 3;
+    if (zyx && r->all) {
+      const int rc =
+          write_frame_all(&r->o, J, r->w->lines + (size_t)b * BVH_LINE_STRIDE, (size_t)n_line, err);
+      if (rc < 0)
+        return -1;
+      if (rc == 0)
+        continue;
+      /* write_frame_kimodo's line: this frame's locals (the block's bits) */
+      kx_bvh_kimodo_locals(&r->chain, t, r->w->chain, r->w->lp + (size_t)b * J * 9);
+    }
+    if (stride > 1) { /* write_frame_kimodo reads [J][3] */
+      for (int i = 0; i < 3 * J; i++) r->w->zyxf[i] = zyx[(size_t)i * stride];
+      zyx = r->w->zyxf;
+    }
     if ((r->o.kimodo ? write_frame_kimodo(&r->o, m, t, r->order, r->js,
                                           r->w->lp + (size_t)b * J * 9, zyx, &r->kept, r->w, err)
                      : write_frame(&r->o, m, t, r->order, r->js, &r->kept, r->w, err)) < 0)

@@ -99,21 +99,53 @@ size_t kx_bvh_kimodo_block_work(int J) { return 3 * (size_t)J * 9 * 4 * KX_BVH_K
 #if defined(__x86_64__) || defined(__i386__)
 void kx_bvh_kimodo_block_avx(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                              float *zyx);
+void kx_bvh_kimodo_block_avx512(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
+                                float *zyx);
 #define KX_BVH_AVX 1
 #endif
 
 int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                                float *zyx) {
 #ifdef KX_BVH_AVX
-  if (kx_simd_avx()) {
-    kx_bvh_kimodo_block_avx(k, t0, n, work, lp, zyx);
-    return 1;
+  if (kx_simd_avx512()) { /* bvh_kimodo_avx512.c: 16 frames in one step */
+    kx_bvh_kimodo_block_avx512(k, t0, n, work, lp, zyx);
+    return 2;
   }
-#else
-  (void)zyx;
 #endif
-  kx_bvh_lanes_block(k, t0, n, work, lp);
+  const size_t row = (size_t)k->J * 9;
+  for (int s = 0; s < n; s += KX_BVH_LANES_N) { /* 8 frames a step */
+    const int m = n - s < KX_BVH_LANES_N ? n - s : KX_BVH_LANES_N;
+#ifdef KX_BVH_AVX
+    if (kx_simd_avx()) {
+      kx_bvh_kimodo_block_avx(k, t0 + s, m, work, lp + (size_t)s * row, zyx + (size_t)s * k->J * 3);
+      continue;
+    }
+#endif
+    kx_bvh_lanes_block(k, t0 + s, m, work, lp + (size_t)s * row);
+  }
+#ifdef KX_BVH_AVX
+  if (kx_simd_avx())
+    return 1;
+#endif
+  (void)zyx;
   return 0;
+}
+
+#ifdef KX_BVH_AVX
+void kx_bvh_kimodo_lines_avx512(const float *rows, const int *idx, int count, float *lines,
+                                int stride);
+#endif
+
+void kx_bvh_kimodo_lines(const float *rows, const int *idx, int count, float *lines, int stride) {
+#ifdef KX_BVH_AVX
+  if (kx_simd_avx512()) {
+    kx_bvh_kimodo_lines_avx512(rows, idx, count, lines, stride);
+    return;
+  }
+#endif
+  for (int l = 0; l < KX_BVH_KIMODO_LANES; l++)
+    for (int i = 0; i < count; i++)
+      lines[(size_t)l * stride + i] = rows[(size_t)idx[i] * KX_BVH_KIMODO_LANES + l];
 }
 
 /* torch's matrix_to_quaternion (w, x, y, z): of the four candidates, the one whose

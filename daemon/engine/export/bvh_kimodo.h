@@ -22,18 +22,27 @@ typedef struct kx_bvh_kimodo {
  * G = FK(L), G' = G·S, L' = G'[parent]ᵀ·G'; every product in float32. work: [2·J·9]. */
 void kx_bvh_kimodo_locals(const kx_bvh_kimodo *k, int t, float *work, float *lp);
 
-/* Frames per block of kx_bvh_kimodo_locals_block. */
-#define KX_BVH_KIMODO_LANES 8
+/* Frames per block of kx_bvh_kimodo_locals_block, at most. */
+#define KX_BVH_KIMODO_LANES 16
 
 /* Bytes of the work space kx_bvh_kimodo_locals_block needs for J joints; it must be aligned
- * to 32 bytes. */
+ * to 64 bytes. */
 size_t kx_bvh_kimodo_block_work(int J);
 
 /* kx_bvh_kimodo_locals of frames t0 .. t0+n-1 (1 <= n <= KX_BVH_KIMODO_LANES) at once, the
- * same bits: lp [n][J·9]. Returns 1 when it also wrote every joint's kx_bvh_kimodo_euler
- * angles, zyx [n][J][3] (the AVX path, from the lanes), 0 when zyx is untouched. */
+ * same bits: lp [n][J·9] (16 frames a step with AVX-512, else 8). It also writes every
+ * joint's kx_bvh_kimodo_euler angles from the lanes on the AVX paths: returns 1 for zyx
+ * [n][J][3] (AVX), 2 for zyx [J·3][KX_BVH_KIMODO_LANES], angle c of joint j of frame t0 + l
+ * at zyx[(3j + c)·KX_BVH_KIMODO_LANES + l] (AVX-512, lanes beyond n repeating frame n-1),
+ * 0 when zyx is untouched. With AVX-512 (kx_simd_avx512) lp may be NULL: the angles only. */
 int kx_bvh_kimodo_locals_block(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                                float *zyx);
+
+/* A block's lines of numbers from its lane-major rows [R][KX_BVH_KIMODO_LANES]:
+ * lines[l·stride + i] = rows[idx[i]·KX_BVH_KIMODO_LANES + l] for i < count and every lane l
+ * (with AVX-512 by 16x16 transposes); stride is a multiple of 16 and at least count (each
+ * line's tail up to it may be written). */
+void kx_bvh_kimodo_lines(const float *rows, const int *idx, int count, float *lines, int stride);
 
 /* Global rotations of T frames of Kimodo's float32 locals by FK in float32 (batch_rigid_
  * transform), as Kimodo's model output holds them: what a client sends for a motion with

@@ -16,6 +16,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "motion/simd.h"
+
 static const uint64_t kx_pow10[20] = {1ull,
                                       10ull,
                                       100ull,
@@ -259,15 +261,19 @@ size_t kx_fmt_sig(double v, int digits, char *out) {
 
 size_t kx_fmt_repr(double v, char *out) {
   char buf[64];
-  int prec = 1;
-  /* correctly rounded to prec digits; the first that reads back is the shortest */
-  for (; prec < 17; prec++) {
-    snprintf(buf, sizeof buf, "%.*e", prec - 1, v);
+  /* correctly rounded to prec digits; the fewest that read back are the shortest. If prec
+   * digits read back so do prec + 1 (the nearest of those is no farther), and 17 always do:
+   * a binary search (5 tries where counting up took up to 17, for 1/30 say) */
+  int lo = 1, hi = 17;
+  while (lo < hi) {
+    const int mid = (lo + hi) / 2;
+    snprintf(buf, sizeof buf, "%.*e", mid - 1, v);
     if (strtod(buf, NULL) == v)
-      break;
+      hi = mid;
+    else
+      lo = mid + 1;
   }
-  if (prec == 17)
-    snprintf(buf, sizeof buf, "%.16e", v);
+  snprintf(buf, sizeof buf, "%.*e", hi - 1, v);
 
   /* split "-d.ddde±XX" into sign, digit string and decimal exponent */
   const char *s = buf;
@@ -472,6 +478,27 @@ size_t kx_fmt_round6f_3(const float *v, char *out) {
   for (int c = 0; c < 3; c++) {
     size_t len = round6f_fast(v[c], p);
     p += len ? len : kx_fmt_round6f(v[c], p);
+    *p++ = ' ';
+  }
+  return (size_t)(p - out);
+}
+
+#if defined(__x86_64__) || defined(__i386__)
+size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out);
+#define KX_FMT_AVX512 1
+#endif
+
+size_t kx_fmt_round6f_n(const float *v, size_t n, char *out) {
+#ifdef KX_FMT_AVX512
+  if (kx_simd_avx512()) /* numfmt_avx512.c */
+    return kx_fmt_round6f_n_avx512(v, n, out);
+#endif
+  char *p = out;
+  for (size_t i = 0; i < n; i++) {
+    size_t len = round6f_fast(v[i], p);
+    if (!len && !isfinite(v[i]))
+      return 0;
+    p += len ? len : kx_fmt_round6f(v[i], p);
     *p++ = ' ';
   }
   return (size_t)(p - out);

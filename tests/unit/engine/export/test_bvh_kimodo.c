@@ -34,13 +34,20 @@ static void check_chain(int from_globals, int with_s, int with_global) {
   float *got = malloc(KX_BVH_KIMODO_LANES * row * sizeof(float));
   float *zyx = malloc(KX_BVH_KIMODO_LANES * (size_t)J * 3 * sizeof(float));
   float *zyx_want = malloc((size_t)J * 3 * sizeof(float));
-  void *lanes = aligned_alloc(32, kx_bvh_kimodo_block_work(J));
-  assert_true(work && want && got && zyx && zyx_want && lanes);
+  float *zyx_frames = malloc(KX_BVH_KIMODO_LANES * (size_t)J * 3 * sizeof(float));
+  void *lanes = aligned_alloc(64, kx_bvh_kimodo_block_work(J));
+  assert_true(work && want && got && zyx && zyx_want && zyx_frames && lanes);
   const kx_simd_mode mode = kx_simd_forced();
   for (int t0 = 0; t0 < T_FRAMES; t0 += KX_BVH_KIMODO_LANES) {
     const int n = T_FRAMES - t0 < KX_BVH_KIMODO_LANES ? T_FRAMES - t0 : KX_BVH_KIMODO_LANES;
     const int angles = kx_bvh_kimodo_locals_block(&k, t0, n, lanes, got, zyx);
-    assert_int_equal(angles, mode == KX_SIMD_AUTO && strcmp(kx_simd_path(), "avx") == 0);
+    assert_int_equal(angles, kx_simd_avx512() ? 2 : kx_simd_avx());
+    if (angles == 2) /* [J·3][lanes] -> [n][J][3] */
+      for (int i = 0; i < n; i++)
+        for (int a = 0; a < J * 3; a++)
+          zyx_frames[(size_t)i * J * 3 + a] = zyx[(size_t)a * KX_BVH_KIMODO_LANES + i];
+    else if (angles)
+      memcpy(zyx_frames, zyx, (size_t)n * J * 3 * sizeof(float));
     for (int i = 0; i < n; i++) {
       kx_bvh_kimodo_locals(&k, t0 + i, work, want);
       if (memcmp(want, got + (size_t)i * row, row * sizeof(float)) != 0)
@@ -51,13 +58,14 @@ static void check_chain(int from_globals, int with_s, int with_global) {
       kx_simd_force(KX_SIMD_SCALAR); /* the reference: the scalar angles of the scalar chain */
       kx_bvh_kimodo_euler(want, J, zyx_want);
       kx_simd_force(mode);
-      if (memcmp(zyx_want, zyx + (size_t)i * J * 3, (size_t)J * 3 * sizeof(float)) != 0)
+      if (memcmp(zyx_want, zyx_frames + (size_t)i * J * 3, (size_t)J * 3 * sizeof(float)) != 0)
         fail_msg("frame %d (from_globals %d, S %d, global %d): the block's angles differ", t0 + i,
                  from_globals, with_s, with_global);
     }
   }
   free(zyx);
   free(zyx_want);
+  free(zyx_frames);
   free(local);
   free(global);
   free(work);
@@ -77,11 +85,44 @@ static void test_block_is_scalar_chain(void **state) {
   run_all();
 }
 
+static void test_block_is_scalar_chain_avx_only(void **state) {
+  (void)state;
+  kx_simd_force(KX_SIMD_AVX); /* 8 frames a step, as CPUs without AVX-512 */
+  run_all();
+  kx_simd_force(KX_SIMD_AUTO);
+}
+
 static void test_block_is_scalar_chain_without_avx(void **state) {
   (void)state;
   kx_simd_force(KX_SIMD_SSE2);
   run_all();
   kx_simd_force(KX_SIMD_AUTO);
+}
+
+/* kx_bvh_kimodo_lines on the AVX-512 path (16x16 transposes) and the plain loop against its
+ * definition: every count to 40 (whole steps and tails) and a 77-joint line. */
+static void test_lines_paths(void **state) {
+  (void)state;
+  enum { R = 3 * 77 + 3, STRIDE = 240 };
+  float *rows = malloc(R * KX_BVH_KIMODO_LANES * sizeof(float));
+  float *lines = malloc(KX_BVH_KIMODO_LANES * STRIDE * sizeof(float));
+  int idx[R];
+  assert_true(rows && lines);
+  for (int i = 0; i < R * KX_BVH_KIMODO_LANES; i++) rows[i] = (float)i * 0.5f - 7.0f;
+  for (int i = 0; i < R; i++) idx[i] = (i * 37 + 11) % R; /* every row, out of order */
+  for (int mode = 0; mode < 2; mode++) {
+    kx_simd_force(mode ? KX_SIMD_AVX : KX_SIMD_AUTO);
+    for (int count = 1; count <= R; count = count < 40 ? count + 1 : count < R ? R : R + 1) {
+      kx_bvh_kimodo_lines(rows, idx, count, lines, STRIDE);
+      for (int l = 0; l < KX_BVH_KIMODO_LANES; l++)
+        for (int i = 0; i < count; i++)
+          if (lines[l * STRIDE + i] != rows[idx[i] * KX_BVH_KIMODO_LANES + l])
+            fail_msg("%s: count %d, lane %d, number %d", kx_simd_path(), count, l, i);
+    }
+  }
+  kx_simd_force(KX_SIMD_AUTO);
+  free(rows);
+  free(lines);
 }
 
 /* kx_bvh_kimodo_euler with AVX (8 rotations a step, the quaternion case chosen by masks)
@@ -121,8 +162,10 @@ static void test_euler_paths(void **state) {
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_block_is_scalar_chain),
+      cmocka_unit_test(test_block_is_scalar_chain_avx_only),
       cmocka_unit_test(test_block_is_scalar_chain_without_avx),
       cmocka_unit_test(test_euler_paths),
+      cmocka_unit_test(test_lines_paths),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
