@@ -484,22 +484,39 @@ size_t kx_fmt_round6f_3(const float *v, char *out) {
 }
 
 #if defined(__x86_64__) || defined(__i386__)
-size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out);
+/* numfmt_avx512.c: the batches of 16 from v[0] on that it can format into *out, up to the
+ * first it cannot (a value from 1000 up, inf, NaN); returns how many numbers it did */
+size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char **out);
 #define KX_FMT_AVX512 1
 #endif
 
-size_t kx_fmt_round6f_n(const float *v, size_t n, char *out) {
-#ifdef KX_FMT_AVX512
-  if (kx_simd_avx512()) /* numfmt_avx512.c */
-    return kx_fmt_round6f_n_avx512(v, n, out);
-#endif
-  char *p = out;
+/* v[0, n) by round6f_fast, or kx_fmt_round6f where it cannot: the end, or NULL at a value
+ * that is not finite */
+static char *round6f_list(const float *v, size_t n, char *p) {
   for (size_t i = 0; i < n; i++) {
     size_t len = round6f_fast(v[i], p);
     if (!len && !isfinite(v[i]))
-      return 0;
+      return NULL;
     p += len ? len : kx_fmt_round6f(v[i], p);
     *p++ = ' ';
   }
-  return (size_t)(p - out);
+  return p;
+}
+
+size_t kx_fmt_round6f_n(const float *v, size_t n, char *out) {
+  char *p = out;
+#ifdef KX_FMT_AVX512
+  if (kx_simd_avx512()) {
+    for (size_t i = 0; i < n;) {
+      i += kx_fmt_round6f_n_avx512(v + i, n - i, &p);
+      const size_t m = n - i < 16 ? n - i : 16; /* the batch it could not do */
+      if (m > 0 && (p = round6f_list(v + i, m, p)) == NULL)
+        return 0;
+      i += m;
+    }
+    return (size_t)(p - out);
+  }
+#endif
+  p = round6f_list(v, n, p);
+  return p ? (size_t)(p - out) : 0;
 }

@@ -14,7 +14,7 @@
 #if defined(__x86_64__) || defined(__i386__)
 #include <immintrin.h>
 
-size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out);
+size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char **out);
 
 /* v as a value the compiler does not know: a product by it stays one multiplication (GCC
  * turns one by a known constant into up to five shifts and adds) */
@@ -186,24 +186,10 @@ static char *batch(const float *v, size_t n, char *p) {
   return p;
 }
 
-size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char *out) {
-  char *p = out;
-  for (size_t i = 0; i < n; i += 16) {
-    const size_t m = n - i < 16 ? n - i : 16;
-    char *e = batch(v + i, m, p);
-    if (e) {
-      p = e;
-      continue;
-    }
-    for (size_t j = 0; j < m; j++) { /* the scalar code's bytes */
-      uint32_t bits;
-      memcpy(&bits, v + i + j, sizeof bits);
-      if ((bits & 0x7f800000u) == 0x7f800000u) /* inf, NaN */
-        return 0;
-      p += kx_fmt_round6f(v[i + j], p);
-      *p++ = ' ';
-    }
-  }
-  return (size_t)(p - out);
+size_t kx_fmt_round6f_n_avx512(const float *v, size_t n, char **out) {
+  size_t i = 0;
+  for (char *e; i < n && (e = batch(v + i, n - i < 16 ? n - i : 16, *out)) != NULL; i += 16)
+    *out = e;
+  return i < n ? i : n;
 }
 #endif
