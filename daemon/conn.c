@@ -225,8 +225,9 @@ static void conn_truncated(kx_conn *c) {
 static void on_read(uv_stream_t *st, ssize_t nread, const uv_buf_t *buf) {
   kx_conn *c = st->data;
   if (nread < 0) {
-    if (nread == UV_EOF) {
-      /* a client may half-close after its last request and still read the replies */
+    /* a client may half-close after its last request and still read the replies; a reset
+     * comes only once every byte it sent has been read (what it sent is still exported) */
+    if (nread == UV_EOF || (nread == UV_ECONNRESET && c->u.handle.type != UV_TCP)) {
       c->eof = 1;
       kx_io_read_stop(c);
       c->reading = 0;

@@ -52,6 +52,8 @@ struct kx_conn {
   int fatal;          /* frame error or last reply queued: read no more */
   int sent_last;      /* the last reply (close_after) went to uv_write: write no more */
   int eof;            /* the peer closed its side */
+  int deaf;           /* a reply could not be written: the rest are dropped, the requests
+                       * already sent are still read and exported */
   int counted;        /* counts against max_connections (not a `busy` reject) */
   int lingering;      /* last reply written: dropping input until the peer closes */
   uint64_t discarded; /* bytes dropped while lingering */
@@ -130,6 +132,8 @@ const char *kx_slot_id(const kx_slot *s);
 
 /* Hands every finished reply at the head of the reply order to libuv. */
 void kx_conn_flush(kx_conn *c);
+/* A reply could not be written: drop the rest, keep reading and exporting (conn_reply.c). */
+void kx_conn_deaf(kx_conn *c);
 /* The last reply has been written: close, at once or after lingering (conn_reply.c says
  * why). */
 void kx_conn_linger(kx_conn *c);

@@ -179,7 +179,7 @@ static void on_write(uv_write_t *req, int status) {
   free(w->buf);
   free(w);
   if (status < 0) {
-    kx_conn_close(c);
+    kx_conn_deaf(c);
     return;
   }
   if (last) {
@@ -189,7 +189,16 @@ static void on_write(uv_write_t *req, int status) {
   kx_conn_update(c);
 }
 
-/* Hands every finished reply at the head of the FIFO to libuv, up to a connection's last. */
+/* A reply could not be written (the client closed without reading): the requests it has
+ * already sent are still exported, as when it half-closes, and their replies dropped. */
+void kx_conn_deaf(kx_conn *c) {
+  c->deaf = 1;
+  kx_conn_flush(c);
+  kx_conn_update(c);
+}
+
+/* Hands every finished reply at the head of the FIFO to libuv, up to a connection's last
+ * (or drops it when no reply can be written any more). */
 void kx_conn_flush(kx_conn *c) {
   while (!c->closing && !c->sent_last && c->head != NULL && c->head->done) {
     kx_slot *s = c->head;
@@ -198,6 +207,13 @@ void kx_conn_flush(kx_conn *c) {
       c->tail = NULL;
     c->n_slots--;
     s->next = NULL;
+    if (c->deaf) {
+      c->reply_bytes -= reply_cost(s->len);
+      if (s->close_after)
+        c->fatal = 1; /* as after the last reply was sent: read no more */
+      kx_slot_free(s);
+      continue;
+    }
     kx_write *w = s->buf != NULL ? malloc(sizeof *w) : NULL;
     if (w == NULL) { /* could not encode a reply: the client cannot be answered */
       c->reply_bytes -= reply_cost(s->len);
@@ -218,7 +234,7 @@ void kx_conn_flush(kx_conn *c) {
       c->reply_bytes -= reply_cost(w->len);
       free(w->buf);
       free(w);
-      kx_conn_close(c);
+      kx_conn_deaf(c);
       return;
     }
     c->writes++;

@@ -129,16 +129,18 @@ def test_replies_survive_a_slow_reader(d):
 
 @R.test
 def test_requests_of_a_closed_connection_are_exported(d):
-    """6 exports pipelined to a daemon with one worker, then the client closes at once
+    """12 exports pipelined to a daemon with one worker, then the client closes at once
     without reading its replies: the exports still queued behind the first are written too
-    (every file valid, no temporaries) -- a request the daemon took is never dropped"""
-    d1 = kxtest.Daemon(args=["--workers", "1"])
+    (every file valid, no temporaries) -- a request the daemon took is never dropped. With
+    --max-inflight holding one export at a time, the later frames are still in the socket
+    when the first reply fails to go out; they are read and exported all the same"""
+    d1 = kxtest.Daemon(args=["--workers", "1", "--max-inflight", "6M"])
     try:
         d1.start()
         name = kxtest.examples()[0]
         arrays = kxtest.load_example(name)
         skel = kxtest.skeleton_of(name)
-        stems = ["gone/%02d" % i for i in range(6)]
+        stems = ["gone/%02d" % i for i in range(12)]
         data = b""
         for i, stem in enumerate(stems):
             hdr, payload = kxtest.export_request(arrays, skeleton=skel, output=stem,
