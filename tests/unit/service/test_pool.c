@@ -9,6 +9,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include <cmocka.h>
 #include <sched.h>
@@ -271,6 +272,9 @@ static fjob *run_fanouts(int workers, int n, int n_tasks, int wait_for_company) 
   while (fan_done_count < n) uv_run(&loop, UV_RUN_ONCE);
   assert_int_equal(kx_pool_pending(&pool), 0);
   assert_int_equal(kx_pool_queue_depth(&pool), 0); /* helpers leave no count behind */
+  /* a helper counts itself idle only after its fanout's caller may have returned: wait
+   * (bounded) for it to get there */
+  for (int i = 0; i < 20000 && kx_pool_busy(&pool) != 0; i++) usleep(100);
   assert_int_equal(kx_pool_busy(&pool), 0);
   kx_pool_close(&pool, NULL);
   uv_run(&loop, UV_RUN_DEFAULT);
