@@ -172,6 +172,7 @@ void kx_dispatch_stats_now(const kx_conn_set *set, kx_stats_now *now) {
       .inflight_limit = set->budget->limit,
       .inflight_waiting = (uint64_t)set->budget->n_waiting,
   };
+  kx_stats_heap(now);
 }
 
 char *kx_conn_set_metrics_text(const kx_conn_set *set) {

@@ -168,6 +168,10 @@ char *kx_metrics_text(const kx_metrics *m, const kx_stats *st, const kx_stats_no
       (double)now->inflight_waiting);
   one(&t, "queue_depth", "gauge", "Exports waiting for a worker.", (double)now->queue_depth);
   one(&t, "workers_busy", "gauge", "Workers exporting now.", (double)now->workers_busy);
+  one(&t, "heap_in_use_bytes", "gauge", "Bytes malloc'd and not yet freed, in every arena.",
+      (double)now->heap_in_use);
+  one(&t, "heap_free_bytes", "gauge", "Freed bytes the allocator keeps for reuse (not unmapped).",
+      (double)now->heap_free);
   if (t.oom) {
     free(t.buf);
     return NULL;

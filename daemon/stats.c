@@ -2,6 +2,7 @@
 #include "stats.h"
 
 #include <cjson/cJSON.h>
+#include <malloc.h>
 
 #include "kxp.h"
 
@@ -17,6 +18,12 @@ void kx_stats_init(kx_stats *s, uint64_t now_ns) {
   atomic_init(&s->tls_failures, 0);
   atomic_init(&s->discarded, 0);
   s->start_ns = now_ns;
+}
+
+void kx_stats_heap(kx_stats_now *now) {
+  struct mallinfo2 mi = mallinfo2();
+  now->heap_in_use = mi.uordblks + mi.hblkhd;
+  now->heap_free = mi.fordblks;
 }
 
 double kx_stats_uptime_s(const kx_stats *s, uint64_t now_ns) {
@@ -50,6 +57,8 @@ int kx_stats_reply(const kx_stats *s, const char *id, const kx_stats_now *now,
       {"frame_timeouts", (double)get(&s->frame_timeouts)},
       {"discarded_bytes", (double)get(&s->discarded)},
       {"tls_handshake_failures", (double)get(&s->tls_failures)},
+      {"heap_in_use_bytes", (double)now->heap_in_use},
+      {"heap_free_bytes", (double)now->heap_free},
   };
   cJSON *o = kx_reply_begin(id, 1);
   for (size_t i = 0; o != NULL && i < sizeof fields / sizeof fields[0]; i++)

@@ -29,9 +29,14 @@ typedef struct kx_stats_now {
   uint64_t inflight_bytes;   /* payload bytes held: being received, queued or running */
   uint64_t inflight_limit;   /* --max-inflight */
   uint64_t inflight_waiting; /* connections paused until the budget has room */
+  uint64_t heap_in_use;      /* malloc'd bytes not yet freed (0: the allocator does not say) */
+  uint64_t heap_free;        /* freed bytes the allocator keeps for reuse */
 } kx_stats_now;
 
 void kx_stats_init(kx_stats *s, uint64_t now_ns);
+/* The heap figures of *now from glibc's mallinfo2 (every arena; it takes each arena's lock).
+ * A sanitizer's allocator reports zeros. */
+void kx_stats_heap(kx_stats_now *now);
 static inline void kx_stats_add(atomic_uint_fast64_t *c, uint64_t n) {
   atomic_fetch_add_explicit(c, n, memory_order_relaxed);
 }

@@ -269,6 +269,17 @@ def test_metrics_counters_move():
     check_equal(metric(m1, "kimodo_exportd_build_info", version="0.1.0"), 1, "build_info")
     check_equal(metric(m1, "kimodo_exportd_files_written_total"), st["files_written"],
                 "files written as stats says")
+    # the heap figures: glibc's mallinfo2 in the shipped build; ASan's allocator reports 0
+    with open(kxtest.DAEMON, "rb") as f:
+        asan = b"__asan_init" in f.read()
+    for key, fam in (("heap_in_use_bytes", "kimodo_exportd_heap_in_use_bytes"),
+                     ("heap_free_bytes", "kimodo_exportd_heap_free_bytes")):
+        check(key in st, "stats lacks %s: %s" % (key, st))
+        if asan:
+            check_equal(st[key], 0, "%s under ASan" % key)
+        else:
+            check(st[key] > 0 and metric(m1, fam) > 0, "%s: stats %s, metrics %s"
+                  % (key, st[key], metric(m1, fam)))
     # the stats reply's text is the same exposition, taken before the second scrape
     ms = parse_metrics(text)
     check_equal(metric(ms, "kimodo_exportd_requests_total", op="ping", result="ok"),

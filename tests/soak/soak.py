@@ -12,9 +12,10 @@ Hostile traffic alongside: bad frames (bad magic, header_len 0, a payload over
 ESC, U+2028), log-forging ids, half-open clients (half a frame, then shutdown) and slow ones
 (a frame never finished: --frame-timeout), and convert runs of every hostile reader input of
 tests/integration/test_hostile_memory.py under /usr/bin/time.
-Checks: every good request answered (unless the daemon was killed under it); resident memory
-of each daemon generation after its warm-up within +-10 % (the median of its last window
-against its first: no leak); no raw control character or forged line in the daemon's log;
+Checks: every good request answered (unless the daemon was killed under it); the heap in
+use of each daemon generation after its warm-up within +-10 % + 256 KiB (the median of its
+last window against its first: no leak) and its resident memory grown by no more than its
+heap + 10 %; no raw control character or forged line in the daemon's log;
 each hostile convert refused or converted within --max-input + 64 MiB, nothing left when
 refused; every acknowledged file opens (numpy for NPZ, BVH and CSV parsed) and has the bytes
 of the first file of its kind (exports are deterministic); no temporary is left after a
@@ -119,7 +120,8 @@ class Soak:
         self.stop = threading.Event()
         self.go = threading.Event()  # cleared while the daemon is let go quiet
         self.go.set()
-        self.quiet = []            # (generation, monotonic time, VmRSS bytes) when quiet
+        # (generation, monotonic time, VmRSS, heap in use, heap kept free) when quiet, bytes
+        self.quiet = []
         self.gen = 0
         self.kills = 0             # kill -9 sent so far (a request under one may go unanswered)
         self.good_sent = 0
@@ -416,7 +418,9 @@ class Soak:
                         st.get("queue_depth") == 0:
                     rss = kxtest.status_kb(self.d.proc.pid)["VmRSS"] * 1024
                     with self.lock:
-                        self.quiet.append((self.gen, time.monotonic(), rss))
+                        self.quiet.append((self.gen, time.monotonic(), rss,
+                                           st.get("heap_in_use_bytes", 0),
+                                           st.get("heap_free_bytes", 0)))
                     return
                 time.sleep(0.05)
         except (OSError, KeyError, kxtest.Closed):
@@ -425,17 +429,43 @@ class Soak:
             self.go.set()
 
     def leak_check(self):
-        """Per generation, the quiet VmRSS after a warm-up of WARM s: its last samples
-        against its first, the median of a third of them each, within +-10 %.
-        (generation, first MiB, last MiB, change) of each generation long enough."""
+        """Per generation, the quiet samples after a warm-up of WARM s, the median of the
+        first third of them against the last third's: (generation, figure, first MiB, last
+        MiB, change, allowed MiB) of each generation long enough.
+        A leak is memory allocated and never freed: the heap in use (stats'
+        heap_in_use_bytes, under 1 MiB when quiet) must stay within +-10 % + 256 KiB (what
+        the idle connections' buffers move by; a leak of 1 KiB a request exceeds it within
+        a 60 s run). The heap kept free is the allocator's
+        high-water mark (M_TRIM_THRESHOLD 64 MiB keeps freed arrays for the next request),
+        which steps up when a larger mix of requests first meets in one arena; so VmRSS may
+        grow by what the heap grew (in use + kept free) and 10 % more, not beyond: memory
+        outside malloc (mappings, stacks) that grows is caught there. Where the allocator
+        does not report (ASan's), VmRSS alone, +-10 % and its quarantine."""
         out = []
+        asan = sanitized(kxtest.DAEMON)
         for gen, t0 in sorted(self.gen_start.items()):
-            rs = [r for g, t, r in self.quiet if g == gen and t >= t0 + WARM]
-            if len(rs) < 3:
+            qs = [q[2:] for q in self.quiet if q[0] == gen and q[1] >= t0 + WARM]
+            if len(qs) < 3:
                 continue
-            k = max(1, len(rs) // 3)
-            a, b = sorted(rs[:k])[k // 2], sorted(rs[-k:])[k // 2]
-            out.append((gen, a / MIB, b / MIB, b / a - 1))
+            k = max(1, len(qs) // 3)
+
+            def med(vals):
+                return sorted(vals)[len(vals) // 2] / MIB
+            first, last = qs[:k], qs[-k:]
+            rss_a, rss_b = med([q[0] for q in first]), med([q[0] for q in last])
+            heap_a = med([q[1] + q[2] for q in first])
+            heap_b = med([q[1] + q[2] for q in last])
+            if all(q[1] > 0 for q in qs):
+                use_a, use_b = med([q[1] for q in first]), med([q[1] for q in last])
+                out.append((gen, "heap in use", use_a, use_b, use_b / use_a - 1,
+                            0.10 * use_a + 0.25))
+                grown = max(0.0, heap_b - heap_a)
+                out.append((gen, "VmRSS", rss_a, rss_b, rss_b / rss_a - 1,
+                            0.10 * rss_a + grown))
+            else:
+                slack = QUARANTINE_MB if asan else 0
+                out.append((gen, "VmRSS", rss_a, rss_b, rss_b / rss_a - 1,
+                            0.10 * rss_a + slack))
         return out
 
     # ---- the run -------------------------------------------------------------------
@@ -553,20 +583,20 @@ class Soak:
             ", ".join("%s %d" % kv for kv in sorted(self.converts.items())),
             self.convert_peak / MIB, (hostile.CAP + hostile.SLACK) // MIB))
         for gen, t0 in sorted(self.gen_start.items()):
-            print("generation %d, quiet VmRSS (MiB) every %g s: %s" % (gen, QUIET_EVERY, " ".join(
-                "%.0f" % (r / MIB) for g, t, r in self.quiet if g == gen)))
+            qs = [q for q in self.quiet if q[0] == gen]
+            print("generation %d, quiet every %g s, MiB: VmRSS %s; heap in use %s; heap kept "
+                  "free %s" % (gen, QUIET_EVERY, *(" ".join("%.2f" % (q[i] / MIB) for q in qs)
+                                                   for i in (2, 3, 4))))
         leaks = self.leak_check()
-        print("quiet VmRSS after %g s of warm-up, first third -> last, per generation%s: %s" % (
+        print("after %g s of warm-up, first third -> last, per generation%s: %s" % (
             WARM, " (ASan: its %d MiB quarantine allowed for)" % QUARANTINE_MB if asan else "",
-            ", ".join("%.0f -> %.0f MiB (%+.1f %%)" % (a, b, 100 * x) for _, a, b, x in leaks)
+            "; ".join("%d: %s %.2f -> %.2f MiB (%+.1f %%, allowed %.2f MiB)" % (
+                gen, what, a, b, 100 * x, allow) for gen, what, a, b, x, allow in leaks)
             or "no generation long enough"))
-        # ASan keeps up to its quarantine of freed blocks resident, more or less of it at each
-        # sample: allowed for besides the 10 %
-        slack = QUARANTINE_MB if asan else 0  # MiB, as a and b
-        for gen, a, b, x in leaks:
-            if abs(b - a) > 0.10 * a + slack:
-                self.problems.append("generation %d: VmRSS %.0f -> %.0f MiB (%+.1f %%)" % (
-                    gen, a, b, 100 * x))
+        for gen, what, a, b, x, allow in leaks:
+            if abs(b - a) > allow:
+                self.problems.append("generation %d: %s %.1f -> %.1f MiB (%+.1f %%)" % (
+                    gen, what, a, b, 100 * x))
         if not leaks:
             self.problems.append("no generation long enough to check VmRSS")
         if not self.hostile or not self.converts:
