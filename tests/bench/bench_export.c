@@ -4,7 +4,9 @@
  * exporter into memory (no file system) and the motion normalisation each request pays.
  * Reps of ours and of the floor alternate, so drift hits both alike, and swap order every
  * rep, so each follows the in-memory export (whose stores evict the page-cache pages the
- * last unlink freed, which the next file reuses) as often as the other. One JSON line per row. */
+ * last unlink freed, which the next file reuses) as often as the other. floor_ratio pairs
+ * each of ours with the floor in the same place of the next rep (see paired_ratio). One JSON
+ * line per row. */
 #include "bench_export.h"
 
 #include <errno.h>
@@ -62,6 +64,24 @@ static int write_plain(const char *path, const uint8_t *p, size_t n, kx_error *e
   return close(fd) == 0 ? 0 : kx_fail(err, KX_E_IO_ERROR, "%s: close", path);
 }
 
+/* The median of floor/ours over pairs that ran in the same place of adjacent reps: rep r
+ * runs ours first when r is even, so floor[r + 1] / ours[r] pairs the first places and
+ * floor[r] / ours[r + 1] the second ones. The second one runs after the first's unlink (its
+ * freed pages still in cache) and the first after the in-memory export: the two places'
+ * times differ (the floor's by ~10 %), so the median over all reps of each lands between
+ * two clusters and moved 69-88 % between runs of one binary; pairs within one place and
+ * adjacent in time moved 77-83 %, around the same centre. scratch holds 2 * (reps - 1). */
+static double paired_ratio(const double *ours, const double *floor, int reps, double *scratch) {
+  if (reps < 2)
+    return ours[0] > 0 ? floor[0] / ours[0] : 0;
+  size_t n = 0;
+  for (int r = 0; r + 1 < reps; r++) {
+    scratch[n++] = floor[r + 1] / ours[r];
+    scratch[n++] = floor[r] / ours[r + 1];
+  }
+  return kxb_median(scratch, n);
+}
+
 /* One (clip, format) row. */
 static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const char *out_dir,
                       int reps, FILE *out, kx_error *err) {
@@ -86,12 +106,13 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
   double *c_mem = calloc((size_t)reps, sizeof(double));
   double *c_file = calloc((size_t)reps, sizeof(double));
   double *c_floor = calloc((size_t)reps, sizeof(double));
+  double *pairs = calloc(2 * (size_t)reps, sizeof(double));
   /* The floor writes from a page-aligned copy: the kernel's copy into the page cache took
    * ~10 % longer here when the source sits 64..2900 bytes before its destination's offset
    * within a page and not on the same offset within a cache line (4K aliasing, likely), so a
    * heap buffer's accidental address would move the floor by that much. */
   uint8_t *floor_src = aligned_alloc(4096, (ms.len / 4096 + 1) * 4096);
-  if (!t_file || !t_floor || !t_mem || !c_mem || !c_file || !c_floor || !floor_src) {
+  if (!t_file || !t_floor || !t_mem || !c_mem || !c_file || !c_floor || !pairs || !floor_src) {
     kx_fail(err, KX_E_INTERNAL, "bench: out of memory");
     goto done;
   }
@@ -133,16 +154,19 @@ static int bench_case(const kxb_clip *c, kx_motion *m, const fmt_case *fc, const
     c_mem[r] = (double)(c5 - c4) * 1e-6;
     t_mem[r] = (double)(t5 - t4) * 1e-6;
   }
+  /* before the medians, which sort the samples */
+  double ratio = paired_ratio(t_file, t_floor, reps, pairs),
+         ratio_cpu = paired_ratio(c_file, c_floor, reps, pairs);
   double ms_file = kxb_median(t_file, (size_t)reps), ms_floor = kxb_median(t_floor, (size_t)reps),
          ms_mem = kxb_median(t_mem, (size_t)reps), cpu_mem = kxb_median(c_mem, (size_t)reps),
          cpu_file = kxb_median(c_file, (size_t)reps), cpu_floor = kxb_median(c_floor, (size_t)reps);
   fprintf(out,
           "{\"kind\":\"export\",\"clip\":\"%s\",\"source\":\"%s\",\"frames\":%d,\"joints\":%d,"
           "\"format\":\"%s\",\"bytes\":%zu,\"ms\":%.4f,\"ms_floor\":%.4f,\"ms_mem\":%.4f,"
-          "\"cpu_ms\":%.4f,\"cpu_ms_floor\":%.4f,\"cpu_ms_mem\":%.4f,\"reps\":%d,"
-          "\"keep\":\"%s\"}\n",
+          "\"cpu_ms\":%.4f,\"cpu_ms_floor\":%.4f,\"cpu_ms_mem\":%.4f,\"floor_ratio\":%.4f,"
+          "\"floor_ratio_cpu\":%.4f,\"reps\":%d,\"keep\":\"%s\"}\n",
           c->name, c->source, m->T, m->J, fc->label, ms.len, ms_file, ms_floor, ms_mem, cpu_file,
-          cpu_floor, cpu_mem, reps, keep);
+          cpu_floor, cpu_mem, ratio, ratio_cpu, reps, keep);
   fflush(out);
   rc = 0;
 done_mem:
@@ -155,6 +179,7 @@ done:
   free(c_mem);
   free(c_file);
   free(c_floor);
+  free(pairs);
   kx_mem_sink_release(&ms);
   return rc;
 }

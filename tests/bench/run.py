@@ -100,6 +100,12 @@ def run_lines(cmd):
     return [json.loads(l) for l in p.stdout.splitlines() if l.strip()]
 
 
+def floor_ratio(row):
+    # kx_bench's median of paired reps (each of ours against the floor in the same place of
+    # the next rep); the ratio of the two medians for an older kx_bench
+    return row.get("floor_ratio", row["ms_floor"] / row["ms"])
+
+
 def time_numpy(row, out_dir, reps):
     """np.savez (or savez_compressed) of the arrays our file holds, into the same folder."""
     with np.load(row["keep"], allow_pickle=False) as z:
@@ -385,9 +391,8 @@ def target_lines(rows, matrix, single, conv, anchor, rss):
         v["ms"] <= 0.15)
     n = by[("soma150", "npz")]
     row("NPZ stored against the write(2) floor, soma150",
-        "%.0f%% (%.3f ms against %.3f ms)" % (100 * n["ms_floor"] / n["ms"], n["ms"],
-                                              n["ms_floor"]),
-        ">= 80 %", n["ms_floor"] / n["ms"] >= 0.8)
+        "%.0f%% (%.3f ms against %.3f ms)" % (100 * floor_ratio(n), n["ms"], n["ms_floor"]),
+        ">= 80 %", floor_ratio(n) >= 0.8)
     for case, goal in (("NPZ -> BVH, --jobs 1", 600), ("BVH -> NPZ, --jobs 1", 300),
                        ("CSV -> NPZ, --jobs 1", 600)):
         r = _conv(conv, case)
@@ -526,7 +531,7 @@ def main():
             continue
         mbs = r["bytes"] / r["ms"] / 1e3
         cmp = ["write(2) floor %.3f ms (ours at %.0f%% of it)" % (
-            r["ms_floor"], 100.0 * r["ms_floor"] / r["ms"])]
+            r["ms_floor"], 100.0 * floor_ratio(r))]
         cmp.append("crc32 alone %.3f ms (zlib), %.3f ms (libdeflate)" % (r["crc_ms"],
                                                                       r["crc_ld_ms"]))
         if "np_ms" in r:
