@@ -25,7 +25,8 @@ static void fanout_on_pool(void *pool, int n, void (*task)(void *arg, int i), vo
 static void job_work(kx_pool_job *j) {
   kx_slot *s = (kx_slot *)((char *)j - offsetof(kx_slot, job));
   kx_store *store = s->conn->set->store;
-  const kx_job_fanout fan = {.run = fanout_on_pool, .ctx = s->conn->set->pool};
+  const kx_job_fanout fan = {
+      .run = fanout_on_pool, .ctx = s->conn->set->pool, .spin_ok = kx_pool_spin_ok};
   kx_error_clear(&s->err);
   /* skipped when the connection closed before a worker got to it (grace over); an export
    * that has started is not interrupted */

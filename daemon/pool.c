@@ -8,6 +8,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "common/kx_spin.h"
+
 /* libuv counts the CPUs this process may run on (its affinity mask), not every online one,
  * so `taskset` and CPU-pinned containers get a matching pool. */
 int kx_pool_default_workers(void) {
@@ -136,10 +138,11 @@ void kx_pool_submit(kx_pool *p, kx_pool_job *job) {
 
 #define KX_POOL_SPIN_NS 50000
 
-static inline void cpu_relax(void) {
-#if defined(__x86_64__) || defined(__i386__)
-  __builtin_ia32_pause();
-#endif
+/* A spin holds a CPU that queued work (or the loop thread reading it) could use: with a
+ * job waiting for a worker, a thread that waits sleeps at once. */
+int kx_pool_spin_ok(void *pool) {
+  kx_pool *p = pool;
+  return atomic_load(&p->queue_depth) == 0;
 }
 
 struct fanout;
@@ -209,11 +212,8 @@ void kx_pool_fanout(kx_pool *p, int n, void (*task)(void *arg, int i), void *arg
     return;
   /* A helper's last task is a fraction of a millisecond: spin on it first, the wake-up
    * from the condition variable costing tens of microseconds more. */
-  const uint64_t until = uv_hrtime() + KX_POOL_SPIN_NS;
-  for (unsigned i = 1; atomic_load(&f.helpers_out) > 0; i++) {
-    cpu_relax();
-    if (i % 64 == 0 && uv_hrtime() > until)
-      break;
+  kx_spin spin = kx_spin_start(KX_POOL_SPIN_NS, kx_pool_spin_ok, p);
+  while (atomic_load(&f.helpers_out) > 0 && kx_spin_more(&spin)) {
   }
   uv_mutex_lock(&f.mu); /* also waits for the last helper's unlock */
   while (atomic_load(&f.helpers_out) > 0) uv_cond_wait(&f.cv, &f.mu);

@@ -53,6 +53,9 @@ void kx_pool_submit(kx_pool *p, kx_pool_job *job);
  * run here, one after another. At most KX_POOL_FANOUT_MAX helpers. */
 #define KX_POOL_FANOUT_MAX 16
 void kx_pool_fanout(kx_pool *p, int n, void (*task)(void *arg, int i), void *arg);
+/* Whether a worker waiting for another's short step may spin: no job is waiting for a
+ * worker (any thread). */
+int kx_pool_spin_ok(void *pool);
 size_t kx_pool_queue_depth(kx_pool *p);
 size_t kx_pool_busy(kx_pool *p);
 static inline size_t kx_pool_pending(const kx_pool *p) { return p->pending; }

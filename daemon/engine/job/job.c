@@ -10,8 +10,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
+#include "common/kx_spin.h"
 #include "export/bvh.h"
 #include "job/naming.h"
 
@@ -221,16 +221,11 @@ static void fan_prep_done(fan_files *ff) {
   pthread_mutex_unlock(&ff->lock);
 }
 
-static uint64_t now_ns(void) {
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
-}
-
-static inline void cpu_relax(void) {
-#if defined(__x86_64__) || defined(__i386__)
-  __builtin_ia32_pause();
-#endif
+/* A spin for a wait on another of the fanout's threads (none when the fanout says the
+ * CPUs are wanted elsewhere). */
+static kx_spin fan_spin(const fan_files *ff) {
+  const kx_job_fanout *fo = ff->job->fanout;
+  return kx_spin_start(KX_FAN_SPIN_NS, fo->spin_ok, fo->ctx);
 }
 
 /* Runs the build's chunks not yet taken. */
@@ -264,11 +259,8 @@ static void side_run(void *ctx, int n, void (*task)(void *arg, int i), void *arg
   atomic_store(&ff->side_on, 1);
   pthread_mutex_unlock(&ff->side_mu);
   side_claim(ff);
-  const uint64_t until = now_ns() + KX_FAN_SPIN_NS;
-  for (unsigned i = 1; atomic_load(&ff->side_left) > 0; i++) {
-    cpu_relax();
-    if (i % 64 == 0 && now_ns() > until)
-      break;
+  kx_spin spin = fan_spin(ff);
+  while (atomic_load(&ff->side_left) > 0 && kx_spin_more(&spin)) {
   }
   pthread_mutex_lock(&ff->side_mu);
   while (atomic_load(&ff->side_left) > 0) pthread_cond_wait(&ff->side_cv, &ff->side_mu);
@@ -280,14 +272,11 @@ static void side_run(void *ctx, int n, void (*task)(void *arg, int i), void *arg
  * export goes on. */
 static int fan_ready(fan_files *ff) {
   if (atomic_load(&ff->prep_left) > 0) {
-    const uint64_t until = now_ns() + KX_FAN_SPIN_NS;
-    for (unsigned i = 1; atomic_load(&ff->prep_left) > 0; i++) {
+    kx_spin spin = fan_spin(ff);
+    do { /* the build's chunks published so far are taken even without a spin */
       if (atomic_load(&ff->side_on))
         side_claim(ff);
-      cpu_relax();
-      if (i % 64 == 0 && now_ns() > until)
-        break;
-    }
+    } while (atomic_load(&ff->prep_left) > 0 && kx_spin_more(&spin));
     pthread_mutex_lock(&ff->lock);
     while (atomic_load(&ff->prep_left) > 0) pthread_cond_wait(&ff->ready_cv, &ff->lock);
     pthread_mutex_unlock(&ff->lock);

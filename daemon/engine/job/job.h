@@ -19,6 +19,9 @@ typedef int (*kx_job_sample_fn)(void *ctx, int s, kx_motion *out, kx_error *err)
 typedef struct kx_job_fanout {
   void (*run)(void *ctx, int n, void (*task)(void *arg, int i), void *arg);
   void *ctx;
+  /* optional: 0 when a task waiting for another's short step should sleep at once rather
+   * than spin (other work waits for a CPU) */
+  int (*spin_ok)(void *ctx);
 } kx_job_fanout;
 
 /* As kx_job_sample_fn, with par to run parts of the build at once on other threads. */

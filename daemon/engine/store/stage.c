@@ -11,6 +11,7 @@ _Static_assert(2 * sizeof(kx_staged_file) <= KX_STORE_FILE_BYTES &&
 
 #include <errno.h>
 #include <fcntl.h>
+#include <pthread.h>
 #include <stdatomic.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -267,11 +268,27 @@ int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
                  strerror(errno));
 }
 
+/* The process id for the temporaries' names, asked once (a system call per name otherwise)
+ * and again in a forked child. */
+static atomic_long kx_pid_cached;
+static void pid_forget(void) { atomic_store(&kx_pid_cached, 0); }
+static void pid_at_fork(void) { pthread_atfork(NULL, NULL, pid_forget); }
+static long our_pid(void) {
+  static pthread_once_t once = PTHREAD_ONCE_INIT;
+  pthread_once(&once, pid_at_fork);
+  long pid = atomic_load(&kx_pid_cached);
+  if (pid == 0) {
+    pid = (long)getpid();
+    atomic_store(&kx_pid_cached, pid);
+  }
+  return pid;
+}
+
 /* "<prefix><pid>-<counter>-<name>", the name cut so the whole stays a valid file name. */
 static void tmp_name(char out[KX_NAME_BYTES + 1], const char *name) {
   uint_fast64_t n = atomic_fetch_add(&kx_tmp_counter, 1);
-  int k = snprintf(out, KX_NAME_BYTES + 1, KX_TMP_PREFIX "%ld-%llu-", (long)getpid(),
-                   (unsigned long long)n);
+  int k =
+      snprintf(out, KX_NAME_BYTES + 1, KX_TMP_PREFIX "%ld-%llu-", our_pid(), (unsigned long long)n);
   snprintf(out + k, (size_t)(KX_NAME_BYTES + 1 - k), "%s", name);
 }
 

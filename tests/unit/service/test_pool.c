@@ -309,6 +309,47 @@ static void test_fanout_busy_pool(void **state) {
   free(run_fanouts(2, FAN_JOBS, 1, 0));
 }
 
+/* A worker may spin only while no job waits for a worker. */
+static atomic_int gate_open, gate_entered;
+static void gated_work(kx_pool_job *j) {
+  (void)j;
+  atomic_store(&gate_entered, 1);
+  for (int k = 0; k < 10000 && !atomic_load(&gate_open); k++) {
+    struct timespec ts = {0, 1000000};
+    nanosleep(&ts, NULL);
+  }
+}
+static int gated_done_count;
+static void gated_done(kx_pool_job *j) {
+  (void)j;
+  gated_done_count++;
+}
+
+static void test_spin_ok(void **state) {
+  (void)state;
+  uv_loop_t loop;
+  kx_pool pool;
+  assert_int_equal(uv_loop_init(&loop), 0);
+  assert_int_equal(kx_pool_init(&pool, &loop, 1), 0);
+  assert_true(kx_pool_spin_ok(&pool));
+  kx_pool_job a = {.work = gated_work, .done = gated_done};
+  kx_pool_job b = {.work = gated_work, .done = gated_done};
+  atomic_store(&gate_open, 0);
+  atomic_store(&gate_entered, 0);
+  gated_done_count = 0;
+  kx_pool_submit(&pool, &a);
+  for (int k = 0; k < 10000 && !atomic_load(&gate_entered); k++) usleep(1000);
+  assert_true(atomic_load(&gate_entered));
+  kx_pool_submit(&pool, &b); /* the only worker is in a: b waits */
+  assert_false(kx_pool_spin_ok(&pool));
+  atomic_store(&gate_open, 1);
+  while (gated_done_count < 2) uv_run(&loop, UV_RUN_ONCE);
+  assert_true(kx_pool_spin_ok(&pool));
+  kx_pool_close(&pool, NULL);
+  uv_run(&loop, UV_RUN_DEFAULT);
+  assert_int_equal(uv_loop_close(&loop), 0);
+}
+
 static void test_default_workers(void **state) {
   (void)state;
   assert_true(kx_pool_default_workers() >= 1);
@@ -329,10 +370,11 @@ static void test_default_workers(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_default_workers),          cmocka_unit_test(test_many_jobs),
-      cmocka_unit_test(test_close_from_done),          cmocka_unit_test(test_close_drains),
-      cmocka_unit_test(test_fanout_uses_idle_workers), cmocka_unit_test(test_fanout_alone),
-      cmocka_unit_test(test_fanout_busy_pool),         cmocka_unit_test(test_after_hook),
+      cmocka_unit_test(test_spin_ok),      cmocka_unit_test(test_default_workers),
+      cmocka_unit_test(test_many_jobs),    cmocka_unit_test(test_close_from_done),
+      cmocka_unit_test(test_close_drains), cmocka_unit_test(test_fanout_uses_idle_workers),
+      cmocka_unit_test(test_fanout_alone), cmocka_unit_test(test_fanout_busy_pool),
+      cmocka_unit_test(test_after_hook),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -121,6 +121,15 @@ static void threads_run(void *ctx, int n, void (*task)(void *arg, int i), void *
 
 static const kx_job_fanout threads_fanout = {.run = threads_run};
 
+/* The same threads, with a fanout that asks every waiting task to sleep at once. */
+static atomic_int spin_asked;
+static int never_spin(void *ctx) {
+  (void)ctx;
+  atomic_fetch_add(&spin_asked, 1);
+  return 0;
+}
+static const kx_job_fanout sleepy_fanout = {.run = threads_run, .spin_ok = never_spin};
+
 /* ---- a store that refuses to open one kind of file (and can forbid parallel files) ---- */
 
 typedef struct picky_store {
@@ -269,6 +278,26 @@ static void test_same_bytes(void **state) {
     assert_memory_equal(a, b, ls);
     assert_string_equal(seq.paths[i] + 4, par.paths[i] + 4); /* "seq/" vs "par/" */
   }
+  kx_job_result_free(&seq);
+  kx_job_result_free(&par);
+  kx_store_close(store);
+}
+
+/* Tasks that wait for the motion or the build's chunks without spinning (the fanout says the
+ * CPUs are wanted) still end with the same files. */
+static void test_no_spin_same_bytes(void **state) {
+  clip *c = *state;
+  kx_store *store;
+  kx_error err;
+  assert_int_equal(kx_store_memory_new(&store, &err), 0);
+  kx_job_result seq, par;
+  assert_int_equal(export(store, "seq/walk", NULL, c, &seq, &err), 0);
+  atomic_store(&spin_asked, 0);
+  if (export(store, "par/walk", &sleepy_fanout, c, &par, &err) != 0)
+    fail_msg("%s", err.message);
+  assert_true(atomic_load(&spin_asked) > 0); /* the builder waits for its chunks at least */
+  assert_int_equal(par.n_paths, 6);
+  same_files(store, &seq, &par);
   kx_job_result_free(&seq);
   kx_job_result_free(&par);
   kx_store_close(store);
@@ -424,11 +453,9 @@ static void test_serial_store(void **state) {
 
 int main(void) {
   const struct CMUnitTest tests[] = {
-      cmocka_unit_test(test_same_bytes),
-      cmocka_unit_test(test_bvh_parts),
-      cmocka_unit_test(test_failure_keeps_nothing),
-      cmocka_unit_test(test_short_bvh),
-      cmocka_unit_test(test_build_failure_keeps_nothing),
+      cmocka_unit_test(test_same_bytes),   cmocka_unit_test(test_no_spin_same_bytes),
+      cmocka_unit_test(test_bvh_parts),    cmocka_unit_test(test_failure_keeps_nothing),
+      cmocka_unit_test(test_short_bvh),    cmocka_unit_test(test_build_failure_keeps_nothing),
       cmocka_unit_test(test_serial_store),
   };
   return cmocka_run_group_tests(tests, clip_setup, clip_teardown);
