@@ -67,6 +67,8 @@ typedef struct kx_config {
   const char *tls_key;       /* PEM private key */
   const char *tls_client_ca; /* PEM CA certificates client certificates must chain to */
   int fsync;
+  /* replaced versions are kept and written over as later temporaries (store/recycle.h) */
+  int reuse_replaced;
   int has_token;
   char token[KX_TOKEN_MAX];
   /* systemd deployment (settings.c, activation.c, notify.c) */

@@ -23,6 +23,8 @@ int kx_root_open(const kx_config *cfg, kx_store **out, kx_error *err) {
   if (kx_store_open_root(cfg->root, &o, out, err) < 0)
     return -1;
   kx_store_defer_release(*out, 1); /* released after each reply (dispatch.c) */
+  if (cfg->reuse_replaced)
+    kx_store_reuse_replaced(*out, 1);
   kx_error rerr;
   int held = kx_store_hold(*out, &rerr); /* before recovery touches anything */
   if (held < 0) {

@@ -112,6 +112,11 @@ const kx_setting kx_settings[] = {
      NULL},
     {"fsync", NULL, K_BOOL, 0, F(fsync), 0, 0, "expected yes or no",
      "fsync files and folders around each commit", NULL},
+    {"reuse-replaced", NULL, K_BOOL, 0, F(reuse_replaced), 0, 0, "expected yes or no",
+     "keep up to 16 files an overwrite replaced, for a second, as hidden temporaries beside "
+     "their targets, and write later files of those folders over them (when nothing else has "
+     "them open) instead of making new ones: less kernel work for overwrites",
+     NULL},
     {"grace", "SECONDS", K_SECONDS, KX_SETTING_LIVE, F(grace_s), 0, 0, SECONDS_EXPECT,
      "on SIGINT or SIGTERM, how long busy connections may finish before they are closed", NULL},
     {"status-interval", "SECONDS", K_SECONDS, KX_SETTING_LIVE, F(status_interval_s), 0, 0,

@@ -41,7 +41,7 @@ typedef struct kx_setting {
   const char *const *choices; /* K_CHOICE: NULL-terminated */
 } kx_setting;
 
-#define KX_N_SETTINGS 32 /* entries of kx_settings, checked in settings.c */
+#define KX_N_SETTINGS 33 /* entries of kx_settings, checked in settings.c */
 extern const kx_setting kx_settings[];
 
 /* Command-line-only actions. */

@@ -13,7 +13,8 @@ same run, then one table; every figure is the median of repeated runs:
      and into memory (no file system);
   2. np.savez / np.savez_compressed of the same arrays into the same folder, a plain write(2) of
      the same bytes (the floor), and zlib's crc32 over those bytes (what a zip must spend);
-  3. the daemon end to end over the Unix socket and TCP, C client threads (kx_bench);
+  3. the daemon end to end over the Unix socket and TCP, C client threads (kx_bench); 1 and
+     16 clients again with --reuse-replaced (overwrites written over the replaced versions);
      7. plain TCP beside TLS (--tls-only runs this part alone);
   4. the daemon's VmRSS/VmHWM over 100,000 requests;
   6. kimodo-export convert: clips/s per conversion and for a mixed folder (bench_convert.py);
@@ -349,7 +350,7 @@ def _conv(conv, prefix):
     return None
 
 
-def target_lines(rows, matrix, single, conv, anchor, rss):
+def target_lines(rows, matrix, single, conv, anchor, rss, reuse):
     """One row per target of the open speed work (the daemon's stages, conversion, the
     tracker at scale), the measurement beside it, from this run only."""
     by = {(r["clip"], r.get("format", "motion")): r for r in rows}
@@ -359,10 +360,11 @@ def target_lines(rows, matrix, single, conv, anchor, rss):
         t.append("| %s | %s | %s | %s |" % (what, measured, target,
                                               "met" if met else "not met"))
 
-    e = single["soma150"]
+    e, er = single["soma150"], reuse["single"]["soma150"]
     row("daemon elapsed_ms, soma150 npz+bvh, one request in flight",
-        "%.3f ms (median; min %.3f; round trip %.3f)" % (e["elapsed_p50_ms"],
-                                                           e["elapsed_min_ms"], e["p50_ms"]),
+        "%.3f ms (median; min %.3f; round trip %.3f); with --reuse-replaced %.3f (min %.3f)" % (
+            e["elapsed_p50_ms"], e["elapsed_min_ms"], e["p50_ms"], er["elapsed_p50_ms"],
+            er["elapsed_min_ms"]),
         "<= 0.6 ms", e["elapsed_p50_ms"] <= 0.6)
     kimodo = [(c, kn + kb, ours) for c, _, kn, kb, _, ours in anchor[0] if kn is not None]
     if kimodo:
@@ -373,8 +375,11 @@ def target_lines(rows, matrix, single, conv, anchor, rss):
         row("the same against Kimodo's own exporter (part 8)", "absent: %s" % anchor[1],
             ">= 130×", False)
     m16 = matrix[("unix", 16)]
-    row("16 clients over Unix, soma150 npz+bvh", "%.0f req/s (daemon CPU %.2f ms/request)" % (
-        m16["rps"], m16["cpu_s_per_req"] * 1e3), ">= 2,500 req/s", m16["rps"] >= 2500)
+    r16 = reuse[16]
+    row("16 clients over Unix, soma150 npz+bvh", "%.0f req/s (daemon CPU %.2f ms/request); "
+        "with --reuse-replaced %.0f req/s (%.2f ms)" % (
+            m16["rps"], m16["cpu_s_per_req"] * 1e3, r16["rps"], r16["cpu_s_per_req"] * 1e3),
+        ">= 2,500 req/s", m16["rps"] >= 2500)
     b = by[("soma150", "bvh")]
     row("BVH in memory, soma150", "%.3f ms" % b["ms_mem"], "<= 0.2 ms", b["ms_mem"] <= 0.2)
     g = by.get(("soma150", "glb"))
@@ -483,6 +488,11 @@ def main():
             half[transport] = (rate, e2e_median(bench, d, transport, 16, runs, secs, rate=rate))
         single = one_in_flight(bench, d, runs, secs)
         d.stop()
+        # the same rows with overwrites written over the versions they replace
+        dr = Daemon(build, scratch, "e2e-reuse", extra=["--reuse-replaced"])
+        reuse = {n: e2e_median(bench, dr, "unix", n, runs, secs) for n in (1, 16)}
+        reuse["single"] = one_in_flight(bench, dr, runs, secs)
+        dr.stop()
         ref_ms = {c: time_numpy_reference(ex, T, exp_dir, 3 if a.quick else 9)
                   for c, ex, T in REFERENCE_CLIPS}
         # bytes one request writes (npz+bvh of soma150), for MB/s
@@ -513,7 +523,7 @@ def main():
                  "daemon row; SOMA clips have 30 input joints, exported on somaskel77" % (
                      reps, runs, secs))
     lines.append("")
-    lines += target_lines(rows, matrix, single, conv, anchor, rss)
+    lines += target_lines(rows, matrix, single, conv, anchor, rss, reuse)
     lines.append("")
     lines.append("| part | case | size | time | throughput | compared with |")
     lines.append("| --- | --- | --- | --- | --- | --- |")
@@ -545,13 +555,20 @@ def main():
                          transport, n, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"],
                          m["cpu_s_per_req"] * 1e3, m["client_cpu_s_per_req"] * 1e3,
                          m["elapsed_p50_ms"]))
+    for n, m in ((n, reuse[n]) for n in (1, 16)):
+        lines.append("| 3 | unix, %d client(s), soma150 npz+bvh, --reuse-replaced | %d requests | "
+                     "p50 %.2f ms, p99 %.2f ms | %.0f req/s | daemon CPU %.2f ms/request, client "
+                     "%.2f; daemon elapsed_ms p50 %.2f |" % (
+                         n, m["requests"], m["p50_ms"], m["p99_ms"], m["rps"],
+                         m["cpu_s_per_req"] * 1e3, m["client_cpu_s_per_req"] * 1e3,
+                         m["elapsed_p50_ms"]))
     for clip, ex, T in REFERENCE_CLIPS:
-        e = single[clip]
-        lines.append("| 3 | unix, one request in flight, %s npz+bvh | | elapsed_ms p50 %.3f "
-                     "(min %.3f), round trip p50 %.3f ms | | numpy reference exporters "
-                     "(tests/tools, %s) %.2f ms: ours %.0f× faster |" % (
-                         clip, e["elapsed_p50_ms"], e["elapsed_min_ms"], e["p50_ms"], ex,
-                         ref_ms[clip], ref_ms[clip] / e["elapsed_p50_ms"]))
+        for what, e in (("", single[clip]), (", --reuse-replaced", reuse["single"][clip])):
+            lines.append("| 3 | unix, one request in flight, %s npz+bvh%s | | elapsed_ms p50 "
+                         "%.3f (min %.3f), round trip p50 %.3f ms | | numpy reference "
+                         "exporters (tests/tools, %s) %.2f ms: ours %.0f× faster |" % (
+                             clip, what, e["elapsed_p50_ms"], e["elapsed_min_ms"], e["p50_ms"],
+                             ex, ref_ms[clip], ref_ms[clip] / e["elapsed_p50_ms"]))
     for transport, (rate, m) in half.items():
         lines.append("| 3 | %s, 16 clients paced at half the 16-client rate | %d requests | p50 "
                      "%.2f ms, p99 %.2f ms | %.0f req/s (asked %.0f) | daemon CPU %.2f ms/request; "

@@ -13,6 +13,7 @@
 
 #include "store/confine.h"
 #include "store/path.h"
+#include "store/recycle.h"
 #include "store/root_lock.h"
 #include "store/stage.h"
 #include "store/store.h"
@@ -35,6 +36,8 @@ typedef struct local_store {
   atomic_int defer;
   int n_held;
   int held[KX_STORE_HELD_MAX];
+  atomic_int reuse; /* kx_store_reuse_replaced */
+  kx_recycle recycle;
 } local_store;
 
 typedef struct local_txn {
@@ -46,6 +49,7 @@ typedef struct local_file {
   kx_store_file base;
   kx_file_sink fs;
   int fd;
+  int reused; /* a replaced version written over: cut to what was written at the end */
 } local_file;
 
 /* Takes ownership of dfd. Symbolic links are never followed. */
@@ -101,6 +105,13 @@ static void local_defer_release(kx_store *s, int on) {
   atomic_store(&ls->defer, on);
 }
 
+static void local_reuse_replaced(kx_store *s, int on) {
+  local_store *ls = (local_store *)s;
+  atomic_store(&ls->reuse, on);
+  if (!on)
+    kx_recycle_expire(&ls->recycle, 0);
+}
+
 /* Closes outside the lock: each close may free a large file's pages. */
 static void local_release(kx_store *s) {
   local_store *ls = (local_store *)s;
@@ -111,6 +122,8 @@ static void local_release(kx_store *s) {
   ls->n_held = 0;
   pthread_mutex_unlock(&ls->held_mu);
   for (int i = 0; i < n; i++) close(fds[i]);
+  if (atomic_load(&ls->reuse))
+    kx_recycle_expire(&ls->recycle, KX_RECYCLE_AGE_NS);
 }
 
 static int local_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error *err) {
@@ -124,6 +137,8 @@ static int local_begin(kx_store *s, int overwrite, kx_store_txn **out, kx_error 
     t->st.keep_fd = keep_fd;
     t->st.keep_ctx = ls;
   }
+  if (atomic_load(&ls->reuse))
+    t->st.recycle = &ls->recycle;
   *out = &t->base;
   return 0;
 }
@@ -136,11 +151,13 @@ static int local_open(kx_store_txn *t, const char *rel, kx_store_file **out, kx_
   local_file *f = calloc(1, sizeof *f);
   if (!f)
     return kx_fail(err, KX_E_INTERNAL, "out of memory");
-  f->fd = kx_stage_open(&((local_txn *)t)->st, rel, err);
+  kx_stage *st = &((local_txn *)t)->st;
+  f->fd = kx_stage_open(st, rel, err);
   if (f->fd < 0) {
     free(f);
     return -1;
   }
+  f->reused = kx_stage_last_reused(st);
   /* The sink names the file in its io_error messages: a long path is shortened there so the
    * message keeps the reason (the errno text) after it. */
   char shown[KX_SHOWN_MAX];
@@ -159,6 +176,8 @@ static int local_finish(kx_store_txn *t, kx_store_file *file, int ok, kx_error *
   (void)t;
   local_file *f = (local_file *)file;
   int rc = ok ? kx_file_sink_flush(&f->fs, err) : -1;
+  if (rc == 0 && f->reused && ftruncate(f->fd, (off_t)f->fs.base.bytes) < 0)
+    rc = kx_fail(err, KX_E_IO_ERROR, "write %s: truncate failed: %s", f->fs.name, strerror(errno));
   /* close can report a deferred write error (NFS, quota): the file is not complete. */
   if (close(f->fd) < 0 && rc == 0)
     rc = kx_fail(err, KX_E_IO_ERROR, "write %s: close failed: %s", f->fs.name, strerror(errno));
@@ -203,6 +222,7 @@ static void local_close(kx_store *s) {
   if (!ls)
     return;
   local_release(s);
+  kx_recycle_free(&ls->recycle);
   pthread_mutex_destroy(&ls->held_mu);
   close(ls->root_fd); /* releases the lock */
   kx_root_lock_release(&ls->above);
@@ -222,6 +242,7 @@ static const kx_store_ops local_ops = {
     .close = local_close,
     .defer_release = local_defer_release,
     .release_replaced = local_release,
+    .reuse_replaced = local_reuse_replaced,
     .files_in_parallel = 1, /* one fd (one buffer) per file */
 };
 
@@ -237,6 +258,7 @@ int kx_store_local_open(const char *root, int fsync, kx_store **out, kx_error *e
   ls->base.ops = &local_ops;
   ls->root_fd = fd;
   pthread_mutex_init(&ls->held_mu, NULL);
+  kx_recycle_init(&ls->recycle, fd);
   ls->fsync = fsync;
   /* The locks live as long as root_fd and the folders above it, i.e. the store. Without
    * locks (ENOLCK on some NFS) the root is usable, but never swept. */

@@ -313,8 +313,9 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
     }
     if (dfd < 0)
       return -1;
-    int fd = -1;
-    for (int i = 0; i < 16; i++) {
+    int fd = st->recycle != NULL ? kx_recycle_open(st->recycle, dfd, rel, tmp) : -1;
+    const int reused = fd >= 0;
+    for (int i = 0; !reused && i < 16; i++) {
       tmp_name(tmp, name_of(rel));
       fd = openat(dfd, tmp, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC | O_NOFOLLOW, 0644);
       if (fd >= 0 || errno != EEXIST)
@@ -327,6 +328,7 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
       snprintf(f->rel, sizeof f->rel, "%s", rel);
       snprintf(f->tmp, sizeof f->tmp, "%.*s%s%s", (int)dlen, rel, dlen ? "/" : "", tmp);
       f->committed = KX_STAGED;
+      f->reused = reused;
       return fd;
     }
     if (e != ENOENT)
@@ -520,11 +522,14 @@ static int fsync_at(int dfd, const char *name) {
   return r;
 }
 
-/* Removes the name of an old version a commit replaced. An unlink that drops the last
+/* Removes the name of an old version a commit replaced, unless it is kept for reuse
+ * (recycle.h). An unlink that drops the last
  * link frees the file's pages (tens of microseconds for a large file) unless a descriptor
  * still refers to it: with keep_fd that cost moves to the descriptor's close. O_PATH opens
  * nothing (no read permission needed, no device or FIFO opened) but holds the file. */
-static void drop_old(kx_stage *st, int dfd, const char *name) {
+static void drop_old(kx_stage *st, int dfd, const char *rel, const char *name) {
+  if (st->recycle != NULL && kx_recycle_keep(st->recycle, dfd, rel, name))
+    return;
   int fd = st->keep_fd ? openat(dfd, name, O_PATH | O_NOFOLLOW | O_CLOEXEC) : -1;
   unlinkat(dfd, name, 0);
   if (fd >= 0 && st->keep_fd(st->keep_ctx, fd) < 0)
@@ -560,7 +565,7 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
     if (dfd < 0)
       continue;
     if (f->committed == KX_EXCHANGED || f->committed == KX_BACKED_UP) {
-      drop_old(st, dfd, name_of(f->tmp));
+      drop_old(st, dfd, f->rel, name_of(f->tmp));
       f->committed = KX_PLACED;
     }
     if (st->fsync && (fresh || i == 0))

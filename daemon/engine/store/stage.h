@@ -5,12 +5,14 @@
 
 #include "common/kx_error.h"
 #include "store/path.h"
+#include "store/recycle.h"
 
 typedef struct kx_staged_file {
   char rel[KX_PATH_MAX]; /* final path relative to root */
   char tmp[KX_PATH_MAX]; /* temporary path relative to root (once an overwrite without
                            * RENAME_EXCHANGE placed the file: the old target's backup) */
   int committed;
+  int reused; /* the temporary is a replaced version written over (recycle.h) */
 } kx_staged_file;
 
 typedef struct kx_stage {
@@ -30,6 +32,9 @@ typedef struct kx_stage {
    * closes it), so the cost of freeing its pages moves to whoever closes it later. */
   int (*keep_fd)(void *ctx, int fd);
   void *keep_ctx;
+  /* NULL: every temporary is a new file. Else replaced versions are kept there and written
+   * over as later temporaries of their folder (recycle.h). */
+  kx_recycle *recycle;
 } kx_stage;
 
 void kx_stage_init(kx_stage *st, int root_fd, int overwrite, int do_fsync);
@@ -38,8 +43,13 @@ void kx_stage_init(kx_stage *st, int root_fd, int overwrite, int do_fsync);
  * before anything is written, so a refused request creates nothing. */
 int kx_stage_check(kx_stage *st, const char *rel, kx_error *err);
 /* Creates missing parent folders (confined to the root) and an exclusive temporary file
- * beside rel; returns its fd (caller writes and closes it) or -1. */
+ * beside rel; returns its fd (caller writes and closes it) or -1. A temporary that is a
+ * reused version (kx_stage_last_reused) holds old bytes: the caller truncates it to what it
+ * wrote. */
 int kx_stage_open(kx_stage *st, const char *rel, kx_error *err);
+static inline int kx_stage_last_reused(const kx_stage *st) {
+  return st->n_files > 0 && st->files[st->n_files - 1].reused;
+}
 /* Renames every temporary into place (no-replace unless overwrite); on failure undoes
  * what it placed and removes the rest itself (as kx_stage_abort), so the caller only frees. */
 int kx_stage_commit(kx_stage *st, kx_error *err);

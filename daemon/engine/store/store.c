@@ -62,6 +62,11 @@ void kx_store_defer_release(kx_store *s, int on) {
     s->ops->defer_release(s, on);
 }
 
+void kx_store_reuse_replaced(kx_store *s, int on) {
+  if (s->ops->reuse_replaced != NULL)
+    s->ops->reuse_replaced(s, on);
+}
+
 void kx_store_release_replaced(kx_store *s) {
   if (s->ops->release_replaced != NULL)
     s->ops->release_replaced(s);

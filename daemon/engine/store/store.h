@@ -43,6 +43,8 @@ typedef struct kx_store_ops {
   /* optional: kx_store_defer_release and kx_store_release_replaced */
   void (*defer_release)(kx_store *s, int on);
   void (*release_replaced)(kx_store *s);
+  /* optional: kx_store_reuse_replaced */
+  void (*reuse_replaced)(kx_store *s, int on);
   /* 1: the files of one transaction may be written (through their sinks) from several
    * threads at once; open, finish and the rest stay one call at a time */
   int files_in_parallel;
@@ -108,8 +110,15 @@ void kx_store_close(kx_store *s);
  * no-op for the other stores. */
 #define KX_STORE_HELD_MAX 16
 void kx_store_defer_release(kx_store *s, int on);
-/* Closes what kx_store_defer_release kept; any thread. Also done by kx_store_close. */
+/* Closes what kx_store_defer_release kept; any thread. Also done by kx_store_close. With
+ * kx_store_reuse_replaced also removes the kept versions unused for a second. */
 void kx_store_release_replaced(kx_store *s);
+/* on: the local store keeps up to 16 replaced versions, at their temporary names beside
+ * their targets, and writes later temporaries of those folders over them instead of
+ * making new files (when nothing else has them open: store/recycle.h); an unused one is
+ * removed by kx_store_release_replaced after a second, all of them by kx_store_close (and
+ * a crash's by the start-up sweep). Off by default; a no-op for the other stores. */
+void kx_store_reuse_replaced(kx_store *s, int on);
 /* What a reply calls rel: rel itself for the local and memory stores, s3://BUCKET/KEY for
  * S3. Returns the length, or -1 when it does not fit in cap. */
 int kx_store_uri(const kx_store *s, const char *rel, char *out, size_t cap);
