@@ -339,6 +339,9 @@ def one_in_flight(bench, d, runs, secs):
               for _ in range(runs)]
         out[clip] = {k: min(r[k] for r in rs) for k in ("elapsed_p50_ms", "elapsed_min_ms",
                                                          "p50_ms")}
+        # every run's median and p99, so that one slow run can be told from a slow row
+        out[clip]["runs"] = "/".join("%.3f (round trip p99 %.2f)" % (r["elapsed_p50_ms"],
+                                                                     r["p99_ms"]) for r in rs)
     return out
 
 
@@ -565,10 +568,10 @@ def main():
     for clip, ex, T in REFERENCE_CLIPS:
         for what, e in (("", single[clip]), (", --reuse-replaced", reuse["single"][clip])):
             lines.append("| 3 | unix, one request in flight, %s npz+bvh%s | | elapsed_ms p50 "
-                         "%.3f (min %.3f), round trip p50 %.3f ms | | numpy reference "
-                         "exporters (tests/tools, %s) %.2f ms: ours %.0f× faster |" % (
-                             clip, what, e["elapsed_p50_ms"], e["elapsed_min_ms"], e["p50_ms"],
-                             ex, ref_ms[clip], ref_ms[clip] / e["elapsed_p50_ms"]))
+                         "%.3f (min %.3f; each run's p50 %s), round trip p50 %.3f ms | | numpy "
+                         "reference exporters (tests/tools, %s) %.2f ms: ours %.0f× faster |" % (
+                             clip, what, e["elapsed_p50_ms"], e["elapsed_min_ms"], e["runs"],
+                             e["p50_ms"], ex, ref_ms[clip], ref_ms[clip] / e["elapsed_p50_ms"]))
     for transport, (rate, m) in half.items():
         lines.append("| 3 | %s, 16 clients paced at half the 16-client rate | %d requests | p50 "
                      "%.2f ms, p99 %.2f ms | %.0f req/s (asked %.0f) | daemon CPU %.2f ms/request; "
