@@ -45,8 +45,9 @@ int kx_recycle_keep(kx_recycle *r, int dfd, const char *rel, const char *name) {
   if (strlen(name) > KX_NAME_BYTES || fstatat(dfd, name, &old, AT_SYMLINK_NOFOLLOW) < 0 ||
       fstatat(dfd, base_of(rel), &cur, AT_SYMLINK_NOFOLLOW) < 0)
     return 0;
-  if (!S_ISREG(old.st_mode) || old.st_nlink != 1 || old.st_mode != cur.st_mode ||
-      old.st_uid != cur.st_uid || old.st_gid != cur.st_gid || old.st_dev != cur.st_dev)
+  if (!S_ISREG(old.st_mode) || old.st_nlink != 1 || old.st_size > KX_RECYCLE_MAX_BYTES ||
+      old.st_mode != cur.st_mode || old.st_uid != cur.st_uid || old.st_gid != cur.st_gid ||
+      old.st_dev != cur.st_dev)
     return 0;
   const size_t dl = dir_len(rel);
   pthread_mutex_lock(&r->mu);

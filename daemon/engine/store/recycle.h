@@ -2,8 +2,9 @@
  * cached pages costs the kernel a fraction of making a new file and later freeing the old
  * one's pages (ext4 here: ~60 against ~190 us of system time for a request's 1.3 MB).
  * A version is kept, and later written over, only while nothing else can see it change:
- * - kept when the commit has set it aside under a temporary name, as a regular file with
- *   one link, whose mode, owner and group are those of the new version beside it;
+ * - kept when the commit has set it aside under a temporary name, as a regular file of at
+ *   most KX_RECYCLE_MAX_BYTES with one link, whose mode, owner and group are those of the
+ *   new version beside it;
  * - reused only when it is still that inode with one link, without extended attributes,
  *   and no one has it open (a write lease, at once given back, is granted only then);
  *   else it is removed as before. A reader who had it open keeps the bytes it had.
@@ -21,6 +22,8 @@
 
 #define KX_RECYCLE_MAX 16
 #define KX_RECYCLE_AGE_NS 1000000000ull
+/* Larger versions are freed as before: the kept ones hold at most 16 x 64 MiB of disk. */
+#define KX_RECYCLE_MAX_BYTES (64ll << 20)
 
 typedef struct kx_recycled {
   char dir[KX_PATH_MAX]; /* its folder, relative to the root ("" the root) */
