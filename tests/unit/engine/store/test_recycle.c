@@ -13,6 +13,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -117,6 +118,28 @@ static void test_open_reader_keeps_bytes(void **state) {
   kx_store_close(store);
 }
 
+/* A mapping of the old version (numpy's mmap_mode) whose descriptor was closed still keeps
+ * its bytes: the mapping holds the file open. */
+static void test_mapped_reader_keeps_bytes(void **state) {
+  kx_test_root *r = *state;
+  kx_store *store = open_reusing(r);
+  const char *a[] = {"m.npz"}, *b[] = {"n.npz"};
+  assert_int_equal(write_txn(store, a, 1, "mapped bytes", 0), 0);
+  char p[600];
+  snprintf(p, sizeof p, "%s/m.npz", r->path);
+  int fd = open(p, O_RDONLY);
+  assert_true(fd >= 0);
+  char *map = mmap(NULL, 12, PROT_READ, MAP_SHARED, fd, 0);
+  assert_true(map != MAP_FAILED);
+  close(fd);
+  assert_int_equal(write_txn(store, a, 1, "new", 0), 0);
+  assert_int_equal(write_txn(store, b, 1, "XXXXXXXXXXXX", 0), 0);
+  assert_memory_equal(map, "mapped bytes", 12);
+  munmap(map, 12);
+  assert_content(r, "n.npz", "XXXXXXXXXXXX");
+  kx_store_close(store);
+}
+
 /* A version with a second link (a user's hard link) or a mode of its own is never kept. */
 static void test_linked_or_changed_not_kept(void **state) {
   kx_test_root *r = *state;
@@ -185,6 +208,8 @@ int main(void) {
       cmocka_unit_test_setup_teardown(test_reused_and_cut, kx_test_root_setup,
                                       kx_test_root_teardown),
       cmocka_unit_test_setup_teardown(test_open_reader_keeps_bytes, kx_test_root_setup,
+                                      kx_test_root_teardown),
+      cmocka_unit_test_setup_teardown(test_mapped_reader_keeps_bytes, kx_test_root_setup,
                                       kx_test_root_teardown),
       cmocka_unit_test_setup_teardown(test_linked_or_changed_not_kept, kx_test_root_setup,
                                       kx_test_root_teardown),
