@@ -1,9 +1,12 @@
 """--reuse-replaced: overwrites that write later files over the versions they replaced give
 the same bytes as a daemon without it (clips of different lengths, so kept versions are cut
-to the new size), a reader that holds an old version keeps its bytes, at most 16 replaced
-versions stay (hidden temporaries) while the daemon runs and none after it stops."""
+to the new size; a batch's folder; new stems written over kept versions), a reader that
+holds an old version keeps its bytes, at most 16 replaced versions stay (hidden
+temporaries) while the daemon runs and none after it stops."""
 import hashlib
 import sys
+
+import numpy as np
 
 import kxtest
 from kxtest import check, check_equal, log
@@ -18,20 +21,31 @@ def digest(path):
         return hashlib.sha256(f.read()).hexdigest()
 
 
+def batch(frames):
+    """Both clips as one 2-sample batch of `frames` frames (files in a folder of the stem)."""
+    a, b = (kxtest.clip(kxtest.load_example(c), frames) for c in CLIPS)
+    return {k: np.stack([a[k], b[k]]) for k in a}
+
+
 def requests():
-    """(stem, arrays) of a sequence overwriting a ring of two stems, the clips' lengths
-    changing from one request to the next."""
+    """(stem, arrays, overwrite) of a sequence overwriting a ring of two stems, the clips'
+    lengths changing from one request to the next, a 2-sample batch overwritten in its
+    folder, and new stems (no overwrite) in folders that hold kept versions."""
     out = []
     for i in range(8):
         arrays = kxtest.load_example(CLIPS[i % 2])
         frames = (150, 90, 120, 60)[i % 4]
-        out.append(("ring/s%d" % (i % 2), kxtest.clip(arrays, frames)))
+        out.append(("ring/s%d" % (i % 2), kxtest.clip(arrays, frames), True))
+        if i in (2, 5):
+            out.append(("ring/new%d" % i, kxtest.clip(arrays, 75), False))
+        if i % 3 == 0:
+            out.append(("runs/pair", batch((120, 60, 90)[i // 3]), True))
     return out
 
 
-def export(conn, stem, arrays):
+def export(conn, stem, arrays, overwrite):
     r = conn.export(arrays, skeleton="somaskel30", output=stem, formats=["npz", "bvh"],
-                    overwrite=True)
+                    overwrite=overwrite)
     check(r.get("ok") is True, "%s: %s", stem, r)
     return r["paths"]
 
@@ -45,12 +59,12 @@ def test_same_bytes_reader_kept_none_left():
     try:
         cp, cr = plain.connect(), reuse.connect()
         held = None
-        for n, (stem, arrays) in enumerate(requests()):
+        for n, (stem, arrays, overwrite) in enumerate(requests()):
             if n == 4:  # a reader opens the version the next request to s0 replaces
                 held = open(reuse.path("ring/s0.npz"), "rb")
                 held_digest = hashlib.sha256(held.read()).hexdigest()
-            paths = export(cp, stem, arrays)
-            check_equal(export(cr, stem, arrays), paths, stem + ": paths")
+            paths = export(cp, stem, arrays, overwrite)
+            check_equal(export(cr, stem, arrays, overwrite), paths, stem + ": paths")
             for p in paths:
                 check_equal(digest(reuse.path(p)), digest(plain.path(p)), p + ": bytes")
             kept = kxtest.temporaries(reuse.root)
