@@ -11,6 +11,7 @@ _Static_assert(2 * sizeof(kx_staged_file) <= KX_STORE_FILE_BYTES &&
 
 #include <errno.h>
 #include <fcntl.h>
+#include <pthread.h>
 #include <stdatomic.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -267,11 +268,27 @@ int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
                  strerror(errno));
 }
 
+/* The process id for the temporaries' names, asked once (a system call per name otherwise)
+ * and again in a forked child. */
+static atomic_long kx_pid_cached;
+static void pid_forget(void) { atomic_store(&kx_pid_cached, 0); }
+static void pid_at_fork(void) { pthread_atfork(NULL, NULL, pid_forget); }
+static long our_pid(void) {
+  static pthread_once_t once = PTHREAD_ONCE_INIT;
+  pthread_once(&once, pid_at_fork);
+  long pid = atomic_load(&kx_pid_cached);
+  if (pid == 0) {
+    pid = (long)getpid();
+    atomic_store(&kx_pid_cached, pid);
+  }
+  return pid;
+}
+
 /* "<prefix><pid>-<counter>-<name>", the name cut so the whole stays a valid file name. */
 static void tmp_name(char out[KX_NAME_BYTES + 1], const char *name) {
   uint_fast64_t n = atomic_fetch_add(&kx_tmp_counter, 1);
-  int k = snprintf(out, KX_NAME_BYTES + 1, KX_TMP_PREFIX "%ld-%llu-", (long)getpid(),
-                   (unsigned long long)n);
+  int k =
+      snprintf(out, KX_NAME_BYTES + 1, KX_TMP_PREFIX "%ld-%llu-", our_pid(), (unsigned long long)n);
   snprintf(out + k, (size_t)(KX_NAME_BYTES + 1 - k), "%s", name);
 }
 
@@ -296,8 +313,9 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
     }
     if (dfd < 0)
       return -1;
-    int fd = -1;
-    for (int i = 0; i < 16; i++) {
+    int fd = st->recycle != NULL ? kx_recycle_open(st->recycle, dfd, rel, tmp) : -1;
+    const int reused = fd >= 0;
+    for (int i = 0; !reused && i < 16; i++) {
       tmp_name(tmp, name_of(rel));
       fd = openat(dfd, tmp, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC | O_NOFOLLOW, 0644);
       if (fd >= 0 || errno != EEXIST)
@@ -310,6 +328,7 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
       snprintf(f->rel, sizeof f->rel, "%s", rel);
       snprintf(f->tmp, sizeof f->tmp, "%.*s%s%s", (int)dlen, rel, dlen ? "/" : "", tmp);
       f->committed = KX_STAGED;
+      f->reused = reused;
       return fd;
     }
     if (e != ENOENT)
@@ -503,11 +522,14 @@ static int fsync_at(int dfd, const char *name) {
   return r;
 }
 
-/* Removes the name of an old version a commit replaced. An unlink that drops the last
+/* Removes the name of an old version a commit replaced, unless it is kept for reuse
+ * (recycle.h). An unlink that drops the last
  * link frees the file's pages (tens of microseconds for a large file) unless a descriptor
  * still refers to it: with keep_fd that cost moves to the descriptor's close. O_PATH opens
  * nothing (no read permission needed, no device or FIFO opened) but holds the file. */
-static void drop_old(kx_stage *st, int dfd, const char *name) {
+static void drop_old(kx_stage *st, int dfd, const char *rel, const char *name) {
+  if (st->recycle != NULL && kx_recycle_keep(st->recycle, dfd, rel, name))
+    return;
   int fd = st->keep_fd ? openat(dfd, name, O_PATH | O_NOFOLLOW | O_CLOEXEC) : -1;
   unlinkat(dfd, name, 0);
   if (fd >= 0 && st->keep_fd(st->keep_ctx, fd) < 0)
@@ -543,7 +565,7 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
     if (dfd < 0)
       continue;
     if (f->committed == KX_EXCHANGED || f->committed == KX_BACKED_UP) {
-      drop_old(st, dfd, name_of(f->tmp));
+      drop_old(st, dfd, f->rel, name_of(f->tmp));
       f->committed = KX_PLACED;
     }
     if (st->fsync && (fresh || i == 0))
