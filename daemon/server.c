@@ -248,6 +248,28 @@ static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
 
 /* ---- life cycle -------------------------------------------------------- */
 
+/* Requests remove the kept versions unused for a second; this timer does it while none
+ * come, so an idle daemon holds none for long. Unreferenced: it keeps no loop alive. */
+static void on_recycle(uv_timer_t *t) {
+  kx_server *s = t->data;
+  kx_store_release_replaced(s->conns.store);
+}
+
+static void recycle_start(kx_server *s) {
+  if (!s->cfg->reuse_replaced || uv_timer_init(s->loop, &s->recycle) != 0)
+    return;
+  s->recycle.data = s;
+  s->recycle_init = 1;
+  uv_timer_start(&s->recycle, on_recycle, 1000, 1000);
+  uv_unref((uv_handle_t *)&s->recycle);
+}
+
+static void on_recycle_closed(uv_handle_t *h) {
+  kx_server *s = h->data;
+  s->recycle_init = 0;
+  maybe_stopped(s);
+}
+
 int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, kx_store *store,
                     kx_error *err) {
   memset(s, 0, sizeof *s);
@@ -270,6 +292,7 @@ int kx_server_start(kx_server *s, uv_loop_t *loop, const kx_config *cfg, kx_stor
     return kx_fail(err, KX_E_INTERNAL, "worker pool: %s", uv_strerror(rc));
   }
   s->pool_started = 1;
+  recycle_start(s);
   if (cfg->n_listen_fds > 0 /* sockets passed by systemd replace unix and tcp */
           ? kx_activation_listen(s, on_connection, err) < 0
           : (cfg->unix_path != NULL && listen_unix(s, cfg->unix_path, err) < 0) ||
@@ -339,10 +362,12 @@ static void maybe_stopped(kx_server *s) {
     s->stopped = 1;
     if (s->grace_init && !uv_is_closing((uv_handle_t *)&s->grace))
       uv_close((uv_handle_t *)&s->grace, on_grace_closed);
+    if (s->recycle_init && !uv_is_closing((uv_handle_t *)&s->recycle))
+      uv_close((uv_handle_t *)&s->recycle, on_recycle_closed);
     if (s->pool_started)
       kx_pool_close(&s->pool, on_pool_closed);
   }
-  if (s->pool_started || s->grace_init)
+  if (s->pool_started || s->grace_init || s->recycle_init)
     return;
   kx_tls_ctx_free(s->conns.tls_ctx); /* no connection is left */
   s->conns.tls_ctx = NULL;

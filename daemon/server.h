@@ -51,6 +51,8 @@ typedef struct kx_server {
   int stopped; /* the pool closing, nothing left to do */
   uv_timer_t grace;
   int grace_init;
+  uv_timer_t recycle; /* --reuse-replaced: removes kept versions while no request comes */
+  int recycle_init;
   void (*on_stopped)(struct kx_server *); /* everything closed but the caller's handles */
 } kx_server;
 

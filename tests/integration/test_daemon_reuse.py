@@ -2,9 +2,11 @@
 the same bytes as a daemon without it (clips of different lengths, so kept versions are cut
 to the new size; a batch's folder; new stems written over kept versions), a reader that
 holds an old version keeps its bytes, at most 16 replaced versions stay (hidden
-temporaries) while the daemon runs and none after it stops."""
+temporaries) while the daemon runs, none a few seconds after the last request, none after it
+stops."""
 import hashlib
 import sys
+import time
 
 import numpy as np
 
@@ -77,6 +79,11 @@ def test_same_bytes_reader_kept_none_left():
         check_equal(hashlib.sha256(held.read()).hexdigest(), held_digest,
                     "the held old version's bytes")
         held.close()
+        # with no request coming, the daemon's check every second removes what is a second old
+        deadline = time.monotonic() + 10.0
+        while kxtest.temporaries(reuse.root) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        check_equal(kxtest.temporaries(reuse.root), [], "kept versions of an idle daemon")
         cp.close()
         cr.close()
         plain.stop()

@@ -116,7 +116,8 @@ void kx_store_release_replaced(kx_store *s);
 /* on: the local store keeps up to 16 replaced versions, at their temporary names beside
  * their targets, and writes later temporaries of those folders over them instead of
  * making new files (when nothing else has them open: store/recycle.h); an unused one is
- * removed by kx_store_release_replaced after a second, all of them by kx_store_close (and
+ * removed by kx_store_release_replaced once it is a second old (the daemon also calls it
+ * every second), all of them by kx_store_close (and
  * a crash's by the start-up sweep). Off by default; a no-op for the other stores. */
 void kx_store_reuse_replaced(kx_store *s, int on);
 /* What a reply calls rel: rel itself for the local and memory stores, s3://BUCKET/KEY for
