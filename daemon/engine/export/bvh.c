@@ -47,9 +47,9 @@
 #include "motion/rotation.h"
 #include "motion/simd.h"
 
-/* > frame_text_max(77) ≈ 6 KB, so a motion line fits; 256 KB: a 150-frame SOMA file (348 KB)
- * in two writev(2) rather than six (each write into a file also updates its times) */
-#define BVH_BUF_CAP (256u << 10)
+/* BVH_OUT_ROOM (bvh_out.h), 256 KB > frame_text_max(77) ≈ 6 KB, so a motion line fits; a
+ * 150-frame SOMA file (348 KB) goes to a file in two writev(2) rather than six (each write
+ * into a file also updates its times) */
 /* Largest angle (rad) between a kept triple's rotation and the motion's. After BVH -> NPZ
  * they differ by float32 rounding, mostly that of the T-pose offsets S (|SᵀS − I| up to
  * 7e-7, so S[parent]ᵀ·S[parent]·L'·S[j]ᵀ·S[j] is L' within 1.5e-6 rad on the examples);
@@ -455,7 +455,7 @@ typedef struct bvh_run {
 } bvh_run;
 
 static void run_free(bvh_run *r) {
-  free(r->o.buf);
+  free(r->o.own);
   free(r->order);
   free(r->js);
   free(r->w);
@@ -463,7 +463,7 @@ static void run_free(bvh_run *r) {
 }
 
 /* Checks m, allocates and writes the header into r->o (sink NULL: into a buffer of cap bytes
- * that grows when it must; header 0: only the joints' order). */
+ * that grows when it must, else into the sink's room; header 0: only the joints' order). */
 static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, kx_sink *sink,
                      size_t cap, int header, kx_error *err) {
   const kx_skeleton *s = m->skel;
@@ -474,18 +474,25 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
                    s ? s->name : "(none)");
   if (m->J != s->num_joints || m->T < 1 || !m->local_rot_mats || !m->root_positions)
     return kx_fail(err, KX_E_INTERNAL, "bvh: motion is not a normalised %s motion", s->name);
-  if (m->J > KX_MOTION_MAX_JOINTS || frame_text_max(m->J) > BVH_BUF_CAP)
+  if (m->J > KX_MOTION_MAX_JOINTS || frame_text_max(m->J) + KX_FMT_N_SLACK > BVH_OUT_ROOM)
     return kx_fail(err, KX_E_INTERNAL, "bvh: %d joints do not fit the line buffer", m->J);
   if (!(m->fps > 0.0) || !isfinite(1.0 / m->fps))
     return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
 
   const int J = m->J;
-  r->o = (bvh_out){.sink = sink, .buf = malloc(cap), .cap = cap, .kimodo = !euler};
+  r->o = (bvh_out){.sink = sink, .kimodo = !euler};
+  if (!sink || !sink->reserve) /* the whole text, or the bounce buffer */
+    r->o.own = malloc(sink ? BVH_OUT_ROOM : cap);
+  if (sink)
+    kx_sink_room_init(&r->o.room, sink, r->o.own, BVH_OUT_ROOM);
+  else
+    r->o.buf = r->o.own, r->o.cap = cap;
   r->order = malloc(sizeof(int) * (size_t)J);
   r->js = calloc((size_t)J, sizeof *r->js);
   r->w = malloc(sizeof *r->w);
   r->lanes = r->o.kimodo ? aligned_alloc(64, kx_bvh_kimodo_block_work(J)) : NULL;
-  if (!r->o.buf || !r->order || !r->js || !r->w || (r->o.kimodo && !r->lanes))
+  if ((!r->o.own && (!sink || !sink->reserve)) || !r->order || !r->js || !r->w ||
+      (r->o.kimodo && !r->lanes))
     return kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
   static const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   for (int j = 0; j < J; j++) {
@@ -512,6 +519,8 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
                              .global = m->kimodo_local ? NULL : m->global_rot_mats};
   if (!header) /* a later part: the joints' order only */
     return kx_bvh_joint_order(s, r->order, err);
+  if (sink && out_room(&r->o, 1, err) < 0) /* the sink's first room, for the header */
+    return -1;
   return kx_bvh_write_header(&r->o, m, r->tpose ? s->neutral_joints : s->bvh_neutral_joints,
                              r->order, err);
 }
@@ -571,7 +580,7 @@ static int run_frames(bvh_run *r, int t0, int t1, kx_error *err) {
 int kx_export_bvh(const kx_motion *m, const kx_option_set *opts, kx_sink *sink, kx_error *err) {
   bvh_run r;
   int rc = -1;
-  if (run_begin(&r, m, opts, sink, BVH_BUF_CAP, 1, err) == 0 && run_frames(&r, 0, m->T, err) == 0)
+  if (run_begin(&r, m, opts, sink, 0, 1, err) == 0 && run_frames(&r, 0, m->T, err) == 0)
     rc = out_flush(&r.o, err);
   run_free(&r);
   return rc;
@@ -598,8 +607,8 @@ int kx_bvh_part(const kx_motion *m, const kx_option_set *opts, int part, int n_p
   if (rc == 0)
     rc = run_frames(&r, t0, t1, err);
   if (rc == 0) {
-    *text = r.o.buf, *len = r.o.len;
-    r.o.buf = NULL;
+    *text = r.o.own, *len = r.o.len;
+    r.o.own = NULL;
   }
   run_free(&r);
   return rc;

@@ -13,32 +13,44 @@
 #define BVH_DECIMALS 6
 #define BVH_CM 100.0
 
+/* The text goes into room the sink hands out (kx_sink_room: formatted in place, or into
+ * `own` as a bounce buffer where the sink has no reserve), BVH_OUT_ROOM bytes at a time. */
+#define BVH_OUT_ROOM (256u << 10)
+
 typedef struct bvh_out {
-  kx_sink *sink; /* NULL: the buffer grows and holds the whole text (a part, bvh.h) */
-  char *buf;
+  kx_sink *sink; /* NULL: `own` grows and holds the whole text (a part, bvh.h) */
+  kx_sink_room room;
+  char *buf; /* where the text goes: room's, or own */
   size_t len, cap;
+  char *own;  /* malloc'd: the part's text or the bounce buffer */
   int kimodo; /* numbers as Python's repr(round(v, 6)), else "%.6f" */
 } bvh_out;
 
+/* The text so far to the sink; buf is then no longer valid until out_room. */
 static inline int out_flush(bvh_out *o, kx_error *err) {
-  if (o->len == 0 || !o->sink)
+  if (!o->sink || !o->buf)
     return 0;
   size_t n = o->len;
-  o->len = 0;
-  return kx_sink_write(o->sink, o->buf, n, err);
+  o->buf = NULL;
+  o->len = o->cap = 0;
+  return kx_sink_room_commit(&o->room, n, err);
 }
 
-/* Makes room for n more bytes. */
+/* Makes room for n more bytes (n <= BVH_OUT_ROOM with a sink). */
 static inline int out_room(bvh_out *o, size_t n, kx_error *err) {
   if (o->len + n <= o->cap)
     return 0;
-  if (o->sink)
-    return out_flush(o, err);
+  if (o->sink) {
+    if (out_flush(o, err) < 0 || !(o->buf = kx_sink_room_get(&o->room, BVH_OUT_ROOM, err)))
+      return -1;
+    o->cap = BVH_OUT_ROOM;
+    return 0;
+  }
   size_t cap = 2 * o->cap > o->len + n ? 2 * o->cap : o->len + n;
-  char *b = realloc(o->buf, cap);
+  char *b = realloc(o->own, cap);
   if (!b)
     return kx_fail(err, KX_E_INTERNAL, "bvh: out of memory for %zu bytes of text", cap);
-  o->buf = b, o->cap = cap;
+  o->buf = o->own = b, o->cap = cap;
   return 0;
 }
 

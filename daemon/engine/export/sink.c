@@ -3,7 +3,9 @@
  * kernel from the caller's memory, in one writev(2) together with whatever is buffered:
  * array bytes are never copied in user space. Arrays given by reference (write_ref: the
  * NPZ's) wait for the flush, so a whole stored NPZ is one system call: each write(2) into
- * a file also pays the file's time stamps and the journal, once per call. */
+ * a file also pays the file's time stamps and the journal, once per call. Text formatted in
+ * place (reserve/commit: the BVH's) is written into the buffer itself, grown to what is
+ * asked, and goes out as the buffer does. */
 #include <errno.h>
 #include <stdlib.h>
 #include <string.h>
@@ -109,10 +111,43 @@ static int file_write_ref(kx_sink *s, const void *buf, size_t len, kx_error *err
   return 0;
 }
 
+/* The buffer's end, after the buffer is written out when it is short (and grown when n is
+ * more than it holds: nothing in it is pending then). */
+static void *file_reserve(kx_sink *s, size_t n, kx_error *err) {
+  kx_file_sink *fs = (kx_file_sink *)s;
+  if (n <= fs->cap - fs->len)
+    return fs->buf + fs->len;
+  if (write_pending(fs, NULL, 0, err) < 0)
+    return NULL;
+  if (n > fs->cap) {
+    uint8_t *b = malloc(n);
+    if (b == NULL) {
+      kx_fail(err, KX_E_INTERNAL, "%s: out of memory for a %zu-byte write buffer", fs->name, n);
+      return NULL;
+    }
+    free(fs->buf);
+    fs->buf = b;
+    fs->cap = n;
+  }
+  return fs->buf;
+}
+
+static int file_commit(kx_sink *s, size_t used, kx_error *err) {
+  kx_file_sink *fs = (kx_file_sink *)s;
+  if (used > fs->cap - fs->len)
+    return kx_fail(err, KX_E_INTERNAL, "write %s: %zu bytes committed beyond the room", fs->name,
+                   used);
+  fs->len += used;
+  s->bytes += used;
+  return 0;
+}
+
 int kx_file_sink_init(kx_file_sink *fs, int fd, const char *name, kx_error *err) {
   memset(fs, 0, sizeof *fs);
   fs->base.write = file_write;
   fs->base.write_ref = file_write_ref;
+  fs->base.reserve = file_reserve;
+  fs->base.commit = file_commit;
   fs->fd = fd;
   size_t n = strlen(name);
   if (n >= sizeof fs->name)
@@ -138,8 +173,8 @@ void kx_file_sink_release(kx_file_sink *fs) {
   fs->n_iov = 0;
 }
 
-static int mem_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
-  kx_mem_sink *ms = (kx_mem_sink *)s;
+/* Room for len more bytes. */
+static int mem_grow(kx_mem_sink *ms, size_t len, kx_error *err) {
   if (len > ms->cap - ms->len) {
     if (len > SIZE_MAX / 2 - ms->len)
       return kx_fail(err, KX_E_INTERNAL, "memory sink: size overflow");
@@ -151,6 +186,13 @@ static int mem_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
     ms->data = p;
     ms->cap = cap;
   }
+  return 0;
+}
+
+static int mem_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
+  kx_mem_sink *ms = (kx_mem_sink *)s;
+  if (mem_grow(ms, len, err) < 0)
+    return -1;
   if (len > 0)
     memcpy(ms->data + ms->len, buf, len);
   ms->len += len;
@@ -158,9 +200,25 @@ static int mem_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
   return 0;
 }
 
+static void *mem_reserve(kx_sink *s, size_t n, kx_error *err) {
+  kx_mem_sink *ms = (kx_mem_sink *)s;
+  return mem_grow(ms, n ? n : 1, err) < 0 ? NULL : ms->data + ms->len; /* never NULL for 0 */
+}
+
+static int mem_commit(kx_sink *s, size_t used, kx_error *err) {
+  kx_mem_sink *ms = (kx_mem_sink *)s;
+  if (used > ms->cap - ms->len)
+    return kx_fail(err, KX_E_INTERNAL, "memory sink: %zu bytes committed beyond the room", used);
+  ms->len += used;
+  s->bytes += used;
+  return 0;
+}
+
 void kx_mem_sink_init(kx_mem_sink *ms) {
   memset(ms, 0, sizeof *ms);
   ms->base.write = mem_write;
+  ms->base.reserve = mem_reserve;
+  ms->base.commit = mem_commit;
 }
 
 void kx_mem_sink_release(kx_mem_sink *ms) {

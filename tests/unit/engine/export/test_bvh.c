@@ -2,6 +2,7 @@
  * (tests/tools/kimodo_bvh_ref.py → tests/data/reference/bvh/), our own BVH forward
  * kinematics against the motion's posed_joints, error paths (angles: test_bvh_angles.c). */
 #include <errno.h>
+#include <fcntl.h>
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -11,6 +12,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 
 #include <cmocka.h>
 
@@ -339,6 +341,73 @@ static void test_sink_error(void **state) {
   kx_motion_free(&m);
 }
 
+/* A sink with write only (no reserve): the exporter formats into its bounce buffer. */
+typedef struct copy_sink {
+  kx_sink base;
+  kx_mem_sink ms;
+  int writes;
+} copy_sink;
+
+static int copy_write(kx_sink *s, const void *buf, size_t len, kx_error *err) {
+  copy_sink *c = (copy_sink *)s;
+  c->writes++;
+  s->bytes += len;
+  return kx_sink_write(&c->ms.base, buf, len, err);
+}
+
+/* The same text in place in the memory sink, in place in the file sink's buffer (grown),
+ * and through the bounce buffer of a sink without reserve; on a full disk the file sink's
+ * io_error names the file. The clip is longer than one room (BVH_OUT_ROOM). */
+static void test_sink_paths_same_text(void **state) {
+  (void)state;
+  kx_motion m;
+  motion_from_example(soma_examples[2], 1, &m);
+  kx_error err = {0};
+  kx_mem_sink ms;
+  kx_mem_sink_init(&ms);
+  assert_int_equal(kx_export_bvh(&m, NULL, &ms.base, &err), 0);
+  assert_true(ms.len > (512u << 10));
+  assert_int_equal(ms.base.bytes, ms.len);
+
+  copy_sink c = {.base = {.write = copy_write}};
+  kx_mem_sink_init(&c.ms);
+  assert_int_equal(kx_export_bvh(&m, NULL, &c.base, &err), 0);
+  assert_true(c.writes >= 3);
+  assert_int_equal(c.ms.len, ms.len);
+  assert_memory_equal(c.ms.data, ms.data, ms.len);
+  kx_mem_sink_release(&c.ms);
+
+  char path[] = "/tmp/kx-test-bvh-XXXXXX";
+  int fd = mkstemp(path);
+  assert_true(fd >= 0);
+  kx_file_sink fs;
+  assert_int_equal(kx_file_sink_init(&fs, fd, path, &err), 0);
+  assert_int_equal(kx_export_bvh(&m, NULL, &fs.base, &err), 0);
+  assert_int_equal(kx_file_sink_flush(&fs, &err), 0);
+  kx_file_sink_release(&fs);
+  close(fd);
+  size_t len;
+  uint8_t *got = kx_test_slurp(path, &len);
+  assert_int_equal(len, ms.len);
+  assert_memory_equal(got, ms.data, len);
+  free(got);
+  unlink(path);
+
+  fd = open("/dev/full", O_WRONLY);
+  if (fd >= 0) {
+    assert_int_equal(kx_file_sink_init(&fs, fd, "out/root_path.bvh", &err), 0);
+    kx_error_clear(&err);
+    assert_int_equal(kx_export_bvh(&m, NULL, &fs.base, &err), -1); /* the second room */
+    assert_int_equal(err.code, KX_E_IO_ERROR);
+    assert_non_null(strstr(err.message, "out/root_path.bvh"));
+    assert_non_null(strstr(err.message, "No space left on device"));
+    kx_file_sink_release(&fs);
+    close(fd);
+  }
+  kx_mem_sink_release(&ms);
+  kx_motion_free(&m);
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_examples_match_reference),
@@ -346,6 +415,7 @@ int main(void) {
       cmocka_unit_test(test_not_soma),
       cmocka_unit_test(test_non_finite_guard),
       cmocka_unit_test(test_sink_error),
+      cmocka_unit_test(test_sink_paths_same_text),
       cmocka_unit_test(test_time_150_frames),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);

@@ -1,6 +1,8 @@
 /* Sinks: file sink buffering, direct writes and writes by reference land every byte in
  * order; short writes and
- * EINTR are retried; errors are io_error naming the file; the memory sink grows. */
+ * EINTR are retried; errors are io_error naming the file; the memory sink grows; room
+ * reserved and committed (written in place) lands in order with the rest, and a sink
+ * without reserve gets it through a bounce buffer. */
 #include <errno.h>
 #include <fcntl.h>
 #include <pthread.h>
@@ -263,6 +265,186 @@ static void test_mem_sink_grows(void **state) {
   assert_null(ms.data);
 }
 
+/* Room written in place among plain writes and references: the buffer flushed when short,
+ * grown past its size for a large room, a room left uncommitted appending nothing. */
+static void test_file_sink_reserve_commit(void **state) {
+  (void)state;
+  char path[] = "/tmp/kx-test-sink-XXXXXX";
+  int fd = mkstemp(path);
+  assert_true(fd >= 0);
+  size_t total = 8u << 20;
+  uint8_t *src = malloc(total);
+  assert_non_null(src);
+  fill(src, total, 23);
+
+  kx_file_sink fs;
+  kx_error err;
+  assert_int_equal(kx_file_sink_init(&fs, fd, path, &err), 0);
+  const size_t cap0 = fs.cap;
+  size_t off = 0;
+  /* room sizes: small, the whole buffer, more than it (grows), then small again */
+  size_t rooms[] = {100, 5000, cap0, cap0 + 1, 3 * cap0, 17, 70000, 1u << 20, 64, 0, 999};
+  for (size_t i = 0; i < sizeof rooms / sizeof rooms[0]; i++) {
+    assert_int_equal(kx_sink_write(&fs.base, src + off, 33, &err), 0);
+    off += 33;
+    assert_int_equal(kx_sink_write_ref(&fs.base, src + off, 20000, &err), 0); /* pending */
+    off += 20000;
+    uint8_t *p = fs.base.reserve(&fs.base, rooms[i], &err);
+    assert_non_null(p);
+    assert_true(fs.cap >= rooms[i]);
+    memset(p, 0xab, rooms[i]); /* the whole room is ours */
+    const size_t used = rooms[i] - rooms[i] / 3;
+    memcpy(p, src + off, used);
+    assert_int_equal(fs.base.commit(&fs.base, used, &err), 0);
+    off += used;
+    assert_int_equal(fs.base.bytes, off);
+    assert_non_null(fs.base.reserve(&fs.base, 500, &err)); /* not committed: nothing */
+  }
+  assert_true(fs.cap >= 3 * cap0);
+  assert_int_equal(kx_file_sink_flush(&fs, &err), 0);
+  kx_file_sink_release(&fs);
+  close(fd);
+
+  size_t len;
+  uint8_t *got = kx_test_slurp(path, &len);
+  assert_int_equal(len, off);
+  assert_memory_equal(got, src, off);
+  free(got);
+  free(src);
+  unlink(path);
+}
+
+/* A full disk shows at the reserve that must flush, and at the flush after a commit: io_error
+ * naming the file; a commit beyond the room is refused. */
+static void test_file_sink_reserve_enospc(void **state) {
+  (void)state;
+  int fd = open("/dev/full", O_WRONLY);
+  if (fd < 0)
+    kx_test_skip("/dev/full cannot be opened here");
+  kx_file_sink fs;
+  kx_error err;
+  assert_int_equal(kx_file_sink_init(&fs, fd, "out/walk.bvh", &err), 0);
+  char *p = fs.base.reserve(&fs.base, 1000, &err);
+  assert_non_null(p);
+  memset(p, 'x', 1000);
+  assert_int_equal(fs.base.commit(&fs.base, 1000, &err), 0); /* buffered */
+  kx_error_clear(&err);
+  assert_null(fs.base.reserve(&fs.base, 2 * fs.cap, &err)); /* must write the 1000 first */
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "out/walk.bvh"));
+  assert_non_null(strstr(err.message, "No space left on device"));
+
+  p = fs.base.reserve(&fs.base, 4096, &err);
+  assert_non_null(p);
+  memset(p, 'y', 4096);
+  kx_error_clear(&err);
+  assert_int_equal(fs.base.commit(&fs.base, fs.cap + 1, &err), -1);
+  assert_int_equal(err.code, KX_E_INTERNAL);
+  assert_non_null(strstr(err.message, "out/walk.bvh"));
+  assert_int_equal(fs.base.commit(&fs.base, 4096, &err), 0);
+  kx_error_clear(&err);
+  assert_int_equal(kx_file_sink_flush(&fs, &err), -1);
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "out/walk.bvh"));
+  assert_non_null(strstr(err.message, "No space left on device"));
+  kx_file_sink_release(&fs);
+  close(fd);
+}
+
+/* The memory sink's room is its own end, grown as asked; commits and writes interleave. */
+static void test_mem_sink_reserve_commit(void **state) {
+  (void)state;
+  kx_mem_sink ms;
+  kx_error err;
+  kx_mem_sink_init(&ms);
+  assert_non_null(ms.base.reserve(&ms.base, 0, &err)); /* even 0 bytes on an empty sink */
+  size_t total = 3u << 20, off = 0;
+  uint8_t *src = malloc(total);
+  assert_non_null(src);
+  fill(src, total, 5);
+  for (int i = 0; off + 300000 < total; i++) {
+    const size_t n = (size_t)(i % 9) * 33333 + 1, used = n - (size_t)i % 2;
+    uint8_t *p = ms.base.reserve(&ms.base, n, &err);
+    assert_non_null(p);
+    assert_ptr_equal(p, ms.data + ms.len);
+    assert_true(ms.cap - ms.len >= n);
+    memcpy(p, src + off, used);
+    assert_int_equal(ms.base.commit(&ms.base, used, &err), 0);
+    off += used;
+    assert_int_equal(kx_sink_write(&ms.base, src + off, 77, &err), 0);
+    off += 77;
+    assert_int_equal(ms.len, off);
+    assert_int_equal(ms.base.bytes, off);
+  }
+  assert_non_null(ms.base.reserve(&ms.base, 10, &err)); /* not committed: nothing */
+  assert_int_equal(ms.len, off);
+  assert_memory_equal(ms.data, src, off);
+  kx_error_clear(&err);
+  assert_int_equal(ms.base.commit(&ms.base, ms.cap - ms.len + 1, &err), -1);
+  assert_int_equal(err.code, KX_E_INTERNAL);
+  kx_error_clear(&err);
+  assert_null(ms.base.reserve(&ms.base, SIZE_MAX / 2, &err)); /* beyond any memory */
+  assert_int_equal(err.code, KX_E_INTERNAL);
+  assert_int_equal(ms.len, off);
+  kx_mem_sink_release(&ms);
+  free(src);
+}
+
+/* A sink with write only: kx_sink_room writes the room's bytes from the caller's bounce
+ * buffer, refuses a room larger than it, and passes a write error on. */
+typedef struct write_only_sink {
+  kx_sink base;
+  uint8_t got[4096];
+  size_t len, allow;
+} write_only_sink;
+
+static int write_only(kx_sink *s, const void *buf, size_t len, kx_error *err) {
+  write_only_sink *w = (write_only_sink *)s;
+  if (len > w->allow || len > sizeof w->got - w->len)
+    return kx_fail(err, KX_E_IO_ERROR, "write held.bvh: disk full");
+  memcpy(w->got + w->len, buf, len);
+  w->len += len, w->allow -= len, s->bytes += len;
+  return 0;
+}
+
+static void test_sink_room_bounce(void **state) {
+  (void)state;
+  write_only_sink w = {.base = {.write = write_only}, .allow = 900};
+  char bounce[256];
+  kx_sink_room room;
+  kx_error err;
+  kx_sink_room_init(&room, &w.base, bounce, sizeof bounce);
+  for (int i = 0; i < 3; i++) {
+    char *p = kx_sink_room_get(&room, 200, &err);
+    assert_ptr_equal(p, bounce);
+    memset(p, 'a' + i, 200);
+    assert_int_equal(kx_sink_room_commit(&room, 150, &err), 0);
+  }
+  assert_int_equal(w.len, 450);
+  for (int i = 0; i < 3; i++)
+    for (int k = 0; k < 150; k++) assert_int_equal(w.got[150 * i + k], 'a' + i);
+  kx_error_clear(&err);
+  assert_null(kx_sink_room_get(&room, sizeof bounce + 1, &err));
+  assert_int_equal(err.code, KX_E_INTERNAL);
+  assert_non_null(kx_sink_room_get(&room, 256, &err));
+  kx_error_clear(&err);
+  assert_int_equal(kx_sink_room_commit(&room, 256, &err), 0);
+  assert_int_equal(kx_sink_room_commit(&room, 256, &err), -1); /* 194 bytes left */
+  assert_int_equal(err.code, KX_E_IO_ERROR);
+  assert_non_null(strstr(err.message, "held.bvh"));
+
+  kx_mem_sink ms; /* with reserve: no bounce, the sink's own bytes */
+  kx_mem_sink_init(&ms);
+  kx_sink_room_init(&room, &ms.base, bounce, sizeof bounce);
+  char *p = kx_sink_room_get(&room, 100000, &err);
+  assert_non_null(p);
+  assert_ptr_equal(p, ms.data);
+  memset(p, 'z', 100000);
+  assert_int_equal(kx_sink_room_commit(&room, 99999, &err), 0);
+  assert_int_equal(ms.len, 99999);
+  kx_mem_sink_release(&ms);
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_file_sink_mixed_writes),
@@ -271,6 +453,10 @@ int main(void) {
       cmocka_unit_test(test_file_sink_enospc_reads_clearly),
       cmocka_unit_test(test_file_sink_short_writes_and_eintr),
       cmocka_unit_test(test_mem_sink_grows),
+      cmocka_unit_test(test_file_sink_reserve_commit),
+      cmocka_unit_test(test_file_sink_reserve_enospc),
+      cmocka_unit_test(test_mem_sink_reserve_commit),
+      cmocka_unit_test(test_sink_room_bounce),
   };
   return cmocka_run_group_tests(tests, NULL, NULL);
 }
