@@ -1,5 +1,7 @@
 /* The BVH's hierarchy, as Kimodo's exporter writes it (bvh.c): a `Root` wrapper at the
- * origin, then every joint with its OFFSET from its parent in centimetres. */
+ * origin, then every joint with its OFFSET from its parent in centimetres, built once per
+ * skeleton, rest layout and number style (hier_get). */
+#include <pthread.h>
 #include <stdio.h>
 
 #include "export/bvh_out.h"
@@ -67,24 +69,79 @@ static int write_joint(bvh_out *o, const kx_skeleton *s, const double (*b)[3], i
   return 0;
 }
 
-int kx_bvh_write_header(bvh_out *o, const kx_motion *m, const double (*rest)[3], int *order,
-                        kx_error *err) {
-  const kx_skeleton *s = m->skel;
+/* The hierarchy's text before "}\nMOTION" and the joints' order. */
+typedef struct bvh_hier {
+  int ready;
+  char *text;
+  size_t len;
+  int order[KX_MOTION_MAX_JOINTS];
+} bvh_hier;
+
+static int hier_build(const kx_skeleton *s, const double (*rest)[3], int kimodo, bvh_hier *h,
+                      kx_error *err) {
+  if (s->num_joints > KX_MOTION_MAX_JOINTS)
+    return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s has too many joints", s->name);
   int root = -1;
   for (int j = 0; j < s->num_joints && root < 0; j++)
     if (s->parents[j] < 0)
       root = j;
   if (root < 0)
     return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s has no root joint", s->name);
-  out_str(o, o->kimodo ? "HIERARCHY\nROOT Root\n{\n  OFFSET 0.0 0.0 0.0\n  "
-                       : "HIERARCHY\nROOT Root\n{\n  OFFSET 0 0 0\n  ");
-  out_str(o, bvh_six_channels);
-  out_str(o, "\n");
-  int n_order = 0;
-  if (write_joint(o, s, rest, root, 1, order, &n_order, err) < 0)
+  bvh_out o = {.kimodo = kimodo};
+  if (out_room(&o, 16u << 10, err) < 0)
     return -1;
-  if (n_order != s->num_joints)
+  out_str(&o, kimodo ? "HIERARCHY\nROOT Root\n{\n  OFFSET 0.0 0.0 0.0\n  "
+                     : "HIERARCHY\nROOT Root\n{\n  OFFSET 0 0 0\n  ");
+  out_str(&o, bvh_six_channels);
+  out_str(&o, "\n");
+  int n_order = 0;
+  if (write_joint(&o, s, rest, root, 1, h->order, &n_order, err) < 0) {
+    free(o.own);
+    return -1;
+  }
+  if (n_order != s->num_joints) {
+    free(o.own);
     return kx_fail(err, KX_E_INTERNAL, "bvh: skeleton %s is not one tree", s->name);
+  }
+  h->text = o.own, h->len = o.len, h->ready = 1;
+  return 0;
+}
+
+/* The table's skeletons' hierarchies (on either rest layout, either number style) are built
+ * once and kept: the same text on every export, a thirtieth of a 150-frame file's time. Any
+ * other into own (the caller frees its text). */
+static pthread_mutex_t hier_lock = PTHREAD_MUTEX_INITIALIZER;
+static bvh_hier hier_cache[KX_SKEL_COUNT][2][2];
+
+static const bvh_hier *hier_get(const kx_skeleton *s, const double (*rest)[3], int kimodo,
+                                bvh_hier *own, kx_error *err) {
+  const int layout = rest == s->neutral_joints ? 0 : rest == s->bvh_neutral_joints ? 1 : -1;
+  if ((unsigned)s->id >= KX_SKEL_COUNT || kx_skeleton_get(s->id) != s || layout < 0)
+    return hier_build(s, rest, kimodo, own, err) < 0 ? NULL : own;
+  pthread_mutex_lock(&hier_lock);
+  bvh_hier *h = &hier_cache[s->id][layout][kimodo != 0];
+  const int rc = h->ready ? 0 : hier_build(s, rest, kimodo, h, err);
+  pthread_mutex_unlock(&hier_lock);
+  return rc < 0 ? NULL : h;
+}
+
+int kx_bvh_write_header(bvh_out *o, const kx_motion *m, const double (*rest)[3], int *order,
+                        kx_error *err) {
+  const kx_skeleton *s = m->skel;
+  bvh_hier own = {0};
+  const bvh_hier *h = hier_get(s, rest, o->kimodo, &own, err);
+  if (!h)
+    return -1;
+  memcpy(order, h->order, sizeof(int) * (size_t)s->num_joints);
+  for (size_t off = 0, n; off < h->len; off += n) { /* in pieces a room holds */
+    n = h->len - off < (64u << 10) ? h->len - off : (64u << 10);
+    if (out_room(o, n, err) < 0) {
+      free(own.text);
+      return -1;
+    }
+    out_mem(o, h->text + off, n);
+  }
+  free(own.text);
   if (out_room(o, BVH_LINE_MAX, err) < 0)
     return -1;
   char num[KX_FMT_MAX];
