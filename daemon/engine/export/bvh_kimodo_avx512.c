@@ -84,27 +84,32 @@ static inline __m512 sel(__mmask16 mask, __m512 a, __m512 b) {
   return _mm512_mask_blend_ps(mask, b, a);
 }
 
-/* The three angles (radians, rounded to float32) of 8 lanes, from the entries as floats. */
-static inline void angles8(__m256 r00, __m256 r10, __m256 r20, __m256 r21, __m256 r22,
-                           __m256 out[3]) {
-  const __m512d s = _mm512_cvtps_pd(r20), zero = _mm512_setzero_pd();
+/* The rotation entries the angles take, a joint's 16 lanes: r00, r10, r20, r21, r22 */
+#define KX_N_ENTRIES 5
+/* Joints whose entries are made before their angles: every atan2 is an external call (SLEEF),
+ * after which no vector register survives, so the calls come in a loop of their own that
+ * keeps nothing in vector registers across them */
+#define KX_EULER_GROUP 8
+
+/* atan2 of 8 lanes (radians, rounded to float32) into out: y, x the entries' halves */
+static inline void atan2_half(const float *y, const float *x, float *out) {
+  _mm256_storeu_ps(out, kx_atan2f8_avx512(_mm512_cvtps_pd(_mm256_load_ps(y)),
+                                          _mm512_cvtps_pd(_mm256_load_ps(x))));
+}
+
+/* Y's: atan2(-s, sqrt(max(0, 1 - s²))) of s = r20, in double */
+static inline void atan2_y_half(const float *r20, float *out) {
+  const __m512d s = _mm512_cvtps_pd(_mm256_load_ps(r20)), zero = _mm512_setzero_pd();
   const __m512d c2 = _mm512_sub_pd(_mm512_set1_pd(1.0), _mm512_mul_pd(s, s));
   const __m512d cy =
       _mm512_sqrt_pd(_mm512_maskz_mov_pd(_mm512_cmp_pd_mask(c2, zero, _CMP_GT_OQ), c2));
-  out[0] = kx_atan2f8_avx512(_mm512_cvtps_pd(r10), _mm512_cvtps_pd(r00)); /* Z */
-  out[1] = kx_atan2f8_avx512(_mm512_xor_pd(s, _mm512_set1_pd(-0.0)), cy); /* Y: -s */
-  out[2] = kx_atan2f8_avx512(_mm512_cvtps_pd(r21), _mm512_cvtps_pd(r22)); /* X */
+  _mm256_storeu_ps(out, kx_atan2f8_avx512(_mm512_xor_pd(s, _mm512_set1_pd(-0.0)), cy));
 }
 
-static inline __m256 lo8(__m512 v) { return _mm512_castps512_ps256(v); }
-static inline __m256 hi8(__m512 v) {
-  return _mm256_castpd_ps(_mm512_extractf64x4_pd(_mm512_castps_pd(v), 1));
-}
-
-/* Z, Y, X (degrees, float32) of the 16 rotations whose entries are m[0..8], one a lane:
- * quat_f's four candidates, the largest by masks (the first of equals, as argmax), glm's
- * mat3_cast, the angles. */
-static void euler_v(const __m512 *m, __m512 out[3]) {
+/* The entries Z, Y, X are taken from (KX_N_ENTRIES) of the 16 rotations whose entries are
+ * m[0..8], one a lane: quat_f's four candidates, the largest by masks (the first of equals,
+ * as argmax), glm's mat3_cast. */
+static inline void entries_v(const __m512 *m, float *e) {
   const __m512 m00 = m[0], m01 = m[1], m02 = m[2], m10 = m[3], m11 = m[4], m12 = m[5];
   const __m512 m20 = m[6], m21 = m[7], m22 = m[8];
   const __m512 one = _mm512_set1_ps(1.0f), zero = _mm512_setzero_ps();
@@ -145,25 +150,34 @@ static void euler_v(const __m512 *m, __m512 out[3]) {
   const __m512 r21 = _mm512_mul_ps(two, _mm512_add_ps(_mm512_mul_ps(qy, qz), _mm512_mul_ps(w, qx)));
   const __m512 r22 = _mm512_sub_ps(
       one, _mm512_mul_ps(two, _mm512_add_ps(_mm512_mul_ps(qx, qx), _mm512_mul_ps(qy, qy))));
-  __m256 l[3], h[3];
-  angles8(lo8(r00), lo8(r10), lo8(r20), lo8(r21), lo8(r22), l);
-  angles8(hi8(r00), hi8(r10), hi8(r20), hi8(r21), hi8(r22), h);
-  const __m512 deg = _mm512_set1_ps(57.295779513082320876798154814105f);
-  for (int c = 0; c < 3; c++) /* glm::degrees in float32 */
-    out[c] = _mm512_mul_ps(
-        _mm512_castpd_ps(_mm512_insertf64x4(_mm512_castpd256_pd512(_mm256_castps_pd(l[c])),
-                                            _mm256_castps_pd(h[c]), 1)),
-        deg);
+  _mm512_store_ps(e, r00);
+  _mm512_store_ps(e + 16, r10);
+  _mm512_store_ps(e + 32, r20);
+  _mm512_store_ps(e + 48, r21);
+  _mm512_store_ps(e + 64, r22);
 }
 
 void kx_bvh_kimodo_block_avx512(const kx_bvh_kimodo *k, int t0, int n, void *work, float *lp,
                                 float *zyx) {
   const kx_vf *lanes = kx_bvh_lanes_block(k, t0, n, work, lp);
-  for (int j = 0; j < k->J; j++) { /* zyx [J·3][16]: lane-major, as the lanes are */
-    __m512 v[9], out[3];
-    for (int e = 0; e < 9; e++) v[e] = (__m512)lanes[9 * j + e];
-    euler_v(v, out);
-    for (int c = 0; c < 3; c++) _mm512_storeu_ps(zyx + (size_t)(3 * j + c) * 16, out[c]);
+  float e[KX_EULER_GROUP * KX_N_ENTRIES * 16] __attribute__((aligned(64)));
+  for (int j0 = 0; j0 < k->J; j0 += KX_EULER_GROUP) { /* zyx [J·3][16]: lane-major */
+    const int g = k->J - j0 < KX_EULER_GROUP ? k->J - j0 : KX_EULER_GROUP;
+    for (int i = 0; i < g; i++) {
+      __m512 v[9];
+      for (int c = 0; c < 9; c++) v[c] = (__m512)lanes[9 * (j0 + i) + c];
+      entries_v(v, e + i * KX_N_ENTRIES * 16);
+    }
+    for (int i = 0; i < g * 2; i++) { /* half h of joint j0 + i/2: Z, Y, X */
+      const float *r = e + (i / 2) * KX_N_ENTRIES * 16 + (i % 2) * 8;
+      float *z = zyx + (size_t)(3 * (j0 + i / 2)) * 16 + (i % 2) * 8;
+      atan2_half(r + 16, r, z);           /* Z: atan2(r10, r00) */
+      atan2_y_half(r + 32, z + 16);       /* Y */
+      atan2_half(r + 48, r + 64, z + 32); /* X: atan2(r21, r22) */
+    }
+    const __m512 deg = _mm512_set1_ps(57.295779513082320876798154814105f);
+    for (float *z = zyx + (size_t)3 * j0 * 16; z < zyx + (size_t)3 * (j0 + g) * 16; z += 16)
+      _mm512_storeu_ps(z, _mm512_mul_ps(_mm512_loadu_ps(z), deg)); /* glm::degrees, float32 */
   }
 }
 #endif
