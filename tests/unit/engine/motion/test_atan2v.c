@@ -224,10 +224,40 @@ static void test_bvh_same_on_both_paths(void **state) {
   kx_motion_free(&m);
 }
 
+/* One lane in each 8 a few units in the last place (up to 24) from a float32 rounding tie,
+ * the others anywhere: the vector paths take the 3.5-ULP angle's float32 for a whole
+ * vector unless a lane is near a tie, so a nearness test too narrow shows here (the
+ * midpoint pairs above come in whole vectors of exact ties). */
+static void test_f32_near_ties_one_a_vector(void **state) {
+  (void)state;
+  enum { N = 400000 };
+  double *y = malloc(N * sizeof *y), *x = malloc(N * sizeof *x), *v = malloc(N * sizeof *v);
+  float *f = malloc(N * sizeof *f);
+  assert_true(y && x && v && f);
+  for (size_t i = 0; i < N; i++) {
+    double a = (uniform() * 2 - 1) * M_PI;
+    if (i % 8 == (i / 8) % 8) {
+      const float lo = (float)a, hi = nextafterf(lo, INFINITY);
+      a = ((double)lo + (double)hi) / 2;
+      for (int k = (int)(uniform() * 49) - 24; k != 0; k += k > 0 ? -1 : 1)
+        a = nextafter(a, k > 0 ? INFINITY : -INFINITY);
+    }
+    y[i] = sin(a), x[i] = cos(a);
+  }
+  kx_atan2v(y, x, v, N);
+  kx_atan2v_f32(y, x, f, N);
+  for (size_t i = 0; i < N; i++)
+    if (memcmp(&f[i], &(float){(float)v[i]}, sizeof(float)) != 0)
+      fail_msg("atan2(%a, %a): %a, the double's float32 %a", y[i], x[i], (double)f[i],
+               (double)(float)v[i]);
+  free(y), free(x), free(v), free(f);
+}
+
 int main(void) {
   const struct CMUnitTest tests[] = {
       cmocka_unit_test(test_paths_agree),
       cmocka_unit_test(test_f32_rounds_as_double),
+      cmocka_unit_test(test_f32_near_ties_one_a_vector),
       cmocka_unit_test(test_euler_batch_follows_the_rules),
       cmocka_unit_test(test_bvh_same_on_both_paths),
   };
