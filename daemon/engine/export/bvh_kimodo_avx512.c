@@ -99,11 +99,7 @@ static inline void atan2_half(const float *y, const float *x, float *out) {
 
 /* Y's: atan2(-s, sqrt(max(0, 1 - s²))) of s = r20, in double */
 static inline void atan2_y_half(const float *r20, float *out) {
-  const __m512d s = _mm512_cvtps_pd(_mm256_load_ps(r20)), zero = _mm512_setzero_pd();
-  const __m512d c2 = _mm512_sub_pd(_mm512_set1_pd(1.0), _mm512_mul_pd(s, s));
-  const __m512d cy =
-      _mm512_sqrt_pd(_mm512_maskz_mov_pd(_mm512_cmp_pd_mask(c2, zero, _CMP_GT_OQ), c2));
-  _mm256_storeu_ps(out, kx_atan2f8_avx512(_mm512_xor_pd(s, _mm512_set1_pd(-0.0)), cy));
+  _mm256_storeu_ps(out, kx_atan2f8_y_avx512(_mm512_cvtps_pd(_mm256_load_ps(r20))));
 }
 
 /* The entries Z, Y, X are taken from (KX_N_ENTRIES) of the 16 rotations whose entries are
