@@ -47,9 +47,6 @@
 #include "motion/rotation.h"
 #include "motion/simd.h"
 
-/* BVH_OUT_ROOM (bvh_out.h), 256 KB > frame_text_max(77) ≈ 6 KB, so a motion line fits; a
- * 150-frame SOMA file (348 KB) goes to a file in two writev(2) rather than six (each write
- * into a file also updates its times) */
 /* Largest angle (rad) between a kept triple's rotation and the motion's. After BVH -> NPZ
  * they differ by float32 rounding, mostly that of the T-pose offsets S (|SᵀS − I| up to
  * 7e-7, so S[parent]ᵀ·S[parent]·L'·S[j]ᵀ·S[j] is L' within 1.5e-6 rad on the examples);
@@ -480,19 +477,12 @@ static int run_begin(bvh_run *r, const kx_motion *m, const kx_option_set *opts, 
     return kx_fail(err, KX_E_INTERNAL, "bvh: fps %g gives no frame time", m->fps);
 
   const int J = m->J;
-  r->o = (bvh_out){.sink = sink, .kimodo = !euler};
-  if (!sink || !sink->reserve) /* the whole text, or the bounce buffer */
-    r->o.own = malloc(sink ? BVH_OUT_ROOM : cap);
-  if (sink)
-    kx_sink_room_init(&r->o.room, sink, r->o.own, BVH_OUT_ROOM);
-  else
-    r->o.buf = r->o.own, r->o.cap = cap;
+  const int no_out = out_init(&r->o, sink, cap, !euler) < 0;
   r->order = malloc(sizeof(int) * (size_t)J);
   r->js = calloc((size_t)J, sizeof *r->js);
   r->w = malloc(sizeof *r->w);
   r->lanes = r->o.kimodo ? aligned_alloc(64, kx_bvh_kimodo_block_work(J)) : NULL;
-  if ((!r->o.own && (!sink || !sink->reserve)) || !r->order || !r->js || !r->w ||
-      (r->o.kimodo && !r->lanes))
+  if (no_out || !r->order || !r->js || !r->w || (r->o.kimodo && !r->lanes))
     return kx_fail(err, KX_E_INTERNAL, "bvh: out of memory");
   static const double identity[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
   for (int j = 0; j < J; j++) {

@@ -14,7 +14,9 @@
 #define BVH_CM 100.0
 
 /* The text goes into room the sink hands out (kx_sink_room: formatted in place, or into
- * `own` as a bounce buffer where the sink has no reserve), BVH_OUT_ROOM bytes at a time. */
+ * `own` as a bounce buffer where the sink has no reserve), BVH_OUT_ROOM bytes at a time:
+ * more than a motion line of 77 joints (~6 KB), and a 150-frame SOMA file (348 KB) goes to
+ * a file in two writev(2) rather than six (each write into a file also updates its times). */
 #define BVH_OUT_ROOM (256u << 10)
 
 typedef struct bvh_out {
@@ -25,6 +27,19 @@ typedef struct bvh_out {
   char *own;  /* malloc'd: the part's text or the bounce buffer */
   int kimodo; /* numbers as Python's repr(round(v, 6)), else "%.6f" */
 } bvh_out;
+
+/* o's text into sink's room, or (sink NULL) into cap bytes of its own that grow; -1 when out
+ * of memory. */
+static inline int out_init(bvh_out *o, kx_sink *sink, size_t cap, int kimodo) {
+  *o = (bvh_out){.sink = sink, .kimodo = kimodo};
+  if ((!sink || !sink->reserve) && !(o->own = malloc(sink ? BVH_OUT_ROOM : cap)))
+    return -1; /* the whole text, or the bounce buffer */
+  if (sink)
+    kx_sink_room_init(&o->room, sink, o->own, BVH_OUT_ROOM);
+  else
+    o->buf = o->own, o->cap = cap;
+  return 0;
+}
 
 /* The text so far to the sink; buf is then no longer valid until out_room. */
 static inline int out_flush(bvh_out *o, kx_error *err) {
