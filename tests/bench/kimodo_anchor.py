@@ -124,13 +124,14 @@ def time_numpy(clip, out_dir, reps):
     return min(ts)
 
 
-def time_ours(clips, build, requests):
-    """{clip: daemon elapsed_ms median} for npz+bvh of each example, one request in flight."""
+def time_ours(clips, build, requests, args=()):
+    """{clip: daemon elapsed_ms median} for npz+bvh of each example, one request in flight;
+    args: the daemon's extra flags."""
     os.environ.setdefault("KX_BIN", os.path.join(build, "bin"))
     sys.path.insert(0, os.path.join(SOURCE, "tests", "integration"))
     import kxtest
     out = {}
-    with kxtest.Daemon() as d:
+    with kxtest.Daemon(args=list(args)) as d:
         with kxtest.Conn(unix=d.sock_path) as c:
             for clip in clips:
                 arrays = kxtest.load_example(clip)
@@ -148,19 +149,20 @@ def time_ours(clips, build, requests):
 
 def anchor_rows(build, deps, reps=5, requests=200):
     """(rows, absent reason or None); a row: clip, frames, kimodo npz/bvh ms (None when
-    absent), numpy ms, ours ms."""
+    absent), numpy ms, ours ms, ours ms with --reuse-replaced."""
     clips = sorted(c for c in os.listdir(os.path.join(DATA, "examples")) if c.startswith("soma"))
     k, why = load_kimodo(deps)
     rows = []
     with tempfile.TemporaryDirectory(prefix="kx-anchor-") as scratch:
         ours = time_ours(clips, build, requests)
+        reuse = time_ours(clips, build, requests, ["--reuse-replaced"])
         for clip in clips:
             output = model_output(clip, build, scratch)
             kn = kb = None
             if k:
                 kn, kb = time_kimodo(k, output, scratch, reps)
             rows.append((clip, output["posed_joints"].shape[0], kn, kb,
-                         time_numpy(clip, scratch, reps), ours[clip]))
+                         time_numpy(clip, scratch, reps), ours[clip], reuse[clip]))
     return rows, why
 
 
@@ -168,16 +170,18 @@ def anchor_lines(rows, why):
     out = []
     if why:
         out.append("| 8 | Kimodo's own exporter | | absent | | %s |" % why)
-    for clip, T, kn, kb, npy, ours in rows:
+    for clip, T, kn, kb, npy, ours, reuse in rows:
         if kn is not None:
             out.append("| 8 | %s (%d frames), Kimodo's own save_kimodo_npz + BVH (bvhio, torch 1 "
-                       "thread) | | %.2f ms (npz %.2f, bvh %.2f) | | ours %.3f ms: %.0f× faster; "
-                       "the numpy stand-ins %.2f ms, %.1f× faster than Kimodo's own (ours %.0f× "
-                       "them) |" % (clip, T, kn + kb, kn, kb, ours, (kn + kb) / ours, npy,
-                                    (kn + kb) / npy, npy / ours))
+                       "thread) | | %.2f ms (npz %.2f, bvh %.2f) | | ours %.3f ms: %.0f× faster "
+                       "(with --reuse-replaced %.3f ms: %.0f×); the numpy stand-ins %.2f ms, "
+                       "%.1f× faster than Kimodo's own (ours %.0f× them) |" % (
+                           clip, T, kn + kb, kn, kb, ours, (kn + kb) / ours, reuse,
+                           (kn + kb) / reuse, npy, (kn + kb) / npy, npy / ours))
         else:
             out.append("| 8 | %s (%d frames), numpy stand-ins (tests/tools) | | %.2f ms | | ours "
-                       "%.3f ms: %.0f× faster |" % (clip, T, npy, ours, npy / ours))
+                       "%.3f ms: %.0f× faster (with --reuse-replaced %.3f ms) |" % (
+                           clip, T, npy, ours, npy / ours, reuse))
     return out
 
 

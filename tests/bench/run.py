@@ -365,21 +365,25 @@ def target_lines(rows, matrix, single, conv, anchor, rss, reuse):
     by = {(r["clip"], r.get("format", "motion")): r for r in rows}
     t = []
 
-    def row(what, measured, target, met):
-        t.append("| %s | %s | %s | %s |" % (what, measured, target,
-                                              "met" if met else "not met"))
+    def row(what, measured, target, met, met_reuse=None):
+        # met_reuse: the same target with --reuse-replaced, for the rows that measure it
+        verdict = "met" if met else "met with --reuse-replaced, not by default" \
+            if met_reuse else "not met"
+        t.append("| %s | %s | %s | %s |" % (what, measured, target, verdict))
 
     e, er = single["soma150"], reuse["single"]["soma150"]
     row("daemon elapsed_ms, soma150 npz+bvh, one request in flight",
         "%.3f ms (median; min %.3f; round trip %.3f); with --reuse-replaced %.3f (min %.3f)" % (
             e["elapsed_p50_ms"], e["elapsed_min_ms"], e["p50_ms"], er["elapsed_p50_ms"],
             er["elapsed_min_ms"]),
-        "<= 0.6 ms", e["elapsed_p50_ms"] <= 0.6)
-    kimodo = [(c, kn + kb, ours) for c, _, kn, kb, _, ours in anchor[0] if kn is not None]
+        "<= 0.6 ms", e["elapsed_p50_ms"] <= 0.6, er["elapsed_p50_ms"] <= 0.6)
+    kimodo = [(c, kn + kb, ours, ru) for c, _, kn, kb, _, ours, ru in anchor[0] if kn is not None]
     if kimodo:
         row("the same against Kimodo's own exporter, clip by clip (part 8)",
             "; ".join("%s %.0f× (%.1f ms against %.3f)" % (c, k / o, k, o)
-                      for c, k, o in kimodo), ">= 130×", all(k / o >= 130 for _, k, o in kimodo))
+                      for c, k, o, _ in kimodo) + "; with --reuse-replaced " +
+            ", ".join("%.0f× (%.3f)" % (k / r, r) for _, k, _, r in kimodo), ">= 130×",
+            all(k / o >= 130 for _, k, o, _ in kimodo), all(k / r >= 130 for _, k, _, r in kimodo))
     else:
         row("the same against Kimodo's own exporter (part 8)", "absent: %s" % anchor[1],
             ">= 130×", False)
@@ -388,7 +392,7 @@ def target_lines(rows, matrix, single, conv, anchor, rss, reuse):
     row("16 clients over Unix, soma150 npz+bvh", "%.0f req/s (daemon CPU %.2f ms/request); "
         "with --reuse-replaced %.0f req/s (%.2f ms)" % (
             m16["rps"], m16["cpu_s_per_req"] * 1e3, r16["rps"], r16["cpu_s_per_req"] * 1e3),
-        ">= 2,500 req/s", m16["rps"] >= 2500)
+        ">= 2,500 req/s", m16["rps"] >= 2500, r16["rps"] >= 2500)
     b = by[("soma150", "bvh")]
     row("BVH in memory, soma150", "%.3f ms" % b["ms_mem"], "<= 0.2 ms", b["ms_mem"] <= 0.2)
     g = by.get(("soma150", "glb"))
