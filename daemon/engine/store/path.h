@@ -25,6 +25,16 @@ void kx_name_shown(const char *rel, char *out, size_t cap);
 /* Bytes of s to print when at most max fit: never ends inside a UTF-8 sequence. */
 int kx_name_show_len(const char *s, size_t max);
 
+/* The length of rel's folder part (0 at the root) and its last name. */
+static inline size_t kx_path_dir_len(const char *rel) {
+  const char *slash = strrchr(rel, '/');
+  return slash ? (size_t)(slash - rel) : 0;
+}
+static inline const char *kx_path_base(const char *rel) {
+  const char *slash = strrchr(rel, '/');
+  return slash ? slash + 1 : rel;
+}
+
 /* "." or "..". */
 int kx_name_is_dot(const char *p, size_t n);
 /* Starts with KX_TMP_PREFIX. */

@@ -19,15 +19,6 @@ static uint64_t now_ns(void) {
   return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
 }
 
-static size_t dir_len(const char *rel) {
-  const char *slash = strrchr(rel, '/');
-  return slash ? (size_t)(slash - rel) : 0;
-}
-
-static const char *base_of(const char *rel) {
-  const char *slash = strrchr(rel, '/');
-  return slash ? slash + 1 : rel;
-}
 
 static const char *ext_of(const char *name) {
   const char *dot = strrchr(name, '.');
@@ -43,13 +34,13 @@ void kx_recycle_init(kx_recycle *r, int root_fd) {
 int kx_recycle_keep(kx_recycle *r, int dfd, const char *rel, const char *name) {
   struct stat old, cur;
   if (strlen(name) > KX_NAME_BYTES || fstatat(dfd, name, &old, AT_SYMLINK_NOFOLLOW) < 0 ||
-      fstatat(dfd, base_of(rel), &cur, AT_SYMLINK_NOFOLLOW) < 0)
+      fstatat(dfd, kx_path_base(rel), &cur, AT_SYMLINK_NOFOLLOW) < 0)
     return 0;
   if (!S_ISREG(old.st_mode) || old.st_nlink != 1 || old.st_size > KX_RECYCLE_MAX_BYTES ||
       old.st_mode != cur.st_mode || old.st_uid != cur.st_uid || old.st_gid != cur.st_gid ||
       old.st_dev != cur.st_dev)
     return 0;
-  const size_t dl = dir_len(rel);
+  const size_t dl = kx_path_dir_len(rel);
   pthread_mutex_lock(&r->mu);
   const int kept = r->n < KX_RECYCLE_MAX;
   if (kept) {
@@ -68,7 +59,7 @@ int kx_recycle_keep(kx_recycle *r, int dfd, const char *rel, const char *name) {
 /* Under mu: the newest kept version in rel's folder with the extension of rel's name, else
  * the newest in that folder (its pages are the likeliest still cached); -1 none. */
 static int find(const kx_recycle *r, const char *rel, size_t dl) {
-  const char *want = ext_of(base_of(rel));
+  const char *want = ext_of(kx_path_base(rel));
   int best = -1, best_ext = 0;
   for (int i = 0; i < r->n; i++) {
     const kx_recycled *e = &r->e[i];
@@ -102,7 +93,7 @@ static int reusable(int fd, const kx_recycled *e) {
 int kx_recycle_open(kx_recycle *r, int dfd, const char *rel, char tmp[KX_NAME_BYTES + 1]) {
   kx_recycled e;
   pthread_mutex_lock(&r->mu);
-  const int i = find(r, rel, dir_len(rel));
+  const int i = find(r, rel, kx_path_dir_len(rel));
   if (i >= 0) {
     e = r->e[i];
     r->e[i] = r->e[--r->n];

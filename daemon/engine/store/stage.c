@@ -87,19 +87,9 @@ static int check_rel(const char *rel, kx_error *err) {
   return 0;
 }
 
-/* Length of the folder part of rel (0 at the root). */
-static size_t dir_len_of(const char *rel) {
-  const char *slash = strrchr(rel, '/');
-  return slash ? (size_t)(slash - rel) : 0;
-}
-
-static const char *name_of(const char *rel) {
-  const char *slash = strrchr(rel, '/');
-  return slash ? slash + 1 : rel;
-}
 
 static void dir_copy(char out[KX_PATH_MAX], const char *rel) {
-  size_t n = dir_len_of(rel);
+  size_t n = kx_path_dir_len(rel);
   memcpy(out, rel, n);
   out[n] = '\0';
 }
@@ -213,7 +203,7 @@ static void cache_set(kx_stage *st, const char *rel, size_t dlen, int fd) {
 /* The folder of rel, which must exist: a directory fd owned by the stage, or -errno.
  * *fresh (may be NULL) tells whether it was opened by this call. */
 static int cache_resolve(kx_stage *st, const char *rel, int *fresh) {
-  size_t dlen = dir_len_of(rel);
+  size_t dlen = kx_path_dir_len(rel);
   if (fresh)
     *fresh = 0;
   if (cache_is(st, rel, dlen) && st->dir_fd >= 0)
@@ -237,7 +227,7 @@ static int cache_resolve(kx_stage *st, const char *rel, int *fresh) {
 static int stage_folder(kx_stage *st, const char *rel, int create, kx_error *err) {
   if (check_rel(rel, err) < 0)
     return -1;
-  size_t dlen = dir_len_of(rel);
+  size_t dlen = kx_path_dir_len(rel);
   if (cache_is(st, rel, dlen) && (st->dir_fd >= 0 || !create))
     return st->dir_fd;
   int fd = walk_dirs(st, rel, dlen, create, err);
@@ -253,7 +243,7 @@ int kx_stage_check(kx_stage *st, const char *rel, kx_error *err) {
   if (dfd < 0)
     return -1;
   struct stat sb;
-  if (fstatat(dfd, name_of(rel), &sb, AT_SYMLINK_NOFOLLOW) == 0) {
+  if (fstatat(dfd, kx_path_base(rel), &sb, AT_SYMLINK_NOFOLLOW) == 0) {
     /* Overwriting would not help, so this is bad_path rather than exists. */
     if (S_ISDIR(sb.st_mode))
       return kx_fail(err, KX_E_BAD_PATH, "output: '" KX_PATH_FMT "' is a folder", KX_PATH_ARG(rel));
@@ -316,14 +306,14 @@ int kx_stage_open(kx_stage *st, const char *rel, kx_error *err) {
     int fd = st->recycle != NULL ? kx_recycle_open(st->recycle, dfd, rel, tmp) : -1;
     const int reused = fd >= 0;
     for (int i = 0; !reused && i < 16; i++) {
-      tmp_name(tmp, name_of(rel));
+      tmp_name(tmp, kx_path_base(rel));
       fd = openat(dfd, tmp, O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC | O_NOFOLLOW, 0644);
       if (fd >= 0 || errno != EEXIST)
         break;
     }
     e = errno;
     if (fd >= 0) {
-      size_t dlen = dir_len_of(rel);
+      size_t dlen = kx_path_dir_len(rel);
       kx_staged_file *f = &st->files[st->n_files++];
       snprintf(f->rel, sizeof f->rel, "%s", rel);
       snprintf(f->tmp, sizeof f->tmp, "%.*s%s%s", (int)dlen, rel, dlen ? "/" : "", tmp);
@@ -410,7 +400,7 @@ static int set_aside(int dfd, const char *name, char backup[KX_NAME_BYTES + 1]) 
  * the whole request is in place, so a later failure can still put it back. Returns 0, 1 when
  * the target came or went meanwhile (try again), or -1 with *err. */
 static int place_backed_up(int dfd, kx_staged_file *f, kx_error *err) {
-  const char *name = name_of(f->rel), *tmp = name_of(f->tmp);
+  const char *name = kx_path_base(f->rel), *tmp = kx_path_base(f->tmp);
   char backup[KX_NAME_BYTES + 1];
   int r = set_aside(dfd, name, backup);
   if (r == -ENOENT) { /* nothing there (any more) */
@@ -444,7 +434,7 @@ static int place_one(kx_stage *st, kx_staged_file *f, kx_error *err) {
     dir_copy(dir, f->rel);
     return kx_confine_fail(err, dir, -dfd);
   }
-  const char *name = name_of(f->rel), *tmp = name_of(f->tmp);
+  const char *name = kx_path_base(f->rel), *tmp = kx_path_base(f->tmp);
   if (!st->overwrite) {
     int r = rename_noreplace(dfd, tmp, name);
     if (r < 0)
@@ -496,7 +486,7 @@ static void undo_placed(kx_stage *st) {
     int dfd = cache_resolve(st, f->rel, NULL);
     if (dfd < 0)
       continue;
-    const char *name = name_of(f->rel), *tmp = name_of(f->tmp);
+    const char *name = kx_path_base(f->rel), *tmp = kx_path_base(f->tmp);
     if (f->committed == KX_EXCHANGED) {
       /* The old file goes back; ours returns to the temporary name, removed by abort.
        * If that fails both stay: ours complete, the old one a temporary for the sweep. */
@@ -545,7 +535,7 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
     for (i = 0; i < st->n_files; i++) {
       kx_staged_file *f = &st->files[i];
       int dfd = cache_resolve(st, f->rel, NULL);
-      int r = dfd < 0 ? dfd : fsync_at(dfd, name_of(f->tmp));
+      int r = dfd < 0 ? dfd : fsync_at(dfd, kx_path_base(f->tmp));
       if (r < 0) {
         kx_fail(err, KX_E_IO_ERROR, "output: '" KX_PATH_FMT "': fsync: %s", KX_PATH_ARG(f->rel),
                 strerror(-r));
@@ -565,7 +555,7 @@ int kx_stage_commit(kx_stage *st, kx_error *err) {
     if (dfd < 0)
       continue;
     if (f->committed == KX_EXCHANGED || f->committed == KX_BACKED_UP) {
-      drop_old(st, dfd, f->rel, name_of(f->tmp));
+      drop_old(st, dfd, f->rel, kx_path_base(f->tmp));
       f->committed = KX_PLACED;
     }
     if (st->fsync && (fresh || i == 0))
@@ -597,7 +587,7 @@ void kx_stage_abort(kx_stage *st) {
       continue;
     int dfd = cache_resolve(st, f->rel, NULL);
     if (dfd >= 0)
-      unlinkat(dfd, name_of(f->tmp), 0);
+      unlinkat(dfd, kx_path_base(f->tmp), 0);
   }
   cache_drop(st); /* its folder may be one of those removed below */
   /* Newest first, so children go before parents; a folder someone else filled meanwhile
@@ -608,7 +598,7 @@ void kx_stage_abort(kx_stage *st) {
     int dfd = kx_confine_resolve(st->root_fd, parent, 0);
     if (dfd < 0)
       continue;
-    unlinkat(dfd, name_of(st->dirs[i]), AT_REMOVEDIR);
+    unlinkat(dfd, kx_path_base(st->dirs[i]), AT_REMOVEDIR);
     close(dfd);
   }
   st->n_files = 0;

@@ -30,6 +30,16 @@ static void fill(uint8_t *p, size_t n, uint32_t seed) {
   }
 }
 
+/* The file at path holds exactly src[0, n); it is removed. */
+static void file_holds(const char *path, const uint8_t *src, size_t n) {
+  size_t len;
+  uint8_t *got = kx_test_slurp(path, &len);
+  assert_int_equal(len, n);
+  assert_memory_equal(got, src, n);
+  free(got);
+  unlink(path);
+}
+
 /* Small writes (buffered), large ones (direct, with what is buffered in the same writev)
  * and writes that straddle a full buffer must come out in order. */
 static void test_file_sink_mixed_writes(void **state) {
@@ -59,13 +69,8 @@ static void test_file_sink_mixed_writes(void **state) {
   kx_file_sink_release(&fs);
   close(fd);
 
-  size_t len;
-  uint8_t *got = kx_test_slurp(path, &len);
-  assert_int_equal(len, off);
-  assert_memory_equal(got, src, off);
-  free(got);
+  file_holds(path, src, off);
   free(src);
-  unlink(path);
 }
 
 /* Stable bytes by reference (write_ref) among copied ones: everything in order, small
@@ -110,13 +115,8 @@ static void test_file_sink_refs_in_order(void **state) {
   kx_file_sink_release(&fs);
   close(fd);
 
-  size_t len;
-  uint8_t *got = kx_test_slurp(path, &len);
-  assert_int_equal(len, off);
-  assert_memory_equal(got, src, off);
-  free(got);
+  file_holds(path, src, off);
   free(src);
-  unlink(path);
 }
 
 static void test_file_sink_bad_fd_names_file(void **state) {
@@ -305,13 +305,8 @@ static void test_file_sink_reserve_commit(void **state) {
   kx_file_sink_release(&fs);
   close(fd);
 
-  size_t len;
-  uint8_t *got = kx_test_slurp(path, &len);
-  assert_int_equal(len, off);
-  assert_memory_equal(got, src, off);
-  free(got);
+  file_holds(path, src, off);
   free(src);
-  unlink(path);
 }
 
 /* A full disk shows at the reserve that must flush, and at the flush after a commit: io_error
