@@ -249,10 +249,27 @@ static int listen_tcp(kx_server *s, const char *spec, kx_error *err) {
 /* ---- life cycle -------------------------------------------------------- */
 
 /* Requests remove the kept versions unused for a second; this timer does it while none
- * come, so an idle daemon holds none for long. Unreferenced: it keeps no loop alive. */
+ * come, so an idle daemon holds none for long. On a worker, as an unlink of a large file
+ * frees its pages (milliseconds the loop would stall for). Unreferenced: it keeps no loop
+ * alive. */
+static void recycle_work(kx_pool_job *job) {
+  kx_server *s = (kx_server *)((char *)job - offsetof(kx_server, recycle_job));
+  kx_store_release_replaced(s->conns.store); /* set before the loop runs, never changed */
+}
+
+static void recycle_done(kx_pool_job *job) {
+  kx_server *s = (kx_server *)((char *)job - offsetof(kx_server, recycle_job));
+  s->recycle_queued = 0;
+  maybe_stopped(s);
+}
+
 static void on_recycle(uv_timer_t *t) {
   kx_server *s = t->data;
-  kx_store_release_replaced(s->conns.store);
+  if (s->recycle_queued || s->shutting_down || s->conns.store == NULL)
+    return;
+  s->recycle_queued = 1;
+  s->recycle_job = (kx_pool_job){.work = recycle_work, .done = recycle_done};
+  kx_pool_submit(&s->pool, &s->recycle_job);
 }
 
 static void recycle_start(kx_server *s) {

@@ -53,6 +53,8 @@ typedef struct kx_server {
   int grace_init;
   uv_timer_t recycle; /* --reuse-replaced: removes kept versions while no request comes */
   int recycle_init;
+  kx_pool_job recycle_job; /* the removal, on a worker: unlinks free pages */
+  int recycle_queued;
   void (*on_stopped)(struct kx_server *); /* everything closed but the caller's handles */
 } kx_server;
 
