@@ -5,18 +5,13 @@
 #define KX_SPIN_H
 
 #include <stdint.h>
-#include <time.h>
+
+#include "common/kx_clock.h"
 
 static inline void kx_cpu_relax(void) {
 #if defined(__x86_64__) || defined(__i386__)
   __builtin_ia32_pause();
 #endif
-}
-
-static inline uint64_t kx_spin_now_ns(void) {
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
 }
 
 typedef struct kx_spin {
@@ -31,7 +26,7 @@ typedef struct kx_spin {
 static inline kx_spin kx_spin_start(uint64_t ns, int (*ok)(void *arg), void *ok_arg) {
   kx_spin s = {.until = 0, .i = 0, .ok = ok, .ok_arg = ok_arg};
   if (ns > 0 && (ok == NULL || ok(ok_arg)))
-    s.until = kx_spin_now_ns() + ns;
+    s.until = kx_now_ns() + ns;
   return s;
 }
 
@@ -43,7 +38,7 @@ static inline int kx_spin_more(kx_spin *s) {
   kx_cpu_relax();
   if (++s->i % 64 != 0)
     return 1;
-  if (kx_spin_now_ns() <= s->until && (s->ok == NULL || s->ok(s->ok_arg)))
+  if (kx_now_ns() <= s->until && (s->ok == NULL || s->ok(s->ok_arg)))
     return 1;
   s->until = 0;
   return 0;

@@ -8,16 +8,10 @@
 #include <string.h>
 #include <sys/stat.h>
 #include <sys/xattr.h>
-#include <time.h>
 #include <unistd.h>
 
+#include "common/kx_clock.h"
 #include "store/confine.h"
-
-static uint64_t now_ns(void) {
-  struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
-}
 
 
 static const char *ext_of(const char *name) {
@@ -50,7 +44,7 @@ int kx_recycle_keep(kx_recycle *r, int dfd, const char *rel, const char *name) {
     snprintf(e->name, sizeof e->name, "%s", name);
     e->dev = old.st_dev, e->ino = old.st_ino, e->mode = old.st_mode;
     e->uid = old.st_uid, e->gid = old.st_gid;
-    e->at_ns = now_ns();
+    e->at_ns = kx_now_ns();
   }
   pthread_mutex_unlock(&r->mu);
   return kept;
@@ -113,7 +107,7 @@ int kx_recycle_open(kx_recycle *r, int dfd, const char *rel, char tmp[KX_NAME_BY
 }
 
 void kx_recycle_expire(kx_recycle *r, uint64_t age_ns) {
-  const uint64_t now = now_ns();
+  const uint64_t now = kx_now_ns();
   for (;;) {
     kx_recycled e;
     int got = 0;
