@@ -30,6 +30,14 @@ static void fill(uint8_t *p, size_t n, uint32_t seed) {
   }
 }
 
+/* n malloc'd bytes of fill's pattern. */
+static uint8_t *filled(size_t n, uint32_t seed) {
+  uint8_t *p = malloc(n);
+  assert_non_null(p);
+  fill(p, n, seed);
+  return p;
+}
+
 /* The file at path holds exactly src[0, n); it is removed. */
 static void file_holds(const char *path, const uint8_t *src, size_t n) {
   size_t len;
@@ -48,9 +56,7 @@ static void test_file_sink_mixed_writes(void **state) {
   int fd = mkstemp(path);
   assert_true(fd >= 0);
   size_t total = 5u << 20;
-  uint8_t *src = malloc(total);
-  assert_non_null(src);
-  fill(src, total, 7);
+  uint8_t *src = filled(total, 7);
 
   kx_file_sink fs;
   kx_error err;
@@ -82,9 +88,7 @@ static void test_file_sink_refs_in_order(void **state) {
   int fd = mkstemp(path);
   assert_true(fd >= 0);
   size_t total = 12u << 20;
-  uint8_t *src = malloc(total);
-  assert_non_null(src);
-  fill(src, total, 11);
+  uint8_t *src = filled(total, 11);
 
   kx_file_sink fs;
   kx_error err;
@@ -195,9 +199,7 @@ static void test_file_sink_short_writes_and_eintr(void **state) {
   int p[2];
   assert_int_equal(pipe(p), 0);
   size_t total = 6u << 20;
-  uint8_t *src = malloc(total);
-  assert_non_null(src);
-  fill(src, total, 99);
+  uint8_t *src = filled(total, 99);
   drain d = {.fd = p[0], .got = malloc(total + 1), .len = 0, .cap = total + 1};
   assert_non_null(d.got);
 
@@ -273,9 +275,7 @@ static void test_file_sink_reserve_commit(void **state) {
   int fd = mkstemp(path);
   assert_true(fd >= 0);
   size_t total = 8u << 20;
-  uint8_t *src = malloc(total);
-  assert_non_null(src);
-  fill(src, total, 23);
+  uint8_t *src = filled(total, 23);
 
   kx_file_sink fs;
   kx_error err;
@@ -354,9 +354,7 @@ static void test_mem_sink_reserve_commit(void **state) {
   kx_mem_sink_init(&ms);
   assert_non_null(ms.base.reserve(&ms.base, 0, &err)); /* even 0 bytes on an empty sink */
   size_t total = 3u << 20, off = 0;
-  uint8_t *src = malloc(total);
-  assert_non_null(src);
-  fill(src, total, 5);
+  uint8_t *src = filled(total, 5);
   for (int i = 0; off + 300000 < total; i++) {
     const size_t n = (size_t)(i % 9) * 33333 + 1, used = n - (size_t)i % 2;
     uint8_t *p = ms.base.reserve(&ms.base, n, &err);
